@@ -1,0 +1,1 @@
+"""Further `absorber` subcommands: each module here has `register(subparsers)`."""

@@ -1,0 +1,104 @@
+"""What every controller shares: what it is told, what it returns, and the safe fallback."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Protocol
+
+from ..params import Scenario
+from ..physics.gas import GasConstants
+from ..physics.plant import SensorSample, ValveCommand
+
+STAGES = ("rest", "closed", "sdp", "idp", "sodp", "gidp", "open", "track", "passive", "stopped", "safe")
+"""Stage labels a controller reports for a step (published as an index into this tuple)."""
+
+
+@dataclass(frozen=True)
+class ControllerConfig:
+    """What the controller knows (control.md): geometry, gas, stroke, valve limits, step and nominal mass.
+
+    Never the impact velocity, the true mass or the disturbance.
+    """
+
+    A1: float
+    A2: float
+    h01: float
+    h02: float
+    stroke: float
+    R: float
+    kappa: float
+    area_min: float
+    area_max: float
+    dt: float
+    mass: float
+    safe_area: float
+    passive_area: float
+    p01: float
+    p02: float
+    T01: float
+    T02: float
+    gas: GasConstants = field(repr=False, compare=False, default=None)  # type: ignore[assignment]
+
+    def __post_init__(self) -> None:
+        if self.gas is None:
+            object.__setattr__(self, "gas", GasConstants.of(self.R, self.kappa))
+
+    @classmethod
+    def from_scenario(cls, s: Scenario) -> ControllerConfig:
+        r = s.rig
+        safe = s.controller.safe_area if s.controller.safe_area is not None else s.passive.area
+        return cls(
+            A1=r.A1, A2=r.A2, h01=r.h01, h02=r.h02, stroke=r.stroke, R=s.gas.R, kappa=s.gas.kappa,
+            area_min=s.valve.area_min, area_max=s.valve.area_max, dt=s.control.step, mass=s.nominal_mass,
+            safe_area=safe, passive_area=s.passive.area, p01=r.p01, p02=r.p02, T01=r.T01, T02=r.T02,
+        )
+
+
+@dataclass(frozen=True)
+class StepCommand:
+    """A controller's answer to one sample: the valve command and its internal signals."""
+
+    command: ValveCommand
+    stage: str = "rest"
+    a_opt: float = math.nan
+    """KOC acceleration target (Eq. 30), m/s² (negative = deceleration)."""
+    dF: float = math.nan
+    """Identified force difference F_ext - F_dist (Eq. 38), N."""
+    a_pred: float = math.nan
+    """Predicted acceleration at the end of the step, m/s²."""
+    compute_s: float = 0.0
+    fault: str = ""
+    """Non-empty when the controller fell back to the safe valve setting, saying why."""
+
+
+class Controller(Protocol):
+    """One control law. `step` is called once per control step with that step's sensor sample."""
+
+    name: str
+
+    def reset(self) -> None: ...
+
+    def step(self, sample: SensorSample) -> StepCommand: ...
+
+
+def bad_fields(sample: SensorSample, required: tuple[str, ...]) -> list[str]:
+    """Names of the required sensor fields that are missing or not finite."""
+    return [f for f in required if not math.isfinite(getattr(sample, f))]
+
+
+class PassiveController:
+    """Baseline: one constant valve area for the whole run."""
+
+    name = "passive"
+
+    def __init__(self, cfg: ControllerConfig, area: float | None = None) -> None:
+        self.cfg = cfg
+        self.area = cfg.passive_area if area is None else area
+
+    def reset(self) -> None:
+        pass
+
+    def step(self, sample: SensorSample) -> StepCommand:
+        a = min(max(self.area, self.cfg.area_min), self.cfg.area_max)
+        return StepCommand(ValveCommand.constant(a, sample.step), stage="passive")

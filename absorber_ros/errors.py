@@ -1,0 +1,19 @@
+"""Exception tree of the core: every user-facing error names what is wrong and what is allowed."""
+
+from __future__ import annotations
+
+
+class AbsorberError(Exception):
+    """Base of all errors raised by absorber_ros."""
+
+
+class ScenarioError(AbsorberError, ValueError):
+    """A scenario file or override is invalid: names the key, the value and the allowed range."""
+
+    def __init__(self, key: str, message: str) -> None:
+        self.key = key
+        super().__init__(f"`{key}`: {message}" if key else message)
+
+
+class CommandError(AbsorberError, ValueError):
+    """A valve command is malformed (wrong length, non-finite samples)."""

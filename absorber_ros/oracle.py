@@ -1,0 +1,104 @@
+"""The feasible optimum (control.md): the lower bound every controller is compared against.
+
+With full knowledge of the truth: keep the valve closed (``Av_min``) until the deceleration reaches
+the Kinematic Optimality Condition level ``v²/(2 (d - u))`` (Eq. 30), then hold the total force
+constant to ``u = d``. The plateau deceleration is the smallest peak any controller can reach.
+The closed-valve phase is the plant's own full model (disturbances, heat exchange and leakage
+included), integrated by SciPy to tight tolerance with an event at the KOC crossing.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.integrate import solve_ivp
+
+from .params import Scenario
+from .physics.gas import quasi_steady_ratio
+from .physics.model import X_T2, X_U, X_V, FullModel
+
+
+@dataclass(frozen=True)
+class OracleResult:
+    """The feasible optimum of one scenario's truth."""
+
+    plateau_deceleration: float
+    """-a on the plateau, m/s² (positive)."""
+    switch_time: float
+    """Time from the impact at which the closed-valve force reaches the KOC level, s."""
+    switch_displacement: float
+    switch_velocity: float
+    feasible: bool
+    """False when the plateau needs less pneumatic force than a fully open valve can give."""
+    note: str
+
+
+def feasible_optimum(s: Scenario) -> OracleResult:
+    """Plateau deceleration of 'closed valve until the KOC level, then constant force to u = d'."""
+    model = FullModel(s)
+    d, M = s.rig.stroke, s.impact.mass
+    lo = s.valve.area_min
+    lk = s.leakage
+    has_leak = lk.area_between > 0.0 or lk.area_atmosphere > 0.0
+
+    def f(t: float, x: np.ndarray) -> list[float]:
+        return model.rhs(t, list(x), lo, M, has_leak and t >= lk.time)
+
+    def koc_gap(t: float, x: np.ndarray) -> float:
+        dx = f(t, x)
+        return -dx[X_V] - x[X_V] ** 2 / (2.0 * max(d - x[X_U], 1e-12))
+
+    koc_gap.terminal = True  # type: ignore[attr-defined]
+    koc_gap.direction = 1.0  # type: ignore[attr-defined]
+
+    def stopped(t: float, x: np.ndarray) -> float:
+        return x[X_V]
+
+    stopped.terminal = True  # type: ignore[attr-defined]
+    stopped.direction = -1.0  # type: ignore[attr-defined]
+
+    x0 = model.initial_state()
+    x0[X_V] = s.impact.velocity
+    t_end = s.control.duration_max
+    sol = solve_ivp(f, (0.0, t_end), x0, method="DOP853", rtol=1e-11, atol=1e-14,
+                    events=(koc_gap, stopped), max_step=1e-4)
+    if sol.t_events[0].size == 0:
+        # the closed valve alone stops the object before the KOC level: the closed valve is optimal
+        peak = float(np.max([-f(t, y)[X_V] for t, y in zip(sol.t, sol.y.T, strict=True)]))
+        return OracleResult(peak, math.nan, math.nan, math.nan, True,
+                            "closed valve stops the object before the KOC level is reached")
+    tc = float(sol.t_events[0][0])
+    xc = sol.y_events[0][0]
+    uc, vc = float(xc[X_U]), float(xc[X_V])
+    a_plat = vc * vc / (2.0 * (d - uc))
+    feasible, note = _check_plateau(s, model, tc, uc, vc, a_plat, float(xc[X_T2]))
+    return OracleResult(a_plat, tc, uc, vc, feasible, note)
+
+
+def _check_plateau(s: Scenario, model: FullModel, tc: float, uc: float, vc: float, a_plat: float,
+                   T2: float) -> tuple[bool, str]:
+    """Quasi-steady necessary condition: the plateau's pneumatic force must not be below what the
+    fully open valve leaves at that velocity (with chamber 2 at no less than its rest pressure)."""
+    g = model.gas
+    r = s.rig
+    M, d = s.impact.mass, s.rig.stroke
+    hi = s.valve.area_max
+    p2 = r.p02
+    worst = math.inf
+    for frac in np.linspace(0.0, 0.95, 40):
+        u = uc + frac * (d - uc)
+        v = math.sqrt(max(vc * vc - 2.0 * a_plat * (u - uc), 0.0))
+        t = tc + (vc - v) / a_plat
+        F_req = M * a_plat - model.dist_force(t, u, v)
+        psi_needed = r.A2 * v / (hi * math.sqrt(g.R * T2))
+        q = quasi_steady_ratio(psi_needed, g)
+        F_min = p2 * (r.A2 - q * r.A1)
+        worst = min(worst, F_req - F_min)
+        if F_req < F_min:
+            return False, (
+                f"not reachable: at u = {u * 1e3:.1f} mm the plateau needs a pneumatic force of {F_req:.1f} N "
+                f"but a valve open to Av_max = {hi * 1e6:.1f} mm^2 leaves at least {F_min:.1f} N"
+            )
+    return True, f"reachable (pneumatic force margin {worst:.1f} N over the plateau)"

@@ -1,0 +1,85 @@
+"""Gas and valve functions shared by the plant, the predictive model and the estimator.
+
+Isentropic orifice flow (Eq. 2) with the choked limit, in both directions; ideal gas (Eqs. 6-7).
+Scalar functions on Python floats: they sit in the innermost loop.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class GasConstants:
+    """Precomputed constants of Eq. 2 for one gas."""
+
+    R: float
+    kappa: float
+    cv: float
+    cp: float
+    q_cr: float
+    c_psi: float
+    e1: float
+    e2: float
+    psi_max: float
+
+    @classmethod
+    def of(cls, R: float, kappa: float) -> GasConstants:
+        q_cr = critical_ratio(kappa)
+        c_psi = 2.0 * kappa / (kappa - 1.0)
+        e1, e2 = 2.0 / kappa, (kappa + 1.0) / kappa
+        psi_max = math.sqrt(c_psi * (q_cr**e1 - q_cr**e2))
+        cv = R / (kappa - 1.0)
+        return cls(R, kappa, cv, kappa * cv, q_cr, c_psi, e1, e2, psi_max)
+
+
+def critical_ratio(kappa: float) -> float:
+    """Critical pressure ratio q_cr = (2/(κ+1))^(κ/(κ-1)); the flow chokes below it."""
+    return (2.0 / (kappa + 1.0)) ** (kappa / (kappa - 1.0))
+
+
+def psi(q: float, g: GasConstants) -> float:
+    """Flow function Ψ(q) of Eq. 2 with q clamped to [q_cr, 1] (constant when choked)."""
+    if q <= g.q_cr:
+        return g.psi_max
+    if q >= 1.0:
+        return 0.0
+    val = g.c_psi * (q**g.e1 - q**g.e2)
+    return math.sqrt(val) if val > 0.0 else 0.0
+
+
+def orifice_flow(area: float, pa: float, Ta: float, pb: float, Tb: float, g: GasConstants) -> tuple[float, float]:
+    """Signed mass flow (kg/s) from side a to side b through `area`, and the upstream temperature.
+
+    Positive when pa > pb; the upstream side sets the density and temperature (Eq. 2).
+    """
+    if area <= 0.0 or pa == pb:
+        return 0.0, Ta if pa >= pb else Tb
+    if pa > pb:
+        return area * psi(pb / pa, g) * pa / math.sqrt(g.R * Ta), Ta
+    return -area * psi(pa / pb, g) * pb / math.sqrt(g.R * Tb), Tb
+
+
+def area_for_flow(mdot: float, p_up: float, T_up: float, p_dn: float, g: GasConstants) -> float:
+    """Valve area that passes `mdot` from the upstream to the downstream side (Eq. 53)."""
+    ps = psi(p_dn / p_up, g) if p_up > 0.0 else 0.0
+    if ps <= 0.0:
+        return math.inf if mdot > 0.0 else 0.0
+    return mdot * math.sqrt(g.R * T_up) / (ps * p_up)
+
+
+def quasi_steady_ratio(psi_needed: float, g: GasConstants) -> float:
+    """Largest q = p_dn/p_up on the subsonic branch with Ψ(q) = psi_needed (q_cr if it chokes)."""
+    if psi_needed >= g.psi_max:
+        return g.q_cr
+    if psi_needed <= 0.0:
+        return 1.0
+    lo, hi = g.q_cr, 1.0
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        if psi(mid, g) > psi_needed:
+            lo = mid
+        else:
+            hi = mid
+    return 0.5 * (lo + hi)

@@ -1,0 +1,346 @@
+"""The plant's step API: advance one control step under a valve command.
+
+``Plant(scenario).step(state, command, rng) -> StepResult(state, sample, truth)`` integrates the
+full model with fixed RK4 sub-steps inside the control step (the command may vary within the
+step), applies the actuator model, the end stops, the second impact and the leakage switch, and
+produces the sensor sample the controller sees (noise, bias, quantisation, lag, latency, dropout,
+all from the one seeded ``np.random.Generator``) together with the ground truth.
+Time ``t`` counts from the start of the run; the impact happens at ``impact_time``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from ..errors import CommandError
+from ..params import Scenario, SensorParams
+from .model import X_M1, X_M2, X_T1, X_T2, X_U, X_V, Forces, FullModel, rk4_step
+
+SENSOR_CHANNELS = ("p1", "p2", "T1", "T2", "a", "u")
+FINE_RATIO = 0.02
+"""Sub-steps where |p1 - p2| < 2 % of the larger pressure are refined (flow near q = 1)."""
+FINE_SPLIT = 32
+
+
+@dataclass(frozen=True)
+class ValveCommand:
+    """The valve opening over the coming control step: samples equally spaced from its start to its end.
+
+    One sample is a constant opening; two or more are joined linearly (strategies 1 and 3 shape the
+    opening inside the step). ``step`` is the control step index the command answers.
+    """
+
+    profile: tuple[float, ...]
+    step: int = -1
+
+    def __post_init__(self) -> None:
+        if len(self.profile) == 0:
+            raise CommandError("`profile` must hold at least one sample")
+        for i, a in enumerate(self.profile):
+            if not math.isfinite(a):
+                raise CommandError(f"`profile[{i}]` = {a!r} is not a finite area (m^2)")
+
+    @classmethod
+    def constant(cls, area: float, step: int = -1) -> ValveCommand:
+        return cls((float(area),), step)
+
+    def at(self, s: float) -> float:
+        """Opening at fraction `s` in [0, 1] of the step."""
+        p = self.profile
+        n = len(p)
+        if n == 1:
+            return p[0]
+        x = min(max(s, 0.0), 1.0) * (n - 1)
+        i = min(int(x), n - 2)
+        return p[i] + (p[i + 1] - p[i]) * (x - i)
+
+    def clipped(self, lo: float, hi: float) -> ValveCommand:
+        return ValveCommand(tuple(min(max(a, lo), hi) for a in self.profile), self.step)
+
+
+@dataclass(frozen=True)
+class SensorSample:
+    """What the sensors report at time `t` (SI: Pa, K, m/s², m); NaN marks a missing value."""
+
+    t: float
+    step: int
+    p1: float
+    p2: float
+    T1: float
+    T2: float
+    a: float
+    u: float
+
+
+@dataclass(frozen=True)
+class Truth:
+    """The plant's true state at time `t` (for analysis and metrics; never shown to the controller)."""
+
+    t: float
+    step: int
+    u: float
+    v: float
+    a: float
+    p1: float
+    p2: float
+    T1: float
+    T2: float
+    m1: float
+    m2: float
+    area: float
+    F_pneu: float
+    F_dist: float
+    F_ext: float
+    F_stop: float
+    mass: float
+    energy: float
+    impacted: bool
+    bottomed: bool
+    x: tuple[float, ...]
+
+    @property
+    def F_abs(self) -> float:
+        return self.F_pneu + self.F_dist + self.F_stop
+
+
+@dataclass(frozen=True)
+class SensorState:
+    """Internal state of the sensor models: lag filter outputs and latency buffers."""
+
+    lag: tuple[float, ...]
+    buffer: tuple[tuple[float, ...], ...]
+
+
+@dataclass(frozen=True)
+class PlantState:
+    """Everything needed to continue the simulation from time `t`."""
+
+    t: float
+    step: int
+    x: tuple[float, ...]
+    mass: float
+    area: float
+    impacted: bool
+    second_done: bool
+    bottomed: bool
+    history: tuple[tuple[int, ValveCommand], ...]
+    sensor: SensorState
+
+
+@dataclass(frozen=True)
+class StepResult:
+    """The outcome of one control step."""
+
+    state: PlantState
+    sample: SensorSample
+    truth: Truth
+
+
+class Plant:
+    """Simulates the rig for one scenario; stateless apart from constants (state is passed in)."""
+
+    def __init__(self, scenario: Scenario) -> None:
+        self.s = scenario
+        self.model = FullModel(scenario)
+        c = scenario.control
+        self.dt = c.step
+        self.n_sub = c.substeps
+        self.h = c.step / c.substeps
+        self.impact_step = int(round(scenario.impact.time / c.step))
+        self.impact_time = self.impact_step * c.step
+        act = scenario.valve.actuator
+        self.dead_steps = act.dead_time / c.step
+        self.lo, self.hi = scenario.valve.area_min, scenario.valve.area_max
+        sp = scenario.sensors
+        self.sensor_params: tuple[SensorParams, ...] = (
+            sp.pressure, sp.pressure, sp.temperature, sp.temperature, sp.acceleration, sp.displacement,
+        )
+        self.lag_alpha = tuple(
+            1.0 - math.exp(-c.step / p.lag) if p.lag > 0.0 else 1.0 for p in self.sensor_params
+        )
+        self.max_latency = max(p.latency for p in self.sensor_params)
+        self.noisy = any(p.noise > 0.0 for p in self.sensor_params)
+        self.dropping = any(p.dropout > 0.0 for p in self.sensor_params)
+
+    # ------------------------------------------------------------------ initial state
+    def initial(self, rng: np.random.Generator, area: float | None = None) -> StepResult:
+        """The rig at rest at t = 0 (valve at `area`, default its minimum) and its first sample."""
+        x = tuple(self.model.initial_state())
+        a0 = self.lo if area is None else min(max(area, self.lo), self.hi)
+        truth_vals = self._truth_values(0.0, x, self.s.impact.mass, a0, impacted=False)
+        lag = truth_vals
+        buf = tuple(truth_vals for _ in range(self.max_latency + 1))
+        hist = ((-(10**9), ValveCommand.constant(a0)),) if self.dead_steps > 0.0 else ()
+        state = PlantState(0.0, 0, x, self.s.impact.mass, a0, False, False, False, hist, SensorState(lag, buf))
+        if self.impact_step == 0:
+            state = self._apply_impact(state)
+        return self._finish(state, rng)
+
+    def _apply_impact(self, st: PlantState) -> PlantState:
+        x = list(st.x)
+        x[X_V] = self.s.impact.velocity
+        return replace(st, x=tuple(x), impacted=True)
+
+    # ------------------------------------------------------------------ valve
+    def _target(self, t: float, st: PlantState, cmd: ValveCommand, step: int) -> float:
+        """Commanded area at time `t` after the actuator's dead time."""
+        if self.dead_steps <= 0.0:
+            s = (t - step * self.dt) / self.dt
+            return min(max(cmd.at(s), self.lo), self.hi)
+        td = t / self.dt - self.dead_steps
+        k = math.floor(td)
+        for k_step, c in reversed(st.history):
+            if k_step <= k:
+                return min(max(c.at(td - k_step), self.lo), self.hi)
+        return min(max(st.history[0][1].at(0.0), self.lo), self.hi)
+
+    def _areas(self, t0: float, a_start: float, st: PlantState, cmd: ValveCommand, step: int) -> tuple[float, float, float]:
+        act = self.s.valve.actuator
+        h = self.h
+        if act.model == "ideal":
+            return (
+                self._target(t0, st, cmd, step),
+                self._target(t0 + 0.5 * h, st, cmd, step),
+                self._target(t0 + h, st, cmd, step),
+            )
+        tgt = self._target(t0 + 0.5 * h, st, cmd, step)
+        if act.model == "lag":
+            e_half = math.exp(-0.5 * h / act.time_constant)
+            am = tgt + (a_start - tgt) * e_half
+            a1 = tgt + (a_start - tgt) * e_half * e_half
+            return a_start, am, a1
+        dmax = act.rate_limit * h
+        diff = tgt - a_start
+        return a_start, a_start + max(-0.5 * dmax, min(0.5 * dmax, diff)), a_start + max(-dmax, min(dmax, diff))
+
+    # ------------------------------------------------------------------ stepping
+    def step(self, st: PlantState, command: ValveCommand, rng: np.random.Generator) -> StepResult:
+        """Advance one control step from `st` under `command` (clipped to the valve limits)."""
+        if not isinstance(command, ValveCommand):
+            raise CommandError(f"`command` must be a ValveCommand, got {type(command).__name__}")
+        k = st.step
+        hist = st.history
+        if self.dead_steps > 0.0:
+            keep = int(math.ceil(self.dead_steps)) + 2
+            hist = (*hist[-keep:], (k, command))
+            st = replace(st, history=hist)
+        if not st.impacted:
+            area = self._target((k + 1) * self.dt, st, command, k)
+            if self.s.valve.actuator.model != "ideal":
+                area = self._areas(k * self.dt, st.area, st, command, k)[2]
+            st = replace(st, t=(k + 1) * self.dt, step=k + 1, area=area)
+            if st.step >= self.impact_step:
+                st = self._apply_impact(st)
+            return self._finish(st, rng)
+        x = list(st.x)
+        mass = st.mass
+        area = st.area
+        f = self.model.rhs
+        t_imp = self.impact_time
+        leak_t = self.s.leakage.time
+        has_leak = self.s.leakage.area_between > 0.0 or self.s.leakage.area_atmosphere > 0.0
+        second = self.s.impact.second
+        second_done = st.second_done
+        t0 = k * self.dt
+        bottomed = st.bottomed
+        r = self.s.rig
+        for j in range(self.n_sub):
+            ts = t0 + j * self.h
+            trel = ts - t_imp
+            if second is not None and not second_done and trel >= second.time - 1e-12:
+                if second.mass > 0.0:
+                    x[X_V] = (mass * x[X_V] + second.mass * second.velocity) / (mass + second.mass)
+                    mass += second.mass
+                else:
+                    x[X_V] += second.velocity
+                second_done = True
+            areas = self._areas(ts, area, st, command, k)
+            leak = has_leak and trel >= leak_t
+            if self._near_equal(x) and (areas[0] > 0.0 or areas[2] > 0.0 or leak):
+                x = self._fine_step(trel, x, areas, mass, leak)
+            else:
+                x = rk4_step(f, trel, x, self.h, areas, mass, leak)
+            area = areas[2]
+            if x[X_U] >= r.stop_high or x[X_U] <= r.stop_low:
+                bottomed = True
+        st = PlantState((k + 1) * self.dt, k + 1, tuple(x), mass, area, True, second_done, bottomed,
+                        st.history, st.sensor)
+        return self._finish(st, rng)
+
+    def _near_equal(self, x: list[float]) -> bool:
+        """True where p1 ≈ p2: Ψ(q) ~ sqrt(1 - q) there, so RK4 loses its order (Eq. 2)."""
+        p1, p2 = self.model.pressures(x)
+        return abs(p1 - p2) < FINE_RATIO * max(p1, p2)
+
+    def _fine_step(self, t: float, x: list[float], areas: tuple[float, float, float], mass: float,
+                   leak: bool) -> list[float]:
+        """One sub-step as `FINE_SPLIT` RK4 micro-steps (valve area interpolated linearly)."""
+        a0, _, a1 = areas
+        n = FINE_SPLIT
+        h = self.h / n
+        f = self.model.rhs
+        for i in range(n):
+            s0, s1 = i / n, (i + 1) / n
+            x = rk4_step(f, t + i * h, x, h, (a0 + (a1 - a0) * s0, a0 + (a1 - a0) * 0.5 * (s0 + s1),
+                                               a0 + (a1 - a0) * s1), mass, leak)
+        return x
+
+    # ------------------------------------------------------------------ sensors and truth
+    def _truth_values(self, t: float, x: tuple[float, ...], mass: float, area: float, impacted: bool) -> tuple[float, ...]:
+        if not impacted:
+            p1, p2 = self.model.pressures(list(x))
+            return (p1, p2, x[X_T1], x[X_T2], 0.0, x[X_U])
+        fr = self.model.forces(t - self.impact_time, list(x), area, mass, self._leak(t))
+        return (fr.p1, fr.p2, x[X_T1], x[X_T2], fr.a, x[X_U])
+
+    def _leak(self, t: float) -> bool:
+        lk = self.s.leakage
+        return (lk.area_between > 0.0 or lk.area_atmosphere > 0.0) and t - self.impact_time >= lk.time
+
+    def truth(self, st: PlantState) -> Truth:
+        x = st.x
+        if st.impacted:
+            fr = self.model.forces(st.t - self.impact_time, list(x), st.area, st.mass, self._leak(st.t))
+        else:
+            p1, p2 = self.model.pressures(list(x))
+            fr = Forces(p2 * self.model.A2 - p1 * self.model.A1, 0.0, 0.0, 0.0, p1, p2, 0.0)
+        return Truth(
+            st.t, st.step, x[X_U], x[X_V], fr.a, fr.p1, fr.p2, x[X_T1], x[X_T2], x[X_M1], x[X_M2], st.area,
+            fr.F_pneu, fr.F_dist, fr.F_ext, fr.F_stop, st.mass, self.model.energy(list(x), st.mass),
+            st.impacted, st.bottomed, x,
+        )
+
+    def _finish(self, st: PlantState, rng: np.random.Generator) -> StepResult:
+        truth = self.truth(st)
+        vals = (truth.p1, truth.p2, truth.T1, truth.T2, truth.a, truth.u)
+        sensor, measured = self._measure(st.sensor, vals, rng)
+        st = replace(st, sensor=sensor)
+        sample = SensorSample(st.t, st.step, *measured)
+        return StepResult(st, sample, truth)
+
+    def _measure(self, ss: SensorState, vals: tuple[float, ...], rng: np.random.Generator) -> tuple[SensorState, tuple[float, ...]]:
+        """Lag -> latency buffer; then noise, bias, quantisation and dropout on the delayed value."""
+        lag = tuple(y + al * (v - y) for y, v, al in zip(ss.lag, vals, self.lag_alpha, strict=True))
+        buf = (*ss.buffer[1:], lag) if self.max_latency > 0 else (lag,)
+        noise = rng.standard_normal(6) if self.noisy else None
+        drop = rng.random(6) if self.dropping else None
+        out = []
+        n_buf = len(buf)
+        for i, p in enumerate(self.sensor_params):
+            if not p.enabled:
+                out.append(math.nan)
+                continue
+            y = buf[n_buf - 1 - p.latency][i]
+            if noise is not None and p.noise > 0.0:
+                y += p.noise * float(noise[i])
+            y += p.bias
+            if p.bits:
+                lsb = (p.range_max - p.range_min) / (2**p.bits - 1)
+                y = p.range_min + round((min(max(y, p.range_min), p.range_max) - p.range_min) / lsb) * lsb
+            if drop is not None and drop[i] < p.dropout:
+                y = math.nan
+            out.append(y)
+        return SensorState(lag, buf), tuple(out)

@@ -1,0 +1,1 @@
+"""controller_node: thin rclpy adapter over the absorber_ros core."""

@@ -1,0 +1,1 @@
+"""plant_node: thin rclpy adapter over the absorber_ros core."""

@@ -1,0 +1,42 @@
+"""Shared fixtures: scenarios by name with overrides, and a plain open-loop runner."""
+
+from __future__ import annotations
+
+import os
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from absorber_ros.params import Scenario, load_scenario
+from absorber_ros.physics import Plant, ValveCommand
+
+ROOT = Path(__file__).resolve().parent.parent
+os.environ.setdefault("MPLBACKEND", "Agg")
+
+
+def scenario(name: str = "default", **overrides: object) -> Scenario:
+    """`scenario("default", **{"impact.mass": 4.0})`."""
+    return load_scenario(name, dict(overrides))
+
+
+def open_loop(s: Scenario, area: float, n_steps: int | None = None, stop_on_rest: bool = True):
+    """Run the plant under a constant valve area; returns the list of StepResults (initial first)."""
+    plant = Plant(s)
+    rng = np.random.default_rng(s.control.seed)
+    res = plant.initial(rng, area)
+    out = [res]
+    cmd = ValveCommand.constant(area)
+    n = n_steps if n_steps is not None else plant.impact_step + int(s.control.duration_max / s.control.step)
+    for _ in range(n):
+        res = plant.step(res.state, cmd, rng)
+        out.append(res)
+        if stop_on_rest and n_steps is None and res.truth.impacted and res.truth.v <= 0.0:
+            break
+    return out
+
+
+@pytest.fixture
+def python() -> str:
+    return sys.executable
