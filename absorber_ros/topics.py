@@ -1,0 +1,88 @@
+"""The ROS 2 interface contract as plain data (no rclpy): topics, types, units, QoS, named vectors.
+
+`msgs_doc/` documents exactly this table; the nodes create exactly these topics; the recorder
+writes their QoS and types into the MCAP. Topic names are relative to the node namespace
+(default ``/absorber``) unless they start with ``/``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class QosSpec:
+    """A QoS profile in rosbag2's vocabulary."""
+
+    reliability: str = "reliable"
+    durability: str = "volatile"
+    history: str = "keep_last"
+    depth: int = 1000
+
+
+DATA_QOS = QosSpec()
+"""Every data topic: reliable, volatile, keep-last 1000 (lossless at 10 kHz for recording)."""
+LATCHED_QOS = QosSpec(durability="transient_local", depth=1)
+
+
+@dataclass(frozen=True)
+class TopicSpec:
+    """One topic of the contract."""
+
+    name: str
+    type: str
+    unit: str
+    rate: str
+    publisher: str
+    subscribers: tuple[str, ...]
+    description: str
+    qos: QosSpec = DATA_QOS
+    frame: str = ""
+
+
+TRUTH_FIELDS = ("u", "v", "a", "p1", "p2", "T1", "T2", "m1", "m2", "Av", "F_pneu", "F_dist", "F_ext", "F_stop",
+                "F_abs", "mass", "energy", "impacted", "bottomed")
+"""Names (JointState.name) and order of the ground-truth vector, SI units (K for temperatures)."""
+
+SIGNAL_FIELDS = ("a_opt", "dF", "a_pred", "stage", "compute_us", "fault")
+"""Names and order of the controller's signal vector; `stage` indexes control.STAGES, `fault` is 0/1."""
+
+NS = "/absorber"
+
+TOPICS: tuple[TopicSpec, ...] = (
+    TopicSpec(f"{NS}/sensors/p1", "sensor_msgs/msg/FluidPressure", "Pa", "control rate", "plant_node",
+              ("controller_node",), "chamber 1 (downstream) pressure; NaN = missing sample", frame="chamber1"),
+    TopicSpec(f"{NS}/sensors/p2", "sensor_msgs/msg/FluidPressure", "Pa", "control rate", "plant_node",
+              ("controller_node",), "chamber 2 (upstream) pressure; NaN = missing sample", frame="chamber2"),
+    TopicSpec(f"{NS}/sensors/T1", "sensor_msgs/msg/Temperature", "degC", "control rate", "plant_node",
+              ("controller_node",), "chamber 1 gas temperature (message unit °C; K inside)", frame="chamber1"),
+    TopicSpec(f"{NS}/sensors/T2", "sensor_msgs/msg/Temperature", "degC", "control rate", "plant_node",
+              ("controller_node",), "chamber 2 gas temperature (message unit °C; K inside)", frame="chamber2"),
+    TopicSpec(f"{NS}/sensors/acceleration", "geometry_msgs/msg/AccelStamped", "m/s^2", "control rate",
+              "plant_node", ("controller_node",), "piston acceleration along the stroke (accel.linear.x)",
+              frame="piston"),
+    TopicSpec(f"{NS}/sensors/displacement", "sensor_msgs/msg/JointState", "m", "control rate", "plant_node",
+              ("controller_node",), "piston displacement u (position[0], joint 'piston')", frame="piston"),
+    TopicSpec(f"{NS}/valve/command", "trajectory_msgs/msg/JointTrajectory", "m^2", "control rate",
+              "controller_node", ("plant_node",),
+              "valve opening over the coming step: points spaced over dt, positions[0] = area; "
+              "header.stamp = the stamp of the sample it answers", frame="valve"),
+    TopicSpec(f"{NS}/valve/actual", "sensor_msgs/msg/JointState", "m^2", "control rate", "plant_node", (),
+              "actual effective valve area after the actuator (position[0], joint 'valve')", frame="valve"),
+    TopicSpec(f"{NS}/truth", "sensor_msgs/msg/JointState", "SI", "control rate", "plant_node", (),
+              "ground truth for analysis (name = TRUTH_FIELDS, position = values); the controller never "
+              "subscribes"),
+    TopicSpec(f"{NS}/controller/signals", "sensor_msgs/msg/JointState", "SI", "control rate", "controller_node",
+              (), "controller internals (name = SIGNAL_FIELDS, position = values)"),
+    TopicSpec("/clock", "rosgraph_msgs/msg/Clock", "s", "control rate", "plant_node",
+              ("controller_node",), "simulated time"),
+    TopicSpec("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray", "-", "low rate (every 100 steps and on events)",
+              "plant_node, controller_node", (), "status: missed deadlines, faults, bad input"),
+)
+
+
+def topic(name: str) -> TopicSpec:
+    for t in TOPICS:
+        if t.name == name or t.name.endswith("/" + name):
+            return t
+    raise KeyError(name)
