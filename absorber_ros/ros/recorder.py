@@ -1,0 +1,235 @@
+"""The recorder process: subscribes to every contract topic (serialized CDR, ``raw=True``) -> one MCAP.
+
+    python -m absorber_ros.ros.recorder --out RUN.mcap [--topics T ...] [--metadata-json FILE]
+        [--result-json FILE] [--counts-json FILE] [--ready-file FILE] [--idle-exit S]
+
+Nothing is decoded or re-encoded: the bytes rclpy takes are the bytes written. Subscriptions are
+reliable with the contract's depth (1000), drained through one wait set (no per-message executor
+dispatch). ``log_time`` = ``publish_time`` = the message's header stamp (simulated clock, ns);
+for messages without a sensible stamp, the last ``/clock`` value.
+
+Stopping: SIGINT/SIGTERM -> drain what is queued, write the `--result-json` content (if the file
+exists then) into the ``absorber_result`` record, finish the file (summary, statistics, ``rosbag2``
+metadata), write `--counts-json`, print the counts as one JSON line, exit 0. SIGKILL -> the chunks
+completed so far are on disk (see `absorber_ros.recording.writer`); recover with
+``absorber analyze RUN.mcap --recover FIXED.mcap``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import json
+import signal
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import rclpy
+from rclpy._rclpy_pybind11 import WaitSet  # type: ignore[attr-defined]
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
+
+from absorber_ros.recording import RecordingWriter, stamp_ns
+from absorber_ros.topics import TOPICS, QosSpec, TopicSpec
+
+WALL_SANITY_NS = 3600 * 1_000_000_000
+"""A stamp further than this from the last /clock is not simulated time (e.g. a wall-clock stamp)."""
+
+
+def message_class(msgtype: str) -> Any:
+    """``sensor_msgs/msg/FluidPressure`` -> the rclpy message class."""
+    pkg, sub, name = msgtype.split("/")
+    return getattr(importlib.import_module(f"{pkg}.{sub}"), name)
+
+
+def qos_profile(q: QosSpec) -> QoSProfile:
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST if q.history == "keep_last" else HistoryPolicy.KEEP_ALL,
+        depth=q.depth,
+        reliability=ReliabilityPolicy.RELIABLE if q.reliability == "reliable" else ReliabilityPolicy.BEST_EFFORT,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL if q.durability == "transient_local" else DurabilityPolicy.VOLATILE,
+    )
+
+
+def select_topics(names: Sequence[str] | None) -> list[TopicSpec]:
+    """Contract topics by full name or unique suffix (``truth``, ``sensors/p1``); all when `names` is empty."""
+    if not names:
+        return list(TOPICS)
+    out = []
+    for n in names:
+        hits = [t for t in TOPICS if t.name == n or t.name.endswith("/" + n.strip("/"))]
+        if len(hits) != 1:
+            raise SystemExit(f"absorber recorder: error: topic {n!r} is {'ambiguous' if hits else 'not in the contract'}"
+                             f"; known: {', '.join(t.name for t in TOPICS)}")
+        out.append(hits[0])
+    return out
+
+
+class Recorder:
+    """Subscriptions + writer. `spin_until_stopped` is the whole loop; `stop()` may be called from a signal."""
+
+    def __init__(self, node: Node, writer: RecordingWriter, topics: Sequence[TopicSpec]) -> None:
+        self.node = node
+        self.writer = writer
+        self.topics = list(topics)
+        self.subs = []
+        self.last_clock: int | None = None
+        self.first_wall: float | None = None
+        self.last_wall: float | None = None
+        self.stopping = False
+        for t in self.topics:
+            writer.add_topic(t.name, t.type, t.qos)
+            sub = node.create_subscription(message_class(t.type), t.name, lambda _m: None, qos_profile(t.qos),
+                                           raw=True)
+            self.subs.append((t.name, sub))
+        self._ws = WaitSet(len(self.subs), 0, 0, 0, 0, 0, node.context.handle)
+
+    def _log_time(self, topic: str, data: bytes) -> int:
+        st = stamp_ns(data)
+        if topic == "/clock" and st is not None:
+            self.last_clock = st
+            return st
+        if st is None or (self.last_clock is not None and abs(st - self.last_clock) > WALL_SANITY_NS):
+            return self.last_clock or 0
+        return st
+
+    def drain(self) -> int:
+        """Take every queued message of every subscription; returns how many."""
+        n = 0
+        for name, sub in self.subs:
+            while True:
+                with sub.handle:
+                    got = sub.handle.take_message(sub.msg_type, True)
+                if got is None:
+                    break
+                data = got[0]
+                self.writer.write(name, data, self._log_time(name, data))
+                n += 1
+        if n:
+            now = time.monotonic()
+            self.first_wall = self.first_wall or now
+            self.last_wall = now
+        return n
+
+    def wait(self, timeout_s: float) -> None:
+        ws = self._ws
+        ws.clear_entities()
+        for _, sub in self.subs:
+            ws.add_subscription(sub.handle)
+        ws.wait(int(timeout_s * 1e9))
+
+    def spin_until_stopped(self, idle_exit_s: float | None = None, max_duration_s: float | None = None) -> None:
+        t0 = time.monotonic()
+        while not self.stopping and rclpy.ok(context=self.node.context):
+            self.wait(0.05)
+            self.drain()
+            now = time.monotonic()
+            if idle_exit_s is not None and self.last_wall is not None and now - self.last_wall > idle_exit_s:
+                break
+            if max_duration_s is not None and now - t0 > max_duration_s:
+                break
+            if self.writer.flush_interval_s >= 0 and now - self.writer._last_flush >= self.writer.flush_interval_s:
+                self.writer.flush()
+        # what arrived in between
+        for _ in range(3):
+            if not self.drain():
+                self.wait(0.02)
+                if not self.drain():
+                    break
+
+    def stop(self, *_: Any) -> None:
+        self.stopping = True
+
+
+def _read_json(path: str | None) -> dict[str, Any]:
+    if not path:
+        return {}
+    p = Path(path)
+    if not p.exists():
+        return {}
+    try:
+        data = json.loads(p.read_text())
+    except ValueError as exc:
+        print(f"absorber recorder: warning: {path} is not JSON ({exc}); ignored", file=sys.stderr)
+        return {}
+    return data if isinstance(data, dict) else {"value": data}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m absorber_ros.ros.recorder",
+                                description="Record the absorber topics (raw CDR) into one rosbag2-compatible MCAP")
+    add_arguments(p)
+    return p
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--out", required=True, metavar="FILE.mcap", help="the MCAP file to write (overwritten)")
+    p.add_argument("--topics", nargs="+", metavar="TOPIC", help="record only these contract topics (default: all)")
+    p.add_argument("--metadata-json", metavar="FILE",
+                   help="JSON object stored at start in the `absorber_run` record (scenario, controller, seed, ...)")
+    p.add_argument("--result-json", metavar="FILE",
+                   help="JSON object read at shutdown (if it exists) and stored in `absorber_result` (live summary)")
+    p.add_argument("--counts-json", metavar="FILE", help="write the recorded counts per topic here at exit")
+    p.add_argument("--ready-file", metavar="FILE", help="touch this file once every subscription exists")
+    p.add_argument("--idle-exit", type=float, metavar="S", help="stop S seconds after the last message")
+    p.add_argument("--max-duration", type=float, metavar="S", help="stop after S seconds of wall time")
+    p.add_argument("--chunk-size", type=int, default=64 * 1024, help="uncompressed chunk size, bytes (default 65536)")
+    p.add_argument("--flush-interval", type=float, default=0.5,
+                   help="close a chunk at least every S seconds of wall time (default 0.5; SIGKILL loses at most this)")
+
+
+def run(args: argparse.Namespace, ros_args: list[str] | None = None) -> dict[str, Any]:
+    """Record until a signal / idle / max duration; returns the counts document."""
+    topics = select_topics(args.topics)
+    meta = _read_json(args.metadata_json)
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    rclpy.init(args=ros_args, signal_handler_options=SignalHandlerOptions.NO)
+    node = Node("absorber_recorder")
+    writer = RecordingWriter(out, chunk_size=args.chunk_size, flush_interval_s=args.flush_interval)
+    writer.start(meta)
+    rec = Recorder(node, writer, topics)
+    old = {s: signal.signal(s, rec.stop) for s in (signal.SIGINT, signal.SIGTERM)}
+    if args.ready_file:
+        Path(args.ready_file).write_text(str(out))
+    print(f"absorber recorder: ready, {len(topics)} topics -> {out}", file=sys.stderr, flush=True)
+    cpu0 = time.process_time()
+    try:
+        rec.spin_until_stopped(args.idle_exit, args.max_duration)
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+        result = _read_json(args.result_json)
+        cpu = time.process_time() - cpu0
+        span = (rec.last_wall - rec.first_wall) if rec.first_wall and rec.last_wall else 0.0
+        result.setdefault("recorder", {"cpu_s": cpu, "active_wall_s": span})
+        stats = writer.finish(result)
+        node.destroy_node()
+        rclpy.try_shutdown()
+    doc = {"file": str(out), "complete": True, "recorded_counts": stats.counts,
+           "messages": sum(stats.counts.values()), "size_bytes": stats.size_bytes,
+           "sim_duration_s": (stats.end_ns - stats.start_ns) * 1e-9, "recorder_cpu_s": cpu,
+           "recorder_active_wall_s": span}
+    if args.counts_json:
+        Path(args.counts_json).write_text(json.dumps(doc, indent=2))
+    print(json.dumps(doc), flush=True)
+    return doc
+
+
+def main(args: Sequence[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if args is None else args)
+    ros_args: list[str] = []
+    if "--ros-args" in argv:
+        i = argv.index("--ros-args")
+        argv, ros_args = argv[:i], argv[i:]
+    ns = build_parser().parse_args(argv)
+    run(ns, ["recorder", *ros_args] if ros_args else None)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
