@@ -2,12 +2,16 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 from mcap.writer import Writer
 
 from .reader import open_recording
 from .writer import PROFILE
+
+RECOVERED_METADATA = "absorber_recovered"
+"""Written by `recover` into the new file: where it came from and what was wrong with it."""
 
 
 def recover(src: str | Path, dst: str | Path) -> dict[str, int]:
@@ -29,6 +33,9 @@ def recover(src: str | Path, dst: str | Path) -> dict[str, int]:
             cids[name] = w.register_channel(name, t.message_encoding, sids[t.type], t.metadata)
         for mname, md in rec.metadata.items():
             w.add_metadata(mname, md)
+        if not rec.complete:
+            w.add_metadata(RECOVERED_METADATA, {"source": str(src), "problem": rec.problem or "",
+                                                "recovered_counts": json.dumps(rec.counts())})
         merged = sorted(((m.log_time, name, m) for name, ms in rec.messages.items() for m in ms),
                         key=lambda x: x[0])
         for _, name, m in merged:

@@ -1,0 +1,161 @@
+"""Figures of one run (matplotlib, Agg): valve opening, force, deceleration vs the KOC optimum,
+pressures, temperatures. Each `fig_*` returns a Figure; `write_figures` saves them as PNG."""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .reconstruct import ZERO_CELSIUS, Reconstruction
+
+os.environ.setdefault("MPLBACKEND", "Agg")
+
+MS = 1e3
+MM = 1e3
+MM2 = 1e6
+KPA = 1e-3
+
+
+def _plt() -> Any:
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _new(title: str, nrows: int = 1, ncols: int = 1, size: tuple[float, float] = (8.0, 4.2)) -> tuple[Any, Any]:
+    plt = _plt()
+    fig, ax = plt.subplots(nrows, ncols, figsize=size, constrained_layout=True)
+    fig.suptitle(title, fontsize=11)
+    return fig, ax
+
+
+def _t(r: Reconstruction, cols: dict[str, np.ndarray]) -> np.ndarray:
+    """Time from the impact, ms."""
+    impact = r.trace.impact_time if r.trace is not None else 0.0
+    return (cols["t"] - impact) * MS
+
+
+def _cols(r: Reconstruction) -> dict[str, np.ndarray]:
+    return r.trace.columns if r.trace is not None else r.extra
+
+
+def _label(r: Reconstruction) -> str:
+    return f"{r.scenario.name} / {r.controller}"
+
+
+def fig_valve(r: Reconstruction) -> Any:
+    c = _cols(r)
+    fig, ax = _new(f"Valve opening — {_label(r)}")
+    t = _t(r, c)
+    if "cmd_start" in c and np.isfinite(c["cmd_start"]).any():
+        ax.step(t, c["cmd_start"] * MM2, where="post", lw=1.0, ls="--", label="commanded (start of step)")
+    ax.plot(t, c["Av"] * MM2, lw=1.4, label="actual effective area $A_v$")
+    ax.axhline(r.scenario.valve.area_max * MM2, color="0.6", lw=0.8, ls=":", label="$A_{v,max}$")
+    ax.set_xlabel("time from impact [ms]")
+    ax.set_ylabel("valve opening [mm²]")
+    ax.legend(loc="best", fontsize=8)
+    ax.grid(alpha=0.3)
+    return fig
+
+
+def fig_force(r: Reconstruction) -> Any:
+    c = _cols(r)
+    fig, (a1, a2) = _new(f"Absorber force — {_label(r)}", 1, 2, (10.0, 4.2))
+    imp = c["t"] >= (r.trace.impact_time if r.trace else 0.0)
+    a1.plot(c["u"][imp] * MM, c["F_abs"][imp], lw=1.4, label="total force $F_{abs}$")
+    a1.set_xlabel("displacement u [mm]")
+    a1.set_ylabel("force [N]")
+    a2.plot(_t(r, c), c["F_abs"], lw=1.4, label="total force $F_{abs}$")
+    a2.plot(_t(r, c), c["F_pneu"], lw=1.0, ls="--", label="pneumatic force $F_{pneu}$")
+    a2.set_xlabel("time from impact [ms]")
+    a2.set_ylabel("force [N]")
+    for a in (a1, a2):
+        a.grid(alpha=0.3)
+        a.legend(loc="best", fontsize=8)
+    return fig
+
+
+def fig_deceleration(r: Reconstruction) -> Any:
+    c = _cols(r)
+    fig, ax = _new(f"Deceleration vs KOC optimum — {_label(r)}")
+    t = _t(r, c)
+    ax.plot(t, -c["a"], lw=1.4, label="deceleration −a (truth)")
+    ax.plot(t, -c["a_opt"], lw=1.0, ls="--", label="KOC optimum −a_opt (Eq. 30, from truth)")
+    if np.isfinite(c["ctrl_a_pred"]).any():
+        ax.plot(t, -c["ctrl_a_pred"], lw=0.8, ls=":", label="controller prediction −a_pred")
+    plateau = r.oracle.plateau_deceleration
+    if plateau is not None and math.isfinite(plateau):
+        ax.axhline(plateau, color="k", lw=0.8, ls="-.", label=f"feasible optimum {plateau:.1f} m/s²")
+    ax.set_xlabel("time from impact [ms]")
+    ax.set_ylabel("deceleration [m/s²]")
+    ax.legend(loc="best", fontsize=8)
+    ax.grid(alpha=0.3)
+    return fig
+
+
+def fig_pressures(r: Reconstruction) -> Any:
+    c = _cols(r)
+    fig, ax = _new(f"Chamber pressures — {_label(r)}")
+    t = _t(r, c)
+    for i in (1, 2):
+        if f"p{i}" in c:
+            ax.plot(t, c[f"p{i}"] * KPA, lw=1.4, label=f"$p_{i}$ (truth)")
+        if f"s_p{i}" in c and np.isfinite(c[f"s_p{i}"]).any():
+            ax.plot(t, c[f"s_p{i}"] * KPA, lw=0.8, ls="--", label=f"$p_{i}$ sensor")
+    ax.set_xlabel("time from impact [ms]")
+    ax.set_ylabel("absolute pressure [kPa]")
+    ax.legend(loc="best", fontsize=8)
+    ax.grid(alpha=0.3)
+    return fig
+
+
+def fig_temperatures(r: Reconstruction) -> Any:
+    c = _cols(r)
+    fig, ax = _new(f"Gas temperatures — {_label(r)}")
+    t = _t(r, c)
+    for i in (1, 2):
+        if f"T{i}" in c:
+            ax.plot(t, c[f"T{i}"] - ZERO_CELSIUS, lw=1.4, label=f"$T_{i}$ (truth)")
+        if f"s_T{i}" in c and np.isfinite(c[f"s_T{i}"]).any():
+            ax.plot(t, c[f"s_T{i}"] - ZERO_CELSIUS, lw=0.8, ls="--", label=f"$T_{i}$ sensor")
+    ax.set_xlabel("time from impact [ms]")
+    ax.set_ylabel("temperature [°C]")
+    ax.legend(loc="best", fontsize=8)
+    ax.grid(alpha=0.3)
+    return fig
+
+
+FIGURES: dict[str, tuple[Callable[[Reconstruction], Any], tuple[str, ...]]] = {
+    "valve": (fig_valve, ("Av",)),
+    "force": (fig_force, ("F_abs", "u")),
+    "deceleration": (fig_deceleration, ("a",)),
+    "pressures": (fig_pressures, ()),
+    "temperatures": (fig_temperatures, ()),
+}
+
+
+def write_figures(r: Reconstruction, out_dir: str | Path, dpi: int = 100) -> dict[str, Path]:
+    """Save every figure the recording has data for as ``<name>.png``; returns {name: path}."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    plt = _plt()
+    c = _cols(r)
+    written: dict[str, Path] = {}
+    for name, (fn, needs) in FIGURES.items():
+        if any(k not in c or not np.isfinite(c[k]).any() for k in needs) or not c.get("t", np.zeros(0)).size:
+            r.notes.append(f"figure {name} skipped: no data for {', '.join(needs)}")
+            continue
+        fig = fn(r)
+        path = out / f"{name}.png"
+        fig.savefig(path, dpi=dpi)
+        plt.close(fig)
+        written[name] = path
+    return written

@@ -1,0 +1,76 @@
+"""The one-page HTML report: what was run, the summary, the recording's health, the figures (inline)."""
+
+from __future__ import annotations
+
+import base64
+import html
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+from .reconstruct import Reconstruction
+
+_ROWS = (
+    ("peak_deceleration", "peak deceleration", "m/s²", 1.0),
+    ("feasible_optimum_deceleration", "feasible optimum (KOC)", "m/s²", 1.0),
+    ("optimality_ratio", "optimality ratio", "", 1.0),
+    ("max_displacement", "max displacement", "mm", 1e3),
+    ("stroke_used", "stroke used", "%", 100.0),
+    ("stop_time", "stop time", "ms", 1e3),
+    ("bottomed", "bottomed", "", 1.0),
+    ("energy_absorbed_fraction", "energy absorbed", "%", 100.0),
+    ("tracking_rms", "tracking rms", "m/s²", 1.0),
+    ("plateau_flatness", "plateau flatness", "", 1.0),
+    ("valve_switches", "valve switches", "", 1.0),
+    ("rebound_velocity", "rebound velocity", "m/s", 1.0),
+)
+
+
+def _fmt(v: Any, scale: float) -> str:
+    if v is None:
+        return "—"
+    if isinstance(v, bool):
+        return str(v)
+    if isinstance(v, (int, float)):
+        x = float(v) * scale
+        return "—" if not math.isfinite(x) else f"{x:.4g}"
+    return html.escape(str(v))
+
+
+def write_report(r: Reconstruction, figures: dict[str, Path], path: str | Path) -> Path:
+    """One self-contained HTML page (figures embedded as PNG data URIs)."""
+    m = r.summary or {}
+    rows = "".join(f"<tr><td>{label}</td><td>{_fmt(m.get(k), sc)}</td><td>{unit}</td></tr>"
+                   for k, label, unit, sc in _ROWS if k in m)
+    rec = r.recording_info()
+    counts = "".join(f"<tr><td><code>{html.escape(t)}</code></td><td>{n}</td></tr>"
+                     for t, n in sorted(rec["recorded_counts"].items()))
+    warn = ""
+    if r.partial or r.notes:
+        items = "".join(f"<li>{html.escape(x)}</li>" for x in [*r.notes, *(f"missing: {x}" for x in r.missing)])
+        warn = f'<div class="warn"><b>Partial analysis</b><ul>{items}</ul></div>'
+    imgs = "".join(
+        f'<figure><img alt="{n}" src="data:image/png;base64,{base64.b64encode(p.read_bytes()).decode()}">'
+        f"<figcaption>{n}</figcaption></figure>" for n, p in figures.items())
+    run = r.recording.run_metadata()
+    settings = {k: v for k, v in run.items() if k != "scenario"}
+    page = f"""<!doctype html><html><head><meta charset="utf-8"><title>absorber run — {html.escape(r.scenario.name)}</title>
+<style>body{{font-family:sans-serif;max-width:1100px;margin:1em auto;color:#222}}
+table{{border-collapse:collapse;margin:.5em 0}}td,th{{border:1px solid #ccc;padding:2px 8px;font-size:13px}}
+.warn{{background:#fff3cd;border:1px solid #e0c060;padding:.4em 1em}}figure{{display:inline-block;margin:4px}}
+img{{max-width:540px}}.cols{{display:flex;gap:2em;flex-wrap:wrap}}pre{{font-size:11px;max-height:14em;overflow:auto;background:#f6f6f6}}</style>
+</head><body>
+<h1>Shock-absorber run: {html.escape(r.scenario.name)} / {html.escape(r.controller)}</h1>
+<p>{html.escape(r.scenario.description or "")} — seed {html.escape(str(m.get("seed", r.scenario.control.seed)))},
+absorber_ros {html.escape(str(run.get("version", "?")))}; reconstructed from <code>{html.escape(rec["file"])}</code>
+({rec["size_bytes"]} bytes, {"complete" if rec["complete"] else "INCOMPLETE"}).</p>
+{warn}
+<div class="cols"><div><h2>Summary</h2><table><tr><th>metric</th><th>value</th><th>unit</th></tr>{rows}</table></div>
+<div><h2>Recorded messages</h2><table><tr><th>topic</th><th>messages</th></tr>{counts}</table></div></div>
+<h2>Figures</h2>{imgs}
+<h2>How it was made</h2><pre>{html.escape(json.dumps(settings, indent=1, default=str))}</pre>
+</body></html>"""
+    out = Path(path)
+    out.write_text(page, encoding="utf-8")
+    return out
