@@ -239,3 +239,14 @@ def test_sensor_models():
     for i in range(3, len(res)):
         if not math.isnan(res[i].sample.u):
             assert res[i].sample.u == res[i - 3].truth.u
+
+
+def test_open_loop_kernel_equals_stepping():
+    """The one-call open-loop path (passive tuning, benchmarks) is the step API's arithmetic exactly."""
+    s = scenario("elastic")
+    area = 7.1e-6
+    stepped = [r.truth for r in open_loop(s, area, n_steps=Plant(s).impact_step + 300) if r.truth.impacted][1:]
+    rows, hit = Plant(s).run_open_loop(np.full(len(stepped), area))
+    assert not hit
+    for i, tr in enumerate(stepped):
+        assert (rows[i, 0], rows[i, 1], rows[i, 2], rows[i, 8]) == (tr.u, tr.v, tr.a, tr.F_abs), f"step {i}"

@@ -94,3 +94,16 @@ def test_readable_summary():
     r = absorber("sim")
     assert r.returncode == 0
     assert "optimality ratio" in r.stdout and "feasible optimum" in r.stdout
+
+
+def test_python_and_compiled_kernels_agree():
+    """The numba copy and the plain-Python copy of the kernel run the same source: same numbers."""
+    import os
+
+    env = dict(os.environ, ABSORBER_JIT="0")
+    py = subprocess.run([sys.executable, "-m", "absorber_ros", "sim", "--json", "--scenario", "viscous"],
+                        capture_output=True, text=True, cwd=ROOT, env=env, timeout=300)
+    jit = absorber("sim", "--json", "--scenario", "viscous")
+    a, b = json.loads(py.stdout), json.loads(jit.stdout)
+    for key in ("peak_deceleration", "max_displacement", "energy_absorbed_fraction", "stop_displacement"):
+        assert a[key] == pytest.approx(b[key], rel=1e-12), key

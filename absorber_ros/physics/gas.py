@@ -1,13 +1,15 @@
 """Gas and valve functions shared by the plant, the predictive model and the estimator.
 
 Isentropic orifice flow (Eq. 2) with the choked limit, in both directions; ideal gas (Eqs. 6-7).
-Scalar functions on Python floats: they sit in the innermost loop.
+Scalar functions on Python floats; the formulas themselves live once, in `_kernel`.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+
+from . import _kernel as _k
 
 
 @dataclass(frozen=True)
@@ -41,12 +43,7 @@ def critical_ratio(kappa: float) -> float:
 
 def psi(q: float, g: GasConstants) -> float:
     """Flow function Ψ(q) of Eq. 2 with q clamped to [q_cr, 1] (constant when choked)."""
-    if q <= g.q_cr:
-        return g.psi_max
-    if q >= 1.0:
-        return 0.0
-    val = g.c_psi * (q**g.e1 - q**g.e2)
-    return math.sqrt(val) if val > 0.0 else 0.0
+    return _k.psi_k(q, g.q_cr, g.c_psi, g.e1, g.e2, g.psi_max)
 
 
 def orifice_flow(area: float, pa: float, Ta: float, pb: float, Tb: float, g: GasConstants) -> tuple[float, float]:
@@ -54,11 +51,7 @@ def orifice_flow(area: float, pa: float, Ta: float, pb: float, Tb: float, g: Gas
 
     Positive when pa > pb; the upstream side sets the density and temperature (Eq. 2).
     """
-    if area <= 0.0 or pa == pb:
-        return 0.0, Ta if pa >= pb else Tb
-    if pa > pb:
-        return area * psi(pb / pa, g) * pa / math.sqrt(g.R * Ta), Ta
-    return -area * psi(pa / pb, g) * pb / math.sqrt(g.R * Tb), Tb
+    return _k.flow_k(area, pa, Ta, pb, Tb, g.R, g.q_cr, g.c_psi, g.e1, g.e2, g.psi_max)
 
 
 def area_for_flow(mdot: float, p_up: float, T_up: float, p_dn: float, g: GasConstants) -> float:

@@ -17,7 +17,7 @@ import numpy as np
 
 from ..errors import CommandError
 from ..params import Scenario, SensorParams
-from .model import X_M1, X_M2, X_T1, X_T2, X_U, X_V, Forces, FullModel, rk4_step
+from .model import X_M1, X_M2, X_T1, X_T2, X_U, X_V, Forces, FullModel
 
 SENSOR_CHANNELS = ("p1", "p2", "T1", "T2", "a", "u")
 FINE_RATIO = 0.02
@@ -145,6 +145,8 @@ class Plant:
     def __init__(self, scenario: Scenario) -> None:
         self.s = scenario
         self.model = FullModel(scenario)
+        self.K = self.model.K
+        self.P = self.model.P
         c = scenario.control
         self.dt = c.step
         self.n_sub = c.substeps
@@ -168,7 +170,7 @@ class Plant:
     # ------------------------------------------------------------------ initial state
     def initial(self, rng: np.random.Generator, area: float | None = None) -> StepResult:
         """The rig at rest at t = 0 (valve at `area`, default its minimum) and its first sample."""
-        x = tuple(self.model.initial_state())
+        x = tuple(self.model.initial_state().tolist())
         a0 = self.lo if area is None else min(max(area, self.lo), self.hi)
         truth_vals = self._truth_values(0.0, x, self.s.impact.mass, a0, impacted=False)
         lag = truth_vals
@@ -197,103 +199,57 @@ class Plant:
                 return min(max(c.at(td - k_step), self.lo), self.hi)
         return min(max(st.history[0][1].at(0.0), self.lo), self.hi)
 
-    def _areas(self, t0: float, a_start: float, st: PlantState, cmd: ValveCommand, step: int) -> tuple[float, float, float]:
-        act = self.s.valve.actuator
-        h = self.h
-        if act.model == "ideal":
-            return (
-                self._target(t0, st, cmd, step),
-                self._target(t0 + 0.5 * h, st, cmd, step),
-                self._target(t0 + h, st, cmd, step),
-            )
-        tgt = self._target(t0 + 0.5 * h, st, cmd, step)
-        if act.model == "lag":
-            e_half = math.exp(-0.5 * h / act.time_constant)
-            am = tgt + (a_start - tgt) * e_half
-            a1 = tgt + (a_start - tgt) * e_half * e_half
-            return a_start, am, a1
-        dmax = act.rate_limit * h
-        diff = tgt - a_start
-        return a_start, a_start + max(-0.5 * dmax, min(0.5 * dmax, diff)), a_start + max(-dmax, min(dmax, diff))
-
     # ------------------------------------------------------------------ stepping
     def step(self, st: PlantState, command: ValveCommand, rng: np.random.Generator) -> StepResult:
-        """Advance one control step from `st` under `command` (clipped to the valve limits)."""
+        """Advance one control step from `st` under `command` (clipped to the valve limits).
+
+        At rest (before the impact) nothing moves and the valve settles at its commanded opening.
+        """
         if not isinstance(command, ValveCommand):
             raise CommandError(f"`command` must be a ValveCommand, got {type(command).__name__}")
         k = st.step
-        hist = st.history
         if self.dead_steps > 0.0:
             keep = int(math.ceil(self.dead_steps)) + 2
-            hist = (*hist[-keep:], (k, command))
-            st = replace(st, history=hist)
+            st = replace(st, history=(*st.history[-keep:], (k, command)))
+        t0 = k * self.dt
+        half = 0.5 * self.h
+        targets = np.array([self._target(t0 + j * half, st, command, k) for j in range(2 * self.n_sub + 1)])
         if not st.impacted:
-            area = self._target((k + 1) * self.dt, st, command, k)
-            if self.s.valve.actuator.model != "ideal":
-                area = self._areas(k * self.dt, st.area, st, command, k)[2]
-            st = replace(st, t=(k + 1) * self.dt, step=k + 1, area=area)
+            st = replace(st, t=(k + 1) * self.dt, step=k + 1, area=float(targets[-1]))
             if st.step >= self.impact_step:
                 st = self._apply_impact(st)
             return self._finish(st, rng)
-        x = list(st.x)
-        mass = st.mass
-        area = st.area
-        f = self.model.rhs
-        t_imp = self.impact_time
-        leak_t = self.s.leakage.time
-        has_leak = self.s.leakage.area_between > 0.0 or self.s.leakage.area_atmosphere > 0.0
-        second = self.s.impact.second
-        second_done = st.second_done
-        t0 = k * self.dt
-        bottomed = st.bottomed
-        r = self.s.rig
-        for j in range(self.n_sub):
-            ts = t0 + j * self.h
-            trel = ts - t_imp
-            if second is not None and not second_done and trel >= second.time - 1e-12:
-                if second.mass > 0.0:
-                    x[X_V] = (mass * x[X_V] + second.mass * second.velocity) / (mass + second.mass)
-                    mass += second.mass
-                else:
-                    x[X_V] += second.velocity
-                second_done = True
-            areas = self._areas(ts, area, st, command, k)
-            leak = has_leak and trel >= leak_t
-            if self._near_equal(x) and (areas[0] > 0.0 or areas[2] > 0.0 or leak):
-                x = self._fine_step(trel, x, areas, mass, leak)
-            else:
-                x = rk4_step(f, trel, x, self.h, areas, mass, leak)
-            area = areas[2]
-            if x[X_U] >= r.stop_high or x[X_U] <= r.stop_low:
-                bottomed = True
-        st = PlantState((k + 1) * self.dt, k + 1, tuple(x), mass, area, True, second_done, bottomed,
-                        st.history, st.sensor)
+        self.model.arm()
+        pending = self.s.impact.second is not None and not st.second_done
+        x, area, mass, pending, hit = self.K.step_k(t0 - self.impact_time, np.array(st.x), st.area, targets,
+                                                     self.n_sub, self.h, st.mass, pending, self.P)
+        st = PlantState((k + 1) * self.dt, k + 1, tuple(x.tolist()), float(mass), float(area), True,
+                        self.s.impact.second is not None and not pending, st.bottomed or bool(hit), st.history,
+                        st.sensor)
         return self._finish(st, rng)
 
-    def _near_equal(self, x: list[float]) -> bool:
-        """True where p1 ≈ p2: Ψ(q) ~ sqrt(1 - q) there, so RK4 loses its order (Eq. 2)."""
-        p1, p2 = self.model.pressures(x)
-        return abs(p1 - p2) < FINE_RATIO * max(p1, p2)
-
-    def _fine_step(self, t: float, x: list[float], areas: tuple[float, float, float], mass: float,
-                   leak: bool) -> list[float]:
-        """One sub-step as `FINE_SPLIT` RK4 micro-steps (valve area interpolated linearly)."""
-        a0, _, a1 = areas
-        n = FINE_SPLIT
-        h = self.h / n
-        f = self.model.rhs
-        for i in range(n):
-            s0, s1 = i / n, (i + 1) / n
-            x = rk4_step(f, t + i * h, x, h, (a0 + (a1 - a0) * s0, a0 + (a1 - a0) * 0.5 * (s0 + s1),
-                                               a0 + (a1 - a0) * s1), mass, leak)
-        return x
+    def run_open_loop(self, schedule: np.ndarray) -> tuple[np.ndarray, bool]:
+        """Whole open-loop stroke in one kernel call: `schedule[k]` is the area commanded over the k-th
+        step after the impact (e.g. a passive valve). Returns rows (u, v, a, p1, p2, T1, T2, Av, F_abs,
+        F_ext) at the end of every step, and whether an end stop was touched. Ideal sensors, no dead
+        time; the same arithmetic as stepping with `step` (tested)."""
+        if self.dead_steps > 0.0:
+            raise ValueError("`run_open_loop` needs valve.actuator.dead_time = 0")
+        sched = np.clip(np.asarray(schedule, dtype=float), self.lo, self.hi)
+        x = self.model.initial_state()
+        x[X_V] = self.s.impact.velocity
+        out = np.empty((sched.size, 10))
+        self.model.arm()
+        hit = self.K.run_schedule_k(x, float(sched[0]) if sched.size else self.lo, sched, self.n_sub, self.h,
+                                    self.s.impact.mass, 0.0, self.dt, self.P, out)
+        return out, bool(hit)
 
     # ------------------------------------------------------------------ sensors and truth
     def _truth_values(self, t: float, x: tuple[float, ...], mass: float, area: float, impacted: bool) -> tuple[float, ...]:
         if not impacted:
-            p1, p2 = self.model.pressures(list(x))
+            p1, p2 = self.model.pressures(x)
             return (p1, p2, x[X_T1], x[X_T2], 0.0, x[X_U])
-        fr = self.model.forces(t - self.impact_time, list(x), area, mass, self._leak(t))
+        fr = self.model.forces(t - self.impact_time, x, area, mass, self._leak(t))
         return (fr.p1, fr.p2, x[X_T1], x[X_T2], fr.a, x[X_U])
 
     def _leak(self, t: float) -> bool:
@@ -303,13 +259,13 @@ class Plant:
     def truth(self, st: PlantState) -> Truth:
         x = st.x
         if st.impacted:
-            fr = self.model.forces(st.t - self.impact_time, list(x), st.area, st.mass, self._leak(st.t))
+            fr = self.model.forces(st.t - self.impact_time, x, st.area, st.mass, self._leak(st.t))
         else:
-            p1, p2 = self.model.pressures(list(x))
+            p1, p2 = self.model.pressures(x)
             fr = Forces(p2 * self.model.A2 - p1 * self.model.A1, 0.0, 0.0, 0.0, p1, p2, 0.0)
         return Truth(
             st.t, st.step, x[X_U], x[X_V], fr.a, fr.p1, fr.p2, x[X_T1], x[X_T2], x[X_M1], x[X_M2], st.area,
-            fr.F_pneu, fr.F_dist, fr.F_ext, fr.F_stop, st.mass, self.model.energy(list(x), st.mass),
+            fr.F_pneu, fr.F_dist, fr.F_ext, fr.F_stop, st.mass, self.model.energy(x, st.mass),
             st.impacted, st.bottomed, x,
         )
 

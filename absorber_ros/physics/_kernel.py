@@ -1,0 +1,240 @@
+"""The one source of the rig's equations (Eqs. 1-10 and the extensions), on floats and arrays.
+
+This file is imported twice (see `kernel.py`): as plain Python, and as a numba-compiled copy in
+which every function is jitted. Both run the same code; user force laws only run in the Python copy
+(through `custom_force`). Parameters come in one float array `P` (indices below, built by
+`kernel.pack`). The state `x` has 13 entries (see `model.py`).
+"""
+
+import math
+
+import numpy as np
+
+# gas
+P_R, P_CV, P_CP, P_QCR, P_CPSI, P_E1, P_E2, P_PSIMAX = 0, 1, 2, 3, 4, 5, 6, 7
+# geometry
+P_A1, P_A2, P_H01, P_H02 = 8, 9, 10, 11
+# disturbance, end stops
+P_K, P_C, P_FC, P_VEPS, P_SHI, P_SLO, P_KS, P_CS = 12, 13, 14, 15, 16, 17, 18, 19
+# leakage, heat
+P_LB, P_LA, P_PATM, P_TATM, P_HEAT, P_TW, P_PER1, P_PER2 = 20, 21, 22, 23, 24, 25, 26, 27
+# actuator, switches, second impact, refinement
+P_ACT, P_TAU, P_RATE, P_LEAKT, P_HASLEAK, P_SECT, P_SECM, P_SECV, P_FINE, P_SPLIT = range(28, 38)
+P_NPULSE = 38
+P_PULSE0 = 39
+"""Pulses follow as (start, duration, force, half_sine) quadruples."""
+
+_CUSTOM = [None]
+"""The user force law of the Python copy (set by the plant before it steps)."""
+
+
+def custom_force(t, u, v):
+    """User-supplied disturbance force (N); the compiled copy replaces this by zero."""
+    f = _CUSTOM[0]
+    return 0.0 if f is None else float(f(t, u, v))
+
+
+def psi_k(q, qcr, cpsi, e1, e2, psimax):
+    """Flow function Ψ(q) of Eq. 2, constant below the critical ratio (choked)."""
+    if q <= qcr:
+        return psimax
+    if q >= 1.0:
+        return 0.0
+    val = cpsi * (q**e1 - q**e2)
+    return math.sqrt(val) if val > 0.0 else 0.0
+
+
+def flow_k(area, pa, Ta, pb, Tb, R, qcr, cpsi, e1, e2, psimax):
+    """Signed mass flow from side a to side b (Eq. 2) and the upstream temperature."""
+    if area <= 0.0 or pa == pb:
+        return 0.0, (Ta if pa >= pb else Tb)
+    if pa > pb:
+        return area * psi_k(pb / pa, qcr, cpsi, e1, e2, psimax) * pa / math.sqrt(R * Ta), Ta
+    return -area * psi_k(pa / pb, qcr, cpsi, e1, e2, psimax) * pb / math.sqrt(R * Tb), Tb
+
+
+def flow_p(area, pa, Ta, pb, Tb, P):
+    return flow_k(area, pa, Ta, pb, Tb, P[P_R], P[P_QCR], P[P_CPSI], P[P_E1], P[P_E2], P[P_PSIMAX])
+
+
+def dist_k(t, u, v, P):
+    """F_dist = k u + c v + Fc tanh(v / v_eps) + user law (N)."""
+    f = P[P_K] * u + P[P_C] * v
+    if P[P_FC] != 0.0:
+        f += P[P_FC] * math.tanh(v / P[P_VEPS])
+    return f + custom_force(t, u, v)
+
+
+def ext_k(t, P):
+    """F_ext(t) from the pulses (N), t from the impact."""
+    total = 0.0
+    for i in range(int(P[P_NPULSE])):
+        j = P_PULSE0 + 4 * i
+        t0, dur, force = P[j], P[j + 1], P[j + 2]
+        if t0 <= t < t0 + dur:
+            total += force * math.sin(math.pi * (t - t0) / dur) if P[j + 3] > 0.0 else force
+    return total
+
+
+def stop_k(u, v, P):
+    """Contact force of the end stops (only pushes back)."""
+    if u > P[P_SHI]:
+        return max(0.0, P[P_KS] * (u - P[P_SHI]) + P[P_CS] * v)
+    if u < P[P_SLO]:
+        return min(0.0, P[P_KS] * (u - P[P_SLO]) + P[P_CS] * v)
+    return 0.0
+
+
+def pressures_k(x, P):
+    R = P[P_R]
+    u = x[0]
+    return (x[2] * R * x[4] / (P[P_A1] * (P[P_H01] + u)), x[3] * R * x[5] / (P[P_A2] * (P[P_H02] - u)))
+
+
+def rhs_k(t, x, area, mass, leak, P):
+    """dx/dt of the full model (Eqs. 1-10, open-system energy balance Eqs. 4-5)."""
+    R, cv, cp = P[P_R], P[P_CV], P[P_CP]
+    u, v, m1, m2, T1, T2 = x[0], x[1], x[2], x[3], x[4], x[5]
+    A1, A2 = P[P_A1], P[P_A2]
+    L1 = P[P_H01] + u
+    L2 = P[P_H02] - u
+    p1 = m1 * R * T1 / (A1 * L1)
+    p2 = m2 * R * T2 / (A2 * L2)
+    a_between = area + (P[P_LB] if leak else 0.0)
+    q21, T_up = flow_p(a_between, p2, T2, p1, T1, P)
+    dm1 = q21
+    dm2 = -q21
+    h1 = cp * T_up * q21
+    h2 = -h1
+    H_out = 0.0
+    m_out = 0.0
+    if leak and P[P_LA] > 0.0:
+        q1a, T1u = flow_p(P[P_LA], p1, T1, P[P_PATM], P[P_TATM], P)
+        q2a, T2u = flow_p(P[P_LA], p2, T2, P[P_PATM], P[P_TATM], P)
+        dm1 -= q1a
+        dm2 -= q2a
+        h1 -= cp * T1u * q1a
+        h2 -= cp * T2u * q2a
+        H_out = cp * (T1u * q1a + T2u * q2a)
+        m_out = q1a + q2a
+    Q1 = 0.0
+    Q2 = 0.0
+    if P[P_HEAT] > 0.0:
+        Q1 = P[P_HEAT] * (2.0 * A1 + P[P_PER1] * L1) * (P[P_TW] - T1)
+        Q2 = P[P_HEAT] * (2.0 * A2 + P[P_PER2] * L2) * (P[P_TW] - T2)
+    F_pneu = p2 * A2 - p1 * A1
+    F_dist = dist_k(t, u, v, P)
+    F_ext = ext_k(t, P)
+    F_stop = stop_k(u, v, P)
+    out = np.empty(13)
+    out[0] = v
+    out[1] = (F_ext - F_pneu - F_dist - F_stop) / mass
+    out[2] = dm1
+    out[3] = dm2
+    out[4] = (h1 + Q1 - p1 * A1 * v - cv * T1 * dm1) / (m1 * cv)
+    out[5] = (h2 + Q2 + p2 * A2 * v - cv * T2 * dm2) / (m2 * cv)
+    out[6] = F_dist * v
+    out[7] = F_ext * v
+    out[8] = F_pneu * v
+    out[9] = Q1 + Q2
+    out[10] = F_stop * v
+    out[11] = H_out
+    out[12] = m_out
+    return out
+
+
+def forces_k(t, x, area, mass, leak, P):
+    """(F_pneu, F_dist, F_ext, F_stop, p1, p2, a) at one instant."""
+    p1, p2 = pressures_k(x, P)
+    u, v = x[0], x[1]
+    F_pneu = p2 * P[P_A2] - p1 * P[P_A1]
+    F_dist = dist_k(t, u, v, P)
+    F_ext = ext_k(t, P)
+    F_stop = stop_k(u, v, P)
+    return F_pneu, F_dist, F_ext, F_stop, p1, p2, (F_ext - F_pneu - F_dist - F_stop) / mass
+
+
+def rk4_k(t, x, h, a0, am, a1, mass, leak, P):
+    """One classical RK4 step, valve area at the start, middle and end of the step."""
+    k1 = rhs_k(t, x, a0, mass, leak, P)
+    k2 = rhs_k(t + 0.5 * h, x + (0.5 * h) * k1, am, mass, leak, P)
+    k3 = rhs_k(t + 0.5 * h, x + (0.5 * h) * k2, am, mass, leak, P)
+    k4 = rhs_k(t + h, x + h * k3, a1, mass, leak, P)
+    return x + (h / 6.0) * (k1 + 2.0 * (k2 + k3) + k4)
+
+
+def step_k(t0, x, area, targets, n_sub, h, mass, second_pending, P):
+    """Integrate one control step of `n_sub` RK4 sub-steps from time t0 (from the impact).
+
+    `targets` holds the commanded area at every half sub-step (2 n_sub + 1 values, dead time and
+    limits applied); the actuator (ideal, lag, rate limit) acts inside. Sub-steps where p1 ≈ p2
+    (Ψ ~ sqrt(1 - q), RK4 loses its order) are split `P_SPLIT` times. Returns the new state, the
+    area at the end, the mass, whether the second impact is still pending, and whether an end stop
+    was touched.
+    """
+    act = int(P[P_ACT])
+    bottomed = False
+    split = int(P[P_SPLIT])
+    for j in range(n_sub):
+        ts = t0 + j * h
+        if second_pending and ts >= P[P_SECT] - 1e-12:
+            if P[P_SECM] > 0.0:
+                x[1] = (mass * x[1] + P[P_SECM] * P[P_SECV]) / (mass + P[P_SECM])
+                mass += P[P_SECM]
+            else:
+                x[1] += P[P_SECV]
+            second_pending = False
+        tg0, tgm, tg1 = targets[2 * j], targets[2 * j + 1], targets[2 * j + 2]
+        if act == 0:
+            a0, am, a1 = tg0, tgm, tg1
+        elif act == 1:
+            e = math.exp(-0.5 * h / P[P_TAU])
+            a0, am, a1 = area, tgm + (area - tgm) * e, tgm + (area - tgm) * e * e
+        else:
+            dmax = P[P_RATE] * h
+            diff = tgm - area
+            a0 = area
+            am = area + max(-0.5 * dmax, min(0.5 * dmax, diff))
+            a1 = area + max(-dmax, min(dmax, diff))
+        leak = P[P_HASLEAK] > 0.0 and ts >= P[P_LEAKT]
+        p1, p2 = pressures_k(x, P)
+        if abs(p1 - p2) < P[P_FINE] * max(p1, p2) and (a0 > 0.0 or a1 > 0.0 or leak):
+            hf = h / split
+            for i in range(split):
+                s0 = i / split
+                s1 = (i + 1) / split
+                x = rk4_k(ts + i * hf, x, hf, a0 + (a1 - a0) * s0, a0 + (a1 - a0) * 0.5 * (s0 + s1),
+                          a0 + (a1 - a0) * s1, mass, leak, P)
+        else:
+            x = rk4_k(ts, x, h, a0, am, a1, mass, leak, P)
+        area = a1
+        if x[0] >= P[P_SHI] or x[0] <= P[P_SLO]:
+            bottomed = True
+    return x, area, mass, second_pending, bottomed
+
+
+def run_schedule_k(x, area, schedule, n_sub, h, mass, t_first, dt, P, out):
+    """Integrate a whole open-loop run from the impact: `schedule[k]` is the constant commanded
+    area of step k (no dead time). Writes (u, v, a, p1, p2, T1, T2, area, F_abs, F_ext) at the end
+    of every step into `out`; returns whether an end stop was touched. Same arithmetic as `step_k`."""
+    second = P[P_SECT] >= 0.0
+    bottomed = False
+    targets = np.empty(2 * n_sub + 1)
+    for k in range(schedule.shape[0]):
+        targets[:] = schedule[k]
+        t0 = t_first + k * dt
+        x, area, mass, second, hit = step_k(t0, x, area, targets, n_sub, h, mass, second, P)
+        bottomed = bottomed or hit
+        leak = P[P_HASLEAK] > 0.0 and t0 + dt >= P[P_LEAKT]
+        F_pneu, F_dist, F_ext, F_stop, p1, p2, a = forces_k(t0 + dt, x, area, mass, leak, P)
+        out[k, 0] = x[0]
+        out[k, 1] = x[1]
+        out[k, 2] = a
+        out[k, 3] = p1
+        out[k, 4] = p2
+        out[k, 5] = x[4]
+        out[k, 6] = x[5]
+        out[k, 7] = area
+        out[k, 8] = F_pneu + F_dist + F_stop
+        out[k, 9] = F_ext
+    return bottomed

@@ -1,0 +1,99 @@
+"""The two copies of `_kernel`: plain Python (`py`) and numba-compiled (`jit`, when numba is installed).
+
+Both execute the same source. The compiled copy is used unless numba is missing, the environment
+sets ``ABSORBER_JIT=0``, or the scenario has a user force law (which only the Python copy can call).
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import math
+import os
+import sys
+from types import ModuleType
+
+import numpy as np
+
+from ..params import Scenario
+from . import _kernel as py
+from .gas import GasConstants
+
+_FUNCS = ("custom_force", "psi_k", "flow_k", "flow_p", "dist_k", "ext_k", "stop_k", "pressures_k", "rhs_k",
+          "forces_k", "rk4_k", "step_k", "run_schedule_k")
+_jit: ModuleType | None = None
+_jit_error: str | None = None
+
+
+def _load_jit() -> ModuleType | None:
+    """Load `_kernel.py` a second time as `absorber_ros.physics._kernel_jit` with every function jitted."""
+    global _jit, _jit_error
+    if _jit is not None or _jit_error is not None:
+        return _jit
+    if os.environ.get("ABSORBER_JIT", "1") == "0":
+        _jit_error = "disabled by ABSORBER_JIT=0"
+        return None
+    try:
+        import numba
+    except ImportError:
+        _jit_error = "numba is not installed"
+        return None
+    name = __name__.rsplit(".", 1)[0] + "._kernel_jit"
+    spec = importlib.util.spec_from_file_location(name, py.__file__)
+    assert spec is not None and spec.loader is not None
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules[name] = mod
+    spec.loader.exec_module(mod)
+
+    def zero(t: float, u: float, v: float) -> float:
+        return 0.0
+
+    mod.custom_force = zero
+    for fn in _FUNCS:
+        setattr(mod, fn, numba.njit(cache=True, nogil=True)(getattr(mod, fn)))
+    _jit = mod
+    return mod
+
+
+def kernel(custom: bool = False) -> ModuleType:
+    """The copy to run: compiled unless unavailable or a user force law needs the Python one."""
+    if not custom:
+        mod = _load_jit()
+        if mod is not None:
+            return mod
+    return py
+
+
+def jit_status() -> str:
+    return "numba" if _load_jit() is not None else f"python ({_jit_error})"
+
+
+ACTUATORS = {"ideal": 0.0, "lag": 1.0, "rate": 2.0}
+
+
+def pack(s: Scenario) -> np.ndarray:
+    """The parameter array P of `_kernel` for scenario `s` (times measured from the impact)."""
+    from .plant import FINE_RATIO, FINE_SPLIT
+
+    g = GasConstants.of(s.gas.R, s.gas.kappa)
+    r, d, lk, ht, act = s.rig, s.disturbance, s.leakage, s.heat, s.valve.actuator
+    sec = s.impact.second
+    vals = [0.0] * py.P_PULSE0
+    vals[py.P_R], vals[py.P_CV], vals[py.P_CP] = g.R, g.cv, g.cp
+    vals[py.P_QCR], vals[py.P_CPSI], vals[py.P_E1], vals[py.P_E2], vals[py.P_PSIMAX] = g.q_cr, g.c_psi, g.e1, g.e2, g.psi_max
+    vals[py.P_A1], vals[py.P_A2], vals[py.P_H01], vals[py.P_H02] = r.A1, r.A2, r.h01, r.h02
+    vals[py.P_K], vals[py.P_C], vals[py.P_FC], vals[py.P_VEPS] = d.stiffness, d.damping, d.friction, d.friction_velocity
+    vals[py.P_SHI], vals[py.P_SLO], vals[py.P_KS], vals[py.P_CS] = r.stop_high, r.stop_low, r.stop_stiffness, r.stop_damping
+    vals[py.P_LB], vals[py.P_LA], vals[py.P_PATM], vals[py.P_TATM] = lk.area_between, lk.area_atmosphere, lk.p_atm, lk.T_atm
+    vals[py.P_HEAT], vals[py.P_TW] = ht.coefficient, ht.wall_temperature
+    vals[py.P_PER1], vals[py.P_PER2] = 2.0 * math.sqrt(math.pi * r.A1), 2.0 * math.sqrt(math.pi * r.A2)
+    vals[py.P_ACT], vals[py.P_TAU], vals[py.P_RATE] = ACTUATORS[act.model], act.time_constant, act.rate_limit
+    vals[py.P_LEAKT] = lk.time
+    vals[py.P_HASLEAK] = 1.0 if (lk.area_between > 0.0 or lk.area_atmosphere > 0.0) else 0.0
+    vals[py.P_SECT] = sec.time if sec is not None else -1.0
+    vals[py.P_SECM] = sec.mass if sec is not None else 0.0
+    vals[py.P_SECV] = sec.velocity if sec is not None else 0.0
+    vals[py.P_FINE], vals[py.P_SPLIT] = FINE_RATIO, float(FINE_SPLIT)
+    vals[py.P_NPULSE] = float(len(s.impact.pulses))
+    for p in s.impact.pulses:
+        vals += [p.time, p.duration, p.force, 1.0 if p.shape == "half_sine" else 0.0]
+    return np.array(vals, dtype=float)
