@@ -20,7 +20,7 @@ class Block:
 sys.meta_path.insert(0, Block())
 import absorber_ros
 names = [m.name for m in pkgutil.walk_packages(absorber_ros.__path__, 'absorber_ros.')
-         if not m.name.startswith('absorber_ros.ros')]
+         if not m.name.startswith('absorber_ros.ros') and not m.name.endswith('__main__')]
 for n in names:
     importlib.import_module(n)
 from absorber_ros.sim import simulate
