@@ -7,10 +7,11 @@ from .definitions import TypeDefinition, definition
 from .errors import CorruptMcapError, ForeignMcapError, McapError, NotMcapError, TruncatedMcapError
 from .reader import Recording, TopicInfo, load, open_recording, parse_recording, topic_arrays
 from .recover import recover
+from .runinfo import run_metadata
 from .writer import RESULT_METADATA, RUN_METADATA, RecordingWriter, WriteStats, stamp_ns
 
 __all__ = [
     "CorruptMcapError", "ForeignMcapError", "McapError", "NotMcapError", "RESULT_METADATA", "RUN_METADATA",
     "Recording", "RecordingWriter", "TopicInfo", "TruncatedMcapError", "TypeDefinition", "WriteStats",
-    "definition", "load", "open_recording", "parse_recording", "recover", "stamp_ns", "topic_arrays",
+    "definition", "load", "open_recording", "parse_recording", "recover", "run_metadata", "stamp_ns", "topic_arrays",
 ]

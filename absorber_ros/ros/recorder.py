@@ -33,6 +33,7 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 
+from absorber_ros.commands.record import add_recorder_arguments
 from absorber_ros.recording import RecordingWriter, stamp_ns
 from absorber_ros.topics import TOPICS, QosSpec, TopicSpec
 
@@ -162,24 +163,8 @@ def _read_json(path: str | None) -> dict[str, Any]:
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m absorber_ros.ros.recorder",
                                 description="Record the absorber topics (raw CDR) into one rosbag2-compatible MCAP")
-    add_arguments(p)
+    add_recorder_arguments(p)
     return p
-
-
-def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--out", required=True, metavar="FILE.mcap", help="the MCAP file to write (overwritten)")
-    p.add_argument("--topics", nargs="+", metavar="TOPIC", help="record only these contract topics (default: all)")
-    p.add_argument("--metadata-json", metavar="FILE",
-                   help="JSON object stored at start in the `absorber_run` record (scenario, controller, seed, ...)")
-    p.add_argument("--result-json", metavar="FILE",
-                   help="JSON object read at shutdown (if it exists) and stored in `absorber_result` (live summary)")
-    p.add_argument("--counts-json", metavar="FILE", help="write the recorded counts per topic here at exit")
-    p.add_argument("--ready-file", metavar="FILE", help="touch this file once every subscription exists")
-    p.add_argument("--idle-exit", type=float, metavar="S", help="stop S seconds after the last message")
-    p.add_argument("--max-duration", type=float, metavar="S", help="stop after S seconds of wall time")
-    p.add_argument("--chunk-size", type=int, default=64 * 1024, help="uncompressed chunk size, bytes (default 65536)")
-    p.add_argument("--flush-interval", type=float, default=0.5,
-                   help="close a chunk at least every S seconds of wall time (default 0.5; SIGKILL loses at most this)")
 
 
 def run(args: argparse.Namespace, ros_args: list[str] | None = None) -> dict[str, Any]:

@@ -1,0 +1,77 @@
+"""`absorber replay RUN.mcap [--rate X] [--topics ...] [--loop]` onto the ROS graph, or
+`absorber replay RUN.mcap --controller NAME [--json]`: the recorded sensor stream through a controller
+offline (no ROS), reporting how its commands and predicted decelerations differ from the recorded ones."""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import json
+import sys
+from typing import Any
+
+
+def register(sub: Any) -> None:
+    from ..control import controller_names
+
+    p = sub.add_parser("replay", help="publish a recording onto ROS 2, or replay its sensors through a controller")
+    add_replay_arguments(p)
+    p.add_argument("--controller", choices=controller_names(),
+                   help="offline: feed the recorded sensor stream to this controller (no ROS) and compare")
+    p.add_argument("--json", action="store_true", help="(with --controller) print one JSON object")
+    p.set_defaults(func=cmd_replay)
+
+
+def add_replay_arguments(p: argparse.ArgumentParser) -> None:
+    """The replay options (shared by `absorber replay` and `python -m absorber_ros.ros.replay`)."""
+    p.add_argument("mcap", metavar="RUN.mcap")
+    p.add_argument("--rate", type=float, default=1.0, help="speed vs recorded sim time (0 = as fast as possible)")
+    p.add_argument("--topics", nargs="+", metavar="TOPIC", help="replay only these topics (full name or suffix)")
+    p.add_argument("--loop", action="store_true", help="start over at the end until Ctrl-C")
+    p.add_argument("--wait-subscribers", type=float, default=0.0, metavar="S",
+                   help="before playing, wait up to S s until every topic has a subscriber")
+    p.add_argument("--delay", type=float, default=0.5, metavar="S", help="pause before playing (discovery), s")
+
+
+def cmd_replay(args: argparse.Namespace) -> int:
+    if args.controller:
+        return _offline(args)
+    # the ROS corner, imported only here so that the CLI works without rclpy
+    replay = importlib.import_module("absorber_ros.ros.replay")
+    replay.run(args)
+    return 0
+
+
+def _offline(args: argparse.Namespace) -> int:
+    from ..analysis.offline import replay_controller
+    from ..cli import json_clean
+    from ..recording import open_recording
+
+    rec = open_recording(args.mcap)
+    r = replay_controller(rec, args.controller)
+    d = r.as_dict()
+    if not rec.complete:
+        d["recording_problem"] = rec.problem
+        print(f"absorber replay: {rec.problem}", file=sys.stderr)
+    if args.json:
+        print(json.dumps(json_clean(d), indent=2))
+        return 0
+    c, p = d["command_diff"], d["a_pred_diff"]
+
+    def f(x: Any, fmt: str = "{:.4g}") -> str:
+        return "—" if x is None else fmt.format(x)
+
+    print(f"offline replay of {rec.path}: {r.controller} on the samples recorded under {r.recorded_controller}")
+    print(f"  steps                  {r.steps} ({r.compared} with a recorded command)")
+    print(f"  valve command          max |Δ| {f(c['max_abs'])} mm²   rms {f(c['rms'])} mm²   "
+          f"{c['steps_differing']} steps differ")
+    print(f"  predicted accel a_pred max |Δ| {f(p['max_abs'])} m/s²   rms {f(p['rms'])} m/s²")
+    print(f"  stage mismatches       {r.stage_mismatches}")
+    if r.first_difference:
+        fd = r.first_difference
+        print(f"  first difference       step {fd['step']} (t = {fd['t'] * 1e3:.2f} ms): command "
+              f"{fd['recorded_command'] * 1e6:.4g} -> {fd['command'] * 1e6:.4g} mm², stage {fd['recorded_stage']} -> "
+              f"{fd['stage']}")
+    else:
+        print("  first difference       none: identical commands and stages")
+    return 0

@@ -1,0 +1,31 @@
+"""The ``absorber_run`` record's content: how a run was made, so that the recording alone says it."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import asdict
+from typing import Any
+
+from .. import __version__
+from ..params import Scenario, to_dict
+
+
+def run_metadata(s: Scenario, controller: str, **extra: Any) -> dict[str, Any]:
+    """Scenario (full dict), controller name and settings, seed, package version, creation time, extras.
+
+    The launcher writes this as JSON and passes it to the recorder (``--metadata-json``).
+    """
+    from ..control import ControllerConfig
+
+    cfg = ControllerConfig.from_scenario(s)
+    settings = {k: v for k, v in asdict(cfg).items() if k != "gas"}
+    return {
+        "scenario": s.to_dict(),
+        "scenario_name": s.name,
+        "controller": controller,
+        "controller_settings": {"scenario.controller": to_dict(s.controller), "config": settings},
+        "seed": s.control.seed,
+        "version": __version__,
+        "created_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+        **extra,
+    }

@@ -1,0 +1,177 @@
+"""Replay a recording onto the ROS graph: the recorded serialized bytes, with recorded timing and /clock.
+
+    python -m absorber_ros.ros.replay RUN.mcap [--rate X] [--topics T ...] [--loop] [--wait-subscribers S]
+
+Each topic gets a publisher of its recorded type with its recorded QoS (``offered_qos_profiles``),
+and its messages are published as raw CDR (no decode). Time: message i goes out at
+t0 + (log_time_i - log_time_0) / rate of wall time (``--rate 0``: as fast as possible). ``/clock``
+is replayed as recorded; if it is not among the replayed topics it is generated from the log times.
+With ``--loop`` the recording starts over (the clock jumps back, as ``ros2 bag play --loop``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from collections.abc import Sequence
+from typing import Any
+
+import rclpy
+import yaml
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from absorber_ros.commands.replay import add_replay_arguments
+from absorber_ros.recording import Recording, open_recording
+from absorber_ros.ros.recorder import message_class
+
+CLOCK = "/clock"
+
+
+def recorded_qos(metadata: dict[str, str]) -> QoSProfile:
+    """The first offered QoS profile of a channel (rosbag2 YAML), reliable depth 1000 if absent."""
+    prof: dict[str, Any] = {}
+    try:
+        profs = yaml.safe_load(metadata.get("offered_qos_profiles", "")) or []
+        prof = profs[0] if isinstance(profs, list) and profs and isinstance(profs[0], dict) else {}
+    except yaml.YAMLError:
+        prof = {}
+    rel = str(prof.get("reliability", "reliable"))
+    dur = str(prof.get("durability", "volatile"))
+    hist = str(prof.get("history", "keep_last"))
+    depth = int(prof.get("depth", 1000) or 1000)
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_ALL if hist in ("keep_all", "2") else HistoryPolicy.KEEP_LAST,
+        depth=depth,
+        reliability=ReliabilityPolicy.BEST_EFFORT if rel in ("best_effort", "2") else ReliabilityPolicy.RELIABLE,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL if dur in ("transient_local", "1") else DurabilityPolicy.VOLATILE,
+    )
+
+
+def select(rec: Recording, topics: Sequence[str] | None) -> list[str]:
+    if not topics:
+        return [t for t in rec.topics if rec.messages.get(t)]
+    out = []
+    for n in topics:
+        hits = [t for t in rec.topics if t == n or t.endswith("/" + n.strip("/"))]
+        if len(hits) != 1:
+            raise SystemExit(f"absorber replay: error: topic {n!r} is {'ambiguous' if hits else 'not recorded'} in "
+                             f"{rec.path}; recorded: {', '.join(rec.topics)}")
+        out.append(hits[0])
+    return out
+
+
+class Player:
+    """Publishers for the selected topics and the timed publishing loop."""
+
+    def __init__(self, node: Node, rec: Recording, topics: list[str]) -> None:
+        self.node = node
+        self.pubs = {t: node.create_publisher(message_class(rec.topics[t].type), t,
+                                              recorded_qos(rec.topics[t].metadata)) for t in topics}
+        self.clock_pub = None
+        if CLOCK not in self.pubs:
+            from rosgraph_msgs.msg import Clock
+
+            self.clock_pub = node.create_publisher(Clock, CLOCK, 1000)
+            self._clock_msg = Clock()
+        self.stream = sorted(((m.log_time, t, m.data) for t in topics for m in rec.messages[t]),
+                             key=lambda x: x[0])
+        self.counts: dict[str, int] = dict.fromkeys(topics, 0)
+
+    def wait_for_subscribers(self, timeout_s: float) -> list[str]:
+        """Wait until every publisher has a subscriber (or `timeout_s`); returns the unmatched topics."""
+        t_end = time.monotonic() + timeout_s
+        while True:
+            unmatched = [t for t, p in self.pubs.items() if p.get_subscription_count() < 1]
+            if not unmatched or time.monotonic() >= t_end:
+                return unmatched
+            time.sleep(0.02)
+
+    def wait_acked(self, timeout_s: float) -> bool:
+        """Block until every subscriber acknowledged everything (reliable QoS) or `timeout_s` passed."""
+        from rclpy.duration import Duration
+
+        t_end = time.monotonic() + timeout_s
+        ok = True
+        for p in [*self.pubs.values(), *([self.clock_pub] if self.clock_pub else [])]:
+            left = max(0.0, t_end - time.monotonic())
+            ok = p.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9))) and ok
+        return ok
+
+    def play_once(self, rate: float) -> None:
+        if not self.stream:
+            return
+        t_first = self.stream[0][0]
+        w0 = time.monotonic()
+        last_clock = -1
+        for log_time, topic, data in self.stream:
+            if rate > 0:
+                delay = w0 + (log_time - t_first) * 1e-9 / rate - time.monotonic()
+                if delay > 0:
+                    time.sleep(delay)
+            if self.clock_pub is not None and log_time != last_clock:
+                self._clock_msg.clock.sec, self._clock_msg.clock.nanosec = divmod(log_time, 1_000_000_000)
+                self.clock_pub.publish(self._clock_msg)
+                last_clock = log_time
+            self.pubs[topic].publish(data)
+            self.counts[topic] += 1
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m absorber_ros.ros.replay", description=__doc__.splitlines()[0])
+    add_replay_arguments(p)
+    return p
+
+
+def run(args: argparse.Namespace, ros_args: list[str] | None = None) -> dict[str, Any]:
+    if args.rate < 0:
+        raise SystemExit(f"absorber replay: error: `--rate` must be >= 0 (0 = as fast as possible), got {args.rate}")
+    rec = open_recording(args.mcap)
+    topics = select(rec, args.topics)
+    rclpy.init(args=ros_args)
+    node = Node("absorber_replay")
+    player = Player(node, rec, topics)
+    loops = 0
+    unmatched: list[str] = []
+    try:
+        time.sleep(max(0.0, args.delay))
+        if args.wait_subscribers > 0:
+            unmatched = player.wait_for_subscribers(args.wait_subscribers)
+        while True:
+            player.play_once(args.rate)
+            loops += 1
+            if not args.loop:
+                break
+        player.wait_acked(5.0)  # reliable delivery of the tail before the publishers go away
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+    doc = {"file": rec.path, "published_counts": player.counts, "loops": loops, "unmatched": unmatched,
+           "complete_recording": rec.complete}
+    print(json.dumps(doc), flush=True)
+    return doc
+
+
+def main(args: Sequence[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if args is None else args)
+    ros_args: list[str] = []
+    if "--ros-args" in argv:
+        i = argv.index("--ros-args")
+        argv, ros_args = argv[:i], argv[i:]
+    from absorber_ros.errors import AbsorberError
+
+    try:
+        run(build_parser().parse_args(argv), ["replay", *ros_args] if ros_args else None)
+    except AbsorberError as exc:
+        print(f"absorber replay: error: {exc}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
