@@ -73,7 +73,8 @@ def test_recorder_is_lossless_and_closes_on_signal(tmp_path, sig, domain):
     assert p.returncode == 0, err
     assert "Traceback" not in err
     doc = json.loads(stdout.strip().splitlines()[-1])
-    assert doc["recorded_counts"] == pub["published_counts"]
+    assert doc["recorded_counts"] == pub["published_counts"] and doc["lost"] == {}
+    assert {t: n for t, n in doc["published_counts_seen"].items() if n is not None} == pub["published_counts"]
     assert json.loads((tmp_path / "counts.json").read_text())["recorded_counts"] == pub["published_counts"]
     rec = open_recording(out)
     assert rec.complete and rec.counts() == pub["published_counts"]

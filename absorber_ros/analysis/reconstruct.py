@@ -120,11 +120,12 @@ def reconstruct(rec: Recording, fallback: Scenario | None = None) -> Reconstruct
             missing.append(f"topic {t.name} (not recorded)")
         elif not rec.messages[t.name]:
             missing.append(f"topic {t.name} (no messages)")
-    published = result.get("published_counts") or (live or {}).get("published_counts")
+    published = (result.get("published_counts") or (live or {}).get("published_counts")
+                 or result.get("published_counts_seen"))
     if isinstance(published, dict):
         for topic, n in published.items():
             got = len(rec.messages.get(topic, []))
-            if got < int(n):
+            if n is not None and got < int(n):
                 missing.append(f"{int(n) - got} of {int(n)} messages of {topic}")
     recovered = rec.metadata.get(RECOVERED_METADATA)
     if recovered:
@@ -180,9 +181,8 @@ def reconstruct(rec: Recording, fallback: Scenario | None = None) -> Reconstruct
                 summary[k] = live[k]
         if "controller_step_us" in live and all(math.isnan(x) for x in cols["compute_us"]):
             summary["controller_step_us"] = live["controller_step_us"]
-    for k in ("published_counts",):
-        if k in result and k not in summary:
-            summary[k] = result[k]
+    if isinstance(published, dict) and "published_counts" not in summary:
+        summary["published_counts"] = published
     summary.setdefault("recorded_counts", rec.counts())
     return Reconstruction(rec, s, controller, trace, summary, oracle, missing, notes, live)
 

@@ -163,13 +163,18 @@ class RecordingWriter:
         self._topics[name] = _Topic(name, d, qos, cid)
         return cid
 
-    def write(self, topic: str, data: bytes, log_time_ns: int, publish_time_ns: int | None = None) -> None:
-        """One serialized message (CDR bytes with their 4-byte encapsulation header)."""
+    def write(self, topic: str, data: bytes, log_time_ns: int, publish_time_ns: int | None = None,
+              sequence: int | None = None) -> None:
+        """One serialized message (CDR bytes with their 4-byte encapsulation header).
+
+        `sequence`: the publisher's sequence number if known (else the per-topic message counter).
+        """
         t = self._topics.get(topic)
         if t is None or self._state != "started":
             raise WriterStateError(f"write to {topic!r}: " + ("unknown topic" if t is None else f"writer {self._state}"))
         self._mcap.add_message(t.channel_id, log_time_ns, data,
-                               log_time_ns if publish_time_ns is None else publish_time_ns, t.count)
+                               log_time_ns if publish_time_ns is None else publish_time_ns,
+                               t.count if sequence is None else sequence & 0xFFFFFFFF)
         t.count += 1
         if self._start_ns is None or log_time_ns < self._start_ns:
             self._start_ns = log_time_ns

@@ -82,6 +82,8 @@ class Recorder:
         self.first_wall: float | None = None
         self.last_wall: float | None = None
         self.stopping = False
+        self.seq_max: dict[str, int] = {}
+        self.seq_single: dict[str, bool] = {}
         for t in self.topics:
             writer.add_topic(t.name, t.type, t.qos)
             sub = node.create_subscription(message_class(t.type), t.name, lambda _m: None, qos_profile(t.qos),
@@ -107,8 +109,14 @@ class Recorder:
                     got = sub.handle.take_message(sub.msg_type, True)
                 if got is None:
                     break
-                data = got[0]
-                self.writer.write(name, data, self._log_time(name, data))
+                data, info = got
+                seq = info.get("publication_sequence_number") if isinstance(info, dict) else None
+                if seq is not None:
+                    prev = self.seq_max.get(name)
+                    if prev is not None and seq <= prev:
+                        self.seq_single[name] = False  # several publishers (e.g. /diagnostics)
+                    self.seq_max[name] = max(seq, prev or 0)
+                self.writer.write(name, data, self._log_time(name, data), sequence=seq)
                 n += 1
         if n:
             now = time.monotonic()
@@ -144,6 +152,15 @@ class Recorder:
 
     def stop(self, *_: Any) -> None:
         self.stopping = True
+
+    def published_counts(self) -> dict[str, int | None]:
+        """Messages published per topic as the publishers' sequence numbers tell (None: several publishers).
+
+        A single publisher numbers its messages 1, 2, ...: the highest number seen is how many it sent,
+        so ``published - recorded`` is what was lost (including what went out before the match).
+        """
+        return {name: (self.seq_max.get(name) if self.seq_single.get(name, True) else None)
+                for name, _ in self.subs}
 
 
 def _read_json(path: str | None) -> dict[str, Any]:
@@ -192,10 +209,15 @@ def run(args: argparse.Namespace, ros_args: list[str] | None = None) -> dict[str
         cpu = time.process_time() - cpu0
         span = (rec.last_wall - rec.first_wall) if rec.first_wall and rec.last_wall else 0.0
         result.setdefault("recorder", {"cpu_s": cpu, "active_wall_s": span})
+        published = rec.published_counts()
+        result.setdefault("published_counts_seen", published)
         stats = writer.finish(result)
         node.destroy_node()
         rclpy.try_shutdown()
+    lost = {t: published[t] - n for t, n in stats.counts.items() if published.get(t) is not None
+            and published[t] != n}
     doc = {"file": str(out), "complete": True, "recorded_counts": stats.counts,
+           "published_counts_seen": published, "lost": lost,
            "messages": sum(stats.counts.values()), "size_bytes": stats.size_bytes,
            "sim_duration_s": (stats.end_ns - stats.start_ns) * 1e-9, "recorder_cpu_s": cpu,
            "recorder_active_wall_s": span}
