@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import io
 import json
 import math
@@ -262,3 +263,35 @@ def test_writer_lifecycle_errors():
     with pytest.raises(ValueError, match="`chunk_size`"):
         RecordingWriter(io.BytesIO(), chunk_size=10)
     assert math.isfinite(w.finish().size_bytes)
+
+
+def _same(a, b, where: str) -> None:
+    """Recursive equality of our decoded message `a` and rosbags' `b`."""
+    if dataclasses.is_dataclass(b):
+        for f in dataclasses.fields(b):
+            if not f.name.startswith("__") and not f.name.isupper():  # skip constants
+                _same(getattr(a, f.name), getattr(b, f.name), f"{where}.{f.name}")
+    elif isinstance(b, (list, np.ndarray)) and not isinstance(b, (str, bytes)):
+        assert len(a) == len(b), where
+        for i, (x, y) in enumerate(zip(a, b, strict=True)):
+            _same(x, y, f"{where}[{i}]")
+    elif isinstance(b, float) and math.isnan(b):
+        assert math.isnan(a), where
+    else:
+        assert a == b, where
+
+
+def test_own_cdr_decoder_equals_rosbags_on_every_message(rec_file):
+    path, _live, _counts = rec_file
+    rec = open_recording(path)
+    for topic, info in rec.topics.items():
+        for m, (_lt, mine) in zip(rec.messages[topic], rec.decoded(topic), strict=True):
+            _same(mine, TS.deserialize_cdr(m.data, info.type), topic)
+
+
+def test_cdr_decoder_rejects_short_payload(rec_file):
+    path, _live, _counts = rec_file
+    rec = open_recording(path)
+    dec = rec.decoder("/absorber/truth")
+    with pytest.raises(McapError, match="does not match the schema|runs past the end"):
+        dec(rec.messages["/absorber/truth"][0].data[:40])

@@ -21,6 +21,7 @@ from mcap.opcode import Opcode
 from mcap.records import Channel, Chunk, DataEnd, Footer, Header, Message, Metadata, Schema, Statistics
 from mcap.stream_reader import breakup_chunk
 
+from .cdr import make_decoder
 from .errors import CorruptMcapError, ForeignMcapError, McapError, NotMcapError, TruncatedMcapError
 from .writer import RESULT_METADATA, RUN_METADATA
 
@@ -74,20 +75,14 @@ class Recording:
         return _json_values(self.metadata.get(RESULT_METADATA, {}))
 
     def decoder(self, topic: str) -> Callable[[bytes], Any]:
-        """A CDR decoder for `topic` built from its recorded schema (mcap-ros2-support)."""
+        """A CDR decoder for `topic` built from its recorded schema (`cdr.make_decoder`)."""
         dec = self._decoders.get(topic)
         if dec is None:
-            from mcap.records import Schema as S
-            from mcap_ros2.decoder import DecoderFactory
-
             info = self.topics[topic]
-            schema = S(id=info.channel_id, name=info.type, encoding=info.schema_encoding,
-                       data=info.schema_text.encode())
-            d = DecoderFactory().decoder_for(info.message_encoding, schema)
-            if d is None:
+            if info.message_encoding != "cdr" or info.schema_encoding != "ros2msg":
                 raise ForeignMcapError(self.path, f"topic {topic!r} is {info.message_encoding!r}/"
                                        f"{info.schema_encoding!r}, not ROS 2 cdr/ros2msg")
-            dec = d
+            dec = make_decoder(info.type, info.schema_text)
             self._decoders[topic] = dec
         return dec
 
@@ -219,7 +214,7 @@ def _flatten(obj: Any, prefix: str, out: dict[str, Any]) -> None:
         return
     if isinstance(obj, (str, bytes)):
         return
-    if isinstance(obj, (list, tuple)):
+    if isinstance(obj, (list, tuple, np.ndarray)):
         for i, v in enumerate(obj):
             _flatten(v, f"{prefix}[{i}]", out)
         return
@@ -235,7 +230,7 @@ def _flatten(obj: Any, prefix: str, out: dict[str, Any]) -> None:
         # a named vector (JointState): one column per name
         for vec in ("position", "velocity", "effort"):
             vals = getattr(obj, vec, None)
-            if isinstance(vals, list) and len(vals) == len(names):
+            if isinstance(vals, (list, np.ndarray)) and len(vals) == len(names):
                 for nm, v in zip(names, vals, strict=True):
                     out[nm if vec == "position" else f"{vec}.{nm}"] = float(v)
         if "header" in slots:
