@@ -15,6 +15,40 @@ STAGES = ("rest", "closed", "sdp", "idp", "sodp", "gidp", "open", "track", "pass
 
 
 @dataclass(frozen=True)
+class ChannelSpec:
+    """A sensor channel's datasheet values the estimator may use (never its bias or the truth)."""
+
+    enabled: bool = True
+    noise: float = 0.0
+    """White-noise standard deviation (SI unit of the channel)."""
+    lsb: float = 0.0
+    """Quantisation step (0: none)."""
+    lag: float = 0.0
+    """First-order lag time constant, s."""
+    latency: int = 0
+    """Delay in control steps."""
+
+
+@dataclass(frozen=True)
+class SensorKnowledge:
+    """Datasheet knowledge of the four sensor channels (defaults: ideal sensors)."""
+
+    pressure: ChannelSpec = ChannelSpec()
+    temperature: ChannelSpec = ChannelSpec()
+    acceleration: ChannelSpec = ChannelSpec()
+    displacement: ChannelSpec = ChannelSpec()
+
+    @classmethod
+    def from_scenario(cls, s: Scenario) -> SensorKnowledge:
+        def spec(p) -> ChannelSpec:  # type: ignore[no-untyped-def]
+            lsb = (p.range_max - p.range_min) / (2**p.bits - 1) if p.bits else 0.0
+            return ChannelSpec(p.enabled, p.noise, lsb, p.lag, p.latency)
+
+        se = s.sensors
+        return cls(spec(se.pressure), spec(se.temperature), spec(se.acceleration), spec(se.displacement))
+
+
+@dataclass(frozen=True)
 class ControllerConfig:
     """What the controller knows (control.md): geometry, gas, stroke, valve limits, step and nominal mass.
 
@@ -39,6 +73,8 @@ class ControllerConfig:
     T01: float
     T02: float
     gas: GasConstants = field(repr=False, compare=False, default=None)  # type: ignore[assignment]
+    sensors: SensorKnowledge = field(default_factory=SensorKnowledge)
+    """Sensor datasheet values (noise, resolution, lag, latency) for the state estimator."""
 
     def __post_init__(self) -> None:
         if self.gas is None:
@@ -52,6 +88,7 @@ class ControllerConfig:
             A1=r.A1, A2=r.A2, h01=r.h01, h02=r.h02, stroke=r.stroke, R=s.gas.R, kappa=s.gas.kappa,
             area_min=s.valve.area_min, area_max=s.valve.area_max, dt=s.control.step, mass=s.nominal_mass,
             safe_area=safe, passive_area=s.passive.area, p01=r.p01, p02=r.p02, T01=r.T01, T02=r.T02,
+            sensors=SensorKnowledge.from_scenario(s),
         )
 
 

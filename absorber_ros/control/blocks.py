@@ -1,0 +1,343 @@
+"""The IPC blocks (control.md, Figs. 5-6), each a separate, testable unit.
+
+- `koc`: kinematic block, Kinematic Optimality Condition (Eq. 30)
+- `identify`: identification block, the force difference ΔF (Eq. 38)
+- `StepModel`: the one-step predictive model (Eqs. 39-44), a simplification of the plant's model
+  that reuses the gas and valve laws of `physics.gas` (no second copy)
+- `sdp`: Straightforward Dynamics Prediction with an extreme valve (Eq. 47)
+- `inverse_dynamics`: IDP (Eqs. 48-53) and Generalised IDP (Eqs. 59-69) for a kinematics family
+- `sodp_bounded`, `sodp_linear`: Sub-Optimal Dynamics Prediction (Eqs. 54-58)
+
+Hot-path code on plain Python floats (NumPy scalar arithmetic is several times slower).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from typing import NamedTuple
+
+from ..physics.gas import area_for_flow, orifice_flow
+from .base import ControllerConfig
+
+
+class GasState(NamedTuple):
+    """The (estimated) rig state at one instant: kinematics, both chambers and the identified ΔF."""
+
+    u: float
+    v: float
+    a: float
+    p1: float
+    p2: float
+    T1: float
+    T2: float
+    m1: float
+    m2: float
+    dF: float
+
+
+def koc(u: float, v: float, d: float, eps: float = 1e-6) -> float:
+    """Eq. 30: the constant acceleration that stops the object exactly at `d`, -v²/(2 (d - u)).
+
+    `eps` (m) bounds the divisor so that the condition stays finite at the end of the stroke.
+    """
+    return -v * v / (2.0 * max(d - u, eps))
+
+
+def identify(mass: float, a: float, p1: float, p2: float, A1: float, A2: float) -> float:
+    """Eq. 38: ΔF = F_ext - F_dist = M a + F_pneu, assumed constant over the coming step (N)."""
+    return mass * a + p2 * A2 - p1 * A1
+
+
+class StepModel:
+    """One-step predictive model (Eqs. 39-44) from the state at `t_i` with ΔF frozen.
+
+    States ``u, v, m2``: ``m1 = m - m2``; ``p2`` from the upstream isentropic relation
+    ``p2 V2^κ / m2^κ = p2_i V2_i^κ / m2_i^κ``; ``p1`` from the step's energy balance
+    ``½ M v_i² - ½ M v² + ΔF (u - u_i) = (p1 V1 + p2 V2 - p1_i V1_i - p2_i V2_i)/(κ-1)``;
+    the valve flow from `physics.gas.orifice_flow` (the plant's law); ``M a = ΔF - F_pneu``.
+    Call `begin(x)` once per step, then `algebraic`, `accel`, `rhs`, `integrate`.
+    """
+
+    def __init__(self, cfg: ControllerConfig, mass: float | None = None) -> None:
+        self.cfg = cfg
+        self.g = cfg.gas
+        self.A1, self.A2, self.h01, self.h02 = cfg.A1, cfg.A2, cfg.h01, cfg.h02
+        self.k = cfg.kappa
+        self.R = cfg.R
+        self.M = cfg.mass if mass is None else mass
+        self.x0: GasState | None = None
+
+    def begin(self, x: GasState) -> None:
+        """Freeze the step's reference state (energy, isentropic constant, ΔF)."""
+        self.x0 = x
+        self.ui, self.vi, self.dF = x.u, x.v, x.dF
+        self.V1i = self.A1 * (self.h01 + x.u)
+        self.V2i = self.A2 * (self.h02 - x.u)
+        self.Ei = x.p1 * self.V1i + x.p2 * self.V2i
+        self.m = x.m1 + x.m2
+        self.c2 = x.p2 / (x.m2 / self.V2i) ** self.k  # p2 = c2 (m2/V2)^κ
+        self.Kv = 0.5 * self.M * x.v * x.v
+
+    def algebraic(self, u: float, v: float, m2: float) -> tuple[float, float, float, float, float, float]:
+        """p1, p2, T1, T2, V1, V2 from the three states (Eqs. 41-44)."""
+        V1 = self.A1 * (self.h01 + u)
+        V2 = self.A2 * (self.h02 - u)
+        p2 = self.c2 * (m2 / V2) ** self.k
+        E = self.Ei + (self.k - 1.0) * (self.Kv - 0.5 * self.M * v * v + self.dF * (u - self.ui))
+        p1 = (E - p2 * V2) / V1
+        R = self.R
+        return p1, p2, p1 * V1 / ((self.m - m2) * R), p2 * V2 / (m2 * R), V1, V2
+
+    def accel(self, u: float, v: float, m2: float) -> float:
+        """Eq. 39: a = (ΔF - F_pneu)/M."""
+        p1, p2, _, _, _, _ = self.algebraic(u, v, m2)
+        return (self.dF - p2 * self.A2 + p1 * self.A1) / self.M
+
+    def rhs(self, u: float, v: float, m2: float, area: float) -> tuple[float, float, float]:
+        """d(u, v, m2)/dt for valve area `area` (Eq. 40: flow from the plant's orifice law)."""
+        p1, p2, T1, T2, _, _ = self.algebraic(u, v, m2)
+        q, _ = orifice_flow(area, p2, T2, p1, T1, self.g)
+        return v, (self.dF - p2 * self.A2 + p1 * self.A1) / self.M, -q
+
+    def rk4(self, u: float, v: float, m2: float, h: float, a0: float, am: float, a1: float
+            ) -> tuple[float, float, float]:
+        """One RK4 step of length `h` with the valve area at its start, middle and end."""
+        f = self.rhs
+        k1 = f(u, v, m2, a0)
+        hh = 0.5 * h
+        k2 = f(u + hh * k1[0], v + hh * k1[1], m2 + hh * k1[2], am)
+        k3 = f(u + hh * k2[0], v + hh * k2[1], m2 + hh * k2[2], am)
+        k4 = f(u + h * k3[0], v + h * k3[1], m2 + h * k3[2], a1)
+        h6 = h / 6.0
+        return (u + h6 * (k1[0] + 2.0 * (k2[0] + k3[0]) + k4[0]),
+                v + h6 * (k1[1] + 2.0 * (k2[1] + k3[1]) + k4[1]),
+                m2 + h6 * (k1[2] + 2.0 * (k2[2] + k3[2]) + k4[2]))
+
+    def state(self, u: float, v: float, m2: float) -> GasState:
+        """The full `GasState` at (u, v, m2) under the current step's reference."""
+        p1, p2, T1, T2, _, _ = self.algebraic(u, v, m2)
+        a = (self.dF - p2 * self.A2 + p1 * self.A1) / self.M
+        return GasState(u, v, a, p1, p2, T1, T2, self.m - m2, m2, self.dF)
+
+    def integrate(self, x: GasState, area: Callable[[float], float], duration: float, n: int = 2) -> GasState:
+        """Predict the state after `duration` under the opening `area(s)`, s in [0, 1] (RK4, `n` steps)."""
+        self.begin(x)
+        u, v, m2 = x.u, x.v, x.m2
+        h = duration / n
+        for j in range(n):
+            s0, s1 = j / n, (j + 1) / n
+            u, v, m2 = self.rk4(u, v, m2, h, area(s0), area(0.5 * (s0 + s1)), area(s1))
+        return self.state(u, v, m2)
+
+
+# ----------------------------------------------------------------------------- SDP (Eq. 47)
+
+class SDPResult(NamedTuple):
+    """Outcome of the straightforward prediction with an extreme valve."""
+
+    reached: bool
+    """Whether the predicted `a` reaches the target inside the step."""
+    s: float
+    """Fraction of the step at which it does (1.0 when it does not)."""
+    state: GasState
+    """Predicted state at `s`."""
+    area: float
+    """The extreme opening used."""
+
+
+def extreme_area(cfg: ControllerConfig, a: float, a_target: float) -> float:
+    """Eq. 47: closed valve when the deceleration is too small (a > a_opt), fully open otherwise."""
+    return cfg.area_min if a > a_target else cfg.area_max
+
+
+def sdp(model: StepModel, x: GasState, a_target: float, dt: float, n: int = 4) -> SDPResult:
+    """Straightforward Dynamics Prediction: integrate with the extreme valve and find `t_cc`.
+
+    Returns where the predicted acceleration first crosses `a_target` inside the step (linear
+    interpolation between RK4 sub-steps, then an RK4 step to that instant for the state).
+    """
+    area = extreme_area(model.cfg, x.a, a_target)
+    model.begin(x)
+    e_prev = x.a - a_target
+    if e_prev == 0.0:
+        return SDPResult(True, 0.0, x, area)
+    u, v, m2 = x.u, x.v, x.m2
+    h = dt / n
+    for j in range(n):
+        u1, v1, m21 = model.rk4(u, v, m2, h, area, area, area)
+        e = model.accel(u1, v1, m21) - a_target
+        if (e > 0.0) != (e_prev > 0.0) or e == 0.0:
+            f = e_prev / (e_prev - e)
+            uc, vc, m2c = model.rk4(u, v, m2, f * h, area, area, area)
+            return SDPResult(True, (j + f) / n, model.state(uc, vc, m2c), area)
+        u, v, m2, e_prev = u1, v1, m21, e
+    return SDPResult(False, 1.0, model.state(u, v, m2), area)
+
+
+# ----------------------------------------------------------------------------- IDP / GIDP (Eqs. 48-53, 59-69)
+
+Kinematics = Callable[[float], tuple[float, float, float, float]]
+"""τ (s from the base instant) -> (a, v, u, jerk) of an assumed motion."""
+
+
+def polynomial_kinematics(x: GasState, c1: float, c2: float = 0.0, c0: float | None = None) -> Kinematics:
+    """a(τ) = c0 + c1 τ + c2 τ² from the base state `x` (c0 defaults to x.a), with v, u integrated."""
+    a0 = x.a if c0 is None else c0
+    v0, u0 = x.v, x.u
+
+    def kin(t: float) -> tuple[float, float, float, float]:
+        t2 = t * t
+        return (a0 + c1 * t + c2 * t2, v0 + a0 * t + 0.5 * c1 * t2 + c2 * t2 * t / 3.0,
+                u0 + v0 * t + 0.5 * a0 * t2 + c1 * t2 * t / 6.0 + c2 * t2 * t2 / 12.0, c1 + 2.0 * c2 * t)
+
+    return kin
+
+
+def inverse_dynamics(model: StepModel, x: GasState, kin: Kinematics, taus: Sequence[float]) -> list[float]:
+    """Valve areas that make the rig follow the kinematics `kin` from the base state `x`.
+
+    At each τ: the pneumatic force follows the motion equation, F_pneu = F_pneu_i - M (a* - a_i)
+    (Eqs. 49/66); with the energy balance (Eqs. 51/68) this is a 2×2 linear system for p1, p2;
+    m2 from the isentropic relation (Eqs. 52/69); T2 = p2 V2/(m2 R); ṁ2 from the time derivative of
+    the same relations (p1' V1 + p2' V2 = κ v F_pneu, p2' A2 - p1' A1 = -M jerk); Av from Eq. 53.
+    Unclipped: a negative area means the valve cannot follow (it asks for gas into chamber 2).
+    """
+    A1, A2, h01, h02, k, R, M = model.A1, model.A2, model.h01, model.h02, model.k, model.R, model.M
+    g = model.g
+    Fp_i = x.p2 * A2 - x.p1 * A1
+    dF = M * x.a + Fp_i
+    V1i, V2i = A1 * (h01 + x.u), A2 * (h02 - x.u)
+    Ei = x.p1 * V1i + x.p2 * V2i
+    Kv = 0.5 * M * x.v * x.v
+    r = A2 / A1
+    inv_k = 1.0 / k
+    m2i, p2i = x.m2, x.p2
+    out = []
+    for tau in taus:
+        a, v, u, j = kin(tau)
+        Fp = Fp_i - M * (a - x.a)
+        V1, V2 = A1 * (h01 + u), A2 * (h02 - u)
+        E = Ei + (k - 1.0) * (Kv - 0.5 * M * v * v + dF * (u - x.u))
+        den = r * V1 + V2
+        p2 = (E + Fp * V1 / A1) / den
+        p1 = (p2 * A2 - Fp) / A1
+        if p2 <= 0.0 or p1 <= 0.0:
+            out.append(math.nan)
+            continue
+        m2 = m2i * (p2 / p2i) ** inv_k * V2 / V2i
+        T2 = p2 * V2 / (m2 * R)
+        dp2 = (k * v * Fp - M * j * V1 / A1) / den
+        dm2 = m2 * (inv_k * dp2 / p2 - A2 * v / V2)
+        out.append(area_for_flow(-dm2, p2, T2, p1, g) if p2 > p1 else (0.0 if dm2 >= 0.0 else math.inf))
+    return out
+
+
+def gidp_linear_target(a_i: float, a_opt: float) -> float:
+    """Eq. 62 (derived): b_opt = (3 a_opt - a_i)/2 minimises ∫_0^1 (a_i (1-s) + b s - a_opt)² ds."""
+    return 0.5 * (3.0 * a_opt - a_i)
+
+
+def linear_kinematics(x: GasState, a_opt: float, dt: float) -> Kinematics:
+    """Eq. 60: a(t) = a_i + (b_opt - a_i) τ/Δt."""
+    return polynomial_kinematics(x, (gidp_linear_target(x.a, a_opt) - x.a) / dt)
+
+
+def quadratic_kinematics(x: GasState, a_opt: float, dt: float) -> Kinematics:
+    """a(t) = a_i + c1 τ + c2 τ² minimising ∫_0^1 (a - a_opt)² ds: c1 = -4 e0/Δt, c2 = 10 e0/(3 Δt²).
+
+    (e0 = a_i - a_opt; the best L2 approximation of -e0 in span{s, s²}; ends at e0/3.)
+    """
+    e0 = x.a - a_opt
+    return polynomial_kinematics(x, -4.0 * e0 / dt, 10.0 * e0 / (3.0 * dt * dt))
+
+
+def exponential_kinematics(x: GasState, a_opt: float, dt: float, rate: float = 3.0) -> Kinematics:
+    """a(t) = a_opt + (a_i - a_opt) exp(-rate τ/Δt): the discrepancy decays by e^-rate per step."""
+    e0 = x.a - a_opt
+    lam = rate / dt
+    v0, u0 = x.v, x.u
+
+    def kin(t: float) -> tuple[float, float, float, float]:
+        ex = math.exp(-lam * t)
+        i1 = (1.0 - ex) / lam
+        i2 = (t - i1) / lam
+        return a_opt + e0 * ex, v0 + a_opt * t + e0 * i1, u0 + v0 * t + 0.5 * a_opt * t * t + e0 * i2, -lam * e0 * ex
+
+    return kin
+
+
+KINEMATICS: dict[str, Callable[[GasState, float, float], Kinematics]] = {
+    "linear": linear_kinematics,
+    "quadratic": quadratic_kinematics,
+    "exponential": exponential_kinematics,
+}
+
+
+def idp(model: StepModel, x: GasState, taus: Sequence[float]) -> list[float]:
+    """Eqs. 48-53: hold the acceleration at x.a from the base state (constant pneumatic force)."""
+    return inverse_dynamics(model, x, polynomial_kinematics(x, 0.0), taus)
+
+
+# ----------------------------------------------------------------------------- SODP (Eqs. 54-58)
+
+def step_cost(model: StepModel, x: GasState, area: float, a_opt: float, dt: float, n: int = 4) -> float:
+    """Eq. 55: ∫_{t_i}^{t_i+Δt} (a(Av, t) - a_opt)² dt on the predictive model (RK4 + Simpson)."""
+    model.begin(x)
+    u, v, m2 = x.u, x.v, x.m2
+    h = dt / n
+    e = x.a - a_opt
+    acc = e * e
+    for j in range(n):
+        u, v, m2 = model.rk4(u, v, m2, h, area, area, area)
+        e = model.accel(u, v, m2) - a_opt
+        acc += (e * e) * (1.0 if j == n - 1 else (4.0 if j % 2 == 0 else 2.0))
+    return acc * h / 3.0
+
+
+def sodp_bounded(model: StepModel, x: GasState, a_opt: float, dt: float, guess: float | None = None,
+                 xatol: float = 1e-10) -> float:
+    """Eqs. 55-56: bounded scalar minimisation of `step_cost` over [Av_min, Av_max] near the IDP guess.
+
+    The cost is convex in Av; the search starts on a bracket around the guess and widens to the
+    full range if the minimum sits on the bracket's edge.
+    """
+    from scipy.optimize import minimize_scalar
+
+    cfg = model.cfg
+    lo, hi = cfg.area_min, cfg.area_max
+    span = hi - lo
+
+    def cost(a: float) -> float:
+        return step_cost(model, x, a, a_opt, dt)
+
+    if guess is not None and math.isfinite(guess):
+        g = min(max(guess, lo), hi)
+        blo, bhi = max(lo, g - 0.1 * span), min(hi, g + 0.1 * span)
+        r = minimize_scalar(cost, bounds=(blo, bhi), method="bounded", options={"xatol": xatol})
+        if (r.x - blo > 2 * xatol or blo == lo) and (bhi - r.x > 2 * xatol or bhi == hi):
+            return float(r.x)
+    r = minimize_scalar(cost, bounds=(lo, hi), method="bounded", options={"xatol": xatol})
+    return float(r.x)
+
+
+def sodp_linear(model: StepModel, x: GasState, a_opt: float, dt: float) -> float:
+    """Eqs. 57-58: closed-form constant opening from one explicit Euler step of the predictive model.
+
+    One Euler step gives the end-of-step acceleration a_1(Av), affine in Av (the flow is linear in
+    the area at the step's start); with a linear in time over the step the cost
+    ∫_0^1 (e0 + (a_1 - a_i) s)² ds is minimal at a_1 = a_i - 3 e0/2 (e0 = a_i - a_opt).
+    Unclipped.
+    """
+    model.begin(x)
+    p1, p2, T1, T2, _, _ = model.algebraic(x.u, x.v, x.m2)
+    q_unit, _ = orifice_flow(1.0, p2, T2, p1, T1, model.g)  # flow per m² of opening
+    u1, v1 = x.u + x.v * dt, x.v + x.a * dt
+    a_closed = model.accel(u1, v1, x.m2)
+    ref = model.cfg.area_max if model.cfg.area_max > 0.0 else 1e-6
+    a_ref = model.accel(u1, v1, x.m2 - q_unit * ref * dt)
+    slope = (a_ref - a_closed) / ref
+    target = x.a - 1.5 * (x.a - a_opt)
+    if slope == 0.0:
+        return model.cfg.area_min if target > a_closed else model.cfg.area_max
+    return (target - a_closed) / slope

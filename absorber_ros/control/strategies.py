@@ -1,0 +1,312 @@
+"""The IPC strategies (Table 1) and the classical AIA baseline, registered by name.
+
+Every controller sees only its `ControllerConfig` and the `SensorSample`s; a `StateEstimator`
+turns the samples into the state at the control instant. Per step (control.md):
+kinematic block (KOC) -> identification (ΔF, inside the estimator) -> prediction -> correction.
+
+- `two_stage`: SDP with the extreme valve until a reaches a_opt, then IDP for the rest of the step
+- `constant_valve`: SDP first (extreme opening when a_opt is not reachable), else one SODP opening
+  (closed form, Eqs. 57-58); `constant_valve_bounded` uses the bounded minimisation (Eqs. 55-56)
+- `constant_valve_alt`: no prediction step, closed-form SODP every step, clipped
+- `assumed_kinematics`: GIDP with linear assumed kinematics (Eqs. 59-69);
+  `assumed_kinematics_quadratic`, `assumed_kinematics_exponential`: the other families
+- `aia`: identify v0 at onset, plan the feasible path once, track it open-loop in time
+
+End of the stroke: below `freeze_fraction` of the onset velocity the KOC target is frozen (its
+divisor d - u vanishes there); once the estimated velocity falls below `stop_fraction` of it, the
+object counts as stopped and the valve opens fully so that the pressures equalise (small rebound).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+from ..estimation import StateEstimator
+from ..physics.plant import SensorSample, ValveCommand
+from . import register
+from .base import ControllerConfig, StepCommand
+from .blocks import (
+    KINEMATICS,
+    GasState,
+    StepModel,
+    extreme_area,
+    idp,
+    inverse_dynamics,
+    koc,
+    linear_kinematics,
+    polynomial_kinematics,
+    sdp,
+    sodp_bounded,
+    sodp_linear,
+)
+
+Plan = tuple[tuple[float, ...], str, float]
+"""(profile of areas over the step, stage, predicted end-of-step acceleration)."""
+
+
+class IPCController:
+    """Shared frame of the IPC strategies: estimation, KOC, end-of-stroke and fault handling."""
+
+    name = "ipc"
+
+    def __init__(self, cfg: ControllerConfig, n_profile: int = 5, freeze_fraction: float = 0.1,
+                 stop_fraction: float = 0.01, post_stop: str = "open") -> None:
+        self.cfg = cfg
+        self.model = StepModel(cfg)
+        self.est = StateEstimator(cfg, StepModel(cfg))
+        self.n = max(n_profile, 2)
+        self.grid = tuple(j / (self.n - 1) for j in range(self.n))
+        self.taus = tuple(s * cfg.dt for s in self.grid)
+        self.freeze_fraction = freeze_fraction
+        self.stop_fraction = stop_fraction
+        self.post_area = cfg.area_max if post_stop == "open" else cfg.area_min
+        self.reset()
+
+    def reset(self) -> None:
+        self.est.reset()
+        self.stopped = False
+        self.a_freeze = math.nan
+
+    # ------------------------------------------------------------------ the loop
+    def step(self, sample: SensorSample) -> StepCommand:
+        t0 = time.perf_counter()
+        try:
+            profile, stage, a_opt, dF, a_pred, fault = self._step(sample)
+            cmd = ValveCommand(profile, sample.step)
+        except Exception as exc:  # never raise into the loop: report and fall back to the safe area
+            cmd = ValveCommand.constant(self.cfg.safe_area, sample.step)
+            stage, a_opt, dF, a_pred, fault = "safe", math.nan, math.nan, math.nan, (
+                f"internal error: {type(exc).__name__}: {exc}")
+        self.est.commanded(cmd)
+        return StepCommand(cmd, stage, a_opt, dF, a_pred, time.perf_counter() - t0, fault)
+
+    def _step(self, sample: SensorSample) -> tuple[tuple[float, ...], str, float, float, float, str]:
+        cfg = self.cfg
+        e = self.est.update(sample)
+        if e.fault:
+            return (cfg.safe_area,), "safe", math.nan, math.nan, math.nan, e.fault
+        if e.phase == "rest" or e.state is None:
+            return (cfg.area_min,), "rest", math.nan, math.nan, math.nan, ""
+        x = e.state
+        v_on = self.est.v_onset
+        if not self.stopped and x.v <= self.stop_fraction * v_on:
+            self.stopped = True
+        if self.stopped:
+            return (self.post_area,), "stopped", math.nan, x.dF, math.nan, ""
+        if x.v < self.freeze_fraction * v_on:
+            if math.isnan(self.a_freeze):
+                self.a_freeze = koc(x.u, x.v, cfg.stroke)
+            a_opt = self.a_freeze
+        else:
+            a_opt = koc(x.u, x.v, cfg.stroke)
+        profile, stage, a_pred = self.correct(x, a_opt)
+        lo, hi = cfg.area_min, cfg.area_max
+        prof = tuple(lo if not (a >= lo) else (hi if a > hi else a) for a in profile)  # NaN -> lo
+        return prof, stage, a_opt, x.dF, a_pred, ""
+
+    def correct(self, x: GasState, a_opt: float) -> Plan:
+        raise NotImplementedError
+
+    # ------------------------------------------------------------------ helpers
+    def _label(self, areas: list[float], default: str) -> str:
+        lo, hi = self.cfg.area_min, self.cfg.area_max
+        if all(not (a > lo) for a in areas):
+            return "closed"
+        if all(a >= hi for a in areas):
+            return "open"
+        return default
+
+
+class AssumedKinematics(IPCController):
+    """Strategy 3 (Sect. 6): assumed kinematics over the step + Generalised IDP (Eqs. 59-69)."""
+
+    name = "assumed_kinematics"
+
+    def __init__(self, cfg: ControllerConfig, family: str = "linear", **kw: object) -> None:
+        super().__init__(cfg, **kw)  # type: ignore[arg-type]
+        if family not in KINEMATICS:
+            raise ValueError(f"`family` {family!r} is not one of {', '.join(KINEMATICS)}")
+        self.family = family
+        self.kin = KINEMATICS[family]
+        if family != "linear":
+            self.name = f"assumed_kinematics_{family}"
+
+    def correct(self, x: GasState, a_opt: float) -> Plan:
+        dt = self.cfg.dt
+        kin = linear_kinematics(x, a_opt, dt) if self.family == "linear" else self.kin(x, a_opt, dt)
+        areas = inverse_dynamics(self.model, x, kin, self.taus)
+        return tuple(areas), self._label(areas, "gidp"), kin(dt)[0]
+
+
+class TwoStage(IPCController):
+    """Strategy 1 (Sect. 4): SDP with the extreme valve until a = a_opt, then IDP (Eqs. 47-53)."""
+
+    name = "two_stage"
+
+    def __init__(self, cfg: ControllerConfig, n_profile: int = 11, sdp_substeps: int = 4, **kw: object) -> None:
+        super().__init__(cfg, n_profile=n_profile, **kw)  # type: ignore[arg-type]
+        self.sdp_n = sdp_substeps
+
+    def correct(self, x: GasState, a_opt: float) -> Plan:
+        cfg, dt = self.cfg, self.cfg.dt
+        r = sdp(self.model, x, a_opt, dt, self.sdp_n)
+        if not r.reached:
+            return (r.area,), "closed" if r.area <= cfg.area_min else "open", r.state.a
+        sc = r.s
+        xc = r.state
+        grid = self.grid
+        # IDP from t_cc: the samples after s_cc follow Eq. 53, those before keep the extreme opening
+        after = [j for j, s in enumerate(grid) if s > sc]
+        taus = [(grid[j] - sc) * dt for j in after]
+        idp_areas = idp(self.model, xc, [0.0, *taus])
+        prof = [r.area] * len(grid)
+        for j, a in zip(after, idp_areas[1:], strict=True):
+            prof[j] = a
+        if after:
+            j1 = after[0]
+            if j1 > 0:
+                # the interval holding s_cc: keep its mean opening right (extreme before, IDP after)
+                s0, s1 = grid[j1 - 1], grid[j1]
+                w = (sc - s0) / (s1 - s0)
+                a_c = idp_areas[0] if math.isfinite(idp_areas[0]) else r.area
+                mean = w * r.area + (1.0 - w) * 0.5 * (a_c + prof[j1])
+                prof[j1 - 1] = 2.0 * mean - prof[j1]
+            else:
+                prof[0] = idp_areas[0]
+        return tuple(prof), "idp" if sc < 1e-9 else "sdp", xc.a
+
+
+class ConstantValve(IPCController):
+    """Strategy 2 (Sect. 5): one constant opening per step from SODP (Eqs. 54-58).
+
+    `standard=True` runs SDP first and keeps the extreme opening when a_opt is not reachable in
+    the step; `standard=False` is the alternative version (SODP every step, clipped).
+    `method`: 'linear' (closed form, Eqs. 57-58) or 'bounded' (minimisation from the IDP guess).
+    """
+
+    name = "constant_valve"
+
+    def __init__(self, cfg: ControllerConfig, standard: bool = True, method: str = "linear", **kw: object) -> None:
+        super().__init__(cfg, **kw)  # type: ignore[arg-type]
+        if method not in ("linear", "bounded"):
+            raise ValueError(f"`method` {method!r} is not one of linear, bounded")
+        self.standard = standard
+        self.method = method
+        self.name = ("constant_valve" if standard else "constant_valve_alt") + ("_bounded" if method == "bounded" else "")
+
+    def correct(self, x: GasState, a_opt: float) -> Plan:
+        cfg, dt = self.cfg, self.cfg.dt
+        if self.standard:
+            ext = extreme_area(cfg, x.a, a_opt)
+            # the closed-form opening tells cheaply whether the extreme valve is needed at all
+            guess = sodp_linear(self.model, x, a_opt, dt)
+            if not (cfg.area_min < guess < cfg.area_max):
+                r = sdp(self.model, x, a_opt, dt, 2)
+                if not r.reached:
+                    return (ext,), "closed" if ext <= cfg.area_min else "open", r.state.a
+        if self.method == "bounded":
+            g = idp(self.model, x, (0.0,))[0]
+            area = sodp_bounded(self.model, x, a_opt, dt, g)
+        else:
+            area = sodp_linear(self.model, x, a_opt, dt)
+        area_c = min(max(area, cfg.area_min), cfg.area_max) if math.isfinite(area) else cfg.area_min
+        a_pred = x.a - 1.5 * (x.a - a_opt) if area_c == area else math.nan
+        return (area_c,), self._label([area_c], "sodp"), a_pred
+
+
+class AIA(IPCController):
+    """Classical Adaptive Impact Absorption (Sect. 2.2): identify, plan once, track open-loop.
+
+    `identify_steps` samples after the onset, v0 is taken from the estimator (M is the nominal
+    mass); the classical approach knows no disturbance, so ΔF = 0 unless `identify_force` (then
+    the ΔF identified at that instant is frozen for the whole stroke). The feasible path (closed valve to the KOC level, then constant force to d; Eqs. 25-26) is
+    predicted with the step model and its valve schedule computed by inverse dynamics; the
+    schedule is then played back in time without feedback.
+    """
+
+    name = "aia"
+
+    def __init__(self, cfg: ControllerConfig, identify_steps: int = 5, identify_force: bool = False,
+                 **kw: object) -> None:
+        super().__init__(cfg, **kw)  # type: ignore[arg-type]
+        self.identify_steps = identify_steps
+        self.identify_force = identify_force
+
+    def reset(self) -> None:
+        super().reset()
+        self.k_move = 0
+        self.schedule: list[tuple[float, ...]] | None = None
+        self.k_plan = 0
+        self.a_plat = math.nan
+
+    def _step(self, sample: SensorSample) -> tuple[tuple[float, ...], str, float, float, float, str]:
+        cfg = self.cfg
+        if self.schedule is None:
+            e = self.est.update(sample)
+            if e.fault:
+                return (cfg.safe_area,), "safe", math.nan, math.nan, math.nan, e.fault
+            if e.phase == "rest" or e.state is None:
+                return (cfg.area_min,), "rest", math.nan, math.nan, math.nan, ""
+            self.k_move += 1
+            if self.k_move < self.identify_steps:
+                return (cfg.area_min,), "closed", math.nan, e.state.dF, math.nan, ""
+            x = e.state if self.identify_force else e.state._replace(dF=0.0, a=-(e.state.p2 * cfg.A2 - e.state.p1 * cfg.A1) / cfg.mass)
+            self.schedule = self._plan(x)
+            self.k_plan = 0
+        k = self.k_plan
+        self.k_plan += 1
+        if k < len(self.schedule):
+            prof = self.schedule[k]
+            stage = "closed" if max(prof) <= cfg.area_min else "track"
+            return prof, stage, -self.a_plat, math.nan, math.nan, ""
+        return (self.post_area,), "stopped", math.nan, math.nan, math.nan, ""
+
+    def _plan(self, x: GasState) -> list[tuple[float, ...]]:
+        cfg, dt, m = self.cfg, self.cfg.dt, self.model
+        d = cfg.stroke
+        lo, hi = cfg.area_min, cfg.area_max
+        # closed valve until the deceleration reaches the KOC level (predicted, ΔF frozen)
+        t_sw = 0.0
+        for _ in range(int(0.2 / dt)):
+            r = sdp(m, x, koc(x.u, x.v, d), dt, 2)
+            if r.reached and r.area <= lo:
+                t_sw += r.s * dt
+                x = r.state
+                break
+            x = m.integrate(x, lambda s: lo, dt, 2)
+            t_sw += dt
+        a_c = koc(x.u, x.v, d)
+        self.a_plat = -a_c
+        # plateau: constant deceleration from the switch state to v = 0 (Eqs. 25-26, 48-53)
+        xc = x._replace(a=a_c)
+        kin = polynomial_kinematics(xc, 0.0)
+        T = x.v / -a_c if a_c < 0.0 else 0.0
+        sched: list[tuple[float, ...]] = []
+        for k in range(int(math.ceil((t_sw + T) / dt))):
+            ts = [(k + s) * dt for s in self.grid]
+            taus = [min(max(t - t_sw, 0.0), T) for t in ts]
+            areas = inverse_dynamics(m, xc, kin, taus)
+            sched.append(tuple(lo if (t < t_sw or not (a >= lo)) else min(a, hi)
+                               for t, a in zip(ts, areas, strict=True)))
+        return sched
+
+
+def _factory(cls: type, **kw: object):  # type: ignore[no-untyped-def]
+    def make(cfg: ControllerConfig) -> IPCController:
+        return cls(cfg, **kw)  # type: ignore[no-any-return]
+
+    return make
+
+
+register("two_stage", _factory(TwoStage))
+register("constant_valve", _factory(ConstantValve, standard=True))
+register("constant_valve_alt", _factory(ConstantValve, standard=False))
+register("constant_valve_bounded", _factory(ConstantValve, standard=True, method="bounded"))
+register("assumed_kinematics", _factory(AssumedKinematics))
+register("assumed_kinematics_quadratic", _factory(AssumedKinematics, family="quadratic"))
+register("assumed_kinematics_exponential", _factory(AssumedKinematics, family="exponential"))
+register("aia", _factory(AIA))
+
+IPC_STRATEGIES = ("two_stage", "constant_valve", "constant_valve_alt", "assumed_kinematics")
+"""The paper's three strategies (two versions of the second)."""

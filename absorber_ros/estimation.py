@@ -1,0 +1,275 @@
+"""State estimator: u, v, a, the gas state and ΔF from the sensor samples only (control.md).
+
+A three-state Kalman filter ``[u, v, ΔF]`` in the sensors' time base:
+
+- process: ``M a = ΔF - F_pneu`` with the *measured* pneumatic force as a known input (the
+  pressure sensors are far more precise than the accelerometer: 0.5 kPa on 1257 mm² is 0.6 N,
+  2 m/s² on 5 kg is 10 N), integrated exactly for an acceleration linear over the step;
+  ΔF (Eq. 38) is a random walk;
+- measurements: displacement ``u`` and the identified force ``M a_meas + F_pneu_meas = ΔF``;
+  when the displacement sensor is off or drops out, the gas-state displacement of control.md
+  (or, while the valve has stayed closed, chamber 2's isentropic law) replaces it.
+
+Impact onset is detected from the displacement (or the gas state), the velocity initialised from
+the first moving sample and refined by the filter. The total gas mass comes from the rest state.
+The pressure bias is calibrated at rest when it is statistically significant. Temperatures are
+taken from the isentropic law of chamber 2 unless the sensors are lag- and noise-free. A sensor
+latency of L steps is bridged by predicting the state forward through the last L commands with
+the controller's own one-step model (`control.blocks.StepModel`).
+Plain Python floats throughout (this runs every 0.1 ms).
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from typing import NamedTuple
+
+from .control.base import ControllerConfig
+from .control.blocks import GasState, StepModel
+from .physics.plant import SensorSample, ValveCommand
+
+P_MAX = 1.0e8
+"""Pressures above this (Pa) are garbage."""
+
+
+class Estimate(NamedTuple):
+    """The estimator's answer for one sample."""
+
+    phase: str
+    """'rest' before the impact is detected, 'moving' after."""
+    state: GasState | None
+    """Estimated state at the sample's control instant (None at rest or on a fault)."""
+    fault: str
+    """Non-empty when the sample cannot be used (says why)."""
+    onset: bool = False
+    """True on the sample at which the impact was detected."""
+
+
+class StateEstimator:
+    """Kalman filter on [u, v, ΔF] with pressures as input; see the module docstring."""
+
+    def __init__(self, cfg: ControllerConfig, model: StepModel | None = None,
+                 q_force: float = 2.0e4, q_accel: float = 0.3) -> None:
+        """`q_force`: ΔF random-walk rate (N/s per step, 1σ); `q_accel`: model acceleration error (m/s²)."""
+        self.cfg = cfg
+        self.model = model if model is not None else StepModel(cfg)
+        sk = cfg.sensors
+        self.L = max(sk.pressure.latency, sk.acceleration.latency, sk.displacement.latency)
+        self.dt = dt = cfg.dt
+        M = cfg.mass
+        self.M = M
+        sp = math.hypot(sk.pressure.noise, sk.pressure.lsb / math.sqrt(12.0))
+        self.sig_p = sp
+        self.sig_Fp = sp * math.hypot(cfg.A1, cfg.A2)
+        su = math.hypot(sk.displacement.noise, sk.displacement.lsb / math.sqrt(12.0))
+        self.sig_u = su
+        self.R_u = su * su + 1e-14
+        sa = sk.acceleration.noise
+        self.R_F = M * M * (sa * sa + 1e-4) + self.sig_Fp**2
+        self.q_v = (dt * (self.sig_Fp / M + q_accel)) ** 2
+        self.q_F = (dt * q_force) ** 2
+        self.q_u = (0.5 * dt * dt * (self.sig_Fp / M + q_accel)) ** 2
+        tk = sk.temperature
+        self.temps_exact = tk.enabled and tk.noise == 0.0 and tk.lag == 0.0 and tk.latency == self.L
+        self.u_enabled = sk.displacement.enabled
+        self.a_enabled = sk.acceleration.enabled
+        # detection threshold: 6 sigma of the displacement reading (or of chamber 2's gas-state one)
+        su_gas = cfg.h02 / (cfg.kappa * cfg.p02) * sp
+        self.u_thr = max(6.0 * (su if self.u_enabled else su_gas) + 2.0 * sk.displacement.lsb, 2e-6)
+        R, k = cfg.R, cfg.kappa
+        self.m_total = cfg.p01 * cfg.A1 * cfg.h01 / (R * cfg.T01) + cfg.p02 * cfg.A2 * cfg.h02 / (R * cfg.T02)
+        self.m02 = cfg.p02 * cfg.A2 * cfg.h02 / (R * cfg.T02)
+        self.iso_e = (k - 1.0) / k
+        self.reset()
+
+    # ------------------------------------------------------------------ lifecycle
+    def reset(self) -> None:
+        self.phase = "rest"
+        self.n_rest = 0
+        self.sum_p1 = self.sum_p2 = 0.0
+        self.bias1 = self.bias2 = 0.0
+        self.u = self.v = self.F = 0.0
+        self.Puu = self.Puv = self.PuF = self.Pvv = self.PvF = self.PFF = 0.0
+        self.Fp_prev = math.nan
+        self.cmds: deque[ValveCommand] = deque(maxlen=max(self.L, 1))
+        self.valve_closed_so_far = True
+        self.v_onset = math.nan
+        self.last: GasState | None = None
+
+    def commanded(self, cmd: ValveCommand) -> None:
+        """Tell the estimator the (clipped) command sent for the coming step (for the latency bridge)."""
+        self.cmds.append(cmd)
+        if self.phase == "moving" and max(cmd.profile) > self.cfg.area_min:
+            self.valve_closed_so_far = False
+
+    # ------------------------------------------------------------------ helpers
+    def _gas(self, u: float, v: float, a: float, p1: float, p2: float, T1m: float, T2m: float, F: float) -> GasState:
+        cfg = self.cfg
+        R = cfg.R
+        V1 = cfg.A1 * (cfg.h01 + u)
+        V2 = cfg.A2 * (cfg.h02 - u)
+        if self.temps_exact and T2m > 0.0:
+            T2 = T2m
+        else:
+            T2 = cfg.T02 * (p2 / cfg.p02) ** self.iso_e  # chamber 2 only loses gas: isentropic
+        m2 = p2 * V2 / (R * T2)
+        m1 = self.m_total - m2
+        T1 = p1 * V1 / (m1 * R) if m1 > 0.0 else (T1m if T1m > 0.0 else cfg.T01)
+        return GasState(u, v, a, p1, p2, T1, T2, m1, m2, F)
+
+    def gas_displacement(self, p1: float, p2: float, T1: float, T2: float) -> float:
+        """control.md: u from the gas state with m1 + m2 = m (NaN when ill-conditioned)."""
+        cfg = self.cfg
+        R = cfg.R
+        r1, r2 = p1 * cfg.A1 / (R * T1), p2 * cfg.A2 / (R * T2)
+        den = r1 - r2
+        if abs(den) < 0.05 * r2:
+            return math.nan
+        return (self.m_total - r1 * cfg.h01 - r2 * cfg.h02) / den
+
+    def _pseudo_u(self, p1: float, p2: float, T1m: float, T2m: float) -> tuple[float, float]:
+        """Displacement from the gas when the sensor gives none: (value, variance) or (NaN, 0)."""
+        cfg = self.cfg
+        T2 = T2m if (self.temps_exact and T2m > 0.0) else cfg.T02 * (p2 / cfg.p02) ** self.iso_e
+        if self.valve_closed_so_far:
+            # chamber 2 has kept its rest mass: V2 = m02 R T2 / p2
+            u = cfg.h02 - self.m02 * cfg.R * T2 / (p2 * cfg.A2)
+            s = cfg.h02 / (cfg.kappa * p2) * self.sig_p
+            return u, s * s + 1e-14
+        if not (T1m > 0.0):
+            return math.nan, 0.0
+        u = self.gas_displacement(p1, p2, T1m, T2)
+        sig = 2e-6 if self.temps_exact else 2e-3
+        return u, sig * sig
+
+    # ------------------------------------------------------------------ main entry
+    def update(self, s: SensorSample) -> Estimate:
+        """Fuse one sample; returns the state at the sample's control instant."""
+        cfg = self.cfg
+        p1, p2 = s.p1, s.p2
+        if not (0.0 < p1 < P_MAX and 0.0 < p2 < P_MAX):  # also catches NaN
+            self._coast()
+            return Estimate(self.phase, None, f"pressure sample unusable (p1={p1!r} Pa, p2={p2!r} Pa)")
+        um = s.u if (self.u_enabled and math.isfinite(s.u) and abs(s.u) < 10.0 * cfg.h02) else math.nan
+        am = s.a if (math.isfinite(s.a) and abs(s.a) < 1e6) else math.nan
+        A1, A2, M, dt = cfg.A1, cfg.A2, self.M, self.dt
+        if self.phase == "rest":
+            if not math.isfinite(um):
+                um = self._pseudo_u(p1, p2, s.T1, s.T2)[0]
+            if not (um > self.u_thr):
+                self.n_rest += 1
+                self.sum_p1 += p1
+                self.sum_p2 += p2
+                return Estimate("rest", None, "")
+            self._calibrate()
+            p1, p2 = p1 - self.bias1, p2 - self.bias2
+            Fp = p2 * A2 - p1 * A1
+            F = M * am + Fp if math.isfinite(am) else 0.0
+            # the impact happened within the last step: u grew from 0 in about one step
+            v0 = um / dt
+            self.u, self.v, self.F = um, v0, F
+            self.Puu = self.R_u + um * um * 0.01
+            self.Pvv = (0.5 * v0) ** 2 + 4.0 * self.R_u / (dt * dt)
+            self.PFF = self.R_F + (M * 50.0) ** 2
+            self.Puv = self.PuF = self.PvF = 0.0
+            self.Fp_prev = Fp
+            self.phase = "moving"
+            self.v_onset = v0
+            st = self._gas(self.u, self.v, (F - Fp) / M, p1, p2, s.T1, s.T2, F)
+            return Estimate("moving", self._bridge(st), "", True)
+        p1, p2 = p1 - self.bias1, p2 - self.bias2
+        Fp = p2 * A2 - p1 * A1
+        self._predict(Fp)
+        if math.isfinite(um):
+            self._update_u(um, self.R_u)
+        else:
+            ug, Rg = self._pseudo_u(p1, p2, s.T1, s.T2)
+            if math.isfinite(ug):
+                self._update_u(ug, Rg + self.R_u)
+        if self.a_enabled and math.isfinite(am):
+            self._update_F(M * am + Fp)
+        st = self._gas(self.u, self.v, (self.F - Fp) / M, p1, p2, s.T1, s.T2, self.F)
+        if not (st.m1 > 0.0 and st.m2 > 0.0 and -cfg.h01 < st.u < cfg.h02):
+            return Estimate(self.phase, None, f"estimated state not physical (u={st.u:.4g} m, m1={st.m1:.3g} kg)")
+        return Estimate("moving", self._bridge(st), "")
+
+    def _calibrate(self) -> None:
+        """Pressure bias from the rest samples, applied only when significant (3 sigma)."""
+        n = self.n_rest
+        if n == 0:
+            return
+        tol = 3.0 * self.sig_p / math.sqrt(n) + 1e-9
+        b1 = self.sum_p1 / n - self.cfg.p01
+        b2 = self.sum_p2 / n - self.cfg.p02
+        self.bias1 = b1 if abs(b1) > tol else 0.0
+        self.bias2 = b2 if abs(b2) > tol else 0.0
+
+    def _bridge(self, st: GasState) -> GasState:
+        """Predict across the sensor latency through the commands already sent (StepModel)."""
+        self.last = st
+        if self.L == 0 or not self.cmds:
+            return st
+        x = st
+        cmds = list(self.cmds)[-self.L:]
+        for c in cmds:
+            x = self.model.integrate(x, c.at, self.dt, 2)
+        return x
+
+    # ------------------------------------------------------------------ Kalman filter
+    def _coast(self) -> None:
+        if self.phase == "moving":
+            self._predict(self.Fp_prev)
+
+    def _predict(self, Fp: float) -> None:
+        """x_k = Φ x_{k-1} + input: acceleration (ΔF - F_pneu)/M linear over the step."""
+        dt, M = self.dt, self.M
+        F0 = self.Fp_prev if math.isfinite(self.Fp_prev) else Fp
+        a0 = (self.F - F0) / M
+        a1 = (self.F - Fp) / M
+        self.u += self.v * dt + dt * dt * (a0 / 3.0 + a1 / 6.0)
+        self.v += 0.5 * dt * (a0 + a1)
+        self.Fp_prev = Fp
+        c, e = 0.5 * dt * dt / M, dt / M
+        uu, uv, uF, vv, vF, FF = self.Puu, self.Puv, self.PuF, self.Pvv, self.PvF, self.PFF
+        r0 = uu + dt * uv + c * uF
+        r1 = uv + dt * vv + c * vF
+        r2 = uF + dt * vF + c * FF
+        s1 = vv + e * vF
+        s2 = vF + e * FF
+        self.Puu = r0 + dt * r1 + c * r2 + self.q_u
+        self.Puv = r1 + e * r2
+        self.PuF = r2
+        self.Pvv = s1 + e * s2 + self.q_v
+        self.PvF = s2
+        self.PFF = FF + self.q_F
+
+    def _update_u(self, z: float, R: float) -> None:
+        uu, uv, uF, vv, vF, FF = self.Puu, self.Puv, self.PuF, self.Pvv, self.PvF, self.PFF
+        S = uu + R
+        ku, kv, kF = uu / S, uv / S, uF / S
+        y = z - self.u
+        self.u += ku * y
+        self.v += kv * y
+        self.F += kF * y
+        self.Puu = uu - ku * uu
+        self.Puv = uv - ku * uv
+        self.PuF = uF - ku * uF
+        self.Pvv = vv - kv * uv
+        self.PvF = vF - kv * uF
+        self.PFF = FF - kF * uF
+
+    def _update_F(self, z: float) -> None:
+        uu, uv, uF, vv, vF, FF = self.Puu, self.Puv, self.PuF, self.Pvv, self.PvF, self.PFF
+        S = FF + self.R_F
+        ku, kv, kF = uF / S, vF / S, FF / S
+        y = z - self.F
+        self.u += ku * y
+        self.v += kv * y
+        self.F += kF * y
+        self.Puu = uu - ku * uF
+        self.Puv = uv - ku * vF
+        self.PuF = uF - ku * FF
+        self.Pvv = vv - kv * vF
+        self.PvF = vF - kv * FF
+        self.PFF = FF - kF * FF
