@@ -51,7 +51,7 @@ class IPCController:
     name = "ipc"
 
     def __init__(self, cfg: ControllerConfig, n_profile: int = 5, freeze_fraction: float = 0.1,
-                 stop_fraction: float = 0.01, post_stop: str = "open") -> None:
+                 stop_fraction: float = 0.002, post_stop: str = "open") -> None:
         self.cfg = cfg
         self.model = StepModel(cfg)
         self.est = StateEstimator(cfg, StepModel(cfg))
@@ -254,13 +254,19 @@ class AIA(IPCController):
             x = e.state if self.identify_force else e.state._replace(dF=0.0, a=-(e.state.p2 * cfg.A2 - e.state.p1 * cfg.A1) / cfg.mass)
             self.schedule = self._plan(x)
             self.k_plan = 0
+        # the estimator keeps running only to tell when the object has stopped
+        e = self.est.update(sample)
+        if e.state is not None and e.state.v <= self.stop_fraction * self.est.v_onset:
+            self.stopped = True
         k = self.k_plan
         self.k_plan += 1
-        if k < len(self.schedule):
-            prof = self.schedule[k]
-            stage = "closed" if max(prof) <= cfg.area_min else "track"
-            return prof, stage, -self.a_plat, math.nan, math.nan, ""
-        return (self.post_area,), "stopped", math.nan, math.nan, math.nan, ""
+        if self.stopped:
+            return (self.post_area,), "stopped", math.nan, math.nan, math.nan, ""
+        prof = self.schedule[min(k, len(self.schedule) - 1)]
+        if k >= len(self.schedule):
+            prof = (prof[-1],)  # past the planned stop: hold the last opening until it stops
+        stage = "closed" if max(prof) <= cfg.area_min else "track"
+        return prof, stage, -self.a_plat, math.nan, math.nan, ""
 
     def _plan(self, x: GasState) -> list[tuple[float, ...]]:
         cfg, dt, m = self.cfg, self.cfg.dt, self.model

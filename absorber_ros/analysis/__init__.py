@@ -1,0 +1,1 @@
+"""Analysis of runs: plots and reports (no ROS)."""

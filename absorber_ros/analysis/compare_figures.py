@@ -1,0 +1,147 @@
+"""Figures comparing controllers on one scenario, like the paper's Figs. 7-14.
+
+`compare_figures(runs, oracle, out_dir)` writes four PNGs from the runs' traces (truth columns):
+valve opening vs time, total absorber force vs displacement and vs time, and deceleration vs the
+KOC optimum, one panel per controller where curves would overlap. Plotting only; no simulation.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from pathlib import Path
+
+import numpy as np
+
+from ..oracle import OracleResult
+from ..sim import RunResult
+
+COLORS = ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown", "tab:pink", "tab:gray",
+          "tab:olive", "tab:cyan")
+
+
+def _stroke_part(r: RunResult, extra: float = 0.002) -> np.ndarray:
+    """Mask of samples from the impact to `extra` s after the stop."""
+    t = r.trace.t_rel
+    st = r.metrics.get("stop_time")
+    end = (st if st is not None else t[-1]) + extra
+    return (t >= 0.0) & (t <= end)
+
+
+def _panels(n: int):  # type: ignore[no-untyped-def]
+    import matplotlib.pyplot as plt
+
+    cols = 2 if n > 1 else 1
+    rows = int(math.ceil(n / cols))
+    fig, axes = plt.subplots(rows, cols, figsize=(6.0 * cols, 2.9 * rows), sharex=True, squeeze=False)
+    for ax in list(axes.flat)[n:]:
+        ax.set_visible(False)
+    return fig, list(axes.flat)[:n]
+
+
+def compare_figures(runs: Mapping[str, RunResult], oracle: OracleResult, out_dir: str | Path,
+                    title: str = "") -> list[Path]:
+    """Write the comparison PNGs into `out_dir`; returns their paths."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    names = list(runs)
+    paths: list[Path] = []
+    a_plat = oracle.plateau_deceleration
+    suffix = f" — {title}" if title else ""
+
+    # 1. valve opening vs time (Figs. 7, 9, 12)
+    fig, axes = _panels(len(names))
+    for i, (ax, n) in enumerate(zip(axes, names, strict=False)):
+        r = runs[n]
+        m = _stroke_part(r)
+        ax.plot(r.trace.t_rel[m] * 1e3, r.trace["Av"][m] * 1e6, color=COLORS[i % len(COLORS)], lw=1.2,
+                drawstyle="default", label=f"{n}")
+        ax.set_ylabel("valve opening Av (mm²)")
+        ax.set_ylim(-0.5, None)
+        ax.grid(alpha=0.3)
+        ax.legend(loc="upper left", fontsize=8)
+    for ax in list(axes)[-2:]:
+        ax.set_xlabel("time from impact (ms)")
+    fig.suptitle("Valve opening vs time" + suffix)
+    fig.tight_layout()
+    paths.append(out / "valve_opening.png")
+    fig.savefig(paths[-1], dpi=120)
+    plt.close(fig)
+
+    # 2. total force vs displacement (Figs. 8, 10, 13)
+    fig, ax = plt.subplots(figsize=(8.0, 5.0))
+    for i, n in enumerate(names):
+        r = runs[n]
+        m = _stroke_part(r, 0.0)
+        ax.plot(r.trace["u"][m] * 1e3, r.trace["F_abs"][m], color=COLORS[i % len(COLORS)], lw=1.2,
+                label=f"{n} (ratio {r.metrics['optimality_ratio']:.3f})")
+    M = _mass(runs)
+    if M and not math.isnan(oracle.switch_displacement):
+        ax.hlines(M * a_plat, oracle.switch_displacement * 1e3, _stroke(runs) * 1e3, colors="k", linestyles="--",
+                  lw=1.0, label=f"feasible optimum plateau ({M * a_plat:.0f} N)")
+    ax.axvline(_stroke(runs) * 1e3, color="0.5", lw=0.8, ls=":", label="stroke d")
+    ax.set_xlabel("piston displacement u (mm)")
+    ax.set_ylabel("total absorber force F_abs (N)")
+    ax.set_title("Total force vs displacement" + suffix)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8, loc="upper left")
+    fig.tight_layout()
+    paths.append(out / "force_displacement.png")
+    fig.savefig(paths[-1], dpi=120)
+    plt.close(fig)
+
+    # 3. total force vs time
+    fig, ax = plt.subplots(figsize=(8.0, 5.0))
+    for i, n in enumerate(names):
+        r = runs[n]
+        m = _stroke_part(r)
+        ax.plot(r.trace.t_rel[m] * 1e3, r.trace["F_abs"][m], color=COLORS[i % len(COLORS)], lw=1.2, label=n)
+    if M:
+        ax.axhline(M * a_plat, color="k", ls="--", lw=1.0, label="feasible optimum plateau")
+    ax.set_xlabel("time from impact (ms)")
+    ax.set_ylabel("total absorber force F_abs (N)")
+    ax.set_title("Total force vs time" + suffix)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8, loc="upper right")
+    fig.tight_layout()
+    paths.append(out / "force_time.png")
+    fig.savefig(paths[-1], dpi=120)
+    plt.close(fig)
+
+    # 4. deceleration vs the KOC optimum (Figs. 11, 14)
+    fig, axes = _panels(len(names))
+    for i, (ax, n) in enumerate(zip(axes, names, strict=False)):
+        r = runs[n]
+        m = _stroke_part(r)
+        t = r.trace.t_rel[m] * 1e3
+        ax.plot(t, -r.trace["a"][m], color=COLORS[i % len(COLORS)], lw=1.2, label=f"{n}: -a")
+        ax.plot(t, -r.trace["a_opt"][m], color="k", lw=0.9, ls=":", label="KOC optimum -a_opt (Eq. 30)")
+        ax.axhline(a_plat, color="0.4", ls="--", lw=0.8, label=f"feasible optimum {a_plat:.0f} m/s²")
+        top = max(2.2 * a_plat, float(np.nanmax(-r.trace["a"][m])) * 1.05 if m.any() else 0.0)
+        ax.set_ylim(-0.1 * a_plat, min(top, 4.0 * a_plat))
+        ax.set_ylabel("deceleration -a (m/s²)")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7, loc="upper left")
+    for ax in list(axes)[-2:]:
+        ax.set_xlabel("time from impact (ms)")
+    fig.suptitle("Deceleration vs the KOC optimum" + suffix)
+    fig.tight_layout()
+    paths.append(out / "deceleration.png")
+    fig.savefig(paths[-1], dpi=120)
+    plt.close(fig)
+    return paths
+
+
+def _mass(runs: Mapping[str, RunResult]) -> float:
+    r = next(iter(runs.values()))
+    return float(r.info.get("mass", 0.0))
+
+
+def _stroke(runs: Mapping[str, RunResult]) -> float:
+    r = next(iter(runs.values()))
+    return float(r.info.get("stroke", 0.09))

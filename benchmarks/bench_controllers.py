@@ -1,0 +1,172 @@
+"""Controller benchmarks: compute per step, the ratio table, and the robustness grid.
+
+    PYTHONPATH=. python benchmarks/bench_controllers.py [--compute] [--table] [--grid] [--jobs N]
+
+Writes benchmarks/results/controllers.json and controllers.md (the sections that were run).
+Compute: each strategy on the default impact, `--repeat` runs, every step timed with
+perf_counter_ns around `controller.step` (the sim loop's own timing); median, p99, max in µs.
+Table: optimality ratio etc. for every strategy on default/elastic/viscous (ideal sensors) and
+noisy (+ elastic, + viscous). Grid: mass x velocity x disturbance with ideal sensors.
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import json
+import math
+import time
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+import numpy as np
+
+from absorber_ros.control import make_controller
+from absorber_ros.params import load_scenario
+from absorber_ros.sim import run_loop, simulate
+
+OUT = Path(__file__).resolve().parent / "results"
+STRATEGIES = ("two_stage", "constant_valve", "constant_valve_alt", "assumed_kinematics")
+BASELINES = ("passive", "aia")
+EXTRA = ("constant_valve_bounded", "assumed_kinematics_quadratic", "assumed_kinematics_exponential")
+TABLE_CASES = {
+    "default": ("default", {}),
+    "elastic": ("elastic", {}),
+    "viscous": ("viscous", {}),
+    "noisy": ("noisy", {}),
+    "noisy+elastic": ("noisy", {"disturbance.stiffness": 2000.0}),
+    "noisy+viscous": ("noisy", {"disturbance.damping": 40.0}),
+}
+
+
+def compute(repeat: int) -> dict:
+    s = load_scenario("default")
+    out = {}
+    for name in (*STRATEGIES, *BASELINES, *EXTRA):
+        ctrl = make_controller(name, s)
+        us: list[float] = []
+        for _ in range(repeat):
+            trace, _ = run_loop(s, ctrl)
+            c = trace.columns["compute_us"]
+            us.extend(c[np.isfinite(c) & (trace.t_rel >= 0.0)].tolist())
+        a = np.array(us)
+        out[name] = {"median": float(np.median(a)), "p99": float(np.percentile(a, 99)), "max": float(a.max()),
+                     "steps": int(a.size)}
+        print(f"compute {name:32s} median {out[name]['median']:7.1f} µs  p99 {out[name]['p99']:7.1f}  "
+              f"max {out[name]['max']:8.1f}  ({a.size} steps)", flush=True)
+    return out
+
+
+KEYS = ("optimality_ratio", "peak_deceleration", "feasible_optimum_deceleration", "stop_displacement",
+        "max_displacement", "bottomed", "energy_absorbed_fraction", "tracking_rms", "plateau_flatness",
+        "valve_switches", "rebound_velocity", "feasible")
+
+
+def _run(args: tuple[str, dict, str]) -> dict:
+    scen, ov, ctrl = args
+    s = load_scenario(scen, ov)
+    m = simulate(s, ctrl).metrics
+    return {k: m[k] for k in KEYS} | {"controller_step_us_median": m["controller_step_us"]["median"]}
+
+
+def table(jobs: int) -> dict:
+    names = (*STRATEGIES, *BASELINES, *EXTRA)
+    tasks = [(case, sc, ov, c) for case, (sc, ov) in TABLE_CASES.items() for c in names]
+    with ProcessPoolExecutor(jobs) as ex:
+        res = list(ex.map(_run, [(sc, ov, c) for _, sc, ov, c in tasks]))
+    out: dict = {}
+    for (case, _, _, c), m in zip(tasks, res, strict=True):
+        out.setdefault(case, {})[c] = m
+    return out
+
+
+def grid(jobs: int) -> dict:
+    masses = (2.5, 4.0, 5.0, 6.0, 7.5)
+    vels = (3.0, 4.0, 5.0, 6.0)
+    dists = {"none": {}, "elastic": {"disturbance.stiffness": 2000.0}, "viscous": {"disturbance.damping": 40.0}}
+    tasks = []
+    for (M, v0), (dn, dov) in itertools.product(itertools.product(masses, vels), dists.items()):
+        if M < 4.0 and dn != "none":
+            continue  # the issue's grid: 2.5 kg only without disturbance
+        for c in STRATEGIES:
+            tasks.append(((M, v0, dn, c), ("default", {"impact.mass": M, "impact.velocity": v0, **dov}, c)))
+    with ProcessPoolExecutor(jobs) as ex:
+        res = list(ex.map(_run, [t for _, t in tasks]))
+    rows = [dict(mass=M, velocity=v0, disturbance=dn, controller=c, **m)
+            for ((M, v0, dn, c), _), m in zip(tasks, res, strict=True)]
+    worst = {c: max((r for r in rows if r["controller"] == c), key=lambda r: r["optimality_ratio"]) for c in STRATEGIES}
+    return {"rows": rows, "worst": worst,
+            "bottomed": [r for r in rows if r["bottomed"]],
+            "max_stop_error_mm": max(abs(r["stop_displacement"] - 0.09) * 1e3 for r in rows)}
+
+
+def markdown(res: dict) -> str:
+    lines = ["# Controller benchmarks", "", f"Generated {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())} by "
+             "`PYTHONPATH=. python benchmarks/bench_controllers.py`.", ""]
+    if "compute" in res:
+        lines += ["## Compute per step (default impact, µs)", "", "| controller | median | p99 | max | steps |",
+                  "| --- | ---: | ---: | ---: | ---: |"]
+        for n, r in res["compute"].items():
+            lines.append(f"| {n} | {r['median']:.1f} | {r['p99']:.1f} | {r['max']:.1f} | {r['steps']} |")
+        lines.append("")
+    if "table" in res:
+        cases = list(res["table"])
+        lines += ["## Optimality ratio (peak deceleration / feasible optimum)", "",
+                  "| controller | " + " | ".join(cases) + " |", "| --- |" + " ---: |" * len(cases)]
+        for c in next(iter(res["table"].values())):
+            cells = []
+            for case in cases:
+                m = res["table"][case][c]
+                cells.append(f"{m['optimality_ratio']:.4f}" + (" (bottomed)" if m["bottomed"] else ""))
+            lines.append(f"| {c} | " + " | ".join(cells) + " |")
+        lines += ["", "Stop position error |u_stop - d| (mm), energy absorbed (%), rebound (m/s):", "",
+                  "| controller | " + " | ".join(cases) + " |", "| --- |" + " --- |" * len(cases)]
+        for c in next(iter(res["table"].values())):
+            cells = []
+            for case in cases:
+                m = res["table"][case][c]
+                cells.append(f"{abs(m['stop_displacement'] - 0.09) * 1e3:.3f} / {m['energy_absorbed_fraction'] * 100:.2f} /"
+                             f" {m['rebound_velocity']:.3f}")
+            lines.append(f"| {c} | " + " | ".join(cells) + " |")
+        lines.append("")
+    if "grid" in res:
+        g = res["grid"]
+        lines += ["## Robustness grid (ideal sensors; mass 4-7.5 kg x v0 3-6 m/s x {none, k=2000, c=40}, "
+                  "and 2.5 kg without disturbance)", "",
+                  f"{len(g['rows'])} runs; bottomed: {len(g['bottomed'])}; largest |u_stop - d|: "
+                  f"{g['max_stop_error_mm']:.3f} mm", "", "| controller | worst ratio | at (M, v0, disturbance) |",
+                  "| --- | ---: | --- |"]
+        for c, r in g["worst"].items():
+            lines.append(f"| {c} | {r['optimality_ratio']:.4f} | {r['mass']} kg, {r['velocity']} m/s, {r['disturbance']} |")
+        lines.append("")
+    return "\n".join(lines)
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--compute", action="store_true")
+    p.add_argument("--table", action="store_true")
+    p.add_argument("--grid", action="store_true")
+    p.add_argument("--repeat", type=int, default=5)
+    p.add_argument("--jobs", type=int, default=2)
+    a = p.parse_args()
+    if not (a.compute or a.table or a.grid):
+        a.compute = a.table = a.grid = True
+    OUT.mkdir(exist_ok=True)
+    path = OUT / "controllers.json"
+    res = json.loads(path.read_text()) if path.exists() else {}
+    if a.compute:
+        res["compute"] = compute(a.repeat)
+    if a.table:
+        res["table"] = table(a.jobs)
+    if a.grid:
+        res["grid"] = grid(a.jobs)
+    clean = json.loads(json.dumps(res, default=float).replace("NaN", "null"))
+    path.write_text(json.dumps(clean, indent=1))
+    (OUT / "controllers.md").write_text(markdown(res))
+    print(markdown(res))
+    _ = math
+
+
+if __name__ == "__main__":
+    main()
