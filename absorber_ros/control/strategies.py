@@ -67,6 +67,8 @@ class IPCController:
         self.est.reset()
         self.stopped = False
         self.a_freeze = math.nan
+        self.x_last: GasState | None = None
+        """The estimated state the last command was computed from (for tests and diagnostics)."""
 
     # ------------------------------------------------------------------ the loop
     def step(self, sample: SensorSample) -> StepCommand:
@@ -89,6 +91,7 @@ class IPCController:
         if e.phase == "rest" or e.state is None:
             return (cfg.area_min,), "rest", math.nan, math.nan, math.nan, ""
         x = e.state
+        self.x_last = x
         v_on = self.est.v_onset
         if not self.stopped and x.v <= self.stop_fraction * v_on:
             self.stopped = True
