@@ -105,7 +105,7 @@ def test_step_model_predicts_the_plant_over_one_step(default, closed_run):
 
         plant = Plant(s)
         nxt = plant.step(closed_run[k].state, ValveCommand.constant(area), np.random.default_rng(0)).truth
-        pred = m.integrate(x, lambda _s: area, cfg.dt, 4)
+        pred = m.integrate(x, lambda _s, area=area: area, cfg.dt, 4)
         assert pred.u == pytest.approx(nxt.u, rel=1e-8)
         assert pred.v == pytest.approx(nxt.v, rel=1e-8)
         assert pred.p2 == pytest.approx(nxt.p2, rel=1e-6)
