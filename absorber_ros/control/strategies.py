@@ -30,7 +30,6 @@ from .blocks import (
     KINEMATICS,
     GasState,
     StepModel,
-    extreme_area,
     idp,
     inverse_dynamics,
     koc,
@@ -51,7 +50,8 @@ class IPCController:
     name = "ipc"
 
     def __init__(self, cfg: ControllerConfig, n_profile: int = 5, freeze_fraction: float = 0.1,
-                 stop_fraction: float = 0.002, post_stop: str = "open") -> None:
+                 stop_fraction: float = 0.002, post_stop: str = "open", post_ramp: int = 0,
+                 open_lead: float = 2e-4) -> None:
         self.cfg = cfg
         self.model = StepModel(cfg)
         self.est = StateEstimator(cfg, StepModel(cfg))
@@ -61,12 +61,16 @@ class IPCController:
         self.freeze_fraction = freeze_fraction
         self.stop_fraction = stop_fraction
         self.post_area = cfg.area_max if post_stop == "open" else cfg.area_min
+        self.post_ramp = post_ramp
+        self.open_lead = open_lead
         self.reset()
 
     def reset(self) -> None:
         self.est.reset()
         self.stopped = False
         self.a_freeze = math.nan
+        self._last_area = self.cfg.area_min
+        self._post_k = 0
         self.x_last: GasState | None = None
         """The estimated state the last command was computed from (for tests and diagnostics)."""
 
@@ -81,6 +85,8 @@ class IPCController:
             stage, a_opt, dF, a_pred, fault = "safe", math.nan, math.nan, math.nan, (
                 f"internal error: {type(exc).__name__}: {exc}")
         self.est.commanded(cmd)
+        if not self.stopped:
+            self._last_area = cmd.profile[-1]
         return StepCommand(cmd, stage, a_opt, dF, a_pred, time.perf_counter() - t0, fault)
 
     def _step(self, sample: SensorSample) -> tuple[tuple[float, ...], str, float, float, float, str]:
@@ -93,10 +99,10 @@ class IPCController:
         x = e.state
         self.x_last = x
         v_on = self.est.v_onset
-        if not self.stopped and x.v <= self.stop_fraction * v_on:
+        if not self.stopped and (x.v <= self.stop_fraction * v_on or x.v <= -self.a_freeze * self.open_lead):
             self.stopped = True
         if self.stopped:
-            return (self.post_area,), "stopped", math.nan, x.dF, math.nan, ""
+            return self._post_stop(), "stopped", math.nan, x.dF, math.nan, ""
         if x.v < self.freeze_fraction * v_on:
             if math.isnan(self.a_freeze):
                 self.a_freeze = koc(x.u, x.v, cfg.stroke)
@@ -110,6 +116,16 @@ class IPCController:
 
     def correct(self, x: GasState, a_opt: float) -> Plan:
         raise NotImplementedError
+
+    def _post_stop(self) -> tuple[float, ...]:
+        """After the stop: move the valve to `post_area` over `post_ramp` steps (pressures equalise)."""
+        a0 = self._last_area
+        n = self.post_ramp
+        k = self._post_k
+        self._post_k += 1
+        if n <= 0 or k >= n:
+            return (self.post_area,)
+        return (a0 + (self.post_area - a0) * k / n, a0 + (self.post_area - a0) * (k + 1) / n)
 
     # ------------------------------------------------------------------ helpers
     def _label(self, areas: list[float], default: str) -> str:
@@ -201,13 +217,10 @@ class ConstantValve(IPCController):
     def correct(self, x: GasState, a_opt: float) -> Plan:
         cfg, dt = self.cfg, self.cfg.dt
         if self.standard:
-            ext = extreme_area(cfg, x.a, a_opt)
-            # the closed-form opening tells cheaply whether the extreme valve is needed at all
-            guess = sodp_linear(self.model, x, a_opt, dt)
-            if not (cfg.area_min < guess < cfg.area_max):
-                r = sdp(self.model, x, a_opt, dt, 2)
-                if not r.reached:
-                    return (ext,), "closed" if ext <= cfg.area_min else "open", r.state.a
+            # prediction step (Fig. 5): the extreme opening for the whole step when a_opt is out of reach
+            r = sdp(self.model, x, a_opt, dt, 2)
+            if not r.reached:
+                return (r.area,), "closed" if r.area <= cfg.area_min else "open", r.state.a
         if self.method == "bounded":
             g = idp(self.model, x, (0.0,))[0]
             area = sodp_bounded(self.model, x, a_opt, dt, g)
@@ -264,7 +277,7 @@ class AIA(IPCController):
         k = self.k_plan
         self.k_plan += 1
         if self.stopped:
-            return (self.post_area,), "stopped", math.nan, math.nan, math.nan, ""
+            return self._post_stop(), "stopped", math.nan, math.nan, math.nan, ""
         prof = self.schedule[min(k, len(self.schedule) - 1)]
         if k >= len(self.schedule):
             prof = (prof[-1],)  # past the planned stop: hold the last opening until it stops
