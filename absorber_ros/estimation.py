@@ -27,6 +27,7 @@ from typing import NamedTuple
 
 from .control.base import ControllerConfig
 from .control.blocks import GasState, StepModel
+from .physics.gas import orifice_flow
 from .physics.plant import SensorSample, ValveCommand
 
 P_MAX = 1.0e8
@@ -92,8 +93,10 @@ class StateEstimator:
         self.u = self.v = self.F = 0.0
         self.Puu = self.Puv = self.PuF = self.Pvv = self.PvF = self.PFF = 0.0
         self.Fp_prev = math.nan
-        self.cmds: deque[ValveCommand] = deque(maxlen=max(self.L, 1))
+        self.cmds: deque[ValveCommand] = deque(maxlen=self.L + 1)
         self.valve_closed_so_far = True
+        self.m2_track = self.m02
+        self.p_prev: tuple[float, float] | None = None
         self.v_onset = math.nan
         self.last: GasState | None = None
 
@@ -128,20 +131,44 @@ class StateEstimator:
             return math.nan
         return (self.m_total - r1 * cfg.h01 - r2 * cfg.h02) / den
 
-    def _pseudo_u(self, p1: float, p2: float, T1m: float, T2m: float) -> tuple[float, float]:
-        """Displacement from the gas when the sensor gives none: (value, variance) or (NaN, 0)."""
+    def _track_mass(self, p1: float, p2: float) -> None:
+        """Chamber 2's gas mass through the valve law and the commands sent (Eq. 2, trapezoid in time).
+
+        The command acting over the sensors' last interval was sent L + 1 steps ago.
+        """
+        if self.p_prev is None or len(self.cmds) < self.L + 1:
+            self.p_prev = (p1, p2)
+            return
+        cmd = self.cmds[0]
+        prof = cmd.profile
+        n = len(prof)
+        area = prof[0] if n == 1 else (sum(prof) - 0.5 * (prof[0] + prof[-1])) / (n - 1)  # exact mean
         cfg = self.cfg
-        T2 = T2m if (self.temps_exact and T2m > 0.0) else cfg.T02 * (p2 / cfg.p02) ** self.iso_e
-        if self.valve_closed_so_far:
-            # chamber 2 has kept its rest mass: V2 = m02 R T2 / p2
-            u = cfg.h02 - self.m02 * cfg.R * T2 / (p2 * cfg.A2)
-            s = cfg.h02 / (cfg.kappa * p2) * self.sig_p
-            return u, s * s + 1e-14
-        if not (T1m > 0.0):
-            return math.nan, 0.0
-        u = self.gas_displacement(p1, p2, T1m, T2)
-        sig = 2e-6 if self.temps_exact else 2e-3
-        return u, sig * sig
+        q = 0.0
+        for pa, pb in (self.p_prev, (p1, p2)):
+            T2 = cfg.T02 * (pb / cfg.p02) ** self.iso_e
+            q += orifice_flow(area, pb, T2, pa, T2, cfg.gas)[0]
+        self.m2_track -= 0.5 * q * self.dt
+        self.p_prev = (p1, p2)
+
+    def _pseudo_u(self, p1: float, p2: float, T1m: float, T2m: float) -> tuple[float, float]:
+        """Displacement from the gas when the sensor gives none: (value, variance) or (NaN, 0).
+
+        Exact temperatures: control.md's formula with m1 + m2 = m. Otherwise chamber 2 alone
+        (isentropic, so its temperature follows from p2) with its mass from `_track_mass`
+        (the rest mass while the valve has stayed closed): V2 = m2 R T2 / p2.
+        """
+        cfg = self.cfg
+        if self.temps_exact and T1m > 0.0 and T2m > 0.0:
+            u = self.gas_displacement(p1, p2, T1m, T2m)
+            if math.isfinite(u):
+                return u, 1e-12
+        T2 = cfg.T02 * (p2 / cfg.p02) ** self.iso_e
+        m2 = self.m02 if self.valve_closed_so_far else self.m2_track
+        V2 = m2 * cfg.R * T2 / p2
+        u = cfg.h02 - V2 / cfg.A2
+        s = V2 / (cfg.A2 * cfg.kappa * p2) * self.sig_p
+        return u, s * s + (0.0 if self.valve_closed_so_far else 1e-10)
 
     # ------------------------------------------------------------------ main entry
     def update(self, s: SensorSample) -> Estimate:
@@ -176,10 +203,12 @@ class StateEstimator:
             self.Fp_prev = Fp
             self.phase = "moving"
             self.v_onset = v0
+            self.p_prev = (p1, p2)
             st = self._gas(self.u, self.v, (F - Fp) / M, p1, p2, s.T1, s.T2, F)
             return Estimate("moving", self._bridge(st), "", True)
         p1, p2 = p1 - self.bias1, p2 - self.bias2
         Fp = p2 * A2 - p1 * A1
+        self._track_mass(p1, p2)
         self._predict(Fp)
         if math.isfinite(um):
             self._update_u(um, self.R_u)

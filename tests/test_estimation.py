@@ -131,3 +131,13 @@ def test_nominal_mass_mismatch_is_absorbed_by_the_identification():
         assert not m["bottomed"]
         assert m["optimality_ratio"] < 1.05
         assert abs(m["stop_displacement"] - 0.09) < 1e-3
+
+
+@pytest.mark.parametrize("ctrl", ["assumed_kinematics", "two_stage"])
+def test_noisy_without_displacement_sensor(ctrl):
+    """Gas-state displacement (chamber 2 isentropic, its mass through the valve law) replaces the sensor."""
+    s = scenario("noisy", **{"sensors.displacement.enabled": False})
+    m = simulate(s, ctrl).metrics
+    assert not m["bottomed"]
+    assert m["optimality_ratio"] <= 1.05
+    assert abs(m["stop_displacement"] - s.rig.stroke) < 1e-3
