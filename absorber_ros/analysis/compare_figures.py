@@ -20,12 +20,26 @@ COLORS = ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:b
           "tab:olive", "tab:cyan")
 
 
-def _stroke_part(r: RunResult, extra: float = 0.002) -> np.ndarray:
-    """Mask of samples from the impact to `extra` s after the stop."""
+STYLES = ("-", "--", "-.", ":")
+
+
+def _end_time(r: RunResult, extra: float = 0.002) -> float:
     t = r.trace.t_rel
     st = r.metrics.get("stop_time")
-    end = (st if st is not None else t[-1]) + extra
-    return (t >= 0.0) & (t <= end)
+    return (st if st is not None else float(t[-1])) + extra
+
+
+def _stroke_part(r: RunResult, t_lim: float = math.inf) -> np.ndarray:
+    """Mask of samples from the impact to 2 ms after the stop, and no later than `t_lim`."""
+    t = r.trace.t_rel
+    return (t >= 0.0) & (t <= min(_end_time(r), t_lim))
+
+
+def _time_limit(runs: Mapping[str, RunResult]) -> float:
+    """Common time axis: the runs' ends, but a slowly creeping run (a passive orifice with viscous
+    damping) must not squeeze the others: at most 1.3x the median end."""
+    ends = [_end_time(r) for r in runs.values()]
+    return min(max(ends), 1.3 * float(np.median(ends)))
 
 
 def _panels(n: int):  # type: ignore[no-untyped-def]
@@ -52,13 +66,14 @@ def compare_figures(runs: Mapping[str, RunResult], oracle: OracleResult, out_dir
     names = list(runs)
     paths: list[Path] = []
     a_plat = oracle.plateau_deceleration
+    t_lim = _time_limit(runs)
     suffix = f" — {title}" if title else ""
 
     # 1. valve opening vs time (Figs. 7, 9, 12)
     fig, axes = _panels(len(names))
     for i, (ax, n) in enumerate(zip(axes, names, strict=False)):
         r = runs[n]
-        m = _stroke_part(r)
+        m = _stroke_part(r, t_lim)
         ax.plot(r.trace.t_rel[m] * 1e3, r.trace["Av"][m] * 1e6, color=COLORS[i % len(COLORS)], lw=1.2,
                 drawstyle="default", label=f"{n}")
         ax.set_ylabel("valve opening Av (mm²)")
@@ -77,9 +92,9 @@ def compare_figures(runs: Mapping[str, RunResult], oracle: OracleResult, out_dir
     fig, ax = plt.subplots(figsize=(8.0, 5.0))
     for i, n in enumerate(names):
         r = runs[n]
-        m = _stroke_part(r, 0.0)
-        ax.plot(r.trace["u"][m] * 1e3, r.trace["F_abs"][m], color=COLORS[i % len(COLORS)], lw=1.2,
-                label=f"{n} (ratio {r.metrics['optimality_ratio']:.3f})")
+        m = _stroke_part(r)
+        ax.plot(r.trace["u"][m] * 1e3, r.trace["F_abs"][m], color=COLORS[i % len(COLORS)], lw=1.4,
+                ls=STYLES[i % len(STYLES)], label=f"{n} (ratio {r.metrics['optimality_ratio']:.3f})")
     M = _mass(runs)
     if M and not math.isnan(oracle.switch_displacement):
         ax.hlines(M * a_plat, oracle.switch_displacement * 1e3, _stroke(runs) * 1e3, colors="k", linestyles="--",
@@ -99,8 +114,9 @@ def compare_figures(runs: Mapping[str, RunResult], oracle: OracleResult, out_dir
     fig, ax = plt.subplots(figsize=(8.0, 5.0))
     for i, n in enumerate(names):
         r = runs[n]
-        m = _stroke_part(r)
-        ax.plot(r.trace.t_rel[m] * 1e3, r.trace["F_abs"][m], color=COLORS[i % len(COLORS)], lw=1.2, label=n)
+        m = _stroke_part(r, t_lim)
+        ax.plot(r.trace.t_rel[m] * 1e3, r.trace["F_abs"][m], color=COLORS[i % len(COLORS)], lw=1.4,
+                ls=STYLES[i % len(STYLES)], label=f"{n} (peak {np.max(r.trace['F_abs'][m]):.0f} N)")
     if M:
         ax.axhline(M * a_plat, color="k", ls="--", lw=1.0, label="feasible optimum plateau")
     ax.set_xlabel("time from impact (ms)")
@@ -117,7 +133,7 @@ def compare_figures(runs: Mapping[str, RunResult], oracle: OracleResult, out_dir
     fig, axes = _panels(len(names))
     for i, (ax, n) in enumerate(zip(axes, names, strict=False)):
         r = runs[n]
-        m = _stroke_part(r)
+        m = _stroke_part(r, t_lim)
         t = r.trace.t_rel[m] * 1e3
         ax.plot(t, -r.trace["a"][m], color=COLORS[i % len(COLORS)], lw=1.2, label=f"{n}: -a")
         ax.plot(t, -r.trace["a_opt"][m], color="k", lw=0.9, ls=":", label="KOC optimum -a_opt (Eq. 30)")

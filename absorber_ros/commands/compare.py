@@ -57,7 +57,8 @@ def cmd_compare(args: argparse.Namespace) -> int:
     if args.out:
         from ..analysis.compare_figures import compare_figures
 
-        figures = [str(p) for p in compare_figures(runs, oracle, args.out, title=s.name)]
+        title = s.name + (f" ({', '.join(args.overrides)})" if args.overrides else "")
+        figures = [str(p) for p in compare_figures(runs, oracle, args.out, title=title)]
     if args.json:
         out = {"scenario": s.name, "feasible": oracle.feasible, "feasibility_note": oracle.note,
                "feasible_optimum_deceleration": oracle.plateau_deceleration,
