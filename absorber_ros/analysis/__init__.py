@@ -1,7 +1,5 @@
-"""Offline analysis of recordings: reconstruction of the run, figures, one-page HTML report, offline replay.
-
-(`compare_figures.py` belongs to the controller comparison, not to this package's API.)
-"""
+"""Analysis of runs (no ROS): reconstruction of a run from its recording, figures, one-page HTML report,
+offline replay through a controller; `compare_figures` for controller comparisons."""
 
 from .reconstruct import Reconstruction, analyze_file, reconstruct
 
