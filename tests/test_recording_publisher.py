@@ -123,8 +123,11 @@ def main() -> int:
                 if delay > 0:
                     time.sleep(delay)
     wall = time.monotonic() - t0
-    time.sleep(0.5)  # let reliable delivery finish before the publishers go away
-    print(json.dumps({"published_counts": counts, "unmatched": unmatched, "wall_s": wall}), flush=True)
+    from rclpy.duration import Duration
+
+    acked = all(p.wait_for_all_acked(Duration(seconds=10)) for p in pubs.values())  # reliable delivery first
+    print(json.dumps({"published_counts": counts, "unmatched": unmatched, "wall_s": wall,
+                      "acked": acked}), flush=True)
     node.destroy_node()
     rclpy.try_shutdown()
     return 0

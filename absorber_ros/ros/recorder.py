@@ -143,12 +143,12 @@ class Recorder:
                 break
             if self.writer.flush_interval_s >= 0 and now - self.writer._last_flush >= self.writer.flush_interval_s:
                 self.writer.flush()
-        # what arrived in between
-        for _ in range(3):
+        # what is still queued or in flight: drain until 0.1 s pass without a message (at most 2 s)
+        t_end = time.monotonic() + 2.0
+        while time.monotonic() < t_end:
+            self.wait(0.1)
             if not self.drain():
-                self.wait(0.02)
-                if not self.drain():
-                    break
+                break
 
     def stop(self, *_: Any) -> None:
         self.stopping = True
