@@ -33,8 +33,6 @@ SENSORS = {"s_p1": (f"{NS}/sensors/p1", "fluid_pressure", 0.0), "s_p2": (f"{NS}/
            "s_T1": (f"{NS}/sensors/T1", "temperature", ZERO_CELSIUS),
            "s_T2": (f"{NS}/sensors/T2", "temperature", ZERO_CELSIUS),
            "s_a": (f"{NS}/sensors/acceleration", "accel", 0.0), "s_u": (f"{NS}/sensors/displacement", "position", 0.0)}
-LIVE_ONLY_KEYS = ("missed_deadlines", "latency_us", "published_counts", "recorded_counts", "wall_time_s",
-                  "real_time_factor")
 
 
 @dataclass
@@ -175,10 +173,10 @@ def reconstruct(rec: Recording, fallback: Scenario | None = None) -> Reconstruct
     if ks[0] != 0 or gaps:
         notes.append(f"truth steps {ks[0]}..{ks[-1]} with {gaps} gaps")
     summary = summarize(s, trace, controller, oracle)
-    if live:
-        for k in LIVE_ONLY_KEYS:
-            if k in live and k not in summary:
-                summary[k] = live[k]
+    if live:  # what only the live run can know (deadlines, latency, wall time...): as it reported it
+        for k, v in live.items():
+            if k not in summary:
+                summary[k] = v
         if "controller_step_us" in live and all(math.isnan(x) for x in cols["compute_us"]):
             summary["controller_step_us"] = live["controller_step_us"]
     if isinstance(published, dict) and "published_counts" not in summary:
