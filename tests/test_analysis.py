@@ -140,3 +140,12 @@ def test_bad_input_no_traceback_in_a_real_process(tmp_path):
     r = subprocess.run([sys.executable, "-m", "absorber_ros", "analyze", str(f)], cwd=ROOT, capture_output=True,
                        text=True, timeout=60)
     assert r.returncode == 2 and "Traceback" not in r.stderr and "error:" in r.stderr, r.stderr
+
+
+@pytest.mark.parametrize("t_imp, step", [(0.0005, 1e-4), (0.0, 1e-4), (0.00123, 5e-5), (0.001, 2e-4)])
+def test_impact_time_matches_the_plant(t_imp, step):
+    from absorber_ros.analysis.reconstruct import impact_time_of
+    from absorber_ros.physics.plant import Plant
+
+    s = scenario("default", **{"impact.time": t_imp, "control.step": step})
+    assert impact_time_of(s) == Plant(s).impact_time

@@ -18,7 +18,6 @@ from ..errors import ScenarioError
 from ..metrics import koc_acceleration
 from ..oracle import OracleResult, feasible_optimum
 from ..params import Scenario, scenario_from_dict
-from ..physics.plant import Plant
 from ..recording import ForeignMcapError, Recording, open_recording
 from ..recording.recover import RECOVERED_METADATA
 from ..sim import CONTROL_COLUMNS, SAMPLE_COLUMNS, TRUTH_COLUMNS, Trace, summarize
@@ -58,6 +57,11 @@ class Reconstruction:
         r = self.recording
         return {"file": r.path, "complete": r.complete, "problem": r.problem, "size_bytes": r.size_bytes,
                 "recorded_counts": r.counts(), "missing": list(self.missing), "notes": list(self.notes)}
+
+
+def impact_time_of(s: Scenario) -> float:
+    """`Plant(s).impact_time` without building a plant: the impact happens on a step boundary."""
+    return int(round(s.impact.time / s.control.step)) * s.control.step
 
 
 def _stamp(msg: Any) -> int:
@@ -163,12 +167,12 @@ def reconstruct(rec: Recording, fallback: Scenario | None = None) -> Reconstruct
     cols["cmd_start"] = np.array([cmd.get(k, (math.nan, math.nan))[0] for k in ks], dtype=float)
     cols["cmd_end"] = np.array([cmd.get(k, (math.nan, math.nan))[1] for k in ks], dtype=float)
     assert set(cols) == set(TRUTH_COLUMNS + SAMPLE_COLUMNS + CONTROL_COLUMNS)
-    plant = Plant(s)
+    impact_time = impact_time_of(s)
     koc = koc_acceleration(cols["u"], cols["v"], s.rig.stroke)
-    koc[cols["t"] < plant.impact_time] = np.nan
+    koc[cols["t"] < impact_time] = np.nan
     cols["a_opt"] = koc
     bottomed = bool(truth[ks[-1]].get("bottomed", 0.0) > 0.5)
-    trace = Trace(cols, plant.impact_time, dt, bottomed)
+    trace = Trace(cols, impact_time, dt, bottomed)
     gaps = int(ks[-1] - ks[0] + 1 - n)
     if ks[0] != 0 or gaps:
         notes.append(f"truth steps {ks[0]}..{ks[-1]} with {gaps} gaps")
