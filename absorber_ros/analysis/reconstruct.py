@@ -59,6 +59,17 @@ class Reconstruction:
                 "recorded_counts": r.counts(), "missing": list(self.missing), "notes": list(self.notes)}
 
 
+def json_clean(obj: Any) -> Any:
+    """NaN -> None recursively (the live summary went through JSON)."""
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: json_clean(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [json_clean(v) for v in obj]
+    return obj
+
+
 def impact_time_of(s: Scenario) -> float:
     """`Plant(s).impact_time` without building a plant: the impact happens on a step boundary."""
     return int(round(s.impact.time / s.control.step)) * s.control.step
@@ -178,6 +189,9 @@ def reconstruct(rec: Recording, fallback: Scenario | None = None) -> Reconstruct
         notes.append(f"truth steps {ks[0]}..{ks[-1]} with {gaps} gaps")
     summary = summarize(s, trace, controller, oracle)
     if live:  # what only the live run can know (deadlines, latency, wall time...): as it reported it
+        differs = [k for k, v in summary.items() if k in live and json_clean(v) != json_clean(live[k])]
+        if differs:
+            notes.append("recomputed from the recording, differs from the live summary: " + ", ".join(differs))
         for k, v in live.items():
             if k not in summary:
                 summary[k] = v

@@ -205,7 +205,8 @@ def run(args: argparse.Namespace, ros_args: list[str] | None = None) -> dict[str
     finally:
         for s, h in old.items():
             signal.signal(s, h)
-        result = _read_json(args.result_json)
+        live = _read_json(args.result_json)
+        result: dict[str, Any] = {"summary": live} if live else {}
         cpu = time.process_time() - cpu0
         span = (rec.last_wall - rec.first_wall) if rec.first_wall and rec.last_wall else 0.0
         result.setdefault("recorder", {"cpu_s": cpu, "active_wall_s": span})
