@@ -1,0 +1,81 @@
+"""The MCAP of a real `absorber run` (plant_node + controller_node + recorder processes over DDS)."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from mcap.reader import make_reader
+from mcap_ros2.decoder import DecoderFactory
+from rosbags.highlevel import AnyReader
+from test_recording_support import TS
+
+from absorber_ros.recording import definition, open_recording
+
+ROOT = Path(__file__).resolve().parent.parent
+pytestmark = [pytest.mark.ros,
+              pytest.mark.skipif(not (ROOT / "absorber_ros" / "launcher.py").exists(), reason="no launcher yet")]
+LIVE_RACE = {"controller_step_us"}
+"""The plant builds the live summary when the last command arrives; the controller's signals for that
+step may come after it, so the live value can miss one sample the recording has (reported as a note)."""
+
+
+def cli(domain: int, *argv: str) -> subprocess.CompletedProcess:
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
+               PYTHONPATH=str(ROOT), MPLBACKEND="Agg")
+    return subprocess.run([sys.executable, "-m", "absorber_ros", *argv], cwd=ROOT, env=env, capture_output=True,
+                          text=True, timeout=300)
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("run")
+    r = cli(68, "run", "--out", str(out), "--json")
+    assert r.returncode == 0, r.stderr
+    return out, json.loads(r.stdout)
+
+
+def test_run_records_every_published_message(run):
+    out, live = run
+    path = out / "run.mcap"
+    assert live["recording"]["file"] == str(path) and live["recording"]["lost"] == {}
+    published = {t: n for t, n in live["published_counts"].items() if n is not None}
+    assert published and all(live["recorded_counts"][t] == n for t, n in published.items())
+    rec = open_recording(path)
+    assert rec.complete and rec.counts() == live["recorded_counts"]
+    n1: dict[str, int] = {}
+    with AnyReader([path], default_typestore=TS) as r:
+        for c, _t, d in r.messages():
+            r.deserialize(d, c.msgtype)
+            n1[c.topic] = n1.get(c.topic, 0) + 1
+        for c in r.connections:
+            assert c.msgdef.data == definition(c.msgtype).text
+    n2: dict[str, int] = {}
+    with open(path, "rb") as fh:
+        for _s, ch, _m, _ros in make_reader(fh, decoder_factories=[DecoderFactory()]).iter_decoded_messages():
+            n2[ch.topic] = n2.get(ch.topic, 0) + 1
+    assert n1 == n2 == live["recorded_counts"]
+    assert rec.run_metadata()["controller"] == live["controller"] and rec.result_metadata()["summary"]["steps"]
+
+
+def test_analyze_reproduces_the_live_summary(run, tmp_path):
+    out, live = run
+    r = cli(69, "analyze", str(out / "run.mcap"), "--json", "--out", str(tmp_path))
+    assert r.returncode == 0, r.stderr
+    got = json.loads(r.stdout)
+    differs = {k for k, v in live.items() if k != "recording" and got.get(k) != v}
+    assert differs <= LIVE_RACE, {k: (live[k], got.get(k)) for k in differs}
+    assert got["steps"] == live["steps"] and got["peak_deceleration"] == live["peak_deceleration"]
+    assert len(list(tmp_path.glob("*.png"))) == 5 and (tmp_path / "report.html").exists()
+
+
+def test_offline_replay_of_the_run_controller_is_identical(run):
+    out, live = run
+    r = cli(70, "replay", str(out / "run.mcap"), "--controller", live["controller"], "--json")
+    assert r.returncode == 0, r.stderr
+    d = json.loads(r.stdout)
+    assert d["command_diff"]["steps_differing"] == 0 and d["compared_steps"] >= live["steps"] - 2
