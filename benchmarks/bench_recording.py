@@ -102,7 +102,7 @@ def best(cmd: list[str], n: int, domain: int) -> float:
 
 
 def main() -> int:
-    res: dict = {}
+    res: dict = {"load_avg_start": os.getloadavg()[0]}
     with tempfile.TemporaryDirectory() as d:
         tmp = Path(d)
         # 1. throughput, default run repeated 10 times, publisher as fast as it can
@@ -134,7 +134,7 @@ def main() -> int:
                 "source": "absorber run (plant_node + controller_node + recorder processes)",
                 "steps": run["summary"]["steps"], "run_wall_s": wall, "launcher_wall_s": run["wall_s"],
                 "recorder_cpu_s": c["recorder_cpu_s"], "all_processes_cpu_s": run["all_cpu_s"],
-                "recorder_cpu_share_of_one_core": c["recorder_cpu_s"] / run["wall_s"],
+                "recorder_cpu_share_of_one_core": c["recorder_cpu_s"] / wall,
                 "recorder_share_of_run_cpu": c["recorder_cpu_s"] / run["all_cpu_s"],
                 "recorded": c["messages"], "lost": c.get("lost"), "size_bytes": c["size_bytes"],
                 "bytes_per_sim_s": c["size_bytes"] / c["sim_duration_s"]}
@@ -173,14 +173,15 @@ def main() -> int:
     tp, fl, ls, an = res["throughput"], res["file"], res["lockstep"], res["analyze"]
     md = f"""# Recording benchmark
 
-Command: `PYTHONPATH=. python benchmarks/bench_recording.py` (2 cores; localhost DDS, Fast DDS).
+Command: `PYTHONPATH=. python benchmarks/bench_recording.py` (2 cores; localhost DDS, Fast DDS;
+load average at start {res['load_avg_start']:.2f}, other work was running on the machine).
 
 | figure | value |
 | --- | --- |
 | recorder sustained rate (recorded / active wall) | {tp['recorder_msgs_per_s']:.0f} msgs/s ({tp['recorded']} msgs, publisher {tp['publisher_msgs_per_s']:.0f} msgs/s) |
 | recorder CPU per message | {tp['recorder_cpu_us_per_msg']:.1f} µs (capacity ≈ {tp['recorder_capacity_msgs_per_cpu_s']:.0f} msgs per CPU-s) |
 | messages lost (publisher sequence numbers) | {sum(tp['lost'].values()) if tp['lost'] else 0} of {tp['published']} |
-| recorder CPU share, lockstep run ({ls['source']}) | {ls['recorder_cpu_share_of_one_core'] * 100:.1f} % of one core; {ls['recorder_share_of_run_cpu'] * 100:.1f} % of the run's CPU |
+| recorder CPU share, lockstep run ({ls['source']}) | {ls['recorder_cpu_share_of_one_core'] * 100:.1f} % of one core over the run's {ls['run_wall_s']:.2f} s; {ls['recorder_share_of_run_cpu'] * 100:.1f} % of all CPU of the run's processes (incl. start-up) |
 | file size per simulated second (default run, all topics) | {fl['bytes_per_sim_s'] / 1e6:.2f} MB/s ({fl['size_bytes']} B for {fl['sim_s'] * 1e3:.1f} ms, {fl['bytes_per_msg']:.1f} B/msg) |
 | `absorber analyze RUN.mcap --json` (new process, best of 5) | {an['cli_json_s']:.3f} s (target ≤ {an['target_s']:.0f} s; bare python start {an['python_startup_s']:.3f} s) |
 | reconstruct + summary in-process | {an['in_process_reconstruct_s'] * 1e3:.1f} ms |

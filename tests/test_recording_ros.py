@@ -97,7 +97,13 @@ def test_recorder_is_lossless_and_closes_on_signal(tmp_path, sig, domain):
 
 def test_sigkill_leaves_completed_chunks(tmp_path):
     domain = 63
-    p, out = start_recorder(tmp_path, domain, "--flush-interval", "0.1", "--chunk-size", "16384")
+    from absorber_ros.params import load_scenario
+    from absorber_ros.recording import run_metadata
+
+    meta = tmp_path / "meta.json"
+    meta.write_text(json.dumps(run_metadata(load_scenario("default"), "passive")))
+    p, out = start_recorder(tmp_path, domain, "--flush-interval", "0.1", "--chunk-size", "16384",
+                            "--metadata-json", str(meta))
     pub = subprocess.Popen([PY, str(ROOT / "tests" / "test_recording_publisher.py"), "--rate", "1500",
                             "--repeat", "4"], cwd=ROOT, env=ros_env(domain), stdout=subprocess.PIPE,
                            stderr=subprocess.PIPE, text=True)
@@ -114,6 +120,12 @@ def test_sigkill_leaves_completed_chunks(tmp_path):
     got = rec.counts()
     assert 0 < sum(got.values()) < sum(published.values())
     assert rec.run_metadata()["time_base"].startswith("log_time")
+    # `absorber analyze` on the killed file: what it can, and what is missing, exit 3, no traceback
+    r = subprocess.run([PY, "-m", "absorber_ros", "analyze", str(out), "--json"], cwd=ROOT, env=ros_env(domain),
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 3 and "Traceback" not in r.stderr, r.stderr
+    assert "truncated" in r.stderr and "absorber_result" in r.stderr and "--recover" in r.stderr
+    assert json.loads(r.stdout)["recording"]["recorded_counts"] == got
     fixed = tmp_path / "fixed.mcap"
     assert recover(out, fixed) == got
     with AnyReader([fixed], default_typestore=TS) as r:
