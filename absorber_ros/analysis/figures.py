@@ -106,10 +106,12 @@ def fig_pressures(r: Reconstruction) -> Any:
     fig, ax = _new(f"Chamber pressures — {_label(r)}")
     t = _t(r, c)
     for i in (1, 2):
+        col = f"C{i - 1}"
         if f"p{i}" in c:
-            ax.plot(t, c[f"p{i}"] * KPA, lw=1.4, label=f"$p_{i}$ (truth)")
+            ax.plot(t, c[f"p{i}"] * KPA, lw=2.0, color=col, alpha=0.6, label=f"$p_{i}$ chamber {i} (truth)")
         if f"s_p{i}" in c and np.isfinite(c[f"s_p{i}"]).any():
-            ax.plot(t, c[f"s_p{i}"] * KPA, lw=0.8, ls="--", label=f"$p_{i}$ sensor")
+            ax.plot(t, c[f"s_p{i}"] * KPA, lw=0.8, ls="--", color="k" if i == 1 else "0.4",
+                    label=f"$p_{i}$ sensor")
     ax.set_xlabel("time from impact [ms]")
     ax.set_ylabel("absolute pressure [kPa]")
     ax.legend(loc="best", fontsize=8)
@@ -122,10 +124,12 @@ def fig_temperatures(r: Reconstruction) -> Any:
     fig, ax = _new(f"Gas temperatures — {_label(r)}")
     t = _t(r, c)
     for i in (1, 2):
+        col = f"C{i - 1}"
         if f"T{i}" in c:
-            ax.plot(t, c[f"T{i}"] - ZERO_CELSIUS, lw=1.4, label=f"$T_{i}$ (truth)")
+            ax.plot(t, c[f"T{i}"] - ZERO_CELSIUS, lw=2.0, color=col, alpha=0.6, label=f"$T_{i}$ chamber {i} (truth)")
         if f"s_T{i}" in c and np.isfinite(c[f"s_T{i}"]).any():
-            ax.plot(t, c[f"s_T{i}"] - ZERO_CELSIUS, lw=0.8, ls="--", label=f"$T_{i}$ sensor")
+            ax.plot(t, c[f"s_T{i}"] - ZERO_CELSIUS, lw=0.8, ls="--", color="k" if i == 1 else "0.4",
+                    label=f"$T_{i}$ sensor")
     ax.set_xlabel("time from impact [ms]")
     ax.set_ylabel("temperature [°C]")
     ax.legend(loc="best", fontsize=8)
