@@ -145,3 +145,31 @@ def test_replay_bad_input(tmp_path, capsys):
     f.write_text("hello")
     assert main(["replay", str(f), "--controller", "passive"]) == 2
     assert "not an MCAP file" in capsys.readouterr().err
+
+
+@pytest.mark.ros
+def test_replay_loop_until_interrupted(recorded):
+    import signal
+
+    rec = open_recording(recorded)
+    truth = f"{NS}/truth"
+    n = len(rec.messages[truth])
+    lis = Listener(65, {truth: rec.topics[truth].type})
+    env = dict(os.environ, ROS_DOMAIN_ID="65", ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", PYTHONPATH=str(ROOT))
+    p = subprocess.Popen([sys.executable, "-m", "absorber_ros", "replay", str(recorded), "--loop", "--rate", "0.1",
+                          "--topics", "truth", "--wait-subscribers", "15"], cwd=ROOT, env=env,
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        t_end = time.monotonic() + 60
+        while len(lis.got[truth]) < 2 * n + 1 and time.monotonic() < t_end:
+            time.sleep(0.05)
+        p.send_signal(signal.SIGINT)
+        out, err = p.communicate(timeout=30)
+    finally:
+        lis.close()
+    assert p.returncode == 0 and "Traceback" not in err, err
+    doc = json.loads(out.strip().splitlines()[-1])
+    assert doc["loops"] >= 2 and doc["published_counts"][truth] >= 2 * n
+    from absorber_ros.recording import stamp_ns
+
+    assert sum(1 for d in lis.got[truth] if stamp_ns(d) == 0) >= 2  # each loop starts over at t = 0
