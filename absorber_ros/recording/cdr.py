@@ -72,14 +72,14 @@ def make_decoder(schema_name: str, text: str) -> Callable[[bytes], Any]:
     """A function CDR bytes -> message object for `schema_name` defined by `text` (complete ros2msg)."""
     defs = parse_definition(schema_name, text)
     defs.update({k: v for k, v in _BUILTIN.items() if k not in defs})
-    classes: dict[str, type] = {}
+    classes: dict[str, Any] = {}
 
     def resolve(typ: str, pkg: str) -> str:
         if typ == "Header":
             return "std_msgs/Header"
         return _norm(typ) if "/" in typ else f"{pkg}/{typ}"
 
-    def cls_for(t: str) -> type:
+    def cls_for(t: str) -> Any:
         if t not in classes:
             names = tuple(n for _, n in defs[t])
             classes[t] = type(t.split("/")[-1], (Message,), {"__slots__": names})
@@ -120,19 +120,24 @@ def make_decoder(schema_name: str, text: str) -> Callable[[bytes], Any]:
             base, rest = typ.split("[", 1)
             rest = rest.rstrip("]")
             arr = -1 if rest == "" or rest.startswith("<=") else int(rest)
+        one: Callable[[memoryview, int, str], tuple[Any, int]]
         if base.startswith("string") or base.startswith("wstring"):
-            def one(buf: memoryview, off: int, e: str) -> tuple[Any, int]:
+            def read_str(buf: memoryview, off: int, e: str) -> tuple[Any, int]:
                 off += -(off - 4) % 4
                 (n,) = struct.unpack_from(e + "I", buf, off)
                 off += 4
                 s = bytes(buf[off:off + n - 1]).decode("utf-8", "replace") if n else ""
                 return s, off + n
+
+            one = read_str
         elif base in _PRIM:
             code, size = _PRIM[base]
 
-            def one(buf: memoryview, off: int, e: str, code: str = code, size: int = size) -> tuple[Any, int]:
+            def read_prim(buf: memoryview, off: int, e: str) -> tuple[Any, int]:
                 off += -(off - 4) % size
                 return struct.unpack_from(e + code, buf, off)[0], off + size
+
+            one = read_prim
 
             if arr is not None:
                 dtype = np.dtype(code)
@@ -147,7 +152,7 @@ def make_decoder(schema_name: str, text: str) -> Callable[[bytes], Any]:
                     end = off + count * size
                     if end > len(buf):
                         raise CdrError(f"{schema_name}: array of {count} runs past the end ({len(buf)} bytes)")
-                    a = np.frombuffer(buf, dtype.newbyteorder(e), count, off)
+                    a = np.frombuffer(buf, dtype.newbyteorder("<" if e == "<" else ">"), count, off)
                     return (a.astype(bool) if base == "bool" else a), end
 
                 return many
