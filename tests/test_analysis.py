@@ -87,6 +87,14 @@ def test_truncated_recording_is_analysed_as_far_as_possible(recorded, tmp_path, 
     assert rc == 3 and "recovered" in err and json.loads(out)["steps"] == got["steps"]
 
 
+def test_minimal_metadata_recomputes_the_oracle(tmp_path):
+    path = tmp_path / "minimal.mcap"
+    live, _ = write_sim_recording(path, scenario("elastic"), full_metadata=False)
+    r = analyze_file(str(path))
+    assert "oracle" not in r.recording.run_metadata()
+    assert {k: r.summary[k] for k in live} == live
+
+
 def test_missing_topics_are_named(tmp_path, capsys):
     path = tmp_path / "partial.mcap"
     write_sim_recording(path, scenario(), skip_topics=(f"{NS}/controller/signals", f"{NS}/valve/command"))

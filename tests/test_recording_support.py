@@ -15,7 +15,7 @@ from rosbags.typesys import Stores, get_typestore
 
 from absorber_ros.control import make_controller
 from absorber_ros.params import Scenario
-from absorber_ros.recording import RecordingWriter
+from absorber_ros.recording import RecordingWriter, run_metadata
 from absorber_ros.sim import Trace, run_loop, simulate
 from absorber_ros.topics import NS, SIGNAL_FIELDS, TOPICS, TRUTH_FIELDS
 
@@ -81,13 +81,14 @@ def step_messages(trace: Trace, k: int, dt: float) -> Iterator[tuple[str, int, o
 
 
 def write_sim_recording(path: str | Path, s: Scenario, controller: str = "passive",
-                        skip_topics: tuple[str, ...] = ()) -> tuple[dict, dict[str, int]]:
+                        skip_topics: tuple[str, ...] = (), full_metadata: bool = True) -> tuple[dict, dict[str, int]]:
     """Record an in-process run as the nodes would publish it; returns (live summary, published counts)."""
     res = simulate(s, controller)
     trace = res.trace
     counts: dict[str, int] = {}
     with RecordingWriter(path) as w:
-        w.start({"scenario": s.to_dict(), "scenario_name": s.name, "controller": controller, "seed": s.control.seed})
+        w.start(run_metadata(s, controller) if full_metadata else
+                {"scenario": s.to_dict(), "scenario_name": s.name, "controller": controller, "seed": s.control.seed})
         for t in TOPICS:
             if t.name not in skip_topics:
                 w.add_topic(t.name, t.type, t.qos)

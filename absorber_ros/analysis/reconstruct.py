@@ -70,6 +70,17 @@ def json_clean(obj: Any) -> Any:
     return obj
 
 
+def oracle_of(run: dict[str, Any], s: Scenario) -> OracleResult:
+    """The feasible optimum stored with the run (``absorber_run.oracle``), else computed (~0.2-0.5 s)."""
+    d = run.get("oracle")
+    if isinstance(d, dict):
+        try:
+            return OracleResult(**d)
+        except TypeError:
+            pass  # another version's fields: recompute
+    return feasible_optimum(s)
+
+
 def impact_time_of(s: Scenario) -> float:
     """`Plant(s).impact_time` without building a plant: the impact happens on a step boundary."""
     return int(round(s.impact.time / s.control.step)) * s.control.step
@@ -150,7 +161,7 @@ def reconstruct(rec: Recording, fallback: Scenario | None = None) -> Reconstruct
             missing.append("the `absorber_result` record (live summary, counts): written at finish")
 
     truth = _by_step(rec, TRUTH, dt_ns, _named)
-    oracle = feasible_optimum(s)
+    oracle = oracle_of(_run, s)
     if not truth:
         notes.append("no ground truth: the summary metrics need /absorber/truth; figures use the sensors")
         steps = sorted(set(_by_step(rec, SENSORS["s_p1"][0], dt_ns, lambda m: 0)))

@@ -11,11 +11,13 @@ from ..params import Scenario, to_dict
 
 
 def run_metadata(s: Scenario, controller: str, **extra: Any) -> dict[str, Any]:
-    """Scenario (full dict), controller name and settings, seed, package version, creation time, extras.
+    """Scenario (full dict), controller name and settings, seed, package version, creation time, extras,
+    and the scenario's feasible optimum (`oracle.feasible_optimum`, so that analysis need not redo it).
 
     The launcher writes this as JSON and passes it to the recorder (``--metadata-json``).
     """
     from ..control import ControllerConfig
+    from ..oracle import feasible_optimum
 
     cfg = ControllerConfig.from_scenario(s)
     settings = {k: v for k, v in asdict(cfg).items() if k != "gas"}
@@ -27,5 +29,6 @@ def run_metadata(s: Scenario, controller: str, **extra: Any) -> dict[str, Any]:
         "seed": s.control.seed,
         "version": __version__,
         "created_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+        "oracle": asdict(feasible_optimum(s)),
         **extra,
     }
