@@ -32,7 +32,9 @@ def _plt() -> Any:
 
 def _new(title: str, nrows: int = 1, ncols: int = 1, size: tuple[float, float] = (8.0, 4.2)) -> tuple[Any, Any]:
     plt = _plt()
-    fig, ax = plt.subplots(nrows, ncols, figsize=size, constrained_layout=True)
+    fig, ax = plt.subplots(nrows, ncols, figsize=size)
+    # fixed margins: constrained layout costs ~40 % of the save time and these layouts are known
+    fig.subplots_adjust(left=0.09 if ncols == 1 else 0.075, right=0.98, bottom=0.12, top=0.9, wspace=0.25)
     fig.suptitle(title, fontsize=11)
     return fig, ax
 
@@ -55,9 +57,10 @@ def fig_valve(r: Reconstruction) -> Any:
     c = _cols(r)
     fig, ax = _new(f"Valve opening — {_label(r)}")
     t = _t(r, c)
+    ax.plot(t, c["Av"] * MM2, lw=2.0, alpha=0.7, label="actual effective area $A_v$")
     if "cmd_start" in c and np.isfinite(c["cmd_start"]).any():
-        ax.step(t, c["cmd_start"] * MM2, where="post", lw=1.0, ls="--", label="commanded (start of step)")
-    ax.plot(t, c["Av"] * MM2, lw=1.4, label="actual effective area $A_v$")
+        ax.step(t, c["cmd_start"] * MM2, where="post", lw=1.0, ls="--", color="k",
+                label="commanded (start of each step)")
     ax.axhline(r.scenario.valve.area_max * MM2, color="0.6", lw=0.8, ls=":", label="$A_{v,max}$")
     ax.set_xlabel("time from impact [ms]")
     ax.set_ylabel("valve opening [mm²]")
@@ -94,6 +97,9 @@ def fig_deceleration(r: Reconstruction) -> Any:
     plateau = r.oracle.plateau_deceleration
     if plateau is not None and math.isfinite(plateau):
         ax.axhline(plateau, color="k", lw=0.8, ls="-.", label=f"feasible optimum {plateau:.1f} m/s²")
+    top = np.nanmax(np.concatenate([-c["a"], [plateau if plateau is not None and math.isfinite(plateau) else 0.0]]))
+    if math.isfinite(top) and top > 0:
+        ax.set_ylim(min(0.0, float(np.nanmin(-c["a"]))) * 1.1, 1.3 * top)  # a_opt grows without bound at the end
     ax.set_xlabel("time from impact [ms]")
     ax.set_ylabel("deceleration [m/s²]")
     ax.legend(loc="best", fontsize=8)
