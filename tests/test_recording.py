@@ -295,3 +295,22 @@ def test_cdr_decoder_rejects_short_payload(rec_file):
     dec = rec.decoder("/absorber/truth")
     with pytest.raises(McapError, match="does not match the schema|runs past the end"):
         dec(rec.messages["/absorber/truth"][0].data[:40])
+
+
+def test_rosbag2_metadata_makes_a_valid_bag_directory(rec_file, tmp_path):
+    """metadata.yaml = the `rosbag2` record: rosbags opens the directory as a rosbag2 v9 bag."""
+    import shutil
+
+    path, _live, counts = rec_file
+    rec = open_recording(path)
+    bag = tmp_path / "bag"
+    bag.mkdir()
+    shutil.copy(path, bag / path.name)
+    info = yaml.safe_load(rec.metadata["rosbag2"]["serialized_metadata"])
+    (bag / "metadata.yaml").write_text(yaml.safe_dump({"rosbag2_bagfile_information": info}))
+    with AnyReader([bag], default_typestore=TS) as r:
+        assert {c.topic: c.msgcount for c in r.connections} == counts
+        for c in r.connections:
+            assert c.digest == definition(c.msgtype).rihs01
+            assert c.ext.offered_qos_profiles[0].depth == DATA_QOS.depth
+        assert sum(1 for _ in r.messages()) == sum(counts.values())
