@@ -99,6 +99,7 @@ class StateEstimator:
         self.p_prev: tuple[float, float] | None = None
         self.v_onset = math.nan
         self.last: GasState | None = None
+        self.last_step: int | None = None
 
     def commanded(self, cmd: ValveCommand) -> None:
         """Tell the estimator the (clipped) command sent for the coming step (for the latency bridge)."""
@@ -174,6 +175,12 @@ class StateEstimator:
     def update(self, s: SensorSample) -> Estimate:
         """Fuse one sample; returns the state at the sample's control instant."""
         cfg = self.cfg
+        if self.last_step is not None and s.step <= self.last_step:
+            return Estimate(self.phase, None, f"sample out of order (step {s.step} after {self.last_step})")
+        gap = 1 if self.last_step is None else s.step - self.last_step
+        self.last_step = s.step
+        for _ in range(gap - 1):  # lost samples: coast through them
+            self._coast()
         p1, p2 = s.p1, s.p2
         if not (0.0 < p1 < P_MAX and 0.0 < p2 < P_MAX):  # also catches NaN
             self._coast()

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -141,3 +142,24 @@ def test_noisy_without_displacement_sensor(ctrl):
     assert not m["bottomed"]
     assert m["optimality_ratio"] <= 1.05
     assert abs(m["stop_displacement"] - s.rig.stroke) < 1e-3
+
+
+def test_lost_and_out_of_order_samples():
+    s = scenario("default")
+    plant = Plant(s)
+    rng = np.random.default_rng(0)
+    c = make_controller("assumed_kinematics", s)
+    c.reset()
+    res = plant.initial(rng)
+    faults = []
+    for k in range(150):
+        keep = not (60 <= k < 63)  # three samples lost mid-stroke: the estimator coasts through them
+        out = c.step(res.sample) if keep else None
+        if out is not None:
+            faults.append(out.fault)
+            cmd = out.command
+        res = plant.step(res.state, cmd, rng)
+    assert not any(faults)
+    assert c.x_last.v == pytest.approx(res.truth.v, abs=0.02)
+    stale = c.step(dataclasses.replace(res.sample, step=res.sample.step - 5))
+    assert stale.fault and "out of order" in stale.fault and stale.stage == "safe"

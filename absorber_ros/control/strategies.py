@@ -63,6 +63,7 @@ class IPCController:
         self.post_area = cfg.area_max if post_stop == "open" else cfg.area_min
         self.post_ramp = post_ramp
         self.open_lead = open_lead
+        self.rearm_fraction = 0.2
         self.reset()
 
     def reset(self) -> None:
@@ -101,6 +102,10 @@ class IPCController:
         v_on = self.est.v_onset
         if not self.stopped and (x.v <= self.stop_fraction * v_on or x.v <= -self.a_freeze * self.open_lead):
             self.stopped = True
+        elif self.stopped and x.v > self.rearm_fraction * v_on:  # hit again after the stop: control again
+            self.stopped = False
+            self.a_freeze = math.nan
+            self._post_k = 0
         if self.stopped:
             return self._post_stop(), "stopped", math.nan, x.dF, math.nan, ""
         if x.v < self.freeze_fraction * v_on:
