@@ -51,8 +51,9 @@ class StateEstimator:
     """Kalman filter on [u, v, ΔF] with pressures as input; see the module docstring."""
 
     def __init__(self, cfg: ControllerConfig, model: StepModel | None = None,
-                 q_force: float = 2.0e4, q_accel: float = 0.3) -> None:
-        """`q_force`: ΔF random-walk rate (N/s per step, 1σ); `q_accel`: model acceleration error (m/s²)."""
+                 q_force: float = 2.0e3, q_force_rate: float = 3.0e6, q_accel: float = 0.3) -> None:
+        """Process noise (1σ): `q_force` ΔF random walk (N/s), `q_force_rate` random walk of dΔF/dt
+        (N/s²), `q_accel` model acceleration error (m/s²)."""
         self.cfg = cfg
         self.model = model if model is not None else StepModel(cfg)
         sk = cfg.sensors
@@ -70,6 +71,7 @@ class StateEstimator:
         self.R_F = M * M * (sa * sa + 1e-4) + self.sig_Fp**2
         self.q_v = (dt * (self.sig_Fp / M + q_accel)) ** 2
         self.q_F = (dt * q_force) ** 2
+        self.q_D = (dt * q_force_rate) ** 2
         self.q_u = (0.5 * dt * dt * (self.sig_Fp / M + q_accel)) ** 2
         tk = sk.temperature
         self.temps_exact = tk.enabled and tk.noise == 0.0 and tk.lag == 0.0 and tk.latency == self.L
@@ -90,8 +92,8 @@ class StateEstimator:
         self.n_rest = 0
         self.sum_p1 = self.sum_p2 = 0.0
         self.bias1 = self.bias2 = 0.0
-        self.u = self.v = self.F = 0.0
-        self.Puu = self.Puv = self.PuF = self.Pvv = self.PvF = self.PFF = 0.0
+        self.u = self.v = self.F = self.D = 0.0
+        self.P = [0.0] * 10
         self.Fp_prev = math.nan
         self.cmds: deque[ValveCommand] = deque(maxlen=self.L + 1)
         self.valve_closed_so_far = True
@@ -202,11 +204,13 @@ class StateEstimator:
             F = M * am + Fp if math.isfinite(am) else 0.0
             # the impact happened within the last step: u grew from 0 in about one step
             v0 = um / dt
-            self.u, self.v, self.F = um, v0, F
-            self.Puu = self.R_u + um * um * 0.01
-            self.Pvv = (0.5 * v0) ** 2 + 4.0 * self.R_u / (dt * dt)
-            self.PFF = self.R_F + (M * 50.0) ** 2
-            self.Puv = self.PuF = self.PvF = 0.0
+            self.u, self.v, self.F, self.D = um, v0, F, 0.0
+            P = [0.0] * 10
+            P[0] = self.R_u + um * um * 0.01
+            P[4] = (0.5 * v0) ** 2 + 4.0 * self.R_u / (dt * dt)
+            P[7] = self.R_F + (M * 50.0) ** 2
+            P[9] = (M * 2e4) ** 2  # ΔF may be changing at up to ~1e5 N/s at onset
+            self.P = P
             self.Fp_prev = Fp
             self.phase = "moving"
             self.v_onset = v0
@@ -253,59 +257,66 @@ class StateEstimator:
         return x
 
     # ------------------------------------------------------------------ Kalman filter
+    # state [u, v, F, D]: F = ΔF, D = dΔF/dt (integrated random walk); P stored as its upper triangle
     def _coast(self) -> None:
         if self.phase == "moving":
             self._predict(self.Fp_prev)
 
     def _predict(self, Fp: float) -> None:
-        """x_k = Φ x_{k-1} + input: acceleration (ΔF - F_pneu)/M linear over the step."""
+        """x_k = Φ x_{k-1} + input: a = (ΔF(t) - F_pneu(t))/M, both linear over the step."""
         dt, M = self.dt, self.M
         F0 = self.Fp_prev if math.isfinite(self.Fp_prev) else Fp
-        a0 = (self.F - F0) / M
-        a1 = (self.F - Fp) / M
-        self.u += self.v * dt + dt * dt * (a0 / 3.0 + a1 / 6.0)
-        self.v += 0.5 * dt * (a0 + a1)
+        c, e, c3 = 0.5 * dt * dt / M, dt / M, dt * dt * dt / (6.0 * M)
+        F, D = self.F, self.D
+        self.u += self.v * dt + c * F + c3 * D - dt * dt * (F0 / 3.0 + Fp / 6.0) / M
+        self.v += e * F + c * D - 0.5 * dt * (F0 + Fp) / M
+        self.F = F + dt * D
         self.Fp_prev = Fp
-        c, e = 0.5 * dt * dt / M, dt / M
-        uu, uv, uF, vv, vF, FF = self.Puu, self.Puv, self.PuF, self.Pvv, self.PvF, self.PFF
-        r0 = uu + dt * uv + c * uF
-        r1 = uv + dt * vv + c * vF
-        r2 = uF + dt * vF + c * FF
-        s1 = vv + e * vF
-        s2 = vF + e * FF
-        self.Puu = r0 + dt * r1 + c * r2 + self.q_u
-        self.Puv = r1 + e * r2
-        self.PuF = r2
-        self.Pvv = s1 + e * s2 + self.q_v
-        self.PvF = s2
-        self.PFF = FF + self.q_F
+        uu, uv, uF, ud, vv, vF, vd, FF, Fd, dd = self.P
+        # A = Φ P (rows u, v, F, d; the symmetric entries read from the upper triangle)
+        au_u = uu + dt * uv + c * uF + c3 * ud
+        au_v = uv + dt * vv + c * vF + c3 * vd
+        au_F = uF + dt * vF + c * FF + c3 * Fd
+        au_d = ud + dt * vd + c * Fd + c3 * dd
+        av_v = vv + e * vF + c * vd
+        av_F = vF + e * FF + c * Fd
+        av_d = vd + e * Fd + c * dd
+        aF_F = FF + dt * Fd
+        aF_d = Fd + dt * dd
+        self.P = [
+            au_u + dt * au_v + c * au_F + c3 * au_d + self.q_u,
+            au_v + e * au_F + c * au_d,
+            au_F + dt * au_d,
+            au_d,
+            av_v + e * av_F + c * av_d + self.q_v,
+            av_F + dt * av_d,
+            av_d,
+            aF_F + dt * aF_d + self.q_F,
+            aF_d,
+            dd + self.q_D,
+        ]
+
+    def _update(self, i: int, z: float, R: float) -> None:
+        """Scalar measurement of state component `i` (0: u, 2: ΔF)."""
+        uu, uv, uF, ud, vv, vF, vd, FF, Fd, dd = self.P
+        if i == 0:
+            h = (uu, uv, uF, ud)
+            y = z - self.u
+        else:
+            h = (uF, vF, FF, Fd)
+            y = z - self.F
+        S = h[i] + R
+        ku, kv, kF, kd = h[0] / S, h[1] / S, h[2] / S, h[3] / S
+        self.u += ku * y
+        self.v += kv * y
+        self.F += kF * y
+        self.D += kd * y
+        h0, h1, h2, h3 = h
+        self.P = [uu - ku * h0, uv - ku * h1, uF - ku * h2, ud - ku * h3, vv - kv * h1, vF - kv * h2,
+                  vd - kv * h3, FF - kF * h2, Fd - kF * h3, dd - kd * h3]
 
     def _update_u(self, z: float, R: float) -> None:
-        uu, uv, uF, vv, vF, FF = self.Puu, self.Puv, self.PuF, self.Pvv, self.PvF, self.PFF
-        S = uu + R
-        ku, kv, kF = uu / S, uv / S, uF / S
-        y = z - self.u
-        self.u += ku * y
-        self.v += kv * y
-        self.F += kF * y
-        self.Puu = uu - ku * uu
-        self.Puv = uv - ku * uv
-        self.PuF = uF - ku * uF
-        self.Pvv = vv - kv * uv
-        self.PvF = vF - kv * uF
-        self.PFF = FF - kF * uF
+        self._update(0, z, R)
 
     def _update_F(self, z: float) -> None:
-        uu, uv, uF, vv, vF, FF = self.Puu, self.Puv, self.PuF, self.Pvv, self.PvF, self.PFF
-        S = FF + self.R_F
-        ku, kv, kF = uF / S, vF / S, FF / S
-        y = z - self.F
-        self.u += ku * y
-        self.v += kv * y
-        self.F += kF * y
-        self.Puu = uu - ku * uF
-        self.Puv = uv - ku * vF
-        self.PuF = uF - ku * FF
-        self.Pvv = vv - kv * vF
-        self.PvF = vF - kv * FF
-        self.PFF = FF - kF * FF
+        self._update(2, z, self.R_F)
