@@ -32,6 +32,8 @@ from .physics.plant import SensorSample, ValveCommand
 
 P_MAX = 1.0e8
 """Pressures above this (Pa) are garbage."""
+REFINE_STEPS = 20
+"""Steps after the onset at which the impact velocity estimate is refined from the filter."""
 
 
 class Estimate(NamedTuple):
@@ -79,7 +81,8 @@ class StateEstimator:
         self.a_enabled = sk.acceleration.enabled
         # detection threshold: 6 sigma of the displacement reading (or of chamber 2's gas-state one)
         su_gas = cfg.h02 / (cfg.kappa * cfg.p02) * sp
-        self.u_thr = max(6.0 * (su if self.u_enabled else su_gas) + 2.0 * sk.displacement.lsb, 2e-6)
+        self.u_thr = max(6.0 * su + 2.0 * sk.displacement.lsb, 2e-6)
+        self.u_thr_gas = max(6.0 * su_gas, 2e-6)
         R, k = cfg.R, cfg.kappa
         self.m_total = cfg.p01 * cfg.A1 * cfg.h01 / (R * cfg.T01) + cfg.p02 * cfg.A2 * cfg.h02 / (R * cfg.T02)
         self.m02 = cfg.p02 * cfg.A2 * cfg.h02 / (R * cfg.T02)
@@ -100,6 +103,9 @@ class StateEstimator:
         self.m2_track = self.m02
         self.p_prev: tuple[float, float] | None = None
         self.v_onset = math.nan
+        """Impact velocity estimate: u/Δt at detection, refined after REFINE_STEPS (KF + ∫a back)."""
+        self.n_moving = 0
+        self.sum_a = 0.0
         self.last: GasState | None = None
         self.last_step: int | None = None
 
@@ -135,24 +141,23 @@ class StateEstimator:
         return (self.m_total - r1 * cfg.h01 - r2 * cfg.h02) / den
 
     def _track_mass(self, p1: float, p2: float) -> None:
-        """Chamber 2's gas mass through the valve law and the commands sent (Eq. 2, trapezoid in time).
-
-        The command acting over the sensors' last interval was sent L + 1 steps ago.
+        """Chamber 2's gas mass from its rest value through the valve law and the commands sent
+        (Eq. 2 at the interval's mean pressures). Open loop, independent of the displacement reading,
+        so that it can stand in for it. The command acting over the sensors' last interval was sent
+        L + 1 steps ago.
         """
         if self.p_prev is None or len(self.cmds) < self.L + 1:
-            self.p_prev = (p1, p2)
             return
         cmd = self.cmds[0]
         prof = cmd.profile
         n = len(prof)
         area = prof[0] if n == 1 else (sum(prof) - 0.5 * (prof[0] + prof[-1])) / (n - 1)  # exact mean
+        if area <= 0.0:
+            return
         cfg = self.cfg
-        q = 0.0
-        for pa, pb in (self.p_prev, (p1, p2)):
-            T2 = cfg.T02 * (pb / cfg.p02) ** self.iso_e
-            q += orifice_flow(area, pb, T2, pa, T2, cfg.gas)[0]
-        self.m2_track -= 0.5 * q * self.dt
-        self.p_prev = (p1, p2)
+        pa, pb = 0.5 * (self.p_prev[0] + p1), 0.5 * (self.p_prev[1] + p2)
+        T2 = cfg.T02 * (pb / cfg.p02) ** self.iso_e
+        self.m2_track -= orifice_flow(area, pb, T2, pa, T2, cfg.gas)[0] * self.dt
 
     def _pseudo_u(self, p1: float, p2: float, T1m: float, T2m: float) -> tuple[float, float]:
         """Displacement from the gas when the sensor gives none: (value, variance) or (NaN, 0).
@@ -191,9 +196,11 @@ class StateEstimator:
         am = s.a if (math.isfinite(s.a) and abs(s.a) < 1e6) else math.nan
         A1, A2, M, dt = cfg.A1, cfg.A2, self.M, self.dt
         if self.phase == "rest":
+            thr = self.u_thr
             if not math.isfinite(um):
-                um = self._pseudo_u(p1, p2, s.T1, s.T2)[0]
-            if not (um > self.u_thr):
+                um = self._pseudo_u(p1 - self.bias1, p2 - self.bias2, s.T1, s.T2)[0]
+                thr = self.u_thr_gas
+            if not (um > thr):
                 self.n_rest += 1
                 self.sum_p1 += p1
                 self.sum_p2 += p2
@@ -219,8 +226,8 @@ class StateEstimator:
             return Estimate("moving", self._bridge(st), "", True)
         p1, p2 = p1 - self.bias1, p2 - self.bias2
         Fp = p2 * A2 - p1 * A1
-        self._track_mass(p1, p2)
         self._predict(Fp)
+        self._track_mass(p1, p2)
         if math.isfinite(um):
             self._update_u(um, self.R_u)
         else:
@@ -230,6 +237,12 @@ class StateEstimator:
         if self.a_enabled and math.isfinite(am):
             self._update_F(M * am + Fp)
         st = self._gas(self.u, self.v, (self.F - Fp) / M, p1, p2, s.T1, s.T2, self.F)
+        self.p_prev = (p1, p2)
+        if self.n_moving < REFINE_STEPS:
+            self.n_moving += 1
+            self.sum_a += st.a
+            if self.n_moving == REFINE_STEPS:
+                self.v_onset = self.v - self.sum_a * dt
         if not (st.m1 > 0.0 and st.m2 > 0.0 and -cfg.h01 < st.u < cfg.h02):
             return Estimate(self.phase, None, f"estimated state not physical (u={st.u:.4g} m, m1={st.m1:.3g} kg)")
         return Estimate("moving", self._bridge(st), "")

@@ -116,7 +116,9 @@ class IPCController:
             a_opt = koc(x.u, x.v, cfg.stroke)
         profile, stage, a_pred = self.correct(x, a_opt)
         lo, hi = cfg.area_min, cfg.area_max
-        prof = tuple(lo if not (a >= lo) else (hi if a > hi else a) for a in profile)  # NaN -> lo
+        # clip; a NaN (the plan asks for a non-physical pressure) takes the extreme opening of Eq. 47
+        ext = lo if x.a > a_opt else hi
+        prof = tuple((lo if a < lo else (hi if a > hi else a)) if a == a else ext for a in profile)
         return prof, stage, a_opt, x.dF, a_pred, ""
 
     def correct(self, x: GasState, a_opt: float) -> Plan:
