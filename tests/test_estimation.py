@@ -134,10 +134,16 @@ def test_nominal_mass_mismatch_is_absorbed_by_the_identification():
         assert abs(m["stop_displacement"] - 0.09) < 1e-3
 
 
-@pytest.mark.parametrize("ctrl", ["assumed_kinematics", "two_stage"])
-def test_noisy_without_displacement_sensor(ctrl):
+@pytest.mark.parametrize(("ctrl", "override"), [
+    ("assumed_kinematics", {"sensors.displacement.enabled": False}),
+    ("two_stage", {"sensors.displacement.enabled": False}),
+    ("assumed_kinematics", {"sensors.displacement.dropout": 0.9}),  # no false onset from the gas state at rest
+])
+def test_noisy_without_displacement_sensor(ctrl, override):
     """Gas-state displacement (chamber 2 isentropic, its mass through the valve law) replaces the sensor."""
-    s = scenario("noisy", **{"sensors.displacement.enabled": False})
+    s = scenario("noisy", **override)
+    rows, onset, k_imp = closed_loop_errors(s, ctrl)
+    assert k_imp < onset <= k_imp + 4
     m = simulate(s, ctrl).metrics
     assert not m["bottomed"]
     assert m["optimality_ratio"] <= 1.05
