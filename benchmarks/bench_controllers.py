@@ -40,20 +40,29 @@ TABLE_CASES = {
 
 
 def compute(repeat: int) -> dict:
+    """Per-step compute of each controller on the default impact.
+
+    Pooled over `repeat` closed-loop runs, and for the least disturbed run (lowest median): the
+    machine is shared, so other processes inflate the tails of some runs.
+    """
     s = load_scenario("default")
     out = {}
     for name in (*STRATEGIES, *BASELINES, *EXTRA):
         ctrl = make_controller(name, s)
-        us: list[float] = []
+        runs: list[np.ndarray] = []
         for _ in range(repeat):
             trace, _ = run_loop(s, ctrl)
             c = trace.columns["compute_us"]
-            us.extend(c[np.isfinite(c) & (trace.t_rel >= 0.0)].tolist())
-        a = np.array(us)
+            runs.append(c[np.isfinite(c) & (trace.t_rel >= 0.0)])
+        a = np.concatenate(runs)
+        best = min(runs, key=lambda r: float(np.median(r)))
         out[name] = {"median": float(np.median(a)), "p99": float(np.percentile(a, 99)), "max": float(a.max()),
-                     "steps": int(a.size)}
-        print(f"compute {name:32s} median {out[name]['median']:7.1f} µs  p99 {out[name]['p99']:7.1f}  "
-              f"max {out[name]['max']:8.1f}  ({a.size} steps)", flush=True)
+                     "steps": int(a.size), "best_run_median": float(np.median(best)),
+                     "best_run_p99": float(np.percentile(best, 99)), "best_run_max": float(best.max())}
+        r = out[name]
+        print(f"compute {name:32s} median {r['median']:7.1f} µs  p99 {r['p99']:7.1f}  max {r['max']:8.1f}  "
+              f"| best run: median {r['best_run_median']:.1f} p99 {r['best_run_p99']:.1f}  ({a.size} steps)",
+              flush=True)
     return out
 
 
@@ -104,10 +113,13 @@ def markdown(res: dict) -> str:
     lines = ["# Controller benchmarks", "", f"Generated {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())} by "
              "`PYTHONPATH=. python benchmarks/bench_controllers.py`.", ""]
     if "compute" in res:
-        lines += ["## Compute per step (default impact, µs)", "", "| controller | median | p99 | max | steps |",
-                  "| --- | ---: | ---: | ---: | ---: |"]
+        lines += ["## Compute per step (default impact, µs; `controller.step` timed in the closed loop)", "",
+                  "Pooled over all runs, and the least disturbed run (the machine is shared with other jobs).", "",
+                  "| controller | median | p99 | max | best run median | best run p99 | best run max | steps |",
+                  "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
         for n, r in res["compute"].items():
-            lines.append(f"| {n} | {r['median']:.1f} | {r['p99']:.1f} | {r['max']:.1f} | {r['steps']} |")
+            lines.append(f"| {n} | {r['median']:.1f} | {r['p99']:.1f} | {r['max']:.1f} | {r['best_run_median']:.1f} | "
+                         f"{r['best_run_p99']:.1f} | {r['best_run_max']:.1f} | {r['steps']} |")
         lines.append("")
     if "table" in res:
         cases = list(res["table"])
