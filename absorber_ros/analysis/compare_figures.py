@@ -74,12 +74,19 @@ def compare_figures(runs: Mapping[str, RunResult], oracle: OracleResult, out_dir
     for i, (ax, n) in enumerate(zip(axes, names, strict=False)):
         r = runs[n]
         m = _stroke_part(r, t_lim)
-        ax.plot(r.trace.t_rel[m] * 1e3, r.trace["Av"][m] * 1e6, color=COLORS[i % len(COLORS)], lw=1.2,
-                drawstyle="default", label=f"{n}")
+        t = r.trace.t_rel[m]
+        c0, c1 = r.trace["cmd_start"][m], r.trace["cmd_end"][m]
+        # the command shapes the opening inside each step: draw start -> end of every step
+        tt = np.column_stack([t, t + r.trace.dt, np.full_like(t, np.nan)]).ravel()
+        cc = np.column_stack([c0, c1, np.full_like(t, np.nan)]).ravel()
+        ax.plot(tt * 1e3, cc * 1e6, color=COLORS[i % len(COLORS)], lw=0.8, alpha=0.6,
+                label=f"{n}: command (start→end of each step)")
+        ax.plot(t * 1e3, r.trace["Av"][m] * 1e6, color=COLORS[i % len(COLORS)], lw=1.3,
+                label=f"{n}: valve opening at the samples")
         ax.set_ylabel("valve opening Av (mm²)")
         ax.set_ylim(-0.5, None)
         ax.grid(alpha=0.3)
-        ax.legend(loc="upper left", fontsize=8)
+        ax.legend(loc="upper right", fontsize=7)
     for ax in list(axes)[-2:]:
         ax.set_xlabel("time from impact (ms)")
     fig.suptitle("Valve opening vs time" + suffix)
