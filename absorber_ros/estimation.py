@@ -65,6 +65,8 @@ class StateEstimator:
         self.M = M
         sp = math.hypot(sk.pressure.noise, sk.pressure.lsb / math.sqrt(12.0))
         self.sig_p = sp
+        pk = sk.pressure
+        self.p_sat = pk.range_max - 0.5 * pk.lsb - 3.0 * pk.noise if math.isfinite(pk.range_max) else math.inf
         self.sig_Fp = sp * math.hypot(cfg.A1, cfg.A2)
         su = math.hypot(sk.displacement.noise, sk.displacement.lsb / math.sqrt(12.0))
         self.sig_u = su
@@ -189,7 +191,7 @@ class StateEstimator:
         for _ in range(gap - 1):  # lost samples: coast through them
             self._coast()
         p1, p2 = s.p1, s.p2
-        if not (0.0 < p1 < P_MAX and 0.0 < p2 < P_MAX):  # also catches NaN
+        if not (0.0 < p1 < P_MAX and 0.0 < p2 < P_MAX) or (p1 >= self.p_sat and self.phase == "moving"):
             self._coast()
             return Estimate(self.phase, None, f"pressure sample unusable (p1={p1!r} Pa, p2={p2!r} Pa)")
         um = s.u if (self.u_enabled and math.isfinite(s.u) and abs(s.u) < 10.0 * cfg.h02) else math.nan
@@ -225,6 +227,10 @@ class StateEstimator:
             st = self._gas(self.u, self.v, (F - Fp) / M, p1, p2, s.T1, s.T2, F)
             return Estimate("moving", self._bridge(st), "", True)
         p1, p2 = p1 - self.bias1, p2 - self.bias2
+        if s.p2 >= self.p_sat:
+            # saturated reading: chamber 2 is isentropic, so p2 follows from its tracked mass and volume
+            V2 = cfg.A2 * (cfg.h02 - (self.u + self.v * dt))
+            p2 = max(p2, cfg.p02 * (self.m2_track * cfg.A2 * cfg.h02 / (V2 * self.m02)) ** cfg.kappa)
         Fp = p2 * A2 - p1 * A1
         self._predict(Fp)
         self._track_mass(p1, p2)

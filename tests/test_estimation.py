@@ -169,3 +169,13 @@ def test_lost_and_out_of_order_samples():
     assert c.x_last.v == pytest.approx(res.truth.v, abs=0.02)
     stale = c.step(dataclasses.replace(res.sample, step=res.sample.step - 5))
     assert stale.fault and "out of order" in stale.fault and stale.stage == "safe"
+
+
+def test_saturated_pressure_sensor_is_bridged_by_the_gas_state():
+    """7.5 kg at 6 m/s drives p2 to ~4 MPa, twice the noisy sensor's 2 MPa range: p2 then follows
+    from chamber 2's isentropic law with its tracked mass (without that the run bottoms, ratio 1.28)."""
+    s = scenario("noisy", **{"impact.mass": 7.5, "impact.velocity": 6.0})
+    m = simulate(s, "assumed_kinematics").metrics
+    assert not m["bottomed"]
+    assert abs(m["stop_displacement"] - s.rig.stroke) < 2e-3
+    assert m["optimality_ratio"] < 1.15

@@ -27,6 +27,8 @@ class ChannelSpec:
     """First-order lag time constant, s."""
     latency: int = 0
     """Delay in control steps."""
+    range_max: float = math.inf
+    """Largest reading (a quantised sensor saturates there)."""
 
 
 @dataclass(frozen=True)
@@ -42,7 +44,7 @@ class SensorKnowledge:
     def from_scenario(cls, s: Scenario) -> SensorKnowledge:
         def spec(p) -> ChannelSpec:  # type: ignore[no-untyped-def]
             lsb = (p.range_max - p.range_min) / (2**p.bits - 1) if p.bits else 0.0
-            return ChannelSpec(p.enabled, p.noise, lsb, p.lag, p.latency)
+            return ChannelSpec(p.enabled, p.noise, lsb, p.lag, p.latency, p.range_max if p.bits else math.inf)
 
         se = s.sensors
         return cls(spec(se.pressure), spec(se.temperature), spec(se.acceleration), spec(se.displacement))

@@ -296,7 +296,7 @@ def step_cost(model: StepModel, x: GasState, area: float, a_opt: float, dt: floa
 
 
 def sodp_bounded(model: StepModel, x: GasState, a_opt: float, dt: float, guess: float | None = None,
-                 xatol: float = 1e-10) -> float:
+                 xatol: float = 1e-9) -> float:
     """Eqs. 55-56: bounded scalar minimisation of `step_cost` over [Av_min, Av_max] near the IDP guess.
 
     The cost is convex in Av; the search starts on a bracket around the guess and widens to the
