@@ -1,21 +1,24 @@
 """State estimator: u, v, a, the gas state and ΔF from the sensor samples only (control.md).
 
-A three-state Kalman filter ``[u, v, ΔF]`` in the sensors' time base:
+A four-state Kalman filter ``[u, v, ΔF, dΔF/dt]`` in the sensors' time base:
 
 - process: ``M a = ΔF - F_pneu`` with the *measured* pneumatic force as a known input (the
   pressure sensors are far more precise than the accelerometer: 0.5 kPa on 1257 mm² is 0.6 N,
   2 m/s² on 5 kg is 10 N), integrated exactly for an acceleration linear over the step;
-  ΔF (Eq. 38) is a random walk;
+  ΔF (Eq. 38) is an integrated random walk (elastic k·v and viscous c·a make it ramp);
 - measurements: displacement ``u`` and the identified force ``M a_meas + F_pneu_meas = ΔF``;
-  when the displacement sensor is off or drops out, the gas-state displacement of control.md
-  (or, while the valve has stayed closed, chamber 2's isentropic law) replaces it.
+  when the displacement reading is missing (sensor off or dropout) the gas state replaces it:
+  control.md's formula with exact temperatures, else chamber 2's isentropic law with its mass
+  tracked from rest through the valve law and the commands sent.
 
-Impact onset is detected from the displacement (or the gas state), the velocity initialised from
-the first moving sample and refined by the filter. The total gas mass comes from the rest state.
-The pressure bias is calibrated at rest when it is statistically significant. Temperatures are
-taken from the isentropic law of chamber 2 unless the sensors are lag- and noise-free. A sensor
-latency of L steps is bridged by predicting the state forward through the last L commands with
-the controller's own one-step model (`control.blocks.StepModel`).
+Impact onset is detected from the displacement (or the gas state) crossing 6σ of its rest
+noise; the velocity starts at u/Δt and the filter refines it; the impact-velocity estimate used
+for thresholds is refined 2 ms later. The total gas mass comes from the known rest state; the
+pressure bias is calibrated at rest when statistically significant. Temperatures come from the
+isentropic law of chamber 2 unless the sensors are lag- and noise-free. A saturated p2 reading
+(quantised range) is replaced by chamber 2's isentropic pressure. A latency of L steps is bridged
+by predicting forward through the last L commands with the controller's own one-step model
+(`control.blocks.StepModel`). Lost samples are coasted through; garbage gives a fault string.
 Plain Python floats throughout (this runs every 0.1 ms).
 """
 

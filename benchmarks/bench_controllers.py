@@ -89,7 +89,7 @@ def table(jobs: int) -> dict:
     return out
 
 
-def grid(jobs: int) -> dict:
+def grid(jobs: int, base: str = "default") -> dict:
     masses = (2.5, 4.0, 5.0, 6.0, 7.5)
     vels = (3.0, 4.0, 5.0, 6.0)
     dists = {"none": {}, "elastic": {"disturbance.stiffness": 2000.0}, "viscous": {"disturbance.damping": 40.0}}
@@ -98,7 +98,7 @@ def grid(jobs: int) -> dict:
         if M < 4.0 and dn != "none":
             continue  # the grid: 2.5 kg only without disturbance
         for c in STRATEGIES:
-            tasks.append(((M, v0, dn, c), ("default", {"impact.mass": M, "impact.velocity": v0, **dov}, c)))
+            tasks.append(((M, v0, dn, c), (base, {"impact.mass": M, "impact.velocity": v0, **dov}, c)))
     with ProcessPoolExecutor(jobs) as ex:
         res = list(ex.map(_run, [t for _, t in tasks]))
     rows = [dict(mass=M, velocity=v0, disturbance=dn, controller=c, **m)
@@ -141,16 +141,22 @@ def markdown(res: dict) -> str:
                              f" {m['rebound_velocity']:.3f}")
             lines.append(f"| {c} | " + " | ".join(cells) + " |")
         lines.append("")
-    if "grid" in res:
-        g = res["grid"]
-        lines += ["## Robustness grid (ideal sensors; mass 4-7.5 kg x v0 3-6 m/s x {none, k=2000, c=40}, "
+    for key, label in (("grid", "ideal sensors"), ("noisy_grid", "noisy sensors (information; the issue's "
+                                                               "noisy target is the default impact)")):
+        if key not in res:
+            continue
+        g = res[key]
+        lines += [f"## Robustness grid ({label}; mass 4-7.5 kg x v0 3-6 m/s x {{none, k=2000, c=40}}, "
                   "and 2.5 kg without disturbance)", "",
                   f"{len(g['rows'])} runs; bottomed: {len(g['bottomed'])}; largest |u_stop - d|: "
                   f"{g['max_stop_error_mm']:.3f} mm", "", "| controller | worst ratio | at (M, v0, disturbance) |",
                   "| --- | ---: | --- |"]
         for c, r in g["worst"].items():
             lines.append(f"| {c} | {r['optimality_ratio']:.4f} | {r['mass']} kg, {r['velocity']} m/s, {r['disturbance']} |")
-        lines.append("")
+        over = [r for r in g["rows"] if r["optimality_ratio"] > 1.03]
+        lines += ["", f"Runs above 1.03: {len(over)}" + ("".join(
+            f"\n- {r['controller']} {r['mass']} kg {r['velocity']} m/s {r['disturbance']}: {r['optimality_ratio']:.4f}"
+            f"{'' if r['feasible'] else ' (plateau not reachable per oracle)'}" for r in over[:40])), ""]
     return "\n".join(lines)
 
 
@@ -159,10 +165,11 @@ def main() -> None:
     p.add_argument("--compute", action="store_true")
     p.add_argument("--table", action="store_true")
     p.add_argument("--grid", action="store_true")
+    p.add_argument("--noisy-grid", action="store_true", help="the grid on the noisy sensors (not in the default set)")
     p.add_argument("--repeat", type=int, default=5)
     p.add_argument("--jobs", type=int, default=2)
     a = p.parse_args()
-    if not (a.compute or a.table or a.grid):
+    if not (a.compute or a.table or a.grid or a.noisy_grid):
         a.compute = a.table = a.grid = True
     OUT.mkdir(exist_ok=True)
     path = OUT / "controllers.json"
@@ -173,6 +180,8 @@ def main() -> None:
         res["table"] = table(a.jobs)
     if a.grid:
         res["grid"] = grid(a.jobs)
+    if a.noisy_grid:
+        res["noisy_grid"] = grid(a.jobs, "noisy")
     clean = json.loads(json.dumps(res, default=float).replace("NaN", "null"))
     path.write_text(json.dumps(clean, indent=1))
     (OUT / "controllers.md").write_text(markdown(res))
