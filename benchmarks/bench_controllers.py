@@ -118,8 +118,9 @@ def markdown(res: dict) -> str:
                   "| controller | median | p99 | max | best run median | best run p99 | best run max | steps |",
                   "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
         for n, r in res["compute"].items():
-            lines.append(f"| {n} | {r['median']:.1f} | {r['p99']:.1f} | {r['max']:.1f} | {r['best_run_median']:.1f} | "
-                         f"{r['best_run_p99']:.1f} | {r['best_run_max']:.1f} | {r['steps']} |")
+            b = [r.get(k, math.nan) for k in ("best_run_median", "best_run_p99", "best_run_max")]
+            lines.append(f"| {n} | {r['median']:.1f} | {r['p99']:.1f} | {r['max']:.1f} | {b[0]:.1f} | {b[1]:.1f} | "
+                         f"{b[2]:.1f} | {r['steps']} |")
         lines.append("")
     if "table" in res:
         cases = list(res["table"])
@@ -186,7 +187,6 @@ def main() -> None:
     path.write_text(json.dumps(clean, indent=1))
     (OUT / "controllers.md").write_text(markdown(res))
     print(markdown(res))
-    _ = math
 
 
 if __name__ == "__main__":

@@ -191,6 +191,7 @@ def polynomial_kinematics(x: GasState, c1: float, c2: float = 0.0, c0: float | N
         return (a0 + c1 * t + c2 * t2, v0 + a0 * t + 0.5 * c1 * t2 + c2 * t2 * t / 3.0,
                 u0 + v0 * t + 0.5 * a0 * t2 + c1 * t2 * t / 6.0 + c2 * t2 * t2 / 12.0, c1 + 2.0 * c2 * t)
 
+    kin.poly = (a0, c1, c2, v0, u0)  # type: ignore[attr-defined]  # lets inverse_dynamics evaluate it inline
     return kin
 
 
@@ -214,11 +215,21 @@ def inverse_dynamics(model: StepModel, x: GasState, kin: Kinematics, taus: Seque
     inv_k = 1.0 / k
     m2i, p2i = x.m2, x.p2
     out = []
+    poly = getattr(kin, "poly", None)
+    xa, xu = x.a, x.u
     for tau in taus:
-        a, v, u, j = kin(tau)
-        Fp = Fp_i - M * (a - x.a)
+        if poly is not None:  # same formulas as polynomial_kinematics, without the call
+            a0, c1, c2, v0, u0 = poly
+            t2 = tau * tau
+            a = a0 + c1 * tau + c2 * t2
+            v = v0 + a0 * tau + 0.5 * c1 * t2 + c2 * t2 * tau / 3.0
+            u = u0 + v0 * tau + 0.5 * a0 * t2 + c1 * t2 * tau / 6.0 + c2 * t2 * t2 / 12.0
+            j = c1 + 2.0 * c2 * tau
+        else:
+            a, v, u, j = kin(tau)
+        Fp = Fp_i - M * (a - xa)
         V1, V2 = A1 * (h01 + u), A2 * (h02 - u)
-        E = Ei + (k - 1.0) * (Kv - 0.5 * M * v * v + dF * (u - x.u))
+        E = Ei + (k - 1.0) * (Kv - 0.5 * M * v * v + dF * (u - xu))
         den = r * V1 + V2
         p2 = (E + Fp * V1 / A1) / den
         p1 = (p2 * A2 - Fp) / A1
