@@ -137,9 +137,12 @@ class IPCController:
     # ------------------------------------------------------------------ helpers
     def _label(self, areas: list[float], default: str) -> str:
         lo, hi = self.cfg.area_min, self.cfg.area_max
-        if all(not (a > lo) for a in areas):
+        top, bottom = max(areas), min(areas)
+        if top != top or bottom != bottom:  # NaN somewhere: the plan is partly not realisable
+            return default
+        if top <= lo:
             return "closed"
-        if all(a >= hi for a in areas):
+        if bottom >= hi:
             return "open"
         return default
 
