@@ -193,17 +193,19 @@ class StateEstimator:
         self.last_step = s.step
         for _ in range(gap - 1):  # lost samples: coast through them
             self._coast()
-        p1, p2 = s.p1, s.p2
+        # plain floats: NumPy scalars (the plant's kernel hands out float64) make every operation slower
+        p1, p2 = float(s.p1), float(s.p2)
         if not (0.0 < p1 < P_MAX and 0.0 < p2 < P_MAX) or (p1 >= self.p_sat and self.phase == "moving"):
             self._coast()
             return Estimate(self.phase, None, f"pressure sample unusable (p1={p1!r} Pa, p2={p2!r} Pa)")
-        um = s.u if (self.u_enabled and math.isfinite(s.u) and abs(s.u) < 10.0 * cfg.h02) else math.nan
-        am = s.a if (math.isfinite(s.a) and abs(s.a) < 1e6) else math.nan
+        um = float(s.u) if (self.u_enabled and math.isfinite(s.u) and abs(s.u) < 10.0 * cfg.h02) else math.nan
+        am = float(s.a) if (math.isfinite(s.a) and abs(s.a) < 1e6) else math.nan
+        T1m, T2m = float(s.T1), float(s.T2)
         A1, A2, M, dt = cfg.A1, cfg.A2, self.M, self.dt
         if self.phase == "rest":
             thr = self.u_thr
             if not math.isfinite(um):
-                um = self._pseudo_u(p1 - self.bias1, p2 - self.bias2, s.T1, s.T2)[0]
+                um = self._pseudo_u(p1 - self.bias1, p2 - self.bias2, T1m, T2m)[0]
                 thr = self.u_thr_gas
             if not (um > thr):
                 self.n_rest += 1
@@ -227,7 +229,7 @@ class StateEstimator:
             self.phase = "moving"
             self.v_onset = v0
             self.p_prev = (p1, p2)
-            st = self._gas(self.u, self.v, (F - Fp) / M, p1, p2, s.T1, s.T2, F)
+            st = self._gas(self.u, self.v, (F - Fp) / M, p1, p2, T1m, T2m, F)
             return Estimate("moving", self._bridge(st), "", True)
         p1, p2 = p1 - self.bias1, p2 - self.bias2
         if s.p2 >= self.p_sat:
@@ -240,12 +242,12 @@ class StateEstimator:
         if math.isfinite(um):
             self._update_u(um, self.R_u)
         else:
-            ug, Rg = self._pseudo_u(p1, p2, s.T1, s.T2)
+            ug, Rg = self._pseudo_u(p1, p2, T1m, T2m)
             if math.isfinite(ug):
                 self._update_u(ug, Rg + self.R_u)
         if self.a_enabled and math.isfinite(am):
             self._update_F(M * am + Fp)
-        st = self._gas(self.u, self.v, (self.F - Fp) / M, p1, p2, s.T1, s.T2, self.F)
+        st = self._gas(self.u, self.v, (self.F - Fp) / M, p1, p2, T1m, T2m, self.F)
         self.p_prev = (p1, p2)
         if self.n_moving < REFINE_STEPS:
             self.n_moving += 1
