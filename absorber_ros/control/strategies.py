@@ -152,8 +152,10 @@ class AssumedKinematics(IPCController):
 
     name = "assumed_kinematics"
 
-    def __init__(self, cfg: ControllerConfig, family: str = "linear", **kw: object) -> None:
-        super().__init__(cfg, **kw)  # type: ignore[arg-type]
+    def __init__(self, cfg: ControllerConfig, family: str = "linear", n_profile: int = 3, **kw: object) -> None:
+        """`n_profile`: samples of the opening over the step (start, middle, end: 2, 3 and 5 samples give
+        the same ratios to 1e-4 on default/elastic/viscous/noisy, 3 keeps the curvature)."""
+        super().__init__(cfg, n_profile=n_profile, **kw)  # type: ignore[arg-type]
         if family not in KINEMATICS:
             raise ValueError(f"`family` {family!r} is not one of {', '.join(KINEMATICS)}")
         self.family = family
