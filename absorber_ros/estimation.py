@@ -194,13 +194,17 @@ class StateEstimator:
         for _ in range(gap - 1):  # lost samples: coast through them
             self._coast()
         # plain floats: NumPy scalars (the plant's kernel hands out float64) make every operation slower
-        p1, p2 = float(s.p1), float(s.p2)
+        try:
+            p1, p2 = float(s.p1), float(s.p2)
+            ua, aa, T1m, T2m = float(s.u), float(s.a), float(s.T1), float(s.T2)
+        except (TypeError, ValueError):
+            self._coast()
+            return Estimate(self.phase, None, "sample holds a value that is not a number")
         if not (0.0 < p1 < P_MAX and 0.0 < p2 < P_MAX) or (p1 >= self.p_sat and self.phase == "moving"):
             self._coast()
             return Estimate(self.phase, None, f"pressure sample unusable (p1={p1!r} Pa, p2={p2!r} Pa)")
-        um = float(s.u) if (self.u_enabled and math.isfinite(s.u) and abs(s.u) < 10.0 * cfg.h02) else math.nan
-        am = float(s.a) if (math.isfinite(s.a) and abs(s.a) < 1e6) else math.nan
-        T1m, T2m = float(s.T1), float(s.T2)
+        um = ua if (self.u_enabled and math.isfinite(ua) and abs(ua) < 10.0 * cfg.h02) else math.nan
+        am = aa if (math.isfinite(aa) and abs(aa) < 1e6) else math.nan
         A1, A2, M, dt = cfg.A1, cfg.A2, self.M, self.dt
         if self.phase == "rest":
             thr = self.u_thr
@@ -232,7 +236,7 @@ class StateEstimator:
             st = self._gas(self.u, self.v, (F - Fp) / M, p1, p2, T1m, T2m, F)
             return Estimate("moving", self._bridge(st), "", True)
         p1, p2 = p1 - self.bias1, p2 - self.bias2
-        if s.p2 >= self.p_sat:
+        if p2 + self.bias2 >= self.p_sat:
             # saturated reading: chamber 2 is isentropic, so p2 follows from its tracked mass and volume
             V2 = cfg.A2 * (cfg.h02 - (self.u + self.v * dt))
             p2 = max(p2, cfg.p02 * (self.m2_track * cfg.A2 * cfg.h02 / (V2 * self.m02)) ** cfg.kappa)

@@ -87,7 +87,8 @@ def sample(step, p1=3e5, p2=3e5, a=0.0, u=0.0):
 
 
 @pytest.mark.parametrize("name", ["assumed_kinematics", "two_stage", "constant_valve", "constant_valve_alt", "aia"])
-@pytest.mark.parametrize("bad", [dict(p1=math.nan), dict(p2=-5.0), dict(p1=math.inf), dict(p2=1e12)])
+@pytest.mark.parametrize("bad", [dict(p1=math.nan), dict(p2=-5.0), dict(p1=math.inf), dict(p2=1e12), dict(p1=None),
+                                 dict(u="garbage")])
 def test_garbage_sample_gives_the_safe_area_and_a_fault(name, bad):
     s = scenario("default")
     c = make_controller(name, s)

@@ -152,10 +152,13 @@ class AssumedKinematics(IPCController):
 
     name = "assumed_kinematics"
 
-    def __init__(self, cfg: ControllerConfig, family: str = "linear", n_profile: int = 3, **kw: object) -> None:
-        """`n_profile`: samples of the opening over the step (start, middle, end: 2, 3 and 5 samples give
-        the same ratios to 1e-4 on default/elastic/viscous/noisy, 3 keeps the curvature)."""
-        super().__init__(cfg, n_profile=n_profile, **kw)  # type: ignore[arg-type]
+    def __init__(self, cfg: ControllerConfig, family: str = "linear", n_profile: int | None = None,
+                 **kw: object) -> None:
+        """`n_profile`: samples of the opening over the step. Linear kinematics: 3 (start, middle, end;
+        2, 3 and 5 give the same ratios to 1e-4 on default/elastic/viscous/noisy); the curved families
+        need 5 (quadratic on viscous: 1.071 with 3, 1.027 with 5)."""
+        n = n_profile if n_profile is not None else (3 if family == "linear" else 5)
+        super().__init__(cfg, n_profile=n, **kw)  # type: ignore[arg-type]
         if family not in KINEMATICS:
             raise ValueError(f"`family` {family!r} is not one of {', '.join(KINEMATICS)}")
         self.family = family
