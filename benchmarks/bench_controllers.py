@@ -28,7 +28,8 @@ from absorber_ros.sim import run_loop, simulate
 OUT = Path(__file__).resolve().parent / "results"
 STRATEGIES = ("two_stage", "constant_valve", "constant_valve_alt", "assumed_kinematics")
 BASELINES = ("passive", "aia")
-EXTRA = ("constant_valve_bounded", "assumed_kinematics_quadratic", "assumed_kinematics_exponential")
+EXTRA = ("constant_valve_bounded", "assumed_kinematics_quadratic", "assumed_kinematics_exponential",
+         "assumed_kinematics_horizon")
 TABLE_CASES = {
     "default": ("default", {}),
     "elastic": ("elastic", {}),

@@ -148,7 +148,13 @@ class IPCController:
 
 
 class AssumedKinematics(IPCController):
-    """Strategy 3 (Sect. 6): assumed kinematics over the step + Generalised IDP (Eqs. 59-69)."""
+    """Strategy 3 (Sect. 6): assumed kinematics over the step + Generalised IDP (Eqs. 59-69).
+
+    `horizon` (in steps, default 1 = the paper): the linear profile reaches b_opt after `horizon`
+    steps instead of one, and only the first step is applied (receding horizon). With 1 the
+    end-of-step discrepancy is -e0/2 (the approach alternates in sign); 1.5 is dead-beat (zero at
+    the end of the step); 2 leaves e0/4 and halves the gain on estimation noise.
+    """
 
     name = "assumed_kinematics"
 
@@ -158,6 +164,7 @@ class AssumedKinematics(IPCController):
         2, 3 and 5 give the same ratios to 1e-4 on default/elastic/viscous/noisy); the curved families
         need 5 (quadratic on viscous: 1.071 with 3, 1.027 with 5)."""
         n = n_profile if n_profile is not None else (3 if family == "linear" else 5)
+        self.horizon = float(kw.pop("horizon", 1.0))  # type: ignore[arg-type]
         super().__init__(cfg, n_profile=n, **kw)  # type: ignore[arg-type]
         if family not in KINEMATICS:
             raise ValueError(f"`family` {family!r} is not one of {', '.join(KINEMATICS)}")
@@ -165,10 +172,13 @@ class AssumedKinematics(IPCController):
         self.kin = KINEMATICS[family]
         if family != "linear":
             self.name = f"assumed_kinematics_{family}"
+        if self.horizon != 1.0:
+            self.name += "_horizon"
 
     def correct(self, x: GasState, a_opt: float) -> Plan:
         dt = self.cfg.dt
-        kin = linear_kinematics(x, a_opt, dt) if self.family == "linear" else self.kin(x, a_opt, dt)
+        h = dt * self.horizon
+        kin = linear_kinematics(x, a_opt, h) if self.family == "linear" else self.kin(x, a_opt, h)
         areas = inverse_dynamics(self.model, x, kin, self.taus)
         return tuple(areas), self._label(areas, "gidp"), kin(dt)[0]
 
@@ -343,6 +353,7 @@ register("constant_valve_bounded", _factory(ConstantValve, standard=True, method
 register("assumed_kinematics", _factory(AssumedKinematics))
 register("assumed_kinematics_quadratic", _factory(AssumedKinematics, family="quadratic"))
 register("assumed_kinematics_exponential", _factory(AssumedKinematics, family="exponential"))
+register("assumed_kinematics_horizon", _factory(AssumedKinematics, horizon=2.0))
 register("aia", _factory(AIA))
 
 IPC_STRATEGIES = ("two_stage", "constant_valve", "constant_valve_alt", "assumed_kinematics")
