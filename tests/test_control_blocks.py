@@ -201,3 +201,13 @@ def test_sodp_minimum_where_the_derivative_vanishes(default, closed_run):
     assert cp > c0 and cm > c0
     # the closed-form linearised variant (Eqs. 57-58) lands close to it
     assert sodp_linear(model, x, a_opt, cfg.dt) == pytest.approx(av, rel=0.05)
+
+
+def test_receding_horizon_of_the_linear_law():
+    """Reaching b_opt after H steps: the end-of-step discrepancy is e0 (1 - 1.5/H); H = 1.5 is dead-beat."""
+    x = GasState(0.02, 4.5, -60.0, 2e5, 4e5, 280.0, 320.0, 5e-6, 1.3e-4, 0.0)
+    dt, a_opt = 1e-4, -150.0
+    e0 = x.a - a_opt
+    for H in (1.0, 1.5, 2.0, 3.0):
+        kin = linear_kinematics(x, a_opt, H * dt)
+        assert kin(dt)[0] - a_opt == pytest.approx(e0 * (1.0 - 1.5 / H), abs=1e-9)

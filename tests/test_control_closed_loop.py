@@ -152,3 +152,9 @@ def test_compare_cli_table_json_and_figures(tmp_path):
     bad = absorber("compare", "--controllers", "nonesuch")
     assert bad.returncode == 2 and "nonesuch" in bad.stderr and "Traceback" not in bad.stderr
     assert math.isfinite(out["feasible_optimum_deceleration"])
+
+
+@pytest.mark.parametrize("name", ["default", "noisy"])
+def test_horizon_variant(name):
+    m = simulate(scenario(name), "assumed_kinematics_horizon").metrics
+    assert not m["bottomed"] and m["optimality_ratio"] <= (1.01 if name == "default" else 1.02)
