@@ -1,6 +1,6 @@
 """Controller benchmarks: compute per step, the ratio table, and the robustness grid.
 
-    PYTHONPATH=. python benchmarks/bench_controllers.py [--compute] [--table] [--grid] [--jobs N]
+    python benchmarks/bench_controllers.py [--compute] [--table] [--grid] [--noisy-grid] [--jobs N]
 
 Writes benchmarks/results/controllers.json and controllers.md (the sections that were run).
 Compute: each strategy on the default impact, `--repeat` runs, every step timed with
@@ -15,15 +15,21 @@ import argparse
 import itertools
 import json
 import math
+import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
 
-from absorber_ros.control import make_controller
-from absorber_ros.params import load_scenario
-from absorber_ros.sim import run_loop, simulate
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from common import machine  # noqa: E402
+
+from absorber_ros.control import make_controller  # noqa: E402
+from absorber_ros.params import load_scenario  # noqa: E402
+from absorber_ros.sim import run_loop, simulate  # noqa: E402
 
 OUT = Path(__file__).resolve().parent / "results"
 STRATEGIES = ("two_stage", "constant_valve", "constant_valve_alt", "assumed_kinematics")
@@ -112,7 +118,7 @@ def grid(jobs: int, base: str = "default") -> dict:
 
 def markdown(res: dict) -> str:
     lines = ["# Controller benchmarks", "", f"Generated {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())} by "
-             "`PYTHONPATH=. python benchmarks/bench_controllers.py`.", ""]
+             "`python benchmarks/bench_controllers.py`.", ""]
     if "compute" in res:
         lines += ["## Compute per step (default impact, µs; `controller.step` timed in the closed loop)", "",
                   "Pooled over all runs, and the least disturbed run (the machine is shared with other jobs).", "",
@@ -184,6 +190,7 @@ def main() -> None:
         res["grid"] = grid(a.jobs)
     if a.noisy_grid:
         res["noisy_grid"] = grid(a.jobs, "noisy")
+    res["machine"] = machine()
     clean = json.loads(json.dumps(res, default=float).replace("NaN", "null"))
     path.write_text(json.dumps(clean, indent=1))
     (OUT / "controllers.md").write_text(markdown(res))
