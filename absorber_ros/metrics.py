@@ -15,6 +15,8 @@ from .oracle import OracleResult
 
 STOP_VELOCITY_FRACTION = 0.005
 """The object counts as stopped once v <= 0.5 % of v0 (a passive orifice lets it creep on)."""
+KOC_REACHED_TOLERANCE = 0.01
+"""The controlled stage starts where the deceleration first comes within 1 % of the KOC level."""
 PLATEAU_VELOCITY_FRACTION = 0.05
 """The constant-force stage ends once v <= 5 % of v0, where the KOC's (d - u) divisor degenerates."""
 
@@ -71,7 +73,7 @@ def compute_metrics(
     e_imp = 0.5 * M * v0 * v0 + _trapz(F_ext[stroke] * v[stroke], t[stroke])
     absorbed = _trapz(F_abs[stroke] * v[stroke], t[stroke]) / e_imp if e_imp > 0 else math.nan
     koc = koc_acceleration(u, v, d)
-    reached = np.nonzero(-a[stroke] >= -koc[stroke])[0]
+    reached = np.nonzero(-a[stroke] >= -(1.0 - KOC_REACHED_TOLERANCE) * koc[stroke])[0]
     i_sw = int(reached[0]) if reached.size else i_stop
     plateau_end = np.nonzero((v <= PLATEAU_VELOCITY_FRACTION * v0) & (np.arange(n) >= i_sw))[0]
     i_pe = int(plateau_end[0]) if plateau_end.size else i_stop

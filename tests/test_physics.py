@@ -250,3 +250,12 @@ def test_open_loop_kernel_equals_stepping():
     assert not hit
     for i, tr in enumerate(stepped):
         assert (rows[i, 0], rows[i, 1], rows[i, 2], rows[i, 8]) == (tr.u, tr.v, tr.a, tr.F_abs), f"step {i}"
+
+
+def test_samples_and_truth_are_plain_floats():
+    """Controllers do scalar math on samples: numpy scalars there cost them about 2x per step."""
+    for name in ("default", "noisy"):
+        for r in open_loop(scenario(name), 5e-6, n_steps=10):
+            for obj in (r.sample, r.truth):
+                for f in ("p1", "p2", "T1", "T2", "a", "u"):
+                    assert type(getattr(obj, f)) is float, (name, type(obj).__name__, f)

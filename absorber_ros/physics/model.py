@@ -85,7 +85,8 @@ class FullModel:
         return x
 
     def pressures(self, x: Sequence[float]) -> tuple[float, float]:
-        return py_kernel.pressures_k(x, self.P)
+        p1, p2 = py_kernel.pressures_k(x, self.P)
+        return float(p1), float(p2)
 
     def dist_force(self, t: float, u: float, v: float) -> float:
         self.arm()
