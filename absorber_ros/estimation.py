@@ -1,21 +1,24 @@
 """State estimator: u, v, a, the gas state and ΔF from the sensor samples only (control.md).
 
-A three-state Kalman filter ``[u, v, ΔF]`` in the sensors' time base:
+A four-state Kalman filter ``[u, v, ΔF, dΔF/dt]`` in the sensors' time base:
 
 - process: ``M a = ΔF - F_pneu`` with the *measured* pneumatic force as a known input (the
   pressure sensors are far more precise than the accelerometer: 0.5 kPa on 1257 mm² is 0.6 N,
   2 m/s² on 5 kg is 10 N), integrated exactly for an acceleration linear over the step;
-  ΔF (Eq. 38) is a random walk;
+  ΔF (Eq. 38) is an integrated random walk (elastic k·v and viscous c·a make it ramp);
 - measurements: displacement ``u`` and the identified force ``M a_meas + F_pneu_meas = ΔF``;
-  when the displacement sensor is off or drops out, the gas-state displacement of control.md
-  (or, while the valve has stayed closed, chamber 2's isentropic law) replaces it.
+  when the displacement reading is missing (sensor off or dropout) the gas state replaces it:
+  control.md's formula with exact temperatures, else chamber 2's isentropic law with its mass
+  tracked from rest through the valve law and the commands sent.
 
-Impact onset is detected from the displacement (or the gas state), the velocity initialised from
-the first moving sample and refined by the filter. The total gas mass comes from the rest state.
-The pressure bias is calibrated at rest when it is statistically significant. Temperatures are
-taken from the isentropic law of chamber 2 unless the sensors are lag- and noise-free. A sensor
-latency of L steps is bridged by predicting the state forward through the last L commands with
-the controller's own one-step model (`control.blocks.StepModel`).
+Impact onset is detected from the displacement (or the gas state) crossing 6σ of its rest
+noise; the velocity starts at u/Δt and the filter refines it; the impact-velocity estimate used
+for thresholds is refined 2 ms later. The total gas mass comes from the known rest state; the
+pressure bias is calibrated at rest when statistically significant. Temperatures come from the
+isentropic law of chamber 2 unless the sensors are lag- and noise-free. A saturated p2 reading
+(quantised range) is replaced by chamber 2's isentropic pressure. A latency of L steps is bridged
+by predicting forward through the last L commands with the controller's own one-step model
+(`control.blocks.StepModel`). Lost samples are coasted through; garbage gives a fault string.
 Plain Python floats throughout (this runs every 0.1 ms).
 """
 
@@ -32,6 +35,8 @@ from .physics.plant import SensorSample, ValveCommand
 
 P_MAX = 1.0e8
 """Pressures above this (Pa) are garbage."""
+REFINE_STEPS = 20
+"""Steps after the onset at which the impact velocity estimate is refined from the filter."""
 
 
 class Estimate(NamedTuple):
@@ -51,8 +56,9 @@ class StateEstimator:
     """Kalman filter on [u, v, ΔF] with pressures as input; see the module docstring."""
 
     def __init__(self, cfg: ControllerConfig, model: StepModel | None = None,
-                 q_force: float = 2.0e4, q_accel: float = 0.3) -> None:
-        """`q_force`: ΔF random-walk rate (N/s per step, 1σ); `q_accel`: model acceleration error (m/s²)."""
+                 q_force: float = 2.0e3, q_force_rate: float = 3.0e6, q_accel: float = 0.3) -> None:
+        """Process noise (1σ): `q_force` ΔF random walk (N/s), `q_force_rate` random walk of dΔF/dt
+        (N/s²), `q_accel` model acceleration error (m/s²)."""
         self.cfg = cfg
         self.model = model if model is not None else StepModel(cfg)
         sk = cfg.sensors
@@ -62,6 +68,8 @@ class StateEstimator:
         self.M = M
         sp = math.hypot(sk.pressure.noise, sk.pressure.lsb / math.sqrt(12.0))
         self.sig_p = sp
+        pk = sk.pressure
+        self.p_sat = pk.range_max - 0.5 * pk.lsb - 3.0 * pk.noise if math.isfinite(pk.range_max) else math.inf
         self.sig_Fp = sp * math.hypot(cfg.A1, cfg.A2)
         su = math.hypot(sk.displacement.noise, sk.displacement.lsb / math.sqrt(12.0))
         self.sig_u = su
@@ -70,6 +78,7 @@ class StateEstimator:
         self.R_F = M * M * (sa * sa + 1e-4) + self.sig_Fp**2
         self.q_v = (dt * (self.sig_Fp / M + q_accel)) ** 2
         self.q_F = (dt * q_force) ** 2
+        self.q_D = (dt * q_force_rate) ** 2
         self.q_u = (0.5 * dt * dt * (self.sig_Fp / M + q_accel)) ** 2
         tk = sk.temperature
         self.temps_exact = tk.enabled and tk.noise == 0.0 and tk.lag == 0.0 and tk.latency == self.L
@@ -77,7 +86,8 @@ class StateEstimator:
         self.a_enabled = sk.acceleration.enabled
         # detection threshold: 6 sigma of the displacement reading (or of chamber 2's gas-state one)
         su_gas = cfg.h02 / (cfg.kappa * cfg.p02) * sp
-        self.u_thr = max(6.0 * (su if self.u_enabled else su_gas) + 2.0 * sk.displacement.lsb, 2e-6)
+        self.u_thr = max(6.0 * su + 2.0 * sk.displacement.lsb, 2e-6)
+        self.u_thr_gas = max(6.0 * su_gas, 2e-6)
         R, k = cfg.R, cfg.kappa
         self.m_total = cfg.p01 * cfg.A1 * cfg.h01 / (R * cfg.T01) + cfg.p02 * cfg.A2 * cfg.h02 / (R * cfg.T02)
         self.m02 = cfg.p02 * cfg.A2 * cfg.h02 / (R * cfg.T02)
@@ -90,15 +100,19 @@ class StateEstimator:
         self.n_rest = 0
         self.sum_p1 = self.sum_p2 = 0.0
         self.bias1 = self.bias2 = 0.0
-        self.u = self.v = self.F = 0.0
-        self.Puu = self.Puv = self.PuF = self.Pvv = self.PvF = self.PFF = 0.0
+        self.u = self.v = self.F = self.D = 0.0
+        self.P = [0.0] * 10
         self.Fp_prev = math.nan
         self.cmds: deque[ValveCommand] = deque(maxlen=self.L + 1)
         self.valve_closed_so_far = True
         self.m2_track = self.m02
         self.p_prev: tuple[float, float] | None = None
         self.v_onset = math.nan
+        """Impact velocity estimate: u/Δt at detection, refined after REFINE_STEPS (KF + ∫a back)."""
+        self.n_moving = 0
+        self.sum_a = 0.0
         self.last: GasState | None = None
+        self.last_step: int | None = None
 
     def commanded(self, cmd: ValveCommand) -> None:
         """Tell the estimator the (clipped) command sent for the coming step (for the latency bridge)."""
@@ -132,24 +146,23 @@ class StateEstimator:
         return (self.m_total - r1 * cfg.h01 - r2 * cfg.h02) / den
 
     def _track_mass(self, p1: float, p2: float) -> None:
-        """Chamber 2's gas mass through the valve law and the commands sent (Eq. 2, trapezoid in time).
-
-        The command acting over the sensors' last interval was sent L + 1 steps ago.
+        """Chamber 2's gas mass from its rest value through the valve law and the commands sent
+        (Eq. 2 at the interval's mean pressures). Open loop, independent of the displacement reading,
+        so that it can stand in for it. The command acting over the sensors' last interval was sent
+        L + 1 steps ago.
         """
         if self.p_prev is None or len(self.cmds) < self.L + 1:
-            self.p_prev = (p1, p2)
             return
         cmd = self.cmds[0]
         prof = cmd.profile
         n = len(prof)
         area = prof[0] if n == 1 else (sum(prof) - 0.5 * (prof[0] + prof[-1])) / (n - 1)  # exact mean
+        if area <= 0.0:
+            return
         cfg = self.cfg
-        q = 0.0
-        for pa, pb in (self.p_prev, (p1, p2)):
-            T2 = cfg.T02 * (pb / cfg.p02) ** self.iso_e
-            q += orifice_flow(area, pb, T2, pa, T2, cfg.gas)[0]
-        self.m2_track -= 0.5 * q * self.dt
-        self.p_prev = (p1, p2)
+        pa, pb = 0.5 * (self.p_prev[0] + p1), 0.5 * (self.p_prev[1] + p2)
+        T2 = cfg.T02 * (pb / cfg.p02) ** self.iso_e
+        self.m2_track -= orifice_flow(area, pb, T2, pa, T2, cfg.gas)[0] * self.dt
 
     def _pseudo_u(self, p1: float, p2: float, T1m: float, T2m: float) -> tuple[float, float]:
         """Displacement from the gas when the sensor gives none: (value, variance) or (NaN, 0).
@@ -174,17 +187,31 @@ class StateEstimator:
     def update(self, s: SensorSample) -> Estimate:
         """Fuse one sample; returns the state at the sample's control instant."""
         cfg = self.cfg
-        p1, p2 = s.p1, s.p2
-        if not (0.0 < p1 < P_MAX and 0.0 < p2 < P_MAX):  # also catches NaN
+        if self.last_step is not None and s.step <= self.last_step:
+            return Estimate(self.phase, None, f"sample out of order (step {s.step} after {self.last_step})")
+        gap = 1 if self.last_step is None else s.step - self.last_step
+        self.last_step = s.step
+        for _ in range(gap - 1):  # lost samples: coast through them
+            self._coast()
+        # plain floats: NumPy scalars (the plant's kernel hands out float64) make every operation slower
+        try:
+            p1, p2 = float(s.p1), float(s.p2)
+            ua, aa, T1m, T2m = float(s.u), float(s.a), float(s.T1), float(s.T2)
+        except (TypeError, ValueError):
+            self._coast()
+            return Estimate(self.phase, None, "sample holds a value that is not a number")
+        if not (0.0 < p1 < P_MAX and 0.0 < p2 < P_MAX) or (p1 >= self.p_sat and self.phase == "moving"):
             self._coast()
             return Estimate(self.phase, None, f"pressure sample unusable (p1={p1!r} Pa, p2={p2!r} Pa)")
-        um = s.u if (self.u_enabled and math.isfinite(s.u) and abs(s.u) < 10.0 * cfg.h02) else math.nan
-        am = s.a if (math.isfinite(s.a) and abs(s.a) < 1e6) else math.nan
+        um = ua if (self.u_enabled and math.isfinite(ua) and abs(ua) < 10.0 * cfg.h02) else math.nan
+        am = aa if (math.isfinite(aa) and abs(aa) < 1e6) else math.nan
         A1, A2, M, dt = cfg.A1, cfg.A2, self.M, self.dt
         if self.phase == "rest":
+            thr = self.u_thr
             if not math.isfinite(um):
-                um = self._pseudo_u(p1, p2, s.T1, s.T2)[0]
-            if not (um > self.u_thr):
+                um = self._pseudo_u(p1 - self.bias1, p2 - self.bias2, T1m, T2m)[0]
+                thr = self.u_thr_gas
+            if not (um > thr):
                 self.n_rest += 1
                 self.sum_p1 += p1
                 self.sum_p2 += p2
@@ -195,30 +222,42 @@ class StateEstimator:
             F = M * am + Fp if math.isfinite(am) else 0.0
             # the impact happened within the last step: u grew from 0 in about one step
             v0 = um / dt
-            self.u, self.v, self.F = um, v0, F
-            self.Puu = self.R_u + um * um * 0.01
-            self.Pvv = (0.5 * v0) ** 2 + 4.0 * self.R_u / (dt * dt)
-            self.PFF = self.R_F + (M * 50.0) ** 2
-            self.Puv = self.PuF = self.PvF = 0.0
+            self.u, self.v, self.F, self.D = um, v0, F, 0.0
+            P = [0.0] * 10
+            P[0] = self.R_u + um * um * 0.01
+            P[4] = (0.5 * v0) ** 2 + 4.0 * self.R_u / (dt * dt)
+            P[7] = self.R_F + (M * 50.0) ** 2
+            P[9] = (M * 2e4) ** 2  # ΔF may be changing at up to ~1e5 N/s at onset
+            self.P = P
             self.Fp_prev = Fp
             self.phase = "moving"
             self.v_onset = v0
             self.p_prev = (p1, p2)
-            st = self._gas(self.u, self.v, (F - Fp) / M, p1, p2, s.T1, s.T2, F)
+            st = self._gas(self.u, self.v, (F - Fp) / M, p1, p2, T1m, T2m, F)
             return Estimate("moving", self._bridge(st), "", True)
         p1, p2 = p1 - self.bias1, p2 - self.bias2
+        if p2 + self.bias2 >= self.p_sat:
+            # saturated reading: chamber 2 is isentropic, so p2 follows from its tracked mass and volume
+            V2 = cfg.A2 * (cfg.h02 - (self.u + self.v * dt))
+            p2 = max(p2, cfg.p02 * (self.m2_track * cfg.A2 * cfg.h02 / (V2 * self.m02)) ** cfg.kappa)
         Fp = p2 * A2 - p1 * A1
-        self._track_mass(p1, p2)
         self._predict(Fp)
+        self._track_mass(p1, p2)
         if math.isfinite(um):
             self._update_u(um, self.R_u)
         else:
-            ug, Rg = self._pseudo_u(p1, p2, s.T1, s.T2)
+            ug, Rg = self._pseudo_u(p1, p2, T1m, T2m)
             if math.isfinite(ug):
                 self._update_u(ug, Rg + self.R_u)
         if self.a_enabled and math.isfinite(am):
             self._update_F(M * am + Fp)
-        st = self._gas(self.u, self.v, (self.F - Fp) / M, p1, p2, s.T1, s.T2, self.F)
+        st = self._gas(self.u, self.v, (self.F - Fp) / M, p1, p2, T1m, T2m, self.F)
+        self.p_prev = (p1, p2)
+        if self.n_moving < REFINE_STEPS:
+            self.n_moving += 1
+            self.sum_a += st.a
+            if self.n_moving == REFINE_STEPS:
+                self.v_onset = self.v - self.sum_a * dt
         if not (st.m1 > 0.0 and st.m2 > 0.0 and -cfg.h01 < st.u < cfg.h02):
             return Estimate(self.phase, None, f"estimated state not physical (u={st.u:.4g} m, m1={st.m1:.3g} kg)")
         return Estimate("moving", self._bridge(st), "")
@@ -246,59 +285,66 @@ class StateEstimator:
         return x
 
     # ------------------------------------------------------------------ Kalman filter
+    # state [u, v, F, D]: F = ΔF, D = dΔF/dt (integrated random walk); P stored as its upper triangle
     def _coast(self) -> None:
         if self.phase == "moving":
             self._predict(self.Fp_prev)
 
     def _predict(self, Fp: float) -> None:
-        """x_k = Φ x_{k-1} + input: acceleration (ΔF - F_pneu)/M linear over the step."""
+        """x_k = Φ x_{k-1} + input: a = (ΔF(t) - F_pneu(t))/M, both linear over the step."""
         dt, M = self.dt, self.M
         F0 = self.Fp_prev if math.isfinite(self.Fp_prev) else Fp
-        a0 = (self.F - F0) / M
-        a1 = (self.F - Fp) / M
-        self.u += self.v * dt + dt * dt * (a0 / 3.0 + a1 / 6.0)
-        self.v += 0.5 * dt * (a0 + a1)
+        c, e, c3 = 0.5 * dt * dt / M, dt / M, dt * dt * dt / (6.0 * M)
+        F, D = self.F, self.D
+        self.u += self.v * dt + c * F + c3 * D - dt * dt * (F0 / 3.0 + Fp / 6.0) / M
+        self.v += e * F + c * D - 0.5 * dt * (F0 + Fp) / M
+        self.F = F + dt * D
         self.Fp_prev = Fp
-        c, e = 0.5 * dt * dt / M, dt / M
-        uu, uv, uF, vv, vF, FF = self.Puu, self.Puv, self.PuF, self.Pvv, self.PvF, self.PFF
-        r0 = uu + dt * uv + c * uF
-        r1 = uv + dt * vv + c * vF
-        r2 = uF + dt * vF + c * FF
-        s1 = vv + e * vF
-        s2 = vF + e * FF
-        self.Puu = r0 + dt * r1 + c * r2 + self.q_u
-        self.Puv = r1 + e * r2
-        self.PuF = r2
-        self.Pvv = s1 + e * s2 + self.q_v
-        self.PvF = s2
-        self.PFF = FF + self.q_F
+        uu, uv, uF, ud, vv, vF, vd, FF, Fd, dd = self.P
+        # A = Φ P (rows u, v, F, d; the symmetric entries read from the upper triangle)
+        au_u = uu + dt * uv + c * uF + c3 * ud
+        au_v = uv + dt * vv + c * vF + c3 * vd
+        au_F = uF + dt * vF + c * FF + c3 * Fd
+        au_d = ud + dt * vd + c * Fd + c3 * dd
+        av_v = vv + e * vF + c * vd
+        av_F = vF + e * FF + c * Fd
+        av_d = vd + e * Fd + c * dd
+        aF_F = FF + dt * Fd
+        aF_d = Fd + dt * dd
+        self.P = [
+            au_u + dt * au_v + c * au_F + c3 * au_d + self.q_u,
+            au_v + e * au_F + c * au_d,
+            au_F + dt * au_d,
+            au_d,
+            av_v + e * av_F + c * av_d + self.q_v,
+            av_F + dt * av_d,
+            av_d,
+            aF_F + dt * aF_d + self.q_F,
+            aF_d,
+            dd + self.q_D,
+        ]
+
+    def _update(self, i: int, z: float, R: float) -> None:
+        """Scalar measurement of state component `i` (0: u, 2: ΔF)."""
+        uu, uv, uF, ud, vv, vF, vd, FF, Fd, dd = self.P
+        if i == 0:
+            h = (uu, uv, uF, ud)
+            y = z - self.u
+        else:
+            h = (uF, vF, FF, Fd)
+            y = z - self.F
+        S = h[i] + R
+        ku, kv, kF, kd = h[0] / S, h[1] / S, h[2] / S, h[3] / S
+        self.u += ku * y
+        self.v += kv * y
+        self.F += kF * y
+        self.D += kd * y
+        h0, h1, h2, h3 = h
+        self.P = [uu - ku * h0, uv - ku * h1, uF - ku * h2, ud - ku * h3, vv - kv * h1, vF - kv * h2,
+                  vd - kv * h3, FF - kF * h2, Fd - kF * h3, dd - kd * h3]
 
     def _update_u(self, z: float, R: float) -> None:
-        uu, uv, uF, vv, vF, FF = self.Puu, self.Puv, self.PuF, self.Pvv, self.PvF, self.PFF
-        S = uu + R
-        ku, kv, kF = uu / S, uv / S, uF / S
-        y = z - self.u
-        self.u += ku * y
-        self.v += kv * y
-        self.F += kF * y
-        self.Puu = uu - ku * uu
-        self.Puv = uv - ku * uv
-        self.PuF = uF - ku * uF
-        self.Pvv = vv - kv * uv
-        self.PvF = vF - kv * uF
-        self.PFF = FF - kF * uF
+        self._update(0, z, R)
 
     def _update_F(self, z: float) -> None:
-        uu, uv, uF, vv, vF, FF = self.Puu, self.Puv, self.PuF, self.Pvv, self.PvF, self.PFF
-        S = FF + self.R_F
-        ku, kv, kF = uF / S, vF / S, FF / S
-        y = z - self.F
-        self.u += ku * y
-        self.v += kv * y
-        self.F += kF * y
-        self.Puu = uu - ku * uF
-        self.Puv = uv - ku * vF
-        self.PuF = uF - ku * FF
-        self.Pvv = vv - kv * vF
-        self.PvF = vF - kv * FF
-        self.PFF = FF - kF * FF
+        self._update(2, z, self.R_F)

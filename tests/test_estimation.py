@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -86,7 +87,8 @@ def sample(step, p1=3e5, p2=3e5, a=0.0, u=0.0):
 
 
 @pytest.mark.parametrize("name", ["assumed_kinematics", "two_stage", "constant_valve", "constant_valve_alt", "aia"])
-@pytest.mark.parametrize("bad", [dict(p1=math.nan), dict(p2=-5.0), dict(p1=math.inf), dict(p2=1e12)])
+@pytest.mark.parametrize("bad", [dict(p1=math.nan), dict(p2=-5.0), dict(p1=math.inf), dict(p2=1e12), dict(p1=None),
+                                 dict(u="garbage")])
 def test_garbage_sample_gives_the_safe_area_and_a_fault(name, bad):
     s = scenario("default")
     c = make_controller(name, s)
@@ -133,11 +135,48 @@ def test_nominal_mass_mismatch_is_absorbed_by_the_identification():
         assert abs(m["stop_displacement"] - 0.09) < 1e-3
 
 
-@pytest.mark.parametrize("ctrl", ["assumed_kinematics", "two_stage"])
-def test_noisy_without_displacement_sensor(ctrl):
+@pytest.mark.parametrize(("ctrl", "override"), [
+    ("assumed_kinematics", {"sensors.displacement.enabled": False}),
+    ("two_stage", {"sensors.displacement.enabled": False}),
+    ("assumed_kinematics", {"sensors.displacement.dropout": 0.9}),  # no false onset from the gas state at rest
+])
+def test_noisy_without_displacement_sensor(ctrl, override):
     """Gas-state displacement (chamber 2 isentropic, its mass through the valve law) replaces the sensor."""
-    s = scenario("noisy", **{"sensors.displacement.enabled": False})
+    s = scenario("noisy", **override)
+    rows, onset, k_imp = closed_loop_errors(s, ctrl)
+    assert k_imp < onset <= k_imp + 4
     m = simulate(s, ctrl).metrics
     assert not m["bottomed"]
     assert m["optimality_ratio"] <= 1.05
     assert abs(m["stop_displacement"] - s.rig.stroke) < 1e-3
+
+
+def test_lost_and_out_of_order_samples():
+    s = scenario("default")
+    plant = Plant(s)
+    rng = np.random.default_rng(0)
+    c = make_controller("assumed_kinematics", s)
+    c.reset()
+    res = plant.initial(rng)
+    faults = []
+    for k in range(150):
+        keep = not (60 <= k < 63)  # three samples lost mid-stroke: the estimator coasts through them
+        out = c.step(res.sample) if keep else None
+        if out is not None:
+            faults.append(out.fault)
+            cmd = out.command
+        res = plant.step(res.state, cmd, rng)
+    assert not any(faults)
+    assert c.x_last.v == pytest.approx(res.truth.v, abs=0.02)
+    stale = c.step(dataclasses.replace(res.sample, step=res.sample.step - 5))
+    assert stale.fault and "out of order" in stale.fault and stale.stage == "safe"
+
+
+def test_saturated_pressure_sensor_is_bridged_by_the_gas_state():
+    """7.5 kg at 6 m/s drives p2 to ~4 MPa, twice the noisy sensor's 2 MPa range: p2 then follows
+    from chamber 2's isentropic law with its tracked mass (without that the run bottoms, ratio 1.28)."""
+    s = scenario("noisy", **{"impact.mass": 7.5, "impact.velocity": 6.0})
+    m = simulate(s, "assumed_kinematics").metrics
+    assert not m["bottomed"]
+    assert abs(m["stop_displacement"] - s.rig.stroke) < 2e-3
+    assert m["optimality_ratio"] < 1.15

@@ -63,6 +63,7 @@ class IPCController:
         self.post_area = cfg.area_max if post_stop == "open" else cfg.area_min
         self.post_ramp = post_ramp
         self.open_lead = open_lead
+        self.rearm_fraction = 0.2
         self.reset()
 
     def reset(self) -> None:
@@ -101,6 +102,10 @@ class IPCController:
         v_on = self.est.v_onset
         if not self.stopped and (x.v <= self.stop_fraction * v_on or x.v <= -self.a_freeze * self.open_lead):
             self.stopped = True
+        elif self.stopped and x.v > self.rearm_fraction * v_on:  # hit again after the stop: control again
+            self.stopped = False
+            self.a_freeze = math.nan
+            self._post_k = 0
         if self.stopped:
             return self._post_stop(), "stopped", math.nan, x.dF, math.nan, ""
         if x.v < self.freeze_fraction * v_on:
@@ -111,7 +116,9 @@ class IPCController:
             a_opt = koc(x.u, x.v, cfg.stroke)
         profile, stage, a_pred = self.correct(x, a_opt)
         lo, hi = cfg.area_min, cfg.area_max
-        prof = tuple(lo if not (a >= lo) else (hi if a > hi else a) for a in profile)  # NaN -> lo
+        # clip; a NaN (the plan asks for a non-physical pressure) takes the extreme opening of Eq. 47
+        ext = lo if x.a > a_opt else hi
+        prof = tuple((lo if a < lo else (hi if a > hi else a)) if a == a else ext for a in profile)
         return prof, stage, a_opt, x.dF, a_pred, ""
 
     def correct(self, x: GasState, a_opt: float) -> Plan:
@@ -130,30 +137,48 @@ class IPCController:
     # ------------------------------------------------------------------ helpers
     def _label(self, areas: list[float], default: str) -> str:
         lo, hi = self.cfg.area_min, self.cfg.area_max
-        if all(not (a > lo) for a in areas):
+        top, bottom = max(areas), min(areas)
+        if top != top or bottom != bottom:  # NaN somewhere: the plan is partly not realisable
+            return default
+        if top <= lo:
             return "closed"
-        if all(a >= hi for a in areas):
+        if bottom >= hi:
             return "open"
         return default
 
 
 class AssumedKinematics(IPCController):
-    """Strategy 3 (Sect. 6): assumed kinematics over the step + Generalised IDP (Eqs. 59-69)."""
+    """Strategy 3 (Sect. 6): assumed kinematics over the step + Generalised IDP (Eqs. 59-69).
+
+    `horizon` (in steps, default 1 = the paper): the linear profile reaches b_opt after `horizon`
+    steps instead of one, and only the first step is applied (receding horizon). With 1 the
+    end-of-step discrepancy is -e0/2 (the approach alternates in sign); 1.5 is dead-beat (zero at
+    the end of the step); 2 leaves e0/4 and halves the gain on estimation noise.
+    """
 
     name = "assumed_kinematics"
 
-    def __init__(self, cfg: ControllerConfig, family: str = "linear", **kw: object) -> None:
-        super().__init__(cfg, **kw)  # type: ignore[arg-type]
+    def __init__(self, cfg: ControllerConfig, family: str = "linear", n_profile: int | None = None,
+                 **kw: object) -> None:
+        """`n_profile`: samples of the opening over the step. Linear kinematics: 3 (start, middle, end;
+        2, 3 and 5 give the same ratios to 1e-4 on default/elastic/viscous/noisy); the curved families
+        need 5 (quadratic on viscous: 1.071 with 3, 1.027 with 5)."""
+        n = n_profile if n_profile is not None else (3 if family == "linear" else 5)
+        self.horizon = float(kw.pop("horizon", 1.0))  # type: ignore[arg-type]
+        super().__init__(cfg, n_profile=n, **kw)  # type: ignore[arg-type]
         if family not in KINEMATICS:
             raise ValueError(f"`family` {family!r} is not one of {', '.join(KINEMATICS)}")
         self.family = family
         self.kin = KINEMATICS[family]
         if family != "linear":
             self.name = f"assumed_kinematics_{family}"
+        if self.horizon != 1.0:
+            self.name += "_horizon"
 
     def correct(self, x: GasState, a_opt: float) -> Plan:
         dt = self.cfg.dt
-        kin = linear_kinematics(x, a_opt, dt) if self.family == "linear" else self.kin(x, a_opt, dt)
+        h = dt * self.horizon
+        kin = linear_kinematics(x, a_opt, h) if self.family == "linear" else self.kin(x, a_opt, h)
         areas = inverse_dynamics(self.model, x, kin, self.taus)
         return tuple(areas), self._label(areas, "gidp"), kin(dt)[0]
 
@@ -328,6 +353,7 @@ register("constant_valve_bounded", _factory(ConstantValve, standard=True, method
 register("assumed_kinematics", _factory(AssumedKinematics))
 register("assumed_kinematics_quadratic", _factory(AssumedKinematics, family="quadratic"))
 register("assumed_kinematics_exponential", _factory(AssumedKinematics, family="exponential"))
+register("assumed_kinematics_horizon", _factory(AssumedKinematics, horizon=2.0))
 register("aia", _factory(AIA))
 
 IPC_STRATEGIES = ("two_stage", "constant_valve", "constant_valve_alt", "assumed_kinematics")
