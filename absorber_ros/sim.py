@@ -21,6 +21,7 @@ from .metrics import STOP_VELOCITY_FRACTION, MetricsContext, compute_metrics, ko
 from .oracle import OracleResult, feasible_optimum
 from .params import Scenario
 from .physics.plant import Plant, SensorSample, StepResult, Truth
+from .topics import as_received
 
 TRUTH_COLUMNS = ("t", "u", "v", "a", "p1", "p2", "T1", "T2", "m1", "m2", "Av", "F_pneu", "F_dist", "F_ext",
                  "F_abs")
@@ -136,7 +137,7 @@ def run_loop(s: Scenario, controller: Controller, timed: bool = True) -> tuple[T
     clock = time.perf_counter_ns
     for k in range(n_max):
         t0 = clock()
-        out = controller.step(res.sample)
+        out = controller.step(as_received(res.sample))  # the ROS boundary's unit round trip
         us = (clock() - t0) * 1e-3 if timed else out.compute_s * 1e6
         tb.add(res.truth, res.sample, out, us)
         res = plant.step(res.state, out.command.clipped(s.valve.area_min, s.valve.area_max), rng)

@@ -7,7 +7,9 @@ writes their QoS and types into the MCAP. Topic names are relative to the node n
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
+
+from .physics.plant import SensorSample
 
 
 @dataclass(frozen=True)
@@ -73,7 +75,8 @@ TOPICS: tuple[TopicSpec, ...] = (
               "ground truth for analysis (name = TRUTH_FIELDS, position = values); the controller never "
               "subscribes"),
     TopicSpec(f"{NS}/controller/signals", "sensor_msgs/msg/JointState", "SI", "control rate", "controller_node",
-              (), "controller internals (name = SIGNAL_FIELDS, position = values)"),
+              ("plant_node",), "controller internals (name = SIGNAL_FIELDS, position = values); the plant "
+              "reads them into its run trace (parameter record_signals)"),
     TopicSpec("/clock", "rosgraph_msgs/msg/Clock", "s", "control rate", "plant_node",
               ("controller_node",), "simulated time"),
     TopicSpec("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray", "-", "low rate (every 100 steps and on events)",
@@ -86,3 +89,25 @@ def topic(name: str) -> TopicSpec:
         if t.name == name or t.name.endswith("/" + name):
             return t
     raise KeyError(name)
+
+
+ZERO_CELSIUS = 273.15
+"""K at 0 °C: sensor_msgs/Temperature is in °C by definition; the core works in K."""
+
+
+def kelvin_to_celsius(T: float) -> float:
+    return T - ZERO_CELSIUS
+
+
+def celsius_to_kelvin(c: float) -> float:
+    return c + ZERO_CELSIUS
+
+
+def as_received(sample: SensorSample) -> SensorSample:
+    """The sample as a controller sees it after the message boundary (T in K -> °C -> K).
+
+    The in-process loop feeds its controller through this too, so a controller gets bit-identical
+    inputs in-process and over ROS 2 (the K -> °C -> K round trip may change the last bit).
+    """
+    return replace(sample, T1=celsius_to_kelvin(kelvin_to_celsius(sample.T1)),
+                   T2=celsius_to_kelvin(kelvin_to_celsius(sample.T2)))

@@ -1,0 +1,40 @@
+"""`absorber run`: one impact over ROS 2 with plant_node and controller_node as separate processes."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from ..cli import add_scenario_args, print_summary
+from ..control import controller_names
+from ..errors import ScenarioError
+from ..params import load_scenario, parse_overrides
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("run", help="run one impact over ROS 2 (plant_node + controller_node processes)")
+    add_scenario_args(p)
+    p.add_argument("--controller", default="passive", choices=controller_names())
+    p.add_argument("--out", type=Path, help="directory for summary.json, trace.csv and the node logs")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--timing", choices=("lockstep", "realtime"), default="lockstep")
+    p.add_argument("--real-time-factor", type=float, default=1.0, metavar="X",
+                   help="realtime mode: simulated seconds per wall second (0.1 = ten times slower)")
+    p.add_argument("--command-timeout", type=float, default=2.0, metavar="S",
+                   help="lockstep: wall seconds before a missing command counts as a missed deadline")
+    p.add_argument("--timeout", type=float, default=300.0, metavar="S", help="wall seconds for the whole run")
+    p.set_defaults(func=cmd_run)
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from ..launcher import RunConfig, run_nodes
+
+    load_scenario(args.scenario, parse_overrides(args.overrides))  # refuse a bad scenario before starting
+    if not args.real_time_factor > 0.0:
+        raise ScenarioError("--real-time-factor", f"{args.real_time_factor:g} must be > 0")
+    cfg = RunConfig(scenario=args.scenario, controller=args.controller, overrides=list(args.overrides),
+                    out_dir=args.out, timing=args.timing, real_time_factor=args.real_time_factor,
+                    command_timeout=args.command_timeout, timeout=args.timeout)
+    res = run_nodes(cfg)
+    print_summary(res.summary, args.json)
+    return 0

@@ -1,0 +1,208 @@
+"""ControllerNode: assembles each step's sensor sample by stamp and runs the selected controller.
+
+It subscribes to the six sensor topics only (never the truth). A sample is complete when all six
+messages with one stamp have arrived; a newer complete stamp flushes older incomplete ones with
+the missing channels as NaN. A stamp older than the last one answered starts a new run (the
+controller is reset). The answer is the valve command for that step (stamped with the sample's
+stamp) plus the signal vector; a controller that raises falls back to the safe area.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from typing import Any
+
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import AccelStamped
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.node import Node
+from sensor_msgs.msg import FluidPressure, JointState, Temperature
+from trajectory_msgs.msg import JointTrajectory
+
+from absorber_ros.control import STAGES, ControllerConfig, StepCommand, controller_names, make_controller
+from absorber_ros.errors import AbsorberError, ScenarioError
+from absorber_ros.physics.plant import SENSOR_CHANNELS, SensorSample, ValveCommand
+from absorber_ros.ros import params as rp
+from absorber_ros.ros.convert import (
+    CommandMessage,
+    SignalMessage,
+    diagnostics,
+    dt_ns_of,
+    qos,
+    relative,
+    spec,
+)
+from absorber_ros.ros.schema import CONTROLLER_PARAMS
+from absorber_ros.topics import celsius_to_kelvin
+
+NAME = "absorber_ros: controller_node"
+NAN = math.nan
+
+
+def _p(m: FluidPressure) -> float:
+    return m.fluid_pressure
+
+
+def _T(m: Temperature) -> float:
+    return celsius_to_kelvin(m.temperature)
+
+
+def _a(m: AccelStamped) -> float:
+    return m.accel.linear.x
+
+
+def _u(m: JointState) -> float:
+    return m.position[0] if len(m.position) else NAN
+
+
+CHANNELS = (("sensors/p1", FluidPressure, _p), ("sensors/p2", FluidPressure, _p), ("sensors/T1", Temperature, _T),
+            ("sensors/T2", Temperature, _T), ("sensors/acceleration", AccelStamped, _a),
+            ("sensors/displacement", JointState, _u))
+N_CH = len(CHANNELS)
+
+
+def ensure_safe(out: Any, cfg: ControllerConfig, step: int) -> tuple[StepCommand, str]:
+    """The controller's answer if it is a usable `StepCommand`, else the safe area and the reason."""
+    if not isinstance(out, StepCommand):
+        return StepCommand(ValveCommand.constant(cfg.safe_area, step), "safe",
+                           fault=f"controller returned {type(out).__name__}"), "bad controller output"
+    return out, ""
+
+
+class ControllerNode(Node):
+    """Runs one `Controller` against the sensor topics; publishes its command, signals and diagnostics."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__("controller_node", namespace="absorber", **kwargs)
+        rp.declare(self, CONTROLLER_PARAMS)
+        self.s, self.specs = rp.load_node_scenario(self)
+        strategy = str(rp.value(self, "strategy"))
+        if strategy not in controller_names():
+            raise ScenarioError("strategy", f"{strategy!r} is not one of {', '.join(controller_names())}")
+        self._build(self.s, strategy)
+        cmd, sig = spec("valve/command"), spec("controller/signals")
+        self.pub_cmd = self.create_publisher(JointTrajectory, relative(cmd.name), qos(cmd.qos))
+        self.pub_sig = self.create_publisher(JointState, relative(sig.name), qos(sig.qos))
+        d = spec("/diagnostics")
+        self.pub_diag = self.create_publisher(DiagnosticArray, d.name, qos(d.qos))
+        for i, (short, typ, get) in enumerate(CHANNELS):
+            t = spec(short)
+            self.create_subscription(typ, relative(t.name), self._make_cb(i, get), qos(t.qos))
+        self.add_on_set_parameters_callback(self._on_params)
+        self.pending: dict[int, list[float]] = {}
+        self.counts: dict[int, int] = {}
+        self.last_ns = -1
+        self.steps = self.faults = self.bad_inputs = self.incomplete = self.stale = 0
+        self.last_fault = ""
+        self.last_diag = -(10**9)
+        self.in_fault = False
+        self.get_logger().info(f"scenario {self.s.name}, strategy {self.controller.name}")
+
+    def _build(self, s: Any, strategy: str) -> None:
+        self.s = s
+        self.cfg = ControllerConfig.from_scenario(s)
+        self.controller = make_controller(strategy, s, self.cfg)
+        self.controller.reset()
+        self.dt = s.control.step
+        self.dt_ns = dt_ns_of(self.dt)
+        self.cmd_msg = CommandMessage(self.dt)
+        self.sig_msg = SignalMessage()
+
+    def _make_cb(self, i: int, get: Any) -> Any:
+        def cb(msg: Any) -> None:
+            st = msg.header.stamp
+            self._on_value(st.sec * 1_000_000_000 + st.nanosec, i, get(msg))
+        return cb
+
+    # ------------------------------------------------------------------ assembly
+    def _on_value(self, ns: int, i: int, v: float) -> None:
+        if ns <= self.last_ns:
+            if ns != 0:
+                self.stale += 1
+                return
+            # stamp 0 again: the plant was reset or repeats sample 0 (handshake) -> a new run
+            self.controller.reset()
+            self.pending.clear()
+            self.counts.clear()
+            self.last_ns = -1
+        vals = self.pending.get(ns)
+        if vals is None:
+            vals = self.pending[ns] = [NAN] * N_CH
+            self.counts[ns] = 0
+        vals[i] = v
+        c = self.counts[ns] = self.counts[ns] + 1
+        if c >= N_CH:
+            if len(self.pending) > 1:
+                for old in sorted(k for k in self.pending if k < ns):
+                    self.incomplete += 1
+                    self.counts.pop(old, None)
+                    self._answer(old, self.pending.pop(old))
+            del self.counts[ns]
+            self._answer(ns, self.pending.pop(ns))
+
+    # ------------------------------------------------------------------ answer
+    def _answer(self, ns: int, vals: list[float]) -> None:
+        step = (ns + self.dt_ns // 2) // self.dt_ns
+        sample = SensorSample(step * self.dt, step, *vals)
+        t0 = time.perf_counter_ns()
+        reason = ""
+        try:
+            out, reason = ensure_safe(self.controller.step(sample), self.cfg, step)
+        except Exception as exc:  # the node keeps running whatever the controller does
+            out = StepCommand(ValveCommand.constant(self.cfg.safe_area, step), "safe",
+                              fault=f"controller raised {type(exc).__name__}: {exc}")
+            reason = "controller raised"
+        us = (time.perf_counter_ns() - t0) * 1e-3
+        prof = out.command.profile
+        if not all(math.isfinite(a) for a in prof):
+            prof = (self.cfg.safe_area,)
+            reason = reason or "non-finite command"
+        self.pub_cmd.publish(self.cmd_msg.fill(ns, prof))
+        st = STAGES.index(out.stage) if out.stage in STAGES else -1
+        fault = bool(out.fault) or bool(reason)
+        self.pub_sig.publish(self.sig_msg.fill(ns, (out.a_opt, out.dF, out.a_pred, float(st), us, float(fault))))
+        self.last_ns = ns
+        self.steps += 1
+        bad = [SENSOR_CHANNELS[j] for j, x in enumerate(vals) if not math.isfinite(x)]
+        if bad:
+            self.bad_inputs += 1
+        if fault or bad:
+            self.faults += fault
+            self.last_fault = out.fault or reason or f"missing/NaN sensor value: {', '.join(bad)}"
+            if bad and out.fault == "":
+                self.last_fault = f"missing/NaN sensor value: {', '.join(bad)}"
+            if not self.in_fault:
+                self.in_fault = True
+                self._diag(ns, "warn", f"step {step}: {self.last_fault}; commanding {prof[0]:.4g} m^2")
+                return
+        elif self.in_fault:
+            self.in_fault = False
+            self._diag(ns, "ok", f"step {step}: inputs valid again")
+            return
+        if self.steps - self.last_diag >= int(rp.value(self, "diagnostics_period")):
+            self._diag(ns, "warn" if self.in_fault else "ok", "running")
+
+    def _diag(self, ns: int, level: str, message: str) -> None:
+        self.last_diag = self.steps
+        vals = {"strategy": self.controller.name, "steps": self.steps, "faults": self.faults,
+                "bad_inputs": self.bad_inputs, "incomplete_samples": self.incomplete, "stale_messages": self.stale,
+                "last_fault": self.last_fault, "safe_area": self.cfg.safe_area}
+        self.pub_diag.publish(diagnostics(ns, NAME, level, message, vals))
+
+    # ------------------------------------------------------------------ parameters
+    def _on_params(self, params: list[Any]) -> SetParametersResult:
+        names = {sp.name for sp in self.specs}
+        changes = {p.name: p.value for p in params if p.name in names}
+        strategy = next((p.value for p in params if p.name == "strategy"), None)
+        if not changes and strategy is None:
+            return SetParametersResult(successful=True)
+        try:
+            s = rp.scenario_with(self, self.specs, changes) if changes else self.s
+            if strategy is not None and strategy not in controller_names():
+                raise ScenarioError("strategy", f"{strategy!r} is not one of {', '.join(controller_names())}")
+            self._build(s, str(strategy if strategy is not None else rp.value(self, "strategy")))
+        except (AbsorberError, ValueError) as exc:
+            return SetParametersResult(successful=False, reason=str(exc))
+        self.get_logger().info(f"controller rebuilt: {self.controller.name}")
+        return SetParametersResult(successful=True)

@@ -1,0 +1,39 @@
+"""`plant_node` entry point (Jazzy idiom: init, spin, clean shutdown; exit 2 on a bad scenario)."""
+
+from __future__ import annotations
+
+import sys
+
+import rclpy
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+
+from absorber_ros.errors import AbsorberError
+
+
+def main(args: list[str] | None = None) -> int:
+    rclpy.init(args=args)
+    node = None
+    code = 0
+    try:
+        from .node import PlantNode
+
+        node = PlantNode()
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        node.spin(executor)
+        code = node.exit_code
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except AbsorberError as exc:
+        print(f"plant_node: error: {exc}", file=sys.stderr, flush=True)
+        code = 2
+    finally:
+        if node is not None:
+            code = code or node.exit_code
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())
