@@ -8,6 +8,7 @@ import rclpy
 from rclpy.executors import ExternalShutdownException
 
 from absorber_ros.errors import AbsorberError
+from absorber_ros.ros import params as rp
 
 
 def main(args: list[str] | None = None) -> int:
@@ -18,7 +19,7 @@ def main(args: list[str] | None = None) -> int:
         from .node import ControllerNode
 
         node = ControllerNode()
-        rclpy.spin(node)
+        node.spin(rp.make_executor(node))
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except AbsorberError as exc:

@@ -33,6 +33,7 @@ from absorber_ros.ros.convert import (
     relative,
     spec,
 )
+from absorber_ros.ros.fastwait import TakeSet
 from absorber_ros.ros.schema import CONTROLLER_PARAMS
 from absorber_ros.topics import celsius_to_kelvin
 
@@ -86,9 +87,11 @@ class ControllerNode(Node):
         self.pub_sig = self.create_publisher(JointState, relative(sig.name), qos(sig.qos))
         d = spec("/diagnostics")
         self.pub_diag = self.create_publisher(DiagnosticArray, d.name, qos(d.qos))
+        self.sensor_subs = []
         for i, (short, typ, get) in enumerate(CHANNELS):
             t = spec(short)
-            self.create_subscription(typ, relative(t.name), self._make_cb(i, get), qos(t.qos))
+            self.sensor_subs.append(self.create_subscription(typ, relative(t.name), self._make_cb(i, get),
+                                                             qos(t.qos)))
         self.add_on_set_parameters_callback(self._on_params)
         self.pending: dict[int, list[float]] = {}
         self.counts: dict[int, int] = {}
@@ -206,3 +209,23 @@ class ControllerNode(Node):
             return SetParametersResult(successful=False, reason=str(exc))
         self.get_logger().info(f"controller rebuilt: {self.controller.name}")
         return SetParametersResult(successful=True)
+
+    def spin(self, executor: Any) -> None:
+        """Spin until shutdown; with executor `fast` the sensor topics are taken from their own wait set
+        and the executor runs when idle or every 10 ms (parameters, /clock)."""
+        if rp.value(self, "executor") != "fast":
+            executor.spin()
+            return
+        fast = TakeSet(self, self.sensor_subs)
+        try:
+            last = time.monotonic()
+            while self.context.ok():
+                n = fast.poll(10_000_000)
+                if n < 0:
+                    break
+                now = time.monotonic()
+                if n == 0 or now - last > 0.01:
+                    last = now
+                    executor.spin_once(timeout_sec=0.0)
+        finally:
+            fast.close()

@@ -5,9 +5,10 @@ from __future__ import annotations
 import sys
 
 import rclpy
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import ExternalShutdownException
 
 from absorber_ros.errors import AbsorberError
+from absorber_ros.ros import params as rp
 
 
 def main(args: list[str] | None = None) -> int:
@@ -18,9 +19,7 @@ def main(args: list[str] | None = None) -> int:
         from .node import PlantNode
 
         node = PlantNode()
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        node.spin(executor)
+        node.spin(rp.make_executor(node))
         code = node.exit_code
     except (KeyboardInterrupt, ExternalShutdownException):
         pass

@@ -44,6 +44,7 @@ from absorber_ros.ros.convert import (
     spec,
     stamp_ns,
 )
+from absorber_ros.ros.fastwait import TakeSet
 from absorber_ros.ros.schema import PLANT_PARAMS
 from absorber_ros.sim import TraceBuilder, summarize
 from absorber_ros.topics import SIGNAL_FIELDS
@@ -76,11 +77,13 @@ class PlantNode(Node):
         self.pub_diag = pub("/diagnostics", DiagnosticArray)
         self.data_pubs = [*self.sensor_pubs, self.pub_actual, self.pub_truth]
         cmd = spec("valve/command")
-        self.create_subscription(JointTrajectory, relative(cmd.name), self._on_command, qos(cmd.qos))
+        self.loop_subs = [self.create_subscription(JointTrajectory, relative(cmd.name), self._on_command,
+                                                   qos(cmd.qos))]
         self.cmd_topic = self.resolve_topic_name(relative(cmd.name))
         sig = spec("controller/signals")
         if rp.value(self, "record_signals"):
-            self.create_subscription(JointState, relative(sig.name), self._on_signals, qos(sig.qos))
+            self.loop_subs.append(self.create_subscription(JointState, relative(sig.name), self._on_signals,
+                                                           qos(sig.qos)))
         self.create_service(Trigger, "start_impact", self._srv_start)
         self.create_service(Trigger, "reset", self._srv_reset)
         self.add_on_set_parameters_callback(self._on_params)
@@ -322,7 +325,8 @@ class PlantNode(Node):
 
     def _shutdown_soon(self) -> None:
         for p in (*self.data_pubs, self.pub_diag):
-            p.wait_for_all_acked(Duration(seconds=1.0))  # let the recorders get the tail
+            if p.get_subscription_count():
+                p.wait_for_all_acked(Duration(seconds=0.5))  # let the recorders get the tail
         self.create_timer(0.05, self._shutdown, clock=self._steady)
 
     def _shutdown(self) -> None:
@@ -376,13 +380,41 @@ class PlantNode(Node):
         return SetParametersResult(successful=True, reason="applied at the next reset or start")
 
     def spin(self, executor: Any) -> None:
-        """Spin until shutdown; in realtime mode wake exactly at each sample's due time."""
-        if self.timing == "lockstep":
-            executor.spin()
+        """Spin until shutdown. While a run is on (executor `fast`), wait on the loop's own wait set and
+        wake at each deadline; the executor runs every 10 ms for services, parameters and timers."""
+        if rp.value(self, "executor") != "fast":
+            if self.timing == "lockstep":
+                executor.spin()
+                return
+            while self.context.ok():
+                executor.spin_once(timeout_sec=self._timeout_s())
+                self._on_tick()
             return
-        while self.context.ok():
-            timeout = 0.005
-            if self.state == "running" and self.answered:
-                timeout = max(0.0, (self._deadline() - time.perf_counter_ns()) * 1e-9)
-            executor.spin_once(timeout_sec=timeout)
-            self._on_tick()
+        fast = TakeSet(self, self.loop_subs)
+        try:
+            last = time.monotonic()
+            while self.context.ok():
+                if self.state != "running":
+                    executor.spin_once(timeout_sec=0.005)
+                    continue
+                if fast.poll(int(self._timeout_s() * 1e9)) < 0:
+                    break
+                if self.timing == "realtime":
+                    self._on_tick()
+                else:
+                    self._on_watch()
+                now = time.monotonic()
+                if now - last > 0.01:
+                    last = now
+                    executor.spin_once(timeout_sec=0.0)
+        finally:
+            fast.close()
+
+    def _timeout_s(self) -> float:
+        """Time to the next thing the loop must do (a realtime due time or the lockstep timeout), <= 10 ms."""
+        if self.state != "running" or not self.answered:
+            return 0.005
+        now = time.perf_counter_ns()
+        if self.timing == "realtime":
+            return min(0.01, max(0.0, (self._deadline() - now) * 1e-9))
+        return min(0.01, max(0.0, float(rp.value(self, "command_timeout")) - (now - self.t_pub) * 1e-9))

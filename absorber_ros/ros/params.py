@@ -56,7 +56,7 @@ def _bad_param(exc: Exception, specs: list[ParamSpec] | tuple[ParamSpec, ...]) -
     return ScenarioError("parameter", text)
 
 
-READ_ONLY = frozenset({"scenario", "overrides", "timing"})
+READ_ONLY = frozenset({"scenario", "overrides", "timing", "executor"})
 """Fixed for the node's lifetime (the generated scenario parameters can change; see the nodes)."""
 
 
@@ -106,3 +106,12 @@ def scenario_with(node: Node, specs: list[ParamSpec], changes: dict[str, Any]) -
 
 def is_nan(x: Any) -> bool:
     return isinstance(x, float) and math.isnan(x)
+
+
+def make_executor(node: Node) -> Any:
+    """A SingleThreadedExecutor with `node` added (the `fast` loop waits on its own wait set in between)."""
+    from rclpy.executors import SingleThreadedExecutor
+
+    ex = SingleThreadedExecutor(context=node.context)
+    ex.add_node(node)
+    return ex

@@ -115,6 +115,9 @@ COMMON_PARAMS: tuple[ParamSpec, ...] = (
     _p("scenario", str, "default", doc="scenario name (default, elastic, viscous, noisy) or YAML path; read at start"
        " and on reset"),
     _p("overrides", list, [], doc="KEY=VALUE scenario overrides, as `absorber sim --set` (string array)"),
+    _p("executor", str, "fast", doc="fast: the per-step topics on a dedicated wait set, the executor between "
+       "steps (services, parameters); single: everything through rclpy's SingleThreadedExecutor",
+       choices=("fast", "single")),
     _p("diagnostics_period", int, 100, "steps", 1, 1_000_000, "publish /diagnostics every this many steps "
        "(and on events)"),
 )

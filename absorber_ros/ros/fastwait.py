@@ -1,0 +1,61 @@
+"""A dedicated wait set for the per-step topics: the hot path without the executor's per-wait rebuild.
+
+rclpy's executors rebuild their wait set from every entity of the node (parameter services, QoS
+event handlers, timers) on each wait, which costs a few hundred µs in Python; at 10 kHz that is the
+whole budget. `TakeSet` waits on just the few subscriptions of the control loop (plus the SIGINT
+guard condition) and calls their callbacks directly, as `rclpy.wait_for_message` does; the node
+still spins its executor between steps for services, parameters and timers.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from contextlib import ExitStack
+from typing import Any
+
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+from rclpy.node import Node
+from rclpy.signals import SignalHandlerGuardCondition
+
+
+class TakeSet:
+    """Wait on `subs` only and dispatch every message taken to the subscription's callback."""
+
+    def __init__(self, node: Node, subs: Sequence[Any]) -> None:
+        self.subs = list(subs)
+        self.context = node.context
+        self.ws = _rclpy.WaitSet(len(self.subs), 1, 0, 0, 0, 0, self.context.handle)
+        self.gc = SignalHandlerGuardCondition(context=self.context)
+        self._stack = ExitStack()
+        self.handles = [s.handle for s in self.subs]
+        for h in self.handles:
+            self._stack.enter_context(h)  # keep the handles alive while the wait set refers to them
+        self._gc_handle = self.gc.handle
+        self._stack.enter_context(self._gc_handle)
+        self._by_ptr = {h.pointer: (h, s.msg_type, s.raw, s.callback) for h, s in zip(self.handles, self.subs,
+                                                                                      strict=True)}
+
+    def poll(self, timeout_ns: int) -> int:
+        """Wait up to `timeout_ns` (ns), dispatch what arrived; the number of messages, or -1 on shutdown."""
+        ws = self.ws
+        ws.clear_entities()
+        for h in self.handles:
+            ws.add_subscription(h)
+        ws.add_guard_condition(self._gc_handle)
+        ws.wait(max(0, int(timeout_ns)))
+        if ws.get_ready_entities("guard_condition") or not self.context.ok():
+            return -1
+        n = 0
+        for ptr in ws.get_ready_entities("subscription"):
+            h, typ, raw, cb = self._by_ptr[ptr]
+            while True:
+                got = h.take_message(typ, raw)
+                if got is None:
+                    break
+                cb(got[0])
+                n += 1
+        return n
+
+    def close(self) -> None:
+        self._stack.close()
+        self.gc.destroy()
