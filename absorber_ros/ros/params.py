@@ -70,6 +70,14 @@ def declare(node: Node, specs: list[ParamSpec] | tuple[ParamSpec, ...]) -> None:
         node.declare_parameters("", entries)
     except (InvalidParameterTypeException, InvalidParameterValueException) as exc:
         raise _bad_param(exc, specs) from exc
+    for sp in specs:
+        if sp.choices:
+            check_choice(sp, node.get_parameter(sp.name).value)
+
+
+def check_choice(sp: ParamSpec, v: Any) -> None:
+    if sp.choices and v not in sp.choices:
+        raise ScenarioError(sp.name, f"{v!r} is not one of {', '.join(sp.choices)}")
 
 
 def value(node: Node, name: str) -> Any:

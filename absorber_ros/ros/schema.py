@@ -44,7 +44,7 @@ class ParamSpec:
 
     def range_text(self) -> str:
         if self.choices:
-            return " | ".join(self.choices)
+            return ", ".join(self.choices)
         if self.lo is None and self.hi is None:
             return ""
         left = "(" if self.lo_open else "["
@@ -112,8 +112,7 @@ def _p(name: str, kind: type, default: Any, unit: str = "", lo: float | None = N
 
 
 COMMON_PARAMS: tuple[ParamSpec, ...] = (
-    _p("scenario", str, "default", doc="scenario name (default, elastic, viscous, noisy) or YAML path; read at start"
-       " and on reset"),
+    _p("scenario", str, "default", doc="scenario name (default, elastic, viscous, noisy) or YAML path (read-only)"),
     _p("overrides", list, [], doc="KEY=VALUE scenario overrides, as `absorber sim --set` (string array)"),
     _p("executor", str, "fast", doc="fast: the per-step topics on a dedicated wait set, the executor between "
        "steps (services, parameters); single: everything through rclpy's SingleThreadedExecutor",

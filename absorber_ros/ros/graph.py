@@ -1,0 +1,69 @@
+"""Graph checks for tests and tools: wait for topics with types (launch_testing_ros `WaitForTopics` style)."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Mapping
+from typing import Any
+
+import rclpy
+from rclpy.context import Context
+from rclpy.node import Node
+
+ROS_INTERNAL = frozenset({"/rosout", "/parameter_events"})
+
+
+def missing_topics(node: Node, expected: Mapping[str, str]) -> dict[str, str]:
+    """Expected topics (name -> type) that the graph does not show with that type right now."""
+    have = dict(node.get_topic_names_and_types())
+    return {n: t for n, t in expected.items() if t not in have.get(n, [])}
+
+
+def wait_for_topics(node: Node, expected: Mapping[str, str], timeout: float) -> dict[str, str]:
+    """Poll the graph until every expected topic has its type, or `timeout` s; returns what is missing."""
+    deadline = time.monotonic() + timeout
+    while True:
+        miss = missing_topics(node, expected)
+        if not miss or time.monotonic() > deadline:
+            return miss
+        time.sleep(0.05)
+
+
+class Probe:
+    """An rclpy node in its own `Context` on `domain_id` (with-statement); for tests and tools."""
+
+    def __init__(self, domain_id: int, name: str = "absorber_probe") -> None:
+        self.context = Context()
+        rclpy.init(context=self.context, domain_id=domain_id)
+        self.node = rclpy.create_node(name, context=self.context)
+        self.executor = rclpy.executors.SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+
+    def spin_until(self, cond: Any, timeout: float) -> bool:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if cond():
+                return True
+            self.executor.spin_once(timeout_sec=0.02)
+        return bool(cond())
+
+    def close(self) -> None:
+        self.executor.shutdown()
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.context)
+
+    def __enter__(self) -> Probe:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+_NEXT = [21]
+
+
+def next_domain_id(lo: int = 21, hi: int = 40) -> int:
+    """A fresh ROS_DOMAIN_ID per test (cycling through [lo, hi]) so tests never see each other's nodes."""
+    d = _NEXT[0]
+    _NEXT[0] = lo if d >= hi else d + 1
+    return d

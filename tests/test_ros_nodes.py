@@ -1,0 +1,251 @@
+"""Real node processes over DDS (unique ROS_DOMAIN_ID per test, localhost-only discovery)."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import re
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+rclpy = pytest.importorskip("rclpy")
+
+from absorber_ros.control import ControllerConfig, controller_names  # noqa: E402
+from absorber_ros.launcher import RunConfig, RunError, run_nodes  # noqa: E402
+from absorber_ros.params import load_scenario  # noqa: E402
+from absorber_ros.ros.graph import ROS_INTERNAL, Probe, next_domain_id, wait_for_topics  # noqa: E402
+from absorber_ros.sim import simulate  # noqa: E402
+from absorber_ros.topics import NS, TOPICS  # noqa: E402
+
+pytestmark = pytest.mark.ros
+ROOT = Path(__file__).resolve().parent.parent
+TIMING_KEYS = {"controller_step_us", "version"}
+
+
+def _env(domain: int) -> dict[str, str]:
+    env = dict(os.environ)
+    env["ROS_DOMAIN_ID"] = str(domain)
+    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    env["PYTHONPATH"] = os.pathsep.join([str(ROOT), env.get("PYTHONPATH", "")])
+    return env
+
+
+def _node(module: str, domain: int, *params: str) -> subprocess.Popen[str]:
+    argv = [sys.executable, "-m", module, "--ros-args"]
+    for p in params:
+        argv += ["-p", p]
+    return subprocess.Popen(argv, env=_env(domain), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+
+
+def _stop(*procs: subprocess.Popen[str]) -> None:
+    for p in procs:
+        if p.poll() is None:
+            p.send_signal(2)
+    for p in procs:
+        try:
+            p.wait(10)
+        except subprocess.TimeoutExpired:
+            p.kill()
+            p.wait()
+
+
+def _documented() -> dict[str, str]:
+    """name -> type from msgs_doc/topics.md (the contract as users read it)."""
+    rows = re.findall(r"^\| `(/[^`]+)` \| `([^`]+)` \|", (ROOT / "msgs_doc" / "topics.md").read_text(), re.M)
+    return dict(rows)
+
+
+def test_nodes_create_exactly_the_documented_topics() -> None:
+    dom = next_domain_id()
+    plant = _node("plant_node", dom, "use_sim_time:=true")
+    ctrl = _node("controller_node", dom, "use_sim_time:=true")
+    try:
+        with Probe(dom) as probe:
+            documented = _documented()
+            assert documented == {t.name: t.type for t in TOPICS}, "msgs_doc/topics.md differs from topics.py"
+            missing = wait_for_topics(probe.node, documented, timeout=20.0)
+            assert not missing, f"documented topics not created (or with another type): {missing}"
+            # the negative case: a topic nobody publishes, and a documented one with the wrong type
+            t0 = time.monotonic()
+            miss = wait_for_topics(probe.node, {f"{NS}/sensors/p3": "sensor_msgs/msg/FluidPressure",
+                                                f"{NS}/sensors/p1": "sensor_msgs/msg/Temperature"}, timeout=1.0)
+            assert set(miss) == {f"{NS}/sensors/p3", f"{NS}/sensors/p1"} and time.monotonic() - t0 < 5.0
+            live = {n: ts for n, ts in probe.node.get_topic_names_and_types() if n not in ROS_INTERNAL}
+            by_nodes: dict[str, list[str]] = {}
+            for n, ts in live.items():
+                pubs = probe.node.get_publishers_info_by_topic(n)
+                subs = probe.node.get_subscriptions_info_by_topic(n)
+                if any(e.node_name in ("plant_node", "controller_node") for e in pubs + subs):
+                    by_nodes[n] = ts
+            assert {n: ts[0] for n, ts in by_nodes.items()} == documented
+            srv = dict(probe.node.get_service_names_and_types())
+            assert srv.get(f"{NS}/start_impact") == ["std_srvs/srv/Trigger"]
+            assert srv.get(f"{NS}/reset") == ["std_srvs/srv/Trigger"]
+
+            # the start service runs one impact; the plant reports it on /diagnostics
+            from diagnostic_msgs.msg import DiagnosticArray
+            from std_srvs.srv import Trigger
+
+            seen: list[str] = []
+            probe.node.create_subscription(DiagnosticArray, "/diagnostics",
+                                           lambda m: seen.extend(s.message for s in m.status), 100)
+            cli = probe.node.create_client(Trigger, f"{NS}/start_impact")
+            assert cli.wait_for_service(timeout_sec=10.0)
+            fut = cli.call_async(Trigger.Request())
+            assert probe.spin_until(fut.done, 10.0) and fut.result().success, fut.result()
+            assert probe.spin_until(lambda: any(m.startswith("run complete") for m in seen), 30.0), seen
+    finally:
+        _stop(plant, ctrl)
+    assert plant.returncode == 0 and ctrl.returncode == 0, (plant.stdout.read(), ctrl.stdout.read())
+
+
+def _close(a: object, b: object, key: str) -> None:
+    if isinstance(a, dict) and isinstance(b, dict):
+        for k in a:
+            _close(a[k], b[k], f"{key}.{k}")
+    elif isinstance(a, float) and isinstance(b, float):
+        assert (math.isnan(a) and math.isnan(b)) or abs(a - b) <= 1e-9 * max(abs(a), abs(b), 1e-300), (key, a, b)
+    else:
+        assert a == b, (key, a, b)
+
+
+CASES = [("default", "passive"), ("noisy", "passive")] + [("default", c) for c in controller_names() if c != "passive"]
+
+
+@pytest.mark.parametrize(("scenario", "controller"), CASES)
+def test_lockstep_run_equals_in_process(tmp_path: Path, scenario: str, controller: str) -> None:
+    dom = next_domain_id()
+    r = subprocess.run([sys.executable, "-m", "absorber_ros", "run", "--scenario", scenario, "--controller",
+                        controller, "--json", "--out", str(tmp_path)], env=_env(dom), capture_output=True, text=True,
+                       timeout=180)
+    assert r.returncode == 0, r.stderr
+    ros = json.loads(r.stdout)
+    ref = json.loads(json.dumps(simulate(load_scenario(scenario), controller).metrics))
+    assert set(ros) >= set(ref) and {"missed_deadlines", "latency_us"} <= set(ros)
+    assert ros["missed_deadlines"] == 0
+    assert ros["latency_us"]["median"] > 0.0 and ros["latency_us"]["p99"] >= ros["latency_us"]["median"]
+    for k, v in ref.items():
+        if k not in TIMING_KEYS:
+            _close(ros[k], v, k)
+    assert (tmp_path / "trace.csv").is_file() and (tmp_path / "summary.json").is_file()
+
+
+def test_realtime_run_completes(tmp_path: Path) -> None:
+    cfg = RunConfig(scenario="default", timing="realtime", real_time_factor=0.2, out_dir=tmp_path, timeout=60.0)
+    os.environ["ROS_DOMAIN_ID"] = str(next_domain_id())
+    res = run_nodes(cfg)
+    s = res.summary
+    assert s["timing"] == "realtime" and s["steps"] == simulate(load_scenario("default")).metrics["steps"]
+    assert 0 <= s["missed_deadlines"] <= s["steps"] and s["latency_us"]["median"] > 0.0
+    # with real_time_factor 0.2 a step takes 0.5 ms of wall time: the run cannot be faster than that
+    assert s["wall_time_s"] >= 0.9 * (s["steps"] - 1) * 1e-4 / 0.2
+
+
+def test_bad_scenario_or_parameter_exits_nonzero_naming_it() -> None:
+    dom = next_domain_id()
+    cases = [
+        (_node("plant_node", dom, "scenario:=no_such_scenario"), "`scenario`", "no_such_scenario"),
+        (_node("plant_node", dom, "impact.mass:=-1.0"), "`impact.mass`", "range"),
+        (_node("plant_node", dom, "impact.mass:=4"), "`impact.mass`", "double"),
+        (_node("plant_node", dom, "passive.area:=0.5"), "`passive.area`", "valve range"),
+        (_node("plant_node", dom, "timing:=sometimes"), "`timing`", "sometimes"),
+        (_node("controller_node", dom, "strategy:=no_such_strategy"), "`strategy`", "passive"),
+    ]
+    for p, key, word in cases:
+        out, _ = p.communicate(timeout=30)
+        assert p.returncode == 2, (key, p.returncode, out)
+        assert key in out and word in out, (key, out)
+        assert "Traceback" not in out, out
+    r = subprocess.run([sys.executable, "-m", "absorber_ros", "run", "--set", "impact.velocity=-3.0"],
+                       env=_env(dom), capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and "`impact.velocity`" in r.stderr
+
+
+def test_launcher_reports_a_crashed_node(tmp_path: Path) -> None:
+    os.environ["ROS_DOMAIN_ID"] = str(next_domain_id())
+    cfg = RunConfig(out_dir=tmp_path, timeout=30.0, controller_params={"strategy": "no_such_strategy"})
+    with pytest.raises(RunError) as ei:
+        run_nodes(cfg)
+    msg = str(ei.value)
+    assert "controller_node exited with code 2" in msg and "`strategy`" in msg
+
+
+def _sensor_msgs(ns: int, vals: tuple[float, ...]) -> list[tuple[str, object]]:
+    from geometry_msgs.msg import AccelStamped
+    from sensor_msgs.msg import FluidPressure, JointState, Temperature
+
+    from absorber_ros.ros.convert import set_stamp
+    from absorber_ros.topics import kelvin_to_celsius
+
+    p1, p2, T1, T2, a, u = vals
+    msgs: list[tuple[str, object]] = [
+        ("sensors/p1", FluidPressure(fluid_pressure=p1)), ("sensors/p2", FluidPressure(fluid_pressure=p2)),
+        ("sensors/T1", Temperature(temperature=kelvin_to_celsius(T1))),
+        ("sensors/T2", Temperature(temperature=kelvin_to_celsius(T2))),
+        ("sensors/acceleration", AccelStamped()), ("sensors/displacement", JointState(name=["piston"], position=[u])),
+    ]
+    msgs[4][1].accel.linear.x = a  # type: ignore[attr-defined]
+    for _, m in msgs:
+        set_stamp(m.header.stamp, ns)  # type: ignore[attr-defined]
+    return msgs
+
+
+@pytest.mark.parametrize("controller", controller_names())
+def test_controller_keeps_running_on_nan_and_commands_safe_area(controller: str) -> None:
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+    from geometry_msgs.msg import AccelStamped
+    from sensor_msgs.msg import FluidPressure, JointState, Temperature
+    from trajectory_msgs.msg import JointTrajectory
+
+    from absorber_ros.ros.convert import qos, spec, stamp_ns
+
+    dom = next_domain_id()
+    s = load_scenario("default")
+    cfg = ControllerConfig.from_scenario(s)
+    ctrl = _node("controller_node", dom, f"strategy:={controller}")
+    types = {"sensors/p1": FluidPressure, "sensors/p2": FluidPressure, "sensors/T1": Temperature,
+             "sensors/T2": Temperature, "sensors/acceleration": AccelStamped, "sensors/displacement": JointState}
+    try:
+        with Probe(dom) as probe:
+            n = probe.node
+            pubs = {k: n.create_publisher(t, f"{NS}/{k}", qos(spec(k).qos)) for k, t in types.items()}
+            cmds: dict[int, float] = {}
+            diags: list[DiagnosticStatus] = []
+            n.create_subscription(JointTrajectory, f"{NS}/valve/command",
+                                  lambda m: cmds.__setitem__(stamp_ns(m.header.stamp), m.points[0].positions[0]),
+                                  qos(spec("valve/command").qos))
+            n.create_subscription(DiagnosticArray, "/diagnostics", lambda m: diags.extend(m.status), 100)
+            assert probe.spin_until(lambda: all(p.get_subscription_count() for p in pubs.values()) and
+                                    n.count_publishers(f"{NS}/valve/command") > 0, 20.0)
+            dt_ns = 100_000
+            rest = (s.rig.p01, s.rig.p02, s.rig.T01, s.rig.T02, 0.0, 0.0)
+
+            def send(step: int, vals: tuple[float, ...], skip: str = "") -> None:
+                for k, m in _sensor_msgs(step * dt_ns, vals):
+                    if k != skip:
+                        pubs[k].publish(m)
+
+            send(0, rest)
+            assert probe.spin_until(lambda: 0 in cmds, 10.0), "no command for a valid sample"
+            send(1, (math.nan, *rest[1:]))                        # NaN pressure
+            assert probe.spin_until(lambda: dt_ns in cmds, 10.0), "controller stopped answering on NaN"
+            assert cmds[dt_ns] == pytest.approx(cfg.safe_area, rel=0, abs=0)
+            assert probe.spin_until(lambda: any(d.level == DiagnosticStatus.WARN and "p1" in d.message
+                                                for d in diags), 5.0), [d.message for d in diags]
+            send(2, rest, skip="sensors/T1")                       # a missing message ...
+            send(3, rest)                                          # ... flushed by the next complete sample
+            assert probe.spin_until(lambda: 3 * dt_ns in cmds, 10.0)
+            assert cmds[2 * dt_ns] == cfg.safe_area or controller == "passive"
+            assert probe.spin_until(lambda: any("T1" in d.message or any(kv.key == "incomplete_samples" and
+                                                                         kv.value != "0" for kv in d.values)
+                                                for d in diags), 5.0)
+        assert ctrl.poll() is None, "controller_node died"
+    finally:
+        _stop(ctrl)
+    assert ctrl.returncode == 0, ctrl.stdout.read()
