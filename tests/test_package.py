@@ -1,0 +1,82 @@
+"""The ROS 2 package: package.xml for catkin_pkg, ament index + executables after a non-editable install."""
+
+from __future__ import annotations
+
+import ast
+import os
+import subprocess
+import sys
+import tomllib
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def test_package_xml_is_valid_ament_python() -> None:
+    catkin = pytest.importorskip("catkin_pkg.package")
+    pkg = catkin.parse_package(str(ROOT / "package.xml"))
+    pkg.validate()
+    assert pkg.name == "absorber_ros" and pkg.get_build_type() == "ament_python"
+    deps = {d.name for d in pkg.exec_depends}
+    assert {"rclpy", "sensor_msgs", "geometry_msgs", "trajectory_msgs", "std_srvs", "diagnostic_msgs",
+            "rosgraph_msgs"} <= deps
+    version = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["version"]
+    assert pkg.version == version
+
+
+def test_console_scripts_and_bin_wrappers_point_at_the_node_mains() -> None:
+    scripts = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["scripts"]
+    assert scripts["plant_node"] == "plant_node.main:main"
+    assert scripts["controller_node"] == "controller_node.main:main"
+    for name in ("plant_node", "controller_node"):
+        text = (ROOT / "resource" / "bin" / name).read_text()
+        assert text.startswith("#!") and f"from {name}.main import main" in text
+
+
+def test_launch_file_is_valid_python_and_loads_with_launch_ros() -> None:
+    src = (ROOT / "launch" / "absorber.launch.py").read_text()
+    tree = ast.parse(src)
+    assert any(isinstance(n, ast.FunctionDef) and n.name == "generate_launch_description" for n in tree.body)
+    pytest.importorskip("launch_ros")  # not in the pip wheels; runs on full Jazzy installs
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("absorber_launch", ROOT / "launch" / "absorber.launch.py")
+    mod = importlib.util.module_from_spec(spec)
+    assert spec.loader is not None
+    spec.loader.exec_module(mod)
+    assert mod.generate_launch_description().entities
+
+
+
+
+def test_non_editable_install_is_found_by_ament_index(tmp_path: Path) -> None:
+    pytest.importorskip("wheel", reason="the offline install test builds with --no-build-isolation")
+    prefix = tmp_path / "prefix"
+    r = subprocess.run([sys.executable, "-m", "pip", "install", "-q", "--no-deps", "--no-build-isolation",
+                        "--no-compile", "--prefix", str(prefix), str(ROOT)], capture_output=True, text=True,
+                       timeout=300, cwd=tmp_path)
+    assert r.returncode == 0, r.stderr[-2000:]
+    share = prefix / "share"
+    assert (share / "ament_index" / "resource_index" / "packages" / "absorber_ros").is_file()
+    assert (share / "absorber_ros" / "package.xml").is_file()
+    assert (share / "absorber_ros" / "launch" / "absorber.launch.py").is_file()
+    assert (share / "absorber_ros" / "msgs_doc" / "topics.md").is_file()
+    probe = ("import os, sys\n"
+             "from ament_index_python.packages import get_package_prefix, get_package_share_directory\n"
+             "p = get_package_prefix('absorber_ros'); print(p); print(get_package_share_directory('absorber_ros'))\n"
+             "for exe in ('plant_node', 'controller_node'):\n"
+             "    f = os.path.join(p, 'lib', 'absorber_ros', exe)\n"
+             "    assert os.path.isfile(f) and os.access(f, os.X_OK), f\n")
+    env = dict(os.environ, AMENT_PREFIX_PATH=str(prefix))
+    r = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, env=env, timeout=60)
+    assert r.returncode == 0, r.stderr
+    found, share_dir = r.stdout.split()
+    assert Path(found) == prefix and Path(share_dir) == share / "absorber_ros"
+    # the installed executable really starts the node (a bad scenario: exits 2 naming it, no DDS needed)
+    site = next(prefix.glob("lib/python*/site-packages"))
+    env["PYTHONPATH"] = str(site)
+    r = subprocess.run([sys.executable, str(prefix / "lib" / "absorber_ros" / "plant_node"), "--ros-args", "-p",
+                        "scenario:=nope"], capture_output=True, text=True, env=env, timeout=60, cwd=tmp_path)
+    assert r.returncode == 2 and "`scenario`" in r.stderr, r.stderr
