@@ -187,9 +187,17 @@ class PlantNode(Node):
         self.last_cmd = cmd
         self._advance(cmd)
 
+    def _period_ns(self) -> float:
+        return self.dt_ns / float(rp.value(self, "real_time_factor"))
+
+    def _due_next(self) -> int:
+        """Realtime: wall time (perf_counter ns) at which sample k+1 is due."""
+        return self.t0 + int((self.k + 1) * self._period_ns())
+
     def _deadline(self) -> int:
-        period = self.dt_ns / float(rp.value(self, "real_time_factor"))
-        return self.t0 + int((self.k + 1) * period)
+        """Realtime: the command for sample k must arrive by the time sample k+1 is due, and the controller
+        always gets at least one period after sample k went out (a late plant is an overrun, not a miss)."""
+        return max(self._due_next(), self.t_pub + int(self._period_ns()))
 
     def _advance(self, cmd: ValveCommand) -> None:
         res = self.res
@@ -214,18 +222,20 @@ class PlantNode(Node):
         self._periodic_diag()
 
     def _on_tick(self) -> None:
-        """Realtime: at each due time publish the next sample; a command still missing is a miss."""
+        """Realtime: publish sample k+1 when due; a command still missing at its deadline is a miss."""
         if self.state != "running" or not self.answered:
             return
         now = time.perf_counter_ns()
-        if now < self._deadline():
-            return
         if self.next_res is None:
+            if now < self._deadline():
+                return
             self.missed += 1
             self._advance(self._hold())
             if self.state != "running":
                 return
-        if now - self._deadline() > self.dt_ns / float(rp.value(self, "real_time_factor")):
+        elif now < self._due_next():
+            return
+        if now - self._due_next() > self._period_ns():
             self.overruns += 1
         assert self.next_res is not None
         self.k += 1
@@ -416,5 +426,6 @@ class PlantNode(Node):
             return 0.005
         now = time.perf_counter_ns()
         if self.timing == "realtime":
-            return min(0.01, max(0.0, (self._deadline() - now) * 1e-9))
+            due = self._deadline() if self.next_res is None else self._due_next()
+            return min(0.01, max(0.0, (due - now) * 1e-9))
         return min(0.01, max(0.0, float(rp.value(self, "command_timeout")) - (now - self.t_pub) * 1e-9))

@@ -32,8 +32,7 @@ class TakeSet:
             self._stack.enter_context(h)  # keep the handles alive while the wait set refers to them
         self._gc_handle = self.gc.handle
         self._stack.enter_context(self._gc_handle)
-        self._by_ptr = {h.pointer: (h, s.msg_type, s.raw, s.callback) for h, s in zip(self.handles, self.subs,
-                                                                                      strict=True)}
+        self._entries = [(h, s.msg_type, s.raw, s.callback) for h, s in zip(self.handles, self.subs, strict=True)]
 
     def poll(self, timeout_ns: int) -> int:
         """Wait up to `timeout_ns` (ns), dispatch what arrived; the number of messages, or -1 on shutdown."""
@@ -45,9 +44,12 @@ class TakeSet:
         ws.wait(max(0, int(timeout_ns)))
         if ws.get_ready_entities("guard_condition") or not self.context.ok():
             return -1
+        if not ws.get_ready_entities("subscription"):
+            return 0
+        # drain every subscription, not only the ready ones: the messages of one step arrive in a burst,
+        # and a take that finds nothing is far cheaper than another wait-set round
         n = 0
-        for ptr in ws.get_ready_entities("subscription"):
-            h, typ, raw, cb = self._by_ptr[ptr]
+        for h, typ, raw, cb in self._entries:
             while True:
                 got = h.take_message(typ, raw)
                 if got is None:

@@ -1,0 +1,216 @@
+"""ROS 2 node-suite benchmark: lockstep throughput, realtime latency and misses, fastest real-time rate.
+
+    PYTHONPATH=. python benchmarks/bench_ros.py [--quick]
+
+Starts plant_node and controller_node as separate processes (localhost, their own ROS_DOMAIN_ID),
+keeps them up, and runs repeated impacts through the `start_impact` / `reset` services, changing
+`control.step` and `real_time_factor` through the parameter services between runs. Each run's
+numbers come from the plant's summary.json (latency: plant publishes sample k -> plant receives
+the command for k, wall time). Writes benchmarks/results/bench_ros.{json,md}.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+
+from rclpy.parameter import Parameter  # noqa: E402
+from rclpy.parameter_client import AsyncParameterClient  # noqa: E402
+from std_srvs.srv import Trigger  # noqa: E402
+
+from absorber_ros.launcher import _params_file, node_argv, ros_env, stop  # noqa: E402
+from absorber_ros.params import load_scenario  # noqa: E402
+from absorber_ros.ros.graph import Probe  # noqa: E402
+from absorber_ros.sim import simulate  # noqa: E402
+
+DOMAIN = 39
+
+
+class Session:
+    """A plant/controller process pair kept up for repeated impacts."""
+
+    def __init__(self, timing: str, out: Path, executor: str = "fast", domain: int = DOMAIN) -> None:
+        self.out = out
+        out.mkdir(parents=True, exist_ok=True)
+        env = ros_env()
+        env["ROS_DOMAIN_ID"] = str(domain)
+        env["PYTHONPATH"] = os.pathsep.join([str(ROOT), env.get("PYTHONPATH", "")])
+        common = {"scenario": "default", "use_sim_time": True, "executor": executor}
+        cp = _params_file(out / "c.yaml", "controller_node", {**common, "strategy": "passive"})
+        pp = _params_file(out / "p.yaml", "plant_node", {**common, "timing": timing, "out_dir": str(out),
+                                                           "controller_label": "passive"})
+        self.logs = [open(out / "controller.log", "w"), open(out / "plant.log", "w")]  # noqa: SIM115
+        self.procs = [subprocess.Popen(node_argv(sys.executable, m, p), env=env, stdout=f, stderr=subprocess.STDOUT)
+                      for m, p, f in (("controller_node", cp, self.logs[0]), ("plant_node", pp, self.logs[1]))]
+        os.environ["ROS_DOMAIN_ID"] = str(domain)
+        self.probe = Probe(domain, "bench_ros")
+        n = self.probe.node
+        self.start = n.create_client(Trigger, "/absorber/start_impact")
+        self.reset = n.create_client(Trigger, "/absorber/reset")
+        self.pc = {k: AsyncParameterClient(n, f"/absorber/{k}") for k in ("plant_node", "controller_node")}
+        assert self.start.wait_for_service(timeout_sec=30.0), "plant_node did not come up"
+        for c in self.pc.values():
+            assert c.wait_for_services(timeout_sec=30.0)
+
+    def _wait(self, fut: Any, timeout: float = 30.0) -> Any:
+        assert self.probe.spin_until(fut.done, timeout), "service call timed out"
+        return fut.result()
+
+    def set(self, node: str, **params: Any) -> None:
+        res = self._wait(self.pc[node].set_parameters([Parameter(k.replace("__", "."), value=v)
+                                                       for k, v in params.items()]))
+        bad = [r.reason for r in res.results if not r.successful]
+        assert not bad, bad
+
+    def run(self, timeout: float = 120.0) -> dict[str, Any]:
+        path = self.out / "summary.json"
+        if path.exists():
+            path.unlink()
+        self._wait(self.reset.call_async(Trigger.Request()))
+        r = self._wait(self.start.call_async(Trigger.Request()))
+        assert r.success, r.message
+        t_end = time.monotonic() + timeout
+        while not path.exists():
+            assert time.monotonic() < t_end, "run did not complete"
+            assert all(p.poll() is None for p in self.procs), "a node died"
+            self.probe.executor.spin_once(timeout_sec=0.02)
+        return json.loads(path.read_text())
+
+    def close(self) -> None:
+        self.probe.close()
+        for p in reversed(self.procs):
+            stop(p)
+        for f in self.logs:
+            f.close()
+
+
+def core_rate(step: float = 1e-4) -> float:
+    s = load_scenario("default", {"control.step": step})
+    simulate(s)
+    t = time.perf_counter()
+    m = simulate(s).metrics
+    return m["steps"] / (time.perf_counter() - t)
+
+
+def lockstep(tmp: Path, runs: int, executor: str) -> dict[str, Any]:
+    ses = Session("lockstep", tmp / f"lockstep_{executor}", executor)
+    try:
+        rates, lat = [], []
+        for _ in range(runs):
+            s = ses.run()
+            rates.append(s["steps_per_wall_s"])
+            lat.append(s["latency_us"])
+            assert s["missed_deadlines"] == 0
+        return {"executor": executor, "runs": runs, "steps_per_run": s["steps"],
+                "steps_per_wall_s_median": statistics.median(rates), "steps_per_wall_s_all": rates,
+                "latency_us_median_of_runs": statistics.median(x["median"] for x in lat),
+                "latency_us_p99_of_runs": statistics.median(x["p99"] for x in lat)}
+    finally:
+        ses.close()
+
+
+def realtime(tmp: Path, rtf: float, steps: list[float], min_steps: int) -> list[dict[str, Any]]:
+    ses = Session("realtime", tmp / f"realtime_{rtf:g}")
+    out = []
+    try:
+        ses.set("plant_node", real_time_factor=rtf)
+        for dt in steps:
+            ses.set("plant_node", control__step=dt)
+            ses.set("controller_node", control__step=dt)
+            n = missed = overruns = 0
+            lat: list[float] = []
+            med: list[float] = []
+            runs = 0
+            while n < min_steps:
+                s = ses.run()
+                runs += 1
+                n += s["steps"] - 1
+                missed += s["missed_deadlines"]
+                overruns += s["overruns"]
+                lat.append(s["latency_us"]["p99"])
+                med.append(s["latency_us"]["median"])
+            out.append({"real_time_factor": rtf, "control_step_s": dt, "control_rate_hz": 1.0 / dt, "runs": runs,
+                        "steps": n, "missed_deadlines": missed, "missed_share": missed / n,
+                        "overruns": overruns, "latency_us_median_median_of_runs": float(np.median(med)),
+                        "latency_us_p99_median_of_runs": float(np.median(lat)),
+                        "latency_us_p99_max_of_runs": float(np.max(lat))})
+            print(json.dumps(out[-1]), flush=True)
+    finally:
+        ses.close()
+    return out
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--quick", action="store_true", help="fewer runs")
+    args = ap.parse_args()
+    tmp = Path(tempfile.mkdtemp(prefix="bench_ros_"))
+    runs = 3 if args.quick else 8
+    min_steps = 1000 if args.quick else 3000
+    res: dict[str, Any] = {"machine": {"cpus": os.cpu_count(), "python": platform.python_version(),
+                                       "platform": platform.platform()},
+                           "command": "PYTHONPATH=. python benchmarks/bench_ros.py" + (" --quick" if args.quick else "")}
+    res["core_in_process_steps_per_s"] = core_rate()
+    print("core", res["core_in_process_steps_per_s"], flush=True)
+    res["lockstep"] = [lockstep(tmp, runs, ex) for ex in ("fast", "single")]
+    print(json.dumps(res["lockstep"]), flush=True)
+    res["realtime_rtf_0.1"] = realtime(tmp, 0.1, [1e-4], min_steps)
+    res["realtime_rtf_1.0"] = realtime(tmp, 1.0, [1e-4, 2e-4, 5e-4, 1e-3, 2e-3, 5e-3], min_steps)
+    ok = [r for r in res["realtime_rtf_1.0"] if r["missed_share"] <= 1e-3]
+    res["fastest_rate_rtf_1.0_hz"] = max((r["control_rate_hz"] for r in ok), default=None)
+    (ROOT / "benchmarks" / "results").mkdir(parents=True, exist_ok=True)
+    (ROOT / "benchmarks" / "results" / "bench_ros.json").write_text(json.dumps(res, indent=2))
+    (ROOT / "benchmarks" / "results" / "bench_ros.md").write_text(markdown(res))
+    print(markdown(res))
+    return 0
+
+
+def markdown(res: dict[str, Any]) -> str:
+    lines = ["# ROS 2 node suite benchmark", "", f"`{res['command']}` — {res['machine']['cpus']} CPUs, Python "
+             f"{res['machine']['python']}, {res['machine']['platform']}", "",
+             f"In-process core loop (`absorber sim`, default scenario, passive): "
+             f"{res['core_in_process_steps_per_s']:.0f} steps/s.", "",
+             "## Lockstep (full topic set, default scenario, passive; target >= 1000 steps/s)", "",
+             "| executor | runs | steps/run | steps per wall s (median) | all runs | latency median µs | latency p99 µs |",
+             "| --- | --- | --- | --- | --- | --- | --- |"]
+    for r in res["lockstep"]:
+        lines.append(f"| {r['executor']} | {r['runs']} | {r['steps_per_run']} | {r['steps_per_wall_s_median']:.0f} | "
+                     f"{', '.join(f'{x:.0f}' for x in r['steps_per_wall_s_all'])} | "
+                     f"{r['latency_us_median_of_runs']:.0f} | {r['latency_us_p99_of_runs']:.0f} |")
+    if "pingpong" in res:
+        pp = res["pingpong"]
+        lines += ["", f"Floor on this machine — bare rclpy ping-pong between two processes (reliable, same QoS): "
+                  f"1 message: median {pp['1']['median_us']:.0f} µs, p99 {pp['1']['p99_us']:.0f} µs; "
+                  f"6 messages out, 1 back: median {pp['6']['median_us']:.0f} µs, p99 {pp['6']['p99_us']:.0f} µs."]
+    lines += ["", "## Realtime", "",
+              "| real_time_factor | control step | rate Hz | steps | missed share | overruns | latency median µs "
+              "(median of runs) | latency p99 µs (median / max of runs) |",
+              "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+    for r in res["realtime_rtf_0.1"] + res["realtime_rtf_1.0"]:
+        lines.append(f"| {r['real_time_factor']:g} | {r['control_step_s'] * 1e3:g} ms | {r['control_rate_hz']:.0f} | "
+                     f"{r['steps']} | {r['missed_share'] * 100:.2f} % | {r['overruns']} | "
+                     f"{r['latency_us_median_median_of_runs']:.0f} | {r['latency_us_p99_median_of_runs']:.0f} / "
+                     f"{r['latency_us_p99_max_of_runs']:.0f} |")
+    lines += ["", f"Fastest control rate with real_time_factor 1.0 and <= 0.1 % missed deadlines: "
+              f"{res['fastest_rate_rtf_1.0_hz'] or 'none of the tested rates'}"
+              + (" Hz" if res["fastest_rate_rtf_1.0_hz"] else "") + ".", ""]
+    return "\n".join(lines)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
