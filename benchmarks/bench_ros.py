@@ -155,10 +155,78 @@ def realtime(tmp: Path, rtf: float, steps: list[float], min_steps: int) -> list[
     return out
 
 
+def pingpong_role(role: str, nmsg: int, rounds: int = 2000) -> None:
+    """Floor measurement: `nmsg` FluidPressure messages out on separate topics, one back (rclpy, TakeSet)."""
+    import rclpy
+    from sensor_msgs.msg import FluidPressure
+
+    from absorber_ros.ros.convert import qos
+    from absorber_ros.ros.fastwait import TakeSet
+    from absorber_ros.topics import DATA_QOS
+
+    rclpy.init()
+    n = rclpy.create_node(f"pingpong_{role}")
+    q = qos(DATA_QOS)
+    if role == "echo":
+        pub = n.create_publisher(FluidPressure, "pp_back", q)
+        cnt = [0]
+
+        def cb(m: FluidPressure) -> None:
+            cnt[0] += 1
+            if cnt[0] % nmsg == 0:
+                pub.publish(m)
+
+        ts = TakeSet(n, [n.create_subscription(FluidPressure, f"pp_fwd{i}", cb, q) for i in range(nmsg)])
+        try:
+            while ts.poll(100_000_000) >= 0:
+                pass
+        except KeyboardInterrupt:
+            pass
+        return
+    pubs = [n.create_publisher(FluidPressure, f"pp_fwd{i}", q) for i in range(nmsg)]
+    got: list[int] = []
+    ts = TakeSet(n, [n.create_subscription(FluidPressure, "pp_back", lambda m: got.append(time.perf_counter_ns()),
+                                           q)])
+    t_end = time.monotonic() + 30
+    while (any(p.get_subscription_count() == 0 for p in pubs) or n.count_publishers("pp_back") == 0) and \
+            time.monotonic() < t_end:
+        time.sleep(0.05)
+    time.sleep(1.0)
+    lat = []
+    m = FluidPressure()
+    for _ in range(rounds):
+        got.clear()
+        t0 = time.perf_counter_ns()
+        for p in pubs:
+            p.publish(m)
+        while not got:
+            ts.poll(100_000_000)
+        lat.append((got[0] - t0) * 1e-3)
+    print(json.dumps({"median_us": float(np.median(lat)), "p99_us": float(np.percentile(lat, 99))}))
+
+
+def pingpong(nmsg: int) -> dict[str, float]:
+    env = ros_env()
+    env["ROS_DOMAIN_ID"] = str(DOMAIN - 1)
+    env["PYTHONPATH"] = os.pathsep.join([str(ROOT), env.get("PYTHONPATH", "")])
+    me = [sys.executable, str(Path(__file__).resolve())]
+    echo = subprocess.Popen([*me, "--pingpong", "echo", str(nmsg)], env=env)
+    try:
+        r = subprocess.run([*me, "--pingpong", "ping", str(nmsg)], env=env, capture_output=True, text=True,
+                           timeout=120)
+    finally:
+        stop(echo)
+    return json.loads(r.stdout.strip().splitlines()[-1])
+
+
 def main() -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true", help="fewer runs")
+    ap.add_argument("--pingpong", nargs=2, metavar=("ROLE", "N"), help=argparse.SUPPRESS)
     args = ap.parse_args()
+    if args.pingpong:
+        pingpong_role(args.pingpong[0], int(args.pingpong[1]))
+        return 0
     tmp = Path(tempfile.mkdtemp(prefix="bench_ros_"))
     runs = 3 if args.quick else 8
     min_steps = 1000 if args.quick else 3000
@@ -167,6 +235,8 @@ def main() -> int:
                            "command": "PYTHONPATH=. python benchmarks/bench_ros.py" + (" --quick" if args.quick else "")}
     res["core_in_process_steps_per_s"] = core_rate()
     print("core", res["core_in_process_steps_per_s"], flush=True)
+    res["pingpong"] = {str(k): pingpong(k) for k in (1, 6)}
+    print("pingpong", res["pingpong"], flush=True)
     res["lockstep"] = [lockstep(tmp, runs, ex) for ex in ("fast", "single")]
     print(json.dumps(res["lockstep"]), flush=True)
     res["realtime_rtf_0.1"] = realtime(tmp, 0.1, [1e-4], min_steps)

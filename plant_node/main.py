@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import gc
 import sys
 
 import rclpy
@@ -19,7 +20,10 @@ def main(args: list[str] | None = None) -> int:
         from .node import PlantNode
 
         node = PlantNode()
-        node.spin(rp.make_executor(node))
+        executor = rp.make_executor(node)
+        gc.collect()
+        gc.freeze()  # long-lived objects out of the collector's way: no multi-ms gen-2 pauses mid-run
+        node.spin(executor)
         code = node.exit_code
     except (KeyboardInterrupt, ExternalShutdownException):
         pass

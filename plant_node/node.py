@@ -119,6 +119,7 @@ class PlantNode(Node):
         self.signals: dict[int, tuple[float, ...]] = {}
         self.latency_ns: list[int] = []
         self.missed = self.bad = self.late = self.overruns = 0
+        self.missed_steps: list[int] = []
         self.answered = False
         self.stop_at: int | None = None
         self.last_cmd = ValveCommand.constant(self.lo)
@@ -230,6 +231,7 @@ class PlantNode(Node):
             if now < self._deadline():
                 return
             self.missed += 1
+            self.missed_steps.append(self.k)
             self._advance(self._hold())
             if self.state != "running":
                 return
@@ -273,6 +275,7 @@ class PlantNode(Node):
             return
         if self.timing == "lockstep" and now - self.t_pub > timeout_ns:
             self.missed += 1
+            self.missed_steps.append(self.k)
             self._diag("warn", f"missed deadline at step {self.k}: no command within {timeout_ns * 1e-9:g} s; "
                        "holding the last command", force=True)
             self._advance(self._hold())
@@ -311,6 +314,7 @@ class PlantNode(Node):
         m["timing"] = self.timing
         m["real_time_factor"] = float(rp.value(self, "real_time_factor")) if self.timing == "realtime" else None
         m["missed_deadline_share"] = self.missed / steps if steps else 0.0
+        m["missed_steps"] = self.missed_steps[:100]
         m["bad_commands"] = self.bad
         m["late_commands"] = self.late
         m["overruns"] = self.overruns
@@ -322,6 +326,7 @@ class PlantNode(Node):
             d = Path(out_dir)
             d.mkdir(parents=True, exist_ok=True)
             trace.write_csv(d / "trace.csv")
+            np.savetxt(d / "latency_us.csv", lat, fmt="%.3f", header="sensor-to-command latency per step, us (wall)")
             tmp = d / "summary.json.tmp"
             tmp.write_text(json.dumps(json_clean(m), indent=2))
             tmp.replace(d / "summary.json")
