@@ -16,7 +16,7 @@ $(VENV)/.installed: $(SOURCES)
 setup: $(VENV)/.installed
 
 demo: setup
-	$(BIN)/absorber sim --scenario default
+	$(BIN)/absorber run --scenario default
 
 test: setup
 	$(BIN)/ruff check .
