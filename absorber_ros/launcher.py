@@ -106,6 +106,12 @@ def stop(proc: subprocess.Popen[bytes], grace: float = 5.0) -> int | None:
     return proc.returncode
 
 
+def _main_thread() -> bool:
+    import threading
+
+    return threading.current_thread() is threading.main_thread()
+
+
 def run_nodes(cfg: RunConfig, extra: Sequence[ProcessSpec] = ()) -> RunOutcome:
     """Run one impact over ROS 2 with plant_node, controller_node and `extra` processes."""
     out = Path(cfg.out_dir) if cfg.out_dir is not None else Path(tempfile.mkdtemp(prefix="absorber_run_"))
@@ -114,8 +120,9 @@ def run_nodes(cfg: RunConfig, extra: Sequence[ProcessSpec] = ()) -> RunOutcome:
     if summary_path.exists():
         summary_path.unlink()
     extras = list(extra) + [p for p in (h(cfg, out) for h in PROCESS_HOOKS) if p is not None]
-    common = {"scenario": str(cfg.scenario), "overrides": list(cfg.overrides), "use_sim_time": True}
-    ctrl_params = {**common, "strategy": cfg.controller, **cfg.controller_params}
+    common = {"scenario": str(cfg.scenario), "overrides": list(cfg.overrides)}
+    # the controller follows /clock; the plant is the clock (its stamps are the simulated time itself)
+    ctrl_params = {**common, "use_sim_time": True, "strategy": cfg.controller, **cfg.controller_params}
     plant_params = {
         **common, "timing": cfg.timing, "real_time_factor": float(cfg.real_time_factor),
         "command_timeout": float(cfg.command_timeout), "auto_start": True, "exit_when_done": True,
@@ -131,6 +138,11 @@ def run_nodes(cfg: RunConfig, extra: Sequence[ProcessSpec] = ()) -> RunOutcome:
                                             _params_file(out / "plant_params.yaml", "plant_node", plant_params))),
     ]
     env = ros_env()
+
+    def _term(signum: int, frame: Any) -> None:  # a killed launcher still stops its nodes (finally below)
+        raise KeyboardInterrupt
+
+    old_term = signal.signal(signal.SIGTERM, _term) if _main_thread() else None
     procs: dict[str, subprocess.Popen[bytes]] = {}
     logs: dict[str, Path] = {}
     files: list[TextIO] = []
@@ -162,6 +174,8 @@ def run_nodes(cfg: RunConfig, extra: Sequence[ProcessSpec] = ()) -> RunOutcome:
                 codes[sp.name] = stop(procs[sp.name])
         for fh in files:
             fh.close()
+        if old_term is not None:
+            signal.signal(signal.SIGTERM, old_term)
     if failed is None:
         for sp in specs:
             c = codes.get(sp.name)

@@ -50,8 +50,8 @@ class Session:
         env = ros_env()
         env["ROS_DOMAIN_ID"] = str(domain)
         env["PYTHONPATH"] = os.pathsep.join([str(ROOT), env.get("PYTHONPATH", "")])
-        common = {"scenario": "default", "use_sim_time": True, "executor": executor}
-        cp = _params_file(out / "c.yaml", "controller_node", {**common, "strategy": "passive"})
+        common = {"scenario": "default", "executor": executor}
+        cp = _params_file(out / "c.yaml", "controller_node", {**common, "strategy": "passive", "use_sim_time": True})
         pp = _params_file(out / "p.yaml", "plant_node", {**common, "timing": timing, "out_dir": str(out),
                                                            "controller_label": "passive"})
         self.logs = [open(out / "controller.log", "w"), open(out / "plant.log", "w")]  # noqa: SIM115

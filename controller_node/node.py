@@ -224,7 +224,7 @@ class ControllerNode(Node):
                 if n < 0:
                     break
                 now = time.monotonic()
-                if n == 0 or now - last > 0.01:
+                if (n == 0 and self.pending == {}) or now - last > 1.0:
                     last = now
                     executor.spin_once(timeout_sec=0.0)
         finally:

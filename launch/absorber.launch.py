@@ -38,8 +38,7 @@ def generate_launch_description() -> LaunchDescription:
             "scenario": cfg["scenario"], "timing": cfg["timing"], "real_time_factor": cfg["real_time_factor"],
             "out_dir": cfg["out_dir"], "wait_for_subscribers": cfg["wait_for_subscribers"],
             "controller_label": cfg["strategy"], "auto_start": True, "exit_when_done": True,
-            "use_sim_time": True,
-        }],
+        }],  # the plant is the clock: it publishes /clock, its stamps are the simulated time
     )
     done = RegisterEventHandler(OnProcessExit(target_action=plant, on_exit=[EmitEvent(event=Shutdown())]))
     return LaunchDescription([*args, controller, plant, done])

@@ -419,7 +419,7 @@ class PlantNode(Node):
                 else:
                     self._on_watch()
                 now = time.monotonic()
-                if now - last > 0.01:
+                if now - last > 1.0:  # the executor costs ms: keep it out of the steps
                     last = now
                     executor.spin_once(timeout_sec=0.0)
         finally:
