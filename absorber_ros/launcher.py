@@ -172,8 +172,8 @@ def run_nodes(cfg: RunConfig, extra: Sequence[ProcessSpec] = ()) -> RunOutcome:
         for sp in reversed(specs):  # plant first, then the others (recorder last of all)
             if sp.name in procs:
                 codes[sp.name] = stop(procs[sp.name])
-        for fh in files:
-            fh.close()
+        for f in files:
+            f.close()
         if old_term is not None:
             signal.signal(signal.SIGTERM, old_term)
     if failed is None:

@@ -258,6 +258,11 @@ class PlantNode(Node):
             if self._ready():
                 self._begin()
             elif time.monotonic() - self._start_wall > float(rp.value(self, "start_timeout")):
+                if not rp.value(self, "auto_start"):  # a manual start just gives up and reports it
+                    self.state = "idle"
+                    self._diag("error", "start_impact gave up: the subscribers did not appear within "
+                               "start_timeout", force=True)
+                    return
                 self._fail("subscribers did not appear within start_timeout "
                            f"({rp.value(self, 'start_timeout')} s): need the controller on every sensor topic "
                            f"and {rp.value(self, 'wait_for_subscribers')} extra subscriber(s) per data topic")
