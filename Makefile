@@ -2,7 +2,7 @@
 PY ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
-SOURCES := $(shell find absorber_ros plant_node controller_node launch scenarios resource msgs_doc -type f 2>/dev/null) pyproject.toml setup.py setup.cfg package.xml
+SOURCES := $(shell find absorber_ros plant_node controller_node launch scenarios resource msgs_doc -type f -not -path '*/__pycache__/*' 2>/dev/null) pyproject.toml setup.py setup.cfg package.xml
 export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
 
 .PHONY: setup demo test test-all bench lint clean
@@ -16,7 +16,7 @@ $(VENV)/.installed: $(SOURCES)
 setup: $(VENV)/.installed
 
 demo: setup
-	$(BIN)/absorber sim --scenario default
+	$(BIN)/absorber run --scenario default
 
 test: setup
 	$(BIN)/ruff check .

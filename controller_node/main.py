@@ -1,0 +1,40 @@
+"""`controller_node` entry point (Jazzy idiom: init, spin, clean shutdown; exit 2 on a bad parameter)."""
+
+from __future__ import annotations
+
+import gc
+import sys
+
+import rclpy
+from rclpy.executors import ExternalShutdownException
+
+from absorber_ros.errors import AbsorberError
+from absorber_ros.ros import params as rp
+
+
+def main(args: list[str] | None = None) -> int:
+    rclpy.init(args=args)
+    node = None
+    code = 0
+    try:
+        from .node import ControllerNode
+
+        node = ControllerNode()
+        executor = rp.make_executor(node)
+        gc.collect()
+        gc.freeze()  # long-lived objects out of the collector's way: no multi-ms gen-2 pauses mid-run
+        node.spin(executor)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except AbsorberError as exc:
+        print(f"controller_node: error: {exc}", file=sys.stderr, flush=True)
+        code = 2
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())
