@@ -295,6 +295,12 @@ class PlantNode(Node):
     def _finish(self) -> None:
         res = self.res
         assert res is not None
+        # the final state closes the recorded run: truth, actual opening and clock only (no sensor
+        # sample, so the controller is not asked for another command)
+        self.msgs.fill(res.sample.step * self.dt_ns, res.sample, res.truth)
+        self.pub_clock.publish(self.msgs.clock)
+        self.pub_truth.publish(self.msgs.truth)
+        self.pub_actual.publish(self.msgs.actual)
         wall = time.monotonic() - self.wall0
         tb = TraceBuilder()
         for truth, sample, cmd in self.rows:

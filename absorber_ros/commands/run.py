@@ -23,6 +23,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--command-timeout", type=float, default=2.0, metavar="S",
                    help="lockstep: wall seconds before a missing command counts as a missed deadline")
     p.add_argument("--timeout", type=float, default=300.0, metavar="S", help="wall seconds for the whole run")
+    p.add_argument("--no-record", action="store_true", help="do not record the run (default: OUT/run.mcap)")
     p.set_defaults(func=cmd_run)
 
 
@@ -35,6 +36,17 @@ def cmd_run(args: argparse.Namespace) -> int:
     cfg = RunConfig(scenario=args.scenario, controller=args.controller, overrides=list(args.overrides),
                     out_dir=args.out, timing=args.timing, real_time_factor=args.real_time_factor,
                     command_timeout=args.command_timeout, timeout=args.timeout)
-    res = run_nodes(cfg)
+    # recording (absorber_ros.recording.launch): every run writes OUT/run.mcap unless --no-record
+    from ..recording.launch import add_recording, recorder_process, recording_line
+
+    if not args.no_record and cfg.out_dir is None:
+        import tempfile
+
+        cfg.out_dir = Path(tempfile.mkdtemp(prefix="absorber_run_"))
+    res = run_nodes(cfg, [] if args.no_record else [recorder_process(cfg, Path(cfg.out_dir))])
+    if not args.no_record:
+        add_recording(res.summary, res.out_dir)
     print_summary(res.summary, args.json)
+    if not args.no_record and not args.json:
+        print(recording_line(res.summary))
     return 0

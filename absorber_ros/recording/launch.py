@@ -50,3 +50,17 @@ def add_recording(summary: dict[str, Any], out: Path) -> dict[str, Any]:
                             "messages": doc.get("messages"), "lost": doc.get("lost"),
                             "recorder_cpu_s": doc.get("recorder_cpu_s")}
     return summary
+
+
+def recording_line(summary: dict[str, Any]) -> str:
+    """One line for the text summary: recorded vs published messages and the file."""
+    rec = summary.get("recording") or {}
+    if not rec.get("file"):
+        return f"  recording              none ({rec.get('error', 'not recorded')})"
+    recorded = summary.get("recorded_counts") or {}
+    published = summary.get("published_counts") or {}
+    pub = sum(n for n in published.values() if n is not None)
+    rec_known = sum(recorded.get(t, 0) for t, n in published.items() if n is not None)
+    lost = rec.get("lost") or {}
+    return (f"  recorded               {sum(recorded.values())} messages on {len(recorded)} topics "
+            f"(published {pub}, recorded of those {rec_known}, lost {sum(lost.values())}) -> {rec['file']}")
