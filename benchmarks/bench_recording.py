@@ -181,7 +181,7 @@ load average at start {res['load_avg_start']:.2f}, other work was running on the
 | recorder sustained rate (recorded / its active wall time, publisher flat out) | {tp['recorder_msgs_per_s']:.0f} msgs/s ({tp['recorded']} msgs; the publisher sent {tp['publisher_msgs_per_s']:.0f} msgs/s, reliable flow control held the rest) |
 | recorder CPU per message | {tp['recorder_cpu_us_per_msg']:.1f} µs (capacity ≈ {tp['recorder_capacity_msgs_per_cpu_s']:.0f} msgs per CPU-s) |
 | messages lost (publisher sequence numbers) | {sum(tp['lost'].values()) if tp['lost'] else 0} of {tp['published']} |
-| lockstep run recorded vs published | {ls.get('recorded', '—')} msgs, lost {ls.get('lost')} ({ls.get('steps', '—')} steps in {ls['run_wall_s']:.2f} s) |
+| lockstep run recorded vs published | {ls.get('recorded', '—')} msgs recorded, {sum((ls.get('lost') or {}).values())} lost ({ls.get('steps', '—')} steps in {ls['run_wall_s']:.2f} s) |
 | recorder CPU share, lockstep run ({ls['source']}) | {ls['recorder_cpu_share_of_one_core'] * 100:.1f} % of one core over the run's {ls['run_wall_s']:.2f} s; {ls['recorder_share_of_run_cpu'] * 100:.1f} % of all CPU of the run's processes (incl. start-up) |
 | file size per simulated second (default run, all topics) | {fl['bytes_per_sim_s'] / 1e6:.2f} MB/s ({fl['size_bytes']} B for {fl['sim_s'] * 1e3:.1f} ms, {fl['bytes_per_msg']:.1f} B/msg) |
 | `absorber analyze RUN.mcap --json` (new process, best of 5) | {an['cli_json_s']:.3f} s (target ≤ {an['target_s']:.0f} s; bare python start {an['python_startup_s']:.3f} s) |
