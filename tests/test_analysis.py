@@ -157,3 +157,12 @@ def test_impact_time_matches_the_plant(t_imp, step):
 
     s = scenario("default", **{"impact.time": t_imp, "control.step": step})
     assert impact_time_of(s) == Plant(s).impact_time
+
+
+@pytest.mark.parametrize("n_bytes, expect", [(20, "no intact MCAP header"), (3000, "no chunk was complete")])
+def test_file_cut_before_any_chunk(recorded, tmp_path, capsys, n_bytes, expect):
+    path, _live, _counts = recorded
+    f = tmp_path / "tiny.mcap"
+    f.write_bytes(path.read_bytes()[:n_bytes])
+    rc, out, err = run_cli(capsys, "analyze", str(f))
+    assert rc == 2 and out == "" and expect in err and "truncated" in err

@@ -18,7 +18,6 @@ from rosbags.highlevel import AnyReader
 from test_recording_support import TS, cdr, step_messages, write_sim_recording
 
 from absorber_ros.recording import (
-    CorruptMcapError,
     McapError,
     NotMcapError,
     RecordingWriter,
@@ -223,7 +222,8 @@ def test_truncated_file_keeps_completed_chunks_and_recovers(rec_file, tmp_path):
 @pytest.mark.parametrize("content, error, text", [
     (b"", NotMcapError, "not an MCAP file"),
     (b"time,u,v\n0,0,0\n", NotMcapError, "not an MCAP file"),
-    (b"\x89MCAP0\r\n" + b"\x00" * 3, CorruptMcapError, "no header"),
+    (b"\x89MCAP0\r\n" + b"\x00" * 3, McapError, "truncated or damaged at byte 8.*no intact MCAP header"),
+    (b"\x89MCAP0\r\n" + b"\x0c" + bytes(8) + b"\x89MCAP0\r\n", McapError, "corrupt record at byte 8"),
 ])
 def test_bad_files_get_clear_errors(tmp_path, content, error, text):
     f = tmp_path / "bad.mcap"

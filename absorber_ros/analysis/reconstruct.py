@@ -18,7 +18,7 @@ from ..errors import ScenarioError
 from ..metrics import koc_acceleration
 from ..oracle import OracleResult, feasible_optimum
 from ..params import Scenario, scenario_from_dict
-from ..recording import ForeignMcapError, Recording, open_recording
+from ..recording import ForeignMcapError, McapError, Recording, open_recording
 from ..recording.recover import RECOVERED_METADATA
 from ..sim import CONTROL_COLUMNS, SAMPLE_COLUMNS, TRUTH_COLUMNS, Trace, summarize
 from ..topics import NS, SIGNAL_FIELDS, TOPICS, TRUTH_FIELDS
@@ -114,6 +114,9 @@ def scenario_of(rec: Recording, fallback: Scenario | None = None) -> tuple[Scena
         raise ForeignMcapError(rec.path, f"MCAP profile is {rec.profile!r}, not 'ros2' (library {rec.library!r})")
     run = rec.run_metadata()
     ours = [t for t in rec.topics if t.startswith(NS + "/")]
+    if not ours and not rec.complete:
+        raise McapError(f"{rec.problem}; no chunk was complete before the damage, so the file holds no "
+                        f"messages (a recorder killed within its first {rec.size_bytes} bytes / first chunk)")
     if not ours:
         raise ForeignMcapError(rec.path, f"no {NS}/ topics (found: {', '.join(list(rec.topics)[:6]) or 'none'})")
     if not isinstance(run.get("scenario"), dict):

@@ -193,6 +193,8 @@ def parse_recording(buf: bytes, name: str = "<memory>") -> Recording:
         if not complete and problem is None:
             problem = TruncatedMcapError(name, n, "no footer").args[0]
     if header is None:
+        if problem is not None:
+            raise McapError(f"{problem.split(';')[0]}; no intact MCAP header before that: nothing to read")
         raise CorruptMcapError(name, 8, "no header record after the magic")
     schema_by_id = schemas
     topics: dict[str, TopicInfo] = {}
