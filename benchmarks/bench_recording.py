@@ -178,7 +178,7 @@ load average at start {res['load_avg_start']:.2f}, other work was running on the
 
 | figure | value |
 | --- | --- |
-| recorder sustained rate (recorded / its active wall time, publisher flat out) | {tp['recorder_msgs_per_s']:.0f} msgs/s ({tp['recorded']} msgs; the publisher sent {tp['publisher_msgs_per_s']:.0f} msgs/s, reliable flow control held the rest) |
+| recorder sustained rate (recorded / its active wall time, publisher flat out) | {tp['recorder_msgs_per_s']:.0f} msgs/s ({tp['recorded']} msgs; the publisher process sent {tp['publisher_msgs_per_s']:.0f} msgs/s, both share the 2 cores) |
 | recorder CPU per message | {tp['recorder_cpu_us_per_msg']:.1f} µs (capacity ≈ {tp['recorder_capacity_msgs_per_cpu_s']:.0f} msgs per CPU-s) |
 | messages lost (publisher sequence numbers) | {sum(tp['lost'].values()) if tp['lost'] else 0} of {tp['published']} |
 | lockstep run recorded vs published | {ls.get('recorded', '—')} msgs recorded, {sum((ls.get('lost') or {}).values())} lost ({ls.get('steps', '—')} steps in {ls['run_wall_s']:.2f} s) |
