@@ -13,6 +13,7 @@ from typing import Any
 
 from . import __version__
 from .errors import AbsorberError
+from .metrics import json_clean
 from .params import Scenario, load_scenario, parse_overrides
 
 
@@ -24,17 +25,6 @@ def add_scenario_args(p: argparse.ArgumentParser) -> None:
 
 def scenario_from_args(args: argparse.Namespace) -> Scenario:
     return load_scenario(args.scenario, parse_overrides(args.overrides))
-
-
-def json_clean(obj: Any) -> Any:
-    """NaN/inf -> null so that the output is strict JSON."""
-    if isinstance(obj, float):
-        return obj if math.isfinite(obj) else None
-    if isinstance(obj, dict):
-        return {k: json_clean(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [json_clean(v) for v in obj]
-    return obj
 
 
 def print_summary(m: dict[str, Any], as_json: bool) -> None:

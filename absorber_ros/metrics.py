@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -114,3 +115,14 @@ def compute_metrics(
         "valve_switches": switches,
         "rebound_velocity": rebound,
     }
+
+
+def json_clean(obj: Any) -> Any:
+    """NaN/inf -> None recursively, so that a summary is strict JSON (live, in-process and analysed alike)."""
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: json_clean(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [json_clean(v) for v in obj]
+    return obj

@@ -7,6 +7,7 @@ writes their QoS and types into the MCAP. Topic names are relative to the node n
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from dataclasses import dataclass, replace
 
 from .physics.plant import SensorSample
@@ -82,6 +83,12 @@ TOPICS: tuple[TopicSpec, ...] = (
     TopicSpec("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray", "-", "low rate (every 100 steps and on events)",
               "plant_node, controller_node", (), "status: missed deadlines, faults, bad input"),
 )
+
+
+def matching(name: str, names: Iterable[str]) -> list[str]:
+    """The names equal to `name` or ending in ``/name`` (``truth``, ``sensors/p1``)."""
+    key = name.strip("/")
+    return [n for n in names if n == name or n.endswith("/" + key)]
 
 
 def topic(name: str) -> TopicSpec:

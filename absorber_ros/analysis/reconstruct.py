@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import ScenarioError
-from ..metrics import koc_acceleration
+from ..metrics import json_clean, koc_acceleration
 from ..oracle import OracleResult, feasible_optimum
 from ..params import Scenario, scenario_from_dict
 from ..recording import ForeignMcapError, McapError, Recording, open_recording
@@ -57,17 +57,6 @@ class Reconstruction:
         r = self.recording
         return {"file": r.path, "complete": r.complete, "problem": r.problem, "size_bytes": r.size_bytes,
                 "recorded_counts": r.counts(), "missing": list(self.missing), "notes": list(self.notes)}
-
-
-def json_clean(obj: Any) -> Any:
-    """NaN -> None recursively (the live summary went through JSON)."""
-    if isinstance(obj, float):
-        return obj if math.isfinite(obj) else None
-    if isinstance(obj, dict):
-        return {k: json_clean(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [json_clean(v) for v in obj]
-    return obj
 
 
 def oracle_of(run: dict[str, Any], s: Scenario) -> OracleResult:

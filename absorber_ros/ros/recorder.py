@@ -35,7 +35,7 @@ from rclpy.signals import SignalHandlerOptions
 
 from absorber_ros.commands.record import add_recorder_arguments
 from absorber_ros.recording import RecordingWriter, stamp_ns
-from absorber_ros.topics import TOPICS, QosSpec, TopicSpec
+from absorber_ros.topics import TOPICS, QosSpec, TopicSpec, matching
 
 WALL_SANITY_NS = 3600 * 1_000_000_000
 """A stamp further than this from the last /clock is not simulated time (e.g. a wall-clock stamp)."""
@@ -62,7 +62,7 @@ def select_topics(names: Sequence[str] | None) -> list[TopicSpec]:
         return list(TOPICS)
     out = []
     for n in names:
-        hits = [t for t in TOPICS if t.name == n or t.name.endswith("/" + n.strip("/"))]
+        hits = [t for t in TOPICS if t.name in matching(n, [t.name])]
         if len(hits) != 1:
             raise SystemExit(f"absorber recorder: error: topic {n!r} is {'ambiguous' if hits else 'not in the contract'}"
                              f"; known: {', '.join(t.name for t in TOPICS)}")

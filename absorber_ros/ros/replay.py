@@ -27,6 +27,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from absorber_ros.commands.replay import add_replay_arguments
 from absorber_ros.recording import Recording, open_recording
 from absorber_ros.ros.recorder import message_class
+from absorber_ros.topics import matching
 
 CLOCK = "/clock"
 
@@ -56,7 +57,7 @@ def select(rec: Recording, topics: Sequence[str] | None) -> list[str]:
         return [t for t in rec.topics if rec.messages.get(t)]
     out = []
     for n in topics:
-        hits = [t for t in rec.topics if t == n or t.endswith("/" + n.strip("/"))]
+        hits = matching(n, rec.topics)
         if len(hits) != 1:
             raise SystemExit(f"absorber replay: error: topic {n!r} is {'ambiguous' if hits else 'not recorded'} in "
                              f"{rec.path}; recorded: {', '.join(rec.topics)}")
