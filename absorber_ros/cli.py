@@ -64,7 +64,7 @@ def cmd_sim(args: argparse.Namespace) -> int:
     from .sim import simulate
 
     s = scenario_from_args(args)
-    res = simulate(s, args.controller)
+    res = simulate(s, args.controller or s.controller.strategy)
     if args.trace:
         res.trace.write_csv(args.trace)
     print_summary(res.metrics, args.json)
@@ -94,7 +94,8 @@ def build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True)
     ps = sub.add_parser("sim", help="run one impact in-process and print the summary")
     add_scenario_args(ps)
-    ps.add_argument("--controller", default="passive", choices=controller_names())
+    ps.add_argument("--controller", default=None, choices=controller_names(),
+                    help="control law (default: the scenario's controller.strategy, assumed_kinematics)")
     ps.add_argument("--json", action="store_true", help="print one JSON object")
     ps.add_argument("--trace", metavar="FILE.csv", help="write the time series as CSV")
     ps.set_defaults(func=cmd_sim)

@@ -6,6 +6,7 @@ import importlib
 import importlib.util
 from collections.abc import Callable
 
+from ..errors import ScenarioError
 from ..params import Scenario
 from .base import STAGES, Controller, ControllerConfig, PassiveController, StepCommand
 
@@ -35,7 +36,7 @@ def make_controller(name: str, scenario: Scenario, cfg: ControllerConfig | None 
     """Build the controller `name` for `scenario`; it only sees the `ControllerConfig`, never the truth."""
     _load_builtin()
     if name not in _REGISTRY:
-        raise ValueError(f"`controller` {name!r} is not one of {', '.join(_REGISTRY)}")
+        raise ScenarioError("controller.strategy", f"{name!r} is not one of {', '.join(_REGISTRY)}")
     return _REGISTRY[name](cfg or ControllerConfig.from_scenario(scenario))
 
 
