@@ -2,7 +2,7 @@
 PY ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
-SOURCES := $(shell find absorber_ros plant_node controller_node launch scenarios resource msgs_doc -type f 2>/dev/null) pyproject.toml setup.py setup.cfg package.xml
+SOURCES := $(shell find absorber_ros plant_node controller_node launch scenarios resource msgs_doc -type f -not -path '*/__pycache__/*' 2>/dev/null) pyproject.toml setup.py setup.cfg package.xml
 export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
 
 .PHONY: setup demo test test-all bench lint clean
@@ -10,7 +10,7 @@ export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
 $(VENV)/.installed: $(SOURCES)
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade pip
-	$(BIN)/python -m pip install -q ".[ros,test]"
+	$(BIN)/python -m pip install -q ".[ros,test,fast]"
 	touch $@
 
 setup: $(VENV)/.installed

@@ -239,3 +239,23 @@ def test_sensor_models():
     for i in range(3, len(res)):
         if not math.isnan(res[i].sample.u):
             assert res[i].sample.u == res[i - 3].truth.u
+
+
+def test_open_loop_kernel_equals_stepping():
+    """The one-call open-loop path (passive tuning, benchmarks) is the step API's arithmetic exactly."""
+    s = scenario("elastic")
+    area = 7.1e-6
+    stepped = [r.truth for r in open_loop(s, area, n_steps=Plant(s).impact_step + 300) if r.truth.impacted][1:]
+    rows, hit = Plant(s).run_open_loop(np.full(len(stepped), area))
+    assert not hit
+    for i, tr in enumerate(stepped):
+        assert (rows[i, 0], rows[i, 1], rows[i, 2], rows[i, 8]) == (tr.u, tr.v, tr.a, tr.F_abs), f"step {i}"
+
+
+def test_samples_and_truth_are_plain_floats():
+    """Controllers do scalar math on samples: numpy scalars there cost them about 2x per step."""
+    for name in ("default", "noisy"):
+        for r in open_loop(scenario(name), 5e-6, n_steps=10):
+            for obj in (r.sample, r.truth):
+                for f in ("p1", "p2", "T1", "T2", "a", "u"):
+                    assert type(getattr(obj, f)) is float, (name, type(obj).__name__, f)

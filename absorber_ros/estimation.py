@@ -1,0 +1,350 @@
+"""State estimator: u, v, a, the gas state and ΔF from the sensor samples only (control.md).
+
+A four-state Kalman filter ``[u, v, ΔF, dΔF/dt]`` in the sensors' time base:
+
+- process: ``M a = ΔF - F_pneu`` with the *measured* pneumatic force as a known input (the
+  pressure sensors are far more precise than the accelerometer: 0.5 kPa on 1257 mm² is 0.6 N,
+  2 m/s² on 5 kg is 10 N), integrated exactly for an acceleration linear over the step;
+  ΔF (Eq. 38) is an integrated random walk (elastic k·v and viscous c·a make it ramp);
+- measurements: displacement ``u`` and the identified force ``M a_meas + F_pneu_meas = ΔF``;
+  when the displacement reading is missing (sensor off or dropout) the gas state replaces it:
+  control.md's formula with exact temperatures, else chamber 2's isentropic law with its mass
+  tracked from rest through the valve law and the commands sent.
+
+Impact onset is detected from the displacement (or the gas state) crossing 6σ of its rest
+noise; the velocity starts at u/Δt and the filter refines it; the impact-velocity estimate used
+for thresholds is refined 2 ms later. The total gas mass comes from the known rest state; the
+pressure bias is calibrated at rest when statistically significant. Temperatures come from the
+isentropic law of chamber 2 unless the sensors are lag- and noise-free. A saturated p2 reading
+(quantised range) is replaced by chamber 2's isentropic pressure. A latency of L steps is bridged
+by predicting forward through the last L commands with the controller's own one-step model
+(`control.blocks.StepModel`). Lost samples are coasted through; garbage gives a fault string.
+Plain Python floats throughout (this runs every 0.1 ms).
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from typing import NamedTuple
+
+from .control.base import ControllerConfig
+from .control.blocks import GasState, StepModel
+from .physics.gas import orifice_flow
+from .physics.plant import SensorSample, ValveCommand
+
+P_MAX = 1.0e8
+"""Pressures above this (Pa) are garbage."""
+REFINE_STEPS = 20
+"""Steps after the onset at which the impact velocity estimate is refined from the filter."""
+
+
+class Estimate(NamedTuple):
+    """The estimator's answer for one sample."""
+
+    phase: str
+    """'rest' before the impact is detected, 'moving' after."""
+    state: GasState | None
+    """Estimated state at the sample's control instant (None at rest or on a fault)."""
+    fault: str
+    """Non-empty when the sample cannot be used (says why)."""
+    onset: bool = False
+    """True on the sample at which the impact was detected."""
+
+
+class StateEstimator:
+    """Kalman filter on [u, v, ΔF] with pressures as input; see the module docstring."""
+
+    def __init__(self, cfg: ControllerConfig, model: StepModel | None = None,
+                 q_force: float = 2.0e3, q_force_rate: float = 3.0e6, q_accel: float = 0.3) -> None:
+        """Process noise (1σ): `q_force` ΔF random walk (N/s), `q_force_rate` random walk of dΔF/dt
+        (N/s²), `q_accel` model acceleration error (m/s²)."""
+        self.cfg = cfg
+        self.model = model if model is not None else StepModel(cfg)
+        sk = cfg.sensors
+        self.L = max(sk.pressure.latency, sk.acceleration.latency, sk.displacement.latency)
+        self.dt = dt = cfg.dt
+        M = cfg.mass
+        self.M = M
+        sp = math.hypot(sk.pressure.noise, sk.pressure.lsb / math.sqrt(12.0))
+        self.sig_p = sp
+        pk = sk.pressure
+        self.p_sat = pk.range_max - 0.5 * pk.lsb - 3.0 * pk.noise if math.isfinite(pk.range_max) else math.inf
+        self.sig_Fp = sp * math.hypot(cfg.A1, cfg.A2)
+        su = math.hypot(sk.displacement.noise, sk.displacement.lsb / math.sqrt(12.0))
+        self.sig_u = su
+        self.R_u = su * su + 1e-14
+        sa = sk.acceleration.noise
+        self.R_F = M * M * (sa * sa + 1e-4) + self.sig_Fp**2
+        self.q_v = (dt * (self.sig_Fp / M + q_accel)) ** 2
+        self.q_F = (dt * q_force) ** 2
+        self.q_D = (dt * q_force_rate) ** 2
+        self.q_u = (0.5 * dt * dt * (self.sig_Fp / M + q_accel)) ** 2
+        tk = sk.temperature
+        self.temps_exact = tk.enabled and tk.noise == 0.0 and tk.lag == 0.0 and tk.latency == self.L
+        self.u_enabled = sk.displacement.enabled
+        self.a_enabled = sk.acceleration.enabled
+        # detection threshold: 6 sigma of the displacement reading (or of chamber 2's gas-state one)
+        su_gas = cfg.h02 / (cfg.kappa * cfg.p02) * sp
+        self.u_thr = max(6.0 * su + 2.0 * sk.displacement.lsb, 2e-6)
+        self.u_thr_gas = max(6.0 * su_gas, 2e-6)
+        R, k = cfg.R, cfg.kappa
+        self.m_total = cfg.p01 * cfg.A1 * cfg.h01 / (R * cfg.T01) + cfg.p02 * cfg.A2 * cfg.h02 / (R * cfg.T02)
+        self.m02 = cfg.p02 * cfg.A2 * cfg.h02 / (R * cfg.T02)
+        self.iso_e = (k - 1.0) / k
+        self.reset()
+
+    # ------------------------------------------------------------------ lifecycle
+    def reset(self) -> None:
+        self.phase = "rest"
+        self.n_rest = 0
+        self.sum_p1 = self.sum_p2 = 0.0
+        self.bias1 = self.bias2 = 0.0
+        self.u = self.v = self.F = self.D = 0.0
+        self.P = [0.0] * 10
+        self.Fp_prev = math.nan
+        self.cmds: deque[ValveCommand] = deque(maxlen=self.L + 1)
+        self.valve_closed_so_far = True
+        self.m2_track = self.m02
+        self.p_prev: tuple[float, float] | None = None
+        self.v_onset = math.nan
+        """Impact velocity estimate: u/Δt at detection, refined after REFINE_STEPS (KF + ∫a back)."""
+        self.n_moving = 0
+        self.sum_a = 0.0
+        self.last: GasState | None = None
+        self.last_step: int | None = None
+
+    def commanded(self, cmd: ValveCommand) -> None:
+        """Tell the estimator the (clipped) command sent for the coming step (for the latency bridge)."""
+        self.cmds.append(cmd)
+        if self.phase == "moving" and max(cmd.profile) > self.cfg.area_min:
+            self.valve_closed_so_far = False
+
+    # ------------------------------------------------------------------ helpers
+    def _gas(self, u: float, v: float, a: float, p1: float, p2: float, T1m: float, T2m: float, F: float) -> GasState:
+        cfg = self.cfg
+        R = cfg.R
+        V1 = cfg.A1 * (cfg.h01 + u)
+        V2 = cfg.A2 * (cfg.h02 - u)
+        if self.temps_exact and T2m > 0.0:
+            T2 = T2m
+        else:
+            T2 = cfg.T02 * (p2 / cfg.p02) ** self.iso_e  # chamber 2 only loses gas: isentropic
+        m2 = p2 * V2 / (R * T2)
+        m1 = self.m_total - m2
+        T1 = p1 * V1 / (m1 * R) if m1 > 0.0 else (T1m if T1m > 0.0 else cfg.T01)
+        return GasState(u, v, a, p1, p2, T1, T2, m1, m2, F)
+
+    def gas_displacement(self, p1: float, p2: float, T1: float, T2: float) -> float:
+        """control.md: u from the gas state with m1 + m2 = m (NaN when ill-conditioned)."""
+        cfg = self.cfg
+        R = cfg.R
+        r1, r2 = p1 * cfg.A1 / (R * T1), p2 * cfg.A2 / (R * T2)
+        den = r1 - r2
+        if abs(den) < 0.05 * r2:
+            return math.nan
+        return (self.m_total - r1 * cfg.h01 - r2 * cfg.h02) / den
+
+    def _track_mass(self, p1: float, p2: float) -> None:
+        """Chamber 2's gas mass from its rest value through the valve law and the commands sent
+        (Eq. 2 at the interval's mean pressures). Open loop, independent of the displacement reading,
+        so that it can stand in for it. The command acting over the sensors' last interval was sent
+        L + 1 steps ago.
+        """
+        if self.p_prev is None or len(self.cmds) < self.L + 1:
+            return
+        cmd = self.cmds[0]
+        prof = cmd.profile
+        n = len(prof)
+        area = prof[0] if n == 1 else (sum(prof) - 0.5 * (prof[0] + prof[-1])) / (n - 1)  # exact mean
+        if area <= 0.0:
+            return
+        cfg = self.cfg
+        pa, pb = 0.5 * (self.p_prev[0] + p1), 0.5 * (self.p_prev[1] + p2)
+        T2 = cfg.T02 * (pb / cfg.p02) ** self.iso_e
+        self.m2_track -= orifice_flow(area, pb, T2, pa, T2, cfg.gas)[0] * self.dt
+
+    def _pseudo_u(self, p1: float, p2: float, T1m: float, T2m: float) -> tuple[float, float]:
+        """Displacement from the gas when the sensor gives none: (value, variance) or (NaN, 0).
+
+        Exact temperatures: control.md's formula with m1 + m2 = m. Otherwise chamber 2 alone
+        (isentropic, so its temperature follows from p2) with its mass from `_track_mass`
+        (the rest mass while the valve has stayed closed): V2 = m2 R T2 / p2.
+        """
+        cfg = self.cfg
+        if self.temps_exact and T1m > 0.0 and T2m > 0.0:
+            u = self.gas_displacement(p1, p2, T1m, T2m)
+            if math.isfinite(u):
+                return u, 1e-12
+        T2 = cfg.T02 * (p2 / cfg.p02) ** self.iso_e
+        m2 = self.m02 if self.valve_closed_so_far else self.m2_track
+        V2 = m2 * cfg.R * T2 / p2
+        u = cfg.h02 - V2 / cfg.A2
+        s = V2 / (cfg.A2 * cfg.kappa * p2) * self.sig_p
+        return u, s * s + (0.0 if self.valve_closed_so_far else 1e-10)
+
+    # ------------------------------------------------------------------ main entry
+    def update(self, s: SensorSample) -> Estimate:
+        """Fuse one sample; returns the state at the sample's control instant."""
+        cfg = self.cfg
+        if self.last_step is not None and s.step <= self.last_step:
+            return Estimate(self.phase, None, f"sample out of order (step {s.step} after {self.last_step})")
+        gap = 1 if self.last_step is None else s.step - self.last_step
+        self.last_step = s.step
+        for _ in range(gap - 1):  # lost samples: coast through them
+            self._coast()
+        # plain floats: NumPy scalars (the plant's kernel hands out float64) make every operation slower
+        try:
+            p1, p2 = float(s.p1), float(s.p2)
+            ua, aa, T1m, T2m = float(s.u), float(s.a), float(s.T1), float(s.T2)
+        except (TypeError, ValueError):
+            self._coast()
+            return Estimate(self.phase, None, "sample holds a value that is not a number")
+        if not (0.0 < p1 < P_MAX and 0.0 < p2 < P_MAX) or (p1 >= self.p_sat and self.phase == "moving"):
+            self._coast()
+            return Estimate(self.phase, None, f"pressure sample unusable (p1={p1!r} Pa, p2={p2!r} Pa)")
+        um = ua if (self.u_enabled and math.isfinite(ua) and abs(ua) < 10.0 * cfg.h02) else math.nan
+        am = aa if (math.isfinite(aa) and abs(aa) < 1e6) else math.nan
+        A1, A2, M, dt = cfg.A1, cfg.A2, self.M, self.dt
+        if self.phase == "rest":
+            thr = self.u_thr
+            if not math.isfinite(um):
+                um = self._pseudo_u(p1 - self.bias1, p2 - self.bias2, T1m, T2m)[0]
+                thr = self.u_thr_gas
+            if not (um > thr):
+                self.n_rest += 1
+                self.sum_p1 += p1
+                self.sum_p2 += p2
+                return Estimate("rest", None, "")
+            self._calibrate()
+            p1, p2 = p1 - self.bias1, p2 - self.bias2
+            Fp = p2 * A2 - p1 * A1
+            F = M * am + Fp if math.isfinite(am) else 0.0
+            # the impact happened within the last step: u grew from 0 in about one step
+            v0 = um / dt
+            self.u, self.v, self.F, self.D = um, v0, F, 0.0
+            P = [0.0] * 10
+            P[0] = self.R_u + um * um * 0.01
+            P[4] = (0.5 * v0) ** 2 + 4.0 * self.R_u / (dt * dt)
+            P[7] = self.R_F + (M * 50.0) ** 2
+            P[9] = (M * 2e4) ** 2  # ΔF may be changing at up to ~1e5 N/s at onset
+            self.P = P
+            self.Fp_prev = Fp
+            self.phase = "moving"
+            self.v_onset = v0
+            self.p_prev = (p1, p2)
+            st = self._gas(self.u, self.v, (F - Fp) / M, p1, p2, T1m, T2m, F)
+            return Estimate("moving", self._bridge(st), "", True)
+        p1, p2 = p1 - self.bias1, p2 - self.bias2
+        if p2 + self.bias2 >= self.p_sat:
+            # saturated reading: chamber 2 is isentropic, so p2 follows from its tracked mass and volume
+            V2 = cfg.A2 * (cfg.h02 - (self.u + self.v * dt))
+            p2 = max(p2, cfg.p02 * (self.m2_track * cfg.A2 * cfg.h02 / (V2 * self.m02)) ** cfg.kappa)
+        Fp = p2 * A2 - p1 * A1
+        self._predict(Fp)
+        self._track_mass(p1, p2)
+        if math.isfinite(um):
+            self._update_u(um, self.R_u)
+        else:
+            ug, Rg = self._pseudo_u(p1, p2, T1m, T2m)
+            if math.isfinite(ug):
+                self._update_u(ug, Rg + self.R_u)
+        if self.a_enabled and math.isfinite(am):
+            self._update_F(M * am + Fp)
+        st = self._gas(self.u, self.v, (self.F - Fp) / M, p1, p2, T1m, T2m, self.F)
+        self.p_prev = (p1, p2)
+        if self.n_moving < REFINE_STEPS:
+            self.n_moving += 1
+            self.sum_a += st.a
+            if self.n_moving == REFINE_STEPS:
+                self.v_onset = self.v - self.sum_a * dt
+        if not (st.m1 > 0.0 and st.m2 > 0.0 and -cfg.h01 < st.u < cfg.h02):
+            return Estimate(self.phase, None, f"estimated state not physical (u={st.u:.4g} m, m1={st.m1:.3g} kg)")
+        return Estimate("moving", self._bridge(st), "")
+
+    def _calibrate(self) -> None:
+        """Pressure bias from the rest samples, applied only when significant (3 sigma)."""
+        n = self.n_rest
+        if n == 0:
+            return
+        tol = 3.0 * self.sig_p / math.sqrt(n) + 1e-9
+        b1 = self.sum_p1 / n - self.cfg.p01
+        b2 = self.sum_p2 / n - self.cfg.p02
+        self.bias1 = b1 if abs(b1) > tol else 0.0
+        self.bias2 = b2 if abs(b2) > tol else 0.0
+
+    def _bridge(self, st: GasState) -> GasState:
+        """Predict across the sensor latency through the commands already sent (StepModel)."""
+        self.last = st
+        if self.L == 0 or not self.cmds:
+            return st
+        x = st
+        cmds = list(self.cmds)[-self.L:]
+        for c in cmds:
+            x = self.model.integrate(x, c.at, self.dt, 2)
+        return x
+
+    # ------------------------------------------------------------------ Kalman filter
+    # state [u, v, F, D]: F = ΔF, D = dΔF/dt (integrated random walk); P stored as its upper triangle
+    def _coast(self) -> None:
+        if self.phase == "moving":
+            self._predict(self.Fp_prev)
+
+    def _predict(self, Fp: float) -> None:
+        """x_k = Φ x_{k-1} + input: a = (ΔF(t) - F_pneu(t))/M, both linear over the step."""
+        dt, M = self.dt, self.M
+        F0 = self.Fp_prev if math.isfinite(self.Fp_prev) else Fp
+        c, e, c3 = 0.5 * dt * dt / M, dt / M, dt * dt * dt / (6.0 * M)
+        F, D = self.F, self.D
+        self.u += self.v * dt + c * F + c3 * D - dt * dt * (F0 / 3.0 + Fp / 6.0) / M
+        self.v += e * F + c * D - 0.5 * dt * (F0 + Fp) / M
+        self.F = F + dt * D
+        self.Fp_prev = Fp
+        uu, uv, uF, ud, vv, vF, vd, FF, Fd, dd = self.P
+        # A = Φ P (rows u, v, F, d; the symmetric entries read from the upper triangle)
+        au_u = uu + dt * uv + c * uF + c3 * ud
+        au_v = uv + dt * vv + c * vF + c3 * vd
+        au_F = uF + dt * vF + c * FF + c3 * Fd
+        au_d = ud + dt * vd + c * Fd + c3 * dd
+        av_v = vv + e * vF + c * vd
+        av_F = vF + e * FF + c * Fd
+        av_d = vd + e * Fd + c * dd
+        aF_F = FF + dt * Fd
+        aF_d = Fd + dt * dd
+        self.P = [
+            au_u + dt * au_v + c * au_F + c3 * au_d + self.q_u,
+            au_v + e * au_F + c * au_d,
+            au_F + dt * au_d,
+            au_d,
+            av_v + e * av_F + c * av_d + self.q_v,
+            av_F + dt * av_d,
+            av_d,
+            aF_F + dt * aF_d + self.q_F,
+            aF_d,
+            dd + self.q_D,
+        ]
+
+    def _update(self, i: int, z: float, R: float) -> None:
+        """Scalar measurement of state component `i` (0: u, 2: ΔF)."""
+        uu, uv, uF, ud, vv, vF, vd, FF, Fd, dd = self.P
+        if i == 0:
+            h = (uu, uv, uF, ud)
+            y = z - self.u
+        else:
+            h = (uF, vF, FF, Fd)
+            y = z - self.F
+        S = h[i] + R
+        ku, kv, kF, kd = h[0] / S, h[1] / S, h[2] / S, h[3] / S
+        self.u += ku * y
+        self.v += kv * y
+        self.F += kF * y
+        self.D += kd * y
+        h0, h1, h2, h3 = h
+        self.P = [uu - ku * h0, uv - ku * h1, uF - ku * h2, ud - ku * h3, vv - kv * h1, vF - kv * h2,
+                  vd - kv * h3, FF - kF * h2, Fd - kF * h3, dd - kd * h3]
+
+    def _update_u(self, z: float, R: float) -> None:
+        self._update(0, z, R)
+
+    def _update_F(self, z: float) -> None:
+        self._update(2, z, self.R_F)
