@@ -136,7 +136,7 @@ class PlantNode(Node):
             need = extra + (ctrl if i < len(self.sensor_pubs) else 0)
             if p.get_subscription_count() < need:
                 return False
-        return not ctrl or self.count_publishers(self.cmd_topic) >= 1
+        return not ctrl or self.loop_subs[0].get_publisher_count() >= 1  # matched, not just in the graph
 
     def _begin(self) -> None:
         if self._pending is not None:

@@ -16,12 +16,13 @@ import pytest
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 rclpy = pytest.importorskip("rclpy")
 
-from absorber_ros.control import ControllerConfig, controller_names  # noqa: E402
+from absorber_ros.control import ControllerConfig, controller_names, make_controller  # noqa: E402
 from absorber_ros.launcher import RunConfig, RunError, run_nodes  # noqa: E402
 from absorber_ros.params import load_scenario  # noqa: E402
+from absorber_ros.physics.plant import SensorSample  # noqa: E402
 from absorber_ros.ros.graph import ROS_INTERNAL, Probe, next_domain_id, wait_for_topics  # noqa: E402
 from absorber_ros.sim import simulate  # noqa: E402
-from absorber_ros.topics import NS, TOPICS  # noqa: E402
+from absorber_ros.topics import NS, TOPICS, as_received  # noqa: E402
 
 pytestmark = pytest.mark.ros
 ROOT = Path(__file__).resolve().parent.parent
@@ -115,7 +116,11 @@ def _close(a: object, b: object, key: str) -> None:
         assert a == b, (key, a, b)
 
 
-CASES = [("default", "passive"), ("noisy", "passive")] + [("default", c) for c in controller_names() if c != "passive"]
+FAST = ("passive", "assumed_kinematics", "aia")
+"""Controllers run in the fast suite; the others are `slow` (each run starts two processes, ~5 s)."""
+CASES = [("default", "passive"), ("noisy", "passive")] + [
+    pytest.param("default", c, marks=() if c in FAST else pytest.mark.slow) for c in controller_names() if c != "passive"
+] + [pytest.param("noisy", c) for c in ("assumed_kinematics",) if c in controller_names()]
 
 
 @pytest.mark.parametrize(("scenario", "controller"), CASES)
@@ -124,15 +129,20 @@ def test_lockstep_run_equals_in_process(tmp_path: Path, scenario: str, controlle
     r = subprocess.run([sys.executable, "-m", "absorber_ros", "run", "--scenario", scenario, "--controller",
                         controller, "--json", "--out", str(tmp_path)], env=_env(dom), capture_output=True, text=True,
                        timeout=180)
+    logs = "\n".join(p.read_text() for p in sorted(tmp_path.glob("*.log")))
     assert r.returncode == 0, r.stderr
     ros = json.loads(r.stdout)
+    assert ros["missed_deadlines"] == 0, (ros["missed_steps"], logs)
     ref = json.loads(json.dumps(simulate(load_scenario(scenario), controller).metrics))
     assert set(ros) >= set(ref) and {"missed_deadlines", "latency_us"} <= set(ros)
     assert ros["missed_deadlines"] == 0
     assert ros["latency_us"]["median"] > 0.0 and ros["latency_us"]["p99"] >= ros["latency_us"]["median"]
     for k, v in ref.items():
         if k not in TIMING_KEYS:
-            _close(ros[k], v, k)
+            try:
+                _close(ros[k], v, k)
+            except AssertionError as exc:
+                raise AssertionError(f"{exc}\n{logs}") from exc
     assert (tmp_path / "trace.csv").is_file() and (tmp_path / "summary.json").is_file()
 
 
@@ -217,12 +227,13 @@ def test_controller_keeps_running_on_nan_and_commands_safe_area(controller: str)
             pubs = {k: n.create_publisher(t, f"{NS}/{k}", qos(spec(k).qos)) for k, t in types.items()}
             cmds: dict[int, float] = {}
             diags: list[DiagnosticStatus] = []
-            n.create_subscription(JointTrajectory, f"{NS}/valve/command",
-                                  lambda m: cmds.__setitem__(stamp_ns(m.header.stamp), m.points[0].positions[0]),
-                                  qos(spec("valve/command").qos))
-            n.create_subscription(DiagnosticArray, "/diagnostics", lambda m: diags.extend(m.status), 100)
+            cmd_sub = n.create_subscription(
+                JointTrajectory, f"{NS}/valve/command",
+                lambda m: cmds.__setitem__(stamp_ns(m.header.stamp), m.points[0].positions[0]),
+                qos(spec("valve/command").qos))
+            diag_sub = n.create_subscription(DiagnosticArray, "/diagnostics", lambda m: diags.extend(m.status), 100)
             assert probe.spin_until(lambda: all(p.get_subscription_count() for p in pubs.values()) and
-                                    n.count_publishers(f"{NS}/valve/command") > 0, 20.0)
+                                    cmd_sub.get_publisher_count() > 0 and diag_sub.get_publisher_count() > 0, 20.0)
             dt_ns = 100_000
             rest = (s.rig.p01, s.rig.p02, s.rig.T01, s.rig.T02, 0.0, 0.0)
 
@@ -241,7 +252,13 @@ def test_controller_keeps_running_on_nan_and_commands_safe_area(controller: str)
             send(2, rest, skip="sensors/T1")                       # a missing message ...
             send(3, rest)                                          # ... flushed by the next complete sample
             assert probe.spin_until(lambda: 3 * dt_ns in cmds, 10.0)
-            assert cmds[2 * dt_ns] == cfg.safe_area or controller == "passive"
+            # the node passes the gap on as NaN: the answer is the in-process controller's for that sample
+            ref = make_controller(controller, s)
+            ref.reset()
+            nan = math.nan
+            seq = [rest, (nan, *rest[1:]), (*rest[:2], nan, *rest[3:]), rest]
+            want = [ref.step(as_received(SensorSample(k * 1e-4, k, *v))).command.profile[0] for k, v in enumerate(seq)]
+            assert [cmds[k * dt_ns] for k in range(4)] == want
             assert probe.spin_until(lambda: any("T1" in d.message or any(kv.key == "incomplete_samples" and
                                                                          kv.value != "0" for kv in d.values)
                                                 for d in diags), 5.0)
