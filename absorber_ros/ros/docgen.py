@@ -43,11 +43,13 @@ rig at rest; the object hits at `impact.time` (rounded to a step).
   **missed deadline**: the valve holds its last command (its last profile value), the miss is counted
   (diagnostics, `missed_deadlines` in the summary) and the run goes on. Deterministic: the numbers
   equal the in-process `absorber sim` of the same scenario and seed.
-* **realtime**: after the handshake, sample *k* is due at wall time `t0 + k dt / real_time_factor`.
-  The command for sample *k* must arrive before sample *k*+1 is due, else it is a missed deadline
-  (hold, count; a command arriving later is counted in `late_commands` and ignored). The plant
-  integrates as soon as the command arrives and publishes the next sample when it is due; if it
-  cannot keep up, the late publications are counted as `overruns`.
+* **realtime**: after the handshake, sample *k* is due at wall time `t0 + k P` with
+  `P = dt / real_time_factor`. The command for sample *k* must arrive by the time sample *k*+1 is
+  due, and never sooner than one period `P` after sample *k* actually went out; else it is a missed
+  deadline (hold, count; a command arriving later is counted in `late_commands` and ignored). The
+  plant integrates as soon as the command arrives and publishes the next sample when it is due; a
+  sample published more than one period late is an `overrun` (the plant's, not the controller's).
+  `summary.json` lists the first 100 `missed_steps`; `latency_us.csv` holds every step's latency.
 * **Incomplete samples**: if a newer stamp completes while an older one is still missing a channel,
   the older one is answered with NaN for the missing channels (counted as `incomplete_samples`).
 * **Bad input**: a NaN/missing sensor value or a controller that raises never stops the controller
@@ -111,8 +113,8 @@ def _table(specs: list[ParamSpec] | tuple[ParamSpec, ...]) -> list[str]:
 def parameters_md() -> str:
     gen = param_specs(load_scenario("default"))
     out = ["# Parameters", "",
-           "`scenario`, `overrides`, `timing` and `executor` are read-only (fixed at start). The nodes also take "
-           "`use_sim_time` (the launcher sets it true). A value outside its range, of the wrong type, or one "
+           "`scenario`, `overrides`, `timing` and `executor` are read-only (fixed at start). controller_node "
+           "also takes `use_sim_time` (the launcher sets it true; the plant is the clock and needs none). A value outside its range, of the wrong type, or one "
            "the scenario validation refuses is rejected with the reason and the old value kept; at start it "
            "makes the node exit with code 2 naming the parameter.", "",
            "## plant_node", "", *_table(PLANT_PARAMS), "",
