@@ -113,6 +113,7 @@ class PlantNode(Node):
 
     def _clear(self) -> None:
         self.k = 0
+        self._rest_pending = False
         self.res: StepResult | None = None
         self.next_res: StepResult | None = None
         self.rows: list[tuple[Any, Any, ValveCommand]] = []
@@ -158,9 +159,17 @@ class PlantNode(Node):
         m = self.msgs
         for p, msg in zip(self.sensor_pubs, m.sensors, strict=True):
             p.publish(msg)
-        self.pub_clock.publish(m.clock)
-        self.pub_truth.publish(m.truth)
-        self.pub_actual.publish(m.actual)
+        self._rest_pending = True
+
+    def _publish_rest(self) -> None:
+        """/clock, truth and actual opening of the current sample: off the sensor-to-command critical path,
+        sent while the controller computes (or as soon as its command is in)."""
+        if self._rest_pending:
+            self._rest_pending = False
+            m = self.msgs
+            self.pub_clock.publish(m.clock)
+            self.pub_truth.publish(m.truth)
+            self.pub_actual.publish(m.actual)
 
     def _on_command(self, msg: JointTrajectory) -> None:
         now = time.perf_counter_ns()
@@ -201,6 +210,7 @@ class PlantNode(Node):
         return max(self._due_next(), self.t_pub + int(self._period_ns()))
 
     def _advance(self, cmd: ValveCommand) -> None:
+        self._publish_rest()
         res = self.res
         assert res is not None
         k = self.k
