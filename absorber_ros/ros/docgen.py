@@ -32,9 +32,9 @@ rig at rest; the object hits at `impact.time` (rounded to a step).
 | # | plant_node | controller_node |
 | --- | --- | --- |
 | 0 | waits until every sensor topic has the controller as subscriber (`wait_for_controller`), every data topic has `wait_for_subscribers` further subscribers (recorders), and the command topic has a publisher; then starts (`auto_start`, or the `start_impact` service) | subscribes to the six sensor topics |
-| 1 | publishes sample *k*: `sensors/p1`, `p2`, `T1`, `T2`, `acceleration`, `displacement` (all stamped `k dt_ns`), then `/clock`, `truth`, `valve/actual` | collects the six messages with one stamp into a `SensorSample` (T in K, NaN = missing) |
+| 1 | publishes sample *k*: `sensors/p1`, `p2`, `T1`, `T2`, `acceleration`, `displacement` (all stamped `k dt_ns`) | collects the six messages with one stamp into a `SensorSample` (T in K, NaN = missing) |
 | 2 | waits for the command stamped `k dt_ns` | runs the controller, publishes `valve/command` (header.stamp = the sample's stamp) and `controller/signals` |
-| 3 | integrates step *k* under the command through the actuator model (`Plant.step`), *k* += 1, back to 1 | — |
+| 3 | publishes `/clock`, `truth`, `valve/actual` of sample *k* (off the sensor-to-command path), integrates step *k* under the command through the actuator model (`Plant.step`), *k* += 1, back to 1 | — |
 | end | after the stop rule of `absorber sim` (stop + `control.post_stop`, or `control.duration_max`): writes `summary.json`, `trace.csv` to `out_dir`, publishes a final diagnostic, exits if `exit_when_done` | keeps running; a stamp 0 again means a new run (controller reset) |
 
 * **Handshake**: until the first command arrives, sample 0 is re-published every 0.25 s (not a miss);
