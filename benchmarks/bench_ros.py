@@ -124,11 +124,15 @@ def lockstep(tmp: Path, runs: int, executor: str) -> dict[str, Any]:
         ses.close()
 
 
-def realtime(tmp: Path, rtf: float, steps: list[float], min_steps: int) -> list[dict[str, Any]]:
-    ses = Session("realtime", tmp / f"realtime_{rtf:g}")
+def realtime(tmp: Path, rtf: float, steps: list[float], min_steps: int, post_stop: float | None = None
+             ) -> list[dict[str, Any]]:
+    ses = Session("realtime", tmp / f"realtime_{rtf:g}_{post_stop}")
     out = []
     try:
         ses.set("plant_node", real_time_factor=rtf)
+        if post_stop is not None:  # longer runs (rest after the stop) so that per-run start-up matters less
+            ses.set("plant_node", control__post_stop=post_stop)
+            ses.set("controller_node", control__post_stop=post_stop)
         for dt in steps:
             ses.set("plant_node", control__step=dt)
             ses.set("controller_node", control__step=dt)
@@ -144,7 +148,7 @@ def realtime(tmp: Path, rtf: float, steps: list[float], min_steps: int) -> list[
                 overruns += s["overruns"]
                 lat.append(s["latency_us"]["p99"])
                 med.append(s["latency_us"]["median"])
-            out.append({"real_time_factor": rtf, "control_step_s": dt, "control_rate_hz": 1.0 / dt, "runs": runs,
+            out.append({"real_time_factor": rtf, "post_stop_s": post_stop, "control_step_s": dt, "control_rate_hz": 1.0 / dt, "runs": runs,
                         "steps": n, "missed_deadlines": missed, "missed_share": missed / n,
                         "overruns": overruns, "latency_us_median_median_of_runs": float(np.median(med)),
                         "latency_us_p99_median_of_runs": float(np.median(lat)),
@@ -241,6 +245,7 @@ def main() -> int:
     print(json.dumps(res["lockstep"]), flush=True)
     res["realtime_rtf_0.1"] = realtime(tmp, 0.1, [1e-4], min_steps)
     res["realtime_rtf_1.0"] = realtime(tmp, 1.0, [1e-4, 2e-4, 5e-4, 1e-3, 2e-3, 5e-3], min_steps)
+    res["realtime_rtf_1.0"] += realtime(tmp, 1.0, [5e-3, 1e-2, 2e-2], min_steps // 2, post_stop=0.3)
     ok = [r for r in res["realtime_rtf_1.0"] if r["missed_share"] <= 1e-3]
     res["fastest_rate_rtf_1.0_hz"] = max((r["control_rate_hz"] for r in ok), default=None)
     (ROOT / "benchmarks" / "results").mkdir(parents=True, exist_ok=True)
@@ -268,11 +273,12 @@ def markdown(res: dict[str, Any]) -> str:
                   f"1 message: median {pp['1']['median_us']:.0f} µs, p99 {pp['1']['p99_us']:.0f} µs; "
                   f"6 messages out, 1 back: median {pp['6']['median_us']:.0f} µs, p99 {pp['6']['p99_us']:.0f} µs."]
     lines += ["", "## Realtime", "",
-              "| real_time_factor | control step | rate Hz | steps | missed share | overruns | latency median µs "
-              "(median of runs) | latency p99 µs (median / max of runs) |",
-              "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+              "| real_time_factor | control step | rate Hz | post_stop | steps | missed share | overruns | latency median "
+              "µs (median of runs) | latency p99 µs (median / max of runs) |",
+              "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for r in res["realtime_rtf_0.1"] + res["realtime_rtf_1.0"]:
-        lines.append(f"| {r['real_time_factor']:g} | {r['control_step_s'] * 1e3:g} ms | {r['control_rate_hz']:.0f} | "
+        ps = "scenario" if r.get("post_stop_s") is None else f"{r['post_stop_s']:g} s"
+        lines.append(f"| {r['real_time_factor']:g} | {r['control_step_s'] * 1e3:g} ms | {r['control_rate_hz']:.0f} | {ps} | "
                      f"{r['steps']} | {r['missed_share'] * 100:.2f} % | {r['overruns']} | "
                      f"{r['latency_us_median_median_of_runs']:.0f} | {r['latency_us_p99_median_of_runs']:.0f} / "
                      f"{r['latency_us_p99_max_of_runs']:.0f} |")
