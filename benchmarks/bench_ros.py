@@ -245,7 +245,7 @@ def main() -> int:
     print(json.dumps(res["lockstep"]), flush=True)
     res["realtime_rtf_0.1"] = realtime(tmp, 0.1, [1e-4], min_steps)
     res["realtime_rtf_1.0"] = realtime(tmp, 1.0, [1e-4, 2e-4, 5e-4, 1e-3, 2e-3, 5e-3], min_steps)
-    res["realtime_rtf_1.0"] += realtime(tmp, 1.0, [5e-3, 1e-2, 2e-2], min_steps // 2, post_stop=0.3)
+    res["realtime_rtf_1.0"] += realtime(tmp, 1.0, [5e-3, 1e-2], min_steps // 2, post_stop=0.3)
     ok = [r for r in res["realtime_rtf_1.0"] if r["missed_share"] <= 1e-3]
     res["fastest_rate_rtf_1.0_hz"] = max((r["control_rate_hz"] for r in ok), default=None)
     (ROOT / "benchmarks" / "results").mkdir(parents=True, exist_ok=True)
