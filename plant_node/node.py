@@ -55,6 +55,9 @@ SENSOR_TOPICS = (("sensors/p1", FluidPressure), ("sensors/p2", FluidPressure), (
 NAME = "absorber_ros: plant_node"
 
 
+SIGNAL_GRACE_S = 0.5
+"""How long the plant waits after the last command for the controller signals still in flight."""
+
 class PlantNode(Node):
     """Publishes the rig's sensors, truth and clock; follows the valve command; scores each run."""
 
@@ -128,6 +131,7 @@ class PlantNode(Node):
         self.t0 = 0
         self.last_diag_k = -1
         self.summary: dict[str, Any] | None = None
+        self._finish_by = 0.0
         self.wall0 = 0.0
 
     def _ready(self) -> bool:
@@ -222,7 +226,8 @@ class PlantNode(Node):
         done = (self.stop_at is not None and k - self.stop_at >= self.n_post) or k + 1 >= self.n_max
         if done:
             self.res = nxt
-            self._finish()
+            self.state = "finishing"  # the last steps' signals may still be on their way (_on_watch)
+            self._finish_by = time.monotonic() + SIGNAL_GRACE_S
             return
         if self.timing == "realtime":
             self.next_res = nxt
@@ -259,7 +264,7 @@ class PlantNode(Node):
         return ValveCommand.constant(self.last_cmd.profile[-1], self.k)
 
     def _on_signals(self, msg: JointState) -> None:
-        if self.state == "running":
+        if self.state in ("running", "finishing"):
             self.signals[stamp_ns(msg.header.stamp)] = tuple(msg.position)
 
     # ------------------------------------------------------------------ watchdog, start, finish
@@ -276,6 +281,11 @@ class PlantNode(Node):
                 self._fail("subscribers did not appear within start_timeout "
                            f"({rp.value(self, 'start_timeout')} s): need the controller on every sensor topic "
                            f"and {rp.value(self, 'wait_for_subscribers')} extra subscriber(s) per data topic")
+            return
+        if self.state == "finishing":
+            have = all(sample.step * self.dt_ns in self.signals for _, sample, _ in self.rows)
+            if have or not rp.value(self, "record_signals") or time.monotonic() > self._finish_by:
+                self._finish()
             return
         if self.state != "running":
             return

@@ -19,9 +19,9 @@ from absorber_ros.recording import definition, open_recording
 ROOT = Path(__file__).resolve().parent.parent
 pytestmark = [pytest.mark.ros,
               pytest.mark.skipif(not (ROOT / "absorber_ros" / "launcher.py").exists(), reason="no launcher yet")]
-LIVE_RACE = {"controller_step_us"}
-"""The plant builds the live summary when the last command arrives; the controller's signals for that
-step may come after it, so the live value can miss one sample the recording has (reported as a note)."""
+LIVE_RACE: set[str] = set()
+"""Keys allowed to differ between the live and the analysed summary: none (the plant waits for the last
+steps' controller signals before it builds the live summary)."""
 
 
 def cli(domain: int, *argv: str) -> subprocess.CompletedProcess:

@@ -14,7 +14,8 @@ from ..params import load_scenario, parse_overrides
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("run", help="run one impact over ROS 2 (plant_node + controller_node processes)")
     add_scenario_args(p)
-    p.add_argument("--controller", default="passive", choices=controller_names())
+    p.add_argument("--controller", default=None, choices=controller_names(),
+                   help="control law (default: the scenario's controller.strategy, assumed_kinematics)")
     p.add_argument("--out", type=Path, help="directory for summary.json, trace.csv and the node logs")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--timing", choices=("lockstep", "realtime"), default="lockstep")
@@ -30,10 +31,10 @@ def register(sub: argparse._SubParsersAction) -> None:
 def cmd_run(args: argparse.Namespace) -> int:
     from ..launcher import RunConfig, run_nodes
 
-    load_scenario(args.scenario, parse_overrides(args.overrides))  # refuse a bad scenario before starting
+    s = load_scenario(args.scenario, parse_overrides(args.overrides))  # refuse a bad scenario before starting
     if not args.real_time_factor > 0.0:
         raise ScenarioError("--real-time-factor", f"{args.real_time_factor:g} must be > 0")
-    cfg = RunConfig(scenario=args.scenario, controller=args.controller, overrides=list(args.overrides),
+    cfg = RunConfig(scenario=args.scenario, controller=args.controller or s.controller.strategy, overrides=list(args.overrides),
                     out_dir=args.out, timing=args.timing, real_time_factor=args.real_time_factor,
                     command_timeout=args.command_timeout, timeout=args.timeout)
     # recording (absorber_ros.recording.launch): every run writes OUT/run.mcap unless --no-record

@@ -17,7 +17,7 @@ import typing
 from dataclasses import dataclass
 from typing import Any
 
-from ..params import Scenario
+from ..params import ControllerParams, Scenario
 
 SKIP = frozenset({"name", "description", "controller.strategy"})
 """Keys not exposed as generated parameters (`controller.strategy` is the node's `strategy`)."""
@@ -143,6 +143,6 @@ PLANT_PARAMS: tuple[ParamSpec, ...] = COMMON_PARAMS + (
 )
 
 CONTROLLER_PARAMS: tuple[ParamSpec, ...] = COMMON_PARAMS + (
-    _p("strategy", str, "passive", doc="controller name from absorber_ros.control (validated; a change rebuilds "
-       "and resets the controller)"),
+    _p("strategy", str, ControllerParams().strategy, doc="controller name from absorber_ros.control (validated; a "
+       "change rebuilds and resets the controller)"),
 )
