@@ -1,6 +1,6 @@
 """Launch plant_node and controller_node for one impact (full ROS 2 Jazzy install: `ros2 launch`).
 
-    ros2 launch absorber_ros absorber.launch.py scenario:=default strategy:=passive timing:=lockstep
+    ros2 launch absorber_ros absorber.launch.py scenario:=default strategy:=assumed_kinematics timing:=lockstep
 
 The plant starts the impact as soon as the controller is subscribed (`auto_start`) and the
 launch ends when the plant exits after the run (`exit_when_done`). For a recorder, pass
@@ -17,7 +17,7 @@ from launch import LaunchDescription
 
 ARGS = (
     ("scenario", "default", "scenario name or YAML path"),
-    ("strategy", "passive", "controller name"),
+    ("strategy", "assumed_kinematics", "controller name (see absorber_ros.control)"),
     ("timing", "lockstep", "lockstep or realtime"),
     ("real_time_factor", "1.0", "realtime mode: simulated seconds per wall second"),
     ("out_dir", "", "directory for summary.json and trace.csv ('' = none)"),
