@@ -7,7 +7,7 @@ writes their QoS and types into the MCAP. Topic names are relative to the node n
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, replace
 
 from .physics.plant import SensorSample
@@ -89,6 +89,17 @@ def matching(name: str, names: Iterable[str]) -> list[str]:
     """The names equal to `name` or ending in ``/name`` (``truth``, ``sensors/p1``)."""
     key = name.strip("/")
     return [n for n in names if n == name or n.endswith("/" + key)]
+
+
+def select_unique(names: Iterable[str], available: Sequence[str]) -> list[str]:
+    """Each of `names` resolved by `matching` to exactly one of `available`, or a ValueError saying which."""
+    out = []
+    for n in names:
+        hits = matching(n, available)
+        if len(hits) != 1:
+            raise ValueError(f"topic {n!r} is {'ambiguous' if hits else 'unknown'}; known: {', '.join(available)}")
+        out.append(hits[0])
+    return out
 
 
 def topic(name: str) -> TopicSpec:

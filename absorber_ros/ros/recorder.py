@@ -35,7 +35,7 @@ from rclpy.signals import SignalHandlerOptions
 
 from absorber_ros.commands.record import add_recorder_arguments
 from absorber_ros.recording import RecordingWriter, stamp_ns
-from absorber_ros.topics import TOPICS, QosSpec, TopicSpec, matching
+from absorber_ros.topics import TOPICS, QosSpec, TopicSpec, select_unique
 
 WALL_SANITY_NS = 3600 * 1_000_000_000
 """A stamp further than this from the last /clock is not simulated time (e.g. a wall-clock stamp)."""
@@ -60,14 +60,11 @@ def select_topics(names: Sequence[str] | None) -> list[TopicSpec]:
     """Contract topics by full name or unique suffix (``truth``, ``sensors/p1``); all when `names` is empty."""
     if not names:
         return list(TOPICS)
-    out = []
-    for n in names:
-        hits = [t for t in TOPICS if t.name in matching(n, [t.name])]
-        if len(hits) != 1:
-            raise SystemExit(f"absorber recorder: error: topic {n!r} is {'ambiguous' if hits else 'not in the contract'}"
-                             f"; known: {', '.join(t.name for t in TOPICS)}")
-        out.append(hits[0])
-    return out
+    by_name = {t.name: t for t in TOPICS}
+    try:
+        return [by_name[n] for n in select_unique(names, list(by_name))]
+    except ValueError as exc:
+        raise SystemExit(f"absorber recorder: error: {exc} (the contract)") from None
 
 
 class Recorder:

@@ -27,7 +27,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from absorber_ros.commands.replay import add_replay_arguments
 from absorber_ros.recording import Recording, open_recording
 from absorber_ros.ros.recorder import message_class
-from absorber_ros.topics import matching
+from absorber_ros.topics import select_unique
 
 CLOCK = "/clock"
 
@@ -55,14 +55,10 @@ def recorded_qos(metadata: dict[str, str]) -> QoSProfile:
 def select(rec: Recording, topics: Sequence[str] | None) -> list[str]:
     if not topics:
         return [t for t in rec.topics if rec.messages.get(t)]
-    out = []
-    for n in topics:
-        hits = matching(n, rec.topics)
-        if len(hits) != 1:
-            raise SystemExit(f"absorber replay: error: topic {n!r} is {'ambiguous' if hits else 'not recorded'} in "
-                             f"{rec.path}; recorded: {', '.join(rec.topics)}")
-        out.append(hits[0])
-    return out
+    try:
+        return select_unique(topics, list(rec.topics))
+    except ValueError as exc:
+        raise SystemExit(f"absorber replay: error: {exc} (recorded in {rec.path})") from None
 
 
 class Player:
