@@ -159,7 +159,7 @@ def realtime(tmp: Path, rtf: float, steps: list[float], min_steps: int, post_sto
     return out
 
 
-def pingpong_role(role: str, nmsg: int, rounds: int = 2000) -> None:
+def pingpong_role(role: str, nmsg: int, rounds: int = 5000) -> None:
     """Floor measurement: `nmsg` FluidPressure messages out on separate topics, one back (rclpy, TakeSet)."""
     import rclpy
     from sensor_msgs.msg import FluidPressure
@@ -206,7 +206,10 @@ def pingpong_role(role: str, nmsg: int, rounds: int = 2000) -> None:
         while not got:
             ts.poll(100_000_000)
         lat.append((got[0] - t0) * 1e-3)
-    print(json.dumps({"median_us": float(np.median(lat)), "p99_us": float(np.percentile(lat, 99))}))
+    arr = np.array(lat)
+    print(json.dumps({"median_us": float(np.median(arr)), "p99_us": float(np.percentile(arr, 99)),
+                      "max_us": float(arr.max()), "rounds": int(arr.size),
+                      "over_1ms": int(np.count_nonzero(arr > 1e3)), "over_10ms": int(np.count_nonzero(arr > 1e4))}))
 
 
 def pingpong(nmsg: int) -> dict[str, float]:
@@ -271,7 +274,10 @@ def markdown(res: dict[str, Any]) -> str:
         pp = res["pingpong"]
         lines += ["", f"Floor on this machine — bare rclpy ping-pong between two processes (reliable, same QoS): "
                   f"1 message: median {pp['1']['median_us']:.0f} µs, p99 {pp['1']['p99_us']:.0f} µs; "
-                  f"6 messages out, 1 back: median {pp['6']['median_us']:.0f} µs, p99 {pp['6']['p99_us']:.0f} µs."]
+                  f"6 messages out, 1 back: median {pp['6']['median_us']:.0f} µs, p99 {pp['6']['p99_us']:.0f} µs.",
+                  "", "Stalls of the bare transport (same ping-pong): " + "; ".join(
+                      f"{k} message(s): max {pp[k]['max_us'] / 1e3:.1f} ms, {pp[k]['over_1ms']} of {pp[k]['rounds']} "
+                      f"rounds over 1 ms, {pp[k]['over_10ms']} over 10 ms" for k in ("1", "6")) + "."]
     lines += ["", "## Realtime", "",
               "| real_time_factor | control step | rate Hz | post_stop | steps | missed share | overruns | latency median "
               "µs (median of runs) | latency p99 µs (median / max of runs) |",

@@ -51,14 +51,28 @@ def test_launch_file_is_valid_python_and_loads_with_launch_ros() -> None:
 
 
 
+def _installed_here() -> str | None:
+    """Version of absorber_ros installed in this interpreter's environment (None if none)."""
+    r = subprocess.run([sys.executable, "-c", "import importlib.metadata as m, sys\n"
+                        "try: print(m.version('absorber_ros'))\nexcept m.PackageNotFoundError: print('-')"],
+                       capture_output=True, text=True, timeout=60, cwd="/")
+    return None if r.stdout.strip() == "-" else r.stdout.strip()
+
+
 def test_non_editable_install_is_found_by_ament_index(tmp_path: Path) -> None:
     pytest.importorskip("wheel", reason="the offline install test builds with --no-build-isolation")
     prefix = tmp_path / "prefix"
+    installed_before = _installed_here()
+    # --ignore-installed: without it pip uninstalls the package from this environment first
+    # (then `make test` leaves .venv without its `absorber` script)
     r = subprocess.run([sys.executable, "-m", "pip", "install", "-q", "--no-deps", "--no-build-isolation",
-                        "--no-compile", "--prefix", str(prefix), str(ROOT)], capture_output=True, text=True,
-                       timeout=300, cwd=tmp_path)
+                        "--no-compile", "--ignore-installed", "--prefix", str(prefix), str(ROOT)],
+                       capture_output=True, text=True, timeout=300, cwd=tmp_path)
     assert r.returncode == 0, r.stderr[-2000:]
+    assert _installed_here() == installed_before, "the install test changed this environment's installation"
     share = prefix / "share"
+    for script in ("absorber", "plant_node", "controller_node"):  # console scripts for pip users, on PATH
+        assert (prefix / "bin" / script).is_file(), f"no bin/{script}: setup.cfg must not redirect install_scripts"
     assert (share / "ament_index" / "resource_index" / "packages" / "absorber_ros").is_file()
     assert (share / "absorber_ros" / "package.xml").is_file()
     assert (share / "absorber_ros" / "launch" / "absorber.launch.py").is_file()
