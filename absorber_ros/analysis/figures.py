@@ -107,40 +107,33 @@ def fig_deceleration(r: Reconstruction) -> Any:
     return fig
 
 
-def fig_pressures(r: Reconstruction) -> Any:
+def _fig_chambers(r: Reconstruction, title: str, key: str, convert: Callable[[np.ndarray], np.ndarray],
+                  ylabel: str) -> Any:
+    """Both chambers' truth (solid) and sensor (dashed) of quantity `key` (p or T), converted for display."""
     c = _cols(r)
-    fig, ax = _new(f"Chamber pressures — {_label(r)}")
+    fig, ax = _new(f"{title} — {_label(r)}")
     t = _t(r, c)
     for i in (1, 2):
         col = f"C{i - 1}"
-        if f"p{i}" in c:
-            ax.plot(t, c[f"p{i}"] * KPA, lw=2.0, color=col, alpha=0.6, label=f"$p_{i}$ chamber {i} (truth)")
-        if f"s_p{i}" in c and np.isfinite(c[f"s_p{i}"]).any():
-            ax.plot(t, c[f"s_p{i}"] * KPA, lw=0.8, ls="--", color="k" if i == 1 else "0.4",
-                    label=f"$p_{i}$ sensor")
+        if f"{key}{i}" in c:
+            ax.plot(t, convert(c[f"{key}{i}"]), lw=2.0, color=col, alpha=0.6,
+                    label=f"${key}_{i}$ chamber {i} (truth)")
+        if f"s_{key}{i}" in c and np.isfinite(c[f"s_{key}{i}"]).any():
+            ax.plot(t, convert(c[f"s_{key}{i}"]), lw=0.8, ls="--", color="k" if i == 1 else "0.4",
+                    label=f"${key}_{i}$ sensor")
     ax.set_xlabel("time from impact [ms]")
-    ax.set_ylabel("absolute pressure [kPa]")
+    ax.set_ylabel(ylabel)
     ax.legend(loc="best", fontsize=8)
     ax.grid(alpha=0.3)
     return fig
+
+
+def fig_pressures(r: Reconstruction) -> Any:
+    return _fig_chambers(r, "Chamber pressures", "p", lambda x: x * KPA, "absolute pressure [kPa]")
 
 
 def fig_temperatures(r: Reconstruction) -> Any:
-    c = _cols(r)
-    fig, ax = _new(f"Gas temperatures — {_label(r)}")
-    t = _t(r, c)
-    for i in (1, 2):
-        col = f"C{i - 1}"
-        if f"T{i}" in c:
-            ax.plot(t, c[f"T{i}"] - ZERO_CELSIUS, lw=2.0, color=col, alpha=0.6, label=f"$T_{i}$ chamber {i} (truth)")
-        if f"s_T{i}" in c and np.isfinite(c[f"s_T{i}"]).any():
-            ax.plot(t, c[f"s_T{i}"] - ZERO_CELSIUS, lw=0.8, ls="--", color="k" if i == 1 else "0.4",
-                    label=f"$T_{i}$ sensor")
-    ax.set_xlabel("time from impact [ms]")
-    ax.set_ylabel("temperature [°C]")
-    ax.legend(loc="best", fontsize=8)
-    ax.grid(alpha=0.3)
-    return fig
+    return _fig_chambers(r, "Gas temperatures", "T", lambda x: x - ZERO_CELSIUS, "temperature [°C]")
 
 
 FIGURES: dict[str, tuple[Callable[[Reconstruction], Any], tuple[str, ...]]] = {

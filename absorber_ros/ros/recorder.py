@@ -32,6 +32,7 @@ from rclpy._rclpy_pybind11 import WaitSet  # type: ignore[attr-defined]
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
+from rclpy.utilities import remove_ros_args
 
 from absorber_ros.commands.record import add_recorder_arguments
 from absorber_ros.recording import RecordingWriter, stamp_ns
@@ -181,13 +182,13 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def run(args: argparse.Namespace, ros_args: list[str] | None = None) -> dict[str, Any]:
+def run(args: argparse.Namespace, init_args: list[str] | None = None) -> dict[str, Any]:
     """Record until a signal / idle / max duration; returns the counts document."""
     topics = select_topics(args.topics)
     meta = _read_json(args.metadata_json)
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    rclpy.init(args=ros_args, signal_handler_options=SignalHandlerOptions.NO)
+    rclpy.init(args=init_args, signal_handler_options=SignalHandlerOptions.NO)
     node = Node("absorber_recorder")
     writer = RecordingWriter(out, chunk_size=args.chunk_size, flush_interval_s=args.flush_interval)
     writer.start(meta)
@@ -226,13 +227,8 @@ def run(args: argparse.Namespace, ros_args: list[str] | None = None) -> dict[str
 
 
 def main(args: Sequence[str] | None = None) -> int:
-    argv = list(sys.argv[1:] if args is None else args)
-    ros_args: list[str] = []
-    if "--ros-args" in argv:
-        i = argv.index("--ros-args")
-        argv, ros_args = argv[:i], argv[i:]
-    ns = build_parser().parse_args(argv)
-    run(ns, ["recorder", *ros_args] if ros_args else None)
+    argv = ["recorder", *(sys.argv[1:] if args is None else args)]
+    run(build_parser().parse_args(remove_ros_args(argv)[1:]), argv)
     return 0
 
 

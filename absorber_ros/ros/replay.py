@@ -23,6 +23,7 @@ import yaml
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.utilities import remove_ros_args
 
 from absorber_ros.commands.replay import add_replay_arguments
 from absorber_ros.recording import Recording, open_recording
@@ -123,12 +124,12 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def run(args: argparse.Namespace, ros_args: list[str] | None = None) -> dict[str, Any]:
+def run(args: argparse.Namespace, init_args: list[str] | None = None) -> dict[str, Any]:
     if args.rate < 0:
         raise SystemExit(f"absorber replay: error: `--rate` must be >= 0 (0 = as fast as possible), got {args.rate}")
     rec = open_recording(args.mcap)
     topics = select(rec, args.topics)
-    rclpy.init(args=ros_args)
+    rclpy.init(args=init_args)
     node = Node("absorber_replay")
     player = Player(node, rec, topics)
     loops = 0
@@ -155,15 +156,11 @@ def run(args: argparse.Namespace, ros_args: list[str] | None = None) -> dict[str
 
 
 def main(args: Sequence[str] | None = None) -> int:
-    argv = list(sys.argv[1:] if args is None else args)
-    ros_args: list[str] = []
-    if "--ros-args" in argv:
-        i = argv.index("--ros-args")
-        argv, ros_args = argv[:i], argv[i:]
     from absorber_ros.errors import AbsorberError
 
+    argv = ["replay", *(sys.argv[1:] if args is None else args)]
     try:
-        run(build_parser().parse_args(argv), ["replay", *ros_args] if ros_args else None)
+        run(build_parser().parse_args(remove_ros_args(argv)[1:]), argv)
     except AbsorberError as exc:
         print(f"absorber replay: error: {exc}", file=sys.stderr)
         return 2
