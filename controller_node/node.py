@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 import time
+from contextlib import closing
 from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray
@@ -33,7 +34,7 @@ from absorber_ros.ros.convert import (
     relative,
     spec,
 )
-from absorber_ros.ros.fastwait import TakeSet
+from absorber_ros.ros.fastwait import TakeSet, collect_when_idle, held_collector
 from absorber_ros.ros.schema import CONTROLLER_PARAMS
 from absorber_ros.topics import celsius_to_kelvin
 
@@ -216,16 +217,16 @@ class ControllerNode(Node):
         if rp.value(self, "executor") != "fast":
             executor.spin()
             return
-        fast = TakeSet(self, self.sensor_subs)
-        try:
+        with closing(TakeSet(self, self.sensor_subs)) as fast, held_collector():
             last = time.monotonic()
             while self.context.ok():
                 n = fast.poll(10_000_000)
                 if n < 0:
                     break
+                idle = n == 0 and not self.pending
+                if idle:
+                    collect_when_idle()
                 now = time.monotonic()
-                if (n == 0 and self.pending == {}) or now - last > 1.0:
+                if idle or now - last > 1.0:
                     last = now
                     executor.spin_once(timeout_sec=0.0)
-        finally:
-            fast.close()

@@ -12,6 +12,7 @@ from __future__ import annotations
 import json
 import math
 import time
+from contextlib import closing
 from pathlib import Path
 from typing import Any
 
@@ -44,7 +45,7 @@ from absorber_ros.ros.convert import (
     spec,
     stamp_ns,
 )
-from absorber_ros.ros.fastwait import TakeSet
+from absorber_ros.ros.fastwait import TakeSet, collect_when_idle, held_collector
 from absorber_ros.ros.schema import PLANT_PARAMS
 from absorber_ros.sim import TraceBuilder, summarize
 from absorber_ros.topics import SIGNAL_FIELDS
@@ -57,6 +58,8 @@ NAME = "absorber_ros: plant_node"
 
 SIGNAL_GRACE_S = 0.5
 """How long the plant waits after the last command for the controller signals still in flight."""
+EXECUTOR_SLACK_NS = 1_000_000
+"""Realtime: the executor runs mid-run only when the next sample is due at least this far ahead."""
 
 class PlantNode(Node):
     """Publishes the rig's sensors, truth and clock; follows the valve command; scores each run."""
@@ -104,6 +107,9 @@ class PlantNode(Node):
     def _setup(self, s: Any) -> None:
         self.s = s
         self.plant = Plant(s)
+        warm = self.plant.warm_up()
+        if warm > 0.01:
+            self.get_logger().info(f"plant kernel ready ({warm:.2f} s to compile or load)")
         self.dt_ns = dt_ns_of(s.control.step)
         sp = s.sensors
         self.msgs = SensorMessages([sp.pressure.noise ** 2, sp.pressure.noise ** 2, sp.temperature.noise ** 2,
@@ -231,6 +237,7 @@ class PlantNode(Node):
             return
         if self.timing == "realtime":
             self.next_res = nxt
+            self._periodic_diag()  # in the slack before the next due time, off the sensor-to-command path
             return
         self.k = k + 1
         self.res = nxt
@@ -258,7 +265,6 @@ class PlantNode(Node):
         self.k += 1
         self.res, self.next_res = self.next_res, None
         self._publish(self.res)
-        self._periodic_diag()
 
     def _hold(self) -> ValveCommand:
         return ValveCommand.constant(self.last_cmd.profile[-1], self.k)
@@ -427,7 +433,8 @@ class PlantNode(Node):
 
     def spin(self, executor: Any) -> None:
         """Spin until shutdown. While a run is on (executor `fast`), wait on the loop's own wait set and
-        wake at each deadline; the executor runs every 10 ms for services, parameters and timers."""
+        wake at each deadline; the executor (services, parameters) runs between runs, and mid-run at most
+        once a second where it fits (`_executor_fits`)."""
         if rp.value(self, "executor") != "fast":
             if self.timing == "lockstep":
                 executor.spin()
@@ -436,11 +443,11 @@ class PlantNode(Node):
                 executor.spin_once(timeout_sec=self._timeout_s())
                 self._on_tick()
             return
-        fast = TakeSet(self, self.loop_subs)
-        try:
+        with closing(TakeSet(self, self.loop_subs)) as fast, held_collector():
             last = time.monotonic()
             while self.context.ok():
                 if self.state != "running":
+                    collect_when_idle()
                     executor.spin_once(timeout_sec=0.005)
                     continue
                 if fast.poll(int(self._timeout_s() * 1e9)) < 0:
@@ -450,11 +457,16 @@ class PlantNode(Node):
                 else:
                     self._on_watch()
                 now = time.monotonic()
-                if now - last > 1.0:  # the executor costs ms: keep it out of the steps
+                if now - last > 1.0 and self._executor_fits():
                     last = now
                     executor.spin_once(timeout_sec=0.0)
-        finally:
-            fast.close()
+
+    def _executor_fits(self) -> bool:
+        """Whether one executor round (~0.2 ms measured, services and parameters) fits here without delaying
+        a step: always in lockstep; in realtime only while waiting for a due time at least 1 ms away."""
+        if self.timing != "realtime":
+            return True
+        return self.next_res is not None and self._due_next() - time.perf_counter_ns() > EXECUTOR_SLACK_NS
 
     def _timeout_s(self) -> float:
         """Time to the next thing the loop must do (a realtime due time or the lockstep timeout), <= 10 ms."""

@@ -162,6 +162,18 @@ def test_same_seed_same_result_exactly():
     assert any(x.sample.p1 != z.sample.p1 for x, z in zip(a, c, strict=True))
 
 
+def test_warm_up_leaves_the_plant_as_it_was():
+    s = scenario("noisy")
+    cold = open_loop(s, 5e-6, n_steps=60)
+    plant = Plant(s)
+    assert plant.warm_up() >= 0.0
+    rng = np.random.default_rng(s.control.seed)
+    res = plant.initial(rng, 5e-6)
+    for i, ref in enumerate(cold):
+        assert res.sample == ref.sample and res.truth.x == ref.truth.x, f"step {i} differs after warm_up"
+        res = plant.step(res.state, ValveCommand.constant(5e-6), rng)
+
+
 def test_end_stop_reports_bottoming():
     s = scenario("default", **{"impact.velocity": 9.0})
     res = open_loop(s, 20e-6)

@@ -116,3 +116,21 @@ def test_controller_that_raises_falls_back_to_the_safe_area(context: Context) ->
         from absorber_ros.control import _REGISTRY
 
         _REGISTRY.pop("boom", None)
+
+
+def test_collector_is_held_in_the_loop_and_runs_when_idle() -> None:
+    import gc
+
+    from absorber_ros.ros import fastwait
+
+    assert gc.isenabled()
+    with fastwait.held_collector():
+        assert not gc.isenabled()
+        junk = [[] for _ in range(fastwait.IDLE_COLLECT_PENDING + 10)]
+        for a in junk:
+            a.append(a)  # cycles: only the collector frees them
+        del junk, a
+        assert gc.get_count()[0] >= fastwait.IDLE_COLLECT_PENDING
+        fastwait.collect_when_idle()
+        assert gc.get_count()[0] < fastwait.IDLE_COLLECT_PENDING
+    assert gc.isenabled()

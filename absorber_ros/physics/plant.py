@@ -11,6 +11,7 @@ Time ``t`` counts from the start of the run; the impact happens at ``impact_time
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -166,6 +167,19 @@ class Plant:
         self.max_latency = max(p.latency for p in self.sensor_params)
         self.noisy = any(p.noise > 0.0 for p in self.sensor_params)
         self.dropping = any(p.dropout > 0.0 for p in self.sensor_params)
+
+    def warm_up(self) -> float:
+        """Run one moving step now and discard it; the wall seconds it took.
+
+        The compiled kernel is built (or loaded from numba's cache) on its first call: measured 0.12 s
+        from the cache, seconds cold. A node calls this before a run so that the cost does not land on
+        the first step after the impact, where in realtime mode it would stall the plant for 125 steps.
+        """
+        t = time.perf_counter()
+        rng = np.random.default_rng(0)
+        st = self._apply_impact(self.initial(rng).state)
+        self.step(st, ValveCommand.constant(self.lo), rng)
+        return time.perf_counter() - t
 
     # ------------------------------------------------------------------ initial state
     def initial(self, rng: np.random.Generator, area: float | None = None) -> StepResult:

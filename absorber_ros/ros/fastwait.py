@@ -5,12 +5,18 @@ event handlers, timers) on each wait, which costs a few hundred µs in Python; a
 whole budget. `TakeSet` waits on just the few subscriptions of the control loop (plus the SIGINT
 guard condition) and calls their callbacks directly, as `rclpy.wait_for_message` does; the node
 still spins its executor between steps for services, parameters and timers.
+
+The cyclic garbage collector is held off the loop as well (`held_collector`): measured in the plant
+during a realtime run, its automatic passes came every 3–4 steps, 20–170 µs each, and every ~40
+steps a generation-1 pass of 340–690 µs, inside 1 ms deadlines. Reference counting still frees
+everything acyclic at once; the cycles wait for `collect_when_idle`.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-from contextlib import ExitStack
+import gc
+from collections.abc import Iterator, Sequence
+from contextlib import ExitStack, contextmanager
 from typing import Any
 
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
@@ -61,3 +67,25 @@ class TakeSet:
     def close(self) -> None:
         self._stack.close()
         self.gc.destroy()
+
+
+IDLE_COLLECT_PENDING = 1000
+"""Young objects pending before `collect_when_idle` runs a collection."""
+
+
+@contextmanager
+def held_collector() -> Iterator[None]:
+    """No automatic garbage collection inside the block (restored after); see `collect_when_idle`."""
+    was = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if was:
+            gc.enable()
+
+
+def collect_when_idle() -> None:
+    """Collect the cycles now, between runs or steps, if enough young objects are pending."""
+    if gc.get_count()[0] >= IDLE_COLLECT_PENDING:
+        gc.collect()
