@@ -131,11 +131,12 @@ def realtime(tmp: Path, rtf: float, steps: list[float], min_steps: int, post_sto
     try:
         ses.set("plant_node", real_time_factor=rtf)
         if post_stop is not None:  # longer runs (rest after the stop) so that per-run start-up matters less
-            ses.set("plant_node", control__post_stop=post_stop)
-            ses.set("controller_node", control__post_stop=post_stop)
+            for node in ("plant_node", "controller_node"):
+                ses.set(node, control__post_stop=post_stop, control__duration_max=post_stop + 0.1)
         for dt in steps:
-            ses.set("plant_node", control__step=dt)
-            ses.set("controller_node", control__step=dt)
+            sub = max(2, round(dt / 5e-5))  # the plant's RK4 sub-step stays 50 µs at every control rate
+            for node in ("plant_node", "controller_node"):
+                ses.set(node, control__step=dt, control__substeps=sub)
             n = missed = overruns = 0
             lat: list[float] = []
             med: list[float] = []
@@ -159,8 +160,11 @@ def realtime(tmp: Path, rtf: float, steps: list[float], min_steps: int, post_sto
     return out
 
 
-def pingpong_role(role: str, nmsg: int, rounds: int = 5000) -> None:
-    """Floor measurement: `nmsg` FluidPressure messages out on separate topics, one back (rclpy, TakeSet)."""
+def pingpong_role(role: str, nmsg: int, period_ms: float = 0.0, rounds: int = 5000) -> None:
+    """Floor measurement: `nmsg` FluidPressure messages out on separate topics, one back (rclpy, TakeSet).
+
+    `period_ms` > 0 paces the rounds like the realtime plant (one round per period, sleeping in the
+    wait set in between); 0 runs them back to back."""
     import rclpy
     from sensor_msgs.msg import FluidPressure
 
@@ -198,7 +202,12 @@ def pingpong_role(role: str, nmsg: int, rounds: int = 5000) -> None:
     time.sleep(1.0)
     lat = []
     m = FluidPressure()
-    for _ in range(rounds):
+    period = int(period_ms * 1e6)
+    start = time.perf_counter_ns()
+    for k in range(rounds):
+        due = start + k * period
+        while period and time.perf_counter_ns() < due:
+            ts.poll(max(0, due - time.perf_counter_ns()))
         got.clear()
         t0 = time.perf_counter_ns()
         for p in pubs:
@@ -208,31 +217,66 @@ def pingpong_role(role: str, nmsg: int, rounds: int = 5000) -> None:
         lat.append((got[0] - t0) * 1e-3)
     arr = np.array(lat)
     print(json.dumps({"median_us": float(np.median(arr)), "p99_us": float(np.percentile(arr, 99)),
-                      "max_us": float(arr.max()), "rounds": int(arr.size),
-                      "over_1ms": int(np.count_nonzero(arr > 1e3)), "over_10ms": int(np.count_nonzero(arr > 1e4))}))
+                      "max_us": float(arr.max()), "rounds": int(arr.size), "period_ms": period_ms,
+                      "over_500us": int(np.count_nonzero(arr > 500)), "over_1ms": int(np.count_nonzero(arr > 1e3)),
+                      "over_10ms": int(np.count_nonzero(arr > 1e4))}))
 
 
-def pingpong(nmsg: int) -> dict[str, float]:
+def pingpong(nmsg: int, period_ms: float = 0.0) -> dict[str, float]:
     env = ros_env()
     env["ROS_DOMAIN_ID"] = str(DOMAIN - 1)
     env["PYTHONPATH"] = os.pathsep.join([str(ROOT), env.get("PYTHONPATH", "")])
     me = [sys.executable, str(Path(__file__).resolve())]
     echo = subprocess.Popen([*me, "--pingpong", "echo", str(nmsg)], env=env)
     try:
-        r = subprocess.run([*me, "--pingpong", "ping", str(nmsg)], env=env, capture_output=True, text=True,
-                           timeout=120)
+        r = subprocess.run([*me, "--pingpong", "ping", str(nmsg), "--period-ms", str(period_ms)], env=env,
+                           capture_output=True, text=True, timeout=120)
     finally:
         stop(echo)
     return json.loads(r.stdout.strip().splitlines()[-1])
+
+
+GAP_PROBE = """
+import json, os, sys, time
+os.sched_setaffinity(0, {int(sys.argv[1])})
+end = time.perf_counter_ns() + int(float(sys.argv[2]) * 1e9)
+prev = time.perf_counter_ns()
+gaps = []
+while prev < end:
+    t = time.perf_counter_ns()
+    if t - prev > 100_000:
+        gaps.append(t - prev)
+    prev = t
+print(json.dumps(gaps))
+"""
+
+
+def cpu_gaps(seconds: float = 10.0) -> dict[str, Any]:
+    """The machine's own floor: a busy loop pinned to each CPU at once records every gap over 100 µs
+    between two clock reads, i.e. time the CPU was taken away (hypervisor, kernel) with nothing to wait on."""
+    cpus = sorted(os.sched_getaffinity(0))
+    procs = [subprocess.Popen([sys.executable, "-c", GAP_PROBE, str(c), str(seconds)], stdout=subprocess.PIPE,
+                              text=True) for c in cpus]
+    out = {}
+    for c, p in zip(cpus, procs, strict=True):
+        g = np.array(json.loads(p.communicate()[0]), dtype=float) * 1e-6  # ms
+        out[str(c)] = {"seconds": seconds, "gaps_over_0.1ms_per_s": float(g.size / seconds),
+                       "gaps_over_0.5ms_per_s": float(np.count_nonzero(g > 0.5) / seconds),
+                       "gaps_over_1ms_per_s": float(np.count_nonzero(g > 1.0) / seconds),
+                       "gaps_over_10ms_per_s": float(np.count_nonzero(g > 10.0) / seconds),
+                       "max_gap_ms": float(g.max()) if g.size else 0.0,
+                       "time_lost_share": float(g.sum() * 1e-3 / seconds)}
+    return out
 
 
 def main() -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true", help="fewer runs")
     ap.add_argument("--pingpong", nargs=2, metavar=("ROLE", "N"), help=argparse.SUPPRESS)
+    ap.add_argument("--period-ms", type=float, default=0.0, help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.pingpong:
-        pingpong_role(args.pingpong[0], int(args.pingpong[1]))
+        pingpong_role(args.pingpong[0], int(args.pingpong[1]), args.period_ms)
         return 0
     tmp = Path(tempfile.mkdtemp(prefix="bench_ros_"))
     runs = 3 if args.quick else 8
@@ -242,8 +286,11 @@ def main() -> int:
                            "command": "PYTHONPATH=. python benchmarks/bench_ros.py" + (" --quick" if args.quick else "")}
     res["core_in_process_steps_per_s"] = core_rate()
     print("core", res["core_in_process_steps_per_s"], flush=True)
+    res["cpu_gaps"] = cpu_gaps(5.0 if args.quick else 20.0)
+    print("cpu gaps", res["cpu_gaps"], flush=True)
     res["pingpong"] = {str(k): pingpong(k) for k in (1, 6)}
-    print("pingpong", res["pingpong"], flush=True)
+    res["pingpong_paced_1ms"] = pingpong(6, 1.0)
+    print("pingpong", res["pingpong"], res["pingpong_paced_1ms"], flush=True)
     res["lockstep"] = [lockstep(tmp, runs, ex) for ex in ("fast", "single")]
     print(json.dumps(res["lockstep"]), flush=True)
     res["realtime_rtf_0.1"] = realtime(tmp, 0.1, [1e-4], min_steps)
@@ -270,6 +317,15 @@ def markdown(res: dict[str, Any]) -> str:
         lines.append(f"| {r['executor']} | {r['runs']} | {r['steps_per_run']} | {r['steps_per_wall_s_median']:.0f} | "
                      f"{', '.join(f'{x:.0f}' for x in r['steps_per_wall_s_all'])} | "
                      f"{r['latency_us_median_of_runs']:.0f} | {r['latency_us_p99_of_runs']:.0f} |")
+    if "cpu_gaps" in res:
+        lines += ["", "Floor of the machine itself — a busy loop pinned to each CPU, all CPUs at once, records every gap "
+                  "over 0.1 ms between two clock reads (time the CPU was taken away; nothing to wait on):", "",
+                  "| CPU | gaps > 0.1 ms /s | > 0.5 ms /s | > 1 ms /s | > 10 ms /s | max gap | time lost |",
+                  "| --- | --- | --- | --- | --- | --- | --- |"]
+        for c, g in res["cpu_gaps"].items():
+            lines.append(f"| {c} | {g['gaps_over_0.1ms_per_s']:.1f} | {g['gaps_over_0.5ms_per_s']:.1f} | "
+                         f"{g['gaps_over_1ms_per_s']:.1f} | {g['gaps_over_10ms_per_s']:.2f} | {g['max_gap_ms']:.1f} ms | "
+                         f"{g['time_lost_share'] * 100:.2f} % |")
     if "pingpong" in res:
         pp = res["pingpong"]
         lines += ["", f"Floor on this machine — bare rclpy ping-pong between two processes (reliable, same QoS): "
@@ -278,6 +334,13 @@ def markdown(res: dict[str, Any]) -> str:
                   "", "Stalls of the bare transport (same ping-pong): " + "; ".join(
                       f"{k} message(s): max {pp[k]['max_us'] / 1e3:.1f} ms, {pp[k]['over_1ms']} of {pp[k]['rounds']} "
                       f"rounds over 1 ms, {pp[k]['over_10ms']} over 10 ms" for k in ("1", "6")) + "."]
+    if "pingpong_paced_1ms" in res:
+        pp = res["pingpong_paced_1ms"]
+        lines += ["", f"Paced like the realtime plant at 0.1 ms and real_time_factor 0.1 (6 messages out, 1 back, one "
+                  f"round per 1 ms): median {pp['median_us']:.0f} µs, p99 {pp['p99_us']:.0f} µs, "
+                  f"{pp['over_500us'] / pp['rounds'] * 100:.1f} % of rounds over 0.5 ms, "
+                  f"{pp['over_1ms'] / pp['rounds'] * 100:.2f} % over 1 ms (the bare transport's own missed-deadline "
+                  f"share at this period), max {pp['max_us'] / 1e3:.1f} ms."]
     lines += ["", "## Realtime", "",
               "| real_time_factor | control step | rate Hz | post_stop | steps | missed share | overruns | latency median "
               "µs (median of runs) | latency p99 µs (median / max of runs) |",

@@ -25,6 +25,7 @@ from absorber_ros.control import STAGES, ControllerConfig, StepCommand, controll
 from absorber_ros.errors import AbsorberError, ScenarioError
 from absorber_ros.physics.plant import SENSOR_CHANNELS, SensorSample, ValveCommand
 from absorber_ros.ros import params as rp
+from absorber_ros.ros import wire
 from absorber_ros.ros.convert import (
     CommandMessage,
     SignalMessage,
@@ -42,25 +43,9 @@ NAME = "absorber_ros: controller_node"
 NAN = math.nan
 
 
-def _p(m: FluidPressure) -> float:
-    return m.fluid_pressure
-
-
-def _T(m: Temperature) -> float:
-    return celsius_to_kelvin(m.temperature)
-
-
-def _a(m: AccelStamped) -> float:
-    return m.accel.linear.x
-
-
-def _u(m: JointState) -> float:
-    return m.position[0] if len(m.position) else NAN
-
-
-CHANNELS = (("sensors/p1", FluidPressure, _p), ("sensors/p2", FluidPressure, _p), ("sensors/T1", Temperature, _T),
-            ("sensors/T2", Temperature, _T), ("sensors/acceleration", AccelStamped, _a),
-            ("sensors/displacement", JointState, _u))
+CHANNELS = (("sensors/p1", FluidPressure), ("sensors/p2", FluidPressure), ("sensors/T1", Temperature),
+            ("sensors/T2", Temperature), ("sensors/acceleration", AccelStamped), ("sensors/displacement", JointState))
+"""The six sensor topics in `SensorSample` order; each is taken raw and read by `wire.READERS`."""
 N_CH = len(CHANNELS)
 
 
@@ -89,15 +74,15 @@ class ControllerNode(Node):
         d = spec("/diagnostics")
         self.pub_diag = self.create_publisher(DiagnosticArray, d.name, qos(d.qos))
         self.sensor_subs = []
-        for i, (short, typ, get) in enumerate(CHANNELS):
+        for i, (short, typ) in enumerate(CHANNELS):
             t = spec(short)
-            self.sensor_subs.append(self.create_subscription(typ, relative(t.name), self._make_cb(i, get),
-                                                             qos(t.qos)))
+            self.sensor_subs.append(self.create_subscription(typ, relative(t.name), self._make_cb(i, t.type),
+                                                             qos(t.qos), raw=True))
         self.add_on_set_parameters_callback(self._on_params)
         self.pending: dict[int, list[float]] = {}
         self.counts: dict[int, int] = {}
         self.last_ns = -1
-        self.steps = self.faults = self.bad_inputs = self.incomplete = self.stale = 0
+        self.steps = self.faults = self.bad_inputs = self.incomplete = self.stale = self.bad_messages = 0
         self.last_fault = ""
         self.last_diag = -(10**9)
         self.in_fault = False
@@ -113,10 +98,18 @@ class ControllerNode(Node):
         self.cmd_msg = CommandMessage(self.dt)
         self.sig_msg = SignalMessage()
 
-    def _make_cb(self, i: int, get: Any) -> Any:
-        def cb(msg: Any) -> None:
-            st = msg.header.stamp
-            self._on_value(st.sec * 1_000_000_000 + st.nanosec, i, get(msg))
+    def _make_cb(self, i: int, type_name: str) -> Any:
+        read = wire.READERS[type_name]
+        kelvin = CHANNELS[i][1] is Temperature  # the message carries °C, the core works in K
+
+        def cb(buf: bytes) -> None:
+            try:
+                ns, v = read(buf)
+            except wire.WireError as exc:  # no stamp to file it under: the sample goes out incomplete
+                self.bad_messages += 1
+                self.last_fault = f"unreadable {CHANNELS[i][0]} message: {exc}"
+                return
+            self._on_value(ns, i, celsius_to_kelvin(v) if kelvin else v)
         return cb
 
     # ------------------------------------------------------------------ assembly
@@ -191,6 +184,7 @@ class ControllerNode(Node):
         self.last_diag = self.steps
         vals = {"strategy": self.controller.name, "steps": self.steps, "faults": self.faults,
                 "bad_inputs": self.bad_inputs, "incomplete_samples": self.incomplete, "stale_messages": self.stale,
+                "unreadable_messages": self.bad_messages,
                 "last_fault": self.last_fault, "safe_area": self.cfg.safe_area}
         self.pub_diag.publish(diagnostics(ns, NAME, level, message, vals))
 

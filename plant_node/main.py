@@ -7,6 +7,7 @@ import sys
 
 import rclpy
 from rclpy.executors import ExternalShutdownException
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 
 from absorber_ros.errors import AbsorberError
 from absorber_ros.ros import params as rp
@@ -27,6 +28,10 @@ def main(args: list[str] | None = None) -> int:
         code = node.exit_code
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except _rclpy.RCLError:
+        if rclpy.ok():
+            raise
+        # else SIGINT's shutdown of the context won the race with a publish: a clean stop like the others
     except AbsorberError as exc:
         print(f"plant_node: error: {exc}", file=sys.stderr, flush=True)
         code = 2

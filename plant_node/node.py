@@ -35,9 +35,9 @@ from absorber_ros.metrics import STOP_VELOCITY_FRACTION
 from absorber_ros.oracle import feasible_optimum
 from absorber_ros.physics.plant import Plant, StepResult, ValveCommand
 from absorber_ros.ros import params as rp
+from absorber_ros.ros import wire
 from absorber_ros.ros.convert import (
     SensorMessages,
-    command_from_msg,
     diagnostics,
     dt_ns_of,
     qos,
@@ -84,7 +84,7 @@ class PlantNode(Node):
         self.data_pubs = [*self.sensor_pubs, self.pub_actual, self.pub_truth]
         cmd = spec("valve/command")
         self.loop_subs = [self.create_subscription(JointTrajectory, relative(cmd.name), self._on_command,
-                                                   qos(cmd.qos))]
+                                                   qos(cmd.qos), raw=True)]
         self.cmd_topic = self.resolve_topic_name(relative(cmd.name))
         sig = spec("controller/signals")
         if rp.value(self, "record_signals"):
@@ -122,7 +122,6 @@ class PlantNode(Node):
 
     def _clear(self) -> None:
         self.k = 0
-        self._rest_pending = False
         self.res: StepResult | None = None
         self.next_res: StepResult | None = None
         self.rows: list[tuple[Any, Any, ValveCommand]] = []
@@ -163,39 +162,34 @@ class PlantNode(Node):
 
     # ------------------------------------------------------------------ hot path
     def _publish(self, res: StepResult) -> None:
+        """Sample `res`: the six sensor topics first (the controller starts on them), then /clock, truth and
+        the actual opening, sent while the controller computes."""
         ns = res.sample.step * self.dt_ns
-        self.msgs.fill(ns, res.sample, res.truth)
-        self.t_pub = time.perf_counter_ns()
         m = self.msgs
+        m.fill(ns, res.sample, res.truth)
+        self.t_pub = time.perf_counter_ns()
         for p, msg in zip(self.sensor_pubs, m.sensors, strict=True):
             p.publish(msg)
-        self._rest_pending = True
+        self.pub_clock.publish(m.clock)
+        self.pub_truth.publish(m.truth)
+        self.pub_actual.publish(m.actual)
 
-    def _publish_rest(self) -> None:
-        """/clock, truth and actual opening of the current sample: off the sensor-to-command critical path,
-        sent while the controller computes (or as soon as its command is in)."""
-        if self._rest_pending:
-            self._rest_pending = False
-            m = self.msgs
-            self.pub_clock.publish(m.clock)
-            self.pub_truth.publish(m.truth)
-            self.pub_actual.publish(m.actual)
-
-    def _on_command(self, msg: JointTrajectory) -> None:
+    def _on_command(self, buf: bytes) -> None:
+        """A valve command, taken raw (`wire.trajectory_profile`)."""
         now = time.perf_counter_ns()
         if self.state != "running" or self.res is None:
             return
-        ns = stamp_ns(msg.header.stamp)
+        try:
+            ns, prof = wire.trajectory_profile(buf)
+            cmd = ValveCommand(prof, self.k)
+        except (AbsorberError, wire.WireError) as exc:
+            self.bad += 1
+            self._diag("warn", f"bad valve command for step {self.k}: {exc}; holding the last command", force=True)
+            return
         expect = self.k * self.dt_ns
         if ns != expect or self.next_res is not None:
             if ns < expect or self.next_res is not None:
                 self.late += 1
-            return
-        try:
-            cmd = command_from_msg(msg, self.k)
-        except AbsorberError as exc:
-            self.bad += 1
-            self._diag("warn", f"bad valve command for step {self.k}: {exc}; holding the last command", force=True)
             return
         if not self.answered:
             self.answered = True
@@ -220,7 +214,6 @@ class PlantNode(Node):
         return max(self._due_next(), self.t_pub + int(self._period_ns()))
 
     def _advance(self, cmd: ValveCommand) -> None:
-        self._publish_rest()
         res = self.res
         assert res is not None
         k = self.k

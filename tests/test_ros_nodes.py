@@ -266,3 +266,47 @@ def test_controller_keeps_running_on_nan_and_commands_safe_area(controller: str)
     finally:
         _stop(ctrl)
     assert ctrl.returncode == 0, ctrl.stdout.read()
+
+
+def test_plant_refuses_malformed_commands_and_keeps_running(tmp_path: Path) -> None:
+    """A valve command without points, or with a point without positions, is counted and treated as missing
+    (the valve holds, a missed deadline); the run goes on to its end."""
+    from geometry_msgs.msg import AccelStamped
+    from sensor_msgs.msg import FluidPressure, JointState, Temperature
+    from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+    from absorber_ros.ros.convert import CommandMessage, qos, spec, stamp_ns
+
+    dom = next_domain_id()
+    plant = _node("plant_node", dom, "scenario:=default", "command_timeout:=0.05", f"out_dir:={tmp_path}",
+                  "record_signals:=false", "exit_when_done:=true", "auto_start:=true")
+    types = {"sensors/p1": FluidPressure, "sensors/p2": FluidPressure, "sensors/T1": Temperature,
+             "sensors/T2": Temperature, "sensors/acceleration": AccelStamped, "sensors/displacement": JointState}
+    try:
+        with Probe(dom) as probe:
+            n = probe.node
+            pub = n.create_publisher(JointTrajectory, f"{NS}/valve/command", qos(spec("valve/command").qos))
+            cm = CommandMessage(1e-4)
+            bad = {2: JointTrajectory(joint_names=["valve"]),
+                   3: JointTrajectory(points=[JointTrajectoryPoint(positions=[])])}
+
+            def answer(m: FluidPressure) -> None:
+                ns = stamp_ns(m.header.stamp)
+                k = ns // 100_000
+                if k in bad:
+                    bad[k].header.stamp = m.header.stamp
+                    pub.publish(bad[k])
+                else:
+                    pub.publish(cm.fill(ns, (5e-6,)))
+
+            subs = [n.create_subscription(t, f"{NS}/{k}", answer if k == "sensors/p1" else (lambda m: None),
+                                          qos(spec(k).qos)) for k, t in types.items()]
+            assert subs
+            assert probe.spin_until(lambda: plant.poll() is not None, 60.0), "plant did not finish"
+    finally:
+        _stop(plant)
+    out = plant.stdout.read() if plant.stdout else ""
+    assert plant.returncode == 0, out
+    m = json.loads((tmp_path / "summary.json").read_text())
+    assert m["bad_commands"] == 2 and m["missed_deadlines"] == 2 and m["missed_steps"] == [2, 3], m
+    assert m["steps"] > 100 and not m["bottomed"]

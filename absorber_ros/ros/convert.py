@@ -17,8 +17,7 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import FluidPressure, JointState, Temperature
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
-from ..errors import CommandError
-from ..physics.plant import SensorSample, Truth, ValveCommand
+from ..physics.plant import SensorSample, Truth
 from ..topics import SIGNAL_FIELDS, TOPICS, TRUTH_FIELDS, QosSpec, TopicSpec, kelvin_to_celsius
 
 NS_PER_S = 1_000_000_000
@@ -125,18 +124,6 @@ class CommandMessage:
         for p, a in zip(self.msg.points, profile, strict=True):
             p.positions[0] = a
         return self.msg
-
-
-def command_from_msg(msg: JointTrajectory, step: int) -> ValveCommand:
-    """Valve command of a JointTrajectory (points spaced over dt; positions[0] = area); `CommandError` if bad."""
-    if not msg.points:
-        raise CommandError("valve command has no points")
-    prof = []
-    for i, p in enumerate(msg.points):
-        if len(p.positions) < 1:
-            raise CommandError(f"`points[{i}].positions` is empty")
-        prof.append(float(p.positions[0]))
-    return ValveCommand(tuple(prof), step)
 
 
 class SignalMessage:

@@ -21,6 +21,7 @@ from typing import Any
 import rclpy
 import yaml
 from rclpy.executors import ExternalShutdownException
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.utilities import remove_ros_args
@@ -146,6 +147,10 @@ def run(args: argparse.Namespace, init_args: list[str] | None = None) -> dict[st
         player.wait_acked(5.0)  # reliable delivery of the tail before the publishers go away
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except _rclpy.RCLError:
+        if rclpy.ok():
+            raise
+        # else SIGINT's shutdown of the context won the race with a publish: an interrupt like the others
     finally:
         node.destroy_node()
         rclpy.try_shutdown()
