@@ -7,7 +7,6 @@ when they are out of date, and compares them with the topics the live nodes crea
 from __future__ import annotations
 
 import math
-import sys
 from pathlib import Path
 
 from ..params import load_scenario
@@ -156,5 +155,10 @@ def expected() -> dict[str, str]:
 
 
 if __name__ == "__main__":
-    for p in write(Path(sys.argv[1] if len(sys.argv) > 1 else "msgs_doc")):
+    import argparse
+
+    ap = argparse.ArgumentParser(prog="python -m absorber_ros.ros.docgen",
+                                 description="Write the interface contract (topics, parameters, services, protocol).")
+    ap.add_argument("out", nargs="?", default="msgs_doc", help="output directory (default: msgs_doc)")
+    for p in write(Path(ap.parse_args().out)):
         print(p)
