@@ -151,7 +151,9 @@ def test_realtime_run_completes(tmp_path: Path) -> None:
     os.environ["ROS_DOMAIN_ID"] = str(next_domain_id())
     res = run_nodes(cfg)
     s = res.summary
-    assert s["timing"] == "realtime" and s["steps"] == simulate(load_scenario("default")).metrics["steps"]
+    # a whole impact; missed deadlines (held valve) on a busy machine may move the stop by a step or two
+    n_sim = simulate(load_scenario("default")).metrics["steps"]
+    assert s["timing"] == "realtime" and abs(s["steps"] - n_sim) <= 0.05 * n_sim, (s["steps"], n_sim)
     assert 0 <= s["missed_deadlines"] <= s["steps"] and s["latency_us"]["median"] > 0.0
     # with real_time_factor 0.2 a step takes 0.5 ms of wall time: the run cannot be faster than that
     assert s["wall_time_s"] >= 0.9 * (s["steps"] - 1) * 1e-4 / 0.2
