@@ -48,7 +48,11 @@ rig at rest; the object hits at `impact.time` (rounded to a step).
   deadline (hold, count; a command arriving later is counted in `late_commands` and ignored). The
   plant integrates as soon as the command arrives and publishes the next sample when it is due; a
   sample published more than one period late is an `overrun` (the plant's, not the controller's).
-  `summary.json` lists the first 100 `missed_steps`; `latency_us.csv` holds every step's latency.
+  After an overrun the plant catches up as fast as the loop goes, skipping no sample, and the
+  controller still gets one period per sample. `summary.json` lists the first 100 `missed_steps`;
+  `latency_us.csv` holds every step's latency. While a realtime run is on, the plant serves its
+  services and parameter changes only when the next sample is due at least 1 ms ahead (an executor
+  round costs ~0.2 ms), so at short periods a service call waits for the end of the run.
 * **Incomplete samples**: if a newer stamp completes while an older one is still missing a channel,
   the older one is answered with NaN for the missing channels (counted as `incomplete_samples`).
 * **Bad input**: a NaN/missing sensor value or a controller that raises never stops the controller
