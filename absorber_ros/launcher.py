@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -56,6 +57,9 @@ class RunConfig:
     plant_params: dict[str, Any] = field(default_factory=dict)
     controller_params: dict[str, Any] = field(default_factory=dict)
     python: str = sys.executable
+    sched_fifo: int = 0
+    """SCHED_FIFO priority (1-99) for plant_node and controller_node, through `chrt`; 0 = the normal
+    scheduler. The recorder stays normal, so it never takes the CPU from the loop."""
 
 
 @dataclass
@@ -82,8 +86,17 @@ def _params_file(path: Path, node: str, params: dict[str, Any]) -> Path:
     return path
 
 
-def node_argv(python: str, module: str, params_file: Path) -> tuple[str, ...]:
-    return (python, "-m", module, "--ros-args", "--params-file", str(params_file))
+def node_argv(python: str, module: str, params_file: Path, sched_fifo: int = 0) -> tuple[str, ...]:
+    """The command line of one node; under ``chrt -f PRIO`` (all its threads, DDS's included) if `sched_fifo`."""
+    if not 0 <= sched_fifo <= 99:
+        raise RunError(f"`sched_fifo` = {sched_fifo} is outside [0, 99] (0 = normal scheduling)")
+    prefix: tuple[str, ...] = ()
+    if sched_fifo:
+        chrt = shutil.which("chrt")
+        if chrt is None:
+            raise RunError("`sched_fifo` needs the `chrt` command (util-linux), which is not on PATH")
+        prefix = (chrt, "-f", str(sched_fifo))
+    return (*prefix, python, "-m", module, "--ros-args", "--params-file", str(params_file))
 
 
 def _tail(path: Path, n: int = 30) -> str:
@@ -132,10 +145,11 @@ def run_nodes(cfg: RunConfig, extra: Sequence[ProcessSpec] = ()) -> RunOutcome:
     specs = [
         ProcessSpec("controller_node", node_argv(cfg.python, "controller_node",
                                                  _params_file(out / "controller_params.yaml", "controller_node",
-                                                              ctrl_params))),
+                                                              ctrl_params), cfg.sched_fifo)),
         *extras,
         ProcessSpec("plant_node", node_argv(cfg.python, "plant_node",
-                                            _params_file(out / "plant_params.yaml", "plant_node", plant_params))),
+                                            _params_file(out / "plant_params.yaml", "plant_node", plant_params),
+                                            cfg.sched_fifo)),
     ]
     env = ros_env()
 

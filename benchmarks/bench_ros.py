@@ -6,7 +6,10 @@ Starts plant_node and controller_node as separate processes (localhost, their ow
 keeps them up, and runs repeated impacts through the `start_impact` / `reset` services, changing
 `control.step` and `real_time_factor` through the parameter services between runs. Each run's
 numbers come from the plant's summary.json (latency: plant publishes sample k -> plant receives
-the command for k, wall time). Writes benchmarks/results/bench_ros.{json,md}.
+the command for k, wall time). The realtime runs at real_time_factor 0.1 repeat under SCHED_FIFO 50
+where that is permitted. Two floors are measured in the same run: a busy loop pinned to each CPU
+(gaps = time the machine took the CPU away) and a bare rclpy ping-pong, back to back and paced at
+the realtime period. Writes benchmarks/results/bench_ros.{json,md}.
 """
 
 from __future__ import annotations
@@ -44,7 +47,8 @@ DOMAIN = 39
 class Session:
     """A plant/controller process pair kept up for repeated impacts."""
 
-    def __init__(self, timing: str, out: Path, executor: str = "fast", domain: int = DOMAIN) -> None:
+    def __init__(self, timing: str, out: Path, executor: str = "fast", domain: int = DOMAIN, sched_fifo: int = 0
+                 ) -> None:
         self.out = out
         out.mkdir(parents=True, exist_ok=True)
         env = ros_env()
@@ -55,7 +59,8 @@ class Session:
         pp = _params_file(out / "p.yaml", "plant_node", {**common, "timing": timing, "out_dir": str(out),
                                                            "controller_label": "passive"})
         self.logs = [open(out / "controller.log", "w"), open(out / "plant.log", "w")]  # noqa: SIM115
-        self.procs = [subprocess.Popen(node_argv(sys.executable, m, p), env=env, stdout=f, stderr=subprocess.STDOUT)
+        self.procs = [subprocess.Popen(node_argv(sys.executable, m, p, sched_fifo), env=env, stdout=f,
+                                       stderr=subprocess.STDOUT)
                       for m, p, f in (("controller_node", cp, self.logs[0]), ("plant_node", pp, self.logs[1]))]
         os.environ["ROS_DOMAIN_ID"] = str(domain)
         self.probe = Probe(domain, "bench_ros")
@@ -124,9 +129,9 @@ def lockstep(tmp: Path, runs: int, executor: str) -> dict[str, Any]:
         ses.close()
 
 
-def realtime(tmp: Path, rtf: float, steps: list[float], min_steps: int, post_stop: float | None = None
-             ) -> list[dict[str, Any]]:
-    ses = Session("realtime", tmp / f"realtime_{rtf:g}_{post_stop}")
+def realtime(tmp: Path, rtf: float, steps: list[float], min_steps: int, post_stop: float | None = None,
+             sched_fifo: int = 0) -> list[dict[str, Any]]:
+    ses = Session("realtime", tmp / f"realtime_{rtf:g}_{post_stop}_{sched_fifo}", sched_fifo=sched_fifo)
     out = []
     try:
         ses.set("plant_node", real_time_factor=rtf)
@@ -149,7 +154,7 @@ def realtime(tmp: Path, rtf: float, steps: list[float], min_steps: int, post_sto
                 overruns += s["overruns"]
                 lat.append(s["latency_us"]["p99"])
                 med.append(s["latency_us"]["median"])
-            out.append({"real_time_factor": rtf, "post_stop_s": post_stop, "control_step_s": dt, "control_rate_hz": 1.0 / dt, "runs": runs,
+            out.append({"real_time_factor": rtf, "sched_fifo": sched_fifo, "post_stop_s": post_stop, "control_step_s": dt, "control_rate_hz": 1.0 / dt, "runs": runs,
                         "steps": n, "missed_deadlines": missed, "missed_share": missed / n,
                         "overruns": overruns, "latency_us_median_median_of_runs": float(np.median(med)),
                         "latency_us_p99_median_of_runs": float(np.median(lat)),
@@ -294,6 +299,8 @@ def main() -> int:
     res["lockstep"] = [lockstep(tmp, runs, ex) for ex in ("fast", "single")]
     print(json.dumps(res["lockstep"]), flush=True)
     res["realtime_rtf_0.1"] = realtime(tmp, 0.1, [1e-4], min_steps)
+    if subprocess.run(["chrt", "-f", "50", "true"], capture_output=True).returncode == 0:  # allowed here
+        res["realtime_rtf_0.1"] += realtime(tmp, 0.1, [1e-4], min_steps, sched_fifo=50)
     res["realtime_rtf_1.0"] = realtime(tmp, 1.0, [1e-4, 2e-4, 5e-4, 1e-3, 2e-3, 5e-3], min_steps)
     res["realtime_rtf_1.0"] += realtime(tmp, 1.0, [5e-3, 1e-2], min_steps // 2, post_stop=0.3)
     ok = [r for r in res["realtime_rtf_1.0"] if r["missed_share"] <= 1e-3]
@@ -342,12 +349,13 @@ def markdown(res: dict[str, Any]) -> str:
                   f"{pp['over_1ms'] / pp['rounds'] * 100:.2f} % over 1 ms (the bare transport's own missed-deadline "
                   f"share at this period), max {pp['max_us'] / 1e3:.1f} ms."]
     lines += ["", "## Realtime", "",
-              "| real_time_factor | control step | rate Hz | post_stop | steps | missed share | overruns | latency median "
-              "µs (median of runs) | latency p99 µs (median / max of runs) |",
-              "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+              "| real_time_factor | scheduler | control step | rate Hz | post_stop | steps | missed share | overruns | "
+              "latency median µs (median of runs) | latency p99 µs (median / max of runs) |",
+              "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for r in res["realtime_rtf_0.1"] + res["realtime_rtf_1.0"]:
         ps = "scenario" if r.get("post_stop_s") is None else f"{r['post_stop_s']:g} s"
-        lines.append(f"| {r['real_time_factor']:g} | {r['control_step_s'] * 1e3:g} ms | {r['control_rate_hz']:.0f} | {ps} | "
+        sched = f"SCHED_FIFO {r['sched_fifo']}" if r.get("sched_fifo") else "normal"
+        lines.append(f"| {r['real_time_factor']:g} | {sched} | {r['control_step_s'] * 1e3:g} ms | {r['control_rate_hz']:.0f} | {ps} | "
                      f"{r['steps']} | {r['missed_share'] * 100:.2f} % | {r['overruns']} | "
                      f"{r['latency_us_median_median_of_runs']:.0f} | {r['latency_us_p99_median_of_runs']:.0f} / "
                      f"{r['latency_us_p99_max_of_runs']:.0f} |")

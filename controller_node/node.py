@@ -35,7 +35,7 @@ from absorber_ros.ros.convert import (
     relative,
     spec,
 )
-from absorber_ros.ros.fastwait import TakeSet, collect_when_idle, held_collector
+from absorber_ros.ros.fastwait import TakeSet, collect_when_idle, held_collector, scheduler
 from absorber_ros.ros.schema import CONTROLLER_PARAMS
 from absorber_ros.topics import celsius_to_kelvin
 
@@ -86,7 +86,7 @@ class ControllerNode(Node):
         self.last_fault = ""
         self.last_diag = -(10**9)
         self.in_fault = False
-        self.get_logger().info(f"scenario {self.s.name}, strategy {self.controller.name}")
+        self.get_logger().info(f"scenario {self.s.name}, strategy {self.controller.name}, scheduler {scheduler()}")
 
     def _build(self, s: Any, strategy: str) -> None:
         self.s = s

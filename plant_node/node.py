@@ -45,7 +45,7 @@ from absorber_ros.ros.convert import (
     spec,
     stamp_ns,
 )
-from absorber_ros.ros.fastwait import TakeSet, collect_when_idle, held_collector
+from absorber_ros.ros.fastwait import TakeSet, collect_when_idle, held_collector, scheduler
 from absorber_ros.ros.schema import PLANT_PARAMS
 from absorber_ros.sim import TraceBuilder, summarize
 from absorber_ros.topics import SIGNAL_FIELDS
@@ -100,7 +100,8 @@ class PlantNode(Node):
         self._start_wall = time.monotonic()
         if rp.value(self, "auto_start"):
             self.state = "waiting"
-        self.get_logger().info(f"scenario {self.s.name}: dt {self.s.control.step:g} s, timing {self.timing}; "
+        self.get_logger().info(f"scenario {self.s.name}: dt {self.s.control.step:g} s, timing {self.timing}, "
+                               f"scheduler {scheduler()}; "
                                f"{'waiting for subscribers' if self.state == 'waiting' else 'idle'}")
 
     # ------------------------------------------------------------------ run state

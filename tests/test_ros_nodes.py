@@ -125,10 +125,27 @@ CASES = [("default", "passive"), ("noisy", "passive")] + [
 
 @pytest.mark.parametrize(("scenario", "controller"), CASES)
 def test_lockstep_run_equals_in_process(tmp_path: Path, scenario: str, controller: str) -> None:
+    _run_equals_in_process(tmp_path, scenario, controller)
+
+
+def _fifo_allowed() -> bool:
+    import shutil
+
+    return shutil.which("chrt") is not None and subprocess.run(["chrt", "-f", "10", "true"]).returncode == 0
+
+
+@pytest.mark.skipif(not _fifo_allowed(), reason="SCHED_FIFO not permitted here")
+def test_lockstep_run_under_sched_fifo_equals_in_process(tmp_path: Path) -> None:
+    _run_equals_in_process(tmp_path, "default", "assumed_kinematics", "--sched-fifo", "10", "--no-record")
+    for node in ("plant_node", "controller_node"):
+        assert "scheduler SCHED_FIFO 10" in (tmp_path / f"{node}.log").read_text(), node
+
+
+def _run_equals_in_process(tmp_path: Path, scenario: str, controller: str, *extra: str) -> None:
     dom = next_domain_id()
     r = subprocess.run([sys.executable, "-m", "absorber_ros", "run", "--scenario", scenario, "--controller",
-                        controller, "--json", "--out", str(tmp_path)], env=_env(dom), capture_output=True, text=True,
-                       timeout=180)
+                        controller, "--json", "--out", str(tmp_path), *extra], env=_env(dom), capture_output=True,
+                       text=True, timeout=180)
     logs = "\n".join(p.read_text() for p in sorted(tmp_path.glob("*.log")))
     assert r.returncode == 0, r.stderr
     ros = json.loads(r.stdout)

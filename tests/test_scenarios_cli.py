@@ -107,3 +107,10 @@ def test_python_and_compiled_kernels_agree():
     a, b = json.loads(py.stdout), json.loads(jit.stdout)
     for key in ("peak_deceleration", "max_displacement", "energy_absorbed_fraction", "stop_displacement"):
         assert a[key] == pytest.approx(b[key], rel=1e-12), key
+
+
+def test_run_refuses_bad_launch_options_before_starting_anything():
+    for opt, val in (("--sched-fifo", "150"), ("--sched-fifo", "-1"), ("--real-time-factor", "0")):
+        r = absorber("run", opt, val, "--no-record")
+        assert r.returncode == 2, (opt, r.stdout, r.stderr)
+        assert opt in r.stderr and "Traceback" not in r.stderr, r.stderr

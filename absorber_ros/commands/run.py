@@ -25,6 +25,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="lockstep: wall seconds before a missing command counts as a missed deadline")
     p.add_argument("--timeout", type=float, default=300.0, metavar="S", help="wall seconds for the whole run")
     p.add_argument("--no-record", action="store_true", help="do not record the run (default: OUT/run.mcap)")
+    p.add_argument("--sched-fifo", type=int, default=0, metavar="PRIO",
+                   help="run both nodes under SCHED_FIFO at this priority (1-99, via chrt; needs the privilege)")
     p.set_defaults(func=cmd_run)
 
 
@@ -34,9 +36,11 @@ def cmd_run(args: argparse.Namespace) -> int:
     s = load_scenario(args.scenario, parse_overrides(args.overrides))  # refuse a bad scenario before starting
     if not args.real_time_factor > 0.0:
         raise ScenarioError("--real-time-factor", f"{args.real_time_factor:g} must be > 0")
+    if not 0 <= args.sched_fifo <= 99:
+        raise ScenarioError("--sched-fifo", f"{args.sched_fifo} is outside [0, 99] (0 = normal scheduling)")
     cfg = RunConfig(scenario=args.scenario, controller=args.controller or s.controller.strategy, overrides=list(args.overrides),
                     out_dir=args.out, timing=args.timing, real_time_factor=args.real_time_factor,
-                    command_timeout=args.command_timeout, timeout=args.timeout)
+                    command_timeout=args.command_timeout, timeout=args.timeout, sched_fifo=args.sched_fifo)
     # recording (absorber_ros.recording.launch): every run writes OUT/run.mcap unless --no-record
     from ..recording.launch import add_recording, recorder_process, recording_line
 

@@ -89,3 +89,14 @@ def collect_when_idle() -> None:
     """Collect the cycles now, between runs or steps, if enough young objects are pending."""
     if gc.get_count()[0] >= IDLE_COLLECT_PENDING:
         gc.collect()
+
+
+def scheduler() -> str:
+    """This thread's scheduling policy and priority as a user sets them (e.g. ``chrt -f 50``)."""
+    import os
+
+    pol = os.sched_getscheduler(0)
+    names = {os.SCHED_OTHER: "SCHED_OTHER", os.SCHED_FIFO: "SCHED_FIFO", os.SCHED_RR: "SCHED_RR"}
+    name = names.get(pol, f"policy {pol}")
+    prio = os.sched_getparam(0).sched_priority
+    return f"{name} {prio}" if pol in (os.SCHED_FIFO, os.SCHED_RR) else name
