@@ -60,7 +60,9 @@ rig at rest; the object hits at `impact.time` (rounded to a step).
   falls back to `ControllerConfig.safe_area` (`controller.safe_area`, default `passive.area`). Each
   fault is reported on `/diagnostics` (WARN, `last_fault`) at once, then every `diagnostics_period`
   steps. A malformed valve command (no points, empty or non-finite positions) is refused by the plant
-  (`bad_commands`, WARN) and treated like a missing one.
+  (`bad_commands`, WARN) and treated like a missing one. Both nodes take their per-step topics raw
+  and read the standard CDR themselves; bytes that do not parse as the topic's type are counted
+  (`unreadable_messages` in the controller's diagnostics, `bad_commands` in the plant's) and dropped.
 * **Latency** (`latency_us` in the summary): wall time from the plant publishing sample *k* to the
   plant receiving the command for *k*, per step (median, p99, max).
 """
