@@ -137,7 +137,7 @@ def test_replay_topic_filter_generates_clock(recorded):
         lis.close()
     assert doc["published_counts"] == {truth: len(rec.messages[truth])}
     assert len(lis.got[truth]) == len(rec.messages[truth]) and lis.got[f"{NS}/sensors/p1"] == []
-    assert len(lis.got["/clock"]) == len(rec.messages[truth])  # one generated /clock per distinct log time
+    assert doc["unmatched"] == [] and len(lis.got["/clock"]) == len(rec.messages[truth])  # one /clock per log time
 
 
 def test_replay_bad_input(tmp_path, capsys):
@@ -154,7 +154,7 @@ def test_replay_loop_until_interrupted(recorded):
     rec = open_recording(recorded)
     truth = f"{NS}/truth"
     n = len(rec.messages[truth])
-    lis = Listener(65, {truth: rec.topics[truth].type})
+    lis = Listener(65, {truth: rec.topics[truth].type, "/clock": "rosgraph_msgs/msg/Clock"})
     env = dict(os.environ, ROS_DOMAIN_ID="65", ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", PYTHONPATH=str(ROOT))
     p = subprocess.Popen([sys.executable, "-m", "absorber_ros", "replay", str(recorded), "--loop", "--rate", "0.1",
                           "--topics", "truth", "--wait-subscribers", "15"], cwd=ROOT, env=env,

@@ -81,10 +81,12 @@ class Player:
         self.counts: dict[str, int] = dict.fromkeys(topics, 0)
 
     def wait_for_subscribers(self, timeout_s: float) -> list[str]:
-        """Wait until every publisher has a subscriber (or `timeout_s`); returns the unmatched topics."""
+        """Wait until every publisher, the generated /clock's too, has a subscriber (or `timeout_s`);
+        returns the unmatched topics."""
+        pubs = {**self.pubs, **({CLOCK: self.clock_pub} if self.clock_pub is not None else {})}
         t_end = time.monotonic() + timeout_s
         while True:
-            unmatched = [t for t, p in self.pubs.items() if p.get_subscription_count() < 1]
+            unmatched = [t for t, p in pubs.items() if p.get_subscription_count() < 1]
             if not unmatched or time.monotonic() >= t_end:
                 return unmatched
             time.sleep(0.02)
