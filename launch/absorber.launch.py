@@ -22,6 +22,7 @@ ARGS = (
     ("real_time_factor", "1.0", "realtime mode: simulated seconds per wall second"),
     ("out_dir", "", "directory for summary.json and trace.csv ('' = none)"),
     ("wait_for_subscribers", "0", "extra subscribers (recorders) per data topic before the impact"),
+    ("prefix", "", "command prefix of both nodes, e.g. 'chrt -f 50' for SCHED_FIFO (absorber run --sched-fifo)"),
 )
 
 
@@ -30,11 +31,11 @@ def generate_launch_description() -> LaunchDescription:
     cfg = {name: LaunchConfiguration(name) for name, _, _ in ARGS}
     controller = Node(
         package="absorber_ros", executable="controller_node", namespace="absorber", output="screen",
-        parameters=[{"scenario": cfg["scenario"], "strategy": cfg["strategy"], "use_sim_time": True}],
+        prefix=cfg["prefix"], parameters=[{"scenario": cfg["scenario"], "strategy": cfg["strategy"], "use_sim_time": True}],
     )
     plant = Node(
         package="absorber_ros", executable="plant_node", namespace="absorber", output="screen",
-        parameters=[{
+        prefix=cfg["prefix"], parameters=[{
             "scenario": cfg["scenario"], "timing": cfg["timing"], "real_time_factor": cfg["real_time_factor"],
             "out_dir": cfg["out_dir"], "wait_for_subscribers": cfg["wait_for_subscribers"],
             "controller_label": cfg["strategy"], "auto_start": True, "exit_when_done": True,
