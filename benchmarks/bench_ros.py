@@ -154,7 +154,8 @@ def realtime(tmp: Path, rtf: float, steps: list[float], min_steps: int, post_sto
                 overruns += s["overruns"]
                 lat.append(s["latency_us"]["p99"])
                 med.append(s["latency_us"]["median"])
-            out.append({"real_time_factor": rtf, "sched_fifo": sched_fifo, "post_stop_s": post_stop, "control_step_s": dt, "control_rate_hz": 1.0 / dt, "runs": runs,
+            out.append({"real_time_factor": rtf, "sched_fifo": sched_fifo, "post_stop_s": post_stop,
+                        "control_step_s": dt, "control_rate_hz": 1.0 / dt, "runs": runs,
                         "steps": n, "missed_deadlines": missed, "missed_share": missed / n,
                         "overruns": overruns, "latency_us_median_median_of_runs": float(np.median(med)),
                         "latency_us_p99_median_of_runs": float(np.median(lat)),
