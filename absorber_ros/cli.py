@@ -57,6 +57,12 @@ def print_summary(m: dict[str, Any], as_json: bool) -> None:
             lines.append(f"  {label:<22} {m[key]}")
     if isinstance(m.get("latency_us"), dict) and m["latency_us"].get("median") is not None:
         lines.append(f"  sensor->command        median {m['latency_us']['median']:.0f} µs   p99 {m['latency_us']['p99']:.0f} µs")
+        period = m.get("period_us")
+        if period is not None:
+            lines.append(f"  realtime period        {period:.0f} µs wall (control.step / real_time_factor)")
+            if m["latency_us"]["median"] > period:
+                lines.append("  note: the period is shorter than the loop's latency, so most steps miss; "
+                             "lower --real-time-factor or raise control.step")
     print("\n".join(lines))
 
 

@@ -344,6 +344,7 @@ class PlantNode(Node):
         steps = len(self.rows)
         m["timing"] = self.timing
         m["real_time_factor"] = float(rp.value(self, "real_time_factor")) if self.timing == "realtime" else None
+        m["period_us"] = self._period_ns() * 1e-3 if self.timing == "realtime" else None
         m["missed_deadline_share"] = self.missed / steps if steps else 0.0
         m["missed_steps"] = self.missed_steps[:100]
         m["bad_commands"] = self.bad
@@ -366,6 +367,10 @@ class PlantNode(Node):
                    "deadlines", force=True)
         self.get_logger().info(f"run complete: {steps} steps in {wall:.3f} s, missed {self.missed}, "
                                f"peak deceleration {m['peak_deceleration']:.3f} m/s^2")
+        if m["period_us"] is not None and lat.size and float(np.median(lat)) > m["period_us"]:
+            self.get_logger().warn(f"the wall period dt / real_time_factor ({m['period_us']:.0f} us) is shorter than "
+                                   f"the loop's sensor-to-command latency (median {np.median(lat):.0f} us): "
+                                   "lower real_time_factor or raise control.step")
         if rp.value(self, "exit_when_done"):
             self._shutdown_soon()
 

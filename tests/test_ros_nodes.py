@@ -172,6 +172,7 @@ def test_realtime_run_completes(tmp_path: Path) -> None:
     n_sim = simulate(load_scenario("default")).metrics["steps"]
     assert s["timing"] == "realtime" and abs(s["steps"] - n_sim) <= 0.05 * n_sim, (s["steps"], n_sim)
     assert 0 <= s["missed_deadlines"] <= s["steps"] and s["latency_us"]["median"] > 0.0
+    assert s["period_us"] == pytest.approx(1e-4 / 0.2 * 1e6)
     # with real_time_factor 0.2 a step takes 0.5 ms of wall time: the run cannot be faster than that
     assert s["wall_time_s"] >= 0.9 * (s["steps"] - 1) * 1e-4 / 0.2
 

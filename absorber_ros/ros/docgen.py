@@ -43,9 +43,11 @@ rig at rest; the object hits at `impact.time` (rounded to a step).
   (diagnostics, `missed_deadlines` in the summary) and the run goes on. Deterministic: the numbers
   equal the in-process `absorber sim` of the same scenario and seed.
 * **realtime**: after the handshake, sample *k* is due at wall time `t0 + k P` with
-  `P = dt / real_time_factor`. The command for sample *k* must arrive by the time sample *k*+1 is
-  due, and never sooner than one period `P` after sample *k* actually went out; else it is a missed
-  deadline (hold, count; a command arriving later is counted in `late_commands` and ignored). The
+  `P = dt / real_time_factor` (`period_us` in the summary; a `P` shorter than the loop's own
+  sensor-to-command latency makes most steps miss, and the plant and `absorber run` say so). The
+  command for sample *k* must arrive by the time sample *k*+1 is due, and never sooner than one
+  period `P` after sample *k* actually went out; else it is a missed deadline (hold, count; a
+  command arriving later is counted in `late_commands` and ignored). The
   plant integrates as soon as the command arrives and publishes the next sample when it is due; a
   sample published more than one period late is an `overrun` (the plant's, not the controller's).
   After an overrun the plant catches up as fast as the loop goes, skipping no sample, and the
