@@ -15,10 +15,8 @@ import time
 from pathlib import Path
 
 import pytest
-from mcap.reader import make_reader
-from mcap_ros2.decoder import DecoderFactory
 from rosbags.highlevel import AnyReader
-from test_recording_support import TS
+from test_recording_support import TS, decode_with_both_readers
 
 from absorber_ros.recording import definition, open_recording, recover
 from absorber_ros.topics import TOPICS
@@ -79,16 +77,8 @@ def test_recorder_is_lossless_and_closes_on_signal(tmp_path, sig, domain):
     rec = open_recording(out)
     assert rec.complete and rec.counts() == pub["published_counts"]
     # two independent readers deserialize everything
-    n1: dict[str, int] = {}
-    with AnyReader([out], default_typestore=TS) as r:
-        for c, _t, d in r.messages():
-            r.deserialize(d, c.msgtype)
-            n1[c.topic] = n1.get(c.topic, 0) + 1
-        assert {c.topic: c.msgdef.data for c in r.connections} == {t.name: definition(t.type).text for t in TOPICS}
-    with open(out, "rb") as fh:
-        n2: dict[str, int] = {}
-        for _s, ch, _m, _ros in make_reader(fh, decoder_factories=[DecoderFactory()]).iter_decoded_messages():
-            n2[ch.topic] = n2.get(ch.topic, 0) + 1
+    n1, n2, defs = decode_with_both_readers(out)
+    assert {t: text for t, (_, text) in defs.items()} == {t.name: definition(t.type).text for t in TOPICS}
     assert n1 == n2 == pub["published_counts"]
     # log_time is the simulated clock: the truth stream starts at 0 and steps by dt exactly
     lt = rec.log_times("/absorber/truth")

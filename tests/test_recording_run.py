@@ -9,10 +9,7 @@ import sys
 from pathlib import Path
 
 import pytest
-from mcap.reader import make_reader
-from mcap_ros2.decoder import DecoderFactory
-from rosbags.highlevel import AnyReader
-from test_recording_support import TS
+from test_recording_support import decode_with_both_readers
 
 from absorber_ros.recording import definition, open_recording
 
@@ -47,17 +44,9 @@ def test_run_records_every_published_message(run):
     assert published and all(live["recorded_counts"][t] == n for t, n in published.items())
     rec = open_recording(path)
     assert rec.complete and rec.counts() == live["recorded_counts"]
-    n1: dict[str, int] = {}
-    with AnyReader([path], default_typestore=TS) as r:
-        for c, _t, d in r.messages():
-            r.deserialize(d, c.msgtype)
-            n1[c.topic] = n1.get(c.topic, 0) + 1
-        for c in r.connections:
-            assert c.msgdef.data == definition(c.msgtype).text
-    n2: dict[str, int] = {}
-    with open(path, "rb") as fh:
-        for _s, ch, _m, _ros in make_reader(fh, decoder_factories=[DecoderFactory()]).iter_decoded_messages():
-            n2[ch.topic] = n2.get(ch.topic, 0) + 1
+    n1, n2, defs = decode_with_both_readers(path)
+    for typ, text in defs.values():
+        assert text == definition(typ).text
     assert n1 == n2 == live["recorded_counts"]
     assert rec.run_metadata()["controller"] == live["controller"] and rec.result_metadata()["summary"]["steps"]
 

@@ -2,6 +2,7 @@
 
 `sim_messages(s, controller)` runs the in-process loop and encodes, step by step, what the plant
 and controller nodes publish (topics.py), serialized by rosbags' Jazzy type store.
+`decode_with_both_readers(path)` decodes every message of a file with two independent readers.
 """
 
 from __future__ import annotations
@@ -103,3 +104,23 @@ def write_sim_recording(path: str | Path, s: Scenario, controller: str = "passiv
 
 
 __all__ = ["TS", "cdr", "run_loop", "make_controller", "step_messages", "write_sim_recording"]
+
+
+def decode_with_both_readers(path: str | Path) -> tuple[dict[str, int], dict[str, int], dict[str, tuple[str, str]]]:
+    """Decode every message with rosbags' AnyReader and with mcap + mcap-ros2-support: the two per-topic
+    counts, and {topic: (type, schema text)} as rosbags read the channels."""
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+    from rosbags.highlevel import AnyReader
+
+    n1: dict[str, int] = {}
+    with AnyReader([Path(path)], default_typestore=TS) as r:
+        for c, _t, d in r.messages():
+            r.deserialize(d, c.msgtype)
+            n1[c.topic] = n1.get(c.topic, 0) + 1
+        defs = {c.topic: (c.msgtype, c.msgdef.data) for c in r.connections}
+    n2: dict[str, int] = {}
+    with open(path, "rb") as fh:
+        for _s, ch, _m, _ros in make_reader(fh, decoder_factories=[DecoderFactory()]).iter_decoded_messages():
+            n2[ch.topic] = n2.get(ch.topic, 0) + 1
+    return n1, n2, defs

@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -90,10 +91,7 @@ def compare_figures(runs: Mapping[str, RunResult], oracle: OracleResult, out_dir
     for ax in list(axes)[-2:]:
         ax.set_xlabel("time from impact (ms)")
     fig.suptitle("Valve opening vs time" + suffix)
-    fig.tight_layout()
-    paths.append(out / "valve_opening.png")
-    fig.savefig(paths[-1], dpi=120)
-    plt.close(fig)
+    paths.append(_save(plt, fig, out / "valve_opening.png"))
 
     # 2. total force vs displacement (Figs. 8, 10, 13)
     fig, ax = plt.subplots(figsize=(8.0, 5.0))
@@ -112,10 +110,7 @@ def compare_figures(runs: Mapping[str, RunResult], oracle: OracleResult, out_dir
     ax.set_title("Total force vs displacement" + suffix)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8, loc="upper left")
-    fig.tight_layout()
-    paths.append(out / "force_displacement.png")
-    fig.savefig(paths[-1], dpi=120)
-    plt.close(fig)
+    paths.append(_save(plt, fig, out / "force_displacement.png"))
 
     # 3. total force vs time
     fig, ax = plt.subplots(figsize=(8.0, 5.0))
@@ -131,10 +126,7 @@ def compare_figures(runs: Mapping[str, RunResult], oracle: OracleResult, out_dir
     ax.set_title("Total force vs time" + suffix)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8, loc="upper right")
-    fig.tight_layout()
-    paths.append(out / "force_time.png")
-    fig.savefig(paths[-1], dpi=120)
-    plt.close(fig)
+    paths.append(_save(plt, fig, out / "force_time.png"))
 
     # 4. deceleration vs the KOC optimum (Figs. 11, 14)
     fig, axes = _panels(len(names))
@@ -153,11 +145,15 @@ def compare_figures(runs: Mapping[str, RunResult], oracle: OracleResult, out_dir
     for ax in list(axes)[-2:]:
         ax.set_xlabel("time from impact (ms)")
     fig.suptitle("Deceleration vs the KOC optimum" + suffix)
-    fig.tight_layout()
-    paths.append(out / "deceleration.png")
-    fig.savefig(paths[-1], dpi=120)
-    plt.close(fig)
+    paths.append(_save(plt, fig, out / "deceleration.png"))
     return paths
+
+
+def _save(plt: Any, fig: Any, path: Path) -> Path:
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
 
 
 def _mass(runs: Mapping[str, RunResult]) -> float:
