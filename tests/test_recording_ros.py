@@ -1,7 +1,7 @@
 """The recorder as a real process: lossless raw-CDR recording, clean stop on SIGINT/SIGTERM, SIGKILL recovery.
 
 Publisher: tests/test_recording_publisher.py (real rclpy messages on the contract topics). Each test
-uses its own ROS_DOMAIN_ID (61-70, localhost only).
+uses its own ROS_DOMAIN_ID (`next_domain_id`, localhost only).
 """
 
 from __future__ import annotations
@@ -19,6 +19,7 @@ from rosbags.highlevel import AnyReader
 from test_recording_support import TS, decode_with_both_readers
 
 from absorber_ros.recording import definition, open_recording, recover
+from absorber_ros.ros.graph import next_domain_id
 from absorber_ros.topics import TOPICS
 
 pytestmark = pytest.mark.ros
@@ -61,8 +62,9 @@ def stop(p: subprocess.Popen, sig: int) -> tuple[str, str]:
     return out, err
 
 
-@pytest.mark.parametrize("sig, domain", [(signal.SIGINT, 61), (signal.SIGTERM, 62)])
-def test_recorder_is_lossless_and_closes_on_signal(tmp_path, sig, domain):
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_recorder_is_lossless_and_closes_on_signal(tmp_path, sig):
+    domain = next_domain_id()
     p, out = start_recorder(tmp_path, domain)
     pub = publish(domain)
     assert pub["unmatched"] == []
@@ -86,7 +88,7 @@ def test_recorder_is_lossless_and_closes_on_signal(tmp_path, sig, domain):
 
 
 def test_sigkill_leaves_completed_chunks(tmp_path):
-    domain = 63
+    domain = next_domain_id()
     from absorber_ros.params import load_scenario
     from absorber_ros.recording import run_metadata
 
@@ -129,7 +131,7 @@ def test_type_hashes_equal_what_rclpy_reports():
     from absorber_ros.ros.recorder import message_class
 
     ctx = Context()
-    rclpy.init(context=ctx, domain_id=64)
+    rclpy.init(context=ctx, domain_id=next_domain_id())
     try:
         node = rclpy.create_node("hash_probe", context=ctx)
         for i, msgtype in enumerate(sorted({t.type for t in TOPICS})):

@@ -12,6 +12,7 @@ import pytest
 from test_recording_support import decode_with_both_readers
 
 from absorber_ros.recording import definition, open_recording
+from absorber_ros.ros.graph import next_domain_id
 
 ROOT = Path(__file__).resolve().parent.parent
 pytestmark = [pytest.mark.ros,
@@ -31,7 +32,7 @@ def cli(domain: int, *argv: str) -> subprocess.CompletedProcess:
 @pytest.fixture(scope="module")
 def run(tmp_path_factory):
     out = tmp_path_factory.mktemp("run")
-    r = cli(68, "run", "--out", str(out), "--json")
+    r = cli(next_domain_id(), "run", "--out", str(out), "--json")
     assert r.returncode == 0, r.stderr
     return out, json.loads(r.stdout)
 
@@ -53,7 +54,7 @@ def test_run_records_every_published_message(run):
 
 def test_analyze_reproduces_the_live_summary(run, tmp_path):
     out, live = run
-    r = cli(69, "analyze", str(out / "run.mcap"), "--json", "--out", str(tmp_path))
+    r = cli(next_domain_id(), "analyze", str(out / "run.mcap"), "--json", "--out", str(tmp_path))
     assert r.returncode == 0, r.stderr
     got = json.loads(r.stdout)
     differs = {k for k, v in live.items() if k != "recording" and got.get(k) != v}
@@ -64,7 +65,7 @@ def test_analyze_reproduces_the_live_summary(run, tmp_path):
 
 def test_offline_replay_of_the_run_controller_is_identical(run):
     out, live = run
-    r = cli(70, "replay", str(out / "run.mcap"), "--controller", live["controller"], "--json")
+    r = cli(next_domain_id(), "replay", str(out / "run.mcap"), "--controller", live["controller"], "--json")
     assert r.returncode == 0, r.stderr
     d = json.loads(r.stdout)
     assert d["command_diff"]["steps_differing"] == 0 and d["compared_steps"] >= live["steps"] - 2

@@ -17,6 +17,7 @@ from test_recording_support import write_sim_recording
 from absorber_ros.cli import main
 from absorber_ros.control import PassiveController, register
 from absorber_ros.recording import open_recording
+from absorber_ros.ros.graph import next_domain_id
 from absorber_ros.topics import NS
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -109,9 +110,10 @@ def _unpad(received: bytes, n: int) -> bytes:
 @pytest.mark.ros
 def test_replay_publishes_what_was_recorded(recorded):
     rec = open_recording(recorded)
-    lis = Listener(66, {t: i.type for t, i in rec.topics.items()})
+    dom = next_domain_id()
+    lis = Listener(dom, {t: i.type for t, i in rec.topics.items()})
     try:
-        doc = _replay(66, recorded, "--rate", "0.1")
+        doc = _replay(dom, recorded, "--rate", "0.1")
         time.sleep(1.0)
     finally:
         lis.close()
@@ -128,10 +130,11 @@ def test_replay_publishes_what_was_recorded(recorded):
 def test_replay_topic_filter_generates_clock(recorded):
     rec = open_recording(recorded)
     truth = f"{NS}/truth"
-    lis = Listener(67, {truth: rec.topics[truth].type, "/clock": "rosgraph_msgs/msg/Clock",
+    dom = next_domain_id()
+    lis = Listener(dom, {truth: rec.topics[truth].type, "/clock": "rosgraph_msgs/msg/Clock",
                         f"{NS}/sensors/p1": rec.topics[f"{NS}/sensors/p1"].type})
     try:
-        doc = _replay(67, recorded, "--rate", "0", "--topics", "truth")
+        doc = _replay(dom, recorded, "--rate", "0", "--topics", "truth")
         time.sleep(1.0)
     finally:
         lis.close()
@@ -154,8 +157,9 @@ def test_replay_loop_until_interrupted(recorded):
     rec = open_recording(recorded)
     truth = f"{NS}/truth"
     n = len(rec.messages[truth])
-    lis = Listener(65, {truth: rec.topics[truth].type, "/clock": "rosgraph_msgs/msg/Clock"})
-    env = dict(os.environ, ROS_DOMAIN_ID="65", ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", PYTHONPATH=str(ROOT))
+    dom = next_domain_id()
+    lis = Listener(dom, {truth: rec.topics[truth].type, "/clock": "rosgraph_msgs/msg/Clock"})
+    env = dict(os.environ, ROS_DOMAIN_ID=str(dom), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", PYTHONPATH=str(ROOT))
     p = subprocess.Popen([sys.executable, "-m", "absorber_ros", "replay", str(recorded), "--loop", "--rate", "0.1",
                           "--topics", "truth", "--wait-subscribers", "15"], cwd=ROOT, env=env,
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)

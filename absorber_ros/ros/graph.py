@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import time
 from collections.abc import Mapping
 from typing import Any
@@ -59,11 +60,24 @@ class Probe:
         self.close()
 
 
-_NEXT = [21]
+def _domain_range() -> tuple[int, int]:
+    """`ABSORBER_TEST_DOMAINS=lo-hi` (default 21-40): separate ranges let test runs share one machine."""
+    text = os.environ.get("ABSORBER_TEST_DOMAINS", "21-40")
+    try:
+        lo, hi = (int(x) for x in text.split("-"))
+    except ValueError:
+        raise ValueError(f"ABSORBER_TEST_DOMAINS must be 'lo-hi' with 0 <= lo <= hi <= 232, got {text!r}") from None
+    if not 0 <= lo <= hi <= 232:
+        raise ValueError(f"ABSORBER_TEST_DOMAINS must be 'lo-hi' with 0 <= lo <= hi <= 232, got {text!r}")
+    return lo, hi
 
 
-def next_domain_id(lo: int = 21, hi: int = 40) -> int:
-    """A fresh ROS_DOMAIN_ID per test (cycling through [lo, hi]) so tests never see each other's nodes."""
-    d = _NEXT[0]
-    _NEXT[0] = lo if d >= hi else d + 1
+_NEXT: list[int] = []
+
+
+def next_domain_id() -> int:
+    """A fresh ROS_DOMAIN_ID per test (cycling through `ABSORBER_TEST_DOMAINS`) so tests never see each other."""
+    lo, hi = _domain_range()
+    d = _NEXT[0] if _NEXT and lo <= _NEXT[0] <= hi else lo
+    _NEXT[:] = [lo if d >= hi else d + 1]
     return d
