@@ -1,0 +1,74 @@
+"""Parent-death watch: a process started by `absorber run` stops when the launcher dies, even by SIGKILL.
+
+The launcher puts its own PID into `ABSORBER_PARENT_PID` of every child. `watch_parent` asks the
+kernel for a signal at the parent's death (Linux `prctl(PR_SET_PDEATHSIG)`) and also polls, because
+the death signal fires when the parent *thread* exits and is not available on every system. The
+callback runs once, on the watch thread; a node's callback shuts its context down so the normal
+finishing path (summary marked aborted, recording closed) runs.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import os
+import signal
+import sys
+import threading
+from collections.abc import Callable
+
+PARENT_ENV = "ABSORBER_PARENT_PID"
+POLL_S = 0.2
+_PR_SET_PDEATHSIG = 1
+
+
+def parent_pid_from_env(env: dict[str, str] | None = None) -> int | None:
+    """The launcher's PID if this process was started by one (`ABSORBER_PARENT_PID`), else None."""
+    text = (os.environ if env is None else env).get(PARENT_ENV, "")
+    try:
+        pid = int(text)
+    except ValueError:
+        return None
+    return pid if pid > 1 else None
+
+
+def parent_alive(pid: int) -> bool:
+    """Whether `pid` is still this process's parent (a reparented orphan has another parent)."""
+    return os.getppid() == pid
+
+
+def _death_signal(sig: int) -> bool:
+    if not sys.platform.startswith("linux"):
+        return False
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        return libc.prctl(_PR_SET_PDEATHSIG, sig, 0, 0, 0) == 0
+    except (OSError, AttributeError):
+        return False
+
+
+def watch_parent(on_death: Callable[[], None], pid: int | None = None, poll_s: float = POLL_S,
+                 death_signal: int | None = signal.SIGTERM) -> threading.Thread | None:
+    """Call `on_death` once when the parent `pid` (default: from the environment) is gone.
+
+    Returns the daemon watch thread, or None when there is no parent to watch. With `death_signal`,
+    the kernel also sends that signal at the parent's death (the process's own handler decides).
+    """
+    pid = parent_pid_from_env() if pid is None else pid
+    if pid is None:
+        return None
+    if not parent_alive(pid):
+        on_death()
+        return None
+    if death_signal is not None:
+        _death_signal(death_signal)
+    stop = threading.Event()
+
+    def loop() -> None:
+        while not stop.wait(poll_s):
+            if not parent_alive(pid):
+                on_death()
+                return
+
+    th = threading.Thread(target=loop, name="absorber-lifeline", daemon=True)
+    th.start()
+    return th
