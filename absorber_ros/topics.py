@@ -85,6 +85,32 @@ TOPICS: tuple[TopicSpec, ...] = (
 )
 
 
+def check_namespace(namespace: str) -> str:
+    """`namespace` as an absolute ROS namespace (``/absorber``, ``/rig2``), or a ValueError naming the rule."""
+    ns = "/" + namespace.strip("/")
+    parts = ns[1:].split("/")
+    ok = ns != "/" and all(p and (p[0].isalpha() or p[0] == "_") and all(c.isalnum() or c == "_" for c in p)
+                           for p in parts)
+    if not ok:
+        raise ValueError(f"namespace {namespace!r} is not a ROS namespace: one or more '/'-separated names of "
+                         "letters, digits and '_', each starting with a letter or '_'")
+    return ns
+
+
+def contract(namespace: str = NS) -> tuple[TopicSpec, ...]:
+    """The topic table of a rig in `namespace`.
+
+    In the default ``/absorber`` the clock and the diagnostics are the ROS-wide ``/clock`` and
+    ``/diagnostics``; in any other namespace they move into it (``/rig2/clock``), so that two rigs on one
+    domain share nothing: each controller follows its own plant's clock, each recording holds one run.
+    """
+    ns = check_namespace(namespace)
+    if ns == NS:
+        return TOPICS
+    return tuple(replace(t, name=ns + (t.name[len(NS):] if t.name.startswith(NS + "/") else t.name))
+                 for t in TOPICS)
+
+
 def matching(name: str, names: Iterable[str]) -> list[str]:
     """The names equal to `name` or ending in ``/name`` (``truth``, ``sensors/p1``)."""
     key = name.strip("/")
