@@ -5,7 +5,6 @@ from __future__ import annotations
 import argparse
 import importlib
 import json
-import math
 import pkgutil
 import sys
 from collections.abc import Sequence
@@ -13,8 +12,8 @@ from typing import Any
 
 from . import __version__
 from .errors import AbsorberError
-from .metrics import json_clean
 from .params import Scenario, load_scenario, parse_overrides
+from .summary import RunSummary, json_clean, text_summary
 
 
 def add_scenario_args(p: argparse.ArgumentParser) -> None:
@@ -27,43 +26,13 @@ def scenario_from_args(args: argparse.Namespace) -> Scenario:
     return load_scenario(args.scenario, parse_overrides(args.overrides))
 
 
-def print_summary(m: dict[str, Any], as_json: bool) -> None:
-    """One JSON object on stdout, or a readable table."""
+def print_summary(m: RunSummary | dict[str, Any], as_json: bool) -> None:
+    """One JSON object on stdout, or the readable table (`summary.text_summary`)."""
+    summary = m if isinstance(m, RunSummary) else RunSummary.from_dict(m)
     if as_json:
-        print(json.dumps(json_clean(m), indent=2, sort_keys=False))
+        print(json.dumps(json_clean(summary.to_dict()), indent=2, sort_keys=False))
         return
-    def f(key: str, scale: float = 1.0, fmt: str = "{:.2f}", unit: str = "") -> str:
-        v = m.get(key)
-        return "—" if v is None or (isinstance(v, float) and not math.isfinite(v)) else fmt.format(v * scale) + unit
-    lines = [
-        f"scenario {m.get('scenario')}   controller {m.get('controller')}   seed {m.get('seed')}",
-        f"  peak deceleration      {f('peak_deceleration', unit=' m/s²')}  ({f('peak_deceleration_g', unit=' g')})",
-        f"  feasible optimum       {f('feasible_optimum_deceleration', unit=' m/s²')}"
-        + ("" if m.get("feasible", True) else "   NOT REACHABLE: " + str(m.get("feasibility_note"))),
-        f"  optimality ratio       {f('optimality_ratio', fmt='{:.4f}')}",
-        f"  max displacement       {f('max_displacement', 1e3, unit=' mm')}   stroke used {f('stroke_used', 100, unit=' %')}",
-        f"  stop                   t = {f('stop_time', 1e3, unit=' ms')}   u = {f('stop_displacement', 1e3, unit=' mm')}",
-        f"  bottomed               {m.get('bottomed')}",
-        f"  energy absorbed        {f('energy_absorbed_fraction', 100, fmt='{:.3f}', unit=' %')}",
-        f"  tracking rms           {f('tracking_rms', unit=' m/s²')}   plateau flatness {f('plateau_flatness', fmt='{:.4f}')}",
-        f"  valve total variation  {f('valve_total_variation', 1e6, unit=' mm²')}   switches {m.get('valve_switches')}",
-        f"  rebound velocity       {f('rebound_velocity', fmt='{:.4f}', unit=' m/s')}",
-    ]
-    cs = m.get("controller_step_us") or {}
-    if cs.get("median") is not None:
-        lines.append(f"  controller step        median {cs['median']:.1f} µs   p99 {cs['p99']:.1f} µs   max {cs['max']:.1f} µs")
-    for key, label in (("missed_deadlines", "missed deadlines"),):
-        if key in m:
-            lines.append(f"  {label:<22} {m[key]}")
-    if isinstance(m.get("latency_us"), dict) and m["latency_us"].get("median") is not None:
-        lines.append(f"  sensor->command        median {m['latency_us']['median']:.0f} µs   p99 {m['latency_us']['p99']:.0f} µs")
-        period = m.get("period_us")
-        if period is not None:
-            lines.append(f"  realtime period        {period:.0f} µs wall (control.step / real_time_factor)")
-            if m["latency_us"]["median"] > period:
-                lines.append("  note: the period is shorter than the loop's latency, so most steps miss; "
-                             "lower --real-time-factor or raise control.step")
-    print("\n".join(lines))
+    print(text_summary(summary))
 
 
 def cmd_sim(args: argparse.Namespace) -> int:
@@ -73,7 +42,7 @@ def cmd_sim(args: argparse.Namespace) -> int:
     res = simulate(s, args.controller or s.controller.strategy)
     if args.trace:
         res.trace.write_csv(args.trace)
-    print_summary(res.metrics, args.json)
+    print_summary(res.summary, args.json)
     return 0
 
 

@@ -8,11 +8,11 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 
 from .oracle import OracleResult
+from .summary import Metrics, json_clean
 
 STOP_VELOCITY_FRACTION = 0.005
 """The object counts as stopped once v <= 0.5 % of v0 (a passive orifice lets it creep on)."""
@@ -58,7 +58,7 @@ def compute_metrics(
     F_ext: np.ndarray,
     area: np.ndarray,
     bottomed: bool,
-) -> dict[str, object]:
+) -> Metrics:
     """Metrics of one run from per-step samples; `t` is the time from the impact (samples with t < 0 are rest)."""
     t, u, v, a = (np.asarray(x, dtype=float) for x in (t, u, v, a))
     F_abs, F_ext, area = (np.asarray(x, dtype=float) for x in (F_abs, F_ext, area))
@@ -94,35 +94,28 @@ def compute_metrics(
     post = v[i_stop:] if stopped_idx.size else np.zeros(0)
     rebound = float(max(0.0, -post.min())) if post.size else 0.0
     max_u = float(np.max(u)) if n else math.nan
-    return {
-        "peak_deceleration": peak,
-        "peak_deceleration_g": peak / 9.80665,
-        "max_displacement": max_u,
-        "stroke_used": max_u / d,
-        "stop_time": float(t[i_stop]) if stopped_idx.size else None,
-        "stop_displacement": float(u[i_stop]),
-        "stop_velocity": float(v[i_stop]),
-        "bottomed": bool(bottomed),
-        "energy_absorbed_fraction": absorbed,
-        "feasible_optimum_deceleration": opt,
-        "feasible": ctx.oracle.feasible,
-        "feasibility_note": ctx.oracle.note,
-        "optimality_ratio": peak / opt if opt > 0 else math.nan,
-        "tracking_rms": tracking_rms,
-        "tracking_integral": tracking_int,
-        "plateau_flatness": flat,
-        "valve_total_variation": tv,
-        "valve_switches": switches,
-        "rebound_velocity": rebound,
-    }
+    return Metrics(
+        peak_deceleration=peak,
+        peak_deceleration_g=peak / 9.80665,
+        max_displacement=max_u,
+        stroke_used=max_u / d,
+        stop_time=float(t[i_stop]) if stopped_idx.size else None,
+        stop_displacement=float(u[i_stop]),
+        stop_velocity=float(v[i_stop]),
+        bottomed=bool(bottomed),
+        energy_absorbed_fraction=absorbed,
+        feasible_optimum_deceleration=opt,
+        feasible=ctx.oracle.feasible,
+        feasibility_note=ctx.oracle.note,
+        optimality_ratio=peak / opt if opt > 0 else math.nan,
+        tracking_rms=tracking_rms,
+        tracking_integral=tracking_int,
+        plateau_flatness=flat,
+        valve_total_variation=tv,
+        valve_switches=switches,
+        rebound_velocity=rebound,
+    )
 
 
-def json_clean(obj: Any) -> Any:
-    """NaN/inf -> None recursively, so that a summary is strict JSON (live, in-process and analysed alike)."""
-    if isinstance(obj, float):
-        return obj if math.isfinite(obj) else None
-    if isinstance(obj, dict):
-        return {k: json_clean(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [json_clean(v) for v in obj]
-    return obj
+__all__ = ["KOC_REACHED_TOLERANCE", "STOP_VELOCITY_FRACTION", "MetricsContext", "compute_metrics", "json_clean",
+           "koc_acceleration"]

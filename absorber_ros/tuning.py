@@ -22,7 +22,7 @@ class PassiveTuning:
 def _peak(s: Scenario, area: float) -> tuple[float, bool, dict]:
     cfg = ControllerConfig.from_scenario(s)
     trace, _ = run_loop(s, PassiveController(cfg, area), timed=False)
-    m = summarize(s, trace, "passive")
+    m = summarize(s, trace, "passive").to_dict()
     ok = (not m["bottomed"]) and m["stop_time"] is not None and m["stop_displacement"] <= s.rig.stroke
     return float(m["peak_deceleration"]), ok, m
 

@@ -1,10 +1,11 @@
 """ControllerNode: assembles each step's sensor sample by stamp and runs the selected controller.
 
-It subscribes to the six sensor topics only (never the truth). A sample is complete when all six
-messages with one stamp have arrived; a newer complete stamp flushes older incomplete ones with
-the missing channels as NaN. A stamp older than the last one answered starts a new run (the
-controller is reset). The answer is the valve command for that step (stamped with the sample's
-stamp) plus the signal vector; a controller that raises falls back to the safe area.
+It subscribes to the six sensor topics only (never the truth) and hands every value, with the run id
+its frame carries, to the ROS-free `SampleAssembler`, which binds to one plant run, resets the
+controller only on that plant's next run, and drops foreign messages (counted). The answer is the
+valve command for that step (stamped with the sample's stamp, framed with the run id) plus the signal
+vector; a controller that raises falls back to the safe area. A strategy or scenario change during
+an impact is deferred to the next run.
 """
 
 from __future__ import annotations
@@ -21,8 +22,10 @@ from rclpy.node import Node
 from sensor_msgs.msg import FluidPressure, JointState, Temperature
 from trajectory_msgs.msg import JointTrajectory
 
+from absorber_ros.assembly import SampleAssembler
 from absorber_ros.control import STAGES, ControllerConfig, StepCommand, controller_names, make_controller
 from absorber_ros.errors import AbsorberError, ScenarioError
+from absorber_ros.lifeline import watch_parent
 from absorber_ros.physics.plant import SENSOR_CHANNELS, SensorSample, ValveCommand
 from absorber_ros.ros import params as rp
 from absorber_ros.ros import wire
@@ -79,14 +82,32 @@ class ControllerNode(Node):
             self.sensor_subs.append(self.create_subscription(typ, relative(t.name), self._make_cb(i, t.type),
                                                              qos(t.qos), raw=True))
         self.add_on_set_parameters_callback(self._on_params)
-        self.pending: dict[int, list[float]] = {}
-        self.counts: dict[int, int] = {}
-        self.last_ns = -1
-        self.steps = self.faults = self.bad_inputs = self.incomplete = self.stale = self.bad_messages = 0
+        self.asm = SampleAssembler(self._answer)
+        self.asm.on_new_run = self._on_new_run
+        self.run_tag = ""
+        self._deferred: tuple[Any, str] | None = None
+        self.steps = self.faults = self.bad_inputs = self.bad_messages = 0
         self.last_fault = ""
         self.last_diag = -(10**9)
         self.in_fault = False
+        self.exit_code = 0
+        watch_parent(self._on_parent_death)
         self.get_logger().info(f"scenario {self.s.name}, strategy {self.controller.name}, scheduler {scheduler()}")
+
+    def _on_parent_death(self) -> None:
+        from rclpy.utilities import try_shutdown
+
+        try_shutdown(context=self.context)
+
+    def _on_new_run(self, tag: str) -> None:
+        """Sample 0 of a new run of the bound plant (or of the first plant): a clean controller."""
+        if self._deferred is not None:
+            s, strategy = self._deferred
+            self._deferred = None
+            self._build(s, strategy)
+            self.get_logger().info(f"controller rebuilt for the new run: {self.controller.name}")
+        self.controller.reset()
+        self.run_tag = tag
 
     def _build(self, s: Any, strategy: str) -> None:
         self.s = s
@@ -105,38 +126,13 @@ class ControllerNode(Node):
         def cb(buf: bytes) -> None:
             try:
                 ns, v = read(buf)
+                tag = wire.frame_tag(buf)
             except wire.WireError as exc:  # no stamp to file it under: the sample goes out incomplete
                 self.bad_messages += 1
                 self.last_fault = f"unreadable {CHANNELS[i][0]} message: {exc}"
                 return
-            self._on_value(ns, i, celsius_to_kelvin(v) if kelvin else v)
+            self.asm.add(ns, i, celsius_to_kelvin(v) if kelvin else v, tag, time.perf_counter_ns())
         return cb
-
-    # ------------------------------------------------------------------ assembly
-    def _on_value(self, ns: int, i: int, v: float) -> None:
-        if ns <= self.last_ns:
-            if ns != 0:
-                self.stale += 1
-                return
-            # stamp 0 again: the plant was reset or repeats sample 0 (handshake) -> a new run
-            self.controller.reset()
-            self.pending.clear()
-            self.counts.clear()
-            self.last_ns = -1
-        vals = self.pending.get(ns)
-        if vals is None:
-            vals = self.pending[ns] = [NAN] * N_CH
-            self.counts[ns] = 0
-        vals[i] = v
-        c = self.counts[ns] = self.counts[ns] + 1
-        if c >= N_CH:
-            if len(self.pending) > 1:
-                for old in sorted(k for k in self.pending if k < ns):
-                    self.incomplete += 1
-                    self.counts.pop(old, None)
-                    self._answer(old, self.pending.pop(old))
-            del self.counts[ns]
-            self._answer(ns, self.pending.pop(ns))
 
     # ------------------------------------------------------------------ answer
     def _answer(self, ns: int, vals: list[float]) -> None:
@@ -155,11 +151,12 @@ class ControllerNode(Node):
         if not all(math.isfinite(a) for a in prof):
             prof = (self.cfg.safe_area,)
             reason = reason or "non-finite command"
-        self.pub_cmd.publish(self.cmd_msg.fill(ns, prof))
+        tag = self.run_tag
+        self.pub_cmd.publish(self.cmd_msg.fill(ns, prof, tag))
         st = STAGES.index(out.stage) if out.stage in STAGES else -1
         fault = bool(out.fault) or bool(reason)
-        self.pub_sig.publish(self.sig_msg.fill(ns, (out.a_opt, out.dF, out.a_pred, float(st), us, float(fault))))
-        self.last_ns = ns
+        self.pub_sig.publish(self.sig_msg.fill(ns, (out.a_opt, out.dF, out.a_pred, float(st), us, float(fault)),
+                                               tag))
         self.steps += 1
         bad = [SENSOR_CHANNELS[j] for j, x in enumerate(vals) if not math.isfinite(x)]
         if bad:
@@ -183,7 +180,8 @@ class ControllerNode(Node):
     def _diag(self, ns: int, level: str, message: str) -> None:
         self.last_diag = self.steps
         vals = {"strategy": self.controller.name, "steps": self.steps, "faults": self.faults,
-                "bad_inputs": self.bad_inputs, "incomplete_samples": self.incomplete, "stale_messages": self.stale,
+                "bad_inputs": self.bad_inputs, "incomplete_samples": self.asm.n.incomplete,
+                "stale_messages": self.asm.n.stale, "foreign_messages": self.asm.n.foreign, "run_id": self.run_tag,
                 "unreadable_messages": self.bad_messages,
                 "last_fault": self.last_fault, "safe_area": self.cfg.safe_area}
         self.pub_diag.publish(diagnostics(ns, NAME, level, message, vals))
@@ -199,11 +197,20 @@ class ControllerNode(Node):
             s = rp.scenario_with(self, self.specs, changes) if changes else self.s
             if strategy is not None and strategy not in controller_names():
                 raise ScenarioError("strategy", f"{strategy!r} is not one of {', '.join(controller_names())}")
-            self._build(s, str(strategy if strategy is not None else rp.value(self, "strategy")))
+            name = str(strategy if strategy is not None else rp.value(self, "strategy"))
+            make_controller(name, s)  # refuse a strategy that cannot be built for this scenario, now
         except (AbsorberError, ValueError) as exc:
             return SetParametersResult(successful=False, reason=str(exc))
+        if self._mid_run():
+            self._deferred = (s, name)
+            return SetParametersResult(successful=True, reason="a run is on: applied at the next run")
+        self._build(s, name)
         self.get_logger().info(f"controller rebuilt: {self.controller.name}")
         return SetParametersResult(successful=True)
+
+    def _mid_run(self) -> bool:
+        """Within an impact: the bound run sent something in the last second."""
+        return self.asm.tag is not None and time.perf_counter_ns() - self.asm.last_seen < 1_000_000_000
 
     def spin(self, executor: Any) -> None:
         """Spin until shutdown; with executor `fast` the sensor topics are taken from their own wait set
@@ -217,7 +224,7 @@ class ControllerNode(Node):
                 n = fast.poll(10_000_000)
                 if n < 0:
                     break
-                idle = n == 0 and not self.pending
+                idle = n == 0 and self.asm.idle()
                 if idle:
                     collect_when_idle()
                 now = time.monotonic()

@@ -190,7 +190,7 @@ def reconstruct(rec: Recording, fallback: Scenario | None = None) -> Reconstruct
     gaps = int(ks[-1] - ks[0] + 1 - n)
     if ks[0] != 0 or gaps:
         notes.append(f"truth steps {ks[0]}..{ks[-1]} with {gaps} gaps")
-    summary = summarize(s, trace, controller, oracle)
+    summary = summarize(s, trace, controller, oracle).to_dict()
     if live:  # what only the live run can know (deadlines, latency, wall time...): as it reported it
         differs = [k for k, v in summary.items() if k in live and json_clean(v) != json_clean(live[k])]
         if differs:

@@ -72,12 +72,19 @@ class SensorMessages:
         self.actual = JointState(name=["valve"], position=[0.0])
         self.truth = JointState(name=list(TRUTH_FIELDS), position=[0.0] * len(TRUTH_FIELDS))
         self.clock = Clock()
-        for m, short in ((self.p1, "sensors/p1"), (self.p2, "sensors/p2"), (self.T1, "sensors/T1"),
-                         (self.T2, "sensors/T2"), (self.acc, "sensors/acceleration"),
-                         (self.disp, "sensors/displacement"), (self.actual, "valve/actual")):
-            m.header.frame_id = spec(short).frame
+        self._framed = [(m, spec(short).frame) for m, short in (
+            (self.p1, "sensors/p1"), (self.p2, "sensors/p2"), (self.T1, "sensors/T1"), (self.T2, "sensors/T2"),
+            (self.acc, "sensors/acceleration"), (self.disp, "sensors/displacement"), (self.actual, "valve/actual"))]
+        self.tag = ""
+        self.set_run("")
         self.p1.variance, self.p2.variance, self.T1.variance, self.T2.variance = (float(v) for v in variances[:4])
         self.sensors = (self.p1, self.p2, self.T1, self.T2, self.acc, self.disp)
+
+    def set_run(self, tag: str) -> None:
+        """Frames of run `tag`: ``<tag>/<frame>`` (a tf-prefix; the plain frame when `tag` is '')."""
+        self.tag = tag
+        for m, frame in self._framed:
+            m.header.frame_id = f"{tag}/{frame}" if tag else frame
 
     def fill(self, ns: int, sample: SensorSample, truth: Truth) -> None:
         sec, nsec = divmod(ns, NS_PER_S)
@@ -110,7 +117,11 @@ class CommandMessage:
         self.msg.header.frame_id = spec("valve/command").frame
         self._n = -1
 
-    def fill(self, ns: int, profile: Sequence[float]) -> JointTrajectory:
+    def fill(self, ns: int, profile: Sequence[float], tag: str = "") -> JointTrajectory:
+        """The command for the sample stamped `ns` of run `tag` (frame ``<tag>/valve``)."""
+        frame = f"{tag}/valve" if tag else "valve"
+        if self.msg.header.frame_id != frame:
+            self.msg.header.frame_id = frame
         n = len(profile)
         if n != self._n:
             pts = []
@@ -132,7 +143,8 @@ class SignalMessage:
     def __init__(self) -> None:
         self.msg = JointState(name=list(SIGNAL_FIELDS), position=[math.nan] * len(SIGNAL_FIELDS))
 
-    def fill(self, ns: int, values: Sequence[float]) -> JointState:
+    def fill(self, ns: int, values: Sequence[float], tag: str = "") -> JointState:
+        self.msg.header.frame_id = f"{tag}/controller" if tag else ""
         set_stamp(self.msg.header.stamp, ns)
         self.msg.position = list(values)
         return self.msg

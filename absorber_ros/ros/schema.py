@@ -128,6 +128,10 @@ PLANT_PARAMS: tuple[ParamSpec, ...] = COMMON_PARAMS + (
        lo_open=True),
     _p("command_timeout", float, 2.0, "s (wall)", 0.0, 3600.0, "lockstep: a command later than this is a missed "
        "deadline (the valve holds its last command)", lo_open=True),
+    _p("hold_steps", int, 0, "steps", 0, 1_000_000, "watchdog: a missing command holds the last one for at most "
+       "this many steps, then the valve goes to the safe area (0 = 1 ms of simulated time)"),
+    _p("abort_after", float, 10.0, "s (wall)", 0.0, 3600.0, "watchdog: no valve command for this long aborts the "
+       "run (summary complete: false, exit 1)", lo_open=True),
     _p("wait_for_subscribers", int, 0, "-", 0, 100, "extra subscribers (e.g. recorders) every data topic must "
        "have, besides the controller, before the impact starts"),
     _p("wait_for_controller", bool, True, doc="start only when the controller subscribes to every sensor topic"),

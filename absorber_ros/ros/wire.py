@@ -56,6 +56,23 @@ def _skip_strings(buf: bytes, off: int, e: str) -> int:
     return off
 
 
+def frame_tag(buf: bytes) -> str:
+    """The run id a per-step message carries: `header.frame_id` up to its first ``/`` ('' if it has none).
+
+    The plant stamps its frames ``<run id>/<frame>`` (a tf-prefix), the controller answers with
+    ``<run id>/valve``; see msgs_doc/protocol.md, Identity."""
+    try:
+        e = _order(buf)
+        n = struct.unpack_from(e + "I", buf, 12)[0]
+    except struct.error as exc:
+        raise WireError(f"truncated message: {exc}") from None
+    if n == 0 or 16 + n > len(buf):
+        return ""
+    frame = bytes(buf[16:16 + n - 1])
+    cut = frame.find(b"/")
+    return frame[:cut].decode("ascii", "replace") if cut > 0 else ""
+
+
 def stamped_f64(buf: bytes) -> tuple[int, float]:
     """(stamp ns, first float64 after the header): FluidPressure.fluid_pressure, Temperature.temperature,
     AccelStamped.accel.linear.x."""

@@ -1,0 +1,205 @@
+"""One impact's lifecycle, ROS-free: start, step, stop rule, finish, abort.
+
+`ImpactRun` is driven by the in-process loop (`absorber_ros.sim`) and by plant_node alike, so both
+paths step the same plant, stop by the same rule and score with the same `summarize`. The trace is
+kept in compact float blocks (~0.25 kB per step), so a long run's memory stays flat; the controller's
+signals may be filed after the step that produced them (over ROS they arrive on their own topic).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import __version__
+from .control import STAGES, StepCommand
+from .metrics import STOP_VELOCITY_FRACTION, MetricsContext, compute_metrics, koc_acceleration
+from .oracle import OracleResult, feasible_optimum
+from .params import Scenario
+from .physics.plant import Plant, SensorSample, StepResult, Truth, ValveCommand
+from .summary import Faults, RunInfo, RunSummary, Stats, Timing
+from .trace import CONTROL_COLUMNS, SAMPLE_COLUMNS, TRUTH_COLUMNS, Trace
+
+CLAMP_TOLERANCE = 1e-9
+"""A command counts as clamped when it leaves [area_min, area_max] by more than this share of the span."""
+BLOCK = 4096
+
+
+def stage_index(stage: str) -> float:
+    """The stage's index in `STAGES` as the trace stores it; NaN for none (a held or safe command)."""
+    return float(STAGES.index(stage)) if stage in STAGES else math.nan
+
+
+class TraceStore:
+    """Per-step rows in preallocated float blocks; `build` joins them into a `Trace`."""
+
+    N_TRUTH = len(TRUTH_COLUMNS)
+    N_SAMPLE = len(SAMPLE_COLUMNS)
+    NCOL = N_TRUTH + N_SAMPLE + len(CONTROL_COLUMNS)
+
+    def __init__(self) -> None:
+        self.blocks: list[np.ndarray] = []
+        self.n = 0
+
+    def _row(self, k: int) -> np.ndarray:
+        return self.blocks[k // BLOCK][k % BLOCK]
+
+    def add(self, truth: Truth, sample: SensorSample, command: ValveCommand | None) -> int:
+        """File one step's truth, sample and applied command; returns its row index."""
+        if self.n == len(self.blocks) * BLOCK:
+            self.blocks.append(np.full((BLOCK, self.NCOL), math.nan))
+        row = self._row(self.n)
+        tr, sa = truth, sample
+        row[: self.N_TRUTH + self.N_SAMPLE] = (
+            tr.t, tr.u, tr.v, tr.a, tr.p1, tr.p2, tr.T1, tr.T2, tr.m1, tr.m2, tr.area, tr.F_pneu, tr.F_dist,
+            tr.F_ext, tr.F_abs, sa.p1, sa.p2, sa.T1, sa.T2, sa.a, sa.u)
+        if command is not None:
+            c0 = self.N_TRUTH + self.N_SAMPLE
+            row[c0 + 4] = command.profile[0]
+            row[c0 + 5] = command.profile[-1]
+        self.n += 1
+        return self.n - 1
+
+    def annotate(self, k: int, a_opt: float, dF: float, a_pred: float, stage: float, compute_us: float) -> None:
+        """The controller's signals for row `k` (a_opt, dF, a_pred, stage index, compute time in µs)."""
+        if not 0 <= k < self.n:
+            return
+        row = self._row(k)
+        c0 = self.N_TRUTH + self.N_SAMPLE
+        row[c0:c0 + 4] = (a_opt, dF, a_pred, stage)
+        row[c0 + 6] = compute_us
+
+    def annotated(self, k: int) -> bool:
+        return 0 <= k < self.n and not math.isnan(self._row(k)[self.N_TRUTH + self.N_SAMPLE + 6])
+
+    def build(self, impact_time: float, dt: float, bottomed: bool, stroke: float) -> Trace:
+        arr = np.concatenate(self.blocks)[: self.n] if self.blocks else np.zeros((0, self.NCOL))
+        names = TRUTH_COLUMNS + SAMPLE_COLUMNS + CONTROL_COLUMNS
+        cols = {n: arr[:, i].copy() for i, n in enumerate(names)}
+        koc = koc_acceleration(cols["u"], cols["v"], stroke)
+        koc[cols["t"] < impact_time] = np.nan
+        cols["a_opt"] = koc
+        return Trace(cols, impact_time, dt, bottomed)
+
+
+@dataclass(frozen=True)
+class StopRule:
+    """Stop `post_stop` after v <= 0.5 % of v0 following the impact, or at `duration_max` (metrics.md)."""
+
+    impact_time: float
+    n_max: int
+    n_post: int
+    v_stop: float
+
+    @classmethod
+    def of(cls, s: Scenario, plant: Plant) -> StopRule:
+        return cls(plant.impact_time, plant.impact_step + int(math.ceil(s.control.duration_max / s.control.step)),
+                   int(round(s.control.post_stop / s.control.step)), STOP_VELOCITY_FRACTION * s.impact.velocity)
+
+
+def metrics_context(s: Scenario, oracle: OracleResult | None = None) -> MetricsContext:
+    return MetricsContext(s.rig.stroke, s.impact.mass, s.impact.velocity, s.valve.area_min, s.valve.area_max,
+                          oracle if oracle is not None else feasible_optimum(s))
+
+
+def summarize(s: Scenario, trace: Trace, controller: str, oracle: OracleResult | None = None,
+              timing: Timing | None = None, faults: Faults | None = None, aborted: str | None = None) -> RunSummary:
+    """The run's summary: metrics.md's numbers plus what was run (and, over ROS, how it was timed)."""
+    ctx = metrics_context(s, oracle)
+    c = trace.columns
+    m = compute_metrics(ctx, trace.t_rel, c["u"], c["v"], c["a"], c["F_abs"], c["F_ext"], c["Av"], trace.bottomed)
+    us = c["compute_us"]
+    info = RunInfo(scenario=s.name, controller=controller, seed=s.control.seed, steps=int(c["t"].size),
+                   version=__version__, controller_step_us=Stats.of(us[np.isfinite(us) & (trace.t_rel >= 0.0)]),
+                   complete=aborted is None, aborted=aborted)
+    return RunSummary(m, info, timing, faults or Faults())
+
+
+class ImpactRun:
+    """One impact: `start`, then `step` until `done`, then `finish` (or `abort`); deterministic per seed."""
+
+    def __init__(self, s: Scenario, plant: Plant | None = None) -> None:
+        self.s = s
+        self.plant = plant if plant is not None else Plant(s)
+        self.rule = StopRule.of(s, self.plant)
+        self.lo, self.hi = s.valve.area_min, s.valve.area_max
+        self._tol = CLAMP_TOLERANCE * (self.hi - self.lo)
+        self.store = TraceStore()
+        self.res: StepResult | None = None
+        self.k = 0
+        self.stop_at: int | None = None
+        self.done = False
+        self.clamped = 0
+
+    def start(self, initial_area: float | None = None) -> StepResult:
+        """Rest state and sample 0, the generator seeded from the scenario."""
+        self.rng = np.random.default_rng(self.s.control.seed)
+        self.res = self.plant.initial(self.rng) if initial_area is None else self.plant.initial(self.rng, initial_area)
+        return self.res
+
+    def step(self, command: ValveCommand) -> StepResult:
+        """Apply `command` (clamped to the valve's range, counted) over step k; file the row; advance."""
+        res = self.res
+        if res is None or self.done:
+            raise RuntimeError("ImpactRun.step before start or after the stop")
+        k = self.k
+        self.store.add(res.truth, res.sample, command)
+        if any(a < self.lo - self._tol or a > self.hi + self._tol for a in command.profile):
+            self.clamped += 1
+        nxt = self.plant.step(res.state, command.clipped(self.lo, self.hi), self.rng)
+        tr = nxt.truth
+        r = self.rule
+        if self.stop_at is None and tr.t > r.impact_time and tr.v <= r.v_stop:
+            self.stop_at = k
+        self.done = (self.stop_at is not None and k - self.stop_at >= r.n_post) or k + 1 >= r.n_max
+        self.res = nxt
+        self.k = k + 1
+        return nxt
+
+    def annotate(self, k: int, out: StepCommand, compute_us: float) -> None:
+        self.store.annotate(k, out.a_opt, out.dF, out.a_pred, stage_index(out.stage), compute_us)
+
+    def trace(self) -> Trace:
+        """The trace so far, closed by the current state (its truth, no command)."""
+        res = self.res
+        if res is None:
+            raise RuntimeError("ImpactRun.trace before start")
+        store = self.store
+        last = store.add(res.truth, res.sample, None)
+        try:
+            return store.build(self.rule.impact_time, self.s.control.step, res.state.bottomed, self.s.rig.stroke)
+        finally:
+            store.n = last
+
+    def finish(self, controller: str, oracle: OracleResult | None = None, timing: Timing | None = None,
+               faults: Faults | None = None, aborted: str | None = None) -> tuple[Trace, RunSummary]:
+        """Trace and summary; `aborted` (the reason) marks a run that did not reach its stop rule."""
+        trace = self.trace()
+        f = faults if faults is not None else Faults()
+        if f.clamped_commands != self.clamped:
+            from dataclasses import replace
+
+            f = replace(f, clamped_commands=self.clamped)
+        return trace, summarize(self.s, trace, controller, oracle, timing, f, aborted)
+
+
+def run_closed_loop(s: Scenario, controller_step: Callable[[SensorSample], StepCommand],
+                    timed: bool = True) -> ImpactRun:
+    """The in-process loop: the controller sees each sample through the ROS boundary's unit round trip."""
+    from .topics import as_received
+
+    run = ImpactRun(s)
+    res = run.start()
+    clock = time.perf_counter_ns
+    while not run.done:
+        t0 = clock()
+        out = controller_step(as_received(res.sample))
+        us = (clock() - t0) * 1e-3 if timed else out.compute_s * 1e6
+        k = run.k
+        res = run.step(out.command)
+        run.annotate(k, out, us)
+    return run
