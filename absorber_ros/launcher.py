@@ -3,7 +3,13 @@
 No rclpy here: the launcher only manages processes. `ProcessSpec` entries are started in order; the
 plant is last, so every other process (controller, recorder, ...) is up before it waits for its
 subscribers (`wait_for_subscribers` = the number of extra processes that subscribe to all data
-topics, e.g. the MCAP recorder). Add a process with `extra=[ProcessSpec(...)]` or a `PROCESS_HOOKS` entry.
+topics, e.g. the MCAP recorder). Add a process with `extra=[ProcessSpec(...)]`.
+
+The run folder is written as a whole or not at all: every process writes into a staging folder next
+to it, which replaces the run folder when the run ends (complete, failed or aborted: what was recorded
+is kept). A run the nodes refuse before it starts (exit 2) leaves nothing. An existing run folder is
+replaced only with `overwrite`. Each child gets `ABSORBER_PARENT_PID`, so it stops when the launcher
+dies, even by SIGKILL (`absorber_ros.lifeline`).
 """
 
 from __future__ import annotations
@@ -14,9 +20,8 @@ import shutil
 import signal
 import subprocess
 import sys
-import tempfile
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TextIO
@@ -24,10 +29,24 @@ from typing import Any, TextIO
 import yaml
 
 from .errors import AbsorberError
+from .lifeline import PARENT_ENV
+from .topics import NS, check_namespace
+
+RUNS_DIR = "runs"
+"""Where runs go without `out_dir`: ``runs/<UTC time>_<scenario>_<strategy>/`` in the current folder."""
 
 
 class RunError(AbsorberError):
-    """A node crashed, refused its parameters, or the run did not complete."""
+    """A node crashed, the run was aborted, or it did not complete (exit 1)."""
+
+    def __init__(self, message: str, summary: dict[str, Any] | None = None, out_dir: Path | None = None) -> None:
+        super().__init__(message)
+        self.summary = summary
+        self.out_dir = out_dir
+
+
+class RunRefused(AbsorberError):
+    """The run was refused before it started (a bad parameter, another run on the domain): nothing written."""
 
 
 @dataclass(frozen=True)
@@ -57,6 +76,11 @@ class RunConfig:
     plant_params: dict[str, Any] = field(default_factory=dict)
     controller_params: dict[str, Any] = field(default_factory=dict)
     python: str = sys.executable
+    namespace: str = "absorber"
+    domain_id: int | None = None
+    """ROS_DOMAIN_ID of the nodes (None: the caller's)."""
+    overwrite: bool = False
+    """Replace an existing run folder (else it is refused)."""
     sched_fifo: int = 0
     """SCHED_FIFO priority (1-99) for plant_node and controller_node, through `chrt`; 0 = the normal
     scheduler. The recorder stays normal, so it never takes the CPU from the loop."""
@@ -69,8 +93,53 @@ class RunOutcome:
     logs: dict[str, str]
 
 
-PROCESS_HOOKS: list[Callable[[RunConfig, Path], ProcessSpec | None]] = []
-"""Callables that may add a process to every run (given the config and the run's out dir)."""
+def default_run_dir(scenario: str, controller: str, now: float | None = None, base: Path | None = None) -> Path:
+    """``runs/<UTC time>_<scenario>_<strategy>`` (rosbag2's ``rosbag2_<time>`` habit), unique if taken."""
+    stem = Path(scenario).stem if scenario.endswith((".yaml", ".yml")) else scenario
+    stamp = time.strftime("%Y_%m_%d-%H_%M_%S", time.gmtime(time.time() if now is None else now))
+    root = (base or Path.cwd()) / RUNS_DIR
+    cand = root / f"{stamp}_{stem}_{controller}"
+    i = 1
+    while cand.exists():
+        i += 1
+        cand = root / f"{stamp}_{stem}_{controller}_{i}"
+    return cand
+
+
+def check_run_dir(out: Path, overwrite: bool) -> None:
+    """Refuse (`RunRefused`, before anything is written) an output that is a file, a folder holding a
+    previous run without `overwrite`, or a place that cannot be written."""
+    if out.exists() and not out.is_dir():
+        raise RunRefused(f"`--out` {out} is an existing file, not a folder")
+    if out.is_dir() and any(out.iterdir()) and not overwrite:
+        raise RunRefused(f"`--out` {out} already holds files (a previous run?); nothing was touched. Give "
+                         "--overwrite to replace it as a whole, or another --out")
+    parent = out.parent
+    while not parent.exists() and parent != parent.parent:
+        parent = parent.parent
+    if not parent.is_dir() or not os.access(parent, os.W_OK | os.X_OK):
+        raise RunRefused(f"`--out` {out}: cannot create it ({parent} is not a writable folder)")
+    if out.is_dir() and not os.access(out, os.W_OK | os.X_OK):
+        raise RunRefused(f"`--out` {out} is not writable")
+
+
+def _commit(staging: Path, out: Path) -> None:
+    """Put the staged run in place of `out` as a whole (the old run, if any, goes only once the new one is in)."""
+    old = None
+    if out.exists():
+        old = out.with_name(f".{out.name}.old-{os.getpid()}")
+        out.rename(old)
+    staging.rename(out)
+    if old is not None:
+        shutil.rmtree(old, ignore_errors=True)
+
+
+def ros_arguments(namespace: str) -> tuple[str, ...]:
+    """`--ros-args` remaps that put a node in `namespace` (clock and diagnostics too, if not the default)."""
+    ns = check_namespace(namespace)
+    if ns == NS:
+        return ()
+    return ("-r", f"__ns:={ns}", "-r", f"/clock:={ns}/clock", "-r", f"/diagnostics:={ns}/diagnostics")
 
 
 def ros_env(base: dict[str, str] | None = None) -> dict[str, str]:
@@ -81,12 +150,14 @@ def ros_env(base: dict[str, str] | None = None) -> dict[str, str]:
     return env
 
 
-def _params_file(path: Path, node: str, params: dict[str, Any]) -> Path:
-    path.write_text(yaml.safe_dump({f"/absorber/{node}": {"ros__parameters": params}}, sort_keys=False))
+def _params_file(path: Path, node: str, params: dict[str, Any], namespace: str = "absorber") -> Path:
+    ns = check_namespace(namespace)
+    path.write_text(yaml.safe_dump({f"{ns}/{node}": {"ros__parameters": params}}, sort_keys=False))
     return path
 
 
-def node_argv(python: str, module: str, params_file: Path, sched_fifo: int = 0) -> tuple[str, ...]:
+def node_argv(python: str, module: str, params_file: Path, sched_fifo: int = 0,
+              namespace: str = "absorber") -> tuple[str, ...]:
     """The command line of one node; under ``chrt -f PRIO`` (all its threads, DDS's included) if `sched_fifo`."""
     if not 0 <= sched_fifo <= 99:
         raise RunError(f"`sched_fifo` = {sched_fifo} is outside [0, 99] (0 = normal scheduling)")
@@ -96,7 +167,8 @@ def node_argv(python: str, module: str, params_file: Path, sched_fifo: int = 0) 
         if chrt is None:
             raise RunError("`sched_fifo` needs the `chrt` command (util-linux), which is not on PATH")
         prefix = (chrt, "-f", str(sched_fifo))
-    return (*prefix, python, "-m", module, "--ros-args", "--params-file", str(params_file))
+    return (*prefix, python, "-m", module, "--ros-args", "--params-file", str(params_file),
+            *ros_arguments(namespace))
 
 
 def _tail(path: Path, n: int = 30) -> str:
@@ -125,14 +197,45 @@ def _main_thread() -> bool:
     return threading.current_thread() is threading.main_thread()
 
 
-def run_nodes(cfg: RunConfig, extra: Sequence[ProcessSpec] = ()) -> RunOutcome:
-    """Run one impact over ROS 2 with plant_node, controller_node and `extra` processes."""
-    out = Path(cfg.out_dir) if cfg.out_dir is not None else Path(tempfile.mkdtemp(prefix="absorber_run_"))
-    out.mkdir(parents=True, exist_ok=True)
+def run_nodes(cfg: RunConfig, extra: Sequence[ProcessSpec] | None = None,
+              extra_for: Any = None) -> RunOutcome:
+    """Run one impact over ROS 2 with plant_node, controller_node and `extra` processes.
+
+    `extra_for(cfg, folder)` may build the extra processes for the staging folder (the recorder)."""
+    out = Path(cfg.out_dir) if cfg.out_dir is not None else default_run_dir(cfg.scenario, cfg.controller)
+    check_run_dir(out, cfg.overwrite)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    staging = out.with_name(f".{out.name}.partial-{os.getpid()}")
+    shutil.rmtree(staging, ignore_errors=True)
+    staging.mkdir()
+    try:
+        outcome = _run_in(cfg, staging, list(extra or ()) + list(extra_for(cfg, staging) if extra_for else ()))
+    except RunRefused:
+        shutil.rmtree(staging, ignore_errors=True)
+        raise
+    except RunError as exc:
+        _commit(staging, out)
+        exc.out_dir = out
+        raise
+    except BaseException:
+        _commit(staging, out)  # interrupted: keep what was recorded
+        raise
+    _commit(staging, out)
+    outcome.out_dir = out
+    outcome.logs = {n: str(out / Path(p).name) for n, p in outcome.logs.items()}
+    return outcome
+
+
+def _read_summary(path: Path) -> dict[str, Any] | None:
+    try:
+        d = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None
+    return d if isinstance(d, dict) else None
+
+
+def _run_in(cfg: RunConfig, out: Path, extras: list[ProcessSpec]) -> RunOutcome:
     summary_path = out / "summary.json"
-    if summary_path.exists():
-        summary_path.unlink()
-    extras = list(extra) + [p for p in (h(cfg, out) for h in PROCESS_HOOKS) if p is not None]
     common = {"scenario": str(cfg.scenario), "overrides": list(cfg.overrides)}
     # the controller follows /clock; the plant is the clock (its stamps are the simulated time itself)
     ctrl_params = {**common, "use_sim_time": True, "strategy": cfg.controller, **cfg.controller_params}
@@ -142,16 +245,20 @@ def run_nodes(cfg: RunConfig, extra: Sequence[ProcessSpec] = ()) -> RunOutcome:
         "out_dir": str(out), "controller_label": cfg.controller,
         "wait_for_subscribers": sum(1 for p in extras if p.subscribes_all), **cfg.plant_params,
     }
+    ns = cfg.namespace
     specs = [
         ProcessSpec("controller_node", node_argv(cfg.python, "controller_node",
                                                  _params_file(out / "controller_params.yaml", "controller_node",
-                                                              ctrl_params), cfg.sched_fifo)),
+                                                              ctrl_params, ns), cfg.sched_fifo, ns)),
         *extras,
         ProcessSpec("plant_node", node_argv(cfg.python, "plant_node",
-                                            _params_file(out / "plant_params.yaml", "plant_node", plant_params),
-                                            cfg.sched_fifo)),
+                                            _params_file(out / "plant_params.yaml", "plant_node", plant_params, ns),
+                                            cfg.sched_fifo, ns)),
     ]
     env = ros_env()
+    env[PARENT_ENV] = str(os.getpid())
+    if cfg.domain_id is not None:
+        env["ROS_DOMAIN_ID"] = str(cfg.domain_id)
 
     def _term(signum: int, frame: Any) -> None:  # a killed launcher still stops its nodes (finally below)
         raise KeyboardInterrupt
@@ -160,6 +267,7 @@ def run_nodes(cfg: RunConfig, extra: Sequence[ProcessSpec] = ()) -> RunOutcome:
     procs: dict[str, subprocess.Popen[bytes]] = {}
     logs: dict[str, Path] = {}
     files: list[TextIO] = []
+    failed: str | None = None
     try:
         for sp in specs:
             logs[sp.name] = out / f"{sp.name}.log"
@@ -169,7 +277,6 @@ def run_nodes(cfg: RunConfig, extra: Sequence[ProcessSpec] = ()) -> RunOutcome:
                                               stdin=subprocess.DEVNULL)
         plant = procs["plant_node"]
         t_end = time.monotonic() + cfg.timeout
-        failed: str | None = None
         while plant.poll() is None:
             for name, p in procs.items():
                 if name != "plant_node" and p.poll() is not None:
@@ -190,16 +297,34 @@ def run_nodes(cfg: RunConfig, extra: Sequence[ProcessSpec] = ()) -> RunOutcome:
             f.close()
         if old_term is not None:
             signal.signal(signal.SIGTERM, old_term)
+    summary = _read_summary(summary_path)
+    refused = summary is None and any(codes.get(n) == 2 for n in ("plant_node", "controller_node"))
     if failed is None:
         for sp in specs:
             c = codes.get(sp.name)
             if sp.must_exit_zero and c not in (0, None, -signal.SIGINT, 130):
                 failed = f"{sp.name} exited with code {c} at shutdown"
                 break
-    if failed is None and not summary_path.is_file():
+    if failed is None and summary is None:
         failed = "plant_node wrote no summary"
+    if failed is None and summary is not None and summary.get("aborted"):
+        failed = f"run aborted: {summary['aborted']}"
     if failed is not None:
-        shown = "\n".join(f"--- {n} ({logs[n]}):\n{_tail(logs[n])}" for n in procs)
-        raise RunError(f"{failed}\n{shown}")
-    summary = json.loads(summary_path.read_text())
+        if summary is not None and summary.get("aborted"):
+            failed = f"run aborted: {summary['aborted']}"
+        shown = "\n".join(f"--- {n} ({logs[n].name}):\n{_tail(logs[n])}" for n in procs)
+        if refused:
+            reason = _refusal(logs)
+            raise RunRefused(f"{reason or failed}; nothing was written\n{shown}")
+        raise RunError(f"{failed}\n{shown}", summary)
+    assert summary is not None
     return RunOutcome(summary, out, {n: str(p) for n, p in logs.items()})
+
+
+def _refusal(logs: dict[str, Path]) -> str | None:
+    """The refusing node's own one-line reason (`... error: ...` or an ERROR log line)."""
+    for name in ("plant_node", "controller_node"):
+        for line in _tail(logs.get(name, Path("/nonexistent")), 50).splitlines():
+            if ": error: " in line or "[ERROR]" in line:
+                return f"{name}: {line.split(': error: ', 1)[-1].split(']: ', 1)[-1]}"
+    return None

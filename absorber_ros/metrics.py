@@ -48,6 +48,17 @@ def _trapz(y: np.ndarray, x: np.ndarray) -> float:
     return float(np.sum(0.5 * (y[1:] + y[:-1]) * np.diff(x)))
 
 
+def _no_impact(ctx: MetricsContext, bottomed: bool) -> Metrics:
+    """A run that ended before the impact (aborted at rest): nothing to judge, every number NaN."""
+    nan = math.nan
+    opt = ctx.oracle.plateau_deceleration
+    return Metrics(peak_deceleration=nan, peak_deceleration_g=nan, max_displacement=nan, stroke_used=nan,
+                   stop_time=None, stop_displacement=nan, stop_velocity=nan, bottomed=bool(bottomed),
+                   energy_absorbed_fraction=nan, feasible_optimum_deceleration=opt, feasible=ctx.oracle.feasible,
+                   feasibility_note=ctx.oracle.note, optimality_ratio=nan, tracking_rms=nan, tracking_integral=nan,
+                   plateau_flatness=nan, valve_total_variation=0.0, valve_switches=0, rebound_velocity=nan)
+
+
 def compute_metrics(
     ctx: MetricsContext,
     t: np.ndarray,
@@ -66,6 +77,8 @@ def compute_metrics(
     t, u, v, a, F_abs, F_ext, area = (x[after] for x in (t, u, v, a, F_abs, F_ext, area))
     d, M, v0 = ctx.stroke, ctx.mass, ctx.velocity
     n = t.size
+    if n == 0:
+        return _no_impact(ctx, bottomed)
     stopped_idx = np.nonzero((v <= STOP_VELOCITY_FRACTION * v0) & (t > 0.0))[0]
     i_stop = int(stopped_idx[0]) if stopped_idx.size else n - 1
     stroke = slice(0, i_stop + 1)

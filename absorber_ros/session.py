@@ -23,7 +23,7 @@ import enum
 import math
 import secrets
 from array import array
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Protocol
 
@@ -117,6 +117,7 @@ class PlantSession:
         self.plant_id = plant_id or new_plant_id()
         self.dt_ns = int(round(s.control.step * NS_PER_S))
         self.runs = 0
+        self.pub_k = 0
         self.state = State.IDLE
         self.run: ImpactRun | None = None
         self.abort_reason: str | None = None
@@ -133,7 +134,9 @@ class PlantSession:
         self.res: StepResult = self.run.start()
         self.c = Counters()
         self.latency_ns: array[int] = array("q")
-        self.signals: dict[int, tuple[float, ...]] = {}
+        self.early: dict[int, tuple[float, ...]] = {}
+        self.annotated = 0
+        self.ctrl_foreign = 0
         self.answered = False
         self.t0 = self.t_pub = now
         self.t_begin = now
@@ -148,10 +151,17 @@ class PlantSession:
 
     @property
     def k(self) -> int:
+        """The step of the sample that is out (the command being waited for answers it)."""
+        return self.pub_k
+
+    @property
+    def rows(self) -> int:
+        """Steps taken so far (rows of the trace)."""
         return self.run.k if self.run is not None else 0
 
     def _publish(self, res: StepResult, now: int) -> None:
         self.t_pub = now
+        self.pub_k = res.sample.step
         self.port.publish(res, self.run_tag)
 
     # ------------------------------------------------------------------ commands
@@ -209,7 +219,29 @@ class PlantSession:
             if tag != self.run_tag:
                 self.c.foreign += 1
                 return
-            self.signals[stamp_ns] = values
+            k, rem = divmod(stamp_ns, self.dt_ns)
+            if rem:
+                return
+            self._file_signals(k, values)
+
+    def _file_signals(self, k: int, values: tuple[float, ...]) -> None:
+        """Controller columns of row `k` (a_opt, dF, a_pred, stage, compute_us, fault, foreign), in place."""
+        from .topics import SIGNAL_FIELDS
+
+        run = self.run
+        assert run is not None
+        if len(values) < len(SIGNAL_FIELDS):
+            return
+        if k >= run.k:
+            self.early[k] = values  # ahead of its row (signals may overtake the command): filed at the finish
+            return
+        if not run.store.annotated(k):
+            self.annotated += 1
+        st = values[3] if math.isfinite(values[3]) and values[3] >= 0 else math.nan
+        run.store.annotate(k, values[0], values[1], values[2], st, values[4])
+        f = values[SIGNAL_FIELDS.index("foreign")]
+        if math.isfinite(f):
+            self.ctrl_foreign = max(self.ctrl_foreign, int(f))
 
     def _watchdog_command(self) -> ValveCommand:
         """A missed step: the last command for `hold_steps` steps, then the safe area."""
@@ -245,7 +277,9 @@ class PlantSession:
         """Everything that is due at wall time `now`: handshake repeats, realtime samples, timeouts, the
         watchdog, the end of the finishing grace."""
         if self.state is State.FINISHING:
-            have = all(k * self.dt_ns in self.signals for k in range(self.k))
+            for k in [k for k in self.early if k < self.rows]:
+                self._file_signals(k, self.early.pop(k))
+            have = self.annotated >= self.rows
             if have or not self.cfg.wait_for_signals or now >= self.finish_by:
                 self.state = State.DONE
             return
@@ -311,11 +345,11 @@ class PlantSession:
 
     def faults(self) -> Faults:
         c = self.c
-        return Faults(bad_commands=c.bad, late_commands=c.late, clamped_commands=0, foreign_messages=c.foreign,
-                      safe_fallback_steps=c.safe)
+        return Faults(bad_commands=c.bad, late_commands=c.late, clamped_commands=0,
+                      foreign_messages=c.foreign + self.ctrl_foreign, safe_fallback_steps=c.safe)
 
     def timing(self, wall_s: float) -> Timing:
-        steps = self.k
+        steps = self.rows
         rt = self.cfg.pacing is Pacing.REALTIME
         return Timing(timing=str(self.cfg.pacing), real_time_factor=self.cfg.real_time_factor if rt else None,
                       period_us=self._period_ns() * 1e-3 if rt else None, missed_deadlines=self.c.missed,
@@ -324,15 +358,11 @@ class PlantSession:
                       overruns=self.c.overruns, wall_time_s=wall_s,
                       steps_per_wall_s=steps / wall_s if wall_s > 0 else None)
 
-    def finish(self, controller: str, wall_s: float, signal_fields: int,
-               stage_of: Callable[[float], str] | None = None) -> tuple[Trace, RunSummary]:
+    def finish(self, controller: str, wall_s: float) -> tuple[Trace, RunSummary]:
         """The trace (controller columns from the signals received) and the summary of the run."""
         run = self.run
         assert run is not None
-        for k in range(run.k):
-            sig = self.signals.get(k * self.dt_ns)
-            if sig is not None and len(sig) >= signal_fields:
-                st = sig[3] if math.isfinite(sig[3]) and sig[3] >= 0 else math.nan
-                run.store.annotate(k, sig[0], sig[1], sig[2], st, sig[4])
+        for k in [k for k in self.early if k < run.k]:
+            self._file_signals(k, self.early.pop(k))
         aborted = self.abort_reason if self.state in (State.ABORTED, State.FAILED) else None
         return run.finish(controller, timing=self.timing(wall_s), faults=self.faults(), aborted=aborted)

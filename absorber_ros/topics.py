@@ -47,8 +47,9 @@ TRUTH_FIELDS = ("u", "v", "a", "p1", "p2", "T1", "T2", "m1", "m2", "Av", "F_pneu
                 "F_abs", "mass", "energy", "impacted", "bottomed")
 """Names (JointState.name) and order of the ground-truth vector, SI units (K for temperatures)."""
 
-SIGNAL_FIELDS = ("a_opt", "dF", "a_pred", "stage", "compute_us", "fault")
-"""Names and order of the controller's signal vector; `stage` indexes control.STAGES, `fault` is 0/1."""
+SIGNAL_FIELDS = ("a_opt", "dF", "a_pred", "stage", "compute_us", "fault", "foreign")
+"""Names and order of the controller's signal vector; `stage` indexes control.STAGES, `fault` is 0/1,
+`foreign` counts the sensor messages from other runs the controller dropped so far."""
 
 NS = "/absorber"
 

@@ -155,7 +155,8 @@ class ControllerNode(Node):
         self.pub_cmd.publish(self.cmd_msg.fill(ns, prof, tag))
         st = STAGES.index(out.stage) if out.stage in STAGES else -1
         fault = bool(out.fault) or bool(reason)
-        self.pub_sig.publish(self.sig_msg.fill(ns, (out.a_opt, out.dF, out.a_pred, float(st), us, float(fault)),
+        self.pub_sig.publish(self.sig_msg.fill(ns, (out.a_opt, out.dF, out.a_pred, float(st), us, float(fault),
+                                                     float(self.asm.n.foreign)),
                                                tag))
         self.steps += 1
         bad = [SENSOR_CHANNELS[j] for j, x in enumerate(vals) if not math.isfinite(x)]

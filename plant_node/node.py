@@ -40,7 +40,6 @@ from absorber_ros.ros.schema import PLANT_PARAMS
 from absorber_ros.safety import safe_area_for
 from absorber_ros.session import Pacing, PlantSession, SessionConfig, State, hold_steps_default
 from absorber_ros.summary import json_clean
-from absorber_ros.topics import SIGNAL_FIELDS
 
 SENSOR_TOPICS = (("sensors/p1", FluidPressure), ("sensors/p2", FluidPressure), ("sensors/T1", Temperature),
                  ("sensors/T2", Temperature), ("sensors/acceleration", AccelStamped),
@@ -104,7 +103,6 @@ class PlantNode(Node):
         self.loop_subs = [self.create_subscription(JointTrajectory, relative(cmd.name), self._on_command,
                                                    qos(cmd.qos), raw=True)]
         self.cmd_topic = self.resolve_topic_name(relative(cmd.name))
-        self.sensor_topic = self.resolve_topic_name(relative(spec("sensors/p1").name))
         sig = spec("controller/signals")
         self.loop_subs.append(self.create_subscription(JointState, relative(sig.name), self._on_signals,
                                                        qos(sig.qos)))
@@ -164,12 +162,10 @@ class PlantNode(Node):
         names = self.get_node_names_and_namespaces()
         plants = sum(1 for n, s in names if n == "plant_node" and s == ns)
         ctrls = sum(1 for n, s in names if n == "controller_node" and s == ns)
-        pubs = self.count_publishers(self.sensor_topic)
-        cmd_pubs = self.count_publishers(self.cmd_topic)
-        if plants <= 1 and pubs <= 1 and ctrls <= 1 and cmd_pubs <= 1:
+        if plants <= 1 and ctrls <= 1:
             return None
         dom = os.environ.get("ROS_DOMAIN_ID", "0")
-        what = (f"{plants} plant_node(s)" if plants > 1 or pubs > 1 else f"{max(ctrls, cmd_pubs)} controllers")
+        what = f"{plants} plant_node and {ctrls} controller_node processes"
         return (f"another absorber run is on ROS_DOMAIN_ID {dom}, namespace {ns} ({what} there): runs on one domain "
                 "and namespace mix their messages. Use another domain (absorber run --domain-id N) or namespace "
                 "(absorber run --namespace NS)")
@@ -311,7 +307,7 @@ class PlantNode(Node):
         wall = time.monotonic() - self.wall0
         label = self.cfg.controller_label or "unknown"
         aborted = sess.state is State.ABORTED
-        trace, summ = sess.finish(label, wall, len(SIGNAL_FIELDS))
+        trace, summ = sess.finish(label, wall)
         m = summ.to_dict()
         self.summary = m
         if self.cfg.out_dir:

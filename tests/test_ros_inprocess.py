@@ -105,7 +105,7 @@ def test_controller_that_raises_falls_back_to_the_safe_area(context: Context) ->
         rest = (s.rig.p01, s.rig.p02, s.rig.T01, s.rig.T02, 0.0, 0.0)
         for step in range(4):
             for i, v in enumerate(rest):
-                node._on_value(step * 100_000, i, v)  # noqa: SLF001 - the subscription callbacks' entry
+                node.asm.add(step * 100_000, i, v, "cafe0001-1", step)  # what the subscription callbacks call
         assert [c[1] for c in sent] == [[20e-6], [4e-6], [1e-6, 2e-6, 3e-6], [20e-6]]
         assert sent[2][2] == [0, 50_000, 100_000]  # points spaced over dt
         warn = [d for d in diags if d.level == b"\x01"]

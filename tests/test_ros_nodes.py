@@ -17,7 +17,7 @@ os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 rclpy = pytest.importorskip("rclpy")
 
 from absorber_ros.control import ControllerConfig, controller_names, make_controller  # noqa: E402
-from absorber_ros.launcher import RunConfig, RunError, run_nodes  # noqa: E402
+from absorber_ros.launcher import RunConfig, RunRefused, run_nodes  # noqa: E402
 from absorber_ros.params import load_scenario  # noqa: E402
 from absorber_ros.physics.plant import SensorSample  # noqa: E402
 from absorber_ros.ros.graph import ROS_INTERNAL, Probe, next_domain_id, wait_for_topics  # noqa: E402
@@ -197,13 +197,15 @@ def test_bad_scenario_or_parameter_exits_nonzero_naming_it() -> None:
     assert r.returncode == 2 and "`impact.velocity`" in r.stderr
 
 
-def test_launcher_reports_a_crashed_node(tmp_path: Path) -> None:
+def test_launcher_refuses_what_a_node_refuses_and_writes_nothing(tmp_path: Path) -> None:
     os.environ["ROS_DOMAIN_ID"] = str(next_domain_id())
-    cfg = RunConfig(out_dir=tmp_path, timeout=30.0, controller_params={"strategy": "no_such_strategy"})
-    with pytest.raises(RunError) as ei:
+    out = tmp_path / "run"
+    cfg = RunConfig(out_dir=out, timeout=30.0, controller_params={"strategy": "no_such_strategy"})
+    with pytest.raises(RunRefused) as ei:
         run_nodes(cfg)
     msg = str(ei.value)
-    assert "controller_node exited with code 2" in msg and "`strategy`" in msg
+    assert "`strategy`" in msg and "nothing was written" in msg
+    assert list(tmp_path.iterdir()) == []  # no run folder, no staging folder
 
 
 def _sensor_msgs(ns: int, vals: tuple[float, ...]) -> list[tuple[str, object]]:
@@ -313,11 +315,13 @@ def test_plant_refuses_malformed_commands_and_keeps_running(tmp_path: Path) -> N
             def answer(m: FluidPressure) -> None:
                 ns = stamp_ns(m.header.stamp)
                 k = ns // 100_000
+                run_id = m.header.frame_id.split("/")[0]  # the contract: answer in the sample's run
                 if k in bad:
                     bad[k].header.stamp = m.header.stamp
+                    bad[k].header.frame_id = f"{run_id}/valve"
                     pub.publish(bad[k])
                 else:
-                    pub.publish(cm.fill(ns, (5e-6,)))
+                    pub.publish(cm.fill(ns, (5e-6,), run_id))
 
             subs = [n.create_subscription(t, f"{NS}/{k}", answer if k == "sensors/p1" else (lambda m: None),
                                           qos(spec(k).qos)) for k, t in types.items()]
