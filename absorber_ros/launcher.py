@@ -205,7 +205,7 @@ def run_nodes(cfg: RunConfig, extra: Sequence[ProcessSpec] | None = None,
     out = Path(cfg.out_dir) if cfg.out_dir is not None else default_run_dir(cfg.scenario, cfg.controller)
     check_run_dir(out, cfg.overwrite)
     out.parent.mkdir(parents=True, exist_ok=True)
-    staging = out.with_name(f".{out.name}.partial-{os.getpid()}")
+    staging = out.with_name(f"{out.name}.partial-{os.getpid()}")
     shutil.rmtree(staging, ignore_errors=True)
     staging.mkdir()
     try:

@@ -27,6 +27,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Protocol
 
+from .assembly import split_tag
 from .lifecycle import ImpactRun
 from .params import Scenario
 from .physics.plant import Plant, StepResult, ValveCommand
@@ -75,6 +76,8 @@ class SessionConfig:
     signal_grace_s: float = 0.5
     handshake_repeat_s: float = 0.25
     wait_for_signals: bool = True
+    where: str = ""
+    """Where the rig runs (domain, namespace) and how to move, for the message when another run shows up."""
 
 
 def hold_steps_default(dt: float) -> int:
@@ -188,6 +191,10 @@ class PlantSession:
             return Verdict.IGNORED
         if tag != self.run_tag:
             self.c.foreign += 1
+            plant, num = split_tag(tag)
+            if num >= 0 and plant != self.plant_id:  # another plant's controller answers on this topic: runs mix
+                self.abort(f"another absorber run (run id {tag}) is answering on this rig's topics; {self.cfg.where}")
+                return Verdict.FOREIGN
             if self.c.foreign == 1 or self.c.foreign % 1000 == 0:
                 self.port.report("warn", f"{self.c.foreign} foreign valve command(s) dropped (run id {tag!r}, "
                                  f"expected {self.run_tag!r}): another node publishes on this rig's command topic")

@@ -47,8 +47,6 @@ SENSOR_TOPICS = (("sensors/p1", FluidPressure), ("sensors/p2", FluidPressure), (
 NAME = "absorber_ros: plant_node"
 EXECUTOR_SLACK_NS = 1_000_000
 """Realtime: the executor runs mid-run only when the next sample is due at least this far ahead."""
-PEER_CHECK_S = 1.0
-"""How often a running plant looks for a second plant or controller on its domain and namespace."""
 
 
 @dataclass(frozen=True)
@@ -67,13 +65,13 @@ class PlantConfig:
     diagnostics_period: int
 
     @classmethod
-    def read(cls, node: Node, s: Scenario, safe_area: float) -> PlantConfig:
+    def read(cls, node: Node, s: Scenario, safe_area: float, where: str = "") -> PlantConfig:
         v = {sp.name: rp.value(node, sp.name) for sp in PLANT_PARAMS}
         hold = int(v["hold_steps"]) or hold_steps_default(s.control.step)
         sess = SessionConfig(pacing=Pacing(str(v["timing"])), real_time_factor=float(v["real_time_factor"]),
                              command_timeout_s=float(v["command_timeout"]), hold_steps=hold, safe_area=safe_area,
                              abort_after_s=float(v["abort_after"]), start_timeout_s=float(v["start_timeout"]),
-                             wait_for_signals=bool(v["record_signals"]))
+                             wait_for_signals=bool(v["record_signals"]), where=where)
         return cls(sess, int(v["wait_for_subscribers"]), bool(v["wait_for_controller"]), bool(v["auto_start"]),
                    bool(v["exit_when_done"]), str(v["out_dir"]), str(v["controller_label"]),
                    bool(v["record_signals"]), str(v["executor"]), int(v["diagnostics_period"]))
@@ -103,6 +101,7 @@ class PlantNode(Node):
         self.loop_subs = [self.create_subscription(JointTrajectory, relative(cmd.name), self._on_command,
                                                    qos(cmd.qos), raw=True)]
         self.cmd_topic = self.resolve_topic_name(relative(cmd.name))
+        self.sensor_topic = self.resolve_topic_name(relative(spec("sensors/p1").name))
         sig = spec("controller/signals")
         self.loop_subs.append(self.create_subscription(JointState, relative(sig.name), self._on_signals,
                                                        qos(sig.qos)))
@@ -114,11 +113,11 @@ class PlantNode(Node):
         self._setup(self.s)
         self._watch = self.create_timer(0.005, self._on_watch, clock=self._steady)
         self._start_wall = time.monotonic()
-        self._last_peer_check = 0.0
         self.last_diag_k = -1
         self.summary: dict[str, Any] | None = None
         self.waiting = self.cfg.auto_start
         self._parent_gone = False
+        self._written = 0
         watch_parent(self._on_parent_death)
         self.get_logger().info(f"scenario {self.s.name}: dt {self.s.control.step:g} s, timing "
                                f"{self.cfg.session.pacing}, safe area {self.cfg.session.safe_area * 1e6:.3f} mm², "
@@ -132,7 +131,7 @@ class PlantNode(Node):
         warm = plant.warm_up()
         if warm > 0.01:
             self.get_logger().info(f"plant kernel ready ({warm:.2f} s to compile or load)")
-        self.cfg = PlantConfig.read(self, s, safe_area_for(s))
+        self.cfg = PlantConfig.read(self, s, safe_area_for(s), self._where())
         self.dt_ns = dt_ns_of(s.control.step)
         sp = s.sensors
         self.msgs = SensorMessages([sp.pressure.noise ** 2, sp.pressure.noise ** 2, sp.temperature.noise ** 2,
@@ -156,35 +155,40 @@ class PlantNode(Node):
                 return False
         return not ctrl or self.loop_subs[0].get_publisher_count() >= 1  # matched, not just in the graph
 
-    def _peer_problem(self) -> str | None:
-        """Another plant or controller on this domain and namespace: the runs would mix."""
+    def _peer_problem(self, starting: bool = False) -> str | None:
+        """Another plant or controller on this domain and namespace: the runs would mix. Before a run,
+        a second publisher of the sensor topics counts too (a node name may still be undiscovered)."""
         ns = self.get_namespace()
         names = self.get_node_names_and_namespaces()
         plants = sum(1 for n, s in names if n == "plant_node" and s == ns)
         ctrls = sum(1 for n, s in names if n == "controller_node" and s == ns)
+        if starting:
+            plants = max(plants, self.sensor_pubs[0].get_subscription_count() and
+                         self.count_publishers(self.sensor_topic))
         if plants <= 1 and ctrls <= 1:
             return None
+        return f"another absorber run is on {self._where()} ({plants} plant_node and {ctrls} controller_node there)"
+
+    def _where(self) -> str:
         dom = os.environ.get("ROS_DOMAIN_ID", "0")
-        what = f"{plants} plant_node and {ctrls} controller_node processes"
-        return (f"another absorber run is on ROS_DOMAIN_ID {dom}, namespace {ns} ({what} there): runs on one domain "
-                "and namespace mix their messages. Use another domain (absorber run --domain-id N) or namespace "
-                "(absorber run --namespace NS)")
+        return (f"ROS_DOMAIN_ID {dom}, namespace {self.get_namespace()}: runs on one domain and namespace mix their "
+                "messages. Use another domain (absorber run --domain-id N) or namespace (absorber run --namespace NS)")
 
     def _begin(self) -> None:
         if self._pending is not None or self._params_changed:
             self._setup(self._pending if self._pending is not None else self.s)
             self._pending = None
             self._params_changed = False
-        problem = self._peer_problem()
+        problem = self._peer_problem(starting=True)
         if problem is not None:
             self._refuse(problem)
             return
         self.waiting = False
         self.summary = None
         self.wall0 = time.monotonic()
-        self._last_peer_check = self.wall0
         self.session.begin(time.perf_counter_ns())
         self._diag("ok", f"run {self.session.run_tag} started", force=True)
+        self.get_logger().info(f"run {self.session.run_tag} started")
 
     # ------------------------------------------------------------------ Port (what the session asks)
     def publish(self, res: StepResult, run_tag: str) -> None:
@@ -255,14 +259,6 @@ class PlantNode(Node):
         if sess.state in (State.RUNNING, State.FINISHING):
             sess.tick(time.perf_counter_ns())
             self._after_session()
-            now = time.monotonic()
-            if sess.state is State.RUNNING and now - self._last_peer_check > PEER_CHECK_S \
-                    and sess.has_slack(time.perf_counter_ns(), EXECUTOR_SLACK_NS):
-                self._last_peer_check = now
-                problem = self._peer_problem()
-                if problem is not None:
-                    sess.abort(problem)
-                    self._after_session()
 
     def _refuse(self, reason: str) -> None:
         """Refused before the run began: nothing written, exit 2."""
@@ -280,11 +276,11 @@ class PlantNode(Node):
         self._shutdown_soon()
 
     def _on_parent_death(self) -> None:
-        """The launcher died (watch thread): abort the run so it is written, then stop."""
+        """The launcher died (watch thread): stop; `destroy_node` writes the run, marked aborted."""
         self._parent_gone = True
-        self.session.abort("the launching process died")
-        if self.session.state not in (State.ABORTED,):
-            self._shutdown()
+        if self.state in (State.RUNNING, State.FINISHING):
+            self.session.abort("the launching process died")
+        self._shutdown()
 
     def _write(self, d: Path, trace: Any, summary: dict[str, Any]) -> None:
         d.mkdir(parents=True, exist_ok=True)
@@ -295,15 +291,26 @@ class PlantNode(Node):
         tmp.write_text(json.dumps(json_clean(summary), indent=2))
         tmp.replace(d / "summary.json")
 
-    def _finish(self) -> None:
+    def destroy_node(self) -> None:
+        """A stop mid-run (SIGINT, SIGTERM, the launcher's death) still writes the run, marked aborted."""
         sess = self.session
+        if sess.runs and self._written != sess.runs and sess.state in (State.RUNNING, State.FINISHING,
+                                                                        State.ABORTED):
+            sess.abort("the plant was stopped mid-run (signal or shutdown)")
+            self._finish(publish=False)
+        super().destroy_node()
+
+    def _finish(self, publish: bool = True) -> None:
+        sess = self.session
+        self._written = sess.runs
         res = sess.res
-        # the final state closes the recorded run: truth, actual opening and clock only (no sensor
-        # sample, so the controller is not asked for another command)
-        self.msgs.fill(res.sample.step * self.dt_ns, res.sample, res.truth)
-        self.pub_clock.publish(self.msgs.clock)
-        self.pub_truth.publish(self.msgs.truth)
-        self.pub_actual.publish(self.msgs.actual)
+        if publish and self.context.ok():
+            # the final state closes the recorded run: truth, actual opening and clock only (no sensor
+            # sample, so the controller is not asked for another command)
+            self.msgs.fill(res.sample.step * self.dt_ns, res.sample, res.truth)
+            self.pub_clock.publish(self.msgs.clock)
+            self.pub_truth.publish(self.msgs.truth)
+            self.pub_actual.publish(self.msgs.actual)
         wall = time.monotonic() - self.wall0
         label = self.cfg.controller_label or "unknown"
         aborted = sess.state is State.ABORTED
@@ -320,7 +327,8 @@ class PlantNode(Node):
         missed = summ.timing.missed_deadlines if summ.timing else 0
         if aborted:
             self.exit_code = 1
-            self._diag("error", f"run aborted after {steps} steps: {sess.abort_reason}", force=True)
+            if publish and self.context.ok():
+                self._diag("error", f"run aborted after {steps} steps: {sess.abort_reason}", force=True)
             self.get_logger().error(f"run aborted after {steps} steps: {sess.abort_reason}")
         else:
             self._diag("ok" if missed == 0 else "warn", f"run complete: {steps} steps, {missed} missed deadlines",
@@ -333,6 +341,8 @@ class PlantNode(Node):
                 self.get_logger().warn(f"the wall period dt / real_time_factor ({t.period_us:.0f} us) is shorter "
                                        f"than the loop's sensor-to-command latency (median {t.latency_us.median:.0f}"
                                        " us): lower real_time_factor or raise control.step")
+        if not publish:
+            return
         if self.cfg.exit_when_done or self._parent_gone:
             self._shutdown_soon()
         else:

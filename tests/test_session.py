@@ -49,7 +49,7 @@ def test_foreign_and_late_commands_are_counted_never_applied():
     sess, port = session()
     sess.begin(0)
     answer(sess, 1)
-    assert answer(sess, 2, tag="deadbeef-1") is Verdict.FOREIGN
+    assert answer(sess, 2, tag="not-a-run") is Verdict.FOREIGN
     assert answer(sess, 3, tag="") is Verdict.FOREIGN  # an untagged command (a stray publisher)
     assert sess.on_command(0, sess.run_tag, (1e-6,), 4) is Verdict.LATE  # stamp of step 0, step 1 is due
     assert sess.k == 1 and sess.c.foreign == 2 and sess.c.late == 1
@@ -139,3 +139,12 @@ def test_a_complete_run_finishes_after_the_signals(pacing):
     assert summ.run.complete and summ.run.aborted is None
     assert summ.run.controller_step_us.median == 5.0 and trace["ctrl_a_opt"][0] == 1.0
     assert summ.faults.foreign_messages == 4  # what the controller reports it dropped
+
+
+def test_another_plants_controller_on_the_topic_aborts_the_run():
+    sess, port = session()
+    sess.begin(0)
+    answer(sess, 1)
+    assert answer(sess, 2, tag="deadbeef-1") is Verdict.FOREIGN  # a second rig's run answers here: they mix
+    assert sess.state is State.ABORTED and "deadbeef-1" in sess.abort_reason
+    assert answer(sess, 3, tag="cafe0001-7") is Verdict.IGNORED  # (an earlier run of this plant is not a rival)

@@ -1,0 +1,298 @@
+"""Issue 9, the ROS-process half: runs never mix, fail safe, nothing lost (real processes, own domains)."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import os
+import signal
+import time
+from pathlib import Path
+
+import pytest
+from support import absorber, pids_with, running_plant, start, summary, wait_for
+
+from absorber_ros.params import load_scenario
+from absorber_ros.ros.graph import next_domain_id
+from absorber_ros.sim import simulate
+
+pytestmark = pytest.mark.ros
+
+
+def _tree_digest(d: Path) -> dict[str, str]:
+    return {str(p.relative_to(d)): hashlib.sha256(p.read_bytes()).hexdigest() for p in sorted(d.rglob("*"))
+            if p.is_file()}
+
+
+@pytest.fixture(scope="module")
+def earlier_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("earlier") / "run"
+    r = absorber(next_domain_id(), "run", "--controller", "passive", "--out", str(out), "--json")
+    assert r.returncode == 0, r.stderr
+    return out
+
+
+def test_out_holding_a_run_is_refused_untouched(earlier_run, tmp_path):
+    before = _tree_digest(earlier_run)
+    for extra in ((), ("--command-timeout", "-1"), ("--timeout", "nan")):
+        r = absorber(next_domain_id(), "run", "--out", str(earlier_run), *extra)
+        assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
+        assert _tree_digest(earlier_run) == before, extra
+    assert "--overwrite" in absorber(next_domain_id(), "run", "--out", str(earlier_run)).stderr
+    assert sorted(p.name for p in earlier_run.parent.iterdir()) == ["run"]  # no staging folder left behind
+
+
+def test_overwrite_replaces_the_run_as_a_whole(earlier_run, tmp_path):
+    out = tmp_path / "run"
+    out.mkdir()
+    (out / "notes_from_an_old_run.txt").write_text("old")
+    r = absorber(next_domain_id(), "run", "--controller", "passive", "--out", str(out), "--overwrite", "--json",
+                 "--no-record")
+    assert r.returncode == 0, r.stderr
+    assert not (out / "notes_from_an_old_run.txt").exists() and (out / "summary.json").is_file()
+    assert summary(out)["complete"] is True
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run"]
+
+
+@pytest.mark.parametrize("flags, word", [
+    (("--timeout", "nan"), "--timeout"), (("--timeout", "-1"), "--timeout"),
+    (("--real-time-factor", "1000"), "--real-time-factor"), (("--real-time-factor", "inf"), "--real-time-factor"),
+    (("--command-timeout", "0"), "--command-timeout"), (("--abort-after", "nan"), "--abort-after"),
+    (("--domain-id", "300"), "--domain-id"), (("--namespace", "2bad-ns"), "--namespace"),
+    (("--set", "impact.mass=-1.0"), "impact.mass"),
+])
+def test_bad_flags_are_refused_before_anything_is_written(tmp_path, flags, word):
+    out = tmp_path / "new_run"
+    r = absorber(next_domain_id(), "run", "--out", str(out), *flags, cwd=tmp_path)
+    assert r.returncode == 2 and word in r.stderr and "Traceback" not in r.stderr, r.stderr
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_wrong_kind_of_output_path_is_refused(tmp_path):
+    f = tmp_path / "a_file"
+    f.write_text("x")
+    for out in (f, f / "sub"):
+        r = absorber(next_domain_id(), "run", "--out", str(out))
+        assert r.returncode == 2 and "Traceback" not in r.stderr and str(f) in r.stderr, r.stderr
+    assert f.read_text() == "x"
+
+
+def test_without_out_the_run_goes_to_runs_in_the_current_folder(tmp_path):
+    r = absorber(next_domain_id(), "run", "--controller", "passive", "--no-record", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    (run,) = (tmp_path / "runs").iterdir()
+    assert run.name.endswith("_default_passive") and (run / "summary.json").is_file()
+    assert str(run) in r.stdout
+
+
+def test_second_run_on_the_same_domain_is_refused_and_the_first_is_unharmed(tmp_path):
+    dom = next_domain_id()
+    a_out, b_out = tmp_path / "a", tmp_path / "b"
+    a = start(dom, "run", "--controller", "two_stage", "--timing", "realtime", "--real-time-factor", "0.002",
+              "--out", str(a_out), "--json", "--no-record")
+    try:
+        assert wait_for(lambda: running_plant(a_out), 60), "run A did not start"
+        r = absorber(dom, "run", "--set", "impact.mass=4.0", "--controller", "two_stage", "--out", str(b_out))
+        assert r.returncode == 2, r.stderr
+        assert f"ROS_DOMAIN_ID {dom}" in r.stderr and "/absorber" in r.stderr
+        assert "--domain-id" in r.stderr and "--namespace" in r.stderr
+        assert not b_out.exists() and not list(tmp_path.glob("b.partial-*"))
+        out, err = a.communicate(timeout=120)
+    finally:
+        if a.poll() is None:
+            a.kill()
+    assert a.returncode == 0, err
+    ref = simulate(load_scenario("default"), "two_stage").metrics
+    got = json.loads(out)
+    assert got["foreign_messages"] == 0 and got["steps"] == pytest.approx(ref["steps"], abs=3)
+    assert got["peak_deceleration"] == pytest.approx(ref["peak_deceleration"], rel=0.02)
+
+
+def test_two_namespaces_share_a_domain_without_mixing(tmp_path):
+    dom = next_domain_id()
+    runs = {ns: start(dom, "run", "--namespace", ns, "--controller", c, "--set", f"impact.mass={m}",
+                      "--out", str(tmp_path / ns), "--json")
+            for ns, c, m in (("rig_a", "two_stage", 5.0), ("rig_b", "assumed_kinematics", 4.0))}
+    docs = {}
+    for ns, p in runs.items():
+        out, err = p.communicate(timeout=180)
+        assert p.returncode == 0, err
+        docs[ns] = json.loads(out)
+    for ns, c, m in (("rig_a", "two_stage", 5.0), ("rig_b", "assumed_kinematics", 4.0)):
+        ref = simulate(load_scenario("default", {"impact.mass": m}), c).metrics
+        assert docs[ns]["steps"] == ref["steps"] and docs[ns]["peak_deceleration"] == pytest.approx(
+            ref["peak_deceleration"], rel=1e-9), ns
+        rec = docs[ns]["recorded_counts"]
+        assert f"/{ns}/clock" in rec and all(t.startswith(f"/{ns}/") for t in rec), rec
+
+
+def _probe_publish_foreign_p1(dom: int, out: Path) -> int:
+    """Publish one FluidPressure stamped 0 (no run id) on the rig's p1 while the run is mid-impact."""
+    from sensor_msgs.msg import FluidPressure
+
+    from absorber_ros.ros.convert import qos, spec
+    from absorber_ros.ros.graph import Probe
+
+    with Probe(dom, "stray_publisher") as probe:
+        pub = probe.node.create_publisher(FluidPressure, "/absorber/sensors/p1", qos(spec("sensors/p1").qos))
+        assert probe.spin_until(lambda: pub.get_subscription_count() > 0, 20)
+        time.sleep(0.5)  # mid-impact at real_time_factor 0.005 (the run takes ~8 s of wall time)
+        pub.publish(FluidPressure(fluid_pressure=3.0e5))
+        probe.spin_until(lambda: False, 0.3)
+    return 1
+
+
+def test_a_stray_stamp_zero_message_does_not_reset_the_controller(tmp_path):
+    dom = next_domain_id()
+    out = tmp_path / "run"
+    p = start(dom, "run", "--timing", "realtime", "--real-time-factor", "0.005", "--out", str(out), "--json",
+              "--no-record")
+    try:
+        assert wait_for(lambda: running_plant(out), 60)
+        _probe_publish_foreign_p1(dom, out)
+        o, err = p.communicate(timeout=120)
+    finally:
+        if p.poll() is None:
+            p.kill()
+    assert p.returncode == 0, err
+    d = json.loads(o)
+    assert d["foreign_messages"] >= 1 and not d["bottomed"] and d["optimality_ratio"] < 1.05, d
+
+
+def test_foreign_commands_are_dropped_and_counted(tmp_path):
+    """A foreign node answers every sample with a well-formed but absurd command (no run id)."""
+    import threading
+
+    from sensor_msgs.msg import FluidPressure
+    from trajectory_msgs.msg import JointTrajectory
+
+    from absorber_ros.ros.convert import CommandMessage, qos, spec, stamp_ns
+    from absorber_ros.ros.graph import Probe
+
+    dom = next_domain_id()
+    out = tmp_path / "run"
+    with Probe(dom, "foreign_controller") as probe:
+        n = probe.node
+        pub = n.create_publisher(JointTrajectory, "/absorber/valve/command", qos(spec("valve/command").qos))
+        cm = CommandMessage(1e-4)
+        sent = [0]
+
+        def answer(m: FluidPressure) -> None:
+            sent[0] += 1
+            pub.publish(cm.fill(stamp_ns(m.header.stamp), (-1.0 if sent[0] % 2 else 1e30,)))
+
+        n.create_subscription(FluidPressure, "/absorber/sensors/p1", answer, qos(spec("sensors/p1").qos))
+        p = start(dom, "run", "--out", str(out), "--json", "--no-record")
+        stop = threading.Event()
+        th = threading.Thread(target=lambda: probe.spin_until(stop.is_set, 120), daemon=True)
+        th.start()
+        try:
+            o, err = p.communicate(timeout=120)
+        finally:
+            stop.set()
+            th.join(5)
+    assert p.returncode == 0, err
+    d = json.loads(o)
+    assert sent[0] > 100 and d["foreign_messages"] >= 100 and d["clamped_commands"] == 0, d
+    assert not d["bottomed"] and d["optimality_ratio"] < 1.02, d
+
+
+def test_controller_stall_mid_impact_falls_back_to_the_safe_area(tmp_path):
+    dom = next_domain_id()
+    out = tmp_path / "run"
+    p = start(dom, "run", "--timing", "realtime", "--real-time-factor", "0.01", "--out", str(out), "--json",
+              "--no-record")
+    try:
+        assert wait_for(lambda: running_plant(out), 60)
+        time.sleep(0.5)  # 0.05 s of wall = 0.5 ms simulated at 0.01: the stroke is under way
+        (ctrl,) = [pid for pid in pids_with(str(out)) if pid in pids_with("controller_node")]
+        os.kill(ctrl, signal.SIGSTOP)
+        time.sleep(1.0)
+        os.kill(ctrl, signal.SIGCONT)
+        o, err = p.communicate(timeout=120)
+    finally:
+        if p.poll() is None:
+            p.kill()
+    assert p.returncode == 0, err
+    d = json.loads(o)
+    assert d["missed_deadlines"] >= 50 and d["safe_fallback_steps"] >= 40, d
+    assert not d["bottomed"] and d["max_displacement"] < 0.09, d
+
+
+def test_killed_launcher_takes_its_nodes_and_recorder_with_it(tmp_path):
+    dom = next_domain_id()
+    out = tmp_path / "run"
+    p = start(dom, "run", "--timing", "realtime", "--real-time-factor", "0.01", "--out", str(out))
+    assert wait_for(lambda: running_plant(out), 60)
+    kids = pids_with(str(out))
+    assert len(kids) >= 3, kids  # controller, recorder, plant
+    p.send_signal(signal.SIGKILL)
+    p.wait(5)
+    assert wait_for(lambda: not pids_with(str(out)), 5.0), f"orphans: {pids_with(str(out))}"
+    (staged,) = tmp_path.glob("run.partial-*")
+    s = summary(staged)
+    assert s["complete"] is False and "launching process died" in s["aborted"]
+    from absorber_ros.recording import open_recording
+
+    rec = open_recording(staged / "run.mcap")
+    assert sum(rec.counts().values()) > 0
+
+
+def test_reset_mid_run_ends_the_launcher_at_once(tmp_path):
+    from std_srvs.srv import Trigger
+
+    from absorber_ros.ros.graph import Probe
+
+    dom = next_domain_id()
+    out = tmp_path / "run"
+    p = start(dom, "run", "--timing", "realtime", "--real-time-factor", "0.01", "--out", str(out), "--no-record")
+    try:
+        assert wait_for(lambda: running_plant(out), 60)
+        with Probe(dom, "resetter") as probe:
+            cli = probe.node.create_client(Trigger, "/absorber/reset")
+            assert cli.wait_for_service(timeout_sec=20)
+            fut = cli.call_async(Trigger.Request())
+            assert probe.spin_until(fut.done, 20)
+        t0 = time.monotonic()
+        o, err = p.communicate(timeout=30)
+    finally:
+        if p.poll() is None:
+            p.kill()
+    assert p.returncode == 1 and "run aborted by reset" in err, err
+    assert time.monotonic() - t0 < 15
+    s = summary(out)
+    assert s["complete"] is False and s["aborted"] == "run aborted by reset"
+
+
+def test_standalone_plant_aborts_when_its_controller_dies(tmp_path):
+    """The README's two-terminal way, controller killed mid-run: the plant aborts after abort_after."""
+    import subprocess
+
+    from support import PY, env
+
+    dom = next_domain_id()
+    e = env(dom)
+    ctrl = subprocess.Popen([PY, "-m", "controller_node", "--ros-args", "-p", "use_sim_time:=true"], env=e,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    plant = subprocess.Popen([PY, "-m", "plant_node", "--ros-args", "-p", f"out_dir:={tmp_path}", "-p",
+                              "auto_start:=true", "-p", "exit_when_done:=true", "-p", "timing:=realtime", "-p",
+                              "real_time_factor:=0.01", "-p", "abort_after:=1.0"], env=e,
+                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        line = ""
+        t_end = time.monotonic() + 60
+        while " started" not in line and time.monotonic() < t_end:
+            line = plant.stdout.readline()
+        time.sleep(0.3)
+        ctrl.kill()
+        plant.wait(30)
+    finally:
+        for q in (ctrl, plant):
+            if q.poll() is None:
+                q.kill()
+    assert plant.returncode == 1
+    s = json.loads((tmp_path / "summary.json").read_text())
+    assert s["complete"] is False and "abort_after" in s["aborted"] and s["safe_fallback_steps"] > 0
+    assert (tmp_path / "trace.csv").is_file()
+    assert not math.isnan(s["max_displacement"])
