@@ -128,12 +128,21 @@ def absorber(*args: str) -> subprocess.CompletedProcess:
 
 
 def test_sim_cli_reports_controller_metrics():
+    """`absorber sim --json` reports the numbers of the in-process run, and they say the controller works."""
     r = absorber("sim", "--controller", "assumed_kinematics", "--json")
     assert r.returncode == 0, r.stderr
     m = json.loads(r.stdout)
-    for k in ("tracking_rms", "plateau_flatness", "valve_switches", "rebound_velocity"):
-        assert k in m
-    assert set(m["controller_step_us"]) == {"median", "p99", "max"} and m["controller_step_us"]["median"] > 0
+    ref = simulate(scenario("default"), "assumed_kinematics").metrics
+    for k in ("tracking_rms", "tracking_integral", "plateau_flatness", "rebound_velocity", "valve_total_variation",
+              "peak_deceleration", "optimality_ratio", "energy_absorbed_fraction", "stop_time"):
+        assert m[k] == pytest.approx(ref[k], rel=1e-12, abs=0.0), k
+    assert m["valve_switches"] == ref["valve_switches"] and type(m["valve_switches"]) is int
+    us = m["controller_step_us"]
+    assert 0.0 < us["median"] <= us["p99"] <= us["max"]
+    # the KOC is tracked: error within 0.1 % of the plateau level, force flat to 2 %, little rebound
+    assert m["tracking_rms"] < 1e-3 * m["feasible_optimum_deceleration"]
+    assert m["plateau_flatness"] < 0.02
+    assert 0.0 < m["rebound_velocity"] < 0.01 * scenario("default").impact.velocity
     assert m["optimality_ratio"] < 1.01
 
 
