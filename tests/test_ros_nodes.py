@@ -171,7 +171,20 @@ def test_realtime_run_completes(tmp_path: Path) -> None:
     # a whole impact; missed deadlines (held valve) on a busy machine may move the stop by a step or two
     n_sim = simulate(load_scenario("default")).metrics["steps"]
     assert s["timing"] == "realtime" and abs(s["steps"] - n_sim) <= 0.05 * n_sim, (s["steps"], n_sim)
-    assert 0 <= s["missed_deadlines"] <= s["steps"] and s["latency_us"]["median"] > 0.0
+    # the miss count, the listed steps and the share agree, and a missed step held the last opening
+    missed, listed = s["missed_deadlines"], s["missed_steps"]
+    assert len(listed) == min(missed, 100) and listed == sorted(set(listed)), (missed, listed)
+    assert all(0 < k < s["steps"] for k in listed), listed
+    # `steps` counts the trace rows, the final state (no command) included; the share is per command
+    assert s["missed_deadline_share"] == pytest.approx(missed / (s["steps"] - 1), rel=1e-12)
+    import csv
+
+    with open(tmp_path / "trace.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    for k in listed:
+        held = float(rows[k - 1]["cmd_end"])
+        assert float(rows[k]["cmd_start"]) == float(rows[k]["cmd_end"]) == held, (k, rows[k])
+    assert 0.0 < s["latency_us"]["median"] <= s["latency_us"]["p99"] <= s["latency_us"]["max"]
     assert s["period_us"] == pytest.approx(1e-4 / 0.2 * 1e6)
     # with real_time_factor 0.2 a step takes 0.5 ms of wall time: the run cannot be faster than that
     assert s["wall_time_s"] >= 0.9 * (s["steps"] - 1) * 1e-4 / 0.2
