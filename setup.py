@@ -1,10 +1,15 @@
-"""ROS 2 shim: only the data_files colcon/ament need; all metadata lives in pyproject.toml."""
+"""ROS 2 shim: the data_files colcon/ament need; all other metadata lives in pyproject.toml.
+
+`license` is here (declared dynamic in pyproject.toml) because setuptools 68, the one of ROS 2 Jazzy,
+rejects the SPDX string `project.license = "Apache-2.0"`, and setuptools >= 77 warns on the table form.
+"""
 
 from glob import glob
 
 from setuptools import setup
 
 setup(
+    license="Apache-2.0",
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/absorber_ros"]),
         ("share/absorber_ros", ["package.xml", "pyproject.toml"]),

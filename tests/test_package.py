@@ -11,6 +11,8 @@ from pathlib import Path
 
 import pytest
 
+import absorber_ros
+
 ROOT = Path(__file__).resolve().parent.parent
 
 
@@ -22,8 +24,7 @@ def test_package_xml_is_valid_ament_python() -> None:
     deps = {d.name for d in pkg.exec_depends}
     assert {"rclpy", "sensor_msgs", "geometry_msgs", "trajectory_msgs", "std_srvs", "diagnostic_msgs",
             "rosgraph_msgs"} <= deps
-    version = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["version"]
-    assert pkg.version == version
+    assert pkg.version == absorber_ros.__version__  # the version's one home (tests/test_metadata.py)
 
 
 def test_console_scripts_and_bin_wrappers_point_at_the_node_mains() -> None:
