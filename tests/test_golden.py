@@ -11,6 +11,7 @@ from __future__ import annotations
 import importlib.util
 import math
 from pathlib import Path
+from types import ModuleType
 from typing import Any
 
 import numpy as np
@@ -23,7 +24,7 @@ ATOL_OF_COLUMN = 1e-12
 REGEN = "rerun `python tests/golden/regen.py` and commit tests/golden/ if this change is intended"
 
 
-def _load_regen():  # type: ignore[no-untyped-def]
+def _load_regen() -> ModuleType:
     spec = importlib.util.spec_from_file_location("golden_regen", GOLDEN / "regen.py")
     assert spec is not None and spec.loader is not None
     mod = importlib.util.module_from_spec(spec)
@@ -57,8 +58,12 @@ def same(a: Any, b: Any) -> bool:
     return a == b
 
 
+Fresh = tuple[str, dict[str, Any], dict[str, list[float]]]
+"""strategy, summary, trace columns of a run made now"""
+
+
 @pytest.fixture(scope="module", params=regen.strategies())
-def fresh(request: pytest.FixtureRequest) -> tuple[str, dict[str, Any], dict[str, list[float]]]:
+def fresh(request: pytest.FixtureRequest) -> Fresh:
     summary, trace = regen.capture(request.param)
     return request.param, summary, trace
 
@@ -73,7 +78,7 @@ def test_golden_files_are_small_and_cover_both_strategies() -> None:
             assert p.stat().st_size < 100_000
 
 
-def test_summary_matches_golden(fresh) -> None:  # type: ignore[no-untyped-def]
+def test_summary_matches_golden(fresh: Fresh) -> None:
     strategy, summary, _ = fresh
     want = by_leaf(regen.read_summary(strategy))
     have = by_leaf(summary)
@@ -84,7 +89,7 @@ def test_summary_matches_golden(fresh) -> None:  # type: ignore[no-untyped-def]
     assert not diff, f"{strategy}: summary differs from golden (golden, now): {diff}; {REGEN}"
 
 
-def test_trace_matches_golden(fresh) -> None:  # type: ignore[no-untyped-def]
+def test_trace_matches_golden(fresh: Fresh) -> None:
     strategy, _, trace = fresh
     want = regen.read_trace(strategy)
     assert list(want) == list(regen.TRACE_COLUMNS), REGEN

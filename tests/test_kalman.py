@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import importlib
 from types import ModuleType
+from typing import Any
 
 import numpy as np
 import pytest
@@ -37,39 +38,39 @@ IU = np.triu_indices(4)
 """The estimator stores P as its upper triangle, row by row: uu uv uF ud vv vF vd FF Fd dd."""
 
 
-def make_estimator(name: str = "noisy"):  # type: ignore[no-untyped-def]
+def make_estimator(name: str = "noisy") -> Any:
     cfg = ControllerConfig.from_scenario(scenario(name))
     return estimation().StateEstimator(cfg)
 
 
-def get_x(est) -> np.ndarray:  # type: ignore[no-untyped-def]
+def get_x(est: Any) -> np.ndarray:
     return np.array([est.u, est.v, est.F, est.D])
 
 
-def set_x(est, x: np.ndarray) -> None:  # type: ignore[no-untyped-def]
+def set_x(est: Any, x: np.ndarray) -> None:
     est.u, est.v, est.F, est.D = (float(xi) for xi in x)
 
 
-def get_P(est) -> np.ndarray:  # type: ignore[no-untyped-def]
+def get_P(est: Any) -> np.ndarray:
     P = np.zeros((4, 4))
     P[IU] = est.P
     return P + np.triu(P, 1).T
 
 
-def set_P(est, P: np.ndarray) -> None:  # type: ignore[no-untyped-def]
+def set_P(est: Any, P: np.ndarray) -> None:
     est.P = [float(p) for p in P[IU]]
 
 
-def process_noise(est) -> np.ndarray:  # type: ignore[no-untyped-def]
+def process_noise(est: Any) -> np.ndarray:
     return np.diag([est.q_u, est.q_v, est.q_F, est.q_D])
 
 
-def predict(est, F_pneu_prev: float, F_pneu: float) -> None:  # type: ignore[no-untyped-def]
+def predict(est: Any, F_pneu_prev: float, F_pneu: float) -> None:
     est.Fp_prev = F_pneu_prev
     est._predict(F_pneu)
 
 
-def update(est, component: int, z: float, R: float) -> None:  # type: ignore[no-untyped-def]
+def update(est: Any, component: int, z: float, R: float) -> None:
     est._update(component, z, R)
 
 
