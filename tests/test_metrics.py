@@ -249,3 +249,24 @@ def test_controlled_stage_ends_at_five_percent_of_v0() -> None:
 def test_koc_never_reached_leaves_no_plateau() -> None:
     m = koc_case(a=[-1e-3] * 7 + [0.0])  # below 99 % of every level, down to 0.01 m/s² at k = 6
     assert math.isnan(metric(m, "plateau_flatness"))
+
+
+# ---------------------------------------------------------------- metrics.md on a real bottoming run
+@pytest.mark.xfail(strict=True, reason=(
+    "metrics.md: 'stop: ... residual velocity at the end stop if it bottoms'. compute_metrics has no end-stop "
+    "position (MetricsContext holds only the stroke) and reports `stop_velocity` = v at the first sample with "
+    "v <= 0.5 % v0, which after bottoming is the bounce off the stop (-0.076 m/s on default with "
+    "passive.area = 2e-5), not the 3.84 m/s at which the object reached the end stop"))
+def test_bottoming_reports_the_residual_velocity_at_the_end_stop() -> None:
+    from absorber_ros.params import load_scenario
+    from absorber_ros.sim import simulate
+
+    s = load_scenario("default", {"passive.area": 2e-5})
+    r = simulate(s, "passive")
+    assert metric(r.metrics, "bottomed") is True
+    t, u, v = r.trace.t_rel, r.trace["u"], r.trace["v"]
+    i = int(np.nonzero((t >= 0.0) & (u >= s.rig.stop_high))[0][0])
+    f = (s.rig.stop_high - u[i - 1]) / (u[i] - u[i - 1])
+    v_contact = v[i - 1] + f * (v[i] - v[i - 1])
+    assert v_contact > 0.5 * s.impact.velocity
+    assert metric(r.metrics, "stop_velocity") == pytest.approx(v_contact, rel=0.05)
