@@ -21,14 +21,16 @@ PACKAGES = ("absorber_ros", "plant_node", "controller_node")
 
 LAYERS: tuple[tuple[str, ...], ...] = (
     # core (ROS-free)
-    ("absorber_ros", "absorber_ros.errors"),
+    ("absorber_ros", "absorber_ros.errors", "absorber_ros.summary", "absorber_ros.trace", "absorber_ros.lifeline",
+     "absorber_ros.assembly"),
     ("absorber_ros.params",),
     ("absorber_ros.physics",),
     ("absorber_ros.topics",),
     ("absorber_ros.recording",),
     ("absorber_ros.oracle", "absorber_ros.metrics"),
     ("absorber_ros.control", "absorber_ros.estimation"),
-    ("absorber_ros.sim", "absorber_ros.tuning"),
+    ("absorber_ros.lifecycle",),
+    ("absorber_ros.sim", "absorber_ros.tuning", "absorber_ros.session", "absorber_ros.safety"),
     ("absorber_ros.analysis",),
     # ROS adapters
     ("absorber_ros.ros",),
@@ -52,8 +54,6 @@ KNOWN_VIOLATIONS = frozenset({
     # the CLI and its sub-commands import each other (not in issue 12's list)
     "unit cycle: absorber_ros.cli -> absorber_ros.commands",
     "unit cycle: absorber_ros.commands -> absorber_ros.cli",
-    # plant_node takes json_clean from the CLI
-    "up: plant_node.node -> absorber_ros.cli",
     # control <-> estimation (the estimator belongs with the controllers), and the lazy import of
     # control.strategies in control/__init__ that papers over it
     "unit cycle: absorber_ros.control -> absorber_ros.estimation",
