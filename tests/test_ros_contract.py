@@ -20,6 +20,10 @@ def test_msgs_doc_is_up_to_date() -> None:
     for name, text in expected().items():
         have = (ROOT / "msgs_doc" / name).read_text()
         assert have == text, f"msgs_doc/{name} is stale: run `python -m absorber_ros.ros.docgen`"
+    from absorber_ros.ros.docgen import readme_with_keys
+
+    readme = (ROOT / "README.md").read_text()
+    assert readme_with_keys(readme) == readme, "README's summary keys are stale: run `python -m absorber_ros.ros.docgen`"
 
 
 def _rows(text: str, section: str) -> list[list[str]]:

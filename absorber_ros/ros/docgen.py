@@ -30,23 +30,31 @@ rig at rest; the object hits at `impact.time` (rounded to a step).
 
 | # | plant_node | controller_node |
 | --- | --- | --- |
-| 0 | waits until every sensor topic has the controller as subscriber (`wait_for_controller`), every data topic has `wait_for_subscribers` further subscribers (recorders), and the command topic has a publisher; then starts (`auto_start`, or the `start_impact` service) | subscribes to the six sensor topics |
-| 1 | publishes sample *k*: `sensors/p1`, `p2`, `T1`, `T2`, `acceleration`, `displacement` (all stamped `k dt_ns`) | collects the six messages with one stamp into a `SensorSample` (T in K, NaN = missing) |
-| 2 | waits for the command stamped `k dt_ns` | runs the controller, publishes `valve/command` (header.stamp = the sample's stamp) and `controller/signals` |
+| 0 | refuses to start (exit 2) if another `plant_node` or `controller_node` is on its domain and namespace, or another node publishes its sensor topics; else waits until every sensor topic has the controller as subscriber (`wait_for_controller`), every data topic has `wait_for_subscribers` further subscribers (recorders), and the command topic has a publisher; then starts (`auto_start`, or the `start_impact` service) | subscribes to the six sensor topics |
+| 1 | publishes sample *k*: `sensors/p1`, `p2`, `T1`, `T2`, `acceleration`, `displacement` (all stamped `k dt_ns`, framed `<run id>/<frame>`) | collects the six messages with one stamp and its run's id into a `SensorSample` (T in K, NaN = missing) |
+| 2 | waits for the command stamped `k dt_ns` and framed `<run id>/valve` | runs the controller, publishes `valve/command` (header.stamp = the sample's stamp, header.frame_id = `<run id>/valve`) and `controller/signals` (`<run id>/controller`) |
 | 3 | publishes `/clock`, `truth`, `valve/actual` of sample *k* (off the sensor-to-command path), integrates step *k* under the command through the actuator model (`Plant.step`), *k* += 1, back to 1 | — |
-| end | after the stop rule of `absorber sim` (stop + `control.post_stop`, or `control.duration_max`): writes `summary.json`, `trace.csv` to `out_dir`, publishes a final diagnostic, exits if `exit_when_done` | keeps running; a stamp 0 again means a new run (controller reset) |
+| end | after the stop rule of `absorber sim` (stop + `control.post_stop`, or `control.duration_max`): writes `trace.csv`, `latency_us.csv`, then `summary.json` to `out_dir`, publishes a final diagnostic, exits if `exit_when_done` | keeps running; sample 0 of its plant's next run resets it |
 
+* **Identity**: at each start the plant picks a run id `<plant id>-<n>` (8 hex digits, then the run
+  number) and frames every per-step message with it as a tf prefix: `header.frame_id` =
+  `<run id>/<frame>` (`3fa2c9d1-1/chamber1`). The controller binds to the run of the first sample 0
+  it sees, answers in it (`<run id>/valve`), and resets only on sample 0 of the same plant's next
+  run (or of another plant once its own has been silent for 1 s). Sensor messages of any other run,
+  or without a run id, are dropped and counted (`foreign` in `controller/signals`, `foreign_messages`
+  on `/diagnostics`); so are commands with another run id at the plant. A command framed with the id
+  of *another plant's* run means two rigs share the topics: the plant aborts its run.
 * **Handshake**: until the first command arrives, sample 0 is re-published every 0.25 s (not a miss);
-  the controller treats a repeated stamp 0 as a new run. `start_timeout` bounds the wait.
+  the controller answers a repeated sample 0 of its run again. `start_timeout` bounds the wait.
 * **lockstep** (default): a command that does not arrive within `command_timeout` wall seconds is a
-  **missed deadline**: the valve holds its last command (its last profile value), the miss is counted
-  (diagnostics, `missed_deadlines` in the summary) and the run goes on. Deterministic: the numbers
-  equal the in-process `absorber sim` of the same scenario and seed.
+  **missed deadline**: the watchdog acts (below), the miss is counted (diagnostics, `missed_deadlines`
+  in the summary) and the run goes on. Deterministic: the numbers equal the in-process `absorber sim`
+  of the same scenario and seed.
 * **realtime**: after the handshake, sample *k* is due at wall time `t0 + k P` with
   `P = dt / real_time_factor` (`period_us` in the summary; a `P` shorter than the loop's own
   sensor-to-command latency makes most steps miss, and the plant and `absorber run` say so). The
   command for sample *k* must arrive by the time sample *k*+1 is due, and never sooner than one
-  period `P` after sample *k* actually went out; else it is a missed deadline (hold, count; a
+  period `P` after sample *k* actually went out; else it is a missed deadline (the watchdog acts; a
   command arriving later is counted in `late_commands` and ignored). The
   plant integrates as soon as the command arrives and publishes the next sample when it is due; a
   sample published more than one period late is an `overrun` (the plant's, not the controller's).
@@ -55,6 +63,17 @@ rig at rest; the object hits at `impact.time` (rounded to a step).
   `latency_us.csv` holds every step's latency. While a realtime run is on, the plant serves its
   services and parameter changes only when the next sample is due at least 1 ms ahead (an executor
   round costs ~0.2 ms), so at short periods a service call waits for the end of the run.
+* **Watchdog**: a missed step holds the last command (its last profile value) for at most
+  `hold_steps` steps (default: 1 ms of simulated time, 10 steps at 0.1 ms); after that the valve goes
+  to the **safe area** until commands return (`safe_fallback_steps`, WARN). The safe area is
+  `controller.safe_area` if the scenario sets it, else the passive area tuned for the scenario's own
+  mass and velocity (`absorber tune-passive`, 7.12 mm² on the default impact): the largest constant
+  opening that still stops the object within the stroke, so a stall at any moment ends at worst like
+  the best passive absorber, never bottomed. No command for `abort_after` wall seconds (default 10 s)
+  aborts the run.
+* **Parameter changes** on either node apply at the next start: plant parameters and scenario keys at
+  the next `start_impact` or `reset`, the controller's `strategy` and scenario keys at its plant's next
+  run (the set call succeeds with that reason). A run is never rebuilt in flight.
 * **Incomplete samples**: if a newer stamp completes while an older one is still missing a channel,
   the older one is answered with NaN for the missing channels (counted as `incomplete_samples`).
 * **Bad input**: a NaN/missing sensor value or a controller that raises never stops the controller
@@ -67,6 +86,34 @@ rig at rest; the object hits at `impact.time` (rounded to a step).
   (`unreadable_messages` in the controller's diagnostics, `bad_commands` in the plant's) and dropped.
 * **Latency** (`latency_us` in the summary): wall time from the plant publishing sample *k* to the
   plant receiving the command for *k*, per step (median, p99, max).
+
+## Faults
+
+Every fault ends in a clear refusal or a safe, reported fallback; the run summary's keys (`summary.md`)
+and `/diagnostics` (WARN or ERROR) say which.
+
+| fault | plant_node | controller_node | reported as |
+| --- | --- | --- | --- |
+| another run on the same domain and namespace | refuses to start (exit 2; `absorber run` writes nothing); mid-run, commands of another plant's run abort the run | — | exit 2 with the domain, the namespace, `--domain-id` and `--namespace` |
+| a stray message on a sensor topic (no or another run id, any stamp) | — | dropped, never reset by it | `foreign_messages` (signals `foreign`, diagnostics) |
+| a foreign command (no or another run id) | dropped, never applied | — | `foreign_messages`, WARN |
+| a well-formed command outside `[area_min, area_max]` | clamped to the range | — | `clamped_commands`, WARN in diagnostics |
+| a malformed command (no points, empty or non-finite positions, bytes not CDR) | refused, treated as missing | — | `bad_commands`, WARN |
+| a command for a past step, or after its realtime deadline | ignored | — | `late_commands` |
+| no command in time (controller slow, stalled, dead) | holds `hold_steps`, then the safe area | — | `missed_deadlines`, `safe_fallback_steps`, WARN |
+| no command for `abort_after` s | aborts: writes `trace.csv` and `summary.json` (`complete: false`, `aborted: "<reason>"`), ERROR; exit 1 with `exit_when_done` | — | `complete`, `aborted` |
+| NaN / missing sensor value, a controller that raises or returns garbage | — | answers the safe area or the controller's own fault handling | WARN, `faults`, `last_fault` |
+| `reset` mid-run | aborts the run (`aborted: "run aborted by reset"`), written like any abort; `absorber run` ends at once, exit 1 | — | `aborted` |
+| SIGINT / SIGTERM mid-run | writes the run as aborted, exits | exits | `aborted` |
+| the launcher dies (even SIGKILL) | parent-death watch (`ABSORBER_PARENT_PID`, `PR_SET_PDEATHSIG`): writes the run as aborted, exits within 1 s | exits | the staging folder `OUT.partial-<pid>` keeps the run; the recording is closed or recoverable |
+| a parameter that cannot change mid-run | deferred to the next start (above) | `strategy` deferred to the next run | the set call's reason |
+
+Exit codes. `absorber run`: 0 complete; 1 failed or aborted (the run folder keeps what was recorded);
+2 refused before the start, nothing written (bad flag or scenario, an output folder holding a run
+without `--overwrite`, a file where a folder is wanted, another run on the domain and namespace).
+`absorber analyze`: 0 complete recording; 2 unreadable input or bad flag; 3 a recording of a run that
+did not complete (killed, aborted, reset, truncated), analysed as far as it goes. `absorber replay`: 0
+done; 2 bad input or flag; 3 a damaged or empty recording.
 """
 
 
@@ -145,21 +192,52 @@ def services_md() -> str:
     return "\n".join(rows)
 
 
-def write(out: Path) -> list[Path]:
-    out.mkdir(parents=True, exist_ok=True)
-    files = {"topics.md": topics_md(), "parameters.md": parameters_md(), "services.md": services_md(),
-             "protocol.md": PROTOCOL}
-    paths = []
-    for name, text in files.items():
-        p = out / name
-        p.write_text(text)
-        paths.append(p)
-    return paths
+def summary_keys_table() -> str:
+    """The run summary's keys (group, key, unit, meaning), from `absorber_ros.summary`."""
+    from ..summary import key_table
+
+    rows = ["| group | key | unit | meaning |", "| --- | --- | --- | --- |"]
+    rows += [f"| {g} | `{k}` | {u} | {doc} |" for g, k, u, doc in key_table()]
+    return "\n".join(rows)
+
+
+def summary_md() -> str:
+    return "\n".join([
+        "# The run summary", "",
+        "`absorber sim --json`, `absorber run --json`, `summary.json` and `absorber analyze --json` print one "
+        "flat JSON object with these keys (generated from `absorber_ros.summary`; `Timing` only over ROS 2; "
+        "NaN is written as null). The `{median, p99, max}` objects are in µs. `absorber run` adds "
+        "`recording`, `recorded_counts` and `published_counts`.", "", summary_keys_table(), ""])
+
+
+README_BEGIN, README_END = "<!-- summary-keys: begin -->", "<!-- summary-keys: end -->"
+
+
+def readme_with_keys(text: str) -> str:
+    """`text` (the README) with its summary-key list regenerated between the markers."""
+    from ..summary import field_names
+
+    i, j = text.index(README_BEGIN) + len(README_BEGIN), text.index(README_END)
+    keys = ", ".join(f"`{k}`" for k in field_names())
+    return text[:i] + f"\n{keys} (units and meanings: [`msgs_doc/summary.md`](msgs_doc/summary.md))\n" + text[j:]
 
 
 def expected() -> dict[str, str]:
     return {"topics.md": topics_md(), "parameters.md": parameters_md(), "services.md": services_md(),
-            "protocol.md": PROTOCOL}
+            "protocol.md": PROTOCOL, "summary.md": summary_md()}
+
+
+def write(out: Path, readme: Path | None = None) -> list[Path]:
+    out.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for name, text in expected().items():
+        p = out / name
+        p.write_text(text)
+        paths.append(p)
+    if readme is not None and readme.is_file():
+        readme.write_text(readme_with_keys(readme.read_text()))
+        paths.append(readme)
+    return paths
 
 
 if __name__ == "__main__":
@@ -168,5 +246,6 @@ if __name__ == "__main__":
     ap = argparse.ArgumentParser(prog="python -m absorber_ros.ros.docgen",
                                  description="Write the interface contract (topics, parameters, services, protocol).")
     ap.add_argument("out", nargs="?", default="msgs_doc", help="output directory (default: msgs_doc)")
-    for p in write(Path(ap.parse_args().out)):
+    out = Path(ap.parse_args().out)
+    for p in write(out, out.parent / "README.md"):
         print(p)
