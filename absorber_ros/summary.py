@@ -9,7 +9,9 @@ the text summary, msgs_doc and the README key list are generated. The JSON stays
 
 from __future__ import annotations
 
+import copy
 import dataclasses
+import functools
 import json
 import math
 from collections.abc import Iterator, Mapping, Sequence
@@ -31,7 +33,7 @@ def q(unit: str, doc: str, label: str = "", scale: float = 1.0, fmt: str = "{:.2
     if default is dataclasses.MISSING:
         return field(metadata=meta)
     if isinstance(default, (list, dict)):
-        return field(default_factory=lambda d=default: type(d)(d), metadata=meta)
+        return field(default_factory=functools.partial(copy.copy, default), metadata=meta)
     return field(default=default, metadata=meta)
 
 

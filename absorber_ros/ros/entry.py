@@ -26,7 +26,7 @@ def run_node(make: Callable[[], Node], name: str, args: list[str] | None = None)
         executor = rp.make_executor(node)
         gc.collect()
         gc.freeze()  # long-lived objects out of the collector's way: no multi-ms gen-2 pauses mid-run
-        node.spin(executor)
+        node.spin(executor)  # type: ignore[attr-defined]  # PlantNode / ControllerNode.spin
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except _rclpy.RCLError:

@@ -62,7 +62,7 @@ READ_ONLY = frozenset({"scenario", "overrides", "timing", "executor"})
 
 def declare(node: Node, specs: list[ParamSpec] | tuple[ParamSpec, ...]) -> None:
     """Declare all of `specs` in one `declare_parameters` call; a bad override raises `ScenarioError`."""
-    entries: list[tuple[str, Any, ParameterDescriptor]] = []
+    entries: list[Any] = []
     for sp in specs:
         value: Any = Parameter.Type.STRING_ARRAY if sp.kind is list else sp.default
         entries.append((sp.name, value, descriptor(sp, read_only=sp.name in READ_ONLY)))
