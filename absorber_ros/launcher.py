@@ -32,6 +32,8 @@ from .errors import AbsorberError
 from .lifeline import PARENT_ENV
 from .topics import NS, check_namespace
 
+SCHED_FIFO_RANGE = (0, 99)
+"""`sched_fifo` priorities (chrt -f): 0 = the normal scheduler."""
 RUNS_DIR = "runs"
 """Where runs go without `out_dir`: ``runs/<UTC time>_<scenario>_<strategy>/`` in the current folder."""
 
@@ -159,8 +161,9 @@ def _params_file(path: Path, node: str, params: dict[str, Any], namespace: str =
 def node_argv(python: str, module: str, params_file: Path, sched_fifo: int = 0,
               namespace: str = "absorber") -> tuple[str, ...]:
     """The command line of one node; under ``chrt -f PRIO`` (all its threads, DDS's included) if `sched_fifo`."""
-    if not 0 <= sched_fifo <= 99:
-        raise RunError(f"`sched_fifo` = {sched_fifo} is outside [0, 99] (0 = normal scheduling)")
+    lo, hi = SCHED_FIFO_RANGE
+    if not lo <= sched_fifo <= hi:
+        raise RunRefused(f"`sched_fifo` = {sched_fifo} is outside [{lo}, {hi}] (0 = normal scheduling)")
     prefix: tuple[str, ...] = ()
     if sched_fifo:
         chrt = shutil.which("chrt")

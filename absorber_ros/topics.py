@@ -129,11 +129,12 @@ def select_unique(names: Iterable[str], available: Sequence[str]) -> list[str]:
     return out
 
 
-def topic(name: str) -> TopicSpec:
-    for t in TOPICS:
-        if t.name == name or t.name.endswith("/" + name):
-            return t
-    raise KeyError(name)
+def spec(short: str) -> TopicSpec:
+    """The contract entry named `short` or ending in ``/short`` (``"sensors/p1"``, ``"/clock"``, ``"truth"``)."""
+    hits = [t for t in TOPICS if t.name in matching(short, [t.name])]
+    if len(hits) != 1:
+        raise KeyError(short)
+    return hits[0]
 
 
 ZERO_CELSIUS = 273.15

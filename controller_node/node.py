@@ -111,6 +111,7 @@ class ControllerNode(Node):
 
     def _build(self, s: Any, strategy: str) -> None:
         self.s = s
+        self.diag_period = int(rp.value(self, "diagnostics_period"))
         self.cfg = ControllerConfig.from_scenario(s)
         self.controller = make_controller(strategy, s, self.cfg)
         self.controller.reset()
@@ -175,7 +176,7 @@ class ControllerNode(Node):
             self.in_fault = False
             self._diag(ns, "ok", f"step {step}: inputs valid again")
             return
-        if self.steps - self.last_diag >= int(rp.value(self, "diagnostics_period")):
+        if self.steps - self.last_diag >= self.diag_period:
             self._diag(ns, "warn" if self.in_fault else "ok", "running")
 
     def _diag(self, ns: int, level: str, message: str) -> None:

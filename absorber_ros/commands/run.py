@@ -16,6 +16,7 @@ from pathlib import Path
 from ..cli import add_scenario_args, print_summary
 from ..control import controller_names
 from ..errors import ScenarioError
+from ..launcher import SCHED_FIFO_RANGE
 from ..params import load_scenario, parse_overrides
 from ..topics import check_namespace
 
@@ -62,8 +63,9 @@ def check_flags(args: argparse.Namespace) -> None:
         ok = math.isfinite(v) and (v > lo if lo_open else v >= lo) and v <= hi
         if not ok:
             raise ScenarioError(flag, f"{v!r} is outside {'(' if lo_open else '['}{lo:g}, {hi:g}]")
-    if not 0 <= args.sched_fifo <= 99:
-        raise ScenarioError("--sched-fifo", f"{args.sched_fifo} is outside [0, 99] (0 = normal scheduling)")
+    lo, hi = SCHED_FIFO_RANGE
+    if not lo <= args.sched_fifo <= hi:
+        raise ScenarioError("--sched-fifo", f"{args.sched_fifo} is outside [{lo}, {hi}] (0 = normal scheduling)")
     if args.domain_id is not None and not 0 <= args.domain_id <= 232:
         raise ScenarioError("--domain-id", f"{args.domain_id} is outside [0, 232]")
     try:

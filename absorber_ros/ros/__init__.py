@@ -1,5 +1,6 @@
-"""The one ROS-aware corner of absorber_ros: parameters, message conversion and QoS for the nodes.
+"""The one ROS-aware corner of absorber_ros: rclpy, messages, QoS, the wire format, parameters, recorder.
 
-`params.py` (the scenario-to-parameter schema) and `convert.py`'s unit helpers import no rclpy at
-module level; everything that builds messages imports the ROS packages lazily or in its own module.
+Only `schema.py` and `docgen.py` import no rclpy (the parameter schema and the generated contract);
+every other module here imports rclpy or the message packages at module level. The core below
+(`absorber_ros/*`) never imports this package.
 """

@@ -18,7 +18,7 @@ from sensor_msgs.msg import FluidPressure, JointState, Temperature
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from ..physics.plant import SensorSample, Truth
-from ..topics import SIGNAL_FIELDS, TOPICS, TRUTH_FIELDS, QosSpec, TopicSpec, kelvin_to_celsius
+from ..topics import SIGNAL_FIELDS, TRUTH_FIELDS, QosSpec, kelvin_to_celsius, spec
 
 NS_PER_S = 1_000_000_000
 
@@ -32,14 +32,6 @@ def qos(spec: QosSpec) -> QoSProfile:
                     else DurabilityPolicy.VOLATILE),
         history=HistoryPolicy.KEEP_LAST if spec.history == "keep_last" else HistoryPolicy.KEEP_ALL,
     )
-
-
-def spec(short: str) -> TopicSpec:
-    """The contract entry whose name ends with `short` (``"sensors/p1"``, ``"/clock"``)."""
-    for t in TOPICS:
-        if t.name == short or t.name.endswith("/" + short.lstrip("/")):
-            return t
-    raise KeyError(short)
 
 
 def relative(name: str) -> str:

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 import sys
 from typing import Any
 
@@ -110,10 +109,6 @@ def scenario_with(node: Node, specs: list[ParamSpec], changes: dict[str, Any]) -
     ov = parse_overrides(string_list(node, "overrides"))
     ov.update(overrides_from_values(specs, vals))
     return load_scenario(scen, ov)
-
-
-def is_nan(x: Any) -> bool:
-    return isinstance(x, float) and math.isnan(x)
 
 
 def make_executor(node: Node) -> Any:
