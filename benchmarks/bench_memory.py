@@ -55,7 +55,8 @@ def ros_run(steps: int, tmp: Path) -> dict[str, float]:
     env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", PYTHONPATH=str(ROOT),
                ROS_DOMAIN_ID=os.environ.get("ROS_DOMAIN_ID", "77"))
     p = subprocess.Popen([PY, "-m", "absorber_ros", "run", "--controller", "passive", "--no-record", "--out", str(out),
-                          "--set", f"control.post_stop={post_stop_for(steps)}", "--json", "--timeout", "3600"],
+                          "--set", f"control.post_stop={post_stop_for(steps)}", "--set", "control.duration_max=11.0",
+                          "--json", "--timeout", "3600"],
                          cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     start = peak = None
     pid = None
@@ -84,7 +85,8 @@ def sim_run(steps: int, tmp: Path) -> dict[str, float]:
     code = ("import resource, sys, time\n"
             "from absorber_ros.params import load_scenario\n"
             "from absorber_ros.sim import simulate\n"
-            f"s = load_scenario('default', {{'control.post_stop': {post_stop_for(steps)}}})\n"
+            "simulate(load_scenario('default'), 'passive').trace.write_csv('/dev/null')  # imports, kernel, oracle\n"
+            f"s = load_scenario('default', {{'control.post_stop': {post_stop_for(steps)}, 'control.duration_max': 11.0}})\n"
             "base = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024\n"
             "r = simulate(s, 'passive')\n"
             f"r.trace.write_csv('{tmp / 'trace.csv'}')\n"
