@@ -77,9 +77,17 @@ class TraceStore:
         return 0 <= k < self.n and not math.isnan(self._row(k)[self.N_TRUTH + self.N_SAMPLE + 6])
 
     def build(self, impact_time: float, dt: float, bottomed: bool, stroke: float) -> Trace:
-        arr = np.concatenate(self.blocks)[: self.n] if self.blocks else np.zeros((0, self.NCOL))
+        """The `Trace` of the rows so far: one column-major copy, filled block by block."""
+        n = self.n
+        arr = np.empty((self.NCOL, n))
+        for b, block in enumerate(self.blocks):
+            lo = b * BLOCK
+            if lo >= n:
+                break
+            hi = min(n, lo + BLOCK)
+            arr[:, lo:hi] = block[: hi - lo].T
         names = TRUTH_COLUMNS + SAMPLE_COLUMNS + CONTROL_COLUMNS
-        cols = {n: arr[:, i].copy() for i, n in enumerate(names)}
+        cols = {name: arr[i] for i, name in enumerate(names)}
         koc = koc_acceleration(cols["u"], cols["v"], stroke)
         koc[cols["t"] < impact_time] = np.nan
         cols["a_opt"] = koc

@@ -168,9 +168,12 @@ def test_realtime_run_completes(tmp_path: Path) -> None:
     os.environ["ROS_DOMAIN_ID"] = str(next_domain_id())
     res = run_nodes(cfg)
     s = res.summary
-    # a whole impact; missed deadlines (held valve) on a busy machine may move the stop by a step or two
+    # a whole impact; missed deadlines (held valve) on a busy machine may move the stop by a step or two,
+    # and many in a row put the valve at the safe area (then the run ends like a passive one, still stopped)
     n_sim = simulate(load_scenario("default")).metrics["steps"]
-    assert s["timing"] == "realtime" and abs(s["steps"] - n_sim) <= 0.05 * n_sim, (s["steps"], n_sim)
+    assert s["timing"] == "realtime" and s["complete"] and s["stop_time"] is not None, s
+    if s["safe_fallback_steps"] == 0:
+        assert abs(s["steps"] - n_sim) <= 0.05 * n_sim, (s["steps"], n_sim)
     # the miss count, the listed steps and the share agree, and a missed step held the last opening
     missed, listed = s["missed_deadlines"], s["missed_steps"]
     assert len(listed) == min(missed, 100) and listed == sorted(set(listed)), (missed, listed)
@@ -181,9 +184,12 @@ def test_realtime_run_completes(tmp_path: Path) -> None:
 
     with open(tmp_path / "trace.csv", newline="") as fh:
         rows = list(csv.DictReader(fh))
-    for k in listed:
+    from absorber_ros.safety import safe_area_for
+
+    safe = safe_area_for(load_scenario("default"))
+    for k in listed:  # the watchdog: the last opening held, or (after hold_steps misses) the safe area
         held = float(rows[k - 1]["cmd_end"])
-        assert float(rows[k]["cmd_start"]) == float(rows[k]["cmd_end"]) == held, (k, rows[k])
+        assert float(rows[k]["cmd_start"]) == float(rows[k]["cmd_end"]) in (held, safe), (k, rows[k])
     assert 0.0 < s["latency_us"]["median"] <= s["latency_us"]["p99"] <= s["latency_us"]["max"]
     assert s["period_us"] == pytest.approx(1e-4 / 0.2 * 1e6)
     # with real_time_factor 0.2 a step takes 0.5 ms of wall time: the run cannot be faster than that
