@@ -8,11 +8,11 @@ from collections.abc import Callable
 
 import rclpy
 from rclpy.executors import ExternalShutdownException
-from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 
 from ..errors import AbsorberError
 from . import params as rp
+from .fastwait import RCLError
 
 
 def run_node(make: Callable[[], Node], name: str, args: list[str] | None = None) -> int:
@@ -29,7 +29,7 @@ def run_node(make: Callable[[], Node], name: str, args: list[str] | None = None)
         node.spin(executor)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except _rclpy.RCLError:
+    except RCLError:
         if rclpy.ok():
             raise
         # else SIGINT's shutdown of the context won the race with a publish: a clean stop like the others

@@ -1,10 +1,18 @@
-"""A dedicated wait set for the per-step topics: the hot path without the executor's per-wait rebuild.
+"""The one wait-set module: wait on a few subscriptions and dispatch what they took, for the hot loops.
 
 rclpy's executors rebuild their wait set from every entity of the node (parameter services, QoS
 event handlers, timers) on each wait, which costs a few hundred µs in Python; at 10 kHz that is the
-whole budget. `TakeSet` waits on just the few subscriptions of the control loop (plus the SIGINT
-guard condition) and calls their callbacks directly, as `rclpy.wait_for_message` does; the node
-still spins its executor between steps for services, parameters and timers.
+whole budget. `TakeSet` waits on just the few subscriptions of a loop (the nodes' control loop, the
+recorder's topics) plus the SIGINT guard condition and calls their callbacks directly, as
+`rclpy.wait_for_message` does; a node still spins its executor between steps for services,
+parameters and timers.
+
+rclpy has no public wait set, so the fast path uses the private one (``rclpy_implementation.WaitSet``
+and the subscription handles' ``take_message``, as `rclpy.wait_for_message` does) behind a guard:
+it is taken only when the installed rclpy is a tested version (`TESTED_RCLPY`) and has every member
+used here. Otherwise, or with ``ABSORBER_PUBLIC_WAIT=1``, `TakeSet` falls back to the public API: the
+node's executor (or an own `SingleThreadedExecutor`) ``spin_once`` — the same messages and
+callbacks, slower per wait. `wait_path()` says which path is in use.
 
 The cyclic garbage collector is held off the loop as well (`held_collector`): measured in the plant
 during a realtime run, its automatic passes came every 3–4 steps, 20–170 µs each, and every ~40
@@ -15,33 +23,154 @@ everything acyclic at once; the cycles wait for `collect_when_idle`.
 from __future__ import annotations
 
 import gc
-from collections.abc import Iterator, Sequence
+import importlib.metadata
+import inspect
+import os
+from collections.abc import Callable, Iterator, Sequence
 from contextlib import ExitStack, contextmanager
 from typing import Any
 
-from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+from rclpy.executors import ExternalShutdownException, ShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerGuardCondition
 
+TESTED_RCLPY = ("7.1.",)
+"""rclpy versions (prefixes) whose private wait set the fast path was tested with (Jazzy)."""
+PUBLIC_ENV = "ABSORBER_PUBLIC_WAIT"
+"""``1`` forces the public executor path (tests, or an rclpy whose private API misbehaves)."""
+_WAITSET_MEMBERS = ("clear_entities", "add_subscription", "add_guard_condition", "wait", "get_ready_entities")
+
+
+def _rclpy_version() -> str:
+    for dist in ("rclpy", "ros-jazzy-rclpy", "ros_rclpy"):
+        try:
+            return importlib.metadata.version(dist)
+        except importlib.metadata.PackageNotFoundError:
+            continue
+    return "unknown"
+
+
+def _private_waitset() -> tuple[Any, str]:
+    """rclpy's private WaitSet class, or None and the reason the public path is used."""
+    if os.environ.get(PUBLIC_ENV, "") == "1":
+        return None, f"{PUBLIC_ENV}=1"
+    version = _rclpy_version()
+    if not version.startswith(TESTED_RCLPY):
+        return None, f"rclpy {version} is not a tested version ({', '.join(TESTED_RCLPY)}x)"
+    try:
+        from rclpy.impl.implementation_singleton import rclpy_implementation as impl
+
+        ws = impl.WaitSet
+    except (ImportError, AttributeError) as exc:
+        return None, f"rclpy {version} has no private WaitSet ({exc})"
+    missing = [m for m in _WAITSET_MEMBERS if not hasattr(ws, m)]
+    if missing:
+        return None, f"rclpy {version} WaitSet lacks {', '.join(missing)}"
+    return ws, f"private rclpy {version} WaitSet"
+
+
+def _rcl_error() -> type[Exception]:
+    """rclpy's RCLError (the C layer's failures: publish, take, init) or, without it, its base RuntimeError."""
+    try:
+        from rclpy.impl.implementation_singleton import rclpy_implementation as impl
+
+        err = impl.RCLError
+    except (ImportError, AttributeError):
+        return RuntimeError
+    return err if isinstance(err, type) and issubclass(err, Exception) else RuntimeError
+
+
+RCLError = _rcl_error()
+"""What rclpy raises when an rcl call fails (no public name for it; RuntimeError where it is missing)."""
+
+
+def wait_path() -> str:
+    """``"private"`` or ``"public"`` and why: the path a `TakeSet` created now takes."""
+    ws, why = _private_waitset()
+    return f"{'private' if ws is not None else 'public'}: {why}"
+
+
+def _wants_info(callback: Callable[..., Any]) -> bool:
+    """Whether `callback` takes (message, message_info), as rclpy decides for subscriptions."""
+    try:
+        inspect.signature(callback).bind(object())
+        return False
+    except TypeError:
+        return True
+
 
 class TakeSet:
-    """Wait on `subs` only and dispatch every message taken to the subscription's callback."""
+    """Wait on `subs` only and dispatch every message taken to the subscription's callback.
+
+    A callback of one argument gets the message, of two the message and its info dict
+    (``publication_sequence_number``, ...), as with rclpy's executors.
+    """
 
     def __init__(self, node: Node, subs: Sequence[Any]) -> None:
         self.subs = list(subs)
         self.context = node.context
-        self.ws = _rclpy.WaitSet(len(self.subs), 1, 0, 0, 0, 0, self.context.handle)
-        self.gc = SignalHandlerGuardCondition(context=self.context)
+        waitset, self.why = _private_waitset()
+        self.public = waitset is None
         self._stack = ExitStack()
+        if self.public:
+            self._init_public(node)
+            return
+        self.ws = waitset(len(self.subs), 1, 0, 0, 0, 0, self.context.handle)
+        self.gc = SignalHandlerGuardCondition(context=self.context)
+        self._stack.callback(self.gc.destroy)
         self.handles = [s.handle for s in self.subs]
         for h in self.handles:
             self._stack.enter_context(h)  # keep the handles alive while the wait set refers to them
         self._gc_handle = self.gc.handle
         self._stack.enter_context(self._gc_handle)
-        self._entries = [(h, s.msg_type, s.raw, s.callback) for h, s in zip(self.handles, self.subs, strict=True)]
+        self._entries = [(h, s.msg_type, s.raw, s.callback, _wants_info(s.callback))
+                         for h, s in zip(self.handles, self.subs, strict=True)]
+
+    # -- public fallback: the executor dispatches, counting wrappers tell how many messages came -----
+    def _init_public(self, node: Node) -> None:
+        self._count = 0
+        self.executor = node.executor
+        if self.executor is None:
+            self.executor = SingleThreadedExecutor(context=self.context)
+            self.executor.add_node(node)
+            self._stack.callback(self.executor.shutdown)
+            self._stack.callback(self.executor.remove_node, node)
+        for s in self.subs:
+            original = s.callback
+            s.callback = self._counting(original)
+            self._stack.callback(setattr, s, "callback", original)
+
+    def _counting(self, cb: Callable[..., Any]) -> Callable[..., Any]:
+        if _wants_info(cb):
+            def counted_info(msg: Any, info: Any) -> None:
+                self._count += 1
+                cb(msg, info)
+            return counted_info
+
+        def counted(msg: Any) -> None:
+            self._count += 1
+            cb(msg)
+        return counted
+
+    def _poll_public(self, timeout_ns: int) -> int:
+        before = self._count
+        try:
+            self.executor.spin_once(timeout_sec=max(0, int(timeout_ns)) * 1e-9)
+            while self.context.ok():  # the rest of the burst, without waiting
+                n = self._count
+                self.executor.spin_once(timeout_sec=0)
+                if self._count == n:
+                    break
+        except (ExternalShutdownException, ShutdownException):
+            return -1
+        if not self.context.ok():
+            return -1
+        return self._count - before
 
     def poll(self, timeout_ns: int) -> int:
         """Wait up to `timeout_ns` (ns), dispatch what arrived; the number of messages, or -1 on shutdown."""
+        if self.public:
+            return self._poll_public(timeout_ns)
         ws = self.ws
         ws.clear_entities()
         for h in self.handles:
@@ -55,18 +184,20 @@ class TakeSet:
         # drain every subscription, not only the ready ones: the messages of one step arrive in a burst,
         # and a take that finds nothing is far cheaper than another wait-set round
         n = 0
-        for h, typ, raw, cb in self._entries:
+        for h, typ, raw, cb, info in self._entries:
             while True:
                 got = h.take_message(typ, raw)
                 if got is None:
                     break
-                cb(got[0])
+                if info:
+                    cb(got[0], got[1])
+                else:
+                    cb(got[0])
                 n += 1
         return n
 
     def close(self) -> None:
         self._stack.close()
-        self.gc.destroy()
 
 
 IDLE_COLLECT_PENDING = 1000
