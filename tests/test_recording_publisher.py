@@ -24,7 +24,8 @@ from sensor_msgs.msg import FluidPressure, JointState, Temperature  # noqa: E402
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint  # noqa: E402
 
 from absorber_ros.params import load_scenario  # noqa: E402
-from absorber_ros.ros.recorder import message_class, qos_profile  # noqa: E402
+from absorber_ros.ros.convert import qos  # noqa: E402
+from absorber_ros.ros.recorder import message_class  # noqa: E402
 from absorber_ros.sim import simulate  # noqa: E402
 from absorber_ros.topics import NS, SIGNAL_FIELDS, TOPICS, TRUTH_FIELDS  # noqa: E402
 
@@ -101,7 +102,7 @@ def main() -> int:
         Path(a.summary_json).write_text(json.dumps(res.metrics))
     rclpy.init()
     node = rclpy.create_node("fixture_publisher", namespace=NS)
-    pubs = {t.name: node.create_publisher(message_class(t.type), t.name, qos_profile(t.qos)) for t in TOPICS}
+    pubs = {t.name: node.create_publisher(message_class(t.type), t.name, qos(t.qos)) for t in TOPICS}
     t_end = time.monotonic() + a.wait_subs
     while time.monotonic() < t_end and any(p.get_subscription_count() < 1 for p in pubs.values()):
         time.sleep(0.05)

@@ -60,7 +60,8 @@ class Listener:
         from rclpy.context import Context
         from rclpy.executors import SingleThreadedExecutor
 
-        from absorber_ros.ros.recorder import message_class, qos_profile
+        from absorber_ros.ros.convert import qos
+        from absorber_ros.ros.recorder import message_class
         from absorber_ros.topics import DATA_QOS
 
         self.ctx = Context()
@@ -70,7 +71,7 @@ class Listener:
         self.times: list[float] = []
         for t, typ in topics.items():
             self.node.create_subscription(message_class(typ), t, lambda m, t=t: self._cb(t, m),
-                                          qos_profile(DATA_QOS), raw=True)
+                                          qos(DATA_QOS), raw=True)
         self.ex = SingleThreadedExecutor(context=self.ctx)
         self.ex.add_node(self.node)
         self.th = threading.Thread(target=self._spin, daemon=True)

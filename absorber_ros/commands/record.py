@@ -4,7 +4,8 @@ For runs started by other means (your own launch file, real nodes): records the 
 (raw CDR) into one rosbag2-compatible MCAP until Ctrl-C / SIGTERM (or `--idle-exit`). The scenario
 and controller given here go into the ``absorber_run`` record so that `absorber analyze` can
 reconstruct the run; `--metadata-json` overrides them with a launcher-written file.
-Same as ``python -m absorber_ros.ros.recorder``, plus the scenario options.
+Same as ``ros2 run absorber_ros recorder`` (`absorber_ros.ros.recorder`), plus the scenario options;
+the options live in `absorber_ros.recording.options` (ROS-free), which both import.
 """
 
 from __future__ import annotations
@@ -15,6 +16,8 @@ import json
 import tempfile
 from pathlib import Path
 from typing import Any
+
+from ..recording.options import add_recorder_arguments, check_numbers, recorder_topics
 
 
 def register(sub: Any) -> None:
@@ -31,6 +34,8 @@ def cmd_record(args: argparse.Namespace) -> int:
     from ..cli import scenario_from_args
     from ..recording import run_metadata
 
+    check_numbers(args)
+    recorder_topics(args.namespace, args.topics)  # bad options: exit 2 before the scenario is loaded
     recorder = importlib.import_module("absorber_ros.ros.recorder")
     with tempfile.TemporaryDirectory() as d:
         if not args.metadata_json:
@@ -40,19 +45,3 @@ def cmd_record(args: argparse.Namespace) -> int:
         recorder.run(args)
     return 0
 
-
-def add_recorder_arguments(p: argparse.ArgumentParser) -> None:
-    """The recorder's options (shared by `absorber record` and `python -m absorber_ros.ros.recorder`)."""
-    p.add_argument("--out", required=True, metavar="FILE.mcap", help="the MCAP file to write (overwritten)")
-    p.add_argument("--topics", nargs="+", metavar="TOPIC", help="record only these contract topics (default: all)")
-    p.add_argument("--metadata-json", metavar="FILE",
-                   help="JSON object stored at start in the `absorber_run` record (scenario, controller, seed, ...)")
-    p.add_argument("--result-json", metavar="FILE",
-                   help="JSON object read at shutdown (if it exists) and stored in `absorber_result` (live summary)")
-    p.add_argument("--counts-json", metavar="FILE", help="write the recorded counts per topic here at exit")
-    p.add_argument("--ready-file", metavar="FILE", help="touch this file once every subscription exists")
-    p.add_argument("--idle-exit", type=float, metavar="S", help="stop S seconds after the last message")
-    p.add_argument("--max-duration", type=float, metavar="S", help="stop after S seconds of wall time")
-    p.add_argument("--chunk-size", type=int, default=64 * 1024, help="uncompressed chunk size, bytes (default 65536)")
-    p.add_argument("--flush-interval", type=float, default=0.5,
-                   help="close a chunk at least every S seconds of wall time (default 0.5; SIGKILL loses at most this)")

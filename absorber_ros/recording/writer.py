@@ -188,6 +188,13 @@ class RecordingWriter:
             self._mcap.flush()
         self._last_flush = time.monotonic()
 
+    def flush_if_due(self) -> bool:
+        """`flush` if `flush_interval_s` of wall time passed since the last one (a writer between messages)."""
+        if self.flush_interval_s >= 0 and time.monotonic() - self._last_flush >= self.flush_interval_s:
+            self.flush()
+            return True
+        return False
+
     def add_metadata(self, name: str, data: Mapping[str, Any]) -> None:
         if self._state != "started":
             raise WriterStateError(f"add_metadata({name!r}) needs a started writer")
