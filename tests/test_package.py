@@ -30,9 +30,13 @@ def test_console_scripts_and_bin_wrappers_point_at_the_node_mains() -> None:
     scripts = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["scripts"]
     assert scripts["plant_node"] == "plant_node.main:main"
     assert scripts["controller_node"] == "controller_node.main:main"
-    for name in ("plant_node", "controller_node"):
-        text = (ROOT / "resource" / "bin" / name).read_text()
-        assert text.startswith("#!") and f"from {name}.main import main" in text
+    assert scripts["recorder"] == "absorber_ros.ros.recorder:main"
+    for name, module in (("plant_node", "plant_node.main"), ("controller_node", "controller_node.main"),
+                         ("recorder", "absorber_ros.ros.recorder")):
+        path = ROOT / "resource" / "bin" / name
+        text = path.read_text()
+        assert text.startswith("#!") and f"from {module} import main" in text
+        assert os.access(path, os.X_OK), f"{path} is not executable"
 
 
 def test_launch_file_is_valid_python_and_loads_with_launch_ros() -> None:
@@ -71,7 +75,7 @@ def test_non_editable_install_is_found_by_ament_index(tmp_path: Path) -> None:
     assert r.returncode == 0, r.stderr[-2000:]
     assert _installed_here() == installed_before, "the install test changed this environment's installation"
     share = prefix / "share"
-    for script in ("absorber", "plant_node", "controller_node"):  # console scripts for pip users, on PATH
+    for script in ("absorber", "plant_node", "controller_node", "recorder"):  # console scripts for pip users, on PATH
         assert (prefix / "bin" / script).is_file(), f"no bin/{script}: setup.cfg must not redirect install_scripts"
     assert (share / "ament_index" / "resource_index" / "packages" / "absorber_ros").is_file()
     assert (share / "absorber_ros" / "package.xml").is_file()
@@ -80,7 +84,7 @@ def test_non_editable_install_is_found_by_ament_index(tmp_path: Path) -> None:
     probe = ("import os, sys\n"
              "from ament_index_python.packages import get_package_prefix, get_package_share_directory\n"
              "p = get_package_prefix('absorber_ros'); print(p); print(get_package_share_directory('absorber_ros'))\n"
-             "for exe in ('plant_node', 'controller_node'):\n"
+             "for exe in ('plant_node', 'controller_node', 'recorder'):\n"
              "    f = os.path.join(p, 'lib', 'absorber_ros', exe)\n"
              "    assert os.path.isfile(f) and os.access(f, os.X_OK), f\n")
     env = dict(os.environ, AMENT_PREFIX_PATH=str(prefix))
@@ -94,3 +98,10 @@ def test_non_editable_install_is_found_by_ament_index(tmp_path: Path) -> None:
     r = subprocess.run([sys.executable, str(prefix / "lib" / "absorber_ros" / "plant_node"), "--ros-args", "-p",
                         "scenario:=nope"], capture_output=True, text=True, env=env, timeout=60, cwd=tmp_path)
     assert r.returncode == 2 and "`scenario`" in r.stderr, r.stderr
+    # `ros2 run absorber_ros recorder` runs the recorder: an existing --out is refused (exit 2) before DDS starts
+    taken = tmp_path / "taken.mcap"
+    taken.write_bytes(b"x")
+    r = subprocess.run([sys.executable, str(prefix / "lib" / "absorber_ros" / "recorder"), "--out", str(taken),
+                        "--ros-args", "-p", "use_sim_time:=true"], capture_output=True, text=True, env=env,
+                       timeout=60, cwd=tmp_path)
+    assert r.returncode == 2 and "--overwrite" in r.stderr and taken.read_bytes() == b"x", r.stderr
