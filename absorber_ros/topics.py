@@ -23,8 +23,11 @@ class QosSpec:
     depth: int = 1000
 
 
-DATA_QOS = QosSpec()
-"""Every data topic: reliable, volatile, keep-last 1000 (lossless at 10 kHz for recording)."""
+DATA_QOS = QosSpec(depth=100_000)
+"""Every data topic: reliable, volatile, keep-last 100 000. A reliable writer keeps each message until
+every reader acknowledged it, up to this depth, so a recorder may fall that far behind (10 s of a
+10 kHz run; ≥ 45 s of lockstep) and still get everything; acknowledged messages are dropped at once,
+so the depth costs no memory while readers keep up (benchmarks/results/recording.md)."""
 LATCHED_QOS = QosSpec(durability="transient_local", depth=1)
 
 
