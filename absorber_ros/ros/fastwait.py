@@ -30,7 +30,7 @@ from collections.abc import Callable, Iterator, Sequence
 from contextlib import ExitStack, contextmanager
 from typing import Any
 
-from rclpy.executors import ExternalShutdownException, ShutdownException, SingleThreadedExecutor
+from rclpy.executors import Executor, ExternalShutdownException, ShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerGuardCondition
 
@@ -129,12 +129,13 @@ class TakeSet:
     # -- public fallback: the executor dispatches, counting wrappers tell how many messages came -----
     def _init_public(self, node: Node) -> None:
         self._count = 0
-        self.executor = node.executor
-        if self.executor is None:
-            self.executor = SingleThreadedExecutor(context=self.context)
-            self.executor.add_node(node)
-            self._stack.callback(self.executor.shutdown)
-            self._stack.callback(self.executor.remove_node, node)
+        executor = node.executor
+        if executor is None:
+            executor = SingleThreadedExecutor(context=self.context)
+            executor.add_node(node)
+            self._stack.callback(executor.shutdown)
+            self._stack.callback(executor.remove_node, node)
+        self.executor: Executor = executor
         for s in self.subs:
             original = s.callback
             s.callback = self._counting(original)

@@ -211,8 +211,7 @@ def run(args: argparse.Namespace, init_args: list[str] | None = None) -> dict[st
         rec.close()
         node.destroy_node()
         rclpy.try_shutdown()
-    lost = {t: published[t] - n for t, n in stats.counts.items() if published.get(t) is not None
-            and published[t] != n}
+    lost = {t: sent - n for t, n in stats.counts.items() if (sent := published.get(t)) is not None and sent != n}
     doc = {"file": str(out), "complete": True, "recorded_counts": stats.counts,
            "published_counts_seen": published, "lost": lost,
            "messages": sum(stats.counts.values()), "size_bytes": stats.size_bytes,
