@@ -33,7 +33,7 @@ def recorder_process(cfg: Any, out: Path) -> Any:
         (out / f).unlink(missing_ok=True)
     argv = (cfg.python, "-m", "absorber_ros.ros.recorder", "--out", str(out / RECORDING),
             "--metadata-json", str(out / METADATA), "--result-json", str(out / "summary.json"),
-            "--counts-json", str(out / COUNTS))
+            "--counts-json", str(out / COUNTS), "--namespace", str(getattr(cfg, "namespace", "absorber")))
     return ProcessSpec("recorder", argv, subscribes_all=True)
 
 
