@@ -29,7 +29,7 @@ from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
 from absorber_ros.errors import AbsorberError, ScenarioError
-from absorber_ros.lifeline import watch_parent
+from absorber_ros.lifeline import parent_alive, parent_pid_from_env, watch_parent
 from absorber_ros.params import Scenario
 from absorber_ros.physics.plant import Plant, StepResult
 from absorber_ros.ros import params as rp
@@ -296,7 +296,9 @@ class PlantNode(Node):
         sess = self.session
         if sess.runs and self._written != sess.runs and sess.state in (State.RUNNING, State.FINISHING,
                                                                         State.ABORTED):
-            sess.abort("the plant was stopped mid-run (signal or shutdown)")
+            ppid = parent_pid_from_env()
+            gone = self._parent_gone or (ppid is not None and not parent_alive(ppid))
+            sess.abort("the launching process died" if gone else "the plant was stopped mid-run (signal or shutdown)")
             self._finish(publish=False)
         super().destroy_node()
 
@@ -377,7 +379,8 @@ class PlantNode(Node):
             vals.update(missed_deadlines=c.missed, bad_commands=c.bad, late_commands=c.late,
                         foreign_messages=c.foreign, safe_fallback_steps=c.safe, overruns=c.overruns,
                         clamped_commands=sess.run.clamped if sess.run is not None else 0)
-        self.pub_diag.publish(diagnostics(sess.k * self.dt_ns, NAME, level, message, vals))
+        if self.context.ok():  # (a stop mid-run still reports through the log, after the context is gone)
+            self.pub_diag.publish(diagnostics(sess.k * self.dt_ns, NAME, level, message, vals))
 
     # ------------------------------------------------------------------ services and parameters
     def _srv_start(self, req: Trigger.Request, resp: Trigger.Response) -> Trigger.Response:
