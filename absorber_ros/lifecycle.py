@@ -187,11 +187,7 @@ class ImpactRun:
                faults: Faults | None = None, aborted: str | None = None) -> tuple[Trace, RunSummary]:
         """Trace and summary; `aborted` (the reason) marks a run that did not reach its stop rule."""
         trace = self.trace()
-        f = faults if faults is not None else Faults()
-        if f.clamped_commands != self.clamped:
-            from dataclasses import replace
-
-            f = replace(f, clamped_commands=self.clamped)
+        f = faults if faults is not None else Faults(clamped_commands=self.clamped)
         return trace, summarize(self.s, trace, controller, oracle, timing, f, aborted)
 
 

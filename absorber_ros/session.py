@@ -267,7 +267,11 @@ class PlantSession:
     def _advance(self, cmd: ValveCommand, now: int) -> None:
         run = self.run
         assert run is not None
+        clamped = run.clamped
         nxt = run.step(cmd)
+        if run.clamped > clamped and (run.clamped == 1 or run.clamped % 1000 == 0):
+            self.port.report("warn", f"{run.clamped} valve command(s) outside [area_min, area_max] clamped "
+                             f"(step {self.k}: {min(cmd.profile):.4g}..{max(cmd.profile):.4g} m^2)")
         if run.done:
             self.res = nxt
             self.state = State.FINISHING
@@ -352,7 +356,8 @@ class PlantSession:
 
     def faults(self) -> Faults:
         c = self.c
-        return Faults(bad_commands=c.bad, late_commands=c.late, clamped_commands=0,
+        return Faults(bad_commands=c.bad, late_commands=c.late,
+                      clamped_commands=self.run.clamped if self.run is not None else 0,
                       foreign_messages=c.foreign + self.ctrl_foreign, safe_fallback_steps=c.safe)
 
     def timing(self, wall_s: float) -> Timing:

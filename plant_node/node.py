@@ -163,8 +163,7 @@ class PlantNode(Node):
         plants = sum(1 for n, s in names if n == "plant_node" and s == ns)
         ctrls = sum(1 for n, s in names if n == "controller_node" and s == ns)
         if starting:
-            plants = max(plants, self.sensor_pubs[0].get_subscription_count() and
-                         self.count_publishers(self.sensor_topic))
+            plants = max(plants, self.count_publishers(self.sensor_topic))
         if plants <= 1 and ctrls <= 1:
             return None
         return f"another absorber run is on {self._where()} ({plants} plant_node and {ctrls} controller_node there)"

@@ -148,3 +148,16 @@ def test_another_plants_controller_on_the_topic_aborts_the_run():
     assert answer(sess, 2, tag="deadbeef-1") is Verdict.FOREIGN  # a second rig's run answers here: they mix
     assert sess.state is State.ABORTED and "deadbeef-1" in sess.abort_reason
     assert answer(sess, 3, tag="cafe0001-7") is Verdict.IGNORED  # (an earlier run of this plant is not a rival)
+
+
+def test_out_of_range_commands_are_clamped_counted_and_reported():
+    sess, port = session()
+    sess.begin(0)
+    answer(sess, 1, area=-1.0)
+    answer(sess, 2, area=1e30)
+    answer(sess, 3, area=5e-6)
+    assert sess.run.clamped == 2 and sess.faults().clamped_commands == 2
+    assert [lv for lv, m in port.reports if "clamped" in m] == ["warn"]
+    _, summ = sess.run.finish("test")
+    assert summ.faults.clamped_commands == 2
+    assert [sess.run.store._row(k)[-3] for k in range(3)] == [-1.0, 1e30, 5e-6]  # the trace keeps what was sent
