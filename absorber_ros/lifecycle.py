@@ -76,8 +76,9 @@ class TraceStore:
     def annotated(self, k: int) -> bool:
         return 0 <= k < self.n and not math.isnan(self._row(k)[self.N_TRUTH + self.N_SAMPLE + 6])
 
-    def build(self, impact_time: float, dt: float, bottomed: bool, stroke: float) -> Trace:
-        """The `Trace` of the rows so far: one column-major copy, filled block by block."""
+    def build(self, impact_time: float, dt: float, bottomed: bool, stroke: float, consume: bool = False) -> Trace:
+        """The `Trace` of the rows so far: one column-major copy, filled block by block; with `consume` each
+        block is freed once copied (the run is over), so the peak is one trace, not two."""
         n = self.n
         arr = np.empty((self.NCOL, n))
         for b, block in enumerate(self.blocks):
@@ -86,6 +87,10 @@ class TraceStore:
                 break
             hi = min(n, lo + BLOCK)
             arr[:, lo:hi] = block[: hi - lo].T
+            if consume:
+                self.blocks[b] = np.empty((0, self.NCOL))
+        if consume:
+            self.blocks, self.n = [], 0
         names = TRUTH_COLUMNS + SAMPLE_COLUMNS + CONTROL_COLUMNS
         cols = {name: arr[i] for i, name in enumerate(names)}
         koc = koc_acceleration(cols["u"], cols["v"], stroke)
@@ -171,22 +176,25 @@ class ImpactRun:
     def annotate(self, k: int, out: StepCommand, compute_us: float) -> None:
         self.store.annotate(k, out.a_opt, out.dF, out.a_pred, stage_index(out.stage), compute_us)
 
-    def trace(self) -> Trace:
-        """The trace so far, closed by the current state (its truth, no command)."""
+    def trace(self, final: bool = False) -> Trace:
+        """The trace so far, closed by the current state (its truth, no command); `final` hands the rows over
+        (the store is emptied: what `finish` does)."""
         res = self.res
         if res is None:
             raise RuntimeError("ImpactRun.trace before start")
         store = self.store
         last = store.add(res.truth, res.sample, None)
         try:
-            return store.build(self.rule.impact_time, self.s.control.step, res.state.bottomed, self.s.rig.stroke)
+            return store.build(self.rule.impact_time, self.s.control.step, res.state.bottomed, self.s.rig.stroke,
+                               consume=final)
         finally:
-            store.n = last
+            if not final:
+                store.n = last
 
     def finish(self, controller: str, oracle: OracleResult | None = None, timing: Timing | None = None,
                faults: Faults | None = None, aborted: str | None = None) -> tuple[Trace, RunSummary]:
         """Trace and summary; `aborted` (the reason) marks a run that did not reach its stop rule."""
-        trace = self.trace()
+        trace = self.trace(final=True)
         f = faults if faults is not None else Faults(clamped_commands=self.clamped)
         return trace, summarize(self.s, trace, controller, oracle, timing, f, aborted)
 
