@@ -158,6 +158,7 @@ def test_out_of_range_commands_are_clamped_counted_and_reported():
     answer(sess, 3, area=5e-6)
     assert sess.run.clamped == 2 and sess.faults().clamped_commands == 2
     assert [lv for lv, m in port.reports if "clamped" in m] == ["warn"]
-    _, summ = sess.run.finish("test")
+    trace, summ = sess.run.finish("test")
     assert summ.faults.clamped_commands == 2
-    assert [sess.run.store._row(k)[-3] for k in range(3)] == [-1.0, 1e30, 5e-6]  # the trace keeps what was sent
+    assert trace["cmd_start"][:3].tolist() == [-1.0, 1e30, 5e-6]  # the trace keeps what was sent
+    assert trace["Av"][3] <= 20e-6  # what the valve did: clamped
