@@ -112,7 +112,9 @@ def build_parser() -> argparse.ArgumentParser:
     from . import commands
 
     for mod in pkgutil.iter_modules(commands.__path__):
-        importlib.import_module(f"{commands.__name__}.{mod.name}").register(sub)
+        register = getattr(importlib.import_module(f"{commands.__name__}.{mod.name}"), "register", None)
+        if register is not None:
+            register(sub)
     return p
 
 

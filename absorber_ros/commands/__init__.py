@@ -1,1 +1,1 @@
-"""Further `absorber` subcommands: each module here has `register(subparsers)`."""
+"""Further `absorber` subcommands: each module here with `register(subparsers)` adds one (paths.py is a helper)."""
