@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import ScenarioError
+from ..forcelaw import CheckedForceLaw
 from ..params import Scenario
 from . import _kernel as py_kernel
 from .gas import GasConstants, orifice_flow
@@ -56,7 +57,7 @@ def load_force_law(spec: str | None) -> ForceLaw | None:
         raise ScenarioError("disturbance.custom", f"cannot load {spec!r}: {exc}") from exc
     if not callable(fn):
         raise ScenarioError("disturbance.custom", f"{spec!r} is not callable")
-    return fn
+    return CheckedForceLaw(fn, spec)
 
 
 class FullModel:
