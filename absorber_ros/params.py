@@ -420,9 +420,71 @@ _Loader.add_implicit_resolver(
 )
 
 
-def yaml_load(text: str) -> Any:
-    """Parse YAML text with the scenario loader."""
-    return yaml.load(text, Loader=_Loader)  # noqa: S506 - a SafeLoader subclass
+MAX_YAML_BYTES = 1 << 20
+"""A scenario file larger than this (1 MiB) is refused unread."""
+MAX_YAML_NODES = 100_000
+"""Nodes of a YAML document with every alias expanded; more is an alias bomb, refused before building."""
+
+
+def _key_text(node: yaml.Node) -> str:
+    return str(node.value) if isinstance(node, yaml.ScalarNode) else f"<{node.tag.rsplit(':', 1)[-1]}>"
+
+
+def _check_nodes(root: yaml.Node, where: str) -> None:
+    """Refuse duplicate keys and documents whose alias expansion exceeds `MAX_YAML_NODES` (or recurses)."""
+    sizes: dict[int, int] = {}
+    seen_dup: set[int] = set()
+    stack: list[tuple[yaml.Node, str, bool]] = [(root, "", False)]
+    active: set[int] = set()
+    while stack:
+        node, path, done = stack.pop()
+        nid = id(node)
+        children: list[tuple[yaml.Node, str]] = []
+        if isinstance(node, yaml.MappingNode):
+            for k, v in node.value:
+                children.append((k, path))
+                children.append((v, f"{path}.{_key_text(k)}" if path else _key_text(k)))
+        elif isinstance(node, yaml.SequenceNode):
+            children = [(v, f"{path}[{i}]") for i, v in enumerate(node.value)]
+        if done:
+            active.discard(nid)
+            sizes[nid] = 1 + sum(sizes[id(c)] for c, _ in children)
+            if sizes[nid] > MAX_YAML_NODES:
+                raise ScenarioError(path or "scenario", f"{where}: more than {MAX_YAML_NODES} values once its "
+                                    "aliases (*name) are expanded (an alias bomb?); scenarios need far fewer")
+            continue
+        if nid in sizes:
+            continue
+        if nid in active:
+            raise ScenarioError(path or "scenario", f"{where}: an alias refers to a node containing itself")
+        if isinstance(node, yaml.MappingNode) and nid not in seen_dup:
+            seen_dup.add(nid)
+            first: dict[str, yaml.Node] = {}
+            for k, _ in node.value:
+                if k.tag == "tag:yaml.org,2002:merge":
+                    continue
+                name = _key_text(k)
+                if name in first:
+                    key = f"{path}.{name}" if path else name
+                    raise ScenarioError(key, f"{where}: duplicate key (line {first[name].start_mark.line + 1} "
+                                        f"and line {k.start_mark.line + 1}); give each key once")
+                first[name] = k
+        active.add(nid)
+        stack.append((node, path, True))
+        stack.extend((c, p) + (False,) for c, p in children if id(c) not in sizes)
+
+
+def yaml_load(text: str, where: str = "YAML text") -> Any:
+    """Parse YAML text with the scenario loader; duplicate keys and alias bombs raise `ScenarioError`."""
+    loader = _Loader(text)
+    try:
+        node = loader.get_single_node()
+        if node is None:
+            return None
+        _check_nodes(node, where)
+        return loader.construct_document(node)
+    finally:
+        loader.dispose()
 
 
 def parse_value(text: str) -> Any:
@@ -459,38 +521,80 @@ def _deep_copy(d: Any) -> Any:
     return d
 
 
-def resolve_scenario_path(name_or_path: str) -> Path:
-    """A scenario name (``default``) or a path to a YAML file."""
-    p = Path(name_or_path)
-    if p.suffix in (".yaml", ".yml") or p.exists():
+def resolve_scenario_path(name_or_path: str, relative_to: Path | None = None, key: str = "scenario",
+                          where: str = "") -> Path:
+    """A scenario name (``default``) or a path to a YAML file (relative to `relative_to`, else the cwd).
+
+    `where` (the including file) prefixes the error messages.
+    """
+    if not name_or_path.strip():
+        raise ScenarioError(key, f"{where}is empty; give a scenario name or a YAML file")
+    p = Path(name_or_path).expanduser()
+    if relative_to is not None and not p.is_absolute():
+        p = relative_to / p
+    looks_like_path = p.suffix in (".yaml", ".yml") or "/" in name_or_path
+    if looks_like_path or p.is_file() or (relative_to is None and p.exists()):
+        if p.is_dir():
+            raise ScenarioError(key, f"{where}{str(p)!r} is a folder, not a scenario file")
         if not p.is_file():
-            raise ScenarioError("scenario", f"file {str(p)!r} does not exist")
+            raise ScenarioError(key, f"{where}file {str(p)!r} does not exist")
         return p
     cand = scenario_dir() / f"{name_or_path}.yaml"
     if not cand.is_file():
         known = ", ".join(sorted(x.stem for x in scenario_dir().glob("*.yaml")))
-        raise ScenarioError("scenario", f"{name_or_path!r} is neither a file nor a known scenario ({known})")
+        raise ScenarioError(key, f"{where}{name_or_path!r} is neither a file nor a known scenario ({known})")
     return cand
 
 
-def load_scenario_dict(name_or_path: str) -> dict[str, Any]:
-    """The raw mapping of a scenario file, with ``base:`` inheritance resolved."""
-    path = resolve_scenario_path(name_or_path)
+def _read_scenario_file(path: Path, key: str) -> dict[str, Any]:
+    """The mapping in one scenario file (no inheritance): size, encoding and YAML checked."""
     try:
-        data = yaml_load(path.read_text())
+        size = path.stat().st_size
+        if size > MAX_YAML_BYTES:
+            raise ScenarioError(key, f"{path} is {size} bytes; a scenario file is at most {MAX_YAML_BYTES}")
+        raw = path.read_bytes()
+    except OSError as exc:
+        raise ScenarioError(key, f"cannot read {path}: {exc.strerror or exc}") from None
+    try:
+        text = raw.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        line = raw[: exc.start].count(b"\n") + 1
+        raise ScenarioError(key, f"{path} is not UTF-8 text (byte {exc.start}, line {line}: "
+                            f"{raw[exc.start:exc.start + 1]!r}); save it as UTF-8") from None
+    try:
+        data = yaml_load(text, str(path))
     except yaml.YAMLError as exc:
-        raise ScenarioError("scenario", f"{path} is not valid YAML: {exc}") from exc
+        raise ScenarioError(key, f"{path} is not valid YAML: {exc}") from None
     if data is None:
-        data = {}
+        return {}
     if not isinstance(data, dict):
-        raise ScenarioError("scenario", f"{path} must hold a mapping at the top level")
-    base = data.pop("base", None)
-    if base is not None:
-        if not isinstance(base, str):
-            raise ScenarioError("base", f"expected a scenario name, got {base!r}")
-        parent = load_scenario_dict(base if "/" in base else base)
-        data = _merge(parent, data)
+        raise ScenarioError(key, f"{path} must hold a mapping at the top level, not a {type(data).__name__}")
     return data
+
+
+def load_scenario_dict(name_or_path: str) -> dict[str, Any]:
+    """The raw mapping of a scenario file, with ``base:`` inheritance resolved.
+
+    A ``base:`` path is relative to the file that names it; a bare name is a shipped scenario.
+    """
+    return _load_with_bases(resolve_scenario_path(name_or_path), (), "scenario")
+
+
+def _load_with_bases(path: Path, chain: tuple[Path, ...], key: str) -> dict[str, Any]:
+    real = path.resolve()
+    if real in chain:
+        cycle = " -> ".join(str(p) for p in (*chain[chain.index(real):], real))
+        raise ScenarioError("base", f"in {chain[-1]}: `base` makes a cycle: {cycle}")
+    data = _read_scenario_file(path, key)
+    if "base" not in data:
+        return data
+    base = data.pop("base")
+    if not isinstance(base, str) or not base.strip():
+        what = "is empty" if base is None or base == "" else f"is {base!r}"
+        raise ScenarioError("base", f"in {path}: {what}; give a scenario name (default) or a YAML file "
+                            "relative to this one, or remove the key")
+    parent = resolve_scenario_path(base, path.parent, "base", f"in {path}: ")
+    return _merge(_load_with_bases(parent, (*chain, real), "base"), data)
 
 
 def _merge(a: dict[str, Any], b: dict[str, Any]) -> dict[str, Any]:
