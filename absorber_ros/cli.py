@@ -67,12 +67,15 @@ def print_summary(m: dict[str, Any], as_json: bool) -> None:
 
 
 def cmd_sim(args: argparse.Namespace) -> int:
+    from .commands.paths import check_output_file
     from .sim import simulate
 
+    trace = check_output_file(args.trace, "--trace") if args.trace else None
     s = scenario_from_args(args)
     res = simulate(s, args.controller or s.controller.strategy)
-    if args.trace:
-        res.trace.write_csv(args.trace)
+    if trace is not None:
+        trace.parent.mkdir(parents=True, exist_ok=True)
+        res.trace.write_csv(trace)
     print_summary(res.metrics, args.json)
     return 0
 

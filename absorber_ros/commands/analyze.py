@@ -11,6 +11,7 @@ import argparse
 import json
 import sys
 import time
+from pathlib import Path
 from typing import Any
 
 PARTIAL_EXIT = 3
@@ -33,10 +34,15 @@ def cmd_analyze(args: argparse.Namespace) -> int:
     from ..analysis.reconstruct import reconstruct
     from ..cli import json_clean, print_summary
     from ..recording import open_recording, recover
+    from .paths import check_output_dir, check_output_file
 
     t0 = time.perf_counter()
     path = args.mcap
+    if args.out:
+        check_output_dir(args.out, "--out")
     if args.recover:
+        check_output_file(args.recover, "--recover", distinct_from=path)
+        Path(args.recover).parent.mkdir(parents=True, exist_ok=True)
         counts = recover(path, args.recover)
         print(f"absorber analyze: recovered {sum(counts.values())} messages on {len(counts)} topics "
               f"-> {args.recover}", file=sys.stderr)
@@ -59,8 +65,6 @@ def cmd_analyze(args: argparse.Namespace) -> int:
                          indent=2))
     written: dict[str, Any] = {}
     if args.out:
-        from pathlib import Path
-
         from ..analysis.figures import write_figures
         from ..analysis.report import write_report
 

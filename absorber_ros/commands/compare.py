@@ -40,7 +40,10 @@ def cmd_compare(args: argparse.Namespace) -> int:
     from ..control import controller_names
     from ..oracle import feasible_optimum
     from ..sim import simulate
+    from .paths import check_output_dir
 
+    if args.out:
+        check_output_dir(args.out, "--out")
     s = scenario_from_args(args)
     names = tuple(n.strip() for n in args.controllers.split(",")) if args.controllers else DEFAULT_SET
     known = controller_names()

@@ -1,0 +1,78 @@
+"""Wrong-kind or unwritable output paths exit 2 with a clear message before anything runs or is written:
+`sim --trace`, `compare --out`, `analyze --out`, `analyze --recover` (and `--recover` onto its own input)."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+
+import pytest
+from conftest import ROOT, scenario
+from test_inputs_paths import unwritable_dir
+from test_recording_support import write_sim_recording
+
+
+@pytest.fixture(scope="module")
+def recording(tmp_path_factory):
+    path = tmp_path_factory.mktemp("outs") / "run.mcap"
+    write_sim_recording(path, scenario("default"))
+    return path
+
+
+def absorber(*argv: str, cwd=None) -> subprocess.CompletedProcess:
+    env = {**os.environ, "PYTHONPATH": str(ROOT), "MPLBACKEND": "Agg"}
+    return subprocess.run([sys.executable, "-m", "absorber_ros", *argv], capture_output=True, text=True,
+                          env=env, cwd=cwd, timeout=120)
+
+
+def refused(r: subprocess.CompletedProcess, *texts: str) -> None:
+    assert r.returncode == 2, (r.returncode, r.stdout[-500:], r.stderr[-2000:])
+    assert "Traceback" not in r.stderr and r.stdout == ""
+    for t in texts:
+        assert t in r.stderr, r.stderr
+
+
+def listing(d):
+    return sorted(str(p.relative_to(d)) for p in d.rglob("*"))
+
+
+def test_sim_trace_onto_a_folder_or_unwritable(tmp_path):
+    refused(absorber("sim", "--trace", str(tmp_path)), f"`--trace {tmp_path}`: is a folder; give a file name")
+    ro = unwritable_dir(tmp_path)
+    refused(absorber("sim", "--trace", str(ro / "t.csv")), "--trace", "not writable")
+    assert listing(tmp_path) == ([] if ro.parent != tmp_path else ["ro"])
+
+
+def test_sim_trace_creates_its_folder(tmp_path):
+    r = absorber("sim", "--scenario", "default", "--controller", "passive", "--trace", str(tmp_path / "a" / "t.csv"))
+    assert r.returncode == 0, r.stderr
+    assert (tmp_path / "a" / "t.csv").read_text().startswith("t,u,v,a,")
+
+
+def test_compare_out_onto_a_file(tmp_path):
+    f = tmp_path / "figs.png"
+    f.write_bytes(b"old")
+    refused(absorber("compare", "--out", str(f)), f"`--out {f}`: is an existing file; give a folder")
+    assert f.read_bytes() == b"old"
+
+
+def test_analyze_out_and_recover_wrong_kind(recording, tmp_path):
+    f = tmp_path / "file"
+    f.write_text("x")
+    refused(absorber("analyze", str(recording), "--out", str(f)), "`--out", "is an existing file")
+    refused(absorber("analyze", str(recording), "--out", str(f / "sub")), "is a file, so no folder can be created")
+    refused(absorber("analyze", str(recording), "--recover", str(tmp_path)), "`--recover", "is a folder")
+    ro = unwritable_dir(tmp_path)
+    refused(absorber("analyze", str(recording), "--out", str(ro / "figs")), "not writable")
+    refused(absorber("analyze", str(recording), "--recover", str(ro / "fixed.mcap")), "not writable")
+    assert listing(tmp_path) == sorted(["file"] + (["ro"] if ro.parent == tmp_path else []))
+
+
+def test_recover_onto_its_own_input_is_refused(recording, tmp_path):
+    before = recording.read_bytes()
+    link = tmp_path / "link.mcap"
+    link.symlink_to(recording)
+    for target in (recording, link, recording.parent / "." / recording.name):
+        refused(absorber("analyze", str(recording), "--recover", str(target)), "is the input file")
+    assert recording.read_bytes() == before
