@@ -6,6 +6,7 @@ import dataclasses
 import io
 import json
 import math
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -33,7 +34,8 @@ from absorber_ros.sim import simulate
 from absorber_ros.topics import DATA_QOS, TOPICS, TRUTH_FIELDS
 
 TYPES = sorted({t.type for t in TOPICS})
-SHARE = Path("/work/venv/share")
+SHARE = Path(sys.prefix) / "share"
+"""Where the ROS wheels install their type descriptions (share/<pkg>/msg/<Type>.json) in this environment."""
 
 
 @pytest.fixture(scope="module")
@@ -99,8 +101,7 @@ def test_definitions_match_rclpy_message_classes(msgtype):
 def test_hashes_match_type_descriptions_shipped_with_ros(msgtype):
     pkg, _, cls = msgtype.split("/")
     f = SHARE / pkg / "msg" / f"{cls}.json"
-    if not f.exists():
-        pytest.skip(f"{f} not installed")
+    assert f.exists(), f"{f} missing: the ROS message wheels install their type descriptions there"
     hashes = json.loads(f.read_text())["type_hashes"]
     own = next(h["hash_string"] for h in hashes if h["type_name"] == msgtype)
     assert definition(msgtype).rihs01 == own
