@@ -267,7 +267,7 @@ def test_writer_lifecycle_errors():
 
 
 def _same(a, b, where: str) -> None:
-    """Recursive equality of our decoded message `a` and rosbags' `b`."""
+    """Recursive equality of message `a` (decoded from the file's schemas) and `b` (rosbags' Jazzy store)."""
     if dataclasses.is_dataclass(b):
         for f in dataclasses.fields(b):
             if not f.name.startswith("__") and not f.name.isupper():  # skip constants
@@ -282,7 +282,7 @@ def _same(a, b, where: str) -> None:
         assert a == b, where
 
 
-def test_own_cdr_decoder_equals_rosbags_on_every_message(rec_file):
+def test_decoder_from_recorded_schemas_equals_the_jazzy_store_on_every_message(rec_file):
     path, _live, _counts = rec_file
     rec = open_recording(path)
     for topic, info in rec.topics.items():
@@ -294,7 +294,8 @@ def test_cdr_decoder_rejects_short_payload(rec_file):
     path, _live, _counts = rec_file
     rec = open_recording(path)
     dec = rec.decoder("/absorber/truth")
-    with pytest.raises(McapError, match="does not match the schema|runs past the end"):
+    with pytest.raises(McapError, match="a 40-byte message on /absorber/truth does not match the schema "
+                                        "sensor_msgs/msg/JointState"):
         dec(rec.messages["/absorber/truth"][0].data[:40])
 
 

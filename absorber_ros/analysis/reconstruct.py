@@ -91,7 +91,7 @@ def _by_step(rec: Recording, topic: str, dt_ns: int, value: Any) -> dict[int, An
 
 
 def _named(msg: Any) -> dict[str, float]:
-    return dict(zip(msg.name, msg.position.tolist(), strict=False))
+    return dict(zip(msg.name, map(float, msg.position), strict=False))
 
 
 def scenario_of(rec: Recording, fallback: Scenario | None = None) -> tuple[Scenario, str, dict[str, Any]]:

@@ -49,6 +49,18 @@ class ForeignMcapError(McapError):
                          " (metadata record `absorber_run` and the /absorber topics)")
 
 
+class DecodeError(McapError):
+    """A message payload does not match its recorded schema (short, garbage or another type)."""
+
+    def __init__(self, topic: str, msgtype: str, size: int, cause: BaseException, what: str = "message") -> None:
+        self.topic = topic
+        if what == "schema":
+            text = f"the {size}-byte schema {msgtype} of {topic} cannot be decoded ({type(cause).__name__}: {cause})"
+        else:
+            text = f"a {size}-byte message on {topic} does not match the schema {msgtype} ({type(cause).__name__}: {cause})"
+        super().__init__(text)
+
+
 class UnknownTypeError(McapError, KeyError):
     """A message type with no known Jazzy definition."""
 

@@ -1,7 +1,8 @@
 """Reading recordings back, robustly: complete files, truncated files (completed chunks), bad input.
 
-`open_recording(path)` scans the file record by record (so a file cut off by a SIGKILL still
-yields every completed chunk), validates chunk CRCs, and says precisely what is wrong otherwise.
+`open_recording(path)` reads the file with the mcap library's stream reader (chunk CRCs validated);
+a damaged or truncated file is read again record by record, so a file cut off by a SIGKILL still
+yields every completed chunk and a damaged chunk costs only itself. It says precisely what is wrong.
 `load(path)` returns every topic as NumPy arrays for users' own scripts.
 """
 
@@ -16,21 +17,21 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from mcap.data_stream import ReadDataStream
 from mcap.opcode import Opcode
-from mcap.records import Channel, Chunk, DataEnd, Footer, Header, Message, Metadata, Schema, Statistics
-from mcap.stream_reader import breakup_chunk
+from mcap.records import Channel, Footer, Header, Message, Metadata, Schema, Statistics
+from mcap.stream_reader import StreamReader
 
-from .cdr import make_decoder
-from .errors import CorruptMcapError, ForeignMcapError, McapError, NotMcapError, TruncatedMcapError
+from .errors import (
+    CorruptMcapError,
+    DecodeError,
+    ForeignMcapError,
+    McapError,
+    NotMcapError,
+    TruncatedMcapError,
+)
 from .writer import RESULT_METADATA, RUN_METADATA
 
 MAGIC = b"\x89MCAP0\r\n"
-_READERS: dict[int, Callable[..., Any]] = {
-    Opcode.HEADER: Header.read, Opcode.FOOTER: Footer.read, Opcode.SCHEMA: Schema.read,
-    Opcode.CHANNEL: Channel.read, Opcode.CHUNK: Chunk.read, Opcode.METADATA: Metadata.read,
-    Opcode.DATA_END: DataEnd.read, Opcode.STATISTICS: Statistics.read,
-}
 
 
 @dataclass
@@ -60,6 +61,10 @@ class Recording:
     problem: str | None = None
     statistics: Statistics | None = None
     size_bytes: int = 0
+    damaged_chunks: int = 0
+    """Chunks skipped for a CRC, compression or framing error (every other chunk is kept)."""
+    lost_messages: int | None = None
+    """Messages the file's statistics count but that could not be read (None without statistics)."""
     _decoders: dict[str, Callable[[bytes], Any]] = field(default_factory=dict, repr=False)
 
     # -- convenience ------------------------------------------------------------------------------
@@ -75,14 +80,14 @@ class Recording:
         return _json_values(self.metadata.get(RESULT_METADATA, {}))
 
     def decoder(self, topic: str) -> Callable[[bytes], Any]:
-        """A CDR decoder for `topic` built from its recorded schema (`cdr.make_decoder`)."""
+        """A CDR decoder for `topic` from its recorded schema (mcap-ros2-support); raises `DecodeError` on a bad payload."""
         dec = self._decoders.get(topic)
         if dec is None:
             info = self.topics[topic]
             if info.message_encoding != "cdr" or info.schema_encoding != "ros2msg":
                 raise ForeignMcapError(self.path, f"topic {topic!r} is {info.message_encoding!r}/"
                                        f"{info.schema_encoding!r}, not ROS 2 cdr/ros2msg")
-            dec = make_decoder(info.type, info.schema_text)
+            dec = _cdr_decoder(info)
             self._decoders[topic] = dec
         return dec
 
@@ -94,6 +99,28 @@ class Recording:
 
     def log_times(self, topic: str) -> np.ndarray:
         return np.fromiter((m.log_time for m in self.messages.get(topic, [])), dtype=np.int64)
+
+
+def _cdr_decoder(info: TopicInfo) -> Callable[[bytes], Any]:
+    """mcap-ros2-support's CDR decoder for one recorded ``ros2msg`` schema; `DecodeError` on a bad payload."""
+    from mcap_ros2.decoder import DecoderFactory
+
+    schema = Schema(id=0, name=info.type, encoding=info.schema_encoding, data=info.schema_text.encode())
+    try:
+        deserialize = DecoderFactory().decoder_for(info.message_encoding, schema)
+    except Exception as exc:  # noqa: BLE001 - the library's schema parse errors
+        raise DecodeError(info.name, info.type, len(schema.data), exc, what="schema") from None
+    if deserialize is None:
+        raise DecodeError(info.name, info.type, len(schema.data), ValueError("no cdr decoder"), what="schema")
+    msgtype, topic = info.type, info.name
+
+    def decode(data: bytes) -> Any:
+        try:
+            return deserialize(data)
+        except Exception as exc:  # noqa: BLE001 - struct/index/value errors of a payload that is not the schema
+            raise DecodeError(topic, msgtype, len(data), exc) from None
+
+    return decode
 
 
 def _json_values(d: dict[str, str]) -> dict[str, Any]:
@@ -125,88 +152,165 @@ def open_recording(path: str | Path) -> Recording:
 
 
 def parse_recording(buf: bytes, name: str = "<memory>") -> Recording:
-    """`open_recording` for bytes already in memory (BytesIO round trips in tests)."""
+    """`open_recording` for bytes already in memory (BytesIO round trips in tests).
+
+    An intact file is read by the mcap library's `StreamReader` (CRCs validated). If that fails, the
+    file is read again record by record (`_salvage`): a damaged chunk costs only that chunk, a
+    damaged record header is skipped up to the next chunk whose CRC checks out, and a file cut short
+    keeps every chunk before the cut.
+    """
     if len(buf) < 8 or buf[:8] != MAGIC:
-        if len(buf) == 0:
-            raise NotMcapError(name, b"") from None
         raise NotMcapError(name, buf[:8])
-    schemas: dict[int, Schema] = {}
-    channels: dict[int, Channel] = {}
-    by_channel: dict[int, list[Message]] = {}
-    metadata: dict[str, dict[str, str]] = {}
+    col = _Collector()
+    try:
+        for rec in StreamReader(BytesIO(buf), validate_crcs=True, record_size_limit=len(buf)).records:
+            col.take(rec)
+    except Exception:  # noqa: BLE001 - any failure of the fast path: read again, record by record
+        col = _salvage(buf, name)
+    else:
+        col.complete = True
+    return col.recording(name, len(buf))
+
+
+@dataclass
+class _Collector:
+    """The records of one file, in file order, and what was wrong with it."""
+
+    schemas: dict[int, Schema] = field(default_factory=dict)
+    channels: dict[int, Channel] = field(default_factory=dict)
+    by_channel: dict[int, list[Message]] = field(default_factory=dict)
+    metadata: dict[str, dict[str, str]] = field(default_factory=dict)
     header: Header | None = None
     statistics: Statistics | None = None
-    complete = False
-    problem: str | None = None
-    pos = 8
-    n = len(buf)
+    complete: bool = False
+    problems: list[str] = field(default_factory=list)
+    damaged_chunks: int = 0
+    chunks: int = 0
 
-    def take(rec: Any) -> None:
-        if isinstance(rec, Schema):
-            schemas[rec.id] = rec
+    def take(self, rec: Any) -> None:
+        if isinstance(rec, Message):
+            self.by_channel.setdefault(rec.channel_id, []).append(rec)
         elif isinstance(rec, Channel):
-            channels[rec.id] = rec
-        elif isinstance(rec, Message):
-            by_channel.setdefault(rec.channel_id, []).append(rec)
+            self.channels[rec.id] = rec
+        elif isinstance(rec, Schema):
+            self.schemas[rec.id] = rec
+        elif isinstance(rec, Metadata):
+            self.metadata[rec.name] = dict(rec.metadata)
+        elif isinstance(rec, Header):
+            self.header = rec
+        elif isinstance(rec, Statistics):
+            self.statistics = rec
 
+    def recording(self, name: str, size: int) -> Recording:
+        problem = "; ".join(self.problems) if self.problems else None
+        if self.header is None:
+            if problem is not None:
+                raise McapError(f"{self.problems[0].split(';')[0]}; no intact MCAP header before that: nothing to read")
+            raise CorruptMcapError(name, 8, "no header record after the magic")
+        topics: dict[str, TopicInfo] = {}
+        messages: dict[str, list[Message]] = {}
+        for cid, ch in self.channels.items():
+            sc = self.schemas.get(ch.schema_id)
+            topics[ch.topic] = TopicInfo(ch.topic, sc.name if sc else "", sc.encoding if sc else "",
+                                         sc.data.decode(errors="replace") if sc else "", ch.message_encoding,
+                                         dict(ch.metadata), cid)
+            messages[ch.topic] = self.by_channel.get(cid, [])
+        read = sum(len(v) for v in self.by_channel.values())
+        lost = None if self.statistics is None else max(int(self.statistics.message_count) - read, 0)
+        return Recording(name, self.header.profile, self.header.library, topics, messages, self.metadata,
+                         self.complete and not self.problems, problem, self.statistics, size,
+                         damaged_chunks=self.damaged_chunks, lost_messages=lost)
+
+
+_KNOWN_OPCODES = frozenset(int(op) for op in Opcode)
+
+
+_END = bytes([Opcode.FOOTER]) + struct.pack("<Q", 20) + bytes(20) + MAGIC
+"""Appended to one record so that the library's reader ends on it: a record that overruns its length eats it."""
+
+
+def _records_of(body: bytes) -> list[Any]:
+    """The records in one outer record (`body` = opcode, length, content), read by the library's StreamReader."""
+    data = body + _END
+    stream = BytesIO(data)
+    out = list(StreamReader(stream, skip_magic=True, validate_crcs=True, record_size_limit=len(data)).records)
+    if not out or not isinstance(out[-1], Footer) or stream.tell() != len(data):
+        raise ValueError("the record's content does not match its length")
+    return out[:-1]
+
+
+def _salvage(buf: bytes, name: str) -> _Collector:
+    """Read `buf` record by record, keeping every intact record (see `parse_recording`)."""
+    col = _Collector()
+    pos, n = 8, len(buf)
     while pos < n:
         if pos + 9 > n:
-            problem = TruncatedMcapError(name, pos, "file ends inside a record header").args[0]
+            col.problems.append(TruncatedMcapError(name, pos, "file ends inside a record header").args[0])
             break
         op = buf[pos]
         (length,) = struct.unpack_from("<Q", buf, pos + 1)
         end = pos + 9 + length
-        if end > n:
-            kinds: dict[int, str] = {Opcode.CHUNK: "a chunk", Opcode.MESSAGE_INDEX: "a message index"}
-            what = kinds.get(op, f"record 0x{op:02x}")
-            problem = TruncatedMcapError(name, pos, f"file ends inside {what} of {length} bytes").args[0]
-            break
-        body = ReadDataStream(BytesIO(buf[pos + 9:end]))
-        try:
-            if op == Opcode.MESSAGE:
-                take(Message.read(body, length))
-            elif op in _READERS:
-                rec = _READERS[op](body)
-                if isinstance(rec, Header):
-                    header = rec
-                elif isinstance(rec, Chunk):
-                    for r in breakup_chunk(rec, validate_crc=True):
-                        take(r)
-                elif isinstance(rec, Metadata):
-                    metadata[rec.name] = dict(rec.metadata)
-                elif isinstance(rec, Statistics):
-                    statistics = rec
-                elif isinstance(rec, Footer):
-                    complete = buf[end:end + 8] == MAGIC
-                    if not complete:
-                        problem = TruncatedMcapError(name, end, "closing magic missing").args[0]
-                    pos = n
-                    break
+        if op not in _KNOWN_OPCODES or end > n:
+            nxt = _next_good_chunk(buf, pos + 1) if col.header is not None else None
+            if nxt is None:
+                if end > n and op in _KNOWN_OPCODES:
+                    kinds = {Opcode.CHUNK: "a chunk", Opcode.MESSAGE_INDEX: "a message index"}
+                    what = kinds.get(op, f"record 0x{op:02x}")
+                    col.problems.append(TruncatedMcapError(name, pos, f"file ends inside {what} of {length} bytes")
+                                        .args[0])
                 else:
-                    take(rec)
-        except Exception as exc:  # damaged record: keep what came before
-            detail = str(exc) or type(exc).__name__
-            problem = CorruptMcapError(name, pos, f"record 0x{op:02x}: {detail}").args[0]
+                    col.problems.append(CorruptMcapError(name, pos, f"unreadable record header (opcode 0x{op:02x}, "
+                                                         f"length {length})").args[0])
+                break
+            col.problems.append(CorruptMcapError(name, pos, f"unreadable record header (opcode 0x{op:02x}); "
+                                                 f"{nxt - pos} bytes skipped to the next intact chunk").args[0])
+            pos = nxt
+            continue
+        if op == Opcode.FOOTER:
+            if buf[end:end + 8] == MAGIC:
+                col.complete = True
+            else:
+                col.problems.append(TruncatedMcapError(name, end, "closing magic missing").args[0])
             break
+        if op == Opcode.CHUNK:
+            col.chunks += 1
+        try:
+            recs = _records_of(buf[pos:end])
+        except Exception as exc:  # noqa: BLE001 - a damaged record: count it, keep going
+            detail = str(exc) or type(exc).__name__
+            if op == Opcode.CHUNK:
+                col.damaged_chunks += 1
+                col.problems.append(CorruptMcapError(name, pos, f"chunk {col.chunks}: {detail}; its messages are "
+                                                     "skipped, every other chunk is kept").args[0])
+            elif col.header is None:
+                col.problems.append(CorruptMcapError(name, pos, f"record 0x{op:02x}: {detail}").args[0])
+                break
+            else:
+                col.problems.append(CorruptMcapError(name, pos, f"record 0x{op:02x} skipped: {detail}").args[0])
+            pos = end
+            continue
+        for rec in recs:
+            col.take(rec)
         pos = end
     else:
-        if not complete and problem is None:
-            problem = TruncatedMcapError(name, n, "no footer").args[0]
-    if header is None:
-        if problem is not None:
-            raise McapError(f"{problem.split(';')[0]}; no intact MCAP header before that: nothing to read")
-        raise CorruptMcapError(name, 8, "no header record after the magic")
-    schema_by_id = schemas
-    topics: dict[str, TopicInfo] = {}
-    messages: dict[str, list[Message]] = {}
-    for cid, ch in channels.items():
-        sc = schema_by_id.get(ch.schema_id)
-        topics[ch.topic] = TopicInfo(ch.topic, sc.name if sc else "", sc.encoding if sc else "",
-                                     sc.data.decode(errors="replace") if sc else "", ch.message_encoding,
-                                     dict(ch.metadata), cid)
-        messages[ch.topic] = by_channel.get(cid, [])
-    return Recording(name, header.profile, header.library, topics, messages, metadata, complete, problem,
-                     statistics, n)
+        col.problems.append(TruncatedMcapError(name, n, "no footer").args[0])
+    return col
+
+
+def _next_good_chunk(buf: bytes, start: int) -> int | None:
+    """Offset of the next chunk record at or after `start` that parses with a valid CRC, or None."""
+    n = len(buf)
+    pos = buf.find(bytes([Opcode.CHUNK]), start)
+    while pos != -1 and pos + 9 <= n:
+        (length,) = struct.unpack_from("<Q", buf, pos + 1)
+        if pos + 9 + length <= n:
+            try:
+                if any(isinstance(r, (Message, Channel, Schema)) for r in _records_of(buf[pos:pos + 9 + length])):
+                    return pos
+            except Exception:  # noqa: BLE001, S112 - not a chunk after all
+                pass
+        pos = buf.find(bytes([Opcode.CHUNK]), pos + 1)
+    return None
 
 
 # -- NumPy loader -----------------------------------------------------------------------------------
