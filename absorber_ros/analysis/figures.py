@@ -11,7 +11,8 @@ from typing import Any
 
 import numpy as np
 
-from .reconstruct import ZERO_CELSIUS, Reconstruction
+from ..topics import ZERO_CELSIUS
+from .reconstruct import Reconstruction
 
 os.environ.setdefault("MPLBACKEND", "Agg")
 

@@ -18,7 +18,7 @@ import numpy as np
 from ..control import STAGES, make_controller
 from ..physics.plant import SensorSample
 from ..recording import Recording
-from .reconstruct import COMMAND, SENSORS, SIGNALS, _by_step, _named, scenario_of
+from .reconstruct import COMMAND, SENSORS, SIGNALS, _by_step, _command_ends, _named, scenario_of, sensor_streams
 
 COMMAND_TOL = 1e-12
 """Commands closer than this (m²) count as equal."""
@@ -56,15 +56,7 @@ def _stats(d: np.ndarray, scale: float, unit: str, tol: float) -> dict[str, Any]
 
 def samples(rec: Recording, dt: float) -> list[SensorSample]:
     """The recorded sensor stream as the controller node saw it, one sample per step (NaN = not recorded)."""
-    dt_ns = int(round(dt * 1e9))
-    streams: dict[str, dict[int, float]] = {}
-    for c, (topic, fieldname, offset) in SENSORS.items():
-        if fieldname == "accel":
-            streams[c] = _by_step(rec, topic, dt_ns, lambda m: m.accel.linear.x)
-        elif fieldname == "position":
-            streams[c] = _by_step(rec, topic, dt_ns, lambda m: m.position[0] if len(m.position) else math.nan)
-        else:
-            streams[c] = _by_step(rec, topic, dt_ns, lambda m, f=fieldname, o=offset: getattr(m, f) + o)
+    streams = sensor_streams(rec, int(round(dt * 1e9)))
     steps = sorted(set().union(*[set(v) for v in streams.values()]))
     return [SensorSample(k * dt, k, *(streams[c].get(k, math.nan) for c in SENSORS)) for k in steps]
 
@@ -77,7 +69,7 @@ def replay_controller(rec: Recording, name: str) -> OfflineResult:
     ctrl = make_controller(name, s)
     ctrl.reset()
     smp = samples(rec, dt)
-    rec_cmd = _by_step(rec, COMMAND, dt_ns, lambda m: m.points[0].positions[0] if m.points else math.nan)
+    rec_cmd = {k: v[0] for k, v in _by_step(rec, COMMAND, dt_ns, _command_ends).items()}
     rec_sig = _by_step(rec, SIGNALS, dt_ns, _named)
     n = len(smp)
     new_cmd = np.full(n, math.nan)

@@ -9,29 +9,43 @@ taken from the ``absorber_result`` record when the recorder stored them.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
 from ..errors import ScenarioError
-from ..metrics import json_clean, koc_acceleration
+from ..metrics import STOP_VELOCITY_FRACTION, json_clean, koc_acceleration
 from ..oracle import OracleResult, feasible_optimum
 from ..params import Scenario, scenario_from_dict
 from ..recording import ForeignMcapError, McapError, Recording, open_recording
 from ..recording.recover import RECOVERED_METADATA
 from ..sim import CONTROL_COLUMNS, SAMPLE_COLUMNS, TRUTH_COLUMNS, Trace, summarize
-from ..topics import NS, SIGNAL_FIELDS, TOPICS, TRUTH_FIELDS
+from ..topics import NS, SIGNAL_FIELDS, TOPICS, TRUTH_FIELDS, celsius_to_kelvin
 
-ZERO_CELSIUS = 273.15
 TRUTH = f"{NS}/truth"
 SIGNALS = f"{NS}/controller/signals"
 COMMAND = f"{NS}/valve/command"
 ACTUAL = f"{NS}/valve/actual"
-SENSORS = {"s_p1": (f"{NS}/sensors/p1", "fluid_pressure", 0.0), "s_p2": (f"{NS}/sensors/p2", "fluid_pressure", 0.0),
-           "s_T1": (f"{NS}/sensors/T1", "temperature", ZERO_CELSIUS),
-           "s_T2": (f"{NS}/sensors/T2", "temperature", ZERO_CELSIUS),
-           "s_a": (f"{NS}/sensors/acceleration", "accel", 0.0), "s_u": (f"{NS}/sensors/displacement", "position", 0.0)}
+
+
+def _first_position(m: Any) -> float:
+    return float(m.position[0]) if len(m.position) else math.nan
+
+
+SENSORS: dict[str, tuple[str, Callable[[Any], float]]] = {
+    "s_p1": (f"{NS}/sensors/p1", lambda m: float(m.fluid_pressure)),
+    "s_p2": (f"{NS}/sensors/p2", lambda m: float(m.fluid_pressure)),
+    "s_T1": (f"{NS}/sensors/T1", lambda m: celsius_to_kelvin(float(m.temperature))),
+    "s_T2": (f"{NS}/sensors/T2", lambda m: celsius_to_kelvin(float(m.temperature))),
+    "s_a": (f"{NS}/sensors/acceleration", lambda m: float(m.accel.linear.x)),
+    "s_u": (f"{NS}/sensors/displacement", _first_position),
+}
+"""Sample column -> (topic, its value in SI units, K for temperatures): the one place sensor messages are read."""
+
+MALFORMED = (McapError, AttributeError, IndexError, KeyError, TypeError, ValueError, OverflowError)
+"""What reading one message may raise when it does not have the contract's shape: skipped and counted."""
 
 
 @dataclass
@@ -51,12 +65,42 @@ class Reconstruction:
 
     @property
     def partial(self) -> bool:
-        return bool(self.missing) or not self.recording.complete
+        return (bool(self.missing) or not self.recording.complete or bool(self.recording.malformed)
+                or self.incomplete_reason is not None)
+
+    @property
+    def incomplete_reason(self) -> str | None:
+        """Why the recorded run did not complete (killed, aborted, reset, no result record), or None."""
+        return run_incomplete_reason(self.recording, self.live_summary, self.trace, self.scenario)
 
     def recording_info(self) -> dict[str, Any]:
         r = self.recording
         return {"file": r.path, "complete": r.complete, "problem": r.problem, "size_bytes": r.size_bytes,
-                "recorded_counts": r.counts(), "missing": list(self.missing), "notes": list(self.notes)}
+                "damaged_chunks": r.damaged_chunks, "lost_messages": r.lost_messages,
+                "malformed_messages": dict(r.malformed), "recorded_counts": r.counts(),
+                "missing": list(self.missing), "notes": list(self.notes)}
+
+
+def run_incomplete_reason(rec: Recording, live: dict[str, Any] | None, trace: Trace | None,
+                          s: Scenario) -> str | None:
+    """Why the run in `rec` did not complete, or None: the plant's word, the recorder's, then the truth.
+
+    A result record without a live summary (a standalone `absorber record`) is judged by the truth
+    stream alone: the run completed if it stopped, bottomed or ran for ``control.duration_max``.
+    """
+    if live is not None and (live.get("complete") is False or live.get("aborted")):
+        return f"the run was aborted: {live.get('aborted') or 'complete: false in its summary'}"
+    if not rec.result_metadata():
+        return ("no final result record (`absorber_result`): the run or its recorder did not finish "
+                "(killed, aborted or reset)")
+    if trace is None:
+        return None if live is not None else "no live summary and no truth stream: cannot tell that the run finished"
+    v, t = trace["v"], trace["t"]
+    stopped = bool(np.any((t > trace.impact_time) & (v <= STOP_VELOCITY_FRACTION * s.impact.velocity)))
+    ran_out = t[-1] >= trace.impact_time + s.control.duration_max - 1.5 * trace.dt
+    if not (stopped or trace.bottomed or ran_out):
+        return f"the truth stream ends mid-stroke (t = {t[-1] * 1e3:.3f} ms, v = {v[-1]:.3g} m/s): the run was cut short"
+    return None
 
 
 def oracle_of(run: dict[str, Any], s: Scenario) -> OracleResult:
@@ -80,18 +124,48 @@ def _stamp(msg: Any) -> int:
     return int(st.sec) * 1_000_000_000 + int(st.nanosec)
 
 
-def _by_step(rec: Recording, topic: str, dt_ns: int, value: Any) -> dict[int, Any]:
-    """{step index: value(msg)} for a stamped topic (last message wins for a repeated stamp)."""
+def _by_step(rec: Recording, topic: str, dt_ns: int, value: Callable[[Any], Any]) -> dict[int, Any]:
+    """{step index: value(msg)} for a stamped topic (last message wins for a repeated stamp).
+
+    A message that does not decode or lacks the fields `value` reads is skipped and counted in
+    ``rec.malformed[topic]`` (once per message, however often the topic is read).
+    """
     out: dict[int, Any] = {}
-    if not rec.messages.get(topic):
+    msgs = rec.messages.get(topic)
+    if not msgs:
         return out
-    for _lt, msg in rec.decoded(topic):
-        out[int(round(_stamp(msg) / dt_ns))] = value(msg)
+    dec = rec.decoder(topic)
+    bad = 0
+    first: str | None = None
+    for m in msgs:
+        try:
+            msg = dec(m.data)
+            out[int(round(_stamp(msg) / dt_ns))] = value(msg)
+        except MALFORMED as exc:
+            bad += 1
+            first = first or f"{type(exc).__name__}: {exc}"
+    if bad:
+        rec.malformed[topic] = max(rec.malformed.get(topic, 0), bad)
+        rec.malformed_example.setdefault(topic, first or "")
     return out
 
 
 def _named(msg: Any) -> dict[str, float]:
-    return dict(zip(msg.name, map(float, msg.position), strict=False))
+    if len(msg.name) != len(msg.position):
+        raise ValueError(f"{len(msg.name)} names but {len(msg.position)} positions")
+    return dict(zip(msg.name, map(float, msg.position), strict=True))
+
+
+def _command_ends(m: Any) -> tuple[float, float]:
+    """(first, last) area of a valve command, m²; NaN for a command without points."""
+    if not m.points:
+        return math.nan, math.nan
+    return float(m.points[0].positions[0]), float(m.points[-1].positions[0])
+
+
+def sensor_streams(rec: Recording, dt_ns: int) -> dict[str, dict[int, float]]:
+    """Every sensor column (`SENSORS`) as {step: SI value}."""
+    return {c: _by_step(rec, topic, dt_ns, value) for c, (topic, value) in SENSORS.items()}
 
 
 def scenario_of(rec: Recording, fallback: Scenario | None = None) -> tuple[Scenario, str, dict[str, Any]]:
@@ -122,13 +196,8 @@ def scenario_of(rec: Recording, fallback: Scenario | None = None) -> tuple[Scena
     return s, str(run.get("controller", "unknown")), run
 
 
-def reconstruct(rec: Recording, fallback: Scenario | None = None) -> Reconstruction:
-    """The run of `rec`: trace, summary, and what is missing."""
-    s, controller, _run = scenario_of(rec, fallback)
-    dt = s.control.step
-    dt_ns = int(round(dt * 1e9))
-    result = rec.result_metadata()
-    live = result.get("summary") if isinstance(result.get("summary"), dict) else None
+def _gaps(rec: Recording, result: dict[str, Any], live: dict[str, Any] | None) -> tuple[list[str], list[str], Any]:
+    """(missing, notes, published counts): what the recording lacks against the contract and its own counts."""
     missing: list[str] = []
     notes: list[str] = []
     for t in TOPICS:
@@ -151,45 +220,58 @@ def reconstruct(rec: Recording, fallback: Scenario | None = None) -> Reconstruct
         notes.append(f"incomplete file: {rec.problem}")
         if not result:
             missing.append("the `absorber_result` record (live summary, counts): written at finish")
+    return missing, notes, published
 
-    truth = _by_step(rec, TRUTH, dt_ns, _named)
-    oracle = oracle_of(_run, s)
-    if not truth:
-        notes.append("no ground truth: the summary metrics need /absorber/truth; figures use the sensors")
-        steps = sorted(set(_by_step(rec, SENSORS["s_p1"][0], dt_ns, lambda m: 0)))
-        return Reconstruction(rec, s, controller, None, None, oracle, missing, notes, live,
-                              _sensor_only(rec, dt, dt_ns, steps))
-    ks = sorted(truth)
-    n = len(ks)
+
+def _columns(rec: Recording, truth: dict[int, dict[str, float]], ks: list[int], dt: float,
+             dt_ns: int) -> dict[str, np.ndarray]:
+    """The trace columns on the truth's steps `ks` (NaN where a topic has no message for a step)."""
     cols: dict[str, np.ndarray] = {"t": np.array([k * dt for k in ks])}
     for c in TRUTH_COLUMNS[1:]:
         cols[c] = np.array([truth[k].get(c, math.nan) for k in ks], dtype=float)
-    for c, (topic, fieldname, offset) in SENSORS.items():
-        if fieldname == "accel":
-            vals = _by_step(rec, topic, dt_ns, lambda m: m.accel.linear.x)
-        elif fieldname == "position":
-            vals = _by_step(rec, topic, dt_ns, lambda m: m.position[0] if len(m.position) else math.nan)
-        else:
-            vals = _by_step(rec, topic, dt_ns, lambda m, f=fieldname: getattr(m, f))
-        cols[c] = np.array([vals.get(k, math.nan) + offset for k in ks], dtype=float)
+    for c, vals in sensor_streams(rec, dt_ns).items():
+        cols[c] = np.array([vals.get(k, math.nan) for k in ks], dtype=float)
     sig = _by_step(rec, SIGNALS, dt_ns, _named)
     for c, key in zip(("ctrl_a_opt", "ctrl_dF", "ctrl_a_pred", "ctrl_stage", "compute_us"),
                       ("a_opt", "dF", "a_pred", "stage", "compute_us"), strict=True):
         cols[c] = np.array([sig.get(k, {}).get(key, math.nan) for k in ks], dtype=float)
-    cmd = _by_step(rec, COMMAND, dt_ns, lambda m: (m.points[0].positions[0], m.points[-1].positions[0])
-                   if m.points and m.points[0].positions else (math.nan, math.nan))
+    cmd = _by_step(rec, COMMAND, dt_ns, _command_ends)
     cols["cmd_start"] = np.array([cmd.get(k, (math.nan, math.nan))[0] for k in ks], dtype=float)
     cols["cmd_end"] = np.array([cmd.get(k, (math.nan, math.nan))[1] for k in ks], dtype=float)
-    assert set(cols) == set(TRUTH_COLUMNS + SAMPLE_COLUMNS + CONTROL_COLUMNS)
+    return cols
+
+
+def _trace(s: Scenario, cols: dict[str, np.ndarray], truth: dict[int, dict[str, float]], ks: list[int],
+           notes: list[str]) -> Trace:
+    """The `Trace` of the columns: KOC target from the impact on, bottomed from the last truth sample."""
     impact_time = impact_time_of(s)
     koc = koc_acceleration(cols["u"], cols["v"], s.rig.stroke)
     koc[cols["t"] < impact_time] = np.nan
     cols["a_opt"] = koc
-    bottomed = bool(truth[ks[-1]].get("bottomed", 0.0) > 0.5)
-    trace = Trace(cols, impact_time, dt, bottomed)
-    gaps = int(ks[-1] - ks[0] + 1 - n)
+    gaps = int(ks[-1] - ks[0] + 1 - len(ks))
     if ks[0] != 0 or gaps:
         notes.append(f"truth steps {ks[0]}..{ks[-1]} with {gaps} gaps")
+    return Trace(cols, impact_time, s.control.step, bool(truth[ks[-1]].get("bottomed", 0.0) > 0.5))
+
+
+def reconstruct(rec: Recording, fallback: Scenario | None = None) -> Reconstruction:
+    """The run of `rec`: trace, summary, and what is missing."""
+    s, controller, _run = scenario_of(rec, fallback)
+    dt = s.control.step
+    dt_ns = int(round(dt * 1e9))
+    result = rec.result_metadata()
+    live = result.get("summary") if isinstance(result.get("summary"), dict) else None
+    missing, notes, published = _gaps(rec, result, live)
+    truth = _by_step(rec, TRUTH, dt_ns, _named)
+    oracle = oracle_of(_run, s)
+    if not truth:
+        notes.append("no ground truth: the summary metrics need /absorber/truth; figures use the sensors")
+        return Reconstruction(rec, s, controller, None, None, oracle, missing, notes, live,
+                              _sensor_only(rec, dt, dt_ns))
+    ks = sorted(truth)
+    cols = _columns(rec, truth, ks, dt, dt_ns)
+    assert set(cols) == set(TRUTH_COLUMNS + SAMPLE_COLUMNS + CONTROL_COLUMNS)
+    trace = _trace(s, cols, truth, ks, notes)
     summary = summarize(s, trace, controller, oracle)
     if live:  # what only the live run can know (deadlines, latency, wall time...): as it reported it
         differs = [k for k, v in summary.items() if k in live and json_clean(v) != json_clean(live[k])]
@@ -206,13 +288,14 @@ def reconstruct(rec: Recording, fallback: Scenario | None = None) -> Reconstruct
     return Reconstruction(rec, s, controller, trace, summary, oracle, missing, notes, live)
 
 
-def _sensor_only(rec: Recording, dt: float, dt_ns: int, ks: list[int]) -> dict[str, np.ndarray]:
+def _sensor_only(rec: Recording, dt: float, dt_ns: int) -> dict[str, np.ndarray]:
+    """Pressures, temperatures and the valve on the steps of the p1 sensor (a recording without truth)."""
+    streams = sensor_streams(rec, dt_ns)
+    ks = sorted(streams["s_p1"])
     out: dict[str, np.ndarray] = {"t": np.array([k * dt for k in ks])}
-    for c, (topic, fieldname, offset) in SENSORS.items():
-        if fieldname in ("fluid_pressure", "temperature"):
-            vals = _by_step(rec, topic, dt_ns, lambda m, f=fieldname: getattr(m, f))
-            out[c] = np.array([vals.get(k, math.nan) + offset for k in ks], dtype=float)
-    act = _by_step(rec, ACTUAL, dt_ns, lambda m: m.position[0] if len(m.position) else math.nan)
+    for c in ("s_p1", "s_p2", "s_T1", "s_T2"):
+        out[c] = np.array([streams[c].get(k, math.nan) for k in ks], dtype=float)
+    act = _by_step(rec, ACTUAL, dt_ns, _first_position)
     out["Av"] = np.array([act.get(k, math.nan) for k in ks], dtype=float)
     return out
 

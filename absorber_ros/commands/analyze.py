@@ -1,8 +1,10 @@
 """`absorber analyze RUN.mcap [--json] [--out DIR] [--recover FIXED.mcap]`: the run from its recording alone.
 
-Exit status: 0 = complete recording, full analysis; 3 = analysed as far as possible (truncated
-file or missing topics; stderr says what is missing); 2 = not analysable (not MCAP, foreign MCAP,
-damaged header), with a message saying what, where and what to do.
+Exit status: 0 = complete recording of a completed run, full analysis; 3 = analysed as far as
+possible: the run did not complete (killed, aborted, reset, no final result record: ``complete:
+false`` and ``incomplete_reason``), or the file is truncated or damaged, topics are missing, or
+malformed messages were skipped (stderr says which); 2 = not analysable (not MCAP, foreign MCAP,
+damaged header, bad output path), with a message saying what, where and what to do.
 """
 
 from __future__ import annotations
@@ -31,55 +33,86 @@ def register(sub: Any) -> None:
 
 
 def cmd_analyze(args: argparse.Namespace) -> int:
-    from ..analysis.reconstruct import reconstruct
-    from ..cli import json_clean, print_summary
-    from ..recording import open_recording, recover
+    from ..recording import open_recording
     from .paths import check_output_dir, check_output_file
 
     t0 = time.perf_counter()
-    path = args.mcap
     if args.out:
         check_output_dir(args.out, "--out")
     if args.recover:
-        check_output_file(args.recover, "--recover", distinct_from=path)
-        Path(args.recover).parent.mkdir(parents=True, exist_ok=True)
-        counts = recover(path, args.recover)
-        print(f"absorber analyze: recovered {sum(counts.values())} messages on {len(counts)} topics "
-              f"-> {args.recover}", file=sys.stderr)
-        path = args.recover
-    rec = open_recording(path)
+        check_output_file(args.recover, "--recover", distinct_from=args.mcap)
     fallback = None
     if args.scenario:
         from ..params import load_scenario, parse_overrides
 
         fallback = load_scenario(args.scenario, parse_overrides(args.overrides))
+    path = _recover(args.mcap, args.recover) if args.recover else args.mcap
+    rec = open_recording(path)
+    from ..analysis.reconstruct import reconstruct
+
     r = reconstruct(rec, fallback)
     info = r.recording_info()
+    why = r.incomplete_reason
+    _print(r, info, why, args.json)
+    written = _write_outputs(r, info, why, args.out) if args.out else {}
+    _explain(r, rec, why)
+    if args.out:
+        print(f"absorber analyze: {time.perf_counter() - t0:.3f} s; {json.dumps(written)}", file=sys.stderr)
+    return PARTIAL_EXIT if r.partial else 0
+
+
+def _recover(src: str, dst: str) -> str:
+    from ..recording import recover
+
+    Path(dst).parent.mkdir(parents=True, exist_ok=True)
+    counts = recover(src, dst)
+    print(f"absorber analyze: recovered {sum(counts.values())} messages on {len(counts)} topics -> {dst}",
+          file=sys.stderr)
+    return dst
+
+
+def _completion(why: str | None) -> dict[str, Any]:
+    return {"complete": why is None, **({"incomplete_reason": why} if why else {})}
+
+
+def _print(r: Any, info: dict[str, Any], why: str | None, as_json: bool) -> None:
+    from ..cli import json_clean, print_summary
+
     if r.summary is not None:
         out = dict(r.summary)
-        if args.json:
-            out["recording"] = info
-        print_summary(out, args.json)
-    elif args.json:
-        print(json.dumps(json_clean({"scenario": r.scenario.name, "controller": r.controller, "recording": info}),
-                         indent=2))
-    written: dict[str, Any] = {}
-    if args.out:
-        from ..analysis.figures import write_figures
-        from ..analysis.report import write_report
+        if as_json:
+            out.update(_completion(why), recording=info)
+        print_summary(out, as_json)
+        if why and not as_json:
+            print(f"  INCOMPLETE RUN         {why}")
+    elif as_json:
+        print(json.dumps(json_clean({"scenario": r.scenario.name, "controller": r.controller, **_completion(why),
+                                     "recording": info}), indent=2))
 
-        figs = write_figures(r, args.out)
-        rep = write_report(r, figs, Path(args.out) / "report.html")
-        summ = Path(args.out) / "summary.json"
-        summ.write_text(json.dumps(json_clean({**(r.summary or {}), "recording": info}), indent=2))
-        written = {"figures": [str(p) for p in figs.values()], "report": str(rep), "summary": str(summ)}
-        print(f"absorber analyze: wrote {len(figs)} figures, {rep} and {summ}", file=sys.stderr)
+
+def _write_outputs(r: Any, info: dict[str, Any], why: str | None, out_dir: str) -> dict[str, Any]:
+    from ..analysis.figures import write_figures
+    from ..analysis.report import write_report
+    from ..cli import json_clean
+
+    figs = write_figures(r, out_dir)
+    rep = write_report(r, figs, Path(out_dir) / "report.html")
+    summ = Path(out_dir) / "summary.json"
+    summ.write_text(json.dumps(json_clean({**(r.summary or {}), **_completion(why), "recording": info}), indent=2))
+    print(f"absorber analyze: wrote {len(figs)} figures, {rep} and {summ}", file=sys.stderr)
+    return {"figures": [str(p) for p in figs.values()], "report": str(rep), "summary": str(summ)}
+
+
+def _explain(r: Any, rec: Any, why: str | None) -> None:
+    """What the analysis could not use, on stderr."""
     for note in r.notes:
         print(f"absorber analyze: note: {note}", file=sys.stderr)
+    for topic, n in rec.malformed.items():
+        print(f"absorber analyze: skipped {n} malformed message(s) on {topic} (first: "
+              f"{rec.malformed_example.get(topic, '')})", file=sys.stderr)
     if r.missing:
         print("absorber analyze: missing from the recording: " + "; ".join(r.missing), file=sys.stderr)
     if not rec.complete:
         print(f"absorber analyze: {rec.problem}", file=sys.stderr)
-    if args.out:
-        print(f"absorber analyze: {time.perf_counter() - t0:.3f} s; {json.dumps(written)}", file=sys.stderr)
-    return PARTIAL_EXIT if r.partial else 0
+    if why:
+        print(f"absorber analyze: the run did not complete: {why}", file=sys.stderr)

@@ -65,6 +65,10 @@ class Recording:
     """Chunks skipped for a CRC, compression or framing error (every other chunk is kept)."""
     lost_messages: int | None = None
     """Messages the file's statistics count but that could not be read (None without statistics)."""
+    malformed: dict[str, int] = field(default_factory=dict)
+    """Messages per topic skipped by the analysis: they do not decode or lack the contract's fields."""
+    malformed_example: dict[str, str] = field(default_factory=dict)
+    """The first such error per topic."""
     _decoders: dict[str, Callable[[bytes], Any]] = field(default_factory=dict, repr=False)
 
     # -- convenience ------------------------------------------------------------------------------
@@ -254,7 +258,7 @@ def _salvage(buf: bytes, name: str) -> _Collector:
             nxt = _next_good_chunk(buf, pos + 1) if col.header is not None else None
             if nxt is None:
                 if end > n and op in _KNOWN_OPCODES:
-                    kinds = {Opcode.CHUNK: "a chunk", Opcode.MESSAGE_INDEX: "a message index"}
+                    kinds: dict[int, str] = {Opcode.CHUNK: "a chunk", Opcode.MESSAGE_INDEX: "a message index"}
                     what = kinds.get(op, f"record 0x{op:02x}")
                     col.problems.append(TruncatedMcapError(name, pos, f"file ends inside {what} of {length} bytes")
                                         .args[0])
