@@ -87,6 +87,12 @@ class Listener:
             except Exception:  # context shut down under us
                 return
 
+    def wait_for(self, expected: dict[str, int], timeout_s: float = 30.0) -> None:
+        """Until each topic has its expected count (the executor may lag the publisher on a loaded machine)."""
+        t_end = time.monotonic() + timeout_s
+        while any(len(self.got[t]) < n for t, n in expected.items()) and time.monotonic() < t_end:
+            time.sleep(0.05)
+
     def close(self) -> None:
         import rclpy
 
@@ -114,7 +120,7 @@ def test_replay_publishes_what_was_recorded(recorded):
     lis = Listener(dom, {t: i.type for t, i in rec.topics.items()})
     try:
         doc = _replay(dom, recorded, "--rate", "0.1")
-        time.sleep(1.0)
+        lis.wait_for(rec.counts())
     finally:
         lis.close()
     assert doc["unmatched"] == [] and doc["published_counts"] == rec.counts()
@@ -135,7 +141,9 @@ def test_replay_topic_filter_generates_clock(recorded):
                         f"{NS}/sensors/p1": rec.topics[f"{NS}/sensors/p1"].type})
     try:
         doc = _replay(dom, recorded, "--rate", "0", "--topics", "truth")
-        time.sleep(1.0)
+        n = len(rec.messages[truth])
+        lis.wait_for({truth: n, "/clock": n})
+        time.sleep(0.3)  # nothing else may arrive (p1 is not replayed)
     finally:
         lis.close()
     assert doc["published_counts"] == {truth: len(rec.messages[truth])}

@@ -10,9 +10,12 @@ import json
 import sys
 from typing import Any
 
+PARTIAL_EXIT = 3
+
 
 def register(sub: Any) -> None:
     from ..control import controller_names
+    from ..ros.replay_plan import add_replay_arguments
 
     p = sub.add_parser("replay", help="publish a recording onto ROS 2, or replay its sensors through a controller")
     add_replay_arguments(p)
@@ -22,24 +25,12 @@ def register(sub: Any) -> None:
     p.set_defaults(func=cmd_replay)
 
 
-def add_replay_arguments(p: argparse.ArgumentParser) -> None:
-    """The replay options (shared by `absorber replay` and `python -m absorber_ros.ros.replay`)."""
-    p.add_argument("mcap", metavar="RUN.mcap")
-    p.add_argument("--rate", type=float, default=1.0, help="speed vs recorded sim time (0 = as fast as possible)")
-    p.add_argument("--topics", nargs="+", metavar="TOPIC", help="replay only these topics (full name or suffix)")
-    p.add_argument("--loop", action="store_true", help="start over at the end until Ctrl-C")
-    p.add_argument("--wait-subscribers", type=float, default=0.0, metavar="S",
-                   help="before playing, wait up to S s until every topic has a subscriber")
-    p.add_argument("--delay", type=float, default=0.5, metavar="S", help="pause before playing (discovery), s")
-
-
 def cmd_replay(args: argparse.Namespace) -> int:
     if args.controller:
         return _offline(args)
     # the ROS corner, imported only here so that the CLI works without rclpy
     replay = importlib.import_module("absorber_ros.ros.replay")
-    replay.run(args)
-    return 0
+    return int(replay.run(args)["exit"])
 
 
 def _offline(args: argparse.Namespace) -> int:
@@ -50,12 +41,16 @@ def _offline(args: argparse.Namespace) -> int:
     rec = open_recording(args.mcap)
     r = replay_controller(rec, args.controller)
     d = r.as_dict()
+    partial = not rec.complete or bool(rec.malformed)
     if not rec.complete:
         d["recording_problem"] = rec.problem
         print(f"absorber replay: {rec.problem}", file=sys.stderr)
+    if rec.malformed:
+        d["malformed_messages"] = dict(rec.malformed)
+        print(f"absorber replay: skipped malformed messages: {rec.malformed}", file=sys.stderr)
     if args.json:
         print(json.dumps(json_clean(d), indent=2))
-        return 0
+        return PARTIAL_EXIT if partial else 0
     c, p = d["command_diff"], d["a_pred_diff"]
 
     def f(x: Any, fmt: str = "{:.4g}") -> str:
@@ -74,4 +69,4 @@ def _offline(args: argparse.Namespace) -> int:
               f"{fd['stage']}")
     else:
         print("  first difference       none: identical commands and stages")
-    return 0
+    return PARTIAL_EXIT if partial else 0

@@ -26,12 +26,20 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.utilities import remove_ros_args
 
-from absorber_ros.commands.replay import add_replay_arguments
 from absorber_ros.recording import Recording, open_recording
 from absorber_ros.ros.recorder import message_class
-from absorber_ros.topics import select_unique
+from absorber_ros.ros.replay_plan import (
+    PARTIAL_EXIT,
+    Plan,
+    ReplayRefused,
+    add_replay_arguments,
+    check_timing,
+    make_plan,
+)
 
 CLOCK = "/clock"
+TICK_S = 0.05
+"""Longest uninterrupted sleep: SIGINT stops a replay within this (plus one publish)."""
 
 
 def recorded_qos(metadata: dict[str, str]) -> QoSProfile:
@@ -54,31 +62,20 @@ def recorded_qos(metadata: dict[str, str]) -> QoSProfile:
     )
 
 
-def select(rec: Recording, topics: Sequence[str] | None) -> list[str]:
-    if not topics:
-        return [t for t in rec.topics if rec.messages.get(t)]
-    try:
-        return select_unique(topics, list(rec.topics))
-    except ValueError as exc:
-        raise SystemExit(f"absorber replay: error: {exc} (recorded in {rec.path})") from None
-
-
 class Player:
     """Publishers for the selected topics and the timed publishing loop."""
 
-    def __init__(self, node: Node, rec: Recording, topics: list[str]) -> None:
+    def __init__(self, node: Node, rec: Recording, plan: Plan, classes: dict[str, Any]) -> None:
         self.node = node
-        self.pubs = {t: node.create_publisher(message_class(rec.topics[t].type), t,
-                                              recorded_qos(rec.topics[t].metadata)) for t in topics}
+        self.pubs = {t: node.create_publisher(classes[t], t, recorded_qos(rec.topics[t].metadata)) for t in plan.topics}
         self.clock_pub = None
         if CLOCK not in self.pubs:
             from rosgraph_msgs.msg import Clock
 
             self.clock_pub = node.create_publisher(Clock, CLOCK, 1000)
             self._clock_msg = Clock()
-        self.stream = sorted(((m.log_time, t, m.data) for t in topics for m in rec.messages[t]),
-                             key=lambda x: x[0])
-        self.counts: dict[str, int] = dict.fromkeys(topics, 0)
+        self.stream = plan.stream
+        self.counts: dict[str, int] = dict.fromkeys(plan.topics, 0)
 
     def wait_for_subscribers(self, timeout_s: float) -> list[str]:
         """Wait until every publisher, the generated /clock's too, has a subscriber (or `timeout_s`);
@@ -87,9 +84,22 @@ class Player:
         t_end = time.monotonic() + timeout_s
         while True:
             unmatched = [t for t, p in pubs.items() if p.get_subscription_count() < 1]
-            if not unmatched or time.monotonic() >= t_end:
+            if not unmatched or time.monotonic() >= t_end or not self.ok():
                 return unmatched
             time.sleep(0.02)
+
+    def ok(self) -> bool:
+        return self.node.context.ok()
+
+    def sleep(self, seconds: float) -> bool:
+        """Sleep `seconds` in slices of at most `TICK_S`; False as soon as the context is shut down (SIGINT)."""
+        t_end = time.monotonic() + seconds
+        while self.ok():
+            left = t_end - time.monotonic()
+            if left <= 0:
+                return True
+            time.sleep(min(left, TICK_S))
+        return False
 
     def wait_acked(self, timeout_s: float) -> bool:
         """Block until every subscriber acknowledged everything (reliable QoS) or `timeout_s` passed."""
@@ -102,23 +112,35 @@ class Player:
             ok = p.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9))) and ok
         return ok
 
-    def play_once(self, rate: float) -> None:
-        if not self.stream:
-            return
+    def play_once(self, rate: float) -> bool:
+        """Publish the stream once with its recorded timing; False if interrupted."""
         t_first = self.stream[0][0]
         w0 = time.monotonic()
         last_clock = -1
         for log_time, topic, data in self.stream:
             if rate > 0:
                 delay = w0 + (log_time - t_first) * 1e-9 / rate - time.monotonic()
-                if delay > 0:
-                    time.sleep(delay)
+                if delay > 0 and not self.sleep(delay):
+                    return False
+            elif not self.ok():
+                return False
             if self.clock_pub is not None and log_time != last_clock:
                 self._clock_msg.clock.sec, self._clock_msg.clock.nanosec = divmod(log_time, 1_000_000_000)
                 self.clock_pub.publish(self._clock_msg)
                 last_clock = log_time
             self.pubs[topic].publish(data)
             self.counts[topic] += 1
+        return True
+
+
+def _message_class(rec: Recording, topic: str) -> Any:
+    """The rclpy class of a recorded topic's type; `ReplayRefused` if this ROS install has none."""
+    msgtype = rec.topics[topic].type
+    try:
+        return message_class(msgtype)
+    except (ImportError, AttributeError, ValueError) as exc:
+        raise ReplayRefused(f"{rec.path}: topic {topic} has type {msgtype!r}, which this ROS 2 install does not "
+                            f"provide ({type(exc).__name__}: {exc})") from None
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -128,36 +150,41 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def run(args: argparse.Namespace, init_args: list[str] | None = None) -> dict[str, Any]:
-    if args.rate < 0:
-        raise SystemExit(f"absorber replay: error: `--rate` must be >= 0 (0 = as fast as possible), got {args.rate}")
+    """Check, then play; the JSON line printed (and returned) has the counts and `exit` (0, or 3 if partial)."""
+    check_timing(args)
     rec = open_recording(args.mcap)
-    topics = select(rec, args.topics)
+    plan = make_plan(rec, args.topics)
+    classes = {t: _message_class(rec, t) for t in plan.topics}
+    for problem in plan.problems:
+        print(f"absorber replay: {problem}", file=sys.stderr)
     rclpy.init(args=init_args)
     node = Node("absorber_replay")
-    player = Player(node, rec, topics)
+    player = Player(node, rec, plan, classes)
     loops = 0
     unmatched: list[str] = []
+    interrupted = False
     try:
-        time.sleep(max(0.0, args.delay))
-        if args.wait_subscribers > 0:
+        if player.sleep(max(0.0, args.delay)) and args.wait_subscribers > 0:
             unmatched = player.wait_for_subscribers(args.wait_subscribers)
-        while True:
-            player.play_once(args.rate)
+        while player.ok() and player.play_once(args.rate):
             loops += 1
             if not args.loop:
                 break
-        player.wait_acked(5.0)  # reliable delivery of the tail before the publishers go away
+        interrupted = not player.ok()
+        if not interrupted:
+            player.wait_acked(5.0)  # reliable delivery of the tail before the publishers go away
     except (KeyboardInterrupt, ExternalShutdownException):
-        pass
+        interrupted = True
     except _rclpy.RCLError:
         if rclpy.ok():
             raise
-        # else SIGINT's shutdown of the context won the race with a publish: an interrupt like the others
+        interrupted = True  # SIGINT's shutdown of the context won the race with a publish
     finally:
         node.destroy_node()
         rclpy.try_shutdown()
-    doc = {"file": rec.path, "published_counts": player.counts, "loops": loops, "unmatched": unmatched,
-           "complete_recording": rec.complete}
+    doc = {"file": rec.path, "published_counts": player.counts, "loops": loops,
+           "unmatched": unmatched, "complete_recording": rec.complete, "skipped_malformed": plan.skipped,
+           "interrupted": interrupted, "exit": PARTIAL_EXIT if plan.partial else 0}
     print(json.dumps(doc), flush=True)
     return doc
 
@@ -167,11 +194,10 @@ def main(args: Sequence[str] | None = None) -> int:
 
     argv = ["replay", *(sys.argv[1:] if args is None else args)]
     try:
-        run(build_parser().parse_args(remove_ros_args(argv)[1:]), argv)
+        return int(run(build_parser().parse_args(remove_ros_args(argv)[1:]), argv)["exit"])
     except AbsorberError as exc:
         print(f"absorber replay: error: {exc}", file=sys.stderr)
         return 2
-    return 0
 
 
 if __name__ == "__main__":
