@@ -159,3 +159,17 @@ def test_completed_run_is_complete(tmp_path):
     r = analyze(str(path), "--json")
     assert r.returncode == 0, r.stderr
     assert json.loads(r.stdout)["complete"] is True
+
+
+def test_damaged_record_header_skips_to_the_next_intact_chunk(damaged, tmp_path):
+    good, _bad, total, in_c2, _ = damaged
+    raw = bytearray(good.read_bytes())
+    with open(good, "rb") as fh:
+        c2 = make_reader(fh).get_summary().chunk_indexes[1]
+    raw[c2.chunk_start_offset + 1:c2.chunk_start_offset + 9] = b"\xff" * 8  # the chunk's length field
+    f = tmp_path / "header.mcap"
+    f.write_bytes(bytes(raw))
+    rec = open_recording(f)
+    assert "bytes skipped to the next intact chunk" in rec.problem
+    kept = sum(rec.counts().values())
+    assert kept == total - in_c2  # chunk 2 and nothing else
