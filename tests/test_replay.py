@@ -98,6 +98,7 @@ class Listener:
 
         rclpy.try_shutdown(context=self.ctx)
         self.th.join(timeout=5)
+        self.ex.shutdown(timeout_sec=1.0)
 
 
 def _replay(domain: int, path: Path, *args: str) -> dict:
