@@ -255,50 +255,60 @@ def _salvage(buf: bytes, name: str) -> _Collector:
         (length,) = struct.unpack_from("<Q", buf, pos + 1)
         end = pos + 9 + length
         if op not in _KNOWN_OPCODES or end > n:
-            nxt = _next_good_chunk(buf, pos + 1) if col.header is not None else None
+            nxt = _bad_frame(col, buf, name, pos, op, length)
             if nxt is None:
-                if end > n and op in _KNOWN_OPCODES:
-                    kinds: dict[int, str] = {Opcode.CHUNK: "a chunk", Opcode.MESSAGE_INDEX: "a message index"}
-                    what = kinds.get(op, f"record 0x{op:02x}")
-                    col.problems.append(TruncatedMcapError(name, pos, f"file ends inside {what} of {length} bytes")
-                                        .args[0])
-                else:
-                    col.problems.append(CorruptMcapError(name, pos, f"unreadable record header (opcode 0x{op:02x}, "
-                                                         f"length {length})").args[0])
                 break
-            col.problems.append(CorruptMcapError(name, pos, f"unreadable record header (opcode 0x{op:02x}); "
-                                                 f"{nxt - pos} bytes skipped to the next intact chunk").args[0])
             pos = nxt
             continue
         if op == Opcode.FOOTER:
-            if buf[end:end + 8] == MAGIC:
-                col.complete = True
-            else:
+            col.complete = buf[end:end + 8] == MAGIC
+            if not col.complete:
                 col.problems.append(TruncatedMcapError(name, end, "closing magic missing").args[0])
             break
-        if op == Opcode.CHUNK:
-            col.chunks += 1
+        col.chunks += op == Opcode.CHUNK
         try:
             recs = _records_of(buf[pos:end])
         except Exception as exc:  # noqa: BLE001 - a damaged record: count it, keep going
-            detail = str(exc) or type(exc).__name__
-            if op == Opcode.CHUNK:
-                col.damaged_chunks += 1
-                col.problems.append(CorruptMcapError(name, pos, f"chunk {col.chunks}: {detail}; its messages are "
-                                                     "skipped, every other chunk is kept").args[0])
-            elif col.header is None:
-                col.problems.append(CorruptMcapError(name, pos, f"record 0x{op:02x}: {detail}").args[0])
+            if not _damaged(col, name, pos, op, exc):
                 break
-            else:
-                col.problems.append(CorruptMcapError(name, pos, f"record 0x{op:02x} skipped: {detail}").args[0])
-            pos = end
-            continue
+            recs = []
         for rec in recs:
             col.take(rec)
         pos = end
     else:
         col.problems.append(TruncatedMcapError(name, n, "no footer").args[0])
     return col
+
+
+def _bad_frame(col: _Collector, buf: bytes, name: str, pos: int, op: int, length: int) -> int | None:
+    """A record header that is not one (unknown opcode, or a length past the end): where to go on, or None."""
+    nxt = _next_good_chunk(buf, pos + 1) if col.header is not None else None
+    if nxt is not None:
+        col.problems.append(CorruptMcapError(name, pos, f"unreadable record header (opcode 0x{op:02x}); "
+                                             f"{nxt - pos} bytes skipped to the next intact chunk").args[0])
+    elif op in _KNOWN_OPCODES:
+        kinds: dict[int, str] = {Opcode.CHUNK: "a chunk", Opcode.MESSAGE_INDEX: "a message index"}
+        what = kinds.get(op, f"record 0x{op:02x}")
+        col.problems.append(TruncatedMcapError(name, pos, f"file ends inside {what} of {length} bytes").args[0])
+    else:
+        col.problems.append(CorruptMcapError(name, pos, f"unreadable record header (opcode 0x{op:02x}, "
+                                             f"length {length})").args[0])
+    return nxt
+
+
+def _damaged(col: _Collector, name: str, pos: int, op: int, exc: Exception) -> bool:
+    """Count a record whose content does not parse; False if reading cannot go on (no header yet)."""
+    detail = str(exc) or type(exc).__name__
+    if op == Opcode.CHUNK:
+        col.damaged_chunks += 1
+        col.problems.append(CorruptMcapError(name, pos, f"chunk {col.chunks}: {detail}; its messages are skipped, "
+                                             "every other chunk is kept").args[0])
+        return True
+    if col.header is None:
+        col.problems.append(CorruptMcapError(name, pos, f"record 0x{op:02x}: {detail}").args[0])
+        return False
+    col.problems.append(CorruptMcapError(name, pos, f"record 0x{op:02x} skipped: {detail}").args[0])
+    return True
 
 
 def _next_good_chunk(buf: bytes, start: int) -> int | None:
