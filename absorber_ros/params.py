@@ -471,7 +471,7 @@ def _check_nodes(root: yaml.Node, where: str) -> None:
                 first[name] = k
         active.add(nid)
         stack.append((node, path, True))
-        stack.extend((c, p) + (False,) for c, p in children if id(c) not in sizes)
+        stack.extend((c, p, False) for c, p in children if id(c) not in sizes)
 
 
 def yaml_load(text: str, where: str = "YAML text") -> Any:

@@ -1,6 +1,12 @@
 """`absorber replay RUN.mcap [--rate X] [--topics ...] [--loop]` onto the ROS graph, or
 `absorber replay RUN.mcap --controller NAME [--json]`: the recorded sensor stream through a controller
-offline (no ROS), reporting how its commands and predicted decelerations differ from the recorded ones."""
+offline (no ROS), reporting how its commands and predicted decelerations differ from the recorded ones.
+
+Exit status: 0 = replayed everything; 3 = replayed what could be read (truncated or damaged file,
+malformed payloads skipped and counted); 2 = nothing replayable (not MCAP, foreign encodings, no
+message or no complete chunk, only garbage payloads, bad flags), with the reason. SIGINT stops a
+replay within ~0.1 s and still prints the counts.
+"""
 
 from __future__ import annotations
 
