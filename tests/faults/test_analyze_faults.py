@@ -7,51 +7,20 @@ import json
 import os
 import subprocess
 import sys
-from pathlib import Path
 
+import numpy as np
 import pytest
-from conftest import ROOT, scenario
+from conftest import ROOT
+from faults_support import cli, write_run
 from mcap.reader import make_reader
-from test_recording_support import TOPIC_TYPES, cdr, step_messages
+from test_recording_support import TOPIC_TYPES, TS, cdr
 
-from absorber_ros.recording import RecordingWriter, open_recording, run_metadata
+from absorber_ros.recording import open_recording
 from absorber_ros.recording.reader import _records_of
-from absorber_ros.sim import simulate
-from absorber_ros.topics import NS, TOPICS
+from absorber_ros.topics import NS
 
 COMMAND = f"{NS}/valve/command"
 TRUTH = f"{NS}/truth"
-
-
-def write_run(path: Path, *, until: float | None = None, mangle=None, result: str | dict = "summary",
-              chunk_size: int = 16 * 1024) -> dict[str, int]:
-    """A recording of the default scenario as the nodes publish it.
-
-    `until`: stop writing at this fraction of the steps; `mangle(topic, k, data) -> bytes` edits payloads;
-    `result`: "summary" (finished run), "abort" (recorder killed: no result record) or a live summary dict.
-    """
-    s = scenario("default")
-    res = simulate(s, "passive")
-    n = len(res.trace.columns["t"])
-    last = n if until is None else int(n * until)
-    counts: dict[str, int] = {}
-    w = RecordingWriter(path, chunk_size=chunk_size)
-    w.start(run_metadata(s, "passive"))
-    for t in TOPICS:
-        w.add_topic(t.name, t.type, t.qos)
-    for k in range(last):
-        for topic, t_ns, msg in step_messages(res.trace, k, s.control.step):
-            data = cdr(msg, TOPIC_TYPES[topic])
-            if mangle is not None:
-                data = mangle(topic, k, data)
-            w.write(topic, data, t_ns)
-            counts[topic] = counts.get(topic, 0) + 1
-    if result == "abort":
-        w.abort()
-    else:
-        live = res.metrics if result == "summary" else {**res.metrics, **result}
-        w.finish({"summary": live, "published_counts": counts})
-    return counts
 
 
 def analyze(*argv: str) -> subprocess.CompletedProcess:
@@ -107,11 +76,18 @@ def test_analyze_and_recover_keep_every_intact_chunk(damaged, tmp_path):
 def test_malformed_messages_are_skipped_and_counted(tmp_path):
     path = tmp_path / "malformed.mcap"
 
+    T = TS.types
+    pointless = cdr(T["trajectory_msgs/msg/JointTrajectory"](
+        header=T["std_msgs/msg/Header"](stamp=T["builtin_interfaces/msg/Time"](sec=0, nanosec=900_000), frame_id=""),
+        joint_names=["valve"], points=[T["trajectory_msgs/msg/JointTrajectoryPoint"](
+            positions=np.zeros(0), velocities=np.zeros(0), accelerations=np.zeros(0), effort=np.zeros(0),
+            time_from_start=T["builtin_interfaces/msg/Duration"](sec=0, nanosec=0))]), TOPIC_TYPES[COMMAND])
+
     def mangle(topic: str, k: int, data: bytes) -> bytes:
         if topic == COMMAND and k % 50 == 7:
             return data[:30]  # a cut payload
-        if topic == COMMAND and k % 50 == 9:
-            return bytes(len(data))  # zeros: decodes, but a command with no points... or garbage lengths
+        if topic == COMMAND and k == 9:
+            return pointless  # well-formed CDR, but a point without a position
         if topic == TRUTH and k == 11:
             return b"\x00\x01\x00\x00" + b"\xff" * 40
         return data
@@ -122,10 +98,9 @@ def test_malformed_messages_are_skipped_and_counted(tmp_path):
     assert r.returncode == 3, r.stderr
     got = json.loads(r.stdout)
     bad = got["recording"]["malformed_messages"]
-    n_cmd = counts[COMMAND]
-    expect_cut = sum(1 for k in range(n_cmd) if k % 50 == 7)
+    n_steps = counts[TRUTH]
     assert bad[TRUTH] == 1
-    assert expect_cut <= bad[COMMAND] <= 2 * expect_cut + 1
+    assert bad[COMMAND] == sum(1 for k in range(n_steps) if k % 50 == 7) + 1
     assert f"malformed message(s) on {COMMAND}" in r.stderr
     assert got["peak_deceleration"] > 0 and got["complete"] is True
 
@@ -135,7 +110,7 @@ def test_malformed_messages_are_skipped_and_counted(tmp_path):
     ("cut", "ends mid-stroke"),
     ("aborted", "the run was aborted: run aborted by reset"),
 ])
-def test_run_that_did_not_complete_exits_3_with_the_reason(tmp_path, how, reason):
+def test_run_that_did_not_complete_exits_3_with_the_reason(tmp_path, capsys, how, reason):
     path = tmp_path / f"{how}.mcap"
     if how == "killed":
         write_run(path, until=0.5, result="abort")
@@ -149,16 +124,16 @@ def test_run_that_did_not_complete_exits_3_with_the_reason(tmp_path, how, reason
     got = json.loads(r.stdout)
     assert got["complete"] is False and reason in got["incomplete_reason"]
     assert "the run did not complete: " in r.stderr and reason in r.stderr
-    text = analyze(str(path))
-    assert text.returncode == 3 and "INCOMPLETE RUN" in text.stdout and reason in text.stdout
+    rc, out, _err = cli(capsys, "analyze", str(path))
+    assert rc == 3 and "INCOMPLETE RUN" in out and reason in out
 
 
-def test_completed_run_is_complete(tmp_path):
+def test_completed_run_is_complete(tmp_path, capsys):
     path = tmp_path / "ok.mcap"
     write_run(path)
-    r = analyze(str(path), "--json")
-    assert r.returncode == 0, r.stderr
-    assert json.loads(r.stdout)["complete"] is True
+    rc, out, err = cli(capsys, "analyze", str(path), "--json")
+    assert rc == 0, err
+    assert json.loads(out)["complete"] is True
 
 
 def test_damaged_record_header_skips_to_the_next_intact_chunk(damaged, tmp_path):

@@ -9,7 +9,7 @@ import sys
 
 import pytest
 from conftest import ROOT, scenario
-from test_inputs_paths import unwritable_dir
+from faults_support import cli, unwritable_dir
 from test_recording_support import write_sim_recording
 
 
@@ -26,27 +26,29 @@ def absorber(*argv: str, cwd=None) -> subprocess.CompletedProcess:
                           env=env, cwd=cwd, timeout=120)
 
 
-def refused(r: subprocess.CompletedProcess, *texts: str) -> None:
-    assert r.returncode == 2, (r.returncode, r.stdout[-500:], r.stderr[-2000:])
-    assert "Traceback" not in r.stderr and r.stdout == ""
+def refused(r: subprocess.CompletedProcess | tuple[int, str, str], *texts: str) -> None:
+    rc, out, err = (r.returncode, r.stdout, r.stderr) if isinstance(r, subprocess.CompletedProcess) else r
+    assert rc == 2, (rc, out[-500:], err[-2000:])
+    assert "Traceback" not in err and out == ""
     for t in texts:
-        assert t in r.stderr, r.stderr
+        assert t in err, err
 
 
 def listing(d):
     return sorted(str(p.relative_to(d)) for p in d.rglob("*"))
 
 
-def test_sim_trace_onto_a_folder_or_unwritable(tmp_path):
+def test_sim_trace_onto_a_folder_or_unwritable(tmp_path, capsys):
     refused(absorber("sim", "--trace", str(tmp_path)), f"`--trace {tmp_path}`: is a folder; give a file name")
     ro = unwritable_dir(tmp_path)
-    refused(absorber("sim", "--trace", str(ro / "t.csv")), "--trace", "not writable")
+    refused(cli(capsys, "sim", "--trace", str(ro / "t.csv")), "--trace", "not writable")
     assert listing(tmp_path) == ([] if ro.parent != tmp_path else ["ro"])
 
 
-def test_sim_trace_creates_its_folder(tmp_path):
-    r = absorber("sim", "--scenario", "default", "--controller", "passive", "--trace", str(tmp_path / "a" / "t.csv"))
-    assert r.returncode == 0, r.stderr
+def test_sim_trace_creates_its_folder(tmp_path, capsys):
+    rc, _out, err = cli(capsys, "sim", "--scenario", "default", "--controller", "passive", "--trace",
+                        str(tmp_path / "a" / "t.csv"))
+    assert rc == 0, err
     assert (tmp_path / "a" / "t.csv").read_text().startswith("t,u,v,a,")
 
 
@@ -57,22 +59,23 @@ def test_compare_out_onto_a_file(tmp_path):
     assert f.read_bytes() == b"old"
 
 
-def test_analyze_out_and_recover_wrong_kind(recording, tmp_path):
+def test_analyze_out_and_recover_wrong_kind(recording, tmp_path, capsys):
     f = tmp_path / "file"
     f.write_text("x")
     refused(absorber("analyze", str(recording), "--out", str(f)), "`--out", "is an existing file")
-    refused(absorber("analyze", str(recording), "--out", str(f / "sub")), "is a file, so no folder can be created")
-    refused(absorber("analyze", str(recording), "--recover", str(tmp_path)), "`--recover", "is a folder")
+    refused(cli(capsys, "analyze", str(recording), "--out", str(f / "sub")), "is a file, so no folder can be created")
+    refused(cli(capsys, "analyze", str(recording), "--recover", str(tmp_path)), "`--recover", "is a folder")
     ro = unwritable_dir(tmp_path)
-    refused(absorber("analyze", str(recording), "--out", str(ro / "figs")), "not writable")
-    refused(absorber("analyze", str(recording), "--recover", str(ro / "fixed.mcap")), "not writable")
+    refused(cli(capsys, "analyze", str(recording), "--out", str(ro / "figs")), "not writable")
+    refused(cli(capsys, "analyze", str(recording), "--recover", str(ro / "fixed.mcap")), "not writable")
     assert listing(tmp_path) == sorted(["file"] + (["ro"] if ro.parent == tmp_path else []))
 
 
-def test_recover_onto_its_own_input_is_refused(recording, tmp_path):
+def test_recover_onto_its_own_input_is_refused(recording, tmp_path, capsys):
     before = recording.read_bytes()
     link = tmp_path / "link.mcap"
     link.symlink_to(recording)
-    for target in (recording, link, recording.parent / "." / recording.name):
-        refused(absorber("analyze", str(recording), "--recover", str(target)), "is the input file")
+    refused(absorber("analyze", str(recording), "--recover", str(recording)), "is the input file")
+    for target in (link, recording.parent / "." / recording.name):
+        refused(cli(capsys, "analyze", str(recording), "--recover", str(target)), "is the input file")
     assert recording.read_bytes() == before

@@ -3,27 +3,12 @@
 from __future__ import annotations
 
 import os
-from pathlib import Path
 
 import pytest
+from faults_support import unwritable_dir
 
 from absorber_ros.commands.paths import OutputPathError, check_output_dir, check_output_file
 from absorber_ros.errors import AbsorberError
-
-
-def unwritable_dir(tmp_path: Path) -> Path:
-    """A folder this process cannot create files in (a chmod 500 folder, or /sys for root)."""
-    if os.geteuid() != 0:
-        d = tmp_path / "ro"
-        d.mkdir()
-        d.chmod(0o500)
-        return d
-    for cand in (Path("/sys/kernel"), Path("/sys")):
-        try:
-            (cand / ".absorber_probe").touch()
-        except OSError:
-            return cand
-    pytest.skip("no unwritable folder available to root here")
 
 
 def test_dir_that_is_a_file_is_refused(tmp_path):

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import pytest
 from conftest import ROOT
+from faults_support import cli
 
 from absorber_ros.errors import ScenarioError
 from absorber_ros.params import MAX_YAML_NODES, load_scenario
@@ -52,10 +53,18 @@ def cases(tmp: Path) -> dict[str, tuple[Path, str, str]]:
 
 @pytest.mark.parametrize("case", ["cycle", "non_utf8", "duplicate", "alias_bomb", "folder", "folder_as_base",
                                   "empty_base"])
-def test_bad_scenario_file_exits_2_naming_file_and_key(tmp_path, case):
+def test_bad_scenario_file_exits_2_naming_file_and_key(tmp_path, case, capsys, monkeypatch):
     given, named, text = cases(tmp_path)[case]
-    arg = given.name if case == "folder" else given
-    r = sim(arg, tmp_path)
+    monkeypatch.chdir(tmp_path)
+    rc, out, err = cli(capsys, "sim", "--scenario", given.name if case == "folder" else str(given))
+    assert rc == 2 and out == "", (rc, err[-2000:])
+    assert named in err and text in err, err
+
+
+@pytest.mark.parametrize("case", ["cycle", "alias_bomb"])
+def test_bad_scenario_file_in_a_real_process(tmp_path, case):
+    given, named, text = cases(tmp_path)[case]
+    r = sim(given, tmp_path)
     assert r.returncode == 2, (r.returncode, r.stderr[-2000:])
     assert "Traceback" not in r.stderr
     assert named in r.stderr and text in r.stderr, r.stderr

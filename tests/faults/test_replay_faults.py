@@ -13,8 +13,8 @@ from pathlib import Path
 
 import pytest
 from conftest import ROOT, scenario
+from faults_support import write_run
 from mcap.writer import Writer
-from test_analyze_faults import write_run
 
 from absorber_ros.recording import RecordingWriter, run_metadata
 from absorber_ros.ros.graph import next_domain_id
