@@ -4,6 +4,10 @@ The summary is `sim.summarize` on the reconstructed trace, so `absorber analyze`
 live run printed (same keys, same values: the step index is recovered from the stamp, t = k·dt as
 in the plant). Keys only the live run can know (missed deadlines, latencies, published counts) are
 taken from the ``absorber_result`` record when the recorder stored them.
+
+Messages that do not decode or lack the contract's fields are skipped and counted per topic
+(``Recording.malformed``). `run_incomplete_reason` says why a recorded run did not complete (no
+result record, an aborted summary, a truth stream that ends mid-stroke); `absorber analyze` exits 3 then.
 """
 
 from __future__ import annotations
@@ -214,7 +218,7 @@ def _gaps(rec: Recording, result: dict[str, Any], live: dict[str, Any] | None) -
                 missing.append(f"{int(n) - got} of {int(n)} messages of {topic}")
     recovered = rec.metadata.get(RECOVERED_METADATA)
     if recovered:
-        missing.append(f"whatever followed the damage in {recovered.get('source')} (recovered file; "
+        missing.append(f"what the damage cost in {recovered.get('source')} (recovered file; "
                        f"{recovered.get('problem')})")
     if not rec.complete:
         notes.append(f"incomplete file: {rec.problem}")
