@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 from conftest import ROOT, scenario
-from faults_support import write_run
+from faults_support import cli, write_run
 from mcap.writer import Writer
 
 from absorber_ros.recording import RecordingWriter, run_metadata
@@ -110,3 +110,11 @@ def test_sigint_stops_replay_within_1_s(run_file):
     doc = json.loads(out.strip().splitlines()[-1])
     assert doc["interrupted"] is True and sum(doc["published_counts"].values()) > 0
     assert took < 1.0, took
+
+
+@pytest.mark.parametrize(("flag", "value"), [("--rate", "nan"), ("--rate", "-1"), ("--delay", "inf"),
+                                             ("--wait-subscribers", "-2")])
+def test_bad_timing_flags_are_refused_before_any_node(run_file, capsys, flag, value):
+    rc, out, err = cli(capsys, "replay", str(run_file), flag, value)
+    assert rc == 2 and out == ""
+    assert f"`{flag}` must be a finite number >= 0, got {float(value)}" in err
