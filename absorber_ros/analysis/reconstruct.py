@@ -24,6 +24,7 @@ from ..metrics import STOP_VELOCITY_FRACTION, json_clean, koc_acceleration
 from ..oracle import OracleResult, feasible_optimum
 from ..params import Scenario, scenario_from_dict
 from ..recording import ForeignMcapError, McapError, Recording, open_recording
+from ..recording.errors import DecodeError
 from ..recording.recover import RECOVERED_METADATA
 from ..sim import CONTROL_COLUMNS, SAMPLE_COLUMNS, TRUTH_COLUMNS, Trace, summarize
 from ..topics import NS, SIGNAL_FIELDS, TOPICS, TRUTH_FIELDS, celsius_to_kelvin
@@ -138,7 +139,12 @@ def _by_step(rec: Recording, topic: str, dt_ns: int, value: Callable[[Any], Any]
     msgs = rec.messages.get(topic)
     if not msgs:
         return out
-    dec = rec.decoder(topic)
+    try:
+        dec = rec.decoder(topic)
+    except DecodeError as exc:  # a damaged schema: the topic's messages cannot be read at all
+        rec.malformed[topic] = len(msgs)
+        rec.malformed_example.setdefault(topic, str(exc))
+        return out
     bad = 0
     first: str | None = None
     for m in msgs:

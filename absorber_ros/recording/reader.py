@@ -8,6 +8,8 @@ yields every completed chunk and a damaged chunk costs only itself. It says prec
 
 from __future__ import annotations
 
+import contextlib
+import io
 import json
 import struct
 from collections.abc import Callable, Iterator
@@ -110,10 +112,14 @@ def _cdr_decoder(info: TopicInfo) -> Callable[[bytes], Any]:
     from mcap_ros2.decoder import DecoderFactory
 
     schema = Schema(id=0, name=info.type, encoding=info.schema_encoding, data=info.schema_text.encode())
+    said = io.StringIO()
     try:
-        deserialize = DecoderFactory().decoder_for(info.message_encoding, schema)
+        with contextlib.redirect_stderr(said):  # the vendored msg parser prints its complaints
+            deserialize = DecoderFactory().decoder_for(info.message_encoding, schema)
     except Exception as exc:  # noqa: BLE001 - the library's schema parse errors
-        raise DecodeError(info.name, info.type, len(schema.data), exc, what="schema") from None
+        first = said.getvalue().strip().splitlines()
+        cause = ValueError(f"{first[-1]}; {exc}") if first else exc
+        raise DecodeError(info.name, info.type, len(schema.data), cause, what="schema") from None
     if deserialize is None:
         raise DecodeError(info.name, info.type, len(schema.data), ValueError("no cdr decoder"), what="schema")
     msgtype, topic = info.type, info.name

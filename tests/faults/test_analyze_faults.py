@@ -148,3 +148,29 @@ def test_damaged_record_header_skips_to_the_next_intact_chunk(damaged, tmp_path)
     assert "bytes skipped to the next intact chunk" in rec.problem
     kept = sum(rec.counts().values())
     assert kept == total - in_c2  # chunk 2 and nothing else
+
+
+def test_random_damage_never_escapes_as_a_traceback(damaged):
+    """Flipped bytes and cuts anywhere: the analysis works or raises the documented error tree (exit 2)."""
+    import random
+
+    from absorber_ros.analysis.reconstruct import reconstruct
+    from absorber_ros.errors import AbsorberError
+    from absorber_ros.recording import parse_recording
+
+    good, _bad, _total, _in_c2, _ = damaged
+    raw = good.read_bytes()
+    rng = random.Random(7)
+    outcomes = {"analysed": 0, "refused": 0}
+    for _ in range(40):
+        b = bytearray(raw)
+        for _ in range(rng.choice((1, 3))):
+            b[rng.randrange(len(b))] = rng.randrange(256)
+        if rng.random() < 0.2:
+            b = b[:rng.randrange(len(b))]
+        try:
+            reconstruct(parse_recording(bytes(b), "fuzz.mcap"))
+            outcomes["analysed"] += 1
+        except AbsorberError:
+            outcomes["refused"] += 1
+    assert outcomes["analysed"] > 20, outcomes
