@@ -48,7 +48,11 @@ def write_report(r: Reconstruction, figures: dict[str, Path], path: str | Path) 
                      for t, n in sorted(rec["recorded_counts"].items()))
     warn = ""
     if r.partial or r.notes:
-        items = "".join(f"<li>{html.escape(x)}</li>" for x in [*r.notes, *(f"missing: {x}" for x in r.missing)])
+        why = r.incomplete_reason
+        malformed = [f"skipped {n} malformed message(s) on {t}" for t, n in rec["malformed_messages"].items()]
+        items = "".join(f"<li>{html.escape(x)}</li>" for x in [
+            *([f"the run did not complete: {why}"] if why else []), *r.notes, *malformed,
+            *(f"missing: {x}" for x in r.missing)])
         warn = f'<div class="warn"><b>Partial analysis</b><ul>{items}</ul></div>'
     imgs = "".join(
         f'<figure><img alt="{n}" src="data:image/png;base64,{base64.b64encode(p.read_bytes()).decode()}">'

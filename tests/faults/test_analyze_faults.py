@@ -126,6 +126,10 @@ def test_run_that_did_not_complete_exits_3_with_the_reason(tmp_path, capsys, how
     assert "the run did not complete: " in r.stderr and reason in r.stderr
     rc, out, _err = cli(capsys, "analyze", str(path))
     assert rc == 3 and "INCOMPLETE RUN" in out and reason in out
+    if how == "killed":  # the files written by --out say it too
+        assert cli(capsys, "analyze", str(path), "--out", str(tmp_path / "out"))[0] == 3
+        assert json.loads((tmp_path / "out" / "summary.json").read_text())["complete"] is False
+        assert f"the run did not complete: {reason}" in (tmp_path / "out" / "report.html").read_text()
 
 
 def test_completed_run_is_complete(tmp_path, capsys):
