@@ -126,7 +126,7 @@ def test_collector_is_held_in_the_loop_and_runs_when_idle() -> None:
     assert gc.isenabled()
     with fastwait.held_collector():
         assert not gc.isenabled()
-        junk = [[] for _ in range(fastwait.IDLE_COLLECT_PENDING + 10)]
+        junk = [[] for _ in range(2 * fastwait.IDLE_COLLECT_PENDING)]  # margin: the young count also drops on frees
         for a in junk:
             a.append(a)  # cycles: only the collector frees them
         del junk, a
