@@ -8,40 +8,23 @@ import json
 import pkgutil
 import sys
 from collections.abc import Sequence
-from typing import Any
 
 from . import __version__
+from .commands.common import add_scenario_args, print_summary, scenario_from_args
 from .errors import AbsorberError
-from .params import Scenario, load_scenario, parse_overrides
-from .summary import RunSummary, json_clean, text_summary
-
-
-def add_scenario_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--scenario", default="default", help="scenario name (default, elastic, ...) or YAML path")
-    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
-                   help="override a scenario value, e.g. impact.mass=4.0 (repeatable)")
-
-
-def scenario_from_args(args: argparse.Namespace) -> Scenario:
-    return load_scenario(args.scenario, parse_overrides(args.overrides))
-
-
-def print_summary(m: RunSummary | dict[str, Any], as_json: bool) -> None:
-    """One JSON object on stdout, or the readable table (`summary.text_summary`)."""
-    summary = m if isinstance(m, RunSummary) else RunSummary.from_dict(m)
-    if as_json:
-        print(json.dumps(json_clean(summary.to_dict()), indent=2, sort_keys=False))
-        return
-    print(text_summary(summary))
+from .summary import json_clean
 
 
 def cmd_sim(args: argparse.Namespace) -> int:
+    from .paths import check_output_file
     from .sim import simulate
 
+    trace = check_output_file(args.trace, "--trace") if args.trace else None
     s = scenario_from_args(args)
     res = simulate(s, args.controller or s.controller.strategy)
-    if args.trace:
-        res.trace.write_csv(args.trace)
+    if trace is not None:
+        trace.parent.mkdir(parents=True, exist_ok=True)
+        res.trace.write_csv(trace)
     print_summary(res.summary, args.json)
     return 0
 
@@ -81,7 +64,9 @@ def build_parser() -> argparse.ArgumentParser:
     from . import commands
 
     for mod in pkgutil.iter_modules(commands.__path__):
-        importlib.import_module(f"{commands.__name__}.{mod.name}").register(sub)
+        register = getattr(importlib.import_module(f"{commands.__name__}.{mod.name}"), "register", None)
+        if register is not None:
+            register(sub)
     return p
 
 

@@ -30,6 +30,7 @@ import yaml
 
 from .errors import AbsorberError
 from .lifeline import PARENT_ENV
+from .paths import OutputPathError, check_output_dir
 from .topics import NS, check_namespace
 
 SCHED_FIFO_RANGE = (0, 99)
@@ -110,19 +111,14 @@ def default_run_dir(scenario: str, controller: str, now: float | None = None, ba
 
 def check_run_dir(out: Path, overwrite: bool) -> None:
     """Refuse (`RunRefused`, before anything is written) an output that is a file, a folder holding a
-    previous run without `overwrite`, or a place that cannot be written."""
-    if out.exists() and not out.is_dir():
-        raise RunRefused(f"`--out` {out} is an existing file, not a folder")
+    previous run without `overwrite`, or a place that cannot be written (`paths.check_output_dir`)."""
+    try:
+        check_output_dir(out, "--out")
+    except OutputPathError as exc:
+        raise RunRefused(str(exc)) from None
     if out.is_dir() and any(out.iterdir()) and not overwrite:
         raise RunRefused(f"`--out` {out} already holds files (a previous run?); nothing was touched. Give "
                          "--overwrite to replace it as a whole, or another --out")
-    parent = out.parent
-    while not parent.exists() and parent != parent.parent:
-        parent = parent.parent
-    if not parent.is_dir() or not os.access(parent, os.W_OK | os.X_OK):
-        raise RunRefused(f"`--out` {out}: cannot create it ({parent} is not a writable folder)")
-    if out.is_dir() and not os.access(out, os.W_OK | os.X_OK):
-        raise RunRefused(f"`--out` {out} is not writable")
 
 
 def _commit(staging: Path, out: Path) -> None:

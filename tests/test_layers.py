@@ -22,7 +22,7 @@ PACKAGES = ("absorber_ros", "plant_node", "controller_node")
 LAYERS: tuple[tuple[str, ...], ...] = (
     # core (ROS-free)
     ("absorber_ros", "absorber_ros.errors", "absorber_ros.summary", "absorber_ros.trace", "absorber_ros.lifeline",
-     "absorber_ros.assembly"),
+     "absorber_ros.assembly", "absorber_ros.paths", "absorber_ros.forcelaw"),
     ("absorber_ros.params",),
     ("absorber_ros.physics",),
     ("absorber_ros.topics",),
@@ -30,30 +30,20 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("absorber_ros.oracle", "absorber_ros.metrics"),
     ("absorber_ros.control", "absorber_ros.estimation"),
     ("absorber_ros.lifecycle",),
-    ("absorber_ros.sim", "absorber_ros.tuning", "absorber_ros.session", "absorber_ros.safety"),
+    ("absorber_ros.sim", "absorber_ros.tuning", "absorber_ros.session", "absorber_ros.safety", "absorber_ros.runinfo"),
     ("absorber_ros.analysis",),
     # ROS adapters
     ("absorber_ros.ros",),
     # nodes / CLI
     ("plant_node", "controller_node"),
-    ("absorber_ros.launcher", "absorber_ros.commands", "absorber_ros.cli", "absorber_ros.__main__"),
+    ("absorber_ros.launcher", "absorber_ros.run_recording"),
+    ("absorber_ros.commands",),
+    ("absorber_ros.cli", "absorber_ros.__main__"),
 )
 """Lowest first. Each entry is a unit: a module, or a package with everything under it. The package
 root ``absorber_ros`` (its ``__init__``) is a unit of its own. docs/architecture.md shows the same."""
 
 KNOWN_VIOLATIONS = frozenset({
-    # recording/ reaches up to process launching, the controllers and the oracle
-    "up: absorber_ros.recording.launch -> absorber_ros.launcher",
-    "up: absorber_ros.recording.runinfo -> absorber_ros.control",
-    "up: absorber_ros.recording.runinfo -> absorber_ros.oracle",
-    # the ROS recorder / replay take their argparse setup from the CLI commands, which import them back
-    "up: absorber_ros.ros.recorder -> absorber_ros.commands.record",
-    "up: absorber_ros.ros.replay -> absorber_ros.commands.replay",
-    "unit cycle: absorber_ros.ros -> absorber_ros.commands",
-    "unit cycle: absorber_ros.commands -> absorber_ros.ros",
-    # the CLI and its sub-commands import each other (not in issue 12's list)
-    "unit cycle: absorber_ros.cli -> absorber_ros.commands",
-    "unit cycle: absorber_ros.commands -> absorber_ros.cli",
     # control <-> estimation (the estimator belongs with the controllers), and the lazy import of
     # control.strategies in control/__init__ that papers over it
     "unit cycle: absorber_ros.control -> absorber_ros.estimation",

@@ -6,6 +6,7 @@ import dataclasses
 import io
 import json
 import math
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -33,7 +34,8 @@ from absorber_ros.sim import simulate
 from absorber_ros.topics import DATA_QOS, TOPICS, TRUTH_FIELDS
 
 TYPES = sorted({t.type for t in TOPICS})
-SHARE = Path("/work/venv/share")
+SHARE = Path(sys.prefix) / "share"
+"""Where the ROS wheels install their type descriptions (share/<pkg>/msg/<Type>.json) in this environment."""
 
 
 @pytest.fixture(scope="module")
@@ -99,8 +101,7 @@ def test_definitions_match_rclpy_message_classes(msgtype):
 def test_hashes_match_type_descriptions_shipped_with_ros(msgtype):
     pkg, _, cls = msgtype.split("/")
     f = SHARE / pkg / "msg" / f"{cls}.json"
-    if not f.exists():
-        pytest.skip(f"{f} not installed")
+    assert f.exists(), f"{f} missing: the ROS message wheels install their type descriptions there"
     hashes = json.loads(f.read_text())["type_hashes"]
     own = next(h["hash_string"] for h in hashes if h["type_name"] == msgtype)
     assert definition(msgtype).rihs01 == own
@@ -266,7 +267,7 @@ def test_writer_lifecycle_errors():
 
 
 def _same(a, b, where: str) -> None:
-    """Recursive equality of our decoded message `a` and rosbags' `b`."""
+    """Recursive equality of message `a` (decoded from the file's schemas) and `b` (rosbags' Jazzy store)."""
     if dataclasses.is_dataclass(b):
         for f in dataclasses.fields(b):
             if not f.name.startswith("__") and not f.name.isupper():  # skip constants
@@ -281,7 +282,7 @@ def _same(a, b, where: str) -> None:
         assert a == b, where
 
 
-def test_own_cdr_decoder_equals_rosbags_on_every_message(rec_file):
+def test_decoder_from_recorded_schemas_equals_the_jazzy_store_on_every_message(rec_file):
     path, _live, _counts = rec_file
     rec = open_recording(path)
     for topic, info in rec.topics.items():
@@ -293,7 +294,8 @@ def test_cdr_decoder_rejects_short_payload(rec_file):
     path, _live, _counts = rec_file
     rec = open_recording(path)
     dec = rec.decoder("/absorber/truth")
-    with pytest.raises(McapError, match="does not match the schema|runs past the end"):
+    with pytest.raises(McapError, match="a 40-byte message on /absorber/truth does not match the schema "
+                                        "sensor_msgs/msg/JointState"):
         dec(rec.messages["/absorber/truth"][0].data[:40])
 
 

@@ -77,7 +77,9 @@ def messages(trace, k: int, dt: float):
             _stamp(d, int(round(i * dt * 1e9)))
             jt.points.append(JointTrajectoryPoint(positions=[float(area)], time_from_start=d))
         yield f"{NS}/valve/command", jt
-        sig = [c["ctrl_a_opt"][k], c["ctrl_dF"][k], c["ctrl_a_pred"][k], c["ctrl_stage"][k], c["compute_us"][k], 0.0]
+        known = {"a_opt": c["ctrl_a_opt"][k], "dF": c["ctrl_dF"][k], "a_pred": c["ctrl_a_pred"][k],
+                 "stage": c["ctrl_stage"][k], "compute_us": c["compute_us"][k]}
+        sig = [known.get(name, 0.0) for name in SIGNAL_FIELDS]
         yield f"{NS}/controller/signals", js(SIGNAL_FIELDS, sig)
     if k % 100 == 0:
         d = DiagnosticArray()

@@ -90,7 +90,7 @@ def test_recorder_is_lossless_and_closes_on_signal(tmp_path, sig):
 def test_sigkill_leaves_completed_chunks(tmp_path):
     domain = next_domain_id()
     from absorber_ros.params import load_scenario
-    from absorber_ros.recording import run_metadata
+    from absorber_ros.runinfo import run_metadata
 
     meta = tmp_path / "meta.json"
     meta.write_text(json.dumps(run_metadata(load_scenario("default"), "passive")))

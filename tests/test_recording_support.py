@@ -16,7 +16,8 @@ from rosbags.typesys import Stores, get_typestore
 
 from absorber_ros.control import make_controller
 from absorber_ros.params import Scenario
-from absorber_ros.recording import RecordingWriter, run_metadata
+from absorber_ros.recording import RecordingWriter
+from absorber_ros.runinfo import run_metadata
 from absorber_ros.sim import Trace, run_loop, simulate
 from absorber_ros.topics import NS, SIGNAL_FIELDS, TOPICS, TRUTH_FIELDS
 
@@ -71,7 +72,9 @@ def step_messages(trace: Trace, k: int, dt: float) -> Iterator[tuple[str, int, o
                for i, a in enumerate((c["cmd_start"][k], c["cmd_end"][k]))]
         yield f"{NS}/valve/command", t_ns, T["trajectory_msgs/msg/JointTrajectory"](
             header=header(t_ns, "valve"), joint_names=["valve"], points=pts)
-        sig = [c["ctrl_a_opt"][k], c["ctrl_dF"][k], c["ctrl_a_pred"][k], c["ctrl_stage"][k], c["compute_us"][k], 0.0]
+        known = {"a_opt": c["ctrl_a_opt"][k], "dF": c["ctrl_dF"][k], "a_pred": c["ctrl_a_pred"][k],
+                 "stage": c["ctrl_stage"][k], "compute_us": c["compute_us"][k]}
+        sig = [known.get(name, 0.0) for name in SIGNAL_FIELDS]
         yield f"{NS}/controller/signals", t_ns, joint_state(t_ns, SIGNAL_FIELDS, sig)
     if k % 100 == 0:
         ds = T["diagnostic_msgs/msg/DiagnosticStatus"]

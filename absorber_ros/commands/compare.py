@@ -7,8 +7,8 @@ import json
 import math
 from typing import Any
 
-from ..cli import add_scenario_args, json_clean, scenario_from_args
 from ..errors import AbsorberError
+from .common import add_scenario_args, json_clean, scenario_from_args
 
 
 class CompareError(AbsorberError):
@@ -39,8 +39,11 @@ def _cell(m: dict[str, Any], key: str, scale: float | None, fmt: str) -> str:
 def cmd_compare(args: argparse.Namespace) -> int:
     from ..control import controller_names
     from ..oracle import feasible_optimum
+    from ..paths import check_output_dir
     from ..sim import simulate
 
+    if args.out:
+        check_output_dir(args.out, "--out")
     s = scenario_from_args(args)
     names = tuple(n.strip() for n in args.controllers.split(",")) if args.controllers else DEFAULT_SET
     known = controller_names()

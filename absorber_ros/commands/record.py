@@ -21,7 +21,7 @@ from ..recording.options import add_recorder_arguments, check_numbers, recorder_
 
 
 def register(sub: Any) -> None:
-    from ..cli import add_scenario_args
+    from .common import add_scenario_args
 
     p = sub.add_parser("record", help="record the absorber topics into one MCAP (standalone recorder)")
     add_scenario_args(p)
@@ -31,8 +31,8 @@ def register(sub: Any) -> None:
 
 
 def cmd_record(args: argparse.Namespace) -> int:
-    from ..cli import scenario_from_args
-    from ..recording import run_metadata
+    from ..runinfo import run_metadata
+    from .common import scenario_from_args
 
     check_numbers(args)
     recorder_topics(args.namespace, args.topics)  # bad options: exit 2 before the scenario is loaded

@@ -1,6 +1,12 @@
 """`absorber replay RUN.mcap [--rate X] [--topics ...] [--loop]` onto the ROS graph, or
 `absorber replay RUN.mcap --controller NAME [--json]`: the recorded sensor stream through a controller
-offline (no ROS), reporting how its commands and predicted decelerations differ from the recorded ones."""
+offline (no ROS), reporting how its commands and predicted decelerations differ from the recorded ones.
+
+Exit status: 0 = replayed everything; 3 = replayed what could be read (truncated or damaged file,
+malformed payloads skipped and counted); 2 = nothing replayable (not MCAP, foreign encodings, no
+message or no complete chunk, only garbage payloads, bad flags), with the reason. SIGINT stops a
+replay within ~0.1 s and still prints the counts.
+"""
 
 from __future__ import annotations
 
@@ -10,9 +16,12 @@ import json
 import sys
 from typing import Any
 
+PARTIAL_EXIT = 3
+
 
 def register(sub: Any) -> None:
     from ..control import controller_names
+    from ..ros.replay_plan import add_replay_arguments
 
     p = sub.add_parser("replay", help="publish a recording onto ROS 2, or replay its sensors through a controller")
     add_replay_arguments(p)
@@ -22,40 +31,32 @@ def register(sub: Any) -> None:
     p.set_defaults(func=cmd_replay)
 
 
-def add_replay_arguments(p: argparse.ArgumentParser) -> None:
-    """The replay options (shared by `absorber replay` and `python -m absorber_ros.ros.replay`)."""
-    p.add_argument("mcap", metavar="RUN.mcap")
-    p.add_argument("--rate", type=float, default=1.0, help="speed vs recorded sim time (0 = as fast as possible)")
-    p.add_argument("--topics", nargs="+", metavar="TOPIC", help="replay only these topics (full name or suffix)")
-    p.add_argument("--loop", action="store_true", help="start over at the end until Ctrl-C")
-    p.add_argument("--wait-subscribers", type=float, default=0.0, metavar="S",
-                   help="before playing, wait up to S s until every topic has a subscriber")
-    p.add_argument("--delay", type=float, default=0.5, metavar="S", help="pause before playing (discovery), s")
-
-
 def cmd_replay(args: argparse.Namespace) -> int:
     if args.controller:
         return _offline(args)
     # the ROS corner, imported only here so that the CLI works without rclpy
     replay = importlib.import_module("absorber_ros.ros.replay")
-    replay.run(args)
-    return 0
+    return int(replay.run(args)["exit"])
 
 
 def _offline(args: argparse.Namespace) -> int:
     from ..analysis.offline import replay_controller
-    from ..cli import json_clean
     from ..recording import open_recording
+    from .common import json_clean
 
     rec = open_recording(args.mcap)
     r = replay_controller(rec, args.controller)
     d = r.as_dict()
+    partial = not rec.complete or bool(rec.malformed)
     if not rec.complete:
         d["recording_problem"] = rec.problem
         print(f"absorber replay: {rec.problem}", file=sys.stderr)
+    if rec.malformed:
+        d["malformed_messages"] = dict(rec.malformed)
+        print(f"absorber replay: skipped malformed messages: {rec.malformed}", file=sys.stderr)
     if args.json:
         print(json.dumps(json_clean(d), indent=2))
-        return 0
+        return PARTIAL_EXIT if partial else 0
     c, p = d["command_diff"], d["a_pred_diff"]
 
     def f(x: Any, fmt: str = "{:.4g}") -> str:
@@ -74,4 +75,4 @@ def _offline(args: argparse.Namespace) -> int:
               f"{fd['stage']}")
     else:
         print("  first difference       none: identical commands and stages")
-    return 0
+    return PARTIAL_EXIT if partial else 0

@@ -13,12 +13,12 @@ import math
 import sys
 from pathlib import Path
 
-from ..cli import add_scenario_args, print_summary
 from ..control import controller_names
 from ..errors import ScenarioError
 from ..launcher import SCHED_FIFO_RANGE
 from ..params import load_scenario, parse_overrides
 from ..topics import check_namespace
+from .common import add_scenario_args, print_summary
 
 FLAG_RANGES = {
     "real_time_factor": ("--real-time-factor", 0.0, 100.0, True),
@@ -76,7 +76,7 @@ def check_flags(args: argparse.Namespace) -> None:
 
 def cmd_run(args: argparse.Namespace) -> int:
     from ..launcher import RunConfig, RunError, RunRefused, run_nodes
-    from ..recording.launch import RECORDING, add_recording, recorder_process, recording_line
+    from ..run_recording import RECORDING, add_recording, recorder_process, recording_line
 
     check_flags(args)
     s = load_scenario(args.scenario, parse_overrides(args.overrides))  # refuse a bad scenario before starting

@@ -6,8 +6,8 @@ import time
 from dataclasses import asdict
 from typing import Any
 
-from .. import __version__
-from ..params import Scenario, to_dict
+from . import __version__
+from .params import Scenario, to_dict
 
 
 def run_metadata(s: Scenario, controller: str, **extra: Any) -> dict[str, Any]:
@@ -16,8 +16,8 @@ def run_metadata(s: Scenario, controller: str, **extra: Any) -> dict[str, Any]:
 
     The launcher writes this as JSON and passes it to the recorder (``--metadata-json``).
     """
-    from ..control import ControllerConfig
-    from ..oracle import feasible_optimum
+    from .control import ControllerConfig
+    from .oracle import feasible_optimum
 
     cfg = ControllerConfig.from_scenario(s)
     settings = {k: v for k, v in asdict(cfg).items() if k != "gas"}

@@ -19,8 +19,8 @@ METADATA = "run_metadata.json"
 
 def recorder_process(cfg: Any, out: Path) -> Any:
     """The launcher `ProcessSpec` of the recorder for run config `cfg` writing into `out`."""
-    from ..launcher import ProcessSpec
-    from ..params import load_scenario, parse_overrides
+    from .launcher import ProcessSpec
+    from .params import load_scenario, parse_overrides
     from .runinfo import run_metadata
 
     out = Path(out)
