@@ -39,7 +39,7 @@ from rclpy.signals import SignalHandlerOptions
 from rclpy.utilities import remove_ros_args
 
 from absorber_ros.errors import AbsorberError
-from absorber_ros.lifeline import parent_pid_from_env, watch_parent
+from absorber_ros.lifeline import parent_alive, parent_pid_from_env, watch_parent
 from absorber_ros.recording import RecordingWriter, stamp_ns
 from absorber_ros.recording.options import add_recorder_arguments, check_numbers, claim_output, recorder_topics
 from absorber_ros.ros.convert import qos
@@ -71,6 +71,7 @@ class Recorder:
         self.last_wall: float | None = None
         self.stopping = False
         self.stopped_by: str | None = None
+        self.parent = parent_pid_from_env()
         self.seq_max: dict[str, int] = {}
         self.seq_single: dict[str, bool] = {}
         for t in self.topics:
@@ -130,9 +131,13 @@ class Recorder:
             if self.poll(0.1) <= 0:
                 break
 
-    def stop(self, *_: Any) -> None:
+    def stop(self, signum: int | None = None, *_: Any) -> None:
+        """Signal handler: finish up. The kernel's SIGTERM at the launcher's death counts as that death."""
+        if self.parent is not None and not parent_alive(self.parent):
+            self.parent_died()
+            return
+        self.stopped_by = self.stopped_by or (signal.Signals(signum).name if signum else "stop()")
         self.stopping = True
-        self.stopped_by = self.stopped_by or "signal"
 
     def parent_died(self) -> None:
         self.stopped_by = "the launcher died"
@@ -187,8 +192,8 @@ def run(args: argparse.Namespace, init_args: list[str] | None = None) -> dict[st
     node = Node("absorber_recorder", namespace=check_namespace(args.namespace))
     rec = Recorder(node, writer, topics)
     old = {s: signal.signal(s, rec.stop) for s in (signal.SIGINT, signal.SIGTERM)}
-    parent = parent_pid_from_env()
-    watch_parent(rec.parent_died)  # also asks the kernel for SIGTERM at the launcher's death
+    parent = rec.parent
+    watch_parent(rec.parent_died, parent)  # also asks the kernel for SIGTERM at the launcher's death
     if args.ready_file:
         Path(args.ready_file).write_text(str(out))
     print(f"absorber recorder: ready, {len(topics)} topics -> {out}"
