@@ -23,11 +23,19 @@ N_CH = 6
 
 
 def split_tag(tag: str) -> tuple[str, int]:
-    """``"3fa2c9d1-4"`` -> (plant id, run number); (tag, -1) when it has no run number."""
-    plant, sep, num = tag.rpartition("-")
-    if not sep or not num.isdigit():
+    """``"3fa2c9d1-4-1797364529919"`` -> (plant id, run number); (tag, -1) when it is not a run id.
+
+    A run id is ``<plant id>-<run number>-<start, Unix ms>``; the start orders two runs that meet."""
+    parts = tag.split("-")
+    if len(parts) != 3 or not parts[0] or not parts[1].isdigit() or not parts[2].isdigit():
         return tag, -1
-    return plant, int(num)
+    return parts[0], int(parts[1])
+
+
+def run_start_ms(tag: str) -> int | None:
+    """When the run `tag` started (Unix ms), or None if `tag` is not a run id."""
+    parts = tag.split("-")
+    return int(parts[2]) if len(parts) == 3 and split_tag(tag)[1] >= 0 else None
 
 
 @dataclass

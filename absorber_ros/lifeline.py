@@ -47,26 +47,36 @@ def _death_signal(sig: int) -> bool:
 
 
 def watch_parent(on_death: Callable[[], None], pid: int | None = None, poll_s: float = POLL_S,
-                 death_signal: int | None = signal.SIGTERM) -> threading.Thread | None:
+                 death_signal: int | None = signal.SIGTERM, handle: bool = False) -> threading.Thread | None:
     """Call `on_death` once when the parent `pid` (default: from the environment) is gone.
 
     Returns the daemon watch thread, or None when there is no parent to watch. With `death_signal`,
-    the kernel also sends that signal at the parent's death (the process's own handler decides).
+    the kernel also sends that signal at the parent's death; with `handle` (call from the main thread)
+    this module's handler takes it and calls `on_death`, so the death is told apart from any other
+    stop (use a signal nothing else sends, e.g. SIGUSR1). Else the process's own handler decides.
     """
     pid = parent_pid_from_env() if pid is None else pid
     if pid is None:
         return None
+    fired = threading.Event()
+
+    def once() -> None:
+        if not fired.is_set():
+            fired.set()
+            on_death()
+
     if not parent_alive(pid):
-        on_death()
+        once()
         return None
     if death_signal is not None:
+        if handle:
+            signal.signal(death_signal, lambda _sig, _frame: once())
         _death_signal(death_signal)
-    stop = threading.Event()
 
     def loop() -> None:
-        while not stop.wait(poll_s):
+        while not fired.wait(poll_s):
             if not parent_alive(pid):
-                on_death()
+                once()
                 return
 
     th = threading.Thread(target=loop, name="absorber-lifeline", daemon=True)

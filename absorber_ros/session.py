@@ -22,12 +22,13 @@ from __future__ import annotations
 import enum
 import math
 import secrets
+import time
 from array import array
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Protocol
 
-from .assembly import split_tag
+from .assembly import run_start_ms, split_tag
 from .lifecycle import ImpactRun
 from .params import Scenario
 from .physics.plant import Plant, StepResult, ValveCommand
@@ -35,6 +36,8 @@ from .summary import Faults, RunSummary, Stats, Timing
 from .trace import Trace
 
 NS_PER_S = 1_000_000_000
+RIVAL_SAME_INSTANT_MS = 1000
+"""Two runs on one rig's topics that started less than this apart both stop (neither can be trusted)."""
 
 
 class Pacing(enum.StrEnum):
@@ -120,6 +123,8 @@ class PlantSession:
         self.plant_id = plant_id or new_plant_id()
         self.dt_ns = int(round(s.control.step * NS_PER_S))
         self.runs = 0
+        self.start_ms = 0
+        self.refused = False
         self.pub_k = 0
         self.state = State.IDLE
         self.run: ImpactRun | None = None
@@ -128,11 +133,14 @@ class PlantSession:
     # ------------------------------------------------------------------ run start
     @property
     def run_tag(self) -> str:
-        return f"{self.plant_id}-{self.runs}"
+        """``<plant id>-<run number>-<start, Unix ms>`` (msgs_doc/protocol.md, Identity)."""
+        return f"{self.plant_id}-{self.runs}-{self.start_ms}"
 
-    def begin(self, now: int) -> None:
-        """Start a run: a new run id, rest state, sample 0 out."""
+    def begin(self, now: int, wall_ms: int | None = None) -> None:
+        """Start a run: a new run id (stamped with the wall clock `wall_ms`), rest state, sample 0 out."""
         self.runs += 1
+        self.start_ms = int(time.time() * 1000) if wall_ms is None else wall_ms
+        self.refused = False
         self.run = ImpactRun(self.s, self.plant)
         self.res: StepResult = self.run.start()
         self.c = Counters()
@@ -192,8 +200,8 @@ class PlantSession:
         if tag != self.run_tag:
             self.c.foreign += 1
             plant, num = split_tag(tag)
-            if num >= 0 and plant != self.plant_id:  # another plant's controller answers on this topic: runs mix
-                self.abort(f"another absorber run (run id {tag}) is answering on this rig's topics; {self.cfg.where}")
+            if num >= 0 and plant != self.plant_id:
+                self._rival(tag)
                 return Verdict.FOREIGN
             if self.c.foreign == 1 or self.c.foreign % 1000 == 0:
                 self.port.report("warn", f"{self.c.foreign} foreign valve command(s) dropped (run id {tag!r}, "
@@ -220,6 +228,17 @@ class PlantSession:
         self.held = 0
         self._advance(cmd, now)
         return Verdict.APPLIED
+
+    def _rival(self, tag: str) -> None:
+        """Another plant's run answers on this rig's topics: the runs share a domain and namespace. The
+        younger run gives way (the older one only counts the foreign messages); runs that started within
+        `RIVAL_SAME_INSTANT_MS` of each other both stop. Before the impact that is a refusal (nothing to keep)."""
+        other = run_start_ms(tag)
+        if other is not None and other > self.start_ms + RIVAL_SAME_INSTANT_MS:
+            return
+        reason = f"another absorber run (run id {tag}) is on this rig's topics; {self.cfg.where}"
+        self.refused = self.rows <= self.plant.impact_step
+        self.abort(reason)
 
     def on_signals(self, stamp_ns: int, tag: str, values: tuple[float, ...]) -> None:
         if self.state in (State.RUNNING, State.FINISHING):

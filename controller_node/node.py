@@ -11,6 +11,7 @@ an impact is deferred to the next run.
 from __future__ import annotations
 
 import math
+import signal
 import time
 from contextlib import closing
 from typing import Any
@@ -91,7 +92,7 @@ class ControllerNode(Node):
         self.last_diag = -(10**9)
         self.in_fault = False
         self.exit_code = 0
-        watch_parent(self._on_parent_death)
+        watch_parent(self._on_parent_death, death_signal=signal.SIGUSR1, handle=True)
         self.get_logger().info(f"scenario {self.s.name}, strategy {self.controller.name}, scheduler {scheduler()}")
 
     def _on_parent_death(self) -> None:

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import os
+import signal
 import time
 from contextlib import closing
 from dataclasses import dataclass
@@ -45,6 +46,9 @@ SENSOR_TOPICS = (("sensors/p1", FluidPressure), ("sensors/p2", FluidPressure), (
                  ("sensors/T2", Temperature), ("sensors/acceleration", AccelStamped),
                  ("sensors/displacement", JointState))
 NAME = "absorber_ros: plant_node"
+PEER_SETTLE_S = 3.0
+"""A plant starts its first run no sooner than this after it joined the graph, so that discovery has shown
+it any other run on its domain and namespace (measured here: up to ~3 s on a loaded 2-core machine)."""
 EXECUTOR_SLACK_NS = 1_000_000
 """Realtime: the executor runs mid-run only when the next sample is due at least this far ahead."""
 
@@ -82,6 +86,7 @@ class PlantNode(Node):
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__("plant_node", namespace="absorber", **kwargs)
+        self._born = time.monotonic()
         rp.declare(self, PLANT_PARAMS)
         self.s, self.specs = rp.load_node_scenario(self)
         self.exit_code = 0
@@ -118,7 +123,7 @@ class PlantNode(Node):
         self.waiting = self.cfg.auto_start
         self._parent_gone = False
         self._written = 0
-        watch_parent(self._on_parent_death)
+        watch_parent(self._on_parent_death, death_signal=signal.SIGUSR1, handle=True)
         self.get_logger().info(f"scenario {self.s.name}: dt {self.s.control.step:g} s, timing "
                                f"{self.cfg.session.pacing}, safe area {self.cfg.session.safe_area * 1e6:.3f} mm², "
                                f"hold {self.cfg.session.hold_steps} steps, scheduler {scheduler()}; "
@@ -147,6 +152,8 @@ class PlantNode(Node):
         return self.session.state
 
     def _ready(self) -> bool:
+        if time.monotonic() - self._born < PEER_SETTLE_S:
+            return False
         extra = self.cfg.wait_for_subscribers
         ctrl = 1 if self.cfg.wait_for_controller else 0
         for i, p in enumerate(self.data_pubs):
@@ -304,6 +311,9 @@ class PlantNode(Node):
     def _finish(self, publish: bool = True) -> None:
         sess = self.session
         self._written = sess.runs
+        if sess.refused:  # another run met this one before its impact: nothing to keep, a refusal
+            self._refuse(sess.abort_reason or "another run on this rig's topics")
+            return
         res = sess.res
         if publish and self.context.ok():
             # the final state closes the recorded run: truth, actual opening and clock only (no sensor

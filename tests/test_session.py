@@ -37,12 +37,12 @@ def answer(sess: PlantSession, now: int, area: float = 5e-6, tag: str | None = N
 def test_lockstep_handshake_then_one_step_per_command():
     sess, port = session()
     sess.begin(0)
-    assert port.published == [(0, "cafe0001-1")] and sess.state is State.RUNNING
+    assert port.published == [(0, sess.run_tag)] and sess.run_tag.startswith("cafe0001-1-")
     sess.tick(100 * MS)  # no answer yet: sample 0 again (handshake), not a miss
     sess.tick(300 * MS)
     assert [p for p, _ in port.published] == [0, 0] and sess.c.missed == 0
     assert answer(sess, 301 * MS) is Verdict.APPLIED
-    assert port.published[-1] == (1, "cafe0001-1") and sess.k == 1
+    assert port.published[-1] == (1, sess.run_tag) and sess.k == 1
 
 
 def test_foreign_and_late_commands_are_counted_never_applied():
@@ -141,13 +141,28 @@ def test_a_complete_run_finishes_after_the_signals(pacing):
     assert summ.faults.foreign_messages == 4  # what the controller reports it dropped
 
 
-def test_another_plants_controller_on_the_topic_aborts_the_run():
+def test_a_rival_run_on_the_topics_stops_the_younger_run():
     sess, port = session()
-    sess.begin(0)
+    sess.begin(0, wall_ms=1_000_000)
     answer(sess, 1)
-    assert answer(sess, 2, tag="deadbeef-1") is Verdict.FOREIGN  # a second rig's run answers here: they mix
-    assert sess.state is State.ABORTED and "deadbeef-1" in sess.abort_reason
-    assert answer(sess, 3, tag="cafe0001-7") is Verdict.IGNORED  # (an earlier run of this plant is not a rival)
+    # a run that started 5 s later answers here: it is the one to give way; this run counts and goes on
+    assert answer(sess, 2, tag="deadbeef-1-1005000") is Verdict.FOREIGN and sess.state is State.RUNNING
+    assert answer(sess, 3, tag="cafe0001-7-999") is Verdict.FOREIGN  # an earlier run of this plant: no rival
+    assert sess.state is State.RUNNING
+    # an older run (or one started within the same second): this run stops; before the impact, a refusal
+    assert answer(sess, 4, tag="deadbeef-1-999500") is Verdict.FOREIGN
+    assert sess.state is State.ABORTED and sess.refused and "deadbeef-1-999500" in sess.abort_reason
+
+
+def test_a_rival_after_the_impact_aborts_and_keeps_the_run():
+    sess, _ = session(abort_after_s=60.0)
+    sess.begin(0, wall_ms=1_000_000)
+    t = 0
+    while sess.rows <= sess.plant.impact_step + 3:
+        t += 1
+        answer(sess, t)
+    answer(sess, t + 1, tag="deadbeef-1-1000200")  # same instant: both stop
+    assert sess.state is State.ABORTED and not sess.refused
 
 
 def test_out_of_range_commands_are_clamped_counted_and_reported():

@@ -94,7 +94,7 @@ def test_second_run_on_the_same_domain_is_refused_and_the_first_is_unharmed(tmp_
     try:
         assert wait_for(lambda: running_plant(a_out), 60), "run A did not start"
         r = absorber(dom, "run", "--set", "impact.mass=4.0", "--controller", "two_stage", "--out", str(b_out))
-        assert r.returncode == 2, r.stderr
+        assert r.returncode == 2, (r.stdout, r.stderr)
         assert f"ROS_DOMAIN_ID {dom}" in r.stderr and "/absorber" in r.stderr
         assert "--domain-id" in r.stderr and "--namespace" in r.stderr
         assert not b_out.exists() and not list(tmp_path.glob("b.partial-*"))
@@ -182,8 +182,10 @@ def test_foreign_commands_are_dropped_and_counted(tmp_path):
             sent[0] += 1
             pub.publish(cm.fill(stamp_ns(m.header.stamp), (-1.0 if sent[0] % 2 else 1e30,)))
 
-        n.create_subscription(FluidPressure, "/absorber/sensors/p1", answer, qos(spec("sensors/p1").qos))
-        p = start(dom, "run", "--out", str(out), "--json", "--no-record")
+        sub = n.create_subscription(FluidPressure, "/absorber/sensors/p1", answer, qos(spec("sensors/p1").qos))
+        p = start(dom, "run", "--out", str(out), "--json", "--no-record", "--timing", "realtime",
+                  "--real-time-factor", "0.05")  # ~0.8 s of wall time: the foreign node is matched by then
+        assert probe.spin_until(lambda: sub.get_publisher_count() > 0, 60)
         stop = threading.Event()
         th = threading.Thread(target=lambda: probe.spin_until(stop.is_set, 120), daemon=True)
         th.start()
@@ -246,7 +248,7 @@ def test_reset_mid_run_ends_the_launcher_at_once(tmp_path):
 
     dom = next_domain_id()
     out = tmp_path / "run"
-    p = start(dom, "run", "--timing", "realtime", "--real-time-factor", "0.01", "--out", str(out), "--no-record")
+    p = start(dom, "run", "--timing", "realtime", "--real-time-factor", "0.003", "--out", str(out), "--no-record")
     try:
         assert wait_for(lambda: running_plant(out), 60)
         with Probe(dom, "resetter") as probe:
