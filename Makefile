@@ -16,7 +16,7 @@ $(VENV)/.installed: $(SOURCES)
 setup: $(VENV)/.installed
 
 demo: setup
-	$(BIN)/absorber run --scenario default --out runs/default
+	$(BIN)/absorber run --scenario default --out runs/default --overwrite
 
 test: setup
 	$(BIN)/ruff check .

@@ -189,7 +189,9 @@ def test_realtime_run_completes(tmp_path: Path) -> None:
     safe = safe_area_for(load_scenario("default"))
     for k in listed:  # the watchdog: the last opening held, or (after hold_steps misses) the safe area
         held = float(rows[k - 1]["cmd_end"])
-        assert float(rows[k]["cmd_start"]) == float(rows[k]["cmd_end"]) in (held, safe), (k, rows[k])
+        got = float(rows[k]["cmd_start"])
+        assert got == float(rows[k]["cmd_end"]), (k, rows[k])
+        assert got == held or got == pytest.approx(safe, rel=1e-9), (k, rows[k])  # (the CSV keeps 10 digits)
     assert 0.0 < s["latency_us"]["median"] <= s["latency_us"]["p99"] <= s["latency_us"]["max"]
     assert s["period_us"] == pytest.approx(1e-4 / 0.2 * 1e6)
     # with real_time_factor 0.2 a step takes 0.5 ms of wall time: the run cannot be faster than that

@@ -24,17 +24,21 @@ def test_analyze_of_a_run_killed_mid_impact_exits_3(tmp_path):
     p = subprocess.Popen([sys.executable, "-m", "absorber_ros", "run", "--out", str(out), "--timing", "realtime",
                           "--real-time-factor", "0.005"], cwd=ROOT, env=env, stdout=subprocess.DEVNULL,
                          stderr=subprocess.DEVNULL, start_new_session=True)
-    mcap = out / "run.mcap"
+    mcap = None  # the run is written into its staging folder OUT.partial-<pid>/ until it ends
     try:
         t_end = time.monotonic() + 90
         while time.monotonic() < t_end and p.poll() is None:
-            if mcap.exists() and mcap.stat().st_size > 30_000:  # a few chunks of the stroke are on disk
+            logs = list(tmp_path.glob("run.partial-*/plant_node.log"))
+            if logs and " started" in logs[0].read_text():
+                time.sleep(2.0)  # 2 s at real_time_factor 0.005: 0.4 ms into the stroke, a few chunks on disk
+                mcap = logs[0].parent / "run.mcap"
                 break
             time.sleep(0.1)
         assert p.poll() is None, "the run ended before it could be killed"
     finally:
         os.killpg(p.pid, signal.SIGKILL)
         p.wait(timeout=10)
+    assert mcap is not None
     r = subprocess.run([sys.executable, "-m", "absorber_ros", "analyze", str(mcap), "--json"], cwd=ROOT, env=env,
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 3, r.stderr
