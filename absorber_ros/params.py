@@ -327,7 +327,7 @@ def _convert(tp: Any, value: Any, key: str, meta: dict[str, Any]) -> Any:
         if optional:
             return None
         raise ScenarioError(key, f"null is not allowed; expected {getattr(tp, '__name__', tp)}")
-    if dataclasses.is_dataclass(tp):
+    if isinstance(tp, type) and dataclasses.is_dataclass(tp):
         if isinstance(value, tp):
             return value
         if not isinstance(value, dict):
