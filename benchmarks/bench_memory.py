@@ -86,7 +86,8 @@ def sim_run(steps: int, tmp: Path) -> dict[str, float]:
             "from absorber_ros.params import load_scenario\n"
             "from absorber_ros.sim import simulate\n"
             "simulate(load_scenario('default'), 'passive').trace.write_csv('/dev/null')  # imports, kernel, oracle\n"
-            f"s = load_scenario('default', {{'control.post_stop': {post_stop_for(steps)}, 'control.duration_max': 11.0}})\n"
+            f"s = load_scenario('default', {{'control.post_stop': {post_stop_for(steps)}, "
+            "'control.duration_max': 11.0})\n"
             "base = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024\n"
             "r = simulate(s, 'passive')\n"
             f"r.trace.write_csv('{tmp / 'trace.csv'}')\n"
@@ -109,7 +110,8 @@ def main() -> None:
     md = "\n".join([
         "# Memory over a long run (`python benchmarks/bench_memory.py`)", "",
         "| path | steps | RSS at start | peak RSS | growth | target |", "| --- | --- | --- | --- | --- | --- |",
-        f"| plant_node, lockstep over ROS 2 | {ros['steps']} | {ros['rss_start_mb']:.0f} MB | {ros['rss_peak_mb']:.0f} MB "
+        f"| plant_node, lockstep over ROS 2 | {ros['steps']} | {ros['rss_start_mb']:.0f} MB | "
+        f"{ros['rss_peak_mb']:.0f} MB "
         f"| {ros['growth_mb']:.1f} MB ({ros['growth_mb'] * 1024 / max(ros['steps'], 1):.2f} kB/step) | <= 50 MB |",
         f"| in-process `simulate` + trace.csv | {sim['steps']} | {sim['rss_start_mb']:.0f} MB | "
         f"{sim['rss_peak_mb']:.0f} MB | {sim['growth_mb']:.1f} MB | <= 50 MB |", "",

@@ -57,7 +57,8 @@ def step_messages(trace: Trace, k: int, dt: float) -> Iterator[tuple[str, int, o
     yield f"{NS}/sensors/T2", t_ns, tm(header=header(t_ns, "chamber2"), temperature=c["s_T2"][k] - 273.15, variance=0.0)
     v3 = T["geometry_msgs/msg/Vector3"]
     acc = T["geometry_msgs/msg/Accel"](linear=v3(x=c["s_a"][k], y=0.0, z=0.0), angular=v3(x=0.0, y=0.0, z=0.0))
-    yield f"{NS}/sensors/acceleration", t_ns, T["geometry_msgs/msg/AccelStamped"](header=header(t_ns, "piston"), accel=acc)
+    accel = T["geometry_msgs/msg/AccelStamped"](header=header(t_ns, "piston"), accel=acc)
+    yield f"{NS}/sensors/acceleration", t_ns, accel
     yield f"{NS}/sensors/displacement", t_ns, joint_state(t_ns, ("piston",), [c["s_u"][k]], "piston")
     truth = {f: c[f][k] for f in TRUTH_FIELDS if f in c}
     truth.update(F_stop=0.0, mass=0.0, energy=0.0, impacted=float(c["t"][k] >= trace.impact_time),

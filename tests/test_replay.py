@@ -1,4 +1,5 @@
-"""`absorber replay`: onto the graph (a test subscriber receives the recorded bytes) and offline through a controller."""
+"""`absorber replay`: onto the graph (a test subscriber receives the recorded bytes) and offline through a
+controller."""
 
 from __future__ import annotations
 

@@ -23,7 +23,7 @@ def test_msgs_doc_is_up_to_date() -> None:
     from absorber_ros.ros.docgen import readme_with_keys
 
     readme = (ROOT / "README.md").read_text()
-    assert readme_with_keys(readme) == readme, "README's summary keys are stale: run `python -m absorber_ros.ros.docgen`"
+    assert readme_with_keys(readme) == readme, "README's summary keys are stale: run python -m absorber_ros.ros.docgen"
 
 
 def _rows(text: str, section: str) -> list[list[str]]:

@@ -119,7 +119,8 @@ def _close(a: object, b: object, key: str) -> None:
 FAST = ("passive", "assumed_kinematics", "aia")
 """Controllers run in the fast suite; the others are `slow` (each run starts two processes, ~5 s)."""
 CASES = [("default", "passive"), ("noisy", "passive")] + [
-    pytest.param("default", c, marks=() if c in FAST else pytest.mark.slow) for c in controller_names() if c != "passive"
+    pytest.param("default", c, marks=() if c in FAST else pytest.mark.slow)
+    for c in controller_names() if c != "passive"
 ] + [pytest.param("noisy", c) for c in ("assumed_kinematics",) if c in controller_names()]
 
 

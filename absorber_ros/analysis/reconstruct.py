@@ -104,7 +104,8 @@ def run_incomplete_reason(rec: Recording, live: dict[str, Any] | None, trace: Tr
     stopped = bool(np.any((t > trace.impact_time) & (v <= STOP_VELOCITY_FRACTION * s.impact.velocity)))
     ran_out = t[-1] >= trace.impact_time + s.control.duration_max - 1.5 * trace.dt
     if not (stopped or trace.bottomed or ran_out):
-        return f"the truth stream ends mid-stroke (t = {t[-1] * 1e3:.3f} ms, v = {v[-1]:.3g} m/s): the run was cut short"
+        return (f"the truth stream ends mid-stroke (t = {t[-1] * 1e3:.3f} ms, v = {v[-1]:.3g} m/s): "
+                "the run was cut short")
     return None
 
 

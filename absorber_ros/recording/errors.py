@@ -57,7 +57,8 @@ class DecodeError(McapError):
         if what == "schema":
             text = f"the {size}-byte schema {msgtype} of {topic} cannot be decoded ({type(cause).__name__}: {cause})"
         else:
-            text = f"a {size}-byte message on {topic} does not match the schema {msgtype} ({type(cause).__name__}: {cause})"
+            text = (f"a {size}-byte message on {topic} does not match the schema {msgtype} "
+                    f"({type(cause).__name__}: {cause})")
         super().__init__(text)
 
 

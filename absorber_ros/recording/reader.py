@@ -86,7 +86,7 @@ class Recording:
         return _json_values(self.metadata.get(RESULT_METADATA, {}))
 
     def decoder(self, topic: str) -> Callable[[bytes], Any]:
-        """A CDR decoder for `topic` from its recorded schema (mcap-ros2-support); raises `DecodeError` on a bad payload."""
+        """A CDR decoder for `topic` from its recorded schema (mcap-ros2-support); `DecodeError` on a bad payload."""
         dec = self._decoders.get(topic)
         if dec is None:
             info = self.topics[topic]

@@ -171,7 +171,8 @@ class RecordingWriter:
         """
         t = self._topics.get(topic)
         if t is None or self._state != "started":
-            raise WriterStateError(f"write to {topic!r}: " + ("unknown topic" if t is None else f"writer {self._state}"))
+            why = "unknown topic" if t is None else f"writer {self._state}"
+            raise WriterStateError(f"write to {topic!r}: {why}")
         self._mcap.add_message(t.channel_id, log_time_ns, data,
                                log_time_ns if publish_time_ns is None else publish_time_ns,
                                t.count if sequence is None else sequence & 0xFFFFFFFF)

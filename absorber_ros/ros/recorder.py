@@ -172,7 +172,8 @@ def _read_json(path: str | None) -> dict[str, Any]:
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="recorder",
-                                description="Record one rig's absorber topics (raw CDR) into one rosbag2-compatible MCAP")
+                                description="Record one rig's absorber topics (raw CDR) into one rosbag2-compatible "
+                                "MCAP")
     add_recorder_arguments(p)
     return p
 

@@ -100,7 +100,8 @@ def overrides_from_values(specs: list[ParamSpec], values: dict[str, Any]) -> dic
         if sp.name not in values:
             continue
         v = values[sp.name]
-        if sp.optional and ((sp.kind is float and isinstance(v, float) and math.isnan(v)) or (sp.kind is str and v == "")):
+        unset = (sp.kind is float and isinstance(v, float) and math.isnan(v)) or (sp.kind is str and v == "")
+        if sp.optional and unset:
             v = None
         out[sp.name] = v
     return out
