@@ -242,10 +242,47 @@ class PassiveParams:
 
 
 @dataclass(frozen=True)
+class ControllerActuatorParams:
+    """The controller's nominal valve actuator; each field unset (null) is the rig's own (`valve.actuator`)."""
+
+    model: str | None = fld(None, doc="actuator dynamics (default: valve.actuator.model)",
+                            choices=("ideal", "lag", "rate"))
+    time_constant: float | None = fld(None, "s", 0.0, 10.0, "first-order lag time constant "
+                                      "(default: valve.actuator.time_constant)", lo_open=True)
+    rate_limit: float | None = fld(None, "m^2/s", 0.0, 1e3, "opening rate limit (default: valve.actuator.rate_limit)",
+                                   lo_open=True)
+    dead_time: float | None = fld(None, "s", 0.0, 1.0, "pure delay of the command (default: valve.actuator.dead_time)")
+
+    def resolve(self, rig: ActuatorParams) -> ActuatorParams:
+        """The nominal actuator: these fields where set, the rig's elsewhere."""
+        return ActuatorParams(**{f.name: getattr(rig, f.name) if getattr(self, f.name) is None else getattr(self, f.name)
+                                 for f in dataclasses.fields(ActuatorParams)})
+
+
+@dataclass(frozen=True)
+class ControllerTuning:
+    """Tunables of the IPC frame and the strategies (control.md, docs/control.md)."""
+
+    horizon: float = fld(1.0, "steps", 0.5, 20.0, "assumed_kinematics: steps over which the profile reaches "
+                         "b_opt (1 = the paper; receding horizon)")
+    lag_gain: float = fld(2.0, "-", 0.0, 100.0, "lag inversion: gain k on the predicted opening error, "
+                          "c = A_req + tau dA_req/dt + k (A_req - A)")
+    open_lead: float = fld(1.0, "-", 0.0, 10.0, "opening ahead of the KOC switch: scale of the lead time the "
+                           "actuator model asks for (0 = no lead)")
+    disturbance_trend: bool = fld(True, doc="extrapolate the identified dΔF/dt over the dead-time prediction")
+    smoothing: float = fld(0.0, "-", 0.0, 1.0, "weight of the model-predicted pressures against the measured ones "
+                           "in the state the correction sees (0 = measured)")
+
+
+@dataclass(frozen=True)
 class ControllerParams:
     """What the controller is told (never the truth)."""
 
-    mass: float | None = fld(None, "kg", 0.0, 1e4, "nominal mass M (default: the true mass)", lo_open=True)
+    mass: float | str | None = fld(None, "kg", 0.0, 1e4, "nominal mass M (default: the true mass; "
+                                   "unknown: identified online, EPPC)", lo_open=True, choices=("unknown",))
+    actuator: ControllerActuatorParams = fld(ControllerActuatorParams(), doc="nominal valve actuator "
+                                             "(unset fields: the rig's)")
+    tuning: ControllerTuning = fld(ControllerTuning(), doc="controller tunables")
     strategy: str = fld("assumed_kinematics", doc="strategy used when none is named on the command line")
     safe_area: float | None = fld(
         None, "m^2", 0.0, 1.0, "valve area commanded on bad input (default: passive.area)"
@@ -275,7 +312,16 @@ class Scenario:
 
     @property
     def nominal_mass(self) -> float:
-        return self.controller.mass if self.controller.mass is not None else self.impact.mass
+        """The controller's mass M: `controller.mass`, the true mass when unset, NaN when `unknown`."""
+        m = self.controller.mass
+        if m is None:
+            return self.impact.mass
+        return math.nan if isinstance(m, str) else m
+
+    @property
+    def nominal_actuator(self) -> ActuatorParams:
+        """The controller's actuator model: `controller.actuator` over `valve.actuator`."""
+        return self.controller.actuator.resolve(self.valve.actuator)
 
     def to_dict(self) -> dict[str, Any]:
         return to_dict(self)
@@ -316,9 +362,24 @@ def _strip_optional(tp: Any) -> tuple[Any, bool]:
     origin = typing.get_origin(tp)
     if origin in (typing.Union, types.UnionType):
         args = [a for a in typing.get_args(tp) if a is not type(None)]
-        if len(args) == 1 and len(typing.get_args(tp)) == 2:
-            return args[0], True
+        optional = len(args) < len(typing.get_args(tp))
+        if len(args) == 1:
+            return args[0], optional
+        return typing.Union[tuple(args)], optional  # noqa: UP007 - rebuilt from a runtime tuple
     return tp, False
+
+
+def _convert_named_number(value: Any, key: str, meta: dict[str, Any]) -> Any:
+    """`float | str` fields: a number in range, or one of the named `choices` (numeric text is a number)."""
+    if isinstance(value, str):
+        if value in (meta.get("choices") or ()):
+            return value
+        try:
+            value = float(value)
+        except ValueError:
+            raise ScenarioError(key, f"{value!r} is neither a number nor one of {', '.join(meta.get('choices') or ())}"
+                                ) from None
+    return _convert(float, value, key, {**meta, "choices": None})
 
 
 def _convert(tp: Any, value: Any, key: str, meta: dict[str, Any]) -> Any:
@@ -327,6 +388,8 @@ def _convert(tp: Any, value: Any, key: str, meta: dict[str, Any]) -> Any:
         if optional:
             return None
         raise ScenarioError(key, f"null is not allowed; expected {getattr(tp, '__name__', tp)}")
+    if typing.get_origin(tp) in (typing.Union, types.UnionType) and set(typing.get_args(tp)) == {float, str}:
+        return _convert_named_number(value, key, meta)
     if dataclasses.is_dataclass(tp):
         if isinstance(value, tp):
             return value

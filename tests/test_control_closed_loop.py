@@ -156,5 +156,6 @@ def test_compare_cli_table_json_and_figures(tmp_path):
 
 @pytest.mark.parametrize("name", ["default", "noisy"])
 def test_horizon_variant(name):
-    m = simulate(scenario(name), "assumed_kinematics_horizon").metrics
+    """The receding horizon is a tunable (`controller.tuning.horizon`), not a strategy name."""
+    m = simulate(scenario(name, **{"controller.tuning.horizon": 2.0}), "assumed_kinematics").metrics
     assert not m["bottomed"] and m["optimality_ratio"] <= (1.01 if name == "default" else 1.02)

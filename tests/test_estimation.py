@@ -11,7 +11,7 @@ from conftest import scenario
 
 from absorber_ros.control import make_controller
 from absorber_ros.control.base import ControllerConfig
-from absorber_ros.estimation import StateEstimator
+from absorber_ros.control.estimation import StateEstimator
 from absorber_ros.physics import Plant, SensorSample
 from absorber_ros.sim import simulate
 

@@ -4,14 +4,34 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from enum import StrEnum
 from typing import Protocol
 
-from ..params import Scenario
+from ..params import ActuatorParams, ControllerTuning, Scenario
 from ..physics.gas import GasConstants
 from ..physics.plant import SensorSample, ValveCommand
 
-STAGES = ("rest", "closed", "sdp", "idp", "sodp", "gidp", "open", "track", "passive", "stopped", "safe")
-"""Stage labels a controller reports for a step (published as an index into this tuple)."""
+
+class Stage(StrEnum):
+    """What a controller did in a step (published as an index into `STAGES`; new stages go at the end)."""
+
+    REST = "rest"
+    CLOSED = "closed"
+    SDP = "sdp"
+    IDP = "idp"
+    SODP = "sodp"
+    GIDP = "gidp"
+    OPEN = "open"
+    TRACK = "track"
+    PASSIVE = "passive"
+    STOPPED = "stopped"
+    SAFE = "safe"
+    LEAD = "lead"
+    """Opening ahead of the KOC switch so that the actuator's lag is caught up at the switch."""
+
+
+STAGES: tuple[Stage, ...] = tuple(Stage)
+"""Stage labels in publication order (`STAGES.index("gidp")` works with plain strings too)."""
 
 
 @dataclass(frozen=True)
@@ -77,6 +97,17 @@ class ControllerConfig:
     gas: GasConstants = field(repr=False, compare=False, default=None)  # type: ignore[assignment]
     sensors: SensorKnowledge = field(default_factory=SensorKnowledge)
     """Sensor datasheet values (noise, resolution, lag, latency) for the state estimator."""
+    actuator: ActuatorParams = field(default_factory=ActuatorParams)
+    """The nominal valve actuator (`controller.actuator` over `valve.actuator`); default ideal."""
+    substeps: int = 2
+    """Sub-steps per control step of the actuator and prediction models."""
+    tuning: ControllerTuning = field(default_factory=ControllerTuning)
+    """Controller tunables (`controller.tuning`)."""
+
+    @property
+    def mass_known(self) -> bool:
+        """False when `controller.mass: unknown` (the controller identifies M_eq online)."""
+        return math.isfinite(self.mass)
 
     def __post_init__(self) -> None:
         if self.gas is None:
@@ -90,7 +121,8 @@ class ControllerConfig:
             A1=r.A1, A2=r.A2, h01=r.h01, h02=r.h02, stroke=r.stroke, R=s.gas.R, kappa=s.gas.kappa,
             area_min=s.valve.area_min, area_max=s.valve.area_max, dt=s.control.step, mass=s.nominal_mass,
             safe_area=safe, passive_area=s.passive.area, p01=r.p01, p02=r.p02, T01=r.T01, T02=r.T02,
-            sensors=SensorKnowledge.from_scenario(s),
+            sensors=SensorKnowledge.from_scenario(s), actuator=s.nominal_actuator, substeps=s.control.substeps,
+            tuning=s.controller.tuning,
         )
 
 
@@ -109,6 +141,12 @@ class StepCommand:
     compute_s: float = 0.0
     fault: str = ""
     """Non-empty when the controller fell back to the safe valve setting, saying why."""
+    A_act_pred: float = math.nan
+    """Actual valve opening predicted for the end of the coming step (after dead time and lag), m²."""
+    M_eq: float = math.nan
+    """Equivalent mass the controller works with (identified online when `controller.mass: unknown`), kg."""
+    notes: tuple[str, ...] = ()
+    """Conditions worth a diagnostic this step (e.g. a saturated pressure channel bridged by the model)."""
 
 
 class Controller(Protocol):
@@ -140,4 +178,4 @@ class PassiveController:
 
     def step(self, sample: SensorSample) -> StepCommand:
         a = min(max(self.area, self.cfg.area_min), self.cfg.area_max)
-        return StepCommand(ValveCommand.constant(a, sample.step), stage="passive")
+        return StepCommand(ValveCommand.constant(a, sample.step), stage=Stage.PASSIVE, A_act_pred=a)

@@ -151,11 +151,14 @@ def extreme_area(cfg: ControllerConfig, a: float, a_target: float) -> float:
     return cfg.area_min if a > a_target else cfg.area_max
 
 
-def sdp(model: StepModel, x: GasState, a_target: float, dt: float, n: int = 4) -> SDPResult:
+def sdp(model: StepModel, x: GasState, a_target: float, dt: float, n: int = 4,
+        area_fn: Callable[[float], float] | None = None) -> SDPResult:
     """Straightforward Dynamics Prediction: integrate with the extreme valve and find `t_cc`.
 
     Returns where the predicted acceleration first crosses `a_target` inside the step (linear
     interpolation between RK4 sub-steps, then an RK4 step to that instant for the state).
+    `area_fn(s)` (s in [0, 1] of the step): the actual opening while the valve is commanded to the
+    extreme, for an actuator that gets there with a lag (default: the extreme at once).
     """
     area = extreme_area(model.cfg, x.a, a_target)
     model.begin(x)
@@ -164,12 +167,23 @@ def sdp(model: StepModel, x: GasState, a_target: float, dt: float, n: int = 4) -
         return SDPResult(True, 0.0, x, area)
     u, v, m2 = x.u, x.v, x.m2
     h = dt / n
+    if area_fn is None:
+        for j in range(n):
+            u1, v1, m21 = model.rk4(u, v, m2, h, area, area, area)
+            e = model.accel(u1, v1, m21) - a_target
+            if (e > 0.0) != (e_prev > 0.0) or e == 0.0:
+                f = e_prev / (e_prev - e)
+                uc, vc, m2c = model.rk4(u, v, m2, f * h, area, area, area)
+                return SDPResult(True, (j + f) / n, model.state(uc, vc, m2c), area)
+            u, v, m2, e_prev = u1, v1, m21, e
+        return SDPResult(False, 1.0, model.state(u, v, m2), area)
     for j in range(n):
-        u1, v1, m21 = model.rk4(u, v, m2, h, area, area, area)
+        s0 = j / n
+        u1, v1, m21 = model.rk4(u, v, m2, h, area_fn(s0), area_fn(s0 + 0.5 / n), area_fn(s0 + 1.0 / n))
         e = model.accel(u1, v1, m21) - a_target
         if (e > 0.0) != (e_prev > 0.0) or e == 0.0:
             f = e_prev / (e_prev - e)
-            uc, vc, m2c = model.rk4(u, v, m2, f * h, area, area, area)
+            uc, vc, m2c = model.rk4(u, v, m2, f * h, area_fn(s0), area_fn(s0 + 0.5 * f / n), area_fn(s0 + f / n))
             return SDPResult(True, (j + f) / n, model.state(uc, vc, m2c), area)
         u, v, m2, e_prev = u1, v1, m21, e
     return SDPResult(False, 1.0, model.state(u, v, m2), area)

@@ -21,15 +21,16 @@ from __future__ import annotations
 
 import math
 import time
+from typing import NamedTuple
 
-from ..estimation import StateEstimator
 from ..physics.plant import SensorSample, ValveCommand
-from . import register
-from .base import ControllerConfig, StepCommand
+from .actuator import Actuator
+from .base import ControllerConfig, PassiveController, Stage, StepCommand
 from .blocks import (
     KINEMATICS,
     GasState,
     StepModel,
+    extreme_area,
     idp,
     inverse_dynamics,
     koc,
@@ -39,89 +40,92 @@ from .blocks import (
     sodp_bounded,
     sodp_linear,
 )
+from .estimation import StateEstimator
+from .registry import register
 
 Plan = tuple[tuple[float, ...], str, float]
 """(profile of areas over the step, stage, predicted end-of-step acceleration)."""
 
 
-class IPCController:
-    """Shared frame of the IPC strategies: estimation, KOC, end-of-stroke and fault handling."""
+class StepPlan(NamedTuple):
+    """What `_step` decided: the required opening over the step and the signals that explain it."""
 
-    name = "ipc"
+    profile: tuple[float, ...]
+    stage: str
+    a_opt: float = math.nan
+    dF: float = math.nan
+    a_pred: float = math.nan
+    fault: str = ""
 
-    def __init__(self, cfg: ControllerConfig, n_profile: int = 5, freeze_fraction: float = 0.1,
-                 stop_fraction: float = 0.002, post_stop: str = "open", post_ramp: int = 0,
-                 open_lead: float = 2e-4) -> None:
+
+class _Samples:
+    """Equally spaced samples over [0, 1] as an `at(s)` function (the actual opening over a window)."""
+
+    __slots__ = ("n", "v")
+
+    def __init__(self, v: tuple[float, ...]) -> None:
+        self.v = v
+        self.n = len(v) - 1
+
+    def at(self, s: float) -> float:
+        x = s * self.n
+        i = int(x)
+        if i >= self.n:
+            return self.v[-1]
+        return self.v[i] + (self.v[i + 1] - self.v[i]) * (x - i)
+
+
+class ControllerFrame:
+    """What every model-based controller here shares: the estimator, the actuator model, the loop that
+    never raises (faults fall back to the safe opening), and the valve after the stop."""
+
+    name = "frame"
+
+    def __init__(self, cfg: ControllerConfig, n_profile: int = 5, stop_fraction: float = 0.002,
+                 post_stop: str = "open", post_ramp: int = 0) -> None:
         self.cfg = cfg
         self.model = StepModel(cfg)
         self.est = StateEstimator(cfg, StepModel(cfg))
+        self.act = Actuator(cfg.actuator, cfg.dt, cfg.area_min, cfg.area_max, cfg.substeps)
+        self.tuning = cfg.tuning
         self.n = max(n_profile, 2)
         self.grid = tuple(j / (self.n - 1) for j in range(self.n))
         self.taus = tuple(s * cfg.dt for s in self.grid)
-        self.freeze_fraction = freeze_fraction
         self.stop_fraction = stop_fraction
         self.post_area = cfg.area_max if post_stop == "open" else cfg.area_min
         self.post_ramp = post_ramp
-        self.open_lead = open_lead
-        self.rearm_fraction = 0.2
-        self.reset()
 
     def reset(self) -> None:
         self.est.reset()
+        self.act.reset()
         self.stopped = False
-        self.a_freeze = math.nan
         self._last_area = self.cfg.area_min
         self._post_k = 0
         self.x_last: GasState | None = None
         """The estimated state the last command was computed from (for tests and diagnostics)."""
 
-    # ------------------------------------------------------------------ the loop
     def step(self, sample: SensorSample) -> StepCommand:
         t0 = time.perf_counter()
         try:
-            profile, stage, a_opt, dF, a_pred, fault = self._step(sample)
-            cmd = ValveCommand(profile, sample.step)
+            p = self._step(sample)
+            cmd = ValveCommand(p.profile, sample.step)
         except Exception as exc:  # never raise into the loop: report and fall back to the safe area
             cmd = ValveCommand.constant(self.cfg.safe_area, sample.step)
-            stage, a_opt, dF, a_pred, fault = "safe", math.nan, math.nan, math.nan, (
-                f"internal error: {type(exc).__name__}: {exc}")
-        self.est.commanded(cmd)
+            p = StepPlan(cmd.profile, Stage.SAFE, fault=f"internal error: {type(exc).__name__}: {exc}")
+        if self.act.ideal:
+            self.est.commanded(cmd)
+            a_end = cmd.profile[-1]
+        else:
+            self.act.push(sample.step, cmd)
+            w = self.act.advance(sample.step)
+            self.est.commanded(ValveCommand(w, sample.step))
+            a_end = w[-1]
         if not self.stopped:
             self._last_area = cmd.profile[-1]
-        return StepCommand(cmd, stage, a_opt, dF, a_pred, time.perf_counter() - t0, fault)
+        return StepCommand(cmd, p.stage, p.a_opt, p.dF, p.a_pred, time.perf_counter() - t0, p.fault, a_end,
+                           self.est.M, self.est.notes)
 
-    def _step(self, sample: SensorSample) -> tuple[tuple[float, ...], str, float, float, float, str]:
-        cfg = self.cfg
-        e = self.est.update(sample)
-        if e.fault:
-            return (cfg.safe_area,), "safe", math.nan, math.nan, math.nan, e.fault
-        if e.phase == "rest" or e.state is None:
-            return (cfg.area_min,), "rest", math.nan, math.nan, math.nan, ""
-        x = e.state
-        self.x_last = x
-        v_on = self.est.v_onset
-        if not self.stopped and (x.v <= self.stop_fraction * v_on or x.v <= -self.a_freeze * self.open_lead):
-            self.stopped = True
-        elif self.stopped and x.v > self.rearm_fraction * v_on:  # hit again after the stop: control again
-            self.stopped = False
-            self.a_freeze = math.nan
-            self._post_k = 0
-        if self.stopped:
-            return self._post_stop(), "stopped", math.nan, x.dF, math.nan, ""
-        if x.v < self.freeze_fraction * v_on:
-            if math.isnan(self.a_freeze):
-                self.a_freeze = koc(x.u, x.v, cfg.stroke)
-            a_opt = self.a_freeze
-        else:
-            a_opt = koc(x.u, x.v, cfg.stroke)
-        profile, stage, a_pred = self.correct(x, a_opt)
-        lo, hi = cfg.area_min, cfg.area_max
-        # clip; a NaN (the plan asks for a non-physical pressure) takes the extreme opening of Eq. 47
-        ext = lo if x.a > a_opt else hi
-        prof = tuple((lo if a < lo else (hi if a > hi else a)) if a == a else ext for a in profile)
-        return prof, stage, a_opt, x.dF, a_pred, ""
-
-    def correct(self, x: GasState, a_opt: float) -> Plan:
+    def _step(self, sample: SensorSample) -> StepPlan:
         raise NotImplementedError
 
     def _post_stop(self) -> tuple[float, ...]:
@@ -133,6 +137,148 @@ class IPCController:
         if n <= 0 or k >= n:
             return (self.post_area,)
         return (a0 + (self.post_area - a0) * k / n, a0 + (self.post_area - a0) * (k + 1) / n)
+
+
+class IPCController(ControllerFrame):
+    """Shared frame of the IPC strategies: KOC, prediction, correction and the end of the stroke.
+
+    Actuator-aware (docs/control.md): with a nominal actuator that is not ideal, the estimated state
+    is predicted over the dead time through the actual opening the commands already sent give
+    (`Actuator`), the strategy plans at that instant, the lag is inverted (`Actuator.invert`) and
+    the valve opens ahead of the KOC switch (stage `lead`). With an ideal actuator none of this runs.
+    """
+
+    name = "ipc"
+
+    def __init__(self, cfg: ControllerConfig, n_profile: int = 5, freeze_fraction: float = 0.1,
+                 stop_fraction: float = 0.002, post_stop: str = "open", post_ramp: int = 0,
+                 open_lead: float = 2e-4) -> None:
+        super().__init__(cfg, n_profile, stop_fraction, post_stop, post_ramp)
+        self.freeze_fraction = freeze_fraction
+        self.open_lead = open_lead
+        self.rearm_fraction = 0.2
+        nd = self.act.dead_steps
+        self._dead_whole = int(math.floor(nd + 1e-9))
+        self._dead_frac = nd - self._dead_whole if nd - self._dead_whole > 1e-9 else 0.0
+        self.reset()
+
+    def reset(self) -> None:
+        super().reset()
+        self.a_freeze = math.nan
+        self._lead = False
+        self._switched = False
+        self._req_prev = math.nan
+        self._e_prev = math.nan
+        self._area0 = self.cfg.area_min
+
+    def _predict_delay(self, x: GasState, step: int) -> tuple[GasState, float]:
+        """The state when the command sent now starts to act (dead time θ ahead), through the actual
+        opening of the commands already sent, with the identified ΔF trend; and the opening then."""
+        act = self.act
+        area = act.area
+        if act.dead_steps <= 0.0:
+            return x, area
+        dt = self.cfg.dt
+        D = self.est.D if self.tuning.disturbance_trend else 0.0
+        m = self.model
+        t = 0.0
+        for j in range(self._dead_whole):
+            w = act.window(area, step + j)
+            x = m.integrate(x._replace(dF=x.dF + D * 0.5 * dt), _Samples(w).at, dt, 1)
+            x = x._replace(dF=x.dF + D * 0.5 * dt)
+            area = w[-1]
+            t += dt
+        f = self._dead_frac
+        if f > 0.0:
+            w = act.window(area, step + self._dead_whole, 0.0, f, 1)
+            x = m.integrate(x._replace(dF=x.dF + D * 0.5 * f * dt), _Samples(w).at, f * dt, 1)
+            x = x._replace(dF=x.dF + D * 0.5 * f * dt)
+            area = w[-1]
+        return x, area
+
+    def _step(self, sample: SensorSample) -> StepPlan:
+        cfg = self.cfg
+        e = self.est.update(sample)
+        if e.fault:
+            return StepPlan((cfg.safe_area,), Stage.SAFE, fault=e.fault)
+        if e.phase == "rest" or e.state is None:
+            return StepPlan((cfg.area_min,), Stage.REST)
+        x, area0 = self._predict_delay(e.state, sample.step)
+        self._area0 = area0
+        self.x_last = x
+        v_on = self.est.v_onset
+        if not self.stopped and (x.v <= self.stop_fraction * v_on or x.v <= -self.a_freeze * self.open_lead):
+            self.stopped = True
+        elif self.stopped and x.v > self.rearm_fraction * v_on:  # hit again after the stop: control again
+            self.stopped = False
+            self.a_freeze = math.nan
+            self._post_k = 0
+            self._switched = self._lead = False
+        if self.stopped:
+            return StepPlan(self._post_stop(), Stage.STOPPED, dF=x.dF)
+        if x.v < self.freeze_fraction * v_on:
+            if math.isnan(self.a_freeze):
+                self.a_freeze = koc(x.u, x.v, cfg.stroke)
+            a_opt = self.a_freeze
+        else:
+            a_opt = koc(x.u, x.v, cfg.stroke)
+        profile, stage, a_pred = self.correct(x, a_opt)
+        lo, hi = cfg.area_min, cfg.area_max
+        # clip; a NaN (the plan asks for a non-physical pressure) takes the extreme opening of Eq. 47
+        ext = lo if x.a > a_opt else hi
+        prof = tuple((lo if a < lo else (hi if a > hi else a)) if a == a else ext for a in profile)
+        if self.act.ideal:
+            return StepPlan(prof, stage, a_opt, x.dF, a_pred)
+        if not self._switched:
+            if x.a <= a_opt or area0 >= 0.999 * hi or (self._lead and area0 >= idp(self.model, x, (0.0,))[0]):
+                self._switched = True
+                self._lead = False
+            elif self._lead or self._lead_needed(x, a_opt, area0):
+                self._lead = True
+                return StepPlan((hi,), Stage.LEAD, a_opt, x.dF, math.nan)
+        return StepPlan(self._invert(prof, area0), stage, a_opt, x.dF, a_pred)
+
+    def _invert(self, prof: tuple[float, ...], area0: float) -> tuple[float, ...]:
+        """The command whose actual opening follows `prof` from `area0` (smoothed lag inversion)."""
+        lo, hi = self.cfg.area_min, self.cfg.area_max
+        rate = 0.0 if math.isnan(self._req_prev) else (prof[0] - self._req_prev) / self.cfg.dt
+        self._req_prev = prof[-1] if len(prof) > 1 else prof[0]
+        c = self.act.invert(prof, area0, self.tuning.lag_gain, rate)
+        return tuple(lo if a < lo else (hi if a > hi else a) for a in c)
+
+    def _lead_needed(self, x: GasState, a_opt: float, area0: float) -> bool:
+        """Opening ahead of the KOC switch: True when the closed-valve prediction reaches the KOC level
+        sooner than the actuator, commanded fully open, takes to reach the plateau opening."""
+        scale = self.tuning.open_lead
+        if scale <= 0.0:
+            return False
+        cfg, m, dt = self.cfg, self.model, self.cfg.dt
+        lo = cfg.area_min
+        horizon = scale * self.act.lead_time(area0, 0.9 * cfg.area_max)
+        n = int(math.ceil(min(horizon, 0.005) / dt))
+        if n <= 0:
+            return False
+        e = x.a - a_opt
+        e_prev, self._e_prev = self._e_prev, e
+        if e_prev == e_prev and e < e_prev and e / (e_prev - e) * dt > 2.0 * horizon:
+            return False  # the discrepancy closes too slowly for the switch to come within the horizon
+        closed = _Samples((lo,)).at
+        y = x
+        for j in range(n):
+            y1 = m.integrate(y, closed, dt, 1)
+            a_t = koc(y1.u, y1.v, cfg.stroke)
+            if y1.a <= a_t:
+                e0, e1 = y.a - koc(y.u, y.v, cfg.stroke), y1.a - a_t
+                t_sw = (j + (e0 / (e0 - e1) if e0 != e1 else 1.0)) * dt
+                a_plat = idp(m, y1._replace(a=a_t), (0.0,))[0]
+                if not math.isfinite(a_plat):
+                    return True
+                return t_sw <= scale * self.act.lead_time(area0, min(a_plat, cfg.area_max))
+            y = y1
+        return False
+
+    def correct(self, x: GasState, a_opt: float) -> Plan:
+        raise NotImplementedError
 
     # ------------------------------------------------------------------ helpers
     def _label(self, areas: list[float], default: str) -> str:
@@ -164,7 +310,7 @@ class AssumedKinematics(IPCController):
         2, 3 and 5 give the same ratios to 1e-4 on default/elastic/viscous/noisy); the curved families
         need 5 (quadratic on viscous: 1.071 with 3, 1.027 with 5)."""
         n = n_profile if n_profile is not None else (3 if family == "linear" else 5)
-        self.horizon = float(kw.pop("horizon", 1.0))  # type: ignore[arg-type]
+        self.horizon = float(kw.pop("horizon", cfg.tuning.horizon))  # type: ignore[arg-type]
         super().__init__(cfg, n_profile=n, **kw)  # type: ignore[arg-type]
         if family not in KINEMATICS:
             raise ValueError(f"`family` {family!r} is not one of {', '.join(KINEMATICS)}")
@@ -172,8 +318,6 @@ class AssumedKinematics(IPCController):
         self.kin = KINEMATICS[family]
         if family != "linear":
             self.name = f"assumed_kinematics_{family}"
-        if self.horizon != 1.0:
-            self.name += "_horizon"
 
     def correct(self, x: GasState, a_opt: float) -> Plan:
         dt = self.cfg.dt
@@ -194,17 +338,28 @@ class TwoStage(IPCController):
 
     def correct(self, x: GasState, a_opt: float) -> Plan:
         cfg, dt = self.cfg, self.cfg.dt
-        r = sdp(self.model, x, a_opt, dt, self.sdp_n)
-        if not r.reached:
-            return (r.area,), "closed" if r.area <= cfg.area_min else "open", r.state.a
+        grid = self.grid
+        if self.act.ideal:
+            r = sdp(self.model, x, a_opt, dt, self.sdp_n)
+            if not r.reached:
+                return (r.area,), "closed" if r.area <= cfg.area_min else "open", r.state.a
+            prof = [r.area] * len(grid)
+        else:  # SDP through the actuator: the opening moves towards the extreme with its lag from where it is
+            act, a0, ext = self.act, self._area0, extreme_area(cfg, x.a, a_opt)
+
+            def toward(s: float) -> float:
+                return act.toward(a0, ext, s * dt)
+
+            r = sdp(self.model, x, a_opt, dt, self.sdp_n, toward)
+            prof = [toward(s) for s in grid]
+            if not r.reached:
+                return tuple(prof), "closed" if ext <= cfg.area_min else "open", r.state.a
         sc = r.s
         xc = r.state
-        grid = self.grid
         # IDP from t_cc: the samples after s_cc follow Eq. 53, those before keep the extreme opening
         after = [j for j, s in enumerate(grid) if s > sc]
         taus = [(grid[j] - sc) * dt for j in after]
         idp_areas = idp(self.model, xc, [0.0, *taus])
-        prof = [r.area] * len(grid)
         for j, a in zip(after, idp_areas[1:], strict=True):
             prof[j] = a
         if after:
@@ -213,8 +368,9 @@ class TwoStage(IPCController):
                 # the interval holding s_cc: keep its mean opening right (extreme before, IDP after)
                 s0, s1 = grid[j1 - 1], grid[j1]
                 w = (sc - s0) / (s1 - s0)
-                a_c = idp_areas[0] if math.isfinite(idp_areas[0]) else r.area
-                mean = w * r.area + (1.0 - w) * 0.5 * (a_c + prof[j1])
+                a_b = prof[j1 - 1]
+                a_c = idp_areas[0] if math.isfinite(idp_areas[0]) else a_b
+                mean = w * a_b + (1.0 - w) * 0.5 * (a_c + prof[j1])
                 prof[j1 - 1] = 2.0 * mean - prof[j1]
             else:
                 prof[0] = idp_areas[0]
@@ -256,7 +412,7 @@ class ConstantValve(IPCController):
         return (area_c,), self._label([area_c], "sodp"), a_pred
 
 
-class AIA(IPCController):
+class AIA(ControllerFrame):
     """Classical Adaptive Impact Absorption (Sect. 2.2): identify, plan once, track open-loop.
 
     `identify_steps` samples after the onset, v0 is taken from the estimator (M is the nominal
@@ -273,6 +429,7 @@ class AIA(IPCController):
         super().__init__(cfg, **kw)  # type: ignore[arg-type]
         self.identify_steps = identify_steps
         self.identify_force = identify_force
+        self.reset()
 
     def reset(self) -> None:
         super().reset()
@@ -281,18 +438,19 @@ class AIA(IPCController):
         self.k_plan = 0
         self.a_plat = math.nan
 
-    def _step(self, sample: SensorSample) -> tuple[tuple[float, ...], str, float, float, float, str]:
+    def _step(self, sample: SensorSample) -> StepPlan:
         cfg = self.cfg
         if self.schedule is None:
             e = self.est.update(sample)
             if e.fault:
-                return (cfg.safe_area,), "safe", math.nan, math.nan, math.nan, e.fault
+                return StepPlan((cfg.safe_area,), Stage.SAFE, fault=e.fault)
             if e.phase == "rest" or e.state is None:
-                return (cfg.area_min,), "rest", math.nan, math.nan, math.nan, ""
+                return StepPlan((cfg.area_min,), Stage.REST)
             self.k_move += 1
             if self.k_move < self.identify_steps:
-                return (cfg.area_min,), "closed", math.nan, e.state.dF, math.nan, ""
-            x = e.state if self.identify_force else e.state._replace(dF=0.0, a=-(e.state.p2 * cfg.A2 - e.state.p1 * cfg.A1) / cfg.mass)
+                return StepPlan((cfg.area_min,), Stage.CLOSED, dF=e.state.dF)
+            M = self.est.M
+            x = e.state if self.identify_force else e.state._replace(dF=0.0, a=-(e.state.p2 * cfg.A2 - e.state.p1 * cfg.A1) / M)
             self.schedule = self._plan(x)
             self.k_plan = 0
         # the estimator keeps running only to tell when the object has stopped
@@ -302,12 +460,11 @@ class AIA(IPCController):
         k = self.k_plan
         self.k_plan += 1
         if self.stopped:
-            return self._post_stop(), "stopped", math.nan, math.nan, math.nan, ""
+            return StepPlan(self._post_stop(), Stage.STOPPED)
         prof = self.schedule[min(k, len(self.schedule) - 1)]
         if k >= len(self.schedule):
             prof = (prof[-1],)  # past the planned stop: hold the last opening until it stops
-        stage = "closed" if max(prof) <= cfg.area_min else "track"
-        return prof, stage, -self.a_plat, math.nan, math.nan, ""
+        return StepPlan(prof, Stage.CLOSED if max(prof) <= cfg.area_min else Stage.TRACK, -self.a_plat)
 
     def _plan(self, x: GasState) -> list[tuple[float, ...]]:
         cfg, dt, m = self.cfg, self.cfg.dt, self.model
@@ -346,6 +503,7 @@ def _factory(cls: type, **kw: object):  # type: ignore[no-untyped-def]
     return make
 
 
+register("passive", PassiveController)
 register("two_stage", _factory(TwoStage))
 register("constant_valve", _factory(ConstantValve, standard=True))
 register("constant_valve_alt", _factory(ConstantValve, standard=False))
@@ -353,8 +511,4 @@ register("constant_valve_bounded", _factory(ConstantValve, standard=True, method
 register("assumed_kinematics", _factory(AssumedKinematics))
 register("assumed_kinematics_quadratic", _factory(AssumedKinematics, family="quadratic"))
 register("assumed_kinematics_exponential", _factory(AssumedKinematics, family="exponential"))
-register("assumed_kinematics_horizon", _factory(AssumedKinematics, horizon=2.0))
 register("aia", _factory(AIA))
-
-IPC_STRATEGIES = ("two_stage", "constant_valve", "constant_valve_alt", "assumed_kinematics")
-"""The paper's three strategies (two versions of the second)."""

@@ -58,6 +58,8 @@ def _unwrap(tp: Any) -> tuple[Any, bool]:
         args = [a for a in typing.get_args(tp) if a is not type(None)]
         if len(args) == 1:
             return args[0], True
+        if set(args) == {float, str}:  # a number or a named choice (controller.mass: unknown): a string
+            return str, True
     return tp, False
 
 
@@ -86,8 +88,9 @@ def param_specs(s: Scenario) -> list[ParamSpec]:
                     continue
             else:
                 default = tp(value)
+            named_number = tp is str and float in typing.get_args(hints[f.name])  # "4.5" or "unknown"
             out.append(ParamSpec(key, tp, default, m.get("unit", ""), m.get("lo"), m.get("hi"), m.get("doc", ""),
-                                 m.get("choices"), optional, bool(m.get("lo_open"))))
+                                 None if named_number else m.get("choices"), optional, bool(m.get("lo_open"))))
 
     walk(s, "")
     return out

@@ -28,10 +28,10 @@ import math
 from collections import deque
 from typing import NamedTuple
 
-from .control.base import ControllerConfig
-from .control.blocks import GasState, StepModel
-from .physics.gas import orifice_flow
-from .physics.plant import SensorSample, ValveCommand
+from ..physics.gas import orifice_flow
+from ..physics.plant import SensorSample, ValveCommand
+from .base import ControllerConfig
+from .blocks import GasState, StepModel
 
 P_MAX = 1.0e8
 """Pressures above this (Pa) are garbage."""
@@ -48,12 +48,10 @@ class Estimate(NamedTuple):
     """Estimated state at the sample's control instant (None at rest or on a fault)."""
     fault: str
     """Non-empty when the sample cannot be used (says why)."""
-    onset: bool = False
-    """True on the sample at which the impact was detected."""
 
 
 class StateEstimator:
-    """Kalman filter on [u, v, ΔF] with pressures as input; see the module docstring."""
+    """Kalman filter on the four states [u, v, ΔF, dΔF/dt] with the pressures as input; see the module docstring."""
 
     def __init__(self, cfg: ControllerConfig, model: StepModel | None = None,
                  q_force: float = 2.0e3, q_force_rate: float = 3.0e6, q_accel: float = 0.3) -> None:
@@ -113,6 +111,8 @@ class StateEstimator:
         self.sum_a = 0.0
         self.last: GasState | None = None
         self.last_step: int | None = None
+        self.notes: tuple[str, ...] = ()
+        """Conditions of the last sample worth a diagnostic (a saturated channel bridged by the model)."""
 
     def commanded(self, cmd: ValveCommand) -> None:
         """Tell the estimator the (clipped) command sent for the coming step (for the latency bridge)."""
@@ -234,7 +234,7 @@ class StateEstimator:
             self.v_onset = v0
             self.p_prev = (p1, p2)
             st = self._gas(self.u, self.v, (F - Fp) / M, p1, p2, T1m, T2m, F)
-            return Estimate("moving", self._bridge(st), "", True)
+            return Estimate("moving", self._bridge(st), "")
         p1, p2 = p1 - self.bias1, p2 - self.bias2
         if p2 + self.bias2 >= self.p_sat:
             # saturated reading: chamber 2 is isentropic, so p2 follows from its tracked mass and volume
