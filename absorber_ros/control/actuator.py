@@ -58,6 +58,13 @@ class Actuator:
         """Record the command sent at `step`."""
         self.history.append((step, cmd))
 
+    def _command_at(self, k: int) -> ValveCommand:
+        """The command acting over step `k` (the latest sent at or before it)."""
+        for k_step, c in reversed(self.history):
+            if k_step <= k:
+                return c
+        return self.history[0][1]
+
     def target(self, t: float, step: int) -> float:
         """Commanded opening at time `t` (s) during `step`, after the dead time, clipped (the plant's `_target`)."""
         lo, hi = self.lo, self.hi
@@ -81,7 +88,13 @@ class Actuator:
         h = length * self.dt / n
         half = 0.5 * h
         t0 = step * self.dt if start == 0.0 else (step + start) * self.dt
-        tg = [self.target(t0 + j * half, step) for j in range(2 * n + 1)]
+        d = self.dead_steps
+        if start == 0.0 and length == 1.0 and d == int(d):  # whole dead steps: one command covers the step
+            lo, hi = self.lo, self.hi
+            src = self._command_at(step - int(d))
+            tg = [min(max(src.at(j / (2 * n)), lo), hi) for j in range(2 * n + 1)]
+        else:
+            tg = [self.target(t0 + j * half, step) for j in range(2 * n + 1)]
         kind = self.kind
         if kind == IDEAL:
             return tuple(tg)
@@ -137,7 +150,8 @@ class Actuator:
                rate_prev: float = 0.0) -> tuple[float, ...]:
         """Command that makes the actual opening follow `required` (samples over one step) from `area`.
 
-        Lag: c = A_req + τ dA_req/dt + k (A_req(0) - A) (smoothed inversion, k = `gain`); rate limit:
+        Lag: c = A_req + τ dA_req/dt + k (A_req(0) - A) (smoothed inversion, k = `gain`; dA_req/dt the
+        least-squares slope of `required` over the step); rate limit:
         the required profile itself plus k (A_req(0) - A) (the limiter cannot be inverted, only fed
         early); ideal: `required`. `rate_prev` (m²/s) stands in for dA_req/dt of a one-sample profile.
         """
@@ -147,13 +161,12 @@ class Actuator:
             tau = self.tau
             if n == 1:
                 return (required[0] + tau * rate_prev + gain * e0,)
-            w = (n - 1) / self.dt
-            out = []
-            for j in range(n):
-                jl, jh = (j, j + 1) if j == 0 else ((j - 1, j) if j == n - 1 else (j - 1, j + 1))
-                d = (required[jh] - required[jl]) * w / (jh - jl)
-                out.append(required[j] + tau * d + gain * e0)
-            return tuple(out)
+            # least-squares slope over the step: the lag filters the shape inside one step anyway
+            mid = 0.5 * (n - 1)
+            num = sum((j - mid) * a for j, a in enumerate(required))
+            den = sum((j - mid) ** 2 for j in range(n))
+            lead = tau * num / den * (n - 1) / self.dt + gain * e0
+            return tuple(a + lead for a in required)
         if self.kind == RATE:
             return tuple(a + gain * e0 for a in required)
         return tuple(required)

@@ -157,9 +157,6 @@ class IPCController(ControllerFrame):
         self.freeze_fraction = freeze_fraction
         self.open_lead = open_lead
         self.rearm_fraction = 0.2
-        nd = self.act.dead_steps
-        self._dead_whole = int(math.floor(nd + 1e-9))
-        self._dead_frac = nd - self._dead_whole if nd - self._dead_whole > 1e-9 else 0.0
         self.reset()
 
     def reset(self) -> None:
@@ -173,7 +170,10 @@ class IPCController(ControllerFrame):
 
     def _predict_delay(self, x: GasState, step: int) -> tuple[GasState, float]:
         """The state when the command sent now starts to act (dead time θ ahead), through the actual
-        opening of the commands already sent, with the identified ΔF trend; and the opening then."""
+        opening of the commands already sent, with the identified ΔF trend; and the opening then.
+
+        One RK4 step per control step of θ (one RK4 over the whole 0.2 ms is not enough: two_stage
+        1.20 instead of 1.02 on `realistic`)."""
         act = self.act
         area = act.area
         if act.dead_steps <= 0.0:
@@ -181,19 +181,16 @@ class IPCController(ControllerFrame):
         dt = self.cfg.dt
         D = self.est.D if self.tuning.disturbance_trend else 0.0
         m = self.model
-        t = 0.0
-        for j in range(self._dead_whole):
-            w = act.window(area, step + j)
-            x = m.integrate(x._replace(dF=x.dF + D * 0.5 * dt), _Samples(w).at, dt, 1)
-            x = x._replace(dF=x.dF + D * 0.5 * dt)
+        left = act.dead_steps
+        j = 0
+        while left > 1e-9:
+            f = min(left, 1.0)
+            w = act.window(area, step + j, 0.0, f, 1) if f < 1.0 else act.window(area, step + j)
+            x = m.integrate(x._replace(dF=x.dF + 0.5 * D * f * dt), _Samples(w).at, f * dt, 1)
+            x = x._replace(dF=x.dF + 0.5 * D * f * dt)
             area = w[-1]
-            t += dt
-        f = self._dead_frac
-        if f > 0.0:
-            w = act.window(area, step + self._dead_whole, 0.0, f, 1)
-            x = m.integrate(x._replace(dF=x.dF + D * 0.5 * f * dt), _Samples(w).at, f * dt, 1)
-            x = x._replace(dF=x.dF + D * 0.5 * f * dt)
-            area = w[-1]
+            left -= f
+            j += 1
         return x, area
 
     def _step(self, sample: SensorSample) -> StepPlan:
@@ -318,10 +315,14 @@ class AssumedKinematics(IPCController):
         self.kin = KINEMATICS[family]
         if family != "linear":
             self.name = f"assumed_kinematics_{family}"
+        lag = cfg.actuator.time_constant / cfg.dt if cfg.actuator.model == "lag" else 0.0
+        self.horizon_eff = max(self.horizon, lag)
+        """With a lagging valve the assumed kinematics reach b_opt no sooner than its time constant:
+        a faster profile is one the valve cannot follow (the lag inversion would saturate)."""
 
     def correct(self, x: GasState, a_opt: float) -> Plan:
         dt = self.cfg.dt
-        h = dt * self.horizon
+        h = dt * self.horizon_eff
         kin = linear_kinematics(x, a_opt, h) if self.family == "linear" else self.kin(x, a_opt, h)
         areas = inverse_dynamics(self.model, x, kin, self.taus)
         return tuple(areas), self._label(areas, "gidp"), kin(dt)[0]
