@@ -270,8 +270,11 @@ class ControllerTuning:
     open_lead: float = fld(1.0, "-", 0.0, 10.0, "opening ahead of the KOC switch: scale of the lead time the "
                            "actuator model asks for (0 = no lead)")
     disturbance_trend: bool = fld(True, doc="extrapolate the identified dΔF/dt over the dead-time prediction")
-    smoothing: float = fld(0.0, "-", 0.0, 1.0, "weight of the model-predicted pressures against the measured ones "
-                           "in the state the correction sees (0 = measured)")
+    observer_gain: float = fld(0.1, "-", 0.0, 1.0, "noisy sensors: weight of the measured pressures and ΔF against "
+                               "the model's one-step prediction in the state the correction sees (1 = measured only)",
+                               lo_open=True)
+    observer_gain_kinematics: float = fld(0.3, "-", 0.0, 1.0, "noisy sensors: the same weight for the "
+                                          "estimated displacement and velocity", lo_open=True)
 
 
 @dataclass(frozen=True)

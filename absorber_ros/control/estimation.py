@@ -135,6 +135,10 @@ class StateEstimator:
         T1 = p1 * V1 / (m1 * R) if m1 > 0.0 else (T1m if T1m > 0.0 else cfg.T01)
         return GasState(u, v, a, p1, p2, T1, T2, m1, m2, F)
 
+    def gas_state(self, u: float, v: float, a: float, p1: float, p2: float, F: float) -> GasState:
+        """The full state from the kinematics and the (bias-free) pressures, temperatures from the gas law."""
+        return self._gas(u, v, a, p1, p2, math.nan, math.nan, F)
+
     def gas_displacement(self, p1: float, p2: float, T1: float, T2: float) -> float:
         """control.md: u from the gas state with m1 + m2 = m (NaN when ill-conditioned)."""
         cfg = self.cfg

@@ -98,6 +98,7 @@ class ControllerFrame:
     def reset(self) -> None:
         self.est.reset()
         self.act.reset()
+        self._area_prev = ValveCommand.constant(self.cfg.area_min)
         self.stopped = False
         self._last_area = self.cfg.area_min
         self._post_k = 0
@@ -113,13 +114,13 @@ class ControllerFrame:
             cmd = ValveCommand.constant(self.cfg.safe_area, sample.step)
             p = StepPlan(cmd.profile, Stage.SAFE, fault=f"internal error: {type(exc).__name__}: {exc}")
         if self.act.ideal:
-            self.est.commanded(cmd)
-            a_end = cmd.profile[-1]
+            actual = cmd
         else:
             self.act.push(sample.step, cmd)
-            w = self.act.advance(sample.step)
-            self.est.commanded(ValveCommand(w, sample.step))
-            a_end = w[-1]
+            actual = ValveCommand(self.act.advance(sample.step), sample.step)
+        self.est.commanded(actual)
+        self._area_prev = actual
+        a_end = actual.profile[-1]
         if not self.stopped:
             self._last_area = cmd.profile[-1]
         return StepCommand(cmd, p.stage, p.a_opt, p.dF, p.a_pred, time.perf_counter() - t0, p.fault, a_end,
@@ -149,11 +150,17 @@ class IPCController(ControllerFrame):
     """
 
     name = "ipc"
+    observer = True
+    """Whether the correction sees the one-step observer's state on noisy sensors (`_smooth`)."""
 
     def __init__(self, cfg: ControllerConfig, n_profile: int = 5, freeze_fraction: float = 0.1,
                  stop_fraction: float = 0.002, post_stop: str = "open", post_ramp: int = 0,
                  open_lead: float = 2e-4) -> None:
         super().__init__(cfg, n_profile, stop_fraction, post_stop, post_ramp)
+        sk = cfg.sensors
+        noisy = self.observer and any(c.noise > 0.0 for c in (sk.pressure, sk.acceleration, sk.displacement))
+        self._w_meas = cfg.tuning.observer_gain if noisy else 1.0
+        self._w_kin = cfg.tuning.observer_gain_kinematics if noisy else 1.0
         self.freeze_fraction = freeze_fraction
         self.open_lead = open_lead
         self.rearm_fraction = 0.2
@@ -167,6 +174,8 @@ class IPCController(ControllerFrame):
         self._req_prev = math.nan
         self._e_prev = math.nan
         self._area0 = self.cfg.area_min
+        self._xs: GasState | None = None
+        self._area_prev = ValveCommand.constant(self.cfg.area_min)
 
     def _predict_delay(self, x: GasState, step: int) -> tuple[GasState, float]:
         """The state when the command sent now starts to act (dead time θ ahead), through the actual
@@ -193,14 +202,37 @@ class IPCController(ControllerFrame):
             j += 1
         return x, area
 
+    def _smooth(self, x: GasState) -> GasState:
+        """The state the correction sees with noisy sensors: the model's one-step prediction from the last
+        such state through the actual opening, corrected by the estimate with the constant gains
+        `observer_gain` (pressures, ΔF) and `observer_gain_kinematics` (u, v) (docs/control.md)."""
+        prev, self._xs = self._xs, None
+        if self._w_meas >= 1.0:
+            return x
+        if prev is not None:
+            xp = self.model.integrate(prev, self._area_prev.at, self.cfg.dt, 1)
+            w = self._w_meas
+            p1 = xp.p1 + w * (x.p1 - xp.p1)
+            p2 = xp.p2 + w * (x.p2 - xp.p2)
+            F = xp.dF + self.est.D * self.cfg.dt
+            F += w * (x.dF - F)
+            wk = self._w_kin
+            u = xp.u + wk * (x.u - xp.u)
+            v = xp.v + wk * (x.v - xp.v)
+            cfg = self.cfg
+            x = self.est.gas_state(u, v, (F - (p2 * cfg.A2 - p1 * cfg.A1)) / self.est.M, p1, p2, F)
+        self._xs = x
+        return x
+
     def _step(self, sample: SensorSample) -> StepPlan:
         cfg = self.cfg
         e = self.est.update(sample)
-        if e.fault:
-            return StepPlan((cfg.safe_area,), Stage.SAFE, fault=e.fault)
-        if e.phase == "rest" or e.state is None:
+        if e.fault or e.phase == "rest" or e.state is None:
+            self._xs = None
+            if e.fault:
+                return StepPlan((cfg.safe_area,), Stage.SAFE, fault=e.fault)
             return StepPlan((cfg.area_min,), Stage.REST)
-        x, area0 = self._predict_delay(e.state, sample.step)
+        x, area0 = self._predict_delay(self._smooth(e.state), sample.step)
         self._area0 = area0
         self.x_last = x
         v_on = self.est.v_onset
@@ -332,6 +364,7 @@ class TwoStage(IPCController):
     """Strategy 1 (Sect. 4): SDP with the extreme valve until a = a_opt, then IDP (Eqs. 47-53)."""
 
     name = "two_stage"
+    observer = False  # its extreme-valve stage already keeps the valve still on noisy sensors; the observer costs ratio
 
     def __init__(self, cfg: ControllerConfig, n_profile: int = 11, sdp_substeps: int = 4, **kw: object) -> None:
         super().__init__(cfg, n_profile=n_profile, **kw)  # type: ignore[arg-type]
