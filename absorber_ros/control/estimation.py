@@ -37,6 +37,13 @@ P_MAX = 1.0e8
 """Pressures above this (Pa) are garbage."""
 REFINE_STEPS = 20
 """Steps after the onset at which the impact velocity estimate is refined from the filter."""
+ID_WINDOW = 5e-3
+"""s: time constant of the exponential window of the M_eq fit."""
+MIN_ID_SAMPLES = 3
+"""Samples after the onset before a provisional M_eq is taken (when the controller must act early)."""
+PROVISIONAL_MASS = 1.0
+"""kg: the filter's mass with `controller.mass: unknown` until M_eq is identified (its kinematics do not
+depend on it: ΔF is measured with the same mass)."""
 
 
 class Estimate(NamedTuple):
@@ -61,9 +68,9 @@ class StateEstimator:
         self.model = model if model is not None else StepModel(cfg)
         sk = cfg.sensors
         self.L = max(sk.pressure.latency, sk.acceleration.latency, sk.displacement.latency)
-        self.dt = dt = cfg.dt
-        M = cfg.mass
-        self.M = M
+        self.dt = cfg.dt
+        self.mass_known = cfg.mass_known
+        self.q_accel = q_accel
         sp = math.hypot(sk.pressure.noise, sk.pressure.lsb / math.sqrt(12.0))
         self.sig_p = sp
         pk = sk.pressure
@@ -72,12 +79,10 @@ class StateEstimator:
         su = math.hypot(sk.displacement.noise, sk.displacement.lsb / math.sqrt(12.0))
         self.sig_u = su
         self.R_u = su * su + 1e-14
-        sa = sk.acceleration.noise
-        self.R_F = M * M * (sa * sa + 1e-4) + self.sig_Fp**2
-        self.q_v = (dt * (self.sig_Fp / M + q_accel)) ** 2
+        dt = self.dt
+        self.sig_a2 = sk.acceleration.noise ** 2
         self.q_F = (dt * q_force) ** 2
         self.q_D = (dt * q_force_rate) ** 2
-        self.q_u = (0.5 * dt * dt * (self.sig_Fp / M + q_accel)) ** 2
         tk = sk.temperature
         self.temps_exact = tk.enabled and tk.noise == 0.0 and tk.lag == 0.0 and tk.latency == self.L
         self.u_enabled = sk.displacement.enabled
@@ -90,10 +95,26 @@ class StateEstimator:
         self.m_total = cfg.p01 * cfg.A1 * cfg.h01 / (R * cfg.T01) + cfg.p02 * cfg.A2 * cfg.h02 / (R * cfg.T02)
         self.m02 = cfg.p02 * cfg.A2 * cfg.h02 / (R * cfg.T02)
         self.iso_e = (k - 1.0) / k
+        self._id_forget = math.exp(-self.dt / ID_WINDOW)
         self.reset()
+
+    def _set_noise(self, M: float) -> None:
+        """The mass and the filter's mass-dependent noise terms."""
+        dt = self.dt
+        self.M = M
+        self.R_F = M * M * (self.sig_a2 + 1e-4) + self.sig_Fp**2
+        self.q_v = (dt * (self.sig_Fp / M + self.q_accel)) ** 2
+        self.q_u = (0.5 * dt * dt * (self.sig_Fp / M + self.q_accel)) ** 2
 
     # ------------------------------------------------------------------ lifecycle
     def reset(self) -> None:
+        self._set_noise(self.cfg.mass if self.mass_known else PROVISIONAL_MASS)
+        self.model.M = self.M
+        self._n_id = 0
+        self._w_id = self._s_a = self._s_f = self._s_aa = self._s_af = 0.0
+        self.mass_ready = self.mass_known
+        self._mass_settled = self.mass_known
+        """Whether `M` is the told or an identified mass (False: still the provisional one)."""
         self.phase = "rest"
         self.n_rest = 0
         self.sum_p1 = self.sum_p2 = 0.0
@@ -190,13 +211,13 @@ class StateEstimator:
     # ------------------------------------------------------------------ main entry
     def update(self, s: SensorSample) -> Estimate:
         """Fuse one sample; returns the state at the sample's control instant."""
-        cfg = self.cfg
         if self.last_step is not None and s.step <= self.last_step:
             return Estimate(self.phase, None, f"sample out of order (step {s.step} after {self.last_step})")
         gap = 1 if self.last_step is None else s.step - self.last_step
         self.last_step = s.step
         for _ in range(gap - 1):  # lost samples: coast through them
             self._coast()
+        self.notes = ()
         # plain floats: NumPy scalars (the plant's kernel hands out float64) make every operation slower
         try:
             p1, p2 = float(s.p1), float(s.p2)
@@ -204,47 +225,75 @@ class StateEstimator:
         except (TypeError, ValueError):
             self._coast()
             return Estimate(self.phase, None, "sample holds a value that is not a number")
-        if not (0.0 < p1 < P_MAX and 0.0 < p2 < P_MAX) or (p1 >= self.p_sat and self.phase == "moving"):
+        sat1, sat2 = self.phase == "moving" and p1 >= self.p_sat, self.phase == "moving" and p2 >= self.p_sat
+        if not (0.0 < p1 < P_MAX and 0.0 < p2 < P_MAX) or (sat1 and sat2):
             self._coast()
             return Estimate(self.phase, None, f"pressure sample unusable (p1={p1!r} Pa, p2={p2!r} Pa)")
+        cfg = self.cfg
         um = ua if (self.u_enabled and math.isfinite(ua) and abs(ua) < 10.0 * cfg.h02) else math.nan
         am = aa if (math.isfinite(aa) and abs(aa) < 1e6) else math.nan
-        A1, A2, M, dt = cfg.A1, cfg.A2, self.M, self.dt
         if self.phase == "rest":
-            thr = self.u_thr
-            if not math.isfinite(um):
-                um = self._pseudo_u(p1 - self.bias1, p2 - self.bias2, T1m, T2m)[0]
-                thr = self.u_thr_gas
-            if not (um > thr):
-                self.n_rest += 1
-                self.sum_p1 += p1
-                self.sum_p2 += p2
-                return Estimate("rest", None, "")
-            self._calibrate()
-            p1, p2 = p1 - self.bias1, p2 - self.bias2
-            Fp = p2 * A2 - p1 * A1
-            F = M * am + Fp if math.isfinite(am) else 0.0
-            # the impact happened within the last step: u grew from 0 in about one step
-            v0 = um / dt
-            self.u, self.v, self.F, self.D = um, v0, F, 0.0
-            P = [0.0] * 10
-            P[0] = self.R_u + um * um * 0.01
-            P[4] = (0.5 * v0) ** 2 + 4.0 * self.R_u / (dt * dt)
-            P[7] = self.R_F + (M * 50.0) ** 2
-            P[9] = (M * 2e4) ** 2  # ΔF may be changing at up to ~1e5 N/s at onset
-            self.P = P
-            self.Fp_prev = Fp
-            self.phase = "moving"
-            self.v_onset = v0
-            self.p_prev = (p1, p2)
-            st = self._gas(self.u, self.v, (F - Fp) / M, p1, p2, T1m, T2m, F)
-            return Estimate("moving", self._bridge(st), "")
+            return self._detect_onset(p1, p2, um, am, T1m, T2m)
+        p1, p2 = self._bridge_saturation(p1 - self.bias1, p2 - self.bias2, sat1, sat2, T1m)
+        return self._fuse(p1, p2, um, am, T1m, T2m, not (sat1 or sat2))
+
+    def _detect_onset(self, p1: float, p2: float, um: float, am: float, T1m: float, T2m: float) -> Estimate:
+        """At rest: collect the pressure bias; at the impact (u past 6σ of its rest noise) start the filter."""
+        thr = self.u_thr
+        if not math.isfinite(um):
+            um = self._pseudo_u(p1 - self.bias1, p2 - self.bias2, T1m, T2m)[0]
+            thr = self.u_thr_gas
+        if not (um > thr):
+            self.n_rest += 1
+            self.sum_p1 += p1
+            self.sum_p2 += p2
+            return Estimate("rest", None, "")
+        self._calibrate()
+        cfg, M, dt = self.cfg, self.M, self.dt
         p1, p2 = p1 - self.bias1, p2 - self.bias2
-        if p2 + self.bias2 >= self.p_sat:
-            # saturated reading: chamber 2 is isentropic, so p2 follows from its tracked mass and volume
-            V2 = cfg.A2 * (cfg.h02 - (self.u + self.v * dt))
+        Fp = p2 * cfg.A2 - p1 * cfg.A1
+        F = M * am + Fp if math.isfinite(am) else 0.0
+        # the impact happened within the last step: u grew from 0 in about one step
+        v0 = um / dt
+        self.u, self.v, self.F, self.D = um, v0, F, 0.0
+        P = [0.0] * 10
+        P[0] = self.R_u + um * um * 0.01
+        P[4] = (0.5 * v0) ** 2 + 4.0 * self.R_u / (dt * dt)
+        P[7] = self.R_F + (M * 50.0) ** 2
+        P[9] = (M * 2e4) ** 2  # ΔF may be changing at up to ~1e5 N/s at onset
+        self.P = P
+        self.Fp_prev = Fp
+        self.phase = "moving"
+        self.v_onset = v0
+        self.p_prev = (p1, p2)
+        self._identify_mass(am, Fp)
+        st = self._gas(self.u, self.v, (F - Fp) / M, p1, p2, T1m, T2m, F)
+        return Estimate("moving", self._bridge(st), "")
+
+    def _bridge_saturation(self, p1: float, p2: float, sat1: bool, sat2: bool, T1m: float) -> tuple[float, float]:
+        """A pressure reading at its quantiser's range limit is replaced by the model's (control.md):
+        p2 from chamber 2's isentropic law with its tracked gas mass at the predicted displacement,
+        p1 from the rest of the gas (mass conservation) in chamber 1's volume."""
+        cfg = self.cfg
+        if sat2:
+            V2 = cfg.A2 * (cfg.h02 - (self.u + self.v * self.dt))
             p2 = max(p2, cfg.p02 * (self.m2_track * cfg.A2 * cfg.h02 / (V2 * self.m02)) ** cfg.kappa)
-        Fp = p2 * A2 - p1 * A1
+            self.notes = ("p2 at the sensor's range limit: bridged by the model",)
+        elif sat1:
+            u = self.u + self.v * self.dt
+            V1, V2 = cfg.A1 * (cfg.h01 + u), cfg.A2 * (cfg.h02 - u)
+            T2 = cfg.T02 * (p2 / cfg.p02) ** self.iso_e
+            m1 = self.m_total - p2 * V2 / (cfg.R * T2)
+            T1 = T1m if T1m > 0.0 else (self.last.T1 if self.last is not None else cfg.T01)
+            p1 = max(p1, m1 * cfg.R * T1 / V1)
+            self.notes = ("p1 at the sensor's range limit: bridged by the model",)
+        return p1, p2
+
+    def _fuse(self, p1: float, p2: float, um: float, am: float, T1m: float, T2m: float, p_ok: bool) -> Estimate:
+        """One Kalman step: predict with the measured pneumatic force, then the displacement (or its
+        gas-state pseudo-measurement) and the identified force; refine v0 and the mass."""
+        cfg, M, dt = self.cfg, self.M, self.dt
+        Fp = p2 * cfg.A2 - p1 * cfg.A1
         self._predict(Fp)
         self._track_mass(p1, p2)
         if math.isfinite(um):
@@ -255,6 +304,9 @@ class StateEstimator:
                 self._update_u(ug, Rg + self.R_u)
         if self.a_enabled and math.isfinite(am):
             self._update_F(M * am + Fp)
+        if p_ok:
+            self._identify_mass(am, Fp)
+        M = self.M
         st = self._gas(self.u, self.v, (self.F - Fp) / M, p1, p2, T1m, T2m, self.F)
         self.p_prev = (p1, p2)
         if self.n_moving < REFINE_STEPS:
@@ -265,6 +317,71 @@ class StateEstimator:
         if not (st.m1 > 0.0 and st.m2 > 0.0 and -cfg.h01 < st.u < cfg.h02):
             return Estimate(self.phase, None, f"estimated state not physical (u={st.u:.4g} m, m1={st.m1:.3g} kg)")
         return Estimate("moving", self._bridge(st), "")
+
+    # ------------------------------------------------------------------ mass identification (EPPC)
+    def _identify_mass(self, am: float, Fp: float) -> None:
+        """`controller.mass: unknown`: M_eq from F_pneu = -M a + ΔF by least squares over the samples
+        while the valve has stayed closed, exponentially weighted over the last `ID_WINDOW` s (ΔF
+        drifts), corrected for the accelerometer's noise (errors in variables); adopted once the
+        acceleration's spread is 8σ of that noise and twice the noise's own share (docs/control.md)."""
+        if self.mass_known or not self.valve_closed_so_far or not math.isfinite(am):
+            return
+        lam = self._id_forget
+        self._n_id += 1
+        self._w_id = lam * self._w_id + 1.0
+        self._s_a = lam * self._s_a + am
+        self._s_f = lam * self._s_f + Fp
+        self._s_aa = lam * self._s_aa + am * am
+        self._s_af = lam * self._s_af + am * Fp
+        W = self._w_id
+        sxx = self._s_aa - self._s_a * self._s_a / W
+        sxy = self._s_af - self._s_a * self._s_f / W
+        var_n = self.sig_a2 * (W - 1.0)
+        if self._n_id < 5 or sxx <= 64.0 * max(self.sig_a2, 1.0) or sxx <= 2.0 * var_n:
+            return
+        m_eq = -sxy / (sxx - var_n)
+        if m_eq > 0.0 and math.isfinite(m_eq):
+            self._adopt(m_eq, (self._s_f + m_eq * self._s_a) / W)
+            self._mass_settled = True
+
+    def _adopt(self, M: float, dF: float) -> None:
+        """Work with the identified M_eq; until the fit has settled, ΔF restarts at the fit's intercept
+        (the filter's ΔF, measured with an earlier mass, carries that mass's error)."""
+        first = not self._mass_settled
+        self.set_mass(M)
+        self.mass_ready = True
+        if first and self.phase == "moving":
+            self.F, self.D = dF, 0.0
+            P = list(self.P)
+            P[2] = P[3] = P[5] = P[6] = P[8] = 0.0
+            P[7] = self.R_F
+            P[9] = (M * 2e4) ** 2
+            self.P = P
+
+    def force_mass(self) -> bool:
+        """Take the least-squares M_eq as it stands (the controller must act before the spread test
+        passed); False when there is none."""
+        if self._n_id < MIN_ID_SAMPLES:
+            return False
+        W = self._w_id
+        sxx = self._s_aa - self._s_a * self._s_a / W
+        sxy = self._s_af - self._s_a * self._s_f / W
+        if not (sxx > 0.0 and sxy < 0.0):
+            return False
+        m_eq = -sxy / sxx
+        self._adopt(m_eq, (self._s_f + m_eq * self._s_a) / W)
+        return True
+
+    def set_mass(self, M: float) -> None:
+        """Work with the mass `M` from now on: ΔF = M a + F_pneu re-expressed, noise terms rescaled."""
+        r = M / self.M
+        if self.phase == "moving" and math.isfinite(self.Fp_prev):
+            self.F = r * self.F + (1.0 - r) * self.Fp_prev
+            self.D *= r
+            uu, uv, uF, ud, vv, vF, vd, FF, Fd, dd = self.P
+            self.P = [uu, uv, r * uF, r * ud, vv, r * vF, r * vd, r * r * FF, r * r * Fd, r * r * dd]
+        self._set_noise(M)
+        self.model.M = M
 
     def _calibrate(self) -> None:
         """Pressure bias from the rest samples, applied only when significant (3 sigma)."""

@@ -175,6 +175,7 @@ class IPCController(ControllerFrame):
         self._e_prev = math.nan
         self._area0 = self.cfg.area_min
         self._xs: GasState | None = None
+        self._xs_M = math.nan
         self._area_prev = ValveCommand.constant(self.cfg.area_min)
 
     def _predict_delay(self, x: GasState, step: int) -> tuple[GasState, float]:
@@ -209,7 +210,7 @@ class IPCController(ControllerFrame):
         prev, self._xs = self._xs, None
         if self._w_meas >= 1.0:
             return x
-        if prev is not None:
+        if prev is not None and abs(self._xs_M - self.est.M) <= 0.01 * self.est.M:  # ΔF = M a + F_pneu: same M
             xp = self.model.integrate(prev, self._area_prev.at, self.cfg.dt, 1)
             w = self._w_meas
             p1 = xp.p1 + w * (x.p1 - xp.p1)
@@ -222,16 +223,21 @@ class IPCController(ControllerFrame):
             cfg = self.cfg
             x = self.est.gas_state(u, v, (F - (p2 * cfg.A2 - p1 * cfg.A1)) / self.est.M, p1, p2, F)
         self._xs = x
+        self._xs_M = self.est.M
         return x
 
     def _step(self, sample: SensorSample) -> StepPlan:
         cfg = self.cfg
         e = self.est.update(sample)
+        self.model.M = self.est.M  # M_eq when identified online (controller.mass: unknown)
         if e.fault or e.phase == "rest" or e.state is None:
             self._xs = None
             if e.fault:
                 return StepPlan((cfg.safe_area,), Stage.SAFE, fault=e.fault)
             return StepPlan((cfg.area_min,), Stage.REST)
+        if not self.est.mass_ready and not (e.state.a <= koc(e.state.u, e.state.v, cfg.stroke)
+                                            and self.est.force_mass()):
+            return StepPlan((cfg.area_min,), Stage.CLOSED, dF=e.state.dF)  # identifying M_eq, valve closed
         x, area0 = self._predict_delay(self._smooth(e.state), sample.step)
         self._area0 = area0
         self.x_last = x
@@ -483,7 +489,7 @@ class AIA(ControllerFrame):
             self.k_move += 1
             if self.k_move < self.identify_steps:
                 return StepPlan((cfg.area_min,), Stage.CLOSED, dF=e.state.dF)
-            M = self.est.M
+            M = self.model.M = self.est.M
             x = e.state if self.identify_force else e.state._replace(dF=0.0, a=-(e.state.p2 * cfg.A2 - e.state.p1 * cfg.A1) / M)
             self.schedule = self._plan(x)
             self.k_plan = 0
