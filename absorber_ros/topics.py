@@ -47,8 +47,9 @@ TRUTH_FIELDS = ("u", "v", "a", "p1", "p2", "T1", "T2", "m1", "m2", "Av", "F_pneu
                 "F_abs", "mass", "energy", "impacted", "bottomed")
 """Names (JointState.name) and order of the ground-truth vector, SI units (K for temperatures)."""
 
-SIGNAL_FIELDS = ("a_opt", "dF", "a_pred", "stage", "compute_us", "fault")
-"""Names and order of the controller's signal vector; `stage` indexes control.STAGES, `fault` is 0/1."""
+SIGNAL_FIELDS = ("a_opt", "dF", "a_pred", "stage", "compute_us", "fault", "A_act_pred", "M_eq")
+"""Names and order of the controller's signal vector; `stage` indexes control.STAGES, `fault` is 0/1,
+`A_act_pred` the actual valve opening predicted for the end of the step (m²), `M_eq` the mass used (kg)."""
 
 NS = "/absorber"
 

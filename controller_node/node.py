@@ -84,6 +84,8 @@ class ControllerNode(Node):
         self.last_ns = -1
         self.steps = self.faults = self.bad_inputs = self.incomplete = self.stale = self.bad_messages = 0
         self.last_fault = ""
+        self.last_notes: tuple[str, ...] = ()
+        self.bridged = 0
         self.last_diag = -(10**9)
         self.in_fault = False
         self.get_logger().info(f"scenario {self.s.name}, strategy {self.controller.name}, scheduler {scheduler()}")
@@ -158,7 +160,12 @@ class ControllerNode(Node):
         self.pub_cmd.publish(self.cmd_msg.fill(ns, prof))
         st = STAGES.index(out.stage) if out.stage in STAGES else -1
         fault = bool(out.fault) or bool(reason)
-        self.pub_sig.publish(self.sig_msg.fill(ns, (out.a_opt, out.dF, out.a_pred, float(st), us, float(fault))))
+        self.pub_sig.publish(self.sig_msg.fill(ns, (out.a_opt, out.dF, out.a_pred, float(st), us, float(fault),
+                                                    out.A_act_pred, out.M_eq)))
+        if out.notes and out.notes != self.last_notes:  # e.g. a saturated pressure channel bridged by the model
+            self.bridged += 1
+            self._diag(ns, "warn", f"step {step}: {'; '.join(out.notes)}")
+        self.last_notes = out.notes
         self.last_ns = ns
         self.steps += 1
         bad = [SENSOR_CHANNELS[j] for j, x in enumerate(vals) if not math.isfinite(x)]
@@ -185,7 +192,7 @@ class ControllerNode(Node):
         vals = {"strategy": self.controller.name, "steps": self.steps, "faults": self.faults,
                 "bad_inputs": self.bad_inputs, "incomplete_samples": self.incomplete, "stale_messages": self.stale,
                 "unreadable_messages": self.bad_messages,
-                "last_fault": self.last_fault, "safe_area": self.cfg.safe_area}
+                "last_fault": self.last_fault, "safe_area": self.cfg.safe_area, "bridged_episodes": self.bridged}
         self.pub_diag.publish(diagnostics(ns, NAME, level, message, vals))
 
     # ------------------------------------------------------------------ parameters

@@ -543,12 +543,12 @@ def _factory(cls: type, **kw: object):  # type: ignore[no-untyped-def]
     return make
 
 
-register("passive", PassiveController)
-register("two_stage", _factory(TwoStage))
-register("constant_valve", _factory(ConstantValve, standard=True))
-register("constant_valve_alt", _factory(ConstantValve, standard=False))
+register("passive", PassiveController, tags=("baseline",))
+register("two_stage", _factory(TwoStage), tags=("paper",))
+register("constant_valve", _factory(ConstantValve, standard=True), tags=("paper",))
+register("constant_valve_alt", _factory(ConstantValve, standard=False), tags=("paper",))
 register("constant_valve_bounded", _factory(ConstantValve, standard=True, method="bounded"))
-register("assumed_kinematics", _factory(AssumedKinematics))
+register("assumed_kinematics", _factory(AssumedKinematics), tags=("paper",))
 register("assumed_kinematics_quadratic", _factory(AssumedKinematics, family="quadratic"))
 register("assumed_kinematics_exponential", _factory(AssumedKinematics, family="exponential"))
-register("aia", _factory(AIA))
+register("aia", _factory(AIA), tags=("baseline",))
