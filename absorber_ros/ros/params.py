@@ -76,7 +76,7 @@ def declare(node: Node, specs: list[ParamSpec] | tuple[ParamSpec, ...]) -> None:
 
 
 def check_choice(sp: ParamSpec, v: Any) -> None:
-    if sp.choices and v not in sp.choices:
+    if sp.choices and v not in sp.choices and not (sp.optional and v == ""):  # "" = unset
         raise ScenarioError(sp.name, f"{v!r} is not one of {', '.join(sp.choices)}")
 
 

@@ -1,0 +1,82 @@
+"""The actuator-aware and mass-blind controllers over ROS 2: a lockstep run equals the in-process one."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+pytest.importorskip("rclpy")
+
+from absorber_ros.params import load_scenario  # noqa: E402
+from absorber_ros.ros.graph import next_domain_id  # noqa: E402
+from absorber_ros.sim import simulate  # noqa: E402
+
+pytestmark = pytest.mark.ros
+ROOT = Path(__file__).resolve().parent.parent
+HERE = Path(__file__).resolve().parent
+TIMING_KEYS = {"controller_step_us", "version"}
+
+
+def _env(domain: int, **extra: str) -> dict[str, str]:
+    env = dict(os.environ)
+    env["ROS_DOMAIN_ID"] = str(domain)
+    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    env["PYTHONPATH"] = os.pathsep.join([str(ROOT), str(HERE), env.get("PYTHONPATH", "")])
+    env.update(extra)
+    return env
+
+
+def _close(a: object, b: object, key: str) -> None:
+    if isinstance(a, dict) and isinstance(b, dict):
+        for k in a:
+            _close(a[k], b[k], f"{key}.{k}")
+    elif isinstance(a, float) and isinstance(b, float):
+        assert (math.isnan(a) and math.isnan(b)) or abs(a - b) <= 1e-9 * max(abs(a), abs(b), 1e-300), (key, a, b)
+    else:
+        assert a == b, (key, a, b)
+
+
+def _lockstep_equals_in_process(tmp_path: Path, scenario: str, controller: str, env: dict[str, str]) -> dict:
+    r = subprocess.run([sys.executable, "-m", "absorber_ros", "run", "--scenario", scenario, "--controller",
+                        controller, "--json", "--out", str(tmp_path), "--no-record"], env=env, capture_output=True,
+                       text=True, timeout=240)
+    logs = "\n".join(p.read_text() for p in sorted(tmp_path.glob("*.log")))
+    assert r.returncode == 0, r.stderr + logs
+    ros = json.loads(r.stdout)
+    assert ros["missed_deadlines"] == 0, logs
+    ref = json.loads(json.dumps(simulate(load_scenario(scenario), controller).metrics))
+    for k, v in ref.items():
+        if k not in TIMING_KEYS:
+            try:
+                _close(ros[k], v, k)
+            except AssertionError as exc:
+                raise AssertionError(f"{exc}\n{logs}") from exc
+    return ros
+
+
+@pytest.mark.parametrize(("scenario", "controller"), [
+    ("realistic", "assumed_kinematics"),
+    pytest.param("realistic", "two_stage", marks=pytest.mark.slow),
+    pytest.param("realistic_unknown_mass", "assumed_kinematics", marks=pytest.mark.slow),
+])
+def test_realistic_lockstep_run_equals_in_process(tmp_path: Path, scenario: str, controller: str) -> None:
+    ros = _lockstep_equals_in_process(tmp_path, scenario, controller, _env(next_domain_id()))
+    assert ros["optimality_ratio"] <= 1.03 and not ros["bottomed"]
+
+
+@pytest.mark.slow
+def test_plugin_strategy_runs_over_ros(tmp_path: Path) -> None:
+    """A strategy registered in a test module is the node's `strategy` through ABSORBER_CONTROLLERS."""
+    env = _env(next_domain_id(), ABSORBER_CONTROLLERS="strategy_plugin")
+    ros = subprocess.run([sys.executable, "-m", "absorber_ros", "run", "--scenario", "default", "--controller",
+                          "test_bang_bang", "--json", "--out", str(tmp_path), "--no-record"], env=env,
+                         capture_output=True, text=True, timeout=240)
+    assert ros.returncode == 0, ros.stderr
+    assert json.loads(ros.stdout)["controller"] == "test_bang_bang"
