@@ -15,7 +15,7 @@ from conftest import ROOT, scenario
 from absorber_ros.control import STAGES, controller_names
 from absorber_ros.sim import simulate
 
-IPC = ("two_stage", "constant_valve", "constant_valve_alt", "assumed_kinematics")
+IPC = controller_names("paper")
 TIGHT = {"two_stage": 1.01, "assumed_kinematics": 1.01}
 
 

@@ -152,6 +152,8 @@ class IPCController(ControllerFrame):
     name = "ipc"
     observer = True
     """Whether the correction sees the one-step observer's state on noisy sensors (`_smooth`)."""
+    plans_actuator = False
+    """True for a correction whose own model holds the actuator (no lag inversion, no opening lead)."""
 
     def __init__(self, cfg: ControllerConfig, n_profile: int = 5, freeze_fraction: float = 0.1,
                  stop_fraction: float = 0.002, post_stop: str = "open", post_ramp: int = 0,
@@ -262,7 +264,7 @@ class IPCController(ControllerFrame):
         # clip; a NaN (the plan asks for a non-physical pressure) takes the extreme opening of Eq. 47
         ext = lo if x.a > a_opt else hi
         prof = tuple((lo if a < lo else (hi if a > hi else a)) if a == a else ext for a in profile)
-        if self.act.ideal:
+        if self.act.ideal or self.plans_actuator:
             return StepPlan(prof, stage, a_opt, x.dF, a_pred)
         if not self._switched:
             if x.a <= a_opt or area0 >= 0.999 * hi or (self._lead and area0 >= idp(self.model, x, (0.0,))[0]):
