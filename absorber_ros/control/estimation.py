@@ -39,7 +39,7 @@ REFINE_STEPS = 20
 """Steps after the onset at which the impact velocity estimate is refined from the filter."""
 ID_WINDOW = 5e-3
 """s: time constant of the exponential window of the M_eq fit."""
-MIN_ID_SAMPLES = 3
+MIN_ID_SAMPLES = 2
 """Samples after the onset before a provisional M_eq is taken (when the controller must act early)."""
 PROVISIONAL_MASS = 1.0
 """kg: the filter's mass with `controller.mass: unknown` until M_eq is identified (its kinematics do not
@@ -132,6 +132,8 @@ class StateEstimator:
         self.sum_a = 0.0
         self.last: GasState | None = None
         self.last_step: int | None = None
+        self.a_meas = 0.0
+        """The last finite acceleration reading (raw, m/s²)."""
         self.notes: tuple[str, ...] = ()
         """Conditions of the last sample worth a diagnostic (a saturated channel bridged by the model)."""
 
@@ -232,6 +234,8 @@ class StateEstimator:
         cfg = self.cfg
         um = ua if (self.u_enabled and math.isfinite(ua) and abs(ua) < 10.0 * cfg.h02) else math.nan
         am = aa if (math.isfinite(aa) and abs(aa) < 1e6) else math.nan
+        if math.isfinite(am):
+            self.a_meas = am
         if self.phase == "rest":
             return self._detect_onset(p1, p2, um, am, T1m, T2m)
         p1, p2 = self._bridge_saturation(p1 - self.bias1, p2 - self.bias2, sat1, sat2, T1m)

@@ -166,6 +166,10 @@ class IPCController(ControllerFrame):
         self.freeze_fraction = freeze_fraction
         self.open_lead = open_lead
         self.rearm_fraction = 0.2
+        act = self.act
+        self._lead_blind = (cfg.tuning.open_lead * act.lead_time(cfg.area_min, 0.55 * cfg.area_max) + act.delay
+                            if not act.ideal else 0.0)
+        """Mass-blind: open this long before the measured trend reaches the KOC level (0: at it)."""
         self.reset()
 
     def reset(self) -> None:
@@ -178,6 +182,8 @@ class IPCController(ControllerFrame):
         self._area0 = self.cfg.area_min
         self._xs: GasState | None = None
         self._xs_M = math.nan
+        self._e_id_hist: list[float] = []
+        self._lead_trend = False
         self._area_prev = ValveCommand.constant(self.cfg.area_min)
 
     def _predict_delay(self, x: GasState, step: int) -> tuple[GasState, float]:
@@ -237,9 +243,17 @@ class IPCController(ControllerFrame):
             if e.fault:
                 return StepPlan((cfg.safe_area,), Stage.SAFE, fault=e.fault)
             return StepPlan((cfg.area_min,), Stage.REST)
-        if not self.est.mass_ready and not (e.state.a <= koc(e.state.u, e.state.v, cfg.stroke)
-                                            and self.est.force_mass()):
-            return StepPlan((cfg.area_min,), Stage.CLOSED, dF=e.state.dF)  # identifying M_eq, valve closed
+        if not self.est.mass_ready:  # identifying M_eq with the valve closed
+            t_sw = self._time_to_koc(e.state)
+            if t_sw > self._lead_blind:
+                return StepPlan((cfg.area_min,), Stage.CLOSED, dF=e.state.dF)
+            self.est.force_mass()
+            self._lead_trend = t_sw > 0.0 and self._lead_blind > 0.0
+        if self._lead_trend:  # opened ahead on the measured trend: until the measured deceleration gets there
+            if self.est.a_meas > koc(e.state.u, e.state.v, cfg.stroke) and self.act.area < 0.999 * cfg.area_max:
+                return StepPlan((cfg.area_max,), Stage.LEAD, dF=e.state.dF)
+            self._lead_trend = False
+            self._switched = True
         x, area0 = self._predict_delay(self._smooth(e.state), sample.step)
         self._area0 = area0
         self.x_last = x
@@ -282,6 +296,19 @@ class IPCController(ControllerFrame):
         self._req_prev = prof[-1] if len(prof) > 1 else prof[0]
         c = self.act.invert(prof, area0, self.tuning.lag_gain, rate)
         return tuple(lo if a < lo else (hi if a > hi else a) for a in c)
+
+    def _time_to_koc(self, x: GasState) -> float:
+        """While M_eq is identified: time until the measured (raw) deceleration reaches the KOC level,
+        from its linear trend over the last step (0 when reached, inf when not approaching). Mass-free."""
+        e = self.est.a_meas - koc(x.u, x.v, self.cfg.stroke)
+        hist = self._e_id_hist
+        hist.append(e)
+        if e <= 0.0:
+            return 0.0
+        n = min(len(hist) - 1, 2)  # the trend over the last two steps (a single one is the noise's)
+        if n < 1 or not hist[-1 - n] > e:
+            return math.inf
+        return e / ((hist[-1 - n] - e) / n) * self.cfg.dt
 
     def _lead_needed(self, x: GasState, a_opt: float, area0: float) -> bool:
         """Opening ahead of the KOC switch: True when the closed-valve prediction reaches the KOC level
