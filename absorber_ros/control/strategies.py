@@ -43,6 +43,9 @@ from .blocks import (
 from .estimation import StateEstimator
 from .registry import register
 
+TREND_SAMPLES = 5
+"""Mass-blind: samples of the measured approach to the KOC level its trend is fitted over."""
+
 Plan = tuple[tuple[float, ...], str, float]
 """(profile of areas over the step, stage, predicted end-of-step acceleration)."""
 
@@ -305,10 +308,16 @@ class IPCController(ControllerFrame):
         hist.append(e)
         if e <= 0.0:
             return 0.0
-        n = min(len(hist) - 1, 2)  # the trend over the last two steps (a single one is the noise's)
-        if n < 1 or not hist[-1 - n] > e:
+        m = min(len(hist), TREND_SAMPLES)  # least-squares trend: a one-step difference is the noise's
+        if m < 3:
             return math.inf
-        return e / ((hist[-1 - n] - e) / n) * self.cfg.dt
+        ys = hist[-m:]
+        mid = 0.5 * (m - 1)
+        slope = sum((j - mid) * y for j, y in enumerate(ys)) / sum((j - mid) ** 2 for j in range(m))
+        level = sum(ys) / m + slope * mid  # the fit's value now
+        if slope >= 0.0:
+            return math.inf
+        return max(level, 0.0) / -slope * self.cfg.dt
 
     def _lead_needed(self, x: GasState, a_opt: float, area0: float) -> bool:
         """Opening ahead of the KOC switch: True when the closed-valve prediction reaches the KOC level
