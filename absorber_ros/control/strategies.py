@@ -250,10 +250,14 @@ class IPCController(ControllerFrame):
             t_sw = self._time_to_koc(e.state)
             if t_sw > self._lead_blind:
                 return StepPlan((cfg.area_min,), Stage.CLOSED, dF=e.state.dF)
-            self.est.force_mass()
+            ready = self.est.force_mass()
             self._lead_trend = t_sw > 0.0 and self._lead_blind > 0.0
-        if self._lead_trend:  # opened ahead on the measured trend: until the measured deceleration gets there
-            if self.est.a_meas > koc(e.state.u, e.state.v, cfg.stroke) and self.act.area < 0.999 * cfg.area_max:
+            if self._lead_trend:
+                return StepPlan((cfg.area_max,), Stage.LEAD, dF=e.state.dF)
+            if not ready:
+                return StepPlan((cfg.area_min,), Stage.CLOSED, dF=e.state.dF)
+        elif self._lead_trend:  # opened ahead on the measured trend: while it still approaches the KOC level
+            if 0.0 < self._time_to_koc(e.state) < math.inf and self.act.area < 0.999 * cfg.area_max:
                 return StepPlan((cfg.area_max,), Stage.LEAD, dF=e.state.dF)
             self._lead_trend = False
             self._switched = True
