@@ -51,7 +51,8 @@ def test_generated_parameters_have_descriptors_ranges_and_scenario_defaults(cont
         assert d.floating_point_range[0].from_value == 0.0 and d.floating_point_range[0].to_value == 1e4
         assert node.describe_parameter("control.substeps").integer_range[0].to_value == 10000
         assert node.describe_parameter("scenario").read_only
-        assert math.isnan(node.get_parameter("controller.mass").value)  # optional: NaN = not set
+        assert math.isnan(node.get_parameter("rig.end_stop").value)  # optional: NaN = not set
+        assert node.get_parameter("controller.mass").value == ""  # a number or `unknown` as text; '' = not set
         for sp in specs:  # float defaults are float literals, so the ROS type is double
             if sp.kind is float:
                 assert node.describe_parameter(sp.name).type == Parameter.Type.DOUBLE.value, sp.name
@@ -113,9 +114,9 @@ def test_controller_that_raises_falls_back_to_the_safe_area(context: Context) ->
         assert node.faults == 1
     finally:
         node.destroy_node()
-        from absorber_ros.control import _REGISTRY
+        from absorber_ros.control import unregister
 
-        _REGISTRY.pop("boom", None)
+        unregister("boom")
 
 
 def test_collector_is_held_in_the_loop_and_runs_when_idle() -> None:
