@@ -15,6 +15,7 @@ warm started from the last solution shifted by one step. The first command is se
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import casadi as ca
 
@@ -69,7 +70,7 @@ class NMPC(IPCController):
             return v, a, -mdot, a
 
         u, v, m2, A = u0, v0, m20, A0
-        cost = 0
+        cost: ca.MX = ca.MX(0)
         cp = c_prev / hi
         e1 = self.e_half
         for j in range(N):
@@ -89,9 +90,10 @@ class NMPC(IPCController):
             a_end = rhs(u, v, m2, A)[3]
             cost += ((a_end - a_opt) / a_opt) ** 2 + self.w * (z[j] - cp) ** 2
             cp = z[j]
-        opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.max_iter": max_iter, "ipopt.tol": 1e-8,
+        opts: dict[str, Any] = {"ipopt.print_level": 0, "print_time": False, "ipopt.max_iter": max_iter, "ipopt.tol": 1e-8,
                 "ipopt.sb": "yes", "ipopt.warm_start_init_point": "yes"}
-        self.solver = ca.nlpsol("nmpc", "ipopt", {"x": z, "p": p, "f": cost}, opts)
+        nlp: dict[str, Any] = {"x": z, "p": p, "f": cost}
+        self.solver = ca.nlpsol("nmpc", "ipopt", nlp, opts)
         lo = cfg.area_min / hi
         self.lbx, self.ubx = [lo] * N, [1.0] * N
 
