@@ -43,9 +43,10 @@ def _close(a: object, b: object, key: str) -> None:
         assert a == b, (key, a, b)
 
 
-def _lockstep_equals_in_process(tmp_path: Path, scenario: str, controller: str, env: dict[str, str]) -> dict:
+def _lockstep_equals_in_process(tmp_path: Path, scenario: str, controller: str, env: dict[str, str],
+                                *extra: str) -> dict:
     r = subprocess.run([sys.executable, "-m", "absorber_ros", "run", "--scenario", scenario, "--controller",
-                        controller, "--json", "--out", str(tmp_path), "--no-record"], env=env, capture_output=True,
+                        controller, "--json", "--out", str(tmp_path), *extra], env=env, capture_output=True,
                        text=True, timeout=240)
     logs = "\n".join(p.read_text() for p in sorted(tmp_path.glob("*.log")))
     assert r.returncode == 0, r.stderr + logs
@@ -69,6 +70,21 @@ def _lockstep_equals_in_process(tmp_path: Path, scenario: str, controller: str, 
 def test_realistic_lockstep_run_equals_in_process(tmp_path: Path, scenario: str, controller: str) -> None:
     ros = _lockstep_equals_in_process(tmp_path, scenario, controller, _env(next_domain_id()))
     assert ros["optimality_ratio"] <= 1.03 and not ros["bottomed"]
+    # the recorded controller/signals carry the predicted actual opening and the mass the controller used
+    from absorber_ros.recording.reader import open_recording
+    from absorber_ros.topics import NS, SIGNAL_FIELDS
+
+    rec = open_recording(tmp_path / "run.mcap")
+    sig = [m for _, m in rec.decoded(f"{NS}/controller/signals")]
+    names = list(sig[0]["name"] if isinstance(sig[0], dict) else sig[0].name)
+    assert names == list(SIGNAL_FIELDS)
+    pos = [list(m["position"] if isinstance(m, dict) else m.position) for m in sig]
+    i_a, i_m = names.index("A_act_pred"), names.index("M_eq")
+    s = load_scenario(scenario)
+    assert all(s.valve.area_min <= p[i_a] <= s.valve.area_max for p in pos)
+    assert any(p[i_a] > 0.5 * s.valve.area_max for p in pos)  # the valve is predicted to open
+    m_last = pos[len(pos) // 2][i_m]
+    assert abs(m_last - s.impact.mass) <= 0.05 * s.impact.mass, m_last
 
 
 @pytest.mark.slow
