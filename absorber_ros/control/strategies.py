@@ -185,6 +185,7 @@ class IPCController(ControllerFrame):
         self._area0 = self.cfg.area_min
         self._xs: GasState | None = None
         self._xs_M = math.nan
+        self._xp_next: tuple[int, GasState] | None = None
         self._e_id_hist: list[float] = []
         self._lead_trend = False
         self._area_prev = ValveCommand.constant(self.cfg.area_min)
@@ -209,6 +210,8 @@ class IPCController(ControllerFrame):
             w = act.window(area, step + j, 0.0, f, 1) if f < 1.0 else act.window(area, step + j)
             x = m.integrate(x._replace(dF=x.dF + 0.5 * D * f * dt), _Samples(w).at, f * dt, 1)
             x = x._replace(dF=x.dF + 0.5 * D * f * dt)
+            if j == 0 and f == 1.0 and act.dead_steps >= 1.0:
+                self._xp_next = (step + 1, x)  # the observer's prediction for the next step (same window)
             area = w[-1]
             left -= f
             j += 1
@@ -222,11 +225,16 @@ class IPCController(ControllerFrame):
         if self._w_meas >= 1.0:
             return x
         if prev is not None and abs(self._xs_M - self.est.M) <= 0.01 * self.est.M:  # ΔF = M a + F_pneu: same M
-            xp = self.model.integrate(prev, self._area_prev.at, self.cfg.dt, 1)
+            cached, self._xp_next = self._xp_next, None
+            if cached is not None and cached[0] == self.est.last_step:
+                xp = cached[1]  # computed by the dead-time prediction, ΔF trend included
+                F = xp.dF
+            else:
+                xp = self.model.integrate(prev, self._area_prev.at, self.cfg.dt, 1)
+                F = xp.dF + self.est.D * self.cfg.dt
             w = self._w_meas
             p1 = xp.p1 + w * (x.p1 - xp.p1)
             p2 = xp.p2 + w * (x.p2 - xp.p2)
-            F = xp.dF + self.est.D * self.cfg.dt
             F += w * (x.dF - F)
             wk = self._w_kin
             u = xp.u + wk * (x.u - xp.u)
