@@ -89,6 +89,8 @@ class ControllerNode(Node):
         self._deferred: tuple[Any, str] | None = None
         self.steps = self.faults = self.bad_inputs = self.bad_messages = 0
         self.last_fault = ""
+        self.last_notes: tuple[str, ...] = ()
+        self.bridged = 0
         self.last_diag = -(10**9)
         self.in_fault = False
         self.exit_code = 0
@@ -158,8 +160,12 @@ class ControllerNode(Node):
         st = STAGES.index(out.stage) if out.stage in STAGES else -1
         fault = bool(out.fault) or bool(reason)
         self.pub_sig.publish(self.sig_msg.fill(ns, (out.a_opt, out.dF, out.a_pred, float(st), us, float(fault),
-                                                     float(self.asm.n.foreign)),
+                                                     out.A_act_pred, out.M_eq, float(self.asm.n.foreign)),
                                                tag))
+        if out.notes and out.notes != self.last_notes:  # e.g. a saturated pressure channel bridged by the model
+            self.bridged += 1
+            self._diag(ns, "warn", f"step {step}: {'; '.join(out.notes)}")
+        self.last_notes = out.notes
         self.steps += 1
         bad = [SENSOR_CHANNELS[j] for j, x in enumerate(vals) if not math.isfinite(x)]
         if bad:
@@ -186,7 +192,7 @@ class ControllerNode(Node):
                 "bad_inputs": self.bad_inputs, "incomplete_samples": self.asm.n.incomplete,
                 "stale_messages": self.asm.n.stale, "foreign_messages": self.asm.n.foreign, "run_id": self.run_tag,
                 "unreadable_messages": self.bad_messages,
-                "last_fault": self.last_fault, "safe_area": self.cfg.safe_area}
+                "last_fault": self.last_fault, "safe_area": self.cfg.safe_area, "bridged_episodes": self.bridged}
         self.pub_diag.publish(diagnostics(ns, NAME, level, message, vals))
 
     # ------------------------------------------------------------------ parameters

@@ -28,7 +28,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("absorber_ros.topics",),
     ("absorber_ros.recording",),
     ("absorber_ros.oracle", "absorber_ros.metrics"),
-    ("absorber_ros.control", "absorber_ros.estimation"),
+    ("absorber_ros.control",),
     ("absorber_ros.lifecycle",),
     ("absorber_ros.sim", "absorber_ros.tuning", "absorber_ros.session", "absorber_ros.safety", "absorber_ros.runinfo"),
     ("absorber_ros.analysis",),
@@ -44,12 +44,6 @@ LAYERS: tuple[tuple[str, ...], ...] = (
 root ``absorber_ros`` (its ``__init__``) is a unit of its own. docs/architecture.md shows the same."""
 
 KNOWN_VIOLATIONS = frozenset({
-    # control <-> estimation (the estimator belongs with the controllers), and the lazy import of
-    # control.strategies in control/__init__ that papers over it
-    "unit cycle: absorber_ros.control -> absorber_ros.estimation",
-    "unit cycle: absorber_ros.estimation -> absorber_ros.control",
-    "module cycle: absorber_ros.control -> absorber_ros.control.strategies",
-    "module cycle: absorber_ros.control.strategies -> absorber_ros.control",
     # physics/kernel takes constants from physics/plant, which imports the model, which imports the kernel
     "module cycle: absorber_ros.physics.kernel -> absorber_ros.physics.plant",
     "module cycle: absorber_ros.physics.plant -> absorber_ros.physics.model",
@@ -249,9 +243,8 @@ def test_checker_finds_an_upward_import_and_cycles() -> None:
         "absorber_ros.sim": {"absorber_ros.params"},
         "absorber_ros.physics.a": {"absorber_ros.physics.b"},
         "absorber_ros.physics.b": {"absorber_ros.physics.a"},  # module cycle inside one unit
-        "absorber_ros.control.x": {"absorber_ros.estimation"},
-        "absorber_ros.estimation": {"absorber_ros.control"},
-        "absorber_ros.control": set(),
+        "absorber_ros.oracle": {"absorber_ros.metrics"},
+        "absorber_ros.metrics": {"absorber_ros.oracle"},  # unit cycle inside one layer
     }
     found = violations(graph)
     assert found == {
@@ -260,8 +253,8 @@ def test_checker_finds_an_upward_import_and_cycles() -> None:
         "unit cycle: absorber_ros.sim -> absorber_ros.params",
         "module cycle: absorber_ros.physics.a -> absorber_ros.physics.b",
         "module cycle: absorber_ros.physics.b -> absorber_ros.physics.a",
-        "unit cycle: absorber_ros.control -> absorber_ros.estimation",
-        "unit cycle: absorber_ros.estimation -> absorber_ros.control",
+        "unit cycle: absorber_ros.oracle -> absorber_ros.metrics",
+        "unit cycle: absorber_ros.metrics -> absorber_ros.oracle",
     }
     assert violations({"absorber_ros.sim": {"absorber_ros.params", "absorber_ros.physics.plant"}}) == set()
 

@@ -6,6 +6,7 @@ import pytest
 from conftest import scenario
 
 from absorber_ros.session import NS_PER_S, Pacing, PlantSession, SessionConfig, State, Verdict
+from absorber_ros.topics import SIGNAL_FIELDS
 
 MS = 1_000_000
 
@@ -131,7 +132,8 @@ def test_a_complete_run_finishes_after_the_signals(pacing):
         k = sess.k
         if sess.next_res is None:
             answer(sess, t, area=11e-6)
-            sess.on_signals(k * sess.dt_ns, sess.run_tag, (1.0, 2.0, 3.0, 1.0, 5.0, 0.0, 4.0))
+            known = {"a_opt": 1.0, "dF": 2.0, "a_pred": 3.0, "stage": 1.0, "compute_us": 5.0, "foreign": 4.0}
+            sess.on_signals(k * sess.dt_ns, sess.run_tag, tuple(known.get(f, 0.0) for f in SIGNAL_FIELDS))
         sess.tick(t)
     sess.tick(t + 1)
     assert sess.state is State.DONE  # every step's signals are in: no grace wait
