@@ -275,6 +275,33 @@ def text_summary(s: RunSummary) -> str:
     return "\n".join(lines)
 
 
+def field_of(key: str) -> dataclasses.Field[Any]:
+    """The summary field named `key` (its metadata: unit, label, scale, fmt, shown_unit)."""
+    for g in GROUPS:
+        for f in dataclasses.fields(g):
+            if f.name == key:
+                return f
+    raise KeyError(key)
+
+
+def label_of(key: str) -> tuple[str, str]:
+    """(label, unit as shown) of a summary key, for tables that show a chosen few (compare, report)."""
+    m = field_of(key).metadata
+    unit = m["shown_unit"]
+    return m["label"] or key, "" if unit in ("-", "") else unit
+
+
+def shown(key: str, value: Any) -> str:
+    """`value` of `key` as the text summary shows it, without the unit ('—' when missing)."""
+    f = field_of(key)
+    if value is None or (isinstance(value, float) and not math.isfinite(value)):
+        return "—"
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        return str(value)
+    m = f.metadata
+    return m["fmt"].format(value * m["scale"]) if m["scale"] != 1.0 else m["fmt"].format(value)
+
+
 def key_table() -> list[tuple[str, str, str, str]]:
     """(group, key, unit, meaning) of every summary key: msgs_doc and the README are generated from it."""
     return [(g.__name__, f.name, f.metadata["unit"], f.metadata["doc"]) for g in GROUPS for f in dataclasses.fields(g)]

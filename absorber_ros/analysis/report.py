@@ -5,44 +5,22 @@ from __future__ import annotations
 import base64
 import html
 import json
-import math
 from pathlib import Path
-from typing import Any
 
+from ..summary import label_of, shown
 from .reconstruct import Reconstruction
 
-_ROWS = (
-    ("peak_deceleration", "peak deceleration", "m/s²", 1.0),
-    ("feasible_optimum_deceleration", "feasible optimum (KOC)", "m/s²", 1.0),
-    ("optimality_ratio", "optimality ratio", "", 1.0),
-    ("max_displacement", "max displacement", "mm", 1e3),
-    ("stroke_used", "stroke used", "%", 100.0),
-    ("stop_time", "stop time", "ms", 1e3),
-    ("bottomed", "bottomed", "", 1.0),
-    ("energy_absorbed_fraction", "energy absorbed", "%", 100.0),
-    ("tracking_rms", "tracking rms", "m/s²", 1.0),
-    ("plateau_flatness", "plateau flatness", "", 1.0),
-    ("valve_switches", "valve switches", "", 1.0),
-    ("rebound_velocity", "rebound velocity", "m/s", 1.0),
-)
-
-
-def _fmt(v: Any, scale: float) -> str:
-    if v is None:
-        return "—"
-    if isinstance(v, bool):
-        return str(v)
-    if isinstance(v, (int, float)):
-        x = float(v) * scale
-        return "—" if not math.isfinite(x) else f"{x:.4g}"
-    return html.escape(str(v))
+_ROWS = ("peak_deceleration", "feasible_optimum_deceleration", "optimality_ratio", "max_displacement",
+         "stroke_used", "stop_time", "bottomed", "energy_absorbed_fraction", "tracking_rms", "plateau_flatness",
+         "valve_switches", "rebound_velocity")
+"""The summary keys the report's table shows; labels, units and formats come from `absorber_ros.summary`."""
 
 
 def write_report(r: Reconstruction, figures: dict[str, Path], path: str | Path) -> Path:
     """One self-contained HTML page (figures embedded as PNG data URIs)."""
     m = r.summary or {}
-    rows = "".join(f"<tr><td>{label}</td><td>{_fmt(m.get(k), sc)}</td><td>{unit}</td></tr>"
-                   for k, label, unit, sc in _ROWS if k in m)
+    rows = "".join(f"<tr><td>{html.escape(label_of(k)[0])}</td><td>{html.escape(shown(k, m.get(k)))}</td>"
+                   f"<td>{html.escape(label_of(k)[1])}</td></tr>" for k in _ROWS if k in m)
     rec = r.recording_info()
     counts = "".join(f"<tr><td><code>{html.escape(t)}</code></td><td>{n}</td></tr>"
                      for t, n in sorted(rec["recorded_counts"].items()))

@@ -4,10 +4,9 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
-from typing import Any
 
 from ..errors import AbsorberError
+from ..summary import label_of, shown
 from .common import add_scenario_args, json_clean, scenario_from_args
 
 
@@ -15,25 +14,21 @@ class CompareError(AbsorberError):
     """Bad `compare` arguments."""
 
 
-DEFAULT_SET = ("two_stage", "constant_valve", "constant_valve_alt", "assumed_kinematics", "aia", "passive")
-COLUMNS = (
-    ("optimality_ratio", "ratio", 1.0, "{:.4f}"),
-    ("peak_deceleration", "peak m/s²", 1.0, "{:.1f}"),
-    ("stop_displacement", "stop mm", 1e3, "{:.3f}"),
-    ("bottomed", "bottomed", None, "{}"),
-    ("energy_absorbed_fraction", "energy %", 100.0, "{:.2f}"),
-    ("tracking_rms", "track rms", 1.0, "{:.2f}"),
-    ("plateau_flatness", "flatness", 1.0, "{:.3f}"),
-    ("valve_switches", "switches", None, "{}"),
-    ("rebound_velocity", "rebound m/s", 1.0, "{:.3f}"),
-)
+COLUMNS = ("optimality_ratio", "peak_deceleration", "stop_displacement", "bottomed", "energy_absorbed_fraction",
+           "tracking_rms", "plateau_flatness", "valve_switches", "rebound_velocity")
+"""The summary keys the table shows; labels, units and formats come from `absorber_ros.summary`."""
 
 
-def _cell(m: dict[str, Any], key: str, scale: float | None, fmt: str) -> str:
-    v = m.get(key)
-    if v is None or (isinstance(v, float) and not math.isfinite(v)):
-        return "—"
-    return fmt.format(v * scale if scale is not None else v)
+def default_set() -> tuple[str, ...]:
+    """The paper's strategies and the baselines, from the registry."""
+    from ..control import controller_names
+
+    return controller_names("paper") + controller_names("baseline")
+
+
+def _heading(key: str) -> str:
+    label, unit = label_of(key)
+    return f"{label} {unit}".strip()
 
 
 def cmd_compare(args: argparse.Namespace) -> int:
@@ -45,7 +40,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
     if args.out:
         check_output_dir(args.out, "--out")
     s = scenario_from_args(args)
-    names = tuple(n.strip() for n in args.controllers.split(",")) if args.controllers else DEFAULT_SET
+    names = tuple(n.strip() for n in args.controllers.split(",")) if args.controllers else default_set()
     known = controller_names()
     for n in names:
         if n not in known:
@@ -70,11 +65,11 @@ def cmd_compare(args: argparse.Namespace) -> int:
         return 0
     print(f"scenario {s.name}: feasible optimum {oracle.plateau_deceleration:.2f} m/s²"
           + ("" if oracle.feasible else f"   NOT REACHABLE: {oracle.note}"))
-    head = ["controller"] + [c[1] for c in COLUMNS] + ["step µs (med/p99)"]
+    head = ["controller"] + [_heading(k) for k in COLUMNS] + ["step µs (med/p99)"]
     rows = []
     for n, r in runs.items():
         cs = r.metrics["controller_step_us"]
-        rows.append([n] + [_cell(r.metrics, k, sc, f) for k, _, sc, f in COLUMNS]
+        rows.append([n] + [shown(k, r.metrics.get(k)) for k in COLUMNS]
                     + [f"{cs['median']:.0f}/{cs['p99']:.0f}" if cs["median"] is not None else "—"])
     widths = [max(len(str(x)) for x in col) for col in zip(head, *rows, strict=True)]
     for row in (head, *rows):
@@ -88,6 +83,6 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("compare", help="run every strategy and baseline on a scenario; table and figures")
     add_scenario_args(p)
     p.add_argument("--out", metavar="DIR", help="write the comparison figures (PNG) into DIR")
-    p.add_argument("--controllers", metavar="A,B,...", help=f"comma-separated (default: {','.join(DEFAULT_SET)})")
+    p.add_argument("--controllers", metavar="A,B,...", help="comma-separated (default: the paper's strategies and the baselines)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=cmd_compare)
