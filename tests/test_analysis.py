@@ -15,6 +15,7 @@ from test_recording_support import write_sim_recording
 from absorber_ros.analysis import analyze_file
 from absorber_ros.cli import main
 from absorber_ros.recording import load
+from absorber_ros.summary import shown
 from absorber_ros.topics import NS
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -59,7 +60,7 @@ def test_analyze_writes_figures_and_report(recorded, tmp_path, capsys):
         png = tmp_path / f"{name}.png"
         assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 10_000
     page = (tmp_path / "report.html").read_text()
-    assert page.count("data:image/png;base64,") == 5 and f"{live['peak_deceleration']:.4g}" in page
+    assert page.count("data:image/png;base64,") == 5 and shown("peak_deceleration", live["peak_deceleration"]) in page
     assert json.loads((tmp_path / "summary.json").read_text())["steps"] == live["steps"]
 
 
