@@ -27,6 +27,7 @@ from ..recording import ForeignMcapError, McapError, Recording, open_recording
 from ..recording.errors import DecodeError
 from ..recording.recover import RECOVERED_METADATA
 from ..sim import CONTROL_COLUMNS, SAMPLE_COLUMNS, TRUTH_COLUMNS, Trace, summarize
+from ..summary import RunSummary
 from ..topics import NS, SIGNAL_FIELDS, TOPICS, TRUTH_FIELDS, celsius_to_kelvin
 
 TRUTH = f"{NS}/truth"
@@ -67,6 +68,11 @@ class Reconstruction:
     notes: list[str] = field(default_factory=list)
     live_summary: dict[str, Any] | None = None
     extra: dict[str, np.ndarray] = field(default_factory=dict)
+
+    @property
+    def run_summary(self) -> RunSummary | None:
+        """The summary as the same type every run ends in (`absorber_ros.summary.RunSummary`)."""
+        return RunSummary.from_dict(self.summary) if self.summary is not None else None
 
     @property
     def partial(self) -> bool:
