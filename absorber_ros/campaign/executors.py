@@ -1,0 +1,141 @@
+"""Where batches of runs execute: in this process, a local process pool, or a Dask distributed cluster.
+
+Each executor takes an iterator of batches and yields each batch's rows as the batch finishes (in
+completion order), keeping only a bounded number of batches in flight so that a 100 000-run
+campaign never materialises in the parent.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import os
+from collections.abc import Iterable, Iterator
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from typing import Any
+
+from .spec import CampaignError
+from .worker import TaskRun, run_batch
+
+Batch = list[TaskRun]
+Rows = list[dict[str, Any]]
+
+
+def _warm() -> None:
+    """Pool initializer: load the compiled kernel once per worker, before the first task."""
+    from ..params import load_scenario
+    from ..physics import Plant
+
+    Plant(load_scenario("default")).warm_up()
+
+
+class InlineExecutor:
+    """Runs every batch in the calling process (``--workers 0``: debugging, profiling)."""
+
+    workers = 1
+    name = "inline"
+
+    def map(self, base_data: dict[str, Any], batches: Iterable[Batch]) -> Iterator[Rows]:
+        for b in batches:
+            yield run_batch(base_data, b)
+
+    def close(self) -> None:
+        pass
+
+
+class LocalPool:
+    """A process pool over this machine's cores (the default; nothing to start)."""
+
+    name = "local"
+
+    def __init__(self, workers: int | None = None) -> None:
+        self.workers = workers or os.cpu_count() or 1
+        ctx = multiprocessing.get_context("forkserver")
+        ctx.set_forkserver_preload(["absorber_ros.campaign.worker", "absorber_ros.sim", "absorber_ros.tuning"])
+        self.pool = ProcessPoolExecutor(self.workers, mp_context=ctx, initializer=_warm)
+
+    def map(self, base_data: dict[str, Any], batches: Iterable[Batch]) -> Iterator[Rows]:
+        window = 2 * self.workers + 1
+        it = iter(batches)
+        pending: set[Future[Rows]] = set()
+        try:
+            while True:
+                while len(pending) < window:
+                    b = next(it, None)
+                    if b is None:
+                        break
+                    pending.add(self.pool.submit(run_batch, base_data, b))
+                if not pending:
+                    return
+                done, pending = wait(pending, return_when=FIRST_COMPLETED)
+                for f in done:
+                    yield f.result()
+        finally:
+            for f in pending:
+                f.cancel()
+
+    def close(self) -> None:
+        self.pool.shutdown(wait=True, cancel_futures=True)
+
+
+class DaskExecutor:
+    """Batches as tasks on a Dask distributed cluster (``--scheduler tcp://HOST:PORT``), or on `client`.
+
+    Workers need only ``pip install absorber_ros`` (no ROS). The base scenario is sent to every
+    worker once; each task carries its batch's run keys and returns the batch's rows.
+    """
+
+    name = "dask"
+
+    def __init__(self, address: str | None = None, client: Any = None, timeout: float = 10.0) -> None:
+        try:
+            from distributed import Client
+        except ImportError as exc:  # pragma: no cover - the `campaign` extra installs it
+            raise CampaignError("--scheduler", "needs dask[distributed]: pip install 'absorber_ros[campaign]'") from exc
+        self._own = client is None
+        if client is None:
+            try:
+                client = Client(address, timeout=timeout)
+            except (OSError, TimeoutError) as exc:
+                raise CampaignError("--scheduler", f"cannot reach a Dask scheduler at {address!r}: {exc}") from exc
+        self.client = client
+        self.workers = max(1, sum(client.nthreads().values()))
+
+    def map(self, base_data: dict[str, Any], batches: Iterable[Batch]) -> Iterator[Rows]:
+        from distributed import as_completed
+
+        base = self.client.scatter(base_data, broadcast=True)
+        window = 2 * max(1, sum(self.client.nthreads().values())) + 1
+        it = iter(batches)
+        ac = as_completed()
+        n = 0
+        for b in it:
+            ac.add(self.client.submit(run_batch, base, b, pure=False))
+            n += 1
+            if n >= window:
+                break
+        try:
+            for fut in ac:
+                rows = fut.result()
+                fut.release()
+                yield rows
+                b = next(it, None)
+                if b is not None:
+                    ac.add(self.client.submit(run_batch, base, b, pure=False))
+        finally:
+            for f in list(ac.futures):
+                f.cancel()
+
+    def close(self) -> None:
+        if self._own:
+            self.client.close()
+
+
+def make_executor(workers: int | None, scheduler: str | None, client: Any = None) -> Any:
+    """Dask if a scheduler (or client) is given, inline for ``workers == 0``, else the local pool."""
+    if client is not None or scheduler:
+        return DaskExecutor(scheduler, client)
+    if workers is not None and workers < 0:
+        raise CampaignError("--workers", f"must be >= 0 (0 runs in this process), got {workers}")
+    if workers == 0:
+        return InlineExecutor()
+    return LocalPool(workers)

@@ -1,0 +1,66 @@
+"""`run_campaign`: expand a spec, skip what a resumed directory already holds, run the rest, write the table."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+from .executors import Batch, make_executor
+from .progress import Progress
+from .spec import MAX_RUNS, CampaignError, CampaignSpec, stable_hash
+from .store import ResultStore
+from .worker import TaskRun
+
+
+def task_runs(spec: CampaignSpec) -> Iterator[TaskRun]:
+    """Every run as (index, hash, overrides, strategy); the hash keys the resolved scenario (base content,
+    overrides, seed) and the strategy, so it is the same for the same run in any later sweep."""
+    base = stable_hash(spec.base_data)
+    for r in spec.runs():
+        ov = r.overrides()
+        yield r.index, stable_hash({"base": base, "set": ov, "strategy": r.strategy}), ov, r.strategy
+
+
+def batches(runs: Iterator[TaskRun], size: int, skip: set[str]) -> Iterator[Batch]:
+    b: Batch = []
+    for r in runs:
+        if r[1] in skip:
+            continue
+        b.append(r)
+        if len(b) >= size:
+            yield b
+            b = []
+    if b:
+        yield b
+
+
+def run_campaign(spec: CampaignSpec, out: str | Path, *, workers: int | None = None, scheduler: str | None = None,
+                 client: Any = None, resume: bool = False, quiet: bool = True, yes: bool = False,
+                 report: bool = False) -> Any:
+    """Run `spec` into `out`; returns the results as a pyarrow.Table (``.to_pandas()``, ``polars.from_arrow``).
+
+    `workers`: local pool size (default: all cores; 0 = in this process). `scheduler` (or the spec's
+    `scheduler:`) or a `distributed.Client` sends the batches to a Dask cluster instead.
+    """
+    n = spec.n_runs
+    if n > MAX_RUNS and not yes:
+        raise CampaignError("campaign", f"{n} runs is more than {MAX_RUNS}; pass --yes (yes=True) to run it anyway")
+    store = ResultStore(out, spec, resume)
+    done = store.done_hashes() if resume else set()
+    progress = Progress(n, len(done), quiet=quiet)
+    executor = make_executor(workers, scheduler or spec.scheduler, client)
+    try:
+        for rows in executor.map(spec.base_data, batches(task_runs(spec), spec.batch_size, done)):
+            store.append(rows)
+            progress.update(rows)
+    finally:
+        executor.close()
+        store.close()
+        progress.close()
+    table = store.finish()
+    if report:
+        from .report import write_report
+
+        write_report(out)
+    return table

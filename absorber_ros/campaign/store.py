@@ -1,0 +1,189 @@
+"""A campaign's results directory: the spec, an append-only journal, and the tables.
+
+``DIR/campaign.yaml``  the resolved spec, its fingerprint, the base scenario and the package version;
+``DIR/journal.jsonl``  one JSON row per finished run, flushed after every finished task (a killed
+                       campaign loses only the runs in flight; a torn last line is ignored);
+``DIR/results.parquet`` and ``DIR/results.csv``  the table, sorted by run, one row per run hash,
+                       written when a sweep ends (and by `read_results` from the journal otherwise).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from collections.abc import Iterable, Iterator
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from .. import __version__
+from .spec import CampaignError, CampaignSpec
+
+SPEC_FILE = "campaign.yaml"
+JOURNAL = "journal.jsonl"
+PARQUET = "results.parquet"
+CSV = "results.csv"
+CHUNK_ROWS = 20_000
+"""Rows converted to Arrow at a time when the journal becomes a table (bounds the parent's memory)."""
+
+
+def _pa() -> Any:
+    try:
+        import pyarrow
+    except ImportError as exc:  # pragma: no cover - the `campaign` extra installs it
+        raise CampaignError("", "campaign results need pyarrow: pip install 'absorber_ros[campaign]'") from exc
+    return pyarrow
+
+
+class ResultStore:
+    """Open (or create) a results directory for `spec`; refuses one that holds a different campaign."""
+
+    def __init__(self, out: str | Path, spec: CampaignSpec, resume: bool) -> None:
+        self.dir = Path(out)
+        self.spec = spec
+        meta = self.dir / SPEC_FILE
+        fp = spec.fingerprint()
+        if meta.is_file():
+            try:
+                old = yaml.safe_load(meta.read_text()) or {}
+            except yaml.YAMLError:
+                old = {}
+            if old.get("fingerprint") != fp:
+                raise CampaignError("--out", f"{self.dir} holds a different campaign ({old.get('name', '?')!r}, "
+                                             f"fingerprint {old.get('fingerprint')}); choose another directory")
+            if not resume and self.journal_rows() > 0:
+                raise CampaignError("--out", f"{self.dir} already holds results of this campaign; pass --resume "
+                                             "to continue it, or remove the directory to start over")
+        elif self.dir.exists() and any(self.dir.iterdir()) and not resume:
+            raise CampaignError("--out", f"{self.dir} is not empty and holds no campaign; choose another directory")
+        self.dir.mkdir(parents=True, exist_ok=True)
+        doc = {"name": spec.name, "fingerprint": fp, "version": __version__, "runs": spec.n_runs,
+               "campaign": spec.resolved(), "base_scenario": spec.base_data}
+        tmp = meta.with_suffix(".tmp")
+        tmp.write_text(yaml.safe_dump(doc, sort_keys=False))
+        os.replace(tmp, meta)
+        self._fh = None
+
+    @property
+    def journal(self) -> Path:
+        return self.dir / JOURNAL
+
+    def journal_rows(self) -> int:
+        return sum(1 for _ in iter_journal(self.dir))
+
+    def done_hashes(self) -> set[str]:
+        return {r["hash"] for r in iter_journal(self.dir)}
+
+    def append(self, rows: Iterable[dict[str, Any]]) -> None:
+        """Append finished rows and flush them to disk."""
+        if self._fh is None:
+            self._trim_torn_line()
+            self._fh = open(self.journal, "a")  # noqa: SIM115 - closed in close()
+        self._fh.write("".join(json.dumps(r, allow_nan=False) + "\n" for r in rows))
+        self._fh.flush()
+        os.fsync(self._fh.fileno())
+
+    def _trim_torn_line(self) -> None:
+        """A SIGKILL during a write can leave a partial last line: cut it before appending."""
+        p = self.journal
+        if not p.is_file() or p.stat().st_size == 0:
+            return
+        with open(p, "rb+") as fh:
+            data = fh.read()
+            if not data.endswith(b"\n"):
+                fh.truncate(data.rfind(b"\n") + 1)
+
+    def close(self) -> None:
+        if self._fh is not None:
+            self._fh.close()
+            self._fh = None
+
+    def finish(self) -> Any:
+        """Write results.parquet and results.csv from the journal; returns the table."""
+        self.close()
+        table = journal_table(self.dir)
+        pa = _pa()
+        import pyarrow.csv as pacsv
+        import pyarrow.parquet as pq
+
+        tmp = self.dir / (PARQUET + ".tmp")
+        pq.write_table(table, tmp)
+        os.replace(tmp, self.dir / PARQUET)
+        tmp = self.dir / (CSV + ".tmp")
+        pacsv.write_csv(table, tmp)
+        os.replace(tmp, self.dir / CSV)
+        del pa
+        return table
+
+
+def iter_journal(out: str | Path) -> Iterator[dict[str, Any]]:
+    """The journal's rows; a torn last line (killed mid-write) is skipped."""
+    p = Path(out) / JOURNAL
+    if not p.is_file():
+        return
+    with open(p) as fh:
+        for line in fh:
+            if not line.endswith("\n"):
+                return
+            yield json.loads(line)
+
+
+LEADING = ("run", "hash")
+TRAILING = ("tuned_area", "wall_s", "error")
+
+
+def journal_table(out: str | Path) -> Any:
+    """The journal as one Arrow table: one row per run hash (the first), sorted by run index."""
+    pa = _pa()
+    tables = []
+    seen: set[str] = set()
+    chunk: list[dict[str, Any]] = []
+    order: dict[str, None] = {}
+    for row in iter_journal(out):
+        if row["hash"] in seen:
+            continue
+        seen.add(row["hash"])
+        for k in row:
+            order.setdefault(k, None)
+        chunk.append(row)
+        if len(chunk) >= CHUNK_ROWS:
+            tables.append(pa.Table.from_pylist(chunk))
+            chunk = []
+    if chunk or not tables:
+        tables.append(pa.Table.from_pylist(chunk))
+    cols = [k for k in order if k not in TRAILING] + [k for k in TRAILING if k in order]
+    full = []
+    for t in tables:
+        missing = [c for c in cols if c not in t.column_names]
+        for c in missing:
+            t = t.append_column(c, pa.nulls(t.num_rows))
+        full.append(t.select(cols))
+    table = pa.concat_tables(full, promote_options="permissive") if len(full) > 1 else full[0]
+    if table.num_rows and "run" in table.column_names:
+        table = table.sort_by("run")
+    return table
+
+
+def read_results(out: str | Path) -> Any:
+    """A results directory's table (pyarrow.Table; `.to_pandas()`, `polars.from_arrow(...)`).
+
+    Reads results.parquet when the sweep finished, else the journal of a killed or running one."""
+    d = Path(out)
+    if not (d / SPEC_FILE).is_file():
+        raise CampaignError("DIR", f"{d} holds no campaign ({SPEC_FILE} is missing)")
+    pq_path = d / PARQUET
+    j = d / JOURNAL
+    if pq_path.is_file() and (not j.is_file() or pq_path.stat().st_mtime >= j.stat().st_mtime):
+        import pyarrow.parquet as pq
+
+        return pq.read_table(pq_path)
+    return journal_table(d)
+
+
+def read_spec_doc(out: str | Path) -> dict[str, Any]:
+    """``DIR/campaign.yaml`` as a mapping."""
+    p = Path(out) / SPEC_FILE
+    if not p.is_file():
+        raise CampaignError("DIR", f"{Path(out)} holds no campaign ({SPEC_FILE} is missing)")
+    return yaml.safe_load(p.read_text()) or {}

@@ -1,0 +1,70 @@
+"""What a worker does with a batch of runs: build each scenario, run `simulate`, flatten to a row.
+
+Runs in any process (the local pool, a Dask worker, or the caller's); needs no ROS. A run that
+raises becomes a row with its `error` text and no results.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+from typing import Any
+
+from ..metrics import json_clean
+from .spec import PASSIVE_TUNED, scenario_for
+
+TaskRun = tuple[int, str, dict[str, Any], str]
+"""(run index, run hash, scenario overrides incl. the seed, strategy): one run as a task carries it."""
+
+
+def flatten_summary(m: dict[str, Any]) -> dict[str, Any]:
+    """The one place a run's summary becomes row columns: nested dicts as ``key.sub``, NaN as None."""
+    out: dict[str, Any] = {}
+    for k, v in m.items():
+        if isinstance(v, dict):
+            for kk, vv in v.items():
+                out[f"{k}.{kk}"] = vv
+        else:
+            out[k] = v
+    return json_clean(out)
+
+
+def meta_columns(index: int, h: str, overrides: dict[str, Any], strategy: str) -> dict[str, Any]:
+    """The leading columns of a row: run index, hash, swept values, strategy, seed."""
+    row: dict[str, Any] = {"run": index, "hash": h}
+    row.update({k: v for k, v in overrides.items() if k != "control.seed"})
+    row["strategy"] = strategy
+    row["seed"] = overrides.get("control.seed")
+    return row
+
+
+def run_one(base_data: dict[str, Any], run: TaskRun) -> dict[str, Any]:
+    """One run as a row: meta columns, every summary key, `tuned_area`, `wall_s`, `error`."""
+    from ..sim import simulate
+    from ..tuning import tune_passive
+
+    index, h, overrides, strategy = run
+    row = meta_columns(index, h, overrides, strategy)
+    t0 = time.perf_counter()
+    try:
+        s = scenario_for(base_data, overrides)
+        row["seed"] = s.control.seed
+        tuned = None
+        if strategy == PASSIVE_TUNED:
+            tuned = tune_passive(s).area
+            s = scenario_for(base_data, {**overrides, "passive.area": tuned})
+            res = simulate(s, "passive")
+        else:
+            res = simulate(s, strategy)
+        row.update(flatten_summary(res.metrics))
+        row["tuned_area"] = tuned
+        row["error"] = None
+    except Exception as exc:  # noqa: BLE001 - a failing run is a result, the campaign goes on
+        row["error"] = f"{type(exc).__name__}: {exc}"
+    row["wall_s"] = time.perf_counter() - t0
+    return row
+
+
+def run_batch(base_data: dict[str, Any], runs: Sequence[TaskRun]) -> list[dict[str, Any]]:
+    """A task: the rows of a batch of runs, in order."""
+    return [run_one(base_data, r) for r in runs]
