@@ -1,0 +1,238 @@
+"""`absorber sweep-report DIR`: heatmaps over two axes per strategy, the worst runs, one HTML page.
+
+Every cell pools the runs at its (x, y): the other axes and the seeds. A cell is hatched when any
+of its runs has no reachable feasible optimum (`feasible` false) and marked ``×`` when any
+bottomed. With more than one run per cell the p95 maps are drawn next to the medians.
+"""
+
+from __future__ import annotations
+
+import base64
+import html
+import json
+import math
+import os
+import shlex
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .spec import PASSIVE_TUNED, CampaignError
+from .store import read_results, read_spec_doc
+
+os.environ.setdefault("MPLBACKEND", "Agg")
+
+MAPS = (
+    ("optimality_ratio", "optimality ratio (peak / feasible optimum)", 1.0),
+    ("max_displacement", "max displacement (mm)", 1e3),
+    ("valve_total_variation", "valve total variation (mm²)", 1e6),
+)
+"""The mapped summary keys, their label and the display scale."""
+STATS = {"median": lambda a: float(np.median(a)), "p95": lambda a: float(np.percentile(a, 95))}
+N_WORST = 20
+
+
+def _column(table: Any, name: str) -> list[Any]:
+    return table.column(name).to_pylist() if name in table.column_names else [None] * table.num_rows
+
+
+def cell_grid(table: Any, metric: str, x: str, y: str | None, xs: list[Any], ys: list[Any], strategy: str,
+              stat: str = "median") -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(values, infeasible, bottomed), each of shape (len(ys), len(xs)); NaN where a cell has no result."""
+    ny = max(len(ys), 1)
+    vals: list[list[list[float]]] = [[[] for _ in xs] for _ in range(ny)]
+    infeasible = np.zeros((ny, len(xs)), dtype=bool)
+    bottomed = np.zeros((ny, len(xs)), dtype=bool)
+    xi = {_key(v): i for i, v in enumerate(xs)}
+    yi = {_key(v): i for i, v in enumerate(ys)}
+    cols = zip(_column(table, "strategy"), _column(table, x), _column(table, y) if y else [None] * table.num_rows,
+               _column(table, metric), _column(table, "feasible"), _column(table, "bottomed"), strict=True)
+    for st, xv, yv, m, feas, bot in cols:
+        if st != strategy:
+            continue
+        i, j = (yi.get(_key(yv)) if y else 0), xi.get(_key(xv))
+        if i is None or j is None:
+            continue
+        if isinstance(m, (int, float)) and not isinstance(m, bool) and math.isfinite(m):
+            vals[i][j].append(float(m))
+        infeasible[i, j] |= feas is False
+        bottomed[i, j] |= bot is True
+    f = STATS[stat]
+    grid = np.array([[f(np.array(c)) if c else math.nan for c in row] for row in vals], dtype=float)
+    return grid, infeasible, bottomed
+
+
+def _key(v: Any) -> Any:
+    return json.dumps(v, sort_keys=True) if isinstance(v, (list, dict)) else v
+
+
+def _label(v: Any) -> str:
+    return f"{v:.4g}" if isinstance(v, float) else str(v)
+
+
+def heatmap_figure(table: Any, metric: str, label: str, scale: float, x: str, y: str | None, xs: list[Any],
+                   ys: list[Any], strategies: list[str], stat: str) -> Any:
+    """One figure: a heatmap per strategy on a shared colour scale."""
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+
+    n = len(strategies)
+    ncols = min(n, 4)
+    nrows = math.ceil(n / ncols)
+    fig, axes = plt.subplots(nrows, ncols, figsize=(3.3 * ncols + 1.2, 2.7 * nrows + 0.9), squeeze=False)
+    grids = [cell_grid(table, metric, x, y, xs, ys, s, stat) for s in strategies]
+    finite = np.concatenate([g[0][np.isfinite(g[0])] for g in grids] + [np.zeros(0)]) * scale
+    vmin, vmax = (float(finite.min()), float(finite.max())) if finite.size else (0.0, 1.0)
+    if metric == "optimality_ratio" and finite.size:
+        vmin, vmax = max(1.0, vmin) if vmin >= 1.0 else vmin, min(vmax, float(np.percentile(finite, 90)))
+        vmax = max(vmax, vmin + 1e-6)
+    im = None
+    for k, (s, (grid, infeas, bot)) in enumerate(zip(strategies, grids, strict=True)):
+        ax = axes[k // ncols][k % ncols]
+        im = ax.imshow(grid * scale, origin="lower", aspect="auto", cmap="viridis", vmin=vmin, vmax=vmax,
+                       interpolation="nearest")
+        for i, j in zip(*np.nonzero(infeas), strict=True):
+            ax.add_patch(matplotlib.patches.Rectangle((j - 0.5, i - 0.5), 1, 1, fill=False, hatch="///",
+                                                      edgecolor="white", linewidth=0))
+        for i, j in zip(*np.nonzero(bot), strict=True):
+            ax.text(j, i, "×", ha="center", va="center", color="red", fontsize=9, fontweight="bold")
+        ax.set_title(s, fontsize=9)
+        step_x = max(1, len(xs) // 6)
+        ax.set_xticks(range(0, len(xs), step_x), [_label(v) for v in xs[::step_x]], fontsize=7)
+        if y:
+            step_y = max(1, len(ys) // 6)
+            ax.set_yticks(range(0, len(ys), step_y), [_label(v) for v in ys[::step_y]], fontsize=7)
+        else:
+            ax.set_yticks([])
+        if k // ncols == nrows - 1:
+            ax.set_xlabel(x, fontsize=8)
+        if k % ncols == 0 and y:
+            ax.set_ylabel(y, fontsize=8)
+    for k in range(n, nrows * ncols):
+        axes[k // ncols][k % ncols].set_visible(False)
+    fig.subplots_adjust(left=0.07, right=0.88, bottom=0.12 if nrows == 1 else 0.08, top=0.86 if nrows == 1 else 0.9,
+                        wspace=0.3, hspace=0.45)
+    if im is not None:
+        cax = fig.add_axes((0.9, 0.15, 0.015, 0.7))
+        fig.colorbar(im, cax=cax)
+    fig.suptitle(f"{label}, {stat} per cell   (hatched: infeasible optimum, ×: bottomed)", fontsize=10)
+    return fig
+
+
+def _arg(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if v is None:
+        return "null"
+    if isinstance(v, float):
+        return repr(v)
+    if isinstance(v, (list, dict)):
+        return json.dumps(v)
+    return str(v)
+
+
+def sim_command(doc: dict[str, Any], row: dict[str, Any]) -> str:
+    """The `absorber sim` command that reproduces one row exactly."""
+    spec = doc["campaign"]
+    sets = dict(spec.get("set") or {})
+    sets.update({k: row[k] for k in spec.get("axes", {}) if k in row})
+    if spec.get("seeds") is not None and row.get("seed") is not None:
+        sets["control.seed"] = row["seed"]
+    strategy = row["strategy"]
+    if strategy == PASSIVE_TUNED:
+        strategy = "passive"
+        sets["passive.area"] = row.get("tuned_area")
+    parts = ["absorber", "sim", "--scenario", spec["base"]]
+    for k, v in sets.items():
+        parts += ["--set", f"{k}={_arg(v)}"]
+    parts += ["--controller", strategy, "--json"]
+    return shlex.join(parts)
+
+
+def worst_runs(table: Any, doc: dict[str, Any], n: int = N_WORST) -> list[dict[str, Any]]:
+    """The `n` rows with the highest optimality ratio, each with its `command`."""
+    ratio = _column(table, "optimality_ratio")
+    idx = [i for i, r in enumerate(ratio) if isinstance(r, (int, float)) and math.isfinite(r)]
+    idx.sort(key=lambda i: -ratio[i])
+    rows = table.take(idx[:n]).to_pylist() if idx else []
+    for r in rows:
+        r["command"] = sim_command(doc, r)
+    return rows
+
+
+def write_report(out: str | Path, x: str | None = None, y: str | None = None) -> dict[str, Any]:
+    """PNG maps and ``DIR/report.html``; returns ``{"html": path, "figures": {name: path}}``."""
+    d = Path(out)
+    doc = read_spec_doc(d)
+    table = read_results(d)
+    spec = doc["campaign"]
+    axes: dict[str, list[Any]] = spec.get("axes") or {}
+    names = list(axes)
+    for opt, v in (("--x", x), ("--y", y)):
+        if v is not None and v not in axes:
+            raise CampaignError(opt, f"{v!r} is not an axis of this campaign; axes: {', '.join(names) or '(none)'}")
+    x = x or (names[0] if names else None)
+    y = y or next((k for k in names if k != x), None)
+    strategies = [s for s in spec["strategies"] if s in set(_column(table, "strategy"))]
+    figures: dict[str, Path] = {}
+    if x is not None and table.num_rows and strategies:
+        import matplotlib.pyplot as plt
+
+        per_cell = table.num_rows / max(1, len(axes[x]) * (len(axes[y]) if y else 1) * len(strategies))
+        stats = ["median", "p95"] if per_cell > 1.0 else ["median"]
+        for metric, label, scale in MAPS:
+            for stat in stats:
+                fig = heatmap_figure(table, metric, label, scale, x, y, axes[x], axes[y] if y else [], strategies,
+                                     stat)
+                p = d / f"map_{metric}_{stat}.png"
+                fig.savefig(p, dpi=90)
+                plt.close(fig)
+                figures[f"{metric} ({stat})"] = p
+    worst = worst_runs(table, doc)
+    errors = [(r, e) for r, e in zip(_column(table, "run"), _column(table, "error"), strict=True) if e]
+    page = _html(doc, table, x, y, figures, worst, errors)
+    path = d / "report.html"
+    path.write_text(page, encoding="utf-8")
+    return {"html": path, "figures": figures, "x": x, "y": y}
+
+
+def _html(doc: dict[str, Any], table: Any, x: str | None, y: str | None, figures: dict[str, Path],
+          worst: list[dict[str, Any]], errors: list[tuple[Any, str]]) -> str:
+    spec = doc["campaign"]
+    esc = html.escape
+    axes = "".join(f"<tr><td><code>{esc(k)}</code></td><td>{len(v)}</td><td>{esc(', '.join(_label(a) for a in v[:8]))}"
+                   f"{' …' if len(v) > 8 else ''}</td></tr>" for k, v in (spec.get("axes") or {}).items())
+    imgs = "".join(
+        f'<figure><img alt="{esc(n)}" src="data:image/png;base64,{base64.b64encode(p.read_bytes()).decode()}">'
+        f"<figcaption>{esc(n)}</figcaption></figure>" for n, p in figures.items())
+    axis_cols = [k for k in (spec.get("axes") or {})]
+    head = "".join(f"<th>{esc(h)}</th>" for h in ["run", *axis_cols, "strategy", "seed", "ratio", "bottomed",
+                                                   "command"])
+    body = "".join(
+        "<tr>" + "".join(f"<td>{esc(_label(r.get(c)))}</td>" for c in ["run", *axis_cols, "strategy", "seed"])
+        + f"<td>{r['optimality_ratio']:.4f}</td><td>{r.get('bottomed')}</td>"
+        f"<td><code>{esc(r['command'])}</code></td></tr>" for r in worst)
+    err = ""
+    if errors:
+        items = "".join(f"<li>run {esc(str(r))}: {esc(e)}</li>" for r, e in errors[:20])
+        err = f"<h2>Errors ({len(errors)} runs)</h2><ul>{items}</ul>"
+    pooled = ", ".join(k for k in axis_cols if k not in (x, y)) or "none"
+    return f"""<!doctype html><html><head><meta charset="utf-8"><title>absorber sweep — {esc(doc.get('name', ''))}</title>
+<style>body{{font-family:sans-serif;max-width:1400px;margin:1em auto;color:#222}}
+table{{border-collapse:collapse;margin:.5em 0}}td,th{{border:1px solid #ccc;padding:2px 6px;font-size:12px}}
+figure{{margin:4px}}img{{max-width:1350px}}code{{font-size:11px}}</style></head><body>
+<h1>Campaign {esc(str(doc.get('name', '')))}</h1>
+<p>{esc(str(spec.get('description') or ''))}</p>
+<p>{table.num_rows} of {doc.get('runs')} runs, {len(errors)} errors; base <code>{esc(spec['base'])}</code>;
+strategies {esc(', '.join(spec['strategies']))}; seeds {esc(str(spec.get('seeds')))}; absorber_ros {esc(str(doc.get('version')))}.</p>
+<table><tr><th>axis</th><th>values</th><th></th></tr>{axes}</table>
+<h2>Maps: x = <code>{esc(str(x))}</code>, y = <code>{esc(str(y))}</code></h2>
+<p>Each cell pools the runs at its (x, y): other axes ({esc(pooled)}) and seeds.</p>
+{imgs}
+<h2>The {len(worst)} worst runs (highest optimality ratio)</h2>
+<table><tr>{head}</tr>{body}</table>
+{err}
+</body></html>"""
