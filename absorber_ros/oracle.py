@@ -10,7 +10,9 @@ included), integrated by SciPy to tight tolerance with an event at the KOC cross
 from __future__ import annotations
 
 import math
+from collections import OrderedDict
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from scipy.integrate import solve_ivp
@@ -35,8 +37,34 @@ class OracleResult:
     note: str
 
 
+CACHE_SIZE = 1024
+_cache: OrderedDict[Any, OracleResult] = OrderedDict()
+
+
+def truth_key(s: Scenario) -> tuple[Any, ...]:
+    """What the feasible optimum depends on: the truth's physics and the run's length, not the
+    sensors, seed, strategy, controller settings or passive area."""
+    return (s.gas, s.rig, s.impact, s.disturbance, s.valve, s.leakage, s.heat, s.control.duration_max)
+
+
 def feasible_optimum(s: Scenario) -> OracleResult:
-    """Plateau deceleration of 'closed valve until the KOC level, then constant force to u = d'."""
+    """Plateau deceleration of 'closed valve until the KOC level, then constant force to u = d'.
+
+    Cached per `truth_key` (the last `CACHE_SIZE` scenarios): a campaign runs every strategy and
+    seed of a scenario, and the result is a frozen object."""
+    key = truth_key(s)
+    hit = _cache.get(key)
+    if hit is not None:
+        _cache.move_to_end(key)
+        return hit
+    res = _solve(s)
+    _cache[key] = res
+    if len(_cache) > CACHE_SIZE:
+        _cache.popitem(last=False)
+    return res
+
+
+def _solve(s: Scenario) -> OracleResult:
     model = FullModel(s)
     d, M = s.rig.stroke, s.impact.mass
     lo = s.valve.area_min

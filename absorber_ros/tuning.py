@@ -2,10 +2,18 @@
 
 from __future__ import annotations
 
+import math
+from collections import OrderedDict
 from dataclasses import dataclass, replace
+from typing import Any
+
+import numpy as np
 
 from .control.base import ControllerConfig, PassiveController
+from .metrics import STOP_VELOCITY_FRACTION
 from .params import Scenario
+from .physics.model import X_V
+from .physics.plant import Plant
 from .sim import run_loop, summarize
 
 
@@ -27,25 +35,92 @@ def _peak(s: Scenario, area: float) -> tuple[float, bool, dict]:
     return float(m["peak_deceleration"]), ok, m
 
 
+def fast_path(s: Scenario) -> bool:
+    """Whether `_admissible` reproduces `_peak`'s verdict bit for bit: a time-invariant truth (no pulses,
+    second impact, leakage or user force law) and no dead time; an impact after the first step, or an
+    ideal actuator (at t = 0 the valve would start from Av_min)."""
+    p = Plant(s)
+    lk = s.leakage
+    return (not s.impact.pulses and s.impact.second is None and lk.area_between == 0.0 and lk.area_atmosphere == 0.0
+            and not s.disturbance.custom and p.dead_steps <= 0.0
+            and (p.impact_step >= 1 or s.valve.actuator.model == "ideal"))
+
+
+def _admissible(plant: Plant, area: float, buf: np.ndarray) -> bool:
+    """`_peak(s, area)[1]` in one kernel call: the closed loop's run length, stop and end-stop rules on
+    the same arithmetic (ideal sensors, constant area)."""
+    s = plant.s
+    area = min(max(area, plant.lo), plant.hi)
+    x = plant.model.initial_state()
+    x[X_V] = s.impact.velocity
+    v_stop = STOP_VELOCITY_FRACTION * s.impact.velocity
+    plant.model.arm()
+    n = plant.K.run_until_stop_k(x, area, buf.shape[0], int(round(s.control.post_stop / plant.dt)), v_stop,
+                                 plant.n_sub, plant.h, s.impact.mass, plant.dt, plant.P, buf)
+    rows = buf[:n]
+    stopped = np.nonzero(rows[:, 1] <= v_stop)[0]
+    if stopped.size == 0 or bool(rows[:, 3].any()):
+        return False
+    return bool(rows[int(stopped[0]), 0] <= s.rig.stroke)
+
+
+CACHE_SIZE = 256
+_cache: OrderedDict[Any, tuple[float, int]] = OrderedDict()
+
+
+def _ideal(s: Scenario) -> Scenario:
+    return replace(s, sensors=type(s.sensors)(), control=replace(s.control, seed=0))
+
+
+def tuned_area(s: Scenario, tol: float = 1e-9) -> float:
+    """`tune_passive(s, tol).area` without the final scored run (what a campaign's `passive_tuned` needs)."""
+    return _bisect(_ideal(s), tol)[0]
+
+
 def tune_passive(s: Scenario, tol: float = 1e-9) -> PassiveTuning:
     """Bisection over [Av_min, Av_max] for the passive area with the lowest peak deceleration.
 
     A larger constant area lowers the peak until the object no longer stops within the stroke `d`,
-    so the optimum is the largest admissible area. Sensors play no part (ideal ones are used).
+    so the optimum is the largest admissible area. Sensors play no part (ideal ones are used, so
+    the seed does not either): the area is cached per scenario without its sensors and seed.
     """
-    s = replace(s, sensors=type(s.sensors)())
+    s = _ideal(s)
+    area, n = _bisect(s, tol)
+    peak, _, m = _peak(s, area)
+    return PassiveTuning(area, peak, float(m["optimality_ratio"]), n)
+
+
+def _bisect(s: Scenario, tol: float, fast: bool | None = None) -> tuple[float, int]:
+    """The largest admissible area (to `tol`) and the number of runs the search counts."""
+    key = (s, tol)
+    cached = fast is None
+    hit = _cache.get(key) if cached else None
+    if hit is not None:
+        _cache.move_to_end(key)
+        return hit
+    if fast is None:
+        fast = fast_path(s)
+    plant = Plant(s)
+    buf = np.empty((int(math.ceil(s.control.duration_max / s.control.step)), 4))
+
+    def ok(area: float) -> bool:
+        return _admissible(plant, area, buf) if fast else _peak(s, area)[1]
+
     a, b = s.valve.area_min, s.valve.area_max
-    peak, ok, m = _peak(s, b)
     n = 1
-    if not ok:
+    if not ok(b):
         while b - a > tol:
             mid = 0.5 * (a + b)
             n += 1
-            if _peak(s, mid)[1]:
+            if ok(mid):
                 a = mid
             else:
                 b = mid
-        peak, ok, m = _peak(s, a)
         n += 1
         b = a
-    return PassiveTuning(b, peak, float(m["optimality_ratio"]), n)
+    res = (b, n)
+    if cached:
+        _cache[key] = res
+        if len(_cache) > CACHE_SIZE:
+            _cache.popitem(last=False)
+    return res

@@ -41,7 +41,7 @@ def meta_columns(index: int, h: str, overrides: dict[str, Any], strategy: str) -
 def run_one(base_data: dict[str, Any], run: TaskRun) -> dict[str, Any]:
     """One run as a row: meta columns, every summary key, `tuned_area`, `wall_s`, `error`."""
     from ..sim import simulate
-    from ..tuning import tune_passive
+    from ..tuning import tuned_area
 
     index, h, overrides, strategy = run
     row = meta_columns(index, h, overrides, strategy)
@@ -51,7 +51,7 @@ def run_one(base_data: dict[str, Any], run: TaskRun) -> dict[str, Any]:
         row["seed"] = s.control.seed
         tuned = None
         if strategy == PASSIVE_TUNED:
-            tuned = tune_passive(s).area
+            tuned = tuned_area(s)
             s = scenario_for(base_data, {**overrides, "passive.area": tuned})
             res = simulate(s, "passive")
         else:

@@ -238,3 +238,30 @@ def run_schedule_k(x, area, schedule, n_sub, h, mass, t_first, dt, P, out):
         out[k, 8] = F_pneu + F_dist + F_stop
         out[k, 9] = F_ext
     return bottomed
+
+
+def run_until_stop_k(x, area, n_max, n_post, v_stop, n_sub, h, mass, dt, P, out):
+    """A constant-area run from the impact with the closed loop's length rule: stop at the first step
+    that ends with v <= v_stop, then `n_post` more steps, at most `n_max` steps. Writes (u, v, a, hit)
+    at the end of every step into `out` (hit: an end stop was touched in that step); returns the
+    number of steps. Same arithmetic as `run_schedule_k` (time-invariant scenarios only: no pulses,
+    second impact, leakage or user force law, whose clocks it does not reproduce bit for bit)."""
+    targets = np.empty(2 * n_sub + 1)
+    targets[:] = area
+    second = False
+    stop_at = -1
+    n = 0
+    for k in range(n_max):
+        t0 = k * dt
+        x, area, mass, second, hit = step_k(t0, x, area, targets, n_sub, h, mass, second, P)
+        F_pneu, F_dist, F_ext, F_stop, p1, p2, a = forces_k(t0 + dt, x, area, mass, False, P)
+        out[k, 0] = x[0]
+        out[k, 1] = x[1]
+        out[k, 2] = a
+        out[k, 3] = 1.0 if hit else 0.0
+        n = k + 1
+        if stop_at < 0 and x[1] <= v_stop:
+            stop_at = k
+        if stop_at >= 0 and k - stop_at >= n_post:
+            break
+    return n
