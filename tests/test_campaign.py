@@ -1,0 +1,254 @@
+"""Campaigns: spec validation, expansion, row equality with `absorber sim`, error rows, the report."""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import json
+import math
+import statistics
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import pytest
+
+pytest.importorskip("pyarrow")
+
+from absorber_ros import cli  # noqa: E402
+from absorber_ros.campaign import CampaignError, load_campaign, read_results, run_campaign  # noqa: E402
+from absorber_ros.campaign.report import cell_grid, sim_command, write_report  # noqa: E402
+from absorber_ros.campaign.runner import task_runs  # noqa: E402
+from absorber_ros.campaign.spec import MAX_RUNS, strategy_names  # noqa: E402
+from absorber_ros.campaign.store import read_spec_doc  # noqa: E402
+from absorber_ros.control import controller_names  # noqa: E402
+from absorber_ros.errors import ScenarioError  # noqa: E402
+
+ROOT = Path(__file__).resolve().parent.parent
+COARSE = "set: {control.step: 5.0e-4}\n"
+"""A coarse control step (77 steps per impact) keeps every campaign test at a few seconds."""
+TIMING = ("controller_step_us.median", "controller_step_us.p99", "controller_step_us.max", "wall_s")
+"""Measured wall times: the only columns that differ between two runs of the same campaign."""
+
+
+def write_spec(tmp_path: Path, body: str, name: str = "spec.yaml") -> Path:
+    p = tmp_path / name
+    p.write_text(textwrap.dedent(body))
+    return p
+
+
+def same_numbers(a: object, b: object, key: str) -> None:
+    if isinstance(a, float) and isinstance(b, float):
+        assert math.isclose(a, b, rel_tol=1e-12, abs_tol=1e-12), (key, a, b)
+    else:
+        assert a == b, (key, a, b)
+
+
+# ----------------------------------------------------------------------------- validation
+
+BAD_SPECS = [
+    ("colour: red\n", "`colour`: unknown key"),
+    ("axes: {impact.mas: [3.0]}\n", "`impact.mas`: unknown key"),
+    ("axes: {impact.mass: [3.0, -1.0]}\n", "`impact.mass`: -1 kg is out of range"),
+    ("axes: {impact.velocity: {linspace: [3, 6]}}\n", "`axes.impact.velocity.linspace`: expected [lo, hi, n]"),
+    ("axes: {impact.velocity: {logspace: [0, 6, 3]}}\n", "logspace needs lo > 0"),
+    ("axes: {impact.velocity: {linspace: [3, 6, 0]}}\n", "`axes.impact.velocity.linspace[2]`"),
+    ("axes: {impact.mass: []}\n", "`axes.impact.mass`: an axis needs at least one value"),
+    ("axes: {valve.area_max: [2.0e-5, 5.0e-6]}\n", "`passive.area`"),
+    ("axes: {impact.mass: [3.0, 4.0], impact.velocity: [3.0]}\nzip: [[impact.mass, impact.velocity]]\n",
+     "need the same number of values"),
+    ("axes: {impact.mass: [3.0]}\nzip: [[impact.mass, impact.speed]]\n", "'impact.speed' is not an axis"),
+    ("strategies: [assumed_kinematics, pid]\n", "`strategies[1]`: 'pid' is not one of"),
+    ("seeds: 0\n", "`seeds`: a count of seeds must be >= 1"),
+    ("seeds: [1, -2]\n", "`seeds[1]`"),
+    ("base: nowhere\n", "`scenario`: 'nowhere' is neither a file nor a known scenario"),
+    ("set: {impact.mass: 0.0}\n", "`impact.mass`: 0 kg is out of range"),
+    ("batch: 0\n", "`batch`"),
+]
+
+
+@pytest.mark.parametrize(("body", "message"), BAD_SPECS)
+def test_bad_spec_names_the_key(tmp_path: Path, body: str, message: str) -> None:
+    with pytest.raises((CampaignError, ScenarioError)) as exc:
+        load_campaign(write_spec(tmp_path, body))
+    assert message in str(exc.value)
+
+
+def test_bad_spec_exits_2_with_nothing_run_or_written(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    spec = write_spec(tmp_path, COARSE + "axes: {impact.mass: [3.0, 1.0e5]}\n")
+    out = tmp_path / "out"
+    assert cli.main(["sweep", str(spec), "--out", str(out), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert "absorber sweep: error: `impact.mass`: 100000 kg is out of range; allowed (0, 10000] kg" in err
+    assert not out.exists()
+    assert cli.main(["sweep", str(spec), "--out", str(out), "--set", "impact.velocity=-3"]) == 2
+    assert "`impact.velocity`" in capsys.readouterr().err and not out.exists()
+
+
+def test_more_than_a_million_runs_needs_yes(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    spec = write_spec(tmp_path, "axes: {impact.mass: {linspace: [1, 9, 1001]}, impact.velocity: {linspace: [3, 6, 1000]}}\n")
+    s = load_campaign(spec)
+    assert s.n_runs == 1001 * 1000 > MAX_RUNS
+    out = tmp_path / "out"
+    assert cli.main(["sweep", str(spec), "--out", str(out)]) == 2
+    assert "1001000 runs is more than 1000000; pass --yes" in capsys.readouterr().err
+    assert not out.exists()
+
+
+def test_expansion_product_zip_strategies_seeds(tmp_path: Path) -> None:
+    s = load_campaign(write_spec(tmp_path, """\
+        axes:
+          impact.mass: {linspace: [3, 5, 3]}
+          disturbance.stiffness: [0.0, 2000.0, 0.0]
+          impact.velocity: {logspace: [3, 6, 2]}
+          disturbance.damping: [0.0, 0.0, 40.0]
+        zip: [[disturbance.stiffness, disturbance.damping]]
+        strategies: [assumed_kinematics, passive_tuned]
+        seeds: [4, 9]
+        """))
+    runs = list(s.runs())
+    assert s.n_runs == len(runs) == 3 * 3 * 2 * 2 * 2
+    assert [r.index for r in runs] == list(range(len(runs)))
+    pairs = {(dict(r.values)["disturbance.stiffness"], dict(r.values)["disturbance.damping"]) for r in runs}
+    assert pairs == {(0.0, 0.0), (2000.0, 0.0), (0.0, 40.0)}
+    assert {dict(r.values)["impact.velocity"] for r in runs} == {3.0, 6.0}
+    assert runs[0].strategy == runs[1].strategy == "assumed_kinematics" and (runs[0].seed, runs[1].seed) == (4, 9)
+    assert runs[2].strategy == "passive_tuned" and runs[0].values == runs[3].values
+    hashes = [h for _, h, _, _ in task_runs(s)]
+    assert len(set(hashes)) == len(hashes)
+    assert hashes == [h for _, h, _, _ in task_runs(load_campaign(tmp_path / "spec.yaml"))]
+
+
+def test_strategies_all_is_the_registry_plus_passive_tuned(tmp_path: Path) -> None:
+    s = load_campaign(write_spec(tmp_path, "strategies: all\n"))
+    assert s.strategies == strategy_names() == (*controller_names(), "passive_tuned")
+
+
+# ----------------------------------------------------------------------------- runs
+
+@pytest.fixture(scope="module")
+def noisy_sweep(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, object]:
+    d = tmp_path_factory.mktemp("noisy")
+    spec = write_spec(d, """\
+        set: {control.step: 5.0e-4}
+        name: noisy-small
+        base: noisy
+        axes:
+          impact.mass: [3.0, 6.0]
+          impact.velocity: {linspace: [3.5, 5.5, 3]}
+        strategies: [two_stage, passive_tuned, aia]
+        seeds: [3, 11]
+        """)
+    table = run_campaign(load_campaign(spec), d / "out", workers=2)
+    return d / "out", table
+
+
+def sim_json(command: list[str]) -> dict:
+    buf = io.StringIO()
+    with contextlib.redirect_stdout(buf):
+        assert cli.main(command) == 0
+    return json.loads(buf.getvalue())
+
+
+def test_rows_equal_absorber_sim(noisy_sweep: tuple[Path, object]) -> None:
+    out, table = noisy_sweep
+    rows = table.to_pylist()
+    assert len(rows) == 2 * 3 * 3 * 2 and [r["run"] for r in rows] == list(range(len(rows)))
+    assert not any(r["error"] for r in rows)
+    doc = read_spec_doc(out)
+    for r in rows[::5]:  # every strategy and both seeds are among the sampled rows
+        cmd = sim_command(doc, r).split()
+        assert cmd[:2] == ["absorber", "sim"]
+        ref = sim_json(cmd[1:])
+        flat = {f"{k}.{kk}" if isinstance(v, dict) else k: vv
+                for k, v in ref.items() for kk, vv in (v.items() if isinstance(v, dict) else [(None, v)])}
+        for k, v in flat.items():
+            if k not in TIMING:
+                same_numbers(r[k], v, k)
+        assert f"control.seed={r['seed']}" in cmd and r["seed"] in (3, 11)
+    tuned = [r for r in rows if r["strategy"] == "passive_tuned"]
+    assert all(r["controller"] == "passive" and r["tuned_area"] > 0 for r in tuned)
+    assert all(r["tuned_area"] is None for r in rows if r["strategy"] != "passive_tuned")
+
+
+def test_reproduce_command_runs_as_a_real_process(noisy_sweep: tuple[Path, object]) -> None:
+    out, table = noisy_sweep
+    row = table.to_pylist()[7]
+    cmd = sim_command(read_spec_doc(out), row).split()
+    proc = subprocess.run([sys.executable, "-m", "absorber_ros", *cmd[1:]], capture_output=True, text=True,
+                          cwd=ROOT, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    ref = json.loads(proc.stdout)
+    for k in ("peak_deceleration", "optimality_ratio", "max_displacement", "valve_total_variation", "seed"):
+        same_numbers(row[k], ref[k], k)
+
+
+def test_read_results_and_files(noisy_sweep: tuple[Path, object]) -> None:
+    import pyarrow.csv as pacsv
+    import pyarrow.parquet as pq
+
+    out, table = noisy_sweep
+    assert read_results(out).equals(table)
+    assert pq.read_table(out / "results.parquet").equals(table)
+    csv = pacsv.read_csv(out / "results.csv")
+    assert csv.num_rows == table.num_rows and csv.column_names == table.column_names
+    assert csv.column("optimality_ratio").to_pylist() == table.column("optimality_ratio").to_pylist()
+    doc = read_spec_doc(out)
+    assert doc["campaign"]["seeds"] == [3, 11] and doc["version"] and doc["runs"] == table.num_rows
+
+
+def test_report_heatmap_shape_and_files(noisy_sweep: tuple[Path, object]) -> None:
+    import matplotlib.image as mpimg
+
+    out, table = noisy_sweep
+    written = write_report(out, x="impact.velocity", y="impact.mass")
+    assert written["x"] == "impact.velocity" and written["y"] == "impact.mass"
+    for metric in ("optimality_ratio", "max_displacement", "valve_total_variation"):
+        for stat in ("median", "p95"):
+            img = mpimg.imread(out / f"map_{metric}_{stat}.png")
+            assert img.ndim == 3 and img.shape[0] > 100 and img.shape[1] > 300
+    grid, infeasible, bottomed = cell_grid(table, "optimality_ratio", "impact.velocity", "impact.mass",
+                                           [3.5, 4.5, 5.5], [3.0, 6.0], "two_stage")
+    assert grid.shape == infeasible.shape == bottomed.shape == (2, 3)
+    rows = [r for r in table.to_pylist() if r["strategy"] == "two_stage" and r["impact.mass"] == 6.0
+            and r["impact.velocity"] == 4.5]
+    assert len(rows) == 2 and grid[1, 1] == statistics.median(r["optimality_ratio"] for r in rows)
+    page = (out / "report.html").read_text()
+    assert page.count("<figure>") == 6 and page.count("absorber sim --scenario noisy") == 20
+    with pytest.raises(CampaignError, match="`--x`: 'impact.speed' is not an axis"):
+        write_report(out, x="impact.speed")
+
+
+def test_error_rows_are_counted_and_the_campaign_goes_on(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    spec = write_spec(tmp_path, """\
+        set: {control.step: 5.0e-4, disturbance.custom: "tests.campaign_laws:fails_above_4_mps"}
+        axes: {impact.velocity: [3.0, 5.0, 3.5]}
+        strategies: [assumed_kinematics, passive]
+        """)
+    out = tmp_path / "out"
+    assert cli.main(["sweep", str(spec), "--out", str(out), "--workers", "0", "--quiet"]) == 0
+    assert "6 runs" in capsys.readouterr().out
+    rows = read_results(out).to_pylist()
+    bad = [r for r in rows if r["error"]]
+    assert [r["impact.velocity"] for r in bad] == [5.0, 5.0]
+    assert all("ValueError: force law defined for v <= 4 m/s" in r["error"] for r in bad)
+    assert all(r["optimality_ratio"] is None for r in bad)
+    good = [r for r in rows if not r["error"]]
+    assert len(good) == 4 and all(r["optimality_ratio"] > 1.0 for r in good)
+    assert "Errors (2 runs)" in (out / "report.html").read_text()
+
+
+def test_out_holding_another_campaign_is_refused(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    a = write_spec(tmp_path, COARSE + "axes: {impact.mass: [4.0]}\nstrategies: [passive]\n", "a.yaml")
+    b = write_spec(tmp_path, COARSE + "axes: {impact.mass: [4.5]}\nstrategies: [passive]\n", "b.yaml")
+    out = tmp_path / "out"
+    assert cli.main(["sweep", str(a), "--out", str(out), "--workers", "0", "--quiet", "--no-report"]) == 0
+    before = (out / "journal.jsonl").read_bytes()
+    assert cli.main(["sweep", str(b), "--out", str(out), "--workers", "0", "--quiet"]) == 2
+    assert "holds a different campaign" in capsys.readouterr().err
+    assert cli.main(["sweep", str(a), "--out", str(out), "--workers", "0", "--quiet"]) == 2
+    assert "pass --resume" in capsys.readouterr().err
+    assert (out / "journal.jsonl").read_bytes() == before
+    assert cli.main(["sweep", str(a), "--out", str(out), "--workers", "0", "--quiet", "--resume"]) == 0
+    assert read_results(out).num_rows == 1
