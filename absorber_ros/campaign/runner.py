@@ -46,10 +46,14 @@ def run_campaign(spec: CampaignSpec, out: str | Path, *, workers: int | None = N
     n = spec.n_runs
     if n > MAX_RUNS and not yes:
         raise CampaignError("campaign", f"{n} runs is more than {MAX_RUNS}; pass --yes (yes=True) to run it anyway")
-    store = ResultStore(out, spec, resume)
+    executor = make_executor(workers, scheduler or spec.scheduler, client)
+    try:
+        store = ResultStore(out, spec, resume)
+    except BaseException:
+        executor.close()
+        raise
     done = store.done_hashes() if resume else set()
     progress = Progress(n, len(done), quiet=quiet)
-    executor = make_executor(workers, scheduler or spec.scheduler, client)
     try:
         for rows in executor.map(spec.base_data, batches(task_runs(spec), spec.batch_size, done)):
             store.append(rows)

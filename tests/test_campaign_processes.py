@@ -1,0 +1,154 @@
+"""Campaigns across processes: SIGKILL + --resume, a real Dask LocalCluster, and a `dask scheduler` +
+`dask worker` started here, all giving the local pool's table."""
+
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+import pytest
+
+pytest.importorskip("pyarrow")
+distributed = pytest.importorskip("distributed")
+
+from absorber_ros import cli  # noqa: E402
+from absorber_ros.campaign import load_campaign, read_results, run_campaign  # noqa: E402
+from absorber_ros.campaign.store import iter_journal  # noqa: E402
+
+ROOT = Path(__file__).resolve().parent.parent
+TIMING = ("controller_step_us.median", "controller_step_us.p99", "controller_step_us.max", "wall_s")
+SPEC = """\
+    name: processes
+    base: noisy
+    set: {control.step: 5.0e-4}
+    axes:
+      impact.mass: [3.0, 4.5, 6.0]
+      impact.velocity: {linspace: [3.5, 5.5, 4]}
+    strategies: [assumed_kinematics, passive]
+    seeds: 2
+    batch: 2
+    """
+"""48 runs of a coarse noisy scenario in tasks of 2 runs."""
+
+
+def comparable(table: object) -> list[dict]:
+    return [{k: v for k, v in r.items() if k not in TIMING} for r in table.to_pylist()]  # type: ignore[attr-defined]
+
+
+def env() -> dict[str, str]:
+    e = dict(os.environ)
+    e["PYTHONPATH"] = str(ROOT) + os.pathsep + e.get("PYTHONPATH", "")
+    return e
+
+
+@pytest.fixture(scope="module")
+def spec_path(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    p = tmp_path_factory.mktemp("spec") / "processes.yaml"
+    p.write_text(textwrap.dedent(SPEC))
+    return p
+
+
+@pytest.fixture(scope="module")
+def reference(spec_path: Path, tmp_path_factory: pytest.TempPathFactory) -> list[dict]:
+    """The uninterrupted local-pool sweep."""
+    return comparable(run_campaign(load_campaign(spec_path), tmp_path_factory.mktemp("ref") / "out", workers=2))
+
+
+def test_sigkill_then_resume_gives_the_uninterrupted_table(spec_path: Path, reference: list[dict],
+                                                           tmp_path: Path) -> None:
+    out = tmp_path / "out"
+    cmd = [sys.executable, "-m", "absorber_ros", "sweep", str(spec_path), "--out", str(out), "--workers", "2",
+           "--quiet", "--no-report"]
+    proc = subprocess.Popen(cmd, cwd=ROOT, env=env(), start_new_session=True, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE)
+    try:
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline and sum(1 for _ in iter_journal(out)) < 10:
+            assert proc.poll() is None, proc.communicate()
+            time.sleep(0.02)
+        os.killpg(proc.pid, signal.SIGKILL)  # the sweep, its forkserver and its workers, mid-run
+        proc.wait(timeout=30)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    done = [r["hash"] for r in iter_journal(out)]
+    assert 10 <= len(done) < len(reference), "killed too late to test a resume"
+    assert not (out / "results.parquet").exists()
+    partial = read_results(out)
+    assert partial.num_rows == len(done)
+
+    res = subprocess.run([*cmd, "--resume"], cwd=ROOT, env=env(), capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr
+    table = read_results(out)
+    hashes = table.column("hash").to_pylist()
+    assert len(hashes) == len(set(hashes)) == len(reference)
+    assert comparable(table) == reference
+    journal = [r["hash"] for r in iter_journal(out)]
+    assert len(journal) == len(set(journal)) == len(reference), "resume re-ran finished runs"
+
+
+def test_dask_local_cluster_gives_the_local_pool_table(spec_path: Path, reference: list[dict],
+                                                       tmp_path: Path) -> None:
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cl, \
+            distributed.Client(cl) as client:
+        table = run_campaign(load_campaign(spec_path), tmp_path / "out", client=client)
+        pids = client.run(os.getpid)
+    assert len(set(pids.values())) == 2 and os.getpid() not in pids.values()
+    assert comparable(table) == reference
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_dask_scheduler_and_worker_processes(spec_path: Path, reference: list[dict], tmp_path: Path,
+                                             capsys: pytest.CaptureFixture[str]) -> None:
+    dask = Path(sys.executable).with_name("dask")
+    if not dask.is_file():
+        pytest.skip("the `dask` command is not installed next to this Python")
+    port = free_port()
+    address = f"tcp://127.0.0.1:{port}"
+    logs = tmp_path / "logs"
+    logs.mkdir()
+    procs = [subprocess.Popen([str(dask), "scheduler", "--host", "127.0.0.1", "--port", str(port),
+                               "--no-dashboard"], env=env(), cwd=ROOT, stdout=subprocess.DEVNULL,
+                              stderr=open(logs / "scheduler.log", "w"))]  # noqa: SIM115
+    try:
+        procs.append(subprocess.Popen([str(dask), "worker", address, "--nworkers", "1", "--nthreads", "1",
+                                       "--no-dashboard"], env=env(), cwd=ROOT, stdout=subprocess.DEVNULL,
+                                      stderr=open(logs / "worker.log", "w")))  # noqa: SIM115
+        with distributed.Client(address, timeout=60) as c:
+            c.wait_for_workers(1, timeout=120)
+        out = tmp_path / "out"
+        assert cli.main(["sweep", str(spec_path), "--out", str(out), "--scheduler", address, "--quiet",
+                         "--no-report"]) == 0
+        assert comparable(read_results(out)) == reference
+    finally:
+        for p in reversed(procs):
+            p.terminate()
+        for p in reversed(procs):
+            try:
+                p.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                p.kill()
+    capsys.readouterr()
+
+
+def test_unreachable_scheduler_exits_2_with_nothing_run(spec_path: Path, tmp_path: Path,
+                                                        capsys: pytest.CaptureFixture[str]) -> None:
+    address = f"tcp://127.0.0.1:{free_port()}"
+    out = tmp_path / "out"
+    t0 = time.monotonic()
+    assert cli.main(["sweep", str(spec_path), "--out", str(out), "--scheduler", address, "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert f"`--scheduler`: cannot reach a Dask scheduler at '{address}'" in err
+    assert time.monotonic() - t0 < 60
+    assert not out.exists()
