@@ -18,6 +18,7 @@ from ..errors import ScenarioError
 from ..metrics import json_clean, koc_acceleration
 from ..oracle import OracleResult, feasible_optimum
 from ..params import Scenario, scenario_from_dict
+from ..physics.plant import impact_time as impact_time_of
 from ..recording import ForeignMcapError, McapError, Recording, open_recording
 from ..recording.recover import RECOVERED_METADATA
 from ..sim import CONTROL_COLUMNS, SAMPLE_COLUMNS, TRUTH_COLUMNS, Trace, summarize
@@ -70,9 +71,6 @@ def oracle_of(run: dict[str, Any], s: Scenario) -> OracleResult:
     return feasible_optimum(s)
 
 
-def impact_time_of(s: Scenario) -> float:
-    """`Plant(s).impact_time` without building a plant: the impact happens on a step boundary."""
-    return int(round(s.impact.time / s.control.step)) * s.control.step
 
 
 def _stamp(msg: Any) -> int:

@@ -2,8 +2,8 @@
 
 This file is imported twice (see `kernel.py`): as plain Python, and as a numba-compiled copy in
 which every function is jitted. Both run the same code; user force laws only run in the Python copy
-(through `custom_force`). Parameters come in one float array `P` (indices below, built by
-`kernel.pack`). The state `x` has 13 entries (see `model.py`).
+(through `custom_force`, given the law as the argument `law`, None for none). Parameters come in
+one float array `P` (indices below, built by `kernel.pack`). The state `x` has 13 entries (see `model.py`).
 """
 
 import math
@@ -24,14 +24,10 @@ P_NPULSE = 38
 P_PULSE0 = 39
 """Pulses follow as (start, duration, force, half_sine) quadruples."""
 
-_CUSTOM = [None]
-"""The user force law of the Python copy (set by the plant before it steps)."""
-
-
-def custom_force(t, u, v):
-    """User-supplied disturbance force (N); the compiled copy replaces this by zero."""
-    f = _CUSTOM[0]
-    return 0.0 if f is None else float(f(t, u, v))
+def custom_force(t, u, v, law):
+    """User-supplied disturbance force `law(t, u, v)` (N), or 0 for None; the compiled copy replaces
+    this by zero (it is only given None: scenarios with a law run the Python copy)."""
+    return 0.0 if law is None else float(law(t, u, v))
 
 
 def psi_k(q, qcr, cpsi, e1, e2, psimax):
@@ -57,12 +53,12 @@ def flow_p(area, pa, Ta, pb, Tb, P):
     return flow_k(area, pa, Ta, pb, Tb, P[P_R], P[P_QCR], P[P_CPSI], P[P_E1], P[P_E2], P[P_PSIMAX])
 
 
-def dist_k(t, u, v, P):
+def dist_k(t, u, v, P, law):
     """F_dist = k u + c v + Fc tanh(v / v_eps) + user law (N)."""
     f = P[P_K] * u + P[P_C] * v
     if P[P_FC] != 0.0:
         f += P[P_FC] * math.tanh(v / P[P_VEPS])
-    return f + custom_force(t, u, v)
+    return f + custom_force(t, u, v, law)
 
 
 def ext_k(t, P):
@@ -91,7 +87,7 @@ def pressures_k(x, P):
     return (x[2] * R * x[4] / (P[P_A1] * (P[P_H01] + u)), x[3] * R * x[5] / (P[P_A2] * (P[P_H02] - u)))
 
 
-def rhs_k(t, x, area, mass, leak, P):
+def rhs_k(t, x, area, mass, leak, P, law):
     """dx/dt of the full model (Eqs. 1-10, open-system energy balance Eqs. 4-5)."""
     R, cv, cp = P[P_R], P[P_CV], P[P_CP]
     u, v, m1, m2, T1, T2 = x[0], x[1], x[2], x[3], x[4], x[5]
@@ -123,7 +119,7 @@ def rhs_k(t, x, area, mass, leak, P):
         Q1 = P[P_HEAT] * (2.0 * A1 + P[P_PER1] * L1) * (P[P_TW] - T1)
         Q2 = P[P_HEAT] * (2.0 * A2 + P[P_PER2] * L2) * (P[P_TW] - T2)
     F_pneu = p2 * A2 - p1 * A1
-    F_dist = dist_k(t, u, v, P)
+    F_dist = dist_k(t, u, v, P, law)
     F_ext = ext_k(t, P)
     F_stop = stop_k(u, v, P)
     out = np.empty(13)
@@ -143,27 +139,27 @@ def rhs_k(t, x, area, mass, leak, P):
     return out
 
 
-def forces_k(t, x, area, mass, leak, P):
+def forces_k(t, x, area, mass, leak, P, law):
     """(F_pneu, F_dist, F_ext, F_stop, p1, p2, a) at one instant."""
     p1, p2 = pressures_k(x, P)
     u, v = x[0], x[1]
     F_pneu = p2 * P[P_A2] - p1 * P[P_A1]
-    F_dist = dist_k(t, u, v, P)
+    F_dist = dist_k(t, u, v, P, law)
     F_ext = ext_k(t, P)
     F_stop = stop_k(u, v, P)
     return F_pneu, F_dist, F_ext, F_stop, p1, p2, (F_ext - F_pneu - F_dist - F_stop) / mass
 
 
-def rk4_k(t, x, h, a0, am, a1, mass, leak, P):
+def rk4_k(t, x, h, a0, am, a1, mass, leak, P, law):
     """One classical RK4 step, valve area at the start, middle and end of the step."""
-    k1 = rhs_k(t, x, a0, mass, leak, P)
-    k2 = rhs_k(t + 0.5 * h, x + (0.5 * h) * k1, am, mass, leak, P)
-    k3 = rhs_k(t + 0.5 * h, x + (0.5 * h) * k2, am, mass, leak, P)
-    k4 = rhs_k(t + h, x + h * k3, a1, mass, leak, P)
+    k1 = rhs_k(t, x, a0, mass, leak, P, law)
+    k2 = rhs_k(t + 0.5 * h, x + (0.5 * h) * k1, am, mass, leak, P, law)
+    k3 = rhs_k(t + 0.5 * h, x + (0.5 * h) * k2, am, mass, leak, P, law)
+    k4 = rhs_k(t + h, x + h * k3, a1, mass, leak, P, law)
     return x + (h / 6.0) * (k1 + 2.0 * (k2 + k3) + k4)
 
 
-def step_k(t0, x, area, targets, n_sub, h, mass, second_pending, P):
+def step_k(t0, x, area, targets, n_sub, h, mass, second_pending, P, law):
     """Integrate one control step of `n_sub` RK4 sub-steps from time t0 (from the impact).
 
     `targets` holds the commanded area at every half sub-step (2 n_sub + 1 values, dead time and
@@ -204,16 +200,16 @@ def step_k(t0, x, area, targets, n_sub, h, mass, second_pending, P):
                 s0 = i / split
                 s1 = (i + 1) / split
                 x = rk4_k(ts + i * hf, x, hf, a0 + (a1 - a0) * s0, a0 + (a1 - a0) * 0.5 * (s0 + s1),
-                          a0 + (a1 - a0) * s1, mass, leak, P)
+                          a0 + (a1 - a0) * s1, mass, leak, P, law)
         else:
-            x = rk4_k(ts, x, h, a0, am, a1, mass, leak, P)
+            x = rk4_k(ts, x, h, a0, am, a1, mass, leak, P, law)
         area = a1
         if x[0] >= P[P_SHI] or x[0] <= P[P_SLO]:
             bottomed = True
     return x, area, mass, second_pending, bottomed
 
 
-def run_schedule_k(x, area, schedule, n_sub, h, mass, t_first, dt, P, out):
+def run_schedule_k(x, area, schedule, n_sub, h, mass, t_first, dt, P, law, out):
     """Integrate a whole open-loop run from the impact: `schedule[k]` is the constant commanded
     area of step k (no dead time). Writes (u, v, a, p1, p2, T1, T2, area, F_abs, F_ext) at the end
     of every step into `out`; returns whether an end stop was touched. Same arithmetic as `step_k`."""
@@ -223,10 +219,10 @@ def run_schedule_k(x, area, schedule, n_sub, h, mass, t_first, dt, P, out):
     for k in range(schedule.shape[0]):
         targets[:] = schedule[k]
         t0 = t_first + k * dt
-        x, area, mass, second, hit = step_k(t0, x, area, targets, n_sub, h, mass, second, P)
+        x, area, mass, second, hit = step_k(t0, x, area, targets, n_sub, h, mass, second, P, law)
         bottomed = bottomed or hit
         leak = P[P_HASLEAK] > 0.0 and t0 + dt >= P[P_LEAKT]
-        F_pneu, F_dist, F_ext, F_stop, p1, p2, a = forces_k(t0 + dt, x, area, mass, leak, P)
+        F_pneu, F_dist, F_ext, F_stop, p1, p2, a = forces_k(t0 + dt, x, area, mass, leak, P, law)
         out[k, 0] = x[0]
         out[k, 1] = x[1]
         out[k, 2] = a
@@ -240,7 +236,7 @@ def run_schedule_k(x, area, schedule, n_sub, h, mass, t_first, dt, P, out):
     return bottomed
 
 
-def run_until_stop_k(x, area, n_max, n_post, v_stop, n_sub, h, mass, dt, P, out):
+def run_until_stop_k(x, area, n_max, n_post, v_stop, n_sub, h, mass, dt, P, law, out):
     """A constant-area run from the impact with the closed loop's length rule: stop at the first step
     that ends with v <= v_stop, then `n_post` more steps, at most `n_max` steps. Writes (u, v, a, hit)
     at the end of every step into `out` (hit: an end stop was touched in that step); returns the
@@ -253,8 +249,8 @@ def run_until_stop_k(x, area, n_max, n_post, v_stop, n_sub, h, mass, dt, P, out)
     n = 0
     for k in range(n_max):
         t0 = k * dt
-        x, area, mass, second, hit = step_k(t0, x, area, targets, n_sub, h, mass, second, P)
-        F_pneu, F_dist, F_ext, F_stop, p1, p2, a = forces_k(t0 + dt, x, area, mass, False, P)
+        x, area, mass, second, hit = step_k(t0, x, area, targets, n_sub, h, mass, second, P, law)
+        F_pneu, F_dist, F_ext, F_stop, p1, p2, a = forces_k(t0 + dt, x, area, mass, False, P, law)
         out[k, 0] = x[0]
         out[k, 1] = x[1]
         out[k, 2] = a

@@ -44,7 +44,7 @@ def _load_jit() -> ModuleType | None:
     sys.modules[name] = mod
     spec.loader.exec_module(mod)
 
-    def zero(t: float, u: float, v: float) -> float:
+    def zero(t: float, u: float, v: float, law: None) -> float:
         return 0.0
 
     mod.custom_force = zero
@@ -68,12 +68,13 @@ def jit_status() -> str:
 
 
 ACTUATORS = {"ideal": 0.0, "lag": 1.0, "rate": 2.0}
+FINE_RATIO = 0.02
+"""Sub-steps where |p1 - p2| < 2 % of the larger pressure are refined (flow near q = 1)."""
+FINE_SPLIT = 32
 
 
 def pack(s: Scenario) -> np.ndarray:
     """The parameter array P of `_kernel` for scenario `s` (times measured from the impact)."""
-    from .plant import FINE_RATIO, FINE_SPLIT
-
     g = GasConstants.of(s.gas.R, s.gas.kappa)
     r, d, lk, ht, act = s.rig, s.disturbance, s.leakage, s.heat, s.valve.actuator
     sec = s.impact.second

@@ -71,11 +71,6 @@ class FullModel:
         self.K = kernel(custom=self.custom is not None)
         self.P = pack(s)
 
-    def arm(self) -> None:
-        """Install this model's user force law (or none) in the Python kernel before it runs."""
-        if self.K is py_kernel:
-            py_kernel._CUSTOM[0] = self.custom
-
     def initial_state(self) -> np.ndarray:
         r, R = self.s.rig, self.s.gas.R
         x = np.zeros(N_STATE)
@@ -89,19 +84,17 @@ class FullModel:
         return float(p1), float(p2)
 
     def dist_force(self, t: float, u: float, v: float) -> float:
-        self.arm()
-        return float(self.K.dist_k(float(t), float(u), float(v), self.P))
+        return float(self.K.dist_k(float(t), float(u), float(v), self.P, self.custom))
 
     def rhs(self, t: float, x: Sequence[float], area: float, mass: float, leak: bool) -> np.ndarray:
         """dx/dt of the full model at time `t` (from the impact) for valve area `area` (m²)."""
-        self.arm()
-        return self.K.rhs_k(float(t), np.asarray(x, dtype=float), float(area), float(mass), bool(leak), self.P)
+        return self.K.rhs_k(float(t), np.asarray(x, dtype=float), float(area), float(mass), bool(leak), self.P,
+                            self.custom)
 
     def forces(self, t: float, x: Sequence[float], area: float, mass: float, leak: bool) -> Forces:
         """The forces and acceleration at one instant (for sensors, truth and metrics)."""
-        self.arm()
         return Forces(*self.K.forces_k(float(t), np.asarray(x, dtype=float), float(area), float(mass), bool(leak),
-                                       self.P))
+                                       self.P, self.custom))
 
     def energy(self, x: Sequence[float], mass: float) -> float:
         """Kinetic + internal energy (J)."""

@@ -18,12 +18,22 @@ import numpy as np
 
 from ..errors import CommandError
 from ..params import Scenario, SensorParams
+from .kernel import FINE_RATIO, FINE_SPLIT
 from .model import X_M1, X_M2, X_T1, X_T2, X_U, X_V, Forces, FullModel
 
 SENSOR_CHANNELS = ("p1", "p2", "T1", "T2", "a", "u")
-FINE_RATIO = 0.02
-"""Sub-steps where |p1 - p2| < 2 % of the larger pressure are refined (flow near q = 1)."""
-FINE_SPLIT = 32
+__all__ = ["FINE_RATIO", "FINE_SPLIT", "Plant", "PlantState", "SensorSample", "StepResult", "Truth", "ValveCommand",
+           "impact_step", "impact_time"]
+
+
+def impact_step(s: Scenario) -> int:
+    """The control step at which the object hits: the impact happens on a step boundary."""
+    return int(round(s.impact.time / s.control.step))
+
+
+def impact_time(s: Scenario) -> float:
+    """Time of the impact from the start of the run, s (`Plant(s).impact_time` without a plant)."""
+    return impact_step(s) * s.control.step
 
 
 @dataclass(frozen=True)
@@ -152,8 +162,8 @@ class Plant:
         self.dt = c.step
         self.n_sub = c.substeps
         self.h = c.step / c.substeps
-        self.impact_step = int(round(scenario.impact.time / c.step))
-        self.impact_time = self.impact_step * c.step
+        self.impact_step = impact_step(scenario)
+        self.impact_time = impact_time(scenario)
         act = scenario.valve.actuator
         self.dead_steps = act.dead_time / c.step
         self.lo, self.hi = scenario.valve.area_min, scenario.valve.area_max
@@ -226,21 +236,24 @@ class Plant:
             keep = int(math.ceil(self.dead_steps)) + 2
             st = replace(st, history=(*st.history[-keep:], (k, command)))
         t0 = k * self.dt
-        half = 0.5 * self.h
-        targets = np.array([self._target(t0 + j * half, st, command, k) for j in range(2 * self.n_sub + 1)])
+        prof = command.profile
+        if self.dead_steps <= 0.0 and len(prof) == 1:
+            targets = np.full(2 * self.n_sub + 1, min(max(prof[0], self.lo), self.hi))
+        else:
+            half = 0.5 * self.h
+            targets = np.array([self._target(t0 + j * half, st, command, k) for j in range(2 * self.n_sub + 1)])
         if not st.impacted:
             st = replace(st, t=(k + 1) * self.dt, step=k + 1, area=float(targets[-1]))
             if st.step >= self.impact_step:
                 st = self._apply_impact(st)
             return self._finish(st, rng)
-        self.model.arm()
         pending = self.s.impact.second is not None and not st.second_done
         x, area, mass, pending, hit = self.K.step_k(t0 - self.impact_time, np.array(st.x), st.area, targets,
-                                                     self.n_sub, self.h, st.mass, pending, self.P)
+                                                     self.n_sub, self.h, st.mass, pending, self.P, self.model.custom)
         st = PlantState((k + 1) * self.dt, k + 1, tuple(x.tolist()), float(mass), float(area), True,
                         self.s.impact.second is not None and not pending, st.bottomed or bool(hit), st.history,
                         st.sensor)
-        return self._finish(st, rng)
+        return self._finish(st, rng, x)
 
     def run_open_loop(self, schedule: np.ndarray) -> tuple[np.ndarray, bool]:
         """Whole open-loop stroke in one kernel call: `schedule[k]` is the area commanded over the k-th
@@ -253,9 +266,8 @@ class Plant:
         x = self.model.initial_state()
         x[X_V] = self.s.impact.velocity
         out = np.empty((sched.size, 10))
-        self.model.arm()
         hit = self.K.run_schedule_k(x, float(sched[0]) if sched.size else self.lo, sched, self.n_sub, self.h,
-                                    self.s.impact.mass, 0.0, self.dt, self.P, out)
+                                    self.s.impact.mass, 0.0, self.dt, self.P, self.model.custom, out)
         return out, bool(hit)
 
     # ------------------------------------------------------------------ sensors and truth
@@ -270,10 +282,12 @@ class Plant:
         lk = self.s.leakage
         return (lk.area_between > 0.0 or lk.area_atmosphere > 0.0) and t - self.impact_time >= lk.time
 
-    def truth(self, st: PlantState) -> Truth:
+    def truth(self, st: PlantState, x_arr: np.ndarray | None = None) -> Truth:
+        """The true state of `st`; `x_arr` is `st.x` as an array when the caller has it already."""
         x = st.x
         if st.impacted:
-            fr = self.model.forces(st.t - self.impact_time, x, st.area, st.mass, self._leak(st.t))
+            fr = self.model.forces(st.t - self.impact_time, x if x_arr is None else x_arr, st.area, st.mass,
+                                   self._leak(st.t))
         else:
             p1, p2 = self.model.pressures(x)
             fr = Forces(p2 * self.model.A2 - p1 * self.model.A1, 0.0, 0.0, 0.0, p1, p2, 0.0)
@@ -283,11 +297,12 @@ class Plant:
             st.impacted, st.bottomed, x,
         )
 
-    def _finish(self, st: PlantState, rng: np.random.Generator) -> StepResult:
-        truth = self.truth(st)
+    def _finish(self, st: PlantState, rng: np.random.Generator, x_arr: np.ndarray | None = None) -> StepResult:
+        truth = self.truth(st, x_arr)
         vals = (truth.p1, truth.p2, truth.T1, truth.T2, truth.a, truth.u)
         sensor, measured = self._measure(st.sensor, vals, rng)
-        st = replace(st, sensor=sensor)
+        st = PlantState(st.t, st.step, st.x, st.mass, st.area, st.impacted, st.second_done, st.bottomed, st.history,
+                        sensor)
         sample = SensorSample(st.t, st.step, *measured)
         return StepResult(st, sample, truth)
 
