@@ -236,11 +236,12 @@ def run_schedule_k(x, area, schedule, n_sub, h, mass, t_first, dt, P, law, out):
     return bottomed
 
 
-def run_until_stop_k(x, area, n_max, n_post, v_stop, n_sub, h, mass, dt, P, law, out):
+def run_until_stop_k(x, area, n_max, n_post, v_stop, u_max, n_sub, h, mass, dt, P, law, out):
     """A constant-area run from the impact with the closed loop's length rule: stop at the first step
     that ends with v <= v_stop, then `n_post` more steps, at most `n_max` steps. Writes (u, v, a, hit)
     at the end of every step into `out` (hit: an end stop was touched in that step); returns the
-    number of steps. Same arithmetic as `run_schedule_k` (time-invariant scenarios only: no pulses,
+    number of steps. It ends early once the verdict of passive tuning is known to be "no": at a hit,
+    or at u > `u_max` before the stop (u grows while v > v_stop, so the stop would be beyond it). Same arithmetic as `run_schedule_k` (time-invariant scenarios only: no pulses,
     second impact, leakage or user force law, whose clocks it does not reproduce bit for bit)."""
     targets = np.empty(2 * n_sub + 1)
     targets[:] = area
@@ -256,8 +257,12 @@ def run_until_stop_k(x, area, n_max, n_post, v_stop, n_sub, h, mass, dt, P, law,
         out[k, 2] = a
         out[k, 3] = 1.0 if hit else 0.0
         n = k + 1
+        if hit:
+            break
         if stop_at < 0 and x[1] <= v_stop:
             stop_at = k
+        if stop_at < 0 and x[0] > u_max:
+            break
         if stop_at >= 0 and k - stop_at >= n_post:
             break
     return n

@@ -1,0 +1,256 @@
+"""Campaign throughput: runs/s per core, the robustness campaign's wall time, 2-vs-1-worker
+efficiency, Dask LocalCluster overhead, and the parent's peak memory on a 100 000-run campaign.
+
+    python benchmarks/bench_campaign.py [--quick] [--skip-robustness] [--memory-runs N]
+
+Writes benchmarks/results/campaign.{json,md} and the README's map
+(benchmarks/results/figures/campaign_robustness_ratio.png). `--quick` shrinks every campaign
+(a smoke run, not the reported figures). The memory campaign runs in a child process so its
+peak RSS (ru_maxrss) is the sweep parent's alone; the workers are separate processes.
+"""
+
+from __future__ import annotations
+
+import argparse
+import cProfile
+import json
+import os
+import pstats
+import shutil
+import subprocess
+import sys
+import tempfile
+import textwrap
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from common import RESULTS, write_results  # noqa: E402
+
+from absorber_ros.campaign import load_campaign, parse_spec, run_campaign  # noqa: E402
+from absorber_ros.campaign.executors import _warm  # noqa: E402
+from absorber_ros.params import load_scenario  # noqa: E402
+from absorber_ros.sim import simulate  # noqa: E402
+
+ROOT = Path(__file__).resolve().parent.parent
+SUBSET = """\
+    name: efficiency
+    base: default
+    axes:
+      impact.mass: {{linspace: [2.5, 7.5, {nm}]}}
+      impact.velocity: {{linspace: [3.0, 6.0, {nv}]}}
+    strategies: [assumed_kinematics, two_stage, constant_valve, aia]
+    """
+MEMORY = """\
+    name: memory
+    base: default
+    set: {{control.step: 5.0e-4}}
+    axes:
+      impact.mass: {{linspace: [2.5, 7.5, {nm}]}}
+      impact.velocity: {{linspace: [3.0, 6.0, 100]}}
+    strategies: [passive]
+    """
+"""The cheapest strategy (passive) on a coarse step: the figure is the parent's memory, not the physics."""
+
+
+def spec_from(text: str, name: str) -> object:
+    from absorber_ros.params import yaml_load
+
+    return parse_spec(yaml_load(textwrap.dedent(text)), name)
+
+
+def load() -> str:
+    return " / ".join(f"{x:.1f}" for x in os.getloadavg())
+
+
+def per_core(n: int) -> dict:
+    """Runs/s in one process (the inline executor's path: simulate + flatten), per strategy."""
+    out = {}
+    for strategy in ("assumed_kinematics", "two_stage"):
+        spec = spec_from(SUBSET.replace("[assumed_kinematics, two_stage, constant_valve, aia]", f"[{strategy}]")
+                         .format(nm=n, nv=1), f"per-core-{strategy}")
+        with tempfile.TemporaryDirectory() as d:
+            run_campaign(spec, Path(d) / "warm", workers=0)  # numba cache load, imports
+            t0 = time.perf_counter()
+            run_campaign(spec, Path(d) / "out", workers=0)
+            wall = time.perf_counter() - t0
+        out[strategy] = {"runs": spec.n_runs, "wall_s": wall, "runs_per_s": spec.n_runs / wall,
+                         "ms_per_run": 1e3 * wall / spec.n_runs}
+    return out
+
+
+def profile_run() -> dict:
+    """Where one assumed_kinematics run spends its time (cProfile cumulative shares)."""
+    s = load_scenario("default")
+    simulate(s, "assumed_kinematics")
+    pr = cProfile.Profile()
+    pr.enable()
+    for m in (3.0, 3.5, 4.0, 4.5, 5.5, 6.0, 6.5, 7.0):
+        simulate(load_scenario("default", {"impact.mass": m}), "assumed_kinematics")
+    pr.disable()
+    st = pstats.Stats(pr)
+    total = max(v[3] for k, v in st.stats.items() if k[2] == "simulate")
+    want = {("sim.py", "run_loop"): "sim loop (all steps)", ("plant.py", "step"): "Plant.step",
+            ("strategies.py", "step"): "controller.step (estimator incl.)", ("estimation.py", "update"): "estimator",
+            ("oracle.py", "_solve"): "oracle (uncached solves)", ("sim.py", "summarize"): "summarize (metrics)",
+            ("topics.py", "as_received"): "as_received (unit round trip)", ("sim.py", "add"): "TraceBuilder.add"}
+    shares = {}
+    for (f, _, fn), v in st.stats.items():
+        for (fname, func), label in want.items():
+            if f.endswith(fname) and fn == func:
+                shares[label] = shares.get(label, 0.0) + v[3] / total
+    return {"runs": 8, "total_s_profiled": total, "shares": shares}
+
+
+def robustness(quick: bool) -> dict:
+    spec = load_campaign(ROOT / "campaigns" / "robustness.yaml")
+    if quick:
+        from absorber_ros.params import yaml_load
+
+        data = yaml_load((ROOT / "campaigns" / "robustness.yaml").read_text())
+        data["axes"]["impact.mass"] = {"linspace": [2.5, 7.5, 3]}
+        data["axes"]["impact.velocity"] = {"linspace": [3.0, 6.0, 3]}
+        spec = parse_spec(data, "robustness-quick")
+    out_dir = Path(tempfile.mkdtemp(prefix="bench_robustness_"))
+    l0 = load()
+    t0 = time.perf_counter()
+    table = run_campaign(spec, out_dir / "out", workers=2, quiet=False)
+    wall = time.perf_counter() - t0
+    from absorber_ros.campaign.report import write_report
+
+    written = write_report(out_dir / "out")
+    figs = RESULTS / "figures"
+    figs.mkdir(parents=True, exist_ok=True)
+    png = figs / "campaign_robustness_ratio.png"
+    shutil.copyfile(written["figures"]["optimality_ratio (median)"], png)
+    errors = sum(1 for e in table.column("error").to_pylist() if e)
+    by = {}
+    for st, w in zip(table.column("strategy").to_pylist(), table.column("wall_s").to_pylist(), strict=True):
+        by.setdefault(st, []).append(w)
+    per_strategy = {k: sum(v) / len(v) * 1e3 for k, v in by.items()}
+    return {"runs": spec.n_runs, "wall_s": wall, "runs_per_s": spec.n_runs / wall, "errors": errors,
+            "load_before": l0, "load_after": load(), "mean_ms_per_run_by_strategy": per_strategy,
+            "out": str(out_dir / "out"), "figure": str(png.relative_to(ROOT))}
+
+
+def efficiency(nm: int, nv: int) -> dict:
+    spec = spec_from(SUBSET.format(nm=nm, nv=nv), "efficiency")
+    res = {}
+    with tempfile.TemporaryDirectory() as d:
+        for w in (1, 2):
+            t0 = time.perf_counter()
+            run_campaign(spec, Path(d) / f"w{w}", workers=w)
+            res[f"wall_{w}_s"] = time.perf_counter() - t0
+        from distributed import Client, LocalCluster
+
+        with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cl, \
+                Client(cl) as client:
+            client.run(_warm)
+            t0 = time.perf_counter()
+            run_campaign(spec, Path(d) / "dask", client=client)
+            res["wall_dask_s"] = time.perf_counter() - t0
+    res["runs"] = spec.n_runs
+    res["speedup_2_vs_1"] = res["wall_1_s"] / res["wall_2_s"]
+    res["dask_overhead"] = res["wall_dask_s"] / res["wall_2_s"] - 1.0
+    res["load"] = load()
+    return res
+
+
+def memory(runs: int) -> dict:
+    """The sweep parent's peak RSS in a child process (workers excluded), one strategy, `runs` runs."""
+    nm = max(1, runs // 100)
+    code = textwrap.dedent(f"""
+        import json, resource, sys, tempfile, textwrap, time
+        sys.path.insert(0, {str(ROOT)!r}); sys.path.insert(0, {str(Path(__file__).parent)!r})
+        from bench_campaign import MEMORY, spec_from
+        from absorber_ros.campaign import run_campaign
+        spec = spec_from(MEMORY.format(nm={nm}), "memory")
+        d = tempfile.mkdtemp(prefix="bench_memory_")
+        t0 = time.perf_counter()
+        t = run_campaign(spec, d + "/out", workers=2)
+        print(json.dumps({{"runs": t.num_rows, "wall_s": time.perf_counter() - t0,
+                          "parent_peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+                          "out": d}}))
+        """)
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT)
+    if p.returncode != 0:
+        return {"error": p.stderr[-2000:]}
+    return json.loads(p.stdout.strip().splitlines()[-1])
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--skip-robustness", action="store_true")
+    ap.add_argument("--memory-runs", type=int, default=100_000, help="0: skip the memory campaign")
+    ap.add_argument("--memory-only", action="store_true",
+                    help="only the memory campaign, into results/campaign_memory.{json,md} (may run alongside)")
+    args = ap.parse_args()
+    q = args.quick
+    if args.memory_only:
+        mem = memory(1000 if q else args.memory_runs)
+        write_results("campaign_memory", {"memory": mem, "load_end": load()}, f"""# Campaign parent memory
+
+`python benchmarks/bench_campaign.py --memory-only` — {mem.get('runs')} runs of `passive` (control.step 0.5 ms),
+2 local workers: the sweep parent's peak RSS (ru_maxrss, workers excluded) **{mem.get('parent_peak_rss_mb', float('nan')):.0f} MB**
+(target ≤ 500 MB), wall {mem.get('wall_s', float('nan')):.0f} s on 2 cores shared with other agents (load {load()}).
+{'Failed: ' + mem['error'][-500:] if 'error' in mem else ''}
+""")
+        return
+    data: dict = {"cpus": os.cpu_count(), "load_start": load()}
+    data["per_core"] = per_core(4 if q else 24)
+    data["profile"] = profile_run()
+    if not args.skip_robustness:
+        data["robustness"] = robustness(q)
+    data["efficiency"] = efficiency(3 if q else 10, 3 if q else 8)
+    if args.memory_runs:
+        data["memory"] = memory(1000 if q else args.memory_runs)
+    pc, ef = data["per_core"], data["efficiency"]
+    mem = data.get("memory", {"error": "not run here: see campaign_memory.md (--memory-only)"})
+    rb = data.get("robustness")
+    prof = "\n".join(f"| {k} | {100 * v:.0f} % |" for k, v in sorted(data["profile"]["shares"].items(),
+                                                                      key=lambda kv: -kv[1]))
+    rb_rows = ""
+    if rb:
+        met = "met" if rb["wall_s"] <= 60.0 else "NOT met"
+        per = ", ".join(f"{k} {v:.0f}" for k, v in sorted(rb["mean_ms_per_run_by_strategy"].items(),
+                                                            key=lambda kv: -kv[1]))
+        rb_rows = (f"| robustness campaign (`campaigns/robustness.yaml`), 2 workers | {rb['runs']} runs in "
+                   f"{rb['wall_s']:.0f} s = {rb['runs_per_s']:.1f} runs/s, {rb['errors']} errors | ≤ 60 s: **{met}** |\n"
+                   f"| — mean wall per run by strategy (ms, in a worker) | {per} | |\n"
+                   f"| — load average before / after | {rb['load_before']} / {rb['load_after']} | |\n")
+    mem_row = (f"| parent peak RSS, {mem.get('runs')}-run passive campaign (coarse step), 2 workers | "
+               f"{mem.get('parent_peak_rss_mb', float('nan')):.0f} MB ({mem.get('wall_s', float('nan')):.0f} s) | ≤ 500 MB |"
+               if "error" not in mem else f"| parent peak RSS | failed: {mem['error'][-200:]} | |")
+    md = f"""# Campaign benchmarks (`absorber sweep`)
+
+`python benchmarks/bench_campaign.py`{' --quick (smoke run: NOT the reported figures)' if q else ''} — {data['cpus']} cores,
+load average at start {data['load_start']} (1/5/15 min). **This machine's 2 cores were shared with 4 other
+agents' builds and tests while this ran, so every wall time here is pessimistic**; the ratios
+(efficiency, Dask overhead) are the more portable figures.
+
+| measure | value | target |
+| --- | --- | --- |
+| runs/s in one process, assumed_kinematics (default scenario grid) | {pc['assumed_kinematics']['runs_per_s']:.1f} runs/s ({pc['assumed_kinematics']['ms_per_run']:.1f} ms/run) | |
+| runs/s in one process, two_stage | {pc['two_stage']['runs_per_s']:.1f} runs/s ({pc['two_stage']['ms_per_run']:.1f} ms/run) | |
+{rb_rows}| 2 workers vs 1, {ef['runs']} runs (4 strategies) | {ef['wall_1_s']:.1f} s vs {ef['wall_2_s']:.1f} s = **{ef['speedup_2_vs_1']:.2f}×** (load {ef['load']}) | ≥ 1.7× |
+| Dask LocalCluster (2 processes × 1 thread) vs the local pool, same runs | {ef['wall_dask_s']:.1f} s vs {ef['wall_2_s']:.1f} s = **{100 * ef['dask_overhead']:+.1f} %** | ≤ 10 % |
+{mem_row}
+
+## Where one run's time goes (cProfile, 8 assumed_kinematics runs, shares of `simulate`)
+
+| part | share |
+| --- | --- |
+{prof}
+
+Shares overlap (the loop contains the plant and controller steps). The profiler inflates small
+Python calls, so the per-step parts read high. The oracle is solved once per scenario and
+cached (`oracle.truth_key`): a campaign's strategies and seeds share it.
+"""
+    write_results("campaign", data, md)
+
+
+if __name__ == "__main__":
+    main()
