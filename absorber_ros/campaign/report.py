@@ -68,7 +68,7 @@ def _key(v: Any) -> Any:
 
 
 def _label(v: Any) -> str:
-    return f"{v:.4g}" if isinstance(v, float) else str(v)
+    return f"{v:.3g}" if isinstance(v, float) else str(v)
 
 
 def heatmap_figure(table: Any, metric: str, label: str, scale: float, x: str, y: str | None, xs: list[Any],
@@ -100,10 +100,10 @@ def heatmap_figure(table: Any, metric: str, label: str, scale: float, x: str, y:
         for i, j in zip(*np.nonzero(bot), strict=True):
             ax.text(j, i, "×", ha="center", va="center", color="red", fontsize=9, fontweight="bold")
         ax.set_title(s, fontsize=9)
-        step_x = max(1, len(xs) // 6)
+        step_x = max(1, math.ceil(len(xs) / 5))
         ax.set_xticks(range(0, len(xs), step_x), [_label(v) for v in xs[::step_x]], fontsize=7)
         if y:
-            step_y = max(1, len(ys) // 6)
+            step_y = max(1, math.ceil(len(ys) / 6))
             ax.set_yticks(range(0, len(ys), step_y), [_label(v) for v in ys[::step_y]], fontsize=7)
         else:
             ax.set_yticks([])
