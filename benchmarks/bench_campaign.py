@@ -46,13 +46,14 @@ SUBSET = """\
 MEMORY = """\
     name: memory
     base: default
-    set: {{control.step: 5.0e-4}}
+    set: {{control.step: 1.0e-3}}
     axes:
-      impact.mass: {{linspace: [2.5, 7.5, {nm}]}}
-      impact.velocity: {{linspace: [3.0, 6.0, 100]}}
+      passive.area: {{linspace: [3.0e-6, 1.5e-5, 100]}}
     strategies: [passive]
+    seeds: {n}
     """
-"""The cheapest strategy (passive) on a coarse step: the figure is the parent's memory, not the physics."""
+"""The cheapest runs: passive, a 1 ms step (about 30 steps a run), one truth (the oracle is solved once);
+the figure is the sweep parent's memory with 100 000 rows streaming through it, not the physics."""
 
 
 def spec_from(text: str, name: str) -> object:
@@ -160,13 +161,12 @@ def efficiency(nm: int, nv: int) -> dict:
 
 def memory(runs: int) -> dict:
     """The sweep parent's peak RSS in a child process (workers excluded), one strategy, `runs` runs."""
-    nm = max(1, runs // 100)
     code = textwrap.dedent(f"""
         import json, resource, sys, tempfile, textwrap, time
         sys.path.insert(0, {str(ROOT)!r}); sys.path.insert(0, {str(Path(__file__).parent)!r})
         from bench_campaign import MEMORY, spec_from
         from absorber_ros.campaign import run_campaign
-        spec = spec_from(MEMORY.format(nm={nm}), "memory")
+        spec = spec_from(MEMORY.format(n={max(1, runs // 100)}), "memory")
         d = tempfile.mkdtemp(prefix="bench_memory_")
         t0 = time.perf_counter()
         t = run_campaign(spec, d + "/out", workers=2)
@@ -193,7 +193,7 @@ def main() -> None:
         mem = memory(1000 if q else args.memory_runs)
         write_results("campaign_memory", {"memory": mem, "load_end": load()}, f"""# Campaign parent memory
 
-`python benchmarks/bench_campaign.py --memory-only` — {mem.get('runs')} runs of `passive` (control.step 0.5 ms),
+`python benchmarks/bench_campaign.py --memory-only` — {mem.get('runs')} runs of `passive` (100 `passive.area` values × seeds, control.step 1 ms),
 2 local workers: the sweep parent's peak RSS (ru_maxrss, workers excluded) **{mem.get('parent_peak_rss_mb', float('nan')):.0f} MB**
 (target ≤ 500 MB), wall {mem.get('wall_s', float('nan')):.0f} s on 2 cores shared with other agents (load {load()}).
 {'Failed: ' + mem['error'][-500:] if 'error' in mem else ''}

@@ -1,0 +1,75 @@
+"""The campaign path's shortcuts give the numbers of the long way: oracle cache, tuning verdicts, force laws."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from absorber_ros import oracle, tuning
+from absorber_ros.params import load_scenario
+from absorber_ros.physics import FullModel, Plant
+from absorber_ros.physics.model import X_V
+
+VERDICT_CASES = [
+    ("default", {}),
+    ("elastic", {"impact.mass": 6.5, "impact.velocity": 3.2, "control.step": 2.5e-4}),
+    ("viscous", {"impact.mass": 2.75, "impact.velocity": 5.8, "control.step": 2.5e-4}),
+    ("default", {"valve.actuator.model": "rate", "control.step": 2.5e-4}),
+    ("default", {"heat.coefficient": 100.0, "control.step": 2.5e-4}),
+]
+
+
+@pytest.mark.parametrize(("name", "overrides"), VERDICT_CASES)
+def test_one_call_verdict_equals_the_closed_loop_verdict(name: str, overrides: dict) -> None:
+    """Admissible areas (stops within d, never touches an end stop) from one kernel call and from the
+    closed loop agree, on both sides of the tuned area and far from it."""
+    s = tuning._ideal(load_scenario(name, overrides))
+    assert tuning.fast_path(s)
+    area = tuning._bisect(s, 1e-9, fast=True)[0]
+    plant = Plant(s)
+    buf = np.empty((int(np.ceil(s.control.duration_max / s.control.step)), 4))
+    areas = [0.3 * area, area, area + 2e-9, 1.3 * area, s.valve.area_max]
+    verdicts = [tuning._admissible(plant, a, buf) for a in areas]
+    assert verdicts == [tuning._peak(s, a)[1] for a in areas]
+    assert verdicts[1] and not verdicts[2]
+
+
+@pytest.mark.parametrize("overrides", [{"valve.actuator.dead_time": 2e-4},
+                                       {"impact.pulses": [{"time": 0.004, "duration": 0.002, "force": 300.0}]},
+                                       {"disturbance.custom": "tests.forces:constant_150N"}])
+def test_time_varying_scenarios_take_the_closed_loop(overrides: dict) -> None:
+    s = load_scenario("default", {**overrides, "control.step": 5e-4})
+    assert not tuning.fast_path(tuning._ideal(s))
+    if "disturbance.custom" not in overrides:  # (the Python kernel: slow, and the same branch)
+        assert tuning.tuned_area(s) == tuning._bisect(tuning._ideal(s), 1e-9, fast=False)[0]
+
+
+def test_tuned_area_is_cached_across_seeds_and_sensors() -> None:
+    a = load_scenario("noisy", {"control.seed": 3, "control.step": 5e-4})
+    b = load_scenario("default", {"control.seed": 8, "control.step": 5e-4})
+    assert tuning.tuned_area(a) == tuning.tuned_area(b) == tuning.tune_passive(a).area
+    assert tuning.tuned_area(load_scenario("default", {"impact.mass": 4.0, "control.step": 5e-4})) != tuning.tuned_area(b)
+
+
+def test_oracle_cache_is_per_truth() -> None:
+    s = load_scenario("default", {"impact.mass": 4.2})
+    first = oracle.feasible_optimum(s)
+    assert oracle.feasible_optimum(load_scenario("noisy", {"impact.mass": 4.2, "control.seed": 9})) is first
+    assert oracle.feasible_optimum(load_scenario("default", {"impact.mass": 4.2, "passive.area": 5e-6})) is first
+    other = oracle.feasible_optimum(load_scenario("elastic", {"impact.mass": 4.2}))
+    assert other is not first and other.plateau_deceleration != first.plateau_deceleration
+    assert oracle._solve(s) == first
+
+
+def test_each_model_uses_its_own_force_law() -> None:
+    """The force law is passed to the kernel, not installed in it: interleaved models keep theirs."""
+    with_law = FullModel(load_scenario("default", {"disturbance.custom": "tests.forces:constant_150N"}))
+    without = FullModel(load_scenario("default"))
+    assert with_law.K is not without.K or with_law.custom is not None
+    x = with_law.initial_state()
+    x[X_V] = 5.0
+    for _ in range(2):
+        assert with_law.forces(0.001, x, 5e-6, 5.0, False).F_dist == 150.0
+        assert without.forces(0.001, x, 5e-6, 5.0, False).F_dist == 0.0
+    py = FullModel(load_scenario("default"), force_law=lambda t, u, v: -2.0 * v)
+    assert py.dist_force(0.0, 0.0, 3.0) == -6.0 and with_law.dist_force(0.0, 0.0, 3.0) == 150.0
