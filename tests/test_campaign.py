@@ -252,3 +252,21 @@ def test_out_holding_another_campaign_is_refused(tmp_path: Path, capsys: pytest.
     assert (out / "journal.jsonl").read_bytes() == before
     assert cli.main(["sweep", str(a), "--out", str(out), "--workers", "0", "--quiet", "--resume"]) == 0
     assert read_results(out).num_rows == 1
+
+
+def test_progress_prints_plain_lines_without_a_terminal() -> None:
+    from absorber_ros.campaign.progress import Progress
+
+    buf = io.StringIO()
+    p = Progress(10, 2, stream=buf, every_s=0.0)
+    p.update([{"optimality_ratio": 1.5, "error": None}, {"error": "ValueError: x"}])
+    p.update([{"optimality_ratio": 1.2, "error": None}])
+    p.close()
+    lines = buf.getvalue().splitlines()
+    assert len(lines) == 3 and lines[0].startswith("sweep: 4/10 runs (40.0 %)") and "runs/s, ETA" in lines[0]
+    assert "5/10 runs" in lines[1] and "errors 1, worst ratio 1.5000" in lines[2]
+    quiet = io.StringIO()
+    q = Progress(10, 0, quiet=True, stream=quiet, every_s=0.0)
+    q.update([{"optimality_ratio": 3.0}])
+    q.close()
+    assert quiet.getvalue() == "" and q.worst == 3.0 and q.done == 1

@@ -152,3 +152,19 @@ def test_unreachable_scheduler_exits_2_with_nothing_run(spec_path: Path, tmp_pat
     assert f"`--scheduler`: cannot reach a Dask scheduler at '{address}'" in err
     assert time.monotonic() - t0 < 60
     assert not out.exists()
+
+
+def test_a_dying_worker_exits_2_and_keeps_the_finished_runs(tmp_path: Path,
+                                                            capsys: pytest.CaptureFixture[str]) -> None:
+    spec = tmp_path / "dies.yaml"
+    spec.write_text(textwrap.dedent("""\
+        set: {control.step: 5.0e-4, disturbance.custom: "tests.campaign_laws:kills_the_process_above_4_mps"}
+        axes: {impact.velocity: [3.0, 3.5, 5.0]}
+        strategies: [passive]
+        batch: 1
+        """))
+    out = tmp_path / "out"
+    assert cli.main(["sweep", str(spec), "--out", str(out), "--workers", "1", "--quiet"]) == 2
+    assert "`--workers`: a worker process died" in capsys.readouterr().err
+    done = [r["impact.velocity"] for r in iter_journal(out)]
+    assert 5.0 not in done and set(done) <= {3.0, 3.5}

@@ -11,6 +11,7 @@ import multiprocessing
 import os
 from collections.abc import Iterable, Iterator
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
 from typing import Any
 
 from .spec import CampaignError
@@ -68,7 +69,12 @@ class LocalPool:
                     return
                 done, pending = wait(pending, return_when=FIRST_COMPLETED)
                 for f in done:
-                    yield f.result()
+                    try:
+                        rows = f.result()
+                    except BrokenProcessPool as exc:
+                        raise CampaignError("--workers", f"a worker process died ({exc}); the finished runs are "
+                                                         "kept: rerun with --resume") from exc
+                    yield rows
         finally:
             for f in pending:
                 f.cancel()
@@ -115,7 +121,11 @@ class DaskExecutor:
                 break
         try:
             for fut in ac:
-                rows = fut.result()
+                try:
+                    rows = fut.result()
+                except Exception as exc:  # noqa: BLE001 - runs catch their own errors: this is the cluster's
+                    raise CampaignError("--scheduler", f"a task failed on the cluster ({type(exc).__name__}: {exc}); "
+                                                       "the finished runs are kept: rerun with --resume") from exc
                 fut.release()
                 yield rows
                 b = next(it, None)
