@@ -103,7 +103,6 @@ class ResultStore:
         """Write results.parquet and results.csv from the journal; returns the table."""
         self.close()
         table = journal_table(self.dir)
-        pa = _pa()
         import pyarrow.csv as pacsv
         import pyarrow.parquet as pq
 
@@ -111,10 +110,19 @@ class ResultStore:
         pq.write_table(table, tmp)
         os.replace(tmp, self.dir / PARQUET)
         tmp = self.dir / (CSV + ".tmp")
-        pacsv.write_csv(table, tmp)
+        pacsv.write_csv(_flat_for_csv(table), tmp)
         os.replace(tmp, self.dir / CSV)
-        del pa
         return table
+
+
+def _flat_for_csv(table: Any) -> Any:
+    """CSV holds scalars only: list or mapping columns (an axis over pulses, say) become JSON text."""
+    pa = _pa()
+    for i, f in enumerate(table.schema):
+        if pa.types.is_nested(f.type):
+            text = [None if v is None else json.dumps(v) for v in table.column(i).to_pylist()]
+            table = table.set_column(i, f.name, pa.array(text, type=pa.string()))
+    return table
 
 
 def iter_journal(out: str | Path) -> Iterator[dict[str, Any]]:
