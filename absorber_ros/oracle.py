@@ -71,7 +71,7 @@ def _solve(s: Scenario) -> OracleResult:
     lk = s.leakage
     has_leak = lk.area_between > 0.0 or lk.area_atmosphere > 0.0
 
-    def f(t: float, x: np.ndarray) -> list[float]:
+    def f(t: float, x: np.ndarray) -> np.ndarray:
         return model.rhs(t, list(x), lo, M, has_leak and t >= lk.time)
 
     def koc_gap(t: float, x: np.ndarray) -> float:

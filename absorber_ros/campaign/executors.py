@@ -61,10 +61,10 @@ class LocalPool:
         try:
             while True:
                 while len(pending) < window:
-                    b = next(it, None)
-                    if b is None:
+                    nb = next(it, None)
+                    if nb is None:
                         break
-                    pending.add(self.pool.submit(run_batch, base_data, b))
+                    pending.add(self.pool.submit(run_batch, base_data, nb))
                 if not pending:
                     return
                 done, pending = wait(pending, return_when=FIRST_COMPLETED)
@@ -128,9 +128,9 @@ class DaskExecutor:
                                                        "the finished runs are kept: rerun with --resume") from exc
                 fut.release()
                 yield rows
-                b = next(it, None)
-                if b is not None:
-                    ac.add(self.client.submit(run_batch, base, b, pure=False))
+                nxt = next(it, None)
+                if nxt is not None:
+                    ac.add(self.client.submit(run_batch, base, nxt, pure=False))
         finally:
             for f in list(ac.futures):
                 f.cancel()

@@ -13,7 +13,7 @@ import json
 import os
 from collections.abc import Iterable, Iterator
 from pathlib import Path
-from typing import Any
+from typing import Any, TextIO
 
 import yaml
 
@@ -63,7 +63,7 @@ class ResultStore:
         tmp = meta.with_suffix(".tmp")
         tmp.write_text(yaml.safe_dump(doc, sort_keys=False))
         os.replace(tmp, meta)
-        self._fh = None
+        self._fh: TextIO | None = None
 
     @property
     def journal(self) -> Path:

@@ -47,7 +47,7 @@ def _load_jit() -> ModuleType | None:
     def zero(t: float, u: float, v: float, law: None) -> float:
         return 0.0
 
-    mod.custom_force = zero
+    mod.__dict__["custom_force"] = zero
     for fn in _FUNCS:
         setattr(mod, fn, numba.njit(cache=True, nogil=True)(getattr(mod, fn)))
     _jit = mod

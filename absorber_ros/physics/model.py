@@ -91,7 +91,7 @@ class FullModel:
         return self.K.rhs_k(float(t), np.asarray(x, dtype=float), float(area), float(mass), bool(leak), self.P,
                             self.custom)
 
-    def forces(self, t: float, x: Sequence[float], area: float, mass: float, leak: bool) -> Forces:
+    def forces(self, t: float, x: Sequence[float] | np.ndarray, area: float, mass: float, leak: bool) -> Forces:
         """The forces and acceleration at one instant (for sensors, truth and metrics)."""
         return Forces(*self.K.forces_k(float(t), np.asarray(x, dtype=float), float(area), float(mass), bool(leak),
                                        self.P, self.custom))
