@@ -136,26 +136,30 @@ def robustness(quick: bool) -> dict:
             "out": str(out_dir / "out"), "figure": str(png.relative_to(ROOT))}
 
 
-def efficiency(nm: int, nv: int) -> dict:
-    spec = spec_from(SUBSET.format(nm=nm, nv=nv), "efficiency")
-    res = {}
-    with tempfile.TemporaryDirectory() as d:
-        for w in (1, 2):
-            t0 = time.perf_counter()
-            run_campaign(spec, Path(d) / f"w{w}", workers=w)
-            res[f"wall_{w}_s"] = time.perf_counter() - t0
-        from distributed import Client, LocalCluster
+def efficiency(nm: int, nv: int, repeat: int = 2) -> dict:
+    """1 worker, 2 workers, Dask LocalCluster (2 x 1 thread) on the same runs, alternated `repeat`
+    times; each figure is the least disturbed (smallest) wall time, pool/cluster start included
+    for the local pool (it is part of a sweep), excluded for Dask (a cluster is started once)."""
+    from distributed import Client, LocalCluster
 
-        with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cl, \
-                Client(cl) as client:
-            client.run(_warm)
-            t0 = time.perf_counter()
-            run_campaign(spec, Path(d) / "dask", client=client)
-            res["wall_dask_s"] = time.perf_counter() - t0
-    res["runs"] = spec.n_runs
+    spec = spec_from(SUBSET.format(nm=nm, nv=nv), "efficiency")
+    walls: dict[str, list[float]] = {"1": [], "2": [], "dask": []}
+    with tempfile.TemporaryDirectory() as d, \
+            LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cl, \
+            Client(cl) as client:
+        client.run(_warm)
+        for rep in range(repeat):
+            for w in ("1", "2", "dask"):
+                t0 = time.perf_counter()
+                if w == "dask":
+                    run_campaign(spec, Path(d) / f"{w}-{rep}", client=client)
+                else:
+                    run_campaign(spec, Path(d) / f"{w}-{rep}", workers=int(w))
+                walls[w].append(time.perf_counter() - t0)
+    res: dict = {"runs": spec.n_runs, "walls_s": walls, "load": load()}
+    res["wall_1_s"], res["wall_2_s"], res["wall_dask_s"] = (min(walls[k]) for k in ("1", "2", "dask"))
     res["speedup_2_vs_1"] = res["wall_1_s"] / res["wall_2_s"]
     res["dask_overhead"] = res["wall_dask_s"] / res["wall_2_s"] - 1.0
-    res["load"] = load()
     return res
 
 
@@ -204,6 +208,10 @@ def main() -> None:
     data["profile"] = profile_run()
     if not args.skip_robustness:
         data["robustness"] = robustness(q)
+    elif (RESULTS / "campaign.json").is_file():
+        prev = json.loads((RESULTS / "campaign.json").read_text())
+        if "robustness" in prev:
+            data["robustness"] = {**prev["robustness"], "measured": prev["machine"]["date"]}
     data["efficiency"] = efficiency(3 if q else 10, 3 if q else 8)
     if args.memory_runs:
         data["memory"] = memory(1000 if q else args.memory_runs)
@@ -217,7 +225,8 @@ def main() -> None:
         met = "met" if rb["wall_s"] <= 60.0 else "NOT met"
         per = ", ".join(f"{k} {v:.0f}" for k, v in sorted(rb["mean_ms_per_run_by_strategy"].items(),
                                                             key=lambda kv: -kv[1]))
-        rb_rows = (f"| robustness campaign (`campaigns/robustness.yaml`), 2 workers | {rb['runs']} runs in "
+        when = f" (measured {rb['measured']})" if "measured" in rb else ""
+        rb_rows = (f"| robustness campaign (`campaigns/robustness.yaml`), 2 workers{when} | {rb['runs']} runs in "
                    f"{rb['wall_s']:.0f} s = {rb['runs_per_s']:.1f} runs/s, {rb['errors']} errors | ≤ 60 s: **{met}** |\n"
                    f"| — mean wall per run by strategy (ms, in a worker) | {per} | |\n"
                    f"| — load average before / after | {rb['load_before']} / {rb['load_after']} | |\n")
@@ -235,7 +244,7 @@ agents' builds and tests while this ran, so every wall time here is pessimistic*
 | --- | --- | --- |
 | runs/s in one process, assumed_kinematics (default scenario grid) | {pc['assumed_kinematics']['runs_per_s']:.1f} runs/s ({pc['assumed_kinematics']['ms_per_run']:.1f} ms/run) | |
 | runs/s in one process, two_stage | {pc['two_stage']['runs_per_s']:.1f} runs/s ({pc['two_stage']['ms_per_run']:.1f} ms/run) | |
-{rb_rows}| 2 workers vs 1, {ef['runs']} runs (4 strategies) | {ef['wall_1_s']:.1f} s vs {ef['wall_2_s']:.1f} s = **{ef['speedup_2_vs_1']:.2f}×** (load {ef['load']}) | ≥ 1.7× |
+{rb_rows}| 2 workers vs 1, {ef['runs']} runs (4 strategies), best of {len(ef['walls_s']['1'])} alternated | {ef['wall_1_s']:.1f} s vs {ef['wall_2_s']:.1f} s = **{ef['speedup_2_vs_1']:.2f}×** (all: {json.dumps({k: [round(x, 1) for x in v] for k, v in ef['walls_s'].items()})}; load {ef['load']}) | ≥ 1.7× |
 | Dask LocalCluster (2 processes × 1 thread) vs the local pool, same runs | {ef['wall_dask_s']:.1f} s vs {ef['wall_2_s']:.1f} s = **{100 * ef['dask_overhead']:+.1f} %** | ≤ 10 % |
 {mem_row}
 

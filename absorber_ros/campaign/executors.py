@@ -22,9 +22,11 @@ Rows = list[dict[str, Any]]
 
 
 def _warm() -> None:
-    """Pool initializer: load the compiled kernel once per worker, before the first task."""
+    """Load the compiled kernel (and the modules a run imports) before the first task."""
     from ..params import load_scenario
     from ..physics import Plant
+    from ..sim import simulate  # noqa: F401
+    from ..tuning import tuned_area  # noqa: F401
 
     Plant(load_scenario("default")).warm_up()
 
@@ -51,8 +53,8 @@ class LocalPool:
     def __init__(self, workers: int | None = None) -> None:
         self.workers = workers or os.cpu_count() or 1
         ctx = multiprocessing.get_context("forkserver")
-        ctx.set_forkserver_preload(["absorber_ros.campaign.worker", "absorber_ros.sim", "absorber_ros.tuning"])
-        self.pool = ProcessPoolExecutor(self.workers, mp_context=ctx, initializer=_warm)
+        ctx.set_forkserver_preload(["absorber_ros.campaign.preload"])
+        self.pool = ProcessPoolExecutor(self.workers, mp_context=ctx)
 
     def map(self, base_data: dict[str, Any], batches: Iterable[Batch]) -> Iterator[Rows]:
         window = 2 * self.workers + 1
