@@ -211,8 +211,8 @@ def main() -> None:
     elif (RESULTS / "campaign.json").is_file():
         prev = json.loads((RESULTS / "campaign.json").read_text())
         if "robustness" in prev:
-            data["robustness"] = {**prev["robustness"], "measured": prev["machine"]["date"]}
-    data["efficiency"] = efficiency(3 if q else 10, 3 if q else 8)
+            data["robustness"] = {"measured": prev["machine"]["date"], **prev["robustness"]}
+    data["efficiency"] = efficiency(3 if q else 20, 3 if q else 12)
     if args.memory_runs:
         data["memory"] = memory(1000 if q else args.memory_runs)
     pc, ef = data["per_core"], data["efficiency"]
