@@ -6,12 +6,16 @@ raises becomes a row with its `error` text and no results.
 
 from __future__ import annotations
 
+import json
 import time
+from collections import OrderedDict
 from collections.abc import Sequence
+from dataclasses import replace
 from typing import Any
 
 from ..metrics import json_clean
-from .spec import PASSIVE_TUNED, scenario_for
+from ..params import Scenario
+from .spec import PASSIVE_TUNED, scenario_for, stable_hash
 
 TaskRun = tuple[int, str, dict[str, Any], str]
 """(run index, run hash, scenario overrides incl. the seed, strategy): one run as a task carries it."""
@@ -38,7 +42,28 @@ def meta_columns(index: int, h: str, overrides: dict[str, Any], strategy: str) -
     return row
 
 
-def run_one(base_data: dict[str, Any], run: TaskRun) -> dict[str, Any]:
+_points: OrderedDict[tuple[str, str], Scenario] = OrderedDict()
+
+
+def run_scenario(base_data: dict[str, Any], overrides: dict[str, Any], base_key: str | None = None) -> Scenario:
+    """`scenario_for(base_data, overrides)`, built once per scenario point: the runs of a point differ
+    only in strategy and seed, and the seed (an int, validated up front) is set with `replace`."""
+    if base_key is None or type(overrides.get("control.seed", 0)) is not int:
+        return scenario_for(base_data, overrides)
+    point = {k: v for k, v in overrides.items() if k != "control.seed"}
+    key = (base_key, json.dumps(point, sort_keys=True))
+    s = _points.get(key)
+    if s is None:
+        s = scenario_for(base_data, point)
+        _points[key] = s
+        if len(_points) > 64:
+            _points.popitem(last=False)
+    if "control.seed" in overrides:
+        s = replace(s, control=replace(s.control, seed=overrides["control.seed"]))
+    return s
+
+
+def run_one(base_data: dict[str, Any], run: TaskRun, base_key: str | None = None) -> dict[str, Any]:
     """One run as a row: meta columns, every summary key, `tuned_area`, `wall_s`, `error`."""
     from ..sim import simulate
     from ..tuning import tuned_area
@@ -47,12 +72,12 @@ def run_one(base_data: dict[str, Any], run: TaskRun) -> dict[str, Any]:
     row = meta_columns(index, h, overrides, strategy)
     t0 = time.perf_counter()
     try:
-        s = scenario_for(base_data, overrides)
+        s = run_scenario(base_data, overrides, base_key)
         row["seed"] = s.control.seed
         tuned = None
         if strategy == PASSIVE_TUNED:
             tuned = tuned_area(s)
-            s = scenario_for(base_data, {**overrides, "passive.area": tuned})
+            s = replace(s, passive=replace(s.passive, area=tuned))
             res = simulate(s, "passive")
         else:
             res = simulate(s, strategy)
@@ -67,4 +92,5 @@ def run_one(base_data: dict[str, Any], run: TaskRun) -> dict[str, Any]:
 
 def run_batch(base_data: dict[str, Any], runs: Sequence[TaskRun]) -> list[dict[str, Any]]:
     """A task: the rows of a batch of runs, in order."""
-    return [run_one(base_data, r) for r in runs]
+    key = stable_hash(base_data)
+    return [run_one(base_data, r, key) for r in runs]
