@@ -28,7 +28,7 @@ from absorber_ros.errors import ScenarioError  # noqa: E402
 ROOT = Path(__file__).resolve().parent.parent
 COARSE = "set: {control.step: 5.0e-4}\n"
 """A coarse control step (77 steps per impact) keeps every campaign test at a few seconds."""
-TIMING = ("controller_step_us.median", "controller_step_us.p99", "controller_step_us.max", "wall_s")
+TIMING = ("controller_step_us.median", "controller_step_us.p99", "controller_step_us.max", "wall_s", "cpu_s")
 """Measured wall times: the only columns that differ between two runs of the same campaign."""
 
 

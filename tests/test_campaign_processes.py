@@ -22,7 +22,7 @@ from absorber_ros.campaign import load_campaign, read_results, run_campaign  # n
 from absorber_ros.campaign.store import iter_journal  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
-TIMING = ("controller_step_us.median", "controller_step_us.p99", "controller_step_us.max", "wall_s")
+TIMING = ("controller_step_us.median", "controller_step_us.p99", "controller_step_us.max", "wall_s", "cpu_s")
 SPEC = """\
     name: processes
     base: noisy

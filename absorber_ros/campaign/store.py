@@ -138,7 +138,7 @@ def iter_journal(out: str | Path) -> Iterator[dict[str, Any]]:
 
 
 LEADING = ("run", "hash")
-TRAILING = ("tuned_area", "wall_s", "error")
+TRAILING = ("tuned_area", "wall_s", "cpu_s", "error")
 
 
 def journal_table(out: str | Path) -> Any:

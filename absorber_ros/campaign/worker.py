@@ -64,13 +64,14 @@ def run_scenario(base_data: dict[str, Any], overrides: dict[str, Any], base_key:
 
 
 def run_one(base_data: dict[str, Any], run: TaskRun, base_key: str | None = None) -> dict[str, Any]:
-    """One run as a row: meta columns, every summary key, `tuned_area`, `wall_s`, `error`."""
+    """One run as a row: meta columns, every summary key, `tuned_area`, `wall_s`, `cpu_s` (this process's
+    CPU time: below `wall_s` when the machine is shared), `error`."""
     from ..sim import simulate
     from ..tuning import tuned_area
 
     index, h, overrides, strategy = run
     row = meta_columns(index, h, overrides, strategy)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     try:
         s = run_scenario(base_data, overrides, base_key)
         row["seed"] = s.control.seed
@@ -87,6 +88,7 @@ def run_one(base_data: dict[str, Any], run: TaskRun, base_key: str | None = None
     except Exception as exc:  # noqa: BLE001 - a failing run is a result, the campaign goes on
         row["error"] = f"{type(exc).__name__}: {exc}"
     row["wall_s"] = time.perf_counter() - t0
+    row["cpu_s"] = time.process_time() - c0
     return row
 
 
