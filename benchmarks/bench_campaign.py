@@ -131,7 +131,10 @@ def robustness(quick: bool) -> dict:
     for st, w in zip(table.column("strategy").to_pylist(), table.column("wall_s").to_pylist(), strict=True):
         by.setdefault(st, []).append(w)
     per_strategy = {k: sum(v) / len(v) * 1e3 for k, v in by.items()}
+    busy = sum(sum(v) for v in by.values())
+    shares = {k: sum(v) / busy for k, v in by.items()}
     return {"runs": spec.n_runs, "wall_s": wall, "runs_per_s": spec.n_runs / wall, "errors": errors,
+            "worker_time_share_by_strategy": shares, "workers_busy_fraction": busy / (2.0 * wall),
             "load_before": l0, "load_after": load(), "mean_ms_per_run_by_strategy": per_strategy,
             "out": str(out_dir / "out"), "figure": str(png.relative_to(ROOT))}
 
@@ -257,6 +260,19 @@ agents' builds and tests while this ran, so every wall time here is pessimistic*
 Shares overlap (the loop contains the plant and controller steps). The profiler inflates small
 Python calls, so the per-step parts read high. The oracle is solved once per scenario and
 cached (`oracle.truth_key`): a campaign's strategies and seeds share it.
+
+## Reading these figures
+
+- In the robustness campaign both workers were busy all along (the rows' in-worker wall times add up
+  to ~100 % of 2 × the wall time), but each run took several times its idle-machine time (the load
+  averages above, on 2 cores). Most worker time goes to `passive_tuned` (17 bisection verdicts, each one
+  kernel call, slow near the tuned area where the object creeps with p1 ≈ p2 and the plant refines its
+  sub-steps 32×) and `constant_valve_bounded` (its controller).
+- Even at idle speed the campaign takes minutes: the 60 s target needs ~11 ms a run, an IPC run is
+  ~35 ms, of which the controller with its estimator is ~40 % and `Plant.step` ~30 % (profile above).
+  The oracle (once per scenario, cached) and the metrics pass are no longer costs.
+- 2 workers against 1 and Dask against the pool share 2 cores with other agents' processes: the
+  second worker competes for the same cores, and run-to-run spread is as large as the effects.
 """
     write_results("campaign", data, md)
 
