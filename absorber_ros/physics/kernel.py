@@ -19,7 +19,7 @@ from . import _kernel as py
 from .gas import GasConstants
 
 _FUNCS = ("custom_force", "psi_k", "flow_k", "flow_p", "dist_k", "ext_k", "stop_k", "pressures_k", "rhs_k",
-          "forces_k", "rk4_k", "step_k", "run_schedule_k")
+          "forces_k", "rk4_k", "step_k", "run_schedule_k", "run_until_stop_k")
 _jit: ModuleType | None = None
 _jit_error: str | None = None
 
@@ -44,10 +44,10 @@ def _load_jit() -> ModuleType | None:
     sys.modules[name] = mod
     spec.loader.exec_module(mod)
 
-    def zero(t: float, u: float, v: float) -> float:
+    def zero(t: float, u: float, v: float, law: None) -> float:
         return 0.0
 
-    mod.custom_force = zero
+    mod.__dict__["custom_force"] = zero
     for fn in _FUNCS:
         setattr(mod, fn, numba.njit(cache=True, nogil=True)(getattr(mod, fn)))
     _jit = mod
@@ -68,12 +68,13 @@ def jit_status() -> str:
 
 
 ACTUATORS = {"ideal": 0.0, "lag": 1.0, "rate": 2.0}
+FINE_RATIO = 0.02
+"""Sub-steps where |p1 - p2| < 2 % of the larger pressure are refined (flow near q = 1)."""
+FINE_SPLIT = 32
 
 
 def pack(s: Scenario) -> np.ndarray:
     """The parameter array P of `_kernel` for scenario `s` (times measured from the impact)."""
-    from .plant import FINE_RATIO, FINE_SPLIT
-
     g = GasConstants.of(s.gas.R, s.gas.kappa)
     r, d, lk, ht, act = s.rig, s.disturbance, s.leakage, s.heat, s.valve.actuator
     sec = s.impact.second

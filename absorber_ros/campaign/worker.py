@@ -1,0 +1,98 @@
+"""What a worker does with a batch of runs: build each scenario, run `simulate`, flatten to a row.
+
+Runs in any process (the local pool, a Dask worker, or the caller's); needs no ROS. A run that
+raises becomes a row with its `error` text and no results.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections import OrderedDict
+from collections.abc import Sequence
+from dataclasses import replace
+from typing import Any
+
+from ..metrics import json_clean
+from ..params import Scenario
+from .spec import PASSIVE_TUNED, scenario_for, stable_hash
+
+TaskRun = tuple[int, str, dict[str, Any], str]
+"""(run index, run hash, scenario overrides incl. the seed, strategy): one run as a task carries it."""
+
+
+def flatten_summary(m: dict[str, Any]) -> dict[str, Any]:
+    """The one place a run's summary becomes row columns: nested dicts as ``key.sub``, NaN as None."""
+    out: dict[str, Any] = {}
+    for k, v in m.items():
+        if isinstance(v, dict):
+            for kk, vv in v.items():
+                out[f"{k}.{kk}"] = vv
+        else:
+            out[k] = v
+    return json_clean(out)
+
+
+def meta_columns(index: int, h: str, overrides: dict[str, Any], strategy: str) -> dict[str, Any]:
+    """The leading columns of a row: run index, hash, swept values, strategy, seed."""
+    row: dict[str, Any] = {"run": index, "hash": h}
+    row.update({k: v for k, v in overrides.items() if k != "control.seed"})
+    row["strategy"] = strategy
+    row["seed"] = overrides.get("control.seed")
+    return row
+
+
+_points: OrderedDict[tuple[str, str], Scenario] = OrderedDict()
+
+
+def run_scenario(base_data: dict[str, Any], overrides: dict[str, Any], base_key: str | None = None) -> Scenario:
+    """`scenario_for(base_data, overrides)`, built once per scenario point: the runs of a point differ
+    only in strategy and seed, and the seed (an int, validated up front) is set with `replace`."""
+    if base_key is None or type(overrides.get("control.seed", 0)) is not int:
+        return scenario_for(base_data, overrides)
+    point = {k: v for k, v in overrides.items() if k != "control.seed"}
+    key = (base_key, json.dumps(point, sort_keys=True))
+    s = _points.get(key)
+    if s is None:
+        s = scenario_for(base_data, point)
+        _points[key] = s
+        if len(_points) > 64:
+            _points.popitem(last=False)
+    if "control.seed" in overrides:
+        s = replace(s, control=replace(s.control, seed=overrides["control.seed"]))
+    return s
+
+
+def run_one(base_data: dict[str, Any], run: TaskRun, base_key: str | None = None) -> dict[str, Any]:
+    """One run as a row: meta columns, every summary key, `tuned_area`, `wall_s`, `cpu_s` (this process's
+    CPU time: below `wall_s` when the machine is shared), `error`."""
+    from ..sim import simulate
+    from ..tuning import tuned_area
+
+    index, h, overrides, strategy = run
+    row = meta_columns(index, h, overrides, strategy)
+    t0, c0 = time.perf_counter(), time.process_time()
+    try:
+        s = run_scenario(base_data, overrides, base_key)
+        row["seed"] = s.control.seed
+        tuned = None
+        if strategy == PASSIVE_TUNED:
+            tuned = tuned_area(s)
+            s = replace(s, passive=replace(s.passive, area=tuned))
+            res = simulate(s, "passive")
+        else:
+            res = simulate(s, strategy)
+        row.update(flatten_summary(res.metrics))
+        row["tuned_area"] = tuned
+        row["error"] = None
+    except Exception as exc:  # noqa: BLE001 - a failing run is a result, the campaign goes on
+        row["error"] = f"{type(exc).__name__}: {exc}"
+    row["wall_s"] = time.perf_counter() - t0
+    row["cpu_s"] = time.process_time() - c0
+    return row
+
+
+def run_batch(base_data: dict[str, Any], runs: Sequence[TaskRun]) -> list[dict[str, Any]]:
+    """A task: the rows of a batch of runs, in order."""
+    key = stable_hash(base_data)
+    return [run_one(base_data, r, key) for r in runs]
