@@ -255,7 +255,8 @@ class ControllerActuatorParams:
 
     def resolve(self, rig: ActuatorParams) -> ActuatorParams:
         """The nominal actuator: these fields where set, the rig's elsewhere."""
-        return ActuatorParams(**{f.name: getattr(rig, f.name) if getattr(self, f.name) is None else getattr(self, f.name)
+        own = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
+        return ActuatorParams(**{f.name: getattr(rig, f.name) if own[f.name] is None else own[f.name]
                                  for f in dataclasses.fields(ActuatorParams)})
 
 

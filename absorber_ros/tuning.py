@@ -55,7 +55,8 @@ def _admissible(plant: Plant, area: float, buf: np.ndarray) -> bool:
     x[X_V] = s.impact.velocity
     v_stop = STOP_VELOCITY_FRACTION * s.impact.velocity
     n = plant.K.run_until_stop_k(x, area, buf.shape[0], int(round(s.control.post_stop / plant.dt)), v_stop,
-                                 s.rig.stroke, plant.n_sub, plant.h, s.impact.mass, plant.dt, plant.P, plant.model.custom, buf)
+                                 s.rig.stroke, plant.n_sub, plant.h, s.impact.mass, plant.dt, plant.P,
+                                 plant.model.custom, buf)
     rows = buf[:n]
     stopped = np.nonzero(rows[:, 1] <= v_stop)[0]
     if stopped.size == 0 or bool(rows[:, 3].any()):

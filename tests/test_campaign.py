@@ -87,7 +87,8 @@ def test_bad_spec_exits_2_with_nothing_run_or_written(tmp_path: Path, capsys: py
 
 
 def test_more_than_a_million_runs_needs_yes(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    spec = write_spec(tmp_path, "axes: {impact.mass: {linspace: [1, 9, 1001]}, impact.velocity: {linspace: [3, 6, 1000]}}\n")
+    spec = write_spec(tmp_path, "axes: {impact.mass: {linspace: [1, 9, 1001]}, "
+                                "impact.velocity: {linspace: [3, 6, 1000]}}\n")
     s = load_campaign(spec)
     assert s.n_runs == 1001 * 1000 > MAX_RUNS
     out = tmp_path / "out"

@@ -48,7 +48,8 @@ def test_tuned_area_is_cached_across_seeds_and_sensors() -> None:
     a = load_scenario("noisy", {"control.seed": 3, "control.step": 5e-4})
     b = load_scenario("default", {"control.seed": 8, "control.step": 5e-4})
     assert tuning.tuned_area(a) == tuning.tuned_area(b) == tuning.tune_passive(a).area
-    assert tuning.tuned_area(load_scenario("default", {"impact.mass": 4.0, "control.step": 5e-4})) != tuning.tuned_area(b)
+    other = load_scenario("default", {"impact.mass": 4.0, "control.step": 5e-4})
+    assert tuning.tuned_area(other) != tuning.tuned_area(b)
 
 
 def test_oracle_cache_is_per_truth() -> None:

@@ -190,7 +190,8 @@ def axis_values(raw: Any, key: str) -> tuple[Any, ...]:
                 raise CampaignError(f"{k}[2]", f"the number of values must be an integer >= 1, got {n!r}")
             if kind == "logspace":
                 if lo <= 0.0 or hi <= 0.0:
-                    raise CampaignError(k, f"logspace needs lo > 0 and hi > 0 (the values, not exponents), got {args!r}")
+                    raise CampaignError(k, "logspace needs lo > 0 and hi > 0 (the values, not exponents), "
+                                        f"got {args!r}")
                 vals = np.geomspace(lo, hi, n)
             else:
                 vals = np.linspace(lo, hi, n)

@@ -73,7 +73,8 @@ def cmd_compare(args: argparse.Namespace) -> int:
                     + [f"{cs['median']:.0f}/{cs['p99']:.0f}" if cs["median"] is not None else "—"])
     widths = [max(len(str(x)) for x in col) for col in zip(head, *rows, strict=True)]
     for row in (head, *rows):
-        print("  ".join(str(x).rjust(w) if i else str(x).ljust(w) for i, (x, w) in enumerate(zip(row, widths, strict=True))))
+        cells = (str(x).rjust(w) if i else str(x).ljust(w) for i, (x, w) in enumerate(zip(row, widths, strict=True)))
+        print("  ".join(cells))
     for f in figures:
         print(f"wrote {f}")
     return 0
@@ -83,6 +84,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("compare", help="run every strategy and baseline on a scenario; table and figures")
     add_scenario_args(p)
     p.add_argument("--out", metavar="DIR", help="write the comparison figures (PNG) into DIR")
-    p.add_argument("--controllers", metavar="A,B,...", help="comma-separated (default: the paper's strategies and the baselines)")
+    p.add_argument("--controllers", metavar="A,B,...",
+                   help="comma-separated (default: the paper's strategies and the baselines)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=cmd_compare)

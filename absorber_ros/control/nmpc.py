@@ -90,7 +90,8 @@ class NMPC(IPCController):
             a_end = rhs(u, v, m2, A)[3]
             cost += ((a_end - a_opt) / a_opt) ** 2 + self.w * (z[j] - cp) ** 2
             cp = z[j]
-        opts: dict[str, Any] = {"ipopt.print_level": 0, "print_time": False, "ipopt.max_iter": max_iter, "ipopt.tol": 1e-8,
+        opts: dict[str, Any] = {"ipopt.print_level": 0, "print_time": False, "ipopt.max_iter": max_iter,
+                                "ipopt.tol": 1e-8,
                 "ipopt.sb": "yes", "ipopt.warm_start_init_point": "yes"}
         nlp: dict[str, Any] = {"x": z, "p": p, "f": cost}
         self.solver = ca.nlpsol("nmpc", "ipopt", nlp, opts)

@@ -483,7 +483,8 @@ class ConstantValve(IPCController):
             raise ValueError(f"`method` {method!r} is not one of linear, bounded")
         self.standard = standard
         self.method = method
-        self.name = ("constant_valve" if standard else "constant_valve_alt") + ("_bounded" if method == "bounded" else "")
+        base = "constant_valve" if standard else "constant_valve_alt"
+        self.name = base + ("_bounded" if method == "bounded" else "")
 
     def correct(self, x: GasState, a_opt: float) -> Plan:
         cfg, dt = self.cfg, self.cfg.dt
@@ -507,7 +508,8 @@ class AIA(ControllerFrame):
 
     `identify_steps` samples after the onset, v0 is taken from the estimator (M is the nominal
     mass); the classical approach knows no disturbance, so ΔF = 0 unless `identify_force` (then
-    the ΔF identified at that instant is frozen for the whole stroke). The feasible path (closed valve to the KOC level, then constant force to d; Eqs. 25-26) is
+    the ΔF identified at that instant is frozen for the whole stroke). The feasible path (closed valve to the
+    KOC level, then constant force to d; Eqs. 25-26) is
     predicted with the step model and its valve schedule computed by inverse dynamics; the
     schedule is then played back in time without feedback.
     """
@@ -540,7 +542,8 @@ class AIA(ControllerFrame):
             if self.k_move < self.identify_steps:
                 return StepPlan((cfg.area_min,), Stage.CLOSED, dF=e.state.dF)
             M = self.model.M = self.est.M
-            x = e.state if self.identify_force else e.state._replace(dF=0.0, a=-(e.state.p2 * cfg.A2 - e.state.p1 * cfg.A1) / M)
+            st = e.state
+            x = st if self.identify_force else st._replace(dF=0.0, a=-(st.p2 * cfg.A2 - st.p1 * cfg.A1) / M)
             self.schedule = self._plan(x)
             self.k_plan = 0
         # the estimator keeps running only to tell when the object has stopped

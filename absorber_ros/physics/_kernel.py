@@ -241,7 +241,8 @@ def run_until_stop_k(x, area, n_max, n_post, v_stop, u_max, n_sub, h, mass, dt, 
     that ends with v <= v_stop, then `n_post` more steps, at most `n_max` steps. Writes (u, v, a, hit)
     at the end of every step into `out` (hit: an end stop was touched in that step); returns the
     number of steps. It ends early once the verdict of passive tuning is known to be "no": at a hit,
-    or at u > `u_max` before the stop (u grows while v > v_stop, so the stop would be beyond it). Same arithmetic as `run_schedule_k` (time-invariant scenarios only: no pulses,
+    or at u > `u_max` before the stop (u grows while v > v_stop, so the stop would be beyond it). Same arithmetic
+    as `run_schedule_k` (time-invariant scenarios only: no pulses,
     second impact, leakage or user force law, whose clocks it does not reproduce bit for bit)."""
     targets = np.empty(2 * n_sub + 1)
     targets[:] = area

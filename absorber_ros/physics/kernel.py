@@ -80,11 +80,14 @@ def pack(s: Scenario) -> np.ndarray:
     sec = s.impact.second
     vals = [0.0] * py.P_PULSE0
     vals[py.P_R], vals[py.P_CV], vals[py.P_CP] = g.R, g.cv, g.cp
-    vals[py.P_QCR], vals[py.P_CPSI], vals[py.P_E1], vals[py.P_E2], vals[py.P_PSIMAX] = g.q_cr, g.c_psi, g.e1, g.e2, g.psi_max
+    vals[py.P_QCR], vals[py.P_CPSI], vals[py.P_E1] = g.q_cr, g.c_psi, g.e1
+    vals[py.P_E2], vals[py.P_PSIMAX] = g.e2, g.psi_max
     vals[py.P_A1], vals[py.P_A2], vals[py.P_H01], vals[py.P_H02] = r.A1, r.A2, r.h01, r.h02
     vals[py.P_K], vals[py.P_C], vals[py.P_FC], vals[py.P_VEPS] = d.stiffness, d.damping, d.friction, d.friction_velocity
-    vals[py.P_SHI], vals[py.P_SLO], vals[py.P_KS], vals[py.P_CS] = r.stop_high, r.stop_low, r.stop_stiffness, r.stop_damping
-    vals[py.P_LB], vals[py.P_LA], vals[py.P_PATM], vals[py.P_TATM] = lk.area_between, lk.area_atmosphere, lk.p_atm, lk.T_atm
+    vals[py.P_SHI], vals[py.P_SLO] = r.stop_high, r.stop_low
+    vals[py.P_KS], vals[py.P_CS] = r.stop_stiffness, r.stop_damping
+    vals[py.P_LB], vals[py.P_LA] = lk.area_between, lk.area_atmosphere
+    vals[py.P_PATM], vals[py.P_TATM] = lk.p_atm, lk.T_atm
     vals[py.P_HEAT], vals[py.P_TW] = ht.coefficient, ht.wall_temperature
     vals[py.P_PER1], vals[py.P_PER2] = 2.0 * math.sqrt(math.pi * r.A1), 2.0 * math.sqrt(math.pi * r.A2)
     vals[py.P_ACT], vals[py.P_TAU], vals[py.P_RATE] = ACTUATORS[act.model], act.time_constant, act.rate_limit

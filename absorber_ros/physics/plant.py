@@ -271,7 +271,8 @@ class Plant:
         return out, bool(hit)
 
     # ------------------------------------------------------------------ sensors and truth
-    def _truth_values(self, t: float, x: tuple[float, ...], mass: float, area: float, impacted: bool) -> tuple[float, ...]:
+    def _truth_values(self, t: float, x: tuple[float, ...], mass: float, area: float,
+                      impacted: bool) -> tuple[float, ...]:
         if not impacted:
             p1, p2 = self.model.pressures(x)
             return (p1, p2, x[X_T1], x[X_T2], 0.0, x[X_U])
@@ -306,7 +307,8 @@ class Plant:
         sample = SensorSample(st.t, st.step, *measured)
         return StepResult(st, sample, truth)
 
-    def _measure(self, ss: SensorState, vals: tuple[float, ...], rng: np.random.Generator) -> tuple[SensorState, tuple[float, ...]]:
+    def _measure(self, ss: SensorState, vals: tuple[float, ...],
+                 rng: np.random.Generator) -> tuple[SensorState, tuple[float, ...]]:
         """Lag -> latency buffer; then noise, bias, quantisation and dropout on the delayed value."""
         lag = tuple(y + al * (v - y) for y, v, al in zip(ss.lag, vals, self.lag_alpha, strict=True))
         buf = (*ss.buffer[1:], lag) if self.max_latency > 0 else (lag,)
