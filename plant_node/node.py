@@ -268,17 +268,17 @@ class PlantNode(Node):
 
     def _refuse(self, reason: str) -> None:
         """Refused before the run began: nothing written, exit 2."""
-        self.get_logger().error(reason)
-        self._diag("error", reason, force=True)
-        self.waiting = False
-        self.exit_code = 2
-        self._shutdown_soon()
+        self._stop_with(2, reason)
 
     def _fail(self, reason: str) -> None:
+        """The run could not go on (no controller, no subscribers): exit 1."""
+        self._stop_with(1, reason)
+
+    def _stop_with(self, code: int, reason: str) -> None:
         self.get_logger().error(reason)
         self._diag("error", reason, force=True)
         self.waiting = False
-        self.exit_code = 1
+        self.exit_code = code
         self._shutdown_soon()
 
     def _on_parent_death(self) -> None:

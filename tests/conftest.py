@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import os
 import sys
 from pathlib import Path
@@ -35,6 +36,17 @@ def open_loop(s: Scenario, area: float, n_steps: int | None = None, stop_on_rest
         if stop_on_rest and n_steps is None and res.truth.impacted and res.truth.v <= 0.0:
             break
     return out
+
+
+def assert_close(a: object, b: object, key: str, rel: float = 1e-9) -> None:
+    """`a` equals `b` to `rel` (relative) for floats, NaN matching NaN, recursively through dicts; else exactly."""
+    if isinstance(a, dict) and isinstance(b, dict):
+        for k in a:
+            assert_close(a[k], b[k], f"{key}.{k}", rel)
+    elif isinstance(a, float) and isinstance(b, float):
+        assert (math.isnan(a) and math.isnan(b)) or abs(a - b) <= rel * max(abs(a), abs(b), 1e-300), (key, a, b)
+    else:
+        assert a == b, (key, a, b)
 
 
 @pytest.fixture

@@ -3,13 +3,13 @@
 from __future__ import annotations
 
 import json
-import math
 import os
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
+from conftest import assert_close
 
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 pytest.importorskip("rclpy")
@@ -34,13 +34,7 @@ def _env(domain: int, **extra: str) -> dict[str, str]:
 
 
 def _close(a: object, b: object, key: str) -> None:
-    if isinstance(a, dict) and isinstance(b, dict):
-        for k in a:
-            _close(a[k], b[k], f"{key}.{k}")
-    elif isinstance(a, float) and isinstance(b, float):
-        assert (math.isnan(a) and math.isnan(b)) or abs(a - b) <= 1e-9 * max(abs(a), abs(b), 1e-300), (key, a, b)
-    else:
-        assert a == b, (key, a, b)
+    assert_close(a, b, key)
 
 
 def _lockstep_equals_in_process(tmp_path: Path, scenario: str, controller: str, env: dict[str, str],

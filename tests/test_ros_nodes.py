@@ -12,6 +12,7 @@ import time
 from pathlib import Path
 
 import pytest
+from conftest import assert_close
 
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 rclpy = pytest.importorskip("rclpy")
@@ -107,13 +108,7 @@ def test_nodes_create_exactly_the_documented_topics() -> None:
 
 
 def _close(a: object, b: object, key: str) -> None:
-    if isinstance(a, dict) and isinstance(b, dict):
-        for k in a:
-            _close(a[k], b[k], f"{key}.{k}")
-    elif isinstance(a, float) and isinstance(b, float):
-        assert (math.isnan(a) and math.isnan(b)) or abs(a - b) <= 1e-9 * max(abs(a), abs(b), 1e-300), (key, a, b)
-    else:
-        assert a == b, (key, a, b)
+    assert_close(a, b, key)
 
 
 FAST = ("passive", "assumed_kinematics", "aia")

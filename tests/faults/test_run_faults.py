@@ -20,6 +20,19 @@ from absorber_ros.sim import simulate
 pytestmark = pytest.mark.ros
 
 
+def realtime_run(dom: int, out: Path, rtf: str, during, *extra: str) -> tuple[int, str, str]:
+    """`absorber run` in realtime at `rtf` into `out`; `during()` once its impact has started; (code, out, err)."""
+    p = start(dom, "run", "--timing", "realtime", "--real-time-factor", rtf, "--out", str(out), *extra)
+    try:
+        assert wait_for(lambda: running_plant(out), 60), "the run did not start"
+        during()
+        o, err = p.communicate(timeout=120)
+    finally:
+        if p.poll() is None:
+            p.kill()
+    return p.returncode, o, err
+
+
 def _tree_digest(d: Path) -> dict[str, str]:
     return {str(p.relative_to(d)): hashlib.sha256(p.read_bytes()).hexdigest() for p in sorted(d.rglob("*"))
             if p.is_file()}
@@ -146,16 +159,9 @@ def _probe_publish_foreign_p1(dom: int, out: Path) -> int:
 def test_a_stray_stamp_zero_message_does_not_reset_the_controller(tmp_path):
     dom = next_domain_id()
     out = tmp_path / "run"
-    p = start(dom, "run", "--timing", "realtime", "--real-time-factor", "0.005", "--out", str(out), "--json",
-              "--no-record")
-    try:
-        assert wait_for(lambda: running_plant(out), 60)
-        _probe_publish_foreign_p1(dom, out)
-        o, err = p.communicate(timeout=120)
-    finally:
-        if p.poll() is None:
-            p.kill()
-    assert p.returncode == 0, err
+    code, o, err = realtime_run(dom, out, "0.005", lambda: _probe_publish_foreign_p1(dom, out), "--json",
+                                "--no-record")
+    assert code == 0, err
     d = json.loads(o)
     assert d["foreign_messages"] >= 1 and not d["bottomed"] and d["optimality_ratio"] < 1.05, d
 
@@ -203,20 +209,15 @@ def test_foreign_commands_are_dropped_and_counted(tmp_path):
 def test_controller_stall_mid_impact_falls_back_to_the_safe_area(tmp_path):
     dom = next_domain_id()
     out = tmp_path / "run"
-    p = start(dom, "run", "--timing", "realtime", "--real-time-factor", "0.01", "--out", str(out), "--json",
-              "--no-record")
-    try:
-        assert wait_for(lambda: running_plant(out), 60)
+    def stall() -> None:
         time.sleep(0.5)  # 0.05 s of wall = 0.5 ms simulated at 0.01: the stroke is under way
         (ctrl,) = [pid for pid in pids_with(str(out)) if pid in pids_with("controller_node")]
         os.kill(ctrl, signal.SIGSTOP)
         time.sleep(1.0)
         os.kill(ctrl, signal.SIGCONT)
-        o, err = p.communicate(timeout=120)
-    finally:
-        if p.poll() is None:
-            p.kill()
-    assert p.returncode == 0, err
+
+    code, o, err = realtime_run(dom, out, "0.01", stall, "--json", "--no-record")
+    assert code == 0, err
     d = json.loads(o)
     assert d["missed_deadlines"] >= 50 and d["safe_fallback_steps"] >= 40, d
     assert not d["bottomed"] and d["max_displacement"] < 0.09, d
@@ -248,21 +249,19 @@ def test_reset_mid_run_ends_the_launcher_at_once(tmp_path):
 
     dom = next_domain_id()
     out = tmp_path / "run"
-    p = start(dom, "run", "--timing", "realtime", "--real-time-factor", "0.003", "--out", str(out), "--no-record")
-    try:
-        assert wait_for(lambda: running_plant(out), 60)
+    t0 = [0.0]
+
+    def reset() -> None:
         with Probe(dom, "resetter") as probe:
             cli = probe.node.create_client(Trigger, "/absorber/reset")
             assert cli.wait_for_service(timeout_sec=20)
             fut = cli.call_async(Trigger.Request())
             assert probe.spin_until(fut.done, 20)
-        t0 = time.monotonic()
-        o, err = p.communicate(timeout=30)
-    finally:
-        if p.poll() is None:
-            p.kill()
-    assert p.returncode == 1 and "run aborted by reset" in err, err
-    assert time.monotonic() - t0 < 15
+        t0[0] = time.monotonic()
+
+    code, o, err = realtime_run(dom, out, "0.003", reset, "--no-record")
+    assert code == 1 and "run aborted by reset" in err, err
+    assert time.monotonic() - t0[0] < 15
     s = summary(out)
     assert s["complete"] is False and s["aborted"] == "run aborted by reset"
 
