@@ -233,8 +233,8 @@ def _read_summary(path: Path) -> dict[str, Any] | None:
     return d if isinstance(d, dict) else None
 
 
-def _run_in(cfg: RunConfig, out: Path, extras: list[ProcessSpec]) -> RunOutcome:
-    summary_path = out / "summary.json"
+def _process_specs(cfg: RunConfig, out: Path, extras: list[ProcessSpec]) -> list[ProcessSpec]:
+    """Controller, the extras (recorder), plant last; their parameter files written into `out`."""
     common = {"scenario": str(cfg.scenario), "overrides": list(cfg.overrides)}
     # the controller follows /clock; the plant is the clock (its stamps are the simulated time itself)
     ctrl_params = {**common, "use_sim_time": True, "strategy": cfg.controller, **cfg.controller_params}
@@ -245,19 +245,19 @@ def _run_in(cfg: RunConfig, out: Path, extras: list[ProcessSpec]) -> RunOutcome:
         "wait_for_subscribers": sum(1 for p in extras if p.subscribes_all), **cfg.plant_params,
     }
     ns = cfg.namespace
-    specs = [
-        ProcessSpec("controller_node", node_argv(cfg.python, "controller_node",
-                                                 _params_file(out / "controller_params.yaml", "controller_node",
-                                                              ctrl_params, ns), cfg.sched_fifo, ns)),
-        *extras,
-        ProcessSpec("plant_node", node_argv(cfg.python, "plant_node",
-                                            _params_file(out / "plant_params.yaml", "plant_node", plant_params, ns),
-                                            cfg.sched_fifo, ns)),
-    ]
-    env = ros_env()
-    env[PARENT_ENV] = str(os.getpid())
-    if cfg.domain_id is not None:
-        env["ROS_DOMAIN_ID"] = str(cfg.domain_id)
+
+    def node(name: str, params: dict[str, Any]) -> ProcessSpec:
+        f = _params_file(out / f"{name.split('_')[0]}_params.yaml", name, params, ns)
+        return ProcessSpec(name, node_argv(cfg.python, name, f, cfg.sched_fifo, ns))
+
+    return [node("controller_node", ctrl_params), *extras, node("plant_node", plant_params)]
+
+
+def _supervise(specs: list[ProcessSpec], env: dict[str, str], out: Path, timeout: float
+               ) -> tuple[str | None, dict[str, int | None], dict[str, Path]]:
+    """Start `specs` in order, wait for the plant (or a crash, or `timeout`), stop them all, plant first.
+
+    Returns what failed (None: nothing), every exit code and every log file."""
 
     def _term(signum: int, frame: Any) -> None:  # a killed launcher still stops its nodes (finally below)
         raise KeyboardInterrupt
@@ -267,6 +267,7 @@ def _run_in(cfg: RunConfig, out: Path, extras: list[ProcessSpec]) -> RunOutcome:
     logs: dict[str, Path] = {}
     files: list[TextIO] = []
     failed: str | None = None
+    codes: dict[str, int | None] = {}
     try:
         for sp in specs:
             logs[sp.name] = out / f"{sp.name}.log"
@@ -275,20 +276,17 @@ def _run_in(cfg: RunConfig, out: Path, extras: list[ProcessSpec]) -> RunOutcome:
             procs[sp.name] = subprocess.Popen(sp.argv, env=env, stdout=fh, stderr=subprocess.STDOUT,
                                               stdin=subprocess.DEVNULL)
         plant = procs["plant_node"]
-        t_end = time.monotonic() + cfg.timeout
-        while plant.poll() is None:
-            for name, p in procs.items():
-                if name != "plant_node" and p.poll() is not None:
-                    failed = f"{name} exited with code {p.returncode} during the run"
-                    break
-            if failed or time.monotonic() > t_end:
-                failed = failed or f"the run did not complete within {cfg.timeout:g} s"
-                break
+        t_end = time.monotonic() + timeout
+        while plant.poll() is None and failed is None:
+            dead = [n for n, p in procs.items() if n != "plant_node" and p.poll() is not None]
+            if dead:
+                failed = f"{dead[0]} exited with code {procs[dead[0]].returncode} during the run"
+            elif time.monotonic() > t_end:
+                failed = f"the run did not complete within {timeout:g} s"
             time.sleep(0.02)
         if failed is None and plant.returncode != 0:
             failed = f"plant_node exited with code {plant.returncode}"
     finally:
-        codes = {}
         for sp in reversed(specs):  # plant first, then the others (recorder last of all)
             if sp.name in procs:
                 codes[sp.name] = stop(procs[sp.name])
@@ -296,28 +294,34 @@ def _run_in(cfg: RunConfig, out: Path, extras: list[ProcessSpec]) -> RunOutcome:
             f.close()
         if old_term is not None:
             signal.signal(signal.SIGTERM, old_term)
-    summary = _read_summary(summary_path)
-    refused = summary is None and any(codes.get(n) == 2 for n in ("plant_node", "controller_node"))
     if failed is None:
-        for sp in specs:
-            c = codes.get(sp.name)
-            if sp.must_exit_zero and c not in (0, None, -signal.SIGINT, 130):
-                failed = f"{sp.name} exited with code {c} at shutdown"
-                break
-    if failed is None and summary is None:
-        failed = "plant_node wrote no summary"
-    if failed is None and summary is not None and summary.get("aborted"):
+        clean = (0, None, -signal.SIGINT, 130)
+        bad = [sp.name for sp in specs if sp.must_exit_zero and codes.get(sp.name) not in clean]
+        if bad:
+            failed = f"{bad[0]} exited with code {codes[bad[0]]} at shutdown"
+    return failed, codes, logs
+
+
+def _run_in(cfg: RunConfig, out: Path, extras: list[ProcessSpec]) -> RunOutcome:
+    """One run with every process writing into `out`: the outcome, or `RunRefused` / `RunError`."""
+    specs = _process_specs(cfg, out, extras)
+    env = ros_env()
+    env[PARENT_ENV] = str(os.getpid())
+    if cfg.domain_id is not None:
+        env["ROS_DOMAIN_ID"] = str(cfg.domain_id)
+    failed, codes, logs = _supervise(specs, env, out, cfg.timeout)
+    summary = _read_summary(out / "summary.json")
+    if summary is not None and summary.get("aborted"):
         failed = f"run aborted: {summary['aborted']}"
-    if failed is not None:
-        if summary is not None and summary.get("aborted"):
-            failed = f"run aborted: {summary['aborted']}"
-        shown = "\n".join(f"--- {n} ({logs[n].name}):\n{_tail(logs[n])}" for n in procs)
-        if refused:
-            reason = _refusal(logs)
-            raise RunRefused(f"{reason or failed}; nothing was written\n{shown}")
-        raise RunError(f"{failed}\n{shown}", summary)
-    assert summary is not None
-    return RunOutcome(summary, out, {n: str(p) for n, p in logs.items()})
+    elif failed is None and summary is None:
+        failed = "plant_node wrote no summary"
+    if failed is None:
+        assert summary is not None
+        return RunOutcome(summary, out, {n: str(p) for n, p in logs.items()})
+    shown = "\n".join(f"--- {n} ({p.name}):\n{_tail(p)}" for n, p in logs.items())
+    if summary is None and any(codes.get(n) == 2 for n in ("plant_node", "controller_node")):
+        raise RunRefused(f"{_refusal(logs) or failed}; nothing was written\n{shown}")
+    raise RunError(f"{failed}\n{shown}", summary)
 
 
 def _refusal(logs: dict[str, Path]) -> str | None:
