@@ -212,6 +212,7 @@ class ControllerNode(Node):
             return SetParametersResult(successful=False, reason=str(exc))
         if self._mid_run():
             self._deferred = (s, name)
+            self.get_logger().info(f"parameter change accepted; a run is on: {name} from the plant's next run")
             return SetParametersResult(successful=True, reason="a run is on: applied at the next run")
         self._build(s, name)
         self.get_logger().info(f"controller rebuilt: {self.controller.name}")

@@ -434,9 +434,10 @@ class PlantNode(Node):
                 self._pending = rp.scenario_with(self, self.specs, changes)
             except AbsorberError as exc:
                 return SetParametersResult(successful=False, reason=str(exc))
-        running = self.state in (State.RUNNING, State.FINISHING)
-        return SetParametersResult(successful=True, reason="applied at the next start" + (" (a run is on)" if running
-                                                                                          else ""))
+        if self.state in (State.RUNNING, State.FINISHING):
+            self.get_logger().info(f"parameter change accepted, applied at the next start: "
+                                   f"{', '.join(p.name for p in params)}")
+        return SetParametersResult(successful=True, reason="applied at the next start")
 
     def spin(self, executor: Any) -> None:
         """Spin until shutdown. While a run is on (executor `fast`), wait on the loop's own wait set and

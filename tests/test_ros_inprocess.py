@@ -135,3 +135,49 @@ def test_collector_is_held_in_the_loop_and_runs_when_idle() -> None:
         fastwait.collect_when_idle()
         assert gc.get_count()[0] < fastwait.IDLE_COLLECT_PENDING
     assert gc.isenabled()
+
+
+def test_a_strategy_change_mid_run_waits_for_the_next_run(context: Context) -> None:
+    """msgs_doc: a `strategy` set during an impact is accepted and applies at the plant's next run (sample 0
+    of a new run id), never in flight. (rclpy returns a successful result without its reason; the node logs it.)"""
+    import time as _time
+
+    node = _controller(context, strategy="assumed_kinematics")
+    sent: list[str] = []
+    node.pub_cmd.publish = lambda m: sent.append(m.header.frame_id)  # type: ignore[method-assign]
+    try:
+        s = load_scenario("default")
+        rest = (s.rig.p01, s.rig.p02, s.rig.T01, s.rig.T02, 0.0, 0.0)
+        tag1 = "cafe0001-1-1000"
+
+        def sample(step: int, tag: str) -> None:
+            for i, v in enumerate(rest):
+                node.asm.add(step * 100_000, i, v, tag, _time.perf_counter_ns())
+
+        sample(0, tag1)
+        sample(1, tag1)
+        assert node.set_parameters([Parameter("strategy", value="passive")])[0].successful
+        assert node.controller.name == "assumed_kinematics"  # the run in flight keeps its controller
+        sample(2, tag1)
+        assert node.controller.name == "assumed_kinematics"
+        sample(0, "cafe0001-2-2000")  # the same plant's next run
+        assert node.controller.name == "passive" and node.run_tag == "cafe0001-2-2000"
+        assert sent == [f"{tag1}/valve"] * 3 + ["cafe0001-2-2000/valve"]  # every answer in its run
+    finally:
+        node.destroy_node()
+
+
+def test_plant_parameters_set_mid_run_apply_at_the_next_start(context: Context) -> None:
+    from plant_node.node import PlantNode
+
+    node = PlantNode(context=context, parameter_overrides=[Parameter("timing", value="lockstep")])
+    try:
+        node._begin()  # noqa: SLF001 - a run is on (nothing subscribes: the samples go nowhere)
+        res = node.set_parameters([Parameter("real_time_factor", value=0.5), Parameter("impact.mass", value=4.0)])
+        assert all(r.successful for r in res)
+        assert node.cfg.session.real_time_factor == 1.0 and node.s.impact.mass == 5.0  # not in flight
+        node.session.abort("test over")
+        node._begin()  # noqa: SLF001 - what start_impact leads to
+        assert node.cfg.session.real_time_factor == 0.5 and node.s.impact.mass == 4.0
+    finally:
+        node.destroy_node()
