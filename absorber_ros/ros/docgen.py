@@ -73,7 +73,7 @@ rig at rest; the object hits at `impact.time` (rounded to a step).
   aborts the run.
 * **Parameter changes** on either node apply at the next start: plant parameters and scenario keys at
   the next `start_impact` or `reset`, the controller's `strategy` and scenario keys at its plant's next
-  run (the set call succeeds with that reason). A run is never rebuilt in flight.
+  run (the set call succeeds and the node logs that the change waits). A run is never rebuilt in flight.
 * **Incomplete samples**: if a newer stamp completes while an older one is still missing a channel,
   the older one is answered with NaN for the missing channels (counted as `incomplete_samples`).
 * **Bad input**: a NaN/missing sensor value or a controller that raises never stops the controller
@@ -106,7 +106,7 @@ and `/diagnostics` (WARN or ERROR) say which.
 | `reset` mid-run | aborts the run (`aborted: "run aborted by reset"`), written like any abort; `absorber run` ends at once, exit 1 | — | `aborted` |
 | SIGINT / SIGTERM mid-run | writes the run as aborted, exits | exits | `aborted` |
 | the launcher dies (even SIGKILL) | parent-death watch (`ABSORBER_PARENT_PID`, `PR_SET_PDEATHSIG`): writes the run as aborted, exits within 1 s | exits | the staging folder `OUT.partial-<pid>` keeps the run; the recording is closed or recoverable |
-| a parameter that cannot change mid-run | deferred to the next start (above) | `strategy` deferred to the next run | the set call's reason |
+| a parameter that cannot change mid-run | deferred to the next start (above) | `strategy` deferred to the next run | the node's log |
 
 Exit codes. `absorber run`: 0 complete; 1 failed or aborted (the run folder keeps what was recorded);
 2 refused before the start, nothing written (bad flag or scenario, an output folder holding a run
