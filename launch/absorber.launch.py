@@ -61,7 +61,7 @@ def _run_metadata(scenario: str, strategy: str, timing: str, rtf: str) -> dict:
     """What `absorber analyze` needs to rebuild the run (as `absorber run` stores it), or a note why not."""
     try:
         from absorber_ros.params import load_scenario
-        from absorber_ros.recording import run_metadata
+        from absorber_ros.runinfo import run_metadata
 
         return run_metadata(load_scenario(scenario), strategy, timing=timing, real_time_factor=float(rtf),
                             started_by="ros2 launch absorber_ros absorber.launch.py")

@@ -32,6 +32,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("absorber_ros.lifecycle",),
     ("absorber_ros.sim", "absorber_ros.tuning", "absorber_ros.session", "absorber_ros.safety", "absorber_ros.runinfo"),
     ("absorber_ros.analysis",),
+    ("absorber_ros.campaign",),
     # ROS adapters
     ("absorber_ros.ros",),
     # nodes / CLI
@@ -43,13 +44,8 @@ LAYERS: tuple[tuple[str, ...], ...] = (
 """Lowest first. Each entry is a unit: a module, or a package with everything under it. The package
 root ``absorber_ros`` (its ``__init__``) is a unit of its own. docs/architecture.md shows the same."""
 
-KNOWN_VIOLATIONS = frozenset({
-    # physics/kernel takes constants from physics/plant, which imports the model, which imports the kernel
-    "module cycle: absorber_ros.physics.kernel -> absorber_ros.physics.plant",
-    "module cycle: absorber_ros.physics.plant -> absorber_ros.physics.model",
-    "module cycle: absorber_ros.physics.model -> absorber_ros.physics.kernel",
-})
-"""Violations present today (issue 12 asks to remove them). Delete an entry when it is fixed."""
+KNOWN_VIOLATIONS: frozenset[str] = frozenset()
+"""Violations tolerated for now: none. Add one only with a reason, and delete it when it is fixed."""
 
 
 # ---------------------------------------------------------------- the import graph

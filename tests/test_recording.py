@@ -237,8 +237,13 @@ def test_corrupt_chunk_is_reported_with_offset(rec_file, tmp_path):
     path, _live, _counts = rec_file
     raw = bytearray(path.read_bytes())
     full = open_recording(path)
-    mid = len(raw) // 2
-    raw[mid:mid + 64] = bytes(64)  # zero a stretch in the middle of a chunk
+    from mcap.reader import make_reader
+
+    with open(path, "rb") as fh:
+        chunks = make_reader(fh).get_summary().chunk_indexes
+    c = chunks[len(chunks) // 2]
+    mid = c.chunk_start_offset + c.chunk_length // 2
+    raw[mid:mid + 64] = bytes(64)  # zero a stretch in the middle of a chunk (its records or compressed data)
     f = tmp_path / "corrupt.mcap"
     f.write_bytes(bytes(raw))
     rec = open_recording(f)
