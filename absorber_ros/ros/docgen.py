@@ -104,7 +104,7 @@ and `/diagnostics` (WARN or ERROR) say which.
 | no command for `abort_after` s | aborts: writes `trace.csv` and `summary.json` (`complete: false`, `aborted: "<reason>"`), ERROR; exit 1 with `exit_when_done` | — | `complete`, `aborted` |
 | NaN / missing sensor value, a controller that raises or returns garbage | — | answers the safe area or the controller's own fault handling | WARN, `faults`, `last_fault` |
 | `reset` mid-run | aborts the run (`aborted: "run aborted by reset"`), written like any abort; `absorber run` ends at once, exit 1 | — | `aborted` |
-| SIGINT / SIGTERM mid-run | writes the run as aborted, exits | exits | `aborted` |
+| SIGINT / SIGTERM mid-run | writes the run as aborted, exit 1 | exits | `aborted` |
 | the launcher dies (even SIGKILL) | parent-death watch (`ABSORBER_PARENT_PID`, `PR_SET_PDEATHSIG`): writes the run as aborted, exits within 1 s | exits | the staging folder `OUT.partial-<pid>` keeps the run; the recording is closed or recoverable |
 | a parameter that cannot change mid-run | deferred to the next start (above) | `strategy` deferred to the next run | the node's log |
 

@@ -38,7 +38,7 @@ def run_node(make: Callable[[], Node], name: str, args: list[str] | None = None)
         code = 2
     finally:
         if node is not None:
+            node.destroy_node()  # (a plant stopped mid-run writes the run here, marked aborted: exit 1)
             code = code or int(getattr(node, "exit_code", 0))
-            node.destroy_node()
         rclpy.try_shutdown()
     return code

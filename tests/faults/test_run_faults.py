@@ -297,3 +297,35 @@ def test_standalone_plant_aborts_when_its_controller_dies(tmp_path):
     assert s["complete"] is False and "abort_after" in s["aborted"] and s["safe_fallback_steps"] > 0
     assert (tmp_path / "trace.csv").is_file()
     assert not math.isnan(s["max_displacement"])
+
+
+def test_sigint_mid_run_writes_the_run_as_aborted(tmp_path):
+    """The README's two-terminal way stopped with Ctrl-C mid-impact: the plant still writes trace and summary."""
+    import subprocess
+
+    from support import PY, env
+
+    dom = next_domain_id()
+    e = env(dom)
+    ctrl = subprocess.Popen([PY, "-m", "controller_node", "--ros-args", "-p", "use_sim_time:=true"], env=e,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT)
+    plant = subprocess.Popen([PY, "-m", "plant_node", "--ros-args", "-p", f"out_dir:={tmp_path}", "-p",
+                              "auto_start:=true", "-p", "timing:=realtime", "-p", "real_time_factor:=0.01"], env=e,
+                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        line = ""
+        t_end = time.monotonic() + 60
+        while " started" not in line and time.monotonic() < t_end:
+            line = plant.stdout.readline()
+        time.sleep(0.5)
+        plant.send_signal(signal.SIGINT)
+        plant.wait(30)
+    finally:
+        for q in (ctrl, plant):
+            if q.poll() is None:
+                q.send_signal(signal.SIGINT)
+                q.wait(10)
+    assert plant.returncode == 1
+    s = json.loads((tmp_path / "summary.json").read_text())
+    assert s["complete"] is False and "stopped mid-run" in s["aborted"] and 0 < s["steps"] < 300
+    assert (tmp_path / "trace.csv").read_text().count("\n") == s["steps"] + 1
