@@ -274,3 +274,12 @@ def test_parser_sees_function_level_relative_and_dynamic_imports(tmp_path: Path)
     got = imports_of("absorber_ros.cli", src, known)
     assert got == {"absorber_ros.metrics", "absorber_ros.sim", "absorber_ros.control.base",
                    "absorber_ros.physics.plant", "absorber_ros.cli.strategies", "absorber_ros.tuning"}
+
+
+def test_private_rclpy_only_in_the_guarded_module() -> None:
+    """Issue 12: rclpy's private API (`_rclpy_pybind11`, `implementation_singleton`) only in ros/fastwait.py."""
+    guarded = ROOT / "absorber_ros" / "ros" / "fastwait.py"
+    private = ("_rclpy_pybind11", "implementation_singleton", "rclpy._")
+    offenders = [str(p.relative_to(ROOT)) for p in module_files().values()
+                 if p != guarded and any(w in p.read_text() for w in private)]
+    assert offenders == []

@@ -21,12 +21,12 @@ from typing import Any
 import rclpy
 import yaml
 from rclpy.executors import ExternalShutdownException
-from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.utilities import remove_ros_args
 
 from absorber_ros.recording import Recording, open_recording
+from absorber_ros.ros.fastwait import RCLError
 from absorber_ros.ros.recorder import message_class
 from absorber_ros.ros.replay_plan import (
     PARTIAL_EXIT,
@@ -175,7 +175,7 @@ def run(args: argparse.Namespace, init_args: list[str] | None = None) -> dict[st
             player.wait_acked(5.0)  # reliable delivery of the tail before the publishers go away
     except (KeyboardInterrupt, ExternalShutdownException):
         interrupted = True
-    except _rclpy.RCLError:
+    except RCLError:
         if rclpy.ok():
             raise
         interrupted = True  # SIGINT's shutdown of the context won the race with a publish
