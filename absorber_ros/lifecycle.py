@@ -116,7 +116,7 @@ class StopRule:
 
 def metrics_context(s: Scenario, oracle: OracleResult | None = None) -> MetricsContext:
     return MetricsContext(s.rig.stroke, s.impact.mass, s.impact.velocity, s.valve.area_min, s.valve.area_max,
-                          oracle if oracle is not None else feasible_optimum(s))
+                          oracle if oracle is not None else feasible_optimum(s), s.rig.stop_high)
 
 
 def summarize(s: Scenario, trace: Trace, controller: str, oracle: OracleResult | None = None,

@@ -32,6 +32,8 @@ class MetricsContext:
     area_min: float
     area_max: float
     oracle: OracleResult
+    stop_high: float | None = None
+    """Where the end stop is (`rig.stop_high`): a bottomed run's `stop_velocity` is the velocity there."""
 
 
 def koc_acceleration(u: np.ndarray, v: np.ndarray, d: float) -> np.ndarray:
@@ -57,6 +59,18 @@ def _no_impact(ctx: MetricsContext, bottomed: bool) -> Metrics:
                    energy_absorbed_fraction=nan, feasible_optimum_deceleration=opt, feasible=ctx.oracle.feasible,
                    feasibility_note=ctx.oracle.note, optimality_ratio=nan, tracking_rms=nan, tracking_integral=nan,
                    plateau_flatness=nan, valve_total_variation=0.0, valve_switches=0, rebound_velocity=nan)
+
+
+def _contact_velocity(u: np.ndarray, v: np.ndarray, stop_high: float) -> float:
+    """The velocity at which the piston reached the end stop, interpolated between the samples around it."""
+    hit = np.nonzero(u >= stop_high)[0]
+    if not hit.size:
+        return math.nan
+    i = int(hit[0])
+    if i == 0:
+        return float(v[0])
+    f = (stop_high - u[i - 1]) / (u[i] - u[i - 1])
+    return float(v[i - 1] + f * (v[i] - v[i - 1]))
 
 
 def compute_metrics(
@@ -114,7 +128,8 @@ def compute_metrics(
         stroke_used=max_u / d,
         stop_time=float(t[i_stop]) if stopped_idx.size else None,
         stop_displacement=float(u[i_stop]),
-        stop_velocity=float(v[i_stop]),
+        stop_velocity=_contact_velocity(u, v, ctx.stop_high) if bottomed and ctx.stop_high is not None
+        else float(v[i_stop]),
         bottomed=bool(bottomed),
         energy_absorbed_fraction=absorbed,
         feasible_optimum_deceleration=opt,

@@ -75,7 +75,7 @@ class Metrics:
     stop_time: float | None = q("s", "time from the impact to the stop (v <= 0.5 % of v0); null if never",
                                 "stop time", 1e3, shown_unit="ms")
     stop_displacement: float = q("m", "displacement at the stop", "stop displacement", 1e3, shown_unit="mm")
-    stop_velocity: float = q("m/s", "velocity at the stop", when="never")
+    stop_velocity: float = q("m/s", "velocity at the stop; if it bottomed, the velocity at the end stop", when="never")
     bottomed: bool = q("-", "the piston hit the end stop", "bottomed", fmt="{}")
     energy_absorbed_fraction: float = q("-", "absorbed energy over the impact energy (+ external work)",
                                         "energy absorbed", 100, "{:.3f}", "%")

@@ -252,11 +252,6 @@ def test_koc_never_reached_leaves_no_plateau() -> None:
 
 
 # ---------------------------------------------------------------- metrics.md on a real bottoming run
-@pytest.mark.xfail(strict=True, reason=(
-    "metrics.md: 'stop: ... residual velocity at the end stop if it bottoms'. compute_metrics has no end-stop "
-    "position (MetricsContext holds only the stroke) and reports `stop_velocity` = v at the first sample with "
-    "v <= 0.5 % v0, which after bottoming is the bounce off the stop (-0.076 m/s on default with "
-    "passive.area = 2e-5), not the 3.84 m/s at which the object reached the end stop"))
 def test_bottoming_reports_the_residual_velocity_at_the_end_stop() -> None:
     from absorber_ros.params import load_scenario
     from absorber_ros.sim import simulate
