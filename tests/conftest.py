@@ -49,6 +49,20 @@ def assert_close(a: object, b: object, key: str, rel: float = 1e-9) -> None:
         assert a == b, (key, a, b)
 
 
+def assert_equals_in_process(ros: dict, scenario_name: str, controller: str, skip: set[str], logs: str = "") -> None:
+    """Every key of the in-process run's summary is in the ROS run's, equal to 1e-9 (but the wall-clock `skip`)."""
+    from absorber_ros.sim import simulate
+
+    ref = simulate(load_scenario(scenario_name), controller).metrics
+    assert set(ros) >= set(ref), set(ref) - set(ros)
+    for k, v in ref.items():
+        if k not in skip:
+            try:
+                assert_close(ros[k], v, k)
+            except AssertionError as exc:
+                raise AssertionError(f"{exc}\n{logs}") from exc
+
+
 @pytest.fixture
 def python() -> str:
     return sys.executable

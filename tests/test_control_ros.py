@@ -9,14 +9,13 @@ import sys
 from pathlib import Path
 
 import pytest
-from conftest import assert_close
+from conftest import assert_equals_in_process
 
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 pytest.importorskip("rclpy")
 
 from absorber_ros.params import load_scenario  # noqa: E402
 from absorber_ros.ros.graph import next_domain_id  # noqa: E402
-from absorber_ros.sim import simulate  # noqa: E402
 
 pytestmark = pytest.mark.ros
 ROOT = Path(__file__).resolve().parent.parent
@@ -33,10 +32,6 @@ def _env(domain: int, **extra: str) -> dict[str, str]:
     return env
 
 
-def _close(a: object, b: object, key: str) -> None:
-    assert_close(a, b, key)
-
-
 def _lockstep_equals_in_process(tmp_path: Path, scenario: str, controller: str, env: dict[str, str],
                                 *extra: str) -> dict:
     r = subprocess.run([sys.executable, "-m", "absorber_ros", "run", "--scenario", scenario, "--controller",
@@ -46,13 +41,7 @@ def _lockstep_equals_in_process(tmp_path: Path, scenario: str, controller: str, 
     assert r.returncode == 0, r.stderr + logs
     ros = json.loads(r.stdout)
     assert ros["missed_deadlines"] == 0, logs
-    ref = json.loads(json.dumps(simulate(load_scenario(scenario), controller).metrics))
-    for k, v in ref.items():
-        if k not in TIMING_KEYS:
-            try:
-                _close(ros[k], v, k)
-            except AssertionError as exc:
-                raise AssertionError(f"{exc}\n{logs}") from exc
+    assert_equals_in_process(ros, scenario, controller, TIMING_KEYS, logs)
     return ros
 
 

@@ -12,7 +12,7 @@ import time
 from pathlib import Path
 
 import pytest
-from conftest import assert_close
+from conftest import assert_equals_in_process
 
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 rclpy = pytest.importorskip("rclpy")
@@ -107,10 +107,6 @@ def test_nodes_create_exactly_the_documented_topics() -> None:
     assert plant.returncode == 0 and ctrl.returncode == 0, (plant.stdout.read(), ctrl.stdout.read())
 
 
-def _close(a: object, b: object, key: str) -> None:
-    assert_close(a, b, key)
-
-
 FAST = ("passive", "assumed_kinematics", "aia")
 """Controllers run in the fast suite; the others are `slow` (each run starts two processes, ~5 s)."""
 CASES = [("default", "passive"), ("noisy", "passive")] + [
@@ -146,16 +142,9 @@ def _run_equals_in_process(tmp_path: Path, scenario: str, controller: str, *extr
     assert r.returncode == 0, r.stderr
     ros = json.loads(r.stdout)
     assert ros["missed_deadlines"] == 0, (ros["missed_steps"], logs)
-    ref = json.loads(json.dumps(simulate(load_scenario(scenario), controller).metrics))
-    assert set(ros) >= set(ref) and {"missed_deadlines", "latency_us"} <= set(ros)
-    assert ros["missed_deadlines"] == 0
+    assert {"missed_deadlines", "latency_us"} <= set(ros)
     assert ros["latency_us"]["median"] > 0.0 and ros["latency_us"]["p99"] >= ros["latency_us"]["median"]
-    for k, v in ref.items():
-        if k not in TIMING_KEYS:
-            try:
-                _close(ros[k], v, k)
-            except AssertionError as exc:
-                raise AssertionError(f"{exc}\n{logs}") from exc
+    assert_equals_in_process(ros, scenario, controller, TIMING_KEYS, logs)
     assert (tmp_path / "trace.csv").is_file() and (tmp_path / "summary.json").is_file()
 
 

@@ -266,32 +266,45 @@ def test_reset_mid_run_ends_the_launcher_at_once(tmp_path):
     assert s["complete"] is False and s["aborted"] == "run aborted by reset"
 
 
-def test_standalone_plant_aborts_when_its_controller_dies(tmp_path):
-    """The README's two-terminal way, controller killed mid-run: the plant aborts after abort_after."""
+def _two_terminals(tmp_path: Path, *plant_params: str):
+    """The README's two-terminal way: controller_node, then plant_node (realtime 0.01) once its impact started."""
     import subprocess
 
     from support import PY, env
 
-    dom = next_domain_id()
-    e = env(dom)
+    e = env(next_domain_id())
     ctrl = subprocess.Popen([PY, "-m", "controller_node", "--ros-args", "-p", "use_sim_time:=true"], env=e,
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    plant = subprocess.Popen([PY, "-m", "plant_node", "--ros-args", "-p", f"out_dir:={tmp_path}", "-p",
-                              "auto_start:=true", "-p", "exit_when_done:=true", "-p", "timing:=realtime", "-p",
-                              "real_time_factor:=0.01", "-p", "abort_after:=1.0"], env=e,
-                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+                            stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT)
+    params = [x for kv in (f"out_dir:={tmp_path}", "auto_start:=true", "timing:=realtime", "real_time_factor:=0.01",
+                           *plant_params) for x in ("-p", kv)]
+    plant = subprocess.Popen([PY, "-m", "plant_node", "--ros-args", *params], env=e, stdout=subprocess.PIPE,
+                             stderr=subprocess.STDOUT, text=True)
+    line = ""
+    t_end = time.monotonic() + 60
+    while " started" not in line and time.monotonic() < t_end and plant.poll() is None:
+        line = plant.stdout.readline()
+    return ctrl, plant
+
+
+def _stop_all(*procs) -> None:
+    for q in procs:
+        if q.poll() is None:
+            q.send_signal(signal.SIGINT)
+            try:
+                q.wait(10)
+            except Exception:
+                q.kill()
+
+
+def test_standalone_plant_aborts_when_its_controller_dies(tmp_path):
+    """The README's two-terminal way, controller killed mid-run: the plant aborts after abort_after."""
+    ctrl, plant = _two_terminals(tmp_path, "exit_when_done:=true", "abort_after:=1.0")
     try:
-        line = ""
-        t_end = time.monotonic() + 60
-        while " started" not in line and time.monotonic() < t_end:
-            line = plant.stdout.readline()
         time.sleep(0.3)
         ctrl.kill()
         plant.wait(30)
     finally:
-        for q in (ctrl, plant):
-            if q.poll() is None:
-                q.kill()
+        _stop_all(ctrl, plant)
     assert plant.returncode == 1
     s = json.loads((tmp_path / "summary.json").read_text())
     assert s["complete"] is False and "abort_after" in s["aborted"] and s["safe_fallback_steps"] > 0
@@ -301,30 +314,13 @@ def test_standalone_plant_aborts_when_its_controller_dies(tmp_path):
 
 def test_sigint_mid_run_writes_the_run_as_aborted(tmp_path):
     """The README's two-terminal way stopped with Ctrl-C mid-impact: the plant still writes trace and summary."""
-    import subprocess
-
-    from support import PY, env
-
-    dom = next_domain_id()
-    e = env(dom)
-    ctrl = subprocess.Popen([PY, "-m", "controller_node", "--ros-args", "-p", "use_sim_time:=true"], env=e,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT)
-    plant = subprocess.Popen([PY, "-m", "plant_node", "--ros-args", "-p", f"out_dir:={tmp_path}", "-p",
-                              "auto_start:=true", "-p", "timing:=realtime", "-p", "real_time_factor:=0.01"], env=e,
-                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    ctrl, plant = _two_terminals(tmp_path)
     try:
-        line = ""
-        t_end = time.monotonic() + 60
-        while " started" not in line and time.monotonic() < t_end:
-            line = plant.stdout.readline()
         time.sleep(0.5)
         plant.send_signal(signal.SIGINT)
         plant.wait(30)
     finally:
-        for q in (ctrl, plant):
-            if q.poll() is None:
-                q.send_signal(signal.SIGINT)
-                q.wait(10)
+        _stop_all(ctrl, plant)
     assert plant.returncode == 1
     s = json.loads((tmp_path / "summary.json").read_text())
     assert s["complete"] is False and "stopped mid-run" in s["aborted"] and 0 < s["steps"] < 300
