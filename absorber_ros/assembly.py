@@ -40,6 +40,8 @@ def run_start_ms(tag: str) -> int | None:
 
 @dataclass
 class AssemblyCounts:
+    """What the assembler dropped or flushed (controller diagnostics; `foreign` also in the signals)."""
+
     stale: int = 0
     incomplete: int = 0
     foreign: int = 0

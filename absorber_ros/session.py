@@ -102,6 +102,8 @@ def new_plant_id() -> str:
 
 @dataclass
 class Counters:
+    """One run's fault counts (the summary's `Faults` and `Timing` are filled from them)."""
+
     missed: int = 0
     bad: int = 0
     late: int = 0
