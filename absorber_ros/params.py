@@ -8,6 +8,7 @@ All values are SI (m, m², m³, kg, s, Pa, K, N).
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import re
 import sys
@@ -445,9 +446,15 @@ def _check_range(value: float, key: str, meta: dict[str, Any]) -> None:
         raise ScenarioError(key, f"{value:g} {unit} is out of range; allowed {_range_text(meta)} {unit}".rstrip())
 
 
+@functools.cache
+def _hints(cls: type) -> dict[str, Any]:
+    """`typing.get_type_hints(cls)`, once per class (it re-evaluates every annotation string on each call)."""
+    return typing.get_type_hints(cls)
+
+
 def from_dict(cls: type, data: dict[str, Any], prefix: str = "") -> Any:
     """Build dataclass `cls` from a nested mapping, rejecting unknown keys and bad values."""
-    hints = typing.get_type_hints(cls)
+    hints = _hints(cls)
     names = {f.name: f for f in dataclasses.fields(cls)}
     for k in data:
         if k not in names:
