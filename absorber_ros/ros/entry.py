@@ -3,22 +3,35 @@
 from __future__ import annotations
 
 import gc
+import signal
 import sys
 from collections.abc import Callable
 
 import rclpy
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
 
 from ..errors import AbsorberError
 from . import params as rp
 from .fastwait import RCLError
 
 
+def _stop_on(signum: int, frame: object) -> None:
+    """SIGINT/SIGTERM: shut the context down from the main thread, between two Python steps.
+
+    rclpy's own handler shuts it down from its signal thread, concurrently with whatever the main
+    thread is publishing; a stop mid-run then crashed the plant now and then (SIGSEGV seen in CI).
+    Here the loop sees `context.ok()` turn false within one wait (<= 10 ms) and ends cleanly."""
+    rclpy.try_shutdown()
+
+
 def run_node(make: Callable[[], Node], name: str, args: list[str] | None = None) -> int:
     """Create the node, spin it until shutdown; the exit code: 2 for a bad scenario or parameter (the
-    message names it), else the node's own `exit_code` (0 unless it failed a run)."""
-    rclpy.init(args=args)
+    message names it), else the node's own `exit_code` (0 unless it failed a run; 1 for an aborted run)."""
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, _stop_on)
     node = None
     code = 0
     try:
