@@ -35,6 +35,8 @@ from .topics import NS, check_namespace
 
 SCHED_FIFO_RANGE = (0, 99)
 """`sched_fifo` priorities (chrt -f): 0 = the normal scheduler."""
+RUN_TIME_FORMAT = "%Y_%m_%d-%H_%M_%S"
+"""The UTC time in a default run folder's name: rosbag2's bag-name format (``rosbag2_2026_12_15-19_25_03``)."""
 RUNS_DIR = "runs"
 """Where runs go without `out_dir`: ``runs/<UTC time>_<scenario>_<strategy>/`` in the current folder."""
 
@@ -99,7 +101,7 @@ class RunOutcome:
 def default_run_dir(scenario: str, controller: str, now: float | None = None, base: Path | None = None) -> Path:
     """``runs/<UTC time>_<scenario>_<strategy>`` (rosbag2's ``rosbag2_<time>`` habit), unique if taken."""
     stem = Path(scenario).stem if scenario.endswith((".yaml", ".yml")) else scenario
-    stamp = time.strftime("%Y_%m_%d-%H_%M_%S", time.gmtime(time.time() if now is None else now))
+    stamp = time.strftime(RUN_TIME_FORMAT, time.gmtime(time.time() if now is None else now))
     root = (base or Path.cwd()) / RUNS_DIR
     cand = root / f"{stamp}_{stem}_{controller}"
     i = 1

@@ -25,6 +25,7 @@ from launch.event_handlers import OnProcessExit
 from launch.events import Shutdown
 from launch_ros.actions import Node
 
+from absorber_ros.launcher import RUN_TIME_FORMAT, RUNS_DIR
 from launch import LaunchDescription
 
 ARGS = (
@@ -41,10 +42,9 @@ ARGS = (
     ("prefix", "", "command prefix of both nodes, e.g. 'chrt -f 50' for SCHED_FIFO (absorber run --sched-fifo)"),
 )
 DEFAULT_NS = "absorber"
-RUNS = "runs"
 RECORDING = "run.mcap"
-TIME_FORMAT = "%Y_%m_%d-%H_%M_%S"
-"""rosbag2's default bag name format (``rosbag2_2026_12_15-19_25_03``), in UTC here."""
+TIME_FORMAT = RUN_TIME_FORMAT
+"""rosbag2's default bag name format, in UTC: the same run-folder rule as `absorber run`."""
 
 
 def _true(text: str) -> bool:
@@ -54,7 +54,7 @@ def _true(text: str) -> bool:
 def default_out_dir(scenario: str, strategy: str, now: float | None = None, cwd: Path | None = None) -> Path:
     """``runs/<UTC time>_<scenario>_<strategy>`` under `cwd` (a scenario path contributes its stem)."""
     stamp = time.strftime(TIME_FORMAT, time.gmtime(time.time() if now is None else now))
-    return (cwd or Path.cwd()) / RUNS / f"{stamp}_{Path(scenario).stem}_{strategy}"
+    return (cwd or Path.cwd()) / RUNS_DIR / f"{stamp}_{Path(scenario).stem}_{strategy}"
 
 
 def _run_metadata(scenario: str, strategy: str, timing: str, rtf: str) -> dict:

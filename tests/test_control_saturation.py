@@ -7,7 +7,7 @@ import pytest
 from conftest import scenario
 
 from absorber_ros.control import make_controller
-from absorber_ros.physics import Plant
+from absorber_ros.physics import Plant, SensorSample
 from absorber_ros.sim import simulate
 from absorber_ros.topics import as_received
 
@@ -50,10 +50,11 @@ def test_saturated_run_holds_the_limit() -> None:
     assert not m["bottomed"] and m["optimality_ratio"] <= 1.03
 
 
-def test_both_channels_saturated_is_a_fault() -> None:
+def _estimator_after_onset():  # type: ignore[no-untyped-def]
+    """The `noisy` estimator after five rest samples and the impact's onset, valve closed."""
     from absorber_ros.control import ControllerConfig
     from absorber_ros.control.estimation import StateEstimator
-    from absorber_ros.physics import SensorSample, ValveCommand
+    from absorber_ros.physics import ValveCommand
 
     s = scenario("noisy")
     r = s.rig
@@ -62,25 +63,18 @@ def test_both_channels_saturated_is_a_fault() -> None:
         est.update(SensorSample(k * 1e-4, k, r.p01, r.p02, r.T01, r.T02, 0.0, 0.0))
     est.update(SensorSample(5e-4, 5, r.p01, r.p02, r.T01, r.T02, -5.0, 5e-4))
     est.commanded(ValveCommand.constant(0.0))
-    rmax = s.sensors.pressure.range_max
+    return est, r, s.sensors.pressure.range_max
+
+
+def test_both_channels_saturated_is_a_fault() -> None:
+    est, r, rmax = _estimator_after_onset()
     e = est.update(SensorSample(6e-4, 6, rmax, rmax, r.T01, r.T02, -5.0, 1e-3))
     assert e.state is None and "pressure sample unusable" in e.fault
 
 
 @pytest.mark.parametrize("ch", ["p1"])
 def test_saturated_p1_alone_is_bridged(ch: str) -> None:
-    from absorber_ros.control import ControllerConfig
-    from absorber_ros.control.estimation import StateEstimator
-    from absorber_ros.physics import SensorSample, ValveCommand
-
-    s = scenario("noisy")
-    r = s.rig
-    est = StateEstimator(ControllerConfig.from_scenario(s))
-    for k in range(5):
-        est.update(SensorSample(k * 1e-4, k, r.p01, r.p02, r.T01, r.T02, 0.0, 0.0))
-    est.update(SensorSample(5e-4, 5, r.p01, r.p02, r.T01, r.T02, -5.0, 5e-4))
-    est.commanded(ValveCommand.constant(0.0))
-    rmax = s.sensors.pressure.range_max
+    est, r, rmax = _estimator_after_onset()
     e = est.update(SensorSample(6e-4, 6, rmax, r.p02 * 1.01, r.T01, r.T02, -5.0, 1e-3))
     assert e.fault == "" and any(ch in n for n in est.notes)  # a usable state, and the note
     # a reading at the limit only says "at least this much": the bridge never goes below it
