@@ -29,13 +29,17 @@ from dataclasses import dataclass, field
 from typing import Protocol
 
 from .assembly import run_start_ms, split_tag
+from .errors import CommandError
 from .lifecycle import ImpactRun
 from .params import Scenario
 from .physics.plant import Plant, StepResult, ValveCommand
 from .summary import Faults, RunSummary, Stats, Timing
+from .topics import SIGNAL_FIELDS
 from .trace import Trace
 
 NS_PER_S = 1_000_000_000
+N_SIGNALS = len(SIGNAL_FIELDS)
+FOREIGN_SIGNAL = SIGNAL_FIELDS.index("foreign")
 RIVAL_SAME_INSTANT_MS = 1000
 """Two runs on one rig's topics that started less than this apart both stop (neither can be trusted)."""
 
@@ -63,6 +67,7 @@ class Verdict(enum.StrEnum):
     LATE = "late"
     EARLY = "early"
     IGNORED = "ignored"
+    BAD = "bad"
 
 
 @dataclass(frozen=True)
@@ -196,9 +201,14 @@ class PlantSession:
             self.port.report("warn", f"bad valve command for step {self.k}: {reason}; the watchdog holds the valve")
 
     def on_command(self, stamp_ns: int, tag: str, profile: Sequence[float], now: int) -> Verdict:
-        """A well-formed command stamped `stamp_ns` from run `tag`."""
+        """A command stamped `stamp_ns` from run `tag`; a profile `ValveCommand` refuses is a bad command."""
         if self.state is not State.RUNNING:
             return Verdict.IGNORED
+        try:
+            cmd = ValveCommand(tuple(profile), self.k)
+        except CommandError as exc:
+            self.on_bad_command(str(exc))
+            return Verdict.BAD
         if tag != self.run_tag:
             self.c.foreign += 1
             plant, num = split_tag(tag)
@@ -223,7 +233,6 @@ class PlantSession:
         if self.cfg.pacing is Pacing.REALTIME and now > self.deadline():
             self.c.late += 1
             return Verdict.LATE
-        cmd = ValveCommand(tuple(profile), self.k)
         self.last_cmd = cmd
         if self.held:
             self.port.report("ok", f"commands back at step {self.k} after {self.held} step(s) without")
@@ -254,11 +263,9 @@ class PlantSession:
 
     def _file_signals(self, k: int, values: tuple[float, ...]) -> None:
         """Controller columns of row `k` (a_opt, dF, a_pred, stage, compute_us, fault, foreign), in place."""
-        from .topics import SIGNAL_FIELDS
-
         run = self.run
         assert run is not None
-        if len(values) < len(SIGNAL_FIELDS):
+        if len(values) < N_SIGNALS:
             return
         if k >= run.k:
             self.early[k] = values  # ahead of its row (signals may overtake the command): filed at the finish
@@ -267,7 +274,7 @@ class PlantSession:
             self.annotated += 1
         st = values[3] if math.isfinite(values[3]) and values[3] >= 0 else math.nan
         run.store.annotate(k, values[0], values[1], values[2], st, values[4])
-        f = values[SIGNAL_FIELDS.index("foreign")]
+        f = values[FOREIGN_SIGNAL]
         if math.isfinite(f):
             self.ctrl_foreign = max(self.ctrl_foreign, int(f))
 

@@ -225,8 +225,6 @@ class PlantNode(Node):
         try:
             ns, prof = wire.trajectory_profile(buf)
             tag = wire.frame_tag(buf)
-            if not all(a == a and abs(a) != float("inf") for a in prof):
-                raise wire.WireError("non-finite valve area")
         except (AbsorberError, wire.WireError) as exc:
             sess.on_bad_command(str(exc))
             return

@@ -179,3 +179,11 @@ def test_out_of_range_commands_are_clamped_counted_and_reported():
     assert summ.faults.clamped_commands == 2
     assert trace["cmd_start"][:3].tolist() == [-1.0, 1e30, 5e-6]  # the trace keeps what was sent
     assert trace["Av"][3] <= 20e-6  # what the valve did: clamped
+
+
+def test_a_non_finite_command_is_bad_and_the_watchdog_holds():
+    sess, port = session()
+    sess.begin(0)
+    assert sess.on_command(0, sess.run_tag, (float("nan"),), 1) is Verdict.BAD
+    assert sess.on_command(0, sess.run_tag, (), 2) is Verdict.BAD  # no sample at all
+    assert sess.c.bad == 2 and sess.k == 0 and any("bad valve command" in m for _, m in port.reports)
