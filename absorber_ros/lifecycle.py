@@ -2,7 +2,7 @@
 
 `ImpactRun` is driven by the in-process loop (`absorber_ros.sim`) and by plant_node alike, so both
 paths step the same plant, stop by the same rule and score with the same `summarize`. The trace is
-kept in compact float blocks (~0.25 kB per step), so a long run's memory stays flat; the controller's
+kept packed as C doubles (0.22 kB per step), so a long run's memory stays flat; the controller's
 signals may be filed after the step that produced them (over ROS they arrive on their own topic).
 """
 
@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 import time
+from array import array
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -26,7 +27,6 @@ from .trace import CONTROL_COLUMNS, SAMPLE_COLUMNS, TRUTH_COLUMNS, Trace
 
 CLAMP_TOLERANCE = 1e-9
 """A command counts as clamped when it leaves [area_min, area_max] by more than this share of the span."""
-BLOCK = 4096
 
 
 def stage_index(stage: str) -> float:
@@ -35,32 +35,29 @@ def stage_index(stage: str) -> float:
 
 
 class TraceStore:
-    """Per-step rows in preallocated float blocks; `build` joins them into a `Trace`."""
+    """Per-step rows, packed as C doubles in one growing buffer; `build` turns them into a `Trace`."""
 
     N_TRUTH = len(TRUTH_COLUMNS)
     N_SAMPLE = len(SAMPLE_COLUMNS)
     NCOL = N_TRUTH + N_SAMPLE + len(CONTROL_COLUMNS)
+    C0 = N_TRUTH + N_SAMPLE
+    _NAN_CONTROL = (math.nan,) * (NCOL - C0)
 
     def __init__(self) -> None:
-        self.blocks: list[np.ndarray] = []
+        self.rows = array("d")
         self.n = 0
-
-    def _row(self, k: int) -> np.ndarray:
-        return self.blocks[k // BLOCK][k % BLOCK]
 
     def add(self, truth: Truth, sample: SensorSample, command: ValveCommand | None) -> int:
         """File one step's truth, sample and applied command; returns its row index."""
-        if self.n == len(self.blocks) * BLOCK:
-            self.blocks.append(np.full((BLOCK, self.NCOL), math.nan))
-        row = self._row(self.n)
         tr, sa = truth, sample
-        row[: self.N_TRUTH + self.N_SAMPLE] = (
+        self.rows.extend((
             tr.t, tr.u, tr.v, tr.a, tr.p1, tr.p2, tr.T1, tr.T2, tr.m1, tr.m2, tr.area, tr.F_pneu, tr.F_dist,
-            tr.F_ext, tr.F_abs, sa.p1, sa.p2, sa.T1, sa.T2, sa.a, sa.u)
-        if command is not None:
-            c0 = self.N_TRUTH + self.N_SAMPLE
-            row[c0 + 4] = command.profile[0]
-            row[c0 + 5] = command.profile[-1]
+            tr.F_ext, tr.F_abs, sa.p1, sa.p2, sa.T1, sa.T2, sa.a, sa.u))
+        if command is None:
+            self.rows.extend(self._NAN_CONTROL)
+        else:
+            nan = math.nan
+            self.rows.extend((nan, nan, nan, nan, command.profile[0], command.profile[-1], nan))
         self.n += 1
         return self.n - 1
 
@@ -68,29 +65,30 @@ class TraceStore:
         """The controller's signals for row `k` (a_opt, dF, a_pred, stage index, compute time in µs)."""
         if not 0 <= k < self.n:
             return
-        row = self._row(k)
-        c0 = self.N_TRUTH + self.N_SAMPLE
-        row[c0:c0 + 4] = (a_opt, dF, a_pred, stage)
-        row[c0 + 6] = compute_us
+        i = k * self.NCOL + self.C0
+        rows = self.rows
+        rows[i], rows[i + 1], rows[i + 2], rows[i + 3], rows[i + 6] = a_opt, dF, a_pred, stage, compute_us
+
+    def row(self, k: int) -> np.ndarray:
+        """Row `k` as filed (columns in `TRUTH_COLUMNS + SAMPLE_COLUMNS + CONTROL_COLUMNS` order)."""
+        return np.array(self.rows[k * self.NCOL:(k + 1) * self.NCOL])
 
     def annotated(self, k: int) -> bool:
-        return 0 <= k < self.n and not math.isnan(self._row(k)[self.N_TRUTH + self.N_SAMPLE + 6])
+        return 0 <= k < self.n and not math.isnan(self.rows[k * self.NCOL + self.C0 + 6])
+
+    def drop_last(self) -> None:
+        """Forget the last row (a closing row filed only to build a trace so far)."""
+        if self.n:
+            self.n -= 1
+            del self.rows[self.n * self.NCOL:]
 
     def build(self, impact_time: float, dt: float, bottomed: bool, stroke: float, consume: bool = False) -> Trace:
-        """The `Trace` of the rows so far: one column-major copy, filled block by block; with `consume` each
-        block is freed once copied (the run is over), so the peak is one trace, not two."""
+        """The `Trace` of the rows so far: one column-major copy; with `consume` the buffer is freed once
+        copied (the run is over), so the peak is one trace, not two."""
         n = self.n
-        arr = np.empty((self.NCOL, n))
-        for b, block in enumerate(self.blocks):
-            lo = b * BLOCK
-            if lo >= n:
-                break
-            hi = min(n, lo + BLOCK)
-            arr[:, lo:hi] = block[: hi - lo].T
-            if consume:
-                self.blocks[b] = np.empty((0, self.NCOL))
+        arr = np.frombuffer(self.rows, dtype=np.float64, count=n * self.NCOL).reshape(n, self.NCOL).T.copy()
         if consume:
-            self.blocks, self.n = [], 0
+            self.rows, self.n = array("d"), 0
         names = TRUTH_COLUMNS + SAMPLE_COLUMNS + CONTROL_COLUMNS
         cols = {name: arr[i] for i, name in enumerate(names)}
         koc = koc_acceleration(cols["u"], cols["v"], stroke)
@@ -161,9 +159,12 @@ class ImpactRun:
             raise RuntimeError("ImpactRun.step before start or after the stop")
         k = self.k
         self.store.add(res.truth, res.sample, command)
-        if any(a < self.lo - self._tol or a > self.hi + self._tol for a in command.profile):
-            self.clamped += 1
-        nxt = self.plant.step(res.state, command.clipped(self.lo, self.hi), self.rng)
+        prof, lo, hi = command.profile, self.lo, self.hi
+        if min(prof) < lo or max(prof) > hi:
+            if min(prof) < lo - self._tol or max(prof) > hi + self._tol:
+                self.clamped += 1
+            command = command.clipped(lo, hi)
+        nxt = self.plant.step(res.state, command, self.rng)
         tr = nxt.truth
         r = self.rule
         if self.stop_at is None and tr.t > r.impact_time and tr.v <= r.v_stop:
@@ -183,13 +184,13 @@ class ImpactRun:
         if res is None:
             raise RuntimeError("ImpactRun.trace before start")
         store = self.store
-        last = store.add(res.truth, res.sample, None)
+        store.add(res.truth, res.sample, None)
         try:
             return store.build(self.rule.impact_time, self.s.control.step, res.state.bottomed, self.s.rig.stroke,
                                consume=final)
         finally:
             if not final:
-                store.n = last
+                store.drop_last()
 
     def finish(self, controller: str, oracle: OracleResult | None = None, timing: Timing | None = None,
                faults: Faults | None = None, aborted: str | None = None) -> tuple[Trace, RunSummary]:

@@ -159,5 +159,5 @@ def as_received(sample: SensorSample) -> SensorSample:
     The in-process loop feeds its controller through this too, so a controller gets bit-identical
     inputs in-process and over ROS 2 (the K -> °C -> K round trip may change the last bit).
     """
-    return replace(sample, T1=celsius_to_kelvin(kelvin_to_celsius(sample.T1)),
-                   T2=celsius_to_kelvin(kelvin_to_celsius(sample.T2)))
+    return SensorSample(sample.t, sample.step, sample.p1, sample.p2, celsius_to_kelvin(kelvin_to_celsius(sample.T1)),
+                        celsius_to_kelvin(kelvin_to_celsius(sample.T2)), sample.a, sample.u)

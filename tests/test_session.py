@@ -67,7 +67,7 @@ def test_watchdog_holds_then_falls_back_to_the_safe_area_then_recovers():
         sess.tick(t)
     assert sess.c.missed == 5 and sess.c.safe == 2  # 3 held, then 2 at the safe area
     rows = sess.run.store
-    held = [rows._row(k)[-3] for k in range(1, 6)]  # cmd_start of steps 1..5
+    held = [rows.row(k)[-3] for k in range(1, 6)]  # cmd_start of steps 1..5
     assert held == [4e-6, 4e-6, 4e-6, 7e-6, 7e-6]
     assert any("safe area" in m for _, m in port.reports)
     assert answer(sess, t + 1) is Verdict.APPLIED and sess.held == 0

@@ -69,6 +69,8 @@ class ValveCommand:
         return p[i] + (p[i + 1] - p[i]) * (x - i)
 
     def clipped(self, lo: float, hi: float) -> ValveCommand:
+        if lo <= min(self.profile) and max(self.profile) <= hi:
+            return self
         return ValveCommand(tuple(min(max(a, lo), hi) for a in self.profile), self.step)
 
 
@@ -177,6 +179,9 @@ class Plant:
         self.max_latency = max(p.latency for p in self.sensor_params)
         self.noisy = any(p.noise > 0.0 for p in self.sensor_params)
         self.dropping = any(p.dropout > 0.0 for p in self.sensor_params)
+        self.ideal = all(p.enabled and p.noise == 0.0 and p.bias == 0.0 and not p.bits and p.lag <= 0.0
+                         and p.latency == 0 and p.dropout == 0.0 for p in self.sensor_params)
+        """Every channel reports the truth as it is: `_measure` is skipped (it would return the values)."""
 
     def warm_up(self) -> float:
         """Run one moving step now and discard it; the wall seconds it took.
@@ -205,23 +210,14 @@ class Plant:
             state = self._apply_impact(state)
         return self._finish(state, rng)
 
-    def _apply_impact(self, st: PlantState) -> PlantState:
-        x = list(st.x)
-        x[X_V] = self.s.impact.velocity
-        return replace(st, x=tuple(x), impacted=True)
+    def _impact_state(self, x: tuple[float, ...]) -> tuple[float, ...]:
+        """`x` with the object's velocity set to the impact velocity."""
+        y = list(x)
+        y[X_V] = self.s.impact.velocity
+        return tuple(y)
 
-    # ------------------------------------------------------------------ valve
-    def _target(self, t: float, st: PlantState, cmd: ValveCommand, step: int) -> float:
-        """Commanded area at time `t` after the actuator's dead time."""
-        if self.dead_steps <= 0.0:
-            s = (t - step * self.dt) / self.dt
-            return min(max(cmd.at(s), self.lo), self.hi)
-        td = t / self.dt - self.dead_steps
-        k = math.floor(td)
-        for k_step, c in reversed(st.history):
-            if k_step <= k:
-                return min(max(c.at(td - k_step), self.lo), self.hi)
-        return min(max(st.history[0][1].at(0.0), self.lo), self.hi)
+    def _apply_impact(self, st: PlantState) -> PlantState:
+        return replace(st, x=self._impact_state(st.x), impacted=True)
 
     # ------------------------------------------------------------------ stepping
     def step(self, st: PlantState, command: ValveCommand, rng: np.random.Generator) -> StepResult:
@@ -232,28 +228,44 @@ class Plant:
         if not isinstance(command, ValveCommand):
             raise CommandError(f"`command` must be a ValveCommand, got {type(command).__name__}")
         k = st.step
+        history = st.history
         if self.dead_steps > 0.0:
-            keep = int(math.ceil(self.dead_steps)) + 2
-            st = replace(st, history=(*st.history[-keep:], (k, command)))
-        t0 = k * self.dt
-        prof = command.profile
-        if self.dead_steps <= 0.0 and len(prof) == 1:
-            targets = np.full(2 * self.n_sub + 1, min(max(prof[0], self.lo), self.hi))
-        else:
-            half = 0.5 * self.h
-            targets = np.array([self._target(t0 + j * half, st, command, k) for j in range(2 * self.n_sub + 1)])
+            history = (*history[-(int(math.ceil(self.dead_steps)) + 2):], (k, command))
+        targets = self._targets(k, history, command)
+        t1 = (k + 1) * self.dt
         if not st.impacted:
-            st = replace(st, t=(k + 1) * self.dt, step=k + 1, area=float(targets[-1]))
-            if st.step >= self.impact_step:
-                st = self._apply_impact(st)
-            return self._finish(st, rng)
-        pending = self.s.impact.second is not None and not st.second_done
-        x, area, mass, pending, hit = self.K.step_k(t0 - self.impact_time, np.array(st.x), st.area, targets,
-                                                     self.n_sub, self.h, st.mass, pending, self.P, self.model.custom)
-        st = PlantState((k + 1) * self.dt, k + 1, tuple(x.tolist()), float(mass), float(area), True,
-                        self.s.impact.second is not None and not pending, st.bottomed or bool(hit), st.history,
-                        st.sensor)
-        return self._finish(st, rng, x)
+            impacted = k + 1 >= self.impact_step
+            x = st.x
+            if impacted:
+                x = self._impact_state(x)
+            return self._finish(PlantState(t1, k + 1, x, st.mass, float(targets[-1]), impacted, st.second_done,
+                                           st.bottomed, history, st.sensor), rng)
+        second = self.s.impact.second is not None
+        x, area, mass, pending, hit = self.K.step_k(k * self.dt - self.impact_time, np.array(st.x), st.area, targets,
+                                                     self.n_sub, self.h, st.mass, second and not st.second_done,
+                                                     self.P, self.model.custom)
+        return self._finish(PlantState(t1, k + 1, tuple(x.tolist()), float(mass), float(area), True,
+                                       second and not pending, st.bottomed or bool(hit), history, st.sensor), rng, x)
+
+    def _targets(self, k: int, history: tuple[tuple[int, ValveCommand], ...], cmd: ValveCommand) -> np.ndarray:
+        """The commanded area at every half sub-step of step `k` (dead time and limits applied)."""
+        lo, hi, n = self.lo, self.hi, 2 * self.n_sub + 1
+        prof = cmd.profile
+        if self.dead_steps <= 0.0 and len(prof) == 1:
+            return np.full(n, min(max(prof[0], lo), hi))
+        t0, half, dt = k * self.dt, 0.5 * self.h, self.dt
+        if self.dead_steps <= 0.0:
+            return np.array([min(max(cmd.at((t0 + j * half - k * dt) / dt), lo), hi) for j in range(n)])
+        return np.array([self._target(t0 + j * half, history) for j in range(n)])
+
+    def _target(self, t: float, history: tuple[tuple[int, ValveCommand], ...]) -> float:
+        """Commanded area at time `t` after the actuator's dead time."""
+        td = t / self.dt - self.dead_steps
+        k = math.floor(td)
+        for k_step, c in reversed(history):
+            if k_step <= k:
+                return min(max(c.at(td - k_step), self.lo), self.hi)
+        return min(max(history[0][1].at(0.0), self.lo), self.hi)
 
     def run_open_loop(self, schedule: np.ndarray) -> tuple[np.ndarray, bool]:
         """Whole open-loop stroke in one kernel call: `schedule[k]` is the area commanded over the k-th
@@ -299,18 +311,20 @@ class Plant:
         )
 
     def _finish(self, st: PlantState, rng: np.random.Generator, x_arr: np.ndarray | None = None) -> StepResult:
+        """`st` (built with the previous step's sensor state) completed by its sensors; its truth and sample."""
         truth = self.truth(st, x_arr)
         vals = (truth.p1, truth.p2, truth.T1, truth.T2, truth.a, truth.u)
-        sensor, measured = self._measure(st.sensor, vals, rng)
-        st = PlantState(st.t, st.step, st.x, st.mass, st.area, st.impacted, st.second_done, st.bottomed, st.history,
-                        sensor)
-        sample = SensorSample(st.t, st.step, *measured)
-        return StepResult(st, sample, truth)
+        if self.ideal:
+            sensor, measured = SensorState(vals, (vals,)), vals
+        else:
+            sensor, measured = self._measure(st.sensor, vals, rng)
+        object.__setattr__(st, "sensor", sensor)  # st has not left this method yet: one construction, not two
+        return StepResult(st, SensorSample(st.t, st.step, *measured), truth)
 
     def _measure(self, ss: SensorState, vals: tuple[float, ...],
                  rng: np.random.Generator) -> tuple[SensorState, tuple[float, ...]]:
         """Lag -> latency buffer; then noise, bias, quantisation and dropout on the delayed value."""
-        lag = tuple(y + al * (v - y) for y, v, al in zip(ss.lag, vals, self.lag_alpha, strict=True))
+        lag = tuple(v if al == 1.0 else y + al * (v - y) for y, v, al in zip(ss.lag, vals, self.lag_alpha, strict=True))
         buf = (*ss.buffer[1:], lag) if self.max_latency > 0 else (lag,)
         noise = rng.standard_normal(6) if self.noisy else None
         drop = rng.random(6) if self.dropping else None
