@@ -313,7 +313,7 @@ class Plant:
     def _finish(self, st: PlantState, rng: np.random.Generator, x_arr: np.ndarray | None = None) -> StepResult:
         """`st` (built with the previous step's sensor state) completed by its sensors; its truth and sample."""
         truth = self.truth(st, x_arr)
-        vals = (truth.p1, truth.p2, truth.T1, truth.T2, truth.a, truth.u)
+        vals: tuple[float, ...] = (truth.p1, truth.p2, truth.T1, truth.T2, truth.a, truth.u)
         if self.ideal:
             sensor, measured = SensorState(vals, (vals,)), vals
         else:
