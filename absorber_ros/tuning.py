@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 from collections import OrderedDict
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 from typing import Any
 
@@ -12,6 +13,7 @@ import numpy as np
 from .control.base import ControllerConfig, PassiveController
 from .metrics import STOP_VELOCITY_FRACTION
 from .params import Scenario
+from .physics.kernel import unrefined
 from .physics.model import X_V
 from .physics.plant import Plant
 from .sim import run_loop, summarize
@@ -46,16 +48,17 @@ def fast_path(s: Scenario) -> bool:
             and (p.impact_step >= 1 or s.valve.actuator.model == "ideal"))
 
 
-def _admissible(plant: Plant, area: float, buf: np.ndarray) -> bool:
+def _admissible(plant: Plant, area: float, buf: np.ndarray, P: np.ndarray | None = None) -> bool:
     """`_peak(s, area)[1]` in one kernel call: the closed loop's run length, stop and end-stop rules on
-    the same arithmetic (ideal sensors, constant area)."""
+    the same arithmetic (ideal sensors, constant area); another parameter array `P` changes the arithmetic."""
     s = plant.s
     area = min(max(area, plant.lo), plant.hi)
     x = plant.model.initial_state()
     x[X_V] = s.impact.velocity
     v_stop = STOP_VELOCITY_FRACTION * s.impact.velocity
     n = plant.K.run_until_stop_k(x, area, buf.shape[0], int(round(s.control.post_stop / plant.dt)), v_stop,
-                                 s.rig.stroke, plant.n_sub, plant.h, s.impact.mass, plant.dt, plant.P,
+                                 s.rig.stroke, plant.n_sub, plant.h, s.impact.mass, plant.dt,
+                                 plant.P if P is None else P,
                                  plant.model.custom, buf)
     rows = buf[:n]
     stopped = np.nonzero(rows[:, 1] <= v_stop)[0]
@@ -90,8 +93,32 @@ def tune_passive(s: Scenario, tol: float = 1e-9) -> PassiveTuning:
     return PassiveTuning(area, peak, float(m["optimality_ratio"]), n)
 
 
+def _search(ok: Callable[[float], bool], lo: float, hi: float, tol: float) -> tuple[float, int, float]:
+    """Bisection for the largest area `ok` admits (admissibility falls with the area): (area, verdicts
+    taken, the smallest area found inadmissible)."""
+    a, b = lo, hi
+    n = 1
+    if ok(b):
+        return b, n, math.inf
+    while b - a > tol:
+        mid = 0.5 * (a + b)
+        n += 1
+        if ok(mid):
+            a = mid
+        else:
+            b = mid
+    return a, n + 1, b
+
+
 def _bisect(s: Scenario, tol: float, fast: bool | None = None) -> tuple[float, int]:
-    """The largest admissible area (to `tol`) and the number of runs the search counts."""
+    """The largest admissible area (to `tol`) and the number of verdicts the search counts.
+
+    On the fast path the search runs first on the unrefined kernel (`kernel.unrefined`, ~20x cheaper
+    near the tuned area, where the object creeps with p1 ≈ p2); its last bracket [a, b] is then decided
+    with the real arithmetic, and the real search takes every verdict that these (and its own) imply:
+    an area below one found admissible is admissible, one above an inadmissible one is not
+    (admissibility falls with the area). It ends on the area bisection alone would, with two real
+    verdicts when the rough bracket is right and a few more when it is a cell or two off."""
     key = (s, tol)
     cached = fast is None
     hit = _cache.get(key) if cached else None
@@ -100,25 +127,31 @@ def _bisect(s: Scenario, tol: float, fast: bool | None = None) -> tuple[float, i
         return hit
     if fast is None:
         fast = fast_path(s)
-    plant = Plant(s)
-    buf = np.empty((int(math.ceil(s.control.duration_max / s.control.step)), 4))
+    lo, hi = s.valve.area_min, s.valve.area_max
+    if fast:
+        plant = Plant(s)
+        buf = np.empty((int(math.ceil(s.control.duration_max / s.control.step)), 4))
+        rough = unrefined(plant.P)
+        a_r, _, b_r = _search(lambda area: _admissible(plant, area, buf, rough), lo, hi, tol)
+        known = [-math.inf, math.inf]  # largest area found admissible, smallest found inadmissible
 
-    def ok(area: float) -> bool:
-        return _admissible(plant, area, buf) if fast else _peak(s, area)[1]
+        def ok(area: float) -> bool:
+            if area <= known[0]:
+                return True
+            if area >= known[1]:
+                return False
+            verdict = _admissible(plant, area, buf)
+            known[0 if verdict else 1] = area
+            return verdict
 
-    a, b = s.valve.area_min, s.valve.area_max
-    n = 1
-    if not ok(b):
-        while b - a > tol:
-            mid = 0.5 * (a + b)
-            n += 1
-            if ok(mid):
-                a = mid
-            else:
-                b = mid
-        n += 1
-        b = a
-    res = (b, n)
+        for area in (a_r, b_r):
+            if lo < area < hi:
+                ok(area)
+    else:
+        def ok(area: float) -> bool:
+            return _peak(s, area)[1]
+    area, n, _ = _search(ok, lo, hi, tol)
+    res = (area, n)
     if cached:
         _cache[key] = res
         if len(_cache) > CACHE_SIZE:

@@ -74,3 +74,37 @@ def test_each_model_uses_its_own_force_law() -> None:
         assert without.forces(0.001, x, 5e-6, 5.0, False).F_dist == 0.0
     py = FullModel(load_scenario("default"), force_law=lambda t, u, v: -2.0 * v)
     assert py.dist_force(0.0, 0.0, 3.0) == -6.0 and with_law.dist_force(0.0, 0.0, 3.0) == 150.0
+
+
+@pytest.mark.parametrize(("name", "overrides"),
+                         [*VERDICT_CASES[:3], ("default", {"impact.mass": 2.5, "impact.velocity": 3.0})])
+def test_guided_tuning_ends_on_the_area_of_the_real_search(name: str, overrides: dict) -> None:
+    """The search guided by the unrefined kernel gives the area and verdict count of bisection on the
+    real arithmetic alone."""
+    s = tuning._ideal(load_scenario(name, overrides))
+    plant = Plant(s)
+    buf = np.empty((int(np.ceil(s.control.duration_max / s.control.step)), 4))
+    area, n, _ = tuning._search(lambda a: tuning._admissible(plant, a, buf), s.valve.area_min, s.valve.area_max, 1e-9)
+    assert tuning._bisect(s, 1e-9, fast=True) == (area, n)
+
+
+def test_guided_tuning_falls_back_when_the_rough_bracket_is_wrong(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A rough search that ends in the wrong place is caught by its two real verdicts."""
+    s = tuning._ideal(load_scenario("default", {"control.step": 2.5e-4}))
+    real = tuning._admissible
+    calls = {"real": 0}
+
+    def admissible(plant: Plant, area: float, buf: np.ndarray, P: np.ndarray | None = None) -> bool:
+        if P is not None:
+            return area <= 3e-6
+        calls["real"] += 1
+        return real(plant, area, buf)
+
+    monkeypatch.setattr(tuning, "_admissible", admissible)
+    guided = tuning._bisect(s, 1e-9, fast=True)
+    monkeypatch.setattr(tuning, "_admissible", real)
+    plant = Plant(s)
+    buf = np.empty((int(np.ceil(s.control.duration_max / s.control.step)), 4))
+    area, n, _ = tuning._search(lambda a: tuning._admissible(plant, a, buf), s.valve.area_min, s.valve.area_max, 1e-9)
+    assert guided == (area, n) and area > 5e-6
+    assert calls["real"] > 2

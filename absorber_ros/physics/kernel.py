@@ -67,6 +67,14 @@ def jit_status() -> str:
     return "numba" if _load_jit() is not None else f"python ({_jit_error})"
 
 
+def unrefined(P: np.ndarray) -> np.ndarray:
+    """`P` with the near-q = 1 sub-step refinement off: a cheaper, slightly less accurate integration
+    (passive tuning uses it to find where to look, then decides with `P`)."""
+    Q = P.copy()
+    Q[py.P_SPLIT] = 1.0
+    return Q
+
+
 ACTUATORS = {"ideal": 0.0, "lag": 1.0, "rate": 2.0}
 FINE_RATIO = 0.02
 """Sub-steps where |p1 - p2| < 2 % of the larger pressure are refined (flow near q = 1)."""
