@@ -142,27 +142,36 @@ def robustness(quick: bool) -> dict:
 def efficiency(nm: int, nv: int, repeat: int = 2) -> dict:
     """1 worker, 2 workers, Dask LocalCluster (2 x 1 thread) on the same runs, alternated `repeat`
     times; each figure is the least disturbed (smallest) wall time, pool/cluster start included
-    for the local pool (it is part of a sweep), excluded for Dask (a cluster is started once)."""
+    for the local pool (it is part of a sweep), excluded for Dask (a cluster is started once). The
+    cluster runs with `WORKER_CONFIG` ("dask") and, for comparison, with Dask's defaults ("dask_defaults")."""
+    import dask
     from distributed import Client, LocalCluster
 
+    from absorber_ros.campaign.executors import WORKER_CONFIG
+
     spec = spec_from(SUBSET.format(nm=nm, nv=nv), "efficiency")
-    walls: dict[str, list[float]] = {"1": [], "2": [], "dask": []}
-    with tempfile.TemporaryDirectory() as d, \
-            LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cl, \
-            Client(cl) as client:
-        client.run(_warm)
+    walls: dict[str, list[float]] = {"1": [], "2": [], "dask": [], "dask_defaults": []}
+    with tempfile.TemporaryDirectory() as d:
         for rep in range(repeat):
-            for w in ("1", "2", "dask"):
+            for w in ("1", "2", "dask", "dask_defaults"):
+                if w.startswith("dask"):
+                    with dask.config.set(WORKER_CONFIG if w == "dask" else {}), \
+                            LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                         dashboard_address=None) as cl, Client(cl) as client:
+                        client.run(_warm)
+                        t0 = time.perf_counter()
+                        run_campaign(spec, Path(d) / f"{w}-{rep}", client=client)
+                        walls[w].append(time.perf_counter() - t0)
+                    continue
                 t0 = time.perf_counter()
-                if w == "dask":
-                    run_campaign(spec, Path(d) / f"{w}-{rep}", client=client)
-                else:
-                    run_campaign(spec, Path(d) / f"{w}-{rep}", workers=int(w))
+                run_campaign(spec, Path(d) / f"{w}-{rep}", workers=int(w))
                 walls[w].append(time.perf_counter() - t0)
     res: dict = {"runs": spec.n_runs, "walls_s": walls, "load": load()}
-    res["wall_1_s"], res["wall_2_s"], res["wall_dask_s"] = (min(walls[k]) for k in ("1", "2", "dask"))
+    res["wall_1_s"], res["wall_2_s"], res["wall_dask_s"], res["wall_dask_defaults_s"] = (
+        min(walls[k]) for k in ("1", "2", "dask", "dask_defaults"))
     res["speedup_2_vs_1"] = res["wall_1_s"] / res["wall_2_s"]
     res["dask_overhead"] = res["wall_dask_s"] / res["wall_2_s"] - 1.0
+    res["dask_defaults_overhead"] = res["wall_dask_defaults_s"] / res["wall_2_s"] - 1.0
     return res
 
 
@@ -248,7 +257,8 @@ agents' builds and tests while this ran, so every wall time here is pessimistic*
 | runs/s in one process, assumed_kinematics (default scenario grid) | {pc['assumed_kinematics']['runs_per_s']:.1f} runs/s ({pc['assumed_kinematics']['ms_per_run']:.1f} ms/run) | |
 | runs/s in one process, two_stage | {pc['two_stage']['runs_per_s']:.1f} runs/s ({pc['two_stage']['ms_per_run']:.1f} ms/run) | |
 {rb_rows}| 2 workers vs 1, {ef['runs']} runs (4 strategies), best of {len(ef['walls_s']['1'])} alternated | {ef['wall_1_s']:.1f} s vs {ef['wall_2_s']:.1f} s = **{ef['speedup_2_vs_1']:.2f}×** (all: {json.dumps({k: [round(x, 1) for x in v] for k, v in ef['walls_s'].items()})}; load {ef['load']}) | ≥ 1.7× |
-| Dask LocalCluster (2 processes × 1 thread) vs the local pool, same runs | {ef['wall_dask_s']:.1f} s vs {ef['wall_2_s']:.1f} s = **{100 * ef['dask_overhead']:+.1f} %** | ≤ 10 % |
+| Dask LocalCluster (2 processes × 1 thread, `WORKER_CONFIG`) vs the local pool, same runs | {ef['wall_dask_s']:.1f} s vs {ef['wall_2_s']:.1f} s = **{100 * ef['dask_overhead']:+.1f} %** | ≤ 10 % |
+| — the same cluster with Dask's default settings | {ef['wall_dask_defaults_s']:.1f} s = {100 * ef['dask_defaults_overhead']:+.1f} % | |
 {mem_row}
 
 ## Where one run's time goes (cProfile, 8 assumed_kinematics runs, shares of `simulate`)

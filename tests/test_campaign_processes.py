@@ -19,6 +19,7 @@ distributed = pytest.importorskip("distributed")
 
 from absorber_ros import cli  # noqa: E402
 from absorber_ros.campaign import load_campaign, read_results, run_campaign  # noqa: E402
+from absorber_ros.campaign.executors import dask_env  # noqa: E402
 from absorber_ros.campaign.store import iter_journal  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -118,12 +119,13 @@ def test_dask_scheduler_and_worker_processes(spec_path: Path, reference: list[di
     address = f"tcp://127.0.0.1:{port}"
     logs = tmp_path / "logs"
     logs.mkdir()
+    cpu_bound = {**env(), **dask_env()}  # the settings the README gives for a campaign's cluster
     procs = [subprocess.Popen([str(dask), "scheduler", "--host", "127.0.0.1", "--port", str(port),
-                               "--no-dashboard"], env=env(), cwd=ROOT, stdout=subprocess.DEVNULL,
+                               "--no-dashboard"], env=cpu_bound, cwd=ROOT, stdout=subprocess.DEVNULL,
                               stderr=open(logs / "scheduler.log", "w"))]  # noqa: SIM115
     try:
         procs.append(subprocess.Popen([str(dask), "worker", address, "--nworkers", "1", "--nthreads", "1",
-                                       "--no-dashboard"], env=env(), cwd=ROOT, stdout=subprocess.DEVNULL,
+                                       "--no-dashboard"], env=cpu_bound, cwd=ROOT, stdout=subprocess.DEVNULL,
                                       stderr=open(logs / "worker.log", "w")))  # noqa: SIM115
         with distributed.Client(address, timeout=60) as c:
             c.wait_for_workers(1, timeout=120)

@@ -20,6 +20,17 @@ from .worker import TaskRun, run_batch
 Batch = list[TaskRun]
 Rows = list[dict[str, Any]]
 
+WORKER_CONFIG = {"distributed.worker.profile.enabled": False, "distributed.admin.tick.interval": "1s",
+                 "distributed.scheduler.worker-saturation": "inf"}
+"""Dask settings for a cluster that runs CPU-bound Python batches: the workers' statistical profiler
+(every 10 ms) and event-loop tick (every 20 ms) take the GIL from the batch, and with saturation 1.1
+a worker waits for the scheduler's next task after each one. As environment variables: `dask_env`."""
+
+
+def dask_env(config: dict[str, Any] = WORKER_CONFIG) -> dict[str, str]:
+    """`config` as the DASK_... environment variables that `dask scheduler` and `dask worker` read."""
+    return {"DASK_" + k.upper().replace(".", "__").replace("-", "_"): str(v) for k, v in config.items()}
+
 
 def _warm() -> None:
     """Load the compiled kernel (and the modules a run imports) before the first task."""
@@ -36,6 +47,7 @@ class InlineExecutor:
 
     workers = 1
     name = "inline"
+    min_batch = 1
 
     def map(self, base_data: dict[str, Any], batches: Iterable[Batch]) -> Iterator[Rows]:
         for b in batches:
@@ -49,6 +61,7 @@ class LocalPool:
     """A process pool over this machine's cores (the default; nothing to start)."""
 
     name = "local"
+    min_batch = 1
 
     def __init__(self, workers: int | None = None) -> None:
         self.workers = workers or os.cpu_count() or 1
@@ -93,6 +106,9 @@ class DaskExecutor:
     """
 
     name = "dask"
+    min_batch = 16
+    """Runs per task unless the spec sets `batch:`: a task's round trip through the scheduler stays a
+    small share of it."""
 
     def __init__(self, address: str | None = None, client: Any = None, timeout: float = 10.0) -> None:
         try:
