@@ -121,9 +121,12 @@ def test_expansion_product_zip_strategies_seeds(tmp_path: Path) -> None:
     assert hashes == [h for _, h, _, _ in task_runs(load_campaign(tmp_path / "spec.yaml"))]
 
 
-def test_strategies_all_is_the_registry_plus_passive_tuned(tmp_path: Path) -> None:
+def test_strategies_all_is_the_registry_but_the_reference_plus_passive_tuned(tmp_path: Path) -> None:
     s = load_campaign(write_spec(tmp_path, "strategies: all\n"))
-    assert s.strategies == strategy_names() == (*controller_names(), "passive_tuned")
+    reference = controller_names("reference")
+    assert set(reference) <= set(strategy_names())
+    assert s.strategies == (*(n for n in controller_names() if n not in reference), "passive_tuned")
+    assert set(s.strategies) == set(strategy_names()) - set(reference)
 
 
 # ----------------------------------------------------------------------------- runs

@@ -3,9 +3,10 @@
 A spec names a ``base`` scenario with ``set`` overrides, ``axes`` over any scenario key (lists,
 ``{linspace: [lo, hi, n]}``, ``{logspace: [lo, hi, n]}``, the latter with the exponents' ends as
 values, not exponents), ``zip`` groups of axes that move together, ``strategies`` (registered names,
-``passive_tuned``, or ``all``) and ``seeds`` (a count N = seeds 0..N-1, or a list). The runs are the
-cartesian product of the axes (zip groups count as one axis), then the strategies, then the seeds,
-in that order, so the runs of one scenario sit next to each other.
+``passive_tuned``, or ``all``: every one but the ``reference`` controllers) and ``seeds`` (a count
+N = seeds 0..N-1, or a list). The runs are the cartesian product of the axes (zip groups count as
+one axis), then the strategies, then the seeds, in that order, so the runs of one scenario sit next
+to each other.
 """
 
 from __future__ import annotations
@@ -45,6 +46,15 @@ def strategy_names() -> tuple[str, ...]:
     from ..control import controller_names
 
     return (*controller_names(), PASSIVE_TUNED)
+
+
+def all_strategies() -> tuple[str, ...]:
+    """What ``strategies: all`` runs: every registered controller but the `reference` ones (NMPC, ~100x an
+    IPC run, is listed by name when wanted), then `passive_tuned`."""
+    from ..control import controller_names
+
+    reference = set(controller_names("reference"))
+    return (*(n for n in controller_names() if n not in reference), PASSIVE_TUNED)
 
 
 @dataclass(frozen=True)
@@ -264,7 +274,7 @@ def parse_spec(data: Any, origin: str = "campaign", cli_set: dict[str, Any] | No
     known = strategy_names()
     raw_str = data.get("strategies", ["assumed_kinematics"])
     if raw_str == "all":
-        strategies = known
+        strategies = all_strategies()
     else:
         if isinstance(raw_str, str):
             raw_str = [raw_str]
