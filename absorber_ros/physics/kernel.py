@@ -10,6 +10,7 @@ import importlib.util
 import math
 import os
 import sys
+from collections.abc import Mapping, Sequence
 from types import ModuleType
 
 import numpy as np
@@ -24,47 +25,59 @@ _jit: ModuleType | None = None
 _jit_error: str | None = None
 
 
-def _load_jit() -> ModuleType | None:
-    """Load `_kernel.py` a second time as `absorber_ros.physics._kernel_jit` with every function jitted."""
-    global _jit, _jit_error
-    if _jit is not None or _jit_error is not None:
-        return _jit
+def jit_unavailable() -> str | None:
+    """Why the compiled copies are not used, or None when they are."""
     if os.environ.get("ABSORBER_JIT", "1") == "0":
-        _jit_error = "disabled by ABSORBER_JIT=0"
-        return None
-    try:
-        import numba
-    except ImportError:
-        _jit_error = "numba is not installed"
-        return None
-    name = __name__.rsplit(".", 1)[0] + "._kernel_jit"
-    spec = importlib.util.spec_from_file_location(name, py.__file__)
+        return "disabled by ABSORBER_JIT=0"
+    if importlib.util.find_spec("numba") is None:
+        return "numba is not installed"
+    return None
+
+
+def compiled_twin(src: ModuleType, funcs: Sequence[str], replace: Mapping[str, object] | None = None) -> ModuleType:
+    """`src` loaded a second time, as ``<src>_jit``, with the names in `replace` swapped in and every
+    function named in `funcs` compiled (``numba.njit(cache=True, nogil=True)``): one source, two copies."""
+    import numba
+
+    name = src.__name__ + "_jit"
+    spec = importlib.util.spec_from_file_location(name, src.__file__)
     assert spec is not None and spec.loader is not None
     mod = importlib.util.module_from_spec(spec)
     sys.modules[name] = mod
     spec.loader.exec_module(mod)
+    mod.__dict__.update(replace or {})
+    for fn in funcs:
+        setattr(mod, fn, numba.njit(cache=True, nogil=True)(getattr(mod, fn)))
+    return mod
+
+
+def compiled() -> ModuleType | None:
+    """The compiled copy of `_kernel` (built on first use), or None when `jit_unavailable`."""
+    global _jit, _jit_error
+    if _jit is not None or _jit_error is not None:
+        return _jit
+    _jit_error = jit_unavailable()
+    if _jit_error is not None:
+        return None
 
     def zero(t: float, u: float, v: float, law: None) -> float:
         return 0.0
 
-    mod.__dict__["custom_force"] = zero
-    for fn in _FUNCS:
-        setattr(mod, fn, numba.njit(cache=True, nogil=True)(getattr(mod, fn)))
-    _jit = mod
-    return mod
+    _jit = compiled_twin(py, _FUNCS, {"custom_force": zero})
+    return _jit
 
 
 def kernel(custom: bool = False) -> ModuleType:
     """The copy to run: compiled unless unavailable or a user force law needs the Python one."""
     if not custom:
-        mod = _load_jit()
+        mod = compiled()
         if mod is not None:
             return mod
     return py
 
 
 def jit_status() -> str:
-    return "numba" if _load_jit() is not None else f"python ({_jit_error})"
+    return "numba" if compiled() is not None else f"python ({_jit_error})"
 
 
 def unrefined(P: np.ndarray) -> np.ndarray:
