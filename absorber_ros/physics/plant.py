@@ -12,7 +12,9 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, replace
+from collections.abc import Callable
+from dataclasses import dataclass, fields, replace
+from typing import TypeVar
 
 import numpy as np
 
@@ -22,6 +24,7 @@ from .kernel import FINE_RATIO, FINE_SPLIT
 from .model import X_M1, X_M2, X_T1, X_T2, X_U, X_V, Forces, FullModel
 
 SENSOR_CHANNELS = ("p1", "p2", "T1", "T2", "a", "u")
+_T = TypeVar("_T")
 __all__ = ["FINE_RATIO", "FINE_SPLIT", "Plant", "PlantState", "SensorSample", "StepResult", "Truth", "ValveCommand",
            "impact_step", "impact_time"]
 
@@ -152,6 +155,25 @@ class StepResult:
     truth: Truth
 
 
+def _fast(cls: type[_T]) -> Callable[..., _T]:
+    """A constructor for the frozen dataclass `cls` that skips its generated ``__init__`` (one
+    ``object.__setattr__`` per field): the per-step objects of the hot path. Same instance, same
+    fields; only for classes without ``__post_init__`` (checked here)."""
+    assert not hasattr(cls, "__post_init__"), cls
+    names = tuple(f.name for f in fields(cls))  # type: ignore[arg-type]
+    new = object.__new__
+
+    def make(*values: object) -> _T:
+        obj = new(cls)
+        obj.__dict__.update(zip(names, values, strict=True))
+        return obj
+
+    return make
+
+
+_truth, _state, _sample = _fast(Truth), _fast(PlantState), _fast(SensorSample)
+
+
 class Plant:
     """Simulates the rig for one scenario; stateless apart from constants (state is passed in)."""
 
@@ -238,14 +260,14 @@ class Plant:
             x = st.x
             if impacted:
                 x = self._impact_state(x)
-            return self._finish(PlantState(t1, k + 1, x, st.mass, float(targets[-1]), impacted, st.second_done,
-                                           st.bottomed, history, st.sensor), rng)
+            return self._finish(_state(t1, k + 1, x, st.mass, float(targets[-1]), impacted, st.second_done,
+                                       st.bottomed, history, st.sensor), rng)
         second = self.s.impact.second is not None
         x, area, mass, pending, hit = self.K.step_k(k * self.dt - self.impact_time, np.array(st.x), st.area, targets,
                                                      self.n_sub, self.h, st.mass, second and not st.second_done,
                                                      self.P, self.model.custom)
-        return self._finish(PlantState(t1, k + 1, tuple(x.tolist()), float(mass), float(area), True,
-                                       second and not pending, st.bottomed or bool(hit), history, st.sensor), rng, x)
+        return self._finish(_state(t1, k + 1, tuple(x.tolist()), float(mass), float(area), True,
+                                   second and not pending, st.bottomed or bool(hit), history, st.sensor), rng, x)
 
     def _targets(self, k: int, history: tuple[tuple[int, ValveCommand], ...], cmd: ValveCommand) -> np.ndarray:
         """The commanded area at every half sub-step of step `k` (dead time and limits applied)."""
@@ -304,7 +326,7 @@ class Plant:
         else:
             p1, p2 = self.model.pressures(x)
             fr = Forces(p2 * self.model.A2 - p1 * self.model.A1, 0.0, 0.0, 0.0, p1, p2, 0.0)
-        return Truth(
+        return _truth(
             st.t, st.step, x[X_U], x[X_V], fr.a, fr.p1, fr.p2, x[X_T1], x[X_T2], x[X_M1], x[X_M2], st.area,
             fr.F_pneu, fr.F_dist, fr.F_ext, fr.F_stop, st.mass, self.model.energy(x, st.mass),
             st.impacted, st.bottomed, x,
@@ -319,7 +341,7 @@ class Plant:
         else:
             sensor, measured = self._measure(st.sensor, vals, rng)
         object.__setattr__(st, "sensor", sensor)  # st has not left this method yet: one construction, not two
-        return StepResult(st, SensorSample(st.t, st.step, *measured), truth)
+        return StepResult(st, _sample(st.t, st.step, *measured), truth)
 
     def _measure(self, ss: SensorState, vals: tuple[float, ...],
                  rng: np.random.Generator) -> tuple[SensorState, tuple[float, ...]]:
