@@ -39,11 +39,17 @@ REFINE_STEPS = 20
 """Steps after the onset at which the impact velocity estimate is refined from the filter."""
 ID_WINDOW = 5e-3
 """s: time constant of the exponential window of the M_eq fit."""
-MIN_ID_SAMPLES = 2
-"""Samples after the onset before a provisional M_eq is taken (when the controller must act early)."""
+MIN_ADOPT_SAMPLES = 5
+"""Samples after the onset before M_eq is adopted."""
+ID_ADOPT_REL = 0.125
+"""Relative standard error of 1/M_eq at which it is adopted (the acceleration's spread 8σ of its noise)."""
+DECISION_Z = 1.0
+"""Standard errors by which the decision mass errs on the light side (`StateEstimator.decision_mass`)."""
+RISE_STALE_SAMPLES = 3
+"""Samples without a new maximum of the pneumatic force after which the identification ends."""
 PROVISIONAL_MASS = 1.0
-"""kg: the filter's mass with `controller.mass: unknown` until M_eq is identified (its kinematics do not
-depend on it: ΔF is measured with the same mass)."""
+"""kg: the filter's mass with `controller.mass: unknown` before the first sample of the impact (its
+kinematics do not depend on it: ΔF is measured with the same mass)."""
 
 
 class Estimate(NamedTuple):
@@ -111,7 +117,9 @@ class StateEstimator:
         self._set_noise(self.cfg.mass if self.mass_known else PROVISIONAL_MASS)
         self.model.M = self.M
         self._n_id = 0
-        self._w_id = self._s_a = self._s_f = self._s_aa = self._s_af = 0.0
+        self._w_id = self._s_a = self._s_f = self._s_ff = self._s_af = 0.0
+        self._identifying = not self.mass_known
+        self._f_top, self._f_stale = -math.inf, 0
         self.mass_ready = self.mass_known
         self._mass_settled = self.mass_known
         """Whether `M` is the told or an identified mass (False: still the provisional one)."""
@@ -324,29 +332,58 @@ class StateEstimator:
 
     # ------------------------------------------------------------------ mass identification (EPPC)
     def _identify_mass(self, am: float, Fp: float) -> None:
-        """`controller.mass: unknown`: M_eq from F_pneu = -M a + ΔF by least squares over the samples
-        while the valve has stayed closed, exponentially weighted over the last `ID_WINDOW` s (ΔF
-        drifts), corrected for the accelerometer's noise (errors in variables); adopted once the
-        acceleration's spread is 8σ of that noise and twice the noise's own share (docs/control.md)."""
-        if self.mass_known or not self.valve_closed_so_far or not math.isfinite(am):
+        """`controller.mass: unknown`: θ = 1/M_eq from a = θ (ΔF - F_pneu) by least squares of the measured
+        acceleration on the measured pneumatic force (the precise regressor: no errors-in-variables bias),
+        exponentially weighted over `ID_WINDOW` (ΔF drifts), over the whole rise of the pneumatic force
+        (Newton's law holds whatever the valve does; the rise is the excitation). Adopted once the
+        relative standard error of θ is `ID_ADOPT_REL`; until then the filter runs with the decision
+        mass (`decision_mass`). docs/control.md, "Mass-blind operation"."""
+        if self.mass_known or not self._identifying or not math.isfinite(am):
             return
         lam = self._id_forget
         self._n_id += 1
         self._w_id = lam * self._w_id + 1.0
         self._s_a = lam * self._s_a + am
         self._s_f = lam * self._s_f + Fp
-        self._s_aa = lam * self._s_aa + am * am
+        self._s_ff = lam * self._s_ff + Fp * Fp
         self._s_af = lam * self._s_af + am * Fp
-        W = self._w_id
-        sxx = self._s_aa - self._s_a * self._s_a / W
-        sxy = self._s_af - self._s_a * self._s_f / W
-        var_n = self.sig_a2 * (W - 1.0)
-        if self._n_id < 5 or sxx <= 64.0 * max(self.sig_a2, 1.0) or sxx <= 2.0 * var_n:
-            return
-        m_eq = -sxy / (sxx - var_n)
-        if m_eq > 0.0 and math.isfinite(m_eq):
-            self._adopt(m_eq, (self._s_f + m_eq * self._s_a) / W)
+        if Fp > self._f_top + 3.0 * self.sig_Fp:
+            self._f_top, self._f_stale = Fp, 0
+        else:
+            self._f_stale += 1
+        fit = self.mass_fit()
+        if fit is not None and self._n_id >= MIN_ADOPT_SAMPLES and fit[1] <= ID_ADOPT_REL * fit[0]:
+            self._adopt(1.0 / fit[0], fit[2])
             self._mass_settled = True
+        elif not self._mass_settled:
+            m_dec = self.decision_mass()
+            if math.isfinite(m_dec):
+                self.set_mass(m_dec)
+        if self._mass_settled and self._f_stale >= RISE_STALE_SAMPLES:
+            self._identifying = False  # the pneumatic force has stopped rising: no excitation left
+
+    def mass_fit(self) -> tuple[float, float, float] | None:
+        """The free least-squares fit: (θ = 1/M_eq, its standard error, ΔF), or None when not determined."""
+        if self._n_id < 2:
+            return None
+        W = self._w_id
+        sff = self._s_ff - self._s_f * self._s_f / W
+        if not sff > 0.0:
+            return None
+        theta = -(self._s_af - self._s_a * self._s_f / W) / sff
+        if not theta > 0.0:
+            return None
+        return theta, math.sqrt(self.sig_a2 / sff), (self._s_a / theta + self._s_f) / W
+
+    def decision_mass(self) -> float:
+        """The mass that the early decisions use while M_eq is pending: ΔF taken as zero (the intercept
+        fixed: a resisting disturbance then reads as a lighter mass, i.e. an earlier switch) and θ one
+        standard error above its estimate (lighter again): the timing errs on the early side. NaN
+        before the first sample."""
+        if self._n_id < 1 or not self._s_ff > 0.0:
+            return math.nan
+        theta = -self._s_af / self._s_ff + DECISION_Z * math.sqrt(self.sig_a2 / self._s_ff)
+        return 1.0 / theta if theta > 0.0 else math.nan
 
     def _adopt(self, M: float, dF: float) -> None:
         """Work with the identified M_eq; until the fit has settled, ΔF restarts at the fit's intercept
@@ -363,17 +400,13 @@ class StateEstimator:
             self.P = P
 
     def force_mass(self) -> bool:
-        """Take the least-squares M_eq as it stands (the controller must act before the spread test
-        passed); False when there is none."""
-        if self._n_id < MIN_ID_SAMPLES:
+        """Take the free fit as it stands (the identification ends before it was precise enough);
+        False when there is none."""
+        fit = self.mass_fit()
+        if fit is None:
             return False
-        W = self._w_id
-        sxx = self._s_aa - self._s_a * self._s_a / W
-        sxy = self._s_af - self._s_a * self._s_f / W
-        if not (sxx > 0.0 and sxy < 0.0):
-            return False
-        m_eq = -sxy / sxx
-        self._adopt(m_eq, (self._s_f + m_eq * self._s_a) / W)
+        self._adopt(1.0 / fit[0], fit[2])
+        self._mass_settled = True
         return True
 
     def set_mass(self, M: float) -> None:

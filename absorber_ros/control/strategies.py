@@ -43,9 +43,6 @@ from .blocks import (
 from .estimation import StateEstimator
 from .registry import register
 
-TREND_SAMPLES = 5
-"""Mass-blind: samples of the measured approach to the KOC level its trend is fitted over."""
-
 Plan = tuple[tuple[float, ...], str, float]
 """(profile of areas over the step, stage, predicted end-of-step acceleration)."""
 
@@ -169,10 +166,6 @@ class IPCController(ControllerFrame):
         self.freeze_fraction = freeze_fraction
         self.open_lead = open_lead
         self.rearm_fraction = 0.2
-        act = self.act
-        self._lead_blind = (cfg.tuning.open_lead * act.lead_time(cfg.area_min, 0.55 * cfg.area_max) + act.delay
-                            if not act.ideal else 0.0)
-        """Mass-blind: open this long before the measured trend reaches the KOC level (0: at it)."""
         self.reset()
 
     def reset(self) -> None:
@@ -186,8 +179,6 @@ class IPCController(ControllerFrame):
         self._xs: GasState | None = None
         self._xs_M = math.nan
         self._xp_next: tuple[int, GasState] | None = None
-        self._e_id_hist: list[float] = []
-        self._lead_trend = False
         self._area_prev = ValveCommand.constant(self.cfg.area_min)
 
     def _predict_delay(self, x: GasState, step: int) -> tuple[GasState, float]:
@@ -254,21 +245,8 @@ class IPCController(ControllerFrame):
             if e.fault:
                 return StepPlan((cfg.safe_area,), Stage.SAFE, fault=e.fault)
             return StepPlan((cfg.area_min,), Stage.REST)
-        if not self.est.mass_ready:  # identifying M_eq with the valve closed
-            t_sw = self._time_to_koc(e.state)
-            if t_sw > self._lead_blind:
-                return StepPlan((cfg.area_min,), Stage.CLOSED, dF=e.state.dF)
-            ready = self.est.force_mass()
-            self._lead_trend = t_sw > 0.0 and self._lead_blind > 0.0
-            if self._lead_trend:
-                return StepPlan((cfg.area_max,), Stage.LEAD, dF=e.state.dF)
-            if not ready:
-                return StepPlan((cfg.area_min,), Stage.CLOSED, dF=e.state.dF)
-        elif self._lead_trend:  # opened ahead on the measured trend: while it still approaches the KOC level
-            if 0.0 < self._time_to_koc(e.state) < math.inf and self.act.area < 0.999 * cfg.area_max:
-                return StepPlan((cfg.area_max,), Stage.LEAD, dF=e.state.dF)
-            self._lead_trend = False
-            self._switched = True
+        if not self.est.mass_ready and math.isnan(self.est.decision_mass()):  # no acceleration sample yet
+            return StepPlan((cfg.area_min,), Stage.CLOSED, dF=e.state.dF)
         x, area0 = self._predict_delay(self._smooth(e.state), sample.step)
         self._area0 = area0
         self.x_last = x
@@ -311,25 +289,6 @@ class IPCController(ControllerFrame):
         self._req_prev = prof[-1] if len(prof) > 1 else prof[0]
         c = self.act.invert(prof, area0, self.tuning.lag_gain, rate)
         return tuple(lo if a < lo else (hi if a > hi else a) for a in c)
-
-    def _time_to_koc(self, x: GasState) -> float:
-        """While M_eq is identified: time until the measured (raw) deceleration reaches the KOC level,
-        from its linear trend over the last step (0 when reached, inf when not approaching). Mass-free."""
-        e = self.est.a_meas - koc(x.u, x.v, self.cfg.stroke)
-        hist = self._e_id_hist
-        hist.append(e)
-        if e <= 0.0:
-            return 0.0
-        m = min(len(hist), TREND_SAMPLES)  # least-squares trend: a one-step difference is the noise's
-        if m < 3:
-            return math.inf
-        ys = hist[-m:]
-        mid = 0.5 * (m - 1)
-        slope = sum((j - mid) * y for j, y in enumerate(ys)) / sum((j - mid) ** 2 for j in range(m))
-        level = sum(ys) / m + slope * mid  # the fit's value now
-        if slope >= 0.0:
-            return math.inf
-        return max(level, 0.0) / -slope * self.cfg.dt
 
     def _lead_needed(self, x: GasState, a_opt: float, area0: float) -> bool:
         """Opening ahead of the KOC switch: True when the closed-valve prediction reaches the KOC level
