@@ -376,13 +376,17 @@ class StateEstimator:
         return theta, math.sqrt(self.sig_a2 / sff), (self._s_a / theta + self._s_f) / W
 
     def decision_mass(self) -> float:
-        """The mass that the early decisions use while M_eq is pending: ΔF taken as zero (the intercept
-        fixed: a resisting disturbance then reads as a lighter mass, i.e. an earlier switch) and θ one
-        standard error above its estimate (lighter again): the timing errs on the early side. NaN
-        before the first sample."""
+        """The mass that the early decisions use while M_eq is pending: the lighter-side bound
+        1/(θ + z σ_θ) (`DECISION_Z`) of the tighter of two fits, the one with ΔF taken as zero (defined
+        from the first sample; a resisting disturbance reads as a lighter mass, i.e. an earlier
+        switch) and the free one (unbiased once the pneumatic force has spread): the timing errs on
+        the early side. NaN before the first sample."""
         if self._n_id < 1 or not self._s_ff > 0.0:
             return math.nan
         theta = -self._s_af / self._s_ff + DECISION_Z * math.sqrt(self.sig_a2 / self._s_ff)
+        fit = self.mass_fit()
+        if fit is not None:
+            theta = min(theta, fit[0] + DECISION_Z * fit[1])
         return 1.0 / theta if theta > 0.0 else math.nan
 
     def _adopt(self, M: float, dF: float) -> None:

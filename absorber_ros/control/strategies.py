@@ -172,6 +172,8 @@ class IPCController(ControllerFrame):
         super().reset()
         self.a_freeze = math.nan
         self._lead = False
+        self._lead_M = math.nan
+        """M_eq when the lead was decided (mass-blind: re-checked when M_eq has changed since)."""
         self._switched = False
         self._req_prev = math.nan
         self._e_prev = math.nan
@@ -277,8 +279,11 @@ class IPCController(ControllerFrame):
             if x.a <= a_opt or area0 >= 0.999 * hi or (self._lead and area0 >= idp(self.model, x, (0.0,))[0]):
                 self._switched = True
                 self._lead = False
+            elif self._lead and self._lead_M != self.est.M and not self._lead_needed(x, a_opt, lo):
+                self._lead = False  # mass-blind: decided on a lighter mass; from closed it is not needed now
             elif self._lead or self._lead_needed(x, a_opt, area0):
                 self._lead = True
+                self._lead_M = self.est.M
                 return StepPlan((hi,), Stage.LEAD, a_opt, x.dF, math.nan)
         return StepPlan(self._invert(prof, area0), stage, a_opt, x.dF, a_pred)
 
