@@ -120,6 +120,8 @@ class StateEstimator:
         self._w_id = self._s_a = self._s_f = self._s_ff = self._s_af = 0.0
         self._identifying = not self.mass_known
         self._f_top, self._f_stale = -math.inf, 0
+        self._mass_tracked = False
+        """Whether the filter has run on the pending fit's mass (then ΔF needs no restart at adoption)."""
         self.mass_ready = self.mass_known
         self._mass_settled = self.mass_known
         """Whether `M` is the told or an identified mass (False: still the provisional one)."""
@@ -337,7 +339,7 @@ class StateEstimator:
         exponentially weighted over `ID_WINDOW` (ΔF drifts), over the whole rise of the pneumatic force
         (Newton's law holds whatever the valve does; the rise is the excitation). Adopted once the
         relative standard error of θ is `ID_ADOPT_REL`; until then the filter runs with the decision
-        mass (`decision_mass`). docs/control.md, "Mass-blind operation"."""
+        mass estimate of `decision_mass`. docs/control.md, "Mass-blind operation"."""
         if self.mass_known or not self._identifying or not math.isfinite(am):
             return
         lam = self._id_forget
@@ -356,9 +358,10 @@ class StateEstimator:
             self._adopt(1.0 / fit[0], fit[2])
             self._mass_settled = True
         elif not self._mass_settled:
-            m_dec = self.decision_mass()
-            if math.isfinite(m_dec):
-                self.set_mass(m_dec)
+            m_point = self.decision_mass(0.0)
+            if math.isfinite(m_point):
+                self.set_mass(m_point)
+                self._mass_tracked = True
         if self._mass_settled and self._f_stale >= RISE_STALE_SAMPLES:
             self._identifying = False  # the pneumatic force has stopped rising: no excitation left
 
@@ -375,24 +378,27 @@ class StateEstimator:
             return None
         return theta, math.sqrt(self.sig_a2 / sff), (self._s_a / theta + self._s_f) / W
 
-    def decision_mass(self) -> float:
-        """The mass that the early decisions use while M_eq is pending: the lighter-side bound
-        1/(θ + z σ_θ) (`DECISION_Z`) of the tighter of two fits, the one with ΔF taken as zero (defined
-        from the first sample; a resisting disturbance reads as a lighter mass, i.e. an earlier
-        switch) and the free one (unbiased once the pneumatic force has spread): the timing errs on
-        the early side. NaN before the first sample."""
+    def decision_mass(self, z: float = DECISION_Z) -> float:
+        """The mass that the lead decision uses while M_eq is pending: the light-side bound 1/(θ + z σ_θ)
+        of the tighter of two fits, the one with ΔF taken as zero (defined from the first sample; a
+        resisting disturbance reads as a lighter mass, i.e. an earlier switch) and the free one
+        (unbiased once the pneumatic force has spread): the timing errs on the early side. With z = 0,
+        that fit's own estimate (the filter's mass while pending). NaN before the first sample."""
         if self._n_id < 1 or not self._s_ff > 0.0:
             return math.nan
-        theta = -self._s_af / self._s_ff + DECISION_Z * math.sqrt(self.sig_a2 / self._s_ff)
+        s0 = math.sqrt(self.sig_a2 / self._s_ff)
+        theta, sig = -self._s_af / self._s_ff, s0
         fit = self.mass_fit()
-        if fit is not None:
-            theta = min(theta, fit[0] + DECISION_Z * fit[1])
+        if fit is not None and fit[0] + DECISION_Z * fit[1] < theta + DECISION_Z * s0:
+            theta, sig = fit[0], fit[1]
+        theta += z * sig
         return 1.0 / theta if theta > 0.0 else math.nan
 
     def _adopt(self, M: float, dF: float) -> None:
-        """Work with the identified M_eq; until the fit has settled, ΔF restarts at the fit's intercept
-        (the filter's ΔF, measured with an earlier mass, carries that mass's error)."""
-        first = not self._mass_settled
+        """Work with the identified M_eq. If the filter ran on the provisional mass, ΔF restarts at the
+        fit's intercept (the filter's ΔF, measured with that mass, carries its error); after the
+        pending fit's mass it is only re-expressed (`set_mass`), which keeps a continuous."""
+        first = not self._mass_settled and not self._mass_tracked
         self.set_mass(M)
         self.mass_ready = True
         if first and self.phase == "moving":

@@ -249,6 +249,11 @@ class IPCController(ControllerFrame):
             return StepPlan((cfg.area_min,), Stage.REST)
         if not self.est.mass_ready and math.isnan(self.est.decision_mass()):  # no acceleration sample yet
             return StepPlan((cfg.area_min,), Stage.CLOSED, dF=e.state.dF)
+        xs = self._xs
+        if xs is not None and self._xs_M != self.est.M:  # M_eq refined: the observer's state re-expressed, a kept
+            self._xs = xs._replace(dF=xs.dF + (self.est.M - self._xs_M) * xs.a)
+            self._xs_M = self.est.M
+            self._xp_next = None
         x, area0 = self._predict_delay(self._smooth(e.state), sample.step)
         self._area0 = area0
         self.x_last = x
@@ -279,11 +284,11 @@ class IPCController(ControllerFrame):
             if x.a <= a_opt or area0 >= 0.999 * hi or (self._lead and area0 >= idp(self.model, x, (0.0,))[0]):
                 self._switched = True
                 self._lead = False
-            elif self._lead and self._lead_M != self.est.M and not self._lead_needed(x, a_opt, lo):
+            elif self._lead and self._lead_M != self._decision_mass() and not self._lead_check(x, a_opt, lo):
                 self._lead = False  # mass-blind: decided on a lighter mass; from closed it is not needed now
-            elif self._lead or self._lead_needed(x, a_opt, area0):
+            elif self._lead or self._lead_check(x, a_opt, area0):
                 self._lead = True
-                self._lead_M = self.est.M
+                self._lead_M = self._decision_mass()
                 return StepPlan((hi,), Stage.LEAD, a_opt, x.dF, math.nan)
         return StepPlan(self._invert(prof, area0), stage, a_opt, x.dF, a_pred)
 
@@ -294,6 +299,21 @@ class IPCController(ControllerFrame):
         self._req_prev = prof[-1] if len(prof) > 1 else prof[0]
         c = self.act.invert(prof, area0, self.tuning.lag_gain, rate)
         return tuple(lo if a < lo else (hi if a > hi else a) for a in c)
+
+    def _decision_mass(self) -> float:
+        """The mass the lead is decided on: M_eq, or while it is pending the estimator's light-side bound."""
+        return self.est.M if self.est.mass_ready else self.est.decision_mass()
+
+    def _lead_check(self, x: GasState, a_opt: float, area0: float) -> bool:
+        """`_lead_needed` on the decision mass (the state re-expressed: ΔF' = ΔF + (M' - M) a keeps a)."""
+        M, Md = self.model.M, self._decision_mass()
+        if Md == M or not math.isfinite(Md):
+            return self._lead_needed(x, a_opt, area0)
+        self.model.M = Md
+        try:
+            return self._lead_needed(x._replace(dF=x.dF + (Md - M) * x.a), a_opt, area0)
+        finally:
+            self.model.M = M
 
     def _lead_needed(self, x: GasState, a_opt: float, area0: float) -> bool:
         """Opening ahead of the KOC switch: True when the closed-valve prediction reaches the KOC level
