@@ -43,6 +43,8 @@ MIN_ADOPT_SAMPLES = 5
 """Samples after the onset before M_eq is adopted."""
 ID_ADOPT_REL = 0.125
 """Relative standard error of 1/M_eq at which it is adopted (the acceleration's spread 8σ of its noise)."""
+ID_INTERCEPT_Z = 2.0
+"""Standard errors by which the free fit's intercept must differ from zero to be taken (`mass_fit`)."""
 DECISION_Z = 1.0
 """Standard errors by which the decision mass errs on the light side (`StateEstimator.decision_mass`)."""
 RISE_STALE_SAMPLES = 3
@@ -100,6 +102,8 @@ class StateEstimator:
         R, k = cfg.R, cfg.kappa
         self.m_total = cfg.p01 * cfg.A1 * cfg.h01 / (R * cfg.T01) + cfg.p02 * cfg.A2 * cfg.h02 / (R * cfg.T02)
         self.m02 = cfg.p02 * cfg.A2 * cfg.h02 / (R * cfg.T02)
+        self.F_rest = cfg.p02 * cfg.A2 - cfg.p01 * cfg.A1
+        """The pneumatic force at rest (balanced by ΔF at rest: a = 0)."""
         self.iso_e = (k - 1.0) / k
         self._id_forget = math.exp(-self.dt / ID_WINDOW)
         self.reset()
@@ -337,62 +341,61 @@ class StateEstimator:
         """`controller.mass: unknown`: θ = 1/M_eq from a = θ (ΔF - F_pneu) by least squares of the measured
         acceleration on the measured pneumatic force (the precise regressor: no errors-in-variables bias),
         exponentially weighted over `ID_WINDOW` (ΔF drifts), over the whole rise of the pneumatic force
-        (Newton's law holds whatever the valve does; the rise is the excitation). Adopted once the
-        relative standard error of θ is `ID_ADOPT_REL`; until then the filter runs with the decision
-        mass estimate of `decision_mass`. docs/control.md, "Mass-blind operation"."""
+        (Newton's law holds whatever the valve does; the rise is the excitation; `mass_fit`). Adopted
+        once θ's relative standard error is `ID_ADOPT_REL`; until then the filter runs with the fit's
+        mass as it stands. docs/control.md, "Mass-blind operation"."""
         if self.mass_known or not self._identifying or not math.isfinite(am):
             return
         lam = self._id_forget
+        f = Fp - self.F_rest
         self._n_id += 1
         self._w_id = lam * self._w_id + 1.0
         self._s_a = lam * self._s_a + am
-        self._s_f = lam * self._s_f + Fp
-        self._s_ff = lam * self._s_ff + Fp * Fp
-        self._s_af = lam * self._s_af + am * Fp
+        self._s_f = lam * self._s_f + f
+        self._s_ff = lam * self._s_ff + f * f
+        self._s_af = lam * self._s_af + am * f
         if Fp > self._f_top + 3.0 * self.sig_Fp:
             self._f_top, self._f_stale = Fp, 0
         else:
             self._f_stale += 1
         fit = self.mass_fit()
-        if fit is not None and self._n_id >= MIN_ADOPT_SAMPLES and fit[1] <= ID_ADOPT_REL * fit[0]:
-            self._adopt(1.0 / fit[0], fit[2])
+        if fit is None:
+            return
+        theta, sig, dF = fit
+        if self._n_id >= MIN_ADOPT_SAMPLES and sig <= ID_ADOPT_REL * theta:
+            self._adopt(1.0 / theta, dF)
             self._mass_settled = True
         elif not self._mass_settled:
-            m_point = self.decision_mass(0.0)
-            if math.isfinite(m_point):
-                self.set_mass(m_point)
-                self._mass_tracked = True
+            self.set_mass(1.0 / theta)
+            self._mass_tracked = True
         if self._mass_settled and self._f_stale >= RISE_STALE_SAMPLES:
             self._identifying = False  # the pneumatic force has stopped rising: no excitation left
 
     def mass_fit(self) -> tuple[float, float, float] | None:
-        """The free least-squares fit: (θ = 1/M_eq, its standard error, ΔF), or None when not determined."""
-        if self._n_id < 2:
-            return None
-        W = self._w_id
-        sff = self._s_ff - self._s_f * self._s_f / W
-        if not sff > 0.0:
-            return None
-        theta = -(self._s_af - self._s_a * self._s_f / W) / sff
-        if not theta > 0.0:
-            return None
-        return theta, math.sqrt(self.sig_a2 / sff), (self._s_a / theta + self._s_f) / W
-
-    def decision_mass(self, z: float = DECISION_Z) -> float:
-        """The mass that the lead decision uses while M_eq is pending: the light-side bound 1/(θ + z σ_θ)
-        of the tighter of two fits, the one with ΔF taken as zero (defined from the first sample; a
-        resisting disturbance reads as a lighter mass, i.e. an earlier switch) and the free one
-        (unbiased once the pneumatic force has spread): the timing errs on the early side. With z = 0,
-        that fit's own estimate (the filter's mass while pending). NaN before the first sample."""
+        """(θ = 1/M_eq, its standard error, ΔF) of the fit that the data support, or None (no sample, or
+        θ not positive). Two fits of a = b - θ (F_pneu - F_rest): with b = 0 (ΔF at its rest value; from
+        the first sample on) and with b free (two parameters); the free one is taken once its b differs
+        from zero by `ID_INTERCEPT_Z` standard errors (a disturbance acts: damping, friction)."""
         if self._n_id < 1 or not self._s_ff > 0.0:
-            return math.nan
-        s0 = math.sqrt(self.sig_a2 / self._s_ff)
-        theta, sig = -self._s_af / self._s_ff, s0
+            return None
+        W, sa2 = self._w_id, self.sig_a2
+        theta, sig, dF = -self._s_af / self._s_ff, math.sqrt(sa2 / self._s_ff), self.F_rest
+        if self._n_id >= 2:
+            sff = self._s_ff - self._s_f * self._s_f / W
+            if sff > 0.0:
+                th1 = -(self._s_af - self._s_a * self._s_f / W) / sff
+                b = (self._s_a + th1 * self._s_f) / W
+                if th1 > 0.0 and b * b * W * sff > ID_INTERCEPT_Z**2 * sa2 * self._s_ff:
+                    theta, sig, dF = th1, math.sqrt(sa2 / sff), b / th1 + self.F_rest
+        return (theta, sig, dF) if theta > 0.0 else None
+
+    def decision_mass(self) -> float:
+        """The mass that the lead decision uses while M_eq is pending: the light-side bound
+        1/(θ + z σ_θ) of `mass_fit` (z = `DECISION_Z`), so that the timing errs on the early side
+        (with ΔF taken at its rest value, a resisting disturbance also reads as a lighter mass).
+        NaN before the first sample."""
         fit = self.mass_fit()
-        if fit is not None and fit[0] + DECISION_Z * fit[1] < theta + DECISION_Z * s0:
-            theta, sig = fit[0], fit[1]
-        theta += z * sig
-        return 1.0 / theta if theta > 0.0 else math.nan
+        return 1.0 / (fit[0] + DECISION_Z * fit[1]) if fit is not None else math.nan
 
     def _adopt(self, M: float, dF: float) -> None:
         """Work with the identified M_eq. If the filter ran on the provisional mass, ΔF restarts at the
@@ -410,8 +413,8 @@ class StateEstimator:
             self.P = P
 
     def force_mass(self) -> bool:
-        """Take the free fit as it stands (the identification ends before it was precise enough);
-        False when there is none."""
+        """Take the fit as it stands (the identification ends before it was precise enough); False when
+        there is none."""
         fit = self.mass_fit()
         if fit is None:
             return False
