@@ -247,8 +247,13 @@ class IPCController(ControllerFrame):
             if e.fault:
                 return StepPlan((cfg.safe_area,), Stage.SAFE, fault=e.fault)
             return StepPlan((cfg.area_min,), Stage.REST)
-        if not self.est.mass_ready and math.isnan(self.est.decision_mass()):  # no acceleration sample yet
-            return StepPlan((cfg.area_min,), Stage.CLOSED, dF=e.state.dF)
+        if not self.est.mass_ready:
+            if math.isnan(self.est.decision_mass()):  # no acceleration sample yet
+                return StepPlan((cfg.area_min,), Stage.CLOSED, dF=e.state.dF)
+            if not (self.act.ideal or self.plans_actuator):
+                plan = self._pending(e.state, sample.step)
+                if plan is not None:
+                    return plan
         xs = self._xs
         if xs is not None and self._xs_M != self.est.M:  # M_eq refined: the observer's state re-expressed, a kept
             self._xs = xs._replace(dF=xs.dF + (self.est.M - self._xs_M) * xs.a)
@@ -299,6 +304,36 @@ class IPCController(ControllerFrame):
         self._req_prev = prof[-1] if len(prof) > 1 else prof[0]
         c = self.act.invert(prof, area0, self.tuning.lag_gain, rate)
         return tuple(lo if a < lo else (hi if a > hi else a) for a in c)
+
+    def _pending(self, st: GasState, step: int) -> StepPlan | None:
+        """Mass-blind, M_eq not adopted yet: the valve closed or fully open (stage `lead`), no correction
+        on a mass not known yet. The lead is decided on the light-side decision mass, from the state
+        predicted over the dead time with it, and kept unless, on a heavier decision mass since, it is
+        not needed even from a closed valve. None (go on with the fit as it stands) once the lead
+        has opened the valve fully."""
+        cfg = self.cfg
+        if self._lead and self.act.area >= 0.999 * cfg.area_max and self.est.force_mass():
+            self.model.M = self.est.M
+            return None
+        M, Md = self.model.M, self.est.decision_mass()
+        self.model.M = Md
+        try:
+            x, area0 = self._predict_delay(st._replace(dF=st.dF + (Md - M) * st.a), step)
+            a_opt = koc(x.u, x.v, cfg.stroke)
+            if not self._lead:
+                self._lead = x.a <= a_opt or self._lead_needed(x, a_opt, area0)
+                self._lead_M = Md
+            elif Md > self._lead_M:
+                self._lead = x.a <= a_opt or self._lead_needed(x, a_opt, cfg.area_min)
+                self._lead_M = Md
+        finally:
+            self.model.M = M
+        self._xp_next = None
+        self._area0 = area0
+        self.x_last = x
+        if self._lead:
+            return StepPlan((cfg.area_max,), Stage.LEAD, a_opt, st.dF, math.nan)
+        return StepPlan((cfg.area_min,), Stage.CLOSED, a_opt, st.dF, math.nan)
 
     def _decision_mass(self) -> float:
         """The mass the lead is decided on: M_eq, or while it is pending the estimator's light-side bound."""
