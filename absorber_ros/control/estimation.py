@@ -122,13 +122,14 @@ class StateEstimator:
         self.model.M = self.M
         self._n_id = 0
         self._w_id = self._s_a = self._s_f = self._s_ff = self._s_af = 0.0
-        self._identifying = not self.mass_known
+        self.identifying = not self.mass_known
+        """Whether M_eq is still being fitted (mass unknown, the pneumatic force still rising)."""
         self._f_top, self._f_stale = -math.inf, 0
+        self._Fp_id, self._Fp_rate = math.nan, 0.0
         self._mass_tracked = False
         """Whether the filter has run on the pending fit's mass (then ΔF needs no restart at adoption)."""
         self.mass_ready = self.mass_known
-        self._mass_settled = self.mass_known
-        """Whether `M` is the told or an identified mass (False: still the provisional one)."""
+        """Whether `M` is the told or an adopted M_eq (False: the provisional mass or the pending fit's)."""
         self.phase = "rest"
         self.n_rest = 0
         self.sum_p1 = self.sum_p2 = 0.0
@@ -344,7 +345,7 @@ class StateEstimator:
         (Newton's law holds whatever the valve does; the rise is the excitation; `mass_fit`). Adopted
         once θ's relative standard error is `ID_ADOPT_REL`; until then the filter runs with the fit's
         mass as it stands. docs/control.md, "Mass-blind operation"."""
-        if self.mass_known or not self._identifying or not math.isfinite(am):
+        if self.mass_known or not self.identifying or not math.isfinite(am):
             return
         lam = self._id_forget
         f = Fp - self.F_rest
@@ -354,6 +355,9 @@ class StateEstimator:
         self._s_f = lam * self._s_f + f
         self._s_ff = lam * self._s_ff + f * f
         self._s_af = lam * self._s_af + am * f
+        if math.isfinite(self._Fp_id):
+            self._Fp_rate = (Fp - self._Fp_id) / self.dt
+        self._Fp_id = Fp
         if Fp > self._f_top + 3.0 * self.sig_Fp:
             self._f_top, self._f_stale = Fp, 0
         else:
@@ -364,12 +368,11 @@ class StateEstimator:
         theta, sig, dF = fit
         if self._n_id >= MIN_ADOPT_SAMPLES and sig <= ID_ADOPT_REL * theta:
             self._adopt(1.0 / theta, dF)
-            self._mass_settled = True
-        elif not self._mass_settled:
+        elif not self.mass_ready:
             self.set_mass(1.0 / theta)
             self._mass_tracked = True
-        if self._mass_settled and self._f_stale >= RISE_STALE_SAMPLES:
-            self._identifying = False  # the pneumatic force has stopped rising: no excitation left
+        if self.mass_ready and self._f_stale >= RISE_STALE_SAMPLES:
+            self.identifying = False  # the pneumatic force has stopped rising: no excitation left
 
     def mass_fit(self) -> tuple[float, float, float] | None:
         """(θ = 1/M_eq, its standard error, ΔF) of the fit that the data support, or None (no sample, or
@@ -401,7 +404,7 @@ class StateEstimator:
         """Work with the identified M_eq. If the filter ran on the provisional mass, ΔF restarts at the
         fit's intercept (the filter's ΔF, measured with that mass, carries its error); after the
         pending fit's mass it is only re-expressed (`set_mass`), which keeps a continuous."""
-        first = not self._mass_settled and not self._mass_tracked
+        first = not self.mass_ready and not self._mass_tracked
         self.set_mass(M)
         self.mass_ready = True
         if first and self.phase == "moving":
@@ -419,15 +422,15 @@ class StateEstimator:
         if fit is None:
             return False
         self._adopt(1.0 / fit[0], fit[2])
-        self._mass_settled = True
         return True
 
     def set_mass(self, M: float) -> None:
-        """Work with the mass `M` from now on: ΔF = M a + F_pneu re-expressed, noise terms rescaled."""
+        """Work with the mass `M` from now on: ΔF = M a + F_pneu re-expressed (and its rate,
+        dΔF/dt = M da/dt + dF_pneu/dt), noise terms rescaled."""
         r = M / self.M
         if self.phase == "moving" and math.isfinite(self.Fp_prev):
             self.F = r * self.F + (1.0 - r) * self.Fp_prev
-            self.D *= r
+            self.D = r * self.D + (1.0 - r) * self._Fp_rate
             uu, uv, uF, ud, vv, vF, vd, FF, Fd, dd = self.P
             self.P = [uu, uv, r * uF, r * ud, vv, r * vF, r * vd, r * r * FF, r * r * Fd, r * r * dd]
         self._set_noise(M)
