@@ -308,15 +308,16 @@ class IPCController(ControllerFrame):
     def _pending(self, st: GasState, step: int) -> StepPlan | None:
         """Mass-blind, M_eq not adopted yet: the valve closed or fully open (stage `lead`), no correction
         on a mass not known yet. The lead is decided on the light-side decision mass, from the state
-        predicted over the dead time with it, and kept unless, on a heavier decision mass since, it is
-        not needed even from a closed valve. None (go on with the fit as it stands) once the lead
-        has opened the valve fully."""
+        predicted over the dead time with it (ΔF constant, as in the fit), and kept unless, on a
+        heavier decision mass since, it is not needed even from a closed valve. None (go on with the
+        fit as it stands) once the lead has opened the valve fully."""
         cfg = self.cfg
         if self._lead and self.act.area >= 0.999 * cfg.area_max and self.est.force_mass():
             self.model.M = self.est.M
             return None
-        M, Md = self.model.M, self.est.decision_mass()
+        M, Md, D = self.model.M, self.est.decision_mass(), self.est.D
         self.model.M = Md
+        self.est.D = 0.0  # ΔF held constant over the dead time, as in the fit (its trend is not known yet)
         try:
             x, area0 = self._predict_delay(st._replace(dF=st.dF + (Md - M) * st.a), step)
             a_opt = koc(x.u, x.v, cfg.stroke)
@@ -327,7 +328,7 @@ class IPCController(ControllerFrame):
                 self._lead = x.a <= a_opt or self._lead_needed(x, a_opt, cfg.area_min)
                 self._lead_M = Md
         finally:
-            self.model.M = M
+            self.model.M, self.est.D = M, D
         self._xp_next = None
         self._area0 = area0
         self.x_last = x
