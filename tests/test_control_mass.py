@@ -189,3 +189,13 @@ def test_mass_blind_realistic_corners_hold_the_limit(controller: str, overrides:
 
     m = simulate(scenario("realistic_unknown_mass", **overrides), controller).metrics
     assert m["feasible"] and not m["bottomed"] and m["optimality_ratio"] <= 1.06, m["optimality_ratio"]
+
+
+@pytest.mark.parametrize("scen", ["default", "elastic", "viscous"])
+def test_mass_blind_ideal_rig_within_one_percent(scen: str) -> None:
+    """Ideal sensors and valve: the fit stops at the end of the rise (on the viscous plateau the force
+    still creeps up, by 0.6 N per step, which must not count as excitation)."""
+    from absorber_ros.sim import simulate
+
+    m = simulate(scenario(scen, **{"controller.mass": "unknown"}), "constant_valve").metrics
+    assert not m["bottomed"] and m["optimality_ratio"] <= 1.01, m["optimality_ratio"]

@@ -49,6 +49,9 @@ DECISION_Z = 1.0
 """Standard errors by which the decision mass errs on the light side (`StateEstimator.decision_mass`)."""
 RISE_STALE_SAMPLES = 3
 """Samples without a new maximum of the pneumatic force after which the identification ends."""
+RISE_FRACTION = 0.1
+"""A new maximum counts when it passes the last by this fraction of the fastest rise per sample so far
+(and by 3σ of the force's noise): the plateau's slow drift (ΔF = -c v, -k u) is not a rise."""
 PROVISIONAL_MASS = 1.0
 """kg: the filter's mass with `controller.mass: unknown` before the first sample of the impact (its
 kinematics do not depend on it: ΔF is measured with the same mass)."""
@@ -125,7 +128,7 @@ class StateEstimator:
         self.identifying = not self.mass_known
         """Whether M_eq is still being fitted (mass unknown, the pneumatic force still rising)."""
         self._f_top, self._f_stale = -math.inf, 0
-        self._Fp_id, self._Fp_rate = math.nan, 0.0
+        self._Fp_id, self._Fp_rate, self._rise_max = math.nan, 0.0, 0.0
         self._mass_tracked = False
         """Whether the filter has run on the pending fit's mass (then ΔF needs no restart at adoption)."""
         self.mass_ready = self.mass_known
@@ -357,8 +360,9 @@ class StateEstimator:
         self._s_af = lam * self._s_af + am * f
         if math.isfinite(self._Fp_id):
             self._Fp_rate = (Fp - self._Fp_id) / self.dt
+            self._rise_max = max(self._rise_max, Fp - self._Fp_id)
         self._Fp_id = Fp
-        if Fp > self._f_top + 3.0 * self.sig_Fp:
+        if Fp > self._f_top + max(3.0 * self.sig_Fp, RISE_FRACTION * self._rise_max):
             self._f_top, self._f_stale = Fp, 0
         else:
             self._f_stale += 1

@@ -250,7 +250,7 @@ class IPCController(ControllerFrame):
         if not self.est.mass_ready:
             if math.isnan(self.est.decision_mass()):  # no acceleration sample yet
                 return StepPlan((cfg.area_min,), Stage.CLOSED, dF=e.state.dF)
-            if not (self.act.ideal or self.plans_actuator):
+            if not self.plans_actuator:
                 plan = self._pending(e.state, sample.step)
                 if plan is not None:
                     return plan
@@ -307,11 +307,21 @@ class IPCController(ControllerFrame):
 
     def _pending(self, st: GasState, step: int) -> StepPlan | None:
         """Mass-blind, M_eq not adopted yet: the valve closed or fully open (stage `lead`), no correction
-        on a mass not known yet. The lead is decided on the light-side decision mass, from the state
+        on a mass not known yet (with an ideal valve: closed until the KOC level, then the fit as it
+        stands). The lead is decided on the light-side decision mass, from the state
         predicted over the dead time with it (ΔF constant, as in the fit), and kept unless, on a
         heavier decision mass since, it is not needed even from a closed valve. None (go on with the
         fit as it stands) once the lead has opened the valve fully."""
         cfg = self.cfg
+        if self.act.ideal:  # no lead to decide: closed until the light-side state reaches the KOC level
+            Md = self.est.decision_mass()
+            x = st._replace(dF=st.dF + (Md - self.model.M) * st.a)
+            a_opt = koc(x.u, x.v, cfg.stroke)
+            if x.a > a_opt:
+                return StepPlan((cfg.area_min,), Stage.CLOSED, a_opt, st.dF, math.nan)
+            self.est.force_mass()
+            self.model.M = self.est.M
+            return None
         if self._lead and self.act.area >= 0.999 * cfg.area_max and self.est.force_mass():
             self.model.M = self.est.M
             return None
