@@ -173,7 +173,7 @@ class IPCController(ControllerFrame):
         self.a_freeze = math.nan
         self._lead = False
         self._lead_M = math.nan
-        """M_eq when the lead was decided (mass-blind: re-checked when M_eq has changed since)."""
+        """The mass the lead was decided on (mass-blind: re-checked when M_eq has changed since)."""
         self._switched = False
         self._req_prev = math.nan
         self._e_prev = math.nan
@@ -289,11 +289,11 @@ class IPCController(ControllerFrame):
             if x.a <= a_opt or area0 >= 0.999 * hi or (self._lead and area0 >= idp(self.model, x, (0.0,))[0]):
                 self._switched = True
                 self._lead = False
-            elif self._lead and self._lead_M != self._decision_mass() and not self._lead_check(x, a_opt, lo):
-                self._lead = False  # mass-blind: decided on a lighter mass; from closed it is not needed now
-            elif self._lead or self._lead_check(x, a_opt, area0):
+            elif self._lead and self._lead_M != self.est.M and not self._lead_needed(x, a_opt, lo):
+                self._lead = False  # mass-blind: decided on the lighter pending mass; not needed from closed now
+            elif self._lead or self._lead_needed(x, a_opt, area0):
                 self._lead = True
-                self._lead_M = self._decision_mass()
+                self._lead_M = self.est.M
                 return StepPlan((hi,), Stage.LEAD, a_opt, x.dF, math.nan)
         return StepPlan(self._invert(prof, area0), stage, a_opt, x.dF, a_pred)
 
@@ -345,21 +345,6 @@ class IPCController(ControllerFrame):
         if self._lead:
             return StepPlan((cfg.area_max,), Stage.LEAD, a_opt, st.dF, math.nan)
         return StepPlan((cfg.area_min,), Stage.CLOSED, a_opt, st.dF, math.nan)
-
-    def _decision_mass(self) -> float:
-        """The mass the lead is decided on: M_eq, or while it is pending the estimator's light-side bound."""
-        return self.est.M if self.est.mass_ready else self.est.decision_mass()
-
-    def _lead_check(self, x: GasState, a_opt: float, area0: float) -> bool:
-        """`_lead_needed` on the decision mass (the state re-expressed: ΔF' = ΔF + (M' - M) a keeps a)."""
-        M, Md = self.model.M, self._decision_mass()
-        if Md == M or not math.isfinite(Md):
-            return self._lead_needed(x, a_opt, area0)
-        self.model.M = Md
-        try:
-            return self._lead_needed(x._replace(dF=x.dF + (Md - M) * x.a), a_opt, area0)
-        finally:
-            self.model.M = M
 
     def _lead_needed(self, x: GasState, a_opt: float, area0: float) -> bool:
         """Opening ahead of the KOC switch: True when the closed-valve prediction reaches the KOC level
