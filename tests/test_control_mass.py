@@ -10,7 +10,7 @@ import pytest
 from conftest import scenario
 
 from absorber_ros.control import ControllerConfig, make_controller
-from absorber_ros.control.estimation import StateEstimator
+from absorber_ros.control.estimation import DECISION_Z, StateEstimator
 from absorber_ros.errors import ScenarioError
 from absorber_ros.physics import Plant, SensorSample, ValveCommand
 from absorber_ros.topics import as_received
@@ -61,7 +61,7 @@ def test_mass_identified_from_synthetic_samples(M: float, dF: float) -> None:
 
 def test_fit_from_the_first_sample_and_decision_mass_on_the_light_side() -> None:
     """Noise-free samples without disturbance: one sample of the impact gives the mass (ΔF at its rest
-    value), the decision mass is lighter by one standard error of 1/M (2 m/s² over the force spread)."""
+    value), the decision mass is lighter by `DECISION_Z` standard errors of 1/M (2 m/s² over the force)."""
     M = 4.0
     est = _feed(_synthetic(M, 0.0, 0.0, 1))  # the impact's first sample, its accelerometer noise-free
     assert est.phase == "moving" and not est.mass_ready
@@ -70,7 +70,7 @@ def test_fit_from_the_first_sample_and_decision_mass_on_the_light_side() -> None
     assert est.M == pytest.approx(M, rel=1e-9)  # the filter runs on the pending fit's mass
     last = _synthetic(M, 0.0, 0.0, 1)[-1]
     assert sig == pytest.approx(2.0 / (last.p2 * est.cfg.A2 - last.p1 * est.cfg.A1 - est.F_rest), rel=1e-9)
-    assert sig > 0.0 and est.decision_mass() == pytest.approx(1.0 / (theta + sig), rel=1e-12)
+    assert sig > 0.0 and est.decision_mass() == pytest.approx(1.0 / (theta + DECISION_Z * sig), rel=1e-12)
     assert est.decision_mass() < M
 
 

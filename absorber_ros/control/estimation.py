@@ -45,7 +45,7 @@ ID_ADOPT_REL = 0.125
 """Relative standard error of 1/M_eq at which it is adopted (the acceleration's spread 8σ of its noise)."""
 ID_INTERCEPT_Z = 2.0
 """Standard errors by which the free fit's intercept must differ from zero to be taken (`mass_fit`)."""
-DECISION_Z = 1.0
+DECISION_Z = 1.5
 """Standard errors by which the decision mass errs on the light side (`StateEstimator.decision_mass`)."""
 RISE_STALE_SAMPLES = 3
 """Samples without a new maximum of the pneumatic force after which the identification ends."""
