@@ -39,11 +39,22 @@ REFINE_STEPS = 20
 """Steps after the onset at which the impact velocity estimate is refined from the filter."""
 ID_WINDOW = 5e-3
 """s: time constant of the exponential window of the M_eq fit."""
-MIN_ID_SAMPLES = 2
-"""Samples after the onset before a provisional M_eq is taken (when the controller must act early)."""
+MIN_ADOPT_SAMPLES = 5
+"""Samples after the onset before M_eq is adopted."""
+ID_ADOPT_REL = 0.125
+"""Relative standard error of 1/M_eq at which it is adopted (the acceleration's spread 8σ of its noise)."""
+ID_INTERCEPT_Z = 2.0
+"""Standard errors by which the free fit's intercept must differ from zero to be taken (`mass_fit`)."""
+DECISION_Z = 1.5
+"""Standard errors by which the decision mass errs on the light side (`StateEstimator.decision_mass`)."""
+RISE_STALE_SAMPLES = 3
+"""Samples without a new maximum of the pneumatic force after which the identification ends."""
+RISE_FRACTION = 0.1
+"""A new maximum counts when it passes the last by this fraction of the fastest rise per sample so far
+(and by 3σ of the force's noise): the plateau's slow drift (ΔF = -c v, -k u) is not a rise."""
 PROVISIONAL_MASS = 1.0
-"""kg: the filter's mass with `controller.mass: unknown` until M_eq is identified (its kinematics do not
-depend on it: ΔF is measured with the same mass)."""
+"""kg: the filter's mass with `controller.mass: unknown` before the first sample of the impact (its
+kinematics do not depend on it: ΔF is measured with the same mass)."""
 
 
 class Estimate(NamedTuple):
@@ -94,6 +105,8 @@ class StateEstimator:
         R, k = cfg.R, cfg.kappa
         self.m_total = cfg.p01 * cfg.A1 * cfg.h01 / (R * cfg.T01) + cfg.p02 * cfg.A2 * cfg.h02 / (R * cfg.T02)
         self.m02 = cfg.p02 * cfg.A2 * cfg.h02 / (R * cfg.T02)
+        self.F_rest = cfg.p02 * cfg.A2 - cfg.p01 * cfg.A1
+        """The pneumatic force at rest (balanced by ΔF at rest: a = 0)."""
         self.iso_e = (k - 1.0) / k
         self._id_forget = math.exp(-self.dt / ID_WINDOW)
         self.reset()
@@ -111,10 +124,15 @@ class StateEstimator:
         self._set_noise(self.cfg.mass if self.mass_known else PROVISIONAL_MASS)
         self.model.M = self.M
         self._n_id = 0
-        self._w_id = self._s_a = self._s_f = self._s_aa = self._s_af = 0.0
+        self._w_id = self._s_a = self._s_f = self._s_ff = self._s_af = 0.0
+        self.identifying = not self.mass_known
+        """Whether M_eq is still being fitted (mass unknown, the pneumatic force still rising)."""
+        self._f_top, self._f_stale = -math.inf, 0
+        self._Fp_id, self._Fp_rate, self._rise_max = math.nan, 0.0, 0.0
+        self._mass_tracked = False
+        """Whether the filter has run on the pending fit's mass (then ΔF needs no restart at adoption)."""
         self.mass_ready = self.mass_known
-        self._mass_settled = self.mass_known
-        """Whether `M` is the told or an identified mass (False: still the provisional one)."""
+        """Whether `M` is the told or an adopted M_eq (False: the provisional mass or the pending fit's)."""
         self.phase = "rest"
         self.n_rest = 0
         self.sum_p1 = self.sum_p2 = 0.0
@@ -324,34 +342,73 @@ class StateEstimator:
 
     # ------------------------------------------------------------------ mass identification (EPPC)
     def _identify_mass(self, am: float, Fp: float) -> None:
-        """`controller.mass: unknown`: M_eq from F_pneu = -M a + ΔF by least squares over the samples
-        while the valve has stayed closed, exponentially weighted over the last `ID_WINDOW` s (ΔF
-        drifts), corrected for the accelerometer's noise (errors in variables); adopted once the
-        acceleration's spread is 8σ of that noise and twice the noise's own share (docs/control.md)."""
-        if self.mass_known or not self.valve_closed_so_far or not math.isfinite(am):
+        """`controller.mass: unknown`: θ = 1/M_eq from a = θ (ΔF - F_pneu) by least squares of the measured
+        acceleration on the measured pneumatic force (the precise regressor: no errors-in-variables bias),
+        exponentially weighted over `ID_WINDOW` (ΔF drifts), over the whole rise of the pneumatic force
+        (Newton's law holds whatever the valve does; the rise is the excitation; `mass_fit`). Adopted
+        once θ's relative standard error is `ID_ADOPT_REL`; until then the filter runs with the fit's
+        mass as it stands. docs/control.md, "Mass-blind operation"."""
+        if self.mass_known or not self.identifying or not math.isfinite(am):
             return
         lam = self._id_forget
+        f = Fp - self.F_rest
         self._n_id += 1
         self._w_id = lam * self._w_id + 1.0
         self._s_a = lam * self._s_a + am
-        self._s_f = lam * self._s_f + Fp
-        self._s_aa = lam * self._s_aa + am * am
-        self._s_af = lam * self._s_af + am * Fp
-        W = self._w_id
-        sxx = self._s_aa - self._s_a * self._s_a / W
-        sxy = self._s_af - self._s_a * self._s_f / W
-        var_n = self.sig_a2 * (W - 1.0)
-        if self._n_id < 5 or sxx <= 64.0 * max(self.sig_a2, 1.0) or sxx <= 2.0 * var_n:
+        self._s_f = lam * self._s_f + f
+        self._s_ff = lam * self._s_ff + f * f
+        self._s_af = lam * self._s_af + am * f
+        if math.isfinite(self._Fp_id):
+            self._Fp_rate = (Fp - self._Fp_id) / self.dt
+            self._rise_max = max(self._rise_max, Fp - self._Fp_id)
+        self._Fp_id = Fp
+        if Fp > self._f_top + max(3.0 * self.sig_Fp, RISE_FRACTION * self._rise_max):
+            self._f_top, self._f_stale = Fp, 0
+        else:
+            self._f_stale += 1
+        fit = self.mass_fit()
+        if fit is None:
             return
-        m_eq = -sxy / (sxx - var_n)
-        if m_eq > 0.0 and math.isfinite(m_eq):
-            self._adopt(m_eq, (self._s_f + m_eq * self._s_a) / W)
-            self._mass_settled = True
+        theta, sig, dF = fit
+        if self._n_id >= MIN_ADOPT_SAMPLES and sig <= ID_ADOPT_REL * theta:
+            self._adopt(1.0 / theta, dF)
+        elif not self.mass_ready:
+            self.set_mass(1.0 / theta)
+            self._mass_tracked = True
+        if self.mass_ready and self._f_stale >= RISE_STALE_SAMPLES:
+            self.identifying = False  # the pneumatic force has stopped rising: no excitation left
+
+    def mass_fit(self) -> tuple[float, float, float] | None:
+        """(θ = 1/M_eq, its standard error, ΔF) of the fit that the data support, or None (no sample, or
+        θ not positive). Two fits of a = b - θ (F_pneu - F_rest): with b = 0 (ΔF at its rest value; from
+        the first sample on) and with b free (two parameters); the free one is taken once its b differs
+        from zero by `ID_INTERCEPT_Z` standard errors (a disturbance acts: damping, friction)."""
+        if self._n_id < 1 or not self._s_ff > 0.0:
+            return None
+        W, sa2 = self._w_id, self.sig_a2
+        theta, sig, dF = -self._s_af / self._s_ff, math.sqrt(sa2 / self._s_ff), self.F_rest
+        if self._n_id >= 2:
+            sff = self._s_ff - self._s_f * self._s_f / W
+            if sff > 0.0:
+                th1 = -(self._s_af - self._s_a * self._s_f / W) / sff
+                b = (self._s_a + th1 * self._s_f) / W
+                if th1 > 0.0 and b * b * W * sff > ID_INTERCEPT_Z**2 * sa2 * self._s_ff:
+                    theta, sig, dF = th1, math.sqrt(sa2 / sff), b / th1 + self.F_rest
+        return (theta, sig, dF) if theta > 0.0 else None
+
+    def decision_mass(self) -> float:
+        """The mass that the lead decision uses while M_eq is pending: the light-side bound
+        1/(θ + z σ_θ) of `mass_fit` (z = `DECISION_Z`), so that the timing errs on the early side
+        (with ΔF taken at its rest value, a resisting disturbance also reads as a lighter mass).
+        NaN before the first sample."""
+        fit = self.mass_fit()
+        return 1.0 / (fit[0] + DECISION_Z * fit[1]) if fit is not None else math.nan
 
     def _adopt(self, M: float, dF: float) -> None:
-        """Work with the identified M_eq; until the fit has settled, ΔF restarts at the fit's intercept
-        (the filter's ΔF, measured with an earlier mass, carries that mass's error)."""
-        first = not self._mass_settled
+        """Work with the identified M_eq. If the filter ran on the provisional mass, ΔF restarts at the
+        fit's intercept (the filter's ΔF, measured with that mass, carries its error); after the
+        pending fit's mass it is only re-expressed (`set_mass`), which keeps a continuous."""
+        first = not self.mass_ready and not self._mass_tracked
         self.set_mass(M)
         self.mass_ready = True
         if first and self.phase == "moving":
@@ -363,25 +420,21 @@ class StateEstimator:
             self.P = P
 
     def force_mass(self) -> bool:
-        """Take the least-squares M_eq as it stands (the controller must act before the spread test
-        passed); False when there is none."""
-        if self._n_id < MIN_ID_SAMPLES:
+        """Take the fit as it stands (the identification ends before it was precise enough); False when
+        there is none."""
+        fit = self.mass_fit()
+        if fit is None:
             return False
-        W = self._w_id
-        sxx = self._s_aa - self._s_a * self._s_a / W
-        sxy = self._s_af - self._s_a * self._s_f / W
-        if not (sxx > 0.0 and sxy < 0.0):
-            return False
-        m_eq = -sxy / sxx
-        self._adopt(m_eq, (self._s_f + m_eq * self._s_a) / W)
+        self._adopt(1.0 / fit[0], fit[2])
         return True
 
     def set_mass(self, M: float) -> None:
-        """Work with the mass `M` from now on: ΔF = M a + F_pneu re-expressed, noise terms rescaled."""
+        """Work with the mass `M` from now on: ΔF = M a + F_pneu re-expressed (and its rate,
+        dΔF/dt = M da/dt + dF_pneu/dt), noise terms rescaled."""
         r = M / self.M
         if self.phase == "moving" and math.isfinite(self.Fp_prev):
             self.F = r * self.F + (1.0 - r) * self.Fp_prev
-            self.D *= r
+            self.D = r * self.D + (1.0 - r) * self._Fp_rate
             uu, uv, uF, ud, vv, vF, vd, FF, Fd, dd = self.P
             self.P = [uu, uv, r * uF, r * ud, vv, r * vF, r * vd, r * r * FF, r * r * Fd, r * r * dd]
         self._set_noise(M)

@@ -43,9 +43,6 @@ from .blocks import (
 from .estimation import StateEstimator
 from .registry import register
 
-TREND_SAMPLES = 5
-"""Mass-blind: samples of the measured approach to the KOC level its trend is fitted over."""
-
 Plan = tuple[tuple[float, ...], str, float]
 """(profile of areas over the step, stage, predicted end-of-step acceleration)."""
 
@@ -169,16 +166,14 @@ class IPCController(ControllerFrame):
         self.freeze_fraction = freeze_fraction
         self.open_lead = open_lead
         self.rearm_fraction = 0.2
-        act = self.act
-        self._lead_blind = (cfg.tuning.open_lead * act.lead_time(cfg.area_min, 0.55 * cfg.area_max) + act.delay
-                            if not act.ideal else 0.0)
-        """Mass-blind: open this long before the measured trend reaches the KOC level (0: at it)."""
         self.reset()
 
     def reset(self) -> None:
         super().reset()
         self.a_freeze = math.nan
         self._lead = False
+        self._lead_M = math.nan
+        """The mass the lead was decided on (mass-blind: re-checked when M_eq has changed since)."""
         self._switched = False
         self._req_prev = math.nan
         self._e_prev = math.nan
@@ -186,8 +181,6 @@ class IPCController(ControllerFrame):
         self._xs: GasState | None = None
         self._xs_M = math.nan
         self._xp_next: tuple[int, GasState] | None = None
-        self._e_id_hist: list[float] = []
-        self._lead_trend = False
         self._area_prev = ValveCommand.constant(self.cfg.area_min)
 
     def _predict_delay(self, x: GasState, step: int) -> tuple[GasState, float]:
@@ -254,21 +247,18 @@ class IPCController(ControllerFrame):
             if e.fault:
                 return StepPlan((cfg.safe_area,), Stage.SAFE, fault=e.fault)
             return StepPlan((cfg.area_min,), Stage.REST)
-        if not self.est.mass_ready:  # identifying M_eq with the valve closed
-            t_sw = self._time_to_koc(e.state)
-            if t_sw > self._lead_blind:
+        if not self.est.mass_ready:
+            if math.isnan(self.est.decision_mass()):  # no acceleration sample yet
                 return StepPlan((cfg.area_min,), Stage.CLOSED, dF=e.state.dF)
-            ready = self.est.force_mass()
-            self._lead_trend = t_sw > 0.0 and self._lead_blind > 0.0
-            if self._lead_trend:
-                return StepPlan((cfg.area_max,), Stage.LEAD, dF=e.state.dF)
-            if not ready:
-                return StepPlan((cfg.area_min,), Stage.CLOSED, dF=e.state.dF)
-        elif self._lead_trend:  # opened ahead on the measured trend: while it still approaches the KOC level
-            if 0.0 < self._time_to_koc(e.state) < math.inf and self.act.area < 0.999 * cfg.area_max:
-                return StepPlan((cfg.area_max,), Stage.LEAD, dF=e.state.dF)
-            self._lead_trend = False
-            self._switched = True
+            if not self.plans_actuator:
+                plan = self._pending(e.state, sample.step)
+                if plan is not None:
+                    return plan
+        xs = self._xs
+        if xs is not None and self._xs_M != self.est.M:  # M_eq refined: the observer's state re-expressed, a kept
+            self._xs = xs._replace(dF=xs.dF + (self.est.M - self._xs_M) * xs.a)
+            self._xs_M = self.est.M
+            self._xp_next = None
         x, area0 = self._predict_delay(self._smooth(e.state), sample.step)
         self._area0 = area0
         self.x_last = x
@@ -299,8 +289,11 @@ class IPCController(ControllerFrame):
             if x.a <= a_opt or area0 >= 0.999 * hi or (self._lead and area0 >= idp(self.model, x, (0.0,))[0]):
                 self._switched = True
                 self._lead = False
+            elif self._lead and self._lead_M != self.est.M and not self._lead_needed(x, a_opt, lo):
+                self._lead = False  # mass-blind: decided on the lighter pending mass; not needed from closed now
             elif self._lead or self._lead_needed(x, a_opt, area0):
                 self._lead = True
+                self._lead_M = self.est.M
                 return StepPlan((hi,), Stage.LEAD, a_opt, x.dF, math.nan)
         return StepPlan(self._invert(prof, area0), stage, a_opt, x.dF, a_pred)
 
@@ -312,24 +305,46 @@ class IPCController(ControllerFrame):
         c = self.act.invert(prof, area0, self.tuning.lag_gain, rate)
         return tuple(lo if a < lo else (hi if a > hi else a) for a in c)
 
-    def _time_to_koc(self, x: GasState) -> float:
-        """While M_eq is identified: time until the measured (raw) deceleration reaches the KOC level,
-        from its linear trend over the last step (0 when reached, inf when not approaching). Mass-free."""
-        e = self.est.a_meas - koc(x.u, x.v, self.cfg.stroke)
-        hist = self._e_id_hist
-        hist.append(e)
-        if e <= 0.0:
-            return 0.0
-        m = min(len(hist), TREND_SAMPLES)  # least-squares trend: a one-step difference is the noise's
-        if m < 3:
-            return math.inf
-        ys = hist[-m:]
-        mid = 0.5 * (m - 1)
-        slope = sum((j - mid) * y for j, y in enumerate(ys)) / sum((j - mid) ** 2 for j in range(m))
-        level = sum(ys) / m + slope * mid  # the fit's value now
-        if slope >= 0.0:
-            return math.inf
-        return max(level, 0.0) / -slope * self.cfg.dt
+    def _pending(self, st: GasState, step: int) -> StepPlan | None:
+        """Mass-blind, M_eq not adopted yet: the valve closed or fully open (stage `lead`), no correction
+        on a mass not known yet (with an ideal valve: closed until the KOC level, then the fit as it
+        stands). The lead is decided on the light-side decision mass, from the state
+        predicted over the dead time with it (ΔF constant, as in the fit), and kept unless, on a
+        heavier decision mass since, it is not needed even from a closed valve. None (go on with the
+        fit as it stands) once the lead has opened the valve fully."""
+        cfg = self.cfg
+        if self.act.ideal:  # no lead to decide: closed until the light-side state reaches the KOC level
+            Md = self.est.decision_mass()
+            x = st._replace(dF=st.dF + (Md - self.model.M) * st.a)
+            a_opt = koc(x.u, x.v, cfg.stroke)
+            if x.a > a_opt:
+                return StepPlan((cfg.area_min,), Stage.CLOSED, a_opt, st.dF, math.nan)
+            self.est.force_mass()
+            self.model.M = self.est.M
+            return None
+        if self._lead and self.act.area >= 0.999 * cfg.area_max and self.est.force_mass():
+            self.model.M = self.est.M
+            return None
+        M, Md, D = self.model.M, self.est.decision_mass(), self.est.D
+        self.model.M = Md
+        self.est.D = 0.0  # ΔF held constant over the dead time, as in the fit (its trend is not known yet)
+        try:
+            x, area0 = self._predict_delay(st._replace(dF=st.dF + (Md - M) * st.a), step)
+            a_opt = koc(x.u, x.v, cfg.stroke)
+            if not self._lead:
+                self._lead = x.a <= a_opt or self._lead_needed(x, a_opt, area0)
+                self._lead_M = Md
+            elif Md > self._lead_M:
+                self._lead = x.a <= a_opt or self._lead_needed(x, a_opt, cfg.area_min)
+                self._lead_M = Md
+        finally:
+            self.model.M, self.est.D = M, D
+        self._xp_next = None
+        self._area0 = area0
+        self.x_last = x
+        if self._lead:
+            return StepPlan((cfg.area_max,), Stage.LEAD, a_opt, st.dF, math.nan)
+        return StepPlan((cfg.area_min,), Stage.CLOSED, a_opt, st.dF, math.nan)
 
     def _lead_needed(self, x: GasState, a_opt: float, area0: float) -> bool:
         """Opening ahead of the KOC switch: True when the closed-valve prediction reaches the KOC level
