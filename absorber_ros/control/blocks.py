@@ -8,7 +8,9 @@
 - `inverse_dynamics`: IDP (Eqs. 48-53) and Generalised IDP (Eqs. 59-69) for a kinematics family
 - `sodp_bounded`, `sodp_linear`: Sub-Optimal Dynamics Prediction (Eqs. 54-58)
 
-Hot-path code on plain Python floats (NumPy scalar arithmetic is several times slower).
+Hot-path code on plain Python floats (NumPy scalar arithmetic is several times slower); the loops
+(`StepModel.integrate`, `sdp`, `step_cost`, `sodp_bounded`, `inverse_dynamics`) run in `control/_kernel`,
+compiled by numba when it is installed (`control/kernel.py`), the same source as plain Python otherwise.
 """
 
 from __future__ import annotations
@@ -17,8 +19,14 @@ import math
 from collections.abc import Callable, Sequence
 from typing import NamedTuple
 
+import numpy as np
+
 from ..physics.gas import area_for_flow, orifice_flow
+from ..physics.plant import ValveCommand
+from . import _kernel as _k
+from . import kernel as _kmod
 from .base import ControllerConfig
+from .kernel import kernel
 
 
 class GasState(NamedTuple):
@@ -34,6 +42,26 @@ class GasState(NamedTuple):
     m1: float
     m2: float
     dF: float
+
+
+_new = tuple.__new__
+
+
+class Samples:
+    """Equally spaced samples over [0, 1] as an `at(s)` function (the actual opening over a window)."""
+
+    __slots__ = ("n", "v")
+
+    def __init__(self, v: tuple[float, ...]) -> None:
+        self.v = v
+        self.n = len(v) - 1
+
+    def at(self, s: float) -> float:
+        x = s * self.n
+        i = int(x)
+        if i >= self.n:
+            return self.v[-1]
+        return self.v[i] + (self.v[i + 1] - self.v[i]) * (x - i)
 
 
 def koc(u: float, v: float, d: float, eps: float = 1e-6) -> float:
@@ -67,6 +95,11 @@ class StepModel:
         self.R = cfg.R
         self.M = cfg.mass if mass is None else mass
         self.x0: GasState | None = None
+        g = self.g
+        self.C = tuple(float(c) for c in (self.A1, self.A2, self.h01, self.h02, self.k, self.R, g.R, g.q_cr, g.c_psi,
+                                          g.e1, g.e2, g.psi_max))
+        """The constants of `control/_kernel` (its C_* order)."""
+        self.K = kernel()
 
     def begin(self, x: GasState) -> None:
         """Freeze the step's reference state (energy, isentropic constant, ΔF)."""
@@ -121,14 +154,30 @@ class StepModel:
         return GasState(u, v, a, p1, p2, T1, T2, self.m - m2, m2, self.dF)
 
     def integrate(self, x: GasState, area: Callable[[float], float], duration: float, n: int = 2) -> GasState:
-        """Predict the state after `duration` under the opening `area(s)`, s in [0, 1] (RK4, `n` steps)."""
-        self.begin(x)
-        u, v, m2 = x.u, x.v, x.m2
-        h = duration / n
-        for j in range(n):
-            s0, s1 = j / n, (j + 1) / n
-            u, v, m2 = self.rk4(u, v, m2, h, area(s0), area(0.5 * (s0 + s1)), area(s1))
-        return self.state(u, v, m2)
+        """Predict the state after `duration` under the opening `area(s)`, s in [0, 1] (RK4, `n` steps).
+
+        A `ValveCommand.at` or `Samples.at` is read inside the kernel; any other callable is sampled
+        at the 2 n + 1 points first. (Unlike `begin`, leaves no step reference behind.)"""
+        own = getattr(area, "__self__", None)
+        tp = type(own)
+        if tp is ValveCommand:
+            prof, mode = own.profile, _k.AT_COMMAND  # type: ignore[union-attr]
+        elif tp is Samples:
+            prof, mode = own.v, _k.AT_SAMPLES  # type: ignore[union-attr]
+        else:
+            pts = [area(0.0)]
+            for j in range(n):
+                s0, s1 = j / n, (j + 1) / n
+                pts.append(area(0.5 * (s0 + s1)))
+                pts.append(area(s1))
+            prof, mode = tuple(float(a) for a in pts), _k.AT_GIVEN
+        args = (x.u, x.v, x.p1, x.p2, x.m1, x.m2, x.dF)
+        try:
+            t = self.K.integrate_k(self.C, self.M, *args, prof, mode, duration, n)
+        except _kmod.RETYPE:
+            t = self.K.integrate_k(self.C, float(self.M), *map(float, args), tuple(map(float, prof)), mode,
+                                   float(duration), int(n))
+        return _new(GasState, t)
 
 
 # ----------------------------------------------------------------------------- SDP (Eq. 47)
@@ -161,22 +210,21 @@ def sdp(model: StepModel, x: GasState, a_target: float, dt: float, n: int = 4,
     extreme, for an actuator that gets there with a lag (default: the extreme at once).
     """
     area = extreme_area(model.cfg, x.a, a_target)
+    if area_fn is None:
+        args = (x.u, x.v, x.a, x.p1, x.p2, x.m1, x.m2, x.dF, a_target, area, dt)
+        try:
+            flag, s, st = model.K.sdp_k(model.C, model.M, *args, n)
+        except _kmod.RETYPE:
+            flag, s, st = model.K.sdp_k(model.C, float(model.M), *map(float, args), int(n))
+        if flag < 0:
+            return SDPResult(True, 0.0, x, area)
+        return SDPResult(flag == 1, s, _new(GasState, st), area)
     model.begin(x)
     e_prev = x.a - a_target
     if e_prev == 0.0:
         return SDPResult(True, 0.0, x, area)
     u, v, m2 = x.u, x.v, x.m2
     h = dt / n
-    if area_fn is None:
-        for j in range(n):
-            u1, v1, m21 = model.rk4(u, v, m2, h, area, area, area)
-            e = model.accel(u1, v1, m21) - a_target
-            if (e > 0.0) != (e_prev > 0.0) or e == 0.0:
-                f = e_prev / (e_prev - e)
-                uc, vc, m2c = model.rk4(u, v, m2, f * h, area, area, area)
-                return SDPResult(True, (j + f) / n, model.state(uc, vc, m2c), area)
-            u, v, m2, e_prev = u1, v1, m21, e
-        return SDPResult(False, 1.0, model.state(u, v, m2), area)
     for j in range(n):
         s0 = j / n
         u1, v1, m21 = model.rk4(u, v, m2, h, area_fn(s0), area_fn(s0 + 0.5 / n), area_fn(s0 + 1.0 / n))
@@ -205,7 +253,7 @@ def polynomial_kinematics(x: GasState, c1: float, c2: float = 0.0, c0: float | N
         return (a0 + c1 * t + c2 * t2, v0 + a0 * t + 0.5 * c1 * t2 + c2 * t2 * t / 3.0,
                 u0 + v0 * t + 0.5 * a0 * t2 + c1 * t2 * t / 6.0 + c2 * t2 * t2 / 12.0, c1 + 2.0 * c2 * t)
 
-    kin.poly = (a0, c1, c2, v0, u0)  # type: ignore[attr-defined]  # lets inverse_dynamics evaluate it inline
+    kin.poly = (a0, c1, c2, v0, u0)  # type: ignore[attr-defined]  # lets inverse_dynamics run it in the kernel
     return kin
 
 
@@ -218,6 +266,20 @@ def inverse_dynamics(model: StepModel, x: GasState, kin: Kinematics, taus: Seque
     the same relations (p1' V1 + p2' V2 = κ v F_pneu, p2' A2 - p1' A1 = -M jerk); Av from Eq. 53.
     Unclipped: a negative area means the valve cannot follow (it asks for gas into chamber 2).
     """
+    poly = getattr(kin, "poly", None)
+    if poly is not None:
+        ts = taus if type(taus) is tuple else tuple(taus)
+        if not ts:
+            return []
+        K = model.K
+        jit = K is not _k
+        out = np.empty(len(ts)) if jit else [0.0] * len(ts)
+        args = (x.u, x.v, x.a, x.p1, x.p2, x.m2, *poly)
+        try:
+            K.inverse_dynamics_k(model.C, model.M, *args, ts, out)
+        except _kmod.RETYPE:
+            K.inverse_dynamics_k(model.C, float(model.M), *map(float, args), tuple(map(float, ts)), out)
+        return out.tolist() if jit else out  # type: ignore[union-attr]
     A1, A2, h01, h02, k, R, M = model.A1, model.A2, model.h01, model.h02, model.k, model.R, model.M
     g = model.g
     Fp_i = x.p2 * A2 - x.p1 * A1
@@ -229,18 +291,9 @@ def inverse_dynamics(model: StepModel, x: GasState, kin: Kinematics, taus: Seque
     inv_k = 1.0 / k
     m2i, p2i = x.m2, x.p2
     out = []
-    poly = getattr(kin, "poly", None)
     xa, xu = x.a, x.u
     for tau in taus:
-        if poly is not None:  # same formulas as polynomial_kinematics, without the call
-            a0, c1, c2, v0, u0 = poly
-            t2 = tau * tau
-            a = a0 + c1 * tau + c2 * t2
-            v = v0 + a0 * tau + 0.5 * c1 * t2 + c2 * t2 * tau / 3.0
-            u = u0 + v0 * tau + 0.5 * a0 * t2 + c1 * t2 * tau / 6.0 + c2 * t2 * t2 / 12.0
-            j = c1 + 2.0 * c2 * tau
-        else:
-            a, v, u, j = kin(tau)
+        a, v, u, j = kin(tau)
         Fp = Fp_i - M * (a - xa)
         V1, V2 = A1 * (h01 + u), A2 * (h02 - u)
         E = Ei + (k - 1.0) * (Kv - 0.5 * M * v * v + dF * (u - xu))
@@ -308,16 +361,11 @@ def idp(model: StepModel, x: GasState, taus: Sequence[float]) -> list[float]:
 
 def step_cost(model: StepModel, x: GasState, area: float, a_opt: float, dt: float, n: int = 4) -> float:
     """Eq. 55: ∫_{t_i}^{t_i+Δt} (a(Av, t) - a_opt)² dt on the predictive model (RK4 + Simpson)."""
-    model.begin(x)
-    u, v, m2 = x.u, x.v, x.m2
-    h = dt / n
-    e = x.a - a_opt
-    acc = e * e
-    for j in range(n):
-        u, v, m2 = model.rk4(u, v, m2, h, area, area, area)
-        e = model.accel(u, v, m2) - a_opt
-        acc += (e * e) * (1.0 if j == n - 1 else (4.0 if j % 2 == 0 else 2.0))
-    return acc * h / 3.0
+    args = (x.u, x.v, x.a, x.p1, x.p2, x.m1, x.m2, x.dF, area, a_opt, dt)
+    try:
+        return float(model.K.step_cost_k(model.C, model.M, *args, n))
+    except _kmod.RETYPE:
+        return float(model.K.step_cost_k(model.C, float(model.M), *map(float, args), int(n)))
 
 
 def sodp_bounded(model: StepModel, x: GasState, a_opt: float, dt: float, guess: float | None = None,
@@ -325,25 +373,23 @@ def sodp_bounded(model: StepModel, x: GasState, a_opt: float, dt: float, guess: 
     """Eqs. 55-56: bounded scalar minimisation of `step_cost` over [Av_min, Av_max] near the IDP guess.
 
     The cost is convex in Av; the search starts on a bracket around the guess and widens to the
-    full range if the minimum sits on the bracket's edge.
+    full range if the minimum sits on the bracket's edge. The minimiser is SciPy's bounded Brent
+    (`minimize_scalar(method="bounded")`), step for step in the kernel (`_kernel.fminbound_k`).
     """
-    from scipy.optimize import minimize_scalar
-
     cfg = model.cfg
-    lo, hi = cfg.area_min, cfg.area_max
+    lo, hi = float(cfg.area_min), float(cfg.area_max)
+    if not (math.isfinite(lo) and math.isfinite(hi) and lo <= hi):
+        raise ValueError(f"valve bounds [{lo}, {hi}] must be finite and ordered")
     span = hi - lo
-
-    def cost(a: float) -> float:
-        return step_cost(model, x, a, a_opt, dt)
-
+    K, C, M = model.K, model.C, float(model.M)
+    args = tuple(map(float, (x.u, x.v, x.a, x.p1, x.p2, x.m1, x.m2, x.dF, a_opt, dt)))
     if guess is not None and math.isfinite(guess):
         g = min(max(guess, lo), hi)
         blo, bhi = max(lo, g - 0.1 * span), min(hi, g + 0.1 * span)
-        r = minimize_scalar(cost, bounds=(blo, bhi), method="bounded", options={"xatol": xatol})
-        if (r.x - blo > 2 * xatol or blo == lo) and (bhi - r.x > 2 * xatol or bhi == hi):
-            return float(r.x)
-    r = minimize_scalar(cost, bounds=(lo, hi), method="bounded", options={"xatol": xatol})
-    return float(r.x)
+        rx = K.fminbound_k(C, M, *args, 4, float(blo), float(bhi), float(xatol), 500)[0]
+        if (rx - blo > 2 * xatol or blo == lo) and (bhi - rx > 2 * xatol or bhi == hi):
+            return float(rx)
+    return float(K.fminbound_k(C, M, *args, 4, lo, hi, float(xatol), 500)[0])
 
 
 def sodp_linear(model: StepModel, x: GasState, a_opt: float, dt: float) -> float:

@@ -40,6 +40,7 @@ from .blocks import (
     sodp_bounded,
     sodp_linear,
 )
+from .blocks import Samples as _Samples
 from .estimation import StateEstimator
 from .registry import register
 
@@ -59,23 +60,6 @@ class StepPlan(NamedTuple):
     dF: float = math.nan
     a_pred: float = math.nan
     fault: str = ""
-
-
-class _Samples:
-    """Equally spaced samples over [0, 1] as an `at(s)` function (the actual opening over a window)."""
-
-    __slots__ = ("n", "v")
-
-    def __init__(self, v: tuple[float, ...]) -> None:
-        self.v = v
-        self.n = len(v) - 1
-
-    def at(self, s: float) -> float:
-        x = s * self.n
-        i = int(x)
-        if i >= self.n:
-            return self.v[-1]
-        return self.v[i] + (self.v[i + 1] - self.v[i]) * (x - i)
 
 
 class ControllerFrame:

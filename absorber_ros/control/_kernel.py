@@ -1,0 +1,283 @@
+"""The one source of the predictive model's hot loops (`blocks.StepModel`, Eqs. 39-44, 47, 53, 55-56).
+
+Imported twice (see `control/kernel.py`): as plain Python, and as a numba-compiled copy in which
+every function is jitted; both run this code, operation for operation the same as the methods of
+`blocks.StepModel` they stand for. The valve law is the plant's (`physics/_kernel.flow_k`, the
+compiled copy's in the compiled copy). Arguments are floats, int flags and tuples of floats;
+`C` is the model's constants tuple (indices below). A state comes in as its fields and goes out
+as the 10-tuple of `blocks.GasState`.
+"""
+
+import math
+
+from ..physics._kernel import flow_k, psi_k
+
+C_A1, C_A2, C_H01, C_H02, C_K, C_R, C_GR, C_QCR, C_CPSI, C_E1, C_E2, C_PSIMAX = range(12)
+"""Geometry, κ and R of the model; the valve law's gas constants (`physics.gas.GasConstants`)."""
+AT_COMMAND, AT_SAMPLES, AT_GIVEN = 0, 1, 2
+"""How `integrate_k` reads its opening profile: `ValveCommand.at`, `strategies._Samples.at`, or
+already sampled at the 2 n + 1 points the RK4 steps use."""
+SQRT_EPS = math.sqrt(2.2e-16)
+GOLDEN = 0.5 * (3.0 - math.sqrt(5.0))
+
+
+def command_at(p, s):
+    """`ValveCommand.at`: opening at fraction `s` of the step, samples joined linearly, s clamped."""
+    n = len(p)
+    if n == 1:
+        return p[0]
+    x = min(max(s, 0.0), 1.0) * (n - 1)
+    i = min(int(x), n - 2)
+    return p[i] + (p[i + 1] - p[i]) * (x - i)
+
+
+def samples_at(p, s):
+    """`strategies._Samples.at`: equally spaced samples over [0, 1], the last one from s = 1 on."""
+    n = len(p) - 1
+    x = s * n
+    i = int(x)
+    if i >= n:
+        return p[n]
+    return p[i] + (p[i + 1] - p[i]) * (x - i)
+
+
+def profile_at(p, mode, j, n, half):
+    """Opening of profile `p` read as `mode` at s = j/n (half = 0) or at the middle of sub-step j (half = 1)."""
+    if mode == AT_GIVEN:
+        return p[2 * j + half]
+    if half == 1:
+        s = 0.5 * (j / n + (j + 1) / n)
+    else:
+        s = j / n
+    if mode == AT_COMMAND:
+        return command_at(p, s)
+    return samples_at(p, s)
+
+
+def begin_k(C, M, u, v, p1, p2, m1, m2):
+    """`StepModel.begin`: the step's energy Ei, gas mass m, isentropic constant c2 and kinetic energy Kv."""
+    V1i = C[C_A1] * (C[C_H01] + u)
+    V2i = C[C_A2] * (C[C_H02] - u)
+    Ei = p1 * V1i + p2 * V2i
+    m = m1 + m2
+    c2 = p2 / (m2 / V2i) ** C[C_K]
+    Kv = 0.5 * M * v * v
+    return Ei, m, c2, Kv
+
+
+def algebraic_k(C, M, Ei, m, c2, Kv, ui, dF, u, v, m2):
+    """`StepModel.algebraic` (Eqs. 41-44): p1, p2, T1, T2."""
+    k = C[C_K]
+    V1 = C[C_A1] * (C[C_H01] + u)
+    V2 = C[C_A2] * (C[C_H02] - u)
+    p2 = c2 * (m2 / V2) ** k
+    E = Ei + (k - 1.0) * (Kv - 0.5 * M * v * v + dF * (u - ui))
+    p1 = (E - p2 * V2) / V1
+    R = C[C_R]
+    return p1, p2, p1 * V1 / ((m - m2) * R), p2 * V2 / (m2 * R)
+
+
+def accel_k(C, M, Ei, m, c2, Kv, ui, dF, u, v, m2):
+    """`StepModel.accel` (Eq. 39)."""
+    p1, p2, _, _ = algebraic_k(C, M, Ei, m, c2, Kv, ui, dF, u, v, m2)
+    return (dF - p2 * C[C_A2] + p1 * C[C_A1]) / M
+
+
+def rhs_k(C, M, Ei, m, c2, Kv, ui, dF, u, v, m2, area):
+    """`StepModel.rhs` without its first component (du/dt = v): dv/dt, dm2/dt."""
+    p1, p2, T1, T2 = algebraic_k(C, M, Ei, m, c2, Kv, ui, dF, u, v, m2)
+    q, _ = flow_k(area, p2, T2, p1, T1, C[C_GR], C[C_QCR], C[C_CPSI], C[C_E1], C[C_E2], C[C_PSIMAX])
+    return (dF - p2 * C[C_A2] + p1 * C[C_A1]) / M, -q
+
+
+def rk4_k(C, M, Ei, m, c2, Kv, ui, dF, u, v, m2, h, a0, am, a1):
+    """`StepModel.rk4`: one RK4 step of length `h`, the valve area at its start, middle and end."""
+    k1v, k1m = rhs_k(C, M, Ei, m, c2, Kv, ui, dF, u, v, m2, a0)
+    hh = 0.5 * h
+    k2u = v + hh * k1v
+    k2v, k2m = rhs_k(C, M, Ei, m, c2, Kv, ui, dF, u + hh * v, k2u, m2 + hh * k1m, am)
+    k3u = v + hh * k2v
+    k3v, k3m = rhs_k(C, M, Ei, m, c2, Kv, ui, dF, u + hh * k2u, k3u, m2 + hh * k2m, am)
+    k4u = v + h * k3v
+    k4v, k4m = rhs_k(C, M, Ei, m, c2, Kv, ui, dF, u + h * k3u, k4u, m2 + h * k3m, a1)
+    h6 = h / 6.0
+    return (u + h6 * (v + 2.0 * (k2u + k3u) + k4u),
+            v + h6 * (k1v + 2.0 * (k2v + k3v) + k4v),
+            m2 + h6 * (k1m + 2.0 * (k2m + k3m) + k4m))
+
+
+def state_k(C, M, Ei, m, c2, Kv, ui, dF, u, v, m2):
+    """`StepModel.state`: the GasState fields at (u, v, m2)."""
+    p1, p2, T1, T2 = algebraic_k(C, M, Ei, m, c2, Kv, ui, dF, u, v, m2)
+    a = (dF - p2 * C[C_A2] + p1 * C[C_A1]) / M
+    return u, v, a, p1, p2, T1, T2, m - m2, m2, dF
+
+
+def integrate_k(C, M, u, v, p1, p2, m1, m2, dF, prof, mode, duration, n):
+    """`StepModel.integrate`: the state after `duration` under the opening `prof` (read as `mode`), RK4 in `n` steps."""
+    Ei, m, c2, Kv = begin_k(C, M, u, v, p1, p2, m1, m2)
+    ui = u
+    h = duration / n
+    for j in range(n):
+        u, v, m2 = rk4_k(C, M, Ei, m, c2, Kv, ui, dF, u, v, m2, h, profile_at(prof, mode, j, n, 0),
+                         profile_at(prof, mode, j, n, 1), profile_at(prof, mode, j + 1, n, 0))
+    return state_k(C, M, Ei, m, c2, Kv, ui, dF, u, v, m2)
+
+
+def sdp_k(C, M, u, v, a, p1, p2, m1, m2, dF, a_target, area, dt, n):
+    """`blocks.sdp` with a constant extreme opening: (flag, s, state). flag 1: reached inside the step
+    at s; 0: not reached (s = 1); -1: reached at the start (the state is the given one)."""
+    Ei, m, c2, Kv = begin_k(C, M, u, v, p1, p2, m1, m2)
+    ui = u
+    e_prev = a - a_target
+    if e_prev == 0.0:
+        return -1, 0.0, (u, v, a, p1, p2, 0.0, 0.0, m1, m2, dF)
+    h = dt / n
+    for j in range(n):
+        u1, v1, m21 = rk4_k(C, M, Ei, m, c2, Kv, ui, dF, u, v, m2, h, area, area, area)
+        e = accel_k(C, M, Ei, m, c2, Kv, ui, dF, u1, v1, m21) - a_target
+        if (e > 0.0) != (e_prev > 0.0) or e == 0.0:
+            f = e_prev / (e_prev - e)
+            uc, vc, m2c = rk4_k(C, M, Ei, m, c2, Kv, ui, dF, u, v, m2, f * h, area, area, area)
+            return 1, (j + f) / n, state_k(C, M, Ei, m, c2, Kv, ui, dF, uc, vc, m2c)
+        u, v, m2, e_prev = u1, v1, m21, e
+    return 0, 1.0, state_k(C, M, Ei, m, c2, Kv, ui, dF, u, v, m2)
+
+
+def step_cost_k(C, M, u, v, a, p1, p2, m1, m2, dF, area, a_opt, dt, n):
+    """`blocks.step_cost` (Eq. 55): ∫ (a(Av, t) - a_opt)² dt over the step (RK4 + Simpson)."""
+    Ei, m, c2, Kv = begin_k(C, M, u, v, p1, p2, m1, m2)
+    ui = u
+    h = dt / n
+    e = a - a_opt
+    acc = e * e
+    for j in range(n):
+        u, v, m2 = rk4_k(C, M, Ei, m, c2, Kv, ui, dF, u, v, m2, h, area, area, area)
+        e = accel_k(C, M, Ei, m, c2, Kv, ui, dF, u, v, m2) - a_opt
+        acc += (e * e) * (1.0 if j == n - 1 else (4.0 if j % 2 == 0 else 2.0))
+    return acc * h / 3.0
+
+
+def _sign(d):
+    """numpy's sign on a float (NaN stays NaN)."""
+    if d > 0.0:
+        return 1.0
+    if d < 0.0:
+        return -1.0
+    return d
+
+
+def fminbound_k(C, M, u, v, a, p1, p2, m1, m2, dF, a_opt, dt, n, x1, x2, xatol, maxfun):
+    """Bounded minimisation of `step_cost_k` over [x1, x2]: SciPy's `minimize_scalar(method='bounded')`
+    (Brent's fminbound) step for step, so the same iterates and the same answer: (x, number of evaluations)."""
+    a_, b = x1, x2
+    fulc = a_ + GOLDEN * (b - a_)
+    nfc, xf = fulc, fulc
+    rat = e = 0.0
+    x = xf
+    fx = step_cost_k(C, M, u, v, a, p1, p2, m1, m2, dF, x, a_opt, dt, n)
+    num = 1
+    ffulc = fnfc = fx
+    xm = 0.5 * (a_ + b)
+    tol1 = SQRT_EPS * abs(xf) + xatol / 3.0
+    tol2 = 2.0 * tol1
+    while abs(xf - xm) > (tol2 - 0.5 * (b - a_)):
+        golden = True
+        if abs(e) > tol1:
+            golden = False
+            r = (xf - nfc) * (fx - ffulc)
+            q = (xf - fulc) * (fx - fnfc)
+            p = (xf - fulc) * q - (xf - nfc) * r
+            q = 2.0 * (q - r)
+            if q > 0.0:
+                p = -p
+            q = abs(q)
+            r = e
+            e = rat
+            if (abs(p) < abs(0.5 * q * r)) and (p > q * (a_ - xf)) and (p < q * (b - xf)):
+                rat = (p + 0.0) / q
+                x = xf + rat
+                if ((x - a_) < tol2) or ((b - x) < tol2):
+                    d = xm - xf
+                    rat = tol1 * (_sign(d) + (1.0 if d == 0.0 else 0.0))
+            else:
+                golden = True
+        if golden:
+            if xf >= xm:
+                e = a_ - xf
+            else:
+                e = b - xf
+            rat = GOLDEN * e
+        si = _sign(rat) + (1.0 if rat == 0.0 else 0.0)
+        ar = abs(rat)
+        x = xf + si * (ar if (ar >= tol1 or ar != ar) else tol1)
+        fu = step_cost_k(C, M, u, v, a, p1, p2, m1, m2, dF, x, a_opt, dt, n)
+        num += 1
+        if fu <= fx:
+            if x >= xf:
+                a_ = xf
+            else:
+                b = xf
+            fulc, ffulc = nfc, fnfc
+            nfc, fnfc = xf, fx
+            xf, fx = x, fu
+        else:
+            if x < xf:
+                a_ = x
+            else:
+                b = x
+            if (fu <= fnfc) or (nfc == xf):
+                fulc, ffulc = nfc, fnfc
+                nfc, fnfc = x, fu
+            elif (fu <= ffulc) or (fulc == xf) or (fulc == nfc):
+                fulc, ffulc = x, fu
+        xm = 0.5 * (a_ + b)
+        tol1 = SQRT_EPS * abs(xf) + xatol / 3.0
+        tol2 = 2.0 * tol1
+        if num >= maxfun:
+            break
+    return xf, num
+
+
+def area_k(mdot, p_up, T_up, p_dn, C):
+    """`physics.gas.area_for_flow` (Eq. 53): the valve area that passes `mdot` downstream."""
+    ps = psi_k(p_dn / p_up, C[C_QCR], C[C_CPSI], C[C_E1], C[C_E2], C[C_PSIMAX]) if p_up > 0.0 else 0.0
+    if ps <= 0.0:
+        return math.inf if mdot > 0.0 else 0.0
+    return mdot * math.sqrt(C[C_GR] * T_up) / (ps * p_up)
+
+
+def inverse_dynamics_k(C, M, xu, xv, xa, xp1, xp2, xm2, a0, c1, c2, v0, u0, taus, out):
+    """`blocks.inverse_dynamics` for polynomial kinematics a0 + c1 τ + c2 τ² (Eqs. 48-53, 59-69):
+    the unclipped areas at `taus`, written into `out`."""
+    A1, A2, h01, h02, k, R = C[C_A1], C[C_A2], C[C_H01], C[C_H02], C[C_K], C[C_R]
+    Fp_i = xp2 * A2 - xp1 * A1
+    dF = M * xa + Fp_i
+    V1i, V2i = A1 * (h01 + xu), A2 * (h02 - xu)
+    Ei = xp1 * V1i + xp2 * V2i
+    Kv = 0.5 * M * xv * xv
+    r = A2 / A1
+    inv_k = 1.0 / k
+    m2i, p2i = xm2, xp2
+    for i in range(len(taus)):
+        tau = taus[i]
+        t2 = tau * tau
+        a = a0 + c1 * tau + c2 * t2
+        v = v0 + a0 * tau + 0.5 * c1 * t2 + c2 * t2 * tau / 3.0
+        u = u0 + v0 * tau + 0.5 * a0 * t2 + c1 * t2 * tau / 6.0 + c2 * t2 * t2 / 12.0
+        j = c1 + 2.0 * c2 * tau
+        Fp = Fp_i - M * (a - xa)
+        V1, V2 = A1 * (h01 + u), A2 * (h02 - u)
+        E = Ei + (k - 1.0) * (Kv - 0.5 * M * v * v + dF * (u - xu))
+        den = r * V1 + V2
+        p2 = (E + Fp * V1 / A1) / den
+        p1 = (p2 * A2 - Fp) / A1
+        if p2 <= 0.0 or p1 <= 0.0:
+            out[i] = math.nan
+            continue
+        m2 = m2i * (p2 / p2i) ** inv_k * V2 / V2i
+        T2 = p2 * V2 / (m2 * R)
+        dp2 = (k * v * Fp - M * j * V1 / A1) / den
+        dm2 = m2 * (inv_k * dp2 / p2 - A2 * v / V2)
+        out[i] = area_k(-dm2, p2, T2, p1, C) if p2 > p1 else (0.0 if dm2 >= 0.0 else math.inf)
+    return out
