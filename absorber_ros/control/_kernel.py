@@ -281,3 +281,19 @@ def inverse_dynamics_k(C, M, xu, xv, xa, xp1, xp2, xm2, a0, c1, c2, v0, u0, taus
         dm2 = m2 * (inv_k * dp2 / p2 - A2 * v / V2)
         out[i] = area_k(-dm2, p2, T2, p1, C) if p2 > p1 else (0.0 if dm2 >= 0.0 else math.inf)
     return out
+
+
+def delay_chain_k(C, M, u, v, a, p1, p2, m1, m2, dF, wins, dt, half):
+    """`IPCController._predict_delay` over whole dead steps: one RK4 step per window of actual openings
+    (`Actuator.window`), ΔF moved by `half` before and after each. Returns the states after the first
+    and after the last window."""
+    first = (u, v, a, p1, p2, 0.0, 0.0, m1, m2, dF)
+    last = first
+    for i in range(len(wins)):
+        last = integrate_k(C, M, u, v, p1, p2, m1, m2, dF + half, wins[i], AT_SAMPLES, dt, 1)
+        u, v, a, p1, p2, T1, T2, m1, m2, dF = last
+        dF = dF + half
+        last = (u, v, a, p1, p2, T1, T2, m1, m2, dF)
+        if i == 0:
+            first = last
+    return first, last

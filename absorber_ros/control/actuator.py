@@ -39,6 +39,13 @@ class Actuator:
         """True when the actual opening is the command itself (nothing to predict or invert)."""
         keep = int(math.ceil(self.dead_steps)) + 3
         self.history: deque[tuple[int, ValveCommand]] = deque(maxlen=keep)
+        self._whole = self.dead_steps == int(self.dead_steps)
+        self._d = int(self.dead_steps)
+        n = self.n_sub
+        self._e_step = math.exp(-0.5 * (self.dt / n) / self.tau) if self.kind == LAG else 0.0
+        """The lag's decay over half a sub-step of a whole step (the same expression as `window`'s)."""
+        self._mid = tuple((2 * j + 1) / (2 * n) for j in range(n))
+        """A whole step's sub-step middles as fractions of the step."""
         self.reset()
 
     @property
@@ -84,6 +91,8 @@ class Actuator:
                n_sub: int | None = None) -> tuple[float, ...]:
         """Actual openings from `area` over [step + start, step + start + length] (in steps), at the half
         sub-steps (2 n + 1 samples, the plant's target times); the last one is the opening at the end."""
+        if start == 0.0 and length == 1.0 and n_sub is None and self._whole and self.kind != IDEAL:
+            return self._step_window(area, step)
         n = self.n_sub if n_sub is None else n_sub
         h = length * self.dt / n
         half = 0.5 * h
@@ -115,6 +124,41 @@ class Actuator:
                 out.append(a + max(-0.5 * dmax, min(0.5 * dmax, diff)))
                 a = a + max(-dmax, min(dmax, diff))
                 out.append(a)
+        return tuple(out)
+
+    def _step_window(self, area: float, step: int) -> tuple[float, ...]:
+        """`window` over a whole step with whole dead steps, for a lag or a rate limit: one command covers
+        the step, and only its values at the sub-step middles are needed."""
+        lo, hi = self.lo, self.hi
+        d = self._d
+        src = None
+        for k_step, c in reversed(self.history):  # _command_at
+            if k_step <= step - d:
+                src = c
+                break
+        p = (src if src is not None else self.history[0][1]).profile
+        np_ = len(p)
+        out = [area]
+        a = area
+        lag = self.kind == LAG
+        e = self._e_step
+        dmax = self.rate * (self.dt / self.n_sub)
+        for s in self._mid:
+            if np_ == 1:  # ValveCommand.at
+                tgm = p[0]
+            else:
+                x = s * (np_ - 1)
+                i = min(int(x), np_ - 2)
+                tgm = p[i] + (p[i + 1] - p[i]) * (x - i)
+            tgm = lo if tgm < lo else (hi if tgm > hi else tgm)
+            if lag:
+                out.append(tgm + (a - tgm) * e)
+                a = tgm + (a - tgm) * e * e
+            else:
+                diff = tgm - a
+                out.append(a + max(-0.5 * dmax, min(0.5 * dmax, diff)))
+                a = a + max(-dmax, min(dmax, diff))
+            out.append(a)
         return tuple(out)
 
     def advance(self, step: int) -> tuple[float, ...]:

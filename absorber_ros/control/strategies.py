@@ -30,6 +30,7 @@ from .blocks import (
     KINEMATICS,
     GasState,
     StepModel,
+    _new,
     extreme_area,
     idp,
     inverse_dynamics,
@@ -187,6 +188,16 @@ class IPCController(ControllerFrame):
         dt = self.cfg.dt
         D = self.est.D if self.tuning.disturbance_trend else 0.0
         m = self.model
+        if act._whole:  # whole dead steps: the windows first, then the RK4 chain in one kernel call
+            wins = []
+            for j in range(act._d):
+                w = act.window(area, step + j)
+                wins.append(w)
+                area = w[-1]
+            first, last = m.K.delay_chain_k(m.C, float(m.M), x.u, x.v, x.a, x.p1, x.p2, x.m1, x.m2, x.dF,
+                                            tuple(wins), dt, 0.5 * D * dt)
+            self._xp_next = (step + 1, _new(GasState, first))
+            return _new(GasState, last), area
         left = act.dead_steps
         j = 0
         while left > 1e-9:
