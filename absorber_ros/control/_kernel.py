@@ -297,3 +297,62 @@ def delay_chain_k(C, M, u, v, a, p1, p2, m1, m2, dF, wins, dt, half):
         if i == 0:
             first = last
     return first, last
+
+
+def kf_update_k(i, z, R, u, v, F, D, P):
+    """`StateEstimator._update`: a scalar measurement of state component `i` (0: u, 2: ΔF)."""
+    uu, uv, uF, ud, vv, vF, vd, FF, Fd, dd = P
+    if i == 0:
+        h0, h1, h2, h3 = uu, uv, uF, ud
+        y = z - u
+        S = h0 + R
+    else:
+        h0, h1, h2, h3 = uF, vF, FF, Fd
+        y = z - F
+        S = h2 + R
+    ku, kv, kF, kd = h0 / S, h1 / S, h2 / S, h3 / S
+    u += ku * y
+    v += kv * y
+    F += kF * y
+    D += kd * y
+    return u, v, F, D, (uu - ku * h0, uv - ku * h1, uF - ku * h2, ud - ku * h3, vv - kv * h1, vF - kv * h2,
+                        vd - kv * h3, FF - kF * h2, Fd - kF * h3, dd - kd * h3)
+
+
+def kf_step_k(u, v, F, D, P, dt, M, Fp_prev, Fp, q_u, q_v, q_F, q_D, has_u, z_u, R_u, has_F, z_F, R_F):
+    """`StateEstimator._predict` with the measured pneumatic force `Fp`, then the displacement (`has_u`)
+    and the identified force (`has_F`) updates: (u, v, F, D, P)."""
+    F0 = Fp_prev if math.isfinite(Fp_prev) else Fp
+    c, e, c3 = 0.5 * dt * dt / M, dt / M, dt * dt * dt / (6.0 * M)
+    u += v * dt + c * F + c3 * D - dt * dt * (F0 / 3.0 + Fp / 6.0) / M
+    v += e * F + c * D - 0.5 * dt * (F0 + Fp) / M
+    F1 = F + dt * D
+    uu, uv, uF, ud, vv, vF, vd, FF, Fd, dd = P
+    # A = Φ P (rows u, v, F, d; the symmetric entries read from the upper triangle)
+    au_u = uu + dt * uv + c * uF + c3 * ud
+    au_v = uv + dt * vv + c * vF + c3 * vd
+    au_F = uF + dt * vF + c * FF + c3 * Fd
+    au_d = ud + dt * vd + c * Fd + c3 * dd
+    av_v = vv + e * vF + c * vd
+    av_F = vF + e * FF + c * Fd
+    av_d = vd + e * Fd + c * dd
+    aF_F = FF + dt * Fd
+    aF_d = Fd + dt * dd
+    P = (
+        au_u + dt * au_v + c * au_F + c3 * au_d + q_u,
+        au_v + e * au_F + c * au_d,
+        au_F + dt * au_d,
+        au_d,
+        av_v + e * av_F + c * av_d + q_v,
+        av_F + dt * av_d,
+        av_d,
+        aF_F + dt * aF_d + q_F,
+        aF_d,
+        dd + q_D,
+    )
+    F = F1
+    if has_u:
+        u, v, F, D, P = kf_update_k(0, z_u, R_u, u, v, F, D, P)
+    if has_F:
+        u, v, F, D, P = kf_update_k(2, z_F, R_F, u, v, F, D, P)
+    return u, v, F, D, P

@@ -44,6 +44,8 @@ class Actuator:
         n = self.n_sub
         self._e_step = math.exp(-0.5 * (self.dt / n) / self.tau) if self.kind == LAG else 0.0
         """The lag's decay over half a sub-step of a whole step (the same expression as `window`'s)."""
+        self._slopes: dict[int, tuple[tuple[float, ...], float]] = {}
+        """`invert`'s least-squares weights and their sum of squares, by the number of samples."""
         self._mid = tuple((2 * j + 1) / (2 * n) for j in range(n))
         """A whole step's sub-step middles as fractions of the step."""
         self.reset()
@@ -58,6 +60,8 @@ class Actuator:
         a0 = self.lo if area is None else area
         self.history.clear()
         self.history.append((-(10**9), ValveCommand.constant(a0)))
+        self._windows: dict[tuple[int, float], tuple[ValveCommand, tuple[float, ...]]] = {}
+        """`_step_window`'s answers by (step, opening at its start), with the command they read."""
         self.area = a0
         """Actual opening at the start of the next step to be `advance`d."""
 
@@ -131,12 +135,16 @@ class Actuator:
         the step, and only its values at the sub-step middles are needed."""
         lo, hi = self.lo, self.hi
         d = self._d
-        src = None
+        src = self.history[0][1]
         for k_step, c in reversed(self.history):  # _command_at
             if k_step <= step - d:
                 src = c
                 break
-        p = (src if src is not None else self.history[0][1]).profile
+        key = (step, area)
+        hit = self._windows.get(key)
+        if hit is not None and hit[0] is src:  # the dead-time prediction asked for it a step ago
+            return hit[1]
+        p = src.profile
         np_ = len(p)
         out = [area]
         a = area
@@ -159,7 +167,11 @@ class Actuator:
                 out.append(a + max(-0.5 * dmax, min(0.5 * dmax, diff)))
                 a = a + max(-dmax, min(dmax, diff))
             out.append(a)
-        return tuple(out)
+        w = tuple(out)
+        if len(self._windows) >= 8:
+            self._windows.clear()
+        self._windows[key] = (src, w)
+        return w
 
     def advance(self, step: int) -> tuple[float, ...]:
         """The actual opening over `step` (its command and the earlier ones pushed); moves `area` to its end."""
@@ -206,11 +218,15 @@ class Actuator:
             if n == 1:
                 return (required[0] + tau * rate_prev + gain * e0,)
             # least-squares slope over the step: the lag filters the shape inside one step anyway
-            mid = 0.5 * (n - 1)
-            num = sum((j - mid) * a for j, a in enumerate(required))
-            den = sum((j - mid) ** 2 for j in range(n))
-            lead = tau * num / den * (n - 1) / self.dt + gain * e0
-            return tuple(a + lead for a in required)
+            ls = self._slopes.get(n)
+            if ls is None:
+                mid = 0.5 * (n - 1)
+                ls = self._slopes[n] = (tuple(j - mid for j in range(n)), sum((j - mid) ** 2 for j in range(n)))
+            num = 0
+            for wj, a in zip(ls[0], required, strict=True):
+                num += wj * a
+            lead = tau * num / ls[1] * (n - 1) / self.dt + gain * e0
+            return tuple([a + lead for a in required])
         if self.kind == RATE:
             return tuple(a + gain * e0 for a in required)
         return tuple(required)

@@ -32,6 +32,7 @@ from ..physics.gas import orifice_flow
 from ..physics.plant import SensorSample, ValveCommand
 from .base import ControllerConfig
 from .blocks import GasState, StepModel
+from .kernel import kernel
 
 P_MAX = 1.0e8
 """Pressures above this (Pa) are garbage."""
@@ -66,6 +67,7 @@ class StateEstimator:
         (N/s²), `q_accel` model acceleration error (m/s²)."""
         self.cfg = cfg
         self.model = model if model is not None else StepModel(cfg)
+        self._K = kernel()
         sk = cfg.sensors
         self.L = max(sk.pressure.latency, sk.acceleration.latency, sk.displacement.latency)
         self.dt = cfg.dt
@@ -298,16 +300,14 @@ class StateEstimator:
         gas-state pseudo-measurement) and the identified force; refine v0 and the mass."""
         cfg, M, dt = self.cfg, self.M, self.dt
         Fp = p2 * cfg.A2 - p1 * cfg.A1
-        self._predict(Fp)
-        self._track_mass(p1, p2)
+        self._track_mass(p1, p2)  # open loop: independent of the filter's state
         if math.isfinite(um):
-            self._update_u(um, self.R_u)
+            has_u, z_u, R_u = True, um, self.R_u
         else:
             ug, Rg = self._pseudo_u(p1, p2, T1m, T2m)
-            if math.isfinite(ug):
-                self._update_u(ug, Rg + self.R_u)
-        if self.a_enabled and math.isfinite(am):
-            self._update_F(M * am + Fp)
+            has_u, z_u, R_u = math.isfinite(ug), ug, Rg + self.R_u
+        has_F = self.a_enabled and math.isfinite(am)
+        self._kf(Fp, has_u, z_u, R_u, has_F, M * am + Fp if has_F else 0.0)
         if p_ok:
             self._identify_mass(am, Fp)
         M = self.M
@@ -415,58 +415,23 @@ class StateEstimator:
         if self.phase == "moving":
             self._predict(self.Fp_prev)
 
+    def _kf(self, Fp: float, has_u: bool, z_u: float, R_u: float, has_F: bool, z_F: float) -> None:
+        """`_predict`, then `_update_u(z_u, R_u)` if `has_u` and `_update_F(z_F)` if `has_F`, in one kernel call."""
+        P = self.P
+        self.u, self.v, self.F, self.D, self.P = self._K.kf_step_k(
+            self.u, self.v, self.F, self.D, P if type(P) is tuple else tuple(P), self.dt, float(self.M),
+            self.Fp_prev, Fp, self.q_u, self.q_v, self.q_F, self.q_D, has_u, z_u, R_u, has_F, z_F, self.R_F)
+        self.Fp_prev = Fp
+
     def _predict(self, Fp: float) -> None:
         """x_k = Φ x_{k-1} + input: a = (ΔF(t) - F_pneu(t))/M, both linear over the step."""
-        dt, M = self.dt, self.M
-        F0 = self.Fp_prev if math.isfinite(self.Fp_prev) else Fp
-        c, e, c3 = 0.5 * dt * dt / M, dt / M, dt * dt * dt / (6.0 * M)
-        F, D = self.F, self.D
-        self.u += self.v * dt + c * F + c3 * D - dt * dt * (F0 / 3.0 + Fp / 6.0) / M
-        self.v += e * F + c * D - 0.5 * dt * (F0 + Fp) / M
-        self.F = F + dt * D
-        self.Fp_prev = Fp
-        uu, uv, uF, ud, vv, vF, vd, FF, Fd, dd = self.P
-        # A = Φ P (rows u, v, F, d; the symmetric entries read from the upper triangle)
-        au_u = uu + dt * uv + c * uF + c3 * ud
-        au_v = uv + dt * vv + c * vF + c3 * vd
-        au_F = uF + dt * vF + c * FF + c3 * Fd
-        au_d = ud + dt * vd + c * Fd + c3 * dd
-        av_v = vv + e * vF + c * vd
-        av_F = vF + e * FF + c * Fd
-        av_d = vd + e * Fd + c * dd
-        aF_F = FF + dt * Fd
-        aF_d = Fd + dt * dd
-        self.P = [
-            au_u + dt * au_v + c * au_F + c3 * au_d + self.q_u,
-            au_v + e * au_F + c * au_d,
-            au_F + dt * au_d,
-            au_d,
-            av_v + e * av_F + c * av_d + self.q_v,
-            av_F + dt * av_d,
-            av_d,
-            aF_F + dt * aF_d + self.q_F,
-            aF_d,
-            dd + self.q_D,
-        ]
+        self._kf(Fp, False, 0.0, 0.0, False, 0.0)
 
     def _update(self, i: int, z: float, R: float) -> None:
         """Scalar measurement of state component `i` (0: u, 2: ΔF)."""
-        uu, uv, uF, ud, vv, vF, vd, FF, Fd, dd = self.P
-        if i == 0:
-            h = (uu, uv, uF, ud)
-            y = z - self.u
-        else:
-            h = (uF, vF, FF, Fd)
-            y = z - self.F
-        S = h[i] + R
-        ku, kv, kF, kd = h[0] / S, h[1] / S, h[2] / S, h[3] / S
-        self.u += ku * y
-        self.v += kv * y
-        self.F += kF * y
-        self.D += kd * y
-        h0, h1, h2, h3 = h
-        self.P = [uu - ku * h0, uv - ku * h1, uF - ku * h2, ud - ku * h3, vv - kv * h1, vF - kv * h2,
-                  vd - kv * h3, FF - kF * h2, Fd - kF * h3, dd - kd * h3]
+        P = self.P
+        self.u, self.v, self.F, self.D, self.P = self._K.kf_update_k(
+            i, z, R, self.u, self.v, self.F, self.D, P if type(P) is tuple else tuple(P))
 
     def _update_u(self, z: float, R: float) -> None:
         self._update(0, z, R)
