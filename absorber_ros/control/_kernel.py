@@ -356,3 +356,23 @@ def kf_step_k(u, v, F, D, P, dt, M, Fp_prev, Fp, q_u, q_v, q_F, q_D, has_u, z_u,
     if has_F:
         u, v, F, D, P = kf_update_k(2, z_F, R_F, u, v, F, D, P)
     return u, v, F, D, P
+
+
+def lag_window_k(p, area, e, lo, hi, mids, out):
+    """`Actuator._step_window` for a lag: the opening from `area` over a step under the command profile
+    `p` (read as `ValveCommand.at` at the sub-step middles `mids`, clipped), written into `out`."""
+    np_ = len(p)
+    out[0] = area
+    a = area
+    for j in range(len(mids)):
+        if np_ == 1:
+            tgm = p[0]
+        else:
+            x = mids[j] * (np_ - 1)
+            i = min(int(x), np_ - 2)
+            tgm = p[i] + (p[i + 1] - p[i]) * (x - i)
+        tgm = lo if tgm < lo else (hi if tgm > hi else tgm)
+        out[2 * j + 1] = tgm + (a - tgm) * e
+        a = tgm + (a - tgm) * e * e
+        out[2 * j + 2] = a
+    return out

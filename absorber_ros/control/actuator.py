@@ -12,10 +12,16 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from operator import mul
+
+import numpy as np
 
 from ..params import ActuatorParams
 from ..physics.kernel import ACTUATORS
 from ..physics.plant import ValveCommand
+from . import _kernel
+from . import kernel as _kmod
+from .kernel import kernel
 
 IDEAL, LAG, RATE = (int(ACTUATORS[k]) for k in ("ideal", "lag", "rate"))
 
@@ -47,6 +53,7 @@ class Actuator:
         self._slopes: dict[int, tuple[tuple[float, ...], float]] = {}
         """`invert`'s least-squares weights and their sum of squares, by the number of samples."""
         self._mid = tuple((2 * j + 1) / (2 * n) for j in range(n))
+        self._K = kernel()
         """A whole step's sub-step middles as fractions of the step."""
         self.reset()
 
@@ -60,13 +67,18 @@ class Actuator:
         a0 = self.lo if area is None else area
         self.history.clear()
         self.history.append((-(10**9), ValveCommand.constant(a0)))
-        self._windows: dict[tuple[int, float], tuple[ValveCommand, tuple[float, ...]]] = {}
-        """`_step_window`'s answers by (step, opening at its start), with the command they read."""
+        self._windows: dict[tuple[int, float], tuple[float, ...]] = {}
+        """`_step_window`'s answers by (step, opening at its start), kept while the command they read stays
+        the one acting (pushes in step order cannot change it)."""
+        self._last_push = -(10**9)
         self.area = a0
         """Actual opening at the start of the next step to be `advance`d."""
 
     def push(self, step: int, cmd: ValveCommand) -> None:
         """Record the command sent at `step`."""
+        if step <= self._last_push:
+            self._windows.clear()
+        self._last_push = step
         self.history.append((step, cmd))
 
     def _command_at(self, k: int) -> ValveCommand:
@@ -132,45 +144,54 @@ class Actuator:
 
     def _step_window(self, area: float, step: int) -> tuple[float, ...]:
         """`window` over a whole step with whole dead steps, for a lag or a rate limit: one command covers
-        the step, and only its values at the sub-step middles are needed."""
-        lo, hi = self.lo, self.hi
-        d = self._d
-        src = self.history[0][1]
-        for k_step, c in reversed(self.history):  # _command_at
-            if k_step <= step - d:
-                src = c
-                break
+        the step, and only its values at the sub-step middles are needed (a lag's in `_kernel.lag_window_k`)."""
         key = (step, area)
         hit = self._windows.get(key)
-        if hit is not None and hit[0] is src:  # the dead-time prediction asked for it a step ago
-            return hit[1]
+        if hit is not None:  # the dead-time prediction asked for it a step ago
+            return hit
+        lo, hi = self.lo, self.hi
+        k = step - self._d
+        src = self.history[0][1]
+        for k_step, c in reversed(self.history):  # _command_at
+            if k_step <= k:
+                src = c
+                break
         p = src.profile
-        np_ = len(p)
-        out = [area]
-        a = area
-        lag = self.kind == LAG
-        e = self._e_step
-        dmax = self.rate * (self.dt / self.n_sub)
-        for s in self._mid:
-            if np_ == 1:  # ValveCommand.at
-                tgm = p[0]
+        mids = self._mid
+        if self.kind == LAG:
+            K = self._K
+            if K is _kernel:
+                out: list[float] = [0.0] * (2 * len(mids) + 1)
+                K.lag_window_k(p, area, self._e_step, lo, hi, mids, out)
+                w = tuple(out)
             else:
-                x = s * (np_ - 1)
-                i = min(int(x), np_ - 2)
-                tgm = p[i] + (p[i + 1] - p[i]) * (x - i)
-            tgm = lo if tgm < lo else (hi if tgm > hi else tgm)
-            if lag:
-                out.append(tgm + (a - tgm) * e)
-                a = tgm + (a - tgm) * e * e
-            else:
-                diff = tgm - a
-                out.append(a + max(-0.5 * dmax, min(0.5 * dmax, diff)))
+                try:
+                    arr = K.lag_window_k(p, area, self._e_step, lo, hi, mids, np.empty(2 * len(mids) + 1))
+                except _kmod.RETYPE:
+                    arr = K.lag_window_k(tuple(map(float, p)), float(area), self._e_step, float(lo), float(hi), mids,
+                                         np.empty(2 * len(mids) + 1))
+                w = tuple(arr.tolist())
+        else:
+            np_ = len(p)
+            wl = [area]
+            a = area
+            dmax = self.rate * (self.dt / self.n_sub)
+            for s in mids:
+                if np_ == 1:  # ValveCommand.at
+                    tgm = p[0]
+                else:
+                    x = s * (np_ - 1)
+                    i = min(int(x), np_ - 2)
+                    tgm = p[i] + (p[i + 1] - p[i]) * (x - i)
+                diff = (lo if tgm < lo else (hi if tgm > hi else tgm)) - a
+                wl.append(a + max(-0.5 * dmax, min(0.5 * dmax, diff)))
                 a = a + max(-dmax, min(dmax, diff))
-            out.append(a)
-        w = tuple(out)
-        if len(self._windows) >= 8:
-            self._windows.clear()
-        self._windows[key] = (src, w)
+                wl.append(a)
+            w = tuple(wl)
+        if k <= self._last_push:  # the command it read is the one that acts
+            if len(self._windows) >= 8:
+                self._windows.clear()
+            self._windows[key] = w
         return w
 
     def advance(self, step: int) -> tuple[float, ...]:
@@ -203,30 +224,37 @@ class Actuator:
         return 0.0
 
     def invert(self, required: tuple[float, ...] | list[float], area: float, gain: float,
-               rate_prev: float = 0.0) -> tuple[float, ...]:
+               rate_prev: float = 0.0, clip: bool = False) -> tuple[float, ...]:
         """Command that makes the actual opening follow `required` (samples over one step) from `area`.
 
         Lag: c = A_req + τ dA_req/dt + k (A_req(0) - A) (smoothed inversion, k = `gain`; dA_req/dt the
         least-squares slope of `required` over the step); rate limit:
         the required profile itself plus k (A_req(0) - A) (the limiter cannot be inverted, only fed
         early); ideal: `required`. `rate_prev` (m²/s) stands in for dA_req/dt of a one-sample profile.
+        `clip`: the command clipped to the valve's range.
         """
         n = len(required)
         e0 = required[0] - area
         if self.kind == LAG:
             tau = self.tau
             if n == 1:
-                return (required[0] + tau * rate_prev + gain * e0,)
-            # least-squares slope over the step: the lag filters the shape inside one step anyway
-            ls = self._slopes.get(n)
-            if ls is None:
-                mid = 0.5 * (n - 1)
-                ls = self._slopes[n] = (tuple(j - mid for j in range(n)), sum((j - mid) ** 2 for j in range(n)))
-            num = 0
-            for wj, a in zip(ls[0], required, strict=True):
-                num += wj * a
-            lead = tau * num / ls[1] * (n - 1) / self.dt + gain * e0
-            return tuple([a + lead for a in required])
-        if self.kind == RATE:
-            return tuple(a + gain * e0 for a in required)
-        return tuple(required)
+                c: tuple[float, ...] | list[float] = (required[0] + tau * rate_prev + gain * e0,)
+            else:
+                # least-squares slope over the step: the lag filters the shape inside one step anyway
+                ls = self._slopes.get(n)
+                if ls is None:
+                    mid = 0.5 * (n - 1)
+                    ls = self._slopes[n] = (tuple(j - mid for j in range(n)), sum((j - mid) ** 2 for j in range(n)))
+                lead = tau * sum(map(mul, ls[0], required)) / ls[1] * (n - 1) / self.dt + gain * e0
+                if clip:
+                    lo, hi = self.lo, self.hi
+                    return tuple([lo if b < lo else (hi if b > hi else b) for b in [a + lead for a in required]])
+                return tuple([a + lead for a in required])
+        elif self.kind == RATE:
+            c = [a + gain * e0 for a in required]
+        else:
+            c = required
+        if clip:
+            lo, hi = self.lo, self.hi
+            return tuple([lo if a < lo else (hi if a > hi else a) for a in c])
+        return tuple(c)

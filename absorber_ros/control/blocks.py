@@ -272,14 +272,17 @@ def inverse_dynamics(model: StepModel, x: GasState, kin: Kinematics, taus: Seque
         if not ts:
             return []
         K = model.K
-        jit = K is not _k
-        out = np.empty(len(ts)) if jit else [0.0] * len(ts)
-        args = (x.u, x.v, x.a, x.p1, x.p2, x.m2, *poly)
+        if K is _k:
+            out: list[float] = [0.0] * len(ts)
+            K.inverse_dynamics_k(model.C, model.M, x.u, x.v, x.a, x.p1, x.p2, x.m2, *poly, ts, out)
+            return out
+        arr = np.empty(len(ts))
         try:
-            K.inverse_dynamics_k(model.C, model.M, *args, ts, out)
+            K.inverse_dynamics_k(model.C, model.M, x.u, x.v, x.a, x.p1, x.p2, x.m2, *poly, ts, arr)
         except _kmod.RETYPE:
-            K.inverse_dynamics_k(model.C, float(model.M), *map(float, args), tuple(map(float, ts)), out)
-        return out.tolist() if jit else out  # type: ignore[union-attr]
+            args = (x.u, x.v, x.a, x.p1, x.p2, x.m2, *poly)
+            K.inverse_dynamics_k(model.C, float(model.M), *map(float, args), tuple(map(float, ts)), arr)
+        return arr.tolist()  # type: ignore[no-any-return]
     A1, A2, h01, h02, k, R, M = model.A1, model.A2, model.h01, model.h02, model.k, model.R, model.M
     g = model.g
     Fp_i = x.p2 * A2 - x.p1 * A1

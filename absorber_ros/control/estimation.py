@@ -403,9 +403,10 @@ class StateEstimator:
         self.last = st
         if self.L == 0 or not self.cmds:
             return st
+        if self.L == 1:
+            return self.model.integrate(st, self.cmds[-1].at, self.dt, 2)
         x = st
-        cmds = list(self.cmds)[-self.L:]
-        for c in cmds:
+        for c in list(self.cmds)[-self.L:]:
             x = self.model.integrate(x, c.at, self.dt, 2)
         return x
 

@@ -301,11 +301,9 @@ class IPCController(ControllerFrame):
 
     def _invert(self, prof: tuple[float, ...], area0: float) -> tuple[float, ...]:
         """The command whose actual opening follows `prof` from `area0` (smoothed lag inversion)."""
-        lo, hi = self.cfg.area_min, self.cfg.area_max
         rate = 0.0 if math.isnan(self._req_prev) else (prof[0] - self._req_prev) / self.cfg.dt
-        self._req_prev = prof[-1] if len(prof) > 1 else prof[0]
-        c = self.act.invert(prof, area0, self.tuning.lag_gain, rate)
-        return tuple(lo if a < lo else (hi if a > hi else a) for a in c)
+        self._req_prev = prof[-1]
+        return self.act.invert(prof, area0, self.tuning.lag_gain, rate, clip=True)
 
     def _time_to_koc(self, x: GasState) -> float:
         """While M_eq is identified: time until the measured (raw) deceleration reaches the KOC level,
