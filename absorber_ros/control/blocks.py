@@ -268,21 +268,7 @@ def inverse_dynamics(model: StepModel, x: GasState, kin: Kinematics, taus: Seque
     """
     poly = getattr(kin, "poly", None)
     if poly is not None:
-        ts = taus if type(taus) is tuple else tuple(taus)
-        if not ts:
-            return []
-        K = model.K
-        if K is _k:
-            out: list[float] = [0.0] * len(ts)
-            K.inverse_dynamics_k(model.C, model.M, x.u, x.v, x.a, x.p1, x.p2, x.m2, *poly, ts, out)
-            return out
-        arr = np.empty(len(ts))
-        try:
-            K.inverse_dynamics_k(model.C, model.M, x.u, x.v, x.a, x.p1, x.p2, x.m2, *poly, ts, arr)
-        except _kmod.RETYPE:
-            args = (x.u, x.v, x.a, x.p1, x.p2, x.m2, *poly)
-            K.inverse_dynamics_k(model.C, float(model.M), *map(float, args), tuple(map(float, ts)), arr)
-        return arr.tolist()  # type: ignore[no-any-return]
+        return inverse_dynamics_poly(model, x, poly, taus)
     A1, A2, h01, h02, k, R, M = model.A1, model.A2, model.h01, model.h02, model.k, model.R, model.M
     g = model.g
     Fp_i = x.p2 * A2 - x.p1 * A1
@@ -312,6 +298,27 @@ def inverse_dynamics(model: StepModel, x: GasState, kin: Kinematics, taus: Seque
         dm2 = m2 * (inv_k * dp2 / p2 - A2 * v / V2)
         out.append(area_for_flow(-dm2, p2, T2, p1, g) if p2 > p1 else (0.0 if dm2 >= 0.0 else math.inf))
     return out
+
+
+def inverse_dynamics_poly(model: StepModel, x: GasState, poly: tuple[float, float, float, float, float],
+                          taus: Sequence[float]) -> list[float]:
+    """`inverse_dynamics` for the kinematics a0 + c1 τ + c2 τ² (poly = (a0, c1, c2, v0, u0), as
+    `polynomial_kinematics` builds them), in the kernel."""
+    ts = taus if type(taus) is tuple else tuple(taus)
+    if not ts:
+        return []
+    K = model.K
+    if K is _k:
+        out: list[float] = [0.0] * len(ts)
+        K.inverse_dynamics_k(model.C, model.M, x.u, x.v, x.a, x.p1, x.p2, x.m2, *poly, ts, out)
+        return out
+    arr = np.empty(len(ts))
+    try:
+        K.inverse_dynamics_k(model.C, model.M, x.u, x.v, x.a, x.p1, x.p2, x.m2, *poly, ts, arr)
+    except _kmod.RETYPE:
+        args = (x.u, x.v, x.a, x.p1, x.p2, x.m2, *poly)
+        K.inverse_dynamics_k(model.C, float(model.M), *map(float, args), tuple(map(float, ts)), arr)
+    return arr.tolist()  # type: ignore[no-any-return]
 
 
 def gidp_linear_target(a_i: float, a_opt: float) -> float:

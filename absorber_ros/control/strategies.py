@@ -32,10 +32,11 @@ from .blocks import (
     StepModel,
     _new,
     extreme_area,
+    gidp_linear_target,
     idp,
     inverse_dynamics,
+    inverse_dynamics_poly,
     koc,
-    linear_kinematics,
     polynomial_kinematics,
     sdp,
     sodp_bounded,
@@ -404,7 +405,11 @@ class AssumedKinematics(IPCController):
     def correct(self, x: GasState, a_opt: float) -> Plan:
         dt = self.cfg.dt
         h = dt * self.horizon_eff
-        kin = linear_kinematics(x, a_opt, h) if self.family == "linear" else self.kin(x, a_opt, h)
+        if self.family == "linear":  # linear_kinematics(x, a_opt, h) without building it
+            c1 = (gidp_linear_target(x.a, a_opt) - x.a) / h
+            areas = inverse_dynamics_poly(self.model, x, (x.a, c1, 0.0, x.v, x.u), self.taus)
+            return tuple(areas), self._label(areas, "gidp"), x.a + c1 * dt + 0.0 * (dt * dt)
+        kin = self.kin(x, a_opt, h)
         areas = inverse_dynamics(self.model, x, kin, self.taus)
         return tuple(areas), self._label(areas, "gidp"), kin(dt)[0]
 
