@@ -358,21 +358,33 @@ def kf_step_k(u, v, F, D, P, dt, M, Fp_prev, Fp, q_u, q_v, q_F, q_D, has_u, z_u,
     return u, v, F, D, P
 
 
-def lag_window_k(p, area, e, lo, hi, mids, out):
-    """`Actuator._step_window` for a lag: the opening from `area` over a step under the command profile
-    `p` (read as `ValveCommand.at` at the sub-step middles `mids`, clipped), written into `out`."""
+def lag_sub_k(p, s, a, e, lo, hi):
+    """`Actuator._step_window`, one sub-step of a lag from the opening `a`: the command profile `p` read
+    as `ValveCommand.at` at the sub-step's middle `s` and clipped; the openings at the middle and the end."""
     np_ = len(p)
+    if np_ == 1:
+        tgm = p[0]
+    else:
+        x = s * (np_ - 1)
+        i = min(int(x), np_ - 2)
+        tgm = p[i] + (p[i + 1] - p[i]) * (x - i)
+    tgm = lo if tgm < lo else (hi if tgm > hi else tgm)
+    return tgm + (a - tgm) * e, tgm + (a - tgm) * e * e
+
+
+def lag_window_k(p, area, e, lo, hi, mids, out):
+    """A lag's whole-step window from `area` (sub-step middles `mids`), written into `out` (2 len(mids) + 1)."""
     out[0] = area
     a = area
     for j in range(len(mids)):
-        if np_ == 1:
-            tgm = p[0]
-        else:
-            x = mids[j] * (np_ - 1)
-            i = min(int(x), np_ - 2)
-            tgm = p[i] + (p[i + 1] - p[i]) * (x - i)
-        tgm = lo if tgm < lo else (hi if tgm > hi else tgm)
-        out[2 * j + 1] = tgm + (a - tgm) * e
-        a = tgm + (a - tgm) * e * e
+        am, a = lag_sub_k(p, mids[j], a, e, lo, hi)
+        out[2 * j + 1] = am
         out[2 * j + 2] = a
     return out
+
+
+def lag_window2_k(p, area, e, lo, hi, s0, s1):
+    """`lag_window_k` for two sub-steps, as a tuple."""
+    am0, a0 = lag_sub_k(p, s0, area, e, lo, hi)
+    am1, a1 = lag_sub_k(p, s1, a0, e, lo, hi)
+    return area, am0, a0, am1, a1

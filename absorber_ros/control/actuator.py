@@ -47,6 +47,8 @@ class Actuator:
         self.history: deque[tuple[int, ValveCommand]] = deque(maxlen=keep)
         self._whole = self.dead_steps == int(self.dead_steps)
         self._d = int(self.dead_steps)
+        self.step_windows = self._whole and self.kind != IDEAL
+        """Whether a whole step's `window` is `_step_window` (whole dead steps, a lag or a rate limit)."""
         n = self.n_sub
         self._e_step = math.exp(-0.5 * (self.dt / n) / self.tau) if self.kind == LAG else 0.0
         """The lag's decay over half a sub-step of a whole step (the same expression as `window`'s)."""
@@ -107,7 +109,7 @@ class Actuator:
                n_sub: int | None = None) -> tuple[float, ...]:
         """Actual openings from `area` over [step + start, step + start + length] (in steps), at the half
         sub-steps (2 n + 1 samples, the plant's target times); the last one is the opening at the end."""
-        if start == 0.0 and length == 1.0 and n_sub is None and self._whole and self.kind != IDEAL:
+        if start == 0.0 and length == 1.0 and n_sub is None and self.step_windows:
             return self._step_window(area, step)
         n = self.n_sub if n_sub is None else n_sub
         h = length * self.dt / n
@@ -160,7 +162,12 @@ class Actuator:
         mids = self._mid
         if self.kind == LAG:
             K = self._K
-            if K is _kernel:
+            if len(mids) == 2:
+                try:
+                    w = K.lag_window2_k(p, area, self._e_step, lo, hi, mids[0], mids[1])
+                except _kmod.RETYPE:
+                    w = K.lag_window2_k(tuple(map(float, p)), float(area), self._e_step, float(lo), float(hi), *mids)
+            elif K is _kernel:
                 out: list[float] = [0.0] * (2 * len(mids) + 1)
                 K.lag_window_k(p, area, self._e_step, lo, hi, mids, out)
                 w = tuple(out)
@@ -196,7 +203,7 @@ class Actuator:
 
     def advance(self, step: int) -> tuple[float, ...]:
         """The actual opening over `step` (its command and the earlier ones pushed); moves `area` to its end."""
-        w = self.window(self.area, step)
+        w = self._step_window(self.area, step) if self.step_windows else self.window(self.area, step)
         self.area = w[-1]
         return w
 

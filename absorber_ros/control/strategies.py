@@ -190,9 +190,10 @@ class IPCController(ControllerFrame):
         D = self.est.D if self.tuning.disturbance_trend else 0.0
         m = self.model
         if act._whole:  # whole dead steps: the windows first, then the RK4 chain in one kernel call
+            win = act._step_window if act.step_windows else act.window
             wins = []
             for j in range(act._d):
-                w = act.window(area, step + j)
+                w = win(area, step + j)
                 wins.append(w)
                 area = w[-1]
             first, last = m.K.delay_chain_k(m.C, float(m.M), x.u, x.v, x.a, x.p1, x.p2, x.m1, x.m2, x.dF,
@@ -288,7 +289,7 @@ class IPCController(ControllerFrame):
         lo, hi = cfg.area_min, cfg.area_max
         # clip; a NaN (the plan asks for a non-physical pressure) takes the extreme opening of Eq. 47
         ext = lo if x.a > a_opt else hi
-        prof = tuple((lo if a < lo else (hi if a > hi else a)) if a == a else ext for a in profile)
+        prof = tuple([(lo if a < lo else (hi if a > hi else a)) if a == a else ext for a in profile])
         if self.act.ideal or self.plans_actuator:
             return StepPlan(prof, stage, a_opt, x.dF, a_pred)
         if not self._switched:
