@@ -117,6 +117,44 @@ def test_sdp_and_step_cost_are_the_step_models_bit_for_bit(states, copy: str) ->
         assert step_cost(m, x, 5e-6, -175.0, cfg.dt) == acc * (cfg.dt / 4) / 3.0
 
 
+def sdp_by_methods(m: StepModel, x: GasState, target: float, dt: float, n: int, area_fn):  # type: ignore[no-untyped-def]
+    """`blocks.sdp` with an opening function, as it was before the kernel (the Python methods)."""
+    m.begin(x)
+    e_prev = x.a - target
+    u, v, m2 = x.u, x.v, x.m2
+    h = dt / n
+    for j in range(n):
+        s0 = j / n
+        u1, v1, m21 = m.rk4(u, v, m2, h, area_fn(s0), area_fn(s0 + 0.5 / n), area_fn(s0 + 1.0 / n))
+        e = m.accel(u1, v1, m21) - target
+        if (e > 0.0) != (e_prev > 0.0) or e == 0.0:
+            f = e_prev / (e_prev - e)
+            uc, vc, m2c = m.rk4(u, v, m2, f * h, area_fn(s0), area_fn(s0 + 0.5 * f / n), area_fn(s0 + f / n))
+            return True, (j + f) / n, m.state(uc, vc, m2c)
+        u, v, m2, e_prev = u1, v1, m21, e
+    return False, 1.0, m.state(u, v, m2)
+
+
+@pytest.mark.parametrize("copy", COPIES)
+def test_sdp_through_the_actuator_is_the_step_models_bit_for_bit(states, copy: str) -> None:
+    """`sdp` with the opening moving towards the extreme (two_stage on a lagging valve)."""
+    cfg, xs = states
+    m = model_with(cfg, copy)
+    ref = StepModel(cfg)
+    act = Actuator(scenario("realistic").valve.actuator, cfg.dt, cfg.area_min, cfg.area_max)
+    for x in xs:
+        for target, a0 in ((x.a - 30.0, 12e-6), (x.a + 5.0, 3e-6), (x.a - 500.0, 0.0)):
+            ext = blocks.extreme_area(cfg, x.a, target)
+
+            def toward(s: float, a0: float = a0, ext: float = ext) -> float:
+                return act.toward(a0, ext, s * cfg.dt)
+
+            r = sdp(m, x, target, cfg.dt, 4, toward)
+            assert (r.reached, r.s, r.state) == sdp_by_methods(ref, x, target, cfg.dt, 4, toward)
+    ints = sdp(m, xs[1], xs[1].a - 30.0, cfg.dt, 4, lambda s: 0 if s < 0.5 else 1e-5)  # ints: retried as floats
+    assert ints.state == sdp(m, xs[1], xs[1].a - 30.0, cfg.dt, 4, lambda s: 0.0 if s < 0.5 else 1e-5).state
+
+
 @pytest.mark.parametrize("copy", COPIES)
 def test_bounded_sodp_is_scipys_bounded_brent_step_for_step(states, copy: str) -> None:
     """`fminbound_k` replays `minimize_scalar(method="bounded")`: the same minimiser and evaluation count."""

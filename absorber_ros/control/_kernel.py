@@ -144,6 +144,34 @@ def sdp_k(C, M, u, v, a, p1, p2, m1, m2, dF, a_target, area, dt, n):
     return 0, 1.0, state_k(C, M, Ei, m, c2, Kv, ui, dF, u, v, m2)
 
 
+def sdp_given_k(C, M, u, v, a, p1, p2, m1, m2, dF, a_target, dt, n, samples):
+    """`blocks.sdp` with the opening given as `samples` (at j/n, j/n + 0.5/n, j/n + 1.0/n for sub-step j):
+    (flag, j, f, u, v, m2, state). flag 1: the target is crossed in sub-step j at fraction f, (u, v, m2)
+    at its start; 0: not reached, the state at the end; -1: reached at the start."""
+    Ei, m, c2, Kv = begin_k(C, M, u, v, p1, p2, m1, m2)
+    ui = u
+    none = (u, v, a, p1, p2, 0.0, 0.0, m1, m2, dF)
+    e_prev = a - a_target
+    if e_prev == 0.0:
+        return -1, 0, 0.0, u, v, m2, none
+    h = dt / n
+    for j in range(n):
+        u1, v1, m21 = rk4_k(C, M, Ei, m, c2, Kv, ui, dF, u, v, m2, h, samples[3 * j], samples[3 * j + 1],
+                            samples[3 * j + 2])
+        e = accel_k(C, M, Ei, m, c2, Kv, ui, dF, u1, v1, m21) - a_target
+        if (e > 0.0) != (e_prev > 0.0) or e == 0.0:
+            return 1, j, e_prev / (e_prev - e), u, v, m2, none
+        u, v, m2, e_prev = u1, v1, m21, e
+    return 0, n, 1.0, u, v, m2, state_k(C, M, Ei, m, c2, Kv, ui, dF, u, v, m2)
+
+
+def rk4_from_k(C, M, u0, v0, p1, p2, m1, m20, dF, u, v, m2, h, a0, am, a1):
+    """The step's reference from (u0, v0, p1, p2, m1, m20, dF), one RK4 step from (u, v, m2), the state there."""
+    Ei, m, c2, Kv = begin_k(C, M, u0, v0, p1, p2, m1, m20)
+    u, v, m2 = rk4_k(C, M, Ei, m, c2, Kv, u0, dF, u, v, m2, h, a0, am, a1)
+    return state_k(C, M, Ei, m, c2, Kv, u0, dF, u, v, m2)
+
+
 def step_cost_k(C, M, u, v, a, p1, p2, m1, m2, dF, area, a_opt, dt, n):
     """`blocks.step_cost` (Eq. 55): ∫ (a(Av, t) - a_opt)² dt over the step (RK4 + Simpson)."""
     Ei, m, c2, Kv = begin_k(C, M, u, v, p1, p2, m1, m2)

@@ -219,22 +219,25 @@ def sdp(model: StepModel, x: GasState, a_target: float, dt: float, n: int = 4,
         if flag < 0:
             return SDPResult(True, 0.0, x, area)
         return SDPResult(flag == 1, s, _new(GasState, st), area)
-    model.begin(x)
-    e_prev = x.a - a_target
-    if e_prev == 0.0:
-        return SDPResult(True, 0.0, x, area)
-    u, v, m2 = x.u, x.v, x.m2
-    h = dt / n
+    pts: list[float] = []
     for j in range(n):
         s0 = j / n
-        u1, v1, m21 = model.rk4(u, v, m2, h, area_fn(s0), area_fn(s0 + 0.5 / n), area_fn(s0 + 1.0 / n))
-        e = model.accel(u1, v1, m21) - a_target
-        if (e > 0.0) != (e_prev > 0.0) or e == 0.0:
-            f = e_prev / (e_prev - e)
-            uc, vc, m2c = model.rk4(u, v, m2, f * h, area_fn(s0), area_fn(s0 + 0.5 * f / n), area_fn(s0 + f / n))
-            return SDPResult(True, (j + f) / n, model.state(uc, vc, m2c), area)
-        u, v, m2, e_prev = u1, v1, m21, e
-    return SDPResult(False, 1.0, model.state(u, v, m2), area)
+        pts += (area_fn(s0), area_fn(s0 + 0.5 / n), area_fn(s0 + 1.0 / n))
+    K, C, M = model.K, model.C, model.M
+    xa = (x.u, x.v, x.a, x.p1, x.p2, x.m1, x.m2, x.dF, a_target, dt)
+    try:
+        flag, j, f, u, v, m2, st = K.sdp_given_k(C, M, *xa, n, tuple(pts))
+    except _kmod.RETYPE:  # ints among the floats: all as floats
+        M, xa, pts = float(M), tuple(map(float, xa)), [float(a) for a in pts]
+        flag, j, f, u, v, m2, st = K.sdp_given_k(C, M, *xa, int(n), tuple(pts))
+    if flag < 0:
+        return SDPResult(True, 0.0, x, area)
+    if flag == 0:
+        return SDPResult(False, 1.0, _new(GasState, st), area)
+    s0 = j / n
+    st = K.rk4_from_k(C, M, xa[0], xa[1], xa[3], xa[4], xa[5], xa[6], xa[7], u, v, m2, f * (xa[9] / n), pts[3 * j],
+                      float(area_fn(s0 + 0.5 * f / n)), float(area_fn(s0 + f / n)))
+    return SDPResult(True, (j + f) / n, _new(GasState, st), area)
 
 
 # ----------------------------------------------------------------------------- IDP / GIDP (Eqs. 48-53, 59-69)

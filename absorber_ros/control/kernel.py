@@ -8,16 +8,15 @@ valve law.
 from __future__ import annotations
 
 import importlib.util
+import inspect
 import sys
 from types import ModuleType
 
 from ..physics import kernel as _plant_kernel
 from . import _kernel as py
 
-_FUNCS = ("command_at", "samples_at", "profile_at", "begin_k", "algebraic_k", "accel_k", "rhs_k", "rk4_k",
-          "state_k", "integrate_k", "sdp_k", "step_cost_k", "_sign", "fminbound_k", "area_k", "inverse_dynamics_k",
-          "delay_chain_k", "kf_update_k", "kf_step_k",
-          "lag_sub_k", "lag_window_k", "lag_window2_k")
+_FUNCS = tuple(n for n, f in vars(py).items() if inspect.isfunction(f) and f.__module__ == py.__name__)
+"""Every function `_kernel` defines (its imports, the plant's valve law, are the plant kernel's own)."""
 _jit: ModuleType | None = None
 _tried = False
 RETYPE: tuple[type[Exception], ...] = ()
