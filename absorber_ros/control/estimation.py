@@ -30,8 +30,10 @@ from typing import NamedTuple
 
 from ..physics.gas import orifice_flow
 from ..physics.plant import SensorSample, ValveCommand
+from . import kernel as _kmod
+from ._kernel import AT_COMMAND
 from .base import ControllerConfig
-from .blocks import GasState, StepModel
+from .blocks import GasState, StepModel, _new
 from .kernel import kernel
 
 P_MAX = 1.0e8
@@ -403,8 +405,14 @@ class StateEstimator:
         self.last = st
         if self.L == 0 or not self.cmds:
             return st
-        if self.L == 1:
-            return self.model.integrate(st, self.cmds[-1].at, self.dt, 2)
+        if self.L == 1:  # StepModel.integrate under the last command, straight to the kernel
+            m = self.model
+            try:
+                t = m.K.integrate_k(m.C, m.M, st.u, st.v, st.p1, st.p2, st.m1, st.m2, st.dF, self.cmds[-1].profile,
+                                    AT_COMMAND, self.dt, 2)
+            except _kmod.RETYPE:
+                return m.integrate(st, self.cmds[-1].at, self.dt, 2)
+            return _new(GasState, t)
         x = st
         for c in list(self.cmds)[-self.L:]:
             x = self.model.integrate(x, c.at, self.dt, 2)

@@ -237,7 +237,7 @@ class IPCController(ControllerFrame):
             u = xp.u + wk * (x.u - xp.u)
             v = xp.v + wk * (x.v - xp.v)
             cfg = self.cfg
-            x = self.est.gas_state(u, v, (F - (p2 * cfg.A2 - p1 * cfg.A1)) / self.est.M, p1, p2, F)
+            x = self.est._gas(u, v, (F - (p2 * cfg.A2 - p1 * cfg.A1)) / self.est.M, p1, p2, math.nan, math.nan, F)
         self._xs = x
         self._xs_M = self.est.M
         return x
