@@ -25,6 +25,7 @@ from trajectory_msgs.msg import JointTrajectory
 
 from absorber_ros.assembly import SampleAssembler
 from absorber_ros.control import STAGES, ControllerConfig, StepCommand, controller_names, make_controller
+from absorber_ros.control import kernel as control_kernel
 from absorber_ros.errors import AbsorberError, ScenarioError
 from absorber_ros.lifeline import watch_parent
 from absorber_ros.physics.plant import SENSOR_CHANNELS, SensorSample, ValveCommand
@@ -118,6 +119,9 @@ class ControllerNode(Node):
         self.cfg = ControllerConfig.from_scenario(s)
         self.controller = make_controller(strategy, s, self.cfg)
         self.controller.reset()
+        warm = control_kernel.warm_up()  # not on the first steps after the impact (realtime deadlines)
+        if warm > 0.01:
+            self.get_logger().info(f"controller kernel ready ({warm:.2f} s to compile or load)")
         self.dt = s.control.step
         self.dt_ns = dt_ns_of(self.dt)
         self.cmd_msg = CommandMessage(self.dt)

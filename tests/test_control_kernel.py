@@ -256,3 +256,18 @@ def test_compiled_and_python_copies_run_the_same_closed_loop(monkeypatch, name: 
     plain = step_outputs(name, scen)
     assert len(jit) == len(plain) > 100
     assert repr(jit) == repr(plain)
+
+
+def test_warm_up_builds_what_the_strategies_call() -> None:
+    """After `warm_up`, closed loops of every IPC strategy on default, noisy and realistic compile nothing
+    new (a ROS controller in realtime mode does not stall on its first moving steps)."""
+    K = copy_of("numba")
+    assert kmod.warm_up() >= 0.0 and kmod.warm_up(py) >= 0.0
+    before = {n: len(getattr(K, n).signatures) for n in kmod._FUNCS}
+    for scen in ("default", "noisy", "realistic"):
+        s = scenario(scen)
+        for name in ("assumed_kinematics", "two_stage", "constant_valve", "constant_valve_bounded",
+                     "assumed_kinematics_exponential", "aia"):
+            run_loop(s, make_controller(name, s), timed=False)
+    after = {n: len(getattr(K, n).signatures) for n in kmod._FUNCS}
+    assert after == before, {n: getattr(K, n).signatures[before[n]:] for n in after if after[n] != before[n]}

@@ -275,9 +275,9 @@ def area_k(mdot, p_up, T_up, p_dn, C):
     return mdot * math.sqrt(C[C_GR] * T_up) / (ps * p_up)
 
 
-def inverse_dynamics_k(C, M, xu, xv, xa, xp1, xp2, xm2, a0, c1, c2, v0, u0, taus, out):
-    """`blocks.inverse_dynamics` for polynomial kinematics a0 + c1 τ + c2 τ² (Eqs. 48-53, 59-69):
-    the unclipped areas at `taus`, written into `out`."""
+def inverse_dynamics_k(C, M, xu, xv, xa, xp1, xp2, xm2, a0, c1, c2, v0, u0, out):
+    """`blocks.inverse_dynamics` for polynomial kinematics a0 + c1 τ + c2 τ² (Eqs. 48-53, 59-69): the
+    unclipped areas at the instants τ that `out` holds, written over them."""
     A1, A2, h01, h02, k, R = C[C_A1], C[C_A2], C[C_H01], C[C_H02], C[C_K], C[C_R]
     Fp_i = xp2 * A2 - xp1 * A1
     dF = M * xa + Fp_i
@@ -287,8 +287,8 @@ def inverse_dynamics_k(C, M, xu, xv, xa, xp1, xp2, xm2, a0, c1, c2, v0, u0, taus
     r = A2 / A1
     inv_k = 1.0 / k
     m2i, p2i = xm2, xp2
-    for i in range(len(taus)):
-        tau = taus[i]
+    for i in range(len(out)):
+        tau = out[i]
         t2 = tau * tau
         a = a0 + c1 * tau + c2 * t2
         v = v0 + a0 * tau + 0.5 * c1 * t2 + c2 * t2 * tau / 3.0

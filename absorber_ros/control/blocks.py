@@ -307,20 +307,19 @@ def inverse_dynamics_poly(model: StepModel, x: GasState, poly: tuple[float, floa
                           taus: Sequence[float]) -> list[float]:
     """`inverse_dynamics` for the kinematics a0 + c1 τ + c2 τ² (poly = (a0, c1, c2, v0, u0), as
     `polynomial_kinematics` builds them), in the kernel."""
-    ts = taus if type(taus) is tuple else tuple(taus)
-    if not ts:
+    if len(taus) == 0:
         return []
     K = model.K
     if K is _k:
-        out: list[float] = [0.0] * len(ts)
-        K.inverse_dynamics_k(model.C, model.M, x.u, x.v, x.a, x.p1, x.p2, x.m2, *poly, ts, out)
+        out = list(taus)
+        K.inverse_dynamics_k(model.C, model.M, x.u, x.v, x.a, x.p1, x.p2, x.m2, *poly, out)
         return out
-    arr = np.empty(len(ts))
+    arr = np.array(taus, dtype=float)
     try:
-        K.inverse_dynamics_k(model.C, model.M, x.u, x.v, x.a, x.p1, x.p2, x.m2, *poly, ts, arr)
+        K.inverse_dynamics_k(model.C, model.M, x.u, x.v, x.a, x.p1, x.p2, x.m2, *poly, arr)
     except _kmod.RETYPE:
         args = (x.u, x.v, x.a, x.p1, x.p2, x.m2, *poly)
-        K.inverse_dynamics_k(model.C, float(model.M), *map(float, args), tuple(map(float, ts)), arr)
+        K.inverse_dynamics_k(model.C, float(model.M), *map(float, args), arr)
     return arr.tolist()  # type: ignore[no-any-return]
 
 

@@ -14,6 +14,7 @@ from types import ModuleType
 
 from ..physics import kernel as _plant_kernel
 from . import _kernel as py
+from ._kernel import AT_COMMAND, AT_GIVEN, AT_SAMPLES
 
 _FUNCS = tuple(n for n, f in vars(py).items() if inspect.isfunction(f) and f.__module__ == py.__name__)
 """Every function `_kernel` defines (its imports, the plant's valve law, are the plant kernel's own)."""
@@ -46,9 +47,53 @@ def _load_jit() -> ModuleType | None:
     mod.__dict__["psi_k"] = plant.psi_k
     for fn in _FUNCS:
         setattr(mod, fn, numba.njit(cache=True, nogil=True)(getattr(mod, fn)))
-    _jit = mod
     RETYPE = (TypingError,)
+    _jit = mod
     return mod
+
+
+PROFILE_LENGTHS = (1, 2, 3, 5, 11)
+"""Command profiles `warm_up` builds the kernel for: constant, ramp, GIDP (3), a window of 2 sub-steps or
+the curved families (5), two_stage (11); other lengths compile (or load from numba's cache) on first use."""
+
+
+def warm_up(K: ModuleType | None = None) -> float:
+    """Call every entry point of the kernel once with the argument types a controller passes, so that the
+    compiled copy is built (or loaded from numba's cache: 0.6 s measured; about 9 s cold) now and not on
+    the first steps after the impact, where a controller in realtime mode would miss its deadlines
+    (loaded lazily, a run's entry points cost about 0.07 s, spread over its first moving steps).
+    `K`: the copy (default the one `kernel()` runs). The wall seconds it took."""
+    import time
+
+    import numpy as np
+
+    t0 = time.perf_counter()
+    if K is None:
+        K = kernel()
+    C = (1.2566e-3, 1.2566e-3, 6e-3, 9.4e-2, 1.4, 287.69, 287.69, 0.5283, 7.0, 1.4286, 1.7143, 0.4842)
+    x = (0.03, 4.0, 4.0e5, 5.0e5, 2.0e-5, 1.6e-4, 20.0)  # u, v, p1, p2, m1, m2, dF
+    u, v, p1, p2, m1, m2, dF = x
+    for n in PROFILE_LENGTHS:
+        prof = tuple(5e-6 + 1e-7 * j for j in range(n))
+        for mode in (AT_COMMAND, AT_SAMPLES):
+            K.integrate_k(C, 5.0, *x, prof, mode, 1e-4, 2)
+        K.lag_window2_k(prof, 4e-6, 0.9, 0.0, 2e-5, 0.25, 0.75)
+    w = (5e-6,) * 5
+    K.integrate_k(C, 5.0, *x, w, AT_GIVEN, 1e-4, 2)
+    for d in (1, 2, 3):
+        K.delay_chain_k(C, 5.0, u, v, -150.0, p1, p2, m1, m2, dF, (w,) * d, 1e-4, 0.0)
+    K.lag_window_k(w[:3], 4e-6, 0.9, 0.0, 2e-5, (0.5,), np.empty(3))
+    for n in (2, 4):
+        K.sdp_given_k(C, 5.0, u, v, -150.0, p1, p2, m1, m2, dF, -175.0, 1e-4, n, (5e-6,) * (3 * n))
+        K.sdp_k(C, 5.0, u, v, -150.0, p1, p2, m1, m2, dF, -175.0, 2e-5, 1e-4, n)
+    K.rk4_from_k(C, 5.0, *x, u, v, m2, 5e-5, 5e-6, 5e-6, 5e-6)
+    K.step_cost_k(C, 5.0, u, v, -150.0, p1, p2, m1, m2, dF, 5e-6, -175.0, 1e-4, 4)
+    K.fminbound_k(C, 5.0, u, v, -150.0, p1, p2, m1, m2, dF, -175.0, 1e-4, 4, 0.0, 2e-5, 1e-9, 500)
+    K.inverse_dynamics_k(C, 5.0, u, v, -150.0, p1, p2, m2, -150.0, -1e5, 0.0, v, u, np.array([0.0, 5e-5, 1e-4]))
+    P = (1e-10, 0.0, 0.0, 0.0, 1e-6, 0.0, 0.0, 10.0, 0.0, 1e6)
+    K.kf_step_k(u, v, dF, 0.0, P, 1e-4, 5.0, 100.0, 120.0, 1e-18, 1e-10, 1.0, 1.0, True, u, 1e-10, True, 25.0, 4.0)
+    K.kf_update_k(0, u, 1e-10, u, v, dF, 0.0, P)
+    return time.perf_counter() - t0
 
 
 def kernel() -> ModuleType:
