@@ -52,6 +52,7 @@ def states():
 def model_with(cfg: ControllerConfig, copy: str) -> StepModel:
     m = StepModel(cfg)
     m.K = copy_of(copy)
+    m.C = tuple(float(c) for c in m.C) if m.K is py else np.asarray(m.C, dtype=float)
     return m
 
 

@@ -96,10 +96,12 @@ class StepModel:
         self.M = cfg.mass if mass is None else mass
         self.x0: GasState | None = None
         g = self.g
-        self.C = tuple(float(c) for c in (self.A1, self.A2, self.h01, self.h02, self.k, self.R, g.R, g.q_cr, g.c_psi,
-                                          g.e1, g.e2, g.psi_max))
-        """The constants of `control/_kernel` (its C_* order)."""
         self.K = kernel()
+        C = tuple(float(c) for c in (self.A1, self.A2, self.h01, self.h02, self.k, self.R, g.R, g.q_cr, g.c_psi, g.e1,
+                                     g.e2, g.psi_max))
+        self.C: tuple[float, ...] | np.ndarray = C if self.K is _k else np.array(C)
+        """The constants of `control/_kernel` (its C_* order): an array for the compiled copy (the quicker
+        argument), a tuple of floats for the Python one."""
 
     def begin(self, x: GasState) -> None:
         """Freeze the step's reference state (energy, isentropic constant, ΔF)."""
@@ -224,7 +226,7 @@ def sdp(model: StepModel, x: GasState, a_target: float, dt: float, n: int = 4,
         s0 = j / n
         pts += (area_fn(s0), area_fn(s0 + 0.5 / n), area_fn(s0 + 1.0 / n))
     K, C, M = model.K, model.C, model.M
-    xa = (x.u, x.v, x.a, x.p1, x.p2, x.m1, x.m2, x.dF, a_target, dt)
+    xa: tuple[float, ...] = (x.u, x.v, x.a, x.p1, x.p2, x.m1, x.m2, x.dF, a_target, dt)
     try:
         flag, j, f, u, v, m2, st = K.sdp_given_k(C, M, *xa, n, tuple(pts))
     except _kmod.RETYPE:  # ints among the floats: all as floats

@@ -70,7 +70,10 @@ def warm_up(K: ModuleType | None = None) -> float:
     t0 = time.perf_counter()
     if K is None:
         K = kernel()
-    C = (1.2566e-3, 1.2566e-3, 6e-3, 9.4e-2, 1.4, 287.69, 287.69, 0.5283, 7.0, 1.4286, 1.7143, 0.4842)
+    C: tuple[float, ...] | np.ndarray = (1.2566e-3, 1.2566e-3, 6e-3, 9.4e-2, 1.4, 287.69, 287.69, 0.5283, 7.0,
+                                         1.4286, 1.7143, 0.4842)
+    if K is not py:
+        C = np.array(C)  # as `blocks.StepModel.C`
     x = (0.03, 4.0, 4.0e5, 5.0e5, 2.0e-5, 1.6e-4, 20.0)  # u, v, p1, p2, m1, m2, dF
     u, v, p1, p2, m1, m2, dF = x
     for n in PROFILE_LENGTHS:

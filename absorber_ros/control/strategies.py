@@ -196,7 +196,7 @@ class IPCController(ControllerFrame):
                 w = win(area, step + j)
                 wins.append(w)
                 area = w[-1]
-            first, last = m.K.delay_chain_k(m.C, float(m.M), x.u, x.v, x.a, x.p1, x.p2, x.m1, x.m2, x.dF,
+            first, last = m.K.delay_chain_k(m.C, m.M, x.u, x.v, x.a, x.p1, x.p2, x.m1, x.m2, x.dF,
                                             tuple(wins), dt, 0.5 * D * dt)
             self._xp_next = (step + 1, _new(GasState, first))
             return _new(GasState, last), area
