@@ -106,4 +106,5 @@ def kernel() -> ModuleType:
 
 
 def jit_status() -> str:
-    return "numba" if _load_jit() is not None else f"python ({_plant_kernel.jit_status()})"
+    """'numba', or 'python (why)' (the same reason as the plant kernel's)."""
+    return "numba" if _load_jit() is not None else _plant_kernel.jit_status()
