@@ -272,3 +272,16 @@ def test_warm_up_builds_what_the_strategies_call() -> None:
             run_loop(s, make_controller(name, s), timed=False)
     after = {n: len(getattr(K, n).signatures) for n in kmod._FUNCS}
     assert after == before, {n: getattr(K, n).signatures[before[n]:] for n in after if after[n] != before[n]}
+
+
+@pytest.mark.parametrize("copy", COPIES)
+def test_a_non_physical_state_raises_in_both_copies(states, copy: str) -> None:
+    """A negative chamber-2 density (m2 < 0): the same ValueError from both copies, not a complex power (Python)
+    or a NaN (compiled); the controller frame turns it into the safe opening."""
+    cfg, xs = states
+    m = model_with(cfg, copy)
+    bad = xs[3]._replace(m2=-1e-6)
+    with pytest.raises(ValueError, match="negative gas density"):
+        m.integrate(bad, ValveCommand.constant(5e-6).at, cfg.dt, 2)
+    with pytest.raises(ValueError, match="negative gas density"):
+        sdp(m, bad, bad.a - 30.0, cfg.dt, 4)

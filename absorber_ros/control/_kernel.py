@@ -17,6 +17,8 @@ C_A1, C_A2, C_H01, C_H02, C_K, C_R, C_GR, C_QCR, C_CPSI, C_E1, C_E2, C_PSIMAX = 
 AT_COMMAND, AT_SAMPLES, AT_GIVEN = 0, 1, 2
 """How `integrate_k` reads its opening profile: `ValveCommand.at`, `strategies._Samples.at`, or
 already sampled at the 2 n + 1 points the RK4 steps use."""
+NEGATIVE_DENSITY = "the predicted state is not physical (negative gas density in chamber 2)"
+"""Raised by both copies alike (plain Python would carry on with a complex power, NumPy-style code with NaN)."""
 SQRT_EPS = math.sqrt(2.2e-16)
 GOLDEN = 0.5 * (3.0 - math.sqrt(5.0))
 
@@ -60,7 +62,10 @@ def begin_k(C, M, u, v, p1, p2, m1, m2):
     V2i = C[C_A2] * (C[C_H02] - u)
     Ei = p1 * V1i + p2 * V2i
     m = m1 + m2
-    c2 = p2 / (m2 / V2i) ** C[C_K]
+    rho = m2 / V2i
+    if rho < 0.0:
+        raise ValueError(NEGATIVE_DENSITY)
+    c2 = p2 / rho ** C[C_K]
     Kv = 0.5 * M * v * v
     return Ei, m, c2, Kv
 
@@ -70,7 +75,10 @@ def algebraic_k(C, M, Ei, m, c2, Kv, ui, dF, u, v, m2):
     k = C[C_K]
     V1 = C[C_A1] * (C[C_H01] + u)
     V2 = C[C_A2] * (C[C_H02] - u)
-    p2 = c2 * (m2 / V2) ** k
+    rho = m2 / V2
+    if rho < 0.0:
+        raise ValueError(NEGATIVE_DENSITY)
+    p2 = c2 * rho ** k
     E = Ei + (k - 1.0) * (Kv - 0.5 * M * v * v + dF * (u - ui))
     p1 = (E - p2 * V2) / V1
     R = C[C_R]
