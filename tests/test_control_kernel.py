@@ -285,3 +285,19 @@ def test_a_non_physical_state_raises_in_both_copies(states, copy: str) -> None:
         m.integrate(bad, ValveCommand.constant(5e-6).at, cfg.dt, 2)
     with pytest.raises(ValueError, match="negative gas density"):
         sdp(m, bad, bad.a - 30.0, cfg.dt, 4)
+
+
+def test_a_controller_deep_copies_and_pickles_with_its_kernel() -> None:
+    """The kernel module is not carried by a copy but looked up again: a copied controller runs on."""
+    import copy
+    import pickle
+
+    s = scenario("realistic")
+    ctrl = make_controller("assumed_kinematics", s)
+    run_loop(s, ctrl, timed=False)
+    twin = copy.deepcopy(ctrl)
+    again = pickle.loads(pickle.dumps(ctrl))
+    assert twin.model.K is ctrl.model.K and again.est._K is ctrl.est._K and again.act._K is ctrl.act._K
+    a, _ = run_loop(s, twin, timed=False)
+    b, _ = run_loop(s, ctrl, timed=False)
+    assert np.array_equal(a.columns["cmd_end"], b.columns["cmd_end"], equal_nan=True)

@@ -55,9 +55,19 @@ class Actuator:
         self._slopes: dict[int, tuple[tuple[float, ...], float]] = {}
         """`invert`'s least-squares weights and their sum of squares, by the number of samples."""
         self._mid = tuple((2 * j + 1) / (2 * n) for j in range(n))
-        self._K = kernel()
         """A whole step's sub-step middles as fractions of the step."""
+        self._K = kernel()
         self.reset()
+
+    def __getstate__(self) -> dict:
+        """Picklable (and deep-copyable): the kernel module is looked up again on the way back."""
+        d = self.__dict__.copy()
+        d.pop("_K", None)
+        return d
+
+    def __setstate__(self, d: dict) -> None:
+        self.__dict__.update(d)
+        self._K = kernel()
 
     @property
     def delay(self) -> float:

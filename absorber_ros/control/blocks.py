@@ -103,6 +103,16 @@ class StepModel:
         """The constants of `control/_kernel` (its C_* order): an array for the compiled copy (the quicker
         argument), a tuple of floats for the Python one."""
 
+    def __getstate__(self) -> dict:
+        """Picklable (and deep-copyable): the kernel module is looked up again on the way back."""
+        d = self.__dict__.copy()
+        d.pop("K", None)
+        return d
+
+    def __setstate__(self, d: dict) -> None:
+        self.__dict__.update(d)
+        self.K = kernel()
+
     def begin(self, x: GasState) -> None:
         """Freeze the step's reference state (energy, isentropic constant, ΔF)."""
         self.x0 = x

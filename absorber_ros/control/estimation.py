@@ -102,6 +102,16 @@ class StateEstimator:
         self._id_forget = math.exp(-self.dt / ID_WINDOW)
         self.reset()
 
+    def __getstate__(self) -> dict:
+        """Picklable (and deep-copyable): the kernel module is looked up again on the way back."""
+        d = self.__dict__.copy()
+        d.pop("_K", None)
+        return d
+
+    def __setstate__(self, d: dict) -> None:
+        self.__dict__.update(d)
+        self._K = kernel()
+
     def _set_noise(self, M: float) -> None:
         """The mass and the filter's mass-dependent noise terms."""
         dt = self.dt
