@@ -30,16 +30,19 @@ from .blocks import (
     KINEMATICS,
     GasState,
     StepModel,
+    _new,
     extreme_area,
+    gidp_linear_target,
     idp,
     inverse_dynamics,
+    inverse_dynamics_poly,
     koc,
-    linear_kinematics,
     polynomial_kinematics,
     sdp,
     sodp_bounded,
     sodp_linear,
 )
+from .blocks import Samples as _Samples
 from .estimation import StateEstimator
 from .registry import register
 
@@ -56,23 +59,6 @@ class StepPlan(NamedTuple):
     dF: float = math.nan
     a_pred: float = math.nan
     fault: str = ""
-
-
-class _Samples:
-    """Equally spaced samples over [0, 1] as an `at(s)` function (the actual opening over a window)."""
-
-    __slots__ = ("n", "v")
-
-    def __init__(self, v: tuple[float, ...]) -> None:
-        self.v = v
-        self.n = len(v) - 1
-
-    def at(self, s: float) -> float:
-        x = s * self.n
-        i = int(x)
-        if i >= self.n:
-            return self.v[-1]
-        return self.v[i] + (self.v[i + 1] - self.v[i]) * (x - i)
 
 
 class ControllerFrame:
@@ -196,6 +182,17 @@ class IPCController(ControllerFrame):
         dt = self.cfg.dt
         D = self.est.D if self.tuning.disturbance_trend else 0.0
         m = self.model
+        if act._whole:  # whole dead steps: the windows first, then the RK4 chain in one kernel call
+            win = act._step_window if act.step_windows else act.window
+            wins = []
+            for j in range(act._d):
+                w = win(area, step + j)
+                wins.append(w)
+                area = w[-1]
+            first, last = m.K.delay_chain_k(m.C, m.M, x.u, x.v, x.a, x.p1, x.p2, x.m1, x.m2, x.dF,
+                                            tuple(wins), dt, 0.5 * D * dt)
+            self._xp_next = (step + 1, _new(GasState, first))
+            return _new(GasState, last), area
         left = act.dead_steps
         j = 0
         while left > 1e-9:
@@ -233,7 +230,7 @@ class IPCController(ControllerFrame):
             u = xp.u + wk * (x.u - xp.u)
             v = xp.v + wk * (x.v - xp.v)
             cfg = self.cfg
-            x = self.est.gas_state(u, v, (F - (p2 * cfg.A2 - p1 * cfg.A1)) / self.est.M, p1, p2, F)
+            x = self.est._gas(u, v, (F - (p2 * cfg.A2 - p1 * cfg.A1)) / self.est.M, p1, p2, math.nan, math.nan, F)
         self._xs = x
         self._xs_M = self.est.M
         return x
@@ -282,7 +279,7 @@ class IPCController(ControllerFrame):
         lo, hi = cfg.area_min, cfg.area_max
         # clip; a NaN (the plan asks for a non-physical pressure) takes the extreme opening of Eq. 47
         ext = lo if x.a > a_opt else hi
-        prof = tuple((lo if a < lo else (hi if a > hi else a)) if a == a else ext for a in profile)
+        prof = tuple([(lo if a < lo else (hi if a > hi else a)) if a == a else ext for a in profile])
         if self.act.ideal or self.plans_actuator:
             return StepPlan(prof, stage, a_opt, x.dF, a_pred)
         if not self._switched:
@@ -299,11 +296,9 @@ class IPCController(ControllerFrame):
 
     def _invert(self, prof: tuple[float, ...], area0: float) -> tuple[float, ...]:
         """The command whose actual opening follows `prof` from `area0` (smoothed lag inversion)."""
-        lo, hi = self.cfg.area_min, self.cfg.area_max
         rate = 0.0 if math.isnan(self._req_prev) else (prof[0] - self._req_prev) / self.cfg.dt
-        self._req_prev = prof[-1] if len(prof) > 1 else prof[0]
-        c = self.act.invert(prof, area0, self.tuning.lag_gain, rate)
-        return tuple(lo if a < lo else (hi if a > hi else a) for a in c)
+        self._req_prev = prof[-1]
+        return self.act.invert(prof, area0, self.tuning.lag_gain, rate, clip=True)
 
     def _pending(self, st: GasState, step: int) -> StepPlan | None:
         """Mass-blind, M_eq not adopted yet: the valve closed or fully open (stage `lead`), no correction
@@ -426,7 +421,11 @@ class AssumedKinematics(IPCController):
     def correct(self, x: GasState, a_opt: float) -> Plan:
         dt = self.cfg.dt
         h = dt * self.horizon_eff
-        kin = linear_kinematics(x, a_opt, h) if self.family == "linear" else self.kin(x, a_opt, h)
+        if self.family == "linear":  # linear_kinematics(x, a_opt, h) without building it
+            c1 = (gidp_linear_target(x.a, a_opt) - x.a) / h
+            areas = inverse_dynamics_poly(self.model, x, (x.a, c1, 0.0, x.v, x.u), self.taus)
+            return tuple(areas), self._label(areas, "gidp"), x.a + c1 * dt + 0.0 * (dt * dt)
+        kin = self.kin(x, a_opt, h)
         areas = inverse_dynamics(self.model, x, kin, self.taus)
         return tuple(areas), self._label(areas, "gidp"), kin(dt)[0]
 
