@@ -179,14 +179,14 @@ def test_bounded_sodp_is_scipys_bounded_brent_step_for_step(states, copy: str) -
 @pytest.mark.parametrize("copy", COPIES)
 @pytest.mark.parametrize("model,dead,n_sub", [("lag", 0, 2), ("lag", 2, 2), ("lag", 1, 3), ("lag", 2, 1),
                                               ("rate", 2, 2), ("rate", 0, 3)])
-def test_whole_step_window_is_the_general_window(copy: str, model: str, dead: int, n_sub: int) -> None:
-    """`_step_window` (kernel for a lag, cached) gives the general path's openings under random commands."""
+def test_wholestep_window_is_the_general_window(copy: str, model: str, dead: int, n_sub: int) -> None:
+    """`step_window` (kernel for a lag, cached) gives the general path's openings under random commands."""
     s = scenario("default", **{"valve.actuator.model": model, "valve.actuator.time_constant": 4e-4,
                                "valve.actuator.rate_limit": 0.02, "valve.actuator.dead_time": dead * 1e-4})
     act = Actuator(s.valve.actuator, 1e-4, 0.0, 20e-6, n_sub)
     act._K = copy_of(copy)
     rng = np.random.default_rng(7)
-    assert act.step_windows
+    assert act.whole_windows
     for k in range(40):
         act.push(k, ValveCommand(tuple(float(a) for a in rng.uniform(-2e-6, 22e-6, size=int(rng.integers(1, 4)))), k))
         for j in range(dead + 1):  # the dead-time prediction's windows, then advance's (served from the cache)

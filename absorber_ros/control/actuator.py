@@ -45,10 +45,11 @@ class Actuator:
         """True when the actual opening is the command itself (nothing to predict or invert)."""
         keep = int(math.ceil(self.dead_steps)) + 3
         self.history: deque[tuple[int, ValveCommand]] = deque(maxlen=keep)
-        self._whole = self.dead_steps == int(self.dead_steps)
-        self._d = int(self.dead_steps)
-        self.step_windows = self._whole and self.kind != IDEAL
-        """Whether a whole step's `window` is `_step_window` (whole dead steps, a lag or a rate limit)."""
+        self.dead_whole = self.dead_steps == int(self.dead_steps)
+        """Whether the dead time is a whole number of steps (then one command covers each step)."""
+        self.dead_int = int(self.dead_steps)
+        self.whole_windows = self.dead_whole and self.kind != IDEAL
+        """Whether a whole step's `window` is `step_window` (whole dead steps, a lag or a rate limit)."""
         n = self.n_sub
         self._e_step = math.exp(-0.5 * (self.dt / n) / self.tau) if self.kind == LAG else 0.0
         """The lag's decay over half a sub-step of a whole step (the same expression as `window`'s)."""
@@ -80,7 +81,7 @@ class Actuator:
         self.history.clear()
         self.history.append((-(10**9), ValveCommand.constant(a0)))
         self._windows: dict[tuple[int, float], tuple[float, ...]] = {}
-        """`_step_window`'s answers by (step, opening at its start), kept while the command they read stays
+        """`step_window`'s answers by (step, opening at its start), kept while the command they read stays
         the one acting (pushes in step order cannot change it)."""
         self._last_push = -(10**9)
         self.area = a0
@@ -119,8 +120,8 @@ class Actuator:
                n_sub: int | None = None) -> tuple[float, ...]:
         """Actual openings from `area` over [step + start, step + start + length] (in steps), at the half
         sub-steps (2 n + 1 samples, the plant's target times); the last one is the opening at the end."""
-        if start == 0.0 and length == 1.0 and n_sub is None and self.step_windows:
-            return self._step_window(area, step)
+        if start == 0.0 and length == 1.0 and n_sub is None and self.whole_windows:
+            return self.step_window(area, step)
         n = self.n_sub if n_sub is None else n_sub
         h = length * self.dt / n
         half = 0.5 * h
@@ -154,7 +155,7 @@ class Actuator:
                 out.append(a)
         return tuple(out)
 
-    def _step_window(self, area: float, step: int) -> tuple[float, ...]:
+    def step_window(self, area: float, step: int) -> tuple[float, ...]:
         """`window` over a whole step with whole dead steps, for a lag or a rate limit: one command covers
         the step, and only its values at the sub-step middles are needed (a lag's in `_kernel.lag_window_k`)."""
         key = (step, area)
@@ -162,7 +163,7 @@ class Actuator:
         if hit is not None:  # the dead-time prediction asked for it a step ago
             return hit
         lo, hi = self.lo, self.hi
-        k = step - self._d
+        k = step - self.dead_int
         src = self.history[0][1]
         for k_step, c in reversed(self.history):  # _command_at
             if k_step <= k:
@@ -213,7 +214,7 @@ class Actuator:
 
     def advance(self, step: int) -> tuple[float, ...]:
         """The actual opening over `step` (its command and the earlier ones pushed); moves `area` to its end."""
-        w = self._step_window(self.area, step) if self.step_windows else self.window(self.area, step)
+        w = self.step_window(self.area, step) if self.whole_windows else self.window(self.area, step)
         self.area = w[-1]
         return w
 

@@ -33,9 +33,10 @@ from ..physics.plant import SensorSample, ValveCommand
 from . import kernel as _kmod
 from ._kernel import AT_COMMAND
 from .base import ControllerConfig
-from .blocks import GasState, StepModel, _new
+from .blocks import GasState, StepModel
 from .kernel import kernel
 
+_new = tuple.__new__
 P_MAX = 1.0e8
 """Pressures above this (Pa) are garbage."""
 REFINE_STEPS = 20

@@ -30,7 +30,6 @@ from .blocks import (
     KINEMATICS,
     GasState,
     StepModel,
-    _new,
     extreme_area,
     gidp_linear_target,
     idp,
@@ -45,6 +44,8 @@ from .blocks import (
 from .blocks import Samples as _Samples
 from .estimation import StateEstimator
 from .registry import register
+
+_new = tuple.__new__
 
 TREND_SAMPLES = 5
 """Mass-blind: samples of the measured approach to the KOC level its trend is fitted over."""
@@ -189,10 +190,10 @@ class IPCController(ControllerFrame):
         dt = self.cfg.dt
         D = self.est.D if self.tuning.disturbance_trend else 0.0
         m = self.model
-        if act._whole:  # whole dead steps: the windows first, then the RK4 chain in one kernel call
-            win = act._step_window if act.step_windows else act.window
+        if act.dead_whole:  # whole dead steps: the windows first, then the RK4 chain in one kernel call
+            win = act.step_window if act.whole_windows else act.window
             wins = []
-            for j in range(act._d):
+            for j in range(act.dead_int):
                 w = win(area, step + j)
                 wins.append(w)
                 area = w[-1]
@@ -237,7 +238,7 @@ class IPCController(ControllerFrame):
             u = xp.u + wk * (x.u - xp.u)
             v = xp.v + wk * (x.v - xp.v)
             cfg = self.cfg
-            x = self.est._gas(u, v, (F - (p2 * cfg.A2 - p1 * cfg.A1)) / self.est.M, p1, p2, math.nan, math.nan, F)
+            x = self.est.gas_state(u, v, (F - (p2 * cfg.A2 - p1 * cfg.A1)) / self.est.M, p1, p2, F)
         self._xs = x
         self._xs_M = self.est.M
         return x
