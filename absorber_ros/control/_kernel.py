@@ -283,9 +283,9 @@ def area_k(mdot, p_up, T_up, p_dn, C):
     return mdot * math.sqrt(C[C_GR] * T_up) / (ps * p_up)
 
 
-def inverse_dynamics_k(C, M, xu, xv, xa, xp1, xp2, xm2, a0, c1, c2, v0, u0, out):
-    """`blocks.inverse_dynamics` for polynomial kinematics a0 + c1 τ + c2 τ² (Eqs. 48-53, 59-69): the
-    unclipped areas at the instants τ that `out` holds, written over them."""
+def idp_at_k(C, M, xu, xv, xa, xp1, xp2, xm2, a0, c1, c2, v0, u0, tau):
+    """`blocks.inverse_dynamics` at one instant τ for polynomial kinematics a0 + c1 τ + c2 τ² (Eqs. 48-53,
+    59-69): the unclipped area (NaN where the plan asks for a non-physical pressure)."""
     A1, A2, h01, h02, k, R = C[C_A1], C[C_A2], C[C_H01], C[C_H02], C[C_K], C[C_R]
     Fp_i = xp2 * A2 - xp1 * A1
     dF = M * xa + Fp_i
@@ -295,28 +295,38 @@ def inverse_dynamics_k(C, M, xu, xv, xa, xp1, xp2, xm2, a0, c1, c2, v0, u0, out)
     r = A2 / A1
     inv_k = 1.0 / k
     m2i, p2i = xm2, xp2
+    t2 = tau * tau
+    a = a0 + c1 * tau + c2 * t2
+    v = v0 + a0 * tau + 0.5 * c1 * t2 + c2 * t2 * tau / 3.0
+    u = u0 + v0 * tau + 0.5 * a0 * t2 + c1 * t2 * tau / 6.0 + c2 * t2 * t2 / 12.0
+    j = c1 + 2.0 * c2 * tau
+    Fp = Fp_i - M * (a - xa)
+    V1, V2 = A1 * (h01 + u), A2 * (h02 - u)
+    E = Ei + (k - 1.0) * (Kv - 0.5 * M * v * v + dF * (u - xu))
+    den = r * V1 + V2
+    p2 = (E + Fp * V1 / A1) / den
+    p1 = (p2 * A2 - Fp) / A1
+    if p2 <= 0.0 or p1 <= 0.0:
+        return math.nan
+    m2 = m2i * (p2 / p2i) ** inv_k * V2 / V2i
+    T2 = p2 * V2 / (m2 * R)
+    dp2 = (k * v * Fp - M * j * V1 / A1) / den
+    dm2 = m2 * (inv_k * dp2 / p2 - A2 * v / V2)
+    return area_k(-dm2, p2, T2, p1, C) if p2 > p1 else (0.0 if dm2 >= 0.0 else math.inf)
+
+
+def inverse_dynamics_k(C, M, xu, xv, xa, xp1, xp2, xm2, a0, c1, c2, v0, u0, out):
+    """`idp_at_k` at the instants `out` holds, written over them."""
     for i in range(len(out)):
-        tau = out[i]
-        t2 = tau * tau
-        a = a0 + c1 * tau + c2 * t2
-        v = v0 + a0 * tau + 0.5 * c1 * t2 + c2 * t2 * tau / 3.0
-        u = u0 + v0 * tau + 0.5 * a0 * t2 + c1 * t2 * tau / 6.0 + c2 * t2 * t2 / 12.0
-        j = c1 + 2.0 * c2 * tau
-        Fp = Fp_i - M * (a - xa)
-        V1, V2 = A1 * (h01 + u), A2 * (h02 - u)
-        E = Ei + (k - 1.0) * (Kv - 0.5 * M * v * v + dF * (u - xu))
-        den = r * V1 + V2
-        p2 = (E + Fp * V1 / A1) / den
-        p1 = (p2 * A2 - Fp) / A1
-        if p2 <= 0.0 or p1 <= 0.0:
-            out[i] = math.nan
-            continue
-        m2 = m2i * (p2 / p2i) ** inv_k * V2 / V2i
-        T2 = p2 * V2 / (m2 * R)
-        dp2 = (k * v * Fp - M * j * V1 / A1) / den
-        dm2 = m2 * (inv_k * dp2 / p2 - A2 * v / V2)
-        out[i] = area_k(-dm2, p2, T2, p1, C) if p2 > p1 else (0.0 if dm2 >= 0.0 else math.inf)
+        out[i] = idp_at_k(C, M, xu, xv, xa, xp1, xp2, xm2, a0, c1, c2, v0, u0, out[i])
     return out
+
+
+def inverse_dynamics3_k(C, M, xu, xv, xa, xp1, xp2, xm2, a0, c1, c2, v0, u0, t0, t1, t2):
+    """`idp_at_k` at three instants (start, middle, end of the step: assumed_kinematics), as a tuple."""
+    return (idp_at_k(C, M, xu, xv, xa, xp1, xp2, xm2, a0, c1, c2, v0, u0, t0),
+            idp_at_k(C, M, xu, xv, xa, xp1, xp2, xm2, a0, c1, c2, v0, u0, t1),
+            idp_at_k(C, M, xu, xv, xa, xp1, xp2, xm2, a0, c1, c2, v0, u0, t2))
 
 
 def delay_chain_k(C, M, u, v, a, p1, p2, m1, m2, dF, wins, dt, half):

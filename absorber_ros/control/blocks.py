@@ -322,6 +322,12 @@ def inverse_dynamics_poly(model: StepModel, x: GasState, poly: tuple[float, floa
     if len(taus) == 0:
         return []
     K = model.K
+    if len(taus) == 3:
+        try:
+            return list(K.inverse_dynamics3_k(model.C, model.M, x.u, x.v, x.a, x.p1, x.p2, x.m2, *poly, *taus))
+        except _kmod.RETYPE:
+            args = (x.u, x.v, x.a, x.p1, x.p2, x.m2, *poly, *taus)
+            return list(K.inverse_dynamics3_k(model.C, float(model.M), *map(float, args)))
     if K is _k:
         out = list(taus)
         K.inverse_dynamics_k(model.C, model.M, x.u, x.v, x.a, x.p1, x.p2, x.m2, *poly, out)
