@@ -301,3 +301,21 @@ def test_a_controller_deep_copies_and_pickles_with_its_kernel() -> None:
     a, _ = run_loop(s, twin, timed=False)
     b, _ = run_loop(s, ctrl, timed=False)
     assert np.array_equal(a.columns["cmd_end"], b.columns["cmd_end"], equal_nan=True)
+
+
+@pytest.mark.parametrize("copy", COPIES)
+def test_polynomial_inverse_dynamics_is_the_generic_loop_bit_for_bit(states, copy: str) -> None:
+    """IDP/GIDP for polynomial kinematics in the kernel (3 instants as a tuple, others over an array) equals
+    `inverse_dynamics`' own loop over the same kinematics given as a plain function."""
+    cfg, xs = states
+    m = model_with(cfg, copy)
+    for x in xs:
+        for kin in (blocks.linear_kinematics(x, -175.0, 5e-4), blocks.quadratic_kinematics(x, -175.0, 1e-4),
+                    blocks.polynomial_kinematics(x, 0.0)):
+            def plain(t: float, kin=kin):  # type: ignore[no-untyped-def]
+                return kin(t)
+
+            for taus in ((0.0, 5e-5, 1e-4), (0.0,), tuple(np.linspace(0.0, 1e-4, 11)), [0.0, 3e-5, 1e-4]):
+                got = blocks.inverse_dynamics(m, x, kin, taus)
+                want = blocks.inverse_dynamics(m, x, plain, taus)
+                np.testing.assert_array_equal(np.array(got, dtype=float), np.array(want, dtype=float))
