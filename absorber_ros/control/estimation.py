@@ -333,7 +333,7 @@ class StateEstimator:
                 self.v_onset = self.v - self.sum_a * dt
         if not (st.m1 > 0.0 and st.m2 > 0.0 and -cfg.h01 < st.u < cfg.h02):
             return Estimate(self.phase, None, f"estimated state not physical (u={st.u:.4g} m, m1={st.m1:.3g} kg)")
-        return Estimate("moving", self._bridge(st), "")
+        return _new(Estimate, ("moving", self._bridge(st), ""))
 
     # ------------------------------------------------------------------ mass identification (EPPC)
     def _identify_mass(self, am: float, Fp: float) -> None:
