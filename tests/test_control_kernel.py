@@ -179,14 +179,14 @@ def test_bounded_sodp_is_scipys_bounded_brent_step_for_step(states, copy: str) -
 @pytest.mark.parametrize("copy", COPIES)
 @pytest.mark.parametrize("model,dead,n_sub", [("lag", 0, 2), ("lag", 2, 2), ("lag", 1, 3), ("lag", 2, 1),
                                               ("rate", 2, 2), ("rate", 0, 3)])
-def test_whole_step_window_is_the_general_window(copy: str, model: str, dead: int, n_sub: int) -> None:
-    """`_step_window` (kernel for a lag, cached) gives the general path's openings under random commands."""
+def test_wholestep_window_is_the_general_window(copy: str, model: str, dead: int, n_sub: int) -> None:
+    """`step_window` (kernel for a lag, cached) gives the general path's openings under random commands."""
     s = scenario("default", **{"valve.actuator.model": model, "valve.actuator.time_constant": 4e-4,
                                "valve.actuator.rate_limit": 0.02, "valve.actuator.dead_time": dead * 1e-4})
     act = Actuator(s.valve.actuator, 1e-4, 0.0, 20e-6, n_sub)
     act._K = copy_of(copy)
     rng = np.random.default_rng(7)
-    assert act.step_windows
+    assert act.whole_windows
     for k in range(40):
         act.push(k, ValveCommand(tuple(float(a) for a in rng.uniform(-2e-6, 22e-6, size=int(rng.integers(1, 4)))), k))
         for j in range(dead + 1):  # the dead-time prediction's windows, then advance's (served from the cache)
@@ -301,3 +301,21 @@ def test_a_controller_deep_copies_and_pickles_with_its_kernel() -> None:
     a, _ = run_loop(s, twin, timed=False)
     b, _ = run_loop(s, ctrl, timed=False)
     assert np.array_equal(a.columns["cmd_end"], b.columns["cmd_end"], equal_nan=True)
+
+
+@pytest.mark.parametrize("copy", COPIES)
+def test_polynomial_inverse_dynamics_is_the_generic_loop_bit_for_bit(states, copy: str) -> None:
+    """IDP/GIDP for polynomial kinematics in the kernel (3 instants as a tuple, others over an array) equals
+    `inverse_dynamics`' own loop over the same kinematics given as a plain function."""
+    cfg, xs = states
+    m = model_with(cfg, copy)
+    for x in xs:
+        for kin in (blocks.linear_kinematics(x, -175.0, 5e-4), blocks.quadratic_kinematics(x, -175.0, 1e-4),
+                    blocks.polynomial_kinematics(x, 0.0)):
+            def plain(t: float, kin=kin):  # type: ignore[no-untyped-def]
+                return kin(t)
+
+            for taus in ((0.0, 5e-5, 1e-4), (0.0,), tuple(np.linspace(0.0, 1e-4, 11)), [0.0, 3e-5, 1e-4]):
+                got = blocks.inverse_dynamics(m, x, kin, taus)
+                want = blocks.inverse_dynamics(m, x, plain, taus)
+                np.testing.assert_array_equal(np.array(got, dtype=float), np.array(want, dtype=float))

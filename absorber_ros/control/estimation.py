@@ -33,9 +33,10 @@ from ..physics.plant import SensorSample, ValveCommand
 from . import kernel as _kmod
 from ._kernel import AT_COMMAND
 from .base import ControllerConfig
-from .blocks import GasState, StepModel, _new
+from .blocks import GasState, StepModel
 from .kernel import kernel
 
+_new = tuple.__new__
 P_MAX = 1.0e8
 """Pressures above this (Pa) are garbage."""
 REFINE_STEPS = 20
@@ -350,7 +351,7 @@ class StateEstimator:
                 self.v_onset = self.v - self.sum_a * dt
         if not (st.m1 > 0.0 and st.m2 > 0.0 and -cfg.h01 < st.u < cfg.h02):
             return Estimate(self.phase, None, f"estimated state not physical (u={st.u:.4g} m, m1={st.m1:.3g} kg)")
-        return Estimate("moving", self._bridge(st), "")
+        return _new(Estimate, ("moving", self._bridge(st), ""))
 
     # ------------------------------------------------------------------ mass identification (EPPC)
     def _identify_mass(self, am: float, Fp: float) -> None:
