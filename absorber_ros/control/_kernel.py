@@ -2,15 +2,15 @@
 
 Imported twice (see `control/kernel.py`): as plain Python, and as a numba-compiled copy in which
 every function is jitted; both run this code, operation for operation the same as the methods of
-`blocks.StepModel` they stand for. The valve law is the plant's (`physics/_kernel.flow_k`, the
-compiled copy's in the compiled copy). Arguments are floats, int flags and tuples of floats;
-`C` is the model's constants tuple (indices below). A state comes in as its fields and goes out
-as the 10-tuple of `blocks.GasState`.
+`blocks.StepModel` they stand for. The valve law and a command's opening are the plant's
+(`physics/_kernel`: `flow_k`, `area_k`, `command_at`; the compiled copy's in the compiled copy).
+Arguments are floats, int flags and tuples of floats; `C` is the model's constants tuple (indices
+below). A state comes in as its fields and goes out as the 10-tuple of `blocks.GasState`.
 """
 
 import math
 
-from ..physics._kernel import flow_k, psi_k
+from ..physics._kernel import area_k, command_at, flow_k
 
 C_A1, C_A2, C_H01, C_H02, C_K, C_R, C_GR, C_QCR, C_CPSI, C_E1, C_E2, C_PSIMAX = range(12)
 """Geometry, κ and R of the model; the valve law's gas constants (`physics.gas.GasConstants`)."""
@@ -21,16 +21,6 @@ NEGATIVE_DENSITY = "the predicted state is not physical (negative gas density in
 """Raised by both copies alike (plain Python would carry on with a complex power, NumPy-style code with NaN)."""
 SQRT_EPS = math.sqrt(2.2e-16)
 GOLDEN = 0.5 * (3.0 - math.sqrt(5.0))
-
-
-def command_at(p, s):
-    """`ValveCommand.at`: opening at fraction `s` of the step, samples joined linearly, s clamped."""
-    n = len(p)
-    if n == 1:
-        return p[0]
-    x = min(max(s, 0.0), 1.0) * (n - 1)
-    i = min(int(x), n - 2)
-    return p[i] + (p[i + 1] - p[i]) * (x - i)
 
 
 def samples_at(p, s):
@@ -275,17 +265,24 @@ def fminbound_k(C, M, u, v, a, p1, p2, m1, m2, dF, a_opt, dt, n, x1, x2, xatol, 
     return xf, num
 
 
-def area_k(mdot, p_up, T_up, p_dn, C):
-    """`physics.gas.area_for_flow` (Eq. 53): the valve area that passes `mdot` downstream."""
-    ps = psi_k(p_dn / p_up, C[C_QCR], C[C_CPSI], C[C_E1], C[C_E2], C[C_PSIMAX]) if p_up > 0.0 else 0.0
-    if ps <= 0.0:
-        return math.inf if mdot > 0.0 else 0.0
-    return mdot * math.sqrt(C[C_GR] * T_up) / (ps * p_up)
+def area_c(mdot, p_up, T_up, p_dn, C):
+    """`physics.gas.area_for_flow` (Eq. 53) with the model's gas constants `C`."""
+    return area_k(mdot, p_up, T_up, p_dn, C[C_GR], C[C_QCR], C[C_CPSI], C[C_E1], C[C_E2], C[C_PSIMAX])
 
 
 def idp_at_k(C, M, xu, xv, xa, xp1, xp2, xm2, a0, c1, c2, v0, u0, tau):
     """`blocks.inverse_dynamics` at one instant τ for polynomial kinematics a0 + c1 τ + c2 τ² (Eqs. 48-53,
     59-69): the unclipped area (NaN where the plan asks for a non-physical pressure)."""
+    t2 = tau * tau
+    a = a0 + c1 * tau + c2 * t2
+    v = v0 + a0 * tau + 0.5 * c1 * t2 + c2 * t2 * tau / 3.0
+    u = u0 + v0 * tau + 0.5 * a0 * t2 + c1 * t2 * tau / 6.0 + c2 * t2 * t2 / 12.0
+    return idp_kin_k(C, M, xu, xv, xa, xp1, xp2, xm2, a, v, u, c1 + 2.0 * c2 * tau)
+
+
+def idp_kin_k(C, M, xu, xv, xa, xp1, xp2, xm2, a, v, u, j):
+    """`blocks.inverse_dynamics` at one instant whose planned acceleration, velocity, displacement and
+    jerk are a, v, u, j (Eqs. 48-53, 59-69): the unclipped area (NaN for a non-physical pressure)."""
     A1, A2, h01, h02, k, R = C[C_A1], C[C_A2], C[C_H01], C[C_H02], C[C_K], C[C_R]
     Fp_i = xp2 * A2 - xp1 * A1
     dF = M * xa + Fp_i
@@ -295,11 +292,6 @@ def idp_at_k(C, M, xu, xv, xa, xp1, xp2, xm2, a0, c1, c2, v0, u0, tau):
     r = A2 / A1
     inv_k = 1.0 / k
     m2i, p2i = xm2, xp2
-    t2 = tau * tau
-    a = a0 + c1 * tau + c2 * t2
-    v = v0 + a0 * tau + 0.5 * c1 * t2 + c2 * t2 * tau / 3.0
-    u = u0 + v0 * tau + 0.5 * a0 * t2 + c1 * t2 * tau / 6.0 + c2 * t2 * t2 / 12.0
-    j = c1 + 2.0 * c2 * tau
     Fp = Fp_i - M * (a - xa)
     V1, V2 = A1 * (h01 + u), A2 * (h02 - u)
     E = Ei + (k - 1.0) * (Kv - 0.5 * M * v * v + dF * (u - xu))
@@ -312,7 +304,7 @@ def idp_at_k(C, M, xu, xv, xa, xp1, xp2, xm2, a0, c1, c2, v0, u0, tau):
     T2 = p2 * V2 / (m2 * R)
     dp2 = (k * v * Fp - M * j * V1 / A1) / den
     dm2 = m2 * (inv_k * dp2 / p2 - A2 * v / V2)
-    return area_k(-dm2, p2, T2, p1, C) if p2 > p1 else (0.0 if dm2 >= 0.0 else math.inf)
+    return area_c(-dm2, p2, T2, p1, C) if p2 > p1 else (0.0 if dm2 >= 0.0 else math.inf)
 
 
 def inverse_dynamics_k(C, M, xu, xv, xa, xp1, xp2, xm2, a0, c1, c2, v0, u0, out):

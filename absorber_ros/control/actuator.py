@@ -21,12 +21,12 @@ from ..physics.kernel import ACTUATORS
 from ..physics.plant import ValveCommand
 from . import _kernel
 from . import kernel as _kmod
-from .kernel import kernel
+from .kernel import KernelUser, kernel
 
 IDEAL, LAG, RATE = (int(ACTUATORS[k]) for k in ("ideal", "lag", "rate"))
 
 
-class Actuator:
+class Actuator(KernelUser):
     """Actual valve opening from the commands sent, for a controller with step `dt`.
 
     `n_sub` sub-steps per control step (the plant's `control.substeps`): a step's actual opening is
@@ -59,16 +59,6 @@ class Actuator:
         """A whole step's sub-step middles as fractions of the step."""
         self._K = kernel()
         self.reset()
-
-    def __getstate__(self) -> dict:
-        """Picklable (and deep-copyable): the kernel module is looked up again on the way back."""
-        d = self.__dict__.copy()
-        d.pop("_K", None)
-        return d
-
-    def __setstate__(self, d: dict) -> None:
-        self.__dict__.update(d)
-        self._K = kernel()
 
     @property
     def delay(self) -> float:

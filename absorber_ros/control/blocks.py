@@ -21,12 +21,12 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ..physics.gas import area_for_flow, orifice_flow
+from ..physics.gas import orifice_flow
 from ..physics.plant import ValveCommand
 from . import _kernel as _k
 from . import kernel as _kmod
 from .base import ControllerConfig
-from .kernel import kernel
+from .kernel import KernelUser, kernel
 
 
 class GasState(NamedTuple):
@@ -77,7 +77,7 @@ def identify(mass: float, a: float, p1: float, p2: float, A1: float, A2: float) 
     return mass * a + p2 * A2 - p1 * A1
 
 
-class StepModel:
+class StepModel(KernelUser):
     """One-step predictive model (Eqs. 39-44) from the state at `t_i` with ΔF frozen.
 
     States ``u, v, m2``: ``m1 = m - m2``; ``p2`` from the upstream isentropic relation
@@ -86,6 +86,8 @@ class StepModel:
     the valve flow from `physics.gas.orifice_flow` (the plant's law); ``M a = ΔF - F_pneu``.
     Call `begin(x)` once per step, then `algebraic`, `accel`, `rhs`, `integrate`.
     """
+
+    KERNEL_ATTR = "K"
 
     def __init__(self, cfg: ControllerConfig, mass: float | None = None) -> None:
         self.cfg = cfg
@@ -102,16 +104,6 @@ class StepModel:
         self.C: tuple[float, ...] | np.ndarray = C if self.K is _k else np.array(C)
         """The constants of `control/_kernel` (its C_* order): an array for the compiled copy (the quicker
         argument), a tuple of floats for the Python one."""
-
-    def __getstate__(self) -> dict:
-        """Picklable (and deep-copyable): the kernel module is looked up again on the way back."""
-        d = self.__dict__.copy()
-        d.pop("K", None)
-        return d
-
-    def __setstate__(self, d: dict) -> None:
-        self.__dict__.update(d)
-        self.K = kernel()
 
     def begin(self, x: GasState) -> None:
         """Freeze the step's reference state (energy, isentropic constant, ΔF)."""
@@ -284,35 +276,8 @@ def inverse_dynamics(model: StepModel, x: GasState, kin: Kinematics, taus: Seque
     poly = getattr(kin, "poly", None)
     if poly is not None:
         return inverse_dynamics_poly(model, x, poly, taus)
-    A1, A2, h01, h02, k, R, M = model.A1, model.A2, model.h01, model.h02, model.k, model.R, model.M
-    g = model.g
-    Fp_i = x.p2 * A2 - x.p1 * A1
-    dF = M * x.a + Fp_i
-    V1i, V2i = A1 * (h01 + x.u), A2 * (h02 - x.u)
-    Ei = x.p1 * V1i + x.p2 * V2i
-    Kv = 0.5 * M * x.v * x.v
-    r = A2 / A1
-    inv_k = 1.0 / k
-    m2i, p2i = x.m2, x.p2
-    out = []
-    xa, xu = x.a, x.u
-    for tau in taus:
-        a, v, u, j = kin(tau)
-        Fp = Fp_i - M * (a - xa)
-        V1, V2 = A1 * (h01 + u), A2 * (h02 - u)
-        E = Ei + (k - 1.0) * (Kv - 0.5 * M * v * v + dF * (u - xu))
-        den = r * V1 + V2
-        p2 = (E + Fp * V1 / A1) / den
-        p1 = (p2 * A2 - Fp) / A1
-        if p2 <= 0.0 or p1 <= 0.0:
-            out.append(math.nan)
-            continue
-        m2 = m2i * (p2 / p2i) ** inv_k * V2 / V2i
-        T2 = p2 * V2 / (m2 * R)
-        dp2 = (k * v * Fp - M * j * V1 / A1) / den
-        dm2 = m2 * (inv_k * dp2 / p2 - A2 * v / V2)
-        out.append(area_for_flow(-dm2, p2, T2, p1, g) if p2 > p1 else (0.0 if dm2 >= 0.0 else math.inf))
-    return out
+    K, C, M = model.K, model.C, model.M
+    return [K.idp_kin_k(C, M, x.u, x.v, x.a, x.p1, x.p2, x.m2, *kin(tau)) for tau in taus]
 
 
 def inverse_dynamics_poly(model: StepModel, x: GasState, poly: tuple[float, float, float, float, float],

@@ -34,7 +34,7 @@ from . import kernel as _kmod
 from ._kernel import AT_COMMAND
 from .base import ControllerConfig
 from .blocks import GasState, StepModel
-from .kernel import kernel
+from .kernel import KernelUser, kernel
 
 _new = tuple.__new__
 P_MAX = 1.0e8
@@ -72,7 +72,7 @@ class Estimate(NamedTuple):
     """Non-empty when the sample cannot be used (says why)."""
 
 
-class StateEstimator:
+class StateEstimator(KernelUser):
     """Kalman filter on the four states [u, v, ΔF, dΔF/dt] with the pressures as input; see the module docstring."""
 
     def __init__(self, cfg: ControllerConfig, model: StepModel | None = None,
@@ -115,16 +115,6 @@ class StateEstimator:
         self.iso_e = (k - 1.0) / k
         self._id_forget = math.exp(-self.dt / ID_WINDOW)
         self.reset()
-
-    def __getstate__(self) -> dict:
-        """Picklable (and deep-copyable): the kernel module is looked up again on the way back."""
-        d = self.__dict__.copy()
-        d.pop("_K", None)
-        return d
-
-    def __setstate__(self, d: dict) -> None:
-        self.__dict__.update(d)
-        self._K = kernel()
 
     def _set_noise(self, M: float) -> None:
         """The mass and the filter's mass-dependent noise terms."""

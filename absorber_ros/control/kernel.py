@@ -16,6 +16,8 @@ from ._kernel import AT_COMMAND, AT_GIVEN, AT_SAMPLES
 
 _FUNCS = tuple(n for n, f in vars(py).items() if inspect.isfunction(f) and f.__module__ == py.__name__)
 """Every function `_kernel` defines (its imports, the plant's valve law, are the plant kernel's own)."""
+PLANT_FUNCS = ("flow_k", "area_k", "command_at")
+"""What `_kernel` takes from the plant's kernel (the compiled copy takes the plant's compiled ones)."""
 _jit: ModuleType | None = None
 _tried = False
 RETYPE: tuple[type[Exception], ...] = ()
@@ -35,7 +37,7 @@ def _load_jit() -> ModuleType | None:
         return None
     from numba.core.errors import TypingError
 
-    _jit = _plant_kernel.compiled_twin(py, _FUNCS, {"flow_k": plant.flow_k, "psi_k": plant.psi_k})
+    _jit = _plant_kernel.compiled_twin(py, _FUNCS, {n: getattr(plant, n) for n in PLANT_FUNCS})
     RETYPE = (TypingError,)
     return _jit
 
@@ -82,6 +84,7 @@ def warm_up(K: ModuleType | None = None) -> float:
     K.fminbound_k(C, 5.0, u, v, -150.0, p1, p2, m1, m2, dF, -175.0, 1e-4, 4, 0.0, 2e-5, 1e-9, 500)
     K.inverse_dynamics_k(C, 5.0, u, v, -150.0, p1, p2, m2, -150.0, -1e5, 0.0, v, u, np.array([0.0, 5e-5, 1e-4]))
     K.inverse_dynamics3_k(C, 5.0, u, v, -150.0, p1, p2, m2, -150.0, -1e5, 0.0, v, u, 0.0, 5e-5, 1e-4)
+    K.idp_kin_k(C, 5.0, u, v, -150.0, p1, p2, m2, -150.0, v, u, -1e5)  # kinematics families other than polynomials
     P = (1e-10, 0.0, 0.0, 0.0, 1e-6, 0.0, 0.0, 10.0, 0.0, 1e6)
     K.kf_step_k(u, v, dF, 0.0, P, 1e-4, 5.0, 100.0, 120.0, 1e-18, 1e-10, 1.0, 1.0, True, u, 1e-10, True, 25.0, 4.0)
     K.kf_update_k(0, u, 1e-10, u, v, dF, 0.0, P)
@@ -92,6 +95,22 @@ def kernel() -> ModuleType:
     """The copy to run: compiled unless unavailable."""
     mod = _load_jit()
     return mod if mod is not None else py
+
+
+class KernelUser:
+    """Holds the kernel module in the attribute named `KERNEL_ATTR`; picklable and deep-copyable: the
+    module is left out and looked up again (`kernel()`) on the way back."""
+
+    KERNEL_ATTR = "_K"
+
+    def __getstate__(self) -> dict:
+        d = self.__dict__.copy()
+        d.pop(self.KERNEL_ATTR, None)
+        return d
+
+    def __setstate__(self, d: dict) -> None:
+        self.__dict__.update(d)
+        setattr(self, self.KERNEL_ATTR, kernel())
 
 
 def jit_status() -> str:

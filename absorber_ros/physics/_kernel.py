@@ -49,6 +49,25 @@ def flow_k(area, pa, Ta, pb, Tb, R, qcr, cpsi, e1, e2, psimax):
     return -area * psi_k(pa / pb, qcr, cpsi, e1, e2, psimax) * pb / math.sqrt(R * Tb), Tb
 
 
+def area_k(mdot, p_up, T_up, p_dn, R, qcr, cpsi, e1, e2, psimax):
+    """Valve area that passes `mdot` from the upstream to the downstream side (Eq. 53, Eq. 2 inverted)."""
+    ps = psi_k(p_dn / p_up, qcr, cpsi, e1, e2, psimax) if p_up > 0.0 else 0.0
+    if ps <= 0.0:
+        return math.inf if mdot > 0.0 else 0.0
+    return mdot * math.sqrt(R * T_up) / (ps * p_up)
+
+
+def command_at(p, s):
+    """A valve command's opening at fraction `s` of its step (`ValveCommand.at`): the samples `p`
+    equally spaced and joined linearly, `s` clamped to [0, 1]."""
+    n = len(p)
+    if n == 1:
+        return p[0]
+    x = min(max(s, 0.0), 1.0) * (n - 1)
+    i = min(int(x), n - 2)
+    return p[i] + (p[i + 1] - p[i]) * (x - i)
+
+
 def flow_p(area, pa, Ta, pb, Tb, P):
     return flow_k(area, pa, Ta, pb, Tb, P[P_R], P[P_QCR], P[P_CPSI], P[P_E1], P[P_E2], P[P_PSIMAX])
 

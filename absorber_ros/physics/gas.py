@@ -56,10 +56,7 @@ def orifice_flow(area: float, pa: float, Ta: float, pb: float, Tb: float, g: Gas
 
 def area_for_flow(mdot: float, p_up: float, T_up: float, p_dn: float, g: GasConstants) -> float:
     """Valve area that passes `mdot` from the upstream to the downstream side (Eq. 53)."""
-    ps = psi(p_dn / p_up, g) if p_up > 0.0 else 0.0
-    if ps <= 0.0:
-        return math.inf if mdot > 0.0 else 0.0
-    return mdot * math.sqrt(g.R * T_up) / (ps * p_up)
+    return _k.area_k(mdot, p_up, T_up, p_dn, g.R, g.q_cr, g.c_psi, g.e1, g.e2, g.psi_max)
 
 
 def quasi_steady_ratio(psi_needed: float, g: GasConstants) -> float:

@@ -20,6 +20,7 @@ import numpy as np
 
 from ..errors import CommandError
 from ..params import Scenario, SensorParams
+from . import _kernel
 from .kernel import FINE_RATIO, FINE_SPLIT
 from .model import X_M1, X_M2, X_T1, X_T2, X_U, X_V, Forces, FullModel
 
@@ -63,13 +64,7 @@ class ValveCommand:
 
     def at(self, s: float) -> float:
         """Opening at fraction `s` in [0, 1] of the step."""
-        p = self.profile
-        n = len(p)
-        if n == 1:
-            return p[0]
-        x = min(max(s, 0.0), 1.0) * (n - 1)
-        i = min(int(x), n - 2)
-        return p[i] + (p[i + 1] - p[i]) * (x - i)
+        return _kernel.command_at(self.profile, s)  # type: ignore[no-any-return]
 
     def clipped(self, lo: float, hi: float) -> ValveCommand:
         if lo <= min(self.profile) and max(self.profile) <= hi:
