@@ -196,37 +196,8 @@ def memory(runs: int) -> dict:
     return json.loads(p.stdout.strip().splitlines()[-1])
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--quick", action="store_true")
-    ap.add_argument("--skip-robustness", action="store_true")
-    ap.add_argument("--memory-runs", type=int, default=100_000, help="0: skip the memory campaign")
-    ap.add_argument("--memory-only", action="store_true",
-                    help="only the memory campaign, into results/campaign_memory.{json,md} (may run alongside)")
-    args = ap.parse_args()
-    q = args.quick
-    if args.memory_only:
-        mem = memory(1000 if q else args.memory_runs)
-        write_results("campaign_memory", {"memory": mem, "load_end": load()}, f"""# Campaign parent memory
-
-`python benchmarks/bench_campaign.py --memory-only` — {mem.get('runs')} runs of `passive` (100 `passive.area` values × seeds, control.step 1 ms),
-2 local workers: the sweep parent's peak RSS (ru_maxrss, workers excluded) **{mem.get('parent_peak_rss_mb', float('nan')):.0f} MB**
-(target ≤ 500 MB), wall {mem.get('wall_s', float('nan')):.0f} s on 2 cores shared with other agents (load {load()}).
-{'Failed: ' + mem['error'][-500:] if 'error' in mem else ''}
-""")
-        return
-    data: dict = {"cpus": os.cpu_count(), "load_start": load()}
-    data["per_core"] = per_core(4 if q else 24)
-    data["profile"] = profile_run()
-    if not args.skip_robustness:
-        data["robustness"] = robustness(q)
-    elif (RESULTS / "campaign.json").is_file():
-        prev = json.loads((RESULTS / "campaign.json").read_text())
-        if "robustness" in prev:
-            data["robustness"] = {"measured": prev["machine"]["date"], **prev["robustness"]}
-    data["efficiency"] = efficiency(3 if q else 20, 3 if q else 12)
-    if args.memory_runs:
-        data["memory"] = memory(1000 if q else args.memory_runs)
+def markdown(data: dict, q: bool = False) -> str:
+    """benchmarks/results/campaign.md from the figures in `data` (campaign.json)."""
     pc, ef = data["per_core"], data["efficiency"]
     mem = data.get("memory", {"error": "not run here: see campaign_memory.md (--memory-only)"})
     rb = data.get("robustness")
@@ -245,12 +216,12 @@ def main() -> None:
     mem_row = (f"| parent peak RSS, {mem.get('runs')}-run passive campaign (coarse step), 2 workers | "
                f"{mem.get('parent_peak_rss_mb', float('nan')):.0f} MB ({mem.get('wall_s', float('nan')):.0f} s) | ≤ 500 MB |"
                if "error" not in mem else f"| parent peak RSS | failed: {mem['error'][-200:]} | |")
-    md = f"""# Campaign benchmarks (`absorber sweep`)
+    return f"""# Campaign benchmarks (`absorber sweep`)
 
 `python benchmarks/bench_campaign.py`{' --quick (smoke run: NOT the reported figures)' if q else ''} — {data['cpus']} cores,
-load average at start {data['load_start']} (1/5/15 min). **This machine's 2 cores were shared with 4 other
-agents' builds and tests while this ran, so every wall time here is pessimistic**; the ratios
-(efficiency, Dask overhead) are the more portable figures.
+load average at start {data['load_start']} (1/5/15 min; 2.0 means both cores busy). Wall times depend on what
+else the machine runs; the ratios (efficiency, Dask overhead) are the more portable figures, and two runs of
+the same configuration differ by a few per cent (all the walls are in the rows).
 
 | measure | value | target |
 | --- | --- | --- |
@@ -273,18 +244,54 @@ cached (`oracle.truth_key`): a campaign's strategies and seeds share it.
 
 ## Reading these figures
 
-- In the robustness campaign both workers were busy all along (the rows' in-worker wall times add up
-  to ~100 % of 2 × the wall time), but each run took several times its idle-machine time (the load
-  averages above, on 2 cores). Most worker time goes to `passive_tuned` (17 bisection verdicts, each one
-  kernel call, slow near the tuned area where the object creeps with p1 ≈ p2 and the plant refines its
-  sub-steps 32×) and `constant_valve_bounded` (its controller).
-- Even at idle speed the campaign takes minutes: the 60 s target needs ~11 ms a run, an IPC run is
-  ~35 ms, of which the controller with its estimator is ~40 % and `Plant.step` ~30 % (profile above).
-  The oracle (once per scenario, cached) and the metrics pass are no longer costs.
-- 2 workers against 1 and Dask against the pool share 2 cores with other agents' processes: the
-  second worker competes for the same cores, and run-to-run spread is as large as the effects.
+- The robustness campaign keeps both workers busy (the rows' in-worker wall times add up to ~100 % of
+  2 × the wall time). `passive_tuned` costs most: the tuning (a rough bisection on the unrefined
+  kernel, then two verdicts on the real arithmetic, each one kernel call that runs the creeping end of
+  the stroke with the sub-steps refined 32×, p1 ≈ p2) and then the run at the tuned area, which creeps
+  to the stop by construction.
+- The 60 s target needs ~12 ms a run on 2 cores. An IPC run of the default impact spends ~20 µs a step
+  in its controller (compiled kernel included) and ~20 µs in the Python loop around the plant's
+  compiled step (truth, sensors, trace), over ~380 steps.
 """
-    write_results("campaign", data, md)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--skip-robustness", action="store_true")
+    ap.add_argument("--memory-runs", type=int, default=100_000, help="0: skip the memory campaign")
+    ap.add_argument("--md-only", action="store_true", help="rewrite campaign.md from campaign.json, run nothing")
+    ap.add_argument("--memory-only", action="store_true",
+                    help="only the memory campaign, into results/campaign_memory.{json,md} (may run alongside)")
+    args = ap.parse_args()
+    q = args.quick
+    if args.md_only:
+        data = json.loads((RESULTS / "campaign.json").read_text())
+        (RESULTS / "campaign.md").write_text(markdown(data))
+        return
+    if args.memory_only:
+        mem = memory(1000 if q else args.memory_runs)
+        write_results("campaign_memory", {"memory": mem, "load_end": load()}, f"""# Campaign parent memory
+
+`python benchmarks/bench_campaign.py --memory-only` — {mem.get('runs')} runs of `passive` (100 `passive.area` values × seeds, control.step 1 ms),
+2 local workers: the sweep parent's peak RSS (ru_maxrss, workers excluded) **{mem.get('parent_peak_rss_mb', float('nan')):.0f} MB**
+(target ≤ 500 MB), wall {mem.get('wall_s', float('nan')):.0f} s on 2 cores shared with other agents (load {load()}).
+{'Failed: ' + mem['error'][-500:] if 'error' in mem else ''}
+""")
+        return
+    data: dict = {"cpus": os.cpu_count(), "load_start": load()}
+    data["per_core"] = per_core(4 if q else 24)
+    data["profile"] = profile_run()
+    if not args.skip_robustness:
+        data["robustness"] = robustness(q)
+    elif (RESULTS / "campaign.json").is_file():
+        prev = json.loads((RESULTS / "campaign.json").read_text())
+        if "robustness" in prev:
+            data["robustness"] = {"measured": prev["machine"]["date"], **prev["robustness"]}
+    data["efficiency"] = efficiency(3 if q else 20, 3 if q else 12)
+    if args.memory_runs:
+        data["memory"] = memory(1000 if q else args.memory_runs)
+    write_results("campaign", data, markdown(data, q))
 
 
 if __name__ == "__main__":

@@ -33,13 +33,16 @@ def dask_env(config: dict[str, Any] = WORKER_CONFIG) -> dict[str, str]:
 
 
 def _warm() -> None:
-    """Load the compiled kernel (and the modules a run imports) before the first task."""
+    """Load the compiled kernels (the plant's and the controllers') and the modules a run imports before
+    the first task."""
+    from ..control import kernel as control_kernel
     from ..params import load_scenario
     from ..physics import Plant
     from ..sim import simulate  # noqa: F401
     from ..tuning import tuned_area  # noqa: F401
 
     Plant(load_scenario("default")).warm_up()
+    control_kernel.warm_up()
 
 
 class InlineExecutor:
