@@ -139,7 +139,7 @@ def robustness(quick: bool) -> dict:
             "out": str(out_dir / "out"), "figure": str(png.relative_to(ROOT))}
 
 
-def efficiency(nm: int, nv: int, repeat: int = 2) -> dict:
+def efficiency(nm: int, nv: int, repeat: int = 3) -> dict:
     """1 worker, 2 workers, Dask LocalCluster (2 x 1 thread) on the same runs, alternated `repeat`
     times; each figure is the least disturbed (smallest) wall time, pool/cluster start included
     for the local pool (it is part of a sweep), excluded for Dask (a cluster is started once). The
