@@ -159,12 +159,10 @@ class ImpactRun:
             raise RuntimeError("ImpactRun.step before start or after the stop")
         k = self.k
         self.store.add(res.truth, res.sample, command)
-        prof, lo, hi = command.profile, self.lo, self.hi
-        if min(prof) < lo or max(prof) > hi:
-            if min(prof) < lo - self._tol or max(prof) > hi + self._tol:
-                self.clamped += 1
-            command = command.clipped(lo, hi)
-        nxt = self.plant.step(res.state, command, self.rng)
+        prof = command.profile
+        if min(prof) < self.lo - self._tol or max(prof) > self.hi + self._tol:
+            self.clamped += 1
+        nxt = self.plant.step(res.state, command.clipped(self.lo, self.hi), self.rng)
         tr = nxt.truth
         r = self.rule
         if self.stop_at is None and tr.t > r.impact_time and tr.v <= r.v_stop:

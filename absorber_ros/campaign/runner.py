@@ -55,8 +55,7 @@ def run_campaign(spec: CampaignSpec, out: str | Path, *, workers: int | None = N
     done = store.done_hashes() if resume else set()
     progress = Progress(n, len(done), quiet=quiet)
     try:
-        size = spec.batch if spec.batch is not None else max(spec.batch_size, executor.min_batch)
-        for rows in executor.map(spec.base_data, batches(task_runs(spec), size, done)):
+        for rows in executor.map(spec.base_data, batches(task_runs(spec), spec.batch_size(executor.min_batch), done)):
             store.append(rows)
             progress.update(rows)
     finally:

@@ -113,11 +113,12 @@ class CampaignSpec:
     def n_runs(self) -> int:
         return self.n_points * len(self.strategies) * (len(self.seeds) if self.seeds is not None else 1)
 
-    @property
-    def batch_size(self) -> int:
+    def batch_size(self, minimum: int = 1) -> int:
+        """Runs per task: the spec's `batch:`, else one scenario point's runs (at most 32, at least `minimum`,
+        the executor's own floor)."""
         if self.batch is not None:
             return self.batch
-        return max(1, min(32, len(self.strategies) * (len(self.seeds) if self.seeds is not None else 1)))
+        return max(minimum, min(32, len(self.strategies) * (len(self.seeds) if self.seeds is not None else 1)))
 
     def runs(self) -> Iterator[Run]:
         """All runs, lazily, in campaign order."""

@@ -328,14 +328,15 @@ class Plant:
         )
 
     def _finish(self, st: PlantState, rng: np.random.Generator, x_arr: np.ndarray | None = None) -> StepResult:
-        """`st` (built with the previous step's sensor state) completed by its sensors; its truth and sample."""
+        """`st` (carrying the previous step's sensor state) with its sensors updated; its truth and sample."""
         truth = self.truth(st, x_arr)
         vals: tuple[float, ...] = (truth.p1, truth.p2, truth.T1, truth.T2, truth.a, truth.u)
         if self.ideal:
             sensor, measured = SensorState(vals, (vals,)), vals
         else:
             sensor, measured = self._measure(st.sensor, vals, rng)
-        object.__setattr__(st, "sensor", sensor)  # st has not left this method yet: one construction, not two
+        st = _state(st.t, st.step, st.x, st.mass, st.area, st.impacted, st.second_done, st.bottomed, st.history,
+                    sensor)
         return StepResult(st, _sample(st.t, st.step, *measured), truth)
 
     def _measure(self, ss: SensorState, vals: tuple[float, ...],
