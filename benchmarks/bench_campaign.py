@@ -266,6 +266,8 @@ def main() -> None:
     args = ap.parse_args()
     q = args.quick
     if args.md_only:
+        if not (RESULTS / "campaign.json").is_file():
+            sys.exit(f"--md-only: {RESULTS / 'campaign.json'} does not exist; run the benchmark first")
         data = json.loads((RESULTS / "campaign.json").read_text())
         (RESULTS / "campaign.md").write_text(markdown(data))
         return
