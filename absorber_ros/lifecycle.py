@@ -21,7 +21,7 @@ from .control import STAGES, StepCommand
 from .metrics import STOP_VELOCITY_FRACTION, MetricsContext, compute_metrics, koc_acceleration
 from .oracle import OracleResult, feasible_optimum
 from .params import Scenario
-from .physics.plant import Plant, SensorSample, StepResult, Truth, ValveCommand
+from .physics.plant import Plant, SensorSample, Stepper, StepResult, Truth, ValveCommand
 from .summary import Faults, RunInfo, RunSummary, Stats, Timing
 from .trace import CONTROL_COLUMNS, SAMPLE_COLUMNS, TRUTH_COLUMNS, Trace
 
@@ -29,9 +29,12 @@ CLAMP_TOLERANCE = 1e-9
 """A command counts as clamped when it leaves [area_min, area_max] by more than this share of the span."""
 
 
+_STAGE_INDEX: dict[str, float] = {stage: float(i) for i, stage in enumerate(STAGES)}
+
+
 def stage_index(stage: str) -> float:
     """The stage's index in `STAGES` as the trace stores it; NaN for none (a held or safe command)."""
-    return float(STAGES.index(stage)) if stage in STAGES else math.nan
+    return _STAGE_INDEX.get(stage, math.nan)
 
 
 class TraceStore:
@@ -175,6 +178,65 @@ class ImpactRun:
     def annotate(self, k: int, out: StepCommand, compute_us: float) -> None:
         self.store.annotate(k, out.a_opt, out.dF, out.a_pred, stage_index(out.stage), compute_us)
 
+    def drive(self, controller_step: Callable[[SensorSample], StepCommand], timed: bool = True) -> None:
+        """Run to the stop rule in-process, the controller answering every sample as received over ROS 2
+        (`topics.as_received`); `timed`: file each call's wall time, else the controller's own `compute_s`.
+
+        The same steps as `step` + `annotate` per sample (tested bit for bit); after the impact on the plant's
+        `Stepper`, filing whole rows, without the per-step state, truth and result objects."""
+        from .topics import as_received, received
+
+        res = self.res
+        if res is None or self.done:
+            raise RuntimeError("ImpactRun.drive before start or after the stop")
+        clock = time.perf_counter_ns
+        while not self.done and not res.state.impacted:
+            t0 = clock()
+            out = controller_step(as_received(res.sample))
+            us = (clock() - t0) * 1e-3 if timed else out.compute_s * 1e6
+            k = self.k
+            res = self.step(out.command)
+            self.annotate(k, out, us)
+        if self.done:
+            return
+        tr, sa = res.truth, res.sample
+        row = [tr.t, tr.u, tr.v, tr.a, tr.p1, tr.p2, tr.T1, tr.T2, tr.m1, tr.m2, tr.area, tr.F_pneu, tr.F_dist,
+               tr.F_ext, tr.F_abs]
+        m: tuple[float, ...] = (sa.p1, sa.p2, sa.T1, sa.T2, sa.a, sa.u)
+        t, k = sa.t, self.k
+        stepper = Stepper(self.plant, res.state, self.rng)
+        rows, extend = self.store.rows, self.store.rows.extend
+        lo, hi, lo_t, hi_t = self.lo, self.hi, self.lo - self._tol, self.hi + self._tol
+        r = self.rule
+        it, v_stop, n_post, n_max = r.impact_time, r.v_stop, r.n_post, r.n_max
+        stop_at, clamped, n = self.stop_at, self.clamped, self.store.n
+        stages = _STAGE_INDEX
+        nan = math.nan
+        while True:
+            t0 = clock()
+            out = controller_step(received(t, k, *m))
+            us = (clock() - t0) * 1e-3 if timed else out.compute_s * 1e6
+            cmd = out.command
+            prof = cmd.profile
+            extend(row)
+            extend(m)
+            extend((out.a_opt, out.dF, out.a_pred, stages.get(out.stage, nan), prof[0], prof[-1], us))
+            n += 1
+            if min(prof) < lo_t or max(prof) > hi_t:
+                clamped += 1
+            row = stepper.advance(cmd.clipped(lo, hi))
+            m = stepper.measured
+            t = row[0]
+            if stop_at is None and t > it and row[2] <= v_stop:
+                stop_at = k
+            if (stop_at is not None and k - stop_at >= n_post) or k + 1 >= n_max:
+                break
+            k += 1
+            del row[15:]
+        self.store.n, self.stop_at, self.clamped, self.k, self.done = n, stop_at, clamped, k + 1, True
+        self.res = stepper.result()
+        assert len(rows) == n * TraceStore.NCOL
+
     def trace(self, final: bool = False) -> Trace:
         """The trace so far, closed by the current state (its truth, no command); `final` hands the rows over
         (the store is emptied: what `finish` does)."""
@@ -201,16 +263,7 @@ class ImpactRun:
 def run_closed_loop(s: Scenario, controller_step: Callable[[SensorSample], StepCommand],
                     timed: bool = True) -> ImpactRun:
     """The in-process loop: the controller sees each sample through the ROS boundary's unit round trip."""
-    from .topics import as_received
-
     run = ImpactRun(s)
-    res = run.start()
-    clock = time.perf_counter_ns
-    while not run.done:
-        t0 = clock()
-        out = controller_step(as_received(res.sample))
-        us = (clock() - t0) * 1e-3 if timed else out.compute_s * 1e6
-        k = run.k
-        res = run.step(out.command)
-        run.annotate(k, out, us)
+    run.start()
+    run.drive(controller_step, timed)
     return run

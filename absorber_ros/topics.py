@@ -10,7 +10,7 @@ from __future__ import annotations
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, replace
 
-from .physics.plant import SensorSample
+from .physics.plant import SensorSample, new_sample
 
 
 @dataclass(frozen=True)
@@ -159,5 +159,10 @@ def as_received(sample: SensorSample) -> SensorSample:
     The in-process loop feeds its controller through this too, so a controller gets bit-identical
     inputs in-process and over ROS 2 (the K -> °C -> K round trip may change the last bit).
     """
-    return SensorSample(sample.t, sample.step, sample.p1, sample.p2, celsius_to_kelvin(kelvin_to_celsius(sample.T1)),
-                        celsius_to_kelvin(kelvin_to_celsius(sample.T2)), sample.a, sample.u)
+    return received(sample.t, sample.step, sample.p1, sample.p2, sample.T1, sample.T2, sample.a, sample.u)
+
+
+def received(t: float, step: int, p1: float, p2: float, T1: float, T2: float, a: float, u: float) -> SensorSample:
+    """`as_received` of the sample with these values (the in-process loop's way, one object per step)."""
+    return new_sample(t, step, p1, p2, celsius_to_kelvin(kelvin_to_celsius(T1)),
+                      celsius_to_kelvin(kelvin_to_celsius(T2)), a, u)

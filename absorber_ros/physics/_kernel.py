@@ -228,6 +228,53 @@ def step_k(t0, x, area, targets, n_sub, h, mass, second_pending, P, law):
     return x, area, mass, second_pending, bottomed
 
 
+N_ADVANCE = 19
+"""Length of `advance_k`'s output: the trace's 15 truth columns (`trace.TRUTH_COLUMNS`: t, u, v, a, p1, p2, T1,
+T2, m1, m2, Av, F_pneu, F_dist, F_ext, F_abs), then F_stop, the mass, second impact pending, end stop hit."""
+
+
+def advance_k(k, dt, impact_time, x, area, prof, targets, n_sub, h, mass, second_pending, lo, hi, P, law, out):
+    """Control step `k` after the impact as `Plant.step` takes it, in one call: the targets from the command
+    samples `prof` (no dead time: each half sub-step's opening, clamped to [lo, hi]; with an empty `prof`
+    `targets` is used as given), `step_k` (the new state written into `x`), then the truth at the step's end
+    into `out` (layout: `N_ADVANCE`)."""
+    n = 2 * n_sub + 1
+    if prof.shape[0] == 1:
+        a = min(max(prof[0], lo), hi)
+        for j in range(n):
+            targets[j] = a
+    elif prof.shape[0] > 1:
+        t0, half = k * dt, 0.5 * h
+        for j in range(n):
+            targets[j] = min(max(command_at(prof, (t0 + j * half - k * dt) / dt), lo), hi)
+    xn, area, mass, pending, hit = step_k(k * dt - impact_time, x, area, targets, n_sub, h, mass, second_pending,
+                                          P, law)
+    x[:] = xn
+    t1 = (k + 1) * dt
+    t = t1 - impact_time
+    leak = P[P_HASLEAK] > 0.0 and t >= P[P_LEAKT]
+    F_pneu, F_dist, F_ext, F_stop, p1, p2, a = forces_k(t, x, area, mass, leak, P, law)
+    out[0] = t1
+    out[1] = x[0]
+    out[2] = x[1]
+    out[3] = a
+    out[4] = p1
+    out[5] = p2
+    out[6] = x[4]
+    out[7] = x[5]
+    out[8] = x[2]
+    out[9] = x[3]
+    out[10] = area
+    out[11] = F_pneu
+    out[12] = F_dist
+    out[13] = F_ext
+    out[14] = F_pneu + F_dist + F_stop
+    out[15] = F_stop
+    out[16] = mass
+    out[17] = 1.0 if pending else 0.0
+    out[18] = 1.0 if hit else 0.0
+
+
 def run_schedule_k(x, area, schedule, n_sub, h, mass, t_first, dt, P, law, out):
     """Integrate a whole open-loop run from the impact: `schedule[k]` is the constant commanded
     area of step k (no dead time). Writes (u, v, a, p1, p2, T1, T2, area, F_abs, F_ext) at the end

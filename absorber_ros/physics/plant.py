@@ -166,7 +166,11 @@ def _fast(cls: type[_T]) -> Callable[..., _T]:
     return make
 
 
-_truth, _state, _sample = _fast(Truth), _fast(PlantState), _fast(SensorSample)
+_truth, _state = _fast(Truth), _fast(PlantState)
+new_sample = _fast(SensorSample)
+"""`SensorSample(...)` without the frozen dataclass's per-field `__init__` (the loops' per-step sample)."""
+_sensor_state, _result = _fast(SensorState), _fast(StepResult)
+_NO_PROFILE = np.empty(0)
 
 
 class Plant:
@@ -186,6 +190,8 @@ class Plant:
         act = scenario.valve.actuator
         self.dead_steps = act.dead_time / c.step
         self.lo, self.hi = scenario.valve.area_min, scenario.valve.area_max
+        self._out = np.empty(_kernel.N_ADVANCE)
+        self._targets_buf = np.empty(2 * self.n_sub + 1)
         sp = scenario.sensors
         self.sensor_params: tuple[SensorParams, ...] = (
             sp.pressure, sp.pressure, sp.temperature, sp.temperature, sp.acceleration, sp.displacement,
@@ -242,6 +248,10 @@ class Plant:
 
         At rest (before the impact) nothing moves and the valve settles at its commanded opening.
         """
+        if st.impacted:
+            stepper = Stepper(self, st, rng)
+            stepper.advance(command)
+            return stepper.result()
         if not isinstance(command, ValveCommand):
             raise CommandError(f"`command` must be a ValveCommand, got {type(command).__name__}")
         k = st.step
@@ -249,20 +259,12 @@ class Plant:
         if self.dead_steps > 0.0:
             history = (*history[-(int(math.ceil(self.dead_steps)) + 2):], (k, command))
         targets = self._targets(k, history, command)
-        t1 = (k + 1) * self.dt
-        if not st.impacted:
-            impacted = k + 1 >= self.impact_step
-            x = st.x
-            if impacted:
-                x = self._impact_state(x)
-            return self._finish(_state(t1, k + 1, x, st.mass, float(targets[-1]), impacted, st.second_done,
-                                       st.bottomed, history, st.sensor), rng)
-        second = self.s.impact.second is not None
-        x, area, mass, pending, hit = self.K.step_k(k * self.dt - self.impact_time, np.array(st.x), st.area, targets,
-                                                     self.n_sub, self.h, st.mass, second and not st.second_done,
-                                                     self.P, self.model.custom)
-        return self._finish(_state(t1, k + 1, tuple(x.tolist()), float(mass), float(area), True,
-                                   second and not pending, st.bottomed or bool(hit), history, st.sensor), rng, x)
+        impacted = k + 1 >= self.impact_step
+        x = st.x
+        if impacted:
+            x = self._impact_state(x)
+        return self._finish(_state((k + 1) * self.dt, k + 1, x, st.mass, float(targets[-1]), impacted, st.second_done,
+                                   st.bottomed, history, st.sensor), rng)
 
     def _targets(self, k: int, history: tuple[tuple[int, ValveCommand], ...], cmd: ValveCommand) -> np.ndarray:
         """The commanded area at every half sub-step of step `k` (dead time and limits applied)."""
@@ -312,12 +314,11 @@ class Plant:
         lk = self.s.leakage
         return (lk.area_between > 0.0 or lk.area_atmosphere > 0.0) and t - self.impact_time >= lk.time
 
-    def truth(self, st: PlantState, x_arr: np.ndarray | None = None) -> Truth:
-        """The true state of `st`; `x_arr` is `st.x` as an array when the caller has it already."""
+    def truth(self, st: PlantState) -> Truth:
+        """The true state of `st` (`step` builds it from the kernel's output on the same arithmetic)."""
         x = st.x
         if st.impacted:
-            fr = self.model.forces(st.t - self.impact_time, x if x_arr is None else x_arr, st.area, st.mass,
-                                   self._leak(st.t))
+            fr = self.model.forces(st.t - self.impact_time, x, st.area, st.mass, self._leak(st.t))
         else:
             p1, p2 = self.model.pressures(x)
             fr = Forces(p2 * self.model.A2 - p1 * self.model.A1, 0.0, 0.0, 0.0, p1, p2, 0.0)
@@ -327,17 +328,19 @@ class Plant:
             st.impacted, st.bottomed, x,
         )
 
-    def _finish(self, st: PlantState, rng: np.random.Generator, x_arr: np.ndarray | None = None) -> StepResult:
-        """`st` (carrying the previous step's sensor state) with its sensors updated; its truth and sample."""
-        truth = self.truth(st, x_arr)
+    def _finish(self, st: PlantState, rng: np.random.Generator, truth: Truth | None = None) -> StepResult:
+        """`st` (carrying the previous step's sensor state) with its sensors updated; its truth (`truth`
+        when the caller has it already) and sample."""
+        if truth is None:
+            truth = self.truth(st)
         vals: tuple[float, ...] = (truth.p1, truth.p2, truth.T1, truth.T2, truth.a, truth.u)
         if self.ideal:
-            sensor, measured = SensorState(vals, (vals,)), vals
+            sensor, measured = _sensor_state(vals, (vals,)), vals
         else:
             sensor, measured = self._measure(st.sensor, vals, rng)
         st = _state(st.t, st.step, st.x, st.mass, st.area, st.impacted, st.second_done, st.bottomed, st.history,
                     sensor)
-        return StepResult(st, _sample(st.t, st.step, *measured), truth)
+        return _result(st, new_sample(st.t, st.step, *measured), truth)
 
     def _measure(self, ss: SensorState, vals: tuple[float, ...],
                  rng: np.random.Generator) -> tuple[SensorState, tuple[float, ...]]:
@@ -363,3 +366,56 @@ class Plant:
                 y = math.nan
             out.append(y)
         return SensorState(lag, buf), tuple(out)
+
+
+class Stepper:
+    """`Plant.step` after the impact on one mutable state: the in-process loop's way (no per-step state, truth
+    or result objects). `advance` takes step `k`'s command and returns `advance_k`'s output (the truth row at
+    the step's end); `measured` is that instant's sensor values; `result` builds the `StepResult` of now."""
+
+    def __init__(self, plant: Plant, st: PlantState, rng: np.random.Generator) -> None:
+        if not st.impacted:
+            raise ValueError("Stepper starts after the impact")
+        self.plant, self.rng = plant, rng
+        self.k, self.x, self.area, self.mass = st.step, np.array(st.x), st.area, st.mass
+        self.second = plant.s.impact.second is not None
+        self.pending = self.second and not st.second_done
+        self.bottomed, self.history, self.sensor = st.bottomed, st.history, st.sensor
+        self.out: list[float] = []
+        self.measured: tuple[float, ...] = ()
+
+    def advance(self, command: ValveCommand) -> list[float]:
+        """Step `k` under `command` (already within the valve's range: `Plant.step` takes it as given)."""
+        if not isinstance(command, ValveCommand):
+            raise CommandError(f"`command` must be a ValveCommand, got {type(command).__name__}")
+        p, k = self.plant, self.k
+        if p.dead_steps > 0.0:
+            self.history = (*self.history[-(int(math.ceil(p.dead_steps)) + 2):], (k, command))
+            prof, targets = _NO_PROFILE, p._targets(k, self.history, command)
+        else:
+            prof, targets = np.array(command.profile), p._targets_buf
+        buf = p._out
+        p.K.advance_k(k, p.dt, p.impact_time, self.x, self.area, prof, targets, p.n_sub, p.h, self.mass, self.pending,
+                      p.lo, p.hi, p.P, p.model.custom, buf)
+        out = buf.tolist()
+        self.out, self.k, self.area, self.mass, self.pending = out, k + 1, out[10], out[16], out[17] > 0.0
+        if out[18] > 0.0:
+            self.bottomed = True
+        vals = (out[4], out[5], out[6], out[7], out[3], out[1])
+        if p.ideal:
+            self.measured = vals
+        else:
+            self.sensor, self.measured = p._measure(self.sensor, vals, self.rng)
+        return out
+
+    def result(self) -> StepResult:
+        """The state, sample and truth after the last `advance` (what `Plant.step` returns)."""
+        out, k = self.out, self.k
+        x = tuple(self.x.tolist())
+        truth = _truth(out[0], k, out[1], out[2], out[3], out[4], out[5], out[6], out[7], out[8], out[9], out[10],
+                       out[11], out[12], out[13], out[15], out[16], self.plant.model.energy(x, out[16]), True,
+                       self.bottomed, x)
+        sensor = _sensor_state(self.measured, (self.measured,)) if self.plant.ideal else self.sensor
+        st = _state(out[0], k, x, out[16], out[10], True, self.second and not self.pending, self.bottomed,
+                    self.history, sensor)
+        return _result(st, new_sample(out[0], k, *self.measured), truth)

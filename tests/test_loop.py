@@ -1,0 +1,70 @@
+"""The in-process loop (`ImpactRun.drive`, on the plant's `Stepper`) is `ImpactRun.step` + `annotate`
+per sample, bit for bit: the path plant_node takes, for every scenario feature the stepper handles."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from conftest import scenario
+
+from absorber_ros.control import make_controller
+from absorber_ros.lifecycle import ImpactRun, run_closed_loop
+from absorber_ros.physics.plant import Plant, Stepper, ValveCommand
+from absorber_ros.topics import as_received
+
+CASES = {
+    "default": ("default", {}),
+    "noisy sensors (lag, latency, noise, dropout)": ("noisy", {}),
+    "realistic (actuator dead time and lag)": ("realistic", {}),
+    "second impact": ("default", {"impact.second.time": 0.01, "impact.second.mass": 1.0,
+                                  "impact.second.velocity": 2.0}),
+    "leakage switched on mid-stroke": ("default", {"leakage.area_between": 0.2e-6, "leakage.time": 0.005}),
+    "user force law (Python kernel)": ("default", {"disturbance.custom": "tests.forces:constant_150N"}),
+    "bottoms": ("default", {"impact.velocity": 9.0, "passive.area": 20e-6}),
+}
+
+
+def stepped(s, controller):
+    """The lifecycle one sample at a time, as plant_node drives it."""
+    run = ImpactRun(s)
+    res = run.start()
+    while not run.done:
+        out = controller.step(as_received(res.sample))
+        k = run.k
+        res = run.step(out.command)
+        run.annotate(k, out, 0.0)
+    return run
+
+
+@pytest.mark.parametrize("case", sorted(CASES))
+@pytest.mark.parametrize("strategy", ["passive", "two_stage"])
+def test_drive_equals_the_stepped_lifecycle(case, strategy):
+    name, overrides = CASES[case]
+    s = scenario(name, **overrides)
+    a = run_closed_loop(s, make_controller(strategy, s).step, timed=False)
+    b = stepped(s, make_controller(strategy, s))
+    assert (a.k, a.stop_at, a.clamped, a.done) == (b.k, b.stop_at, b.clamped, b.done)
+    assert a.res is not None and b.res is not None
+    assert a.res.truth == b.res.truth and a.res.sample == b.res.sample
+    sa, sb = a.res.state, b.res.state
+    assert (sa.t, sa.step, sa.x, sa.mass, sa.area, sa.second_done, sa.bottomed) == \
+        (sb.t, sb.step, sb.x, sb.mass, sb.area, sb.second_done, sb.bottomed)
+    ta, tb = a.trace(), b.trace()
+    assert ta.columns.keys() == tb.columns.keys()
+    for col in ta.columns:
+        if col != "compute_us":
+            np.testing.assert_array_equal(ta[col], tb[col], err_msg=col)
+    if case == "bottoms" and strategy == "passive":
+        assert ta.bottomed
+
+
+def test_stepper_refuses_a_state_before_the_impact_and_a_bad_command():
+    s = scenario()
+    plant = Plant(s)
+    rng = np.random.default_rng(0)
+    with pytest.raises(ValueError, match="after the impact"):
+        Stepper(plant, plant.initial(rng).state, rng)
+    st = plant._apply_impact(plant.initial(rng).state)
+    with pytest.raises(Exception, match="`command` must be a ValveCommand"):
+        Stepper(plant, st, rng).advance((1e-6,))  # type: ignore[arg-type]
+    assert Stepper(plant, st, rng).advance(ValveCommand.constant(5e-6))[0] == s.control.step  # t of step 1
