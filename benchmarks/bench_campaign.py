@@ -93,10 +93,12 @@ def profile_run() -> dict:
     pr.disable()
     st = pstats.Stats(pr)
     total = max(v[3] for k, v in st.stats.items() if k[2] == "simulate")
-    want = {("sim.py", "run_loop"): "sim loop (all steps)", ("plant.py", "step"): "Plant.step",
+    want = {("lifecycle.py", "drive"): "in-process loop (all steps)",
+            ("plant.py", "advance"): "plant step (Stepper.advance, kernel incl.)",
+            ("_kernel.py", "advance_k"): "plant kernel (advance_k)",
             ("strategies.py", "step"): "controller.step (estimator incl.)", ("estimation.py", "update"): "estimator",
-            ("oracle.py", "_solve"): "oracle (uncached solves)", ("sim.py", "summarize"): "summarize (metrics)",
-            ("topics.py", "as_received"): "as_received (unit round trip)", ("sim.py", "add"): "TraceBuilder.add"}
+            ("oracle.py", "_solve"): "oracle (uncached solves)", ("lifecycle.py", "summarize"): "summarize (metrics)",
+            ("topics.py", "received"): "received (unit round trip)"}
     shares = {}
     for (f, _, fn), v in st.stats.items():
         for (fname, func), label in want.items():
