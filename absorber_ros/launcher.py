@@ -180,7 +180,13 @@ def _tail(path: Path, n: int = 30) -> str:
     return "\n".join(lines[-n:])
 
 
-def stop(proc: subprocess.Popen[bytes], grace: float = 5.0) -> int | None:
+SHUTDOWN_GRACE_S = 10.0
+"""How long a node has to exit after SIGINT before it is killed. A loaded 2-core machine once took over
+5 s to stop controller_node after a complete run; a node still alive 3 s after the signal writes its
+threads' stacks to its log (`ros.entry.SHUTDOWN_REPORT_S`), which a failed run's message shows."""
+
+
+def stop(proc: subprocess.Popen[bytes], grace: float = SHUTDOWN_GRACE_S) -> int | None:
     """SIGINT, wait `grace` s, then SIGKILL; returns the exit code."""
     if proc.poll() is None:
         proc.send_signal(signal.SIGINT)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import faulthandler
 import gc
 import signal
 import sys
@@ -16,6 +17,10 @@ from ..errors import AbsorberError
 from . import params as rp
 from .fastwait import RCLError
 
+SHUTDOWN_REPORT_S = 3.0
+"""A node still alive this long after SIGINT/SIGTERM writes every thread's stack to stderr (its log), so
+a stop that hangs (the launcher kills it after its grace) says where it hung."""
+
 
 def _stop_on(signum: int, frame: object) -> None:
     """SIGINT/SIGTERM: shut the context down from the main thread, between two Python steps.
@@ -24,6 +29,7 @@ def _stop_on(signum: int, frame: object) -> None:
     thread is publishing; a stop mid-run then crashed the plant now and then (SIGSEGV seen in CI).
     Here the loop sees `context.ok()` turn false within one wait (<= 10 ms) and ends cleanly."""
     rclpy.try_shutdown()
+    faulthandler.dump_traceback_later(SHUTDOWN_REPORT_S, exit=False)
 
 
 def run_node(make: Callable[[], Node], name: str, args: list[str] | None = None) -> int:
