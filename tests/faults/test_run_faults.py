@@ -190,7 +190,9 @@ def test_foreign_commands_are_dropped_and_counted(tmp_path):
 
         sub = n.create_subscription(FluidPressure, "/absorber/sensors/p1", answer, qos(spec("sensors/p1").qos))
         p = start(dom, "run", "--out", str(out), "--json", "--no-record", "--timing", "realtime",
-                  "--real-time-factor", "0.05")  # ~0.8 s of wall time: the foreign node is matched by then
+                  "--real-time-factor", "0.02")  # ~2 s of wall time: the foreign node is matched by then;
+        # a slow pace, so that what is measured is the dropped foreign commands, not the deadlines of a
+        # loaded 2-core machine (at 0.05 a CI run once missed enough of them to reach 1.025)
         assert probe.spin_until(lambda: sub.get_publisher_count() > 0, 60)
         stop = threading.Event()
         th = threading.Thread(target=lambda: probe.spin_until(stop.is_set, 120), daemon=True)
