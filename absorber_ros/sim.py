@@ -13,6 +13,7 @@ from .control import Controller, make_controller
 from .lifecycle import metrics_context, run_closed_loop, summarize
 from .oracle import OracleResult, feasible_optimum
 from .params import Scenario
+from .passive_run import run_passive
 from .physics.plant import StepResult
 from .summary import RunSummary
 from .trace import CONTROL_COLUMNS, SAMPLE_COLUMNS, TRUTH_COLUMNS, Trace
@@ -41,10 +42,11 @@ def run_loop(s: Scenario, controller: Controller, timed: bool = True) -> tuple[T
 
 
 def simulate(s: Scenario, controller: str | Controller = "passive") -> RunResult:
-    """One closed-loop impact in-process; returns the summary and the trace."""
+    """One closed-loop impact in-process; returns the summary and the trace. A passive valve under ideal
+    sensors takes the whole-run kernel where that is the same run (`passive_run.run_passive`)."""
     ctrl = make_controller(controller, s) if isinstance(controller, str) else controller
     ctrl.reset()
-    run = run_closed_loop(s, ctrl.step)
+    run = run_passive(s, ctrl) or run_closed_loop(s, ctrl.step)
     oracle = feasible_optimum(s)
     trace, summary = run.finish(ctrl.name, oracle)
     return RunResult(summary, trace, oracle)

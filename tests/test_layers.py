@@ -29,7 +29,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("absorber_ros.recording",),
     ("absorber_ros.oracle", "absorber_ros.metrics"),
     ("absorber_ros.control",),
-    ("absorber_ros.lifecycle",),
+    ("absorber_ros.lifecycle", "absorber_ros.passive_run"),
     ("absorber_ros.sim", "absorber_ros.tuning", "absorber_ros.session", "absorber_ros.safety", "absorber_ros.runinfo"),
     ("absorber_ros.analysis",),
     ("absorber_ros.campaign",),

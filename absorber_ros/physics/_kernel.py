@@ -286,3 +286,48 @@ def run_until_stop_k(x, area, n_max, n_post, v_stop, u_max, n_sub, h, mass, dt, 
         if stop_at >= 0 and k - stop_at >= n_post:
             break
     return n
+
+
+PASSIVE_COLUMNS = ("u", "v", "a", "p1", "p2", "T1", "T2", "m1", "m2", "Av", "F_pneu", "F_dist", "F_ext", "F_stop",
+                   "hit")
+"""The columns of `run_passive_k`'s rows (named as the trace's; hit: an end stop was touched in the step)."""
+
+
+def run_passive_k(x, area, command, n_max, n_post, v_stop, u_max, decide, n_sub, h, mass, dt, P, law, out):
+    """A whole run under the constant commanded area `command` from the impact (valve at `area`), with the
+    closed loop's length rule (`run_until_stop_k`'s) and every truth the trace keeps, at the end of every
+    step, in `out` (layout: `PASSIVE_COLUMNS`). With `decide` it also ends where `run_until_stop_k` does, once the
+    verdict of passive tuning is "no" (a hit, or u > `u_max` before the stop). Returns the number of steps
+    and whether it ended so. Time-invariant scenarios only, as `run_until_stop_k`."""
+    targets = np.empty(2 * n_sub + 1)
+    targets[:] = command
+    second = False
+    stop_at = -1
+    for k in range(n_max):
+        t0 = k * dt
+        x, area, mass, second, hit = step_k(t0, x, area, targets, n_sub, h, mass, second, P, law)
+        F_pneu, F_dist, F_ext, F_stop, p1, p2, a = forces_k(t0 + dt, x, area, mass, False, P, law)
+        out[k, 0] = x[0]
+        out[k, 1] = x[1]
+        out[k, 2] = a
+        out[k, 3] = p1
+        out[k, 4] = p2
+        out[k, 5] = x[4]
+        out[k, 6] = x[5]
+        out[k, 7] = x[2]
+        out[k, 8] = x[3]
+        out[k, 9] = area
+        out[k, 10] = F_pneu
+        out[k, 11] = F_dist
+        out[k, 12] = F_ext
+        out[k, 13] = F_stop
+        out[k, 14] = 1.0 if hit else 0.0
+        if decide and hit:
+            return k + 1, True
+        if stop_at < 0 and x[1] <= v_stop:
+            stop_at = k
+        if decide and stop_at < 0 and x[0] > u_max:
+            return k + 1, True
+        if stop_at >= 0 and k - stop_at >= n_post:
+            return k + 1, False
+    return n_max, False

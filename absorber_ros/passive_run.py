@@ -1,0 +1,130 @@
+"""The passive baseline's run in one kernel call, where that is the stepped loop's run bit for bit.
+
+A constant valve area under ideal sensors is a run that no sample steers: `run_passive` steps the
+plant up to the impact as `run_closed_loop` does, then integrates the rest of the run in one
+compiled call (`_kernel.run_passive_k`, the same `step_k`/`forces_k` arithmetic and the closed
+loop's stop rule) and files its rows as the loop would. Whole runs are kept per exact kernel input,
+so passive tuning's last admissible verdict is the scored run of the tuned area.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import OrderedDict
+from typing import Any
+
+import numpy as np
+
+from .control import Controller, PassiveController
+from .lifecycle import StopRule, TraceStore, stage_index, summarize
+from .oracle import OracleResult
+from .params import Scenario
+from .physics import _kernel
+from .physics.model import X_V
+from .physics.plant import SENSOR_CHANNELS, Plant, impact_time
+from .summary import Faults, RunSummary
+from .topics import as_received
+from .trace import CONTROL_COLUMNS, SAMPLE_COLUMNS, TRUTH_COLUMNS, Trace
+
+RUN_CACHE = 8
+_runs: OrderedDict[Any, np.ndarray] = OrderedDict()
+
+_COL = {name: i for i, name in enumerate(TRUTH_COLUMNS + SAMPLE_COLUMNS + CONTROL_COLUMNS)}
+U, V, F_STOP, HIT = (_kernel.PASSIVE_COLUMNS.index(c) for c in ("u", "v", "F_stop", "hit"))
+"""Columns of `kernel_run`'s rows."""
+
+
+def time_invariant(s: Scenario) -> bool:
+    """No pulses, second impact, leakage or user force law: nothing in the truth reads the clock, so a
+    kernel that counts time from the impact (k dt) integrates what the stepped plant does (k dt - t_impact)."""
+    lk = s.leakage
+    return (not s.impact.pulses and s.impact.second is None and lk.area_between == 0.0
+            and lk.area_atmosphere == 0.0 and not s.disturbance.custom)
+
+
+def kernel_run(plant: Plant, x: np.ndarray, area: float, command: float,
+               decide: bool = False) -> tuple[np.ndarray, bool]:
+    """`run_passive_k` from the impact state `x` (valve at `area`, `command` held) by the closed loop's
+    stop rule: its rows (`_kernel.PASSIVE_COLUMNS`) and whether it ended early (`decide`: once passive
+    tuning's verdict is "no"). Runs that end by the stop rule are kept per exact input, `RUN_CACHE` of them."""
+    s = plant.s
+    rule = StopRule.of(s, plant)
+    n_max = rule.n_max - plant.impact_step
+    key = (plant.K.__name__, plant.P.tobytes(), x.tobytes(), area, command, n_max, rule.n_post, rule.v_stop,
+           plant.n_sub, plant.h, s.impact.mass, plant.dt)
+    rows = _runs.get(key)
+    if rows is not None:
+        _runs.move_to_end(key)
+        return rows, False
+    out = np.empty((n_max, len(_kernel.PASSIVE_COLUMNS)))
+    n, early = plant.K.run_passive_k(x.copy(), area, command, n_max, rule.n_post, rule.v_stop, s.rig.stroke,
+                                     decide, plant.n_sub, plant.h, s.impact.mass, plant.dt, plant.P, None, out)
+    rows = out[:n].copy()
+    if not early:
+        _runs[key] = rows
+        if len(_runs) > RUN_CACHE:
+            _runs.popitem(last=False)
+    return rows, bool(early)
+
+
+def impact_state(plant: Plant) -> np.ndarray:
+    """The state the object hits with (at rest, at the impact velocity), as the plant's step makes it."""
+    x = plant.model.initial_state()
+    x[X_V] = plant.s.impact.velocity
+    return x
+
+
+class PassiveRun:
+    """The rows of one passive run (`run_passive`); `finish` gives what `ImpactRun.finish` does."""
+
+    def __init__(self, s: Scenario, store: TraceStore, bottomed: bool) -> None:
+        self.s = s
+        self.store = store
+        self.bottomed = bottomed
+
+    def finish(self, controller: str, oracle: OracleResult | None = None) -> tuple[Trace, RunSummary]:
+        """Trace and summary. No controller call is timed (compute_us is NaN), so controller_step_us is
+        empty; no command is clamped (`run_passive` takes only commands within the valve's range)."""
+        s = self.s
+        trace = self.store.build(impact_time(s), s.control.step, self.bottomed, s.rig.stroke, consume=True)
+        return trace, summarize(s, trace, controller, oracle, None, Faults(clamped_commands=0))
+
+
+def run_passive(s: Scenario, controller: Controller) -> PassiveRun | None:
+    """The run of `controller` on `s` through the whole-run kernel, or None where that is not the stepped
+    loop bit for bit: a controller other than `PassiveController`, a clock-reading truth (`time_invariant`),
+    actuator dead time, sensors other than ideal, a command outside the valve's range."""
+    if type(controller) is not PassiveController or not time_invariant(s):
+        return None
+    plant = Plant(s)
+    if plant.dead_steps > 0.0 or not plant.ideal:
+        return None
+    store = TraceStore()
+    rng = np.random.default_rng(s.control.seed)
+    res = plant.initial(rng)
+    while True:
+        out = controller.step(as_received(res.sample))
+        cmd = out.command
+        if len(cmd.profile) != 1 or cmd.clipped(plant.lo, plant.hi) is not cmd:
+            return None
+        k = store.add(res.truth, res.sample, cmd)
+        store.annotate(k, out.a_opt, out.dF, out.a_pred, stage_index(out.stage), math.nan)
+        if res.state.impacted:
+            break
+        res = plant.step(res.state, cmd, rng)
+    st = res.state
+    rows, _ = kernel_run(plant, np.array(st.x), st.area, cmd.profile[0])
+    n = rows.shape[0]
+    block = np.full((n, TraceStore.NCOL), math.nan)
+    block[:, _COL["t"]] = (np.arange(n) + (k + 1)) * plant.dt
+    for j, name in enumerate(_kernel.PASSIVE_COLUMNS):
+        if name in _COL:
+            block[:, _COL[name]] = rows[:, j]
+    block[:, _COL["F_abs"]] = block[:, _COL["F_pneu"]] + block[:, _COL["F_dist"]] + rows[:, F_STOP]
+    for name in SENSOR_CHANNELS:
+        block[:, _COL["s_" + name]] = block[:, _COL[name]]
+    control = slice(TraceStore.C0, TraceStore.NCOL)
+    block[:-1, control] = store.row(k)[control]
+    store.rows.frombytes(block.tobytes())
+    store.n += n
+    return PassiveRun(s, store, st.bottomed or bool(rows[:, HIT].any()))
