@@ -13,8 +13,8 @@ import numpy as np
 from .control.base import ControllerConfig, PassiveController
 from .metrics import STOP_VELOCITY_FRACTION
 from .params import Scenario
+from .passive_run import HIT, U, V, impact_state, kernel_run, time_invariant
 from .physics.kernel import unrefined
-from .physics.model import X_V
 from .physics.plant import Plant
 from .sim import run_loop, summarize
 
@@ -38,33 +38,35 @@ def _peak(s: Scenario, area: float) -> tuple[float, bool, dict]:
 
 
 def fast_path(s: Scenario) -> bool:
-    """Whether `_admissible` reproduces `_peak`'s verdict bit for bit: a time-invariant truth (no pulses,
-    second impact, leakage or user force law) and no dead time; an impact after the first step, or an
-    ideal actuator (at t = 0 the valve would start from Av_min)."""
+    """Whether `_admissible` reproduces `_peak`'s verdict bit for bit: a time-invariant truth
+    (`passive_run.time_invariant`) and no dead time; an impact after the first step, or an ideal
+    actuator (at t = 0 the valve would start from Av_min)."""
     p = Plant(s)
-    lk = s.leakage
-    return (not s.impact.pulses and s.impact.second is None and lk.area_between == 0.0 and lk.area_atmosphere == 0.0
-            and not s.disturbance.custom and p.dead_steps <= 0.0
+    return (time_invariant(s) and p.dead_steps <= 0.0
             and (p.impact_step >= 1 or s.valve.actuator.model == "ideal"))
 
 
 def _admissible(plant: Plant, area: float, buf: np.ndarray, P: np.ndarray | None = None) -> bool:
     """`_peak(s, area)[1]` in one kernel call: the closed loop's run length, stop and end-stop rules on
-    the same arithmetic (ideal sensors, constant area); another parameter array `P` changes the arithmetic."""
+    the same arithmetic (ideal sensors, constant area). The real verdict (`P` None) is a whole run
+    (`passive_run.kernel_run`: an admissible one is kept, and is the scored run of that area); another
+    parameter array `P` (the rough pass) changes the arithmetic and takes `run_until_stop_k` into `buf`."""
     s = plant.s
     area = min(max(area, plant.lo), plant.hi)
-    x = plant.model.initial_state()
-    x[X_V] = s.impact.velocity
+    x = impact_state(plant)
     v_stop = STOP_VELOCITY_FRACTION * s.impact.velocity
-    n = plant.K.run_until_stop_k(x, area, buf.shape[0], int(round(s.control.post_stop / plant.dt)), v_stop,
-                                 s.rig.stroke, plant.n_sub, plant.h, s.impact.mass, plant.dt,
-                                 plant.P if P is None else P,
-                                 plant.model.custom, buf)
-    rows = buf[:n]
-    stopped = np.nonzero(rows[:, 1] <= v_stop)[0]
-    if stopped.size == 0 or bool(rows[:, 3].any()):
+    if P is None:
+        rows, _ = kernel_run(plant, x, area, area, decide=True)
+        u, v, hit = rows[:, U], rows[:, V], rows[:, HIT]
+    else:
+        n = plant.K.run_until_stop_k(x, area, buf.shape[0], int(round(s.control.post_stop / plant.dt)), v_stop,
+                                     s.rig.stroke, plant.n_sub, plant.h, s.impact.mass, plant.dt, P,
+                                     plant.model.custom, buf)
+        u, v, hit = buf[:n, 0], buf[:n, 1], buf[:n, 3]
+    stopped = np.nonzero(v <= v_stop)[0]
+    if stopped.size == 0 or bool(hit.any()):
         return False
-    return bool(rows[int(stopped[0]), 0] <= s.rig.stroke)
+    return bool(u[int(stopped[0])] <= s.rig.stroke)
 
 
 CACHE_SIZE = 256
@@ -110,6 +112,29 @@ def _search(ok: Callable[[float], bool], lo: float, hi: float, tol: float) -> tu
     return a, n + 1, b
 
 
+def _node(target: float, lo: float, hi: float, tol: float) -> float:
+    """The largest area the search over [lo, hi] can end on that is <= `target` (lo when none is)."""
+    return _search(lambda area: area <= target, lo, hi, tol)[0]
+
+
+def _gallop(ok: Callable[[float], bool], known: list[float], lo: float, hi: float, tol: float) -> None:
+    """While `known` (largest area found admissible, smallest found inadmissible) has one side only, take
+    `ok` 1, 2, 4, ... of the search's last cells beyond it, towards the missing side."""
+    cell = _search(lambda area: False, lo, hi, tol)[2] - lo
+    m = 1
+    while math.isinf(known[0]) != math.isinf(known[1]):
+        if math.isinf(known[0]):
+            area = _node(known[1] - (m - 0.5) * cell, lo, hi, tol)
+            if area <= lo:
+                return
+        else:
+            area = _node(known[0] + (m + 0.5) * cell, lo, hi, tol)
+            if area <= known[0]:
+                return
+        ok(area)
+        m *= 2
+
+
 def _bisect(s: Scenario, tol: float, fast: bool | None = None) -> tuple[float, int]:
     """The largest admissible area (to `tol`) and the number of verdicts the search counts.
 
@@ -117,8 +142,10 @@ def _bisect(s: Scenario, tol: float, fast: bool | None = None) -> tuple[float, i
     near the tuned area, where the object creeps with p1 ≈ p2); its last bracket [a, b] is then decided
     with the real arithmetic, and the real search takes every verdict that these (and its own) imply:
     an area below one found admissible is admissible, one above an inadmissible one is not
-    (admissibility falls with the area). It ends on the area bisection alone would, with two real
-    verdicts when the rough bracket is right and a few more when it is a cell or two off."""
+    (admissibility falls with the area). When the rough bracket is off (both real verdicts on one side),
+    `_gallop` finds the other side first, so the real search only bisects what lies between. It ends on
+    the area bisection alone would, with two real verdicts when the rough bracket is right, two or three
+    when it is a cell off, and about 2 log2 k more when it is k cells off."""
     key = (s, tol)
     cached = fast is None
     hit = _cache.get(key) if cached else None
@@ -145,8 +172,9 @@ def _bisect(s: Scenario, tol: float, fast: bool | None = None) -> tuple[float, i
             return verdict
 
         for area in (a_r, b_r):
-            if lo < area < hi:
+            if lo < area <= hi:
                 ok(area)
+        _gallop(ok, known, lo, hi, tol)
     else:
         def ok(area: float) -> bool:
             return _peak(s, area)[1]

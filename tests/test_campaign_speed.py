@@ -2,10 +2,16 @@
 
 from __future__ import annotations
 
+import json
+import math
+from pathlib import Path
+
 import numpy as np
 import pytest
 
 from absorber_ros import oracle, tuning
+from absorber_ros.campaign import load_campaign
+from absorber_ros.campaign.spec import scenario_for
 from absorber_ros.params import load_scenario
 from absorber_ros.physics import FullModel, Plant
 from absorber_ros.physics.model import X_V
@@ -108,3 +114,52 @@ def test_guided_tuning_falls_back_when_the_rough_bracket_is_wrong(monkeypatch: p
     area, n, _ = tuning._search(lambda a: tuning._admissible(plant, a, buf), s.valve.area_min, s.valve.area_max, 1e-9)
     assert guided == (area, n) and area > 5e-6
     assert calls["real"] > 2
+
+
+ROOT = Path(__file__).resolve().parent.parent
+GRID = json.loads((ROOT / "tests" / "golden" / "robustness_tuned_areas.json").read_text())
+GRID_SAMPLE = 24
+"""Every 24th of the 1008 points here (42); all of them were compared when the file was written."""
+
+
+@pytest.mark.parametrize("row", GRID["rows"][::GRID_SAMPLE], ids=lambda r: "m{}-v{}-k{}-c{}".format(*r[:4]))
+def test_tuning_on_the_robustness_grid_ends_where_it_did(row: list[float]) -> None:
+    """Area and verdict count of passive tuning at robustness-grid points, as computed at 171abf8."""
+    base = load_campaign(ROOT / "campaigns" / "robustness.yaml").base_data
+    s = scenario_for(base, dict(zip(GRID["columns"][:4], row[:4], strict=True)))
+    assert list(tuning._bisect(tuning._ideal(s), 1e-9, fast=True)) == row[4:]
+
+
+@pytest.mark.parametrize("offset", [-40, -3, -2, -1, 0, 1, 2, 3, 40, math.inf, -math.inf])
+@pytest.mark.parametrize("boundary", [0.37, 0.0004, 0.9999, 1.5, -0.1])
+def test_the_real_search_gallops_past_a_rough_bracket_that_is_off(monkeypatch: pytest.MonkeyPatch, offset: float,
+                                                                  boundary: float) -> None:
+    """Synthetic verdicts (a real boundary, a rough one `offset` cells away, over [0, 2e-5]): the guided
+    search ends on the real search's area and count, with two real verdicts when the rough bracket is
+    right, at most three when it is a cell off, and about 2 log2 |offset| beyond (a rough search that is wrong
+    everywhere costs up to twice the real search's verdicts, but still ends on its area)."""
+    s = tuning._ideal(load_scenario("default", {"control.step": 2.5e-4}))
+    lo, hi = s.valve.area_min, s.valve.area_max
+    cell = (hi - lo) / 2**15
+    edge = lo + boundary * (hi - lo)
+    real_calls: list[float] = []
+
+    def admissible(plant: object, area: float, buf: np.ndarray, P: np.ndarray | None = None) -> bool:
+        if P is not None:
+            return area <= edge + offset * cell
+        real_calls.append(area)
+        return area <= edge
+
+    monkeypatch.setattr(tuning, "_admissible", admissible)
+    guided = tuning._bisect(s, 1e-9, fast=True)
+    real = tuning._search(lambda a: a <= edge, lo, hi, 1e-9)
+    assert guided == real[:2]
+    assert len(set(real_calls)) == len(real_calls)
+    if math.isinf(offset):
+        return
+    if offset == 0 or not 0.0 < boundary < 1.0:
+        assert len(real_calls) <= 2
+    elif abs(offset) == 1:
+        assert len(real_calls) == (2 if offset > 0 else 3)
+    else:
+        assert len(real_calls) <= 3 + 2 * math.log2(abs(offset))
