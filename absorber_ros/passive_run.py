@@ -52,9 +52,9 @@ def kernel_run(plant: Plant, x: np.ndarray, area: float, command: float,
     n_max = rule.n_max - plant.impact_step
     key = (plant.K.__name__, plant.P.tobytes(), x.tobytes(), area, command, n_max, rule.n_post, rule.v_stop,
            plant.n_sub, plant.h, s.impact.mass, plant.dt)
-    rows = _runs.get(key)
+    rows = _runs.pop(key, None)
     if rows is not None:
-        _runs.move_to_end(key)
+        _runs[key] = rows
         return rows, False
     out = np.empty((n_max, len(_kernel.PASSIVE_COLUMNS)))
     n, early = plant.K.run_passive_k(x.copy(), area, command, n_max, rule.n_post, rule.v_stop, s.rig.stroke,
