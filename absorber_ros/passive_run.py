@@ -46,12 +46,13 @@ def kernel_run(plant: Plant, x: np.ndarray, area: float, command: float,
                decide: bool = False) -> tuple[np.ndarray, bool]:
     """`run_passive_k` from the impact state `x` (valve at `area`, `command` held) by the closed loop's
     stop rule: its rows (`_kernel.PASSIVE_COLUMNS`) and whether it ended early (`decide`: once passive
-    tuning's verdict is "no"). Runs that end by the stop rule are kept per exact input, `RUN_CACHE` of them."""
+    tuning's verdict is "no"). Runs that end by the stop rule are kept per exact input (bit patterns, so
+    -0.0 is not 0.0), `RUN_CACHE` of them."""
     s = plant.s
     rule = StopRule.of(s, plant)
     n_max = rule.n_max - plant.impact_step
-    key = (plant.K.__name__, plant.P.tobytes(), x.tobytes(), area, command, n_max, rule.n_post, rule.v_stop,
-           plant.n_sub, plant.h, s.impact.mass, plant.dt)
+    floats = np.array([area, command, rule.v_stop, plant.h, s.impact.mass, plant.dt])
+    key = (plant.K.__name__, plant.P.tobytes(), x.tobytes(), floats.tobytes(), n_max, rule.n_post, plant.n_sub)
     rows = _runs.pop(key, None)
     if rows is not None:
         _runs[key] = rows

@@ -111,3 +111,12 @@ def test_the_tuned_areas_admissible_verdict_is_the_scored_run(monkeypatch: pytes
     res = simulate(tuned, "passive")
     monkeypatch.undo()
     assert_same_run(res, stepped(tuned))
+
+
+def test_kept_runs_are_per_bit_pattern() -> None:
+    """A closed valve commanded as 0.0 and as -0.0 are two runs (the trace's Av keeps the sign)."""
+    for area in (0.0, -0.0):
+        s = load_scenario("default", {"passive.area": area, "control.duration_max": 0.02})
+        res = simulate(s, "passive")
+        assert_same_run(res, stepped(s))
+        assert np.signbit(res.trace["Av"][1:]).all() == (str(area) == "-0.0")
