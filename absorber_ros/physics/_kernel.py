@@ -108,6 +108,13 @@ def pressures_k(x, P):
 
 def rhs_k(t, x, area, mass, leak, P, law):
     """dx/dt of the full model (Eqs. 1-10, open-system energy balance Eqs. 4-5)."""
+    out = np.empty(13)
+    rhs_into(t, x, area, mass, leak, P, law, out)
+    return out
+
+
+def rhs_into(t, x, area, mass, leak, P, law, out):
+    """`rhs_k` written into `out` (what the integrator calls: no array per evaluation)."""
     R, cv, cp = P[P_R], P[P_CV], P[P_CP]
     u, v, m1, m2, T1, T2 = x[0], x[1], x[2], x[3], x[4], x[5]
     A1, A2 = P[P_A1], P[P_A2]
@@ -141,7 +148,6 @@ def rhs_k(t, x, area, mass, leak, P, law):
     F_dist = dist_k(t, u, v, P, law)
     F_ext = ext_k(t, P)
     F_stop = stop_k(u, v, P)
-    out = np.empty(13)
     out[0] = v
     out[1] = (F_ext - F_pneu - F_dist - F_stop) / mass
     out[2] = dm1
@@ -155,7 +161,6 @@ def rhs_k(t, x, area, mass, leak, P, law):
     out[10] = F_stop * v
     out[11] = H_out
     out[12] = m_out
-    return out
 
 
 def forces_k(t, x, area, mass, leak, P, law):
@@ -169,13 +174,28 @@ def forces_k(t, x, area, mass, leak, P, law):
     return F_pneu, F_dist, F_ext, F_stop, p1, p2, (F_ext - F_pneu - F_dist - F_stop) / mass
 
 
-def rk4_k(t, x, h, a0, am, a1, mass, leak, P, law):
-    """One classical RK4 step, valve area at the start, middle and end of the step."""
-    k1 = rhs_k(t, x, a0, mass, leak, P, law)
-    k2 = rhs_k(t + 0.5 * h, x + (0.5 * h) * k1, am, mass, leak, P, law)
-    k3 = rhs_k(t + 0.5 * h, x + (0.5 * h) * k2, am, mass, leak, P, law)
-    k4 = rhs_k(t + h, x + h * k3, a1, mass, leak, P, law)
-    return x + (h / 6.0) * (k1 + 2.0 * (k2 + k3) + k4)
+def rk4_k(t, x, h, a0, am, a1, mass, leak, P, law, w):
+    """One classical RK4 step, valve area at the start, middle and end of the step; `w` (5 x 13) holds
+    the slopes and the stage state. Element by element, the same operations as the array form
+    x + (h / 6) (k1 + 2 (k2 + k3) + k4), without an array per operation (~15 % of a creeping run)."""
+    n = x.shape[0]
+    k1, k2, k3, k4, y = w[0], w[1], w[2], w[3], w[4]
+    hh = 0.5 * h
+    rhs_into(t, x, a0, mass, leak, P, law, k1)
+    for i in range(n):
+        y[i] = x[i] + hh * k1[i]
+    rhs_into(t + 0.5 * h, y, am, mass, leak, P, law, k2)
+    for i in range(n):
+        y[i] = x[i] + hh * k2[i]
+    rhs_into(t + 0.5 * h, y, am, mass, leak, P, law, k3)
+    for i in range(n):
+        y[i] = x[i] + h * k3[i]
+    rhs_into(t + h, y, a1, mass, leak, P, law, k4)
+    c = h / 6.0
+    xn = np.empty(n)
+    for i in range(n):
+        xn[i] = x[i] + c * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i])
+    return xn
 
 
 def step_k(t0, x, area, targets, n_sub, h, mass, second_pending, P, law):
@@ -190,6 +210,7 @@ def step_k(t0, x, area, targets, n_sub, h, mass, second_pending, P, law):
     act = int(P[P_ACT])
     bottomed = False
     split = int(P[P_SPLIT])
+    w = np.empty((5, x.shape[0]))
     for j in range(n_sub):
         ts = t0 + j * h
         if second_pending and ts >= P[P_SECT] - 1e-12:
@@ -219,9 +240,9 @@ def step_k(t0, x, area, targets, n_sub, h, mass, second_pending, P, law):
                 s0 = i / split
                 s1 = (i + 1) / split
                 x = rk4_k(ts + i * hf, x, hf, a0 + (a1 - a0) * s0, a0 + (a1 - a0) * 0.5 * (s0 + s1),
-                          a0 + (a1 - a0) * s1, mass, leak, P, law)
+                          a0 + (a1 - a0) * s1, mass, leak, P, law, w)
         else:
-            x = rk4_k(ts, x, h, a0, am, a1, mass, leak, P, law)
+            x = rk4_k(ts, x, h, a0, am, a1, mass, leak, P, law, w)
         area = a1
         if x[0] >= P[P_SHI] or x[0] <= P[P_SLO]:
             bottomed = True
