@@ -1,4 +1,6 @@
-"""The one source of the predictive model's hot loops (`blocks.StepModel`, Eqs. 39-44, 47, 53, 55-56).
+"""The one source of the predictive model's hot loops (`blocks.StepModel`, Eqs. 39-44, 47, 53, 55-56) and of
+the state estimator's per-sample numerics (`estimation.StateEstimator`: the Kalman step, the gas state, the
+chamber-2 mass tracking and the gas-state displacement).
 
 Imported twice (see `control/kernel.py`): as plain Python, and as a numba-compiled copy in which
 every function is jitted; both run this code, operation for operation the same as the methods of
@@ -19,6 +21,11 @@ AT_COMMAND, AT_SAMPLES, AT_GIVEN = 0, 1, 2
 already sampled at the 2 n + 1 points the RK4 steps use."""
 NEGATIVE_DENSITY = "the predicted state is not physical (negative gas density in chamber 2)"
 """Raised by both copies alike (plain Python would carry on with a complex power, NumPy-style code with NaN)."""
+(E_A1, E_A2, E_H01, E_H02, E_R, E_K, E_T01, E_T02, E_P02, E_ISO, E_MTOT, E_M02, E_SIGP, E_RU, E_DT, E_GR, E_QCR,
+ E_CPSI, E_E1, E_E2, E_PSIMAX) = range(21)
+"""The estimator's constants `E` (`StateEstimator.E`): geometry, R, κ, T01, T02, p02, the isentropic exponent
+(κ-1)/κ, the total and chamber-2 rest gas masses, σ of a pressure reading, the displacement's measurement
+variance, the step, and the valve law's gas constants."""
 SQRT_EPS = math.sqrt(2.2e-16)
 GOLDEN = 0.5 * (3.0 - math.sqrt(5.0))
 
@@ -426,3 +433,78 @@ def lag_window2_k(p, area, e, lo, hi, s0, s1):
     am0, a0 = lag_sub_k(p, s0, area, e, lo, hi)
     am1, a1 = lag_sub_k(p, s1, a0, e, lo, hi)
     return area, am0, a0, am1, a1
+
+def est_gas_k(E, exact, u, v, a, p1, p2, T1m, T2m, F):
+    """`StateEstimator._gas`: the GasState fields from the kinematics and the (bias-free) pressures; T2 the
+    measured one when `exact` (and positive), else chamber 2's isentropic law; T1 from the gas law."""
+    R = E[E_R]
+    V1 = E[E_A1] * (E[E_H01] + u)
+    V2 = E[E_A2] * (E[E_H02] - u)
+    if exact and T2m > 0.0:
+        T2 = T2m
+    else:
+        T2 = E[E_T02] * (p2 / E[E_P02]) ** E[E_ISO]  # chamber 2 only loses gas: isentropic
+    m2 = p2 * V2 / (R * T2)
+    m1 = E[E_MTOT] - m2
+    if m1 > 0.0:
+        T1 = p1 * V1 / (m1 * R)
+    elif T1m > 0.0:
+        T1 = T1m
+    else:
+        T1 = E[E_T01]
+    return u, v, a, p1, p2, T1, T2, m1, m2, F
+
+
+def est_gas_u_k(E, p1, p2, T1, T2):
+    """`StateEstimator.gas_displacement` (control.md): u from the gas state with m1 + m2 = m (NaN when
+    ill-conditioned)."""
+    R = E[E_R]
+    r1, r2 = p1 * E[E_A1] / (R * T1), p2 * E[E_A2] / (R * T2)
+    den = r1 - r2
+    if abs(den) < 0.05 * r2:
+        return math.nan
+    return (E[E_MTOT] - r1 * E[E_H01] - r2 * E[E_H02]) / den
+
+
+def est_pseudo_u_k(E, exact, closed, m2_track, p1, p2, T1m, T2m):
+    """`StateEstimator._pseudo_u`: the displacement from the gas, (value, variance); chamber 2's rest mass
+    while the valve has stayed `closed`, else its tracked mass `m2_track`."""
+    if exact and T1m > 0.0 and T2m > 0.0:
+        u = est_gas_u_k(E, p1, p2, T1m, T2m)
+        if math.isfinite(u):
+            return u, 1e-12
+    T2 = E[E_T02] * (p2 / E[E_P02]) ** E[E_ISO]
+    m2 = E[E_M02] if closed else m2_track
+    V2 = m2 * E[E_R] * T2 / p2
+    u = E[E_H02] - V2 / E[E_A2]
+    s = V2 / (E[E_A2] * E[E_K] * p2) * E[E_SIGP]
+    return u, s * s + (0.0 if closed else 1e-10)
+
+
+def est_track_k(E, m2, area, pp1, pp2, p1, p2):
+    """`StateEstimator._track_mass`: chamber 2's gas mass `m2` after one sensor interval through the mean
+    opening `area` (Eq. 2 at the interval's mean pressures, from (pp1, pp2) to (p1, p2))."""
+    pa, pb = 0.5 * (pp1 + p1), 0.5 * (pp2 + p2)
+    T2 = E[E_T02] * (pb / E[E_P02]) ** E[E_ISO]
+    q, _ = flow_k(area, pb, T2, pa, T2, E[E_GR], E[E_QCR], E[E_CPSI], E[E_E1], E[E_E2], E[E_PSIMAX])
+    return m2 - q * E[E_DT]
+
+
+def est_fuse_k(E, exact, a_enabled, closed, u, v, F, D, P, M, Fp_prev, q_u, q_v, q_F, q_D, R_F, p1, p2, um, am,
+               T1m, T2m, area, pp1, pp2, m2_track):
+    """`StateEstimator._fuse`'s numerics for one sample: the mass tracking (when `area` > 0), the displacement
+    or its gas-state stand-in, the Kalman step with the measured pneumatic force, the state. Returns
+    (u, v, F, D, P, m2_track, F_pneu, the GasState fields)."""
+    Fp = p2 * E[E_A2] - p1 * E[E_A1]
+    if area > 0.0:
+        m2_track = est_track_k(E, m2_track, area, pp1, pp2, p1, p2)
+    if math.isfinite(um):
+        has_u, z_u, R_u = True, um, E[E_RU]
+    else:
+        ug, Rg = est_pseudo_u_k(E, exact, closed, m2_track, p1, p2, T1m, T2m)
+        has_u, z_u, R_u = math.isfinite(ug), ug, Rg + E[E_RU]
+    has_F = a_enabled and math.isfinite(am)
+    z_F = M * am + Fp if has_F else 0.0
+    u, v, F, D, P = kf_step_k(u, v, F, D, P, E[E_DT], M, Fp_prev, Fp, q_u, q_v, q_F, q_D, has_u, z_u, R_u, has_F,
+                              z_F, R_F)
+    return u, v, F, D, P, m2_track, Fp, est_gas_k(E, exact, u, v, (F - Fp) / M, p1, p2, T1m, T2m, F)

@@ -3,13 +3,30 @@
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from collections.abc import Callable
+from dataclasses import dataclass, field, fields
 from enum import StrEnum
-from typing import Protocol
+from typing import Protocol, TypeVar
 
 from ..params import ActuatorParams, ControllerTuning, Scenario
 from ..physics.gas import GasConstants
 from ..physics.plant import SensorSample, ValveCommand
+
+_T = TypeVar("_T")
+
+
+def unchecked_constructor(cls: type[_T]) -> Callable[..., _T]:
+    """A positional constructor for the frozen dataclass `cls` that sets all its fields in one keyword
+    ``__dict__.update`` and skips its generated ``__init__`` (one ``object.__setattr__`` per field) and any
+    ``__post_init__``: the same instance at a third of the cost on ten fields, for the per-step objects
+    of the controllers' hot path, built from values already known valid (the caller vouches for what
+    ``__post_init__`` would check). Generated from `fields(cls)`, as dataclasses generate ``__init__``."""
+    names = [f.name for f in fields(cls)]  # type: ignore[arg-type]
+    src = (f"def make({', '.join(names)}):\n    obj = new(cls)\n"
+           f"    obj.__dict__.update({', '.join(f'{n}={n}' for n in names)})\n    return obj\n")
+    ns: dict = {"new": object.__new__, "cls": cls}
+    exec(src, ns)
+    return ns["make"]  # type: ignore[no-any-return]
 
 
 class Stage(StrEnum):
@@ -147,6 +164,20 @@ class StepCommand:
     """Equivalent mass the controller works with (identified online when `controller.mass: unknown`), kg."""
     notes: tuple[str, ...] = ()
     """Conditions worth a diagnostic this step (e.g. a saturated pressure channel bridged by the model)."""
+
+
+step_command = unchecked_constructor(StepCommand)
+"""`StepCommand` with every field given positionally, without the dataclass ``__init__`` (the hot path)."""
+_valve_command = unchecked_constructor(ValveCommand)
+
+
+def valve_command(profile: tuple[float, ...], step: int) -> ValveCommand:
+    """`ValveCommand(profile, step)` without the dataclass ``__init__`` when the profile is non-empty and
+    finite (what its ``__post_init__`` checks: one non-finite sample makes the sum non-finite); else the
+    checked constructor, which raises `CommandError`."""
+    if profile and math.isfinite(sum(profile)):
+        return _valve_command(profile, step)  # type: ignore[no-any-return]
+    return ValveCommand(profile, step)
 
 
 class Controller(Protocol):

@@ -28,8 +28,10 @@ import math
 from collections import deque
 from typing import NamedTuple
 
-from ..physics.gas import orifice_flow
+import numpy as np
+
 from ..physics.plant import SensorSample, ValveCommand
+from . import _kernel as _k
 from . import kernel as _kmod
 from ._kernel import AT_COMMAND
 from .base import ControllerConfig
@@ -114,6 +116,13 @@ class StateEstimator(KernelUser):
         """The pneumatic force at rest (balanced by ΔF at rest: a = 0)."""
         self.iso_e = (k - 1.0) / k
         self._id_forget = math.exp(-self.dt / ID_WINDOW)
+        g = cfg.gas
+        E = tuple(float(c) for c in (cfg.A1, cfg.A2, cfg.h01, cfg.h02, R, k, cfg.T01, cfg.T02, cfg.p02, self.iso_e,
+                                     self.m_total, self.m02, sp, self.R_u, dt, g.R, g.q_cr, g.c_psi, g.e1, g.e2,
+                                     g.psi_max))
+        self.E: tuple[float, ...] | np.ndarray = E if self._K is _k else np.array(E)
+        """The constants of `control/_kernel`'s estimator functions (its E_* order; an array for the compiled
+        copy, as `StepModel.C`)."""
         self.reset()
 
     def _set_noise(self, M: float) -> None:
@@ -163,23 +172,13 @@ class StateEstimator(KernelUser):
     def commanded(self, cmd: ValveCommand) -> None:
         """Tell the estimator the (clipped) command sent for the coming step (for the latency bridge)."""
         self.cmds.append(cmd)
-        if self.phase == "moving" and max(cmd.profile) > self.cfg.area_min:
+        if self.valve_closed_so_far and self.phase == "moving" and max(cmd.profile) > self.cfg.area_min:
             self.valve_closed_so_far = False
 
     # ------------------------------------------------------------------ helpers
     def _gas(self, u: float, v: float, a: float, p1: float, p2: float, T1m: float, T2m: float, F: float) -> GasState:
-        cfg = self.cfg
-        R = cfg.R
-        V1 = cfg.A1 * (cfg.h01 + u)
-        V2 = cfg.A2 * (cfg.h02 - u)
-        if self.temps_exact and T2m > 0.0:
-            T2 = T2m
-        else:
-            T2 = cfg.T02 * (p2 / cfg.p02) ** self.iso_e  # chamber 2 only loses gas: isentropic
-        m2 = p2 * V2 / (R * T2)
-        m1 = self.m_total - m2
-        T1 = p1 * V1 / (m1 * R) if m1 > 0.0 else (T1m if T1m > 0.0 else cfg.T01)
-        return GasState(u, v, a, p1, p2, T1, T2, m1, m2, F)
+        """The state from the kinematics and the pressures (`_kernel.est_gas_k`); T1m, T2m the readings."""
+        return _new(GasState, self._K.est_gas_k(self.E, self.temps_exact, u, v, a, p1, p2, T1m, T2m, F))
 
     def gas_state(self, u: float, v: float, a: float, p1: float, p2: float, F: float) -> GasState:
         """The full state from the kinematics and the (bias-free) pressures, temperatures from the gas law."""
@@ -187,13 +186,7 @@ class StateEstimator(KernelUser):
 
     def gas_displacement(self, p1: float, p2: float, T1: float, T2: float) -> float:
         """control.md: u from the gas state with m1 + m2 = m (NaN when ill-conditioned)."""
-        cfg = self.cfg
-        R = cfg.R
-        r1, r2 = p1 * cfg.A1 / (R * T1), p2 * cfg.A2 / (R * T2)
-        den = r1 - r2
-        if abs(den) < 0.05 * r2:
-            return math.nan
-        return (self.m_total - r1 * cfg.h01 - r2 * cfg.h02) / den
+        return self._K.est_gas_u_k(self.E, p1, p2, T1, T2)  # type: ignore[no-any-return]
 
     def _track_mass(self, p1: float, p2: float) -> None:
         """Chamber 2's gas mass from its rest value through the valve law and the commands sent
@@ -201,18 +194,20 @@ class StateEstimator(KernelUser):
         so that it can stand in for it. The command acting over the sensors' last interval was sent
         L + 1 steps ago.
         """
+        area = self._track_area()
+        if area > 0.0:
+            pp1, pp2 = self.p_prev  # type: ignore[misc]
+            self.m2_track = self._K.est_track_k(self.E, self.m2_track, area, pp1, pp2, p1, p2)
+
+    def _track_area(self) -> float:
+        """The mean opening over the sensors' last interval for `_track_mass`; 0.0 when there is nothing to
+        track (no earlier sample, or no command acting yet)."""
         if self.p_prev is None or len(self.cmds) < self.L + 1:
-            return
-        cmd = self.cmds[0]
-        prof = cmd.profile
+            return 0.0
+        prof = self.cmds[0].profile
         n = len(prof)
         area = prof[0] if n == 1 else (sum(prof) - 0.5 * (prof[0] + prof[-1])) / (n - 1)  # exact mean
-        if area <= 0.0:
-            return
-        cfg = self.cfg
-        pa, pb = 0.5 * (self.p_prev[0] + p1), 0.5 * (self.p_prev[1] + p2)
-        T2 = cfg.T02 * (pb / cfg.p02) ** self.iso_e
-        self.m2_track -= orifice_flow(area, pb, T2, pa, T2, cfg.gas)[0] * self.dt
+        return area if area > 0.0 else 0.0
 
     def _pseudo_u(self, p1: float, p2: float, T1m: float, T2m: float) -> tuple[float, float]:
         """Displacement from the gas when the sensor gives none: (value, variance) or (NaN, 0).
@@ -221,17 +216,8 @@ class StateEstimator(KernelUser):
         (isentropic, so its temperature follows from p2) with its mass from `_track_mass`
         (the rest mass while the valve has stayed closed): V2 = m2 R T2 / p2.
         """
-        cfg = self.cfg
-        if self.temps_exact and T1m > 0.0 and T2m > 0.0:
-            u = self.gas_displacement(p1, p2, T1m, T2m)
-            if math.isfinite(u):
-                return u, 1e-12
-        T2 = cfg.T02 * (p2 / cfg.p02) ** self.iso_e
-        m2 = self.m02 if self.valve_closed_so_far else self.m2_track
-        V2 = m2 * cfg.R * T2 / p2
-        u = cfg.h02 - V2 / cfg.A2
-        s = V2 / (cfg.A2 * cfg.kappa * p2) * self.sig_p
-        return u, s * s + (0.0 if self.valve_closed_so_far else 1e-10)
+        return self._K.est_pseudo_u_k(self.E, self.temps_exact, self.valve_closed_so_far,  # type: ignore[no-any-return]
+                                      self.m2_track, p1, p2, T1m, T2m)
 
     # ------------------------------------------------------------------ main entry
     def update(self, s: SensorSample) -> Estimate:
@@ -319,20 +305,8 @@ class StateEstimator(KernelUser):
     def _fuse(self, p1: float, p2: float, um: float, am: float, T1m: float, T2m: float, p_ok: bool) -> Estimate:
         """One Kalman step: predict with the measured pneumatic force, then the displacement (or its
         gas-state pseudo-measurement) and the identified force; refine v0 and the mass."""
-        cfg, M, dt = self.cfg, self.M, self.dt
-        Fp = p2 * cfg.A2 - p1 * cfg.A1
-        self._track_mass(p1, p2)  # open loop: independent of the filter's state
-        if math.isfinite(um):
-            has_u, z_u, R_u = True, um, self.R_u
-        else:
-            ug, Rg = self._pseudo_u(p1, p2, T1m, T2m)
-            has_u, z_u, R_u = math.isfinite(ug), ug, Rg + self.R_u
-        has_F = self.a_enabled and math.isfinite(am)
-        self._kf(Fp, has_u, z_u, R_u, has_F, M * am + Fp if has_F else 0.0)
-        if p_ok:
-            self._identify_mass(am, Fp)
-        M = self.M
-        st = self._gas(self.u, self.v, (self.F - Fp) / M, p1, p2, T1m, T2m, self.F)
+        cfg, dt = self.cfg, self.dt
+        st = self._filter(p1, p2, um, am, T1m, T2m, p_ok)
         self.p_prev = (p1, p2)
         if self.n_moving < REFINE_STEPS:
             self.n_moving += 1
@@ -342,6 +316,23 @@ class StateEstimator(KernelUser):
         if not (st.m1 > 0.0 and st.m2 > 0.0 and -cfg.h01 < st.u < cfg.h02):
             return Estimate(self.phase, None, f"estimated state not physical (u={st.u:.4g} m, m1={st.m1:.3g} kg)")
         return _new(Estimate, ("moving", self._bridge(st), ""))
+
+    def _filter(self, p1: float, p2: float, um: float, am: float, T1m: float, T2m: float, p_ok: bool) -> GasState:
+        """`_fuse`'s numbers: `_track_mass` (open loop: independent of the filter's state), the displacement
+        or `_pseudo_u`, `_kf`, the mass identification (`p_ok`) and `_gas`; all but the identification in one
+        kernel call (`_kernel.est_fuse_k`), the state again after an identification (it may change M)."""
+        area = self._track_area()
+        pp1, pp2 = self.p_prev if area > 0.0 else (0.0, 0.0)  # type: ignore[misc]
+        P = self.P
+        self.u, self.v, self.F, self.D, self.P, self.m2_track, Fp, t = self._K.est_fuse_k(
+            self.E, self.temps_exact, self.a_enabled, self.valve_closed_so_far, self.u, self.v, self.F, self.D,
+            P if type(P) is tuple else tuple(P), float(self.M), self.Fp_prev, self.q_u, self.q_v, self.q_F, self.q_D,
+            self.R_F, p1, p2, um, am, T1m, T2m, area, pp1, pp2, self.m2_track)
+        self.Fp_prev = Fp
+        if p_ok and self.identifying:
+            self._identify_mass(am, Fp)
+            return self._gas(self.u, self.v, (self.F - Fp) / self.M, p1, p2, T1m, T2m, self.F)
+        return _new(GasState, t)
 
     # ------------------------------------------------------------------ mass identification (EPPC)
     def _identify_mass(self, am: float, Fp: float) -> None:

@@ -25,7 +25,7 @@ from typing import NamedTuple
 
 from ..physics.plant import SensorSample, ValveCommand
 from .actuator import Actuator
-from .base import ControllerConfig, PassiveController, Stage, StepCommand
+from .base import ControllerConfig, PassiveController, Stage, StepCommand, step_command, valve_command
 from .blocks import (
     KINEMATICS,
     GasState,
@@ -96,7 +96,7 @@ class ControllerFrame:
         t0 = time.perf_counter()
         try:
             p = self._step(sample)
-            cmd = ValveCommand(p.profile, sample.step)
+            cmd = valve_command(p.profile, sample.step)
         except Exception as exc:  # never raise into the loop: report and fall back to the safe area
             cmd = ValveCommand.constant(self.cfg.safe_area, sample.step)
             p = StepPlan(cmd.profile, Stage.SAFE, fault=f"internal error: {type(exc).__name__}: {exc}")
@@ -104,14 +104,14 @@ class ControllerFrame:
             actual = cmd
         else:
             self.act.push(sample.step, cmd)
-            actual = ValveCommand(self.act.advance(sample.step), sample.step)
-        self.est.commanded(actual)
+            actual = valve_command(self.act.advance(sample.step), sample.step)
+        est = self.est
+        est.commanded(actual)
         self._area_prev = actual
-        a_end = actual.profile[-1]
         if not self.stopped:
             self._last_area = cmd.profile[-1]
-        return StepCommand(cmd, p.stage, p.a_opt, p.dF, p.a_pred, time.perf_counter() - t0, p.fault, a_end,
-                           self.est.M, self.est.notes)
+        return step_command(cmd, p.stage, p.a_opt, p.dF, p.a_pred, time.perf_counter() - t0, p.fault,
+                            actual.profile[-1], est.M, est.notes)
 
     def _step(self, sample: SensorSample) -> StepPlan:
         raise NotImplementedError
