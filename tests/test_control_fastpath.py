@@ -4,6 +4,8 @@
   the separate steps it fuses (`_track_mass`, `_pseudo_u`, `_kf`, `_identify_mass`, `_gas`), in both
   kernel copies, on sensors that take every branch (ideal, noisy, latency, unknown mass, no displacement
   sensor with exact and with estimated temperatures);
+- SODP's closed form (`_kernel.sodp_linear_k`) against `StepModel`'s methods, AIA's schedule
+  (`_kernel.aia_schedule_k`) against its step-by-step loop, the one-instant IDP against the array loop;
 - the unchecked constructors of the per-step objects (`base.step_command`, `base.valve_command`)
   against the dataclasses' own.
 """
@@ -12,17 +14,27 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import pytest
-from conftest import scenario
+from conftest import open_loop, scenario
 
 from absorber_ros.control import _kernel as py
 from absorber_ros.control import estimation, make_controller
 from absorber_ros.control import kernel as kmod
 from absorber_ros.control.base import ControllerConfig, StepCommand, step_command, valve_command
-from absorber_ros.control.blocks import GasState
+from absorber_ros.control.blocks import (
+    GasState,
+    StepModel,
+    inverse_dynamics,
+    inverse_dynamics_poly,
+    koc,
+    polynomial_kinematics,
+    sodp_linear,
+)
 from absorber_ros.control.estimation import StateEstimator
 from absorber_ros.errors import CommandError
 from absorber_ros.physics import ValveCommand
+from absorber_ros.physics.gas import orifice_flow
 from absorber_ros.sim import run_loop
 
 
@@ -112,3 +124,97 @@ def test_unchecked_constructors_build_the_same_objects() -> None:
 def test_valve_command_still_refuses_what_the_dataclass_refuses(bad: tuple) -> None:
     with pytest.raises(CommandError):
         valve_command(bad, 3)
+
+
+def sodp_linear_by_methods(model: StepModel, x: GasState, a_opt: float, dt: float) -> float:
+    """`blocks.sodp_linear` as it was before the kernel: `StepModel`'s own methods and the plant's valve law."""
+    model.begin(x)
+    p1, p2, T1, T2, _, _ = model.algebraic(x.u, x.v, x.m2)
+    q_unit, _ = orifice_flow(1.0, p2, T2, p1, T1, model.g)
+    u1, v1 = x.u + x.v * dt, x.v + x.a * dt
+    a_closed = model.accel(u1, v1, x.m2)
+    ref = model.cfg.area_max if model.cfg.area_max > 0.0 else 1e-6
+    a_ref = model.accel(u1, v1, x.m2 - q_unit * ref * dt)
+    slope = (a_ref - a_closed) / ref
+    target = x.a - 1.5 * (x.a - a_opt)
+    if slope == 0.0:
+        return model.cfg.area_min if target > a_closed else model.cfg.area_max
+    return (target - a_closed) / slope
+
+
+def aia_schedule_by_loop(m: StepModel, xc: GasState, t_sw: float, T: float, grid: tuple[float, ...],
+                         lo: float, hi: float) -> list[tuple[float, ...]]:
+    """`AIA._plan`'s schedule as it was before the kernel: a step at a time through `inverse_dynamics`."""
+    dt = m.cfg.dt
+    kin = polynomial_kinematics(xc, 0.0)
+    sched = []
+    for k in range(int(math.ceil((t_sw + T) / dt))):
+        ts = [(k + s) * dt for s in grid]
+        taus = [min(max(t - t_sw, 0.0), T) for t in ts]
+        areas = inverse_dynamics(m, xc, kin, taus)
+        sched.append(tuple(lo if (t < t_sw or not (a >= lo)) else min(a, hi) for t, a in zip(ts, areas, strict=True)))
+    return sched
+
+
+@pytest.fixture(scope="module")
+def states():
+    """Estimated-like states along a closed-valve stroke of the default impact (ΔF from Eq. 38)."""
+    s = scenario("default")
+    cfg = ControllerConfig.from_scenario(s)
+    out = []
+    for r in open_loop(s, 0.0, n_steps=140)[20::15]:
+        tr = r.truth
+        out.append(GasState(tr.u, tr.v, tr.a, tr.p1, tr.p2, tr.T1, tr.T2, tr.m1, tr.m2,
+                            cfg.mass * tr.a + tr.p2 * cfg.A2 - tr.p1 * cfg.A1))
+    return cfg, out
+
+
+def model_of(cfg: ControllerConfig, copy: str) -> StepModel:
+    m = StepModel(cfg)
+    if copy == "python":
+        m.K = py
+    else:
+        m.K = kmod._load_jit()
+        if m.K is None:
+            pytest.skip(f"compiled kernel unavailable ({kmod.jit_status()})")
+    m.C = tuple(float(c) for c in m.C) if m.K is py else np.asarray(m.C, dtype=float)
+    return m
+
+
+@pytest.mark.parametrize("copy", ["python", "numba"])
+def test_sodp_linear_in_the_kernel_is_the_step_models_methods(states, copy: str) -> None:
+    cfg, xs = states
+    m = model_of(cfg, copy)
+    for x in xs:
+        for a_opt in (x.a - 40.0, x.a, x.a + 25.0, -175.0):
+            assert repr(sodp_linear(m, x, a_opt, cfg.dt)) == repr(sodp_linear_by_methods(m, x, a_opt, cfg.dt))
+
+
+@pytest.mark.parametrize("copy", ["python", "numba"])
+def test_aia_schedule_in_the_kernel_is_the_step_by_step_loop(states, copy: str) -> None:
+    cfg, xs = states
+    m = model_of(cfg, copy)
+    grid = (0.0, 0.25, 0.5, 0.75, 1.0)
+    lo, hi = cfg.area_min, cfg.area_max
+    for x in xs:
+        a_c = koc(x.u, x.v, cfg.stroke)
+        xc = x._replace(a=a_c)
+        T = x.v / -a_c
+        for t_sw in (0.0, 3.3e-4, 2e-3):
+            out = np.empty((int(math.ceil((t_sw + T) / cfg.dt)), len(grid)))
+            m.K.aia_schedule_k(m.C, m.M, xc.u, xc.v, xc.a, xc.p1, xc.p2, xc.m2, *polynomial_kinematics(xc, 0.0).poly,
+                               t_sw, T, cfg.dt, grid, lo, hi, out)
+            got = [tuple(r) for r in out.tolist()]
+            assert len(got) > 5 and repr(got) == repr(aia_schedule_by_loop(m, xc, t_sw, T, grid, lo, hi))
+
+
+@pytest.mark.parametrize("copy", ["python", "numba"])
+def test_one_instant_idp_is_the_array_loop(states, copy: str) -> None:
+    cfg, xs = states
+    m = model_of(cfg, copy)
+    for x in xs:
+        for tau in (0.0, 3e-5, 1e-4):
+            poly = (x.a, -2e5, 0.0, x.v, x.u)
+            one = inverse_dynamics_poly(m, x, poly, (tau,))
+            two = inverse_dynamics_poly(m, x, poly, (tau, tau))
+            assert repr(one) == repr(two[:1])

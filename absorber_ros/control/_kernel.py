@@ -328,6 +328,38 @@ def inverse_dynamics3_k(C, M, xu, xv, xa, xp1, xp2, xm2, a0, c1, c2, v0, u0, t0,
             idp_at_k(C, M, xu, xv, xa, xp1, xp2, xm2, a0, c1, c2, v0, u0, t2))
 
 
+def sodp_linear_k(C, M, u, v, a, p1, p2, m1, m2, dF, a_opt, dt, area_min, area_max):
+    """`blocks.sodp_linear` (Eqs. 57-58): the closed-form constant opening from one explicit Euler step of the
+    predictive model (`begin_k`, `algebraic_k`, the valve law per m² of opening, `accel_k`). Unclipped."""
+    Ei, m, c2, Kv = begin_k(C, M, u, v, p1, p2, m1, m2)
+    P1, P2, T1, T2 = algebraic_k(C, M, Ei, m, c2, Kv, u, dF, u, v, m2)
+    q_unit, _ = flow_k(1.0, P2, T2, P1, T1, C[C_GR], C[C_QCR], C[C_CPSI], C[C_E1], C[C_E2], C[C_PSIMAX])
+    u1, v1 = u + v * dt, v + a * dt
+    a_closed = accel_k(C, M, Ei, m, c2, Kv, u, dF, u1, v1, m2)
+    ref = area_max if area_max > 0.0 else 1e-6
+    a_ref = accel_k(C, M, Ei, m, c2, Kv, u, dF, u1, v1, m2 - q_unit * ref * dt)
+    slope = (a_ref - a_closed) / ref
+    target = a - 1.5 * (a - a_opt)
+    if slope == 0.0:
+        return area_min if target > a_closed else area_max
+    return (target - a_closed) / slope
+
+
+def aia_schedule_k(C, M, xu, xv, xa, xp1, xp2, xm2, a0, c1, c2, v0, u0, t_sw, T, dt, grid, lo, hi, out):
+    """`strategies.AIA._plan`'s valve schedule: for step k and grid fraction s, at t = (k + s) dt, the IDP
+    opening of the plateau kinematics at τ = clip(t - t_sw, 0, T) (`idp_at_k`), closed before the switch
+    `t_sw` and where the plan asks for less than `lo`, at most `hi`; written into `out` (steps x grid)."""
+    for k in range(out.shape[0]):
+        for j in range(len(grid)):
+            t = (k + grid[j]) * dt
+            tau = t - t_sw
+            tau = 0.0 if 0.0 > tau else tau  # Python's max(tau, 0.0), then min(., T)
+            tau = T if T < tau else tau
+            a = idp_at_k(C, M, xu, xv, xa, xp1, xp2, xm2, a0, c1, c2, v0, u0, tau)
+            out[k, j] = lo if (t < t_sw or not (a >= lo)) else (hi if hi < a else a)
+    return out
+
+
 def delay_chain_k(C, M, u, v, a, p1, p2, m1, m2, dF, wins, dt, half):
     """`IPCController._predict_delay` over whole dead steps: one RK4 step per window of actual openings
     (`Actuator.window`), ΔF moved by `half` before and after each. Returns the states after the first

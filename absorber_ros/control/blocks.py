@@ -287,6 +287,12 @@ def inverse_dynamics_poly(model: StepModel, x: GasState, poly: tuple[float, floa
     if len(taus) == 0:
         return []
     K = model.K
+    if len(taus) == 1:  # one instant: `idp_at_k` itself (IDP's plateau opening, SODP's guess)
+        try:
+            return [K.idp_at_k(model.C, model.M, x.u, x.v, x.a, x.p1, x.p2, x.m2, *poly, taus[0])]
+        except _kmod.RETYPE:
+            one = (x.u, x.v, x.a, x.p1, x.p2, x.m2, *poly, taus[0])
+            return [K.idp_at_k(model.C, float(model.M), *map(float, one))]
     if len(taus) == 3:
         try:
             return list(K.inverse_dynamics3_k(model.C, model.M, x.u, x.v, x.a, x.p1, x.p2, x.m2, *poly, *taus))
@@ -393,17 +399,11 @@ def sodp_linear(model: StepModel, x: GasState, a_opt: float, dt: float) -> float
     One Euler step gives the end-of-step acceleration a_1(Av), affine in Av (the flow is linear in
     the area at the step's start); with a linear in time over the step the cost
     ∫_0^1 (e0 + (a_1 - a_i) s)² ds is minimal at a_1 = a_i - 3 e0/2 (e0 = a_i - a_opt).
-    Unclipped.
+    Unclipped. In the kernel (`_kernel.sodp_linear_k`).
     """
-    model.begin(x)
-    p1, p2, T1, T2, _, _ = model.algebraic(x.u, x.v, x.m2)
-    q_unit, _ = orifice_flow(1.0, p2, T2, p1, T1, model.g)  # flow per m² of opening
-    u1, v1 = x.u + x.v * dt, x.v + x.a * dt
-    a_closed = model.accel(u1, v1, x.m2)
-    ref = model.cfg.area_max if model.cfg.area_max > 0.0 else 1e-6
-    a_ref = model.accel(u1, v1, x.m2 - q_unit * ref * dt)
-    slope = (a_ref - a_closed) / ref
-    target = x.a - 1.5 * (x.a - a_opt)
-    if slope == 0.0:
-        return model.cfg.area_min if target > a_closed else model.cfg.area_max
-    return (target - a_closed) / slope
+    cfg = model.cfg
+    args = (x.u, x.v, x.a, x.p1, x.p2, x.m1, x.m2, x.dF, a_opt, dt, cfg.area_min, cfg.area_max)
+    try:
+        return model.K.sodp_linear_k(model.C, model.M, *args)  # type: ignore[no-any-return]
+    except _kmod.RETYPE:
+        return model.K.sodp_linear_k(model.C, float(model.M), *map(float, args))  # type: ignore[no-any-return]

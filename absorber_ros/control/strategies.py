@@ -23,7 +23,10 @@ import math
 import time
 from typing import NamedTuple
 
+import numpy as np
+
 from ..physics.plant import SensorSample, ValveCommand
+from . import kernel as _kmod
 from .actuator import Actuator
 from .base import ControllerConfig, PassiveController, Stage, StepCommand, step_command, valve_command
 from .blocks import (
@@ -591,17 +594,18 @@ class AIA(ControllerFrame):
         a_c = koc(x.u, x.v, d)
         self.a_plat = -a_c
         # plateau: constant deceleration from the switch state to v = 0 (Eqs. 25-26, 48-53)
+        # in the kernel (`_kernel.aia_schedule_k`): at t = (k + s) dt the IDP opening at τ = clip(t - t_sw, 0, T),
+        # closed before the switch and where the plan asks for less than the minimum
         xc = x._replace(a=a_c)
-        kin = polynomial_kinematics(xc, 0.0)
         T = x.v / -a_c if a_c < 0.0 else 0.0
-        sched: list[tuple[float, ...]] = []
-        for k in range(int(math.ceil((t_sw + T) / dt))):
-            ts = [(k + s) * dt for s in self.grid]
-            taus = [min(max(t - t_sw, 0.0), T) for t in ts]
-            areas = inverse_dynamics(m, xc, kin, taus)
-            sched.append(tuple(lo if (t < t_sw or not (a >= lo)) else min(a, hi)
-                               for t, a in zip(ts, areas, strict=True)))
-        return sched
+        out = np.empty((int(math.ceil((t_sw + T) / dt)), len(self.grid)))
+        poly = polynomial_kinematics(xc, 0.0).poly  # type: ignore[attr-defined]
+        args = (xc.u, xc.v, xc.a, xc.p1, xc.p2, xc.m2, *poly, t_sw, T, dt)
+        try:
+            m.K.aia_schedule_k(m.C, m.M, *args, self.grid, lo, hi, out)
+        except _kmod.RETYPE:
+            m.K.aia_schedule_k(m.C, float(m.M), *map(float, args), self.grid, float(lo), float(hi), out)
+        return [tuple(r) for r in out.tolist()]
 
 
 def _factory(cls: type, **kw: object):  # type: ignore[no-untyped-def]
