@@ -25,6 +25,7 @@ from absorber_ros.control.base import ControllerConfig, StepCommand, step_comman
 from absorber_ros.control.blocks import (
     GasState,
     StepModel,
+    exponential_kinematics,
     inverse_dynamics,
     inverse_dynamics_poly,
     koc,
@@ -218,3 +219,19 @@ def test_one_instant_idp_is_the_array_loop(states, copy: str) -> None:
             one = inverse_dynamics_poly(m, x, poly, (tau,))
             two = inverse_dynamics_poly(m, x, poly, (tau, tau))
             assert repr(one) == repr(two[:1])
+
+
+@pytest.mark.parametrize("copy", ["python", "numba"])
+def test_exponential_inverse_dynamics_in_the_kernel_is_the_generic_loop(states, copy: str) -> None:
+    """GIDP on the exponential kinematics in one kernel loop equals `inverse_dynamics`' own loop over the
+    same kinematics given as a plain function (the compiled exp and Python's alike)."""
+    cfg, xs = states
+    m = model_of(cfg, copy)
+    for x in xs:
+        kin = exponential_kinematics(x, -175.0, cfg.dt)
+
+        def plain(t: float, kin=kin):  # type: ignore[no-untyped-def]
+            return kin(t)
+
+        for taus in ((0.0, 2.5e-5, 5e-5, 7.5e-5, 1e-4), (0.0,), [3e-5, 1e-4]):
+            assert repr(inverse_dynamics(m, x, kin, taus)) == repr(inverse_dynamics(m, x, plain, taus))

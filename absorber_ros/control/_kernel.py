@@ -314,6 +314,22 @@ def idp_kin_k(C, M, xu, xv, xa, xp1, xp2, xm2, a, v, u, j):
     return area_c(-dm2, p2, T2, p1, C) if p2 > p1 else (0.0 if dm2 >= 0.0 else math.inf)
 
 
+def exp_kin_k(a_opt, e0, lam, v0, u0, t):
+    """`blocks.exponential_kinematics` at τ = t: (a, v, u, jerk) of a = a_opt + e0 exp(-lam τ)."""
+    ex = math.exp(-lam * t)
+    i1 = (1.0 - ex) / lam
+    i2 = (t - i1) / lam
+    return a_opt + e0 * ex, v0 + a_opt * t + e0 * i1, u0 + v0 * t + 0.5 * a_opt * t * t + e0 * i2, -lam * e0 * ex
+
+
+def inverse_dynamics_exp_k(C, M, xu, xv, xa, xp1, xp2, xm2, a_opt, e0, lam, v0, u0, out):
+    """`idp_kin_k` along `exp_kin_k` at the instants `out` holds, written over them."""
+    for i in range(len(out)):
+        a, v, u, j = exp_kin_k(a_opt, e0, lam, v0, u0, out[i])
+        out[i] = idp_kin_k(C, M, xu, xv, xa, xp1, xp2, xm2, a, v, u, j)
+    return out
+
+
 def inverse_dynamics_k(C, M, xu, xv, xa, xp1, xp2, xm2, a0, c1, c2, v0, u0, out):
     """`idp_at_k` at the instants `out` holds, written over them."""
     for i in range(len(out)):

@@ -277,6 +277,15 @@ def inverse_dynamics(model: StepModel, x: GasState, kin: Kinematics, taus: Seque
     if poly is not None:
         return inverse_dynamics_poly(model, x, poly, taus)
     K, C, M = model.K, model.C, model.M
+    ex = getattr(kin, "exp", None)
+    if ex is not None and len(taus) > 0:  # `exponential_kinematics`: the whole loop in the kernel
+        out: list[float] | np.ndarray = list(taus) if K is _k else np.array(taus, dtype=float)
+        try:
+            K.inverse_dynamics_exp_k(C, M, x.u, x.v, x.a, x.p1, x.p2, x.m2, *ex, out)
+        except _kmod.RETYPE:
+            args = (x.u, x.v, x.a, x.p1, x.p2, x.m2, *ex)
+            K.inverse_dynamics_exp_k(C, float(M), *map(float, args), out)
+        return out if isinstance(out, list) else out.tolist()  # type: ignore[no-any-return]
     return [K.idp_kin_k(C, M, x.u, x.v, x.a, x.p1, x.p2, x.m2, *kin(tau)) for tau in taus]
 
 
@@ -338,11 +347,9 @@ def exponential_kinematics(x: GasState, a_opt: float, dt: float, rate: float = 3
     v0, u0 = x.v, x.u
 
     def kin(t: float) -> tuple[float, float, float, float]:
-        ex = math.exp(-lam * t)
-        i1 = (1.0 - ex) / lam
-        i2 = (t - i1) / lam
-        return a_opt + e0 * ex, v0 + a_opt * t + e0 * i1, u0 + v0 * t + 0.5 * a_opt * t * t + e0 * i2, -lam * e0 * ex
+        return _k.exp_kin_k(a_opt, e0, lam, v0, u0, t)  # type: ignore[no-any-return]
 
+    kin.exp = (a_opt, e0, lam, v0, u0)  # type: ignore[attr-defined]  # lets inverse_dynamics run it in the kernel
     return kin
 
 
@@ -355,7 +362,7 @@ KINEMATICS: dict[str, Callable[[GasState, float, float], Kinematics]] = {
 
 def idp(model: StepModel, x: GasState, taus: Sequence[float]) -> list[float]:
     """Eqs. 48-53: hold the acceleration at x.a from the base state (constant pneumatic force)."""
-    return inverse_dynamics(model, x, polynomial_kinematics(x, 0.0), taus)
+    return inverse_dynamics_poly(model, x, (x.a, 0.0, 0.0, x.v, x.u), taus)  # polynomial_kinematics(x, 0.0).poly
 
 
 # ----------------------------------------------------------------------------- SODP (Eqs. 54-58)

@@ -222,12 +222,13 @@ class StateEstimator(KernelUser):
     # ------------------------------------------------------------------ main entry
     def update(self, s: SensorSample) -> Estimate:
         """Fuse one sample; returns the state at the sample's control instant."""
-        if self.last_step is not None and s.step <= self.last_step:
-            return Estimate(self.phase, None, f"sample out of order (step {s.step} after {self.last_step})")
-        gap = 1 if self.last_step is None else s.step - self.last_step
-        self.last_step = s.step
-        for _ in range(gap - 1):  # lost samples: coast through them
-            self._coast()
+        last, step = self.last_step, s.step
+        if last is not None and step <= last:
+            return Estimate(self.phase, None, f"sample out of order (step {step} after {last})")
+        self.last_step = step
+        if last is not None and step - last > 1:
+            for _ in range(step - last - 1):  # lost samples: coast through them
+                self._coast()
         self.notes = ()
         # plain floats: NumPy scalars (the plant's kernel hands out float64) make every operation slower
         try:
@@ -236,7 +237,8 @@ class StateEstimator(KernelUser):
         except (TypeError, ValueError):
             self._coast()
             return Estimate(self.phase, None, "sample holds a value that is not a number")
-        sat1, sat2 = self.phase == "moving" and p1 >= self.p_sat, self.phase == "moving" and p2 >= self.p_sat
+        moving = self.phase == "moving"
+        sat1, sat2 = moving and p1 >= self.p_sat, moving and p2 >= self.p_sat
         if not (0.0 < p1 < P_MAX and 0.0 < p2 < P_MAX) or (sat1 and sat2):
             self._coast()
             return Estimate(self.phase, None, f"pressure sample unusable (p1={p1!r} Pa, p2={p2!r} Pa)")
@@ -245,10 +247,12 @@ class StateEstimator(KernelUser):
         am = aa if (math.isfinite(aa) and abs(aa) < 1e6) else math.nan
         if math.isfinite(am):
             self.a_meas = am
-        if self.phase == "rest":
+        if not moving:
             return self._detect_onset(p1, p2, um, am, T1m, T2m)
-        p1, p2 = self._bridge_saturation(p1 - self.bias1, p2 - self.bias2, sat1, sat2, T1m)
-        return self._fuse(p1, p2, um, am, T1m, T2m, not (sat1 or sat2))
+        if sat1 or sat2:
+            p1, p2 = self._bridge_saturation(p1 - self.bias1, p2 - self.bias2, sat1, sat2, T1m)
+            return self._fuse(p1, p2, um, am, T1m, T2m, False)
+        return self._fuse(p1 - self.bias1, p2 - self.bias2, um, am, T1m, T2m, True)
 
     def _detect_onset(self, p1: float, p2: float, um: float, am: float, T1m: float, T2m: float) -> Estimate:
         """At rest: collect the pressure bias; at the impact (u past 6σ of its rest noise) start the filter."""

@@ -260,7 +260,11 @@ class IPCController(ControllerFrame):
             self._xs = xs._replace(dF=xs.dF + (self.est.M - self._xs_M) * xs.a)
             self._xs_M = self.est.M
             self._xp_next = None
-        x, area0 = self._predict_delay(self._smooth(e.state), sample.step)
+        if self._w_meas >= 1.0 and self.act.dead_steps <= 0.0:  # no observer, no dead time: `_smooth` and
+            self._xs = None  # `_predict_delay` would hand the estimate on
+            x, area0 = e.state, self.act.area
+        else:
+            x, area0 = self._predict_delay(self._smooth(e.state), sample.step)
         self._area0 = area0
         self.x_last = x
         v_on = self.est.v_onset
@@ -285,7 +289,7 @@ class IPCController(ControllerFrame):
         ext = lo if x.a > a_opt else hi
         prof = tuple([(lo if a < lo else (hi if a > hi else a)) if a == a else ext for a in profile])
         if self.act.ideal or self.plans_actuator:
-            return StepPlan(prof, stage, a_opt, x.dF, a_pred)
+            return _new(StepPlan, (prof, stage, a_opt, x.dF, a_pred, ""))
         if not self._switched:
             if x.a <= a_opt or area0 >= 0.999 * hi or (self._lead and area0 >= idp(self.model, x, (0.0,))[0]):
                 self._switched = True
