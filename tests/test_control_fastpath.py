@@ -5,7 +5,9 @@
   kernel copies, on sensors that take every branch (ideal, noisy, latency, unknown mass, no displacement
   sensor with exact and with estimated temperatures);
 - SODP's closed form (`_kernel.sodp_linear_k`) against `StepModel`'s methods, AIA's schedule
-  (`_kernel.aia_schedule_k`) against its step-by-step loop, the one-instant IDP against the array loop;
+  (`_kernel.aia_schedule_k`) against its step-by-step loop, the one-instant IDP against the array loop,
+  the exponential kinematics' GIDP loop against the generic one, two_stage's SDP + IDP (`_kernel.two_stage_k`,
+  `idp_tail_k`) against `sdp` and `idp`;
 - the unchecked constructors of the per-step objects (`base.step_command`, `base.valve_command`)
   against the dataclasses' own.
 """
@@ -19,17 +21,20 @@ import pytest
 from conftest import open_loop, scenario
 
 from absorber_ros.control import _kernel as py
-from absorber_ros.control import estimation, make_controller
+from absorber_ros.control import blocks, estimation, make_controller
 from absorber_ros.control import kernel as kmod
 from absorber_ros.control.base import ControllerConfig, StepCommand, step_command, valve_command
 from absorber_ros.control.blocks import (
     GasState,
     StepModel,
     exponential_kinematics,
+    extreme_area,
+    idp,
     inverse_dynamics,
     inverse_dynamics_poly,
     koc,
     polynomial_kinematics,
+    sdp,
     sodp_linear,
 )
 from absorber_ros.control.estimation import StateEstimator
@@ -235,3 +240,66 @@ def test_exponential_inverse_dynamics_in_the_kernel_is_the_generic_loop(states, 
 
         for taus in ((0.0, 2.5e-5, 5e-5, 7.5e-5, 1e-4), (0.0,), [3e-5, 1e-4]):
             assert repr(inverse_dynamics(m, x, kin, taus)) == repr(inverse_dynamics(m, x, plain, taus))
+
+
+def two_stage_by_blocks(ctrl, x: GasState, a_opt: float):  # type: ignore[no-untyped-def]
+    """`TwoStage.correct` as it was before the kernel: `sdp`, then `idp` from the crossing, in Python."""
+    cfg, dt = ctrl.cfg, ctrl.cfg.dt
+    grid = ctrl.grid
+    if ctrl.act.ideal:
+        r = sdp(ctrl.model, x, a_opt, dt, ctrl.sdp_n)
+        if not r.reached:
+            return (r.area,), "closed" if r.area <= cfg.area_min else "open", r.state.a
+        prof = [r.area] * len(grid)
+    else:
+        act, a0, ext = ctrl.act, ctrl._area0, extreme_area(cfg, x.a, a_opt)
+
+        def toward(s: float) -> float:
+            return act.toward(a0, ext, s * dt)
+
+        r = sdp(ctrl.model, x, a_opt, dt, ctrl.sdp_n, toward)
+        prof = [toward(s) for s in grid]
+        if not r.reached:
+            return tuple(prof), "closed" if ext <= cfg.area_min else "open", r.state.a
+    sc, xc = r.s, r.state
+    after = [j for j, s in enumerate(grid) if s > sc]
+    taus = [(grid[j] - sc) * dt for j in after]
+    idp_areas = idp(ctrl.model, xc, [0.0, *taus])
+    for j, a in zip(after, idp_areas[1:], strict=True):
+        prof[j] = a
+    if after:
+        j1 = after[0]
+        if j1 > 0:
+            s0, s1 = grid[j1 - 1], grid[j1]
+            w = (sc - s0) / (s1 - s0)
+            a_b = prof[j1 - 1]
+            a_c = idp_areas[0] if math.isfinite(idp_areas[0]) else a_b
+            mean = w * a_b + (1.0 - w) * 0.5 * (a_c + prof[j1])
+            prof[j1 - 1] = 2.0 * mean - prof[j1]
+        else:
+            prof[0] = idp_areas[0]
+    return tuple(prof), "idp" if sc < 1e-9 else "sdp", xc.a
+
+
+@pytest.mark.parametrize("copy", ["python", "numba"])
+@pytest.mark.parametrize("scen", ["default", "realistic"])
+def test_two_stage_in_the_kernel_is_sdp_then_idp(monkeypatch, states, copy: str, scen: str) -> None:
+    """`TwoStage.correct` (SDP and IDP in one kernel call with an ideal valve, the IDP tail in the kernel
+    through an actuator) equals `sdp` then `idp` in Python, reached or not, from the start or inside."""
+    if copy == "python":
+        monkeypatch.setattr(blocks, "kernel", lambda: py)
+    elif kmod._load_jit() is None:
+        pytest.skip(f"compiled kernel unavailable ({kmod.jit_status()})")
+    _, xs = states
+    ctrl = make_controller("two_stage", scenario(scen))
+    assert (ctrl.model.K is py) == (copy == "python") and ctrl.act.ideal == (scen == "default")
+    seen = set()
+    for x in xs:
+        ctrl._area0 = 0.3 * ctrl.cfg.area_max
+        ends = [sdp(ctrl.model, x, x.a + d, ctrl.cfg.dt, ctrl.sdp_n).state.a for d in (-1e5, 1e5)]  # not reached
+        inside = [x.a + f * (e - x.a) for e in ends for f in (0.3, 0.7)]
+        for a_opt in (x.a - 400.0, x.a, x.a + 60.0, *inside):
+            got = ctrl.correct(x, a_opt)
+            assert repr(got) == repr(two_stage_by_blocks(ctrl, x, a_opt))
+            seen.add(got[1])
+    assert {"sdp", "idp"} <= seen and seen & {"open", "closed"}

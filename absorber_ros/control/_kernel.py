@@ -376,6 +376,45 @@ def aia_schedule_k(C, M, xu, xv, xa, xp1, xp2, xm2, a0, c1, c2, v0, u0, t_sw, T,
     return out
 
 
+def idp_tail_k(C, M, xu, xv, xa, xp1, xp2, xm2, sc, dt, grid, prof):
+    """`strategies.TwoStage.correct` after the crossing s_cc of the state (xu, ...): the IDP opening (Eq. 53)
+    at the grid fractions after s_cc, written over the extreme opening's profile `prof`, and the interval
+    holding s_cc set so that its mean opening is right (extreme before, IDP after)."""
+    a_c0 = idp_at_k(C, M, xu, xv, xa, xp1, xp2, xm2, xa, 0.0, 0.0, xv, xu, 0.0)
+    j1 = -1
+    for j in range(len(grid)):
+        if grid[j] > sc:
+            prof[j] = idp_at_k(C, M, xu, xv, xa, xp1, xp2, xm2, xa, 0.0, 0.0, xv, xu, (grid[j] - sc) * dt)
+            if j1 < 0:
+                j1 = j
+    if j1 > 0:
+        s0, s1 = grid[j1 - 1], grid[j1]
+        w = (sc - s0) / (s1 - s0)
+        a_b = prof[j1 - 1]
+        a_c = a_c0 if math.isfinite(a_c0) else a_b
+        mean = w * a_b + (1.0 - w) * 0.5 * (a_c + prof[j1])
+        prof[j1 - 1] = 2.0 * mean - prof[j1]
+    elif j1 == 0:
+        prof[0] = a_c0
+    return prof
+
+
+def two_stage_k(C, M, u, v, a, p1, p2, m1, m2, dF, a_target, area, dt, n, grid, prof):
+    """`strategies.TwoStage.correct` with an ideal valve: SDP with the extreme opening `area` (`sdp_k`, `n`
+    sub-steps), then `idp_tail_k`; the profile over `grid` written into `prof`. Returns (reached, s_cc, the
+    acceleration at the crossing, or at the end of the step when not reached)."""
+    flag, sc, st = sdp_k(C, M, u, v, a, p1, p2, m1, m2, dF, a_target, area, dt, n)
+    if flag == 0:
+        return False, sc, st[2]
+    if flag < 0:
+        sc = 0.0
+        st = (u, v, a, p1, p2, 0.0, 0.0, m1, m2, dF)
+    for j in range(len(grid)):
+        prof[j] = area
+    idp_tail_k(C, M, st[0], st[1], st[2], st[3], st[4], st[8], sc, dt, grid, prof)
+    return True, sc, st[2]
+
+
 def delay_chain_k(C, M, u, v, a, p1, p2, m1, m2, dF, wins, dt, half):
     """`IPCController._predict_delay` over whole dead steps: one RK4 step per window of actual openings
     (`Actuator.window`), ΔF moved by `half` before and after each. Returns the states after the first

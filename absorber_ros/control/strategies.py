@@ -26,6 +26,7 @@ from typing import NamedTuple
 import numpy as np
 
 from ..physics.plant import SensorSample, ValveCommand
+from . import _kernel
 from . import kernel as _kmod
 from .actuator import Actuator
 from .base import ControllerConfig, PassiveController, Stage, StepCommand, step_command, valve_command
@@ -449,44 +450,39 @@ class TwoStage(IPCController):
         self.sdp_n = sdp_substeps
 
     def correct(self, x: GasState, a_opt: float) -> Plan:
-        cfg, dt = self.cfg, self.cfg.dt
+        cfg, dt, m = self.cfg, self.cfg.dt, self.model
         grid = self.grid
-        if self.act.ideal:
-            r = sdp(self.model, x, a_opt, dt, self.sdp_n)
-            if not r.reached:
-                return (r.area,), "closed" if r.area <= cfg.area_min else "open", r.state.a
-            prof = [r.area] * len(grid)
+        K = m.K
+        prof: list[float] | np.ndarray = [0.0] * len(grid) if K is _kernel else np.empty(len(grid))
+        if self.act.ideal:  # SDP and IDP in one kernel call
+            area = extreme_area(cfg, x.a, a_opt)
+            args = (x.u, x.v, x.a, x.p1, x.p2, x.m1, x.m2, x.dF, a_opt, area, dt)
+            try:
+                reached, sc, a_x = K.two_stage_k(m.C, m.M, *args, self.sdp_n, grid, prof)
+            except _kmod.RETYPE:
+                reached, sc, a_x = K.two_stage_k(m.C, float(m.M), *map(float, args), int(self.sdp_n), grid, prof)
+            if not reached:
+                return (area,), "closed" if area <= cfg.area_min else "open", a_x
         else:  # SDP through the actuator: the opening moves towards the extreme with its lag from where it is
             act, a0, ext = self.act, self._area0, extreme_area(cfg, x.a, a_opt)
 
             def toward(s: float) -> float:
                 return act.toward(a0, ext, s * dt)
 
-            r = sdp(self.model, x, a_opt, dt, self.sdp_n, toward)
-            prof = [toward(s) for s in grid]
+            r = sdp(m, x, a_opt, dt, self.sdp_n, toward)
             if not r.reached:
-                return tuple(prof), "closed" if ext <= cfg.area_min else "open", r.state.a
-        sc = r.s
-        xc = r.state
-        # IDP from t_cc: the samples after s_cc follow Eq. 53, those before keep the extreme opening
-        after = [j for j, s in enumerate(grid) if s > sc]
-        taus = [(grid[j] - sc) * dt for j in after]
-        idp_areas = idp(self.model, xc, [0.0, *taus])
-        for j, a in zip(after, idp_areas[1:], strict=True):
-            prof[j] = a
-        if after:
-            j1 = after[0]
-            if j1 > 0:
-                # the interval holding s_cc: keep its mean opening right (extreme before, IDP after)
-                s0, s1 = grid[j1 - 1], grid[j1]
-                w = (sc - s0) / (s1 - s0)
-                a_b = prof[j1 - 1]
-                a_c = idp_areas[0] if math.isfinite(idp_areas[0]) else a_b
-                mean = w * a_b + (1.0 - w) * 0.5 * (a_c + prof[j1])
-                prof[j1 - 1] = 2.0 * mean - prof[j1]
-            else:
-                prof[0] = idp_areas[0]
-        return tuple(prof), "idp" if sc < 1e-9 else "sdp", xc.a
+                return tuple([toward(s) for s in grid]), "closed" if ext <= cfg.area_min else "open", r.state.a
+            for j, s in enumerate(grid):
+                prof[j] = toward(s)
+            sc, xc = r.s, r.state
+            a_x = xc.a
+            # IDP from t_cc: the samples after s_cc follow Eq. 53, those before keep the extreme opening
+            try:
+                K.idp_tail_k(m.C, m.M, xc.u, xc.v, a_x, xc.p1, xc.p2, xc.m2, sc, dt, grid, prof)
+            except _kmod.RETYPE:
+                K.idp_tail_k(m.C, float(m.M), *map(float, (xc.u, xc.v, a_x, xc.p1, xc.p2, xc.m2, sc, dt)), grid,
+                             prof)
+        return tuple(prof if isinstance(prof, list) else prof.tolist()), "idp" if sc < 1e-9 else "sdp", a_x
 
 
 class ConstantValve(IPCController):
