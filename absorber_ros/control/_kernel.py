@@ -22,10 +22,16 @@ already sampled at the 2 n + 1 points the RK4 steps use."""
 NEGATIVE_DENSITY = "the predicted state is not physical (negative gas density in chamber 2)"
 """Raised by both copies alike (plain Python would carry on with a complex power, NumPy-style code with NaN)."""
 (E_A1, E_A2, E_H01, E_H02, E_R, E_K, E_T01, E_T02, E_P02, E_ISO, E_MTOT, E_M02, E_SIGP, E_RU, E_DT, E_GR, E_QCR,
- E_CPSI, E_E1, E_E2, E_PSIMAX) = range(21)
+ E_CPSI, E_E1, E_E2, E_PSIMAX, E_QF, E_QD, E_EXACT, E_AEN) = range(25)
 """The estimator's constants `E` (`StateEstimator.E`): geometry, R, κ, T01, T02, p02, the isentropic exponent
 (κ-1)/κ, the total and chamber-2 rest gas masses, σ of a pressure reading, the displacement's measurement
-variance, the step, and the valve law's gas constants."""
+variance, the step, the valve law's gas constants, the ΔF and dΔF/dt process noises, and 1.0 / 0.0 for
+whether the temperatures are exact and whether the accelerometer is enabled."""
+S_U, S_V, S_F, S_D, S_P, S_M2, S_FPP, S_M, S_QU, S_QV, S_RF = 0, 1, 2, 3, 4, 14, 15, 16, 17, 18, 19
+S_SIZE = 20
+"""The estimator's filter state `S` (`StateEstimator.S`, updated in place by `est_fuse_k`): u, v, ΔF, dΔF/dt,
+the covariance's upper triangle (10 entries from `S_P`), chamber 2's tracked gas mass, the last pneumatic
+force; and copies of the mass and its noise terms q_u, q_v, R_F (`StateEstimator._set_noise`)."""
 SQRT_EPS = math.sqrt(2.2e-16)
 GOLDEN = 0.5 * (3.0 - math.sqrt(5.0))
 
@@ -577,21 +583,29 @@ def est_track_k(E, m2, area, pp1, pp2, p1, p2):
     return m2 - q * E[E_DT]
 
 
-def est_fuse_k(E, exact, a_enabled, closed, u, v, F, D, P, M, Fp_prev, q_u, q_v, q_F, q_D, R_F, p1, p2, um, am,
-               T1m, T2m, area, pp1, pp2, m2_track):
-    """`StateEstimator._fuse`'s numerics for one sample: the mass tracking (when `area` > 0), the displacement
-    or its gas-state stand-in, the Kalman step with the measured pneumatic force, the state. Returns
-    (u, v, F, D, P, m2_track, F_pneu, the GasState fields)."""
+def est_fuse_k(E, S, closed, p1, p2, um, am, T1m, T2m, area, pp1, pp2):
+    """`StateEstimator._fuse`'s numerics for one sample on the filter state `S` (updated in place): the mass
+    tracking (when `area` > 0), the displacement or its gas-state stand-in, the Kalman step with the measured
+    pneumatic force, the state. Returns (F_pneu, the GasState fields)."""
+    exact = E[E_EXACT] > 0.0
+    M = S[S_M]
     Fp = p2 * E[E_A2] - p1 * E[E_A1]
+    m2_track = S[S_M2]
     if area > 0.0:
         m2_track = est_track_k(E, m2_track, area, pp1, pp2, p1, p2)
+        S[S_M2] = m2_track
     if math.isfinite(um):
         has_u, z_u, R_u = True, um, E[E_RU]
     else:
         ug, Rg = est_pseudo_u_k(E, exact, closed, m2_track, p1, p2, T1m, T2m)
         has_u, z_u, R_u = math.isfinite(ug), ug, Rg + E[E_RU]
-    has_F = a_enabled and math.isfinite(am)
+    has_F = E[E_AEN] > 0.0 and math.isfinite(am)
     z_F = M * am + Fp if has_F else 0.0
-    u, v, F, D, P = kf_step_k(u, v, F, D, P, E[E_DT], M, Fp_prev, Fp, q_u, q_v, q_F, q_D, has_u, z_u, R_u, has_F,
-                              z_F, R_F)
-    return u, v, F, D, P, m2_track, Fp, est_gas_k(E, exact, u, v, (F - Fp) / M, p1, p2, T1m, T2m, F)
+    P = (S[S_P], S[S_P + 1], S[S_P + 2], S[S_P + 3], S[S_P + 4], S[S_P + 5], S[S_P + 6], S[S_P + 7], S[S_P + 8],
+         S[S_P + 9])
+    u, v, F, D, P = kf_step_k(S[S_U], S[S_V], S[S_F], S[S_D], P, E[E_DT], M, S[S_FPP], Fp, S[S_QU], S[S_QV], E[E_QF],
+                              E[E_QD], has_u, z_u, R_u, has_F, z_F, S[S_RF])
+    S[S_U], S[S_V], S[S_F], S[S_D], S[S_FPP] = u, v, F, D, Fp
+    for i in range(10):
+        S[S_P + i] = P[i]
+    return Fp, est_gas_k(E, exact, u, v, (F - Fp) / M, p1, p2, T1m, T2m, F)

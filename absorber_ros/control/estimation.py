@@ -33,7 +33,7 @@ import numpy as np
 from ..physics.plant import SensorSample, ValveCommand
 from . import _kernel as _k
 from . import kernel as _kmod
-from ._kernel import AT_COMMAND
+from ._kernel import AT_COMMAND, S_D, S_F, S_FPP, S_M, S_M2, S_P, S_QU, S_QV, S_RF, S_SIZE, S_U, S_V
 from .base import ControllerConfig
 from .blocks import GasState, StepModel
 from .kernel import KernelUser, kernel
@@ -74,8 +74,42 @@ class Estimate(NamedTuple):
     """Non-empty when the sample cannot be used (says why)."""
 
 
+def _in_state(i: int, doc: str) -> property:
+    """The attribute kept at index `i` of the filter state `StateEstimator.S` (read as a plain float)."""
+
+    def get(self: StateEstimator) -> float:
+        return float(self.S[i])
+
+    def put(self: StateEstimator, value: float) -> None:
+        self.S[i] = value
+
+    return property(get, put, doc=doc)
+
+
 class StateEstimator(KernelUser):
-    """Kalman filter on the four states [u, v, ΔF, dΔF/dt] with the pressures as input; see the module docstring."""
+    """Kalman filter on the four states [u, v, ΔF, dΔF/dt] with the pressures as input; see the module docstring.
+
+    The filter's state lives in one float vector `S` (`_kernel.S_*`) that the per-sample kernel call updates
+    in place; `u`, `v`, `F`, `D`, `P`, `m2_track` and `Fp_prev` read and write it."""
+
+    u = _in_state(S_U, "Estimated displacement, m.")
+    v = _in_state(S_V, "Estimated velocity, m/s.")
+    F = _in_state(S_F, "Estimated ΔF, N.")
+    D = _in_state(S_D, "Estimated dΔF/dt, N/s.")
+    m2_track = _in_state(S_M2, "Chamber 2's gas mass tracked through the valve law (`_track_mass`), kg.")
+    Fp_prev = _in_state(S_FPP, "The pneumatic force of the last sample, N (NaN before the impact).")
+
+    @property
+    def P(self) -> tuple[float, ...]:
+        """The covariance of [u, v, ΔF, dΔF/dt] as its upper triangle (uu, uv, uF, ud, vv, vF, vd, FF, Fd, dd)."""
+        S = self.S
+        return tuple(S[S_P:S_P + 10].tolist() if isinstance(S, np.ndarray) else S[S_P:S_P + 10])
+
+    @P.setter
+    def P(self, P: tuple[float, ...] | list[float]) -> None:
+        if len(P) != 10:
+            raise ValueError(f"the covariance's upper triangle has 10 entries, not {len(P)}")
+        self.S[S_P:S_P + 10] = P
 
     def __init__(self, cfg: ControllerConfig, model: StepModel | None = None,
                  q_force: float = 2.0e3, q_force_rate: float = 3.0e6, q_accel: float = 0.3) -> None:
@@ -119,10 +153,13 @@ class StateEstimator(KernelUser):
         g = cfg.gas
         E = tuple(float(c) for c in (cfg.A1, cfg.A2, cfg.h01, cfg.h02, R, k, cfg.T01, cfg.T02, cfg.p02, self.iso_e,
                                      self.m_total, self.m02, sp, self.R_u, dt, g.R, g.q_cr, g.c_psi, g.e1, g.e2,
-                                     g.psi_max))
-        self.E: tuple[float, ...] | np.ndarray = E if self._K is _k else np.array(E)
+                                     g.psi_max, self.q_F, self.q_D, self.temps_exact, self.a_enabled))
+        py = self._K is _k
+        self.E: tuple[float, ...] | np.ndarray = E if py else np.array(E)
         """The constants of `control/_kernel`'s estimator functions (its E_* order; an array for the compiled
         copy, as `StepModel.C`)."""
+        self.S: list[float] | np.ndarray = [0.0] * S_SIZE if py else np.zeros(S_SIZE)
+        """The filter state (`_kernel.S_*`; a list for the Python copy of the kernel, an array for the compiled one)."""
         self.reset()
 
     def _set_noise(self, M: float) -> None:
@@ -132,6 +169,8 @@ class StateEstimator(KernelUser):
         self.R_F = M * M * (self.sig_a2 + 1e-4) + self.sig_Fp**2
         self.q_v = (dt * (self.sig_Fp / M + self.q_accel)) ** 2
         self.q_u = (0.5 * dt * dt * (self.sig_Fp / M + self.q_accel)) ** 2
+        S = self.S
+        S[S_M], S[S_QU], S[S_QV], S[S_RF] = float(M), self.q_u, self.q_v, self.R_F
 
     # ------------------------------------------------------------------ lifecycle
     def reset(self) -> None:
@@ -327,12 +366,7 @@ class StateEstimator(KernelUser):
         kernel call (`_kernel.est_fuse_k`), the state again after an identification (it may change M)."""
         area = self._track_area()
         pp1, pp2 = self.p_prev if area > 0.0 else (0.0, 0.0)  # type: ignore[misc]
-        P = self.P
-        self.u, self.v, self.F, self.D, self.P, self.m2_track, Fp, t = self._K.est_fuse_k(
-            self.E, self.temps_exact, self.a_enabled, self.valve_closed_so_far, self.u, self.v, self.F, self.D,
-            P if type(P) is tuple else tuple(P), float(self.M), self.Fp_prev, self.q_u, self.q_v, self.q_F, self.q_D,
-            self.R_F, p1, p2, um, am, T1m, T2m, area, pp1, pp2, self.m2_track)
-        self.Fp_prev = Fp
+        Fp, t = self._K.est_fuse_k(self.E, self.S, self.valve_closed_so_far, p1, p2, um, am, T1m, T2m, area, pp1, pp2)
         if p_ok and self.identifying:
             self._identify_mass(am, Fp)
             return self._gas(self.u, self.v, (self.F - Fp) / self.M, p1, p2, T1m, T2m, self.F)
@@ -475,9 +509,8 @@ class StateEstimator(KernelUser):
 
     def _kf(self, Fp: float, has_u: bool, z_u: float, R_u: float, has_F: bool, z_F: float) -> None:
         """`_predict`, then `_update_u(z_u, R_u)` if `has_u` and `_update_F(z_F)` if `has_F`, in one kernel call."""
-        P = self.P
         self.u, self.v, self.F, self.D, self.P = self._K.kf_step_k(
-            self.u, self.v, self.F, self.D, P if type(P) is tuple else tuple(P), self.dt, float(self.M),
+            self.u, self.v, self.F, self.D, self.P, self.dt, float(self.M),
             self.Fp_prev, Fp, self.q_u, self.q_v, self.q_F, self.q_D, has_u, z_u, R_u, has_F, z_F, self.R_F)
         self.Fp_prev = Fp
 
@@ -487,9 +520,7 @@ class StateEstimator(KernelUser):
 
     def _update(self, i: int, z: float, R: float) -> None:
         """Scalar measurement of state component `i` (0: u, 2: ΔF)."""
-        P = self.P
-        self.u, self.v, self.F, self.D, self.P = self._K.kf_update_k(
-            i, z, R, self.u, self.v, self.F, self.D, P if type(P) is tuple else tuple(P))
+        self.u, self.v, self.F, self.D, self.P = self._K.kf_update_k(i, z, R, self.u, self.v, self.F, self.D, self.P)
 
     def _update_u(self, z: float, R: float) -> None:
         self._update(0, z, R)

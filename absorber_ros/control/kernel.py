@@ -98,13 +98,14 @@ def warm_up(K: ModuleType | None = None) -> float:
     K.kf_update_k(0, u, 1e-10, u, v, dF, 0.0, P)
     E: tuple[float, ...] | np.ndarray = (1.2566e-3, 1.2566e-3, 6e-3, 9.4e-2, 287.0, 1.4, 293.0, 293.0, 1.5e5, 0.2857,
                                          1.7e-4, 1.6e-4, 500.0, 1e-12, 1e-4, 287.69, 0.5283, 7.0, 1.4286, 1.7143,
-                                         0.4842)  # as `estimation.StateEstimator.E`
+                                         0.4842, 0.04, 9e4, 1.0, 1.0)  # as `estimation.StateEstimator.E`
+    S: list[float] | np.ndarray = [0.0] * py.S_SIZE  # as `estimation.StateEstimator.S`
     if K is not py:
-        E = np.array(E)
+        E, S = np.array(E), np.zeros(py.S_SIZE)
+    S[py.S_M] = 5.0
     nan = math.nan
     for flag in (False, True):
-        K.est_fuse_k(E, flag, flag, flag, u, v, dF, 0.0, P, 5.0, 100.0, 1e-18, 1e-10, 1.0, 1.0, 25.0, p1, p2, nan, nan,
-                     nan, nan, 5e-6, p1, p2, m2)
+        K.est_fuse_k(E, S, flag, p1, p2, nan, nan, nan, nan, 5e-6, p1, p2)
         K.est_gas_k(E, flag, u, v, -150.0, p1, p2, nan, nan, dF)
         K.est_pseudo_u_k(E, flag, flag, m2, p1, p2, 293.0, 293.0)
     K.est_gas_u_k(E, p1, p2, 293.0, 293.0)
