@@ -303,3 +303,28 @@ def test_two_stage_in_the_kernel_is_sdp_then_idp(monkeypatch, states, copy: str,
             assert repr(got) == repr(two_stage_by_blocks(ctrl, x, a_opt))
             seen.add(got[1])
     assert {"sdp", "idp"} <= seen and seen & {"open", "closed"}
+
+
+@pytest.mark.parametrize("copy", ["python", "numba"])
+@pytest.mark.parametrize("name", ["constant_valve", "constant_valve_alt", "constant_valve_bounded"])
+def test_constant_valve_in_one_kernel_call_is_the_blocks_one_by_one(monkeypatch, states, copy: str,
+                                                                     name: str) -> None:
+    """`ConstantValve.correct` in one kernel call (`_kernel.constant_valve_k`) equals its general path (`sdp`,
+    `idp`, `sodp_bounded` or `sodp_linear` one after the other), a_opt reached or not."""
+    if copy == "python":
+        monkeypatch.setattr(blocks, "kernel", lambda: py)
+    elif kmod._load_jit() is None:
+        pytest.skip(f"compiled kernel unavailable ({kmod.jit_status()})")
+    _, xs = states
+    ctrl = make_controller(name, scenario("default"))
+    assert ctrl.fused and (ctrl.model.K is py) == (copy == "python")
+    seen = set()
+    for x in xs:
+        ends = [sdp(ctrl.model, x, x.a + d, ctrl.cfg.dt, 2).state.a for d in (-1e5, 1e5)]
+        for a_opt in (x.a - 400.0, x.a, x.a + 60.0, *[x.a + f * (e - x.a) for e in ends for f in (0.3, 0.7)]):
+            ctrl.fused = True
+            got = ctrl.correct(x, a_opt)
+            ctrl.fused = False
+            assert repr(got) == repr(ctrl.correct(x, a_opt))
+            seen.add(got[1])
+    assert "sodp" in seen and (name == "constant_valve_alt" or seen & {"open", "closed"})

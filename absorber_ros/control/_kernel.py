@@ -32,6 +32,8 @@ S_SIZE = 20
 """The estimator's filter state `S` (`StateEstimator.S`, updated in place by `est_fuse_k`): u, v, ΔF, dΔF/dt,
 the covariance's upper triangle (10 entries from `S_P`), chamber 2's tracked gas mass, the last pneumatic
 force; and copies of the mass and its noise terms q_u, q_v, R_F (`StateEstimator._set_noise`)."""
+SODP_XATOL = 1e-9
+"""Absolute tolerance (m²) of the bounded SODP minimisation (`blocks.sodp_bounded`)."""
 SQRT_EPS = math.sqrt(2.2e-16)
 GOLDEN = 0.5 * (3.0 - math.sqrt(5.0))
 
@@ -365,6 +367,39 @@ def sodp_linear_k(C, M, u, v, a, p1, p2, m1, m2, dF, a_opt, dt, area_min, area_m
     if slope == 0.0:
         return area_min if target > a_closed else area_max
     return (target - a_closed) / slope
+
+
+def sodp_bounded_k(C, M, u, v, a, p1, p2, m1, m2, dF, a_opt, dt, guess, lo, hi, xatol):
+    """`blocks.sodp_bounded` (Eqs. 55-56) on the ordered finite range [lo, hi]: `fminbound_k` of the step cost on
+    a bracket of a tenth of the range around the finite `guess` (clipped), and over the whole range when
+    the minimum sits on the bracket's edge or there is no guess (NaN). Python's min/max, operand for operand."""
+    if math.isfinite(guess):
+        g = lo if lo > guess else guess
+        g = hi if hi < g else g
+        span = hi - lo
+        blo = g - 0.1 * span
+        blo = blo if blo > lo else lo
+        bhi = g + 0.1 * span
+        bhi = bhi if bhi < hi else hi
+        rx = fminbound_k(C, M, u, v, a, p1, p2, m1, m2, dF, a_opt, dt, 4, blo, bhi, xatol, 500)[0]
+        if (rx - blo > 2 * xatol or blo == lo) and (bhi - rx > 2 * xatol or bhi == hi):
+            return rx
+    return fminbound_k(C, M, u, v, a, p1, p2, m1, m2, dF, a_opt, dt, 4, lo, hi, xatol, 500)[0]
+
+
+def constant_valve_k(C, M, u, v, a, p1, p2, m1, m2, dF, a_opt, area, dt, lo, hi, standard, bounded):
+    """`strategies.ConstantValve.correct` before its clipping: with `standard` the prediction step first (SDP,
+    2 sub-steps, with the extreme opening `area`), then the SODP opening, `sodp_bounded_k` from the IDP guess
+    (`bounded`) or `sodp_linear_k`. Returns (False, `area`, the acceleration at the end of the step) when a_opt
+    is out of reach in the step, else (True, the unclipped opening, 0.0)."""
+    if standard:
+        flag, _, st = sdp_k(C, M, u, v, a, p1, p2, m1, m2, dF, a_opt, area, dt, 2)
+        if flag == 0:
+            return False, area, st[2]
+    if bounded:
+        g = idp_at_k(C, M, u, v, a, p1, p2, m2, a, 0.0, 0.0, v, u, 0.0)
+        return True, sodp_bounded_k(C, M, u, v, a, p1, p2, m1, m2, dF, a_opt, dt, g, lo, hi, SODP_XATOL), 0.0
+    return True, sodp_linear_k(C, M, u, v, a, p1, p2, m1, m2, dF, a_opt, dt, lo, hi), 0.0
 
 
 def aia_schedule_k(C, M, xu, xv, xa, xp1, xp2, xm2, a0, c1, c2, v0, u0, t_sw, T, dt, grid, lo, hi, out):

@@ -377,27 +377,20 @@ def step_cost(model: StepModel, x: GasState, area: float, a_opt: float, dt: floa
 
 
 def sodp_bounded(model: StepModel, x: GasState, a_opt: float, dt: float, guess: float | None = None,
-                 xatol: float = 1e-9) -> float:
+                 xatol: float = _k.SODP_XATOL) -> float:
     """Eqs. 55-56: bounded scalar minimisation of `step_cost` over [Av_min, Av_max] near the IDP guess.
 
     The cost is convex in Av; the search starts on a bracket around the guess and widens to the
-    full range if the minimum sits on the bracket's edge. The minimiser is SciPy's bounded Brent
-    (`minimize_scalar(method="bounded")`), step for step in the kernel (`_kernel.fminbound_k`).
+    full range if the minimum sits on the bracket's edge (`_kernel.sodp_bounded_k`). The minimiser is
+    SciPy's bounded Brent (`minimize_scalar(method="bounded")`), step for step in the kernel (`fminbound_k`).
     """
     cfg = model.cfg
     lo, hi = float(cfg.area_min), float(cfg.area_max)
     if not (math.isfinite(lo) and math.isfinite(hi) and lo <= hi):
         raise ValueError(f"valve bounds [{lo}, {hi}] must be finite and ordered")
-    span = hi - lo
-    K, C, M = model.K, model.C, float(model.M)
     args = tuple(map(float, (x.u, x.v, x.a, x.p1, x.p2, x.m1, x.m2, x.dF, a_opt, dt)))
-    if guess is not None and math.isfinite(guess):
-        g = min(max(guess, lo), hi)
-        blo, bhi = max(lo, g - 0.1 * span), min(hi, g + 0.1 * span)
-        rx = K.fminbound_k(C, M, *args, 4, float(blo), float(bhi), float(xatol), 500)[0]
-        if (rx - blo > 2 * xatol or blo == lo) and (bhi - rx > 2 * xatol or bhi == hi):
-            return float(rx)
-    return float(K.fminbound_k(C, M, *args, 4, lo, hi, float(xatol), 500)[0])
+    g = float(guess) if guess is not None else math.nan
+    return float(model.K.sodp_bounded_k(model.C, float(model.M), *args, g, lo, hi, float(xatol)))  # (`sodp_bounded_k`)
 
 
 def sodp_linear(model: StepModel, x: GasState, a_opt: float, dt: float) -> float:

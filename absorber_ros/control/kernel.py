@@ -90,6 +90,11 @@ def warm_up(K: ModuleType | None = None) -> float:
     grid = tuple(j / 10 for j in range(11))  # two_stage's default grid
     K.two_stage_k(C, 5.0, u, v, -150.0, p1, p2, m1, m2, dF, -175.0, 2e-5, 1e-4, 4, grid, np.empty(11))
     K.idp_tail_k(C, 5.0, u, v, -150.0, p1, p2, m2, 0.3, 1e-4, grid, np.empty(11))
+    for standard in (False, True):
+        for bounded in (False, True):
+            K.constant_valve_k(C, 5.0, u, v, -150.0, p1, p2, m1, m2, dF, -175.0, 2e-5, 1e-4, 0.0, 2e-5, standard,
+                               bounded)
+    K.sodp_bounded_k(C, 5.0, u, v, -150.0, p1, p2, m1, m2, dF, -175.0, 1e-4, 5e-6, 0.0, 2e-5, 1e-9)
     K.sodp_linear_k(C, 5.0, u, v, -150.0, p1, p2, m1, m2, dF, -175.0, 1e-4, 0.0, 2e-5)
     K.aia_schedule_k(C, 5.0, u, v, -150.0, p1, p2, m2, -150.0, 0.0, 0.0, v, u, 1e-4, 1e-3, 1e-4,
                      (0.0, 0.25, 0.5, 0.75, 1.0), 0.0, 2e-5, np.empty((2, 5)))  # AIA's default grid

@@ -501,21 +501,36 @@ class ConstantValve(IPCController):
             raise ValueError(f"`method` {method!r} is not one of linear, bounded")
         self.standard = standard
         self.method = method
+        self.bounded = method == "bounded"
+        lo, hi = cfg.area_min, cfg.area_max
+        self.fused = math.isfinite(lo) and math.isfinite(hi) and lo <= hi
+        """Whether `correct` runs in one kernel call (valve bounds finite and ordered; else the blocks one by
+        one, `sodp_bounded` refusing the bounds)."""
         base = "constant_valve" if standard else "constant_valve_alt"
         self.name = base + ("_bounded" if method == "bounded" else "")
 
     def correct(self, x: GasState, a_opt: float) -> Plan:
-        cfg, dt = self.cfg, self.cfg.dt
-        if self.standard:
-            # prediction step (Fig. 5): the extreme opening for the whole step when a_opt is out of reach
-            r = sdp(self.model, x, a_opt, dt, 2)
-            if not r.reached:
-                return (r.area,), "closed" if r.area <= cfg.area_min else "open", r.state.a
-        if self.method == "bounded":
-            g = idp(self.model, x, (0.0,))[0]
-            area = sodp_bounded(self.model, x, a_opt, dt, g)
+        cfg, dt, m = self.cfg, self.cfg.dt, self.model
+        # prediction step (Fig. 5): the extreme opening for the whole step when a_opt is out of reach
+        if self.fused:  # SDP and SODP in one kernel call (`_kernel.constant_valve_k`)
+            ext = extreme_area(cfg, x.a, a_opt)
+            args = (x.u, x.v, x.a, x.p1, x.p2, x.m1, x.m2, x.dF, a_opt, ext, dt, cfg.area_min, cfg.area_max)
+            try:
+                reached, area, a_end = m.K.constant_valve_k(m.C, m.M, *args, self.standard, self.bounded)
+            except _kmod.RETYPE:
+                reached, area, a_end = m.K.constant_valve_k(m.C, float(m.M), *map(float, args), self.standard,
+                                                            self.bounded)
+            if not reached:
+                return (area,), "closed" if area <= cfg.area_min else "open", a_end
         else:
-            area = sodp_linear(self.model, x, a_opt, dt)
+            if self.standard:
+                r = sdp(m, x, a_opt, dt, 2)
+                if not r.reached:
+                    return (r.area,), "closed" if r.area <= cfg.area_min else "open", r.state.a
+            if self.bounded:
+                area = sodp_bounded(m, x, a_opt, dt, idp(m, x, (0.0,))[0])
+            else:
+                area = sodp_linear(m, x, a_opt, dt)
         area_c = min(max(area, cfg.area_min), cfg.area_max) if math.isfinite(area) else cfg.area_min
         a_pred = x.a - 1.5 * (x.a - a_opt) if area_c == area else math.nan
         return (area_c,), self._label([area_c], "sodp"), a_pred
