@@ -157,6 +157,10 @@ class IPCController(ControllerFrame):
         self.freeze_fraction = freeze_fraction
         self.open_lead = open_lead
         self.rearm_fraction = 0.2
+        self._hand_on = self._w_meas >= 1.0 and self.act.dead_steps <= 0.0
+        """No observer and no dead time: the correction plans on the estimate itself."""
+        self._direct = self.act.ideal or self.plans_actuator
+        """The clipped plan is the command (no lag inversion, no opening lead)."""
         self.reset()
 
     def reset(self) -> None:
@@ -241,55 +245,57 @@ class IPCController(ControllerFrame):
         return x
 
     def _step(self, sample: SensorSample) -> StepPlan:
-        cfg = self.cfg
-        e = self.est.update(sample)
-        self.model.M = self.est.M  # M_eq when identified online (controller.mass: unknown)
-        if e.fault or e.phase == "rest" or e.state is None:
+        cfg, est = self.cfg, self.est
+        e = est.update(sample)
+        self.model.M = est.M  # M_eq when identified online (controller.mass: unknown)
+        st = e.state
+        if e.fault or e.phase == "rest" or st is None:
             self._xs = None
             if e.fault:
                 return StepPlan((cfg.safe_area,), Stage.SAFE, fault=e.fault)
             return StepPlan((cfg.area_min,), Stage.REST)
-        if not self.est.mass_ready:
-            if math.isnan(self.est.decision_mass()):  # no acceleration sample yet
-                return StepPlan((cfg.area_min,), Stage.CLOSED, dF=e.state.dF)
+        if not est.mass_ready:
+            if math.isnan(est.decision_mass()):  # no acceleration sample yet
+                return StepPlan((cfg.area_min,), Stage.CLOSED, dF=st.dF)
             if not self.plans_actuator:
-                plan = self._pending(e.state, sample.step)
+                plan = self._pending(st, sample.step)
                 if plan is not None:
                     return plan
         xs = self._xs
-        if xs is not None and self._xs_M != self.est.M:  # M_eq refined: the observer's state re-expressed, a kept
-            self._xs = xs._replace(dF=xs.dF + (self.est.M - self._xs_M) * xs.a)
-            self._xs_M = self.est.M
+        if xs is not None and self._xs_M != est.M:  # M_eq refined: the observer's state re-expressed, a kept
+            self._xs = xs._replace(dF=xs.dF + (est.M - self._xs_M) * xs.a)
+            self._xs_M = est.M
             self._xp_next = None
-        if self._w_meas >= 1.0 and self.act.dead_steps <= 0.0:  # no observer, no dead time: `_smooth` and
-            self._xs = None  # `_predict_delay` would hand the estimate on
-            x, area0 = e.state, self.act.area
+        if self._hand_on:  # `_smooth` and `_predict_delay` would hand the estimate on
+            self._xs = None
+            x, area0 = st, self.act.area
         else:
-            x, area0 = self._predict_delay(self._smooth(e.state), sample.step)
+            x, area0 = self._predict_delay(self._smooth(st), sample.step)
         self._area0 = area0
         self.x_last = x
-        v_on = self.est.v_onset
-        if not self.stopped and (x.v <= self.stop_fraction * v_on or x.v <= -self.a_freeze * self.open_lead):
+        v_on = est.v_onset
+        xv = x.v
+        if not self.stopped and (xv <= self.stop_fraction * v_on or xv <= -self.a_freeze * self.open_lead):
             self.stopped = True
-        elif self.stopped and x.v > self.rearm_fraction * v_on:  # hit again after the stop: control again
+        elif self.stopped and xv > self.rearm_fraction * v_on:  # hit again after the stop: control again
             self.stopped = False
             self.a_freeze = math.nan
             self._post_k = 0
             self._switched = self._lead = False
         if self.stopped:
             return StepPlan(self._post_stop(), Stage.STOPPED, dF=x.dF)
-        if x.v < self.freeze_fraction * v_on:
+        if xv < self.freeze_fraction * v_on:
             if math.isnan(self.a_freeze):
-                self.a_freeze = koc(x.u, x.v, cfg.stroke)
+                self.a_freeze = koc(x.u, xv, cfg.stroke)
             a_opt = self.a_freeze
         else:
-            a_opt = koc(x.u, x.v, cfg.stroke)
+            a_opt = koc(x.u, xv, cfg.stroke)
         profile, stage, a_pred = self.correct(x, a_opt)
         lo, hi = cfg.area_min, cfg.area_max
         # clip; a NaN (the plan asks for a non-physical pressure) takes the extreme opening of Eq. 47
         ext = lo if x.a > a_opt else hi
         prof = tuple([(lo if a < lo else (hi if a > hi else a)) if a == a else ext for a in profile])
-        if self.act.ideal or self.plans_actuator:
+        if self._direct:
             return _new(StepPlan, (prof, stage, a_opt, x.dF, a_pred, ""))
         if not self._switched:
             if x.a <= a_opt or area0 >= 0.999 * hi or (self._lead and area0 >= idp(self.model, x, (0.0,))[0]):
