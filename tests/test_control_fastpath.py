@@ -328,3 +328,17 @@ def test_constant_valve_in_one_kernel_call_is_the_blocks_one_by_one(monkeypatch,
             assert repr(got) == repr(ctrl.correct(x, a_opt))
             seen.add(got[1])
     assert "sodp" in seen and (name == "constant_valve_alt" or seen & {"open", "closed"})
+
+
+@pytest.mark.parametrize("copy", ["python", "numba"])
+def test_five_instant_idp_is_the_generic_loop(states, copy: str) -> None:
+    """The curved families' five instants as a tuple (`inverse_dynamics5_k`) equal `inverse_dynamics`' own loop."""
+    cfg, xs = states
+    m = model_of(cfg, copy)
+    taus = (0.0, 2.5e-5, 5e-5, 7.5e-5, 1e-4)
+    for x in xs:
+        for kin in (blocks.quadratic_kinematics(x, -175.0, 1e-4), polynomial_kinematics(x, 0.0)):
+            def plain(t: float, kin=kin):  # type: ignore[no-untyped-def]
+                return kin(t)
+
+            assert repr(inverse_dynamics(m, x, kin, taus)) == repr(inverse_dynamics(m, x, plain, taus))

@@ -352,6 +352,15 @@ def inverse_dynamics3_k(C, M, xu, xv, xa, xp1, xp2, xm2, a0, c1, c2, v0, u0, t0,
             idp_at_k(C, M, xu, xv, xa, xp1, xp2, xm2, a0, c1, c2, v0, u0, t2))
 
 
+def inverse_dynamics5_k(C, M, xu, xv, xa, xp1, xp2, xm2, a0, c1, c2, v0, u0, t0, t1, t2, t3, t4):
+    """`idp_at_k` at five instants (the curved families' profile), as a tuple."""
+    return (idp_at_k(C, M, xu, xv, xa, xp1, xp2, xm2, a0, c1, c2, v0, u0, t0),
+            idp_at_k(C, M, xu, xv, xa, xp1, xp2, xm2, a0, c1, c2, v0, u0, t1),
+            idp_at_k(C, M, xu, xv, xa, xp1, xp2, xm2, a0, c1, c2, v0, u0, t2),
+            idp_at_k(C, M, xu, xv, xa, xp1, xp2, xm2, a0, c1, c2, v0, u0, t3),
+            idp_at_k(C, M, xu, xv, xa, xp1, xp2, xm2, a0, c1, c2, v0, u0, t4))
+
+
 def sodp_linear_k(C, M, u, v, a, p1, p2, m1, m2, dF, a_opt, dt, area_min, area_max):
     """`blocks.sodp_linear` (Eqs. 57-58): the closed-form constant opening from one explicit Euler step of the
     predictive model (`begin_k`, `algebraic_k`, the valve law per m² of opening, `accel_k`). Unclipped."""

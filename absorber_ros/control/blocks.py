@@ -302,12 +302,13 @@ def inverse_dynamics_poly(model: StepModel, x: GasState, poly: tuple[float, floa
         except _kmod.RETYPE:
             one = (x.u, x.v, x.a, x.p1, x.p2, x.m2, *poly, taus[0])
             return [K.idp_at_k(model.C, float(model.M), *map(float, one))]
-    if len(taus) == 3:
+    if len(taus) == 3 or len(taus) == 5:  # the step's start, middle, end (linear) or the curved families' five
+        f = K.inverse_dynamics3_k if len(taus) == 3 else K.inverse_dynamics5_k
         try:
-            return list(K.inverse_dynamics3_k(model.C, model.M, x.u, x.v, x.a, x.p1, x.p2, x.m2, *poly, *taus))
+            return list(f(model.C, model.M, x.u, x.v, x.a, x.p1, x.p2, x.m2, *poly, *taus))
         except _kmod.RETYPE:
             args = (x.u, x.v, x.a, x.p1, x.p2, x.m2, *poly, *taus)
-            return list(K.inverse_dynamics3_k(model.C, float(model.M), *map(float, args)))
+            return list(f(model.C, float(model.M), *map(float, args)))
     if K is _k:
         out = list(taus)
         K.inverse_dynamics_k(model.C, model.M, x.u, x.v, x.a, x.p1, x.p2, x.m2, *poly, out)

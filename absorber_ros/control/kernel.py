@@ -85,6 +85,7 @@ def warm_up(K: ModuleType | None = None) -> float:
     K.fminbound_k(C, 5.0, u, v, -150.0, p1, p2, m1, m2, dF, -175.0, 1e-4, 4, 0.0, 2e-5, 1e-9, 500)
     K.inverse_dynamics_k(C, 5.0, u, v, -150.0, p1, p2, m2, -150.0, -1e5, 0.0, v, u, np.array([0.0, 5e-5, 1e-4]))
     K.inverse_dynamics3_k(C, 5.0, u, v, -150.0, p1, p2, m2, -150.0, -1e5, 0.0, v, u, 0.0, 5e-5, 1e-4)
+    K.inverse_dynamics5_k(C, 5.0, u, v, -150.0, p1, p2, m2, -150.0, -1e5, 0.0, v, u, 0.0, 2.5e-5, 5e-5, 7.5e-5, 1e-4)
     K.idp_kin_k(C, 5.0, u, v, -150.0, p1, p2, m2, -150.0, v, u, -1e5)  # kinematics families other than polynomials
     K.inverse_dynamics_exp_k(C, 5.0, u, v, -150.0, p1, p2, m2, -175.0, 25.0, 3e4, v, u, np.array([0.0, 5e-5, 1e-4]))
     grid = tuple(j / 10 for j in range(11))  # two_stage's default grid
