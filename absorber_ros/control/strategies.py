@@ -596,13 +596,15 @@ class AIA(ControllerFrame):
         prof = self.schedule[min(k, len(self.schedule) - 1)]
         if k >= len(self.schedule):
             prof = (prof[-1],)  # past the planned stop: hold the last opening until it stops
-        return StepPlan(prof, Stage.CLOSED if max(prof) <= cfg.area_min else Stage.TRACK, -self.a_plat)
+        return _new(StepPlan, (prof, Stage.CLOSED if max(prof) <= cfg.area_min else Stage.TRACK, -self.a_plat, math.nan,
+                               math.nan, ""))
 
     def _plan(self, x: GasState) -> list[tuple[float, ...]]:
         cfg, dt, m = self.cfg, self.cfg.dt, self.model
         d = cfg.stroke
         lo, hi = cfg.area_min, cfg.area_max
         # closed valve until the deceleration reaches the KOC level (predicted, ΔF frozen)
+        closed = _Samples((lo,)).at
         t_sw = 0.0
         for _ in range(int(0.2 / dt)):
             r = sdp(m, x, koc(x.u, x.v, d), dt, 2)
@@ -610,7 +612,7 @@ class AIA(ControllerFrame):
                 t_sw += r.s * dt
                 x = r.state
                 break
-            x = m.integrate(x, lambda s: lo, dt, 2)
+            x = m.integrate(x, closed, dt, 2)
             t_sw += dt
         a_c = koc(x.u, x.v, d)
         self.a_plat = -a_c
