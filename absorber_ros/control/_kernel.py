@@ -1,13 +1,16 @@
 """The one source of the predictive model's hot loops (`blocks.StepModel`, Eqs. 39-44, 47, 53, 55-56) and of
 the state estimator's per-sample numerics (`estimation.StateEstimator`: the Kalman step, the gas state, the
-chamber-2 mass tracking and the gas-state displacement).
+chamber-2 mass tracking and the gas-state displacement), and whole corrections of the strategies
+(`two_stage_k`, `constant_valve_k`, `aia_schedule_k`): one call per control step where it can be.
 
 Imported twice (see `control/kernel.py`): as plain Python, and as a numba-compiled copy in which
 every function is jitted; both run this code, operation for operation the same as the methods of
 `blocks.StepModel` they stand for. The valve law and a command's opening are the plant's
 (`physics/_kernel`: `flow_k`, `area_k`, `command_at`; the compiled copy's in the compiled copy).
 Arguments are floats, int flags and tuples of floats; `C` is the model's constants tuple (indices
-below). A state comes in as its fields and goes out as the 10-tuple of `blocks.GasState`.
+below), `E` the estimator's, `S` its filter state (updated in place; arrays for the compiled copy,
+a tuple and a list for the Python one); a few functions write their output into an array `out`/`prof`.
+A state comes in as its fields and goes out as the 10-tuple of `blocks.GasState`.
 """
 
 import math

@@ -19,7 +19,8 @@ isentropic law of chamber 2 unless the sensors are lag- and noise-free. A satura
 (quantised range) is replaced by chamber 2's isentropic pressure. A latency of L steps is bridged
 by predicting forward through the last L commands with the controller's own one-step model
 (`control.blocks.StepModel`). Lost samples are coasted through; garbage gives a fault string.
-Plain Python floats throughout (this runs every 0.1 ms).
+Plain Python floats throughout (this runs every 0.1 ms); a sample's numbers (mass tracking, Kalman step,
+gas state) in one call of `control/_kernel` (`est_fuse_k`) on the filter state vector `S`.
 """
 
 from __future__ import annotations
@@ -154,16 +155,16 @@ class StateEstimator(KernelUser):
         E = tuple(float(c) for c in (cfg.A1, cfg.A2, cfg.h01, cfg.h02, R, k, cfg.T01, cfg.T02, cfg.p02, self.iso_e,
                                      self.m_total, self.m02, sp, self.R_u, dt, g.R, g.q_cr, g.c_psi, g.e1, g.e2,
                                      g.psi_max, self.q_F, self.q_D, self.temps_exact, self.a_enabled))
-        py = self._K is _k
-        self.E: tuple[float, ...] | np.ndarray = E if py else np.array(E)
+        plain = self._K is _k
+        self.E: tuple[float, ...] | np.ndarray = E if plain else np.array(E)
         """The constants of `control/_kernel`'s estimator functions (its E_* order; an array for the compiled
         copy, as `StepModel.C`)."""
-        self.S: list[float] | np.ndarray = [0.0] * S_SIZE if py else np.zeros(S_SIZE)
+        self.S: list[float] | np.ndarray = [0.0] * S_SIZE if plain else np.zeros(S_SIZE)
         """The filter state (`_kernel.S_*`; a list for the Python copy of the kernel, an array for the compiled one)."""
         self.reset()
 
     def _set_noise(self, M: float) -> None:
-        """The mass and the filter's mass-dependent noise terms."""
+        """The mass and the filter's mass-dependent noise terms (the only writer of `M`: it copies them into `S`)."""
         dt = self.dt
         self.M = M
         self.R_F = M * M * (self.sig_a2 + 1e-4) + self.sig_Fp**2
