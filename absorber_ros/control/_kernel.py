@@ -633,7 +633,7 @@ def est_track_k(E, m2, area, pp1, pp2, p1, p2):
 def est_fuse_k(E, S, closed, p1, p2, um, am, T1m, T2m, area, pp1, pp2):
     """`StateEstimator._fuse`'s numerics for one sample on the filter state `S` (updated in place): the mass
     tracking (when `area` > 0), the displacement or its gas-state stand-in, the Kalman step with the measured
-    pneumatic force, the state. Returns (F_pneu, the GasState fields)."""
+    pneumatic force (left in `S` as the last one), the state. Returns the GasState fields."""
     exact = E[E_EXACT] > 0.0
     M = S[S_M]
     Fp = p2 * E[E_A2] - p1 * E[E_A1]
@@ -655,4 +655,4 @@ def est_fuse_k(E, S, closed, p1, p2, um, am, T1m, T2m, area, pp1, pp2):
     S[S_U], S[S_V], S[S_F], S[S_D], S[S_FPP] = u, v, F, D, Fp
     for i in range(10):
         S[S_P + i] = P[i]
-    return Fp, est_gas_k(E, exact, u, v, (F - Fp) / M, p1, p2, T1m, T2m, F)
+    return est_gas_k(E, exact, u, v, (F - Fp) / M, p1, p2, T1m, T2m, F)

@@ -367,8 +367,9 @@ class StateEstimator(KernelUser):
         kernel call (`_kernel.est_fuse_k`), the state again after an identification (it may change M)."""
         area = self._track_area()
         pp1, pp2 = self.p_prev if area > 0.0 else (0.0, 0.0)  # type: ignore[misc]
-        Fp, t = self._K.est_fuse_k(self.E, self.S, self.valve_closed_so_far, p1, p2, um, am, T1m, T2m, area, pp1, pp2)
+        t = self._K.est_fuse_k(self.E, self.S, self.valve_closed_so_far, p1, p2, um, am, T1m, T2m, area, pp1, pp2)
         if p_ok and self.identifying:
+            Fp = self.Fp_prev
             self._identify_mass(am, Fp)
             return self._gas(self.u, self.v, (self.F - Fp) / self.M, p1, p2, T1m, T2m, self.F)
         return _new(GasState, t)
