@@ -342,3 +342,29 @@ def test_five_instant_idp_is_the_generic_loop(states, copy: str) -> None:
                 return kin(t)
 
             assert repr(inverse_dynamics(m, x, kin, taus)) == repr(inverse_dynamics(m, x, plain, taus))
+
+
+def test_an_estimator_pickled_under_one_copy_runs_under_the_other(monkeypatch) -> None:
+    """`E` and `S` follow the kernel copy found where the estimator is unpickled (tuple and list for the Python
+    copy, arrays for the compiled one), and the state carries over."""
+    import pickle
+
+    if kmod._load_jit() is None:
+        pytest.skip(f"compiled kernel unavailable ({kmod.jit_status()})")
+    cfg, seq = recorded("default", {}, "assumed_kinematics")
+    est = StateEstimator(cfg)
+    for sample, cmd in seq[:40]:
+        est.update(sample)
+        est.commanded(cmd)
+    blob = pickle.dumps(est)
+    monkeypatch.setattr(kmod, "kernel", lambda: py)  # what `KernelUser.__setstate__` looks up
+    plain = pickle.loads(blob)
+    assert plain._K is py and type(plain.E) is tuple and type(plain.S) is list
+    assert repr(trail(plain)) == repr(trail(est))
+    monkeypatch.undo()
+    again = pickle.loads(pickle.dumps(plain))
+    assert isinstance(again.S, np.ndarray) and repr(trail(again)) == repr(trail(est))
+    for sample, cmd in seq[40:]:
+        assert repr(again.update(sample)) == repr(est.update(sample))
+        again.commanded(cmd)
+        est.commanded(cmd)

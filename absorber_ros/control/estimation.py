@@ -163,6 +163,15 @@ class StateEstimator(KernelUser):
         """The filter state (`_kernel.S_*`; a list for the Python copy of the kernel, an array for the compiled one)."""
         self.reset()
 
+    def __setstate__(self, d: dict) -> None:
+        """As `KernelUser`'s, with `E` and `S` in the container the kernel found here takes (a copy pickled
+        where the other copy ran)."""
+        super().__setstate__(d)
+        if self._K is _k:
+            self.E, self.S = tuple(map(float, self.E)), [float(v) for v in self.S]
+        else:
+            self.E, self.S = np.asarray(self.E, dtype=float), np.asarray(self.S, dtype=float)
+
     def _set_noise(self, M: float) -> None:
         """The mass and the filter's mass-dependent noise terms (the only writer of `M`: it copies them into `S`)."""
         dt = self.dt
