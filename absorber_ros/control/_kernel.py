@@ -1,11 +1,16 @@
-"""The one source of the predictive model's hot loops (`blocks.StepModel`, Eqs. 39-44, 47, 53, 55-56).
+"""The one source of the predictive model's hot loops (`blocks.StepModel`, Eqs. 39-44, 47, 53, 55-56) and of
+the state estimator's per-sample numerics (`estimation.StateEstimator`: the Kalman step, the gas state, the
+chamber-2 mass tracking and the gas-state displacement), and whole corrections of the strategies
+(`two_stage_k`, `constant_valve_k`, `aia_schedule_k`): one call per control step where it can be.
 
 Imported twice (see `control/kernel.py`): as plain Python, and as a numba-compiled copy in which
 every function is jitted; both run this code, operation for operation the same as the methods of
 `blocks.StepModel` they stand for. The valve law and a command's opening are the plant's
 (`physics/_kernel`: `flow_k`, `area_k`, `command_at`; the compiled copy's in the compiled copy).
 Arguments are floats, int flags and tuples of floats; `C` is the model's constants tuple (indices
-below). A state comes in as its fields and goes out as the 10-tuple of `blocks.GasState`.
+below), `E` the estimator's, `S` its filter state (updated in place; arrays for the compiled copy,
+a tuple and a list for the Python one); a few functions write their output into an array `out`/`prof`.
+A state comes in as its fields and goes out as the 10-tuple of `blocks.GasState`.
 """
 
 import math
@@ -19,6 +24,19 @@ AT_COMMAND, AT_SAMPLES, AT_GIVEN = 0, 1, 2
 already sampled at the 2 n + 1 points the RK4 steps use."""
 NEGATIVE_DENSITY = "the predicted state is not physical (negative gas density in chamber 2)"
 """Raised by both copies alike (plain Python would carry on with a complex power, NumPy-style code with NaN)."""
+(E_A1, E_A2, E_H01, E_H02, E_R, E_K, E_T01, E_T02, E_P02, E_ISO, E_MTOT, E_M02, E_SIGP, E_RU, E_DT, E_GR, E_QCR,
+ E_CPSI, E_E1, E_E2, E_PSIMAX, E_QF, E_QD, E_EXACT, E_AEN) = range(25)
+"""The estimator's constants `E` (`StateEstimator.E`): geometry, R, κ, T01, T02, p02, the isentropic exponent
+(κ-1)/κ, the total and chamber-2 rest gas masses, σ of a pressure reading, the displacement's measurement
+variance, the step, the valve law's gas constants, the ΔF and dΔF/dt process noises, and 1.0 / 0.0 for
+whether the temperatures are exact and whether the accelerometer is enabled."""
+S_U, S_V, S_F, S_D, S_P, S_M2, S_FPP, S_M, S_QU, S_QV, S_RF = 0, 1, 2, 3, 4, 14, 15, 16, 17, 18, 19
+S_SIZE = 20
+"""The estimator's filter state `S` (`StateEstimator.S`, updated in place by `est_fuse_k`): u, v, ΔF, dΔF/dt,
+the covariance's upper triangle (10 entries from `S_P`), chamber 2's tracked gas mass, the last pneumatic
+force; and copies of the mass and its noise terms q_u, q_v, R_F (`StateEstimator._set_noise`)."""
+SODP_XATOL = 1e-9
+"""Absolute tolerance (m²) of the bounded SODP minimisation (`blocks.sodp_bounded`)."""
 SQRT_EPS = math.sqrt(2.2e-16)
 GOLDEN = 0.5 * (3.0 - math.sqrt(5.0))
 
@@ -307,6 +325,22 @@ def idp_kin_k(C, M, xu, xv, xa, xp1, xp2, xm2, a, v, u, j):
     return area_c(-dm2, p2, T2, p1, C) if p2 > p1 else (0.0 if dm2 >= 0.0 else math.inf)
 
 
+def exp_kin_k(a_opt, e0, lam, v0, u0, t):
+    """`blocks.exponential_kinematics` at τ = t: (a, v, u, jerk) of a = a_opt + e0 exp(-lam τ)."""
+    ex = math.exp(-lam * t)
+    i1 = (1.0 - ex) / lam
+    i2 = (t - i1) / lam
+    return a_opt + e0 * ex, v0 + a_opt * t + e0 * i1, u0 + v0 * t + 0.5 * a_opt * t * t + e0 * i2, -lam * e0 * ex
+
+
+def inverse_dynamics_exp_k(C, M, xu, xv, xa, xp1, xp2, xm2, a_opt, e0, lam, v0, u0, out):
+    """`idp_kin_k` along `exp_kin_k` at the instants `out` holds, written over them."""
+    for i in range(len(out)):
+        a, v, u, j = exp_kin_k(a_opt, e0, lam, v0, u0, out[i])
+        out[i] = idp_kin_k(C, M, xu, xv, xa, xp1, xp2, xm2, a, v, u, j)
+    return out
+
+
 def inverse_dynamics_k(C, M, xu, xv, xa, xp1, xp2, xm2, a0, c1, c2, v0, u0, out):
     """`idp_at_k` at the instants `out` holds, written over them."""
     for i in range(len(out)):
@@ -319,6 +353,119 @@ def inverse_dynamics3_k(C, M, xu, xv, xa, xp1, xp2, xm2, a0, c1, c2, v0, u0, t0,
     return (idp_at_k(C, M, xu, xv, xa, xp1, xp2, xm2, a0, c1, c2, v0, u0, t0),
             idp_at_k(C, M, xu, xv, xa, xp1, xp2, xm2, a0, c1, c2, v0, u0, t1),
             idp_at_k(C, M, xu, xv, xa, xp1, xp2, xm2, a0, c1, c2, v0, u0, t2))
+
+
+def inverse_dynamics5_k(C, M, xu, xv, xa, xp1, xp2, xm2, a0, c1, c2, v0, u0, t0, t1, t2, t3, t4):
+    """`idp_at_k` at five instants (the curved families' profile), as a tuple."""
+    return (idp_at_k(C, M, xu, xv, xa, xp1, xp2, xm2, a0, c1, c2, v0, u0, t0),
+            idp_at_k(C, M, xu, xv, xa, xp1, xp2, xm2, a0, c1, c2, v0, u0, t1),
+            idp_at_k(C, M, xu, xv, xa, xp1, xp2, xm2, a0, c1, c2, v0, u0, t2),
+            idp_at_k(C, M, xu, xv, xa, xp1, xp2, xm2, a0, c1, c2, v0, u0, t3),
+            idp_at_k(C, M, xu, xv, xa, xp1, xp2, xm2, a0, c1, c2, v0, u0, t4))
+
+
+def sodp_linear_k(C, M, u, v, a, p1, p2, m1, m2, dF, a_opt, dt, area_min, area_max):
+    """`blocks.sodp_linear` (Eqs. 57-58): the closed-form constant opening from one explicit Euler step of the
+    predictive model (`begin_k`, `algebraic_k`, the valve law per m² of opening, `accel_k`). Unclipped."""
+    Ei, m, c2, Kv = begin_k(C, M, u, v, p1, p2, m1, m2)
+    P1, P2, T1, T2 = algebraic_k(C, M, Ei, m, c2, Kv, u, dF, u, v, m2)
+    q_unit, _ = flow_k(1.0, P2, T2, P1, T1, C[C_GR], C[C_QCR], C[C_CPSI], C[C_E1], C[C_E2], C[C_PSIMAX])
+    u1, v1 = u + v * dt, v + a * dt
+    a_closed = accel_k(C, M, Ei, m, c2, Kv, u, dF, u1, v1, m2)
+    ref = area_max if area_max > 0.0 else 1e-6
+    a_ref = accel_k(C, M, Ei, m, c2, Kv, u, dF, u1, v1, m2 - q_unit * ref * dt)
+    slope = (a_ref - a_closed) / ref
+    target = a - 1.5 * (a - a_opt)
+    if slope == 0.0:
+        return area_min if target > a_closed else area_max
+    return (target - a_closed) / slope
+
+
+def sodp_bounded_k(C, M, u, v, a, p1, p2, m1, m2, dF, a_opt, dt, guess, lo, hi, xatol):
+    """`blocks.sodp_bounded` (Eqs. 55-56) on the ordered finite range [lo, hi]: `fminbound_k` of the step cost on
+    a bracket of a tenth of the range around the finite `guess` (clipped), and over the whole range when
+    the minimum sits on the bracket's edge or there is no guess (NaN). Python's min/max, operand for operand."""
+    if math.isfinite(guess):
+        g = lo if lo > guess else guess
+        g = hi if hi < g else g
+        span = hi - lo
+        blo = g - 0.1 * span
+        blo = blo if blo > lo else lo
+        bhi = g + 0.1 * span
+        bhi = bhi if bhi < hi else hi
+        rx = fminbound_k(C, M, u, v, a, p1, p2, m1, m2, dF, a_opt, dt, 4, blo, bhi, xatol, 500)[0]
+        if (rx - blo > 2 * xatol or blo == lo) and (bhi - rx > 2 * xatol or bhi == hi):
+            return rx
+    return fminbound_k(C, M, u, v, a, p1, p2, m1, m2, dF, a_opt, dt, 4, lo, hi, xatol, 500)[0]
+
+
+def constant_valve_k(C, M, u, v, a, p1, p2, m1, m2, dF, a_opt, area, dt, lo, hi, standard, bounded):
+    """`strategies.ConstantValve.correct` before its clipping: with `standard` the prediction step first (SDP,
+    2 sub-steps, with the extreme opening `area`), then the SODP opening, `sodp_bounded_k` from the IDP guess
+    (`bounded`) or `sodp_linear_k`. Returns (False, `area`, the acceleration at the end of the step) when a_opt
+    is out of reach in the step, else (True, the unclipped opening, 0.0)."""
+    if standard:
+        flag, _, st = sdp_k(C, M, u, v, a, p1, p2, m1, m2, dF, a_opt, area, dt, 2)
+        if flag == 0:
+            return False, area, st[2]
+    if bounded:
+        g = idp_at_k(C, M, u, v, a, p1, p2, m2, a, 0.0, 0.0, v, u, 0.0)
+        return True, sodp_bounded_k(C, M, u, v, a, p1, p2, m1, m2, dF, a_opt, dt, g, lo, hi, SODP_XATOL), 0.0
+    return True, sodp_linear_k(C, M, u, v, a, p1, p2, m1, m2, dF, a_opt, dt, lo, hi), 0.0
+
+
+def aia_schedule_k(C, M, xu, xv, xa, xp1, xp2, xm2, a0, c1, c2, v0, u0, t_sw, T, dt, grid, lo, hi, out):
+    """`strategies.AIA._plan`'s valve schedule: for step k and grid fraction s, at t = (k + s) dt, the IDP
+    opening of the plateau kinematics at τ = clip(t - t_sw, 0, T) (`idp_at_k`), closed before the switch
+    `t_sw` and where the plan asks for less than `lo`, at most `hi`; written into `out` (steps x grid)."""
+    for k in range(out.shape[0]):
+        for j in range(len(grid)):
+            t = (k + grid[j]) * dt
+            tau = t - t_sw
+            tau = 0.0 if 0.0 > tau else tau  # Python's max(tau, 0.0), then min(., T)
+            tau = T if T < tau else tau
+            a = idp_at_k(C, M, xu, xv, xa, xp1, xp2, xm2, a0, c1, c2, v0, u0, tau)
+            out[k, j] = lo if (t < t_sw or not (a >= lo)) else (hi if hi < a else a)
+    return out
+
+
+def idp_tail_k(C, M, xu, xv, xa, xp1, xp2, xm2, sc, dt, grid, prof):
+    """`strategies.TwoStage.correct` after the crossing s_cc of the state (xu, ...): the IDP opening (Eq. 53)
+    at the grid fractions after s_cc, written over the extreme opening's profile `prof`, and the interval
+    holding s_cc set so that its mean opening is right (extreme before, IDP after)."""
+    a_c0 = idp_at_k(C, M, xu, xv, xa, xp1, xp2, xm2, xa, 0.0, 0.0, xv, xu, 0.0)
+    j1 = -1
+    for j in range(len(grid)):
+        if grid[j] > sc:
+            prof[j] = idp_at_k(C, M, xu, xv, xa, xp1, xp2, xm2, xa, 0.0, 0.0, xv, xu, (grid[j] - sc) * dt)
+            if j1 < 0:
+                j1 = j
+    if j1 > 0:
+        s0, s1 = grid[j1 - 1], grid[j1]
+        w = (sc - s0) / (s1 - s0)
+        a_b = prof[j1 - 1]
+        a_c = a_c0 if math.isfinite(a_c0) else a_b
+        mean = w * a_b + (1.0 - w) * 0.5 * (a_c + prof[j1])
+        prof[j1 - 1] = 2.0 * mean - prof[j1]
+    elif j1 == 0:
+        prof[0] = a_c0
+    return prof
+
+
+def two_stage_k(C, M, u, v, a, p1, p2, m1, m2, dF, a_target, area, dt, n, grid, prof):
+    """`strategies.TwoStage.correct` with an ideal valve: SDP with the extreme opening `area` (`sdp_k`, `n`
+    sub-steps), then `idp_tail_k`; the profile over `grid` written into `prof`. Returns (reached, s_cc, the
+    acceleration at the crossing, or at the end of the step when not reached)."""
+    flag, sc, st = sdp_k(C, M, u, v, a, p1, p2, m1, m2, dF, a_target, area, dt, n)
+    if flag == 0:
+        return False, sc, st[2]
+    if flag < 0:
+        sc = 0.0
+        st = (u, v, a, p1, p2, 0.0, 0.0, m1, m2, dF)
+    for j in range(len(grid)):
+        prof[j] = area
+    idp_tail_k(C, M, st[0], st[1], st[2], st[3], st[4], st[8], sc, dt, grid, prof)
+    return True, sc, st[2]
 
 
 def delay_chain_k(C, M, u, v, a, p1, p2, m1, m2, dF, wins, dt, half):
@@ -426,3 +573,86 @@ def lag_window2_k(p, area, e, lo, hi, s0, s1):
     am0, a0 = lag_sub_k(p, s0, area, e, lo, hi)
     am1, a1 = lag_sub_k(p, s1, a0, e, lo, hi)
     return area, am0, a0, am1, a1
+
+def est_gas_k(E, exact, u, v, a, p1, p2, T1m, T2m, F):
+    """`StateEstimator._gas`: the GasState fields from the kinematics and the (bias-free) pressures; T2 the
+    measured one when `exact` (and positive), else chamber 2's isentropic law; T1 from the gas law."""
+    R = E[E_R]
+    V1 = E[E_A1] * (E[E_H01] + u)
+    V2 = E[E_A2] * (E[E_H02] - u)
+    if exact and T2m > 0.0:
+        T2 = T2m
+    else:
+        T2 = E[E_T02] * (p2 / E[E_P02]) ** E[E_ISO]  # chamber 2 only loses gas: isentropic
+    m2 = p2 * V2 / (R * T2)
+    m1 = E[E_MTOT] - m2
+    if m1 > 0.0:
+        T1 = p1 * V1 / (m1 * R)
+    elif T1m > 0.0:
+        T1 = T1m
+    else:
+        T1 = E[E_T01]
+    return u, v, a, p1, p2, T1, T2, m1, m2, F
+
+
+def est_gas_u_k(E, p1, p2, T1, T2):
+    """`StateEstimator.gas_displacement` (control.md): u from the gas state with m1 + m2 = m (NaN when
+    ill-conditioned)."""
+    R = E[E_R]
+    r1, r2 = p1 * E[E_A1] / (R * T1), p2 * E[E_A2] / (R * T2)
+    den = r1 - r2
+    if abs(den) < 0.05 * r2:
+        return math.nan
+    return (E[E_MTOT] - r1 * E[E_H01] - r2 * E[E_H02]) / den
+
+
+def est_pseudo_u_k(E, exact, closed, m2_track, p1, p2, T1m, T2m):
+    """`StateEstimator._pseudo_u`: the displacement from the gas, (value, variance); chamber 2's rest mass
+    while the valve has stayed `closed`, else its tracked mass `m2_track`."""
+    if exact and T1m > 0.0 and T2m > 0.0:
+        u = est_gas_u_k(E, p1, p2, T1m, T2m)
+        if math.isfinite(u):
+            return u, 1e-12
+    T2 = E[E_T02] * (p2 / E[E_P02]) ** E[E_ISO]
+    m2 = E[E_M02] if closed else m2_track
+    V2 = m2 * E[E_R] * T2 / p2
+    u = E[E_H02] - V2 / E[E_A2]
+    s = V2 / (E[E_A2] * E[E_K] * p2) * E[E_SIGP]
+    return u, s * s + (0.0 if closed else 1e-10)
+
+
+def est_track_k(E, m2, area, pp1, pp2, p1, p2):
+    """`StateEstimator._track_mass`: chamber 2's gas mass `m2` after one sensor interval through the mean
+    opening `area` (Eq. 2 at the interval's mean pressures, from (pp1, pp2) to (p1, p2))."""
+    pa, pb = 0.5 * (pp1 + p1), 0.5 * (pp2 + p2)
+    T2 = E[E_T02] * (pb / E[E_P02]) ** E[E_ISO]
+    q, _ = flow_k(area, pb, T2, pa, T2, E[E_GR], E[E_QCR], E[E_CPSI], E[E_E1], E[E_E2], E[E_PSIMAX])
+    return m2 - q * E[E_DT]
+
+
+def est_fuse_k(E, S, closed, p1, p2, um, am, T1m, T2m, area, pp1, pp2):
+    """`StateEstimator._fuse`'s numerics for one sample on the filter state `S` (updated in place): the mass
+    tracking (when `area` > 0), the displacement or its gas-state stand-in, the Kalman step with the measured
+    pneumatic force (left in `S` as the last one), the state. Returns the GasState fields."""
+    exact = E[E_EXACT] > 0.0
+    M = S[S_M]
+    Fp = p2 * E[E_A2] - p1 * E[E_A1]
+    m2_track = S[S_M2]
+    if area > 0.0:
+        m2_track = est_track_k(E, m2_track, area, pp1, pp2, p1, p2)
+        S[S_M2] = m2_track
+    if math.isfinite(um):
+        has_u, z_u, R_u = True, um, E[E_RU]
+    else:
+        ug, Rg = est_pseudo_u_k(E, exact, closed, m2_track, p1, p2, T1m, T2m)
+        has_u, z_u, R_u = math.isfinite(ug), ug, Rg + E[E_RU]
+    has_F = E[E_AEN] > 0.0 and math.isfinite(am)
+    z_F = M * am + Fp if has_F else 0.0
+    P = (S[S_P], S[S_P + 1], S[S_P + 2], S[S_P + 3], S[S_P + 4], S[S_P + 5], S[S_P + 6], S[S_P + 7], S[S_P + 8],
+         S[S_P + 9])
+    u, v, F, D, P = kf_step_k(S[S_U], S[S_V], S[S_F], S[S_D], P, E[E_DT], M, S[S_FPP], Fp, S[S_QU], S[S_QV], E[E_QF],
+                              E[E_QD], has_u, z_u, R_u, has_F, z_F, S[S_RF])
+    S[S_U], S[S_V], S[S_F], S[S_D], S[S_FPP] = u, v, F, D, Fp
+    for i in range(10):
+        S[S_P + i] = P[i]
+    return est_gas_k(E, exact, u, v, (F - Fp) / M, p1, p2, T1m, T2m, F)

@@ -277,6 +277,15 @@ def inverse_dynamics(model: StepModel, x: GasState, kin: Kinematics, taus: Seque
     if poly is not None:
         return inverse_dynamics_poly(model, x, poly, taus)
     K, C, M = model.K, model.C, model.M
+    ex = getattr(kin, "exp", None)
+    if ex is not None and len(taus) > 0:  # `exponential_kinematics`: the whole loop in the kernel
+        out: list[float] | np.ndarray = list(taus) if K is _k else np.array(taus, dtype=float)
+        try:
+            K.inverse_dynamics_exp_k(C, M, x.u, x.v, x.a, x.p1, x.p2, x.m2, *ex, out)
+        except _kmod.RETYPE:
+            args = (x.u, x.v, x.a, x.p1, x.p2, x.m2, *ex)
+            K.inverse_dynamics_exp_k(C, float(M), *map(float, args), out)
+        return out if isinstance(out, list) else out.tolist()  # type: ignore[no-any-return]
     return [K.idp_kin_k(C, M, x.u, x.v, x.a, x.p1, x.p2, x.m2, *kin(tau)) for tau in taus]
 
 
@@ -287,12 +296,19 @@ def inverse_dynamics_poly(model: StepModel, x: GasState, poly: tuple[float, floa
     if len(taus) == 0:
         return []
     K = model.K
-    if len(taus) == 3:
+    if len(taus) == 1:  # one instant: `idp_at_k` itself (IDP's plateau opening, SODP's guess)
         try:
-            return list(K.inverse_dynamics3_k(model.C, model.M, x.u, x.v, x.a, x.p1, x.p2, x.m2, *poly, *taus))
+            return [K.idp_at_k(model.C, model.M, x.u, x.v, x.a, x.p1, x.p2, x.m2, *poly, taus[0])]
+        except _kmod.RETYPE:
+            one = (x.u, x.v, x.a, x.p1, x.p2, x.m2, *poly, taus[0])
+            return [K.idp_at_k(model.C, float(model.M), *map(float, one))]
+    if len(taus) == 3 or len(taus) == 5:  # the step's start, middle, end (linear) or the curved families' five
+        f = K.inverse_dynamics3_k if len(taus) == 3 else K.inverse_dynamics5_k
+        try:
+            return list(f(model.C, model.M, x.u, x.v, x.a, x.p1, x.p2, x.m2, *poly, *taus))
         except _kmod.RETYPE:
             args = (x.u, x.v, x.a, x.p1, x.p2, x.m2, *poly, *taus)
-            return list(K.inverse_dynamics3_k(model.C, float(model.M), *map(float, args)))
+            return list(f(model.C, float(model.M), *map(float, args)))
     if K is _k:
         out = list(taus)
         K.inverse_dynamics_k(model.C, model.M, x.u, x.v, x.a, x.p1, x.p2, x.m2, *poly, out)
@@ -332,11 +348,9 @@ def exponential_kinematics(x: GasState, a_opt: float, dt: float, rate: float = 3
     v0, u0 = x.v, x.u
 
     def kin(t: float) -> tuple[float, float, float, float]:
-        ex = math.exp(-lam * t)
-        i1 = (1.0 - ex) / lam
-        i2 = (t - i1) / lam
-        return a_opt + e0 * ex, v0 + a_opt * t + e0 * i1, u0 + v0 * t + 0.5 * a_opt * t * t + e0 * i2, -lam * e0 * ex
+        return _k.exp_kin_k(a_opt, e0, lam, v0, u0, t)  # type: ignore[no-any-return]
 
+    kin.exp = (a_opt, e0, lam, v0, u0)  # type: ignore[attr-defined]  # lets inverse_dynamics run it in the kernel
     return kin
 
 
@@ -349,7 +363,7 @@ KINEMATICS: dict[str, Callable[[GasState, float, float], Kinematics]] = {
 
 def idp(model: StepModel, x: GasState, taus: Sequence[float]) -> list[float]:
     """Eqs. 48-53: hold the acceleration at x.a from the base state (constant pneumatic force)."""
-    return inverse_dynamics(model, x, polynomial_kinematics(x, 0.0), taus)
+    return inverse_dynamics_poly(model, x, (x.a, 0.0, 0.0, x.v, x.u), taus)  # polynomial_kinematics(x, 0.0).poly
 
 
 # ----------------------------------------------------------------------------- SODP (Eqs. 54-58)
@@ -364,27 +378,20 @@ def step_cost(model: StepModel, x: GasState, area: float, a_opt: float, dt: floa
 
 
 def sodp_bounded(model: StepModel, x: GasState, a_opt: float, dt: float, guess: float | None = None,
-                 xatol: float = 1e-9) -> float:
+                 xatol: float = _k.SODP_XATOL) -> float:
     """Eqs. 55-56: bounded scalar minimisation of `step_cost` over [Av_min, Av_max] near the IDP guess.
 
     The cost is convex in Av; the search starts on a bracket around the guess and widens to the
-    full range if the minimum sits on the bracket's edge. The minimiser is SciPy's bounded Brent
-    (`minimize_scalar(method="bounded")`), step for step in the kernel (`_kernel.fminbound_k`).
+    full range if the minimum sits on the bracket's edge (`_kernel.sodp_bounded_k`). The minimiser is
+    SciPy's bounded Brent (`minimize_scalar(method="bounded")`), step for step in the kernel (`fminbound_k`).
     """
     cfg = model.cfg
     lo, hi = float(cfg.area_min), float(cfg.area_max)
     if not (math.isfinite(lo) and math.isfinite(hi) and lo <= hi):
         raise ValueError(f"valve bounds [{lo}, {hi}] must be finite and ordered")
-    span = hi - lo
-    K, C, M = model.K, model.C, float(model.M)
     args = tuple(map(float, (x.u, x.v, x.a, x.p1, x.p2, x.m1, x.m2, x.dF, a_opt, dt)))
-    if guess is not None and math.isfinite(guess):
-        g = min(max(guess, lo), hi)
-        blo, bhi = max(lo, g - 0.1 * span), min(hi, g + 0.1 * span)
-        rx = K.fminbound_k(C, M, *args, 4, float(blo), float(bhi), float(xatol), 500)[0]
-        if (rx - blo > 2 * xatol or blo == lo) and (bhi - rx > 2 * xatol or bhi == hi):
-            return float(rx)
-    return float(K.fminbound_k(C, M, *args, 4, lo, hi, float(xatol), 500)[0])
+    g = float(guess) if guess is not None else math.nan
+    return float(model.K.sodp_bounded_k(model.C, float(model.M), *args, g, lo, hi, float(xatol)))  # (`sodp_bounded_k`)
 
 
 def sodp_linear(model: StepModel, x: GasState, a_opt: float, dt: float) -> float:
@@ -393,17 +400,11 @@ def sodp_linear(model: StepModel, x: GasState, a_opt: float, dt: float) -> float
     One Euler step gives the end-of-step acceleration a_1(Av), affine in Av (the flow is linear in
     the area at the step's start); with a linear in time over the step the cost
     ∫_0^1 (e0 + (a_1 - a_i) s)² ds is minimal at a_1 = a_i - 3 e0/2 (e0 = a_i - a_opt).
-    Unclipped.
+    Unclipped. In the kernel (`_kernel.sodp_linear_k`).
     """
-    model.begin(x)
-    p1, p2, T1, T2, _, _ = model.algebraic(x.u, x.v, x.m2)
-    q_unit, _ = orifice_flow(1.0, p2, T2, p1, T1, model.g)  # flow per m² of opening
-    u1, v1 = x.u + x.v * dt, x.v + x.a * dt
-    a_closed = model.accel(u1, v1, x.m2)
-    ref = model.cfg.area_max if model.cfg.area_max > 0.0 else 1e-6
-    a_ref = model.accel(u1, v1, x.m2 - q_unit * ref * dt)
-    slope = (a_ref - a_closed) / ref
-    target = x.a - 1.5 * (x.a - a_opt)
-    if slope == 0.0:
-        return model.cfg.area_min if target > a_closed else model.cfg.area_max
-    return (target - a_closed) / slope
+    cfg = model.cfg
+    args = (x.u, x.v, x.a, x.p1, x.p2, x.m1, x.m2, x.dF, a_opt, dt, cfg.area_min, cfg.area_max)
+    try:
+        return model.K.sodp_linear_k(model.C, model.M, *args)  # type: ignore[no-any-return]
+    except _kmod.RETYPE:
+        return model.K.sodp_linear_k(model.C, float(model.M), *map(float, args))  # type: ignore[no-any-return]

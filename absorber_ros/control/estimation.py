@@ -19,7 +19,8 @@ isentropic law of chamber 2 unless the sensors are lag- and noise-free. A satura
 (quantised range) is replaced by chamber 2's isentropic pressure. A latency of L steps is bridged
 by predicting forward through the last L commands with the controller's own one-step model
 (`control.blocks.StepModel`). Lost samples are coasted through; garbage gives a fault string.
-Plain Python floats throughout (this runs every 0.1 ms).
+Plain Python floats throughout (this runs every 0.1 ms); a sample's numbers (mass tracking, Kalman step,
+gas state) in one call of `control/_kernel` (`est_fuse_k`) on the filter state vector `S`.
 """
 
 from __future__ import annotations
@@ -28,10 +29,12 @@ import math
 from collections import deque
 from typing import NamedTuple
 
-from ..physics.gas import orifice_flow
+import numpy as np
+
 from ..physics.plant import SensorSample, ValveCommand
+from . import _kernel as _k
 from . import kernel as _kmod
-from ._kernel import AT_COMMAND
+from ._kernel import AT_COMMAND, S_D, S_F, S_FPP, S_M, S_M2, S_P, S_QU, S_QV, S_RF, S_SIZE, S_U, S_V
 from .base import ControllerConfig
 from .blocks import GasState, StepModel
 from .kernel import KernelUser, kernel
@@ -72,8 +75,42 @@ class Estimate(NamedTuple):
     """Non-empty when the sample cannot be used (says why)."""
 
 
+def _in_state(i: int, doc: str) -> property:
+    """The attribute kept at index `i` of the filter state `StateEstimator.S` (read as a plain float)."""
+
+    def get(self: StateEstimator) -> float:
+        return float(self.S[i])
+
+    def put(self: StateEstimator, value: float) -> None:
+        self.S[i] = value
+
+    return property(get, put, doc=doc)
+
+
 class StateEstimator(KernelUser):
-    """Kalman filter on the four states [u, v, ΔF, dΔF/dt] with the pressures as input; see the module docstring."""
+    """Kalman filter on the four states [u, v, ΔF, dΔF/dt] with the pressures as input; see the module docstring.
+
+    The filter's state lives in one float vector `S` (`_kernel.S_*`) that the per-sample kernel call updates
+    in place; `u`, `v`, `F`, `D`, `P`, `m2_track` and `Fp_prev` read and write it."""
+
+    u = _in_state(S_U, "Estimated displacement, m.")
+    v = _in_state(S_V, "Estimated velocity, m/s.")
+    F = _in_state(S_F, "Estimated ΔF, N.")
+    D = _in_state(S_D, "Estimated dΔF/dt, N/s.")
+    m2_track = _in_state(S_M2, "Chamber 2's gas mass tracked through the valve law (`_track_mass`), kg.")
+    Fp_prev = _in_state(S_FPP, "The pneumatic force of the last sample, N (NaN before the impact).")
+
+    @property
+    def P(self) -> tuple[float, ...]:
+        """The covariance of [u, v, ΔF, dΔF/dt] as its upper triangle (uu, uv, uF, ud, vv, vF, vd, FF, Fd, dd)."""
+        S = self.S
+        return tuple(S[S_P:S_P + 10].tolist() if isinstance(S, np.ndarray) else S[S_P:S_P + 10])
+
+    @P.setter
+    def P(self, P: tuple[float, ...] | list[float]) -> None:
+        if len(P) != 10:
+            raise ValueError(f"the covariance's upper triangle has 10 entries, not {len(P)}")
+        self.S[S_P:S_P + 10] = P
 
     def __init__(self, cfg: ControllerConfig, model: StepModel | None = None,
                  q_force: float = 2.0e3, q_force_rate: float = 3.0e6, q_accel: float = 0.3) -> None:
@@ -114,15 +151,36 @@ class StateEstimator(KernelUser):
         """The pneumatic force at rest (balanced by ΔF at rest: a = 0)."""
         self.iso_e = (k - 1.0) / k
         self._id_forget = math.exp(-self.dt / ID_WINDOW)
+        g = cfg.gas
+        E = tuple(float(c) for c in (cfg.A1, cfg.A2, cfg.h01, cfg.h02, R, k, cfg.T01, cfg.T02, cfg.p02, self.iso_e,
+                                     self.m_total, self.m02, sp, self.R_u, dt, g.R, g.q_cr, g.c_psi, g.e1, g.e2,
+                                     g.psi_max, self.q_F, self.q_D, self.temps_exact, self.a_enabled))
+        plain = self._K is _k
+        self.E: tuple[float, ...] | np.ndarray = E if plain else np.array(E)
+        """The constants of `control/_kernel`'s estimator functions (its E_* order; an array for the compiled
+        copy, as `StepModel.C`)."""
+        self.S: list[float] | np.ndarray = [0.0] * S_SIZE if plain else np.zeros(S_SIZE)
+        """The filter state (`_kernel.S_*`; a list for the Python copy of the kernel, an array for the compiled one)."""
         self.reset()
 
+    def __setstate__(self, d: dict) -> None:
+        """As `KernelUser`'s, with `E` and `S` in the container the kernel found here takes (a copy pickled
+        where the other copy ran)."""
+        super().__setstate__(d)
+        if self._K is _k:
+            self.E, self.S = tuple(map(float, self.E)), [float(v) for v in self.S]
+        else:
+            self.E, self.S = np.asarray(self.E, dtype=float), np.asarray(self.S, dtype=float)
+
     def _set_noise(self, M: float) -> None:
-        """The mass and the filter's mass-dependent noise terms."""
+        """The mass and the filter's mass-dependent noise terms (the only writer of `M`: it copies them into `S`)."""
         dt = self.dt
         self.M = M
         self.R_F = M * M * (self.sig_a2 + 1e-4) + self.sig_Fp**2
         self.q_v = (dt * (self.sig_Fp / M + self.q_accel)) ** 2
         self.q_u = (0.5 * dt * dt * (self.sig_Fp / M + self.q_accel)) ** 2
+        S = self.S
+        S[S_M], S[S_QU], S[S_QV], S[S_RF] = float(M), self.q_u, self.q_v, self.R_F
 
     # ------------------------------------------------------------------ lifecycle
     def reset(self) -> None:
@@ -163,23 +221,13 @@ class StateEstimator(KernelUser):
     def commanded(self, cmd: ValveCommand) -> None:
         """Tell the estimator the (clipped) command sent for the coming step (for the latency bridge)."""
         self.cmds.append(cmd)
-        if self.phase == "moving" and max(cmd.profile) > self.cfg.area_min:
+        if self.valve_closed_so_far and self.phase == "moving" and max(cmd.profile) > self.cfg.area_min:
             self.valve_closed_so_far = False
 
     # ------------------------------------------------------------------ helpers
     def _gas(self, u: float, v: float, a: float, p1: float, p2: float, T1m: float, T2m: float, F: float) -> GasState:
-        cfg = self.cfg
-        R = cfg.R
-        V1 = cfg.A1 * (cfg.h01 + u)
-        V2 = cfg.A2 * (cfg.h02 - u)
-        if self.temps_exact and T2m > 0.0:
-            T2 = T2m
-        else:
-            T2 = cfg.T02 * (p2 / cfg.p02) ** self.iso_e  # chamber 2 only loses gas: isentropic
-        m2 = p2 * V2 / (R * T2)
-        m1 = self.m_total - m2
-        T1 = p1 * V1 / (m1 * R) if m1 > 0.0 else (T1m if T1m > 0.0 else cfg.T01)
-        return GasState(u, v, a, p1, p2, T1, T2, m1, m2, F)
+        """The state from the kinematics and the pressures (`_kernel.est_gas_k`); T1m, T2m the readings."""
+        return _new(GasState, self._K.est_gas_k(self.E, self.temps_exact, u, v, a, p1, p2, T1m, T2m, F))
 
     def gas_state(self, u: float, v: float, a: float, p1: float, p2: float, F: float) -> GasState:
         """The full state from the kinematics and the (bias-free) pressures, temperatures from the gas law."""
@@ -187,13 +235,7 @@ class StateEstimator(KernelUser):
 
     def gas_displacement(self, p1: float, p2: float, T1: float, T2: float) -> float:
         """control.md: u from the gas state with m1 + m2 = m (NaN when ill-conditioned)."""
-        cfg = self.cfg
-        R = cfg.R
-        r1, r2 = p1 * cfg.A1 / (R * T1), p2 * cfg.A2 / (R * T2)
-        den = r1 - r2
-        if abs(den) < 0.05 * r2:
-            return math.nan
-        return (self.m_total - r1 * cfg.h01 - r2 * cfg.h02) / den
+        return self._K.est_gas_u_k(self.E, p1, p2, T1, T2)  # type: ignore[no-any-return]
 
     def _track_mass(self, p1: float, p2: float) -> None:
         """Chamber 2's gas mass from its rest value through the valve law and the commands sent
@@ -201,18 +243,20 @@ class StateEstimator(KernelUser):
         so that it can stand in for it. The command acting over the sensors' last interval was sent
         L + 1 steps ago.
         """
+        area = self._track_area()
+        if area > 0.0:
+            pp1, pp2 = self.p_prev  # type: ignore[misc]
+            self.m2_track = self._K.est_track_k(self.E, self.m2_track, area, pp1, pp2, p1, p2)
+
+    def _track_area(self) -> float:
+        """The mean opening over the sensors' last interval for `_track_mass`; 0.0 when there is nothing to
+        track (no earlier sample, or no command acting yet)."""
         if self.p_prev is None or len(self.cmds) < self.L + 1:
-            return
-        cmd = self.cmds[0]
-        prof = cmd.profile
+            return 0.0
+        prof = self.cmds[0].profile
         n = len(prof)
         area = prof[0] if n == 1 else (sum(prof) - 0.5 * (prof[0] + prof[-1])) / (n - 1)  # exact mean
-        if area <= 0.0:
-            return
-        cfg = self.cfg
-        pa, pb = 0.5 * (self.p_prev[0] + p1), 0.5 * (self.p_prev[1] + p2)
-        T2 = cfg.T02 * (pb / cfg.p02) ** self.iso_e
-        self.m2_track -= orifice_flow(area, pb, T2, pa, T2, cfg.gas)[0] * self.dt
+        return area if area > 0.0 else 0.0
 
     def _pseudo_u(self, p1: float, p2: float, T1m: float, T2m: float) -> tuple[float, float]:
         """Displacement from the gas when the sensor gives none: (value, variance) or (NaN, 0).
@@ -221,27 +265,19 @@ class StateEstimator(KernelUser):
         (isentropic, so its temperature follows from p2) with its mass from `_track_mass`
         (the rest mass while the valve has stayed closed): V2 = m2 R T2 / p2.
         """
-        cfg = self.cfg
-        if self.temps_exact and T1m > 0.0 and T2m > 0.0:
-            u = self.gas_displacement(p1, p2, T1m, T2m)
-            if math.isfinite(u):
-                return u, 1e-12
-        T2 = cfg.T02 * (p2 / cfg.p02) ** self.iso_e
-        m2 = self.m02 if self.valve_closed_so_far else self.m2_track
-        V2 = m2 * cfg.R * T2 / p2
-        u = cfg.h02 - V2 / cfg.A2
-        s = V2 / (cfg.A2 * cfg.kappa * p2) * self.sig_p
-        return u, s * s + (0.0 if self.valve_closed_so_far else 1e-10)
+        return self._K.est_pseudo_u_k(self.E, self.temps_exact, self.valve_closed_so_far,  # type: ignore[no-any-return]
+                                      self.m2_track, p1, p2, T1m, T2m)
 
     # ------------------------------------------------------------------ main entry
     def update(self, s: SensorSample) -> Estimate:
         """Fuse one sample; returns the state at the sample's control instant."""
-        if self.last_step is not None and s.step <= self.last_step:
-            return Estimate(self.phase, None, f"sample out of order (step {s.step} after {self.last_step})")
-        gap = 1 if self.last_step is None else s.step - self.last_step
-        self.last_step = s.step
-        for _ in range(gap - 1):  # lost samples: coast through them
-            self._coast()
+        last, step = self.last_step, s.step
+        if last is not None and step <= last:
+            return Estimate(self.phase, None, f"sample out of order (step {step} after {last})")
+        self.last_step = step
+        if last is not None and step - last > 1:
+            for _ in range(step - last - 1):  # lost samples: coast through them
+                self._coast()
         self.notes = ()
         # plain floats: NumPy scalars (the plant's kernel hands out float64) make every operation slower
         try:
@@ -250,7 +286,8 @@ class StateEstimator(KernelUser):
         except (TypeError, ValueError):
             self._coast()
             return Estimate(self.phase, None, "sample holds a value that is not a number")
-        sat1, sat2 = self.phase == "moving" and p1 >= self.p_sat, self.phase == "moving" and p2 >= self.p_sat
+        moving = self.phase == "moving"
+        sat1, sat2 = moving and p1 >= self.p_sat, moving and p2 >= self.p_sat
         if not (0.0 < p1 < P_MAX and 0.0 < p2 < P_MAX) or (sat1 and sat2):
             self._coast()
             return Estimate(self.phase, None, f"pressure sample unusable (p1={p1!r} Pa, p2={p2!r} Pa)")
@@ -259,10 +296,12 @@ class StateEstimator(KernelUser):
         am = aa if (math.isfinite(aa) and abs(aa) < 1e6) else math.nan
         if math.isfinite(am):
             self.a_meas = am
-        if self.phase == "rest":
+        if not moving:
             return self._detect_onset(p1, p2, um, am, T1m, T2m)
-        p1, p2 = self._bridge_saturation(p1 - self.bias1, p2 - self.bias2, sat1, sat2, T1m)
-        return self._fuse(p1, p2, um, am, T1m, T2m, not (sat1 or sat2))
+        if sat1 or sat2:
+            p1, p2 = self._bridge_saturation(p1 - self.bias1, p2 - self.bias2, sat1, sat2, T1m)
+            return self._fuse(p1, p2, um, am, T1m, T2m, False)
+        return self._fuse(p1 - self.bias1, p2 - self.bias2, um, am, T1m, T2m, True)
 
     def _detect_onset(self, p1: float, p2: float, um: float, am: float, T1m: float, T2m: float) -> Estimate:
         """At rest: collect the pressure bias; at the impact (u past 6σ of its rest noise) start the filter."""
@@ -319,20 +358,8 @@ class StateEstimator(KernelUser):
     def _fuse(self, p1: float, p2: float, um: float, am: float, T1m: float, T2m: float, p_ok: bool) -> Estimate:
         """One Kalman step: predict with the measured pneumatic force, then the displacement (or its
         gas-state pseudo-measurement) and the identified force; refine v0 and the mass."""
-        cfg, M, dt = self.cfg, self.M, self.dt
-        Fp = p2 * cfg.A2 - p1 * cfg.A1
-        self._track_mass(p1, p2)  # open loop: independent of the filter's state
-        if math.isfinite(um):
-            has_u, z_u, R_u = True, um, self.R_u
-        else:
-            ug, Rg = self._pseudo_u(p1, p2, T1m, T2m)
-            has_u, z_u, R_u = math.isfinite(ug), ug, Rg + self.R_u
-        has_F = self.a_enabled and math.isfinite(am)
-        self._kf(Fp, has_u, z_u, R_u, has_F, M * am + Fp if has_F else 0.0)
-        if p_ok:
-            self._identify_mass(am, Fp)
-        M = self.M
-        st = self._gas(self.u, self.v, (self.F - Fp) / M, p1, p2, T1m, T2m, self.F)
+        cfg, dt = self.cfg, self.dt
+        st = self._filter(p1, p2, um, am, T1m, T2m, p_ok)
         self.p_prev = (p1, p2)
         if self.n_moving < REFINE_STEPS:
             self.n_moving += 1
@@ -342,6 +369,19 @@ class StateEstimator(KernelUser):
         if not (st.m1 > 0.0 and st.m2 > 0.0 and -cfg.h01 < st.u < cfg.h02):
             return Estimate(self.phase, None, f"estimated state not physical (u={st.u:.4g} m, m1={st.m1:.3g} kg)")
         return _new(Estimate, ("moving", self._bridge(st), ""))
+
+    def _filter(self, p1: float, p2: float, um: float, am: float, T1m: float, T2m: float, p_ok: bool) -> GasState:
+        """`_fuse`'s numbers: `_track_mass` (open loop: independent of the filter's state), the displacement
+        or `_pseudo_u`, `_kf`, the mass identification (`p_ok`) and `_gas`; all but the identification in one
+        kernel call (`_kernel.est_fuse_k`), the state again after an identification (it may change M)."""
+        area = self._track_area()
+        pp1, pp2 = self.p_prev if area > 0.0 else (0.0, 0.0)  # type: ignore[misc]
+        t = self._K.est_fuse_k(self.E, self.S, self.valve_closed_so_far, p1, p2, um, am, T1m, T2m, area, pp1, pp2)
+        if p_ok and self.identifying:
+            Fp = self.Fp_prev
+            self._identify_mass(am, Fp)
+            return self._gas(self.u, self.v, (self.F - Fp) / self.M, p1, p2, T1m, T2m, self.F)
+        return _new(GasState, t)
 
     # ------------------------------------------------------------------ mass identification (EPPC)
     def _identify_mass(self, am: float, Fp: float) -> None:
@@ -480,9 +520,8 @@ class StateEstimator(KernelUser):
 
     def _kf(self, Fp: float, has_u: bool, z_u: float, R_u: float, has_F: bool, z_F: float) -> None:
         """`_predict`, then `_update_u(z_u, R_u)` if `has_u` and `_update_F(z_F)` if `has_F`, in one kernel call."""
-        P = self.P
         self.u, self.v, self.F, self.D, self.P = self._K.kf_step_k(
-            self.u, self.v, self.F, self.D, P if type(P) is tuple else tuple(P), self.dt, float(self.M),
+            self.u, self.v, self.F, self.D, self.P, self.dt, float(self.M),
             self.Fp_prev, Fp, self.q_u, self.q_v, self.q_F, self.q_D, has_u, z_u, R_u, has_F, z_F, self.R_F)
         self.Fp_prev = Fp
 
@@ -492,9 +531,7 @@ class StateEstimator(KernelUser):
 
     def _update(self, i: int, z: float, R: float) -> None:
         """Scalar measurement of state component `i` (0: u, 2: ΔF)."""
-        P = self.P
-        self.u, self.v, self.F, self.D, self.P = self._K.kf_update_k(
-            i, z, R, self.u, self.v, self.F, self.D, P if type(P) is tuple else tuple(P))
+        self.u, self.v, self.F, self.D, self.P = self._K.kf_update_k(i, z, R, self.u, self.v, self.F, self.D, self.P)
 
     def _update_u(self, z: float, R: float) -> None:
         self._update(0, z, R)

@@ -53,6 +53,7 @@ def warm_up(K: ModuleType | None = None) -> float:
     the first steps after the impact, where a controller in realtime mode would miss its deadlines
     (loaded lazily, a run's entry points cost about 0.07 s, spread over its first moving steps).
     `K`: the copy (default the one `kernel()` runs). The wall seconds it took."""
+    import math
     import time
 
     import numpy as np
@@ -84,10 +85,37 @@ def warm_up(K: ModuleType | None = None) -> float:
     K.fminbound_k(C, 5.0, u, v, -150.0, p1, p2, m1, m2, dF, -175.0, 1e-4, 4, 0.0, 2e-5, 1e-9, 500)
     K.inverse_dynamics_k(C, 5.0, u, v, -150.0, p1, p2, m2, -150.0, -1e5, 0.0, v, u, np.array([0.0, 5e-5, 1e-4]))
     K.inverse_dynamics3_k(C, 5.0, u, v, -150.0, p1, p2, m2, -150.0, -1e5, 0.0, v, u, 0.0, 5e-5, 1e-4)
+    K.inverse_dynamics5_k(C, 5.0, u, v, -150.0, p1, p2, m2, -150.0, -1e5, 0.0, v, u, 0.0, 2.5e-5, 5e-5, 7.5e-5, 1e-4)
     K.idp_kin_k(C, 5.0, u, v, -150.0, p1, p2, m2, -150.0, v, u, -1e5)  # kinematics families other than polynomials
+    K.inverse_dynamics_exp_k(C, 5.0, u, v, -150.0, p1, p2, m2, -175.0, 25.0, 3e4, v, u, np.array([0.0, 5e-5, 1e-4]))
+    grid = tuple(j / 10 for j in range(11))  # two_stage's default grid
+    K.two_stage_k(C, 5.0, u, v, -150.0, p1, p2, m1, m2, dF, -175.0, 2e-5, 1e-4, 4, grid, np.empty(11))
+    K.idp_tail_k(C, 5.0, u, v, -150.0, p1, p2, m2, 0.3, 1e-4, grid, np.empty(11))
+    for standard in (False, True):
+        for bounded in (False, True):
+            K.constant_valve_k(C, 5.0, u, v, -150.0, p1, p2, m1, m2, dF, -175.0, 2e-5, 1e-4, 0.0, 2e-5, standard,
+                               bounded)
+    K.sodp_bounded_k(C, 5.0, u, v, -150.0, p1, p2, m1, m2, dF, -175.0, 1e-4, 5e-6, 0.0, 2e-5, 1e-9)
+    K.sodp_linear_k(C, 5.0, u, v, -150.0, p1, p2, m1, m2, dF, -175.0, 1e-4, 0.0, 2e-5)
+    K.aia_schedule_k(C, 5.0, u, v, -150.0, p1, p2, m2, -150.0, 0.0, 0.0, v, u, 1e-4, 1e-3, 1e-4,
+                     (0.0, 0.25, 0.5, 0.75, 1.0), 0.0, 2e-5, np.empty((2, 5)))  # AIA's default grid
     P = (1e-10, 0.0, 0.0, 0.0, 1e-6, 0.0, 0.0, 10.0, 0.0, 1e6)
     K.kf_step_k(u, v, dF, 0.0, P, 1e-4, 5.0, 100.0, 120.0, 1e-18, 1e-10, 1.0, 1.0, True, u, 1e-10, True, 25.0, 4.0)
     K.kf_update_k(0, u, 1e-10, u, v, dF, 0.0, P)
+    E: tuple[float, ...] | np.ndarray = (1.2566e-3, 1.2566e-3, 6e-3, 9.4e-2, 287.0, 1.4, 293.0, 293.0, 1.5e5, 0.2857,
+                                         1.7e-4, 1.6e-4, 500.0, 1e-12, 1e-4, 287.69, 0.5283, 7.0, 1.4286, 1.7143,
+                                         0.4842, 0.04, 9e4, 1.0, 1.0)  # as `estimation.StateEstimator.E`
+    S: list[float] | np.ndarray = [0.0] * py.S_SIZE  # as `estimation.StateEstimator.S`
+    if K is not py:
+        E, S = np.array(E), np.zeros(py.S_SIZE)
+    S[py.S_M] = 5.0
+    nan = math.nan
+    for flag in (False, True):
+        K.est_fuse_k(E, S, flag, p1, p2, nan, nan, nan, nan, 5e-6, p1, p2)
+        K.est_gas_k(E, flag, u, v, -150.0, p1, p2, nan, nan, dF)
+        K.est_pseudo_u_k(E, flag, flag, m2, p1, p2, 293.0, 293.0)
+    K.est_gas_u_k(E, p1, p2, 293.0, 293.0)
+    K.est_track_k(E, m2, 5e-6, p1, p2, p1, p2)
     return time.perf_counter() - t0
 
 

@@ -23,9 +23,13 @@ import math
 import time
 from typing import NamedTuple
 
+import numpy as np
+
 from ..physics.plant import SensorSample, ValveCommand
+from . import _kernel
+from . import kernel as _kmod
 from .actuator import Actuator
-from .base import ControllerConfig, PassiveController, Stage, StepCommand
+from .base import ControllerConfig, PassiveController, Stage, StepCommand, step_command, valve_command
 from .blocks import (
     KINEMATICS,
     GasState,
@@ -96,7 +100,7 @@ class ControllerFrame:
         t0 = time.perf_counter()
         try:
             p = self._step(sample)
-            cmd = ValveCommand(p.profile, sample.step)
+            cmd = valve_command(p.profile, sample.step)
         except Exception as exc:  # never raise into the loop: report and fall back to the safe area
             cmd = ValveCommand.constant(self.cfg.safe_area, sample.step)
             p = StepPlan(cmd.profile, Stage.SAFE, fault=f"internal error: {type(exc).__name__}: {exc}")
@@ -104,14 +108,14 @@ class ControllerFrame:
             actual = cmd
         else:
             self.act.push(sample.step, cmd)
-            actual = ValveCommand(self.act.advance(sample.step), sample.step)
-        self.est.commanded(actual)
+            actual = valve_command(self.act.advance(sample.step), sample.step)
+        est = self.est
+        est.commanded(actual)
         self._area_prev = actual
-        a_end = actual.profile[-1]
         if not self.stopped:
             self._last_area = cmd.profile[-1]
-        return StepCommand(cmd, p.stage, p.a_opt, p.dF, p.a_pred, time.perf_counter() - t0, p.fault, a_end,
-                           self.est.M, self.est.notes)
+        return step_command(cmd, p.stage, p.a_opt, p.dF, p.a_pred, time.perf_counter() - t0, p.fault,
+                            actual.profile[-1], est.M, est.notes)
 
     def _step(self, sample: SensorSample) -> StepPlan:
         raise NotImplementedError
@@ -153,6 +157,10 @@ class IPCController(ControllerFrame):
         self.freeze_fraction = freeze_fraction
         self.open_lead = open_lead
         self.rearm_fraction = 0.2
+        self._hand_on = self._w_meas >= 1.0 and self.act.dead_steps <= 0.0
+        """No observer and no dead time: the correction plans on the estimate itself."""
+        self._direct = self.act.ideal or self.plans_actuator
+        """The clipped plan is the command (no lag inversion, no opening lead)."""
         self.reset()
 
     def reset(self) -> None:
@@ -237,52 +245,58 @@ class IPCController(ControllerFrame):
         return x
 
     def _step(self, sample: SensorSample) -> StepPlan:
-        cfg = self.cfg
-        e = self.est.update(sample)
-        self.model.M = self.est.M  # M_eq when identified online (controller.mass: unknown)
-        if e.fault or e.phase == "rest" or e.state is None:
+        cfg, est = self.cfg, self.est
+        e = est.update(sample)
+        self.model.M = est.M  # M_eq when identified online (controller.mass: unknown)
+        st = e.state
+        if e.fault or e.phase == "rest" or st is None:
             self._xs = None
             if e.fault:
                 return StepPlan((cfg.safe_area,), Stage.SAFE, fault=e.fault)
             return StepPlan((cfg.area_min,), Stage.REST)
-        if not self.est.mass_ready:
-            if math.isnan(self.est.decision_mass()):  # no acceleration sample yet
-                return StepPlan((cfg.area_min,), Stage.CLOSED, dF=e.state.dF)
+        if not est.mass_ready:
+            if math.isnan(est.decision_mass()):  # no acceleration sample yet
+                return StepPlan((cfg.area_min,), Stage.CLOSED, dF=st.dF)
             if not self.plans_actuator:
-                plan = self._pending(e.state, sample.step)
+                plan = self._pending(st, sample.step)
                 if plan is not None:
                     return plan
         xs = self._xs
-        if xs is not None and self._xs_M != self.est.M:  # M_eq refined: the observer's state re-expressed, a kept
-            self._xs = xs._replace(dF=xs.dF + (self.est.M - self._xs_M) * xs.a)
-            self._xs_M = self.est.M
+        if xs is not None and self._xs_M != est.M:  # M_eq refined: the observer's state re-expressed, a kept
+            self._xs = xs._replace(dF=xs.dF + (est.M - self._xs_M) * xs.a)
+            self._xs_M = est.M
             self._xp_next = None
-        x, area0 = self._predict_delay(self._smooth(e.state), sample.step)
+        if self._hand_on:  # `_smooth` and `_predict_delay` would hand the estimate on
+            self._xs = None
+            x, area0 = st, self.act.area
+        else:
+            x, area0 = self._predict_delay(self._smooth(st), sample.step)
         self._area0 = area0
         self.x_last = x
-        v_on = self.est.v_onset
-        if not self.stopped and (x.v <= self.stop_fraction * v_on or x.v <= -self.a_freeze * self.open_lead):
+        v_on = est.v_onset
+        xv = x.v
+        if not self.stopped and (xv <= self.stop_fraction * v_on or xv <= -self.a_freeze * self.open_lead):
             self.stopped = True
-        elif self.stopped and x.v > self.rearm_fraction * v_on:  # hit again after the stop: control again
+        elif self.stopped and xv > self.rearm_fraction * v_on:  # hit again after the stop: control again
             self.stopped = False
             self.a_freeze = math.nan
             self._post_k = 0
             self._switched = self._lead = False
         if self.stopped:
             return StepPlan(self._post_stop(), Stage.STOPPED, dF=x.dF)
-        if x.v < self.freeze_fraction * v_on:
+        if xv < self.freeze_fraction * v_on:
             if math.isnan(self.a_freeze):
-                self.a_freeze = koc(x.u, x.v, cfg.stroke)
+                self.a_freeze = koc(x.u, xv, cfg.stroke)
             a_opt = self.a_freeze
         else:
-            a_opt = koc(x.u, x.v, cfg.stroke)
+            a_opt = koc(x.u, xv, cfg.stroke)
         profile, stage, a_pred = self.correct(x, a_opt)
         lo, hi = cfg.area_min, cfg.area_max
         # clip; a NaN (the plan asks for a non-physical pressure) takes the extreme opening of Eq. 47
         ext = lo if x.a > a_opt else hi
         prof = tuple([(lo if a < lo else (hi if a > hi else a)) if a == a else ext for a in profile])
-        if self.act.ideal or self.plans_actuator:
-            return StepPlan(prof, stage, a_opt, x.dF, a_pred)
+        if self._direct:
+            return _new(StepPlan, (prof, stage, a_opt, x.dF, a_pred, ""))
         if not self._switched:
             if x.a <= a_opt or area0 >= 0.999 * hi or (self._lead and area0 >= idp(self.model, x, (0.0,))[0]):
                 self._switched = True
@@ -442,44 +456,39 @@ class TwoStage(IPCController):
         self.sdp_n = sdp_substeps
 
     def correct(self, x: GasState, a_opt: float) -> Plan:
-        cfg, dt = self.cfg, self.cfg.dt
+        cfg, dt, m = self.cfg, self.cfg.dt, self.model
         grid = self.grid
-        if self.act.ideal:
-            r = sdp(self.model, x, a_opt, dt, self.sdp_n)
-            if not r.reached:
-                return (r.area,), "closed" if r.area <= cfg.area_min else "open", r.state.a
-            prof = [r.area] * len(grid)
+        K = m.K
+        prof: list[float] | np.ndarray = [0.0] * len(grid) if K is _kernel else np.empty(len(grid))
+        if self.act.ideal:  # SDP and IDP in one kernel call
+            area = extreme_area(cfg, x.a, a_opt)
+            args = (x.u, x.v, x.a, x.p1, x.p2, x.m1, x.m2, x.dF, a_opt, area, dt)
+            try:
+                reached, sc, a_x = K.two_stage_k(m.C, m.M, *args, self.sdp_n, grid, prof)
+            except _kmod.RETYPE:
+                reached, sc, a_x = K.two_stage_k(m.C, float(m.M), *map(float, args), int(self.sdp_n), grid, prof)
+            if not reached:
+                return (area,), "closed" if area <= cfg.area_min else "open", a_x
         else:  # SDP through the actuator: the opening moves towards the extreme with its lag from where it is
             act, a0, ext = self.act, self._area0, extreme_area(cfg, x.a, a_opt)
 
             def toward(s: float) -> float:
                 return act.toward(a0, ext, s * dt)
 
-            r = sdp(self.model, x, a_opt, dt, self.sdp_n, toward)
-            prof = [toward(s) for s in grid]
+            r = sdp(m, x, a_opt, dt, self.sdp_n, toward)
             if not r.reached:
-                return tuple(prof), "closed" if ext <= cfg.area_min else "open", r.state.a
-        sc = r.s
-        xc = r.state
-        # IDP from t_cc: the samples after s_cc follow Eq. 53, those before keep the extreme opening
-        after = [j for j, s in enumerate(grid) if s > sc]
-        taus = [(grid[j] - sc) * dt for j in after]
-        idp_areas = idp(self.model, xc, [0.0, *taus])
-        for j, a in zip(after, idp_areas[1:], strict=True):
-            prof[j] = a
-        if after:
-            j1 = after[0]
-            if j1 > 0:
-                # the interval holding s_cc: keep its mean opening right (extreme before, IDP after)
-                s0, s1 = grid[j1 - 1], grid[j1]
-                w = (sc - s0) / (s1 - s0)
-                a_b = prof[j1 - 1]
-                a_c = idp_areas[0] if math.isfinite(idp_areas[0]) else a_b
-                mean = w * a_b + (1.0 - w) * 0.5 * (a_c + prof[j1])
-                prof[j1 - 1] = 2.0 * mean - prof[j1]
-            else:
-                prof[0] = idp_areas[0]
-        return tuple(prof), "idp" if sc < 1e-9 else "sdp", xc.a
+                return tuple([toward(s) for s in grid]), "closed" if ext <= cfg.area_min else "open", r.state.a
+            for j, s in enumerate(grid):
+                prof[j] = toward(s)
+            sc, xc = r.s, r.state
+            a_x = xc.a
+            # IDP from t_cc: the samples after s_cc follow Eq. 53, those before keep the extreme opening
+            try:
+                K.idp_tail_k(m.C, m.M, xc.u, xc.v, a_x, xc.p1, xc.p2, xc.m2, sc, dt, grid, prof)
+            except _kmod.RETYPE:
+                K.idp_tail_k(m.C, float(m.M), *map(float, (xc.u, xc.v, a_x, xc.p1, xc.p2, xc.m2, sc, dt)), grid,
+                             prof)
+        return tuple(prof if isinstance(prof, list) else prof.tolist()), "idp" if sc < 1e-9 else "sdp", a_x
 
 
 class ConstantValve(IPCController):
@@ -498,21 +507,36 @@ class ConstantValve(IPCController):
             raise ValueError(f"`method` {method!r} is not one of linear, bounded")
         self.standard = standard
         self.method = method
+        self.bounded = method == "bounded"
+        lo, hi = cfg.area_min, cfg.area_max
+        self.fused = math.isfinite(lo) and math.isfinite(hi) and lo <= hi
+        """Whether `correct` runs in one kernel call (valve bounds finite and ordered; else the blocks one by
+        one, `sodp_bounded` refusing the bounds)."""
         base = "constant_valve" if standard else "constant_valve_alt"
         self.name = base + ("_bounded" if method == "bounded" else "")
 
     def correct(self, x: GasState, a_opt: float) -> Plan:
-        cfg, dt = self.cfg, self.cfg.dt
-        if self.standard:
-            # prediction step (Fig. 5): the extreme opening for the whole step when a_opt is out of reach
-            r = sdp(self.model, x, a_opt, dt, 2)
-            if not r.reached:
-                return (r.area,), "closed" if r.area <= cfg.area_min else "open", r.state.a
-        if self.method == "bounded":
-            g = idp(self.model, x, (0.0,))[0]
-            area = sodp_bounded(self.model, x, a_opt, dt, g)
+        cfg, dt, m = self.cfg, self.cfg.dt, self.model
+        # prediction step (Fig. 5): the extreme opening for the whole step when a_opt is out of reach
+        if self.fused:  # SDP and SODP in one kernel call (`_kernel.constant_valve_k`)
+            ext = extreme_area(cfg, x.a, a_opt)
+            args = (x.u, x.v, x.a, x.p1, x.p2, x.m1, x.m2, x.dF, a_opt, ext, dt, cfg.area_min, cfg.area_max)
+            try:
+                reached, area, a_end = m.K.constant_valve_k(m.C, m.M, *args, self.standard, self.bounded)
+            except _kmod.RETYPE:
+                reached, area, a_end = m.K.constant_valve_k(m.C, float(m.M), *map(float, args), self.standard,
+                                                            self.bounded)
+            if not reached:
+                return (area,), "closed" if area <= cfg.area_min else "open", a_end
         else:
-            area = sodp_linear(self.model, x, a_opt, dt)
+            if self.standard:
+                r = sdp(m, x, a_opt, dt, 2)
+                if not r.reached:
+                    return (r.area,), "closed" if r.area <= cfg.area_min else "open", r.state.a
+            if self.bounded:
+                area = sodp_bounded(m, x, a_opt, dt, idp(m, x, (0.0,))[0])
+            else:
+                area = sodp_linear(m, x, a_opt, dt)
         area_c = min(max(area, cfg.area_min), cfg.area_max) if math.isfinite(area) else cfg.area_min
         a_pred = x.a - 1.5 * (x.a - a_opt) if area_c == area else math.nan
         return (area_c,), self._label([area_c], "sodp"), a_pred
@@ -572,13 +596,15 @@ class AIA(ControllerFrame):
         prof = self.schedule[min(k, len(self.schedule) - 1)]
         if k >= len(self.schedule):
             prof = (prof[-1],)  # past the planned stop: hold the last opening until it stops
-        return StepPlan(prof, Stage.CLOSED if max(prof) <= cfg.area_min else Stage.TRACK, -self.a_plat)
+        return _new(StepPlan, (prof, Stage.CLOSED if max(prof) <= cfg.area_min else Stage.TRACK, -self.a_plat, math.nan,
+                               math.nan, ""))
 
     def _plan(self, x: GasState) -> list[tuple[float, ...]]:
         cfg, dt, m = self.cfg, self.cfg.dt, self.model
         d = cfg.stroke
         lo, hi = cfg.area_min, cfg.area_max
         # closed valve until the deceleration reaches the KOC level (predicted, ΔF frozen)
+        closed = _Samples((lo,)).at
         t_sw = 0.0
         for _ in range(int(0.2 / dt)):
             r = sdp(m, x, koc(x.u, x.v, d), dt, 2)
@@ -586,22 +612,23 @@ class AIA(ControllerFrame):
                 t_sw += r.s * dt
                 x = r.state
                 break
-            x = m.integrate(x, lambda s: lo, dt, 2)
+            x = m.integrate(x, closed, dt, 2)
             t_sw += dt
         a_c = koc(x.u, x.v, d)
         self.a_plat = -a_c
         # plateau: constant deceleration from the switch state to v = 0 (Eqs. 25-26, 48-53)
+        # in the kernel (`_kernel.aia_schedule_k`): at t = (k + s) dt the IDP opening at τ = clip(t - t_sw, 0, T),
+        # closed before the switch and where the plan asks for less than the minimum
         xc = x._replace(a=a_c)
-        kin = polynomial_kinematics(xc, 0.0)
         T = x.v / -a_c if a_c < 0.0 else 0.0
-        sched: list[tuple[float, ...]] = []
-        for k in range(int(math.ceil((t_sw + T) / dt))):
-            ts = [(k + s) * dt for s in self.grid]
-            taus = [min(max(t - t_sw, 0.0), T) for t in ts]
-            areas = inverse_dynamics(m, xc, kin, taus)
-            sched.append(tuple(lo if (t < t_sw or not (a >= lo)) else min(a, hi)
-                               for t, a in zip(ts, areas, strict=True)))
-        return sched
+        out = np.empty((int(math.ceil((t_sw + T) / dt)), len(self.grid)))
+        poly = polynomial_kinematics(xc, 0.0).poly  # type: ignore[attr-defined]
+        args = (xc.u, xc.v, xc.a, xc.p1, xc.p2, xc.m2, *poly, t_sw, T, dt)
+        try:
+            m.K.aia_schedule_k(m.C, m.M, *args, self.grid, lo, hi, out)
+        except _kmod.RETYPE:
+            m.K.aia_schedule_k(m.C, float(m.M), *map(float, args), self.grid, float(lo), float(hi), out)
+        return [tuple(r) for r in out.tolist()]
 
 
 def _factory(cls: type, **kw: object):  # type: ignore[no-untyped-def]

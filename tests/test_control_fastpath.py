@@ -1,0 +1,370 @@
+"""The controllers' hot-path shortcuts against the general path they stand for, bit for bit.
+
+- the estimator's fused per-sample kernel call (`StateEstimator._filter`, `_kernel.est_fuse_k`) against
+  the separate steps it fuses (`_track_mass`, `_pseudo_u`, `_kf`, `_identify_mass`, `_gas`), in both
+  kernel copies, on sensors that take every branch (ideal, noisy, latency, unknown mass, no displacement
+  sensor with exact and with estimated temperatures);
+- SODP's closed form (`_kernel.sodp_linear_k`) against `StepModel`'s methods, AIA's schedule
+  (`_kernel.aia_schedule_k`) against its step-by-step loop, the one-instant IDP against the array loop,
+  the exponential kinematics' GIDP loop against the generic one, two_stage's SDP + IDP (`_kernel.two_stage_k`,
+  `idp_tail_k`) against `sdp` and `idp`;
+- the unchecked constructors of the per-step objects (`base.step_command`, `base.valve_command`)
+  against the dataclasses' own.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from conftest import open_loop, scenario
+
+from absorber_ros.control import _kernel as py
+from absorber_ros.control import blocks, estimation, make_controller
+from absorber_ros.control import kernel as kmod
+from absorber_ros.control.base import ControllerConfig, StepCommand, step_command, valve_command
+from absorber_ros.control.blocks import (
+    GasState,
+    StepModel,
+    exponential_kinematics,
+    extreme_area,
+    idp,
+    inverse_dynamics,
+    inverse_dynamics_poly,
+    koc,
+    polynomial_kinematics,
+    sdp,
+    sodp_linear,
+)
+from absorber_ros.control.estimation import StateEstimator
+from absorber_ros.errors import CommandError
+from absorber_ros.physics import ValveCommand
+from absorber_ros.physics.gas import orifice_flow
+from absorber_ros.sim import run_loop
+
+
+class ByParts(StateEstimator):
+    """`StateEstimator` with `_filter` as the separate steps it fuses, one after the other."""
+
+    def _filter(self, p1: float, p2: float, um: float, am: float, T1m: float, T2m: float, p_ok: bool) -> GasState:
+        cfg, M = self.cfg, self.M
+        Fp = p2 * cfg.A2 - p1 * cfg.A1
+        self._track_mass(p1, p2)
+        if math.isfinite(um):
+            has_u, z_u, R_u = True, um, self.R_u
+        else:
+            ug, Rg = self._pseudo_u(p1, p2, T1m, T2m)
+            has_u, z_u, R_u = math.isfinite(ug), ug, Rg + self.R_u
+        has_F = self.a_enabled and math.isfinite(am)
+        self._kf(Fp, has_u, z_u, R_u, has_F, M * am + Fp if has_F else 0.0)
+        if p_ok:
+            self._identify_mass(am, Fp)
+        return self._gas(self.u, self.v, (self.F - Fp) / self.M, p1, p2, T1m, T2m, self.F)
+
+
+def recorded(scen: str, overrides: dict, name: str) -> tuple[ControllerConfig, list]:
+    """The samples a closed loop of `name` saw and the actual command its estimator was told after each."""
+    s = scenario(scen, **overrides)
+    ctrl = make_controller(name, s)
+    seq = []
+    inner = ctrl.step
+
+    def record(sample):  # type: ignore[no-untyped-def]
+        out = inner(sample)
+        seq.append((sample, ctrl.est.cmds[-1]))
+        return out
+
+    ctrl.step = record  # type: ignore[method-assign]
+    run_loop(s, ctrl, timed=False)
+    return ControllerConfig.from_scenario(s), seq
+
+
+def trail(est: StateEstimator) -> tuple:
+    return (est.u, est.v, est.F, est.D, tuple(est.P), est.m2_track, est.Fp_prev, est.M, est.v_onset, est.phase,
+            est.notes, est.valve_closed_so_far)
+
+
+CASES = [
+    ("default", {}, "assumed_kinematics"),
+    ("noisy", {}, "two_stage"),
+    ("realistic", {}, "assumed_kinematics"),
+    ("realistic_unknown_mass", {}, "constant_valve"),
+    ("noisy", {"sensors.displacement.enabled": False}, "assumed_kinematics"),
+    ("default", {"sensors.displacement.enabled": False}, "constant_valve"),
+]
+
+
+@pytest.mark.parametrize("copy", ["python", "numba"])
+@pytest.mark.parametrize("scen,overrides,name", CASES)
+def test_fused_estimator_step_is_the_separate_steps_bit_for_bit(monkeypatch, copy: str, scen: str,
+                                                                 overrides: dict, name: str) -> None:
+    if copy == "python":
+        monkeypatch.setattr(estimation, "kernel", lambda: py)
+    elif kmod._load_jit() is None:
+        pytest.skip(f"compiled kernel unavailable ({kmod.jit_status()})")
+    cfg, seq = recorded(scen, overrides, name)
+    fused, parts = StateEstimator(cfg), ByParts(cfg)
+    assert (fused._K is py) == (copy == "python")
+    moving = 0
+    for sample, cmd in seq:
+        a, b = fused.update(sample), parts.update(sample)
+        assert repr(a) == repr(b)
+        assert repr(trail(fused)) == repr(trail(parts))
+        moving += a.state is not None
+        fused.commanded(cmd)
+        parts.commanded(cmd)
+    assert moving > 100
+
+
+def test_unchecked_constructors_build_the_same_objects() -> None:
+    cmd = ValveCommand((1e-6, 2e-6, 3e-6), 7)
+    fast = valve_command((1e-6, 2e-6, 3e-6), 7)
+    assert type(fast) is ValveCommand and fast == cmd and repr(fast) == repr(cmd) and hash(fast) == hash(cmd)
+    args = (cmd, "gidp", -170.0, 12.0, -171.0, 1e-5, "", 2e-6, 5.0, ("a note",))
+    sc = step_command(*args)
+    assert type(sc) is StepCommand and sc == StepCommand(*args) and repr(sc) == repr(StepCommand(*args))
+
+
+@pytest.mark.parametrize("bad", [(), (1e-6, math.nan), (math.inf,), (1e-6, -math.inf, math.inf)])
+def test_valve_command_still_refuses_what_the_dataclass_refuses(bad: tuple) -> None:
+    with pytest.raises(CommandError):
+        valve_command(bad, 3)
+
+
+def sodp_linear_by_methods(model: StepModel, x: GasState, a_opt: float, dt: float) -> float:
+    """`blocks.sodp_linear` as it was before the kernel: `StepModel`'s own methods and the plant's valve law."""
+    model.begin(x)
+    p1, p2, T1, T2, _, _ = model.algebraic(x.u, x.v, x.m2)
+    q_unit, _ = orifice_flow(1.0, p2, T2, p1, T1, model.g)
+    u1, v1 = x.u + x.v * dt, x.v + x.a * dt
+    a_closed = model.accel(u1, v1, x.m2)
+    ref = model.cfg.area_max if model.cfg.area_max > 0.0 else 1e-6
+    a_ref = model.accel(u1, v1, x.m2 - q_unit * ref * dt)
+    slope = (a_ref - a_closed) / ref
+    target = x.a - 1.5 * (x.a - a_opt)
+    if slope == 0.0:
+        return model.cfg.area_min if target > a_closed else model.cfg.area_max
+    return (target - a_closed) / slope
+
+
+def aia_schedule_by_loop(m: StepModel, xc: GasState, t_sw: float, T: float, grid: tuple[float, ...],
+                         lo: float, hi: float) -> list[tuple[float, ...]]:
+    """`AIA._plan`'s schedule as it was before the kernel: a step at a time through `inverse_dynamics`."""
+    dt = m.cfg.dt
+    kin = polynomial_kinematics(xc, 0.0)
+    sched = []
+    for k in range(int(math.ceil((t_sw + T) / dt))):
+        ts = [(k + s) * dt for s in grid]
+        taus = [min(max(t - t_sw, 0.0), T) for t in ts]
+        areas = inverse_dynamics(m, xc, kin, taus)
+        sched.append(tuple(lo if (t < t_sw or not (a >= lo)) else min(a, hi) for t, a in zip(ts, areas, strict=True)))
+    return sched
+
+
+@pytest.fixture(scope="module")
+def states():
+    """Estimated-like states along a closed-valve stroke of the default impact (ΔF from Eq. 38)."""
+    s = scenario("default")
+    cfg = ControllerConfig.from_scenario(s)
+    out = []
+    for r in open_loop(s, 0.0, n_steps=140)[20::15]:
+        tr = r.truth
+        out.append(GasState(tr.u, tr.v, tr.a, tr.p1, tr.p2, tr.T1, tr.T2, tr.m1, tr.m2,
+                            cfg.mass * tr.a + tr.p2 * cfg.A2 - tr.p1 * cfg.A1))
+    return cfg, out
+
+
+def model_of(cfg: ControllerConfig, copy: str) -> StepModel:
+    m = StepModel(cfg)
+    if copy == "python":
+        m.K = py
+    else:
+        m.K = kmod._load_jit()
+        if m.K is None:
+            pytest.skip(f"compiled kernel unavailable ({kmod.jit_status()})")
+    m.C = tuple(float(c) for c in m.C) if m.K is py else np.asarray(m.C, dtype=float)
+    return m
+
+
+@pytest.mark.parametrize("copy", ["python", "numba"])
+def test_sodp_linear_in_the_kernel_is_the_step_models_methods(states, copy: str) -> None:
+    cfg, xs = states
+    m = model_of(cfg, copy)
+    for x in xs:
+        for a_opt in (x.a - 40.0, x.a, x.a + 25.0, -175.0):
+            assert repr(sodp_linear(m, x, a_opt, cfg.dt)) == repr(sodp_linear_by_methods(m, x, a_opt, cfg.dt))
+
+
+@pytest.mark.parametrize("copy", ["python", "numba"])
+def test_aia_schedule_in_the_kernel_is_the_step_by_step_loop(states, copy: str) -> None:
+    cfg, xs = states
+    m = model_of(cfg, copy)
+    grid = (0.0, 0.25, 0.5, 0.75, 1.0)
+    lo, hi = cfg.area_min, cfg.area_max
+    for x in xs:
+        a_c = koc(x.u, x.v, cfg.stroke)
+        xc = x._replace(a=a_c)
+        T = x.v / -a_c
+        for t_sw in (0.0, 3.3e-4, 2e-3):
+            out = np.empty((int(math.ceil((t_sw + T) / cfg.dt)), len(grid)))
+            m.K.aia_schedule_k(m.C, m.M, xc.u, xc.v, xc.a, xc.p1, xc.p2, xc.m2, *polynomial_kinematics(xc, 0.0).poly,
+                               t_sw, T, cfg.dt, grid, lo, hi, out)
+            got = [tuple(r) for r in out.tolist()]
+            assert len(got) > 5 and repr(got) == repr(aia_schedule_by_loop(m, xc, t_sw, T, grid, lo, hi))
+
+
+@pytest.mark.parametrize("copy", ["python", "numba"])
+def test_one_instant_idp_is_the_array_loop(states, copy: str) -> None:
+    cfg, xs = states
+    m = model_of(cfg, copy)
+    for x in xs:
+        for tau in (0.0, 3e-5, 1e-4):
+            poly = (x.a, -2e5, 0.0, x.v, x.u)
+            one = inverse_dynamics_poly(m, x, poly, (tau,))
+            two = inverse_dynamics_poly(m, x, poly, (tau, tau))
+            assert repr(one) == repr(two[:1])
+
+
+@pytest.mark.parametrize("copy", ["python", "numba"])
+def test_exponential_inverse_dynamics_in_the_kernel_is_the_generic_loop(states, copy: str) -> None:
+    """GIDP on the exponential kinematics in one kernel loop equals `inverse_dynamics`' own loop over the
+    same kinematics given as a plain function (the compiled exp and Python's alike)."""
+    cfg, xs = states
+    m = model_of(cfg, copy)
+    for x in xs:
+        kin = exponential_kinematics(x, -175.0, cfg.dt)
+
+        def plain(t: float, kin=kin):  # type: ignore[no-untyped-def]
+            return kin(t)
+
+        for taus in ((0.0, 2.5e-5, 5e-5, 7.5e-5, 1e-4), (0.0,), [3e-5, 1e-4]):
+            assert repr(inverse_dynamics(m, x, kin, taus)) == repr(inverse_dynamics(m, x, plain, taus))
+
+
+def two_stage_by_blocks(ctrl, x: GasState, a_opt: float):  # type: ignore[no-untyped-def]
+    """`TwoStage.correct` as it was before the kernel: `sdp`, then `idp` from the crossing, in Python."""
+    cfg, dt = ctrl.cfg, ctrl.cfg.dt
+    grid = ctrl.grid
+    if ctrl.act.ideal:
+        r = sdp(ctrl.model, x, a_opt, dt, ctrl.sdp_n)
+        if not r.reached:
+            return (r.area,), "closed" if r.area <= cfg.area_min else "open", r.state.a
+        prof = [r.area] * len(grid)
+    else:
+        act, a0, ext = ctrl.act, ctrl._area0, extreme_area(cfg, x.a, a_opt)
+
+        def toward(s: float) -> float:
+            return act.toward(a0, ext, s * dt)
+
+        r = sdp(ctrl.model, x, a_opt, dt, ctrl.sdp_n, toward)
+        prof = [toward(s) for s in grid]
+        if not r.reached:
+            return tuple(prof), "closed" if ext <= cfg.area_min else "open", r.state.a
+    sc, xc = r.s, r.state
+    after = [j for j, s in enumerate(grid) if s > sc]
+    taus = [(grid[j] - sc) * dt for j in after]
+    idp_areas = idp(ctrl.model, xc, [0.0, *taus])
+    for j, a in zip(after, idp_areas[1:], strict=True):
+        prof[j] = a
+    if after:
+        j1 = after[0]
+        if j1 > 0:
+            s0, s1 = grid[j1 - 1], grid[j1]
+            w = (sc - s0) / (s1 - s0)
+            a_b = prof[j1 - 1]
+            a_c = idp_areas[0] if math.isfinite(idp_areas[0]) else a_b
+            mean = w * a_b + (1.0 - w) * 0.5 * (a_c + prof[j1])
+            prof[j1 - 1] = 2.0 * mean - prof[j1]
+        else:
+            prof[0] = idp_areas[0]
+    return tuple(prof), "idp" if sc < 1e-9 else "sdp", xc.a
+
+
+@pytest.mark.parametrize("copy", ["python", "numba"])
+@pytest.mark.parametrize("scen", ["default", "realistic"])
+def test_two_stage_in_the_kernel_is_sdp_then_idp(monkeypatch, states, copy: str, scen: str) -> None:
+    """`TwoStage.correct` (SDP and IDP in one kernel call with an ideal valve, the IDP tail in the kernel
+    through an actuator) equals `sdp` then `idp` in Python, reached or not, from the start or inside."""
+    if copy == "python":
+        monkeypatch.setattr(blocks, "kernel", lambda: py)
+    elif kmod._load_jit() is None:
+        pytest.skip(f"compiled kernel unavailable ({kmod.jit_status()})")
+    _, xs = states
+    ctrl = make_controller("two_stage", scenario(scen))
+    assert (ctrl.model.K is py) == (copy == "python") and ctrl.act.ideal == (scen == "default")
+    seen = set()
+    for x in xs:
+        ctrl._area0 = 0.3 * ctrl.cfg.area_max
+        ends = [sdp(ctrl.model, x, x.a + d, ctrl.cfg.dt, ctrl.sdp_n).state.a for d in (-1e5, 1e5)]  # not reached
+        inside = [x.a + f * (e - x.a) for e in ends for f in (0.3, 0.7)]
+        for a_opt in (x.a - 400.0, x.a, x.a + 60.0, *inside):
+            got = ctrl.correct(x, a_opt)
+            assert repr(got) == repr(two_stage_by_blocks(ctrl, x, a_opt))
+            seen.add(got[1])
+    assert {"sdp", "idp"} <= seen and seen & {"open", "closed"}
+
+
+@pytest.mark.parametrize("copy", ["python", "numba"])
+@pytest.mark.parametrize("name", ["constant_valve", "constant_valve_alt", "constant_valve_bounded"])
+def test_constant_valve_in_one_kernel_call_is_the_blocks_one_by_one(monkeypatch, states, copy: str,
+                                                                     name: str) -> None:
+    """`ConstantValve.correct` in one kernel call (`_kernel.constant_valve_k`) equals its general path (`sdp`,
+    `idp`, `sodp_bounded` or `sodp_linear` one after the other), a_opt reached or not."""
+    if copy == "python":
+        monkeypatch.setattr(blocks, "kernel", lambda: py)
+    elif kmod._load_jit() is None:
+        pytest.skip(f"compiled kernel unavailable ({kmod.jit_status()})")
+    _, xs = states
+    ctrl = make_controller(name, scenario("default"))
+    assert ctrl.fused and (ctrl.model.K is py) == (copy == "python")
+    seen = set()
+    for x in xs:
+        ends = [sdp(ctrl.model, x, x.a + d, ctrl.cfg.dt, 2).state.a for d in (-1e5, 1e5)]
+        for a_opt in (x.a - 400.0, x.a, x.a + 60.0, *[x.a + f * (e - x.a) for e in ends for f in (0.3, 0.7)]):
+            ctrl.fused = True
+            got = ctrl.correct(x, a_opt)
+            ctrl.fused = False
+            assert repr(got) == repr(ctrl.correct(x, a_opt))
+            seen.add(got[1])
+    assert "sodp" in seen and (name == "constant_valve_alt" or seen & {"open", "closed"})
+
+
+@pytest.mark.parametrize("copy", ["python", "numba"])
+def test_five_instant_idp_is_the_generic_loop(states, copy: str) -> None:
+    """The curved families' five instants as a tuple (`inverse_dynamics5_k`) equal `inverse_dynamics`' own loop."""
+    cfg, xs = states
+    m = model_of(cfg, copy)
+    taus = (0.0, 2.5e-5, 5e-5, 7.5e-5, 1e-4)
+    for x in xs:
+        for kin in (blocks.quadratic_kinematics(x, -175.0, 1e-4), polynomial_kinematics(x, 0.0)):
+            def plain(t: float, kin=kin):  # type: ignore[no-untyped-def]
+                return kin(t)
+
+            assert repr(inverse_dynamics(m, x, kin, taus)) == repr(inverse_dynamics(m, x, plain, taus))
+
+
+def test_an_estimator_pickled_under_one_copy_runs_under_the_other(monkeypatch) -> None:
+    """`E` and `S` follow the kernel copy found where the estimator is unpickled (tuple and list for the Python
+    copy, arrays for the compiled one), and the state carries over."""
+    import pickle
+
+    if kmod._load_jit() is None:
+        pytest.skip(f"compiled kernel unavailable ({kmod.jit_status()})")
+    cfg, seq = recorded("default", {}, "assumed_kinematics")
+    est = StateEstimator(cfg)
+    for sample, cmd in seq[:40]:
+        est.update(sample)
+        est.commanded(cmd)
+    blob = pickle.dumps(est)
+    monkeypatch.setattr(kmod, "kernel", lambda: py)  # what `KernelUser.__setstate__` looks up
+    plain = pickle.loads(blob)
+    assert plain._K is py and type(plain.E) is tuple and type(plain.S) is list
+    assert repr(trail(plain)) == repr(trail(est))
+    monkeypatch.undo()
+    again = pickle.loads(pickle.dumps(plain))
+    assert isinstance(again.S, np.ndarray) and repr(trail(again)) == repr(trail(est))
+    for sample, cmd in seq[40:]:
+        assert repr(again.update(sample)) == repr(est.update(sample))
+        again.commanded(cmd)
+        est.commanded(cmd)
