@@ -3,30 +3,13 @@
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field
 from enum import StrEnum
-from typing import Protocol, TypeVar
+from typing import Protocol
 
 from ..params import ActuatorParams, ControllerTuning, Scenario
 from ..physics.gas import GasConstants
-from ..physics.plant import SensorSample, ValveCommand
-
-_T = TypeVar("_T")
-
-
-def unchecked_constructor(cls: type[_T]) -> Callable[..., _T]:
-    """A positional constructor for the frozen dataclass `cls` that sets all its fields in one keyword
-    ``__dict__.update`` and skips its generated ``__init__`` (one ``object.__setattr__`` per field) and any
-    ``__post_init__``: the same instance at a third of the cost on ten fields, for the per-step objects
-    of the controllers' hot path, built from values already known valid (the caller vouches for what
-    ``__post_init__`` would check). Generated from `fields(cls)`, as dataclasses generate ``__init__``."""
-    names = [f.name for f in fields(cls)]  # type: ignore[arg-type]
-    src = (f"def make({', '.join(names)}):\n    obj = new(cls)\n"
-           f"    obj.__dict__.update({', '.join(f'{n}={n}' for n in names)})\n    return obj\n")
-    ns: dict = {"new": object.__new__, "cls": cls}
-    exec(src, ns)
-    return ns["make"]  # type: ignore[no-any-return]
+from ..physics.plant import SensorSample, ValveCommand, unchecked_constructor
 
 
 class Stage(StrEnum):

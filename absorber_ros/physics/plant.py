@@ -150,26 +150,24 @@ class StepResult:
     truth: Truth
 
 
-def _fast(cls: type[_T]) -> Callable[..., _T]:
-    """A constructor for the frozen dataclass `cls` that skips its generated ``__init__`` (one
-    ``object.__setattr__`` per field): the per-step objects of the hot path. Same instance, same
-    fields; only for classes without ``__post_init__`` (checked here)."""
-    assert not hasattr(cls, "__post_init__"), cls
-    names = tuple(f.name for f in fields(cls))  # type: ignore[arg-type]
-    new = object.__new__
-
-    def make(*values: object) -> _T:
-        obj = new(cls)
-        obj.__dict__.update(zip(names, values, strict=True))
-        return obj
-
-    return make
+def unchecked_constructor(cls: type[_T]) -> Callable[..., _T]:
+    """A positional constructor for the frozen dataclass `cls` that sets all its fields in one keyword
+    ``__dict__.update`` and skips its generated ``__init__`` (one ``object.__setattr__`` per field) and any
+    ``__post_init__``: the same instance at a third of the cost on ten fields, for the per-step objects
+    of the hot paths (plant, loop, controllers), built from values already known valid (the caller vouches for what
+    ``__post_init__`` would check). Generated from `fields(cls)`, as dataclasses generate ``__init__``."""
+    names = [f.name for f in fields(cls)]  # type: ignore[arg-type]
+    src = (f"def make({', '.join(names)}):\n    obj = new(cls)\n"
+           f"    obj.__dict__.update({', '.join(f'{n}={n}' for n in names)})\n    return obj\n")
+    ns: dict = {"new": object.__new__, "cls": cls}
+    exec(src, ns)
+    return ns["make"]  # type: ignore[no-any-return]
 
 
-_truth, _state = _fast(Truth), _fast(PlantState)
-new_sample = _fast(SensorSample)
+_truth, _state = unchecked_constructor(Truth), unchecked_constructor(PlantState)
+new_sample = unchecked_constructor(SensorSample)
 """`SensorSample(...)` without the frozen dataclass's per-field `__init__` (the loops' per-step sample)."""
-_sensor_state, _result = _fast(SensorState), _fast(StepResult)
+_sensor_state, _result = unchecked_constructor(SensorState), unchecked_constructor(StepResult)
 _NO_PROFILE = np.empty(0)
 
 
