@@ -68,3 +68,54 @@ def test_stepper_refuses_a_state_before_the_impact_and_a_bad_command():
     with pytest.raises(Exception, match="`command` must be a ValveCommand"):
         Stepper(plant, st, rng).advance((1e-6,))  # type: ignore[arg-type]
     assert Stepper(plant, st, rng).advance(ValveCommand.constant(5e-6))[0] == s.control.step  # t of step 1
+
+
+FRESH_PLANT = """
+import json, sys
+from absorber_ros.control import make_controller
+from absorber_ros.lifecycle import ImpactRun
+from absorber_ros.params import load_scenario
+from absorber_ros.physics import kernel as pk
+from absorber_ros.physics.plant import Plant
+from absorber_ros.topics import as_received
+
+K = pk.compiled()
+if K is None:
+    print(json.dumps({"skip": pk.jit_unavailable()}))
+    sys.exit(0)
+new = {}
+for name in ("default", "noisy", "realistic", "elastic"):
+    s = load_scenario(name)
+    plant = Plant(s)
+    plant.warm_up()
+    before = {n: len(getattr(K, n).signatures) for n in pk._FUNCS}
+    c = make_controller("passive", s)
+    c.reset()
+    run = ImpactRun(s, plant)
+    res = run.start()
+    while not run.done:
+        res = run.step(c.step(as_received(res.sample)).command)
+    after = {n: len(getattr(K, n).signatures) for n in pk._FUNCS}
+    new[name] = [n for n in after if after[n] != before[n]]
+print(json.dumps(new))
+"""
+
+
+def test_plant_warm_up_leaves_nothing_to_build_for_a_run():
+    """After `Plant.warm_up`, the run plant_node steps (impact step included) calls no kernel function it has
+    not built: in realtime mode a first call costs milliseconds (numba's cache) or seconds (cold). A fresh
+    process, since this one has built everything already."""
+    import json
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    r = subprocess.run([sys.executable, "-c", FRESH_PLANT], capture_output=True, text=True, timeout=600,
+                       env=dict(os.environ, PYTHONPATH=str(root)), cwd=root)
+    assert r.returncode == 0, r.stderr
+    out = json.loads(r.stdout.strip().splitlines()[-1])
+    if "skip" in out:
+        pytest.skip(out["skip"])
+    assert out == {name: [] for name in ("default", "noisy", "realistic", "elastic")}, out

@@ -205,15 +205,16 @@ class Plant:
         """Every channel reports the truth as it is: `_measure` is skipped (it would return the values)."""
 
     def warm_up(self) -> float:
-        """Run one moving step now and discard it; the wall seconds it took.
+        """Take the impact step's truth and one moving step now and discard them; the wall seconds it took.
 
-        The compiled kernel is built (or loaded from numba's cache) on its first call: measured 0.12 s
-        from the cache, seconds cold. A node calls this before a run so that the cost does not land on
-        the first step after the impact, where in realtime mode it would stall the plant for 125 steps.
-        """
+        Each compiled kernel function is built (or loaded from numba's cache) on its first call: measured
+        0.12 s from the cache, seconds cold. A node calls this before a run so that the cost does not land
+        on the impact or the first steps after it, where in realtime mode it would stall the plant (the
+        impact step's truth alone, `forces_k`, took 5 ms when left out)."""
         t = time.perf_counter()
         rng = np.random.default_rng(0)
         st = self._apply_impact(self.initial(rng).state)
+        self._finish(st, rng)
         self.step(st, ValveCommand.constant(self.lo), rng)
         return time.perf_counter() - t
 

@@ -205,7 +205,7 @@ def test_foreign_commands_are_dropped_and_counted(tmp_path):
     assert p.returncode == 0, err
     d = json.loads(o)
     assert sent[0] > 100 and d["foreign_messages"] >= 100 and d["clamped_commands"] == 0, d
-    assert not d["bottomed"] and d["optimality_ratio"] < 1.02, d
+    assert not d["bottomed"] and d["optimality_ratio"] < 1.02, json.dumps(d)
 
 
 def test_controller_stall_mid_impact_falls_back_to_the_safe_area(tmp_path):
