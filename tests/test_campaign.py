@@ -274,3 +274,14 @@ def test_progress_prints_plain_lines_without_a_terminal() -> None:
     q.update([{"optimality_ratio": 3.0}])
     q.close()
     assert quiet.getvalue() == "" and q.worst == 3.0 and q.done == 1
+
+
+def test_batch_size_keeps_every_worker_busy_and_the_spec_decides_first(tmp_path: Path) -> None:
+    big = load_campaign(ROOT / "campaigns" / "robustness.yaml")
+    assert big.batch_size(48, 2) == 48 and big.batch_size(1, 2) == 10  # the executor's floor; one point's runs
+    small = tmp_path / "small.yaml"
+    small.write_text("name: small\nbase: default\naxes: {impact.mass: [3.0, 4.0, 5.0, 6.0]}\n"
+                     "strategies: [passive, two_stage]\n")
+    assert load_campaign(small).batch_size(48, 2) == 1  # 8 runs: 4 tasks a worker would need 1 run a task
+    small.write_text(small.read_text() + "batch: 5\n")
+    assert load_campaign(small).batch_size(48, 2) == 5

@@ -100,8 +100,11 @@ def test_dask_local_cluster_gives_the_local_pool_table(spec_path: Path, referenc
             distributed.Client(cl) as client:
         table = run_campaign(load_campaign(spec_path), tmp_path / "out", client=client)
         pids = client.run(os.getpid)
+        # the same campaign again on the same client, at once: its base scenario is scattered under a key of
+        # its own (the first sweep's equal content is being released: "lost dependencies" before)
+        again = run_campaign(load_campaign(spec_path), tmp_path / "again", client=client)
     assert len(set(pids.values())) == 2 and os.getpid() not in pids.values()
-    assert comparable(table) == reference
+    assert comparable(table) == reference == comparable(again)
 
 
 def free_port() -> int:

@@ -109,9 +109,10 @@ class DaskExecutor:
     """
 
     name = "dask"
-    min_batch = 16
-    """Runs per task unless the spec sets `batch:`: a task's round trip through the scheduler stays a
-    small share of it."""
+    min_batch = 48
+    """Runs per task unless the spec sets `batch:` (or the campaign is too small to give each worker 4): a
+    task's round trip through the scheduler stays a small share of it (960 runs of ~5 ms on 2 workers:
+    best of 5, 4.87 s with 16 a task, 4.59 s with 48)."""
 
     def __init__(self, address: str | None = None, client: Any = None, timeout: float = 10.0) -> None:
         try:
@@ -130,7 +131,8 @@ class DaskExecutor:
     def map(self, base_data: dict[str, Any], batches: Iterable[Batch]) -> Iterator[Rows]:
         from distributed import as_completed
 
-        base = self.client.scatter(base_data, broadcast=True)
+        base = self.client.scatter(base_data, broadcast=True, hash=False)  # a key of its own: another sweep on
+        # this client with the same base may be releasing the same content's key (then "lost dependencies")
         window = 2 * max(1, sum(self.client.nthreads().values())) + 1
         it = iter(batches)
         ac = as_completed()

@@ -55,7 +55,8 @@ def run_campaign(spec: CampaignSpec, out: str | Path, *, workers: int | None = N
     done = store.done_hashes() if resume else set()
     progress = Progress(n, len(done), quiet=quiet)
     try:
-        for rows in executor.map(spec.base_data, batches(task_runs(spec), spec.batch_size(executor.min_batch), done)):
+        size = spec.batch_size(executor.min_batch, executor.workers)
+        for rows in executor.map(spec.base_data, batches(task_runs(spec), size, done)):
             store.append(rows)
             progress.update(rows)
     finally:

@@ -113,12 +113,14 @@ class CampaignSpec:
     def n_runs(self) -> int:
         return self.n_points * len(self.strategies) * (len(self.seeds) if self.seeds is not None else 1)
 
-    def batch_size(self, minimum: int = 1) -> int:
+    def batch_size(self, minimum: int = 1, workers: int = 1) -> int:
         """Runs per task: the spec's `batch:`, else one scenario point's runs (at most 32, at least `minimum`,
-        the executor's own floor)."""
+        the executor's own floor), and no more than leaves 4 tasks to each of `workers` (a small campaign
+        keeps every worker busy)."""
         if self.batch is not None:
             return self.batch
-        return max(minimum, min(32, len(self.strategies) * (len(self.seeds) if self.seeds is not None else 1)))
+        size = max(minimum, min(32, len(self.strategies) * (len(self.seeds) if self.seeds is not None else 1)))
+        return max(1, min(size, math.ceil(self.n_runs / (4 * max(1, workers)))))
 
     def runs(self) -> Iterator[Run]:
         """All runs, lazily, in campaign order."""
