@@ -68,6 +68,11 @@ def kernel_run(plant: Plant, x: np.ndarray, area: float, command: float,
     return rows, bool(early)
 
 
+def forget_kept_runs() -> None:
+    """Drop the kept whole runs (a benchmark that times a run twice would otherwise time the lookup)."""
+    _runs.clear()
+
+
 def impact_state(plant: Plant) -> np.ndarray:
     """The state the object hits with (at rest, at the impact velocity), as the plant's step makes it."""
     x = plant.model.initial_state()

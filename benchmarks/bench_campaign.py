@@ -292,7 +292,8 @@ def main() -> None:
         prev = json.loads((RESULTS / "campaign.json").read_text())
         if "robustness" in prev:
             data["robustness"] = {"measured": prev["machine"]["date"], **prev["robustness"]}
-    data["efficiency"] = efficiency(3 if q else 20, 3 if q else 12)
+    # 1920 runs: ~10 s on 2 workers, so that the pool's start (~1.5 s, in both walls) does not set the ratio
+    data["efficiency"] = efficiency(3 if q else 20, 3 if q else 24)
     if args.memory_runs:
         data["memory"] = memory(1000 if q else args.memory_runs)
     write_results("campaign", data, markdown(data, q))

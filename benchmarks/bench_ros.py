@@ -38,6 +38,7 @@ from std_srvs.srv import Trigger  # noqa: E402
 
 from absorber_ros.launcher import _params_file, node_argv, ros_env, stop  # noqa: E402
 from absorber_ros.params import load_scenario  # noqa: E402
+from absorber_ros.passive_run import forget_kept_runs  # noqa: E402
 from absorber_ros.ros.graph import Probe  # noqa: E402
 from absorber_ros.sim import simulate  # noqa: E402
 
@@ -107,6 +108,7 @@ class Session:
 def core_rate(step: float = 1e-4) -> float:
     s = load_scenario("default", {"control.step": step})
     simulate(s)
+    forget_kept_runs()  # the same passive run again would be a lookup
     t = time.perf_counter()
     m = simulate(s).metrics
     return m["steps"] / (time.perf_counter() - t)
