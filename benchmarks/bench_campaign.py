@@ -247,13 +247,12 @@ cached (`oracle.truth_key`): a campaign's strategies and seeds share it.
 ## Reading these figures
 
 - The robustness campaign keeps both workers busy (the rows' in-worker wall times add up to ~100 % of
-  2 × the wall time). `passive_tuned` costs most: the tuning (a rough bisection on the unrefined
-  kernel, then two verdicts on the real arithmetic, each one kernel call that runs the creeping end of
-  the stroke with the sub-steps refined 32×, p1 ≈ p2) and then the run at the tuned area, which creeps
-  to the stop by construction.
-- The 60 s target needs ~12 ms a run on 2 cores. An IPC run of the default impact spends ~20 µs a step
-  in its controller (compiled kernel included) and ~20 µs in the Python loop around the plant's
-  compiled step (truth, sensors, trace), over ~380 steps.
+  2 × the wall time). `passive_tuned` costs most: the tuning (a rough bisection on the unrefined kernel,
+  then two whole runs on the real arithmetic, one each side of its bracket, that creep to the end of the
+  stroke with the sub-steps refined 32×, p1 ≈ p2); the admissible one is the scored run.
+- The 60 s target needs ~12 ms a run on 2 cores. An IPC run of the default impact is ~450 steps of ~8 µs
+  in its controller, ~3–5 µs in the plant's kernel and ~4 µs of loop; the creeping runs are the plant's
+  physics (each right-hand side ~50 ns, two `pow` calls of the flow function in it).
 """
 
 
