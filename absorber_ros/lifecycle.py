@@ -212,29 +212,32 @@ class ImpactRun:
         stop_at, clamped, n = self.stop_at, self.clamped, self.store.n
         stages = _STAGE_INDEX
         nan = math.nan
-        while True:
-            t0 = clock()
-            out = controller_step(received(t, k, *m))
-            us = (clock() - t0) * 1e-3 if timed else out.compute_s * 1e6
-            cmd = out.command
-            prof = cmd.profile
-            extend(row)
-            extend(m)
-            extend((out.a_opt, out.dF, out.a_pred, stages.get(out.stage, nan), prof[0], prof[-1], us))
-            n += 1
-            if min(prof) < lo_t or max(prof) > hi_t:
-                clamped += 1
-            row = stepper.advance(cmd.clipped(lo, hi))
-            m = stepper.measured
-            t = row[0]
-            if stop_at is None and t > it and row[2] <= v_stop:
-                stop_at = k
-            if (stop_at is not None and k - stop_at >= n_post) or k + 1 >= n_max:
-                break
-            k += 1
-            del row[15:]
-        self.store.n, self.stop_at, self.clamped, self.k, self.done = n, stop_at, clamped, k + 1, True
-        self.res = stepper.result()
+        try:
+            while True:
+                t0 = clock()
+                out = controller_step(received(t, k, *m))
+                us = (clock() - t0) * 1e-3 if timed else out.compute_s * 1e6
+                cmd = out.command
+                prof = cmd.profile
+                extend(row[:15])
+                extend(m)
+                extend((out.a_opt, out.dF, out.a_pred, stages.get(out.stage, nan), prof[0], prof[-1], us))
+                n += 1
+                if min(prof) < lo_t or max(prof) > hi_t:
+                    clamped += 1
+                row = stepper.advance(cmd.clipped(lo, hi))
+                m = stepper.measured
+                t = row[0]
+                if stop_at is None and t > it and row[2] <= v_stop:
+                    stop_at = k
+                if (stop_at is not None and k - stop_at >= n_post) or k + 1 >= n_max:
+                    break
+                k += 1
+            self.done = True
+        finally:  # a controller that raised leaves the run as `step` would: its rows so far, its state now
+            self.store.n, self.stop_at, self.clamped = n, stop_at, clamped
+            if stepper.out:
+                self.k, self.res = stepper.k, stepper.result()
         assert len(rows) == n * TraceStore.NCOL
 
     def trace(self, final: bool = False) -> Trace:

@@ -119,3 +119,37 @@ def test_plant_warm_up_leaves_nothing_to_build_for_a_run():
     if "skip" in out:
         pytest.skip(out["skip"])
     assert out == {name: [] for name in ("default", "noisy", "realistic", "elastic")}, out
+
+
+class RaisesAt:
+    """two_stage that raises on the sample of step `k`."""
+
+    def __init__(self, s, k: int) -> None:
+        self.c, self.k = make_controller("two_stage", s), k
+
+    def step(self, sample):
+        if sample.step == self.k:
+            raise RuntimeError(f"controller failed at step {self.k}")
+        return self.c.step(sample)
+
+
+def test_a_controller_that_raises_leaves_the_run_as_the_stepped_lifecycle_does():
+    s = scenario()
+    a = ImpactRun(s)
+    a.start()
+    with pytest.raises(RuntimeError, match="at step 40"):
+        a.drive(RaisesAt(s, 40).step, timed=False)
+    b = ImpactRun(s)
+    res = b.start()
+    c = RaisesAt(s, 40)
+    with pytest.raises(RuntimeError, match="at step 40"):
+        while True:
+            out = c.step(as_received(res.sample))
+            k = b.k
+            res = b.step(out.command)
+            b.annotate(k, out, 0.0)
+    assert (a.k, a.store.n, a.done, a.res.truth, a.res.sample) == (b.k, b.store.n, b.done, b.res.truth, b.res.sample)
+    ta, tb = a.trace(), b.trace()
+    for col in ta.columns:
+        if col != "compute_us":
+            np.testing.assert_array_equal(ta[col], tb[col], err_msg=col)
