@@ -1,4 +1,5 @@
-"""Shared fixtures: scenarios by name with overrides, and a plain open-loop runner."""
+"""Shared fixtures: scenarios by name with overrides, a plain open-loop runner, and the controllers'
+kernel copies with states to feed them."""
 
 from __future__ import annotations
 
@@ -10,6 +11,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from absorber_ros.control import _kernel as py
+from absorber_ros.control import kernel as kmod
+from absorber_ros.control.base import ControllerConfig
+from absorber_ros.control.blocks import GasState, StepModel
 from absorber_ros.params import Scenario, load_scenario
 from absorber_ros.physics import Plant, ValveCommand
 
@@ -66,3 +71,33 @@ def assert_equals_in_process(ros: dict, scenario_name: str, controller: str, ski
 @pytest.fixture
 def python() -> str:
     return sys.executable
+
+
+def copy_of(name: str):  # type: ignore[no-untyped-def]
+    if name == "python":
+        return py
+    pytest.importorskip("numba")
+    mod = kmod._load_jit()
+    if mod is None:
+        pytest.skip(f"compiled kernel unavailable ({kmod.jit_status()})")
+    return mod
+
+
+@pytest.fixture(scope="module")
+def states():
+    """Estimated-like states along a closed-valve stroke of the default impact (ΔF from Eq. 38)."""
+    s = scenario("default")
+    cfg = ControllerConfig.from_scenario(s)
+    out = []
+    for r in open_loop(s, 0.0, n_steps=140)[20::15]:
+        tr = r.truth
+        out.append(GasState(tr.u, tr.v, tr.a, tr.p1, tr.p2, tr.T1, tr.T2, tr.m1, tr.m2,
+                            cfg.mass * tr.a + tr.p2 * cfg.A2 - tr.p1 * cfg.A1))
+    return cfg, out
+
+
+def model_with(cfg: ControllerConfig, copy: str) -> StepModel:
+    m = StepModel(cfg)
+    m.K = copy_of(copy)
+    m.C = tuple(float(c) for c in m.C) if m.K is py else np.asarray(m.C, dtype=float)
+    return m

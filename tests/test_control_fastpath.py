@@ -18,7 +18,7 @@ import math
 
 import numpy as np
 import pytest
-from conftest import open_loop, scenario
+from conftest import model_with, scenario
 
 from absorber_ros.control import _kernel as py
 from absorber_ros.control import blocks, estimation, make_controller
@@ -162,35 +162,10 @@ def aia_schedule_by_loop(m: StepModel, xc: GasState, t_sw: float, T: float, grid
     return sched
 
 
-@pytest.fixture(scope="module")
-def states():
-    """Estimated-like states along a closed-valve stroke of the default impact (ΔF from Eq. 38)."""
-    s = scenario("default")
-    cfg = ControllerConfig.from_scenario(s)
-    out = []
-    for r in open_loop(s, 0.0, n_steps=140)[20::15]:
-        tr = r.truth
-        out.append(GasState(tr.u, tr.v, tr.a, tr.p1, tr.p2, tr.T1, tr.T2, tr.m1, tr.m2,
-                            cfg.mass * tr.a + tr.p2 * cfg.A2 - tr.p1 * cfg.A1))
-    return cfg, out
-
-
-def model_of(cfg: ControllerConfig, copy: str) -> StepModel:
-    m = StepModel(cfg)
-    if copy == "python":
-        m.K = py
-    else:
-        m.K = kmod._load_jit()
-        if m.K is None:
-            pytest.skip(f"compiled kernel unavailable ({kmod.jit_status()})")
-    m.C = tuple(float(c) for c in m.C) if m.K is py else np.asarray(m.C, dtype=float)
-    return m
-
-
 @pytest.mark.parametrize("copy", ["python", "numba"])
 def test_sodp_linear_in_the_kernel_is_the_step_models_methods(states, copy: str) -> None:
     cfg, xs = states
-    m = model_of(cfg, copy)
+    m = model_with(cfg, copy)
     for x in xs:
         for a_opt in (x.a - 40.0, x.a, x.a + 25.0, -175.0):
             assert repr(sodp_linear(m, x, a_opt, cfg.dt)) == repr(sodp_linear_by_methods(m, x, a_opt, cfg.dt))
@@ -199,7 +174,7 @@ def test_sodp_linear_in_the_kernel_is_the_step_models_methods(states, copy: str)
 @pytest.mark.parametrize("copy", ["python", "numba"])
 def test_aia_schedule_in_the_kernel_is_the_step_by_step_loop(states, copy: str) -> None:
     cfg, xs = states
-    m = model_of(cfg, copy)
+    m = model_with(cfg, copy)
     grid = (0.0, 0.25, 0.5, 0.75, 1.0)
     lo, hi = cfg.area_min, cfg.area_max
     for x in xs:
@@ -217,7 +192,7 @@ def test_aia_schedule_in_the_kernel_is_the_step_by_step_loop(states, copy: str) 
 @pytest.mark.parametrize("copy", ["python", "numba"])
 def test_one_instant_idp_is_the_array_loop(states, copy: str) -> None:
     cfg, xs = states
-    m = model_of(cfg, copy)
+    m = model_with(cfg, copy)
     for x in xs:
         for tau in (0.0, 3e-5, 1e-4):
             poly = (x.a, -2e5, 0.0, x.v, x.u)
@@ -231,7 +206,7 @@ def test_exponential_inverse_dynamics_in_the_kernel_is_the_generic_loop(states, 
     """GIDP on the exponential kinematics in one kernel loop equals `inverse_dynamics`' own loop over the
     same kinematics given as a plain function (the compiled exp and Python's alike)."""
     cfg, xs = states
-    m = model_of(cfg, copy)
+    m = model_with(cfg, copy)
     for x in xs:
         kin = exponential_kinematics(x, -175.0, cfg.dt)
 
@@ -334,7 +309,7 @@ def test_constant_valve_in_one_kernel_call_is_the_blocks_one_by_one(monkeypatch,
 def test_five_instant_idp_is_the_generic_loop(states, copy: str) -> None:
     """The curved families' five instants as a tuple (`inverse_dynamics5_k`) equal `inverse_dynamics`' own loop."""
     cfg, xs = states
-    m = model_of(cfg, copy)
+    m = model_with(cfg, copy)
     taus = (0.0, 2.5e-5, 5e-5, 7.5e-5, 1e-4)
     for x in xs:
         for kin in (blocks.quadratic_kinematics(x, -175.0, 1e-4), polynomial_kinematics(x, 0.0)):

@@ -11,49 +11,18 @@ import math
 
 import numpy as np
 import pytest
-from conftest import open_loop, scenario
+from conftest import copy_of, model_with, scenario
 from scipy.optimize import minimize_scalar
 
 from absorber_ros.control import _kernel as py
 from absorber_ros.control import actuator, blocks, estimation, make_controller
 from absorber_ros.control import kernel as kmod
 from absorber_ros.control.actuator import Actuator
-from absorber_ros.control.base import ControllerConfig
 from absorber_ros.control.blocks import GasState, Samples, StepModel, sdp, sodp_bounded, step_cost
 from absorber_ros.physics import Plant, ValveCommand
 from absorber_ros.sim import run_loop
 
 COPIES = ["python", "numba"]
-
-
-def copy_of(name: str):  # type: ignore[no-untyped-def]
-    if name == "python":
-        return py
-    pytest.importorskip("numba")
-    mod = kmod._load_jit()
-    if mod is None:
-        pytest.skip(f"compiled kernel unavailable ({kmod.jit_status()})")
-    return mod
-
-
-@pytest.fixture(scope="module")
-def states():
-    """Estimated-like states along a closed-valve stroke of the default impact (ΔF from Eq. 38)."""
-    s = scenario("default")
-    cfg = ControllerConfig.from_scenario(s)
-    out = []
-    for r in open_loop(s, 0.0, n_steps=140)[20::15]:
-        tr = r.truth
-        out.append(GasState(tr.u, tr.v, tr.a, tr.p1, tr.p2, tr.T1, tr.T2, tr.m1, tr.m2,
-                            cfg.mass * tr.a + tr.p2 * cfg.A2 - tr.p1 * cfg.A1))
-    return cfg, out
-
-
-def model_with(cfg: ControllerConfig, copy: str) -> StepModel:
-    m = StepModel(cfg)
-    m.K = copy_of(copy)
-    m.C = tuple(float(c) for c in m.C) if m.K is py else np.asarray(m.C, dtype=float)
-    return m
 
 
 def rk4_by_methods(m: StepModel, x: GasState, area, duration: float, n: int) -> GasState:  # type: ignore[no-untyped-def]
