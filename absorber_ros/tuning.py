@@ -14,6 +14,7 @@ from .control.base import ControllerConfig, PassiveController
 from .metrics import STOP_VELOCITY_FRACTION
 from .params import Scenario
 from .passive_run import HIT, U, V, impact_state, kernel_run, time_invariant
+from .physics._kernel import PASSIVE_COLUMNS
 from .physics.kernel import unrefined
 from .physics.plant import Plant
 from .sim import run_loop, summarize
@@ -50,7 +51,7 @@ def _admissible(plant: Plant, area: float, buf: np.ndarray, P: np.ndarray | None
     """`_peak(s, area)[1]` in one kernel call: the closed loop's run length, stop and end-stop rules on
     the same arithmetic (ideal sensors, constant area). The real verdict (`P` None) is a whole run
     (`passive_run.kernel_run`: an admissible one is kept, and is the scored run of that area); another
-    parameter array `P` (the rough pass) changes the arithmetic and takes `run_until_stop_k` into `buf`."""
+    parameter array `P` (the rough pass) changes the arithmetic and runs the same kernel into `buf`, unkept."""
     s = plant.s
     area = min(max(area, plant.lo), plant.hi)
     x = impact_state(plant)
@@ -59,10 +60,10 @@ def _admissible(plant: Plant, area: float, buf: np.ndarray, P: np.ndarray | None
         rows, _ = kernel_run(plant, x, area, area, decide=True)
         u, v, hit = rows[:, U], rows[:, V], rows[:, HIT]
     else:
-        n = plant.K.run_until_stop_k(x, area, buf.shape[0], int(round(s.control.post_stop / plant.dt)), v_stop,
-                                     s.rig.stroke, plant.n_sub, plant.h, s.impact.mass, plant.dt, P,
+        n, _ = plant.K.run_passive_k(x, area, area, buf.shape[0], int(round(s.control.post_stop / plant.dt)), v_stop,
+                                     s.rig.stroke, True, plant.n_sub, plant.h, s.impact.mass, plant.dt, P,
                                      plant.model.custom, buf)
-        u, v, hit = buf[:n, 0], buf[:n, 1], buf[:n, 3]
+        u, v, hit = buf[:n, U], buf[:n, V], buf[:n, HIT]
     stopped = np.nonzero(v <= v_stop)[0]
     if stopped.size == 0 or bool(hit.any()):
         return False
@@ -157,7 +158,7 @@ def _bisect(s: Scenario, tol: float, fast: bool | None = None) -> tuple[float, i
     lo, hi = s.valve.area_min, s.valve.area_max
     if fast:
         plant = Plant(s)
-        buf = np.empty((int(math.ceil(s.control.duration_max / s.control.step)), 4))
+        buf = np.empty((int(math.ceil(s.control.duration_max / s.control.step)), len(PASSIVE_COLUMNS)))
         rough = unrefined(plant.P)
         a_r, _, b_r = _search(lambda area: _admissible(plant, area, buf, rough), lo, hi, tol)
         known = [-math.inf, math.inf]  # largest area found admissible, smallest found inadmissible

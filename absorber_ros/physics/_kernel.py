@@ -323,39 +323,6 @@ def run_schedule_k(x, area, schedule, n_sub, h, mass, t_first, dt, P, law, out):
     return bottomed
 
 
-def run_until_stop_k(x, area, n_max, n_post, v_stop, u_max, n_sub, h, mass, dt, P, law, out):
-    """A constant-area run from the impact with the closed loop's length rule: stop at the first step
-    that ends with v <= v_stop, then `n_post` more steps, at most `n_max` steps. Writes (u, v, a, hit)
-    at the end of every step into `out` (hit: an end stop was touched in that step); returns the
-    number of steps. It ends early once the verdict of passive tuning is known to be "no": at a hit,
-    or at u > `u_max` before the stop (u grows while v > v_stop, so the stop would be beyond it). Same arithmetic
-    as `run_schedule_k` (time-invariant scenarios only: no pulses,
-    second impact, leakage or user force law, whose clocks it does not reproduce bit for bit)."""
-    targets = np.empty(2 * n_sub + 1)
-    targets[:] = area
-    second = False
-    stop_at = -1
-    n = 0
-    for k in range(n_max):
-        t0 = k * dt
-        x, area, mass, second, hit = step_k(t0, x, area, targets, n_sub, h, mass, second, P, law)
-        F_pneu, F_dist, F_ext, F_stop, p1, p2, a = forces_k(t0 + dt, x, area, mass, False, P, law)
-        out[k, 0] = x[0]
-        out[k, 1] = x[1]
-        out[k, 2] = a
-        out[k, 3] = 1.0 if hit else 0.0
-        n = k + 1
-        if hit:
-            break
-        if stop_at < 0 and x[1] <= v_stop:
-            stop_at = k
-        if stop_at < 0 and x[0] > u_max:
-            break
-        if stop_at >= 0 and k - stop_at >= n_post:
-            break
-    return n
-
-
 PASSIVE_COLUMNS = ("u", "v", "a", "p1", "p2", "T1", "T2", "m1", "m2", "Av", "F_pneu", "F_dist", "F_ext", "F_stop",
                    "hit")
 """The columns of `run_passive_k`'s rows (named as the trace's; hit: an end stop was touched in the step)."""
@@ -363,10 +330,12 @@ PASSIVE_COLUMNS = ("u", "v", "a", "p1", "p2", "T1", "T2", "m1", "m2", "Av", "F_p
 
 def run_passive_k(x, area, command, n_max, n_post, v_stop, u_max, decide, n_sub, h, mass, dt, P, law, out):
     """A whole run under the constant commanded area `command` from the impact (valve at `area`), with the
-    closed loop's length rule (`run_until_stop_k`'s) and every truth the trace keeps, at the end of every
-    step, in `out` (layout: `PASSIVE_COLUMNS`). With `decide` it also ends where `run_until_stop_k` does, once the
-    verdict of passive tuning is "no" (a hit, or u > `u_max` before the stop). Returns the number of steps
-    and whether it ended so. Time-invariant scenarios only, as `run_until_stop_k`."""
+    closed loop's length rule (stop at the first step that ends with v <= v_stop, then `n_post` more steps,
+    at most `n_max`) and every truth the trace keeps, at the end of every step, in `out` (layout:
+    `PASSIVE_COLUMNS`). With `decide` it ends early once the verdict of passive tuning is known to be "no":
+    at a hit, or at u > `u_max` before the stop (u grows while v > v_stop, so the stop would be beyond it).
+    Returns the number of steps and whether it ended so. Time-invariant scenarios only (no pulses, second
+    impact, leakage or user force law, whose clocks it does not reproduce bit for bit)."""
     targets = np.empty(2 * n_sub + 1)
     targets[:] = command
     second = False
