@@ -249,6 +249,20 @@ def step_k(t0, x, area, targets, n_sub, h, mass, second_pending, P, law):
     return x, area, mass, second_pending, bottomed
 
 
+def targets_k(k, dt, h, n_sub, lo, hi, prof, targets):
+    """The commanded area at every half sub-step of step `k` (2 n_sub + 1 values, clamped to [lo, hi]) into
+    `targets`, for the command samples `prof` and no dead time (`Plant.step`'s targets)."""
+    n = 2 * n_sub + 1
+    if prof.shape[0] == 1:
+        a = min(max(prof[0], lo), hi)
+        for j in range(n):
+            targets[j] = a
+        return
+    t0, half = k * dt, 0.5 * h
+    for j in range(n):
+        targets[j] = min(max(command_at(prof, (t0 + j * half - k * dt) / dt), lo), hi)
+
+
 N_ADVANCE = 19
 """Length of `advance_k`'s output: the trace's 15 truth columns (`trace.TRUTH_COLUMNS`: t, u, v, a, p1, p2, T1,
 T2, m1, m2, Av, F_pneu, F_dist, F_ext, F_abs), then F_stop, the mass, second impact pending, end stop hit."""
@@ -259,15 +273,8 @@ def advance_k(k, dt, impact_time, x, area, prof, targets, n_sub, h, mass, second
     samples `prof` (no dead time: each half sub-step's opening, clamped to [lo, hi]; with an empty `prof`
     `targets` is used as given), `step_k` (the new state written into `x`), then the truth at the step's end
     into `out` (layout: `N_ADVANCE`)."""
-    n = 2 * n_sub + 1
-    if prof.shape[0] == 1:
-        a = min(max(prof[0], lo), hi)
-        for j in range(n):
-            targets[j] = a
-    elif prof.shape[0] > 1:
-        t0, half = k * dt, 0.5 * h
-        for j in range(n):
-            targets[j] = min(max(command_at(prof, (t0 + j * half - k * dt) / dt), lo), hi)
+    if prof.shape[0] > 0:
+        targets_k(k, dt, h, n_sub, lo, hi, prof, targets)
     xn, area, mass, pending, hit = step_k(k * dt - impact_time, x, area, targets, n_sub, h, mass, second_pending,
                                           P, law)
     x[:] = xn

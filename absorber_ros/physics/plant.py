@@ -205,7 +205,8 @@ class Plant:
         """Every channel reports the truth as it is: `_measure` is skipped (it would return the values)."""
 
     def warm_up(self) -> float:
-        """Take the impact step's truth and one moving step now and discard them; the wall seconds it took.
+        """Take a step at rest, the impact step's truth and a moving step now and discard them; the wall seconds
+        it took.
 
         Each compiled kernel function is built (or loaded from numba's cache) on its first call: measured
         0.12 s from the cache, seconds cold. A node calls this before a run so that the cost does not land
@@ -213,9 +214,11 @@ class Plant:
         impact step's truth alone, `forces_k`, took 5 ms when left out)."""
         t = time.perf_counter()
         rng = np.random.default_rng(0)
-        st = self._apply_impact(self.initial(rng).state)
+        rest, cmd = self.initial(rng).state, ValveCommand.constant(self.lo)
+        self.step(rest, cmd, rng)
+        st = self._apply_impact(rest)
         self._finish(st, rng)
-        self.step(st, ValveCommand.constant(self.lo), rng)
+        self.step(st, cmd, rng)
         return time.perf_counter() - t
 
     # ------------------------------------------------------------------ initial state
@@ -267,13 +270,12 @@ class Plant:
 
     def _targets(self, k: int, history: tuple[tuple[int, ValveCommand], ...], cmd: ValveCommand) -> np.ndarray:
         """The commanded area at every half sub-step of step `k` (dead time and limits applied)."""
-        lo, hi, n = self.lo, self.hi, 2 * self.n_sub + 1
-        prof = cmd.profile
-        if self.dead_steps <= 0.0 and len(prof) == 1:
-            return np.full(n, min(max(prof[0], lo), hi))
-        t0, half, dt = k * self.dt, 0.5 * self.h, self.dt
+        n = 2 * self.n_sub + 1
         if self.dead_steps <= 0.0:
-            return np.array([min(max(cmd.at((t0 + j * half - k * dt) / dt), lo), hi) for j in range(n)])
+            targets = np.empty(n)
+            self.K.targets_k(k, self.dt, self.h, self.n_sub, self.lo, self.hi, np.array(cmd.profile), targets)
+            return targets
+        t0, half = k * self.dt, 0.5 * self.h
         return np.array([self._target(t0 + j * half, history) for j in range(n)])
 
     def _target(self, t: float, history: tuple[tuple[int, ValveCommand], ...]) -> float:
@@ -327,11 +329,9 @@ class Plant:
             st.impacted, st.bottomed, x,
         )
 
-    def _finish(self, st: PlantState, rng: np.random.Generator, truth: Truth | None = None) -> StepResult:
-        """`st` (carrying the previous step's sensor state) with its sensors updated; its truth (`truth`
-        when the caller has it already) and sample."""
-        if truth is None:
-            truth = self.truth(st)
+    def _finish(self, st: PlantState, rng: np.random.Generator) -> StepResult:
+        """`st` (carrying the previous step's sensor state) with its sensors updated; its truth and sample."""
+        truth = self.truth(st)
         vals: tuple[float, ...] = (truth.p1, truth.p2, truth.T1, truth.T2, truth.a, truth.u)
         if self.ideal:
             sensor, measured = _sensor_state(vals, (vals,)), vals
