@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 import time
 from array import array
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -50,12 +50,21 @@ class TraceStore:
         self.rows = array("d")
         self.n = 0
 
+    @staticmethod
+    def truth_row(tr: Truth) -> tuple[float, ...]:
+        """The truth's columns of a row (`TRUTH_COLUMNS`)."""
+        return (tr.t, tr.u, tr.v, tr.a, tr.p1, tr.p2, tr.T1, tr.T2, tr.m1, tr.m2, tr.area, tr.F_pneu, tr.F_dist,
+                tr.F_ext, tr.F_abs)
+
+    @staticmethod
+    def sample_row(sa: SensorSample) -> tuple[float, ...]:
+        """The sample's columns of a row (`SAMPLE_COLUMNS`)."""
+        return (sa.p1, sa.p2, sa.T1, sa.T2, sa.a, sa.u)
+
     def add(self, truth: Truth, sample: SensorSample, command: ValveCommand | None) -> int:
         """File one step's truth, sample and applied command; returns its row index."""
-        tr, sa = truth, sample
-        self.rows.extend((
-            tr.t, tr.u, tr.v, tr.a, tr.p1, tr.p2, tr.T1, tr.T2, tr.m1, tr.m2, tr.area, tr.F_pneu, tr.F_dist,
-            tr.F_ext, tr.F_abs, sa.p1, sa.p2, sa.T1, sa.T2, sa.a, sa.u))
+        self.rows.extend(self.truth_row(truth))
+        self.rows.extend(self.sample_row(sample))
         if command is None:
             self.rows.extend(self._NAN_CONTROL)
         else:
@@ -199,11 +208,9 @@ class ImpactRun:
             self.annotate(k, out, us)
         if self.done:
             return
-        tr, sa = res.truth, res.sample
-        row = [tr.t, tr.u, tr.v, tr.a, tr.p1, tr.p2, tr.T1, tr.T2, tr.m1, tr.m2, tr.area, tr.F_pneu, tr.F_dist,
-               tr.F_ext, tr.F_abs]
-        m: tuple[float, ...] = (sa.p1, sa.p2, sa.T1, sa.T2, sa.a, sa.u)
-        t, k = sa.t, self.k
+        row: Sequence[float] = TraceStore.truth_row(res.truth)
+        m = TraceStore.sample_row(res.sample)
+        t, k = res.sample.t, self.k
         stepper = Stepper(self.plant, res.state, self.rng)
         rows, extend = self.store.rows, self.store.rows.extend
         lo, hi, lo_t, hi_t = self.lo, self.hi, self.lo - self._tol, self.hi + self._tol
@@ -211,7 +218,7 @@ class ImpactRun:
         it, v_stop, n_post, n_max = r.impact_time, r.v_stop, r.n_post, r.n_max
         stop_at, clamped, n = self.stop_at, self.clamped, self.store.n
         stages = _STAGE_INDEX
-        nan = math.nan
+        nan, n_truth = math.nan, TraceStore.N_TRUTH
         try:
             while True:
                 t0 = clock()
@@ -219,7 +226,7 @@ class ImpactRun:
                 us = (clock() - t0) * 1e-3 if timed else out.compute_s * 1e6
                 cmd = out.command
                 prof = cmd.profile
-                extend(row[:15])
+                extend(row[:n_truth])
                 extend(m)
                 extend((out.a_opt, out.dF, out.a_pred, stages.get(out.stage, nan), prof[0], prof[-1], us))
                 n += 1
