@@ -101,3 +101,13 @@ def model_with(cfg: ControllerConfig, copy: str) -> StepModel:
     m.K = copy_of(copy)
     m.C = tuple(float(c) for c in m.C) if m.K is py else np.asarray(m.C, dtype=float)
     return m
+
+
+def assert_same_trace(a, b) -> None:  # type: ignore[no-untyped-def]
+    """Two `Trace`s hold the same run: every column but compute_us (a wall timing) bit for bit, NaN and
+    the sign of zero included, and the same impact time, step and bottoming."""
+    assert a.columns.keys() == b.columns.keys()
+    assert (a.impact_time, a.dt, a.bottomed) == (b.impact_time, b.dt, b.bottomed)
+    for name, col in a.columns.items():
+        if name != "compute_us":
+            assert col.tobytes() == b.columns[name].tobytes(), name

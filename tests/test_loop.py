@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import scenario
+from conftest import assert_same_trace, scenario
 
 from absorber_ros.control import make_controller
 from absorber_ros.lifecycle import ImpactRun, run_closed_loop
@@ -49,11 +49,8 @@ def test_drive_equals_the_stepped_lifecycle(case, strategy):
     sa, sb = a.res.state, b.res.state
     assert (sa.t, sa.step, sa.x, sa.mass, sa.area, sa.second_done, sa.bottomed) == \
         (sb.t, sb.step, sb.x, sb.mass, sb.area, sb.second_done, sb.bottomed)
-    ta, tb = a.trace(), b.trace()
-    assert ta.columns.keys() == tb.columns.keys()
-    for col in ta.columns:
-        if col != "compute_us":
-            np.testing.assert_array_equal(ta[col], tb[col], err_msg=col)
+    ta = a.trace()
+    assert_same_trace(ta, b.trace())
     if case == "bottoms" and strategy == "passive":
         assert ta.bottomed
 
@@ -149,7 +146,4 @@ def test_a_controller_that_raises_leaves_the_run_as_the_stepped_lifecycle_does()
             res = b.step(out.command)
             b.annotate(k, out, 0.0)
     assert (a.k, a.store.n, a.done, a.res.truth, a.res.sample) == (b.k, b.store.n, b.done, b.res.truth, b.res.sample)
-    ta, tb = a.trace(), b.trace()
-    for col in ta.columns:
-        if col != "compute_us":
-            np.testing.assert_array_equal(ta[col], tb[col], err_msg=col)
+    assert_same_trace(a.trace(), b.trace())

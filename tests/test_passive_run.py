@@ -7,6 +7,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+from conftest import assert_same_trace
 
 from absorber_ros import passive_run, tuning
 from absorber_ros.control import make_controller
@@ -48,12 +49,7 @@ def stepped(s: Scenario, controller: str = "passive") -> RunResult:
 def assert_same_run(a: RunResult, b: RunResult) -> None:
     """Every trace column but compute_us bit for bit (NaN and the sign of zero included), and the summary
     but the controller's timing."""
-    assert a.trace.columns.keys() == b.trace.columns.keys()
-    assert (a.trace.impact_time, a.trace.dt, a.trace.bottomed) == (b.trace.impact_time, b.trace.dt, b.trace.bottomed)
-    for name, col in a.trace.columns.items():
-        if name != "compute_us":
-            other = b.trace.columns[name]
-            assert col.tobytes() == other.tobytes(), name
+    assert_same_trace(a.trace, b.trace)
     ma, mb = a.metrics, b.metrics
     assert ma.keys() == mb.keys()
     for k in ma:
