@@ -175,9 +175,9 @@ def forces_k(t, x, area, mass, leak, P, law):
 
 
 def rk4_k(t, x, h, a0, am, a1, mass, leak, P, law, w):
-    """One classical RK4 step, valve area at the start, middle and end of the step; `w` (5 x 13) holds
-    the slopes and the stage state. Element by element, the same operations as the array form
-    x + (h / 6) (k1 + 2 (k2 + k3) + k4), without an array per operation (~15 % of a creeping run)."""
+    """One classical RK4 step, valve area at the start, middle and end of the step, written into `x` (and
+    returned); `w` (5 x 13) holds the slopes and the stage state. Element by element, the same operations as
+    the array form x + (h / 6) (k1 + 2 (k2 + k3) + k4), without an array per operation or per step."""
     n = x.shape[0]
     k1, k2, k3, k4, y = w[0], w[1], w[2], w[3], w[4]
     hh = 0.5 * h
@@ -192,10 +192,9 @@ def rk4_k(t, x, h, a0, am, a1, mass, leak, P, law, w):
         y[i] = x[i] + h * k3[i]
     rhs_into(t + h, y, a1, mass, leak, P, law, k4)
     c = h / 6.0
-    xn = np.empty(n)
     for i in range(n):
-        xn[i] = x[i] + c * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i])
-    return xn
+        x[i] = x[i] + c * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i])
+    return x
 
 
 def step_k(t0, x, area, targets, n_sub, h, mass, second_pending, P, law):
@@ -203,7 +202,7 @@ def step_k(t0, x, area, targets, n_sub, h, mass, second_pending, P, law):
 
     `targets` holds the commanded area at every half sub-step (2 n_sub + 1 values, dead time and
     limits applied); the actuator (ideal, lag, rate limit) acts inside. Sub-steps where p1 ≈ p2
-    (Ψ ~ sqrt(1 - q), RK4 loses its order) are split `P_SPLIT` times. Returns the new state, the
+    (Ψ ~ sqrt(1 - q), RK4 loses its order) are split `P_SPLIT` times. `x` is advanced in place. Returns it, the
     area at the end, the mass, whether the second impact is still pending, and whether an end stop
     was touched.
     """
@@ -275,9 +274,8 @@ def advance_k(k, dt, impact_time, x, area, prof, targets, n_sub, h, mass, second
     into `out` (layout: `N_ADVANCE`)."""
     if prof.shape[0] > 0:
         targets_k(k, dt, h, n_sub, lo, hi, prof, targets)
-    xn, area, mass, pending, hit = step_k(k * dt - impact_time, x, area, targets, n_sub, h, mass, second_pending,
-                                          P, law)
-    x[:] = xn
+    _, area, mass, pending, hit = step_k(k * dt - impact_time, x, area, targets, n_sub, h, mass, second_pending,
+                                         P, law)
     t1 = (k + 1) * dt
     t = t1 - impact_time
     leak = P[P_HASLEAK] > 0.0 and t >= P[P_LEAKT]
