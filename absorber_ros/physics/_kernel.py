@@ -265,19 +265,26 @@ def targets_k(k, dt, h, n_sub, lo, hi, prof, targets):
 N_ADVANCE = 19
 """Length of `advance_k`'s output: the trace's 15 truth columns (`trace.TRUTH_COLUMNS`: t, u, v, a, p1, p2, T1,
 T2, m1, m2, Av, F_pneu, F_dist, F_ext, F_abs), then F_stop, the mass, second impact pending, end stop hit."""
+A_DT, A_IMPACT, A_H, A_LO, A_HI, A_NSUB = range(6)
+"""`advance_k`'s constants `C` (`Plant.advance_constants`): control step, impact time, sub-step, valve limits,
+number of sub-steps."""
+S_AREA, S_MASS, S_PENDING = range(3)
+"""`advance_k`'s state `st` besides x: valve area, mass, second impact pending (1.0 or 0.0)."""
 
 
-def advance_k(k, dt, impact_time, x, area, prof, targets, n_sub, h, mass, second_pending, lo, hi, P, law, out):
+def advance_k(k, x, st, prof, targets, C, P, law, out):
     """Control step `k` after the impact as `Plant.step` takes it, in one call: the targets from the command
-    samples `prof` (no dead time: each half sub-step's opening, clamped to [lo, hi]; with an empty `prof`
-    `targets` is used as given), `step_k` (the new state written into `x`), then the truth at the step's end
-    into `out` (layout: `N_ADVANCE`)."""
+    samples `prof` (no dead time: each half sub-step's opening, clamped to the valve's limits; with an empty
+    `prof` `targets` is used as given), `step_k` (the new state written into `x` and `st`), then the truth at
+    the step's end into `out` (layout: `N_ADVANCE`). Few arguments: each costs the caller's dispatch."""
+    dt, n_sub, h = C[A_DT], int(C[A_NSUB]), C[A_H]
     if prof.shape[0] > 0:
-        targets_k(k, dt, h, n_sub, lo, hi, prof, targets)
-    _, area, mass, pending, hit = step_k(k * dt - impact_time, x, area, targets, n_sub, h, mass, second_pending,
-                                         P, law)
+        targets_k(k, dt, h, n_sub, C[A_LO], C[A_HI], prof, targets)
+    _, area, mass, pending, hit = step_k(k * dt - C[A_IMPACT], x, st[S_AREA], targets, n_sub, h, st[S_MASS],
+                                         st[S_PENDING] > 0.0, P, law)
+    st[S_AREA], st[S_MASS], st[S_PENDING] = area, mass, 1.0 if pending else 0.0
     t1 = (k + 1) * dt
-    t = t1 - impact_time
+    t = t1 - C[A_IMPACT]
     leak = P[P_HASLEAK] > 0.0 and t >= P[P_LEAKT]
     F_pneu, F_dist, F_ext, F_stop, p1, p2, a = forces_k(t, x, area, mass, leak, P, law)
     out[0] = t1

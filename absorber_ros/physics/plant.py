@@ -190,6 +190,8 @@ class Plant:
         self.lo, self.hi = scenario.valve.area_min, scenario.valve.area_max
         self._out = np.empty(_kernel.N_ADVANCE)
         self._targets_buf = np.empty(2 * self.n_sub + 1)
+        self.advance_constants = np.array([self.dt, self.impact_time, self.h, self.lo, self.hi, float(self.n_sub)])
+        """`_kernel.advance_k`'s `C` (layout `_kernel.A_*`)."""
         sp = scenario.sensors
         self.sensor_params: tuple[SensorParams, ...] = (
             sp.pressure, sp.pressure, sp.temperature, sp.temperature, sp.acceleration, sp.displacement,
@@ -376,9 +378,11 @@ class Stepper:
         if not st.impacted:
             raise ValueError("Stepper starts after the impact")
         self.plant, self.rng = plant, rng
-        self.k, self.x, self.area, self.mass = st.step, np.array(st.x), st.area, st.mass
+        self.k, self.x = st.step, np.array(st.x)
         self.second = plant.s.impact.second is not None
-        self.pending = self.second and not st.second_done
+        self.st = np.array([st.area, st.mass, 1.0 if self.second and not st.second_done else 0.0])
+        """Valve area, mass, second impact pending: `_kernel.advance_k`'s `st`, advanced in place."""
+        self.prof1 = np.empty(1)
         self.bottomed, self.history, self.sensor = st.bottomed, st.history, st.sensor
         self.out: list[float] = []
         self.measured: tuple[float, ...] = ()
@@ -392,12 +396,17 @@ class Stepper:
             self.history = (*self.history[-(int(math.ceil(p.dead_steps)) + 2):], (k, command))
             prof, targets = _NO_PROFILE, p._targets(k, self.history, command)
         else:
-            prof, targets = np.array(command.profile), p._targets_buf
+            c = command.profile
+            if len(c) == 1:
+                prof = self.prof1
+                prof[0] = c[0]
+            else:
+                prof = np.array(c)
+            targets = p._targets_buf
         buf = p._out
-        p.K.advance_k(k, p.dt, p.impact_time, self.x, self.area, prof, targets, p.n_sub, p.h, self.mass, self.pending,
-                      p.lo, p.hi, p.P, p.model.custom, buf)
+        p.K.advance_k(k, self.x, self.st, prof, targets, p.advance_constants, p.P, p.model.custom, buf)
         out = buf.tolist()
-        self.out, self.k, self.area, self.mass, self.pending = out, k + 1, out[10], out[16], out[17] > 0.0
+        self.out, self.k = out, k + 1
         if out[18] > 0.0:
             self.bottomed = True
         vals = (out[4], out[5], out[6], out[7], out[3], out[1])
@@ -415,6 +424,6 @@ class Stepper:
                        out[11], out[12], out[13], out[15], out[16], self.plant.model.energy(x, out[16]), True,
                        self.bottomed, x)
         sensor = _sensor_state(self.measured, (self.measured,)) if self.plant.ideal else self.sensor
-        st = _state(out[0], k, x, out[16], out[10], True, self.second and not self.pending, self.bottomed,
+        st = _state(out[0], k, x, out[16], out[10], True, self.second and not out[17] > 0.0, self.bottomed,
                     self.history, sensor)
         return _result(st, new_sample(out[0], k, *self.measured), truth)
