@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import cProfile
 import json
+import math
 import os
 import pstats
 import shutil
@@ -141,6 +142,87 @@ def robustness(quick: bool) -> dict:
             "out": str(out_dir / "out"), "figure": str(png.relative_to(ROOT))}
 
 
+PLANT_CALLS = ("advance_k", "run_passive_k", "run_schedule_k")
+"""The plant kernel's entry points from Python: every step after the impact, and every whole-run call."""
+
+
+def kernel_floor(every: int) -> dict:
+    """What the plant's own arithmetic costs in the robustness campaign, at identical numbers: every `every`-th
+    grid point in this process, every strategy as a worker runs it, the time inside the compiled plant kernel
+    (`PLANT_CALLS`, each call timed) against the whole. Extrapolated to all points on 2 workers, it is the
+    campaign's wall time if everything but the plant's integration took no time. Also a fixed workload as
+    the machine's speed: the creeping run that passive tuning's inadmissible verdict integrates at
+    (M 2.5 kg, v0 3 m/s), 2000 steps, p1 ≈ p2 (refined sub-steps), best of 5."""
+    import numpy as np
+
+    from absorber_ros import passive_run
+    from absorber_ros.campaign.worker import run_one, run_scenario
+    from absorber_ros.metrics import STOP_VELOCITY_FRACTION
+    from absorber_ros.physics import kernel as pk
+    from absorber_ros.physics._kernel import PASSIVE_COLUMNS
+    from absorber_ros.physics.plant import Plant
+
+    K = pk.compiled()
+    if K is None:
+        return {"error": f"no compiled kernel: {pk.jit_status()}"}
+    spec = load_campaign(ROOT / "campaigns" / "robustness.yaml")
+    runs = list(spec.runs())
+    points = sorted({tuple(sorted(r.overrides().items())) for r in runs})
+    chosen = set(points[::every])
+    inside = [0]
+    clock = time.perf_counter_ns
+    originals = {name: getattr(K, name) for name in PLANT_CALLS}
+
+    def timed(f):
+        def call(*a):
+            t0 = clock()
+            try:
+                return f(*a)
+            finally:
+                inside[0] += clock() - t0
+        return call
+
+    _warm()
+    wall = {}
+    kern = {}
+    try:
+        for name, f in originals.items():
+            setattr(K, name, timed(f))
+        for r in runs:
+            key = tuple(sorted(r.overrides().items()))
+            if key not in chosen:
+                continue
+            inside[0] = 0
+            t0 = clock()
+            row = run_one(spec.base_data, (r.index, "", r.overrides(), r.strategy))
+            wall[r.strategy] = wall.get(r.strategy, 0) + clock() - t0
+            kern[r.strategy] = kern.get(r.strategy, 0) + inside[0]
+            if row["error"]:
+                raise RuntimeError(row["error"])
+    finally:
+        for name, f in originals.items():
+            setattr(K, name, f)
+    n = len(chosen)
+    s = run_scenario(spec.base_data, {"impact.mass": 2.5, "impact.velocity": 3.0})
+    plant = Plant(s)
+    area = 6.278465820312501e-06 + 1e-9  # one cell above the tuned area of this point (tests/golden)
+    buf = np.empty((2000, len(PASSIVE_COLUMNS)))
+    best = math.inf
+    for _ in range(5):
+        x = passive_run.impact_state(plant)
+        t0 = time.perf_counter()
+        steps, _ = K.run_passive_k(x, area, area, 2000, 50, STOP_VELOCITY_FRACTION * 3.0, s.rig.stroke, True,
+                                   plant.n_sub, plant.h, s.impact.mass, plant.dt, plant.P, None, buf)
+        best = min(best, time.perf_counter() - t0)
+    total, kt = sum(wall.values()) * 1e-9, sum(kern.values()) * 1e-9
+    scale = len(points) / n / 2.0
+    return {"points": n, "of": len(points), "cpu_ms_per_point": 1e3 * total / n,
+            "plant_kernel_ms_per_point": 1e3 * kt / n, "plant_kernel_share": kt / total,
+            "campaign_s_2_workers": total * scale, "plant_kernel_floor_s_2_workers": kt * scale,
+            "by_strategy_ms": {k: {"all": 1e-6 * v / n, "plant_kernel": 1e-6 * kern[k] / n} for k, v in wall.items()},
+            "reference_creep_ms": 1e3 * best, "reference_creep_steps": int(steps)}
+
+
 def efficiency(nm: int, nv: int, repeat: int = 3) -> dict:
     """1 worker, 2 workers, Dask LocalCluster (2 x 1 thread) on the same runs, alternated `repeat`
     times; each figure is the least disturbed (smallest) wall time, pool/cluster start included
@@ -215,6 +297,18 @@ def markdown(data: dict, q: bool = False) -> str:
                    f"{rb['wall_s']:.0f} s = {rb['runs_per_s']:.1f} runs/s, {rb['errors']} errors | ≤ 60 s: **{met}** |\n"
                    f"| — mean wall per run by strategy (ms, in a worker) | {per} | |\n"
                    f"| — load average before / after | {rb['load_before']} / {rb['load_after']} | |\n")
+    fl = data.get("floor")
+    fl_rows = ""
+    if fl and "error" not in fl:
+        fl_rows = (f"| plant kernel alone, robustness campaign on 2 workers (every {fl['of'] // fl['points']}th grid point "
+                   f"in one process, extrapolated) | **{fl['plant_kernel_floor_s_2_workers']:.0f} s** of "
+                   f"{fl['campaign_s_2_workers']:.0f} s ({100 * fl['plant_kernel_share']:.0f} % of the CPU time; "
+                   f"passive_tuned {fl['by_strategy_ms']['passive_tuned']['plant_kernel']:.0f} of "
+                   f"{fl['by_strategy_ms']['passive_tuned']['all']:.0f} ms a point) | the floor of the 60 s target |\n"
+                   f"| machine speed: one fixed creeping run (M 2.5 kg, v0 3 m/s, {fl['reference_creep_steps']} refined "
+                   f"steps), best of 5 | {fl['reference_creep_ms']:.1f} ms | |\n")
+    elif fl:
+        fl_rows = f"| plant kernel alone | failed: {fl['error']} | |\n"
     mem_row = (f"| parent peak RSS, {mem.get('runs')}-run passive campaign (coarse step), 2 workers | "
                f"{mem.get('parent_peak_rss_mb', float('nan')):.0f} MB ({mem.get('wall_s', float('nan')):.0f} s) | ≤ 500 MB |"
                if "error" not in mem else f"| parent peak RSS | failed: {mem['error'][-200:]} | |")
@@ -229,7 +323,7 @@ the same configuration differ by a few per cent (all the walls are in the rows).
 | --- | --- | --- |
 | runs/s in one process, assumed_kinematics (default scenario grid) | {pc['assumed_kinematics']['runs_per_s']:.1f} runs/s ({pc['assumed_kinematics']['ms_per_run']:.1f} ms/run) | |
 | runs/s in one process, two_stage | {pc['two_stage']['runs_per_s']:.1f} runs/s ({pc['two_stage']['ms_per_run']:.1f} ms/run) | |
-{rb_rows}| 2 workers vs 1, {ef['runs']} runs (4 strategies), best of {len(ef['walls_s']['1'])} alternated | {ef['wall_1_s']:.1f} s vs {ef['wall_2_s']:.1f} s = **{ef['speedup_2_vs_1']:.2f}×** (all: {json.dumps({k: [round(x, 1) for x in v] for k, v in ef['walls_s'].items()})}; load {ef['load']}) | ≥ 1.7× |
+{rb_rows}{fl_rows}| 2 workers vs 1, {ef['runs']} runs (4 strategies), best of {len(ef['walls_s']['1'])} alternated | {ef['wall_1_s']:.1f} s vs {ef['wall_2_s']:.1f} s = **{ef['speedup_2_vs_1']:.2f}×** (all: {json.dumps({k: [round(x, 1) for x in v] for k, v in ef['walls_s'].items()})}; load {ef['load']}) | ≥ 1.7× |
 | Dask LocalCluster (2 processes × 1 thread, `WORKER_CONFIG`) vs the local pool, same runs | {ef['wall_dask_s']:.1f} s vs {ef['wall_2_s']:.1f} s = **{100 * ef['dask_overhead']:+.1f} %** | ≤ 10 % |
 | — the same cluster with Dask's default settings | {ef['wall_dask_defaults_s']:.1f} s = {100 * ef['dask_defaults_overhead']:+.1f} % | |
 {mem_row}
@@ -250,9 +344,11 @@ cached (`oracle.truth_key`): a campaign's strategies and seeds share it.
   2 × the wall time). `passive_tuned` costs most: the tuning (a rough bisection on the unrefined kernel,
   then two whole runs on the real arithmetic, one each side of its bracket, that creep to the end of the
   stroke with the sub-steps refined 32×, p1 ≈ p2); the admissible one is the scored run.
-- The 60 s target needs ~12 ms a run on 2 cores. An IPC run of the default impact is ~450 steps of ~8 µs
-  in its controller, ~3–5 µs in the plant's kernel and ~4 µs of loop; the creeping runs are the plant's
-  physics (each right-hand side ~50 ns, two `pow` calls of the flow function in it).
+- The 60 s target needs ~12 ms a run on 2 cores. The plant kernel's row above is what the plant's own
+  arithmetic takes (RK4 with the near-p1 ≈ p2 sub-steps refined 32×; each right-hand side has two `pow`
+  calls of the flow function): at identical numbers no change outside that arithmetic takes the campaign
+  below it. The rest is the controllers (Python around their kernels), the loop, the oracle and the metrics.
+- The machine-speed row is a fixed workload: figures of two days compare after scaling by it.
 """
 
 
@@ -291,6 +387,7 @@ def main() -> None:
         prev = json.loads((RESULTS / "campaign.json").read_text())
         if "robustness" in prev:
             data["robustness"] = {"measured": prev["machine"]["date"], **prev["robustness"]}
+    data["floor"] = kernel_floor(168 if q else 12)
     # 1920 runs: ~10 s on 2 workers, so that the pool's start (~1.5 s, in both walls) does not set the ratio
     data["efficiency"] = efficiency(3 if q else 20, 3 if q else 24)
     if args.memory_runs:
