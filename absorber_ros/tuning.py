@@ -47,27 +47,49 @@ def fast_path(s: Scenario) -> bool:
             and (p.impact_step >= 1 or s.valve.actuator.model == "ideal"))
 
 
-def _admissible(plant: Plant, area: float, buf: np.ndarray, P: np.ndarray | None = None) -> bool:
-    """`_peak(s, area)[1]` in one kernel call: the closed loop's run length, stop and end-stop rules on
-    the same arithmetic (ideal sensors, constant area). The real verdict (`P` None) is a whole run
-    (`passive_run.kernel_run`: an admissible one is kept, and is the scored run of that area); another
-    parameter array `P` (the rough pass) changes the arithmetic and runs the same kernel into `buf`, unkept."""
+def _rows(plant: Plant, area: float, buf: np.ndarray, P: np.ndarray | None) -> tuple[np.ndarray, ...]:
+    """u, v, hit of one passive run at `area` by the closed loop's stop rule (ideal sensors, constant area).
+    The real run (`P` None) is a whole run (`passive_run.kernel_run`: an admissible one is kept, and is the
+    scored run of that area); another parameter array `P` (the rough pass) changes the arithmetic and runs
+    the same kernel into `buf`, unkept."""
     s = plant.s
     area = min(max(area, plant.lo), plant.hi)
     x = impact_state(plant)
-    v_stop = STOP_VELOCITY_FRACTION * s.impact.velocity
     if P is None:
         rows, _ = kernel_run(plant, x, area, area, decide=True)
-        u, v, hit = rows[:, U], rows[:, V], rows[:, HIT]
-    else:
-        n, _ = plant.K.run_passive_k(x, area, area, buf.shape[0], int(round(s.control.post_stop / plant.dt)), v_stop,
-                                     s.rig.stroke, True, plant.n_sub, plant.h, s.impact.mass, plant.dt, P,
-                                     plant.model.custom, buf)
-        u, v, hit = buf[:n, U], buf[:n, V], buf[:n, HIT]
+        return rows[:, U], rows[:, V], rows[:, HIT]
+    n, _ = plant.K.run_passive_k(x, area, area, buf.shape[0], int(round(s.control.post_stop / plant.dt)),
+                                 STOP_VELOCITY_FRACTION * s.impact.velocity, s.rig.stroke, True, plant.n_sub, plant.h,
+                                 s.impact.mass, plant.dt, P, plant.model.custom, buf)
+    return buf[:n, U], buf[:n, V], buf[:n, HIT]
+
+
+def _outcome(s: Scenario, u: np.ndarray, v: np.ndarray, hit: np.ndarray) -> tuple[bool, float]:
+    """A run's verdict (stops within the stroke, never touches an end stop) and its margin: v at its last
+    step less v_stop, NaN for a run that stopped or hit and is inadmissible. Near the tuned area the margin
+    is a smooth function of the area that changes sign there (a run creeps to its end at v ≈ v_stop, or
+    crosses the stroke as v reaches it)."""
+    v_stop = STOP_VELOCITY_FRACTION * s.impact.velocity
     stopped = np.nonzero(v <= v_stop)[0]
-    if stopped.size == 0 or bool(hit.any()):
-        return False
-    return bool(u[int(stopped[0])] <= s.rig.stroke)
+    margin = float(v[-1] - v_stop)
+    if bool(hit.any()):
+        return False, math.nan
+    if stopped.size == 0:
+        return False, margin
+    if u[int(stopped[0])] <= s.rig.stroke:
+        return True, margin
+    return False, math.nan
+
+
+def _admissible(plant: Plant, area: float, buf: np.ndarray) -> bool:
+    """`_peak(s, area)[1]` in one kernel call: the closed loop's run length, stop and end-stop rules on
+    the same arithmetic."""
+    return _outcome(plant.s, *_rows(plant, area, buf, None))[0]
+
+
+def _rough(plant: Plant, area: float, buf: np.ndarray, P: np.ndarray) -> tuple[bool, float]:
+    """`_outcome` of the run at `area` on the parameter array `P` (the rough pass's cheaper arithmetic)."""
+    return _outcome(plant.s, *_rows(plant, area, buf, P))
 
 
 CACHE_SIZE = 256
@@ -118,6 +140,44 @@ def _node(target: float, lo: float, hi: float, tol: float) -> float:
     return _search(lambda area: area <= target, lo, hi, tol)[0]
 
 
+def _next(area: float, lo: float, hi: float, tol: float) -> float:
+    """The smallest area the search over [lo, hi] can end on or take a verdict at that is > `area`."""
+    return _search(lambda x: x <= area, lo, hi, tol)[2]
+
+
+def _guide(rough: Callable[[float], tuple[bool, float]], lo: float, hi: float, tol: float) -> tuple[float, float]:
+    """`_search(verdict)`'s area and smallest inadmissible area for the verdicts of `rough` (verdict, margin),
+    in fewer verdicts where the margin is smooth: between a kept admissible and inadmissible area whose
+    margins have opposite signs, the next area is the node nearest to where the margin, interpolated
+    linearly, is zero (the Illinois variant of regula falsi: the margin of an end kept twice in a row is
+    halved), else the bisection node. Both are nodes of the search over [lo, hi], so it ends on two
+    adjacent ones, where bisection on a monotone `rough` would."""
+    ok, g_b = rough(hi)
+    if ok:
+        return hi, math.inf
+    a, b, g_a, kept = lo, hi, math.nan, 0
+    while True:
+        above = _next(a, lo, hi, tol)
+        if above >= b:
+            return a, b
+        x = a + (b - a) * g_a / (g_a - g_b) if g_a <= 0.0 < g_b else 0.5 * (a + b)
+        below, up = _node(x, lo, hi, tol), _next(x, lo, hi, tol)
+        area = below if x - below <= up - x else up
+        if area <= a:
+            area = above
+        elif area >= b:
+            area = _node(math.nextafter(b, -math.inf), lo, hi, tol)
+        ok, g = rough(area)
+        if ok:
+            a, g_a = area, g
+            g_b *= 0.5 if kept == 1 else 1.0
+            kept = 1
+        else:
+            b, g_b = area, g
+            g_a *= 0.5 if kept == -1 else 1.0
+            kept = -1
+
+
 def _gallop(ok: Callable[[float], bool], known: list[float], lo: float, hi: float, tol: float) -> None:
     """While `known` (largest area found admissible, smallest found inadmissible) has one side only, take
     `ok` 1, 2, 4, ... of the search's last cells beyond it, towards the missing side."""
@@ -160,7 +220,7 @@ def _bisect(s: Scenario, tol: float, fast: bool | None = None) -> tuple[float, i
         plant = Plant(s)
         buf = np.empty((int(math.ceil(s.control.duration_max / s.control.step)), len(PASSIVE_COLUMNS)))
         rough = unrefined(plant.P)
-        a_r, _, b_r = _search(lambda area: _admissible(plant, area, buf, rough), lo, hi, tol)
+        a_r, b_r = _guide(lambda area: _rough(plant, area, buf, rough), lo, hi, tol)
         known = [-math.inf, math.inf]  # largest area found admissible, smallest found inadmissible
 
         def ok(area: float) -> bool:

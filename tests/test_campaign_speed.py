@@ -100,12 +100,11 @@ def test_guided_tuning_falls_back_when_the_rough_bracket_is_wrong(monkeypatch: p
     real = tuning._admissible
     calls = {"real": 0}
 
-    def admissible(plant: Plant, area: float, buf: np.ndarray, P: np.ndarray | None = None) -> bool:
-        if P is not None:
-            return area <= 3e-6
+    def admissible(plant: Plant, area: float, buf: np.ndarray) -> bool:
         calls["real"] += 1
         return real(plant, area, buf)
 
+    monkeypatch.setattr(tuning, "_rough", lambda plant, area, buf, P: (area <= 3e-6, 1e-6 * (area - 3e-6)))
     monkeypatch.setattr(tuning, "_admissible", admissible)
     guided = tuning._bisect(s, 1e-9, fast=True)
     monkeypatch.setattr(tuning, "_admissible", real)
@@ -130,10 +129,15 @@ def test_tuning_on_the_robustness_grid_ends_where_it_did(row: list[float]) -> No
     assert list(tuning._bisect(tuning._ideal(s), 1e-9, fast=True)) == row[4:]
 
 
+MARGINS = {"none": lambda d: math.nan, "linear": lambda d: d, "curved": lambda d: math.copysign(abs(d) ** 0.5, d)}
+"""Synthetic rough margins of an area `d` past the rough boundary: none (the guide bisects), smooth ones."""
+
+
+@pytest.mark.parametrize("margin", sorted(MARGINS))
 @pytest.mark.parametrize("offset", [-40, -3, -2, -1, 0, 1, 2, 3, 40, math.inf, -math.inf])
 @pytest.mark.parametrize("boundary", [0.37, 0.0004, 0.9999, 1.5, -0.1])
 def test_the_real_search_gallops_past_a_rough_bracket_that_is_off(monkeypatch: pytest.MonkeyPatch, offset: float,
-                                                                  boundary: float) -> None:
+                                                                  boundary: float, margin: str) -> None:
     """Synthetic verdicts (a real boundary, a rough one `offset` cells away, over [0, 2e-5]): the guided
     search ends on the real search's area and count, with two real verdicts when the rough bracket is
     right, at most three when it is a cell off, and about 2 log2 |offset| beyond (a rough search that is wrong
@@ -144,12 +148,15 @@ def test_the_real_search_gallops_past_a_rough_bracket_that_is_off(monkeypatch: p
     edge = lo + boundary * (hi - lo)
     real_calls: list[float] = []
 
-    def admissible(plant: object, area: float, buf: np.ndarray, P: np.ndarray | None = None) -> bool:
-        if P is not None:
-            return area <= edge + offset * cell
+    def rough(plant: object, area: float, buf: np.ndarray, P: np.ndarray) -> tuple[bool, float]:
+        d = area - (edge + offset * cell)
+        return d <= 0.0, MARGINS[margin](d)
+
+    def admissible(plant: object, area: float, buf: np.ndarray) -> bool:
         real_calls.append(area)
         return area <= edge
 
+    monkeypatch.setattr(tuning, "_rough", rough)
     monkeypatch.setattr(tuning, "_admissible", admissible)
     guided = tuning._bisect(s, 1e-9, fast=True)
     real = tuning._search(lambda a: a <= edge, lo, hi, 1e-9)
@@ -163,3 +170,29 @@ def test_the_real_search_gallops_past_a_rough_bracket_that_is_off(monkeypatch: p
         assert len(real_calls) == (2 if offset > 0 else 3)
     else:
         assert len(real_calls) <= 3 + 2 * math.log2(abs(offset))
+
+
+@pytest.mark.parametrize("boundary", [0.37, 0.0004, 0.9999, 0.5, 1.5, -0.1])
+@pytest.mark.parametrize("margin", sorted(MARGINS))
+def test_the_guide_ends_where_bisection_does(margin: str, boundary: float) -> None:
+    """On monotone rough verdicts the guide ends on bisection's bracket: with bisection's verdicts when there
+    is no margin (or no boundary inside), in at most 6 when the margin is linear, and in fewer than
+    bisection's 16 when it is curved (once an admissible area has a margin)."""
+    lo, hi, tol = 0.0, 2e-5, 1e-9
+    edge = lo + boundary * (hi - lo)
+    areas: list[float] = []
+
+    def rough(area: float) -> tuple[bool, float]:
+        areas.append(area)
+        return area <= edge, MARGINS[margin](area - edge)
+
+    bisected: list[float] = []
+    a, _, b = tuning._search(lambda area: bisected.append(area) or area <= edge, lo, hi, tol)
+    assert tuning._guide(rough, lo, hi, tol) == (a, b)
+    assert len(set(areas)) == len(areas)
+    if margin == "none" or not 0.0 < boundary < 1.0:
+        assert areas == bisected
+    elif boundary < 0.25:  # (bisection until an area is admissible: lo has no margin)
+        assert len(areas) <= len(bisected)
+    else:
+        assert len(areas) <= (6 if margin == "linear" else 15)
