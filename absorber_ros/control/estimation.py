@@ -519,7 +519,7 @@ class StateEstimator(KernelUser):
             self._predict(self.Fp_prev)
 
     def _kf(self, Fp: float, has_u: bool, z_u: float, R_u: float, has_F: bool, z_F: float) -> None:
-        """`_predict`, then `_update_u(z_u, R_u)` if `has_u` and `_update_F(z_F)` if `has_F`, in one kernel call."""
+        """`_predict`, then `_update(0, z_u, R_u)` if `has_u`, `_update(2, z_F, R_F)` if `has_F`: one kernel call."""
         self.u, self.v, self.F, self.D, self.P = self._K.kf_step_k(
             self.u, self.v, self.F, self.D, self.P, self.dt, float(self.M),
             self.Fp_prev, Fp, self.q_u, self.q_v, self.q_F, self.q_D, has_u, z_u, R_u, has_F, z_F, self.R_F)
@@ -532,9 +532,3 @@ class StateEstimator(KernelUser):
     def _update(self, i: int, z: float, R: float) -> None:
         """Scalar measurement of state component `i` (0: u, 2: ΔF)."""
         self.u, self.v, self.F, self.D, self.P = self._K.kf_update_k(i, z, R, self.u, self.v, self.F, self.D, self.P)
-
-    def _update_u(self, z: float, R: float) -> None:
-        self._update(0, z, R)
-
-    def _update_F(self, z: float) -> None:
-        self._update(2, z, self.R_F)
