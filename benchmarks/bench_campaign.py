@@ -146,21 +146,42 @@ PLANT_CALLS = ("advance_k", "run_passive_k", "run_schedule_k")
 """The plant kernel's entry points from Python: every step after the impact, and every whole-run call."""
 
 
-def kernel_floor(every: int) -> dict:
-    """What the plant's own arithmetic costs in the robustness campaign, at identical numbers: every `every`-th
-    grid point in this process, every strategy as a worker runs it, the time inside the compiled plant kernel
-    (`PLANT_CALLS`, each call timed) against the whole. Extrapolated to all points on 2 workers, it is the
-    campaign's wall time if everything but the plant's integration took no time. Also a fixed workload as
-    the machine's speed: the creeping run that passive tuning's inadmissible verdict integrates at
-    (M 2.5 kg, v0 3 m/s), 2000 steps, p1 ≈ p2 (refined sub-steps), best of 5."""
+def reference_creep() -> float:
+    """The machine's speed as one fixed workload (ms, best of 5): the creeping run that passive tuning's
+    inadmissible verdict integrates at M 2.5 kg, v0 3 m/s, one cell above the tuned area (tests/golden),
+    2000 steps with p1 ≈ p2 (refined sub-steps), in the compiled plant kernel."""
     import numpy as np
 
     from absorber_ros import passive_run
-    from absorber_ros.campaign.worker import run_one, run_scenario
+    from absorber_ros.campaign.worker import run_scenario
     from absorber_ros.metrics import STOP_VELOCITY_FRACTION
     from absorber_ros.physics import kernel as pk
     from absorber_ros.physics._kernel import PASSIVE_COLUMNS
     from absorber_ros.physics.plant import Plant
+
+    spec = load_campaign(ROOT / "campaigns" / "robustness.yaml")
+    s = run_scenario(spec.base_data, {"impact.mass": 2.5, "impact.velocity": 3.0})
+    plant = Plant(s)
+    K = pk.kernel()
+    area = 6.278465820312501e-06 + 1e-9
+    buf = np.empty((2000, len(PASSIVE_COLUMNS)))
+    best = math.inf
+    for _ in range(6):
+        x = passive_run.impact_state(plant)
+        t0 = time.perf_counter()
+        K.run_passive_k(x, area, area, 2000, 50, STOP_VELOCITY_FRACTION * 3.0, s.rig.stroke, True, plant.n_sub,
+                        plant.h, s.impact.mass, plant.dt, plant.P, None, buf)
+        best = min(best, time.perf_counter() - t0)
+    return 1e3 * best
+
+
+def kernel_floor(every: int) -> dict:
+    """What the plant's own arithmetic costs in the robustness campaign, at identical numbers: every `every`-th
+    grid point in this process, every strategy as a worker runs it, the time inside the compiled plant kernel
+    (`PLANT_CALLS`, each call timed) against the whole. Extrapolated to all points on 2 workers, it is the
+    campaign's wall time if everything but the plant's integration took no time."""
+    from absorber_ros.campaign.worker import run_one
+    from absorber_ros.physics import kernel as pk
 
     K = pk.compiled()
     if K is None:
@@ -203,24 +224,13 @@ def kernel_floor(every: int) -> dict:
         for name, f in originals.items():
             setattr(K, name, f)
     n = len(chosen)
-    s = run_scenario(spec.base_data, {"impact.mass": 2.5, "impact.velocity": 3.0})
-    plant = Plant(s)
-    area = 6.278465820312501e-06 + 1e-9  # one cell above the tuned area of this point (tests/golden)
-    buf = np.empty((2000, len(PASSIVE_COLUMNS)))
-    best = math.inf
-    for _ in range(5):
-        x = passive_run.impact_state(plant)
-        t0 = time.perf_counter()
-        steps, _ = K.run_passive_k(x, area, area, 2000, 50, STOP_VELOCITY_FRACTION * 3.0, s.rig.stroke, True,
-                                   plant.n_sub, plant.h, s.impact.mass, plant.dt, plant.P, None, buf)
-        best = min(best, time.perf_counter() - t0)
     total, kt = sum(wall.values()) * 1e-9, sum(kern.values()) * 1e-9
     scale = len(points) / n / 2.0
     return {"points": n, "of": len(points), "cpu_ms_per_point": 1e3 * total / n,
             "plant_kernel_ms_per_point": 1e3 * kt / n, "plant_kernel_share": kt / total,
             "campaign_s_2_workers": total * scale, "plant_kernel_floor_s_2_workers": kt * scale,
             "by_strategy_ms": {k: {"all": 1e-6 * v / n, "plant_kernel": 1e-6 * kern[k] / n} for k, v in wall.items()},
-            "reference_creep_ms": 1e3 * best, "reference_creep_steps": int(steps)}
+            "reference_creep_ms": reference_creep()}
 
 
 def efficiency(nm: int, nv: int, repeat: int = 3) -> dict:
@@ -305,8 +315,9 @@ def markdown(data: dict, q: bool = False) -> str:
                    f"{fl['campaign_s_2_workers']:.0f} s ({100 * fl['plant_kernel_share']:.0f} % of the CPU time; "
                    f"passive_tuned {fl['by_strategy_ms']['passive_tuned']['plant_kernel']:.0f} of "
                    f"{fl['by_strategy_ms']['passive_tuned']['all']:.0f} ms a point) | the floor of the 60 s target |\n"
-                   f"| machine speed: one fixed creeping run (M 2.5 kg, v0 3 m/s, {fl['reference_creep_steps']} refined "
-                   f"steps), best of 5 | {fl['reference_creep_ms']:.1f} ms | |\n")
+                   f"| machine speed (`reference_creep`: one fixed creeping run, 2000 refined steps, best of 6) at the "
+                   f"start / before the 2-vs-1 runs / at the end | {data.get('reference_creep_start_ms', math.nan):.1f} / "
+                   f"{fl['reference_creep_ms']:.1f} / {data.get('reference_creep_end_ms', math.nan):.1f} ms | |\n")
     elif fl:
         fl_rows = f"| plant kernel alone | failed: {fl['error']} | |\n"
     mem_row = (f"| parent peak RSS, {mem.get('runs')}-run passive campaign (coarse step), 2 workers | "
@@ -378,7 +389,7 @@ def main() -> None:
 {'Failed: ' + mem['error'][-500:] if 'error' in mem else ''}
 """)
         return
-    data: dict = {"cpus": os.cpu_count(), "load_start": load()}
+    data: dict = {"cpus": os.cpu_count(), "load_start": load(), "reference_creep_start_ms": reference_creep()}
     data["per_core"] = per_core(4 if q else 24)
     data["profile"] = profile_run()
     if not args.skip_robustness:
@@ -392,6 +403,7 @@ def main() -> None:
     data["efficiency"] = efficiency(3 if q else 20, 3 if q else 24)
     if args.memory_runs:
         data["memory"] = memory(1000 if q else args.memory_runs)
+    data["reference_creep_end_ms"] = reference_creep()
     write_results("campaign", data, markdown(data, q))
 
 
