@@ -311,9 +311,11 @@ def test_standalone_plant_aborts_when_its_controller_dies(tmp_path):
         plant.wait(30)
     finally:
         _stop_all(ctrl, plant)
-    assert plant.returncode == 1
+    log = plant.stdout.read() if plant.stdout else ""  # what the plant said after it started (for a failure)
+    assert plant.returncode == 1, log
     s = json.loads((tmp_path / "summary.json").read_text())
-    assert s["complete"] is False and "abort_after" in s["aborted"] and s["safe_fallback_steps"] > 0
+    assert s["complete"] is False and "abort_after" in s["aborted"] and s["safe_fallback_steps"] > 0, (
+        json.dumps(s) + "\n" + log)
     assert (tmp_path / "trace.csv").is_file()
     assert not math.isnan(s["max_displacement"])
 
