@@ -71,8 +71,11 @@ def _solve(s: Scenario) -> OracleResult:
     lk = s.leakage
     has_leak = lk.area_between > 0.0 or lk.area_atmosphere > 0.0
 
-    def f(t: float, x: np.ndarray) -> np.ndarray:
-        return model.rhs(t, list(x), lo, M, has_leak and t >= lk.time)
+    K, P, law, area, mass = model.K, model.P, model.custom, float(lo), float(M)
+
+    def f(t: float, x: np.ndarray) -> np.ndarray:  # `model.rhs`, its list round trip left out (~870 calls a solve)
+        return K.rhs_k(float(t), np.ascontiguousarray(x, dtype=float), area, mass, bool(has_leak and t >= lk.time),
+                       P, law)
 
     def koc_gap(t: float, x: np.ndarray) -> float:
         dx = f(t, x)

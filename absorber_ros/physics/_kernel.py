@@ -57,6 +57,23 @@ def area_k(mdot, p_up, T_up, p_dn, R, qcr, cpsi, e1, e2, psimax):
     return mdot * math.sqrt(R * T_up) / (ps * p_up)
 
 
+def quasi_steady_k(psi_needed, qcr, cpsi, e1, e2, psimax):
+    """Largest q = p_dn/p_up on the subsonic branch with Ψ(q) = `psi_needed` (q_cr when it chokes, 1 for no
+    flow), by 60 bisections of Eq. 2's flow function (`gas.quasi_steady_ratio`)."""
+    if psi_needed >= psimax:
+        return qcr
+    if psi_needed <= 0.0:
+        return 1.0
+    lo, hi = qcr, 1.0
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        if psi_k(mid, qcr, cpsi, e1, e2, psimax) > psi_needed:
+            lo = mid
+        else:
+            hi = mid
+    return 0.5 * (lo + hi)
+
+
 def command_at(p, s):
     """A valve command's opening at fraction `s` of its step (`ValveCommand.at`): the samples `p`
     equally spaced and joined linearly, `s` clamped to [0, 1]."""

@@ -60,16 +60,8 @@ def area_for_flow(mdot: float, p_up: float, T_up: float, p_dn: float, g: GasCons
 
 
 def quasi_steady_ratio(psi_needed: float, g: GasConstants) -> float:
-    """Largest q = p_dn/p_up on the subsonic branch with Ψ(q) = psi_needed (q_cr if it chokes)."""
-    if psi_needed >= g.psi_max:
-        return g.q_cr
-    if psi_needed <= 0.0:
-        return 1.0
-    lo, hi = g.q_cr, 1.0
-    for _ in range(60):
-        mid = 0.5 * (lo + hi)
-        if psi(mid, g) > psi_needed:
-            lo = mid
-        else:
-            hi = mid
-    return 0.5 * (lo + hi)
+    """Largest q = p_dn/p_up on the subsonic branch with Ψ(q) = psi_needed (q_cr if it chokes), in the
+    compiled kernel where there is one (`_kernel.quasi_steady_k`: the oracle asks 40 of them a scenario)."""
+    from .kernel import kernel
+
+    return float(kernel().quasi_steady_k(float(psi_needed), g.q_cr, g.c_psi, g.e1, g.e2, g.psi_max))

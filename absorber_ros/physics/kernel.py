@@ -19,9 +19,9 @@ from ..params import Scenario
 from . import _kernel as py
 from .gas import GasConstants
 
-_FUNCS = ("custom_force", "psi_k", "flow_k", "area_k", "command_at", "flow_p", "dist_k", "ext_k", "stop_k",
-          "pressures_k", "rhs_into", "rhs_k", "forces_k", "rk4_k", "step_k", "targets_k", "advance_k", "run_schedule_k",
-          "run_passive_k")
+_FUNCS = ("custom_force", "psi_k", "quasi_steady_k", "flow_k", "area_k", "command_at", "flow_p", "dist_k", "ext_k",
+          "stop_k", "pressures_k", "rhs_into", "rhs_k", "forces_k", "rk4_k", "step_k", "targets_k", "advance_k",
+          "run_schedule_k", "run_passive_k")
 _jit: ModuleType | None = None
 _jit_error: str | None = None
 
