@@ -151,14 +151,15 @@ class StepResult:
 
 
 def unchecked_constructor(cls: type[_T]) -> Callable[..., _T]:
-    """A positional constructor for the frozen dataclass `cls` that sets all its fields in one keyword
-    ``__dict__.update`` and skips its generated ``__init__`` (one ``object.__setattr__`` per field) and any
-    ``__post_init__``: the same instance at a third of the cost on ten fields, for the per-step objects
-    of the hot paths (plant, loop, controllers), built from values already known valid (the caller vouches for what
-    ``__post_init__`` would check). Generated from `fields(cls)`, as dataclasses generate ``__init__``."""
+    """A positional constructor for the frozen dataclass `cls` that stores its fields straight into the new
+    instance's ``__dict__`` and skips its generated ``__init__`` (one ``object.__setattr__`` per field) and any
+    ``__post_init__``: the same instance at under a third of the cost on ten fields (a keyword
+    ``__dict__.update`` took 40-60 % longer than the stores), for the per-step objects of the hot paths (plant,
+    loop, controllers), built from values already known valid (the caller vouches for what ``__post_init__``
+    would check). Generated from `fields(cls)`, as dataclasses generate ``__init__``."""
     names = [f.name for f in fields(cls)]  # type: ignore[arg-type]
-    src = (f"def make({', '.join(names)}):\n    obj = new(cls)\n"
-           f"    obj.__dict__.update({', '.join(f'{n}={n}' for n in names)})\n    return obj\n")
+    src = (f"def make({', '.join(names)}):\n    obj = new(cls)\n    d = obj.__dict__\n"
+           + "".join(f"    d[{n!r}] = {n}\n" for n in names) + "    return obj\n")
     ns: dict = {"new": object.__new__, "cls": cls}
     exec(src, ns)
     return ns["make"]  # type: ignore[no-any-return]
