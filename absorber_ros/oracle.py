@@ -18,7 +18,6 @@ import numpy as np
 from scipy.integrate import solve_ivp
 
 from .params import Scenario
-from .physics.gas import quasi_steady_ratio
 from .physics.model import X_T2, X_U, X_V, FullModel
 
 
@@ -124,7 +123,7 @@ def _check_plateau(s: Scenario, model: FullModel, tc: float, uc: float, vc: floa
         t = tc + (vc - v) / a_plat
         F_req = M * a_plat - model.dist_force(t, u, v)
         psi_needed = r.A2 * v / (hi * math.sqrt(g.R * T2))
-        q = quasi_steady_ratio(psi_needed, g)
+        q = model.K.quasi_steady_k(psi_needed, g.q_cr, g.c_psi, g.e1, g.e2, g.psi_max)  # gas.quasi_steady_ratio
         F_min = p2 * (r.A2 - q * r.A1)
         worst = min(worst, F_req - F_min)
         if F_req < F_min:

@@ -60,8 +60,6 @@ def area_for_flow(mdot: float, p_up: float, T_up: float, p_dn: float, g: GasCons
 
 
 def quasi_steady_ratio(psi_needed: float, g: GasConstants) -> float:
-    """Largest q = p_dn/p_up on the subsonic branch with Ψ(q) = psi_needed (q_cr if it chokes), in the
-    compiled kernel where there is one (`_kernel.quasi_steady_k`: the oracle asks 40 of them a scenario)."""
-    from .kernel import kernel
-
-    return float(kernel().quasi_steady_k(float(psi_needed), g.q_cr, g.c_psi, g.e1, g.e2, g.psi_max))
+    """Largest q = p_dn/p_up on the subsonic branch with Ψ(q) = psi_needed (q_cr if it chokes): 60 bisections
+    (`_kernel.quasi_steady_k`; the oracle calls the compiled copy)."""
+    return float(_k.quasi_steady_k(psi_needed, g.q_cr, g.c_psi, g.e1, g.e2, g.psi_max))
