@@ -18,6 +18,7 @@ import numpy as np
 from scipy.integrate import solve_ivp
 
 from .params import Scenario
+from .physics.gas import quasi_steady_ratio
 from .physics.model import X_T2, X_U, X_V, FullModel
 
 
@@ -70,11 +71,8 @@ def _solve(s: Scenario) -> OracleResult:
     lk = s.leakage
     has_leak = lk.area_between > 0.0 or lk.area_atmosphere > 0.0
 
-    K, P, law, area, mass = model.K, model.P, model.custom, float(lo), float(M)
-
-    def f(t: float, x: np.ndarray) -> np.ndarray:  # `model.rhs`, its list round trip left out (~870 calls a solve)
-        return K.rhs_k(float(t), np.ascontiguousarray(x, dtype=float), area, mass, bool(has_leak and t >= lk.time),
-                       P, law)
+    def f(t: float, x: np.ndarray) -> np.ndarray:
+        return model.rhs(t, x, lo, M, has_leak and t >= lk.time)
 
     def koc_gap(t: float, x: np.ndarray) -> float:
         dx = f(t, x)
@@ -123,7 +121,7 @@ def _check_plateau(s: Scenario, model: FullModel, tc: float, uc: float, vc: floa
         t = tc + (vc - v) / a_plat
         F_req = M * a_plat - model.dist_force(t, u, v)
         psi_needed = r.A2 * v / (hi * math.sqrt(g.R * T2))
-        q = model.K.quasi_steady_k(psi_needed, g.q_cr, g.c_psi, g.e1, g.e2, g.psi_max)  # gas.quasi_steady_ratio
+        q = quasi_steady_ratio(psi_needed, g, model.K)
         F_min = p2 * (r.A2 - q * r.A1)
         worst = min(worst, F_req - F_min)
         if F_req < F_min:

@@ -147,7 +147,7 @@ PLANT_CALLS = ("advance_k", "run_passive_k", "run_schedule_k")
 
 
 def reference_creep() -> float:
-    """The machine's speed as one fixed workload (ms, best of 5): the creeping run that passive tuning's
+    """The machine's speed as one fixed workload (ms, best of 6): the creeping run that passive tuning's
     inadmissible verdict integrates at M 2.5 kg, v0 3 m/s, one cell above the tuned area (tests/golden),
     2000 steps with p1 ≈ p2 (refined sub-steps), in the compiled plant kernel."""
     import numpy as np
@@ -210,12 +210,12 @@ def kernel_floor(every: int) -> dict:
         for name, f in originals.items():
             setattr(K, name, timed(f))
         for r in runs:
-            key = tuple(sorted(r.overrides().items()))
-            if key not in chosen:
+            ov = r.overrides()
+            if tuple(sorted(ov.items())) not in chosen:
                 continue
             inside[0] = 0
             t0 = clock()
-            row = run_one(spec.base_data, (r.index, "", r.overrides(), r.strategy))
+            row = run_one(spec.base_data, (r.index, "", ov, r.strategy))
             wall[r.strategy] = wall.get(r.strategy, 0) + clock() - t0
             kern[r.strategy] = kern.get(r.strategy, 0) + inside[0]
             if row["error"]:

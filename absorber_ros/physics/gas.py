@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from types import ModuleType
 
 from . import _kernel as _k
 
@@ -59,7 +60,7 @@ def area_for_flow(mdot: float, p_up: float, T_up: float, p_dn: float, g: GasCons
     return _k.area_k(mdot, p_up, T_up, p_dn, g.R, g.q_cr, g.c_psi, g.e1, g.e2, g.psi_max)
 
 
-def quasi_steady_ratio(psi_needed: float, g: GasConstants) -> float:
+def quasi_steady_ratio(psi_needed: float, g: GasConstants, K: ModuleType = _k) -> float:
     """Largest q = p_dn/p_up on the subsonic branch with Ψ(q) = psi_needed (q_cr if it chokes): 60 bisections
-    (`_kernel.quasi_steady_k`; the oracle calls the compiled copy)."""
-    return float(_k.quasi_steady_k(psi_needed, g.q_cr, g.c_psi, g.e1, g.e2, g.psi_max))
+    (`_kernel.quasi_steady_k`) in the kernel copy `K` (the oracle passes its model's compiled one)."""
+    return float(K.quasi_steady_k(psi_needed, g.q_cr, g.c_psi, g.e1, g.e2, g.psi_max))

@@ -87,10 +87,11 @@ class FullModel:
     def dist_force(self, t: float, u: float, v: float) -> float:
         return float(self.K.dist_k(float(t), float(u), float(v), self.P, self.custom))
 
-    def rhs(self, t: float, x: Sequence[float], area: float, mass: float, leak: bool) -> np.ndarray:
-        """dx/dt of the full model at time `t` (from the impact) for valve area `area` (m²)."""
-        return self.K.rhs_k(float(t), np.asarray(x, dtype=float), float(area), float(mass), bool(leak), self.P,
-                            self.custom)
+    def rhs(self, t: float, x: Sequence[float] | np.ndarray, area: float, mass: float, leak: bool) -> np.ndarray:
+        """dx/dt of the full model at time `t` (from the impact) for valve area `area` (m²); `x` any sequence
+        (an array is used as it is when contiguous)."""
+        return self.K.rhs_k(float(t), np.ascontiguousarray(x, dtype=float), float(area), float(mass), bool(leak),
+                            self.P, self.custom)
 
     def forces(self, t: float, x: Sequence[float] | np.ndarray, area: float, mass: float, leak: bool) -> Forces:
         """The forces and acceleration at one instant (for sensors, truth and metrics)."""
