@@ -18,6 +18,7 @@ import math
 import os
 import pstats
 import shutil
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -245,6 +246,7 @@ def efficiency(nm: int, nv: int, repeat: int = 3) -> dict:
 
     spec = spec_from(SUBSET.format(nm=nm, nv=nv), "efficiency")
     walls: dict[str, list[float]] = {"1": [], "2": [], "dask": [], "dask_defaults": []}
+    cpu: dict[str, list[float]] = {k: [] for k in walls}
     with tempfile.TemporaryDirectory() as d:
         for rep in range(repeat):
             for w in ("1", "2", "dask", "dask_defaults"):
@@ -254,18 +256,53 @@ def efficiency(nm: int, nv: int, repeat: int = 3) -> dict:
                                          dashboard_address=None) as cl, Client(cl) as client:
                         client.run(_warm)
                         t0 = time.perf_counter()
-                        run_campaign(spec, Path(d) / f"{w}-{rep}", client=client)
+                        tab = run_campaign(spec, Path(d) / f"{w}-{rep}", client=client)
                         walls[w].append(time.perf_counter() - t0)
-                    continue
-                t0 = time.perf_counter()
-                run_campaign(spec, Path(d) / f"{w}-{rep}", workers=int(w))
-                walls[w].append(time.perf_counter() - t0)
-    res: dict = {"runs": spec.n_runs, "walls_s": walls, "load": load()}
+                else:
+                    t0 = time.perf_counter()
+                    tab = run_campaign(spec, Path(d) / f"{w}-{rep}", workers=int(w))
+                    walls[w].append(time.perf_counter() - t0)
+                cpu[w].append(1e3 * sum(tab.column("cpu_s").to_pylist()) / tab.num_rows)
+    res: dict = {"runs": spec.n_runs, "walls_s": walls, "cpu_ms_per_run": cpu, "load": load()}
+    res["paired_dask_overhead"] = statistics.median(a / b - 1.0 for a, b in zip(walls["dask"], walls["2"], strict=True))
+    res["cpu_dask_overhead"] = statistics.median(cpu["dask"]) / statistics.median(cpu["2"]) - 1.0
     res["wall_1_s"], res["wall_2_s"], res["wall_dask_s"], res["wall_dask_defaults_s"] = (
         min(walls[k]) for k in ("1", "2", "dask", "dask_defaults"))
     res["speedup_2_vs_1"] = res["wall_1_s"] / res["wall_2_s"]
     res["dask_overhead"] = res["wall_dask_s"] / res["wall_2_s"] - 1.0
     res["dask_defaults_overhead"] = res["wall_dask_defaults_s"] / res["wall_2_s"] - 1.0
+    return res
+
+
+def idle_cluster(seconds: float = 10.0) -> dict:
+    """CPU an idle LocalCluster (2 workers x 1 thread) takes, % of a core, in its parent (scheduler, nannies,
+    client) and in each worker: with Dask's defaults, with `WORKER_CONFIG`'s first three settings, with all.
+    On a 2-core machine running 2 CPU-bound workers this is time taken from them."""
+    import dask
+    import psutil
+    from distributed import Client, LocalCluster
+
+    from absorber_ros.campaign.executors import WORKER_CONFIG
+
+    def cpu() -> dict[str, float]:
+        me = psutil.Process()
+        out = {"parent": sum(me.cpu_times()[:2])}
+        for ch in sorted(me.children(recursive=True), key=lambda c: c.pid):
+            if "resource_tracker" not in " ".join(ch.cmdline()):
+                out[f"worker {len(out)}"] = sum(ch.cpu_times()[:2])
+        return out
+
+    first3 = dict(list(WORKER_CONFIG.items())[:3])
+    res: dict = {}
+    for name, cfg in (("defaults", {}), ("first three", first3), ("WORKER_CONFIG", WORKER_CONFIG)):
+        with dask.config.set(cfg), LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                                dashboard_address=None) as cl, Client(cl) as client:
+            client.run(_warm)
+            time.sleep(2.0)
+            a, t0 = cpu(), time.perf_counter()
+            time.sleep(seconds)
+            b, t = cpu(), time.perf_counter() - t0
+            res[name] = {k: round(100.0 * (b[k] - a.get(k, 0.0)) / t, 2) for k in b}
     return res
 
 
@@ -320,6 +357,17 @@ def markdown(data: dict, q: bool = False) -> str:
                    f"{fl['reference_creep_ms']:.1f} / {data.get('reference_creep_end_ms', math.nan):.1f} ms | |\n")
     elif fl:
         fl_rows = f"| plant kernel alone | failed: {fl['error']} | |\n"
+    pair_rows = "" if "cpu_ms_per_run" not in ef else (
+        f"| — median of the {len(ef['walls_s']['2'])} alternated pairs (each Dask run against the pool run before it) "
+        f"| **{100 * ef['paired_dask_overhead']:+.1f} %** | |\n"
+        f"| — CPU time per run in the workers, median over the repeats (the machine's other load and steal do not "
+        f"count) | Dask {statistics.median(ef['cpu_ms_per_run']['dask']):.1f} ms vs pool "
+        f"{statistics.median(ef['cpu_ms_per_run']['2']):.1f} ms = {100 * ef['cpu_dask_overhead']:+.1f} % (all: "
+        f"{json.dumps({k: [round(x, 1) for x in v] for k, v in ef['cpu_ms_per_run'].items()})}) | |\n")
+    ic = data.get("idle_cluster")
+    idle_row = ("| — an idle LocalCluster's own CPU, % of a core (parent: scheduler, nannies, client; each worker) | "
+                + "; ".join(f"{k}: " + ", ".join(f"{n} {v:.1f}" for n, v in d.items()) for k, d in ic.items())
+                + " | |\n") if ic else ""
     mem_row = (f"| parent peak RSS, {mem.get('runs')}-run passive campaign (coarse step), 2 workers | "
                f"{mem.get('parent_peak_rss_mb', float('nan')):.0f} MB ({mem.get('wall_s', float('nan')):.0f} s) | ≤ 500 MB |"
                if "error" not in mem else f"| parent peak RSS | failed: {mem['error'][-200:]} | |")
@@ -336,8 +384,8 @@ the same configuration differ by a few per cent (all the walls are in the rows).
 | runs/s in one process, two_stage | {pc['two_stage']['runs_per_s']:.1f} runs/s ({pc['two_stage']['ms_per_run']:.1f} ms/run) | |
 {rb_rows}{fl_rows}| 2 workers vs 1, {ef['runs']} runs (4 strategies), best of {len(ef['walls_s']['1'])} alternated | {ef['wall_1_s']:.1f} s vs {ef['wall_2_s']:.1f} s = **{ef['speedup_2_vs_1']:.2f}×** (all: {json.dumps({k: [round(x, 1) for x in v] for k, v in ef['walls_s'].items()})}; load {ef['load']}) | ≥ 1.7× |
 | Dask LocalCluster (2 processes × 1 thread, `WORKER_CONFIG`) vs the local pool, same runs | {ef['wall_dask_s']:.1f} s vs {ef['wall_2_s']:.1f} s = **{100 * ef['dask_overhead']:+.1f} %** | ≤ 10 % |
-| — the same cluster with Dask's default settings | {ef['wall_dask_defaults_s']:.1f} s = {100 * ef['dask_defaults_overhead']:+.1f} % | |
-{mem_row}
+{pair_rows}| — the same cluster with Dask's default settings | {ef['wall_dask_defaults_s']:.1f} s = {100 * ef['dask_defaults_overhead']:+.1f} % | |
+{idle_row}{mem_row}
 
 ## Where one run's time goes (cProfile, 8 assumed_kinematics runs, shares of `simulate`)
 
@@ -401,6 +449,7 @@ def main() -> None:
     data["floor"] = kernel_floor(168 if q else 12)
     # 1920 runs: ~10 s on 2 workers, so that the pool's start (~1.5 s, in both walls) does not set the ratio
     data["efficiency"] = efficiency(3 if q else 20, 3 if q else 24)
+    data["idle_cluster"] = idle_cluster(2.0 if q else 10.0)
     if args.memory_runs:
         data["memory"] = memory(1000 if q else args.memory_runs)
     data["reference_creep_end_ms"] = reference_creep()

@@ -19,7 +19,7 @@ pytest.importorskip("pyarrow")
 from absorber_ros import cli  # noqa: E402
 from absorber_ros.campaign import CampaignError, load_campaign, read_results, run_campaign  # noqa: E402
 from absorber_ros.campaign.report import cell_grid, sim_command, write_report  # noqa: E402
-from absorber_ros.campaign.runner import task_runs  # noqa: E402
+from absorber_ros.campaign.runner import batches, task_runs  # noqa: E402
 from absorber_ros.campaign.spec import MAX_RUNS, strategy_names  # noqa: E402
 from absorber_ros.campaign.store import read_spec_doc  # noqa: E402
 from absorber_ros.control import controller_names  # noqa: E402
@@ -276,9 +276,21 @@ def test_progress_prints_plain_lines_without_a_terminal() -> None:
     assert quiet.getvalue() == "" and q.worst == 3.0 and q.done == 1
 
 
+def test_batches_shrink_at_the_tail_in_whole_points_and_cover_every_run_once() -> None:
+    runs = [(i, f"h{i}", {}, "s") for i in range(1000)]
+    skip = {"h3", "h500"}
+    guided = list(batches(iter(runs), 50, skip, 998, 10, 2))
+    sizes = [len(b) for b in guided]
+    assert [r for b in guided for r in b] == [r for r in runs if r[1] not in skip]
+    assert sizes[:15] == [50] * 15 and sizes[-4:] == [10, 10, 10, 8]  # the last tasks: one point each
+    assert sizes == sorted(sizes, reverse=True) and all(n % 10 == 0 for n in sizes[:-1])
+    fixed = [len(b) for b in batches(iter(runs), 50, skip, 998)]  # no floor (the spec's `batch:`): as given
+    assert fixed == [50] * 19 + [48]
+
+
 def test_batch_size_keeps_every_worker_busy_and_the_spec_decides_first(tmp_path: Path) -> None:
     big = load_campaign(ROOT / "campaigns" / "robustness.yaml")
-    assert big.batch_size(48, 2) == 48 and big.batch_size(1, 2) == 10  # the executor's floor; one point's runs
+    assert big.batch_size(48, 2) == 50 and big.batch_size(1, 2) == 10  # whole points to the executor's floor
     small = tmp_path / "small.yaml"
     small.write_text("name: small\nbase: default\naxes: {impact.mass: [3.0, 4.0, 5.0, 6.0]}\n"
                      "strategies: [passive, two_stage]\n")

@@ -21,10 +21,18 @@ Batch = list[TaskRun]
 Rows = list[dict[str, Any]]
 
 WORKER_CONFIG = {"distributed.worker.profile.enabled": False, "distributed.admin.tick.interval": "1s",
-                 "distributed.scheduler.worker-saturation": "inf"}
+                 "distributed.scheduler.worker-saturation": "inf",
+                 "distributed.worker.memory.monitor-interval": "1s",
+                 "distributed.admin.system-monitor.interval": "2s",
+                 "distributed.admin.system-monitor.gil.enabled": False}
 """Dask settings for a cluster that runs CPU-bound Python batches: the workers' statistical profiler
 (every 10 ms) and event-loop tick (every 20 ms) take the GIL from the batch, and with saturation 1.1
-a worker waits for the scheduler's next task after each one. As environment variables: `dask_env`."""
+a worker waits for the scheduler's next task after each one. The memory monitor (every 100 ms) and the
+system monitor (every 500 ms) poll psutil in every worker and nanny: an idle LocalCluster of 2 workers
+takes 6 % of a core in its parent and 5 % in each worker with Dask's defaults, 3.3 % and 1.2-1.6 % with
+the first three settings, 1.3 % and 0.5-0.6 % with all (`benchmarks/bench_campaign.py`, `idle_cluster`).
+GIL contention sampling (only where `gilknocker` is installed) knocks every 1 ms. As environment
+variables: `dask_env`."""
 
 
 def dask_env(config: dict[str, Any] = WORKER_CONFIG) -> dict[str, str]:
@@ -110,9 +118,10 @@ class DaskExecutor:
 
     name = "dask"
     min_batch = 48
-    """Runs per task unless the spec sets `batch:` (or the campaign is too small to give each worker 4): a
-    task's round trip through the scheduler stays a small share of it (960 runs of ~5 ms on 2 workers:
-    best of 5, 4.87 s with 16 a task, 4.59 s with 48)."""
+    """Runs per task (in whole scenario points) unless the spec sets `batch:` (or the campaign is too small to
+    give each worker 4; smaller at the tail, `runner.batches`): a task's round trip through the scheduler
+    stays a small share of it (960 runs of ~5 ms on 2 workers: best of 5, 4.87 s with 16 a task, 4.59 s
+    with 48)."""
 
     def __init__(self, address: str | None = None, client: Any = None, timeout: float = 10.0) -> None:
         try:

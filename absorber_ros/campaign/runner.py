@@ -22,15 +22,29 @@ def task_runs(spec: CampaignSpec) -> Iterator[TaskRun]:
         yield r.index, stable_hash({"base": base, "set": ov, "strategy": r.strategy}), ov, r.strategy
 
 
-def batches(runs: Iterator[TaskRun], size: int, skip: set[str]) -> Iterator[Batch]:
+def batches(runs: Iterator[TaskRun], size: int, skip: set[str], todo: int = 0, floor: int | None = None,
+            workers: int = 1) -> Iterator[Batch]:
+    """The runs not in `skip` in tasks of `size`. With a `floor` (one point's runs; and `todo`, the runs to
+    do), guided at the tail: once fewer runs are left than 2 tasks a worker, a task carries a
+    (2 x workers)-th of what is left in whole multiples of `floor`, so that the workers finish together
+    instead of one waiting out another's last big task."""
+    def cut(left: int) -> int:
+        if floor is None:
+            return size
+        return min(size, floor * max(1, -(-left // (2 * max(1, workers) * floor))))
+
     b: Batch = []
+    left = todo
+    n = cut(left)
     for r in runs:
         if r[1] in skip:
             continue
         b.append(r)
-        if len(b) >= size:
+        if len(b) >= n:
+            left -= len(b)
             yield b
             b = []
+            n = cut(left)
     if b:
         yield b
 
@@ -56,7 +70,9 @@ def run_campaign(spec: CampaignSpec, out: str | Path, *, workers: int | None = N
     progress = Progress(n, len(done), quiet=quiet)
     try:
         size = spec.batch_size(executor.min_batch, executor.workers)
-        for rows in executor.map(spec.base_data, batches(task_runs(spec), size, done)):
+        floor = None if spec.batch is not None else spec.batch_size(1, executor.workers)
+        todo = batches(task_runs(spec), size, done, n - len(done), floor, executor.workers)
+        for rows in executor.map(spec.base_data, todo):
             store.append(rows)
             progress.update(rows)
     finally:

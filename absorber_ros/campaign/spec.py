@@ -114,12 +114,13 @@ class CampaignSpec:
         return self.n_points * len(self.strategies) * (len(self.seeds) if self.seeds is not None else 1)
 
     def batch_size(self, minimum: int = 1, workers: int = 1) -> int:
-        """Runs per task: the spec's `batch:`, else one scenario point's runs (at most 32, at least `minimum`,
-        the executor's own floor), and no more than leaves 4 tasks to each of `workers` (a small campaign
-        keeps every worker busy)."""
+        """Runs per task: the spec's `batch:`, else one scenario point's runs (at most 32), or as many whole
+        points' as make `minimum` (the executor's own floor; a point's runs share its oracle), and no more
+        than leaves 4 tasks to each of `workers` (a small campaign keeps every worker busy)."""
         if self.batch is not None:
             return self.batch
-        size = max(minimum, min(32, len(self.strategies) * (len(self.seeds) if self.seeds is not None else 1)))
+        point = min(32, len(self.strategies) * (len(self.seeds) if self.seeds is not None else 1))
+        size = point * max(1, math.ceil(minimum / point))
         return max(1, min(size, math.ceil(self.n_runs / (4 * max(1, workers)))))
 
     def runs(self) -> Iterator[Run]:
