@@ -68,6 +68,22 @@ def load() -> str:
     return " / ".join(f"{x:.1f}" for x in os.getloadavg())
 
 
+def cpu_ticks() -> tuple[int, int]:
+    """(all, stolen) CPU ticks of this machine so far (/proc/stat; (0, 0) where there is none): the share the
+    hypervisor gave to other guests ("steal") over an interval is the difference of two readings."""
+    try:
+        with open("/proc/stat") as f:
+            v = [int(x) for x in f.readline().split()[1:9]]
+    except OSError:
+        return 0, 0
+    return sum(v), v[7]
+
+
+def steal_share(t0: tuple[int, int]) -> float:
+    t1 = cpu_ticks()
+    return (t1[1] - t0[1]) / (t1[0] - t0[0]) if t1[0] > t0[0] else math.nan
+
+
 def per_core(n: int) -> dict:
     """Runs/s in one process (the inline executor's path: simulate + flatten), per strategy."""
     out = {}
@@ -247,9 +263,11 @@ def efficiency(nm: int, nv: int, repeat: int = 3) -> dict:
     spec = spec_from(SUBSET.format(nm=nm, nv=nv), "efficiency")
     walls: dict[str, list[float]] = {"1": [], "2": [], "dask": [], "dask_defaults": []}
     cpu: dict[str, list[float]] = {k: [] for k in walls}
+    steal: dict[str, list[float]] = {k: [] for k in walls}
     with tempfile.TemporaryDirectory() as d:
         for rep in range(repeat):
             for w in ("1", "2", "dask", "dask_defaults"):
+                t_cpu = cpu_ticks()
                 if w.startswith("dask"):
                     with dask.config.set(WORKER_CONFIG if w == "dask" else {}), \
                             LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
@@ -263,7 +281,8 @@ def efficiency(nm: int, nv: int, repeat: int = 3) -> dict:
                     tab = run_campaign(spec, Path(d) / f"{w}-{rep}", workers=int(w))
                     walls[w].append(time.perf_counter() - t0)
                 cpu[w].append(1e3 * sum(tab.column("cpu_s").to_pylist()) / tab.num_rows)
-    res: dict = {"runs": spec.n_runs, "walls_s": walls, "cpu_ms_per_run": cpu, "load": load()}
+                steal[w].append(steal_share(t_cpu))
+    res: dict = {"runs": spec.n_runs, "walls_s": walls, "cpu_ms_per_run": cpu, "steal_share": steal, "load": load()}
     res["paired_dask_overhead"] = statistics.median(a / b - 1.0 for a, b in zip(walls["dask"], walls["2"], strict=True))
     res["cpu_dask_overhead"] = statistics.median(cpu["dask"]) / statistics.median(cpu["2"]) - 1.0
     res["wall_1_s"], res["wall_2_s"], res["wall_dask_s"], res["wall_dask_defaults_s"] = (
@@ -284,13 +303,9 @@ def idle_cluster(seconds: float = 10.0) -> dict:
 
     from absorber_ros.campaign.executors import WORKER_CONFIG
 
-    def cpu() -> dict[str, float]:
-        me = psutil.Process()
-        out = {"parent": sum(me.cpu_times()[:2])}
-        for ch in sorted(me.children(recursive=True), key=lambda c: c.pid):
-            if "resource_tracker" not in " ".join(ch.cmdline()):
-                out[f"worker {len(out)}"] = sum(ch.cpu_times()[:2])
-        return out
+    def cpu(pids: list[int]) -> dict[str, float]:
+        return {("parent" if i == 0 else f"worker {i}"): sum(psutil.Process(p).cpu_times()[:2])
+                for i, p in enumerate(pids)}
 
     first3 = dict(list(WORKER_CONFIG.items())[:3])
     res: dict = {}
@@ -298,10 +313,11 @@ def idle_cluster(seconds: float = 10.0) -> dict:
         with dask.config.set(cfg), LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
                                                 dashboard_address=None) as cl, Client(cl) as client:
             client.run(_warm)
+            pids = [os.getpid(), *sorted(client.run(os.getpid).values())]
             time.sleep(2.0)
-            a, t0 = cpu(), time.perf_counter()
+            a, t0 = cpu(pids), time.perf_counter()
             time.sleep(seconds)
-            b, t = cpu(), time.perf_counter() - t0
+            b, t = cpu(pids), time.perf_counter() - t0
             res[name] = {k: round(100.0 * (b[k] - a.get(k, 0.0)) / t, 2) for k in b}
     return res
 
@@ -363,7 +379,9 @@ def markdown(data: dict, q: bool = False) -> str:
         f"| — CPU time per run in the workers, median over the repeats (the machine's other load and steal do not "
         f"count) | Dask {statistics.median(ef['cpu_ms_per_run']['dask']):.1f} ms vs pool "
         f"{statistics.median(ef['cpu_ms_per_run']['2']):.1f} ms = {100 * ef['cpu_dask_overhead']:+.1f} % (all: "
-        f"{json.dumps({k: [round(x, 1) for x in v] for k, v in ef['cpu_ms_per_run'].items()})}) | |\n")
+        f"{json.dumps({k: [round(x, 1) for x in v] for k, v in ef['cpu_ms_per_run'].items()})}) | |\n"
+        f"| — the machine's CPU time stolen by the hypervisor during each of those runs (`/proc/stat`) | "
+        f"{json.dumps({k: [round(100 * x) for x in v] for k, v in ef['steal_share'].items()})} % | |\n")
     ic = data.get("idle_cluster")
     idle_row = ("| — an idle LocalCluster's own CPU, % of a core (parent: scheduler, nannies, client; each worker) | "
                 + "; ".join(f"{k}: " + ", ".join(f"{n} {v:.1f}" for n, v in d.items()) for k, d in ic.items())
