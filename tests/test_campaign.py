@@ -258,6 +258,33 @@ def test_out_holding_another_campaign_is_refused(tmp_path: Path, capsys: pytest.
     assert read_results(out).num_rows == 1
 
 
+def test_a_damaged_journal_line_is_skipped_reported_and_run_again_on_resume(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    spec = write_spec(tmp_path, "name: damaged\nbase: default\n" + COARSE + "axes: {impact.mass: [3.0, 4.0, 5.0]}\n"
+                      "strategies: [passive]\n")
+    out = tmp_path / "out"
+    argv = ["sweep", str(spec), "--out", str(out), "--workers", "0", "--quiet", "--no-report"]
+    assert cli.main(argv) == 0
+    whole = read_results(out).to_pylist()
+    lines = (out / "journal.jsonl").read_text().splitlines(keepends=True)
+    lines[1] = '{"run": 1, "hash": "3f2a' + "\x00" * 5 + '\n'  # a row cut and padded, as a disk error leaves it
+    lines.insert(2, '["not", "a", "row"]\n')
+    (out / "journal.jsonl").write_text("".join(lines))
+    (out / "results.parquet").unlink()
+    capsys.readouterr()
+    partial = read_results(out)
+    err = capsys.readouterr().err
+    assert partial.column("run").to_pylist() == [0, 2]
+    assert "2 line(s) are not result rows and were skipped (line 2, 3)" in err and "--resume runs" in err
+    assert cli.main([*argv, "--resume"]) == 0
+    table = read_results(out)
+    assert table.column("run").to_pylist() == [0, 1, 2]
+    for got, want in zip(table.to_pylist(), whole, strict=True):
+        for k in want:
+            if k not in TIMING:
+                same_numbers(got[k], want[k], k)
+
+
 def test_progress_prints_plain_lines_without_a_terminal() -> None:
     from absorber_ros.campaign.progress import Progress
 

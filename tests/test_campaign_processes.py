@@ -94,6 +94,36 @@ def test_sigkill_then_resume_gives_the_uninterrupted_table(spec_path: Path, refe
     assert len(journal) == len(set(journal)) == len(reference), "resume re-ran finished runs"
 
 
+def test_a_second_sweep_on_a_running_sweeps_directory_is_refused(spec_path: Path, reference: list[dict],
+                                                                 tmp_path: Path,
+                                                                 capsys: pytest.CaptureFixture[str]) -> None:
+    """Two sweeps on one --out would both run the missing runs and interleave their journal lines: the second is
+    refused while the first holds the directory, and the first's table is whole."""
+    out = tmp_path / "out"
+    cmd = [sys.executable, "-m", "absorber_ros", "sweep", str(spec_path), "--out", str(out), "--workers", "2",
+           "--quiet", "--no-report"]
+    proc = subprocess.Popen(cmd, cwd=ROOT, env=env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline and sum(1 for _ in iter_journal(out)) < 2:
+            assert proc.poll() is None, proc.communicate()
+            time.sleep(0.01)
+        capsys.readouterr()
+        second = cli.main(["sweep", str(spec_path), "--out", str(out), "--workers", "0", "--quiet", "--resume"])
+        running = proc.poll() is None
+        err = capsys.readouterr().err
+        _, first_err = proc.communicate(timeout=300)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert running, "the first sweep ended before the second tried: nothing tested"
+    assert second == 2 and f"is in use by another sweep (process {proc.pid})" in err, err
+    assert proc.returncode == 0, first_err
+    journal = [r["hash"] for r in iter_journal(out)]
+    assert len(journal) == len(set(journal)) == len(reference)
+    assert comparable(read_results(out)) == reference
+
+
 def test_dask_local_cluster_gives_the_local_pool_table(spec_path: Path, reference: list[dict],
                                                        tmp_path: Path) -> None:
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cl, \

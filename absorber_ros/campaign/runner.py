@@ -66,20 +66,25 @@ def run_campaign(spec: CampaignSpec, out: str | Path, *, workers: int | None = N
     except BaseException:
         executor.close()
         raise
-    done = store.done_hashes() if resume else set()
-    progress = Progress(n, len(done), quiet=quiet)
+    progress: Progress | None = None
     try:
-        size = spec.batch_size(executor.min_batch, executor.workers)
-        floor = None if spec.batch is not None else spec.batch_size(1, executor.workers)
-        todo = batches(task_runs(spec), size, done, n - len(done), floor, executor.workers)
-        for rows in executor.map(spec.base_data, todo):
-            store.append(rows)
-            progress.update(rows)
+        try:
+            done = store.done_hashes() if resume else set()
+            progress = Progress(n, len(done), quiet=quiet)
+            size = spec.batch_size(executor.min_batch, executor.workers)
+            floor = None if spec.batch is not None else spec.batch_size(1, executor.workers)
+            todo = batches(task_runs(spec), size, done, n - len(done), floor, executor.workers)
+            for rows in executor.map(spec.base_data, todo):
+                store.append(rows)
+                progress.update(rows)
+        finally:
+            executor.close()
+            store.close()
+            if progress is not None:
+                progress.close()
+        table = store.finish()
     finally:
-        executor.close()
-        store.close()
-        progress.close()
-    table = store.finish()
+        store.release()
     if report:
         from .report import write_report
 

@@ -4,13 +4,16 @@
 ``DIR/journal.jsonl``  one JSON row per finished run, flushed after every finished task (a killed
                        campaign loses only the runs in flight; a torn last line is ignored);
 ``DIR/results.parquet`` and ``DIR/results.csv``  the table, sorted by run, one row per run hash,
-                       written when a sweep ends (and by `read_results` from the journal otherwise).
+                       written when a sweep ends (and by `read_results` from the journal otherwise);
+``DIR/sweep.lock``     held (flock) by the sweep writing the directory: a second sweep on it is refused
+                       (their journal lines would interleave and both would run the same runs).
 """
 
 from __future__ import annotations
 
 import json
 import os
+import sys
 from collections.abc import Iterable, Iterator
 from pathlib import Path
 from typing import Any, TextIO
@@ -24,6 +27,7 @@ SPEC_FILE = "campaign.yaml"
 JOURNAL = "journal.jsonl"
 PARQUET = "results.parquet"
 CSV = "results.csv"
+LOCK = "sweep.lock"
 CHUNK_ROWS = 20_000
 """Rows converted to Arrow at a time when the journal becomes a table (bounds the parent's memory)."""
 
@@ -42,8 +46,50 @@ class ResultStore:
     def __init__(self, out: str | Path, spec: CampaignSpec, resume: bool) -> None:
         self.dir = Path(out)
         self.spec = spec
+        self._fh: TextIO | None = None
+        self._lock: TextIO | None = None
         meta = self.dir / SPEC_FILE
-        fp = spec.fingerprint()
+        if self.dir.exists() and not meta.is_file() and _foreign(self.dir) and not resume:
+            raise CampaignError("--out", f"{self.dir} is not empty and holds no campaign; choose another directory")
+        self.dir.mkdir(parents=True, exist_ok=True)
+        self._take_lock()
+        try:
+            self._open(meta, resume)
+        except BaseException:
+            self.release()
+            raise
+
+    def _take_lock(self) -> None:
+        """`LOCK`, exclusively, for as long as this store writes the directory (the system drops it when the
+        process dies, so a killed sweep's directory can be resumed at once)."""
+        try:
+            import fcntl
+        except ImportError:  # pragma: no cover - not POSIX: no lock
+            return
+        fh = open(self.dir / LOCK, "a+")  # noqa: SIM115 - closed in release()
+        try:
+            fcntl.flock(fh.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            fh.seek(0)
+            holder = fh.read().strip() or "?"
+            fh.close()
+            raise CampaignError("--out", f"{self.dir} is in use by another sweep (process {holder}); wait for it to "
+                                         "end, or stop it and rerun with --resume") from None
+        fh.truncate(0)
+        fh.write(f"{os.getpid()}\n")
+        fh.flush()
+        self._lock = fh
+
+    def release(self) -> None:
+        """Close the journal and give up the directory."""
+        self.close()
+        if self._lock is not None:
+            self._lock.close()
+            self._lock = None
+
+    def _open(self, meta: Path, resume: bool) -> None:
+        fp = self.spec.fingerprint()
+        spec = self.spec
         if meta.is_file():
             try:
                 old = yaml.safe_load(meta.read_text()) or {}
@@ -55,22 +101,20 @@ class ResultStore:
             if not resume and self.journal_rows() > 0:
                 raise CampaignError("--out", f"{self.dir} already holds results of this campaign; pass --resume "
                                              "to continue it, or remove the directory to start over")
-        elif self.dir.exists() and any(self.dir.iterdir()) and not resume:
+        elif _foreign(self.dir) and not resume:
             raise CampaignError("--out", f"{self.dir} is not empty and holds no campaign; choose another directory")
-        self.dir.mkdir(parents=True, exist_ok=True)
         doc = {"name": spec.name, "fingerprint": fp, "version": __version__, "runs": spec.n_runs,
                "campaign": spec.resolved(), "base_scenario": spec.base_data}
         tmp = meta.with_suffix(".tmp")
         tmp.write_text(yaml.safe_dump(doc, sort_keys=False))
         os.replace(tmp, meta)
-        self._fh: TextIO | None = None
 
     @property
     def journal(self) -> Path:
         return self.dir / JOURNAL
 
     def journal_rows(self) -> int:
-        return sum(1 for _ in iter_journal(self.dir))
+        return sum(1 for _ in iter_journal(self.dir, warn=False))
 
     def done_hashes(self) -> set[str]:
         return {r["hash"] for r in iter_journal(self.dir)}
@@ -102,7 +146,7 @@ class ResultStore:
     def finish(self) -> Any:
         """Write results.parquet and results.csv from the journal; returns the table."""
         self.close()
-        table = journal_table(self.dir)
+        table = journal_table(self.dir, warn=False)  # what is skipped was reported when the sweep began
         import pyarrow.csv as pacsv
         import pyarrow.parquet as pq
 
@@ -115,6 +159,11 @@ class ResultStore:
         return table
 
 
+def _foreign(d: Path) -> bool:
+    """Whether `d` holds anything besides a sweep's lock."""
+    return any(p.name != LOCK for p in d.iterdir())
+
+
 def _flat_for_csv(table: Any) -> Any:
     """CSV holds scalars only: list or mapping columns (an axis over pulses, say) become JSON text."""
     pa = _pa()
@@ -125,30 +174,45 @@ def _flat_for_csv(table: Any) -> Any:
     return table
 
 
-def iter_journal(out: str | Path) -> Iterator[dict[str, Any]]:
-    """The journal's rows; a torn last line (killed mid-write) is skipped."""
+def iter_journal(out: str | Path, warn: bool = True) -> Iterator[dict[str, Any]]:
+    """The journal's rows; a torn last line (killed mid-write) is skipped, and so is a line that is not a
+    row (damaged by hand or by the disk): its run counts as not done, so `--resume` runs it again. `warn`:
+    say so on stderr, with the line numbers."""
     p = Path(out) / JOURNAL
     if not p.is_file():
         return
-    with open(p) as fh:
-        for line in fh:
+    bad: list[int] = []
+    with open(p, encoding="utf-8", errors="replace") as fh:
+        for i, line in enumerate(fh, 1):
             if not line.endswith("\n"):
-                return
-            yield json.loads(line)
+                break
+            try:
+                row = json.loads(line)
+            except ValueError:
+                row = None
+            if not isinstance(row, dict) or not isinstance(row.get("hash"), str):
+                bad.append(i)
+                continue
+            yield row
+    if bad and warn:
+        print(f"absorber sweep: {p}: {len(bad)} line(s) are not result rows and were skipped (line "
+              f"{', '.join(map(str, bad[:10]))}{', ...' if len(bad) > 10 else ''}); --resume runs those runs again",
+              file=sys.stderr)
 
 
 LEADING = ("run", "hash")
 TRAILING = ("tuned_area", "wall_s", "cpu_s", "error")
 
 
-def journal_table(out: str | Path) -> Any:
-    """The journal as one Arrow table: one row per run hash (the first), sorted by run index."""
+def journal_table(out: str | Path, warn: bool = True) -> Any:
+    """The journal as one Arrow table: one row per run hash (the first), sorted by run index (`warn`: as in
+    `iter_journal`)."""
     pa = _pa()
     tables = []
     seen: set[str] = set()
     chunk: list[dict[str, Any]] = []
     order: dict[str, None] = {}
-    for row in iter_journal(out):
+    for row in iter_journal(out, warn):
         if row["hash"] in seen:
             continue
         seen.add(row["hash"])
