@@ -89,11 +89,21 @@ def test_bad_spec_exits_2_with_nothing_run_or_written(tmp_path: Path, capsys: py
 def test_more_than_a_million_runs_needs_yes(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     spec = write_spec(tmp_path, "axes: {impact.mass: {linspace: [1, 9, 1001]}, "
                                 "impact.velocity: {linspace: [3, 6, 1000]}}\n")
-    s = load_campaign(spec)
+    with pytest.raises(CampaignError, match="1001000 runs is more than 1000000; pass --yes"):
+        load_campaign(spec)
+    s = load_campaign(spec, yes=True)
     assert s.n_runs == 1001 * 1000 > MAX_RUNS
     out = tmp_path / "out"
     assert cli.main(["sweep", str(spec), "--out", str(out)]) == 2
     assert "1001000 runs is more than 1000000; pass --yes" in capsys.readouterr().err
+    assert not out.exists()
+    with pytest.raises(CampaignError, match="1001000 runs is more"):
+        run_campaign(s, out)
+    assert not out.exists()
+    # one axis of a million values: refused before each value's scenario is built (that took 3.5 min)
+    one = write_spec(tmp_path, "axes: {impact.mass: {linspace: [1, 9, 1000001]}}\n", "one.yaml")
+    assert cli.main(["sweep", str(one), "--out", str(out)]) == 2
+    assert "1000001 runs is more than 1000000; pass --yes" in capsys.readouterr().err
     assert not out.exists()
 
 

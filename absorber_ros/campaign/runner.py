@@ -8,7 +8,7 @@ from typing import Any
 
 from .executors import Batch, make_executor
 from .progress import Progress
-from .spec import MAX_RUNS, CampaignError, CampaignSpec, stable_hash
+from .spec import CampaignSpec, check_size, stable_hash
 from .store import ResultStore
 from .worker import TaskRun
 
@@ -58,8 +58,7 @@ def run_campaign(spec: CampaignSpec, out: str | Path, *, workers: int | None = N
     `scheduler:`) or a `distributed.Client` sends the batches to a Dask cluster instead.
     """
     n = spec.n_runs
-    if n > MAX_RUNS and not yes:
-        raise CampaignError("campaign", f"{n} runs is more than {MAX_RUNS}; pass --yes (yes=True) to run it anyway")
+    check_size(n, yes)
     executor = make_executor(workers, scheduler or spec.scheduler, client)
     try:
         store = ResultStore(out, spec, resume)

@@ -219,8 +219,17 @@ def scenario_for(base_data: dict[str, Any], overrides: dict[str, Any]) -> Scenar
     return from_dict(Scenario, apply_overrides(base_data, overrides))
 
 
-def parse_spec(data: Any, origin: str = "campaign", cli_set: dict[str, Any] | None = None) -> CampaignSpec:
-    """Validate a spec mapping; every axis key and value is checked by building its scenario."""
+def check_size(n_runs: int, yes: bool) -> None:
+    """Refuse a campaign of more than `MAX_RUNS` runs unless `yes`."""
+    if n_runs > MAX_RUNS and not yes:
+        raise CampaignError("campaign", f"{n_runs} runs is more than {MAX_RUNS}; pass --yes (yes=True) to run it "
+                                        "anyway")
+
+
+def parse_spec(data: Any, origin: str = "campaign", cli_set: dict[str, Any] | None = None,
+               yes: bool = False) -> CampaignSpec:
+    """Validate a spec mapping; every axis key and value is checked by building its scenario, once the size
+    is known to be allowed (`check_size`: a million values would take minutes to check)."""
     if not isinstance(data, dict):
         raise CampaignError("", f"{origin} must hold a mapping at the top level")
     for k in data:
@@ -248,8 +257,6 @@ def parse_spec(data: Any, origin: str = "campaign", cli_set: dict[str, Any] | No
             raise CampaignError(f"axes.{key}", "is also fixed in `set`; remove it from one of them")
         if key == "control.seed" and "seeds" in data:
             raise CampaignError("axes.control.seed", "use `seeds:` or a control.seed axis, not both")
-        for v in vals:
-            scenario_for(base_data, {key: v})
         axes[key] = vals
 
     raw_zip = data.get("zip") or []
@@ -271,9 +278,6 @@ def parse_spec(data: Any, origin: str = "campaign", cli_set: dict[str, Any] | No
             raise CampaignError(f"zip[{i}]", "axes that move together need the same number of values, got "
                                 + ", ".join(f"{k}: {n}" for k, n in lens.items()))
         groups.append(tuple(g))
-    for g in groups:
-        for j in range(len(axes[g[0]])):
-            scenario_for(base_data, {k: axes[k][j] for k in g})
 
     known = strategy_names()
     raw_str = data.get("strategies", ["assumed_kinematics"])
@@ -306,6 +310,8 @@ def parse_spec(data: Any, origin: str = "campaign", cli_set: dict[str, Any] | No
                     scenario_for(base_data, {"control.seed": s})
                 except ScenarioError as exc:
                     raise CampaignError(f"seeds[{i}]", str(exc)) from exc
+                if len(raw_seeds) > MAX_RUNS and not yes:
+                    break  # the size check below refuses it
             if len(set(raw_seeds)) != len(raw_seeds):
                 raise CampaignError("seeds", "lists a seed twice")
             seeds = tuple(int(s) for s in raw_seeds)
@@ -322,12 +328,23 @@ def parse_spec(data: Any, origin: str = "campaign", cli_set: dict[str, Any] | No
     desc = data.get("description", "")
     if not isinstance(name, str) or not isinstance(desc, str):
         raise CampaignError("name", "`name` and `description` are strings")
-    return CampaignSpec(name, base, sets, axes, tuple(groups), tuple(strategies), seeds, desc, scheduler, batch,
+    spec = CampaignSpec(name, base, sets, axes, tuple(groups), tuple(strategies), seeds, desc, scheduler, batch,
                         base_data)
+    check_size(spec.n_runs, yes)
+    for key, vals in axes.items():
+        if not any(key in g for g in groups):
+            for v in vals:
+                scenario_for(base_data, {key: v})
+    for g in groups:
+        for j in range(len(axes[g[0]])):
+            scenario_for(base_data, {k: axes[k][j] for k in g})
+    return spec
 
 
-def load_campaign(path: str | Path, overrides: dict[str, Any] | list[str] | None = None) -> CampaignSpec:
-    """Load and validate a campaign YAML; `overrides` (``--set``) are added to its `set:`."""
+def load_campaign(path: str | Path, overrides: dict[str, Any] | list[str] | None = None,
+                  yes: bool = False) -> CampaignSpec:
+    """Load and validate a campaign YAML; `overrides` (``--set``) are added to its `set:`; `yes`: allow more than
+    `MAX_RUNS` runs (`check_size`)."""
     p = Path(path)
     if not p.is_file():
         raise CampaignError("campaign", f"file {str(p)!r} does not exist")
@@ -341,4 +358,4 @@ def load_campaign(path: str | Path, overrides: dict[str, Any] | list[str] | None
     if isinstance(base, str) and base.endswith((".yaml", ".yml")) and not Path(base).is_file() \
             and (p.parent / base).is_file():
         data = {**data, "base": str(p.parent / base)}
-    return parse_spec(data, str(p), overrides)
+    return parse_spec(data, str(p), overrides, yes)

@@ -36,7 +36,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     from ..campaign import load_campaign, run_campaign
     from ..campaign.report import write_report
 
-    spec = load_campaign(args.spec, args.overrides)
+    spec = load_campaign(args.spec, args.overrides, args.yes)
     table = run_campaign(spec, args.out, workers=args.workers, scheduler=args.scheduler, resume=args.resume,
                          quiet=args.quiet, yes=args.yes)
     errors = sum(1 for e in table.column("error").to_pylist() if e) if "error" in table.column_names else 0
