@@ -107,6 +107,16 @@ def test_more_than_a_million_runs_needs_yes(tmp_path: Path, capsys: pytest.Captu
     assert not out.exists()
 
 
+def test_a_zip_groups_values_are_checked_together(tmp_path: Path) -> None:
+    """Valve range and passive area moving together: each pair is a valid scenario, the smaller range alone
+    with the base's area is not."""
+    body = ("axes: {valve.area_max: [2.0e-5, 5.0e-6], passive.area: [1.0e-5, 4.0e-6]}\n"
+            "strategies: [passive]\n")
+    assert load_campaign(write_spec(tmp_path, body + "zip: [[valve.area_max, passive.area]]\n")).n_runs == 2
+    with pytest.raises(ScenarioError, match="`passive.area`"):
+        load_campaign(write_spec(tmp_path, body, "product.yaml"))  # the product pairs 5e-6 with 1e-5
+
+
 def test_expansion_product_zip_strategies_seeds(tmp_path: Path) -> None:
     s = load_campaign(write_spec(tmp_path, """\
         axes:
