@@ -6,6 +6,7 @@ import contextlib
 import io
 import json
 import math
+import os
 import statistics
 import subprocess
 import sys
@@ -84,6 +85,17 @@ def test_bad_spec_exits_2_with_nothing_run_or_written(tmp_path: Path, capsys: py
     assert not out.exists()
     assert cli.main(["sweep", str(spec), "--out", str(out), "--set", "impact.velocity=-3"]) == 2
     assert "`impact.velocity`" in capsys.readouterr().err and not out.exists()
+
+
+@pytest.mark.parametrize("workers", ["-1", "100000"])
+def test_a_worker_count_out_of_range_is_refused_before_anything_runs(tmp_path: Path, workers: str,
+                                                                     capsys: pytest.CaptureFixture[str]) -> None:
+    spec = write_spec(tmp_path, COARSE + "axes: {impact.mass: [4.0]}\nstrategies: [passive]\n")
+    out = tmp_path / "out"
+    assert cli.main(["sweep", str(spec), "--out", str(out), "--workers", workers, "--quiet"]) == 2
+    top = 4 * (os.cpu_count() or 1)
+    assert f"`--workers`: must be in [0, {top}] on this {os.cpu_count()}-core machine" in capsys.readouterr().err
+    assert not out.exists()
 
 
 def test_more_than_a_million_runs_needs_yes(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

@@ -172,12 +172,19 @@ class DaskExecutor:
             self.client.close()
 
 
+MAX_WORKERS_PER_CORE = 4
+"""The local pool's bound: the runs are CPU-bound, so processes beyond the cores add memory, not speed."""
+
+
 def make_executor(workers: int | None, scheduler: str | None, client: Any = None) -> Any:
     """Dask if a scheduler (or client) is given, inline for ``workers == 0``, else the local pool."""
     if client is not None or scheduler:
         return DaskExecutor(scheduler, client)
-    if workers is not None and workers < 0:
-        raise CampaignError("--workers", f"must be >= 0 (0 runs in this process), got {workers}")
+    top = MAX_WORKERS_PER_CORE * (os.cpu_count() or 1)
+    if workers is not None and not 0 <= workers <= top:
+        raise CampaignError("--workers", f"must be in [0, {top}] on this {os.cpu_count()}-core machine (0 runs in this "
+                                         f"process; more than {MAX_WORKERS_PER_CORE} processes a core only share the "
+                                         f"cores, each with its own copy of the numerical stack), got {workers}")
     if workers == 0:
         return InlineExecutor()
     return LocalPool(workers)

@@ -16,7 +16,7 @@ def register(sub: Any) -> None:
     p.add_argument("spec", metavar="SPEC.yaml", help="campaign spec (see campaigns/)")
     p.add_argument("--out", required=True, metavar="DIR", help="results directory (results.parquet/.csv, report)")
     p.add_argument("--workers", type=int, default=None, metavar="N",
-                   help="local worker processes (default: all cores; 0 = in this process)")
+                   help="local worker processes (default: all cores; 0 = in this process; at most 4 a core)")
     p.add_argument("--scheduler", metavar="ADDRESS", help="run on a Dask cluster, e.g. tcp://10.0.0.5:8786")
     p.add_argument("--resume", action="store_true", help="continue a killed sweep in DIR, skipping finished runs")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
