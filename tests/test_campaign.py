@@ -290,6 +290,17 @@ def test_out_holding_another_campaign_is_refused(tmp_path: Path, capsys: pytest.
     assert read_results(out).num_rows == 1
 
 
+def test_out_that_is_a_file_or_under_one_is_refused(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    spec = write_spec(tmp_path, COARSE + "axes: {impact.mass: [4.0]}\nstrategies: [passive]\n")
+    f = tmp_path / "afile"
+    f.write_text("mine")
+    assert cli.main(["sweep", str(spec), "--out", str(f), "--workers", "0", "--quiet"]) == 2
+    assert "is a file, not a directory" in capsys.readouterr().err
+    assert cli.main(["sweep", str(spec), "--out", str(f / "sub"), "--workers", "0", "--quiet"]) == 2
+    assert f"cannot write the results directory {f / 'sub'}: Not a directory" in capsys.readouterr().err
+    assert f.read_text() == "mine"
+
+
 def test_a_damaged_journal_line_is_skipped_reported_and_run_again_on_resume(
         tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     spec = write_spec(tmp_path, "name: damaged\nbase: default\n" + COARSE + "axes: {impact.mass: [3.0, 4.0, 5.0]}\n"

@@ -49,10 +49,16 @@ class ResultStore:
         self._fh: TextIO | None = None
         self._lock: TextIO | None = None
         meta = self.dir / SPEC_FILE
+        if self.dir.exists() and not self.dir.is_dir():
+            raise CampaignError("--out", f"{self.dir} is a file, not a directory; choose a directory")
         if self.dir.exists() and not meta.is_file() and _foreign(self.dir) and not resume:
             raise CampaignError("--out", f"{self.dir} is not empty and holds no campaign; choose another directory")
-        self.dir.mkdir(parents=True, exist_ok=True)
-        self._take_lock()
+        try:
+            self.dir.mkdir(parents=True, exist_ok=True)
+            self._take_lock()
+        except OSError as exc:
+            raise CampaignError("--out", f"cannot write the results directory {self.dir}: {exc.strerror or exc}") \
+                from exc
         try:
             self._open(meta, resume)
         except BaseException:
