@@ -63,6 +63,8 @@ BAD_SPECS = [
     ("strategies: [assumed_kinematics, pid]\n", "`strategies[1]`: 'pid' is not one of"),
     ("seeds: 0\n", "`seeds`: a count of seeds must be >= 1"),
     ("seeds: [1, -2]\n", "`seeds[1]`"),
+    ("seeds: [1, x]\n", "`seeds[1]`: expected an integer seed, got 'x'"),
+    ("seeds: [1, 2.5]\n", "`seeds[1]`: expected an integer seed, got 2.5"),
     ("base: nowhere\n", "`scenario`: 'nowhere' is neither a file nor a known scenario"),
     ("set: {impact.mass: 0.0}\n", "`impact.mass`: 0 kg is out of range"),
     ("batch: 0\n", "`batch`"),

@@ -306,15 +306,11 @@ def parse_spec(data: Any, origin: str = "campaign", cli_set: dict[str, Any] | No
             seeds = tuple(range(raw_seeds))
         elif isinstance(raw_seeds, list) and raw_seeds:
             for i, s in enumerate(raw_seeds):
-                try:
-                    scenario_for(base_data, {"control.seed": s})
-                except ScenarioError as exc:
-                    raise CampaignError(f"seeds[{i}]", str(exc)) from exc
-                if len(raw_seeds) > MAX_RUNS and not yes:
-                    break  # the size check below refuses it
+                if isinstance(s, bool) or not isinstance(s, int):
+                    raise CampaignError(f"seeds[{i}]", f"expected an integer seed, got {s!r}")
             if len(set(raw_seeds)) != len(raw_seeds):
                 raise CampaignError("seeds", "lists a seed twice")
-            seeds = tuple(int(s) for s in raw_seeds)
+            seeds = tuple(raw_seeds)
         else:
             raise CampaignError("seeds", f"expected a count or a non-empty list of seeds, got {raw_seeds!r}")
 
@@ -331,6 +327,11 @@ def parse_spec(data: Any, origin: str = "campaign", cli_set: dict[str, Any] | No
     spec = CampaignSpec(name, base, sets, axes, tuple(groups), tuple(strategies), seeds, desc, scheduler, batch,
                         base_data)
     check_size(spec.n_runs, yes)
+    for i, seed in enumerate(raw_seeds if isinstance(raw_seeds, list) else ()):
+        try:
+            scenario_for(base_data, {"control.seed": seed})
+        except ScenarioError as exc:
+            raise CampaignError(f"seeds[{i}]", str(exc)) from exc
     for key, vals in axes.items():
         if not any(key in g for g in groups):
             for v in vals:
