@@ -292,6 +292,19 @@ def test_out_holding_another_campaign_is_refused(tmp_path: Path, capsys: pytest.
     assert read_results(out).num_rows == 1
 
 
+def test_resume_by_another_package_version_is_refused(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    spec = write_spec(tmp_path, COARSE + "axes: {impact.mass: [4.0, 5.0]}\nstrategies: [passive]\n")
+    out = tmp_path / "out"
+    argv = ["sweep", str(spec), "--out", str(out), "--workers", "0", "--quiet", "--no-report"]
+    assert cli.main(argv) == 0
+    meta = out / "campaign.yaml"
+    meta.write_text(meta.read_text().replace("version: ", "version: 0.0.1-", 1))
+    before = (meta.read_bytes(), (out / "journal.jsonl").read_bytes())
+    assert cli.main([*argv, "--resume"]) == 2
+    assert "holds 2 results of absorber_ros 0.0.1-" in capsys.readouterr().err
+    assert (meta.read_bytes(), (out / "journal.jsonl").read_bytes()) == before
+
+
 def test_out_that_is_a_file_or_under_one_is_refused(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     spec = write_spec(tmp_path, COARSE + "axes: {impact.mass: [4.0]}\nstrategies: [passive]\n")
     f = tmp_path / "afile"

@@ -104,9 +104,14 @@ class ResultStore:
             if old.get("fingerprint") != fp:
                 raise CampaignError("--out", f"{self.dir} holds a different campaign ({old.get('name', '?')!r}, "
                                              f"fingerprint {old.get('fingerprint')}); choose another directory")
-            if not resume and self.journal_rows() > 0:
+            rows = self.journal_rows()
+            if not resume and rows > 0:
                 raise CampaignError("--out", f"{self.dir} already holds results of this campaign; pass --resume "
                                              "to continue it, or remove the directory to start over")
+            if rows > 0 and old.get("version") != __version__:
+                raise CampaignError("--out", f"{self.dir} holds {rows} results of absorber_ros {old.get('version')}, "
+                                             f"this is {__version__}: resuming would mix two versions' numbers in one "
+                                             "table; run it into another directory")
         elif _foreign(self.dir) and not resume:
             raise CampaignError("--out", f"{self.dir} is not empty and holds no campaign; choose another directory")
         doc = {"name": spec.name, "fingerprint": fp, "version": __version__, "runs": spec.n_runs,
