@@ -292,6 +292,22 @@ def test_out_holding_another_campaign_is_refused(tmp_path: Path, capsys: pytest.
     assert read_results(out).num_rows == 1
 
 
+def test_a_damaged_results_parquet_is_rebuilt_from_the_journal(tmp_path: Path,
+                                                                capsys: pytest.CaptureFixture[str]) -> None:
+    spec = write_spec(tmp_path, COARSE + "axes: {impact.mass: [4.0, 5.0]}\nstrategies: [passive]\n")
+    out = tmp_path / "out"
+    assert cli.main(["sweep", str(spec), "--out", str(out), "--workers", "0", "--quiet", "--no-report"]) == 0
+    whole = read_results(out).to_pylist()
+    pq_file = out / "results.parquet"
+    pq_file.write_bytes(pq_file.read_bytes()[: pq_file.stat().st_size // 2])  # truncated
+    capsys.readouterr()
+    assert read_results(out).to_pylist() == whole
+    assert "is not a readable Parquet file" in capsys.readouterr().err
+    (out / "journal.jsonl").unlink()
+    with pytest.raises(CampaignError, match="no journal.jsonl to rebuild it from"):
+        read_results(out)
+
+
 def test_resume_by_another_package_version_is_refused(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     spec = write_spec(tmp_path, COARSE + "axes: {impact.mass: [4.0, 5.0]}\nstrategies: [passive]\n")
     out = tmp_path / "out"

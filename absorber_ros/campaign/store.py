@@ -251,7 +251,8 @@ def journal_table(out: str | Path, warn: bool = True) -> Any:
 def read_results(out: str | Path) -> Any:
     """A results directory's table (pyarrow.Table; `.to_pandas()`, `polars.from_arrow(...)`).
 
-    Reads results.parquet when the sweep finished, else the journal of a killed or running one."""
+    Reads results.parquet when the sweep finished (the journal when that file is damaged), else the journal of a
+    killed or running one."""
     d = Path(out)
     if not (d / SPEC_FILE).is_file():
         raise CampaignError("DIR", f"{d} holds no campaign ({SPEC_FILE} is missing)")
@@ -260,7 +261,14 @@ def read_results(out: str | Path) -> Any:
     if pq_path.is_file() and (not j.is_file() or pq_path.stat().st_mtime >= j.stat().st_mtime):
         import pyarrow.parquet as pq
 
-        return pq.read_table(pq_path)
+        try:
+            return pq.read_table(pq_path)
+        except (OSError, _pa().ArrowException) as exc:
+            if not j.is_file():
+                raise CampaignError("DIR", f"{pq_path} is not a readable Parquet file ({exc}) and there is no "
+                                           f"{JOURNAL} to rebuild it from") from exc
+            print(f"absorber sweep: {pq_path} is not a readable Parquet file ({exc}); the table is rebuilt from "
+                  f"{JOURNAL}", file=sys.stderr)
     return journal_table(d)
 
 
