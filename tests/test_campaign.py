@@ -11,6 +11,7 @@ import statistics
 import subprocess
 import sys
 import textwrap
+import time
 from pathlib import Path
 
 import pytest
@@ -63,6 +64,9 @@ BAD_SPECS = [
     ("strategies: [assumed_kinematics, pid]\n", "`strategies[1]`: 'pid' is not one of"),
     ("seeds: 0\n", "`seeds`: a count of seeds must be >= 1"),
     ("seeds: [1, -2]\n", "`seeds[1]`"),
+    ("timeout: 0\n", "`timeout`: a run's wall-time limit in seconds must be a number in (0, 86400], got 0"),
+    ("timeout: .inf\n", "`timeout`: a run's wall-time limit"),
+    ("timeout: soon\n", "`timeout`: a run's wall-time limit"),
     ("seeds: [1, x]\n", "`seeds[1]`: expected an integer seed, got 'x'"),
     ("seeds: [1, 2.5]\n", "`seeds[1]`: expected an integer seed, got 2.5"),
     ("base: nowhere\n", "`scenario`: 'nowhere' is neither a file nor a known scenario"),
@@ -357,6 +361,69 @@ def test_a_damaged_journal_line_is_skipped_reported_and_run_again_on_resume(
         for k in want:
             if k not in TIMING:
                 same_numbers(got[k], want[k], k)
+
+
+def test_journal_table_keeps_every_column_when_an_error_row_comes_first(tmp_path: Path) -> None:
+    """The journal is in completion order: a run that raised can be its first line (it has no summary keys)."""
+    from absorber_ros.campaign.store import journal_table
+
+    rows = [{"run": 1, "hash": "a", "strategy": "x", "error": "ValueError: boom"},
+            {"run": 0, "hash": "b", "strategy": "y", "optimality_ratio": 1.02, "peak_deceleration": 180.0,
+             "error": None}]
+    (tmp_path / "journal.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
+    got = journal_table(tmp_path).to_pylist()
+    assert got[0] == {**rows[1], "error": None} and got[1]["optimality_ratio"] is None
+    assert got[1]["error"] == "ValueError: boom"
+
+
+def test_deadline_stops_a_python_loop_and_leaves_nothing_pending() -> None:
+    from absorber_ros.campaign.worker import RunTimeout, deadline
+
+    t0 = time.monotonic()
+    with pytest.raises(RunTimeout), deadline(0.2):
+        while True:
+            pass
+    assert 0.2 <= time.monotonic() - t0
+    with deadline(0.2):  # a block that ends first is not interrupted, then or later
+        pass
+    time.sleep(0.4)
+    with deadline(None):
+        time.sleep(0.01)
+
+
+def test_a_run_that_hangs_becomes_a_timeout_row_and_the_campaign_goes_on(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """A strategy stuck in a loop (a user's plugin, say): `timeout` stops that run, the others are whole."""
+    from absorber_ros.control import register
+    from absorber_ros.control.registry import unregister
+    from absorber_ros.control.strategies import IPCController
+
+    class Stuck(IPCController):
+        name = "test_stuck"
+
+        def correct(self, x: object, a_opt: float) -> tuple[tuple[float, ...], str, float]:
+            while True:
+                pass
+
+    register("test_stuck", Stuck)
+    try:
+        spec = write_spec(tmp_path, "name: stuck\nbase: default\n" + COARSE
+                          + "axes: {impact.mass: [3.0, 4.0]}\nstrategies: [test_stuck, passive]\ntimeout: 0.5\n")
+        out = tmp_path / "out"
+        assert cli.main(["sweep", str(spec), "--out", str(out), "--workers", "0", "--quiet", "--no-report"]) == 0
+        rows = read_results(out).to_pylist()
+        out_text = capsys.readouterr().out
+        assert cli.main(["sweep", str(spec), "--out", str(tmp_path / "o2"), "--timeout", "nan", "--quiet"]) == 2
+        assert "`--timeout`: a run's wall-time limit" in capsys.readouterr().err
+        assert not (tmp_path / "o2").exists()
+    finally:
+        unregister("test_stuck")
+    assert [r["strategy"] for r in rows] == ["test_stuck", "passive", "test_stuck", "passive"]
+    for r in rows[0::2]:
+        assert r["error"] == "RunTimeout: the run took longer than the campaign's timeout of 0.5 s (wall)"
+        assert r["optimality_ratio"] is None and r["wall_s"] >= 0.5
+    assert all(r["error"] is None and r["optimality_ratio"] > 1.0 for r in rows[1::2])
+    assert "2 with errors" in out_text
 
 
 def test_progress_prints_plain_lines_without_a_terminal() -> None:

@@ -60,9 +60,9 @@ class InlineExecutor:
     name = "inline"
     min_batch = 1
 
-    def map(self, base_data: dict[str, Any], batches: Iterable[Batch]) -> Iterator[Rows]:
+    def map(self, base_data: dict[str, Any], batches: Iterable[Batch], timeout: float | None = None) -> Iterator[Rows]:
         for b in batches:
-            yield run_batch(base_data, b)
+            yield run_batch(base_data, b, timeout)
 
     def close(self) -> None:
         pass
@@ -80,7 +80,7 @@ class LocalPool:
         ctx.set_forkserver_preload(["absorber_ros.campaign.preload"])
         self.pool = ProcessPoolExecutor(self.workers, mp_context=ctx)
 
-    def map(self, base_data: dict[str, Any], batches: Iterable[Batch]) -> Iterator[Rows]:
+    def map(self, base_data: dict[str, Any], batches: Iterable[Batch], timeout: float | None = None) -> Iterator[Rows]:
         window = 2 * self.workers + 1
         it = iter(batches)
         pending: set[Future[Rows]] = set()
@@ -90,7 +90,7 @@ class LocalPool:
                     nb = next(it, None)
                     if nb is None:
                         break
-                    pending.add(self.pool.submit(run_batch, base_data, nb))
+                    pending.add(self.pool.submit(run_batch, base_data, nb, timeout))
                 if not pending:
                     return
                 done, pending = wait(pending, return_when=FIRST_COMPLETED)
@@ -137,7 +137,7 @@ class DaskExecutor:
         self.client = client
         self.workers = max(1, sum(client.nthreads().values()))
 
-    def map(self, base_data: dict[str, Any], batches: Iterable[Batch]) -> Iterator[Rows]:
+    def map(self, base_data: dict[str, Any], batches: Iterable[Batch], timeout: float | None = None) -> Iterator[Rows]:
         from distributed import as_completed
 
         base = self.client.scatter(base_data, broadcast=True, hash=False)  # a key of its own: another sweep on
@@ -147,7 +147,7 @@ class DaskExecutor:
         ac = as_completed()
         n = 0
         for b in it:
-            ac.add(self.client.submit(run_batch, base, b, pure=False))
+            ac.add(self.client.submit(run_batch, base, b, timeout, pure=False))
             n += 1
             if n >= window:
                 break
@@ -162,7 +162,7 @@ class DaskExecutor:
                 yield rows
                 nxt = next(it, None)
                 if nxt is not None:
-                    ac.add(self.client.submit(run_batch, base, nxt, pure=False))
+                    ac.add(self.client.submit(run_batch, base, nxt, timeout, pure=False))
         finally:
             for f in list(ac.futures):
                 f.cancel()

@@ -8,7 +8,7 @@ from typing import Any
 
 from .executors import Batch, make_executor
 from .progress import Progress
-from .spec import CampaignSpec, check_size, stable_hash
+from .spec import CampaignSpec, check_size, check_timeout, stable_hash
 from .store import ResultStore
 from .worker import TaskRun
 
@@ -51,14 +51,16 @@ def batches(runs: Iterator[TaskRun], size: int, skip: set[str], todo: int = 0, f
 
 def run_campaign(spec: CampaignSpec, out: str | Path, *, workers: int | None = None, scheduler: str | None = None,
                  client: Any = None, resume: bool = False, quiet: bool = True, yes: bool = False,
-                 report: bool = False) -> Any:
+                 report: bool = False, timeout: float | None = None) -> Any:
     """Run `spec` into `out`; returns the results as a pyarrow.Table (``.to_pandas()``, ``polars.from_arrow``).
 
     `workers`: local pool size (default: all cores; 0 = in this process). `scheduler` (or the spec's
-    `scheduler:`) or a `distributed.Client` sends the batches to a Dask cluster instead.
+    `scheduler:`) or a `distributed.Client` sends the batches to a Dask cluster instead. `timeout` (or the
+    spec's `timeout:`): wall seconds a run may take; a run stopped after it is an error row.
     """
     n = spec.n_runs
     check_size(n, yes)
+    limit = check_timeout(timeout, "--timeout") if timeout is not None else spec.timeout
     executor = make_executor(workers, scheduler or spec.scheduler, client)
     try:
         store = ResultStore(out, spec, resume)
@@ -73,7 +75,7 @@ def run_campaign(spec: CampaignSpec, out: str | Path, *, workers: int | None = N
             size = spec.batch_size(executor.min_batch, executor.workers)
             floor = None if spec.batch is not None else spec.batch_size(1, executor.workers)
             todo = batches(task_runs(spec), size, done, n - len(done), floor, executor.workers)
-            for rows in executor.map(spec.base_data, todo):
+            for rows in executor.map(spec.base_data, todo, limit):
                 store.append(rows)
                 progress.update(rows)
         finally:

@@ -30,7 +30,8 @@ PASSIVE_TUNED = "passive_tuned"
 """Not a controller: `passive` at `absorber_ros.tuning`'s best constant area for the run's scenario."""
 MAX_RUNS = 1_000_000
 """Campaigns above this many runs need ``--yes``."""
-SPEC_KEYS = ("name", "description", "base", "set", "axes", "zip", "strategies", "seeds", "scheduler", "batch")
+SPEC_KEYS = ("name", "description", "base", "set", "axes", "zip", "strategies", "seeds", "scheduler", "batch",
+             "timeout")
 
 
 class CampaignError(AbsorberError, ValueError):
@@ -76,7 +77,8 @@ class Run:
 
 @dataclass(frozen=True)
 class CampaignSpec:
-    """A validated campaign: everything needed to expand and run it (`scheduler`/`batch` do not change results)."""
+    """A validated campaign: everything needed to expand and run it (`scheduler`/`batch`/`timeout` do not change
+    the results of the runs that finish)."""
 
     name: str
     base: str
@@ -89,6 +91,8 @@ class CampaignSpec:
     scheduler: str | None = None
     batch: int | None = None
     """Runs per task; default: the runs of one scenario point (strategies x seeds), at most 32."""
+    timeout: float | None = None
+    """Wall seconds a run may take before it is stopped and becomes an error row (`worker.deadline`)."""
     base_data: dict[str, Any] = field(default_factory=dict, repr=False, compare=False)
     """The base scenario's mapping with `set` applied (what every run overrides)."""
 
@@ -219,6 +223,19 @@ def scenario_for(base_data: dict[str, Any], overrides: dict[str, Any]) -> Scenar
     return from_dict(Scenario, apply_overrides(base_data, overrides))
 
 
+MAX_TIMEOUT_S = 86_400.0
+
+
+def check_timeout(value: Any, key: str) -> float | None:
+    """A run's wall-time limit in seconds: None (no limit) or a number in (0, `MAX_TIMEOUT_S`]."""
+    if value is None:
+        return None
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0.0 < value <= MAX_TIMEOUT_S:
+        raise CampaignError(key, f"a run's wall-time limit in seconds must be a number in (0, {MAX_TIMEOUT_S:g}], "
+                                 f"got {value!r}")
+    return float(value)
+
+
 def check_size(n_runs: int, yes: bool) -> None:
     """Refuse a campaign of more than `MAX_RUNS` runs unless `yes`."""
     if n_runs > MAX_RUNS and not yes:
@@ -320,12 +337,13 @@ def parse_spec(data: Any, origin: str = "campaign", cli_set: dict[str, Any] | No
     batch = data.get("batch")
     if batch is not None and (isinstance(batch, bool) or not isinstance(batch, int) or not 1 <= batch <= 10_000):
         raise CampaignError("batch", f"runs per task must be an integer in [1, 10000], got {batch!r}")
+    timeout = check_timeout(data.get("timeout"), "timeout")
     name = data.get("name", Path(origin).stem)
     desc = data.get("description", "")
     if not isinstance(name, str) or not isinstance(desc, str):
         raise CampaignError("name", "`name` and `description` are strings")
     spec = CampaignSpec(name, base, sets, axes, tuple(groups), tuple(strategies), seeds, desc, scheduler, batch,
-                        base_data)
+                        timeout, base_data)
     check_size(spec.n_runs, yes)
     for i, seed in enumerate(raw_seeds if isinstance(raw_seeds, list) else ()):
         try:

@@ -223,6 +223,12 @@ def journal_table(out: str | Path, warn: bool = True) -> Any:
     seen: set[str] = set()
     chunk: list[dict[str, Any]] = []
     order: dict[str, None] = {}
+    def arrow(rows: list[dict[str, Any]]) -> Any:
+        """`rows` as a table of every key any of them has (`from_pylist` alone keeps the first row's keys
+        only: an error row first would drop every summary column of the chunk)."""
+        keys = list(dict.fromkeys(k for r in rows for k in r))
+        return pa.Table.from_pydict({k: [r.get(k) for r in rows] for k in keys})
+
     for row in iter_journal(out, warn):
         if row["hash"] in seen:
             continue
@@ -231,10 +237,10 @@ def journal_table(out: str | Path, warn: bool = True) -> Any:
             order.setdefault(k, None)
         chunk.append(row)
         if len(chunk) >= CHUNK_ROWS:
-            tables.append(pa.Table.from_pylist(chunk))
+            tables.append(arrow(chunk))
             chunk = []
     if chunk or not tables:
-        tables.append(pa.Table.from_pylist(chunk))
+        tables.append(arrow(chunk))
     cols = [k for k in order if k not in TRAILING] + [k for k in TRAILING if k in order]
     full = []
     for t in tables:

@@ -1,15 +1,18 @@
 """What a worker does with a batch of runs: build each scenario, run `simulate`, flatten to a row.
 
 Runs in any process (the local pool, a Dask worker, or the caller's); needs no ROS. A run that
-raises becomes a row with its `error` text and no results.
+raises, or outlasts the campaign's `timeout`, becomes a row with its `error` text and no results.
 """
 
 from __future__ import annotations
 
+import ctypes
 import json
+import threading
 import time
 from collections import OrderedDict
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import replace
 from typing import Any
 
@@ -63,9 +66,50 @@ def run_scenario(base_data: dict[str, Any], overrides: dict[str, Any], base_key:
     return s
 
 
-def run_one(base_data: dict[str, Any], run: TaskRun, base_key: str | None = None) -> dict[str, Any]:
+class RunTimeout(BaseException):
+    """A run outlasted the campaign's `timeout`. A BaseException, so that the controllers' own fault handling
+    (every Exception becomes the safe valve opening, and the run goes on) does not take it."""
+
+
+def _raise_in(thread_id: int, exc: type[BaseException] | None) -> None:
+    """Raise `exc` in the thread `thread_id` at its next Python instruction (None: drop one not raised yet)."""
+    ctypes.pythonapi.PyThreadState_SetAsyncExc(ctypes.c_ulong(thread_id), ctypes.py_object(exc) if exc else None)
+
+
+@contextmanager
+def deadline(seconds: float | None) -> Iterator[None]:
+    """Raise `RunTimeout` in this thread if the block runs longer than `seconds` of wall time (None: no limit).
+    A timer thread raises it between two Python instructions, so compiled code finishes its call first; it
+    works in any thread (a Dask worker runs its tasks outside the main thread, where signals cannot go)."""
+    if seconds is None:
+        yield
+        return
+    me = threading.get_ident()
+    lock = threading.Lock()
+    armed = [True]
+
+    def fire() -> None:
+        with lock:
+            if armed[0]:
+                _raise_in(me, RunTimeout)
+
+    timer = threading.Timer(seconds, fire)
+    timer.daemon = True
+    timer.start()
+    try:
+        yield
+    finally:
+        with lock:
+            armed[0] = False
+        timer.cancel()
+        _raise_in(me, None)
+
+
+def run_one(base_data: dict[str, Any], run: TaskRun, base_key: str | None = None,
+            timeout: float | None = None) -> dict[str, Any]:
     """One run as a row: meta columns, every summary key, `tuned_area`, `wall_s`, `cpu_s` (this process's
-    CPU time: below `wall_s` when the machine is shared), `error`."""
+    CPU time: below `wall_s` when the machine is shared), `error` (also a run stopped after `timeout`
+    wall seconds)."""
     from ..sim import simulate
     from ..tuning import tuned_area
 
@@ -73,18 +117,22 @@ def run_one(base_data: dict[str, Any], run: TaskRun, base_key: str | None = None
     row = meta_columns(index, h, overrides, strategy)
     t0, c0 = time.perf_counter(), time.process_time()
     try:
-        s = run_scenario(base_data, overrides, base_key)
-        row["seed"] = s.control.seed
-        tuned = None
-        if strategy == PASSIVE_TUNED:
-            tuned = tuned_area(s)
-            s = replace(s, passive=replace(s.passive, area=tuned))
-            res = simulate(s, "passive")
-        else:
-            res = simulate(s, strategy)
-        row.update(flatten_summary(res.metrics))
+        with deadline(timeout):
+            s = run_scenario(base_data, overrides, base_key)
+            row["seed"] = s.control.seed
+            tuned = None
+            if strategy == PASSIVE_TUNED:
+                tuned = tuned_area(s)
+                s = replace(s, passive=replace(s.passive, area=tuned))
+                res = simulate(s, "passive")
+            else:
+                res = simulate(s, strategy)
+            summary = flatten_summary(res.metrics)
+        row.update(summary)
         row["tuned_area"] = tuned
         row["error"] = None
+    except RunTimeout:
+        row["error"] = f"RunTimeout: the run took longer than the campaign's timeout of {timeout:g} s (wall)"
     except Exception as exc:  # noqa: BLE001 - a failing run is a result, the campaign goes on
         row["error"] = f"{type(exc).__name__}: {exc}"
     row["wall_s"] = time.perf_counter() - t0
@@ -92,7 +140,7 @@ def run_one(base_data: dict[str, Any], run: TaskRun, base_key: str | None = None
     return row
 
 
-def run_batch(base_data: dict[str, Any], runs: Sequence[TaskRun]) -> list[dict[str, Any]]:
-    """A task: the rows of a batch of runs, in order."""
+def run_batch(base_data: dict[str, Any], runs: Sequence[TaskRun], timeout: float | None = None) -> list[dict[str, Any]]:
+    """A task: the rows of a batch of runs, in order (`timeout`: each run's wall-time limit)."""
     key = stable_hash(base_data)
-    return [run_one(base_data, r, key) for r in runs]
+    return [run_one(base_data, r, key, timeout) for r in runs]

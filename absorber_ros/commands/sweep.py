@@ -19,6 +19,9 @@ def register(sub: Any) -> None:
                    help="local worker processes (default: all cores; 0 = in this process; at most 4 a core)")
     p.add_argument("--scheduler", metavar="ADDRESS", help="run on a Dask cluster, e.g. tcp://10.0.0.5:8786")
     p.add_argument("--resume", action="store_true", help="continue a killed sweep in DIR, skipping finished runs")
+    p.add_argument("--timeout", type=float, default=None, metavar="S",
+                   help="wall seconds a run may take (default: the spec's `timeout:`, else none); a run stopped "
+                        "after it is an error row")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="override a value of the base scenario for every run (repeatable)")
     p.add_argument("--yes", action="store_true", help="allow a campaign of more than 1 000 000 runs")
@@ -38,7 +41,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 
     spec = load_campaign(args.spec, args.overrides, args.yes)
     table = run_campaign(spec, args.out, workers=args.workers, scheduler=args.scheduler, resume=args.resume,
-                         quiet=args.quiet, yes=args.yes)
+                         quiet=args.quiet, yes=args.yes, timeout=args.timeout)
     errors = sum(1 for e in table.column("error").to_pylist() if e) if "error" in table.column_names else 0
     if not args.no_report:
         written = write_report(args.out)
