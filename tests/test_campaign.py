@@ -389,6 +389,22 @@ def test_deadline_stops_a_python_loop_and_leaves_nothing_pending() -> None:
     time.sleep(0.4)
     with deadline(None):
         time.sleep(0.01)
+    caught: list[BaseException] = []
+
+    def task() -> None:  # as in a Dask worker: outside the main thread, where no signal can reach
+        try:
+            with deadline(0.2):
+                while True:
+                    pass
+        except RunTimeout as exc:
+            caught.append(exc)
+
+    import threading
+
+    t = threading.Thread(target=task)
+    t.start()
+    t.join(10)
+    assert not t.is_alive() and len(caught) == 1
 
 
 def test_a_run_that_hangs_becomes_a_timeout_row_and_the_campaign_goes_on(
