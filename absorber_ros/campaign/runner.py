@@ -70,7 +70,7 @@ def run_campaign(spec: CampaignSpec, out: str | Path, *, workers: int | None = N
     progress: Progress | None = None
     try:
         try:
-            done = store.done_hashes() if resume else set()
+            done = store.done if resume else set()
             progress = Progress(n, len(done), quiet=quiet)
             size = spec.batch_size(executor.min_batch, executor.workers)
             floor = None if spec.batch is not None else spec.batch_size(1, executor.workers)

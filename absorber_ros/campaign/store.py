@@ -48,6 +48,8 @@ class ResultStore:
         self.spec = spec
         self._fh: TextIO | None = None
         self._lock: TextIO | None = None
+        self.done: set[str] = set()
+        """The hashes of the runs the journal holds when the store opens (read once: `--resume` skips them)."""
         meta = self.dir / SPEC_FILE
         if self.dir.exists() and not self.dir.is_dir():
             raise CampaignError("--out", f"{self.dir} is a file, not a directory; choose a directory")
@@ -104,7 +106,8 @@ class ResultStore:
             if old.get("fingerprint") != fp:
                 raise CampaignError("--out", f"{self.dir} holds a different campaign ({old.get('name', '?')!r}, "
                                              f"fingerprint {old.get('fingerprint')}); choose another directory")
-            rows = self.journal_rows()
+            self.done = {r["hash"] for r in iter_journal(self.dir, warn=resume)}
+            rows = len(self.done)
             if not resume and rows > 0:
                 raise CampaignError("--out", f"{self.dir} already holds results of this campaign; pass --resume "
                                              "to continue it, or remove the directory to start over")
@@ -112,8 +115,6 @@ class ResultStore:
                 raise CampaignError("--out", f"{self.dir} holds {rows} results of absorber_ros {old.get('version')}, "
                                              f"this is {__version__}: resuming would mix two versions' numbers in one "
                                              "table; run it into another directory")
-        elif _foreign(self.dir) and not resume:
-            raise CampaignError("--out", f"{self.dir} is not empty and holds no campaign; choose another directory")
         doc = {"name": spec.name, "fingerprint": fp, "version": __version__, "runs": spec.n_runs,
                "campaign": spec.resolved(), "base_scenario": spec.base_data}
         tmp = meta.with_suffix(".tmp")
@@ -123,12 +124,6 @@ class ResultStore:
     @property
     def journal(self) -> Path:
         return self.dir / JOURNAL
-
-    def journal_rows(self) -> int:
-        return sum(1 for _ in iter_journal(self.dir, warn=False))
-
-    def done_hashes(self) -> set[str]:
-        return {r["hash"] for r in iter_journal(self.dir)}
 
     def append(self, rows: Iterable[dict[str, Any]]) -> None:
         """Append finished rows and flush them to disk."""
