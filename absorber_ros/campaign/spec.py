@@ -350,11 +350,7 @@ def parse_spec(data: Any, origin: str = "campaign", cli_set: dict[str, Any] | No
             scenario_for(base_data, {"control.seed": seed})
         except ScenarioError as exc:
             raise CampaignError(f"seeds[{i}]", str(exc)) from exc
-    for key, vals in axes.items():
-        if not any(key in g for g in groups):
-            for v in vals:
-                scenario_for(base_data, {key: v})
-    for g in groups:
+    for g in spec.dimensions:  # an axis alone, a zip group's values together
         for j in range(len(axes[g[0]])):
             scenario_for(base_data, {k: axes[k][j] for k in g})
     return spec
