@@ -57,6 +57,12 @@ BAD_SPECS = [
     ("axes: {impact.velocity: {logspace: [0, 6, 3]}}\n", "logspace needs lo > 0"),
     ("axes: {impact.velocity: {linspace: [3, 6, 0]}}\n", "`axes.impact.velocity.linspace[2]`"),
     ("axes: {impact.mass: []}\n", "`axes.impact.mass`: an axis needs at least one value"),
+    ("axes: {impact.mass: [3, 4.0, 3.0]}\n",
+     "`axes.impact.mass`: values #0 (impact.mass=3) and #2 (impact.mass=3.0) give the same scenario"),
+    ("axes: {impact.mass: {linspace: [3, 3, 2]}}\n", "`axes.impact.mass`: values #0"),
+    ("axes: {disturbance.stiffness: [0, 2000, 0.0], disturbance.damping: [0, 0, 0]}\n"
+     "zip: [[disturbance.stiffness, disturbance.damping]]\n", "`zip[0]`: values #0 (disturbance.stiffness=0, "
+     "disturbance.damping=0) and #2"),
     ("axes: {valve.area_max: [2.0e-5, 5.0e-6]}\n", "`passive.area`"),
     ("axes: {impact.mass: [3.0, 4.0], impact.velocity: [3.0]}\nzip: [[impact.mass, impact.velocity]]\n",
      "need the same number of values"),

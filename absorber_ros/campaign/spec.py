@@ -351,9 +351,29 @@ def parse_spec(data: Any, origin: str = "campaign", cli_set: dict[str, Any] | No
         except ScenarioError as exc:
             raise CampaignError(f"seeds[{i}]", str(exc)) from exc
     for g in spec.dimensions:  # an axis alone, a zip group's values together
+        seen: dict[Any, int] = {}
         for j in range(len(axes[g[0]])):
-            scenario_for(base_data, {k: axes[k][j] for k in g})
+            values = {k: axes[k][j] for k in g}
+            s = scenario_for(base_data, values)
+            first = seen.setdefault(_identity(s), j)
+            if first != j:
+                where = f"axes.{g[0]}" if len(g) == 1 else f"zip[{groups.index(g)}]"
+                raise CampaignError(where, f"values #{first} ({_values(axes, g, first)}) and #{j} "
+                                           f"({_values(axes, g, j)}) give the same scenario, so every run of "
+                                           "theirs would be made twice; remove one")
     return spec
+
+
+def _identity(s: Scenario) -> Any:
+    try:
+        hash(s)
+    except TypeError:
+        return stable_hash(s.to_dict())
+    return s
+
+
+def _values(axes: dict[str, tuple[Any, ...]], group: tuple[str, ...], j: int) -> str:
+    return ", ".join(f"{k}={axes[k][j]!r}" for k in group)
 
 
 def load_campaign(path: str | Path, overrides: dict[str, Any] | list[str] | None = None,
