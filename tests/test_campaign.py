@@ -20,7 +20,13 @@ pytest.importorskip("pyarrow")
 
 from absorber_ros import cli  # noqa: E402
 from absorber_ros.campaign import CampaignError, load_campaign, read_results, run_campaign  # noqa: E402
-from absorber_ros.campaign.report import cell_grid, sim_command, write_report  # noqa: E402
+from absorber_ros.campaign.report import (  # noqa: E402
+    cell_grid,
+    heatmap_figure,
+    sim_command,
+    strategy_summary,
+    write_report,
+)
 from absorber_ros.campaign.runner import batches, task_runs  # noqa: E402
 from absorber_ros.campaign.spec import MAX_RUNS, strategy_names  # noqa: E402
 from absorber_ros.campaign.store import read_spec_doc  # noqa: E402
@@ -264,8 +270,53 @@ def test_report_heatmap_shape_and_files(noisy_sweep: tuple[Path, object]) -> Non
     assert len(rows) == 2 and grid[1, 1] == statistics.median(r["optimality_ratio"] for r in rows)
     page = (out / "report.html").read_text()
     assert page.count("<figure>") == 6 and page.count("absorber sim --scenario noisy") == 20
+    assert "Per strategy, over all its runs" in page
     with pytest.raises(CampaignError, match="`--x`: 'impact.speed' is not an axis"):
         write_report(out, x="impact.speed")
+
+
+def test_strategy_summary_pools_every_run_of_a_strategy(noisy_sweep: tuple[Path, object]) -> None:
+    _, table = noisy_sweep
+    rows = table.to_pylist()  # type: ignore[attr-defined]
+    summary = {r["strategy"]: r for r in strategy_summary(table, ["two_stage", "passive_tuned", "aia"])}
+    for st, r in summary.items():
+        mine = [x for x in rows if x["strategy"] == st]
+        ratios = [x["optimality_ratio"] for x in mine]
+        assert r["runs"] == len(mine) == 12 and r["errors"] == 0
+        assert r["bottomed"] == sum(x["bottomed"] for x in mine)
+        assert r["optimality_ratio.median"] == statistics.median(ratios)
+        assert r["optimality_ratio.max"] == max(ratios)
+        assert r["max_displacement.max"] == pytest.approx(1e3 * max(x["max_displacement"] for x in mine))
+
+
+def test_a_campaign_without_axes_reports_its_table_and_no_maps(tmp_path: Path) -> None:
+    spec = write_spec(tmp_path, """\
+        set: {control.step: 5.0e-4}
+        strategies: [passive]
+        seeds: 2
+        """)
+    out = tmp_path / "out"
+    run_campaign(load_campaign(spec), out, workers=0)
+    written = write_report(out)
+    page = written["html"].read_text()
+    assert written["figures"] == {} and "<figure>" not in page
+    assert "no axes, so there is nothing to map" in page and "<td>passive</td><td>2</td><td>0</td>" in page
+
+
+def test_a_map_of_one_value_has_a_readable_colour_bar() -> None:
+    import pyarrow as pa
+
+    table = pa.Table.from_pylist([{"strategy": "s", "impact.mass": m, "optimality_ratio": 1.25, "feasible": True,
+                                   "bottomed": m > 4.0} for m in (3.0, 5.0)])
+    fig = heatmap_figure(table, "optimality_ratio", "ratio", 1.0, "impact.mass", None, [3.0, 5.0], [], ["s"],
+                         "median", "{:.3f}")
+    bar = fig.axes[-1]
+    assert [t.get_text() for t in bar.get_yticklabels()] == ["1.250"]
+    texts = sorted(t.get_text() for t in fig.axes[0].texts)
+    import matplotlib.pyplot as plt
+
+    plt.close(fig)
+    assert texts == ["1.250", "1.250", "×"]
 
 
 def test_error_rows_are_counted_and_the_campaign_goes_on(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

@@ -24,13 +24,15 @@ from .store import read_results, read_spec_doc
 os.environ.setdefault("MPLBACKEND", "Agg")
 
 MAPS = (
-    ("optimality_ratio", "optimality ratio (peak / feasible optimum)", 1.0),
-    ("max_displacement", "max displacement (mm)", 1e3),
-    ("valve_total_variation", "valve total variation (mm²)", 1e6),
+    ("optimality_ratio", "optimality ratio (peak / feasible optimum)", 1.0, "{:.3f}"),
+    ("max_displacement", "max displacement (mm)", 1e3, "{:.1f}"),
+    ("valve_total_variation", "valve total variation (mm²)", 1e6, "{:.3g}"),
 )
-"""The mapped summary keys, their label and the display scale."""
+"""The mapped summary keys, their label, the display scale and the format of a cell's value."""
 STATS = {"median": lambda a: float(np.median(a)), "p95": lambda a: float(np.percentile(a, 95))}
 N_WORST = 20
+ANNOTATE_CELLS = 64
+"""Maps of at most this many cells carry each cell's value as text."""
 
 
 def _column(table: Any, name: str) -> list[Any]:
@@ -72,7 +74,7 @@ def _label(v: Any) -> str:
 
 
 def heatmap_figure(table: Any, metric: str, label: str, scale: float, x: str, y: str | None, xs: list[Any],
-                   ys: list[Any], strategies: list[str], stat: str) -> Any:
+                   ys: list[Any], strategies: list[str], stat: str, fmt: str = "{:.3g}") -> Any:
     """One figure: a heatmap per strategy on a shared colour scale."""
     import matplotlib
 
@@ -82,18 +84,32 @@ def heatmap_figure(table: Any, metric: str, label: str, scale: float, x: str, y:
     n = len(strategies)
     ncols = min(n, 4)
     nrows = math.ceil(n / ncols)
-    fig, axes = plt.subplots(nrows, ncols, figsize=(3.3 * ncols + 1.2, 2.7 * nrows + 0.9), squeeze=False)
+    fig, axes = plt.subplots(nrows, ncols, figsize=(max(3.3 * ncols + 1.2, 6.0), 2.7 * nrows + 1.1),
+                             squeeze=False)
     grids = [cell_grid(table, metric, x, y, xs, ys, s, stat) for s in strategies]
     finite = np.concatenate([g[0][np.isfinite(g[0])] for g in grids] + [np.zeros(0)]) * scale
     vmin, vmax = (float(finite.min()), float(finite.max())) if finite.size else (0.0, 1.0)
-    if metric == "optimality_ratio" and finite.size:
-        vmin, vmax = max(1.0, vmin) if vmin >= 1.0 else vmin, min(vmax, float(np.percentile(finite, 90)))
-        vmax = max(vmax, vmin + 1e-6)
+    single = vmax - vmin <= 1e-9 * max(abs(vmin), abs(vmax))
+    if single:  # one value everywhere: a span around it, not an offset colour bar of rounding noise
+        pad = 1e-3 * max(abs(vmin), 1e-12)
+        vmin, vmax = vmin - pad, vmax + pad
+    elif metric == "optimality_ratio":  # a few far-off runs (a poor baseline) do not wash out the rest
+        vmax = max(min(vmax, float(np.percentile(finite, 90))), vmin + 1e-3 * (vmax - vmin))
+    above = finite.size > 0 and float(finite.max()) > vmax
+    below = finite.size > 0 and float(finite.min()) < vmin
+    clipped = above or below
+    annotate = len(xs) * max(len(ys), 1) <= ANNOTATE_CELLS
     im = None
     for k, (s, (grid, infeas, bot)) in enumerate(zip(strategies, grids, strict=True)):
         ax = axes[k // ncols][k % ncols]
         im = ax.imshow(grid * scale, origin="lower", aspect="auto", cmap="viridis", vmin=vmin, vmax=vmax,
                        interpolation="nearest")
+        if annotate:
+            for (i, j), val in np.ndenumerate(grid * scale):
+                if math.isfinite(val):
+                    light = (min(max(val, vmin), vmax) - vmin) / (vmax - vmin) > 0.6
+                    ax.text(j, i - (0.22 if bot[i, j] else 0.0), fmt.format(val), ha="center", va="center",
+                            fontsize=6, color="black" if light else "white")
         for i, j in zip(*np.nonzero(infeas), strict=True):
             ax.add_patch(matplotlib.patches.Rectangle((j - 0.5, i - 0.5), 1, 1, fill=False, hatch="///",
                                                       edgecolor="white", linewidth=0))
@@ -113,12 +129,20 @@ def heatmap_figure(table: Any, metric: str, label: str, scale: float, x: str, y:
             ax.set_ylabel(y, fontsize=8)
     for k in range(n, nrows * ncols):
         axes[k // ncols][k % ncols].set_visible(False)
-    fig.subplots_adjust(left=0.07, right=0.88, bottom=0.12 if nrows == 1 else 0.08, top=0.86 if nrows == 1 else 0.9,
+    fig.subplots_adjust(left=0.1, right=0.88, bottom=0.14 if nrows == 1 else 0.08, top=0.8 if nrows == 1 else 0.88,
                         wspace=0.3, hspace=0.45)
     if im is not None:
         cax = fig.add_axes((0.9, 0.15, 0.015, 0.7))
-        fig.colorbar(im, cax=cax)
-    fig.suptitle(f"{label}, {stat} per cell   (hatched: infeasible optimum, ×: bottomed)", fontsize=10)
+        extend = "both" if above and below else "max" if above else "min" if below else "neither"
+        bar = fig.colorbar(im, cax=cax, extend=extend)
+        if single:
+            bar.set_ticks([0.5 * (vmin + vmax)], labels=[fmt.format(0.5 * (vmin + vmax))])
+        else:
+            bar.formatter = matplotlib.ticker.ScalarFormatter(useOffset=False)
+            bar.update_ticks()
+    note = "hatched: infeasible optimum, ×: bottomed" + (
+        f"; colours clipped to [{vmin:.3g}, {vmax:.3g}]" if clipped else "")
+    fig.suptitle(f"{label}, {stat} per cell\n({note})", fontsize=9)
     return fig
 
 
@@ -152,6 +176,25 @@ def sim_command(doc: dict[str, Any], row: dict[str, Any]) -> str:
     return shlex.join(parts)
 
 
+def strategy_summary(table: Any, strategies: list[str]) -> list[dict[str, Any]]:
+    """Per strategy over every run of the campaign: runs, errors, bottomed and infeasible counts, and the
+    median, p95 and largest of each mapped key (in the maps' display units); None where no run has a value."""
+    cols = {c: _column(table, c) for c in ("strategy", "error", "bottomed", "feasible", *(m for m, *_ in MAPS))}
+    out = []
+    for st in strategies:
+        idx = [i for i, v in enumerate(cols["strategy"]) if v == st]
+        row: dict[str, Any] = {"strategy": st, "runs": len(idx), "errors": sum(bool(cols["error"][i]) for i in idx),
+                               "bottomed": sum(cols["bottomed"][i] is True for i in idx),
+                               "infeasible": sum(cols["feasible"][i] is False for i in idx)}
+        for metric, _, scale, _ in MAPS:
+            vals = np.array([v for i in idx if isinstance(v := cols[metric][i], (int, float))
+                             and not isinstance(v, bool) and math.isfinite(v)], dtype=float) * scale
+            for stat, f in (*STATS.items(), ("max", lambda a: float(np.max(a)))):
+                row[f"{metric}.{stat}"] = f(vals) if vals.size else None
+        out.append(row)
+    return out
+
+
 def worst_runs(table: Any, doc: dict[str, Any], n: int = N_WORST) -> list[dict[str, Any]]:
     """The `n` rows with the highest optimality ratio, each with its `command`."""
     ratio = _column(table, "optimality_ratio")
@@ -183,24 +226,42 @@ def write_report(out: str | Path, x: str | None = None, y: str | None = None) ->
 
         per_cell = table.num_rows / max(1, len(axes[x]) * (len(axes[y]) if y else 1) * len(strategies))
         stats = ["median", "p95"] if per_cell > 1.0 else ["median"]
-        for metric, label, scale in MAPS:
+        for metric, label, scale, fmt in MAPS:
             for stat in stats:
                 fig = heatmap_figure(table, metric, label, scale, x, y, axes[x], axes[y] if y else [], strategies,
-                                     stat)
+                                     stat, fmt)
                 p = d / f"map_{metric}_{stat}.png"
                 fig.savefig(p, dpi=90)
                 plt.close(fig)
                 figures[f"{metric} ({stat})"] = p
     worst = worst_runs(table, doc)
     errors = [(r, e) for r, e in zip(_column(table, "run"), _column(table, "error"), strict=True) if e]
-    page = _html(doc, table, x, y, figures, worst, errors)
+    page = _html(doc, table, x, y, figures, worst, errors, strategy_summary(table, strategies))
     path = d / "report.html"
     path.write_text(page, encoding="utf-8")
     return {"html": path, "figures": figures, "x": x, "y": y}
 
 
+def _summary_html(rows: list[dict[str, Any]]) -> str:
+    esc = html.escape
+    stats = (*STATS, "max")
+    head = "<tr><th rowspan=2>strategy</th><th rowspan=2>runs</th><th rowspan=2>errors</th><th rowspan=2>bottomed</th>" \
+           "<th rowspan=2>infeasible</th>" + "".join(f"<th colspan={len(stats)}>{esc(label)}</th>"
+                                                       for _, label, _, _ in MAPS) + "</tr><tr>" \
+           + "".join(f"<th>{s}</th>" for _ in MAPS for s in stats) + "</tr>"
+
+    def cell(v: Any) -> str:
+        return "<td>–</td>" if v is None else f"<td>{v:.4g}</td>"
+
+    body = "".join(
+        f"<tr><td>{esc(r['strategy'])}</td><td>{r['runs']}</td><td>{r['errors']}</td><td>{r['bottomed']}</td>"
+        f"<td>{r['infeasible']}</td>" + "".join(cell(r[f"{m}.{s}"]) for m, _, _, _ in MAPS for s in stats) + "</tr>"
+        for r in rows)
+    return f"<table>{head}{body}</table>"
+
+
 def _html(doc: dict[str, Any], table: Any, x: str | None, y: str | None, figures: dict[str, Path],
-          worst: list[dict[str, Any]], errors: list[tuple[Any, str]]) -> str:
+          worst: list[dict[str, Any]], errors: list[tuple[Any, str]], summary: list[dict[str, Any]]) -> str:
     spec = doc["campaign"]
     esc = html.escape
     axes = "".join(f"<tr><td><code>{esc(k)}</code></td><td>{len(v)}</td><td>{esc(', '.join(_label(a) for a in v[:8]))}"
@@ -220,6 +281,11 @@ def _html(doc: dict[str, Any], table: Any, x: str | None, y: str | None, figures
         items = "".join(f"<li>run {esc(str(r))}: {esc(e)}</li>" for r, e in errors[:20])
         err = f"<h2>Errors ({len(errors)} runs)</h2><ul>{items}</ul>"
     pooled = ", ".join(k for k in axis_cols if k not in (x, y)) or "none"
+    if x is None:
+        maps = "<h2>Maps</h2><p>This campaign has no axes, so there is nothing to map: the table above is its result.</p>"
+    else:
+        maps = (f"<h2>Maps: x = <code>{esc(x)}</code>, y = <code>{esc(str(y))}</code></h2>\n"
+                f"<p>Each cell pools the runs at its (x, y): other axes ({esc(pooled)}) and seeds.</p>\n{imgs}")
     return f"""<!doctype html><html><head><meta charset="utf-8"><title>absorber sweep — {esc(doc.get('name', ''))}</title>
 <style>body{{font-family:sans-serif;max-width:1400px;margin:1em auto;color:#222}}
 table{{border-collapse:collapse;margin:.5em 0}}td,th{{border:1px solid #ccc;padding:2px 6px;font-size:12px}}
@@ -229,9 +295,9 @@ figure{{margin:4px}}img{{max-width:1350px}}code{{font-size:11px}}</style></head>
 <p>{table.num_rows} of {doc.get('runs')} runs, {len(errors)} errors; base <code>{esc(spec['base'])}</code>;
 strategies {esc(', '.join(spec['strategies']))}; seeds {esc(str(spec.get('seeds')))}; absorber_ros {esc(str(doc.get('version')))}.</p>
 <table><tr><th>axis</th><th>values</th><th></th></tr>{axes}</table>
-<h2>Maps: x = <code>{esc(str(x))}</code>, y = <code>{esc(str(y))}</code></h2>
-<p>Each cell pools the runs at its (x, y): other axes ({esc(pooled)}) and seeds.</p>
-{imgs}
+<h2>Per strategy, over all its runs</h2>
+{_summary_html(summary)}
+{maps}
 <h2>The {len(worst)} worst runs (highest optimality ratio)</h2>
 <table><tr>{head}</tr>{body}</table>
 {err}
