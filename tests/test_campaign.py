@@ -22,6 +22,7 @@ from absorber_ros import cli  # noqa: E402
 from absorber_ros.campaign import CampaignError, load_campaign, read_results, run_campaign  # noqa: E402
 from absorber_ros.campaign.report import (  # noqa: E402
     cell_grid,
+    distinct_values,
     heatmap_figure,
     sim_command,
     strategy_summary,
@@ -273,6 +274,29 @@ def test_report_heatmap_shape_and_files(noisy_sweep: tuple[Path, object]) -> Non
     assert "Per strategy, over all its runs" in page
     with pytest.raises(CampaignError, match="`--x`: 'impact.speed' is not an axis"):
         write_report(out, x="impact.speed")
+
+
+def test_report_axes_must_differ_and_old_maps_do_not_stay(noisy_sweep: tuple[Path, object]) -> None:
+    out, _ = noisy_sweep
+    with pytest.raises(CampaignError, match="`--y`: 'impact.mass' is the axis on x as well"):
+        write_report(out, x="impact.mass", y="impact.mass")
+    stale = out / "map_optimality_ratio_p99.png"
+    stale.write_bytes(b"not a map of this report")
+    write_report(out)
+    assert not stale.exists() and len(list(out.glob("map_*.png"))) == 6
+
+
+def test_a_zipped_axis_maps_each_of_its_values_once() -> None:
+    import pyarrow as pa
+
+    k, c = [0.0, 2000.0, 0.0], [0.0, 0.0, 40.0]  # robustness.yaml's zip group
+    table = pa.Table.from_pylist([{"strategy": "s", "disturbance.stiffness": kk, "disturbance.damping": cc,
+                                   "optimality_ratio": 1.0 + kk / 1e4 + cc / 100, "feasible": True, "bottomed": False}
+                                  for kk, cc in zip(k, c, strict=True)])
+    xs, ys = distinct_values(c), distinct_values(k)
+    assert xs == [0.0, 40.0] and ys == [0.0, 2000.0]
+    grid, _, _ = cell_grid(table, "optimality_ratio", "disturbance.damping", "disturbance.stiffness", xs, ys, "s")
+    assert grid[0, 0] == 1.0 and grid[1, 0] == 1.2 and grid[0, 1] == 1.4 and math.isnan(grid[1, 1])
 
 
 def test_strategy_summary_pools_every_run_of_a_strategy(noisy_sweep: tuple[Path, object]) -> None:

@@ -9,10 +9,12 @@ from __future__ import annotations
 
 import base64
 import html
+import itertools
 import json
 import math
 import os
 import shlex
+from collections import Counter
 from pathlib import Path
 from typing import Any
 
@@ -65,12 +67,20 @@ def cell_grid(table: Any, metric: str, x: str, y: str | None, xs: list[Any], ys:
     return grid, infeasible, bottomed
 
 
+def distinct_values(values: list[Any]) -> list[Any]:
+    """An axis's values once each, in order: a zip group's member may repeat a value (k 0, 2000, 0 zipped
+    with c 0, 0, 40), and a map has one row or column per value."""
+    return list({_key(v): v for v in values}.values())
+
+
 def _key(v: Any) -> Any:
     return json.dumps(v, sort_keys=True) if isinstance(v, (list, dict)) else v
 
 
 def _label(v: Any) -> str:
-    return f"{v:.3g}" if isinstance(v, float) else str(v)
+    if isinstance(v, float):
+        return str(int(v)) if v.is_integer() and abs(v) < 1e6 else f"{v:.3g}"
+    return str(v)
 
 
 def heatmap_figure(table: Any, metric: str, label: str, scale: float, x: str, y: str | None, xs: list[Any],
@@ -217,19 +227,24 @@ def write_report(out: str | Path, x: str | None = None, y: str | None = None) ->
     for opt, v in (("--x", x), ("--y", y)):
         if v is not None and v not in axes:
             raise CampaignError(opt, f"{v!r} is not an axis of this campaign; axes: {', '.join(names) or '(none)'}")
+    if x is not None and x == y:
+        raise CampaignError("--y", f"{y!r} is the axis on x as well; pick another")
     x = x or (names[0] if names else None)
     y = y or next((k for k in names if k != x), None)
     strategies = [s for s in spec["strategies"] if s in set(_column(table, "strategy"))]
     figures: dict[str, Path] = {}
+    for old in d.glob("map_*.png"):  # a map of an earlier report (other axes, or a p95 no longer drawn) would mislead
+        old.unlink()
     if x is not None and table.num_rows and strategies:
         import matplotlib.pyplot as plt
 
-        per_cell = table.num_rows / max(1, len(axes[x]) * (len(axes[y]) if y else 1) * len(strategies))
-        stats = ["median", "p95"] if per_cell > 1.0 else ["median"]
+        xs, ys = distinct_values(axes[x]), distinct_values(axes[y]) if y else []
+        cells = Counter(zip(_column(table, "strategy"), map(_key, _column(table, x)),
+                            map(_key, _column(table, y)) if y else itertools.repeat(None), strict=False))
+        stats = ["median", "p95"] if max(cells.values()) > 1 else ["median"]
         for metric, label, scale, fmt in MAPS:
             for stat in stats:
-                fig = heatmap_figure(table, metric, label, scale, x, y, axes[x], axes[y] if y else [], strategies,
-                                     stat, fmt)
+                fig = heatmap_figure(table, metric, label, scale, x, y, xs, ys, strategies, stat, fmt)
                 p = d / f"map_{metric}_{stat}.png"
                 fig.savefig(p, dpi=90)
                 plt.close(fig)
