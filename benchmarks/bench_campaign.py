@@ -251,45 +251,58 @@ def kernel_floor(every: int) -> dict:
 
 
 def efficiency(nm: int, nv: int, repeat: int = 3) -> dict:
-    """1 worker, 2 workers, Dask LocalCluster (2 x 1 thread) on the same runs, alternated `repeat`
-    times; each figure is the least disturbed (smallest) wall time, pool/cluster start included
-    for the local pool (it is part of a sweep), excluded for Dask (a cluster is started once). The
-    cluster runs with `WORKER_CONFIG` ("dask") and, for comparison, with Dask's defaults ("dask_defaults")."""
+    """1 worker against 2, and a Dask LocalCluster (2 x 1 thread) against the local pool, on the same runs.
+
+    1 vs 2: alternated `repeat` times, each figure the least disturbed (smallest) wall, the pool's start
+    included (it is part of a sweep). Dask vs the pool: one cluster with `WORKER_CONFIG` is started and
+    warmed by one untimed sweep (a cluster is long-lived: its start and first tasks are not a sweep's cost),
+    then 2 x `repeat` pairs, a pool sweep next to a Dask sweep, which one runs first alternating so that the
+    machine's drift (its speed moves by up to 2x within minutes) cancels; the figure is the median of the
+    pairs' ratios. The same for a cluster with Dask's defaults ("dask_defaults"), `repeat` pairs."""
     import dask
     from distributed import Client, LocalCluster
 
     from absorber_ros.campaign.executors import WORKER_CONFIG
 
     spec = spec_from(SUBSET.format(nm=nm, nv=nv), "efficiency")
-    walls: dict[str, list[float]] = {"1": [], "2": [], "dask": [], "dask_defaults": []}
+    walls: dict[str, list[float]] = {"1": [], "2": [], "pool": [], "dask": [], "pool_d": [], "dask_defaults": []}
     cpu: dict[str, list[float]] = {k: [] for k in walls}
     steal: dict[str, list[float]] = {k: [] for k in walls}
     with tempfile.TemporaryDirectory() as d:
-        for rep in range(repeat):
-            for w in ("1", "2", "dask", "dask_defaults"):
-                t_cpu = cpu_ticks()
-                if w.startswith("dask"):
-                    with dask.config.set(WORKER_CONFIG if w == "dask" else {}), \
-                            LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                                         dashboard_address=None) as cl, Client(cl) as client:
-                        client.run(_warm)
-                        t0 = time.perf_counter()
-                        tab = run_campaign(spec, Path(d) / f"{w}-{rep}", client=client)
-                        walls[w].append(time.perf_counter() - t0)
-                else:
-                    t0 = time.perf_counter()
-                    tab = run_campaign(spec, Path(d) / f"{w}-{rep}", workers=int(w))
-                    walls[w].append(time.perf_counter() - t0)
-                cpu[w].append(1e3 * sum(tab.column("cpu_s").to_pylist()) / tab.num_rows)
-                steal[w].append(steal_share(t_cpu))
+        n = [0]
+
+        def sweep(w: str, **where: object) -> None:
+            t_cpu = cpu_ticks()
+            t0 = time.perf_counter()
+            n[0] += 1
+            tab = run_campaign(spec, Path(d) / f"{w}-{n[0]}", **where)
+            print(f"efficiency: {w} {time.perf_counter() - t0:.1f} s", file=sys.stderr, flush=True)
+            walls[w].append(time.perf_counter() - t0)
+            cpu[w].append(1e3 * sum(tab.column("cpu_s").to_pylist()) / tab.num_rows)
+            steal[w].append(steal_share(t_cpu))
+
+        for _ in range(repeat):
+            sweep("1", workers=1)
+            sweep("2", workers=2)
+        for name, pool, config, pairs in (("dask", "pool", WORKER_CONFIG, 2 * repeat),
+                                          ("dask_defaults", "pool_d", {}, repeat)):
+            with dask.config.set(config), LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                                       dashboard_address=None) as cl, Client(cl) as client:
+                client.run(_warm)
+                run_campaign(spec, Path(d) / f"{name}-warm", client=client)
+                for rep in range(pairs):
+                    order = ((pool, {"workers": 2}), (name, {"client": client}))
+                    for w, where in order if rep % 2 == 0 else order[::-1]:
+                        sweep(w, **where)
     res: dict = {"runs": spec.n_runs, "walls_s": walls, "cpu_ms_per_run": cpu, "steal_share": steal, "load": load()}
-    res["paired_dask_overhead"] = statistics.median(a / b - 1.0 for a, b in zip(walls["dask"], walls["2"], strict=True))
-    res["cpu_dask_overhead"] = statistics.median(cpu["dask"]) / statistics.median(cpu["2"]) - 1.0
-    res["wall_1_s"], res["wall_2_s"], res["wall_dask_s"], res["wall_dask_defaults_s"] = (
-        min(walls[k]) for k in ("1", "2", "dask", "dask_defaults"))
+    for name, pool in (("dask", "pool"), ("dask_defaults", "pool_d")):
+        ratios = [a / b - 1.0 for a, b in zip(walls[name], walls[pool], strict=True)]
+        res[f"{name}_pair_overheads"] = ratios
+        res[f"{name}_overhead"] = statistics.median(ratios)
+        res[f"{name}_best_overhead"] = min(walls[name]) / min(walls[pool]) - 1.0
+    res["cpu_dask_overhead"] = statistics.median(cpu["dask"]) / statistics.median(cpu["pool"]) - 1.0
+    res["wall_1_s"], res["wall_2_s"] = min(walls["1"]), min(walls["2"])
     res["speedup_2_vs_1"] = res["wall_1_s"] / res["wall_2_s"]
-    res["dask_overhead"] = res["wall_dask_s"] / res["wall_2_s"] - 1.0
-    res["dask_defaults_overhead"] = res["wall_dask_defaults_s"] / res["wall_2_s"] - 1.0
     return res
 
 
@@ -373,14 +386,22 @@ def markdown(data: dict, q: bool = False) -> str:
                    f"{fl['reference_creep_ms']:.1f} / {data.get('reference_creep_end_ms', math.nan):.1f} ms | |\n")
     elif fl:
         fl_rows = f"| plant kernel alone | failed: {fl['error']} | |\n"
-    pair_rows = "" if "cpu_ms_per_run" not in ef else (
-        f"| — median of the {len(ef['walls_s']['2'])} alternated pairs (each Dask run against the pool run before it) "
-        f"| **{100 * ef['paired_dask_overhead']:+.1f} %** | |\n"
-        f"| — CPU time per run in the workers, median over the repeats (the machine's other load and steal do not "
-        f"count) | Dask {statistics.median(ef['cpu_ms_per_run']['dask']):.1f} ms vs pool "
-        f"{statistics.median(ef['cpu_ms_per_run']['2']):.1f} ms = {100 * ef['cpu_dask_overhead']:+.1f} % (all: "
-        f"{json.dumps({k: [round(x, 1) for x in v] for k, v in ef['cpu_ms_per_run'].items()})}) | |\n"
-        f"| — the machine's CPU time stolen by the hypervisor during each of those runs (`/proc/stat`) | "
+    med = statistics.median
+    pairs = ef["dask_pair_overheads"]
+    dask_rows = (
+        f"| Dask LocalCluster (2 processes × 1 thread, `WORKER_CONFIG`, warm) vs the local pool, same runs: median of "
+        f"{len(pairs)} alternated pairs | {med(ef['walls_s']['dask']):.1f} s vs {med(ef['walls_s']['pool']):.1f} s "
+        f"(medians); pairs {', '.join(f'{100 * r:+.1f}' for r in pairs)} % → **{100 * ef['dask_overhead']:+.1f} %** "
+        f"| ≤ 10 % |\n"
+        f"| — best of each ({len(pairs)} runs) | {min(ef['walls_s']['dask']):.1f} s vs {min(ef['walls_s']['pool']):.1f} s "
+        f"= {100 * ef['dask_best_overhead']:+.1f} % | |\n"
+        f"| — CPU time per run in the workers, median (the machine's other load and steal do not count) | Dask "
+        f"{med(ef['cpu_ms_per_run']['dask']):.1f} ms vs pool {med(ef['cpu_ms_per_run']['pool']):.1f} ms = "
+        f"{100 * ef['cpu_dask_overhead']:+.1f} % | |\n"
+        f"| — a cluster with Dask's default settings, median of {len(ef['dask_defaults_pair_overheads'])} pairs | "
+        f"{100 * ef['dask_defaults_overhead']:+.1f} % (pairs "
+        f"{', '.join(f'{100 * r:+.1f}' for r in ef['dask_defaults_pair_overheads'])} %) | |\n"
+        f"| — the machine's CPU time stolen by the hypervisor during each run (`/proc/stat`) | "
         f"{json.dumps({k: [round(100 * x) for x in v] for k, v in ef['steal_share'].items()})} % | |\n")
     ic = data.get("idle_cluster")
     idle_row = ("| — an idle LocalCluster's own CPU, % of a core (parent: scheduler, nannies, client; each worker) | "
@@ -400,10 +421,8 @@ the same configuration differ by a few per cent (all the walls are in the rows).
 | --- | --- | --- |
 | runs/s in one process, assumed_kinematics (default scenario grid) | {pc['assumed_kinematics']['runs_per_s']:.1f} runs/s ({pc['assumed_kinematics']['ms_per_run']:.1f} ms/run) | |
 | runs/s in one process, two_stage | {pc['two_stage']['runs_per_s']:.1f} runs/s ({pc['two_stage']['ms_per_run']:.1f} ms/run) | |
-{rb_rows}{fl_rows}| 2 workers vs 1, {ef['runs']} runs (4 strategies), best of {len(ef['walls_s']['1'])} alternated | {ef['wall_1_s']:.1f} s vs {ef['wall_2_s']:.1f} s = **{ef['speedup_2_vs_1']:.2f}×** (all: {json.dumps({k: [round(x, 1) for x in v] for k, v in ef['walls_s'].items()})}; load {ef['load']}) | ≥ 1.7× |
-| Dask LocalCluster (2 processes × 1 thread, `WORKER_CONFIG`) vs the local pool, same runs | {ef['wall_dask_s']:.1f} s vs {ef['wall_2_s']:.1f} s = **{100 * ef['dask_overhead']:+.1f} %** | ≤ 10 % |
-{pair_rows}| — the same cluster with Dask's default settings | {ef['wall_dask_defaults_s']:.1f} s = {100 * ef['dask_defaults_overhead']:+.1f} % | |
-{idle_row}{mem_row}
+{rb_rows}{fl_rows}| 2 workers vs 1, {ef['runs']} runs (4 strategies), best of {len(ef['walls_s']['1'])} alternated | {ef['wall_1_s']:.1f} s vs {ef['wall_2_s']:.1f} s = **{ef['speedup_2_vs_1']:.2f}×** (all walls: {json.dumps({k: [round(x, 1) for x in v] for k, v in ef['walls_s'].items()})}; load {ef['load']}) | ≥ 1.7× |
+{dask_rows}{idle_row}{mem_row}
 
 ## Where one run's time goes (cProfile, 8 assumed_kinematics runs, shares of `simulate`)
 

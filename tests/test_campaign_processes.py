@@ -130,11 +130,50 @@ def test_dask_local_cluster_gives_the_local_pool_table(spec_path: Path, referenc
             distributed.Client(cl) as client:
         table = run_campaign(load_campaign(spec_path), tmp_path / "out", client=client)
         pids = client.run(os.getpid)
-        # the same campaign again on the same client, at once: its base scenario is scattered under a key of
-        # its own (the first sweep's equal content is being released: "lost dependencies" before)
+        # the same campaign again on the same client, at once (test_many_sweeps_on_one_client_... does it 24 times)
         again = run_campaign(load_campaign(spec_path), tmp_path / "again", client=client)
     assert len(set(pids.values())) == 2 and os.getpid() not in pids.values()
     assert comparable(table) == reference == comparable(again)
+
+
+REPEATED = """\
+import sys, tempfile
+from pathlib import Path
+import distributed
+from absorber_ros.campaign import parse_spec, run_campaign
+
+if __name__ == "__main__":
+    spec = parse_spec({"set": {"control.step": 1.0e-3}, "axes": {"passive.area": [6.0e-6, 9.0e-6]},
+                       "strategies": ["passive"], "seeds": 2})
+    tables = []
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cl, \\
+            distributed.Client(cl) as client, tempfile.TemporaryDirectory() as d:
+        for i in range(int(sys.argv[1])):
+            if i % 3 == 2:
+                run_campaign(spec, Path(d) / f"pool{i}", workers=2)
+            t = run_campaign(spec, Path(d) / f"dask{i}", client=client)
+            tables.append([(r["run"], r["peak_deceleration"]) for r in t.to_pylist()])
+            print("sweep", i, flush=True)
+    assert all(t == tables[0] for t in tables) and len(tables[0]) == 4
+    print("same tables")
+"""
+
+
+def test_many_sweeps_on_one_client_finish_with_the_same_table(tmp_path: Path) -> None:
+    """A long-lived client sweeps again and again (the Python API's way), with local-pool sweeps in between: a
+    base scenario scattered to every worker made one hang in the workers' gather loop (18th sweep) or fail
+    with "lost dependencies" (2nd, after a pool sweep)."""
+    script = tmp_path / "repeated.py"
+    script.write_text(REPEATED)
+    n = 24
+    try:
+        out = subprocess.run([sys.executable, str(script), str(n)], env=env(), cwd=ROOT, capture_output=True,
+                             text=True, timeout=150)
+    except subprocess.TimeoutExpired as exc:
+        done = exc.stdout.decode() if isinstance(exc.stdout, bytes) else (exc.stdout or "")
+        pytest.fail(f"hung after {done.count('sweep')} of {n} sweeps on one client")
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.stdout.count("sweep") == n and "same tables" in out.stdout
 
 
 def free_port() -> int:

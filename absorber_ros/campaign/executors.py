@@ -112,8 +112,10 @@ class LocalPool:
 class DaskExecutor:
     """Batches as tasks on a Dask distributed cluster (``--scheduler tcp://HOST:PORT``), or on `client`.
 
-    Workers need only ``pip install absorber_ros`` (no ROS). The base scenario is sent to every
-    worker once; each task carries its batch's run keys and returns the batch's rows.
+    Workers need only ``pip install absorber_ros`` (no ROS). Each task carries the base scenario's mapping
+    (about 1 KB) and its batch's run keys, and returns the batch's rows: nothing is shared between tasks. (A
+    copy scattered to every worker, `scatter(broadcast=True)`, made repeated sweeps on one client hang in the
+    workers' gather loop, or fail with "lost dependencies".)
     """
 
     name = "dask"
@@ -140,14 +142,12 @@ class DaskExecutor:
     def map(self, base_data: dict[str, Any], batches: Iterable[Batch], timeout: float | None = None) -> Iterator[Rows]:
         from distributed import as_completed
 
-        base = self.client.scatter(base_data, broadcast=True, hash=False)  # a key of its own: another sweep on
-        # this client with the same base may be releasing the same content's key (then "lost dependencies")
         window = 2 * max(1, sum(self.client.nthreads().values())) + 1
         it = iter(batches)
         ac = as_completed()
         n = 0
         for b in it:
-            ac.add(self.client.submit(run_batch, base, b, timeout, pure=False))
+            ac.add(self.client.submit(run_batch, base_data, b, timeout, pure=False))
             n += 1
             if n >= window:
                 break
@@ -162,7 +162,7 @@ class DaskExecutor:
                 yield rows
                 nxt = next(it, None)
                 if nxt is not None:
-                    ac.add(self.client.submit(run_batch, base, nxt, timeout, pure=False))
+                    ac.add(self.client.submit(run_batch, base_data, nxt, timeout, pure=False))
         finally:
             for f in list(ac.futures):
                 f.cancel()
