@@ -351,12 +351,11 @@ def parse_spec(data: Any, origin: str = "campaign", cli_set: dict[str, Any] | No
         except ScenarioError as exc:
             raise CampaignError(f"seeds[{i}]", str(exc)) from exc
     for g in spec.dimensions:  # an axis alone, a zip group's values together
-        seen: dict[Any, int] = {}
+        seen: dict[Any, int] = {}  # a digest per value, not the scenarios (an axis may hold a million values)
         for j in range(len(axes[g[0]])):
-            values = {k: axes[k][j] for k in g}
-            s = scenario_for(base_data, values)
-            first = seen.setdefault(_identity(s), j)
-            if first != j:
+            s = scenario_for(base_data, {k: axes[k][j] for k in g})
+            first = seen.setdefault(_digest(s), j)
+            if first != j and scenario_for(base_data, {k: axes[k][first] for k in g}) == s:
                 where = f"axes.{g[0]}" if len(g) == 1 else f"zip[{groups.index(g)}]"
                 raise CampaignError(where, f"values #{first} ({_values(axes, g, first)}) and #{j} "
                                            f"({_values(axes, g, j)}) give the same scenario, so every run of "
@@ -364,12 +363,11 @@ def parse_spec(data: Any, origin: str = "campaign", cli_set: dict[str, Any] | No
     return spec
 
 
-def _identity(s: Scenario) -> Any:
+def _digest(s: Scenario) -> Any:
     try:
-        hash(s)
+        return hash(s)
     except TypeError:
         return stable_hash(s.to_dict())
-    return s
 
 
 def _values(axes: dict[str, tuple[Any, ...]], group: tuple[str, ...], j: int) -> str:
