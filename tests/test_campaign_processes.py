@@ -94,6 +94,61 @@ def test_sigkill_then_resume_gives_the_uninterrupted_table(spec_path: Path, refe
     assert len(journal) == len(set(journal)) == len(reference), "resume re-ran finished runs"
 
 
+def session_processes(sid: int) -> set[int]:
+    """Live (not zombie) processes of session `sid`, the sweep's own included."""
+    out = set()
+    for d in Path("/proc").iterdir():
+        if not d.name.isdigit():
+            continue
+        try:
+            fields = (d / "stat").read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if fields[0] != "Z" and int(fields[3]) == sid:
+            out.add(int(d.name))
+    return out
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
+@pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGTERM], ids=["SIGKILL", "SIGTERM"])
+def test_a_killed_sweep_leaves_no_worker_behind(spec_path: Path, reference: list[dict], tmp_path: Path,
+                                                sig: signal.Signals) -> None:
+    """Only the sweep process is signalled (as a batch system's limit or `kill PID` does): its pool workers and
+    forkserver end too (a pool worker would wait on its task queue for ever), SIGTERM leaves through the sweep's
+    cleanup with status 143, and --resume completes the table either way."""
+    out = tmp_path / "out"
+    cmd = [sys.executable, "-m", "absorber_ros", "sweep", str(spec_path), "--out", str(out), "--workers", "2",
+           "--quiet", "--no-report"]
+    log = tmp_path / "stderr.txt"
+    with log.open("wb") as fh:  # a file, not a pipe: processes left behind would hold a pipe open
+        proc = subprocess.Popen(cmd, cwd=ROOT, env=env(), start_new_session=True, stdout=fh, stderr=fh)
+    try:
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline and sum(1 for _ in iter_journal(out)) < 6:
+            assert proc.poll() is None, log.read_text()
+            time.sleep(0.02)
+        helpers = session_processes(proc.pid) - {proc.pid}
+        assert len(helpers) >= 3, "expected a forkserver and 2 workers"
+        os.kill(proc.pid, sig)
+        proc.wait(timeout=60)
+        err = log.read_bytes()
+        deadline = time.monotonic() + 15
+        while time.monotonic() < deadline and session_processes(proc.pid):
+            time.sleep(0.1)
+        left = session_processes(proc.pid)
+    finally:
+        if session_processes(proc.pid):
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert not left, f"left running after the sweep's {sig.name}: {sorted(left)}"
+    if sig == signal.SIGTERM:
+        assert proc.returncode == 143 and b"Traceback" not in err, err.decode()[-2000:]
+    else:
+        assert proc.returncode == -signal.SIGKILL
+    res = subprocess.run([*cmd, "--resume"], cwd=ROOT, env=env(), capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr
+    assert comparable(read_results(out)) == reference
+
+
 def test_a_second_sweep_on_a_running_sweeps_directory_is_refused(spec_path: Path, reference: list[dict],
                                                                  tmp_path: Path,
                                                                  capsys: pytest.CaptureFixture[str]) -> None:

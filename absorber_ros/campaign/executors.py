@@ -8,7 +8,9 @@ campaign never materialises in the parent.
 from __future__ import annotations
 
 import multiprocessing
+import multiprocessing.connection
 import os
+import threading
 from collections.abc import Iterable, Iterator
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
@@ -68,6 +70,22 @@ class InlineExecutor:
         pass
 
 
+def exit_with_sweep() -> None:
+    """A pool worker's initializer: end the worker when the sweep that started it is gone, SIGKILL included.
+    A pool worker waits on its task queue, whose write end it holds itself, and its parent is the forkserver
+    (kept alive by the worker), so without this it would wait for ever: the sweep keeps the write end of
+    `multiprocessing.parent_process().sentinel` open while it lives."""
+    parent = multiprocessing.parent_process()
+    if parent is None:
+        return
+
+    def watch() -> None:
+        multiprocessing.connection.wait([parent.sentinel])
+        os._exit(1)
+
+    threading.Thread(target=watch, name="absorber-sweep-lifeline", daemon=True).start()
+
+
 class LocalPool:
     """A process pool over this machine's cores (the default; nothing to start)."""
 
@@ -78,7 +96,7 @@ class LocalPool:
         self.workers = workers or os.cpu_count() or 1
         ctx = multiprocessing.get_context("forkserver")
         ctx.set_forkserver_preload(["absorber_ros.campaign.preload"])
-        self.pool = ProcessPoolExecutor(self.workers, mp_context=ctx)
+        self.pool = ProcessPoolExecutor(self.workers, mp_context=ctx, initializer=exit_with_sweep)
 
     def map(self, base_data: dict[str, Any], batches: Iterable[Batch], timeout: float | None = None) -> Iterator[Rows]:
         window = 2 * self.workers + 1

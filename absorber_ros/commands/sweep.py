@@ -1,13 +1,16 @@
 """`absorber sweep SPEC.yaml --out DIR` and `absorber sweep-report DIR`: campaigns of in-process runs.
 
 Exit status: 0 = every run finished (error rows included: their count is printed); 2 = bad spec,
-options or results directory, with nothing run.
+options or results directory, with nothing run; 130 = Ctrl-C, 143 = SIGTERM (the finished runs are in
+the journal: `--resume` goes on).
 """
 
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
+import threading
 from typing import Any
 
 
@@ -35,13 +38,25 @@ def register(sub: Any) -> None:
     r.set_defaults(func=cmd_report)
 
 
+def _terminated(signum: int, _frame: object) -> None:
+    """SIGTERM (a batch system's time limit, `kill`): leave as Ctrl-C does, through the sweep's own cleanup
+    (runs in flight cancelled, the journal kept, the directory's lock released); exit status 128 + 15."""
+    raise SystemExit(128 + signum)
+
+
 def cmd_sweep(args: argparse.Namespace) -> int:
     from ..campaign import load_campaign, run_campaign
     from ..campaign.report import write_report
 
     spec = load_campaign(args.spec, args.overrides, args.yes)
-    table = run_campaign(spec, args.out, workers=args.workers, scheduler=args.scheduler, resume=args.resume,
-                         quiet=args.quiet, yes=args.yes, timeout=args.timeout)
+    main = threading.current_thread() is threading.main_thread()
+    previous = signal.signal(signal.SIGTERM, _terminated) if main else None
+    try:
+        table = run_campaign(spec, args.out, workers=args.workers, scheduler=args.scheduler, resume=args.resume,
+                             quiet=args.quiet, yes=args.yes, timeout=args.timeout)
+    finally:
+        if main:
+            signal.signal(signal.SIGTERM, previous)
     errors = sum(1 for e in table.column("error").to_pylist() if e) if "error" in table.column_names else 0
     if not args.no_report:
         written = write_report(args.out)
