@@ -327,20 +327,25 @@ def test_a_campaign_without_axes_reports_its_table_and_no_maps(tmp_path: Path) -
     assert "no axes, so there is nothing to map" in page and "<td>passive</td><td>2</td><td>0</td>" in page
 
 
-def test_a_map_of_one_value_has_a_readable_colour_bar() -> None:
+def test_a_map_marks_its_cells_and_one_value_has_a_readable_colour_bar() -> None:
     import pyarrow as pa
+    from matplotlib.collections import PatchCollection
 
-    table = pa.Table.from_pylist([{"strategy": "s", "impact.mass": m, "optimality_ratio": 1.25, "feasible": True,
+    table = pa.Table.from_pylist([{"strategy": "s", "impact.mass": m, "optimality_ratio": 1.25, "feasible": m > 4.0,
                                    "bottomed": m > 4.0} for m in (3.0, 5.0)])
     fig = heatmap_figure(table, "optimality_ratio", "ratio", 1.0, "impact.mass", None, [3.0, 5.0], [], ["s"],
                          "median", "{:.3f}")
     bar = fig.axes[-1]
     assert [t.get_text() for t in bar.get_yticklabels()] == ["1.250"]
     texts = sorted(t.get_text() for t in fig.axes[0].texts)
+    marks = [c.get_offsets().tolist() for c in fig.axes[0].collections if c.get_label() == "bottomed"]
+    hatched = [[p.get_extents().x0 for p in c.get_paths()] for c in fig.axes[0].collections
+               if isinstance(c, PatchCollection)]
     import matplotlib.pyplot as plt
 
     plt.close(fig)
-    assert texts == ["1.250", "1.250", "×"]
+    assert texts == ["1.250", "1.250"] and marks == [[[1.0, 0.0]]]  # x = 5 kg (column 1) bottomed
+    assert hatched == [[-0.5]]  # x = 3 kg (column 0) infeasible
 
 
 def test_error_rows_are_counted_and_the_campaign_goes_on(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

@@ -44,27 +44,33 @@ def _column(table: Any, name: str) -> list[Any]:
 def cell_grid(table: Any, metric: str, x: str, y: str | None, xs: list[Any], ys: list[Any], strategy: str,
               stat: str = "median") -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(values, infeasible, bottomed), each of shape (len(ys), len(xs)); NaN where a cell has no result."""
+    return cell_grids(table, metric, x, y, xs, ys, [strategy], stat)[strategy]
+
+
+def cell_grids(table: Any, metric: str, x: str, y: str | None, xs: list[Any], ys: list[Any], strategies: list[str],
+               stat: str = "median") -> dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """`cell_grid` of each strategy, in one pass over the table's rows."""
     ny = max(len(ys), 1)
-    vals: list[list[list[float]]] = [[[] for _ in xs] for _ in range(ny)]
-    infeasible = np.zeros((ny, len(xs)), dtype=bool)
-    bottomed = np.zeros((ny, len(xs)), dtype=bool)
+    vals: dict[str, list[list[list[float]]]] = {s: [[[] for _ in xs] for _ in range(ny)] for s in strategies}
+    infeasible = {s: np.zeros((ny, len(xs)), dtype=bool) for s in strategies}
+    bottomed = {s: np.zeros((ny, len(xs)), dtype=bool) for s in strategies}
     xi = {_key(v): i for i, v in enumerate(xs)}
     yi = {_key(v): i for i, v in enumerate(ys)}
     cols = zip(_column(table, "strategy"), _column(table, x), _column(table, y) if y else [None] * table.num_rows,
                _column(table, metric), _column(table, "feasible"), _column(table, "bottomed"), strict=True)
     for st, xv, yv, m, feas, bot in cols:
-        if st != strategy:
+        if st not in vals:
             continue
         i, j = (yi.get(_key(yv)) if y else 0), xi.get(_key(xv))
         if i is None or j is None:
             continue
         if isinstance(m, (int, float)) and not isinstance(m, bool) and math.isfinite(m):
-            vals[i][j].append(float(m))
-        infeasible[i, j] |= feas is False
-        bottomed[i, j] |= bot is True
+            vals[st][i][j].append(float(m))
+        infeasible[st][i, j] |= feas is False
+        bottomed[st][i, j] |= bot is True
     f = STATS[stat]
-    grid = np.array([[f(np.array(c)) if c else math.nan for c in row] for row in vals], dtype=float)
-    return grid, infeasible, bottomed
+    return {s: (np.array([[f(np.array(c)) if c else math.nan for c in row] for row in vals[s]], dtype=float),
+                infeasible[s], bottomed[s]) for s in strategies}
 
 
 def distinct_values(values: list[Any]) -> list[Any]:
@@ -90,13 +96,17 @@ def heatmap_figure(table: Any, metric: str, label: str, scale: float, x: str, y:
 
     matplotlib.use("Agg", force=False)
     import matplotlib.pyplot as plt
+    from matplotlib.collections import PatchCollection
+    from matplotlib.patches import Rectangle
+    from matplotlib.ticker import ScalarFormatter
 
     n = len(strategies)
     ncols = min(n, 4)
     nrows = math.ceil(n / ncols)
     fig, axes = plt.subplots(nrows, ncols, figsize=(max(3.3 * ncols + 1.2, 6.0), 2.7 * nrows + 1.1),
                              squeeze=False)
-    grids = [cell_grid(table, metric, x, y, xs, ys, s, stat) for s in strategies]
+    by_strategy = cell_grids(table, metric, x, y, xs, ys, strategies, stat)
+    grids = [by_strategy[s] for s in strategies]
     finite = np.concatenate([g[0][np.isfinite(g[0])] for g in grids] + [np.zeros(0)]) * scale
     vmin, vmax = (float(finite.min()), float(finite.max())) if finite.size else (0.0, 1.0)
     single = vmax - vmin <= 1e-9 * max(abs(vmin), abs(vmax))
@@ -120,11 +130,13 @@ def heatmap_figure(table: Any, metric: str, label: str, scale: float, x: str, y:
                     light = (min(max(val, vmin), vmax) - vmin) / (vmax - vmin) > 0.6
                     ax.text(j, i - (0.22 if bot[i, j] else 0.0), fmt.format(val), ha="center", va="center",
                             fontsize=6, color="black" if light else "white")
-        for i, j in zip(*np.nonzero(infeas), strict=True):
-            ax.add_patch(matplotlib.patches.Rectangle((j - 0.5, i - 0.5), 1, 1, fill=False, hatch="///",
-                                                      edgecolor="white", linewidth=0))
-        for i, j in zip(*np.nonzero(bot), strict=True):
-            ax.text(j, i, "×", ha="center", va="center", color="red", fontsize=9, fontweight="bold")
+        if infeas.any():  # one artist a panel: a patch (and its draw) per cell took seconds on a 21 x 16 grid
+            cells = [Rectangle((j - 0.5, i - 0.5), 1, 1) for i, j in zip(*np.nonzero(infeas), strict=True)]
+            ax.add_collection(PatchCollection(cells, facecolor="none", edgecolor="white", hatch="///", linewidth=0),
+                              autolim=False)
+        if bot.any():
+            i, j = np.nonzero(bot)
+            ax.scatter(j, i, marker="x", color="red", s=16, linewidths=1.4, label="bottomed")
         ax.set_title(s, fontsize=9)
         step_x = max(1, math.ceil(len(xs) / 5))
         ax.set_xticks(range(0, len(xs), step_x), [_label(v) for v in xs[::step_x]], fontsize=7)
@@ -148,7 +160,7 @@ def heatmap_figure(table: Any, metric: str, label: str, scale: float, x: str, y:
         if single:
             bar.set_ticks([0.5 * (vmin + vmax)], labels=[fmt.format(0.5 * (vmin + vmax))])
         else:
-            bar.formatter = matplotlib.ticker.ScalarFormatter(useOffset=False)
+            bar.formatter = ScalarFormatter(useOffset=False)
             bar.update_ticks()
     note = "hatched: infeasible optimum, ×: bottomed" + (
         f"; colours clipped to [{vmin:.3g}, {vmax:.3g}]" if clipped else "")
