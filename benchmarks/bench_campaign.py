@@ -136,9 +136,11 @@ def robustness(quick: bool) -> dict:
         spec = parse_spec(data, "robustness-quick")
     out_dir = Path(tempfile.mkdtemp(prefix="bench_robustness_"))
     l0 = load()
+    f0 = machine_factor()
     t0 = time.perf_counter()
     table = run_campaign(spec, out_dir / "out", workers=2, quiet=False)
     wall = time.perf_counter() - t0
+    f1 = machine_factor()
     from absorber_ros.campaign.report import write_report
 
     written = write_report(out_dir / "out")
@@ -155,7 +157,8 @@ def robustness(quick: bool) -> dict:
     shares = {k: sum(v) / busy for k, v in by.items()}
     return {"runs": spec.n_runs, "wall_s": wall, "runs_per_s": spec.n_runs / wall, "errors": errors,
             "worker_time_share_by_strategy": shares, "workers_busy_fraction": busy / (2.0 * wall),
-            "load_before": l0, "load_after": load(), "mean_ms_per_run_by_strategy": per_strategy,
+            "load_before": l0, "load_after": load(), "machine_factor_before_after": [f0, f1],
+            "mean_ms_per_run_by_strategy": per_strategy,
             "out": str(out_dir / "out"), "figure": str(png.relative_to(ROOT))}
 
 
@@ -190,6 +193,32 @@ def reference_creep() -> float:
                         plant.h, s.impact.mass, plant.dt, plant.P, None, buf)
         best = min(best, time.perf_counter() - t0)
     return 1e3 * best
+
+
+def _burn(n: int) -> float:
+    """A fixed pure-Python loop; its CPU time (s)."""
+    t0 = time.process_time()
+    x = 0
+    for i in range(n):
+        x += i * i % 7
+    return time.process_time() - t0 if x >= 0 else math.nan
+
+
+def machine_factor(n: int = 10_000_000) -> float:
+    """What this VM's second core adds right now: the fixed loop alone, then twice at once in 2 processes,
+    2 x (alone) / (wall of both). 2.0 on two free cores; below it when the hypervisor gives the second vCPU
+    less (the factor moved 1.47-1.98 within one minute here on 2026-12-21): the ceiling of '2 workers vs 1'."""
+    import multiprocessing
+
+    t0 = time.perf_counter()
+    _burn(n)
+    alone = time.perf_counter() - t0
+    with multiprocessing.get_context("fork").Pool(2) as pool:
+        pool.map(_burn, [1, 1])  # the processes exist before the clock
+        t0 = time.perf_counter()
+        pool.map(_burn, [n, n], chunksize=1)
+        both = time.perf_counter() - t0
+    return 2.0 * alone / both
 
 
 def kernel_floor(every: int) -> dict:
@@ -281,7 +310,10 @@ def efficiency(nm: int, nv: int, repeat: int = 3) -> dict:
             cpu[w].append(1e3 * sum(tab.column("cpu_s").to_pylist()) / tab.num_rows)
             steal[w].append(steal_share(t_cpu))
 
+        run_campaign(spec_from(SUBSET.format(nm=1, nv=1), "warm"), Path(d) / "warm", workers=2)  # the forkserver
+        factors = []  # (1.9 s to start, once a process) is not in the first 1-worker wall
         for _ in range(repeat):
+            factors.append(machine_factor())
             sweep("1", workers=1)
             sweep("2", workers=2)
         for name, pool, config, pairs in (("dask", "pool", WORKER_CONFIG, 2 * repeat),
@@ -303,6 +335,9 @@ def efficiency(nm: int, nv: int, repeat: int = 3) -> dict:
     res["cpu_dask_overhead"] = statistics.median(cpu["dask"]) / statistics.median(cpu["pool"]) - 1.0
     res["wall_1_s"], res["wall_2_s"] = min(walls["1"]), min(walls["2"])
     res["speedup_2_vs_1"] = res["wall_1_s"] / res["wall_2_s"]
+    res["machine_factors"] = factors
+    res["pair_speedups"] = [a / b for a, b in zip(walls["1"], walls["2"], strict=True)]
+    res["speedup_of_machine"] = statistics.median(sp / f for sp, f in zip(res["pair_speedups"], factors, strict=True))
     return res
 
 
@@ -372,7 +407,10 @@ def markdown(data: dict, q: bool = False) -> str:
         rb_rows = (f"| robustness campaign (`campaigns/robustness.yaml`), 2 workers{when} | {rb['runs']} runs in "
                    f"{rb['wall_s']:.0f} s = {rb['runs_per_s']:.1f} runs/s, {rb['errors']} errors | ≤ 60 s: **{met}** |\n"
                    f"| — mean wall per run by strategy (ms, in a worker) | {per} | |\n"
-                   f"| — load average before / after | {rb['load_before']} / {rb['load_after']} | |\n")
+                   f"| — load average before / after | {rb['load_before']} / {rb['load_after']} | |\n"
+                   + (f"| — the machine's own two-core factor before / after (`machine_factor`; 2.0 = two free cores) "
+                      f"| {' / '.join(f'{f:.2f}' for f in rb['machine_factor_before_after'])} | |\n"
+                      if "machine_factor_before_after" in rb else ""))
     fl = data.get("floor")
     fl_rows = ""
     if fl and "error" not in fl:
@@ -387,6 +425,11 @@ def markdown(data: dict, q: bool = False) -> str:
     elif fl:
         fl_rows = f"| plant kernel alone | failed: {fl['error']} | |\n"
     med = statistics.median
+    factor_row = "" if "machine_factors" not in ef else (
+        f"| — the machine's own two-core factor before each pair (`machine_factor`: a fixed pure-Python loop alone, "
+        f"then twice at once) | {', '.join(f'{f:.2f}' for f in ef['machine_factors'])}; the pairs' speed-ups "
+        f"{', '.join(f'{x:.2f}' for x in ef['pair_speedups'])}: median **{100 * ef['speedup_of_machine']:.0f} %** "
+        f"of what the machine gave | |\n")
     pairs = ef["dask_pair_overheads"]
     dask_rows = (
         f"| Dask LocalCluster (2 processes × 1 thread, `WORKER_CONFIG`, warm) vs the local pool, same runs: median of "
@@ -422,7 +465,7 @@ the same configuration differ by a few per cent (all the walls are in the rows).
 | runs/s in one process, assumed_kinematics (default scenario grid) | {pc['assumed_kinematics']['runs_per_s']:.1f} runs/s ({pc['assumed_kinematics']['ms_per_run']:.1f} ms/run) | |
 | runs/s in one process, two_stage | {pc['two_stage']['runs_per_s']:.1f} runs/s ({pc['two_stage']['ms_per_run']:.1f} ms/run) | |
 {rb_rows}{fl_rows}| 2 workers vs 1, {ef['runs']} runs (4 strategies), best of {len(ef['walls_s']['1'])} alternated | {ef['wall_1_s']:.1f} s vs {ef['wall_2_s']:.1f} s = **{ef['speedup_2_vs_1']:.2f}×** (all walls: {json.dumps({k: [round(x, 1) for x in v] for k, v in ef['walls_s'].items()})}; load {ef['load']}) | ≥ 1.7× |
-{dask_rows}{idle_row}{mem_row}
+{factor_row}{dask_rows}{idle_row}{mem_row}
 
 ## Where one run's time goes (cProfile, 8 assumed_kinematics runs, shares of `simulate`)
 
