@@ -64,13 +64,18 @@ def cell_grids(table: Any, metric: str, x: str, y: str | None, xs: list[Any], ys
         i, j = (yi.get(_key(yv)) if y else 0), xi.get(_key(xv))
         if i is None or j is None:
             continue
-        if isinstance(m, (int, float)) and not isinstance(m, bool) and math.isfinite(m):
+        if _finite(m):
             vals[st][i][j].append(float(m))
         infeasible[st][i, j] |= feas is False
         bottomed[st][i, j] |= bot is True
     f = STATS[stat]
     return {s: (np.array([[f(np.array(c)) if c else math.nan for c in row] for row in vals[s]], dtype=float),
                 infeasible[s], bottomed[s]) for s in strategies}
+
+
+def _finite(v: Any) -> bool:
+    """Whether a cell of the table is a finite number (None, NaN, text and booleans are not values to pool)."""
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
 
 
 def distinct_values(values: list[Any]) -> list[Any]:
@@ -209,8 +214,7 @@ def strategy_summary(table: Any, strategies: list[str]) -> list[dict[str, Any]]:
                                "bottomed": sum(cols["bottomed"][i] is True for i in idx),
                                "infeasible": sum(cols["feasible"][i] is False for i in idx)}
         for metric, _, scale, _ in MAPS:
-            vals = np.array([v for i in idx if isinstance(v := cols[metric][i], (int, float))
-                             and not isinstance(v, bool) and math.isfinite(v)], dtype=float) * scale
+            vals = np.array([v for i in idx if _finite(v := cols[metric][i])], dtype=float) * scale
             for stat, f in (*STATS.items(), ("max", lambda a: float(np.max(a)))):
                 row[f"{metric}.{stat}"] = f(vals) if vals.size else None
         out.append(row)
@@ -220,7 +224,7 @@ def strategy_summary(table: Any, strategies: list[str]) -> list[dict[str, Any]]:
 def worst_runs(table: Any, doc: dict[str, Any], n: int = N_WORST) -> list[dict[str, Any]]:
     """The `n` rows with the highest optimality ratio, each with its `command`."""
     ratio = _column(table, "optimality_ratio")
-    idx = [i for i, r in enumerate(ratio) if isinstance(r, (int, float)) and math.isfinite(r)]
+    idx = [i for i, r in enumerate(ratio) if _finite(r)]
     idx.sort(key=lambda i: -ratio[i])
     rows = table.take(idx[:n]).to_pylist() if idx else []
     for r in rows:
