@@ -114,8 +114,13 @@ class CampaignSpec:
         return math.prod(len(self.axes[g[0]]) for g in self.dimensions)
 
     @property
+    def runs_per_point(self) -> int:
+        """One scenario point's runs: its strategies x seeds."""
+        return len(self.strategies) * (len(self.seeds) if self.seeds is not None else 1)
+
+    @property
     def n_runs(self) -> int:
-        return self.n_points * len(self.strategies) * (len(self.seeds) if self.seeds is not None else 1)
+        return self.n_points * self.runs_per_point
 
     def batch_size(self, minimum: int = 1, workers: int = 1) -> int:
         """Runs per task: the spec's `batch:`, else one scenario point's runs (at most 32), or as many whole
@@ -123,7 +128,7 @@ class CampaignSpec:
         than leaves 4 tasks to each of `workers` (a small campaign keeps every worker busy)."""
         if self.batch is not None:
             return self.batch
-        point = min(32, len(self.strategies) * (len(self.seeds) if self.seeds is not None else 1))
+        point = min(32, self.runs_per_point)
         size = point * max(1, math.ceil(minimum / point))
         return max(1, min(size, math.ceil(self.n_runs / (4 * max(1, workers)))))
 
