@@ -10,6 +10,7 @@ import subprocess
 import sys
 import textwrap
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
@@ -61,18 +62,29 @@ def reference(spec_path: Path, tmp_path_factory: pytest.TempPathFactory) -> list
     return comparable(run_campaign(load_campaign(spec_path), tmp_path_factory.mktemp("ref") / "out", workers=2))
 
 
+def sweep_argv(spec_path: Path, out: Path) -> list[str]:
+    """`absorber sweep` of the module's spec into `out` on 2 local workers, as a separate process runs it."""
+    return [sys.executable, "-m", "absorber_ros", "sweep", str(spec_path), "--out", str(out), "--workers", "2",
+            "--quiet", "--no-report"]
+
+
+def wait_for_rows(proc: subprocess.Popen, out: Path, n: int, output: Callable[[], object],
+                  timeout_s: float = 120.0, step_s: float = 0.01) -> None:
+    """Until `out`'s journal holds `n` rows, the sweep `proc` still running (else fail with its `output`)."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline and sum(1 for _ in iter_journal(out)) < n:
+        assert proc.poll() is None, output()
+        time.sleep(step_s)
+
+
 def test_sigkill_then_resume_gives_the_uninterrupted_table(spec_path: Path, reference: list[dict],
                                                            tmp_path: Path) -> None:
     out = tmp_path / "out"
-    cmd = [sys.executable, "-m", "absorber_ros", "sweep", str(spec_path), "--out", str(out), "--workers", "2",
-           "--quiet", "--no-report"]
+    cmd = sweep_argv(spec_path, out)
     proc = subprocess.Popen(cmd, cwd=ROOT, env=env(), start_new_session=True, stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE)
     try:
-        deadline = time.monotonic() + 120
-        while time.monotonic() < deadline and sum(1 for _ in iter_journal(out)) < 10:
-            assert proc.poll() is None, proc.communicate()
-            time.sleep(0.02)
+        wait_for_rows(proc, out, 10, proc.communicate)
         os.killpg(proc.pid, signal.SIGKILL)  # the sweep, its forkserver and its workers, mid-run
         proc.wait(timeout=30)
     finally:
@@ -117,16 +129,12 @@ def test_a_killed_sweep_leaves_no_worker_behind(spec_path: Path, reference: list
     forkserver end too (a pool worker would wait on its task queue for ever), SIGTERM leaves through the sweep's
     cleanup with status 143, and --resume completes the table either way."""
     out = tmp_path / "out"
-    cmd = [sys.executable, "-m", "absorber_ros", "sweep", str(spec_path), "--out", str(out), "--workers", "2",
-           "--quiet", "--no-report"]
+    cmd = sweep_argv(spec_path, out)
     log = tmp_path / "stderr.txt"
     with log.open("wb") as fh:  # a file, not a pipe: processes left behind would hold a pipe open
         proc = subprocess.Popen(cmd, cwd=ROOT, env=env(), start_new_session=True, stdout=fh, stderr=fh)
     try:
-        deadline = time.monotonic() + 120
-        while time.monotonic() < deadline and sum(1 for _ in iter_journal(out)) < 6:
-            assert proc.poll() is None, log.read_text()
-            time.sleep(0.02)
+        wait_for_rows(proc, out, 6, log.read_text)
         helpers = session_processes(proc.pid) - {proc.pid}
         assert len(helpers) >= 3, "expected a forkserver and 2 workers"
         os.kill(proc.pid, sig)
@@ -155,14 +163,10 @@ def test_a_second_sweep_on_a_running_sweeps_directory_is_refused(spec_path: Path
     """Two sweeps on one --out would both run the missing runs and interleave their journal lines: the second is
     refused while the first holds the directory, and the first's table is whole."""
     out = tmp_path / "out"
-    cmd = [sys.executable, "-m", "absorber_ros", "sweep", str(spec_path), "--out", str(out), "--workers", "2",
-           "--quiet", "--no-report"]
-    proc = subprocess.Popen(cmd, cwd=ROOT, env=env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(sweep_argv(spec_path, out), cwd=ROOT, env=env(), stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
     try:
-        deadline = time.monotonic() + 120
-        while time.monotonic() < deadline and sum(1 for _ in iter_journal(out)) < 2:
-            assert proc.poll() is None, proc.communicate()
-            time.sleep(0.01)
+        wait_for_rows(proc, out, 2, proc.communicate)
         capsys.readouterr()
         second = cli.main(["sweep", str(spec_path), "--out", str(out), "--workers", "0", "--quiet", "--resume"])
         running = proc.poll() is None
