@@ -4,7 +4,7 @@
 cannot be called as f(t, u, v) is refused at load; every call that raises, returns
 something that is not a number, or a non-finite or absurd force (|F| > `FORCE_LIMIT`) raises
 `ForceLawError` naming the function and the simulated time. The plant kernel and the oracle's
-`solve_ivp` call the same checked object, so a bad law stops a run at its first bad value instead
+integration (their Python copies) call the same checked object, so a bad law stops a run at its first bad value instead
 of integrating NaN.
 """
 

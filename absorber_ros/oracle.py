@@ -4,7 +4,8 @@ With full knowledge of the truth: keep the valve closed (``Av_min``) until the d
 the Kinematic Optimality Condition level ``v²/(2 (d - u))`` (Eq. 30), then hold the total force
 constant to ``u = d``. The plateau deceleration is the smallest peak any controller can reach.
 The closed-valve phase is the plant's own full model (disturbances, heat exchange and leakage
-included), integrated by SciPy to tight tolerance with an event at the KOC crossing.
+included), integrated to tight tolerance by SciPy's DOP853 method with an event at the KOC crossing
+(compiled, in one call: `physics._dop853`).
 """
 
 from __future__ import annotations
@@ -15,10 +16,11 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from scipy.integrate import solve_ivp
+from scipy.integrate._ivp import dop853_coefficients as _dop
 
 from .params import Scenario
 from .physics.gas import quasi_steady_ratio
+from .physics.kernel import dop853
 from .physics.model import X_T2, X_U, X_V, FullModel
 
 
@@ -37,6 +39,8 @@ class OracleResult:
     note: str
 
 
+_TABLEAU = (_dop.A, _dop.B, _dop.C, _dop.E3, _dop.E5, _dop.D)
+"""SciPy's DOP853 coefficients (`solve_ivp(method="DOP853")`), as `_dop853.koc_crossing_k` takes them."""
 CACHE_SIZE = 1024
 _cache: OrderedDict[Any, OracleResult] = OrderedDict()
 
@@ -65,44 +69,27 @@ def feasible_optimum(s: Scenario) -> OracleResult:
 
 
 def _solve(s: Scenario) -> OracleResult:
+    """The closed-valve phase to the KOC crossing: SciPy's DOP853 (rtol 1e-11, atol 1e-14, steps of at most
+    0.1 ms) with its event location, run in one kernel call (`physics._dop853`)."""
     model = FullModel(s)
-    d, M = s.rig.stroke, s.impact.mass
-    lo = s.valve.area_min
+    d = s.rig.stroke
     lk = s.leakage
     has_leak = lk.area_between > 0.0 or lk.area_atmosphere > 0.0
-
-    def f(t: float, x: np.ndarray) -> np.ndarray:
-        return model.rhs(t, x, lo, M, has_leak and t >= lk.time)
-
-    def koc_gap(t: float, x: np.ndarray) -> float:
-        dx = f(t, x)
-        return -dx[X_V] - x[X_V] ** 2 / (2.0 * max(d - x[X_U], 1e-12))
-
-    koc_gap.terminal = True  # type: ignore[attr-defined]
-    koc_gap.direction = 1.0  # type: ignore[attr-defined]
-
-    def stopped(t: float, x: np.ndarray) -> float:
-        return x[X_V]
-
-    stopped.terminal = True  # type: ignore[attr-defined]
-    stopped.direction = -1.0  # type: ignore[attr-defined]
-
     x0 = model.initial_state()
     x0[X_V] = s.impact.velocity
-    t_end = s.control.duration_max
-    sol = solve_ivp(f, (0.0, t_end), x0, method="DOP853", rtol=1e-11, atol=1e-14,
-                    events=(koc_gap, stopped), max_step=1e-4)
-    if sol.t_events[0].size == 0:
+    xc = np.empty_like(x0)
+    D = dop853(model.custom is not None)
+    how, tc, peak = D.koc_crossing_k(x0, s.control.duration_max, 1e-4, 1e-11, 1e-14, s.valve.area_min,
+                                     s.impact.mass, d, lk.time if has_leak else math.inf, model.P, model.custom,
+                                     *_TABLEAU, xc)
+    if how != D.KOC:
         # the closed valve alone stops the object before the KOC level: the closed valve is optimal
-        peak = float(np.max([-f(t, y)[X_V] for t, y in zip(sol.t, sol.y.T, strict=True)]))
-        return OracleResult(peak, math.nan, math.nan, math.nan, True,
+        return OracleResult(float(peak), math.nan, math.nan, math.nan, True,
                             "closed valve stops the object before the KOC level is reached")
-    tc = float(sol.t_events[0][0])
-    xc = sol.y_events[0][0]
     uc, vc = float(xc[X_U]), float(xc[X_V])
     a_plat = vc * vc / (2.0 * (d - uc))
-    feasible, note = _check_plateau(s, model, tc, uc, vc, a_plat, float(xc[X_T2]))
-    return OracleResult(a_plat, tc, uc, vc, feasible, note)
+    feasible, note = _check_plateau(s, model, float(tc), uc, vc, a_plat, float(xc[X_T2]))
+    return OracleResult(a_plat, float(tc), uc, vc, feasible, note)
 
 
 def _check_plateau(s: Scenario, model: FullModel, tc: float, uc: float, vc: float, a_plat: float,

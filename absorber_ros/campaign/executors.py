@@ -43,16 +43,19 @@ def dask_env(config: dict[str, Any] = WORKER_CONFIG) -> dict[str, str]:
 
 
 def _warm() -> None:
-    """Load the compiled kernels (the plant's and the controllers') and the modules a run imports before
-    the first task."""
+    """Load the compiled kernels (the plant's, the controllers' and the oracle's) and the modules a run imports
+    before the first task."""
     from ..control import kernel as control_kernel
+    from ..oracle import feasible_optimum
     from ..params import load_scenario
     from ..physics import Plant
     from ..sim import simulate  # noqa: F401
     from ..tuning import tuned_area  # noqa: F401
 
-    Plant(load_scenario("default")).warm_up()
+    s = load_scenario("default")
+    Plant(s).warm_up()
     control_kernel.warm_up()
+    feasible_optimum(s)
 
 
 class InlineExecutor:

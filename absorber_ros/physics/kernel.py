@@ -16,13 +16,17 @@ from types import ModuleType
 import numpy as np
 
 from ..params import Scenario
+from . import _dop853 as _dop853_py
 from . import _kernel as py
 from .gas import GasConstants
 
 _FUNCS = ("custom_force", "psi_k", "quasi_steady_k", "flow_k", "area_k", "command_at", "flow_p", "dist_k", "ext_k",
           "stop_k", "pressures_k", "rhs_into", "rhs_k", "forces_k", "rk4_k", "step_k", "targets_k", "advance_k",
           "run_schedule_k", "run_passive_k")
+_DOP853_FUNCS = ("fun_k", "rms_k", "koc_gap_k", "dense_k", "event_at", "brentq_k", "stage_k", "first_step_k",
+                 "_peak", "koc_crossing_k")
 _jit: ModuleType | None = None
+_dop853_jit: ModuleType | None = None
 _jit_error: str | None = None
 
 
@@ -75,6 +79,18 @@ def kernel(custom: bool = False) -> ModuleType:
         if mod is not None:
             return mod
     return py
+
+
+def dop853(custom: bool = False) -> ModuleType:
+    """The copy of `_dop853` (the oracle's integration) to run, as `kernel(custom)` picks the plant's: the
+    compiled one calls the compiled plant kernel's right-hand side."""
+    global _dop853_jit
+    plant = kernel(custom)
+    if plant is py:
+        return _dop853_py
+    if _dop853_jit is None:
+        _dop853_jit = compiled_twin(_dop853_py, _DOP853_FUNCS, {"rhs_into": plant.rhs_into})
+    return _dop853_jit
 
 
 def jit_status() -> str:
