@@ -486,7 +486,8 @@ cached (`oracle.truth_key`): a campaign's strategies and seeds share it.
 - The 60 s target needs ~12 ms a run on 2 cores. The plant kernel's row above is what the plant's own
   arithmetic takes (RK4 with the near-p1 ≈ p2 sub-steps refined 32×; each right-hand side has two `pow`
   calls of the flow function): at identical numbers no change outside that arithmetic takes the campaign
-  below it. The rest is the controllers (Python around their kernels), the loop, the oracle and the metrics.
+  below it. The rest is the controllers (Python around their kernels), the loop and the metrics (the oracle,
+  compiled since 6809d96, is 0.3 ms a grid point).
 - The machine-speed row is a fixed workload: figures of two days compare after scaling by it.
 """
 
