@@ -71,13 +71,14 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
+    """The `absorber` command: its exit status (2: refused input, 130: Ctrl-C, from the first import on)."""
     try:
-        return int(args.func(args) or 0)
-    except AbsorberError as exc:
-        print(f"absorber {args.command}: error: {exc}", file=sys.stderr)
-        return 2
+        args = build_parser().parse_args(argv)
+        try:
+            return int(args.func(args) or 0)
+        except AbsorberError as exc:
+            print(f"absorber {args.command}: error: {exc}", file=sys.stderr)
+            return 2
     except KeyboardInterrupt:
         return 130
 

@@ -157,6 +157,81 @@ def test_a_killed_sweep_leaves_no_worker_behind(spec_path: Path, reference: list
     assert comparable(read_results(out)) == reference
 
 
+def _signal_mask(pid: int) -> tuple[int, int]:
+    """(blocked, caught) signal bit masks of process `pid` (/proc/PID/status)."""
+    lines = Path(f"/proc/{pid}/status").read_text().splitlines()
+    fields = dict(line.split(":\t", 1) for line in lines if ":\t" in line)
+    return int(fields["SigBlk"], 16), int(fields["SigCgt"], 16)
+
+
+SIGNAL_MASKS = """\
+import multiprocessing.forkserver, os, sys
+from absorber_ros.campaign.executors import LocalPool
+if __name__ == "__main__":
+    pool = LocalPool(2)
+    workers = {pool.pool.submit(os.getpid).result() for _ in range(8)}
+    print(multiprocessing.forkserver._forkserver._forkserver_pid, *sorted(workers), flush=True)
+    sys.stdin.read()
+    pool.close()
+"""
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
+def test_the_forkserver_blocks_ctrl_c_and_the_workers_take_it(tmp_path: Path) -> None:
+    """A Ctrl-C of the terminal goes to the whole process group: the forkserver, which would print a traceback
+    from its start-up and preload, has it blocked; the workers forked from it catch it again (KeyboardInterrupt)."""
+    script = tmp_path / "masks.py"
+    script.write_text(SIGNAL_MASKS)
+    proc = subprocess.Popen([sys.executable, str(script)], cwd=ROOT, env=env(), stdin=subprocess.PIPE,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        assert proc.stdout is not None and proc.stdin is not None
+        pids = [int(x) for x in proc.stdout.readline().split()]
+        assert len(pids) >= 2, proc.stderr.read() if proc.stderr else ""
+        masks = {pid: _signal_mask(pid) for pid in pids}
+        proc.stdin.close()
+        proc.wait(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    bit = 1 << (signal.SIGINT - 1)
+    server, *workers = pids
+    assert masks[server][0] & bit, "the forkserver does not block SIGINT"
+    for w in workers:
+        blocked, caught = masks[w]
+        assert not blocked & bit and caught & bit, f"worker {w} does not take SIGINT"
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
+@pytest.mark.parametrize("delay", [0.2, 0.6, 1.0, 1.5, 2.5])
+def test_ctrl_c_at_any_moment_of_the_start_ends_the_sweep_without_a_traceback(tmp_path: Path, delay: float) -> None:
+    """SIGINT to the sweep's process group (what Ctrl-C in its terminal sends) while it imports, while its
+    forkserver imports the preload, while the workers start, or once they run: it ends (130, or killed by the
+    signal before Python handles it), prints no traceback from any of its processes, and leaves none running."""
+    out = tmp_path / "out"
+    log = tmp_path / "log.txt"
+    cmd = [sys.executable, "-m", "absorber_ros", "sweep", str(ROOT / "campaigns" / "robustness.yaml"), "--out",
+           str(out), "--workers", "2", "--quiet", "--no-report"]
+    with log.open("wb") as fh:
+        proc = subprocess.Popen(cmd, cwd=ROOT, env=env(), start_new_session=True, stdout=fh, stderr=fh,
+                                preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    try:
+        time.sleep(delay)
+        os.killpg(proc.pid, signal.SIGINT)
+        proc.wait(timeout=60)
+        deadline = time.monotonic() + 15
+        while time.monotonic() < deadline and session_processes(proc.pid):
+            time.sleep(0.1)
+        left = session_processes(proc.pid)
+    finally:
+        if session_processes(proc.pid):
+            os.killpg(proc.pid, signal.SIGKILL)
+    text = log.read_text()
+    assert proc.returncode in (130, -signal.SIGINT), text[-2000:]
+    assert "Traceback" not in text, text[-3000:]
+    assert not left, f"left running after Ctrl-C: {sorted(left)}"
+
+
 def test_a_second_sweep_on_a_running_sweeps_directory_is_refused(spec_path: Path, reference: list[dict],
                                                                  tmp_path: Path,
                                                                  capsys: pytest.CaptureFixture[str]) -> None:

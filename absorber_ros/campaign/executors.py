@@ -9,9 +9,15 @@ from __future__ import annotations
 
 import multiprocessing
 import multiprocessing.connection
+import multiprocessing.forkserver
+import multiprocessing.resource_tracker
 import os
+import shutil
+import signal
+import tempfile
 import threading
-from collections.abc import Iterable, Iterator
+import time
+from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 from typing import Any
@@ -78,6 +84,7 @@ def exit_with_sweep() -> None:
     A pool worker waits on its task queue, whose write end it holds itself, and its parent is the forkserver
     (kept alive by the worker), so without this it would wait for ever: the sweep keeps the write end of
     `multiprocessing.parent_process().sentinel` open while it lives."""
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})  # blocked in the forkserver (`start_forkserver`)
     parent = multiprocessing.parent_process()
     if parent is None:
         return
@@ -87,6 +94,45 @@ def exit_with_sweep() -> None:
         os._exit(1)
 
     threading.Thread(target=watch, name="absorber-sweep-lifeline", daemon=True).start()
+
+
+READY_ENV = "ABSORBER_FORKSERVER_READY"
+"""Names the file a forkserver started by `start_forkserver` creates once its preload is imported (`preload`)."""
+READY_WAIT_S = 300.0
+"""The longest `LocalPool` waits for it (a first warm-up on a machine compiles the kernels)."""
+
+
+def start_forkserver(ready: str) -> bool:
+    """Start this process's forkserver (if not running) with Ctrl-C blocked, which it keeps across fork and exec:
+    a Ctrl-C of the terminal is the sweep's to handle (the forkserver ignores it once it serves, not while it
+    starts and imports the preload, where it would print a traceback). The sweep gets a Ctrl-C of that moment
+    once it is unblocked; the workers unblock it (`exit_with_sweep`). The forkserver creates the file `ready`
+    once its preload is imported (`READY_ENV`). Whether this call started it."""
+    multiprocessing.resource_tracker.ensure_running()  # its own start unblocks SIGINT: it goes first
+    server = getattr(multiprocessing.forkserver, "_forkserver", None)  # the stdlib's one forkserver of this process
+    before = getattr(server, "_forkserver_pid", None)
+    os.environ[READY_ENV] = ready
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    try:
+        multiprocessing.forkserver.ensure_running()
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+        del os.environ[READY_ENV]
+    pid = getattr(server, "_forkserver_pid", None)
+    return pid is not None and pid != before
+
+
+def _alive(pid: int) -> bool:
+    """Whether process `pid` runs (a zombie does not)."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        try:
+            os.kill(pid, 0)
+        except OSError:
+            return False
+        return True
 
 
 class LocalPool:
@@ -99,19 +145,45 @@ class LocalPool:
         self.workers = workers or os.cpu_count() or 1
         ctx = multiprocessing.get_context("forkserver")
         ctx.set_forkserver_preload(["absorber_ros.campaign.preload"])
+        self._dir = tempfile.mkdtemp(prefix="absorber-pool-")
+        ready = os.path.join(self._dir, "forkserver.ready")
+        self._ready = ready if start_forkserver(ready) else None
         self.pool = ProcessPoolExecutor(self.workers, mp_context=ctx, initializer=exit_with_sweep)
+
+    def _start_workers(self, submit: Callable[[], bool], n: int) -> None:
+        """The first `n` submits, which start the workers: once the forkserver has imported its preload (a Ctrl-C
+        of this wait leaves nothing half started), with Ctrl-C blocked while they fork (a few ms). A Ctrl-C
+        that came during a worker's start would leave it reading the pool's semaphores after this process
+        removed them, which it reports with a traceback."""
+        ready, self._ready = self._ready, None
+        if ready is not None:
+            pid = multiprocessing.forkserver._forkserver._forkserver_pid  # known: `start_forkserver` read it
+            deadline = time.monotonic() + READY_WAIT_S
+            while not os.path.exists(ready) and _alive(pid) and time.monotonic() < deadline:
+                time.sleep(0.01)
+        old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+        try:
+            for _ in range(n):
+                submit()
+        finally:
+            signal.pthread_sigmask(signal.SIG_SETMASK, old)
 
     def map(self, base_data: dict[str, Any], batches: Iterable[Batch], timeout: float | None = None) -> Iterator[Rows]:
         window = 2 * self.workers + 1
         it = iter(batches)
         pending: set[Future[Rows]] = set()
+
+        def submit() -> bool:
+            nb = next(it, None)
+            if nb is not None:
+                pending.add(self.pool.submit(run_batch, base_data, nb, timeout))
+            return nb is not None
+
         try:
+            self._start_workers(submit, self.workers)
             while True:
-                while len(pending) < window:
-                    nb = next(it, None)
-                    if nb is None:
-                        break
-                    pending.add(self.pool.submit(run_batch, base_data, nb, timeout))
+                while len(pending) < window and submit():
+                    pass
                 if not pending:
                     return
                 done, pending = wait(pending, return_when=FIRST_COMPLETED)
@@ -128,6 +200,7 @@ class LocalPool:
 
     def close(self) -> None:
         self.pool.shutdown(wait=True, cancel_futures=True)
+        shutil.rmtree(self._dir, ignore_errors=True)
 
 
 class DaskExecutor:
