@@ -219,7 +219,7 @@ def test_ctrl_c_at_any_moment_of_the_start_ends_the_sweep_without_a_traceback(tm
         time.sleep(delay)
         os.killpg(proc.pid, signal.SIGINT)
         proc.wait(timeout=60)
-        deadline = time.monotonic() + 15
+        deadline = time.monotonic() + 60  # a forkserver compiling the kernels (a cold cache) ends after that
         while time.monotonic() < deadline and session_processes(proc.pid):
             time.sleep(0.1)
         left = session_processes(proc.pid)

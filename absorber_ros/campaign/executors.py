@@ -102,12 +102,12 @@ READY_WAIT_S = 300.0
 """The longest `LocalPool` waits for it (a first warm-up on a machine compiles the kernels)."""
 
 
-def start_forkserver(ready: str) -> bool:
+def start_forkserver(ready: str) -> int | None:
     """Start this process's forkserver (if not running) with Ctrl-C blocked, which it keeps across fork and exec:
     a Ctrl-C of the terminal is the sweep's to handle (the forkserver ignores it once it serves, not while it
     starts and imports the preload, where it would print a traceback). The sweep gets a Ctrl-C of that moment
     once it is unblocked; the workers unblock it (`exit_with_sweep`). The forkserver creates the file `ready`
-    once its preload is imported (`READY_ENV`). Whether this call started it."""
+    once its preload is imported (`READY_ENV`). The forkserver's process id if this call started it, else None."""
     multiprocessing.resource_tracker.ensure_running()  # its own start unblocks SIGINT: it goes first
     server = getattr(multiprocessing.forkserver, "_forkserver", None)  # the stdlib's one forkserver of this process
     before = getattr(server, "_forkserver_pid", None)
@@ -119,7 +119,7 @@ def start_forkserver(ready: str) -> bool:
         signal.pthread_sigmask(signal.SIG_SETMASK, old)
         del os.environ[READY_ENV]
     pid = getattr(server, "_forkserver_pid", None)
-    return pid is not None and pid != before
+    return pid if isinstance(pid, int) and pid != before else None
 
 
 def _alive(pid: int) -> bool:
@@ -147,7 +147,8 @@ class LocalPool:
         ctx.set_forkserver_preload(["absorber_ros.campaign.preload"])
         self._dir = tempfile.mkdtemp(prefix="absorber-pool-")
         ready = os.path.join(self._dir, "forkserver.ready")
-        self._ready = ready if start_forkserver(ready) else None
+        self._server = start_forkserver(ready)
+        self._ready = ready if self._server is not None else None
         self.pool = ProcessPoolExecutor(self.workers, mp_context=ctx, initializer=exit_with_sweep)
 
     def _start_workers(self, submit: Callable[[], bool], n: int) -> None:
@@ -156,10 +157,9 @@ class LocalPool:
         that came during a worker's start would leave it reading the pool's semaphores after this process
         removed them, which it reports with a traceback."""
         ready, self._ready = self._ready, None
-        if ready is not None:
-            pid = multiprocessing.forkserver._forkserver._forkserver_pid  # known: `start_forkserver` read it
+        if ready is not None and self._server is not None:
             deadline = time.monotonic() + READY_WAIT_S
-            while not os.path.exists(ready) and _alive(pid) and time.monotonic() < deadline:
+            while not os.path.exists(ready) and _alive(self._server) and time.monotonic() < deadline:
                 time.sleep(0.01)
         old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
         try:
