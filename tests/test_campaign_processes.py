@@ -8,6 +8,7 @@ import signal
 import socket
 import subprocess
 import sys
+import tempfile
 import textwrap
 import time
 from collections.abc import Callable
@@ -131,6 +132,7 @@ def test_a_killed_sweep_leaves_no_worker_behind(spec_path: Path, reference: list
     out = tmp_path / "out"
     cmd = sweep_argv(spec_path, out)
     log = tmp_path / "stderr.txt"
+    pool_dirs = set(Path(tempfile.gettempdir()).glob("absorber-pool-*"))
     with log.open("wb") as fh:  # a file, not a pipe: processes left behind would hold a pipe open
         proc = subprocess.Popen(cmd, cwd=ROOT, env=env(), start_new_session=True, stdout=fh, stderr=fh)
     try:
@@ -148,6 +150,7 @@ def test_a_killed_sweep_leaves_no_worker_behind(spec_path: Path, reference: list
         if session_processes(proc.pid):
             os.killpg(proc.pid, signal.SIGKILL)
     assert not left, f"left running after the sweep's {sig.name}: {sorted(left)}"
+    assert set(Path(tempfile.gettempdir()).glob("absorber-pool-*")) <= pool_dirs, "the pool's directory was left"
     if sig == signal.SIGTERM:
         assert proc.returncode == 143 and b"Traceback" not in err, err.decode()[-2000:]
     else:

@@ -161,6 +161,7 @@ class LocalPool:
             deadline = time.monotonic() + READY_WAIT_S
             while not os.path.exists(ready) and _alive(self._server) and time.monotonic() < deadline:
                 time.sleep(0.01)
+        shutil.rmtree(self._dir, ignore_errors=True)  # read once: a sweep killed later leaves nothing here
         old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
         try:
             for _ in range(n):
