@@ -16,9 +16,9 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from scipy.integrate._ivp import dop853_coefficients as _dop
 
 from .params import Scenario
+from .physics import _dop853_tableau as _dop
 from .physics.gas import quasi_steady_ratio
 from .physics.kernel import dop853
 from .physics.model import X_T2, X_U, X_V, FullModel
@@ -40,7 +40,7 @@ class OracleResult:
 
 
 _TABLEAU = (_dop.A, _dop.B, _dop.C, _dop.E3, _dop.E5, _dop.D)
-"""SciPy's DOP853 coefficients (`solve_ivp(method="DOP853")`), as `_dop853.koc_crossing_k` takes them."""
+"""The DOP853 coefficients (SciPy's, `solve_ivp(method="DOP853")`), as `_dop853.koc_crossing_k` takes them."""
 CACHE_SIZE = 1024
 _cache: OrderedDict[Any, OracleResult] = OrderedDict()
 

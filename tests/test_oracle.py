@@ -8,7 +8,11 @@ same method; its sums run in index order where NumPy calls BLAS, so the two agre
 from __future__ import annotations
 
 import math
+import os
+import subprocess
+import sys
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -20,6 +24,7 @@ from absorber_ros.physics import _dop853
 from absorber_ros.physics import kernel as pk
 from absorber_ros.physics.model import X_T2, X_U, X_V, FullModel
 
+ROOT = Path(__file__).resolve().parent.parent
 RTOL = 1e-10
 """Ten times the integration's own rtol: what two implementations of the same method may differ by
 (measured: at most 1e-14 on the robustness grid, 7e-12 where the right-hand side jumps: a leak opening,
@@ -128,6 +133,30 @@ def test_a_user_force_law_runs_the_python_copy_with_scipys_result() -> None:
 def test_the_python_and_compiled_copies_agree_bit_for_bit(name: str) -> None:
     s = CASES[name]
     assert kernel_oracle(s, _dop853) == kernel_oracle(s, pk.dop853())
+
+
+def test_the_tableau_is_scipys_float_for_float() -> None:
+    from scipy.integrate._ivp import dop853_coefficients as ref
+
+    from absorber_ros.physics import _dop853_tableau as ours
+
+    for name in ("A", "B", "C", "E3", "E5", "D"):
+        a, b = getattr(ref, name), getattr(ours, name)
+        assert a.shape == b.shape and a.tobytes() == b.tobytes(), name
+    assert (ours.N_STAGES, ours.N_STAGES_EXTENDED, ours.INTERPOLATOR_POWER) == (
+        ref.N_STAGES, ref.N_STAGES_EXTENDED, ref.INTERPOLATOR_POWER)
+
+
+def test_a_run_does_not_load_scipy_integrate() -> None:
+    """The oracle's integrator was the package's one use of `scipy.integrate` (0.30 s of a process's start);
+    numba itself loads the top of SciPy and `scipy.linalg`."""
+    code = ("import sys; from absorber_ros.params import load_scenario; from absorber_ros.sim import simulate; "
+            "import absorber_ros.campaign.worker; simulate(load_scenario('default'), 'two_stage'); "
+            "print(sorted(m for m in sys.modules if m.startswith(('scipy.integrate', 'scipy.optimize'))))")
+    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=120,
+                         env=dict(os.environ, PYTHONPATH=str(ROOT)))
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "[]", out.stdout
 
 
 def test_the_oracle_result_is_the_crossing_of_the_integration() -> None:

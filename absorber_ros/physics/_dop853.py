@@ -2,9 +2,9 @@
 ``solve_ivp(method="DOP853", events=...)`` on the plant's full model (`_kernel.rhs_into`) at a constant
 valve area, ending at the first Kinematic Optimality Condition crossing (Eq. 30) or stop.
 
-The same method as SciPy's, step for step: its tableau (`scipy.integrate._ivp.dop853_coefficients`, passed
-in), first step (`select_initial_step`), step-size control (`RungeKutta._step_impl`), error norm, dense output
-and event location (Brent's method, SciPy's ``brentq`` with ``xtol = rtol = 4 eps``, on the dense output).
+The same method as SciPy's, step for step: its tableau (`_dop853_tableau`, passed in), first step
+(`select_initial_step`), step-size control (`RungeKutta._step_impl`), error norm, dense output and event
+location (Brent's method, SciPy's ``brentq`` with ``xtol = rtol = 4 eps``, on the dense output).
 Sums run in index order where NumPy calls BLAS, so results agree with SciPy's to rounding, not bit for bit.
 Imported twice like `_kernel` (`kernel.dop853`): plain Python, and a numba-compiled copy whose `rhs_into`
 is the compiled plant kernel's.
