@@ -7,14 +7,13 @@ valve law.
 
 from __future__ import annotations
 
-import inspect
 from types import ModuleType
 
 from ..physics import kernel as _plant_kernel
 from . import _kernel as py
 from ._kernel import AT_COMMAND, AT_GIVEN, AT_SAMPLES
 
-_FUNCS = tuple(n for n, f in vars(py).items() if inspect.isfunction(f) and f.__module__ == py.__name__)
+_FUNCS = _plant_kernel.own_functions(py)
 """Every function `_kernel` defines (its imports, the plant's valve law, are the plant kernel's own)."""
 PLANT_FUNCS = ("flow_k", "area_k", "command_at")
 """What `_kernel` takes from the plant's kernel (the compiled copy takes the plant's compiled ones)."""

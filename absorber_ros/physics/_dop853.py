@@ -114,15 +114,67 @@ def brentq_k(kind, xa, xb, F, y_old, t_old, h, d, area, mass, leak_t, P, law, y,
     raise RuntimeError("the event's root did not converge in 100 iterations")
 
 
-def stage_k(K, s, a, h, t, c, y, area, mass, leak_t, P, law, ys):
-    """Stage `s`: K[s] = f(t + c h, y + h sum_j a[j] K[j])."""
-    n = y.shape[0]
-    for i in range(n):
+def combine_k(K, s, a, h, y, out):
+    """out = y + h sum_{j < s} a[j] K[j] (SciPy's ``y + np.dot(K[:s].T, a[:s]) * h``)."""
+    for i in range(y.shape[0]):
         acc = 0.0
         for j in range(s):
             acc += K[j, i] * a[j]
-        ys[i] = y[i] + acc * h
+        out[i] = y[i] + acc * h
+
+
+def stage_k(K, s, a, h, t, c, y, area, mass, leak_t, P, law, ys):
+    """Stage `s`: K[s] = f(t + c h, y + h sum_j a[j] K[j])."""
+    combine_k(K, s, a, h, y, ys)
     fun_k(t + c * h, ys, area, mass, leak_t, P, law, K[s])
+
+
+def rk_step_k(K, t, y, h, A, B, C, area, mass, leak_t, P, law, ys, y_new):
+    """SciPy's `rk_step` from K[0] = f(t, y): the stages, y_new, and K[12] = f(t + h, y_new)."""
+    for s in range(1, N_STAGES):
+        stage_k(K, s, A[s], h, t, C[s], y, area, mass, leak_t, P, law, ys)
+    combine_k(K, N_STAGES, B, h, y, y_new)
+    fun_k(t + h, y_new, area, mass, leak_t, P, law, K[N_STAGES])
+
+
+def error_norm_k(K, E3, E5, h, y, y_new, rtol, atol):
+    """DOP853's `_estimate_error_norm` at SciPy's scale atol + max(|y|, |y_new|) rtol."""
+    n = y.shape[0]
+    e5 = 0.0
+    e3 = 0.0
+    for i in range(n):
+        scale = atol + max(abs(y[i]), abs(y_new[i])) * rtol
+        a5 = 0.0
+        a3 = 0.0
+        for j in range(N_STAGES + 1):
+            a5 += K[j, i] * E5[j]
+            a3 += K[j, i] * E3[j]
+        a5 /= scale
+        a3 /= scale
+        e5 += a5 * a5
+        e3 += a3 * a3
+    e5 = math.sqrt(e5) ** 2
+    e3 = math.sqrt(e3) ** 2
+    if e5 == 0.0 and e3 == 0.0:
+        return 0.0
+    return abs(h) * e5 / math.sqrt((e5 + 0.01 * e3) * n)
+
+
+def interpolant_k(K, A, C, D, h, t_old, y_old, y, f, area, mass, leak_t, P, law, ys, F):
+    """SciPy's `_dense_output_impl` for the last step (from t_old, y_old to y, f): the three extra stages into
+    K and the interpolant's coefficients into F."""
+    for s in range(N_STAGES + 1, 16):
+        stage_k(K, s, A[s], h, t_old, C[s], y_old, area, mass, leak_t, P, law, ys)
+    for i in range(y.shape[0]):
+        dy = y[i] - y_old[i]
+        F[0, i] = dy
+        F[1, i] = h * K[0, i] - dy
+        F[2, i] = 2.0 * dy - h * (f[i] + K[0, i])
+        for r in range(4):
+            acc = 0.0
+            for j in range(16):
+                acc += D[r, j] * K[j, i]
+            F[3 + r, i] = h * acc
 
 
 def first_step_k(t0, y0, f0, t_end, max_step, rtol, atol, area, mass, leak_t, P, law, w):
@@ -175,7 +227,6 @@ def koc_crossing_k(y0, t_end, max_step, rtol, atol, area, mass, d, leak_t, P, la
     y_new = np.empty(n)
     y_old = np.empty(n)
     ys = np.empty(n)
-    scale = np.empty(n)
     f = np.empty(n)
     t = 0.0
     fun_k(t, y, area, mass, leak_t, P, law, f)
@@ -201,34 +252,8 @@ def koc_crossing_k(y0, t_end, max_step, rtol, atol, area, mass, d, leak_t, P, la
             ha = abs(h)
             for i in range(n):
                 K[0, i] = f[i]
-            for s in range(1, N_STAGES):
-                stage_k(K, s, A[s], h, t, C[s], y, area, mass, leak_t, P, law, ys)
-            for i in range(n):
-                acc = 0.0
-                for j in range(N_STAGES):
-                    acc += K[j, i] * B[j]
-                y_new[i] = y[i] + h * acc
-            fun_k(t + h, y_new, area, mass, leak_t, P, law, K[N_STAGES])
-            for i in range(n):
-                scale[i] = atol + max(abs(y[i]), abs(y_new[i])) * rtol
-            e5 = 0.0
-            e3 = 0.0
-            for i in range(n):
-                a5 = 0.0
-                a3 = 0.0
-                for j in range(N_STAGES + 1):
-                    a5 += K[j, i] * E5[j]
-                    a3 += K[j, i] * E3[j]
-                a5 /= scale[i]
-                a3 /= scale[i]
-                e5 += a5 * a5
-                e3 += a3 * a3
-            e5 = math.sqrt(e5) ** 2
-            e3 = math.sqrt(e3) ** 2
-            if e5 == 0.0 and e3 == 0.0:
-                err = 0.0
-            else:
-                err = abs(h) * e5 / math.sqrt((e5 + 0.01 * e3) * n)
+            rk_step_k(K, t, y, h, A, B, C, area, mass, leak_t, P, law, ys, y_new)
+            err = error_norm_k(K, E3, E5, h, y, y_new, rtol, atol)
             if err < 1.0:
                 factor = MAX_FACTOR if err == 0.0 else min(MAX_FACTOR, SAFETY * err ** ERROR_EXPONENT)
                 if rejected:
@@ -250,19 +275,7 @@ def koc_crossing_k(y0, t_end, max_step, rtol, atol, area, mass, d, leak_t, P, la
         koc = g_koc <= 0.0 and gk >= 0.0
         stop = g_stop >= 0.0 and gs <= 0.0
         if koc or stop:
-            for s in range(N_STAGES + 1, 16):
-                stage_k(K, s, A[s], h, t_old, C[s], y_old, area, mass, leak_t, P, law, ys)
-            for i in range(n):
-                dy = y[i] - y_old[i]
-                F[0, i] = dy
-                F[1, i] = h * K[0, i] - dy
-                F[2, i] = 2.0 * dy - h * (f[i] + K[0, i])
-            for r in range(4):
-                for i in range(n):
-                    acc = 0.0
-                    for j in range(16):
-                        acc += D[r, j] * K[j, i]
-                    F[3 + r, i] = h * acc
+            interpolant_k(K, A, C, D, h, t_old, y_old, y, f, area, mass, leak_t, P, law, ys, F)
             hd = t - t_old
             rk = rs = np.inf
             if koc:

@@ -7,6 +7,7 @@ sets ``ABSORBER_JIT=0``, or the scenario has a user force law (which only the Py
 from __future__ import annotations
 
 import importlib.util
+import inspect
 import math
 import os
 import sys
@@ -20,11 +21,14 @@ from . import _dop853 as _dop853_py
 from . import _kernel as py
 from .gas import GasConstants
 
-_FUNCS = ("custom_force", "psi_k", "quasi_steady_k", "flow_k", "area_k", "command_at", "flow_p", "dist_k", "ext_k",
-          "stop_k", "pressures_k", "rhs_into", "rhs_k", "forces_k", "rk4_k", "step_k", "targets_k", "advance_k",
-          "run_schedule_k", "run_passive_k")
-_DOP853_FUNCS = ("fun_k", "rms_k", "koc_gap_k", "dense_k", "event_at", "brentq_k", "stage_k", "first_step_k",
-                 "_peak", "koc_crossing_k")
+
+def own_functions(src: ModuleType) -> tuple[str, ...]:
+    """Every function module `src` defines itself (not those it imports): what `compiled_twin` compiles of it."""
+    return tuple(n for n, f in vars(src).items() if inspect.isfunction(f) and f.__module__ == src.__name__)
+
+
+_FUNCS = own_functions(py)
+_DOP853_FUNCS = own_functions(_dop853_py)
 _jit: ModuleType | None = None
 _dop853_jit: ModuleType | None = None
 _jit_error: str | None = None
