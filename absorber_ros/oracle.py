@@ -13,12 +13,14 @@ from __future__ import annotations
 import math
 from collections import OrderedDict
 from dataclasses import dataclass
+from types import ModuleType
 from typing import Any
 
 import numpy as np
 
 from .params import Scenario
 from .physics import _dop853_tableau as _dop
+from .physics._dop853 import KOC
 from .physics.gas import quasi_steady_ratio
 from .physics.kernel import dop853
 from .physics.model import X_T2, X_U, X_V, FullModel
@@ -68,28 +70,37 @@ def feasible_optimum(s: Scenario) -> OracleResult:
     return res
 
 
-def _solve(s: Scenario) -> OracleResult:
-    """The closed-valve phase to the KOC crossing: SciPy's DOP853 (rtol 1e-11, atol 1e-14, steps of at most
-    0.1 ms) with its event location, run in one kernel call (`physics._dop853`)."""
-    model = FullModel(s)
-    d = s.rig.stroke
+def closed_valve_crossing(model: FullModel, K: ModuleType | None = None) -> tuple[int, float, float, np.ndarray]:
+    """The closed-valve phase of `model`'s scenario to the KOC crossing: SciPy's DOP853 (rtol 1e-11, atol 1e-14,
+    steps of at most 0.1 ms) with its event location, in one call of the copy `K` of `physics._dop853` (default:
+    the one `physics.kernel.dop853` picks). (how it ended, the crossing's time, the peak deceleration, the state
+    at the crossing): `_dop853.koc_crossing_k`'s."""
+    s = model.s
     lk = s.leakage
     has_leak = lk.area_between > 0.0 or lk.area_atmosphere > 0.0
     x0 = model.initial_state()
     x0[X_V] = s.impact.velocity
     xc = np.empty_like(x0)
-    D = dop853(model.custom is not None)
-    how, tc, peak = D.koc_crossing_k(x0, s.control.duration_max, 1e-4, 1e-11, 1e-14, s.valve.area_min,
-                                     s.impact.mass, d, lk.time if has_leak else math.inf, model.P, model.custom,
-                                     *_TABLEAU, xc)
-    if how != D.KOC:
+    if K is None:
+        K = dop853(model.custom is not None)
+    how, tc, peak = K.koc_crossing_k(x0, s.control.duration_max, 1e-4, 1e-11, 1e-14, s.valve.area_min,
+                                     s.impact.mass, s.rig.stroke, lk.time if has_leak else math.inf, model.P,
+                                     model.custom, *_TABLEAU, xc)
+    return int(how), float(tc), float(peak), xc
+
+
+def _solve(s: Scenario) -> OracleResult:
+    model = FullModel(s)
+    how, tc, peak, xc = closed_valve_crossing(model)
+    if how != KOC:
         # the closed valve alone stops the object before the KOC level: the closed valve is optimal
-        return OracleResult(float(peak), math.nan, math.nan, math.nan, True,
+        return OracleResult(peak, math.nan, math.nan, math.nan, True,
                             "closed valve stops the object before the KOC level is reached")
+    d = s.rig.stroke
     uc, vc = float(xc[X_U]), float(xc[X_V])
     a_plat = vc * vc / (2.0 * (d - uc))
-    feasible, note = _check_plateau(s, model, float(tc), uc, vc, a_plat, float(xc[X_T2]))
-    return OracleResult(a_plat, float(tc), uc, vc, feasible, note)
+    feasible, note = _check_plateau(s, model, tc, uc, vc, a_plat, float(xc[X_T2]))
+    return OracleResult(a_plat, tc, uc, vc, feasible, note)
 
 
 def _check_plateau(s: Scenario, model: FullModel, tc: float, uc: float, vc: float, a_plat: float,

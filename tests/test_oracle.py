@@ -13,6 +13,7 @@ import subprocess
 import sys
 from dataclasses import replace
 from pathlib import Path
+from types import ModuleType
 
 import numpy as np
 import pytest
@@ -58,20 +59,12 @@ def scipy_oracle(s: Scenario) -> tuple[str, tuple[float, ...]]:
     return "koc", (float(sol.t_events[0][0]), float(xc[X_U]), float(xc[X_V]), float(xc[X_T2]))
 
 
-def kernel_oracle(s: Scenario, K: object) -> tuple[str, tuple[float, ...]]:
-    """The same from the copy `K` of `_dop853` (as `oracle._solve` calls it)."""
-    model = FullModel(s)
-    lk = s.leakage
-    has_leak = lk.area_between > 0.0 or lk.area_atmosphere > 0.0
-    x0 = model.initial_state()
-    x0[X_V] = s.impact.velocity
-    xc = np.empty_like(x0)
-    how, tc, peak = K.koc_crossing_k(x0, s.control.duration_max, 1e-4, 1e-11, 1e-14,  # type: ignore[attr-defined]
-                                     s.valve.area_min, s.impact.mass, s.rig.stroke,
-                                     lk.time if has_leak else math.inf, model.P, model.custom, *oracle._TABLEAU, xc)
+def kernel_oracle(s: Scenario, K: ModuleType) -> tuple[str, tuple[float, ...]]:
+    """The same from the copy `K` of `_dop853`, called as `oracle._solve` calls it."""
+    how, tc, peak, xc = oracle.closed_valve_crossing(FullModel(s), K)
     if how != _dop853.KOC:
-        return "peak", (float(peak),)
-    return "koc", (float(tc), float(xc[X_U]), float(xc[X_V]), float(xc[X_T2]))
+        return "peak", (peak,)
+    return "koc", (tc, float(xc[X_U]), float(xc[X_V]), float(xc[X_T2]))
 
 
 def _cases() -> dict[str, Scenario]:
