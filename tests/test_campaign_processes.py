@@ -122,6 +122,14 @@ def session_processes(sid: int) -> set[int]:
     return out
 
 
+def processes_left(sid: int, timeout_s: float) -> set[int]:
+    """Session `sid`'s live processes once none is left or after `timeout_s`, whichever comes first."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline and session_processes(sid):
+        time.sleep(0.1)
+    return session_processes(sid)
+
+
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
 @pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGTERM], ids=["SIGKILL", "SIGTERM"])
 def test_a_killed_sweep_leaves_no_worker_behind(spec_path: Path, reference: list[dict], tmp_path: Path,
@@ -142,10 +150,7 @@ def test_a_killed_sweep_leaves_no_worker_behind(spec_path: Path, reference: list
         os.kill(proc.pid, sig)
         proc.wait(timeout=60)
         err = log.read_bytes()
-        deadline = time.monotonic() + 15
-        while time.monotonic() < deadline and session_processes(proc.pid):
-            time.sleep(0.1)
-        left = session_processes(proc.pid)
+        left = processes_left(proc.pid, 15)
     finally:
         if session_processes(proc.pid):
             os.killpg(proc.pid, signal.SIGKILL)
@@ -222,10 +227,7 @@ def test_ctrl_c_at_any_moment_of_the_start_ends_the_sweep_without_a_traceback(tm
         time.sleep(delay)
         os.killpg(proc.pid, signal.SIGINT)
         proc.wait(timeout=60)
-        deadline = time.monotonic() + 60  # a forkserver compiling the kernels (a cold cache) ends after that
-        while time.monotonic() < deadline and session_processes(proc.pid):
-            time.sleep(0.1)
-        left = session_processes(proc.pid)
+        left = processes_left(proc.pid, 60)  # a forkserver compiling the kernels (a cold cache) ends after that
     finally:
         if session_processes(proc.pid):
             os.killpg(proc.pid, signal.SIGKILL)

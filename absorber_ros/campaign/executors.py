@@ -146,20 +146,23 @@ class LocalPool:
         ctx = multiprocessing.get_context("forkserver")
         ctx.set_forkserver_preload(["absorber_ros.campaign.preload"])
         self._dir = tempfile.mkdtemp(prefix="absorber-pool-")
-        ready = os.path.join(self._dir, "forkserver.ready")
-        self._server = start_forkserver(ready)
-        self._ready = ready if self._server is not None else None
+        self._server = start_forkserver(self._ready_file)
+        """The forkserver's pid while `_start_workers` has its preload to wait for (it started it), else None."""
         self.pool = ProcessPoolExecutor(self.workers, mp_context=ctx, initializer=exit_with_sweep)
+
+    @property
+    def _ready_file(self) -> str:
+        return os.path.join(self._dir, "forkserver.ready")
 
     def _start_workers(self, submit: Callable[[], bool], n: int) -> None:
         """The first `n` submits, which start the workers: once the forkserver has imported its preload (a Ctrl-C
         of this wait leaves nothing half started), with Ctrl-C blocked while they fork (a few ms). A Ctrl-C
         that came during a worker's start would leave it reading the pool's semaphores after this process
         removed them, which it reports with a traceback."""
-        ready, self._ready = self._ready, None
-        if ready is not None and self._server is not None:
+        server, self._server = self._server, None
+        if server is not None:
             deadline = time.monotonic() + READY_WAIT_S
-            while not os.path.exists(ready) and _alive(self._server) and time.monotonic() < deadline:
+            while not os.path.exists(self._ready_file) and _alive(server) and time.monotonic() < deadline:
                 time.sleep(0.01)
         shutil.rmtree(self._dir, ignore_errors=True)  # read once: a sweep killed later leaves nothing here
         old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
