@@ -454,12 +454,14 @@ class TwoStage(IPCController):
     def __init__(self, cfg: ControllerConfig, n_profile: int = 11, sdp_substeps: int = 4, **kw: object) -> None:
         super().__init__(cfg, n_profile=n_profile, **kw)  # type: ignore[arg-type]
         self.sdp_n = sdp_substeps
+        self._prof = np.empty(len(self.grid))
+        """The compiled kernel's output profile, written whole by every call (read out as a tuple)."""
 
     def correct(self, x: GasState, a_opt: float) -> Plan:
         cfg, dt, m = self.cfg, self.cfg.dt, self.model
         grid = self.grid
         K = m.K
-        prof: list[float] | np.ndarray = [0.0] * len(grid) if K is _kernel else np.empty(len(grid))
+        prof: list[float] | np.ndarray = [0.0] * len(grid) if K is _kernel else self._prof
         if self.act.ideal:  # SDP and IDP in one kernel call
             area = extreme_area(cfg, x.a, a_opt)
             args = (x.u, x.v, x.a, x.p1, x.p2, x.m1, x.m2, x.dF, a_opt, area, dt)
