@@ -24,6 +24,7 @@ from absorber_ros.control.blocks import (
     sodp_bounded,
     sodp_linear,
     step_cost,
+    turns,
 )
 from absorber_ros.oracle import feasible_optimum
 from absorber_ros.physics.gas import psi
@@ -79,6 +80,26 @@ def test_quadratic_family_minimises_over_span_s_s2():
         pert = a + 0.05 * e0 * (dc1 * s + dc2 * s * s)
         assert np.trapezoid((pert - a_opt) ** 2, s) > base
     assert a[-1] - a_opt == pytest.approx(e0 / 3.0, rel=1e-9)
+
+
+@pytest.mark.parametrize("a_opt", [-150.0, 30.0])
+def test_only_the_quadratic_family_turns_within_the_step(a_opt):
+    """`turns`: the quadratic acceleration's extremum lies at 0.6 of the horizon (for either sign of e0); the
+    linear and exponential families move monotonically towards a_opt."""
+    x = GasState(0.02, 4.5, -60.0, 2e5, 4e5, 280.0, 320.0, 5e-6, 1.3e-4, 0.0)
+    h = 1e-4
+    kin = quadratic_kinematics(x, a_opt, h)
+    assert turns(kin, h)
+    s = np.linspace(0.0, 1.0, 1001)
+    a = np.array([kin(si * h)[0] for si in s])
+    turn = s[int(np.argmin(a) if a_opt < x.a else np.argmax(a))]
+    assert turn == pytest.approx(0.6, abs=1e-3)
+    assert not turns(kin, 0.5 * turn * h)  # the extremum past a shorter horizon: no turn within it
+    for family in (linear_kinematics, exponential_kinematics):
+        k = family(x, a_opt, h)
+        assert not turns(k, h)
+        b = np.array([k(si * h)[0] for si in s])
+        assert np.all(np.diff(b) * np.sign(a_opt - x.a) >= 0.0)
 
 
 @pytest.mark.parametrize("family", [linear_kinematics, quadratic_kinematics, exponential_kinematics])

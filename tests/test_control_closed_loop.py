@@ -53,6 +53,10 @@ def test_noisy_sensors(dist, ctrl):
     (7.5, 6.0, {"disturbance.stiffness": 2000.0}, "assumed_kinematics"),
     (4.0, 3.0, {"disturbance.damping": 40.0}, "constant_valve"),
     (7.5, 3.0, {"disturbance.damping": 40.0}, "two_stage"),
+    # heavy and slow: the quadratic plan cannot start (the closed valve builds the force too slowly) and
+    # relaxes later in the step; it used to open fully at the end of every step and bottom (ratio 84.6, 56.6)
+    (7.5, 3.0, {}, "assumed_kinematics_quadratic"),
+    (7.5, 3.4, {"disturbance.damping": 40.0}, "assumed_kinematics_quadratic"),
 ])
 def test_robustness_corners(M, v0, dist, ctrl):
     s = scenario("default", **{"impact.mass": M, "impact.velocity": v0, **dist})

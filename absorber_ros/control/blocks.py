@@ -361,6 +361,21 @@ KINEMATICS: dict[str, Callable[[GasState, float, float], Kinematics]] = {
 }
 
 
+def turns(kin: Kinematics, h: float) -> bool:
+    """Whether the assumed acceleration turns within the horizon `h`: a polynomial one whose derivative
+    c1 + 2 c2 τ changes sign in (0, h) (the quadratic family passes a_opt and comes back at τ = 0.6 h).
+
+    Such a plan that the rig cannot start (its first opening out of reach) is computed on a trajectory the
+    rig is not on: its later openings relax a deceleration never reached, and open the valve at the end of
+    every step while the pressure is still building (7.5 kg at 3 m/s bottomed, ratio 84.6).
+    `AssumedKinematics` then takes the linear family's plan for the step, which only moves towards a_opt."""
+    poly = getattr(kin, "poly", None)
+    if poly is None:
+        return False
+    c1, c2 = poly[1], poly[2]
+    return bool(c2 != 0.0 and 0.0 < -c1 / (2.0 * c2) < h)
+
+
 def idp(model: StepModel, x: GasState, taus: Sequence[float]) -> list[float]:
     """Eqs. 48-53: hold the acceleration at x.a from the base state (constant pneumatic force)."""
     return inverse_dynamics_poly(model, x, (x.a, 0.0, 0.0, x.v, x.u), taus)  # polynomial_kinematics(x, 0.0).poly

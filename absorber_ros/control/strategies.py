@@ -44,6 +44,7 @@ from .blocks import (
     sdp,
     sodp_bounded,
     sodp_linear,
+    turns,
 )
 from .blocks import Samples as _Samples
 from .estimation import StateEstimator
@@ -436,13 +437,26 @@ class AssumedKinematics(IPCController):
     def correct(self, x: GasState, a_opt: float) -> Plan:
         dt = self.cfg.dt
         h = dt * self.horizon_eff
-        if self.family == "linear":  # linear_kinematics(x, a_opt, h) without building it
-            c1 = (gidp_linear_target(x.a, a_opt) - x.a) / h
-            areas = inverse_dynamics_poly(self.model, x, (x.a, c1, 0.0, x.v, x.u), self.taus)
-            return tuple(areas), self._label(areas, "gidp"), x.a + c1 * dt + 0.0 * (dt * dt)
+        if self.family == "linear":
+            return self._linear(x, a_opt, h)
         kin = self.kin(x, a_opt, h)
         areas = inverse_dynamics(self.model, x, kin, self.taus)
+        if turns(kin, h) and self._out_of_reach(areas[0], x.a > a_opt):
+            return self._linear(x, a_opt, h)  # a turning plan the rig cannot start (`blocks.turns`)
         return tuple(areas), self._label(areas, "gidp"), kin(dt)[0]
+
+    def _linear(self, x: GasState, a_opt: float, h: float) -> Plan:
+        """GIDP on the linear kinematics (`linear_kinematics(x, a_opt, h)` without building it)."""
+        dt = self.cfg.dt
+        c1 = (gidp_linear_target(x.a, a_opt) - x.a) / h
+        areas = inverse_dynamics_poly(self.model, x, (x.a, c1, 0.0, x.v, x.u), self.taus)
+        return tuple(areas), self._label(areas, "gidp"), x.a + c1 * dt + 0.0 * (dt * dt)
+
+    def _out_of_reach(self, area: float, closing: bool) -> bool:
+        """Whether the plan's opening `area` lies beyond the extreme the discrepancy asks for (NaN, or below
+        Av_min when more deceleration is wanted, `closing`; above Av_max otherwise): the rig cannot follow it."""
+        return area != area or (area < self.cfg.area_min if closing else area > self.cfg.area_max)
+
 
 
 class TwoStage(IPCController):
