@@ -567,3 +567,44 @@ def test_batch_size_keeps_every_worker_busy_and_the_spec_decides_first(tmp_path:
     assert load_campaign(small).batch_size(48, 2) == 1  # 8 runs: 4 tasks a worker would need 1 run a task
     small.write_text(small.read_text() + "batch: 5\n")
     assert load_campaign(small).batch_size(48, 2) == 5
+
+
+class _Raised(Exception):
+    pass
+
+
+def test_signal_guard_defers_sigterm_and_ctrl_c_to_the_end_of_the_held_code():
+    """The pool's bookkeeping runs `held`: a SIGTERM or Ctrl-C then (whose handlers raise) reaches its handler
+    when the held code ends, not inside it, where it could leave a lock of the pool's threads held."""
+    import signal
+
+    from absorber_ros.campaign.executors import SignalGuard
+
+    seen: list[int] = []
+
+    def handler(signum: int, _frame: object) -> None:
+        seen.append(signum)
+        raise _Raised(signum)
+
+    before = {s: signal.signal(s, handler) for s in SignalGuard.SIGNALS}
+    try:
+        for sig in SignalGuard.SIGNALS:
+            guard = SignalGuard()
+            guard.install()
+            try:
+                n0 = len(seen)
+                with pytest.raises(_Raised):
+                    with guard.held():
+                        signal.raise_signal(sig)
+                        with guard.held():  # nested: still held when the inner block ends
+                            pass
+                        assert len(seen) == n0  # recorded, not handled, inside the held code
+                assert seen[n0:] == [sig]  # handled once, as the held code ended
+                with pytest.raises(_Raised):  # not held: at once
+                    signal.raise_signal(sig)
+            finally:
+                guard.uninstall()
+            assert signal.getsignal(sig) is handler
+    finally:
+        for s, h in before.items():
+            signal.signal(s, h)

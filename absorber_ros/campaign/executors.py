@@ -12,14 +12,16 @@ import multiprocessing.connection
 import multiprocessing.forkserver
 import multiprocessing.resource_tracker
 import os
+import queue
 import shutil
 import signal
 import tempfile
 import threading
 import time
 from collections.abc import Callable, Iterable, Iterator
-from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from concurrent.futures import Future, ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
+from contextlib import contextmanager
 from typing import Any
 
 from .spec import CampaignError
@@ -135,6 +137,59 @@ def _alive(pid: int) -> bool:
         return True
 
 
+class SignalGuard:
+    """Ctrl-C and SIGTERM held back from the pool's bookkeeping in the sweep's main thread.
+
+    Their handlers raise (KeyboardInterrupt; SystemExit, `commands.sweep`) wherever the main thread is, and
+    the pool's bookkeeping takes locks its manager thread also takes: `concurrent.futures.wait` takes every
+    pending future's lock in a Python loop, and a SIGTERM there left one held, so the manager thread (setting
+    that future's result), and with it `LocalPool.close`, waited for ever (one of CI's sweeps, 2026-12-21).
+    While `held`, a signal is recorded; it is handed to the handler it came for when the held code ends."""
+
+    SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+    def __init__(self) -> None:
+        self.depth = 0
+        self.pending: list[int] = []
+        self.original: dict[int, Any] = {}
+
+    def install(self) -> None:
+        if threading.current_thread() is threading.main_thread():
+            for s in self.SIGNALS:
+                self.original[s] = signal.signal(s, self._handler)
+
+    def uninstall(self) -> None:
+        for s, h in self.original.items():
+            signal.signal(s, h)
+        self.original = {}
+
+    def _handler(self, signum: int, frame: Any) -> None:
+        if self.depth > 0:
+            self.pending.append(signum)
+        else:
+            self._deliver(signum, frame)
+
+    def _deliver(self, signum: int, frame: Any) -> None:
+        h = self.original.get(signum, signal.SIG_DFL)
+        if callable(h):
+            h(signum, frame)
+        elif h == signal.SIG_DFL:
+            self.uninstall()
+            signal.raise_signal(signum)
+
+    @contextmanager
+    def held(self) -> Iterator[None]:
+        self.depth += 1
+        try:
+            yield
+        finally:
+            self.depth -= 1
+            if self.depth == 0 and self.pending:
+                signum = self.pending[0]
+                self.pending.clear()
+                self._deliver(signum, None)
+
+
 class LocalPool:
     """A process pool over this machine's cores (the default; nothing to start)."""
 
@@ -154,7 +209,7 @@ class LocalPool:
     def _ready_file(self) -> str:
         return os.path.join(self._dir, "forkserver.ready")
 
-    def _start_workers(self, submit: Callable[[], bool], n: int) -> None:
+    def _start_workers(self, submit: Callable[[], bool], n: int, guard: SignalGuard) -> None:
         """The first `n` submits, which start the workers: once the forkserver has imported its preload (a Ctrl-C
         of this wait leaves nothing half started), with Ctrl-C blocked while they fork (a few ms). A Ctrl-C
         that came during a worker's start would leave it reading the pool's semaphores after this process
@@ -167,40 +222,53 @@ class LocalPool:
         shutil.rmtree(self._dir, ignore_errors=True)  # read once: a sweep killed later leaves nothing here
         old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
         try:
-            for _ in range(n):
-                submit()
+            with guard.held():
+                for _ in range(n):
+                    submit()
         finally:
             signal.pthread_sigmask(signal.SIG_SETMASK, old)
 
     def map(self, base_data: dict[str, Any], batches: Iterable[Batch], timeout: float | None = None) -> Iterator[Rows]:
+        """The batches' rows as they finish; Ctrl-C and SIGTERM act only while it waits for one (`SignalGuard`)."""
         window = 2 * self.workers + 1
         it = iter(batches)
         pending: set[Future[Rows]] = set()
+        finished: queue.SimpleQueue[Future[Rows]] = queue.SimpleQueue()
+        guard = SignalGuard()
 
         def submit() -> bool:
             nb = next(it, None)
             if nb is not None:
-                pending.add(self.pool.submit(run_batch, base_data, nb, timeout))
+                f = self.pool.submit(run_batch, base_data, nb, timeout)
+                pending.add(f)
+                f.add_done_callback(finished.put)
             return nb is not None
 
+        guard.install()
         try:
-            self._start_workers(submit, self.workers)
+            self._start_workers(submit, self.workers, guard)
             while True:
-                while len(pending) < window and submit():
-                    pass
+                with guard.held():
+                    while len(pending) < window and submit():
+                        pass
                 if not pending:
                     return
-                done, pending = wait(pending, return_when=FIRST_COMPLETED)
-                for f in done:
+                f = finished.get()
+                with guard.held():
+                    pending.discard(f)
                     try:
                         rows = f.result()
                     except BrokenProcessPool as exc:
                         raise CampaignError("--workers", f"a worker process died ({exc}); the finished runs are "
                                                          "kept: rerun with --resume") from exc
-                    yield rows
+                yield rows
         finally:
-            for f in pending:
-                f.cancel()
+            try:
+                with guard.held():
+                    for f in pending:
+                        f.cancel()
+            finally:
+                guard.uninstall()
 
     def close(self) -> None:
         self.pool.shutdown(wait=True, cancel_futures=True)

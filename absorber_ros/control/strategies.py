@@ -458,7 +458,6 @@ class AssumedKinematics(IPCController):
         return area != area or (area < self.cfg.area_min if closing else area > self.cfg.area_max)
 
 
-
 class TwoStage(IPCController):
     """Strategy 1 (Sect. 4): SDP with the extreme valve until a = a_opt, then IDP (Eqs. 47-53)."""
 
