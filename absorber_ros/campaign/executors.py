@@ -142,8 +142,9 @@ class SignalGuard:
 
     Their handlers raise (KeyboardInterrupt; SystemExit, `commands.sweep`) wherever the main thread is, and
     the pool's bookkeeping takes locks its manager thread also takes: `concurrent.futures.wait` takes every
-    pending future's lock in a Python loop, and a SIGTERM there left one held, so the manager thread (setting
-    that future's result), and with it `LocalPool.close`, waited for ever (one of CI's sweeps, 2026-12-21).
+    pending future's lock in a Python loop, and a SIGTERM there can leave one held: the manager thread (setting
+    that future's result), and with it `LocalPool.close`, would wait for ever (the likely cause of one CI
+    sweep that had not exited 60 s after its SIGTERM, 2026-12-21; not reproduced in 45 trials).
     While `held`, a signal is recorded; it is handed to the handler it came for when the held code ends."""
 
     SIGNALS = (signal.SIGINT, signal.SIGTERM)
