@@ -230,10 +230,9 @@ class ImpactRun:
                 extend(m)
                 extend((out.a_opt, out.dF, out.a_pred, stages.get(out.stage, nan), prof[0], prof[-1], us))
                 n += 1
-                low, top = min(prof), max(prof)
-                if low < lo_t or top > hi_t:
+                if min(prof) < lo_t or max(prof) > hi_t:
                     clamped += 1
-                row = stepper.advance(cmd if lo <= low and top <= hi else cmd.clipped(lo, hi))
+                row = stepper.advance(cmd.clipped(lo, hi))
                 m = stepper.measured
                 t = row[0]
                 if stop_at is None and t > it and row[2] <= v_stop:

@@ -163,6 +163,6 @@ def as_received(sample: SensorSample) -> SensorSample:
 
 
 def received(t: float, step: int, p1: float, p2: float, T1: float, T2: float, a: float, u: float) -> SensorSample:
-    """`as_received` of the sample with these values (the in-process loop's way, one object per step):
-    `celsius_to_kelvin(kelvin_to_celsius(T))` written out (the same two operations, no call per step)."""
-    return new_sample(t, step, p1, p2, T1 - ZERO_CELSIUS + ZERO_CELSIUS, T2 - ZERO_CELSIUS + ZERO_CELSIUS, a, u)
+    """`as_received` of the sample with these values (the in-process loop's way, one object per step)."""
+    return new_sample(t, step, p1, p2, celsius_to_kelvin(kelvin_to_celsius(T1)),
+                      celsius_to_kelvin(kelvin_to_celsius(T2)), a, u)

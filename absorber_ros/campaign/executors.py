@@ -151,7 +151,8 @@ class SignalGuard:
 
     def __init__(self) -> None:
         self.depth = 0
-        self.pending: list[int] = []
+        self.pending: int | None = None
+        """The first signal that came while held."""
         self.original: dict[int, Any] = {}
 
     def install(self) -> None:
@@ -166,7 +167,8 @@ class SignalGuard:
 
     def _handler(self, signum: int, frame: Any) -> None:
         if self.depth > 0:
-            self.pending.append(signum)
+            if self.pending is None:
+                self.pending = signum
         else:
             self._deliver(signum, frame)
 
@@ -185,9 +187,8 @@ class SignalGuard:
             yield
         finally:
             self.depth -= 1
-            if self.depth == 0 and self.pending:
-                signum = self.pending[0]
-                self.pending.clear()
+            if self.depth == 0 and self.pending is not None:
+                signum, self.pending = self.pending, None
                 self._deliver(signum, None)
 
 
@@ -212,8 +213,8 @@ class LocalPool:
 
     def _start_workers(self, submit: Callable[[], bool], n: int, guard: SignalGuard) -> None:
         """The first `n` submits, which start the workers: once the forkserver has imported its preload (a Ctrl-C
-        of this wait leaves nothing half started), with Ctrl-C blocked while they fork (a few ms). A Ctrl-C
-        that came during a worker's start would leave it reading the pool's semaphores after this process
+        of this wait leaves nothing half started), with Ctrl-C held (`guard`) while they fork (a few ms). A
+        Ctrl-C that came during a worker's start would leave it reading the pool's semaphores after this process
         removed them, which it reports with a traceback."""
         server, self._server = self._server, None
         if server is not None:
@@ -221,13 +222,9 @@ class LocalPool:
             while not os.path.exists(self._ready_file) and _alive(server) and time.monotonic() < deadline:
                 time.sleep(0.01)
         shutil.rmtree(self._dir, ignore_errors=True)  # read once: a sweep killed later leaves nothing here
-        old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
-        try:
-            with guard.held():
-                for _ in range(n):
-                    submit()
-        finally:
-            signal.pthread_sigmask(signal.SIG_SETMASK, old)
+        with guard.held():
+            for _ in range(n):
+                submit()
 
     def map(self, base_data: dict[str, Any], batches: Iterable[Batch], timeout: float | None = None) -> Iterator[Rows]:
         """The batches' rows as they finish; Ctrl-C and SIGTERM act only while it waits for one (`SignalGuard`)."""
