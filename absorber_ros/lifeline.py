@@ -3,8 +3,10 @@
 The launcher puts its own PID into `ABSORBER_PARENT_PID` of every child. `watch_parent` asks the
 kernel for a signal at the parent's death (Linux `prctl(PR_SET_PDEATHSIG)`) and also polls, because
 the death signal fires when the parent *thread* exits and is not available on every system. The
-callback runs once, on the watch thread; a node's callback shuts its context down so the normal
-finishing path (summary marked aborted, recording closed) runs.
+callback runs once, on the watch thread or (with `handle`) inside the signal handler, wherever the
+main thread was: it must only record the death and take no lock. A node's callback asks its spin
+loop to stop (`ros.entry.StopRequest`), and the loop's normal finishing path (summary marked
+aborted, recording closed) runs.
 """
 
 from __future__ import annotations

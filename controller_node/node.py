@@ -40,6 +40,7 @@ from absorber_ros.ros.convert import (
     relative,
     spec,
 )
+from absorber_ros.ros.entry import STOP, running
 from absorber_ros.ros.fastwait import TakeSet, collect_when_idle, held_collector, scheduler
 from absorber_ros.ros.schema import CONTROLLER_PARAMS
 from absorber_ros.topics import celsius_to_kelvin
@@ -99,9 +100,8 @@ class ControllerNode(Node):
         self.get_logger().info(f"scenario {self.s.name}, strategy {self.controller.name}, scheduler {scheduler()}")
 
     def _on_parent_death(self) -> None:
-        from rclpy.utilities import try_shutdown
-
-        try_shutdown(context=self.context)
+        """The launcher died (signal handler or watch thread): only ask the loop to stop (`StopRequest`)."""
+        STOP.request("the launching process died")
 
     def _on_new_run(self, tag: str) -> None:
         """Sample 0 of a new run of the bound plant (or of the first plant): a clean controller."""
@@ -230,11 +230,12 @@ class ControllerNode(Node):
         """Spin until shutdown; with executor `fast` the sensor topics are taken from their own wait set
         and the executor runs when idle or every 10 ms (parameters, /clock)."""
         if rp.value(self, "executor") != "fast":
-            executor.spin()
+            while running(self.context):
+                executor.spin_once(timeout_sec=0.01)
             return
         with closing(TakeSet(self, self.sensor_subs)) as fast, held_collector():
             last = time.monotonic()
-            while self.context.ok():
+            while running(self.context):
                 n = fast.poll(10_000_000)
                 if n < 0:
                     break

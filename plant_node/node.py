@@ -36,6 +36,7 @@ from absorber_ros.physics.plant import Plant, StepResult
 from absorber_ros.ros import params as rp
 from absorber_ros.ros import wire
 from absorber_ros.ros.convert import SensorMessages, diagnostics, dt_ns_of, qos, relative, spec, stamp_ns
+from absorber_ros.ros.entry import STOP, running
 from absorber_ros.ros.fastwait import TakeSet, collect_when_idle, held_collector, scheduler
 from absorber_ros.ros.schema import PLANT_PARAMS
 from absorber_ros.safety import safe_area_for
@@ -280,11 +281,10 @@ class PlantNode(Node):
         self._shutdown_soon()
 
     def _on_parent_death(self) -> None:
-        """The launcher died (watch thread): stop; `destroy_node` writes the run, marked aborted."""
+        """The launcher died (signal handler or watch thread): only record it and ask the loop to stop
+        (`StopRequest`); `destroy_node` then writes the run, marked aborted."""
         self._parent_gone = True
-        if self.state in (State.RUNNING, State.FINISHING):
-            self.session.abort("the launching process died")
-        self._shutdown()
+        STOP.request("the launching process died")
 
     def _write(self, d: Path, trace: Any, summary: dict[str, Any]) -> None:
         d.mkdir(parents=True, exist_ok=True)
@@ -442,13 +442,13 @@ class PlantNode(Node):
         wake at each deadline; the executor (services, parameters) runs between runs, and mid-run at most
         once a second where it fits (`PlantSession.has_slack`)."""
         if self.cfg.executor != "fast":
-            while self.context.ok():
+            while running(self.context):
                 executor.spin_once(timeout_sec=self.session.next_wakeup_ns(time.perf_counter_ns()) * 1e-9)
                 self._on_watch()
             return
         with closing(TakeSet(self, self.loop_subs)) as fast, held_collector():
             last = time.monotonic()
-            while self.context.ok():
+            while running(self.context):
                 sess = self.session
                 if sess.state is not State.RUNNING:
                     collect_when_idle()

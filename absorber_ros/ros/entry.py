@@ -9,6 +9,7 @@ import sys
 from collections.abc import Callable
 
 import rclpy
+from rclpy.context import Context
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
@@ -22,13 +23,38 @@ SHUTDOWN_REPORT_S = 3.0
 a stop that hangs (the launcher kills it after its grace) says where it hung."""
 
 
-def _stop_on(signum: int, frame: object) -> None:
-    """SIGINT/SIGTERM: shut the context down from the main thread, between two Python steps.
+class StopRequest:
+    """A stop asked for by a signal handler or the lifeline's thread, carried out by the node's spin loop.
 
-    rclpy's own handler shuts it down from its signal thread, concurrently with whatever the main
-    thread is publishing; a stop mid-run then crashed the plant now and then (SIGSEGV seen in CI).
-    Here the loop sees `context.ok()` turn false within one wait (<= 10 ms) and ends cleanly."""
-    rclpy.try_shutdown()
+    A Python signal handler runs in the main thread between two bytecodes, wherever it is: also
+    inside `Context.ok()`, which holds the context's lock (a plain `threading.Lock`) and which the
+    loops call on every wait. A `try_shutdown` from the handler then waits for that lock for ever: a
+    controller_node outlived its launcher that way (CI, 2026-12-21). And rclpy's own handler shuts the
+    context down from its signal thread, concurrently with whatever the main thread is publishing; a
+    stop mid-run then crashed the plant now and then (SIGSEGV seen in CI). So the handler only records
+    the reason (one assignment, no lock), the loop ends within one wait (<= 10 ms, `running`), and
+    `run_node` destroys the node and shuts the context down from the main thread."""
+
+    def __init__(self) -> None:
+        self.reason: str | None = None
+
+    def request(self, reason: str) -> None:
+        if self.reason is None:
+            self.reason = reason
+
+
+STOP = StopRequest()
+"""This process's one stop request (a node process holds one node)."""
+
+
+def running(context: Context) -> bool:
+    """The spin loops' condition: no stop asked for and the context still up."""
+    return STOP.reason is None and context.ok()
+
+
+def _stop_on(signum: int, frame: object) -> None:
+    """SIGINT/SIGTERM: ask the loop to stop (`StopRequest`); a stop that hangs reports its stacks."""
+    STOP.request(signal.Signals(signum).name)
     faulthandler.dump_traceback_later(SHUTDOWN_REPORT_S, exit=False)
 
 

@@ -10,6 +10,8 @@ import sys
 import time
 from pathlib import Path
 
+import pytest
+
 from absorber_ros.launcher import ros_env
 from absorber_ros.ros.entry import SHUTDOWN_REPORT_S
 
@@ -50,3 +52,66 @@ def test_a_node_hanging_after_sigint_writes_its_stacks(tmp_path):
     finally:
         p.kill()
         p.wait(10)
+
+
+BUSY = """
+import os, signal, sys
+import rclpy
+from absorber_ros.ros import entry
+
+class Busy:
+    exit_code = 0
+    def __init__(self):
+        self.context = rclpy.get_default_context()
+        assert hasattr(self.context, "_lock"), "rclpy's Context changed: this test needs its lock"
+    def spin(self, executor):
+        print("spinning", flush=True)
+        while entry.running(self.context):
+            with self.context._lock:  # what Context.ok() holds on every wait of the loops
+                os.kill(os.getpid(), signal.SIG%s)  # its handler runs here, with that lock held
+                sum(range(1000))
+        print("stopped by", entry.STOP.reason, flush=True)
+    def destroy_node(self):
+        print("destroyed", flush=True)
+
+entry.rp.make_executor = lambda node: None
+sys.exit(entry.run_node(Busy, "busy"))
+"""
+
+
+@pytest.mark.parametrize("sig", ["TERM", "INT"])
+def test_a_stop_signal_landing_inside_the_contexts_lock_still_stops_the_node(sig):
+    """The handler must not shut the context down itself: with the lock held it waited for ever
+    (a controller_node outlived its killed launcher so, CI 2026-12-21)."""
+    env = ros_env(dict(os.environ, PYTHONPATH=str(ROOT)))
+    p = subprocess.Popen([sys.executable, "-c", BUSY % sig], env=env, stdout=subprocess.PIPE,
+                         stderr=subprocess.PIPE, text=True)
+    try:
+        out, err = p.communicate(timeout=30)
+    except subprocess.TimeoutExpired:
+        p.kill()
+        out, err = p.communicate()
+        raise AssertionError(f"the node hung after SIG{sig} inside the context's lock:\n{out}\n{err}") from None
+    assert p.returncode == 0, err
+    assert out.split("\n")[:3] == ["spinning", f"stopped by SIG{sig}", "destroyed"], out
+
+
+@pytest.mark.parametrize("node", ["plant", "controller"])
+def test_the_launchers_death_only_asks_the_loop_to_stop(node, monkeypatch):
+    """The death callback runs in a signal handler or the watch thread: it records, it touches nothing
+    else (no session, no context), so it cannot wait on a lock the interrupted main thread holds."""
+    from types import SimpleNamespace
+
+    from absorber_ros.ros import entry
+
+    monkeypatch.setattr(entry, "STOP", entry.StopRequest())
+    if node == "plant":
+        from plant_node.node import PlantNode as cls
+        monkeypatch.setattr("plant_node.node.STOP", entry.STOP)
+    else:
+        from controller_node.node import ControllerNode as cls
+        monkeypatch.setattr("controller_node.node.STOP", entry.STOP)
+    bare = SimpleNamespace(_parent_gone=False)  # a node without session or context: any use raises
+    cls._on_parent_death(bare)  # type: ignore[arg-type]
+    assert entry.STOP.reason == "the launching process died"
+    assert bare._parent_gone == (node == "plant")
