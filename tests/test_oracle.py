@@ -28,8 +28,13 @@ from absorber_ros.physics.model import X_T2, X_U, X_V, FullModel
 ROOT = Path(__file__).resolve().parent.parent
 RTOL = 1e-10
 """Ten times the integration's own rtol: what two implementations of the same method may differ by
-(measured: at most 1e-14 on the robustness grid, 7e-12 where the right-hand side jumps: a leak opening,
-a rectangular pulse)."""
+(measured: at most 1e-14 on the robustness grid and on the smooth cases below)."""
+RTOL_JUMP = 1e-9
+"""Where the right-hand side jumps (a leak opening, a rectangular pulse) the step sequence across the jump
+depends on the last bits of SciPy's sums, which OpenBLAS computes with the CPU's own kernel: on an AMD EPYC
+(2026-12-22) the leak case differs by 1.08e-10 with its Haswell/Zen (FMA) kernels and by 0.0 with
+``OPENBLAS_CORETYPE=Prescott`` or ``Sandybridge``; the pulses by 1.6e-11. (7e-12 on an earlier machine.)"""
+JUMPS = ("leak_between_at_4ms", "pulses")
 
 
 def scipy_oracle(s: Scenario) -> tuple[str, tuple[float, ...]]:
@@ -98,8 +103,9 @@ def test_the_compiled_integration_gives_scipys_result(name: str) -> None:
     kind, ref = scipy_oracle(s)
     got_kind, got = kernel_oracle(s, pk.dop853())
     assert got_kind == kind
+    rtol = RTOL_JUMP if name in JUMPS else RTOL
     for r, g in zip(ref, got, strict=True):
-        assert math.isclose(g, r, rel_tol=RTOL, abs_tol=0.0), (name, ref, got)
+        assert math.isclose(g, r, rel_tol=rtol, abs_tol=0.0), (name, ref, got)
 
 
 def test_the_branches_are_the_ones_named() -> None:
