@@ -2,12 +2,27 @@
 
 from __future__ import annotations
 
+import functools
+import hashlib
 import time
 from dataclasses import asdict
+from pathlib import Path
 from typing import Any
 
 from . import __version__
 from .params import Scenario, to_dict
+
+
+@functools.cache
+def code_identity() -> str:
+    """The code that computes a run's numbers: the package version and a digest of every module's source
+    (``0.1.0+3f9a2c1d8e07``). Two installs with one identity give the same numbers; a Dask worker with
+    another one is refused (a campaign would mix two codes' results in one table)."""
+    root = Path(__file__).resolve().parent
+    h = hashlib.sha256()
+    for f in sorted(root.rglob("*.py"), key=lambda q: q.relative_to(root).as_posix()):
+        h.update(f.relative_to(root).as_posix().encode() + b"\0" + f.read_bytes() + b"\0")
+    return f"{__version__}+{h.hexdigest()[:12]}"
 
 
 def run_metadata(s: Scenario, controller: str, **extra: Any) -> dict[str, Any]:

@@ -15,6 +15,7 @@ import time
 from pathlib import Path
 
 import pytest
+import yaml
 
 pytest.importorskip("pyarrow")
 
@@ -33,6 +34,7 @@ from absorber_ros.campaign.spec import MAX_RUNS, strategy_names  # noqa: E402
 from absorber_ros.campaign.store import read_spec_doc  # noqa: E402
 from absorber_ros.control import controller_names  # noqa: E402
 from absorber_ros.errors import ScenarioError  # noqa: E402
+from absorber_ros.runinfo import code_identity  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 COARSE = "set: {control.step: 5.0e-4}\n"
@@ -398,16 +400,26 @@ def test_a_damaged_results_parquet_is_rebuilt_from_the_journal(tmp_path: Path,
         read_results(out)
 
 
-def test_resume_by_another_package_version_is_refused(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+@pytest.mark.parametrize("made_by", ["other source", "other version, before code identities"])
+def test_resume_by_other_code_is_refused(tmp_path: Path, capsys: pytest.CaptureFixture[str], made_by: str) -> None:
     spec = write_spec(tmp_path, COARSE + "axes: {impact.mass: [4.0, 5.0]}\nstrategies: [passive]\n")
     out = tmp_path / "out"
     argv = ["sweep", str(spec), "--out", str(out), "--workers", "0", "--quiet", "--no-report"]
     assert cli.main(argv) == 0
     meta = out / "campaign.yaml"
-    meta.write_text(meta.read_text().replace("version: ", "version: 0.0.1-", 1))
+    doc = yaml.safe_load(meta.read_text())
+    assert doc["code"] == code_identity() and doc["code"].startswith(doc["version"] + "+")
+    if made_by == "other source":
+        doc["code"] = doc["version"] + "+000000000000"
+        expected = f"holds 2 results of absorber_ros {doc['code']}, this is {code_identity()}"
+    else:  # a directory written before campaign.yaml held the code: its version decides
+        del doc["code"]
+        doc["version"] = "0.0.1"
+        expected = "holds 2 results of absorber_ros 0.0.1, this is"
+    meta.write_text(yaml.safe_dump(doc, sort_keys=False))
     before = (meta.read_bytes(), (out / "journal.jsonl").read_bytes())
     assert cli.main([*argv, "--resume"]) == 2
-    assert "holds 2 results of absorber_ros 0.0.1-" in capsys.readouterr().err
+    assert expected in capsys.readouterr().err
     assert (meta.read_bytes(), (out / "journal.jsonl").read_bytes()) == before
 
 

@@ -4,14 +4,17 @@
 from __future__ import annotations
 
 import os
+import shutil
 import signal
 import socket
 import subprocess
 import sys
 import tempfile
 import textwrap
+import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 import pytest
@@ -23,6 +26,7 @@ from absorber_ros import cli  # noqa: E402
 from absorber_ros.campaign import load_campaign, read_results, run_campaign  # noqa: E402
 from absorber_ros.campaign.executors import dask_env  # noqa: E402
 from absorber_ros.campaign.store import iter_journal  # noqa: E402
+from absorber_ros.runinfo import code_identity  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 TIMING = ("controller_step_us.median", "controller_step_us.p99", "controller_step_us.max", "wall_s", "cpu_s")
@@ -321,8 +325,12 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
-def test_dask_scheduler_and_worker_processes(spec_path: Path, reference: list[dict], tmp_path: Path,
-                                             capsys: pytest.CaptureFixture[str]) -> None:
+@contextmanager
+def dask_processes(tmp_path: Path, worker_pythonpath: str | None = None
+                   ) -> Iterator[tuple[str, subprocess.Popen[bytes]]]:
+    """A `dask scheduler` and one `dask worker` (1 process, 1 thread) as separate processes, with the settings
+    the README gives for a campaign's cluster; the scheduler's address and the worker's process.
+    `worker_pythonpath`: where the worker imports absorber_ros from (default: this checkout)."""
     dask = Path(sys.executable).with_name("dask")
     if not dask.is_file():
         pytest.skip("the `dask` command is not installed next to this Python")
@@ -330,20 +338,18 @@ def test_dask_scheduler_and_worker_processes(spec_path: Path, reference: list[di
     address = f"tcp://127.0.0.1:{port}"
     logs = tmp_path / "logs"
     logs.mkdir()
-    cpu_bound = {**env(), **dask_env()}  # the settings the README gives for a campaign's cluster
+    cpu_bound = {**env(), **dask_env()}
+    worker_env = dict(cpu_bound, PYTHONPATH=worker_pythonpath) if worker_pythonpath else cpu_bound
     procs = [subprocess.Popen([str(dask), "scheduler", "--host", "127.0.0.1", "--port", str(port),
                                "--no-dashboard"], env=cpu_bound, cwd=ROOT, stdout=subprocess.DEVNULL,
                               stderr=open(logs / "scheduler.log", "w"))]  # noqa: SIM115
     try:
         procs.append(subprocess.Popen([str(dask), "worker", address, "--nworkers", "1", "--nthreads", "1",
-                                       "--no-dashboard"], env=cpu_bound, cwd=ROOT, stdout=subprocess.DEVNULL,
+                                       "--no-dashboard"], env=worker_env, cwd=tmp_path, stdout=subprocess.DEVNULL,
                                       stderr=open(logs / "worker.log", "w")))  # noqa: SIM115
         with distributed.Client(address, timeout=60) as c:
             c.wait_for_workers(1, timeout=120)
-        out = tmp_path / "out"
-        assert cli.main(["sweep", str(spec_path), "--out", str(out), "--scheduler", address, "--quiet",
-                         "--no-report"]) == 0
-        assert comparable(read_results(out)) == reference
+        yield address, procs[1]
     finally:
         for p in reversed(procs):
             p.terminate()
@@ -352,7 +358,80 @@ def test_dask_scheduler_and_worker_processes(spec_path: Path, reference: list[di
                 p.wait(timeout=20)
             except subprocess.TimeoutExpired:
                 p.kill()
+
+
+def test_dask_scheduler_and_worker_processes(spec_path: Path, reference: list[dict], tmp_path: Path,
+                                             capsys: pytest.CaptureFixture[str]) -> None:
+    with dask_processes(tmp_path) as (address, _):
+        out = tmp_path / "out"
+        assert cli.main(["sweep", str(spec_path), "--out", str(out), "--scheduler", address, "--quiet",
+                         "--no-report"]) == 0
+        assert comparable(read_results(out)) == reference
     capsys.readouterr()
+
+
+def test_a_worker_running_other_code_is_refused_with_nothing_run(spec_path: Path, tmp_path: Path,
+                                                                capsys: pytest.CaptureFixture[str]) -> None:
+    """A worker with another absorber_ros (here: this one with one source line changed) would put its numbers
+    in the table unnoticed; the sweep refuses the cluster, naming the worker and both codes."""
+    other = tmp_path / "other"
+    shutil.copytree(ROOT / "absorber_ros", other / "absorber_ros", ignore=shutil.ignore_patterns("__pycache__"))
+    with open(other / "absorber_ros" / "metrics.py", "a") as f:
+        f.write("\n# a worker's local edit\n")
+    out = tmp_path / "out"
+    with dask_processes(tmp_path, str(other)) as (address, _):
+        assert cli.main(["sweep", str(spec_path), "--out", str(out), "--scheduler", address, "--quiet"]) == 2
+    err = capsys.readouterr().err
+    mine = code_identity()
+    assert f"1 of the cluster's 1 workers run other code than this sweep (absorber_ros {mine})" in err, err
+    assert "tcp://127.0.0.1:" in err and f"runs {mine.split('+')[0]}+" in err and "Nothing was run" in err
+    assert not out.exists()
+
+
+def test_a_cluster_left_without_workers_exits_2_and_keeps_the_finished_runs(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch) -> None:
+    """The cluster's only worker stops mid-sweep: its tasks would wait for ever; the sweep gives up after
+    `NO_WORKERS_LIMIT_S` (3 s here) with the finished runs in its journal."""
+    from absorber_ros.campaign import executors
+
+    monkeypatch.setattr(executors, "NO_WORKERS_LIMIT_S", 3.0)
+    monkeypatch.setattr(executors, "NO_WORKERS_CHECK_S", 0.2)
+    spec = tmp_path / "long.yaml"
+    spec.write_text(textwrap.dedent("""\
+        axes: {impact.mass: {linspace: [3.0, 7.0, 600]}}
+        strategies: [assumed_kinematics]
+        batch: 4
+        """))
+    out = tmp_path / "out"
+    with dask_processes(tmp_path) as (address, worker):
+        def stop_the_worker() -> None:
+            t_end = time.monotonic() + 120
+            while time.monotonic() < t_end and not (out / "journal.jsonl").is_file():
+                time.sleep(0.05)
+            worker.terminate()
+
+        killer = threading.Thread(target=stop_the_worker, daemon=True)
+        killer.start()
+        t0 = time.monotonic()
+        code = cli.main(["sweep", str(spec), "--out", str(out), "--scheduler", address, "--quiet", "--no-report"])
+        waited = time.monotonic() - t0
+        killer.join(5)
+    err = capsys.readouterr().err
+    assert code == 2, err
+    assert f"`--scheduler`: the cluster at {address} has had no workers for 3 s" in err, err
+    assert "rerun with --resume" in err and waited < 90
+    done = list(iter_journal(out))
+    assert 0 < len(done) < 600 and len({r["hash"] for r in done}) == len(done)
+    assert all(r["error"] is None for r in done)
+
+
+def test_a_task_on_a_worker_with_other_code_raises(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The check a worker joining after the start meets: its first task refuses to run."""
+    from absorber_ros.campaign import worker
+
+    assert worker.check_identity(code_identity()) == code_identity()
+    with pytest.raises(worker.WorkerMismatch, match=r"this worker runs absorber_ros .*, the sweep 0\.0\.9\+other"):
+        worker.run_batch({}, [], None, "0.0.9+other")
 
 
 def test_unreachable_scheduler_exits_2_with_nothing_run(spec_path: Path, tmp_path: Path,

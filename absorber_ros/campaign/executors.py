@@ -24,8 +24,9 @@ from concurrent.futures.process import BrokenProcessPool
 from contextlib import contextmanager
 from typing import Any
 
+from ..runinfo import code_identity
 from .spec import CampaignError
-from .worker import TaskRun, run_batch
+from .worker import TaskRun, check_identity, run_batch
 
 Batch = list[TaskRun]
 Rows = list[dict[str, Any]]
@@ -273,6 +274,12 @@ class LocalPool:
         shutil.rmtree(self._dir, ignore_errors=True)
 
 
+NO_WORKERS_CHECK_S = 1.0
+"""How often a Dask sweep whose tasks have not finished looks whether the cluster still has workers."""
+NO_WORKERS_LIMIT_S = 60.0
+"""How long a Dask sweep waits on a cluster without workers (all stopped or lost) before it gives up."""
+
+
 class DaskExecutor:
     """Batches as tasks on a Dask distributed cluster (``--scheduler tcp://HOST:PORT``), or on `client`.
 
@@ -301,35 +308,82 @@ class DaskExecutor:
             except (OSError, TimeoutError) as exc:
                 raise CampaignError("--scheduler", f"cannot reach a Dask scheduler at {address!r}: {exc}") from exc
         self.client = client
+        self.identity = code_identity()
+        try:
+            self._check_workers()
+        except BaseException:
+            self.close()
+            raise
         self.workers = max(1, sum(client.nthreads().values()))
 
+    def _check_workers(self) -> None:
+        """Refuse, before anything runs, a cluster whose workers run other code than this sweep (another
+        absorber_ros version or source: their rows would mix two codes' numbers); a worker that joins later
+        is refused by its first task (`worker.WorkerMismatch`)."""
+        try:
+            seen = self.client.run(check_identity, None)
+        except Exception as exc:  # noqa: BLE001 - e.g. a worker without absorber_ros
+            raise CampaignError("--scheduler", f"cannot ask the cluster's workers which absorber_ros they run "
+                                               f"({type(exc).__name__}: {exc}); install it on every worker") from exc
+        other = {w: v for w, v in seen.items() if v != self.identity}
+        if other:
+            listed = ", ".join(f"{w} runs {v}" for w, v in sorted(other.items()))
+            raise CampaignError("--scheduler", f"{len(other)} of the cluster's {len(seen)} workers run other code "
+                                               f"than this sweep (absorber_ros {self.identity}): {listed}; install "
+                                               "the same absorber_ros on every worker. Nothing was run")
+
     def map(self, base_data: dict[str, Any], batches: Iterable[Batch], timeout: float | None = None) -> Iterator[Rows]:
-        from distributed import as_completed
+        from distributed import wait
 
         window = 2 * max(1, sum(self.client.nthreads().values())) + 1
         it = iter(batches)
-        ac = as_completed()
-        n = 0
+        pending: set[Any] = set()
+
+        def submit(b: Batch) -> None:
+            pending.add(self.client.submit(run_batch, base_data, b, timeout, self.identity, pure=False))
+
         for b in it:
-            ac.add(self.client.submit(run_batch, base_data, b, timeout, pure=False))
-            n += 1
-            if n >= window:
+            submit(b)
+            if len(pending) >= window:
                 break
+        idle_since: float | None = None
         try:
-            for fut in ac:
+            while pending:
                 try:
-                    rows = fut.result()
-                except Exception as exc:  # noqa: BLE001 - runs catch their own errors: this is the cluster's
-                    raise CampaignError("--scheduler", f"a task failed on the cluster ({type(exc).__name__}: {exc}); "
-                                                       "the finished runs are kept: rerun with --resume") from exc
-                fut.release()
-                yield rows
-                nxt = next(it, None)
-                if nxt is not None:
-                    ac.add(self.client.submit(run_batch, base_data, nxt, timeout, pure=False))
+                    done, pending = wait(pending, timeout=NO_WORKERS_CHECK_S, return_when="FIRST_COMPLETED")
+                except TimeoutError:
+                    idle_since = self._without_workers(idle_since)
+                    continue
+                idle_since = None
+                for fut in done:
+                    try:
+                        rows = fut.result()
+                    except Exception as exc:  # noqa: BLE001 - runs catch their own errors: this is the cluster's
+                        raise CampaignError("--scheduler", f"a task failed on the cluster ({type(exc).__name__}: "
+                                                           f"{exc}); the finished runs are kept: rerun with --resume"
+                                            ) from exc
+                    fut.release()
+                    yield rows
+                    nxt = next(it, None)
+                    if nxt is not None:
+                        submit(nxt)
         finally:
-            for f in list(ac.futures):
+            for f in pending:
                 f.cancel()
+
+    def _without_workers(self, since: float | None) -> float | None:
+        """No task finished in `NO_WORKERS_CHECK_S`: when the cluster has no worker, since when (refused after
+        `NO_WORKERS_LIMIT_S`: its tasks would wait for ever), else None (the tasks are merely long)."""
+        if sum(self.client.nthreads().values()) > 0:
+            return None
+        now = time.monotonic()
+        if since is None:
+            return now
+        if now - since >= NO_WORKERS_LIMIT_S:
+            raise CampaignError("--scheduler", f"the cluster at {self.client.scheduler.address} has had no workers for "
+                                               f"{NO_WORKERS_LIMIT_S:g} s; the finished runs are kept: start workers "
+                                               "and rerun with --resume")
+        return since
 
     def close(self) -> None:
         if self._own:

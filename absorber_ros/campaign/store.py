@@ -1,6 +1,7 @@
 """A campaign's results directory: the spec, an append-only journal, and the tables.
 
-``DIR/campaign.yaml``  the resolved spec, its fingerprint, the base scenario and the package version;
+``DIR/campaign.yaml``  the resolved spec, its fingerprint, the base scenario, the package version and the code
+                       that computes the numbers (`runinfo.code_identity`: a resume with other code is refused);
 ``DIR/journal.jsonl``  one JSON row per finished run, flushed after every finished task (a killed
                        campaign loses only the runs in flight; a torn last line is ignored);
 ``DIR/results.parquet`` and ``DIR/results.csv``  the table, sorted by run, one row per run hash,
@@ -21,6 +22,7 @@ from typing import Any, TextIO
 import yaml
 
 from .. import __version__
+from ..runinfo import code_identity
 from .spec import CampaignError, CampaignSpec
 
 SPEC_FILE = "campaign.yaml"
@@ -111,12 +113,13 @@ class ResultStore:
             if not resume and rows > 0:
                 raise CampaignError("--out", f"{self.dir} already holds results of this campaign; pass --resume "
                                              "to continue it, or remove the directory to start over")
-            if rows > 0 and old.get("version") != __version__:
-                raise CampaignError("--out", f"{self.dir} holds {rows} results of absorber_ros {old.get('version')}, "
-                                             f"this is {__version__}: resuming would mix two versions' numbers in one "
-                                             "table; run it into another directory")
-        doc = {"name": spec.name, "fingerprint": fp, "version": __version__, "runs": spec.n_runs,
-               "campaign": spec.resolved(), "base_scenario": spec.base_data}
+            was, now = old.get("code", old.get("version")), code_identity() if "code" in old else __version__
+            if rows > 0 and was != now:
+                raise CampaignError("--out", f"{self.dir} holds {rows} results of absorber_ros {was}, this is {now}: "
+                                             "resuming would mix two codes' numbers in one table; run it into "
+                                             "another directory")
+        doc = {"name": spec.name, "fingerprint": fp, "version": __version__, "code": code_identity(),
+               "runs": spec.n_runs, "campaign": spec.resolved(), "base_scenario": spec.base_data}
         tmp = meta.with_suffix(".tmp")
         tmp.write_text(yaml.safe_dump(doc, sort_keys=False))
         os.replace(tmp, meta)

@@ -18,6 +18,7 @@ from typing import Any
 
 from ..metrics import json_clean
 from ..params import Scenario
+from ..runinfo import code_identity
 from .spec import PASSIVE_TUNED, scenario_for, stable_hash
 
 TaskRun = tuple[int, str, dict[str, Any], str]
@@ -140,7 +141,22 @@ def run_one(base_data: dict[str, Any], run: TaskRun, base_key: str | None = None
     return row
 
 
-def run_batch(base_data: dict[str, Any], runs: Sequence[TaskRun], timeout: float | None = None) -> list[dict[str, Any]]:
-    """A task: the rows of a batch of runs, in order (`timeout`: each run's wall-time limit)."""
+class WorkerMismatch(RuntimeError):
+    """A worker's code is not the sweep's (`runinfo.code_identity`): its numbers would not be the sweep's."""
+
+
+def check_identity(expected: str | None) -> str:
+    """This process's `code_identity`; raises `WorkerMismatch` when it is not `expected` (None: no check)."""
+    mine = code_identity()
+    if expected is not None and mine != expected:
+        raise WorkerMismatch(f"this worker runs absorber_ros {mine}, the sweep {expected}")
+    return mine
+
+
+def run_batch(base_data: dict[str, Any], runs: Sequence[TaskRun], timeout: float | None = None,
+              identity: str | None = None) -> list[dict[str, Any]]:
+    """A task: the rows of a batch of runs, in order (`timeout`: each run's wall-time limit); refused
+    (`WorkerMismatch`) on a worker whose code is not `identity`, the sweep's."""
+    check_identity(identity)
     key = stable_hash(base_data)
     return [run_one(base_data, r, key, timeout) for r in runs]

@@ -1,8 +1,9 @@
 """`absorber sweep SPEC.yaml --out DIR` and `absorber sweep-report DIR`: campaigns of in-process runs.
 
 Exit status: 0 = every run finished (error rows included: their count is printed); 2 = bad spec,
-options or results directory, with nothing run; 130 = Ctrl-C, 143 = SIGTERM (the finished runs are in
-the journal: `--resume` goes on).
+options, results directory or cluster (a worker running other code), with nothing run, or a worker pool
+or cluster that failed mid-sweep; 130 = Ctrl-C, 143 = SIGTERM (after a failure or a signal the finished
+runs are in the journal: `--resume` goes on).
 """
 
 from __future__ import annotations
