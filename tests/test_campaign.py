@@ -369,6 +369,41 @@ def test_error_rows_are_counted_and_the_campaign_goes_on(tmp_path: Path, capsys:
     assert "Errors (2 runs)" in (out / "report.html").read_text()
 
 
+def test_a_campaign_whose_every_run_fails_still_gets_its_report(tmp_path: Path,
+                                                                 capsys: pytest.CaptureFixture[str]) -> None:
+    """No cell has a value: the maps show the empty grid and the report lists the errors (it raised an
+    IndexError from the colour scale's percentile)."""
+    spec = write_spec(tmp_path, """\
+        set: {control.step: 5.0e-4, disturbance.custom: "tests.campaign_laws:fails_above_4_mps"}
+        axes: {impact.velocity: [5.0, 6.0], impact.mass: [4.0, 5.0]}
+        strategies: [assumed_kinematics, passive]
+        """)
+    out = tmp_path / "out"
+    assert cli.main(["sweep", str(spec), "--out", str(out), "--workers", "0", "--quiet"]) == 0
+    rows = read_results(out).to_pylist()
+    assert len(rows) == 8 and all(r["error"] for r in rows)
+    html = (out / "report.html").read_text()
+    assert "Errors (8 runs)" in html
+    assert all((out / f"map_{m}_median.png").stat().st_size > 0
+               for m in ("optimality_ratio", "max_displacement", "valve_total_variation"))
+    capsys.readouterr()
+
+
+@pytest.mark.parametrize("where", ["set", "axis"])
+def test_a_force_law_that_cannot_load_is_refused_with_nothing_run(tmp_path: Path, where: str,
+                                                                   capsys: pytest.CaptureFixture[str]) -> None:
+    law = '"tests.campaign_laws:no_such_law"'
+    body = (f"set: {{control.step: 5.0e-4, disturbance.custom: {law}}}\naxes: {{impact.mass: [4.0]}}\n"
+            if where == "set" else
+            COARSE + f"axes: {{disturbance.custom: ['tests.campaign_laws:fails_above_4_mps', {law}]}}\n")
+    spec = write_spec(tmp_path, body + "strategies: [passive]\n")
+    out = tmp_path / "out"
+    assert cli.main(["sweep", str(spec), "--out", str(out), "--workers", "0", "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert "`disturbance.custom`: cannot load 'tests.campaign_laws:no_such_law'" in err, err
+    assert not out.exists()
+
+
 def test_out_holding_another_campaign_is_refused(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     a = write_spec(tmp_path, COARSE + "axes: {impact.mass: [4.0]}\nstrategies: [passive]\n", "a.yaml")
     b = write_spec(tmp_path, COARSE + "axes: {impact.mass: [4.5]}\nstrategies: [passive]\n", "b.yaml")

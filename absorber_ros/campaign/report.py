@@ -115,7 +115,9 @@ def heatmap_figure(table: Any, metric: str, label: str, scale: float, x: str, y:
     finite = np.concatenate([g[0][np.isfinite(g[0])] for g in grids] + [np.zeros(0)]) * scale
     vmin, vmax = (float(finite.min()), float(finite.max())) if finite.size else (0.0, 1.0)
     single = vmax - vmin <= 1e-9 * max(abs(vmin), abs(vmax))
-    if single:  # one value everywhere: a span around it, not an offset colour bar of rounding noise
+    if not finite.size:  # no cell has a value (every run failed): the maps say so, with no colour bar
+        pass
+    elif single:  # one value everywhere: a span around it, not an offset colour bar of rounding noise
         pad = 1e-3 * max(abs(vmin), 1e-12)
         vmin, vmax = vmin - pad, vmax + pad
     elif metric == "optimality_ratio":  # a few far-off runs (a poor baseline) do not wash out the rest
@@ -142,6 +144,9 @@ def heatmap_figure(table: Any, metric: str, label: str, scale: float, x: str, y:
         if bot.any():
             i, j = np.nonzero(bot)
             ax.scatter(j, i, marker="x", color="red", s=16, linewidths=1.4, label="bottomed")
+        if not finite.size:
+            ax.text(0.5, 0.5, "no result\n(every run failed)", transform=ax.transAxes, ha="center", va="center",
+                    fontsize=8, color="0.4")
         ax.set_title(s, fontsize=9)
         step_x = max(1, math.ceil(len(xs) / 5))
         ax.set_xticks(range(0, len(xs), step_x), [_label(v) for v in xs[::step_x]], fontsize=7)
@@ -158,7 +163,7 @@ def heatmap_figure(table: Any, metric: str, label: str, scale: float, x: str, y:
         axes[k // ncols][k % ncols].set_visible(False)
     fig.subplots_adjust(left=0.1, right=0.88, bottom=0.14 if nrows == 1 else 0.08, top=0.8 if nrows == 1 else 0.88,
                         wspace=0.3, hspace=0.45)
-    if im is not None:
+    if im is not None and finite.size:
         cax = fig.add_axes((0.9, 0.15, 0.015, 0.7))
         extend = "both" if above and below else "max" if above else "min" if below else "neither"
         bar = fig.colorbar(im, cax=cax, extend=extend)
@@ -167,7 +172,8 @@ def heatmap_figure(table: Any, metric: str, label: str, scale: float, x: str, y:
         else:
             bar.formatter = ScalarFormatter(useOffset=False)
             bar.update_ticks()
-    note = "hatched: infeasible optimum, ×: bottomed" + (
+    blank = any(not np.isfinite(g[0]).all() for g in grids)
+    note = "hatched: infeasible optimum, ×: bottomed" + ("; blank: no result" if blank else "") + (
         f"; colours clipped to [{vmin:.3g}, {vmax:.3g}]" if clipped else "")
     fig.suptitle(f"{label}, {stat} per cell\n({note})", fontsize=9)
     return fig

@@ -25,6 +25,7 @@ import yaml
 
 from ..errors import AbsorberError, ScenarioError
 from ..params import Scenario, apply_overrides, from_dict, load_scenario_dict, parse_overrides, yaml_load
+from ..physics.model import load_force_law
 
 PASSIVE_TUNED = "passive_tuned"
 """Not a controller: `passive` at `absorber_ros.tuning`'s best constant area for the run's scenario."""
@@ -265,7 +266,7 @@ def parse_spec(data: Any, origin: str = "campaign", cli_set: dict[str, Any] | No
         raise CampaignError("set", f"expected a mapping of scenario keys to values, got {sets!r}")
     sets = {**flatten(sets), **(cli_set or {})}
     base_data = apply_overrides(load_scenario_dict(base), sets)
-    scenario_for(base_data, {})
+    load_force_law(scenario_for(base_data, {}).disturbance.custom)  # a law that cannot load: every run would fail
 
     raw_axes = data.get("axes") or {}
     if not isinstance(raw_axes, dict):
@@ -357,8 +358,11 @@ def parse_spec(data: Any, origin: str = "campaign", cli_set: dict[str, Any] | No
             raise CampaignError(f"seeds[{i}]", str(exc)) from exc
     for g in spec.dimensions:  # an axis alone, a zip group's values together
         seen: dict[Any, int] = {}  # a digest per value, not the scenarios (an axis may hold a million values)
+        law = "disturbance.custom" in g
         for j in range(len(axes[g[0]])):
             s = scenario_for(base_data, {k: axes[k][j] for k in g})
+            if law:
+                load_force_law(s.disturbance.custom)
             first = seen.setdefault(_digest(s), j)
             if first != j and scenario_for(base_data, {k: axes[k][first] for k in g}) == s:
                 where = f"axes.{g[0]}" if len(g) == 1 else f"zip[{groups.index(g)}]"
