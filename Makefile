@@ -32,7 +32,6 @@ bench: setup
 lint: setup
 	$(BIN)/ruff check .
 	$(BIN)/mypy
-	$(BIN)/mypy
 
 clean:
 	rm -rf $(VENV) build *.egg-info runs
