@@ -31,7 +31,7 @@ from absorber_ros.campaign.report import (  # noqa: E402
 )
 from absorber_ros.campaign.runner import batches, task_runs  # noqa: E402
 from absorber_ros.campaign.spec import MAX_RUNS, strategy_names  # noqa: E402
-from absorber_ros.campaign.store import read_spec_doc  # noqa: E402
+from absorber_ros.campaign.store import iter_journal, read_spec_doc  # noqa: E402
 from absorber_ros.control import controller_names  # noqa: E402
 from absorber_ros.errors import ScenarioError  # noqa: E402
 from absorber_ros.runinfo import code_identity  # noqa: E402
@@ -402,6 +402,56 @@ def test_a_force_law_that_cannot_load_is_refused_with_nothing_run(tmp_path: Path
     err = capsys.readouterr().err
     assert "`disturbance.custom`: cannot load 'tests.campaign_laws:no_such_law'" in err, err
     assert not out.exists()
+
+
+def test_a_full_disk_mid_sweep_exits_2_and_resume_completes_the_table(tmp_path: Path,
+                                                                       capsys: pytest.CaptureFixture[str]) -> None:
+    """The sweep's process may not write files above 60 KB (RLIMIT_FSIZE: writes then fail with EFBIG, as a
+    full disk fails them with ENOSPC): a clear error, exit 2, the rows written so far kept; --resume, with room
+    again, runs the rest and gives the uninterrupted sweep's table."""
+    import resource
+
+    spec = write_spec(tmp_path, COARSE + "axes: {impact.mass: {linspace: [3.0, 7.0, 120]}}\nstrategies: [passive]\n")
+    whole = tmp_path / "whole"
+    assert cli.main(["sweep", str(spec), "--out", str(whole), "--workers", "0", "--quiet", "--no-report"]) == 0
+    out = tmp_path / "out"
+    argv = [sys.executable, "-m", "absorber_ros", "sweep", str(spec), "--out", str(out), "--workers", "0",
+            "--quiet", "--no-report"]
+
+    def small_files() -> None:
+        resource.setrlimit(resource.RLIMIT_FSIZE, (60_000, 60_000))
+
+    proc = subprocess.run(argv, capture_output=True, text=True, cwd=ROOT, timeout=300, preexec_fn=small_files)
+    assert proc.returncode == 2, proc.stderr
+    assert f"`--out`: cannot write to {out / 'journal.jsonl'} (File too large); the runs written before are kept" \
+        in proc.stderr
+    assert "Traceback" not in proc.stderr
+    kept = list(iter_journal(out))
+    assert 0 < len(kept) < 120
+    proc = subprocess.run([*argv, "--resume"], capture_output=True, text=True, cwd=ROOT, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    strip = [{k: v for k, v in r.items() if k not in TIMING} for r in read_results(out).to_pylist()]
+    assert strip == [{k: v for k, v in r.items() if k not in TIMING} for r in read_results(whole).to_pylist()]
+    capsys.readouterr()
+
+
+def test_a_table_that_cannot_be_written_exits_2_with_every_run_in_the_journal(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    spec = write_spec(tmp_path, COARSE + "axes: {impact.mass: [4.0, 5.0]}\nstrategies: [passive]\n")
+    out = tmp_path / "out"
+    argv = ["sweep", str(spec), "--out", str(out), "--workers", "0", "--quiet", "--no-report"]
+    assert cli.main(argv) == 0
+    whole = read_results(out).to_pylist()
+    (out / "results.parquet").unlink()
+    (out / "results.parquet.tmp").mkdir()  # in the way of the table's write, as a read-only disk would be
+    assert cli.main([*argv, "--resume"]) == 2
+    err = capsys.readouterr().err
+    assert f"`--out`: cannot write {out / 'results.parquet'}" in err and "every run is in the journal" in err, err
+    (out / "results.parquet.tmp").rmdir()
+    assert cli.main([*argv, "--resume"]) == 0
+    got = read_results(out).to_pylist()
+    assert [{k: v for k, v in r.items() if k not in TIMING} for r in got] == \
+        [{k: v for k, v in r.items() if k not in TIMING} for r in whole]
 
 
 def test_out_holding_another_campaign_is_refused(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

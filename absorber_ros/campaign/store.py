@@ -12,6 +12,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import sys
@@ -133,9 +134,14 @@ class ResultStore:
         if self._fh is None:
             self._trim_torn_line()
             self._fh = open(self.journal, "a")  # noqa: SIM115 - closed in close()
-        self._fh.write("".join(json.dumps(r, allow_nan=False) + "\n" for r in rows))
-        self._fh.flush()
-        os.fsync(self._fh.fileno())
+        try:
+            self._fh.write("".join(json.dumps(r, allow_nan=False) + "\n" for r in rows))
+            self._fh.flush()
+            os.fsync(self._fh.fileno())
+        except OSError as exc:  # a full disk, say: what was written stays, a torn last line is cut on --resume
+            self.close()
+            raise CampaignError("--out", f"cannot write to {self.journal} ({exc.strerror or exc}); the runs "
+                                         "written before are kept: make room and rerun with --resume") from exc
 
     def _trim_torn_line(self) -> None:
         """A SIGKILL during a write can leave a partial last line: cut it before appending."""
@@ -148,9 +154,11 @@ class ResultStore:
                 fh.truncate(data.rfind(b"\n") + 1)
 
     def close(self) -> None:
-        if self._fh is not None:
-            self._fh.close()
-            self._fh = None
+        """Close the journal; a failing close (its last write did not fit either) loses only that write."""
+        fh, self._fh = self._fh, None
+        if fh is not None:
+            with contextlib.suppress(OSError):
+                fh.close()
 
     def finish(self) -> Any:
         """Write results.parquet and results.csv from the journal; returns the table."""
@@ -159,12 +167,18 @@ class ResultStore:
         import pyarrow.csv as pacsv
         import pyarrow.parquet as pq
 
-        tmp = self.dir / (PARQUET + ".tmp")
-        pq.write_table(table, tmp)
-        os.replace(tmp, self.dir / PARQUET)
-        tmp = self.dir / (CSV + ".tmp")
-        pacsv.write_csv(_flat_for_csv(table), tmp)
-        os.replace(tmp, self.dir / CSV)
+        for name, write in ((PARQUET, lambda f: pq.write_table(table, f)),
+                            (CSV, lambda f: pacsv.write_csv(_flat_for_csv(table), f))):
+            tmp = self.dir / (name + ".tmp")
+            try:
+                write(tmp)
+                os.replace(tmp, self.dir / name)
+            except OSError as exc:
+                with contextlib.suppress(OSError):
+                    tmp.unlink(missing_ok=True)
+                raise CampaignError("--out", f"cannot write {self.dir / name} ({exc.strerror or exc}); every run is "
+                                             "in the journal: make room and rerun with --resume, which writes "
+                                             "the tables") from exc
         return table
 
 
