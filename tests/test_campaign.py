@@ -454,6 +454,19 @@ def test_a_table_that_cannot_be_written_exits_2_with_every_run_in_the_journal(
         [{k: v for k, v in r.items() if k not in TIMING} for r in whole]
 
 
+def test_a_report_that_cannot_be_written_exits_2_naming_the_file(tmp_path: Path,
+                                                                 capsys: pytest.CaptureFixture[str]) -> None:
+    spec = write_spec(tmp_path, COARSE + "axes: {impact.mass: [4.0, 5.0]}\nstrategies: [passive]\n")
+    out = tmp_path / "out"
+    assert cli.main(["sweep", str(spec), "--out", str(out), "--workers", "0", "--quiet", "--no-report"]) == 0
+    before = (out / "results.parquet").read_bytes()
+    (out / "report.html").mkdir()  # in the way, as a read-only or full disk would be
+    assert cli.main(["sweep-report", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert f"`DIR`: cannot write {out / 'report.html'}" in err and "the results are untouched" in err, err
+    assert (out / "results.parquet").read_bytes() == before
+
+
 def test_out_holding_another_campaign_is_refused(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     a = write_spec(tmp_path, COARSE + "axes: {impact.mass: [4.0]}\nstrategies: [passive]\n", "a.yaml")
     b = write_spec(tmp_path, COARSE + "axes: {impact.mass: [4.5]}\nstrategies: [passive]\n", "b.yaml")

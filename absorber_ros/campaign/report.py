@@ -15,6 +15,8 @@ import math
 import os
 import shlex
 from collections import Counter
+from collections.abc import Callable
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -268,15 +270,26 @@ def write_report(out: str | Path, x: str | None = None, y: str | None = None) ->
             for stat in stats:
                 fig = heatmap_figure(table, metric, label, scale, x, y, xs, ys, strategies, stat, fmt)
                 p = d / f"map_{metric}_{stat}.png"
-                fig.savefig(p, dpi=90)
-                plt.close(fig)
+                try:
+                    _write(p, partial(fig.savefig, dpi=90))
+                finally:
+                    plt.close(fig)
                 figures[f"{metric} ({stat})"] = p
     worst = worst_runs(table, doc)
     errors = [(r, e) for r, e in zip(_column(table, "run"), _column(table, "error"), strict=True) if e]
     page = _html(doc, table, x, y, figures, worst, errors, strategy_summary(table, strategies))
     path = d / "report.html"
-    path.write_text(page, encoding="utf-8")
+    _write(path, lambda f: f.write_text(page, encoding="utf-8"))
     return {"html": path, "figures": figures, "x": x, "y": y}
+
+
+def _write(path: Path, write: Callable[[Path], object]) -> None:
+    """`write(path)`; a file that cannot be written (a full or read-only disk) is a `CampaignError` naming it."""
+    try:
+        write(path)
+    except OSError as exc:
+        raise CampaignError("DIR", f"cannot write {path} ({exc.strerror or exc}); the results are untouched: make "
+                                   f"room and rerun `absorber sweep-report {path.parent}`") from exc
 
 
 def _summary_html(rows: list[dict[str, Any]]) -> str:
