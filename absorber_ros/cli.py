@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import errno
 import importlib
 import json
 import pkgutil
@@ -70,8 +71,15 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+STORAGE_ERRNOS = frozenset({errno.ENOSPC, errno.EDQUOT, errno.EFBIG, errno.EROFS, errno.EACCES, errno.EPERM,
+                            errno.EIO})
+"""Errors of the disk under a command's files (full, over quota or size limit, read-only, not permitted, failing):
+the user's to fix, so a message naming the file, not a traceback."""
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """The `absorber` command: its exit status (2: refused input, 130: Ctrl-C, from the first import on)."""
+    """The `absorber` command: its exit status (2: refused input, 1: a file could not be written or read for a
+    reason of the disk's, 130: Ctrl-C, from the first import on)."""
     try:
         args = build_parser().parse_args(argv)
         try:
@@ -79,6 +87,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         except AbsorberError as exc:
             print(f"absorber {args.command}: error: {exc}", file=sys.stderr)
             return 2
+        except OSError as exc:
+            if exc.errno not in STORAGE_ERRNOS:
+                raise
+            path = exc.filename or next((v for a in ("out", "trace") if (v := getattr(args, a, None))), None)
+            where = f"{path}: " if path else ""
+            print(f"absorber {args.command}: error: {where}{exc.strerror or exc}", file=sys.stderr)
+            return 1
     except KeyboardInterrupt:
         return 130
 

@@ -113,7 +113,9 @@ Exit codes. `absorber run`: 0 complete; 1 failed or aborted (the run folder keep
 without `--overwrite`, a file where a folder is wanted, another run on the domain and namespace).
 `absorber analyze`: 0 complete recording; 2 unreadable input or bad flag; 3 a recording of a run that
 did not complete (killed, aborted, reset, truncated), analysed as far as it goes. `absorber replay`: 0
-done; 2 bad input or flag; 3 a damaged or empty recording.
+done; 2 bad input or flag; 3 a damaged or empty recording. Any `absorber` command whose disk refuses a
+write (full, read-only, over quota) exits 1 with the file and the reason, not a traceback; `absorber
+sweep` exits 2 then and its journal keeps the finished runs (`--resume`).
 """
 
 

@@ -79,3 +79,20 @@ def test_recover_onto_its_own_input_is_refused(recording, tmp_path, capsys):
     for target in (link, recording.parent / "." / recording.name):
         refused(cli(capsys, "analyze", str(recording), "--recover", str(target)), "is the input file")
     assert recording.read_bytes() == before
+
+
+def test_a_disk_that_refuses_the_write_mid_command_is_a_message_not_a_traceback(tmp_path):
+    """The process may not write files above 4 KB (RLIMIT_FSIZE: the write fails with EFBIG, as a full disk's
+    does with ENOSPC): `absorber sim --trace` exits 1 naming the file (the check before the run passed)."""
+    import resource
+
+    def small_files() -> None:
+        resource.setrlimit(resource.RLIMIT_FSIZE, (4096, 4096))
+
+    trace = tmp_path / "trace.csv"
+    env = {**os.environ, "PYTHONPATH": str(ROOT), "MPLBACKEND": "Agg"}
+    r = subprocess.run([sys.executable, "-m", "absorber_ros", "sim", "--scenario", "default", "--trace", str(trace)],
+                       capture_output=True, text=True, env=env, timeout=120, preexec_fn=small_files)
+    assert r.returncode == 1, r.stderr[-2000:]
+    assert "Traceback" not in r.stderr
+    assert f"absorber sim: error: {trace}: File too large" in r.stderr, r.stderr
