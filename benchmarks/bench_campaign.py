@@ -16,6 +16,7 @@ import cProfile
 import json
 import math
 import os
+import platform
 import pstats
 import shutil
 import statistics
@@ -456,6 +457,7 @@ def markdown(data: dict, q: bool = False) -> str:
     return f"""# Campaign benchmarks (`absorber sweep`)
 
 `python benchmarks/bench_campaign.py`{' --quick (smoke run: NOT the reported figures)' if q else ''} — {data['cpus']} cores,
+Python {data.get('python', '?')} ({data.get('interpreter', '?')}),
 load average at start {data['load_start']} (1/5/15 min; 2.0 means both cores busy). Wall times depend on what
 else the machine runs; the ratios (efficiency, Dask overhead) are the more portable figures, and two runs of
 the same configuration differ by a few per cent (all the walls are in the rows).
@@ -518,7 +520,9 @@ def main() -> None:
 {'Failed: ' + mem['error'][-500:] if 'error' in mem else ''}
 """)
         return
-    data: dict = {"cpus": os.cpu_count(), "load_start": load(), "reference_creep_start_ms": reference_creep()}
+    data: dict = {"cpus": os.cpu_count(), "python": platform.python_version(),
+                  "interpreter": os.path.realpath(sys.executable), "load_start": load(),
+                  "reference_creep_start_ms": reference_creep()}
     data["per_core"] = per_core(4 if q else 24)
     data["profile"] = profile_run()
     if not args.skip_robustness:
