@@ -1,8 +1,8 @@
 # The README's two commands: `make demo` (the main job) and `make test`. Both set up .venv first.
 # The interpreter the venv is made from (override: make PY=python3). Debian's python3.11, where the machine has
-# it, is built with PGO and LTO: the controllers' per-step Python runs 15 % faster on it than on the pyenv build
+# it, is built with PGO and LTO: the controllers' per-step Python runs 14 % faster on it than on the pyenv build
 # that `python3` finds here, at identical numbers (README, "Campaigns").
-PY ?= $(firstword $(wildcard /usr/bin/python3.11) python3)
+PY ?= $(shell /usr/bin/python3.11 -c "import ensurepip, venv" 2>/dev/null && echo /usr/bin/python3.11 || echo python3)
 VENV ?= .venv
 BIN := $(VENV)/bin
 SOURCES := $(shell find absorber_ros plant_node controller_node launch scenarios resource msgs_doc -type f -not -path '*/__pycache__/*' 2>/dev/null) pyproject.toml setup.py setup.cfg package.xml
