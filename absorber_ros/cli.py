@@ -71,10 +71,9 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-STORAGE_ERRNOS = frozenset({errno.ENOSPC, errno.EDQUOT, errno.EFBIG, errno.EROFS, errno.EACCES, errno.EPERM,
-                            errno.EIO})
-"""Errors of the disk under a command's files (full, over quota or size limit, read-only, not permitted, failing):
-the user's to fix, so a message naming the file, not a traceback."""
+STORAGE_ERRNOS = frozenset({errno.ENOSPC, errno.EDQUOT, errno.EFBIG, errno.EROFS, errno.EIO})
+"""Errors of the disk under a command's files (full, over quota or a size limit, read-only, failing): the user's to
+fix, so a message naming the file, not a traceback. A permission error is one too when it names its file."""
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -88,7 +87,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(f"absorber {args.command}: error: {exc}", file=sys.stderr)
             return 2
         except OSError as exc:
-            if exc.errno not in STORAGE_ERRNOS:
+            if exc.errno not in STORAGE_ERRNOS and not (exc.filename and exc.errno in (errno.EACCES, errno.EPERM)):
                 raise
             path = exc.filename or next((v for a in ("out", "trace") if (v := getattr(args, a, None))), None)
             where = f"{path}: " if path else ""
