@@ -82,6 +82,8 @@ def run_node(make: Callable[[], Node], name: str, args: list[str] | None = None)
         print(f"{name}: error: {exc}", file=sys.stderr, flush=True)
         code = 2
     finally:
+        # a teardown that hangs says where (a controller refusing its strategy hung after its message once in CI)
+        faulthandler.dump_traceback_later(SHUTDOWN_REPORT_S, exit=False)
         if node is not None:
             node.destroy_node()  # (a plant stopped mid-run writes the run here, marked aborted: exit 1)
             code = code or int(getattr(node, "exit_code", 0))
