@@ -467,6 +467,16 @@ def test_a_report_that_cannot_be_written_exits_2_naming_the_file(tmp_path: Path,
     assert (out / "results.parquet").read_bytes() == before
 
 
+def test_resume_into_a_directory_without_a_campaign_says_it_starts_one(tmp_path: Path,
+                                                                        capsys: pytest.CaptureFixture[str]) -> None:
+    spec = write_spec(tmp_path, COARSE + "axes: {impact.mass: [4.0]}\nstrategies: [passive]\n")
+    out = tmp_path / "typo"
+    assert cli.main(["sweep", str(spec), "--out", str(out), "--workers", "0", "--quiet", "--no-report",
+                     "--resume"]) == 0
+    assert f"{out} holds no campaign to resume: starting it there" in capsys.readouterr().err
+    assert read_results(out).num_rows == 1
+
+
 def test_out_holding_another_campaign_is_refused(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     a = write_spec(tmp_path, COARSE + "axes: {impact.mass: [4.0]}\nstrategies: [passive]\n", "a.yaml")
     b = write_spec(tmp_path, COARSE + "axes: {impact.mass: [4.5]}\nstrategies: [passive]\n", "b.yaml")

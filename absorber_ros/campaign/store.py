@@ -101,6 +101,8 @@ class ResultStore:
     def _open(self, meta: Path, resume: bool) -> None:
         fp = self.spec.fingerprint()
         spec = self.spec
+        if resume and not meta.is_file():  # a mistyped --out would otherwise start over unremarked
+            print(f"absorber sweep: {self.dir} holds no campaign to resume: starting it there", file=sys.stderr)
         if meta.is_file():
             try:
                 old = yaml.safe_load(meta.read_text()) or {}
