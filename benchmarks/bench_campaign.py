@@ -16,7 +16,6 @@ import cProfile
 import json
 import math
 import os
-import platform
 import pstats
 import shutil
 import statistics
@@ -30,7 +29,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from common import RESULTS, write_results  # noqa: E402
+from common import RESULTS, machine, write_results  # noqa: E402
 
 from absorber_ros.campaign import load_campaign, parse_spec, run_campaign  # noqa: E402
 from absorber_ros.campaign.executors import _warm  # noqa: E402
@@ -454,10 +453,11 @@ def markdown(data: dict, q: bool = False) -> str:
     mem_row = (f"| parent peak RSS, {mem.get('runs')}-run passive campaign (coarse step), 2 workers | "
                f"{mem.get('parent_peak_rss_mb', float('nan')):.0f} MB ({mem.get('wall_s', float('nan')):.0f} s) | ≤ 500 MB |"
                if "error" not in mem else f"| parent peak RSS | failed: {mem['error'][-200:]} | |")
+    py = data.get("machine") or machine()  # the results file's record, else this process's (`common.machine`)
     return f"""# Campaign benchmarks (`absorber sweep`)
 
 `python benchmarks/bench_campaign.py`{' --quick (smoke run: NOT the reported figures)' if q else ''} — {data['cpus']} cores,
-Python {data.get('python', '?')} ({data.get('interpreter', '?')}),
+Python {py.get('python', '?')} ({py.get('interpreter', '?')}),
 load average at start {data['load_start']} (1/5/15 min; 2.0 means both cores busy). Wall times depend on what
 else the machine runs; the ratios (efficiency, Dask overhead) are the more portable figures, and two runs of
 the same configuration differ by a few per cent (all the walls are in the rows).
@@ -520,9 +520,7 @@ def main() -> None:
 {'Failed: ' + mem['error'][-500:] if 'error' in mem else ''}
 """)
         return
-    data: dict = {"cpus": os.cpu_count(), "python": platform.python_version(),
-                  "interpreter": os.path.realpath(sys.executable), "load_start": load(),
-                  "reference_creep_start_ms": reference_creep()}
+    data: dict = {"cpus": os.cpu_count(), "load_start": load(), "reference_creep_start_ms": reference_creep()}
     data["per_core"] = per_core(4 if q else 24)
     data["profile"] = profile_run()
     if not args.skip_robustness:
