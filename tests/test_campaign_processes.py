@@ -460,3 +460,35 @@ def test_a_dying_worker_exits_2_and_keeps_the_finished_runs(tmp_path: Path,
     assert "`--workers`: a worker process died" in capsys.readouterr().err
     done = [r["impact.velocity"] for r in iter_journal(out)]
     assert 5.0 not in done and set(done) <= {3.0, 3.5}
+
+
+SCRIPT = """\
+from absorber_ros.campaign import parse_spec, run_campaign
+spec = parse_spec({{"set": {{"control.step": 5.0e-4}}, "axes": {{"impact.velocity": [3.0, 4.0]}},
+                   "strategies": ["passive"]}}, "script")
+{call}
+"""
+
+
+@pytest.mark.parametrize("guarded", [False, True])
+def test_a_script_without_the_main_guard_is_told_what_to_write(tmp_path: Path, guarded: bool) -> None:
+    """The local pool's workers import the main script (multiprocessing's rule): one that starts a sweep outside
+    ``if __name__ == "__main__":`` gets the sweep refused in each worker, and a parent error that names the fix,
+    not a bare "worker died"; with the guard the same script runs."""
+    call = f'run_campaign(spec, {str(tmp_path / "out")!r}, workers=2)'
+    if guarded:
+        call = f'if __name__ == "__main__":\n    print("rows", {call}.num_rows)'
+    script = tmp_path / "study.py"
+    script.write_text(SCRIPT.format(call=call))
+    p = subprocess.run([sys.executable, str(script)], env=env(), capture_output=True, text=True, timeout=240,
+                       cwd=tmp_path)
+    if guarded:
+        assert p.returncode == 0, p.stderr
+        assert "rows 2" in p.stdout
+        return
+    assert p.returncode == 1
+    assert "`run_campaign`: called as a worker process imports the main script" in p.stderr
+    assert "`--workers`: a worker process died" in p.stderr
+    assert ('no run had finished: a script that calls `run_campaign` with the local pool must make the call under '
+            '`if __name__ == "__main__":`') in p.stderr
+    assert not list(iter_journal(tmp_path / "out"))

@@ -7,6 +7,7 @@ campaign never materialises in the parent.
 
 from __future__ import annotations
 
+import inspect
 import multiprocessing
 import multiprocessing.connection
 import multiprocessing.forkserver
@@ -15,6 +16,7 @@ import os
 import queue
 import shutil
 import signal
+import sys
 import tempfile
 import threading
 import time
@@ -193,6 +195,33 @@ class SignalGuard:
                 self._deliver(signum, None)
 
 
+def importing_main_script() -> bool:
+    """Whether this call comes from the main script's own code as a worker process imports it (a process of
+    the local pool imports it as ``__mp_main__``, as every multiprocessing start method but fork does): a
+    script that starts a sweep outside ``if __name__ == "__main__":`` would start one in each worker."""
+    f = inspect.currentframe()
+    while f is not None:
+        if f.f_code.co_name == "<module>" and f.f_globals.get("__name__") == "__mp_main__":
+            return True
+        f = f.f_back
+    return False
+
+
+def _script_main() -> bool:
+    """Whether the main module is a user's script or module (which the workers import), not this package's CLI."""
+    main = sys.modules.get("__main__")
+    name = getattr(getattr(main, "__spec__", None), "name", None) or ""
+    path = getattr(main, "__file__", None)
+    if name.startswith("absorber_ros") or (path is not None and os.path.basename(path) == "absorber"):
+        return False
+    return bool(name) or path is not None
+
+
+MAIN_GUARD = ('a script that calls `run_campaign` with the local pool must make the call under `if __name__ == '
+              '"__main__":` (its worker processes import the script; Python\'s multiprocessing rule), or pass '
+              'workers=0')
+
+
 class LocalPool:
     """A process pool over this machine's cores (the default; nothing to start)."""
 
@@ -243,6 +272,8 @@ class LocalPool:
                 f.add_done_callback(finished.put)
             return nb is not None
 
+        started = False
+        """Whether a batch has finished (a pool that breaks before one may be a script without the main guard)."""
         guard.install()
         try:
             self._start_workers(submit, self.workers, guard)
@@ -258,8 +289,10 @@ class LocalPool:
                     try:
                         rows = f.result()
                     except BrokenProcessPool as exc:
+                        hint = f"; no run had finished: {MAIN_GUARD}" if not started and _script_main() else ""
                         raise CampaignError("--workers", f"a worker process died ({exc}); the finished runs are "
-                                                         "kept: rerun with --resume") from exc
+                                                         f"kept: rerun with --resume{hint}") from exc
+                started = True
                 yield rows
         finally:
             try:

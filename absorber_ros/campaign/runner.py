@@ -6,9 +6,9 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-from .executors import Batch, make_executor
+from .executors import MAIN_GUARD, Batch, importing_main_script, make_executor
 from .progress import Progress
-from .spec import CampaignSpec, check_size, check_timeout, stable_hash
+from .spec import CampaignError, CampaignSpec, check_size, check_timeout, stable_hash
 from .store import ResultStore
 from .worker import TaskRun
 
@@ -58,6 +58,8 @@ def run_campaign(spec: CampaignSpec, out: str | Path, *, workers: int | None = N
     `scheduler:`) or a `distributed.Client` sends the batches to a Dask cluster instead. `timeout` (or the
     spec's `timeout:`): wall seconds a run may take; a run stopped after it is an error row.
     """
+    if workers != 0 and importing_main_script():
+        raise CampaignError("run_campaign", f"called as a worker process imports the main script: {MAIN_GUARD}")
     n = spec.n_runs
     check_size(n, yes)
     limit = check_timeout(timeout, "--timeout") if timeout is not None else spec.timeout
