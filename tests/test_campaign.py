@@ -12,6 +12,7 @@ import subprocess
 import sys
 import textwrap
 import time
+import warnings
 from pathlib import Path
 
 import pytest
@@ -20,7 +21,13 @@ import yaml
 pytest.importorskip("pyarrow")
 
 from absorber_ros import cli  # noqa: E402
-from absorber_ros.campaign import CampaignError, load_campaign, read_results, run_campaign  # noqa: E402
+from absorber_ros.campaign import (  # noqa: E402
+    CampaignError,
+    CampaignWarning,
+    load_campaign,
+    read_results,
+    run_campaign,
+)
 from absorber_ros.campaign.report import (  # noqa: E402
     cell_grid,
     distinct_values,
@@ -174,6 +181,38 @@ def test_expansion_product_zip_strategies_seeds(tmp_path: Path) -> None:
     assert hashes == [h for _, h, _, _ in task_runs(load_campaign(tmp_path / "spec.yaml"))]
 
 
+@pytest.mark.parametrize(("body", "note"), [
+    ("seeds: 3\n", "`seeds`: no run of this campaign draws from its seed (no sensor has noise or dropout), so each "
+                   "point's 3 seeds give the same run 3 times"),
+    ("axes: {control.seed: [1, 2]}\n", "`axes.control.seed`: no run of this campaign draws from its seed"),
+    ("seeds: 1\n", None),
+    ("base: noisy\nseeds: 3\n", None),
+    ("axes: {sensors.pressure.noise: [0.0, 500.0]}\nseeds: 3\n", None),  # some points draw: no note
+    ("axes: {sensors.displacement.dropout: [0.0, 0.1]}\nseeds: 3\n", None),
+    ("set: {sensors.pressure.noise: 500.0, sensors.pressure.enabled: false}\nseeds: 3\n", "3 seeds give the same run"),
+])
+def test_seeds_that_no_run_draws_from_are_noted(tmp_path: Path, body: str, note: str | None) -> None:
+    """Seeds vary only the sensors' noise and dropout: over ideal sensors a Monte Carlo repeats one run."""
+    notes = load_campaign(write_spec(tmp_path, "strategies: [passive]\n" + body)).notes
+    if note is None:
+        assert notes == ()
+    else:
+        assert len(notes) == 1 and note in notes[0] and "use a noisy base" in notes[0]
+
+
+def test_the_note_is_a_warning_from_python_and_a_line_from_the_cli(tmp_path: Path,
+                                                                    capsys: pytest.CaptureFixture[str]) -> None:
+    spec = write_spec(tmp_path, COARSE + "strategies: [passive]\nseeds: 2\n")
+    with pytest.warns(CampaignWarning, match="2 seeds give the same run 2 times"):
+        table = run_campaign(load_campaign(spec), tmp_path / "api", workers=0)
+    assert table.num_rows == 2
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", CampaignWarning)  # the CLI prints it once, as a note, not as a warning too
+        assert cli.main(["sweep", str(spec), "--out", str(tmp_path / "cli"), "--workers", "0", "--quiet",
+                         "--no-report"]) == 0
+    assert "absorber sweep: note: `seeds`: no run of this campaign draws from its seed" in capsys.readouterr().err
+
+
 def test_strategies_all_is_the_registry_but_the_reference_plus_passive_tuned(tmp_path: Path) -> None:
     s = load_campaign(write_spec(tmp_path, "strategies: all\n"))
     reference = controller_names("reference")
@@ -317,6 +356,7 @@ def test_strategy_summary_pools_every_run_of_a_strategy(noisy_sweep: tuple[Path,
 
 def test_a_campaign_without_axes_reports_its_table_and_no_maps(tmp_path: Path) -> None:
     spec = write_spec(tmp_path, """\
+        base: noisy
         set: {control.step: 5.0e-4}
         strategies: [passive]
         seeds: 2

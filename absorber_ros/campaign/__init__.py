@@ -5,8 +5,8 @@
 """
 
 from .runner import run_campaign
-from .spec import PASSIVE_TUNED, CampaignError, CampaignSpec, load_campaign, parse_spec, strategy_names
+from .spec import PASSIVE_TUNED, CampaignError, CampaignSpec, CampaignWarning, load_campaign, parse_spec, strategy_names
 from .store import read_results
 
-__all__ = ["PASSIVE_TUNED", "CampaignError", "CampaignSpec", "load_campaign", "parse_spec", "read_results",
-           "run_campaign", "strategy_names"]
+__all__ = ["PASSIVE_TUNED", "CampaignError", "CampaignSpec", "CampaignWarning", "load_campaign", "parse_spec",
+           "read_results", "run_campaign", "strategy_names"]

@@ -2,13 +2,14 @@
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 from .executors import MAIN_GUARD, Batch, importing_main_script, make_executor
 from .progress import Progress
-from .spec import CampaignError, CampaignSpec, check_size, check_timeout, stable_hash
+from .spec import CampaignError, CampaignSpec, CampaignWarning, check_size, check_timeout, stable_hash
 from .store import ResultStore
 from .worker import TaskRun
 
@@ -60,6 +61,8 @@ def run_campaign(spec: CampaignSpec, out: str | Path, *, workers: int | None = N
     """
     if workers != 0 and importing_main_script():
         raise CampaignError("run_campaign", f"called as a worker process imports the main script: {MAIN_GUARD}")
+    for note in spec.notes:
+        warnings.warn(note, CampaignWarning, stacklevel=2)
     n = spec.n_runs
     check_size(n, yes)
     limit = check_timeout(timeout, "--timeout") if timeout is not None else spec.timeout

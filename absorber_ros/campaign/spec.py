@@ -16,7 +16,7 @@ import itertools
 import json
 import math
 from collections.abc import Iterator
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -26,6 +26,7 @@ import yaml
 from ..errors import AbsorberError, ScenarioError
 from ..params import Scenario, apply_overrides, from_dict, load_scenario_dict, parse_overrides, yaml_load
 from ..physics.model import load_force_law
+from ..physics.plant import draws_from_seed
 
 PASSIVE_TUNED = "passive_tuned"
 """Not a controller: `passive` at `absorber_ros.tuning`'s best constant area for the run's scenario."""
@@ -41,6 +42,10 @@ class CampaignError(AbsorberError, ValueError):
     def __init__(self, key: str, message: str) -> None:
         self.key = key
         super().__init__(f"`{key}`: {message}" if key else message)
+
+
+class CampaignWarning(UserWarning):
+    """A campaign that runs, but maybe not as its user meant (`CampaignSpec.notes`)."""
 
 
 def strategy_names() -> tuple[str, ...]:
@@ -96,6 +101,8 @@ class CampaignSpec:
     """Wall seconds a run may take before it is stopped and becomes an error row (`worker.deadline`)."""
     base_data: dict[str, Any] = field(default_factory=dict, repr=False, compare=False)
     """The base scenario's mapping with `set` applied (what every run overrides)."""
+    notes: tuple[str, ...] = field(default=(), compare=False)
+    """What the user should know before running it that is not an error (`run_campaign` warns them)."""
 
     @property
     def dimensions(self) -> tuple[tuple[str, ...], ...]:
@@ -356,11 +363,13 @@ def parse_spec(data: Any, origin: str = "campaign", cli_set: dict[str, Any] | No
             scenario_for(base_data, {"control.seed": seed})
         except ScenarioError as exc:
             raise CampaignError(f"seeds[{i}]", str(exc)) from exc
+    seeded = draws_from_seed(scenario_for(base_data, {}))
     for g in spec.dimensions:  # an axis alone, a zip group's values together
         seen: dict[Any, int] = {}  # a digest per value, not the scenarios (an axis may hold a million values)
         law = "disturbance.custom" in g
         for j in range(len(axes[g[0]])):
             s = scenario_for(base_data, {k: axes[k][j] for k in g})
+            seeded = seeded or draws_from_seed(s)
             if law:
                 load_force_law(s.disturbance.custom)
             first = seen.setdefault(_digest(s), j)
@@ -369,6 +378,12 @@ def parse_spec(data: Any, origin: str = "campaign", cli_set: dict[str, Any] | No
                 raise CampaignError(where, f"values #{first} ({_values(axes, g, first)}) and #{j} "
                                            f"({_values(axes, g, j)}) give the same scenario, so every run of "
                                            "theirs would be made twice; remove one")
+    n_seeds = len(seeds) if seeds is not None else len(axes.get("control.seed", ()))
+    if n_seeds > 1 and not seeded:
+        where = "seeds" if seeds is not None else "axes.control.seed"
+        spec = replace(spec, notes=(f"`{where}`: no run of this campaign draws from its seed (no sensor has noise or "
+                                    f"dropout), so each point's {n_seeds} seeds give the same run {n_seeds} times; "
+                                    "for a Monte Carlo over sensor noise, use a noisy base (e.g. `base: noisy`)",))
     return spec
 
 

@@ -12,6 +12,7 @@ import argparse
 import signal
 import sys
 import threading
+import warnings
 from typing import Any
 
 
@@ -46,15 +47,19 @@ def _terminated(signum: int, _frame: object) -> None:
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
-    from ..campaign import load_campaign, run_campaign
+    from ..campaign import CampaignWarning, load_campaign, run_campaign
     from ..campaign.report import write_report
 
     spec = load_campaign(args.spec, args.overrides, args.yes)
+    for note in spec.notes:
+        print(f"absorber sweep: note: {note}", file=sys.stderr)
     main = threading.current_thread() is threading.main_thread()
     previous = signal.signal(signal.SIGTERM, _terminated) if main else None
     try:
-        table = run_campaign(spec, args.out, workers=args.workers, scheduler=args.scheduler, resume=args.resume,
-                             quiet=args.quiet, yes=args.yes, timeout=args.timeout)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", CampaignWarning)  # printed above as notes
+            table = run_campaign(spec, args.out, workers=args.workers, scheduler=args.scheduler, resume=args.resume,
+                                 quiet=args.quiet, yes=args.yes, timeout=args.timeout)
     finally:
         if main:
             signal.signal(signal.SIGTERM, previous)

@@ -35,6 +35,14 @@ def impact_step(s: Scenario) -> int:
     return int(round(s.impact.time / s.control.step))
 
 
+def draws_from_seed(s: Scenario) -> bool:
+    """Whether a run of `s` depends on its seed (`control.seed`): only a present sensor's noise or dropout draws
+    from the generator, so two seeds of a scenario without either give the same run."""
+    sp = s.sensors
+    return any(p.enabled and (p.noise > 0.0 or p.dropout > 0.0)
+               for p in (sp.pressure, sp.temperature, sp.acceleration, sp.displacement))
+
+
 def impact_time(s: Scenario) -> float:
     """Time of the impact from the start of the run, s (`Plant(s).impact_time` without a plant)."""
     return impact_step(s) * s.control.step
