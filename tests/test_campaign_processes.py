@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import fcntl
 import os
 import shutil
 import signal
@@ -492,3 +493,44 @@ def test_a_script_without_the_main_guard_is_told_what_to_write(tmp_path: Path, g
     assert ('no run had finished: a script that calls `run_campaign` with the local pool must make the call under '
             '`if __name__ == "__main__":`') in p.stderr
     assert not list(iter_journal(tmp_path / "out"))
+
+
+def scheduler_tasks(address: str) -> int:
+    """How many tasks the scheduler at `address` holds (every client's; this one's own hold none)."""
+    with distributed.Client(address, timeout=60) as c:
+        return int(c.run_on_scheduler(lambda dask_scheduler: len(dask_scheduler.tasks)))
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT], ids=["SIGTERM", "SIGINT"])
+def test_a_dask_sweep_stopped_by_a_signal_exits_cleanly_and_leaves_the_cluster_idle(
+        spec_path: Path, reference: list[dict], tmp_path: Path, sig: signal.Signals) -> None:
+    """A batch system's SIGTERM (or Ctrl-C) of a sweep on a cluster: status 143 (130), no traceback, the finished
+    runs in the journal, the directory's lock released, none of its tasks left on the scheduler (the cluster is
+    not kept busy for a sweep that is gone), and --resume on the same cluster completes the table."""
+    with dask_processes(tmp_path) as (address, _):
+        out = tmp_path / "out"
+        cmd = [sys.executable, "-m", "absorber_ros", "sweep", str(spec_path), "--out", str(out), "--scheduler",
+               address, "--quiet", "--no-report"]
+        log = tmp_path / "stderr.txt"
+        with log.open("wb") as fh:
+            proc = subprocess.Popen(cmd, cwd=ROOT, env=env(), stdout=fh, stderr=fh)
+        try:
+            wait_for_rows(proc, out, 4, log.read_text)
+            proc.send_signal(sig)
+            proc.wait(timeout=60)
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+        err = log.read_text()
+        assert proc.returncode == 128 + sig and "Traceback" not in err, err[-2000:]
+        done = [r["hash"] for r in iter_journal(out)]
+        assert 4 <= len(done) < len(reference), "stopped too late to test a resume"
+        with (out / "sweep.lock").open() as lock:  # released: another process takes it at once
+            fcntl.flock(lock.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+        deadline = time.monotonic() + 30
+        while (left := scheduler_tasks(address)) and time.monotonic() < deadline:
+            time.sleep(0.2)
+        assert left == 0, f"{left} tasks of the stopped sweep left on the scheduler"
+        res = subprocess.run([*cmd, "--resume"], cwd=ROOT, env=env(), capture_output=True, text=True, timeout=300)
+        assert res.returncode == 0, res.stderr
+        assert comparable(read_results(out)) == reference
