@@ -40,7 +40,7 @@ from absorber_ros.ros.convert import (
     relative,
     spec,
 )
-from absorber_ros.ros.entry import STOP, running
+from absorber_ros.ros.entry import STOP, constructed, running
 from absorber_ros.ros.fastwait import TakeSet, collect_when_idle, held_collector, scheduler
 from absorber_ros.ros.schema import CONTROLLER_PARAMS
 from absorber_ros.topics import celsius_to_kelvin
@@ -68,6 +68,9 @@ class ControllerNode(Node):
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__("controller_node", namespace="absorber", **kwargs)
+        constructed(self, self._construct)
+
+    def _construct(self) -> None:
         rp.declare(self, CONTROLLER_PARAMS)
         self.s, self.specs = rp.load_node_scenario(self)
         strategy = str(rp.value(self, "strategy"))

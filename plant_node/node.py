@@ -36,7 +36,7 @@ from absorber_ros.physics.plant import Plant, StepResult
 from absorber_ros.ros import params as rp
 from absorber_ros.ros import wire
 from absorber_ros.ros.convert import SensorMessages, diagnostics, dt_ns_of, qos, relative, spec, stamp_ns
-from absorber_ros.ros.entry import STOP, running
+from absorber_ros.ros.entry import STOP, constructed, running
 from absorber_ros.ros.fastwait import TakeSet, collect_when_idle, held_collector, scheduler
 from absorber_ros.ros.schema import PLANT_PARAMS
 from absorber_ros.safety import safe_area_for
@@ -87,6 +87,9 @@ class PlantNode(Node):
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__("plant_node", namespace="absorber", **kwargs)
+        constructed(self, self._construct)
+
+    def _construct(self) -> None:
         self._born = time.monotonic()
         rp.declare(self, PLANT_PARAMS)
         self.s, self.specs = rp.load_node_scenario(self)

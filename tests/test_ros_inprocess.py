@@ -181,3 +181,37 @@ def test_plant_parameters_set_mid_run_apply_at_the_next_start(context: Context) 
         assert node.cfg.session.real_time_factor == 0.5 and node.s.impact.mass == 4.0
     finally:
         node.destroy_node()
+
+
+@pytest.mark.parametrize(("module", "name", "params"), [
+    ("controller_node.node.ControllerNode", "controller_node", {"strategy": "no_such_strategy"}),
+    ("plant_node.node.PlantNode", "plant_node", {"scenario": "no_such_scenario"}),
+    ("plant_node.node.PlantNode", "plant_node", {"impact.mass": -1.0}),
+])
+def test_a_node_that_refuses_its_parameters_is_gone_before_the_error_leaves_it(
+        context: Context, module: str, name: str, params: dict) -> None:
+    """The refusal (exit 2 in a process) destroys the partly built node at once, also while the error is held
+    (here by `ei`; a handler or a log record holds its traceback, and with it the node): its ROS entities do
+    not wait for the last reference to go, or for the cyclic collector, to be torn down then, maybe after the
+    context's shutdown or inside another rcl call."""
+    import gc
+    import importlib
+
+    from rclpy.node import Node
+
+    from absorber_ros.errors import AbsorberError
+
+    mod, _, cls = module.rpartition(".")
+    make = getattr(importlib.import_module(mod), cls)
+    gc.disable()  # only the refusal's own cleanup may remove it
+    try:
+        with pytest.raises(AbsorberError) as ei:
+            make(context=context, parameter_overrides=[Parameter(k, value=v) for k, v in params.items()])
+        assert f"`{next(iter(params))}`" in str(ei.value)
+        probe = Node("probe", context=context)
+        try:
+            assert (name, "/absorber") not in probe.get_node_names_and_namespaces()
+        finally:
+            probe.destroy_node()
+    finally:
+        gc.enable()

@@ -52,6 +52,18 @@ def running(context: Context) -> bool:
     return STOP.reason is None and context.ok()
 
 
+def constructed(node: Node, construct: Callable[[], None]) -> None:
+    """Run `construct` (the rest of a node's `__init__`, after rclpy's); if it raises (a refused parameter), the
+    partly built node's ROS entities are destroyed (rclpy's `Node.destroy_node`) before the error goes on. Else
+    they live as long as the error's traceback (which holds the node: a handler or a log record may keep it) and
+    are torn down whenever its last reference goes, maybe after the context's shutdown."""
+    try:
+        construct()
+    except BaseException:
+        Node.destroy_node(node)
+        raise
+
+
 def _stop_on(signum: int, frame: object) -> None:
     """SIGINT/SIGTERM: ask the loop to stop (`StopRequest`); a stop that hangs reports its stacks."""
     STOP.request(signal.Signals(signum).name)
