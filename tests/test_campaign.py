@@ -84,7 +84,11 @@ BAD_SPECS = [
      "need the same number of values"),
     ("axes: {impact.mass: [3.0]}\nzip: [[impact.mass, impact.speed]]\n", "'impact.speed' is not an axis"),
     ("strategies: [assumed_kinematics, pid]\n", "`strategies[1]`: 'pid' is not one of"),
-    ("seeds: 0\n", "`seeds`: a count of seeds must be >= 1"),
+    ("seeds: 0\n", "`seeds`: a count of seeds must be in [1, 1000000], got 0"),
+    ("seeds: 10000000\n", "`seeds`: a count of seeds must be in [1, 1000000], got 10000000"),
+    ("axes: {impact.mass: {linspace: [3, 6, 1000000000]}}\n",  # refused before 10^9 values are made (24 GB)
+     "`axes.impact.mass.linspace[2]`: the number of values must be an integer in [1, 1000000], got 1000000000"),
+    ("axes: {impact.velocity: {logspace: [3, 6, 1000001]}}\n", "`axes.impact.velocity.logspace[2]`"),
     ("seeds: [1, -2]\n", "`seeds[1]`"),
     ("timeout: 0\n", "`timeout`: a run's wall-time limit in seconds must be a number in (0, 86400], got 0"),
     ("timeout: .inf\n", "`timeout`: a run's wall-time limit"),
@@ -126,6 +130,16 @@ def test_a_worker_count_out_of_range_is_refused_before_anything_runs(tmp_path: P
     assert not out.exists()
 
 
+def test_an_axis_or_seed_list_of_over_a_million_values_is_refused_even_with_yes() -> None:
+    from absorber_ros.campaign import parse_spec
+
+    many = [3.0 + 1e-7 * i for i in range(1_000_001)]
+    with pytest.raises(CampaignError, match=r"`axes.impact.mass`: an axis holds at most 1000000 values, got 1000001"):
+        parse_spec({"axes": {"impact.mass": many}}, yes=True)
+    with pytest.raises(CampaignError, match=r"`seeds`: a list of at most 1000000 seeds, got 1000001"):
+        parse_spec({"seeds": list(range(1_000_001))}, yes=True)
+
+
 def test_more_than_a_million_runs_needs_yes(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     spec = write_spec(tmp_path, "axes: {impact.mass: {linspace: [1, 9, 1001]}, "
                                 "impact.velocity: {linspace: [3, 6, 1000]}}\n")
@@ -140,10 +154,12 @@ def test_more_than_a_million_runs_needs_yes(tmp_path: Path, capsys: pytest.Captu
     with pytest.raises(CampaignError, match="1001000 runs is more"):
         run_campaign(s, out)
     assert not out.exists()
-    # one axis of a million values: refused before each value's scenario is built (that took 3.5 min)
+    # one axis of a million values and one more: refused before each value's scenario is built (that took
+    # 3.5 min), and before the values are made, --yes or not
     one = write_spec(tmp_path, "axes: {impact.mass: {linspace: [1, 9, 1000001]}}\n", "one.yaml")
-    assert cli.main(["sweep", str(one), "--out", str(out)]) == 2
-    assert "1000001 runs is more than 1000000; pass --yes" in capsys.readouterr().err
+    for yes in ([], ["--yes"]):
+        assert cli.main(["sweep", str(one), "--out", str(out), *yes]) == 2
+        assert "the number of values must be an integer in [1, 1000000], got 1000001" in capsys.readouterr().err
     assert not out.exists()
 
 

@@ -32,6 +32,10 @@ PASSIVE_TUNED = "passive_tuned"
 """Not a controller: `passive` at `absorber_ros.tuning`'s best constant area for the run's scenario."""
 MAX_RUNS = 1_000_000
 """Campaigns above this many runs need ``--yes``."""
+MAX_AXIS_VALUES = 1_000_000
+"""The most values one axis (or `seeds:` count) may hold, `--yes` or not: each is held and checked up front and
+listed in ``DIR/campaign.yaml`` (``{linspace: [3, 6, 1000000000]}`` took 24 GB and 85 s, and ended without a
+refusal)."""
 SPEC_KEYS = ("name", "description", "base", "set", "axes", "zip", "strategies", "seeds", "scheduler", "batch",
              "timeout")
 
@@ -208,6 +212,8 @@ def axis_values(raw: Any, key: str) -> tuple[Any, ...]:
     if isinstance(raw, list):
         if not raw:
             raise CampaignError(key, "an axis needs at least one value")
+        if len(raw) > MAX_AXIS_VALUES:
+            raise CampaignError(key, f"an axis holds at most {MAX_AXIS_VALUES} values, got {len(raw)}")
         return tuple(raw)
     if isinstance(raw, dict) and len(raw) == 1:
         ((kind, args),) = raw.items()
@@ -217,8 +223,9 @@ def axis_values(raw: Any, key: str) -> tuple[Any, ...]:
                 raise CampaignError(k, f"expected [lo, hi, n], got {args!r}")
             lo, hi = _number(args[0], f"{k}[0]"), _number(args[1], f"{k}[1]")
             n = args[2]
-            if isinstance(n, bool) or not isinstance(n, int) or n < 1:
-                raise CampaignError(f"{k}[2]", f"the number of values must be an integer >= 1, got {n!r}")
+            if isinstance(n, bool) or not isinstance(n, int) or not 1 <= n <= MAX_AXIS_VALUES:
+                raise CampaignError(f"{k}[2]", f"the number of values must be an integer in [1, {MAX_AXIS_VALUES}], "
+                                               f"got {n!r}")
             if kind == "logspace":
                 if lo <= 0.0 or hi <= 0.0:
                     raise CampaignError(k, "logspace needs lo > 0 and hi > 0 (the values, not exponents), "
@@ -331,10 +338,12 @@ def parse_spec(data: Any, origin: str = "campaign", cli_set: dict[str, Any] | No
         if isinstance(raw_seeds, bool):
             raise CampaignError("seeds", f"expected a count or a list of seeds, got {raw_seeds!r}")
         if isinstance(raw_seeds, int):
-            if raw_seeds < 1:
-                raise CampaignError("seeds", f"a count of seeds must be >= 1, got {raw_seeds}")
+            if not 1 <= raw_seeds <= MAX_AXIS_VALUES:
+                raise CampaignError("seeds", f"a count of seeds must be in [1, {MAX_AXIS_VALUES}], got {raw_seeds}")
             seeds = tuple(range(raw_seeds))
         elif isinstance(raw_seeds, list) and raw_seeds:
+            if len(raw_seeds) > MAX_AXIS_VALUES:
+                raise CampaignError("seeds", f"a list of at most {MAX_AXIS_VALUES} seeds, got {len(raw_seeds)}")
             for i, s in enumerate(raw_seeds):
                 if isinstance(s, bool) or not isinstance(s, int):
                     raise CampaignError(f"seeds[{i}]", f"expected an integer seed, got {s!r}")
