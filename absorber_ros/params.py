@@ -332,8 +332,22 @@ class Scenario:
         return to_dict(self)
 
 
+MAX_STEPS = 10_000_000
+"""The most control steps a run may have (rest before the impact, then `duration_max`): each in-range on its own,
+``control.step: 1.0e-6`` with ``control.duration_max: 100`` allows 10^8 steps: 22 GB of trace for a run that does
+not stop."""
+
+
 def validate_scenario(s: Scenario) -> None:
     """Cross-field checks the per-field ranges cannot express."""
+    c = s.control
+    steps = int(round(s.impact.time / c.step)) + math.ceil(c.duration_max / c.step)
+    if steps > MAX_STEPS:
+        raise ScenarioError(
+            "control.step", f"{c.step:g} s over impact.time + control.duration_max = "
+            f"{s.impact.time + c.duration_max:g} s is {steps} steps; a run has at most {MAX_STEPS} (about 230 bytes "
+            "of trace each): raise control.step or lower control.duration_max"
+        )
     r = s.rig
     if r.stroke > r.h02:
         raise ScenarioError("rig.stroke", f"{r.stroke:g} m must be <= rig.h02 = {r.h02:g} m")

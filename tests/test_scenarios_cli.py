@@ -44,6 +44,9 @@ def test_noisy_scenario_values():
         ("rig: {stroke: 0.1}", "rig.stroke", "<= rig.h02"),
         ("control: {substeps: 2.5}", "control.substeps", "integer"),
         ("valve: {actuator: {model: magic}}", "valve.actuator.model", "ideal, lag, rate"),
+        # each in range, together up to 10^8 steps (22 GB of trace): refused before anything runs
+        ("control: {step: 1.0e-6, duration_max: 100.0}", "control.step",
+         "1e-06 s over impact.time + control.duration_max = 100.001 s is 100000500 steps; a run has at most 10000000"),
     ],
 )
 def test_bad_scenario_file_names_key_value_and_range(tmp_path, text, key, needle):
