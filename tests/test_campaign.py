@@ -32,6 +32,7 @@ from absorber_ros.campaign.report import (  # noqa: E402
     cell_grid,
     distinct_values,
     heatmap_figure,
+    reproduce_base,
     sim_command,
     strategy_summary,
     write_report,
@@ -294,6 +295,37 @@ def test_reproduce_command_runs_as_a_real_process(noisy_sweep: tuple[Path, objec
     ref = json.loads(proc.stdout)
     for k in ("peak_deceleration", "optimality_ratio", "max_displacement", "valve_total_variation", "seed"):
         same_numbers(row[k], ref[k], k)
+
+
+def test_reproduce_commands_survive_an_edited_base_file(tmp_path: Path) -> None:
+    """A base scenario file edited (or moved) after the sweep: the report's commands load the directory's copy of
+    the base the runs had, and still reproduce each row exactly; while the file still gives it, they name it."""
+    base = tmp_path / "mybase.yaml"
+    base.write_text("base: noisy\nimpact: {mass: 4.0}\ncontrol: {step: 5.0e-4}\n")
+    spec = write_spec(tmp_path, """\
+        base: mybase.yaml
+        axes: {impact.velocity: [4.0, 5.0]}
+        strategies: [constant_valve]
+        seeds: [2]
+        """)
+    out = tmp_path / "out"
+    table = run_campaign(load_campaign(spec), out, workers=0)
+    doc = read_spec_doc(out)
+    assert reproduce_base(out, doc) == str(base)
+    base.write_text("base: noisy\nimpact: {mass: 4.5}\ncontrol: {step: 5.0e-4}\n")
+    assert reproduce_base(out, doc) == str(out / "base_scenario.yaml")
+    page = write_report(out)["html"].read_text()
+    assert f"absorber sim --scenario {out / 'base_scenario.yaml'} --set impact.velocity=" in page
+    for row in table.to_pylist():
+        cmd = sim_command(doc, row, reproduce_base(out, doc)).split()
+        proc = subprocess.run([sys.executable, "-m", "absorber_ros", *cmd[1:]], capture_output=True, text=True,
+                              cwd=ROOT, timeout=120)
+        assert proc.returncode == 0, proc.stderr
+        ref = json.loads(proc.stdout)
+        for k in ("peak_deceleration", "optimality_ratio", "max_displacement", "valve_total_variation", "seed"):
+            same_numbers(row[k], ref[k], k)
+    base.unlink()
+    assert reproduce_base(out, doc) == str(out / "base_scenario.yaml")
 
 
 def test_read_results_and_files(noisy_sweep: tuple[Path, object]) -> None:

@@ -22,8 +22,10 @@ from typing import Any
 
 import numpy as np
 
+from ..errors import AbsorberError
+from ..params import apply_overrides, load_scenario_dict
 from .spec import PASSIVE_TUNED, CampaignError
-from .store import read_results, read_spec_doc
+from .store import BASE_FILE, read_results, read_spec_doc
 
 os.environ.setdefault("MPLBACKEND", "Agg")
 
@@ -193,8 +195,21 @@ def _arg(v: Any) -> str:
     return str(v)
 
 
-def sim_command(doc: dict[str, Any], row: dict[str, Any]) -> str:
-    """The `absorber sim` command that reproduces one row exactly."""
+def reproduce_base(out: str | Path, doc: dict[str, Any]) -> str:
+    """The `--scenario` of the reproduce commands: the base the spec names while it still loads to the base the
+    runs had (``base_scenario`` in campaign.yaml), else this directory's copy of it (`store.BASE_FILE`): a base
+    file edited, moved or named relative to another directory since the sweep would reproduce other numbers."""
+    spec = doc["campaign"]
+    try:
+        now = apply_overrides(load_scenario_dict(spec["base"]), dict(spec.get("set") or {}))
+    except (AbsorberError, OSError):
+        now = None
+    return spec["base"] if now == doc.get("base_scenario") else str(Path(out) / BASE_FILE)
+
+
+def sim_command(doc: dict[str, Any], row: dict[str, Any], base: str | None = None) -> str:
+    """The `absorber sim` command that reproduces one row exactly (`base`: its `--scenario`, `reproduce_base`;
+    default the base the spec names)."""
     spec = doc["campaign"]
     sets = dict(spec.get("set") or {})
     sets.update({k: row[k] for k in spec.get("axes", {}) if k in row})
@@ -204,7 +219,7 @@ def sim_command(doc: dict[str, Any], row: dict[str, Any]) -> str:
     if strategy == PASSIVE_TUNED:
         strategy = "passive"
         sets["passive.area"] = row.get("tuned_area")
-    parts = ["absorber", "sim", "--scenario", spec["base"]]
+    parts = ["absorber", "sim", "--scenario", spec["base"] if base is None else base]
     for k, v in sets.items():
         parts += ["--set", f"{k}={_arg(v)}"]
     parts += ["--controller", strategy, "--json"]
@@ -229,14 +244,14 @@ def strategy_summary(table: Any, strategies: list[str]) -> list[dict[str, Any]]:
     return out
 
 
-def worst_runs(table: Any, doc: dict[str, Any], n: int = N_WORST) -> list[dict[str, Any]]:
-    """The `n` rows with the highest optimality ratio, each with its `command`."""
+def worst_runs(table: Any, doc: dict[str, Any], n: int = N_WORST, base: str | None = None) -> list[dict[str, Any]]:
+    """The `n` rows with the highest optimality ratio, each with its `command` (`base`: as `sim_command`)."""
     ratio = _column(table, "optimality_ratio")
     idx = [i for i, r in enumerate(ratio) if _finite(r)]
     idx.sort(key=lambda i: -ratio[i])
     rows = table.take(idx[:n]).to_pylist() if idx else []
     for r in rows:
-        r["command"] = sim_command(doc, r)
+        r["command"] = sim_command(doc, r, base)
     return rows
 
 
@@ -275,7 +290,7 @@ def write_report(out: str | Path, x: str | None = None, y: str | None = None) ->
                 finally:
                     plt.close(fig)
                 figures[f"{metric} ({stat})"] = p
-    worst = worst_runs(table, doc)
+    worst = worst_runs(table, doc, base=reproduce_base(d, doc))
     errors = [(r, e) for r, e in zip(_column(table, "run"), _column(table, "error"), strict=True) if e]
     page = _html(doc, table, x, y, figures, worst, errors, strategy_summary(table, strategies))
     path = d / "report.html"

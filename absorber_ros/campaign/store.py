@@ -7,7 +7,9 @@
 ``DIR/results.parquet`` and ``DIR/results.csv``  the table, sorted by run, one row per run hash,
                        written when a sweep ends (and by `read_results` from the journal otherwise);
 ``DIR/sweep.lock``     held (flock) by the sweep writing the directory: a second sweep on it is refused
-                       (their journal lines would interleave and both would run the same runs).
+                       (their journal lines would interleave and both would run the same runs);
+``DIR/base_scenario.yaml``  the base scenario every run overrides (`set` applied), as a scenario file: what the
+                       report's reproduce commands load once the base named in the spec no longer gives it.
 """
 
 from __future__ import annotations
@@ -31,6 +33,7 @@ JOURNAL = "journal.jsonl"
 PARQUET = "results.parquet"
 CSV = "results.csv"
 LOCK = "sweep.lock"
+BASE_FILE = "base_scenario.yaml"
 CHUNK_ROWS = 20_000
 """Rows converted to Arrow at a time when the journal becomes a table (bounds the parent's memory)."""
 
@@ -123,9 +126,10 @@ class ResultStore:
                                              "another directory")
         doc = {"name": spec.name, "fingerprint": fp, "version": __version__, "code": code_identity(),
                "runs": spec.n_runs, "campaign": spec.resolved(), "base_scenario": spec.base_data}
-        tmp = meta.with_suffix(".tmp")
-        tmp.write_text(yaml.safe_dump(doc, sort_keys=False))
-        os.replace(tmp, meta)
+        for path, data in ((self.dir / BASE_FILE, spec.base_data), (meta, doc)):
+            tmp = path.with_suffix(".tmp")
+            tmp.write_text(yaml.safe_dump(data, sort_keys=False))
+            os.replace(tmp, path)
 
     @property
     def journal(self) -> Path:
