@@ -12,6 +12,7 @@ class ScenarioError(AbsorberError, ValueError):
 
     def __init__(self, key: str, message: str) -> None:
         self.key = key
+        self.message = message
         super().__init__(f"`{key}`: {message}" if key else message)
 
 

@@ -109,6 +109,15 @@ def test_bad_spec_names_the_key(tmp_path: Path, body: str, message: str) -> None
     assert message in str(exc.value)
 
 
+def test_a_scenario_file_given_as_the_spec_is_named_as_one(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    scenario = ROOT / "scenarios" / "default.yaml"
+    assert cli.main(["sweep", str(scenario), "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err
+    assert "`gas`: unknown key" in err and f"{scenario} looks like a scenario file: a campaign names its scenario in " \
+        "`base:`" in err
+    assert not (tmp_path / "out").exists()
+
+
 def test_bad_spec_exits_2_with_nothing_run_or_written(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     spec = write_spec(tmp_path, COARSE + "axes: {impact.mass: [3.0, 1.0e5]}\n")
     out = tmp_path / "out"

@@ -99,6 +99,16 @@ def test_readable_summary():
     assert "optimality ratio" in r.stdout and "feasible optimum" in r.stdout
 
 
+@pytest.mark.parametrize("command", ["sim", "run"])
+def test_a_campaign_spec_given_as_the_scenario_is_named_as_one(command):
+    spec = ROOT / "campaigns" / "actuator.yaml"
+    r = absorber(command, "--scenario", str(spec))
+    assert r.returncode == 2, r.stderr
+    assert "`set`: unknown key" in r.stderr
+    assert f"{spec} looks like a campaign spec: run it with `absorber sweep {spec} --out DIR`" in r.stderr
+    assert "Traceback" not in r.stderr
+
+
 def test_python_and_compiled_kernels_agree():
     """The numba copy and the plain-Python copy of the kernel run the same source: same numbers."""
     import os

@@ -16,7 +16,7 @@ import itertools
 import json
 import math
 from collections.abc import Iterator
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
@@ -271,7 +271,11 @@ def parse_spec(data: Any, origin: str = "campaign", cli_set: dict[str, Any] | No
         raise CampaignError("", f"{origin} must hold a mapping at the top level")
     for k in data:
         if k not in SPEC_KEYS:
-            raise CampaignError(str(k), f"unknown key; allowed keys here: {', '.join(SPEC_KEYS)}")
+            hint = ""
+            if k in {f.name for f in fields(Scenario)}:
+                hint = (f"; {origin} looks like a scenario file: a campaign names its scenario in `base:` (and sweeps "
+                        "it over `axes:`), or run it alone with `absorber sim --scenario FILE`")
+            raise CampaignError(str(k), f"unknown key; allowed keys here: {', '.join(SPEC_KEYS)}{hint}")
     base = data.get("base", "default")
     if not isinstance(base, str) or not base:
         raise CampaignError("base", f"expected a scenario name or file, got {base!r}")

@@ -43,9 +43,9 @@ def cmd_analyze(args: argparse.Namespace) -> int:
         check_output_file(args.recover, "--recover", distinct_from=args.mcap)
     fallback = None
     if args.scenario:
-        from ..params import load_scenario, parse_overrides
+        from .common import load_cli_scenario
 
-        fallback = load_scenario(args.scenario, parse_overrides(args.overrides))
+        fallback = load_cli_scenario(args.scenario, args.overrides)
     path = _recover(args.mcap, args.recover) if args.recover else args.mcap
     rec = open_recording(path)
     from ..analysis.reconstruct import reconstruct

@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 from typing import Any
 
+from ..errors import ScenarioError
 from ..params import Scenario, load_scenario, parse_overrides
 from ..summary import RunSummary, json_clean, text_summary
 
@@ -17,7 +19,22 @@ def add_scenario_args(p: argparse.ArgumentParser) -> None:
 
 
 def scenario_from_args(args: argparse.Namespace) -> Scenario:
-    return load_scenario(args.scenario, parse_overrides(args.overrides))
+    """`--scenario` with its `--set`s; a campaign spec given as the scenario is named as one."""
+    return load_cli_scenario(args.scenario, args.overrides)
+
+
+def load_cli_scenario(name_or_path: str, overrides: list[str]) -> Scenario:
+    """`load_scenario` for a command's `--scenario`: an unknown top-level key that only a campaign spec has (a
+    spec passed where a scenario goes) says so and how to run it."""
+    try:
+        return load_scenario(name_or_path, parse_overrides(overrides))
+    except ScenarioError as exc:
+        from ..campaign.spec import SPEC_KEYS
+
+        if exc.key in SPEC_KEYS and exc.key not in {f.name for f in dataclasses.fields(Scenario)}:
+            raise ScenarioError(exc.key, f"{exc.message}; {name_or_path} looks like a campaign spec: run it with "
+                                         f"`absorber sweep {name_or_path} --out DIR`") from exc
+        raise
 
 
 def print_summary(m: RunSummary | dict[str, Any], as_json: bool) -> None:
@@ -29,4 +46,4 @@ def print_summary(m: RunSummary | dict[str, Any], as_json: bool) -> None:
     print(text_summary(summary))
 
 
-__all__ = ["add_scenario_args", "json_clean", "print_summary", "scenario_from_args"]
+__all__ = ["add_scenario_args", "json_clean", "load_cli_scenario", "print_summary", "scenario_from_args"]

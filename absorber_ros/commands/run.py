@@ -16,9 +16,8 @@ from pathlib import Path
 from ..control import controller_names
 from ..errors import ScenarioError
 from ..launcher import SCHED_FIFO_RANGE
-from ..params import load_scenario, parse_overrides
 from ..topics import check_namespace
-from .common import add_scenario_args, print_summary
+from .common import add_scenario_args, load_cli_scenario, print_summary
 
 FLAG_RANGES = {
     "real_time_factor": ("--real-time-factor", 0.0, 100.0, True),
@@ -79,7 +78,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     from ..run_recording import RECORDING, add_recording, recorder_process, recording_line
 
     check_flags(args)
-    s = load_scenario(args.scenario, parse_overrides(args.overrides))  # refuse a bad scenario before starting
+    s = load_cli_scenario(args.scenario, args.overrides)  # refuse a bad scenario before starting
     cfg = RunConfig(scenario=args.scenario, controller=args.controller or s.controller.strategy,
                     overrides=list(args.overrides), out_dir=args.out, timing=args.timing,
                     real_time_factor=args.real_time_factor, command_timeout=args.command_timeout,
