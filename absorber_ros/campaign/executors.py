@@ -366,29 +366,39 @@ class DaskExecutor:
                                                "the same absorber_ros on every worker. Nothing was run")
 
     def map(self, base_data: dict[str, Any], batches: Iterable[Batch], timeout: float | None = None) -> Iterator[Rows]:
-        from distributed import wait
-
+        """The batches' rows as they finish. Ctrl-C and SIGTERM act only while it waits for one (`SignalGuard`),
+        on a queue the futures' callbacks fill: one landing inside a Dask call (each runs the client's `sync`)
+        left distributed's cancel callback printing a NameError traceback (distributed 2026.11: `utils.sync`
+        schedules `cancel` before its `future` is bound)."""
         window = 2 * max(1, sum(self.client.nthreads().values())) + 1
         it = iter(batches)
         pending: set[Any] = set()
+        finished: queue.SimpleQueue[Any] = queue.SimpleQueue()
+        guard = SignalGuard()
 
         def submit(b: Batch) -> None:
-            pending.add(self.client.submit(run_batch, base_data, b, timeout, self.identity, pure=False))
+            f = self.client.submit(run_batch, base_data, b, timeout, self.identity, pure=False)
+            pending.add(f)
+            f.add_done_callback(finished.put)
 
-        for b in it:
-            submit(b)
-            if len(pending) >= window:
-                break
-        idle_since: float | None = None
+        guard.install()
         try:
+            with guard.held():
+                for b in it:
+                    submit(b)
+                    if len(pending) >= window:
+                        break
+            idle_since: float | None = None
             while pending:
                 try:
-                    done, pending = wait(pending, timeout=NO_WORKERS_CHECK_S, return_when="FIRST_COMPLETED")
-                except TimeoutError:
-                    idle_since = self._without_workers(idle_since)
+                    fut = finished.get(timeout=NO_WORKERS_CHECK_S)
+                except queue.Empty:
+                    with guard.held():
+                        idle_since = self._without_workers(idle_since)
                     continue
                 idle_since = None
-                for fut in done:
+                with guard.held():
+                    pending.discard(fut)
                     try:
                         rows = fut.result()
                     except Exception as exc:  # noqa: BLE001 - runs catch their own errors: this is the cluster's
@@ -396,13 +406,18 @@ class DaskExecutor:
                                                            f"{exc}); the finished runs are kept: rerun with --resume"
                                             ) from exc
                     fut.release()
-                    yield rows
+                yield rows
+                with guard.held():
                     nxt = next(it, None)
                     if nxt is not None:
                         submit(nxt)
         finally:
-            for f in pending:
-                f.cancel()
+            try:
+                with guard.held():
+                    for f in pending:
+                        f.cancel()
+            finally:
+                guard.uninstall()
 
     def _without_workers(self, since: float | None) -> float | None:
         """No task finished in `NO_WORKERS_CHECK_S`: when the cluster has no worker, since when (refused after
