@@ -2,7 +2,7 @@
 
 A constant valve area under ideal sensors is a run that no sample steers: `run_passive` steps the
 plant up to the impact as `run_closed_loop` does, then integrates the rest of the run in one
-compiled call (`_kernel.run_passive_k`, the same `step_k`/`forces_k` arithmetic and the closed
+compiled kernel (`_kernel.run_passive_span_k`, the same `step_k`/`forces_k` arithmetic and the closed
 loop's stop rule) and files its rows as the loop would. Whole runs are kept per exact kernel input,
 so passive tuning's last admissible verdict is the scored run of the tuned area.
 """
@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 from collections import OrderedDict
+from types import ModuleType
 from typing import Any
 
 import numpy as np
@@ -42,9 +43,30 @@ def time_invariant(s: Scenario) -> bool:
             and lk.area_atmosphere == 0.0 and not s.disturbance.custom)
 
 
+SPAN_SUBSTEPS = 2048
+"""The most sub-steps one `_kernel.run_passive_span_k` call integrates (32 times as many RK4 steps where they are
+refined): a run's time limit (`campaign.worker.deadline`, raised in Python) acts between two calls, which are at
+most ~50 ms apart (a run with 10 000 sub-steps a step overran a 2 s limit by 8 s as one call)."""
+
+
+def whole_run(K: ModuleType, x: np.ndarray, area: float, command: float, n_max: int, n_post: int, v_stop: float,
+              u_max: float, decide: bool, n_sub: int, h: float, mass: float, dt: float, P: np.ndarray, law: Any,
+              out: np.ndarray) -> tuple[int, bool]:
+    """A whole constant-area run from the impact state `x` (advanced in place) into `out`, by
+    `run_passive_span_k` span after span: the steps it took and whether it ended early (`decide`)."""
+    st = np.array([area, -1.0])
+    span = max(1, SPAN_SUBSTEPS // n_sub)
+    k = 0
+    while True:
+        k, status = K.run_passive_span_k(x, st, command, k, min(k + span, n_max), n_max, n_post, v_stop, u_max,
+                                         decide, n_sub, h, mass, dt, P, law, out)
+        if status:
+            return int(k), status == 1
+
+
 def kernel_run(plant: Plant, x: np.ndarray, area: float, command: float,
                decide: bool = False) -> tuple[np.ndarray, bool]:
-    """`run_passive_k` from the impact state `x` (valve at `area`, `command` held) by the closed loop's
+    """`whole_run` from the impact state `x` (valve at `area`, `command` held) by the closed loop's
     stop rule: its rows (`_kernel.PASSIVE_COLUMNS`) and whether it ended early (`decide`: once passive
     tuning's verdict is "no"). Runs that end by the stop rule are kept per exact input (bit patterns, so
     -0.0 is not 0.0), `RUN_CACHE` of them."""
@@ -58,8 +80,8 @@ def kernel_run(plant: Plant, x: np.ndarray, area: float, command: float,
         _runs[key] = rows
         return rows, False
     out = np.empty((n_max, len(_kernel.PASSIVE_COLUMNS)))
-    n, early = plant.K.run_passive_k(x.copy(), area, command, n_max, rule.n_post, rule.v_stop, s.rig.stroke,
-                                     decide, plant.n_sub, plant.h, s.impact.mass, plant.dt, plant.P, None, out)
+    n, early = whole_run(plant.K, x.copy(), area, command, n_max, rule.n_post, rule.v_stop, s.rig.stroke, decide,
+                         plant.n_sub, plant.h, s.impact.mass, plant.dt, plant.P, None, out)
     rows = out[:n].copy()
     if not early:
         _runs[key] = rows

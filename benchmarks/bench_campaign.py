@@ -162,7 +162,7 @@ def robustness(quick: bool) -> dict:
             "out": str(out_dir / "out"), "figure": str(png.relative_to(ROOT))}
 
 
-PLANT_CALLS = ("advance_k", "run_passive_k", "run_schedule_k")
+PLANT_CALLS = ("advance_k", "run_passive_span_k", "run_schedule_k")
 """The plant kernel's entry points from Python: every step after the impact, and every whole-run call."""
 
 
@@ -189,8 +189,8 @@ def reference_creep() -> float:
     for _ in range(6):
         x = passive_run.impact_state(plant)
         t0 = time.perf_counter()
-        K.run_passive_k(x, area, area, 2000, 50, STOP_VELOCITY_FRACTION * 3.0, s.rig.stroke, True, plant.n_sub,
-                        plant.h, s.impact.mass, plant.dt, plant.P, None, buf)
+        passive_run.whole_run(K, x, area, area, 2000, 50, STOP_VELOCITY_FRACTION * 3.0, s.rig.stroke, True,
+                              plant.n_sub, plant.h, s.impact.mass, plant.dt, plant.P, None, buf)
         best = min(best, time.perf_counter() - t0)
     return 1e3 * best
 

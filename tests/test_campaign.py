@@ -745,6 +745,20 @@ def test_a_run_that_hangs_becomes_a_timeout_row_and_the_campaign_goes_on(
     assert "2 with errors" in out_text
 
 
+@pytest.mark.parametrize("strategy", ["passive", "passive_tuned"])
+def test_the_timeout_stops_a_run_inside_the_compiled_whole_run(tmp_path: Path, strategy: str) -> None:
+    """The passive baselines integrate a run in compiled spans (`passive_run.whole_run`), not in one call the
+    time limit cannot interrupt: with 10 000 sub-steps a step, one call overran a 2 s limit by 8 s."""
+    from absorber_ros.passive_run import SPAN_SUBSTEPS
+
+    assert SPAN_SUBSTEPS <= 4096
+    spec = write_spec(tmp_path, f"set: {{control.substeps: 10000}}\naxes: {{impact.mass: [5.0]}}\n"
+                                f"strategies: [{strategy}]\ntimeout: 0.5\n")
+    (row,) = run_campaign(load_campaign(spec), tmp_path / "out", workers=0).to_pylist()
+    assert row["error"] == "RunTimeout: the run took longer than the campaign's timeout of 0.5 s (wall)"
+    assert 0.5 <= row["wall_s"] < 2.5, row["wall_s"]  # a span is ~2000 sub-steps: tens of ms at 32x refinement
+
+
 def test_progress_prints_plain_lines_without_a_terminal() -> None:
     from absorber_ros.campaign.progress import Progress
 

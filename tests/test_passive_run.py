@@ -103,7 +103,7 @@ def test_the_tuned_areas_admissible_verdict_is_the_scored_run(monkeypatch: pytes
     def no_call(*args: object) -> None:
         raise AssertionError("the scored run ran the kernel")
 
-    monkeypatch.setattr(K, "run_passive_k", no_call)
+    monkeypatch.setattr(K, "run_passive_span_k", no_call)
     res = simulate(tuned, "passive")
     monkeypatch.undo()
     assert_same_run(res, stepped(tuned))

@@ -354,22 +354,29 @@ def run_schedule_k(x, area, schedule, n_sub, h, mass, t_first, dt, P, law, out):
 
 PASSIVE_COLUMNS = ("u", "v", "a", "p1", "p2", "T1", "T2", "m1", "m2", "Av", "F_pneu", "F_dist", "F_ext", "F_stop",
                    "hit")
-"""The columns of `run_passive_k`'s rows (named as the trace's; hit: an end stop was touched in the step)."""
+"""The columns of `run_passive_span_k`'s rows (named as the trace's; hit: an end stop was touched in the step)."""
 
 
-def run_passive_k(x, area, command, n_max, n_post, v_stop, u_max, decide, n_sub, h, mass, dt, P, law, out):
-    """A whole run under the constant commanded area `command` from the impact (valve at `area`), with the
-    closed loop's length rule (stop at the first step that ends with v <= v_stop, then `n_post` more steps,
-    at most `n_max`) and every truth the trace keeps, at the end of every step, in `out` (layout:
-    `PASSIVE_COLUMNS`). With `decide` it ends early once the verdict of passive tuning is known to be "no":
-    at a hit, or at u > `u_max` before the stop (u grows while v > v_stop, so the stop would be beyond it).
-    Returns the number of steps and whether it ended so. Time-invariant scenarios only (no pulses, second
-    impact, leakage or user force law, whose clocks it does not reproduce bit for bit)."""
+R_AREA, R_STOP_AT = range(2)
+"""`run_passive_span_k`'s `st`: the valve area, the step the object stopped at (-1: not yet)."""
+
+
+def run_passive_span_k(x, st, command, k0, k1, n_max, n_post, v_stop, u_max, decide, n_sub, h, mass, dt, P, law, out):
+    """Steps `k0` to `k1` - 1 of a whole run under the constant commanded area `command` from the impact, with the
+    closed loop's length rule (stop at the first step that ends with v <= v_stop, then `n_post` more steps, at
+    most `n_max`) and every truth the trace keeps, at the end of every step, in `out` (layout: `PASSIVE_COLUMNS`).
+    `x` and `st` (valve area, the stop's step) carry the run from one span to the next (`passive_run.whole_run`
+    calls it span by span, so that a run's time limit can act between them). With `decide` it ends early once
+    the verdict of passive tuning is known to be "no": at a hit, or at u > `u_max` before the stop (u grows while
+    v > v_stop, so the stop would be beyond it). Returns the steps done so far and 0 (go on), 1 (ended early)
+    or 2 (ended by the rule). Time-invariant scenarios only (no pulses, second impact, leakage or user force
+    law, whose clocks it does not reproduce bit for bit)."""
     targets = np.empty(2 * n_sub + 1)
     targets[:] = command
     second = False
-    stop_at = -1
-    for k in range(n_max):
+    area = st[R_AREA]
+    stop_at = int(st[R_STOP_AT])
+    for k in range(k0, k1):
         t0 = k * dt
         x, area, mass, second, hit = step_k(t0, x, area, targets, n_sub, h, mass, second, P, law)
         F_pneu, F_dist, F_ext, F_stop, p1, p2, a = forces_k(t0 + dt, x, area, mass, False, P, law)
@@ -389,11 +396,13 @@ def run_passive_k(x, area, command, n_max, n_post, v_stop, u_max, decide, n_sub,
         out[k, 13] = F_stop
         out[k, 14] = 1.0 if hit else 0.0
         if decide and hit:
-            return k + 1, True
+            return k + 1, 1
         if stop_at < 0 and x[1] <= v_stop:
             stop_at = k
         if decide and stop_at < 0 and x[0] > u_max:
-            return k + 1, True
+            return k + 1, 1
         if stop_at >= 0 and k - stop_at >= n_post:
-            return k + 1, False
-    return n_max, False
+            return k + 1, 2
+    st[R_AREA] = area
+    st[R_STOP_AT] = stop_at
+    return k1, 2 if k1 >= n_max else 0
