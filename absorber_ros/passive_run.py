@@ -1,8 +1,8 @@
 """The passive baseline's run in one kernel call, where that is the stepped loop's run bit for bit.
 
 A constant valve area under ideal sensors is a run that no sample steers: `run_passive` steps the
-plant up to the impact as `run_closed_loop` does, then integrates the rest of the run in one
-compiled kernel (`_kernel.run_passive_span_k`, the same `step_k`/`forces_k` arithmetic and the closed
+plant up to the impact as `run_closed_loop` does, then integrates the rest of the run in compiled
+spans (`whole_run`: `_kernel.run_passive_span_k`, the same `step_k`/`forces_k` arithmetic and the closed
 loop's stop rule) and files its rows as the loop would. Whole runs are kept per exact kernel input,
 so passive tuning's last admissible verdict is the scored run of the tuned area.
 """
