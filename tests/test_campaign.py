@@ -294,16 +294,21 @@ def test_rows_equal_absorber_sim(noisy_sweep: tuple[Path, object]) -> None:
     assert all(r["tuned_area"] is None for r in rows if r["strategy"] != "passive_tuned")
 
 
-def test_reproduce_command_runs_as_a_real_process(noisy_sweep: tuple[Path, object]) -> None:
-    out, table = noisy_sweep
-    row = table.to_pylist()[7]
-    cmd = sim_command(read_spec_doc(out), row).split()
+def reproduces(command: str, row: dict) -> None:
+    """`command` (a report's `absorber sim ...`) run as a real process gives `row`'s numbers."""
+    cmd = command.split()
     proc = subprocess.run([sys.executable, "-m", "absorber_ros", *cmd[1:]], capture_output=True, text=True,
                           cwd=ROOT, timeout=120)
     assert proc.returncode == 0, proc.stderr
     ref = json.loads(proc.stdout)
     for k in ("peak_deceleration", "optimality_ratio", "max_displacement", "valve_total_variation", "seed"):
         same_numbers(row[k], ref[k], k)
+
+
+def test_reproduce_command_runs_as_a_real_process(noisy_sweep: tuple[Path, object]) -> None:
+    out, table = noisy_sweep
+    row = table.to_pylist()[7]
+    reproduces(sim_command(read_spec_doc(out), row), row)
 
 
 def test_reproduce_commands_survive_an_edited_base_file(tmp_path: Path) -> None:
@@ -326,13 +331,7 @@ def test_reproduce_commands_survive_an_edited_base_file(tmp_path: Path) -> None:
     page = write_report(out)["html"].read_text()
     assert f"absorber sim --scenario {out / 'base_scenario.yaml'} --set impact.velocity=" in page
     for row in table.to_pylist():
-        cmd = sim_command(doc, row, reproduce_base(out, doc)).split()
-        proc = subprocess.run([sys.executable, "-m", "absorber_ros", *cmd[1:]], capture_output=True, text=True,
-                              cwd=ROOT, timeout=120)
-        assert proc.returncode == 0, proc.stderr
-        ref = json.loads(proc.stdout)
-        for k in ("peak_deceleration", "optimality_ratio", "max_displacement", "valve_total_variation", "seed"):
-            same_numbers(row[k], ref[k], k)
+        reproduces(sim_command(doc, row, reproduce_base(out, doc)), row)
     base.unlink()
     assert reproduce_base(out, doc) == str(out / "base_scenario.yaml")
 

@@ -183,6 +183,15 @@ class SignalGuard:
             self.uninstall()
             signal.raise_signal(signum)
 
+    def close(self, pending: Iterable[Any]) -> None:
+        """A map's end: cancel its `pending` futures with the signals held, then give the handlers back."""
+        try:
+            with self.held():
+                for f in pending:
+                    f.cancel()
+        finally:
+            self.uninstall()
+
     @contextmanager
     def held(self) -> Iterator[None]:
         self.depth += 1
@@ -295,12 +304,7 @@ class LocalPool:
                 started = True
                 yield rows
         finally:
-            try:
-                with guard.held():
-                    for f in pending:
-                        f.cancel()
-            finally:
-                guard.uninstall()
+            guard.close(pending)
 
     def close(self) -> None:
         self.pool.shutdown(wait=True, cancel_futures=True)
@@ -412,12 +416,7 @@ class DaskExecutor:
                     if nxt is not None:
                         submit(nxt)
         finally:
-            try:
-                with guard.held():
-                    for f in pending:
-                        f.cancel()
-            finally:
-                guard.uninstall()
+            guard.close(pending)
 
     def _without_workers(self, since: float | None) -> float | None:
         """No task finished in `NO_WORKERS_CHECK_S`: when the cluster has no worker, since when (refused after
