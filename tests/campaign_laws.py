@@ -15,3 +15,33 @@ def kills_the_process_above_4_mps(t: float, u: float, v: float) -> float:
 
         os._exit(3)
     return 0.0
+
+
+def stops_the_process_above_4_mps(t: float, u: float, v: float) -> float:
+    """Zero, but stops the whole worker process (SIGSTOP: every thread, as a debugger or a frozen machine would)
+    once v > 4 m/s."""
+    if v > 4.0:
+        import os
+        import signal
+
+        os.kill(os.getpid(), signal.SIGSTOP)
+    return 0.0
+
+
+def holds_the_interpreter_above_4_mps(t: float, u: float, v: float) -> float:
+    """Zero, but once v > 4 m/s calls C that never returns holding the interpreter (a stuck extension module)."""
+    if v > 4.0:
+        import ctypes
+
+        ctypes.PyDLL(None).sleep(100000)
+    return 0.0
+
+
+def sleeps_in_c_above_4_mps(t: float, u: float, v: float) -> float:
+    """Zero, but once v > 4 m/s calls C that does not return for a long time, the interpreter released (as
+    compiled code does): a timeout's exception waits for its return."""
+    if v > 4.0:
+        import ctypes
+
+        ctypes.CDLL(None).sleep(100000)
+    return 0.0

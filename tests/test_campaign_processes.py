@@ -447,20 +447,95 @@ def test_unreachable_scheduler_exits_2_with_nothing_run(spec_path: Path, tmp_pat
     assert not out.exists()
 
 
-def test_a_dying_worker_exits_2_and_keeps_the_finished_runs(tmp_path: Path,
-                                                            capsys: pytest.CaptureFixture[str]) -> None:
-    spec = tmp_path / "dies.yaml"
-    spec.write_text(textwrap.dedent("""\
-        set: {control.step: 5.0e-4, disturbance.custom: "tests.campaign_laws:kills_the_process_above_4_mps"}
-        axes: {impact.velocity: [3.0, 3.5, 5.0]}
+def law_spec(tmp_path: Path, law: str, velocities: list[float]) -> Path:
+    """A passive sweep over `velocities` with the user force law `tests.campaign_laws:<law>`, a run a task."""
+    spec = tmp_path / f"{law}.yaml"
+    spec.write_text(textwrap.dedent(f"""\
+        set: {{control.step: 5.0e-4, disturbance.custom: "tests.campaign_laws:{law}"}}
+        axes: {{impact.velocity: {velocities}}}
         strategies: [passive]
         batch: 1
         """))
+    return spec
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+def test_a_run_that_kills_its_worker_becomes_an_error_row_and_the_sweep_goes_on(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str], workers: int) -> None:
+    """A run that ends its worker process (here `os._exit`, as a crashing extension module or the out-of-memory
+    killer would): the pool starts again, the runs that were running are run again alone, and the one that ends
+    its worker alone too is an error row; every other run has its row, once."""
+    velocities = [3.0, 3.5, 5.0, 3.2, 3.7]
     out = tmp_path / "out"
-    assert cli.main(["sweep", str(spec), "--out", str(out), "--workers", "1", "--quiet"]) == 2
-    assert "`--workers`: a worker process died" in capsys.readouterr().err
-    done = [r["impact.velocity"] for r in iter_journal(out)]
-    assert 5.0 not in done and set(done) <= {3.0, 3.5}
+    argv = ["sweep", str(law_spec(tmp_path, "kills_the_process_above_4_mps", velocities)), "--out", str(out),
+            "--workers", str(workers), "--no-report"]
+    assert cli.main(argv) == 0
+    err = capsys.readouterr().err
+    rows = read_results(out).to_pylist()
+    assert sorted(r["impact.velocity"] for r in rows) == sorted(velocities)
+    bad = [r for r in rows if r["error"]]
+    assert [r["impact.velocity"] for r in bad] == [5.0]
+    assert bad[0]["error"].startswith("WorkerLost: the run ended its worker process (a crash")
+    assert bad[0]["error"].endswith("also when run alone") and bad[0]["max_displacement"] is None
+    assert all(r["max_displacement"] > 0 for r in rows if not r["error"])
+    assert "each of them runs again alone" in err and f"run {bad[0]['run']} ended its worker process" in err
+
+
+def test_a_sweep_whose_runs_all_kill_their_worker_ends_with_exit_2(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch) -> None:
+    """When run after run ends its worker (a machine where every run crashes), the pool is not started again for
+    ever: after `MAX_BREAKS` failures with no batch finished between them the sweep ends, exit 2, rows kept."""
+    from absorber_ros.campaign import executors
+
+    monkeypatch.setattr(executors, "MAX_BREAKS", 3)
+    out = tmp_path / "out"
+    argv = ["sweep", str(law_spec(tmp_path, "kills_the_process_above_4_mps", [4.5, 5.0, 5.5, 6.0])), "--out",
+            str(out), "--workers", "1", "--quiet", "--no-report"]
+    assert cli.main(argv) == 2
+    assert ("`--workers`: worker processes died or stalled 4 times with no batch finished in between; the finished "
+            "runs are kept: rerun with --resume") in capsys.readouterr().err
+    rows = list(iter_journal(out))
+    assert [r["impact.velocity"] for r in rows] == [4.5] and rows[0]["error"].startswith("WorkerLost: ")
+
+
+@pytest.mark.parametrize(("law", "timeout", "why"), [
+    ("stops_the_process_above_4_mps", None, "showed no sign of life for"),
+    ("holds_the_interpreter_above_4_mps", None, "is stuck in a call that holds the interpreter"),
+    ("sleeps_in_c_above_4_mps", 1.0, "past the campaign's timeout of 1 s (stuck in compiled code"),
+], ids=["SIGSTOP", "holds-GIL", "past-timeout"])
+def test_a_run_that_stalls_its_worker_is_killed_and_becomes_an_error_row(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch, law: str,
+        timeout: float | None, why: str) -> None:
+    """A worker that shows no sign of life (stopped, or a call holding the interpreter stops its heartbeat), or
+    sits in one run past the timeout (C that the timeout's exception cannot interrupt), is killed after
+    `STALL_S`; its run, stalling alone too, is an error row, and the sweep finishes instead of waiting for ever."""
+    from absorber_ros.campaign import executors
+
+    monkeypatch.setattr(executors, "STALL_S", 2.0)
+    velocities = [3.0, 5.0, 3.5, 3.2]
+    out = tmp_path / "out"
+    argv = ["sweep", str(law_spec(tmp_path, law, velocities)), "--out", str(out), "--workers", "2", "--no-report"]
+    if timeout is not None:
+        argv += ["--timeout", str(timeout)]
+    t0 = time.monotonic()
+    assert cli.main(argv) == 0
+    elapsed = time.monotonic() - t0
+    err = capsys.readouterr().err
+    rows = read_results(out).to_pylist()
+    assert sorted(r["impact.velocity"] for r in rows) == sorted(velocities)
+    bad = [r for r in rows if r["error"]]
+    assert [r["impact.velocity"] for r in bad] == [5.0], err
+    assert bad[0]["error"].startswith("WorkerLost: the run ") and why in bad[0]["error"], bad[0]["error"]
+    assert err.count(": killed") == 2, err
+    assert elapsed < 120, f"took {elapsed:.0f} s"
+    assert not [p for p in session_processes(os.getsid(0)) if _stopped(p)], "a stopped worker was left"
+
+
+def _stopped(pid: int) -> bool:
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] == "T"
+    except OSError:
+        return False
 
 
 SCRIPT = """\

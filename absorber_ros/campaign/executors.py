@@ -20,6 +20,7 @@ import sys
 import tempfile
 import threading
 import time
+from collections import deque
 from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import Future, ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
@@ -28,7 +29,7 @@ from typing import Any
 
 from ..runinfo import code_identity
 from .spec import CampaignError
-from .worker import TaskRun, check_identity, run_batch
+from .worker import TaskRun, check_identity, lost_row, run_batch
 
 Batch = list[TaskRun]
 Rows = list[dict[str, Any]]
@@ -231,83 +232,307 @@ MAIN_GUARD = ('a script that calls `run_campaign` with the local pool must make 
               'workers=0')
 
 
+STALL_S = 30.0
+"""How long a local pool worker may show no sign of life (a stopped process; a call that holds the interpreter,
+which stops its heartbeat thread), or run a run past the campaign's timeout (compiled code, which the timeout's
+exception cannot interrupt), before the sweep kills it (`LocalPool`)."""
+WATCH_S = 1.0
+"""How often a local sweep waiting on its workers looks whether one has stalled."""
+MAX_BREAKS = 10
+"""Pool failures in a row (a worker died, or was killed as stalled, with no batch finished since the last one)
+after which a local sweep gives up instead of starting its pool again: a run to blame takes two (once among the
+others, once alone), so five such runs in a row end it, as every run would on a machine where each one crashes."""
+
+_FIELDS = 5
+"""A pool worker's slot in the shared array: pid, parent pid, heartbeat, the run it runs (-1: none), that run's
+start (`time.monotonic`, one clock for every process of the machine)."""
+_slot: tuple[Any, int] | None = None
+"""In a pool worker: the shared array and the offset of its slot (`_pool_worker_init`)."""
+
+
+def _pool_worker_init(slots: Any, lock: Any, beat_s: float) -> None:
+    """A pool worker's initializer: end with the sweep (`exit_with_sweep`), claim a slot of `slots`, and beat in it
+    every `beat_s` from a thread, which runs while the worker is in Python or in compiled code (the kernels
+    release the interpreter) and stops when the process is stopped or a call holds the interpreter."""
+    global _slot
+    exit_with_sweep()
+    with lock:
+        free = [i for i in range(0, len(slots), _FIELDS) if slots[i] == 0]
+        if not free:
+            return
+        base = free[0]
+        slots[base + 1], slots[base + 2], slots[base + 3] = os.getppid(), time.monotonic(), -1
+        slots[base] = os.getpid()
+    _slot = (slots, base)
+
+    def beat() -> None:
+        while True:
+            slots[base + 2] = time.monotonic()
+            time.sleep(beat_s)
+
+    threading.Thread(target=beat, name="absorber-sweep-heartbeat", daemon=True).start()
+
+
+def _on_run(index: int) -> None:
+    """`run_batch`'s `on_run` in a pool worker: the run it starts (and when), for the sweep's stall watch."""
+    if _slot is not None:
+        slots, base = _slot
+        slots[base + 4] = time.monotonic()
+        slots[base + 3] = index
+
+
+def _kill(pid: int, ppid: int) -> None:
+    """SIGKILL process `pid` if it is still the pool worker its slot names (the same parent: not a reused pid)."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            if int(f.read().rsplit(")", 1)[1].split()[1]) != ppid:
+                return
+    except FileNotFoundError:
+        return  # ended
+    except (OSError, ValueError, IndexError):
+        pass  # no /proc: trust the pid
+    try:
+        os.kill(pid, signal.SIGKILL)
+    except OSError:
+        pass
+
+
 class LocalPool:
-    """A process pool over this machine's cores (the default; nothing to start)."""
+    """A process pool over this machine's cores (the default; nothing to start).
+
+    It watches its workers. A run that ends its worker process (a crash, the out-of-memory killer), or one that
+    stalls it (`STALL_S`, then the sweep kills the worker), breaks the pool: it starts again, the lost batches are
+    run again, and the runs that were running then are each run again alone; one that ends or stalls its worker
+    alone too becomes an error row, and the sweep goes on."""
 
     name = "local"
     min_batch = 1
 
     def __init__(self, workers: int | None = None) -> None:
         self.workers = workers or os.cpu_count() or 1
-        ctx = multiprocessing.get_context("forkserver")
-        ctx.set_forkserver_preload(["absorber_ros.campaign.preload"])
+        self.notify: Callable[[str], None] = lambda message: None
+        """Where the pool says what it did about a worker that died or stalled (the sweep's progress output)."""
+        self._ctx = multiprocessing.get_context("forkserver")
+        self._ctx.set_forkserver_preload(["absorber_ros.campaign.preload"])
         self._dir = tempfile.mkdtemp(prefix="absorber-pool-")
         self._server = start_forkserver(self._ready_file)
-        """The forkserver's pid while `_start_workers` has its preload to wait for (it started it), else None."""
-        self.pool = ProcessPoolExecutor(self.workers, mp_context=ctx, initializer=exit_with_sweep)
+        """The forkserver's pid while `_wait_forkserver` has its preload to wait for (it started it), else None."""
+        self._new_pool()
+
+    def _new_pool(self) -> None:
+        self._slots = self._ctx.Array("d", self.workers * _FIELDS, lock=False)
+        self.pool = ProcessPoolExecutor(self.workers, mp_context=self._ctx, initializer=_pool_worker_init,
+                                        initargs=(self._slots, self._ctx.Lock(), min(1.0, STALL_S / 10)))
 
     @property
     def _ready_file(self) -> str:
         return os.path.join(self._dir, "forkserver.ready")
 
-    def _start_workers(self, submit: Callable[[], bool], n: int, guard: SignalGuard) -> None:
-        """The first `n` submits, which start the workers: once the forkserver has imported its preload (a Ctrl-C
-        of this wait leaves nothing half started), with Ctrl-C held (`guard`) while they fork (a few ms). A
-        Ctrl-C that came during a worker's start would leave it reading the pool's semaphores after this process
-        removed them, which it reports with a traceback."""
+    def _wait_forkserver(self) -> None:
+        """Until the forkserver has imported its preload (a Ctrl-C of this wait leaves nothing half started)."""
         server, self._server = self._server, None
         if server is not None:
             deadline = time.monotonic() + READY_WAIT_S
             while not os.path.exists(self._ready_file) and _alive(server) and time.monotonic() < deadline:
                 time.sleep(0.01)
         shutil.rmtree(self._dir, ignore_errors=True)  # read once: a sweep killed later leaves nothing here
-        with guard.held():
-            for _ in range(n):
-                submit()
+
+    def worker_slots(self) -> list[tuple[int, int, float, int, float]]:
+        """(pid, parent pid, last heartbeat, run index or -1, its start) of each worker that has started."""
+        s = self._slots
+        return [(int(s[i]), int(s[i + 1]), s[i + 2], int(s[i + 3]), s[i + 4])
+                for i in range(0, len(s), _FIELDS) if s[i] > 0]
+
+    def _stalled(self, timeout: float | None) -> dict[int, tuple[int, int, str]]:
+        """The workers to kill as stalled: pid -> (parent pid, run index or -1, why)."""
+        now = time.monotonic()
+        out: dict[int, tuple[int, int, str]] = {}
+        for pid, ppid, beat, run, started in self.worker_slots():
+            if not _alive(pid):
+                continue
+            if now - beat > STALL_S:
+                out[pid] = (ppid, run, f"showed no sign of life for {now - beat:.0f} s (the process was stopped, or "
+                                       "is stuck in a call that holds the interpreter)")
+            elif timeout is not None and run >= 0 and now - started > timeout + STALL_S:
+                out[pid] = (ppid, run, f"was {now - started:.0f} s in one run, past the campaign's timeout of "
+                                       f"{timeout:g} s (stuck in compiled code, which the timeout cannot stop)")
+        return out
+
+    def _kill_stalled(self, timeout: float | None, killed: dict[int, tuple[int, int, str]]) -> None:
+        for pid, (ppid, run, why) in self._stalled(timeout).items():
+            if pid not in killed:
+                killed[pid] = (ppid, run, why)
+                self.notify(f"a worker process (pid {pid}) {why}" + (f" in run {run}" if run >= 0 else "")
+                            + ": killed")
+                _kill(pid, ppid)
+
+    def _restart(self) -> dict[int, float]:
+        """After the pool broke: its workers' runs then (index -> seconds it had run), its remaining workers ended
+        (one that is stopped would not end on the pool's SIGTERM) and the pool shut, and a new pool."""
+        now = time.monotonic()
+        slots = self.worker_slots()
+        current = {run: now - started for _, _, _, run, started in slots if run >= 0}
+        for pid, ppid, *_ in slots:
+            if _alive(pid):
+                _kill(pid, ppid)
+        self.pool.shutdown(wait=True)
+        self._new_pool()
+        return current
 
     def map(self, base_data: dict[str, Any], batches: Iterable[Batch], timeout: float | None = None) -> Iterator[Rows]:
         """The batches' rows as they finish; Ctrl-C and SIGTERM act only while it waits for one (`SignalGuard`)."""
         window = 2 * self.workers + 1
         it = iter(batches)
-        pending: set[Future[Rows]] = set()
+        redo: deque[Batch] = deque()
+        """Batches lost with a broken pool, less the runs blamed for it: run before the iterator's."""
+        alone: deque[TaskRun] = deque()
+        """Runs that were running when the pool broke: each is run again by itself, nothing else in flight."""
+        solo: list[TaskRun | None] = [None]
+        """The run in flight alone."""
+        pending: dict[Future[Rows], Batch] = {}
         finished: queue.SimpleQueue[Future[Rows]] = queue.SimpleQueue()
+        killed: dict[int, tuple[int, int, str]] = {}
         guard = SignalGuard()
 
-        def submit() -> bool:
-            nb = next(it, None)
-            if nb is not None:
-                f = self.pool.submit(run_batch, base_data, nb, timeout)
-                pending.add(f)
-                f.add_done_callback(finished.put)
-            return nb is not None
+        broken = [False]
+        """Whether a submit found the pool broken (its batch put back)."""
+
+        def submit(b: Batch) -> bool:
+            try:
+                f = self.pool.submit(run_batch, base_data, b, timeout, None, _on_run)
+            except BrokenProcessPool:
+                broken[0] = True
+                return False
+            pending[f] = b
+            f.add_done_callback(finished.put)
+            return True
+
+        def fill() -> None:
+            if solo[0] is not None or broken[0]:
+                return
+            if alone:
+                if not pending:
+                    r = solo[0] = alone.popleft()
+                    if not submit([r]):
+                        alone.appendleft(r)
+                        solo[0] = None
+                return
+            while len(pending) < window:
+                b = redo.popleft() if redo else next(it, None)
+                if b is None:
+                    return
+                if not submit(b):
+                    redo.appendleft(b)
+                    return
 
         started = False
         """Whether a batch has finished (a pool that breaks before one may be a script without the main guard)."""
+        breaks = 0
         guard.install()
         try:
-            self._start_workers(submit, self.workers, guard)
+            self._wait_forkserver()
             while True:
                 with guard.held():
-                    while len(pending) < window and submit():
-                        pass
+                    fill()  # the first submits start the workers: a Ctrl-C while they fork would leave one reading
+                    # the pool's semaphores after this process removed them, which it reports with a traceback
                 if not pending:
-                    return
-                f = finished.get()
+                    if not broken[0]:
+                        return
+                    breaks = self._count_break(breaks, None)
+                    self._restart()  # a worker died between batches: nothing was lost
+                    broken[0] = False
+                    continue
+                try:
+                    f = finished.get(timeout=WATCH_S)
+                except queue.Empty:
+                    with guard.held():
+                        self._kill_stalled(timeout, killed)
+                    continue
+                if f not in pending:
+                    continue  # a batch of a pool that broke, already run again
                 with guard.held():
-                    pending.discard(f)
+                    b = pending.pop(f)
                     try:
                         rows = f.result()
                     except BrokenProcessPool as exc:
-                        hint = f"; no run had finished: {MAIN_GUARD}" if not started and _script_main() else ""
-                        raise CampaignError("--workers", f"a worker process died ({exc}); the finished runs are "
-                                                         f"kept: rerun with --resume{hint}") from exc
-                started = True
-                yield rows
+                        if not killed and not any(run >= 0 for *_, run, _ in self.worker_slots()):
+                            hint = f"; no run had finished: {MAIN_GUARD}" if not started and _script_main() else ""
+                            raise CampaignError("--workers", f"a worker process died ({exc}); the finished runs "
+                                                             f"are kept: rerun with --resume{hint}") from exc
+                        breaks = self._count_break(breaks, exc)
+                        lost = [b, *pending.values()]
+                        pending.clear()
+                        rows = self._recovered(base_data, lost, killed, solo[0], alone, redo)
+                        killed.clear()
+                        solo[0] = None
+                        broken[0] = False
+                    else:
+                        started, breaks = True, 0
+                        if b == [solo[0]]:
+                            solo[0] = None
+                if rows:
+                    yield rows
         finally:
             guard.close(pending)
 
+    @staticmethod
+    def _count_break(breaks: int, exc: BaseException | None) -> int:
+        """One more pool failure in a row; refused past `MAX_BREAKS` (every run would end its worker)."""
+        if breaks + 1 > MAX_BREAKS:
+            raise CampaignError("--workers", f"worker processes died or stalled {breaks + 1} times with no batch "
+                                             "finished in between; the finished runs are kept: rerun with --resume"
+                                ) from exc
+        return breaks + 1
+
+    def _recovered(self, base_data: dict[str, Any], lost: list[Batch], killed: dict[int, tuple[int, int, str]],
+                   solo: TaskRun | None, alone: deque[TaskRun], redo: deque[Batch]) -> Rows:
+        """The pool broke: restart it; the error rows of the runs to blame that ran alone, the other blamed runs
+        queued to run alone, the rest of the `lost` batches queued to run again. When this sweep killed stalled
+        workers, their runs are to blame; otherwise every run that was running (which worker died first is not
+        known)."""
+        current = self._restart()
+        if killed:
+            why = {run: w for _, run, w in killed.values() if run >= 0}
+        else:
+            why = {run: "ended its worker process (a crash, e.g. a segmentation fault, or a kill, e.g. by the "
+                        "out-of-memory killer)" for run in current}
+        rows: Rows = []
+        blamed = []
+        for batch in lost:
+            keep = []
+            for r in batch:
+                if r[0] not in why:
+                    keep.append(r)
+                elif solo is not None and r[0] == solo[0]:
+                    rows.append(lost_row(base_data, r, f"WorkerLost: the run {why[r[0]]}, also when run alone",
+                                         current.get(r[0])))
+                else:
+                    alone.append(r)
+                    blamed.append(r[0])
+            if keep:
+                redo.append(keep)
+        if blamed:
+            self.notify(f"a worker process ended or stalled while run(s) {', '.join(map(str, blamed))} ran: the "
+                        "pool started again; each of them runs again alone")
+        for row in rows:
+            self.notify(f"run {row['run']} {why[row['run']]} also alone: it is an error row")
+        return rows
+
     def close(self) -> None:
-        self.pool.shutdown(wait=True, cancel_futures=True)
+        """Shut the pool, its workers' current batches finished, and any of them that stalls killed."""
+        done = threading.Event()
+
+        def reap() -> None:
+            killed: dict[int, tuple[int, int, str]] = {}
+            while not done.wait(WATCH_S):
+                self._kill_stalled(None, killed)
+
+        reaper = threading.Thread(target=reap, name="absorber-sweep-reaper", daemon=True)
+        reaper.start()
+        try:
+            self.pool.shutdown(wait=True, cancel_futures=True)
+        finally:
+            done.set()
         shutil.rmtree(self._dir, ignore_errors=True)
 
 

@@ -49,6 +49,15 @@ class Progress:
             self._last = now
             print(self.line(), file=self.stream, flush=True)
 
+    def note(self, message: str) -> None:
+        """A line about the sweep itself (a worker that died or stalled), above the bar on a terminal."""
+        if self.quiet:
+            return
+        if self.bar is not None:
+            self.bar.write(f"sweep: {message}", file=self.stream)
+        else:
+            print(f"sweep: {message}", file=self.stream, flush=True)
+
     def _postfix(self) -> str:
         worst = f"{self.worst:.4f}" if math.isfinite(self.worst) else "—"
         return f"errors {self.errors}, worst ratio {worst}"

@@ -77,6 +77,8 @@ def run_campaign(spec: CampaignSpec, out: str | Path, *, workers: int | None = N
         try:
             done = store.done if resume else set()
             progress = Progress(n, len(done), quiet=quiet)
+            if hasattr(executor, "notify"):
+                executor.notify = progress.note
             size = spec.batch_size(executor.min_batch, executor.workers)
             floor = None if spec.batch is not None else spec.batch_size(1, executor.workers)
             todo = batches(task_runs(spec), size, done, n - len(done), floor, executor.workers)

@@ -11,7 +11,7 @@ import json
 import threading
 import time
 from collections import OrderedDict
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import replace
 from typing import Any
@@ -154,9 +154,32 @@ def check_identity(expected: str | None) -> str:
 
 
 def run_batch(base_data: dict[str, Any], runs: Sequence[TaskRun], timeout: float | None = None,
-              identity: str | None = None) -> list[dict[str, Any]]:
+              identity: str | None = None, on_run: Callable[[int], None] | None = None) -> list[dict[str, Any]]:
     """A task: the rows of a batch of runs, in order (`timeout`: each run's wall-time limit); refused
-    (`WorkerMismatch`) on a worker whose code is not `identity`, the sweep's."""
+    (`WorkerMismatch`) on a worker whose code is not `identity`, the sweep's. `on_run` is told each run's
+    index as it starts, and -1 at the end (the local pool's watch on its workers, `executors.LocalPool`)."""
     check_identity(identity)
     key = stable_hash(base_data)
-    return [run_one(base_data, r, key, timeout) for r in runs]
+    if on_run is None:
+        return [run_one(base_data, r, key, timeout) for r in runs]
+    rows = []
+    for r in runs:
+        on_run(r[0])
+        rows.append(run_one(base_data, r, key, timeout))
+    on_run(-1)
+    return rows
+
+
+def lost_row(base_data: dict[str, Any], run: TaskRun, error: str, wall_s: float | None) -> dict[str, Any]:
+    """The error row of a run that ended its worker process (a crash, a kill, a stall), as `run_one` gives a
+    run that raised: its meta columns, the seed it ran with, `error`, no results."""
+    index, h, overrides, strategy = run
+    row = meta_columns(index, h, overrides, strategy)
+    try:
+        row["seed"] = scenario_for(base_data, overrides).control.seed
+    except Exception:  # noqa: BLE001 - the seed column stays the swept one
+        pass
+    row["error"] = error
+    row["wall_s"] = wall_s
+    row["cpu_s"] = None
+    return row
