@@ -280,6 +280,22 @@ def test_dask_local_cluster_gives_the_local_pool_table(spec_path: Path, referenc
     assert comparable(table) == reference == comparable(again)
 
 
+def test_a_run_that_kills_its_dask_workers_becomes_an_error_row(tmp_path: Path) -> None:
+    """On a Dask cluster a run that ends every worker that runs it (distributed's `KilledWorker`, the nannies
+    restarting them) has its task's other runs run again one a task, and is an error row; the sweep goes on."""
+    velocities = [3.0, 3.5, 5.0, 3.2, 3.7, 3.3]
+    spec = law_spec(tmp_path, "kills_the_process_above_4_mps", velocities)
+    spec.write_text(spec.read_text().replace("batch: 1", "batch: 3"))
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None,
+                                  silence_logs=50) as cl, distributed.Client(cl) as client:
+        rows = run_campaign(load_campaign(spec), tmp_path / "out", client=client).to_pylist()
+    assert sorted(r["impact.velocity"] for r in rows) == sorted(velocities)
+    bad = [r for r in rows if r["error"]]
+    assert [r["impact.velocity"] for r in bad] == [5.0]
+    assert bad[0]["error"].startswith("WorkerLost: the run ended every Dask worker process that ran it")
+    assert all(r["max_displacement"] > 0 for r in rows if not r["error"])
+
+
 REPEATED = """\
 import sys, tempfile
 from pathlib import Path

@@ -570,6 +570,8 @@ class DaskExecutor:
             except (OSError, TimeoutError) as exc:
                 raise CampaignError("--scheduler", f"cannot reach a Dask scheduler at {address!r}: {exc}") from exc
         self.client = client
+        self.notify: Callable[[str], None] = lambda message: None
+        """Where the sweep hears of a run that took its workers down (the progress output)."""
         self.identity = code_identity()
         try:
             self._check_workers()
@@ -599,15 +601,17 @@ class DaskExecutor:
         on a queue the futures' callbacks fill: one landing inside a Dask call (each runs the client's `sync`)
         left distributed's cancel callback printing a NameError traceback (distributed 2026.11: `utils.sync`
         schedules `cancel` before its `future` is bound)."""
+        from distributed import KilledWorker
+
         window = 2 * max(1, sum(self.client.nthreads().values())) + 1
         it = iter(batches)
-        pending: set[Any] = set()
+        pending: dict[Any, Batch] = {}
         finished: queue.SimpleQueue[Any] = queue.SimpleQueue()
         guard = SignalGuard()
 
         def submit(b: Batch) -> None:
             f = self.client.submit(run_batch, base_data, b, timeout, self.identity, pure=False)
-            pending.add(f)
+            pending[f] = b
             f.add_done_callback(finished.put)
 
         guard.install()
@@ -627,21 +631,38 @@ class DaskExecutor:
                     continue
                 idle_since = None
                 with guard.held():
-                    pending.discard(fut)
+                    b = pending.pop(fut)
                     try:
                         rows = fut.result()
+                    except KilledWorker:
+                        rows = self._killed(base_data, b, submit)
                     except Exception as exc:  # noqa: BLE001 - runs catch their own errors: this is the cluster's
                         raise CampaignError("--scheduler", f"a task failed on the cluster ({type(exc).__name__}: "
                                                            f"{exc}); the finished runs are kept: rerun with --resume"
                                             ) from exc
                     fut.release()
-                yield rows
+                if rows:
+                    yield rows
                 with guard.held():
                     nxt = next(it, None)
                     if nxt is not None:
                         submit(nxt)
         finally:
             guard.close(pending)
+
+    def _killed(self, base_data: dict[str, Any], batch: Batch, submit: Callable[[Batch], None]) -> Rows:
+        """A task whose workers all died running it (distributed's `KilledWorker`, after its allowed failures):
+        each of its runs again as a task of its own; a run alone in its task is an error row."""
+        if len(batch) > 1:
+            self.notify(f"a task of {len(batch)} runs took down every worker that ran it: each of its runs "
+                        "runs again as its own task")
+            for r in batch:
+                submit([r])
+            return []
+        self.notify(f"run {batch[0][0]} took down every worker that ran it: it is an error row")
+        return [lost_row(base_data, batch[0], "WorkerLost: the run ended every Dask worker process that ran it "
+                                              "(a crash, e.g. a segmentation fault, or a kill, e.g. by the "
+                                              "out-of-memory killer; distributed's KilledWorker)", None)]
 
     def _without_workers(self, since: float | None) -> float | None:
         """No task finished in `NO_WORKERS_CHECK_S`: when the cluster has no worker, since when (refused after
