@@ -14,15 +14,37 @@ from .params import Scenario, to_dict
 
 
 @functools.cache
+def numerics_identity() -> str:
+    """The interpreter and the libraries a run's arithmetic goes through, by version: Python, NumPy, and numba
+    with llvmlite for the compiled kernels (``numba off`` where they run as Python: not installed, or
+    ``ABSORBER_JIT=0``; `physics.kernel.jit_unavailable`)."""
+    import platform
+    from importlib.metadata import PackageNotFoundError, version
+
+    from .physics.kernel import jit_unavailable
+
+    def of(name: str) -> str:
+        try:
+            return version(name)
+        except PackageNotFoundError:
+            return "absent"
+
+    parts = [f"python {platform.python_version()}", f"numpy {of('numpy')}"]
+    parts += ["numba off"] if jit_unavailable() else [f"numba {of('numba')}", f"llvmlite {of('llvmlite')}"]
+    return ", ".join(parts)
+
+
+@functools.cache
 def code_identity() -> str:
-    """The code that computes a run's numbers: the package version and a digest of every module's source
-    (``0.1.0+3f9a2c1d8e07``). Two installs with one identity give the same numbers; a Dask worker with
-    another one is refused (a campaign would mix two codes' results in one table)."""
+    """What computes a run's numbers: the package version, a digest of every module's source, and the numerical
+    stack (`numerics_identity`): ``0.1.0+3f9a2c1d8e07 (python 3.11.2, numpy 2.1.3, numba 0.60.0, llvmlite
+    0.43.0)``. Two installs with one identity give the same numbers; a Dask worker with another one is refused,
+    and so is a resume by another (a campaign would mix two codes' results in one table)."""
     root = Path(__file__).resolve().parent
     h = hashlib.sha256()
     for f in sorted(root.rglob("*.py"), key=lambda q: q.relative_to(root).as_posix()):
         h.update(f.relative_to(root).as_posix().encode() + b"\0" + f.read_bytes() + b"\0")
-    return f"{__version__}+{h.hexdigest()[:12]}"
+    return f"{__version__}+{h.hexdigest()[:12]} ({numerics_identity()})"
 
 
 def run_metadata(s: Scenario, controller: str, **extra: Any) -> dict[str, Any]:

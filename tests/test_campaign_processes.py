@@ -343,11 +343,12 @@ def free_port() -> int:
 
 
 @contextmanager
-def dask_processes(tmp_path: Path, worker_pythonpath: str | None = None
+def dask_processes(tmp_path: Path, worker_pythonpath: str | None = None, worker_env: dict[str, str] | None = None
                    ) -> Iterator[tuple[str, subprocess.Popen[bytes]]]:
     """A `dask scheduler` and one `dask worker` (1 process, 1 thread) as separate processes, with the settings
     the README gives for a campaign's cluster; the scheduler's address and the worker's process.
-    `worker_pythonpath`: where the worker imports absorber_ros from (default: this checkout)."""
+    `worker_pythonpath`: where the worker imports absorber_ros from (default: this checkout); `worker_env`: more
+    of the worker's environment."""
     dask = Path(sys.executable).with_name("dask")
     if not dask.is_file():
         pytest.skip("the `dask` command is not installed next to this Python")
@@ -356,7 +357,8 @@ def dask_processes(tmp_path: Path, worker_pythonpath: str | None = None
     logs = tmp_path / "logs"
     logs.mkdir()
     cpu_bound = {**env(), **dask_env()}
-    worker_env = dict(cpu_bound, PYTHONPATH=worker_pythonpath) if worker_pythonpath else cpu_bound
+    worker_env = {**cpu_bound, **({"PYTHONPATH": worker_pythonpath} if worker_pythonpath else {}),
+                  **(worker_env or {})}
     procs = [subprocess.Popen([str(dask), "scheduler", "--host", "127.0.0.1", "--port", str(port),
                                "--no-dashboard"], env=cpu_bound, cwd=ROOT, stdout=subprocess.DEVNULL,
                               stderr=open(logs / "scheduler.log", "w"))]  # noqa: SIM115
@@ -402,6 +404,22 @@ def test_a_worker_running_other_code_is_refused_with_nothing_run(spec_path: Path
     mine = code_identity()
     assert f"1 of the cluster's 1 workers run other code than this sweep (absorber_ros {mine})" in err, err
     assert "tcp://127.0.0.1:" in err and f"runs {mine.split('+')[0]}+" in err and "Nothing was run" in err
+    assert not out.exists()
+
+
+def test_a_worker_with_another_numerical_stack_is_refused(spec_path: Path, tmp_path: Path,
+                                                         capsys: pytest.CaptureFixture[str]) -> None:
+    """The same absorber_ros source on a worker whose kernels run as Python (no numba there, or ABSORBER_JIT=0),
+    or with another NumPy or Python, is another code: refused, naming what it runs."""
+    mine = code_identity()
+    if "numba off" in mine:
+        pytest.skip("this process runs the Python kernels itself")
+    out = tmp_path / "out"
+    with dask_processes(tmp_path, worker_env={"ABSORBER_JIT": "0"}) as (address, _):
+        assert cli.main(["sweep", str(spec_path), "--out", str(out), "--scheduler", address, "--quiet"]) == 2
+    err = capsys.readouterr().err
+    theirs = mine.split(", numba ")[0] + ", numba off)"
+    assert f"other code than this sweep (absorber_ros {mine})" in err and f"runs {theirs}" in err, err
     assert not out.exists()
 
 
