@@ -512,7 +512,8 @@ def test_a_run_that_kills_its_worker_becomes_an_error_row_and_the_sweep_goes_on(
     assert bad[0]["error"].startswith("WorkerLost: the run ended its worker process (a crash")
     assert bad[0]["error"].endswith("also when run alone") and bad[0]["max_displacement"] is None
     assert all(r["max_displacement"] > 0 for r in rows if not r["error"])
-    assert "each of them runs again alone" in err and f"run {bad[0]['run']} ended its worker process" in err
+    assert "a worker process died while these runs ran: " in err and "each of them runs again alone" in err
+    assert f"run {bad[0]['run']} ended its worker process" in err
 
 
 def test_a_sweep_whose_runs_all_kill_their_worker_ends_with_exit_2(

@@ -512,8 +512,9 @@ class LocalPool:
             if keep:
                 redo.append(keep)
         if blamed:
-            self.notify(f"a worker process ended or stalled while run(s) {', '.join(map(str, blamed))} ran: the "
-                        "pool started again; each of them runs again alone")
+            what = "the killed worker's run" if killed else "a worker process died while these runs ran"
+            self.notify(f"{what}: {', '.join(map(str, blamed))}; the pool started again, and each of them runs "
+                        "again alone")
         for row in rows:
             self.notify(f"run {row['run']} {why[row['run']]} also alone: it is an error row")
         return rows
