@@ -45,3 +45,19 @@ def sleeps_in_c_above_4_mps(t: float, u: float, v: float) -> float:
 
         ctypes.CDLL(None).sleep(100000)
     return 0.0
+
+
+def kills_the_process_once_above_4_mps(t: float, u: float, v: float) -> float:
+    """Zero, but the first time any process of the machine gets v > 4 m/s it ends (as a worker the out-of-memory
+    killer picks, or one a user kills, does): the file named by ``ABSORBER_TEST_ONCE`` marks that it happened."""
+    if v > 4.0:
+        import os
+
+        marker = os.environ["ABSORBER_TEST_ONCE"]
+        try:
+            fd = os.open(marker, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
+        except FileExistsError:
+            return 0.0
+        os.close(fd)
+        os._exit(9)
+    return 0.0

@@ -516,6 +516,25 @@ def test_a_run_that_kills_its_worker_becomes_an_error_row_and_the_sweep_goes_on(
     assert f"run {bad[0]['run']} ended its worker process" in err
 
 
+def test_a_worker_that_dies_once_costs_no_row(tmp_path: Path) -> None:
+    """A worker that dies once (the out-of-memory killer picking it, a user's kill) and not again: the runs it
+    and the other worker were running run again alone and succeed, so the table is the one of a sweep where
+    nothing died: every row once, no error."""
+    velocities = [3.0, 5.0, 3.5, 4.5, 3.2, 3.7]
+    spec = law_spec(tmp_path, "kills_the_process_once_above_4_mps", velocities)
+    marker = tmp_path / "died"
+    tables = []
+    for out in (tmp_path / "dies", tmp_path / "clean"):
+        p = subprocess.run([*sweep_argv(spec, out)[:-2], "--no-report"], cwd=ROOT, capture_output=True, text=True,
+                           env={**env(), "ABSORBER_TEST_ONCE": str(marker)}, timeout=300)
+        assert p.returncode == 0, p.stderr
+        assert ("a worker process died while these runs ran" in p.stderr) == (out.name == "dies"), p.stderr
+        tables.append(comparable(read_results(out)))
+        assert marker.exists()
+    assert tables[0] == tables[1]
+    assert len(tables[0]) == len(velocities) and not any(r["error"] for r in tables[0])
+
+
 def test_a_sweep_whose_runs_all_kill_their_worker_ends_with_exit_2(
         tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch) -> None:
     """When run after run ends its worker (a machine where every run crashes), the pool is not started again for
