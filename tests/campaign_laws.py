@@ -61,3 +61,14 @@ def kills_the_process_once_above_4_mps(t: float, u: float, v: float) -> float:
         os.close(fd)
         os._exit(9)
     return 0.0
+
+
+def fails_above_4_mps_until_marked(t: float, u: float, v: float) -> float:
+    """Zero, but raises once v > 4 m/s while the file named by ``ABSORBER_TEST_ONCE`` does not exist (a cause
+    that goes away: a full disk, a licence server, a loaded machine's timeout)."""
+    if v > 4.0:
+        import os
+
+        if not os.path.exists(os.environ["ABSORBER_TEST_ONCE"]):
+            raise RuntimeError("the resource this law needs is not there yet")
+    return 0.0

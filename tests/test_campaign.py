@@ -838,3 +838,32 @@ def test_signal_guard_defers_sigterm_and_ctrl_c_to_the_end_of_the_held_code():
     finally:
         for s, h in before.items():
             signal.signal(s, h)
+
+
+def test_retry_errors_runs_the_error_rows_again_and_their_new_rows_replace_them(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]) -> None:
+    """Runs that failed for a cause that has gone (`--resume` alone keeps their error rows): `--retry-errors`
+    runs only those again, and the table then has one row per run, the new one, as a sweep with no failure."""
+    marker = tmp_path / "there"
+    monkeypatch.setenv("ABSORBER_TEST_ONCE", str(marker))
+    spec = write_spec(tmp_path, COARSE.replace("}", ', disturbance.custom: "tests.campaign_laws:'
+                                                     'fails_above_4_mps_until_marked"}')
+                      + "axes: {impact.velocity: [3.0, 4.5, 3.5, 5.0]}\nstrategies: [passive, constant_valve]\n")
+    out, clean = tmp_path / "out", tmp_path / "clean"
+    argv = ["sweep", str(spec), "--out", str(out), "--workers", "0", "--quiet", "--no-report"]
+    assert cli.main(argv) == 0
+    first = read_results(out).to_pylist()
+    assert sorted(r["impact.velocity"] for r in first if r["error"]) == [4.5, 4.5, 5.0, 5.0]
+    marker.touch()
+    assert cli.main([*argv, "--resume"]) == 0
+    assert read_results(out).to_pylist() == first
+    journal = (out / "journal.jsonl").read_text().splitlines()
+    assert cli.main([*argv, "--retry-errors"]) == 0
+    assert len((out / "journal.jsonl").read_text().splitlines()) == len(journal) + 4
+    assert cli.main(["sweep", str(spec), "--out", str(clean), "--workers", "0", "--quiet", "--no-report"]) == 0
+    again = read_results(out)
+    assert again.num_rows == 8 and not any(again.column("error").to_pylist())
+    strip = [{k: v for k, v in r.items() if k not in TIMING} for r in again.to_pylist()]
+    assert strip == [{k: v for k, v in r.items() if k not in TIMING} for r in read_results(clean).to_pylist()]
+    assert [r["run"] for r in again.to_pylist()] == list(range(8))
+    capsys.readouterr()

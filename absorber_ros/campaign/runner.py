@@ -52,12 +52,13 @@ def batches(runs: Iterator[TaskRun], size: int, skip: set[str], todo: int = 0, f
 
 def run_campaign(spec: CampaignSpec, out: str | Path, *, workers: int | None = None, scheduler: str | None = None,
                  client: Any = None, resume: bool = False, quiet: bool = True, yes: bool = False,
-                 report: bool = False, timeout: float | None = None) -> Any:
+                 report: bool = False, timeout: float | None = None, retry_errors: bool = False) -> Any:
     """Run `spec` into `out`; returns the results as a pyarrow.Table (``.to_pandas()``, ``polars.from_arrow``).
 
     `workers`: local pool size (default: all cores; 0 = in this process). `scheduler` (or the spec's
     `scheduler:`) or a `distributed.Client` sends the batches to a Dask cluster instead. `timeout` (or the
-    spec's `timeout:`): wall seconds a run may take; a run stopped after it is an error row.
+    spec's `timeout:`): wall seconds a run may take; a run stopped after it is an error row. `retry_errors`
+    (implies `resume`): the runs whose row is an error run again, and their new rows replace those.
     """
     if workers != 0 and importing_main_script():
         raise CampaignError("run_campaign", f"called as a worker process imports the main script: {MAIN_GUARD}")
@@ -68,7 +69,8 @@ def run_campaign(spec: CampaignSpec, out: str | Path, *, workers: int | None = N
     limit = check_timeout(timeout, "--timeout") if timeout is not None else spec.timeout
     executor = make_executor(workers, scheduler or spec.scheduler, client)
     try:
-        store = ResultStore(out, spec, resume)
+        resume = resume or retry_errors
+        store = ResultStore(out, spec, resume, retry_errors)
     except BaseException:
         executor.close()
         raise

@@ -49,13 +49,15 @@ def _pa() -> Any:
 class ResultStore:
     """Open (or create) a results directory for `spec`; refuses one that holds a different campaign."""
 
-    def __init__(self, out: str | Path, spec: CampaignSpec, resume: bool) -> None:
+    def __init__(self, out: str | Path, spec: CampaignSpec, resume: bool, retry_errors: bool = False) -> None:
         self.dir = Path(out)
         self.spec = spec
+        self.retry_errors = retry_errors
         self._fh: TextIO | None = None
         self._lock: TextIO | None = None
         self.done: set[str] = set()
-        """The hashes of the runs the journal holds when the store opens (read once: `--resume` skips them)."""
+        """The hashes of the runs the journal holds when the store opens (read once: `--resume` skips them), less
+        those whose row is an error with `retry_errors`."""
         meta = self.dir / SPEC_FILE
         if self.dir.exists() and not self.dir.is_dir():
             raise CampaignError("--out", f"{self.dir} is a file, not a directory; choose a directory")
@@ -114,8 +116,9 @@ class ResultStore:
             if old.get("fingerprint") != fp:
                 raise CampaignError("--out", f"{self.dir} holds a different campaign ({old.get('name', '?')!r}, "
                                              f"fingerprint {old.get('fingerprint')}); choose another directory")
-            self.done = {r["hash"] for r in iter_journal(self.dir, warn=resume)}
-            rows = len(self.done)
+            failed = {r["hash"]: bool(r.get("error")) for r in iter_journal(self.dir, warn=resume)}
+            rows = len(failed)
+            self.done = {h for h, e in failed.items() if not (e and self.retry_errors)}
             if not resume and rows > 0:
                 raise CampaignError("--out", f"{self.dir} already holds results of this campaign; pass --resume "
                                              "to continue it, or remove the directory to start over")
@@ -234,11 +237,13 @@ TRAILING = ("tuned_area", "wall_s", "cpu_s", "error")
 
 
 def journal_table(out: str | Path, warn: bool = True) -> Any:
-    """The journal as one Arrow table: one row per run hash (the first), sorted by run index (`warn`: as in
-    `iter_journal`)."""
+    """The journal as one Arrow table: one row per run hash (its last: a run again with ``--retry-errors``),
+    sorted by run index (`warn`: as in `iter_journal`)."""
     pa = _pa()
     tables = []
     seen: set[str] = set()
+    newer: dict[str, dict[str, Any]] = {}
+    """The last row of each run the journal holds more than once (few: only runs again after an error)."""
     chunk: list[dict[str, Any]] = []
     order: dict[str, None] = {}
     def arrow(rows: list[dict[str, Any]]) -> Any:
@@ -248,17 +253,24 @@ def journal_table(out: str | Path, warn: bool = True) -> Any:
         return pa.Table.from_pydict({k: [r.get(k) for r in rows] for k in keys})
 
     for row in iter_journal(out, warn):
-        if row["hash"] in seen:
-            continue
-        seen.add(row["hash"])
         for k in row:
             order.setdefault(k, None)
+        if row["hash"] in seen:
+            newer[row["hash"]] = row
+            continue
+        seen.add(row["hash"])
         chunk.append(row)
         if len(chunk) >= CHUNK_ROWS:
             tables.append(arrow(chunk))
             chunk = []
     if chunk or not tables:
         tables.append(arrow(chunk))
+    if newer:
+        import pyarrow.compute as pc
+
+        again = pa.array(list(newer), type=pa.string())
+        tables = [t.filter(pc.invert(pc.is_in(t.column("hash"), value_set=again))) for t in tables]
+        tables.append(arrow(list(newer.values())))
     cols = [k for k in order if k not in TRAILING] + [k for k in TRAILING if k in order]
     full = []
     for t in tables:

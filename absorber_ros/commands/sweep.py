@@ -25,6 +25,9 @@ def register(sub: Any) -> None:
                    help="local worker processes (default: all cores; 0 = in this process; at most 4 a core)")
     p.add_argument("--scheduler", metavar="ADDRESS", help="run on a Dask cluster, e.g. tcp://10.0.0.5:8786")
     p.add_argument("--resume", action="store_true", help="continue a killed sweep in DIR, skipping finished runs")
+    p.add_argument("--retry-errors", action="store_true",
+                   help="with --resume (implied): also run again the runs whose row is an error (a timeout, a "
+                        "worker lost), their new rows replacing those")
     p.add_argument("--timeout", type=float, default=None, metavar="S",
                    help="wall seconds a run may take (default: the spec's `timeout:`, else none); a run stopped "
                         "after it is an error row")
@@ -60,7 +63,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", CampaignWarning)  # printed above as notes
             table = run_campaign(spec, args.out, workers=args.workers, scheduler=args.scheduler, resume=args.resume,
-                                 quiet=args.quiet, yes=args.yes, timeout=args.timeout)
+                                 quiet=args.quiet, yes=args.yes, timeout=args.timeout, retry_errors=args.retry_errors)
     finally:
         if main:
             signal.signal(signal.SIGTERM, previous)
