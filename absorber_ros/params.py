@@ -634,12 +634,13 @@ def resolve_scenario_path(name_or_path: str, relative_to: Path | None = None, ke
     return cand
 
 
-def _read_scenario_file(path: Path, key: str) -> dict[str, Any]:
-    """The mapping in one scenario file (no inheritance): size, encoding and YAML checked."""
+def read_yaml_mapping(path: Path, key: str, kind: str = "scenario file") -> dict[str, Any]:
+    """The mapping in one YAML file (a scenario's, no inheritance; a campaign spec's): size, encoding and YAML
+    checked, each refusal naming the file."""
     try:
         size = path.stat().st_size
         if size > MAX_YAML_BYTES:
-            raise ScenarioError(key, f"{path} is {size} bytes; a scenario file is at most {MAX_YAML_BYTES}")
+            raise ScenarioError(key, f"{path} is {size} bytes; a {kind} is at most {MAX_YAML_BYTES}")
         raw = path.read_bytes()
     except OSError as exc:
         raise ScenarioError(key, f"cannot read {path}: {exc.strerror or exc}") from None
@@ -673,7 +674,7 @@ def _load_with_bases(path: Path, chain: tuple[Path, ...], key: str) -> dict[str,
     if real in chain:
         cycle = " -> ".join(str(p) for p in (*chain[chain.index(real):], real))
         raise ScenarioError("base", f"in {chain[-1]}: `base` makes a cycle: {cycle}")
-    data = _read_scenario_file(path, key)
+    data = read_yaml_mapping(path, key)
     if "base" not in data:
         return data
     base = data.pop("base")

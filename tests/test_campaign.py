@@ -129,6 +129,29 @@ def test_bad_spec_exits_2_with_nothing_run_or_written(tmp_path: Path, capsys: py
     assert "`impact.velocity`" in capsys.readouterr().err and not out.exists()
 
 
+@pytest.mark.parametrize(("content", "message"), [
+    (b"axes: {impact.mass: [3.0]}\n# \xff\n", "is not UTF-8 text (byte 29, line 2: b'\\xff'); save it as UTF-8"),
+    (b"", "is empty; a campaign spec names at least its `axes:` or `strategies:`"),
+    (b"# only a comment\n", "is empty; a campaign spec names"),
+    (b"- impact.mass\n", "must hold a mapping at the top level, not a list"),
+    (b"axes: {impact.mass: [3.0\n", "is not valid YAML"),
+    (b"a" * (2 << 20), "is 2097152 bytes; a campaign spec is at most 1048576"),
+    (None, "is a folder, not a campaign spec"),
+], ids=["not-utf8", "empty", "comment-only", "list", "broken-yaml", "huge", "folder"])
+def test_a_spec_file_that_is_not_a_spec_is_refused_by_name(tmp_path: Path, capsys: pytest.CaptureFixture[str],
+                                                           content: bytes | None, message: str) -> None:
+    spec = tmp_path / "spec.yaml"
+    if content is None:
+        spec.mkdir()
+    else:
+        spec.write_bytes(content)
+    out = tmp_path / "out"
+    assert cli.main(["sweep", str(spec), "--out", str(out), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("absorber sweep: error: `campaign`: ") and message in err, err
+    assert "Traceback" not in err and not out.exists()
+
+
 @pytest.mark.parametrize("workers", ["-1", "100000"])
 def test_a_worker_count_out_of_range_is_refused_before_anything_runs(tmp_path: Path, workers: str,
                                                                      capsys: pytest.CaptureFixture[str]) -> None:

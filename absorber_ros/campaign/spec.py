@@ -21,10 +21,9 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
 
 from ..errors import AbsorberError, ScenarioError
-from ..params import Scenario, apply_overrides, from_dict, load_scenario_dict, parse_overrides, yaml_load
+from ..params import Scenario, apply_overrides, from_dict, load_scenario_dict, parse_overrides, read_yaml_mapping
 from ..physics.model import load_force_law
 from ..physics.plant import draws_from_seed
 
@@ -416,12 +415,17 @@ def load_campaign(path: str | Path, overrides: dict[str, Any] | list[str] | None
     """Load and validate a campaign YAML; `overrides` (``--set``) are added to its `set:`; `yes`: allow more than
     `MAX_RUNS` runs (`check_size`)."""
     p = Path(path)
+    if p.is_dir():
+        raise CampaignError("campaign", f"{str(p)!r} is a folder, not a campaign spec")
     if not p.is_file():
         raise CampaignError("campaign", f"file {str(p)!r} does not exist")
     try:
-        data = yaml_load(p.read_text())
-    except yaml.YAMLError as exc:
-        raise CampaignError("campaign", f"{p} is not valid YAML: {exc}") from exc
+        data: Any = read_yaml_mapping(p, "campaign", "campaign spec")
+    except ScenarioError as exc:
+        raise CampaignError("campaign", exc.message) from None
+    if not data:
+        raise CampaignError("campaign", f"{p} is empty; a campaign spec names at least its `axes:` or `strategies:` "
+                                        "(see campaigns/)")
     if isinstance(overrides, list):
         overrides = parse_overrides(overrides)
     base = data.get("base") if isinstance(data, dict) else None
