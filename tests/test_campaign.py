@@ -611,6 +611,27 @@ def test_out_holding_another_campaign_is_refused(tmp_path: Path, capsys: pytest.
     assert read_results(out).num_rows == 1
 
 
+@pytest.mark.parametrize("damage", [b"garbage\x00\xff", b"name: [1\n", b"- 1\n"], ids=["binary", "yaml", "list"])
+def test_a_damaged_campaign_yaml_is_named_and_nothing_is_overwritten(tmp_path: Path, damage: bytes,
+                                                                     capsys: pytest.CaptureFixture[str]) -> None:
+    """The directory's campaign.yaml damaged (by hand, by the disk): the report and a resume are refused naming
+    the file and what to do, with no traceback, and neither the file nor the journal is touched."""
+    spec = write_spec(tmp_path, COARSE + "axes: {impact.mass: [4.0]}\nstrategies: [passive]\n")
+    out = tmp_path / "out"
+    assert cli.main(["sweep", str(spec), "--out", str(out), "--workers", "0", "--quiet", "--no-report"]) == 0
+    (out / "campaign.yaml").write_bytes(damage)
+    before = (damage, (out / "journal.jsonl").read_bytes())
+    capsys.readouterr()
+    assert cli.main(["sweep-report", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"absorber sweep-report: error: `DIR`: {out / 'campaign.yaml'} ") and "restore it" in err
+    assert cli.main(["sweep", str(spec), "--out", str(out), "--workers", "0", "--quiet", "--resume"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"absorber sweep: error: `--out`: {out / 'campaign.yaml'} ") and "Traceback" not in err
+    assert "restore the file, or run into another directory" in err
+    assert ((out / "campaign.yaml").read_bytes(), (out / "journal.jsonl").read_bytes()) == before
+
+
 def test_a_damaged_results_parquet_is_rebuilt_from_the_journal(tmp_path: Path,
                                                                 capsys: pytest.CaptureFixture[str]) -> None:
     spec = write_spec(tmp_path, COARSE + "axes: {impact.mass: [4.0, 5.0]}\nstrategies: [passive]\n")

@@ -109,10 +109,8 @@ class ResultStore:
         if resume and not meta.is_file():  # a mistyped --out would otherwise start over unremarked
             print(f"absorber sweep: {self.dir} holds no campaign to resume: starting it there", file=sys.stderr)
         if meta.is_file():
-            try:
-                old = yaml.safe_load(meta.read_text()) or {}
-            except yaml.YAMLError:
-                old = {}
+            old = _spec_doc(meta, "--out", "the campaign it holds cannot be checked against this spec: restore "
+                                           "the file, or run into another directory")
             if old.get("fingerprint") != fp:
                 raise CampaignError("--out", f"{self.dir} holds a different campaign ({old.get('name', '?')!r}, "
                                              f"fingerprint {old.get('fingerprint')}); choose another directory")
@@ -313,4 +311,17 @@ def read_spec_doc(out: str | Path) -> dict[str, Any]:
     p = Path(out) / SPEC_FILE
     if not p.is_file():
         raise CampaignError("DIR", f"{Path(out)} holds no campaign ({SPEC_FILE} is missing)")
-    return yaml.safe_load(p.read_text()) or {}
+    return _spec_doc(p, "DIR", "restore it: the sweep writes it as it starts")
+
+
+def _spec_doc(p: Path, key: str, then: str) -> dict[str, Any]:
+    """``campaign.yaml`` at `p` as a mapping; refused (`key`, and what to do: `then`) when it is damaged."""
+    try:
+        doc = yaml.safe_load(p.read_bytes().decode("utf-8"))
+    except (OSError, UnicodeDecodeError, yaml.YAMLError) as exc:
+        reason = getattr(exc, "strerror", None) or str(exc).splitlines()[0]
+        raise CampaignError(key, f"{p} cannot be read as a campaign ({type(exc).__name__}: {reason}); {then}") \
+            from None
+    if not isinstance(doc, dict) or "fingerprint" not in doc:
+        raise CampaignError(key, f"{p} is not a sweep's {SPEC_FILE} (no mapping with a fingerprint); {then}")
+    return doc
