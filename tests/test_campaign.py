@@ -693,13 +693,14 @@ def test_a_damaged_journal_line_is_skipped_reported_and_run_again_on_resume(
     lines = (out / "journal.jsonl").read_text().splitlines(keepends=True)
     lines[1] = '{"run": 1, "hash": "3f2a' + "\x00" * 5 + '\n'  # a row cut and padded, as a disk error leaves it
     lines.insert(2, '["not", "a", "row"]\n')
+    lines.insert(3, '{"hash": "zz", "run": "one", "strategy": "passive"}\n')  # JSON, but not a row's types
     (out / "journal.jsonl").write_text("".join(lines))
     (out / "results.parquet").unlink()
     capsys.readouterr()
     partial = read_results(out)
     err = capsys.readouterr().err
     assert partial.column("run").to_pylist() == [0, 2]
-    assert "2 line(s) are not result rows and were skipped (line 2, 3)" in err and "--resume runs" in err
+    assert "3 line(s) are not result rows and were skipped (line 2, 3, 4)" in err and "--resume runs" in err
     assert cli.main([*argv, "--resume"]) == 0
     table = read_results(out)
     assert table.column("run").to_pylist() == [0, 1, 2]
@@ -707,6 +708,23 @@ def test_a_damaged_journal_line_is_skipped_reported_and_run_again_on_resume(
         for k in want:
             if k not in TIMING:
                 same_numbers(got[k], want[k], k)
+
+
+def test_a_journal_row_with_a_value_of_another_type_is_named(tmp_path: Path) -> None:
+    """A row whose summary value was edited into text (a row's types, else): the table cannot hold it beside the
+    other rows' numbers; reading it names the run, the column and the value instead of an Arrow traceback."""
+    spec = write_spec(tmp_path, COARSE + "axes: {impact.mass: [3.0, 4.0, 5.0]}\nstrategies: [passive]\n")
+    out = tmp_path / "out"
+    assert cli.main(["sweep", str(spec), "--out", str(out), "--workers", "0", "--quiet", "--no-report"]) == 0
+    lines = (out / "journal.jsonl").read_text().splitlines()
+    row = json.loads(lines[1])
+    row["max_displacement"] = "ninety"
+    lines[1] = json.dumps(row)
+    (out / "journal.jsonl").write_text("\n".join(lines) + "\n")
+    (out / "results.parquet").unlink()
+    with pytest.raises(CampaignError, match=rf"the row of run {row['run']} \(hash {row['hash']}\) holds 'ninety' "
+                                            r"in `max_displacement`, where the other rows hold a number"):
+        read_results(out)
 
 
 def test_journal_table_keeps_every_column_when_an_error_row_comes_first(tmp_path: Path) -> None:

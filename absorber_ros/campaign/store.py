@@ -18,6 +18,7 @@ import contextlib
 import json
 import os
 import sys
+from collections import Counter
 from collections.abc import Iterable, Iterator
 from pathlib import Path
 from typing import Any, TextIO
@@ -220,7 +221,7 @@ def iter_journal(out: str | Path, warn: bool = True) -> Iterator[dict[str, Any]]
                 row = json.loads(line)
             except ValueError:
                 row = None
-            if not isinstance(row, dict) or not isinstance(row.get("hash"), str):
+            if not _is_row(row):
                 bad.append(i)
                 continue
             yield row
@@ -228,6 +229,18 @@ def iter_journal(out: str | Path, warn: bool = True) -> Iterator[dict[str, Any]]
         print(f"absorber sweep: {p}: {len(bad)} line(s) are not result rows and were skipped (line "
               f"{', '.join(map(str, bad[:10]))}{', ...' if len(bad) > 10 else ''}); --resume runs those runs again",
               file=sys.stderr)
+
+
+def _is_row(row: Any) -> bool:
+    """Whether a journal line's JSON is a result row: its run index, hash, strategy and error of their types."""
+    return (isinstance(row, dict) and isinstance(row.get("hash"), str) and type(row.get("run")) is int
+            and row["run"] >= 0 and isinstance(row.get("strategy"), str)
+            and isinstance(row.get("error", None), (str, type(None))))
+
+
+def _family(v: Any) -> str:
+    return ("a number" if isinstance(v, (int, float)) and not isinstance(v, bool) else
+            {bool: "true/false", str: "text", list: "a list", dict: "a mapping"}.get(type(v), type(v).__name__))
 
 
 LEADING = ("run", "hash")
@@ -248,7 +261,21 @@ def journal_table(out: str | Path, warn: bool = True) -> Any:
         """`rows` as a table of every key any of them has (`from_pylist` alone keeps the first row's keys
         only: an error row first would drop every summary column of the chunk)."""
         keys = list(dict.fromkeys(k for r in rows for k in r))
-        return pa.Table.from_pydict({k: [r.get(k) for r in rows] for k in keys})
+        try:
+            return pa.Table.from_pydict({k: [r.get(k) for r in rows] for k in keys})
+        except (pa.ArrowInvalid, pa.ArrowTypeError):
+            for k in keys:
+                values = [r.get(k) for r in rows]
+                try:
+                    pa.array(values)
+                except (pa.ArrowInvalid, pa.ArrowTypeError):
+                    common = Counter(_family(v) for v in values if v is not None).most_common(1)[0][0]
+                    odd = next(r for r in rows if r.get(k) is not None and _family(r[k]) != common)
+                    raise CampaignError("DIR", f"{Path(out) / JOURNAL}: the row of run {odd['run']} (hash "
+                                               f"{odd['hash']}) holds {odd[k]!r} in `{k}`, where the other rows hold "
+                                               f"{common}: a damaged line; correct it, or delete it and rerun with "
+                                               "--resume, which runs that run again") from None
+            raise
 
     for row in iter_journal(out, warn):
         for k in row:
