@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 import contextlib
+import html
 import io
 import json
 import math
 import os
+import shlex
 import statistics
 import subprocess
 import sys
@@ -31,6 +33,7 @@ from absorber_ros.campaign import (  # noqa: E402
 from absorber_ros.campaign.report import (  # noqa: E402
     cell_grid,
     distinct_values,
+    error_runs,
     heatmap_figure,
     reproduce_base,
     sim_command,
@@ -473,19 +476,28 @@ def test_error_rows_are_counted_and_the_campaign_goes_on(tmp_path: Path, capsys:
     spec = write_spec(tmp_path, """\
         set: {control.step: 5.0e-4, disturbance.custom: "tests.campaign_laws:fails_above_4_mps"}
         axes: {impact.velocity: [3.0, 5.0, 3.5]}
-        strategies: [assumed_kinematics, passive]
+        strategies: [assumed_kinematics, passive, passive_tuned]
         """)
     out = tmp_path / "out"
     assert cli.main(["sweep", str(spec), "--out", str(out), "--workers", "0", "--quiet"]) == 0
-    assert "6 runs" in capsys.readouterr().out
+    assert "9 runs" in capsys.readouterr().out
     rows = read_results(out).to_pylist()
     bad = [r for r in rows if r["error"]]
-    assert [r["impact.velocity"] for r in bad] == [5.0, 5.0]
+    assert [r["impact.velocity"] for r in bad] == [5.0, 5.0, 5.0]
     assert all("ValueError: force law defined for v <= 4 m/s" in r["error"] for r in bad)
     assert all(r["optimality_ratio"] is None for r in bad)
     good = [r for r in rows if not r["error"]]
-    assert len(good) == 4 and all(r["optimality_ratio"] > 1.0 for r in good)
-    assert "Errors (2 runs)" in (out / "report.html").read_text()
+    assert len(good) == 6 and all(r["optimality_ratio"] > 1.0 for r in good)
+    page = (out / "report.html").read_text()
+    assert "Errors (3 runs)" in page
+    failed = error_runs(read_results(out), read_spec_doc(out))
+    assert [r["run"] for r in failed] == [r["run"] for r in bad]
+    assert [r["command"].split()[1] for r in failed] == ["sim", "sim", "tune-passive"]  # a tuning that failed
+    for r in failed:  # each error row's command, as the report lists it, meets the same error
+        assert html.escape(r["command"]) in page
+        proc = subprocess.run([sys.executable, "-m", "absorber_ros", *shlex.split(r["command"])[1:]], cwd=ROOT,
+                              capture_output=True, text=True, timeout=120)
+        assert proc.returncode == 2 and "force law defined for v <= 4 m/s, got v = 5.000 m/s" in proc.stderr
 
 
 def test_a_campaign_whose_every_run_fails_still_gets_its_report(tmp_path: Path,

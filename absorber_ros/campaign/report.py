@@ -216,14 +216,24 @@ def sim_command(doc: dict[str, Any], row: dict[str, Any], base: str | None = Non
     if spec.get("seeds") is not None and row.get("seed") is not None:
         sets["control.seed"] = row["seed"]
     strategy = row["strategy"]
-    if strategy == PASSIVE_TUNED:
+    tune = strategy == PASSIVE_TUNED and row.get("tuned_area") is None  # the tuning failed: reproduce it
+    if strategy == PASSIVE_TUNED and not tune:
         strategy = "passive"
         sets["passive.area"] = row.get("tuned_area")
-    parts = ["absorber", "sim", "--scenario", spec["base"] if base is None else base]
+    parts = ["absorber", "tune-passive" if tune else "sim", "--scenario", spec["base"] if base is None else base]
     for k, v in sets.items():
         parts += ["--set", f"{k}={_arg(v)}"]
-    parts += ["--controller", strategy, "--json"]
+    parts += ["--json"] if tune else ["--controller", strategy, "--json"]
     return shlex.join(parts)
+
+
+def error_runs(table: Any, doc: dict[str, Any], n: int = N_WORST, base: str | None = None) -> list[dict[str, Any]]:
+    """The first `n` rows whose run failed (an `error`), each with the `command` that runs it again."""
+    idx = [i for i, e in enumerate(_column(table, "error")) if e][:n]
+    rows = table.take(idx).to_pylist() if idx else []
+    for r in rows:
+        r["command"] = sim_command(doc, r, base)
+    return rows
 
 
 def strategy_summary(table: Any, strategies: list[str]) -> list[dict[str, Any]]:
@@ -290,9 +300,11 @@ def write_report(out: str | Path, x: str | None = None, y: str | None = None) ->
                 finally:
                     plt.close(fig)
                 figures[f"{metric} ({stat})"] = p
-    worst = worst_runs(table, doc, base=reproduce_base(d, doc))
-    errors = [(r, e) for r, e in zip(_column(table, "run"), _column(table, "error"), strict=True) if e]
-    page = _html(doc, table, x, y, figures, worst, errors, strategy_summary(table, strategies))
+    base = reproduce_base(d, doc)
+    worst = worst_runs(table, doc, base=base)
+    n_errors = sum(1 for e in _column(table, "error") if e)
+    page = _html(doc, table, x, y, figures, worst, (n_errors, error_runs(table, doc, base=base)),
+                 strategy_summary(table, strategies))
     path = d / "report.html"
     _write(path, lambda f: f.write_text(page, encoding="utf-8"))
     return {"html": path, "figures": figures, "x": x, "y": y}
@@ -326,7 +338,8 @@ def _summary_html(rows: list[dict[str, Any]]) -> str:
 
 
 def _html(doc: dict[str, Any], table: Any, x: str | None, y: str | None, figures: dict[str, Path],
-          worst: list[dict[str, Any]], errors: list[tuple[Any, str]], summary: list[dict[str, Any]]) -> str:
+          worst: list[dict[str, Any]], errors: tuple[int, list[dict[str, Any]]], summary: list[dict[str, Any]]
+          ) -> str:
     spec = doc["campaign"]
     esc = html.escape
     axes = "".join(f"<tr><td><code>{esc(k)}</code></td><td>{len(v)}</td><td>{esc(', '.join(_label(a) for a in v[:8]))}"
@@ -342,9 +355,15 @@ def _html(doc: dict[str, Any], table: Any, x: str | None, y: str | None, figures
         + f"<td>{r['optimality_ratio']:.4f}</td><td>{r.get('bottomed')}</td>"
         f"<td><code>{esc(r['command'])}</code></td></tr>" for r in worst)
     err = ""
-    if errors:
-        items = "".join(f"<li>run {esc(str(r))}: {esc(e)}</li>" for r, e in errors[:20])
-        err = f"<h2>Errors ({len(errors)} runs)</h2><ul>{items}</ul>"
+    n_errors, failed = errors
+    if n_errors:
+        cols = ["run", *axis_cols, "strategy", "seed"]
+        rows = "".join("<tr>" + "".join(f"<td>{esc(_label(r.get(c)))}</td>" for c in cols)
+                       + f"<td>{esc(str(r['error']))}</td><td><code>{esc(r['command'])}</code></td></tr>"
+                       for r in failed)
+        shown = f", the first {len(failed)}" if len(failed) < n_errors else ""
+        err = (f"<h2>Errors ({n_errors} runs{shown})</h2><table><tr>"
+               + "".join(f"<th>{esc(h)}</th>" for h in [*cols, "error", "command"]) + f"</tr>{rows}</table>")
     pooled = ", ".join(k for k in axis_cols if k not in (x, y)) or "none"
     if x is None:
         maps = "<h2>Maps</h2><p>This campaign has no axes, so there is nothing to map: the table above is its result.</p>"
@@ -357,7 +376,7 @@ table{{border-collapse:collapse;margin:.5em 0}}td,th{{border:1px solid #ccc;padd
 figure{{margin:4px}}img{{max-width:1350px}}code{{font-size:11px}}</style></head><body>
 <h1>Campaign {esc(str(doc.get('name', '')))}</h1>
 <p>{esc(str(spec.get('description') or ''))}</p>
-<p>{table.num_rows} of {doc.get('runs')} runs, {len(errors)} errors; base <code>{esc(spec['base'])}</code>;
+<p>{table.num_rows} of {doc.get('runs')} runs, {n_errors} errors; base <code>{esc(spec['base'])}</code>;
 strategies {esc(', '.join(spec['strategies']))}; seeds {esc(str(spec.get('seeds')))}; absorber_ros {esc(str(doc.get('version')))}.</p>
 <table><tr><th>axis</th><th>values</th><th></th></tr>{axes}</table>
 <h2>Per strategy, over all its runs</h2>
