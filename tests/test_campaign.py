@@ -155,6 +155,41 @@ def test_a_spec_file_that_is_not_a_spec_is_refused_by_name(tmp_path: Path, capsy
     assert "Traceback" not in err and not out.exists()
 
 
+@pytest.mark.parametrize("address", ["garbage", "", "tcp://h:99999", "http://h:80", "tcp://10.0.0.5:8786 ",
+                                     "tcp://:8786"])
+def test_a_scheduler_address_that_is_not_one_is_refused_before_anything(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str], address: str) -> None:
+    """On the command line (an empty one ran the local pool; `garbage` gave a ValueError traceback) and in the
+    spec: refused, naming the form, nothing run or written."""
+    spec = write_spec(tmp_path, COARSE + "axes: {impact.mass: [4.0]}\nstrategies: [passive]\n")
+    out = tmp_path / "out"
+    assert cli.main(["sweep", str(spec), "--out", str(out), "--scheduler", address, "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert "`--scheduler`: expected a Dask scheduler's address [SCHEME://]HOST:PORT" in err and repr(address) in err
+    in_spec = write_spec(tmp_path, COARSE + f"axes: {{impact.mass: [4.0]}}\nstrategies: [passive]\n"
+                                            f"scheduler: {json.dumps(address)}\n", "in_spec.yaml")
+    assert cli.main(["sweep", str(in_spec), "--out", str(out), "--quiet"]) == 2
+    assert "`scheduler`: expected a Dask scheduler's address" in capsys.readouterr().err
+    assert not out.exists()
+
+
+def test_workers_with_a_scheduler_is_refused_and_beats_the_specs_scheduler(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """--workers and --scheduler together: one of them would be ignored, so refused; --workers with a spec that
+    names a scheduler runs the local pool (the command line over the spec), without trying the cluster."""
+    spec = write_spec(tmp_path, COARSE + "axes: {impact.mass: [4.0]}\nstrategies: [passive]\n"
+                                         "scheduler: tcp://127.0.0.1:9\n")
+    out = tmp_path / "out"
+    argv = ["sweep", str(spec), "--out", str(out), "--quiet", "--no-report"]
+    assert cli.main([*argv, "--scheduler", "tcp://127.0.0.1:9", "--workers", "2"]) == 2
+    assert "`--workers`: sizes the local pool; with --scheduler the cluster's workers run the sweep" in \
+        capsys.readouterr().err
+    assert not out.exists()
+    t0 = time.monotonic()
+    assert cli.main([*argv, "--workers", "0"]) == 0
+    assert time.monotonic() - t0 < 10 and read_results(out).num_rows == 1
+
+
 @pytest.mark.parametrize("workers", ["-1", "100000"])
 def test_a_worker_count_out_of_range_is_refused_before_anything_runs(tmp_path: Path, workers: str,
                                                                      capsys: pytest.CaptureFixture[str]) -> None:

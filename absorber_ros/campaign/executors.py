@@ -568,7 +568,7 @@ class DaskExecutor:
         if client is None:
             try:
                 client = Client(address, timeout=timeout)
-            except (OSError, TimeoutError) as exc:
+            except (OSError, TimeoutError, ValueError) as exc:
                 raise CampaignError("--scheduler", f"cannot reach a Dask scheduler at {address!r}: {exc}") from exc
         self.client = client
         self.notify: Callable[[str], None] = lambda message: None

@@ -9,7 +9,7 @@ from typing import Any
 
 from .executors import MAIN_GUARD, Batch, importing_main_script, make_executor
 from .progress import Progress
-from .spec import CampaignError, CampaignSpec, CampaignWarning, check_size, check_timeout, stable_hash
+from .spec import CampaignError, CampaignSpec, CampaignWarning, check_scheduler, check_size, check_timeout, stable_hash
 from .store import ResultStore
 from .worker import TaskRun
 
@@ -55,10 +55,11 @@ def run_campaign(spec: CampaignSpec, out: str | Path, *, workers: int | None = N
                  report: bool = False, timeout: float | None = None, retry_errors: bool = False) -> Any:
     """Run `spec` into `out`; returns the results as a pyarrow.Table (``.to_pandas()``, ``polars.from_arrow``).
 
-    `workers`: local pool size (default: all cores; 0 = in this process). `scheduler` (or the spec's
-    `scheduler:`) or a `distributed.Client` sends the batches to a Dask cluster instead. `timeout` (or the
-    spec's `timeout:`): wall seconds a run may take; a run stopped after it is an error row. `retry_errors`
-    (implies `resume`): the runs whose row is an error run again, and their new rows replace those.
+    `workers`: local pool size (default: all cores; 0 = in this process; given, it runs the local pool even when
+    the spec names a `scheduler:`). `scheduler` (or the spec's `scheduler:`) or a `distributed.Client` sends the
+    batches to a Dask cluster instead. `timeout` (or the spec's `timeout:`): wall seconds a run may take; a run
+    stopped after it is an error row. `retry_errors` (implies `resume`): the runs whose row is an error run
+    again, and their new rows replace those.
     """
     if workers != 0 and importing_main_script():
         raise CampaignError("run_campaign", f"called as a worker process imports the main script: {MAIN_GUARD}")
@@ -67,7 +68,13 @@ def run_campaign(spec: CampaignSpec, out: str | Path, *, workers: int | None = N
     n = spec.n_runs
     check_size(n, yes)
     limit = check_timeout(timeout, "--timeout") if timeout is not None else spec.timeout
-    executor = make_executor(workers, scheduler or spec.scheduler, client)
+    if scheduler is not None:
+        check_scheduler(scheduler, "--scheduler")
+        if workers is not None:
+            raise CampaignError("--workers", "sizes the local pool; with --scheduler the cluster's workers run the "
+                                             "sweep: give one of the two")
+    address = scheduler if scheduler is not None else spec.scheduler if workers is None else None
+    executor = make_executor(workers, address, client)
     try:
         resume = resume or retry_errors
         store = ResultStore(out, spec, resume, retry_errors)

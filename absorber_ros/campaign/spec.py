@@ -15,6 +15,7 @@ import hashlib
 import itertools
 import json
 import math
+import re
 from collections.abc import Iterator
 from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
@@ -255,6 +256,20 @@ def check_timeout(value: Any, key: str) -> float | None:
     return float(value)
 
 
+SCHEMES = ("tcp", "tls", "ws", "wss", "ucx")
+"""The Dask transports an address may name (`distributed.comm`); none given means tcp."""
+_ADDRESS = re.compile(r"^(?:(?P<scheme>[a-z]+)://)?(?P<host>\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9_.-]+):(?P<port>[0-9]{1,5})/?$")
+
+
+def check_scheduler(value: Any, key: str) -> str:
+    """A Dask scheduler's address, ``[SCHEME://]HOST:PORT`` (SCHEME one of `SCHEMES`, PORT in [1, 65535])."""
+    m = _ADDRESS.match(value) if isinstance(value, str) else None
+    if m is None or (m["scheme"] or "tcp") not in SCHEMES or not 1 <= int(m["port"]) <= 65535:
+        raise CampaignError(key, f"expected a Dask scheduler's address [SCHEME://]HOST:PORT (SCHEME one of "
+                                 f"{', '.join(SCHEMES)}; PORT in [1, 65535]), e.g. tcp://10.0.0.5:8786, got {value!r}")
+    return value
+
+
 def check_size(n_runs: int, yes: bool) -> None:
     """Refuse a campaign of more than `MAX_RUNS` runs unless `yes`."""
     if n_runs > MAX_RUNS and not yes:
@@ -357,8 +372,8 @@ def parse_spec(data: Any, origin: str = "campaign", cli_set: dict[str, Any] | No
             raise CampaignError("seeds", f"expected a count or a non-empty list of seeds, got {raw_seeds!r}")
 
     scheduler = data.get("scheduler")
-    if scheduler is not None and not isinstance(scheduler, str):
-        raise CampaignError("scheduler", f"expected an address like tcp://HOST:8786, got {scheduler!r}")
+    if scheduler is not None:
+        check_scheduler(scheduler, "scheduler")
     batch = data.get("batch")
     if batch is not None and (isinstance(batch, bool) or not isinstance(batch, int) or not 1 <= batch <= 10_000):
         raise CampaignError("batch", f"runs per task must be an integer in [1, 10000], got {batch!r}")
