@@ -102,11 +102,19 @@ BAD_SPECS = [
     ("base: nowhere\n", "`scenario`: 'nowhere' is neither a file nor a known scenario"),
     ("set: {impact.mass: 0.0}\n", "`impact.mass`: 0 kg is out of range"),
     ("batch: 0\n", "`batch`"),
+    ("axes: {impact.mass: [3.0, 4.0], impact: [{mass: 3.0}]}\n",  # two runs, which mass each had unclear
+     "`axes.impact`: overlaps 'impact.mass' in an axis"),
+    ("set: {impact: {velocity: 4.0}}\naxes: {impact.mass: [3.0]}\n", None),  # disjoint: fine
+    ("base: noisy\naxes: {control: [{seed: 3}]}\nseeds: 2\n", "`axes.control`: use `seeds:` or a control.seed axis"),
+    ("scheduler: garbage\n", "`scheduler`: expected a Dask scheduler's address [SCHEME://]HOST:PORT"),
 ]
 
 
 @pytest.mark.parametrize(("body", "message"), BAD_SPECS)
-def test_bad_spec_names_the_key(tmp_path: Path, body: str, message: str) -> None:
+def test_bad_spec_names_the_key(tmp_path: Path, body: str, message: str | None) -> None:
+    if message is None:
+        load_campaign(write_spec(tmp_path, body))
+        return
     with pytest.raises((CampaignError, ScenarioError)) as exc:
         load_campaign(write_spec(tmp_path, body))
     assert message in str(exc.value)

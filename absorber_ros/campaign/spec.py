@@ -310,8 +310,12 @@ def parse_spec(data: Any, origin: str = "campaign", cli_set: dict[str, Any] | No
         vals = axis_values(raw, f"axes.{key}")
         if key in sets:
             raise CampaignError(f"axes.{key}", "is also fixed in `set`; remove it from one of them")
-        if key == "control.seed" and "seeds" in data:
-            raise CampaignError("axes.control.seed", "use `seeds:` or a control.seed axis, not both")
+        for other, where in [*((k, "`set`") for k in sets), *((k, "an axis") for k in axes)]:
+            if _nested(key, other):
+                raise CampaignError(f"axes.{key}", f"overlaps {other!r} in {where} (one holds the other's value, and "
+                                                   "which one a run gets is not clear); keep one of them")
+        if _nested(key, "control.seed") and "seeds" in data:
+            raise CampaignError(f"axes.{key}", "use `seeds:` or a control.seed axis, not both")
         axes[key] = vals
 
     raw_zip = data.get("zip") or []
@@ -423,6 +427,11 @@ def _digest(s: Scenario) -> Any:
 
 def _values(axes: dict[str, tuple[Any, ...]], group: tuple[str, ...], j: int) -> str:
     return ", ".join(f"{k}={axes[k][j]!r}" for k in group)
+
+
+def _nested(a: str, b: str) -> bool:
+    """Whether dotted keys `a` and `b` name the same value or one holds the other (``impact``, ``impact.mass``)."""
+    return a == b or a.startswith(b + ".") or b.startswith(a + ".")
 
 
 def load_campaign(path: str | Path, overrides: dict[str, Any] | list[str] | None = None,
