@@ -72,3 +72,21 @@ def fails_above_4_mps_until_marked(t: float, u: float, v: float) -> float:
         if not os.path.exists(os.environ["ABSORBER_TEST_ONCE"]):
             raise RuntimeError("the resource this law needs is not there yet")
     return 0.0
+
+
+def stops_the_process_once_above_4_mps(t: float, u: float, v: float) -> float:
+    """Zero, but the first time any process of the machine gets v > 4 m/s it stops (SIGSTOP: a frozen machine);
+    the file named by ``ABSORBER_TEST_ONCE`` marks that it happened."""
+    if v > 4.0:
+        import os
+        import signal
+
+        marker = os.environ["ABSORBER_TEST_ONCE"]
+        try:
+            fd = os.open(marker, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
+        except FileExistsError:
+            return 0.0
+        os.write(fd, str(os.getpid()).encode())
+        os.close(fd)
+        os.kill(os.getpid(), signal.SIGSTOP)
+    return 0.0

@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import fcntl
 import os
 import shutil
@@ -294,6 +295,40 @@ def test_a_run_that_kills_its_dask_workers_becomes_an_error_row(tmp_path: Path) 
     assert [r["impact.velocity"] for r in bad] == [5.0]
     assert bad[0]["error"].startswith("WorkerLost: the run ended every Dask worker process that ran it")
     assert all(r["max_displacement"] > 0 for r in rows if not r["error"])
+
+
+def test_the_readme_gives_the_cluster_settings_the_code_uses() -> None:
+    """The README's `export DASK_...` block for `dask scheduler` and `dask worker` is `dask_env()`, line for line."""
+    readme = (ROOT / "README.md").read_text()
+    block = readme[readme.index("export DASK_DISTRIBUTED__"):readme.index("dask scheduler --host")]
+    given = dict(kv.split("=", 1) for kv in block.replace("\\\n", " ").split("#")[0].split()[1:])
+    assert given == dask_env()
+
+
+def test_a_stopped_dask_worker_does_not_hang_the_sweep(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """A worker stopped in a run (SIGSTOP: a frozen machine) stops its heartbeats: with `WORKER_CONFIG`'s worker
+    TTL (here 5 s instead of its 60 s) the scheduler drops it, its nanny starts it again, its task runs
+    elsewhere, and the sweep finishes with every row and no error instead of waiting 5 minutes (Dask's TTL)."""
+    import dask
+
+    from absorber_ros.campaign.executors import WORKER_CONFIG
+
+    marker = tmp_path / "stopped"
+    monkeypatch.setenv("ABSORBER_TEST_ONCE", str(marker))  # the cluster's workers inherit it
+    spec = law_spec(tmp_path, "stops_the_process_once_above_4_mps", [3.0, 5.0, 3.5, 4.5])
+    t0 = time.monotonic()
+    with dask.config.set({**WORKER_CONFIG, "distributed.scheduler.worker-ttl": "5s"}), \
+            distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None,
+                                     silence_logs=50) as cl, distributed.Client(cl) as client:
+        try:
+            table = run_campaign(load_campaign(spec), tmp_path / "out", client=client)
+        finally:
+            with contextlib.suppress(ProcessLookupError, ValueError, FileNotFoundError):
+                os.kill(int(marker.read_text()), signal.SIGCONT)
+    elapsed = time.monotonic() - t0
+    assert marker.exists(), "no worker was stopped"
+    assert table.num_rows == 4 and not any(table.column("error").to_pylist())
+    assert 5.0 < elapsed < 120.0, f"{elapsed:.1f} s"
 
 
 REPEATED = """\

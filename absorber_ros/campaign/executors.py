@@ -38,15 +38,17 @@ WORKER_CONFIG = {"distributed.worker.profile.enabled": False, "distributed.admin
                  "distributed.scheduler.worker-saturation": "inf",
                  "distributed.worker.memory.monitor-interval": "1s",
                  "distributed.admin.system-monitor.interval": "2s",
-                 "distributed.admin.system-monitor.gil.enabled": False}
+                 "distributed.admin.system-monitor.gil.enabled": False,
+                 "distributed.scheduler.worker-ttl": "60s"}
 """Dask settings for a cluster that runs CPU-bound Python batches: the workers' statistical profiler
 (every 10 ms) and event-loop tick (every 20 ms) take the GIL from the batch, and with saturation 1.1
 a worker waits for the scheduler's next task after each one. The memory monitor (every 100 ms) and the
 system monitor (every 500 ms) poll psutil in every worker and nanny: an idle LocalCluster of 2 workers
 takes 6 % of a core in its parent and 5 % in each worker with Dask's defaults, 3.3 % and 1.2-1.6 % with
 the first three settings, 1.3 % and 0.5-0.6 % with all (`benchmarks/bench_campaign.py`, `idle_cluster`).
-GIL contention sampling (only where `gilknocker` is installed) knocks every 1 ms. As environment
-variables: `dask_env`."""
+GIL contention sampling (only where `gilknocker` is installed) knocks every 1 ms. A worker that has not sent
+the scheduler a heartbeat for 60 s (a stopped process, a call that holds the interpreter; Dask's default waits
+5 min) is dropped, its nanny starts it again and its tasks run elsewhere. As environment variables: `dask_env`."""
 
 
 def dask_env(config: dict[str, Any] = WORKER_CONFIG) -> dict[str, str]:
