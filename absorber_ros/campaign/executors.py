@@ -457,7 +457,8 @@ class LocalPool:
                     try:
                         rows = f.result()
                     except BrokenProcessPool as exc:
-                        if not killed and not any(run >= 0 for *_, run, _ in self.worker_slots()):
+                        if not killed and not self.worker_slots():  # no worker started (a script without the
+                            # main guard, say): starting the pool again would fail the same way
                             hint = f"; no run had finished: {MAIN_GUARD}" if not started and _script_main() else ""
                             raise CampaignError("--workers", f"a worker process died ({exc}); the finished runs "
                                                              f"are kept: rerun with --resume{hint}") from exc
