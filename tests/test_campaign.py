@@ -8,6 +8,7 @@ import io
 import json
 import math
 import os
+import re
 import shlex
 import statistics
 import subprocess
@@ -205,8 +206,19 @@ def test_a_worker_count_out_of_range_is_refused_before_anything_runs(tmp_path: P
     out = tmp_path / "out"
     assert cli.main(["sweep", str(spec), "--out", str(out), "--workers", workers, "--quiet"]) == 2
     top = 4 * (os.cpu_count() or 1)
-    assert f"`--workers`: must be in [0, {top}] on this {os.cpu_count()}-core machine" in capsys.readouterr().err
+    assert f"`--workers`: must be an integer in [0, {top}] on this {os.cpu_count()}-core machine" in \
+        capsys.readouterr().err
     assert not out.exists()
+
+
+@pytest.mark.parametrize("workers", ["2", 2.5, True])
+def test_a_worker_count_of_another_type_is_refused_by_the_python_api(tmp_path: Path, workers: object) -> None:
+    """`run_campaign(workers="2")` compared a str with ints (a TypeError); now the field is named."""
+    spec = load_campaign(write_spec(tmp_path, COARSE + "axes: {impact.mass: [4.0]}\nstrategies: [passive]\n"))
+    match = r"`--workers`: must be an integer in \[0, .* got " + re.escape(repr(workers))
+    with pytest.raises(CampaignError, match=match):
+        run_campaign(spec, tmp_path / "out", workers=workers)  # type: ignore[arg-type]
+    assert not (tmp_path / "out").exists()
 
 
 def test_an_axis_or_seed_list_of_over_a_million_values_is_refused_even_with_yes() -> None:

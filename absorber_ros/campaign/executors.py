@@ -696,10 +696,11 @@ def make_executor(workers: int | None, scheduler: str | None, client: Any = None
     if client is not None or scheduler:
         return DaskExecutor(scheduler, client)
     top = MAX_WORKERS_PER_CORE * (os.cpu_count() or 1)
-    if workers is not None and not 0 <= workers <= top:
-        raise CampaignError("--workers", f"must be in [0, {top}] on this {os.cpu_count()}-core machine (0 runs in this "
-                                         f"process; more than {MAX_WORKERS_PER_CORE} processes a core only share the "
-                                         f"cores, each with its own copy of the numerical stack), got {workers}")
+    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or not 0 <= workers <= top):
+        raise CampaignError("--workers", f"must be an integer in [0, {top}] on this {os.cpu_count()}-core machine "
+                                         f"(0 runs in this process; more than {MAX_WORKERS_PER_CORE} processes a core "
+                                         "only share the cores, each with its own copy of the numerical stack), got "
+                                         f"{workers!r}")
     if workers == 0:
         return InlineExecutor()
     return LocalPool(workers)
