@@ -2,7 +2,7 @@
 
 Exit status: 0 = every run finished (error rows included: their count is printed); 2 = bad spec,
 options, results directory or cluster (a worker running other code), with nothing run, or a worker pool
-or cluster that failed mid-sweep (a local pool only once its workers died or stalled ten times in a row: one
+or cluster that failed mid-sweep (a local pool only once its workers died or stalled more than ten times in a row: one
 run that takes its worker down is an error row); 130 = Ctrl-C, 143 = SIGTERM (after a failure or a signal the finished
 runs are in the journal: `--resume` goes on).
 """
