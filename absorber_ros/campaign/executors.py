@@ -243,7 +243,8 @@ WATCH_S = 1.0
 MAX_BREAKS = 10
 """Pool failures in a row (a worker died, or was killed as stalled, with no batch finished since the last one)
 after which a local sweep gives up instead of starting its pool again: a run to blame takes two (once among the
-others, once alone), so five such runs in a row end it, as every run would on a machine where each one crashes."""
+others, once alone): five such runs in a row become error rows and a sixth ends it, as on a machine where every
+run crashes."""
 
 _FIELDS = 5
 """A pool worker's slot in the shared array: pid, parent pid, heartbeat, the run it runs (-1: none), that run's
