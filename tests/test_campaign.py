@@ -191,7 +191,7 @@ def test_workers_with_a_scheduler_is_refused_and_beats_the_specs_scheduler(
     out = tmp_path / "out"
     argv = ["sweep", str(spec), "--out", str(out), "--quiet", "--no-report"]
     assert cli.main([*argv, "--scheduler", "tcp://127.0.0.1:9", "--workers", "2"]) == 2
-    assert "`--workers`: sizes the local pool; with --scheduler the cluster's workers run the sweep" in \
+    assert "`--workers`: sizes the local pool; with --scheduler (or a client) the cluster's workers run the sweep" in \
         capsys.readouterr().err
     assert not out.exists()
     t0 = time.monotonic()

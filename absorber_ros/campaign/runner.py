@@ -70,9 +70,9 @@ def run_campaign(spec: CampaignSpec, out: str | Path, *, workers: int | None = N
     limit = check_timeout(timeout, "--timeout") if timeout is not None else spec.timeout
     if scheduler is not None:
         check_scheduler(scheduler, "--scheduler")
-        if workers is not None:
-            raise CampaignError("--workers", "sizes the local pool; with --scheduler the cluster's workers run the "
-                                             "sweep: give one of the two")
+    if (scheduler is not None or client is not None) and workers is not None:
+        raise CampaignError("--workers", "sizes the local pool; with --scheduler (or a client) the cluster's workers "
+                                         "run the sweep: give one of the two")
     address = scheduler if scheduler is not None else spec.scheduler if workers is None else None
     executor = make_executor(workers, address, client)
     try:
