@@ -193,6 +193,8 @@ def test_workers_with_a_scheduler_is_refused_and_beats_the_specs_scheduler(
     assert cli.main([*argv, "--scheduler", "tcp://127.0.0.1:9", "--workers", "2"]) == 2
     assert "`--workers`: sizes the local pool; with --scheduler (or a client) the cluster's workers run the sweep" in \
         capsys.readouterr().err
+    with pytest.raises(CampaignError, match=r"`--workers`: sizes the local pool; with --scheduler \(or a client\)"):
+        run_campaign(load_campaign(spec), out, client=object(), workers=1)  # checked before the client is used
     assert not out.exists()
     t0 = time.monotonic()
     assert cli.main([*argv, "--workers", "0"]) == 0
