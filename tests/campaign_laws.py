@@ -47,18 +47,26 @@ def sleeps_in_c_above_4_mps(t: float, u: float, v: float) -> float:
     return 0.0
 
 
+def _first_time() -> bool:
+    """Whether this is the first call of any process of the machine: creates the file named by
+    ``ABSORBER_TEST_ONCE`` (holding this process's id) if it does not exist yet."""
+    import os
+
+    try:
+        fd = os.open(os.environ["ABSORBER_TEST_ONCE"], os.O_CREAT | os.O_EXCL | os.O_WRONLY)
+    except FileExistsError:
+        return False
+    os.write(fd, str(os.getpid()).encode())
+    os.close(fd)
+    return True
+
+
 def kills_the_process_once_above_4_mps(t: float, u: float, v: float) -> float:
     """Zero, but the first time any process of the machine gets v > 4 m/s it ends (as a worker the out-of-memory
     killer picks, or one a user kills, does): the file named by ``ABSORBER_TEST_ONCE`` marks that it happened."""
-    if v > 4.0:
+    if v > 4.0 and _first_time():
         import os
 
-        marker = os.environ["ABSORBER_TEST_ONCE"]
-        try:
-            fd = os.open(marker, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
-        except FileExistsError:
-            return 0.0
-        os.close(fd)
         os._exit(9)
     return 0.0
 
@@ -77,16 +85,9 @@ def fails_above_4_mps_until_marked(t: float, u: float, v: float) -> float:
 def stops_the_process_once_above_4_mps(t: float, u: float, v: float) -> float:
     """Zero, but the first time any process of the machine gets v > 4 m/s it stops (SIGSTOP: a frozen machine);
     the file named by ``ABSORBER_TEST_ONCE`` marks that it happened."""
-    if v > 4.0:
+    if v > 4.0 and _first_time():
         import os
         import signal
 
-        marker = os.environ["ABSORBER_TEST_ONCE"]
-        try:
-            fd = os.open(marker, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
-        except FileExistsError:
-            return 0.0
-        os.write(fd, str(os.getpid()).encode())
-        os.close(fd)
         os.kill(os.getpid(), signal.SIGSTOP)
     return 0.0
