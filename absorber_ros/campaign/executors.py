@@ -130,17 +130,26 @@ def start_forkserver(ready: str) -> int | None:
     return pid if isinstance(pid, int) and pid != before else None
 
 
-def _alive(pid: int) -> bool:
-    """Whether process `pid` runs (a zombie does not)."""
+def _stat(pid: int) -> list[str] | None:
+    """Process `pid`'s /proc/PID/stat fields after its name (state, parent pid, ...); None when unreadable (ended,
+    or no /proc)."""
     try:
         with open(f"/proc/{pid}/stat") as f:
-            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
+            return f.read().rsplit(")", 1)[1].split()
+    except (OSError, IndexError):
+        return None
+
+
+def _alive(pid: int) -> bool:
+    """Whether process `pid` runs (a zombie does not)."""
+    fields = _stat(pid)
+    if fields is not None:
+        return fields[0] != "Z"
+    try:
+        os.kill(pid, 0)
     except OSError:
-        try:
-            os.kill(pid, 0)
-        except OSError:
-            return False
-        return True
+        return False
+    return True
 
 
 class SignalGuard:
@@ -286,14 +295,11 @@ def _on_run(index: int) -> None:
 
 def _kill(pid: int, ppid: int) -> None:
     """SIGKILL process `pid` if it is still the pool worker its slot names (the same parent: not a reused pid)."""
-    try:
-        with open(f"/proc/{pid}/stat") as f:
-            if int(f.read().rsplit(")", 1)[1].split()[1]) != ppid:
-                return
-    except FileNotFoundError:
+    fields = _stat(pid)
+    if fields is None and os.path.isdir("/proc"):
         return  # ended
-    except (OSError, ValueError, IndexError):
-        pass  # no /proc: trust the pid
+    if fields is not None and fields[1] != str(ppid):  # without /proc: trust the pid
+        return
     try:
         os.kill(pid, signal.SIGKILL)
     except OSError:
@@ -376,8 +382,7 @@ class LocalPool:
         slots = self.worker_slots()
         current = {run: now - started for _, _, _, run, started in slots if run >= 0}
         for pid, ppid, *_ in slots:
-            if _alive(pid):
-                _kill(pid, ppid)
+            _kill(pid, ppid)
         self.pool.shutdown(wait=True)
         self._new_pool()
         return current
