@@ -29,7 +29,7 @@ from typing import Any
 
 from ..runinfo import code_identity
 from .spec import CampaignError
-from .worker import TaskRun, check_identity, lost_row, run_batch
+from .worker import CRASH, TaskRun, check_identity, lost_row, run_batch
 
 Batch = list[TaskRun]
 Rows = list[dict[str, Any]]
@@ -395,35 +395,37 @@ class LocalPool:
         """Batches lost with a broken pool, less the runs blamed for it: run before the iterator's."""
         alone: deque[TaskRun] = deque()
         """Runs that were running when the pool broke: each is run again by itself, nothing else in flight."""
-        solo: list[TaskRun | None] = [None]
+        solo: TaskRun | None = None
         """The run in flight alone."""
         pending: dict[Future[Rows], Batch] = {}
         finished: queue.SimpleQueue[Future[Rows]] = queue.SimpleQueue()
         killed: dict[int, tuple[int, int, str]] = {}
         guard = SignalGuard()
 
-        broken = [False]
+        broken = False
         """Whether a submit found the pool broken (its batch put back)."""
 
         def submit(b: Batch) -> bool:
+            nonlocal broken
             try:
                 f = self.pool.submit(run_batch, base_data, b, timeout, None, _on_run)
             except BrokenProcessPool:
-                broken[0] = True
+                broken = True
                 return False
             pending[f] = b
             f.add_done_callback(finished.put)
             return True
 
         def fill() -> None:
-            if solo[0] is not None or broken[0]:
+            nonlocal solo
+            if solo is not None or broken:
                 return
             if alone:
                 if not pending:
-                    r = solo[0] = alone.popleft()
-                    if not submit([r]):
-                        alone.appendleft(r)
-                        solo[0] = None
+                    solo = alone.popleft()
+                    if not submit([solo]):
+                        alone.appendleft(solo)
+                        solo = None
                 return
             while len(pending) < window:
                 b = redo.popleft() if redo else next(it, None)
@@ -444,11 +446,11 @@ class LocalPool:
                     fill()  # the first submits start the workers: a Ctrl-C while they fork would leave one reading
                     # the pool's semaphores after this process removed them, which it reports with a traceback
                 if not pending:
-                    if not broken[0]:
+                    if not broken:
                         return
                     breaks = self._count_break(breaks, None)
                     self._restart()  # a worker died between batches: nothing was lost
-                    broken[0] = False
+                    broken = False
                     continue
                 try:
                     f = finished.get(timeout=WATCH_S)
@@ -471,14 +473,13 @@ class LocalPool:
                         breaks = self._count_break(breaks, exc)
                         lost = [b, *pending.values()]
                         pending.clear()
-                        rows = self._recovered(base_data, lost, killed, solo[0], alone, redo)
+                        rows = self._recovered(base_data, lost, killed, solo, alone, redo)
                         killed.clear()
-                        solo[0] = None
-                        broken[0] = False
+                        solo, broken = None, False
                     else:
                         started, breaks = True, 0
-                        if b == [solo[0]]:
-                            solo[0] = None
+                        if b == [solo]:
+                            solo = None
                 if rows:
                     yield rows
         finally:
@@ -503,8 +504,7 @@ class LocalPool:
         if killed:
             why = {run: w for _, run, w in killed.values() if run >= 0}
         else:
-            why = {run: "ended its worker process (a crash, e.g. a segmentation fault, or a kill, e.g. by the "
-                        "out-of-memory killer)" for run in current}
+            why = {run: f"ended its worker process ({CRASH})" for run in current}
         rows: Rows = []
         blamed = []
         for batch in lost:
@@ -671,8 +671,7 @@ class DaskExecutor:
             return []
         self.notify(f"run {batch[0][0]} took down every worker that ran it: it is an error row")
         return [lost_row(base_data, batch[0], "WorkerLost: the run ended every Dask worker process that ran it "
-                                              "(a crash, e.g. a segmentation fault, or a kill, e.g. by the "
-                                              "out-of-memory killer; distributed's KilledWorker)", None)]
+                                              f"({CRASH}; distributed's KilledWorker)", None)]
 
     def _without_workers(self, since: float | None) -> float | None:
         """No task finished in `NO_WORKERS_CHECK_S`: when the cluster has no worker, since when (refused after

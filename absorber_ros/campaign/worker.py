@@ -170,6 +170,10 @@ def run_batch(base_data: dict[str, Any], runs: Sequence[TaskRun], timeout: float
     return rows
 
 
+CRASH = "a crash, e.g. a segmentation fault, or a kill, e.g. by the out-of-memory killer"
+"""What ends a worker process with a run in it (the `WorkerLost` error rows' text, `lost_row`)."""
+
+
 def lost_row(base_data: dict[str, Any], run: TaskRun, error: str, wall_s: float | None) -> dict[str, Any]:
     """The error row of a run that ended its worker process (a crash, a kill, a stall), as `run_one` gives a
     run that raised: its meta columns, the seed it ran with, `error`, no results."""
