@@ -157,16 +157,19 @@ def run_batch(base_data: dict[str, Any], runs: Sequence[TaskRun], timeout: float
               identity: str | None = None, on_run: Callable[[int], None] | None = None) -> list[dict[str, Any]]:
     """A task: the rows of a batch of runs, in order (`timeout`: each run's wall-time limit); refused
     (`WorkerMismatch`) on a worker whose code is not `identity`, the sweep's. `on_run` is told each run's
-    index as it starts, and -1 at the end (the local pool's watch on its workers, `executors.LocalPool`)."""
+    index as it starts, and -1 at the end, however the batch ends (the local pool's watch on its workers,
+    `executors.LocalPool`)."""
     check_identity(identity)
     key = stable_hash(base_data)
     if on_run is None:
         return [run_one(base_data, r, key, timeout) for r in runs]
     rows = []
-    for r in runs:
-        on_run(r[0])
-        rows.append(run_one(base_data, r, key, timeout))
-    on_run(-1)
+    try:
+        for r in runs:
+            on_run(r[0])
+            rows.append(run_one(base_data, r, key, timeout))
+    finally:
+        on_run(-1)
     return rows
 
 
