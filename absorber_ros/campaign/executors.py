@@ -255,6 +255,20 @@ after which a local sweep gives up instead of starting its pool again: a run to 
 others, once alone): five such runs in a row become error rows and a sixth ends it, as on a machine where every
 run crashes."""
 
+
+def overrun_limit(timeout: float) -> float:
+    """The wall seconds one run may take under the campaign's `timeout` before its worker process is ended as
+    stuck in compiled code (the timeout's exception waits for the next Python instruction): the local pool's
+    sweep kills it (`LocalPool`)."""
+    return timeout + STALL_S
+
+
+def overrun_why(seconds: float, timeout: float) -> str:
+    """Why a worker process `seconds` into one run past `overrun_limit(timeout)` was ended (stderr, error rows)."""
+    return (f"was {seconds:.0f} s in one run, past the campaign's timeout of {timeout:g} s (stuck in compiled code, "
+            "which the timeout cannot stop)")
+
+
 _FIELDS = 5
 """A pool worker's slot in the shared array: pid, parent pid, heartbeat, the run it runs (-1: none), that run's
 start (`time.monotonic`, one clock for every process of the machine)."""
@@ -362,9 +376,8 @@ class LocalPool:
             if now - beat > STALL_S:
                 out[pid] = (ppid, run, f"showed no sign of life for {now - beat:.0f} s (the process was stopped, or "
                                        "is stuck in a call that holds the interpreter)")
-            elif timeout is not None and run >= 0 and now - started > timeout + STALL_S:
-                out[pid] = (ppid, run, f"was {now - started:.0f} s in one run, past the campaign's timeout of "
-                                       f"{timeout:g} s (stuck in compiled code, which the timeout cannot stop)")
+            elif timeout is not None and run >= 0 and now - started > overrun_limit(timeout):
+                out[pid] = (ppid, run, overrun_why(now - started, timeout))
         return out
 
     def _kill_stalled(self, timeout: float | None, killed: dict[int, tuple[int, int, str]]) -> None:
