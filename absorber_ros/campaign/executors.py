@@ -20,6 +20,7 @@ import sys
 import tempfile
 import threading
 import time
+import uuid
 from collections import deque
 from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import Future, ProcessPoolExecutor
@@ -246,7 +247,7 @@ MAIN_GUARD = ('a script that calls `run_campaign` with the local pool must make 
 STALL_S = 30.0
 """How long a local pool worker may show no sign of life (a stopped process; a call that holds the interpreter,
 which stops its heartbeat thread), or run a run past the campaign's timeout (compiled code, which the timeout's
-exception cannot interrupt), before the sweep kills it (`LocalPool`)."""
+exception cannot interrupt), before the sweep kills it (`LocalPool`); the second also on Dask (`overrun_limit`)."""
 WATCH_S = 1.0
 """How often a local sweep waiting on its workers looks whether one has stalled."""
 MAX_BREAKS = 10
@@ -259,7 +260,7 @@ run crashes."""
 def overrun_limit(timeout: float) -> float:
     """The wall seconds one run may take under the campaign's `timeout` before its worker process is ended as
     stuck in compiled code (the timeout's exception waits for the next Python instruction): the local pool's
-    sweep kills it (`LocalPool`)."""
+    sweep kills it (`LocalPool`), a Dask worker ends itself (`OverrunWatch`)."""
     return timeout + STALL_S
 
 
@@ -559,6 +560,105 @@ class LocalPool:
         shutil.rmtree(self._dir, ignore_errors=True)
 
 
+OVERRUN_TOPIC = "absorber_ros.overrun"
+"""The Dask event topic (`Worker.log_event`, `Client.get_events`) on which a worker's `OverrunWatch` names the run
+it ended its process for, so that the run's error row can say so."""
+OVERRUN_FLUSH_S = 0.5
+"""How long an `OverrunWatch` waits between logging that event and ending the process: the worker's stream to
+the scheduler sends it within milliseconds, but nothing public confirms that it did (without the event the
+row gives the crash text)."""
+
+
+class OverrunWatch:
+    """`run_batch`'s `on_run` in a Dask task of a campaign with a timeout: ends the worker process (stderr says
+    which run and why) once one run is more than `overrun_limit(timeout)` wall seconds in, stuck in compiled code
+    that released the interpreter, which the timeout's exception cannot interrupt and which leaves the worker's
+    heartbeats going, so the scheduler's worker TTL never drops it. The nanny starts the worker again, the
+    scheduler runs the task again, and after its allowed failures the task's `KilledWorker` makes the run an
+    error row (`DaskExecutor._killed`). Only in a worker with a nanny: without one (``dask worker --no-nanny``,
+    a LocalCluster of threads in the sweep's own process) ending the process would lose the worker for good, or
+    end the sweep, so the run is left to run on as before. A worker of several threads takes its other tasks
+    down with it; the scheduler runs them again (each such loss counts towards their allowed failures too)."""
+
+    def __init__(self, timeout: float, tag: str) -> None:
+        self.timeout = timeout
+        self.limit = overrun_limit(timeout)
+        self.tag = tag
+        """Names the sweep's map in the events (`OVERRUN_TOPIC`): one cluster serves many sweeps."""
+        self.active: bool | None = None
+        """Whether it watches this process's runs: known at its first call, in the task."""
+        self._worker: Any = None
+
+    def __call__(self, index: int) -> None:
+        if self.active is None:
+            try:
+                from distributed import get_worker
+
+                self._worker = get_worker()
+            except (ImportError, ValueError):
+                self.active = False
+            else:
+                self.active = getattr(self._worker, "nanny", None) is not None
+        if self.active:
+            _watchdog.watch(index, self)
+
+    def end(self, index: int, seconds: float) -> None:
+        """End this worker process for run `index`, `seconds` in: a line on stderr, the event, then `os._exit`."""
+        why = overrun_why(seconds, self.timeout)
+        print(f"absorber_ros: Dask worker process {os.getpid()} {why} in run {index}: it ends itself, and its nanny "
+              "starts it again", file=sys.stderr, flush=True)
+        try:
+            self._worker.log_event(OVERRUN_TOPIC, {"tag": self.tag, "run": index, "seconds": seconds})
+            time.sleep(OVERRUN_FLUSH_S)
+        finally:
+            os._exit(1)
+
+
+class _Watchdog:
+    """A process's one watchdog thread for its `OverrunWatch`es: it sleeps until the earliest watched run's limit
+    (woken only when a run's limit comes before the one it sleeps to), so a run costs a dict entry, no thread."""
+
+    def __init__(self) -> None:
+        self._cond = threading.Condition()
+        self._runs: dict[int, tuple[int, float, OverrunWatch]] = {}
+        """Task thread -> (its run, that run's start, its watch)."""
+        self._wake: float | None = None
+        self._thread: threading.Thread | None = None
+
+    def watch(self, index: int, w: OverrunWatch) -> None:
+        """The calling thread starts run `index` under `w` (-1: it runs none)."""
+        me = threading.get_ident()
+        with self._cond:
+            if index < 0:
+                self._runs.pop(me, None)
+                return
+            started = time.monotonic()
+            self._runs[me] = (index, started, w)
+            if self._thread is None:
+                self._thread = threading.Thread(target=self._loop, name="absorber-overrun-watchdog", daemon=True)
+                self._thread.start()
+            elif self._wake is None or started + w.limit < self._wake:
+                self._cond.notify()
+
+    def _loop(self) -> None:
+        with self._cond:
+            while True:
+                now = time.monotonic()
+                if not self._runs:
+                    self._wake = None
+                    self._cond.wait()
+                    continue
+                index, started, w = min(self._runs.values(), key=lambda r: r[1] + r[2].limit)
+                if now >= started + w.limit:
+                    break
+                self._wake = started + w.limit
+                self._cond.wait(self._wake - now)
+        w.end(index, now - started)
+
+
+_watchdog = _Watchdog()
+
+
 NO_WORKERS_CHECK_S = 1.0
 """How often a Dask sweep whose tasks have not finished looks whether the cluster still has workers."""
 NO_WORKERS_LIMIT_S = 60.0
@@ -571,7 +671,8 @@ class DaskExecutor:
     Workers need only ``pip install absorber_ros`` (no ROS). Each task carries the base scenario's mapping
     (about 1 KB) and its batch's run keys, and returns the batch's rows: nothing is shared between tasks. (A
     copy scattered to every worker, `scatter(broadcast=True)`, made repeated sweeps on one client hang in the
-    workers' gather loop, or fail with "lost dependencies".)
+    workers' gather loop, or fail with "lost dependencies".) A run that ends every worker that runs it is an
+    error row (`_killed`); with a timeout, so is one stuck past it in compiled code (`OverrunWatch`).
     """
 
     name = "dask"
@@ -631,9 +732,10 @@ class DaskExecutor:
         pending: dict[Any, Batch] = {}
         finished: queue.SimpleQueue[Any] = queue.SimpleQueue()
         guard = SignalGuard()
+        watch = OverrunWatch(timeout, uuid.uuid4().hex) if timeout is not None else None
 
         def submit(b: Batch) -> None:
-            f = self.client.submit(run_batch, base_data, b, timeout, self.identity, pure=False)
+            f = self.client.submit(run_batch, base_data, b, timeout, self.identity, watch, pure=False)
             pending[f] = b
             f.add_done_callback(finished.put)
 
@@ -658,7 +760,7 @@ class DaskExecutor:
                     try:
                         rows = fut.result()
                     except KilledWorker:
-                        rows = self._killed(base_data, b, submit)
+                        rows = self._killed(base_data, b, submit, watch)
                     except Exception as exc:  # noqa: BLE001 - runs catch their own errors: this is the cluster's
                         raise CampaignError("--scheduler", f"a task failed on the cluster ({type(exc).__name__}: "
                                                            f"{exc}); the finished runs are kept: rerun with --resume"
@@ -673,18 +775,41 @@ class DaskExecutor:
         finally:
             guard.close(pending)
 
-    def _killed(self, base_data: dict[str, Any], batch: Batch, submit: Callable[[Batch], None]) -> Rows:
+    def _killed(self, base_data: dict[str, Any], batch: Batch, submit: Callable[[Batch], None],
+                watch: OverrunWatch | None) -> Rows:
         """A task whose workers all died running it (distributed's `KilledWorker`, after its allowed failures):
-        each of its runs again as a task of its own; a run alone in its task is an error row."""
+        each of its runs again as a task of its own; a run alone in its task is an error row, whose text says
+        whether its workers ended themselves for it (`OverrunWatch`) or died of something else."""
         if len(batch) > 1:
             self.notify(f"a task of {len(batch)} runs took down every worker that ran it: each of its runs "
                         "runs again as its own task")
             for r in batch:
                 submit([r])
             return []
-        self.notify(f"run {batch[0][0]} took down every worker that ran it: it is an error row")
-        return [lost_row(base_data, batch[0], "WorkerLost: the run ended every Dask worker process that ran it "
-                                              f"({CRASH}; distributed's KilledWorker)", None)]
+        index = batch[0][0]
+        seconds = None if watch is None else self._overran(watch, index)
+        if watch is None or seconds is None:
+            self.notify(f"run {index} took down every worker that ran it: it is an error row")
+            error = (f"WorkerLost: the run ended every Dask worker process that ran it ({CRASH}; distributed's "
+                     "KilledWorker)")
+        else:
+            why = overrun_why(seconds, watch.timeout)
+            self.notify(f"run {index} {why}: every worker that ran it ended itself, and it is an error row")
+            error = (f"WorkerLost: the run {why}, and every Dask worker process that ran it ended itself for it "
+                     "(distributed's KilledWorker)")
+        return [lost_row(base_data, batch[0], error, None)]
+
+    def _overran(self, watch: OverrunWatch, index: int) -> float | None:
+        """How many seconds into run `index` of `watch`'s map a worker ended itself (`OVERRUN_TOPIC`); None when
+        no worker said so."""
+        try:
+            events = self.client.get_events(OVERRUN_TOPIC)
+        except Exception:  # noqa: BLE001 - the row then gives the crash text
+            return None
+        for _, msg in events:
+            if isinstance(msg, dict) and msg.get("tag") == watch.tag and msg.get("run") == index:
+                return float(msg["seconds"])
+        return None
 
     def _without_workers(self, since: float | None) -> float | None:
         """No task finished in `NO_WORKERS_CHECK_S`: when the cluster has no worker, since when (refused after

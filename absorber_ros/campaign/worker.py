@@ -158,7 +158,7 @@ def run_batch(base_data: dict[str, Any], runs: Sequence[TaskRun], timeout: float
     """A task: the rows of a batch of runs, in order (`timeout`: each run's wall-time limit); refused
     (`WorkerMismatch`) on a worker whose code is not `identity`, the sweep's. `on_run` is told each run's
     index as it starts, and -1 at the end, however the batch ends (the local pool's watch on its workers,
-    `executors.LocalPool`)."""
+    `executors.LocalPool`; a Dask worker's watchdog, `executors.OverrunWatch`)."""
     check_identity(identity)
     key = stable_hash(base_data)
     if on_run is None:
