@@ -331,6 +331,56 @@ def test_a_stopped_dask_worker_does_not_hang_the_sweep(tmp_path: Path, monkeypat
     assert 5.0 < elapsed < 120.0, f"{elapsed:.1f} s"
 
 
+def test_a_dask_run_stuck_in_c_past_the_timeout_ends_its_workers_and_becomes_an_error_row(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capfd: pytest.CaptureFixture[str]) -> None:
+    """A run stuck in C that released the interpreter: the timeout's exception waits for the call's return and the
+    worker's heartbeats go on, so neither stops it. `STALL_S` past the timeout (here 1 s past 2 s) the worker's
+    watchdog ends the process, its nanny starts it again, and after the scheduler's allowed failures (here 1)
+    the run is an error row saying it was stuck past the timeout; every other run has its row once."""
+    import dask
+
+    from absorber_ros.campaign import executors
+
+    monkeypatch.setattr(executors, "STALL_S", 1.0)  # read by the sweep, which hands the limit to its tasks
+    velocities = [3.0, 5.0, 3.5, 3.2, 3.7]
+    spec = law_spec(tmp_path, "sleeps_in_c_above_4_mps", velocities)
+    t0 = time.monotonic()
+    with dask.config.set({**executors.WORKER_CONFIG, "distributed.scheduler.allowed-failures": 1}), \
+            distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None,
+                                     silence_logs=50) as cl, distributed.Client(cl) as client:
+        rows = run_campaign(load_campaign(spec), tmp_path / "out", client=client, timeout=2.0).to_pylist()
+    elapsed = time.monotonic() - t0
+    assert sorted(r["impact.velocity"] for r in rows) == sorted(velocities)
+    assert len({r["hash"] for r in rows}) == len(rows)
+    bad = [r for r in rows if r["error"]]
+    assert [r["impact.velocity"] for r in bad] == [5.0]
+    assert bad[0]["error"].startswith("WorkerLost: the run was "), bad[0]["error"]
+    assert ("s in one run, past the campaign's timeout of 2 s (stuck in compiled code, which the timeout cannot "
+            "stop), and every Dask worker process that ran it ended itself") in bad[0]["error"], bad[0]["error"]
+    assert all(r["max_displacement"] > 0 for r in rows if not r["error"])
+    assert f"in run {bad[0]['run']}: it ends itself, and its nanny starts it again" in capfd.readouterr().err
+    assert elapsed < 60, f"{elapsed:.1f} s"
+
+
+def _watches(index: int) -> bool | None:
+    """Whether an `OverrunWatch` called with `index` here would end this process for a stuck run."""
+    from absorber_ros.campaign.executors import OverrunWatch
+
+    w = OverrunWatch(1.0, "test")
+    w(index)
+    w(-1)
+    return w.active
+
+
+def test_the_overrun_watch_never_ends_the_sweeps_own_process() -> None:
+    """The watchdog ends only a worker process that a nanny starts again: not the sweep's process (outside a task,
+    or a LocalCluster of threads in it), where it would end the sweep."""
+    assert _watches(0) is False
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=False, dashboard_address=None,
+                                  silence_logs=50) as cl, distributed.Client(cl) as client:
+        assert client.submit(_watches, 0, pure=False).result() is False
+
+
 REPEATED = """\
 import sys, tempfile
 from pathlib import Path
