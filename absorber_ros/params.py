@@ -332,6 +332,11 @@ class Scenario:
         return to_dict(self)
 
 
+SCENARIO_KEYS = frozenset(f.name for f in dataclasses.fields(Scenario))
+"""The top-level keys of a scenario file (`name`, `description` and the sections): the commands and the campaign
+spec tell a scenario given where a campaign spec goes, and the other way round, by them."""
+
+
 MAX_STEPS = 10_000_000
 """The most control steps a run may have (rest before the impact, then `duration_max`): each in-range on its own,
 ``control.step: 1.0e-6`` with ``control.duration_max: 100`` allows 10^8 steps: 22 GB of trace for a run that does

@@ -17,14 +17,22 @@ import json
 import math
 import re
 from collections.abc import Iterator
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from ..errors import AbsorberError, ScenarioError
-from ..params import Scenario, apply_overrides, from_dict, load_scenario_dict, parse_overrides, read_yaml_mapping
+from ..params import (
+    SCENARIO_KEYS,
+    Scenario,
+    apply_overrides,
+    from_dict,
+    load_scenario_dict,
+    parse_overrides,
+    read_yaml_mapping,
+)
 from ..physics.model import load_force_law
 from ..physics.plant import draws_from_seed
 
@@ -286,7 +294,7 @@ def parse_spec(data: Any, origin: str = "campaign", cli_set: dict[str, Any] | No
     for k in data:
         if k not in SPEC_KEYS:
             hint = ""
-            if k in {f.name for f in fields(Scenario)}:
+            if k in SCENARIO_KEYS:
                 hint = (f"; {origin} looks like a scenario file: a campaign names its scenario in `base:` (and sweeps "
                         "it over `axes:`), or run it alone with `absorber sim --scenario FILE`")
             raise CampaignError(str(k), f"unknown key; allowed keys here: {', '.join(SPEC_KEYS)}{hint}")

@@ -3,12 +3,11 @@
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 from typing import Any
 
 from ..errors import ScenarioError
-from ..params import Scenario, load_scenario, parse_overrides
+from ..params import SCENARIO_KEYS, Scenario, load_scenario, parse_overrides
 from ..summary import RunSummary, json_clean, text_summary
 
 
@@ -31,7 +30,7 @@ def load_cli_scenario(name_or_path: str, overrides: list[str]) -> Scenario:
     except ScenarioError as exc:
         from ..campaign.spec import SPEC_KEYS
 
-        if exc.key in SPEC_KEYS and exc.key not in {f.name for f in dataclasses.fields(Scenario)}:
+        if exc.key in SPEC_KEYS and exc.key not in SCENARIO_KEYS:
             raise ScenarioError(exc.key, f"{exc.message}; {name_or_path} looks like a campaign spec: run it with "
                                          f"`absorber sweep {name_or_path} --out DIR`") from exc
         raise
