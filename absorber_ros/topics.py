@@ -163,6 +163,7 @@ def as_received(sample: SensorSample) -> SensorSample:
 
 
 def received(t: float, step: int, p1: float, p2: float, T1: float, T2: float, a: float, u: float) -> SensorSample:
-    """`as_received` of the sample with these values (the in-process loop's way, one object per step)."""
-    return new_sample(t, step, p1, p2, celsius_to_kelvin(kelvin_to_celsius(T1)),
-                      celsius_to_kelvin(kelvin_to_celsius(T2)), a, u)
+    """`as_received` of the sample with these values (the in-process loop's way, one object per step): the
+    round trip of `kelvin_to_celsius` then `celsius_to_kelvin`, written out (two calls fewer per value)."""
+    z = ZERO_CELSIUS
+    return new_sample(t, step, p1, p2, (T1 - z) + z, (T2 - z) + z, a, u)

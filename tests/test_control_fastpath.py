@@ -18,7 +18,7 @@ import math
 
 import numpy as np
 import pytest
-from conftest import model_with, scenario
+from conftest import assert_same_trace, model_with, scenario
 
 from absorber_ros.control import _kernel as py
 from absorber_ros.control import blocks, estimation, make_controller
@@ -343,3 +343,130 @@ def test_an_estimator_pickled_under_one_copy_runs_under_the_other(monkeypatch) -
         assert repr(again.update(sample)) == repr(est.update(sample))
         again.commanded(cmd)
         est.commanded(cmd)
+
+
+FAST = ["two_stage", "constant_valve", "constant_valve_alt", "constant_valve_bounded", "assumed_kinematics"]
+"""The strategies with a one-call step (`IPCController._fast_step`)."""
+FAST_CASES = {
+    "default": ("default", {}),
+    "light and fast": ("default", {"impact.mass": 2.5, "impact.velocity": 6.0}),
+    "heavy and slow": ("default", {"impact.mass": 7.5, "impact.velocity": 3.0}),
+    "elastic": ("elastic", {}),
+    "viscous": ("viscous", {}),
+    "second impact after the stop (rearm)": ("default", {"impact.second.time": 0.034, "impact.second.mass": 0.0,
+                                                          "impact.second.velocity": 3.0}),
+    "no displacement sensor": ("default", {"sensors.displacement.enabled": False}),
+    "leakage": ("default", {"leakage.area_between": 0.2e-6, "leakage.area_atmosphere": 0.05e-6}),
+}
+GARBAGE = {5: {"p1": math.nan}, 9: {"p2": 1.0}, 13: {"u": math.nan}, 17: {"a": math.inf}, 21: None,
+           25: {"p2": 2.0e8}, 29: {"u": 0.5}, 33: {"u": 1.0}}
+"""Samples after the onset's refinement, by step from it, changed before the controller sees them (None: the
+sample is lost, the controller does not see it and the last command holds). u = 0.5 m is believed and gives a
+state that is not physical; 1 m is refused as garbage."""
+RAISES_AT = 40
+"""Step from the onset's refinement at which `fast_run(raises=True)` makes the one-call step report that the
+strategy's numerics raised (after estimating), as `_kernel.NEGATIVE_DENSITY` would."""
+
+
+def fast_run(s, name: str, fast: bool, garbage: bool, raises: bool = False) -> tuple:
+    """One closed loop of `name` with its one-call step on or off: every StepCommand (wall time aside), the trace,
+    the summary's numbers, the controller's and its estimator's state after it, how many steps took the one-call
+    step, and how often a stop was followed by control again."""
+    from dataclasses import replace
+
+    from absorber_ros.lifecycle import run_closed_loop
+
+    ctrl = make_controller(name, s)
+    if not fast:
+        ctrl._fast = False
+    taken = [0]
+    rearmed = [0, False]
+    inner_fast = ctrl._fast_step
+
+    def counted(sample):  # type: ignore[no-untyped-def]
+        if raises and ctrl._fast and onset[0] is not None and sample.step - onset[0] == RAISES_AT:
+            name = ctrl._fast[0]
+            fn = getattr(ctrl.model.K, name)
+
+            def raised(*args):  # type: ignore[no-untyped-def]
+                r = fn(*args)
+                return r[0], math.nan, 0, -1
+
+            with pytest.MonkeyPatch.context() as mp:
+                mp.setattr(ctrl.model.K, name, raised)
+                plan = inner_fast(sample)
+        else:
+            plan = inner_fast(sample)
+        taken[0] += plan is not None
+        return plan
+
+    ctrl._fast_step = counted  # type: ignore[method-assign]
+    out: list = []
+    onset = [None]
+    last = [None]
+
+    def step(sample):  # type: ignore[no-untyped-def]
+        est = ctrl.est
+        if onset[0] is None and est.n_moving >= estimation.REFINE_STEPS:
+            onset[0] = sample.step
+        j = sample.step - onset[0] if onset[0] is not None else -1
+        if garbage and j in GARBAGE:
+            change = GARBAGE[j]
+            if change is None and last[0] is not None:
+                return last[0]
+            if change is not None:
+                sample = replace(sample, **change)
+        r = ctrl.step(sample)
+        out.append(repr(replace(r, compute_s=0.0)))
+        last[0] = r
+        rearmed[0] += rearmed[1] and not ctrl.stopped
+        rearmed[1] = ctrl.stopped
+        return r
+
+    ctrl.reset()
+    run = run_closed_loop(s, step, timed=False)
+    trace, summary = run.finish(name)
+    numbers = {k: v for k, v in summary.to_dict().items() if k != "controller_step_us"}
+    state = (ctrl.stopped, ctrl.a_freeze, ctrl.x_last, ctrl._area0, ctrl._last_area, ctrl._area_prev)
+    return out, trace, repr(numbers), repr(state), repr(trail(ctrl.est)), ctrl.est.last, taken[0], rearmed[0]
+
+
+@pytest.mark.parametrize("garbage", [False, True])
+@pytest.mark.parametrize("case", sorted(FAST_CASES))
+@pytest.mark.parametrize("name", FAST)
+def test_one_call_step_is_the_python_path_bit_for_bit(name: str, case: str, garbage: bool) -> None:
+    """`IPCController._fast_step` (estimate and plan in one kernel call) against the Python path it stands for,
+    on impacts that stop, rearm after a stop and lose the displacement sensor, and with garbage samples (NaN, a
+    pressure out of range, a non-physical state, a lost sample) and numerics that raise: the same commands,
+    trace, summary and state after the run."""
+    if kmod._load_jit() is None:
+        pytest.skip(f"compiled kernel unavailable ({kmod.jit_status()})")
+    scen, overrides = FAST_CASES[case]
+    s = scenario(scen, **overrides)
+    a, b = fast_run(s, name, True, garbage, raises=garbage), fast_run(s, name, False, garbage)
+    assert a[0] == b[0]
+    assert_same_trace(a[1], b[1])
+    assert a[2:6] == b[2:6]
+    assert b[6] == 0 and a[6] > 100, "the one-call step takes the moving steps (and only when on)"
+    assert a[7] == b[7]
+    if not garbage:
+        assert (a[7] > 0) == ("rearm" in case)
+    else:
+        faults = [c for c in a[0] if "fault=''" not in c]
+        assert sum("pressure sample unusable" in c for c in faults) == 2, "the garbage is met"
+        assert any("not physical" in c for c in faults) == ("no displacement" not in case)
+
+
+def test_one_call_step_applies_only_where_it_is_the_python_path() -> None:
+    """The configurations `_fast_setup` leaves to the Python path (latency, noise observer, unknown mass, an
+    actuator, the curved families) take no one-call step; the ideal-sensor strategies do."""
+    if kmod._load_jit() is None:
+        pytest.skip(f"compiled kernel unavailable ({kmod.jit_status()})")
+    for scen, name, on in [("default", "two_stage", True), ("default", "assumed_kinematics_quadratic", False),
+                           ("noisy", "assumed_kinematics", False), ("realistic", "two_stage", False),
+                           ("realistic_unknown_mass", "constant_valve", False), ("default", "aia", False)]:
+        s = scenario(scen)
+        ctrl = make_controller(name, s)
+        run_loop(s, ctrl, timed=False)
+        fast = getattr(ctrl, "_fast", False)
+        assert (fast is not False and fast is not None) == on, (scen, name)

@@ -656,3 +656,157 @@ def est_fuse_k(E, S, closed, p1, p2, um, am, T1m, T2m, area, pp1, pp2):
     for i in range(10):
         S[S_P + i] = P[i]
     return est_gas_k(E, exact, u, v, (F - Fp) / M, p1, p2, T1m, T2m, F)
+
+
+P_MAX = 1.0e8
+"""Pressures above this (Pa) are garbage (`estimation.StateEstimator.update`)."""
+Q_BIAS1, Q_BIAS2, Q_UEN, Q_VON, Q_STOPF, Q_LEAD, Q_FREEZE, Q_D, Q_LO, Q_HI, Q_DT = range(11)
+Q_SIZE = 11
+"""The constants of one IPC controller's one-call step (`strategies.IPCController._fast_step`), fixed from the
+refinement of v0 on: the pressure biases, 1.0 / 0.0 for whether the displacement sensor is enabled, the onset
+velocity, the stop fraction, the opening lead, the freeze fraction, the stroke, the valve limits, the step."""
+ST_NONE, ST_CLOSED, ST_OPEN, ST_SDP, ST_IDP, ST_SODP, ST_GIDP = range(7)
+"""The stage a one-call step planned (`strategies.FAST_STAGES` names them)."""
+FAST_HANDOFF, FAST_PLANNED, FAST_ESTIMATED = 0, 1, 2
+"""What a one-call step did: nothing (the sample is the Python path's: it changed no state); estimated and
+planned; estimated only (the plan is the Python path's: a stop, a state that is not physical, ...)."""
+
+
+def koc_k(u, v, d):
+    """`blocks.koc`: Eq. 30, the divisor bounded by 1e-6 m (Python's max(d - u, 1e-6))."""
+    den = d - u
+    if 1e-6 > den:
+        den = 1e-6
+    return -v * v / (2.0 * den)
+
+
+def label_k(prof, n, lo, hi, default):
+    """`strategies.IPCController._label` of the first `n` samples of `prof` (Python's max and min, which keep
+    a NaN only in first place)."""
+    top = prof[0]
+    bottom = prof[0]
+    for j in range(1, n):
+        if prof[j] > top:
+            top = prof[j]
+        if prof[j] < bottom:
+            bottom = prof[j]
+    if top != top or bottom != bottom:
+        return default
+    if top <= lo:
+        return ST_CLOSED
+    if bottom >= hi:
+        return ST_OPEN
+    return default
+
+
+def clip_k(prof, n, lo, hi, ext):
+    """`strategies.IPCController._plan`'s clipping of the first `n` samples of `prof` in place (a NaN takes the
+    extreme opening `ext`)."""
+    for j in range(n):
+        a = prof[j]
+        prof[j] = ((lo if a < lo else (hi if a > hi else a)) if a == a else ext)
+
+
+def ipc_prelude_k(E, S, Q, p1, p2, ua, aa, T1m, T2m, area, pp1, pp2, closed, a_freeze):
+    """`StateEstimator.update` of a usable sample while moving (no latency, saturation or mass identification),
+    then `IPCController._plan` up to the KOC target: (status, the GasState fields, a_freeze, a_opt, the
+    acceleration reading kept or NaN). FAST_HANDOFF before any change when a pressure is unusable;
+    FAST_ESTIMATED when the state is not physical or the object counts as stopped (the Python path plans)."""
+    nan = math.nan
+    if not (0.0 < p1 < P_MAX and 0.0 < p2 < P_MAX):
+        return FAST_HANDOFF, nan, nan, nan, nan, nan, nan, nan, nan, nan, nan, a_freeze, nan, nan
+    um = ua if (Q[Q_UEN] > 0.0 and math.isfinite(ua) and abs(ua) < 10.0 * E[E_H02]) else nan
+    am = aa if (math.isfinite(aa) and abs(aa) < 1e6) else nan
+    u, v, a, q1, q2, T1, T2, m1, m2, F = est_fuse_k(E, S, closed, p1 - Q[Q_BIAS1], p2 - Q[Q_BIAS2], um, am, T1m,
+                                                    T2m, area, pp1, pp2)
+    v_on = Q[Q_VON]
+    if (not (m1 > 0.0 and m2 > 0.0 and -E[E_H01] < u < E[E_H02])
+            or v <= Q[Q_STOPF] * v_on or v <= -a_freeze * Q[Q_LEAD]):
+        return FAST_ESTIMATED, u, v, a, q1, q2, T1, T2, m1, m2, F, a_freeze, nan, am
+    if v < Q[Q_FREEZE] * v_on:
+        if math.isnan(a_freeze):
+            a_freeze = koc_k(u, v, Q[Q_D])
+        a_opt = a_freeze
+    else:
+        a_opt = koc_k(u, v, Q[Q_D])
+    return FAST_PLANNED, u, v, a, q1, q2, T1, T2, m1, m2, F, a_freeze, a_opt, am
+
+
+def ipc_two_stage_k(E, S, C, M, Q, grid, n_sdp, p1, p2, ua, aa, T1m, T2m, area, pp1, pp2, closed, a_freeze, prof):
+    """`ipc_prelude_k`, then `strategies.TwoStage.correct` with an ideal valve (`two_stage_k`, SDP in `n_sdp`
+    sub-steps, the profile over `grid`) and the clipping,
+    into `prof`: (the prelude's tuple, a_pred, stage, the profile's length; -1 when the strategy's numerics
+    raised, which the Python path then meets and reports)."""
+    r = ipc_prelude_k(E, S, Q, p1, p2, ua, aa, T1m, T2m, area, pp1, pp2, closed, a_freeze)
+    if r[0] != FAST_PLANNED:
+        return r, math.nan, ST_NONE, 0
+    a, a_opt = r[3], r[12]
+    lo, hi = Q[Q_LO], Q[Q_HI]
+    ext = lo if a > a_opt else hi
+    try:
+        reached, sc, a_x = two_stage_k(C, M, r[1], r[2], a, r[4], r[5], r[8], r[9], r[10], a_opt, ext, Q[Q_DT],
+                                       n_sdp, grid, prof)
+    except Exception:  # noqa: BLE001 - the Python path plans again, meets the error and reports it
+        return r, math.nan, ST_NONE, -1
+    if reached:
+        n = len(grid)
+        stage = ST_IDP if sc < 1e-9 else ST_SDP
+    else:
+        n = 1
+        prof[0] = ext
+        stage = ST_CLOSED if ext <= lo else ST_OPEN
+    clip_k(prof, n, lo, hi, ext)
+    return r, a_x, stage, n
+
+
+def ipc_constant_valve_k(E, S, C, M, Q, standard, bounded, p1, p2, ua, aa, T1m, T2m, area, pp1, pp2, closed,
+                         a_freeze, prof):
+    """`ipc_prelude_k`, then `strategies.ConstantValve.correct` with finite ordered bounds
+    (`constant_valve_k`) and the clipping, into `prof`: (the prelude's tuple, a_pred, stage, 1)."""
+    r = ipc_prelude_k(E, S, Q, p1, p2, ua, aa, T1m, T2m, area, pp1, pp2, closed, a_freeze)
+    if r[0] != FAST_PLANNED:
+        return r, math.nan, ST_NONE, 0
+    a, a_opt = r[3], r[12]
+    lo, hi = Q[Q_LO], Q[Q_HI]
+    ext = lo if a > a_opt else hi
+    try:
+        reached, area_v, a_end = constant_valve_k(C, M, r[1], r[2], a, r[4], r[5], r[8], r[9], r[10], a_opt, ext,
+                                                  Q[Q_DT], lo, hi, standard, bounded)
+    except Exception:  # noqa: BLE001 - as in ipc_two_stage_k
+        return r, math.nan, ST_NONE, -1
+    if not reached:
+        prof[0] = area_v
+        stage = ST_CLOSED if area_v <= lo else ST_OPEN
+        a_pred = a_end
+    else:
+        if math.isfinite(area_v):
+            area_c = lo if lo > area_v else area_v
+            area_c = hi if hi < area_c else area_c
+        else:
+            area_c = lo
+        a_pred = a - 1.5 * (a - a_opt) if area_c == area_v else math.nan
+        prof[0] = area_c
+        stage = label_k(prof, 1, lo, hi, ST_SODP)
+    clip_k(prof, 1, lo, hi, ext)
+    return r, a_pred, stage, 1
+
+
+def ipc_gidp_linear_k(E, S, C, M, Q, taus, h, p1, p2, ua, aa, T1m, T2m, area, pp1, pp2, closed, a_freeze, prof):
+    """`ipc_prelude_k`, then `strategies.AssumedKinematics._linear` (GIDP on the linear kinematics at the three
+    instants `taus`, `inverse_dynamics3_k`, b_opt reached after `h` seconds) and the clipping, into `prof`:
+    (the prelude's tuple, a_pred, stage, 3)."""
+    r = ipc_prelude_k(E, S, Q, p1, p2, ua, aa, T1m, T2m, area, pp1, pp2, closed, a_freeze)
+    if r[0] != FAST_PLANNED:
+        return r, math.nan, ST_NONE, 0
+    u, v, a, a_opt = r[1], r[2], r[3], r[12]
+    dt = Q[Q_DT]
+    c1 = (0.5 * (3.0 * a_opt - a) - a) / h
+    try:
+        prof[0], prof[1], prof[2] = inverse_dynamics3_k(C, M, u, v, a, r[4], r[5], r[9], a, c1, 0.0, v, u, taus[0],
+                                                        taus[1], taus[2])
+    except Exception:  # noqa: BLE001 - as in ipc_two_stage_k
+        return r, math.nan, ST_NONE, -1
+    lo, hi = Q[Q_LO], Q[Q_HI]
+    stage = label_k(prof, 3, lo, hi, ST_GIDP)
+    clip_k(prof, 3, lo, hi, lo if a > a_opt else hi)
+    return r, a + c1 * dt + 0.0 * (dt * dt), stage, 3

@@ -34,14 +34,12 @@ import numpy as np
 from ..physics.plant import SensorSample, ValveCommand
 from . import _kernel as _k
 from . import kernel as _kmod
-from ._kernel import AT_COMMAND, S_D, S_F, S_FPP, S_M, S_M2, S_P, S_QU, S_QV, S_RF, S_SIZE, S_U, S_V
+from ._kernel import AT_COMMAND, P_MAX, S_D, S_F, S_FPP, S_M, S_M2, S_P, S_QU, S_QV, S_RF, S_SIZE, S_U, S_V
 from .base import ControllerConfig
 from .blocks import GasState, StepModel
 from .kernel import KernelUser, kernel
 
 _new = tuple.__new__
-P_MAX = 1.0e8
-"""Pressures above this (Pa) are garbage."""
 REFINE_STEPS = 20
 """Steps after the onset at which the impact velocity estimate is refined from the filter."""
 ID_WINDOW = 5e-3
@@ -358,9 +356,14 @@ class StateEstimator(KernelUser):
     def _fuse(self, p1: float, p2: float, um: float, am: float, T1m: float, T2m: float, p_ok: bool) -> Estimate:
         """One Kalman step: predict with the measured pneumatic force, then the displacement (or its
         gas-state pseudo-measurement) and the identified force; refine v0 and the mass."""
+        return self.conclude(self._filter(p1, p2, um, am, T1m, T2m, p_ok))
+
+    def conclude(self, st: GasState) -> Estimate:
+        """`_fuse`'s end for the state `st` of a sample fused (by `_filter`, or by a controller's one-call step,
+        `strategies.IPCController._fast_step`): its pressures kept for the mass tracking, v0 refined, the state
+        checked and bridged across the latency."""
         cfg, dt = self.cfg, self.dt
-        st = self._filter(p1, p2, um, am, T1m, T2m, p_ok)
-        self.p_prev = (p1, p2)
+        self.p_prev = (st.p1, st.p2)
         if self.n_moving < REFINE_STEPS:
             self.n_moving += 1
             self.sum_a += st.a

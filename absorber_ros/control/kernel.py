@@ -115,6 +115,13 @@ def warm_up(K: ModuleType | None = None) -> float:
         K.est_pseudo_u_k(E, flag, flag, m2, p1, p2, 293.0, 293.0)
     K.est_gas_u_k(E, p1, p2, 293.0, 293.0)
     K.est_track_k(E, m2, 5e-6, p1, p2, p1, p2)
+    Q = np.array([0.0, 0.0, 1.0, 4.0, 0.002, 2e-4, 0.1, 0.094, 0.0, 2e-5, 1e-4])  # as `IPCController._fast_constants`
+    sample = (p1, p2, u, -150.0, 293.0, 293.0, 5e-6, p1, p2, False, nan, np.empty(11))
+    K.ipc_two_stage_k(E, S, C, 5.0, Q, grid, 4, *sample)
+    for standard in (False, True):
+        for bounded in (False, True):
+            K.ipc_constant_valve_k(E, S, C, 5.0, Q, standard, bounded, *sample)
+    K.ipc_gidp_linear_k(E, S, C, 5.0, Q, (0.0, 5e-5, 1e-4), 1e-4, *sample)
     return time.perf_counter() - t0
 
 

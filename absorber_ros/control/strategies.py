@@ -47,13 +47,17 @@ from .blocks import (
     turns,
 )
 from .blocks import Samples as _Samples
-from .estimation import StateEstimator
+from .estimation import REFINE_STEPS, Estimate, StateEstimator
 from .registry import register
 
 _new = tuple.__new__
 
 Plan = tuple[tuple[float, ...], str, float]
 """(profile of areas over the step, stage, predicted end-of-step acceleration)."""
+
+
+FAST_STAGES: tuple[str, ...] = ("", "closed", "open", "sdp", "idp", "sodp", "gidp")
+"""The stages a one-call step plans, by `_kernel.ST_*` (the strings the strategies' `correct` returns)."""
 
 
 class StepPlan(NamedTuple):
@@ -162,6 +166,8 @@ class IPCController(ControllerFrame):
         """No observer and no dead time: the correction plans on the estimate itself."""
         self._direct = self.act.ideal or self.plans_actuator
         """The clipped plan is the command (no lag inversion, no opening lead)."""
+        self._fast: tuple | bool | None = None
+        """`_fast_step`'s kernel and arguments, False where it does not apply, None until its first step."""
         self.reset()
 
     def reset(self) -> None:
@@ -178,6 +184,7 @@ class IPCController(ControllerFrame):
         self._xs_M = math.nan
         self._xp_next: tuple[int, GasState] | None = None
         self._area_prev = ValveCommand.constant(self.cfg.area_min)
+        self._fast_q: np.ndarray | None = None
 
     def _predict_delay(self, x: GasState, step: int) -> tuple[GasState, float]:
         """The state when the command sent now starts to act (dead time θ ahead), through the actual
@@ -246,8 +253,92 @@ class IPCController(ControllerFrame):
         return x
 
     def _step(self, sample: SensorSample) -> StepPlan:
+        if self._fast is not False:
+            plan = self._fast_step(sample)
+            if plan is not None:
+                return plan
+        return self._plan(self.est.update(sample), sample)
+
+    def _fast_kernel(self) -> tuple[str, tuple] | None:
+        """The strategy's one-call step: the name of its `_kernel` function and the arguments it takes after
+        `Q` (None: the strategy has none, or not in this configuration)."""
+        return None
+
+    def _fast_step(self, sample: SensorSample) -> StepPlan | None:
+        """`_plan(est.update(sample), sample)` in one kernel call (`_kernel.ipc_prelude_k` and the strategy's
+        `_fast_kernel`), the same numbers, where the configuration allows (compiled kernel, ideal sensors'
+        timing: no latency, no saturation; the mass told; no observer, dead time or lag to plan through) and the
+        sample is the next one of a moving impact whose v0 is refined. None: nothing was changed, the Python
+        path takes the sample. When the kernel only estimated (a stop, a state that is not physical, numerics
+        that raised), the plan is the Python path's from that estimate."""
+        est = self.est
+        last = est.last_step
+        if self.stopped or last is None or sample.step != last + 1 or est.n_moving < REFINE_STEPS:
+            return None
+        fast = self._fast
+        if fast is None:
+            fast = self._fast = self._fast_setup()
+            if fast is False:
+                return None
+        Q = self._fast_q
+        if Q is None:
+            Q = self._fast_q = self._fast_constants()
+        area = est._track_area()
+        pp1, pp2 = est.p_prev if area > 0.0 else (0.0, 0.0)  # type: ignore[misc]
+        name, extra = fast  # type: ignore[misc]
+        fn, prof = getattr(self.model.K, name), self._fast_prof
+        try:
+            r, a_pred, stage, n = fn(est.E, est.S, self.model.C, self._fast_M, Q, *extra, sample.p1, sample.p2,
+                                     sample.u, sample.a, sample.T1, sample.T2, area, pp1, pp2,
+                                     est.valve_closed_so_far, self.a_freeze, prof)
+        except _kmod.RETYPE:  # a sample's values of a type the kernel is not built for: nothing ran
+            return None
+        if r[0] == _kernel.FAST_HANDOFF:
+            return None
+        est.last_step = sample.step
+        est.notes = ()
+        if r[13] == r[13]:
+            est.a_meas = r[13]
+        st = _new(GasState, r[1:11])
+        if n < 0 or r[0] != _kernel.FAST_PLANNED:
+            return self._plan(est.conclude(st), sample)
+        est.p_prev = (st.p1, st.p2)
+        est.last = st
+        self._xs = None
+        self._area0 = self.act.area
+        self.x_last = st
+        self.a_freeze = r[11]
+        return _new(StepPlan, (tuple(prof[:n].tolist()), FAST_STAGES[stage], r[12], st.dF, a_pred, ""))
+
+    def _fast_setup(self) -> tuple | bool:
+        """`_fast_step`'s kernel function (its name: a copied controller looks its kernel up again) and its
+        strategy arguments, or False where it does not apply."""
+        est, K = self.est, self.model.K
+        if (K is _kernel or est._K is not K or est.L != 0 or not est.mass_known or math.isfinite(est.p_sat)
+                or not self._hand_on or not self._direct or not self.act.ideal):
+            return False
+        spec = self._fast_kernel()
+        if spec is None:
+            return False
+        self._fast_prof = np.empty(max(len(self.grid), 3))
+        return spec
+
+    def _fast_constants(self) -> np.ndarray:
+        """`_kernel.Q_*`, fixed from v0's refinement on; and the mass (`_fast_M`), as the kernel takes it."""
         cfg, est = self.cfg, self.est
-        e = est.update(sample)
+        self._fast_M = float(est.M)
+        Q = np.empty(_kernel.Q_SIZE)
+        Q[_kernel.Q_BIAS1], Q[_kernel.Q_BIAS2] = est.bias1, est.bias2
+        Q[_kernel.Q_UEN] = 1.0 if est.u_enabled else 0.0
+        Q[_kernel.Q_VON], Q[_kernel.Q_STOPF], Q[_kernel.Q_LEAD] = est.v_onset, self.stop_fraction, self.open_lead
+        Q[_kernel.Q_FREEZE], Q[_kernel.Q_D] = self.freeze_fraction, cfg.stroke
+        Q[_kernel.Q_LO], Q[_kernel.Q_HI], Q[_kernel.Q_DT] = cfg.area_min, cfg.area_max, cfg.dt
+        return Q
+
+    def _plan(self, e: Estimate, sample: SensorSample) -> StepPlan:
+        """The plan for the estimate `e` of `sample` (KOC, prediction, correction, clipping; the actuator's lead
+        and lag inversion)."""
+        cfg, est = self.cfg, self.est
         self.model.M = est.M  # M_eq when identified online (controller.mass: unknown)
         st = e.state
         if e.fault or e.phase == "rest" or st is None:
@@ -434,6 +525,11 @@ class AssumedKinematics(IPCController):
         """With a lagging valve the assumed kinematics reach b_opt no sooner than its time constant:
         a faster profile is one the valve cannot follow (the lag inversion would saturate)."""
 
+    def _fast_kernel(self) -> tuple[str, tuple] | None:
+        if self.family != "linear" or len(self.taus) != 3:
+            return None
+        return "ipc_gidp_linear_k", (self.taus, self.cfg.dt * self.horizon_eff)
+
     def correct(self, x: GasState, a_opt: float) -> Plan:
         dt = self.cfg.dt
         h = dt * self.horizon_eff
@@ -469,6 +565,9 @@ class TwoStage(IPCController):
         self.sdp_n = sdp_substeps
         self._prof = np.empty(len(self.grid))
         """The compiled kernel's output profile, written whole by every call (read out as a tuple)."""
+
+    def _fast_kernel(self) -> tuple[str, tuple] | None:
+        return "ipc_two_stage_k", (self.grid, int(self.sdp_n))
 
     def correct(self, x: GasState, a_opt: float) -> Plan:
         cfg, dt, m = self.cfg, self.cfg.dt, self.model
@@ -529,6 +628,9 @@ class ConstantValve(IPCController):
         one, `sodp_bounded` refusing the bounds)."""
         base = "constant_valve" if standard else "constant_valve_alt"
         self.name = base + ("_bounded" if method == "bounded" else "")
+
+    def _fast_kernel(self) -> tuple[str, tuple] | None:
+        return ("ipc_constant_valve_k", (self.standard, self.bounded)) if self.fused else None
 
     def correct(self, x: GasState, a_opt: float) -> Plan:
         cfg, dt, m = self.cfg, self.cfg.dt, self.model
