@@ -345,7 +345,8 @@ def test_an_estimator_pickled_under_one_copy_runs_under_the_other(monkeypatch) -
         est.commanded(cmd)
 
 
-FAST = ["two_stage", "constant_valve", "constant_valve_alt", "constant_valve_bounded", "assumed_kinematics"]
+FAST = ["two_stage", "constant_valve", "constant_valve_alt", "constant_valve_bounded", "assumed_kinematics",
+        "assumed_kinematics_quadratic", "assumed_kinematics_exponential"]
 """The strategies with a one-call step (`IPCController._fast_step`)."""
 FAST_CASES = {
     "default": ("default", {}),
@@ -459,10 +460,10 @@ def test_one_call_step_is_the_python_path_bit_for_bit(name: str, case: str, garb
 
 def test_one_call_step_applies_only_where_it_is_the_python_path() -> None:
     """The configurations `_fast_setup` leaves to the Python path (latency, noise observer, unknown mass, an
-    actuator, the curved families) take no one-call step; the ideal-sensor strategies do."""
+    actuator) and AIA take no one-call step; the IPC strategies on ideal sensors do."""
     if kmod._load_jit() is None:
         pytest.skip(f"compiled kernel unavailable ({kmod.jit_status()})")
-    for scen, name, on in [("default", "two_stage", True), ("default", "assumed_kinematics_quadratic", False),
+    for scen, name, on in [("default", "two_stage", True), ("default", "assumed_kinematics_quadratic", True),
                            ("noisy", "assumed_kinematics", False), ("realistic", "two_stage", False),
                            ("realistic_unknown_mass", "constant_valve", False), ("default", "aia", False)]:
         s = scenario(scen)

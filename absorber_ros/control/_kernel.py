@@ -667,6 +667,10 @@ refinement of v0 on: the pressure biases, 1.0 / 0.0 for whether the displacement
 velocity, the stop fraction, the opening lead, the freeze fraction, the stroke, the valve limits, the step."""
 ST_NONE, ST_CLOSED, ST_OPEN, ST_SDP, ST_IDP, ST_SODP, ST_GIDP = range(7)
 """The stage a one-call step planned (`strategies.FAST_STAGES` names them)."""
+KIN_LINEAR, KIN_QUADRATIC, KIN_EXPONENTIAL = range(3)
+"""The assumed-kinematics families of `ipc_gidp_k` (`blocks.KINEMATICS_CODE` names them)."""
+EXP_RATE = 3.0
+"""The exponential family's decay of the discrepancy, e^-EXP_RATE per horizon (`blocks.exponential_kinematics`)."""
 FAST_HANDOFF, FAST_PLANNED, FAST_ESTIMATED = 0, 1, 2
 """What a one-call step did: nothing (the sample is the Python path's: it changed no state); estimated and
 planned; estimated only (the plan is the Python path's: a stop, a state that is not physical, ...)."""
@@ -791,22 +795,45 @@ def ipc_constant_valve_k(E, S, C, M, Q, standard, bounded, p1, p2, ua, aa, T1m, 
     return r, a_pred, stage, 1
 
 
-def ipc_gidp_linear_k(E, S, C, M, Q, taus, h, p1, p2, ua, aa, T1m, T2m, area, pp1, pp2, closed, a_freeze, prof):
-    """`ipc_prelude_k`, then `strategies.AssumedKinematics._linear` (GIDP on the linear kinematics at the three
-    instants `taus`, `inverse_dynamics3_k`, b_opt reached after `h` seconds) and the clipping, into `prof`:
-    (the prelude's tuple, a_pred, stage, 3)."""
+def ipc_gidp_k(E, S, C, M, Q, family, taus, h, p1, p2, ua, aa, T1m, T2m, area, pp1, pp2, closed, a_freeze, prof):
+    """`ipc_prelude_k`, then `strategies.AssumedKinematics.correct` (GIDP at the instants `taus` on the assumed
+    kinematics of `family`, `KIN_*`, reaching b_opt after `h` seconds; a quadratic plan that turns and that the
+    rig cannot start takes the linear one, `blocks.turns`) and the clipping, into `prof`: (the prelude's tuple,
+    a_pred, stage, the profile's length; -1 when the numerics raised, as in `ipc_two_stage_k`)."""
     r = ipc_prelude_k(E, S, Q, p1, p2, ua, aa, T1m, T2m, area, pp1, pp2, closed, a_freeze)
     if r[0] != FAST_PLANNED:
         return r, math.nan, ST_NONE, 0
-    u, v, a, a_opt = r[1], r[2], r[3], r[12]
-    dt = Q[Q_DT]
-    c1 = (0.5 * (3.0 * a_opt - a) - a) / h
+    u, v, a, xp1, xp2, m2, a_opt = r[1], r[2], r[3], r[4], r[5], r[9], r[12]
+    dt, lo, hi = Q[Q_DT], Q[Q_LO], Q[Q_HI]
+    n = len(taus)
+    linear = family == KIN_LINEAR
+    a_pred = math.nan
     try:
-        prof[0], prof[1], prof[2] = inverse_dynamics3_k(C, M, u, v, a, r[4], r[5], r[9], a, c1, 0.0, v, u, taus[0],
-                                                        taus[1], taus[2])
+        if family == KIN_EXPONENTIAL:  # `blocks.exponential_kinematics`
+            e0 = a - a_opt
+            lam = EXP_RATE / h
+            for j in range(n):
+                ka, kv, ku, kj = exp_kin_k(a_opt, e0, lam, v, u, taus[j])
+                prof[j] = idp_kin_k(C, M, u, v, a, xp1, xp2, m2, ka, kv, ku, kj)
+            a_pred = exp_kin_k(a_opt, e0, lam, v, u, dt)[0]
+        elif family == KIN_QUADRATIC:  # `blocks.quadratic_kinematics`
+            e0 = a - a_opt
+            c1 = -4.0 * e0 / h
+            c2 = 10.0 * e0 / (3.0 * h * h)
+            for j in range(n):
+                prof[j] = idp_at_k(C, M, u, v, a, xp1, xp2, m2, a, c1, c2, v, u, taus[j])
+            a0 = prof[0]
+            if c2 != 0.0 and 0.0 < -c1 / (2.0 * c2) < h and (a0 != a0 or (a0 < lo if a > a_opt else a0 > hi)):
+                linear = True
+            else:
+                a_pred = a + c1 * dt + c2 * (dt * dt)
+        if linear:
+            c1 = (0.5 * (3.0 * a_opt - a) - a) / h
+            for j in range(n):
+                prof[j] = idp_at_k(C, M, u, v, a, xp1, xp2, m2, a, c1, 0.0, v, u, taus[j])
+            a_pred = a + c1 * dt + 0.0 * (dt * dt)
     except Exception:  # noqa: BLE001 - as in ipc_two_stage_k
         return r, math.nan, ST_NONE, -1
-    lo, hi = Q[Q_LO], Q[Q_HI]
-    stage = label_k(prof, 3, lo, hi, ST_GIDP)
-    clip_k(prof, 3, lo, hi, lo if a > a_opt else hi)
-    return r, a + c1 * dt + 0.0 * (dt * dt), stage, 3
+    stage = label_k(prof, n, lo, hi, ST_GIDP)
+    clip_k(prof, n, lo, hi, lo if a > a_opt else hi)
+    return r, a_pred, stage, n

@@ -341,7 +341,7 @@ def quadratic_kinematics(x: GasState, a_opt: float, dt: float) -> Kinematics:
     return polynomial_kinematics(x, -4.0 * e0 / dt, 10.0 * e0 / (3.0 * dt * dt))
 
 
-def exponential_kinematics(x: GasState, a_opt: float, dt: float, rate: float = 3.0) -> Kinematics:
+def exponential_kinematics(x: GasState, a_opt: float, dt: float, rate: float = _k.EXP_RATE) -> Kinematics:
     """a(t) = a_opt + (a_i - a_opt) exp(-rate τ/Δt): the discrepancy decays by e^-rate per step."""
     e0 = x.a - a_opt
     lam = rate / dt
@@ -359,6 +359,8 @@ KINEMATICS: dict[str, Callable[[GasState, float, float], Kinematics]] = {
     "quadratic": quadratic_kinematics,
     "exponential": exponential_kinematics,
 }
+KINEMATICS_CODE = {"linear": _k.KIN_LINEAR, "quadratic": _k.KIN_QUADRATIC, "exponential": _k.KIN_EXPONENTIAL}
+"""Each family's code in the one-call step's kernel (`_kernel.ipc_gidp_k`)."""
 
 
 def turns(kin: Kinematics, h: float) -> bool:

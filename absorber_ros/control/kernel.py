@@ -121,7 +121,9 @@ def warm_up(K: ModuleType | None = None) -> float:
     for standard in (False, True):
         for bounded in (False, True):
             K.ipc_constant_valve_k(E, S, C, 5.0, Q, standard, bounded, *sample)
-    K.ipc_gidp_linear_k(E, S, C, 5.0, Q, (0.0, 5e-5, 1e-4), 1e-4, *sample)
+    K.ipc_gidp_k(E, S, C, 5.0, Q, py.KIN_LINEAR, (0.0, 5e-5, 1e-4), 1e-4, *sample)
+    for family in (py.KIN_QUADRATIC, py.KIN_EXPONENTIAL):  # the curved families' five instants
+        K.ipc_gidp_k(E, S, C, 5.0, Q, family, (0.0, 2.5e-5, 5e-5, 7.5e-5, 1e-4), 1e-4, *sample)
     return time.perf_counter() - t0
 
 

@@ -32,6 +32,7 @@ from .actuator import Actuator
 from .base import ControllerConfig, PassiveController, Stage, StepCommand, step_command, valve_command
 from .blocks import (
     KINEMATICS,
+    KINEMATICS_CODE,
     GasState,
     StepModel,
     extreme_area,
@@ -526,9 +527,7 @@ class AssumedKinematics(IPCController):
         a faster profile is one the valve cannot follow (the lag inversion would saturate)."""
 
     def _fast_kernel(self) -> tuple[str, tuple] | None:
-        if self.family != "linear" or len(self.taus) != 3:
-            return None
-        return "ipc_gidp_linear_k", (self.taus, self.cfg.dt * self.horizon_eff)
+        return "ipc_gidp_k", (KINEMATICS_CODE[self.family], self.taus, self.cfg.dt * self.horizon_eff)
 
     def correct(self, x: GasState, a_opt: float) -> Plan:
         dt = self.cfg.dt
