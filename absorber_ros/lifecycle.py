@@ -187,13 +187,17 @@ class ImpactRun:
     def annotate(self, k: int, out: StepCommand, compute_us: float) -> None:
         self.store.annotate(k, out.a_opt, out.dF, out.a_pred, stage_index(out.stage), compute_us)
 
-    def drive(self, controller_step: Callable[[SensorSample], StepCommand], timed: bool = True) -> None:
+    def drive(self, controller_step: Callable[[SensorSample], StepCommand], timed: bool = True,
+              controller: object | None = None) -> None:
         """Run to the stop rule in-process, the controller answering every sample as received over ROS 2
         (`topics.as_received`); `timed`: file each call's wall time, else the controller's own `compute_s`.
 
         The same steps as `step` + `annotate` per sample (tested bit for bit); after the impact on the plant's
-        `Stepper`, filing whole rows, without the per-step state, truth and result objects."""
-        from .topics import as_received, received
+        `Stepper`, filing whole rows, without the per-step state, truth and result objects. `controller`: the
+        object whose `step` `controller_step` is; where it offers spans (`IPCController.span_ready`) and the
+        plant allows them (`spans_allowed`), the steps it would take in one kernel call each run in one kernel
+        call together (`control._kernel.ipc_span_k`), their controller time read in it."""
+        from .topics import ZERO_CELSIUS, as_received, received
 
         res = self.res
         if res is None or self.done:
@@ -219,8 +223,45 @@ class ImpactRun:
         stop_at, clamped, n = self.stop_at, self.clamped, self.store.n
         stages = _STAGE_INDEX
         nan, n_truth = math.nan, TraceStore.N_TRUTH
+        span = controller if controller is not None and self.spans_allowed(controller) else None
+        if span is not None:
+            from .control import _kernel as ck
+            from .control.strategies import FAST_STAGES
+
+            plant = self.plant
+            L = np.empty(ck.L_SIZE)
+            block = np.empty((n_max - k + 1, TraceStore.NCOL))
+            tail: tuple | None = None
         try:
             while True:
+                if span is not None and span.span_ready(k):  # type: ignore[attr-defined]
+                    if tail is None:  # the controller's buffers exist from its first one-call step on
+                        D = np.array([lo, hi, lo_t, hi_t, it, v_stop, n_post, n_max, ZERO_CELSIUS])
+                        codes = np.array([stages.get(name, nan) for name in FAST_STAGES])
+                        span_k = span.model.K.ipc_span_k  # type: ignore[attr-defined]
+                        tail = (D, L, block, codes, stepper.x, stepper.st, plant._targets_buf, plant.advance_constants,
+                                plant.P, plant._out, *span.span_buffers())  # type: ignore[attr-defined]
+                    L[ck.L_K], L[ck.L_T] = k, t
+                    L[ck.L_M:ck.L_M + 6] = m
+                    L[ck.L_ROW:ck.L_ROW + n_truth] = row[:n_truth]
+                    L[ck.L_STOPAT] = -1.0 if stop_at is None else stop_at
+                    L[ck.L_CLAMPED], L[ck.L_N], L[ck.L_DONE], L[ck.L_BOTTOMED] = clamped, 0.0, 0.0, 0.0
+                    span_k(*span.span_args(L), *tail)  # type: ignore[attr-defined]
+                    got = int(L[ck.L_N])
+                    if got:
+                        rows.frombytes(block[:got].tobytes())
+                        n += got
+                        k_next = int(L[ck.L_K])
+                        span.span_done(L, k_next - 1)  # type: ignore[attr-defined]
+                        row = stepper.out = plant._out.tolist()
+                        m = stepper.measured = tuple(L[ck.L_M:ck.L_M + 6].tolist())
+                        stepper.k, t = k_next, row[0]
+                        stepper.bottomed = stepper.bottomed or bool(L[ck.L_BOTTOMED] > 0.0)
+                        stop_at = None if L[ck.L_STOPAT] < 0.0 else int(L[ck.L_STOPAT])
+                        clamped = int(L[ck.L_CLAMPED])
+                        if L[ck.L_DONE] > 0.0:
+                            break
+                        k = k_next
                 t0 = clock()
                 out = controller_step(received(t, k, *m))
                 us = (clock() - t0) * 1e-3 if timed else out.compute_s * 1e6
@@ -247,6 +288,15 @@ class ImpactRun:
                 self.k, self.res = stepper.k, stepper.result()
         assert len(rows) == n * TraceStore.NCOL
 
+    def spans_allowed(self, controller: object) -> bool:
+        """Whether the plant's steps may run inside a controller's span (`drive`): the controller offers them,
+        and the plant is the compiled kernel's with ideal sensors, no dead time and no user force law."""
+        from .physics import kernel as pk
+
+        p = self.plant
+        return (hasattr(controller, "span_ready") and p.K is pk.compiled() and p.model.custom is None and p.ideal
+                and p.dead_steps <= 0.0)
+
     def trace(self, final: bool = False) -> Trace:
         """The trace so far, closed by the current state (its truth, no command); `final` hands the rows over
         (the store is emptied: what `finish` does)."""
@@ -271,9 +321,10 @@ class ImpactRun:
 
 
 def run_closed_loop(s: Scenario, controller_step: Callable[[SensorSample], StepCommand],
-                    timed: bool = True) -> ImpactRun:
-    """The in-process loop: the controller sees each sample through the ROS boundary's unit round trip."""
+                    timed: bool = True, controller: object | None = None) -> ImpactRun:
+    """The in-process loop: the controller sees each sample through the ROS boundary's unit round trip
+    (`controller`: the object `controller_step` belongs to, for `ImpactRun.drive`'s spans)."""
     run = ImpactRun(s)
     run.start()
-    run.drive(controller_step, timed)
+    run.drive(controller_step, timed, controller)
     return run

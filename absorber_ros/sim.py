@@ -46,7 +46,7 @@ def simulate(s: Scenario, controller: str | Controller = "passive") -> RunResult
     sensors takes the whole-run kernel where that is the same run (`passive_run.run_passive`)."""
     ctrl = make_controller(controller, s) if isinstance(controller, str) else controller
     ctrl.reset()
-    run = run_passive(s, ctrl) or run_closed_loop(s, ctrl.step)
+    run = run_passive(s, ctrl) or run_closed_loop(s, ctrl.step, controller=ctrl)
     oracle = feasible_optimum(s)
     trace, summary = run.finish(ctrl.name, oracle)
     return RunResult(summary, trace, oracle)

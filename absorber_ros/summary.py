@@ -107,7 +107,8 @@ class RunInfo:
     seed: int = q("-", "the run's random seed (sensor noise, dropouts)", when="never")
     steps: int = q("-", "control steps in the trace (rest, stroke, post-stop)", "steps", fmt="{}")
     version: str = q("-", "absorber_ros version that produced the numbers", when="never")
-    controller_step_us: Stats = q("us", "controller compute per step after the impact: median, p99, max",
+    controller_step_us: Stats = q("us", "controller compute per step after the impact: median, p99, max (in-process,"
+                                  " the steps the compiled loop takes count their kernel call)",
                                   "controller step", shown_unit="µs", default=Stats())
     complete: bool = q("-", "the run reached its stop rule and was finished normally", "complete", fmt="{}",
                        default=True)

@@ -147,3 +147,76 @@ def test_a_controller_that_raises_leaves_the_run_as_the_stepped_lifecycle_does()
             b.annotate(k, out, 0.0)
     assert (a.k, a.store.n, a.done, a.res.truth, a.res.sample) == (b.k, b.store.n, b.done, b.res.truth, b.res.sample)
     assert_same_trace(a.trace(), b.trace())
+
+
+SPAN_CASES = {
+    "default": ("default", {}),
+    "light and fast": ("default", {"impact.mass": 2.5, "impact.velocity": 6.0}),
+    "heavy and slow": ("default", {"impact.mass": 7.5, "impact.velocity": 3.0}),
+    "elastic": ("elastic", {}),
+    "viscous": ("viscous", {}),
+    "second impact in the stroke": CASES["second impact"],
+    "second impact after the stop (rearm)": ("default", {"impact.second.time": 0.034, "impact.second.mass": 0.0,
+                                                          "impact.second.velocity": 3.0}),
+    "leakage switched on mid-stroke": CASES["leakage switched on mid-stroke"],
+    "bottoms": ("default", {"impact.mass": 10.0, "impact.velocity": 10.0}),
+}
+SPAN_STRATEGIES = ["two_stage", "constant_valve", "constant_valve_alt", "constant_valve_bounded", "assumed_kinematics",
+                   "assumed_kinematics_quadratic", "assumed_kinematics_exponential"]
+
+
+def controller_state(ctrl) -> str:  # type: ignore[no-untyped-def]
+    est = ctrl.est
+    return repr((ctrl.stopped, ctrl.a_freeze, ctrl.x_last, ctrl._area0, ctrl._last_area, ctrl._area_prev,
+                 est.u, est.v, est.F, est.D, est.P, est.m2_track, est.Fp_prev, est.M, est.v_onset, est.phase,
+                 est.notes, est.valve_closed_so_far, est.last, est.last_step, est.p_prev, est.a_meas, list(est.cmds)))
+
+
+@pytest.mark.parametrize("case", sorted(SPAN_CASES))
+@pytest.mark.parametrize("strategy", SPAN_STRATEGIES)
+def test_spans_are_the_per_step_loop_bit_for_bit(case, strategy):
+    """`ImpactRun.drive` with the controller's spans (`control._kernel.ipc_span_k`: the loop's steps in one kernel
+    call) against the same loop step by step: the same run, trace (compute_us aside), summary, and controller and
+    estimator state after it, on impacts that stop, bottom, take a second impact in the stroke or after the stop."""
+    from absorber_ros.control import kernel as kmod
+
+    if kmod._load_jit() is None:
+        pytest.skip(f"compiled kernel unavailable ({kmod.jit_status()})")
+    name, overrides = SPAN_CASES[case]
+    s = scenario(name, **overrides)
+    ca, cb = make_controller(strategy, s), make_controller(strategy, s)
+    spanned = {}
+    done = ca.span_done
+
+    def counted(L, step):  # type: ignore[no-untyped-def]
+        done(L, step)
+        spanned[step] = controller_state(ca)
+
+    ca.span_done = counted
+    stepped = {}
+
+    def step_b(sample):  # type: ignore[no-untyped-def]
+        out = cb.step(sample)
+        stepped[sample.step] = controller_state(cb)
+        return out
+
+    a = run_closed_loop(s, ca.step, timed=False, controller=ca)
+    b = run_closed_loop(s, step_b, timed=False)
+    assert {k: stepped[k] for k in spanned} == spanned, "the state a span leaves is the steps' own"
+    assert (a.k, a.stop_at, a.clamped, a.done) == (b.k, b.stop_at, b.clamped, b.done)
+    assert a.res.truth == b.res.truth and a.res.sample == b.res.sample
+    sa, sb = a.res.state, b.res.state
+    assert (sa.t, sa.step, sa.x, sa.mass, sa.area, sa.second_done, sa.bottomed) == \
+        (sb.t, sb.step, sb.x, sb.mass, sb.area, sb.second_done, sb.bottomed)
+    assert controller_state(ca) == controller_state(cb)
+    ta, ma = a.finish(strategy)
+    tb, mb = b.finish(strategy)
+    assert_same_trace(ta, tb)
+    drop = ("controller_step_us",)
+    assert {k: v for k, v in ma.to_dict().items() if k not in drop} == \
+        {k: v for k, v in mb.to_dict().items() if k not in drop}
+    us = ta.columns["compute_us"]
+    assert np.isfinite(us[ta.columns["t"] > a.plant.impact_time][:-1]).all()
+    assert spanned and (case != "second impact after the stop (rearm)" or len(spanned) >= 2), spanned
+    if case == "bottoms":
+        assert ta.bottomed

@@ -14,8 +14,9 @@ A state comes in as its fields and goes out as the 10-tuple of `blocks.GasState`
 """
 
 import math
+import time
 
-from ..physics._kernel import area_k, command_at, flow_k
+from ..physics._kernel import advance_k, area_k, command_at, flow_k
 
 C_A1, C_A2, C_H01, C_H02, C_K, C_R, C_GR, C_QCR, C_CPSI, C_E1, C_E2, C_PSIMAX = range(12)
 """Geometry, κ and R of the model; the valve law's gas constants (`physics.gas.GasConstants`)."""
@@ -837,3 +838,122 @@ def ipc_gidp_k(E, S, C, M, Q, family, taus, h, p1, p2, ua, aa, T1m, T2m, area, p
     stage = label_k(prof, n, lo, hi, ST_GIDP)
     clip_k(prof, n, lo, hi, lo if a > a_opt else hi)
     return r, a_pred, stage, n
+
+
+def mean_opening_k(prof, n):
+    """`StateEstimator._track_area`: the exact mean of the first `n` samples of a command's profile joined
+    linearly over its step (0.0 when not positive); the sum from the first sample on, one by one."""
+    if n == 1:
+        area = prof[0]
+    else:
+        total = 0.0
+        for j in range(n):
+            total += prof[j]
+        area = (total - 0.5 * (prof[0] + prof[n - 1])) / (n - 1)
+    return area if area > 0.0 else 0.0
+
+
+def clock_k():
+    """Wall clock, ns (`time.perf_counter_ns`; the compiled copy reads it in numba's object mode)."""
+    return time.perf_counter_ns()
+
+
+SPAN_TWO_STAGE, SPAN_CONSTANT_VALVE, SPAN_GIDP = range(3)
+"""The strategy kernels `ipc_span_k` runs."""
+D_LO, D_HI, D_LOT, D_HIT, D_IMPACT, D_VSTOP, D_NPOST, D_NMAX, D_ZERO = range(9)
+D_SIZE = 9
+"""`ipc_span_k`'s loop constants `D` (`lifecycle.ImpactRun.drive`'s): the valve limits, the same widened by the
+clamp tolerance, the impact time, v_stop, the steps after the stop, the last step, 0 °C in K."""
+(L_K, L_T, L_M, L_ROW, L_AREA, L_PP1, L_PP2, L_CLOSED, L_AFREEZE, L_STOPAT, L_CLAMPED, L_N, L_NLAST, L_DONE,
+ L_BOTTOMED, L_AMEAS, L_G) = (0, 1, 2, 8, 23, 24, 25, 26, 27, 28, 29, 30, 31, 32, 33, 34, 35)
+L_SIZE = 45
+"""`ipc_span_k`'s loop state `L`, read and written: the step k and its time t, its measured values (6, the
+sensor sample's order), the truth row filed with it (15), the next step's mean tracked opening and last
+pressures, whether the valve has stayed closed, a_freeze, the step of the stop (-1: none), the clamped
+commands, the rows filed by the span, the last command's length, 1.0 once the run is over, 1.0 once an end
+stop was hit, the last finite acceleration reading (NaN: none), the last estimated GasState (10)."""
+
+
+def ipc_span_k(kind, grid, n_sdp, standard, bounded, family, h, E, S, C, M, Q, Sb, D, L, rows, stage_index, x,
+               st, targets, AC, P, out, prof, last):
+    """`lifecycle.ImpactRun.drive` after the impact with an IPC controller's one-call step (`ipc_*_k` of
+    `kind`, on the profile instants `grid`), step after step in one call: the sample as received (K -> °C ->
+    K), the step, the trace row into `rows`, the command (stays within the valve's limits) to the plant
+    (`advance_k`), the stop rule. Ends with the run (`L[L_DONE]`), or before a step that the one-call step
+    does not plan itself (the filter state `S` put back as it was: `Sb`); the Python path takes that step.
+    `last` gets the last command's profile. Each step's controller time is read with `clock_k` (µs, the row's
+    compute_us: the wall time of the controller's kernel call, which is also its own time)."""
+    lo, lo_t, hi_t = D[D_LO], D[D_LOT], D[D_HIT]
+    z = D[D_ZERO]
+    n_post, n_max = int(D[D_NPOST]), int(D[D_NMAX])
+    k = int(L[L_K])
+    n_rows = int(L[L_N])
+    stop_at = int(L[L_STOPAT])
+    area, pp1, pp2 = L[L_AREA], L[L_PP1], L[L_PP2]
+    closed = L[L_CLOSED] > 0.0
+    a_freeze = L[L_AFREEZE]
+    ns = S.shape[0]
+    while True:
+        p1, p2, T1, T2, am, um = L[L_M], L[L_M + 1], L[L_M + 2], L[L_M + 3], L[L_M + 4], L[L_M + 5]
+        for i in range(ns):
+            Sb[i] = S[i]
+        c0 = clock_k()
+        if kind == SPAN_TWO_STAGE:
+            res = ipc_two_stage_k(E, S, C, M, Q, grid, n_sdp, p1, p2, um, am, (T1 - z) + z, (T2 - z) + z, area,
+                                  pp1, pp2, closed, a_freeze, prof)
+        elif kind == SPAN_CONSTANT_VALVE:
+            res = ipc_constant_valve_k(E, S, C, M, Q, standard, bounded, p1, p2, um, am, (T1 - z) + z,
+                                       (T2 - z) + z, area, pp1, pp2, closed, a_freeze, prof)
+        else:
+            res = ipc_gidp_k(E, S, C, M, Q, family, grid, h, p1, p2, um, am, (T1 - z) + z, (T2 - z) + z, area,
+                             pp1, pp2, closed, a_freeze, prof)
+        us = (clock_k() - c0) * 1e-3
+        r, a_pred, stage, n = res
+        if r[0] != FAST_PLANNED or n < 0:
+            for i in range(ns):
+                S[i] = Sb[i]
+            break
+        pp1, pp2, a_freeze = r[4], r[5], r[11]
+        if r[13] == r[13]:
+            L[L_AMEAS] = r[13]
+        L[L_G], L[L_G + 1], L[L_G + 2], L[L_G + 3], L[L_G + 4] = r[1], r[2], r[3], r[4], r[5]
+        L[L_G + 5], L[L_G + 6], L[L_G + 7], L[L_G + 8], L[L_G + 9] = r[6], r[7], r[8], r[9], r[10]
+        top, bottom = prof[0], prof[0]
+        for j in range(1, n):
+            if prof[j] > top:
+                top = prof[j]
+            if prof[j] < bottom:
+                bottom = prof[j]
+        if closed and top > lo:
+            closed = False
+        area = mean_opening_k(prof, n)
+        for j in range(n):
+            last[j] = prof[j]
+        L[L_NLAST] = n
+        row = rows[n_rows]
+        for i in range(15):
+            row[i] = L[L_ROW + i]
+        for i in range(6):
+            row[15 + i] = L[L_M + i]
+        row[21], row[22], row[23], row[24] = r[12], r[10], a_pred, stage_index[stage]
+        row[25], row[26], row[27] = prof[0], prof[n - 1], us
+        n_rows += 1
+        if bottom < lo_t or top > hi_t:
+            L[L_CLAMPED] += 1.0
+        advance_k(k, x, st, prof[:n], targets, AC, P, None, out)
+        if out[18] > 0.0:
+            L[L_BOTTOMED] = 1.0
+        for i in range(15):
+            L[L_ROW + i] = out[i]
+        L[L_M], L[L_M + 1], L[L_M + 2], L[L_M + 3], L[L_M + 4], L[L_M + 5] = (out[4], out[5], out[6], out[7], out[3],
+                                                                              out[1])
+        L[L_T] = out[0]
+        if stop_at < 0 and out[0] > D[D_IMPACT] and out[2] <= D[D_VSTOP]:
+            stop_at = k
+        if (stop_at >= 0 and k - stop_at >= n_post) or k + 1 >= n_max:
+            L[L_DONE] = 1.0
+            k += 1
+            break
+        k += 1
+    L[L_K], L[L_N], L[L_STOPAT] = k, n_rows, stop_at
+    L[L_AREA], L[L_PP1], L[L_PP2], L[L_CLOSED], L[L_AFREEZE] = area, pp1, pp2, 1.0 if closed else 0.0, a_freeze

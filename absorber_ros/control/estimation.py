@@ -252,9 +252,7 @@ class StateEstimator(KernelUser):
         if self.p_prev is None or len(self.cmds) < self.L + 1:
             return 0.0
         prof = self.cmds[0].profile
-        n = len(prof)
-        area = prof[0] if n == 1 else (sum(prof) - 0.5 * (prof[0] + prof[-1])) / (n - 1)  # exact mean
-        return area if area > 0.0 else 0.0
+        return _k.mean_opening_k(prof, len(prof))  # type: ignore[no-any-return]
 
     def _pseudo_u(self, p1: float, p2: float, T1m: float, T2m: float) -> tuple[float, float]:
         """Displacement from the gas when the sensor gives none: (value, variance) or (NaN, 0).

@@ -13,9 +13,12 @@ from ..physics import kernel as _plant_kernel
 from . import _kernel as py
 from ._kernel import AT_COMMAND, AT_GIVEN, AT_SAMPLES
 
-_FUNCS = _plant_kernel.own_functions(py)
-"""Every function `_kernel` defines (its imports, the plant's valve law, are the plant kernel's own)."""
-PLANT_FUNCS = ("flow_k", "area_k", "command_at")
+JIT_OWN = ("clock_k",)
+"""What the compiled copy takes from `_clock_jit` instead (the clock, which numba reads through the interpreter)."""
+_FUNCS = tuple(f for f in _plant_kernel.own_functions(py) if f not in JIT_OWN)
+"""Every function `_kernel` defines that its compiled copy compiles (its imports, the plant's valve law and
+step, are the plant kernel's own)."""
+PLANT_FUNCS = ("flow_k", "area_k", "command_at", "advance_k")
 """What `_kernel` takes from the plant's kernel (the compiled copy takes the plant's compiled ones)."""
 _jit: ModuleType | None = None
 _tried = False
@@ -34,9 +37,16 @@ def _load_jit() -> ModuleType | None:
     plant = _plant_kernel.compiled()
     if plant is None:
         return None
-    from numba.core.errors import TypingError
+    import warnings
 
-    _jit = _plant_kernel.compiled_twin(py, _FUNCS, {n: getattr(plant, n) for n in PLANT_FUNCS})
+    from numba.core.errors import NumbaWarning, TypingError
+
+    from . import _clock_jit
+
+    # `ipc_span_k` reads the clock in object mode: numba says, at its compilation, that this takes the interpreter
+    warnings.filterwarnings("ignore", "Code running in object mode won't allow parallel execution", NumbaWarning)
+    own = {n: getattr(_clock_jit, n) for n in JIT_OWN}
+    _jit = _plant_kernel.compiled_twin(py, _FUNCS, {**{n: getattr(plant, n) for n in PLANT_FUNCS}, **own})
     RETYPE = (TypingError,)
     return _jit
 

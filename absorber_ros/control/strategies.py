@@ -260,9 +260,10 @@ class IPCController(ControllerFrame):
                 return plan
         return self._plan(self.est.update(sample), sample)
 
-    def _fast_kernel(self) -> tuple[str, tuple] | None:
-        """The strategy's one-call step: the name of its `_kernel` function and the arguments it takes after
-        `Q` (None: the strategy has none, or not in this configuration)."""
+    def _fast_kernel(self) -> tuple[str, tuple, tuple] | None:
+        """The strategy's one-call step: the name of its `_kernel` function, the arguments it takes after `Q`,
+        and the strategy's arguments of `_kernel.ipc_span_k` (kind, grid, n_sdp, standard, bounded, family,
+        horizon); None: the strategy has none, or not in this configuration."""
         return None
 
     def _fast_step(self, sample: SensorSample) -> StepPlan | None:
@@ -286,7 +287,7 @@ class IPCController(ControllerFrame):
             Q = self._fast_q = self._fast_constants()
         area = est._track_area()
         pp1, pp2 = est.p_prev if area > 0.0 else (0.0, 0.0)  # type: ignore[misc]
-        name, extra = fast  # type: ignore[misc]
+        name, extra, _ = fast  # type: ignore[misc]
         fn, prof = getattr(self.model.K, name), self._fast_prof
         try:
             r, a_pred, stage, n = fn(est.E, est.S, self.model.C, self._fast_M, Q, *extra, sample.p1, sample.p2,
@@ -322,7 +323,55 @@ class IPCController(ControllerFrame):
         if spec is None:
             return False
         self._fast_prof = np.empty(max(len(self.grid), 3))
+        self._span_last = np.empty_like(self._fast_prof)
+        self._span_Sb = np.empty_like(est.S)
         return spec
+
+    def span_ready(self, step: int) -> bool:
+        """Whether the in-process loop may run from `step` on in one kernel call (`_kernel.ipc_span_k`): the
+        one-call step is set up and would take the sample of `step`."""
+        est = self.est
+        return (bool(self._fast) and self._fast_q is not None and not self.stopped and est.last_step == step - 1
+                and est.n_moving >= REFINE_STEPS)
+
+    def span_args(self, L: np.ndarray) -> tuple:
+        """`_kernel.ipc_span_k`'s strategy, estimator and model arguments, up to `D`; the controller's part of
+        its loop state `L` filled in (the tracked opening, the last pressures, the valve closed so far,
+        a_freeze)."""
+        est = self.est
+        L[_kernel.L_AREA] = est._track_area()
+        L[_kernel.L_PP1], L[_kernel.L_PP2] = est.p_prev  # type: ignore[misc]
+        L[_kernel.L_CLOSED] = 1.0 if est.valve_closed_so_far else 0.0
+        L[_kernel.L_AFREEZE] = self.a_freeze
+        L[_kernel.L_AMEAS] = math.nan
+        return (*self._fast[2], est.E, est.S, self.model.C, self._fast_M, self._fast_q,  # type: ignore[index]
+                self._span_Sb)
+
+    def span_buffers(self) -> tuple[np.ndarray, np.ndarray]:
+        """`ipc_span_k`'s scratch profile and where it writes the last command's profile."""
+        return self._fast_prof, self._span_last
+
+    def span_done(self, L: np.ndarray, step: int) -> None:
+        """The state after a span whose last step was `step`, as the one-call steps leave it (`_fast_step` and
+        `ControllerFrame.step` after it)."""
+        est = self.est
+        est.last_step = step
+        est.notes = ()
+        a = float(L[_kernel.L_AMEAS])
+        if a == a:
+            est.a_meas = a
+        st = _new(GasState, tuple(L[_kernel.L_G:_kernel.L_G + 10].tolist()))
+        est.p_prev = (st.p1, st.p2)
+        est.last = st
+        self._xs = None
+        self._area0 = self.act.area
+        self.x_last = st
+        self.a_freeze = float(L[_kernel.L_AFREEZE])
+        est.valve_closed_so_far = bool(L[_kernel.L_CLOSED] > 0.0)
+        cmd = valve_command(tuple(self._span_last[:int(L[_kernel.L_NLAST])].tolist()), step)
+        est.cmds.append(cmd)
+        self._area_prev = cmd
+        self._last_area = cmd.profile[-1]
 
     def _fast_constants(self) -> np.ndarray:
         """`_kernel.Q_*`, fixed from v0's refinement on; and the mass (`_fast_M`), as the kernel takes it."""
@@ -526,8 +575,9 @@ class AssumedKinematics(IPCController):
         """With a lagging valve the assumed kinematics reach b_opt no sooner than its time constant:
         a faster profile is one the valve cannot follow (the lag inversion would saturate)."""
 
-    def _fast_kernel(self) -> tuple[str, tuple] | None:
-        return "ipc_gidp_k", (KINEMATICS_CODE[self.family], self.taus, self.cfg.dt * self.horizon_eff)
+    def _fast_kernel(self) -> tuple[str, tuple, tuple] | None:
+        code, h = KINEMATICS_CODE[self.family], self.cfg.dt * self.horizon_eff
+        return "ipc_gidp_k", (code, self.taus, h), (_kernel.SPAN_GIDP, np.array(self.taus), 0, False, False, code, h)
 
     def correct(self, x: GasState, a_opt: float) -> Plan:
         dt = self.cfg.dt
@@ -565,8 +615,9 @@ class TwoStage(IPCController):
         self._prof = np.empty(len(self.grid))
         """The compiled kernel's output profile, written whole by every call (read out as a tuple)."""
 
-    def _fast_kernel(self) -> tuple[str, tuple] | None:
-        return "ipc_two_stage_k", (self.grid, int(self.sdp_n))
+    def _fast_kernel(self) -> tuple[str, tuple, tuple] | None:
+        n = int(self.sdp_n)
+        return "ipc_two_stage_k", (self.grid, n), (_kernel.SPAN_TWO_STAGE, np.array(self.grid), n, False, False, 0, 0.0)
 
     def correct(self, x: GasState, a_opt: float) -> Plan:
         cfg, dt, m = self.cfg, self.cfg.dt, self.model
@@ -628,8 +679,11 @@ class ConstantValve(IPCController):
         base = "constant_valve" if standard else "constant_valve_alt"
         self.name = base + ("_bounded" if method == "bounded" else "")
 
-    def _fast_kernel(self) -> tuple[str, tuple] | None:
-        return ("ipc_constant_valve_k", (self.standard, self.bounded)) if self.fused else None
+    def _fast_kernel(self) -> tuple[str, tuple, tuple] | None:
+        if not self.fused:
+            return None
+        flags = (self.standard, self.bounded)
+        return "ipc_constant_valve_k", flags, (_kernel.SPAN_CONSTANT_VALVE, np.array(self.grid), 0, *flags, 0, 0.0)
 
     def correct(self, x: GasState, a_opt: float) -> Plan:
         cfg, dt, m = self.cfg, self.cfg.dt, self.model
