@@ -162,12 +162,13 @@ SPAN_CASES = {
     "bottoms": ("default", {"impact.mass": 10.0, "impact.velocity": 10.0}),
 }
 SPAN_STRATEGIES = ["two_stage", "constant_valve", "constant_valve_alt", "constant_valve_bounded", "assumed_kinematics",
-                   "assumed_kinematics_quadratic", "assumed_kinematics_exponential"]
+                   "assumed_kinematics_quadratic", "assumed_kinematics_exponential", "aia"]
 
 
 def controller_state(ctrl) -> str:  # type: ignore[no-untyped-def]
     est = ctrl.est
-    return repr((ctrl.stopped, ctrl.a_freeze, ctrl.x_last, ctrl._area0, ctrl._last_area, ctrl._area_prev,
+    own = tuple(getattr(ctrl, name, None) for name in ("a_freeze", "x_last", "_area0", "k_plan"))
+    return repr((ctrl.stopped, own, ctrl._last_area, ctrl._area_prev,
                  est.u, est.v, est.F, est.D, est.P, est.m2_track, est.Fp_prev, est.M, est.v_onset, est.phase,
                  est.notes, est.valve_closed_so_far, est.last, est.last_step, est.p_prev, est.a_meas, list(est.cmds)))
 
@@ -177,7 +178,8 @@ def controller_state(ctrl) -> str:  # type: ignore[no-untyped-def]
 def test_spans_are_the_per_step_loop_bit_for_bit(case, strategy):
     """`ImpactRun.drive` with the controller's spans (`control._kernel.ipc_span_k`: the loop's steps in one kernel
     call) against the same loop step by step: the same run, trace (compute_us aside), summary, and controller and
-    estimator state after it, on impacts that stop, bottom, take a second impact in the stroke or after the stop."""
+    estimator state after each span and after the run, on impacts that stop, bottom, take a second impact in the
+    stroke or after the stop (the IPC strategies control again: a second span)."""
     from absorber_ros.control import kernel as kmod
 
     if kmod._load_jit() is None:
@@ -217,6 +219,7 @@ def test_spans_are_the_per_step_loop_bit_for_bit(case, strategy):
         {k: v for k, v in mb.to_dict().items() if k not in drop}
     us = ta.columns["compute_us"]
     assert np.isfinite(us[ta.columns["t"] > a.plant.impact_time][:-1]).all()
-    assert spanned and (case != "second impact after the stop (rearm)" or len(spanned) >= 2), spanned
+    rearms = case == "second impact after the stop (rearm)" and strategy != "aia"  # AIA stays stopped
+    assert spanned and (not rearms or len(spanned) >= 2), spanned
     if case == "bottoms":
         assert ta.bottomed

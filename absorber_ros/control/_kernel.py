@@ -666,7 +666,7 @@ Q_SIZE = 11
 """The constants of one IPC controller's one-call step (`strategies.IPCController._fast_step`), fixed from the
 refinement of v0 on: the pressure biases, 1.0 / 0.0 for whether the displacement sensor is enabled, the onset
 velocity, the stop fraction, the opening lead, the freeze fraction, the stroke, the valve limits, the step."""
-ST_NONE, ST_CLOSED, ST_OPEN, ST_SDP, ST_IDP, ST_SODP, ST_GIDP = range(7)
+ST_NONE, ST_CLOSED, ST_OPEN, ST_SDP, ST_IDP, ST_SODP, ST_GIDP, ST_TRACK = range(8)
 """The stage a one-call step planned (`strategies.FAST_STAGES` names them)."""
 KIN_LINEAR, KIN_QUADRATIC, KIN_EXPONENTIAL = range(3)
 """The assumed-kinematics families of `ipc_gidp_k` (`blocks.KINEMATICS_CODE` names them)."""
@@ -858,26 +858,52 @@ def clock_k():
     return time.perf_counter_ns()
 
 
-SPAN_TWO_STAGE, SPAN_CONSTANT_VALVE, SPAN_GIDP = range(3)
-"""The strategy kernels `ipc_span_k` runs."""
+SPAN_TWO_STAGE, SPAN_CONSTANT_VALVE, SPAN_GIDP, SPAN_AIA = range(4)
+"""The strategies `ipc_span_k` runs: the IPC kernels, and AIA's schedule played back."""
 D_LO, D_HI, D_LOT, D_HIT, D_IMPACT, D_VSTOP, D_NPOST, D_NMAX, D_ZERO = range(9)
 D_SIZE = 9
 """`ipc_span_k`'s loop constants `D` (`lifecycle.ImpactRun.drive`'s): the valve limits, the same widened by the
 clamp tolerance, the impact time, v_stop, the steps after the stop, the last step, 0 °C in K."""
 (L_K, L_T, L_M, L_ROW, L_AREA, L_PP1, L_PP2, L_CLOSED, L_AFREEZE, L_STOPAT, L_CLAMPED, L_N, L_NLAST, L_DONE,
- L_BOTTOMED, L_AMEAS, L_G) = (0, 1, 2, 8, 23, 24, 25, 26, 27, 28, 29, 30, 31, 32, 33, 34, 35)
-L_SIZE = 45
+ L_BOTTOMED, L_AMEAS, L_G, L_KPLAN) = (0, 1, 2, 8, 23, 24, 25, 26, 27, 28, 29, 30, 31, 32, 33, 34, 35, 45)
+L_SIZE = 46
 """`ipc_span_k`'s loop state `L`, read and written: the step k and its time t, its measured values (6, the
 sensor sample's order), the truth row filed with it (15), the next step's mean tracked opening and last
 pressures, whether the valve has stayed closed, a_freeze, the step of the stop (-1: none), the clamped
 commands, the rows filed by the span, the last command's length, 1.0 once the run is over, 1.0 once an end
-stop was hit, the last finite acceleration reading (NaN: none), the last estimated GasState (10)."""
+stop was hit, the last finite acceleration reading (NaN: none), the last estimated GasState (10), AIA's next
+schedule row."""
 
 
-def ipc_span_k(kind, grid, n_sdp, standard, bounded, family, h, E, S, C, M, Q, Sb, D, L, rows, stage_index, x,
-               st, targets, AC, P, out, prof, last):
+def aia_step_k(E, S, Q, sched, k_plan, p1, p2, ua, aa, T1m, T2m, area, pp1, pp2, closed, prof):
+    """`strategies.AIA._step` once its schedule is planned: the estimate (`ipc_prelude_k`, which tells the stop
+    and a state that is not physical), then the schedule's row `k_plan` (its last opening held past its end),
+    into `prof`: (the prelude's tuple, a_pred NaN, stage, the profile's length); its a_opt is -a_plat and its
+    ΔF none (`ipc_span_k` files them so)."""
+    r = ipc_prelude_k(E, S, Q, p1, p2, ua, aa, T1m, T2m, area, pp1, pp2, closed, math.nan)
+    if r[0] != FAST_PLANNED:
+        return r, math.nan, ST_NONE, 0
+    rows = sched.shape[0]
+    row = sched[min(k_plan, rows - 1)]
+    if k_plan >= rows:
+        n = 1
+        prof[0] = row[row.shape[0] - 1]
+    else:
+        n = row.shape[0]
+        for j in range(n):
+            prof[j] = row[j]
+    top = prof[0]
+    for j in range(1, n):
+        if prof[j] > top:
+            top = prof[j]
+    return r, math.nan, ST_CLOSED if top <= Q[Q_LO] else ST_TRACK, n
+
+
+def ipc_span_k(kind, grid, n_sdp, standard, bounded, family, h, sched, a_plat, E, S, C, M, Q, Sb, D, L, rows,
+               stage_index, x, st, targets, AC, P, out, prof, last):
     """`lifecycle.ImpactRun.drive` after the impact with an IPC controller's one-call step (`ipc_*_k` of
-    `kind`, on the profile instants `grid`), step after step in one call: the sample as received (K -> °C ->
+    `kind`, on the profile instants `grid`; AIA: its schedule `sched` played back, the estimator only telling
+    the stop), step after step in one call: the sample as received (K -> °C ->
     K), the step, the trace row into `rows`, the command (stays within the valve's limits) to the plant
     (`advance_k`), the stop rule. Ends with the run (`L[L_DONE]`), or before a step that the one-call step
     does not plan itself (the filter state `S` put back as it was: `Sb`); the Python path takes that step.
@@ -904,16 +930,23 @@ def ipc_span_k(kind, grid, n_sdp, standard, bounded, family, h, E, S, C, M, Q, S
         elif kind == SPAN_CONSTANT_VALVE:
             res = ipc_constant_valve_k(E, S, C, M, Q, standard, bounded, p1, p2, um, am, (T1 - z) + z,
                                        (T2 - z) + z, area, pp1, pp2, closed, a_freeze, prof)
-        else:
+        elif kind == SPAN_GIDP:
             res = ipc_gidp_k(E, S, C, M, Q, family, grid, h, p1, p2, um, am, (T1 - z) + z, (T2 - z) + z, area,
                              pp1, pp2, closed, a_freeze, prof)
+        else:
+            res = aia_step_k(E, S, Q, sched, int(L[L_KPLAN]), p1, p2, um, am, (T1 - z) + z, (T2 - z) + z, area,
+                             pp1, pp2, closed, prof)
         us = (clock_k() - c0) * 1e-3
         r, a_pred, stage, n = res
         if r[0] != FAST_PLANNED or n < 0:
             for i in range(ns):
                 S[i] = Sb[i]
             break
-        pp1, pp2, a_freeze = r[4], r[5], r[11]
+        pp1, pp2 = r[4], r[5]
+        if kind == SPAN_AIA:
+            L[L_KPLAN] += 1.0
+        else:
+            a_freeze = r[11]
         if r[13] == r[13]:
             L[L_AMEAS] = r[13]
         L[L_G], L[L_G + 1], L[L_G + 2], L[L_G + 3], L[L_G + 4] = r[1], r[2], r[3], r[4], r[5]
@@ -935,7 +968,11 @@ def ipc_span_k(kind, grid, n_sdp, standard, bounded, family, h, E, S, C, M, Q, S
             row[i] = L[L_ROW + i]
         for i in range(6):
             row[15 + i] = L[L_M + i]
-        row[21], row[22], row[23], row[24] = r[12], r[10], a_pred, stage_index[stage]
+        if kind == SPAN_AIA:
+            row[21], row[22] = -a_plat, math.nan
+        else:
+            row[21], row[22] = r[12], r[10]
+        row[23], row[24] = a_pred, stage_index[stage]
         row[25], row[26], row[27] = prof[0], prof[n - 1], us
         n_rows += 1
         if bottom < lo_t or top > hi_t:

@@ -57,8 +57,12 @@ Plan = tuple[tuple[float, ...], str, float]
 """(profile of areas over the step, stage, predicted end-of-step acceleration)."""
 
 
-FAST_STAGES: tuple[str, ...] = ("", "closed", "open", "sdp", "idp", "sodp", "gidp")
+FAST_STAGES: tuple[str, ...] = ("", "closed", "open", "sdp", "idp", "sodp", "gidp", "track")
 """The stages a one-call step plans, by `_kernel.ST_*` (the strings the strategies' `correct` returns)."""
+
+
+_NO_SCHEDULE = np.empty((1, 1))
+"""`ipc_span_k`'s schedule argument for the strategies that have none (AIA's only)."""
 
 
 class StepPlan(NamedTuple):
@@ -95,6 +99,8 @@ class ControllerFrame:
     def reset(self) -> None:
         self.est.reset()
         self.act.reset()
+        self._fast_q: np.ndarray | None = None
+        """The one-call numbers' constants (`_kernel_constants`), fixed from v0's refinement on: built then."""
         self._area_prev = ValveCommand.constant(self.cfg.area_min)
         self.stopped = False
         self._last_area = self.cfg.area_min
@@ -125,6 +131,74 @@ class ControllerFrame:
 
     def _step(self, sample: SensorSample) -> StepPlan:
         raise NotImplementedError
+
+    # ------------------------------------------------------------------ the in-process loop's spans
+    def _kernel_ready(self) -> bool:
+        """Whether the estimator's and the model's numbers may run in one kernel call a step: the compiled copy
+        for both, no sensor latency, no quantiser range to saturate, the mass told, an ideal actuator."""
+        est, K = self.est, self.model.K
+        return not (K is _kernel or est._K is not K or est.L != 0 or not est.mass_known or math.isfinite(est.p_sat)
+                    or not self.act.ideal)
+
+    def _span_buffers_new(self) -> None:
+        self._fast_prof = np.empty(max(len(self.grid), 3))
+        self._span_last = np.empty_like(self._fast_prof)
+        self._span_Sb = np.empty_like(self.est.S)
+
+    def _kernel_constants(self, stop_fraction: float, open_lead: float, freeze_fraction: float) -> np.ndarray:
+        """`_kernel.Q_*`, fixed from v0's refinement on; and the mass (`_fast_M`), as the kernel takes it."""
+        cfg, est = self.cfg, self.est
+        self._fast_M = float(est.M)
+        Q = np.empty(_kernel.Q_SIZE)
+        Q[_kernel.Q_BIAS1], Q[_kernel.Q_BIAS2] = est.bias1, est.bias2
+        Q[_kernel.Q_UEN] = 1.0 if est.u_enabled else 0.0
+        Q[_kernel.Q_VON], Q[_kernel.Q_STOPF], Q[_kernel.Q_LEAD] = est.v_onset, stop_fraction, open_lead
+        Q[_kernel.Q_FREEZE], Q[_kernel.Q_D] = freeze_fraction, cfg.stroke
+        Q[_kernel.Q_LO], Q[_kernel.Q_HI], Q[_kernel.Q_DT] = cfg.area_min, cfg.area_max, cfg.dt
+        return Q
+
+    def span_ready(self, step: int) -> bool:
+        """Whether the in-process loop may run from `step` on in one kernel call (`_kernel.ipc_span_k`)."""
+        return False
+
+    def span_args(self, L: np.ndarray) -> tuple:
+        """`_kernel.ipc_span_k`'s strategy, estimator and model arguments, up to `D`; the controller's part of
+        its loop state `L` filled in (the tracked opening, the last pressures, the valve closed so far, ...)."""
+        est = self.est
+        L[_kernel.L_AREA] = est._track_area()
+        L[_kernel.L_PP1], L[_kernel.L_PP2] = est.p_prev  # type: ignore[misc]
+        L[_kernel.L_CLOSED] = 1.0 if est.valve_closed_so_far else 0.0
+        L[_kernel.L_AMEAS] = math.nan
+        return (*self._span_strategy(L), est.E, est.S, self.model.C, self._fast_M, self._fast_q, self._span_Sb)
+
+    def span_buffers(self) -> tuple[np.ndarray, np.ndarray]:
+        """`ipc_span_k`'s scratch profile and where it writes the last command's profile."""
+        return self._fast_prof, self._span_last
+
+    def span_done(self, L: np.ndarray, step: int) -> None:
+        """The state after a span whose last step was `step`, as its steps one by one leave it (`step`)."""
+        est = self.est
+        est.last_step = step
+        est.notes = ()
+        a = float(L[_kernel.L_AMEAS])
+        if a == a:
+            est.a_meas = a
+        st = _new(GasState, tuple(L[_kernel.L_G:_kernel.L_G + 10].tolist()))
+        est.p_prev = (st.p1, st.p2)
+        est.last = st
+        est.valve_closed_so_far = bool(L[_kernel.L_CLOSED] > 0.0)
+        cmd = valve_command(tuple(self._span_last[:int(L[_kernel.L_NLAST])].tolist()), step)
+        est.cmds.append(cmd)
+        self._area_prev = cmd
+        self._last_area = cmd.profile[-1]
+        self._span_state(L, st)
+
+    def _span_strategy(self, L: np.ndarray) -> tuple:
+        """`ipc_span_k`'s arguments from `kind` to `a_plat`; the strategy's own part of `L` filled in."""
+        raise NotImplementedError
+
+    def _span_state(self, L: np.ndarray, st: GasState) -> None:
+        """The strategy's own state after a span (`span_done`), `st` the last estimate."""
 
     def _post_stop(self) -> tuple[float, ...]:
         """After the stop: move the valve to `post_area` over `post_ramp` steps (pressures equalise)."""
@@ -185,7 +259,6 @@ class IPCController(ControllerFrame):
         self._xs_M = math.nan
         self._xp_next: tuple[int, GasState] | None = None
         self._area_prev = ValveCommand.constant(self.cfg.area_min)
-        self._fast_q: np.ndarray | None = None
 
     def _predict_delay(self, x: GasState, step: int) -> tuple[GasState, float]:
         """The state when the command sent now starts to act (dead time θ ahead), through the actual
@@ -315,75 +388,32 @@ class IPCController(ControllerFrame):
     def _fast_setup(self) -> tuple | bool:
         """`_fast_step`'s kernel function (its name: a copied controller looks its kernel up again) and its
         strategy arguments, or False where it does not apply."""
-        est, K = self.est, self.model.K
-        if (K is _kernel or est._K is not K or est.L != 0 or not est.mass_known or math.isfinite(est.p_sat)
-                or not self._hand_on or not self._direct or not self.act.ideal):
+        if not self._kernel_ready() or not self._hand_on or not self._direct:
             return False
         spec = self._fast_kernel()
         if spec is None:
             return False
-        self._fast_prof = np.empty(max(len(self.grid), 3))
-        self._span_last = np.empty_like(self._fast_prof)
-        self._span_Sb = np.empty_like(est.S)
+        self._span_buffers_new()
         return spec
 
     def span_ready(self, step: int) -> bool:
-        """Whether the in-process loop may run from `step` on in one kernel call (`_kernel.ipc_span_k`): the
-        one-call step is set up and would take the sample of `step`."""
         est = self.est
         return (bool(self._fast) and self._fast_q is not None and not self.stopped and est.last_step == step - 1
                 and est.n_moving >= REFINE_STEPS)
 
-    def span_args(self, L: np.ndarray) -> tuple:
-        """`_kernel.ipc_span_k`'s strategy, estimator and model arguments, up to `D`; the controller's part of
-        its loop state `L` filled in (the tracked opening, the last pressures, the valve closed so far,
-        a_freeze)."""
-        est = self.est
-        L[_kernel.L_AREA] = est._track_area()
-        L[_kernel.L_PP1], L[_kernel.L_PP2] = est.p_prev  # type: ignore[misc]
-        L[_kernel.L_CLOSED] = 1.0 if est.valve_closed_so_far else 0.0
+    def _span_strategy(self, L: np.ndarray) -> tuple:
         L[_kernel.L_AFREEZE] = self.a_freeze
-        L[_kernel.L_AMEAS] = math.nan
-        return (*self._fast[2], est.E, est.S, self.model.C, self._fast_M, self._fast_q,  # type: ignore[index]
-                self._span_Sb)
+        return (*self._fast[2], _NO_SCHEDULE, 0.0)  # type: ignore[index]
 
-    def span_buffers(self) -> tuple[np.ndarray, np.ndarray]:
-        """`ipc_span_k`'s scratch profile and where it writes the last command's profile."""
-        return self._fast_prof, self._span_last
-
-    def span_done(self, L: np.ndarray, step: int) -> None:
-        """The state after a span whose last step was `step`, as the one-call steps leave it (`_fast_step` and
-        `ControllerFrame.step` after it)."""
-        est = self.est
-        est.last_step = step
-        est.notes = ()
-        a = float(L[_kernel.L_AMEAS])
-        if a == a:
-            est.a_meas = a
-        st = _new(GasState, tuple(L[_kernel.L_G:_kernel.L_G + 10].tolist()))
-        est.p_prev = (st.p1, st.p2)
-        est.last = st
+    def _span_state(self, L: np.ndarray, st: GasState) -> None:
         self._xs = None
         self._area0 = self.act.area
         self.x_last = st
         self.a_freeze = float(L[_kernel.L_AFREEZE])
-        est.valve_closed_so_far = bool(L[_kernel.L_CLOSED] > 0.0)
-        cmd = valve_command(tuple(self._span_last[:int(L[_kernel.L_NLAST])].tolist()), step)
-        est.cmds.append(cmd)
-        self._area_prev = cmd
-        self._last_area = cmd.profile[-1]
 
     def _fast_constants(self) -> np.ndarray:
-        """`_kernel.Q_*`, fixed from v0's refinement on; and the mass (`_fast_M`), as the kernel takes it."""
-        cfg, est = self.cfg, self.est
-        self._fast_M = float(est.M)
-        Q = np.empty(_kernel.Q_SIZE)
-        Q[_kernel.Q_BIAS1], Q[_kernel.Q_BIAS2] = est.bias1, est.bias2
-        Q[_kernel.Q_UEN] = 1.0 if est.u_enabled else 0.0
-        Q[_kernel.Q_VON], Q[_kernel.Q_STOPF], Q[_kernel.Q_LEAD] = est.v_onset, self.stop_fraction, self.open_lead
-        Q[_kernel.Q_FREEZE], Q[_kernel.Q_D] = self.freeze_fraction, cfg.stroke
-        Q[_kernel.Q_LO], Q[_kernel.Q_HI], Q[_kernel.Q_DT] = cfg.area_min, cfg.area_max, cfg.dt
-        return Q
+        """`_kernel.Q_*` for this strategy, fixed from v0's refinement on."""
+        return self._kernel_constants(self.stop_fraction, self.open_lead, self.freeze_fraction)
 
     def _plan(self, e: Estimate, sample: SensorSample) -> StepPlan:
         """The plan for the estimate `e` of `sample` (KOC, prediction, correction, clipping; the actuator's lead
@@ -738,6 +768,30 @@ class AIA(ControllerFrame):
         self.schedule: list[tuple[float, ...]] | None = None
         self.k_plan = 0
         self.a_plat = math.nan
+        self._span: tuple | bool | None = None
+        """`ipc_span_k`'s strategy arguments for this run's schedule, False where spans do not apply, None until
+        the schedule's first span."""
+
+    def span_ready(self, step: int) -> bool:
+        est = self.est
+        if self.schedule is None or self.stopped or est.last_step != step - 1 or est.n_moving < REFINE_STEPS:
+            return False
+        if self._span is None:
+            self._span = self._kernel_ready()
+            if self._span:
+                self._span_buffers_new()
+                self._fast_q = self._kernel_constants(self.stop_fraction, 0.0, 0.0)
+                self._span = (_kernel.SPAN_AIA, np.array(self.grid), 0, False, False, 0, 0.0,
+                              np.array(self.schedule), self.a_plat)
+        return self._span is not False
+
+    def _span_strategy(self, L: np.ndarray) -> tuple:
+        L[_kernel.L_AFREEZE] = math.nan
+        L[_kernel.L_KPLAN] = self.k_plan
+        return self._span  # type: ignore[return-value]
+
+    def _span_state(self, L: np.ndarray, st: GasState) -> None:
+        self.k_plan = int(L[_kernel.L_KPLAN])
 
     def _step(self, sample: SensorSample) -> StepPlan:
         cfg = self.cfg
