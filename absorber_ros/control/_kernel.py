@@ -661,12 +661,13 @@ def est_fuse_k(E, S, closed, p1, p2, um, am, T1m, T2m, area, pp1, pp2):
 
 P_MAX = 1.0e8
 """Pressures above this (Pa) are garbage (`estimation.StateEstimator.update`)."""
-Q_BIAS1, Q_BIAS2, Q_UEN, Q_VON, Q_STOPF, Q_LEAD, Q_FREEZE, Q_D, Q_LO, Q_HI, Q_DT = range(11)
-Q_SIZE = 11
-"""The constants of one IPC controller's one-call step (`strategies.IPCController._fast_step`), fixed from the
-refinement of v0 on: the pressure biases, 1.0 / 0.0 for whether the displacement sensor is enabled, the onset
-velocity, the stop fraction, the opening lead, the freeze fraction, the stroke, the valve limits, the step."""
-ST_NONE, ST_CLOSED, ST_OPEN, ST_SDP, ST_IDP, ST_SODP, ST_GIDP, ST_TRACK = range(8)
+Q_BIAS1, Q_BIAS2, Q_UEN, Q_VON, Q_STOPF, Q_LEAD, Q_FREEZE, Q_D, Q_LO, Q_HI, Q_DT, Q_POST, Q_REARM = range(13)
+Q_SIZE = 13
+"""The constants of a controller's one-call step (`strategies.ControllerFrame._kernel_constants`), fixed from
+the refinement of v0 on: the pressure biases, 1.0 / 0.0 for whether the displacement sensor is enabled, the
+onset velocity, the stop fraction, the opening lead, the freeze fraction, the stroke, the valve limits, the
+step, the opening after the stop, the fraction of v0 that controls again after it (inf: never)."""
+ST_NONE, ST_CLOSED, ST_OPEN, ST_SDP, ST_IDP, ST_SODP, ST_GIDP, ST_TRACK, ST_STOPPED = range(9)
 """The stage a one-call step planned (`strategies.FAST_STAGES` names them)."""
 KIN_LINEAR, KIN_QUADRATIC, KIN_EXPONENTIAL = range(3)
 """The assumed-kinematics families of `ipc_gidp_k` (`blocks.KINEMATICS_CODE` names them)."""
@@ -712,21 +713,45 @@ def clip_k(prof, n, lo, hi, ext):
         prof[j] = ((lo if a < lo else (hi if a > hi else a)) if a == a else ext)
 
 
-def ipc_prelude_k(E, S, Q, p1, p2, ua, aa, T1m, T2m, area, pp1, pp2, closed, a_freeze):
-    """`StateEstimator.update` of a usable sample while moving (no latency, saturation or mass identification),
-    then `IPCController._plan` up to the KOC target: (status, the GasState fields, a_freeze, a_opt, the
-    acceleration reading kept or NaN). FAST_HANDOFF before any change when a pressure is unusable;
-    FAST_ESTIMATED when the state is not physical or the object counts as stopped (the Python path plans)."""
+def est_moving_k(E, S, Q, p1, p2, ua, aa, T1m, T2m, area, pp1, pp2, closed):
+    """`StateEstimator.update` of a sample while moving (no latency, saturation or mass identification): (status,
+    the GasState fields, the acceleration reading kept or NaN). FAST_HANDOFF before any change when a pressure
+    is unusable, FAST_ESTIMATED when the state is not physical, else FAST_PLANNED."""
     nan = math.nan
     if not (0.0 < p1 < P_MAX and 0.0 < p2 < P_MAX):
-        return FAST_HANDOFF, nan, nan, nan, nan, nan, nan, nan, nan, nan, nan, a_freeze, nan, nan
+        return FAST_HANDOFF, nan, nan, nan, nan, nan, nan, nan, nan, nan, nan, nan
     um = ua if (Q[Q_UEN] > 0.0 and math.isfinite(ua) and abs(ua) < 10.0 * E[E_H02]) else nan
     am = aa if (math.isfinite(aa) and abs(aa) < 1e6) else nan
     u, v, a, q1, q2, T1, T2, m1, m2, F = est_fuse_k(E, S, closed, p1 - Q[Q_BIAS1], p2 - Q[Q_BIAS2], um, am, T1m,
                                                     T2m, area, pp1, pp2)
+    ok = m1 > 0.0 and m2 > 0.0 and -E[E_H01] < u < E[E_H02]
+    return FAST_PLANNED if ok else FAST_ESTIMATED, u, v, a, q1, q2, T1, T2, m1, m2, F, am
+
+
+def stopped_step_k(E, S, Q, p1, p2, ua, aa, T1m, T2m, area, pp1, pp2, closed, a_freeze, prof):
+    """A controller's step after the stop (`IPCController._plan`, `AIA._step`): the estimate, then the opening
+    after the stop into `prof`; FAST_ESTIMATED (the Python path plans) when the object moves again faster than
+    `Q_REARM` of v0 or the state is not physical. As the strategies' `ipc_*_k` return."""
+    e = est_moving_k(E, S, Q, p1, p2, ua, aa, T1m, T2m, area, pp1, pp2, closed)
+    status = e[0]
+    if status == FAST_PLANNED and e[2] > Q[Q_REARM] * Q[Q_VON]:
+        status = FAST_ESTIMATED
+    prof[0] = Q[Q_POST]
+    r = (status, e[1], e[2], e[3], e[4], e[5], e[6], e[7], e[8], e[9], e[10], a_freeze, math.nan, e[11])
+    return r, math.nan, ST_STOPPED, 1
+
+
+def ipc_prelude_k(E, S, Q, p1, p2, ua, aa, T1m, T2m, area, pp1, pp2, closed, a_freeze):
+    """`est_moving_k`, then `IPCController._plan` up to the KOC target: (status, the GasState fields, a_freeze,
+    a_opt, the acceleration reading kept or NaN). FAST_HANDOFF before any change when a pressure is unusable;
+    FAST_ESTIMATED when the state is not physical or the object counts as stopped (the Python path plans)."""
+    nan = math.nan
+    st, u, v, a, q1, q2, T1, T2, m1, m2, F, am = est_moving_k(E, S, Q, p1, p2, ua, aa, T1m, T2m, area, pp1, pp2,
+                                                             closed)
+    if st == FAST_HANDOFF:
+        return FAST_HANDOFF, nan, nan, nan, nan, nan, nan, nan, nan, nan, nan, a_freeze, nan, nan
     v_on = Q[Q_VON]
-    if (not (m1 > 0.0 and m2 > 0.0 and -E[E_H01] < u < E[E_H02])
-            or v <= Q[Q_STOPF] * v_on or v <= -a_freeze * Q[Q_LEAD]):
+    if st != FAST_PLANNED or v <= Q[Q_STOPF] * v_on or v <= -a_freeze * Q[Q_LEAD]:
         return FAST_ESTIMATED, u, v, a, q1, q2, T1, T2, m1, m2, F, a_freeze, nan, am
     if v < Q[Q_FREEZE] * v_on:
         if math.isnan(a_freeze):
@@ -865,14 +890,16 @@ D_SIZE = 9
 """`ipc_span_k`'s loop constants `D` (`lifecycle.ImpactRun.drive`'s): the valve limits, the same widened by the
 clamp tolerance, the impact time, v_stop, the steps after the stop, the last step, 0 °C in K."""
 (L_K, L_T, L_M, L_ROW, L_AREA, L_PP1, L_PP2, L_CLOSED, L_AFREEZE, L_STOPAT, L_CLAMPED, L_N, L_NLAST, L_DONE,
- L_BOTTOMED, L_AMEAS, L_G, L_KPLAN) = (0, 1, 2, 8, 23, 24, 25, 26, 27, 28, 29, 30, 31, 32, 33, 34, 35, 45)
-L_SIZE = 46
+ L_BOTTOMED, L_AMEAS, L_G, L_KPLAN, L_STOPPED, L_POSTK) = (0, 1, 2, 8, 23, 24, 25, 26, 27, 28, 29, 30, 31, 32, 33,
+                                                          34, 35, 45, 46, 47)
+L_SIZE = 48
 """`ipc_span_k`'s loop state `L`, read and written: the step k and its time t, its measured values (6, the
 sensor sample's order), the truth row filed with it (15), the next step's mean tracked opening and last
 pressures, whether the valve has stayed closed, a_freeze, the step of the stop (-1: none), the clamped
 commands, the rows filed by the span, the last command's length, 1.0 once the run is over, 1.0 once an end
 stop was hit, the last finite acceleration reading (NaN: none), the last estimated GasState (10), AIA's next
-schedule row."""
+schedule row, 1.0 when the controller counts the object as stopped (a span then plays the opening after the
+stop: `stopped_step_k`), the steps after the stop."""
 
 
 def aia_step_k(E, S, Q, sched, k_plan, p1, p2, ua, aa, T1m, T2m, area, pp1, pp2, closed, prof):
@@ -918,13 +945,17 @@ def ipc_span_k(kind, grid, n_sdp, standard, bounded, family, h, sched, a_plat, E
     area, pp1, pp2 = L[L_AREA], L[L_PP1], L[L_PP2]
     closed = L[L_CLOSED] > 0.0
     a_freeze = L[L_AFREEZE]
+    stopped = L[L_STOPPED] > 0.0
     ns = S.shape[0]
     while True:
         p1, p2, T1, T2, am, um = L[L_M], L[L_M + 1], L[L_M + 2], L[L_M + 3], L[L_M + 4], L[L_M + 5]
         for i in range(ns):
             Sb[i] = S[i]
         c0 = clock_k()
-        if kind == SPAN_TWO_STAGE:
+        if stopped:
+            res = stopped_step_k(E, S, Q, p1, p2, um, am, (T1 - z) + z, (T2 - z) + z, area, pp1, pp2, closed,
+                                 a_freeze, prof)
+        elif kind == SPAN_TWO_STAGE:
             res = ipc_two_stage_k(E, S, C, M, Q, grid, n_sdp, p1, p2, um, am, (T1 - z) + z, (T2 - z) + z, area,
                                   pp1, pp2, closed, a_freeze, prof)
         elif kind == SPAN_CONSTANT_VALVE:
@@ -943,6 +974,8 @@ def ipc_span_k(kind, grid, n_sdp, standard, bounded, family, h, sched, a_plat, E
                 S[i] = Sb[i]
             break
         pp1, pp2 = r[4], r[5]
+        if stopped:
+            L[L_POSTK] += 1.0
         if kind == SPAN_AIA:
             L[L_KPLAN] += 1.0
         else:
@@ -969,7 +1002,7 @@ def ipc_span_k(kind, grid, n_sdp, standard, bounded, family, h, sched, a_plat, E
         for i in range(6):
             row[15 + i] = L[L_M + i]
         if kind == SPAN_AIA:
-            row[21], row[22] = -a_plat, math.nan
+            row[21], row[22] = math.nan if stopped else -a_plat, math.nan
         else:
             row[21], row[22] = r[12], r[10]
         row[23], row[24] = a_pred, stage_index[stage]

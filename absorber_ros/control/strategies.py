@@ -57,7 +57,7 @@ Plan = tuple[tuple[float, ...], str, float]
 """(profile of areas over the step, stage, predicted end-of-step acceleration)."""
 
 
-FAST_STAGES: tuple[str, ...] = ("", "closed", "open", "sdp", "idp", "sodp", "gidp", "track")
+FAST_STAGES: tuple[str, ...] = ("", "closed", "open", "sdp", "idp", "sodp", "gidp", "track", "stopped")
 """The stages a one-call step plans, by `_kernel.ST_*` (the strings the strategies' `correct` returns)."""
 
 
@@ -145,7 +145,8 @@ class ControllerFrame:
         self._span_last = np.empty_like(self._fast_prof)
         self._span_Sb = np.empty_like(self.est.S)
 
-    def _kernel_constants(self, stop_fraction: float, open_lead: float, freeze_fraction: float) -> np.ndarray:
+    def _kernel_constants(self, stop_fraction: float, open_lead: float, freeze_fraction: float,
+                          rearm_fraction: float) -> np.ndarray:
         """`_kernel.Q_*`, fixed from v0's refinement on; and the mass (`_fast_M`), as the kernel takes it."""
         cfg, est = self.cfg, self.est
         self._fast_M = float(est.M)
@@ -155,7 +156,12 @@ class ControllerFrame:
         Q[_kernel.Q_VON], Q[_kernel.Q_STOPF], Q[_kernel.Q_LEAD] = est.v_onset, stop_fraction, open_lead
         Q[_kernel.Q_FREEZE], Q[_kernel.Q_D] = freeze_fraction, cfg.stroke
         Q[_kernel.Q_LO], Q[_kernel.Q_HI], Q[_kernel.Q_DT] = cfg.area_min, cfg.area_max, cfg.dt
+        Q[_kernel.Q_POST], Q[_kernel.Q_REARM] = self.post_area, rearm_fraction
         return Q
+
+    def _span_stopped_ok(self) -> bool:
+        """Whether a span may play the opening after the stop: not stopped, or past the ramp to it."""
+        return not self.stopped or self._post_k >= self.post_ramp
 
     def span_ready(self, step: int) -> bool:
         """Whether the in-process loop may run from `step` on in one kernel call (`_kernel.ipc_span_k`)."""
@@ -169,6 +175,8 @@ class ControllerFrame:
         L[_kernel.L_PP1], L[_kernel.L_PP2] = est.p_prev  # type: ignore[misc]
         L[_kernel.L_CLOSED] = 1.0 if est.valve_closed_so_far else 0.0
         L[_kernel.L_AMEAS] = math.nan
+        L[_kernel.L_STOPPED] = 1.0 if self.stopped else 0.0
+        L[_kernel.L_POSTK] = self._post_k
         return (*self._span_strategy(L), est.E, est.S, self.model.C, self._fast_M, self._fast_q, self._span_Sb)
 
     def span_buffers(self) -> tuple[np.ndarray, np.ndarray]:
@@ -190,7 +198,9 @@ class ControllerFrame:
         cmd = valve_command(tuple(self._span_last[:int(L[_kernel.L_NLAST])].tolist()), step)
         est.cmds.append(cmd)
         self._area_prev = cmd
-        self._last_area = cmd.profile[-1]
+        if not self.stopped:
+            self._last_area = cmd.profile[-1]
+        self._post_k = int(L[_kernel.L_POSTK])
         self._span_state(L, st)
 
     def _span_strategy(self, L: np.ndarray) -> tuple:
@@ -398,8 +408,8 @@ class IPCController(ControllerFrame):
 
     def span_ready(self, step: int) -> bool:
         est = self.est
-        return (bool(self._fast) and self._fast_q is not None and not self.stopped and est.last_step == step - 1
-                and est.n_moving >= REFINE_STEPS)
+        return (bool(self._fast) and self._fast_q is not None and self._span_stopped_ok()
+                and est.last_step == step - 1 and est.n_moving >= REFINE_STEPS)
 
     def _span_strategy(self, L: np.ndarray) -> tuple:
         L[_kernel.L_AFREEZE] = self.a_freeze
@@ -413,7 +423,7 @@ class IPCController(ControllerFrame):
 
     def _fast_constants(self) -> np.ndarray:
         """`_kernel.Q_*` for this strategy, fixed from v0's refinement on."""
-        return self._kernel_constants(self.stop_fraction, self.open_lead, self.freeze_fraction)
+        return self._kernel_constants(self.stop_fraction, self.open_lead, self.freeze_fraction, self.rearm_fraction)
 
     def _plan(self, e: Estimate, sample: SensorSample) -> StepPlan:
         """The plan for the estimate `e` of `sample` (KOC, prediction, correction, clipping; the actuator's lead
@@ -774,13 +784,14 @@ class AIA(ControllerFrame):
 
     def span_ready(self, step: int) -> bool:
         est = self.est
-        if self.schedule is None or self.stopped or est.last_step != step - 1 or est.n_moving < REFINE_STEPS:
+        if (self.schedule is None or not self._span_stopped_ok() or est.last_step != step - 1
+                or est.n_moving < REFINE_STEPS):
             return False
         if self._span is None:
             self._span = self._kernel_ready()
             if self._span:
                 self._span_buffers_new()
-                self._fast_q = self._kernel_constants(self.stop_fraction, 0.0, 0.0)
+                self._fast_q = self._kernel_constants(self.stop_fraction, 0.0, 0.0, math.inf)  # AIA stays stopped
                 self._span = (_kernel.SPAN_AIA, np.array(self.grid), 0, False, False, 0, 0.0,
                               np.array(self.schedule), self.a_plat)
         return self._span is not False
