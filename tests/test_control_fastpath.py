@@ -359,14 +359,14 @@ FAST_CASES = {
     "no displacement sensor": ("default", {"sensors.displacement.enabled": False}),
     "leakage": ("default", {"leakage.area_between": 0.2e-6, "leakage.area_atmosphere": 0.05e-6}),
 }
-GARBAGE = {5: {"p1": math.nan}, 9: {"p2": 1.0}, 13: {"u": math.nan}, 17: {"a": math.inf}, 21: None,
+GARBAGE = {3: {"u": 0.5}, 5: {"p1": math.nan}, 9: {"p2": 1.0}, 13: {"u": math.nan}, 17: {"a": math.inf}, 21: None,
            25: {"p2": 2.0e8}, 29: {"u": 0.5}, 33: {"u": 1.0}}
-"""Samples after the onset's refinement, by step from it, changed before the controller sees them (None: the
-sample is lost, the controller does not see it and the last command holds). u = 0.5 m is believed and gives a
-state that is not physical; 1 m is refused as garbage."""
+"""Samples after the onset, by step from it, changed before the controller sees them (None: the sample is lost,
+the controller does not see it and the last command holds), within the refinement of v0 (`REFINE_STEPS`) and
+after it. u = 0.5 m is believed and gives a state that is not physical; 1 m is refused as garbage."""
 RAISES_AT = 40
-"""Step from the onset's refinement at which `fast_run(raises=True)` makes the one-call step report that the
-strategy's numerics raised (after estimating), as `_kernel.NEGATIVE_DENSITY` would."""
+"""Step from the onset at which `fast_run(raises=True)` makes the one-call step report that the strategy's
+numerics raised (after estimating), as `_kernel.NEGATIVE_DENSITY` would."""
 
 
 def fast_run(s, name: str, fast: bool, garbage: bool, raises: bool = False) -> tuple:
@@ -408,7 +408,7 @@ def fast_run(s, name: str, fast: bool, garbage: bool, raises: bool = False) -> t
 
     def step(sample):  # type: ignore[no-untyped-def]
         est = ctrl.est
-        if onset[0] is None and est.n_moving >= estimation.REFINE_STEPS:
+        if onset[0] is None and est.phase == "moving":
             onset[0] = sample.step
         j = sample.step - onset[0] if onset[0] is not None else -1
         if garbage and j in GARBAGE:

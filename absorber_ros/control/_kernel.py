@@ -32,10 +32,15 @@ NEGATIVE_DENSITY = "the predicted state is not physical (negative gas density in
 variance, the step, the valve law's gas constants, the ΔF and dΔF/dt process noises, and 1.0 / 0.0 for
 whether the temperatures are exact and whether the accelerometer is enabled."""
 S_U, S_V, S_F, S_D, S_P, S_M2, S_FPP, S_M, S_QU, S_QV, S_RF = 0, 1, 2, 3, 4, 14, 15, 16, 17, 18, 19
-S_SIZE = 20
+S_NMOV, S_SUMA, S_VON = 20, 21, 22
+S_SIZE = 23
 """The estimator's filter state `S` (`StateEstimator.S`, updated in place by `est_fuse_k`): u, v, ΔF, dΔF/dt,
 the covariance's upper triangle (10 entries from `S_P`), chamber 2's tracked gas mass, the last pneumatic
-force; and copies of the mass and its noise terms q_u, q_v, R_F (`StateEstimator._set_noise`)."""
+force; copies of the mass and its noise terms q_u, q_v, R_F (`StateEstimator._set_noise`); the samples since
+the onset (up to `REFINE_STEPS`), the sum of their accelerations, and the impact velocity estimate (refined
+after `REFINE_STEPS`: `est_moving_k`, `StateEstimator.conclude`)."""
+REFINE_STEPS = 20
+"""Steps after the onset at which the impact velocity estimate is refined from the filter."""
 SODP_XATOL = 1e-9
 """Absolute tolerance (m²) of the bounded SODP minimisation (`blocks.sodp_bounded`)."""
 SQRT_EPS = math.sqrt(2.2e-16)
@@ -661,12 +666,12 @@ def est_fuse_k(E, S, closed, p1, p2, um, am, T1m, T2m, area, pp1, pp2):
 
 P_MAX = 1.0e8
 """Pressures above this (Pa) are garbage (`estimation.StateEstimator.update`)."""
-Q_BIAS1, Q_BIAS2, Q_UEN, Q_VON, Q_STOPF, Q_LEAD, Q_FREEZE, Q_D, Q_LO, Q_HI, Q_DT, Q_POST, Q_REARM = range(13)
-Q_SIZE = 13
+Q_BIAS1, Q_BIAS2, Q_UEN, Q_STOPF, Q_LEAD, Q_FREEZE, Q_D, Q_LO, Q_HI, Q_DT, Q_POST, Q_REARM = range(12)
+Q_SIZE = 12
 """The constants of a controller's one-call step (`strategies.ControllerFrame._kernel_constants`), fixed from
-the refinement of v0 on: the pressure biases, 1.0 / 0.0 for whether the displacement sensor is enabled, the
-onset velocity, the stop fraction, the opening lead, the freeze fraction, the stroke, the valve limits, the
-step, the opening after the stop, the fraction of v0 that controls again after it (inf: never)."""
+the onset on: the pressure biases, 1.0 / 0.0 for whether the displacement sensor is enabled, the stop
+fraction, the opening lead, the freeze fraction, the stroke, the valve limits, the step, the opening after
+the stop, the fraction of v0 that controls again after it (inf: never)."""
 ST_NONE, ST_CLOSED, ST_OPEN, ST_SDP, ST_IDP, ST_SODP, ST_GIDP, ST_TRACK, ST_STOPPED = range(9)
 """The stage a one-call step planned (`strategies.FAST_STAGES` names them)."""
 KIN_LINEAR, KIN_QUADRATIC, KIN_EXPONENTIAL = range(3)
@@ -714,9 +719,10 @@ def clip_k(prof, n, lo, hi, ext):
 
 
 def est_moving_k(E, S, Q, p1, p2, ua, aa, T1m, T2m, area, pp1, pp2, closed):
-    """`StateEstimator.update` of a sample while moving (no latency, saturation or mass identification): (status,
-    the GasState fields, the acceleration reading kept or NaN). FAST_HANDOFF before any change when a pressure
-    is unusable, FAST_ESTIMATED when the state is not physical, else FAST_PLANNED."""
+    """`StateEstimator.update` of a sample while moving (no latency, saturation or mass identification; v0
+    refined as `StateEstimator.conclude` does): (status, the GasState fields, the acceleration reading kept or
+    NaN). FAST_HANDOFF before any change when a pressure is unusable, FAST_ESTIMATED when the state is not
+    physical, else FAST_PLANNED."""
     nan = math.nan
     if not (0.0 < p1 < P_MAX and 0.0 < p2 < P_MAX):
         return FAST_HANDOFF, nan, nan, nan, nan, nan, nan, nan, nan, nan, nan, nan
@@ -724,6 +730,11 @@ def est_moving_k(E, S, Q, p1, p2, ua, aa, T1m, T2m, area, pp1, pp2, closed):
     am = aa if (math.isfinite(aa) and abs(aa) < 1e6) else nan
     u, v, a, q1, q2, T1, T2, m1, m2, F = est_fuse_k(E, S, closed, p1 - Q[Q_BIAS1], p2 - Q[Q_BIAS2], um, am, T1m,
                                                     T2m, area, pp1, pp2)
+    if S[S_NMOV] < REFINE_STEPS:
+        S[S_NMOV] += 1.0
+        S[S_SUMA] += a
+        if S[S_NMOV] == REFINE_STEPS:
+            S[S_VON] = S[S_V] - S[S_SUMA] * E[E_DT]
     ok = m1 > 0.0 and m2 > 0.0 and -E[E_H01] < u < E[E_H02]
     return FAST_PLANNED if ok else FAST_ESTIMATED, u, v, a, q1, q2, T1, T2, m1, m2, F, am
 
@@ -734,7 +745,7 @@ def stopped_step_k(E, S, Q, p1, p2, ua, aa, T1m, T2m, area, pp1, pp2, closed, a_
     `Q_REARM` of v0 or the state is not physical. As the strategies' `ipc_*_k` return."""
     e = est_moving_k(E, S, Q, p1, p2, ua, aa, T1m, T2m, area, pp1, pp2, closed)
     status = e[0]
-    if status == FAST_PLANNED and e[2] > Q[Q_REARM] * Q[Q_VON]:
+    if status == FAST_PLANNED and e[2] > Q[Q_REARM] * S[S_VON]:
         status = FAST_ESTIMATED
     prof[0] = Q[Q_POST]
     r = (status, e[1], e[2], e[3], e[4], e[5], e[6], e[7], e[8], e[9], e[10], a_freeze, math.nan, e[11])
@@ -750,7 +761,7 @@ def ipc_prelude_k(E, S, Q, p1, p2, ua, aa, T1m, T2m, area, pp1, pp2, closed, a_f
                                                              closed)
     if st == FAST_HANDOFF:
         return FAST_HANDOFF, nan, nan, nan, nan, nan, nan, nan, nan, nan, nan, a_freeze, nan, nan
-    v_on = Q[Q_VON]
+    v_on = S[S_VON]
     if st != FAST_PLANNED or v <= Q[Q_STOPF] * v_on or v <= -a_freeze * Q[Q_LEAD]:
         return FAST_ESTIMATED, u, v, a, q1, q2, T1, T2, m1, m2, F, a_freeze, nan, am
     if v < Q[Q_FREEZE] * v_on:

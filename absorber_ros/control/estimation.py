@@ -34,14 +34,31 @@ import numpy as np
 from ..physics.plant import SensorSample, ValveCommand
 from . import _kernel as _k
 from . import kernel as _kmod
-from ._kernel import AT_COMMAND, P_MAX, S_D, S_F, S_FPP, S_M, S_M2, S_P, S_QU, S_QV, S_RF, S_SIZE, S_U, S_V
+from ._kernel import (
+    AT_COMMAND,
+    P_MAX,
+    REFINE_STEPS,
+    S_D,
+    S_F,
+    S_FPP,
+    S_M,
+    S_M2,
+    S_NMOV,
+    S_P,
+    S_QU,
+    S_QV,
+    S_RF,
+    S_SIZE,
+    S_SUMA,
+    S_U,
+    S_V,
+    S_VON,
+)
 from .base import ControllerConfig
 from .blocks import GasState, StepModel
 from .kernel import KernelUser, kernel
 
 _new = tuple.__new__
-REFINE_STEPS = 20
-"""Steps after the onset at which the impact velocity estimate is refined from the filter."""
 ID_WINDOW = 5e-3
 """s: time constant of the exponential window of the M_eq fit."""
 MIN_ADOPT_SAMPLES = 5
@@ -97,6 +114,18 @@ class StateEstimator(KernelUser):
     D = _in_state(S_D, "Estimated dΔF/dt, N/s.")
     m2_track = _in_state(S_M2, "Chamber 2's gas mass tracked through the valve law (`_track_mass`), kg.")
     Fp_prev = _in_state(S_FPP, "The pneumatic force of the last sample, N (NaN before the impact).")
+    sum_a = _in_state(S_SUMA, "The sum of the estimated accelerations since the onset, m/s² (up to REFINE_STEPS).")
+    v_onset = _in_state(S_VON, "Impact velocity estimate: u/Δt at detection, refined after REFINE_STEPS (KF + ∫a"
+                               " back), m/s (NaN before the onset).")
+
+    @property
+    def n_moving(self) -> int:
+        """Samples fused since the onset, up to `REFINE_STEPS`."""
+        return int(self.S[S_NMOV])
+
+    @n_moving.setter
+    def n_moving(self, n: int) -> None:
+        self.S[S_NMOV] = float(n)
 
     @property
     def P(self) -> tuple[float, ...]:
@@ -206,7 +235,6 @@ class StateEstimator(KernelUser):
         self.m2_track = self.m02
         self.p_prev: tuple[float, float] | None = None
         self.v_onset = math.nan
-        """Impact velocity estimate: u/Δt at detection, refined after REFINE_STEPS (KF + ∫a back)."""
         self.n_moving = 0
         self.sum_a = 0.0
         self.last: GasState | None = None
@@ -356,13 +384,13 @@ class StateEstimator(KernelUser):
         gas-state pseudo-measurement) and the identified force; refine v0 and the mass."""
         return self.conclude(self._filter(p1, p2, um, am, T1m, T2m, p_ok))
 
-    def conclude(self, st: GasState) -> Estimate:
+    def conclude(self, st: GasState, refine: bool = True) -> Estimate:
         """`_fuse`'s end for the state `st` of a sample fused (by `_filter`, or by a controller's one-call step,
-        `strategies.IPCController._fast_step`): its pressures kept for the mass tracking, v0 refined, the state
-        checked and bridged across the latency."""
+        `strategies.IPCController._fast_step`, which has refined v0 itself: `refine` False): its pressures kept
+        for the mass tracking, v0 refined, the state checked and bridged across the latency."""
         cfg, dt = self.cfg, self.dt
         self.p_prev = (st.p1, st.p2)
-        if self.n_moving < REFINE_STEPS:
+        if refine and self.n_moving < REFINE_STEPS:
             self.n_moving += 1
             self.sum_a += st.a
             if self.n_moving == REFINE_STEPS:

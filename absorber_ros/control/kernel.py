@@ -125,7 +125,8 @@ def warm_up(K: ModuleType | None = None) -> float:
         K.est_pseudo_u_k(E, flag, flag, m2, p1, p2, 293.0, 293.0)
     K.est_gas_u_k(E, p1, p2, 293.0, 293.0)
     K.est_track_k(E, m2, 5e-6, p1, p2, p1, p2)
-    Q = np.array([0.0, 0.0, 1.0, 4.0, 0.002, 2e-4, 0.1, 0.094, 0.0, 2e-5, 1e-4])  # as `IPCController._fast_constants`
+    Q = np.array([0.0, 0.0, 1.0, 0.002, 2e-4, 0.1, 0.094, 0.0, 2e-5, 1e-4, 2e-5, 0.2])  # `_kernel_constants`
+    assert Q.shape[0] == py.Q_SIZE
     sample = (p1, p2, u, -150.0, 293.0, 293.0, 5e-6, p1, p2, False, nan, np.empty(11))
     K.ipc_two_stage_k(E, S, C, 5.0, Q, grid, 4, *sample)
     for standard in (False, True):

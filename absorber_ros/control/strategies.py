@@ -48,7 +48,7 @@ from .blocks import (
     turns,
 )
 from .blocks import Samples as _Samples
-from .estimation import REFINE_STEPS, Estimate, StateEstimator
+from .estimation import Estimate, StateEstimator
 from .registry import register
 
 _new = tuple.__new__
@@ -147,13 +147,13 @@ class ControllerFrame:
 
     def _kernel_constants(self, stop_fraction: float, open_lead: float, freeze_fraction: float,
                           rearm_fraction: float) -> np.ndarray:
-        """`_kernel.Q_*`, fixed from v0's refinement on; and the mass (`_fast_M`), as the kernel takes it."""
+        """`_kernel.Q_*`, fixed from the onset on; and the mass (`_fast_M`), as the kernel takes it."""
         cfg, est = self.cfg, self.est
         self._fast_M = float(est.M)
         Q = np.empty(_kernel.Q_SIZE)
         Q[_kernel.Q_BIAS1], Q[_kernel.Q_BIAS2] = est.bias1, est.bias2
         Q[_kernel.Q_UEN] = 1.0 if est.u_enabled else 0.0
-        Q[_kernel.Q_VON], Q[_kernel.Q_STOPF], Q[_kernel.Q_LEAD] = est.v_onset, stop_fraction, open_lead
+        Q[_kernel.Q_STOPF], Q[_kernel.Q_LEAD] = stop_fraction, open_lead
         Q[_kernel.Q_FREEZE], Q[_kernel.Q_D] = freeze_fraction, cfg.stroke
         Q[_kernel.Q_LO], Q[_kernel.Q_HI], Q[_kernel.Q_DT] = cfg.area_min, cfg.area_max, cfg.dt
         Q[_kernel.Q_POST], Q[_kernel.Q_REARM] = self.post_area, rearm_fraction
@@ -353,12 +353,12 @@ class IPCController(ControllerFrame):
         """`_plan(est.update(sample), sample)` in one kernel call (`_kernel.ipc_prelude_k` and the strategy's
         `_fast_kernel`), the same numbers, where the configuration allows (compiled kernel, ideal sensors'
         timing: no latency, no saturation; the mass told; no observer, dead time or lag to plan through) and the
-        sample is the next one of a moving impact whose v0 is refined. None: nothing was changed, the Python
+        sample is the next one of a moving impact. None: nothing was changed, the Python
         path takes the sample. When the kernel only estimated (a stop, a state that is not physical, numerics
         that raised), the plan is the Python path's from that estimate."""
         est = self.est
         last = est.last_step
-        if self.stopped or last is None or sample.step != last + 1 or est.n_moving < REFINE_STEPS:
+        if self.stopped or last is None or sample.step != last + 1 or est.phase != "moving":
             return None
         fast = self._fast
         if fast is None:
@@ -386,7 +386,7 @@ class IPCController(ControllerFrame):
             est.a_meas = r[13]
         st = _new(GasState, r[1:11])
         if n < 0 or r[0] != _kernel.FAST_PLANNED:
-            return self._plan(est.conclude(st), sample)
+            return self._plan(est.conclude(st, refine=False), sample)
         est.p_prev = (st.p1, st.p2)
         est.last = st
         self._xs = None
@@ -409,7 +409,7 @@ class IPCController(ControllerFrame):
     def span_ready(self, step: int) -> bool:
         est = self.est
         return (bool(self._fast) and self._fast_q is not None and self._span_stopped_ok()
-                and est.last_step == step - 1 and est.n_moving >= REFINE_STEPS)
+                and est.last_step == step - 1 and est.phase == "moving")
 
     def _span_strategy(self, L: np.ndarray) -> tuple:
         L[_kernel.L_AFREEZE] = self.a_freeze
@@ -422,7 +422,7 @@ class IPCController(ControllerFrame):
         self.a_freeze = float(L[_kernel.L_AFREEZE])
 
     def _fast_constants(self) -> np.ndarray:
-        """`_kernel.Q_*` for this strategy, fixed from v0's refinement on."""
+        """`_kernel.Q_*` for this strategy, fixed from the onset on."""
         return self._kernel_constants(self.stop_fraction, self.open_lead, self.freeze_fraction, self.rearm_fraction)
 
     def _plan(self, e: Estimate, sample: SensorSample) -> StepPlan:
@@ -784,8 +784,7 @@ class AIA(ControllerFrame):
 
     def span_ready(self, step: int) -> bool:
         est = self.est
-        if (self.schedule is None or not self._span_stopped_ok() or est.last_step != step - 1
-                or est.n_moving < REFINE_STEPS):
+        if self.schedule is None or not self._span_stopped_ok() or est.last_step != step - 1:
             return False
         if self._span is None:
             self._span = self._kernel_ready()
