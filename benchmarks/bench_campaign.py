@@ -223,10 +223,13 @@ def machine_factor(n: int = 10_000_000) -> float:
 
 def kernel_floor(every: int) -> dict:
     """What the plant's own arithmetic costs in the robustness campaign, at identical numbers: every `every`-th
-    grid point in this process, every strategy as a worker runs it, the time inside the compiled plant kernel
-    (`PLANT_CALLS`, each call timed) against the whole. Extrapolated to all points on 2 workers, it is the
-    campaign's wall time if everything but the plant's integration took no time."""
+    grid point in this process, every strategy as a worker runs it (its CPU time), and the time inside the
+    compiled plant kernel (`PLANT_CALLS`, each call timed) in a second pass with the loop's spans off: a span
+    steps the plant inside one compiled call, which Python cannot time apart; the plant's arithmetic is the
+    same either way. Extrapolated to all points on 2 workers, the kernel's share is the campaign's wall time if
+    everything but the plant's integration took no time."""
     from absorber_ros.campaign.worker import run_one
+    from absorber_ros.lifecycle import ImpactRun
     from absorber_ros.physics import kernel as pk
 
     K = pk.compiled()
@@ -249,12 +252,7 @@ def kernel_floor(every: int) -> dict:
                 inside[0] += clock() - t0
         return call
 
-    _warm()
-    wall = {}
-    kern = {}
-    try:
-        for name, f in originals.items():
-            setattr(K, name, timed(f))
+    def sweep(tally: dict) -> None:
         for r in runs:
             ov = r.overrides()
             if tuple(sorted(ov.items())) not in chosen:
@@ -262,11 +260,22 @@ def kernel_floor(every: int) -> dict:
             inside[0] = 0
             t0 = clock()
             row = run_one(spec.base_data, (r.index, "", ov, r.strategy))
-            wall[r.strategy] = wall.get(r.strategy, 0) + clock() - t0
-            kern[r.strategy] = kern.get(r.strategy, 0) + inside[0]
+            tally[r.strategy] = tally.get(r.strategy, 0) + (clock() - t0 if tally is wall else inside[0])
             if row["error"]:
                 raise RuntimeError(row["error"])
+
+    _warm()
+    wall: dict = {}
+    kern: dict = {}
+    sweep(wall)
+    allowed = ImpactRun.spans_allowed
+    try:
+        ImpactRun.spans_allowed = lambda self, controller: False  # type: ignore[method-assign]
+        for name, f in originals.items():
+            setattr(K, name, timed(f))
+        sweep(kern)
     finally:
+        ImpactRun.spans_allowed = allowed  # type: ignore[method-assign]
         for name, f in originals.items():
             setattr(K, name, f)
     n = len(chosen)
