@@ -116,7 +116,8 @@ def profile_run() -> dict:
             ("_kernel.py", "advance_k"): "plant kernel (advance_k)",
             ("strategies.py", "step"): "controller.step (estimator incl.)", ("estimation.py", "update"): "estimator",
             ("oracle.py", "_solve"): "oracle (uncached solves)", ("lifecycle.py", "summarize"): "summarize (metrics)",
-            ("topics.py", "received"): "received (unit round trip)"}
+            ("topics.py", "received"): "received (unit round trip)",
+            ("_kernel.py", "ipc_span_k"): "spans (`ipc_span_k`: controller and plant steps in one compiled call)"}
     shares = {}
     for (f, _, fn), v in st.stats.items():
         for (fname, func), label in want.items():
@@ -484,9 +485,11 @@ the same configuration differ by a few per cent (all the walls are in the rows).
 | --- | --- |
 {prof}
 
-Shares overlap (the loop contains the plant and controller steps). The profiler inflates small
-Python calls, so the per-step parts read high. The oracle is solved once per scenario and
-cached (`oracle.truth_key`): a campaign's strategies and seeds share it.
+Shares overlap (the loop contains the spans, the plant and controller steps). The spans run most of a run's
+steps in one compiled call, where the profiler sees neither the plant nor the controller; the per-step rows
+are the steps outside them (rest, onset, stop). The profiler inflates small Python calls, so those read high.
+The oracle is solved once per scenario and cached (`oracle.truth_key`): a campaign's strategies and seeds share
+it.
 
 ## Reading these figures
 
@@ -497,8 +500,9 @@ cached (`oracle.truth_key`): a campaign's strategies and seeds share it.
 - The 60 s target needs ~12 ms a run on 2 cores. The plant kernel's row above is what the plant's own
   arithmetic takes (RK4 with the near-p1 ≈ p2 sub-steps refined 32×; each right-hand side has two `pow`
   calls of the flow function): at identical numbers no change outside that arithmetic takes the campaign
-  below it. The rest is the controllers (Python around their kernels), the loop and the metrics (the oracle,
-  compiled since 6809d96, is 0.3 ms a grid point).
+  below it. The IPC strategies and AIA run their stroke in compiled spans (`control/_kernel.py: ipc_span_k`,
+  docs/architecture.md) since 2026-12-22; the rest is each run's start (the rest steps, the onset), its scoring
+  (the metrics; the oracle, compiled since 6809d96, is 0.3 ms a grid point) and passive tuning's bisection.
 - The machine-speed row is a fixed workload: figures of two days compare after scaling by it.
 """
 
