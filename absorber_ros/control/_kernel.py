@@ -775,9 +775,8 @@ def ipc_prelude_k(E, S, Q, p1, p2, ua, aa, T1m, T2m, area, pp1, pp2, closed, a_f
 
 def ipc_two_stage_k(E, S, C, M, Q, grid, n_sdp, p1, p2, ua, aa, T1m, T2m, area, pp1, pp2, closed, a_freeze, prof):
     """`ipc_prelude_k`, then `strategies.TwoStage.correct` with an ideal valve (`two_stage_k`, SDP in `n_sdp`
-    sub-steps, the profile over `grid`) and the clipping,
-    into `prof`: (the prelude's tuple, a_pred, stage, the profile's length; -1 when the strategy's numerics
-    raised, which the Python path then meets and reports)."""
+    sub-steps, the profile over `grid`) and the clipping, into `prof`: (the prelude's tuple, a_pred, stage, the
+    profile's length; -1 when the strategy's numerics raised, which the Python path then meets and reports)."""
     r = ipc_prelude_k(E, S, Q, p1, p2, ua, aa, T1m, T2m, area, pp1, pp2, closed, a_freeze)
     if r[0] != FAST_PLANNED:
         return r, math.nan, ST_NONE, 0
@@ -941,12 +940,12 @@ def ipc_span_k(kind, grid, n_sdp, standard, bounded, family, h, sched, a_plat, E
                stage_index, x, st, targets, AC, P, out, prof, last):
     """`lifecycle.ImpactRun.drive` after the impact with an IPC controller's one-call step (`ipc_*_k` of
     `kind`, on the profile instants `grid`; AIA: its schedule `sched` played back, the estimator only telling
-    the stop), step after step in one call: the sample as received (K -> °C ->
-    K), the step, the trace row into `rows`, the command (stays within the valve's limits) to the plant
-    (`advance_k`), the stop rule. Ends with the run (`L[L_DONE]`), or before a step that the one-call step
-    does not plan itself (the filter state `S` put back as it was: `Sb`); the Python path takes that step.
-    `last` gets the last command's profile. Each step's controller time is read with `clock_k` (µs, the row's
-    compute_us: the wall time of the controller's kernel call, which is also its own time)."""
+    the stop), step after step in one call: the sample as received (K -> °C -> K), the step, the trace row into
+    `rows`, the command (within the valve's limits) to the plant (`advance_k`), the stop rule. Ends with the run
+    (`L[L_DONE]`), or before a step that the one-call step does not plan itself (the filter state `S` put back
+    as it was: `Sb`); the Python path takes that step. `last` gets the last command's profile. Each step's
+    controller time is read with `clock_k` (µs, the row's compute_us: the wall time of the controller's kernel
+    call, which is also its own time)."""
     lo, lo_t, hi_t = D[D_LO], D[D_LOT], D[D_HIT]
     z = D[D_ZERO]
     n_post, n_max = int(D[D_NPOST]), int(D[D_NMAX])
