@@ -471,3 +471,20 @@ def test_one_call_step_applies_only_where_it_is_the_python_path() -> None:
         run_loop(s, ctrl, timed=False)
         fast = getattr(ctrl, "_fast", False)
         assert (fast is not False and fast is not None) == on, (scen, name)
+
+
+def test_the_mean_opening_is_one_sum_in_every_copy() -> None:
+    """`_kernel.mean_opening_k` (the spans' tracked opening) in both kernel copies against `_track_area`'s
+    builtin sum where that adds one by one (`estimation.NAIVE_SUM`, Python < 3.12), on profiles whose sum
+    rounds differently in another order; zero and negative means give 0.0."""
+    rng = np.random.default_rng(3)
+    copies = [py] + ([kmod._load_jit()] if kmod._load_jit() is not None else [])
+    for n in (1, 2, 3, 5, 11):
+        for _ in range(200):
+            prof = tuple((rng.random(n) * 10.0 ** rng.integers(-9, -3, n)).tolist())
+            want = prof[0] if n == 1 else (sum(prof) - 0.5 * (prof[0] + prof[-1])) / (n - 1)
+            got = [K.mean_opening_k(np.array(prof) if K is not py else prof, n) for K in copies]
+            assert len(set(got)) == 1
+            if estimation.NAIVE_SUM:
+                assert got[0] == want
+    assert py.mean_opening_k((0.0, -1e-6, 0.0), 3) == 0.0 and py.mean_opening_k((-2e-6,), 1) == 0.0
