@@ -691,9 +691,9 @@ def koc_k(u, v, d):
     return -v * v / (2.0 * den)
 
 
-def label_k(prof, n, lo, hi, default):
-    """`strategies.IPCController._label` of the first `n` samples of `prof` (Python's max and min, which keep
-    a NaN only in first place)."""
+def extremes_k(prof, n):
+    """(max, min) of the first `n` samples of `prof` as Python's `max` and `min` give them (a NaN kept only in
+    first place)."""
     top = prof[0]
     bottom = prof[0]
     for j in range(1, n):
@@ -701,6 +701,12 @@ def label_k(prof, n, lo, hi, default):
             top = prof[j]
         if prof[j] < bottom:
             bottom = prof[j]
+    return top, bottom
+
+
+def label_k(prof, n, lo, hi, default):
+    """`strategies.IPCController._label` of the first `n` samples of `prof`."""
+    top, bottom = extremes_k(prof, n)
     if top != top or bottom != bottom:
         return default
     if top <= lo:
@@ -929,11 +935,7 @@ def aia_step_k(E, S, Q, sched, k_plan, p1, p2, ua, aa, T1m, T2m, area, pp1, pp2,
         n = row.shape[0]
         for j in range(n):
             prof[j] = row[j]
-    top = prof[0]
-    for j in range(1, n):
-        if prof[j] > top:
-            top = prof[j]
-    return r, math.nan, ST_CLOSED if top <= Q[Q_LO] else ST_TRACK, n
+    return r, math.nan, ST_CLOSED if extremes_k(prof, n)[0] <= Q[Q_LO] else ST_TRACK, n
 
 
 def ipc_span_k(kind, grid, n_sdp, standard, bounded, family, h, sched, a_plat, E, S, C, M, Q, Sb, D, L, rows,
@@ -994,12 +996,7 @@ def ipc_span_k(kind, grid, n_sdp, standard, bounded, family, h, sched, a_plat, E
             L[L_AMEAS] = r[13]
         L[L_G], L[L_G + 1], L[L_G + 2], L[L_G + 3], L[L_G + 4] = r[1], r[2], r[3], r[4], r[5]
         L[L_G + 5], L[L_G + 6], L[L_G + 7], L[L_G + 8], L[L_G + 9] = r[6], r[7], r[8], r[9], r[10]
-        top, bottom = prof[0], prof[0]
-        for j in range(1, n):
-            if prof[j] > top:
-                top = prof[j]
-            if prof[j] < bottom:
-                bottom = prof[j]
+        top, bottom = extremes_k(prof, n)
         if closed and top > lo:
             closed = False
         area = mean_opening_k(prof, n)
