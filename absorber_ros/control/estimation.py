@@ -392,6 +392,21 @@ class StateEstimator(KernelUser):
         gas-state pseudo-measurement) and the identified force; refine v0 and the mass."""
         return self.conclude(self._filter(p1, p2, um, am, T1m, T2m, p_ok))
 
+    def fused(self, step: int, a_meas: float) -> None:
+        """What `update` keeps of a usable sample of `step` whose numbers a controller's one-call step fused
+        (`strategies.IPCController._fast_step`, the spans): its step, no notes, the acceleration reading (NaN:
+        none to keep)."""
+        self.last_step = step
+        self.notes = ()
+        if a_meas == a_meas:
+            self.a_meas = a_meas
+
+    def adopt(self, st: GasState) -> None:
+        """`conclude`'s end for a fused state `st` found physical, v0 refined and no latency to bridge (what the
+        one-call step checked): its pressures kept, the state the last one."""
+        self.p_prev = (st.p1, st.p2)
+        self.last = st
+
     def conclude(self, st: GasState, refine: bool = True) -> Estimate:
         """`_fuse`'s end for the state `st` of a sample fused (by `_filter`, or by a controller's one-call step,
         `strategies.IPCController._fast_step`, which has refined v0 itself: `refine` False): its pressures kept

@@ -186,14 +186,9 @@ class ControllerFrame:
     def span_done(self, L: np.ndarray, step: int) -> None:
         """The state after a span whose last step was `step`, as its steps one by one leave it (`step`)."""
         est = self.est
-        est.last_step = step
-        est.notes = ()
-        a = float(L[_kernel.L_AMEAS])
-        if a == a:
-            est.a_meas = a
+        est.fused(step, float(L[_kernel.L_AMEAS]))
         st = _new(GasState, tuple(L[_kernel.L_G:_kernel.L_G + 10].tolist()))
-        est.p_prev = (st.p1, st.p2)
-        est.last = st
+        est.adopt(st)
         est.valve_closed_so_far = bool(L[_kernel.L_CLOSED] > 0.0)
         cmd = valve_command(tuple(self._span_last[:int(L[_kernel.L_NLAST])].tolist()), step)
         est.cmds.append(cmd)
@@ -380,19 +375,12 @@ class IPCController(ControllerFrame):
             return None
         if r[0] == _kernel.FAST_HANDOFF:
             return None
-        est.last_step = sample.step
-        est.notes = ()
-        if r[13] == r[13]:
-            est.a_meas = r[13]
+        est.fused(sample.step, r[13])
         st = _new(GasState, r[1:11])
         if n < 0 or r[0] != _kernel.FAST_PLANNED:
             return self._plan(est.conclude(st, refine=False), sample)
-        est.p_prev = (st.p1, st.p2)
-        est.last = st
-        self._xs = None
-        self._area0 = self.act.area
-        self.x_last = st
-        self.a_freeze = r[11]
+        est.adopt(st)
+        self._planned_on(st, r[11])
         return _new(StepPlan, (tuple(prof[:n].tolist()), FAST_STAGES[stage], r[12], st.dF, a_pred, ""))
 
     def _fast_setup(self) -> tuple | bool:
@@ -416,10 +404,14 @@ class IPCController(ControllerFrame):
         return (*self._fast[2], _NO_SCHEDULE, 0.0)  # type: ignore[index]
 
     def _span_state(self, L: np.ndarray, st: GasState) -> None:
+        self._planned_on(st, float(L[_kernel.L_AFREEZE]))
+
+    def _planned_on(self, st: GasState, a_freeze: float) -> None:
+        """What `_plan` leaves of a plan on the estimate `st` with the estimate handed on (`_hand_on`)."""
         self._xs = None
         self._area0 = self.act.area
         self.x_last = st
-        self.a_freeze = float(L[_kernel.L_AFREEZE])
+        self.a_freeze = a_freeze
 
     def _fast_constants(self) -> np.ndarray:
         """`_kernel.Q_*` for this strategy, fixed from the onset on."""
