@@ -15,6 +15,7 @@ dies, even by SIGKILL (`absorber_ros.lifeline`).
 from __future__ import annotations
 
 import json
+import math
 import os
 import shutil
 import signal
@@ -111,19 +112,29 @@ def default_run_dir(scenario: str, controller: str, now: float | None = None, ba
     return cand
 
 
-def check_run_dir(out: Path, overwrite: bool) -> None:
-    """Refuse (`RunRefused`, before anything is written) an output that is a file, a folder holding a
-    previous run without `overwrite`, or a place that cannot be written (`paths.check_output_dir`)."""
+def check_run_dir(out: Path, overwrite: bool, flag: str = "--out", overwrite_flag: str = "--overwrite") -> None:
+    """Refuse (`RunRefused`, before anything is written) an output that is a file, a folder holding files
+    without `overwrite`, or a place that cannot be written (`paths.check_output_dir`). The one refusal rule
+    of `absorber run` and the launch file; `flag` / `overwrite_flag` are the names the user typed."""
     try:
-        check_output_dir(out, "--out")
+        check_output_dir(out, flag)
     except OutputPathError as exc:
         raise RunRefused(str(exc)) from None
     if out.is_dir() and any(out.iterdir()) and not overwrite:
-        raise RunRefused(f"`--out` {out} already holds files (a previous run?); nothing was touched. Give "
-                         "--overwrite to replace it as a whole, or another --out")
+        raise RunRefused(f"`{flag}` {out} already holds files (a previous run?); nothing was touched. Give "
+                         f"{overwrite_flag} to replace it as a whole, or another {flag}")
 
 
-def _commit(staging: Path, out: Path) -> None:
+def staging_dir(out: Path) -> Path:
+    """A fresh, empty ``OUT.partial-<pid>`` beside `out`: every process of the run writes there."""
+    out.parent.mkdir(parents=True, exist_ok=True)
+    staging = out.with_name(f"{out.name}.partial-{os.getpid()}")
+    shutil.rmtree(staging, ignore_errors=True)
+    staging.mkdir()
+    return staging
+
+
+def commit_run(staging: Path, out: Path) -> None:
     """Put the staged run in place of `out` as a whole (the old run, if any, goes only once the new one is in)."""
     old = None
     if out.exists():
@@ -211,23 +222,20 @@ def run_nodes(cfg: RunConfig, extra: Sequence[ProcessSpec] | None = None,
     `extra_for(cfg, folder)` may build the extra processes for the staging folder (the recorder)."""
     out = Path(cfg.out_dir) if cfg.out_dir is not None else default_run_dir(cfg.scenario, cfg.controller)
     check_run_dir(out, cfg.overwrite)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    staging = out.with_name(f"{out.name}.partial-{os.getpid()}")
-    shutil.rmtree(staging, ignore_errors=True)
-    staging.mkdir()
+    staging = staging_dir(out)
     try:
         outcome = _run_in(cfg, staging, list(extra or ()) + list(extra_for(cfg, staging) if extra_for else ()))
     except RunRefused:
         shutil.rmtree(staging, ignore_errors=True)
         raise
     except RunError as exc:
-        _commit(staging, out)
+        commit_run(staging, out)
         exc.out_dir = out
         raise
     except BaseException:
-        _commit(staging, out)  # interrupted: keep what was recorded
+        commit_run(staging, out)  # interrupted: keep what was recorded
         raise
-    _commit(staging, out)
+    commit_run(staging, out)
     outcome.out_dir = out
     outcome.logs = {n: str(out / Path(p).name) for n, p in outcome.logs.items()}
     return outcome
@@ -241,17 +249,24 @@ def _read_summary(path: Path) -> dict[str, Any] | None:
     return d if isinstance(d, dict) else None
 
 
-def _process_specs(cfg: RunConfig, out: Path, extras: list[ProcessSpec]) -> list[ProcessSpec]:
-    """Controller, the extras (recorder), plant last; their parameter files written into `out`."""
+def node_parameters(cfg: RunConfig, out: Path | None, subscribers: int) -> tuple[dict[str, Any], dict[str, Any]]:
+    """(controller_node, plant_node) parameters of one run writing into `out` (None: nowhere), the plant
+    waiting for `subscribers` recorders: the one home of what each node gets (`absorber run`, the launch file)."""
     common = {"scenario": str(cfg.scenario), "overrides": list(cfg.overrides)}
     # the controller follows /clock; the plant is the clock (its stamps are the simulated time itself)
     ctrl_params = {**common, "use_sim_time": True, "strategy": cfg.controller, **cfg.controller_params}
     plant_params = {
         **common, "timing": cfg.timing, "real_time_factor": float(cfg.real_time_factor),
         "command_timeout": float(cfg.command_timeout), "auto_start": True, "exit_when_done": True,
-        "out_dir": str(out), "controller_label": cfg.controller,
-        "wait_for_subscribers": sum(1 for p in extras if p.subscribes_all), **cfg.plant_params,
+        "out_dir": str(out or ""), "controller_label": cfg.controller,
+        "wait_for_subscribers": int(subscribers), **cfg.plant_params,
     }
+    return ctrl_params, plant_params
+
+
+def _process_specs(cfg: RunConfig, out: Path, extras: list[ProcessSpec]) -> list[ProcessSpec]:
+    """Controller, the extras (recorder), plant last; their parameter files written into `out`."""
+    ctrl_params, plant_params = node_parameters(cfg, out, sum(1 for p in extras if p.subscribes_all))
     ns = cfg.namespace
 
     def node(name: str, params: dict[str, Any]) -> ProcessSpec:
@@ -329,6 +344,9 @@ def _run_in(cfg: RunConfig, out: Path, extras: list[ProcessSpec]) -> RunOutcome:
     shown = "\n".join(f"--- {n} ({p.name}):\n{_tail(p)}" for n, p in logs.items())
     if summary is None and any(codes.get(n) == 2 for n in ("plant_node", "controller_node")):
         raise RunRefused(f"{_refusal(logs) or failed}; nothing was written\n{shown}")
+    if summary is None:
+        mark_incomplete(out, failed, cfg.scenario, cfg.controller)
+        summary = _read_summary(out / SUMMARY)
     raise RunError(f"{failed}\n{shown}", summary)
 
 
@@ -339,3 +357,165 @@ def _refusal(logs: dict[str, Path]) -> str | None:
             if ": error: " in line or "[ERROR]" in line:
                 return f"{name}: {line.split(': error: ', 1)[-1].split(']: ', 1)[-1]}"
     return None
+
+
+SUMMARY = "summary.json"
+
+
+def mark_incomplete(folder: Path, reason: str, scenario: str, controller: str) -> None:
+    """A failed run whose plant wrote no summary still gets one: ``complete: false`` and the reason."""
+    f = Path(folder) / SUMMARY
+    if f.exists():
+        return
+    doc = {"complete": False, "aborted": reason, "scenario": scenario, "controller": controller}
+    tmp = f.with_name(SUMMARY + ".tmp")
+    tmp.write_text(json.dumps(doc, indent=2))
+    tmp.replace(f)
+
+
+# ---------------------------------------------------------------- the launch file's arguments
+@dataclass(frozen=True)
+class LaunchArg:
+    """One argument of launch/absorber.launch.py: its default (a string, as launch passes it), what it is
+    for, and how its text becomes a typed value (`parse` raises ValueError saying what is allowed)."""
+
+    name: str
+    default: str
+    doc: str
+    parse: Any
+
+
+def _choice(*allowed: str) -> Any:
+    def parse(text: str) -> str:
+        if text not in allowed:
+            raise ValueError(f"{text!r} is not one of {', '.join(allowed)}")
+        return text
+    return parse
+
+
+def _bool(text: str) -> bool:
+    v = text.strip().lower()
+    if v not in ("true", "false"):
+        raise ValueError(f"{text!r} is not a boolean; allowed: true, false")
+    return v == "true"
+
+
+def _number(kind: type, param: str) -> Any:
+    """A number in the range of the plant parameter `param` (its one home: `ros.schema.PLANT_PARAMS`)."""
+    from .ros.schema import PLANT_PARAMS
+
+    sp = next(p for p in PLANT_PARAMS if p.name == param)
+
+    def parse(text: str) -> Any:
+        try:
+            v = kind(text)
+        except ValueError:
+            raise ValueError(f"{text!r} is not {'a number' if kind is float else 'an integer'}; allowed "
+                             f"{sp.range_text()}") from None
+        lo_ok = sp.lo is None or (v > sp.lo if sp.lo_open else v >= sp.lo)
+        if not (math.isfinite(v) and lo_ok and (sp.hi is None or v <= sp.hi)):
+            raise ValueError(f"{text!r} is outside {sp.range_text()}")
+        return v
+    return parse
+
+
+def _scenario(text: str) -> str:
+    from .params import load_scenario
+
+    load_scenario(text)  # ScenarioError names the key, or lists the known scenarios
+    return text
+
+
+def _strategy(text: str) -> str:
+    from .control import controller_names
+
+    if text and text not in controller_names():
+        raise ValueError(f"{text!r} is not one of {', '.join(controller_names())} ('' = the scenario's)")
+    return text
+
+
+def _namespace(text: str) -> str:
+    return check_namespace(text).strip("/")
+
+
+def _text(text: str) -> str:
+    return text
+
+
+LAUNCH_ARGS: tuple[LaunchArg, ...] = (
+    LaunchArg("scenario", "default", "scenario name (default, elastic, noisy, ...) or YAML path", _scenario),
+    LaunchArg("strategy", "", "controller (absorber_ros.control; '' = the scenario's controller.strategy)", _strategy),
+    LaunchArg("timing", "lockstep", "lockstep or realtime", _choice("lockstep", "realtime")),
+    LaunchArg("real_time_factor", "1.0", "realtime mode: simulated seconds per wall second, (0, 100]",
+              _number(float, "real_time_factor")),
+    LaunchArg("command_timeout", "2.0", "lockstep: wall seconds before a missing command is a missed deadline",
+              _number(float, "command_timeout")),
+    LaunchArg("abort_after", "10.0", "watchdog: abort the run after this many wall seconds without a command",
+              _number(float, "abort_after")),
+    LaunchArg("namespace", NS.strip("/"), "namespace of the rig's nodes and topics (its clock and diagnostics move "
+              "into it outside the default)", _namespace),
+    LaunchArg("record", "true", "record every topic of the rig into <out_dir>/run.mcap (the plant waits for the "
+              "recorder); false: summary.json and trace.csv only", _bool),
+    LaunchArg("out_dir", "", "run folder ('' = runs/<UTC time>_<scenario>_<strategy>/ here); one holding files is "
+              "refused unless overwrite:=true", _text),
+    LaunchArg("overwrite", "false", "replace the run folder out_dir as a whole", _bool),
+    LaunchArg("wait_for_subscribers", "0", "extra subscribers (recorders) per data topic before the impact, besides "
+              "ours", _number(int, "wait_for_subscribers")),
+    LaunchArg("prefix", "", "command prefix of both nodes, e.g. 'chrt -f 50' for SCHED_FIFO", _text),
+    # (further arguments go here, e.g. `live`)
+)
+"""The launch file declares exactly these (`ros2 launch absorber_ros absorber.launch.py --show-args`)."""
+LAUNCHED_BY = "ros2 launch absorber_ros absorber.launch.py"
+
+
+def parse_launch_args(values: dict[str, str]) -> dict[str, Any]:
+    """Every launch argument typed and checked; `RunRefused` names the first bad one and what is allowed."""
+    out: dict[str, Any] = {}
+    for a in LAUNCH_ARGS:
+        text = str(values.get(a.name, a.default))
+        try:
+            out[a.name] = a.parse(text)
+        except ValueError as exc:  # (ScenarioError is one: it names the scenario key itself)
+            raise RunRefused(f"launch argument `{a.name}`: {exc}; nothing was started or written") from None
+    return out
+
+
+@dataclass
+class LaunchPlan:
+    """What the launch file starts, all decided before anything starts (`plan_launch`)."""
+
+    cfg: RunConfig
+    out: Path
+    """The run folder (as `absorber run`'s: always one; `record:=false` only leaves out the recorder)."""
+    staging: Path
+    """Where the processes write until the run ends (``OUT.partial-<pid>``), then renamed to `out`."""
+    namespace: str
+    remappings: list[tuple[str, str]]
+    controller_params: dict[str, Any]
+    plant_params: dict[str, Any]
+    recorder_argv: list[str]
+    prefix: str
+
+
+def plan_launch(values: dict[str, str], cwd: Path | None = None) -> LaunchPlan:
+    """The launch file's run for its argument `values`: the same rules as `absorber run` (run folder name,
+    refusal, node parameters, what is recorded). Refuses (`RunRefused`) before anything is written."""
+    from .params import load_scenario
+    from .run_recording import recorder_arguments
+
+    a = parse_launch_args(values)
+    strategy = a["strategy"] or load_scenario(a["scenario"]).controller.strategy
+    cfg = RunConfig(scenario=a["scenario"], controller=strategy, timing=a["timing"],
+                    real_time_factor=a["real_time_factor"], command_timeout=a["command_timeout"],
+                    namespace=a["namespace"], overwrite=a["overwrite"],
+                    plant_params={"abort_after": a["abort_after"]})
+    ns = check_namespace(cfg.namespace)
+    remaps = [] if ns == NS else [("/clock", f"{ns}/clock"), ("/diagnostics", f"{ns}/diagnostics")]
+    out = Path(a["out_dir"]).expanduser() if a["out_dir"] else default_run_dir(cfg.scenario, strategy, base=cwd)
+    out = out if out.is_absolute() else (cwd or Path.cwd()) / out
+    check_run_dir(out, cfg.overwrite, "out_dir", "overwrite:=true")
+    staging = staging_dir(out)
+    cfg.out_dir = out
+    ctrl, plant = node_parameters(cfg, staging, int(a["record"]) + a["wait_for_subscribers"])
+    argv = recorder_arguments(cfg, staging, LAUNCHED_BY) if a["record"] else []
+    return LaunchPlan(cfg, out, staging, ns, remaps, ctrl, plant, argv, a["prefix"])

@@ -17,9 +17,9 @@ COUNTS = "recording.json"
 METADATA = "run_metadata.json"
 
 
-def recorder_process(cfg: Any, out: Path) -> Any:
-    """The launcher `ProcessSpec` of the recorder for run config `cfg` writing into `out`."""
-    from .launcher import ProcessSpec
+def recorder_arguments(cfg: Any, out: Path, started_by: str) -> list[str]:
+    """The recorder's command-line options for run config `cfg` writing into `out` (its metadata file
+    written there first): what is recorded, the same for `absorber run` and the launch file."""
     from .params import load_scenario, parse_overrides
     from .runinfo import run_metadata
 
@@ -27,13 +27,19 @@ def recorder_process(cfg: Any, out: Path) -> Any:
     out.mkdir(parents=True, exist_ok=True)
     s = load_scenario(str(cfg.scenario), parse_overrides(list(cfg.overrides)))
     meta = run_metadata(s, cfg.controller, overrides=list(cfg.overrides), timing=cfg.timing,
-                        real_time_factor=cfg.real_time_factor, started_by="absorber run")
+                        real_time_factor=cfg.real_time_factor, started_by=started_by)
     (out / METADATA).write_text(json.dumps(meta, indent=1, default=str))
-    for f in (COUNTS,):
-        (out / f).unlink(missing_ok=True)
-    argv = (cfg.python, "-m", "absorber_ros.ros.recorder", "--out", str(out / RECORDING),
-            "--metadata-json", str(out / METADATA), "--result-json", str(out / "summary.json"),
-            "--counts-json", str(out / COUNTS), "--namespace", str(getattr(cfg, "namespace", "absorber")))
+    (out / COUNTS).unlink(missing_ok=True)
+    return ["--out", str(out / RECORDING), "--metadata-json", str(out / METADATA), "--result-json",
+            str(out / "summary.json"), "--counts-json", str(out / COUNTS), "--namespace",
+            str(getattr(cfg, "namespace", "absorber"))]
+
+
+def recorder_process(cfg: Any, out: Path) -> Any:
+    """The launcher `ProcessSpec` of the recorder for run config `cfg` writing into `out`."""
+    from .launcher import ProcessSpec
+
+    argv = (cfg.python, "-m", "absorber_ros.ros.recorder", *recorder_arguments(cfg, out, "absorber run"))
     return ProcessSpec("recorder", argv, subscribes_all=True)
 
 

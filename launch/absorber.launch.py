@@ -1,120 +1,137 @@
-"""Launch one recorded impact: plant_node, controller_node and the MCAP recorder (full ROS 2 Jazzy install).
+"""Launch one recorded impact: plant_node, controller_node and the MCAP recorder (ROS 2 Jazzy).
 
     ros2 launch absorber_ros absorber.launch.py scenario:=default strategy:=assumed_kinematics timing:=lockstep
     ros2 launch absorber_ros absorber.launch.py namespace:=rig2 record:=false
+    ros2 launch absorber_ros absorber.launch.py --show-args
 
-Every run is recorded (`record:=true`): the recorder writes ``<out_dir>/run.mcap``, and the plant
-waits for it (`wait_for_subscribers` = 1) before the impact. Without `out_dir` the run goes to
-``runs/<UTC time>_<scenario>_<strategy>/`` in the current folder, named the way rosbag2 names its
-default bag folder (``2026_12_15-19_25_03_default_assumed_kinematics``). A folder that already holds
-a recording is refused unless `overwrite:=true`.
+The arguments, their types and ranges, the run folder and what each node gets are `absorber run`'s
+own (`absorber_ros.launcher.LAUNCH_ARGS`, `plan_launch`): every argument is checked before anything
+starts (a bad one fails the launch naming it and what is allowed; nothing is written); the run
+goes to ``runs/<UTC time>_<scenario>_<strategy>/`` unless `out_dir` is given, and a folder holding
+files is refused unless `overwrite:=true`. The processes write into ``OUT.partial-<pid>/``, renamed
+to the run folder when they have all exited.
 
-`namespace` puts all nodes into that namespace; outside the default ``absorber`` the clock and the
-diagnostics move into it too (``/rig2/clock``), as `absorber_ros.topics.contract` says, so two rigs on
-one domain share nothing. The launch ends when the plant exits after the run (`exit_when_done`), and
-stops the recorder, which then finishes its file with the plant's summary. Outside ROS, `absorber run`
-does the same.
+The launch ends when the plant exits after the run. It fails (exit 1, the reason as its last error
+line, ``summary.json`` with ``complete: false``) when a node dies or refuses its parameters, or the
+run does not complete; `ros2 launch` alone would exit 0 then. Each node stops with this launch
+process, even when it is killed by SIGKILL (`absorber_ros.lifeline`).
 """
 
 import json
-import time
-from pathlib import Path
+import os
+import signal
 
 from launch.actions import DeclareLaunchArgument, EmitEvent, LogInfo, OpaqueFunction, RegisterEventHandler
-from launch.event_handlers import OnProcessExit
+from launch.event_handlers import OnProcessExit, OnProcessIO
 from launch.events import Shutdown
 from launch_ros.actions import Node
 
-from absorber_ros.launcher import RUN_TIME_FORMAT, RUNS_DIR
+from absorber_ros.launcher import LAUNCH_ARGS, SUMMARY, LaunchPlan, commit_run, mark_incomplete, plan_launch
+from absorber_ros.lifeline import PARENT_ENV
 from launch import LaunchDescription
 
-ARGS = (
-    ("scenario", "default", "scenario name or YAML path"),
-    ("strategy", "assumed_kinematics", "controller name (see absorber_ros.control)"),
-    ("timing", "lockstep", "lockstep or realtime"),
-    ("real_time_factor", "1.0", "realtime mode: simulated seconds per wall second"),
-    ("namespace", "absorber", "namespace of the rig's nodes and topics (clock and diagnostics move into it "
-                              "outside the default)"),
-    ("record", "true", "record every topic of the rig into <out_dir>/run.mcap (the plant waits for the recorder)"),
-    ("out_dir", "", "folder for run.mcap, summary.json and trace.csv ('' = runs/<UTC time>_<scenario>_<strategy>/)"),
-    ("overwrite", "false", "replace a recording already in out_dir"),
-    ("wait_for_subscribers", "0", "extra subscribers (recorders) per data topic before the impact, besides ours"),
-    ("prefix", "", "command prefix of both nodes, e.g. 'chrt -f 50' for SCHED_FIFO (absorber run --sched-fifo)"),
-)
-DEFAULT_NS = "absorber"
-RECORDING = "run.mcap"
-TIME_FORMAT = RUN_TIME_FORMAT
-"""rosbag2's default bag name format, in UTC: the same run-folder rule as `absorber run`."""
+CLEAN_EXIT = (0, -signal.SIGINT, 130)
+"""Exit codes of a node stopped by the launch's SIGINT after the run."""
 
 
-def _true(text: str) -> bool:
-    return text.strip().lower() in ("true", "1", "yes", "on")
+class LaunchFailed(RuntimeError):
+    """Raised from an event handler: the one way to make `ros2 launch` exit non-zero (launch 3.4)."""
 
 
-def default_out_dir(scenario: str, strategy: str, now: float | None = None, cwd: Path | None = None) -> Path:
-    """``runs/<UTC time>_<scenario>_<strategy>`` under `cwd` (a scenario path contributes its stem)."""
-    stamp = time.strftime(TIME_FORMAT, time.gmtime(time.time() if now is None else now))
-    return (cwd or Path.cwd()) / RUNS_DIR / f"{stamp}_{Path(scenario).stem}_{strategy}"
+class RunWatch:
+    """Follows the run's processes: the last error line of each, the first failure, the end of the run."""
+
+    def __init__(self, plan: LaunchPlan) -> None:
+        self.plan = plan
+        self.alive: set[str] = set()
+        self.errors: dict[str, str] = {}
+        self.failure: str | None = None
+        self.ending = False
+
+    def watch(self, name: str, action: Node) -> list:
+        """The event handlers of process `name`."""
+        self.alive.add(name)
+        return [RegisterEventHandler(OnProcessIO(target_action=action, on_stderr=lambda ev: self._on_io(name, ev),
+                                                 on_stdout=lambda ev: self._on_io(name, ev))),
+                RegisterEventHandler(OnProcessExit(target_action=action,
+                                                   on_exit=lambda ev, ctx: self._on_exit(name, ev.returncode)))]
+
+    def _on_io(self, name: str, event) -> None:
+        for line in event.text.decode(errors="replace").splitlines():
+            if ": error: " in line or "[ERROR]" in line:
+                self.errors[name] = line.split(": error: ", 1)[-1].split("]: ", 1)[-1].strip()
+
+    def _reason(self, name: str, code: int, when: str) -> str:
+        why = self.errors.get(name)
+        return f"{name} exited with code {code} {when}" + (f": {why}" if why else "")
+
+    def _summary(self) -> dict | None:
+        try:
+            d = json.loads((self.plan.staging / SUMMARY).read_text())
+        except (OSError, ValueError):
+            return None
+        return d if isinstance(d, dict) else None
+
+    def _on_exit(self, name: str, code: int) -> list:
+        self.alive.discard(name)
+        actions: list = []
+        if self.failure is None:
+            if name == "plant_node":
+                s = self._summary()
+                if code != 0:
+                    self.failure = self._reason(name, code, "during the run" if s is None else "after the run")
+                    if s is not None and s.get("aborted"):
+                        self.failure = f"run aborted: {s['aborted']}"
+                elif s is None or not s.get("complete"):
+                    self.failure = "the run did not complete: plant_node wrote no complete summary"
+            elif not self.ending:
+                self.failure = self._reason(name, code, "during the run")
+            elif code not in CLEAN_EXIT:
+                self.failure = self._reason(name, code, "at shutdown")
+            if self.failure is not None:
+                cfg = self.plan.cfg
+                mark_incomplete(self.plan.staging, self.failure, cfg.scenario, cfg.controller)
+        if not self.ending:  # the first process to end ends the launch (the plant's end is the normal one)
+            self.ending = True
+            actions.append(EmitEvent(event=Shutdown(reason=self.failure or "the run is complete")))
+        if not self.alive:
+            commit_run(self.plan.staging, self.plan.out)
+            if self.failure is not None:
+                raise LaunchFailed(f"absorber.launch.py: the run failed: {self.failure}; what was recorded is in "
+                                   f"{self.plan.out}")
+            actions.append(LogInfo(msg=f"absorber.launch.py: run complete; run folder {self.plan.out}"))
+        return actions
 
 
-def _run_metadata(scenario: str, strategy: str, timing: str, rtf: str) -> dict:
-    """What `absorber analyze` needs to rebuild the run (as `absorber run` stores it), or a note why not."""
-    try:
-        from absorber_ros.params import load_scenario
-        from absorber_ros.runinfo import run_metadata
-
-        return run_metadata(load_scenario(scenario), strategy, timing=timing, real_time_factor=float(rtf),
-                            started_by="ros2 launch absorber_ros absorber.launch.py")
-    except Exception as exc:  # the plant refuses a bad scenario itself, naming the key
-        return {"scenario": scenario, "controller": strategy, "started_by": "ros2 launch", "error": str(exc)}
+def _typed(params: dict) -> dict:
+    """The node parameters as launch_ros takes them: typed values; an empty list left out (launch_ros cannot
+    pass one; the node's default is the empty list)."""
+    return {k: v for k, v in params.items() if not (isinstance(v, list) and not v)}
 
 
 def nodes(context, *_args, **_kwargs) -> list:
-    """The rig's processes for the launch arguments in `context` (an OpaqueFunction)."""
-    cfg = {name: str(context.launch_configurations.get(name, default)) for name, default, _ in ARGS}
-    ns = "/" + cfg["namespace"].strip("/")
-    remaps = [] if ns == "/" + DEFAULT_NS else [("/clock", f"{ns}/clock"), ("/diagnostics", f"{ns}/diagnostics")]
-    record = _true(cfg["record"])
-    out_dir = Path(cfg["out_dir"]).resolve() if cfg["out_dir"] else (
-        default_out_dir(cfg["scenario"], cfg["strategy"]) if record else None)
-    wait = int(cfg["wait_for_subscribers"] or 0) + (1 if record else 0)
-    if record and (out_dir / RECORDING).exists() and not _true(cfg["overwrite"]):
-        why = (f"out_dir {out_dir} holds a recording already ({RECORDING}); choose another out_dir, or pass "
-               "overwrite:=true to replace it. Nothing was started or written.")
-        return [LogInfo(msg=f"absorber.launch.py: error: {why}"), EmitEvent(event=Shutdown(reason=why))]
-    controller = Node(
-        package="absorber_ros", executable="controller_node", namespace=ns, output="screen", remappings=remaps,
-        prefix=cfg["prefix"], parameters=[{"scenario": cfg["scenario"], "strategy": cfg["strategy"],
-                                           "use_sim_time": True}],
-    )
-    plant = Node(
-        package="absorber_ros", executable="plant_node", namespace=ns, output="screen", remappings=remaps,
-        prefix=cfg["prefix"], parameters=[{
-            "scenario": cfg["scenario"], "timing": cfg["timing"], "real_time_factor": cfg["real_time_factor"],
-            "out_dir": str(out_dir or ""), "wait_for_subscribers": wait,
-            "controller_label": cfg["strategy"], "auto_start": True, "exit_when_done": True,
-        }],  # the plant is the clock: it publishes /clock, its stamps are the simulated time
-    )
-    actions = [controller, plant,
-               RegisterEventHandler(OnProcessExit(target_action=plant, on_exit=[EmitEvent(event=Shutdown(
-                   reason="the plant finished the run"))]))]
-    if record:
-        out_dir.mkdir(parents=True, exist_ok=True)
-        meta = out_dir / "run_metadata.json"
-        meta.write_text(json.dumps(_run_metadata(cfg["scenario"], cfg["strategy"], cfg["timing"],
-                                                 cfg["real_time_factor"]), indent=1, default=str))
-        argv = ["--out", str(out_dir / RECORDING), "--namespace", ns.strip("/"), "--metadata-json", str(meta),
-                "--result-json", str(out_dir / "summary.json"), "--counts-json", str(out_dir / "recording.json")]
-        if _true(cfg["overwrite"]):
-            argv.append("--overwrite")
-        recorder = Node(package="absorber_ros", executable="recorder", name="absorber_recorder", namespace=ns,
-                        output="screen", arguments=argv)
-        # a recorder that cannot record ends the launch: no unrecorded run
-        actions[0:0] = [recorder, RegisterEventHandler(OnProcessExit(target_action=recorder, on_exit=[EmitEvent(
-            event=Shutdown(reason="the recorder exited"))]))]
+    """The rig's processes for the launch arguments in `context` (an OpaqueFunction); a bad argument raises
+    here (`RunRefused`), before anything is started or written."""
+    values = {a.name: str(context.launch_configurations.get(a.name, a.default)) for a in LAUNCH_ARGS}
+    plan = plan_launch(values)
+    watch = RunWatch(plan)
+    common = {"namespace": plan.namespace, "output": "screen", "remappings": plan.remappings,
+              "additional_env": {PARENT_ENV: str(os.getpid()), "PYTHONUNBUFFERED": "1"}}
+    controller = Node(package="absorber_ros", executable="controller_node", name="controller_node",
+                      prefix=plan.prefix, parameters=[_typed(plan.controller_params)], **common)
+    # the plant is the clock: it publishes /clock, its stamps are the simulated time
+    plant = Node(package="absorber_ros", executable="plant_node", name="plant_node", prefix=plan.prefix,
+                 parameters=[_typed(plan.plant_params)], **common)
+    actions: list = [LogInfo(msg=f"absorber.launch.py: scenario {plan.cfg.scenario}, strategy {plan.cfg.controller}, "
+                                 f"timing {plan.cfg.timing}; run folder {plan.out}")]
+    if plan.recorder_argv:  # the recorder first: the plant waits for it; a recorder that cannot record ends the run
+        recorder = Node(package="absorber_ros", executable="recorder", name="absorber_recorder",
+                        arguments=plan.recorder_argv, **{**common, "remappings": []})
+        actions += [recorder, *watch.watch("recorder", recorder)]
+    actions += [controller, *watch.watch("controller_node", controller), plant, *watch.watch("plant_node", plant)]
     return actions
 
 
 def generate_launch_description() -> LaunchDescription:
-    args = [DeclareLaunchArgument(name, default_value=default, description=doc) for name, default, doc in ARGS]
+    args = [DeclareLaunchArgument(a.name, default_value=a.default, description=a.doc) for a in LAUNCH_ARGS]
     return LaunchDescription([*args, OpaqueFunction(function=nodes)])
