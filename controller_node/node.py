@@ -6,6 +6,11 @@ controller only on that plant's next run, and drops foreign messages (counted). 
 valve command for that step (stamped with the sample's stamp, framed with the run id) plus the signal
 vector; a controller that raises falls back to the safe area. A strategy or scenario change during
 an impact is deferred to the next run.
+
+A managed (lifecycle) node: `configure` loads the scenario, builds the controller and compiles its
+kernel, and creates the publishers; `activate` subscribes to the sensor topics (so a plant that waits
+for its controller never starts against one still compiling or inactive); `deactivate` unsubscribes,
+refused while a run is on. With `autostart` (default) it configures and activates itself.
 """
 
 from __future__ import annotations
@@ -13,13 +18,13 @@ from __future__ import annotations
 import math
 import signal
 import time
-from contextlib import closing
+from contextlib import ExitStack, closing
 from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import AccelStamped
 from rcl_interfaces.msg import SetParametersResult
-from rclpy.node import Node
+from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from sensor_msgs.msg import FluidPressure, JointState, Temperature
 from trajectory_msgs.msg import JointTrajectory
 
@@ -40,7 +45,7 @@ from absorber_ros.ros.convert import (
     relative,
     spec,
 )
-from absorber_ros.ros.entry import STOP, constructed, running
+from absorber_ros.ros.entry import STOP, constructed, running, start_managed, transition
 from absorber_ros.ros.fastwait import TakeSet, collect_when_idle, held_collector, scheduler
 from absorber_ros.ros.schema import CONTROLLER_PARAMS
 from absorber_ros.topics import celsius_to_kelvin
@@ -63,7 +68,7 @@ def ensure_safe(out: Any, cfg: ControllerConfig, step: int) -> tuple[StepCommand
     return out, ""
 
 
-class ControllerNode(Node):
+class ControllerNode(LifecycleNode):
     """Runs one `Controller` against the sensor topics; publishes its command, signals and diagnostics."""
 
     def __init__(self, **kwargs: Any) -> None:
@@ -71,7 +76,73 @@ class ControllerNode(Node):
         constructed(self, self._construct)
 
     def _construct(self) -> None:
+        """What lives as long as the process: parameters, the parent watch; then `autostart`."""
         rp.declare(self, CONTROLLER_PARAMS)
+        self.exit_code = 0
+        self.configured = self.active = False
+        self.sensor_subs: list[Any] = []
+        self._subs_gen = 0
+        self.add_on_set_parameters_callback(self._on_params)
+        watch_parent(self._on_parent_death, death_signal=signal.SIGUSR1, handle=True)
+        start_managed(self)
+
+    # ------------------------------------------------------------------ lifecycle
+    def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
+        return transition(self, "configure", self._configure, self._unconfigure)
+
+    def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        return transition(self, "activate", self._activate)
+
+    def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        return transition(self, "deactivate", self._deactivate)
+
+    def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
+        return transition(self, "cleanup", self._unconfigure)
+
+    def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self._unsubscribe()
+        STOP.request("lifecycle shutdown")
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_error(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self._unconfigure()
+        return TransitionCallbackReturn.SUCCESS
+
+    def _activate(self) -> str | None:
+        """Subscribe to the six sensor topics: from now on the plant sees its controller."""
+        for i, (short, typ) in enumerate(CHANNELS):
+            t = spec(short)
+            self.sensor_subs.append(self.create_subscription(typ, relative(t.name), self._make_cb(i, t.type),
+                                                             qos(t.qos), raw=True))
+        self._subs_gen += 1
+        self.active = True
+        self.get_logger().info(f"active: {self.controller.name} answers the sensor topics")
+        return None
+
+    def _deactivate(self) -> str | None:
+        if self._mid_run():
+            return f"run {self.run_tag} is on; deactivate when it has ended"
+        self._unsubscribe()
+        self.get_logger().info("inactive: not subscribed to the sensor topics")
+        return None
+
+    def _unsubscribe(self) -> None:
+        for s in self.sensor_subs:
+            self.destroy_subscription(s)
+        self.sensor_subs = []
+        self._subs_gen += 1
+        self.active = False
+
+    def _unconfigure(self) -> None:
+        """Destroy what `configure` created (also a half-done configure): back to unconfigured."""
+        self._unsubscribe()
+        for name in ("pub_cmd", "pub_sig", "pub_diag"):
+            if name in self.__dict__:
+                self.destroy_publisher(self.__dict__.pop(name))
+        self.configured = False
+
+    def _configure(self) -> None:
+        """`configure`: the scenario, the controller and its compiled kernel, the publishers."""
         self.s, self.specs = rp.load_node_scenario(self)
         strategy = str(rp.value(self, "strategy"))
         if strategy not in controller_names():
@@ -82,12 +153,6 @@ class ControllerNode(Node):
         self.pub_sig = self.create_publisher(JointState, relative(sig.name), qos(sig.qos))
         d = spec("/diagnostics")
         self.pub_diag = self.create_publisher(DiagnosticArray, d.name, qos(d.qos))
-        self.sensor_subs = []
-        for i, (short, typ) in enumerate(CHANNELS):
-            t = spec(short)
-            self.sensor_subs.append(self.create_subscription(typ, relative(t.name), self._make_cb(i, t.type),
-                                                             qos(t.qos), raw=True))
-        self.add_on_set_parameters_callback(self._on_params)
         self.asm = SampleAssembler(self._answer)
         self.asm.on_new_run = self._on_new_run
         self.run_tag = ""
@@ -98,9 +163,9 @@ class ControllerNode(Node):
         self.bridged = 0
         self.last_diag = -(10**9)
         self.in_fault = False
-        self.exit_code = 0
-        watch_parent(self._on_parent_death, death_signal=signal.SIGUSR1, handle=True)
-        self.get_logger().info(f"scenario {self.s.name}, strategy {self.controller.name}, scheduler {scheduler()}")
+        self.configured = True
+        self.get_logger().info(f"scenario {self.s.name}, strategy {self.controller.name}, scheduler {scheduler()}; "
+                               "configured (inactive)")
 
     def _on_parent_death(self) -> None:
         """The launcher died (signal handler or watch thread): only ask the loop to stop (`StopRequest`)."""
@@ -204,11 +269,16 @@ class ControllerNode(Node):
 
     # ------------------------------------------------------------------ parameters
     def _on_params(self, params: list[Any]) -> SetParametersResult:
-        names = {sp.name for sp in self.specs}
+        names = {sp.name for sp in self.specs} if self.configured else set()
         changes = {p.name: p.value for p in params if p.name in names}
         strategy = next((p.value for p in params if p.name == "strategy"), None)
         if not changes and strategy is None:
             return SetParametersResult(successful=True)
+        if not self.configured:  # read at configure
+            if strategy is not None and strategy not in controller_names():
+                return SetParametersResult(successful=False, reason=str(ScenarioError(
+                    "strategy", f"{strategy!r} is not one of {', '.join(controller_names())}")))
+            return SetParametersResult(successful=True, reason="applied at configure")
         try:
             s = rp.scenario_with(self, self.specs, changes) if changes else self.s
             if strategy is not None and strategy not in controller_names():
@@ -227,7 +297,8 @@ class ControllerNode(Node):
 
     def _mid_run(self) -> bool:
         """Within an impact: the bound run sent something in the last second."""
-        return self.asm.tag is not None and time.perf_counter_ns() - self.asm.last_seen < 1_000_000_000
+        return self.configured and self.asm.tag is not None and \
+            time.perf_counter_ns() - self.asm.last_seen < 1_000_000_000
 
     def spin(self, executor: Any) -> None:
         """Spin until shutdown; with executor `fast` the sensor topics are taken from their own wait set
@@ -236,9 +307,19 @@ class ControllerNode(Node):
             while running(self.context):
                 executor.spin_once(timeout_sec=0.01)
             return
-        with closing(TakeSet(self, self.sensor_subs)) as fast, held_collector():
+        with ExitStack() as stack, held_collector():
             last = time.monotonic()
+            gen, fast = -1, None
             while running(self.context):
+                if gen != self._subs_gen:  # (de)activated: the wait set on the current subscriptions
+                    stack.close()
+                    gen, fast = self._subs_gen, None
+                    if self.sensor_subs:
+                        fast = stack.enter_context(closing(TakeSet(self, self.sensor_subs)))
+                if fast is None:
+                    collect_when_idle()
+                    executor.spin_once(timeout_sec=0.01)
+                    continue
                 n = fast.poll(10_000_000)
                 if n < 0:
                     break

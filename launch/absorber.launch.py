@@ -11,6 +11,13 @@ goes to ``runs/<UTC time>_<scenario>_<strategy>/`` unless `out_dir` is given, an
 files is refused unless `overwrite:=true`. The processes write into ``OUT.partial-<pid>/``, renamed
 to the run folder when they have all exited.
 
+plant_node and controller_node are managed (lifecycle) nodes, started with `autostart:=false`; this
+file drives their transitions: it configures both (scenario, compiled kernels, safe area, topics),
+activates the controller once configured, and activates the plant only when the controller is active
+(subscribed, its kernel compiled) and the plant configured; the active plant starts the impact when
+the recorder and the controller subscribe to its topics. No run starts against a controller that is
+still compiling. A node that refuses a transition (its log says why) fails the launch.
+
 The launch ends when the plant exits after the run. It fails (exit 1, the reason as its last error
 line, ``summary.json`` with ``complete: false``) when a node dies or refuses its parameters, or the
 run does not complete; `ros2 launch` alone would exit 0 then. Each node stops with this launch
@@ -21,10 +28,13 @@ import json
 import os
 import signal
 
-from launch.actions import DeclareLaunchArgument, EmitEvent, LogInfo, OpaqueFunction, RegisterEventHandler
+from launch.actions import DeclareLaunchArgument, EmitEvent, LogInfo, OpaqueFunction, RegisterEventHandler, TimerAction
 from launch.event_handlers import OnProcessExit, OnProcessIO
-from launch.events import Shutdown
-from launch_ros.actions import Node
+from launch.events import Shutdown, matches_action
+from launch_ros.actions import LifecycleNode, Node
+from launch_ros.event_handlers import OnStateTransition
+from launch_ros.events.lifecycle import ChangeState
+from lifecycle_msgs.msg import Transition
 
 from absorber_ros.launcher import LAUNCH_ARGS, SUMMARY, LaunchPlan, commit_run, mark_incomplete, plan_launch
 from absorber_ros.lifeline import PARENT_ENV
@@ -32,6 +42,14 @@ from launch import LaunchDescription
 
 CLEAN_EXIT = (0, -signal.SIGINT, 130)
 """Exit codes of a node stopped by the launch's SIGINT after the run."""
+RETRY_S = 5.0
+"""A transition request whose start the node has not reported (its transition event) within this many seconds is
+sent again: launch_ros sends it once, and a request sent while discovery still matches the service can be lost
+(seen here: a controller never configured). A repeat that crosses a slow transition is refused by the node."""
+READY_TIMEOUT_S = 300.0
+"""The plant must be active this long after the start (a cold start compiles the kernels: 35 s seen on a loaded
+2-core machine), else the launch fails naming the nodes' states."""
+STARTED = {"configure": ("configuring", "inactive", "activating", "active"), "activate": ("activating", "active")}
 
 
 class LaunchFailed(RuntimeError):
@@ -47,6 +65,67 @@ class RunWatch:
         self.errors: dict[str, str] = {}
         self.failure: str | None = None
         self.ending = False
+        self.ready: set[str] = set()
+        self.states: dict[str, str] = {}
+
+    def request(self, name: str, node: LifecycleNode, what: str) -> list:
+        """Ask `node` for transition `what` now, and again every `RETRY_S` until the node reports its start."""
+        tid = {"configure": Transition.TRANSITION_CONFIGURE, "activate": Transition.TRANSITION_ACTIVATE}[what]
+
+        def again(ctx) -> list:
+            if self.ending or self.states.get(name) in STARTED[what]:
+                return []
+            return [LogInfo(msg=f"absorber.launch.py: {name} has not started to {what} yet: asking again"),
+                    *self.request(name, node, what)]
+        return [EmitEvent(event=ChangeState(lifecycle_node_matcher=matches_action(node), transition_id=tid)),
+                TimerAction(period=RETRY_S, actions=[OpaqueFunction(function=again)])]
+
+    def managed(self, name: str, node: LifecycleNode, then: list | None = None) -> list:
+        """Configure `node` now; `then` once it is configured; a refused transition fails the run."""
+        def record(ctx) -> None:
+            self.states[name] = ctx.locals.event.goal_state
+
+        def fail(what: str) -> OpaqueFunction:
+            return OpaqueFunction(function=lambda ctx: self._fail(f"{name} refused to {what}", name))
+
+        def on(start: str, goal: str, entities: list) -> RegisterEventHandler:
+            return RegisterEventHandler(OnStateTransition(target_lifecycle_node=node, start_state=start,
+                                                          goal_state=goal, entities=entities))
+        return [RegisterEventHandler(OnStateTransition(target_lifecycle_node=node,
+                                                       entities=[OpaqueFunction(function=record)])),
+                on("configuring", "inactive", then or []), on("configuring", "unconfigured", [fail("configure")]),
+                on("activating", "inactive", [fail("activate")]), *self.request(name, node, "configure")]
+
+    def when_ready(self, name: str, plant: LifecycleNode) -> OpaqueFunction:
+        """`name` (the plant configured, the controller active) is ready; with both, activate the plant."""
+        def ready(ctx) -> list:
+            self.ready.add(name)
+            if self.ready >= {"plant_node", "controller_node"} and not self.ending:
+                return [LogInfo(msg="absorber.launch.py: controller active, plant configured: activating the plant "
+                                    "(the impact starts when the recorder and the controller subscribe)"),
+                        *self.request("plant_node", plant, "activate")]
+            return []
+        return OpaqueFunction(function=ready)
+
+    def deadline(self) -> TimerAction:
+        """Fail the launch if the plant is not active `READY_TIMEOUT_S` after the start (a hung transition)."""
+        def check(ctx) -> list:
+            if self.states.get("plant_node") in ("active", "deactivating", "inactive") and "plant_node" in self.ready \
+                    and self.states.get("controller_node") == "active":
+                return []
+            states = ", ".join(f"{n} {self.states.get(n, 'unconfigured')}" for n in ("controller_node", "plant_node"))
+            return self._fail(f"the rig was not ready within {READY_TIMEOUT_S:g} s ({states})", "")
+        return TimerAction(period=READY_TIMEOUT_S, actions=[OpaqueFunction(function=check)])
+
+    def _fail(self, reason: str, name: str) -> list:
+        if self.failure is not None or self.ending:
+            return []
+        why = self.errors.get(name)
+        self.failure = reason + (f": {why}" if why else "")
+        cfg = self.plan.cfg
+        mark_incomplete(self.plan.staging, self.failure, cfg.scenario, cfg.controller)
+        self.ending = True
+        return [EmitEvent(event=Shutdown(reason=self.failure))]
 
     def watch(self, name: str, action: Node) -> list:
         """The event handlers of process `name`."""
@@ -117,11 +196,12 @@ def nodes(context, *_args, **_kwargs) -> list:
     watch = RunWatch(plan)
     common = {"namespace": plan.namespace, "output": "screen", "remappings": plan.remappings,
               "additional_env": {PARENT_ENV: str(os.getpid()), "PYTHONUNBUFFERED": "1"}}
-    controller = Node(package="absorber_ros", executable="controller_node", name="controller_node",
-                      prefix=plan.prefix, parameters=[_typed(plan.controller_params)], **common)
+    managed = {"autostart": False}  # this file drives the transitions
+    controller = LifecycleNode(package="absorber_ros", executable="controller_node", name="controller_node",
+                               prefix=plan.prefix, parameters=[_typed(plan.controller_params), managed], **common)
     # the plant is the clock: it publishes /clock, its stamps are the simulated time
-    plant = Node(package="absorber_ros", executable="plant_node", name="plant_node", prefix=plan.prefix,
-                 parameters=[_typed(plan.plant_params)], **common)
+    plant = LifecycleNode(package="absorber_ros", executable="plant_node", name="plant_node", prefix=plan.prefix,
+                          parameters=[_typed(plan.plant_params), managed], **common)
     actions: list = [LogInfo(msg=f"absorber.launch.py: scenario {plan.cfg.scenario}, strategy {plan.cfg.controller}, "
                                  f"timing {plan.cfg.timing}; run folder {plan.out}")]
     if plan.recorder_argv:  # the recorder first: the plant waits for it; a recorder that cannot record ends the run
@@ -129,6 +209,12 @@ def nodes(context, *_args, **_kwargs) -> list:
                         arguments=plan.recorder_argv, **{**common, "remappings": []})
         actions += [recorder, *watch.watch("recorder", recorder)]
     actions += [controller, *watch.watch("controller_node", controller), plant, *watch.watch("plant_node", plant)]
+    actions += watch.managed("controller_node", controller, watch.request("controller_node", controller, "activate"))
+    actions.append(RegisterEventHandler(OnStateTransition(target_lifecycle_node=controller, start_state="activating",
+                                                          goal_state="active",
+                                                          entities=[watch.when_ready("controller_node", plant)])))
+    actions += watch.managed("plant_node", plant, [watch.when_ready("plant_node", plant)])
+    actions.append(watch.deadline())
     return actions
 
 

@@ -4,6 +4,13 @@ The session owns the protocol (handshake, lockstep and realtime pacing, the watc
 finishing); the node turns its messages into session calls, publishes what the session asks for, and
 writes each run's trace and summary. Parameters are read once into a typed `PlantConfig`; a change
 applies at the next start or reset (msgs_doc/protocol.md).
+
+A managed (lifecycle) node, as nodes standing for hardware are: `configure` loads the scenario, compiles
+the kernel, tunes the safe area and creates the topics (`_configure`); `activate` makes it ready for
+impacts (with `auto_start`, the impact starts once the subscribers are there); an inactive plant
+publishes nothing and refuses `start_impact`; `deactivate` is refused while a run is on (`reset`
+aborts one); `shutdown` mid-run writes the run as aborted. With `autostart` (default) it configures
+and activates itself at start-up.
 """
 
 from __future__ import annotations
@@ -12,7 +19,7 @@ import json
 import os
 import signal
 import time
-from contextlib import closing
+from contextlib import ExitStack, closing
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -23,6 +30,7 @@ from geometry_msgs.msg import AccelStamped
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
+from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import FluidPressure, JointState, Temperature
@@ -36,7 +44,7 @@ from absorber_ros.physics.plant import Plant, StepResult
 from absorber_ros.ros import params as rp
 from absorber_ros.ros import wire
 from absorber_ros.ros.convert import SensorMessages, diagnostics, dt_ns_of, qos, relative, spec, stamp_ns
-from absorber_ros.ros.entry import STOP, constructed, running
+from absorber_ros.ros.entry import STOP, constructed, running, start_managed, state_label, transition
 from absorber_ros.ros.fastwait import TakeSet, collect_when_idle, held_collector, scheduler
 from absorber_ros.ros.schema import PLANT_PARAMS
 from absorber_ros.safety import safe_area_for
@@ -82,7 +90,7 @@ class PlantConfig:
                    bool(v["record_signals"]), str(v["executor"]), int(v["diagnostics_period"]))
 
 
-class PlantNode(Node):
+class PlantNode(LifecycleNode):
     """Publishes the rig's sensors, truth and clock; follows its controller's valve commands; scores each run."""
 
     def __init__(self, **kwargs: Any) -> None:
@@ -90,11 +98,90 @@ class PlantNode(Node):
         constructed(self, self._construct)
 
     def _construct(self) -> None:
-        self._born = time.monotonic()
+        """What lives as long as the process: parameters, services, the parent watch; then `autostart`."""
         rp.declare(self, PLANT_PARAMS)
-        self.s, self.specs = rp.load_node_scenario(self)
         self.exit_code = 0
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.configured = self.active = self.waiting = False
+        self._subs_gen = 0
+        self._pending: Scenario | None = None
+        self._params_changed = False
+        self._parent_gone = False
+        self.summary: dict[str, Any] | None = None
+        self.create_service(Trigger, "start_impact", self._srv_start)
+        self.create_service(Trigger, "reset", self._srv_reset)
+        self.add_on_set_parameters_callback(self._on_params)
+        watch_parent(self._on_parent_death, death_signal=signal.SIGUSR1, handle=True)
+        start_managed(self)
+
+    # ------------------------------------------------------------------ lifecycle
+    def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
+        return transition(self, "configure", self._configure, self._unconfigure)
+
+    def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        return transition(self, "activate", self._activate)
+
+    def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        return transition(self, "deactivate", self._deactivate)
+
+    def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
+        return transition(self, "cleanup", self._unconfigure)
+
+    def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
+        return transition(self, "shutdown", self._lifecycle_shutdown)
+
+    def on_error(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self._unconfigure()
+        return TransitionCallbackReturn.SUCCESS
+
+    def _run_on(self) -> bool:
+        return self.configured and self.session.state in (State.RUNNING, State.FINISHING)
+
+    def _activate(self) -> str | None:
+        self.active = True
+        self.waiting = self.cfg.auto_start
+        self._start_wall = time.monotonic()
+        self.get_logger().info("active: " + ("the impact starts once the subscribers are there" if self.waiting
+                                             else "ready for start_impact"))
+        return None
+
+    def _deactivate(self) -> str | None:
+        if self._run_on():
+            return (f"run {self.session.run_tag} is on (step {self.session.k}); it ends by itself, or `reset` "
+                    "aborts it (written as aborted)")
+        self.active = self.waiting = False
+        self.get_logger().info("inactive: publishes nothing, refuses start_impact")
+        return None
+
+    def _unconfigure(self) -> None:
+        """Destroy what `configure` created (also a half-done configure): back to unconfigured."""
+        self.active = self.waiting = self.configured = False
+        for p in getattr(self, "data_pubs", ()):
+            self.destroy_publisher(p)
+        for name in ("pub_clock", "pub_diag"):
+            if hasattr(self, name):
+                self.destroy_publisher(getattr(self, name))
+        for s in getattr(self, "loop_subs", ()):
+            self.destroy_subscription(s)
+        if hasattr(self, "_watch"):
+            self.destroy_timer(self._watch)
+        for name in ("data_pubs", "sensor_pubs", "pub_clock", "pub_diag", "pub_truth", "pub_actual", "loop_subs",
+                     "_watch"):
+            self.__dict__.pop(name, None)
+        self._subs_gen += 1
+
+    def _lifecycle_shutdown(self) -> str | None:
+        """`shutdown`: a run that is on is written as aborted; then the process ends (`StopRequest`)."""
+        if self._run_on():
+            self.session.abort("lifecycle shutdown mid-run")
+            self._finish(publish=False)
+        STOP.request("lifecycle shutdown")
+        return None
+
+    def _configure(self) -> None:
+        """`configure`: the scenario, the kernel, the safe area, the topics and the session."""
+        self._born = time.monotonic()
+        self.s, self.specs = rp.load_node_scenario(self)
 
         def pub(short: str, typ: type) -> Any:
             t = spec(short)
@@ -114,24 +201,21 @@ class PlantNode(Node):
         sig = spec("controller/signals")
         self.loop_subs.append(self.create_subscription(JointState, relative(sig.name), self._on_signals,
                                                        qos(sig.qos)))
-        self.create_service(Trigger, "start_impact", self._srv_start)
-        self.create_service(Trigger, "reset", self._srv_reset)
-        self.add_on_set_parameters_callback(self._on_params)
-        self._pending: Scenario | None = None
+        self._pending = None
         self._params_changed = False
+        self.__dict__.pop("session", None)  # a new configure: a new plant id
         self._setup(self.s)
         self._watch = self.create_timer(0.005, self._on_watch, clock=self._steady)
         self._start_wall = time.monotonic()
         self.last_diag_k = -1
-        self.summary: dict[str, Any] | None = None
-        self.waiting = self.cfg.auto_start
-        self._parent_gone = False
+        self.summary = None
         self._written = 0
-        watch_parent(self._on_parent_death, death_signal=signal.SIGUSR1, handle=True)
+        self._subs_gen += 1
+        self.configured = True
         self.get_logger().info(f"scenario {self.s.name}: dt {self.s.control.step:g} s, timing "
                                f"{self.cfg.session.pacing}, safe area {self.cfg.session.safe_area * 1e6:.3f} mm², "
-                               f"hold {self.cfg.session.hold_steps} steps, scheduler {scheduler()}; "
-                               f"{'waiting for subscribers' if self.waiting else 'idle'}")
+                               f"hold {self.cfg.session.hold_steps} steps, scheduler {scheduler()}; configured "
+                               "(inactive)")
 
     # ------------------------------------------------------------------ setup
     def _setup(self, s: Scenario) -> None:
@@ -300,9 +384,9 @@ class PlantNode(Node):
 
     def destroy_node(self) -> None:
         """A stop mid-run (SIGINT, SIGTERM, the launcher's death) still writes the run, marked aborted."""
-        sess = self.session
-        if sess.runs and self._written != sess.runs and sess.state in (State.RUNNING, State.FINISHING,
-                                                                        State.ABORTED):
+        sess = self.session if self.configured else None
+        if sess is not None and sess.runs and self._written != sess.runs and \
+                sess.state in (State.RUNNING, State.FINISHING, State.ABORTED):
             ppid = parent_pid_from_env()
             gone = self._parent_gone or (ppid is not None and not parent_alive(ppid))
             sess.abort("the launching process died" if gone else "the plant was stopped mid-run (signal or shutdown)")
@@ -389,11 +473,15 @@ class PlantNode(Node):
             vals.update(missed_deadlines=c.missed, bad_commands=c.bad, late_commands=c.late,
                         foreign_messages=c.foreign, safe_fallback_steps=c.safe, overruns=c.overruns,
                         clamped_commands=sess.run.clamped if sess.run is not None else 0)
-        if self.context.ok():  # (a stop mid-run still reports through the log, after the context is gone)
+        if self.context.ok() and self.active:  # (a stop mid-run still reports through the log; inactive: silent)
             self.pub_diag.publish(diagnostics(sess.k * self.dt_ns, NAME, level, message, vals))
 
     # ------------------------------------------------------------------ services and parameters
     def _srv_start(self, req: Trigger.Request, resp: Trigger.Response) -> Trigger.Response:
+        if not self.active:
+            resp.success, resp.message = False, (f"plant_node is {state_label(self)}: start_impact needs it active "
+                                                 f"(ros2 lifecycle set {self.get_fully_qualified_name()} activate)")
+            return resp
         if self.state in (State.RUNNING, State.FINISHING) or self.waiting:
             resp.success, resp.message = False, "a run is already " + ("waiting" if self.waiting else "running")
             return resp
@@ -404,6 +492,9 @@ class PlantNode(Node):
         return resp
 
     def _srv_reset(self, req: Trigger.Request, resp: Trigger.Response) -> Trigger.Response:
+        if not self.configured:
+            resp.success, resp.message = False, f"plant_node is {state_label(self)}: nothing to reset (configure it)"
+            return resp
         was = self.state
         self.waiting = False
         if was in (State.RUNNING, State.FINISHING):
@@ -418,7 +509,7 @@ class PlantNode(Node):
         return resp
 
     def _on_params(self, params: list[Any]) -> SetParametersResult:
-        names = {sp.name for sp in self.specs}
+        names = {sp.name for sp in self.specs} if self.configured else set()
         changes = {p.name: p.value for p in params if p.name in names}
         own = {sp.name: sp for sp in PLANT_PARAMS}
         for p in params:
@@ -435,7 +526,7 @@ class PlantNode(Node):
                 self._pending = rp.scenario_with(self, self.specs, changes)
             except AbsorberError as exc:
                 return SetParametersResult(successful=False, reason=str(exc))
-        if self.state in (State.RUNNING, State.FINISHING):
+        if self._run_on():
             self.get_logger().info(f"parameter change accepted, applied at the next start: "
                                    f"{', '.join(p.name for p in params)}")
         return SetParametersResult(successful=True, reason="applied at the next start")
@@ -444,19 +535,25 @@ class PlantNode(Node):
         """Spin until shutdown. While a run is on (executor `fast`), wait on the loop's own wait set and
         wake at each deadline; the executor (services, parameters) runs between runs, and mid-run at most
         once a second where it fits (`PlantSession.has_slack`)."""
-        if self.cfg.executor != "fast":
+        if rp.value(self, "executor") != "fast":
             while running(self.context):
-                executor.spin_once(timeout_sec=self.session.next_wakeup_ns(time.perf_counter_ns()) * 1e-9)
-                self._on_watch()
+                wake = self.session.next_wakeup_ns(time.perf_counter_ns()) * 1e-9 if self.configured else 0.005
+                executor.spin_once(timeout_sec=wake)
+                if self.configured:
+                    self._on_watch()
             return
-        with closing(TakeSet(self, self.loop_subs)) as fast, held_collector():
+        with ExitStack() as stack, held_collector():
             last = time.monotonic()
+            gen = -1
             while running(self.context):
-                sess = self.session
-                if sess.state is not State.RUNNING:
+                if not self.configured or self.session.state is not State.RUNNING:
                     collect_when_idle()
                     executor.spin_once(timeout_sec=0.005)
                     continue
+                sess = self.session
+                if gen != self._subs_gen:  # (re)configured: the loop's wait set on the new subscriptions
+                    stack.close()
+                    fast, gen = stack.enter_context(closing(TakeSet(self, self.loop_subs))), self._subs_gen
                 if fast.poll(sess.next_wakeup_ns(time.perf_counter_ns())) < 0:
                     break
                 sess.tick(time.perf_counter_ns())

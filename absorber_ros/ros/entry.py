@@ -7,10 +7,12 @@ import gc
 import signal
 import sys
 from collections.abc import Callable
+from typing import Any
 
 import rclpy
 from rclpy.context import Context
 from rclpy.executors import ExternalShutdownException
+from rclpy.lifecycle import TransitionCallbackReturn
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
@@ -62,6 +64,68 @@ def constructed(node: Node, construct: Callable[[], None]) -> None:
     except BaseException:
         Node.destroy_node(node)
         raise
+
+
+def transition(node: Node, name: str, work: Callable[[], str | None],
+               undo: Callable[[], None] | None = None) -> TransitionCallbackReturn:
+    """One lifecycle transition's work (a node's ``on_configure`` etc.): `work` returns None when done
+    (SUCCESS) or the reason it refuses now (FAILURE: the node stays where it was, the reason is logged). A
+    `work` that raises (a refused scenario or parameter) is undone (`undo`) and refused with its message,
+    which `autostart` re-raises (exit 2). rclpy itself would swallow the exception and say nothing."""
+    try:
+        why = work()
+    except Exception as exc:  # every failure is reported; the node stays where it was
+        node.refusal = exc  # type: ignore[attr-defined]
+        if undo is not None:
+            undo()
+        node.get_logger().error(f"{name} refused: {exc}")
+        return TransitionCallbackReturn.FAILURE
+    if why:
+        node.get_logger().warn(f"{name} refused: {why}")
+        return TransitionCallbackReturn.FAILURE
+    return TransitionCallbackReturn.SUCCESS
+
+
+def guard_transitions(node: Any) -> None:
+    """Refuse, with a reason in the log, a `change_state` request the node's state does not allow (activate
+    while active, cleanup mid-run): rclpy would raise from the service callback and the node would die."""
+    srv = node._service_change_state
+    inner = srv.callback
+
+    def change_state(req: Any, resp: Any) -> Any:
+        allowed = {tid: label for tid, label, *_ in node._state_machine.available_transitions}
+        wanted = req.transition.label or ""
+        ok = wanted in allowed.values() if wanted else req.transition.id in allowed
+        if not ok:
+            node.get_logger().warn(f"transition {wanted or req.transition.id} refused: the node is "
+                                   f"{state_label(node)}; allowed now: {', '.join(allowed.values())}")
+            resp.success = False
+            return resp
+        return inner(req, resp)
+
+    srv.callback = change_state
+
+
+def start_managed(node: Any) -> None:
+    """A managed node's start: transitions it cannot take now are refused (`guard_transitions`); with its
+    `autostart` parameter (the default) it configures and activates now, as a plain ``ros2 run`` expects,
+    and a refused configuration raises its error (`run_node`: exit 2 with the message). Without it, the node
+    waits unconfigured for ``ros2 lifecycle set NODE configure`` (the launch file drives the transitions)."""
+    guard_transitions(node)
+    if not rp.value(node, "autostart"):
+        node.get_logger().info("unconfigured; waiting for the lifecycle transitions (autostart false)")
+        return
+    node.refusal = None
+    if node.trigger_configure() != TransitionCallbackReturn.SUCCESS:
+        exc = node.refusal
+        raise exc if isinstance(exc, BaseException) else AbsorberError("configure failed (see the log)")
+    if node.trigger_activate() != TransitionCallbackReturn.SUCCESS:
+        raise AbsorberError("activate failed (see the log)")
+
+
+def state_label(node: Any) -> str:
+    """The node's lifecycle state (``unconfigured``, ``inactive``, ``active``, ...)."""
+    return str(node._state_machine.current_state[1])
 
 
 def _stop_on(signum: int, frame: object) -> None:

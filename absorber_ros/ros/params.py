@@ -55,7 +55,7 @@ def _bad_param(exc: Exception, specs: list[ParamSpec] | tuple[ParamSpec, ...]) -
     return ScenarioError("parameter", text)
 
 
-READ_ONLY = frozenset({"scenario", "overrides", "timing", "executor"})
+READ_ONLY = frozenset({"scenario", "overrides", "timing", "executor", "autostart"})
 """Fixed for the node's lifetime (the generated scenario parameters can change; see the nodes)."""
 
 
@@ -63,6 +63,8 @@ def declare(node: Node, specs: list[ParamSpec] | tuple[ParamSpec, ...]) -> None:
     """Declare all of `specs` in one `declare_parameters` call; a bad override raises `ScenarioError`."""
     entries: list[Any] = []
     for sp in specs:
+        if node.has_parameter(sp.name):  # declared by an earlier configure (a lifecycle node's second one)
+            continue
         value: Any = Parameter.Type.STRING_ARRAY if sp.kind is list else sp.default
         entries.append((sp.name, value, descriptor(sp, read_only=sp.name in READ_ONLY)))
     try:

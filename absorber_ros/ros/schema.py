@@ -121,6 +121,8 @@ COMMON_PARAMS: tuple[ParamSpec, ...] = (
     _p("executor", str, "fast", doc="fast: the per-step topics on a dedicated wait set, the executor between "
        "steps (services, parameters); single: everything through rclpy's SingleThreadedExecutor",
        choices=("fast", "single")),
+    _p("autostart", bool, True, doc="configure and activate at start-up (a managed node); false: wait for `ros2 "
+       "lifecycle set NODE configure`, then `activate` (the launch file drives the transitions) (read-only)"),
     _p("diagnostics_period", int, 100, "steps", 1, 1_000_000, "publish /diagnostics every this many steps "
        "(and on events)"),
 )
