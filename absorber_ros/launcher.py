@@ -264,6 +264,14 @@ def node_parameters(cfg: RunConfig, out: Path | None, subscribers: int) -> tuple
     return ctrl_params, plant_params
 
 
+def recorder_process(cfg: RunConfig, out: Path) -> ProcessSpec:
+    """The `ProcessSpec` of the recorder for run config `cfg` writing into `out` (`absorber run`)."""
+    from .run_recording import recorder_arguments
+
+    argv = (cfg.python, "-m", "absorber_ros.ros.recorder", *recorder_arguments(cfg, out, "absorber run"))
+    return ProcessSpec("recorder", argv, subscribes_all=True)
+
+
 def _process_specs(cfg: RunConfig, out: Path, extras: list[ProcessSpec]) -> list[ProcessSpec]:
     """Controller, the extras (recorder), plant last; their parameter files written into `out`."""
     ctrl_params, plant_params = node_parameters(cfg, out, sum(1 for p in extras if p.subscribes_all))
@@ -513,7 +521,10 @@ def plan_launch(values: dict[str, str], cwd: Path | None = None) -> LaunchPlan:
     remaps = [] if ns == NS else [("/clock", f"{ns}/clock"), ("/diagnostics", f"{ns}/diagnostics")]
     out = Path(a["out_dir"]).expanduser() if a["out_dir"] else default_run_dir(cfg.scenario, strategy, base=cwd)
     out = out if out.is_absolute() else (cwd or Path.cwd()) / out
-    check_run_dir(out, cfg.overwrite, "out_dir", "overwrite:=true")
+    try:
+        check_run_dir(out, cfg.overwrite, "out_dir", "overwrite:=true")
+    except RunRefused as exc:
+        raise RunRefused(f"launch argument `out_dir`: {exc}; nothing was started or written") from None
     staging = staging_dir(out)
     cfg.out_dir = out
     ctrl, plant = node_parameters(cfg, staging, int(a["record"]) + a["wait_for_subscribers"])

@@ -1,6 +1,7 @@
-"""Wiring the recorder into `absorber run` (no rclpy): the recorder process spec and the counts merge.
+"""Wiring the recorder into `absorber run` and the launch file (no rclpy): its arguments and the counts merge.
 
-The launcher starts ``python -m absorber_ros.ros.recorder`` before the plant (which waits for it as
+`recorder_arguments` is what is recorded, for `absorber run` (`launcher.recorder_process`) and the launch
+file alike. The launcher starts ``python -m absorber_ros.ros.recorder`` before the plant (which waits for it as
 an extra subscriber), stops it after the plant wrote ``summary.json``; the recorder then stores that
 summary in the ``absorber_result`` record and writes ``recording.json`` (counts), which
 `add_recording` merges into the run's summary.
@@ -33,14 +34,6 @@ def recorder_arguments(cfg: Any, out: Path, started_by: str) -> list[str]:
     return ["--out", str(out / RECORDING), "--metadata-json", str(out / METADATA), "--result-json",
             str(out / "summary.json"), "--counts-json", str(out / COUNTS), "--namespace",
             str(getattr(cfg, "namespace", "absorber"))]
-
-
-def recorder_process(cfg: Any, out: Path) -> Any:
-    """The launcher `ProcessSpec` of the recorder for run config `cfg` writing into `out`."""
-    from .launcher import ProcessSpec
-
-    argv = (cfg.python, "-m", "absorber_ros.ros.recorder", *recorder_arguments(cfg, out, "absorber run"))
-    return ProcessSpec("recorder", argv, subscribes_all=True)
 
 
 def add_recording(summary: dict[str, Any], out: Path) -> dict[str, Any]:

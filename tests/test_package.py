@@ -2,14 +2,10 @@
 
 from __future__ import annotations
 
-import ast
-import json
 import os
 import subprocess
 import sys
-import time
 import tomllib
-import types
 from pathlib import Path
 
 import pytest
@@ -43,134 +39,28 @@ def test_console_scripts_and_bin_wrappers_point_at_the_node_mains() -> None:
         assert os.access(path, os.X_OK), f"{path} is not executable"
 
 
-def test_launch_file_is_valid_python_and_loads_with_launch_ros() -> None:
-    src = (ROOT / "launch" / "absorber.launch.py").read_text()
-    tree = ast.parse(src)
-    assert any(isinstance(n, ast.FunctionDef) and n.name == "generate_launch_description" for n in tree.body)
-    pytest.importorskip("launch_ros")  # not in the pip wheels; runs on full Jazzy installs
-    mod = _load_launch_file()
-    assert mod.generate_launch_description().entities
+def test_launch_file_loads_with_the_real_launch_ros() -> None:
+    """The launch file's description through upstream launch_ros: every `LAUNCH_ARGS` entry declared with its
+    default (what it does is tested through the real `ros2 launch`: tests/test_launch.py)."""
+    from ros2_tools import require_ros2_tools
 
-
-class _Action:
-    """Stands in for every launch / launch_ros action: keeps its keyword arguments."""
-
-    def __init__(self, *args: object, **kwargs: object) -> None:
-        self.args, self.kwargs = args, kwargs
-
-
-def _fake_launch_modules() -> dict[str, types.ModuleType]:
-    mods = {name: types.ModuleType(name) for name in (
-        "launch", "launch.actions", "launch.event_handlers", "launch.events", "launch.substitutions",
-        "launch_ros", "launch_ros.actions")}
-
-    class LaunchDescription(_Action):
-        @property
-        def entities(self) -> list:
-            return list(self.args[0])
-
-    mods["launch"].LaunchDescription = LaunchDescription
-    for mod, names in (("launch.actions", ("DeclareLaunchArgument", "EmitEvent", "LogInfo", "OpaqueFunction",
-                                           "RegisterEventHandler", "ExecuteProcess", "GroupAction")),
-                       ("launch.event_handlers", ("OnProcessExit",)), ("launch.events", ("Shutdown",)),
-                       ("launch.substitutions", ("LaunchConfiguration",)), ("launch_ros.actions", ("Node",))):
-        for n in names:
-            setattr(mods[mod], n, type(n, (_Action,), {}))
-    return mods
-
-
-def _load_launch_file(fake: bool = False) -> types.ModuleType:
+    require_ros2_tools()
     import importlib.util
+
+    from launch.actions import DeclareLaunchArgument, OpaqueFunction
+
+    from absorber_ros.launcher import LAUNCH_ARGS
 
     spec = importlib.util.spec_from_file_location("absorber_launch", ROOT / "launch" / "absorber.launch.py")
     assert spec is not None and spec.loader is not None
     mod = importlib.util.module_from_spec(spec)
-    if not fake:
-        spec.loader.exec_module(mod)
-        return mod
-    saved = {k: sys.modules.get(k) for k in _fake_launch_modules()}
-    sys.modules.update(_fake_launch_modules())
-    try:
-        spec.loader.exec_module(mod)
-    finally:
-        for k, v in saved.items():
-            if v is None:
-                sys.modules.pop(k, None)
-            else:
-                sys.modules[k] = v
-    return mod
-
-
-def _launch(monkeypatch: pytest.MonkeyPatch, cwd: Path, **args: str) -> tuple[types.ModuleType, dict[str, _Action],
-                                                                                list[_Action]]:
-    """The launch file's actions for `args` (fake launch modules; the OpaqueFunction run in `cwd`)."""
-    monkeypatch.chdir(cwd)
-    mod = _load_launch_file(fake=True)
-    ld = mod.generate_launch_description()
-    declared = {e.kwargs.get("name", e.args[0] if e.args else None): e for e in ld.entities
-                if type(e).__name__ == "DeclareLaunchArgument"}
-    opaque = [e for e in ld.entities if type(e).__name__ == "OpaqueFunction"]
-    assert len(opaque) == 1
-    configs = {n: d.kwargs["default_value"] for n, d in declared.items()}
-    configs.update(args)
-    actions = opaque[0].kwargs["function"](types.SimpleNamespace(launch_configurations=configs))
-    nodes = {a.kwargs["executable"]: a for a in actions if type(a).__name__ == "Node"}
-    return mod, nodes, actions
-
-
-def _argv_value(argv: list[str], flag: str) -> str:
-    return argv[argv.index(flag) + 1]
-
-
-def test_launch_file_records_by_default_into_a_new_run_folder(monkeypatch, tmp_path) -> None:
-    mod, nodes, actions = _launch(monkeypatch, tmp_path)
-    assert {"plant_node", "controller_node", "recorder"} == set(nodes)
-    rec = nodes["recorder"].kwargs
-    assert rec["package"] == "absorber_ros" and rec["namespace"] == "/absorber"
-    out = Path(_argv_value(rec["arguments"], "--out"))
-    assert out.name == "run.mcap" and out.parent.parent == tmp_path / "runs"
-    stamp, rest = out.parent.name[:19], out.parent.name[19:]
-    time.strptime(stamp, mod.TIME_FORMAT)  # rosbag2's default bag-name format
-    assert rest == "_default_assumed_kinematics"
-    assert _argv_value(rec["arguments"], "--namespace") == "absorber" and "--overwrite" not in rec["arguments"]
-    meta = json.loads(Path(_argv_value(rec["arguments"], "--metadata-json")).read_text())
-    assert meta["controller"] == "assumed_kinematics" and "error" not in meta
-    assert _argv_value(rec["arguments"], "--result-json") == str(out.parent / "summary.json")
-    plant = nodes["plant_node"].kwargs["parameters"][0]
-    assert plant["wait_for_subscribers"] == 1 and plant["out_dir"] == str(out.parent)  # the plant waits for it
-    for n in nodes.values():
-        assert not n.kwargs.get("remappings")
-    exits = [a.args[0] for a in actions if type(a).__name__ == "RegisterEventHandler"]
-    assert {e.kwargs["target_action"] for e in exits} == {nodes["plant_node"], nodes["recorder"]}
-
-
-def test_launch_file_namespace_moves_clock_and_diagnostics_and_record_false(monkeypatch, tmp_path) -> None:
-    _, nodes, _ = _launch(monkeypatch, tmp_path, namespace="rig2", out_dir=str(tmp_path / "r2"), overwrite="true",
-                          scenario="scenarios/default.yaml", wait_for_subscribers="2")
-    for name in ("plant_node", "controller_node", "recorder"):
-        assert nodes[name].kwargs["namespace"] == "/rig2"
-    for name in ("plant_node", "controller_node"):
-        assert set(nodes[name].kwargs["remappings"]) == {("/clock", "/rig2/clock"),
-                                                         ("/diagnostics", "/rig2/diagnostics")}
-    argv = nodes["recorder"].kwargs["arguments"]
-    assert _argv_value(argv, "--namespace") == "rig2" and "--overwrite" in argv
-    assert _argv_value(argv, "--out") == str(tmp_path / "r2" / "run.mcap")
-    assert nodes["plant_node"].kwargs["parameters"][0]["wait_for_subscribers"] == 3
-    _, nodes, _ = _launch(monkeypatch, tmp_path / "r2", record="false")
-    assert set(nodes) == {"plant_node", "controller_node"}
-    assert nodes["plant_node"].kwargs["parameters"][0]["wait_for_subscribers"] == 0
-    assert not (tmp_path / "r2" / "runs").exists()
-
-
-def test_launch_file_refuses_an_out_dir_holding_a_recording(monkeypatch, tmp_path) -> None:
-    old = tmp_path / "old"
-    old.mkdir()
-    (old / "run.mcap").write_bytes(b"earlier run")
-    _, nodes, actions = _launch(monkeypatch, tmp_path, out_dir=str(old))
-    assert nodes == {}  # nothing started
-    assert [type(a).__name__ for a in actions] == ["LogInfo", "EmitEvent"]
-    assert "overwrite:=true" in actions[0].kwargs["msg"]
-    assert sorted(p.name for p in old.iterdir()) == ["run.mcap"] and (old / "run.mcap").read_bytes() == b"earlier run"
+    spec.loader.exec_module(mod)
+    entities = mod.generate_launch_description().entities
+    declared = {e.name: e.default_value for e in entities if isinstance(e, DeclareLaunchArgument)}
+    assert list(declared) == [a.name for a in LAUNCH_ARGS]
+    for a in LAUNCH_ARGS:
+        assert "".join(s.text for s in declared[a.name]) == a.default, a.name
+    assert sum(isinstance(e, OpaqueFunction) for e in entities) == 1
 
 
 def _installed_here() -> str | None:

@@ -74,8 +74,8 @@ def check_flags(args: argparse.Namespace) -> None:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from ..launcher import RunConfig, RunError, RunRefused, run_nodes
-    from ..run_recording import RECORDING, add_recording, recorder_process, recording_line
+    from ..launcher import RunConfig, RunError, RunRefused, recorder_process, run_nodes
+    from ..run_recording import RECORDING, add_recording, recording_line
 
     check_flags(args)
     s = load_cli_scenario(args.scenario, args.overrides)  # refuse a bad scenario before starting
