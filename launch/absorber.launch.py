@@ -42,7 +42,7 @@ from launch import LaunchDescription
 
 CLEAN_EXIT = (0, -signal.SIGINT, 130)
 """Exit codes of a node stopped by the launch's SIGINT after the run."""
-RETRY_S = 5.0
+RETRY_S = 10.0
 """A transition request whose start the node has not reported (its transition event) within this many seconds is
 sent again: launch_ros sends it once, and a request sent while discovery still matches the service can be lost
 (seen here: a controller never configured). A repeat that crosses a slow transition is refused by the node."""

@@ -131,3 +131,13 @@ def alive(pid: int) -> bool:
             return f.read().split(") ", 1)[1][0] != "Z"
     except (FileNotFoundError, IndexError):
         return False
+
+
+def use_domain_here(domain: int) -> None:
+    """For a launch run inside this process (launch_testing): its ROS node (launch_ros's lifecycle clients) and
+    the processes it starts take the environment of this process, so the domain, localhost discovery and the
+    checkout on PYTHONPATH are set here."""
+    os.environ.update({k: v for k, v in ros_env(domain).items()
+                       if k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE", "PYTHONPATH", "PYTHONUNBUFFERED",
+                                "PATH")})
+

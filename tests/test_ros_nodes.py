@@ -21,7 +21,7 @@ from absorber_ros.control import ControllerConfig, controller_names, make_contro
 from absorber_ros.launcher import RunConfig, RunRefused, run_nodes  # noqa: E402
 from absorber_ros.params import load_scenario  # noqa: E402
 from absorber_ros.physics.plant import SensorSample  # noqa: E402
-from absorber_ros.ros.graph import ROS_INTERNAL, Probe, next_domain_id, wait_for_topics  # noqa: E402
+from absorber_ros.ros.graph import Probe, next_domain_id, ros_internal, wait_for_topics  # noqa: E402
 from absorber_ros.sim import simulate  # noqa: E402
 from absorber_ros.topics import NS, TOPICS, as_received  # noqa: E402
 
@@ -78,7 +78,7 @@ def test_nodes_create_exactly_the_documented_topics() -> None:
             miss = wait_for_topics(probe.node, {f"{NS}/sensors/p3": "sensor_msgs/msg/FluidPressure",
                                                 f"{NS}/sensors/p1": "sensor_msgs/msg/Temperature"}, timeout=1.0)
             assert set(miss) == {f"{NS}/sensors/p3", f"{NS}/sensors/p1"} and time.monotonic() - t0 < 5.0
-            live = {n: ts for n, ts in probe.node.get_topic_names_and_types() if n not in ROS_INTERNAL}
+            live = {n: ts for n, ts in probe.node.get_topic_names_and_types() if not ros_internal(n)}
             by_nodes: dict[str, list[str]] = {}
             for n, ts in live.items():
                 pubs = probe.node.get_publishers_info_by_topic(n)

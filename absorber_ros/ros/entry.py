@@ -112,6 +112,7 @@ def start_managed(node: Any) -> None:
     and a refused configuration raises its error (`run_node`: exit 2 with the message). Without it, the node
     waits unconfigured for ``ros2 lifecycle set NODE configure`` (the launch file drives the transitions)."""
     guard_transitions(node)
+    node.activate_when_spinning = False
     if not rp.value(node, "autostart"):
         node.get_logger().info("unconfigured; waiting for the lifecycle transitions (autostart false)")
         return
@@ -119,8 +120,17 @@ def start_managed(node: Any) -> None:
     if node.trigger_configure() != TransitionCallbackReturn.SUCCESS:
         exc = node.refusal
         raise exc if isinstance(exc, BaseException) else AbsorberError("configure failed (see the log)")
-    if node.trigger_activate() != TransitionCallbackReturn.SUCCESS:
-        raise AbsorberError("activate failed (see the log)")
+    node.activate_when_spinning = True  # `run_node` activates it right before its loop starts
+
+
+def activate_now(node: Any) -> None:
+    """Autostart's `activate`, the last thing before the spin loop: an active controller subscribes, and a plant
+    waiting for it must never see it subscribed while it is still setting up (a cold first run then counted
+    late and foreign messages)."""
+    if getattr(node, "activate_when_spinning", False):
+        node.activate_when_spinning = False
+        if node.trigger_activate() != TransitionCallbackReturn.SUCCESS:
+            raise AbsorberError("activate failed (see the log)")
 
 
 def state_label(node: Any) -> str:
@@ -147,6 +157,7 @@ def run_node(make: Callable[[], Node], name: str, args: list[str] | None = None)
         executor = rp.make_executor(node)
         gc.collect()
         gc.freeze()  # long-lived objects out of the collector's way: no multi-ms gen-2 pauses mid-run
+        activate_now(node)
         node.spin(executor)  # type: ignore[attr-defined]  # PlantNode / ControllerNode.spin
     except (KeyboardInterrupt, ExternalShutdownException):
         pass

@@ -12,6 +12,13 @@ from rclpy.context import Context
 from rclpy.node import Node
 
 ROS_INTERNAL = frozenset({"/rosout", "/parameter_events"})
+LIFECYCLE_TOPIC = "transition_event"
+"""Every managed node's own ``<node>/transition_event`` (lifecycle_msgs/TransitionEvent), as ROS 2 creates it."""
+
+
+def ros_internal(name: str) -> bool:
+    """A topic ROS 2 itself creates for every node (or every managed node), not one of the rig's contract."""
+    return name in ROS_INTERNAL or name.endswith("/" + LIFECYCLE_TOPIC)
 
 
 def missing_topics(node: Node, expected: Mapping[str, str]) -> dict[str, str]:
