@@ -175,11 +175,16 @@ class RunWatch:
             actions.append(EmitEvent(event=Shutdown(reason=self.failure or "the run is complete")))
         if not self.alive:
             commit_run(self.plan.staging, self.plan.out)
-            if self.failure is not None:
-                raise LaunchFailed(f"absorber.launch.py: the run failed: {self.failure}; what was recorded is in "
-                                   f"{self.plan.out}")
-            actions.append(LogInfo(msg=f"absorber.launch.py: run complete; run folder {self.plan.out}"))
+            if self.failure is not None:  # raised in a task of its own, once every handler has seen this exit
+                actions.append(TimerAction(period=0.0, cancel_on_shutdown=False,
+                                           actions=[OpaqueFunction(function=self._raise)]))
+            else:
+                actions.append(LogInfo(msg=f"absorber.launch.py: run complete; run folder {self.plan.out}"))
         return actions
+
+    def _raise(self, ctx) -> None:
+        raise LaunchFailed(f"absorber.launch.py: the run failed: {self.failure}; what was recorded is in "
+                           f"{self.plan.out}")
 
 
 def _typed(params: dict) -> dict:
