@@ -251,6 +251,11 @@ class PlantSession:
         self.refused = self.rows <= self.plant.impact_step
         self.abort(reason)
 
+    def on_foreign_writer(self) -> None:
+        """A message from a writer that is not the partner's (`ros.partner`): dropped and counted."""
+        if self.state in (State.RUNNING, State.FINISHING):
+            self.c.foreign += 1
+
     def on_signals(self, stamp_ns: int, tag: str, values: tuple[float, ...]) -> None:
         if self.state in (State.RUNNING, State.FINISHING):
             if tag != self.run_tag:

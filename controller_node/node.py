@@ -42,6 +42,7 @@ from absorber_ros.ros.convert import (
 )
 from absorber_ros.ros.entry import STOP, constructed, running
 from absorber_ros.ros.fastwait import TakeSet, collect_when_idle, held_collector, scheduler
+from absorber_ros.ros.partner import Gate, Partner, graph_lookup
 from absorber_ros.ros.schema import CONTROLLER_PARAMS
 from absorber_ros.topics import celsius_to_kelvin
 
@@ -88,6 +89,8 @@ class ControllerNode(Node):
             self.sensor_subs.append(self.create_subscription(typ, relative(t.name), self._make_cb(i, t.type),
                                                              qos(t.qos), raw=True))
         self.add_on_set_parameters_callback(self._on_params)
+        self.gate = Gate(Partner([self.resolve_topic_name(relative(spec(c).name)) for c, _ in CHANNELS], "plant_node",
+                                 self.get_namespace(), graph_lookup(self)), self._partner_report, writers_known=False)
         self.asm = SampleAssembler(self._answer)
         self.asm.on_new_run = self._on_new_run
         self.run_tag = ""
@@ -106,6 +109,10 @@ class ControllerNode(Node):
         """The launcher died (signal handler or watch thread): only ask the loop to stop (`StopRequest`)."""
         STOP.request("the launching process died")
 
+    def _partner_report(self, level: str, message: str) -> None:
+        self.get_logger().warn(message)
+        self._diag(0, level, message)
+
     def _on_new_run(self, tag: str) -> None:
         """Sample 0 of a new run of the bound plant (or of the first plant): a clean controller."""
         if self._deferred is not None:
@@ -113,6 +120,7 @@ class ControllerNode(Node):
             self._deferred = None
             self._build(s, strategy)
             self.get_logger().info(f"controller rebuilt for the new run: {self.controller.name}")
+        self.gate.new_run()
         self.controller.reset()
         self.run_tag = tag
 
@@ -134,7 +142,10 @@ class ControllerNode(Node):
         read = wire.READERS[type_name]
         kelvin = CHANNELS[i][1] is Temperature  # the message carries °C, the core works in K
 
-        def cb(buf: bytes) -> None:
+        def cb(buf: bytes, info: Any) -> None:
+            if not self.gate.admit(i, info):  # not the plant's writer: foreign, whatever run id it copies
+                self.asm.n.foreign += 1
+                return
             try:
                 ns, v = read(buf)
                 tag = wire.frame_tag(buf)
@@ -237,6 +248,7 @@ class ControllerNode(Node):
                 executor.spin_once(timeout_sec=0.01)
             return
         with closing(TakeSet(self, self.sensor_subs)) as fast, held_collector():
+            self.gate.writers_known = fast.writers_known
             last = time.monotonic()
             while running(self.context):
                 n = fast.poll(10_000_000)

@@ -38,6 +38,7 @@ from absorber_ros.ros import wire
 from absorber_ros.ros.convert import SensorMessages, diagnostics, dt_ns_of, qos, relative, spec, stamp_ns
 from absorber_ros.ros.entry import STOP, constructed, running
 from absorber_ros.ros.fastwait import TakeSet, collect_when_idle, held_collector, scheduler
+from absorber_ros.ros.partner import Gate, Partner, graph_lookup
 from absorber_ros.ros.schema import PLANT_PARAMS
 from absorber_ros.safety import safe_area_for
 from absorber_ros.session import Pacing, PlantSession, SessionConfig, State, hold_steps_default
@@ -107,13 +108,15 @@ class PlantNode(Node):
         self.pub_diag = pub("/diagnostics", DiagnosticArray)
         self.data_pubs = [*self.sensor_pubs, self.pub_actual, self.pub_truth]
         cmd = spec("valve/command")
-        self.loop_subs = [self.create_subscription(JointTrajectory, relative(cmd.name), self._on_command,
+        self.loop_subs = [self.create_subscription(JointTrajectory, relative(cmd.name), self._on_command,  # type: ignore[arg-type]
                                                    qos(cmd.qos), raw=True)]
         self.cmd_topic = self.resolve_topic_name(relative(cmd.name))
         self.sensor_topic = self.resolve_topic_name(relative(spec("sensors/p1").name))
         sig = spec("controller/signals")
-        self.loop_subs.append(self.create_subscription(JointState, relative(sig.name), self._on_signals,
+        self.loop_subs.append(self.create_subscription(JointState, relative(sig.name), self._on_signals,  # type: ignore[arg-type]
                                                        qos(sig.qos)))
+        self.gate = Gate(Partner((self.cmd_topic, self.resolve_topic_name(relative(sig.name))), "controller_node",
+                                 self.get_namespace(), graph_lookup(self)), self._partner_report, writers_known=False)
         self.create_service(Trigger, "start_impact", self._srv_start)
         self.create_service(Trigger, "reset", self._srv_reset)
         self.add_on_set_parameters_callback(self._on_params)
@@ -197,6 +200,8 @@ class PlantNode(Node):
         self.summary = None
         self.wall0 = time.monotonic()
         self.session.begin(time.perf_counter_ns())
+        self.gate.new_run()
+        self.gate.watch(0)
         self._diag("ok", f"run {self.session.run_tag} started", force=True)
         self.get_logger().info(f"run {self.session.run_tag} started")
 
@@ -219,12 +224,19 @@ class PlantNode(Node):
             self.get_logger().error(message)
         self._diag(level, message, force=True)
 
+    def _partner_report(self, level: str, message: str) -> None:
+        self.get_logger().warn(message)
+        self._diag(level, message, force=True)
+
     # ------------------------------------------------------------------ hot path
-    def _on_command(self, buf: bytes) -> None:
-        """A valve command, taken raw (`wire.trajectory_profile`)."""
+    def _on_command(self, buf: bytes, info: Any) -> None:
+        """A valve command, taken raw (`wire.trajectory_profile`), from the controller's writer only."""
         now = time.perf_counter_ns()
         sess = self.session
         if sess.state is not State.RUNNING:
+            return
+        if not self.gate.admit(0, info):
+            sess.on_foreign_writer()
             return
         try:
             ns, prof = wire.trajectory_profile(buf)
@@ -236,7 +248,10 @@ class PlantNode(Node):
         self._after_session()
         self._periodic_diag()
 
-    def _on_signals(self, msg: JointState) -> None:
+    def _on_signals(self, msg: JointState, info: Any) -> None:
+        if not self.gate.admit(1, info):
+            self.session.on_foreign_writer()
+            return
         tag = msg.header.frame_id.split("/", 1)[0] if "/" in msg.header.frame_id else ""
         self.session.on_signals(stamp_ns(msg.header.stamp), tag, tuple(msg.position))
 
@@ -374,6 +389,7 @@ class PlantNode(Node):
     # ------------------------------------------------------------------ diagnostics
     def _periodic_diag(self) -> None:
         if self.session.k - self.last_diag_k >= self.cfg.diagnostics_period:
+            self.gate.watch(0)  # a second writer on the command topic, reported at once
             c = self.session.c
             clean = c.missed == 0 and c.bad == 0 and c.foreign == 0
             self._diag("ok" if clean else "warn", "running")
@@ -450,6 +466,7 @@ class PlantNode(Node):
                 self._on_watch()
             return
         with closing(TakeSet(self, self.loop_subs)) as fast, held_collector():
+            self.gate.writers_known = fast.writers_known
             last = time.monotonic()
             while running(self.context):
                 sess = self.session

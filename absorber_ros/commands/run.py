@@ -12,6 +12,7 @@ import json
 import math
 import sys
 from pathlib import Path
+from typing import Any
 
 from ..control import controller_names
 from ..errors import ScenarioError
@@ -105,8 +106,26 @@ def cmd_run(args: argparse.Namespace) -> int:
         if rec.get("file"):
             rec["file"] = str(res.out_dir / RECORDING)
     print_summary(summary, args.json)
+    _warn_foreign(summary, res.logs)
     if not args.json:
         if not args.no_record:
             print(recording_line(summary))
         print(f"  run folder             {res.out_dir}")
     return 0
+
+
+def _warn_foreign(summary: dict[str, Any], logs: dict[str, str]) -> None:
+    """Messages of strangers dropped during the run: say how many and which writers (the nodes' WARN lines)."""
+    n = summary.get("foreign_messages") or 0
+    if not n:
+        return
+    print(f"absorber run: warning: {n} foreign message(s) dropped (not from this run's partner node); the run "
+          "kept to its own nodes, but something else publishes on this rig's topics", file=sys.stderr)
+    for name in ("plant_node", "controller_node"):
+        try:
+            lines = Path(logs[name]).read_text(errors="replace").splitlines()
+        except (KeyError, OSError):
+            continue
+        for line in lines:
+            if "dropped: not the" in line or "another writer on" in line:
+                print(f"  {name}: {line.split(']: ', 1)[-1]}", file=sys.stderr)

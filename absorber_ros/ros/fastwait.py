@@ -14,6 +14,13 @@ used here. Otherwise, or with ``ABSORBER_PUBLIC_WAIT=1``, `TakeSet` falls back t
 node's executor (or an own `SingleThreadedExecutor`) ``spin_once`` — the same messages and
 callbacks, slower per wait. `wait_path()` says which path is in use.
 
+The writer of each message (``publisher_gid`` in the info dict, 16 bytes, the same GID that
+`Node.get_publishers_info_by_topic` shows as ``endpoint_gid``) is what `partner.Partner` pins.
+rclpy 7.1 (Jazzy) drops it from the info it returns, so the private path takes the serialized message
+through rcl's own ``rcl_take_serialized_message`` (ctypes on the already-loaded librcl) into one
+reused buffer per subscription, with the full ``rmw_message_info_t`` (`GidTake`); on the public path
+``publisher_gid`` is absent and the writer cannot be checked (`partner` says so).
+
 The cyclic garbage collector is held off the loop as well (`held_collector`): measured in the plant
 during a realtime run, its automatic passes came every 3–4 steps, 20–170 µs each, and every ~40
 steps a generation-1 pass of 340–690 µs, inside 1 ms deadlines. Reference counting still frees
@@ -22,6 +29,7 @@ everything acyclic at once; the cycles wait for `collect_when_idle`.
 
 from __future__ import annotations
 
+import ctypes
 import gc
 import importlib.metadata
 import inspect
@@ -90,6 +98,123 @@ def wait_path() -> str:
     return f"{'private' if ws is not None else 'public'}: {why}"
 
 
+class _Allocator(ctypes.Structure):
+    _fields_ = [("allocate", ctypes.c_void_p), ("deallocate", ctypes.c_void_p), ("reallocate", ctypes.c_void_p),
+                ("zero_allocate", ctypes.c_void_p), ("state", ctypes.c_void_p)]
+
+
+class _Uint8Array(ctypes.Structure):  # rcutils_uint8_array_t = rmw_serialized_message_t
+    _fields_ = [("buffer", ctypes.POINTER(ctypes.c_uint8)), ("buffer_length", ctypes.c_size_t),
+                ("buffer_capacity", ctypes.c_size_t), ("allocator", _Allocator)]
+
+
+GID_SIZE = 16
+"""RMW_GID_STORAGE_SIZE in Jazzy's rmw (7.x)."""
+
+
+class _Gid(ctypes.Structure):
+    _fields_ = [("implementation_identifier", ctypes.c_char_p), ("data", ctypes.c_uint8 * GID_SIZE)]
+
+
+class _MessageInfo(ctypes.Structure):  # rmw_message_info_t (rmw 7.x)
+    _fields_ = [("source_timestamp", ctypes.c_int64), ("received_timestamp", ctypes.c_int64),
+                ("publication_sequence_number", ctypes.c_uint64), ("reception_sequence_number", ctypes.c_uint64),
+                ("publisher_gid", _Gid), ("from_intra_process", ctypes.c_bool)]
+
+
+RCL_RET_OK = 0
+RCL_RET_SUBSCRIPTION_TAKE_FAILED = 401
+
+
+def _loaded_library(name: str) -> str | None:
+    """The path of the shared library `name` this process has loaded (rclpy loads rcl and rcutils)."""
+    try:
+        with open("/proc/self/maps") as fh:
+            for line in fh:
+                path = line.rsplit(None, 1)[-1]
+                if path.endswith("/" + name):
+                    return path
+    except OSError:
+        return None
+    return None
+
+
+class _Rcl:
+    """The two rcl/rcutils calls `GidTake` needs, bound once (None when they cannot be found)."""
+
+    def __init__(self) -> None:
+        rcl_path, rcutils_path = _loaded_library("librcl.so"), _loaded_library("librcutils.so")
+        if rcl_path is None or rcutils_path is None:
+            raise OSError("librcl.so / librcutils.so are not loaded")
+        rcl, rcutils = ctypes.CDLL(rcl_path), ctypes.CDLL(rcutils_path)
+        self.take = rcl.rcl_take_serialized_message
+        self.take.argtypes = [ctypes.c_void_p, ctypes.POINTER(_Uint8Array), ctypes.POINTER(_MessageInfo),
+                              ctypes.c_void_p]
+        self.take.restype = ctypes.c_int32
+        rcutils.rcutils_get_default_allocator.restype = _Allocator
+        self.allocator = rcutils.rcutils_get_default_allocator()
+        self.init = rcutils.rcutils_uint8_array_init
+        self.init.argtypes = [ctypes.POINTER(_Uint8Array), ctypes.c_size_t, ctypes.POINTER(_Allocator)]
+        self.init.restype = ctypes.c_int32
+        self.fini = rcutils.rcutils_uint8_array_fini
+        self.fini.argtypes = [ctypes.POINTER(_Uint8Array)]
+        self.fini.restype = ctypes.c_int32
+
+
+_RCL: list[_Rcl | None] = []
+
+
+def _rcl() -> _Rcl | None:
+    if not _RCL:
+        try:
+            _RCL.append(_Rcl())
+        except (OSError, AttributeError):
+            _RCL.append(None)
+    return _RCL[0]
+
+
+class GidTake:
+    """Take one subscription's messages serialized, with the writer's GID (``rcl_take_serialized_message``).
+
+    `take()` returns (CDR bytes, info dict) or None when nothing is queued; the dict has the keys rclpy's
+    take gives plus ``publisher_gid`` (bytes). Typed subscriptions get their message deserialized."""
+
+    def __init__(self, sub: Any, rcl: _Rcl) -> None:
+        self.rcl = rcl
+        self.sub = sub
+        self.pointer = sub.handle.pointer
+        self.raw = bool(sub.raw)
+        self.msg_type = sub.msg_type
+        self.arr = _Uint8Array()
+        self.info = _MessageInfo()
+        if rcl.init(ctypes.byref(self.arr), 256, ctypes.byref(rcl.allocator)) != RCL_RET_OK:
+            raise OSError("rcutils_uint8_array_init failed")
+        self._open = True
+
+    def take(self) -> tuple[Any, dict[str, Any]] | None:
+        r = self.rcl.take(self.pointer, ctypes.byref(self.arr), ctypes.byref(self.info), None)
+        if r == RCL_RET_SUBSCRIPTION_TAKE_FAILED:
+            return None
+        if r != RCL_RET_OK:
+            raise RCLError(f"rcl_take_serialized_message failed ({r}) on {self.sub.topic_name}")
+        data = ctypes.string_at(self.arr.buffer, self.arr.buffer_length)
+        i = self.info
+        info = {"source_timestamp": i.source_timestamp, "received_timestamp": i.received_timestamp,
+                "publication_sequence_number": i.publication_sequence_number,
+                "reception_sequence_number": i.reception_sequence_number or None,
+                "publisher_gid": bytes(i.publisher_gid.data)}
+        if self.raw:
+            return data, info
+        from rclpy.serialization import deserialize_message
+
+        return deserialize_message(data, self.msg_type), info
+
+    def close(self) -> None:
+        if self._open:
+            self._open = False
+            self.rcl.fini(ctypes.byref(self.arr))
+
+
 def _wants_info(callback: Callable[..., Any]) -> bool:
     """Whether `callback` takes (message, message_info), as rclpy decides for subscriptions."""
     try:
@@ -103,7 +228,8 @@ class TakeSet:
     """Wait on `subs` only and dispatch every message taken to the subscription's callback.
 
     A callback of one argument gets the message, of two the message and its info dict
-    (``publication_sequence_number``, ...), as with rclpy's executors.
+    (``publication_sequence_number``, ...), as with rclpy's executors; on the private path the dict
+    also holds ``publisher_gid`` (`GidTake`).
     """
 
     def __init__(self, node: Node, subs: Sequence[Any]) -> None:
@@ -123,11 +249,21 @@ class TakeSet:
             self._stack.enter_context(h)  # keep the handles alive while the wait set refers to them
         self._gc_handle = self.gc.handle
         self._stack.enter_context(self._gc_handle)
-        self._entries = [(h, s.msg_type, s.raw, s.callback, _wants_info(s.callback))
-                         for h, s in zip(self.handles, self.subs, strict=True)]
+        rcl = _rcl()
+        self.writers_known = rcl is not None
+        """Whether the info dicts carry ``publisher_gid`` (the private path with rcl's own take)."""
+        self._entries = []
+        for h, s in zip(self.handles, self.subs, strict=True):
+            info = _wants_info(s.callback)
+            gid = None
+            if info and rcl is not None:
+                gid = GidTake(s, rcl)
+                self._stack.callback(gid.close)
+            self._entries.append((h, s.msg_type, s.raw, s.callback, info, gid))
 
     # -- public fallback: the executor dispatches, counting wrappers tell how many messages came -----
     def _init_public(self, node: Node) -> None:
+        self.writers_known = False
         self._count = 0
         executor = node.executor
         if executor is None:
@@ -185,9 +321,9 @@ class TakeSet:
         # drain every subscription, not only the ready ones: the messages of one step arrive in a burst,
         # and a take that finds nothing is far cheaper than another wait-set round
         n = 0
-        for h, typ, raw, cb, info in self._entries:
+        for h, typ, raw, cb, info, gid in self._entries:
             while True:
-                got = h.take_message(typ, raw)
+                got = h.take_message(typ, raw) if gid is None else gid.take()
                 if got is None:
                     break
                 if info:
