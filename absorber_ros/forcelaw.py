@@ -6,6 +6,11 @@ something that is not a number, or a non-finite or absurd force (|F| > `FORCE_LI
 `ForceLawError` naming the function and the simulated time. The plant kernel and the oracle's
 integration (their Python copies) call the same checked object, so a bad law stops a run at its first bad value instead
 of integrating NaN.
+
+A force law names code (importing its module runs the module's top level), so it is chosen where the
+user launches the run (``--set``, a scenario file, the nodes' ``overrides`` or parameter file), never
+by a message: over ROS at run time (``ros2 param set``) only a law registered as an entry point in the
+group `ENTRY_POINTS` by an installed package may be set (`runtime_change_refusal`).
 """
 
 from __future__ import annotations
@@ -14,6 +19,7 @@ import inspect
 import math
 import numbers
 from collections.abc import Callable
+from importlib.metadata import entry_points
 
 from .errors import ScenarioError
 
@@ -22,6 +28,27 @@ FORCE_LIMIT = 1e9
 """N; |F_custom| above this is refused (a gigNewton, ~10⁵ t-force: beyond any rig)."""
 
 ForceLaw = Callable[[float, float, float], float]
+ENTRY_POINTS = "absorber_ros.force_laws"
+"""Entry-point group of force laws that may be set at run time (value ``module:function``)."""
+
+
+def registered_force_laws() -> dict[str, str]:
+    """name -> ``module:function`` of the force laws installed packages register (`ENTRY_POINTS`)."""
+    return {ep.name: ep.value for ep in entry_points(group=ENTRY_POINTS)}
+
+
+def runtime_change_refusal(value: object, current: object) -> str | None:
+    """Why `disturbance.custom` may not become `value` at run time (None: it may): unchanged, unset, or the
+    ``module:function`` of a registered law (then checked as ``--set`` checks it, when the scenario is built)."""
+    if value == current or value in ("", None):
+        return None
+    laws = registered_force_laws()
+    if value in laws.values():
+        return None
+    known = ", ".join(f"{n} ({v})" for n, v in sorted(laws.items())) or "none installed"
+    return (f"{value!r} names code (importing it runs that module): not settable at run time over ROS. Set it "
+            f"where the run is launched (--set {KEY}=..., a scenario file, the node's `overrides` or parameter "
+            f"file), or register it as an entry point in the group {ENTRY_POINTS!r} (registered: {known})")
 
 
 class ForceLawError(ScenarioError):

@@ -215,6 +215,8 @@ class ControllerNode(Node):
 
     # ------------------------------------------------------------------ parameters
     def _on_params(self, params: list[Any]) -> SetParametersResult:
+        if (why := rp.runtime_refusal(self, params)) is not None:
+            return SetParametersResult(successful=False, reason=why)
         names = {sp.name for sp in self.specs}
         changes = {p.name: p.value for p in params if p.name in names}
         strategy = next((p.value for p in params if p.name == "strategy"), None)

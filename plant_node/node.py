@@ -434,6 +434,8 @@ class PlantNode(Node):
         return resp
 
     def _on_params(self, params: list[Any]) -> SetParametersResult:
+        if (why := rp.runtime_refusal(self, params)) is not None:
+            return SetParametersResult(successful=False, reason=why)
         names = {sp.name for sp in self.specs}
         changes = {p.name: p.value for p in params if p.name in names}
         own = {sp.name: sp for sp in PLANT_PARAMS}

@@ -11,6 +11,8 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 
 from ..errors import ScenarioError
+from ..forcelaw import KEY as FORCE_LAW_KEY
+from ..forcelaw import runtime_change_refusal
 from ..params import Scenario, load_scenario, parse_overrides
 from .schema import ParamSpec, overrides_from_values, param_specs
 
@@ -99,6 +101,17 @@ def load_node_scenario(node: Node) -> tuple[Scenario, list[ParamSpec]]:
     specs = param_specs(base)
     declare(node, specs)
     return scenario_with(node, specs, {}), specs
+
+
+def runtime_refusal(node: Node, params: list[Any]) -> str | None:
+    """Why a `ros2 param set` of `params` is refused before anything else is checked (None: go on): a
+    parameter that names code (`disturbance.custom`) outside the registered force laws."""
+    for p in params:
+        if p.name == FORCE_LAW_KEY:
+            why = runtime_change_refusal(p.value, value(node, FORCE_LAW_KEY))
+            if why is not None:
+                return f"{FORCE_LAW_KEY}: {why}"
+    return None
 
 
 def scenario_with(node: Node, specs: list[ParamSpec], changes: dict[str, Any]) -> Scenario:
