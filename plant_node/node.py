@@ -117,8 +117,8 @@ class PlantNode(Node):
                                                        qos(sig.qos)))
         self.gate = Gate(Partner((self.cmd_topic, self.resolve_topic_name(relative(sig.name))), "controller_node",
                                  self.get_namespace(), graph_lookup(self)), self._partner_report, writers_known=False)
-        self.create_service(Trigger, "start_impact", self._srv_start)
-        self.create_service(Trigger, "reset", self._srv_reset)
+        self.own_services = [self.create_service(Trigger, "start_impact", self._srv_start),
+                             self.create_service(Trigger, "reset", self._srv_reset)]
         self.add_on_set_parameters_callback(self._on_params)
         self._pending: Scenario | None = None
         self._params_changed = False
@@ -460,14 +460,15 @@ class PlantNode(Node):
 
     def spin(self, executor: Any) -> None:
         """Spin until shutdown. While a run is on (executor `fast`), wait on the loop's own wait set and
-        wake at each deadline; the executor (services, parameters) runs between runs, and mid-run at most
-        once a second where it fits (`PlantSession.has_slack`)."""
+        wake at each deadline; the executor (services, parameters) runs between runs, mid-run at once when
+        a request to the plant's own services waits (`reset` aborts the run then), else at most once a
+        second where it fits (`PlantSession.has_slack`)."""
         if self.cfg.executor != "fast":
             while running(self.context):
                 executor.spin_once(timeout_sec=self.session.next_wakeup_ns(time.perf_counter_ns()) * 1e-9)
                 self._on_watch()
             return
-        with closing(TakeSet(self, self.loop_subs)) as fast, held_collector():
+        with closing(TakeSet(self, self.loop_subs, self.own_services)) as fast, held_collector():
             self.gate.writers_known = fast.writers_known
             last = time.monotonic()
             while running(self.context):
@@ -481,7 +482,8 @@ class PlantNode(Node):
                 sess.tick(time.perf_counter_ns())
                 self._after_session()
                 now = time.monotonic()
-                if now - last > 1.0 and sess.has_slack(time.perf_counter_ns(), EXECUTOR_SLACK_NS):
+                if fast.service_ready or (now - last > 1.0 and sess.has_slack(time.perf_counter_ns(),
+                                                                               EXECUTOR_SLACK_NS)):
                     last = now
                     executor.spin_once(timeout_sec=0.0)
 

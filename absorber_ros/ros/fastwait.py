@@ -232,8 +232,11 @@ class TakeSet:
     also holds ``publisher_gid`` (`GidTake`).
     """
 
-    def __init__(self, node: Node, subs: Sequence[Any]) -> None:
+    def __init__(self, node: Node, subs: Sequence[Any], services: Sequence[Any] = ()) -> None:
         self.subs = list(subs)
+        self.services = list(services)
+        self.service_ready = False
+        """After `poll`: a request to one of `services` is waiting (the node spins its executor for it now)."""
         self.context = node.context
         waitset, self.why = _private_waitset()
         self.public = waitset is None
@@ -241,11 +244,12 @@ class TakeSet:
         if self.public:
             self._init_public(node)
             return
-        self.ws = waitset(len(self.subs), 1, 0, 0, 0, 0, self.context.handle)
+        self.ws = waitset(len(self.subs), 1, 0, 0, len(self.services), 0, self.context.handle)
         self.gc = SignalHandlerGuardCondition(context=self.context)
         self._stack.callback(self.gc.destroy)
         self.handles = [s.handle for s in self.subs]
-        for h in self.handles:
+        self.service_handles = [s.handle for s in self.services]
+        for h in (*self.handles, *self.service_handles):
             self._stack.enter_context(h)  # keep the handles alive while the wait set refers to them
         self._gc_handle = self.gc.handle
         self._stack.enter_context(self._gc_handle)
@@ -312,10 +316,13 @@ class TakeSet:
         ws.clear_entities()
         for h in self.handles:
             ws.add_subscription(h)
+        for h in self.service_handles:
+            ws.add_service(h)
         ws.add_guard_condition(self._gc_handle)
         ws.wait(max(0, int(timeout_ns)))
         if ws.get_ready_entities("guard_condition") or not self.context.ok():
             return -1
+        self.service_ready = bool(self.service_handles) and bool(ws.get_ready_entities("service"))
         if not ws.get_ready_entities("subscription"):
             return 0
         # drain every subscription, not only the ready ones: the messages of one step arrive in a burst,
