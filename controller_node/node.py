@@ -94,7 +94,8 @@ class ControllerNode(Node):
         self.asm = SampleAssembler(self._answer)
         self.asm.on_new_run = self._on_new_run
         self.run_tag = ""
-        self._deferred: tuple[Any, str] | None = None
+        self._deferred = False
+        """A change waits for the next run, which is then built from the parameters as they are at its start."""
         self.steps = self.faults = self.bad_inputs = self.bad_messages = 0
         self.last_fault = ""
         self.last_notes: tuple[str, ...] = ()
@@ -115,10 +116,9 @@ class ControllerNode(Node):
 
     def _on_new_run(self, tag: str) -> None:
         """Sample 0 of a new run of the bound plant (or of the first plant): a clean controller."""
-        if self._deferred is not None:
-            s, strategy = self._deferred
-            self._deferred = None
-            self._build(s, strategy)
+        if self._deferred:  # the parameters as they are now: every change in the order received
+            self._deferred = False
+            self._build(rp.scenario_with(self, self.specs, {}), str(rp.value(self, "strategy")))
             self.get_logger().info(f"controller rebuilt for the new run: {self.controller.name}")
         self.gate.new_run()
         self.controller.reset()
@@ -223,7 +223,7 @@ class ControllerNode(Node):
         if not changes and strategy is None:
             return SetParametersResult(successful=True)
         try:
-            s = rp.scenario_with(self, self.specs, changes) if changes else self.s
+            s = rp.scenario_with(self, self.specs, changes)  # every earlier change too, deferred or not
             if strategy is not None and strategy not in controller_names():
                 raise ScenarioError("strategy", f"{strategy!r} is not one of {', '.join(controller_names())}")
             name = str(strategy if strategy is not None else rp.value(self, "strategy"))
@@ -231,10 +231,11 @@ class ControllerNode(Node):
         except (AbsorberError, ValueError) as exc:
             return SetParametersResult(successful=False, reason=str(exc))
         if self._mid_run():
-            self._deferred = (s, name)
+            self._deferred = True
             self.get_logger().info(f"parameter change accepted; a run is on: {name} from the plant's next run")
             return SetParametersResult(successful=True, reason="a run is on: applied at the next run")
         self._build(s, name)
+        self._deferred = False
         self.get_logger().info(f"controller rebuilt: {self.controller.name}")
         return SetParametersResult(successful=True)
 
