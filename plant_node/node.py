@@ -169,6 +169,18 @@ class PlantNode(Node):
                 return False
         return not ctrl or self.loop_subs[0].get_publisher_count() >= 1  # matched, not just in the graph
 
+    def _missing(self) -> str:
+        """What `_ready` still waits for, in words."""
+        if time.monotonic() - self._born < PEER_SETTLE_S:
+            return "discovery settling"
+        extra, ctrl = self.cfg.wait_for_subscribers, 1 if self.cfg.wait_for_controller else 0
+        short = [p.topic_name for i, p in enumerate(self.data_pubs)
+                 if p.get_subscription_count() < extra + (ctrl if i < len(self.sensor_pubs) else 0)]
+        if ctrl and self.loop_subs[0].get_publisher_count() < 1:
+            short.append(f"{self.cmd_topic} (no publisher)")
+        return (f"no controller_node / too few subscribers on {', '.join(short)}" if short
+                else "the subscribers")
+
     def _peer_problem(self, starting: bool = False) -> str | None:
         """Another plant or controller on this domain and namespace: the runs would mix. Before a run,
         a second publisher of the sensor topics counts too (a node name may still be undiscovered)."""
@@ -269,11 +281,13 @@ class PlantNode(Node):
             if self._ready():
                 self._begin()
             elif time.monotonic() - self._start_wall > self.cfg.session.start_timeout_s:
-                self.waiting = False
-                if not self.cfg.auto_start:  # a manual start just gives up and reports it
-                    self._diag("error", "start_impact gave up: the subscribers did not appear within "
-                               "start_timeout", force=True)
+                if not self.cfg.auto_start:  # a manual start keeps waiting, and says so once per start_timeout
+                    self._start_wall = time.monotonic()
+                    self._partner_report("warn", f"start_impact waits: {self._missing()} after start_timeout "
+                                         f"({self.cfg.session.start_timeout_s:g} s); the impact starts as soon "
+                                         "as they are there (reset cancels)")
                     return
+                self.waiting = False
                 self._fail("subscribers did not appear within start_timeout "
                            f"({self.cfg.session.start_timeout_s} s): need the controller on every sensor topic "
                            f"and {self.cfg.wait_for_subscribers} extra subscriber(s) per data topic")

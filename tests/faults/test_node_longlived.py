@@ -47,3 +47,45 @@ def test_reset_mid_run_is_served_at_once_even_without_slack(tmp_path):
     s = summary(out)
     assert s["complete"] is False and s["aborted"] == "run aborted by reset", json.dumps(s)
     assert s["steps"] < 10_000, s["steps"]  # aborted before the impact step (1.0 s / 0.1 ms)
+
+
+def test_a_start_that_cannot_happen_is_reported_and_retried_when_the_controller_appears(tmp_path):
+    """A plant alone, `start_impact`, the controller started after `start_timeout`: the impact used to
+    never start, silently. Now the plant says at `start_timeout` what it waits for (WARN, log and
+    /diagnostics), keeps waiting, and runs the impact as soon as the controller is there."""
+    import subprocess
+    import threading
+
+    from std_srvs.srv import Trigger
+    from support import PY, env
+
+    from absorber_ros.ros.graph import Probe
+
+    dom = next_domain_id()
+    e = env(dom)
+    params = [x for kv in (f"out_dir:={tmp_path}", "start_timeout:=2.0", "exit_when_done:=true")
+              for x in ("-p", kv)]
+    plant = subprocess.Popen([PY, "-m", "plant_node", "--ros-args", *params], env=e, stdout=subprocess.PIPE,
+                             stderr=subprocess.STDOUT, text=True)
+    ctrl = None
+    try:
+        with Probe(dom, "starter") as probe:
+            cli = probe.node.create_client(Trigger, "/absorber/start_impact")
+            assert cli.wait_for_service(timeout_sec=30)
+            fut = cli.call_async(Trigger.Request())
+            assert probe.spin_until(fut.done, 20) and fut.result().success, fut.result()
+        lines: list[str] = []
+        threading.Thread(target=lambda: lines.extend(iter(plant.stdout.readline, "")), daemon=True).start()
+        wait_for(lambda: any("start_impact waits" in x for x in lines), 30)
+        said = [x for x in lines if "start_impact waits" in x]
+        assert said and "WARN" in said[0] and "/absorber/sensors/p1" in said[0], "".join(lines)
+        ctrl = subprocess.Popen([PY, "-m", "controller_node", "--ros-args", "-p", "use_sim_time:=true"], env=e,
+                                stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT)
+        assert plant.wait(120) == 0
+    finally:
+        for q in (plant, ctrl):
+            if q is not None and q.poll() is None:
+                q.kill()
+                q.wait(10)
+    s = summary(tmp_path)
+    assert s["complete"] is True and s["steps"] > 100, json.dumps(s)
