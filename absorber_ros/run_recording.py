@@ -48,8 +48,25 @@ def add_recording(summary: dict[str, Any], out: Path) -> dict[str, Any]:
     summary["published_counts"] = doc.get("published_counts_seen")
     summary["recording"] = {"file": doc.get("file"), "size_bytes": doc.get("size_bytes"),
                             "messages": doc.get("messages"), "lost": doc.get("lost"),
+                            "complete": doc.get("complete", True), "missing": doc.get("missing") or {},
                             "recorder_cpu_s": doc.get("recorder_cpu_s")}
     return summary
+
+
+def recording_problem(summary: dict[str, Any]) -> str | None:
+    """Why the run's recording is not whole (``recording.complete`` false), in one line; None if it is."""
+    rec = summary.get("recording") or {}
+    if not rec.get("file") or rec.get("complete", True):
+        return None
+    lost = rec.get("lost") or {}
+    missing = rec.get("missing") or {}
+    parts = []
+    for t, n in sorted(lost.items()):
+        gaps = missing.get(t) or []
+        shown = ", ".join(f"{a}-{b}" if b > a else f"{a}" for a, b in gaps[:3]) + (" ..." if len(gaps) > 3 else "")
+        parts.append(f"{t} lacks {n}" + (f" (publisher sequence {shown})" if shown else ""))
+    return ("the recording is incomplete (the recorder fell behind for longer than the publishers keep "
+            f"messages, or stopped): {'; '.join(parts)}")
 
 
 def recording_line(summary: dict[str, Any]) -> str:

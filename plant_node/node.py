@@ -35,7 +35,17 @@ from absorber_ros.params import Scenario
 from absorber_ros.physics.plant import Plant, StepResult
 from absorber_ros.ros import params as rp
 from absorber_ros.ros import wire
-from absorber_ros.ros.convert import SensorMessages, diagnostics, dt_ns_of, qos, relative, spec, stamp_ns
+from absorber_ros.ros.convert import (
+    CountingPublisher,
+    SensorMessages,
+    diagnostics,
+    dt_ns_of,
+    qos,
+    relative,
+    sent_ranges,
+    spec,
+    stamp_ns,
+)
 from absorber_ros.ros.entry import STOP, constructed, running
 from absorber_ros.ros.fastwait import TakeSet, collect_when_idle, held_collector, scheduler
 from absorber_ros.ros.partner import Gate, Partner, graph_lookup
@@ -51,6 +61,8 @@ NAME = "absorber_ros: plant_node"
 PEER_SETTLE_S = 3.0
 """A plant starts its first run no sooner than this after it joined the graph, so that discovery has shown
 it any other run on its domain and namespace (measured here: up to ~3 s on a loaded 2-core machine)."""
+ACK_GRACE_S = 10.0
+"""At the end, how long the plant waits in all for its subscribers (recorders) to acknowledge everything."""
 EXECUTOR_SLACK_NS = 1_000_000
 """Realtime: the executor runs mid-run only when the next sample is due at least this far ahead."""
 
@@ -99,7 +111,7 @@ class PlantNode(Node):
 
         def pub(short: str, typ: type) -> Any:
             t = spec(short)
-            return self.create_publisher(typ, relative(t.name), qos(t.qos))
+            return CountingPublisher(self.create_publisher(typ, relative(t.name), qos(t.qos)))
 
         self.sensor_pubs = [pub(n, t) for n, t in SENSOR_TOPICS]
         self.pub_actual = pub("valve/actual", JointState)
@@ -211,6 +223,8 @@ class PlantNode(Node):
         self.waiting = False
         self.summary = None
         self.wall0 = time.monotonic()
+        for p in (*self.data_pubs, self.pub_clock):
+            p.begin()
         self.session.begin(time.perf_counter_ns())
         self.gate.new_run()
         self.gate.watch(0)
@@ -357,6 +371,7 @@ class PlantNode(Node):
         aborted = sess.state is State.ABORTED
         trace, summ = sess.finish(label, wall)
         m = summ.to_dict()
+        m["published_seq"] = sent_ranges((*self.data_pubs, self.pub_clock))  # what a recorder must hold
         self.summary = m
         if self.cfg.out_dir:
             try:
@@ -390,9 +405,12 @@ class PlantNode(Node):
             sess.state = State.IDLE
 
     def _shutdown_soon(self) -> None:
-        for p in (*self.data_pubs, self.pub_diag):
+        # let the recorders get the tail: a stalled one catches up from the publishers' history, for up to
+        # ACK_GRACE_S in all (what it still lacks then, it reports: recording.json `missing`)
+        t_end = time.monotonic() + ACK_GRACE_S
+        for p in (*self.data_pubs, self.pub_clock, self.pub_diag):
             if p.get_subscription_count():
-                p.wait_for_all_acked(Duration(seconds=0.5))  # let the recorders get the tail
+                p.wait_for_all_acked(Duration(seconds=max(0.05, t_end - time.monotonic())))
         self.create_timer(0.05, self._shutdown, clock=self._steady)
 
     def _shutdown(self) -> None:

@@ -76,7 +76,7 @@ def check_flags(args: argparse.Namespace) -> None:
 
 def cmd_run(args: argparse.Namespace) -> int:
     from ..launcher import RunConfig, RunError, RunRefused, run_nodes
-    from ..run_recording import RECORDING, add_recording, recorder_process, recording_line
+    from ..run_recording import RECORDING, add_recording, recorder_process, recording_line, recording_problem
 
     check_flags(args)
     s = load_cli_scenario(args.scenario, args.overrides)  # refuse a bad scenario before starting
@@ -111,6 +111,11 @@ def cmd_run(args: argparse.Namespace) -> int:
         if not args.no_record:
             print(recording_line(summary))
         print(f"  run folder             {res.out_dir}")
+    problem = None if args.no_record else recording_problem(summary)
+    if problem is not None:
+        print(f"absorber run: error: {problem}; the run folder {res.out_dir} keeps what was recorded",
+              file=sys.stderr)
+        return 1
     return 0
 
 

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from typing import Any
 
 from builtin_interfaces.msg import Duration, Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -151,3 +152,36 @@ def diagnostics(ns: int, name: str, level: str, message: str, values: dict[str, 
     arr = DiagnosticArray(status=[st])
     set_stamp(arr.header.stamp, ns)
     return arr
+
+
+class CountingPublisher:
+    """An rclpy publisher that counts what it publishes: its n-th message has DDS sequence number n, so
+    `sent` (this run: the first and last sequence number) is what a recorder must hold (`SentLog`)."""
+
+    __slots__ = ("pub", "n", "first")
+
+    def __init__(self, pub: Any) -> None:
+        self.pub = pub
+        self.n = 0
+        self.first = 1
+
+    def publish(self, msg: Any) -> None:
+        self.pub.publish(msg)
+        self.n += 1
+
+    def begin(self) -> None:
+        """A new run: its messages start with the next sequence number."""
+        self.first = self.n + 1
+
+    def sent(self) -> list[int]:
+        """[first, last] sequence number published this run (last < first: none)."""
+        return [self.first, self.n]
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self.pub, name)
+
+
+def sent_ranges(pubs: Sequence[Any]) -> dict[str, list[int]]:
+    """topic -> [first, last] sequence number each `CountingPublisher` of `pubs` sent this run
+    (``published_seq`` in the plant's summary.json; the recorder checks its recording against it)."""
+    return {p.topic_name: p.sent() for p in pubs if isinstance(p, CountingPublisher)}

@@ -44,6 +44,15 @@ rig at rest; the object hits at `impact.time` (rounded to a step).
   or without a run id, are dropped and counted (`foreign` in `controller/signals`, `foreign_messages`
   on `/diagnostics`); so are commands with another run id at the plant. A command framed with the id
   of *another plant's* run means two rigs share the topics: the plant aborts its run.
+* **Writers** (a partner is a writer, not a tag): the run id is public, so it cannot prove who sent a
+  message. Each message arrives with the GID of the DDS writer that sent it; the plant takes valve
+  commands and signals only from a writer that the graph (`get_publishers_info_by_topic`) shows as
+  `controller_node`'s in its own namespace, the controller takes sensor samples only from
+  `plant_node`'s. The first such message pins the writer (a restarted partner's new writer is pinned in
+  its place); a message of any other writer is foreign whatever run id it copies: dropped, counted
+  (`foreign_messages`), a WARN diagnostic and log line naming the writer's node, and `absorber run`
+  prints them. A second writer on the command topic is reported when the run starts and at once when it
+  appears mid-run (checked every `diagnostics_period` steps). See "Trust" below for what this cannot do.
 * **Handshake**: until the first command arrives, sample 0 is re-published every 0.25 s (not a miss);
   the controller answers a repeated sample 0 of its run again. `start_timeout` bounds the wait.
 * **lockstep** (default): a command that does not arrive within `command_timeout` wall seconds is a
@@ -60,9 +69,10 @@ rig at rest; the object hits at `impact.time` (rounded to a step).
   sample published more than one period late is an `overrun` (the plant's, not the controller's).
   After an overrun the plant catches up as fast as the loop goes, skipping no sample, and the
   controller still gets one period per sample. `summary.json` lists the first 100 `missed_steps`;
-  `latency_us.csv` holds every step's latency. While a realtime run is on, the plant serves its
-  services and parameter changes only when the next sample is due at least 1 ms ahead (an executor
-  round costs ~0.2 ms), so at short periods a service call waits for the end of the run.
+  `latency_us.csv` holds every step's latency. While a realtime run is on, the plant serves its own
+  services (`reset`, `start_impact`) at once (the loop's wait set wakes on their requests; one
+  executor round, ~0.2 ms, may cost a deadline), and parameter changes only when the next sample is
+  due at least 1 ms ahead, so at short periods a parameter change waits for the end of the run.
 * **Watchdog**: a missed step holds the last command (its last profile value) for at most
   `hold_steps` steps (default: 1 ms of simulated time, 10 steps at 0.1 ms); after that the valve goes
   to the **safe area** until commands return (`safe_fallback_steps`, WARN). The safe area is
@@ -74,6 +84,9 @@ rig at rest; the object hits at `impact.time` (rounded to a step).
 * **Parameter changes** on either node apply at the next start: plant parameters and scenario keys at
   the next `start_impact` or `reset`, the controller's `strategy` and scenario keys at its plant's next
   run (the set call succeeds and the node logs that the change waits). A run is never rebuilt in flight.
+  Changes apply in the order received: the next run is built from the parameters as they are at its
+  start (a change deferred during a run never overrides a later one), so `ros2 param get` always tells
+  what the next run uses.
 * **Incomplete samples**: if a newer stamp completes while an older one is still missing a channel,
   the older one is answered with NaN for the missing channels (counted as `incomplete_samples`).
 * **Bad input**: a NaN/missing sensor value or a controller that raises never stops the controller
@@ -87,6 +100,34 @@ rig at rest; the object hits at `impact.time` (rounded to a step).
 * **Latency** (`latency_us` in the summary): wall time from the plant publishing sample *k* to the
   plant receiving the command for *k*, per step (median, p99, max).
 
+## Trust
+
+What the writer check protects against: a node on the same domain that publishes on this rig's topics,
+by mistake or on purpose, with or without a copied run id (a stray test publisher, a second controller
+under another name, a replayed recording): its messages are never applied and are reported. What it
+cannot do: authenticate. Anyone on an open DDS domain reads every topic, and a node that names itself
+`controller_node` (or `plant_node`) in the rig's namespace looks like the partner in the graph (the plant
+then sees two controllers and refuses to start, but a node that appears mid-run under that name is not
+told apart). The per-message check needs the writer GID, which Jazzy's rclpy does not hand over; the
+nodes take it from rcl's own take (`fastwait.GidTake`) on the `fast` executor path. On the public path
+(`ABSORBER_PUBLIC_WAIT=1`, `executor:=single`) messages are matched by run id only, and the node says so
+once (WARN).
+
+For an untrusted network use DDS Security through SROS2: authenticated participants, encrypted topics,
+and access control on who may publish `valve/command`. The commands a user runs (sros2's `ros2 security`;
+it is not part of this project's tool wheels, so this is documented, not tested here):
+
+    ros2 security create_keystore ~/absorber_keystore
+    ros2 security create_enclave ~/absorber_keystore /absorber/plant_node
+    ros2 security create_enclave ~/absorber_keystore /absorber/controller_node
+    ros2 security create_enclave ~/absorber_keystore /absorber/absorber_recorder
+    # optional access control: a policy XML granting publish on /absorber/valve/command to the controller only
+    ros2 security create_permission ~/absorber_keystore /absorber/controller_node policy.xml
+    export ROS_SECURITY_KEYSTORE=~/absorber_keystore ROS_SECURITY_ENABLE=true ROS_SECURITY_STRATEGY=Enforce
+    absorber run ...   # each node starts with --ros-args --enclave /absorber/<node> (ros2 run: the same flag)
+
+With `ROS_SECURITY_STRATEGY=Enforce` a node without a valid enclave cannot join the domain at all.
+
 ## Faults
 
 Every fault ends in a clear refusal or a safe, reported fallback; the run summary's keys (`summary.md`)
@@ -97,16 +138,21 @@ and `/diagnostics` (WARN or ERROR) say which.
 | another run on the same domain and namespace | refuses to start (exit 2; `absorber run` writes nothing); mid-run, commands of another plant's run abort the run | — | exit 2 with the domain, the namespace, `--domain-id` and `--namespace` |
 | a stray message on a sensor topic (no or another run id, any stamp) | — | dropped, never reset by it | `foreign_messages` (signals `foreign`, diagnostics) |
 | a foreign command (no or another run id) | dropped, never applied | — | `foreign_messages`, WARN |
+| a stranger copies the run id and answers each sample with a well-formed command (or sensor value) | dropped, never applied: not the controller's writer | likewise for sensor samples not from the plant's writer | `foreign_messages`, WARN naming the writer's node, `absorber run` prints it |
+| a second writer on the command topic (before or mid-run) | its messages dropped | — | WARN at the start or at once mid-run, naming its node |
 | a well-formed command outside `[area_min, area_max]` | clamped to the range | — | `clamped_commands`, WARN in diagnostics |
 | a malformed command (no points, empty or non-finite positions, bytes not CDR) | refused, treated as missing | — | `bad_commands`, WARN |
 | a command for a past step, or after its realtime deadline | ignored | — | `late_commands` |
 | no command in time (controller slow, stalled, dead) | holds `hold_steps`, then the safe area | — | `missed_deadlines`, `safe_fallback_steps`, WARN |
 | no command for `abort_after` s | aborts: writes `trace.csv` and `summary.json` (`complete: false`, `aborted: "<reason>"`), ERROR; exit 1 with `exit_when_done` | — | `complete`, `aborted` |
 | NaN / missing sensor value, a controller that raises or returns garbage | — | answers the safe area or the controller's own fault handling | WARN, `faults`, `last_fault` |
-| `reset` mid-run | aborts the run (`aborted: "run aborted by reset"`), written like any abort; `absorber run` ends at once, exit 1 | — | `aborted` |
+| `start_impact` on a plant whose controller (or recorder) is not there | keeps waiting; at `start_timeout` says what it waits for (WARN, log and diagnostics, again every `start_timeout`), starts the impact as soon as they appear; `reset` cancels (`auto_start` runs, `absorber run`: exit 1 at `start_timeout`) | — | WARN "start_impact waits: ..." |
+| `reset` mid-run (any pace, even a realtime period with no slack) | served at once: aborts the run (`aborted: "run aborted by reset"`), written like any abort; `absorber run` ends at once, exit 1 | — | `aborted` |
+| the recorder stalls (SIGSTOP, no CPU) mid-run | publishes on: the contract depth (100 000 messages per topic) keeps what the recorder has not acknowledged; at the end waits up to 10 s in all for its subscribers to acknowledge, and writes `published_seq` (first and last sequence number per topic) into `summary.json` | — | the recorder compares: `recording.json` `complete: false`, `missing` (sequence ranges per topic), `lost`; `absorber run` exit 1 naming the topics and ranges |
 | SIGINT / SIGTERM mid-run | writes the run as aborted, exit 1 | exits | `aborted` |
 | the launcher dies (even SIGKILL) | parent-death watch (`ABSORBER_PARENT_PID`, `PR_SET_PDEATHSIG`): writes the run as aborted, exits within 1 s | exits | the staging folder `OUT.partial-<pid>` keeps the run; the recording is closed or recoverable |
-| a parameter that cannot change mid-run | deferred to the next start (above) | `strategy` deferred to the next run | the node's log |
+| `ros2 param set ... disturbance.custom M:F` (a parameter that names code) at run time | refused (the set fails with the reason): a force law is set where the run is launched (`--set`, scenario file, `overrides`, parameter file), or is one registered as an entry point in `absorber_ros.force_laws`; nothing is imported | the same | the set call's reason |
+| a parameter that cannot change mid-run | deferred to the next start (above) | `strategy` and scenario keys deferred to the next run, which is built from the parameters as they are then (a later change wins) | the node's log; `ros2 param get` |
 
 Exit codes. `absorber run`: 0 complete; 1 failed or aborted (the run folder keeps what was recorded);
 2 refused before the start, nothing written (bad flag or scenario, an output folder holding a run
@@ -209,7 +255,10 @@ def summary_md() -> str:
         "`absorber sim --json`, `absorber run --json`, `summary.json` and `absorber analyze --json` print one "
         "flat JSON object with these keys (generated from `absorber_ros.summary`; `Timing` only over ROS 2; "
         "NaN is written as null). The `{median, p99, max}` objects are in µs. `absorber run` adds "
-        "`recording`, `recorded_counts` and `published_counts`.", "", summary_keys_table(), ""])
+        "`recording` (with `complete` and the `missing` publisher-sequence ranges per topic: what the "
+        "recorder could not record), `recorded_counts` and `published_counts`; plant_node's own `summary.json` "
+        "(ROS 2 runs) adds `published_seq` (topic -> [first, last] sequence number it published this run, what "
+        "the recorder checks against).", "", summary_keys_table(), ""])
 
 
 README_BEGIN, README_END = "<!-- summary-keys: begin -->", "<!-- summary-keys: end -->"

@@ -11,6 +11,12 @@ keeps every message the recorder has not acknowledged yet) and are drained throu
 message's header stamp (simulated clock, ns); for messages without a sensible stamp, the last
 clock value.
 
+Completeness: every message's writer and sequence number are noted (`SeqLog`); at the stop the plant's
+``published_seq`` (its summary.json, `--result-json`: the first and last sequence number it published on
+each topic this run) is compared with what was recorded from the plant's writer. What is not there is
+listed as ``missing`` (sequence-number ranges per topic) and the counts document says ``complete:
+false``; `absorber run` then exits 1.
+
 Output: a new file only. An existing `--out` is refused (exit 2, untouched) unless `--overwrite`.
 
 Stopping: SIGINT/SIGTERM, or the death of the launcher (`ABSORBER_PARENT_PID`, `lifeline`) -> drain
@@ -24,6 +30,7 @@ are on disk (see `absorber_ros.recording.writer`); recover with
 from __future__ import annotations
 
 import argparse
+import bisect
 import importlib
 import json
 import signal
@@ -44,6 +51,7 @@ from absorber_ros.recording import RecordingWriter, stamp_ns
 from absorber_ros.recording.options import add_recorder_arguments, check_numbers, claim_output, recorder_topics
 from absorber_ros.ros.convert import qos
 from absorber_ros.ros.fastwait import TakeSet
+from absorber_ros.ros.partner import graph_lookup
 from absorber_ros.topics import TopicSpec, check_namespace
 
 WALL_SANITY_NS = 3600 * 1_000_000_000
@@ -54,6 +62,56 @@ def message_class(msgtype: str) -> Any:
     """``sensor_msgs/msg/FluidPressure`` -> the rclpy message class."""
     pkg, sub, name = msgtype.split("/")
     return getattr(importlib.import_module(f"{pkg}.{sub}"), name)
+
+
+class SeqLog:
+    """The sequence numbers recorded per (topic, writer), as sorted closed intervals (a run is one or a few)."""
+
+    def __init__(self) -> None:
+        self.iv: dict[tuple[str, bytes | None], list[list[int]]] = {}
+
+    def add(self, topic: str, writer: bytes | None, seq: int) -> None:
+        ivs = self.iv.setdefault((topic, writer), [])
+        if ivs and ivs[-1][0] <= seq:
+            last = ivs[-1]
+            if seq <= last[1]:
+                return
+            if seq == last[1] + 1:
+                last[1] = seq
+                return
+            ivs.append([seq, seq])
+            return
+        i = bisect.bisect_left(ivs, [seq, seq])  # out of order (rare): insert and merge neighbours
+        ivs.insert(i, [seq, seq])
+        merged: list[list[int]] = []
+        for a, b in ivs:
+            if merged and a <= merged[-1][1] + 1:
+                merged[-1][1] = max(merged[-1][1], b)
+            else:
+                merged.append([a, b])
+        ivs[:] = merged
+
+    def writers(self, topic: str) -> list[bytes | None]:
+        return [w for t, w in self.iv if t == topic]
+
+    def missing(self, topic: str, writer: bytes | None, first: int, last: int) -> list[list[int]]:
+        """The ranges of [first, last] that `writer` published on `topic` and the recording lacks."""
+        out: list[list[int]] = []
+        nxt = first
+        for a, b in self.iv.get((topic, writer), []):
+            if b < nxt:
+                continue
+            if a > last:
+                break
+            if a > nxt:
+                out.append([nxt, a - 1])
+            nxt = max(nxt, b + 1)
+        if nxt <= last:
+            out.append([nxt, last])
+        return out
+
+
+PLANT = "plant_node"
 
 
 class Recorder:
@@ -74,6 +132,10 @@ class Recorder:
         self.parent = parent_pid_from_env()
         self.seq_max: dict[str, int] = {}
         self.seq_single: dict[str, bool] = {}
+        self.seqs = SeqLog()
+        self.owners: dict[bytes, str] = {}
+        """writer GID -> its node's name, looked up in the graph at its first message."""
+        self._lookup = graph_lookup(node)
         for t in self.topics:
             writer.add_topic(t.name, t.type, t.qos)
             sub = node.create_subscription(message_class(t.type), t.name, self._callback(t.name), qos(t.qos),
@@ -98,7 +160,11 @@ class Recorder:
     def record(self, name: str, data: bytes, info: Any) -> None:
         """One message as taken: into the writer, its publisher's sequence number noted."""
         seq = info.get("publication_sequence_number") if isinstance(info, dict) else None
+        gid = info.get("publisher_gid") if isinstance(info, dict) else None
         if seq is not None:
+            self.seqs.add(name, gid, seq)
+            if gid is not None and gid not in self.owners:
+                self.owners[gid] = next((w.node for w in self._lookup(name) if w.gid == gid), "")
             prev = self.seq_max.get(name)
             if prev is not None and seq <= prev:
                 self.seq_single[name] = False  # several publishers (e.g. /diagnostics)
@@ -146,6 +212,27 @@ class Recorder:
     def close(self) -> None:
         self.takes.close()
 
+    def missing(self, published_seq: dict[str, Any]) -> dict[str, list[list[int]]]:
+        """topic -> the sequence ranges the plant published (`published_seq`) that are not recorded."""
+        out: dict[str, list[list[int]]] = {}
+        for topic, rng in published_seq.items():
+            if topic not in self.topic_names or not (isinstance(rng, list) and len(rng) == 2):
+                continue
+            first, last = int(rng[0]), int(rng[1])
+            if last < first:
+                continue
+            ws = self.seqs.writers(topic)
+            plant = [w for w in ws if w is not None and self.owners.get(w) == PLANT]
+            writer = plant[0] if len(plant) == 1 else (ws[0] if len(ws) == 1 else None)
+            gap = self.seqs.missing(topic, writer, first, last)
+            if gap:
+                out[topic] = gap
+        return out
+
+    @property
+    def topic_names(self) -> set[str]:
+        return {name for name, _ in self.subs}
+
     def published_counts(self) -> dict[str, int | None]:
         """Messages published per topic as the publishers' sequence numbers tell (None: several publishers).
 
@@ -154,6 +241,16 @@ class Recorder:
         """
         return {name: (self.seq_max.get(name) if self.seq_single.get(name, True) else None)
                 for name, _ in self.subs}
+
+
+def _gaps_text(missing: dict[str, list[list[int]]], lost: dict[str, int]) -> str:
+    """``/absorber/sensors/p1: 262 of the plant's messages (sequence 118-379)`` per topic."""
+    parts = []
+    for t, n in sorted(lost.items()):
+        gaps = missing.get(t, [])
+        shown = ", ".join(f"{a}-{b}" if b > a else f"{a}" for a, b in gaps[:5]) + (" ..." if len(gaps) > 5 else "")
+        parts.append(f"{t}: {n} message(s) not recorded" + (f" (publisher sequence {shown})" if gaps else ""))
+    return "; ".join(parts)
 
 
 def _read_json(path: str | None) -> dict[str, Any]:
@@ -213,13 +310,24 @@ def run(args: argparse.Namespace, init_args: list[str] | None = None) -> dict[st
         published = rec.published_counts()
         wait_path = f"{'public' if rec.takes.public else 'private'}: {rec.takes.why}"
         result.setdefault("published_counts_seen", published)
+        plant_seq = live.get("published_seq") if isinstance(live.get("published_seq"), dict) else None
+        missing = rec.missing(plant_seq) if plant_seq is not None else {}
+        result["recording_check"] = {"checked_against": "the plant's published_seq" if plant_seq else None,
+                                     "missing": missing}
         stats = writer.finish(result)
         rec.close()
         node.destroy_node()
         rclpy.try_shutdown()
     lost = {t: sent - n for t, n in stats.counts.items() if (sent := published.get(t)) is not None and sent != n}
-    doc = {"file": str(out), "complete": True, "recorded_counts": stats.counts,
-           "published_counts_seen": published, "lost": lost,
+    for t, gaps in missing.items():
+        lost[t] = max(lost.get(t, 0), sum(b - a + 1 for a, b in gaps))
+    complete = not missing and not lost
+    if not complete:
+        print(f"absorber recorder: error: the recording is incomplete: {_gaps_text(missing, lost)}", file=sys.stderr,
+              flush=True)
+    doc = {"file": str(out), "complete": complete, "recorded_counts": stats.counts,
+           "published_counts_seen": published, "lost": lost, "missing": missing,
+           "checked_against_plant": plant_seq is not None,
            "messages": sum(stats.counts.values()), "size_bytes": stats.size_bytes,
            "sim_duration_s": (stats.end_ns - stats.start_ns) * 1e-9, "recorder_cpu_s": cpu,
            "recorder_active_wall_s": span, "stopped_by": rec.stopped_by, "wait_path": wait_path}
