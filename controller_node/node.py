@@ -41,7 +41,7 @@ from absorber_ros.ros.convert import (
     spec,
 )
 from absorber_ros.ros.entry import STOP, constructed, running
-from absorber_ros.ros.fastwait import TakeSet, collect_when_idle, held_collector, scheduler
+from absorber_ros.ros.fastwait import IDLE_WAIT_S, TakeSet, collect_when_idle, held_collector, scheduler
 from absorber_ros.ros.partner import Gate, Partner, graph_lookup
 from absorber_ros.ros.schema import CONTROLLER_PARAMS
 from absorber_ros.topics import celsius_to_kelvin
@@ -250,11 +250,12 @@ class ControllerNode(Node):
             while running(self.context):
                 executor.spin_once(timeout_sec=0.01)
             return
-        with closing(TakeSet(self, self.sensor_subs)) as fast, held_collector():
+        with closing(TakeSet(self, self.sensor_subs, list(self.services))) as fast, held_collector():
             self.gate.writers_known = fast.writers_known
             last = time.monotonic()
             while running(self.context):
-                n = fast.poll(10_000_000)
+                between_runs = self.asm.idle() and not self._mid_run()  # a sample, request or stop wakes it
+                n = fast.poll(int(IDLE_WAIT_S * 1e9) if between_runs else 10_000_000)
                 if n < 0:
                     break
                 idle = n == 0 and self.asm.idle()

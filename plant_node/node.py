@@ -47,7 +47,7 @@ from absorber_ros.ros.convert import (
     stamp_ns,
 )
 from absorber_ros.ros.entry import STOP, constructed, running
-from absorber_ros.ros.fastwait import TakeSet, collect_when_idle, held_collector, scheduler
+from absorber_ros.ros.fastwait import TakeSet, collect_when_idle, held_collector, idle_wait, scheduler
 from absorber_ros.ros.partner import Gate, Partner, graph_lookup
 from absorber_ros.ros.schema import PLANT_PARAMS
 from absorber_ros.safety import safe_area_for
@@ -507,7 +507,8 @@ class PlantNode(Node):
                 sess = self.session
                 if sess.state is not State.RUNNING:
                     collect_when_idle()
-                    executor.spin_once(timeout_sec=0.005)
+                    executor.spin_once(timeout_sec=idle_wait(self._watch, sess.state is State.IDLE
+                                                             and not self.waiting))
                     continue
                 if fast.poll(sess.next_wakeup_ns(time.perf_counter_ns())) < 0:
                     break

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import faulthandler
 import gc
+import os
 import signal
 import sys
 from collections.abc import Callable
@@ -16,7 +17,7 @@ from rclpy.signals import SignalHandlerOptions
 
 from ..errors import AbsorberError
 from . import params as rp
-from .fastwait import RCLError
+from .fastwait import RCLError, Waker
 
 SHUTDOWN_REPORT_S = 3.0
 """A node still alive this long after SIGINT/SIGTERM writes every thread's stack to stderr (its log), so
@@ -32,15 +33,23 @@ class StopRequest:
     controller_node outlived its launcher that way (CI, 2026-12-21). And rclpy's own handler shuts the
     context down from its signal thread, concurrently with whatever the main thread is publishing; a
     stop mid-run then crashed the plant now and then (SIGSEGV seen in CI). So the handler only records
-    the reason (one assignment, no lock), the loop ends within one wait (<= 10 ms, `running`), and
+    the reason (one assignment, no lock) and writes a byte to the `Waker`'s pipe, the loop's wait ends at once
+    (`running`), and
     `run_node` destroys the node and shuts the context down from the main thread."""
 
     def __init__(self) -> None:
         self.reason: str | None = None
+        self.wake_fd: int | None = None
+        """Written to on a request (`fastwait.Waker`): the loop's wait returns at once, however long it is."""
 
     def request(self, reason: str) -> None:
         if self.reason is None:
             self.reason = reason
+        if self.wake_fd is not None:
+            try:
+                os.write(self.wake_fd, b"\0")  # async-signal-safe, no lock
+            except OSError:
+                pass
 
 
 STOP = StopRequest()
@@ -80,6 +89,8 @@ def run_node(make: Callable[[], Node], name: str, args: list[str] | None = None)
     code = 0
     try:
         node = make()
+        if isinstance(node, Node):
+            Waker(node, STOP)  # idle waits may be long: a signal or a stop request still ends them at once
         executor = rp.make_executor(node)
         gc.collect()
         gc.freeze()  # long-lived objects out of the collector's way: no multi-ms gen-2 pauses mid-run

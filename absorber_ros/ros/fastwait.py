@@ -34,6 +34,8 @@ import gc
 import importlib.metadata
 import inspect
 import os
+import signal
+import threading
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import ExitStack, contextmanager
 from typing import Any
@@ -244,15 +246,18 @@ class TakeSet:
         if self.public:
             self._init_public(node)
             return
-        self.ws = waitset(len(self.subs), 1, 0, 0, len(self.services), 0, self.context.handle)
+        self.node_guards = [g.handle for g in node.guards]  # e.g. the `Waker`'s: a stop ends the wait at once
+        self.ws = waitset(len(self.subs), 1 + len(self.node_guards), 0, 0, len(self.services), 0,
+                          self.context.handle)
         self.gc = SignalHandlerGuardCondition(context=self.context)
         self._stack.callback(self.gc.destroy)
         self.handles = [s.handle for s in self.subs]
         self.service_handles = [s.handle for s in self.services]
-        for h in (*self.handles, *self.service_handles):
+        for h in (*self.handles, *self.service_handles, *self.node_guards):
             self._stack.enter_context(h)  # keep the handles alive while the wait set refers to them
         self._gc_handle = self.gc.handle
         self._stack.enter_context(self._gc_handle)
+        self._gc_ptr = self._gc_handle.pointer
         rcl = _rcl()
         self.writers_known = rcl is not None
         """Whether the info dicts carry ``publisher_gid`` (the private path with rcl's own take)."""
@@ -319,8 +324,11 @@ class TakeSet:
         for h in self.service_handles:
             ws.add_service(h)
         ws.add_guard_condition(self._gc_handle)
+        for h in self.node_guards:
+            ws.add_guard_condition(h)
         ws.wait(max(0, int(timeout_ns)))
-        if ws.get_ready_entities("guard_condition") or not self.context.ok():
+        guards = ws.get_ready_entities("guard_condition")
+        if self._gc_ptr in guards or not self.context.ok():
             return -1
         self.service_ready = bool(self.service_handles) and bool(ws.get_ready_entities("service"))
         if not ws.get_ready_entities("subscription"):
@@ -342,6 +350,55 @@ class TakeSet:
 
     def close(self) -> None:
         self._stack.close()
+
+
+class Waker:
+    """Ends a node's waits at once on a signal or a stop request, so that idle waits can be long (no polling).
+
+    rclpy's own signal handling is off in the nodes (`entry.StopRequest`): a Python signal handler runs
+    only after the C wait returns. Here the C-level handler's wakeup byte (`signal.set_wakeup_fd`) and
+    `StopRequest.request` (from the lifeline's thread) go to one pipe; a thread reading it triggers a guard
+    condition of the node, which the executor and every `TakeSet` of the node wait on."""
+
+    def __init__(self, node: Node, stop: Any) -> None:
+        self.guard = node.create_guard_condition(lambda: None)
+        r, w = os.pipe()
+        os.set_blocking(w, False)
+        self._r = r
+        if threading.current_thread() is threading.main_thread():
+            signal.set_wakeup_fd(w, warn_on_full_buffer=False)
+        stop.wake_fd = w
+        threading.Thread(target=self._run, name="absorber-waker", daemon=True).start()
+
+    def _run(self) -> None:
+        while True:
+            try:
+                if not os.read(self._r, 64):
+                    return
+            except OSError:
+                return
+            try:
+                self.guard.trigger()
+            except Exception:  # the node or context is gone: nothing left to wake
+                return
+
+
+IDLE_WAIT_S = 1.0
+"""How long an idle node waits for anything (services, parameters, messages and `Waker` all end it at once)."""
+BUSY_WAIT_S = 0.005
+"""The wait while a start waits for its subscribers or a run finishes (the watch timer's period)."""
+
+
+def idle_wait(timer: Any, idle: bool) -> float:
+    """The executor's wait for a node that is `idle` (nothing to watch) or not; the node's 5 ms watch
+    `timer` runs only when there is something to watch (an idle plant polled at 200 Hz: 0.13 s CPU/s)."""
+    if idle:
+        if not timer.is_canceled():
+            timer.cancel()
+        return IDLE_WAIT_S
+    if timer.is_canceled():
+        timer.reset()
+    return BUSY_WAIT_S
 
 
 IDLE_COLLECT_PENDING = 1000

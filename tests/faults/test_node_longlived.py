@@ -89,3 +89,38 @@ def test_a_start_that_cannot_happen_is_reported_and_retried_when_the_controller_
                 q.wait(10)
     s = summary(tmp_path)
     assert s["complete"] is True and s["steps"] > 100, json.dumps(s)
+
+
+def _cpu_s(pid: int) -> float:
+    import os
+
+    f = open(f"/proc/{pid}/stat").read().rsplit(")", 1)[1].split()
+    return (int(f[11]) + int(f[12])) / os.sysconf("SC_CLK_TCK")
+
+
+@pytest.mark.parametrize("module", ["plant_node", "controller_node"])
+def test_an_idle_node_waits_on_events_and_still_stops_at_once(module):
+    """An idle node used to poll (plant: a 5 ms timer and 5 ms spins, 0.13 s of CPU per second measured; the
+    controller 10 ms polls, 0.05 s/s). Now it waits on events: a CPU-time budget of 0.02 s per idle second
+    (measured 0.001-0.002), and a SIGINT still ends it within a few seconds (the `Waker` ends the long wait)."""
+    import signal
+    import subprocess
+
+    from support import PY, env
+
+    p = subprocess.Popen([PY, "-m", module], env=env(next_domain_id()), stdout=subprocess.DEVNULL,
+                         stderr=subprocess.STDOUT)
+    try:
+        time.sleep(10)  # construction, kernel warm-up, discovery settled
+        c0 = _cpu_s(p.pid)
+        time.sleep(10)
+        idle = (_cpu_s(p.pid) - c0) / 10
+        t0 = time.monotonic()
+        p.send_signal(signal.SIGINT)
+        code = p.wait(20)
+        took = time.monotonic() - t0
+    finally:
+        if p.poll() is None:
+            p.kill()
+    assert idle < 0.02, f"{module} idle: {idle:.4f} s CPU per s"
+    assert code == 0 and took < 3.0, (code, took)
