@@ -46,7 +46,8 @@ from absorber_ros.ros.convert import (
     spec,
 )
 from absorber_ros.ros.entry import STOP, constructed, running, start_managed, transition
-from absorber_ros.ros.fastwait import TakeSet, collect_when_idle, held_collector, scheduler
+from absorber_ros.ros.fastwait import IDLE_WAIT_S, TakeSet, collect_when_idle, held_collector, scheduler
+from absorber_ros.ros.partner import Gate, Partner, graph_lookup
 from absorber_ros.ros.schema import CONTROLLER_PARAMS
 from absorber_ros.topics import celsius_to_kelvin
 
@@ -153,10 +154,13 @@ class ControllerNode(LifecycleNode):
         self.pub_sig = self.create_publisher(JointState, relative(sig.name), qos(sig.qos))
         d = spec("/diagnostics")
         self.pub_diag = self.create_publisher(DiagnosticArray, d.name, qos(d.qos))
+        self.gate = Gate(Partner([self.resolve_topic_name(relative(spec(c).name)) for c, _ in CHANNELS], "plant_node",
+                                 self.get_namespace(), graph_lookup(self)), self._partner_report, writers_known=False)
         self.asm = SampleAssembler(self._answer)
         self.asm.on_new_run = self._on_new_run
         self.run_tag = ""
-        self._deferred: tuple[Any, str] | None = None
+        self._deferred = False
+        """A change waits for the next run, which is then built from the parameters as they are at its start."""
         self.steps = self.faults = self.bad_inputs = self.bad_messages = 0
         self.last_fault = ""
         self.last_notes: tuple[str, ...] = ()
@@ -171,13 +175,17 @@ class ControllerNode(LifecycleNode):
         """The launcher died (signal handler or watch thread): only ask the loop to stop (`StopRequest`)."""
         STOP.request("the launching process died")
 
+    def _partner_report(self, level: str, message: str) -> None:
+        self.get_logger().warn(message)
+        self._diag(0, level, message)
+
     def _on_new_run(self, tag: str) -> None:
         """Sample 0 of a new run of the bound plant (or of the first plant): a clean controller."""
-        if self._deferred is not None:
-            s, strategy = self._deferred
-            self._deferred = None
-            self._build(s, strategy)
+        if self._deferred:  # the parameters as they are now: every change in the order received
+            self._deferred = False
+            self._build(rp.scenario_with(self, self.specs, {}), str(rp.value(self, "strategy")))
             self.get_logger().info(f"controller rebuilt for the new run: {self.controller.name}")
+        self.gate.new_run()
         self.controller.reset()
         self.run_tag = tag
 
@@ -199,7 +207,10 @@ class ControllerNode(LifecycleNode):
         read = wire.READERS[type_name]
         kelvin = CHANNELS[i][1] is Temperature  # the message carries °C, the core works in K
 
-        def cb(buf: bytes) -> None:
+        def cb(buf: bytes, info: Any) -> None:
+            if not self.gate.admit(i, info):  # not the plant's writer: foreign, whatever run id it copies
+                self.asm.n.foreign += 1
+                return
             try:
                 ns, v = read(buf)
                 tag = wire.frame_tag(buf)
@@ -269,6 +280,8 @@ class ControllerNode(LifecycleNode):
 
     # ------------------------------------------------------------------ parameters
     def _on_params(self, params: list[Any]) -> SetParametersResult:
+        if (why := rp.runtime_refusal(self, params)) is not None:
+            return SetParametersResult(successful=False, reason=why)
         names = {sp.name for sp in self.specs} if self.configured else set()
         changes = {p.name: p.value for p in params if p.name in names}
         strategy = next((p.value for p in params if p.name == "strategy"), None)
@@ -280,7 +293,7 @@ class ControllerNode(LifecycleNode):
                     "strategy", f"{strategy!r} is not one of {', '.join(controller_names())}")))
             return SetParametersResult(successful=True, reason="applied at configure")
         try:
-            s = rp.scenario_with(self, self.specs, changes) if changes else self.s
+            s = rp.scenario_with(self, self.specs, changes)  # every earlier change too, deferred or not
             if strategy is not None and strategy not in controller_names():
                 raise ScenarioError("strategy", f"{strategy!r} is not one of {', '.join(controller_names())}")
             name = str(strategy if strategy is not None else rp.value(self, "strategy"))
@@ -288,10 +301,11 @@ class ControllerNode(LifecycleNode):
         except (AbsorberError, ValueError) as exc:
             return SetParametersResult(successful=False, reason=str(exc))
         if self._mid_run():
-            self._deferred = (s, name)
+            self._deferred = True
             self.get_logger().info(f"parameter change accepted; a run is on: {name} from the plant's next run")
             return SetParametersResult(successful=True, reason="a run is on: applied at the next run")
         self._build(s, name)
+        self._deferred = False
         self.get_logger().info(f"controller rebuilt: {self.controller.name}")
         return SetParametersResult(successful=True)
 
@@ -315,12 +329,14 @@ class ControllerNode(LifecycleNode):
                     stack.close()
                     gen, fast = self._subs_gen, None
                     if self.sensor_subs:
-                        fast = stack.enter_context(closing(TakeSet(self, self.sensor_subs)))
-                if fast is None:
+                        fast = stack.enter_context(closing(TakeSet(self, self.sensor_subs, list(self.services))))
+                        self.gate.writers_known = fast.writers_known
+                if fast is None:  # inactive: any request, parameter or stop wakes the executor
                     collect_when_idle()
-                    executor.spin_once(timeout_sec=0.01)
+                    executor.spin_once(timeout_sec=IDLE_WAIT_S)
                     continue
-                n = fast.poll(10_000_000)
+                between_runs = self.asm.idle() and not self._mid_run()  # a sample, request or stop wakes it
+                n = fast.poll(int(IDLE_WAIT_S * 1e9) if between_runs else 10_000_000)
                 if n < 0:
                     break
                 idle = n == 0 and self.asm.idle()

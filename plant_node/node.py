@@ -43,9 +43,20 @@ from absorber_ros.params import Scenario
 from absorber_ros.physics.plant import Plant, StepResult
 from absorber_ros.ros import params as rp
 from absorber_ros.ros import wire
-from absorber_ros.ros.convert import SensorMessages, diagnostics, dt_ns_of, qos, relative, spec, stamp_ns
+from absorber_ros.ros.convert import (
+    CountingPublisher,
+    SensorMessages,
+    diagnostics,
+    dt_ns_of,
+    qos,
+    relative,
+    sent_ranges,
+    spec,
+    stamp_ns,
+)
 from absorber_ros.ros.entry import STOP, constructed, running, start_managed, state_label, transition
-from absorber_ros.ros.fastwait import TakeSet, collect_when_idle, held_collector, scheduler
+from absorber_ros.ros.fastwait import IDLE_WAIT_S, TakeSet, collect_when_idle, held_collector, idle_wait, scheduler
+from absorber_ros.ros.partner import Gate, Partner, graph_lookup
 from absorber_ros.ros.schema import PLANT_PARAMS
 from absorber_ros.safety import safe_area_for
 from absorber_ros.session import Pacing, PlantSession, SessionConfig, State, hold_steps_default
@@ -58,6 +69,8 @@ NAME = "absorber_ros: plant_node"
 PEER_SETTLE_S = 3.0
 """A plant starts its first run no sooner than this after it joined the graph, so that discovery has shown
 it any other run on its domain and namespace (measured here: up to ~3 s on a loaded 2-core machine)."""
+ACK_GRACE_S = 10.0
+"""At the end, how long the plant waits in all for its subscribers (recorders) to acknowledge everything."""
 EXECUTOR_SLACK_NS = 1_000_000
 """Realtime: the executor runs mid-run only when the next sample is due at least this far ahead."""
 
@@ -108,8 +121,8 @@ class PlantNode(LifecycleNode):
         self._params_changed = False
         self._parent_gone = False
         self.summary: dict[str, Any] | None = None
-        self.create_service(Trigger, "start_impact", self._srv_start)
-        self.create_service(Trigger, "reset", self._srv_reset)
+        self.own_services = [self.create_service(Trigger, "start_impact", self._srv_start),
+                             self.create_service(Trigger, "reset", self._srv_reset)]
         self.add_on_set_parameters_callback(self._on_params)
         watch_parent(self._on_parent_death, death_signal=signal.SIGUSR1, handle=True)
         start_managed(self)
@@ -185,7 +198,7 @@ class PlantNode(LifecycleNode):
 
         def pub(short: str, typ: type) -> Any:
             t = spec(short)
-            return self.create_publisher(typ, relative(t.name), qos(t.qos))
+            return CountingPublisher(self.create_publisher(typ, relative(t.name), qos(t.qos)))
 
         self.sensor_pubs = [pub(n, t) for n, t in SENSOR_TOPICS]
         self.pub_actual = pub("valve/actual", JointState)
@@ -194,13 +207,15 @@ class PlantNode(LifecycleNode):
         self.pub_diag = pub("/diagnostics", DiagnosticArray)
         self.data_pubs = [*self.sensor_pubs, self.pub_actual, self.pub_truth]
         cmd = spec("valve/command")
-        self.loop_subs = [self.create_subscription(JointTrajectory, relative(cmd.name), self._on_command,
+        self.loop_subs = [self.create_subscription(JointTrajectory, relative(cmd.name), self._on_command,  # type: ignore[arg-type]
                                                    qos(cmd.qos), raw=True)]
         self.cmd_topic = self.resolve_topic_name(relative(cmd.name))
         self.sensor_topic = self.resolve_topic_name(relative(spec("sensors/p1").name))
         sig = spec("controller/signals")
-        self.loop_subs.append(self.create_subscription(JointState, relative(sig.name), self._on_signals,
+        self.loop_subs.append(self.create_subscription(JointState, relative(sig.name), self._on_signals,  # type: ignore[arg-type]
                                                        qos(sig.qos)))
+        self.gate = Gate(Partner((self.cmd_topic, self.resolve_topic_name(relative(sig.name))), "controller_node",
+                                 self.get_namespace(), graph_lookup(self)), self._partner_report, writers_known=False)
         self._pending = None
         self._params_changed = False
         self.__dict__.pop("session", None)  # a new configure: a new plant id
@@ -250,6 +265,18 @@ class PlantNode(LifecycleNode):
                 return False
         return not ctrl or self.loop_subs[0].get_publisher_count() >= 1  # matched, not just in the graph
 
+    def _missing(self) -> str:
+        """What `_ready` still waits for, in words."""
+        if time.monotonic() - self._born < PEER_SETTLE_S:
+            return "discovery settling"
+        extra, ctrl = self.cfg.wait_for_subscribers, 1 if self.cfg.wait_for_controller else 0
+        short = [p.topic_name for i, p in enumerate(self.data_pubs)
+                 if p.get_subscription_count() < extra + (ctrl if i < len(self.sensor_pubs) else 0)]
+        if ctrl and self.loop_subs[0].get_publisher_count() < 1:
+            short.append(f"{self.cmd_topic} (no publisher)")
+        return (f"no controller_node / too few subscribers on {', '.join(short)}" if short
+                else "the subscribers")
+
     def _peer_problem(self, starting: bool = False) -> str | None:
         """Another plant or controller on this domain and namespace: the runs would mix. Before a run,
         a second publisher of the sensor topics counts too (a node name may still be undiscovered)."""
@@ -280,7 +307,11 @@ class PlantNode(LifecycleNode):
         self.waiting = False
         self.summary = None
         self.wall0 = time.monotonic()
+        for p in (*self.data_pubs, self.pub_clock):
+            p.begin()
         self.session.begin(time.perf_counter_ns())
+        self.gate.new_run()
+        self.gate.watch(0)
         self._diag("ok", f"run {self.session.run_tag} started", force=True)
         self.get_logger().info(f"run {self.session.run_tag} started")
 
@@ -303,12 +334,19 @@ class PlantNode(LifecycleNode):
             self.get_logger().error(message)
         self._diag(level, message, force=True)
 
+    def _partner_report(self, level: str, message: str) -> None:
+        self.get_logger().warn(message)
+        self._diag(level, message, force=True)
+
     # ------------------------------------------------------------------ hot path
-    def _on_command(self, buf: bytes) -> None:
-        """A valve command, taken raw (`wire.trajectory_profile`)."""
+    def _on_command(self, buf: bytes, info: Any) -> None:
+        """A valve command, taken raw (`wire.trajectory_profile`), from the controller's writer only."""
         now = time.perf_counter_ns()
         sess = self.session
         if sess.state is not State.RUNNING:
+            return
+        if not self.gate.admit(0, info):
+            sess.on_foreign_writer()
             return
         try:
             ns, prof = wire.trajectory_profile(buf)
@@ -320,7 +358,10 @@ class PlantNode(LifecycleNode):
         self._after_session()
         self._periodic_diag()
 
-    def _on_signals(self, msg: JointState) -> None:
+    def _on_signals(self, msg: JointState, info: Any) -> None:
+        if not self.gate.admit(1, info):
+            self.session.on_foreign_writer()
+            return
         tag = msg.header.frame_id.split("/", 1)[0] if "/" in msg.header.frame_id else ""
         self.session.on_signals(stamp_ns(msg.header.stamp), tag, tuple(msg.position))
 
@@ -338,11 +379,13 @@ class PlantNode(LifecycleNode):
             if self._ready():
                 self._begin()
             elif time.monotonic() - self._start_wall > self.cfg.session.start_timeout_s:
-                self.waiting = False
-                if not self.cfg.auto_start:  # a manual start just gives up and reports it
-                    self._diag("error", "start_impact gave up: the subscribers did not appear within "
-                               "start_timeout", force=True)
+                if not self.cfg.auto_start:  # a manual start keeps waiting, and says so once per start_timeout
+                    self._start_wall = time.monotonic()
+                    self._partner_report("warn", f"start_impact waits: {self._missing()} after start_timeout "
+                                         f"({self.cfg.session.start_timeout_s:g} s); the impact starts as soon "
+                                         "as they are there (reset cancels)")
                     return
+                self.waiting = False
                 self._fail("subscribers did not appear within start_timeout "
                            f"({self.cfg.session.start_timeout_s} s): need the controller on every sensor topic "
                            f"and {self.cfg.wait_for_subscribers} extra subscriber(s) per data topic")
@@ -412,6 +455,7 @@ class PlantNode(LifecycleNode):
         aborted = sess.state is State.ABORTED
         trace, summ = sess.finish(label, wall)
         m = summ.to_dict()
+        m["published_seq"] = sent_ranges((*self.data_pubs, self.pub_clock))  # what a recorder must hold
         self.summary = m
         if self.cfg.out_dir:
             try:
@@ -445,9 +489,12 @@ class PlantNode(LifecycleNode):
             sess.state = State.IDLE
 
     def _shutdown_soon(self) -> None:
-        for p in (*self.data_pubs, self.pub_diag):
+        # let the recorders get the tail: a stalled one catches up from the publishers' history, for up to
+        # ACK_GRACE_S in all (what it still lacks then, it reports: recording.json `missing`)
+        t_end = time.monotonic() + ACK_GRACE_S
+        for p in (*self.data_pubs, self.pub_clock, self.pub_diag):
             if p.get_subscription_count():
-                p.wait_for_all_acked(Duration(seconds=0.5))  # let the recorders get the tail
+                p.wait_for_all_acked(Duration(seconds=max(0.05, t_end - time.monotonic())))
         self.create_timer(0.05, self._shutdown, clock=self._steady)
 
     def _shutdown(self) -> None:
@@ -458,6 +505,7 @@ class PlantNode(LifecycleNode):
     # ------------------------------------------------------------------ diagnostics
     def _periodic_diag(self) -> None:
         if self.session.k - self.last_diag_k >= self.cfg.diagnostics_period:
+            self.gate.watch(0)  # a second writer on the command topic, reported at once
             c = self.session.c
             clean = c.missed == 0 and c.bad == 0 and c.foreign == 0
             self._diag("ok" if clean else "warn", "running")
@@ -509,6 +557,8 @@ class PlantNode(LifecycleNode):
         return resp
 
     def _on_params(self, params: list[Any]) -> SetParametersResult:
+        if (why := rp.runtime_refusal(self, params)) is not None:
+            return SetParametersResult(successful=False, reason=why)
         names = {sp.name for sp in self.specs} if self.configured else set()
         changes = {p.name: p.value for p in params if p.name in names}
         own = {sp.name: sp for sp in PLANT_PARAMS}
@@ -533,8 +583,9 @@ class PlantNode(LifecycleNode):
 
     def spin(self, executor: Any) -> None:
         """Spin until shutdown. While a run is on (executor `fast`), wait on the loop's own wait set and
-        wake at each deadline; the executor (services, parameters) runs between runs, and mid-run at most
-        once a second where it fits (`PlantSession.has_slack`)."""
+        wake at each deadline; the executor (services, parameters) runs between runs, mid-run at once when
+        a request to the plant's own services waits (`reset` aborts the run then), else at most once a
+        second where it fits (`PlantSession.has_slack`)."""
         if rp.value(self, "executor") != "fast":
             while running(self.context):
                 wake = self.session.next_wakeup_ns(time.perf_counter_ns()) * 1e-9 if self.configured else 0.005
@@ -546,20 +597,27 @@ class PlantNode(LifecycleNode):
             last = time.monotonic()
             gen = -1
             while running(self.context):
-                if not self.configured or self.session.state is not State.RUNNING:
+                if not self.configured:  # any request, parameter or stop wakes the executor
                     collect_when_idle()
-                    executor.spin_once(timeout_sec=0.005)
+                    executor.spin_once(timeout_sec=IDLE_WAIT_S)
                     continue
                 sess = self.session
+                if sess.state is not State.RUNNING:
+                    collect_when_idle()
+                    executor.spin_once(timeout_sec=idle_wait(self._watch, sess.state is State.IDLE
+                                                             and not self.waiting))
+                    continue
                 if gen != self._subs_gen:  # (re)configured: the loop's wait set on the new subscriptions
                     stack.close()
-                    fast, gen = stack.enter_context(closing(TakeSet(self, self.loop_subs))), self._subs_gen
+                    fast = stack.enter_context(closing(TakeSet(self, self.loop_subs, self.own_services)))
+                    gen, self.gate.writers_known = self._subs_gen, fast.writers_known
                 if fast.poll(sess.next_wakeup_ns(time.perf_counter_ns())) < 0:
                     break
                 sess.tick(time.perf_counter_ns())
                 self._after_session()
                 now = time.monotonic()
-                if now - last > 1.0 and sess.has_slack(time.perf_counter_ns(), EXECUTOR_SLACK_NS):
+                if fast.service_ready or (now - last > 1.0 and sess.has_slack(time.perf_counter_ns(),
+                                                                               EXECUTOR_SLACK_NS)):
                     last = now
                     executor.spin_once(timeout_sec=0.0)
 
