@@ -169,11 +169,10 @@ class PlantNode(LifecycleNode):
     def _unconfigure(self) -> None:
         """Destroy what `configure` created (also a half-done configure): back to unconfigured."""
         self.active = self.waiting = self.configured = False
-        for p in getattr(self, "data_pubs", ()):
-            self.destroy_publisher(p)
-        for name in ("pub_clock", "pub_diag"):
-            if hasattr(self, name):
-                self.destroy_publisher(getattr(self, name))
+        pubs = [*getattr(self, "data_pubs", ()),
+                *(getattr(self, n) for n in ("pub_clock", "pub_diag") if hasattr(self, n))]
+        for p in pubs:  # the rclpy publisher inside each `CountingPublisher`
+            self.destroy_publisher(p.pub if isinstance(p, CountingPublisher) else p)
         for s in getattr(self, "loop_subs", ()):
             self.destroy_subscription(s)
         if hasattr(self, "_watch"):
