@@ -101,12 +101,18 @@ class TraceStore:
         arr = np.frombuffer(self.rows, dtype=np.float64, count=n * self.NCOL).reshape(n, self.NCOL).T.copy()
         if consume:
             self.rows, self.n = array("d"), 0
-        names = TRUTH_COLUMNS + SAMPLE_COLUMNS + CONTROL_COLUMNS
-        cols = {name: arr[i] for i, name in enumerate(names)}
-        koc = koc_acceleration(cols["u"], cols["v"], stroke)
-        koc[cols["t"] < impact_time] = np.nan
-        cols["a_opt"] = koc
-        return Trace(cols, impact_time, dt, bottomed)
+        return trace_of(arr, impact_time, dt, bottomed, stroke)
+
+
+def trace_of(columns: np.ndarray, impact_time: float, dt: float, bottomed: bool, stroke: float) -> Trace:
+    """The `Trace` whose columns are the rows of `columns` (`TraceStore.NCOL` x steps, in `TRUTH_COLUMNS +
+    SAMPLE_COLUMNS + CONTROL_COLUMNS` order: views, no copy), with the KOC deceleration (Eq. 30) after the impact."""
+    names = TRUTH_COLUMNS + SAMPLE_COLUMNS + CONTROL_COLUMNS
+    cols = {name: columns[i] for i, name in enumerate(names)}
+    koc = koc_acceleration(cols["u"], cols["v"], stroke)
+    koc[cols["t"] < impact_time] = np.nan
+    cols["a_opt"] = koc
+    return Trace(cols, impact_time, dt, bottomed)
 
 
 @dataclass(frozen=True)

@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 
 from .control import Controller, PassiveController
-from .lifecycle import StopRule, TraceStore, stage_index, summarize
+from .lifecycle import StopRule, TraceStore, stage_index, summarize, trace_of
 from .oracle import OracleResult
 from .params import Scenario
 from .physics import _kernel
@@ -82,7 +82,7 @@ def kernel_run(plant: Plant, x: np.ndarray, area: float, command: float,
     out = np.empty((n_max, len(_kernel.PASSIVE_COLUMNS)))
     n, early = whole_run(plant.K, x.copy(), area, command, n_max, rule.n_post, rule.v_stop, s.rig.stroke, decide,
                          plant.n_sub, plant.h, s.impact.mass, plant.dt, plant.P, None, out)
-    rows = out[:n].copy()
+    rows = out[:n] if 2 * n > n_max else out[:n].copy()  # a view where it keeps little unused (memory: one copy)
     if not early:
         _runs[key] = rows
         if len(_runs) > RUN_CACHE:
@@ -103,18 +103,19 @@ def impact_state(plant: Plant) -> np.ndarray:
 
 
 class PassiveRun:
-    """The rows of one passive run (`run_passive`); `finish` gives what `ImpactRun.finish` does."""
+    """The rows of one passive run (`run_passive`), column-major as the trace keeps them (`TraceStore.NCOL` rows of
+    one array: no second copy); `finish` gives what `ImpactRun.finish` does."""
 
-    def __init__(self, s: Scenario, store: TraceStore, bottomed: bool) -> None:
+    def __init__(self, s: Scenario, columns: np.ndarray, bottomed: bool) -> None:
         self.s = s
-        self.store = store
+        self.columns = columns
         self.bottomed = bottomed
 
     def finish(self, controller: str, oracle: OracleResult | None = None) -> tuple[Trace, RunSummary]:
         """Trace and summary. No controller call is timed (compute_us is NaN), so controller_step_us is
         empty; no command is clamped (`run_passive` takes only commands within the valve's range)."""
         s = self.s
-        trace = self.store.build(impact_time(s), s.control.step, self.bottomed, s.rig.stroke, consume=True)
+        trace = trace_of(self.columns, impact_time(s), s.control.step, self.bottomed, s.rig.stroke)
         return trace, summarize(s, trace, controller, oracle, None, Faults(clamped_commands=0))
 
 
@@ -142,17 +143,17 @@ def run_passive(s: Scenario, controller: Controller) -> PassiveRun | None:
         res = plant.step(res.state, cmd, rng)
     st = res.state
     rows, _ = kernel_run(plant, np.array(st.x), st.area, cmd.profile[0])
-    n = rows.shape[0]
-    block = np.full((n, TraceStore.NCOL), math.nan)
-    block[:, _COL["t"]] = (np.arange(n) + (k + 1)) * plant.dt
+    n, pre = rows.shape[0], store.n
+    columns = np.full((TraceStore.NCOL, pre + n), math.nan)
+    columns[:, :pre] = np.frombuffer(store.rows, dtype=np.float64).reshape(pre, TraceStore.NCOL).T
+    block = columns[:, pre:]
+    block[_COL["t"]] = (np.arange(n) + (k + 1)) * plant.dt
     for j, name in enumerate(_kernel.PASSIVE_COLUMNS):
         if name in _COL:
-            block[:, _COL[name]] = rows[:, j]
-    block[:, _COL["F_abs"]] = block[:, _COL["F_pneu"]] + block[:, _COL["F_dist"]] + rows[:, F_STOP]
+            block[_COL[name]] = rows[:, j]
+    block[_COL["F_abs"]] = block[_COL["F_pneu"]] + block[_COL["F_dist"]] + rows[:, F_STOP]
     for name in SENSOR_CHANNELS:
-        block[:, _COL["s_" + name]] = block[:, _COL[name]]
+        block[_COL["s_" + name]] = block[_COL[name]]
     control = slice(TraceStore.C0, TraceStore.NCOL)
-    block[:-1, control] = store.row(k)[control]
-    store.rows.frombytes(block.tobytes())
-    store.n += n
-    return PassiveRun(s, store, st.bottomed or bool(rows[:, HIT].any()))
+    block[control, :-1] = store.row(k)[control][:, None]
+    return PassiveRun(s, columns, st.bottomed or bool(rows[:, HIT].any()))
