@@ -32,7 +32,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import RESULTS, machine, write_results  # noqa: E402
 
 from absorber_ros.campaign import load_campaign, parse_spec, run_campaign  # noqa: E402
-from absorber_ros.campaign.executors import _warm  # noqa: E402
+from absorber_ros.campaign.worker import warm_up as _warm  # noqa: E402
 from absorber_ros.params import load_scenario  # noqa: E402
 from absorber_ros.sim import simulate  # noqa: E402
 
@@ -301,7 +301,7 @@ def efficiency(nm: int, nv: int, repeat: int = 3) -> dict:
     import dask
     from distributed import Client, LocalCluster
 
-    from absorber_ros.campaign.executors import WORKER_CONFIG
+    from absorber_ros.campaign.cluster import WORKER_CONFIG
 
     spec = spec_from(SUBSET.format(nm=nm, nv=nv), "efficiency")
     walls: dict[str, list[float]] = {"1": [], "2": [], "pool": [], "dask": [], "pool_d": [], "dask_defaults": []}
@@ -359,7 +359,7 @@ def idle_cluster(seconds: float = 10.0) -> dict:
     import psutil
     from distributed import Client, LocalCluster
 
-    from absorber_ros.campaign.executors import WORKER_CONFIG
+    from absorber_ros.campaign.cluster import WORKER_CONFIG
 
     def cpu(pids: list[int]) -> dict[str, float]:
         return {("parent" if i == 0 else f"worker {i}"): sum(psutil.Process(p).cpu_times()[:2])

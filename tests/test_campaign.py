@@ -939,7 +939,7 @@ def test_signal_guard_defers_sigterm_and_ctrl_c_to_the_end_of_the_held_code():
     when the held code ends, not inside it, where it could leave a lock of the pool's threads held."""
     import signal
 
-    from absorber_ros.campaign.executors import SignalGuard
+    from absorber_ros.campaign.guard import SignalGuard
 
     seen: list[int] = []
 

@@ -26,7 +26,7 @@ distributed = pytest.importorskip("distributed")
 
 from absorber_ros import cli  # noqa: E402
 from absorber_ros.campaign import load_campaign, read_results, run_campaign  # noqa: E402
-from absorber_ros.campaign.executors import dask_env  # noqa: E402
+from absorber_ros.campaign.cluster import dask_env  # noqa: E402
 from absorber_ros.campaign.store import iter_journal  # noqa: E402
 from absorber_ros.runinfo import code_identity  # noqa: E402
 
@@ -172,10 +172,10 @@ def test_a_killed_sweep_leaves_no_worker_behind(spec_path: Path, reference: list
 
 
 def _signal_mask(pid: int) -> tuple[int, int]:
-    """(blocked, caught) signal bit masks of process `pid` (/proc/PID/status)."""
+    """(blocked, ignored) signal bit masks of process `pid` (/proc/PID/status)."""
     lines = Path(f"/proc/{pid}/status").read_text().splitlines()
     fields = dict(line.split(":\t", 1) for line in lines if ":\t" in line)
-    return int(fields["SigBlk"], 16), int(fields["SigCgt"], 16)
+    return int(fields["SigBlk"], 16), int(fields["SigIgn"], 16)
 
 
 SIGNAL_MASKS = """\
@@ -183,7 +183,7 @@ import multiprocessing.forkserver, os, sys
 from absorber_ros.campaign.executors import LocalPool
 if __name__ == "__main__":
     pool = LocalPool(2)
-    workers = {pool.pool.submit(os.getpid).result() for _ in range(8)}
+    workers = {pool.pool.schedule(os.getpid).result() for _ in range(8)}
     print(multiprocessing.forkserver._forkserver._forkserver_pid, *sorted(workers), flush=True)
     sys.stdin.read()
     pool.close()
@@ -191,9 +191,9 @@ if __name__ == "__main__":
 
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
-def test_the_forkserver_blocks_ctrl_c_and_the_workers_take_it(tmp_path: Path) -> None:
+def test_the_forkserver_blocks_ctrl_c_and_the_workers_ignore_it(tmp_path: Path) -> None:
     """A Ctrl-C of the terminal goes to the whole process group: the forkserver, which would print a traceback
-    from its start-up and preload, has it blocked; the workers forked from it catch it again (KeyboardInterrupt)."""
+    from its start-up and preload, has it blocked; the pool's workers ignore it (the sweep ends them)."""
     script = tmp_path / "masks.py"
     script.write_text(SIGNAL_MASKS)
     proc = subprocess.Popen([sys.executable, str(script)], cwd=ROOT, env=env(), stdin=subprocess.PIPE,
@@ -212,8 +212,7 @@ def test_the_forkserver_blocks_ctrl_c_and_the_workers_take_it(tmp_path: Path) ->
     server, *workers = pids
     assert masks[server][0] & bit, "the forkserver does not block SIGINT"
     for w in workers:
-        blocked, caught = masks[w]
-        assert not blocked & bit and caught & bit, f"worker {w} does not take SIGINT"
+        assert masks[w][1] & bit, f"worker {w} does not ignore SIGINT"
 
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
@@ -311,7 +310,7 @@ def test_a_stopped_dask_worker_does_not_hang_the_sweep(tmp_path: Path, monkeypat
     elsewhere, and the sweep finishes with every row and no error instead of waiting 5 minutes (Dask's TTL)."""
     import dask
 
-    from absorber_ros.campaign.executors import WORKER_CONFIG
+    from absorber_ros.campaign.cluster import WORKER_CONFIG
 
     marker = tmp_path / "stopped"
     monkeypatch.setenv("ABSORBER_TEST_ONCE", str(marker))  # the cluster's workers inherit it
@@ -339,13 +338,13 @@ def test_a_dask_run_stuck_in_c_past_the_timeout_ends_its_workers_and_becomes_an_
     the run is an error row saying it was stuck past the timeout; every other run has its row once."""
     import dask
 
-    from absorber_ros.campaign import executors
+    from absorber_ros.campaign import cluster, executors
 
     monkeypatch.setattr(executors, "STALL_S", 1.0)  # read by the sweep, which hands the limit to its tasks
     velocities = [3.0, 5.0, 3.5, 3.2, 3.7]
     spec = law_spec(tmp_path, "sleeps_in_c_above_4_mps", velocities)
     t0 = time.monotonic()
-    with dask.config.set({**executors.WORKER_CONFIG, "distributed.scheduler.allowed-failures": 1}), \
+    with dask.config.set({**cluster.WORKER_CONFIG, "distributed.scheduler.allowed-failures": 1}), \
             distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None,
                                      silence_logs=50) as cl, distributed.Client(cl) as client:
         rows = run_campaign(load_campaign(spec), tmp_path / "out", client=client, timeout=2.0).to_pylist()
@@ -364,7 +363,7 @@ def test_a_dask_run_stuck_in_c_past_the_timeout_ends_its_workers_and_becomes_an_
 
 def _watches(index: int) -> bool | None:
     """Whether an `OverrunWatch` called with `index` here would end this process for a stuck run."""
-    from absorber_ros.campaign.executors import OverrunWatch
+    from absorber_ros.campaign.cluster import OverrunWatch
 
     w = OverrunWatch(1.0, "test")
     w(index)
@@ -512,10 +511,10 @@ def test_a_cluster_left_without_workers_exits_2_and_keeps_the_finished_runs(
         tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch) -> None:
     """The cluster's only worker stops mid-sweep: its tasks would wait for ever; the sweep gives up after
     `NO_WORKERS_LIMIT_S` (3 s here) with the finished runs in its journal."""
-    from absorber_ros.campaign import executors
+    from absorber_ros.campaign import cluster
 
-    monkeypatch.setattr(executors, "NO_WORKERS_LIMIT_S", 3.0)
-    monkeypatch.setattr(executors, "NO_WORKERS_CHECK_S", 0.2)
+    monkeypatch.setattr(cluster, "NO_WORKERS_LIMIT_S", 3.0)
+    monkeypatch.setattr(cluster, "NO_WORKERS_CHECK_S", 0.2)
     spec = tmp_path / "long.yaml"
     spec.write_text(textwrap.dedent("""\
         axes: {impact.mass: {linspace: [3.0, 7.0, 600]}}

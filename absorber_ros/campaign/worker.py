@@ -67,6 +67,21 @@ def run_scenario(base_data: dict[str, Any], overrides: dict[str, Any], base_key:
     return s
 
 
+def warm_up() -> None:
+    """Load the compiled kernels (the plant's, the controllers' and the oracle's) and the modules a run imports."""
+    from ..control import kernel as control_kernel
+    from ..oracle import feasible_optimum
+    from ..params import load_scenario
+    from ..physics import Plant
+    from ..sim import simulate  # noqa: F401
+    from ..tuning import tuned_area  # noqa: F401
+
+    s = load_scenario("default")
+    Plant(s).warm_up()
+    control_kernel.warm_up()
+    feasible_optimum(s)
+
+
 class RunTimeout(BaseException):
     """A run outlasted the campaign's `timeout`. A BaseException, so that the controllers' own fault handling
     (every Exception becomes the safe valve opening, and the run goes on) does not take it."""
@@ -158,7 +173,7 @@ def run_batch(base_data: dict[str, Any], runs: Sequence[TaskRun], timeout: float
     """A task: the rows of a batch of runs, in order (`timeout`: each run's wall-time limit); refused
     (`WorkerMismatch`) on a worker whose code is not `identity`, the sweep's. `on_run` is told each run's
     index as it starts, and -1 at the end, however the batch ends (the local pool's watch on its workers,
-    `executors.LocalPool`; a Dask worker's watchdog, `executors.OverrunWatch`)."""
+    `executors.LocalPool`; a Dask worker's watchdog, `cluster.OverrunWatch`)."""
     check_identity(identity)
     key = stable_hash(base_data)
     if on_run is None:
