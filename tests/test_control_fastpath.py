@@ -35,12 +35,10 @@ from absorber_ros.control.blocks import (
     koc,
     polynomial_kinematics,
     sdp,
-    sodp_linear,
 )
 from absorber_ros.control.estimation import StateEstimator
 from absorber_ros.errors import CommandError
 from absorber_ros.physics import ValveCommand
-from absorber_ros.physics.gas import orifice_flow
 from absorber_ros.sim import run_loop
 
 
@@ -132,22 +130,6 @@ def test_valve_command_still_refuses_what_the_dataclass_refuses(bad: tuple) -> N
         valve_command(bad, 3)
 
 
-def sodp_linear_by_methods(model: StepModel, x: GasState, a_opt: float, dt: float) -> float:
-    """`blocks.sodp_linear` as it was before the kernel: `StepModel`'s own methods and the plant's valve law."""
-    model.begin(x)
-    p1, p2, T1, T2, _, _ = model.algebraic(x.u, x.v, x.m2)
-    q_unit, _ = orifice_flow(1.0, p2, T2, p1, T1, model.g)
-    u1, v1 = x.u + x.v * dt, x.v + x.a * dt
-    a_closed = model.accel(u1, v1, x.m2)
-    ref = model.cfg.area_max if model.cfg.area_max > 0.0 else 1e-6
-    a_ref = model.accel(u1, v1, x.m2 - q_unit * ref * dt)
-    slope = (a_ref - a_closed) / ref
-    target = x.a - 1.5 * (x.a - a_opt)
-    if slope == 0.0:
-        return model.cfg.area_min if target > a_closed else model.cfg.area_max
-    return (target - a_closed) / slope
-
-
 def aia_schedule_by_loop(m: StepModel, xc: GasState, t_sw: float, T: float, grid: tuple[float, ...],
                          lo: float, hi: float) -> list[tuple[float, ...]]:
     """`AIA._plan`'s schedule as it was before the kernel: a step at a time through `inverse_dynamics`."""
@@ -160,15 +142,6 @@ def aia_schedule_by_loop(m: StepModel, xc: GasState, t_sw: float, T: float, grid
         areas = inverse_dynamics(m, xc, kin, taus)
         sched.append(tuple(lo if (t < t_sw or not (a >= lo)) else min(a, hi) for t, a in zip(ts, areas, strict=True)))
     return sched
-
-
-@pytest.mark.parametrize("copy", ["python", "numba"])
-def test_sodp_linear_in_the_kernel_is_the_step_models_methods(states, copy: str) -> None:
-    cfg, xs = states
-    m = model_with(cfg, copy)
-    for x in xs:
-        for a_opt in (x.a - 40.0, x.a, x.a + 25.0, -175.0):
-            assert repr(sodp_linear(m, x, a_opt, cfg.dt)) == repr(sodp_linear_by_methods(m, x, a_opt, cfg.dt))
 
 
 @pytest.mark.parametrize("copy", ["python", "numba"])
@@ -474,17 +447,16 @@ def test_one_call_step_applies_only_where_it_is_the_python_path() -> None:
 
 
 def test_the_mean_opening_is_one_sum_in_every_copy() -> None:
-    """`_kernel.mean_opening_k` (the spans' tracked opening) in both kernel copies against `_track_area`'s
-    builtin sum where that adds one by one (`estimation.NAIVE_SUM`, Python < 3.12), on profiles whose sum
-    rounds differently in another order; zero and negative means give 0.0."""
+    """`_kernel.mean_opening_k` (the estimator's tracked opening, `StateEstimator._track_area`, and the spans') is
+    the same in both kernel copies, and is the trapezoidal mean of the profile over its step (to rounding, against
+    an exactly rounded sum); zero and negative means give 0.0."""
     rng = np.random.default_rng(3)
     copies = [py] + ([kmod._load_jit()] if kmod._load_jit() is not None else [])
     for n in (1, 2, 3, 5, 11):
         for _ in range(200):
             prof = tuple((rng.random(n) * 10.0 ** rng.integers(-9, -3, n)).tolist())
-            want = prof[0] if n == 1 else (sum(prof) - 0.5 * (prof[0] + prof[-1])) / (n - 1)
+            want = prof[0] if n == 1 else (math.fsum(prof) - 0.5 * (prof[0] + prof[-1])) / (n - 1)
             got = [K.mean_opening_k(np.array(prof) if K is not py else prof, n) for K in copies]
             assert len(set(got)) == 1
-            if estimation.NAIVE_SUM:
-                assert got[0] == want
+            assert math.isclose(got[0], want, rel_tol=1e-12)
     assert py.mean_opening_k((0.0, -1e-6, 0.0), 3) == 0.0 and py.mean_opening_k((-2e-6,), 1) == 0.0

@@ -71,7 +71,8 @@ def profile_at(p, mode, j, n, half):
 
 
 def begin_k(C, M, u, v, p1, p2, m1, m2):
-    """`StepModel.begin`: the step's energy Ei, gas mass m, isentropic constant c2 and kinetic energy Kv."""
+    """The step's reference (`StepModel.begin`): its energy Ei, gas mass m, isentropic constant c2 and kinetic
+    energy Kv."""
     V1i = C[C_A1] * (C[C_H01] + u)
     V2i = C[C_A2] * (C[C_H02] - u)
     Ei = p1 * V1i + p2 * V2i
@@ -85,7 +86,7 @@ def begin_k(C, M, u, v, p1, p2, m1, m2):
 
 
 def algebraic_k(C, M, Ei, m, c2, Kv, ui, dF, u, v, m2):
-    """`StepModel.algebraic` (Eqs. 41-44): p1, p2, T1, T2."""
+    """Eqs. 41-44: p1, p2, T1, T2 from the states (u, v, m2) under the step's reference."""
     k = C[C_K]
     V1 = C[C_A1] * (C[C_H01] + u)
     V2 = C[C_A2] * (C[C_H02] - u)
@@ -100,20 +101,20 @@ def algebraic_k(C, M, Ei, m, c2, Kv, ui, dF, u, v, m2):
 
 
 def accel_k(C, M, Ei, m, c2, Kv, ui, dF, u, v, m2):
-    """`StepModel.accel` (Eq. 39)."""
+    """Eq. 39: a = (ΔF - F_pneu)/M."""
     p1, p2, _, _ = algebraic_k(C, M, Ei, m, c2, Kv, ui, dF, u, v, m2)
     return (dF - p2 * C[C_A2] + p1 * C[C_A1]) / M
 
 
 def rhs_k(C, M, Ei, m, c2, Kv, ui, dF, u, v, m2, area):
-    """`StepModel.rhs` without its first component (du/dt = v): dv/dt, dm2/dt."""
+    """d(v, m2)/dt for valve area `area` (Eq. 40, the plant's orifice law; du/dt = v)."""
     p1, p2, T1, T2 = algebraic_k(C, M, Ei, m, c2, Kv, ui, dF, u, v, m2)
     q, _ = flow_k(area, p2, T2, p1, T1, C[C_GR], C[C_QCR], C[C_CPSI], C[C_E1], C[C_E2], C[C_PSIMAX])
     return (dF - p2 * C[C_A2] + p1 * C[C_A1]) / M, -q
 
 
 def rk4_k(C, M, Ei, m, c2, Kv, ui, dF, u, v, m2, h, a0, am, a1):
-    """`StepModel.rk4`: one RK4 step of length `h`, the valve area at its start, middle and end."""
+    """One RK4 step of length `h` of the step model, the valve area at its start, middle and end."""
     k1v, k1m = rhs_k(C, M, Ei, m, c2, Kv, ui, dF, u, v, m2, a0)
     hh = 0.5 * h
     k2u = v + hh * k1v
@@ -129,7 +130,7 @@ def rk4_k(C, M, Ei, m, c2, Kv, ui, dF, u, v, m2, h, a0, am, a1):
 
 
 def state_k(C, M, Ei, m, c2, Kv, ui, dF, u, v, m2):
-    """`StepModel.state`: the GasState fields at (u, v, m2)."""
+    """The `blocks.GasState` fields at (u, v, m2) under the step's reference."""
     p1, p2, T1, T2 = algebraic_k(C, M, Ei, m, c2, Kv, ui, dF, u, v, m2)
     a = (dF - p2 * C[C_A2] + p1 * C[C_A1]) / M
     return u, v, a, p1, p2, T1, T2, m - m2, m2, dF
@@ -705,7 +706,8 @@ def extremes_k(prof, n):
 
 
 def label_k(prof, n, lo, hi, default):
-    """`strategies.IPCController._label` of the first `n` samples of `prof`."""
+    """The stage of a plan (the first `n` samples of `prof`) at an extreme, else `default`
+    (`strategies.IPCController._label` calls it too)."""
     top, bottom = extremes_k(prof, n)
     if top != top or bottom != bottom:
         return default

@@ -21,7 +21,6 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ..physics.gas import orifice_flow
 from ..physics.plant import ValveCommand
 from . import _kernel as _k
 from . import kernel as _kmod
@@ -84,7 +83,7 @@ class StepModel(KernelUser):
     ``p2 V2^κ / m2^κ = p2_i V2_i^κ / m2_i^κ``; ``p1`` from the step's energy balance
     ``½ M v_i² - ½ M v² + ΔF (u - u_i) = (p1 V1 + p2 V2 - p1_i V1_i - p2_i V2_i)/(κ-1)``;
     the valve flow from `physics.gas.orifice_flow` (the plant's law); ``M a = ΔF - F_pneu``.
-    Call `begin(x)` once per step, then `algebraic`, `accel`, `rhs`, `integrate`.
+    The model's arithmetic is `control/_kernel` (`begin_k` ... `state_k`, `integrate_k`), compiled or not.
     """
 
     KERNEL_ATTR = "K"
@@ -96,7 +95,6 @@ class StepModel(KernelUser):
         self.k = cfg.kappa
         self.R = cfg.R
         self.M = cfg.mass if mass is None else mass
-        self.x0: GasState | None = None
         g = self.g
         self.K = kernel()
         C = tuple(float(c) for c in (self.A1, self.A2, self.h01, self.h02, self.k, self.R, g.R, g.q_cr, g.c_psi, g.e1,
@@ -106,56 +104,9 @@ class StepModel(KernelUser):
         argument), a tuple of floats for the Python one."""
 
     def begin(self, x: GasState) -> None:
-        """Freeze the step's reference state (energy, isentropic constant, ΔF)."""
-        self.x0 = x
-        self.ui, self.vi, self.dF = x.u, x.v, x.dF
-        self.V1i = self.A1 * (self.h01 + x.u)
-        self.V2i = self.A2 * (self.h02 - x.u)
-        self.Ei = x.p1 * self.V1i + x.p2 * self.V2i
-        self.m = x.m1 + x.m2
-        self.c2 = x.p2 / (x.m2 / self.V2i) ** self.k  # p2 = c2 (m2/V2)^κ
-        self.Kv = 0.5 * self.M * x.v * x.v
-
-    def algebraic(self, u: float, v: float, m2: float) -> tuple[float, float, float, float, float, float]:
-        """p1, p2, T1, T2, V1, V2 from the three states (Eqs. 41-44)."""
-        V1 = self.A1 * (self.h01 + u)
-        V2 = self.A2 * (self.h02 - u)
-        p2 = self.c2 * (m2 / V2) ** self.k
-        E = self.Ei + (self.k - 1.0) * (self.Kv - 0.5 * self.M * v * v + self.dF * (u - self.ui))
-        p1 = (E - p2 * V2) / V1
-        R = self.R
-        return p1, p2, p1 * V1 / ((self.m - m2) * R), p2 * V2 / (m2 * R), V1, V2
-
-    def accel(self, u: float, v: float, m2: float) -> float:
-        """Eq. 39: a = (ΔF - F_pneu)/M."""
-        p1, p2, _, _, _, _ = self.algebraic(u, v, m2)
-        return (self.dF - p2 * self.A2 + p1 * self.A1) / self.M
-
-    def rhs(self, u: float, v: float, m2: float, area: float) -> tuple[float, float, float]:
-        """d(u, v, m2)/dt for valve area `area` (Eq. 40: flow from the plant's orifice law)."""
-        p1, p2, T1, T2, _, _ = self.algebraic(u, v, m2)
-        q, _ = orifice_flow(area, p2, T2, p1, T1, self.g)
-        return v, (self.dF - p2 * self.A2 + p1 * self.A1) / self.M, -q
-
-    def rk4(self, u: float, v: float, m2: float, h: float, a0: float, am: float, a1: float
-            ) -> tuple[float, float, float]:
-        """One RK4 step of length `h` with the valve area at its start, middle and end."""
-        f = self.rhs
-        k1 = f(u, v, m2, a0)
-        hh = 0.5 * h
-        k2 = f(u + hh * k1[0], v + hh * k1[1], m2 + hh * k1[2], am)
-        k3 = f(u + hh * k2[0], v + hh * k2[1], m2 + hh * k2[2], am)
-        k4 = f(u + h * k3[0], v + h * k3[1], m2 + h * k3[2], a1)
-        h6 = h / 6.0
-        return (u + h6 * (k1[0] + 2.0 * (k2[0] + k3[0]) + k4[0]),
-                v + h6 * (k1[1] + 2.0 * (k2[1] + k3[1]) + k4[1]),
-                m2 + h6 * (k1[2] + 2.0 * (k2[2] + k3[2]) + k4[2]))
-
-    def state(self, u: float, v: float, m2: float) -> GasState:
-        """The full `GasState` at (u, v, m2) under the current step's reference."""
-        p1, p2, T1, T2, _, _ = self.algebraic(u, v, m2)
-        a = (self.dF - p2 * self.A2 + p1 * self.A1) / self.M
-        return GasState(u, v, a, p1, p2, T1, T2, self.m - m2, m2, self.dF)
+        """Freeze the step's reference state: its energy `Ei`, gas mass `m`, isentropic constant `c2` and kinetic
+        energy `Kv` (`_kernel.begin_k`, the one copy of Eqs. 41-44's constants; the NMPC's model takes them)."""
+        self.Ei, self.m, self.c2, self.Kv = map(float, _k.begin_k(self.C, self.M, x.u, x.v, x.p1, x.p2, x.m1, x.m2))
 
     def integrate(self, x: GasState, area: Callable[[float], float], duration: float, n: int = 2) -> GasState:
         """Predict the state after `duration` under the opening `area(s)`, s in [0, 1] (RK4, `n` steps).

@@ -26,7 +26,6 @@ gas state) in one call of `control/_kernel` (`est_fuse_k`) on the filter state v
 from __future__ import annotations
 
 import math
-import sys
 from collections import deque
 from typing import NamedTuple
 
@@ -60,9 +59,6 @@ from .blocks import GasState, StepModel
 from .kernel import KernelUser, kernel
 
 _new = tuple.__new__
-NAIVE_SUM = sys.version_info < (3, 12)
-"""Whether `sum` of floats adds them one by one, as `_kernel.mean_opening_k` does (3.12 compensates): then
-`_track_area` takes the builtin, which is faster."""
 ID_WINDOW = 5e-3
 """s: time constant of the exponential window of the M_eq fit."""
 MIN_ADOPT_SAMPLES = 5
@@ -284,11 +280,7 @@ class StateEstimator(KernelUser):
         if self.p_prev is None or len(self.cmds) < self.L + 1:
             return 0.0
         prof = self.cmds[0].profile
-        n = len(prof)
-        if n == 1 or not NAIVE_SUM:
-            return _k.mean_opening_k(prof, n)  # type: ignore[no-any-return]
-        area = (sum(prof) - 0.5 * (prof[0] + prof[-1])) / (n - 1)
-        return area if area > 0.0 else 0.0
+        return _k.mean_opening_k(prof, len(prof))  # type: ignore[no-any-return]
 
     def _pseudo_u(self, p1: float, p2: float, T1m: float, T2m: float) -> tuple[float, float]:
         """Displacement from the gas when the sensor gives none: (value, variance) or (NaN, 0).

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Sequence
 from typing import NamedTuple
 
 import numpy as np
@@ -467,8 +468,9 @@ class IPCController(ControllerFrame):
         profile, stage, a_pred = self.correct(x, a_opt)
         lo, hi = cfg.area_min, cfg.area_max
         # clip; a NaN (the plan asks for a non-physical pressure) takes the extreme opening of Eq. 47
-        ext = lo if x.a > a_opt else hi
-        prof = tuple([(lo if a < lo else (hi if a > hi else a)) if a == a else ext for a in profile])
+        clipped = list(profile)
+        _kernel.clip_k(clipped, len(clipped), lo, hi, lo if x.a > a_opt else hi)
+        prof = tuple(clipped)
         if self._direct:
             return _new(StepPlan, (prof, stage, a_opt, x.dF, a_pred, ""))
         if not self._switched:
@@ -565,16 +567,10 @@ class IPCController(ControllerFrame):
         raise NotImplementedError
 
     # ------------------------------------------------------------------ helpers
-    def _label(self, areas: list[float], default: str) -> str:
-        lo, hi = self.cfg.area_min, self.cfg.area_max
-        top, bottom = max(areas), min(areas)
-        if top != top or bottom != bottom:  # NaN somewhere: the plan is partly not realisable
-            return default
-        if top <= lo:
-            return "closed"
-        if bottom >= hi:
-            return "open"
-        return default
+    def _label(self, areas: Sequence[float], default: str) -> str:
+        """The stage of a plan at an extreme ("closed", "open"), else `default` (`_kernel.label_k`)."""
+        code = _kernel.label_k(areas, len(areas), self.cfg.area_min, self.cfg.area_max, _kernel.ST_NONE)
+        return default if code == _kernel.ST_NONE else FAST_STAGES[code]
 
 
 class AssumedKinematics(IPCController):
