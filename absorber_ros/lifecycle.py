@@ -245,8 +245,8 @@ class ImpactRun:
                         D = np.array([lo, hi, lo_t, hi_t, it, v_stop, n_post, n_max, ZERO_CELSIUS])
                         codes = np.array([stages.get(name, nan) for name in FAST_STAGES])
                         span_k = span.model.K.ipc_span_k  # type: ignore[attr-defined]
-                        tail = (D, L, block, codes, stepper.x, stepper.st, plant._targets_buf, plant.advance_constants,
-                                plant.P, plant._out, *span.span_buffers())  # type: ignore[attr-defined]
+                        tail = (D, L, block, codes, stepper.x, stepper.st, stepper.targets, plant.advance_constants,
+                                plant.P, stepper.buf, *span.span_buffers())  # type: ignore[attr-defined]
                     L[ck.L_K], L[ck.L_T] = k, t
                     L[ck.L_M:ck.L_M + 6] = m
                     L[ck.L_ROW:ck.L_ROW + n_truth] = row[:n_truth]
@@ -259,7 +259,7 @@ class ImpactRun:
                         n += got
                         k_next = int(L[ck.L_K])
                         span.span_done(L, k_next - 1)  # type: ignore[attr-defined]
-                        row = stepper.out = plant._out.tolist()
+                        row = stepper.out = stepper.buf.tolist()
                         m = stepper.measured = tuple(L[ck.L_M:ck.L_M + 6].tolist())
                         stepper.k, t = k_next, row[0]
                         stepper.bottomed = stepper.bottomed or bool(L[ck.L_BOTTOMED] > 0.0)

@@ -338,9 +338,9 @@ def test_a_dask_run_stuck_in_c_past_the_timeout_ends_its_workers_and_becomes_an_
     the run is an error row saying it was stuck past the timeout; every other run has its row once."""
     import dask
 
-    from absorber_ros.campaign import cluster, executors
+    from absorber_ros.campaign import cluster, worker
 
-    monkeypatch.setattr(executors, "STALL_S", 1.0)  # read by the sweep, which hands the limit to its tasks
+    monkeypatch.setattr(worker, "STALL_S", 1.0)  # read by the sweep, which hands the limit to its tasks
     velocities = [3.0, 5.0, 3.5, 3.2, 3.7]
     spec = law_spec(tmp_path, "sleeps_in_c_above_4_mps", velocities)
     t0 = time.monotonic()
@@ -647,9 +647,9 @@ def test_a_run_that_stalls_its_worker_is_killed_and_becomes_an_error_row(
     """A worker that shows no sign of life (stopped, or a call holding the interpreter stops its heartbeat), or
     sits in one run past the timeout (C that the timeout's exception cannot interrupt), is killed after
     `STALL_S`; its run, stalling alone too, is an error row, and the sweep finishes instead of waiting for ever."""
-    from absorber_ros.campaign import executors
+    from absorber_ros.campaign import worker
 
-    monkeypatch.setattr(executors, "STALL_S", 2.0)
+    monkeypatch.setattr(worker, "STALL_S", 2.0)
     velocities = [3.0, 5.0, 3.5, 3.2]
     out = tmp_path / "out"
     argv = ["sweep", str(law_spec(tmp_path, law, velocities)), "--out", str(out), "--workers", "2", "--no-report"]

@@ -1,6 +1,6 @@
 """The Dask path (``--scheduler``, or a `distributed.Client`): batches as tasks on a distributed cluster, behind
 the same `executors.Executor` protocol as the local pool, with the same policy for a run that takes its worker
-down (an error row) or overruns the timeout in compiled code (`executors.overrun_limit`)."""
+down (an error row) or overruns the timeout in compiled code (`worker.overrun_limit`)."""
 
 from __future__ import annotations
 
@@ -14,11 +14,9 @@ from collections.abc import Callable, Iterable, Iterator
 from typing import Any
 
 from ..runinfo import code_identity
-from . import executors
-from .executors import Batch, Rows, overrun_why
 from .guard import SignalGuard
 from .spec import CampaignError
-from .worker import CRASH, check_identity, lost_row, run_batch
+from .worker import CRASH, Batch, Rows, check_identity, lost_row, overrun_limit, overrun_why, run_batch
 
 WORKER_CONFIG = {"distributed.worker.profile.enabled": False, "distributed.admin.tick.interval": "1s",
                  "distributed.scheduler.worker-saturation": "inf",
@@ -65,7 +63,7 @@ class OverrunWatch:
 
     def __init__(self, timeout: float, tag: str) -> None:
         self.timeout = timeout
-        self.limit = executors.overrun_limit(timeout)
+        self.limit = overrun_limit(timeout)
         self.tag = tag
         """Names the sweep's map in the events (`OVERRUN_TOPIC`): one cluster serves many sweeps."""
         self.active: bool | None = None

@@ -25,18 +25,12 @@ from concurrent.futures import Future
 from concurrent.futures.process import BrokenProcessPool
 from typing import Any, Protocol
 
+from . import worker
 from .forkserver import READY_WAIT_S, start_forkserver
 from .guard import MAIN_GUARD, SignalGuard, importing_main_script, script_main  # noqa: F401 - runner's imports
 from .spec import CampaignError
-from .worker import CRASH, TaskRun, lost_row, run_batch
+from .worker import CRASH, Batch, Rows, lost_row, overrun_limit, overrun_why, run_batch
 
-Batch = list[TaskRun]
-Rows = list[dict[str, Any]]
-
-STALL_S = 30.0
-"""How long a local worker may show no sign of life (a stopped process; a call that holds the interpreter, which
-stops its heartbeat thread), or run a run past the campaign's timeout (compiled code, which the timeout's exception
-cannot interrupt), before the sweep kills it (`LocalPool`); the second also on Dask (`cluster.OverrunWatch`)."""
 WATCH_S = 1.0
 """How often a local sweep waiting on its workers looks whether one has stalled."""
 MAX_BREAKS = 10
@@ -58,18 +52,6 @@ class Executor(Protocol):
             timeout: float | None = None) -> Iterator[Rows]: ...
 
     def close(self) -> None: ...
-
-
-def overrun_limit(timeout: float) -> float:
-    """The wall seconds one run may take under the campaign's `timeout` before its worker process is ended as stuck
-    in compiled code (the timeout's exception waits for the next Python instruction)."""
-    return timeout + STALL_S
-
-
-def overrun_why(seconds: float, timeout: float) -> str:
-    """Why a worker process `seconds` into one run past `overrun_limit(timeout)` was ended (stderr, error rows)."""
-    return (f"was {seconds:.0f} s in one run, past the campaign's timeout of {timeout:g} s (stuck in compiled code, "
-            "which the timeout cannot stop)")
 
 
 class InlineExecutor:
@@ -142,8 +124,8 @@ def _on_run(index: int) -> None:
 class LocalPool:
     """A pebble process pool over this machine's cores (the default; nothing to start), whose workers fork from a
     forkserver that has the kernels loaded. Pebble starts a worker again when one dies and fails only that
-    worker's task; the sweep watches the workers' heartbeats and runs (`STALL_S`) and kills a stalled one. The run
-    a lost worker was running runs again alone; one that is lost alone too becomes an error row."""
+    worker's task; the sweep watches the workers' heartbeats and runs (`worker.STALL_S`) and kills a stalled one.
+    The run a lost worker was running runs again alone; one that is lost alone too becomes an error row."""
 
     name, min_batch = "local", 1
 
@@ -164,7 +146,7 @@ class LocalPool:
         from pebble import ProcessPool
 
         return ProcessPool(self.workers, context=self._ctx, initializer=_worker_init,
-                           initargs=(self._slots, self._ctx.Lock(), min(1.0, STALL_S / 10)))
+                           initargs=(self._slots, self._ctx.Lock(), min(1.0, worker.STALL_S / 10)))
 
     def _restart(self) -> None:
         self.pool.stop()
@@ -189,7 +171,7 @@ class LocalPool:
     def _kill_stalled(self, timeout: float | None) -> None:
         now = time.monotonic()
         for pid, (ppid, beat, run, started) in self._slots_now().items():
-            if now - beat > STALL_S:
+            if now - beat > worker.STALL_S:
                 why = (f"showed no sign of life for {now - beat:.0f} s (the process was stopped, or is stuck in a "
                        "call that holds the interpreter)")
             elif timeout is not None and run >= 0 and now - started > overrun_limit(timeout):

@@ -23,6 +23,8 @@ from .spec import PASSIVE_TUNED, scenario_for, stable_hash
 
 TaskRun = tuple[int, str, dict[str, Any], str]
 """(run index, run hash, scenario overrides incl. the seed, strategy): one run as a task carries it."""
+Batch = list[TaskRun]
+Rows = list[dict[str, Any]]
 
 
 def flatten_summary(m: dict[str, Any]) -> dict[str, Any]:
@@ -205,3 +207,22 @@ def lost_row(base_data: dict[str, Any], run: TaskRun, error: str, wall_s: float 
     row["wall_s"] = wall_s
     row["cpu_s"] = None
     return row
+
+
+STALL_S = 30.0
+"""How long a local worker may show no sign of life (a stopped process; a call that holds the interpreter, which
+stops its heartbeat thread), or run a run past the campaign's timeout (compiled code, which the timeout's exception
+cannot interrupt), before the sweep kills it (`executors.LocalPool`); the second also on Dask
+(`cluster.OverrunWatch`)."""
+
+
+def overrun_limit(timeout: float) -> float:
+    """The wall seconds one run may take under the campaign's `timeout` before its worker process is ended as stuck
+    in compiled code (the timeout's exception waits for the next Python instruction)."""
+    return timeout + STALL_S
+
+
+def overrun_why(seconds: float, timeout: float) -> str:
+    """Why a worker process `seconds` into one run past `overrun_limit(timeout)` was ended (stderr, error rows)."""
+    return (f"was {seconds:.0f} s in one run, past the campaign's timeout of {timeout:g} s (stuck in compiled code, "
+            "which the timeout cannot stop)")

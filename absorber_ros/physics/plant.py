@@ -197,8 +197,6 @@ class Plant:
         act = scenario.valve.actuator
         self.dead_steps = act.dead_time / c.step
         self.lo, self.hi = scenario.valve.area_min, scenario.valve.area_max
-        self._out = np.empty(_kernel.N_ADVANCE)
-        self._targets_buf = np.empty(2 * self.n_sub + 1)
         self.advance_constants = np.array([self.dt, self.impact_time, self.h, self.lo, self.hi, float(self.n_sub)])
         """`_kernel.advance_k`'s `C` (layout `_kernel.A_*`)."""
         sp = scenario.sensors
@@ -392,6 +390,10 @@ class Stepper:
         self.st = np.array([st.area, st.mass, 1.0 if self.second and not st.second_done else 0.0])
         """Valve area, mass, second impact pending: `_kernel.advance_k`'s `st`, advanced in place."""
         self.prof1 = np.empty(1)
+        self.targets = np.empty(2 * plant.n_sub + 1)
+        """`advance_k`'s work buffer for the step's commanded areas (without dead time)."""
+        self.buf = np.empty(_kernel.N_ADVANCE)
+        """`advance_k`'s output: the truth row at the end of the step (`out`, as a list)."""
         self.bottomed, self.history, self.sensor = st.bottomed, st.history, st.sensor
         self.out: list[float] = []
         self.measured: tuple[float, ...] = ()
@@ -411,8 +413,8 @@ class Stepper:
                 prof[0] = c[0]
             else:
                 prof = np.array(c)
-            targets = p._targets_buf
-        buf = p._out
+            targets = self.targets
+        buf = self.buf
         p.K.advance_k(k, self.x, self.st, prof, targets, p.advance_constants, p.P, p.model.custom, buf)
         out = buf.tolist()
         self.out, self.k = out, k + 1
