@@ -403,6 +403,7 @@ if __name__ == "__main__":
 """
 
 
+@pytest.mark.slow  # a soak study: 24 sweeps, 35-42 s on this 2-core machine
 def test_many_sweeps_on_one_client_finish_with_the_same_table(tmp_path: Path) -> None:
     """A long-lived client sweeps again and again (the Python API's way), with local-pool sweeps in between: a
     base scenario scattered to every worker made one hang in the workers' gather loop (18th sweep) or fail
