@@ -552,14 +552,9 @@ def kf_step_k(u, v, F, D, P, dt, M, Fp_prev, Fp, q_u, q_v, q_F, q_D, has_u, z_u,
 
 def lag_sub_k(p, s, a, e, lo, hi):
     """`Actuator._step_window`, one sub-step of a lag from the opening `a`: the command profile `p` read
-    as `ValveCommand.at` at the sub-step's middle `s` and clipped; the openings at the middle and the end."""
-    np_ = len(p)
-    if np_ == 1:
-        tgm = p[0]
-    else:
-        x = s * (np_ - 1)
-        i = min(int(x), np_ - 2)
-        tgm = p[i] + (p[i + 1] - p[i]) * (x - i)
+    as `ValveCommand.at` (the plant kernel's `command_at`) at the sub-step's middle `s` and clipped; the openings
+    at the middle and the end."""
+    tgm = command_at(p, s)
     tgm = lo if tgm < lo else (hi if tgm > hi else tgm)
     return tgm + (a - tgm) * e, tgm + (a - tgm) * e * e
 

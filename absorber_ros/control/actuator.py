@@ -180,17 +180,12 @@ class Actuator(KernelUser):
                                          np.empty(2 * len(mids) + 1))
                 w = tuple(arr.tolist())
         else:
-            np_ = len(p)
             wl = [area]
             a = area
             dmax = self.rate * (self.dt / self.n_sub)
+            at = _kernel.command_at  # ValveCommand.at
             for s in mids:
-                if np_ == 1:  # ValveCommand.at
-                    tgm = p[0]
-                else:
-                    x = s * (np_ - 1)
-                    i = min(int(x), np_ - 2)
-                    tgm = p[i] + (p[i + 1] - p[i]) * (x - i)
+                tgm = at(p, s)
                 diff = (lo if tgm < lo else (hi if tgm > hi else tgm)) - a
                 wl.append(a + max(-0.5 * dmax, min(0.5 * dmax, diff)))
                 a = a + max(-dmax, min(dmax, diff))
