@@ -124,6 +124,14 @@ class StopRule:
     n_post: int
     v_stop: float
 
+    def after(self, k: int, t: float, v: float, stop_at: int | None) -> tuple[int | None, bool]:
+        """Step `k` ended at time `t` with velocity `v`: the step the stop was first seen at (None: not yet) and
+        whether the run ends with it. The one Python copy of the rule (`ImpactRun.step` and `drive`); the compiled
+        spans (`_kernel.ipc_span_k`, `run_passive_span_k`) take its numbers and apply it step for step the same."""
+        if stop_at is None and t > self.impact_time and v <= self.v_stop:
+            stop_at = k
+        return stop_at, (stop_at is not None and k - stop_at >= self.n_post) or k + 1 >= self.n_max
+
     @classmethod
     def of(cls, s: Scenario, plant: Plant) -> StopRule:
         return cls(plant.impact_time, plant.impact_step + int(math.ceil(s.control.duration_max / s.control.step)),
@@ -181,11 +189,7 @@ class ImpactRun:
         if min(prof) < self.lo - self._tol or max(prof) > self.hi + self._tol:
             self.clamped += 1
         nxt = self.plant.step(res.state, command.clipped(self.lo, self.hi), self.rng)
-        tr = nxt.truth
-        r = self.rule
-        if self.stop_at is None and tr.t > r.impact_time and tr.v <= r.v_stop:
-            self.stop_at = k
-        self.done = (self.stop_at is not None and k - self.stop_at >= r.n_post) or k + 1 >= r.n_max
+        self.stop_at, self.done = self.rule.after(k, nxt.truth.t, nxt.truth.v, self.stop_at)
         self.res = nxt
         self.k = k + 1
         return nxt
@@ -225,7 +229,7 @@ class ImpactRun:
         rows, extend = self.store.rows, self.store.rows.extend
         lo, hi, lo_t, hi_t = self.lo, self.hi, self.lo - self._tol, self.hi + self._tol
         r = self.rule
-        it, v_stop, n_post, n_max = r.impact_time, r.v_stop, r.n_post, r.n_max
+        it, v_stop, n_post, n_max, after = r.impact_time, r.v_stop, r.n_post, r.n_max, r.after
         stop_at, clamped, n = self.stop_at, self.clamped, self.store.n
         stages = _STAGE_INDEX
         nan, n_truth = math.nan, TraceStore.N_TRUTH
@@ -282,9 +286,8 @@ class ImpactRun:
                 row = stepper.advance(cmd.clipped(lo, hi))
                 m = stepper.measured
                 t = row[0]
-                if stop_at is None and t > it and row[2] <= v_stop:
-                    stop_at = k
-                if (stop_at is not None and k - stop_at >= n_post) or k + 1 >= n_max:
+                stop_at, end = after(k, t, row[2], stop_at)
+                if end:
                     break
                 k += 1
             self.done = True
