@@ -101,12 +101,18 @@ class TraceStore:
         arr = np.frombuffer(self.rows, dtype=np.float64, count=n * self.NCOL).reshape(n, self.NCOL).T.copy()
         if consume:
             self.rows, self.n = array("d"), 0
-        names = TRUTH_COLUMNS + SAMPLE_COLUMNS + CONTROL_COLUMNS
-        cols = {name: arr[i] for i, name in enumerate(names)}
-        koc = koc_acceleration(cols["u"], cols["v"], stroke)
-        koc[cols["t"] < impact_time] = np.nan
-        cols["a_opt"] = koc
-        return Trace(cols, impact_time, dt, bottomed)
+        return trace_of(arr, impact_time, dt, bottomed, stroke)
+
+
+def trace_of(columns: np.ndarray, impact_time: float, dt: float, bottomed: bool, stroke: float) -> Trace:
+    """The `Trace` whose columns are the rows of `columns` (`TraceStore.NCOL` x steps, in `TRUTH_COLUMNS +
+    SAMPLE_COLUMNS + CONTROL_COLUMNS` order: views, no copy), with the KOC deceleration (Eq. 30) after the impact."""
+    names = TRUTH_COLUMNS + SAMPLE_COLUMNS + CONTROL_COLUMNS
+    cols = {name: columns[i] for i, name in enumerate(names)}
+    koc = koc_acceleration(cols["u"], cols["v"], stroke)
+    koc[cols["t"] < impact_time] = np.nan
+    cols["a_opt"] = koc
+    return Trace(cols, impact_time, dt, bottomed)
 
 
 @dataclass(frozen=True)
@@ -117,6 +123,14 @@ class StopRule:
     n_max: int
     n_post: int
     v_stop: float
+
+    def after(self, k: int, t: float, v: float, stop_at: int | None) -> tuple[int | None, bool]:
+        """Step `k` ended at time `t` with velocity `v`: the step the stop was first seen at (None: not yet) and
+        whether the run ends with it. The one Python copy of the rule (`ImpactRun.step` and `drive`); the compiled
+        spans (`_kernel.ipc_span_k`, `run_passive_span_k`) take its numbers and apply it step for step the same."""
+        if stop_at is None and t > self.impact_time and v <= self.v_stop:
+            stop_at = k
+        return stop_at, (stop_at is not None and k - stop_at >= self.n_post) or k + 1 >= self.n_max
 
     @classmethod
     def of(cls, s: Scenario, plant: Plant) -> StopRule:
@@ -175,11 +189,7 @@ class ImpactRun:
         if min(prof) < self.lo - self._tol or max(prof) > self.hi + self._tol:
             self.clamped += 1
         nxt = self.plant.step(res.state, command.clipped(self.lo, self.hi), self.rng)
-        tr = nxt.truth
-        r = self.rule
-        if self.stop_at is None and tr.t > r.impact_time and tr.v <= r.v_stop:
-            self.stop_at = k
-        self.done = (self.stop_at is not None and k - self.stop_at >= r.n_post) or k + 1 >= r.n_max
+        self.stop_at, self.done = self.rule.after(k, nxt.truth.t, nxt.truth.v, self.stop_at)
         self.res = nxt
         self.k = k + 1
         return nxt
@@ -219,7 +229,7 @@ class ImpactRun:
         rows, extend = self.store.rows, self.store.rows.extend
         lo, hi, lo_t, hi_t = self.lo, self.hi, self.lo - self._tol, self.hi + self._tol
         r = self.rule
-        it, v_stop, n_post, n_max = r.impact_time, r.v_stop, r.n_post, r.n_max
+        it, v_stop, n_post, n_max, after = r.impact_time, r.v_stop, r.n_post, r.n_max, r.after
         stop_at, clamped, n = self.stop_at, self.clamped, self.store.n
         stages = _STAGE_INDEX
         nan, n_truth = math.nan, TraceStore.N_TRUTH
@@ -239,8 +249,8 @@ class ImpactRun:
                         D = np.array([lo, hi, lo_t, hi_t, it, v_stop, n_post, n_max, ZERO_CELSIUS])
                         codes = np.array([stages.get(name, nan) for name in FAST_STAGES])
                         span_k = span.model.K.ipc_span_k  # type: ignore[attr-defined]
-                        tail = (D, L, block, codes, stepper.x, stepper.st, plant._targets_buf, plant.advance_constants,
-                                plant.P, plant._out, *span.span_buffers())  # type: ignore[attr-defined]
+                        tail = (D, L, block, codes, stepper.x, stepper.st, stepper.targets, plant.advance_constants,
+                                plant.P, stepper.buf, *span.span_buffers())  # type: ignore[attr-defined]
                     L[ck.L_K], L[ck.L_T] = k, t
                     L[ck.L_M:ck.L_M + 6] = m
                     L[ck.L_ROW:ck.L_ROW + n_truth] = row[:n_truth]
@@ -253,7 +263,7 @@ class ImpactRun:
                         n += got
                         k_next = int(L[ck.L_K])
                         span.span_done(L, k_next - 1)  # type: ignore[attr-defined]
-                        row = stepper.out = plant._out.tolist()
+                        row = stepper.out = stepper.buf.tolist()
                         m = stepper.measured = tuple(L[ck.L_M:ck.L_M + 6].tolist())
                         stepper.k, t = k_next, row[0]
                         stepper.bottomed = stepper.bottomed or bool(L[ck.L_BOTTOMED] > 0.0)
@@ -276,9 +286,8 @@ class ImpactRun:
                 row = stepper.advance(cmd.clipped(lo, hi))
                 m = stepper.measured
                 t = row[0]
-                if stop_at is None and t > it and row[2] <= v_stop:
-                    stop_at = k
-                if (stop_at is not None and k - stop_at >= n_post) or k + 1 >= n_max:
+                stop_at, end = after(k, t, row[2], stop_at)
+                if end:
                     break
                 k += 1
             self.done = True
