@@ -13,7 +13,7 @@ export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
 $(VENV)/.installed: $(SOURCES)
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade pip
-	$(BIN)/python -m pip install -q ".[ros,test,fast,campaign,nmpc]"
+	$(BIN)/python -m pip install -q ".[ros,test,fast,campaign,nmpc,live,browser]"
 	touch $@
 
 setup: $(VENV)/.installed

@@ -16,6 +16,7 @@ setup(
         ("share/absorber_ros/launch", glob("launch/*.launch.py")),
         ("share/absorber_ros/scenarios", glob("scenarios/*.yaml")),
         ("share/absorber_ros/msgs_doc", glob("msgs_doc/*.md")),
-        ("lib/absorber_ros", ["resource/bin/plant_node", "resource/bin/controller_node", "resource/bin/recorder"]),
+        ("lib/absorber_ros", ["resource/bin/plant_node", "resource/bin/controller_node", "resource/bin/recorder",
+                               "resource/bin/live_view"]),
     ],
 )

@@ -39,6 +39,9 @@ ARGS = (
     ("out_dir", "", "folder for run.mcap, summary.json and trace.csv ('' = runs/<UTC time>_<scenario>_<strategy>/)"),
     ("overwrite", "false", "replace a recording already in out_dir"),
     ("wait_for_subscribers", "0", "extra subscribers (recorders) per data topic before the impact, besides ours"),
+    ("live", "false", "serve the rig's topics to Foxglove (live_view node; add wait_for_subscribers:=1 to start the "
+                      "impact only once it subscribed)"),
+    ("live_address", "127.0.0.1:8765", "the live view's WebSocket HOST:PORT (loopback by default; 0 = a free port)"),
     ("prefix", "", "command prefix of both nodes, e.g. 'chrt -f 50' for SCHED_FIFO (absorber run --sched-fifo)"),
 )
 DEFAULT_NS = "absorber"
@@ -112,6 +115,10 @@ def nodes(context, *_args, **_kwargs) -> list:
         # a recorder that cannot record ends the launch: no unrecorded run
         actions[0:0] = [recorder, RegisterEventHandler(OnProcessExit(target_action=recorder, on_exit=[EmitEvent(
             event=Shutdown(reason="the recorder exited"))]))]
+    if _true(cfg["live"]):
+        actions.append(Node(package="absorber_ros", executable="live_view", name="absorber_live_view", namespace=ns,
+                            output="screen", arguments=["--address", cfg["live_address"], "--namespace",
+                                                        ns.strip("/")]))
     return actions
 
 

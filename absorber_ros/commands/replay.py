@@ -28,12 +28,20 @@ def register(sub: Any) -> None:
     p.add_argument("--controller", choices=controller_names(),
                    help="offline: feed the recorded sensor stream to this controller (no ROS) and compare")
     p.add_argument("--json", action="store_true", help="(with --controller) print one JSON object")
+    from ..live import add_live_flags
+
+    add_live_flags(p, 60.0, "with --live: wait at most S s for a Foxglove client to subscribe before playing "
+                   "(default 60; then it plays anyway)")
     p.set_defaults(func=cmd_replay)
 
 
 def cmd_replay(args: argparse.Namespace) -> int:
     if args.controller:
         return _offline(args)
+    if args.live is not None:  # to Foxglove over WebSocket: no ROS graph
+        from ..live import replay_live
+
+        return replay_live(args)
     # the ROS corner, imported only here so that the CLI works without rclpy
     replay = importlib.import_module("absorber_ros.ros.replay")
     return int(replay.run(args)["exit"])

@@ -16,6 +16,7 @@ from pathlib import Path
 from ..control import controller_names
 from ..errors import ScenarioError
 from ..launcher import SCHED_FIFO_RANGE
+from ..live import add_live_flags, live_from_args, live_process, live_report
 from ..topics import check_namespace
 from .common import add_scenario_args, load_cli_scenario, print_summary
 
@@ -26,6 +27,8 @@ FLAG_RANGES = {
     "abort_after": ("--abort-after", 0.0, 3600.0, True),
 }
 """Flag -> (name, low, high, low open): checked before anything starts, NaN included."""
+LIVE_WAIT_MAX = 50.0
+"""`--live-wait` stays under the plant's start timeout (60 s), which also bounds the wait for subscribers."""
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -52,6 +55,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="ROS_DOMAIN_ID of the run's nodes, 0-232 (default: $ROS_DOMAIN_ID)")
     p.add_argument("--sched-fifo", type=int, default=0, metavar="PRIO",
                    help="run both nodes under SCHED_FIFO at this priority (1-99, via chrt; needs the privilege)")
+    add_live_flags(p, 0.0, "with --live: start the impact only once a Foxglove client subscribed, waiting at most "
+                   f"S s (0-{LIVE_WAIT_MAX:g}; default 0: start at once)")
     p.set_defaults(func=cmd_run)
 
 
@@ -85,7 +90,13 @@ def cmd_run(args: argparse.Namespace) -> int:
                     timeout=args.timeout, sched_fifo=args.sched_fifo, namespace=args.namespace,
                     domain_id=args.domain_id, overwrite=args.overwrite,
                     plant_params={"abort_after": float(args.abort_after)})
-    extra_for = None if args.no_record else (lambda c, folder: [recorder_process(c, folder)])
+    live = live_from_args(args, LIVE_WAIT_MAX)  # a bad or busy --live address is refused here: nothing written
+    makers = ([] if args.no_record else [recorder_process]) + (
+        [live_process(live, args.live_wait, args.live_allow_privileged)] if live else [])
+    extra_for = (lambda c, folder: [make(c, folder) for make in makers]) if makers else None
+    if live:
+        print(f"absorber run: live view at {live.url} (Foxglove: Open connection, Foxglove WebSocket; layout "
+              "foxglove/absorber_live.json)", file=sys.stderr, flush=True)
     try:
         res = run_nodes(cfg, extra_for=extra_for)
     except RunRefused as exc:
@@ -109,4 +120,9 @@ def cmd_run(args: argparse.Namespace) -> int:
         if not args.no_record:
             print(recording_line(summary))
         print(f"  run folder             {res.out_dir}")
+    if live:
+        lr = live_report(res.out_dir) or {}
+        print(f"absorber run: live view served {sum((lr.get('sent') or {}).values())} messages, "
+              f"{lr.get('subscriptions', 0)} subscriptions, dropped clients: {lr.get('dropped_clients') or 'none'}",
+              file=sys.stderr)
     return 0
