@@ -165,7 +165,7 @@ class ClientGuard(logging.Handler):
     def __init__(self, port: Callable[[], int], out: Any = None, flood_limit: int = FLOOD_LIMIT) -> None:
         super().__init__(level=logging.DEBUG)
         self.port = port
-        self.out = out if out is not None else sys.stderr
+        self.out = out  # None: sys.stderr at the time of the line
         self.flood_limit = flood_limit
         self.ops: dict[str, deque[float]] = {}
         self.clients: set[str] = set()
@@ -300,6 +300,17 @@ def shutdown_peer(port: int, peer: str) -> int:
 
 
 # ---------------------------------------------------------------------------------------------- the server
+SDK_LOGGERS = ("foxglove", "foxglove.websocket.server", "foxglove.websocket.connected_client",
+               "foxglove.websocket.connected_client.poller")
+"""The SDK's loggers (its Rust targets) that `ClientGuard` reads. Each gets the handler itself rather than
+through propagation: ROS's `launch` package, once imported, creates every new logger with
+``propagate = False`` (launch.logging.LaunchLogger)."""
+
+
+def _sdk_loggers() -> list[logging.Logger]:
+    return [logging.getLogger(n) for n in SDK_LOGGERS]
+
+
 @dataclass
 class _Listener:
     """The SDK's ServerListener: counts subscriptions (for `wait_for_subscriber` and the report)."""
@@ -329,13 +340,13 @@ class LiveServer:
         fg = _foxglove()
         from foxglove.websocket import Capability
 
-        self.out = out if out is not None else sys.stderr
+        self.out = out
         self.listener = _Listener()
         self.guard = ClientGuard(lambda: self.port, out=self.out)
-        log = logging.getLogger("foxglove")
-        log.addHandler(self.guard)
-        log.setLevel(logging.DEBUG)
-        log.propagate = False
+        for log in _sdk_loggers():
+            log.addHandler(self.guard)
+            log.setLevel(logging.DEBUG)
+            log.propagate = False
         if not logging.getLogger().handlers:  # the SDK calls basicConfig otherwise, at DEBUG for everyone
             logging.getLogger().addHandler(logging.NullHandler())
         fg.set_log_level("DEBUG")  # the client guard reads the SDK's debug records (no per-message ones)
@@ -353,8 +364,7 @@ class LiveServer:
                                           capabilities=[Capability.Time], server_listener=self.listener,
                                           message_backlog_size=BACKLOG)
         except Exception as exc:  # noqa: BLE001 - the SDK raises its own error types for a failed bind
-            self.guard.close()
-            log.removeHandler(self.guard)
+            self._unhook()
             raise LiveError(f"`{flag}` {addr}: the live server cannot start: {exc}") from None
         self.addr = LiveAddress(addr.host, int(self.server.port))
         self.sent: dict[str, int] = dict.fromkeys(self.channels, 0)
@@ -415,9 +425,12 @@ class LiveServer:
             return
         self._stopped = True
         self.server.stop()
-        log = logging.getLogger("foxglove")
+        self._unhook()
+
+    def _unhook(self) -> None:
         self.guard.close()
-        log.removeHandler(self.guard)
+        for log in _sdk_loggers():
+            log.removeHandler(self.guard)
 
 
 # ---------------------------------------------------------------------------------------------- the commands' flags
