@@ -37,6 +37,7 @@ from typing import Any
 from .errors import AbsorberError
 from .recording.definitions import definition
 from .recording.writer import stamp_ns
+from .topics import NS
 
 DEFAULT_ADDRESS = "127.0.0.1:8765"
 """Foxglove's default connection string, on loopback only: another address is the user's explicit choice."""
@@ -51,6 +52,21 @@ FLOOD_LIMIT = 500
 Foxglove layout subscribes once per panel topic: tens)."""
 QUIET_S = 0.3
 """`drain`: the clients' send queues must stay empty this long before the server stops."""
+RUN_INFO_EVERY = 100
+"""`LiveServer.time`: the run-info message goes out on the first and every this many-th clock tick, so that a
+Plot panel draws the feasible optimum as a line and a panel opened late still gets the run's parameters."""
+RUN_INFO_SCHEMA = {
+    "type": "object", "title": "absorber_ros live run info",
+    "properties": {
+        "scenario_name": {"type": "string"}, "controller": {"type": "string"}, "timing": {"type": "string"},
+        "real_time_factor": {"type": "number"},
+        "feasible_optimum_deceleration": {"type": "number", "description": "plateau deceleration, m/s^2 (>0)"},
+        "feasible_optimum_acceleration": {"type": "number", "description": "the same as an acceleration, m/s^2 "
+                                          "(<0, the sign of accel.linear.x and a_opt)"},
+        "parameters": {"type": "object", "description": "the run's metadata (scenario, controller settings, ...)"},
+    },
+}
+"""The JSON schema of the live server's own channel `run_info_topic` (msgs_doc/live.md)."""
 SUBSCRIBE_SETTLE_S = 0.25
 """`wait_for_subscriber`: after the first subscription, time for the rest of a client's batch."""
 
@@ -370,6 +386,9 @@ class LiveServer:
         self.sent: dict[str, int] = dict.fromkeys(self.channels, 0)
         self.last_time: int | None = None
         self._stopped = False
+        self._fg = fg
+        self._run_info: tuple[Any, bytes] | None = None
+        self._ticks = 0
 
     @property
     def port(self) -> int:
@@ -381,10 +400,31 @@ class LiveServer:
         self.sent[topic] += 1
 
     def time(self, t_ns: int) -> None:
-        """Broadcast the simulated time (the ``time`` capability), once per value."""
+        """Broadcast the simulated time (the ``time`` capability), once per value; the run info goes with every
+        `RUN_INFO_EVERY`-th tick."""
         if t_ns != self.last_time:
             self.server.broadcast_time(t_ns)
             self.last_time = t_ns
+            if self._run_info is not None and self._ticks % RUN_INFO_EVERY == 0:
+                self._run_info[0].log(self._run_info[1], log_time=t_ns)
+            self._ticks += 1
+
+    def set_run_info(self, topic: str, metadata: dict[str, Any]) -> None:
+        """Serve `metadata` (the ``absorber_run`` record: scenario, controller, oracle) as JSON on `topic`, with
+        the feasible optimum as a number a Plot panel can draw (`RUN_INFO_SCHEMA`)."""
+        import json
+
+        plateau = (metadata.get("oracle") or {}).get("plateau_deceleration")
+        doc = {"scenario_name": metadata.get("scenario_name"), "controller": metadata.get("controller"),
+               "timing": metadata.get("timing"), "real_time_factor": metadata.get("real_time_factor"),
+               "feasible_optimum_deceleration": plateau,
+               "feasible_optimum_acceleration": -plateau if isinstance(plateau, (int, float)) else None,
+               "parameters": metadata}
+        ch = self._fg.Channel(topic, message_encoding="json", context=self.context,
+                              schema=self._fg.Schema(name="absorber_ros/LiveRunInfo", encoding="jsonschema",
+                                                     data=json.dumps(RUN_INFO_SCHEMA).encode()))
+        self._wrappers.append(ch)
+        self._run_info = (ch.base, json.dumps(doc, default=str).encode())
 
     def wait_for_subscriber(self, timeout_s: float, stop: Callable[[], bool] | None = None) -> bool:
         """Wait up to `timeout_s` for a client's first subscription (then `SUBSCRIBE_SETTLE_S` for its batch)."""
@@ -433,6 +473,14 @@ class LiveServer:
             log.removeHandler(self.guard)
 
 
+def run_info_topic(any_topic: str) -> str:
+    """The live server's run-info channel for the rig of `any_topic`: ``/absorber/live/run`` in the default
+    namespace (``/rig2/live/run`` for ``/rig2/...``; the ROS-wide ``/clock`` counts as the default's)."""
+    parts = any_topic.strip("/").split("/")
+    ns = "/" + parts[0] if len(parts) > 1 else NS
+    return f"{ns}/live/run"
+
+
 # ---------------------------------------------------------------------------------------------- the commands' flags
 def add_live_flags(p: Any, wait_default: float, wait_help: str) -> None:
     """`--live [HOST:PORT]`, `--live-allow-privileged`, `--live-wait S` (`absorber run` and `absorber replay`)."""
@@ -463,10 +511,13 @@ def live_process(addr: LiveAddress, wait_s: float, allow_privileged: bool) -> Ca
     It counts as a subscriber of every topic, so the plant starts the impact only once the server is up and
     subscribed (after a client, with `wait_s` > 0)."""
     def make(cfg: Any, folder: Any) -> Any:
+        from pathlib import Path
+
         from .launcher import ProcessSpec
 
         argv = (cfg.python, "-m", "absorber_ros.ros.live", "--address", str(addr), "--namespace",
                 str(getattr(cfg, "namespace", "absorber")), "--wait-client", repr(float(wait_s)),
+                "--metadata-json", str(Path(folder) / "run_metadata.json"),  # the recorder's (run_recording)
                 *(("--allow-privileged",) if allow_privileged else ()))
         return ProcessSpec(LIVE_LOG.removesuffix(".log"), argv, subscribes_all=True)
     return make
@@ -544,6 +595,9 @@ def replay_live(args: Any) -> int:
         f"topics at --rate {args.rate:g} (Foxglove: Open connection, Foxglove WebSocket; layout "
         "foxglove/absorber_recording.json)")
     clock = next((t for t in plan.topics if t == "/clock" or t.endswith("/clock")), None)
+    meta = rec.run_metadata()
+    if meta:
+        server.set_run_info(run_info_topic(next(iter(plan.topics))), meta)
     loops, interrupted, waited = 0, False, True
     try:
         if args.live_wait > 0:

@@ -27,8 +27,16 @@ SUBPROTOCOL = "foxglove.sdk.v1"
 class FoxgloveClient:
     """Connects, records every frame on a thread of its own; `subscribe` to channels by topic."""
 
-    def __init__(self, url: str, timeout: float = 10.0) -> None:
-        self.ws = connect(url, subprotocols=[SUBPROTOCOL], open_timeout=timeout, max_size=None)
+    def __init__(self, url: str, timeout: float = 60.0) -> None:
+        t_end = time.monotonic() + timeout
+        while True:  # as Foxglove does: retry until the server listens (`absorber run` prints it before)
+            try:
+                self.ws = connect(url, subprotocols=[SUBPROTOCOL], open_timeout=timeout, max_size=None)
+                break
+            except ConnectionRefusedError:
+                if time.monotonic() > t_end:
+                    raise
+                time.sleep(0.05)
         self.info: dict[str, Any] = {}
         self.channels: dict[str, dict[str, Any]] = {}
         self.statuses: list[dict[str, Any]] = []

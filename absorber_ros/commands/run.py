@@ -95,8 +95,8 @@ def cmd_run(args: argparse.Namespace) -> int:
         [live_process(live, args.live_wait, args.live_allow_privileged)] if live else [])
     extra_for = (lambda c, folder: [make(c, folder) for make in makers]) if makers else None
     if live:
-        print(f"absorber run: live view at {live.url} (Foxglove: Open connection, Foxglove WebSocket; layout "
-              "foxglove/absorber_live.json)", file=sys.stderr, flush=True)
+        print(f"absorber run: live view at {live.url} (listening once the nodes start; Foxglove: Open connection, "
+              "Foxglove WebSocket; layout foxglove/absorber_live.json)", file=sys.stderr, flush=True)
     try:
         res = run_nodes(cfg, extra_for=extra_for)
     except RunRefused as exc:

@@ -32,9 +32,17 @@ from rclpy.utilities import remove_ros_args
 
 from absorber_ros.errors import AbsorberError
 from absorber_ros.lifeline import watch_parent
-from absorber_ros.live import DEFAULT_ADDRESS, LiveError, LiveServer, check_bindable, parse_address, say
+from absorber_ros.live import (
+    DEFAULT_ADDRESS,
+    LiveError,
+    LiveServer,
+    check_bindable,
+    parse_address,
+    run_info_topic,
+    say,
+)
 from absorber_ros.recording.options import recorder_topics
-from absorber_ros.ros.recorder import Recorder
+from absorber_ros.ros.recorder import Recorder, _read_json
 from absorber_ros.topics import NS, QosSpec, check_namespace
 
 
@@ -68,6 +76,9 @@ def add_live_arguments(p: argparse.ArgumentParser) -> None:
                    help="subscribe on ROS only after a WebSocket client subscribed, waiting at most S s (default 0)")
     p.add_argument("--linger", type=float, default=5.0, metavar="S",
                    help="at the end, serve at most S s more until the clients took every message (default 5)")
+    p.add_argument("--metadata-json", metavar="FILE",
+                   help="the run's metadata (run_metadata.json: scenario, controller, feasible optimum), served as "
+                   "JSON on <namespace>/live/run if the file exists")
     p.add_argument("--ready-file", metavar="FILE", help="write the server's URL here once the subscriptions exist")
 
 
@@ -88,6 +99,9 @@ def run(args: argparse.Namespace, init_args: list[str] | None = None) -> dict[st
                           "--address")
     topics = recorder_topics(args.namespace, None)
     server = LiveServer(addr, [(t.name, t.type) for t in topics], flag="--address")
+    meta = _read_json(args.metadata_json)
+    if meta:
+        server.set_run_info(run_info_topic(topics[0].name), meta)
     say(f"live_view: serving {len(topics)} topics of /{args.namespace.strip('/')} at {server.addr.url}")
     rclpy.init(args=init_args, signal_handler_options=SignalHandlerOptions.NO)
     node = Node("absorber_live_view", namespace=check_namespace(args.namespace))
