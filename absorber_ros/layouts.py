@@ -1,6 +1,7 @@
 """The Foxglove layouts shipped in ``foxglove/`` (one for a live run, one for a recording), generated here.
 
     python -m absorber_ros.layouts        # rewrites foxglove/absorber_live.json and foxglove/absorber_recording.json
+    python -m absorber_ros.layouts --render RUN.mcap OUT.png     # the panels drawn from a recording (matplotlib)
 
 The message paths come from the contract (`topics.TOPICS`, the named vectors `TRUTH_FIELDS` and
 `SIGNAL_FIELDS`), so a layout cannot name a field the nodes do not publish; tests/test_live_layouts.py checks
@@ -13,6 +14,7 @@ diagnostics and the run's parameters (the live server's ``/absorber/live/run``, 
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 from typing import Any
 
@@ -130,7 +132,84 @@ def text(kind: str) -> str:
     return json.dumps(layout(kind), indent=2, ensure_ascii=False) + "\n"
 
 
+_STEP = re.compile(r"\.([A-Za-z_]\w*)|\[(\d+)\]")
+
+
+def value_at(msg: Any, steps: str) -> Any:
+    """The value message path `steps` (``.accel.linear.x``, ``.position[2]``) names in a decoded message."""
+    for m in _STEP.finditer(steps):
+        msg = getattr(msg, m.group(1)) if m.group(1) else msg[int(m.group(2))]
+    return msg
+
+
+def render(mcap: str | Path, out: str | Path) -> Path:
+    """The layout's panels drawn with matplotlib from a recording (the README's picture): every Plot panel with
+    its own message paths, the diagnostics as the last status per name, the run's parameters as text.
+
+    A reproduction, not Foxglove itself: the same series, titles and arrangement, from the same messages."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from .recording import open_recording
+
+    rec = open_recording(mcap)
+    meta = rec.run_metadata()
+    plateau = (meta.get("oracle") or {}).get("plateau_deceleration")
+    fig = plt.figure(figsize=(16, 9), dpi=100)
+    grid = fig.add_gridspec(3, 3, width_ratios=(38, 38, 24), hspace=0.45, wspace=0.22)
+    cells = [(0, 0), (1, 0), (2, 0), (0, 1), (1, 1), (2, 1)]
+    t0 = min((m.log_time for msgs in rec.messages.values() for m in msgs), default=0)
+    for (_, title, series), (r, c) in zip(PLOTS, cells, strict=True):
+        ax = fig.add_subplot(grid[r, c])
+        for i, (path, label) in enumerate(series):
+            topic, _, rest = path.partition(".")
+            if topic == RUN_INFO:
+                if isinstance(plateau, (int, float)):
+                    ax.axhline(-plateau, color=COLORS[i % len(COLORS)], lw=1.0, ls="--", label=label)
+                continue
+            if topic not in rec.topics:
+                continue
+            pts = [((t - t0) * 1e-6, float(value_at(msg, "." + rest))) for t, msg in rec.decoded(topic)]
+            if pts:
+                ax.plot(*zip(*pts, strict=True), color=COLORS[i % len(COLORS)], lw=1.0, label=label)
+        ax.set_title(title, fontsize=9)
+        ax.set_xlabel("simulated time (ms)", fontsize=8)
+        ax.tick_params(labelsize=7)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=6, loc="best")
+    diag = fig.add_subplot(grid[0:2, 2])
+    diag.axis("off")
+    last: dict[str, tuple[int, str]] = {}
+    if "/diagnostics" in rec.topics:
+        for _, msg in rec.decoded("/diagnostics"):
+            for st in msg.status:
+                last[st.name] = (int(st.level), st.message)
+    names = {0: "OK", 1: "WARN", 2: "ERROR", 3: "STALE"}
+    lines = [f"{names.get(lv, lv)}  {n}: {m}" for n, (lv, m) in sorted(last.items())]
+    diag.set_title("Diagnostics (/diagnostics, last per name)", fontsize=9, loc="left")
+    diag.text(0, 1, "\n".join(lines) or "none", va="top", fontsize=7, family="monospace", wrap=True)
+    run = fig.add_subplot(grid[2, 2])
+    run.axis("off")
+    run.set_title(f"Run parameters ({RUN_INFO})", fontsize=9, loc="left")
+    info = [f"scenario       {meta.get('scenario_name')}", f"controller     {meta.get('controller')}",
+            f"timing         {meta.get('timing')}",
+            f"feasible opt.  {plateau:.1f} m/s²" if isinstance(plateau, (int, float)) else "feasible opt.  —"]
+    run.text(0, 1, "\n".join(info), va="top", fontsize=8, family="monospace")
+    fig.suptitle(f"foxglove/absorber_recording.json, reproduced from {Path(str(mcap)).name} (matplotlib)", fontsize=10)
+    out = Path(out)
+    fig.savefig(out, bbox_inches="tight")
+    plt.close(fig)
+    return out
+
+
 if __name__ == "__main__":  # pragma: no cover
+    import sys
+
+    if sys.argv[1:2] == ["--render"]:
+        print(render(sys.argv[2], sys.argv[3]))
+        sys.exit(0)
     for k in KINDS:
         f = file_for(k)
         f.parent.mkdir(exist_ok=True)

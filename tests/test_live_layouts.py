@@ -115,3 +115,21 @@ def test_resolve_rejects_what_does_not_exist():
         resolve("sensor_msgs/msg/FluidPressure", ".pressure")
     with pytest.raises(AssertionError):
         resolve("sensor_msgs/msg/FluidPressure", ".fluid_pressure[0]")
+
+
+def test_render_draws_every_panel_from_a_recording(tmp_path):
+    """The README's picture: the layout's panels from a recording's own messages (and nothing from thin air)."""
+    from conftest import scenario
+    from test_recording_support import write_sim_recording
+
+    from absorber_ros.recording import open_recording
+
+    mcap = tmp_path / "run.mcap"
+    write_sim_recording(mcap, scenario(), "assumed_kinematics")
+    rec = open_recording(mcap)
+    _, msg = next(iter(rec.decoded("/absorber/sensors/p1")))
+    assert layouts.value_at(msg, ".fluid_pressure") == msg.fluid_pressure
+    _, msg = next(iter(rec.decoded("/absorber/truth")))
+    assert layouts.value_at(msg, ".position[2]") == msg.position[TRUTH_FIELDS.index("a")]
+    png = layouts.render(mcap, tmp_path / "layout.png")
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 50_000
