@@ -63,6 +63,8 @@ class ProcessSpec:
     subscribes_all: bool = False
     """Counts towards the plant's `wait_for_subscribers` (a recorder does; a monitor may not)."""
     must_exit_zero: bool = True
+    essential: bool = True
+    """False: the run goes on if it dies (the live view: a viewer's crash must not end the run)."""
 
 
 @dataclass
@@ -286,7 +288,8 @@ def _supervise(specs: list[ProcessSpec], env: dict[str, str], out: Path, timeout
         plant = procs["plant_node"]
         t_end = time.monotonic() + timeout
         while plant.poll() is None and failed is None:
-            dead = [n for n, p in procs.items() if n != "plant_node" and p.poll() is not None]
+            essential = {sp.name for sp in specs if sp.essential}
+            dead = [n for n, p in procs.items() if n != "plant_node" and n in essential and p.poll() is not None]
             if dead:
                 failed = f"{dead[0]} exited with code {procs[dead[0]].returncode} during the run"
             elif time.monotonic() > t_end:

@@ -363,8 +363,8 @@ class LiveServer:
             log.addHandler(self.guard)
             log.setLevel(logging.DEBUG)
             log.propagate = False
-        if not logging.getLogger().handlers:  # the SDK calls basicConfig otherwise, at DEBUG for everyone
-            logging.getLogger().addHandler(logging.NullHandler())
+        if not logging.getLogger().handlers:  # else the SDK calls basicConfig at DEBUG, for every library
+            logging.basicConfig(level=logging.WARNING, format="%(name)s: %(levelname)s: %(message)s")
         fg.set_log_level("DEBUG")  # the client guard reads the SDK's debug records (no per-message ones)
         self.context = fg.Context()
         self.channels: dict[str, Any] = {}
@@ -519,7 +519,8 @@ def live_process(addr: LiveAddress, wait_s: float, allow_privileged: bool) -> Ca
                 str(getattr(cfg, "namespace", "absorber")), "--wait-client", repr(float(wait_s)),
                 "--metadata-json", str(Path(folder) / "run_metadata.json"),  # the recorder's (run_recording)
                 *(("--allow-privileged",) if allow_privileged else ()))
-        return ProcessSpec(LIVE_LOG.removesuffix(".log"), argv, subscribes_all=True)
+        return ProcessSpec(LIVE_LOG.removesuffix(".log"), argv, subscribes_all=True, must_exit_zero=False,
+                           essential=False)  # a dead viewer is reported after the run, never ends it
     return make
 
 

@@ -87,20 +87,29 @@ def run(out: Path, live: bool, *argv: str) -> dict[str, Any]:
             "client_p1": received}
 
 
-def identical(summary: dict[str, Any], ref: dict[str, Any]) -> tuple[bool, float]:
-    """Bit-identical to the in-process metrics (but the wall-clock keys)? And the largest relative difference."""
-    same, worst = True, 0.0
+WALL_COUNTERS = {"late_commands", "foreign_messages"}
+"""Counters of what the machine did, not of the physics: a command later than --command-timeout (load), sensor
+messages of another run on the same domain. Listed per run, not part of "bit-identical"."""
+
+
+def identical(summary: dict[str, Any], ref: dict[str, Any]) -> tuple[bool, float, dict[str, Any]]:
+    """Bit-identical to the in-process metrics (but the wall-clock keys and counters)? The largest relative
+    difference, and the counters that differed ({key: (in-process, this run)})."""
+    same, worst, counters = True, 0.0, {}
     for k, v in ref.items():
         if k in TIMING_KEYS:
             continue
         w = summary.get(k)
-        if isinstance(v, float) and isinstance(w, float):
+        if k in WALL_COUNTERS:
+            if w != v:
+                counters[k] = (v, w)
+        elif isinstance(v, float) and isinstance(w, float):
             if not (v == w or (math.isnan(v) and math.isnan(w))):
                 same = False
                 worst = max(worst, abs(v - w) / max(abs(v), abs(w), 1e-300))
-        elif v != w and not isinstance(v, dict):
+        elif v != w:
             same = False
-    return same, worst
+    return same, worst, counters
 
 
 def main() -> None:
@@ -133,7 +142,9 @@ def main() -> None:
     load = os.getloadavg()
     data = {
         "pairs": args.pairs, "load_average_at_end": load,
-        "lockstep": {"identical_to_in_process": [s for s, _ in ident], "max_rel_diff": max(w for _, w in ident),
+        "lockstep": {"identical_to_in_process": [s for s, _, _ in ident], "max_rel_diff": max(w for _, w, _ in ident),
+                     "counters_differing": {"with": [c for _, _, c in ident[:args.pairs]],
+                                            "without": [c for _, _, c in ident[args.pairs:]]},
                      "run_wall_s": {k: [r["run_wall_s"] for r in v] for k, v in lock.items()},
                      "command_wall_s": {k: [r["command_wall_s"] for r in v] for k, v in lock.items()},
                      "run_wall_ratio": ratios, "run_wall_ratio_median": statistics.median(ratios),
@@ -153,7 +164,8 @@ end {load[0]:.1f} / {load[1]:.1f} / {load[2]:.1f} on {os.cpu_count()} cores): wa
 
 | lockstep, default, assumed_kinematics | value | target |
 | --- | --- | --- |
-| numbers bit-identical to in-process (every run, with and without) | {all(lk['identical_to_in_process'])} (max rel. diff {lk['max_rel_diff']:.3g}) | identical |
+| numbers bit-identical to in-process (every run, with and without; all metrics but wall-clock ones) | {all(lk['identical_to_in_process'])} (max rel. diff {lk['max_rel_diff']:.3g}) | identical |
+| machine counters that differed (late commands, other runs' messages), with / without | {lk['counters_differing']['with']} / {lk['counters_differing']['without']} | — |
 | run wall time with / without (`wall_time_s`, median of {args.pairs} pairs) | {lk['run_wall_ratio_median']:.3f} ({', '.join(f'{x:.3f}' for x in ratios)}) | <= 1.10 |
 | whole command wall time with / without (median) | {lk['command_wall_ratio_median']:.3f} | — |
 | p1 samples the client received (of {lk['steps']} steps) | {', '.join(str(x) for x in lk['client_p1_received'])} | all |

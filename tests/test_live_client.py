@@ -7,6 +7,7 @@ message data = u32 subscription id, u64 log time, payload; binary ``0x02`` time 
 
 from __future__ import annotations
 
+import inspect
 import json
 import struct
 import threading
@@ -22,6 +23,8 @@ pytest.importorskip("foxglove", reason="foxglove-sdk (the [live] extra) is not i
 from websockets.sync.client import connect  # noqa: E402
 
 SUBPROTOCOL = "foxglove.sdk.v1"
+LEGACY = {"legacy": True} if "legacy" in inspect.signature(connect).parameters else {}
+"""websockets >= 17.1 wants `with connect(...)` or `legacy=True` for a connection kept across calls."""
 
 
 class FoxgloveClient:
@@ -31,7 +34,7 @@ class FoxgloveClient:
         t_end = time.monotonic() + timeout
         while True:  # as Foxglove does: retry until the server listens (`absorber run` prints it before)
             try:
-                self.ws = connect(url, subprotocols=[SUBPROTOCOL], open_timeout=timeout, max_size=None)
+                self.ws = connect(url, subprotocols=[SUBPROTOCOL], open_timeout=timeout, max_size=None, **LEGACY)
                 break
             except ConnectionRefusedError:
                 if time.monotonic() > t_end:

@@ -25,6 +25,10 @@ ROOT = Path(__file__).resolve().parent.parent
 P1 = "/absorber/sensors/p1"
 URL = re.compile(r"(?:live view at|serving \d+ topics of \S+ at) (ws://[^\s:]+:\d+)")
 TIMING_KEYS = {"controller_step_us", "version"}
+MACHINE_COUNTERS = {"late_commands", "foreign_messages"}
+"""What the machine did rather than the physics: a command answering an old sample twice, messages of another
+run on the domain. On this loaded 2-core machine one late command appeared in lockstep runs with and without
+--live alike (benchmarks/results/live.md), so the live test compares the physics and fault counts, not these."""
 pytestmark = pytest.mark.ros
 
 
@@ -122,7 +126,8 @@ def test_realtime_run_live_client_gets_every_sample_byte_identical(tmp_path):
 def test_lockstep_run_with_late_leaving_idle_and_garbage_clients_equals_in_process(tmp_path):
     """Clients that subscribe to nothing, leave mid-run, connect late or send garbage change nothing."""
     out = tmp_path / "run"
-    p, err = _run(next_domain_id(), out, "--live", "127.0.0.1:0", "--live-wait", "45")
+    # --command-timeout: a realistic wait on a loaded machine (2 s was exceeded once here, with and without --live)
+    p, err = _run(next_domain_id(), out, "--live", "127.0.0.1:0", "--live-wait", "45", "--command-timeout", "30")
     clients = []
     try:
         url = err.wait_url(p)
@@ -141,7 +146,7 @@ def test_lockstep_run_with_late_leaving_idle_and_garbage_clients_equals_in_proce
         summary = _finish(p, err, out)
     finally:
         p.kill()
-    assert_equals_in_process(summary, "default", "assumed_kinematics", TIMING_KEYS, err.text)
+    assert_equals_in_process(summary, "default", "assumed_kinematics", TIMING_KEYS | MACHINE_COUNTERS, err.text)
     assert summary["missed_deadlines"] == 0
     rec = open_recording(out / "run.mcap")
     n = len(rec.messages[P1])
@@ -222,7 +227,10 @@ def test_ros2_run_live_view_serves_a_ros_replay(tmp_path):
         stdout = lv.stdout.read()
         lv.wait(60)
     finally:
-        lv.kill()
+        try:  # the node under `ros2 run` too, whatever happened
+            os.killpg(lv.pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
     assert lv.returncode == 0, err.text
     assert c.payloads(P1) == [m.data for m in rec.messages[P1]]
     doc = json.loads(stdout.strip().splitlines()[-1])
@@ -260,4 +268,40 @@ def test_launch_live_true_serves_the_run(tmp_path):
     want = [m.data for m in rec.messages[P1]]
     got = c.payloads(P1)
     assert got and got == want[len(want) - len(got):], lines.text[-3000:]
+    c.close()
+
+
+def _pid_of_live_view(port: str) -> int:
+    """The pid of the live view process serving `port` (its command line names the address)."""
+    for d in Path("/proc").iterdir():
+        if d.name.isdigit():
+            try:
+                argv = (d / "cmdline").read_bytes().split(b"\0")
+            except OSError:
+                continue
+            if b"absorber_ros.ros.live" in argv and any(a.endswith(f":{port}".encode()) for a in argv):
+                return int(d.name)
+    raise AssertionError(f"no live view process on port {port}")
+
+
+def test_killed_live_view_is_reported_and_the_run_goes_on(tmp_path):
+    """Fault: the live view process dies mid-run (SIGKILL). A viewer is not part of the experiment: the run
+    completes (exit 0, same numbers as in-process), the recording is whole, and the run says the view stopped."""
+    out = tmp_path / "run"
+    p, err = _run(next_domain_id(), out, "--timing", "realtime", "--real-time-factor", RTF, "--live", "127.0.0.1:0",
+                  "--live-wait", "45")
+    try:
+        url = err.wait_url(p)
+        c = FoxgloveClient(url)
+        c.subscribe()
+        c.wait_for(lambda: c.count(P1) >= 20, 120.0, "20 samples")
+        os.kill(_pid_of_live_view(url.rsplit(":", 1)[1]), signal.SIGKILL)
+        summary = _finish(p, err, out)
+    finally:
+        p.kill()
+    assert c.closed.wait(10.0)  # the server went with its process
+    assert "warning: the live view stopped during the run" in err.text and "Traceback (most recent" not in err.text
+    rec = open_recording(out / "run.mcap")
+    assert rec.complete and len(rec.messages[P1]) > c.count(P1) and summary["timing"] == "realtime"
+    assert not summary.get("aborted")
     c.close()

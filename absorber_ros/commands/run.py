@@ -121,8 +121,10 @@ def cmd_run(args: argparse.Namespace) -> int:
             print(recording_line(summary))
         print(f"  run folder             {res.out_dir}")
     if live:
-        lr = live_report(res.out_dir) or {}
+        lr = live_report(res.out_dir)
         print(f"absorber run: live view served {sum((lr.get('sent') or {}).values())} messages, "
-              f"{lr.get('subscriptions', 0)} subscriptions, dropped clients: {lr.get('dropped_clients') or 'none'}",
+              f"{lr.get('subscriptions', 0)} subscriptions, dropped clients: {lr.get('dropped_clients') or 'none'}"
+              if lr else f"absorber run: warning: the live view stopped during the run (see "
+              f"{res.out_dir / 'live_view.log'}); the run went on without it",
               file=sys.stderr)
     return 0
