@@ -499,6 +499,7 @@ def live_from_args(args: Any, wait_max: float) -> LiveAddress | None:
     w = args.live_wait
     if not 0.0 <= w <= wait_max:
         raise LiveError(f"`--live-wait` must be a number of seconds in [0, {wait_max:g}], got {w}")
+    _foxglove()  # the extra is there, or the refusal says how to get it (before any process starts)
     return check_bindable(parse_address(args.live, "--live", args.live_allow_privileged), "--live")
 
 

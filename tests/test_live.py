@@ -269,3 +269,17 @@ def test_replay_live_without_a_client_waits_then_plays(recording):
     doc = json.loads(out.strip().splitlines()[-1])
     assert not doc["waited_for_client"] and "no client subscribed within --live-wait 0.5 s" in err
     assert doc["sent"][P1] == len(open_recording(recording).messages[P1])
+
+
+def test_live_without_the_sdk_is_refused_naming_the_extra(recording, tmp_path):
+    """Without foxglove-sdk (the [live] extra) `--live` is refused before anything starts, saying how to get it."""
+    block = tmp_path / "block"
+    block.mkdir()
+    (block / "sitecustomize.py").write_text(
+        "import sys\nclass B:\n    def find_spec(self, n, p=None, t=None):\n"
+        "        if n.split('.')[0] == 'foxglove': raise ImportError('blocked: ' + n)\n"
+        "sys.meta_path.insert(0, B())\n")
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(block), str(ROOT)]), MPLBACKEND="Agg")
+    r = subprocess.run([sys.executable, "-m", "absorber_ros", "replay", str(recording), "--live", "127.0.0.1:0"],
+                       cwd=ROOT, env=env, capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2 and "absorber_ros[live]" in r.stderr and "Traceback" not in r.stderr, r.stderr
