@@ -141,17 +141,18 @@ def test_garbage_and_flooding_clients_are_dropped_and_the_others_served(server, 
 
 
 def test_drain_waits_for_a_slow_client_then_stop(server):
-    """`drain` keeps the server up while a client has not taken everything (here: it reads nothing for 1 s)."""
+    """`drain` returns once the client's socket took everything: 18 MB, more than the socket buffers hold, are all
+    in the client's hands right after it (what the SDK's `stop()` would otherwise have dropped)."""
     c = FoxgloveClient(server.addr.url)
     c.subscribe([P1])
     server.wait_for_subscriber(5.0)
     blob = b"\x00\x01\x00\x00" + b"x" * 60000
     for i in range(300):  # 18 MB: more than the socket buffers hold
         server.log(P1, blob, i)
-    t0 = time.monotonic()
     assert server.drain(60.0)
-    c.wait_for(lambda: c.count(P1) == 300, 30.0, "every message")
-    assert time.monotonic() - t0 < 60.0
+    server.close()  # what was not sent by now is lost
+    c.wait_for(lambda: c.count(P1) == 300, 10.0, "every message")
+    assert c.payloads(P1) == [blob] * 300
     c.close()
 
 
