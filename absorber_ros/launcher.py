@@ -64,6 +64,8 @@ class ProcessSpec:
     subscribes_all: bool = False
     """Counts towards the plant's `wait_for_subscribers` (a recorder does; a monitor may not)."""
     must_exit_zero: bool = True
+    essential: bool = True
+    """False: the run goes on if it dies (the live view: a viewer's crash must not end the run)."""
 
 
 @dataclass
@@ -309,7 +311,8 @@ def _supervise(specs: list[ProcessSpec], env: dict[str, str], out: Path, timeout
         plant = procs["plant_node"]
         t_end = time.monotonic() + timeout
         while plant.poll() is None and failed is None:
-            dead = [n for n, p in procs.items() if n != "plant_node" and p.poll() is not None]
+            essential = {sp.name for sp in specs if sp.essential}
+            dead = [n for n, p in procs.items() if n != "plant_node" and n in essential and p.poll() is not None]
             if dead:
                 failed = f"{dead[0]} exited with code {procs[dead[0]].returncode} during the run"
             elif time.monotonic() > t_end:
@@ -450,6 +453,13 @@ def _text(text: str) -> str:
     return text
 
 
+def _live_address(text: str) -> str:
+    from .live import check_bindable, parse_address
+
+    check_bindable(parse_address(text, "live_address"), "live_address")  # LiveError (a ValueError) says why
+    return text
+
+
 LAUNCH_ARGS: tuple[LaunchArg, ...] = (
     LaunchArg("scenario", "default", "scenario name (default, elastic, noisy, ...) or YAML path", _scenario),
     LaunchArg("strategy", "", "controller (absorber_ros.control; '' = the scenario's controller.strategy)", _strategy),
@@ -470,7 +480,10 @@ LAUNCH_ARGS: tuple[LaunchArg, ...] = (
     LaunchArg("wait_for_subscribers", "0", "extra subscribers (recorders) per data topic before the impact, besides "
               "ours", _number(int, "wait_for_subscribers")),
     LaunchArg("prefix", "", "command prefix of both nodes, e.g. 'chrt -f 50' for SCHED_FIFO", _text),
-    # (further arguments go here, e.g. `live`)
+    LaunchArg("live", "false", "serve the rig's topics to Foxglove (the live_view node; add wait_for_subscribers:=1 to "
+              "start the impact only once it subscribed)", _bool),
+    LaunchArg("live_address", "127.0.0.1:8765", "the live view's WebSocket HOST:PORT (loopback by default; port 0 = "
+              "a free one; ports below 1024 refused)", _live_address),
 )
 """The launch file declares exactly these (`ros2 launch absorber_ros absorber.launch.py --show-args`)."""
 LAUNCHED_BY = "ros2 launch absorber_ros absorber.launch.py"

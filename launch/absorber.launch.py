@@ -213,6 +213,10 @@ def nodes(context, *_args, **_kwargs) -> list:
         recorder = Node(package="absorber_ros", executable="recorder", name="absorber_recorder",
                         arguments=plan.recorder_argv, **{**common, "remappings": []})
         actions += [recorder, *watch.watch("recorder", recorder)]
+    if values["live"].strip().lower() == "true":  # a viewer: not watched, its end never ends the run
+        actions.append(Node(package="absorber_ros", executable="live_view", name="absorber_live_view",
+                            arguments=["--address", values["live_address"], "--namespace",
+                                       plan.namespace.strip("/")], **{**common, "remappings": []}))
     actions += [controller, *watch.watch("controller_node", controller), plant, *watch.watch("plant_node", plant)]
     actions += watch.managed("controller_node", controller, watch.request("controller_node", controller, "activate"))
     actions.append(RegisterEventHandler(OnStateTransition(target_lifecycle_node=controller, start_state="activating",
