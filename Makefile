@@ -10,10 +10,16 @@ export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
 
 .PHONY: setup demo test test-all bench lint clean
 
+ROS2_TOOLS ?= ../shared/ros2-tools
+# The upstream ROS 2 CLI and launch tools (ros2, launch_ros, launch_testing) as wheels, installed offline when the
+# folder is there; without it the tests that need them skip, naming the folder (tests/ros2_tools.py).
+
 $(VENV)/.installed: $(SOURCES)
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade pip
 	$(BIN)/python -m pip install -q ".[ros,test,fast,campaign,nmpc]"
+	if [ -f $(ROS2_TOOLS)/install.sh ]; then sh $(ROS2_TOOLS)/install.sh $(BIN)/python; \
+	else echo "make setup: no $(ROS2_TOOLS): the ros2/launch tests will skip"; fi
 	touch $@
 
 setup: $(VENV)/.installed

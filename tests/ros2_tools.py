@@ -33,9 +33,10 @@ def require_ros2_tools() -> None:
         import launch_testing  # noqa: F401
     except ImportError as exc:
         pytest.skip(f"needs the upstream ROS 2 tools ({exc}): install {ROS2_TOOLS} with `sh {ROS2_TOOLS}/install.sh "
-                    f"{sys.executable}` (make setup does when the folder exists)")
+                    f"{sys.executable}` (make setup does when the folder exists)", allow_module_level=True)
     if not ROS2.exists():
-        pytest.skip(f"needs the `ros2` command in {BIN}: install {ROS2_TOOLS} (make setup does when it exists)")
+        pytest.skip(f"needs the `ros2` command in {BIN}: install {ROS2_TOOLS} (make setup does when it exists)",
+                    allow_module_level=True)
 
 
 def require_current_install() -> Path:
