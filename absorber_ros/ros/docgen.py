@@ -30,12 +30,29 @@ rig at rest; the object hits at `impact.time` (rounded to a step).
 
 | # | plant_node | controller_node |
 | --- | --- | --- |
-| 0 | refuses to start (exit 2) if another `plant_node` or `controller_node` is on its domain and namespace, or another node publishes its sensor topics; else waits until every sensor topic has the controller as subscriber (`wait_for_controller`), every data topic has `wait_for_subscribers` further subscribers (recorders), and the command topic has a publisher; then starts (`auto_start`, or the `start_impact` service) | subscribes to the six sensor topics |
+| 0 | (active) refuses to start (exit 2) if another `plant_node` or `controller_node` is on its domain and namespace, or another node publishes its sensor topics; else waits until every sensor topic has the controller as subscriber (`wait_for_controller`), every data topic has `wait_for_subscribers` further subscribers (recorders), and the command topic has a publisher; then starts (`auto_start`, or the `start_impact` service) | (active) subscribes to the six sensor topics |
 | 1 | publishes sample *k*: `sensors/p1`, `p2`, `T1`, `T2`, `acceleration`, `displacement` (all stamped `k dt_ns`, framed `<run id>/<frame>`) | collects the six messages with one stamp and its run's id into a `SensorSample` (T in K, NaN = missing) |
 | 2 | waits for the command stamped `k dt_ns` and framed `<run id>/valve` | runs the controller, publishes `valve/command` (header.stamp = the sample's stamp, header.frame_id = `<run id>/valve`) and `controller/signals` (`<run id>/controller`) |
 | 3 | publishes `/clock`, `truth`, `valve/actual` of sample *k* (off the sensor-to-command path), integrates step *k* under the command through the actuator model (`Plant.step`), *k* += 1, back to 1 | — |
 | end | after the stop rule of `absorber sim` (stop + `control.post_stop`, or `control.duration_max`): writes `trace.csv`, `latency_us.csv`, then `summary.json` to `out_dir`, publishes a final diagnostic, exits if `exit_when_done` | keeps running; sample 0 of its plant's next run resets it |
 
+* **Managed nodes** (ROS 2 lifecycle, `rclpy.lifecycle`; `ros2 lifecycle get/set /absorber/plant_node`).
+  Both nodes start `unconfigured` and, with `autostart` (default true), configure and activate
+  themselves at start-up (a refused configuration: exit 2, as before); `autostart:=false` leaves the
+  transitions to `ros2 lifecycle set` or a launch file (`launch/absorber.launch.py` drives them).
+  `configure` loads the scenario and the generated parameters, compiles the kernels, tunes the safe
+  area and creates the topics (plant: publishers, command and signals subscriptions, the session;
+  controller: the controller and its kernel, the publishers). `activate`: the plant is ready for
+  impacts (with `auto_start` it starts as soon as step 0's conditions hold); the controller
+  subscribes to the six sensor topics, so a plant waiting for its controller never starts against
+  one that is inactive or still compiling. An `inactive` plant publishes nothing and refuses
+  `start_impact` (and `reset` while unconfigured) with the reason; an inactive controller is not
+  subscribed. `deactivate` is refused while a run is on (the plant: `reset` aborts one; the
+  controller: until its plant's run has been silent for 1 s); `cleanup` destroys what `configure`
+  created; `shutdown` ends the process (a run that is on is written as aborted). A transition the
+  current state does not allow (activate while active, cleanup mid-run) is refused with the reason
+  in the node's log, and the node stays as it was. Each node also has the standard lifecycle
+  services (`<node>/change_state`, `get_state`, ...) and topic `<node>/transition_event`.
 * **Identity**: at each start the plant picks a run id `<plant id>-<n>` (8 hex digits, then the run
   number) and frames every per-step message with it as a tf prefix: `header.frame_id` =
   `<run id>/<frame>` (`3fa2c9d1-1/chamber1`). The controller binds to the run of the first sample 0
@@ -107,6 +124,8 @@ and `/diagnostics` (WARN or ERROR) say which.
 | SIGINT / SIGTERM mid-run | writes the run as aborted, exit 1 | exits | `aborted` |
 | the launcher dies (even SIGKILL) | parent-death watch (`ABSORBER_PARENT_PID`, `PR_SET_PDEATHSIG`): writes the run as aborted, exits within 1 s | exits | the staging folder `OUT.partial-<pid>` keeps the run; the recording is closed or recoverable |
 | a parameter that cannot change mid-run | deferred to the next start (above) | `strategy` deferred to the next run | the node's log |
+| a lifecycle transition at the wrong time (activate while active, deactivate or cleanup mid-run) | refused, the run goes on | refused (deactivate mid-run) | `ros2 lifecycle set` says it failed; the node's log says why (WARN) |
+| `start_impact` while unconfigured or inactive | refused | — | the service's `message` names the state and the `ros2 lifecycle set` to call |
 
 Exit codes. `absorber run`: 0 complete; 1 failed or aborted (the run folder keeps what was recorded);
 2 refused before the start, nothing written (bad flag or scenario, an output folder holding a run
