@@ -53,7 +53,8 @@ STARTED = {"configure": ("configuring", "inactive", "activating", "active"), "ac
 
 
 class LaunchFailed(RuntimeError):
-    """Raised from an event handler: the one way to make `ros2 launch` exit non-zero (launch 3.4)."""
+    """Raised from an action of the launch (an exception escaping one is the only way to make `ros2 launch` exit
+    non-zero in launch 3.4)."""
 
 
 class RunWatch:

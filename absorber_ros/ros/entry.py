@@ -63,6 +63,9 @@ def constructed(node: Node, construct: Callable[[], None]) -> None:
         construct()
     except BaseException:
         Node.destroy_node(node)
+        machine = getattr(node, "_state_machine", None)  # a managed node's: it holds the node handle too
+        if machine is not None:
+            machine.destroy_when_not_in_use()
         raise
 
 
