@@ -124,3 +124,27 @@ def test_an_idle_node_waits_on_events_and_still_stops_at_once(module):
             p.kill()
     assert idle < 0.02, f"{module} idle: {idle:.4f} s CPU per s"
     assert code == 0 and took < 3.0, (code, took)
+
+
+def test_twenty_impacts_in_a_row_on_one_node_pair_repeat_exactly_in_bounded_memory(tmp_path):
+    """A long-lived pair (reset, start_impact, 20 times; assumed_kinematics, lockstep): every impact gives
+    the same numbers, the nodes' memory does not grow (last ten within 10 % of the first ten) and the run
+    time stays bounded: the CPU time both nodes spend per impact (the load of a shared machine makes the
+    wall time vary 0.5-3.5 s, measured at load 10 on 2 cores) within 25 %, and no impact over a minute."""
+    import sys
+
+    from conftest import ROOT
+
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    from bench_soak import flatness, soak
+
+    records = soak(20, tmp_path / "soak", next_domain_id())
+    ref = records[0]["numbers"]
+    assert ref["complete"] and not ref["bottomed"] and ref["steps"] > 100, ref
+    assert [r["run"] for r in records if r["numbers"] != ref] == []
+    for who in ("plant_node", "controller_node"):
+        _, _, grew = flatness(records, lambda r, w=who: r["rss_kib"][w])
+        assert grew < 0.10, (who, grew, [r["rss_kib"][who] for r in records])
+    _, _, costlier = flatness(records, lambda r: r["cpu_s"])
+    assert costlier < 0.25, [round(r["cpu_s"], 3) for r in records]
+    assert max(r["wall_s"] for r in records) < 60
