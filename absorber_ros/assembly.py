@@ -61,12 +61,15 @@ class SampleAssembler:
         self.last_seen = 0
         self.n = AssemblyCounts()
         self.on_new_run: Callable[[str], None] | None = None
+        self.repeat0 = False
+        """Collecting a repeat of the answered sample 0 (handshake): answered again only when complete."""
 
     def _bind(self, tag: str, again: bool = False) -> None:
         self.tag = tag
         self.pending.clear()
         self.counts.clear()
         self.last_ns = -1
+        self.repeat0 = again
         self.n.runs += 0 if again else 1
         if self.on_new_run is not None:
             self.on_new_run(tag)
@@ -102,6 +105,8 @@ class SampleAssembler:
             vals = self.pending[ns] = [NAN] * N_CH
             self.counts[ns] = 0
         if not math.isnan(vals[i]):
+            if ns == 0:  # the handshake's repeats of sample 0, queued while the controller was busy (first run:
+                return  # compiling, collecting) and taken in one drain: the same sample again, not a stranger
             self.n.foreign += 1  # a second value for one channel and stamp: someone else publishes this run
             return
         vals[i] = v
@@ -109,12 +114,17 @@ class SampleAssembler:
         if c >= N_CH:
             if len(self.pending) > 1:
                 for old in sorted(k for k in self.pending if k < ns):
+                    if old == 0 and self.repeat0:  # a partial repeat of the answered sample 0: already answered
+                        del self.pending[0]
+                        self.counts.pop(0, None)
+                        continue
                     self.n.incomplete += 1
                     self.counts.pop(old, None)
                     self.last_ns = old
                     self.emit(old, self.pending.pop(old))
             del self.counts[ns]
             self.last_ns = ns
+            self.repeat0 = False
             self.emit(ns, self.pending.pop(ns))
 
     def idle(self) -> bool:
