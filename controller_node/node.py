@@ -28,6 +28,7 @@ from absorber_ros.control import STAGES, ControllerConfig, StepCommand, controll
 from absorber_ros.control import kernel as control_kernel
 from absorber_ros.errors import AbsorberError, ScenarioError
 from absorber_ros.lifeline import watch_parent
+from absorber_ros.physics.kernel import COMPILE_NOTE
 from absorber_ros.physics.plant import SENSOR_CHANNELS, SensorSample, ValveCommand
 from absorber_ros.ros import params as rp
 from absorber_ros.ros import wire
@@ -130,6 +131,9 @@ class ControllerNode(Node):
         self.cfg = ControllerConfig.from_scenario(s)
         self.controller = make_controller(strategy, s, self.cfg)
         self.controller.reset()
+        if not hasattr(self, "controller_built") and control_kernel.cold():
+            self.get_logger().info(COMPILE_NOTE)
+        self.controller_built = True
         warm = control_kernel.warm_up()  # not on the first steps after the impact (realtime deadlines)
         if warm > 0.01:
             self.get_logger().info(f"controller kernel ready ({warm:.2f} s to compile or load)")

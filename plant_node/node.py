@@ -32,6 +32,7 @@ from trajectory_msgs.msg import JointTrajectory
 from absorber_ros.errors import AbsorberError, ScenarioError
 from absorber_ros.lifeline import parent_alive, parent_pid_from_env, watch_parent
 from absorber_ros.params import Scenario
+from absorber_ros.physics import kernel as plant_kernel
 from absorber_ros.physics.plant import Plant, StepResult
 from absorber_ros.ros import params as rp
 from absorber_ros.ros import wire
@@ -151,6 +152,8 @@ class PlantNode(Node):
     # ------------------------------------------------------------------ setup
     def _setup(self, s: Scenario) -> None:
         self.s = s
+        if not hasattr(self, "session") and plant_kernel.cold():
+            self.get_logger().info(plant_kernel.COMPILE_NOTE)
         plant = Plant(s)
         warm = plant.warm_up()
         if warm > 0.01:
@@ -421,7 +424,7 @@ class PlantNode(Node):
     # ------------------------------------------------------------------ diagnostics
     def _periodic_diag(self) -> None:
         if self.session.k - self.last_diag_k >= self.cfg.diagnostics_period:
-            self.gate.watch(0)  # a second writer on the command topic, reported at once
+            self.gate.watch(0, self.count_publishers(self.cmd_topic))  # a second command writer, reported at once
             c = self.session.c
             clean = c.missed == 0 and c.bad == 0 and c.foreign == 0
             self._diag("ok" if clean else "warn", "running")

@@ -87,6 +87,9 @@ def cmd_run(args: argparse.Namespace) -> int:
                     domain_id=args.domain_id, overwrite=args.overwrite,
                     plant_params={"abort_after": float(args.abort_after)})
     extra_for = None if args.no_record else (lambda c, folder: [recorder_process(c, folder)])
+    if _say_if_compiling():  # the nodes are ready only once compiled: the plant waits that long for them
+        cfg.plant_params["start_timeout"] = COLD_START_TIMEOUT_S
+        cfg.timeout += COLD_START_TIMEOUT_S
     try:
         res = run_nodes(cfg, extra_for=extra_for)
     except RunRefused as exc:
@@ -134,3 +137,19 @@ def _warn_foreign(summary: dict[str, Any], logs: dict[str, str]) -> None:
         for line in lines:
             if "dropped: not the" in line or "another writer on" in line:
                 print(f"  {name}: {line.split(']: ', 1)[-1]}", file=sys.stderr)
+
+
+COLD_START_TIMEOUT_S = 900.0
+"""A first run's plant waits this long for its controller (compiling on a loaded 2-core machine: ~3 min
+measured) instead of `start_timeout`; the run's `--timeout` grows by as much."""
+
+
+def _say_if_compiling() -> bool:
+    """A first run (numba's cache empty or stale): one line, before the nodes spend ~30 s compiling; True then."""
+    from ..control import kernel as control_kernel
+    from ..physics.kernel import COMPILE_NOTE
+
+    if control_kernel.cold():
+        print(f"absorber run: {COMPILE_NOTE}", file=sys.stderr, flush=True)
+        return True
+    return False

@@ -51,6 +51,12 @@ def _load_jit() -> ModuleType | None:
     return _jit
 
 
+def cold() -> bool:
+    """Whether the plant's or this kernel's compiled copy compiles (numba's cache empty or stale) on first
+    use: a first run then prints `physics.kernel.COMPILE_NOTE`."""
+    return _plant_kernel.cold() or _plant_kernel.cold_copy(_load_jit(), _FUNCS)
+
+
 PROFILE_LENGTHS = (1, 2, 3, 5, 11)
 """Command profiles `warm_up` builds the kernel for: constant, ramp, GIDP (3), a window of 2 sub-steps or
 the curved families (5), two_stage (11); other lengths compile (or load from numba's cache) on first use."""

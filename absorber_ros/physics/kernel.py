@@ -97,6 +97,40 @@ def dop853(custom: bool = False) -> ModuleType:
     return _dop853_jit
 
 
+COMPILE_NOTE = "compiling the plant and controller kernels, first run only, about 30 s"
+"""The one line a first run (numba's cache empty or stale) prints before the kernels compile."""
+
+
+def uncached(mods: Sequence[ModuleType], funcs: Sequence[Sequence[str]]) -> list[str]:
+    """The functions of the compiled copies `mods` (names `funcs`) that numba's cache holds no valid entry
+    for: they compile on first use. Read from numba's cache index (its private `FunctionCache`); a function
+    whose cache cannot be read counts as cached (no false alarm)."""
+    out = []
+    for mod, names in zip(mods, funcs, strict=True):
+        for fn in names:
+            try:
+                index = getattr(mod, fn)._cache._cache_file._load_index()
+            except Exception:  # numba's private cache API moved: say nothing rather than something wrong
+                continue
+            if not index:
+                out.append(f"{mod.__name__}.{fn}")
+    return out
+
+
+COLD_SHARE = 0.5
+"""A compiled copy is cold when at least this share of its functions has no cache entry (a fresh install or
+an edited source: all of them; a warm one lacks only those no run has called yet, e.g. the oracle's)."""
+
+
+def cold_copy(mod: ModuleType | None, funcs: Sequence[str]) -> bool:
+    return mod is not None and bool(funcs) and len(uncached([mod], [funcs])) >= COLD_SHARE * len(funcs)
+
+
+def cold() -> bool:
+    """Whether the plant kernel's compiled copy will compile (not load from numba's cache) on first use."""
+    return cold_copy(compiled(), _FUNCS)
+
+
 def jit_status() -> str:
     return "numba" if compiled() is not None else f"python ({_jit_error})"
 

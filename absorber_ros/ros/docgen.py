@@ -54,7 +54,9 @@ rig at rest; the object hits at `impact.time` (rounded to a step).
   prints them. A second writer on the command topic is reported when the run starts and at once when it
   appears mid-run (checked every `diagnostics_period` steps). See "Trust" below for what this cannot do.
 * **Handshake**: until the first command arrives, sample 0 is re-published every 0.25 s (not a miss);
-  the controller answers a repeated sample 0 of its run again. `start_timeout` bounds the wait.
+  the controller answers a repeated sample 0 of its run again (when all six of its messages came); repeats
+  queued while the controller was busy (a first run compiling) and taken with the original are the same
+  sample: neither foreign nor answered twice. `start_timeout` bounds the wait.
 * **lockstep** (default): a command that does not arrive within `command_timeout` wall seconds is a
   **missed deadline**: the watchdog acts (below), the miss is counted (diagnostics, `missed_deadlines`
   in the summary) and the run goes on. Deterministic: the numbers equal the in-process `absorber sim`
@@ -118,15 +120,23 @@ and access control on who may publish `valve/command`. The commands a user runs 
 it is not part of this project's tool wheels, so this is documented, not tested here):
 
     ros2 security create_keystore ~/absorber_keystore
+    export ROS_SECURITY_KEYSTORE=~/absorber_keystore ROS_SECURITY_ENABLE=true ROS_SECURITY_STRATEGY=Enforce
+
+    # one enclave per node, each started by hand (the two-terminal way), with access control:
     ros2 security create_enclave ~/absorber_keystore /absorber/plant_node
     ros2 security create_enclave ~/absorber_keystore /absorber/controller_node
-    ros2 security create_enclave ~/absorber_keystore /absorber/absorber_recorder
-    # optional access control: a policy XML granting publish on /absorber/valve/command to the controller only
-    ros2 security create_permission ~/absorber_keystore /absorber/controller_node policy.xml
-    export ROS_SECURITY_KEYSTORE=~/absorber_keystore ROS_SECURITY_ENABLE=true ROS_SECURITY_STRATEGY=Enforce
-    absorber run ...   # each node starts with --ros-args --enclave /absorber/<node> (ros2 run: the same flag)
+    ros2 security create_permission ~/absorber_keystore /absorber/controller_node policy.xml  # e.g. only it
+    #   may publish /absorber/valve/command (a policy XML in the sros2 policy format)
+    ros2 run absorber_ros controller_node --ros-args --enclave /absorber/controller_node
+    ros2 run absorber_ros plant_node --ros-args --enclave /absorber/plant_node
 
-With `ROS_SECURITY_STRATEGY=Enforce` a node without a valid enclave cannot join the domain at all.
+    # or one enclave for every process of `absorber run` (they share one environment):
+    ros2 security create_enclave ~/absorber_keystore /absorber
+    ROS_SECURITY_ENCLAVE_OVERRIDE=/absorber absorber run ...
+
+With `ROS_SECURITY_STRATEGY=Enforce` a process without a valid enclave cannot join the domain at all;
+one shared enclave authenticates the rig as a whole (strangers are kept out), per-node enclaves with
+permissions also decide which node may write which topic.
 
 ## Faults
 
@@ -150,6 +160,7 @@ and `/diagnostics` (WARN or ERROR) say which.
 | `reset` mid-run (any pace, even a realtime period with no slack) | served at once: aborts the run (`aborted: "run aborted by reset"`), written like any abort; `absorber run` ends at once, exit 1 | — | `aborted` |
 | the recorder stalls (SIGSTOP, no CPU) mid-run | publishes on: the contract depth (100 000 messages per topic) keeps what the recorder has not acknowledged; at the end waits up to 10 s in all for its subscribers to acknowledge, and writes `published_seq` (first and last sequence number per topic) into `summary.json` | — | the recorder compares: `recording.json` `complete: false`, `missing` (sequence ranges per topic), `lost`; `absorber run` exit 1 naming the topics and ranges |
 | a node left idle between runs | waits on events (services, parameters, messages, signals), no polling: ~0.001 s CPU per idle second | the same (~0.002 s/s) | — |
+| a cold first run (numba's cache empty or stale: a fresh install) | `absorber run` prints one line, "compiling the plant and controller kernels, first run only, about 30 s", and lets the plant wait up to 900 s for its controller (the `--timeout` grows as much); the impact starts only when the controller subscribes, which it does once compiled | compiles before it subscribes (its log says so first) | the one line; the nodes' logs |
 | SIGINT / SIGTERM mid-run | writes the run as aborted, exit 1 | exits | `aborted` |
 | the launcher dies (even SIGKILL) | parent-death watch (`ABSORBER_PARENT_PID`, `PR_SET_PDEATHSIG`): writes the run as aborted, exits within 1 s | exits | the staging folder `OUT.partial-<pid>` keeps the run; the recording is closed or recoverable |
 | `ros2 param set ... disturbance.custom M:F` (a parameter that names code) at run time | refused (the set fails with the reason): a force law is set where the run is launched (`--set`, scenario file, `overrides`, parameter file), or is one registered as an entry point in `absorber_ros.force_laws`; nothing is imported | the same | the set call's reason |

@@ -166,8 +166,11 @@ class Gate:
                         f"{self.partner.partner} this run is paired with (a partner is a writer, not a run id)")
         return False
 
-    def watch(self, i: int) -> None:
-        """Report at once a writer on topic `i` that is not the partner's (e.g. a second command writer)."""
+    def watch(self, i: int, writers: int | None = None) -> None:
+        """Report at once a writer on topic `i` that is not the partner's (e.g. a second command writer);
+        `writers`: how many the graph counts there (cheap, `Node.count_publishers`): one or none is no news."""
+        if writers is not None and writers <= 1:
+            return
         others = [w for w in self.partner.other_writers(i) if w.gid not in self._reported]
         if others:
             self._reported.update(w.gid for w in others)
