@@ -343,6 +343,27 @@ MAX_STEPS = 10_000_000
 not stop."""
 
 
+def min_mass(s: Scenario) -> float:
+    """The lightest object the plant's fixed RK4 sub-step resolves, kg: the closed gas spring's stiffness
+    K = kappa (p01 V01 / h01² + p02 V02 / h02²) (both chambers, linearised at rest; A = V/h) with ω h <= 1, i.e.
+    M >= K h² for h = control.step / control.substeps. Lighter objects oscillate faster than a sub-step, and the
+    integrator divides by zero or takes a square root of a negative pressure instead of giving numbers."""
+    r, c = s.rig, s.control
+    stiffness = s.gas.kappa * (r.p01 * r.V01 / (r.h01 * r.h01) + r.p02 * r.V02 / (r.h02 * r.h02))
+    h = c.step / c.substeps
+    return stiffness * h * h
+
+
+def _check_mass(s: Scenario, key: str, mass: float) -> None:
+    floor = min_mass(s)
+    if mass < floor:
+        h = s.control.step / s.control.substeps
+        raise ScenarioError(key, f"{mass:g} kg is lighter than {floor:.3g} kg, the smallest mass the model can "
+                            f"compute with this rig at the RK4 sub-step {h:g} s (control.step / control.substeps: its "
+                            "gas spring would oscillate faster than one sub-step); give at least "
+                            f"{floor:.3g} kg, or raise control.substeps")
+
+
 def validate_scenario(s: Scenario) -> None:
     """Cross-field checks the per-field ranges cannot express."""
     c = s.control
@@ -353,6 +374,9 @@ def validate_scenario(s: Scenario) -> None:
             f"{s.impact.time + c.duration_max:g} s is {steps} steps; a run has at most {MAX_STEPS} (about 230 bytes "
             "of trace each): raise control.step or lower control.duration_max"
         )
+    _check_mass(s, "impact.mass", s.impact.mass)
+    if isinstance(s.controller.mass, float):
+        _check_mass(s, "controller.mass", s.controller.mass)
     r = s.rig
     if r.stroke > r.h02:
         raise ScenarioError("rig.stroke", f"{r.stroke:g} m must be <= rig.h02 = {r.h02:g} m")
@@ -435,11 +459,13 @@ def _convert(tp: Any, value: Any, key: str, meta: dict[str, Any]) -> Any:
                 value = int(value)
             else:
                 raise ScenarioError(key, f"expected an integer, got {value!r}")
-        _check_range(float(value), key, meta)
+        _check_range(value, key, meta)
         return value
     if tp is float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ScenarioError(key, f"expected a number, got {value!r}")
+        if isinstance(value, int):
+            _check_range(value, key, meta)  # exactly, before float() overflows on a long integer
         value = float(value)
         if not math.isfinite(value):
             raise ScenarioError(key, f"{value!r} is not a finite number; allowed {_range_text(meta)}")
@@ -455,14 +481,23 @@ def _convert(tp: Any, value: Any, key: str, meta: dict[str, Any]) -> Any:
     raise ScenarioError(key, f"unsupported field type {tp!r}")
 
 
-def _check_range(value: float, key: str, meta: dict[str, Any]) -> None:
+def _check_range(value: float | int, key: str, meta: dict[str, Any]) -> None:
+    """`value` within the field's range; an int is compared exactly (Python compares int and float without rounding),
+    so an integer of any length is refused by its size, never by an overflow."""
     lo, hi = meta.get("lo"), meta.get("hi")
     bad = (lo is not None and (value < lo or (meta.get("lo_open") and value == lo))) or (
         hi is not None and value > hi
     )
     if bad:
         unit = meta.get("unit") or ""
-        raise ScenarioError(key, f"{value:g} {unit} is out of range; allowed {_range_text(meta)} {unit}".rstrip())
+        shown = f"{value:g}" if isinstance(value, float) else _int_text(value)
+        raise ScenarioError(key, f"{shown} {unit} is out of range; allowed {_range_text(meta)} {unit}".rstrip())
+
+
+def _int_text(value: int) -> str:
+    """An integer for a message: in full up to 20 digits, else its sign and length (str() of a long one raises)."""
+    n = value.bit_length() * 30103 // 100000 + 1  # about log10(2) digits a bit: no str() of the whole number
+    return str(value) if n <= 20 else f"{'-' if value < 0 else ''}an integer of about {n} digits"
 
 
 @functools.cache
@@ -516,6 +551,9 @@ _Loader.add_implicit_resolver(
 MAX_YAML_BYTES = 1 << 20
 """A scenario file larger than this (1 MiB) is refused unread."""
 MAX_YAML_NODES = 100_000
+MAX_INT_DIGITS = 100
+"""An integer with more digits than this is refused where it is read (no scenario value has more than 20; Python
+refuses to convert ones over 4300 at all)."""
 """Nodes of a YAML document with every alias expanded; more is an alias bomb, refused before building."""
 
 
@@ -533,6 +571,11 @@ def _check_nodes(root: yaml.Node, where: str) -> None:
         node, path, done = stack.pop()
         nid = id(node)
         children: list[tuple[yaml.Node, str]] = []
+        if isinstance(node, yaml.ScalarNode) and node.tag == "tag:yaml.org,2002:int":
+            digits = sum(ch.isdigit() for ch in str(node.value))
+            if digits > MAX_INT_DIGITS:
+                raise ScenarioError(path or "value", f"an integer of {digits} digits is out of range for every "
+                                    "scenario value (they have at most 20)")
         if isinstance(node, yaml.MappingNode):
             for k, v in node.value:
                 children.append((k, path))
@@ -721,5 +764,8 @@ def parse_overrides(pairs: list[str]) -> dict[str, Any]:
         if "=" not in pair:
             raise ScenarioError(pair, "overrides are KEY=VALUE, e.g. impact.mass=4.0")
         k, v = pair.split("=", 1)
-        out[k.strip()] = parse_value(v)
+        try:
+            out[k.strip()] = parse_value(v)
+        except ScenarioError as exc:  # raised on the bare value: name the key it was for
+            raise ScenarioError(k.strip(), exc.message) from None
     return out
