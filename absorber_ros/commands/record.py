@@ -31,10 +31,16 @@ def register(sub: Any) -> None:
 
 
 def cmd_record(args: argparse.Namespace) -> int:
+    from ..errors import ScenarioError
+    from ..ros.names import RosNameError, check_namespace
     from ..runinfo import run_metadata
     from .common import scenario_from_args
 
     check_numbers(args)
+    try:
+        check_namespace(args.namespace)  # rclpy's validator (`ros.names`), as `absorber run` checks it
+    except RosNameError as exc:
+        raise ScenarioError("--namespace", str(exc)) from None
     recorder_topics(args.namespace, args.topics)  # bad options: exit 2 before the scenario is loaded
     recorder = importlib.import_module("absorber_ros.ros.recorder")
     with tempfile.TemporaryDirectory() as d:

@@ -10,13 +10,13 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import sys
 from pathlib import Path
 
 from ..control import controller_names
 from ..errors import ScenarioError
 from ..launcher import SCHED_FIFO_RANGE
-from ..topics import check_namespace
 from .common import add_scenario_args, load_cli_scenario, print_summary
 
 FLAG_RANGES = {
@@ -65,11 +65,18 @@ def check_flags(args: argparse.Namespace) -> None:
     lo, hi = SCHED_FIFO_RANGE
     if not lo <= args.sched_fifo <= hi:
         raise ScenarioError("--sched-fifo", f"{args.sched_fifo} is outside [{lo}, {hi}] (0 = normal scheduling)")
-    if args.domain_id is not None and not 0 <= args.domain_id <= 232:
-        raise ScenarioError("--domain-id", f"{args.domain_id} is outside [0, 232]")
+    from ..ros.names import RosNameError, check_domain_id, check_namespace
+
     try:
-        check_namespace(args.namespace)
-    except ValueError as exc:
+        if args.domain_id is not None:
+            check_domain_id(args.domain_id, "--domain-id")
+        else:  # what the nodes inherit: refused here, not by a traceback in each node
+            check_domain_id(os.environ.get("ROS_DOMAIN_ID"), "$ROS_DOMAIN_ID (no --domain-id given)")
+    except RosNameError as exc:
+        raise ScenarioError("--domain-id", str(exc)) from None
+    try:
+        check_namespace(args.namespace)  # rclpy's validator, and room for the rig's longest name
+    except RosNameError as exc:
         raise ScenarioError("--namespace", str(exc)) from None
 
 

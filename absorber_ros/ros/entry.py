@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import faulthandler
 import gc
+import os
 import signal
 import sys
 from collections.abc import Callable
@@ -17,6 +18,7 @@ from rclpy.signals import SignalHandlerOptions
 from ..errors import AbsorberError
 from . import params as rp
 from .fastwait import RCLError
+from .names import RosNameError, check_environment
 
 SHUTDOWN_REPORT_S = 3.0
 """A node still alive this long after SIGINT/SIGTERM writes every thread's stack to stderr (its log), so
@@ -72,7 +74,13 @@ def _stop_on(signum: int, frame: object) -> None:
 
 def run_node(make: Callable[[], Node], name: str, args: list[str] | None = None) -> int:
     """Create the node, spin it until shutdown; the exit code: 2 for a bad scenario or parameter (the
-    message names it), else the node's own `exit_code` (0 unless it failed a run; 1 for an aborted run)."""
+    message names it), else the node's own `exit_code` (0 unless it failed a run; 1 for an aborted run).
+    A ROS_DOMAIN_ID or a namespace remap that ROS would refuse is refused before `rclpy.init` (`names`)."""
+    try:
+        check_environment(os.environ, sys.argv[1:] if args is None else args)
+    except RosNameError as exc:
+        print(f"{name}: error: {exc}", file=sys.stderr, flush=True)
+        return 2
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, _stop_on)
