@@ -672,6 +672,13 @@ def resolve_scenario_path(name_or_path: str, relative_to: Path | None = None, ke
     if looks_like_path or p.is_file() or (relative_to is None and p.exists()):
         if p.is_dir():
             raise ScenarioError(key, f"{where}{str(p)!r} is a folder, not a scenario file")
+        if p.exists() and not p.is_file():  # a FIFO, a device: say what it is (`paths.check_input_file`)
+            from .paths import InputPathError, check_input_file
+
+            try:
+                check_input_file(p, "scenario")
+            except InputPathError as exc:
+                raise ScenarioError(key, f"{where}{exc}") from None
         if not p.is_file():
             raise ScenarioError(key, f"{where}file {str(p)!r} does not exist")
         return p
@@ -685,6 +692,12 @@ def resolve_scenario_path(name_or_path: str, relative_to: Path | None = None, ke
 def read_yaml_mapping(path: Path, key: str, kind: str = "scenario file") -> dict[str, Any]:
     """The mapping in one YAML file (a scenario's, no inheritance; a campaign spec's): size, encoding and YAML
     checked, each refusal naming the file."""
+    from .paths import InputPathError, check_input_file
+
+    try:
+        check_input_file(path, kind)  # a FIFO or a device would block or never end
+    except InputPathError as exc:
+        raise ScenarioError(key, str(exc)) from None
     try:
         size = path.stat().st_size
         if size > MAX_YAML_BYTES:

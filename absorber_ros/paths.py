@@ -108,3 +108,44 @@ def check_output_file(path: Path | str, flag: str, *, distinct_from: Path | str 
         return p
     _check_creatable(parent, flag, path)
     return p
+
+
+class InputPathError(AbsorberError):
+    """An input path that is not a regular file (a device, a FIFO, a socket, a folder) or cannot be opened."""
+
+    def __init__(self, what: str, path: Path | str, message: str) -> None:
+        self.what = what
+        self.path = Path(path)
+        super().__init__(f"{what} {path}: {message}")
+
+
+def _kind(mode: int) -> str:
+    import stat
+
+    for test, name in ((stat.S_ISDIR, "a directory"), (stat.S_ISFIFO, "a FIFO (named pipe)"),
+                       (stat.S_ISCHR, "a character device"), (stat.S_ISBLK, "a block device"),
+                       (stat.S_ISSOCK, "a socket")):
+        if test(mode):
+            return name
+    return "not a regular file"
+
+
+def check_input_file(path: Path | str, what: str) -> Path:
+    """`path` (symbolic links followed) is a regular file: else `InputPathError` at once, naming its kind. Reading a
+    device never ends (/dev/zero), opening a FIFO blocks until a writer comes: inputs are files, not streams. `stat`
+    neither opens nor blocks."""
+    p = Path(path).expanduser()
+    try:
+        st = os.stat(p)
+    except FileNotFoundError:
+        raise InputPathError(what, path, "no such file" + (" (a dangling symbolic link)" if p.is_symlink() else "")
+                             ) from None
+    except OSError as exc:
+        raise InputPathError(what, path, f"cannot be read ({exc.strerror or exc})") from None
+    import stat
+
+    if not stat.S_ISREG(st.st_mode):
+        kind = _kind(st.st_mode)
+        target = f" (a link to {os.path.realpath(p)})" if p.is_symlink() else ""
+        raise InputPathError(what, path, f"is {kind}{target}, not a regular file; give a file")
+    return p

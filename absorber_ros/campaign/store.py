@@ -315,10 +315,13 @@ def read_results(out: str | Path) -> Any:
     Reads results.parquet when the sweep finished (the journal when that file is damaged), else the journal of a
     killed or running one."""
     d = Path(out)
+    _regular_or_absent(d / SPEC_FILE)
     if not (d / SPEC_FILE).is_file():
         raise CampaignError("DIR", f"{d} holds no campaign ({SPEC_FILE} is missing)")
     pq_path = d / PARQUET
     j = d / JOURNAL
+    _regular_or_absent(pq_path)
+    _regular_or_absent(j)
     if pq_path.is_file() and (not j.is_file() or pq_path.stat().st_mtime >= j.stat().st_mtime):
         import pyarrow.parquet as pq
 
@@ -333,9 +336,24 @@ def read_results(out: str | Path) -> Any:
     return journal_table(d)
 
 
+def _regular_or_absent(p: Path) -> None:
+    """A results directory's file is a regular file or not there: a FIFO or a device in its place is refused at once
+    (reading it would block or never end; `paths.check_input_file`)."""
+    from ..paths import InputPathError, check_input_file
+
+    if os.path.lexists(p):
+        try:
+            check_input_file(p, "DIR's")
+        except InputPathError as exc:
+            if not os.path.exists(p):  # a dangling link: the same as absent
+                return
+            raise CampaignError("DIR", str(exc)) from None
+
+
 def read_spec_doc(out: str | Path) -> dict[str, Any]:
     """``DIR/campaign.yaml`` as a mapping."""
     p = Path(out) / SPEC_FILE
+    _regular_or_absent(p)
     if not p.is_file():
         raise CampaignError("DIR", f"{Path(out)} holds no campaign ({SPEC_FILE} is missing)")
     return _spec_doc(p, "DIR", "restore it: the sweep writes it as it starts")

@@ -11,6 +11,8 @@ from __future__ import annotations
 import contextlib
 import io
 import json
+import mmap
+import os
 import struct
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
@@ -147,22 +149,32 @@ def open_recording(path: str | Path) -> Recording:
     """Read a recording; raises an `McapError` subclass for non-MCAP or unreadable files.
 
     A truncated or partly corrupt file is returned with ``complete=False`` and ``problem`` set, as
-    long as its header is intact: every chunk before the damage is kept.
+    long as its header is intact: every chunk before the damage is kept. Only a regular file is read (a device, a
+    FIFO or a socket is refused at once: `paths.check_input_file`), through a read-only map of it: the pages a
+    reader touches, never a copy of the whole file.
     """
+    from ..paths import InputPathError, check_input_file
+
     p = str(path)
     try:
-        buf = Path(path).read_bytes()
-    except FileNotFoundError:
-        raise McapError(f"{p}: no such file; pass the .mcap written by `absorber run --out DIR`") from None
-    except IsADirectoryError:
-        raise McapError(f"{p}: is a directory; pass the .mcap file inside it") from None
+        check_input_file(path, "recording")
+    except InputPathError as exc:
+        hint = "; pass the .mcap file inside it" if Path(path).is_dir() else \
+            "; pass the .mcap written by `absorber run --out DIR`"
+        raise McapError(f"{exc}{hint}") from None
+    try:
+        with open(path, "rb") as fh:
+            size = os.fstat(fh.fileno()).st_size
+            if size < len(MAGIC):
+                return parse_recording(fh.read(len(MAGIC)), p)
+            with mmap.mmap(fh.fileno(), 0, access=mmap.ACCESS_READ) as buf:
+                return parse_recording(buf, p)
     except OSError as exc:
-        raise McapError(f"{p}: cannot read ({exc.strerror})") from None
-    return parse_recording(buf, p)
+        raise McapError(f"{p}: cannot read ({exc.strerror or exc})") from None
 
 
-def parse_recording(buf: bytes, name: str = "<memory>") -> Recording:
-    """`open_recording` for bytes already in memory (BytesIO round trips in tests).
+def parse_recording(buf: bytes | mmap.mmap, name: str = "<memory>") -> Recording:
+    """`open_recording` for bytes already in memory (BytesIO round trips in tests), or a map of the file.
 
     An intact file is read by the mcap library's `StreamReader` (CRCs validated). If that fails, the
     file is read again record by record (`_salvage`): a damaged chunk costs only that chunk, a
@@ -170,10 +182,15 @@ def parse_recording(buf: bytes, name: str = "<memory>") -> Recording:
     keeps every chunk before the cut.
     """
     if len(buf) < 8 or buf[:8] != MAGIC:
-        raise NotMcapError(name, buf[:8])
+        raise NotMcapError(name, bytes(buf[:8]))
     col = _Collector()
+    if isinstance(buf, mmap.mmap):
+        buf.seek(0)
+        stream: Any = buf  # a map reads like a file: no copy of the whole (BytesIO would make one)
+    else:
+        stream = BytesIO(buf)
     try:
-        for rec in StreamReader(BytesIO(buf), validate_crcs=True, record_size_limit=len(buf)).records:
+        for rec in StreamReader(stream, validate_crcs=True, record_size_limit=len(buf)).records:
             col.take(rec)
     except Exception:  # noqa: BLE001 - any failure of the fast path: read again, record by record
         col = _salvage(buf, name)
@@ -249,7 +266,7 @@ def _records_of(body: bytes) -> list[Any]:
     return out[:-1]
 
 
-def _salvage(buf: bytes, name: str) -> _Collector:
+def _salvage(buf: bytes | mmap.mmap, name: str) -> _Collector:
     """Read `buf` record by record, keeping every intact record (see `parse_recording`)."""
     col = _Collector()
     pos, n = 8, len(buf)
@@ -286,7 +303,7 @@ def _salvage(buf: bytes, name: str) -> _Collector:
     return col
 
 
-def _bad_frame(col: _Collector, buf: bytes, name: str, pos: int, op: int, length: int) -> int | None:
+def _bad_frame(col: _Collector, buf: bytes | mmap.mmap, name: str, pos: int, op: int, length: int) -> int | None:
     """A record header that is not one (unknown opcode, or a length past the end): where to go on, or None."""
     nxt = _next_good_chunk(buf, pos + 1) if col.header is not None else None
     if nxt is not None:
@@ -317,7 +334,7 @@ def _damaged(col: _Collector, name: str, pos: int, op: int, exc: Exception) -> b
     return True
 
 
-def _next_good_chunk(buf: bytes, start: int) -> int | None:
+def _next_good_chunk(buf: bytes | mmap.mmap, start: int) -> int | None:
     """Offset of the next chunk record at or after `start` that parses with a valid CRC, or None."""
     n = len(buf)
     pos = buf.find(bytes([Opcode.CHUNK]), start)
