@@ -175,7 +175,9 @@ class ResultStore:
         import pyarrow.csv as pacsv
         import pyarrow.parquet as pq
 
-        for name, write in ((PARQUET, lambda f: pq.write_table(table, f)),
+        fp = self.spec.fingerprint().encode()
+        stamped = table.replace_schema_metadata({**(table.schema.metadata or {}), FINGERPRINT_KEY: fp})
+        for name, write in ((PARQUET, lambda f: pq.write_table(stamped, f)),
                             (CSV, lambda f: pacsv.write_csv(_flat_for_csv(table), f))):
             tmp = self.dir / (name + ".tmp")
             try:
@@ -188,6 +190,44 @@ class ResultStore:
                                              "in the journal: make room and rerun with --resume, which writes "
                                              "the tables") from exc
         return table
+
+
+FINGERPRINT_KEY = b"absorber_campaign_fingerprint"
+"""results.parquet's schema metadata: the fingerprint of the campaign that wrote it (campaign.yaml's)."""
+
+
+def check_table(table: Any, doc: dict[str, Any], path: Path) -> None:
+    """`table` (read from `path`) is the campaign of `doc` (its campaign.yaml), else a `CampaignError` naming what does
+    not match: the fingerprint the sweep stamped into it, or, for a table without one, its columns, strategies and run
+    numbers against the spec's."""
+    meta = table.schema.metadata or {}
+    fp = meta.get(FINGERPRINT_KEY)
+    then = (f"it was not written by this directory's sweep: remove it (the sweep rewrites it from {JOURNAL} with "
+            "--resume)")
+    if fp is not None:
+        if fp.decode(errors="replace") != str(doc.get("fingerprint")):
+            raise CampaignError("DIR", f"{path} holds the results of another campaign (fingerprint "
+                                       f"{fp.decode(errors='replace')}, {SPEC_FILE} says {doc.get('fingerprint')}); "
+                                       f"{then}")
+        return
+    spec = doc.get("campaign") or {}
+    names = set(table.column_names)
+    need = ["run", "hash", "strategy", *(spec.get("axes") or {})]
+    missing = [c for c in need if c not in names]
+    if missing:
+        raise CampaignError("DIR", f"{path} has no column {', '.join(f'`{c}`' for c in missing)} that {SPEC_FILE}'s "
+                                   f"campaign has; {then}")
+    strategies = set(spec.get("strategies") or ())
+    odd = sorted({str(s) for s in table.column("strategy").to_pylist()} - {str(s) for s in strategies})
+    if odd:
+        raise CampaignError("DIR", f"{path} holds runs of strategies {', '.join(odd)}, which {SPEC_FILE}'s campaign "
+                                   f"does not run ({', '.join(sorted(strategies))}); {then}")
+    runs = doc.get("runs")
+    if isinstance(runs, int) and table.num_rows:
+        top = max((r for r in table.column("run").to_pylist() if isinstance(r, int)), default=-1)
+        if top >= runs or table.num_rows > runs:
+            raise CampaignError("DIR", f"{path} holds {table.num_rows} rows up to run {top}, but {SPEC_FILE}'s "
+                                       f"campaign has {runs} runs; {then}")
 
 
 def _foreign(d: Path) -> bool:
@@ -326,13 +366,16 @@ def read_results(out: str | Path) -> Any:
         import pyarrow.parquet as pq
 
         try:
-            return pq.read_table(pq_path)
+            table = pq.read_table(pq_path)
         except (OSError, _pa().ArrowException) as exc:
             if not j.is_file():
                 raise CampaignError("DIR", f"{pq_path} is not a readable Parquet file ({exc}) and there is no "
                                            f"{JOURNAL} to rebuild it from") from exc
             print(f"absorber sweep: {pq_path} is not a readable Parquet file ({exc}); the table is rebuilt from "
                   f"{JOURNAL}", file=sys.stderr)
+        else:
+            check_table(table, read_spec_doc(d), pq_path)
+            return table
     return journal_table(d)
 
 
