@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import socket
+import struct
+import time
 import warnings
 from collections.abc import Iterator
 from pathlib import Path
@@ -12,6 +15,51 @@ from .progress import Progress
 from .spec import CampaignError, CampaignSpec, CampaignWarning, check_scheduler, check_size, check_timeout, stable_hash
 from .store import ResultStore
 from .worker import TaskRun
+
+CONNECT_TIMEOUT_S = 10.0
+"""Wall seconds a scheduler address has to connect and greet (the Dask client's own connect timeout)."""
+HANDSHAKE_MAX_BYTES = 1 << 16
+"""A Dask comm handshake is a few dozen bytes; a first frame claiming more is not one (an HTTP reply read as a
+length asked distributed for 3 EiB)."""
+
+
+def probe_scheduler(address: str, key: str, timeout: float = CONNECT_TIMEOUT_S) -> None:
+    """A ``tcp://`` address answers as a Dask scheduler does within `timeout`, else `CampaignError` naming `key`.
+
+    A Dask server writes its comm handshake as soon as it accepts (distributed.comm: a little-endian 8-byte length,
+    then msgpack frames holding ``compression``, ``python`` and ``pickle-protocol``); the probe reads it, bounded in
+    size and time, and closes. distributed's own client waits for ever on a silent acceptor and reads a web server's
+    ``HTTP/1.1`` as a frame length. Other transports (tls, ws, ucx) are left to the client."""
+    scheme, _, rest = address.rpartition("://")
+    if (scheme or "tcp") != "tcp":
+        return
+    host, _, port = rest.rstrip("/").rpartition(":")
+    host = host.strip("[]")
+    where = f"{address!r} is not a Dask scheduler"
+    end = time.monotonic() + timeout
+    try:
+        with socket.create_connection((host, int(port)), timeout=timeout) as s:
+            got = b""
+            need = 8
+            while len(got) < need:
+                s.settimeout(max(0.01, end - time.monotonic()))
+                chunk = s.recv(need - len(got))
+                if not chunk:
+                    raise CampaignError(key, f"{where}: it closed the connection without the Dask handshake")
+                got += chunk
+                if need == 8 and len(got) == 8:
+                    (length,) = struct.unpack("<Q", got)
+                    if not 16 <= length <= HANDSHAKE_MAX_BYTES:
+                        raise CampaignError(key, f"{where}: its first bytes {got!r} are no Dask frame (a web server "
+                                                 "or another service on that port?)")
+                    need = 8 + length
+    except TimeoutError:
+        raise CampaignError(key, f"{where}: nothing answered within {timeout:g} s (connected, but no Dask handshake: "
+                                 "another service, or a firewall holding the port)") from None
+    except OSError as exc:
+        raise CampaignError(key, f"cannot reach a Dask scheduler at {address!r}: {exc.strerror or exc}") from None
+    if b"pickle-protocol" not in got:
+        raise CampaignError(key, f"{where}: it sent {len(got)} bytes that are no Dask handshake")
 
 
 def task_runs(spec: CampaignSpec) -> Iterator[TaskRun]:
@@ -74,6 +122,8 @@ def run_campaign(spec: CampaignSpec, out: str | Path, *, workers: int | None = N
         raise CampaignError("--workers", "sizes the local pool; with --scheduler (or a client) the cluster's workers "
                                          "run the sweep: give one of the two")
     address = scheduler if scheduler is not None else spec.scheduler if workers is None else None
+    if address is not None and client is None:
+        probe_scheduler(address, "--scheduler" if scheduler is not None else "scheduler")
     executor = make_executor(workers, address, client)
     try:
         resume = resume or retry_errors
