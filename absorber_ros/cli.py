@@ -73,7 +73,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 STORAGE_ERRNOS = frozenset({errno.ENOSPC, errno.EDQUOT, errno.EFBIG, errno.EROFS, errno.EIO})
 """Errors of the disk under a command's files (full, over quota or a size limit, read-only, failing): the user's to
-fix, so a message naming the file, not a traceback. A permission error is one too when it names its file."""
+fix, so a message naming the file, not a traceback. A permission error, or a folder in the way of a file, is one too
+when it names its file."""
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -87,9 +88,11 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(f"absorber {args.command}: error: {exc}", file=sys.stderr)
             return 2
         except OSError as exc:
-            if exc.errno not in STORAGE_ERRNOS and not (exc.filename and exc.errno in (errno.EACCES, errno.EPERM)):
+            named = (errno.EACCES, errno.EPERM, errno.EISDIR, errno.ENOTDIR)
+            if exc.errno not in STORAGE_ERRNOS and not (exc.filename and exc.errno in named):
                 raise
-            path = exc.filename or next((v for a in ("out", "trace") if (v := getattr(args, a, None))), None)
+            path = (getattr(exc, "filename2", None) or exc.filename
+                    or next((v for a in ("out", "trace") if (v := getattr(args, a, None))), None))
             where = f"{path}: " if path else ""
             print(f"absorber {args.command}: error: {where}{exc.strerror or exc}", file=sys.stderr)
             return 1

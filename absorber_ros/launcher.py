@@ -31,6 +31,7 @@ import yaml
 from .errors import AbsorberError
 from .lifeline import PARENT_ENV
 from .paths import OutputPathError, check_output_dir
+from .paths import commit_dir as _commit
 from .topics import NS, check_namespace
 
 SCHED_FIFO_RANGE = (0, 99)
@@ -121,17 +122,6 @@ def check_run_dir(out: Path, overwrite: bool) -> None:
     if out.is_dir() and any(out.iterdir()) and not overwrite:
         raise RunRefused(f"`--out` {out} already holds files (a previous run?); nothing was touched. Give "
                          "--overwrite to replace it as a whole, or another --out")
-
-
-def _commit(staging: Path, out: Path) -> None:
-    """Put the staged run in place of `out` as a whole (the old run, if any, goes only once the new one is in)."""
-    old = None
-    if out.exists():
-        old = out.with_name(f".{out.name}.old-{os.getpid()}")
-        out.rename(old)
-    staging.rename(out)
-    if old is not None:
-        shutil.rmtree(old, ignore_errors=True)
 
 
 def ros_arguments(namespace: str) -> tuple[str, ...]:

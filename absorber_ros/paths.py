@@ -9,9 +9,13 @@ yes to root even on a read-only mount.
 
 from __future__ import annotations
 
+import errno
 import os
+import shutil
 import tempfile
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 from .errors import AbsorberError
 
@@ -149,3 +153,100 @@ def check_input_file(path: Path | str, what: str) -> Path:
         target = f" (a link to {os.path.realpath(p)})" if p.is_symlink() else ""
         raise InputPathError(what, path, f"is {kind}{target}, not a regular file; give a file")
     return p
+
+
+# ----------------------------------------------------------------------------- atomic outputs
+PARTIAL = ".absorber-partial-"
+"""Prefix of a command's staging folder (``.absorber-partial-<pid>``) inside an output folder that exists."""
+
+
+def commit_dir(staging: Path, out: Path) -> None:
+    """Put the folder `staging` in place of `out` as a whole (the old `out`, if any, goes only once the new one is
+    in): `absorber run`'s commit of a run folder, and `StagedOutputs`' when `out` did not exist."""
+    old = None
+    if out.exists():
+        old = out.with_name(f".{out.name}.old-{os.getpid()}")
+        out.rename(old)
+    staging.rename(out)
+    if old is not None:
+        shutil.rmtree(old, ignore_errors=True)
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+class StagedOutputs:
+    """A command's output files written into a staging folder and put in place only once all are written (issue 27,
+    principle 9): a command killed, interrupted or out of disk space mid-write leaves `out` as it was.
+
+    `out` missing: the staging folder is a sibling, renamed to `out` as a whole (`commit_dir`, as `absorber run`
+    does). `out` existing (it may hold other files: a sweep's results, the user's): the staging folder is
+    ``out/.absorber-partial-<pid>``; at the end the staged files replace their namesakes one rename each, the
+    command's files of an earlier call (`owned`) that this call did not write are removed, and the files in `last`
+    (the report, the summary: they name the rest) go last. Staging folders of dead processes are removed.
+
+        with StagedOutputs(out, owned=lambda n: n.endswith(".png")) as st:
+            write_figures(..., st.dir)
+        st.final(path_in_staging)  # where a written file ended up
+    """
+
+    def __init__(self, out: Path | str, owned: Callable[[str], bool], last: tuple[str, ...] = ()) -> None:
+        self.out = Path(out)
+        self.owned = owned
+        self.last = last
+        self.whole = not self.out.exists()
+        if self.whole:
+            self.dir = self.out.with_name(f".{self.out.name}{PARTIAL}{os.getpid()}")
+        else:
+            self.dir = self.out / f"{PARTIAL}{os.getpid()}"
+            for old in self.out.glob(f"{PARTIAL}*"):
+                pid = old.name[len(PARTIAL):]
+                if pid.isdigit() and not _alive(int(pid)):
+                    shutil.rmtree(old, ignore_errors=True)
+
+    def __enter__(self) -> StagedOutputs:
+        self.out.parent.mkdir(parents=True, exist_ok=True)
+        shutil.rmtree(self.dir, ignore_errors=True)
+        self.dir.mkdir()
+        return self
+
+    def __exit__(self, kind: type[BaseException] | None, exc: BaseException | None, tb: Any) -> None:
+        if kind is not None:
+            shutil.rmtree(self.dir, ignore_errors=True)
+            return
+        try:
+            self._publish()
+        except BaseException:
+            shutil.rmtree(self.dir, ignore_errors=True)
+            raise
+
+    def final(self, p: Path | str) -> Path:
+        """Where the staged file `p` is once published."""
+        return self.out / Path(p).relative_to(self.dir)
+
+    def _publish(self) -> None:
+        if self.whole:
+            commit_dir(self.dir, self.out)
+            return
+        staged = sorted(p.name for p in self.dir.iterdir())
+        for n in staged:  # what would stop a rename half-way, found before anything moves
+            if (self.out / n).is_dir():
+                raise IsADirectoryError(errno.EISDIR, os.strerror(errno.EISDIR), str(self.dir / n), None,
+                                        str(self.out / n))
+        first = [n for n in staged if n not in self.last]
+        for n in first:
+            os.replace(self.dir / n, self.out / n)
+        for p in self.out.iterdir():
+            if p.name not in staged and p.is_file() and self.owned(p.name):
+                p.unlink()
+        for n in self.last:
+            if n in staged:
+                os.replace(self.dir / n, self.out / n)
+        self.dir.rmdir()

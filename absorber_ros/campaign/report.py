@@ -282,41 +282,58 @@ def write_report(out: str | Path, x: str | None = None, y: str | None = None) ->
     y = y or next((k for k in names if k != x), None)
     strategies = [s for s in spec["strategies"] if s in set(_column(table, "strategy"))]
     figures: dict[str, Path] = {}
-    for old in d.glob("map_*.png"):  # a map of an earlier report (other axes, or a p95 no longer drawn) would mislead
-        old.unlink()
-    if x is not None and table.num_rows and strategies:
-        import matplotlib.pyplot as plt
-
-        xs, ys = distinct_values(axes[x]), distinct_values(axes[y]) if y else []
-        cells = Counter(zip(_column(table, "strategy"), map(_key, _column(table, x)),
-                            map(_key, _column(table, y)) if y else itertools.repeat(None), strict=False))
-        stats = ["median", "p95"] if max(cells.values()) > 1 else ["median"]
-        for metric, label, scale, fmt in MAPS:
-            for stat in stats:
-                fig = heatmap_figure(table, metric, label, scale, x, y, xs, ys, strategies, stat, fmt)
-                p = d / f"map_{metric}_{stat}.png"
-                try:
-                    _write(p, partial(fig.savefig, dpi=90))
-                finally:
-                    plt.close(fig)
-                figures[f"{metric} ({stat})"] = p
-    base = reproduce_base(d, doc)
-    worst = worst_runs(table, doc, base=base)
-    n_errors = sum(1 for e in _column(table, "error") if e)
-    page = _html(doc, table, x, y, figures, worst, (n_errors, error_runs(table, doc, base=base)),
-                 strategy_summary(table, strategies))
-    path = d / "report.html"
-    _write(path, lambda f: f.write_text(page, encoding="utf-8"))
-    return {"html": path, "figures": figures, "x": x, "y": y}
+    # staged, then put in place (`paths.StagedOutputs`): a report killed mid-write leaves the earlier one whole; a map
+    # of an earlier report (other axes, or a p95 no longer drawn) that this one does not draw is removed then
+    try:
+        st = _staged(d, x, y, axes, table, strategies, doc, figures)
+    except OSError as exc:  # putting the staged files in place (a folder in the way, the disk)
+        where = Path(exc.filename2 or exc.filename or d)
+        raise CampaignError("DIR", f"cannot write {where} ({exc.strerror or exc}); the results are untouched: make "
+                                   f"room and rerun `absorber sweep-report {d}`") from exc
+    return {"html": st.final(st.dir / "report.html"), "figures": {k: st.final(p) for k, p in figures.items()},
+            "x": x, "y": y}
 
 
-def _write(path: Path, write: Callable[[Path], object]) -> None:
-    """`write(path)`; a file that cannot be written (a full or read-only disk) is a `CampaignError` naming it."""
+def _staged(d: Path, x: str | None, y: str | None, axes: dict[str, list[Any]], table: Any, strategies: list[str],
+            doc: dict[str, Any], figures: dict[str, Path]) -> Any:
+    """The maps and report.html of `write_report`, staged in DIR and put in place together (`paths.StagedOutputs`)."""
+    from ..paths import StagedOutputs
+
+    with StagedOutputs(d, owned=lambda n: n.startswith("map_") and n.endswith(".png"), last=("report.html",)) as st:
+        if x is not None and table.num_rows and strategies:
+            import matplotlib.pyplot as plt
+
+            xs, ys = distinct_values(axes[x]), distinct_values(axes[y]) if y else []
+            cells = Counter(zip(_column(table, "strategy"), map(_key, _column(table, x)),
+                                map(_key, _column(table, y)) if y else itertools.repeat(None), strict=False))
+            stats = ["median", "p95"] if max(cells.values()) > 1 else ["median"]
+            for metric, label, scale, fmt in MAPS:
+                for stat in stats:
+                    fig = heatmap_figure(table, metric, label, scale, x, y, xs, ys, strategies, stat, fmt)
+                    p = st.dir / f"map_{metric}_{stat}.png"
+                    try:
+                        _write(p, partial(fig.savefig, dpi=90), d)
+                    finally:
+                        plt.close(fig)
+                    figures[f"{metric} ({stat})"] = p
+        base = reproduce_base(d, doc)
+        worst = worst_runs(table, doc, base=base)
+        n_errors = sum(1 for e in _column(table, "error") if e)
+        page = _html(doc, table, x, y, figures, worst, (n_errors, error_runs(table, doc, base=base)),
+                     strategy_summary(table, strategies))
+        _write(st.dir / "report.html", lambda f: f.write_text(page, encoding="utf-8"), d)
+    return st
+
+
+def _write(path: Path, write: Callable[[Path], object], out: Path) -> None:
+    """`write(path)` (into the staging folder of `out`); a file that cannot be written (a full or read-only disk) is a
+    `CampaignError` naming it."""
     try:
         write(path)
     except OSError as exc:
-        raise CampaignError("DIR", f"cannot write {path} ({exc.strerror or exc}); the results are untouched: make "
-                                   f"room and rerun `absorber sweep-report {path.parent}`") from exc
+        raise CampaignError("DIR", f"cannot write {out / path.name} ({exc.strerror or exc}); the results and the "
+                                   f"earlier report are untouched: make room and rerun `absorber sweep-report {out}`"
+                            ) from exc
 
 
 def _summary_html(rows: list[dict[str, Any]]) -> str:

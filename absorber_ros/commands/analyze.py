@@ -90,17 +90,27 @@ def _print(r: Any, info: dict[str, Any], why: str | None, as_json: bool) -> None
                                      "recording": info}), indent=2))
 
 
+ANALYZE_OWNS = ("report.html", "summary.json")
+"""What `analyze --out` writes besides its figures (`analysis.figures.FIGURES`, ``<name>.png``); written last."""
+
+
 def _write_outputs(r: Any, info: dict[str, Any], why: str | None, out_dir: str) -> dict[str, Any]:
-    from ..analysis.figures import write_figures
+    """Figures, report.html and summary.json, staged and put in place together (`paths.StagedOutputs`): a kill or a
+    full disk mid-write leaves DIR's earlier report whole."""
+    from ..analysis.figures import FIGURES, write_figures
     from ..analysis.report import write_report
+    from ..paths import StagedOutputs
     from .common import json_clean
 
-    figs = write_figures(r, out_dir)
-    rep = write_report(r, figs, Path(out_dir) / "report.html")
-    summ = Path(out_dir) / "summary.json"
-    summ.write_text(json.dumps(json_clean({**(r.summary or {}), **_completion(why), "recording": info}), indent=2))
+    owns = {f"{name}.png" for name in FIGURES} | set(ANALYZE_OWNS)  # an earlier analysis' figure this one skips goes
+    with StagedOutputs(out_dir, owned=owns.__contains__, last=ANALYZE_OWNS) as st:
+        figs = write_figures(r, st.dir)
+        write_report(r, figs, st.dir / "report.html")
+        (st.dir / "summary.json").write_text(json.dumps(json_clean({**(r.summary or {}), **_completion(why),
+                                                                    "recording": info}), indent=2))
+    rep, summ = st.final(st.dir / "report.html"), st.final(st.dir / "summary.json")
     print(f"absorber analyze: wrote {len(figs)} figures, {rep} and {summ}", file=sys.stderr)
-    return {"figures": [str(p) for p in figs.values()], "report": str(rep), "summary": str(summ)}
+    return {"figures": [str(st.final(p)) for p in figs.values()], "report": str(rep), "summary": str(summ)}
 
 
 def _explain(r: Any, rec: Any, why: str | None) -> None:

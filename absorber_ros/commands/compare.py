@@ -54,9 +54,12 @@ def cmd_compare(args: argparse.Namespace) -> int:
     figures = []
     if args.out:
         from ..analysis.compare_figures import compare_figures
+        from ..paths import StagedOutputs
 
         title = s.name + (f" ({', '.join(args.overrides)})" if args.overrides else "")
-        figures = [str(p) for p in compare_figures(runs, oracle, args.out, title=title)]
+        with StagedOutputs(args.out, owned=lambda n: False) as st:  # all four figures or none; other files stay
+            staged = compare_figures(runs, oracle, st.dir, title=title)
+        figures = [str(st.final(p)) for p in staged]
     if args.json:
         out = {"scenario": s.name, "feasible": oracle.feasible, "feasibility_note": oracle.note,
                "feasible_optimum_deceleration": oracle.plateau_deceleration,
