@@ -26,8 +26,11 @@ def recorder_process(cfg: Any, out: Path) -> Any:
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     s = load_scenario(str(cfg.scenario), parse_overrides(list(cfg.overrides)))
+    from .topics import check_namespace
+
     meta = run_metadata(s, cfg.controller, overrides=list(cfg.overrides), timing=cfg.timing,
-                        real_time_factor=cfg.real_time_factor, started_by="absorber run")
+                        real_time_factor=cfg.real_time_factor, started_by="absorber run",
+                        namespace=check_namespace(str(getattr(cfg, "namespace", "absorber"))))
     (out / METADATA).write_text(json.dumps(meta, indent=1, default=str))
     for f in (COUNTS,):
         (out / f).unlink(missing_ok=True)

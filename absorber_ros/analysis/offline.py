@@ -18,7 +18,18 @@ import numpy as np
 from ..control import STAGES, make_controller
 from ..physics.plant import SensorSample
 from ..recording import Recording
-from .reconstruct import COMMAND, SENSORS, SIGNALS, _by_step, _command_ends, _named, scenario_of, sensor_streams
+from .reconstruct import (
+    COMMAND,
+    SENSORS,
+    SIGNALS,
+    _by_step,
+    _command_ends,
+    _named,
+    recording_namespace,
+    scenario_of,
+    sensor_streams,
+    topic,
+)
 
 COMMAND_TOL = 1e-12
 """Commands closer than this (m²) count as equal."""
@@ -54,23 +65,25 @@ def _stats(d: np.ndarray, scale: float, unit: str, tol: float) -> dict[str, Any]
             "unit": unit, "steps_differing": int(np.count_nonzero(np.abs(d) > tol)), "compared": int(d.size)}
 
 
-def samples(rec: Recording, dt: float) -> list[SensorSample]:
+def samples(rec: Recording, dt: float, ns: str | None = None) -> list[SensorSample]:
     """The recorded sensor stream as the controller node saw it, one sample per step (NaN = not recorded)."""
-    streams = sensor_streams(rec, int(round(dt * 1e9)))
+    streams = sensor_streams(rec, int(round(dt * 1e9)), recording_namespace(rec, ns))
     steps = sorted(set().union(*[set(v) for v in streams.values()]))
     return [SensorSample(k * dt, k, *(streams[c].get(k, math.nan) for c in SENSORS)) for k in steps]
 
 
-def replay_controller(rec: Recording, name: str) -> OfflineResult:
-    """Feed the recorded samples to controller `name` and compare with what was recorded."""
-    s, recorded_name, _ = scenario_of(rec)
+def replay_controller(rec: Recording, name: str, namespace: str | None = None) -> OfflineResult:
+    """Feed the recorded samples of the rig in `namespace` (default: `recording_namespace`) to controller `name` and
+    compare with what was recorded."""
+    ns = recording_namespace(rec, namespace)
+    s, recorded_name, _ = scenario_of(rec, None, ns)
     dt = s.control.step
     dt_ns = int(round(dt * 1e9))
     ctrl = make_controller(name, s)
     ctrl.reset()
-    smp = samples(rec, dt)
-    rec_cmd = {k: v[0] for k, v in _by_step(rec, COMMAND, dt_ns, _command_ends).items()}
-    rec_sig = _by_step(rec, SIGNALS, dt_ns, _named)
+    smp = samples(rec, dt, ns)
+    rec_cmd = {k: v[0] for k, v in _by_step(rec, topic(ns, COMMAND), dt_ns, _command_ends).items()}
+    rec_sig = _by_step(rec, topic(ns, SIGNALS), dt_ns, _named)
     n = len(smp)
     new_cmd = np.full(n, math.nan)
     new_pred = np.full(n, math.nan)

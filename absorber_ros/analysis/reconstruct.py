@@ -29,12 +29,65 @@ from ..recording.errors import DecodeError
 from ..recording.recover import RECOVERED_METADATA
 from ..sim import CONTROL_COLUMNS, SAMPLE_COLUMNS, TRUTH_COLUMNS, Trace, summarize
 from ..summary import RunSummary
-from ..topics import NS, SIGNAL_FIELDS, TOPICS, TRUTH_FIELDS, celsius_to_kelvin
+from ..topics import NS, SIGNAL_FIELDS, TRUTH_FIELDS, celsius_to_kelvin, check_namespace, contract
 
 TRUTH = f"{NS}/truth"
 SIGNALS = f"{NS}/controller/signals"
 COMMAND = f"{NS}/valve/command"
 ACTUAL = f"{NS}/valve/actual"
+"""The rig's topics in the default namespace; `topic(ns, TRUTH)` is one in namespace `ns` (`topics.contract`)."""
+
+
+def topic(ns: str, name: str) -> str:
+    """The contract topic `name` (as in the default ``/absorber``) for a rig in namespace `ns`."""
+    if ns == NS:
+        return name
+    i = [t.name for t in contract(NS)].index(name)
+    return contract(ns)[i].name
+
+
+_MARKERS = ("/truth", "/sensors/p1", "/valve/command", "/controller/signals")
+"""Topic suffixes that only a rig has: a recording's namespaces are the prefixes it records them under."""
+
+
+def namespaces(rec: Recording) -> list[str]:
+    """The rig namespaces a recording holds topics of (``/absorber``, ``/rig_a``, ...), sorted."""
+    out = set()
+    for name in rec.topics:
+        for m in _MARKERS:
+            if name.endswith(m) and len(name) > len(m):
+                try:
+                    out.add(check_namespace(name[: -len(m)]))
+                except ValueError:
+                    pass
+    return sorted(out)
+
+
+def recording_namespace(rec: Recording, requested: str | None = None) -> str:
+    """The namespace of the rig to read: `requested` (``--namespace``), else the one the ``absorber_run`` record
+    names (`absorber run --namespace` stores it), else the only one the topics show; a file holding several rigs
+    needs `requested` (`McapError` listing them)."""
+    found = namespaces(rec)
+    if requested is not None:
+        try:
+            ns = check_namespace(requested)
+        except ValueError as exc:
+            raise McapError(f"`--namespace`: {exc}") from None
+        if found and ns not in found:
+            raise McapError(f"`--namespace`: {rec.path} holds no rig in {ns} (it holds {', '.join(found)})")
+        return ns
+    stored = rec.run_metadata().get("namespace")
+    if isinstance(stored, str):
+        try:
+            ns = check_namespace(stored)
+        except ValueError:
+            ns = ""
+        if ns and (ns in found or not found):
+            return ns
+    if len(found) > 1:
+        raise McapError(f"{rec.path} holds rigs in several namespaces ({', '.join(found)}); pick one with "
+                        "`--namespace NS`")
+    return found[0] if found else NS
 
 
 def _first_position(m: Any) -> float:
@@ -69,6 +122,8 @@ class Reconstruction:
     notes: list[str] = field(default_factory=list)
     live_summary: dict[str, Any] | None = None
     extra: dict[str, np.ndarray] = field(default_factory=dict)
+    namespace: str = NS
+    """The namespace of the rig read (`recording_namespace`)."""
 
     @property
     def run_summary(self) -> RunSummary | None:
@@ -90,7 +145,7 @@ class Reconstruction:
         return {"file": r.path, "complete": r.complete, "problem": r.problem, "size_bytes": r.size_bytes,
                 "damaged_chunks": r.damaged_chunks, "lost_messages": r.lost_messages,
                 "malformed_messages": dict(r.malformed), "recorded_counts": r.counts(),
-                "missing": list(self.missing), "notes": list(self.notes)}
+                "missing": list(self.missing), "notes": list(self.notes), "namespace": self.namespace}
 
 
 def run_incomplete_reason(rec: Recording, live: dict[str, Any] | None, trace: Trace | None,
@@ -178,25 +233,27 @@ def _command_ends(m: Any) -> tuple[float, float]:
     return float(m.points[0].positions[0]), float(m.points[-1].positions[0])
 
 
-def sensor_streams(rec: Recording, dt_ns: int) -> dict[str, dict[int, float]]:
-    """Every sensor column (`SENSORS`) as {step: SI value}."""
-    return {c: _by_step(rec, topic, dt_ns, value) for c, (topic, value) in SENSORS.items()}
+def sensor_streams(rec: Recording, dt_ns: int, ns: str = NS) -> dict[str, dict[int, float]]:
+    """Every sensor column (`SENSORS`) of the rig in namespace `ns` as {step: SI value}."""
+    return {c: _by_step(rec, topic(ns, name), dt_ns, value) for c, (name, value) in SENSORS.items()}
 
 
-def scenario_of(rec: Recording, fallback: Scenario | None = None) -> tuple[Scenario, str, dict[str, Any]]:
+def scenario_of(rec: Recording, fallback: Scenario | None = None, ns: str = NS
+                ) -> tuple[Scenario, str, dict[str, Any]]:
     """Scenario, controller name and the whole ``absorber_run`` record; `ForeignMcapError` if absent.
 
-    `fallback` (``absorber analyze --scenario``) is used when the recording stores no scenario.
+    `fallback` (``absorber analyze --scenario``) is used when the recording stores no scenario. `ns`: the rig's
+    namespace (`recording_namespace`).
     """
     if rec.profile != "ros2":
         raise ForeignMcapError(rec.path, f"MCAP profile is {rec.profile!r}, not 'ros2' (library {rec.library!r})")
     run = rec.run_metadata()
-    ours = [t for t in rec.topics if t.startswith(NS + "/")]
+    ours = [t for t in rec.topics if t.startswith(ns + "/")]
     if not ours and not rec.complete:
         raise McapError(f"{rec.problem}; no chunk was complete before the damage, so the file holds no "
                         f"messages (a recorder killed within its first {rec.size_bytes} bytes / first chunk)")
     if not ours:
-        raise ForeignMcapError(rec.path, f"no {NS}/ topics (found: {', '.join(list(rec.topics)[:6]) or 'none'})")
+        raise ForeignMcapError(rec.path, f"no {ns}/ topics (found: {', '.join(list(rec.topics)[:6]) or 'none'})")
     if not isinstance(run.get("scenario"), dict):
         if fallback is not None:
             return fallback, str(run.get("controller", "unknown")), run
@@ -211,11 +268,12 @@ def scenario_of(rec: Recording, fallback: Scenario | None = None) -> tuple[Scena
     return s, str(run.get("controller", "unknown")), run
 
 
-def _gaps(rec: Recording, result: dict[str, Any], live: dict[str, Any] | None) -> tuple[list[str], list[str], Any]:
+def _gaps(rec: Recording, result: dict[str, Any], live: dict[str, Any] | None, ns: str = NS
+          ) -> tuple[list[str], list[str], Any]:
     """(missing, notes, published counts): what the recording lacks against the contract and its own counts."""
     missing: list[str] = []
     notes: list[str] = []
-    for t in TOPICS:
+    for t in contract(ns):
         if t.name not in rec.topics:
             missing.append(f"topic {t.name} (not recorded)")
         elif not rec.messages[t.name]:
@@ -239,18 +297,18 @@ def _gaps(rec: Recording, result: dict[str, Any], live: dict[str, Any] | None) -
 
 
 def _columns(rec: Recording, truth: dict[int, dict[str, float]], ks: list[int], dt: float,
-             dt_ns: int) -> dict[str, np.ndarray]:
+             dt_ns: int, ns: str = NS) -> dict[str, np.ndarray]:
     """The trace columns on the truth's steps `ks` (NaN where a topic has no message for a step)."""
     cols: dict[str, np.ndarray] = {"t": np.array([k * dt for k in ks])}
     for c in TRUTH_COLUMNS[1:]:
         cols[c] = np.array([truth[k].get(c, math.nan) for k in ks], dtype=float)
-    for c, vals in sensor_streams(rec, dt_ns).items():
+    for c, vals in sensor_streams(rec, dt_ns, ns).items():
         cols[c] = np.array([vals.get(k, math.nan) for k in ks], dtype=float)
-    sig = _by_step(rec, SIGNALS, dt_ns, _named)
+    sig = _by_step(rec, topic(ns, SIGNALS), dt_ns, _named)
     for c, key in zip(("ctrl_a_opt", "ctrl_dF", "ctrl_a_pred", "ctrl_stage", "compute_us"),
                       ("a_opt", "dF", "a_pred", "stage", "compute_us"), strict=True):
         cols[c] = np.array([sig.get(k, {}).get(key, math.nan) for k in ks], dtype=float)
-    cmd = _by_step(rec, COMMAND, dt_ns, _command_ends)
+    cmd = _by_step(rec, topic(ns, COMMAND), dt_ns, _command_ends)
     cols["cmd_start"] = np.array([cmd.get(k, (math.nan, math.nan))[0] for k in ks], dtype=float)
     cols["cmd_end"] = np.array([cmd.get(k, (math.nan, math.nan))[1] for k in ks], dtype=float)
     return cols
@@ -269,22 +327,23 @@ def _trace(s: Scenario, cols: dict[str, np.ndarray], truth: dict[int, dict[str, 
     return Trace(cols, impact_time, s.control.step, bool(truth[ks[-1]].get("bottomed", 0.0) > 0.5))
 
 
-def reconstruct(rec: Recording, fallback: Scenario | None = None) -> Reconstruction:
-    """The run of `rec`: trace, summary, and what is missing."""
-    s, controller, _run = scenario_of(rec, fallback)
+def reconstruct(rec: Recording, fallback: Scenario | None = None, namespace: str | None = None) -> Reconstruction:
+    """The run of `rec` (its rig in `namespace`, default: `recording_namespace`): trace, summary, what is missing."""
+    ns = recording_namespace(rec, namespace)
+    s, controller, _run = scenario_of(rec, fallback, ns)
     dt = s.control.step
     dt_ns = int(round(dt * 1e9))
     result = rec.result_metadata()
     live = result.get("summary") if isinstance(result.get("summary"), dict) else None
-    missing, notes, published = _gaps(rec, result, live)
-    truth = _by_step(rec, TRUTH, dt_ns, _named)
+    missing, notes, published = _gaps(rec, result, live, ns)
+    truth = _by_step(rec, topic(ns, TRUTH), dt_ns, _named)
     oracle = oracle_of(_run, s)
     if not truth:
-        notes.append("no ground truth: the summary metrics need /absorber/truth; figures use the sensors")
+        notes.append(f"no ground truth: the summary metrics need {topic(ns, TRUTH)}; figures use the sensors")
         return Reconstruction(rec, s, controller, None, None, oracle, missing, notes, live,
-                              _sensor_only(rec, dt, dt_ns))
+                              _sensor_only(rec, dt, dt_ns, ns), namespace=ns)
     ks = sorted(truth)
-    cols = _columns(rec, truth, ks, dt, dt_ns)
+    cols = _columns(rec, truth, ks, dt, dt_ns, ns)
     assert set(cols) == set(TRUTH_COLUMNS + SAMPLE_COLUMNS + CONTROL_COLUMNS)
     trace = _trace(s, cols, truth, ks, notes)
     summary = summarize(s, trace, controller, oracle).to_dict()
@@ -300,17 +359,17 @@ def reconstruct(rec: Recording, fallback: Scenario | None = None) -> Reconstruct
     if isinstance(published, dict) and "published_counts" not in summary:
         summary["published_counts"] = published
     summary.setdefault("recorded_counts", rec.counts())
-    return Reconstruction(rec, s, controller, trace, summary, oracle, missing, notes, live)
+    return Reconstruction(rec, s, controller, trace, summary, oracle, missing, notes, live, namespace=ns)
 
 
-def _sensor_only(rec: Recording, dt: float, dt_ns: int) -> dict[str, np.ndarray]:
+def _sensor_only(rec: Recording, dt: float, dt_ns: int, ns: str = NS) -> dict[str, np.ndarray]:
     """Pressures, temperatures and the valve on the steps of the p1 sensor (a recording without truth)."""
-    streams = sensor_streams(rec, dt_ns)
+    streams = sensor_streams(rec, dt_ns, ns)
     ks = sorted(streams["s_p1"])
     out: dict[str, np.ndarray] = {"t": np.array([k * dt for k in ks])}
     for c in ("s_p1", "s_p2", "s_T1", "s_T2"):
         out[c] = np.array([streams[c].get(k, math.nan) for k in ks], dtype=float)
-    act = _by_step(rec, ACTUAL, dt_ns, _first_position)
+    act = _by_step(rec, topic(ns, ACTUAL), dt_ns, _first_position)
     out["Av"] = np.array([act.get(k, math.nan) for k in ks], dtype=float)
     return out
 

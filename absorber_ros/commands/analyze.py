@@ -26,6 +26,8 @@ def register(sub: Any) -> None:
     p.add_argument("--out", metavar="DIR", help="write the figures (PNG), report.html and summary.json here")
     p.add_argument("--recover", metavar="FIXED.mcap",
                    help="first copy the completed chunks of a damaged file into a complete MCAP, then analyse that")
+    p.add_argument("--namespace", metavar="NS", help="the rig to read in a file that holds several (default: the "
+                   "namespace the recording names, or the only one it holds)")
     p.add_argument("--scenario", help="scenario to assume if the recording stores none (name or YAML)")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="override for --scenario (repeatable)")
@@ -50,7 +52,7 @@ def cmd_analyze(args: argparse.Namespace) -> int:
     rec = open_recording(path)
     from ..analysis.reconstruct import reconstruct
 
-    r = reconstruct(rec, fallback)
+    r = reconstruct(rec, fallback, args.namespace)
     info = r.recording_info()
     why = r.incomplete_reason
     _print(r, info, why, args.json)

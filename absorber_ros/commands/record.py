@@ -45,7 +45,8 @@ def cmd_record(args: argparse.Namespace) -> int:
     recorder = importlib.import_module("absorber_ros.ros.recorder")
     with tempfile.TemporaryDirectory() as d:
         if not args.metadata_json:
-            meta = run_metadata(scenario_from_args(args), args.controller, started_by="absorber record")
+            meta = run_metadata(scenario_from_args(args), args.controller, started_by="absorber record",
+                                namespace=check_namespace(args.namespace))
             args.metadata_json = str(Path(d) / "run.json")
             Path(args.metadata_json).write_text(json.dumps(meta))
         recorder.run(args)

@@ -45,7 +45,7 @@ def _offline(args: argparse.Namespace) -> int:
     from .common import json_clean
 
     rec = open_recording(args.mcap)
-    r = replay_controller(rec, args.controller)
+    r = replay_controller(rec, args.controller, args.namespace)
     d = r.as_dict()
     partial = not rec.complete or bool(rec.malformed)
     if not rec.complete:

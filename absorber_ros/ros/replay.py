@@ -153,7 +153,7 @@ def run(args: argparse.Namespace, init_args: list[str] | None = None) -> dict[st
     """Check, then play; the JSON line printed (and returned) has the counts and `exit` (0, or 3 if partial)."""
     check_timing(args)
     rec = open_recording(args.mcap)
-    plan = make_plan(rec, args.topics)
+    plan = make_plan(rec, args.topics, getattr(args, "namespace", None))
     classes = {t: _message_class(rec, t) for t in plan.topics}
     for problem in plan.problems:
         print(f"absorber replay: {problem}", file=sys.stderr)

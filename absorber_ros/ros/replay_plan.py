@@ -34,6 +34,8 @@ def add_replay_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--wait-subscribers", type=float, default=0.0, metavar="S",
                    help="before playing, wait up to S s until every topic has a subscriber")
     p.add_argument("--delay", type=float, default=0.5, metavar="S", help="pause before playing (discovery), s")
+    p.add_argument("--namespace", metavar="NS", help="only the rig in this namespace (a file holding several); "
+                   "offline (--controller): default the namespace the recording names, or the only one it holds")
 
 
 def check_timing(args: argparse.Namespace) -> None:
@@ -57,15 +59,25 @@ class Plan:
         return bool(self.problems)
 
 
-def make_plan(rec: Recording, topics: Sequence[str] | None) -> Plan:
-    """The messages of `topics` (all recorded topics if None) that decode with their recorded schema."""
+def make_plan(rec: Recording, topics: Sequence[str] | None, namespace: str | None = None) -> Plan:
+    """The messages of `topics` (all recorded topics if None; with `namespace`, of that rig only) that decode with
+    their recorded schema."""
+    recorded = list(rec.topics)
+    if namespace is not None:
+        from ..analysis.reconstruct import recording_namespace
+
+        try:
+            ns = recording_namespace(rec, namespace)
+        except AbsorberError as exc:
+            raise ReplayRefused(str(exc)) from None
+        recorded = [t for t in recorded if t.startswith(ns + "/")]
     if topics:
         try:
-            names = select_unique(topics, list(rec.topics))
+            names = select_unique(topics, recorded)
         except ValueError as exc:
             raise ReplayRefused(f"{exc} (recorded in {rec.path})") from None
     else:
-        names = [t for t in rec.topics if rec.messages.get(t)]
+        names = [t for t in recorded if rec.messages.get(t)]
     if not any(rec.messages.get(t) for t in names):
         if not rec.complete:
             raise ReplayRefused(f"{rec.problem}; no complete chunk before that, so there is nothing to replay")
