@@ -7,6 +7,7 @@ import errno
 import importlib
 import json
 import pkgutil
+import signal
 import sys
 from collections.abc import Sequence
 
@@ -79,25 +80,35 @@ when it names its file."""
 
 def main(argv: Sequence[str] | None = None) -> int:
     """The `absorber` command: its exit status (2: refused input, 1: a file could not be written or read for a
-    reason of the disk's, 130: Ctrl-C, from the first import on)."""
+    reason of the disk's; a signal: 128 + its number, 130 Ctrl-C, 143 SIGTERM, 129 SIGHUP, from the first import on:
+    `absorber_ros.signals`)."""
+    from . import signals
+
     try:
-        args = build_parser().parse_args(argv)
-        try:
-            return int(args.func(args) or 0)
-        except AbsorberError as exc:
-            print(f"absorber {args.command}: error: {exc}", file=sys.stderr)
-            return 2
-        except OSError as exc:
-            named = (errno.EACCES, errno.EPERM, errno.EISDIR, errno.ENOTDIR)
-            if exc.errno not in STORAGE_ERRNOS and not (exc.filename and exc.errno in named):
-                raise
-            path = (getattr(exc, "filename2", None) or exc.filename
-                    or next((v for a in ("out", "trace") if (v := getattr(args, a, None))), None))
-            where = f"{path}: " if path else ""
-            print(f"absorber {args.command}: error: {where}{exc.strerror or exc}", file=sys.stderr)
-            return 1
+        with signals.policy():
+            return _main(argv)
     except KeyboardInterrupt:
-        return 130
+        return signals.leave(signals.exit_status(signals.first_signal() or signal.SIGINT))
+    except signals.Terminated as exc:
+        return signals.leave(signals.exit_status(exc.signum))
+
+
+def _main(argv: Sequence[str] | None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except AbsorberError as exc:
+        print(f"absorber {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:
+        named = (errno.EACCES, errno.EPERM, errno.EISDIR, errno.ENOTDIR)
+        if exc.errno not in STORAGE_ERRNOS and not (exc.filename and exc.errno in named):
+            raise
+        path = (getattr(exc, "filename2", None) or exc.filename
+                or next((v for a in ("out", "trace") if (v := getattr(args, a, None))), None))
+        where = f"{path}: " if path else ""
+        print(f"absorber {args.command}: error: {where}{exc.strerror or exc}", file=sys.stderr)
+        return 1
 
 
 if __name__ == "__main__":

@@ -32,6 +32,7 @@ from .errors import AbsorberError
 from .lifeline import PARENT_ENV
 from .paths import OutputPathError, check_output_dir
 from .paths import commit_dir as _commit
+from .signals import Terminated
 from .topics import NS, check_namespace
 
 SCHED_FIFO_RANGE = (0, 99)
@@ -214,8 +215,11 @@ def run_nodes(cfg: RunConfig, extra: Sequence[ProcessSpec] | None = None,
         _commit(staging, out)
         exc.out_dir = out
         raise
-    except BaseException:
-        _commit(staging, out)  # interrupted: keep what was recorded
+    except BaseException as exc:
+        _commit(staging, out)  # interrupted (a signal: `absorber_ros.signals`): keep what was recorded
+        why = exc.args[0] if isinstance(exc, Terminated) else "Ctrl-C" if isinstance(exc, KeyboardInterrupt) else \
+            type(exc).__name__
+        print(f"absorber run: stopped by {why}; the run, marked aborted, is in {out}", file=sys.stderr, flush=True)
         raise
     _commit(staging, out)
     outcome.out_dir = out
@@ -258,9 +262,11 @@ def _supervise(specs: list[ProcessSpec], env: dict[str, str], out: Path, timeout
     Returns what failed (None: nothing), every exit code and every log file."""
 
     def _term(signum: int, frame: Any) -> None:  # a killed launcher still stops its nodes (finally below)
-        raise KeyboardInterrupt
+        raise Terminated(signum)
 
-    old_term = signal.signal(signal.SIGTERM, _term) if _main_thread() else None
+    # the CLI's policy (`absorber_ros.signals`) is in place under `absorber run`; a bare caller gets the same unwinding
+    bare = _main_thread() and signal.getsignal(signal.SIGTERM) in (signal.SIG_DFL, None)
+    old_term = signal.signal(signal.SIGTERM, _term) if bare else None
     procs: dict[str, subprocess.Popen[bytes]] = {}
     logs: dict[str, Path] = {}
     files: list[TextIO] = []

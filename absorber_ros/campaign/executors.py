@@ -163,7 +163,7 @@ class SignalGuard:
     sweep that had not exited 60 s after its SIGTERM, 2026-12-21; not reproduced in 45 trials).
     While `held`, a signal is recorded; it is handed to the handler it came for when the held code ends."""
 
-    SIGNALS = (signal.SIGINT, signal.SIGTERM)
+    SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 
     def __init__(self) -> None:
         self.depth = 0

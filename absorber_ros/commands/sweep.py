@@ -3,16 +3,14 @@
 Exit status: 0 = every run finished (error rows included: their count is printed); 2 = bad spec,
 options, results directory or cluster (a worker running other code), with nothing run, or a worker pool
 or cluster that failed mid-sweep (a local pool only once its workers died or stalled more than ten times in a row: one
-run that takes its worker down is an error row); 130 = Ctrl-C, 143 = SIGTERM (after a failure or a signal the finished
-runs are in the journal: `--resume` goes on).
+run that takes its worker down is an error row); 130 = Ctrl-C (once or more), 143 = SIGTERM, 129 = SIGHUP (after a
+failure or a signal the finished runs are in the journal: `--resume` goes on; `absorber_ros.signals`).
 """
 
 from __future__ import annotations
 
 import argparse
-import signal
 import sys
-import threading
 import warnings
 from typing import Any
 
@@ -44,12 +42,6 @@ def register(sub: Any) -> None:
     r.set_defaults(func=cmd_report)
 
 
-def _terminated(signum: int, _frame: object) -> None:
-    """SIGTERM (a batch system's time limit, `kill`): leave as Ctrl-C does, through the sweep's own cleanup
-    (runs in flight cancelled, the journal kept, the directory's lock released); exit status 128 + 15."""
-    raise SystemExit(128 + signum)
-
-
 def cmd_sweep(args: argparse.Namespace) -> int:
     from ..campaign import CampaignWarning, load_campaign, run_campaign
     from ..campaign.report import write_report
@@ -57,16 +49,12 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     spec = load_campaign(args.spec, args.overrides, args.yes)
     for note in spec.notes:
         print(f"absorber sweep: note: {note}", file=sys.stderr)
-    main = threading.current_thread() is threading.main_thread()
-    previous = signal.signal(signal.SIGTERM, _terminated) if main else None
-    try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", CampaignWarning)  # printed above as notes
-            table = run_campaign(spec, args.out, workers=args.workers, scheduler=args.scheduler, resume=args.resume,
-                                 quiet=args.quiet, yes=args.yes, timeout=args.timeout, retry_errors=args.retry_errors)
-    finally:
-        if main:
-            signal.signal(signal.SIGTERM, previous)
+    # SIGINT, SIGTERM and SIGHUP leave through the sweep's own cleanup (runs in flight cancelled, the journal kept,
+    # the directory's lock released), a second one never interrupts it: `absorber_ros.signals`, installed by the CLI
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", CampaignWarning)  # printed above as notes
+        table = run_campaign(spec, args.out, workers=args.workers, scheduler=args.scheduler, resume=args.resume,
+                             quiet=args.quiet, yes=args.yes, timeout=args.timeout, retry_errors=args.retry_errors)
     errors = sum(1 for e in table.column("error").to_pylist() if e) if "error" in table.column_names else 0
     if not args.no_report:
         written = write_report(args.out)

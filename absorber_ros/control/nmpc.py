@@ -19,6 +19,7 @@ from typing import Any
 
 import casadi as ca
 
+from ..signals import kept_through
 from .base import ControllerConfig
 from .blocks import GasState
 from .registry import register
@@ -103,7 +104,8 @@ class NMPC(IPCController):
         m.begin(x)
         p = [x.u, x.v, x.m2, self._area0, m.c2, m.Ei, m.Kv, x.u, x.dF, a_opt, self._last_area, m.M, 0.0]
         z0 = [*self._z[1:], self._z[-1]]
-        r = self.solver(x0=z0, p=p, lbx=self.lbx, ubx=self.ubx)
+        with kept_through("the NMPC solve"):  # CasADi swallows a Ctrl-C inside IPOPT and runs on: raised after it
+            r = self.solver(x0=z0, p=p, lbx=self.lbx, ubx=self.ubx)
         st = self.solver.stats()
         self.iterations = int(st.get("iter_count", 0))
         self.solver_status = str(st.get("return_status", ""))

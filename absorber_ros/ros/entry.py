@@ -67,7 +67,7 @@ def constructed(node: Node, construct: Callable[[], None]) -> None:
 
 
 def _stop_on(signum: int, frame: object) -> None:
-    """SIGINT/SIGTERM: ask the loop to stop (`StopRequest`); a stop that hangs reports its stacks."""
+    """SIGINT/SIGTERM/SIGHUP: ask the loop to stop (`StopRequest`); a stop that hangs reports its stacks."""
     STOP.request(signal.Signals(signum).name)
     faulthandler.dump_traceback_later(SHUTDOWN_REPORT_S, exit=False)
 
@@ -82,7 +82,7 @@ def run_node(make: Callable[[], Node], name: str, args: list[str] | None = None)
         print(f"{name}: error: {exc}", file=sys.stderr, flush=True)
         return 2
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    for sig in (signal.SIGINT, signal.SIGTERM):
+    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):  # SIGHUP: the terminal closed on the whole group
         signal.signal(sig, _stop_on)
     node = None
     code = 0

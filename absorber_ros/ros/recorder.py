@@ -192,7 +192,7 @@ def run(args: argparse.Namespace, init_args: list[str] | None = None) -> dict[st
     rclpy.init(args=init_args, signal_handler_options=SignalHandlerOptions.NO)
     node = Node("absorber_recorder", namespace=check_namespace(args.namespace))
     rec = Recorder(node, writer, topics)
-    old = {s: signal.signal(s, rec.stop) for s in (signal.SIGINT, signal.SIGTERM)}
+    old = {s: signal.signal(s, rec.stop) for s in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)}
     parent = rec.parent
     watch_parent(rec.parent_died, parent)  # also asks the kernel for SIGTERM at the launcher's death
     if args.ready_file:

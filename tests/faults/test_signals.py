@@ -1,0 +1,153 @@
+"""Signals end things, always (issue 27, principle 5): SIGINT (once or twice), SIGTERM and SIGHUP end every command
+within a few seconds with 128 + the signal (130, 143, 129: msgs_doc/protocol.md, "Exit codes"), committing or
+labelling what was done; no library (CasADi, multiprocessing's exit handler) swallows or outlives one."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from support import env, running_plant, wait_for
+
+from absorber_ros.ros.graph import next_domain_id
+from absorber_ros.signals import CLEANUP_S, Terminated, kept_through
+
+ROOT = Path(__file__).resolve().parents[2]
+SPEC = """\
+set: {control.step: 5.0e-4}
+axes: {impact.mass: {linspace: [2.5, 7.5, 400]}}
+strategies: [passive, assumed_kinematics]
+"""
+
+
+def _start(argv, cwd, domain=None):
+    return subprocess.Popen([sys.executable, "-m", "absorber_ros", *argv], cwd=cwd, env=env(domain or next_domain_id()),
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def _signal_at(p, times, sig):
+    t0 = time.monotonic()
+    for t in times:
+        time.sleep(max(0.0, t0 + t - time.monotonic()))
+        p.send_signal(sig)
+    return time.monotonic()
+
+
+def _ended(p, since, within):
+    try:
+        out, err = p.communicate(timeout=within)
+    except subprocess.TimeoutExpired:
+        p.kill()
+        out, err = p.communicate()
+        raise AssertionError(f"still running {within} s after the signal\n{err[-3000:]}") from None
+    return out, err, time.monotonic() - since
+
+
+@pytest.mark.parametrize("at", [0.4, 1.2, 2.0, 2.8, 4.0])
+def test_sweep_ctrl_c_twice_early_exits_130(tmp_path, at):
+    """Two Ctrl-C 10 ms apart at moments of a sweep's start (imports, forkserver, the first batches): before, it never
+    exited (multiprocessing's exit handler joined workers blocked on their queue) or died by the signal (-2)."""
+    spec = tmp_path / "spec.yaml"
+    spec.write_text(SPEC)
+    p = _start(["sweep", str(spec), "--out", str(tmp_path / "out"), "--workers", "2", "--quiet"], tmp_path)
+    since = _signal_at(p, (at, at + 0.01), signal.SIGINT)
+    _, err, took = _ended(p, since, CLEANUP_S + 15)
+    assert p.returncode == 130, err[-3000:]
+    assert "Traceback" not in err and took < CLEANUP_S + 5, (took, err[-3000:])
+
+
+@pytest.mark.parametrize(("sig", "code"), [(signal.SIGTERM, 143), (signal.SIGHUP, 129)])
+def test_sweep_sigterm_and_sighup(tmp_path, sig, code):
+    spec = tmp_path / "spec.yaml"
+    spec.write_text(SPEC)
+    out = tmp_path / "out"
+    p = _start(["sweep", str(spec), "--out", str(out), "--workers", "2", "--quiet"], tmp_path)
+    assert wait_for(lambda: (out / "journal.jsonl").is_file() and (out / "journal.jsonl").stat().st_size > 0, 60)
+    since = _signal_at(p, (0.0,), sig)
+    _, err, took = _ended(p, since, 30)
+    assert p.returncode == code and "Traceback" not in err, err[-3000:]
+    assert took < 10
+    from absorber_ros.campaign import read_results
+
+    assert 0 < read_results(out).num_rows < 800  # the finished runs kept in the journal, for --resume
+
+
+def test_sim_nmpc_ctrl_c_stops_it(tmp_path):
+    """CasADi's IPOPT interface turns a KeyboardInterrupt into a warning and runs on; now the sim stops, 130, and
+    reports no numbers."""
+    p = _start(["sim", "--controller", "nmpc", "--json"], tmp_path)
+    since = _signal_at(p, (6.0,), signal.SIGINT)  # the imports and the first solves
+    out, err, took = _ended(p, since, 30)
+    assert p.returncode == 130, err[-2000:]
+    assert out.strip() == "" and "Traceback" not in err and took < 5, (took, out[:500], err[-2000:])
+
+
+def test_kept_through_raises_what_a_library_swallowed():
+    def swallowing_library():
+        try:
+            os.kill(os.getpid(), signal.SIGINT)
+            time.sleep(0.2)
+        except KeyboardInterrupt:
+            pass  # what CasADi does
+        return "ran on"
+
+    assert swallowing_library() == "ran on"
+    with pytest.raises(KeyboardInterrupt), kept_through("a test call"):
+        swallowing_library()
+
+    old = signal.signal(signal.SIGTERM, lambda s, f: (_ for _ in ()).throw(Terminated(s)))
+    try:
+        def swallow_term():
+            try:
+                os.kill(os.getpid(), signal.SIGTERM)
+                time.sleep(0.2)
+            except Terminated:
+                pass
+
+        with pytest.raises(Terminated), kept_through("a test call"):
+            swallow_term()
+    finally:
+        signal.signal(signal.SIGTERM, old)
+
+
+@pytest.mark.parametrize(("sigs", "code"), [((signal.SIGHUP,), 129), ((signal.SIGTERM,), 143),
+                                            ((signal.SIGINT, signal.SIGINT), 130)])
+def test_run_ends_by_signal_committed_and_labelled(tmp_path, sigs, code):
+    """SIGHUP (terminal closed) left the run in OUT.partial-PID; SIGTERM exited 130. Now each ends with its code and
+    the run folder committed, its summary saying the run was aborted."""
+    out = tmp_path / "run"
+    p = _start(["run", "--controller", "two_stage", "--timing", "realtime", "--real-time-factor", "0.002",
+                "--out", str(out), "--json"], tmp_path)
+    try:
+        assert wait_for(lambda: running_plant(out), 90), "the run did not start"
+        time.sleep(0.5)
+        since = time.monotonic()
+        for s in sigs:
+            p.send_signal(s)
+            time.sleep(0.05)
+        _, err, took = _ended(p, since, 40)
+    finally:
+        if p.poll() is None:
+            p.kill()
+    assert p.returncode == code, err[-3000:]
+    assert "Traceback" not in err and took < CLEANUP_S, (took, err[-3000:])
+    assert out.is_dir() and not list(tmp_path.glob("run.partial-*")), list(tmp_path.iterdir())
+    s = json.loads((out / "summary.json").read_text())
+    assert s["complete"] is False and s["aborted"]
+    assert f"the run, marked aborted, is in {out}" in err
+
+
+@pytest.mark.parametrize(("sig", "code"), [(signal.SIGTERM, 143), (signal.SIGHUP, 129), (signal.SIGINT, 130)])
+def test_compare_ends_by_signal_with_its_code(tmp_path, sig, code):
+    out = tmp_path / "fig"
+    p = _start(["compare", "--out", str(out)], tmp_path)
+    since = _signal_at(p, (4.0,), sig)
+    _, err, took = _ended(p, since, 30)
+    assert p.returncode == code and "Traceback" not in err and took < 10, (took, err[-2000:])
+    assert not out.exists()  # staged outputs dropped: nothing half written
