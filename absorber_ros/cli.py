@@ -13,7 +13,7 @@ from collections.abc import Sequence
 
 from . import __version__
 from .commands.common import add_scenario_args, print_summary, scenario_from_args
-from .errors import AbsorberError
+from .errors import STORAGE_ERRNOS, AbsorberError
 from .summary import json_clean
 
 
@@ -72,10 +72,8 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-STORAGE_ERRNOS = frozenset({errno.ENOSPC, errno.EDQUOT, errno.EFBIG, errno.EROFS, errno.EIO})
-"""Errors of the disk under a command's files (full, over quota or a size limit, read-only, failing): the user's to
-fix, so a message naming the file, not a traceback. A permission error, or a folder in the way of a file, is one too
-when it names its file."""
+# STORAGE_ERRNOS (`errors`): the disk's errors, a message naming the file, not a traceback. A permission error, or a
+# folder in the way of a file, is one too when it names its file.
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -2,6 +2,12 @@
 
 from __future__ import annotations
 
+import errno
+
+STORAGE_ERRNOS = frozenset({errno.ENOSPC, errno.EDQUOT, errno.EFBIG, errno.EROFS, errno.EIO})
+"""Errors of the disk under a command's files (full, over quota or a size limit, read-only, failing): the user's to
+fix, so every command and process ends with a message naming the file, not a traceback."""
+
 
 class AbsorberError(Exception):
     """Base of all errors raised by absorber_ros."""

@@ -28,9 +28,9 @@ from typing import Any, TextIO
 
 import yaml
 
-from .errors import AbsorberError
+from .errors import STORAGE_ERRNOS, AbsorberError
 from .lifeline import PARENT_ENV
-from .paths import OutputPathError, check_output_dir
+from .paths import OutputPathError, check_free_space, check_output_dir
 from .paths import commit_dir as _commit
 from .signals import Terminated
 from .topics import NS, check_namespace
@@ -118,6 +118,7 @@ def check_run_dir(out: Path, overwrite: bool) -> None:
     previous run without `overwrite`, or a place that cannot be written (`paths.check_output_dir`)."""
     try:
         check_output_dir(out, "--out")
+        check_free_space(out, "--out")
     except OutputPathError as exc:
         raise RunRefused(str(exc)) from None
     if out.is_dir() and any(out.iterdir()) and not overwrite:
@@ -206,6 +207,7 @@ def run_nodes(cfg: RunConfig, extra: Sequence[ProcessSpec] | None = None,
     staging = out.with_name(f"{out.name}.partial-{os.getpid()}")
     shutil.rmtree(staging, ignore_errors=True)
     staging.mkdir()
+    _reserve_summary(staging)
     try:
         outcome = _run_in(cfg, staging, list(extra or ()) + list(extra_for(cfg, staging) if extra_for else ()))
     except RunRefused:
@@ -227,12 +229,23 @@ def run_nodes(cfg: RunConfig, extra: Sequence[ProcessSpec] | None = None,
     return outcome
 
 
+SUMMARY_RESERVE = 4096
+"""Bytes of ``summary.json`` written when a run starts (a placeholder the plant's own summary replaces): the room
+for the failure's summary when the disk fills mid-run (`_stub_summary` writes it over the placeholder)."""
+
+
+def _reserve_summary(folder: Path) -> None:
+    text = json.dumps({"complete": False, "aborted": "the run did not finish (placeholder written by absorber run "
+                       "as it started)", "placeholder": True})
+    (folder / "summary.json").write_text(text.ljust(SUMMARY_RESERVE))
+
+
 def _read_summary(path: Path) -> dict[str, Any] | None:
     try:
         d = json.loads(path.read_text())
     except (OSError, ValueError):
         return None
-    return d if isinstance(d, dict) else None
+    return d if isinstance(d, dict) and not d.get("placeholder") else None
 
 
 def _process_specs(cfg: RunConfig, out: Path, extras: list[ProcessSpec]) -> list[ProcessSpec]:
@@ -325,7 +338,34 @@ def _run_in(cfg: RunConfig, out: Path, extras: list[ProcessSpec]) -> RunOutcome:
     shown = "\n".join(f"--- {n} ({p.name}):\n{_tail(p)}" for n, p in logs.items())
     if summary is None and any(codes.get(n) == 2 for n in ("plant_node", "controller_node")):
         raise RunRefused(f"{_refusal(logs) or failed}; nothing was written\n{shown}")
+    if any(os.strerror(e) in _tail(p, 50) for p in logs.values() for e in STORAGE_ERRNOS):
+        failed += f" (the disk of the run folder refused a write: {shutil.disk_usage(out).free} bytes free now)"
+    if summary is None:
+        summary = _stub_summary(out, failed, logs)
     raise RunError(f"{failed}\n{shown}", summary)
+
+
+def _stub_summary(out: Path, failed: str, logs: dict[str, Path]) -> dict[str, Any] | None:
+    """A failed run whose plant wrote no summary (its disk filled, it crashed) still says so in the run folder:
+    ``summary.json`` with ``complete: false`` and why, if that much can be written (else None)."""
+    errors = [line.split("]: ", 1)[-1] for n in ("plant_node", "recorder")
+              for line in _tail(logs.get(n, Path("/nonexistent")), 50).splitlines() if "[ERROR]" in line
+              or ": error: " in line]
+    stub = {"complete": False, "aborted": failed, "errors": errors,
+            "note": "written by absorber run: the plant wrote no summary of its own"}
+    path = out / "summary.json"
+    data = json.dumps(stub, indent=2).encode()
+    try:
+        if path.is_file() and len(data) <= path.stat().st_size:  # over the placeholder: no new room needed
+            with open(path, "r+b") as fh:
+                fh.write(data)
+                fh.truncate(len(data))
+        else:
+            path.write_bytes(data)
+    except OSError:
+        path.unlink(missing_ok=True)  # no empty or half summary.json: none says as much
+        return None
+    return stub
 
 
 def _refusal(logs: dict[str, Path]) -> str | None:

@@ -54,6 +54,29 @@ def _check_creatable(path: Path, flag: str, shown: Path | str) -> None:
     raise OutputPathError(flag, shown, "none of its parent folders exists")
 
 
+FIRST_WRITE_BYTES = 128 * 1024
+"""Free space an output needs before a command starts writing: what `absorber run` writes before its impact (the
+parameter files, the metadata, the logs) and the recorder's first two 64 KiB chunks. A default run takes about
+280 kB in all (measured: 277 945 bytes, 317 steps); a disk that fills later ends the run cleanly (exit 1)."""
+
+
+def check_free_space(path: Path | str, flag: str, need: int = FIRST_WRITE_BYTES) -> None:
+    """The disk of `path` (or of its nearest existing folder) has `need` bytes free for this user, else
+    `OutputPathError` naming the flag, the free and the needed bytes."""
+    p = Path(path).expanduser().absolute()
+    anc = next((a for a in (p, *p.parents) if a.exists()), None)
+    if anc is None:
+        return
+    try:
+        st = os.statvfs(anc)
+    except OSError:
+        return
+    free = st.f_bavail * st.f_frsize
+    if free < need:
+        raise OutputPathError(flag, path, f"its disk has {free} bytes free; a run needs at least {need} to start "
+                              "(make room, or give a folder on another disk)")
+
+
 def check_output_dir(path: Path | str, flag: str) -> Path:
     """`path` is a folder that exists and is writable, or can be created; returns it as a Path."""
     p = Path(path).expanduser()

@@ -41,10 +41,14 @@ class Trace:
         data["t"] = self.t_rel
         path = Path(path)
         tmp = path.with_name(path.name + ".part")
-        with open(tmp, "w", newline="") as fh:
-            w = csv.writer(fh)
-            w.writerow(cols)
-            arrs = [data[c] for c in cols]
-            for i in range(len(data["t"])):
-                w.writerow([f"{a[i]:.10g}" for a in arrs])
-        tmp.replace(path)
+        try:
+            with open(tmp, "w", newline="") as fh:
+                w = csv.writer(fh)
+                w.writerow(cols)
+                arrs = [data[c] for c in cols]
+                for i in range(len(data["t"])):
+                    w.writerow([f"{a[i]:.10g}" for a in arrs])
+            tmp.replace(path)
+        except BaseException:  # a full disk, a signal: no half trace left behind (its room goes back to the disk)
+            tmp.unlink(missing_ok=True)
+            raise

@@ -38,7 +38,7 @@ from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 from rclpy.utilities import remove_ros_args
 
-from absorber_ros.errors import AbsorberError
+from absorber_ros.errors import STORAGE_ERRNOS, AbsorberError
 from absorber_ros.lifeline import parent_alive, parent_pid_from_env, watch_parent
 from absorber_ros.recording import RecordingWriter, stamp_ns
 from absorber_ros.recording.options import add_recorder_arguments, check_numbers, claim_output, recorder_topics
@@ -232,12 +232,22 @@ def run(args: argparse.Namespace, init_args: list[str] | None = None) -> dict[st
 def main(args: Sequence[str] | None = None) -> int:
     """`ros2 run absorber_ros recorder ...`: 0 after a clean stop, 2 for a bad option (the message names it)."""
     argv = ["recorder", *(sys.argv[1:] if args is None else args)]
+    parsed = build_parser().parse_args(remove_ros_args(argv)[1:])
     try:
-        run(build_parser().parse_args(remove_ros_args(argv)[1:]), argv)
+        run(parsed, argv)
     except AbsorberError as exc:
         print(f"absorber recorder: error: {exc}", file=sys.stderr, flush=True)
         return 2
+    except OSError as exc:
+        if exc.errno not in STORAGE_ERRNOS:
+            raise
+        # the disk filled (or went read-only) mid-recording: one line, exit 1; what reached the disk is readable
+        print(f"absorber recorder: error: {exc.filename or parsed.out}: {exc.strerror or exc}; the recording "
+              "stops here (its completed chunks are readable: `absorber analyze RUN.mcap --recover FIXED.mcap`)",
+              file=sys.stderr, flush=True)
+        return 1
     return 0
+
 
 
 if __name__ == "__main__":
