@@ -104,18 +104,40 @@ and `/diagnostics` (WARN or ERROR) say which.
 | no command for `abort_after` s | aborts: writes `trace.csv` and `summary.json` (`complete: false`, `aborted: "<reason>"`), ERROR; exit 1 with `exit_when_done` | — | `complete`, `aborted` |
 | NaN / missing sensor value, a controller that raises or returns garbage | — | answers the safe area or the controller's own fault handling | WARN, `faults`, `last_fault` |
 | `reset` mid-run | aborts the run (`aborted: "run aborted by reset"`), written like any abort; `absorber run` ends at once, exit 1 | — | `aborted` |
-| SIGINT / SIGTERM mid-run | writes the run as aborted, exit 1 | exits | `aborted` |
+| SIGINT / SIGTERM / SIGHUP mid-run (SIGHUP: the terminal closed on the whole process group) | writes the run as aborted, exit 1 | exits | `aborted`; `absorber run` commits the run folder and exits 128 + the signal (exit codes below) |
+| `ROS_DOMAIN_ID` (inherited or `--domain-id`) not an integer in [0, 232] | refuses before `rclpy.init`: one line, exit 2 | the same | `absorber run` / `absorber record` refuse it up front (exit 2, nothing written), naming `--domain-id` or `$ROS_DOMAIN_ID` |
+| a namespace rclpy refuses (non-ASCII, too long for the rig's longest name) | refuses its `__ns:=` remap before `rclpy.init`: exit 2 | the same | exit 2 naming `--namespace` (`absorber_ros.ros.names.check_namespace`: rclpy's `validate_namespace`, and `validate_full_topic_name` of every topic and service the rig creates; the launch file's arguments take the same function) |
+| a number the model cannot compute (`impact.mass` or `controller.mass` below K·h², the closed gas spring at the RK4 sub-step; an integer of any length out of range) | refused (exit 2; `ros2 param set` refused with the same message) | the same | the key and the smallest value that works (`params.min_mass`) |
+| the disk of the run folder fills mid-run | writes what fits, one ERROR line (no `trace.csv.part` left), exit 1 | — | `absorber run` exits 1; `summary.json` (written over a placeholder reserved at the start) says `complete: false`, why and each process's `errors`; the recorder stops with one line, its completed chunks recoverable. A folder without `paths.FIRST_WRITE_BYTES` free is refused up front (exit 2) |
 | the launcher dies (even SIGKILL) | parent-death watch (`ABSORBER_PARENT_PID`, `PR_SET_PDEATHSIG`): writes the run as aborted, exits within 1 s | exits | the staging folder `OUT.partial-<pid>` keeps the run; the recording is closed or recoverable |
 | a parameter that cannot change mid-run | deferred to the next start (above) | `strategy` deferred to the next run | the node's log |
 
-Exit codes. `absorber run`: 0 complete; 1 failed or aborted (the run folder keeps what was recorded);
-2 refused before the start, nothing written (bad flag or scenario, an output folder holding a run
-without `--overwrite`, a file where a folder is wanted, another run on the domain and namespace).
-`absorber analyze`: 0 complete recording; 2 unreadable input or bad flag; 3 a recording of a run that
-did not complete (killed, aborted, reset, truncated), analysed as far as it goes. `absorber replay`: 0
-done; 2 bad input or flag; 3 a damaged or empty recording. Any `absorber` command whose disk refuses a
-write (full, read-only, over quota) exits 1 with the file and the reason, not a traceback; `absorber
-sweep` exits 2 then and its journal keeps the finished runs (`--resume`).
+### Commands: inputs, outputs, signals
+
+| fault | every `absorber` command |
+| --- | --- |
+| an input that is not a regular file (a device such as `/dev/zero`, a FIFO, a socket, a folder; symbolic links followed) for `analyze`, `replay`, `sweep-report` or `--scenario` | refused at once naming its kind (exit 2); a recording is read through a read-only map, never copied whole into memory |
+| a recording of a rig in another namespace (`absorber run --namespace rig_a`) | `analyze` and `replay` (both modes) read the namespace from the `absorber_run` record, else from the topics; a file holding several rigs needs `--namespace` (exit 2 naming them) |
+| `absorber sweep --scheduler tcp://HOST:PORT` that is no Dask scheduler (a web server, a silent acceptor, garbage) | refused within the connect timeout (`campaign.runner.CONNECT_TIMEOUT_S`), naming `--scheduler`, nothing run (exit 2) |
+| `sweep-report` on a folder whose `results.parquet` belongs to another campaign | refused (exit 2) naming what does not match: the campaign fingerprint the sweep stamps into the table, or, for an unstamped table, its columns, strategies and run numbers |
+| `analyze --out`, `compare --out`, `sweep-report` killed, interrupted or out of disk space mid-write | the files are staged in `DIR/.absorber-partial-<pid>` (a new DIR: a sibling, renamed as a whole) and put in place only once all are written: DIR keeps its earlier report whole; a dead process's staging folder goes with the next call |
+| a second (or third) signal during a command's cleanup | the second is reported and does not interrupt the cleanup; a third, or a cleanup longer than `signals.CLEANUP_S`, ends the process at once with the first signal's code (children end by their lifeline) |
+| a library that swallows a signal (CasADi's IPOPT interface turns Ctrl-C into a warning) | the signal is raised again once the call returns (`signals.kept_through`): `sim --controller nmpc` stops, reporting no numbers |
+
+Exit codes (every `absorber` command; `absorber_ros.signals` for the signals):
+
+| code | meaning |
+| --- | --- |
+| 0 | done: a complete run, a complete recording analysed or replayed, every run of a sweep finished (error rows counted) |
+| 1 | `absorber run`: the run failed or was aborted (the run folder keeps what was recorded, its summary says `complete: false` and why); any command: its disk refused a write (full, read-only, over quota), with the file and the reason, not a traceback |
+| 2 | refused, nothing written: a bad flag, scenario, name, number, path or input (`absorber run`: an output folder holding a run without `--overwrite`, another run on the domain and namespace, no room for the first writes); `absorber sweep`: also a cluster that is not one or failed mid-sweep (its journal keeps the finished runs: `--resume`) |
+| 3 | `analyze` / `replay`: a recording of a run that did not complete, or a damaged, truncated or partly malformed one, used as far as it goes |
+| 130 | SIGINT (Ctrl-C, once or more) |
+| 143 | SIGTERM |
+| 129 | SIGHUP (the terminal closed) |
+
+A signal ends every command within a few seconds through its own cleanup: `absorber run` commits the run folder
+with the run marked aborted, `absorber sweep` keeps its journal, staged outputs are dropped.
 """
 
 

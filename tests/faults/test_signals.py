@@ -151,3 +151,14 @@ def test_compare_ends_by_signal_with_its_code(tmp_path, sig, code):
     _, err, took = _ended(p, since, 30)
     assert p.returncode == code and "Traceback" not in err and took < 10, (took, err[-2000:])
     assert not out.exists()  # staged outputs dropped: nothing half written
+
+
+def test_the_exit_code_table_has_the_signal_codes():
+    """msgs_doc/protocol.md's one exit-code table names the codes `absorber_ros.signals` gives."""
+    from absorber_ros.signals import HANDLED, exit_status
+
+    text = (ROOT / "msgs_doc" / "protocol.md").read_text()
+    table = text[text.index("| code | meaning |"):]
+    for s in HANDLED:
+        name = signal.Signals(s).name
+        assert f"| {exit_status(s)} | {name}" in table, name
