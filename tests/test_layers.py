@@ -22,7 +22,7 @@ PACKAGES = ("absorber_ros", "plant_node", "controller_node")
 LAYERS: tuple[tuple[str, ...], ...] = (
     # core (ROS-free)
     ("absorber_ros", "absorber_ros.errors", "absorber_ros.summary", "absorber_ros.trace", "absorber_ros.lifeline",
-     "absorber_ros.assembly", "absorber_ros.paths", "absorber_ros.forcelaw"),
+     "absorber_ros.assembly", "absorber_ros.paths", "absorber_ros.forcelaw", "absorber_ros.signals"),
     ("absorber_ros.params",),
     ("absorber_ros.physics",),
     ("absorber_ros.topics",),
