@@ -132,7 +132,7 @@ Exit codes (every `absorber` command; `absorber_ros.signals` for the signals):
 | 1 | `absorber run`: the run failed or was aborted (the run folder keeps what was recorded, its summary says `complete: false` and why); any command: its disk refused a write (full, read-only, over quota), with the file and the reason, not a traceback |
 | 2 | refused, nothing written: a bad flag, scenario, name, number, path or input (`absorber run`: an output folder holding a run without `--overwrite`, another run on the domain and namespace, no room for the first writes); `absorber sweep`: also a cluster that is not one or failed mid-sweep (its journal keeps the finished runs: `--resume`) |
 | 3 | `analyze` / `replay`: a recording of a run that did not complete, or a damaged, truncated or partly malformed one, used as far as it goes |
-| 130 | SIGINT (Ctrl-C, once or more) |
+| 130 | SIGINT (Ctrl-C, once or more); `absorber record` and `absorber replay` take Ctrl-C as their normal end instead: 0 (replay: 3 if partial), with their counts |
 | 143 | SIGTERM |
 | 129 | SIGHUP (the terminal closed) |
 
