@@ -162,3 +162,15 @@ def test_the_exit_code_table_has_the_signal_codes():
     for s in HANDLED:
         name = signal.Signals(s).name
         assert f"| {exit_status(s)} | {name}" in table, name
+
+
+@pytest.mark.parametrize(("sig", "code"), [(signal.SIGTERM, 143), (signal.SIGHUP, 129)])
+def test_ros_replay_ends_by_sigterm_and_sighup(tmp_path, sig, code):
+    from faults_support import write_run
+
+    mcap = tmp_path / "run.mcap"
+    write_run(mcap)
+    p = _start(["replay", str(mcap), "--rate", "0.01", "--loop"], tmp_path)
+    since = _signal_at(p, (5.0,), sig)
+    _, err, took = _ended(p, since, 30)
+    assert p.returncode == code and "Traceback" not in err and took < 5, (took, err[-2000:])
