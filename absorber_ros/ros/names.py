@@ -3,8 +3,8 @@
 One home for the check that `absorber run`, `absorber record`, the launch file and the nodes' `main()` make:
 `check_namespace(ns)` validates the namespace with rclpy's own validator (`rclpy.validate_namespace`) and every
 name the rig creates under it (its topics, services and the nodes' parameter services) with
-`rclpy.validate_full_topic_name`, so a namespace that passes also leaves room for the longest name (rcl's limit
-is 255 - 8 characters for a topic name, 255 - ... for a namespace). `check_domain_id(text, source)` is the
+`rclpy.validate_full_topic_name`, so a namespace that passes also leaves room for the longest name (rcl allows
+255 - 8 characters for a topic name, and less for a namespace). `check_domain_id(text, source)` is the
 ROS_DOMAIN_ID rule (0-232: Fast DDS computes no port for higher domains; a non-number stops `rclpy.init`).
 
 rclpy is imported inside `check_namespace` only, so the ROS-free core may import this module for the domain check.
