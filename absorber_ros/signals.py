@@ -26,8 +26,8 @@ HANDLED: tuple[int, ...] = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 CLEANUP_S = 25.0
 """The longest a command may take to clean up after the first signal before it is ended as it stands: a last resort
 (measured on a loaded 2-core machine: a sweep stops in 0.6-2.7 s, `absorber run` in 0.9 s; run gives each node
-`launcher.SHUTDOWN_GRACE_S` at most,
-one after the other, so a hung node could otherwise keep it for half a minute)."""
+`launcher.SHUTDOWN_GRACE_S` at most, one after the other, so a hung node could otherwise keep it for half a
+minute)."""
 
 
 class Terminated(BaseException):  # noqa: N818 - a stop, like KeyboardInterrupt, not an error
