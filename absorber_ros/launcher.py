@@ -29,9 +29,11 @@ from typing import Any, TextIO
 
 import yaml
 
-from .errors import AbsorberError
+from .errors import STORAGE_ERRNOS, AbsorberError
 from .lifeline import PARENT_ENV
-from .paths import OutputPathError, check_output_dir
+from .paths import OutputPathError, check_free_space, check_output_dir
+from .paths import commit_dir as commit_run
+from .signals import Terminated
 from .topics import NS, check_namespace
 
 SCHED_FIFO_RANGE = (0, 99)
@@ -120,6 +122,7 @@ def check_run_dir(out: Path, overwrite: bool, flag: str = "--out", overwrite_fla
     of `absorber run` and the launch file; `flag` / `overwrite_flag` are the names the user typed."""
     try:
         check_output_dir(out, flag)
+        check_free_space(out, flag)
     except OutputPathError as exc:
         raise RunRefused(str(exc)) from None
     if out.is_dir() and any(out.iterdir()) and not overwrite:
@@ -134,17 +137,6 @@ def staging_dir(out: Path) -> Path:
     shutil.rmtree(staging, ignore_errors=True)
     staging.mkdir()
     return staging
-
-
-def commit_run(staging: Path, out: Path) -> None:
-    """Put the staged run in place of `out` as a whole (the old run, if any, goes only once the new one is in)."""
-    old = None
-    if out.exists():
-        old = out.with_name(f".{out.name}.old-{os.getpid()}")
-        out.rename(old)
-    staging.rename(out)
-    if old is not None:
-        shutil.rmtree(old, ignore_errors=True)
 
 
 def ros_arguments(namespace: str) -> tuple[str, ...]:
@@ -225,6 +217,7 @@ def run_nodes(cfg: RunConfig, extra: Sequence[ProcessSpec] | None = None,
     out = Path(cfg.out_dir) if cfg.out_dir is not None else default_run_dir(cfg.scenario, cfg.controller)
     check_run_dir(out, cfg.overwrite)
     staging = staging_dir(out)
+    _reserve_summary(staging)
     try:
         outcome = _run_in(cfg, staging, list(extra or ()) + list(extra_for(cfg, staging) if extra_for else ()))
     except RunRefused:
@@ -234,8 +227,11 @@ def run_nodes(cfg: RunConfig, extra: Sequence[ProcessSpec] | None = None,
         commit_run(staging, out)
         exc.out_dir = out
         raise
-    except BaseException:
-        commit_run(staging, out)  # interrupted: keep what was recorded
+    except BaseException as exc:
+        commit_run(staging, out)  # interrupted (a signal: `absorber_ros.signals`): keep what was recorded
+        why = exc.args[0] if isinstance(exc, Terminated) else "Ctrl-C" if isinstance(exc, KeyboardInterrupt) else \
+            type(exc).__name__
+        print(f"absorber run: stopped by {why}; the run, marked aborted, is in {out}", file=sys.stderr, flush=True)
         raise
     commit_run(staging, out)
     outcome.out_dir = out
@@ -243,12 +239,23 @@ def run_nodes(cfg: RunConfig, extra: Sequence[ProcessSpec] | None = None,
     return outcome
 
 
+SUMMARY_RESERVE = 4096
+"""Bytes of ``summary.json`` written when a run starts (a placeholder the plant's own summary replaces): the room
+for the failure's summary when the disk fills mid-run (`_stub_summary` writes it over the placeholder)."""
+
+
+def _reserve_summary(folder: Path) -> None:
+    text = json.dumps({"complete": False, "aborted": "the run did not finish (placeholder written by absorber run "
+                       "as it started)", "placeholder": True})
+    (folder / "summary.json").write_text(text.ljust(SUMMARY_RESERVE))
+
+
 def _read_summary(path: Path) -> dict[str, Any] | None:
     try:
         d = json.loads(path.read_text())
     except (OSError, ValueError):
         return None
-    return d if isinstance(d, dict) else None
+    return d if isinstance(d, dict) and not d.get("placeholder") else None
 
 
 def node_parameters(cfg: RunConfig, out: Path | None, subscribers: int) -> tuple[dict[str, Any], dict[str, Any]]:
@@ -293,9 +300,11 @@ def _supervise(specs: list[ProcessSpec], env: dict[str, str], out: Path, timeout
     Returns what failed (None: nothing), every exit code and every log file."""
 
     def _term(signum: int, frame: Any) -> None:  # a killed launcher still stops its nodes (finally below)
-        raise KeyboardInterrupt
+        raise Terminated(signum)
 
-    old_term = signal.signal(signal.SIGTERM, _term) if _main_thread() else None
+    # the CLI's policy (`absorber_ros.signals`) is in place under `absorber run`; a bare caller gets the same unwinding
+    bare = _main_thread() and signal.getsignal(signal.SIGTERM) in (signal.SIG_DFL, None)
+    old_term = signal.signal(signal.SIGTERM, _term) if bare else None
     procs: dict[str, subprocess.Popen[bytes]] = {}
     logs: dict[str, Path] = {}
     files: list[TextIO] = []
@@ -355,10 +364,21 @@ def _run_in(cfg: RunConfig, out: Path, extras: list[ProcessSpec]) -> RunOutcome:
     shown = "\n".join(f"--- {n} ({p.name}):\n{_tail(p)}" for n, p in logs.items())
     if summary is None and any(codes.get(n) == 2 for n in ("plant_node", "controller_node")):
         raise RunRefused(f"{_refusal(logs) or failed}; nothing was written\n{shown}")
+    if any(os.strerror(e) in _tail(p, 50) for p in logs.values() for e in STORAGE_ERRNOS):
+        failed += f" (the disk of the run folder refused a write: {shutil.disk_usage(out).free} bytes free now)"
     if summary is None:
-        mark_incomplete(out, failed, cfg.scenario, cfg.controller)
-        summary = _read_summary(out / SUMMARY)
+        summary = _stub_summary(out, failed, logs, cfg)
     raise RunError(f"{failed}\n{shown}", summary)
+
+
+def _stub_summary(out: Path, failed: str, logs: dict[str, Path], cfg: RunConfig) -> dict[str, Any] | None:
+    """A failed run whose plant wrote no summary (its disk filled, it crashed) still says so (`mark_incomplete`),
+    with the ERROR lines of the plant and the recorder."""
+    errors = [line.split("]: ", 1)[-1] for n in ("plant_node", "recorder")
+              for line in _tail(logs.get(n, Path("/nonexistent")), 50).splitlines() if "[ERROR]" in line
+              or ": error: " in line]
+    return mark_incomplete(out, failed, cfg.scenario, cfg.controller, errors,
+                           note="written by absorber run: the plant wrote no summary of its own")
 
 
 def _refusal(logs: dict[str, Path]) -> str | None:
@@ -373,15 +393,33 @@ def _refusal(logs: dict[str, Path]) -> str | None:
 SUMMARY = "summary.json"
 
 
-def mark_incomplete(folder: Path, reason: str, scenario: str, controller: str) -> None:
-    """A failed run whose plant wrote no summary still gets one: ``complete: false`` and the reason."""
+def mark_incomplete(folder: Path, reason: str, scenario: str, controller: str, errors: Sequence[str] = (),
+                    note: str = "") -> dict[str, Any] | None:
+    """A failed run whose plant wrote no summary still gets one: ``complete: false``, the reason (and the
+    nodes' `errors`), written over the placeholder `_reserve_summary` left (no new room needed on a full disk).
+    A real summary is kept; None when none could be written (then there is no half summary.json either)."""
     f = Path(folder) / SUMMARY
-    if f.exists():
-        return
-    doc = {"complete": False, "aborted": reason, "scenario": scenario, "controller": controller}
-    tmp = f.with_name(SUMMARY + ".tmp")
-    tmp.write_text(json.dumps(doc, indent=2))
-    tmp.replace(f)
+    if f.exists() and _read_summary(f) is not None:
+        return None
+    doc: dict[str, Any] = {"complete": False, "aborted": reason, "scenario": scenario, "controller": controller}
+    if errors:
+        doc["errors"] = list(errors)
+    if note:
+        doc["note"] = note
+    data = json.dumps(doc, indent=2).encode()
+    try:
+        if f.is_file() and len(data) <= f.stat().st_size:  # over the placeholder
+            with open(f, "r+b") as fh:
+                fh.write(data)
+                fh.truncate(len(data))
+        else:
+            tmp = f.with_name(SUMMARY + ".tmp")
+            tmp.write_bytes(data)
+            tmp.replace(f)
+    except OSError:
+        f.unlink(missing_ok=True)
+        return None
+    return doc
 
 
 # ---------------------------------------------------------------- the launch file's arguments
@@ -446,7 +484,9 @@ def _strategy(text: str) -> str:
 
 
 def _namespace(text: str) -> str:
-    return check_namespace(text).strip("/")
+    from .ros.names import check_namespace as check_ros_namespace  # rclpy's validators, as `absorber run`
+
+    return check_ros_namespace(text).strip("/")
 
 
 def _text(text: str) -> str:

@@ -27,8 +27,11 @@ def recorder_arguments(cfg: Any, out: Path, started_by: str) -> list[str]:
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     s = load_scenario(str(cfg.scenario), parse_overrides(list(cfg.overrides)))
+    from .topics import check_namespace
+
     meta = run_metadata(s, cfg.controller, overrides=list(cfg.overrides), timing=cfg.timing,
-                        real_time_factor=cfg.real_time_factor, started_by=started_by)
+                        real_time_factor=cfg.real_time_factor, started_by=started_by,
+                        namespace=check_namespace(str(getattr(cfg, "namespace", "absorber"))))
     (out / METADATA).write_text(json.dumps(meta, indent=1, default=str))
     (out / COUNTS).unlink(missing_ok=True)
     return ["--out", str(out / RECORDING), "--metadata-json", str(out / METADATA), "--result-json",

@@ -23,7 +23,7 @@ class SignalGuard:
     would hang the pool's shutdown). While `held`, a signal is recorded and handed to its handler when the held
     code ends."""
 
-    SIGNALS = (signal.SIGINT, signal.SIGTERM)
+    SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 
     def __init__(self) -> None:
         self.depth = 0

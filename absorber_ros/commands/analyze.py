@@ -26,6 +26,8 @@ def register(sub: Any) -> None:
     p.add_argument("--out", metavar="DIR", help="write the figures (PNG), report.html and summary.json here")
     p.add_argument("--recover", metavar="FIXED.mcap",
                    help="first copy the completed chunks of a damaged file into a complete MCAP, then analyse that")
+    p.add_argument("--namespace", metavar="NS", help="the rig to read in a file that holds several (default: the "
+                   "namespace the recording names, or the only one it holds)")
     p.add_argument("--scenario", help="scenario to assume if the recording stores none (name or YAML)")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="override for --scenario (repeatable)")
@@ -50,7 +52,7 @@ def cmd_analyze(args: argparse.Namespace) -> int:
     rec = open_recording(path)
     from ..analysis.reconstruct import reconstruct
 
-    r = reconstruct(rec, fallback)
+    r = reconstruct(rec, fallback, args.namespace)
     info = r.recording_info()
     why = r.incomplete_reason
     _print(r, info, why, args.json)
@@ -90,17 +92,27 @@ def _print(r: Any, info: dict[str, Any], why: str | None, as_json: bool) -> None
                                      "recording": info}), indent=2))
 
 
+ANALYZE_OWNS = ("report.html", "summary.json")
+"""What `analyze --out` writes besides its figures (`analysis.figures.FIGURES`, ``<name>.png``); written last."""
+
+
 def _write_outputs(r: Any, info: dict[str, Any], why: str | None, out_dir: str) -> dict[str, Any]:
-    from ..analysis.figures import write_figures
+    """Figures, report.html and summary.json, staged and put in place together (`paths.StagedOutputs`): a kill or a
+    full disk mid-write leaves DIR's earlier report whole."""
+    from ..analysis.figures import FIGURES, write_figures
     from ..analysis.report import write_report
+    from ..paths import StagedOutputs
     from .common import json_clean
 
-    figs = write_figures(r, out_dir)
-    rep = write_report(r, figs, Path(out_dir) / "report.html")
-    summ = Path(out_dir) / "summary.json"
-    summ.write_text(json.dumps(json_clean({**(r.summary or {}), **_completion(why), "recording": info}), indent=2))
+    owns = {f"{name}.png" for name in FIGURES} | set(ANALYZE_OWNS)  # an earlier analysis' figure this one skips goes
+    with StagedOutputs(out_dir, owned=owns.__contains__, last=ANALYZE_OWNS) as st:
+        figs = write_figures(r, st.dir)
+        write_report(r, figs, st.dir / "report.html")
+        (st.dir / "summary.json").write_text(json.dumps(json_clean({**(r.summary or {}), **_completion(why),
+                                                                    "recording": info}), indent=2))
+    rep, summ = st.final(st.dir / "report.html"), st.final(st.dir / "summary.json")
     print(f"absorber analyze: wrote {len(figs)} figures, {rep} and {summ}", file=sys.stderr)
-    return {"figures": [str(p) for p in figs.values()], "report": str(rep), "summary": str(summ)}
+    return {"figures": [str(st.final(p)) for p in figs.values()], "report": str(rep), "summary": str(summ)}
 
 
 def _explain(r: Any, rec: Any, why: str | None) -> None:
