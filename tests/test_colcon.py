@@ -167,8 +167,9 @@ def test_the_readme_ros_section_runs_in_a_colcon_workspace(workspace: Path, tmp_
         watchers = {c: sh.start(readme(c)) for c in (
             "ros2 topic hz /absorber/sensors/p1", "ros2 topic echo /absorber/valve/command",
             "ros2 topic echo /absorber/sensors/T1", "ros2 topic echo /diagnostics")}
-        sh.until("ros2 topic info /absorber/valve/command", "Subscription count: 2")  # plant + echo
-        time.sleep(2.0)  # (the echo and hz subscriptions matched on every topic)
+        for topic, n in (("/absorber/valve/command", 3), ("/absorber/sensors/p1", 3), ("/absorber/sensors/T1", 3),
+                         ("/diagnostics", 2)):  # (plant or controller) + recorder + the watcher
+            sh.until(f"ros2 topic info {topic}", f"Subscription count: {n}")
         out = sh.until(readme("ros2 service call /absorber/start_impact std_srvs/srv/Trigger"), "success=True")
         t_end = time.monotonic() + 120
         while not (run_dir / "summary.json").exists() and time.monotonic() < t_end:
