@@ -126,8 +126,10 @@ class Shell:
         return p.returncode
 
     def close(self) -> None:
+        """Stop what was started in the background, and the `ros2` daemon the commands started in this domain."""
         for p, _ in self.bg:
             self.stop(p, 10)
+        self.run("ros2 daemon stop", timeout=60)
 
 
 def test_the_readme_ros_section_runs_in_a_colcon_workspace(workspace: Path, tmp_path: Path) -> None:
