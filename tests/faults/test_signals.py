@@ -20,7 +20,7 @@ from absorber_ros.signals import CLEANUP_S, Terminated, kept_through
 
 ROOT = Path(__file__).resolve().parents[2]
 SPEC = """\
-set: {control.step: 5.0e-4}
+set: {control.step: 1.0e-4}
 axes: {impact.mass: {linspace: [2.5, 7.5, 400]}}
 strategies: [passive, assumed_kinematics]
 """
@@ -32,10 +32,13 @@ def _start(argv, cwd, domain=None):
 
 
 def _signal_at(p, times, sig):
+    """Send `sig` at each of `times` (s after now); the command must still be at work then (else the test is void)."""
     t0 = time.monotonic()
-    for t in times:
+    for i, t in enumerate(times):
         time.sleep(max(0.0, t0 + t - time.monotonic()))
-        p.send_signal(sig)
+        if i == 0:
+            assert p.poll() is None, f"the command ended ({p.returncode}) before the signal at {t} s: give it more work"
+        p.send_signal(sig)  # (a later one may find it gone: the first ended it at once, while it imported)
     return time.monotonic()
 
 
@@ -81,8 +84,8 @@ def test_sweep_sigterm_and_sighup(tmp_path, sig, code):
 def test_sim_nmpc_ctrl_c_stops_it(tmp_path):
     """CasADi's IPOPT interface turns a KeyboardInterrupt into a warning and runs on; now the sim stops, 130, and
     reports no numbers."""
-    p = _start(["sim", "--controller", "nmpc", "--json"], tmp_path)
-    since = _signal_at(p, (6.0,), signal.SIGINT)  # the imports and the first solves
+    p = _start(["sim", "--controller", "nmpc", "--json", "--set", "control.step=2.5e-5"], tmp_path)  # ~4x the solves
+    since = _signal_at(p, (5.0,), signal.SIGINT)  # the imports and the first solves
     out, err, took = _ended(p, since, 30)
     assert p.returncode == 130, err[-2000:]
     assert out.strip() == "" and "Traceback" not in err and took < 5, (took, out[:500], err[-2000:])
@@ -146,7 +149,8 @@ def test_run_ends_by_signal_committed_and_labelled(tmp_path, sigs, code):
 @pytest.mark.parametrize(("sig", "code"), [(signal.SIGTERM, 143), (signal.SIGHUP, 129), (signal.SIGINT, 130)])
 def test_compare_ends_by_signal_with_its_code(tmp_path, sig, code):
     out = tmp_path / "fig"
-    p = _start(["compare", "--out", str(out)], tmp_path)
+    p = _start(["compare", "--out", str(out), "--controllers", "passive,nmpc", "--set", "control.step=2.5e-5"],
+               tmp_path)  # about a minute of work
     since = _signal_at(p, (4.0,), sig)
     _, err, took = _ended(p, since, 30)
     assert p.returncode == code and "Traceback" not in err and took < 10, (took, err[-2000:])
