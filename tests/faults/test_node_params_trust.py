@@ -50,9 +50,10 @@ def test_a_force_law_cannot_be_set_over_ros_at_run_time(tmp_path, value):
                              stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:
         _wait_node(e, "/absorber/plant_node")
-        r = ros2(e, "param", "set", "--no-daemon", "/absorber/plant_node", "disturbance.custom", value)
+        r = ros2(e, "param", "set", "--no-daemon", "--spin-time", "5", "/absorber/plant_node", "disturbance.custom",
+                 value)
         assert "names code" in r.stdout + r.stderr and "disturbance.custom" in r.stdout + r.stderr, r
-        g = ros2(e, "param", "get", "--no-daemon", "/absorber/plant_node", "disturbance.custom")
+        g = ros2(e, "param", "get", "--no-daemon", "--spin-time", "5", "/absorber/plant_node", "disturbance.custom")
         assert value not in g.stdout, g
         c = ros2(e, "service", "call", "/absorber/reset", "std_srvs/srv/Trigger")
         assert c.returncode == 0 and "success=True" in c.stdout, c
