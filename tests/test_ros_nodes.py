@@ -250,7 +250,7 @@ def test_controller_keeps_running_on_nan_and_commands_safe_area(controller: str)
     types = {"sensors/p1": FluidPressure, "sensors/p2": FluidPressure, "sensors/T1": Temperature,
              "sensors/T2": Temperature, "sensors/acceleration": AccelStamped, "sensors/displacement": JointState}
     try:
-        with Probe(dom) as probe:
+        with Probe(dom, "plant_node", NS) as probe:  # plays the plant: its writers are the partner's
             n = probe.node
             pubs = {k: n.create_publisher(t, f"{NS}/{k}", qos(spec(k).qos)) for k, t in types.items()}
             cmds: dict[int, float] = {}
@@ -311,7 +311,7 @@ def test_plant_refuses_malformed_commands_and_keeps_running(tmp_path: Path) -> N
     types = {"sensors/p1": FluidPressure, "sensors/p2": FluidPressure, "sensors/T1": Temperature,
              "sensors/T2": Temperature, "sensors/acceleration": AccelStamped, "sensors/displacement": JointState}
     try:
-        with Probe(dom) as probe:
+        with Probe(dom, "controller_node", NS) as probe:  # plays the controller
             n = probe.node
             pub = n.create_publisher(JointTrajectory, f"{NS}/valve/command", qos(spec("valve/command").qos))
             cm = CommandMessage(1e-4)

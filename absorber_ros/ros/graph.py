@@ -33,10 +33,13 @@ def wait_for_topics(node: Node, expected: Mapping[str, str], timeout: float) -> 
 class Probe:
     """An rclpy node in its own `Context` on `domain_id` (with-statement); for tests and tools."""
 
-    def __init__(self, domain_id: int, name: str = "absorber_probe") -> None:
+    def __init__(self, domain_id: int, name: str = "absorber_probe", namespace: str | None = None) -> None:
+        """`name`/`namespace`: a probe that stands in for a node's partner (a test playing the plant to a
+        controller) takes the partner's name in the rig's namespace: the nodes take per-step messages only
+        from their partner's writers (`ros.partner`)."""
         self.context = Context()
         rclpy.init(context=self.context, domain_id=domain_id)
-        self.node = rclpy.create_node(name, context=self.context)
+        self.node = rclpy.create_node(name, context=self.context, namespace=namespace)
         self.executor = rclpy.executors.SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
 

@@ -23,6 +23,13 @@ from typing import Any
 
 RELOOK_S = 0.2
 """A writer the graph did not know yet (discovery lags the first message) is looked up again after this."""
+FIRST_CONTACT_S = 0.5
+"""While a topic has no pinned writer (the handshake), a writer the graph does not know yet, or knows without
+its node (the node-to-writer association travels separately and may come a little after the match), is
+waited for this long at most before its message is dropped. With a pinned writer an unknown one is
+dropped at once, so a stranger cannot stall a run."""
+UNKNOWN = "_NODE_NAME_UNKNOWN_"
+"""The node name the graph shows for a writer whose node it does not know yet (rmw_dds_common)."""
 
 
 @dataclass(frozen=True)
@@ -81,8 +88,13 @@ class Partner:
     def _ns(self) -> str:
         return self.namespace.rstrip("/") or "/"
 
-    def _owner(self, i: int, gid: bytes) -> Writer | None:
-        return next((w for w in self.lookup(self.topics[i]) if w.gid == gid), None)
+    def _owner(self, i: int, gid: bytes, wait_s: float = 0.0) -> Writer | None:
+        t_end = self.clock() + wait_s
+        while True:
+            w = next((w for w in self.lookup(self.topics[i]) if w.gid == gid), None)
+            if (w is not None and w.node != UNKNOWN) or self.clock() >= t_end:
+                return w
+            time.sleep(0.01)
 
     def accepts(self, i: int, gid: bytes | None) -> bool:
         """Whether a message of topic `i` from writer `gid` is the partner's (None: no GID on this path).
@@ -98,7 +110,7 @@ class Partner:
         seen = self._verdict.get(gid)
         now = self.clock()
         if seen is None or (not seen[0] and now - seen[1] > RELOOK_S):
-            w = self._owner(i, gid)
+            w = self._owner(i, gid, FIRST_CONTACT_S if seen is None and i not in self.pins else 0.0)
             ok = w is not None and w.node == self.partner and (w.namespace.rstrip("/") or "/") == self._ns()
             self._verdict[gid] = seen = (ok, now)
             if w is not None and not ok:
