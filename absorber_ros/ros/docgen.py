@@ -106,7 +106,11 @@ rig at rest; the object hits at `impact.time` (rounded to a step).
 
 What the writer check protects against: a node on the same domain that publishes on this rig's topics,
 by mistake or on purpose, with or without a copied run id (a stray test publisher, a second controller
-under another name, a replayed recording): its messages are never applied and are reported. What it
+under another name, a replayed recording): its messages are never applied and are reported. So a
+recording replayed onto the graph (`python -m absorber_ros.ros.replay`, `ros2 bag play`) does not drive a
+live controller_node (its samples are foreign there); `absorber replay --controller` runs a controller
+on a recording in-process. A test or tool that stands in for a partner takes the partner's node name in
+the rig's namespace (`Probe(domain, "plant_node", "/absorber")`). What it
 cannot do: authenticate. Anyone on an open DDS domain reads every topic, and a node that names itself
 `controller_node` (or `plant_node`) in the rig's namespace looks like the partner in the graph (the plant
 then sees two controllers and refuses to start, but a node that appears mid-run under that name is not
