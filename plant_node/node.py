@@ -186,15 +186,14 @@ class PlantNode(Node):
 
     def _missing(self) -> str:
         """What `_ready` still waits for, in words."""
-        if time.monotonic() - self._born < PEER_SETTLE_S:
-            return "discovery settling"
         extra, ctrl = self.cfg.wait_for_subscribers, 1 if self.cfg.wait_for_controller else 0
         short = [p.topic_name for i, p in enumerate(self.data_pubs)
                  if p.get_subscription_count() < extra + (ctrl if i < len(self.sensor_pubs) else 0)]
         if ctrl and self.loop_subs[0].get_publisher_count() < 1:
             short.append(f"{self.cmd_topic} (no publisher)")
-        return (f"no controller_node / too few subscribers on {', '.join(short)}" if short
-                else "the subscribers")
+        if short:
+            return f"no controller_node / too few subscribers on {', '.join(short)}"
+        return "discovery settling" if time.monotonic() - self._born < PEER_SETTLE_S else "the subscribers"
 
     def _peer_problem(self, starting: bool = False) -> str | None:
         """Another plant or controller on this domain and namespace: the runs would mix. Before a run,

@@ -42,7 +42,9 @@ class Writer:
 
     def label(self) -> str:
         ns = self.namespace.rstrip("/")
-        return f"{ns}/{self.node}" if self.node else f"unknown node (writer {self.gid.hex()})"
+        if not self.node or self.node == UNKNOWN:
+            return f"a node the graph does not name (yet) (writer {self.gid.hex()})"
+        return f"{ns}/{self.node}"
 
 
 Lookup = Callable[[str], Sequence[Writer]]
@@ -155,7 +157,8 @@ class Gate:
         self.partner = partner
         self.report = report
         self.writers_known = writers_known
-        """Informative (`TakeSet.writers_known`); a message without a GID is reported once whatever it says."""
+        """`TakeSet.writers_known`: False (the public path), a message without a GID is reported once; True, the
+        few the executor takes between the loop's waits (a run's finishing grace) pass unchecked, silently."""
         self._reported: set[bytes] = set()
         self._said_unverified = False
 
@@ -167,7 +170,7 @@ class Gate:
     def admit(self, i: int, info: Any) -> bool:
         """Whether the message of topic `i` with message-info `info` comes from the partner's writer."""
         gid = info.get("publisher_gid") if isinstance(info, dict) else None
-        if gid is None and not self._said_unverified:
+        if gid is None and not self.writers_known and not self._said_unverified:
             self._said_unverified = True
             self.report("warn", "the writer of each message cannot be checked on this wait path (public "
                         "executor or no rcl take): per-step messages are matched by run id only")
@@ -183,7 +186,7 @@ class Gate:
         `writers`: how many the graph counts there (cheap, `Node.count_publishers`): one or none is no news."""
         if writers is not None and writers <= 1:
             return
-        others = [w for w in self.partner.other_writers(i) if w.gid not in self._reported]
+        others = [w for w in self.partner.other_writers(i) if w.gid not in self._reported and w.node != UNKNOWN]
         if others:
             self._reported.update(w.gid for w in others)
             self.report("warn", f"another writer on {self.partner.topics[i]}: {describe(others)}; its messages "
