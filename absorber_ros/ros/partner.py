@@ -23,6 +23,13 @@ from typing import Any
 
 RELOOK_S = 0.2
 """A writer the graph did not know yet (discovery lags the first message) is looked up again after this."""
+FIRST_CONTACT_S = 0.5
+"""While a topic has no pinned writer (the handshake), a writer the graph does not know yet, or knows without
+its node (the node-to-writer association travels separately and may come a little after the match), is
+waited for this long at most before its message is dropped. With a pinned writer an unknown one is
+dropped at once, so a stranger cannot stall a run."""
+UNKNOWN = "_NODE_NAME_UNKNOWN_"
+"""The node name the graph shows for a writer whose node it does not know yet (rmw_dds_common)."""
 
 
 @dataclass(frozen=True)
@@ -35,7 +42,9 @@ class Writer:
 
     def label(self) -> str:
         ns = self.namespace.rstrip("/")
-        return f"{ns}/{self.node}" if self.node else f"unknown node (writer {self.gid.hex()})"
+        if not self.node or self.node == UNKNOWN:
+            return f"a node the graph does not name (yet) (writer {self.gid.hex()})"
+        return f"{ns}/{self.node}"
 
 
 Lookup = Callable[[str], Sequence[Writer]]
@@ -81,8 +90,13 @@ class Partner:
     def _ns(self) -> str:
         return self.namespace.rstrip("/") or "/"
 
-    def _owner(self, i: int, gid: bytes) -> Writer | None:
-        return next((w for w in self.lookup(self.topics[i]) if w.gid == gid), None)
+    def _owner(self, i: int, gid: bytes, wait_s: float = 0.0) -> Writer | None:
+        t_end = self.clock() + wait_s
+        while True:
+            w = next((w for w in self.lookup(self.topics[i]) if w.gid == gid), None)
+            if (w is not None and w.node != UNKNOWN) or self.clock() >= t_end:
+                return w
+            time.sleep(0.01)
 
     def accepts(self, i: int, gid: bytes | None) -> bool:
         """Whether a message of topic `i` from writer `gid` is the partner's (None: no GID on this path).
@@ -98,7 +112,7 @@ class Partner:
         seen = self._verdict.get(gid)
         now = self.clock()
         if seen is None or (not seen[0] and now - seen[1] > RELOOK_S):
-            w = self._owner(i, gid)
+            w = self._owner(i, gid, FIRST_CONTACT_S if seen is None and i not in self.pins else 0.0)
             ok = w is not None and w.node == self.partner and (w.namespace.rstrip("/") or "/") == self._ns()
             self._verdict[gid] = seen = (ok, now)
             if w is not None and not ok:
@@ -143,7 +157,8 @@ class Gate:
         self.partner = partner
         self.report = report
         self.writers_known = writers_known
-        """Informative (`TakeSet.writers_known`); a message without a GID is reported once whatever it says."""
+        """`TakeSet.writers_known`: False (the public path), a message without a GID is reported once; True, the
+        few the executor takes between the loop's waits (a run's finishing grace) pass unchecked, silently."""
         self._reported: set[bytes] = set()
         self._said_unverified = False
 
@@ -155,7 +170,7 @@ class Gate:
     def admit(self, i: int, info: Any) -> bool:
         """Whether the message of topic `i` with message-info `info` comes from the partner's writer."""
         gid = info.get("publisher_gid") if isinstance(info, dict) else None
-        if gid is None and not self._said_unverified:
+        if gid is None and not self.writers_known and not self._said_unverified:
             self._said_unverified = True
             self.report("warn", "the writer of each message cannot be checked on this wait path (public "
                         "executor or no rcl take): per-step messages are matched by run id only")
@@ -171,7 +186,7 @@ class Gate:
         `writers`: how many the graph counts there (cheap, `Node.count_publishers`): one or none is no news."""
         if writers is not None and writers <= 1:
             return
-        others = [w for w in self.partner.other_writers(i) if w.gid not in self._reported]
+        others = [w for w in self.partner.other_writers(i) if w.gid not in self._reported and w.node != UNKNOWN]
         if others:
             self._reported.update(w.gid for w in others)
             self.report("warn", f"another writer on {self.partner.topics[i]}: {describe(others)}; its messages "
