@@ -506,25 +506,6 @@ def live_from_args(args: Any, wait_max: float) -> LiveAddress | None:
 LIVE_LOG = "live_view.log"
 
 
-def live_process(addr: LiveAddress, wait_s: float, allow_privileged: bool) -> Callable[[Any, Any], Any]:
-    """For `absorber run --live`: the launcher `ProcessSpec` maker of the live view node (`absorber_ros.ros.live`).
-
-    It counts as a subscriber of every topic, so the plant starts the impact only once the server is up and
-    subscribed (after a client, with `wait_s` > 0)."""
-    def make(cfg: Any, folder: Any) -> Any:
-        from pathlib import Path
-
-        from .launcher import ProcessSpec
-
-        argv = (cfg.python, "-m", "absorber_ros.ros.live", "--address", str(addr), "--namespace",
-                str(getattr(cfg, "namespace", "absorber")), "--wait-client", repr(float(wait_s)),
-                "--metadata-json", str(Path(folder) / "run_metadata.json"),  # the recorder's (run_recording)
-                *(("--allow-privileged",) if allow_privileged else ()))
-        return ProcessSpec(LIVE_LOG.removesuffix(".log"), argv, subscribes_all=True, must_exit_zero=False,
-                           essential=False)  # a dead viewer is reported after the run, never ends it
-    return make
-
-
 def live_report(folder: Any) -> dict[str, Any] | None:
     """The live view's last JSON line in its log in run folder `folder` (None if it wrote none)."""
     import json
@@ -572,55 +553,5 @@ def replay(server: LiveServer, stream: Sequence[tuple[int, str, bytes]], rate: f
     return True
 
 
-def replay_live(args: Any) -> int:
-    """`absorber replay RUN.mcap --live [HOST:PORT] [--rate R] [--topics ...] [--loop] [--live-wait S]`.
-
-    Everything is checked before the server starts (the flags, the address, the recording: `make_plan`);
-    then it waits for a client's subscription (at most `--live-wait` s), sends every message in order at
-    `--rate` times the recorded sim speed, serves until the clients took it all, and prints one JSON line.
-    Exit as `absorber replay`: 0, 3 for a partial recording, 2 refused."""
-    import json
-
-    from .recording import open_recording
-    from .ros.replay_plan import PARTIAL_EXIT, check_timing, make_plan
-
-    check_timing(args)
-    addr = live_from_args(args, 3600.0)
-    assert addr is not None
-    rec = open_recording(args.mcap)
-    plan = make_plan(rec, args.topics)
-    for problem in plan.problems:
-        say(f"absorber replay: {problem}")
-    server = LiveServer(addr, [(t, rec.topics[t].type) for t in plan.topics],
-                        schemas={t: rec.topics[t].schema_text for t in plan.topics})
-    say(f"absorber replay: live view at {server.addr.url}: {len(plan.stream)} messages on {len(plan.topics)} "
-        f"topics at --rate {args.rate:g} (Foxglove: Open connection, Foxglove WebSocket; layout "
-        "foxglove/absorber_recording.json)")
-    clock = next((t for t in plan.topics if t == "/clock" or t.endswith("/clock")), None)
-    meta = rec.run_metadata()
-    if meta:
-        server.set_run_info(run_info_topic(next(iter(plan.topics))), meta)
-    loops, interrupted, waited = 0, False, True
-    try:
-        if args.live_wait > 0:
-            waited = server.wait_for_subscriber(args.live_wait)
-            if not waited:
-                say(f"absorber replay: no client subscribed within --live-wait {args.live_wait:g} s; playing anyway")
-        while replay(server, plan.stream, args.rate, clock):
-            loops += 1
-            if not args.loop:
-                break
-        drained = server.drain(5.0)
-    except KeyboardInterrupt:
-        interrupted, drained = True, False
-    finally:
-        server.close()
-    doc = {"file": rec.path, **server.report(), "loops": loops, "waited_for_client": waited, "drained": drained,
-           "complete_recording": rec.complete, "skipped_malformed": plan.skipped, "interrupted": interrupted,
-           "exit": PARTIAL_EXIT if plan.partial else 0}
-    print(json.dumps(doc), flush=True)
-    return int(doc["exit"])
-
-
 __all__ = ["DEFAULT_ADDRESS", "LiveAddress", "LiveError", "LiveServer", "add_live_flags", "check_bindable",
-           "live_from_args", "live_process", "live_report", "parse_address", "replay", "replay_live", "shutdown_peer"]
+           "live_from_args", "live_report", "parse_address", "replay", "shutdown_peer"]

@@ -43,9 +43,10 @@ class TestTheRun(unittest.TestCase):
     def test_the_plant_completes_its_run_and_the_launch_ends(self, proc_output: launch_testing.ActiveIoHandler,
                                                             proc_info: launch_testing.ActiveProcInfoHandler) -> None:
         proc_output.assertWaitFor("run complete: ", timeout=240)
-        # (launch_testing ends the launch when these tests end: wait for the launch file's own end)
-        for name in ("plant_node", "controller_node", "recorder"):
-            proc_info.assertWaitForShutdown(process=name, timeout=60)
+        # The plant's exit is the run's normal end: the launch file then stops the others and ends the launch
+        # itself. Waiting here for those too would race that end ("Launch stopped before the active tests
+        # finished"); their exit codes are checked after the shutdown below.
+        proc_info.assertWaitForShutdown(process="plant_node", timeout=60)
 
 
 @launch_testing.post_shutdown_test()

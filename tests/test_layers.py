@@ -32,6 +32,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("absorber_ros.lifecycle", "absorber_ros.passive_run"),
     ("absorber_ros.sim", "absorber_ros.tuning", "absorber_ros.session", "absorber_ros.safety", "absorber_ros.runinfo"),
     ("absorber_ros.analysis",),
+    ("absorber_ros.live", "absorber_ros.layouts"),
     ("absorber_ros.campaign",),
     # ROS adapters
     ("absorber_ros.ros",),

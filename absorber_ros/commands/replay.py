@@ -39,8 +39,6 @@ def cmd_replay(args: argparse.Namespace) -> int:
     if args.controller:
         return _offline(args)
     if args.live is not None:  # to Foxglove over WebSocket: no ROS graph
-        from ..live import replay_live
-
         return replay_live(args)
     # the ROS corner, imported only here so that the CLI works without rclpy
     replay = importlib.import_module("absorber_ros.ros.replay")
@@ -84,3 +82,52 @@ def _offline(args: argparse.Namespace) -> int:
     else:
         print("  first difference       none: identical commands and stages")
     return PARTIAL_EXIT if partial else 0
+
+
+def replay_live(args: Any) -> int:
+    """`absorber replay RUN.mcap --live [HOST:PORT] [--rate R] [--topics ...] [--loop] [--live-wait S]`.
+
+    Everything is checked before the server starts (the flags, the address, the recording: `make_plan`);
+    then it waits for a client's subscription (at most `--live-wait` s), sends every message in order at
+    `--rate` times the recorded sim speed, serves until the clients took it all, and prints one JSON line.
+    Exit as `absorber replay`: 0, 3 for a partial recording, 2 refused."""
+    from ..live import LiveServer, live_from_args, replay, run_info_topic, say
+    from ..recording import open_recording
+    from ..ros.replay_plan import PARTIAL_EXIT, check_timing, make_plan
+
+    check_timing(args)
+    addr = live_from_args(args, 3600.0)
+    assert addr is not None
+    rec = open_recording(args.mcap)
+    plan = make_plan(rec, args.topics)
+    for problem in plan.problems:
+        say(f"absorber replay: {problem}")
+    server = LiveServer(addr, [(t, rec.topics[t].type) for t in plan.topics],
+                        schemas={t: rec.topics[t].schema_text for t in plan.topics})
+    say(f"absorber replay: live view at {server.addr.url}: {len(plan.stream)} messages on {len(plan.topics)} "
+        f"topics at --rate {args.rate:g} (Foxglove: Open connection, Foxglove WebSocket; layout "
+        "foxglove/absorber_recording.json)")
+    clock = next((t for t in plan.topics if t == "/clock" or t.endswith("/clock")), None)
+    meta = rec.run_metadata()
+    if meta:
+        server.set_run_info(run_info_topic(next(iter(plan.topics))), meta)
+    loops, interrupted, waited = 0, False, True
+    try:
+        if args.live_wait > 0:
+            waited = server.wait_for_subscriber(args.live_wait)
+            if not waited:
+                say(f"absorber replay: no client subscribed within --live-wait {args.live_wait:g} s; playing anyway")
+        while replay(server, plan.stream, args.rate, clock):
+            loops += 1
+            if not args.loop:
+                break
+        drained = server.drain(5.0)
+    except KeyboardInterrupt:
+        interrupted, drained = True, False
+    finally:
+        server.close()
+    doc = {"file": rec.path, **server.report(), "loops": loops, "waited_for_client": waited, "drained": drained,
+           "complete_recording": rec.complete, "skipped_malformed": plan.skipped, "interrupted": interrupted,
+           "exit": PARTIAL_EXIT if plan.partial else 0}
+    print(json.dumps(doc), flush=True)
+    return int(doc["exit"])

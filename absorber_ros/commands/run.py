@@ -12,13 +12,14 @@ import json
 import math
 import os
 import sys
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 from ..control import controller_names
 from ..errors import ScenarioError
 from ..launcher import SCHED_FIFO_RANGE
-from ..live import add_live_flags, live_from_args, live_process, live_report
+from ..live import LIVE_LOG, LiveAddress, add_live_flags, live_from_args, live_report
 from .common import add_scenario_args, load_cli_scenario, print_summary
 
 FLAG_RANGES = {
@@ -178,3 +179,22 @@ def _say_if_compiling() -> bool:
         print(f"absorber run: {COMPILE_NOTE}", file=sys.stderr, flush=True)
         return True
     return False
+
+
+def live_process(addr: LiveAddress, wait_s: float, allow_privileged: bool) -> Callable[[Any, Any], Any]:
+    """For `absorber run --live`: the launcher `ProcessSpec` maker of the live view node (`absorber_ros.ros.live`).
+
+    It counts as a subscriber of every topic, so the plant starts the impact only once the server is up and
+    subscribed (after a client, with `wait_s` > 0)."""
+    def make(cfg: Any, folder: Any) -> Any:
+        from pathlib import Path
+
+        from ..launcher import ProcessSpec
+
+        argv = (cfg.python, "-m", "absorber_ros.ros.live", "--address", str(addr), "--namespace",
+                str(getattr(cfg, "namespace", "absorber")), "--wait-client", repr(float(wait_s)),
+                "--metadata-json", str(Path(folder) / "run_metadata.json"),  # the recorder's (run_recording)
+                *(("--allow-privileged",) if allow_privileged else ()))
+        return ProcessSpec(LIVE_LOG.removesuffix(".log"), argv, subscribes_all=True, must_exit_zero=False,
+                           essential=False)  # a dead viewer is reported after the run, never ends it
+    return make
