@@ -450,7 +450,10 @@ def test_report_heatmap_shape_and_files(noisy_sweep: tuple[Path, object]) -> Non
             and r["impact.velocity"] == 4.5]
     assert len(rows) == 2 and grid[1, 1] == statistics.median(r["optimality_ratio"] for r in rows)
     page = (out / "report.html").read_text()
-    assert page.count("<figure>") == 6 and page.count("absorber sim --scenario noisy") == 20
+    worst = page.split("The worst runs of each strategy")[1]
+    assert page.count("<figure>") == 6 and worst.count("absorber sim --scenario noisy") == 3 * 5
+    for st in ("two_stage", "passive_tuned", "aia"):  # each strategy's own worst, however far off a baseline is
+        assert worst.count(f"<td>{st}</td>") == 5, st
     assert "Per strategy, over all its runs" in page
     with pytest.raises(CampaignError, match="`--x`: 'impact.speed' is not an axis"):
         write_report(out, x="impact.speed")
@@ -512,9 +515,9 @@ def test_a_map_marks_its_cells_and_one_value_has_a_readable_colour_bar() -> None
     import pyarrow as pa
     from matplotlib.collections import PatchCollection
 
-    table = pa.Table.from_pylist([{"strategy": "s", "impact.mass": m, "optimality_ratio": 1.25, "feasible": m > 4.0,
-                                   "bottomed": m > 4.0} for m in (3.0, 5.0)])
-    fig = heatmap_figure(table, "optimality_ratio", "ratio", 1.0, "impact.mass", None, [3.0, 5.0], [], ["s"],
+    table = pa.Table.from_pylist([{"strategy": "s", "impact.mass": m, "valve_total_variation": 1.25,
+                                   "feasible": m > 4.0, "bottomed": m > 4.0} for m in (3.0, 5.0)])
+    fig = heatmap_figure(table, "valve_total_variation", "tv", 1.0, "impact.mass", None, [3.0, 5.0], [], ["s"],
                          "median", "{:.3f}")
     bar = fig.axes[-1]
     assert [t.get_text() for t in bar.get_yticklabels()] == ["1.250"]

@@ -3,6 +3,10 @@
 Every cell pools the runs at its (x, y): the other axes and the seeds. A cell is hatched when any
 of its runs has no reachable feasible optimum (`feasible` false) and marked ``×`` when any
 bottomed. With more than one run per cell the p95 maps are drawn next to the medians.
+
+The optimality ratio is coloured in bins (`RATIO_BINS`) so that 1.001, 1.01, 1.03 and 1.1 are four
+colours however far a baseline is off; the statistics of the page pool the runs whose optimum is
+reachable, and the runs whose optimum is not are counted apart.
 """
 
 from __future__ import annotations
@@ -30,15 +34,62 @@ from .store import BASE_FILE, read_results, read_spec_doc
 os.environ.setdefault("MPLBACKEND", "Agg")
 
 MAPS = (
-    ("optimality_ratio", "optimality ratio (peak / feasible optimum)", 1.0, "{:.3f}"),
+    ("optimality_ratio", "optimality ratio (peak / feasible optimum, –)", 1.0, "{:.3f}"),
     ("max_displacement", "max displacement (mm)", 1e3, "{:.1f}"),
     ("valve_total_variation", "valve total variation (mm²)", 1e6, "{:.3g}"),
 )
 """The mapped summary keys, their label, the display scale and the format of a cell's value."""
 STATS = {"median": lambda a: float(np.median(a)), "p95": lambda a: float(np.percentile(a, 95))}
 N_WORST = 20
+"""Error rows listed with their command."""
+N_WORST_PER_STRATEGY = 5
+"""The worst runs listed for each strategy (a poor baseline would otherwise fill the whole list)."""
 ANNOTATE_CELLS = 64
 """Maps of at most this many cells carry each cell's value as text."""
+RATIO_BINS = (1.001, 1.003, 1.01, 1.02, 1.03, 1.05, 1.1, 1.2, 1.5, 2.0, 3.0)
+"""Edges of the optimality ratio's colour bins: below 1.001, each bin, above 3 (bottomed runs reach 10-100)."""
+MIN_SPAN = {"max_displacement": 0.05}
+"""The smallest colour span of a map, as a share of its largest value: 89.97 and 90.01 mm are one colour."""
+
+
+def key_unit(key: str) -> str:
+    """The unit of a scenario key from the dataclasses' field metadata (``impact.mass`` -> ``kg``); "" if none."""
+    import dataclasses
+    import typing
+
+    from ..params import Scenario
+
+    cls: Any = Scenario
+    meta: Any = {}
+    for part in key.split("."):
+        if not (isinstance(cls, type) and dataclasses.is_dataclass(cls)):
+            return ""
+        fields = {f.name: f for f in dataclasses.fields(cls)}
+        if part not in fields:
+            return ""
+        meta = fields[part].metadata
+        tp = typing.get_type_hints(cls)[part]
+        args = [a for a in typing.get_args(tp) if a is not type(None)]
+        cls = args[0] if len(args) == 1 else tp
+    return str(meta.get("unit") or "")
+
+
+def axis_label(key: str) -> str:
+    """``impact.mass (kg)``: an axis's key with its unit."""
+    unit = key_unit(key)
+    return f"{key} ({unit})" if unit else key
+
+
+def seeds_text(seeds: Any) -> str:
+    """The spec's seeds for a reader: a range as ``0–99 (100 seeds)``, a short list as is, none as what it means."""
+    if seeds is None:
+        return "none (every run at the base scenario's control.seed)"
+    if isinstance(seeds, int):
+        return f"0–{seeds - 1} ({seeds} seeds)"
+    seeds = list(seeds)
+    if len(seeds) > 2 and seeds == list(range(seeds[0], seeds[0] + len(seeds))):
+        return f"{seeds[0]}–{seeds[-1]} ({len(seeds)} seeds)"
+    return ", ".join(map(str, seeds[:8])) + (f" … ({len(seeds)} seeds)" if len(seeds) > 8 else "")
 
 
 def _column(table: Any, name: str) -> list[Any]:
@@ -98,47 +149,54 @@ def _label(v: Any) -> str:
     return str(v)
 
 
+def _ratio_norm() -> Any:
+    """The optimality ratio's colours: one per `RATIO_BINS` bin, plus one below and one above."""
+    from matplotlib.colors import BoundaryNorm
+
+    return BoundaryNorm(RATIO_BINS, ncolors=256, extend="both")
+
+
 def heatmap_figure(table: Any, metric: str, label: str, scale: float, x: str, y: str | None, xs: list[Any],
                    ys: list[Any], strategies: list[str], stat: str, fmt: str = "{:.3g}") -> Any:
-    """One figure: a heatmap per strategy on a shared colour scale."""
+    """One figure: a heatmap per strategy on a shared colour scale (the ratio in `RATIO_BINS`)."""
     import matplotlib
 
     matplotlib.use("Agg", force=False)
     import matplotlib.pyplot as plt
     from matplotlib.collections import PatchCollection
+    from matplotlib.colors import Normalize
     from matplotlib.patches import Rectangle
     from matplotlib.ticker import ScalarFormatter
 
     n = len(strategies)
     ncols = min(n, 4)
     nrows = math.ceil(n / ncols)
-    fig, axes = plt.subplots(nrows, ncols, figsize=(max(3.3 * ncols + 1.2, 6.0), 2.7 * nrows + 1.1),
+    fig, axes = plt.subplots(nrows, ncols, figsize=(max(3.3 * ncols + 1.6, 6.4), 2.7 * nrows + 1.2),
                              squeeze=False)
     by_strategy = cell_grids(table, metric, x, y, xs, ys, strategies, stat)
     grids = [by_strategy[s] for s in strategies]
     finite = np.concatenate([g[0][np.isfinite(g[0])] for g in grids] + [np.zeros(0)]) * scale
     vmin, vmax = (float(finite.min()), float(finite.max())) if finite.size else (0.0, 1.0)
-    single = vmax - vmin <= 1e-9 * max(abs(vmin), abs(vmax))
-    if not finite.size:  # no cell has a value (every run failed): the maps say so, with no colour bar
-        pass
-    elif single:  # one value everywhere: a span around it, not an offset colour bar of rounding noise
+    binned = metric == "optimality_ratio" and finite.size > 0
+    single = not binned and vmax - vmin <= 1e-9 * max(abs(vmin), abs(vmax))
+    if single and finite.size:  # one value everywhere: a span around it, not an offset colour bar of rounding noise
         pad = 1e-3 * max(abs(vmin), 1e-12)
         vmin, vmax = vmin - pad, vmax + pad
-    elif metric == "optimality_ratio":  # a few far-off runs (a poor baseline) do not wash out the rest
-        vmax = max(min(vmax, float(np.percentile(finite, 90))), vmin + 1e-3 * (vmax - vmin))
-    above = finite.size > 0 and float(finite.max()) > vmax
-    below = finite.size > 0 and float(finite.min()) < vmin
-    clipped = above or below
+    widened = not binned and not single and vmax - vmin < MIN_SPAN.get(metric, 0.0) * abs(vmax)
+    if widened:  # differences that do not matter get no colours of their own
+        vmin = vmax - MIN_SPAN[metric] * abs(vmax)
+    norm = _ratio_norm() if binned else Normalize(vmin, vmax)
     annotate = len(xs) * max(len(ys), 1) <= ANNOTATE_CELLS
     im = None
     for k, (s, (grid, infeas, bot)) in enumerate(zip(strategies, grids, strict=True)):
         ax = axes[k // ncols][k % ncols]
-        im = ax.imshow(grid * scale, origin="lower", aspect="auto", cmap="viridis", vmin=vmin, vmax=vmax,
-                       interpolation="nearest")
+        im = ax.imshow(grid * scale, origin="lower", aspect="auto", cmap="turbo" if binned else "viridis",
+                       norm=norm, interpolation="nearest")
         if annotate:
             for (i, j), val in np.ndenumerate(grid * scale):
                 if math.isfinite(val):
-                    light = (min(max(val, vmin), vmax) - vmin) / (vmax - vmin) > 0.6
+                    r, g, b, _ = im.cmap(norm(val))
+                    light = 0.299 * r + 0.587 * g + 0.114 * b > 0.5  # black text on light cells
                     ax.text(j, i - (0.22 if bot[i, j] else 0.0), fmt.format(val), ha="center", va="center",
                             fontsize=6, color="black" if light else "white")
         if infeas.any():  # one artist a panel: a patch (and its draw) per cell took seconds on a 21 x 16 grid
@@ -159,26 +217,36 @@ def heatmap_figure(table: Any, metric: str, label: str, scale: float, x: str, y:
             ax.set_yticks(range(0, len(ys), step_y), [_label(v) for v in ys[::step_y]], fontsize=7)
         else:
             ax.set_yticks([])
-        if k // ncols == nrows - 1:
-            ax.set_xlabel(x, fontsize=8)
+        if k // ncols == nrows - 1 or k + ncols >= n:  # the lowest panel of each column names the x axis
+            ax.set_xlabel(axis_label(x), fontsize=8)
         if k % ncols == 0 and y:
-            ax.set_ylabel(y, fontsize=8)
+            ax.set_ylabel(axis_label(y), fontsize=8)
     for k in range(n, nrows * ncols):
         axes[k // ncols][k % ncols].set_visible(False)
-    fig.subplots_adjust(left=0.1, right=0.88, bottom=0.14 if nrows == 1 else 0.08, top=0.8 if nrows == 1 else 0.88,
-                        wspace=0.3, hspace=0.45)
+    fig.subplots_adjust(left=0.08, right=0.86, bottom=0.14 if nrows == 1 else 0.08, top=0.8 if nrows == 1 else 0.88,
+                        wspace=0.3, hspace=0.5)
     if im is not None and finite.size:
-        cax = fig.add_axes((0.9, 0.15, 0.015, 0.7))
-        extend = "both" if above and below else "max" if above else "min" if below else "neither"
-        bar = fig.colorbar(im, cax=cax, extend=extend)
-        if single:
-            bar.set_ticks([0.5 * (vmin + vmax)], labels=[fmt.format(0.5 * (vmin + vmax))])
+        cax = fig.add_axes((0.88, 0.15, 0.015, 0.7))
+        if binned:
+            bar = fig.colorbar(im, cax=cax, extend="both", ticks=RATIO_BINS, spacing="uniform")
+            bar.ax.set_yticklabels([f"{b:g}" for b in RATIO_BINS], fontsize=7)
         else:
-            bar.formatter = ScalarFormatter(useOffset=False)
-            bar.update_ticks()
+            above, below = float(finite.max()) > vmax, float(finite.min()) < vmin
+            extend = "both" if above and below else "max" if above else "min" if below else "neither"
+            bar = fig.colorbar(im, cax=cax, extend=extend)
+            if single:
+                bar.set_ticks([0.5 * (vmin + vmax)], labels=[fmt.format(0.5 * (vmin + vmax))])
+            else:
+                bar.formatter = ScalarFormatter(useOffset=False)
+                bar.update_ticks()
+            bar.ax.tick_params(labelsize=7)
+        bar.set_label(label, fontsize=8)
     blank = any(not np.isfinite(g[0]).all() for g in grids)
+    scale_note = ("one colour per bin, from below 1.001 to above 3" if binned else
+                  f"values {float(finite.min()):.4g}–{float(finite.max()):.4g} on a colour scale of {vmin:.4g}–{vmax:.4g}"
+                  if widened else "")
     note = "hatched: infeasible optimum, ×: bottomed" + ("; blank: no result" if blank else "") + (
-        f"; colours clipped to [{vmin:.3g}, {vmax:.3g}]" if clipped else "")
+        f"; {scale_note}" if scale_note else "")
     fig.suptitle(f"{label}, {stat} per cell\n({note})", fontsize=9)
     return fig
 
@@ -236,9 +304,11 @@ def error_runs(table: Any, doc: dict[str, Any], n: int = N_WORST, base: str | No
     return rows
 
 
-def strategy_summary(table: Any, strategies: list[str]) -> list[dict[str, Any]]:
+def strategy_summary(table: Any, strategies: list[str], feasible_only: bool = True) -> list[dict[str, Any]]:
     """Per strategy over every run of the campaign: runs, errors, bottomed and infeasible counts, and the
-    median, p95 and largest of each mapped key (in the maps' display units); None where no run has a value."""
+    median, p95 and largest of each mapped key (in the maps' display units) over the runs whose optimum is
+    reachable (`feasible_only`; the ratio of a run whose optimum is not reachable compares it with a force
+    no valve gives), or over all runs; None where no run has a value."""
     cols = {c: _column(table, c) for c in ("strategy", "error", "bottomed", "feasible", *(m for m, *_ in MAPS))}
     out = []
     for st in strategies:
@@ -246,23 +316,32 @@ def strategy_summary(table: Any, strategies: list[str]) -> list[dict[str, Any]]:
         row: dict[str, Any] = {"strategy": st, "runs": len(idx), "errors": sum(bool(cols["error"][i]) for i in idx),
                                "bottomed": sum(cols["bottomed"][i] is True for i in idx),
                                "infeasible": sum(cols["feasible"][i] is False for i in idx)}
+        pooled = [i for i in idx if not (feasible_only and cols["feasible"][i] is False)]
         for metric, _, scale, _ in MAPS:
-            vals = np.array([v for i in idx if _finite(v := cols[metric][i])], dtype=float) * scale
+            vals = np.array([v for i in pooled if _finite(v := cols[metric][i])], dtype=float) * scale
             for stat, f in (*STATS.items(), ("max", lambda a: float(np.max(a)))):
                 row[f"{metric}.{stat}"] = f(vals) if vals.size else None
         out.append(row)
     return out
 
 
-def worst_runs(table: Any, doc: dict[str, Any], n: int = N_WORST, base: str | None = None) -> list[dict[str, Any]]:
-    """The `n` rows with the highest optimality ratio, each with its `command` (`base`: as `sim_command`)."""
-    ratio = _column(table, "optimality_ratio")
-    idx = [i for i, r in enumerate(ratio) if _finite(r)]
-    idx.sort(key=lambda i: -ratio[i])
-    rows = table.take(idx[:n]).to_pylist() if idx else []
-    for r in rows:
-        r["command"] = sim_command(doc, r, base)
-    return rows
+def worst_runs(table: Any, doc: dict[str, Any], n: int = N_WORST_PER_STRATEGY, base: str | None = None,
+               feasible_only: bool = True) -> dict[str, list[dict[str, Any]]]:
+    """Per strategy, its `n` rows with the highest optimality ratio (among the runs whose optimum is reachable,
+    `feasible_only`), each with its `command` (`base`: as `sim_command`)."""
+    ratio, strategy, feasible = (_column(table, c) for c in ("optimality_ratio", "strategy", "feasible"))
+    by: dict[str, list[int]] = {}
+    for i, r in enumerate(ratio):
+        if _finite(r) and not (feasible_only and feasible[i] is False):
+            by.setdefault(strategy[i], []).append(i)
+    out: dict[str, list[dict[str, Any]]] = {}
+    for st, idx in by.items():
+        idx.sort(key=lambda i: -ratio[i])
+        rows = table.take(idx[:n]).to_pylist()
+        for r in rows:
+            r["command"] = sim_command(doc, r, base)
+        out[st] = rows
+    return out
 
 
 def write_report(out: str | Path, x: str | None = None, y: str | None = None) -> dict[str, Any]:
@@ -302,6 +381,7 @@ def write_report(out: str | Path, x: str | None = None, y: str | None = None) ->
                 figures[f"{metric} ({stat})"] = p
     base = reproduce_base(d, doc)
     worst = worst_runs(table, doc, base=base)
+    worst = {st: worst[st] for st in strategies if st in worst}
     n_errors = sum(1 for e in _column(table, "error") if e)
     page = _html(doc, table, x, y, figures, worst, (n_errors, error_runs(table, doc, base=base)),
                  strategy_summary(table, strategies))
@@ -317,6 +397,19 @@ def _write(path: Path, write: Callable[[Path], object]) -> None:
     except OSError as exc:
         raise CampaignError("DIR", f"cannot write {path} ({exc.strerror or exc}); the results are untouched: make "
                                    f"room and rerun `absorber sweep-report {path.parent}`") from exc
+
+
+def _caption(name: str) -> str:
+    """A map's caption from its name ``metric (stat)``: what a cell is and what the marks mean."""
+    metric, _, stat = name.partition(" (")
+    stat = stat.rstrip(")")
+    label = next((lab for m, lab, _, _ in MAPS if m == metric), metric)
+    how = {"median": "the median", "p95": "the 95th percentile"}.get(stat, stat)
+    bins = (" Colours in bins (edges on the colour bar) so that 1.001, 1.01, 1.03 and 1.1 differ at a glance."
+            if metric == "optimality_ratio" else "")
+    return (f"{label}: each cell is {how} of the runs at that (x, y), pooled over the other axes and the seeds, "
+            f"one panel per strategy on one colour scale.{bins} Hatched: a cell whose feasible optimum no valve can "
+            f"reach; red ×: a cell with a bottomed run.")
 
 
 def _summary_html(rows: list[dict[str, Any]]) -> str:
@@ -338,22 +431,23 @@ def _summary_html(rows: list[dict[str, Any]]) -> str:
 
 
 def _html(doc: dict[str, Any], table: Any, x: str | None, y: str | None, figures: dict[str, Path],
-          worst: list[dict[str, Any]], errors: tuple[int, list[dict[str, Any]]], summary: list[dict[str, Any]]
+          worst: dict[str, list[dict[str, Any]]], errors: tuple[int, list[dict[str, Any]]], summary: list[dict[str, Any]]
           ) -> str:
     spec = doc["campaign"]
     esc = html.escape
-    axes = "".join(f"<tr><td><code>{esc(k)}</code></td><td>{len(v)}</td><td>{esc(', '.join(_label(a) for a in v[:8]))}"
-                   f"{' …' if len(v) > 8 else ''}</td></tr>" for k, v in (spec.get("axes") or {}).items())
+    axes = "".join(f"<tr><td><code>{esc(k)}</code></td><td>{esc(key_unit(k) or '–')}</td><td>{len(v)}</td>"
+                   f"<td>{esc(', '.join(_label(a) for a in v[:8]))}{' …' if len(v) > 8 else ''}</td></tr>"
+                   for k, v in (spec.get("axes") or {}).items())
     imgs = "".join(
         f'<figure><img alt="{esc(n)}" src="data:image/png;base64,{base64.b64encode(p.read_bytes()).decode()}">'
-        f"<figcaption>{esc(n)}</figcaption></figure>" for n, p in figures.items())
+        f"<figcaption>{esc(_caption(n))}</figcaption></figure>" for n, p in figures.items())
     axis_cols = [k for k in (spec.get("axes") or {})]
     head = "".join(f"<th>{esc(h)}</th>" for h in ["run", *axis_cols, "strategy", "seed", "ratio", "bottomed",
                                                    "command"])
     body = "".join(
         "<tr>" + "".join(f"<td>{esc(_label(r.get(c)))}</td>" for c in ["run", *axis_cols, "strategy", "seed"])
         + f"<td>{r['optimality_ratio']:.4f}</td><td>{r.get('bottomed')}</td>"
-        f"<td><code>{esc(r['command'])}</code></td></tr>" for r in worst)
+        f"<td><code>{esc(r['command'])}</code></td></tr>" for rows in worst.values() for r in rows)
     err = ""
     n_errors, failed = errors
     if n_errors:
@@ -371,18 +465,23 @@ def _html(doc: dict[str, Any], table: Any, x: str | None, y: str | None, figures
         maps = (f"<h2>Maps: x = <code>{esc(x)}</code>, y = <code>{esc(str(y))}</code></h2>\n"
                 f"<p>Each cell pools the runs at its (x, y): other axes ({esc(pooled)}) and seeds.</p>\n{imgs}")
     return f"""<!doctype html><html><head><meta charset="utf-8"><title>absorber sweep — {esc(doc.get('name', ''))}</title>
-<style>body{{font-family:sans-serif;max-width:1400px;margin:1em auto;color:#222}}
+<style>body{{font-family:sans-serif;max-width:1400px;margin:1em auto;padding:0 2em;color:#222}}
 table{{border-collapse:collapse;margin:.5em 0}}td,th{{border:1px solid #ccc;padding:2px 6px;font-size:12px}}
-figure{{margin:4px}}img{{max-width:1350px}}code{{font-size:11px}}</style></head><body>
+figure{{margin:1em 0}}img{{max-width:100%}}figcaption{{font-size:13px;color:#444;max-width:60em}}
+code{{font-size:11px}}</style></head><body>
 <h1>Campaign {esc(str(doc.get('name', '')))}</h1>
 <p>{esc(str(spec.get('description') or ''))}</p>
 <p>{table.num_rows} of {doc.get('runs')} runs, {n_errors} errors; base <code>{esc(spec['base'])}</code>;
-strategies {esc(', '.join(spec['strategies']))}; seeds {esc(str(spec.get('seeds')))}; absorber_ros {esc(str(doc.get('version')))}.</p>
-<table><tr><th>axis</th><th>values</th><th></th></tr>{axes}</table>
+strategies {esc(', '.join(spec['strategies']))}; seeds {esc(seeds_text(spec.get('seeds')))}; absorber_ros {esc(str(doc.get('version')))}.</p>
+<table><tr><th>axis</th><th>unit</th><th>values</th><th></th></tr>{axes}</table>
 <h2>Per strategy, over all its runs</h2>
+<p>Median, p95 and largest over the runs whose feasible optimum is reachable; the runs whose optimum is not
+reachable (light, slow impacts no valve limited to its largest area can stop at the constant force) are counted in
+<i>infeasible</i> and left out of the statistics, bottomed runs are counted over all.</p>
 {_summary_html(summary)}
 {maps}
-<h2>The {len(worst)} worst runs (highest optimality ratio)</h2>
+<h2>The worst runs of each strategy (highest optimality ratio, at most {N_WORST_PER_STRATEGY} each, optimum reachable)</h2>
+<p>Each command reproduces its run exactly.</p>
 <table><tr>{head}</tr>{body}</table>
 {err}
 </body></html>"""
