@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import html
 import json
 import subprocess
 import sys
@@ -61,6 +62,14 @@ def test_analyze_writes_figures_and_report(recorded, tmp_path, capsys):
         assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 10_000
     page = (tmp_path / "report.html").read_text()
     assert page.count("data:image/png;base64,") == 5 and shown("peak_deceleration", live["peak_deceleration"]) in page
+    from absorber_ros.analysis.figures import CAPTIONS
+
+    for name, caption in CAPTIONS.items():  # every figure with its caption, not a one-word label
+        assert f'<figure id="fig-{name}">' in page and html.escape(caption) in page, name
+    settings = page.split("<h2>How it was made</h2>")[1]
+    assert "<th>controller</th><td>" in settings and "<th>control seed</th>" in settings  # a table, read as such
+    assert settings.index("<table>") < settings.index('<details id="raw">')  # the raw JSON folded away below
+    assert "max-width:100%" in page and "max-width:540px" not in page  # figures at the page's width
     assert json.loads((tmp_path / "summary.json").read_text())["steps"] == live["steps"]
 
 

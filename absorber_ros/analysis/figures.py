@@ -146,6 +146,25 @@ FIGURES: dict[str, tuple[Callable[[Reconstruction], Any], tuple[str, ...]]] = {
 }
 
 
+CAPTIONS = {
+    "valve": "Valve opening over time from the impact: the effective orifice area the plant applied (solid) and the "
+             "controller's command at the start of each control step (dashed), against the valve's largest area "
+             "A_v,max (dotted). The valve stays closed until the force reaches the KOC level, then opens to hold it.",
+    "force": "Absorber force: left, the total force F_abs against the piston's displacement u (the area under it is "
+             "the energy absorbed); right, the total and the pneumatic force over time from the impact. A flat top "
+             "is a constant force, which is what the optimum asks for.",
+    "deceleration": "Deceleration of the object (truth) against the KOC optimum a_opt (Eq. 30, computed from the "
+                    "truth at each instant), the controller's own one-step prediction where it makes one, and the "
+                    "feasible optimum's plateau, the lowest constant deceleration that stops the object within the "
+                    "stroke (optimality ratio = peak / plateau).",
+    "pressures": "Absolute pressures in both chambers: the truth (solid) and, where recorded, the sensor samples the "
+                 "controller saw (dashed; noise, quantisation and saturation as the scenario sets them).",
+    "temperatures": "Gas temperatures in both chambers: the truth (solid) and the temperature sensors (dashed, with "
+                    "their lag), in °C.",
+}
+"""One caption per figure: what is drawn and how to read it (the report shows them under the figures)."""
+
+
 def write_figures(r: Reconstruction, out_dir: str | Path, dpi: int = 100) -> dict[str, Path]:
     """Save every figure the recording has data for as ``<name>.png``; returns {name: path}."""
     out = Path(out_dir)
