@@ -79,29 +79,40 @@ def _color(i: int) -> str:
 
 
 def _label_time_axes(axes: list[Any]) -> None:
-    for ax in axes[-2:]:
+    """The lowest panel of each column names the time axis and shows its ticks (with an odd number of panels, the
+    one above the empty slot too: shared x axes hide the ticks of every panel but the bottom row's)."""
+    for ax in axes[-2:] if len(axes) > 1 else axes:
         ax.set_xlabel("time from impact (ms)")
+        ax.xaxis.set_tick_params(labelbottom=True)
 
 
 def _valve_opening(runs: Mapping[str, RunResult], t_lim: float, suffix: str) -> Any:
-    """Valve opening vs time, one panel per run (Figs. 7, 9, 12)."""
+    """Valve opening vs time, one panel per run (Figs. 7, 9, 12): the opening at the samples and the command at
+    the start and at the end of each step, as lines (a strategy whose command sweeps inside every step, such as
+    two_stage, would otherwise paint a solid band of start-to-end segments), with one legend for all panels
+    below them, where it covers no line."""
+    from matplotlib.lines import Line2D
+
     fig, axes = _panels(len(runs))
     for i, (ax, (n, r)) in enumerate(zip(axes, runs.items(), strict=False)):
         m = _stroke_part(r, t_lim)
-        t = r.trace.t_rel[m]
-        c0, c1 = r.trace["cmd_start"][m], r.trace["cmd_end"][m]
-        # the command shapes the opening inside each step: draw start -> end of every step
-        tt = np.column_stack([t, t + r.trace.dt, np.full_like(t, np.nan)]).ravel()
-        cc = np.column_stack([c0, c1, np.full_like(t, np.nan)]).ravel()
-        ax.plot(tt * 1e3, cc * 1e6, color=_color(i), lw=0.8, alpha=0.6,
-                label=f"{n}: command (start→end of each step)")
-        ax.plot(t * 1e3, r.trace["Av"][m] * 1e6, color=_color(i), lw=1.3, label=f"{n}: valve opening at the samples")
-        ax.set_ylabel("valve opening Av (mm²)")
+        t = r.trace.t_rel[m] * 1e3
+        c0, c1 = r.trace["cmd_start"][m] * 1e6, r.trace["cmd_end"][m] * 1e6
+        ax.plot(t, r.trace["Av"][m] * 1e6, color=_color(i), lw=1.6)
+        ax.plot(t, c0, color="k", lw=0.7, ls="--", zorder=3)
+        if np.nanmax(np.abs(c1 - c0), initial=0.0) > 1e-3:  # the command moves inside a step: its end too
+            ax.plot(t, c1, color="0.2", lw=0.9, ls=":", zorder=3)
+        ax.set_title(n, fontsize=10)
+        ax.set_ylabel("valve opening (mm²)")
         ax.set_ylim(-0.5, None)
         ax.grid(alpha=0.3)
-        ax.legend(loc="upper right", fontsize=7)
     _label_time_axes(axes)
+    handles = [Line2D([], [], color="tab:blue", lw=1.6, label="effective opening A_v at the samples (panel colour)"),
+               Line2D([], [], color="k", lw=0.7, ls="--", label="command at the start of each step"),
+               Line2D([], [], color="0.2", lw=0.9, ls=":", label="command at the end of each step (where it differs)")]
+    fig.legend(handles=handles, loc="lower center", ncol=3, fontsize=8, frameon=False)
     fig.suptitle("Valve opening vs time" + suffix)
+    fig.tight_layout(rect=(0, 0.05, 1, 1))
     return fig
 
 
@@ -150,21 +161,29 @@ def _deceleration(runs: Mapping[str, RunResult], oracle: OracleResult, t_lim: fl
     for i, (ax, (n, r)) in enumerate(zip(axes, runs.items(), strict=False)):
         m = _stroke_part(r, t_lim)
         t = r.trace.t_rel[m] * 1e3
-        ax.plot(t, -r.trace["a"][m], color=_color(i), lw=1.2, label=f"{n}: -a")
-        ax.plot(t, -r.trace["a_opt"][m], color="k", lw=0.9, ls=":", label="KOC optimum -a_opt (Eq. 30)")
-        ax.axhline(a_plat, color="0.4", ls="--", lw=0.8, label=f"feasible optimum {a_plat:.0f} m/s²")
+        ax.plot(t, -r.trace["a"][m], color=_color(i), lw=1.2)
+        ax.plot(t, -r.trace["a_opt"][m], color="k", lw=0.9, ls=":")
+        ax.axhline(a_plat, color="0.4", ls="--", lw=0.8)
         top = max(2.2 * a_plat, float(np.nanmax(-r.trace["a"][m])) * 1.05 if m.any() else 0.0)
         ax.set_ylim(-0.1 * a_plat, min(top, 4.0 * a_plat))
+        ax.set_title(f"{n} (ratio {r.metrics['optimality_ratio']:.3f})", fontsize=10)
         ax.set_ylabel("deceleration -a (m/s²)")
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=7, loc="upper left")
     _label_time_axes(axes)
+    from matplotlib.lines import Line2D
+
+    handles = [Line2D([], [], color="tab:blue", lw=1.2, label="deceleration -a, truth (panel colour)"),
+               Line2D([], [], color="k", lw=0.9, ls=":", label="KOC optimum -a_opt (Eq. 30)"),
+               Line2D([], [], color="0.4", lw=0.8, ls="--", label=f"feasible optimum {a_plat:.0f} m/s²")]
+    fig.legend(handles=handles, loc="lower center", ncol=3, fontsize=8, frameon=False)
     fig.suptitle("Deceleration vs the KOC optimum" + suffix)
+    fig.tight_layout(rect=(0, 0.05, 1, 1))
     return fig
 
 
 def _save(plt: Any, fig: Any, path: Path) -> Path:
-    fig.tight_layout()
+    if not fig.legends:  # a figure with a legend of its own below the panels has laid itself out
+        fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
     return path
