@@ -60,9 +60,23 @@ class Probe:
         self.close()
 
 
+TEST_DOMAINS = 20
+"""How many domains a test run cycles through when it takes them from `ROS_DOMAIN_ID`."""
+
+
 def _domain_range() -> tuple[int, int]:
-    """`ABSORBER_TEST_DOMAINS=lo-hi` (default 21-40): separate ranges let test runs share one machine."""
-    text = os.environ.get("ABSORBER_TEST_DOMAINS", "21-40")
+    """The domains tests use: `ABSORBER_TEST_DOMAINS=lo-hi` if set; else the `TEST_DOMAINS` domains from
+    `ROS_DOMAIN_ID` on (moved down to end at 232), so a user who keeps to a domain keeps the tests near it; else
+    21-40. Separate ranges let test runs share one machine."""
+    text = os.environ.get("ABSORBER_TEST_DOMAINS")
+    if text is None:
+        base = os.environ.get("ROS_DOMAIN_ID", "").strip()
+        if not base:
+            return 21, 40
+        if not base.isdigit() or not 0 <= int(base) <= 232:
+            raise ValueError(f"ROS_DOMAIN_ID must be an integer 0-232, got {base!r} (or set ABSORBER_TEST_DOMAINS)")
+        lo = min(int(base), 233 - TEST_DOMAINS)
+        return lo, lo + TEST_DOMAINS - 1
     try:
         lo, hi = (int(x) for x in text.split("-"))
     except ValueError:
@@ -73,11 +87,15 @@ def _domain_range() -> tuple[int, int]:
 
 
 _NEXT: list[int] = []
+_RANGE: list[tuple[int, int]] = []
+"""The range, read once: a test that sets `ROS_DOMAIN_ID` for its child processes must not move it."""
 
 
 def next_domain_id() -> int:
-    """A fresh ROS_DOMAIN_ID per test (cycling through `ABSORBER_TEST_DOMAINS`) so tests never see each other."""
-    lo, hi = _domain_range()
+    """A fresh ROS_DOMAIN_ID per test (cycling through `_domain_range`) so tests never see each other."""
+    if not _RANGE:
+        _RANGE.append(_domain_range())
+    lo, hi = _RANGE[0]
     d = _NEXT[0] if _NEXT and lo <= _NEXT[0] <= hi else lo
     _NEXT[:] = [lo if d >= hi else d + 1]
     return d
