@@ -29,8 +29,10 @@ test: setup
 test-all: setup
 	$(BIN)/python -m pytest
 
+# every benchmark at its defaults into benchmarks/results/local/ (git-ignored); BENCH_ARGS=--quick for a smoke run,
+# BENCH_ARGS=--update-results to rewrite the committed results the docs are rendered from
 bench: setup
-	$(BIN)/python benchmarks/run_all.py
+	$(BIN)/python benchmarks/run_all.py $(BENCH_ARGS)
 
 lint: setup
 	$(BIN)/ruff check .

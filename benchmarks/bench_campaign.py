@@ -29,7 +29,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from common import RESULTS, machine, write_results  # noqa: E402
+from common import RESULTS, machine, out_dir, write_results  # noqa: E402
 
 from absorber_ros.campaign import load_campaign, parse_spec, run_campaign  # noqa: E402
 from absorber_ros.campaign.executors import _warm  # noqa: E402
@@ -145,7 +145,7 @@ def robustness(quick: bool) -> dict:
     from absorber_ros.campaign.report import write_report
 
     written = write_report(out_dir / "out")
-    figs = RESULTS / "figures"
+    figs = out_dir() / "figures"
     figs.mkdir(parents=True, exist_ok=True)
     png = figs / "campaign_robustness_ratio.png"
     shutil.copyfile(written["figures"]["optimality_ratio (median)"], png)
@@ -521,7 +521,7 @@ def main() -> None:
         if not (RESULTS / "campaign.json").is_file():
             sys.exit(f"--md-only: {RESULTS / 'campaign.json'} does not exist; run the benchmark first")
         data = json.loads((RESULTS / "campaign.json").read_text())
-        (RESULTS / "campaign.md").write_text(markdown(data))
+        (out_dir() / "campaign.md").write_text(markdown(data))
         return
     if args.memory_only:
         mem = memory(1000 if q else args.memory_runs)

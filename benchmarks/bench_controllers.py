@@ -33,13 +33,12 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from common import machine  # noqa: E402
+from common import COMMAND, machine, out_dir  # noqa: E402
 
 from absorber_ros.control import controller_names, make_controller  # noqa: E402
 from absorber_ros.params import load_scenario  # noqa: E402
 from absorber_ros.sim import run_loop, simulate  # noqa: E402
 
-OUT = Path(__file__).resolve().parent / "results"
 STRATEGIES = controller_names("paper")
 BASELINES = controller_names("baseline")
 EXTRA = controller_names("variant")
@@ -265,8 +264,8 @@ def main() -> None:
     a = p.parse_args()
     if not (a.compute or a.table or a.grid or a.noisy_grid or a.mismatch or a.unknown_mass_grid):
         a.compute = a.table = a.grid = a.mismatch = a.unknown_mass_grid = True
-    OUT.mkdir(exist_ok=True)
-    path = OUT / "controllers.json"
+    out = out_dir()
+    path = out / "controllers.json"
     res = json.loads(path.read_text()) if path.exists() else {}
     if a.compute:
         res["compute"] = compute(a.repeat)
@@ -281,9 +280,13 @@ def main() -> None:
     if a.unknown_mass_grid:
         res["unknown_mass_grid"] = grid(a.jobs, "realistic_unknown_mass", full=True)
     res["machine"] = machine()
+    res.setdefault("commands", {})
+    for section in ("compute", "table", "grid", "noisy_grid", "mismatch", "unknown_mass_grid"):
+        if getattr(a, section):
+            res["commands"][section] = {"command": COMMAND, "date": res["machine"]["date"]}
     clean = json.loads(json.dumps(res, default=float).replace("NaN", "null"))
     path.write_text(json.dumps(clean, indent=1))
-    (OUT / "controllers.md").write_text(markdown(res))
+    (out / "controllers.md").write_text(markdown(res))
     print(markdown(res))
 
 

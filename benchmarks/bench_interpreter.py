@@ -1,6 +1,6 @@
 """The same runs on several Python interpreters: speed and identical numbers.
 
-`python benchmarks/bench_interpreter.py PYTHON [PYTHON ...]`, each a venv's python with the project's
+`python benchmarks/bench_interpreter.py [PYTHON ...]` (default: the interpreter running it), each a venv's python with the project's
 dependencies (`make setup VENV=DIR PY=INTERPRETER`). For each: a fixed pure-Python loop, the 8 IPC strategies
 of one robustness grid point (6 impacts, best of 3), and a digest of 60 runs (default, noisy and realistic,
 two impacts each, every strategy incl. passive_tuned: summaries without wall times, every trace column but
@@ -83,7 +83,8 @@ def probe(python: str) -> dict:
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("pythons", nargs="+", help="venv interpreters with the project's dependencies")
+    p.add_argument("pythons", nargs="*", default=[sys.executable],
+                   help="venv interpreters with the project's dependencies (default: this one, alone)")
     p.add_argument("--rounds", type=int, default=2)
     a = p.parse_args()
     rounds = [[probe(py) for py in a.pythons] for _ in range(a.rounds)]

@@ -9,7 +9,8 @@ numbers come from the plant's summary.json (latency: plant publishes sample k ->
 the command for k, wall time). The realtime runs at real_time_factor 0.1 repeat under SCHED_FIFO 50
 where that is permitted. Two floors are measured in the same run: a busy loop pinned to each CPU
 (gaps = time the machine took the CPU away) and a bare rclpy ping-pong, back to back and paced at
-the realtime period. Writes benchmarks/results/bench_ros.{json,md}.
+the realtime period. Writes bench_ros.{json,md} (benchmarks/common.py: results/local/, or results/ with
+--update-results). The nodes run on your ROS_DOMAIN_ID (else 39), the ping-pong on the next domain.
 """
 
 from __future__ import annotations
@@ -36,13 +37,18 @@ from rclpy.parameter import Parameter  # noqa: E402
 from rclpy.parameter_client import AsyncParameterClient  # noqa: E402
 from std_srvs.srv import Trigger  # noqa: E402
 
+sys.path.insert(0, str(ROOT / "benchmarks"))
+from common import COMMAND, write_results  # noqa: E402
+
 from absorber_ros.launcher import _params_file, node_argv, ros_env, stop  # noqa: E402
 from absorber_ros.params import load_scenario  # noqa: E402
 from absorber_ros.passive_run import forget_kept_runs  # noqa: E402
 from absorber_ros.ros.graph import Probe  # noqa: E402
 from absorber_ros.sim import simulate  # noqa: E402
 
-DOMAIN = 39
+DOMAIN = int(os.environ.get("ROS_DOMAIN_ID") or 39)
+"""The nodes' domain: yours (`ROS_DOMAIN_ID`), else 39; the bare ping-pong takes the next one."""
+PINGPONG_DOMAIN = DOMAIN + 1 if DOMAIN < 232 else DOMAIN - 1
 
 
 class Session:
@@ -232,7 +238,7 @@ def pingpong_role(role: str, nmsg: int, period_ms: float = 0.0, rounds: int = 50
 
 def pingpong(nmsg: int, period_ms: float = 0.0) -> dict[str, float]:
     env = ros_env()
-    env["ROS_DOMAIN_ID"] = str(DOMAIN - 1)
+    env["ROS_DOMAIN_ID"] = str(PINGPONG_DOMAIN)
     env["PYTHONPATH"] = os.pathsep.join([str(ROOT), env.get("PYTHONPATH", "")])
     me = [sys.executable, str(Path(__file__).resolve())]
     echo = subprocess.Popen([*me, "--pingpong", "echo", str(nmsg)], env=env)
@@ -291,7 +297,7 @@ def main() -> int:
     min_steps = 1000 if args.quick else 3000
     res: dict[str, Any] = {"machine": {"cpus": os.cpu_count(), "python": platform.python_version(),
                                        "platform": platform.platform()},
-                           "command": "PYTHONPATH=. python benchmarks/bench_ros.py" + (" --quick" if args.quick else "")}
+                           "command": COMMAND, "domains": [DOMAIN, PINGPONG_DOMAIN]}
     res["core_in_process_steps_per_s"] = core_rate()
     print("core", res["core_in_process_steps_per_s"], flush=True)
     res["cpu_gaps"] = cpu_gaps(5.0 if args.quick else 20.0)
@@ -308,10 +314,7 @@ def main() -> int:
     res["realtime_rtf_1.0"] += realtime(tmp, 1.0, [5e-3, 1e-2], min_steps // 2, post_stop=0.3)
     ok = [r for r in res["realtime_rtf_1.0"] if r["missed_share"] <= 1e-3]
     res["fastest_rate_rtf_1.0_hz"] = max((r["control_rate_hz"] for r in ok), default=None)
-    (ROOT / "benchmarks" / "results").mkdir(parents=True, exist_ok=True)
-    (ROOT / "benchmarks" / "results" / "bench_ros.json").write_text(json.dumps(res, indent=2))
-    (ROOT / "benchmarks" / "results" / "bench_ros.md").write_text(markdown(res))
-    print(markdown(res))
+    write_results("bench_ros", res, markdown(res))
     return 0
 
 
