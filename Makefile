@@ -13,7 +13,7 @@ export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
 $(VENV)/.installed: $(SOURCES)
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade pip
-	$(BIN)/python -m pip install -q ".[ros,test,fast,campaign,nmpc]"
+	$(BIN)/python -m pip install -q ".[ros,test,fast,campaign,nmpc,docs]"
 	touch $@
 
 setup: $(VENV)/.installed
@@ -24,6 +24,7 @@ demo: setup
 test: setup
 	$(BIN)/ruff check .
 	$(BIN)/mypy
+	NO_MKDOCS_2_WARNING=1 $(BIN)/mkdocs build --strict --quiet --site-dir site
 	$(BIN)/python -m pytest -m "not slow"
 
 test-all: setup

@@ -395,8 +395,8 @@ def topic_arrays(rec: Recording, topic: str) -> dict[str, np.ndarray]:
 def load(path: str | Path, topics: list[str] | None = None) -> dict[str, dict[str, np.ndarray]]:
     """Every topic of a recording (or `topics`) as a dict of NumPy arrays (see `topic_arrays`).
 
-    >>> data = load("run/run.mcap")
-    >>> data["/absorber/truth"]["u"]          # piston displacement, m
+        >>> data = load("run/run.mcap")
+        >>> data["/absorber/truth"]["u"]          # piston displacement, m
     """
     rec = open_recording(path)
     names = list(rec.topics) if topics is None else topics
