@@ -297,9 +297,10 @@ def test_a_run_that_kills_its_dask_workers_becomes_an_error_row(tmp_path: Path) 
     assert all(r["max_displacement"] > 0 for r in rows if not r["error"])
 
 
-def test_the_readme_gives_the_cluster_settings_the_code_uses() -> None:
-    """The README's `export DASK_...` block for `dask scheduler` and `dask worker` is `dask_env()`, line for line."""
-    readme = (ROOT / "README.md").read_text()
+def test_the_guide_gives_the_cluster_settings_the_code_uses() -> None:
+    """The guide's `export DASK_...` block for `dask scheduler` and `dask worker` (docs/campaigns.md) is
+    `dask_env()`, line for line."""
+    readme = (ROOT / "docs" / "campaigns.md").read_text()
     block = readme[readme.index("export DASK_DISTRIBUTED__"):readme.index("dask scheduler --host")]
     given = dict(kv.split("=", 1) for kv in block.replace("\\\n", " ").split("#")[0].split()[1:])
     assert given == dask_env()
@@ -431,7 +432,7 @@ def free_port() -> int:
 def dask_processes(tmp_path: Path, worker_pythonpath: str | None = None, worker_env: dict[str, str] | None = None
                    ) -> Iterator[tuple[str, subprocess.Popen[bytes]]]:
     """A `dask scheduler` and one `dask worker` (1 process, 1 thread) as separate processes, with the settings
-    the README gives for a campaign's cluster; the scheduler's address and the worker's process.
+    the guide gives for a campaign's cluster; the scheduler's address and the worker's process.
     `worker_pythonpath`: where the worker imports absorber_ros from (default: this checkout); `worker_env`: more
     of the worker's environment."""
     dask = Path(sys.executable).with_name("dask")
