@@ -24,7 +24,8 @@ RESULTS = ROOT / "benchmarks" / "results"
 DOCS = (ROOT / "README.md", *sorted((ROOT / "docs").rglob("*.md")))
 BLOCK = re.compile(r"(<!-- render:(?P<name>[\w-]+) -->\n)(?P<body>.*?)(<!-- render:end -->)", re.S)
 
-SCRIPT = {"controllers": "bench_controllers.py", "plant": "bench_plant.py", "bench_ros": "bench_ros.py",
+SCRIPT = {"make": "bench_make.py", "controllers": "bench_controllers.py", "plant": "bench_plant.py",
+          "bench_ros": "bench_ros.py",
           "recording": "bench_recording.py", "memory": "bench_memory.py", "analyze": "bench_analyze.py",
           "campaign": "bench_campaign.py", "campaign_memory": "bench_campaign.py --memory-only",
           "shipped_campaigns": "bench_shipped_campaigns.py", "kernel_parts": "bench_kernel_parts.py",
@@ -226,7 +227,23 @@ def strategy_table() -> str:
     return table(rows, ("strategy", "tag", "class", "what it does"))
 
 
+def make_timing() -> str:
+    """How long the README's two commands took (`bench_make.py`)."""
+    d = load("make")
+    first, again = d["demo"]
+    setup = " (the first with `make setup`'s reinstall)" if first["reinstalled"] else " with `.venv` up to date"
+    text = (f"*Measured* ({source('make')}): `make demo` took {first['wall_s']:.0f} s and {again['wall_s']:.0f} s "
+            f"in two runs{setup}")
+    if "test" in d:
+        text += f"; `make test` {d['test']['wall_s'] / 60:.0f} min."
+    else:
+        text += ("; `make test` is not timed in this file yet (`python benchmarks/bench_make.py --with-test "
+                 "--update-results` times it, the whole suite).")
+    return text
+
+
 BLOCKS: dict[str, Callable[[], str]] = {
+    "make-timing": make_timing,
     "scenarios": scenario_table,
     "strategies": strategy_table,
     "bench-table": bench_table,
