@@ -95,6 +95,8 @@ def test_truncated_recording_is_analysed_as_far_as_possible(recorded, tmp_path, 
     fixed = tmp_path / "fixed.mcap"
     rc, out, err = run_cli(capsys, "analyze", str(cut), "--recover", str(fixed), "--json")
     assert rc == 3 and "recovered" in err and json.loads(out)["steps"] == got["steps"]
+    assert "--recover" not in err.replace(f"--recover {fixed}", ""), err  # recovered: no advice to recover it again
+    assert "truncated or damaged at byte" in err  # what the damage cost is still said
 
 
 def test_minimal_metadata_recomputes_the_oracle(tmp_path):

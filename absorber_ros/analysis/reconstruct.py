@@ -13,6 +13,7 @@ result record, an aborted summary, a truth stream that ends mid-stroke); `absorb
 from __future__ import annotations
 
 import math
+import re
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -35,6 +36,15 @@ TRUTH = f"{NS}/truth"
 SIGNALS = f"{NS}/controller/signals"
 COMMAND = f"{NS}/valve/command"
 ACTUAL = f"{NS}/valve/actual"
+
+
+ADVICE = re.compile(r";[^;]*`absorber analyze [^`]*--recover[^`]*`[^;)]*")
+"""The clause of a damage message that suggests `--recover`: said of the damaged file, not of its recovered copy."""
+
+
+def without_advice(problem: str) -> str:
+    """A recorded damage message without its `--recover` advice (the file it describes has been recovered)."""
+    return ADVICE.sub("", problem)
 
 
 def _first_position(m: Any) -> float:
@@ -230,7 +240,7 @@ def _gaps(rec: Recording, result: dict[str, Any], live: dict[str, Any] | None) -
     recovered = rec.metadata.get(RECOVERED_METADATA)
     if recovered:
         missing.append(f"what the damage cost in {recovered.get('source')} (recovered file; "
-                       f"{recovered.get('problem')})")
+                       f"{without_advice(str(recovered.get('problem') or ''))})")
     if not rec.complete:
         notes.append(f"incomplete file: {rec.problem}")
         if not result:
