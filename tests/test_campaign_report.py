@@ -111,3 +111,27 @@ def test_units_and_seeds_read_as_text() -> None:
     assert axis_label("rig.stroke") == "rig.stroke (m)" and axis_label("controller.strategy") == "controller.strategy"
     assert seeds_text(None).startswith("none") and "None" not in seeds_text(None)
     assert seeds_text(list(range(100))) == "0–99 (100 seeds)" and seeds_text([3, 11]) == "3, 11"
+
+
+@pytest.mark.parametrize(("columns", "annotated"), [(4, True), (9, True), (16, False)])
+def test_cell_values_are_written_only_where_they_fit(columns: int, annotated: bool) -> None:
+    """A value's text fits its cell (smaller on narrow cells), and none is written where it cannot fit; long
+    tick labels (0.000158) are turned so that they do not run into each other."""
+    import matplotlib.pyplot as plt
+
+    xs = [5e-5 * 1.8 ** k for k in range(columns)]
+    table = pa.Table.from_pylist([{"strategy": "s", "valve.actuator.time_constant": x, "optimality_ratio": 1.0123,
+                                   "feasible": True, "bottomed": False} for x in xs])
+    fig = heatmap_figure(table, "optimality_ratio", "ratio", 1.0, "valve.actuator.time_constant", None, xs, [], ["s"],
+                         "median", "{:.3f}")
+    try:
+        fig.canvas.draw()
+        texts = fig.axes[0].texts
+        assert bool(texts) is annotated
+        renderer = fig.canvas.get_renderer()  # type: ignore[attr-defined]
+        boxes = [t.get_window_extent(renderer) for t in texts]
+        assert all(a.x1 <= b.x0 for a, b in zip(boxes, boxes[1:], strict=False))  # no two values overlap
+        assert fig.axes[0].get_xlabel() == "valve.actuator.time_constant (s)"
+        assert fig.axes[0].get_xticklabels()[0].get_rotation() == 30
+    finally:
+        plt.close(fig)

@@ -186,7 +186,11 @@ def heatmap_figure(table: Any, metric: str, label: str, scale: float, x: str, y:
     if widened:  # differences that do not matter get no colours of their own
         vmin = vmax - MIN_SPAN[metric] * abs(vmax)
     norm = _ratio_norm() if binned else Normalize(vmin, vmax)
-    annotate = len(xs) * max(len(ys), 1) <= ANNOTATE_CELLS
+    sample = max((len(fmt.format(v)) for v in finite[:256]), default=5)
+    cell_pt = 3.3 * 72 * 0.78 / max(len(xs), 1)  # a panel's plotting width per column, in points
+    size = min(6.0, cell_pt / (0.62 * sample + 1.0))  # a value's text fits its cell
+    annotate = len(xs) * max(len(ys), 1) <= ANNOTATE_CELLS and size >= 4.0
+    rotated = max((len(_label(v)) for v in xs[::max(1, math.ceil(len(xs) / 5))]), default=0) > 5  # long ticks
     im = None
     for k, (s, (grid, infeas, bot)) in enumerate(zip(strategies, grids, strict=True)):
         ax = axes[k // ncols][k % ncols]
@@ -198,7 +202,7 @@ def heatmap_figure(table: Any, metric: str, label: str, scale: float, x: str, y:
                     r, g, b, _ = im.cmap(norm(val))
                     light = 0.299 * r + 0.587 * g + 0.114 * b > 0.5  # black text on light cells
                     ax.text(j, i - (0.22 if bot[i, j] else 0.0), fmt.format(val), ha="center", va="center",
-                            fontsize=6, color="black" if light else "white")
+                            fontsize=size, color="black" if light else "white")
         if infeas.any():  # one artist a panel: a patch (and its draw) per cell took seconds on a 21 x 16 grid
             cells = [Rectangle((j - 0.5, i - 0.5), 1, 1) for i, j in zip(*np.nonzero(infeas), strict=True)]
             ax.add_collection(PatchCollection(cells, facecolor="none", edgecolor="white", hatch="///", linewidth=0),
@@ -211,7 +215,8 @@ def heatmap_figure(table: Any, metric: str, label: str, scale: float, x: str, y:
                     fontsize=8, color="0.4")
         ax.set_title(s, fontsize=9)
         step_x = max(1, math.ceil(len(xs) / 5))
-        ax.set_xticks(range(0, len(xs), step_x), [_label(v) for v in xs[::step_x]], fontsize=7)
+        ax.set_xticks(range(0, len(xs), step_x), [_label(v) for v in xs[::step_x]], fontsize=7,
+                      rotation=30 if rotated else 0)
         if y:
             step_y = max(1, math.ceil(len(ys) / 6))
             ax.set_yticks(range(0, len(ys), step_y), [_label(v) for v in ys[::step_y]], fontsize=7)
@@ -223,7 +228,8 @@ def heatmap_figure(table: Any, metric: str, label: str, scale: float, x: str, y:
             ax.set_ylabel(axis_label(y), fontsize=8)
     for k in range(n, nrows * ncols):
         axes[k // ncols][k % ncols].set_visible(False)
-    fig.subplots_adjust(left=0.08, right=0.86, bottom=0.14 if nrows == 1 else 0.08, top=0.8 if nrows == 1 else 0.88,
+    bottom = (0.14 if nrows == 1 else 0.08) + (0.08 / nrows if rotated else 0.0)
+    fig.subplots_adjust(left=0.08, right=0.86, bottom=bottom, top=0.8 if nrows == 1 else 0.88,
                         wspace=0.3, hspace=0.5)
     if im is not None and finite.size:
         cax = fig.add_axes((0.88, 0.15, 0.015, 0.7))
