@@ -45,6 +45,52 @@ def cmd_tune(args: argparse.Namespace) -> int:
     return 0
 
 
+EXAMPLES: dict[str, tuple[str, ...]] = {
+    "sim": ("absorber sim", "absorber sim --scenario noisy --controller two_stage --json",
+            "absorber sim --scenario elastic --set impact.mass=4.0 --trace run.csv"),
+    "tune-passive": ("absorber tune-passive", "absorber tune-passive --scenario viscous --json"),
+    "analyze": ("absorber analyze runs/noisy/run.mcap", "absorber analyze runs/noisy/run.mcap --out runs/noisy/report",
+                "absorber analyze cut.mcap --recover fixed.mcap --json"),
+    "compare": ("absorber compare --scenario viscous --out figures/",
+                "absorber compare --controllers two_stage,assumed_kinematics,aia,passive --json"),
+    "record": ("absorber record --out run.mcap --scenario default --controller passive",
+               "absorber record --out run.mcap --namespace rig_a --idle-exit 5"),
+    "replay": ("absorber replay runs/noisy/run.mcap", "absorber replay runs/noisy/run.mcap --rate 0.1 --loop",
+               "absorber replay runs/noisy/run.mcap --controller two_stage --json"),
+    "run": ("absorber run", "absorber run --scenario noisy --out runs/noisy --json",
+            "absorber run --timing realtime --real-time-factor 0.1 --domain-id 7"),
+    "scenarios": ("absorber scenarios", "absorber scenarios --json"),
+    "sweep": ("absorber sweep examples/small_campaign.yaml --out runs/small",
+              "absorber sweep campaigns/robustness.yaml --out runs/robustness --resume",
+              "absorber sweep campaigns/noise_montecarlo.yaml --out runs/mc --scheduler tcp://10.0.0.5:8786"),
+    "sweep-report": ("absorber sweep-report runs/small", "absorber sweep-report runs/robustness --x impact.velocity "
+                     "--y impact.mass"),
+}
+"""Each subcommand's examples, shown under its `--help` (`tests/test_cli_help.py` parses every one)."""
+
+
+class HelpFormatter(argparse.RawDescriptionHelpFormatter):
+    """An option's help with its default appended where it has one worth saying and does not say it already;
+    the examples of the epilog kept line for line."""
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        text = action.help or ""
+        d = action.default
+        if (not action.option_strings or d is None or d is False or d == [] or d == "" or d == argparse.SUPPRESS
+                or "(default" in text or "default:" in text):
+            return text
+        return f"{text} (default: %(default)s)"
+
+
+def _dress(sub: argparse._SubParsersAction) -> None:
+    """Give every subcommand the formatter and its examples (`EXAMPLES`)."""
+    for name, sp in sub.choices.items():
+        sp.formatter_class = HelpFormatter
+        examples = EXAMPLES.get(name)
+        if examples and not sp.epilog:
+            sp.epilog = "examples:\n" + "\n".join(f"  {e}" for e in examples)
+
+
 def build_parser() -> argparse.ArgumentParser:
     from .control import controller_names
 
@@ -60,7 +106,9 @@ def build_parser() -> argparse.ArgumentParser:
     ps.set_defaults(func=cmd_sim)
     pt = sub.add_parser("tune-passive", help="find the best constant valve area for a scenario")
     add_scenario_args(pt)
-    pt.add_argument("--json", action="store_true")
+    pt.add_argument("--json", action="store_true",
+                    help="print one JSON object: scenario, passive_area (m²), peak_deceleration (m/s²), "
+                         "optimality_ratio, evaluations")
     pt.set_defaults(func=cmd_tune)
     from . import commands
 
@@ -68,6 +116,7 @@ def build_parser() -> argparse.ArgumentParser:
         register = getattr(importlib.import_module(f"{commands.__name__}.{mod.name}"), "register", None)
         if register is not None:
             register(sub)
+    _dress(sub)
     return p
 
 

@@ -37,7 +37,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    "(default: runs/<UTC time>_<scenario>_<strategy>/ here); an existing run is refused")
     p.add_argument("--overwrite", action="store_true", help="replace the run folder --out as a whole")
     p.add_argument("--json", action="store_true", help="print one JSON object")
-    p.add_argument("--timing", choices=("lockstep", "realtime"), default="lockstep")
+    p.add_argument("--timing", choices=("lockstep", "realtime"), default="lockstep",
+                   help="lockstep: each step waits for its command (the numbers of absorber sim); realtime: the "
+                        "plant paced by the wall clock")
     p.add_argument("--real-time-factor", type=float, default=1.0, metavar="X",
                    help="realtime mode: simulated seconds per wall second (0.1 = ten times slower), (0, 100]")
     p.add_argument("--command-timeout", type=float, default=2.0, metavar="S",
@@ -51,7 +53,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--domain-id", type=int, default=None, metavar="N",
                    help="ROS_DOMAIN_ID of the run's nodes, 0-232 (default: $ROS_DOMAIN_ID)")
     p.add_argument("--sched-fifo", type=int, default=0, metavar="PRIO",
-                   help="run both nodes under SCHED_FIFO at this priority (1-99, via chrt; needs the privilege)")
+                   help="run both nodes under SCHED_FIFO at this priority (1-99, via chrt; needs the privilege; "
+                        "0: the normal scheduler)")
     p.set_defaults(func=cmd_run)
 
 

@@ -30,8 +30,6 @@ def register(sub: Any) -> None:
     p = sub.add_parser(
         "scenarios", help="list the shipped scenarios, one line each",
         description="The scenarios `--scenario NAME` takes (a YAML path works too; `base: NAME` in a file of your "
-                    "own inherits one).",
-        epilog="examples:\n  absorber scenarios\n  absorber scenarios --json\n"
-               "  absorber sim --scenario realistic", formatter_class=argparse.RawDescriptionHelpFormatter)
+                    "own inherits one).")
     p.add_argument("--json", action="store_true", help="print a JSON list of {name, description, file}")
     p.set_defaults(func=cmd_scenarios)

@@ -27,8 +27,9 @@ class ReplayRefused(AbsorberError):
 
 def add_replay_arguments(p: argparse.ArgumentParser) -> None:
     """The replay options (shared by `absorber replay` and `python -m absorber_ros.ros.replay`)."""
-    p.add_argument("mcap", metavar="RUN.mcap")
-    p.add_argument("--rate", type=float, default=1.0, help="speed vs recorded sim time (0 = as fast as possible)")
+    p.add_argument("mcap", metavar="RUN.mcap", help="a recording of `absorber run` or `absorber record`")
+    p.add_argument("--rate", type=float, default=1.0,
+                   help="playback speed, a factor on the recorded simulated time (0 = as fast as possible)")
     p.add_argument("--topics", nargs="+", metavar="TOPIC", help="replay only these topics (full name or suffix)")
     p.add_argument("--loop", action="store_true", help="start over at the end until Ctrl-C")
     p.add_argument("--wait-subscribers", type=float, default=0.0, metavar="S",
