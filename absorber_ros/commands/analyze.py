@@ -80,6 +80,7 @@ def _print(r: Any, info: dict[str, Any], why: str | None, as_json: bool) -> None
 
     if r.summary is not None:
         out = dict(r.summary)
+        out["complete"] = why is None  # the live summary's own `complete` said how the run looked while it ran
         if as_json:
             out.update(_completion(why), recording=info)
         print_summary(out, as_json)

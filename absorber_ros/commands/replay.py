@@ -70,9 +70,14 @@ def _offline(args: argparse.Namespace) -> int:
     print(f"  stage mismatches       {r.stage_mismatches}")
     if r.first_difference:
         fd = r.first_difference
-        print(f"  first difference       step {fd['step']} (t = {fd['t'] * 1e3:.2f} ms): command "
-              f"{fd['recorded_command'] * 1e6:.4g} -> {fd['command'] * 1e6:.4g} mm², stage {fd['recorded_stage']} -> "
-              f"{fd['stage']}")
+        was, now = fd["recorded_command"] * 1e6, fd["command"] * 1e6
+        if was == now:  # the stage differs, not the command
+            what = f"stage {fd['recorded_stage']} -> {fd['stage']}, the same command ({was:.4g} mm²)"
+        else:
+            digits = next((n for n in range(4, 17) if f"{was:.{n}g}" != f"{now:.{n}g}"), 17)  # enough to tell apart
+            what = (f"command {was:.{digits}g} -> {now:.{digits}g} mm² (Δ {now - was:+.3g} mm²), stage "
+                    f"{fd['recorded_stage']} -> {fd['stage']}")
+        print(f"  first difference       step {fd['step']} (t = {fd['t'] * 1e3:.2f} ms): {what}")
     else:
         print("  first difference       none: identical commands and stages")
     return PARTIAL_EXIT if partial else 0
