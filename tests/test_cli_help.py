@@ -55,3 +55,17 @@ def test_a_flag_with_a_default_shows_it_once() -> None:
     text = " ".join(subcommands()["run"].format_help().split())
     assert "(default: 10.0)" in text and text.count("(default: 10.0)") == 1  # --abort-after
     assert "--json print one JSON object (default" not in text  # a switch's False is not worth saying
+
+
+def test_compare_says_which_strategies_it_runs_and_all_runs_every_one(capsys: pytest.CaptureFixture[str]) -> None:
+    from absorber_ros.cli import main
+    from absorber_ros.commands.compare import default_set
+    from absorber_ros.control import controller_names
+
+    text = " ".join(subcommands()["compare"].format_help().split())
+    assert ", ".join(default_set()) in text and "every strategy" not in text
+    assert main(["compare", "--controllers", "all", "--json", "--set", "control.step=5e-4"]) == 0
+    import json
+
+    ran = set(json.loads(capsys.readouterr().out)["runs"])
+    assert ran == set(controller_names()) - set(controller_names("reference")) and len(ran) > len(default_set())

@@ -1,4 +1,5 @@
-"""`absorber compare`: every strategy and baseline on one scenario, a metrics table and figures."""
+"""`absorber compare`: the paper's strategies and the baselines (or the ones named) on one scenario, a metrics
+table and figures."""
 
 from __future__ import annotations
 
@@ -40,7 +41,10 @@ def cmd_compare(args: argparse.Namespace) -> int:
     if args.out:
         check_output_dir(args.out, "--out")
     s = scenario_from_args(args)
-    names = tuple(n.strip() for n in args.controllers.split(",")) if args.controllers else default_set()
+    if args.controllers == "all":  # every registered strategy but the slow reference (nmpc: name it to have it)
+        names = tuple(n for n in controller_names() if n not in controller_names("reference"))
+    else:
+        names = tuple(n.strip() for n in args.controllers.split(",")) if args.controllers else default_set()
     known = controller_names()
     for n in names:
         if n not in known:
@@ -81,10 +85,11 @@ def cmd_compare(args: argparse.Namespace) -> int:
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("compare", help="run every strategy and baseline on a scenario; table and figures")
+    p = sub.add_parser("compare", help="run the paper's strategies and the baselines on a scenario; table and figures")
     add_scenario_args(p)
     p.add_argument("--out", metavar="DIR", help="write the comparison figures (PNG) into DIR")
     p.add_argument("--controllers", metavar="A,B,...",
-                   help="comma-separated (default: the paper's strategies and the baselines)")
+                   help="comma-separated strategies, or `all` for every registered one but the nmpc reference "
+                        f"(default: the paper's strategies and the baselines: {', '.join(default_set())})")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=cmd_compare)
