@@ -88,7 +88,7 @@ def write_report(r: Reconstruction, figures: dict[str, Path], path: str | Path) 
     run = r.recording.run_metadata()
     page = f"""<!doctype html><html><head><meta charset="utf-8"><title>absorber run — {html.escape(r.scenario.name)}</title>
 <style>body{{font-family:sans-serif;max-width:1100px;margin:1em auto;padding:0 2em;color:#222}}
-table{{border-collapse:collapse;margin:.5em 0}}td,th{{border:1px solid #ccc;padding:2px 8px;font-size:13px;text-align:left}}
+table{{border-collapse:collapse;margin:.5em 0;display:block;max-width:100%;overflow-x:auto}}td,th{{border:1px solid #ccc;padding:2px 8px;font-size:13px;text-align:left}}
 .warn{{background:#fff3cd;border:1px solid #e0c060;padding:.4em 1em}}figure{{display:block;margin:1.5em 0}}
 img{{display:block;max-width:100%}}figcaption{{font-size:14px;color:#444;max-width:60em;margin-top:.3em}}
 .cols{{display:flex;gap:2em;flex-wrap:wrap}}details{{margin:.5em 0}}summary{{cursor:pointer;color:#0645ad}}

@@ -472,7 +472,7 @@ def _html(doc: dict[str, Any], table: Any, x: str | None, y: str | None, figures
                 f"<p>Each cell pools the runs at its (x, y): other axes ({esc(pooled)}) and seeds.</p>\n{imgs}")
     return f"""<!doctype html><html><head><meta charset="utf-8"><title>absorber sweep — {esc(doc.get('name', ''))}</title>
 <style>body{{font-family:sans-serif;max-width:1400px;margin:1em auto;padding:0 2em;color:#222}}
-table{{border-collapse:collapse;margin:.5em 0}}td,th{{border:1px solid #ccc;padding:2px 6px;font-size:12px}}
+table{{border-collapse:collapse;margin:.5em 0;display:block;max-width:100%;overflow-x:auto}}td,th{{border:1px solid #ccc;padding:2px 6px;font-size:12px}}
 figure{{margin:1em 0}}img{{max-width:100%}}figcaption{{font-size:13px;color:#444;max-width:60em}}
 code{{font-size:11px}}</style></head><body>
 <h1>Campaign {esc(str(doc.get('name', '')))}</h1>
