@@ -70,3 +70,4 @@ nav:
       - Services: reference/services.md
       - Lockstep protocol: reference/protocol.md
       - Run summary: reference/summary.md
+      - Live view: reference/live.md

@@ -15,6 +15,7 @@ dies, even by SIGKILL (`absorber_ros.lifeline`).
 from __future__ import annotations
 
 import json
+import math
 import os
 import shutil
 import signal
@@ -28,9 +29,11 @@ from typing import Any, TextIO
 
 import yaml
 
-from .errors import AbsorberError
+from .errors import STORAGE_ERRNOS, AbsorberError
 from .lifeline import PARENT_ENV
-from .paths import OutputPathError, check_output_dir
+from .paths import OutputPathError, check_free_space, check_output_dir
+from .paths import commit_dir as commit_run
+from .signals import Terminated
 from .topics import NS, check_namespace
 
 SCHED_FIFO_RANGE = (0, 99)
@@ -63,6 +66,8 @@ class ProcessSpec:
     subscribes_all: bool = False
     """Counts towards the plant's `wait_for_subscribers` (a recorder does; a monitor may not)."""
     must_exit_zero: bool = True
+    essential: bool = True
+    """False: the run goes on if it dies (the live view: a viewer's crash must not end the run)."""
 
 
 @dataclass
@@ -111,27 +116,27 @@ def default_run_dir(scenario: str, controller: str, now: float | None = None, ba
     return cand
 
 
-def check_run_dir(out: Path, overwrite: bool) -> None:
-    """Refuse (`RunRefused`, before anything is written) an output that is a file, a folder holding a
-    previous run without `overwrite`, or a place that cannot be written (`paths.check_output_dir`)."""
+def check_run_dir(out: Path, overwrite: bool, flag: str = "--out", overwrite_flag: str = "--overwrite") -> None:
+    """Refuse (`RunRefused`, before anything is written) an output that is a file, a folder holding files
+    without `overwrite`, or a place that cannot be written (`paths.check_output_dir`). The one refusal rule
+    of `absorber run` and the launch file; `flag` / `overwrite_flag` are the names the user typed."""
     try:
-        check_output_dir(out, "--out")
+        check_output_dir(out, flag)
+        check_free_space(out, flag)
     except OutputPathError as exc:
         raise RunRefused(str(exc)) from None
     if out.is_dir() and any(out.iterdir()) and not overwrite:
-        raise RunRefused(f"`--out` {out} already holds files (a previous run?); nothing was touched. Give "
-                         "--overwrite to replace it as a whole, or another --out")
+        raise RunRefused(f"`{flag}` {out} already holds files (a previous run?); nothing was touched. Give "
+                         f"{overwrite_flag} to replace it as a whole, or another {flag}")
 
 
-def _commit(staging: Path, out: Path) -> None:
-    """Put the staged run in place of `out` as a whole (the old run, if any, goes only once the new one is in)."""
-    old = None
-    if out.exists():
-        old = out.with_name(f".{out.name}.old-{os.getpid()}")
-        out.rename(old)
-    staging.rename(out)
-    if old is not None:
-        shutil.rmtree(old, ignore_errors=True)
+def staging_dir(out: Path) -> Path:
+    """A fresh, empty ``OUT.partial-<pid>`` beside `out`: every process of the run writes there."""
+    out.parent.mkdir(parents=True, exist_ok=True)
+    staging = out.with_name(f"{out.name}.partial-{os.getpid()}")
+    shutil.rmtree(staging, ignore_errors=True)
+    staging.mkdir()
+    return staging
 
 
 def ros_arguments(namespace: str) -> tuple[str, ...]:
@@ -211,26 +216,38 @@ def run_nodes(cfg: RunConfig, extra: Sequence[ProcessSpec] | None = None,
     `extra_for(cfg, folder)` may build the extra processes for the staging folder (the recorder)."""
     out = Path(cfg.out_dir) if cfg.out_dir is not None else default_run_dir(cfg.scenario, cfg.controller)
     check_run_dir(out, cfg.overwrite)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    staging = out.with_name(f"{out.name}.partial-{os.getpid()}")
-    shutil.rmtree(staging, ignore_errors=True)
-    staging.mkdir()
+    staging = staging_dir(out)
+    _reserve_summary(staging)
     try:
         outcome = _run_in(cfg, staging, list(extra or ()) + list(extra_for(cfg, staging) if extra_for else ()))
     except RunRefused:
         shutil.rmtree(staging, ignore_errors=True)
         raise
     except RunError as exc:
-        _commit(staging, out)
+        commit_run(staging, out)
         exc.out_dir = out
         raise
-    except BaseException:
-        _commit(staging, out)  # interrupted: keep what was recorded
+    except BaseException as exc:
+        commit_run(staging, out)  # interrupted (a signal: `absorber_ros.signals`): keep what was recorded
+        why = exc.args[0] if isinstance(exc, Terminated) else "Ctrl-C" if isinstance(exc, KeyboardInterrupt) else \
+            type(exc).__name__
+        print(f"absorber run: stopped by {why}; the run, marked aborted, is in {out}", file=sys.stderr, flush=True)
         raise
-    _commit(staging, out)
+    commit_run(staging, out)
     outcome.out_dir = out
     outcome.logs = {n: str(out / Path(p).name) for n, p in outcome.logs.items()}
     return outcome
+
+
+SUMMARY_RESERVE = 4096
+"""Bytes of ``summary.json`` written when a run starts (a placeholder the plant's own summary replaces): the room
+for the failure's summary when the disk fills mid-run (`_stub_summary` writes it over the placeholder)."""
+
+
+def _reserve_summary(folder: Path) -> None:
+    text = json.dumps({"complete": False, "aborted": "the run did not finish (placeholder written by absorber run "
+                       "as it started)", "placeholder": True})
+    (folder / "summary.json").write_text(text.ljust(SUMMARY_RESERVE))
 
 
 def _read_summary(path: Path) -> dict[str, Any] | None:
@@ -238,20 +255,35 @@ def _read_summary(path: Path) -> dict[str, Any] | None:
         d = json.loads(path.read_text())
     except (OSError, ValueError):
         return None
-    return d if isinstance(d, dict) else None
+    return d if isinstance(d, dict) and not d.get("placeholder") else None
 
 
-def _process_specs(cfg: RunConfig, out: Path, extras: list[ProcessSpec]) -> list[ProcessSpec]:
-    """Controller, the extras (recorder), plant last; their parameter files written into `out`."""
+def node_parameters(cfg: RunConfig, out: Path | None, subscribers: int) -> tuple[dict[str, Any], dict[str, Any]]:
+    """(controller_node, plant_node) parameters of one run writing into `out` (None: nowhere), the plant
+    waiting for `subscribers` recorders: the one home of what each node gets (`absorber run`, the launch file)."""
     common = {"scenario": str(cfg.scenario), "overrides": list(cfg.overrides)}
     # the controller follows /clock; the plant is the clock (its stamps are the simulated time itself)
     ctrl_params = {**common, "use_sim_time": True, "strategy": cfg.controller, **cfg.controller_params}
     plant_params = {
         **common, "timing": cfg.timing, "real_time_factor": float(cfg.real_time_factor),
         "command_timeout": float(cfg.command_timeout), "auto_start": True, "exit_when_done": True,
-        "out_dir": str(out), "controller_label": cfg.controller,
-        "wait_for_subscribers": sum(1 for p in extras if p.subscribes_all), **cfg.plant_params,
+        "out_dir": str(out or ""), "controller_label": cfg.controller,
+        "wait_for_subscribers": int(subscribers), **cfg.plant_params,
     }
+    return ctrl_params, plant_params
+
+
+def recorder_process(cfg: RunConfig, out: Path) -> ProcessSpec:
+    """The `ProcessSpec` of the recorder for run config `cfg` writing into `out` (`absorber run`)."""
+    from .run_recording import recorder_arguments
+
+    argv = (cfg.python, "-m", "absorber_ros.ros.recorder", *recorder_arguments(cfg, out, "absorber run"))
+    return ProcessSpec("recorder", argv, subscribes_all=True)
+
+
+def _process_specs(cfg: RunConfig, out: Path, extras: list[ProcessSpec]) -> list[ProcessSpec]:
+    """Controller, the extras (recorder), plant last; their parameter files written into `out`."""
+    ctrl_params, plant_params = node_parameters(cfg, out, sum(1 for p in extras if p.subscribes_all))
     ns = cfg.namespace
 
     def node(name: str, params: dict[str, Any]) -> ProcessSpec:
@@ -268,9 +300,11 @@ def _supervise(specs: list[ProcessSpec], env: dict[str, str], out: Path, timeout
     Returns what failed (None: nothing), every exit code and every log file."""
 
     def _term(signum: int, frame: Any) -> None:  # a killed launcher still stops its nodes (finally below)
-        raise KeyboardInterrupt
+        raise Terminated(signum)
 
-    old_term = signal.signal(signal.SIGTERM, _term) if _main_thread() else None
+    # the CLI's policy (`absorber_ros.signals`) is in place under `absorber run`; a bare caller gets the same unwinding
+    bare = _main_thread() and signal.getsignal(signal.SIGTERM) in (signal.SIG_DFL, None)
+    old_term = signal.signal(signal.SIGTERM, _term) if bare else None
     procs: dict[str, subprocess.Popen[bytes]] = {}
     logs: dict[str, Path] = {}
     files: list[TextIO] = []
@@ -286,7 +320,8 @@ def _supervise(specs: list[ProcessSpec], env: dict[str, str], out: Path, timeout
         plant = procs["plant_node"]
         t_end = time.monotonic() + timeout
         while plant.poll() is None and failed is None:
-            dead = [n for n, p in procs.items() if n != "plant_node" and p.poll() is not None]
+            essential = {sp.name for sp in specs if sp.essential}
+            dead = [n for n, p in procs.items() if n != "plant_node" and n in essential and p.poll() is not None]
             if dead:
                 failed = f"{dead[0]} exited with code {procs[dead[0]].returncode} during the run"
             elif time.monotonic() > t_end:
@@ -329,7 +364,21 @@ def _run_in(cfg: RunConfig, out: Path, extras: list[ProcessSpec]) -> RunOutcome:
     shown = "\n".join(f"--- {n} ({p.name}):\n{_tail(p)}" for n, p in logs.items())
     if summary is None and any(codes.get(n) == 2 for n in ("plant_node", "controller_node")):
         raise RunRefused(f"{_refusal(logs) or failed}; nothing was written\n{shown}")
+    if any(os.strerror(e) in _tail(p, 50) for p in logs.values() for e in STORAGE_ERRNOS):
+        failed += f" (the disk of the run folder refused a write: {shutil.disk_usage(out).free} bytes free now)"
+    if summary is None:
+        summary = _stub_summary(out, failed, logs, cfg)
     raise RunError(f"{failed}\n{shown}", summary)
+
+
+def _stub_summary(out: Path, failed: str, logs: dict[str, Path], cfg: RunConfig) -> dict[str, Any] | None:
+    """A failed run whose plant wrote no summary (its disk filled, it crashed) still says so (`mark_incomplete`),
+    with the ERROR lines of the plant and the recorder."""
+    errors = [line.split("]: ", 1)[-1] for n in ("plant_node", "recorder")
+              for line in _tail(logs.get(n, Path("/nonexistent")), 50).splitlines() if "[ERROR]" in line
+              or ": error: " in line]
+    return mark_incomplete(out, failed, cfg.scenario, cfg.controller, errors,
+                           note="written by absorber run: the plant wrote no summary of its own")
 
 
 def _refusal(logs: dict[str, Path]) -> str | None:
@@ -339,3 +388,198 @@ def _refusal(logs: dict[str, Path]) -> str | None:
             if ": error: " in line or "[ERROR]" in line:
                 return f"{name}: {line.split(': error: ', 1)[-1].split(']: ', 1)[-1]}"
     return None
+
+
+SUMMARY = "summary.json"
+
+
+def mark_incomplete(folder: Path, reason: str, scenario: str, controller: str, errors: Sequence[str] = (),
+                    note: str = "") -> dict[str, Any] | None:
+    """A failed run whose plant wrote no summary still gets one: ``complete: false``, the reason (and the
+    nodes' `errors`), written over the placeholder `_reserve_summary` left (no new room needed on a full disk).
+    A real summary is kept; None when none could be written (then there is no half summary.json either)."""
+    f = Path(folder) / SUMMARY
+    if f.exists() and _read_summary(f) is not None:
+        return None
+    doc: dict[str, Any] = {"complete": False, "aborted": reason, "scenario": scenario, "controller": controller}
+    if errors:
+        doc["errors"] = list(errors)
+    if note:
+        doc["note"] = note
+    data = json.dumps(doc, indent=2).encode()
+    try:
+        if f.is_file() and len(data) <= f.stat().st_size:  # over the placeholder
+            with open(f, "r+b") as fh:
+                fh.write(data)
+                fh.truncate(len(data))
+        else:
+            tmp = f.with_name(SUMMARY + ".tmp")
+            tmp.write_bytes(data)
+            tmp.replace(f)
+    except OSError:
+        f.unlink(missing_ok=True)
+        return None
+    return doc
+
+
+# ---------------------------------------------------------------- the launch file's arguments
+@dataclass(frozen=True)
+class LaunchArg:
+    """One argument of launch/absorber.launch.py: its default (a string, as launch passes it), what it is
+    for, and how its text becomes a typed value (`parse` raises ValueError saying what is allowed)."""
+
+    name: str
+    default: str
+    doc: str
+    parse: Any
+
+
+def _choice(*allowed: str) -> Any:
+    def parse(text: str) -> str:
+        if text not in allowed:
+            raise ValueError(f"{text!r} is not one of {', '.join(allowed)}")
+        return text
+    return parse
+
+
+def _bool(text: str) -> bool:
+    v = text.strip().lower()
+    if v not in ("true", "false"):
+        raise ValueError(f"{text!r} is not a boolean; allowed: true, false")
+    return v == "true"
+
+
+def _number(kind: type, param: str) -> Any:
+    """A number in the range of the plant parameter `param` (its one home: `ros.schema.PLANT_PARAMS`)."""
+    from .ros.schema import PLANT_PARAMS
+
+    sp = next(p for p in PLANT_PARAMS if p.name == param)
+
+    def parse(text: str) -> Any:
+        try:
+            v = kind(text)
+        except ValueError:
+            raise ValueError(f"{text!r} is not {'a number' if kind is float else 'an integer'}; allowed "
+                             f"{sp.range_text()}") from None
+        lo_ok = sp.lo is None or (v > sp.lo if sp.lo_open else v >= sp.lo)
+        if not (math.isfinite(v) and lo_ok and (sp.hi is None or v <= sp.hi)):
+            raise ValueError(f"{text!r} is outside {sp.range_text()}")
+        return v
+    return parse
+
+
+def _scenario(text: str) -> str:
+    from .params import load_scenario
+
+    load_scenario(text)  # ScenarioError names the key, or lists the known scenarios
+    return text
+
+
+def _strategy(text: str) -> str:
+    from .control import controller_names
+
+    if text and text not in controller_names():
+        raise ValueError(f"{text!r} is not one of {', '.join(controller_names())} ('' = the scenario's)")
+    return text
+
+
+def _namespace(text: str) -> str:
+    from .ros.names import check_namespace as check_ros_namespace  # rclpy's validators, as `absorber run`
+
+    return check_ros_namespace(text).strip("/")
+
+
+def _text(text: str) -> str:
+    return text
+
+
+def _live_address(text: str) -> str:
+    from .live import check_bindable, parse_address
+
+    check_bindable(parse_address(text, "live_address"), "live_address")  # LiveError (a ValueError) says why
+    return text
+
+
+LAUNCH_ARGS: tuple[LaunchArg, ...] = (
+    LaunchArg("scenario", "default", "scenario name (default, elastic, noisy, ...) or YAML path", _scenario),
+    LaunchArg("strategy", "", "controller (absorber_ros.control; '' = the scenario's controller.strategy)", _strategy),
+    LaunchArg("timing", "lockstep", "lockstep or realtime", _choice("lockstep", "realtime")),
+    LaunchArg("real_time_factor", "1.0", "realtime mode: simulated seconds per wall second, (0, 100]",
+              _number(float, "real_time_factor")),
+    LaunchArg("command_timeout", "2.0", "lockstep: wall seconds before a missing command is a missed deadline",
+              _number(float, "command_timeout")),
+    LaunchArg("abort_after", "10.0", "watchdog: abort the run after this many wall seconds without a command",
+              _number(float, "abort_after")),
+    LaunchArg("namespace", NS.strip("/"), "namespace of the rig's nodes and topics (its clock and diagnostics move "
+              "into it outside the default)", _namespace),
+    LaunchArg("record", "true", "record every topic of the rig into <out_dir>/run.mcap (the plant waits for the "
+              "recorder); false: summary.json and trace.csv only", _bool),
+    LaunchArg("out_dir", "", "run folder ('' = runs/<UTC time>_<scenario>_<strategy>/ here); one holding files is "
+              "refused unless overwrite:=true", _text),
+    LaunchArg("overwrite", "false", "replace the run folder out_dir as a whole", _bool),
+    LaunchArg("wait_for_subscribers", "0", "extra subscribers (recorders) per data topic before the impact, besides "
+              "ours", _number(int, "wait_for_subscribers")),
+    LaunchArg("prefix", "", "command prefix of both nodes, e.g. 'chrt -f 50' for SCHED_FIFO", _text),
+    LaunchArg("live", "false", "serve the rig's topics to Foxglove (the live_view node; add wait_for_subscribers:=1 to "
+              "start the impact only once it subscribed)", _bool),
+    LaunchArg("live_address", "127.0.0.1:8765", "the live view's WebSocket HOST:PORT (loopback by default; port 0 = "
+              "a free one; ports below 1024 refused)", _live_address),
+)
+"""The launch file declares exactly these (`ros2 launch absorber_ros absorber.launch.py --show-args`)."""
+LAUNCHED_BY = "ros2 launch absorber_ros absorber.launch.py"
+
+
+def parse_launch_args(values: dict[str, str]) -> dict[str, Any]:
+    """Every launch argument typed and checked; `RunRefused` names the first bad one and what is allowed."""
+    out: dict[str, Any] = {}
+    for a in LAUNCH_ARGS:
+        text = str(values.get(a.name, a.default))
+        try:
+            out[a.name] = a.parse(text)
+        except ValueError as exc:  # (ScenarioError is one: it names the scenario key itself)
+            raise RunRefused(f"launch argument `{a.name}`: {exc}; nothing was started or written") from None
+    return out
+
+
+@dataclass
+class LaunchPlan:
+    """What the launch file starts, all decided before anything starts (`plan_launch`)."""
+
+    cfg: RunConfig
+    out: Path
+    """The run folder (as `absorber run`'s: always one; `record:=false` only leaves out the recorder)."""
+    staging: Path
+    """Where the processes write until the run ends (``OUT.partial-<pid>``), then renamed to `out`."""
+    namespace: str
+    remappings: list[tuple[str, str]]
+    controller_params: dict[str, Any]
+    plant_params: dict[str, Any]
+    recorder_argv: list[str]
+    prefix: str
+
+
+def plan_launch(values: dict[str, str], cwd: Path | None = None) -> LaunchPlan:
+    """The launch file's run for its argument `values`: the same rules as `absorber run` (run folder name,
+    refusal, node parameters, what is recorded). Refuses (`RunRefused`) before anything is written."""
+    from .params import load_scenario
+    from .run_recording import recorder_arguments
+
+    a = parse_launch_args(values)
+    strategy = a["strategy"] or load_scenario(a["scenario"]).controller.strategy
+    cfg = RunConfig(scenario=a["scenario"], controller=strategy, timing=a["timing"],
+                    real_time_factor=a["real_time_factor"], command_timeout=a["command_timeout"],
+                    namespace=a["namespace"], overwrite=a["overwrite"],
+                    plant_params={"abort_after": a["abort_after"]})
+    ns = check_namespace(cfg.namespace)
+    remaps = [] if ns == NS else [("/clock", f"{ns}/clock"), ("/diagnostics", f"{ns}/diagnostics")]
+    out = Path(a["out_dir"]).expanduser() if a["out_dir"] else default_run_dir(cfg.scenario, strategy, base=cwd)
+    out = out if out.is_absolute() else (cwd or Path.cwd()) / out
+    try:
+        check_run_dir(out, cfg.overwrite, "out_dir", "overwrite:=true")
+    except RunRefused as exc:
+        raise RunRefused(f"launch argument `out_dir`: {exc}; nothing was started or written") from None
+    staging = staging_dir(out)
+    cfg.out_dir = out
+    ctrl, plant = node_parameters(cfg, staging, int(a["record"]) + a["wait_for_subscribers"])
+    argv = recorder_arguments(cfg, staging, LAUNCHED_BY) if a["record"] else []
+    return LaunchPlan(cfg, out, staging, ns, remaps, ctrl, plant, argv, a["prefix"])

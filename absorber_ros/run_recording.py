@@ -1,6 +1,7 @@
-"""Wiring the recorder into `absorber run` (no rclpy): the recorder process spec and the counts merge.
+"""Wiring the recorder into `absorber run` and the launch file (no rclpy): its arguments and the counts merge.
 
-The launcher starts ``python -m absorber_ros.ros.recorder`` before the plant (which waits for it as
+`recorder_arguments` is what is recorded, for `absorber run` (`launcher.recorder_process`) and the launch
+file alike. The launcher starts ``python -m absorber_ros.ros.recorder`` before the plant (which waits for it as
 an extra subscriber), stops it after the plant wrote ``summary.json``; the recorder then stores that
 summary in the ``absorber_result`` record and writes ``recording.json`` (counts), which
 `add_recording` merges into the run's summary.
@@ -17,24 +18,25 @@ COUNTS = "recording.json"
 METADATA = "run_metadata.json"
 
 
-def recorder_process(cfg: Any, out: Path) -> Any:
-    """The launcher `ProcessSpec` of the recorder for run config `cfg` writing into `out`."""
-    from .launcher import ProcessSpec
+def recorder_arguments(cfg: Any, out: Path, started_by: str) -> list[str]:
+    """The recorder's command-line options for run config `cfg` writing into `out` (its metadata file
+    written there first): what is recorded, the same for `absorber run` and the launch file."""
     from .params import load_scenario, parse_overrides
     from .runinfo import run_metadata
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     s = load_scenario(str(cfg.scenario), parse_overrides(list(cfg.overrides)))
+    from .topics import check_namespace
+
     meta = run_metadata(s, cfg.controller, overrides=list(cfg.overrides), timing=cfg.timing,
-                        real_time_factor=cfg.real_time_factor, started_by="absorber run")
+                        real_time_factor=cfg.real_time_factor, started_by=started_by,
+                        namespace=check_namespace(str(getattr(cfg, "namespace", "absorber"))))
     (out / METADATA).write_text(json.dumps(meta, indent=1, default=str))
-    for f in (COUNTS,):
-        (out / f).unlink(missing_ok=True)
-    argv = (cfg.python, "-m", "absorber_ros.ros.recorder", "--out", str(out / RECORDING),
-            "--metadata-json", str(out / METADATA), "--result-json", str(out / "summary.json"),
-            "--counts-json", str(out / COUNTS), "--namespace", str(getattr(cfg, "namespace", "absorber")))
-    return ProcessSpec("recorder", argv, subscribes_all=True)
+    (out / COUNTS).unlink(missing_ok=True)
+    return ["--out", str(out / RECORDING), "--metadata-json", str(out / METADATA), "--result-json",
+            str(out / "summary.json"), "--counts-json", str(out / COUNTS), "--namespace",
+            str(getattr(cfg, "namespace", "absorber"))]
 
 
 def add_recording(summary: dict[str, Any], out: Path) -> dict[str, Any]:
@@ -48,8 +50,25 @@ def add_recording(summary: dict[str, Any], out: Path) -> dict[str, Any]:
     summary["published_counts"] = doc.get("published_counts_seen")
     summary["recording"] = {"file": doc.get("file"), "size_bytes": doc.get("size_bytes"),
                             "messages": doc.get("messages"), "lost": doc.get("lost"),
+                            "complete": doc.get("complete", True), "missing": doc.get("missing") or {},
                             "recorder_cpu_s": doc.get("recorder_cpu_s")}
     return summary
+
+
+def recording_problem(summary: dict[str, Any]) -> str | None:
+    """Why the run's recording is not whole (``recording.complete`` false), in one line; None if it is."""
+    rec = summary.get("recording") or {}
+    if not rec.get("file") or rec.get("complete", True):
+        return None
+    lost = rec.get("lost") or {}
+    missing = rec.get("missing") or {}
+    parts = []
+    for t, n in sorted(lost.items()):
+        gaps = missing.get(t) or []
+        shown = ", ".join(f"{a}-{b}" if b > a else f"{a}" for a, b in gaps[:3]) + (" ..." if len(gaps) > 3 else "")
+        parts.append(f"{t} lacks {n}" + (f" (publisher sequence {shown})" if shown else ""))
+    return ("the recording is incomplete (the recorder fell behind for longer than the publishers keep "
+            f"messages, or stopped): {'; '.join(parts)}")
 
 
 def recording_line(summary: dict[str, Any]) -> str:

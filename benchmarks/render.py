@@ -24,8 +24,8 @@ RESULTS = ROOT / "benchmarks" / "results"
 DOCS = (ROOT / "README.md", *sorted((ROOT / "docs").rglob("*.md")))
 BLOCK = re.compile(r"(<!-- render:(?P<name>[\w-]+) -->\n)(?P<body>.*?)(<!-- render:end -->)", re.S)
 
-SCRIPT = {"make": "bench_make.py", "controllers": "bench_controllers.py", "plant": "bench_plant.py",
-          "bench_ros": "bench_ros.py",
+SCRIPT = {"make": "bench_make.py", "live": "bench_live.py", "controllers": "bench_controllers.py",
+          "plant": "bench_plant.py", "bench_ros": "bench_ros.py",
           "recording": "bench_recording.py", "memory": "bench_memory.py", "analyze": "bench_analyze.py",
           "campaign": "bench_campaign.py", "campaign_memory": "bench_campaign.py --memory-only",
           "shipped_campaigns": "bench_shipped_campaigns.py", "kernel_parts": "bench_kernel_parts.py",
@@ -242,8 +242,24 @@ def make_timing() -> str:
     return text
 
 
+def live_cost() -> str:
+    """What watching costs (`bench_live.py`): lockstep identity, the wall ratio with / without, realtime misses."""
+    d = load("live")
+    ls, rt = d["lockstep"], d["realtime_0.1"]
+    same = ls["identical_to_in_process"]
+    ratios = ls["run_wall_ratio"]
+    load_end = d.get("load_average_at_end") or [float("nan")]
+    return (f"*{source('live')}, {d['pairs']} interleaved pairs with and without `--live` and one subscribed client, "
+            f"at a load average of {load_end[0]:.0f}:* lockstep numbers identical to in-process in {sum(same)} of "
+            f"{len(same)} runs; the run's wall time with / without the live view {ls['run_wall_ratio_median']:.2f} "
+            f"(median; pairs {min(ratios):.2f}–{max(ratios):.2f}); at real_time_factor 0.1 the missed-deadline share "
+            f"with / without {rt['share_ratio']:.2f} (both {rt['mean_share']['without'] * 100:.0f} %: the machine, not "
+            "the live view, set the pace).")
+
+
 BLOCKS: dict[str, Callable[[], str]] = {
     "make-timing": make_timing,
+    "live-cost": live_cost,
     "scenarios": scenario_table,
     "strategies": strategy_table,
     "bench-table": bench_table,

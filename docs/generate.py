@@ -21,11 +21,14 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 OUT = ROOT / "docs" / "reference"
-FIGURES_FROM = ROOT / "benchmarks" / "results" / "figures"
 FIGURES_TO = ROOT / "docs" / "assets" / "figures"
-FIGURES = ("campaign_robustness_ratio.png", "campaign_actuator_ratio.png", "campaign_realistic_ratio.png",
-           "campaign_noise_montecarlo_ratio.png")
-"""The figures the guide shows, each written by a command (`bench_shipped_campaigns.py`)."""
+FIGURES = {n: ROOT / "benchmarks" / "results" / "figures" / n for n in (
+    "campaign_robustness_ratio.png", "campaign_actuator_ratio.png", "campaign_realistic_ratio.png",
+    "campaign_noise_montecarlo_ratio.png")} | {"absorber_layout.png": ROOT / "foxglove" / "absorber_layout.png"}
+"""The figures the guide shows, each written by a command (`bench_shipped_campaigns.py`; the layout's panels by
+`python -m absorber_ros.layouts --render`), copied where the site can show them."""
+COPIED = {"live.md": ROOT / "msgs_doc" / "live.md"}
+"""Reference pages written by hand in msgs_doc/, shown as they are."""
 WIDTH = "100"
 """The help's line width (argparse reads COLUMNS): fixed, so the page does not depend on the terminal."""
 
@@ -65,15 +68,17 @@ def contract_pages() -> dict[str, str]:
 
 
 def pages() -> dict[str, str]:
-    return {"cli.md": cli_md(), **contract_pages()}
+    copied = {n: f"<!-- copied by python docs/generate.py from {src.relative_to(ROOT)} -->\n\n{src.read_text()}"
+              for n, src in COPIED.items() if src.is_file()}
+    return {"cli.md": cli_md(), **contract_pages(), **copied}
 
 
 def check() -> list[str]:
     stale = [f"docs/reference/{n}: out of date (run python docs/generate.py)" for n, text in pages().items()
              if not (OUT / n).is_file() or (OUT / n).read_text() != text]
-    stale += [f"docs/assets/figures/{n}: differs from benchmarks/results/figures/{n} (run python docs/generate.py)"
-              for n in FIGURES if not (FIGURES_TO / n).is_file()
-              or (FIGURES_TO / n).read_bytes() != (FIGURES_FROM / n).read_bytes()]
+    stale += [f"docs/assets/figures/{n}: differs from {src.relative_to(ROOT)} (run python docs/generate.py)"
+              for n, src in FIGURES.items() if not (FIGURES_TO / n).is_file()
+              or (FIGURES_TO / n).read_bytes() != src.read_bytes()]
     return stale
 
 
@@ -87,8 +92,8 @@ def main(argv: list[str]) -> int:
         (OUT / name).write_text(text)
         print(f"docs/reference/{name}")
     FIGURES_TO.mkdir(parents=True, exist_ok=True)
-    for name in FIGURES:
-        (FIGURES_TO / name).write_bytes((FIGURES_FROM / name).read_bytes())
+    for name, src in FIGURES.items():
+        (FIGURES_TO / name).write_bytes(src.read_bytes())
         print(f"docs/assets/figures/{name}")
     return 0
 

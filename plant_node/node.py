@@ -4,6 +4,13 @@ The session owns the protocol (handshake, lockstep and realtime pacing, the watc
 finishing); the node turns its messages into session calls, publishes what the session asks for, and
 writes each run's trace and summary. Parameters are read once into a typed `PlantConfig`; a change
 applies at the next start or reset (msgs_doc/protocol.md).
+
+A managed (lifecycle) node, as nodes standing for hardware are: `configure` loads the scenario, compiles
+the kernel, tunes the safe area and creates the topics (`_configure`); `activate` makes it ready for
+impacts (with `auto_start`, the impact starts once the subscribers are there); an inactive plant
+publishes nothing and refuses `start_impact`; `deactivate` is refused while a run is on (`reset`
+aborts one); `shutdown` mid-run writes the run as aborted. With `autostart` (default) it configures
+and activates itself at start-up.
 """
 
 from __future__ import annotations
@@ -12,7 +19,7 @@ import json
 import os
 import signal
 import time
-from contextlib import closing
+from contextlib import ExitStack, closing
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -23,6 +30,7 @@ from geometry_msgs.msg import AccelStamped
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
+from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import FluidPressure, JointState, Temperature
@@ -32,12 +40,24 @@ from trajectory_msgs.msg import JointTrajectory
 from absorber_ros.errors import AbsorberError, ScenarioError
 from absorber_ros.lifeline import parent_alive, parent_pid_from_env, watch_parent
 from absorber_ros.params import Scenario
+from absorber_ros.physics import kernel as plant_kernel
 from absorber_ros.physics.plant import Plant, StepResult
 from absorber_ros.ros import params as rp
 from absorber_ros.ros import wire
-from absorber_ros.ros.convert import SensorMessages, diagnostics, dt_ns_of, qos, relative, spec, stamp_ns
-from absorber_ros.ros.entry import STOP, constructed, running
-from absorber_ros.ros.fastwait import TakeSet, collect_when_idle, held_collector, scheduler
+from absorber_ros.ros.convert import (
+    CountingPublisher,
+    SensorMessages,
+    diagnostics,
+    dt_ns_of,
+    qos,
+    relative,
+    sent_ranges,
+    spec,
+    stamp_ns,
+)
+from absorber_ros.ros.entry import STOP, constructed, running, start_managed, state_label, transition
+from absorber_ros.ros.fastwait import IDLE_WAIT_S, TakeSet, collect_when_idle, held_collector, idle_wait, scheduler
+from absorber_ros.ros.partner import Gate, Partner, graph_lookup
 from absorber_ros.ros.schema import PLANT_PARAMS
 from absorber_ros.safety import safe_area_for
 from absorber_ros.session import Pacing, PlantSession, SessionConfig, State, hold_steps_default
@@ -50,6 +70,8 @@ NAME = "absorber_ros: plant_node"
 PEER_SETTLE_S = 3.0
 """A plant starts its first run no sooner than this after it joined the graph, so that discovery has shown
 it any other run on its domain and namespace (measured here: up to ~3 s on a loaded 2-core machine)."""
+ACK_GRACE_S = 10.0
+"""At the end, how long the plant waits in all for its subscribers (recorders) to acknowledge everything."""
 EXECUTOR_SLACK_NS = 1_000_000
 """Realtime: the executor runs mid-run only when the next sample is due at least this far ahead."""
 
@@ -82,7 +104,7 @@ class PlantConfig:
                    bool(v["record_signals"]), str(v["executor"]), int(v["diagnostics_period"]))
 
 
-class PlantNode(Node):
+class PlantNode(LifecycleNode):
     """Publishes the rig's sensors, truth and clock; follows its controller's valve commands; scores each run."""
 
     def __init__(self, **kwargs: Any) -> None:
@@ -90,15 +112,93 @@ class PlantNode(Node):
         constructed(self, self._construct)
 
     def _construct(self) -> None:
-        self._born = time.monotonic()
+        """What lives as long as the process: parameters, services, the parent watch; then `autostart`."""
         rp.declare(self, PLANT_PARAMS)
-        self.s, self.specs = rp.load_node_scenario(self)
         self.exit_code = 0
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.configured = self.active = self.waiting = False
+        self._subs_gen = 0
+        self._pending: Scenario | None = None
+        self._params_changed = False
+        self._parent_gone = False
+        self.summary: dict[str, Any] | None = None
+        self.own_services = [self.create_service(Trigger, "start_impact", self._srv_start),
+                             self.create_service(Trigger, "reset", self._srv_reset)]
+        self.add_on_set_parameters_callback(self._on_params)
+        watch_parent(self._on_parent_death, death_signal=signal.SIGUSR1, handle=True)
+        start_managed(self)
+
+    # ------------------------------------------------------------------ lifecycle
+    def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
+        return transition(self, "configure", self._configure, self._unconfigure)
+
+    def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        return transition(self, "activate", self._activate)
+
+    def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        return transition(self, "deactivate", self._deactivate)
+
+    def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
+        return transition(self, "cleanup", self._unconfigure)
+
+    def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
+        return transition(self, "shutdown", self._lifecycle_shutdown)
+
+    def on_error(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self._unconfigure()
+        return TransitionCallbackReturn.SUCCESS
+
+    def _run_on(self) -> bool:
+        return self.configured and self.session.state in (State.RUNNING, State.FINISHING)
+
+    def _activate(self) -> str | None:
+        self.active = True
+        self.waiting = self.cfg.auto_start
+        self._start_wall = time.monotonic()
+        self.get_logger().info("active: " + ("the impact starts once the subscribers are there" if self.waiting
+                                             else "ready for start_impact"))
+        return None
+
+    def _deactivate(self) -> str | None:
+        if self._run_on():
+            return (f"run {self.session.run_tag} is on (step {self.session.k}); it ends by itself, or `reset` "
+                    "aborts it (written as aborted)")
+        self.active = self.waiting = False
+        self.get_logger().info("inactive: publishes nothing, refuses start_impact")
+        return None
+
+    def _unconfigure(self) -> None:
+        """Destroy what `configure` created (also a half-done configure): back to unconfigured."""
+        self.active = self.waiting = self.configured = False
+        pubs = [*getattr(self, "data_pubs", ()),
+                *(getattr(self, n) for n in ("pub_clock", "pub_diag") if hasattr(self, n))]
+        for p in pubs:  # the rclpy publisher inside each `CountingPublisher`
+            self.destroy_publisher(p.pub if isinstance(p, CountingPublisher) else p)
+        for s in getattr(self, "loop_subs", ()):
+            self.destroy_subscription(s)
+        if hasattr(self, "_watch"):
+            self.destroy_timer(self._watch)
+        for name in ("data_pubs", "sensor_pubs", "pub_clock", "pub_diag", "pub_truth", "pub_actual", "loop_subs",
+                     "_watch"):
+            self.__dict__.pop(name, None)
+        self._subs_gen += 1
+
+    def _lifecycle_shutdown(self) -> str | None:
+        """`shutdown`: a run that is on is written as aborted; then the process ends (`StopRequest`)."""
+        if self._run_on():
+            self.session.abort("lifecycle shutdown mid-run")
+            self._finish(publish=False)
+        STOP.request("lifecycle shutdown")
+        return None
+
+    def _configure(self) -> None:
+        """`configure`: the scenario, the kernel, the safe area, the topics and the session."""
+        self._born = time.monotonic()
+        self.s, self.specs = rp.load_node_scenario(self)
 
         def pub(short: str, typ: type) -> Any:
             t = spec(short)
-            return self.create_publisher(typ, relative(t.name), qos(t.qos))
+            return CountingPublisher(self.create_publisher(typ, relative(t.name), qos(t.qos)))
 
         self.sensor_pubs = [pub(n, t) for n, t in SENSOR_TOPICS]
         self.pub_actual = pub("valve/actual", JointState)
@@ -107,35 +207,36 @@ class PlantNode(Node):
         self.pub_diag = pub("/diagnostics", DiagnosticArray)
         self.data_pubs = [*self.sensor_pubs, self.pub_actual, self.pub_truth]
         cmd = spec("valve/command")
-        self.loop_subs = [self.create_subscription(JointTrajectory, relative(cmd.name), self._on_command,
+        self.loop_subs = [self.create_subscription(JointTrajectory, relative(cmd.name), self._on_command,  # type: ignore[arg-type]
                                                    qos(cmd.qos), raw=True)]
         self.cmd_topic = self.resolve_topic_name(relative(cmd.name))
         self.sensor_topic = self.resolve_topic_name(relative(spec("sensors/p1").name))
         sig = spec("controller/signals")
-        self.loop_subs.append(self.create_subscription(JointState, relative(sig.name), self._on_signals,
+        self.loop_subs.append(self.create_subscription(JointState, relative(sig.name), self._on_signals,  # type: ignore[arg-type]
                                                        qos(sig.qos)))
-        self.create_service(Trigger, "start_impact", self._srv_start)
-        self.create_service(Trigger, "reset", self._srv_reset)
-        self.add_on_set_parameters_callback(self._on_params)
-        self._pending: Scenario | None = None
+        self.gate = Gate(Partner((self.cmd_topic, self.resolve_topic_name(relative(sig.name))), "controller_node",
+                                 self.get_namespace(), graph_lookup(self)), self._partner_report, writers_known=False)
+        self._pending = None
         self._params_changed = False
+        self.__dict__.pop("session", None)  # a new configure: a new plant id
         self._setup(self.s)
         self._watch = self.create_timer(0.005, self._on_watch, clock=self._steady)
         self._start_wall = time.monotonic()
         self.last_diag_k = -1
-        self.summary: dict[str, Any] | None = None
-        self.waiting = self.cfg.auto_start
-        self._parent_gone = False
+        self.summary = None
         self._written = 0
-        watch_parent(self._on_parent_death, death_signal=signal.SIGUSR1, handle=True)
+        self._subs_gen += 1
+        self.configured = True
         self.get_logger().info(f"scenario {self.s.name}: dt {self.s.control.step:g} s, timing "
                                f"{self.cfg.session.pacing}, safe area {self.cfg.session.safe_area * 1e6:.3f} mm², "
-                               f"hold {self.cfg.session.hold_steps} steps, scheduler {scheduler()}; "
-                               f"{'waiting for subscribers' if self.waiting else 'idle'}")
+                               f"hold {self.cfg.session.hold_steps} steps, scheduler {scheduler()}; configured "
+                               "(inactive)")
 
     # ------------------------------------------------------------------ setup
     def _setup(self, s: Scenario) -> None:
         self.s = s
+        if not hasattr(self, "session") and plant_kernel.cold():
+            self.get_logger().info(plant_kernel.COMPILE_NOTE)
         plant = Plant(s)
         warm = plant.warm_up()
         if warm > 0.01:
@@ -165,6 +266,18 @@ class PlantNode(Node):
             if p.get_subscription_count() < need:
                 return False
         return not ctrl or self.loop_subs[0].get_publisher_count() >= 1  # matched, not just in the graph
+
+    def _missing(self) -> str:
+        """What `_ready` still waits for, in words."""
+        if time.monotonic() - self._born < PEER_SETTLE_S:
+            return "discovery settling"
+        extra, ctrl = self.cfg.wait_for_subscribers, 1 if self.cfg.wait_for_controller else 0
+        short = [p.topic_name for i, p in enumerate(self.data_pubs)
+                 if p.get_subscription_count() < extra + (ctrl if i < len(self.sensor_pubs) else 0)]
+        if ctrl and self.loop_subs[0].get_publisher_count() < 1:
+            short.append(f"{self.cmd_topic} (no publisher)")
+        return (f"no controller_node / too few subscribers on {', '.join(short)}" if short
+                else "the subscribers")
 
     def _peer_problem(self, starting: bool = False) -> str | None:
         """Another plant or controller on this domain and namespace: the runs would mix. Before a run,
@@ -196,7 +309,11 @@ class PlantNode(Node):
         self.waiting = False
         self.summary = None
         self.wall0 = time.monotonic()
+        for p in (*self.data_pubs, self.pub_clock):
+            p.begin()
         self.session.begin(time.perf_counter_ns())
+        self.gate.new_run()
+        self.gate.watch(0)
         self._diag("ok", f"run {self.session.run_tag} started", force=True)
         self.get_logger().info(f"run {self.session.run_tag} started")
 
@@ -219,12 +336,19 @@ class PlantNode(Node):
             self.get_logger().error(message)
         self._diag(level, message, force=True)
 
+    def _partner_report(self, level: str, message: str) -> None:
+        self.get_logger().warn(message)
+        self._diag(level, message, force=True)
+
     # ------------------------------------------------------------------ hot path
-    def _on_command(self, buf: bytes) -> None:
-        """A valve command, taken raw (`wire.trajectory_profile`)."""
+    def _on_command(self, buf: bytes, info: Any) -> None:
+        """A valve command, taken raw (`wire.trajectory_profile`), from the controller's writer only."""
         now = time.perf_counter_ns()
         sess = self.session
         if sess.state is not State.RUNNING:
+            return
+        if not self.gate.admit(0, info):
+            sess.on_foreign_writer()
             return
         try:
             ns, prof = wire.trajectory_profile(buf)
@@ -236,7 +360,10 @@ class PlantNode(Node):
         self._after_session()
         self._periodic_diag()
 
-    def _on_signals(self, msg: JointState) -> None:
+    def _on_signals(self, msg: JointState, info: Any) -> None:
+        if not self.gate.admit(1, info):
+            self.session.on_foreign_writer()
+            return
         tag = msg.header.frame_id.split("/", 1)[0] if "/" in msg.header.frame_id else ""
         self.session.on_signals(stamp_ns(msg.header.stamp), tag, tuple(msg.position))
 
@@ -254,11 +381,13 @@ class PlantNode(Node):
             if self._ready():
                 self._begin()
             elif time.monotonic() - self._start_wall > self.cfg.session.start_timeout_s:
-                self.waiting = False
-                if not self.cfg.auto_start:  # a manual start just gives up and reports it
-                    self._diag("error", "start_impact gave up: the subscribers did not appear within "
-                               "start_timeout", force=True)
+                if not self.cfg.auto_start:  # a manual start keeps waiting, and says so once per start_timeout
+                    self._start_wall = time.monotonic()
+                    self._partner_report("warn", f"start_impact waits: {self._missing()} after start_timeout "
+                                         f"({self.cfg.session.start_timeout_s:g} s); the impact starts as soon "
+                                         "as they are there (reset cancels)")
                     return
+                self.waiting = False
                 self._fail("subscribers did not appear within start_timeout "
                            f"({self.cfg.session.start_timeout_s} s): need the controller on every sensor topic "
                            f"and {self.cfg.wait_for_subscribers} extra subscriber(s) per data topic")
@@ -300,9 +429,9 @@ class PlantNode(Node):
 
     def destroy_node(self) -> None:
         """A stop mid-run (SIGINT, SIGTERM, the launcher's death) still writes the run, marked aborted."""
-        sess = self.session
-        if sess.runs and self._written != sess.runs and sess.state in (State.RUNNING, State.FINISHING,
-                                                                        State.ABORTED):
+        sess = self.session if self.configured else None
+        if sess is not None and sess.runs and self._written != sess.runs and \
+                sess.state in (State.RUNNING, State.FINISHING, State.ABORTED):
             ppid = parent_pid_from_env()
             gone = self._parent_gone or (ppid is not None and not parent_alive(ppid))
             sess.abort("the launching process died" if gone else "the plant was stopped mid-run (signal or shutdown)")
@@ -328,6 +457,7 @@ class PlantNode(Node):
         aborted = sess.state is State.ABORTED
         trace, summ = sess.finish(label, wall)
         m = summ.to_dict()
+        m["published_seq"] = sent_ranges((*self.data_pubs, self.pub_clock))  # what a recorder must hold
         self.summary = m
         if self.cfg.out_dir:
             try:
@@ -361,9 +491,12 @@ class PlantNode(Node):
             sess.state = State.IDLE
 
     def _shutdown_soon(self) -> None:
-        for p in (*self.data_pubs, self.pub_diag):
+        # let the recorders get the tail: a stalled one catches up from the publishers' history, for up to
+        # ACK_GRACE_S in all (what it still lacks then, it reports: recording.json `missing`)
+        t_end = time.monotonic() + ACK_GRACE_S
+        for p in (*self.data_pubs, self.pub_clock, self.pub_diag):
             if p.get_subscription_count():
-                p.wait_for_all_acked(Duration(seconds=0.5))  # let the recorders get the tail
+                p.wait_for_all_acked(Duration(seconds=max(0.05, t_end - time.monotonic())))
         self.create_timer(0.05, self._shutdown, clock=self._steady)
 
     def _shutdown(self) -> None:
@@ -374,6 +507,7 @@ class PlantNode(Node):
     # ------------------------------------------------------------------ diagnostics
     def _periodic_diag(self) -> None:
         if self.session.k - self.last_diag_k >= self.cfg.diagnostics_period:
+            self.gate.watch(0, self.count_publishers(self.cmd_topic))  # a second command writer, reported at once
             c = self.session.c
             clean = c.missed == 0 and c.bad == 0 and c.foreign == 0
             self._diag("ok" if clean else "warn", "running")
@@ -389,11 +523,15 @@ class PlantNode(Node):
             vals.update(missed_deadlines=c.missed, bad_commands=c.bad, late_commands=c.late,
                         foreign_messages=c.foreign, safe_fallback_steps=c.safe, overruns=c.overruns,
                         clamped_commands=sess.run.clamped if sess.run is not None else 0)
-        if self.context.ok():  # (a stop mid-run still reports through the log, after the context is gone)
+        if self.context.ok() and self.active:  # (a stop mid-run still reports through the log; inactive: silent)
             self.pub_diag.publish(diagnostics(sess.k * self.dt_ns, NAME, level, message, vals))
 
     # ------------------------------------------------------------------ services and parameters
     def _srv_start(self, req: Trigger.Request, resp: Trigger.Response) -> Trigger.Response:
+        if not self.active:
+            resp.success, resp.message = False, (f"plant_node is {state_label(self)}: start_impact needs it active "
+                                                 f"(ros2 lifecycle set {self.get_fully_qualified_name()} activate)")
+            return resp
         if self.state in (State.RUNNING, State.FINISHING) or self.waiting:
             resp.success, resp.message = False, "a run is already " + ("waiting" if self.waiting else "running")
             return resp
@@ -404,6 +542,9 @@ class PlantNode(Node):
         return resp
 
     def _srv_reset(self, req: Trigger.Request, resp: Trigger.Response) -> Trigger.Response:
+        if not self.configured:
+            resp.success, resp.message = False, f"plant_node is {state_label(self)}: nothing to reset (configure it)"
+            return resp
         was = self.state
         self.waiting = False
         if was in (State.RUNNING, State.FINISHING):
@@ -418,7 +559,9 @@ class PlantNode(Node):
         return resp
 
     def _on_params(self, params: list[Any]) -> SetParametersResult:
-        names = {sp.name for sp in self.specs}
+        if (why := rp.runtime_refusal(self, params)) is not None:
+            return SetParametersResult(successful=False, reason=why)
+        names = {sp.name for sp in self.specs} if self.configured else set()
         changes = {p.name: p.value for p in params if p.name in names}
         own = {sp.name: sp for sp in PLANT_PARAMS}
         for p in params:
@@ -435,34 +578,48 @@ class PlantNode(Node):
                 self._pending = rp.scenario_with(self, self.specs, changes)
             except AbsorberError as exc:
                 return SetParametersResult(successful=False, reason=str(exc))
-        if self.state in (State.RUNNING, State.FINISHING):
+        if self._run_on():
             self.get_logger().info(f"parameter change accepted, applied at the next start: "
                                    f"{', '.join(p.name for p in params)}")
         return SetParametersResult(successful=True, reason="applied at the next start")
 
     def spin(self, executor: Any) -> None:
         """Spin until shutdown. While a run is on (executor `fast`), wait on the loop's own wait set and
-        wake at each deadline; the executor (services, parameters) runs between runs, and mid-run at most
-        once a second where it fits (`PlantSession.has_slack`)."""
-        if self.cfg.executor != "fast":
+        wake at each deadline; the executor (services, parameters) runs between runs, mid-run at once when
+        a request to the plant's own services waits (`reset` aborts the run then), else at most once a
+        second where it fits (`PlantSession.has_slack`)."""
+        if rp.value(self, "executor") != "fast":
             while running(self.context):
-                executor.spin_once(timeout_sec=self.session.next_wakeup_ns(time.perf_counter_ns()) * 1e-9)
-                self._on_watch()
+                wake = self.session.next_wakeup_ns(time.perf_counter_ns()) * 1e-9 if self.configured else 0.005
+                executor.spin_once(timeout_sec=wake)
+                if self.configured:
+                    self._on_watch()
             return
-        with closing(TakeSet(self, self.loop_subs)) as fast, held_collector():
+        with ExitStack() as stack, held_collector():
             last = time.monotonic()
+            gen = -1
             while running(self.context):
+                if not self.configured:  # any request, parameter or stop wakes the executor
+                    collect_when_idle()
+                    executor.spin_once(timeout_sec=IDLE_WAIT_S)
+                    continue
                 sess = self.session
                 if sess.state is not State.RUNNING:
                     collect_when_idle()
-                    executor.spin_once(timeout_sec=0.005)
+                    executor.spin_once(timeout_sec=idle_wait(self._watch, sess.state is State.IDLE
+                                                             and not self.waiting))
                     continue
+                if gen != self._subs_gen:  # (re)configured: the loop's wait set on the new subscriptions
+                    stack.close()
+                    fast = stack.enter_context(closing(TakeSet(self, self.loop_subs, self.own_services)))
+                    gen, self.gate.writers_known = self._subs_gen, fast.writers_known
                 if fast.poll(sess.next_wakeup_ns(time.perf_counter_ns())) < 0:
                     break
                 sess.tick(time.perf_counter_ns())
                 self._after_session()
                 now = time.monotonic()
-                if now - last > 1.0 and sess.has_slack(time.perf_counter_ns(), EXECUTOR_SLACK_NS):
+                if fast.service_ready or (now - last > 1.0 and sess.has_slack(time.perf_counter_ns(),
+                                                                               EXECUTOR_SLACK_NS)):
                     last = now
                     executor.spin_once(timeout_sec=0.0)
 

@@ -10,13 +10,15 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import sys
 from pathlib import Path
+from typing import Any
 
 from ..control import controller_names
 from ..errors import ScenarioError
 from ..launcher import SCHED_FIFO_RANGE
-from ..topics import check_namespace
+from ..live import add_live_flags, live_from_args, live_process, live_report
 from .common import add_scenario_args, load_cli_scenario, print_summary
 
 FLAG_RANGES = {
@@ -26,6 +28,8 @@ FLAG_RANGES = {
     "abort_after": ("--abort-after", 0.0, 3600.0, True),
 }
 """Flag -> (name, low, high, low open): checked before anything starts, NaN included."""
+LIVE_WAIT_MAX = 50.0
+"""`--live-wait` stays under the plant's start timeout (60 s), which also bounds the wait for subscribers."""
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -55,6 +59,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--sched-fifo", type=int, default=0, metavar="PRIO",
                    help="run both nodes under SCHED_FIFO at this priority (1-99, via chrt; needs the privilege; "
                         "0: the normal scheduler)")
+    add_live_flags(p, 0.0, "with --live: start the impact only once a Foxglove client subscribed, waiting at most "
+                   f"S s (0-{LIVE_WAIT_MAX:g}; default 0: start at once)")
     p.set_defaults(func=cmd_run)
 
 
@@ -68,17 +74,24 @@ def check_flags(args: argparse.Namespace) -> None:
     lo, hi = SCHED_FIFO_RANGE
     if not lo <= args.sched_fifo <= hi:
         raise ScenarioError("--sched-fifo", f"{args.sched_fifo} is outside [{lo}, {hi}] (0 = normal scheduling)")
-    if args.domain_id is not None and not 0 <= args.domain_id <= 232:
-        raise ScenarioError("--domain-id", f"{args.domain_id} is outside [0, 232]")
+    from ..ros.names import RosNameError, check_domain_id, check_namespace
+
     try:
-        check_namespace(args.namespace)
-    except ValueError as exc:
+        if args.domain_id is not None:
+            check_domain_id(args.domain_id, "--domain-id")
+        else:  # what the nodes inherit: refused here, not by a traceback in each node
+            check_domain_id(os.environ.get("ROS_DOMAIN_ID"), "$ROS_DOMAIN_ID (no --domain-id given)")
+    except RosNameError as exc:
+        raise ScenarioError("--domain-id", str(exc)) from None
+    try:
+        check_namespace(args.namespace)  # rclpy's validator, and room for the rig's longest name
+    except RosNameError as exc:
         raise ScenarioError("--namespace", str(exc)) from None
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from ..launcher import RunConfig, RunError, RunRefused, run_nodes
-    from ..run_recording import RECORDING, add_recording, recorder_process, recording_line
+    from ..launcher import RunConfig, RunError, RunRefused, recorder_process, run_nodes
+    from ..run_recording import RECORDING, add_recording, recording_line, recording_problem
 
     check_flags(args)
     s = load_cli_scenario(args.scenario, args.overrides)  # refuse a bad scenario before starting
@@ -88,7 +101,16 @@ def cmd_run(args: argparse.Namespace) -> int:
                     timeout=args.timeout, sched_fifo=args.sched_fifo, namespace=args.namespace,
                     domain_id=args.domain_id, overwrite=args.overwrite,
                     plant_params={"abort_after": float(args.abort_after)})
-    extra_for = None if args.no_record else (lambda c, folder: [recorder_process(c, folder)])
+    live = live_from_args(args, LIVE_WAIT_MAX)  # a bad or busy --live address is refused here: nothing written
+    makers = ([] if args.no_record else [recorder_process]) + (
+        [live_process(live, args.live_wait, args.live_allow_privileged)] if live else [])
+    extra_for = (lambda c, folder: [make(c, folder) for make in makers]) if makers else None
+    if live:
+        print(f"absorber run: live view at {live.url} (listening once the nodes start; Foxglove: Open connection, "
+              "Foxglove WebSocket; layout foxglove/absorber_live.json)", file=sys.stderr, flush=True)
+    if _say_if_compiling():  # the nodes are ready only once compiled: the plant waits that long for them
+        cfg.plant_params["start_timeout"] = COLD_START_TIMEOUT_S
+        cfg.timeout += COLD_START_TIMEOUT_S
     try:
         res = run_nodes(cfg, extra_for=extra_for)
     except RunRefused as exc:
@@ -108,8 +130,54 @@ def cmd_run(args: argparse.Namespace) -> int:
         if rec.get("file"):
             rec["file"] = str(res.out_dir / RECORDING)
     print_summary(summary, args.json)
+    _warn_foreign(summary, res.logs)
     if not args.json:
         if not args.no_record:
             print(recording_line(summary))
         print(f"  run folder             {res.out_dir}")
+    if live:
+        lr = live_report(res.out_dir)
+        print(f"absorber run: live view served {sum((lr.get('sent') or {}).values())} messages, "
+              f"{lr.get('subscriptions', 0)} subscriptions, dropped clients: {lr.get('dropped_clients') or 'none'}"
+              if lr else f"absorber run: warning: the live view stopped during the run (see "
+              f"{res.out_dir / 'live_view.log'}); the run went on without it",
+              file=sys.stderr)
+    problem = None if args.no_record else recording_problem(summary)
+    if problem is not None:
+        print(f"absorber run: error: {problem}; the run folder {res.out_dir} keeps what was recorded",
+              file=sys.stderr)
+        return 1
     return 0
+
+
+def _warn_foreign(summary: dict[str, Any], logs: dict[str, str]) -> None:
+    """Messages of strangers dropped during the run: say how many and which writers (the nodes' WARN lines)."""
+    n = summary.get("foreign_messages") or 0
+    if not n:
+        return
+    print(f"absorber run: warning: {n} foreign message(s) dropped (not from this run's partner node); the run "
+          "kept to its own nodes, but something else publishes on this rig's topics", file=sys.stderr)
+    for name in ("plant_node", "controller_node"):
+        try:
+            lines = Path(logs[name]).read_text(errors="replace").splitlines()
+        except (KeyError, OSError):
+            continue
+        for line in lines:
+            if "dropped: not the" in line or "another writer on" in line:
+                print(f"  {name}: {line.split(']: ', 1)[-1]}", file=sys.stderr)
+
+
+COLD_START_TIMEOUT_S = 900.0
+"""A first run's plant waits this long for its controller (compiling on a loaded 2-core machine: ~3 min
+measured) instead of `start_timeout`; the run's `--timeout` grows by as much."""
+
+
+def _say_if_compiling() -> bool:
+    """A first run (numba's cache empty or stale): one line, before the nodes spend ~30 s compiling; True then."""
+    from ..control import kernel as control_kernel
+    from ..physics.kernel import COMPILE_NOTE
+
+    if control_kernel.cold():
+        print(f"absorber run: {COMPILE_NOTE}", file=sys.stderr, flush=True)
+        return True
+    return False
