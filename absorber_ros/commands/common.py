@@ -12,7 +12,7 @@ from ..summary import RunSummary, json_clean, text_summary
 
 
 def add_scenario_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--scenario", default="default", help="scenario name (default, elastic, ...) or YAML path")
+    p.add_argument("--scenario", default="default", help="scenario name (`absorber scenarios` lists them) or YAML path")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="override a scenario value, e.g. impact.mass=4.0 (repeatable)")
 

@@ -277,8 +277,9 @@ def parameters_md() -> str:
            "## Scenario parameters (both nodes)", "",
            "Generated from the scenario dataclasses (`absorber_ros.params`): declared with the values of the "
            "loaded `scenario` (+ `overrides`) as defaults (shown: `default`), a `ParameterDescriptor` "
-           "(description, unit, `FloatingPointRange`/`IntegerRange`). plant_node applies changes at the next "
-           "reset/start; controller_node rebuilds its controller at once. Optional values are NaN when not set. "
+           "(description, unit, `FloatingPointRange`/`IntegerRange`). Each node builds its next run from the "
+           "parameters as they are at that run's start: a change during a run waits for the next one, in the order "
+           "received (protocol.md). Optional values are NaN when not set. "
            "Lists (`impact.pulses`) and `impact.second` come only from the scenario file or `overrides`.", "",
            *_table(gen), ""]
     return "\n".join(out)

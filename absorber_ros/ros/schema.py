@@ -17,7 +17,7 @@ import typing
 from dataclasses import dataclass
 from typing import Any
 
-from ..params import ControllerParams, Scenario
+from ..params import ControllerParams, Scenario, scenario_dir
 
 SKIP = frozenset({"name", "description", "controller.strategy"})
 """Keys not exposed as generated parameters (`controller.strategy` is the node's `strategy`)."""
@@ -115,8 +115,11 @@ def _p(name: str, kind: type, default: Any, unit: str = "", lo: float | None = N
     return ParamSpec(name, kind, default, unit, lo, hi, doc, choices, False, lo_open)
 
 
+SHIPPED = tuple(p.stem for p in sorted(scenario_dir().glob("*.yaml")))
+"""The shipped scenarios' names, from scenarios/ itself."""
+
 COMMON_PARAMS: tuple[ParamSpec, ...] = (
-    _p("scenario", str, "default", doc="scenario name (default, elastic, viscous, noisy) or YAML path (read-only)"),
+    _p("scenario", str, "default", doc=f"scenario name ({', '.join(SHIPPED)}) or YAML path (read-only)"),
     _p("overrides", list, [], doc="KEY=VALUE scenario overrides, as `absorber sim --set` (string array)"),
     _p("executor", str, "fast", doc="fast: the per-step topics on a dedicated wait set, the executor between "
        "steps (services, parameters); single: everything through rclpy's SingleThreadedExecutor",
