@@ -17,7 +17,7 @@ ROS2_TOOLS ?= ../shared/ros2-tools
 $(VENV)/.installed: $(SOURCES)
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade pip
-	$(BIN)/python -m pip install -q ".[ros,test,fast,campaign,nmpc,live,browser]"
+	$(BIN)/python -m pip install -q ".[ros,test,fast,campaign,nmpc,live,browser,docs]"
 	if [ -f $(ROS2_TOOLS)/install.sh ]; then sh $(ROS2_TOOLS)/install.sh $(BIN)/python; \
 	else echo "make setup: no $(ROS2_TOOLS): the ros2/launch tests will skip"; fi
 	touch $@
@@ -30,13 +30,16 @@ demo: setup
 test: setup
 	$(BIN)/ruff check .
 	$(BIN)/mypy
+	NO_MKDOCS_2_WARNING=1 $(BIN)/mkdocs build --strict --quiet --site-dir site
 	$(BIN)/python -m pytest -m "not slow"
 
 test-all: setup
 	$(BIN)/python -m pytest
 
+# every benchmark at its defaults into benchmarks/results/local/ (git-ignored); BENCH_ARGS=--quick for a smoke run,
+# BENCH_ARGS=--update-results to rewrite the committed results the docs are rendered from
 bench: setup
-	$(BIN)/python benchmarks/run_all.py
+	$(BIN)/python benchmarks/run_all.py $(BENCH_ARGS)
 
 lint: setup
 	$(BIN)/ruff check .

@@ -1,4 +1,5 @@
-"""The README's "With a full ROS 2 Jazzy install" section, run as written: a colcon workspace built from the checkout,
+"""The guide's "With a full ROS 2 Jazzy install" section (docs/ros.md, which the README points to), run as written:
+a colcon workspace built from the checkout,
 ``source install/setup.bash``, then every `ros2` command of the section, each asserted on what it prints.
 
 Not run here: ``source /opt/ros/jazzy/setup.bash`` and ``rosdep install`` (no /opt/ros on this machine: the ROS
@@ -23,13 +24,14 @@ from ros2_tools import BIN, ROOT, require_ros2_tools
 from absorber_ros.ros.graph import next_domain_id
 
 pytestmark = pytest.mark.ros
-SECTION = ("### With a full ROS 2 Jazzy install", "Without ros2cli")
+PAGE = ROOT / "docs" / "ros.md"
+SECTION = ("## With a full ROS 2 Jazzy install", "Without ros2cli")
 NOT_HERE = ("source /opt/ros/jazzy/setup.bash", "rosdep install", "git clone")
 
 
 def readme_commands() -> list[str]:
-    """Every `ros2 ...` line of the README's ROS section (comment and a trailing `&` stripped)."""
-    text = (ROOT / "README.md").read_text()
+    """Every `ros2 ...` line of the guide's colcon section (comment and a trailing `&` stripped)."""
+    text = PAGE.read_text()
     section = text[text.index(SECTION[0]):text.index(SECTION[1])]
     out = []
     for block in re.findall(r"```bash\n(.*?)```", section, re.S):
@@ -139,7 +141,7 @@ def test_the_readme_ros_section_runs_in_a_colcon_workspace(workspace: Path, tmp_
     tested: list[str] = []
 
     def readme(cmd: str) -> str:
-        assert cmd in cmds, f"not in the README's ROS section: {cmd}"
+        assert cmd in cmds, f"not in the guide's colcon section (docs/ros.md): {cmd}"
         tested.append(cmd)
         return cmd.replace("/tmp/run", str(run_dir))
 
@@ -200,6 +202,6 @@ def test_the_readme_ros_section_runs_in_a_colcon_workspace(workspace: Path, tmp_
             assert sh.stop(p) == 0, sh.output(p)
     finally:
         sh.close()
-    assert sorted(tested) == sorted(cmds), f"README commands this test does not run: {set(cmds) - set(tested)}"
-    section = (ROOT / "README.md").read_text()
-    assert all(c in section for c in NOT_HERE)  # the lines named above as not run here are still the README's
+    assert sorted(tested) == sorted(cmds), f"docs/ros.md commands this test does not run: {set(cmds) - set(tested)}"
+    section = PAGE.read_text()
+    assert all(c in section for c in NOT_HERE)  # the lines named above as not run here are still the guide's

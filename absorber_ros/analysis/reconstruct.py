@@ -13,6 +13,7 @@ result record, an aborted summary, a truth stream that ends mid-stroke); `absorb
 from __future__ import annotations
 
 import math
+import re
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -88,6 +89,15 @@ def recording_namespace(rec: Recording, requested: str | None = None) -> str:
         raise McapError(f"{rec.path} holds rigs in several namespaces ({', '.join(found)}); pick one with "
                         "`--namespace NS`")
     return found[0] if found else NS
+
+
+ADVICE = re.compile(r";[^;]*`absorber analyze [^`]*--recover[^`]*`[^;)]*")
+"""The clause of a damage message that suggests `--recover`: said of the damaged file, not of its recovered copy."""
+
+
+def without_advice(problem: str) -> str:
+    """A recorded damage message without its `--recover` advice (the file it describes has been recovered)."""
+    return ADVICE.sub("", problem)
 
 
 def _first_position(m: Any) -> float:
@@ -288,7 +298,7 @@ def _gaps(rec: Recording, result: dict[str, Any], live: dict[str, Any] | None, n
     recovered = rec.metadata.get(RECOVERED_METADATA)
     if recovered:
         missing.append(f"what the damage cost in {recovered.get('source')} (recovered file; "
-                       f"{recovered.get('problem')})")
+                       f"{without_advice(str(recovered.get('problem') or ''))})")
     if not rec.complete:
         notes.append(f"incomplete file: {rec.problem}")
         if not result:
