@@ -180,10 +180,14 @@ def test_the_readme_ros_section_runs_in_a_colcon_workspace(workspace: Path, tmp_
             time.sleep(0.2)
         assert json.loads((run_dir / "summary.json").read_text())["complete"], sh.output(plant)
         assert sh.stop(rec) == 0 and (run_dir / "run.mcap").stat().st_size > 0, sh.output(rec)  # `kill -INT %1`
-        assert "average rate:" in sh.output(watchers["ros2 topic hz /absorber/sensors/p1"])
-        assert "positions:" in sh.output(watchers["ros2 topic echo /absorber/valve/command"])
-        assert "temperature:" in sh.output(watchers["ros2 topic echo /absorber/sensors/T1"])
-        assert "absorber_ros: plant_node" in sh.output(watchers["ros2 topic echo /diagnostics"])
+        for cmd, says in (("ros2 topic hz /absorber/sensors/p1", "average rate:"),  # hz prints once a second
+                          ("ros2 topic echo /absorber/valve/command", "positions:"),
+                          ("ros2 topic echo /absorber/sensors/T1", "temperature:"),
+                          ("ros2 topic echo /diagnostics", "absorber_ros: plant_node")):
+            t_end = time.monotonic() + 15
+            while says not in sh.output(watchers[cmd]) and time.monotonic() < t_end:
+                time.sleep(0.2)
+            assert says in sh.output(watchers[cmd]), (cmd, sh.output(watchers[cmd]))
 
         out = sh.run(readme("ros2 param describe /absorber/plant_node impact.mass")).stdout
         assert "Type: double" in out and "Min value" in out, out
