@@ -164,7 +164,8 @@ def test_the_readme_ros_section_runs_in_a_colcon_workspace(workspace: Path, tmp_
         ctrl = sh.start(readme("ros2 run absorber_ros controller_node --ros-args -p strategy:=assumed_kinematics "
                                "-p use_sim_time:=true"))
         plant = sh.start(readme("ros2 run absorber_ros plant_node --ros-args -p scenario:=default -p "
-                                "out_dir:=/tmp/run -p wait_for_subscribers:=1"))
+                                "out_dir:=/tmp/run -p wait_for_subscribers:=1 -p timing:=realtime -p "
+                                "real_time_factor:=0.01"))  # a run of seconds: `ros2 topic hz` prints once a second
         assert sh.until(readme("ros2 lifecycle get /absorber/plant_node"), "active [3]")
         topics = sh.until(readme("ros2 topic list"), "/absorber/valve/command")
         assert {"/absorber/sensors/p1", "/absorber/truth", "/clock", "/diagnostics"} <= set(topics.split())
