@@ -46,7 +46,7 @@ from absorber_ros.ros.convert import (
     relative,
     spec,
 )
-from absorber_ros.ros.entry import STOP, constructed, running, start_managed, transition
+from absorber_ros.ros.entry import STOP, Transitions, constructed, running, start_managed
 from absorber_ros.ros.fastwait import IDLE_WAIT_S, TakeSet, collect_when_idle, held_collector, scheduler
 from absorber_ros.ros.partner import Gate, Partner, graph_lookup
 from absorber_ros.ros.schema import CONTROLLER_PARAMS
@@ -70,7 +70,7 @@ def ensure_safe(out: Any, cfg: ControllerConfig, step: int) -> tuple[StepCommand
     return out, ""
 
 
-class ControllerNode(LifecycleNode):
+class ControllerNode(Transitions, LifecycleNode):
     """Runs one `Controller` against the sensor topics; publishes its command, signals and diagnostics."""
 
     def __init__(self, **kwargs: Any) -> None:
@@ -89,25 +89,9 @@ class ControllerNode(LifecycleNode):
         start_managed(self)
 
     # ------------------------------------------------------------------ lifecycle
-    def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
-        return transition(self, "configure", self._configure, self._unconfigure)
-
-    def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
-        return transition(self, "activate", self._activate)
-
-    def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
-        return transition(self, "deactivate", self._deactivate)
-
-    def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
-        return transition(self, "cleanup", self._unconfigure)
-
     def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
         self._unsubscribe()
         STOP.request("lifecycle shutdown")
-        return TransitionCallbackReturn.SUCCESS
-
-    def on_error(self, state: LifecycleState) -> TransitionCallbackReturn:
-        self._unconfigure()
         return TransitionCallbackReturn.SUCCESS
 
     def _activate(self) -> str | None:

@@ -55,7 +55,7 @@ from absorber_ros.ros.convert import (
     spec,
     stamp_ns,
 )
-from absorber_ros.ros.entry import STOP, constructed, running, start_managed, state_label, transition
+from absorber_ros.ros.entry import STOP, Transitions, constructed, running, start_managed, state_label, transition
 from absorber_ros.ros.fastwait import IDLE_WAIT_S, TakeSet, collect_when_idle, held_collector, idle_wait, scheduler
 from absorber_ros.ros.partner import Gate, Partner, graph_lookup
 from absorber_ros.ros.schema import PLANT_PARAMS
@@ -104,7 +104,7 @@ class PlantConfig:
                    bool(v["record_signals"]), str(v["executor"]), int(v["diagnostics_period"]))
 
 
-class PlantNode(LifecycleNode):
+class PlantNode(Transitions, LifecycleNode):
     """Publishes the rig's sensors, truth and clock; follows its controller's valve commands; scores each run."""
 
     def __init__(self, **kwargs: Any) -> None:
@@ -129,24 +129,8 @@ class PlantNode(LifecycleNode):
         start_managed(self)
 
     # ------------------------------------------------------------------ lifecycle
-    def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
-        return transition(self, "configure", self._configure, self._unconfigure)
-
-    def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
-        return transition(self, "activate", self._activate)
-
-    def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
-        return transition(self, "deactivate", self._deactivate)
-
-    def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
-        return transition(self, "cleanup", self._unconfigure)
-
     def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
         return transition(self, "shutdown", self._lifecycle_shutdown)
-
-    def on_error(self, state: LifecycleState) -> TransitionCallbackReturn:
-        self._unconfigure()
-        return TransitionCallbackReturn.SUCCESS
 
     def _run_on(self) -> bool:
         return self.configured and self.session.state in (State.RUNNING, State.FINISHING)

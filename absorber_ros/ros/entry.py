@@ -99,6 +99,27 @@ def transition(node: Node, name: str, work: Callable[[], str | None],
     return TransitionCallbackReturn.SUCCESS
 
 
+class Transitions:
+    """The lifecycle callbacks a managed node of the rig shares: each transition's work is the node's
+    `_configure` / `_activate` / `_deactivate` / `_unconfigure` through `transition`; `on_shutdown` is the node's."""
+
+    def on_configure(self, state: Any) -> TransitionCallbackReturn:
+        return transition(self, "configure", self._configure, self._unconfigure)  # type: ignore[arg-type, attr-defined]
+
+    def on_activate(self, state: Any) -> TransitionCallbackReturn:
+        return transition(self, "activate", self._activate)  # type: ignore[arg-type, attr-defined]
+
+    def on_deactivate(self, state: Any) -> TransitionCallbackReturn:
+        return transition(self, "deactivate", self._deactivate)  # type: ignore[arg-type, attr-defined]
+
+    def on_cleanup(self, state: Any) -> TransitionCallbackReturn:
+        return transition(self, "cleanup", self._unconfigure)  # type: ignore[arg-type, attr-defined]
+
+    def on_error(self, state: Any) -> TransitionCallbackReturn:
+        self._unconfigure()  # type: ignore[attr-defined]
+        return TransitionCallbackReturn.SUCCESS
+
+
 def guard_transitions(node: Any) -> None:
     """Refuse, with a reason in the log, a `change_state` request the node's state does not allow (activate
     while active, cleanup mid-run): rclpy would raise from the service callback and the node would die."""
