@@ -473,6 +473,57 @@ class LiveServer:
             log.removeHandler(self.guard)
 
 
+class LiveSink:
+    """A recorder's writer interface (`add_topic`, `write`, `flush_if_due`) onto a `LiveServer`; ``clock_topic``'s
+    messages also drive the server's time."""
+
+    def __init__(self, server: LiveServer, clock_topic: str | None) -> None:
+        self.server = server
+        self.clock_topic = clock_topic
+
+    def add_topic(self, name: str, msgtype: str, qos: Any) -> None:
+        if name not in self.server.channels:
+            raise LiveError(f"topic {name} ({msgtype}) has no live channel")
+
+    def write(self, name: str, data: bytes, log_time: int, sequence: int | None = None) -> None:
+        self.server.log(name, data, log_time)
+        if name == self.clock_topic:
+            self.server.time(log_time)
+
+    def flush_if_due(self) -> None:
+        pass
+
+
+class Tee:
+    """The recorder serving live (`absorber run --live`): each message into the MCAP `writer` and onto `live`, one
+    set of subscriptions for both. A failure of the live half stops the live half only (said once, kept in
+    `live_error`): a viewer never costs the recording."""
+
+    def __init__(self, writer: Any, live: LiveSink, out: Any = None) -> None:
+        self.writer = writer
+        self.live: LiveSink | None = live
+        self.live_error: str | None = None
+        self.out = out
+
+    def add_topic(self, name: str, msgtype: str, qos: Any) -> None:
+        self.writer.add_topic(name, msgtype, qos)
+        if self.live is not None:
+            self.live.add_topic(name, msgtype, qos)
+
+    def write(self, name: str, data: bytes, log_time: int, sequence: int | None = None) -> None:
+        self.writer.write(name, data, log_time, sequence=sequence)
+        if self.live is not None:
+            try:
+                self.live.write(name, data, log_time)
+            except Exception as exc:  # noqa: BLE001 - any failure of the viewer's half: reported, the record goes on
+                self.live = None
+                self.live_error = f"{type(exc).__name__}: {exc}"
+                say(f"live: warning: the live view stopped ({self.live_error}); the recording goes on", self.out)
+
+    def flush_if_due(self) -> None:
+        self.writer.flush_if_due()
+
+
 def run_info_topic(any_topic: str) -> str:
     """The live server's run-info channel for the rig of `any_topic`: ``/absorber/live/run`` in the default
     namespace (``/rig2/live/run`` for ``/rig2/...``; the ROS-wide ``/clock`` counts as the default's)."""

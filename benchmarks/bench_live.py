@@ -48,8 +48,9 @@ def env(domain: int) -> dict[str, str]:
                 PYTHONPATH=str(ROOT), MPLBACKEND="Agg")
 
 
-def run(out: Path, live: bool, *argv: str) -> dict[str, Any]:
-    """One `absorber run` (with `--live` and a subscribed client if `live`); its summary and wall times."""
+def run(out: Path, live: bool, *argv: str, client_nice: int = 0) -> dict[str, Any]:
+    """One `absorber run` (with `--live` and a subscribed client process if `live`, at `client_nice`); its summary
+    and wall times."""
     cmd = [sys.executable, "-m", "absorber_ros", "run", "--out", str(out), "--json", *argv]
     if live:
         cmd += ["--live", "127.0.0.1:0", "--live-wait", "45"]
@@ -60,8 +61,6 @@ def run(out: Path, live: bool, *argv: str) -> dict[str, Any]:
     err: list[str] = []
     assert p.stderr is not None and p.stdout is not None
     if live:
-        from test_live_client import FoxgloveClient
-
         while True:
             line = p.stderr.readline()
             err.append(line)
@@ -69,8 +68,10 @@ def run(out: Path, live: bool, *argv: str) -> dict[str, Any]:
             if m or not line:
                 break
         assert m, "".join(err)
-        client = FoxgloveClient(m.group(1))
-        client.subscribe()
+        client = subprocess.Popen(["nice", "-n", str(client_nice), sys.executable,
+                                   str(Path(__file__).resolve().parent / "live_client.py"), m.group(1)],
+                                  stdout=subprocess.PIPE, text=True)
+        assert client.stdout is not None and client.stdout.readline().strip() == "subscribed"
     drain = threading.Thread(target=lambda: err.append(p.stderr.read()), daemon=True)  # type: ignore[union-attr]
     drain.start()
     stdout = p.stdout.read()
@@ -80,11 +81,13 @@ def run(out: Path, live: bool, *argv: str) -> dict[str, Any]:
     if p.returncode != 0:
         raise SystemExit(f"run failed ({p.returncode}):\n{''.join(err)[-3000:]}")
     summary = json.loads(stdout)
-    received = client.count(P1) if client else None
-    if client:
-        client.close()
+    received = None
+    if client is not None:
+        out_c, _ = client.communicate(timeout=60)
+        received = json.loads(out_c.strip().splitlines()[-1]).get(P1, 0)
+    recorded = json.loads((out / "recording.json").read_text())["recorded_counts"].get(P1)
     return {"summary": summary, "command_wall_s": wall, "run_wall_s": summary.get("wall_time_s"),
-            "client_p1": received}
+            "client_p1": received, "recorded_p1": recorded}
 
 
 WALL_COUNTERS = {"late_commands", "foreign_messages"}
@@ -114,7 +117,9 @@ def identical(summary: dict[str, Any], ref: dict[str, Any]) -> tuple[bool, float
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--pairs", type=int, default=3)
+    ap.add_argument("--pairs", type=int, default=5)
+    ap.add_argument("--client-nice", type=int, default=0, metavar="N",
+                    help="the client process' niceness (default 0; a viewer on its own machine costs the rig none)")
     args = ap.parse_args()
     ref = simulate(load_scenario("default"), "assumed_kinematics").metrics
     tmp = Path(tempfile.mkdtemp(prefix="bench_live_"))
@@ -122,10 +127,11 @@ def main() -> None:
     rt: dict[str, list[dict[str, Any]]] = {"without": [], "with": []}
     for i in range(args.pairs):
         for key, live in (("without", False), ("with", True)):
-            lock[key].append(run(tmp / f"lock_{key}_{i}", live))
+            lock[key].append(run(tmp / f"lock_{key}_{i}", live, client_nice=args.client_nice))
     for i in range(args.pairs):
         for key, live in (("without", False), ("with", True)):
-            rt[key].append(run(tmp / f"rt_{key}_{i}", live, "--timing", "realtime", "--real-time-factor", "0.1"))
+            rt[key].append(run(tmp / f"rt_{key}_{i}", live, "--timing", "realtime", "--real-time-factor", "0.1",
+                               client_nice=args.client_nice))
     ident = [identical(r["summary"], ref) for r in lock["with"] + lock["without"]]
     ratios = [w["run_wall_s"] / o["run_wall_s"] for w, o in zip(lock["with"], lock["without"], strict=True)]
     cmd_ratios = [w["command_wall_s"] / o["command_wall_s"] for w, o in zip(lock["with"], lock["without"],
@@ -150,6 +156,7 @@ def main() -> None:
                      "run_wall_ratio": ratios, "run_wall_ratio_median": statistics.median(ratios),
                      "command_wall_ratio_median": statistics.median(cmd_ratios),
                      "client_p1_received": [r["client_p1"] for r in lock["with"]],
+                     "recorded_p1": [r["recorded_p1"] for r in lock["with"]],
                      "steps": lock["with"][0]["summary"]["steps"]},
         "realtime_0.1": {"missed_share": {"without": sh_without, "with": sh_with},
                          "mean_share": {"without": mean_without, "with": mean_with}, "share_ratio": share_ratio,
@@ -159,8 +166,9 @@ def main() -> None:
     md = f"""# Live view: a run with and without `--live` (one subscribed Foxglove client)
 
 {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, `PYTHONPATH=. nice python benchmarks/bench_live.py --pairs {args.pairs}`,
-runs interleaved (without, with, without, with, ...). The machine was shared with other jobs (load average at the
-end {load[0]:.1f} / {load[1]:.1f} / {load[2]:.1f} on {os.cpu_count()} cores): wall times and deadline misses are noisy.
+runs interleaved (without, with, without, with, ...); with `--live` the recorder serves the view (one set of
+subscriptions, msgs_doc/live.md). Load average at the end {load[0]:.1f} / {load[1]:.1f} / {load[2]:.1f} on
+{os.cpu_count()} cores (other jobs on the machine make wall times and deadline misses noisy).
 
 | lockstep, default, assumed_kinematics | value | target |
 | --- | --- | --- |
@@ -168,7 +176,7 @@ end {load[0]:.1f} / {load[1]:.1f} / {load[2]:.1f} on {os.cpu_count()} cores): wa
 | machine counters that differed (late commands, other runs' messages), with / without | {lk['counters_differing']['with']} / {lk['counters_differing']['without']} | — |
 | run wall time with / without (`wall_time_s`, median of {args.pairs} pairs) | {lk['run_wall_ratio_median']:.3f} ({', '.join(f'{x:.3f}' for x in ratios)}) | <= 1.10 |
 | whole command wall time with / without (median) | {lk['command_wall_ratio_median']:.3f} | — |
-| p1 samples the client received (of {lk['steps']} steps) | {', '.join(str(x) for x in lk['client_p1_received'])} | all |
+| p1 samples the client received / the recording holds | {', '.join(f'{a} / {b}' for a, b in zip(lk['client_p1_received'], lk['recorded_p1'], strict=True))} | all |
 
 | realtime, real_time_factor 0.1 | without | with | ratio (target <= 1.2) |
 | --- | --- | --- | --- |

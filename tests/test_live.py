@@ -22,6 +22,8 @@ from absorber_ros.live import (
     LiveAddress,
     LiveError,
     LiveServer,
+    LiveSink,
+    Tee,
     check_bindable,
     parse_address,
 )
@@ -138,6 +140,46 @@ def test_garbage_and_flooding_clients_are_dropped_and_the_others_served(server, 
     err = capfd.readouterr().err
     assert err.count("live: dropped client") == 2
     good.close()
+
+
+def test_tee_records_everything_and_serves_it_and_a_failing_live_half_costs_only_the_view(server, capsys):
+    """The recorder's tee (`absorber run --live`): every message into the file and to the client; the live half
+    failing mid-run (here: its server closed under it) stops the view, said once, and the file still gets all."""
+
+    class File:
+        def __init__(self) -> None:
+            self.got: list[tuple[str, bytes, int, int | None]] = []
+
+        def add_topic(self, name, msgtype, qos) -> None:  # type: ignore[no-untyped-def]
+            pass
+
+        def write(self, name, data, log_time, sequence=None) -> None:  # type: ignore[no-untyped-def]
+            self.got.append((name, data, log_time, sequence))
+
+        def flush_if_due(self) -> None:
+            pass
+
+    file = File()
+    tee = Tee(file, LiveSink(server, "/clock"))
+    for t in TOPICS:
+        tee.add_topic(t.name, t.type, t.qos)
+    c = FoxgloveClient(server.addr.url)
+    try:
+        c.subscribe([P1])
+        server.wait_for_subscriber(5.0)
+        for i in range(5):
+            tee.write(P1, b"\x00\x01\x00\x00" + bytes([i]), 1000 + i, sequence=i + 1)
+        c.wait_for(lambda: c.count(P1) == 5, 10.0, "5 messages")
+        assert c.payloads(P1) == [b"\x00\x01\x00\x00" + bytes([i]) for i in range(5)]
+        server.channels[P1] = None  # the live half breaks (a log() that raises)
+        for i in range(5, 8):
+            tee.write(P1, b"\x00\x01\x00\x00" + bytes([i]), 1000 + i, sequence=i + 1)
+    finally:
+        c.close()
+    assert [g[3] for g in file.got] == list(range(1, 9))  # nothing lost from the file
+    assert tee.live is None and tee.live_error and "AttributeError" in tee.live_error
+    out = capsys.readouterr()
+    assert (out.out + out.err).count("the live view stopped") == 1
 
 
 def test_drain_waits_for_a_slow_client_then_stop(server):

@@ -86,6 +86,11 @@ def _finish(p: subprocess.Popen, err: Lines, out: Path, timeout: float = 300.0) 
     return json.loads(stdout)
 
 
+def _served(out: Path) -> dict:
+    """What the recorder's live half served (`recording.json` ``live``)."""
+    return json.loads((out / "recording.json").read_text())["live"]
+
+
 RTF = "0.005"
 """Slow motion for the realtime test: 20 ms of wall time per 0.1 ms step (the impact in ~8 s). Whether serving
 live costs deadlines is measured by benchmarks/bench_live.py (runs with and without, interleaved): on this
@@ -117,8 +122,9 @@ def test_realtime_run_live_client_gets_every_sample_byte_identical(tmp_path):
             assert sorted(c.messages[t]) == sorted((m.log_time, m.data) for m in msgs)
     assert c.times == sorted(set(m.log_time for m in rec.messages["/clock"]))
     assert summary["timing"] == "realtime"
-    live = json.loads((out / "live_view.log").read_text().strip().splitlines()[-1])
+    live = _served(out)  # the recorder served it: one set of subscriptions for the file and the view
     assert live["drained"] and not live["dropped_clients"] and live["sent"][P1] == len(rec.messages[P1])
+    assert live["error"] is None and not (out / "live_view.log").exists()
     assert "live view served" in err.text
     c.close()
 
@@ -153,7 +159,7 @@ def test_lockstep_run_with_late_leaving_idle_and_garbage_clients_equals_in_proce
     assert 20 <= leaver.count(P1) < n and idle.count(P1) == 0  # the leaver left before the end
     got = late.payloads(P1)
     assert got and got == [m.data for m in rec.messages[P1]][n - len(got):]  # a late client: the rest, in order
-    live = json.loads((out / "live_view.log").read_text().strip().splitlines()[-1])
+    live = _served(out)
     assert len(live["dropped_clients"]) == 1 and "invalid message" in next(iter(live["dropped_clients"].values()))
     for c in clients:
         c.close()
@@ -282,11 +288,11 @@ def _pid_of_live_view(port: str) -> int:
 
 
 def test_killed_live_view_is_reported_and_the_run_goes_on(tmp_path):
-    """Fault: the live view process dies mid-run (SIGKILL). A viewer is not part of the experiment: the run
-    completes (exit 0, same numbers as in-process), the recording is whole, and the run says the view stopped."""
+    """Fault: the live view process (`--no-record --live`: the live_view node alone) dies mid-run (SIGKILL). A
+    viewer is not part of the experiment: the run completes (exit 0) and says the view stopped."""
     out = tmp_path / "run"
     p, err = _run(next_domain_id(), out, "--timing", "realtime", "--real-time-factor", RTF, "--live", "127.0.0.1:0",
-                  "--live-wait", "45")
+                  "--live-wait", "45", "--no-record")
     try:
         url = err.wait_url(p)
         c = FoxgloveClient(url)
@@ -298,7 +304,6 @@ def test_killed_live_view_is_reported_and_the_run_goes_on(tmp_path):
         p.kill()
     assert c.closed.wait(10.0)  # the server went with its process
     assert "warning: the live view stopped during the run" in err.text and "Traceback (most recent" not in err.text
-    rec = open_recording(out / "run.mcap")
-    assert rec.complete and len(rec.messages[P1]) > c.count(P1) and summary["timing"] == "realtime"
-    assert not summary.get("aborted")
+    assert summary["complete"] and summary["timing"] == "realtime" and not summary.get("aborted")
+    assert summary["steps"] > c.count(P1)
     c.close()

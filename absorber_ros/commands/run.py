@@ -103,8 +103,11 @@ def cmd_run(args: argparse.Namespace) -> int:
                     domain_id=args.domain_id, overwrite=args.overwrite,
                     plant_params={"abort_after": float(args.abort_after)})
     live = live_from_args(args, LIVE_WAIT_MAX)  # a bad or busy --live address is refused here: nothing written
-    makers = ([] if args.no_record else [recorder_process]) + (
-        [live_process(live, args.live_wait, args.live_allow_privileged)] if live else [])
+    if args.no_record:  # the live view node, alone
+        makers = [live_process(live, args.live_wait, args.live_allow_privileged)] if live else []
+    else:  # the recorder serves live too: one set of subscriptions for both (a second one slowed the run)
+        makers = [recorder_process if live is None else live_recorder_process(live, args.live_wait,
+                                                                              args.live_allow_privileged)]
     extra_for = (lambda c, folder: [make(c, folder) for make in makers]) if makers else None
     if live:
         print(f"absorber run: live view at {live.url} (listening once the nodes start; Foxglove: Open connection, "
@@ -137,12 +140,12 @@ def cmd_run(args: argparse.Namespace) -> int:
             print(recording_line(summary))
         print(f"  run folder             {res.out_dir}")
     if live:
-        lr = live_report(res.out_dir)
+        lr = live_report(res.out_dir) if args.no_record else _recorded_live(res.out_dir)
+        log = res.out_dir / (LIVE_LOG if args.no_record else "recorder.log")
         print(f"absorber run: live view served {sum((lr.get('sent') or {}).values())} messages, "
               f"{lr.get('subscriptions', 0)} subscriptions, dropped clients: {lr.get('dropped_clients') or 'none'}"
-              if lr else f"absorber run: warning: the live view stopped during the run (see "
-              f"{res.out_dir / 'live_view.log'}); the run went on without it",
-              file=sys.stderr)
+              if lr and not lr.get("error") else f"absorber run: warning: the live view stopped during the run "
+              f"(see {log}); the run went on without it", file=sys.stderr)
     problem = None if args.no_record else recording_problem(summary)
     if problem is not None:
         print(f"absorber run: error: {problem}; the run folder {res.out_dir} keeps what was recorded",
@@ -182,6 +185,33 @@ def _say_if_compiling() -> bool:
         print(f"absorber run: {COMPILE_NOTE}", file=sys.stderr, flush=True)
         return True
     return False
+
+
+def _recorded_live(folder: Path) -> dict[str, Any] | None:
+    """The live half's report in the recorder's counts document (`recording.json` ``live``), None if none."""
+    from ..run_recording import COUNTS
+
+    try:
+        doc = json.loads((folder / COUNTS).read_text())
+    except (OSError, ValueError):
+        return None
+    lr = doc.get("live") if isinstance(doc, dict) else None
+    return lr if isinstance(lr, dict) else None
+
+
+def live_recorder_process(addr: LiveAddress, wait_s: float, allow_privileged: bool) -> Callable[[Any, Any], Any]:
+    """For `absorber run --live` with a recording: the recorder's `ProcessSpec` maker, the recorder also serving
+    `addr` (`absorber_ros.live.Tee`); with `wait_s` > 0 it subscribes, and so the plant starts, once a client
+    subscribed."""
+    def make(cfg: Any, folder: Any) -> Any:
+        from dataclasses import replace
+
+        from ..launcher import recorder_process
+
+        spec = recorder_process(cfg, folder)
+        return replace(spec, argv=(*spec.argv, "--live", str(addr), "--live-wait", repr(float(wait_s)),
+                                   *(("--live-allow-privileged",) if allow_privileged else ())))
+    return make
 
 
 def live_process(addr: LiveAddress, wait_s: float, allow_privileged: bool) -> Callable[[Any, Any], Any]:

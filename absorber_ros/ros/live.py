@@ -36,6 +36,7 @@ from absorber_ros.live import (
     DEFAULT_ADDRESS,
     LiveError,
     LiveServer,
+    LiveSink,
     check_bindable,
     parse_address,
     run_info_topic,
@@ -43,27 +44,7 @@ from absorber_ros.live import (
 )
 from absorber_ros.recording.options import recorder_topics
 from absorber_ros.ros.recorder import Recorder, _read_json
-from absorber_ros.topics import NS, QosSpec, check_namespace
-
-
-class LiveSink:
-    """The recorder's writer interface (`add_topic`, `write`, `flush_if_due`) onto a `LiveServer`."""
-
-    def __init__(self, server: LiveServer, clock_topic: str | None) -> None:
-        self.server = server
-        self.clock_topic = clock_topic
-
-    def add_topic(self, name: str, msgtype: str, qos: QosSpec) -> None:
-        if name not in self.server.channels:
-            raise LiveError(f"topic {name} ({msgtype}) has no live channel")
-
-    def write(self, name: str, data: bytes, log_time: int, sequence: int | None = None) -> None:
-        self.server.log(name, data, log_time)
-        if name == self.clock_topic:
-            self.server.time(log_time)
-
-    def flush_if_due(self) -> None:
-        pass
+from absorber_ros.topics import NS, check_namespace
 
 
 def add_live_arguments(p: argparse.ArgumentParser) -> None:

@@ -267,11 +267,36 @@ def _read_json(path: str | None) -> dict[str, Any]:
     return data if isinstance(data, dict) else {"value": data}
 
 
+def _live_server(args: argparse.Namespace, topics: Sequence[TopicSpec], meta: dict[str, Any]) -> Any:
+    """With ``--live``: the Foxglove server this recorder also feeds (`absorber_ros.live.Tee`), its address and
+    waits checked (`LiveError`, exit 2); None without."""
+    if getattr(args, "live", None) is None:
+        return None
+    from absorber_ros.live import LiveError, LiveServer, check_bindable, parse_address, run_info_topic, say
+
+    for flag, v in (("--live-wait", args.live_wait), ("--live-linger", args.live_linger)):
+        if not 0.0 <= v <= 3600.0:
+            raise LiveError(f"`{flag}` must be a number of seconds in [0, 3600], got {v}")
+    addr = check_bindable(parse_address(args.live, "--live", args.live_allow_privileged), "--live")
+    server = LiveServer(addr, [(t.name, t.type) for t in topics], flag="--live")
+    if meta:
+        server.set_run_info(run_info_topic(topics[0].name), meta)
+    say(f"absorber recorder: live view of {len(topics)} topics at {server.addr.url}")
+    return server
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="recorder",
                                 description="Record one rig's absorber topics (raw CDR) into one rosbag2-compatible "
                                 "MCAP")
     add_recorder_arguments(p)
+    from absorber_ros.live import add_live_flags
+
+    add_live_flags(p, 0.0, "with --live: subscribe only once a WebSocket client subscribed, waiting at most S s "
+                   "(default 0: at once)")
+    p.add_argument("--live-linger", type=float, default=5.0, metavar="S",
+                   help="with --live: at the end, serve at most S s more until the clients took every message "
+                   "(default 5)")
     return p
 
 
@@ -283,13 +308,36 @@ def run(args: argparse.Namespace, init_args: list[str] | None = None) -> dict[st
     check_numbers(args)
     topics = recorder_topics(args.namespace, args.topics)
     meta = _read_json(args.metadata_json)
-    out = claim_output(args.out, args.overwrite)
+    server = _live_server(args, topics, meta)  # a bad --live is refused before the output is claimed
+    try:
+        out = claim_output(args.out, args.overwrite)
+    except BaseException:
+        if server is not None:
+            server.close()
+        raise
     writer = RecordingWriter(out, chunk_size=args.chunk_size, flush_interval_s=args.flush_interval)
     writer.start(meta)
     rclpy.init(args=init_args, signal_handler_options=SignalHandlerOptions.NO)
     node = Node("absorber_recorder", namespace=check_namespace(args.namespace))
-    rec = Recorder(node, writer, topics)
+    sink: Any = writer
+    held: list[int] = []
+    if server is not None:
+        from absorber_ros.live import LiveSink, Tee
+
+        early = {s: signal.signal(s, lambda signum, _f: held.append(signum)) for s in (signal.SIGINT, signal.SIGTERM)}
+        try:
+            if args.live_wait > 0 and not server.wait_for_subscriber(args.live_wait, lambda: bool(held)):
+                print(f"absorber recorder: no live client subscribed within {args.live_wait:g} s; recording anyway",
+                      file=sys.stderr, flush=True)
+        finally:
+            for sg, h in early.items():
+                signal.signal(sg, h)
+        clock = next((t.name for t in topics if t.name.endswith("/clock")), None)
+        sink = Tee(writer, LiveSink(server, clock))
+    rec = Recorder(node, sink, topics)
     old = {s: signal.signal(s, rec.stop) for s in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)}
+    if server is not None and held:
+        rec.stop(held[0])
     parent = rec.parent
     watch_parent(rec.parent_died, parent)  # also asks the kernel for SIGTERM at the launcher's death
     if args.ready_file:
@@ -297,11 +345,16 @@ def run(args: argparse.Namespace, init_args: list[str] | None = None) -> dict[st
     print(f"absorber recorder: ready, {len(topics)} topics -> {out}"
           + (f" (stops with the launcher, pid {parent})" if parent else ""), file=sys.stderr, flush=True)
     cpu0 = time.process_time()
+    live_doc: dict[str, Any] | None = None
     try:
         rec.spin_until_stopped(args.idle_exit, args.max_duration)
     finally:
         for s, h in old.items():
             signal.signal(s, h)
+        if server is not None:
+            drained = server.drain(args.live_linger)
+            live_doc = {**server.report(), "drained": drained, "error": getattr(sink, "live_error", None)}
+            server.close()
         live = _read_json(args.result_json)
         result: dict[str, Any] = {"summary": live} if live else {}
         cpu = time.process_time() - cpu0
@@ -331,6 +384,8 @@ def run(args: argparse.Namespace, init_args: list[str] | None = None) -> dict[st
            "messages": sum(stats.counts.values()), "size_bytes": stats.size_bytes,
            "sim_duration_s": (stats.end_ns - stats.start_ns) * 1e-9, "recorder_cpu_s": cpu,
            "recorder_active_wall_s": span, "stopped_by": rec.stopped_by, "wait_path": wait_path}
+    if live_doc is not None:
+        doc["live"] = live_doc
     if args.counts_json:
         Path(args.counts_json).write_text(json.dumps(doc, indent=2))
     print(json.dumps(doc), flush=True)
