@@ -249,13 +249,25 @@ class PlantNode(Transitions, LifecycleNode):
             need = extra + (ctrl if i < len(self.sensor_pubs) else 0)
             if p.get_subscription_count() < need:
                 return False
+        if self.pub_clock.get_subscription_count() < self._clock_need(extra):  # else a recorder misses the first ticks
+            return False
         return not ctrl or self.loop_subs[0].get_publisher_count() >= 1  # matched, not just in the graph
+
+    def _clock_need(self, extra: int) -> int:
+        """Subscribers /clock must have matched: the `extra` ones, plus the controller's own where it follows the
+        simulated clock (``use_sim_time``, as `absorber run` starts it), which alone must not count as a recorder."""
+        ns = self.get_namespace()
+        ctrl = sum(1 for e in self.get_subscriptions_info_by_topic(self.pub_clock.topic_name)
+                   if e.node_name == "controller_node" and e.node_namespace == ns)
+        return extra + ctrl
 
     def _missing(self) -> str:
         """What `_ready` still waits for, in words."""
         extra, ctrl = self.cfg.wait_for_subscribers, 1 if self.cfg.wait_for_controller else 0
         short = [p.topic_name for i, p in enumerate(self.data_pubs)
                  if p.get_subscription_count() < extra + (ctrl if i < len(self.sensor_pubs) else 0)]
+        if self.pub_clock.get_subscription_count() < self._clock_need(extra):
+            short.append(self.pub_clock.topic_name)
         if ctrl and self.loop_subs[0].get_publisher_count() < 1:
             short.append(f"{self.cmd_topic} (no publisher)")
         if short:

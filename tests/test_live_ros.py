@@ -307,3 +307,17 @@ def test_killed_live_view_is_reported_and_the_run_goes_on(tmp_path):
     assert summary["complete"] and summary["timing"] == "realtime" and not summary.get("aborted")
     assert summary["steps"] > c.count(P1)
     c.close()
+
+
+@pytest.mark.parametrize("argv, says", [
+    (["--live", "127.0.0.1:80"], "--live-allow-privileged"), (["--live", "nohost.invalid:9"], "--live"),
+    (["--live", "127.0.0.1:0", "--live-linger", "-1"], "`--live-linger`"),
+    (["--live", "127.0.0.1:0", "--live-wait", "nan"], "`--live-wait`"),
+])
+def test_recorder_refuses_a_bad_live_option_before_claiming_its_file(tmp_path, argv, says):
+    """The recorder's own `--live` (what `absorber run --live` passes it): refused, exit 2, the flag named, no file."""
+    out = tmp_path / "r.mcap"
+    r = subprocess.run([sys.executable, "-m", "absorber_ros.ros.recorder", "--out", str(out), *argv], cwd=ROOT,
+                       env=_env(next_domain_id()), capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and says in r.stderr and "Traceback" not in r.stderr, r.stderr
+    assert not out.exists()

@@ -141,8 +141,8 @@ PLANT_PARAMS: tuple[ParamSpec, ...] = COMMON_PARAMS + (
        "this many steps, then the valve goes to the safe area (0 = 1 ms of simulated time)"),
     _p("abort_after", float, 10.0, "s (wall)", 0.0, 3600.0, "watchdog: no valve command for this long aborts the "
        "run (summary complete: false, exit 1)", lo_open=True),
-    _p("wait_for_subscribers", int, 0, "-", 0, 100, "extra subscribers (e.g. recorders) every data topic must "
-       "have, besides the controller, before the impact starts"),
+    _p("wait_for_subscribers", int, 0, "-", 0, 100, "extra subscribers (e.g. recorders) every data topic and the "
+       "clock must have, besides the controller, before the impact starts"),
     _p("wait_for_controller", bool, True, doc="start only when the controller subscribes to every sensor topic"),
     _p("auto_start", bool, False, doc="start the impact as soon as the subscribers are there (else: call the "
        "start_impact service)"),
