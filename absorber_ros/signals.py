@@ -130,8 +130,9 @@ def policy(prog: str = "absorber") -> Iterator[None]:
 @contextmanager
 def kept_through(call: str) -> Iterator[None]:
     """Around a library call that catches the exception a signal handler raises in it (CasADi's IPOPT interface turns
-    a KeyboardInterrupt into a warning and a failed solve, and runs on): a SIGINT, SIGTERM or SIGHUP that arrives
-    during the call is raised again once it returns. Main thread only; `call` names it in the message."""
+    a KeyboardInterrupt into a warning and a failed solve, and runs on; building a solver, it returns as if nothing
+    happened): a SIGINT, SIGTERM or SIGHUP that arrives during the call is raised again once it returns, also in
+    place of an error the library raised instead. Main thread only; `call` names it in the message."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
@@ -150,6 +151,10 @@ def kept_through(call: str) -> Iterator[None]:
         old[sig] = signal.signal(sig, note)
     try:
         yield
+    except Exception:
+        if not hit:
+            raise
+        # the library turned the signal into an error of its own: the signal is what ends the call
     finally:
         for sig, prev in old.items():
             signal.signal(sig, prev)

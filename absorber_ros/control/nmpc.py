@@ -40,7 +40,8 @@ class NMPC(IPCController):
         self.w = move_weight
         act = cfg.actuator
         self.e_half = math.exp(-0.5 * cfg.dt / act.time_constant) if act.model == "lag" else 0.0
-        self._build(max_iter)
+        with kept_through("building the NMPC solver"):  # CasADi swallows a signal while it builds, too
+            self._build(max_iter)
         self.reset()
 
     def reset(self) -> None:

@@ -82,7 +82,8 @@ def test_a_start_that_cannot_happen_is_reported_and_retried_when_the_controller_
         assert said and "WARN" in said[0] and "/absorber/sensors/p1" in said[0], "".join(lines)
         ctrl = subprocess.Popen([PY, "-m", "controller_node", "--ros-args", "-p", "use_sim_time:=true"], env=e,
                                 stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT)
-        assert plant.wait(120) == 0
+        code = plant.wait(120)
+        assert code == 0, f"plant exit {code}:\n" + "".join(lines)
     finally:
         for q in (plant, ctrl):
             if q is not None and q.poll() is None:

@@ -116,8 +116,59 @@ def test_kept_through_raises_what_a_library_swallowed():
 
         with pytest.raises(Terminated), kept_through("a test call"):
             swallow_term()
+
+        def term_as_error():  # a library that turns the signal into an error of its own
+            try:
+                os.kill(os.getpid(), signal.SIGTERM)
+                time.sleep(0.2)
+            except Terminated:
+                raise RuntimeError("KeyboardInterruptException") from None
+
+        with pytest.raises(Terminated), kept_through("a test call"):
+            term_as_error()
+        with pytest.raises(RuntimeError, match="its own"), kept_through("a test call"):
+            raise RuntimeError("an error of its own, no signal")
     finally:
         signal.signal(signal.SIGTERM, old)
+
+
+def test_a_signal_while_casadi_builds_the_nmpc_solver_ends_the_build():
+    """CasADi's Python operators call back into Python (a shape query) and drop an exception raised there: a SIGTERM
+    while the NMPC's problem was built (~0.3 s) vanished, and `compare` ran on (exit 0) or hung to the 25 s
+    deadline. Now the build is a `kept_through` call: every signal during it ends it."""
+    import threading
+
+    pytest.importorskip("casadi")
+    from absorber_ros.control.registry import make_controller
+    from absorber_ros.params import load_scenario
+
+    s = load_scenario("default")
+    t0 = time.perf_counter()
+    make_controller("nmpc", s)
+    build_s = time.perf_counter() - t0
+
+    def term(signum, _frame):  # what the command's policy does, without its exit deadline
+        raise Terminated(signum)
+
+    old = signal.signal(signal.SIGTERM, term)
+    missed = []
+    try:
+        for i in range(12):
+            delay = build_s * (i + 0.5) / 12
+            timer = threading.Timer(delay, os.kill, (os.getpid(), signal.SIGTERM))
+            timer.start()
+            try:
+                make_controller("nmpc", s)
+                time.sleep(max(0.0, delay - (time.perf_counter() - t0)) + 0.05)  # a late signal still lands here
+                missed.append(round(delay, 3))
+            except Terminated:
+                pass
+            finally:
+                timer.join()
+                t0 = time.perf_counter()
+    finally:
+        signal.signal(signal.SIGTERM, old)
+    assert not missed, f"signals swallowed while building (at s): {missed}"
 
 
 @pytest.mark.parametrize(("sigs", "code"), [((signal.SIGHUP,), 129), ((signal.SIGTERM,), 143),
@@ -147,7 +198,6 @@ def test_run_ends_by_signal_committed_and_labelled(tmp_path, sigs, code):
     assert f"the run, marked aborted, is in {out}" in err
 
 
-@pytest.mark.slow  # SIGTERM at 4 s was once swallowed (compare ran on, exit 0): an open defect, under investigation
 @pytest.mark.parametrize(("sig", "code"), [(signal.SIGTERM, 143), (signal.SIGHUP, 129), (signal.SIGINT, 130)])
 def test_compare_ends_by_signal_with_its_code(tmp_path, sig, code):
     out = tmp_path / "fig"
