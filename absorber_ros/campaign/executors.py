@@ -8,6 +8,7 @@ becomes an error row once it has done so alone too, and the sweep goes on (`--re
 
 from __future__ import annotations
 
+import contextlib
 import multiprocessing
 import multiprocessing.connection
 import multiprocessing.forkserver
@@ -137,6 +138,8 @@ class LocalPool:
         self._dir = tempfile.mkdtemp(prefix="absorber-pool-")
         self._server = start_forkserver(os.path.join(self._dir, "ready"))
         """The forkserver's pid while `_wait_forkserver` has its preload to wait for (it started it), else None."""
+        self._preloading = self._server
+        """The forkserver's pid until its preload is seen imported (then None): `close` ends it if still loading."""
         self._slots = self._ctx.Array("d", self.workers * _FIELDS, lock=False)
         self._killed: dict[int, tuple[int, str]] = {}
         """pid -> (its run, why) of the workers this sweep killed as stalled."""
@@ -160,6 +163,7 @@ class LocalPool:
         while (server is not None and not os.path.exists(os.path.join(self._dir, "ready")) and _alive(server)
                and time.monotonic() < deadline):
             time.sleep(0.01)
+        self._preloading = None
         shutil.rmtree(self._dir, ignore_errors=True)  # read once: a sweep killed later leaves nothing here
 
     def _slots_now(self) -> dict[int, tuple[int, float, int, float]]:
@@ -296,7 +300,14 @@ class LocalPool:
         return -1
 
     def close(self) -> None:
-        """Stop the pool: its workers end (SIGTERM, then SIGKILL after 3 s: a stopped one too)."""
+        """Stop the pool: its workers end (SIGTERM, then SIGKILL after 3 s: a stopped one too). A forkserver still
+        importing its preload (compiling the kernels on a first run: ~40 s) is ended too: it notices its parent's
+        end only once loaded, and kept the terminal's output and a core for that long after a Ctrl-C."""
+        pid, self._preloading = self._preloading, None
+        if pid is not None and _alive(pid):  # our child: its pid is not reused before we reap it
+            os.kill(pid, signal.SIGKILL)
+            with contextlib.suppress(ChildProcessError):
+                os.waitpid(pid, 0)
         self.pool.stop()
         self.pool.join()
         shutil.rmtree(self._dir, ignore_errors=True)

@@ -52,8 +52,7 @@ def _ended(p, since, within):
     return out, err, time.monotonic() - since
 
 
-# 4.0 s: exit -2 once on a loaded fresh clone (the second Ctrl-C in the teardown?), under investigation: -m slow
-@pytest.mark.parametrize("at", [0.4, 1.2, 2.0, 2.8, pytest.param(4.0, marks=pytest.mark.slow)])
+@pytest.mark.parametrize("at", [0.4, 1.2, 2.0, 2.8, 4.0])
 def test_sweep_ctrl_c_twice_early_exits_130(tmp_path, at):
     """Two Ctrl-C 10 ms apart at moments of a sweep's start (imports, forkserver, the first batches): before, it never
     exited (multiprocessing's exit handler joined workers blocked on their queue) or died by the signal (-2)."""
@@ -64,6 +63,39 @@ def test_sweep_ctrl_c_twice_early_exits_130(tmp_path, at):
     _, err, took = _ended(p, since, CLEANUP_S + 15)
     assert p.returncode == 130, err[-3000:]
     assert "Traceback" not in err and took < CLEANUP_S + 5, (took, err[-3000:])
+
+
+def _with_environ(fragment: str) -> list[int]:
+    """The processes whose environment holds `fragment`."""
+    found = []
+    for d in Path("/proc").iterdir():
+        if d.name.isdigit():
+            try:
+                if fragment.encode() in (d / "environ").read_bytes():
+                    found.append(int(d.name))
+            except OSError:
+                continue
+    return found
+
+
+def test_sweep_ctrl_c_on_a_first_run_ends_the_compiling_forkserver(tmp_path):
+    """A first sweep (numba's cache empty: the forkserver compiles the kernels for ~40 s before it serves). Ctrl-C
+    ended the sweep at once, but the forkserver compiled on for ~40 s, holding the terminal's output and a core
+    (it notices its parent's end only once loaded). Now the sweep ends it: everything is gone within seconds."""
+    spec = tmp_path / "spec.yaml"
+    spec.write_text(SPEC)
+    cache = tmp_path / "numba-cache-first-run"
+    e = dict(env(next_domain_id()), NUMBA_CACHE_DIR=str(cache))
+    p = subprocess.Popen([sys.executable, "-m", "absorber_ros", "sweep", str(spec), "--out", str(tmp_path / "out"),
+                          "--workers", "2", "--quiet"], cwd=tmp_path, env=e, stdout=subprocess.PIPE,
+                         stderr=subprocess.PIPE, text=True)
+    assert wait_for(lambda: len(_with_environ(str(cache))) >= 2 or p.poll() is not None, 60)  # the forkserver is up
+    time.sleep(1.0)
+    since = _signal_at(p, (0.0, 0.01), signal.SIGINT)
+    _, err, took = _ended(p, since, 60)  # (communicate: until every holder of its output closed it)
+    assert p.returncode == 130 and "Traceback" not in err, err[-3000:]
+    assert took < 10, (took, err[-2000:])
+    assert wait_for(lambda: not _with_environ(str(cache)), 10), _with_environ(str(cache))
 
 
 @pytest.mark.parametrize(("sig", "code"), [(signal.SIGTERM, 143), (signal.SIGHUP, 129)])
