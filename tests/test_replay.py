@@ -136,7 +136,6 @@ def test_replay_publishes_what_was_recorded(recorded):
 
 
 @pytest.mark.ros
-@pytest.mark.slow  # 256 of 347 /clock messages once at --rate 0 on a loaded machine: under investigation
 def test_replay_topic_filter_generates_clock(recorded):
     rec = open_recording(recorded)
     truth = f"{NS}/truth"
@@ -150,7 +149,7 @@ def test_replay_topic_filter_generates_clock(recorded):
         time.sleep(0.3)  # nothing else may arrive (p1 is not replayed)
     finally:
         lis.close()
-    assert doc["published_counts"] == {truth: len(rec.messages[truth])}
+    assert doc["published_counts"] == {truth: len(rec.messages[truth])} and doc["acknowledged"]
     assert len(lis.got[truth]) == len(rec.messages[truth]) and lis.got[f"{NS}/sensors/p1"] == []
     assert doc["unmatched"] == [] and len(lis.got["/clock"]) == len(rec.messages[truth])  # one /clock per log time
 

@@ -39,6 +39,10 @@ from absorber_ros.ros.replay_plan import (
 
 CLOCK = "/clock"
 TICK_S = 0.05
+ACK_WAIT_S = 30.0
+"""The longest the replay waits, after its last message, for the subscribers to acknowledge every one (reliable
+QoS): a subscriber that fell behind gets what it lacks by repair, at the writer's heartbeats, which a loaded
+machine spreads out (5 s lost the last quarter of a --rate 0 replay's messages there)."""
 """Longest uninterrupted sleep: SIGINT stops a replay within this (plus one publish)."""
 
 
@@ -102,15 +106,17 @@ class Player:
         return False
 
     def wait_acked(self, timeout_s: float) -> bool:
-        """Block until every subscriber acknowledged everything (reliable QoS) or `timeout_s` passed."""
+        """Until every subscriber acknowledged everything (reliable QoS), `timeout_s` passed or the context shut
+        down (SIGINT); True if all was acknowledged. Waits in slices of `TICK_S`."""
         from rclpy.duration import Duration
 
         t_end = time.monotonic() + timeout_s
-        ok = True
-        for p in [*self.pubs.values(), *([self.clock_pub] if self.clock_pub else [])]:
-            left = max(0.0, t_end - time.monotonic())
-            ok = p.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9))) and ok
-        return ok
+        pending = [*self.pubs.values(), *([self.clock_pub] if self.clock_pub else [])]
+        while pending and self.ok():
+            pending = [p for p in pending if not p.wait_for_all_acked(Duration(nanoseconds=int(TICK_S * 1e9)))]
+            if time.monotonic() >= t_end:
+                break
+        return not pending
 
     def play_once(self, rate: float) -> bool:
         """Publish the stream once with its recorded timing; False if interrupted."""
@@ -163,6 +169,7 @@ def run(args: argparse.Namespace, init_args: list[str] | None = None) -> dict[st
     loops = 0
     unmatched: list[str] = []
     interrupted = False
+    acked = False
     try:
         if player.sleep(max(0.0, args.delay)) and args.wait_subscribers > 0:
             unmatched = player.wait_for_subscribers(args.wait_subscribers)
@@ -171,8 +178,12 @@ def run(args: argparse.Namespace, init_args: list[str] | None = None) -> dict[st
             if not args.loop:
                 break
         interrupted = not player.ok()
-        if not interrupted:
-            player.wait_acked(5.0)  # reliable delivery of the tail before the publishers go away
+        if not interrupted:  # reliable delivery of the tail before the publishers go away
+            acked = player.wait_acked(ACK_WAIT_S)
+            if not acked and player.ok():
+                print(f"absorber replay: warning: the subscribers had not acknowledged every message {ACK_WAIT_S:g} s "
+                      "after the last one (a subscriber too slow, or gone); what they lack is lost",
+                      file=sys.stderr, flush=True)
     except (KeyboardInterrupt, ExternalShutdownException):
         interrupted = True
     except RCLError:
@@ -184,7 +195,7 @@ def run(args: argparse.Namespace, init_args: list[str] | None = None) -> dict[st
         rclpy.try_shutdown()
     doc = {"file": rec.path, "published_counts": player.counts, "loops": loops,
            "unmatched": unmatched, "complete_recording": rec.complete, "skipped_malformed": plan.skipped,
-           "interrupted": interrupted, "exit": PARTIAL_EXIT if plan.partial else 0}
+           "interrupted": interrupted, "acknowledged": acked, "exit": PARTIAL_EXIT if plan.partial else 0}
     print(json.dumps(doc), flush=True)
     return doc
 
