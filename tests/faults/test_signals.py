@@ -262,3 +262,28 @@ def test_ros_replay_ends_by_sigterm_and_sighup(tmp_path, sig, code):
     since = _signal_at(p, (5.0,), sig)
     _, err, took = _ended(p, since, 30)
     assert p.returncode == code and "Traceback" not in err and took < 5, (took, err[-2000:])
+
+
+def _maps(pid: int) -> str:
+    try:
+        return Path(f"/proc/{pid}/maps").read_text()
+    except OSError:
+        return ""
+
+
+@pytest.mark.parametrize("after", [0.0, 0.2])
+def test_the_console_script_ends_by_ctrl_c_while_it_loads(tmp_path, after):
+    """The installed `absorber` script (not `python -m`) printed a KeyboardInterrupt traceback for a Ctrl-C during
+    its imports: its entry point is now the module that sets the load-time handlers first. The Ctrl-C comes once
+    the command loads its libraries (numpy mapped: past the interpreter's own start-up, which no program controls)."""
+    script = Path(sys.executable).with_name("absorber")
+    if not script.exists():
+        pytest.skip(f"no installed console script beside {sys.executable} (make setup installs it)")
+    p = subprocess.Popen([str(script), "sim", "--json"], cwd=tmp_path, env=env(next_domain_id()),
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    assert wait_for(lambda: "numpy" in _maps(p.pid) or p.poll() is not None, 60, step=0.002)
+    time.sleep(after)
+    assert p.poll() is None, "the command ended before the signal"
+    p.send_signal(signal.SIGINT)
+    _, err, _ = _ended(p, time.monotonic(), 30)
+    assert p.returncode == 130 and "Traceback" not in err, (p.returncode, err[-2000:])
