@@ -494,16 +494,25 @@ class LiveSink:
         pass
 
 
-class Tee:
-    """The recorder serving live (`absorber run --live`): each message into the MCAP `writer` and onto `live`, one
-    set of subscriptions for both. A failure of the live half stops the live half only (said once, kept in
-    `live_error`): a viewer never costs the recording."""
+LIVE_FLUSH_S = 0.02
+"""How long the recorder's live half holds messages before it hands them to the server at once (`Tee`): a view
+20 ms behind the run, and one wake-up of the server's sender per batch instead of one per message (~11 per control
+step), which took CPU from a realtime run's nodes."""
 
-    def __init__(self, writer: Any, live: LiveSink, out: Any = None) -> None:
+
+class Tee:
+    """The recorder serving live (`absorber run --live`): each message into the MCAP `writer` at once and onto
+    `live` in batches (`LIVE_FLUSH_S`), one set of subscriptions for both. A failure of the live half stops the live
+    half only (said once, kept in `live_error`): a viewer never costs the recording."""
+
+    def __init__(self, writer: Any, live: LiveSink, out: Any = None, flush_s: float = LIVE_FLUSH_S) -> None:
         self.writer = writer
         self.live: LiveSink | None = live
         self.live_error: str | None = None
         self.out = out
+        self.flush_s = flush_s
+        self._held: list[tuple[str, bytes, int]] = []
+        self._since = time.monotonic()
 
     def add_topic(self, name: str, msgtype: str, qos: Any) -> None:
         self.writer.add_topic(name, msgtype, qos)
@@ -513,15 +522,28 @@ class Tee:
     def write(self, name: str, data: bytes, log_time: int, sequence: int | None = None) -> None:
         self.writer.write(name, data, log_time, sequence=sequence)
         if self.live is not None:
-            try:
+            self._held.append((name, data, log_time))
+            if time.monotonic() - self._since >= self.flush_s:
+                self.flush_live()
+
+    def flush_live(self) -> None:
+        """Hand every held message to the server, in order."""
+        held, self._held = self._held, []
+        self._since = time.monotonic()
+        if self.live is None:
+            return
+        try:
+            for name, data, log_time in held:
                 self.live.write(name, data, log_time)
-            except Exception as exc:  # noqa: BLE001 - any failure of the viewer's half: reported, the record goes on
-                self.live = None
-                self.live_error = f"{type(exc).__name__}: {exc}"
-                say(f"live: warning: the live view stopped ({self.live_error}); the recording goes on", self.out)
+        except Exception as exc:  # noqa: BLE001 - any failure of the viewer's half: reported, the record goes on
+            self.live = None
+            self.live_error = f"{type(exc).__name__}: {exc}"
+            say(f"live: warning: the live view stopped ({self.live_error}); the recording goes on", self.out)
 
     def flush_if_due(self) -> None:
         self.writer.flush_if_due()
+        if self._held and time.monotonic() - self._since >= self.flush_s:
+            self.flush_live()
 
 
 def run_info_topic(any_topic: str) -> str:

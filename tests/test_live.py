@@ -160,7 +160,7 @@ def test_tee_records_everything_and_serves_it_and_a_failing_live_half_costs_only
             pass
 
     file = File()
-    tee = Tee(file, LiveSink(server, "/clock"))
+    tee = Tee(file, LiveSink(server, "/clock"), flush_s=3600.0)
     for t in TOPICS:
         tee.add_topic(t.name, t.type, t.qos)
     c = FoxgloveClient(server.addr.url)
@@ -169,11 +169,17 @@ def test_tee_records_everything_and_serves_it_and_a_failing_live_half_costs_only
         server.wait_for_subscriber(5.0)
         for i in range(5):
             tee.write(P1, b"\x00\x01\x00\x00" + bytes([i]), 1000 + i, sequence=i + 1)
+        assert len(file.got) == 5 and c.count(P1) == 0  # the file at once, the view in batches
+        tee.flush_if_due()
+        time.sleep(0.2)
+        assert c.count(P1) == 0  # not due yet
+        tee.flush_live()
         c.wait_for(lambda: c.count(P1) == 5, 10.0, "5 messages")
         assert c.payloads(P1) == [b"\x00\x01\x00\x00" + bytes([i]) for i in range(5)]
         server.channels[P1] = None  # the live half breaks (a log() that raises)
         for i in range(5, 8):
             tee.write(P1, b"\x00\x01\x00\x00" + bytes([i]), 1000 + i, sequence=i + 1)
+            tee.flush_live()
     finally:
         c.close()
     assert [g[3] for g in file.got] == list(range(1, 9))  # nothing lost from the file

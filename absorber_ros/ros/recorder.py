@@ -352,6 +352,7 @@ def run(args: argparse.Namespace, init_args: list[str] | None = None) -> dict[st
         for s, h in old.items():
             signal.signal(s, h)
         if server is not None:
+            sink.flush_live()
             drained = server.drain(args.live_linger)
             live_doc = {**server.report(), "drained": drained, "error": getattr(sink, "live_error", None)}
             server.close()
