@@ -1,6 +1,6 @@
 """Live view benchmark: does serving Foxglove disturb a run? Runs with and without `--live`, interleaved.
 
-    PYTHONPATH=. nice python benchmarks/bench_live.py [--pairs N]     # -> benchmarks/results/live.{json,md}
+    PYTHONPATH=. nice python benchmarks/bench_live.py [--pairs N] [--client-nice N] [--update-results]
 
 1. Lockstep (default scenario, assumed_kinematics): `absorber run` without `--live`, then with `--live` and one
    Foxglove-protocol client (tests/test_live_client.py) subscribed to every channel (`--live-wait`, so the impact
@@ -117,7 +117,7 @@ def identical(summary: dict[str, Any], ref: dict[str, Any]) -> tuple[bool, float
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--pairs", type=int, default=5)
+    ap.add_argument("--pairs", type=int, default=9)
     ap.add_argument("--client-nice", type=int, default=0, metavar="N",
                     help="the client process' niceness (default 0; a viewer on its own machine costs the rig none)")
     args = ap.parse_args()
@@ -147,7 +147,7 @@ def main() -> None:
     share_ratio = mean_with / mean_without if mean_without > 0 else (1.0 if mean_with == 0 else math.inf)
     load = os.getloadavg()
     data = {
-        "pairs": args.pairs, "load_average_at_end": load,
+        "pairs": args.pairs, "load_average_at_end": load, "client_nice": args.client_nice,
         "lockstep": {"identical_to_in_process": [s for s, _, _ in ident], "max_rel_diff": max(w for _, w, _ in ident),
                      "counters_differing": {"with": [c for _, _, c in ident[:args.pairs]],
                                             "without": [c for _, _, c in ident[args.pairs:]]},
@@ -167,7 +167,7 @@ def main() -> None:
 
 {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, `PYTHONPATH=. nice python benchmarks/bench_live.py --pairs {args.pairs}`,
 runs interleaved (without, with, without, with, ...); with `--live` the recorder serves the view (one set of
-subscriptions, msgs_doc/live.md). Load average at the end {load[0]:.1f} / {load[1]:.1f} / {load[2]:.1f} on
+subscriptions, msgs_doc/live.md) to one client process (`benchmarks/live_client.py`, niceness {args.client_nice}). Load average at the end {load[0]:.1f} / {load[1]:.1f} / {load[2]:.1f} on
 {os.cpu_count()} cores (other jobs on the machine make wall times and deadline misses noisy).
 
 | lockstep, default, assumed_kinematics | value | target |

@@ -249,12 +249,15 @@ def live_cost() -> str:
     same = ls["identical_to_in_process"]
     ratios = ls["run_wall_ratio"]
     load_end = d.get("load_average_at_end") or [float("nan")]
-    return (f"*{source('live')}, {d['pairs']} interleaved pairs with and without `--live` and one subscribed client, "
+    nice = d.get("client_nice", 0)
+    who = "one subscribed client" + (f" (a process at niceness {nice}: a viewer's own CPU is not the server's cost)"
+                                     if nice else "")
+    return (f"*{source('live')}, {d['pairs']} interleaved pairs with and without `--live` and {who}, "
             f"at a load average of {load_end[0]:.0f}:* lockstep numbers identical to in-process in {sum(same)} of "
             f"{len(same)} runs; the run's wall time with / without the live view {ls['run_wall_ratio_median']:.2f} "
             f"(median; pairs {min(ratios):.2f}–{max(ratios):.2f}); at real_time_factor 0.1 the missed-deadline share "
-            f"with / without {rt['share_ratio']:.2f} (both {rt['mean_share']['without'] * 100:.0f} %: the machine, not "
-            "the live view, set the pace).")
+            f"{rt['mean_share']['with'] * 100:.0f} % with, {rt['mean_share']['without'] * 100:.0f} % without "
+            f"(ratio {rt['share_ratio']:.2f}).")
 
 
 BLOCKS: dict[str, Callable[[], str]] = {
