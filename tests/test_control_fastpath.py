@@ -1,13 +1,11 @@
 """The controllers' hot-path shortcuts against the general path they stand for, bit for bit.
 
-- the estimator's fused per-sample kernel call (`StateEstimator._filter`, `_kernel.est_fuse_k`) against
-  the separate steps it fuses (`_track_mass`, `_pseudo_u`, `_kf`, `_identify_mass`, `_gas`), in both
-  kernel copies, on sensors that take every branch (ideal, noisy, latency, unknown mass, no displacement
-  sensor with exact and with estimated temperatures);
-- SODP's closed form (`_kernel.sodp_linear_k`) against `StepModel`'s methods, AIA's schedule
-  (`_kernel.aia_schedule_k`) against its step-by-step loop, the one-instant IDP against the array loop,
-  the exponential kinematics' GIDP loop against the generic one, two_stage's SDP + IDP (`_kernel.two_stage_k`,
-  `idp_tail_k`) against `sdp` and `idp`;
+- the one-call step (`IPCController._fast_step`, `_kernel.ipc_step_k`: estimate and plan in one kernel call)
+  against the general path (`StateEstimator.update`, `IPCController._plan`), which call the same kernel
+  corrections (`_kernel.correct_k`): the glue around them (the stop, rearming, garbage, a state that is not
+  physical, numerics that raise) is what is compared;
+- AIA's schedule (`_kernel.aia_schedule_k`) against its step-by-step loop through `inverse_dynamics`, the
+  one-instant IDP against the array loop, the exponential kinematics' GIDP loop against the generic one;
 - the unchecked constructors of the per-step objects (`base.step_command`, `base.valve_command`)
   against the dataclasses' own.
 """
@@ -21,44 +19,22 @@ import pytest
 from conftest import assert_same_trace, model_with, scenario
 
 from absorber_ros.control import _kernel as py
-from absorber_ros.control import blocks, estimation, make_controller
+from absorber_ros.control import blocks, make_controller
 from absorber_ros.control import kernel as kmod
 from absorber_ros.control.base import ControllerConfig, StepCommand, step_command, valve_command
 from absorber_ros.control.blocks import (
     GasState,
     StepModel,
     exponential_kinematics,
-    extreme_area,
-    idp,
     inverse_dynamics,
     inverse_dynamics_poly,
     koc,
     polynomial_kinematics,
-    sdp,
 )
 from absorber_ros.control.estimation import StateEstimator
 from absorber_ros.errors import CommandError
 from absorber_ros.physics import ValveCommand
 from absorber_ros.sim import run_loop
-
-
-class ByParts(StateEstimator):
-    """`StateEstimator` with `_filter` as the separate steps it fuses, one after the other."""
-
-    def _filter(self, p1: float, p2: float, um: float, am: float, T1m: float, T2m: float, p_ok: bool) -> GasState:
-        cfg, M = self.cfg, self.M
-        Fp = p2 * cfg.A2 - p1 * cfg.A1
-        self._track_mass(p1, p2)
-        if math.isfinite(um):
-            has_u, z_u, R_u = True, um, self.R_u
-        else:
-            ug, Rg = self._pseudo_u(p1, p2, T1m, T2m)
-            has_u, z_u, R_u = math.isfinite(ug), ug, Rg + self.R_u
-        has_F = self.a_enabled and math.isfinite(am)
-        self._kf(Fp, has_u, z_u, R_u, has_F, M * am + Fp if has_F else 0.0)
-        if p_ok:
-            self._identify_mass(am, Fp)
-        return self._gas(self.u, self.v, (self.F - Fp) / self.M, p1, p2, T1m, T2m, self.F)
 
 
 def recorded(scen: str, overrides: dict, name: str) -> tuple[ControllerConfig, list]:
@@ -81,38 +57,6 @@ def recorded(scen: str, overrides: dict, name: str) -> tuple[ControllerConfig, l
 def trail(est: StateEstimator) -> tuple:
     return (est.u, est.v, est.F, est.D, tuple(est.P), est.m2_track, est.Fp_prev, est.M, est.v_onset, est.phase,
             est.notes, est.valve_closed_so_far)
-
-
-CASES = [
-    ("default", {}, "assumed_kinematics"),
-    ("noisy", {}, "two_stage"),
-    ("realistic", {}, "assumed_kinematics"),
-    ("realistic_unknown_mass", {}, "constant_valve"),
-    ("noisy", {"sensors.displacement.enabled": False}, "assumed_kinematics"),
-    ("default", {"sensors.displacement.enabled": False}, "constant_valve"),
-]
-
-
-@pytest.mark.parametrize("copy", ["python", "numba"])
-@pytest.mark.parametrize("scen,overrides,name", CASES)
-def test_fused_estimator_step_is_the_separate_steps_bit_for_bit(monkeypatch, copy: str, scen: str,
-                                                                 overrides: dict, name: str) -> None:
-    if copy == "python":
-        monkeypatch.setattr(estimation, "kernel", lambda: py)
-    elif kmod._load_jit() is None:
-        pytest.skip(f"compiled kernel unavailable ({kmod.jit_status()})")
-    cfg, seq = recorded(scen, overrides, name)
-    fused, parts = StateEstimator(cfg), ByParts(cfg)
-    assert (fused._K is py) == (copy == "python")
-    moving = 0
-    for sample, cmd in seq:
-        a, b = fused.update(sample), parts.update(sample)
-        assert repr(a) == repr(b)
-        assert repr(trail(fused)) == repr(trail(parts))
-        moving += a.state is not None
-        fused.commanded(cmd)
-        parts.commanded(cmd)
-    assert moving > 100
 
 
 def test_unchecked_constructors_build_the_same_objects() -> None:
@@ -188,94 +132,6 @@ def test_exponential_inverse_dynamics_in_the_kernel_is_the_generic_loop(states, 
 
         for taus in ((0.0, 2.5e-5, 5e-5, 7.5e-5, 1e-4), (0.0,), [3e-5, 1e-4]):
             assert repr(inverse_dynamics(m, x, kin, taus)) == repr(inverse_dynamics(m, x, plain, taus))
-
-
-def two_stage_by_blocks(ctrl, x: GasState, a_opt: float):  # type: ignore[no-untyped-def]
-    """`TwoStage.correct` as it was before the kernel: `sdp`, then `idp` from the crossing, in Python."""
-    cfg, dt = ctrl.cfg, ctrl.cfg.dt
-    grid = ctrl.grid
-    if ctrl.act.ideal:
-        r = sdp(ctrl.model, x, a_opt, dt, ctrl.sdp_n)
-        if not r.reached:
-            return (r.area,), "closed" if r.area <= cfg.area_min else "open", r.state.a
-        prof = [r.area] * len(grid)
-    else:
-        act, a0, ext = ctrl.act, ctrl._area0, extreme_area(cfg, x.a, a_opt)
-
-        def toward(s: float) -> float:
-            return act.toward(a0, ext, s * dt)
-
-        r = sdp(ctrl.model, x, a_opt, dt, ctrl.sdp_n, toward)
-        prof = [toward(s) for s in grid]
-        if not r.reached:
-            return tuple(prof), "closed" if ext <= cfg.area_min else "open", r.state.a
-    sc, xc = r.s, r.state
-    after = [j for j, s in enumerate(grid) if s > sc]
-    taus = [(grid[j] - sc) * dt for j in after]
-    idp_areas = idp(ctrl.model, xc, [0.0, *taus])
-    for j, a in zip(after, idp_areas[1:], strict=True):
-        prof[j] = a
-    if after:
-        j1 = after[0]
-        if j1 > 0:
-            s0, s1 = grid[j1 - 1], grid[j1]
-            w = (sc - s0) / (s1 - s0)
-            a_b = prof[j1 - 1]
-            a_c = idp_areas[0] if math.isfinite(idp_areas[0]) else a_b
-            mean = w * a_b + (1.0 - w) * 0.5 * (a_c + prof[j1])
-            prof[j1 - 1] = 2.0 * mean - prof[j1]
-        else:
-            prof[0] = idp_areas[0]
-    return tuple(prof), "idp" if sc < 1e-9 else "sdp", xc.a
-
-
-@pytest.mark.parametrize("copy", ["python", "numba"])
-@pytest.mark.parametrize("scen", ["default", "realistic"])
-def test_two_stage_in_the_kernel_is_sdp_then_idp(monkeypatch, states, copy: str, scen: str) -> None:
-    """`TwoStage.correct` (SDP and IDP in one kernel call with an ideal valve, the IDP tail in the kernel
-    through an actuator) equals `sdp` then `idp` in Python, reached or not, from the start or inside."""
-    if copy == "python":
-        monkeypatch.setattr(blocks, "kernel", lambda: py)
-    elif kmod._load_jit() is None:
-        pytest.skip(f"compiled kernel unavailable ({kmod.jit_status()})")
-    _, xs = states
-    ctrl = make_controller("two_stage", scenario(scen))
-    assert (ctrl.model.K is py) == (copy == "python") and ctrl.act.ideal == (scen == "default")
-    seen = set()
-    for x in xs:
-        ctrl._area0 = 0.3 * ctrl.cfg.area_max
-        ends = [sdp(ctrl.model, x, x.a + d, ctrl.cfg.dt, ctrl.sdp_n).state.a for d in (-1e5, 1e5)]  # not reached
-        inside = [x.a + f * (e - x.a) for e in ends for f in (0.3, 0.7)]
-        for a_opt in (x.a - 400.0, x.a, x.a + 60.0, *inside):
-            got = ctrl.correct(x, a_opt)
-            assert repr(got) == repr(two_stage_by_blocks(ctrl, x, a_opt))
-            seen.add(got[1])
-    assert {"sdp", "idp"} <= seen and seen & {"open", "closed"}
-
-
-@pytest.mark.parametrize("copy", ["python", "numba"])
-@pytest.mark.parametrize("name", ["constant_valve", "constant_valve_alt", "constant_valve_bounded"])
-def test_constant_valve_in_one_kernel_call_is_the_blocks_one_by_one(monkeypatch, states, copy: str,
-                                                                     name: str) -> None:
-    """`ConstantValve.correct` in one kernel call (`_kernel.constant_valve_k`) equals its general path (`sdp`,
-    `idp`, `sodp_bounded` or `sodp_linear` one after the other), a_opt reached or not."""
-    if copy == "python":
-        monkeypatch.setattr(blocks, "kernel", lambda: py)
-    elif kmod._load_jit() is None:
-        pytest.skip(f"compiled kernel unavailable ({kmod.jit_status()})")
-    _, xs = states
-    ctrl = make_controller(name, scenario("default"))
-    assert ctrl.fused and (ctrl.model.K is py) == (copy == "python")
-    seen = set()
-    for x in xs:
-        ends = [sdp(ctrl.model, x, x.a + d, ctrl.cfg.dt, 2).state.a for d in (-1e5, 1e5)]
-        for a_opt in (x.a - 400.0, x.a, x.a + 60.0, *[x.a + f * (e - x.a) for e in ends for f in (0.3, 0.7)]):
-            ctrl.fused = True
-            got = ctrl.correct(x, a_opt)
-            ctrl.fused = False
-            assert repr(got) == repr(ctrl.correct(x, a_opt))
-            seen.add(got[1])
-    assert "sodp" in seen and (name == "constant_valve_alt" or seen & {"open", "closed"})
 
 
 @pytest.mark.parametrize("copy", ["python", "numba"])
@@ -359,7 +215,7 @@ def fast_run(s, name: str, fast: bool, garbage: bool, raises: bool = False) -> t
 
     def counted(sample):  # type: ignore[no-untyped-def]
         if raises and ctrl._fast and onset[0] is not None and sample.step - onset[0] == RAISES_AT:
-            name = ctrl._fast[0]
+            name = "ipc_step_k"
             fn = getattr(ctrl.model.K, name)
 
             def raised(*args):  # type: ignore[no-untyped-def]

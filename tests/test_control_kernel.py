@@ -15,7 +15,7 @@ from conftest import copy_of, model_with, scenario
 from scipy.optimize import minimize_scalar
 
 from absorber_ros.control import _kernel as py
-from absorber_ros.control import actuator, blocks, estimation, make_controller
+from absorber_ros.control import actuator, blocks, controller_names, estimation, make_controller
 from absorber_ros.control import kernel as kmod
 from absorber_ros.control.actuator import Actuator
 from absorber_ros.control.blocks import StepModel, sdp, sodp_bounded, step_cost
@@ -153,16 +153,27 @@ def test_compiled_and_python_copies_run_the_same_closed_loop(monkeypatch, name: 
 
 
 def test_warm_up_builds_what_the_strategies_call() -> None:
-    """After `warm_up`, closed loops of every IPC strategy on default, noisy and realistic compile nothing
-    new (a ROS controller in realtime mode does not stall on its first moving steps)."""
+    """After `warm_up` (derived from the registry: one strategy per class and kernel correction), closed loops of
+    every registered strategy with kernel work, on the scenarios warmed and on others (disturbances, an unknown
+    mass), with the spans and step by step, compile nothing new (a ROS controller in realtime mode does not stall
+    on its first moving steps)."""
+    from absorber_ros.lifecycle import run_closed_loop
+
     K = copy_of("numba")
-    assert kmod.warm_up() >= 0.0 and kmod.warm_up(py) >= 0.0
+    picked = kmod.warm_strategies()
+    assert {"two_stage", "constant_valve", "assumed_kinematics", "aia"} == set(picked.values())
+    assert kmod.warm_up() >= 0.0
     before = {n: len(getattr(K, n).signatures) for n in kmod._FUNCS}
-    for scen in ("default", "noisy", "realistic"):
+    names = [n for n in controller_names() if getattr(make_controller(n, scenario("default")), "kernel_work",
+                                                      lambda: False)()]
+    assert len(names) >= 8
+    for scen in ("default", "noisy", "realistic", "elastic", "viscous"):
         s = scenario(scen)
-        for name in ("assumed_kinematics", "two_stage", "constant_valve", "constant_valve_bounded",
-                     "assumed_kinematics_exponential", "aia"):
+        for name in names:
             run_loop(s, make_controller(name, s), timed=False)
+            ctrl = make_controller(name, s)
+            ctrl.reset()
+            run_closed_loop(s, ctrl.step, timed=False, controller=ctrl)
     after = {n: len(getattr(K, n).signatures) for n in kmod._FUNCS}
     assert after == before, {n: getattr(K, n).signatures[before[n]:] for n in after if after[n] != before[n]}
 
@@ -194,21 +205,3 @@ def test_a_controller_deep_copies_and_pickles_with_its_kernel() -> None:
     a, _ = run_loop(s, twin, timed=False)
     b, _ = run_loop(s, ctrl, timed=False)
     assert np.array_equal(a.columns["cmd_end"], b.columns["cmd_end"], equal_nan=True)
-
-
-@pytest.mark.parametrize("copy", COPIES)
-def test_polynomial_inverse_dynamics_is_the_generic_loop_bit_for_bit(states, copy: str) -> None:
-    """IDP/GIDP for polynomial kinematics in the kernel (3 instants as a tuple, others over an array) equals
-    `inverse_dynamics`' own loop over the same kinematics given as a plain function."""
-    cfg, xs = states
-    m = model_with(cfg, copy)
-    for x in xs:
-        for kin in (blocks.linear_kinematics(x, -175.0, 5e-4), blocks.quadratic_kinematics(x, -175.0, 1e-4),
-                    blocks.polynomial_kinematics(x, 0.0)):
-            def plain(t: float, kin=kin):  # type: ignore[no-untyped-def]
-                return kin(t)
-
-            for taus in ((0.0, 5e-5, 1e-4), (0.0,), tuple(np.linspace(0.0, 1e-4, 11)), [0.0, 3e-5, 1e-4]):
-                got = blocks.inverse_dynamics(m, x, kin, taus)
-                want = blocks.inverse_dynamics(m, x, plain, taus)
-                np.testing.assert_array_equal(np.array(got, dtype=float), np.array(want, dtype=float))

@@ -14,6 +14,7 @@ from conftest import scenario
 
 from absorber_ros import cli
 from absorber_ros.control import STAGES, Stage, controller_names, make_controller, register, unregister
+from absorber_ros.control.base import ControllerConfig
 from absorber_ros.errors import ScenarioError
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -43,6 +44,46 @@ def test_strategy_from_a_test_module_is_selectable_in_process(capsys: pytest.Cap
         unregister("test_bang_bang")
         sys.modules.pop("strategy_plugin", None)
     assert "test_bang_bang" not in controller_names()
+
+
+@pytest.mark.parametrize("scen", ["default", "realistic"])
+def test_a_plain_python_strategy_runs_without_kernel_work(scen: str) -> None:
+    """A user's strategy with its own `correct` in Python (no kernel correction) runs on the general path: its
+    correction is called every moving step, no one-call step or span stands in for it, `warm_up` has nothing of
+    its own to build; and a subclass of a kernel strategy that overrides `correct` gets the same treatment."""
+    import strategy_plugin  # noqa: F401  (registers test_bang_bang)
+
+    from absorber_ros.control import kernel as kmod
+    from absorber_ros.control.strategies import AssumedKinematics
+    from absorber_ros.sim import simulate
+
+    class Halved(AssumedKinematics):
+        """The kernel's GIDP plan, every opening halved: a Python `correct` on top of a kernel strategy."""
+
+        def correct(self, x, a_opt):  # type: ignore[no-untyped-def]
+            prof, stage, a_pred = super().correct(x, a_opt)
+            return tuple(0.5 * a for a in prof), stage, a_pred
+
+    try:
+        s = scenario(scen)
+        assert "test_bang_bang" not in kmod.warm_strategies().values()
+        for ctrl in (make_controller("test_bang_bang", s), Halved(ControllerConfig.from_scenario(s))):
+            calls = [0]
+            inner = ctrl.correct
+
+            def counted(x, a_opt, inner=inner, calls=calls):  # type: ignore[no-untyped-def]
+                calls[0] += 1
+                return inner(x, a_opt)
+
+            ctrl.correct = counted  # type: ignore[method-assign]
+            assert not ctrl.kernel_work()
+            res = simulate(s, ctrl)
+            moving = int(((res.trace["ctrl_stage"] >= 0) & (res.trace.t_rel >= 0.0)).sum())
+            assert ctrl._fast is False and calls[0] > 100 and calls[0] >= 0.5 * moving
+            assert 1.0 < res.metrics["optimality_ratio"] < 3.0
+    finally:
+        unregister("test_bang_bang")
+        sys.modules.pop("strategy_plugin", None)
 
 
 def test_strategy_module_named_in_the_environment_reaches_a_new_process() -> None:

@@ -9,6 +9,7 @@ does.
 from __future__ import annotations
 
 import importlib.util
+import json
 import math
 from pathlib import Path
 from types import ModuleType
@@ -119,3 +120,33 @@ def test_comparison_is_sensitive() -> None:
     w = np.array(regen.read_trace(regen.strategies()[-1])["a"])
     h = w * (1 + 3e-9)
     assert not np.isclose(h, w, rtol=RTOL, atol=ATOL_OF_COLUMN * np.nanmax(np.abs(w))).all()
+
+
+MATRIX = [(scen, s) for scen in regen.MATRIX_SCENARIOS for s in regen.matrix_strategies()]
+
+
+def test_the_matrix_covers_every_model_based_strategy_on_each_sensor_case() -> None:
+    files = {p.name for p in regen.MATRIX.glob("*.json")}
+    assert {regen.matrix_path(scen, s).name for scen, s in MATRIX} == files, REGEN
+    assert len(regen.matrix_strategies()) >= 8 and sum(p.stat().st_size for p in regen.MATRIX.glob("*.json")) < 400_000
+
+
+@pytest.mark.parametrize("scen,strategy", MATRIX)
+def test_matrix_run_matches_golden(scen: str, strategy: str) -> None:
+    """Every model-based strategy on ideal, noisy and realistic sensors: the summary and a sparse trace (every
+    `MATRIX_EVERY`-th row) equal the committed run to 1e-9."""
+    want = json.loads(regen.matrix_path(scen, strategy).read_text())
+    have = regen.matrix_capture(scen, strategy)
+    ws, hs = by_leaf(want["summary"]), by_leaf(have["summary"])
+    assert set(ws) == set(hs), f"summary keys changed: {sorted(set(ws) ^ set(hs))}; {REGEN}"
+    diff = {k: (ws[k], hs[k]) for k in ws if not same(ws[k], hs[k])}
+    assert not diff, f"{scen}/{strategy}: summary differs from golden (golden, now): {diff}; {REGEN}"
+    for c in regen.MATRIX_COLUMNS:
+        w = np.array([math.nan if v is None else v for v in want["trace"][c]])
+        h = np.array([math.nan if v is None else v for v in have["trace"][c]])
+        assert w.shape == h.shape, f"{scen}/{strategy}: {h.size} rows kept, golden has {w.size}; {REGEN}"
+        assert np.array_equal(np.isnan(w), np.isnan(h)), f"{scen}/{strategy}: {c} NaN at other rows; {REGEN}"
+        ok = ~np.isnan(w)
+        scale = np.max(np.abs(w[ok])) if ok.any() else 0.0
+        close = np.isclose(h[ok], w[ok], rtol=RTOL, atol=ATOL_OF_COLUMN * scale)
+        assert close.all(), f"{scen}/{strategy}: {c} differs at {np.count_nonzero(~close)} rows; {REGEN}"

@@ -298,11 +298,15 @@ def area_c(mdot, p_up, T_up, p_dn, C):
 def idp_at_k(C, M, xu, xv, xa, xp1, xp2, xm2, a0, c1, c2, v0, u0, tau):
     """`blocks.inverse_dynamics` at one instant τ for polynomial kinematics a0 + c1 τ + c2 τ² (Eqs. 48-53,
     59-69): the unclipped area (NaN where the plan asks for a non-physical pressure)."""
-    t2 = tau * tau
-    a = a0 + c1 * tau + c2 * t2
-    v = v0 + a0 * tau + 0.5 * c1 * t2 + c2 * t2 * tau / 3.0
-    u = u0 + v0 * tau + 0.5 * a0 * t2 + c1 * t2 * tau / 6.0 + c2 * t2 * t2 / 12.0
-    return idp_kin_k(C, M, xu, xv, xa, xp1, xp2, xm2, a, v, u, c1 + 2.0 * c2 * tau)
+    a, v, u, j = poly_kin_k(a0, c1, c2, v0, u0, tau)
+    return idp_kin_k(C, M, xu, xv, xa, xp1, xp2, xm2, a, v, u, j)
+
+
+def poly_kin_k(a0, c1, c2, v0, u0, t):
+    """`blocks.polynomial_kinematics` at τ = t: (a, v, u, jerk) of a = a0 + c1 τ + c2 τ², v and u integrated."""
+    t2 = t * t
+    return (a0 + c1 * t + c2 * t2, v0 + a0 * t + 0.5 * c1 * t2 + c2 * t2 * t / 3.0,
+            u0 + v0 * t + 0.5 * a0 * t2 + c1 * t2 * t / 6.0 + c2 * t2 * t2 / 12.0, c1 + 2.0 * c2 * t)
 
 
 def idp_kin_k(C, M, xu, xv, xa, xp1, xp2, xm2, a, v, u, j):
@@ -668,6 +672,13 @@ Q_SIZE = 12
 the onset on: the pressure biases, 1.0 / 0.0 for whether the displacement sensor is enabled, the stop
 fraction, the opening lead, the freeze fraction, the stroke, the valve limits, the step, the opening after
 the stop, the fraction of v0 that controls again after it (inf: never)."""
+Z_LO, Z_HI, Z_DT, Z_NSDP, Z_STANDARD, Z_BOUNDED, Z_FAMILY, Z_HORIZON, Z_APLAT = range(9)
+Z_SIZE = 9
+"""A strategy's constants `Z` (`strategies.ControllerFrame.Z`): the valve limits, the step, two_stage's SDP
+sub-steps, constant_valve's 1.0 / 0.0 for the prediction step and the bounded minimisation, the assumed
+kinematics' family (`KIN_*`) and horizon (s), AIA's plateau deceleration."""
+BAD_BOUNDS = "the bounded SODP needs valve bounds that are finite and ordered"
+"""Raised by `constant_valve_correct_k` (as `blocks.sodp_bounded`)."""
 ST_NONE, ST_CLOSED, ST_OPEN, ST_SDP, ST_IDP, ST_SODP, ST_GIDP, ST_TRACK, ST_STOPPED = range(9)
 """The stage a one-call step planned (`strategies.FAST_STAGES` names them)."""
 KIN_LINEAR, KIN_QUADRATIC, KIN_EXPONENTIAL = range(3)
@@ -685,6 +696,29 @@ def koc_k(u, v, d):
     if 1e-6 > den:
         den = 1e-6
     return -v * v / (2.0 * den)
+
+
+def stops_k(v, v_on, a_freeze, stop_fraction, lead):
+    """Whether the object counts as stopped (`IPCController._plan`, `AIA._step`, the one-call step): its velocity
+    at most `stop_fraction` of the onset's, or within the opening lead of a stop at the frozen target."""
+    return v <= stop_fraction * v_on or v <= -a_freeze * lead
+
+
+def rearms_k(v, v_on, rearm_fraction):
+    """Whether an object counted as stopped is hit again (`IPCController._plan`, `stopped_step_k`): faster than
+    `rearm_fraction` of the onset velocity; the strategy controls again."""
+    return v > rearm_fraction * v_on
+
+
+def target_k(u, v, v_on, a_freeze, freeze_fraction, d):
+    """The KOC target (Eq. 30) of a step and the frozen one: below `freeze_fraction` of the onset velocity the
+    target is frozen at its first value there (its divisor d - u vanishes at the end of the stroke).
+    Returns (a_freeze, a_opt)."""
+    if v < freeze_fraction * v_on:
+        if math.isnan(a_freeze):
+            a_freeze = koc_k(u, v, d)
+        return a_freeze, a_freeze
+    return a_freeze, koc_k(u, v, d)
 
 
 def extremes_k(prof, n):
@@ -721,24 +755,48 @@ def clip_k(prof, n, lo, hi, ext):
         prof[j] = ((lo if a < lo else (hi if a > hi else a)) if a == a else ext)
 
 
+def usable_k(p1, p2):
+    """Whether a sample's pressures can be used (`StateEstimator.update`, `est_moving_k`): both in (0, `P_MAX`)."""
+    return 0.0 < p1 < P_MAX and 0.0 < p2 < P_MAX
+
+
+def readings_k(ua, aa, u_enabled, u_max):
+    """The displacement and acceleration readings a sample gives the filter (`StateEstimator.update`,
+    `est_moving_k`): NaN for a missing, disabled or garbage one (|u| >= `u_max`, |a| >= 1e6 m/s²)."""
+    um = ua if (u_enabled and math.isfinite(ua) and abs(ua) < u_max) else math.nan
+    am = aa if (math.isfinite(aa) and abs(aa) < 1e6) else math.nan
+    return um, am
+
+
+def refine_k(S, a, dt):
+    """The impact velocity's refinement (`StateEstimator.conclude`, `est_moving_k`): the estimated accelerations
+    of the first `REFINE_STEPS` samples after the onset summed into `S`, v0 taken back from the filter after
+    them (v - ∫a)."""
+    if S[S_NMOV] < REFINE_STEPS:
+        S[S_NMOV] += 1.0
+        S[S_SUMA] += a
+        if S[S_NMOV] == REFINE_STEPS:
+            S[S_VON] = S[S_V] - S[S_SUMA] * dt
+
+
+def physical_k(u, m1, m2, h01, h02):
+    """Whether an estimated state is physical: both gas masses positive, the piston inside the cylinder."""
+    return m1 > 0.0 and m2 > 0.0 and -h01 < u < h02
+
+
 def est_moving_k(E, S, Q, p1, p2, ua, aa, T1m, T2m, area, pp1, pp2, closed):
     """`StateEstimator.update` of a sample while moving (no latency, saturation or mass identification; v0
     refined as `StateEstimator.conclude` does): (status, the GasState fields, the acceleration reading kept or
     NaN). FAST_HANDOFF before any change when a pressure is unusable, FAST_ESTIMATED when the state is not
     physical, else FAST_PLANNED."""
     nan = math.nan
-    if not (0.0 < p1 < P_MAX and 0.0 < p2 < P_MAX):
+    if not usable_k(p1, p2):
         return FAST_HANDOFF, nan, nan, nan, nan, nan, nan, nan, nan, nan, nan, nan
-    um = ua if (Q[Q_UEN] > 0.0 and math.isfinite(ua) and abs(ua) < 10.0 * E[E_H02]) else nan
-    am = aa if (math.isfinite(aa) and abs(aa) < 1e6) else nan
+    um, am = readings_k(ua, aa, Q[Q_UEN] > 0.0, 10.0 * E[E_H02])
     u, v, a, q1, q2, T1, T2, m1, m2, F = est_fuse_k(E, S, closed, p1 - Q[Q_BIAS1], p2 - Q[Q_BIAS2], um, am, T1m,
                                                     T2m, area, pp1, pp2)
-    if S[S_NMOV] < REFINE_STEPS:
-        S[S_NMOV] += 1.0
-        S[S_SUMA] += a
-        if S[S_NMOV] == REFINE_STEPS:
-            S[S_VON] = S[S_V] - S[S_SUMA] * E[E_DT]
-    ok = m1 > 0.0 and m2 > 0.0 and -E[E_H01] < u < E[E_H02]
+    refine_k(S, a, E[E_DT])
+    ok = physical_k(u, m1, m2, E[E_H01], E[E_H02])
     return FAST_PLANNED if ok else FAST_ESTIMATED, u, v, a, q1, q2, T1, T2, m1, m2, F, am
 
 
@@ -748,7 +806,7 @@ def stopped_step_k(E, S, Q, p1, p2, ua, aa, T1m, T2m, area, pp1, pp2, closed, a_
     `Q_REARM` of v0 or the state is not physical. As the strategies' `ipc_*_k` return."""
     e = est_moving_k(E, S, Q, p1, p2, ua, aa, T1m, T2m, area, pp1, pp2, closed)
     status = e[0]
-    if status == FAST_PLANNED and e[2] > Q[Q_REARM] * S[S_VON]:
+    if status == FAST_PLANNED and rearms_k(e[2], S[S_VON], Q[Q_REARM]):
         status = FAST_ESTIMATED
     prof[0] = Q[Q_POST]
     r = (status, e[1], e[2], e[3], e[4], e[5], e[6], e[7], e[8], e[9], e[10], a_freeze, math.nan, e[11])
@@ -765,116 +823,111 @@ def ipc_prelude_k(E, S, Q, p1, p2, ua, aa, T1m, T2m, area, pp1, pp2, closed, a_f
     if st == FAST_HANDOFF:
         return FAST_HANDOFF, nan, nan, nan, nan, nan, nan, nan, nan, nan, nan, a_freeze, nan, nan
     v_on = S[S_VON]
-    if st != FAST_PLANNED or v <= Q[Q_STOPF] * v_on or v <= -a_freeze * Q[Q_LEAD]:
+    if st != FAST_PLANNED or stops_k(v, v_on, a_freeze, Q[Q_STOPF], Q[Q_LEAD]):
         return FAST_ESTIMATED, u, v, a, q1, q2, T1, T2, m1, m2, F, a_freeze, nan, am
-    if v < Q[Q_FREEZE] * v_on:
-        if math.isnan(a_freeze):
-            a_freeze = koc_k(u, v, Q[Q_D])
-        a_opt = a_freeze
-    else:
-        a_opt = koc_k(u, v, Q[Q_D])
+    a_freeze, a_opt = target_k(u, v, v_on, a_freeze, Q[Q_FREEZE], Q[Q_D])
     return FAST_PLANNED, u, v, a, q1, q2, T1, T2, m1, m2, F, a_freeze, a_opt, am
 
 
-def ipc_two_stage_k(E, S, C, M, Q, grid, n_sdp, p1, p2, ua, aa, T1m, T2m, area, pp1, pp2, closed, a_freeze, prof):
-    """`ipc_prelude_k`, then `strategies.TwoStage.correct` with an ideal valve (`two_stage_k`, SDP in `n_sdp`
-    sub-steps, the profile over `grid`) and the clipping, into `prof`: (the prelude's tuple, a_pred, stage, the
-    profile's length; -1 when the strategy's numerics raised, which the Python path then meets and reports)."""
-    r = ipc_prelude_k(E, S, Q, p1, p2, ua, aa, T1m, T2m, area, pp1, pp2, closed, a_freeze)
-    if r[0] != FAST_PLANNED:
-        return r, math.nan, ST_NONE, 0
-    a, a_opt = r[3], r[12]
-    lo, hi = Q[Q_LO], Q[Q_HI]
+def two_stage_correct_k(C, M, x, a_opt, Z, grid, prof):
+    """`strategies.TwoStage.correct` with an ideal valve: SDP with the extreme opening (`two_stage_k`, `Z.n_sdp`
+    sub-steps), the profile over `grid` into `prof` (unclipped): (a_pred, stage, the profile's length)."""
+    lo, hi = Z[Z_LO], Z[Z_HI]
+    a = x[2]
     ext = lo if a > a_opt else hi
-    try:
-        reached, sc, a_x = two_stage_k(C, M, r[1], r[2], a, r[4], r[5], r[8], r[9], r[10], a_opt, ext, Q[Q_DT],
-                                       n_sdp, grid, prof)
-    except Exception:  # noqa: BLE001 - the Python path plans again, meets the error and reports it
-        return r, math.nan, ST_NONE, -1
+    reached, sc, a_x = two_stage_k(C, M, x[0], x[1], a, x[3], x[4], x[7], x[8], x[9], a_opt, ext, Z[Z_DT],
+                                   int(Z[Z_NSDP]), grid, prof)
     if reached:
-        n = len(grid)
-        stage = ST_IDP if sc < 1e-9 else ST_SDP
-    else:
-        n = 1
-        prof[0] = ext
-        stage = ST_CLOSED if ext <= lo else ST_OPEN
-    clip_k(prof, n, lo, hi, ext)
-    return r, a_x, stage, n
+        return a_x, ST_IDP if sc < 1e-9 else ST_SDP, len(grid)
+    prof[0] = ext
+    return a_x, ST_CLOSED if ext <= lo else ST_OPEN, 1
 
 
-def ipc_constant_valve_k(E, S, C, M, Q, standard, bounded, p1, p2, ua, aa, T1m, T2m, area, pp1, pp2, closed,
-                         a_freeze, prof):
-    """`ipc_prelude_k`, then `strategies.ConstantValve.correct` with finite ordered bounds
-    (`constant_valve_k`) and the clipping, into `prof`: (the prelude's tuple, a_pred, stage, 1)."""
-    r = ipc_prelude_k(E, S, Q, p1, p2, ua, aa, T1m, T2m, area, pp1, pp2, closed, a_freeze)
-    if r[0] != FAST_PLANNED:
-        return r, math.nan, ST_NONE, 0
-    a, a_opt = r[3], r[12]
-    lo, hi = Q[Q_LO], Q[Q_HI]
+def constant_valve_correct_k(C, M, x, a_opt, Z, grid, prof):
+    """`strategies.ConstantValve.correct` (`constant_valve_k`: SDP first when `Z.standard`, SODP from the IDP guess
+    when `Z.bounded`, else its closed form), the opening clipped into `prof[0]`: (a_pred, stage, 1). The bounded
+    minimisation refuses valve bounds that are not finite and ordered."""
+    lo, hi = Z[Z_LO], Z[Z_HI]
+    bounded = Z[Z_BOUNDED] > 0.0
+    if bounded and not (math.isfinite(lo) and math.isfinite(hi) and lo <= hi):
+        raise ValueError(BAD_BOUNDS)
+    a = x[2]
     ext = lo if a > a_opt else hi
-    try:
-        reached, area_v, a_end = constant_valve_k(C, M, r[1], r[2], a, r[4], r[5], r[8], r[9], r[10], a_opt, ext,
-                                                  Q[Q_DT], lo, hi, standard, bounded)
-    except Exception:  # noqa: BLE001 - as in ipc_two_stage_k
-        return r, math.nan, ST_NONE, -1
+    reached, area_v, a_end = constant_valve_k(C, M, x[0], x[1], a, x[3], x[4], x[7], x[8], x[9], a_opt, ext,
+                                              Z[Z_DT], lo, hi, Z[Z_STANDARD] > 0.0, bounded)
     if not reached:
         prof[0] = area_v
-        stage = ST_CLOSED if area_v <= lo else ST_OPEN
-        a_pred = a_end
+        return a_end, ST_CLOSED if area_v <= lo else ST_OPEN, 1
+    if math.isfinite(area_v):  # Python's min(max(area, lo), hi), operand for operand
+        area_c = lo if lo > area_v else area_v
+        area_c = hi if hi < area_c else area_c
     else:
-        if math.isfinite(area_v):
-            area_c = lo if lo > area_v else area_v
-            area_c = hi if hi < area_c else area_c
-        else:
-            area_c = lo
-        a_pred = a - 1.5 * (a - a_opt) if area_c == area_v else math.nan
-        prof[0] = area_c
-        stage = label_k(prof, 1, lo, hi, ST_SODP)
-    clip_k(prof, 1, lo, hi, ext)
-    return r, a_pred, stage, 1
+        area_c = lo
+    prof[0] = area_c
+    return a - 1.5 * (a - a_opt) if area_c == area_v else math.nan, label_k(prof, 1, lo, hi, ST_SODP), 1
 
 
-def ipc_gidp_k(E, S, C, M, Q, family, taus, h, p1, p2, ua, aa, T1m, T2m, area, pp1, pp2, closed, a_freeze, prof):
-    """`ipc_prelude_k`, then `strategies.AssumedKinematics.correct` (GIDP at the instants `taus` on the assumed
-    kinematics of `family`, `KIN_*`, reaching b_opt after `h` seconds; a quadratic plan that turns and that the
-    rig cannot start takes the linear one, `blocks.turns`) and the clipping, into `prof`: (the prelude's tuple,
-    a_pred, stage, the profile's length; -1 when the numerics raised, as in `ipc_two_stage_k`)."""
-    r = ipc_prelude_k(E, S, Q, p1, p2, ua, aa, T1m, T2m, area, pp1, pp2, closed, a_freeze)
-    if r[0] != FAST_PLANNED:
-        return r, math.nan, ST_NONE, 0
-    u, v, a, xp1, xp2, m2, a_opt = r[1], r[2], r[3], r[4], r[5], r[9], r[12]
-    dt, lo, hi = Q[Q_DT], Q[Q_LO], Q[Q_HI]
+def gidp_correct_k(C, M, x, a_opt, Z, taus, prof):
+    """`strategies.AssumedKinematics.correct`: GIDP at the instants `taus` on the assumed kinematics of the family
+    `Z.family` (`KIN_*`) that reach b_opt after `Z.horizon` seconds; a quadratic plan that turns and that the rig
+    cannot start takes the linear one (`blocks.turns`). The profile into `prof` (unclipped): (a_pred, stage, n)."""
+    u, v, a, xp1, xp2, m2 = x[0], x[1], x[2], x[3], x[4], x[8]
+    dt, lo, hi, h = Z[Z_DT], Z[Z_LO], Z[Z_HI], Z[Z_HORIZON]
+    family = int(Z[Z_FAMILY])
     n = len(taus)
     linear = family == KIN_LINEAR
     a_pred = math.nan
+    if family == KIN_EXPONENTIAL:  # `blocks.exponential_kinematics`
+        e0 = a - a_opt
+        lam = EXP_RATE / h
+        for j in range(n):
+            ka, kv, ku, kj = exp_kin_k(a_opt, e0, lam, v, u, taus[j])
+            prof[j] = idp_kin_k(C, M, u, v, a, xp1, xp2, m2, ka, kv, ku, kj)
+        a_pred = exp_kin_k(a_opt, e0, lam, v, u, dt)[0]
+    elif family == KIN_QUADRATIC:  # `blocks.quadratic_kinematics`
+        e0 = a - a_opt
+        c1 = -4.0 * e0 / h
+        c2 = 10.0 * e0 / (3.0 * h * h)
+        for j in range(n):
+            prof[j] = idp_at_k(C, M, u, v, a, xp1, xp2, m2, a, c1, c2, v, u, taus[j])
+        a0 = prof[0]
+        if c2 != 0.0 and 0.0 < -c1 / (2.0 * c2) < h and (a0 != a0 or (a0 < lo if a > a_opt else a0 > hi)):
+            linear = True
+        else:
+            a_pred = a + c1 * dt + c2 * (dt * dt)
+    if linear:  # `blocks.linear_kinematics`, b_opt by Eq. 62
+        c1 = (0.5 * (3.0 * a_opt - a) - a) / h
+        for j in range(n):
+            prof[j] = idp_at_k(C, M, u, v, a, xp1, xp2, m2, a, c1, 0.0, v, u, taus[j])
+        a_pred = a + c1 * dt + 0.0 * (dt * dt)
+    return a_pred, label_k(prof, n, lo, hi, ST_GIDP), n
+
+
+def correct_k(kind, C, M, x, a_opt, Z, grid, prof):
+    """The correction of the IPC strategy `kind` (`SPAN_*`) from the state `x` (the `blocks.GasState` fields) for
+    the KOC target `a_opt`, its constants `Z` and its profile instants `grid`, into `prof`: (a_pred, stage, the
+    profile's length). What the strategies' `correct` and the one-call step (`ipc_step_k`) both call."""
+    if kind == SPAN_TWO_STAGE:
+        return two_stage_correct_k(C, M, x, a_opt, Z, grid, prof)
+    if kind == SPAN_CONSTANT_VALVE:
+        return constant_valve_correct_k(C, M, x, a_opt, Z, grid, prof)
+    return gidp_correct_k(C, M, x, a_opt, Z, grid, prof)
+
+
+def ipc_step_k(kind, E, S, C, M, Q, Z, grid, p1, p2, ua, aa, T1m, T2m, area, pp1, pp2, closed, a_freeze, prof):
+    """`ipc_prelude_k`, then the strategy's correction (`correct_k`) and the clipping (`clip_k`), into `prof`:
+    (the prelude's tuple, a_pred, stage, the profile's length; -1 when the strategy's numerics raised, which
+    the Python path then meets and reports)."""
+    r = ipc_prelude_k(E, S, Q, p1, p2, ua, aa, T1m, T2m, area, pp1, pp2, closed, a_freeze)
+    if r[0] != FAST_PLANNED:
+        return r, math.nan, ST_NONE, 0
+    a, a_opt = r[3], r[12]
+    x = (r[1], r[2], a, r[4], r[5], r[6], r[7], r[8], r[9], r[10])
     try:
-        if family == KIN_EXPONENTIAL:  # `blocks.exponential_kinematics`
-            e0 = a - a_opt
-            lam = EXP_RATE / h
-            for j in range(n):
-                ka, kv, ku, kj = exp_kin_k(a_opt, e0, lam, v, u, taus[j])
-                prof[j] = idp_kin_k(C, M, u, v, a, xp1, xp2, m2, ka, kv, ku, kj)
-            a_pred = exp_kin_k(a_opt, e0, lam, v, u, dt)[0]
-        elif family == KIN_QUADRATIC:  # `blocks.quadratic_kinematics`
-            e0 = a - a_opt
-            c1 = -4.0 * e0 / h
-            c2 = 10.0 * e0 / (3.0 * h * h)
-            for j in range(n):
-                prof[j] = idp_at_k(C, M, u, v, a, xp1, xp2, m2, a, c1, c2, v, u, taus[j])
-            a0 = prof[0]
-            if c2 != 0.0 and 0.0 < -c1 / (2.0 * c2) < h and (a0 != a0 or (a0 < lo if a > a_opt else a0 > hi)):
-                linear = True
-            else:
-                a_pred = a + c1 * dt + c2 * (dt * dt)
-        if linear:
-            c1 = (0.5 * (3.0 * a_opt - a) - a) / h
-            for j in range(n):
-                prof[j] = idp_at_k(C, M, u, v, a, xp1, xp2, m2, a, c1, 0.0, v, u, taus[j])
-            a_pred = a + c1 * dt + 0.0 * (dt * dt)
-    except Exception:  # noqa: BLE001 - as in ipc_two_stage_k
+        a_pred, stage, n = correct_k(kind, C, M, x, a_opt, Z, grid, prof)
+    except Exception:  # noqa: BLE001 - the Python path plans again, meets the error and reports it
         return r, math.nan, ST_NONE, -1
-    stage = label_k(prof, n, lo, hi, ST_GIDP)
-    clip_k(prof, n, lo, hi, lo if a > a_opt else hi)
+    clip_k(prof, n, Q[Q_LO], Q[Q_HI], Q[Q_LO] if a > a_opt else Q[Q_HI])
     return r, a_pred, stage, n
 
 
@@ -923,6 +976,13 @@ def aia_step_k(E, S, Q, sched, k_plan, p1, p2, ua, aa, T1m, T2m, area, pp1, pp2,
     r = ipc_prelude_k(E, S, Q, p1, p2, ua, aa, T1m, T2m, area, pp1, pp2, closed, math.nan)
     if r[0] != FAST_PLANNED:
         return r, math.nan, ST_NONE, 0
+    stage, n = aia_row_k(sched, k_plan, Q[Q_LO], prof)
+    return r, math.nan, stage, n
+
+
+def aia_row_k(sched, k_plan, lo, prof):
+    """`strategies.AIA._step`'s opening: the schedule's row `k_plan` into `prof`, its last opening held past the
+    schedule's end: (stage, the profile's length), closed where the row stays at most `lo`, else tracking."""
     rows = sched.shape[0]
     row = sched[min(k_plan, rows - 1)]
     if k_plan >= rows:
@@ -932,19 +992,19 @@ def aia_step_k(E, S, Q, sched, k_plan, p1, p2, ua, aa, T1m, T2m, area, pp1, pp2,
         n = row.shape[0]
         for j in range(n):
             prof[j] = row[j]
-    return r, math.nan, ST_CLOSED if extremes_k(prof, n)[0] <= Q[Q_LO] else ST_TRACK, n
+    return ST_CLOSED if extremes_k(prof, n)[0] <= lo else ST_TRACK, n
 
 
-def ipc_span_k(kind, grid, n_sdp, standard, bounded, family, h, sched, a_plat, E, S, C, M, Q, Sb, D, L, rows,
-               stage_index, x, st, targets, AC, P, out, prof, last):
-    """`lifecycle.ImpactRun.drive` after the impact with an IPC controller's one-call step (`ipc_*_k` of
-    `kind`, on the profile instants `grid`; AIA: its schedule `sched` played back, the estimator only telling
+def ipc_span_k(kind, Z, grid, sched, E, S, C, M, Q, Sb, D, L, rows, stage_index, x, st, targets, AC, P, out, prof,
+               last):
+    """`lifecycle.ImpactRun.drive` after the impact with an IPC controller's one-call step (`ipc_step_k` of `kind`, its
+    constants `Z`, on the profile instants `grid`; AIA: its schedule `sched` played back, the estimator only telling
     the stop), step after step in one call: the sample as received (K -> °C -> K), the step, the trace row into
     `rows`, the command (within the valve's limits) to the plant (`advance_k`), the stop rule. Ends with the run
-    (`L[L_DONE]`), or before a step that the one-call step does not plan itself (the filter state `S` put back
-    as it was: `Sb`); the Python path takes that step. `last` gets the last command's profile. Each step's
-    controller time is read with `clock_k` (µs, the row's compute_us: the wall time of the controller's kernel
-    call, which is also its own time)."""
+    (`L[L_DONE]`), or before a step that the one-call step does not plan itself (the filter state `S` put back as it
+    was: `Sb`); the Python path takes that step. `last` gets the last command's profile. Each step's controller time
+    is read with `clock_k` (µs, the row's compute_us: the wall time of the controller's kernel call, which is also
+    its own time)."""
     lo, lo_t, hi_t = D[D_LO], D[D_LOT], D[D_HIT]
     z = D[D_ZERO]
     n_post, n_max = int(D[D_NPOST]), int(D[D_NMAX])
@@ -964,15 +1024,9 @@ def ipc_span_k(kind, grid, n_sdp, standard, bounded, family, h, sched, a_plat, E
         if stopped:
             res = stopped_step_k(E, S, Q, p1, p2, um, am, (T1 - z) + z, (T2 - z) + z, area, pp1, pp2, closed,
                                  a_freeze, prof)
-        elif kind == SPAN_TWO_STAGE:
-            res = ipc_two_stage_k(E, S, C, M, Q, grid, n_sdp, p1, p2, um, am, (T1 - z) + z, (T2 - z) + z, area,
-                                  pp1, pp2, closed, a_freeze, prof)
-        elif kind == SPAN_CONSTANT_VALVE:
-            res = ipc_constant_valve_k(E, S, C, M, Q, standard, bounded, p1, p2, um, am, (T1 - z) + z,
-                                       (T2 - z) + z, area, pp1, pp2, closed, a_freeze, prof)
-        elif kind == SPAN_GIDP:
-            res = ipc_gidp_k(E, S, C, M, Q, family, grid, h, p1, p2, um, am, (T1 - z) + z, (T2 - z) + z, area,
-                             pp1, pp2, closed, a_freeze, prof)
+        elif kind != SPAN_AIA:
+            res = ipc_step_k(kind, E, S, C, M, Q, Z, grid, p1, p2, um, am, (T1 - z) + z, (T2 - z) + z, area, pp1,
+                             pp2, closed, a_freeze, prof)
         else:
             res = aia_step_k(E, S, Q, sched, int(L[L_KPLAN]), p1, p2, um, am, (T1 - z) + z, (T2 - z) + z, area,
                              pp1, pp2, closed, prof)
@@ -1006,7 +1060,7 @@ def ipc_span_k(kind, grid, n_sdp, standard, bounded, family, h, sched, a_plat, E
         for i in range(6):
             row[15 + i] = L[L_M + i]
         if kind == SPAN_AIA:
-            row[21], row[22] = math.nan if stopped else -a_plat, math.nan
+            row[21], row[22] = math.nan if stopped else -Z[Z_APLAT], math.nan
         else:
             row[21], row[22] = r[12], r[10]
         row[23], row[24] = a_pred, stage_index[stage]

@@ -207,9 +207,7 @@ def polynomial_kinematics(x: GasState, c1: float, c2: float = 0.0, c0: float | N
     v0, u0 = x.v, x.u
 
     def kin(t: float) -> tuple[float, float, float, float]:
-        t2 = t * t
-        return (a0 + c1 * t + c2 * t2, v0 + a0 * t + 0.5 * c1 * t2 + c2 * t2 * t / 3.0,
-                u0 + v0 * t + 0.5 * a0 * t2 + c1 * t2 * t / 6.0 + c2 * t2 * t2 / 12.0, c1 + 2.0 * c2 * t)
+        return _k.poly_kin_k(a0, c1, c2, v0, u0, t)  # type: ignore[no-any-return]
 
     kin.poly = (a0, c1, c2, v0, u0)  # type: ignore[attr-defined]  # lets inverse_dynamics run it in the kernel
     return kin

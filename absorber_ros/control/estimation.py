@@ -36,8 +36,6 @@ from . import _kernel as _k
 from . import kernel as _kmod
 from ._kernel import (
     AT_COMMAND,
-    P_MAX,
-    REFINE_STEPS,
     S_D,
     S_F,
     S_FPP,
@@ -312,12 +310,10 @@ class StateEstimator(KernelUser):
             return Estimate(self.phase, None, "sample holds a value that is not a number")
         moving = self.phase == "moving"
         sat1, sat2 = moving and p1 >= self.p_sat, moving and p2 >= self.p_sat
-        if not (0.0 < p1 < P_MAX and 0.0 < p2 < P_MAX) or (sat1 and sat2):
+        if not _k.usable_k(p1, p2) or (sat1 and sat2):
             self._coast()
             return Estimate(self.phase, None, f"pressure sample unusable (p1={p1!r} Pa, p2={p2!r} Pa)")
-        cfg = self.cfg
-        um = ua if (self.u_enabled and math.isfinite(ua) and abs(ua) < 10.0 * cfg.h02) else math.nan
-        am = aa if (math.isfinite(aa) and abs(aa) < 1e6) else math.nan
+        um, am = _k.readings_k(ua, aa, self.u_enabled, 10.0 * self.cfg.h02)
         if math.isfinite(am):
             self.a_meas = am
         if not moving:
@@ -403,14 +399,11 @@ class StateEstimator(KernelUser):
         """`_fuse`'s end for the state `st` of a sample fused (by `_filter`, or by a controller's one-call step,
         `strategies.IPCController._fast_step`, which has refined v0 itself: `refine` False): its pressures kept
         for the mass tracking, v0 refined, the state checked and bridged across the latency."""
-        cfg, dt = self.cfg, self.dt
+        cfg = self.cfg
         self.p_prev = (st.p1, st.p2)
-        if refine and self.S[S_NMOV] < REFINE_STEPS:
-            self.n_moving += 1
-            self.sum_a += st.a
-            if self.n_moving == REFINE_STEPS:
-                self.v_onset = self.v - self.sum_a * dt
-        if not (st.m1 > 0.0 and st.m2 > 0.0 and -cfg.h01 < st.u < cfg.h02):
+        if refine:
+            self._K.refine_k(self.S, st.a, self.dt)
+        if not _k.physical_k(st.u, st.m1, st.m2, cfg.h01, cfg.h02):
             return Estimate(self.phase, None, f"estimated state not physical (u={st.u:.4g} m, m1={st.m1:.3g} kg)")
         return _new(Estimate, ("moving", self._bridge(st), ""))
 

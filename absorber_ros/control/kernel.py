@@ -11,7 +11,6 @@ from types import ModuleType
 
 from ..physics import kernel as _plant_kernel
 from . import _kernel as py
-from ._kernel import AT_COMMAND, AT_GIVEN, AT_SAMPLES
 
 JIT_OWN = ("clock_k",)
 """What the compiled copy takes from `_clock_jit` instead (the clock, which numba reads through the interpreter)."""
@@ -57,90 +56,52 @@ def cold() -> bool:
     return _plant_kernel.cold() or _plant_kernel.cold_copy(_load_jit(), _FUNCS)
 
 
-PROFILE_LENGTHS = (1, 2, 3, 5, 11)
-"""Command profiles `warm_up` builds the kernel for: constant, ramp, GIDP (3), a window of 2 sub-steps or
-the curved families (5), two_stage (11); other lengths compile (or load from numba's cache) on first use."""
+WARM_SCENARIOS = ("default", "noisy", "realistic")
+"""The shipped scenarios whose runs take every path into the kernel a strategy has: ideal sensors (the one-call
+step and the in-process spans), noisy ones (the observer: the general path through the blocks), and latency with
+a lagging, dead-time actuator (the bridge, the dead-time prediction, the actuator's windows)."""
 
 
-def warm_up(K: ModuleType | None = None) -> float:
-    """Call every entry point of the kernel once with the argument types a controller passes, so that the
-    compiled copy is built (or loaded from numba's cache: 0.6 s measured; about 9 s cold) now and not on
-    the first steps after the impact, where a controller in realtime mode would miss its deadlines
-    (loaded lazily, a run's entry points cost about 0.07 s, spread over its first moving steps).
-    `K`: the copy (default the one `kernel()` runs). The wall seconds it took."""
-    import math
+def warm_strategies() -> dict[tuple[type, object], str]:
+    """One registered strategy per controller class and kernel correction that does kernel work
+    (`ControllerFrame.kernel_work`): variants of one class differ in their constants only, which the kernel
+    takes as numbers (one compiled signature). Derived from the registry: a strategy added there is warmed."""
+    from ..params import load_scenario
+    from .registry import controller_names, make_controller
+
+    s = load_scenario("default")
+    out: dict[tuple[type, object], str] = {}
+    for name in controller_names():
+        try:
+            ctrl = make_controller(name, s)
+        except Exception:  # noqa: BLE001 - a strategy that cannot be built here (an extra missing) has none to warm
+            continue
+        work = getattr(ctrl, "kernel_work", None)
+        if work is not None and work():
+            out.setdefault((type(ctrl), getattr(ctrl, "KIND", None)), name)
+    return out
+
+
+def warm_up() -> float:
+    """Build (or load from numba's cache) every kernel signature a strategy calls, now and not on the first steps
+    after an impact, where a controller in realtime mode would miss its deadlines: one closed loop of each of
+    `warm_strategies` on each of `WARM_SCENARIOS`, with the in-process spans (which also take the per-step
+    one-call step a node calls). Derived from the registry and the runs themselves, so nothing is listed twice.
+    The wall seconds it took (the plain-Python copy: the runs only)."""
     import time
 
-    import numpy as np
+    from ..params import load_scenario
+    from ..sim import run_closed_loop
+    from .registry import make_controller
 
     t0 = time.perf_counter()
-    if K is None:
-        K = kernel()
-    C: tuple[float, ...] | np.ndarray = (1.2566e-3, 1.2566e-3, 6e-3, 9.4e-2, 1.4, 287.69, 287.69, 0.5283, 7.0,
-                                         1.4286, 1.7143, 0.4842)
-    if K is not py:
-        C = np.array(C)  # as `blocks.StepModel.C`
-    x = (0.03, 4.0, 4.0e5, 5.0e5, 2.0e-5, 1.6e-4, 20.0)  # u, v, p1, p2, m1, m2, dF
-    u, v, p1, p2, m1, m2, dF = x
-    for n in PROFILE_LENGTHS:
-        prof = tuple(5e-6 + 1e-7 * j for j in range(n))
-        for mode in (AT_COMMAND, AT_SAMPLES):
-            K.integrate_k(C, 5.0, *x, prof, mode, 1e-4, 2)
-        K.lag_window2_k(prof, 4e-6, 0.9, 0.0, 2e-5, 0.25, 0.75)
-    w = (5e-6,) * 5
-    K.integrate_k(C, 5.0, *x, w, AT_GIVEN, 1e-4, 2)
-    for d in (1, 2, 3):
-        K.delay_chain_k(C, 5.0, u, v, -150.0, p1, p2, m1, m2, dF, (w,) * d, 1e-4, 0.0)
-    K.lag_window_k(w[:3], 4e-6, 0.9, 0.0, 2e-5, (0.5,), np.empty(3))
-    for n in (2, 4):
-        K.sdp_given_k(C, 5.0, u, v, -150.0, p1, p2, m1, m2, dF, -175.0, 1e-4, n, (5e-6,) * (3 * n))
-        K.sdp_k(C, 5.0, u, v, -150.0, p1, p2, m1, m2, dF, -175.0, 2e-5, 1e-4, n)
-    K.rk4_from_k(C, 5.0, *x, u, v, m2, 5e-5, 5e-6, 5e-6, 5e-6)
-    K.step_cost_k(C, 5.0, u, v, -150.0, p1, p2, m1, m2, dF, 5e-6, -175.0, 1e-4, 4)
-    K.fminbound_k(C, 5.0, u, v, -150.0, p1, p2, m1, m2, dF, -175.0, 1e-4, 4, 0.0, 2e-5, 1e-9, 500)
-    K.inverse_dynamics_k(C, 5.0, u, v, -150.0, p1, p2, m2, -150.0, -1e5, 0.0, v, u, np.array([0.0, 5e-5, 1e-4]))
-    K.inverse_dynamics3_k(C, 5.0, u, v, -150.0, p1, p2, m2, -150.0, -1e5, 0.0, v, u, 0.0, 5e-5, 1e-4)
-    K.inverse_dynamics5_k(C, 5.0, u, v, -150.0, p1, p2, m2, -150.0, -1e5, 0.0, v, u, 0.0, 2.5e-5, 5e-5, 7.5e-5, 1e-4)
-    K.idp_kin_k(C, 5.0, u, v, -150.0, p1, p2, m2, -150.0, v, u, -1e5)  # kinematics families other than polynomials
-    K.inverse_dynamics_exp_k(C, 5.0, u, v, -150.0, p1, p2, m2, -175.0, 25.0, 3e4, v, u, np.array([0.0, 5e-5, 1e-4]))
-    grid = tuple(j / 10 for j in range(11))  # two_stage's default grid
-    K.two_stage_k(C, 5.0, u, v, -150.0, p1, p2, m1, m2, dF, -175.0, 2e-5, 1e-4, 4, grid, np.empty(11))
-    K.idp_tail_k(C, 5.0, u, v, -150.0, p1, p2, m2, 0.3, 1e-4, grid, np.empty(11))
-    for standard in (False, True):
-        for bounded in (False, True):
-            K.constant_valve_k(C, 5.0, u, v, -150.0, p1, p2, m1, m2, dF, -175.0, 2e-5, 1e-4, 0.0, 2e-5, standard,
-                               bounded)
-    K.sodp_bounded_k(C, 5.0, u, v, -150.0, p1, p2, m1, m2, dF, -175.0, 1e-4, 5e-6, 0.0, 2e-5, 1e-9)
-    K.sodp_linear_k(C, 5.0, u, v, -150.0, p1, p2, m1, m2, dF, -175.0, 1e-4, 0.0, 2e-5)
-    K.aia_schedule_k(C, 5.0, u, v, -150.0, p1, p2, m2, -150.0, 0.0, 0.0, v, u, 1e-4, 1e-3, 1e-4,
-                     (0.0, 0.25, 0.5, 0.75, 1.0), 0.0, 2e-5, np.empty((2, 5)))  # AIA's default grid
-    P = (1e-10, 0.0, 0.0, 0.0, 1e-6, 0.0, 0.0, 10.0, 0.0, 1e6)
-    K.kf_step_k(u, v, dF, 0.0, P, 1e-4, 5.0, 100.0, 120.0, 1e-18, 1e-10, 1.0, 1.0, True, u, 1e-10, True, 25.0, 4.0)
-    K.kf_update_k(0, u, 1e-10, u, v, dF, 0.0, P)
-    E: tuple[float, ...] | np.ndarray = (1.2566e-3, 1.2566e-3, 6e-3, 9.4e-2, 287.0, 1.4, 293.0, 293.0, 1.5e5, 0.2857,
-                                         1.7e-4, 1.6e-4, 500.0, 1e-12, 1e-4, 287.69, 0.5283, 7.0, 1.4286, 1.7143,
-                                         0.4842, 0.04, 9e4, 1.0, 1.0)  # as `estimation.StateEstimator.E`
-    S: list[float] | np.ndarray = [0.0] * py.S_SIZE  # as `estimation.StateEstimator.S`
-    if K is not py:
-        E, S = np.array(E), np.zeros(py.S_SIZE)
-    S[py.S_M] = 5.0
-    nan = math.nan
-    for flag in (False, True):
-        K.est_fuse_k(E, S, flag, p1, p2, nan, nan, nan, nan, 5e-6, p1, p2)
-        K.est_gas_k(E, flag, u, v, -150.0, p1, p2, nan, nan, dF)
-        K.est_pseudo_u_k(E, flag, flag, m2, p1, p2, 293.0, 293.0)
-    K.est_gas_u_k(E, p1, p2, 293.0, 293.0)
-    K.est_track_k(E, m2, 5e-6, p1, p2, p1, p2)
-    Q = np.array([0.0, 0.0, 1.0, 0.002, 2e-4, 0.1, 0.094, 0.0, 2e-5, 1e-4, 2e-5, 0.2])  # `_kernel_constants`
-    assert Q.shape[0] == py.Q_SIZE
-    sample = (p1, p2, u, -150.0, 293.0, 293.0, 5e-6, p1, p2, False, nan, np.empty(11))
-    K.ipc_two_stage_k(E, S, C, 5.0, Q, grid, 4, *sample)
-    for standard in (False, True):
-        for bounded in (False, True):
-            K.ipc_constant_valve_k(E, S, C, 5.0, Q, standard, bounded, *sample)
-    K.ipc_gidp_k(E, S, C, 5.0, Q, py.KIN_LINEAR, (0.0, 5e-5, 1e-4), 1e-4, *sample)
-    for family in (py.KIN_QUADRATIC, py.KIN_EXPONENTIAL):  # the curved families' five instants
-        K.ipc_gidp_k(E, S, C, 5.0, Q, family, (0.0, 2.5e-5, 5e-5, 7.5e-5, 1e-4), 1e-4, *sample)
+    names = warm_strategies().values()
+    for scen in WARM_SCENARIOS:
+        s = load_scenario(scen)
+        for name in names:
+            ctrl = make_controller(name, s)
+            ctrl.reset()
+            run_closed_loop(s, ctrl.step, timed=False, controller=ctrl)
     return time.perf_counter() - t0
 
 

@@ -37,16 +37,10 @@ from .blocks import (
     GasState,
     StepModel,
     extreme_area,
-    gidp_linear_target,
     idp,
-    inverse_dynamics,
-    inverse_dynamics_poly,
     koc,
     polynomial_kinematics,
     sdp,
-    sodp_bounded,
-    sodp_linear,
-    turns,
 )
 from .blocks import Samples as _Samples
 from .estimation import Estimate, StateEstimator
@@ -96,6 +90,20 @@ class ControllerFrame:
         self.stop_fraction = stop_fraction
         self.post_area = cfg.area_max if post_stop == "open" else cfg.area_min
         self.post_ramp = post_ramp
+        self._Z: tuple[float, ...] | np.ndarray | None = None
+        """The strategy's constants `_kernel.Z_*` (`_strategy_constants`), built on first use."""
+
+    def _strategy_constants(self, **own: float) -> tuple[float, ...] | np.ndarray:
+        """`_kernel.Z_*`: the valve limits and the step, then the strategy's own fields `own` (by their `Z_` names
+        in lower case), coerced to floats once; a tuple for the Python copy of the kernel, an array for the
+        compiled one (as `StepModel.C`)."""
+        cfg = self.cfg
+        vals = [0.0] * _kernel.Z_SIZE
+        vals[_kernel.Z_LO], vals[_kernel.Z_HI], vals[_kernel.Z_DT] = cfg.area_min, cfg.area_max, cfg.dt
+        for name, value in own.items():
+            vals[getattr(_kernel, "Z_" + name.upper())] = value
+        Z = tuple(float(v) for v in vals)
+        return Z if self.model.K is _kernel else np.array(Z)
 
     def reset(self) -> None:
         self.est.reset()
@@ -132,6 +140,10 @@ class ControllerFrame:
 
     def _step(self, sample: SensorSample) -> StepPlan:
         raise NotImplementedError
+
+    def kernel_work(self) -> bool:
+        """Whether the strategy's own numerics are kernel calls (what `control.kernel.warm_up` builds)."""
+        return False
 
     # ------------------------------------------------------------------ the in-process loop's spans
     def _kernel_ready(self) -> bool:
@@ -227,6 +239,9 @@ class IPCController(ControllerFrame):
     """
 
     name = "ipc"
+    KIND: int | None = None
+    """The strategy's correction in the kernel (`_kernel.SPAN_*`, run by `correct` and the one-call step), None for
+    a strategy whose `correct` is its own Python (a user's: it runs without kernel work, on the general path)."""
     observer = True
     """Whether the correction sees the one-step observer's state on noisy sensors (`_smooth`)."""
     plans_actuator = False
@@ -247,8 +262,8 @@ class IPCController(ControllerFrame):
         """No observer and no dead time: the correction plans on the estimate itself."""
         self._direct = self.act.ideal or self.plans_actuator
         """The clipped plan is the command (no lag inversion, no opening lead)."""
-        self._fast: tuple | bool | None = None
-        """`_fast_step`'s kernel and arguments, False where it does not apply, None until its first step."""
+        self._fast: bool | None = None
+        """Whether `_fast_step` applies (its kernel correction `KIND`), None until its first step."""
         self.reset()
 
     def reset(self) -> None:
@@ -339,11 +354,37 @@ class IPCController(ControllerFrame):
                 return plan
         return self._plan(self.est.update(sample), sample)
 
-    def _fast_kernel(self) -> tuple[str, tuple, tuple] | None:
-        """The strategy's one-call step: the name of its `_kernel` function, the arguments it takes after `Q`,
-        and the strategy's arguments of `_kernel.ipc_span_k` (kind, grid, n_sdp, standard, bounded, family,
-        horizon); None: the strategy has none, or not in this configuration."""
-        return None
+    def _own_constants(self) -> dict[str, float]:
+        """The strategy's own fields of `Z` (`_strategy_constants`)."""
+        return {}
+
+    def _kernel_grid(self) -> tuple[float, ...]:
+        """The profile's instants the kernel correction takes: the fractions of the step `grid`."""
+        return self.grid
+
+    def _kernel_setup(self) -> None:
+        """The kernel correction's constants, instants and output profile (`Z`, `_grid_k`, `_prof`)."""
+        plain = self.model.K is _kernel
+        self._Z = self._strategy_constants(**self._own_constants())
+        g = self._kernel_grid()
+        self._grid_k: tuple[float, ...] | np.ndarray = g if plain else np.array(g, dtype=float)
+        self._prof: list[float] | np.ndarray = [0.0] * len(g) if plain else np.empty(max(len(g), 3))
+
+    def kernel_work(self) -> bool:
+        return self._kernel_kind() is not None
+
+    def _kernel_kind(self) -> int | None:
+        """`KIND` when `correct` is the kernel's (a subclass that overrides `correct` plans with its own, in Python)."""
+        return self.KIND if type(self).correct in _KERNEL_CORRECTS else None
+
+    def _kernel_correct(self, x: GasState, a_opt: float) -> Plan:
+        """The correction `KIND` in one kernel call (`_kernel.correct_k`): the unclipped profile, its stage and the
+        predicted end-of-step acceleration."""
+        if self._Z is None:
+            self._kernel_setup()
+        m, prof = self.model, self._prof
+        a_pred, stage, n = m.K.correct_k(self.KIND, m.C, m.M, x[:], a_opt, self._Z, self._grid_k, prof)
+        return tuple(prof[:n] if isinstance(prof, list) else prof[:n].tolist()), FAST_STAGES[stage], a_pred
 
     def _fast_step(self, sample: SensorSample) -> StepPlan | None:
         """`_plan(est.update(sample), sample)` in one kernel call (`_kernel.ipc_prelude_k` and the strategy's
@@ -366,12 +407,11 @@ class IPCController(ControllerFrame):
             Q = self._fast_q = self._fast_constants()
         area = est._track_area()
         pp1, pp2 = est.p_prev if area > 0.0 else (0.0, 0.0)  # type: ignore[misc]
-        name, extra, _ = fast  # type: ignore[misc]
-        fn, prof = getattr(self.model.K, name), self._fast_prof
+        prof = self._fast_prof
         try:
-            r, a_pred, stage, n = fn(est.E, est.S, self.model.C, self._fast_M, Q, *extra, sample.p1, sample.p2,
-                                     sample.u, sample.a, sample.T1, sample.T2, area, pp1, pp2,
-                                     est.valve_closed_so_far, self.a_freeze, prof)
+            r, a_pred, stage, n = self.model.K.ipc_step_k(
+                self.KIND, est.E, est.S, self.model.C, self._fast_M, Q, self._Z, self._grid_k, sample.p1, sample.p2,
+                sample.u, sample.a, sample.T1, sample.T2, area, pp1, pp2, est.valve_closed_so_far, self.a_freeze, prof)
         except _kmod.RETYPE:  # a sample's values of a type the kernel is not built for: nothing ran
             return None
         if r[0] == _kernel.FAST_HANDOFF:
@@ -384,16 +424,14 @@ class IPCController(ControllerFrame):
         self._planned_on(st, r[11])
         return _new(StepPlan, (tuple(prof[:n].tolist()), FAST_STAGES[stage], r[12], st.dF, a_pred, ""))
 
-    def _fast_setup(self) -> tuple | bool:
-        """`_fast_step`'s kernel function (its name: a copied controller looks its kernel up again) and its
-        strategy arguments, or False where it does not apply."""
-        if not self._kernel_ready() or not self._hand_on or not self._direct:
+    def _fast_setup(self) -> bool:
+        """Whether `_fast_step` applies: a kernel correction (`KIND`, `_kernel_kind`) on the kernel's own path."""
+        if self._kernel_kind() is None or not self._kernel_ready() or not self._hand_on or not self._direct:
             return False
-        spec = self._fast_kernel()
-        if spec is None:
-            return False
+        if self._Z is None:
+            self._kernel_setup()
         self._span_buffers_new()
-        return spec
+        return True
 
     def span_ready(self, step: int) -> bool:
         est = self.est
@@ -402,7 +440,7 @@ class IPCController(ControllerFrame):
 
     def _span_strategy(self, L: np.ndarray) -> tuple:
         L[_kernel.L_AFREEZE] = self.a_freeze
-        return (*self._fast[2], _NO_SCHEDULE, 0.0)  # type: ignore[index]
+        return self.KIND, self._Z, self._grid_k, _NO_SCHEDULE
 
     def _span_state(self, L: np.ndarray, st: GasState) -> None:
         self._planned_on(st, float(L[_kernel.L_AFREEZE]))
@@ -450,21 +488,16 @@ class IPCController(ControllerFrame):
         self.x_last = x
         v_on = est.v_onset
         xv = x.v
-        if not self.stopped and (xv <= self.stop_fraction * v_on or xv <= -self.a_freeze * self.open_lead):
+        if not self.stopped and _kernel.stops_k(xv, v_on, self.a_freeze, self.stop_fraction, self.open_lead):
             self.stopped = True
-        elif self.stopped and xv > self.rearm_fraction * v_on:  # hit again after the stop: control again
+        elif self.stopped and _kernel.rearms_k(xv, v_on, self.rearm_fraction):  # hit again: control again
             self.stopped = False
             self.a_freeze = math.nan
             self._post_k = 0
             self._switched = self._lead = False
         if self.stopped:
             return StepPlan(self._post_stop(), Stage.STOPPED, dF=x.dF)
-        if xv < self.freeze_fraction * v_on:
-            if math.isnan(self.a_freeze):
-                self.a_freeze = koc(x.u, xv, cfg.stroke)
-            a_opt = self.a_freeze
-        else:
-            a_opt = koc(x.u, xv, cfg.stroke)
+        self.a_freeze, a_opt = _kernel.target_k(x.u, xv, v_on, self.a_freeze, self.freeze_fraction, cfg.stroke)
         profile, stage, a_pred = self.correct(x, a_opt)
         lo, hi = cfg.area_min, cfg.area_max
         # clip; a NaN (the plan asks for a non-physical pressure) takes the extreme opening of Eq. 47
@@ -564,7 +597,12 @@ class IPCController(ControllerFrame):
         return False
 
     def correct(self, x: GasState, a_opt: float) -> Plan:
-        raise NotImplementedError
+        """The strategy's correction for the state `x` and the KOC target `a_opt`: the profile of openings over the
+        step (unclipped), its stage and the predicted end-of-step acceleration. The kernel's (`KIND`); a user's
+        strategy overrides it in Python."""
+        if self.KIND is None:
+            raise NotImplementedError(f"{type(self).__name__} has no `correct` and no kernel correction (`KIND`)")
+        return self._kernel_correct(x, a_opt)
 
     # ------------------------------------------------------------------ helpers
     def _label(self, areas: Sequence[float], default: str) -> str:
@@ -603,32 +641,13 @@ class AssumedKinematics(IPCController):
         """With a lagging valve the assumed kinematics reach b_opt no sooner than its time constant:
         a faster profile is one the valve cannot follow (the lag inversion would saturate)."""
 
-    def _fast_kernel(self) -> tuple[str, tuple, tuple] | None:
-        code, h = KINEMATICS_CODE[self.family], self.cfg.dt * self.horizon_eff
-        return "ipc_gidp_k", (code, self.taus, h), (_kernel.SPAN_GIDP, np.array(self.taus), 0, False, False, code, h)
+    KIND = _kernel.SPAN_GIDP
 
-    def correct(self, x: GasState, a_opt: float) -> Plan:
-        dt = self.cfg.dt
-        h = dt * self.horizon_eff
-        if self.family == "linear":
-            return self._linear(x, a_opt, h)
-        kin = self.kin(x, a_opt, h)
-        areas = inverse_dynamics(self.model, x, kin, self.taus)
-        if turns(kin, h) and self._out_of_reach(areas[0], x.a > a_opt):
-            return self._linear(x, a_opt, h)  # a turning plan the rig cannot start (`blocks.turns`)
-        return tuple(areas), self._label(areas, "gidp"), kin(dt)[0]
+    def _own_constants(self) -> dict[str, float]:
+        return {"family": KINEMATICS_CODE[self.family], "horizon": self.cfg.dt * self.horizon_eff}
 
-    def _linear(self, x: GasState, a_opt: float, h: float) -> Plan:
-        """GIDP on the linear kinematics (`linear_kinematics(x, a_opt, h)` without building it)."""
-        dt = self.cfg.dt
-        c1 = (gidp_linear_target(x.a, a_opt) - x.a) / h
-        areas = inverse_dynamics_poly(self.model, x, (x.a, c1, 0.0, x.v, x.u), self.taus)
-        return tuple(areas), self._label(areas, "gidp"), x.a + c1 * dt + 0.0 * (dt * dt)
-
-    def _out_of_reach(self, area: float, closing: bool) -> bool:
-        """Whether the plan's opening `area` lies beyond the extreme the discrepancy asks for (NaN, or below
-        Av_min when more deceleration is wanted, `closing`; above Av_max otherwise): the rig cannot follow it."""
-        return area != area or (area < self.cfg.area_min if closing else area > self.cfg.area_max)
+    def _kernel_grid(self) -> tuple[float, ...]:
+        return self.taus
 
 
 class TwoStage(IPCController):
@@ -640,47 +659,36 @@ class TwoStage(IPCController):
     def __init__(self, cfg: ControllerConfig, n_profile: int = 11, sdp_substeps: int = 4, **kw: object) -> None:
         super().__init__(cfg, n_profile=n_profile, **kw)  # type: ignore[arg-type]
         self.sdp_n = sdp_substeps
-        self._prof = np.empty(len(self.grid))
-        """The compiled kernel's output profile, written whole by every call (read out as a tuple)."""
 
-    def _fast_kernel(self) -> tuple[str, tuple, tuple] | None:
-        n = int(self.sdp_n)
-        return "ipc_two_stage_k", (self.grid, n), (_kernel.SPAN_TWO_STAGE, np.array(self.grid), n, False, False, 0, 0.0)
+    KIND = _kernel.SPAN_TWO_STAGE
+
+    def _own_constants(self) -> dict[str, float]:
+        return {"nsdp": int(self.sdp_n)}
 
     def correct(self, x: GasState, a_opt: float) -> Plan:
+        if self.act.ideal:  # SDP and IDP in one kernel call
+            return self._kernel_correct(x, a_opt)
+        # SDP through the actuator: the opening moves towards the extreme with its lag from where it is
         cfg, dt, m = self.cfg, self.cfg.dt, self.model
         grid = self.grid
-        K = m.K
-        prof: list[float] | np.ndarray = [0.0] * len(grid) if K is _kernel else self._prof
-        if self.act.ideal:  # SDP and IDP in one kernel call
-            area = extreme_area(cfg, x.a, a_opt)
-            args = (x.u, x.v, x.a, x.p1, x.p2, x.m1, x.m2, x.dF, a_opt, area, dt)
-            try:
-                reached, sc, a_x = K.two_stage_k(m.C, m.M, *args, self.sdp_n, grid, prof)
-            except _kmod.RETYPE:
-                reached, sc, a_x = K.two_stage_k(m.C, float(m.M), *map(float, args), int(self.sdp_n), grid, prof)
-            if not reached:
-                return (area,), "closed" if area <= cfg.area_min else "open", a_x
-        else:  # SDP through the actuator: the opening moves towards the extreme with its lag from where it is
-            act, a0, ext = self.act, self._area0, extreme_area(cfg, x.a, a_opt)
+        if self._Z is None:
+            self._kernel_setup()
+        prof = self._prof
+        act, a0, ext = self.act, self._area0, extreme_area(cfg, x.a, a_opt)
 
-            def toward(s: float) -> float:
-                return act.toward(a0, ext, s * dt)
+        def toward(s: float) -> float:
+            return act.toward(a0, ext, s * dt)
 
-            r = sdp(m, x, a_opt, dt, self.sdp_n, toward)
-            if not r.reached:
-                return tuple([toward(s) for s in grid]), "closed" if ext <= cfg.area_min else "open", r.state.a
-            for j, s in enumerate(grid):
-                prof[j] = toward(s)
-            sc, xc = r.s, r.state
-            a_x = xc.a
-            # IDP from t_cc: the samples after s_cc follow Eq. 53, those before keep the extreme opening
-            try:
-                K.idp_tail_k(m.C, m.M, xc.u, xc.v, a_x, xc.p1, xc.p2, xc.m2, sc, dt, grid, prof)
-            except _kmod.RETYPE:
-                K.idp_tail_k(m.C, float(m.M), *map(float, (xc.u, xc.v, a_x, xc.p1, xc.p2, xc.m2, sc, dt)), grid,
-                             prof)
-        return tuple(prof if isinstance(prof, list) else prof.tolist()), "idp" if sc < 1e-9 else "sdp", a_x
+        r = sdp(m, x, a_opt, dt, self.sdp_n, toward)
+        if not r.reached:
+            return tuple([toward(s) for s in grid]), "closed" if ext <= cfg.area_min else "open", r.state.a
+        for j, s in enumerate(grid):
+            prof[j] = toward(s)
+        sc, xc = r.s, r.state
+        # IDP from t_cc: the samples after s_cc follow Eq. 53, those before keep the extreme opening
+        m.K.idp_tail_k(m.C, m.M, xc.u, xc.v, xc.a, xc.p1, xc.p2, xc.m2, sc, dt, self._grid_k, prof)
+        n = len(grid)
+        return tuple(prof[:n] if isinstance(prof, list) else prof[:n].tolist()), "idp" if sc < 1e-9 else "sdp", xc.a
 
 
 class ConstantValve(IPCController):
@@ -700,44 +708,13 @@ class ConstantValve(IPCController):
         self.standard = standard
         self.method = method
         self.bounded = method == "bounded"
-        lo, hi = cfg.area_min, cfg.area_max
-        self.fused = math.isfinite(lo) and math.isfinite(hi) and lo <= hi
-        """Whether `correct` runs in one kernel call (valve bounds finite and ordered; else the blocks one by
-        one, `sodp_bounded` refusing the bounds)."""
         base = "constant_valve" if standard else "constant_valve_alt"
         self.name = base + ("_bounded" if method == "bounded" else "")
 
-    def _fast_kernel(self) -> tuple[str, tuple, tuple] | None:
-        if not self.fused:
-            return None
-        flags = (self.standard, self.bounded)
-        return "ipc_constant_valve_k", flags, (_kernel.SPAN_CONSTANT_VALVE, np.array(self.grid), 0, *flags, 0, 0.0)
+    KIND = _kernel.SPAN_CONSTANT_VALVE
 
-    def correct(self, x: GasState, a_opt: float) -> Plan:
-        cfg, dt, m = self.cfg, self.cfg.dt, self.model
-        # prediction step (Fig. 5): the extreme opening for the whole step when a_opt is out of reach
-        if self.fused:  # SDP and SODP in one kernel call (`_kernel.constant_valve_k`)
-            ext = extreme_area(cfg, x.a, a_opt)
-            args = (x.u, x.v, x.a, x.p1, x.p2, x.m1, x.m2, x.dF, a_opt, ext, dt, cfg.area_min, cfg.area_max)
-            try:
-                reached, area, a_end = m.K.constant_valve_k(m.C, m.M, *args, self.standard, self.bounded)
-            except _kmod.RETYPE:
-                reached, area, a_end = m.K.constant_valve_k(m.C, float(m.M), *map(float, args), self.standard,
-                                                            self.bounded)
-            if not reached:
-                return (area,), "closed" if area <= cfg.area_min else "open", a_end
-        else:
-            if self.standard:
-                r = sdp(m, x, a_opt, dt, 2)
-                if not r.reached:
-                    return (r.area,), "closed" if r.area <= cfg.area_min else "open", r.state.a
-            if self.bounded:
-                area = sodp_bounded(m, x, a_opt, dt, idp(m, x, (0.0,))[0])
-            else:
-                area = sodp_linear(m, x, a_opt, dt)
-        area_c = min(max(area, cfg.area_min), cfg.area_max) if math.isfinite(area) else cfg.area_min
-        a_pred = x.a - 1.5 * (x.a - a_opt) if area_c == area else math.nan
-        return (area_c,), self._label([area_c], "sodp"), a_pred
+    def _own_constants(self) -> dict[str, float]:
+        return {"standard": 1.0 if self.standard else 0.0, "bounded": 1.0 if self.bounded else 0.0}
 
 
 class AIA(ControllerFrame):
@@ -763,7 +740,8 @@ class AIA(ControllerFrame):
     def reset(self) -> None:
         super().reset()
         self.k_move = 0
-        self.schedule: list[tuple[float, ...]] | None = None
+        self.schedule: np.ndarray | None = None
+        """The valve schedule (steps x grid), planned once (`_plan`)."""
         self.k_plan = 0
         self.a_plat = math.nan
         self._span: tuple | bool | None = None
@@ -779,9 +757,12 @@ class AIA(ControllerFrame):
             if self._span:
                 self._span_buffers_new()
                 self._fast_q = self._kernel_constants(self.stop_fraction, 0.0, 0.0, math.inf)  # AIA stays stopped
-                self._span = (_kernel.SPAN_AIA, np.array(self.grid), 0, False, False, 0, 0.0,
-                              np.array(self.schedule), self.a_plat)
+                self._span = (_kernel.SPAN_AIA, self._strategy_constants(aplat=self.a_plat),
+                              np.array(self.grid), self.schedule)
         return self._span is not False
+
+    def kernel_work(self) -> bool:
+        return True
 
     def _span_strategy(self, L: np.ndarray) -> tuple:
         L[_kernel.L_AFREEZE] = math.nan
@@ -809,19 +790,17 @@ class AIA(ControllerFrame):
             self.k_plan = 0
         # the estimator keeps running only to tell when the object has stopped
         e = self.est.update(sample)
-        if e.state is not None and e.state.v <= self.stop_fraction * self.est.v_onset:
+        if e.state is not None and _kernel.stops_k(e.state.v, self.est.v_onset, math.nan, self.stop_fraction, 0.0):
             self.stopped = True
         k = self.k_plan
         self.k_plan += 1
         if self.stopped:
             return StepPlan(self._post_stop(), Stage.STOPPED)
-        prof = self.schedule[min(k, len(self.schedule) - 1)]
-        if k >= len(self.schedule):
-            prof = (prof[-1],)  # past the planned stop: hold the last opening until it stops
-        return _new(StepPlan, (prof, Stage.CLOSED if max(prof) <= cfg.area_min else Stage.TRACK, -self.a_plat, math.nan,
-                               math.nan, ""))
+        prof = self._row
+        stage, n = self.model.K.aia_row_k(self.schedule, k, cfg.area_min, prof)  # held past the planned stop
+        return _new(StepPlan, (tuple(prof[:n].tolist()), FAST_STAGES[stage], -self.a_plat, math.nan, math.nan, ""))
 
-    def _plan(self, x: GasState) -> list[tuple[float, ...]]:
+    def _plan(self, x: GasState) -> np.ndarray:
         cfg, dt, m = self.cfg, self.cfg.dt, self.model
         d = cfg.stroke
         lo, hi = cfg.area_min, cfg.area_max
@@ -845,12 +824,14 @@ class AIA(ControllerFrame):
         T = x.v / -a_c if a_c < 0.0 else 0.0
         out = np.empty((int(math.ceil((t_sw + T) / dt)), len(self.grid)))
         poly = polynomial_kinematics(xc, 0.0).poly  # type: ignore[attr-defined]
-        args = (xc.u, xc.v, xc.a, xc.p1, xc.p2, xc.m2, *poly, t_sw, T, dt)
-        try:
-            m.K.aia_schedule_k(m.C, m.M, *args, self.grid, lo, hi, out)
-        except _kmod.RETYPE:
-            m.K.aia_schedule_k(m.C, float(m.M), *map(float, args), self.grid, float(lo), float(hi), out)
-        return [tuple(r) for r in out.tolist()]
+        m.K.aia_schedule_k(m.C, m.M, xc.u, xc.v, xc.a, xc.p1, xc.p2, xc.m2, *poly, t_sw, T, dt, self.grid, lo, hi,
+                           out)
+        self._row = np.empty(len(self.grid))
+        return out
+
+
+_KERNEL_CORRECTS = frozenset({IPCController.correct, TwoStage.correct})
+"""The `correct` methods that are the kernel's correction (`IPCController._kernel_kind`)."""
 
 
 def _factory(cls: type, **kw: object):  # type: ignore[no-untyped-def]

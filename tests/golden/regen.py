@@ -1,4 +1,5 @@
-"""Golden runs: the default scenario with its own strategy and with `two_stage`, summary and trace.
+"""Golden runs: the default scenario with its own strategy and with `two_stage`, summary and trace; and the
+matrix: every model-based strategy of the registry on ideal, noisy and realistic sensors, summary and a sparse trace.
 
 ``python tests/golden/regen.py`` rewrites ``tests/golden/<scenario>__<strategy>.json`` and
 ``.csv`` from this checkout; commit the diff when a change to the numbers is intended (and say
@@ -112,12 +113,48 @@ def read_trace(strategy: str, directory: Path = HERE) -> dict[str, list[float]]:
     return {c: [float(r[i]) for r in body] for i, c in enumerate(head)}
 
 
+MATRIX_SCENARIOS = ("default", "noisy", "realistic")
+"""Ideal sensors (the one-call step and the spans), noise (the observer), latency and a lagging actuator."""
+MATRIX_COLUMNS = ("t", "u", "a", "p1", "p2", "ctrl_a_opt", "ctrl_stage", "cmd_start", "cmd_end")
+MATRIX_EVERY = 16
+MATRIX = HERE / "matrix"
+
+
+def matrix_strategies() -> tuple[str, ...]:
+    """Every registered strategy but the passive valve and the reference ones (the NMPC needs an extra)."""
+    from absorber_ros.control import controller_names
+
+    skip = {"passive", *controller_names("reference")}
+    return tuple(n for n in controller_names() if n not in skip)
+
+
+def matrix_capture(scenario: str, strategy: str) -> dict[str, Any]:
+    """One matrix run's comparable summary and every MATRIX_EVERY-th trace row (and the last) of MATRIX_COLUMNS."""
+    res = simulate(load_scenario(scenario), strategy)
+    trace = res.trace
+    n = trace.t_rel.size
+    rows = sorted({*range(0, n, MATRIX_EVERY), n - 1})
+    cols = {c: [_json_value(float(x)) for x in (trace.t_rel if c == "t" else trace[c])[rows]] for c in MATRIX_COLUMNS}
+    summary = {k: _json_value(v) for k, v in sorted(flatten(as_plain(res.metrics)).items())}
+    return {"summary": summary, "trace": cols}
+
+
+def matrix_path(scenario: str, strategy: str, directory: Path = MATRIX) -> Path:
+    return directory / f"{scenario}__{strategy}.json"
+
+
 def main() -> int:
     import absorber_ros
 
     print(f"absorber_ros from {Path(absorber_ros.__file__).parent}")
     for s in strategies():
         for p in write(s):
+            print(f"wrote {p.relative_to(ROOT)} ({p.stat().st_size} bytes)")
+    MATRIX.mkdir(exist_ok=True)
+    for scen in MATRIX_SCENARIOS:
+        for s in matrix_strategies():
+            p = matrix_path(scen, s)
+            p.write_text(json.dumps(matrix_capture(scen, s), indent=0) + "\n")
             print(f"wrote {p.relative_to(ROOT)} ({p.stat().st_size} bytes)")
     return 0
 
