@@ -149,8 +149,8 @@ def test_five_instant_idp_is_the_generic_loop(states, copy: str) -> None:
 
 
 def test_an_estimator_pickled_under_one_copy_runs_under_the_other(monkeypatch) -> None:
-    """`E` and `S` follow the kernel copy found where the estimator is unpickled (tuple and list for the Python
-    copy, arrays for the compiled one), and the state carries over."""
+    """`E` and `S` follow the kernel copy found where the estimator is unpickled (the records' plain objects for the
+    Python copy, float arrays for the compiled one), and the state carries over."""
     import pickle
 
     if kmod._load_jit() is None:
@@ -163,7 +163,7 @@ def test_an_estimator_pickled_under_one_copy_runs_under_the_other(monkeypatch) -
     blob = pickle.dumps(est)
     monkeypatch.setattr(kmod, "kernel", lambda: py)  # what `KernelUser.__setstate__` looks up
     plain = pickle.loads(blob)
-    assert plain._K is py and type(plain.E) is tuple and type(plain.S) is list
+    assert plain._K is py and type(plain.E) is py.ESTIMATOR.plain and type(plain.S) is py.FILTER.plain
     assert repr(trail(plain)) == repr(trail(est))
     monkeypatch.undo()
     again = pickle.loads(pickle.dumps(plain))

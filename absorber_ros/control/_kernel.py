@@ -7,38 +7,40 @@ Imported twice (see `control/kernel.py`): as plain Python, and as a numba-compil
 every function is jitted; both run this code, operation for operation the same as the methods of
 `blocks.StepModel` they stand for. The valve law and a command's opening are the plant's
 (`physics/_kernel`: `flow_k`, `area_k`, `command_at`; the compiled copy's in the compiled copy).
-Arguments are floats, int flags and tuples of floats; `C` is the model's constants tuple (indices
-below), `E` the estimator's, `S` its filter state (updated in place; arrays for the compiled copy,
-a tuple and a list for the Python one); a few functions write their output into an array `out`/`prof`.
-A state comes in as its fields and goes out as the 10-tuple of `blocks.GasState`.
+Arguments are floats, int flags and tuples of floats, and named records (`physics.records.Record`, their fields
+listed once below, read as ``c = C[0]; c.A1``): `C` the model's constants (`MODEL`), `E` the estimator's
+(`ESTIMATOR`), `S` its filter state (`FILTER`, updated in place), `Q` a one-call step's constants (`STEP`), `Z` a
+strategy's (`STRATEGY`); a few functions write their output into an array `out`/`prof`. A state comes in as its
+fields (or as the 10-tuple `x`) and goes out as the 10-tuple of `blocks.GasState`.
 """
 
 import math
 import time
 
 from ..physics._kernel import advance_k, area_k, command_at, flow_k
+from ..physics.records import Record, view_k
 
-C_A1, C_A2, C_H01, C_H02, C_K, C_R, C_GR, C_QCR, C_CPSI, C_E1, C_E2, C_PSIMAX = range(12)
-"""Geometry, κ and R of the model; the valve law's gas constants (`physics.gas.GasConstants`)."""
+MODEL = Record("ModelConstants", "A1 A2 h01 h02 kappa R gR qcr cpsi e1 e2 psimax")
+"""`C`: geometry, κ and R of the model; the valve law's gas constants (`physics.gas.GasConstants`)."""
+MODEL_DTYPE = MODEL.dtype
 AT_COMMAND, AT_SAMPLES, AT_GIVEN = 0, 1, 2
 """How `integrate_k` reads its opening profile: `ValveCommand.at`, `strategies._Samples.at`, or
 already sampled at the 2 n + 1 points the RK4 steps use."""
 NEGATIVE_DENSITY = "the predicted state is not physical (negative gas density in chamber 2)"
 """Raised by both copies alike (plain Python would carry on with a complex power, NumPy-style code with NaN)."""
-(E_A1, E_A2, E_H01, E_H02, E_R, E_K, E_T01, E_T02, E_P02, E_ISO, E_MTOT, E_M02, E_SIGP, E_RU, E_DT, E_GR, E_QCR,
- E_CPSI, E_E1, E_E2, E_PSIMAX, E_QF, E_QD, E_EXACT, E_AEN) = range(25)
-"""The estimator's constants `E` (`StateEstimator.E`): geometry, R, κ, T01, T02, p02, the isentropic exponent
-(κ-1)/κ, the total and chamber-2 rest gas masses, σ of a pressure reading, the displacement's measurement
-variance, the step, the valve law's gas constants, the ΔF and dΔF/dt process noises, and 1.0 / 0.0 for
-whether the temperatures are exact and whether the accelerometer is enabled."""
-S_U, S_V, S_F, S_D, S_P, S_M2, S_FPP, S_M, S_QU, S_QV, S_RF = 0, 1, 2, 3, 4, 14, 15, 16, 17, 18, 19
-S_NMOV, S_SUMA, S_VON = 20, 21, 22
-S_SIZE = 23
-"""The estimator's filter state `S` (`StateEstimator.S`, updated in place by `est_fuse_k`): u, v, ΔF, dΔF/dt,
-the covariance's upper triangle (10 entries from `S_P`), chamber 2's tracked gas mass, the last pneumatic
-force; copies of the mass and its noise terms q_u, q_v, R_F (`StateEstimator._set_noise`); the samples since
-the onset (up to `REFINE_STEPS`), the sum of their accelerations, and the impact velocity estimate (refined
-after `REFINE_STEPS`: `est_moving_k`, `StateEstimator.conclude`)."""
+ESTIMATOR = Record("EstimatorConstants", "A1 A2 h01 h02 R kappa T01 T02 p02 iso mtot m02 sigp Ru dt gR qcr cpsi"
+                                         " e1 e2 psimax qF qD exact aen")
+"""`E` (`StateEstimator.E`): geometry, R, κ, T01, T02, p02, the isentropic exponent (κ-1)/κ, the total and
+chamber-2 rest gas masses, σ of a pressure reading, the displacement's measurement variance, the step, the valve
+law's gas constants, the ΔF and dΔF/dt process noises, and 1.0 / 0.0 for whether the temperatures are exact and
+whether the accelerometer is enabled."""
+FILTER = Record("FilterState", "u v F D P:10 m2 Fpp M qu qv RF nmov suma von")
+"""`S` (`StateEstimator.S`, updated in place by `est_fuse_k`): u, v, ΔF, dΔF/dt, the covariance's upper triangle
+P (uu, uv, uF, ud, vv, vF, vd, FF, Fd, dd), chamber 2's tracked gas mass, the last pneumatic force; copies of the
+mass and its noise terms q_u, q_v, R_F (`StateEstimator._set_noise`); the samples since the onset (up to
+`REFINE_STEPS`), the sum of their accelerations, and the impact velocity estimate (refined after `REFINE_STEPS`:
+`refine_k`)."""
+ESTIMATOR_DTYPE, FILTER_DTYPE = ESTIMATOR.dtype, FILTER.dtype
 REFINE_STEPS = 20
 """Steps after the onset at which the impact velocity estimate is refined from the filter."""
 SODP_XATOL = 1e-9
@@ -73,44 +75,48 @@ def profile_at(p, mode, j, n, half):
 def begin_k(C, M, u, v, p1, p2, m1, m2):
     """The step's reference (`StepModel.begin`): its energy Ei, gas mass m, isentropic constant c2 and kinetic
     energy Kv."""
-    V1i = C[C_A1] * (C[C_H01] + u)
-    V2i = C[C_A2] * (C[C_H02] - u)
+    c = view_k(C, MODEL_DTYPE)
+    V1i = c.A1 * (c.h01 + u)
+    V2i = c.A2 * (c.h02 - u)
     Ei = p1 * V1i + p2 * V2i
     m = m1 + m2
     rho = m2 / V2i
     if rho < 0.0:
         raise ValueError(NEGATIVE_DENSITY)
-    c2 = p2 / rho ** C[C_K]
+    c2 = p2 / rho ** c.kappa
     Kv = 0.5 * M * v * v
     return Ei, m, c2, Kv
 
 
 def algebraic_k(C, M, Ei, m, c2, Kv, ui, dF, u, v, m2):
     """Eqs. 41-44: p1, p2, T1, T2 from the states (u, v, m2) under the step's reference."""
-    k = C[C_K]
-    V1 = C[C_A1] * (C[C_H01] + u)
-    V2 = C[C_A2] * (C[C_H02] - u)
+    c = view_k(C, MODEL_DTYPE)
+    k = c.kappa
+    V1 = c.A1 * (c.h01 + u)
+    V2 = c.A2 * (c.h02 - u)
     rho = m2 / V2
     if rho < 0.0:
         raise ValueError(NEGATIVE_DENSITY)
     p2 = c2 * rho ** k
     E = Ei + (k - 1.0) * (Kv - 0.5 * M * v * v + dF * (u - ui))
     p1 = (E - p2 * V2) / V1
-    R = C[C_R]
+    R = c.R
     return p1, p2, p1 * V1 / ((m - m2) * R), p2 * V2 / (m2 * R)
 
 
 def accel_k(C, M, Ei, m, c2, Kv, ui, dF, u, v, m2):
     """Eq. 39: a = (ΔF - F_pneu)/M."""
+    c = view_k(C, MODEL_DTYPE)
     p1, p2, _, _ = algebraic_k(C, M, Ei, m, c2, Kv, ui, dF, u, v, m2)
-    return (dF - p2 * C[C_A2] + p1 * C[C_A1]) / M
+    return (dF - p2 * c.A2 + p1 * c.A1) / M
 
 
 def rhs_k(C, M, Ei, m, c2, Kv, ui, dF, u, v, m2, area):
     """d(v, m2)/dt for valve area `area` (Eq. 40, the plant's orifice law; du/dt = v)."""
+    c = view_k(C, MODEL_DTYPE)
     p1, p2, T1, T2 = algebraic_k(C, M, Ei, m, c2, Kv, ui, dF, u, v, m2)
-    q, _ = flow_k(area, p2, T2, p1, T1, C[C_GR], C[C_QCR], C[C_CPSI], C[C_E1], C[C_E2], C[C_PSIMAX])
-    return (dF - p2 * C[C_A2] + p1 * C[C_A1]) / M, -q
+    q, _ = flow_k(area, p2, T2, p1, T1, c.gR, c.qcr, c.cpsi, c.e1, c.e2, c.psimax)
+    return (dF - p2 * c.A2 + p1 * c.A1) / M, -q
 
 
 def rk4_k(C, M, Ei, m, c2, Kv, ui, dF, u, v, m2, h, a0, am, a1):
@@ -131,8 +137,9 @@ def rk4_k(C, M, Ei, m, c2, Kv, ui, dF, u, v, m2, h, a0, am, a1):
 
 def state_k(C, M, Ei, m, c2, Kv, ui, dF, u, v, m2):
     """The `blocks.GasState` fields at (u, v, m2) under the step's reference."""
+    c = view_k(C, MODEL_DTYPE)
     p1, p2, T1, T2 = algebraic_k(C, M, Ei, m, c2, Kv, ui, dF, u, v, m2)
-    a = (dF - p2 * C[C_A2] + p1 * C[C_A1]) / M
+    a = (dF - p2 * c.A2 + p1 * c.A1) / M
     return u, v, a, p1, p2, T1, T2, m - m2, m2, dF
 
 
@@ -292,7 +299,8 @@ def fminbound_k(C, M, u, v, a, p1, p2, m1, m2, dF, a_opt, dt, n, x1, x2, xatol, 
 
 def area_c(mdot, p_up, T_up, p_dn, C):
     """`physics.gas.area_for_flow` (Eq. 53) with the model's gas constants `C`."""
-    return area_k(mdot, p_up, T_up, p_dn, C[C_GR], C[C_QCR], C[C_CPSI], C[C_E1], C[C_E2], C[C_PSIMAX])
+    c = view_k(C, MODEL_DTYPE)
+    return area_k(mdot, p_up, T_up, p_dn, c.gR, c.qcr, c.cpsi, c.e1, c.e2, c.psimax)
 
 
 def idp_at_k(C, M, xu, xv, xa, xp1, xp2, xm2, a0, c1, c2, v0, u0, tau):
@@ -312,7 +320,8 @@ def poly_kin_k(a0, c1, c2, v0, u0, t):
 def idp_kin_k(C, M, xu, xv, xa, xp1, xp2, xm2, a, v, u, j):
     """`blocks.inverse_dynamics` at one instant whose planned acceleration, velocity, displacement and
     jerk are a, v, u, j (Eqs. 48-53, 59-69): the unclipped area (NaN for a non-physical pressure)."""
-    A1, A2, h01, h02, k, R = C[C_A1], C[C_A2], C[C_H01], C[C_H02], C[C_K], C[C_R]
+    c = view_k(C, MODEL_DTYPE)
+    A1, A2, h01, h02, k, R = c.A1, c.A2, c.h01, c.h02, c.kappa, c.R
     Fp_i = xp2 * A2 - xp1 * A1
     dF = M * xa + Fp_i
     V1i, V2i = A1 * (h01 + xu), A2 * (h02 - xu)
@@ -378,9 +387,10 @@ def inverse_dynamics5_k(C, M, xu, xv, xa, xp1, xp2, xm2, a0, c1, c2, v0, u0, t0,
 def sodp_linear_k(C, M, u, v, a, p1, p2, m1, m2, dF, a_opt, dt, area_min, area_max):
     """`blocks.sodp_linear` (Eqs. 57-58): the closed-form constant opening from one explicit Euler step of the
     predictive model (`begin_k`, `algebraic_k`, the valve law per m² of opening, `accel_k`). Unclipped."""
+    c = view_k(C, MODEL_DTYPE)
     Ei, m, c2, Kv = begin_k(C, M, u, v, p1, p2, m1, m2)
     P1, P2, T1, T2 = algebraic_k(C, M, Ei, m, c2, Kv, u, dF, u, v, m2)
-    q_unit, _ = flow_k(1.0, P2, T2, P1, T1, C[C_GR], C[C_QCR], C[C_CPSI], C[C_E1], C[C_E2], C[C_PSIMAX])
+    q_unit, _ = flow_k(1.0, P2, T2, P1, T1, c.gR, c.qcr, c.cpsi, c.e1, c.e2, c.psimax)
     u1, v1 = u + v * dt, v + a * dt
     a_closed = accel_k(C, M, Ei, m, c2, Kv, u, dF, u1, v1, m2)
     ref = area_max if area_max > 0.0 else 1e-6
@@ -583,106 +593,111 @@ def lag_window2_k(p, area, e, lo, hi, s0, s1):
 def est_gas_k(E, exact, u, v, a, p1, p2, T1m, T2m, F):
     """`StateEstimator._gas`: the GasState fields from the kinematics and the (bias-free) pressures; T2 the
     measured one when `exact` (and positive), else chamber 2's isentropic law; T1 from the gas law."""
-    R = E[E_R]
-    V1 = E[E_A1] * (E[E_H01] + u)
-    V2 = E[E_A2] * (E[E_H02] - u)
+    e = view_k(E, ESTIMATOR_DTYPE)
+    R = e.R
+    V1 = e.A1 * (e.h01 + u)
+    V2 = e.A2 * (e.h02 - u)
     if exact and T2m > 0.0:
         T2 = T2m
     else:
-        T2 = E[E_T02] * (p2 / E[E_P02]) ** E[E_ISO]  # chamber 2 only loses gas: isentropic
+        T2 = e.T02 * (p2 / e.p02) ** e.iso  # chamber 2 only loses gas: isentropic
     m2 = p2 * V2 / (R * T2)
-    m1 = E[E_MTOT] - m2
+    m1 = e.mtot - m2
     if m1 > 0.0:
         T1 = p1 * V1 / (m1 * R)
     elif T1m > 0.0:
         T1 = T1m
     else:
-        T1 = E[E_T01]
+        T1 = e.T01
     return u, v, a, p1, p2, T1, T2, m1, m2, F
 
 
 def est_gas_u_k(E, p1, p2, T1, T2):
     """`StateEstimator.gas_displacement` (control.md): u from the gas state with m1 + m2 = m (NaN when
     ill-conditioned)."""
-    R = E[E_R]
-    r1, r2 = p1 * E[E_A1] / (R * T1), p2 * E[E_A2] / (R * T2)
+    e = view_k(E, ESTIMATOR_DTYPE)
+    R = e.R
+    r1, r2 = p1 * e.A1 / (R * T1), p2 * e.A2 / (R * T2)
     den = r1 - r2
     if abs(den) < 0.05 * r2:
         return math.nan
-    return (E[E_MTOT] - r1 * E[E_H01] - r2 * E[E_H02]) / den
+    return (e.mtot - r1 * e.h01 - r2 * e.h02) / den
 
 
 def est_pseudo_u_k(E, exact, closed, m2_track, p1, p2, T1m, T2m):
     """`StateEstimator._pseudo_u`: the displacement from the gas, (value, variance); chamber 2's rest mass
     while the valve has stayed `closed`, else its tracked mass `m2_track`."""
+    e = view_k(E, ESTIMATOR_DTYPE)
     if exact and T1m > 0.0 and T2m > 0.0:
         u = est_gas_u_k(E, p1, p2, T1m, T2m)
         if math.isfinite(u):
             return u, 1e-12
-    T2 = E[E_T02] * (p2 / E[E_P02]) ** E[E_ISO]
-    m2 = E[E_M02] if closed else m2_track
-    V2 = m2 * E[E_R] * T2 / p2
-    u = E[E_H02] - V2 / E[E_A2]
-    s = V2 / (E[E_A2] * E[E_K] * p2) * E[E_SIGP]
+    T2 = e.T02 * (p2 / e.p02) ** e.iso
+    m2 = e.m02 if closed else m2_track
+    V2 = m2 * e.R * T2 / p2
+    u = e.h02 - V2 / e.A2
+    s = V2 / (e.A2 * e.kappa * p2) * e.sigp
     return u, s * s + (0.0 if closed else 1e-10)
 
 
 def est_track_k(E, m2, area, pp1, pp2, p1, p2):
     """`StateEstimator._track_mass`: chamber 2's gas mass `m2` after one sensor interval through the mean
     opening `area` (Eq. 2 at the interval's mean pressures, from (pp1, pp2) to (p1, p2))."""
+    e = view_k(E, ESTIMATOR_DTYPE)
     pa, pb = 0.5 * (pp1 + p1), 0.5 * (pp2 + p2)
-    T2 = E[E_T02] * (pb / E[E_P02]) ** E[E_ISO]
-    q, _ = flow_k(area, pb, T2, pa, T2, E[E_GR], E[E_QCR], E[E_CPSI], E[E_E1], E[E_E2], E[E_PSIMAX])
-    return m2 - q * E[E_DT]
+    T2 = e.T02 * (pb / e.p02) ** e.iso
+    q, _ = flow_k(area, pb, T2, pa, T2, e.gR, e.qcr, e.cpsi, e.e1, e.e2, e.psimax)
+    return m2 - q * e.dt
 
 
 def est_fuse_k(E, S, closed, p1, p2, um, am, T1m, T2m, area, pp1, pp2):
     """`StateEstimator._fuse`'s numerics for one sample on the filter state `S` (updated in place): the mass
     tracking (when `area` > 0), the displacement or its gas-state stand-in, the Kalman step with the measured
     pneumatic force (left in `S` as the last one), the state. Returns the GasState fields."""
-    exact = E[E_EXACT] > 0.0
-    M = S[S_M]
-    Fp = p2 * E[E_A2] - p1 * E[E_A1]
-    m2_track = S[S_M2]
+    e = view_k(E, ESTIMATOR_DTYPE)
+    s = view_k(S, FILTER_DTYPE)
+    exact = e.exact > 0.0
+    M = s.M
+    Fp = p2 * e.A2 - p1 * e.A1
+    m2_track = s.m2
     if area > 0.0:
         m2_track = est_track_k(E, m2_track, area, pp1, pp2, p1, p2)
-        S[S_M2] = m2_track
+        s.m2 = m2_track
     if math.isfinite(um):
-        has_u, z_u, R_u = True, um, E[E_RU]
+        has_u, z_u, R_u = True, um, e.Ru
     else:
         ug, Rg = est_pseudo_u_k(E, exact, closed, m2_track, p1, p2, T1m, T2m)
-        has_u, z_u, R_u = math.isfinite(ug), ug, Rg + E[E_RU]
-    has_F = E[E_AEN] > 0.0 and math.isfinite(am)
+        has_u, z_u, R_u = math.isfinite(ug), ug, Rg + e.Ru
+    has_F = e.aen > 0.0 and math.isfinite(am)
     z_F = M * am + Fp if has_F else 0.0
-    P = (S[S_P], S[S_P + 1], S[S_P + 2], S[S_P + 3], S[S_P + 4], S[S_P + 5], S[S_P + 6], S[S_P + 7], S[S_P + 8],
-         S[S_P + 9])
-    u, v, F, D, P = kf_step_k(S[S_U], S[S_V], S[S_F], S[S_D], P, E[E_DT], M, S[S_FPP], Fp, S[S_QU], S[S_QV], E[E_QF],
-                              E[E_QD], has_u, z_u, R_u, has_F, z_F, S[S_RF])
-    S[S_U], S[S_V], S[S_F], S[S_D], S[S_FPP] = u, v, F, D, Fp
+    sP = s.P
+    P = (sP[0], sP[1], sP[2], sP[3], sP[4], sP[5], sP[6], sP[7], sP[8], sP[9])
+    u, v, F, D, P = kf_step_k(s.u, s.v, s.F, s.D, P, e.dt, M, s.Fpp, Fp, s.qu, s.qv, e.qF,
+                              e.qD, has_u, z_u, R_u, has_F, z_F, s.RF)
+    s.u, s.v, s.F, s.D, s.Fpp = u, v, F, D, Fp
     for i in range(10):
-        S[S_P + i] = P[i]
+        sP[i] = P[i]
     return est_gas_k(E, exact, u, v, (F - Fp) / M, p1, p2, T1m, T2m, F)
 
 
 P_MAX = 1.0e8
 """Pressures above this (Pa) are garbage (`estimation.StateEstimator.update`)."""
-Q_BIAS1, Q_BIAS2, Q_UEN, Q_STOPF, Q_LEAD, Q_FREEZE, Q_D, Q_LO, Q_HI, Q_DT, Q_POST, Q_REARM = range(12)
-Q_SIZE = 12
-"""The constants of a controller's one-call step (`strategies.ControllerFrame._kernel_constants`), fixed from
-the onset on: the pressure biases, 1.0 / 0.0 for whether the displacement sensor is enabled, the stop
-fraction, the opening lead, the freeze fraction, the stroke, the valve limits, the step, the opening after
-the stop, the fraction of v0 that controls again after it (inf: never)."""
-Z_LO, Z_HI, Z_DT, Z_NSDP, Z_STANDARD, Z_BOUNDED, Z_FAMILY, Z_HORIZON, Z_APLAT = range(9)
-Z_SIZE = 9
-"""A strategy's constants `Z` (`strategies.ControllerFrame.Z`): the valve limits, the step, two_stage's SDP
-sub-steps, constant_valve's 1.0 / 0.0 for the prediction step and the bounded minimisation, the assumed
-kinematics' family (`KIN_*`) and horizon (s), AIA's plateau deceleration."""
+STEP = Record("StepConstants", "bias1 bias2 uen stopf lead freeze d lo hi dt post rearm")
+"""`Q`: the constants of a controller's one-call step (`strategies.ControllerFrame._kernel_constants`), fixed from
+the onset on: the pressure biases, 1.0 / 0.0 for whether the displacement sensor is enabled, the stop fraction,
+the opening lead, the freeze fraction, the stroke, the valve limits, the step, the opening after the stop, the
+fraction of v0 that controls again after it (inf: never)."""
+STRATEGY = Record("StrategyConstants", "lo hi dt nsdp standard bounded family horizon aplat")
+"""`Z` (`strategies.ControllerFrame._strategy_constants`): the valve limits, the step, two_stage's SDP sub-steps,
+constant_valve's 1.0 / 0.0 for the prediction step and the bounded minimisation, the assumed kinematics' family
+(`KIN_*`) and horizon (s), AIA's plateau deceleration."""
+STEP_DTYPE, STRATEGY_DTYPE = STEP.dtype, STRATEGY.dtype
 BAD_BOUNDS = "the bounded SODP needs valve bounds that are finite and ordered"
 """Raised by `constant_valve_correct_k` (as `blocks.sodp_bounded`)."""
 ST_NONE, ST_CLOSED, ST_OPEN, ST_SDP, ST_IDP, ST_SODP, ST_GIDP, ST_TRACK, ST_STOPPED = range(9)
 """The stage a one-call step planned (`strategies.FAST_STAGES` names them)."""
 KIN_LINEAR, KIN_QUADRATIC, KIN_EXPONENTIAL = range(3)
-"""The assumed-kinematics families of `ipc_gidp_k` (`blocks.KINEMATICS_CODE` names them)."""
+"""The assumed-kinematics families of `gidp_correct_k` (`blocks.KINEMATICS_CODE` names them)."""
 EXP_RATE = 3.0
 """The exponential family's decay of the discrepancy, e^-EXP_RATE per horizon (`blocks.exponential_kinematics`)."""
 FAST_HANDOFF, FAST_PLANNED, FAST_ESTIMATED = 0, 1, 2
@@ -772,11 +787,12 @@ def refine_k(S, a, dt):
     """The impact velocity's refinement (`StateEstimator.conclude`, `est_moving_k`): the estimated accelerations
     of the first `REFINE_STEPS` samples after the onset summed into `S`, v0 taken back from the filter after
     them (v - ∫a)."""
-    if S[S_NMOV] < REFINE_STEPS:
-        S[S_NMOV] += 1.0
-        S[S_SUMA] += a
-        if S[S_NMOV] == REFINE_STEPS:
-            S[S_VON] = S[S_V] - S[S_SUMA] * dt
+    s = view_k(S, FILTER_DTYPE)
+    if s.nmov < REFINE_STEPS:
+        s.nmov += 1.0
+        s.suma += a
+        if s.nmov == REFINE_STEPS:
+            s.von = s.v - s.suma * dt
 
 
 def physical_k(u, m1, m2, h01, h02):
@@ -789,26 +805,30 @@ def est_moving_k(E, S, Q, p1, p2, ua, aa, T1m, T2m, area, pp1, pp2, closed):
     refined as `StateEstimator.conclude` does): (status, the GasState fields, the acceleration reading kept or
     NaN). FAST_HANDOFF before any change when a pressure is unusable, FAST_ESTIMATED when the state is not
     physical, else FAST_PLANNED."""
+    e = view_k(E, ESTIMATOR_DTYPE)
+    q = view_k(Q, STEP_DTYPE)
     nan = math.nan
     if not usable_k(p1, p2):
         return FAST_HANDOFF, nan, nan, nan, nan, nan, nan, nan, nan, nan, nan, nan
-    um, am = readings_k(ua, aa, Q[Q_UEN] > 0.0, 10.0 * E[E_H02])
-    u, v, a, q1, q2, T1, T2, m1, m2, F = est_fuse_k(E, S, closed, p1 - Q[Q_BIAS1], p2 - Q[Q_BIAS2], um, am, T1m,
+    um, am = readings_k(ua, aa, q.uen > 0.0, 10.0 * e.h02)
+    u, v, a, q1, q2, T1, T2, m1, m2, F = est_fuse_k(E, S, closed, p1 - q.bias1, p2 - q.bias2, um, am, T1m,
                                                     T2m, area, pp1, pp2)
-    refine_k(S, a, E[E_DT])
-    ok = physical_k(u, m1, m2, E[E_H01], E[E_H02])
+    refine_k(S, a, e.dt)
+    ok = physical_k(u, m1, m2, e.h01, e.h02)
     return FAST_PLANNED if ok else FAST_ESTIMATED, u, v, a, q1, q2, T1, T2, m1, m2, F, am
 
 
 def stopped_step_k(E, S, Q, p1, p2, ua, aa, T1m, T2m, area, pp1, pp2, closed, a_freeze, prof):
     """A controller's step after the stop (`IPCController._plan`, `AIA._step`): the estimate, then the opening
     after the stop into `prof`; FAST_ESTIMATED (the Python path plans) when the object moves again faster than
-    `Q_REARM` of v0 or the state is not physical. As the strategies' `ipc_*_k` return."""
+    `Q.rearm` of v0 or the state is not physical. As `ipc_step_k` returns."""
+    q = view_k(Q, STEP_DTYPE)
+    s = view_k(S, FILTER_DTYPE)
     e = est_moving_k(E, S, Q, p1, p2, ua, aa, T1m, T2m, area, pp1, pp2, closed)
     status = e[0]
-    if status == FAST_PLANNED and rearms_k(e[2], S[S_VON], Q[Q_REARM]):
+    if status == FAST_PLANNED and rearms_k(e[2], s.von, q.rearm):
         status = FAST_ESTIMATED
-    prof[0] = Q[Q_POST]
+    prof[0] = q.post
     r = (status, e[1], e[2], e[3], e[4], e[5], e[6], e[7], e[8], e[9], e[10], a_freeze, math.nan, e[11])
     return r, math.nan, ST_STOPPED, 1
 
@@ -817,26 +837,29 @@ def ipc_prelude_k(E, S, Q, p1, p2, ua, aa, T1m, T2m, area, pp1, pp2, closed, a_f
     """`est_moving_k`, then `IPCController._plan` up to the KOC target: (status, the GasState fields, a_freeze,
     a_opt, the acceleration reading kept or NaN). FAST_HANDOFF before any change when a pressure is unusable;
     FAST_ESTIMATED when the state is not physical or the object counts as stopped (the Python path plans)."""
+    q = view_k(Q, STEP_DTYPE)
+    s = view_k(S, FILTER_DTYPE)
     nan = math.nan
     st, u, v, a, q1, q2, T1, T2, m1, m2, F, am = est_moving_k(E, S, Q, p1, p2, ua, aa, T1m, T2m, area, pp1, pp2,
                                                              closed)
     if st == FAST_HANDOFF:
         return FAST_HANDOFF, nan, nan, nan, nan, nan, nan, nan, nan, nan, nan, a_freeze, nan, nan
-    v_on = S[S_VON]
-    if st != FAST_PLANNED or stops_k(v, v_on, a_freeze, Q[Q_STOPF], Q[Q_LEAD]):
+    v_on = s.von
+    if st != FAST_PLANNED or stops_k(v, v_on, a_freeze, q.stopf, q.lead):
         return FAST_ESTIMATED, u, v, a, q1, q2, T1, T2, m1, m2, F, a_freeze, nan, am
-    a_freeze, a_opt = target_k(u, v, v_on, a_freeze, Q[Q_FREEZE], Q[Q_D])
+    a_freeze, a_opt = target_k(u, v, v_on, a_freeze, q.freeze, q.d)
     return FAST_PLANNED, u, v, a, q1, q2, T1, T2, m1, m2, F, a_freeze, a_opt, am
 
 
 def two_stage_correct_k(C, M, x, a_opt, Z, grid, prof):
     """`strategies.TwoStage.correct` with an ideal valve: SDP with the extreme opening (`two_stage_k`, `Z.n_sdp`
     sub-steps), the profile over `grid` into `prof` (unclipped): (a_pred, stage, the profile's length)."""
-    lo, hi = Z[Z_LO], Z[Z_HI]
+    z = view_k(Z, STRATEGY_DTYPE)
+    lo, hi = z.lo, z.hi
     a = x[2]
     ext = lo if a > a_opt else hi
-    reached, sc, a_x = two_stage_k(C, M, x[0], x[1], a, x[3], x[4], x[7], x[8], x[9], a_opt, ext, Z[Z_DT],
-                                   int(Z[Z_NSDP]), grid, prof)
+    reached, sc, a_x = two_stage_k(C, M, x[0], x[1], a, x[3], x[4], x[7], x[8], x[9], a_opt, ext, z.dt,
+                                   int(z.nsdp), grid, prof)
     if reached:
         return a_x, ST_IDP if sc < 1e-9 else ST_SDP, len(grid)
     prof[0] = ext
@@ -847,14 +870,15 @@ def constant_valve_correct_k(C, M, x, a_opt, Z, grid, prof):
     """`strategies.ConstantValve.correct` (`constant_valve_k`: SDP first when `Z.standard`, SODP from the IDP guess
     when `Z.bounded`, else its closed form), the opening clipped into `prof[0]`: (a_pred, stage, 1). The bounded
     minimisation refuses valve bounds that are not finite and ordered."""
-    lo, hi = Z[Z_LO], Z[Z_HI]
-    bounded = Z[Z_BOUNDED] > 0.0
+    z = view_k(Z, STRATEGY_DTYPE)
+    lo, hi = z.lo, z.hi
+    bounded = z.bounded > 0.0
     if bounded and not (math.isfinite(lo) and math.isfinite(hi) and lo <= hi):
         raise ValueError(BAD_BOUNDS)
     a = x[2]
     ext = lo if a > a_opt else hi
     reached, area_v, a_end = constant_valve_k(C, M, x[0], x[1], a, x[3], x[4], x[7], x[8], x[9], a_opt, ext,
-                                              Z[Z_DT], lo, hi, Z[Z_STANDARD] > 0.0, bounded)
+                                              z.dt, lo, hi, z.standard > 0.0, bounded)
     if not reached:
         prof[0] = area_v
         return a_end, ST_CLOSED if area_v <= lo else ST_OPEN, 1
@@ -871,9 +895,10 @@ def gidp_correct_k(C, M, x, a_opt, Z, taus, prof):
     """`strategies.AssumedKinematics.correct`: GIDP at the instants `taus` on the assumed kinematics of the family
     `Z.family` (`KIN_*`) that reach b_opt after `Z.horizon` seconds; a quadratic plan that turns and that the rig
     cannot start takes the linear one (`blocks.turns`). The profile into `prof` (unclipped): (a_pred, stage, n)."""
+    z = view_k(Z, STRATEGY_DTYPE)
     u, v, a, xp1, xp2, m2 = x[0], x[1], x[2], x[3], x[4], x[8]
-    dt, lo, hi, h = Z[Z_DT], Z[Z_LO], Z[Z_HI], Z[Z_HORIZON]
-    family = int(Z[Z_FAMILY])
+    dt, lo, hi, h = z.dt, z.lo, z.hi, z.horizon
+    family = int(z.family)
     n = len(taus)
     linear = family == KIN_LINEAR
     a_pred = math.nan
@@ -918,6 +943,7 @@ def ipc_step_k(kind, E, S, C, M, Q, Z, grid, p1, p2, ua, aa, T1m, T2m, area, pp1
     """`ipc_prelude_k`, then the strategy's correction (`correct_k`) and the clipping (`clip_k`), into `prof`:
     (the prelude's tuple, a_pred, stage, the profile's length; -1 when the strategy's numerics raised, which
     the Python path then meets and reports)."""
+    q = view_k(Q, STEP_DTYPE)
     r = ipc_prelude_k(E, S, Q, p1, p2, ua, aa, T1m, T2m, area, pp1, pp2, closed, a_freeze)
     if r[0] != FAST_PLANNED:
         return r, math.nan, ST_NONE, 0
@@ -927,7 +953,7 @@ def ipc_step_k(kind, E, S, C, M, Q, Z, grid, p1, p2, ua, aa, T1m, T2m, area, pp1
         a_pred, stage, n = correct_k(kind, C, M, x, a_opt, Z, grid, prof)
     except Exception:  # noqa: BLE001 - the Python path plans again, meets the error and reports it
         return r, math.nan, ST_NONE, -1
-    clip_k(prof, n, Q[Q_LO], Q[Q_HI], Q[Q_LO] if a > a_opt else Q[Q_HI])
+    clip_k(prof, n, q.lo, q.hi, q.lo if a > a_opt else q.hi)
     return r, a_pred, stage, n
 
 
@@ -951,21 +977,24 @@ def clock_k():
 
 SPAN_TWO_STAGE, SPAN_CONSTANT_VALVE, SPAN_GIDP, SPAN_AIA = range(4)
 """The strategies `ipc_span_k` runs: the IPC kernels, and AIA's schedule played back."""
-D_LO, D_HI, D_LOT, D_HIT, D_IMPACT, D_VSTOP, D_NPOST, D_NMAX, D_ZERO = range(9)
-D_SIZE = 9
-"""`ipc_span_k`'s loop constants `D` (`lifecycle.ImpactRun.drive`'s): the valve limits, the same widened by the
-clamp tolerance, the impact time, v_stop, the steps after the stop, the last step, 0 °C in K."""
+LOOP = Record("SpanConstants", "lo hi lot hit impact vstop npost nmax zero")
+"""`ipc_span_k`'s loop constants `D` (`lifecycle.ImpactRun.drive`'s, a float array of `LOOP.size`, read by name
+through `LOOP_DTYPE`): the valve limits, the same widened by the clamp tolerance, the impact time, v_stop, the
+steps after the stop, the last step, 0 °C in K."""
+SPAN = Record("SpanState", "k t m:6 row:15 area pp1 pp2 closed afreeze stopat clamped n nlast done bottomed ameas"
+                           " g:10 kplan stopped postk")
+"""`ipc_span_k`'s loop state `L`, read and written (a float array of `L_SIZE`, read by name through `SPAN_DTYPE`):
+the step k and its time t, its measured values m (the sensor sample's order), the truth row filed with it, the
+next step's mean tracked opening and last pressures, whether the valve has stayed closed, a_freeze, the step of
+the stop (-1: none), the clamped commands, the rows filed by the span, the last command's length, 1.0 once the run
+is over, 1.0 once an end stop was hit, the last finite acceleration reading (NaN: none), the last estimated
+GasState g, AIA's next schedule row, 1.0 when the controller counts the object as stopped (a span then plays the
+opening after the stop: `stopped_step_k`), the steps after the stop."""
+LOOP_DTYPE, SPAN_DTYPE = LOOP.dtype, SPAN.dtype
 (L_K, L_T, L_M, L_ROW, L_AREA, L_PP1, L_PP2, L_CLOSED, L_AFREEZE, L_STOPAT, L_CLAMPED, L_N, L_NLAST, L_DONE,
- L_BOTTOMED, L_AMEAS, L_G, L_KPLAN, L_STOPPED, L_POSTK) = (0, 1, 2, 8, 23, 24, 25, 26, 27, 28, 29, 30, 31, 32, 33,
-                                                          34, 35, 45, 46, 47)
-L_SIZE = 48
-"""`ipc_span_k`'s loop state `L`, read and written: the step k and its time t, its measured values (6, the
-sensor sample's order), the truth row filed with it (15), the next step's mean tracked opening and last
-pressures, whether the valve has stayed closed, a_freeze, the step of the stop (-1: none), the clamped
-commands, the rows filed by the span, the last command's length, 1.0 once the run is over, 1.0 once an end
-stop was hit, the last finite acceleration reading (NaN: none), the last estimated GasState (10), AIA's next
-schedule row, 1.0 when the controller counts the object as stopped (a span then plays the opening after the
-stop: `stopped_step_k`), the steps after the stop."""
+ L_BOTTOMED, L_AMEAS, L_G, L_KPLAN, L_STOPPED, L_POSTK) = SPAN.offsets.values()
+L_SIZE = SPAN.size
+"""`L`'s fields as indices of the flat array its holders fill (`SPAN.offsets`)."""
 
 
 def aia_step_k(E, S, Q, sched, k_plan, p1, p2, ua, aa, T1m, T2m, area, pp1, pp2, closed, prof):
@@ -973,10 +1002,11 @@ def aia_step_k(E, S, Q, sched, k_plan, p1, p2, ua, aa, T1m, T2m, area, pp1, pp2,
     and a state that is not physical), then the schedule's row `k_plan` (its last opening held past its end),
     into `prof`: (the prelude's tuple, a_pred NaN, stage, the profile's length); its a_opt is -a_plat and its
     ΔF none (`ipc_span_k` files them so)."""
+    q = view_k(Q, STEP_DTYPE)
     r = ipc_prelude_k(E, S, Q, p1, p2, ua, aa, T1m, T2m, area, pp1, pp2, closed, math.nan)
     if r[0] != FAST_PLANNED:
         return r, math.nan, ST_NONE, 0
-    stage, n = aia_row_k(sched, k_plan, Q[Q_LO], prof)
+    stage, n = aia_row_k(sched, k_plan, q.lo, prof)
     return r, math.nan, stage, n
 
 
@@ -1001,23 +1031,26 @@ def ipc_span_k(kind, Z, grid, sched, E, S, C, M, Q, Sb, D, L, rows, stage_index,
     constants `Z`, on the profile instants `grid`; AIA: its schedule `sched` played back, the estimator only telling
     the stop), step after step in one call: the sample as received (K -> °C -> K), the step, the trace row into
     `rows`, the command (within the valve's limits) to the plant (`advance_k`), the stop rule. Ends with the run
-    (`L[L_DONE]`), or before a step that the one-call step does not plan itself (the filter state `S` put back as it
+    (`L`'s done), or before a step that the one-call step does not plan itself (the filter state `S` put back as it
     was: `Sb`); the Python path takes that step. `last` gets the last command's profile. Each step's controller time
     is read with `clock_k` (µs, the row's compute_us: the wall time of the controller's kernel call, which is also
     its own time)."""
-    lo, lo_t, hi_t = D[D_LO], D[D_LOT], D[D_HIT]
-    z = D[D_ZERO]
-    n_post, n_max = int(D[D_NPOST]), int(D[D_NMAX])
-    k = int(L[L_K])
-    n_rows = int(L[L_N])
-    stop_at = int(L[L_STOPAT])
-    area, pp1, pp2 = L[L_AREA], L[L_PP1], L[L_PP2]
-    closed = L[L_CLOSED] > 0.0
-    a_freeze = L[L_AFREEZE]
-    stopped = L[L_STOPPED] > 0.0
+    d = view_k(D, LOOP_DTYPE)
+    sp = view_k(L, SPAN_DTYPE)
+    lo, lo_t, hi_t = d.lo, d.lot, d.hit
+    z = d.zero
+    n_post, n_max = int(d.npost), int(d.nmax)
+    k = int(sp.k)
+    n_rows = int(sp.n)
+    stop_at = int(sp.stopat)
+    area, pp1, pp2 = sp.area, sp.pp1, sp.pp2
+    closed = sp.closed > 0.0
+    a_freeze = sp.afreeze
+    stopped = sp.stopped > 0.0
+    m, g = sp.m, sp.g
     ns = S.shape[0]
     while True:
-        p1, p2, T1, T2, am, um = L[L_M], L[L_M + 1], L[L_M + 2], L[L_M + 3], L[L_M + 4], L[L_M + 5]
+        p1, p2, T1, T2, am, um = m[0], m[1], m[2], m[3], m[4], m[5]
         for i in range(ns):
             Sb[i] = S[i]
         c0 = clock_k()
@@ -1028,7 +1061,7 @@ def ipc_span_k(kind, Z, grid, sched, E, S, C, M, Q, Sb, D, L, rows, stage_index,
             res = ipc_step_k(kind, E, S, C, M, Q, Z, grid, p1, p2, um, am, (T1 - z) + z, (T2 - z) + z, area, pp1,
                              pp2, closed, a_freeze, prof)
         else:
-            res = aia_step_k(E, S, Q, sched, int(L[L_KPLAN]), p1, p2, um, am, (T1 - z) + z, (T2 - z) + z, area,
+            res = aia_step_k(E, S, Q, sched, int(sp.kplan), p1, p2, um, am, (T1 - z) + z, (T2 - z) + z, area,
                              pp1, pp2, closed, prof)
         us = (clock_k() - c0) * 1e-3
         r, a_pred, stage, n = res
@@ -1038,50 +1071,49 @@ def ipc_span_k(kind, Z, grid, sched, E, S, C, M, Q, Sb, D, L, rows, stage_index,
             break
         pp1, pp2 = r[4], r[5]
         if stopped:
-            L[L_POSTK] += 1.0
+            sp.postk += 1.0
         if kind == SPAN_AIA:
-            L[L_KPLAN] += 1.0
+            sp.kplan += 1.0
         else:
             a_freeze = r[11]
         if r[13] == r[13]:
-            L[L_AMEAS] = r[13]
-        L[L_G], L[L_G + 1], L[L_G + 2], L[L_G + 3], L[L_G + 4] = r[1], r[2], r[3], r[4], r[5]
-        L[L_G + 5], L[L_G + 6], L[L_G + 7], L[L_G + 8], L[L_G + 9] = r[6], r[7], r[8], r[9], r[10]
+            sp.ameas = r[13]
+        g[0], g[1], g[2], g[3], g[4] = r[1], r[2], r[3], r[4], r[5]
+        g[5], g[6], g[7], g[8], g[9] = r[6], r[7], r[8], r[9], r[10]
         top, bottom = extremes_k(prof, n)
         if closed and top > lo:
             closed = False
         area = mean_opening_k(prof, n)
         for j in range(n):
             last[j] = prof[j]
-        L[L_NLAST] = n
+        sp.nlast = n
         row = rows[n_rows]
         for i in range(15):
-            row[i] = L[L_ROW + i]
+            row[i] = sp.row[i]
         for i in range(6):
-            row[15 + i] = L[L_M + i]
+            row[15 + i] = m[i]
         if kind == SPAN_AIA:
-            row[21], row[22] = math.nan if stopped else -Z[Z_APLAT], math.nan
+            row[21], row[22] = math.nan if stopped else -view_k(Z, STRATEGY_DTYPE).aplat, math.nan
         else:
             row[21], row[22] = r[12], r[10]
         row[23], row[24] = a_pred, stage_index[stage]
         row[25], row[26], row[27] = prof[0], prof[n - 1], us
         n_rows += 1
         if bottom < lo_t or top > hi_t:
-            L[L_CLAMPED] += 1.0
+            sp.clamped += 1.0
         advance_k(k, x, st, prof[:n], targets, AC, P, None, out)
         if out[18] > 0.0:
-            L[L_BOTTOMED] = 1.0
+            sp.bottomed = 1.0
         for i in range(15):
-            L[L_ROW + i] = out[i]
-        L[L_M], L[L_M + 1], L[L_M + 2], L[L_M + 3], L[L_M + 4], L[L_M + 5] = (out[4], out[5], out[6], out[7], out[3],
-                                                                              out[1])
-        L[L_T] = out[0]
-        if stop_at < 0 and out[0] > D[D_IMPACT] and out[2] <= D[D_VSTOP]:
+            sp.row[i] = out[i]
+        m[0], m[1], m[2], m[3], m[4], m[5] = out[4], out[5], out[6], out[7], out[3], out[1]
+        sp.t = out[0]
+        if stop_at < 0 and out[0] > d.impact and out[2] <= d.vstop:
             stop_at = k
         if (stop_at >= 0 and k - stop_at >= n_post) or k + 1 >= n_max:
-            L[L_DONE] = 1.0
+            sp.done = 1.0
             k += 1
             break
         k += 1
-    L[L_K], L[L_N], L[L_STOPAT] = k, n_rows, stop_at
-    L[L_AREA], L[L_PP1], L[L_PP2], L[L_CLOSED], L[L_AFREEZE] = area, pp1, pp2, 1.0 if closed else 0.0, a_freeze
+    sp.k, sp.n, sp.stopat = k, n_rows, stop_at
+    sp.area, sp.pp1, sp.pp2, sp.closed, sp.afreeze = area, pp1, pp2, 1.0 if closed else 0.0, a_freeze

@@ -20,7 +20,6 @@ from ..params import ActuatorParams
 from ..physics.kernel import ACTUATORS
 from ..physics.plant import ValveCommand
 from . import _kernel
-from . import kernel as _kmod
 from .kernel import KernelUser, kernel
 
 IDEAL, LAG, RATE = (int(ACTUATORS[k]) for k in ("ideal", "lag", "rate"))
@@ -164,20 +163,13 @@ class Actuator(KernelUser):
         if self.kind == LAG:
             K = self._K
             if len(mids) == 2:
-                try:
-                    w = K.lag_window2_k(p, area, self._e_step, lo, hi, mids[0], mids[1])
-                except _kmod.RETYPE:
-                    w = K.lag_window2_k(tuple(map(float, p)), float(area), self._e_step, float(lo), float(hi), *mids)
+                w = K.lag_window2_k(p, area, self._e_step, lo, hi, mids[0], mids[1])
             elif K is _kernel:
                 out: list[float] = [0.0] * (2 * len(mids) + 1)
                 K.lag_window_k(p, area, self._e_step, lo, hi, mids, out)
                 w = tuple(out)
             else:
-                try:
-                    arr = K.lag_window_k(p, area, self._e_step, lo, hi, mids, np.empty(2 * len(mids) + 1))
-                except _kmod.RETYPE:
-                    arr = K.lag_window_k(tuple(map(float, p)), float(area), self._e_step, float(lo), float(hi), mids,
-                                         np.empty(2 * len(mids) + 1))
+                arr = K.lag_window_k(p, area, self._e_step, lo, hi, mids, np.empty(2 * len(mids) + 1))
                 w = tuple(arr.tolist())
         else:
             wl = [area]

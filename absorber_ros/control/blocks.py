@@ -17,13 +17,12 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 
 from ..physics.plant import ValveCommand
 from . import _kernel as _k
-from . import kernel as _kmod
 from .base import ControllerConfig
 from .kernel import KernelUser, kernel
 
@@ -94,14 +93,26 @@ class StepModel(KernelUser):
         self.A1, self.A2, self.h01, self.h02 = cfg.A1, cfg.A2, cfg.h01, cfg.h02
         self.k = cfg.kappa
         self.R = cfg.R
-        self.M = cfg.mass if mass is None else mass
+        self.M = float(cfg.mass if mass is None else mass)
         g = self.g
         self.K = kernel()
-        C = tuple(float(c) for c in (self.A1, self.A2, self.h01, self.h02, self.k, self.R, g.R, g.q_cr, g.c_psi, g.e1,
-                                     g.e2, g.psi_max))
-        self.C: tuple[float, ...] | np.ndarray = C if self.K is _k else np.array(C)
-        """The constants of `control/_kernel` (its C_* order): an array for the compiled copy (the quicker
-        argument), a tuple of floats for the Python one."""
+        self.C = _k.MODEL.new(self.K is _k, A1=self.A1, A2=self.A2, h01=self.h01, h02=self.h02, kappa=self.k, R=self.R,
+                              gR=g.R, qcr=g.q_cr, cpsi=g.c_psi, e1=g.e1, e2=g.e2, psimax=g.psi_max)
+
+    @property
+    def C(self) -> Any:
+        """The model's constants, the record `_kernel.MODEL` (floats, in the container the kernel copy `K` takes)."""
+        return self._C
+
+    @C.setter
+    def C(self, value: Any) -> None:
+        """A record of either copy, or its flat floats in `MODEL`'s order: kept as the container `K` takes."""
+        self._C = _k.MODEL.convert(value, self.K is _k)
+
+    def __setstate__(self, d: dict) -> None:
+        """As `KernelUser`'s, with `C` in the container the kernel found here takes."""
+        super().__setstate__(d)
+        self.C = self._C
 
     def begin(self, x: GasState) -> None:
         """Freeze the step's reference state: its energy `Ei`, gas mass `m`, isentropic constant `c2` and kinetic
@@ -127,11 +138,7 @@ class StepModel(KernelUser):
                 pts.append(area(s1))
             prof, mode = tuple(float(a) for a in pts), _k.AT_GIVEN
         args = (x.u, x.v, x.p1, x.p2, x.m1, x.m2, x.dF)
-        try:
-            t = self.K.integrate_k(self.C, self.M, *args, prof, mode, duration, n)
-        except _kmod.RETYPE:
-            t = self.K.integrate_k(self.C, float(self.M), *map(float, args), tuple(map(float, prof)), mode,
-                                   float(duration), int(n))
+        t = self.K.integrate_k(self.C, self.M, *args, prof, mode, duration, n)
         return _new(GasState, t)
 
 
@@ -167,24 +174,17 @@ def sdp(model: StepModel, x: GasState, a_target: float, dt: float, n: int = 4,
     area = extreme_area(model.cfg, x.a, a_target)
     if area_fn is None:
         args = (x.u, x.v, x.a, x.p1, x.p2, x.m1, x.m2, x.dF, a_target, area, dt)
-        try:
-            flag, s, st = model.K.sdp_k(model.C, model.M, *args, n)
-        except _kmod.RETYPE:
-            flag, s, st = model.K.sdp_k(model.C, float(model.M), *map(float, args), int(n))
+        flag, s, st = model.K.sdp_k(model.C, model.M, *args, n)
         if flag < 0:
             return SDPResult(True, 0.0, x, area)
         return SDPResult(flag == 1, s, _new(GasState, st), area)
     pts: list[float] = []
     for j in range(n):
         s0 = j / n
-        pts += (area_fn(s0), area_fn(s0 + 0.5 / n), area_fn(s0 + 1.0 / n))
+        pts += (float(area_fn(s0)), float(area_fn(s0 + 0.5 / n)), float(area_fn(s0 + 1.0 / n)))
     K, C, M = model.K, model.C, model.M
     xa: tuple[float, ...] = (x.u, x.v, x.a, x.p1, x.p2, x.m1, x.m2, x.dF, a_target, dt)
-    try:
-        flag, j, f, u, v, m2, st = K.sdp_given_k(C, M, *xa, n, tuple(pts))
-    except _kmod.RETYPE:  # ints among the floats: all as floats
-        M, xa, pts = float(M), tuple(map(float, xa)), [float(a) for a in pts]
-        flag, j, f, u, v, m2, st = K.sdp_given_k(C, M, *xa, int(n), tuple(pts))
+    flag, j, f, u, v, m2, st = K.sdp_given_k(C, M, *xa, n, tuple(pts))
     if flag < 0:
         return SDPResult(True, 0.0, x, area)
     if flag == 0:
@@ -229,11 +229,7 @@ def inverse_dynamics(model: StepModel, x: GasState, kin: Kinematics, taus: Seque
     ex = getattr(kin, "exp", None)
     if ex is not None and len(taus) > 0:  # `exponential_kinematics`: the whole loop in the kernel
         out: list[float] | np.ndarray = list(taus) if K is _k else np.array(taus, dtype=float)
-        try:
-            K.inverse_dynamics_exp_k(C, M, x.u, x.v, x.a, x.p1, x.p2, x.m2, *ex, out)
-        except _kmod.RETYPE:
-            args = (x.u, x.v, x.a, x.p1, x.p2, x.m2, *ex)
-            K.inverse_dynamics_exp_k(C, float(M), *map(float, args), out)
+        K.inverse_dynamics_exp_k(C, M, x.u, x.v, x.a, x.p1, x.p2, x.m2, *ex, out)
         return out if isinstance(out, list) else out.tolist()  # type: ignore[no-any-return]
     return [K.idp_kin_k(C, M, x.u, x.v, x.a, x.p1, x.p2, x.m2, *kin(tau)) for tau in taus]
 
@@ -246,28 +242,16 @@ def inverse_dynamics_poly(model: StepModel, x: GasState, poly: tuple[float, floa
         return []
     K = model.K
     if len(taus) == 1:  # one instant: `idp_at_k` itself (IDP's plateau opening, SODP's guess)
-        try:
-            return [K.idp_at_k(model.C, model.M, x.u, x.v, x.a, x.p1, x.p2, x.m2, *poly, taus[0])]
-        except _kmod.RETYPE:
-            one = (x.u, x.v, x.a, x.p1, x.p2, x.m2, *poly, taus[0])
-            return [K.idp_at_k(model.C, float(model.M), *map(float, one))]
+        return [K.idp_at_k(model.C, model.M, x.u, x.v, x.a, x.p1, x.p2, x.m2, *poly, taus[0])]
     if len(taus) == 3 or len(taus) == 5:  # the step's start, middle, end (linear) or the curved families' five
         f = K.inverse_dynamics3_k if len(taus) == 3 else K.inverse_dynamics5_k
-        try:
-            return list(f(model.C, model.M, x.u, x.v, x.a, x.p1, x.p2, x.m2, *poly, *taus))
-        except _kmod.RETYPE:
-            args = (x.u, x.v, x.a, x.p1, x.p2, x.m2, *poly, *taus)
-            return list(f(model.C, float(model.M), *map(float, args)))
+        return list(f(model.C, model.M, x.u, x.v, x.a, x.p1, x.p2, x.m2, *poly, *taus))
     if K is _k:
         out = list(taus)
         K.inverse_dynamics_k(model.C, model.M, x.u, x.v, x.a, x.p1, x.p2, x.m2, *poly, out)
         return out
     arr = np.array(taus, dtype=float)
-    try:
-        K.inverse_dynamics_k(model.C, model.M, x.u, x.v, x.a, x.p1, x.p2, x.m2, *poly, arr)
-    except _kmod.RETYPE:
-        args = (x.u, x.v, x.a, x.p1, x.p2, x.m2, *poly)
-        K.inverse_dynamics_k(model.C, float(model.M), *map(float, args), arr)
+    K.inverse_dynamics_k(model.C, model.M, x.u, x.v, x.a, x.p1, x.p2, x.m2, *poly, arr)
     return arr.tolist()  # type: ignore[no-any-return]
 
 
@@ -337,10 +321,7 @@ def idp(model: StepModel, x: GasState, taus: Sequence[float]) -> list[float]:
 def step_cost(model: StepModel, x: GasState, area: float, a_opt: float, dt: float, n: int = 4) -> float:
     """Eq. 55: ∫_{t_i}^{t_i+Δt} (a(Av, t) - a_opt)² dt on the predictive model (RK4 + Simpson)."""
     args = (x.u, x.v, x.a, x.p1, x.p2, x.m1, x.m2, x.dF, area, a_opt, dt)
-    try:
-        return float(model.K.step_cost_k(model.C, model.M, *args, n))
-    except _kmod.RETYPE:
-        return float(model.K.step_cost_k(model.C, float(model.M), *map(float, args), int(n)))
+    return float(model.K.step_cost_k(model.C, model.M, *args, n))
 
 
 def sodp_bounded(model: StepModel, x: GasState, a_opt: float, dt: float, guess: float | None = None,
@@ -370,7 +351,4 @@ def sodp_linear(model: StepModel, x: GasState, a_opt: float, dt: float) -> float
     """
     cfg = model.cfg
     args = (x.u, x.v, x.a, x.p1, x.p2, x.m1, x.m2, x.dF, a_opt, dt, cfg.area_min, cfg.area_max)
-    try:
-        return model.K.sodp_linear_k(model.C, model.M, *args)  # type: ignore[no-any-return]
-    except _kmod.RETYPE:
-        return model.K.sodp_linear_k(model.C, float(model.M), *map(float, args))  # type: ignore[no-any-return]
+    return model.K.sodp_linear_k(model.C, model.M, *args)  # type: ignore[no-any-return]

@@ -29,29 +29,9 @@ import math
 from collections import deque
 from typing import NamedTuple
 
-import numpy as np
-
 from ..physics.plant import SensorSample, ValveCommand
 from . import _kernel as _k
-from . import kernel as _kmod
-from ._kernel import (
-    AT_COMMAND,
-    S_D,
-    S_F,
-    S_FPP,
-    S_M,
-    S_M2,
-    S_NMOV,
-    S_P,
-    S_QU,
-    S_QV,
-    S_RF,
-    S_SIZE,
-    S_SUMA,
-    S_U,
-    S_V,
-    S_VON,
-)
+from ._kernel import AT_COMMAND
 from .base import ControllerConfig
 from .blocks import GasState, StepModel
 from .kernel import KernelUser, kernel
@@ -88,14 +68,14 @@ class Estimate(NamedTuple):
     """Non-empty when the sample cannot be used (says why)."""
 
 
-def _in_state(i: int, doc: str) -> property:
-    """The attribute kept at index `i` of the filter state `StateEstimator.S` (read as a plain float)."""
+def _in_state(name: str, doc: str) -> property:
+    """The attribute kept in the field `name` of the filter state `StateEstimator.S` (read as a plain float)."""
 
     def get(self: StateEstimator) -> float:
-        return float(self.S[i])
+        return float(self._sf[name])
 
     def put(self: StateEstimator, value: float) -> None:
-        self.S[i] = value
+        self._sf[name] = float(value)
 
     return property(get, put, doc=doc)
 
@@ -103,39 +83,39 @@ def _in_state(i: int, doc: str) -> property:
 class StateEstimator(KernelUser):
     """Kalman filter on the four states [u, v, ΔF, dΔF/dt] with the pressures as input; see the module docstring.
 
-    The filter's state lives in one float vector `S` (`_kernel.S_*`) that the per-sample kernel call updates
+    The filter's state lives in one record `S` (`_kernel.FILTER`) that the per-sample kernel call updates
     in place; `u`, `v`, `F`, `D`, `P`, `m2_track` and `Fp_prev` read and write it."""
 
-    u = _in_state(S_U, "Estimated displacement, m.")
-    v = _in_state(S_V, "Estimated velocity, m/s.")
-    F = _in_state(S_F, "Estimated ΔF, N.")
-    D = _in_state(S_D, "Estimated dΔF/dt, N/s.")
-    m2_track = _in_state(S_M2, "Chamber 2's gas mass tracked through the valve law (`_track_mass`), kg.")
-    Fp_prev = _in_state(S_FPP, "The pneumatic force of the last sample, N (NaN before the impact).")
-    sum_a = _in_state(S_SUMA, "The sum of the estimated accelerations since the onset, m/s² (up to REFINE_STEPS).")
-    v_onset = _in_state(S_VON, "Impact velocity estimate: u/Δt at detection, refined after REFINE_STEPS (KF + ∫a"
+    u = _in_state("u", "Estimated displacement, m.")
+    v = _in_state("v", "Estimated velocity, m/s.")
+    F = _in_state("F", "Estimated ΔF, N.")
+    D = _in_state("D", "Estimated dΔF/dt, N/s.")
+    m2_track = _in_state("m2", "Chamber 2's gas mass tracked through the valve law (`_track_mass`), kg.")
+    Fp_prev = _in_state("Fpp", "The pneumatic force of the last sample, N (NaN before the impact).")
+    sum_a = _in_state("suma", "The sum of the estimated accelerations since the onset, m/s² (up to REFINE_STEPS).")
+    v_onset = _in_state("von", "Impact velocity estimate: u/Δt at detection, refined after REFINE_STEPS (KF + ∫a"
                                " back), m/s (NaN before the onset).")
 
     @property
     def n_moving(self) -> int:
         """Samples fused since the onset, up to `REFINE_STEPS`."""
-        return int(self.S[S_NMOV])
+        return int(self._sf["nmov"])
 
     @n_moving.setter
     def n_moving(self, n: int) -> None:
-        self.S[S_NMOV] = float(n)
+        self._sf["nmov"] = float(n)
 
     @property
     def P(self) -> tuple[float, ...]:
         """The covariance of [u, v, ΔF, dΔF/dt] as its upper triangle (uu, uv, uF, ud, vv, vF, vd, FF, Fd, dd)."""
-        S = self.S
-        return tuple(S[S_P:S_P + 10].tolist() if isinstance(S, np.ndarray) else S[S_P:S_P + 10])
+        P = self._sf["P"]
+        return tuple(P if isinstance(P, list) else P.tolist())
 
     @P.setter
     def P(self, P: tuple[float, ...] | list[float]) -> None:
         if len(P) != 10:
             raise ValueError(f"the covariance's upper triangle has 10 entries, not {len(P)}")
-        self.S[S_P:S_P + 10] = P
+        self._sf["P"] = [float(x) for x in P] if self._K is _k else P
 
     def __init__(self, cfg: ControllerConfig, model: StepModel | None = None,
                  q_force: float = 2.0e3, q_force_rate: float = 3.0e6, q_accel: float = 0.3) -> None:
@@ -177,35 +157,39 @@ class StateEstimator(KernelUser):
         self.iso_e = (k - 1.0) / k
         self._id_forget = math.exp(-self.dt / ID_WINDOW)
         g = cfg.gas
-        E = tuple(float(c) for c in (cfg.A1, cfg.A2, cfg.h01, cfg.h02, R, k, cfg.T01, cfg.T02, cfg.p02, self.iso_e,
-                                     self.m_total, self.m02, sp, self.R_u, dt, g.R, g.q_cr, g.c_psi, g.e1, g.e2,
-                                     g.psi_max, self.q_F, self.q_D, self.temps_exact, self.a_enabled))
         plain = self._K is _k
-        self.E: tuple[float, ...] | np.ndarray = E if plain else np.array(E)
-        """The constants of `control/_kernel`'s estimator functions (its E_* order; an array for the compiled
-        copy, as `StepModel.C`)."""
-        self.S: list[float] | np.ndarray = [0.0] * S_SIZE if plain else np.zeros(S_SIZE)
-        """The filter state (`_kernel.S_*`; a list for the Python copy of the kernel, an array for the compiled one)."""
+        self.E = _k.ESTIMATOR.new(plain, (cfg.A1, cfg.A2, cfg.h01, cfg.h02, R, k, cfg.T01, cfg.T02, cfg.p02, self.iso_e,
+                                          self.m_total, self.m02, sp, self.R_u, dt, g.R, g.q_cr, g.c_psi, g.e1, g.e2,
+                                          g.psi_max, self.q_F, self.q_D, self.temps_exact, self.a_enabled))
+        """The constants of `control/_kernel`'s estimator functions (the record `_kernel.ESTIMATOR`)."""
+        self.S = _k.FILTER.new(plain)
+        """The filter state (the record `_kernel.FILTER`), updated in place by the kernel."""
+        self._sf = _k.FILTER.fields_of(self.S)
+        """`S` by field name (a view: what the properties read and write)."""
         self.reset()
 
     def __setstate__(self, d: dict) -> None:
         """As `KernelUser`'s, with `E` and `S` in the container the kernel found here takes (a copy pickled
         where the other copy ran)."""
         super().__setstate__(d)
-        if self._K is _k:
-            self.E, self.S = tuple(map(float, self.E)), [float(v) for v in self.S]
-        else:
-            self.E, self.S = np.asarray(self.E, dtype=float), np.asarray(self.S, dtype=float)
+        plain = self._K is _k
+        self.E, self.S = _k.ESTIMATOR.convert(self.E, plain), _k.FILTER.convert(self.S, plain)
+        self._sf = _k.FILTER.fields_of(self.S)
+
+    def __getstate__(self) -> dict:
+        d = super().__getstate__()
+        d.pop("_sf", None)  # a view of `S`: made again from it
+        return d
 
     def _set_noise(self, M: float) -> None:
         """The mass and the filter's mass-dependent noise terms (the only writer of `M`: it copies them into `S`)."""
         dt = self.dt
-        self.M = M
+        M = self.M = float(M)
         self.R_F = M * M * (self.sig_a2 + 1e-4) + self.sig_Fp**2
         self.q_v = (dt * (self.sig_Fp / M + self.q_accel)) ** 2
         self.q_u = (0.5 * dt * dt * (self.sig_Fp / M + self.q_accel)) ** 2
-        S = self.S
-        S[S_M], S[S_QU], S[S_QV], S[S_RF] = float(M), self.q_u, self.q_v, self.R_F
+        r = self._sf
+        r["M"], r["qu"], r["qv"], r["RF"] = M, self.q_u, self.q_v, self.R_F
 
     # ------------------------------------------------------------------ lifecycle
     def reset(self) -> None:
@@ -538,11 +522,8 @@ class StateEstimator(KernelUser):
             return st
         if self.L == 1:  # StepModel.integrate under the last command, straight to the kernel
             m = self.model
-            try:
-                t = m.K.integrate_k(m.C, m.M, st.u, st.v, st.p1, st.p2, st.m1, st.m2, st.dF, self.cmds[-1].profile,
-                                    AT_COMMAND, self.dt, 2)
-            except _kmod.RETYPE:
-                return m.integrate(st, self.cmds[-1].at, self.dt, 2)
+            t = m.K.integrate_k(m.C, m.M, st.u, st.v, st.p1, st.p2, st.m1, st.m2, st.dF, self.cmds[-1].profile,
+                                AT_COMMAND, self.dt, 2)
             return _new(GasState, t)
         x = st
         for c in list(self.cmds)[-self.L:]:

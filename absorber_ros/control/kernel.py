@@ -10,6 +10,7 @@ from __future__ import annotations
 from types import ModuleType
 
 from ..physics import kernel as _plant_kernel
+from ..physics.records import jit_view_k
 from . import _kernel as py
 
 JIT_OWN = ("clock_k",)
@@ -21,15 +22,12 @@ PLANT_FUNCS = ("flow_k", "area_k", "command_at", "advance_k")
 """What `_kernel` takes from the plant's kernel (the compiled copy takes the plant's compiled ones)."""
 _jit: ModuleType | None = None
 _tried = False
-RETYPE: tuple[type[Exception], ...] = ()
-"""What the compiled copy raises for arguments it cannot type (a tuple mixing ints and floats):
-retry with floats."""
 
 
 def _load_jit() -> ModuleType | None:
     """The compiled copy of `_kernel` (`physics.kernel.compiled_twin`), calling the plant kernel's compiled
     valve law; None when the plant's kernel is not compiled (``ABSORBER_JIT=0``, numba missing)."""
-    global _jit, _tried, RETYPE
+    global _jit, _tried
     if _tried:
         return _jit
     _tried = True
@@ -38,15 +36,15 @@ def _load_jit() -> ModuleType | None:
         return None
     import warnings
 
-    from numba.core.errors import NumbaWarning, TypingError
+    from numba.core.errors import NumbaWarning
 
     from . import _clock_jit
 
     # `ipc_span_k` reads the clock in object mode: numba says, at its compilation, that this takes the interpreter
     warnings.filterwarnings("ignore", "Code running in object mode won't allow parallel execution", NumbaWarning)
     own = {n: getattr(_clock_jit, n) for n in JIT_OWN}
+    own["view_k"] = jit_view_k()  # the records by name: the float arrays viewed as their dtypes
     _jit = _plant_kernel.compiled_twin(py, _FUNCS, {**{n: getattr(plant, n) for n in PLANT_FUNCS}, **own})
-    RETYPE = (TypingError,)
     return _jit
 
 

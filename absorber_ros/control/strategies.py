@@ -22,13 +22,12 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Sequence
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 
 from ..physics.plant import SensorSample, ValveCommand
 from . import _kernel
-from . import kernel as _kmod
 from .actuator import Actuator
 from .base import ControllerConfig, PassiveController, Stage, StepCommand, step_command, valve_command
 from .blocks import (
@@ -90,20 +89,14 @@ class ControllerFrame:
         self.stop_fraction = stop_fraction
         self.post_area = cfg.area_max if post_stop == "open" else cfg.area_min
         self.post_ramp = post_ramp
-        self._Z: tuple[float, ...] | np.ndarray | None = None
-        """The strategy's constants `_kernel.Z_*` (`_strategy_constants`), built on first use."""
+        self._Z: Any = None
+        """The strategy's constants, the record `_kernel.STRATEGY` (`_strategy_constants`), built on first use."""
 
-    def _strategy_constants(self, **own: float) -> tuple[float, ...] | np.ndarray:
-        """`_kernel.Z_*`: the valve limits and the step, then the strategy's own fields `own` (by their `Z_` names
-        in lower case), coerced to floats once; a tuple for the Python copy of the kernel, an array for the
-        compiled one (as `StepModel.C`)."""
+    def _strategy_constants(self, **own: float) -> Any:
+        """The record `_kernel.STRATEGY`: the valve limits and the step, then the strategy's own fields `own`, as
+        floats, in the container the kernel copy takes (as `StepModel.C`)."""
         cfg = self.cfg
-        vals = [0.0] * _kernel.Z_SIZE
-        vals[_kernel.Z_LO], vals[_kernel.Z_HI], vals[_kernel.Z_DT] = cfg.area_min, cfg.area_max, cfg.dt
-        for name, value in own.items():
-            vals[getattr(_kernel, "Z_" + name.upper())] = value
-        Z = tuple(float(v) for v in vals)
-        return Z if self.model.K is _kernel else np.array(Z)
+        return _kernel.STRATEGY.new(self.model.K is _kernel, own, lo=cfg.area_min, hi=cfg.area_max, dt=cfg.dt)
 
     def reset(self) -> None:
         self.est.reset()
@@ -160,17 +153,14 @@ class ControllerFrame:
 
     def _kernel_constants(self, stop_fraction: float, open_lead: float, freeze_fraction: float,
                           rearm_fraction: float) -> np.ndarray:
-        """`_kernel.Q_*`, fixed from the onset on; and the mass (`_fast_M`), as the kernel takes it."""
+        """The record `_kernel.STEP`, fixed from the onset on (the compiled copy's: the one-call step is its only
+        user); and the mass (`_fast_M`), as the kernel takes it."""
         cfg, est = self.cfg, self.est
         self._fast_M = float(est.M)
-        Q = np.empty(_kernel.Q_SIZE)
-        Q[_kernel.Q_BIAS1], Q[_kernel.Q_BIAS2] = est.bias1, est.bias2
-        Q[_kernel.Q_UEN] = 1.0 if est.u_enabled else 0.0
-        Q[_kernel.Q_STOPF], Q[_kernel.Q_LEAD] = stop_fraction, open_lead
-        Q[_kernel.Q_FREEZE], Q[_kernel.Q_D] = freeze_fraction, cfg.stroke
-        Q[_kernel.Q_LO], Q[_kernel.Q_HI], Q[_kernel.Q_DT] = cfg.area_min, cfg.area_max, cfg.dt
-        Q[_kernel.Q_POST], Q[_kernel.Q_REARM] = self.post_area, rearm_fraction
-        return Q
+        return _kernel.STEP.new(  # type: ignore[no-any-return]
+            False, bias1=est.bias1, bias2=est.bias2, uen=1.0 if est.u_enabled else 0.0, stopf=stop_fraction,
+            lead=open_lead, freeze=freeze_fraction, d=cfg.stroke, lo=cfg.area_min, hi=cfg.area_max, dt=cfg.dt,
+            post=self.post_area, rearm=rearm_fraction)
 
     def _span_stopped_ok(self) -> bool:
         """Whether a span may play the opening after the stop: not stopped, or past the ramp to it."""
@@ -184,12 +174,13 @@ class ControllerFrame:
         """`_kernel.ipc_span_k`'s strategy, estimator and model arguments, up to `D`; the controller's part of
         its loop state `L` filled in (the tracked opening, the last pressures, the valve closed so far, ...)."""
         est = self.est
-        L[_kernel.L_AREA] = est._track_area()
-        L[_kernel.L_PP1], L[_kernel.L_PP2] = est.p_prev  # type: ignore[misc]
-        L[_kernel.L_CLOSED] = 1.0 if est.valve_closed_so_far else 0.0
-        L[_kernel.L_AMEAS] = math.nan
-        L[_kernel.L_STOPPED] = 1.0 if self.stopped else 0.0
-        L[_kernel.L_POSTK] = self._post_k
+        sp = L.view(_kernel.SPAN_DTYPE)[0]
+        sp["area"] = est._track_area()
+        sp["pp1"], sp["pp2"] = est.p_prev  # type: ignore[misc]
+        sp["closed"] = 1.0 if est.valve_closed_so_far else 0.0
+        sp["ameas"] = math.nan
+        sp["stopped"] = 1.0 if self.stopped else 0.0
+        sp["postk"] = self._post_k
         return (*self._span_strategy(L), est.E, est.S, self.model.C, self._fast_M, self._fast_q, self._span_Sb)
 
     def span_buffers(self) -> tuple[np.ndarray, np.ndarray]:
@@ -199,16 +190,17 @@ class ControllerFrame:
     def span_done(self, L: np.ndarray, step: int) -> None:
         """The state after a span whose last step was `step`, as its steps one by one leave it (`step`)."""
         est = self.est
-        est.fused(step, float(L[_kernel.L_AMEAS]))
-        st = _new(GasState, tuple(L[_kernel.L_G:_kernel.L_G + 10].tolist()))
+        sp = L.view(_kernel.SPAN_DTYPE)[0]
+        est.fused(step, float(sp["ameas"]))
+        st = _new(GasState, tuple(sp["g"].tolist()))
         est.adopt(st)
-        est.valve_closed_so_far = bool(L[_kernel.L_CLOSED] > 0.0)
-        cmd = valve_command(tuple(self._span_last[:int(L[_kernel.L_NLAST])].tolist()), step)
+        est.valve_closed_so_far = bool(sp["closed"] > 0.0)
+        cmd = valve_command(tuple(self._span_last[:int(sp["nlast"])].tolist()), step)
         est.cmds.append(cmd)
         self._area_prev = cmd
         if not self.stopped:
             self._last_area = cmd.profile[-1]
-        self._post_k = int(L[_kernel.L_POSTK])
+        self._post_k = int(sp["postk"])
         self._span_state(L, st)
 
     def _span_strategy(self, L: np.ndarray) -> tuple:
@@ -408,12 +400,9 @@ class IPCController(ControllerFrame):
         area = est._track_area()
         pp1, pp2 = est.p_prev if area > 0.0 else (0.0, 0.0)  # type: ignore[misc]
         prof = self._fast_prof
-        try:
-            r, a_pred, stage, n = self.model.K.ipc_step_k(
-                self.KIND, est.E, est.S, self.model.C, self._fast_M, Q, self._Z, self._grid_k, sample.p1, sample.p2,
-                sample.u, sample.a, sample.T1, sample.T2, area, pp1, pp2, est.valve_closed_so_far, self.a_freeze, prof)
-        except _kmod.RETYPE:  # a sample's values of a type the kernel is not built for: nothing ran
-            return None
+        r, a_pred, stage, n = self.model.K.ipc_step_k(
+            self.KIND, est.E, est.S, self.model.C, self._fast_M, Q, self._Z, self._grid_k, sample.p1, sample.p2,
+            sample.u, sample.a, sample.T1, sample.T2, area, pp1, pp2, est.valve_closed_so_far, self.a_freeze, prof)
         if r[0] == _kernel.FAST_HANDOFF:
             return None
         est.fused(sample.step, r[13])
@@ -439,11 +428,11 @@ class IPCController(ControllerFrame):
                 and est.last_step == step - 1 and est.phase == "moving")
 
     def _span_strategy(self, L: np.ndarray) -> tuple:
-        L[_kernel.L_AFREEZE] = self.a_freeze
+        L.view(_kernel.SPAN_DTYPE)[0]["afreeze"] = self.a_freeze
         return self.KIND, self._Z, self._grid_k, _NO_SCHEDULE
 
     def _span_state(self, L: np.ndarray, st: GasState) -> None:
-        self._planned_on(st, float(L[_kernel.L_AFREEZE]))
+        self._planned_on(st, float(L.view(_kernel.SPAN_DTYPE)[0]["afreeze"]))
 
     def _planned_on(self, st: GasState, a_freeze: float) -> None:
         """What `_plan` leaves of a plan on the estimate `st` with the estimate handed on (`_hand_on`)."""
@@ -453,7 +442,7 @@ class IPCController(ControllerFrame):
         self.a_freeze = a_freeze
 
     def _fast_constants(self) -> np.ndarray:
-        """`_kernel.Q_*` for this strategy, fixed from the onset on."""
+        """The record `_kernel.STEP` for this strategy, fixed from the onset on."""
         return self._kernel_constants(self.stop_fraction, self.open_lead, self.freeze_fraction, self.rearm_fraction)
 
     def _plan(self, e: Estimate, sample: SensorSample) -> StepPlan:
@@ -765,12 +754,13 @@ class AIA(ControllerFrame):
         return True
 
     def _span_strategy(self, L: np.ndarray) -> tuple:
-        L[_kernel.L_AFREEZE] = math.nan
-        L[_kernel.L_KPLAN] = self.k_plan
+        sp = L.view(_kernel.SPAN_DTYPE)[0]
+        sp["afreeze"] = math.nan
+        sp["kplan"] = self.k_plan
         return self._span  # type: ignore[return-value]
 
     def _span_state(self, L: np.ndarray, st: GasState) -> None:
-        self.k_plan = int(L[_kernel.L_KPLAN])
+        self.k_plan = int(L.view(_kernel.SPAN_DTYPE)[0]["kplan"])
 
     def _step(self, sample: SensorSample) -> StepPlan:
         cfg = self.cfg

@@ -62,9 +62,13 @@ class ValveCommand:
     def __post_init__(self) -> None:
         if len(self.profile) == 0:
             raise CommandError("`profile` must hold at least one sample")
+        plain = True
         for i, a in enumerate(self.profile):
             if not math.isfinite(a):
                 raise CommandError(f"`profile[{i}]` = {a!r} is not a finite area (m^2)")
+            plain = plain and type(a) is float
+        if not plain:  # coerced once here: the kernels take a tuple of floats (ints would not type)
+            object.__setattr__(self, "profile", tuple(float(a) for a in self.profile))
 
     @classmethod
     def constant(cls, area: float, step: int = -1) -> ValveCommand:

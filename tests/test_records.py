@@ -1,0 +1,60 @@
+"""The kernels' named records (`physics.records.Record`): one list of field names, floats coerced once, the same
+numbers by name in both kernel copies."""
+
+from __future__ import annotations
+
+import math
+import pickle
+
+import numpy as np
+import pytest
+
+from absorber_ros.control import _kernel as py
+from absorber_ros.physics.records import Record, view_k
+
+
+def test_a_record_coerces_once_and_reads_by_name_in_both_copies() -> None:
+    R = Record("TestRecord", "a b v:3 c")
+    assert R.fields == ("a", "b", "v", "c") and R.size == 6 and R.offsets == {"a": 0, "b": 1, "v": 2, "c": 5}
+    arr = R.new(False, a=1, b=np.float32(2.5), v=(1, 2, 3), c=True)
+    obj = R.new(True, a=1, b=np.float32(2.5), v=(1, 2, 3), c=True)
+    assert arr.dtype == np.float64 and arr.tolist() == [1.0, 2.5, 1.0, 2.0, 3.0, 1.0]
+    assert all(type(x) is float for x in (obj.a, obj.b, obj.c, *obj.v)) and list(obj) == arr.tolist()
+    f = R.fields_of(arr)
+    f["b"] = -4.0
+    f["v"][1] = 9.0
+    assert arr[1] == -4.0 and arr[3] == 9.0, "the fields are a view of the array"
+    assert view_k(obj, R.dtype) is obj
+    back = R.convert(R.convert(arr, True), False)
+    assert back.tolist() == arr.tolist() and R.convert(arr, False) is arr
+    again = pickle.loads(pickle.dumps(obj))
+    assert type(again) is R.plain and list(again) == list(obj)
+
+
+@pytest.mark.parametrize("bad,match", [({"d": 1.0}, "no field d"), ((1.0, 2.0), "2 values for its 6 floats")])
+def test_a_record_refuses_what_it_does_not_hold(bad: object, match: str) -> None:
+    R = Record("TestRecord2", "a b v:3 c")
+    with pytest.raises(ValueError, match=match):
+        R.new(False, bad) if isinstance(bad, tuple) else R.new(False, **bad)  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="not a new identifier"):
+        Record("TestRecord3", "a a")
+    with pytest.raises(ValueError):
+        R.new(True, a="x")
+
+
+def test_the_compiled_copy_reads_the_records_by_name() -> None:
+    """The filter state, written by the compiled kernel through its names, reads back through the same names in
+    Python; the span state's flat indices (what the run loop fills) are its fields' offsets."""
+    from absorber_ros.control import kernel as kmod
+
+    K = kmod._load_jit()
+    if K is None:
+        pytest.skip(f"compiled kernel unavailable ({kmod.jit_status()})")
+    S = py.FILTER.new(False, nmov=py.REFINE_STEPS - 1, suma=100.0, v=4.0)
+    K.refine_k(S, 20.0, 1e-4)
+    f = py.FILTER.fields_of(S)
+    assert f["nmov"] == py.REFINE_STEPS and math.isclose(f["von"], 4.0 - 120.0 * 1e-4)
+    plain = py.FILTER.new(True, nmov=py.REFINE_STEPS - 1, suma=100.0, v=4.0)
+    py.refine_k(plain, 20.0, 1e-4)
+    assert list(plain) == S.tolist()
+    assert (py.L_K, py.L_M, py.L_ROW, py.L_G, py.L_POSTK, py.L_SIZE) == (0, 2, 8, 35, 47, 48)
