@@ -107,28 +107,29 @@ def algebraic_k(C, M, Ei, m, c2, Kv, ui, dF, u, v, m2):
 def accel_k(C, M, Ei, m, c2, Kv, ui, dF, u, v, m2):
     """Eq. 39: a = (ΔF - F_pneu)/M."""
     c = view_k(C, MODEL_DTYPE)
-    p1, p2, _, _ = algebraic_k(C, M, Ei, m, c2, Kv, ui, dF, u, v, m2)
+    p1, p2, _, _ = algebraic_k(c, M, Ei, m, c2, Kv, ui, dF, u, v, m2)
     return (dF - p2 * c.A2 + p1 * c.A1) / M
 
 
 def rhs_k(C, M, Ei, m, c2, Kv, ui, dF, u, v, m2, area):
     """d(v, m2)/dt for valve area `area` (Eq. 40, the plant's orifice law; du/dt = v)."""
     c = view_k(C, MODEL_DTYPE)
-    p1, p2, T1, T2 = algebraic_k(C, M, Ei, m, c2, Kv, ui, dF, u, v, m2)
+    p1, p2, T1, T2 = algebraic_k(c, M, Ei, m, c2, Kv, ui, dF, u, v, m2)
     q, _ = flow_k(area, p2, T2, p1, T1, c.gR, c.qcr, c.cpsi, c.e1, c.e2, c.psimax)
     return (dF - p2 * c.A2 + p1 * c.A1) / M, -q
 
 
 def rk4_k(C, M, Ei, m, c2, Kv, ui, dF, u, v, m2, h, a0, am, a1):
     """One RK4 step of length `h` of the step model, the valve area at its start, middle and end."""
-    k1v, k1m = rhs_k(C, M, Ei, m, c2, Kv, ui, dF, u, v, m2, a0)
+    c = view_k(C, MODEL_DTYPE)
+    k1v, k1m = rhs_k(c, M, Ei, m, c2, Kv, ui, dF, u, v, m2, a0)
     hh = 0.5 * h
     k2u = v + hh * k1v
-    k2v, k2m = rhs_k(C, M, Ei, m, c2, Kv, ui, dF, u + hh * v, k2u, m2 + hh * k1m, am)
+    k2v, k2m = rhs_k(c, M, Ei, m, c2, Kv, ui, dF, u + hh * v, k2u, m2 + hh * k1m, am)
     k3u = v + hh * k2v
-    k3v, k3m = rhs_k(C, M, Ei, m, c2, Kv, ui, dF, u + hh * k2u, k3u, m2 + hh * k2m, am)
+    k3v, k3m = rhs_k(c, M, Ei, m, c2, Kv, ui, dF, u + hh * k2u, k3u, m2 + hh * k2m, am)
     k4u = v + h * k3v
-    k4v, k4m = rhs_k(C, M, Ei, m, c2, Kv, ui, dF, u + h * k3u, k4u, m2 + h * k3m, a1)
+    k4v, k4m = rhs_k(c, M, Ei, m, c2, Kv, ui, dF, u + h * k3u, k4u, m2 + h * k3m, a1)
     h6 = h / 6.0
     return (u + h6 * (v + 2.0 * (k2u + k3u) + k4u),
             v + h6 * (k1v + 2.0 * (k2v + k3v) + k4v),
@@ -138,47 +139,50 @@ def rk4_k(C, M, Ei, m, c2, Kv, ui, dF, u, v, m2, h, a0, am, a1):
 def state_k(C, M, Ei, m, c2, Kv, ui, dF, u, v, m2):
     """The `blocks.GasState` fields at (u, v, m2) under the step's reference."""
     c = view_k(C, MODEL_DTYPE)
-    p1, p2, T1, T2 = algebraic_k(C, M, Ei, m, c2, Kv, ui, dF, u, v, m2)
+    p1, p2, T1, T2 = algebraic_k(c, M, Ei, m, c2, Kv, ui, dF, u, v, m2)
     a = (dF - p2 * c.A2 + p1 * c.A1) / M
     return u, v, a, p1, p2, T1, T2, m - m2, m2, dF
 
 
 def integrate_k(C, M, u, v, p1, p2, m1, m2, dF, prof, mode, duration, n):
     """`StepModel.integrate`: the state after `duration` under the opening `prof` (read as `mode`), RK4 in `n` steps."""
-    Ei, m, c2, Kv = begin_k(C, M, u, v, p1, p2, m1, m2)
+    c = view_k(C, MODEL_DTYPE)
+    Ei, m, c2, Kv = begin_k(c, M, u, v, p1, p2, m1, m2)
     ui = u
     h = duration / n
     for j in range(n):
-        u, v, m2 = rk4_k(C, M, Ei, m, c2, Kv, ui, dF, u, v, m2, h, profile_at(prof, mode, j, n, 0),
+        u, v, m2 = rk4_k(c, M, Ei, m, c2, Kv, ui, dF, u, v, m2, h, profile_at(prof, mode, j, n, 0),
                          profile_at(prof, mode, j, n, 1), profile_at(prof, mode, j + 1, n, 0))
-    return state_k(C, M, Ei, m, c2, Kv, ui, dF, u, v, m2)
+    return state_k(c, M, Ei, m, c2, Kv, ui, dF, u, v, m2)
 
 
 def sdp_k(C, M, u, v, a, p1, p2, m1, m2, dF, a_target, area, dt, n):
     """`blocks.sdp` with a constant extreme opening: (flag, s, state). flag 1: reached inside the step
     at s; 0: not reached (s = 1); -1: reached at the start (the state is the given one)."""
-    Ei, m, c2, Kv = begin_k(C, M, u, v, p1, p2, m1, m2)
+    c = view_k(C, MODEL_DTYPE)
+    Ei, m, c2, Kv = begin_k(c, M, u, v, p1, p2, m1, m2)
     ui = u
     e_prev = a - a_target
     if e_prev == 0.0:
         return -1, 0.0, (u, v, a, p1, p2, 0.0, 0.0, m1, m2, dF)
     h = dt / n
     for j in range(n):
-        u1, v1, m21 = rk4_k(C, M, Ei, m, c2, Kv, ui, dF, u, v, m2, h, area, area, area)
-        e = accel_k(C, M, Ei, m, c2, Kv, ui, dF, u1, v1, m21) - a_target
+        u1, v1, m21 = rk4_k(c, M, Ei, m, c2, Kv, ui, dF, u, v, m2, h, area, area, area)
+        e = accel_k(c, M, Ei, m, c2, Kv, ui, dF, u1, v1, m21) - a_target
         if (e > 0.0) != (e_prev > 0.0) or e == 0.0:
             f = e_prev / (e_prev - e)
-            uc, vc, m2c = rk4_k(C, M, Ei, m, c2, Kv, ui, dF, u, v, m2, f * h, area, area, area)
-            return 1, (j + f) / n, state_k(C, M, Ei, m, c2, Kv, ui, dF, uc, vc, m2c)
+            uc, vc, m2c = rk4_k(c, M, Ei, m, c2, Kv, ui, dF, u, v, m2, f * h, area, area, area)
+            return 1, (j + f) / n, state_k(c, M, Ei, m, c2, Kv, ui, dF, uc, vc, m2c)
         u, v, m2, e_prev = u1, v1, m21, e
-    return 0, 1.0, state_k(C, M, Ei, m, c2, Kv, ui, dF, u, v, m2)
+    return 0, 1.0, state_k(c, M, Ei, m, c2, Kv, ui, dF, u, v, m2)
 
 
 def sdp_given_k(C, M, u, v, a, p1, p2, m1, m2, dF, a_target, dt, n, samples):
     """`blocks.sdp` with the opening given as `samples` (at j/n, j/n + 0.5/n, j/n + 1.0/n for sub-step j):
     (flag, j, f, u, v, m2, state). flag 1: the target is crossed in sub-step j at fraction f, (u, v, m2)
     at its start; 0: not reached, the state at the end; -1: reached at the start."""
-    Ei, m, c2, Kv = begin_k(C, M, u, v, p1, p2, m1, m2)
+    c = view_k(C, MODEL_DTYPE)
+    Ei, m, c2, Kv = begin_k(c, M, u, v, p1, p2, m1, m2)
     ui = u
     none = (u, v, a, p1, p2, 0.0, 0.0, m1, m2, dF)
     e_prev = a - a_target
@@ -186,32 +190,34 @@ def sdp_given_k(C, M, u, v, a, p1, p2, m1, m2, dF, a_target, dt, n, samples):
         return -1, 0, 0.0, u, v, m2, none
     h = dt / n
     for j in range(n):
-        u1, v1, m21 = rk4_k(C, M, Ei, m, c2, Kv, ui, dF, u, v, m2, h, samples[3 * j], samples[3 * j + 1],
+        u1, v1, m21 = rk4_k(c, M, Ei, m, c2, Kv, ui, dF, u, v, m2, h, samples[3 * j], samples[3 * j + 1],
                             samples[3 * j + 2])
-        e = accel_k(C, M, Ei, m, c2, Kv, ui, dF, u1, v1, m21) - a_target
+        e = accel_k(c, M, Ei, m, c2, Kv, ui, dF, u1, v1, m21) - a_target
         if (e > 0.0) != (e_prev > 0.0) or e == 0.0:
             return 1, j, e_prev / (e_prev - e), u, v, m2, none
         u, v, m2, e_prev = u1, v1, m21, e
-    return 0, n, 1.0, u, v, m2, state_k(C, M, Ei, m, c2, Kv, ui, dF, u, v, m2)
+    return 0, n, 1.0, u, v, m2, state_k(c, M, Ei, m, c2, Kv, ui, dF, u, v, m2)
 
 
 def rk4_from_k(C, M, u0, v0, p1, p2, m1, m20, dF, u, v, m2, h, a0, am, a1):
     """The step's reference from (u0, v0, p1, p2, m1, m20, dF), one RK4 step from (u, v, m2), the state there."""
-    Ei, m, c2, Kv = begin_k(C, M, u0, v0, p1, p2, m1, m20)
-    u, v, m2 = rk4_k(C, M, Ei, m, c2, Kv, u0, dF, u, v, m2, h, a0, am, a1)
-    return state_k(C, M, Ei, m, c2, Kv, u0, dF, u, v, m2)
+    c = view_k(C, MODEL_DTYPE)
+    Ei, m, c2, Kv = begin_k(c, M, u0, v0, p1, p2, m1, m20)
+    u, v, m2 = rk4_k(c, M, Ei, m, c2, Kv, u0, dF, u, v, m2, h, a0, am, a1)
+    return state_k(c, M, Ei, m, c2, Kv, u0, dF, u, v, m2)
 
 
 def step_cost_k(C, M, u, v, a, p1, p2, m1, m2, dF, area, a_opt, dt, n):
     """`blocks.step_cost` (Eq. 55): ∫ (a(Av, t) - a_opt)² dt over the step (RK4 + Simpson)."""
-    Ei, m, c2, Kv = begin_k(C, M, u, v, p1, p2, m1, m2)
+    c = view_k(C, MODEL_DTYPE)
+    Ei, m, c2, Kv = begin_k(c, M, u, v, p1, p2, m1, m2)
     ui = u
     h = dt / n
     e = a - a_opt
     acc = e * e
     for j in range(n):
-        u, v, m2 = rk4_k(C, M, Ei, m, c2, Kv, ui, dF, u, v, m2, h, area, area, area)
-        e = accel_k(C, M, Ei, m, c2, Kv, ui, dF, u, v, m2) - a_opt
+        u, v, m2 = rk4_k(c, M, Ei, m, c2, Kv, ui, dF, u, v, m2, h, area, area, area)
+        e = accel_k(c, M, Ei, m, c2, Kv, ui, dF, u, v, m2) - a_opt
         acc += (e * e) * (1.0 if j == n - 1 else (4.0 if j % 2 == 0 else 2.0))
     return acc * h / 3.0
 
@@ -228,12 +234,13 @@ def _sign(d):
 def fminbound_k(C, M, u, v, a, p1, p2, m1, m2, dF, a_opt, dt, n, x1, x2, xatol, maxfun):
     """Bounded minimisation of `step_cost_k` over [x1, x2]: SciPy's `minimize_scalar(method='bounded')`
     (Brent's fminbound) step for step, so the same iterates and the same answer: (x, number of evaluations)."""
+    c = view_k(C, MODEL_DTYPE)
     a_, b = x1, x2
     fulc = a_ + GOLDEN * (b - a_)
     nfc, xf = fulc, fulc
     rat = e = 0.0
     x = xf
-    fx = step_cost_k(C, M, u, v, a, p1, p2, m1, m2, dF, x, a_opt, dt, n)
+    fx = step_cost_k(c, M, u, v, a, p1, p2, m1, m2, dF, x, a_opt, dt, n)
     num = 1
     ffulc = fnfc = fx
     xm = 0.5 * (a_ + b)
@@ -269,7 +276,7 @@ def fminbound_k(C, M, u, v, a, p1, p2, m1, m2, dF, a_opt, dt, n, x1, x2, xatol, 
         si = _sign(rat) + (1.0 if rat == 0.0 else 0.0)
         ar = abs(rat)
         x = xf + si * (ar if (ar >= tol1 or ar != ar) else tol1)
-        fu = step_cost_k(C, M, u, v, a, p1, p2, m1, m2, dF, x, a_opt, dt, n)
+        fu = step_cost_k(c, M, u, v, a, p1, p2, m1, m2, dF, x, a_opt, dt, n)
         num += 1
         if fu <= fx:
             if x >= xf:
@@ -306,8 +313,9 @@ def area_c(mdot, p_up, T_up, p_dn, C):
 def idp_at_k(C, M, xu, xv, xa, xp1, xp2, xm2, a0, c1, c2, v0, u0, tau):
     """`blocks.inverse_dynamics` at one instant τ for polynomial kinematics a0 + c1 τ + c2 τ² (Eqs. 48-53,
     59-69): the unclipped area (NaN where the plan asks for a non-physical pressure)."""
+    c = view_k(C, MODEL_DTYPE)
     a, v, u, j = poly_kin_k(a0, c1, c2, v0, u0, tau)
-    return idp_kin_k(C, M, xu, xv, xa, xp1, xp2, xm2, a, v, u, j)
+    return idp_kin_k(c, M, xu, xv, xa, xp1, xp2, xm2, a, v, u, j)
 
 
 def poly_kin_k(a0, c1, c2, v0, u0, t):
@@ -342,7 +350,7 @@ def idp_kin_k(C, M, xu, xv, xa, xp1, xp2, xm2, a, v, u, j):
     T2 = p2 * V2 / (m2 * R)
     dp2 = (k * v * Fp - M * j * V1 / A1) / den
     dm2 = m2 * (inv_k * dp2 / p2 - A2 * v / V2)
-    return area_c(-dm2, p2, T2, p1, C) if p2 > p1 else (0.0 if dm2 >= 0.0 else math.inf)
+    return area_c(-dm2, p2, T2, p1, c) if p2 > p1 else (0.0 if dm2 >= 0.0 else math.inf)
 
 
 def exp_kin_k(a_opt, e0, lam, v0, u0, t):
@@ -355,46 +363,50 @@ def exp_kin_k(a_opt, e0, lam, v0, u0, t):
 
 def inverse_dynamics_exp_k(C, M, xu, xv, xa, xp1, xp2, xm2, a_opt, e0, lam, v0, u0, out):
     """`idp_kin_k` along `exp_kin_k` at the instants `out` holds, written over them."""
+    c = view_k(C, MODEL_DTYPE)
     for i in range(len(out)):
         a, v, u, j = exp_kin_k(a_opt, e0, lam, v0, u0, out[i])
-        out[i] = idp_kin_k(C, M, xu, xv, xa, xp1, xp2, xm2, a, v, u, j)
+        out[i] = idp_kin_k(c, M, xu, xv, xa, xp1, xp2, xm2, a, v, u, j)
     return out
 
 
 def inverse_dynamics_k(C, M, xu, xv, xa, xp1, xp2, xm2, a0, c1, c2, v0, u0, out):
     """`idp_at_k` at the instants `out` holds, written over them."""
+    c = view_k(C, MODEL_DTYPE)
     for i in range(len(out)):
-        out[i] = idp_at_k(C, M, xu, xv, xa, xp1, xp2, xm2, a0, c1, c2, v0, u0, out[i])
+        out[i] = idp_at_k(c, M, xu, xv, xa, xp1, xp2, xm2, a0, c1, c2, v0, u0, out[i])
     return out
 
 
 def inverse_dynamics3_k(C, M, xu, xv, xa, xp1, xp2, xm2, a0, c1, c2, v0, u0, t0, t1, t2):
     """`idp_at_k` at three instants (start, middle, end of the step: assumed_kinematics), as a tuple."""
-    return (idp_at_k(C, M, xu, xv, xa, xp1, xp2, xm2, a0, c1, c2, v0, u0, t0),
-            idp_at_k(C, M, xu, xv, xa, xp1, xp2, xm2, a0, c1, c2, v0, u0, t1),
-            idp_at_k(C, M, xu, xv, xa, xp1, xp2, xm2, a0, c1, c2, v0, u0, t2))
+    c = view_k(C, MODEL_DTYPE)
+    return (idp_at_k(c, M, xu, xv, xa, xp1, xp2, xm2, a0, c1, c2, v0, u0, t0),
+            idp_at_k(c, M, xu, xv, xa, xp1, xp2, xm2, a0, c1, c2, v0, u0, t1),
+            idp_at_k(c, M, xu, xv, xa, xp1, xp2, xm2, a0, c1, c2, v0, u0, t2))
 
 
 def inverse_dynamics5_k(C, M, xu, xv, xa, xp1, xp2, xm2, a0, c1, c2, v0, u0, t0, t1, t2, t3, t4):
     """`idp_at_k` at five instants (the curved families' profile), as a tuple."""
-    return (idp_at_k(C, M, xu, xv, xa, xp1, xp2, xm2, a0, c1, c2, v0, u0, t0),
-            idp_at_k(C, M, xu, xv, xa, xp1, xp2, xm2, a0, c1, c2, v0, u0, t1),
-            idp_at_k(C, M, xu, xv, xa, xp1, xp2, xm2, a0, c1, c2, v0, u0, t2),
-            idp_at_k(C, M, xu, xv, xa, xp1, xp2, xm2, a0, c1, c2, v0, u0, t3),
-            idp_at_k(C, M, xu, xv, xa, xp1, xp2, xm2, a0, c1, c2, v0, u0, t4))
+    c = view_k(C, MODEL_DTYPE)
+    return (idp_at_k(c, M, xu, xv, xa, xp1, xp2, xm2, a0, c1, c2, v0, u0, t0),
+            idp_at_k(c, M, xu, xv, xa, xp1, xp2, xm2, a0, c1, c2, v0, u0, t1),
+            idp_at_k(c, M, xu, xv, xa, xp1, xp2, xm2, a0, c1, c2, v0, u0, t2),
+            idp_at_k(c, M, xu, xv, xa, xp1, xp2, xm2, a0, c1, c2, v0, u0, t3),
+            idp_at_k(c, M, xu, xv, xa, xp1, xp2, xm2, a0, c1, c2, v0, u0, t4))
 
 
 def sodp_linear_k(C, M, u, v, a, p1, p2, m1, m2, dF, a_opt, dt, area_min, area_max):
     """`blocks.sodp_linear` (Eqs. 57-58): the closed-form constant opening from one explicit Euler step of the
     predictive model (`begin_k`, `algebraic_k`, the valve law per m² of opening, `accel_k`). Unclipped."""
     c = view_k(C, MODEL_DTYPE)
-    Ei, m, c2, Kv = begin_k(C, M, u, v, p1, p2, m1, m2)
-    P1, P2, T1, T2 = algebraic_k(C, M, Ei, m, c2, Kv, u, dF, u, v, m2)
+    Ei, m, c2, Kv = begin_k(c, M, u, v, p1, p2, m1, m2)
+    P1, P2, T1, T2 = algebraic_k(c, M, Ei, m, c2, Kv, u, dF, u, v, m2)
     q_unit, _ = flow_k(1.0, P2, T2, P1, T1, c.gR, c.qcr, c.cpsi, c.e1, c.e2, c.psimax)
     u1, v1 = u + v * dt, v + a * dt
-    a_closed = accel_k(C, M, Ei, m, c2, Kv, u, dF, u1, v1, m2)
+    a_closed = accel_k(c, M, Ei, m, c2, Kv, u, dF, u1, v1, m2)
     ref = area_max if area_max > 0.0 else 1e-6
-    a_ref = accel_k(C, M, Ei, m, c2, Kv, u, dF, u1, v1, m2 - q_unit * ref * dt)
+    a_ref = accel_k(c, M, Ei, m, c2, Kv, u, dF, u1, v1, m2 - q_unit * ref * dt)
     slope = (a_ref - a_closed) / ref
     target = a - 1.5 * (a - a_opt)
     if slope == 0.0:
@@ -406,6 +418,7 @@ def sodp_bounded_k(C, M, u, v, a, p1, p2, m1, m2, dF, a_opt, dt, guess, lo, hi, 
     """`blocks.sodp_bounded` (Eqs. 55-56) on the ordered finite range [lo, hi]: `fminbound_k` of the step cost on
     a bracket of a tenth of the range around the finite `guess` (clipped), and over the whole range when
     the minimum sits on the bracket's edge or there is no guess (NaN). Python's min/max, operand for operand."""
+    c = view_k(C, MODEL_DTYPE)
     if math.isfinite(guess):
         g = lo if lo > guess else guess
         g = hi if hi < g else g
@@ -414,10 +427,10 @@ def sodp_bounded_k(C, M, u, v, a, p1, p2, m1, m2, dF, a_opt, dt, guess, lo, hi, 
         blo = blo if blo > lo else lo
         bhi = g + 0.1 * span
         bhi = bhi if bhi < hi else hi
-        rx = fminbound_k(C, M, u, v, a, p1, p2, m1, m2, dF, a_opt, dt, 4, blo, bhi, xatol, 500)[0]
+        rx = fminbound_k(c, M, u, v, a, p1, p2, m1, m2, dF, a_opt, dt, 4, blo, bhi, xatol, 500)[0]
         if (rx - blo > 2 * xatol or blo == lo) and (bhi - rx > 2 * xatol or bhi == hi):
             return rx
-    return fminbound_k(C, M, u, v, a, p1, p2, m1, m2, dF, a_opt, dt, 4, lo, hi, xatol, 500)[0]
+    return fminbound_k(c, M, u, v, a, p1, p2, m1, m2, dF, a_opt, dt, 4, lo, hi, xatol, 500)[0]
 
 
 def constant_valve_k(C, M, u, v, a, p1, p2, m1, m2, dF, a_opt, area, dt, lo, hi, standard, bounded):
@@ -425,27 +438,29 @@ def constant_valve_k(C, M, u, v, a, p1, p2, m1, m2, dF, a_opt, area, dt, lo, hi,
     2 sub-steps, with the extreme opening `area`), then the SODP opening, `sodp_bounded_k` from the IDP guess
     (`bounded`) or `sodp_linear_k`. Returns (False, `area`, the acceleration at the end of the step) when a_opt
     is out of reach in the step, else (True, the unclipped opening, 0.0)."""
+    c = view_k(C, MODEL_DTYPE)
     if standard:
-        flag, _, st = sdp_k(C, M, u, v, a, p1, p2, m1, m2, dF, a_opt, area, dt, 2)
+        flag, _, st = sdp_k(c, M, u, v, a, p1, p2, m1, m2, dF, a_opt, area, dt, 2)
         if flag == 0:
             return False, area, st[2]
     if bounded:
-        g = idp_at_k(C, M, u, v, a, p1, p2, m2, a, 0.0, 0.0, v, u, 0.0)
-        return True, sodp_bounded_k(C, M, u, v, a, p1, p2, m1, m2, dF, a_opt, dt, g, lo, hi, SODP_XATOL), 0.0
-    return True, sodp_linear_k(C, M, u, v, a, p1, p2, m1, m2, dF, a_opt, dt, lo, hi), 0.0
+        g = idp_at_k(c, M, u, v, a, p1, p2, m2, a, 0.0, 0.0, v, u, 0.0)
+        return True, sodp_bounded_k(c, M, u, v, a, p1, p2, m1, m2, dF, a_opt, dt, g, lo, hi, SODP_XATOL), 0.0
+    return True, sodp_linear_k(c, M, u, v, a, p1, p2, m1, m2, dF, a_opt, dt, lo, hi), 0.0
 
 
 def aia_schedule_k(C, M, xu, xv, xa, xp1, xp2, xm2, a0, c1, c2, v0, u0, t_sw, T, dt, grid, lo, hi, out):
     """`strategies.AIA._plan`'s valve schedule: for step k and grid fraction s, at t = (k + s) dt, the IDP
     opening of the plateau kinematics at τ = clip(t - t_sw, 0, T) (`idp_at_k`), closed before the switch
     `t_sw` and where the plan asks for less than `lo`, at most `hi`; written into `out` (steps x grid)."""
+    c = view_k(C, MODEL_DTYPE)
     for k in range(out.shape[0]):
         for j in range(len(grid)):
             t = (k + grid[j]) * dt
             tau = t - t_sw
             tau = 0.0 if 0.0 > tau else tau  # Python's max(tau, 0.0), then min(., T)
             tau = T if T < tau else tau
-            a = idp_at_k(C, M, xu, xv, xa, xp1, xp2, xm2, a0, c1, c2, v0, u0, tau)
+            a = idp_at_k(c, M, xu, xv, xa, xp1, xp2, xm2, a0, c1, c2, v0, u0, tau)
             out[k, j] = lo if (t < t_sw or not (a >= lo)) else (hi if hi < a else a)
     return out
 
@@ -454,11 +469,12 @@ def idp_tail_k(C, M, xu, xv, xa, xp1, xp2, xm2, sc, dt, grid, prof):
     """`strategies.TwoStage.correct` after the crossing s_cc of the state (xu, ...): the IDP opening (Eq. 53)
     at the grid fractions after s_cc, written over the extreme opening's profile `prof`, and the interval
     holding s_cc set so that its mean opening is right (extreme before, IDP after)."""
-    a_c0 = idp_at_k(C, M, xu, xv, xa, xp1, xp2, xm2, xa, 0.0, 0.0, xv, xu, 0.0)
+    c = view_k(C, MODEL_DTYPE)
+    a_c0 = idp_at_k(c, M, xu, xv, xa, xp1, xp2, xm2, xa, 0.0, 0.0, xv, xu, 0.0)
     j1 = -1
     for j in range(len(grid)):
         if grid[j] > sc:
-            prof[j] = idp_at_k(C, M, xu, xv, xa, xp1, xp2, xm2, xa, 0.0, 0.0, xv, xu, (grid[j] - sc) * dt)
+            prof[j] = idp_at_k(c, M, xu, xv, xa, xp1, xp2, xm2, xa, 0.0, 0.0, xv, xu, (grid[j] - sc) * dt)
             if j1 < 0:
                 j1 = j
     if j1 > 0:
@@ -477,7 +493,8 @@ def two_stage_k(C, M, u, v, a, p1, p2, m1, m2, dF, a_target, area, dt, n, grid, 
     """`strategies.TwoStage.correct` with an ideal valve: SDP with the extreme opening `area` (`sdp_k`, `n`
     sub-steps), then `idp_tail_k`; the profile over `grid` written into `prof`. Returns (reached, s_cc, the
     acceleration at the crossing, or at the end of the step when not reached)."""
-    flag, sc, st = sdp_k(C, M, u, v, a, p1, p2, m1, m2, dF, a_target, area, dt, n)
+    c = view_k(C, MODEL_DTYPE)
+    flag, sc, st = sdp_k(c, M, u, v, a, p1, p2, m1, m2, dF, a_target, area, dt, n)
     if flag == 0:
         return False, sc, st[2]
     if flag < 0:
@@ -485,7 +502,7 @@ def two_stage_k(C, M, u, v, a, p1, p2, m1, m2, dF, a_target, area, dt, n, grid, 
         st = (u, v, a, p1, p2, 0.0, 0.0, m1, m2, dF)
     for j in range(len(grid)):
         prof[j] = area
-    idp_tail_k(C, M, st[0], st[1], st[2], st[3], st[4], st[8], sc, dt, grid, prof)
+    idp_tail_k(c, M, st[0], st[1], st[2], st[3], st[4], st[8], sc, dt, grid, prof)
     return True, sc, st[2]
 
 
@@ -493,10 +510,11 @@ def delay_chain_k(C, M, u, v, a, p1, p2, m1, m2, dF, wins, dt, half):
     """`IPCController._predict_delay` over whole dead steps: one RK4 step per window of actual openings
     (`Actuator.window`), ΔF moved by `half` before and after each. Returns the states after the first
     and after the last window."""
+    c = view_k(C, MODEL_DTYPE)
     first = (u, v, a, p1, p2, 0.0, 0.0, m1, m2, dF)
     last = first
     for i in range(len(wins)):
-        last = integrate_k(C, M, u, v, p1, p2, m1, m2, dF + half, wins[i], AT_SAMPLES, dt, 1)
+        last = integrate_k(c, M, u, v, p1, p2, m1, m2, dF + half, wins[i], AT_SAMPLES, dt, 1)
         u, v, a, p1, p2, T1, T2, m1, m2, dF = last
         dF = dF + half
         last = (u, v, a, p1, p2, T1, T2, m1, m2, dF)
@@ -629,7 +647,7 @@ def est_pseudo_u_k(E, exact, closed, m2_track, p1, p2, T1m, T2m):
     while the valve has stayed `closed`, else its tracked mass `m2_track`."""
     e = view_k(E, ESTIMATOR_DTYPE)
     if exact and T1m > 0.0 and T2m > 0.0:
-        u = est_gas_u_k(E, p1, p2, T1m, T2m)
+        u = est_gas_u_k(e, p1, p2, T1m, T2m)
         if math.isfinite(u):
             return u, 1e-12
     T2 = e.T02 * (p2 / e.p02) ** e.iso
@@ -661,12 +679,12 @@ def est_fuse_k(E, S, closed, p1, p2, um, am, T1m, T2m, area, pp1, pp2):
     Fp = p2 * e.A2 - p1 * e.A1
     m2_track = s.m2
     if area > 0.0:
-        m2_track = est_track_k(E, m2_track, area, pp1, pp2, p1, p2)
+        m2_track = est_track_k(e, m2_track, area, pp1, pp2, p1, p2)
         s.m2 = m2_track
     if math.isfinite(um):
         has_u, z_u, R_u = True, um, e.Ru
     else:
-        ug, Rg = est_pseudo_u_k(E, exact, closed, m2_track, p1, p2, T1m, T2m)
+        ug, Rg = est_pseudo_u_k(e, exact, closed, m2_track, p1, p2, T1m, T2m)
         has_u, z_u, R_u = math.isfinite(ug), ug, Rg + e.Ru
     has_F = e.aen > 0.0 and math.isfinite(am)
     z_F = M * am + Fp if has_F else 0.0
@@ -677,7 +695,7 @@ def est_fuse_k(E, S, closed, p1, p2, um, am, T1m, T2m, area, pp1, pp2):
     s.u, s.v, s.F, s.D, s.Fpp = u, v, F, D, Fp
     for i in range(10):
         sP[i] = P[i]
-    return est_gas_k(E, exact, u, v, (F - Fp) / M, p1, p2, T1m, T2m, F)
+    return est_gas_k(e, exact, u, v, (F - Fp) / M, p1, p2, T1m, T2m, F)
 
 
 P_MAX = 1.0e8
@@ -786,13 +804,14 @@ def readings_k(ua, aa, u_enabled, u_max):
 def refine_k(S, a, dt):
     """The impact velocity's refinement (`StateEstimator.conclude`, `est_moving_k`): the estimated accelerations
     of the first `REFINE_STEPS` samples after the onset summed into `S`, v0 taken back from the filter after
-    them (v - ∫a)."""
+    them (v - ∫a). Returns whether samples are still to come (False: later calls change nothing)."""
     s = view_k(S, FILTER_DTYPE)
     if s.nmov < REFINE_STEPS:
         s.nmov += 1.0
         s.suma += a
         if s.nmov == REFINE_STEPS:
             s.von = s.v - s.suma * dt
+    return s.nmov < REFINE_STEPS
 
 
 def physical_k(u, m1, m2, h01, h02):
@@ -806,14 +825,15 @@ def est_moving_k(E, S, Q, p1, p2, ua, aa, T1m, T2m, area, pp1, pp2, closed):
     NaN). FAST_HANDOFF before any change when a pressure is unusable, FAST_ESTIMATED when the state is not
     physical, else FAST_PLANNED."""
     e = view_k(E, ESTIMATOR_DTYPE)
+    s = view_k(S, FILTER_DTYPE)
     q = view_k(Q, STEP_DTYPE)
     nan = math.nan
     if not usable_k(p1, p2):
         return FAST_HANDOFF, nan, nan, nan, nan, nan, nan, nan, nan, nan, nan, nan
     um, am = readings_k(ua, aa, q.uen > 0.0, 10.0 * e.h02)
-    u, v, a, q1, q2, T1, T2, m1, m2, F = est_fuse_k(E, S, closed, p1 - q.bias1, p2 - q.bias2, um, am, T1m,
+    u, v, a, q1, q2, T1, T2, m1, m2, F = est_fuse_k(e, s, closed, p1 - q.bias1, p2 - q.bias2, um, am, T1m,
                                                     T2m, area, pp1, pp2)
-    refine_k(S, a, e.dt)
+    refine_k(s, a, e.dt)
     ok = physical_k(u, m1, m2, e.h01, e.h02)
     return FAST_PLANNED if ok else FAST_ESTIMATED, u, v, a, q1, q2, T1, T2, m1, m2, F, am
 
@@ -822,9 +842,10 @@ def stopped_step_k(E, S, Q, p1, p2, ua, aa, T1m, T2m, area, pp1, pp2, closed, a_
     """A controller's step after the stop (`IPCController._plan`, `AIA._step`): the estimate, then the opening
     after the stop into `prof`; FAST_ESTIMATED (the Python path plans) when the object moves again faster than
     `Q.rearm` of v0 or the state is not physical. As `ipc_step_k` returns."""
-    q = view_k(Q, STEP_DTYPE)
+    e = view_k(E, ESTIMATOR_DTYPE)
     s = view_k(S, FILTER_DTYPE)
-    e = est_moving_k(E, S, Q, p1, p2, ua, aa, T1m, T2m, area, pp1, pp2, closed)
+    q = view_k(Q, STEP_DTYPE)
+    e = est_moving_k(e, s, q, p1, p2, ua, aa, T1m, T2m, area, pp1, pp2, closed)
     status = e[0]
     if status == FAST_PLANNED and rearms_k(e[2], s.von, q.rearm):
         status = FAST_ESTIMATED
@@ -837,10 +858,11 @@ def ipc_prelude_k(E, S, Q, p1, p2, ua, aa, T1m, T2m, area, pp1, pp2, closed, a_f
     """`est_moving_k`, then `IPCController._plan` up to the KOC target: (status, the GasState fields, a_freeze,
     a_opt, the acceleration reading kept or NaN). FAST_HANDOFF before any change when a pressure is unusable;
     FAST_ESTIMATED when the state is not physical or the object counts as stopped (the Python path plans)."""
-    q = view_k(Q, STEP_DTYPE)
+    e = view_k(E, ESTIMATOR_DTYPE)
     s = view_k(S, FILTER_DTYPE)
+    q = view_k(Q, STEP_DTYPE)
     nan = math.nan
-    st, u, v, a, q1, q2, T1, T2, m1, m2, F, am = est_moving_k(E, S, Q, p1, p2, ua, aa, T1m, T2m, area, pp1, pp2,
+    st, u, v, a, q1, q2, T1, T2, m1, m2, F, am = est_moving_k(e, s, q, p1, p2, ua, aa, T1m, T2m, area, pp1, pp2,
                                                              closed)
     if st == FAST_HANDOFF:
         return FAST_HANDOFF, nan, nan, nan, nan, nan, nan, nan, nan, nan, nan, a_freeze, nan, nan
@@ -854,11 +876,12 @@ def ipc_prelude_k(E, S, Q, p1, p2, ua, aa, T1m, T2m, area, pp1, pp2, closed, a_f
 def two_stage_correct_k(C, M, x, a_opt, Z, grid, prof):
     """`strategies.TwoStage.correct` with an ideal valve: SDP with the extreme opening (`two_stage_k`, `Z.n_sdp`
     sub-steps), the profile over `grid` into `prof` (unclipped): (a_pred, stage, the profile's length)."""
+    c = view_k(C, MODEL_DTYPE)
     z = view_k(Z, STRATEGY_DTYPE)
     lo, hi = z.lo, z.hi
     a = x[2]
     ext = lo if a > a_opt else hi
-    reached, sc, a_x = two_stage_k(C, M, x[0], x[1], a, x[3], x[4], x[7], x[8], x[9], a_opt, ext, z.dt,
+    reached, sc, a_x = two_stage_k(c, M, x[0], x[1], a, x[3], x[4], x[7], x[8], x[9], a_opt, ext, z.dt,
                                    int(z.nsdp), grid, prof)
     if reached:
         return a_x, ST_IDP if sc < 1e-9 else ST_SDP, len(grid)
@@ -870,6 +893,7 @@ def constant_valve_correct_k(C, M, x, a_opt, Z, grid, prof):
     """`strategies.ConstantValve.correct` (`constant_valve_k`: SDP first when `Z.standard`, SODP from the IDP guess
     when `Z.bounded`, else its closed form), the opening clipped into `prof[0]`: (a_pred, stage, 1). The bounded
     minimisation refuses valve bounds that are not finite and ordered."""
+    c = view_k(C, MODEL_DTYPE)
     z = view_k(Z, STRATEGY_DTYPE)
     lo, hi = z.lo, z.hi
     bounded = z.bounded > 0.0
@@ -877,7 +901,7 @@ def constant_valve_correct_k(C, M, x, a_opt, Z, grid, prof):
         raise ValueError(BAD_BOUNDS)
     a = x[2]
     ext = lo if a > a_opt else hi
-    reached, area_v, a_end = constant_valve_k(C, M, x[0], x[1], a, x[3], x[4], x[7], x[8], x[9], a_opt, ext,
+    reached, area_v, a_end = constant_valve_k(c, M, x[0], x[1], a, x[3], x[4], x[7], x[8], x[9], a_opt, ext,
                                               z.dt, lo, hi, z.standard > 0.0, bounded)
     if not reached:
         prof[0] = area_v
@@ -895,6 +919,7 @@ def gidp_correct_k(C, M, x, a_opt, Z, taus, prof):
     """`strategies.AssumedKinematics.correct`: GIDP at the instants `taus` on the assumed kinematics of the family
     `Z.family` (`KIN_*`) that reach b_opt after `Z.horizon` seconds; a quadratic plan that turns and that the rig
     cannot start takes the linear one (`blocks.turns`). The profile into `prof` (unclipped): (a_pred, stage, n)."""
+    c = view_k(C, MODEL_DTYPE)
     z = view_k(Z, STRATEGY_DTYPE)
     u, v, a, xp1, xp2, m2 = x[0], x[1], x[2], x[3], x[4], x[8]
     dt, lo, hi, h = z.dt, z.lo, z.hi, z.horizon
@@ -907,14 +932,14 @@ def gidp_correct_k(C, M, x, a_opt, Z, taus, prof):
         lam = EXP_RATE / h
         for j in range(n):
             ka, kv, ku, kj = exp_kin_k(a_opt, e0, lam, v, u, taus[j])
-            prof[j] = idp_kin_k(C, M, u, v, a, xp1, xp2, m2, ka, kv, ku, kj)
+            prof[j] = idp_kin_k(c, M, u, v, a, xp1, xp2, m2, ka, kv, ku, kj)
         a_pred = exp_kin_k(a_opt, e0, lam, v, u, dt)[0]
     elif family == KIN_QUADRATIC:  # `blocks.quadratic_kinematics`
         e0 = a - a_opt
         c1 = -4.0 * e0 / h
         c2 = 10.0 * e0 / (3.0 * h * h)
         for j in range(n):
-            prof[j] = idp_at_k(C, M, u, v, a, xp1, xp2, m2, a, c1, c2, v, u, taus[j])
+            prof[j] = idp_at_k(c, M, u, v, a, xp1, xp2, m2, a, c1, c2, v, u, taus[j])
         a0 = prof[0]
         if c2 != 0.0 and 0.0 < -c1 / (2.0 * c2) < h and (a0 != a0 or (a0 < lo if a > a_opt else a0 > hi)):
             linear = True
@@ -923,7 +948,7 @@ def gidp_correct_k(C, M, x, a_opt, Z, taus, prof):
     if linear:  # `blocks.linear_kinematics`, b_opt by Eq. 62
         c1 = (0.5 * (3.0 * a_opt - a) - a) / h
         for j in range(n):
-            prof[j] = idp_at_k(C, M, u, v, a, xp1, xp2, m2, a, c1, 0.0, v, u, taus[j])
+            prof[j] = idp_at_k(c, M, u, v, a, xp1, xp2, m2, a, c1, 0.0, v, u, taus[j])
         a_pred = a + c1 * dt + 0.0 * (dt * dt)
     return a_pred, label_k(prof, n, lo, hi, ST_GIDP), n
 
@@ -932,25 +957,31 @@ def correct_k(kind, C, M, x, a_opt, Z, grid, prof):
     """The correction of the IPC strategy `kind` (`SPAN_*`) from the state `x` (the `blocks.GasState` fields) for
     the KOC target `a_opt`, its constants `Z` and its profile instants `grid`, into `prof`: (a_pred, stage, the
     profile's length). What the strategies' `correct` and the one-call step (`ipc_step_k`) both call."""
+    c = view_k(C, MODEL_DTYPE)
+    z = view_k(Z, STRATEGY_DTYPE)
     if kind == SPAN_TWO_STAGE:
-        return two_stage_correct_k(C, M, x, a_opt, Z, grid, prof)
+        return two_stage_correct_k(c, M, x, a_opt, z, grid, prof)
     if kind == SPAN_CONSTANT_VALVE:
-        return constant_valve_correct_k(C, M, x, a_opt, Z, grid, prof)
-    return gidp_correct_k(C, M, x, a_opt, Z, grid, prof)
+        return constant_valve_correct_k(c, M, x, a_opt, z, grid, prof)
+    return gidp_correct_k(c, M, x, a_opt, z, grid, prof)
 
 
 def ipc_step_k(kind, E, S, C, M, Q, Z, grid, p1, p2, ua, aa, T1m, T2m, area, pp1, pp2, closed, a_freeze, prof):
     """`ipc_prelude_k`, then the strategy's correction (`correct_k`) and the clipping (`clip_k`), into `prof`:
     (the prelude's tuple, a_pred, stage, the profile's length; -1 when the strategy's numerics raised, which
     the Python path then meets and reports)."""
+    c = view_k(C, MODEL_DTYPE)
+    e = view_k(E, ESTIMATOR_DTYPE)
+    s = view_k(S, FILTER_DTYPE)
     q = view_k(Q, STEP_DTYPE)
-    r = ipc_prelude_k(E, S, Q, p1, p2, ua, aa, T1m, T2m, area, pp1, pp2, closed, a_freeze)
+    z = view_k(Z, STRATEGY_DTYPE)
+    r = ipc_prelude_k(e, s, q, p1, p2, ua, aa, T1m, T2m, area, pp1, pp2, closed, a_freeze)
     if r[0] != FAST_PLANNED:
         return r, math.nan, ST_NONE, 0
     a, a_opt = r[3], r[12]
     x = (r[1], r[2], a, r[4], r[5], r[6], r[7], r[8], r[9], r[10])
     try:
-        a_pred, stage, n = correct_k(kind, C, M, x, a_opt, Z, grid, prof)
+        a_pred, stage, n = correct_k(kind, c, M, x, a_opt, z, grid, prof)
     except Exception:  # noqa: BLE001 - the Python path plans again, meets the error and reports it
         return r, math.nan, ST_NONE, -1
     clip_k(prof, n, q.lo, q.hi, q.lo if a > a_opt else q.hi)
@@ -1002,8 +1033,10 @@ def aia_step_k(E, S, Q, sched, k_plan, p1, p2, ua, aa, T1m, T2m, area, pp1, pp2,
     and a state that is not physical), then the schedule's row `k_plan` (its last opening held past its end),
     into `prof`: (the prelude's tuple, a_pred NaN, stage, the profile's length); its a_opt is -a_plat and its
     ΔF none (`ipc_span_k` files them so)."""
+    e = view_k(E, ESTIMATOR_DTYPE)
+    s = view_k(S, FILTER_DTYPE)
     q = view_k(Q, STEP_DTYPE)
-    r = ipc_prelude_k(E, S, Q, p1, p2, ua, aa, T1m, T2m, area, pp1, pp2, closed, math.nan)
+    r = ipc_prelude_k(e, s, q, p1, p2, ua, aa, T1m, T2m, area, pp1, pp2, closed, math.nan)
     if r[0] != FAST_PLANNED:
         return r, math.nan, ST_NONE, 0
     stage, n = aia_row_k(sched, k_plan, q.lo, prof)
@@ -1047,7 +1080,7 @@ def ipc_span_k(kind, Z, grid, sched, E, S, C, M, Q, Sb, D, L, rows, stage_index,
     closed = sp.closed > 0.0
     a_freeze = sp.afreeze
     stopped = sp.stopped > 0.0
-    m, g = sp.m, sp.g
+    m, g, truth = sp.m, sp.g, sp.row  # the vectors bound once (views of `L`)
     ns = S.shape[0]
     while True:
         p1, p2, T1, T2, am, um = m[0], m[1], m[2], m[3], m[4], m[5]
@@ -1089,7 +1122,7 @@ def ipc_span_k(kind, Z, grid, sched, E, S, C, M, Q, Sb, D, L, rows, stage_index,
         sp.nlast = n
         row = rows[n_rows]
         for i in range(15):
-            row[i] = sp.row[i]
+            row[i] = truth[i]
         for i in range(6):
             row[15 + i] = m[i]
         if kind == SPAN_AIA:
@@ -1105,7 +1138,7 @@ def ipc_span_k(kind, Z, grid, sched, E, S, C, M, Q, Sb, D, L, rows, stage_index,
         if out[18] > 0.0:
             sp.bottomed = 1.0
         for i in range(15):
-            sp.row[i] = out[i]
+            truth[i] = out[i]
         m[0], m[1], m[2], m[3], m[4], m[5] = out[4], out[5], out[6], out[7], out[3], out[1]
         sp.t = out[0]
         if stop_at < 0 and out[0] > d.impact and out[2] <= d.vstop:

@@ -52,6 +52,8 @@ RISE_STALE_SAMPLES = 3
 RISE_FRACTION = 0.1
 """A new maximum counts when it passes the last by this fraction of the fastest rise per sample so far
 (and by 3σ of the force's noise): the plateau's slow drift (ΔF = -c v, -k u) is not a rise."""
+_P0 = _k.FILTER.offsets["P"]
+"""Where the covariance starts in the compiled copy's filter state."""
 PROVISIONAL_MASS = 1.0
 """kg: the filter's mass with `controller.mass: unknown` before the first sample of the impact (its
 kinematics do not depend on it: ΔF is measured with the same mass)."""
@@ -69,13 +71,19 @@ class Estimate(NamedTuple):
 
 
 def _in_state(name: str, doc: str) -> property:
-    """The attribute kept in the field `name` of the filter state `StateEstimator.S` (read as a plain float)."""
+    """The attribute kept in the field `name` of the filter state `StateEstimator.S` (read as a plain float): in
+    the compiled copy's float array at the field's offset (`Record.offsets`: the quickest read there is)."""
+    i = _k.FILTER.offsets[name]
 
     def get(self: StateEstimator) -> float:
-        return float(self._sf[name])
+        S = self.S
+        return getattr(S, name) if self._plain else float(S[i])  # type: ignore[no-any-return]
 
     def put(self: StateEstimator, value: float) -> None:
-        self._sf[name] = float(value)
+        if self._plain:
+            setattr(self.S, name, float(value))
+        else:
+            self.S[i] = value
 
     return property(get, put, doc=doc)
 
@@ -108,14 +116,18 @@ class StateEstimator(KernelUser):
     @property
     def P(self) -> tuple[float, ...]:
         """The covariance of [u, v, ΔF, dΔF/dt] as its upper triangle (uu, uv, uF, ud, vv, vF, vd, FF, Fd, dd)."""
-        P = self._sf["P"]
-        return tuple(P if isinstance(P, list) else P.tolist())
+        if self._plain:
+            return tuple(self.S.P)  # type: ignore[union-attr]
+        return tuple(self.S[_P0:_P0 + 10].tolist())
 
     @P.setter
     def P(self, P: tuple[float, ...] | list[float]) -> None:
         if len(P) != 10:
             raise ValueError(f"the covariance's upper triangle has 10 entries, not {len(P)}")
-        self._sf["P"] = [float(x) for x in P] if self._K is _k else P
+        if self._plain:
+            self.S.P = [float(x) for x in P]  # type: ignore[union-attr]
+        else:
+            self.S[_P0:_P0 + 10] = P
 
     def __init__(self, cfg: ControllerConfig, model: StepModel | None = None,
                  q_force: float = 2.0e3, q_force_rate: float = 3.0e6, q_accel: float = 0.3) -> None:
@@ -164,8 +176,9 @@ class StateEstimator(KernelUser):
         """The constants of `control/_kernel`'s estimator functions (the record `_kernel.ESTIMATOR`)."""
         self.S = _k.FILTER.new(plain)
         """The filter state (the record `_kernel.FILTER`), updated in place by the kernel."""
+        self._plain = plain
         self._sf = _k.FILTER.fields_of(self.S)
-        """`S` by field name (a view: what the properties read and write)."""
+        """`S` by field name (a view, for what is read or written seldom)."""
         self.reset()
 
     def __setstate__(self, d: dict) -> None:
@@ -174,6 +187,7 @@ class StateEstimator(KernelUser):
         super().__setstate__(d)
         plain = self._K is _k
         self.E, self.S = _k.ESTIMATOR.convert(self.E, plain), _k.FILTER.convert(self.S, plain)
+        self._plain = plain
         self._sf = _k.FILTER.fields_of(self.S)
 
     def __getstate__(self) -> dict:
@@ -189,7 +203,7 @@ class StateEstimator(KernelUser):
         self.q_v = (dt * (self.sig_Fp / M + self.q_accel)) ** 2
         self.q_u = (0.5 * dt * dt * (self.sig_Fp / M + self.q_accel)) ** 2
         r = self._sf
-        r["M"], r["qu"], r["qv"], r["RF"] = M, self.q_u, self.q_v, self.R_F
+        r["M"], r["qu"], r["qv"], r["RF"] = M, self.q_u, self.q_v, self.R_F  # once per mass
 
     # ------------------------------------------------------------------ lifecycle
     def reset(self) -> None:
@@ -219,6 +233,8 @@ class StateEstimator(KernelUser):
         self.v_onset = math.nan
         self.n_moving = 0
         self.sum_a = 0.0
+        self._refining = True
+        """Whether v0's refinement takes more samples (`_kernel.refine_k` says when it is done)."""
         self.last: GasState | None = None
         self.last_step: int | None = None
         self.a_meas = 0.0
@@ -385,8 +401,8 @@ class StateEstimator(KernelUser):
         for the mass tracking, v0 refined, the state checked and bridged across the latency."""
         cfg = self.cfg
         self.p_prev = (st.p1, st.p2)
-        if refine:
-            self._K.refine_k(self.S, st.a, self.dt)
+        if refine and self._refining:
+            self._refining = self._K.refine_k(self.S, st.a, self.dt)
         if not _k.physical_k(st.u, st.m1, st.m2, cfg.h01, cfg.h02):
             return Estimate(self.phase, None, f"estimated state not physical (u={st.u:.4g} m, m1={st.m1:.3g} kg)")
         return _new(Estimate, ("moving", self._bridge(st), ""))

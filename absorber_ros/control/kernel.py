@@ -10,7 +10,7 @@ from __future__ import annotations
 from types import ModuleType
 
 from ..physics import kernel as _plant_kernel
-from ..physics.records import jit_view_k
+from ..physics.records import register_jit
 from . import _kernel as py
 
 JIT_OWN = ("clock_k",)
@@ -43,7 +43,7 @@ def _load_jit() -> ModuleType | None:
     # `ipc_span_k` reads the clock in object mode: numba says, at its compilation, that this takes the interpreter
     warnings.filterwarnings("ignore", "Code running in object mode won't allow parallel execution", NumbaWarning)
     own = {n: getattr(_clock_jit, n) for n in JIT_OWN}
-    own["view_k"] = jit_view_k()  # the records by name: the float arrays viewed as their dtypes
+    register_jit()  # the records by name (`physics.records.view_k`)
     _jit = _plant_kernel.compiled_twin(py, _FUNCS, {**{n: getattr(plant, n) for n in PLANT_FUNCS}, **own})
     return _jit
 

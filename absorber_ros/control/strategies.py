@@ -786,9 +786,9 @@ class AIA(ControllerFrame):
         self.k_plan += 1
         if self.stopped:
             return StepPlan(self._post_stop(), Stage.STOPPED)
-        prof = self._row
-        stage, n = self.model.K.aia_row_k(self.schedule, k, cfg.area_min, prof)  # held past the planned stop
-        return _new(StepPlan, (tuple(prof[:n].tolist()), FAST_STAGES[stage], -self.a_plat, math.nan, math.nan, ""))
+        rows = self._rows
+        prof, stage = rows[min(k, len(rows) - 1)]  # the last one: the opening held past the planned stop
+        return _new(StepPlan, (prof, stage, -self.a_plat, math.nan, math.nan, ""))
 
     def _plan(self, x: GasState) -> np.ndarray:
         cfg, dt, m = self.cfg, self.cfg.dt, self.model
@@ -816,7 +816,12 @@ class AIA(ControllerFrame):
         poly = polynomial_kinematics(xc, 0.0).poly  # type: ignore[attr-defined]
         m.K.aia_schedule_k(m.C, m.M, xc.u, xc.v, xc.a, xc.p1, xc.p2, xc.m2, *poly, t_sw, T, dt, self.grid, lo, hi,
                            out)
-        self._row = np.empty(len(self.grid))
+        prof = np.empty(len(self.grid))
+        self._rows: list[tuple[tuple[float, ...], str]] = []
+        """Each step's opening and stage (`_kernel.aia_row_k`), then the one held past the schedule's end."""
+        for k in range(out.shape[0] + 1):
+            stage, n = m.K.aia_row_k(out, k, lo, prof)
+            self._rows.append((tuple(prof[:n].tolist()), FAST_STAGES[stage]))
         return out
 
 

@@ -3,26 +3,34 @@
 This file is imported twice (see `kernel.py`): as plain Python, and as a numba-compiled copy in
 which every function is jitted. Both run the same code; user force laws only run in the Python copy
 (through `custom_force`, given the law as the argument `law`, None for none). Parameters come in
-one float array `P` (indices below, built by `kernel.pack`). The state `x` has 13 entries (see `model.py`).
+one float array `P` (built by `kernel.pack`: the record `PLANT`, read by name through `params_k`, then the
+pulses). The state `x` has 13 entries (see `model.py`).
 """
 
 import math
 
 import numpy as np
 
-# gas
-P_R, P_CV, P_CP, P_QCR, P_CPSI, P_E1, P_E2, P_PSIMAX = 0, 1, 2, 3, 4, 5, 6, 7
-# geometry
-P_A1, P_A2, P_H01, P_H02 = 8, 9, 10, 11
-# disturbance, end stops
-P_K, P_C, P_FC, P_VEPS, P_SHI, P_SLO, P_KS, P_CS = 12, 13, 14, 15, 16, 17, 18, 19
-# leakage, heat
-P_LB, P_LA, P_PATM, P_TATM, P_HEAT, P_TW, P_PER1, P_PER2 = 20, 21, 22, 23, 24, 25, 26, 27
-# actuator, switches, second impact, refinement
-P_ACT, P_TAU, P_RATE, P_LEAKT, P_HASLEAK, P_SECT, P_SECM, P_SECV, P_FINE, P_SPLIT = range(28, 38)
-P_NPULSE = 38
-P_PULSE0 = 39
-"""Pulses follow as (start, duration, force, half_sine) quadruples."""
+from .records import Record, view_k
+
+PLANT = Record("PlantParameters", "R cv cp qcr cpsi e1 e2 psimax A1 A2 h01 h02 k c fc veps shi slo ks cs lb la"
+                                   " patm tatm heat tw per1 per2 act tau rate leakt hasleak sect secm secv fine split"
+                                   " npulse")
+"""The head of `P` (`kernel.pack`), read by name (`params_k`): the gas (R, cv, cp and the valve law's constants),
+the geometry, the disturbance (stiffness, damping, friction and its velocity scale) and the end stops (positions,
+stiffness, damping), the leakage (areas between the chambers and to the atmosphere, its pressure and temperature)
+and the heat exchange (coefficient, wall temperature, perimeters), the actuator (0 ideal, 1 lag, 2 rate; τ, rate
+limit), when the leakage starts and whether there is any, the second impact (time or -1, mass, velocity), the
+near-q = 1 refinement (ratio, split), the number of pulses."""
+PLANT_DTYPE = PLANT.dtype
+P_PULSE0 = PLANT.size
+"""Pulses follow the head as (start, duration, force, half_sine) quadruples."""
+
+def params_k(P):
+    """The head of `P` by name (`PLANT`: a view, no copy; the pulses follow it in `P`). Given the head already
+    (what a kernel hands the helpers that read only it), the head itself."""
+    return view_k(P, PLANT_DTYPE)
+
 
 def custom_force(t, u, v, law):
     """User-supplied disturbance force `law(t, u, v)` (N), or 0 for None; the compiled copy replaces
@@ -86,21 +94,24 @@ def command_at(p, s):
 
 
 def flow_p(area, pa, Ta, pb, Tb, P):
-    return flow_k(area, pa, Ta, pb, Tb, P[P_R], P[P_QCR], P[P_CPSI], P[P_E1], P[P_E2], P[P_PSIMAX])
+    p = params_k(P)
+    return flow_k(area, pa, Ta, pb, Tb, p.R, p.qcr, p.cpsi, p.e1, p.e2, p.psimax)
 
 
 def dist_k(t, u, v, P, law):
     """F_dist = k u + c v + Fc tanh(v / v_eps) + user law (N)."""
-    f = P[P_K] * u + P[P_C] * v
-    if P[P_FC] != 0.0:
-        f += P[P_FC] * math.tanh(v / P[P_VEPS])
+    p = params_k(P)
+    f = p.k * u + p.c * v
+    if p.fc != 0.0:
+        f += p.fc * math.tanh(v / p.veps)
     return f + custom_force(t, u, v, law)
 
 
 def ext_k(t, P):
     """F_ext(t) from the pulses (N), t from the impact."""
+    p = params_k(P)
     total = 0.0
-    for i in range(int(P[P_NPULSE])):
+    for i in range(int(p.npulse)):
         j = P_PULSE0 + 4 * i
         t0, dur, force = P[j], P[j + 1], P[j + 2]
         if t0 <= t < t0 + dur:
@@ -110,17 +121,19 @@ def ext_k(t, P):
 
 def stop_k(u, v, P):
     """Contact force of the end stops (only pushes back)."""
-    if u > P[P_SHI]:
-        return max(0.0, P[P_KS] * (u - P[P_SHI]) + P[P_CS] * v)
-    if u < P[P_SLO]:
-        return min(0.0, P[P_KS] * (u - P[P_SLO]) + P[P_CS] * v)
+    p = params_k(P)
+    if u > p.shi:
+        return max(0.0, p.ks * (u - p.shi) + p.cs * v)
+    if u < p.slo:
+        return min(0.0, p.ks * (u - p.slo) + p.cs * v)
     return 0.0
 
 
 def pressures_k(x, P):
-    R = P[P_R]
+    p = params_k(P)
+    R = p.R
     u = x[0]
-    return (x[2] * R * x[4] / (P[P_A1] * (P[P_H01] + u)), x[3] * R * x[5] / (P[P_A2] * (P[P_H02] - u)))
+    return (x[2] * R * x[4] / (p.A1 * (p.h01 + u)), x[3] * R * x[5] / (p.A2 * (p.h02 - u)))
 
 
 def rhs_k(t, x, area, mass, leak, P, law):
@@ -132,24 +145,25 @@ def rhs_k(t, x, area, mass, leak, P, law):
 
 def rhs_into(t, x, area, mass, leak, P, law, out):
     """`rhs_k` written into `out` (what the integrator calls: no array per evaluation)."""
-    R, cv, cp = P[P_R], P[P_CV], P[P_CP]
+    p = params_k(P)
+    R, cv, cp = p.R, p.cv, p.cp
     u, v, m1, m2, T1, T2 = x[0], x[1], x[2], x[3], x[4], x[5]
-    A1, A2 = P[P_A1], P[P_A2]
-    L1 = P[P_H01] + u
-    L2 = P[P_H02] - u
+    A1, A2 = p.A1, p.A2
+    L1 = p.h01 + u
+    L2 = p.h02 - u
     p1 = m1 * R * T1 / (A1 * L1)
     p2 = m2 * R * T2 / (A2 * L2)
-    a_between = area + (P[P_LB] if leak else 0.0)
-    q21, T_up = flow_p(a_between, p2, T2, p1, T1, P)
+    a_between = area + (p.lb if leak else 0.0)
+    q21, T_up = flow_p(a_between, p2, T2, p1, T1, p)
     dm1 = q21
     dm2 = -q21
     h1 = cp * T_up * q21
     h2 = -h1
     H_out = 0.0
     m_out = 0.0
-    if leak and P[P_LA] > 0.0:
-        q1a, T1u = flow_p(P[P_LA], p1, T1, P[P_PATM], P[P_TATM], P)
-        q2a, T2u = flow_p(P[P_LA], p2, T2, P[P_PATM], P[P_TATM], P)
+    if leak and p.la > 0.0:
+        q1a, T1u = flow_p(p.la, p1, T1, p.patm, p.tatm, p)
+        q2a, T2u = flow_p(p.la, p2, T2, p.patm, p.tatm, p)
         dm1 -= q1a
         dm2 -= q2a
         h1 -= cp * T1u * q1a
@@ -158,13 +172,13 @@ def rhs_into(t, x, area, mass, leak, P, law, out):
         m_out = q1a + q2a
     Q1 = 0.0
     Q2 = 0.0
-    if P[P_HEAT] > 0.0:
-        Q1 = P[P_HEAT] * (2.0 * A1 + P[P_PER1] * L1) * (P[P_TW] - T1)
-        Q2 = P[P_HEAT] * (2.0 * A2 + P[P_PER2] * L2) * (P[P_TW] - T2)
+    if p.heat > 0.0:
+        Q1 = p.heat * (2.0 * A1 + p.per1 * L1) * (p.tw - T1)
+        Q2 = p.heat * (2.0 * A2 + p.per2 * L2) * (p.tw - T2)
     F_pneu = p2 * A2 - p1 * A1
-    F_dist = dist_k(t, u, v, P, law)
+    F_dist = dist_k(t, u, v, p, law)
     F_ext = ext_k(t, P)
-    F_stop = stop_k(u, v, P)
+    F_stop = stop_k(u, v, p)
     out[0] = v
     out[1] = (F_ext - F_pneu - F_dist - F_stop) / mass
     out[2] = dm1
@@ -182,12 +196,13 @@ def rhs_into(t, x, area, mass, leak, P, law, out):
 
 def forces_k(t, x, area, mass, leak, P, law):
     """(F_pneu, F_dist, F_ext, F_stop, p1, p2, a) at one instant."""
-    p1, p2 = pressures_k(x, P)
+    p = params_k(P)
+    p1, p2 = pressures_k(x, p)
     u, v = x[0], x[1]
-    F_pneu = p2 * P[P_A2] - p1 * P[P_A1]
-    F_dist = dist_k(t, u, v, P, law)
+    F_pneu = p2 * p.A2 - p1 * p.A1
+    F_dist = dist_k(t, u, v, p, law)
     F_ext = ext_k(t, P)
-    F_stop = stop_k(u, v, P)
+    F_stop = stop_k(u, v, p)
     return F_pneu, F_dist, F_ext, F_stop, p1, p2, (F_ext - F_pneu - F_dist - F_stop) / mass
 
 
@@ -223,34 +238,35 @@ def step_k(t0, x, area, targets, n_sub, h, mass, second_pending, P, law):
     area at the end, the mass, whether the second impact is still pending, and whether an end stop
     was touched.
     """
-    act = int(P[P_ACT])
+    p = params_k(P)
+    act = int(p.act)
     bottomed = False
-    split = int(P[P_SPLIT])
+    split = int(p.split)
     w = np.empty((5, x.shape[0]))
     for j in range(n_sub):
         ts = t0 + j * h
-        if second_pending and ts >= P[P_SECT] - 1e-12:
-            if P[P_SECM] > 0.0:
-                x[1] = (mass * x[1] + P[P_SECM] * P[P_SECV]) / (mass + P[P_SECM])
-                mass += P[P_SECM]
+        if second_pending and ts >= p.sect - 1e-12:
+            if p.secm > 0.0:
+                x[1] = (mass * x[1] + p.secm * p.secv) / (mass + p.secm)
+                mass += p.secm
             else:
-                x[1] += P[P_SECV]
+                x[1] += p.secv
             second_pending = False
         tg0, tgm, tg1 = targets[2 * j], targets[2 * j + 1], targets[2 * j + 2]
         if act == 0:
             a0, am, a1 = tg0, tgm, tg1
         elif act == 1:
-            e = math.exp(-0.5 * h / P[P_TAU])
+            e = math.exp(-0.5 * h / p.tau)
             a0, am, a1 = area, tgm + (area - tgm) * e, tgm + (area - tgm) * e * e
         else:
-            dmax = P[P_RATE] * h
+            dmax = p.rate * h
             diff = tgm - area
             a0 = area
             am = area + max(-0.5 * dmax, min(0.5 * dmax, diff))
             a1 = area + max(-dmax, min(dmax, diff))
-        leak = P[P_HASLEAK] > 0.0 and ts >= P[P_LEAKT]
-        p1, p2 = pressures_k(x, P)
-        if abs(p1 - p2) < P[P_FINE] * max(p1, p2) and (a0 > 0.0 or a1 > 0.0 or leak):
+        leak = p.hasleak > 0.0 and ts >= p.leakt
+        p1, p2 = pressures_k(x, p)
+        if abs(p1 - p2) < p.fine * max(p1, p2) and (a0 > 0.0 or a1 > 0.0 or leak):
             hf = h / split
             for i in range(split):
                 s0 = i / split
@@ -260,7 +276,7 @@ def step_k(t0, x, area, targets, n_sub, h, mass, second_pending, P, law):
         else:
             x = rk4_k(ts, x, h, a0, am, a1, mass, leak, P, law, w)
         area = a1
-        if x[0] >= P[P_SHI] or x[0] <= P[P_SLO]:
+        if x[0] >= p.shi or x[0] <= p.slo:
             bottomed = True
     return x, area, mass, second_pending, bottomed
 
@@ -282,11 +298,12 @@ def targets_k(k, dt, h, n_sub, lo, hi, prof, targets):
 N_ADVANCE = 19
 """Length of `advance_k`'s output: the trace's 15 truth columns (`trace.TRUTH_COLUMNS`: t, u, v, a, p1, p2, T1,
 T2, m1, m2, Av, F_pneu, F_dist, F_ext, F_abs), then F_stop, the mass, second impact pending, end stop hit."""
-A_DT, A_IMPACT, A_H, A_LO, A_HI, A_NSUB = range(6)
+ADVANCE = Record("AdvanceConstants", "dt impact h lo hi nsub")
 """`advance_k`'s constants `C` (`Plant.advance_constants`): control step, impact time, sub-step, valve limits,
 number of sub-steps."""
-S_AREA, S_MASS, S_PENDING = range(3)
+STATE = Record("AdvanceState", "area mass pending")
 """`advance_k`'s state `st` besides x: valve area, mass, second impact pending (1.0 or 0.0)."""
+ADVANCE_DTYPE, STATE_DTYPE = ADVANCE.dtype, STATE.dtype
 
 
 def advance_k(k, x, st, prof, targets, C, P, law, out):
@@ -294,15 +311,18 @@ def advance_k(k, x, st, prof, targets, C, P, law, out):
     samples `prof` (no dead time: each half sub-step's opening, clamped to the valve's limits; with an empty
     `prof` `targets` is used as given), `step_k` (the new state written into `x` and `st`), then the truth at
     the step's end into `out` (layout: `N_ADVANCE`). Few arguments: each costs the caller's dispatch."""
-    dt, n_sub, h = C[A_DT], int(C[A_NSUB]), C[A_H]
+    p = params_k(P)
+    ac = view_k(C, ADVANCE_DTYPE)
+    sa = view_k(st, STATE_DTYPE)
+    dt, n_sub, h = ac.dt, int(ac.nsub), ac.h
     if prof.shape[0] > 0:
-        targets_k(k, dt, h, n_sub, C[A_LO], C[A_HI], prof, targets)
-    _, area, mass, pending, hit = step_k(k * dt - C[A_IMPACT], x, st[S_AREA], targets, n_sub, h, st[S_MASS],
-                                         st[S_PENDING] > 0.0, P, law)
-    st[S_AREA], st[S_MASS], st[S_PENDING] = area, mass, 1.0 if pending else 0.0
+        targets_k(k, dt, h, n_sub, ac.lo, ac.hi, prof, targets)
+    _, area, mass, pending, hit = step_k(k * dt - ac.impact, x, sa.area, targets, n_sub, h, sa.mass,
+                                         sa.pending > 0.0, P, law)
+    sa.area, sa.mass, sa.pending = area, mass, 1.0 if pending else 0.0
     t1 = (k + 1) * dt
-    t = t1 - C[A_IMPACT]
-    leak = P[P_HASLEAK] > 0.0 and t >= P[P_LEAKT]
+    t = t1 - ac.impact
+    leak = p.hasleak > 0.0 and t >= p.leakt
     F_pneu, F_dist, F_ext, F_stop, p1, p2, a = forces_k(t, x, area, mass, leak, P, law)
     out[0] = t1
     out[1] = x[0]
@@ -329,7 +349,8 @@ def run_schedule_k(x, area, schedule, n_sub, h, mass, t_first, dt, P, law, out):
     """Integrate a whole open-loop run from the impact: `schedule[k]` is the constant commanded
     area of step k (no dead time). Writes (u, v, a, p1, p2, T1, T2, area, F_abs, F_ext) at the end
     of every step into `out`; returns whether an end stop was touched. Same arithmetic as `step_k`."""
-    second = P[P_SECT] >= 0.0
+    p = params_k(P)
+    second = p.sect >= 0.0
     bottomed = False
     targets = np.empty(2 * n_sub + 1)
     for k in range(schedule.shape[0]):
@@ -337,7 +358,7 @@ def run_schedule_k(x, area, schedule, n_sub, h, mass, t_first, dt, P, law, out):
         t0 = t_first + k * dt
         x, area, mass, second, hit = step_k(t0, x, area, targets, n_sub, h, mass, second, P, law)
         bottomed = bottomed or hit
-        leak = P[P_HASLEAK] > 0.0 and t0 + dt >= P[P_LEAKT]
+        leak = p.hasleak > 0.0 and t0 + dt >= p.leakt
         F_pneu, F_dist, F_ext, F_stop, p1, p2, a = forces_k(t0 + dt, x, area, mass, leak, P, law)
         out[k, 0] = x[0]
         out[k, 1] = x[1]
@@ -357,8 +378,10 @@ PASSIVE_COLUMNS = ("u", "v", "a", "p1", "p2", "T1", "T2", "m1", "m2", "Av", "F_p
 """The columns of `run_passive_span_k`'s rows (named as the trace's; hit: an end stop was touched in the step)."""
 
 
-R_AREA, R_STOP_AT = range(2)
-"""`run_passive_span_k`'s `st`: the valve area, the step the object stopped at (-1: not yet)."""
+PASSIVE = Record("PassiveState", "area stopat")
+"""`run_passive_span_k`'s `st` (`passive_run.whole_run` fills it in this order): the valve area, the step the
+object stopped at (-1: not yet)."""
+PASSIVE_DTYPE = PASSIVE.dtype
 
 
 def run_passive_span_k(x, st, command, k0, k1, n_max, n_post, v_stop, u_max, decide, n_sub, h, mass, dt, P, law, out):
@@ -371,11 +394,12 @@ def run_passive_span_k(x, st, command, k0, k1, n_max, n_post, v_stop, u_max, dec
     v > v_stop, so the stop would be beyond it). Returns the steps done so far and 0 (go on), 1 (ended early)
     or 2 (ended by the rule). Time-invariant scenarios only (no pulses, second impact, leakage or user force
     law, whose clocks it does not reproduce bit for bit)."""
+    sr = view_k(st, PASSIVE_DTYPE)
     targets = np.empty(2 * n_sub + 1)
     targets[:] = command
     second = False
-    area = st[R_AREA]
-    stop_at = int(st[R_STOP_AT])
+    area = sr.area
+    stop_at = int(sr.stopat)
     for k in range(k0, k1):
         t0 = k * dt
         x, area, mass, second, hit = step_k(t0, x, area, targets, n_sub, h, mass, second, P, law)
@@ -403,6 +427,6 @@ def run_passive_span_k(x, st, command, k0, k1, n_max, n_post, v_stop, u_max, dec
             return k + 1, 1
         if stop_at >= 0 and k - stop_at >= n_post:
             return k + 1, 2
-    st[R_AREA] = area
-    st[R_STOP_AT] = stop_at
+    sr.area = area
+    sr.stopat = stop_at
     return k1, 2 if k1 >= n_max else 0

@@ -20,6 +20,7 @@ from ..params import Scenario
 from . import _dop853 as _dop853_py
 from . import _kernel as py
 from .gas import GasConstants
+from .records import register_jit
 
 
 def own_functions(src: ModuleType) -> tuple[str, ...]:
@@ -72,6 +73,7 @@ def compiled() -> ModuleType | None:
     def zero(t: float, u: float, v: float, law: None) -> float:
         return 0.0
 
+    register_jit()
     _jit = compiled_twin(py, _FUNCS, {"custom_force": zero})
     return _jit
 
@@ -139,7 +141,7 @@ def unrefined(P: np.ndarray) -> np.ndarray:
     """`P` with the near-q = 1 sub-step refinement off: a cheaper, slightly less accurate integration
     (passive tuning uses it to find where to look, then decides with `P`)."""
     Q = P.copy()
-    Q[py.P_SPLIT] = 1.0
+    py.PLANT.fields_of(Q[:py.P_PULSE0])["split"] = 1.0
     return Q
 
 
@@ -154,26 +156,18 @@ def pack(s: Scenario) -> np.ndarray:
     g = GasConstants.of(s.gas.R, s.gas.kappa)
     r, d, lk, ht, act = s.rig, s.disturbance, s.leakage, s.heat, s.valve.actuator
     sec = s.impact.second
-    vals = [0.0] * py.P_PULSE0
-    vals[py.P_R], vals[py.P_CV], vals[py.P_CP] = g.R, g.cv, g.cp
-    vals[py.P_QCR], vals[py.P_CPSI], vals[py.P_E1] = g.q_cr, g.c_psi, g.e1
-    vals[py.P_E2], vals[py.P_PSIMAX] = g.e2, g.psi_max
-    vals[py.P_A1], vals[py.P_A2], vals[py.P_H01], vals[py.P_H02] = r.A1, r.A2, r.h01, r.h02
-    vals[py.P_K], vals[py.P_C], vals[py.P_FC], vals[py.P_VEPS] = d.stiffness, d.damping, d.friction, d.friction_velocity
-    vals[py.P_SHI], vals[py.P_SLO] = r.stop_high, r.stop_low
-    vals[py.P_KS], vals[py.P_CS] = r.stop_stiffness, r.stop_damping
-    vals[py.P_LB], vals[py.P_LA] = lk.area_between, lk.area_atmosphere
-    vals[py.P_PATM], vals[py.P_TATM] = lk.p_atm, lk.T_atm
-    vals[py.P_HEAT], vals[py.P_TW] = ht.coefficient, ht.wall_temperature
-    vals[py.P_PER1], vals[py.P_PER2] = 2.0 * math.sqrt(math.pi * r.A1), 2.0 * math.sqrt(math.pi * r.A2)
-    vals[py.P_ACT], vals[py.P_TAU], vals[py.P_RATE] = ACTUATORS[act.model], act.time_constant, act.rate_limit
-    vals[py.P_LEAKT] = lk.time
-    vals[py.P_HASLEAK] = 1.0 if (lk.area_between > 0.0 or lk.area_atmosphere > 0.0) else 0.0
-    vals[py.P_SECT] = sec.time if sec is not None else -1.0
-    vals[py.P_SECM] = sec.mass if sec is not None else 0.0
-    vals[py.P_SECV] = sec.velocity if sec is not None else 0.0
-    vals[py.P_FINE], vals[py.P_SPLIT] = FINE_RATIO, float(FINE_SPLIT)
-    vals[py.P_NPULSE] = float(len(s.impact.pulses))
+    head = py.PLANT.new(
+        False, R=g.R, cv=g.cv, cp=g.cp, qcr=g.q_cr, cpsi=g.c_psi, e1=g.e1, e2=g.e2, psimax=g.psi_max, A1=r.A1, A2=r.A2,
+        h01=r.h01, h02=r.h02, k=d.stiffness, c=d.damping, fc=d.friction, veps=d.friction_velocity, shi=r.stop_high,
+        slo=r.stop_low, ks=r.stop_stiffness, cs=r.stop_damping, lb=lk.area_between, la=lk.area_atmosphere,
+        patm=lk.p_atm, tatm=lk.T_atm, heat=ht.coefficient, tw=ht.wall_temperature,
+        per1=2.0 * math.sqrt(math.pi * r.A1), per2=2.0 * math.sqrt(math.pi * r.A2), act=ACTUATORS[act.model],
+        tau=act.time_constant, rate=act.rate_limit, leakt=lk.time,
+        hasleak=1.0 if (lk.area_between > 0.0 or lk.area_atmosphere > 0.0) else 0.0,
+        sect=sec.time if sec is not None else -1.0, secm=sec.mass if sec is not None else 0.0,
+        secv=sec.velocity if sec is not None else 0.0, fine=FINE_RATIO, split=float(FINE_SPLIT),
+        npulse=float(len(s.impact.pulses)))
+    vals = head.tolist()
     for p in s.impact.pulses:
         vals += [p.time, p.duration, p.force, 1.0 if p.shape == "half_sine" else 0.0]
     return np.array(vals, dtype=float)

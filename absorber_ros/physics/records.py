@@ -130,17 +130,44 @@ class Record:
 
 
 def view_k(R: Any, dtype: np.dtype) -> Any:
-    """A record's fields by name in a kernel: the plain-Python copy's record is its own view; the compiled copy
-    takes `jit_view_k`, the float array viewed as the record."""
+    """A record's fields by name in a kernel: a float array viewed as the record `dtype` (the plain-Python copy's
+    plant parameters: a `np.record`), a record as itself (the plain-Python copy's own records, and in the compiled
+    kernels a record a caller has viewed already: a kernel views its arguments once and hands the view on, which
+    costs nothing, where a view per call costs several times the field reads). The compiled kernels take
+    `register_jit`'s overload of it."""
+    if isinstance(R, np.ndarray):  # its first floats: the plant's parameters are followed by the pulses
+        return R[:dtype.itemsize // R.itemsize].view(dtype).view(np.recarray)[0]
     return R
 
 
-def jit_view_k() -> Any:
-    """`view_k` of the compiled kernels (``R.view(dtype)[0]``: a view, no copy)."""
-    import numba
+_registered = False
 
-    @numba.njit(cache=True, nogil=True)
-    def view(R, dtype):  # type: ignore[no-untyped-def]
-        return R.view(dtype)[0]
 
-    return view
+def register_jit() -> None:
+    """Give numba `view_k` (before a compiled copy compiles): a float array's data as the record, a record as
+    itself. The array must hold at least the record's floats (the callers' records are built so)."""
+    global _registered
+    if _registered:
+        return
+    from numba.core import types
+    from numba.extending import intrinsic, overload
+
+    @intrinsic
+    def as_record(typingctx, arr, dtype):  # type: ignore[no-untyped-def]
+        """The array's data as the record `dtype` (numba's record is a pointer to its bytes): no view array, no
+        reference count (``R.view(dtype)[0]`` costs five times the field reads it serves)."""
+        sig = dtype.dtype(arr, dtype)
+
+        def codegen(context, builder, sig, args):  # type: ignore[no-untyped-def]
+            ary = context.make_array(sig.args[0])(context, builder, args[0])
+            return builder.bitcast(ary.data, context.get_value_type(sig.return_type))
+
+        return sig, codegen
+
+    @overload(view_k, inline="always")
+    def _view(R, dtype):  # type: ignore[no-untyped-def]
+        if isinstance(R, types.Array):
+            return lambda R, dtype: as_record(R, dtype)
+        return lambda R, dtype: R
+
+    _registered = True
