@@ -719,6 +719,8 @@ KIN_LINEAR, KIN_QUADRATIC, KIN_EXPONENTIAL = range(3)
 EXP_RATE = 3.0
 """The exponential family's decay of the discrepancy, e^-EXP_RATE per horizon (`blocks.exponential_kinematics`)."""
 FAST_HANDOFF, FAST_PLANNED, FAST_ESTIMATED = 0, 1, 2
+NO_STATE = (math.nan,) * 10
+"""The state of a sample the one-call step hands off (none: NaN)."""
 """What a one-call step did: nothing (the sample is the Python path's: it changed no state); estimated and
 planned; estimated only (the plan is the Python path's: a stop, a state that is not physical, ...)."""
 
@@ -821,21 +823,20 @@ def physical_k(u, m1, m2, h01, h02):
 
 def est_moving_k(E, S, Q, p1, p2, ua, aa, T1m, T2m, area, pp1, pp2, closed):
     """`StateEstimator.update` of a sample while moving (no latency, saturation or mass identification; v0
-    refined as `StateEstimator.conclude` does): (status, the GasState fields, the acceleration reading kept or
-    NaN). FAST_HANDOFF before any change when a pressure is unusable, FAST_ESTIMATED when the state is not
-    physical, else FAST_PLANNED."""
+    refined as `StateEstimator.conclude` does): (status, the state `x` as the 10-tuple of `blocks.GasState`, the
+    acceleration reading kept or NaN). FAST_HANDOFF before any change when a pressure is unusable, FAST_ESTIMATED
+    when the state is not physical, else FAST_PLANNED."""
     e = view_k(E, ESTIMATOR_DTYPE)
     s = view_k(S, FILTER_DTYPE)
     q = view_k(Q, STEP_DTYPE)
     nan = math.nan
     if not usable_k(p1, p2):
-        return FAST_HANDOFF, nan, nan, nan, nan, nan, nan, nan, nan, nan, nan, nan
+        return FAST_HANDOFF, NO_STATE, nan
     um, am = readings_k(ua, aa, q.uen > 0.0, 10.0 * e.h02)
-    u, v, a, q1, q2, T1, T2, m1, m2, F = est_fuse_k(e, s, closed, p1 - q.bias1, p2 - q.bias2, um, am, T1m,
-                                                    T2m, area, pp1, pp2)
-    refine_k(s, a, e.dt)
-    ok = physical_k(u, m1, m2, e.h01, e.h02)
-    return FAST_PLANNED if ok else FAST_ESTIMATED, u, v, a, q1, q2, T1, T2, m1, m2, F, am
+    x = est_fuse_k(e, s, closed, p1 - q.bias1, p2 - q.bias2, um, am, T1m, T2m, area, pp1, pp2)
+    refine_k(s, x[2], e.dt)
+    ok = physical_k(x[0], x[7], x[8], e.h01, e.h02)
+    return FAST_PLANNED if ok else FAST_ESTIMATED, x, am
 
 
 def stopped_step_k(E, S, Q, p1, p2, ua, aa, T1m, T2m, area, pp1, pp2, closed, a_freeze, prof):
@@ -845,32 +846,28 @@ def stopped_step_k(E, S, Q, p1, p2, ua, aa, T1m, T2m, area, pp1, pp2, closed, a_
     e = view_k(E, ESTIMATOR_DTYPE)
     s = view_k(S, FILTER_DTYPE)
     q = view_k(Q, STEP_DTYPE)
-    e = est_moving_k(e, s, q, p1, p2, ua, aa, T1m, T2m, area, pp1, pp2, closed)
-    status = e[0]
-    if status == FAST_PLANNED and rearms_k(e[2], s.von, q.rearm):
+    status, x, am = est_moving_k(e, s, q, p1, p2, ua, aa, T1m, T2m, area, pp1, pp2, closed)
+    if status == FAST_PLANNED and rearms_k(x[1], s.von, q.rearm):
         status = FAST_ESTIMATED
     prof[0] = q.post
-    r = (status, e[1], e[2], e[3], e[4], e[5], e[6], e[7], e[8], e[9], e[10], a_freeze, math.nan, e[11])
-    return r, math.nan, ST_STOPPED, 1
+    return (status, x, a_freeze, math.nan, am), math.nan, ST_STOPPED, 1
 
 
 def ipc_prelude_k(E, S, Q, p1, p2, ua, aa, T1m, T2m, area, pp1, pp2, closed, a_freeze):
-    """`est_moving_k`, then `IPCController._plan` up to the KOC target: (status, the GasState fields, a_freeze,
-    a_opt, the acceleration reading kept or NaN). FAST_HANDOFF before any change when a pressure is unusable;
-    FAST_ESTIMATED when the state is not physical or the object counts as stopped (the Python path plans)."""
-    e = view_k(E, ESTIMATOR_DTYPE)
+    """`est_moving_k`, then `IPCController._plan` up to the KOC target: (status, the state `x` as the 10-tuple of
+    `blocks.GasState`, a_freeze, a_opt, the acceleration reading kept or NaN). FAST_HANDOFF before any change when
+    a pressure is unusable; FAST_ESTIMATED when the state is not physical or the object counts as stopped (the
+    Python path plans)."""
     s = view_k(S, FILTER_DTYPE)
     q = view_k(Q, STEP_DTYPE)
-    nan = math.nan
-    st, u, v, a, q1, q2, T1, T2, m1, m2, F, am = est_moving_k(e, s, q, p1, p2, ua, aa, T1m, T2m, area, pp1, pp2,
-                                                             closed)
+    st, x, am = est_moving_k(E, s, q, p1, p2, ua, aa, T1m, T2m, area, pp1, pp2, closed)
     if st == FAST_HANDOFF:
-        return FAST_HANDOFF, nan, nan, nan, nan, nan, nan, nan, nan, nan, nan, a_freeze, nan, nan
-    v_on = s.von
+        return FAST_HANDOFF, x, a_freeze, math.nan, math.nan
+    u, v, v_on = x[0], x[1], s.von
     if st != FAST_PLANNED or stops_k(v, v_on, a_freeze, q.stopf, q.lead):
-        return FAST_ESTIMATED, u, v, a, q1, q2, T1, T2, m1, m2, F, a_freeze, nan, am
+        return FAST_ESTIMATED, x, a_freeze, math.nan, am
     a_freeze, a_opt = target_k(u, v, v_on, a_freeze, q.freeze, q.d)
-    return FAST_PLANNED, u, v, a, q1, q2, T1, T2, m1, m2, F, a_freeze, a_opt, am
+    return FAST_PLANNED, x, a_freeze, a_opt, am
 
 
 def two_stage_correct_k(C, M, x, a_opt, Z, grid, prof):
@@ -978,8 +975,8 @@ def ipc_step_k(kind, E, S, C, M, Q, Z, grid, p1, p2, ua, aa, T1m, T2m, area, pp1
     r = ipc_prelude_k(e, s, q, p1, p2, ua, aa, T1m, T2m, area, pp1, pp2, closed, a_freeze)
     if r[0] != FAST_PLANNED:
         return r, math.nan, ST_NONE, 0
-    a, a_opt = r[3], r[12]
-    x = (r[1], r[2], a, r[4], r[5], r[6], r[7], r[8], r[9], r[10])
+    x, a_opt = r[1], r[3]
+    a = x[2]
     try:
         a_pred, stage, n = correct_k(kind, c, M, x, a_opt, z, grid, prof)
     except Exception:  # noqa: BLE001 - the Python path plans again, meets the error and reports it
@@ -1102,17 +1099,18 @@ def ipc_span_k(kind, Z, grid, sched, E, S, C, M, Q, Sb, D, L, rows, stage_index,
             for i in range(ns):
                 S[i] = Sb[i]
             break
-        pp1, pp2 = r[4], r[5]
+        x_est = r[1]
+        pp1, pp2 = x_est[3], x_est[4]
         if stopped:
             sp.postk += 1.0
         if kind == SPAN_AIA:
             sp.kplan += 1.0
         else:
-            a_freeze = r[11]
-        if r[13] == r[13]:
-            sp.ameas = r[13]
-        g[0], g[1], g[2], g[3], g[4] = r[1], r[2], r[3], r[4], r[5]
-        g[5], g[6], g[7], g[8], g[9] = r[6], r[7], r[8], r[9], r[10]
+            a_freeze = r[2]
+        if r[4] == r[4]:
+            sp.ameas = r[4]
+        for i in range(10):
+            g[i] = x_est[i]
         top, bottom = extremes_k(prof, n)
         if closed and top > lo:
             closed = False
@@ -1128,7 +1126,7 @@ def ipc_span_k(kind, Z, grid, sched, E, S, C, M, Q, Sb, D, L, rows, stage_index,
         if kind == SPAN_AIA:
             row[21], row[22] = math.nan if stopped else -view_k(Z, STRATEGY_DTYPE).aplat, math.nan
         else:
-            row[21], row[22] = r[12], r[10]
+            row[21], row[22] = r[3], x_est[9]
         row[23], row[24] = a_pred, stage_index[stage]
         row[25], row[26], row[27] = prof[0], prof[n - 1], us
         n_rows += 1

@@ -293,7 +293,7 @@ KINEMATICS: dict[str, Callable[[GasState, float, float], Kinematics]] = {
     "exponential": exponential_kinematics,
 }
 KINEMATICS_CODE = {"linear": _k.KIN_LINEAR, "quadratic": _k.KIN_QUADRATIC, "exponential": _k.KIN_EXPONENTIAL}
-"""Each family's code in the one-call step's kernel (`_kernel.ipc_gidp_k`)."""
+"""Each family's code in the kernel's correction (`_kernel.gidp_correct_k`)."""
 
 
 def turns(kin: Kinematics, h: float) -> bool:

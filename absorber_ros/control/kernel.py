@@ -8,10 +8,14 @@ valve law.
 from __future__ import annotations
 
 from types import ModuleType
+from typing import TYPE_CHECKING, Any
 
 from ..physics import kernel as _plant_kernel
 from ..physics.records import register_jit
 from . import _kernel as py
+
+if TYPE_CHECKING:
+    from ..params import Scenario
 
 JIT_OWN = ("clock_k",)
 """What the compiled copy takes from `_clock_jit` instead (the clock, which numba reads through the interpreter)."""
@@ -67,9 +71,12 @@ def warm_strategies() -> dict[tuple[type, object], str]:
     from ..params import load_scenario
     from .registry import controller_names, make_controller
 
+    names = controller_names()
+    if names in _WARM:
+        return _WARM[names]
     s = load_scenario("default")
     out: dict[tuple[type, object], str] = {}
-    for name in controller_names():
+    for name in names:
         try:
             ctrl = make_controller(name, s)
         except Exception:  # noqa: BLE001 - a strategy that cannot be built here (an extra missing) has none to warm
@@ -77,19 +84,23 @@ def warm_strategies() -> dict[tuple[type, object], str]:
         work = getattr(ctrl, "kernel_work", None)
         if work is not None and work():
             out.setdefault((type(ctrl), getattr(ctrl, "KIND", None)), name)
+    _WARM[names] = out
     return out
 
 
+_WARM: dict[tuple[str, ...], dict[tuple[type, object], str]] = {}
+"""`warm_strategies` by the registry's names (a node warms up at every configure: the strategies are built once)."""
+
+
 def warm_up() -> float:
-    """Build (or load from numba's cache) every kernel signature a strategy calls, now and not on the first steps
-    after an impact, where a controller in realtime mode would miss its deadlines: one closed loop of each of
-    `warm_strategies` on each of `WARM_SCENARIOS`, with the in-process spans (which also take the per-step
-    one-call step a node calls). Derived from the registry and the runs themselves, so nothing is listed twice.
-    The wall seconds it took (the plain-Python copy: the runs only)."""
+    """Build (or load from numba's cache) every kernel signature a strategy calls step by step, now and not on the
+    first steps after an impact, where a controller in realtime mode would miss its deadlines: each of
+    `warm_strategies` on each of `WARM_SCENARIOS` for one impact on the plant (`_drive`). Derived from the registry
+    and the runs themselves, so nothing is listed twice. (`ipc_span_k`, the in-process loop's many steps in one call,
+    compiles on its first run.) The wall seconds it took (the plain-Python copy: the runs only)."""
     import time
 
     from ..params import load_scenario
-    from ..sim import run_closed_loop
     from .registry import make_controller
 
     t0 = time.perf_counter()
@@ -97,10 +108,35 @@ def warm_up() -> float:
     for scen in WARM_SCENARIOS:
         s = load_scenario(scen)
         for name in names:
-            ctrl = make_controller(name, s)
-            ctrl.reset()
-            run_closed_loop(s, ctrl.step, timed=False, controller=ctrl)
+            _drive(s, make_controller(name, s))
     return time.perf_counter() - t0
+
+
+def _drive(s: Scenario, ctrl: Any) -> None:
+    """`ctrl` on the plant of `s` from rest through the impact until the object has stopped and a few steps more
+    (every path a run's steps take into the kernel: the onset, the moving steps, the stop), its commands applied,
+    nothing recorded (no trace, no summary: the run loop's are `lifecycle.ImpactRun`'s)."""
+    import numpy as np
+
+    from ..physics import Plant
+
+    plant = Plant(s)
+    rng = np.random.default_rng(s.control.seed)
+    ctrl.reset()
+    res = plant.initial(rng)
+    after = -1
+    for _ in range(plant.impact_step + int(s.control.duration_max / s.control.step)):
+        res = plant.step(res.state, ctrl.step(res.sample).command, rng)
+        if after < 0 and res.truth.impacted and res.truth.v <= 0.0:
+            after = 0
+        if after >= 0:
+            after += 1
+            if after > WARM_AFTER_STOP:
+                break
+
+
+WARM_AFTER_STOP = 20
+"""Steps `_drive` takes after the stop (the strategies' opening after the stop)."""
 
 
 def kernel() -> ModuleType:

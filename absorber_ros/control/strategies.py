@@ -379,11 +379,11 @@ class IPCController(ControllerFrame):
         return tuple(prof[:n] if isinstance(prof, list) else prof[:n].tolist()), FAST_STAGES[stage], a_pred
 
     def _fast_step(self, sample: SensorSample) -> StepPlan | None:
-        """`_plan(est.update(sample), sample)` in one kernel call (`_kernel.ipc_prelude_k` and the strategy's
-        `_fast_kernel`), the same numbers, where the configuration allows (compiled kernel, ideal sensors'
-        timing: no latency, no saturation; the mass told; no observer, dead time or lag to plan through) and the
-        sample is the next one of a moving impact. None: nothing was changed, the Python
-        path takes the sample. When the kernel only estimated (a stop, a state that is not physical, numerics
+        """`_plan(est.update(sample), sample)` in one kernel call (`_kernel.ipc_step_k`: `ipc_prelude_k`, then the
+        strategy's correction `KIND` as `correct` calls it), the same numbers, where the configuration allows
+        (compiled kernel, ideal sensors' timing: no latency, no saturation; the mass told; no observer, dead time or
+        lag to plan through) and the sample is the next one of a moving impact. None: nothing was changed, the
+        Python path takes the sample. When the kernel only estimated (a stop, a state that is not physical, numerics
         that raised), the plan is the Python path's from that estimate."""
         est = self.est
         last = est.last_step
@@ -405,13 +405,13 @@ class IPCController(ControllerFrame):
             sample.u, sample.a, sample.T1, sample.T2, area, pp1, pp2, est.valve_closed_so_far, self.a_freeze, prof)
         if r[0] == _kernel.FAST_HANDOFF:
             return None
-        est.fused(sample.step, r[13])
-        st = _new(GasState, r[1:11])
+        est.fused(sample.step, r[4])
+        st = _new(GasState, r[1])
         if n < 0 or r[0] != _kernel.FAST_PLANNED:
             return self._plan(est.conclude(st, refine=False), sample)
         est.adopt(st)
-        self._planned_on(st, r[11])
-        return _new(StepPlan, (tuple(prof[:n].tolist()), FAST_STAGES[stage], r[12], st.dF, a_pred, ""))
+        self._planned_on(st, r[2])
+        return _new(StepPlan, (tuple(prof[:n].tolist()), FAST_STAGES[stage], r[3], st.dF, a_pred, ""))
 
     def _fast_setup(self) -> bool:
         """Whether `_fast_step` applies: a kernel correction (`KIND`, `_kernel_kind`) on the kernel's own path."""
