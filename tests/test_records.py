@@ -58,3 +58,21 @@ def test_the_compiled_copy_reads_the_records_by_name() -> None:
     py.refine_k(plain, 20.0, 1e-4)
     assert list(plain) == S.tolist()
     assert (py.L_K, py.L_M, py.L_ROW, py.L_G, py.L_POSTK, py.L_SIZE) == (0, 2, 8, 35, 47, 48)
+
+
+def test_the_plain_copy_reads_a_constant_record_as_python_floats_once_per_array() -> None:
+    """The plant's parameters (a constant record, `PLANT`) in the plain-Python copy: one snapshot per array, Python
+    floats (quicker than NumPy scalars); a changed copy of the array is read anew."""
+    from absorber_ros.params import load_scenario
+    from absorber_ros.physics import _kernel as pk
+    from absorber_ros.physics import kernel as pkm
+
+    P = pkm.pack(load_scenario("default"))
+    a, b = pk.params_k(P), pk.params_k(P)
+    assert a is b and type(a.R) is float and a.R == P[pk.PLANT.offsets["R"]]
+    Q = pkm.unrefined(P)
+    assert pk.params_k(Q).split == 1.0 and pk.params_k(P).split == float(pkm.FINE_SPLIT)
+    st = np.array([1e-6, 5.0, 0.0])
+    v = view_k(st, pk.STATE.dtype)
+    v.mass = 6.0
+    assert st[1] == 6.0, "a record the kernels write is a view in the plain copy too"

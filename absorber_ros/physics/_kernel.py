@@ -15,7 +15,7 @@ from .records import Record, view_k
 
 PLANT = Record("PlantParameters", "R cv cp qcr cpsi e1 e2 psimax A1 A2 h01 h02 k c fc veps shi slo ks cs lb la"
                                    " patm tatm heat tw per1 per2 act tau rate leakt hasleak sect secm secv fine split"
-                                   " npulse")
+                                   " npulse", constant=True)
 """The head of `P` (`kernel.pack`), read by name (`params_k`): the gas (R, cv, cp and the valve law's constants),
 the geometry, the disturbance (stiffness, damping, friction and its velocity scale) and the end stops (positions,
 stiffness, damping), the leakage (areas between the chambers and to the atmosphere, its pressure and temperature)

@@ -51,6 +51,11 @@ class _Plain:
 
 RECORDS: dict[str, Record] = {}
 """Every record by name (what a pickled plain record is rebuilt from)."""
+_BY_DTYPE: dict[np.dtype, Record] = {}
+_SNAPSHOTS: dict[int, tuple[np.ndarray, Any]] = {}
+"""The plain-Python copy's views of constant records' arrays, by the array's id (the array kept: its id is not
+reused while it is here)."""
+SNAPSHOTS_KEPT = 16
 
 
 def _rebuild(name: str, spec: tuple[str, ...], flat: tuple) -> _Plain:
@@ -63,9 +68,12 @@ def _rebuild(name: str, spec: tuple[str, ...], flat: tuple) -> _Plain:
 class Record:
     """A record type: `fields` ("name" or "name:n" for a vector of n floats), in order."""
 
-    def __init__(self, name: str, fields: str | Sequence[str]) -> None:
+    def __init__(self, name: str, fields: str | Sequence[str], constant: bool = False) -> None:
+        """`constant`: a record its kernels only read (parameters), which the plain-Python copy may read from a
+        snapshot of the array's floats (`view_k`)."""
         spec = tuple(fields.split()) if isinstance(fields, str) else tuple(fields)
         self.name = name
+        self.constant = constant
         self.fields_spec = spec
         self.shapes: dict[str, int] = {}
         for f in spec:
@@ -85,6 +93,7 @@ class Record:
             i += max(s, 1)
         self.plain = type(name, (_Plain,), {"__slots__": self.fields, "_record": self})
         RECORDS[name] = self
+        _BY_DTYPE[self.dtype] = self
 
     def new(self, plain: bool, values: Mapping[str, Any] | Sequence[Any] | np.ndarray | None = None,
             **kw: Any) -> Any:
@@ -136,6 +145,16 @@ def view_k(R: Any, dtype: np.dtype) -> Any:
     costs nothing, where a view per call costs several times the field reads). The compiled kernels take
     `register_jit`'s overload of it."""
     if isinstance(R, np.ndarray):  # its first floats: the plant's parameters are followed by the pulses
+        rec = _BY_DTYPE.get(dtype)
+        if rec is not None and rec.constant:  # the floats as Python floats, once per array
+            hit = _SNAPSHOTS.get(id(R))
+            if hit is not None and hit[0] is R:
+                return hit[1]
+            view = rec.new(True, R[:rec.size])
+            if len(_SNAPSHOTS) >= SNAPSHOTS_KEPT:
+                del _SNAPSHOTS[next(iter(_SNAPSHOTS))]
+            _SNAPSHOTS[id(R)] = (R, view)
+            return view
         return R[:dtype.itemsize // R.itemsize].view(dtype).view(np.recarray)[0]
     return R
 
