@@ -469,7 +469,7 @@ def _number(kind: type, param: str) -> Any:
 
 
 def _scenario(text: str) -> str:
-    from .params import load_scenario
+    from .scenario_file import load_scenario
 
     load_scenario(text)  # ScenarioError names the key, or lists the known scenarios
     return text
@@ -561,8 +561,8 @@ class LaunchPlan:
 def plan_launch(values: dict[str, str], cwd: Path | None = None) -> LaunchPlan:
     """The launch file's run for its argument `values`: the same rules as `absorber run` (run folder name,
     refusal, node parameters, what is recorded). Refuses (`RunRefused`) before anything is written."""
-    from .params import load_scenario
     from .run_recording import recorder_arguments
+    from .scenario_file import load_scenario
 
     a = parse_launch_args(values)
     strategy = a["strategy"] or load_scenario(a["scenario"]).controller.strategy

@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 
 from .control import Controller, PassiveController
-from .lifecycle import StopRule, TraceStore, stage_index, summarize, trace_of
+from .impact_run import StopRule, TraceStore, stage_index, summarize, trace_of
 from .oracle import OracleResult
 from .params import Scenario
 from .physics import _kernel

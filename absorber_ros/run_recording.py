@@ -21,8 +21,8 @@ METADATA = "run_metadata.json"
 def recorder_arguments(cfg: Any, out: Path, started_by: str) -> list[str]:
     """The recorder's command-line options for run config `cfg` writing into `out` (its metadata file
     written there first): what is recorded, the same for `absorber run` and the launch file."""
-    from .params import load_scenario, parse_overrides
-    from .runinfo import run_metadata
+    from .provenance import run_metadata
+    from .scenario_file import load_scenario, parse_overrides
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)

@@ -30,7 +30,7 @@ from typing import Protocol
 
 from .assembly import run_start_ms, split_tag
 from .errors import CommandError
-from .lifecycle import ImpactRun
+from .impact_run import ImpactRun
 from .params import Scenario
 from .physics.plant import Plant, StepResult, ValveCommand
 from .summary import Faults, RunSummary, Stats, Timing

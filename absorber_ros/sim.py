@@ -1,6 +1,6 @@
 """The in-process closed loop: plant ⇄ controller step by step, deterministic for a given seed.
 
-The controller sees only the sensor samples. The ROS 2 nodes run the same `ImpactRun` (lifecycle.py)
+The controller sees only the sensor samples. The ROS 2 nodes run the same `ImpactRun` (impact_run.py)
 with the same controllers, one step per message exchange, and score the run with the same `summarize`.
 """
 
@@ -10,7 +10,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from .control import Controller, make_controller
-from .lifecycle import metrics_context, run_closed_loop, summarize
+from .impact_run import metrics_context, run_closed_loop, summarize
 from .oracle import OracleResult, feasible_optimum
 from .params import Scenario
 from .passive_run import run_passive

@@ -33,7 +33,7 @@ from common import RESULTS, machine, out_dir, write_results  # noqa: E402
 
 from absorber_ros.campaign import load_campaign, parse_spec, run_campaign  # noqa: E402
 from absorber_ros.campaign.worker import warm_up as _warm  # noqa: E402
-from absorber_ros.params import load_scenario  # noqa: E402
+from absorber_ros.scenario_file import load_scenario  # noqa: E402
 from absorber_ros.sim import simulate  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -59,7 +59,7 @@ the figure is the sweep parent's memory with 100 000 rows streaming through it, 
 
 
 def spec_from(text: str, name: str) -> object:
-    from absorber_ros.params import yaml_load
+    from absorber_ros.scenario_file import yaml_load
 
     return parse_spec(yaml_load(textwrap.dedent(text)), name)
 
@@ -111,11 +111,11 @@ def profile_run() -> dict:
     pr.disable()
     st = pstats.Stats(pr)
     total = max(v[3] for k, v in st.stats.items() if k[2] == "simulate")
-    want = {("lifecycle.py", "drive"): "in-process loop (all steps)",
+    want = {("impact_run.py", "drive"): "in-process loop (all steps)",
             ("plant.py", "advance"): "plant step (Stepper.advance, kernel incl.)",
             ("_kernel.py", "advance_k"): "plant kernel (advance_k)",
             ("strategies.py", "step"): "controller.step (estimator incl.)", ("estimation.py", "update"): "estimator",
-            ("oracle.py", "_solve"): "oracle (uncached solves)", ("lifecycle.py", "summarize"): "summarize (metrics)",
+            ("oracle.py", "_solve"): "oracle (uncached solves)", ("impact_run.py", "summarize"): "summarize (metrics)",
             ("topics.py", "received"): "received (unit round trip)",
             ("_kernel.py", "ipc_span_k"): "spans (`ipc_span_k`: controller and plant steps in one compiled call)"}
     shares = {}
@@ -129,7 +129,7 @@ def profile_run() -> dict:
 def robustness(quick: bool) -> dict:
     spec = load_campaign(ROOT / "campaigns" / "robustness.yaml")
     if quick:
-        from absorber_ros.params import yaml_load
+        from absorber_ros.scenario_file import yaml_load
 
         data = yaml_load((ROOT / "campaigns" / "robustness.yaml").read_text())
         data["axes"]["impact.mass"] = {"linspace": [2.5, 7.5, 3]}
@@ -230,7 +230,7 @@ def kernel_floor(every: int) -> dict:
     same either way. Extrapolated to all points on 2 workers, the kernel's share is the campaign's wall time if
     everything but the plant's integration took no time."""
     from absorber_ros.campaign.worker import run_one
-    from absorber_ros.lifecycle import ImpactRun
+    from absorber_ros.impact_run import ImpactRun
     from absorber_ros.physics import kernel as pk
 
     K = pk.compiled()

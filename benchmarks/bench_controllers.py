@@ -36,7 +36,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import COMMAND, machine, out_dir  # noqa: E402
 
 from absorber_ros.control import controller_names, make_controller  # noqa: E402
-from absorber_ros.params import load_scenario  # noqa: E402
+from absorber_ros.scenario_file import load_scenario  # noqa: E402
 from absorber_ros.sim import run_loop, simulate  # noqa: E402
 
 STRATEGIES = controller_names("paper")

@@ -25,7 +25,7 @@ PROBE = r"""
 import hashlib, json, math, os, platform, sys, time
 from dataclasses import replace
 from absorber_ros.campaign.spec import all_strategies
-from absorber_ros.params import load_scenario
+from absorber_ros.scenario_file import load_scenario
 from absorber_ros.sim import simulate
 from absorber_ros.tuning import tuned_area
 

@@ -34,8 +34,8 @@ sys.path.insert(0, str(ROOT / "tests"))
 
 from common import write_results  # noqa: E402
 
-from absorber_ros.params import load_scenario  # noqa: E402
 from absorber_ros.ros.graph import next_domain_id  # noqa: E402
+from absorber_ros.scenario_file import load_scenario  # noqa: E402
 from absorber_ros.sim import simulate  # noqa: E402
 
 TIMING_KEYS = {"controller_step_us", "version"}

@@ -19,10 +19,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import best_of, write_results  # noqa: E402
 
 from absorber_ros.control.base import ControllerConfig, PassiveController  # noqa: E402
-from absorber_ros.params import load_scenario  # noqa: E402
 from absorber_ros.physics import Plant  # noqa: E402
 from absorber_ros.physics.kernel import jit_status  # noqa: E402
 from absorber_ros.physics.model import X_V, FullModel  # noqa: E402
+from absorber_ros.scenario_file import load_scenario  # noqa: E402
 from absorber_ros.sim import run_loop  # noqa: E402
 
 

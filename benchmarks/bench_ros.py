@@ -41,9 +41,9 @@ sys.path.insert(0, str(ROOT / "benchmarks"))
 from common import COMMAND, write_results  # noqa: E402
 
 from absorber_ros.launcher import _params_file, node_argv, ros_env, stop  # noqa: E402
-from absorber_ros.params import load_scenario  # noqa: E402
 from absorber_ros.passive_run import forget_kept_runs  # noqa: E402
 from absorber_ros.ros.graph import Probe  # noqa: E402
+from absorber_ros.scenario_file import load_scenario  # noqa: E402
 from absorber_ros.sim import simulate  # noqa: E402
 
 DOMAIN = int(os.environ.get("ROS_DOMAIN_ID") or 39)

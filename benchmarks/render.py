@@ -201,7 +201,7 @@ def campaign_table(name: str) -> str:
 def scenario_table() -> str:
     """The shipped scenarios, from scenarios/*.yaml (each file's `description`)."""
     sys.path.insert(0, str(ROOT))
-    from absorber_ros.params import load_scenario, scenario_dir
+    from absorber_ros.scenario_file import load_scenario, scenario_dir
 
     rows = [(f"`{p.stem}`", load_scenario(p.stem).description or "") for p in sorted(scenario_dir().glob("*.yaml"))]
     return table(rows, ("scenario", "what it is (its `description:`)"))

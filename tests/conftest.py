@@ -15,8 +15,9 @@ from absorber_ros.control import _kernel as py
 from absorber_ros.control import kernel as kmod
 from absorber_ros.control.base import ControllerConfig
 from absorber_ros.control.blocks import GasState, StepModel
-from absorber_ros.params import Scenario, load_scenario
+from absorber_ros.params import Scenario
 from absorber_ros.physics import Plant, ValveCommand
+from absorber_ros.scenario_file import load_scenario
 
 ROOT = Path(__file__).resolve().parent.parent
 os.environ.setdefault("MPLBACKEND", "Agg")

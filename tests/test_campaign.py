@@ -46,7 +46,7 @@ from absorber_ros.campaign.spec import MAX_RUNS, strategy_names  # noqa: E402
 from absorber_ros.campaign.store import iter_journal, read_spec_doc  # noqa: E402
 from absorber_ros.control import controller_names  # noqa: E402
 from absorber_ros.errors import ScenarioError  # noqa: E402
-from absorber_ros.runinfo import code_identity  # noqa: E402
+from absorber_ros.provenance import code_identity  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 COARSE = "set: {control.step: 5.0e-4}\n"

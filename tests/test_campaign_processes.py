@@ -28,7 +28,7 @@ from absorber_ros import cli  # noqa: E402
 from absorber_ros.campaign import load_campaign, read_results, run_campaign  # noqa: E402
 from absorber_ros.campaign.cluster import dask_env  # noqa: E402
 from absorber_ros.campaign.store import iter_journal  # noqa: E402
-from absorber_ros.runinfo import code_identity  # noqa: E402
+from absorber_ros.provenance import code_identity  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 TIMING = ("controller_step_us.median", "controller_step_us.p99", "controller_step_us.max", "wall_s", "cpu_s")

@@ -12,9 +12,9 @@ import pytest
 from absorber_ros import oracle, tuning
 from absorber_ros.campaign import load_campaign
 from absorber_ros.campaign.spec import scenario_for
-from absorber_ros.params import load_scenario
 from absorber_ros.physics import FullModel, Plant
 from absorber_ros.physics.model import X_V
+from absorber_ros.scenario_file import load_scenario
 
 VERDICT_CASES = [
     ("default", {}),

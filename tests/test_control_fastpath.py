@@ -348,7 +348,7 @@ def fast_run(s, name: str, fast: bool, garbage: bool, raises: bool = False) -> t
     step, and how often a stop was followed by control again."""
     from dataclasses import replace
 
-    from absorber_ros.lifecycle import run_closed_loop
+    from absorber_ros.impact_run import run_closed_loop
 
     ctrl = make_controller(name, s)
     if not fast:

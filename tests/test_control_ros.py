@@ -14,8 +14,8 @@ from conftest import assert_equals_in_process
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 pytest.importorskip("rclpy")
 
-from absorber_ros.params import load_scenario  # noqa: E402
 from absorber_ros.ros.graph import next_domain_id  # noqa: E402
+from absorber_ros.scenario_file import load_scenario  # noqa: E402
 
 pytestmark = pytest.mark.ros
 ROOT = Path(__file__).resolve().parent.parent

@@ -24,7 +24,7 @@ names = [m.name for m in pkgutil.walk_packages(absorber_ros.__path__, 'absorber_
 for n in names:
     importlib.import_module(n)
 from absorber_ros.sim import simulate
-from absorber_ros.params import load_scenario
+from absorber_ros.scenario_file import load_scenario
 m = simulate(load_scenario('default'), 'passive').metrics
 print(len(names), round(m['optimality_ratio'], 3))
 """

@@ -8,7 +8,7 @@ import pytest
 from conftest import assert_same_trace, scenario
 
 from absorber_ros.control import make_controller
-from absorber_ros.lifecycle import ImpactRun, run_closed_loop
+from absorber_ros.impact_run import ImpactRun, run_closed_loop
 from absorber_ros.physics.plant import Plant, Stepper, ValveCommand
 from absorber_ros.topics import as_received
 
@@ -25,7 +25,7 @@ CASES = {
 
 
 def stepped(s, controller):
-    """The lifecycle one sample at a time, as plant_node drives it."""
+    """The impact run one sample at a time, as plant_node drives it."""
     run = ImpactRun(s)
     res = run.start()
     while not run.done:
@@ -38,7 +38,7 @@ def stepped(s, controller):
 
 @pytest.mark.parametrize("case", sorted(CASES))
 @pytest.mark.parametrize("strategy", ["passive", "two_stage"])
-def test_drive_equals_the_stepped_lifecycle(case, strategy):
+def test_drive_equals_the_stepped_run(case, strategy):
     name, overrides = CASES[case]
     s = scenario(name, **overrides)
     a = run_closed_loop(s, make_controller(strategy, s).step, timed=False)
@@ -70,8 +70,8 @@ def test_stepper_refuses_a_state_before_the_impact_and_a_bad_command():
 FRESH_PLANT = """
 import json, sys
 from absorber_ros.control import make_controller
-from absorber_ros.lifecycle import ImpactRun
-from absorber_ros.params import load_scenario
+from absorber_ros.impact_run import ImpactRun
+from absorber_ros.scenario_file import load_scenario
 from absorber_ros.physics import kernel as pk
 from absorber_ros.physics.plant import Plant
 from absorber_ros.topics import as_received
@@ -130,7 +130,7 @@ class RaisesAt:
         return self.c.step(sample)
 
 
-def test_a_controller_that_raises_leaves_the_run_as_the_stepped_lifecycle_does():
+def test_a_controller_that_raises_leaves_the_run_as_the_stepped_run_does():
     s = scenario()
     a = ImpactRun(s)
     a.start()

@@ -253,7 +253,7 @@ def test_koc_never_reached_leaves_no_plateau() -> None:
 
 # ---------------------------------------------------------------- metrics.md on a real bottoming run
 def test_bottoming_reports_the_residual_velocity_at_the_end_stop() -> None:
-    from absorber_ros.params import load_scenario
+    from absorber_ros.scenario_file import load_scenario
     from absorber_ros.sim import simulate
 
     s = load_scenario("default", {"passive.area": 2e-5})

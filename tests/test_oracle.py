@@ -20,10 +20,11 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from absorber_ros import oracle
-from absorber_ros.params import ForcePulse, Scenario, load_scenario
+from absorber_ros.params import ForcePulse, Scenario
 from absorber_ros.physics import _dop853
 from absorber_ros.physics import kernel as pk
 from absorber_ros.physics.model import X_T2, X_U, X_V, FullModel
+from absorber_ros.scenario_file import load_scenario
 
 ROOT = Path(__file__).resolve().parent.parent
 RTOL = 1e-10

@@ -11,10 +11,11 @@ from conftest import assert_same_trace
 
 from absorber_ros import passive_run, tuning
 from absorber_ros.control import make_controller
-from absorber_ros.lifecycle import run_closed_loop
+from absorber_ros.impact_run import run_closed_loop
 from absorber_ros.oracle import feasible_optimum
-from absorber_ros.params import Scenario, load_scenario
+from absorber_ros.params import Scenario
 from absorber_ros.physics import Plant
+from absorber_ros.scenario_file import load_scenario
 from absorber_ros.sim import RunResult, simulate
 
 GRID_CORNERS = [{"impact.mass": m, "impact.velocity": v, "disturbance.stiffness": k, "disturbance.damping": c}

@@ -23,9 +23,9 @@ from rosgraph_msgs.msg import Clock  # noqa: E402
 from sensor_msgs.msg import FluidPressure, JointState, Temperature  # noqa: E402
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint  # noqa: E402
 
-from absorber_ros.params import load_scenario  # noqa: E402
 from absorber_ros.ros.convert import qos  # noqa: E402
 from absorber_ros.ros.recorder import message_class  # noqa: E402
+from absorber_ros.scenario_file import load_scenario  # noqa: E402
 from absorber_ros.sim import simulate  # noqa: E402
 from absorber_ros.topics import NS, SIGNAL_FIELDS, TOPICS, TRUTH_FIELDS  # noqa: E402
 

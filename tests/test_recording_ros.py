@@ -89,8 +89,8 @@ def test_recorder_is_lossless_and_closes_on_signal(tmp_path, sig):
 
 def test_sigkill_leaves_completed_chunks(tmp_path):
     domain = next_domain_id()
-    from absorber_ros.params import load_scenario
-    from absorber_ros.runinfo import run_metadata
+    from absorber_ros.provenance import run_metadata
+    from absorber_ros.scenario_file import load_scenario
 
     meta = tmp_path / "meta.json"
     meta.write_text(json.dumps(run_metadata(load_scenario("default"), "passive")))

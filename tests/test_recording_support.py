@@ -16,8 +16,8 @@ from rosbags.typesys import Stores, get_typestore
 
 from absorber_ros.control import make_controller
 from absorber_ros.params import Scenario
+from absorber_ros.provenance import run_metadata
 from absorber_ros.recording import RecordingWriter
-from absorber_ros.runinfo import run_metadata
 from absorber_ros.sim import Trace, run_loop, simulate
 from absorber_ros.topics import NS, SIGNAL_FIELDS, TOPICS, TRUTH_FIELDS
 

@@ -9,8 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from absorber_ros.params import load_scenario
 from absorber_ros.ros.docgen import expected
+from absorber_ros.scenario_file import load_scenario
 from absorber_ros.topics import TOPICS, as_received, celsius_to_kelvin
 
 ROOT = Path(__file__).resolve().parent.parent

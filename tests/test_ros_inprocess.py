@@ -14,10 +14,10 @@ from rclpy.context import Context  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 
 from absorber_ros.control import ControllerConfig, StepCommand, register  # noqa: E402
-from absorber_ros.params import load_scenario  # noqa: E402
 from absorber_ros.physics.plant import ValveCommand  # noqa: E402
 from absorber_ros.ros.graph import next_domain_id  # noqa: E402
 from absorber_ros.ros.schema import PLANT_PARAMS, param_specs  # noqa: E402
+from absorber_ros.scenario_file import load_scenario  # noqa: E402
 
 pytestmark = pytest.mark.ros
 

@@ -19,9 +19,9 @@ rclpy = pytest.importorskip("rclpy")
 
 from absorber_ros.control import ControllerConfig, controller_names, make_controller  # noqa: E402
 from absorber_ros.launcher import RunConfig, RunRefused, run_nodes  # noqa: E402
-from absorber_ros.params import load_scenario  # noqa: E402
 from absorber_ros.physics.plant import SensorSample  # noqa: E402
 from absorber_ros.ros.graph import Probe, next_domain_id, ros_internal, wait_for_topics  # noqa: E402
+from absorber_ros.scenario_file import load_scenario  # noqa: E402
 from absorber_ros.sim import simulate  # noqa: E402
 from absorber_ros.topics import NS, TOPICS, as_received  # noqa: E402
 

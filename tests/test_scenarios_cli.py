@@ -11,7 +11,7 @@ import pytest
 from conftest import ROOT
 
 from absorber_ros.errors import ScenarioError
-from absorber_ros.params import load_scenario
+from absorber_ros.scenario_file import load_scenario
 
 
 def absorber(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess:

@@ -13,7 +13,7 @@ import uuid
 from collections.abc import Callable, Iterable, Iterator
 from typing import Any
 
-from ..runinfo import code_identity
+from ..provenance import code_identity
 from .guard import SignalGuard
 from .spec import CampaignError
 from .worker import CRASH, Batch, Rows, check_identity, lost_row, overrun_limit, overrun_why, run_batch

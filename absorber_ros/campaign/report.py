@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import AbsorberError
-from ..params import apply_overrides, load_scenario_dict
+from ..scenario_file import apply_overrides, load_scenario_dict
 from .spec import PASSIVE_TUNED, CampaignError
 from .store import BASE_FILE, read_results, read_spec_doc
 

@@ -24,17 +24,10 @@ from typing import Any
 import numpy as np
 
 from ..errors import AbsorberError, ScenarioError
-from ..params import (
-    SCENARIO_KEYS,
-    Scenario,
-    apply_overrides,
-    from_dict,
-    load_scenario_dict,
-    parse_overrides,
-    read_yaml_mapping,
-)
+from ..params import SCENARIO_KEYS, Scenario, from_dict
 from ..physics.model import load_force_law
 from ..physics.plant import draws_from_seed
+from ..scenario_file import apply_overrides, load_scenario_dict, parse_overrides, read_yaml_mapping
 
 PASSIVE_TUNED = "passive_tuned"
 """Not a controller: `passive` at `absorber_ros.tuning`'s best constant area for the run's scenario."""

@@ -1,7 +1,7 @@
 """A campaign's results directory: the spec, an append-only journal, and the tables.
 
 ``DIR/campaign.yaml``  the resolved spec, its fingerprint, the base scenario, the package version and the code
-                       that computes the numbers (`runinfo.code_identity`: a resume with other code is refused);
+                       that computes the numbers (`provenance.code_identity`: a resume with other code is refused);
 ``DIR/journal.jsonl``  one JSON row per finished run, flushed after every finished task (a killed
                        campaign loses only the runs in flight; a torn last line is ignored);
 ``DIR/results.parquet`` and ``DIR/results.csv``  the table, sorted by run, one row per run hash,
@@ -26,7 +26,7 @@ from typing import Any, TextIO
 import yaml
 
 from .. import __version__
-from ..runinfo import code_identity
+from ..provenance import code_identity
 from .spec import CampaignError, CampaignSpec
 
 SPEC_FILE = "campaign.yaml"

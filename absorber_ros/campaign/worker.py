@@ -18,7 +18,7 @@ from typing import Any
 
 from ..metrics import json_clean
 from ..params import Scenario
-from ..runinfo import code_identity
+from ..provenance import code_identity
 from .spec import PASSIVE_TUNED, scenario_for, stable_hash
 
 TaskRun = tuple[int, str, dict[str, Any], str]
@@ -73,8 +73,8 @@ def warm_up() -> None:
     """Load the compiled kernels (the plant's, the controllers' and the oracle's) and the modules a run imports."""
     from ..control import kernel as control_kernel
     from ..oracle import feasible_optimum
-    from ..params import load_scenario
     from ..physics import Plant
+    from ..scenario_file import load_scenario
     from ..sim import simulate  # noqa: F401
     from ..tuning import tuned_area  # noqa: F401
 
@@ -159,7 +159,7 @@ def run_one(base_data: dict[str, Any], run: TaskRun, base_key: str | None = None
 
 
 class WorkerMismatch(RuntimeError):
-    """A worker's code is not the sweep's (`runinfo.code_identity`): its numbers would not be the sweep's."""
+    """A worker's code is not the sweep's (`provenance.code_identity`): its numbers would not be the sweep's."""
 
 
 def check_identity(expected: str | None) -> str:

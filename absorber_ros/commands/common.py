@@ -7,7 +7,8 @@ import json
 from typing import Any
 
 from ..errors import ScenarioError
-from ..params import SCENARIO_KEYS, Scenario, load_scenario, parse_overrides
+from ..params import SCENARIO_KEYS, Scenario
+from ..scenario_file import load_scenario, parse_overrides
 from ..summary import RunSummary, json_clean, text_summary
 
 

@@ -32,8 +32,8 @@ def register(sub: Any) -> None:
 
 def cmd_record(args: argparse.Namespace) -> int:
     from ..errors import ScenarioError
+    from ..provenance import run_metadata
     from ..ros.names import RosNameError, check_namespace
-    from ..runinfo import run_metadata
     from .common import scenario_from_args
 
     check_numbers(args)

@@ -9,7 +9,7 @@ from typing import Any
 
 def shipped() -> list[dict[str, str]]:
     """Every scenario in the shipped `scenarios/` folder: its name (what `--scenario` takes), description, file."""
-    from ..params import load_scenario, scenario_dir
+    from ..scenario_file import load_scenario, scenario_dir
 
     return [{"name": p.stem, "description": load_scenario(p.stem).description or "", "file": str(p)}
             for p in sorted(scenario_dir().glob("*.yaml"))]

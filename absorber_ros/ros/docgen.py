@@ -9,7 +9,7 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
-from ..params import load_scenario
+from ..scenario_file import load_scenario
 from ..topics import NS, SIGNAL_FIELDS, TOPICS, TRUTH_FIELDS
 from .schema import CONTROLLER_PARAMS, PLANT_PARAMS, ParamSpec, param_specs
 

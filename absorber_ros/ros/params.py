@@ -13,7 +13,8 @@ from rclpy.parameter import Parameter
 from ..errors import ScenarioError
 from ..forcelaw import KEY as FORCE_LAW_KEY
 from ..forcelaw import runtime_change_refusal
-from ..params import Scenario, load_scenario, parse_overrides
+from ..params import Scenario
+from ..scenario_file import load_scenario, parse_overrides
 from .schema import ParamSpec, overrides_from_values, param_specs
 
 _TYPES = {

@@ -17,7 +17,8 @@ import typing
 from dataclasses import dataclass
 from typing import Any
 
-from ..params import ControllerParams, Scenario, scenario_dir
+from ..params import ControllerParams, Scenario
+from ..scenario_file import scenario_dir
 
 SKIP = frozenset({"name", "description", "controller.strategy"})
 """Keys not exposed as generated parameters (`controller.strategy` is the node's `strategy`)."""

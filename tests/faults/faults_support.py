@@ -10,8 +10,8 @@ import pytest
 from conftest import scenario
 from test_recording_support import TOPIC_TYPES, cdr, step_messages
 
+from absorber_ros.provenance import run_metadata
 from absorber_ros.recording import RecordingWriter
-from absorber_ros.runinfo import run_metadata
 from absorber_ros.sim import simulate
 from absorber_ros.topics import TOPICS
 

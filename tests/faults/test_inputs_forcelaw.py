@@ -13,7 +13,7 @@ from conftest import ROOT
 
 from absorber_ros.forcelaw import FORCE_LIMIT, ForceLawError
 from absorber_ros.oracle import feasible_optimum
-from absorber_ros.params import load_scenario
+from absorber_ros.scenario_file import load_scenario
 from absorber_ros.sim import simulate
 
 LAWS = '''

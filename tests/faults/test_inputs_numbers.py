@@ -6,7 +6,8 @@ import pytest
 from faults_support import cli
 
 from absorber_ros.errors import ScenarioError
-from absorber_ros.params import load_scenario, min_mass, parse_overrides
+from absorber_ros.params import min_mass
+from absorber_ros.scenario_file import load_scenario, parse_overrides
 
 BIG = "1" * 5000
 """An integer longer than Python's int/str conversion limit (4300 digits)."""

@@ -12,7 +12,7 @@ from conftest import ROOT
 from faults_support import cli
 
 from absorber_ros.errors import ScenarioError
-from absorber_ros.params import MAX_YAML_NODES, load_scenario
+from absorber_ros.scenario_file import MAX_YAML_NODES, load_scenario
 
 BOMB = "base: default\n" + "a0: &a0 [x, x, x, x, x, x, x, x, x]\n" + "".join(
     f"a{i}: &a{i} [{', '.join([f'*a{i - 1}'] * 9)}]\n" for i in range(1, 10))

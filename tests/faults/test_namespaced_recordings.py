@@ -11,9 +11,9 @@ from conftest import scenario
 from faults_support import _default_run, cli, write_run
 from test_recording_support import TOPIC_TYPES, cdr, step_messages
 
+from absorber_ros.provenance import run_metadata
 from absorber_ros.recording import RecordingWriter, open_recording
 from absorber_ros.ros.replay_plan import make_plan
-from absorber_ros.runinfo import run_metadata
 from absorber_ros.topics import TOPICS, contract
 
 

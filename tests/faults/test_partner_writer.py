@@ -21,9 +21,9 @@ def test_a_stranger_copying_the_run_id_does_not_take_over_the_valve(tmp_path):
     from sensor_msgs.msg import FluidPressure
     from trajectory_msgs.msg import JointTrajectory
 
-    from absorber_ros.params import load_scenario
     from absorber_ros.ros.convert import CommandMessage, qos, spec, stamp_ns
     from absorber_ros.ros.graph import Probe
+    from absorber_ros.scenario_file import load_scenario
 
     v = load_scenario("default").valve
     mark = v.area_min + 1.23457e-3 * (v.area_max - v.area_min)  # nearly closed, and recognisable in the trace

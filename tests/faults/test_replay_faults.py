@@ -16,9 +16,9 @@ from conftest import ROOT, scenario
 from faults_support import cli, write_run
 from mcap.writer import Writer
 
+from absorber_ros.provenance import run_metadata
 from absorber_ros.recording import RecordingWriter
 from absorber_ros.ros.graph import next_domain_id
-from absorber_ros.runinfo import run_metadata
 from absorber_ros.topics import NS, TOPICS
 
 

@@ -13,8 +13,8 @@ from pathlib import Path
 import pytest
 from support import absorber, pids_with, running_plant, start, summary, wait_for
 
-from absorber_ros.params import load_scenario
 from absorber_ros.ros.graph import next_domain_id
+from absorber_ros.scenario_file import load_scenario
 from absorber_ros.sim import simulate
 
 pytestmark = pytest.mark.ros

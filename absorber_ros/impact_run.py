@@ -1,4 +1,4 @@
-"""One impact's lifecycle, ROS-free: start, step, stop rule, finish, abort.
+"""One impact run, ROS-free: start, step, stop rule, finish, abort (not a ROS 2 lifecycle: that is the nodes').
 
 `ImpactRun` is driven by the in-process loop (`absorber_ros.sim`) and by plant_node alike, so both
 paths step the same plant, stop by the same rule and score with the same `summarize`. The trace is
