@@ -27,11 +27,16 @@ setup: $(VENV)/.installed
 demo: setup
 	$(BIN)/absorber run --scenario default --out runs/default --overwrite
 
+# The tests in TEST_WORKERS parallel processes (pytest-xdist; TEST_WORKERS=0: in this one); each worker takes its own
+# slice of the ROS domains (absorber_ros/ros/graph.py: worker_share). Most ROS tests wait on discovery and on their
+# nodes' processes rather than compute, so more workers than the 2 cores here pay (measured: docs/troubleshooting.md).
+TEST_WORKERS ?= 3
+
 test: setup
 	$(BIN)/ruff check .
 	$(BIN)/mypy
 	NO_MKDOCS_2_WARNING=1 $(BIN)/mkdocs build --strict --quiet --site-dir site
-	$(BIN)/python -m pytest -m "not slow"
+	$(BIN)/python -m pytest -m "not slow" -n $(TEST_WORKERS)
 
 test-all: setup
 	$(BIN)/python -m pytest

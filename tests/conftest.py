@@ -69,6 +69,22 @@ def assert_equals_in_process(ros: dict, scenario_name: str, controller: str, ski
                 raise AssertionError(f"{exc}\n{logs}") from exc
 
 
+def pytest_sessionstart(session: pytest.Session) -> None:
+    """Under pytest-xdist (``-n N``), the controlling process builds the compiled kernels (numba's cache, next to
+    the sources) once before the workers start: on a fresh clone each worker would otherwise compile the same
+    kernels at the same time (46 s wall for one on this 2-core machine, N times the CPU). It runs before
+    xdist's own `pytest_sessionstart` (trylast), which starts the workers; without xdist nothing happens here."""
+    config = session.config
+    if hasattr(config, "workerinput") or not getattr(config.option, "numprocesses", None):
+        return
+    from absorber_ros.sim import simulate
+
+    if kmod._load_jit() is not None:
+        kmod.warm_up()
+        for controller in ("passive", "assumed_kinematics"):
+            simulate(scenario("default"), controller)
+
+
 @pytest.fixture
 def python() -> str:
     return sys.executable

@@ -146,9 +146,12 @@ def test_a_killed_sweep_leaves_no_worker_behind(spec_path: Path, reference: list
     out = tmp_path / "out"
     cmd = sweep_argv(spec_path, out)
     log = tmp_path / "stderr.txt"
-    pool_dirs = set(Path(tempfile.gettempdir()).glob("absorber-pool-*"))
+    # the sweep's own TMPDIR, so that another test's pool (in parallel) makes its folder elsewhere; a short path, as
+    # the forkserver's socket in it must fit AF_UNIX's 108 bytes (tmp_path does not)
+    tmp = Path(tempfile.mkdtemp(prefix="absorber-t-"))
     with log.open("wb") as fh:  # a file, not a pipe: processes left behind would hold a pipe open
-        proc = subprocess.Popen(cmd, cwd=ROOT, env=env(), start_new_session=True, stdout=fh, stderr=fh)
+        proc = subprocess.Popen(cmd, cwd=ROOT, env={**env(), "TMPDIR": str(tmp)}, start_new_session=True, stdout=fh,
+                                stderr=fh)
     try:
         wait_for_rows(proc, out, 6, log.read_text)
         helpers = session_processes(proc.pid) - {proc.pid}
@@ -161,7 +164,9 @@ def test_a_killed_sweep_leaves_no_worker_behind(spec_path: Path, reference: list
         if session_processes(proc.pid):
             os.killpg(proc.pid, signal.SIGKILL)
     assert not left, f"left running after the sweep's {sig.name}: {sorted(left)}"
-    assert set(Path(tempfile.gettempdir()).glob("absorber-pool-*")) <= pool_dirs, "the pool's directory was left"
+    left_dirs = list(tmp.glob("absorber-pool-*"))
+    shutil.rmtree(tmp, ignore_errors=True)
+    assert not left_dirs, "the pool's directory was left"
     if sig == signal.SIGTERM:
         assert proc.returncode == 143 and b"Traceback" not in err, err.decode()[-2000:]
     else:

@@ -1,4 +1,5 @@
-"""The ROS domains the tests use: `ABSORBER_TEST_DOMAINS`, else from `ROS_DOMAIN_ID` on, else 21-40."""
+"""The ROS domains the tests use: `ABSORBER_TEST_DOMAINS`, else from `ROS_DOMAIN_ID` on, else 21-40; under
+pytest-xdist each worker its own slice of them."""
 
 from __future__ import annotations
 
@@ -7,6 +8,15 @@ import pytest
 pytest.importorskip("rclpy")
 
 from absorber_ros.ros import graph  # noqa: E402
+
+XDIST = ("PYTEST_XDIST_WORKER", "PYTEST_XDIST_WORKER_COUNT")
+
+
+@pytest.fixture(autouse=True)
+def not_a_worker(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Each test starts as a plain pytest run would (this file may itself run in an xdist worker)."""
+    for name in XDIST:
+        monkeypatch.delenv(name, raising=False)
 
 
 @pytest.mark.parametrize(("test_domains", "ros_domain", "expected"), [
@@ -44,3 +54,50 @@ def test_the_range_is_read_once(monkeypatch: pytest.MonkeyPatch) -> None:
     first = graph.next_domain_id()
     monkeypatch.setenv("ROS_DOMAIN_ID", str(first))
     assert [graph.next_domain_id() for _ in range(20)] == [*range(101, 120), 100]
+
+
+@pytest.mark.parametrize(("count", "expected"), [
+    (1, [(140, 199)]),
+    (2, [(140, 169), (170, 199)]),
+    (3, [(140, 159), (160, 179), (180, 199)]),
+    (4, [(140, 154), (155, 169), (170, 184), (185, 199)]),
+    (7, [(140, 147), (148, 155), (156, 163), (164, 171), (172, 179), (180, 187), (188, 199)]),  # the last: the rest
+])
+def test_each_xdist_worker_takes_its_own_slice(monkeypatch: pytest.MonkeyPatch, count: int,
+                                               expected: list[tuple[int, int]]) -> None:
+    """Workers gw0 ... gwN-1 split the range into consecutive slices that cover it and never overlap."""
+    monkeypatch.setenv("ABSORBER_TEST_DOMAINS", "140-199")
+    monkeypatch.setenv("PYTEST_XDIST_WORKER_COUNT", str(count))
+    got = []
+    for k in range(count):
+        monkeypatch.setenv("PYTEST_XDIST_WORKER", f"gw{k}")
+        got.append(graph._domain_range())
+    assert got == expected
+    domains = [d for lo, hi in got for d in range(lo, hi + 1)]
+    assert domains == list(range(140, 200))
+
+
+def test_a_worker_cycles_only_through_its_slice(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(graph, "_RANGE", [])
+    monkeypatch.setattr(graph, "_NEXT", [])
+    monkeypatch.delenv("ABSORBER_TEST_DOMAINS", raising=False)
+    monkeypatch.setenv("ROS_DOMAIN_ID", "100")  # 100-119 for the whole run
+    monkeypatch.setenv("PYTEST_XDIST_WORKER", "gw1")
+    monkeypatch.setenv("PYTEST_XDIST_WORKER_COUNT", "4")
+    assert [graph.next_domain_id() for _ in range(7)] == [105, 106, 107, 108, 109, 105, 106]
+
+
+@pytest.mark.parametrize(("domains", "worker", "count", "match"), [
+    ("140-145", "gw0", "4", "ABSORBER_TEST_DOMAINS 140-145 is 6 domains: too few for 4 xdist workers"),
+    ("140-199", "gw4", "4", "PYTEST_XDIST_WORKER must be gwK with K below PYTEST_XDIST_WORKER_COUNT"),
+    ("140-199", "main", "2", "PYTEST_XDIST_WORKER must be gwK"),
+    ("140-199", "gw0", "", "PYTEST_XDIST_WORKER must be gwK"),
+    ("40-21", "gw0", "2", "ABSORBER_TEST_DOMAINS must be 'lo-hi'"),  # the range's own check comes first
+])
+def test_a_split_that_cannot_work_is_refused_naming_it(monkeypatch: pytest.MonkeyPatch, domains: str, worker: str,
+                                                       count: str, match: str) -> None:
+    monkeypatch.setenv("ABSORBER_TEST_DOMAINS", domains)
+    monkeypatch.setenv("PYTEST_XDIST_WORKER", worker)
+    monkeypatch.setenv("PYTEST_XDIST_WORKER_COUNT", count)
+    with pytest.raises(ValueError, match=match):
+        graph._domain_range()

@@ -77,7 +77,13 @@ TEST_DOMAINS = 20
 def _domain_range() -> tuple[int, int]:
     """The domains tests use: `ABSORBER_TEST_DOMAINS=lo-hi` if set; else the `TEST_DOMAINS` domains from
     `ROS_DOMAIN_ID` on (moved down to end at 232), so a user who keeps to a domain keeps the tests near it; else
-    21-40. Separate ranges let test runs share one machine."""
+    21-40. Separate ranges let test runs share one machine; under pytest-xdist each worker takes its own share
+    (`worker_share`), so parallel tests never meet either."""
+    return worker_share(*_whole_range())
+
+
+def _whole_range() -> tuple[int, int]:
+    """The range of the whole test run (`_domain_range` before the xdist split)."""
     text = os.environ.get("ABSORBER_TEST_DOMAINS")
     if text is None:
         base = os.environ.get("ROS_DOMAIN_ID", "").strip()
@@ -94,6 +100,33 @@ def _domain_range() -> tuple[int, int]:
     if not 0 <= lo <= hi <= 232:
         raise ValueError(f"ABSORBER_TEST_DOMAINS must be 'lo-hi' with 0 <= lo <= hi <= 232, got {text!r}")
     return lo, hi
+
+
+MIN_WORKER_DOMAINS = 2
+"""The fewest domains an xdist worker may have: with one, each test would start its nodes in the domain where the
+previous test's are still being torn down (the cycling is what keeps consecutive tests apart)."""
+
+
+def worker_share(lo: int, hi: int) -> tuple[int, int]:
+    """This pytest-xdist worker's slice of `lo`-`hi`: worker ``gwK`` of ``N`` (`PYTEST_XDIST_WORKER`,
+    `PYTEST_XDIST_WORKER_COUNT`, which xdist sets in each worker) takes the K-th of N equal consecutive slices, the
+    last one the remainder too; outside xdist, the whole range."""
+    worker = os.environ.get("PYTEST_XDIST_WORKER")
+    if worker is None:
+        return lo, hi
+    count_text = os.environ.get("PYTEST_XDIST_WORKER_COUNT", "")
+    if not (worker.startswith("gw") and worker[2:].isdigit() and count_text.isdigit()
+            and int(worker[2:]) < int(count_text)):
+        raise ValueError(f"PYTEST_XDIST_WORKER must be gwK with K below PYTEST_XDIST_WORKER_COUNT, got "
+                         f"{worker!r} of {count_text!r} (pytest-xdist sets both)")
+    k, n = int(worker[2:]), int(count_text)
+    size = (hi - lo + 1) // n
+    if size < MIN_WORKER_DOMAINS:
+        raise ValueError(f"ABSORBER_TEST_DOMAINS {lo}-{hi} is {hi - lo + 1} domains: too few for {n} xdist "
+                         f"workers (each needs at least {MIN_WORKER_DOMAINS}); give a wider range or fewer "
+                         "workers (-n)")
+    first = lo + k * size
+    return first, hi if k == n - 1 else first + size - 1
 
 
 _NEXT: list[int] = []
