@@ -83,7 +83,7 @@ def ros_run(steps: int, tmp: Path) -> dict[str, float]:
 
 def sim_run(steps: int, tmp: Path) -> dict[str, float]:
     code = ("import resource, sys, time\n"
-            "from absorber_ros.params import load_scenario\n"
+            "from absorber_ros.scenario_file import load_scenario\n"
             "from absorber_ros.sim import simulate\n"
             "simulate(load_scenario('default'), 'passive').trace.write_csv('/dev/null')  # imports, kernel, oracle\n"
             f"s = load_scenario('default', {{'control.post_stop': {post_stop_for(steps)}, "

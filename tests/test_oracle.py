@@ -150,7 +150,7 @@ def test_the_tableau_is_scipys_float_for_float() -> None:
 def test_a_run_does_not_load_scipy_integrate() -> None:
     """The oracle's integrator was the package's one use of `scipy.integrate` (0.30 s of a process's start);
     numba itself loads the top of SciPy and `scipy.linalg`."""
-    code = ("import sys; from absorber_ros.params import load_scenario; from absorber_ros.sim import simulate; "
+    code = ("import sys; from absorber_ros.scenario_file import load_scenario; from absorber_ros.sim import simulate; "
             "import absorber_ros.campaign.worker; simulate(load_scenario('default'), 'two_stage'); "
             "print(sorted(m for m in sys.modules if m.startswith(('scipy.integrate', 'scipy.optimize'))))")
     out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=120,
