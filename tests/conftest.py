@@ -3,9 +3,12 @@ kernel copies with states to feed them."""
 
 from __future__ import annotations
 
+import atexit
 import math
 import os
+import shutil
 import sys
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -21,6 +24,13 @@ from absorber_ros.scenario_file import load_scenario
 
 ROOT = Path(__file__).resolve().parent.parent
 os.environ.setdefault("MPLBACKEND", "Agg")
+if "PYTEST_XDIST_WORKER" in os.environ and "DASK_TEMPORARY_DIRECTORY" not in os.environ:
+    # Dask's scratch space (`temporary-directory`, default /tmp/dask-scratch-space) is shared by every cluster on the
+    # machine, and a cluster that starts purges the folders it takes for stale. With -n 3 a sweep on a LocalCluster
+    # whose workers were gone (not restarted) waited for ever, twice; this is the shared state it had. One a worker.
+    _dask_tmp = tempfile.mkdtemp(prefix=f"absorber-dask-{os.environ['PYTEST_XDIST_WORKER']}-")
+    os.environ["DASK_TEMPORARY_DIRECTORY"] = _dask_tmp
+    atexit.register(shutil.rmtree, _dask_tmp, True)
 
 
 def scenario(name: str = "default", **overrides: object) -> Scenario:
