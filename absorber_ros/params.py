@@ -28,9 +28,11 @@ def fld(
     doc: str = "",
     choices: tuple[str, ...] | None = None,
     lo_open: bool = False,
+    param: str | None = None,
 ) -> Any:
-    """A dataclass field with unit, range and description in its metadata."""
-    meta = {"unit": unit, "lo": lo, "hi": hi, "doc": doc, "choices": choices, "lo_open": lo_open}
+    """A dataclass field with unit, range and description in its metadata; `param`: the name of the node parameter
+    that sets it (`SessionConfig`, `ros.schema.PlantConfig`: the ROS descriptors are generated from these)."""
+    meta = {"unit": unit, "lo": lo, "hi": hi, "doc": doc, "choices": choices, "lo_open": lo_open, "param": param}
     if isinstance(default, (list, dict)):
         return field(default_factory=lambda: type(default)(default), metadata=meta)
     return field(default=default, metadata=meta)

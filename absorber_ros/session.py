@@ -19,6 +19,7 @@ clock, so the whole protocol (msgs_doc/protocol.md) is unit-tested with a fake c
 
 from __future__ import annotations
 
+import dataclasses
 import enum
 import math
 import secrets
@@ -31,7 +32,7 @@ from typing import Protocol
 from .assembly import run_start_ms, split_tag
 from .errors import CommandError
 from .impact_run import ImpactRun
-from .params import Scenario
+from .params import Scenario, fld
 from .physics.plant import Plant, StepResult, ValveCommand
 from .summary import Faults, RunSummary, Stats, Timing
 from .topics import SIGNAL_FIELDS
@@ -72,18 +73,28 @@ class Verdict(enum.StrEnum):
 
 @dataclass(frozen=True)
 class SessionConfig:
-    """The plant's run-protocol settings (plant_node parameters of the same names)."""
+    """The plant's run-protocol settings. A field with a `param` is the plant_node parameter of that name: its
+    declaration (type, default, unit, range, description) is generated from the field (`ros.schema.PLANT_PARAMS`)."""
 
-    pacing: Pacing = Pacing.LOCKSTEP
-    real_time_factor: float = 1.0
-    command_timeout_s: float = 2.0
-    hold_steps: int = 10
+    pacing: Pacing = fld(Pacing.LOCKSTEP, doc="lockstep: wait for each step's command; realtime: advance with the "
+                         "wall clock x real_time_factor", choices=tuple(p.value for p in Pacing), param="timing")
+    real_time_factor: float = fld(1.0, "-", 0.0, 100.0, "realtime mode: simulated seconds per wall second",
+                                  lo_open=True, param="real_time_factor")
+    command_timeout_s: float = fld(2.0, "s (wall)", 0.0, 3600.0, "lockstep: a command later than this is a missed "
+                                   "deadline (the valve holds its last command)", lo_open=True, param="command_timeout")
+    hold_steps: int = fld(0, "steps", 0, 1_000_000, "watchdog: a missing command holds the last one for at most "
+                          "this many steps, then the valve goes to the safe area (0 = 1 ms of simulated time)",
+                          param="hold_steps")
     safe_area: float = 0.0
-    abort_after_s: float = 10.0
-    start_timeout_s: float = 60.0
+    abort_after_s: float = fld(10.0, "s (wall)", 0.0, 3600.0, "watchdog: no valve command for this long aborts the "
+                               "run (summary complete: false, exit 1)", lo_open=True, param="abort_after")
+    start_timeout_s: float = fld(60.0, "s (wall)", 0.0, 3600.0, "give up (exit 1) if the subscribers or the first "
+                                 "command do not come within this time (auto_start only)", lo_open=True,
+                                 param="start_timeout")
     signal_grace_s: float = 0.5
     handshake_repeat_s: float = 0.25
-    wait_for_signals: bool = True
+    wait_for_signals: bool = fld(True, doc="subscribe to the controller's signals to fill the trace's controller "
+                                 "columns and controller_step_us", param="record_signals")
     where: str = ""
     """Where the rig runs (domain, namespace) and how to move, for the message when another run shows up."""
 
@@ -124,7 +135,7 @@ class PlantSession:
     def __init__(self, s: Scenario, cfg: SessionConfig, port: Port, plant: Plant | None = None,
                  plant_id: str | None = None) -> None:
         self.s = s
-        self.cfg = cfg
+        self.cfg = cfg if cfg.hold_steps else dataclasses.replace(cfg, hold_steps=hold_steps_default(s.control.step))
         self.port = port
         self.plant = plant if plant is not None else Plant(s)
         self.plant_id = plant_id or new_plant_id()

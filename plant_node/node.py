@@ -20,7 +20,6 @@ import os
 import signal
 import time
 from contextlib import ExitStack, closing
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -31,7 +30,6 @@ from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
-from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import FluidPressure, JointState, Temperature
 from std_srvs.srv import Trigger
@@ -58,9 +56,9 @@ from absorber_ros.ros.convert import (
 from absorber_ros.ros.entry import STOP, Transitions, constructed, running, start_managed, state_label, transition
 from absorber_ros.ros.fastwait import IDLE_WAIT_S, TakeSet, collect_when_idle, held_collector, idle_wait, scheduler
 from absorber_ros.ros.partner import Gate, Partner, graph_lookup
-from absorber_ros.ros.schema import PLANT_PARAMS
+from absorber_ros.ros.schema import PLANT_PARAMS, PlantConfig
 from absorber_ros.safety import safe_area_for
-from absorber_ros.session import Pacing, PlantSession, SessionConfig, State, hold_steps_default
+from absorber_ros.session import PlantSession, State
 from absorber_ros.summary import json_clean
 
 SENSOR_TOPICS = (("sensors/p1", FluidPressure), ("sensors/p2", FluidPressure), ("sensors/T1", Temperature),
@@ -74,34 +72,6 @@ ACK_GRACE_S = 10.0
 """At the end, how long the plant waits in all for its subscribers (recorders) to acknowledge everything."""
 EXECUTOR_SLACK_NS = 1_000_000
 """Realtime: the executor runs mid-run only when the next sample is due at least this far ahead."""
-
-
-@dataclass(frozen=True)
-class PlantConfig:
-    """The plant node's parameters, read once (and again after a change, for the next run)."""
-
-    session: SessionConfig
-    wait_for_subscribers: int
-    wait_for_controller: bool
-    auto_start: bool
-    exit_when_done: bool
-    out_dir: str
-    controller_label: str
-    record_signals: bool
-    executor: str
-    diagnostics_period: int
-
-    @classmethod
-    def read(cls, node: Node, s: Scenario, safe_area: float, where: str = "") -> PlantConfig:
-        v = {sp.name: rp.value(node, sp.name) for sp in PLANT_PARAMS}
-        hold = int(v["hold_steps"]) or hold_steps_default(s.control.step)
-        sess = SessionConfig(pacing=Pacing(str(v["timing"])), real_time_factor=float(v["real_time_factor"]),
-                             command_timeout_s=float(v["command_timeout"]), hold_steps=hold, safe_area=safe_area,
-                             abort_after_s=float(v["abort_after"]), start_timeout_s=float(v["start_timeout"]),
-                             wait_for_signals=bool(v["record_signals"]), where=where)
-        return cls(sess, int(v["wait_for_subscribers"]), bool(v["wait_for_controller"]), bool(v["auto_start"]),
-                   bool(v["exit_when_done"]), str(v["out_dir"]), str(v["controller_label"]),
-                   bool(v["record_signals"]), str(v["executor"]), int(v["diagnostics_period"]))
 
 
 class PlantNode(Transitions, LifecycleNode):
@@ -225,7 +195,8 @@ class PlantNode(Transitions, LifecycleNode):
         warm = plant.warm_up()
         if warm > 0.01:
             self.get_logger().info(f"plant kernel ready ({warm:.2f} s to compile or load)")
-        self.cfg = PlantConfig.read(self, s, safe_area_for(s), self._where())
+        self.cfg = PlantConfig.from_values({sp.name: rp.value(self, sp.name) for sp in PLANT_PARAMS}, s,
+                                           safe_area_for(s), self._where())
         self.dt_ns = dt_ns_of(s.control.step)
         sp = s.sensors
         self.msgs = SensorMessages([sp.pressure.noise ** 2, sp.pressure.noise ** 2, sp.temperature.noise ** 2,

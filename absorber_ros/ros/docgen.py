@@ -276,7 +276,10 @@ def parameters_md() -> str:
            "also takes `use_sim_time` (the launcher sets it true; the plant is the clock and needs none). A value outside its range, of the wrong type, or one "
            "the scenario validation refuses is rejected with the reason and the old value kept; at start it "
            "makes the node exit with code 2 naming the parameter.", "",
-           "## plant_node", "", *_table(PLANT_PARAMS), "",
+           "## plant_node", "",
+           "Generated from the run protocol's settings (`absorber_ros.session.SessionConfig`) and the node's own "
+           "(`absorber_ros.ros.schema.PlantConfig`), after the ones both nodes have.", "",
+           *_table(PLANT_PARAMS), "",
            "## controller_node", "", *_table(CONTROLLER_PARAMS), "",
            "## Scenario parameters (both nodes)", "",
            "Generated from the scenario dataclasses (`absorber_ros.params`): declared with the values of the "

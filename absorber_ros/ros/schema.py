@@ -5,20 +5,25 @@ Every scalar field of a `Scenario` section becomes one parameter named by its do
 range and description from the field metadata. Optional floats (``rig.end_stop``, ``controller.mass``)
 are doubles where NaN means "not set" (the core's default). Lists (``impact.pulses``), optional
 sections (``impact.second``) and free text are left to the scenario file and the ``overrides``
-parameter. `msgs_doc/parameters.md` is generated from the same schema.
+parameter. The plant node's own parameters are generated the same way from the fields of `SessionConfig` (the
+run protocol) and `PlantConfig` (the node's options) that name a `param`, and read back into them
+(`PlantConfig.from_values`). `msgs_doc/parameters.md` is generated from the same schema.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import enum
 import math
 import types
 import typing
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
-from ..params import ControllerParams, Scenario
+from ..params import ControllerParams, Scenario, fld
 from ..scenario_file import scenario_dir
+from ..session import SessionConfig, hold_steps_default
 
 SKIP = frozenset({"name", "description", "controller.strategy"})
 """Keys not exposed as generated parameters (`controller.strategy` is the node's `strategy`)."""
@@ -131,30 +136,72 @@ COMMON_PARAMS: tuple[ParamSpec, ...] = (
        "(and on events)"),
 )
 
-PLANT_PARAMS: tuple[ParamSpec, ...] = COMMON_PARAMS + (
-    _p("timing", str, "lockstep", doc="lockstep: wait for each step's command; realtime: advance with the wall "
-       "clock x real_time_factor", choices=("lockstep", "realtime")),
-    _p("real_time_factor", float, 1.0, "-", 0.0, 100.0, "realtime mode: simulated seconds per wall second",
-       lo_open=True),
-    _p("command_timeout", float, 2.0, "s (wall)", 0.0, 3600.0, "lockstep: a command later than this is a missed "
-       "deadline (the valve holds its last command)", lo_open=True),
-    _p("hold_steps", int, 0, "steps", 0, 1_000_000, "watchdog: a missing command holds the last one for at most "
-       "this many steps, then the valve goes to the safe area (0 = 1 ms of simulated time)"),
-    _p("abort_after", float, 10.0, "s (wall)", 0.0, 3600.0, "watchdog: no valve command for this long aborts the "
-       "run (summary complete: false, exit 1)", lo_open=True),
-    _p("wait_for_subscribers", int, 0, "-", 0, 100, "extra subscribers (e.g. recorders) every data topic must "
-       "have, besides the controller, before the impact starts"),
-    _p("wait_for_controller", bool, True, doc="start only when the controller subscribes to every sensor topic"),
-    _p("auto_start", bool, False, doc="start the impact as soon as the subscribers are there (else: call the "
-       "start_impact service)"),
-    _p("start_timeout", float, 60.0, "s (wall)", 0.0, 3600.0, "give up (exit 1) if the subscribers or the first "
-       "command do not come within this time (auto_start only)", lo_open=True),
-    _p("exit_when_done", bool, False, doc="shut the node down after one completed run (the launcher sets it)"),
-    _p("out_dir", str, "", doc="write summary.json and trace.csv of each completed run here ('' = nowhere)"),
-    _p("controller_label", str, "", doc="controller name written into the run summary (the launcher sets it)"),
-    _p("record_signals", bool, True, doc="subscribe to the controller's signals to fill the trace's controller "
-       "columns and controller_step_us"),
-)
+def field_params(cls: type) -> tuple[ParamSpec, ...]:
+    """The node parameters a configuration dataclass declares: one for each field with a `param` in its metadata
+    (`params.fld`), typed by the field (an enum of strings: a string with its values as the choices), with its
+    default, unit, range and description."""
+    hints = typing.get_type_hints(cls)
+    out = []
+    for f in dataclasses.fields(cls):
+        m = f.metadata
+        if not m.get("param"):
+            continue
+        kind, default = hints[f.name], f.default
+        if isinstance(kind, type) and issubclass(kind, enum.Enum):
+            kind, default = str, str(default.value)
+        out.append(ParamSpec(m["param"], kind, default, m.get("unit", ""), m.get("lo"), m.get("hi"), m.get("doc", ""),
+                             m.get("choices"), False, bool(m.get("lo_open"))))
+    return tuple(out)
+
+
+def config_values(cls: type, values: Mapping[str, Any]) -> dict[str, Any]:
+    """`cls`'s keyword arguments from the node's parameter `values` (by each field's `param`), converted to the
+    field's type (`Pacing("realtime")`)."""
+    hints = typing.get_type_hints(cls)
+    return {f.name: hints[f.name](values[f.metadata["param"]]) for f in dataclasses.fields(cls)
+            if f.metadata.get("param")}
+
+
+@dataclass(frozen=True)
+class PlantConfig:
+    """The plant node's parameters, read once (and again after a change, for the next run): the run protocol
+    (`SessionConfig`) and the node's own options. `PLANT_PARAMS` is generated from the two classes' fields."""
+
+    session: SessionConfig
+    wait_for_subscribers: int = fld(0, "-", 0, 100, "extra subscribers (e.g. recorders) every data topic must have, "
+                                    "besides the controller, before the impact starts", param="wait_for_subscribers")
+    wait_for_controller: bool = fld(True, doc="start only when the controller subscribes to every sensor topic",
+                                    param="wait_for_controller")
+    auto_start: bool = fld(False, doc="start the impact as soon as the subscribers are there (else: call the "
+                           "start_impact service)", param="auto_start")
+    exit_when_done: bool = fld(False, doc="shut the node down after one completed run (the launcher sets it)",
+                               param="exit_when_done")
+    out_dir: str = fld("", doc="write summary.json and trace.csv of each completed run here ('' = nowhere)",
+                       param="out_dir")
+    controller_label: str = fld("", doc="controller name written into the run summary (the launcher sets it)",
+                                param="controller_label")
+    executor: str = "fast"
+    """`COMMON_PARAMS`' `executor`."""
+    diagnostics_period: int = 100
+    """`COMMON_PARAMS`' `diagnostics_period`."""
+
+    @property
+    def record_signals(self) -> bool:
+        """The `record_signals` parameter (`SessionConfig.wait_for_signals`)."""
+        return self.session.wait_for_signals
+
+    @classmethod
+    def from_values(cls, values: Mapping[str, Any], s: Scenario, safe_area: float, where: str = "") -> PlantConfig:
+        """From the node's parameter values (name -> value, every one of `PLANT_PARAMS`); `hold_steps` 0 becomes
+        1 ms of simulated time (`session.hold_steps_default`)."""
+        sess = config_values(SessionConfig, values)
+        sess["hold_steps"] = sess["hold_steps"] or hold_steps_default(s.control.step)
+        return cls(SessionConfig(**sess, safe_area=safe_area, where=where), **config_values(cls, values),
+                   executor=str(values["executor"]), diagnostics_period=int(values["diagnostics_period"]))
+
+
+PLANT_PARAMS: tuple[ParamSpec, ...] = COMMON_PARAMS + field_params(SessionConfig) + field_params(PlantConfig)
+"""The plant node's parameters: the common ones, then `SessionConfig`'s and `PlantConfig`'s fields."""
 
 CONTROLLER_PARAMS: tuple[ParamSpec, ...] = COMMON_PARAMS + (
     _p("strategy", str, ControllerParams().strategy, doc="controller name from absorber_ros.control (validated; a "
