@@ -29,7 +29,7 @@ demo: setup
 
 # The tests in TEST_WORKERS parallel processes (pytest-xdist; TEST_WORKERS=0: in this one); each worker takes its own
 # slice of the ROS domains (absorber_ros/ros/graph.py: worker_share). Most ROS tests wait on discovery and on their
-# nodes' processes rather than compute, so more workers than the 2 cores here pay (measured: docs/troubleshooting.md).
+# nodes' processes rather than compute, so more workers than the 2 cores here pay.
 TEST_WORKERS ?= 3
 
 test: setup
