@@ -3,9 +3,12 @@ kernel copies with states to feed them."""
 
 from __future__ import annotations
 
+import atexit
 import math
 import os
+import shutil
 import sys
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -15,11 +18,19 @@ from absorber_ros.control import _kernel as py
 from absorber_ros.control import kernel as kmod
 from absorber_ros.control.base import ControllerConfig
 from absorber_ros.control.blocks import GasState, StepModel
-from absorber_ros.params import Scenario, load_scenario
+from absorber_ros.params import Scenario
 from absorber_ros.physics import Plant, ValveCommand
+from absorber_ros.scenario_file import load_scenario
 
 ROOT = Path(__file__).resolve().parent.parent
 os.environ.setdefault("MPLBACKEND", "Agg")
+if "PYTEST_XDIST_WORKER" in os.environ and "DASK_TEMPORARY_DIRECTORY" not in os.environ:
+    # Dask's scratch space (`temporary-directory`, default /tmp/dask-scratch-space) is shared by every cluster on the
+    # machine, and a cluster that starts purges the folders it takes for stale. With -n 3 a sweep on a LocalCluster
+    # whose workers were gone (not restarted) waited for ever, twice; this is the shared state it had. One a worker.
+    _dask_tmp = tempfile.mkdtemp(prefix=f"absorber-dask-{os.environ['PYTEST_XDIST_WORKER']}-")
+    os.environ["DASK_TEMPORARY_DIRECTORY"] = _dask_tmp
+    atexit.register(shutil.rmtree, _dask_tmp, True)
 
 
 def scenario(name: str = "default", **overrides: object) -> Scenario:
@@ -66,6 +77,22 @@ def assert_equals_in_process(ros: dict, scenario_name: str, controller: str, ski
                 assert_close(ros[k], v, k)
             except AssertionError as exc:
                 raise AssertionError(f"{exc}\n{logs}") from exc
+
+
+def pytest_sessionstart(session: pytest.Session) -> None:
+    """Under pytest-xdist (``-n N``), the controlling process builds the compiled kernels (numba's cache, next to
+    the sources) once before the workers start: on a fresh clone each worker would otherwise compile the same
+    kernels at the same time (46 s wall for one on this 2-core machine, N times the CPU). It runs before
+    xdist's own `pytest_sessionstart` (trylast), which starts the workers; without xdist nothing happens here."""
+    config = session.config
+    if hasattr(config, "workerinput") or not getattr(config.option, "numprocesses", None):
+        return
+    from absorber_ros.sim import simulate
+
+    if kmod._load_jit() is not None:
+        kmod.warm_up()
+        for controller in ("passive", "assumed_kinematics"):
+            simulate(scenario("default"), controller)
 
 
 @pytest.fixture

@@ -157,7 +157,7 @@ def test_warm_up_builds_what_the_strategies_call() -> None:
     every registered strategy with kernel work, on the scenarios warmed and on others (disturbances), with the
     spans and step by step, compile nothing new but the spans' own entry (a ROS controller in realtime mode, which
     takes no span, does not stall on its first moving steps)."""
-    from absorber_ros.lifecycle import run_closed_loop
+    from absorber_ros.impact_run import run_closed_loop
 
     K = copy_of("numba")
     picked = kmod.warm_strategies()

@@ -63,9 +63,9 @@ def test_the_compiled_copy_reads_the_records_by_name() -> None:
 def test_the_plain_copy_reads_a_constant_record_as_python_floats_once_per_array() -> None:
     """The plant's parameters (a constant record, `PLANT`) in the plain-Python copy: one snapshot per array, Python
     floats (quicker than NumPy scalars); a changed copy of the array is read anew."""
-    from absorber_ros.params import load_scenario
     from absorber_ros.physics import _kernel as pk
     from absorber_ros.physics import kernel as pkm
+    from absorber_ros.scenario_file import load_scenario
 
     P = pkm.pack(load_scenario("default"))
     a, b = pk.params_k(P), pk.params_k(P)

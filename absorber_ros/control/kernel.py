@@ -68,7 +68,7 @@ def warm_strategies() -> dict[tuple[type, object], str]:
     """One registered strategy per controller class and kernel correction that does kernel work
     (`ControllerFrame.kernel_work`): variants of one class differ in their constants only, which the kernel
     takes as numbers (one compiled signature). Derived from the registry: a strategy added there is warmed."""
-    from ..params import load_scenario
+    from ..scenario_file import load_scenario
     from .registry import controller_names, make_controller
 
     names = controller_names()
@@ -100,7 +100,7 @@ def warm_up() -> float:
     compiles on its first run.) The wall seconds it took (the plain-Python copy: the runs only)."""
     import time
 
-    from ..params import load_scenario
+    from ..scenario_file import load_scenario
     from .registry import make_controller
 
     t0 = time.perf_counter()

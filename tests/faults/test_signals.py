@@ -172,7 +172,7 @@ def test_a_signal_while_casadi_builds_the_nmpc_solver_ends_the_build():
 
     pytest.importorskip("casadi")
     from absorber_ros.control.registry import make_controller
-    from absorber_ros.params import load_scenario
+    from absorber_ros.scenario_file import load_scenario
 
     s = load_scenario("default")
     t0 = time.perf_counter()
