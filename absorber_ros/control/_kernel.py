@@ -1006,7 +1006,7 @@ def clock_k():
 SPAN_TWO_STAGE, SPAN_CONSTANT_VALVE, SPAN_GIDP, SPAN_AIA = range(4)
 """The strategies `ipc_span_k` runs: the IPC kernels, and AIA's schedule played back."""
 LOOP = Record("SpanConstants", "lo hi lot hit impact vstop npost nmax zero")
-"""`ipc_span_k`'s loop constants `D` (`lifecycle.ImpactRun.drive`'s, a float array of `LOOP.size`, read by name
+"""`ipc_span_k`'s loop constants `D` (`impact_run.ImpactRun.drive`'s, a float array of `LOOP.size`, read by name
 through `LOOP_DTYPE`): the valve limits, the same widened by the clamp tolerance, the impact time, v_stop, the
 steps after the stop, the last step, 0 °C in K."""
 SPAN = Record("SpanState", "k t m:6 row:15 area pp1 pp2 closed afreeze stopat clamped n nlast done bottomed ameas"
@@ -1057,7 +1057,7 @@ def aia_row_k(sched, k_plan, lo, prof):
 
 def ipc_span_k(kind, Z, grid, sched, E, S, C, M, Q, Sb, D, L, rows, stage_index, x, st, targets, AC, P, out, prof,
                last):
-    """`lifecycle.ImpactRun.drive` after the impact with an IPC controller's one-call step (`ipc_step_k` of `kind`, its
+    """`impact_run.ImpactRun.drive` after the impact with an IPC controller's one-call step (`ipc_step_k` of `kind`, its
     constants `Z`, on the profile instants `grid`; AIA: its schedule `sched` played back, the estimator only telling
     the stop), step after step in one call: the sample as received (K -> °C -> K), the step, the trace row into
     `rows`, the command (within the valve's limits) to the plant (`advance_k`), the stop rule. Ends with the run

@@ -115,7 +115,7 @@ def warm_up() -> float:
 def _drive(s: Scenario, ctrl: Any) -> None:
     """`ctrl` on the plant of `s` from rest through the impact until the object has stopped and a few steps more
     (every path a run's steps take into the kernel: the onset, the moving steps, the stop), its commands applied,
-    nothing recorded (no trace, no summary: the run loop's are `lifecycle.ImpactRun`'s)."""
+    nothing recorded (no trace, no summary: the run loop's are `impact_run.ImpactRun`'s)."""
     import numpy as np
 
     from ..physics import Plant
