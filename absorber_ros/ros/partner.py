@@ -160,12 +160,15 @@ class Gate:
         """`TakeSet.writers_known`: False (the public path), a message without a GID is reported once; True, the
         few the executor takes between the loop's waits (a run's finishing grace) pass unchecked, silently."""
         self._reported: set[bytes] = set()
+        self._named: set[bytes] = set()
+        """Strangers reported with their node's name (one reported before the graph named it is named later)."""
         self._said_unverified = False
 
     def new_run(self) -> None:
         """A new run: forget the pins and the strangers reported."""
         self.partner.pin_reset()
         self._reported.clear()
+        self._named.clear()
 
     def admit(self, i: int, info: Any) -> bool:
         """Whether the message of topic `i` with message-info `info` comes from the partner's writer."""
@@ -177,6 +180,8 @@ class Gate:
         if self.partner.accepts(i, gid):
             return True
         for w in self.partner.new_strangers(self._reported):
+            if w.node and w.node != UNKNOWN:
+                self._named.add(w.gid)
             self.report("warn", f"messages on {self.partner.topics[i]} from {w.label()} dropped: not the "
                         f"{self.partner.partner} this run is paired with (a partner is a writer, not a run id)")
         return False
@@ -186,8 +191,9 @@ class Gate:
         `writers`: how many the graph counts there (cheap, `Node.count_publishers`): one or none is no news."""
         if writers is not None and writers <= 1:
             return
-        others = [w for w in self.partner.other_writers(i) if w.gid not in self._reported and w.node != UNKNOWN]
+        others = [w for w in self.partner.other_writers(i) if w.gid not in self._named and w.node != UNKNOWN]
         if others:
             self._reported.update(w.gid for w in others)
+            self._named.update(w.gid for w in others)
             self.report("warn", f"another writer on {self.partner.topics[i]}: {describe(others)}; its messages "
                         "are dropped, but it shares this rig's topics")

@@ -86,6 +86,28 @@ def test_the_partner_policy_pins_the_partner_node_writer_only():
     assert [w.node for w in p.other_writers(0)] == ["stranger", "controller_node"]
 
 
+def test_a_stranger_reported_before_the_graph_named_it_is_named_once_it_does():
+    """`Gate` (fake graph): a stranger's first message came before the graph knew its node, so the report said
+    "a node the graph does not name (yet)" and the stranger was never named (a test looking for `/stranger` in
+    the log failed on a loaded machine). Now `watch` names it once the graph does, once."""
+    from absorber_ros.ros.partner import UNKNOWN, Gate, Partner, Writer
+
+    t = "/absorber/valve/command"
+    graph = {t: [Writer(b"c" * 16, "controller_node", "/absorber"), Writer(b"s" * 16, UNKNOWN, "")]}
+    said: list[str] = []
+    gate = Gate(Partner([t], "controller_node", "/absorber", lambda topic: graph.get(topic, [])),
+                lambda level, msg: said.append(msg))
+    assert gate.admit(0, {"publisher_gid": b"c" * 16})
+    assert not gate.admit(0, {"publisher_gid": b"s" * 16})
+    assert len(said) == 1 and "does not name (yet)" in said[0]
+    gate.watch(0, 2)
+    assert len(said) == 1  # still unnamed: nothing new to say
+    graph[t][1] = Writer(b"s" * 16, "stranger", "/")
+    gate.watch(0, 2)
+    gate.watch(0, 2)
+    assert len(said) == 2 and "another writer on /absorber/valve/command: /stranger" in said[1]
+
+
 def test_the_wait_set_hands_over_the_writer_gid_the_graph_shows():
     """`TakeSet` on the private path: each message's ``publisher_gid`` is its writer's ``endpoint_gid``."""
     import time
