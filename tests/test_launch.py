@@ -191,6 +191,7 @@ def test_killing_ros2_launch_leaves_no_orphan_and_an_incomplete_run(tmp_path: Pa
     assert la.wait_for(RUN_STARTED, 240), la.output[-3000:]
     pids = la.pids()
     assert set(pids) == {"plant_node", "controller_node", "recorder"}, pids
+    time.sleep(1.0)  # mid-run (~4 s), a chunk recorded (flushed every 0.5 s): a signal at the first step left none
     la.proc.send_signal(sig)
     la.wait(60)
     t_end = time.monotonic() + 15
