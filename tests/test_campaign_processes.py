@@ -646,7 +646,8 @@ def test_a_sweep_whose_runs_all_kill_their_worker_ends_with_exit_2(
 @pytest.mark.parametrize(("law", "timeout", "why"), [
     ("stops_the_process_above_4_mps", None, "showed no sign of life for"),
     ("holds_the_interpreter_above_4_mps", None, "is stuck in a call that holds the interpreter"),
-    ("sleeps_in_c_above_4_mps", 1.0, "past the campaign's timeout of 1 s (stuck in compiled code"),
+    # 8 s: the other runs (0.2 s alone) took 3-4 s with the suite's parallel workers, past a 1 s timeout
+    ("sleeps_in_c_above_4_mps", 8.0, "past the campaign's timeout of 8 s (stuck in compiled code"),
 ], ids=["SIGSTOP", "holds-GIL", "past-timeout"])
 def test_a_run_that_stalls_its_worker_is_killed_and_becomes_an_error_row(
         tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch, law: str,

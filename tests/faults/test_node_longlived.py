@@ -132,7 +132,8 @@ def test_twenty_impacts_in_a_row_on_one_node_pair_repeat_exactly_in_bounded_memo
     """A long-lived pair (reset, start_impact, 20 times; assumed_kinematics, lockstep): every impact gives
     the same numbers, the nodes' memory does not grow (last ten within 10 % of the first ten) and the run
     time stays bounded: the CPU time both nodes spend per impact (the load of a shared machine makes the
-    wall time vary 0.5-3.5 s, measured at load 10 on 2 cores) within 25 %, and no impact over a minute."""
+    wall time vary 0.5-3.5 s, measured at load 10 on 2 cores), the cheapest of the last ten within 25 % of the
+    cheapest of the first ten, and no impact over a minute."""
     import sys
 
     from conftest import ROOT
@@ -147,6 +148,9 @@ def test_twenty_impacts_in_a_row_on_one_node_pair_repeat_exactly_in_bounded_memo
     for who in ("plant_node", "controller_node"):
         _, _, grew = flatness(records, lambda r, w=who: r["rss_kib"][w])
         assert grew < 0.10, (who, grew, [r["rss_kib"][who] for r in records])
-    _, _, costlier = flatness(records, lambda r: r["cpu_s"])
-    assert costlier < 0.25, [round(r["cpu_s"], 3) for r in records]
+    cpu = [r["cpu_s"] for r in records]
+    # the cheapest impact of the last ten against the first ten's: what a run costs without the neighbours' load
+    # (with the suite's parallel workers a ten's mean rose 44 % from the load alone); a leak raises the cheapest too
+    costlier = min(cpu[-10:]) / min(cpu[:10]) - 1
+    assert costlier < 0.25, [round(c, 3) for c in cpu]
     assert max(r["wall_s"] for r in records) < 60
