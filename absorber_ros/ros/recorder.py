@@ -2,7 +2,9 @@
 
     ros2 run absorber_ros recorder --out RUN.mcap [--namespace NS] [--overwrite] [--topics T ...]
         [--metadata-json FILE] [--result-json FILE] [--counts-json FILE] [--ready-file FILE] [--idle-exit S]
-    (same: python -m absorber_ros.ros.recorder ...; options in `absorber_ros.recording.options`)
+        [--live [HOST:PORT] [--live-wait S] [--live-linger S] [--live-allow-privileged]]
+    (same: python -m absorber_ros.ros.recorder ...; options in `absorber_ros.recording.options`; with ``--live``
+    it also serves what it records to Foxglove, `absorber_ros.live.Tee`: what `absorber run --live` starts)
 
 Nothing is decoded or re-encoded: the bytes rclpy takes are the bytes written. Subscriptions have
 the contract's QoS (reliable, keep-last `topics.DATA_QOS.depth`, deep enough that the publisher
