@@ -32,7 +32,7 @@ sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(0, str(ROOT / "tests"))
 
-from common import write_results  # noqa: E402
+from common import COMMAND, write_results  # noqa: E402
 
 from absorber_ros.ros.graph import next_domain_id  # noqa: E402
 from absorber_ros.scenario_file import load_scenario  # noqa: E402
@@ -165,7 +165,7 @@ def main() -> None:
     lk = data["lockstep"]
     md = f"""# Live view: a run with and without `--live` (one subscribed Foxglove client)
 
-{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, `PYTHONPATH=. nice python benchmarks/bench_live.py --pairs {args.pairs}`,
+{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, `PYTHONPATH=. {COMMAND}`,
 runs interleaved (without, with, without, with, ...); with `--live` the recorder serves the view (one set of
 subscriptions, msgs_doc/live.md) to one client process (`benchmarks/live_client.py`, niceness {args.client_nice}). Load average at the end {load[0]:.1f} / {load[1]:.1f} / {load[2]:.1f} on
 {os.cpu_count()} cores (other jobs on the machine make wall times and deadline misses noisy).
