@@ -272,8 +272,15 @@ BLOCKS: dict[str, Callable[[], str]] = {
 }
 
 
+UNDATED = ("README.md",)
+"""Pages rendered without the day each figure was measured: a user's reference carries no history (the day is in
+the named result file, `benchmarks/results/NAME.json`, and the CHANGELOG)."""
+DAY = re.compile(r",? 20\d\d-\d\d-\d\d")
+
+
 def render_text(text: str, where: str = "") -> tuple[str, list[str]]:
-    """`text` with every block rendered anew; and the problems (an unknown block name)."""
+    """`text` with every block rendered anew; and the problems (an unknown block name). On an `UNDATED` page the
+    sources name their result file and command without the day."""
     problems: list[str] = []
 
     def sub(m: re.Match[str]) -> str:
@@ -283,6 +290,8 @@ def render_text(text: str, where: str = "") -> tuple[str, list[str]]:
             return m.group(0)
         try:
             body = BLOCKS[name]().rstrip() + "\n"
+            if where in UNDATED:
+                body = DAY.sub("", body)
         except (KeyError, FileNotFoundError) as exc:
             problems.append(f"{where}: block {name!r}: its source lacks {exc}")
             return m.group(0)
