@@ -409,10 +409,12 @@ class LiveServer:
                 self._run_info[0].log(self._run_info[1], log_time=t_ns)
             self._ticks += 1
 
-    def set_run_info(self, topic: str, metadata: dict[str, Any]) -> None:
-        """Serve `metadata` (the ``absorber_run`` record: scenario, controller, oracle) as JSON on `topic`, with
-        the feasible optimum as a number a Plot panel can draw (`RUN_INFO_SCHEMA`)."""
+    def set_run_info(self, metadata: dict[str, Any]) -> None:
+        """Serve `metadata` (the ``absorber_run`` record: scenario, controller, oracle) as JSON on the rig's
+        `run_info_topic`, with the feasible optimum as a number a Plot panel can draw (`RUN_INFO_SCHEMA`)."""
         import json
+
+        topic = run_info_topic(next(iter(self.channels)))
 
         plateau = (metadata.get("oracle") or {}).get("plateau_deceleration")
         doc = {"scenario_name": metadata.get("scenario_name"), "controller": metadata.get("controller"),

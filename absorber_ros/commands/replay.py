@@ -96,9 +96,10 @@ def replay_live(args: Any) -> int:
     then it waits for a client's subscription (at most `--live-wait` s), sends every message in order at
     `--rate` times the recorded sim speed, serves until the clients took it all, and prints one JSON line.
     Exit as `absorber replay`: 0, 3 for a partial recording, 2 refused."""
-    from ..live import LiveServer, live_from_args, replay, run_info_topic, say
+    from ..live import LiveServer, live_from_args, replay, say
     from ..recording import open_recording
     from ..ros.replay_plan import PARTIAL_EXIT, check_timing, make_plan
+    from ..topics import matching
 
     check_timing(args)
     addr = live_from_args(args, 3600.0)
@@ -112,10 +113,10 @@ def replay_live(args: Any) -> int:
     say(f"absorber replay: live view at {server.addr.url}: {len(plan.stream)} messages on {len(plan.topics)} "
         f"topics at --rate {args.rate:g} (Foxglove: Open connection, Foxglove WebSocket; layout "
         "foxglove/absorber_recording.json)")
-    clock = next((t for t in plan.topics if t == "/clock" or t.endswith("/clock")), None)
+    clock = next(iter(matching("/clock", plan.topics)), None)
     meta = rec.run_metadata()
     if meta:
-        server.set_run_info(run_info_topic(next(iter(plan.topics))), meta)
+        server.set_run_info(meta)
     loops, interrupted, waited = 0, False, True
     try:
         if args.live_wait > 0:

@@ -39,12 +39,11 @@ from absorber_ros.live import (
     LiveSink,
     check_bindable,
     parse_address,
-    run_info_topic,
     say,
 )
 from absorber_ros.recording.options import recorder_topics
 from absorber_ros.ros.recorder import Recorder, _read_json
-from absorber_ros.topics import NS, check_namespace
+from absorber_ros.topics import NS, check_namespace, matching
 
 
 def add_live_arguments(p: argparse.ArgumentParser) -> None:
@@ -82,7 +81,7 @@ def run(args: argparse.Namespace, init_args: list[str] | None = None) -> dict[st
     server = LiveServer(addr, [(t.name, t.type) for t in topics], flag="--address")
     meta = _read_json(args.metadata_json)
     if meta:
-        server.set_run_info(run_info_topic(topics[0].name), meta)
+        server.set_run_info(meta)
     say(f"live_view: serving {len(topics)} topics of /{args.namespace.strip('/')} at {server.addr.url}")
     rclpy.init(args=init_args, signal_handler_options=SignalHandlerOptions.NO)
     node = Node("absorber_live_view", namespace=check_namespace(args.namespace))
@@ -99,7 +98,7 @@ def run(args: argparse.Namespace, init_args: list[str] | None = None) -> dict[st
     try:
         if args.wait_client > 0 and not server.wait_for_subscriber(args.wait_client, lambda: bool(stopping)):
             say(f"live_view: no client subscribed within {args.wait_client:g} s; subscribing anyway")
-        clock = next((t.name for t in topics if t.name.endswith("/clock")), None)
+        clock = next(iter(matching("/clock", [t.name for t in topics])), None)
         rec = Recorder(node, LiveSink(server, clock), topics)  # type: ignore[arg-type]
         watch_parent(rec.parent_died, rec.parent)
         if stopping:

@@ -54,7 +54,7 @@ from absorber_ros.recording.options import add_recorder_arguments, check_numbers
 from absorber_ros.ros.convert import qos
 from absorber_ros.ros.fastwait import TakeSet
 from absorber_ros.ros.partner import graph_lookup
-from absorber_ros.topics import TopicSpec, check_namespace
+from absorber_ros.topics import TopicSpec, check_namespace, matching
 
 WALL_SANITY_NS = 3600 * 1_000_000_000
 """A stamp further than this from the last /clock is not simulated time (e.g. a wall-clock stamp)."""
@@ -123,8 +123,7 @@ class Recorder:
         self.node = node
         self.writer = writer
         self.topics = list(topics)
-        self.clock_topic = next((t.name for t in self.topics if t.name.endswith("/clock") or t.name == "/clock"),
-                                None)
+        self.clock_topic = next(iter(matching("/clock", [t.name for t in self.topics])), None)
         self.subs = []
         self.last_clock: int | None = None
         self.first_wall: float | None = None
@@ -274,7 +273,7 @@ def _live_server(args: argparse.Namespace, topics: Sequence[TopicSpec], meta: di
     waits checked (`LiveError`, exit 2); None without."""
     if getattr(args, "live", None) is None:
         return None
-    from absorber_ros.live import LiveError, LiveServer, check_bindable, parse_address, run_info_topic, say
+    from absorber_ros.live import LiveError, LiveServer, check_bindable, parse_address, say
 
     for flag, v in (("--live-wait", args.live_wait), ("--live-linger", args.live_linger)):
         if not 0.0 <= v <= 3600.0:
@@ -282,7 +281,7 @@ def _live_server(args: argparse.Namespace, topics: Sequence[TopicSpec], meta: di
     addr = check_bindable(parse_address(args.live, "--live", args.live_allow_privileged), "--live")
     server = LiveServer(addr, [(t.name, t.type) for t in topics], flag="--live")
     if meta:
-        server.set_run_info(run_info_topic(topics[0].name), meta)
+        server.set_run_info(meta)
     say(f"absorber recorder: live view of {len(topics)} topics at {server.addr.url}")
     return server
 
@@ -334,8 +333,7 @@ def run(args: argparse.Namespace, init_args: list[str] | None = None) -> dict[st
         finally:
             for sg, h in early.items():
                 signal.signal(sg, h)
-        clock = next((t.name for t in topics if t.name.endswith("/clock")), None)
-        sink = Tee(writer, LiveSink(server, clock))
+        sink = Tee(writer, LiveSink(server, next(iter(matching("/clock", [t.name for t in topics])), None)))
     rec = Recorder(node, sink, topics)
     old = {s: signal.signal(s, rec.stop) for s in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)}
     if server is not None and held:
