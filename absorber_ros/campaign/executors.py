@@ -136,10 +136,9 @@ class LocalPool:
         self._ctx = multiprocessing.get_context("forkserver")
         self._ctx.set_forkserver_preload(["absorber_ros.campaign.preload"])
         self._dir = tempfile.mkdtemp(prefix="absorber-pool-")
-        self._server = start_forkserver(os.path.join(self._dir, "ready"))
-        """The forkserver's pid while `_wait_forkserver` has its preload to wait for (it started it), else None."""
-        self._preloading = self._server
-        """The forkserver's pid until its preload is seen imported (then None): `close` ends it if still loading."""
+        self._preloading = start_forkserver(os.path.join(self._dir, "ready"))
+        """The forkserver's pid (if this pool started it) until `_wait_forkserver` saw its preload imported, then
+        None: `close` ends one still loading."""
         self._slots = self._ctx.Array("d", self.workers * _FIELDS, lock=False)
         self._killed: dict[int, tuple[int, str]] = {}
         """pid -> (its run, why) of the workers this sweep killed as stalled."""
@@ -158,7 +157,7 @@ class LocalPool:
 
     def _wait_forkserver(self) -> None:
         """Until the forkserver has imported its preload (a Ctrl-C of this wait leaves nothing half started)."""
-        server, self._server = self._server, None
+        server = self._preloading
         deadline = time.monotonic() + READY_WAIT_S
         while (server is not None and not os.path.exists(os.path.join(self._dir, "ready")) and _alive(server)
                and time.monotonic() < deadline):
