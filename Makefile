@@ -27,10 +27,11 @@ setup: $(VENV)/.installed
 demo: setup
 	$(BIN)/absorber run --scenario default --out runs/default --overwrite
 
-# The tests in TEST_WORKERS parallel processes (pytest-xdist; TEST_WORKERS=0: in this one); each worker takes its own
-# slice of the ROS domains (absorber_ros/ros/graph.py: worker_share). Most ROS tests wait on discovery and on their
-# nodes' processes rather than compute, so more workers than the 2 cores here pay.
-TEST_WORKERS ?= 3
+# The tests in TEST_WORKERS parallel processes (pytest-xdist; 0, the default: in this one); each worker takes its own
+# slice of the ROS domains (absorber_ros/ros/graph.py: worker_share). TEST_WORKERS=3 took 8.6 min instead of ~20 on
+# this 2-core machine, but of three fresh-clone runs one failed two load checks (since fixed) and one three recording
+# tests that pass alone (issue 29 note): serial until they hold.
+TEST_WORKERS ?= 0
 
 test: setup
 	$(BIN)/ruff check .
