@@ -183,7 +183,7 @@ class ControllerNode(Transitions, LifecycleNode):
         if not hasattr(self, "controller_built") and control_kernel.cold():
             self.get_logger().info(COMPILE_NOTE)
         self.controller_built = True
-        warm = control_kernel.warm_up()  # not on the first steps after the impact (realtime deadlines)
+        warm = control_kernel.warm_up((s, strategy))  # not on the first steps after the impact (realtime deadlines)
         if warm > 0.01:
             self.get_logger().info(f"controller kernel ready ({warm:.2f} s to compile or load)")
         self.dt = s.control.step

@@ -179,6 +179,37 @@ def test_warm_up_builds_what_the_strategies_call() -> None:
     assert set(new) <= {"ipc_span_k"}, new
 
 
+NODE_WARM = """
+import sys
+from absorber_ros.control import kernel as kmod, make_controller
+from absorber_ros.impact_run import run_closed_loop
+from absorber_ros.scenario_file import load_scenario
+s, name = load_scenario(sys.argv[1]), sys.argv[2]
+K = kmod._load_jit()
+kmod.warm_up((s, name))
+before = {n: len(getattr(K, n).signatures) for n in kmod._FUNCS}
+ctrl = make_controller(name, s)
+ctrl.reset()
+run_closed_loop(s, ctrl.step, timed=False, controller=ctrl)
+print(sorted(n for n in kmod._FUNCS if len(getattr(K, n).signatures) != before[n]), sum(before.values()))
+"""
+
+
+@pytest.mark.parametrize(("scen", "name"), [("realistic", "two_stage"), ("noisy", "assumed_kinematics")])
+def test_a_nodes_warm_up_builds_what_its_own_run_calls(scen: str, name: str) -> None:
+    """`warm_up((scenario, strategy))`, a controller node's: in a fresh process, the node's own strategy on its own
+    scenario, step by step as the node runs it, then compiles nothing new (and the warm-up loaded some)."""
+    import subprocess
+    import sys
+
+    if kmod._load_jit() is None:
+        pytest.skip("numba not available")
+    r = subprocess.run([sys.executable, "-c", NODE_WARM, scen, name], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    new, loaded = r.stdout.split("] ")
+    assert new == "[" and int(loaded) > 5, r.stdout
+
+
 @pytest.mark.parametrize("copy", COPIES)
 def test_a_non_physical_state_raises_in_both_copies(states, copy: str) -> None:
     """A negative chamber-2 density (m2 < 0): the same ValueError from both copies, not a complex power (Python)

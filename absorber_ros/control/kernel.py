@@ -92,18 +92,27 @@ _WARM: dict[tuple[str, ...], dict[tuple[type, object], str]] = {}
 """`warm_strategies` by the registry's names (a node warms up at every configure: the strategies are built once)."""
 
 
-def warm_up() -> float:
+def warm_up(run: tuple[Scenario, str] | None = None) -> float:
     """Build (or load from numba's cache) every kernel signature a strategy calls step by step, now and not on the
     first steps after an impact, where a controller in realtime mode would miss its deadlines: each of
     `warm_strategies` on each of `WARM_SCENARIOS` for one impact on the plant (`_drive`). Derived from the registry
     and the runs themselves, so nothing is listed twice. (`ipc_span_k`, the in-process loop's many steps in one call,
-    compiles on its first run.) The wall seconds it took (the plain-Python copy: the runs only)."""
+    compiles on its first run.) Given `run` (a scenario and a strategy's name, a node's own), only that strategy on
+    that scenario: the paths its run takes, at a tenth of the cost. The wall seconds it took (the plain-Python copy:
+    the runs only)."""
     import time
 
     from ..scenario_file import load_scenario
     from .registry import make_controller
 
     t0 = time.perf_counter()
+    if run is not None:
+        s, name = run
+        ctrl = make_controller(name, s)
+        work = getattr(ctrl, "kernel_work", None)
+        if work is not None and work():
+            _drive(s, ctrl)
+        return time.perf_counter() - t0
     names = warm_strategies().values()
     for scen in WARM_SCENARIOS:
         s = load_scenario(scen)
