@@ -11,6 +11,7 @@ from pathlib import Path
 
 from ..scenario_file import load_scenario
 from ..topics import NS, SIGNAL_FIELDS, TOPICS, TRUTH_FIELDS
+from .dds import heartbeat_ms
 from .schema import CONTROLLER_PARAMS, PLANT_PARAMS, ParamSpec, param_specs
 
 SERVICES = (
@@ -249,8 +250,15 @@ def topics_md() -> str:
              "Message fields: FluidPressure `fluid_pressure` Pa (`variance` = noise²); Temperature `temperature` °C; "
              "AccelStamped `accel.linear.x`; JointState displacement `position[0]` (joint `piston`); valve "
              "actual `position[0]` (joint `valve`); JointTrajectory command: joint `valve`, n points at "
-             "`time_from_start` = j dt/(n-1) (one point = constant over the step), `positions[0]` = area m².", ""]
+             "`time_from_start` = j dt/(n-1) (one point = constant over the step), `positions[0]` = area m².", "",
+             "Reliable writers send a heartbeat every "
+             f"{heartbeat_ms():g} ms (Fast DDS's default: 3 s): every absorber_ros process starts with the profile "
+             "`absorber_ros/ros/fastdds_profile.xml` (`absorber_ros.ros.dds`) unless `FASTRTPS_DEFAULT_PROFILES_FILE` "
+             "or `FASTDDS_DEFAULT_PROFILES_FILE` names your own or `RMW_IMPLEMENTATION` another RMW. A lost sample is "
+             "asked for again within a heartbeat, and the plant's wait for the tail to be acknowledged at the end of a "
+             "run takes that long, not up to 3 s.", ""]
     return "\n".join(rows)
+
 
 
 def _default(sp: ParamSpec) -> str:

@@ -19,6 +19,7 @@ from rclpy.signals import SignalHandlerOptions
 
 from ..errors import AbsorberError
 from . import params as rp
+from .dds import use_profile
 from .fastwait import RCLError, Waker
 from .names import RosNameError, check_environment
 
@@ -187,6 +188,7 @@ def run_node(make: Callable[[], Node], name: str, args: list[str] | None = None)
     except RosNameError as exc:
         print(f"{name}: error: {exc}", file=sys.stderr, flush=True)
         return 2
+    use_profile()  # reliable writers' heartbeat every 50 ms (`dds`)
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):  # SIGHUP: the terminal closed on the whole group
         signal.signal(sig, _stop_on)

@@ -11,6 +11,8 @@ import rclpy
 from rclpy.context import Context
 from rclpy.node import Node
 
+from .dds import use_profile
+
 ROS_INTERNAL = frozenset({"/rosout", "/parameter_events"})
 LIFECYCLE_TOPIC = "transition_event"
 """Every managed node's own ``<node>/transition_event`` (lifecycle_msgs/TransitionEvent), as ROS 2 creates it."""
@@ -45,6 +47,7 @@ class Probe:
         controller) takes the partner's name in the rig's namespace: the nodes take per-step messages only
         from their partner's writers (`ros.partner`)."""
         self.context = Context()
+        use_profile()
         rclpy.init(context=self.context, domain_id=domain_id)
         self.node = rclpy.create_node(name, context=self.context, namespace=namespace)
         self.executor = rclpy.executors.SingleThreadedExecutor(context=self.context)

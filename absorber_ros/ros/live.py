@@ -45,6 +45,8 @@ from absorber_ros.recording.options import recorder_topics
 from absorber_ros.ros.recorder import Recorder, _read_json
 from absorber_ros.topics import NS, check_namespace, matching
 
+from .dds import use_profile
+
 
 def add_live_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--address", default=DEFAULT_ADDRESS, metavar="HOST:PORT",
@@ -83,6 +85,7 @@ def run(args: argparse.Namespace, init_args: list[str] | None = None) -> dict[st
     if meta:
         server.set_run_info(meta)
     say(f"live_view: serving {len(topics)} topics of /{args.namespace.strip('/')} at {server.addr.url}")
+    use_profile()  # reliable writers' heartbeat every 50 ms (`dds`)
     rclpy.init(args=init_args, signal_handler_options=SignalHandlerOptions.NO)
     node = Node("absorber_live_view", namespace=check_namespace(args.namespace))
     rec: Recorder | None = None

@@ -56,6 +56,8 @@ from absorber_ros.ros.fastwait import TakeSet
 from absorber_ros.ros.partner import graph_lookup
 from absorber_ros.topics import TopicSpec, check_namespace, matching
 
+from .dds import use_profile
+
 WALL_SANITY_NS = 3600 * 1_000_000_000
 """A stamp further than this from the last /clock is not simulated time (e.g. a wall-clock stamp)."""
 
@@ -318,6 +320,7 @@ def run(args: argparse.Namespace, init_args: list[str] | None = None) -> dict[st
         raise
     writer = RecordingWriter(out, chunk_size=args.chunk_size, flush_interval_s=args.flush_interval)
     writer.start(meta)
+    use_profile()  # reliable writers' heartbeat every 50 ms (`dds`)
     rclpy.init(args=init_args, signal_handler_options=SignalHandlerOptions.NO)
     node = Node("absorber_recorder", namespace=check_namespace(args.namespace))
     sink: Any = writer

@@ -26,6 +26,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rclpy.utilities import remove_ros_args
 
 from absorber_ros.recording import Recording, open_recording
+from absorber_ros.ros.dds import use_profile
 from absorber_ros.ros.fastwait import RCLError
 from absorber_ros.ros.recorder import message_class
 from absorber_ros.ros.replay_plan import (
@@ -163,6 +164,7 @@ def run(args: argparse.Namespace, init_args: list[str] | None = None) -> dict[st
     classes = {t: _message_class(rec, t) for t in plan.topics}
     for problem in plan.problems:
         print(f"absorber replay: {problem}", file=sys.stderr)
+    use_profile()  # reliable writers' heartbeat every 50 ms (`dds`)
     rclpy.init(args=init_args)
     node = Node("absorber_replay")
     player = Player(node, rec, plan, classes)
