@@ -71,6 +71,7 @@ def _installed_here() -> str | None:
     return None if r.stdout.strip() == "-" else r.stdout.strip()
 
 
+@pytest.mark.slow  # the full pip install into a fresh prefix (issue 29: under -m slow)
 def test_non_editable_install_is_found_by_ament_index(tmp_path: Path) -> None:
     pytest.importorskip("wheel", reason="the offline install test builds with --no-build-isolation")
     prefix = tmp_path / "prefix"

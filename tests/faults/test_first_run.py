@@ -14,6 +14,7 @@ from absorber_ros.ros.graph import next_domain_id
 pytestmark = pytest.mark.ros
 
 
+@pytest.mark.slow  # a study of the cold numba cache: compiles every kernel in a fresh cache, 60-120 s on 2 cores
 def test_a_cold_first_run_prints_the_compile_line_once_and_starts_when_the_nodes_are_ready(tmp_path):
     """numba's cache empty (a fresh install: `NUMBA_CACHE_DIR` on an empty folder): `absorber run` says once
     that the kernels compile, and the impact starts only when both nodes are ready: no foreign message, no

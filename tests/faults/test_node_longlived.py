@@ -128,6 +128,7 @@ def test_an_idle_node_waits_on_events_and_still_stops_at_once(module):
     assert code == 0 and took < 3.0, (code, took)
 
 
+@pytest.mark.slow  # a soak study: 20 impacts on one node pair, 50-75 s (benchmarks/bench_soak.py runs 100)
 def test_twenty_impacts_in_a_row_on_one_node_pair_repeat_exactly_in_bounded_memory(tmp_path):
     """A long-lived pair (reset, start_impact, 20 times; assumed_kinematics, lockstep): every impact gives
     the same numbers, the nodes' memory does not grow (last ten within 10 % of the first ten) and the run

@@ -37,11 +37,11 @@ def _wait_node(e: dict[str, str], name: str, timeout: float = 60) -> None:
     raise AssertionError(f"{name} did not come up")
 
 
-@pytest.mark.parametrize("value", ["os:getcwd", "sneaky:law"])
-def test_a_force_law_cannot_be_set_over_ros_at_run_time(tmp_path, value):
+def test_a_force_law_cannot_be_set_over_ros_at_run_time(tmp_path):
     """`ros2 param set /absorber/plant_node disturbance.custom M:F` on a waiting plant used to be accepted
     and the next `reset` imported M (its top level ran on the rig). Now it is refused naming the key and
-    where to set it instead; a reset imports nothing and the plant stays up."""
+    where to set it instead; a reset imports nothing and the plant stays up. Both a module of the standard
+    library and one of the user's, one after the other on one plant."""
     (tmp_path / "sneaky.py").write_text(SNEAKY)
     mark = tmp_path / "imported.txt"
     e = env(next_domain_id(), SNEAKY_MARK=str(mark))
@@ -50,11 +50,13 @@ def test_a_force_law_cannot_be_set_over_ros_at_run_time(tmp_path, value):
                              stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:
         _wait_node(e, "/absorber/plant_node")
-        r = ros2(e, "param", "set", "--no-daemon", "--spin-time", "5", "/absorber/plant_node", "disturbance.custom",
-                 value)
-        assert "names code" in r.stdout + r.stderr and "disturbance.custom" in r.stdout + r.stderr, r
+        values = ("os:getcwd", "sneaky:law")  # the user's last: a reset would import it were it taken
+        for value in values:
+            r = ros2(e, "param", "set", "--no-daemon", "--spin-time", "5", "/absorber/plant_node",
+                     "disturbance.custom", value)
+            assert "names code" in r.stdout + r.stderr and "disturbance.custom" in r.stdout + r.stderr, (value, r)
         g = ros2(e, "param", "get", "--no-daemon", "--spin-time", "5", "/absorber/plant_node", "disturbance.custom")
-        assert value not in g.stdout, g
+        assert g.returncode == 0 and not any(v in g.stdout for v in values), g
         c = ros2(e, "service", "call", "/absorber/reset", "std_srvs/srv/Trigger")
         assert c.returncode == 0 and "success=True" in c.stdout, c
         assert not mark.exists()
