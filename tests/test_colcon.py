@@ -168,7 +168,10 @@ def test_the_readme_ros_section_runs_in_a_colcon_workspace(workspace: Path, tmp_
                                 "real_time_factor:=0.01"))  # a run of seconds: `ros2 topic hz` prints once a second
         assert sh.until(readme("ros2 lifecycle get /absorber/plant_node"), "active [3]")
         topics = sh.until(readme("ros2 topic list"), "/absorber/valve/command")
-        assert {"/absorber/sensors/p1", "/absorber/truth", "/clock", "/diagnostics"} <= set(topics.split())
+        want = {"/absorber/sensors/p1", "/absorber/truth", "/clock", "/diagnostics"}
+        for name in sorted(want - set(topics.split())):  # a loaded machine discovers the writers one by one
+            topics = sh.until("ros2 topic list", name)
+        assert want <= set(topics.split()), topics
         watchers = {c: sh.start(readme(c)) for c in (
             "ros2 topic hz /absorber/sensors/p1", "ros2 topic echo /absorber/valve/command",
             "ros2 topic echo /absorber/sensors/T1", "ros2 topic echo /diagnostics")}

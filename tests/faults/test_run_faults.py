@@ -236,6 +236,7 @@ def test_killed_launcher_takes_its_nodes_and_recorder_with_it(tmp_path):
     out = tmp_path / "run"
     p = start(dom, "run", "--timing", "realtime", "--real-time-factor", "0.01", "--out", str(out))
     assert wait_for(lambda: running_plant(out), 60)
+    time.sleep(1.0)  # ~100 steps in (the run lasts ~40 s): right at the start, under load, nothing was recorded yet
     kids = pids_with(str(out))
     assert len(kids) >= 3, kids  # controller, recorder, plant
     p.send_signal(signal.SIGKILL)
