@@ -3,9 +3,11 @@
 With full knowledge of the truth: keep the valve closed (``Av_min``) until the deceleration reaches
 the Kinematic Optimality Condition level ``v²/(2 (d - u))`` (Eq. 30), then hold the total force
 constant to ``u = d``. The plateau deceleration is the smallest peak any controller can reach.
-The closed-valve phase is the plant's own full model (disturbances, heat exchange and leakage
-included), integrated to tight tolerance by SciPy's DOP853 method with an event at the KOC crossing
-(compiled, in one call: `physics._dop853`).
+The closed-valve phase is the plant's own full model (disturbances, force pulses, heat exchange and leakage
+included; not a second impact), integrated by the plant's own RK4 step in fine fixed steps split at the
+right-hand side's jumps, with the KOC crossing located inside its step (compiled, in one call:
+`physics._closed_valve`, which says why not `solve_ivp`). `STEP` makes it agree with SciPy's DOP853 at rtol 1e-11
+to about 1e-11: the golden runs hold the plateau deceleration to 1e-9.
 """
 
 from __future__ import annotations
@@ -19,10 +21,9 @@ from typing import Any
 import numpy as np
 
 from .params import Scenario
-from .physics import _dop853_tableau as _dop
-from .physics._dop853 import KOC
+from .physics._closed_valve import KOC
 from .physics.gas import quasi_steady_ratio
-from .physics.kernel import dop853
+from .physics.kernel import closed_valve
 from .physics.model import X_T2, X_U, X_V, FullModel
 
 
@@ -41,8 +42,8 @@ class OracleResult:
     note: str
 
 
-_TABLEAU = (_dop.A, _dop.B, _dop.C, _dop.E3, _dop.E5, _dop.D)
-"""The DOP853 coefficients (SciPy's, `solve_ivp(method="DOP853")`), as `_dop853.koc_crossing_k` takes them."""
+STEP = 5e-6
+"""The closed-valve phase's largest RK4 step, s (see `closed_valve_crossing`)."""
 CACHE_SIZE = 1024
 _cache: OrderedDict[Any, OracleResult] = OrderedDict()
 
@@ -70,11 +71,22 @@ def feasible_optimum(s: Scenario) -> OracleResult:
     return res
 
 
-def closed_valve_crossing(model: FullModel, K: ModuleType | None = None) -> tuple[int, float, float, np.ndarray]:
-    """The closed-valve phase of `model`'s scenario to the KOC crossing: SciPy's DOP853 (rtol 1e-11, atol 1e-14,
-    steps of at most 0.1 ms) with its event location, in one call of the copy `K` of `physics._dop853` (default:
-    the one `physics.kernel.dop853` picks). (how it ended, the crossing's time, the peak deceleration, the state
-    at the crossing): `_dop853.koc_crossing_k`'s."""
+def breaks(s: Scenario) -> np.ndarray:
+    """Where the closed-valve right-hand side jumps, in (0, duration_max), sorted: the leakage's onset and the
+    force pulses' edges (`_closed_valve.koc_crossing_k` ends a step at each)."""
+    lk, t_end = s.leakage, s.control.duration_max
+    ts = [lk.time] if (lk.area_between > 0.0 or lk.area_atmosphere > 0.0) else []
+    for p in s.impact.pulses:
+        ts += [p.time, p.time + p.duration]
+    return np.array(sorted({t for t in ts if 0.0 < t < t_end}), dtype=float)
+
+
+def closed_valve_crossing(model: FullModel, K: ModuleType | None = None,
+                          step: float = STEP) -> tuple[int, float, float, np.ndarray]:
+    """The closed-valve phase of `model`'s scenario to the KOC crossing, the stop or the run's end, in RK4 steps
+    of at most `step` (one call of the copy `K` of `physics._closed_valve`; default: the one
+    `physics.kernel.closed_valve` picks). (how it ended, the event's time, the peak deceleration, the state
+    at the event): `_closed_valve.koc_crossing_k`'s."""
     s = model.s
     lk = s.leakage
     has_leak = lk.area_between > 0.0 or lk.area_atmosphere > 0.0
@@ -82,10 +94,10 @@ def closed_valve_crossing(model: FullModel, K: ModuleType | None = None) -> tupl
     x0[X_V] = s.impact.velocity
     xc = np.empty_like(x0)
     if K is None:
-        K = dop853(model.custom is not None)
-    how, tc, peak = K.koc_crossing_k(x0, s.control.duration_max, 1e-4, 1e-11, 1e-14, s.valve.area_min,
-                                     s.impact.mass, s.rig.stroke, lk.time if has_leak else math.inf, model.P,
-                                     model.custom, *_TABLEAU, xc)
+        K = closed_valve(model.custom is not None)
+    how, tc, peak = K.koc_crossing_k(x0, s.control.duration_max, step, s.valve.area_min, s.impact.mass,
+                                     s.rig.stroke, breaks(s), lk.time if has_leak else math.inf, model.P,
+                                     model.custom, xc)
     return int(how), float(tc), float(peak), xc
 
 

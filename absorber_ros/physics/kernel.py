@@ -17,7 +17,7 @@ from types import ModuleType
 import numpy as np
 
 from ..params import Scenario
-from . import _dop853 as _dop853_py
+from . import _closed_valve as _closed_valve_py
 from . import _kernel as py
 from .gas import GasConstants
 from .records import register_jit
@@ -29,9 +29,9 @@ def own_functions(src: ModuleType) -> tuple[str, ...]:
 
 
 _FUNCS = own_functions(py)
-_DOP853_FUNCS = own_functions(_dop853_py)
+_CLOSED_VALVE_FUNCS = own_functions(_closed_valve_py)
 _jit: ModuleType | None = None
-_dop853_jit: ModuleType | None = None
+_closed_valve_jit: ModuleType | None = None
 _jit_error: str | None = None
 
 
@@ -87,16 +87,17 @@ def kernel(custom: bool = False) -> ModuleType:
     return py
 
 
-def dop853(custom: bool = False) -> ModuleType:
-    """The copy of `_dop853` (the oracle's integration) to run, as `kernel(custom)` picks the plant's: the
-    compiled one calls the compiled plant kernel's right-hand side."""
-    global _dop853_jit
+def closed_valve(custom: bool = False) -> ModuleType:
+    """The copy of `_closed_valve` (the oracle's integration) to run, as `kernel(custom)` picks the plant's: the
+    compiled one calls the compiled plant kernel's functions (`rk4_k`, `rhs_into` ...) where it imports them."""
+    global _closed_valve_jit
     plant = kernel(custom)
     if plant is py:
-        return _dop853_py
-    if _dop853_jit is None:
-        _dop853_jit = compiled_twin(_dop853_py, _DOP853_FUNCS, {"rhs_into": plant.rhs_into})
-    return _dop853_jit
+        return _closed_valve_py
+    if _closed_valve_jit is None:
+        plant_funcs = {n: getattr(plant, n) for n in _FUNCS if vars(_closed_valve_py).get(n) is getattr(py, n)}
+        _closed_valve_jit = compiled_twin(_closed_valve_py, _CLOSED_VALVE_FUNCS, plant_funcs)
+    return _closed_valve_jit
 
 
 COMPILE_NOTE = "compiling the plant and controller kernels, first run only, about 30 s"
