@@ -3,12 +3,15 @@ at the constant valve area, with fine fixed steps, to the first Kinematic Optima
 the stop (v falling through 0) or the run's end.
 
 Why this and not `scipy.integrate.solve_ivp` (style item 15): SciPy's stepper is Python around every step; with
-the compiled right-hand side one truth took 17.3 ms (DOP853, rtol 1e-11) against the fraction of a millisecond
-here, the robustness campaign solves 1008 truths, and a run would load `scipy.integrate`. Why this accuracy: the
-golden runs hold `feasible_optimum_deceleration` to 1e-9, so the crossing is integrated to about 1e-11 relative
-(`tests/test_oracle.py` holds it to `solve_ivp`'s DOP853 at rtol 1e-11 on every case). RK4's error is O(h^4) on
-a smooth right-hand side, so the steps are uniform and exactly split where the right-hand side jumps (the
-leakage's onset, the force pulses' edges: `breaks`), each segment's last step ending just before its break.
+the compiled right-hand side one truth took 17.3 ms (DOP853, rtol 1e-11) against 0.62 ms here (`oracle._solve` on
+the robustness campaign's 1008 truths, best of 3, 2026-12-25, loaded 2-core VM), the campaign solves all 1008,
+and a run would load `scipy.integrate`. Why this accuracy: the golden runs hold `feasible_optimum_deceleration`
+to 1e-9, so the crossing is integrated to about 1e-11 relative (`tests/test_oracle.py` holds it to `solve_ivp`'s
+DOP853 at rtol 1e-11 on every case: measured 5e-14 on smooth ones at `oracle.STEP`). RK4's error is O(h^4) on a
+smooth right-hand side, so the steps are uniform and exactly split where the right-hand side jumps (the
+leakage's onset, the force pulses' edges: `breaks`), each segment's last step ending just before its break
+(its stages see the left limit); where an orifice's flow goes as sqrt(1 - q) they are sub-divided (`near_q1_k`).
+A second impact is not modelled here (as before: the closed valve's optimum is the first impact's).
 
 The event is located inside the step it falls in, on the same method: the gap after a partial RK4 step of a
 fraction θ of the step, from the step's start, is bisected to the float in θ. (Bisection, not Brent: it runs
@@ -98,8 +101,8 @@ def koc_crossing_k(x0, t_end, h_max, area, mass, d, breaks, leak_t, P, law, out)
     falling through 0), or `t_end`, in RK4 steps of at most `h_max`, the segments between the sorted times
     `breaks` (in (0, t_end)) stepped uniformly; leakage from `leak_t` on (inf: none; it must be one of `breaks`).
 
-    Returns (how it ended, the event's time, the peak deceleration -dv/dt over the step ends, the start and
-    the stop's instant). At `KOC` and `STOPPED` the event's state is written into `out`."""
+    Returns (how it ended, the event's time, the peak deceleration -dv/dt over the start, the step ends, each
+    segment's start and the stop's instant: an interior maximum to O(h^2), a monotone one exactly). At `KOC` and `STOPPED` the event's state is written into `out`."""
     n = x0.shape[0]
     w = np.empty((5, n))
     f = np.empty(n)
