@@ -102,7 +102,8 @@ def koc_crossing_k(x0, t_end, h_max, area, mass, d, breaks, leak_t, P, law, out)
     `breaks` (in (0, t_end)) stepped uniformly; leakage from `leak_t` on (inf: none; it must be one of `breaks`).
 
     Returns (how it ended, the event's time, the peak deceleration -dv/dt over the start, the step ends, each
-    segment's start and the stop's instant: an interior maximum to O(h^2), a monotone one exactly). At `KOC` and `STOPPED` the event's state is written into `out`."""
+    segment's start and the stop's instant: an interior maximum to O(h^2), a monotone one exactly).
+    At `KOC` and `STOPPED` the event's state is written into `out`."""
     n = x0.shape[0]
     w = np.empty((5, n))
     f = np.empty(n)
