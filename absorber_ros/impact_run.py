@@ -249,14 +249,15 @@ class ImpactRun:
                         D = np.array([lo, hi, lo_t, hi_t, it, v_stop, n_post, n_max, ZERO_CELSIUS])
                         codes = np.array([stages.get(name, nan) for name in FAST_STAGES])
                         span_k = span.model.K.ipc_span_k  # type: ignore[attr-defined]
-                        tail = (D, L, block, codes, stepper.x, stepper.st, stepper.targets, plant.advance_constants,
-                                plant.P, stepper.buf, *span.span_buffers())  # type: ignore[attr-defined]
+                        on_plant = (stepper.x, stepper.st, stepper.targets, plant.advance_constants, plant.P,
+                                    stepper.buf)
+                        tail = (D, L, block, codes, on_plant, *span.span_buffers())  # type: ignore[attr-defined]
                     L[ck.L_K], L[ck.L_T] = k, t
                     L[ck.L_M:ck.L_M + 6] = m
                     L[ck.L_ROW:ck.L_ROW + n_truth] = row[:n_truth]
                     L[ck.L_STOPAT] = -1.0 if stop_at is None else stop_at
                     L[ck.L_CLAMPED], L[ck.L_N], L[ck.L_DONE], L[ck.L_BOTTOMED] = clamped, 0.0, 0.0, 0.0
-                    span_k(*span.span_args(L), *tail)  # type: ignore[attr-defined]
+                    span_k(span.span_args(L), *tail)  # type: ignore[attr-defined]
                     got = int(L[ck.L_N])
                     if got:
                         rows.frombytes(block[:got].tobytes())

@@ -49,17 +49,28 @@ refined): a run's time limit (`campaign.worker.deadline`, raised in Python) acts
 most ~50 ms apart (a run with 10 000 sub-steps a step overran a 2 s limit by 8 s as one call)."""
 
 
-def whole_run(K: ModuleType, x: np.ndarray, area: float, command: float, n_max: int, n_post: int, v_stop: float,
-              u_max: float, decide: bool, n_sub: int, h: float, mass: float, dt: float, P: np.ndarray, law: Any,
+def run_constants(plant: Plant, command: float, n_max: int, n_post: int, v_stop: float, u_max: float,
+                  decide: bool) -> np.ndarray:
+    """The record `_kernel.PASSIVE_RUN` of a whole run on `plant` under the constant commanded area `command`: the
+    closed loop's length rule (`n_max`, `n_post`, `v_stop`), passive tuning's early verdict (`decide`, `u_max`) and
+    the plant's integration (its sub-steps, their length, the object's mass, the step)."""
+    return _kernel.PASSIVE_RUN.new(  # type: ignore[no-any-return]
+        False, command=command, nmax=n_max, npost=n_post, vstop=v_stop, umax=u_max, decide=1.0 if decide else 0.0,
+        nsub=plant.n_sub, h=plant.h, mass=plant.s.impact.mass, dt=plant.dt)
+
+
+def whole_run(K: ModuleType, x: np.ndarray, area: float, R: np.ndarray, P: np.ndarray, law: Any,
               out: np.ndarray) -> tuple[int, bool]:
-    """A whole constant-area run from the impact state `x` (advanced in place) into `out`, by
-    `run_passive_span_k` span after span: the steps it took and whether it ended early (`decide`)."""
+    """A whole constant-area run from the impact state `x` (advanced in place, the valve at `area`) into `out`, by
+    `run_passive_span_k` span after span, its constants `R` (`run_constants`): the steps it took and whether it
+    ended early (`R`'s decide)."""
     st = np.array([area, -1.0])
-    span = max(1, SPAN_SUBSTEPS // n_sub)
+    r = _kernel.PASSIVE_RUN.fields_of(R)
+    n_max = int(r["nmax"])
+    span = max(1, SPAN_SUBSTEPS // int(r["nsub"]))
     k = 0
     while True:
-        k, status = K.run_passive_span_k(x, st, command, k, min(k + span, n_max), n_max, n_post, v_stop, u_max,
-                                         decide, n_sub, h, mass, dt, P, law, out)
+        k, status = K.run_passive_span_k(x, st, R, k, min(k + span, n_max), P, law, out)
         if status:
             return int(k), status == 1
 
@@ -80,8 +91,8 @@ def kernel_run(plant: Plant, x: np.ndarray, area: float, command: float,
         _runs[key] = rows
         return rows, False
     out = np.empty((n_max, len(_kernel.PASSIVE_COLUMNS)))
-    n, early = whole_run(plant.K, x.copy(), area, command, n_max, rule.n_post, rule.v_stop, s.rig.stroke, decide,
-                         plant.n_sub, plant.h, s.impact.mass, plant.dt, plant.P, None, out)
+    R = run_constants(plant, command, n_max, rule.n_post, rule.v_stop, s.rig.stroke, decide)
+    n, early = whole_run(plant.K, x.copy(), area, R, plant.P, None, out)
     rows = out[:n] if 2 * n > n_max else out[:n].copy()  # a view where it keeps little unused (memory: one copy)
     if not early:
         _runs[key] = rows

@@ -13,7 +13,7 @@ import numpy as np
 from .control.base import ControllerConfig, PassiveController
 from .metrics import STOP_VELOCITY_FRACTION
 from .params import Scenario
-from .passive_run import HIT, U, V, impact_state, kernel_run, time_invariant, whole_run
+from .passive_run import HIT, U, V, impact_state, kernel_run, run_constants, time_invariant, whole_run
 from .physics._kernel import PASSIVE_COLUMNS
 from .physics.kernel import unrefined
 from .physics.plant import Plant
@@ -58,9 +58,9 @@ def _rows(plant: Plant, area: float, buf: np.ndarray, P: np.ndarray | None) -> t
     if P is None:
         rows, _ = kernel_run(plant, x, area, area, decide=True)
         return rows[:, U], rows[:, V], rows[:, HIT]
-    n, _ = whole_run(plant.K, x, area, area, buf.shape[0], int(round(s.control.post_stop / plant.dt)),
-                     STOP_VELOCITY_FRACTION * s.impact.velocity, s.rig.stroke, True, plant.n_sub, plant.h,
-                     s.impact.mass, plant.dt, P, plant.model.custom, buf)
+    R = run_constants(plant, area, buf.shape[0], int(round(s.control.post_stop / plant.dt)),
+                      STOP_VELOCITY_FRACTION * s.impact.velocity, s.rig.stroke, True)
+    n, _ = whole_run(plant.K, x, area, R, P, plant.model.custom, buf)
     return buf[:n, U], buf[:n, V], buf[:n, HIT]
 
 

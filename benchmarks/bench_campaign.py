@@ -189,9 +189,9 @@ def reference_creep() -> float:
     best = math.inf
     for _ in range(6):
         x = passive_run.impact_state(plant)
+        R = passive_run.run_constants(plant, area, 2000, 50, STOP_VELOCITY_FRACTION * 3.0, s.rig.stroke, True)
         t0 = time.perf_counter()
-        passive_run.whole_run(K, x, area, area, 2000, 50, STOP_VELOCITY_FRACTION * 3.0, s.rig.stroke, True,
-                              plant.n_sub, plant.h, s.impact.mass, plant.dt, plant.P, None, buf)
+        passive_run.whole_run(K, x, area, R, plant.P, None, buf)
         best = min(best, time.perf_counter() - t0)
     return 1e3 * best
 

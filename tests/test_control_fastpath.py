@@ -100,8 +100,8 @@ def test_aia_schedule_in_the_kernel_is_the_step_by_step_loop(states, copy: str) 
         T = x.v / -a_c
         for t_sw in (0.0, 3.3e-4, 2e-3):
             out = np.empty((int(math.ceil((t_sw + T) / cfg.dt)), len(grid)))
-            m.K.aia_schedule_k(m.C, m.M, xc.u, xc.v, xc.a, xc.p1, xc.p2, xc.m2, *polynomial_kinematics(xc, 0.0).poly,
-                               t_sw, T, cfg.dt, grid, lo, hi, out)
+            m.K.aia_schedule_k(m.C, m.M, xc[:], polynomial_kinematics(xc, 0.0).poly, t_sw, T, cfg.dt, grid, lo, hi,
+                               out)
             got = [tuple(r) for r in out.tolist()]
             assert len(got) > 5 and repr(got) == repr(aia_schedule_by_loop(m, xc, t_sw, T, grid, lo, hi))
 

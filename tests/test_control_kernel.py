@@ -60,8 +60,7 @@ def test_bounded_sodp_is_scipys_bounded_brent_step_for_step(states, copy: str) -
             for lo, hi, xatol in ((0.0, cfg.area_max, 1e-9), (2e-6, 6e-6, 1e-9), (0.0, cfg.area_max, 1e-12)):
                 r = minimize_scalar(lambda a, x=x, a_opt=a_opt: step_cost(m, x, a, a_opt, cfg.dt), bounds=(lo, hi),
                                     method="bounded", options={"xatol": xatol})
-                xf, nfev = K.fminbound_k(m.C, m.M, x.u, x.v, x.a, x.p1, x.p2, x.m1, x.m2, x.dF, a_opt, cfg.dt, 4,
-                                         lo, hi, xatol, 500)
+                xf, nfev = K.fminbound_k(m.C, m.M, x[:], a_opt, cfg.dt, 4, lo, hi, xatol, 500)
                 assert (xf, nfev) == (float(r.x), r.nfev)
         g = blocks.idp(m, x, (0.0,))[0]
         assert math.isfinite(sodp_bounded(m, x, -175.0, cfg.dt, g))

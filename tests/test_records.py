@@ -76,3 +76,35 @@ def test_the_plain_copy_reads_a_constant_record_as_python_floats_once_per_array(
     v = view_k(st, pk.STATE.dtype)
     v.mass = 6.0
     assert st[1] == 6.0, "a record the kernels write is a view in the plain copy too"
+
+
+KERNEL_MODULES = ("absorber_ros/control/_kernel.py", "absorber_ros/control/_clock_jit.py",
+                  "absorber_ros/physics/_kernel.py", "absorber_ros/passive_run.py")
+"""The kernels' sources (each compiled by numba and run as plain Python) and the passive run's driver of them."""
+MAX_POSITIONAL = 12
+"""Issue 29: the most positional parameters a kernel function takes (arguments that travel together go as one
+record or tuple, not as `*args`)."""
+
+
+def kernel_signatures() -> list[tuple[str, int, bool]]:
+    """Every function the kernel modules define: (module:name, its positional parameters, whether it takes *args),
+    read from the source with `ast` (nothing imported, nothing compiled)."""
+    import ast
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parent.parent
+    out = []
+    for rel in KERNEL_MODULES:
+        for node in ast.walk(ast.parse((root / rel).read_text(), rel)):
+            if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                a = node.args
+                out.append((f"{rel}:{node.name}", len(a.posonlyargs) + len(a.args), a.vararg is not None))
+    return out
+
+
+def test_no_kernel_function_takes_more_than_twelve_positional_parameters() -> None:
+    sigs = kernel_signatures()
+    assert len(sigs) > 80, "the kernel modules' functions were not found"
+    over = [(name, n) for name, n, _ in sigs if n > MAX_POSITIONAL]
+    assert not over, f"kernel functions over {MAX_POSITIONAL} positional parameters: {over}"
+    assert not [name for name, _, star in sigs if star], "a kernel function takes *args"

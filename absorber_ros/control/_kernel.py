@@ -10,8 +10,13 @@ every function is jitted; both run this code, operation for operation the same a
 Arguments are floats, int flags and tuples of floats, and named records (`physics.records.Record`, their fields
 listed once below, read as ``c = C[0]; c.A1``): `C` the model's constants (`MODEL`), `E` the estimator's
 (`ESTIMATOR`), `S` its filter state (`FILTER`, updated in place), `Q` a one-call step's constants (`STEP`), `Z` a
-strategy's (`STRATEGY`); a few functions write their output into an array `out`/`prof`. A state comes in as its
-fields (or as the 10-tuple `x`) and goes out as the 10-tuple of `blocks.GasState`.
+strategy's (`STRATEGY`); a few functions write their output into an array `out`/`prof`. Arguments that travel
+together come as one tuple, unpacked by name where they are read (at most 12 arguments a function: a tuple of
+floats costs numba's dispatch no more than its floats one by one; a namedtuple several times more, so callers
+hand a `GasState` on as ``x[:]``): a state `x`, in and out, is the 10-tuple of
+`blocks.GasState`; the step model's reference `ref` (`reference_k`); an assumed kinematics `kin`, its
+coefficients (`blocks.polynomial_kinematics`' `poly`, `exponential_kinematics`' `exp`); a sample's readings `y`
+in `physics.plant.SENSOR_CHANNELS` order; the estimator's valve state `valve` = (area, pp1, pp2, closed).
 """
 
 import math
@@ -88,9 +93,19 @@ def begin_k(C, M, u, v, p1, p2, m1, m2):
     return Ei, m, c2, Kv
 
 
-def algebraic_k(C, M, Ei, m, c2, Kv, ui, dF, u, v, m2):
-    """Eqs. 41-44: p1, p2, T1, T2 from the states (u, v, m2) under the step's reference."""
+def reference_k(C, M, x):
+    """The step's reference `ref` from the state `x` (the 10-tuple of `blocks.GasState`): `begin_k`'s four, the
+    displacement u_i at the step's start and the identified ΔF, frozen over the step (what the model's
+    functions below take as `ref`)."""
+    u, v, a, p1, p2, T1, T2, m1, m2, dF = x
+    Ei, m, c2, Kv = begin_k(C, M, u, v, p1, p2, m1, m2)
+    return Ei, m, c2, Kv, u, dF
+
+
+def algebraic_k(C, M, ref, u, v, m2):
+    """Eqs. 41-44: p1, p2, T1, T2 from the states (u, v, m2) under the step's reference `ref` (`reference_k`)."""
     c = view_k(C, MODEL_DTYPE)
+    Ei, m, c2, Kv, ui, dF = ref
     k = c.kappa
     V1 = c.A1 * (c.h01 + u)
     V2 = c.A2 * (c.h02 - u)
@@ -104,120 +119,121 @@ def algebraic_k(C, M, Ei, m, c2, Kv, ui, dF, u, v, m2):
     return p1, p2, p1 * V1 / ((m - m2) * R), p2 * V2 / (m2 * R)
 
 
-def accel_k(C, M, Ei, m, c2, Kv, ui, dF, u, v, m2):
+def accel_k(C, M, ref, u, v, m2):
     """Eq. 39: a = (ΔF - F_pneu)/M."""
     c = view_k(C, MODEL_DTYPE)
-    p1, p2, _, _ = algebraic_k(c, M, Ei, m, c2, Kv, ui, dF, u, v, m2)
-    return (dF - p2 * c.A2 + p1 * c.A1) / M
+    p1, p2, _, _ = algebraic_k(c, M, ref, u, v, m2)
+    return (ref[5] - p2 * c.A2 + p1 * c.A1) / M
 
 
-def rhs_k(C, M, Ei, m, c2, Kv, ui, dF, u, v, m2, area):
+def rhs_k(C, M, ref, u, v, m2, area):
     """d(v, m2)/dt for valve area `area` (Eq. 40, the plant's orifice law; du/dt = v)."""
     c = view_k(C, MODEL_DTYPE)
-    p1, p2, T1, T2 = algebraic_k(c, M, Ei, m, c2, Kv, ui, dF, u, v, m2)
+    p1, p2, T1, T2 = algebraic_k(c, M, ref, u, v, m2)
     q, _ = flow_k(area, p2, T2, p1, T1, c.gR, c.qcr, c.cpsi, c.e1, c.e2, c.psimax)
-    return (dF - p2 * c.A2 + p1 * c.A1) / M, -q
+    return (ref[5] - p2 * c.A2 + p1 * c.A1) / M, -q
 
 
-def rk4_k(C, M, Ei, m, c2, Kv, ui, dF, u, v, m2, h, a0, am, a1):
+def rk4_k(C, M, ref, u, v, m2, h, a0, am, a1):
     """One RK4 step of length `h` of the step model, the valve area at its start, middle and end."""
     c = view_k(C, MODEL_DTYPE)
-    k1v, k1m = rhs_k(c, M, Ei, m, c2, Kv, ui, dF, u, v, m2, a0)
+    k1v, k1m = rhs_k(c, M, ref, u, v, m2, a0)
     hh = 0.5 * h
     k2u = v + hh * k1v
-    k2v, k2m = rhs_k(c, M, Ei, m, c2, Kv, ui, dF, u + hh * v, k2u, m2 + hh * k1m, am)
+    k2v, k2m = rhs_k(c, M, ref, u + hh * v, k2u, m2 + hh * k1m, am)
     k3u = v + hh * k2v
-    k3v, k3m = rhs_k(c, M, Ei, m, c2, Kv, ui, dF, u + hh * k2u, k3u, m2 + hh * k2m, am)
+    k3v, k3m = rhs_k(c, M, ref, u + hh * k2u, k3u, m2 + hh * k2m, am)
     k4u = v + h * k3v
-    k4v, k4m = rhs_k(c, M, Ei, m, c2, Kv, ui, dF, u + h * k3u, k4u, m2 + h * k3m, a1)
+    k4v, k4m = rhs_k(c, M, ref, u + h * k3u, k4u, m2 + h * k3m, a1)
     h6 = h / 6.0
     return (u + h6 * (v + 2.0 * (k2u + k3u) + k4u),
             v + h6 * (k1v + 2.0 * (k2v + k3v) + k4v),
             m2 + h6 * (k1m + 2.0 * (k2m + k3m) + k4m))
 
 
-def state_k(C, M, Ei, m, c2, Kv, ui, dF, u, v, m2):
-    """The `blocks.GasState` fields at (u, v, m2) under the step's reference."""
+def state_k(C, M, ref, u, v, m2):
+    """The `blocks.GasState` fields at (u, v, m2) under the step's reference `ref`."""
     c = view_k(C, MODEL_DTYPE)
-    p1, p2, T1, T2 = algebraic_k(c, M, Ei, m, c2, Kv, ui, dF, u, v, m2)
+    p1, p2, T1, T2 = algebraic_k(c, M, ref, u, v, m2)
+    m, dF = ref[1], ref[5]
     a = (dF - p2 * c.A2 + p1 * c.A1) / M
     return u, v, a, p1, p2, T1, T2, m - m2, m2, dF
 
 
-def integrate_k(C, M, u, v, p1, p2, m1, m2, dF, prof, mode, duration, n):
-    """`StepModel.integrate`: the state after `duration` under the opening `prof` (read as `mode`), RK4 in `n` steps."""
+def integrate_k(C, M, x, prof, mode, duration, n):
+    """`StepModel.integrate`: the state after `duration` from the state `x` (the 10-tuple of `blocks.GasState`)
+    under the opening `prof` (read as `mode`), RK4 in `n` steps."""
     c = view_k(C, MODEL_DTYPE)
-    Ei, m, c2, Kv = begin_k(c, M, u, v, p1, p2, m1, m2)
-    ui = u
+    ref = reference_k(c, M, x)
+    u, v, m2 = x[0], x[1], x[8]
     h = duration / n
     for j in range(n):
-        u, v, m2 = rk4_k(c, M, Ei, m, c2, Kv, ui, dF, u, v, m2, h, profile_at(prof, mode, j, n, 0),
-                         profile_at(prof, mode, j, n, 1), profile_at(prof, mode, j + 1, n, 0))
-    return state_k(c, M, Ei, m, c2, Kv, ui, dF, u, v, m2)
+        u, v, m2 = rk4_k(c, M, ref, u, v, m2, h, profile_at(prof, mode, j, n, 0), profile_at(prof, mode, j, n, 1),
+                         profile_at(prof, mode, j + 1, n, 0))
+    return state_k(c, M, ref, u, v, m2)
 
 
-def sdp_k(C, M, u, v, a, p1, p2, m1, m2, dF, a_target, area, dt, n):
-    """`blocks.sdp` with a constant extreme opening: (flag, s, state). flag 1: reached inside the step
-    at s; 0: not reached (s = 1); -1: reached at the start (the state is the given one)."""
+def sdp_k(C, M, x, a_target, area, dt, n):
+    """`blocks.sdp` from the state `x` with a constant extreme opening: (flag, s, state). flag 1: reached inside
+    the step at s; 0: not reached (s = 1); -1: reached at the start (the state is the given one)."""
     c = view_k(C, MODEL_DTYPE)
-    Ei, m, c2, Kv = begin_k(c, M, u, v, p1, p2, m1, m2)
-    ui = u
+    u, v, a, p1, p2, T1, T2, m1, m2, dF = x
+    ref = reference_k(c, M, x)
     e_prev = a - a_target
     if e_prev == 0.0:
         return -1, 0.0, (u, v, a, p1, p2, 0.0, 0.0, m1, m2, dF)
     h = dt / n
     for j in range(n):
-        u1, v1, m21 = rk4_k(c, M, Ei, m, c2, Kv, ui, dF, u, v, m2, h, area, area, area)
-        e = accel_k(c, M, Ei, m, c2, Kv, ui, dF, u1, v1, m21) - a_target
+        u1, v1, m21 = rk4_k(c, M, ref, u, v, m2, h, area, area, area)
+        e = accel_k(c, M, ref, u1, v1, m21) - a_target
         if (e > 0.0) != (e_prev > 0.0) or e == 0.0:
             f = e_prev / (e_prev - e)
-            uc, vc, m2c = rk4_k(c, M, Ei, m, c2, Kv, ui, dF, u, v, m2, f * h, area, area, area)
-            return 1, (j + f) / n, state_k(c, M, Ei, m, c2, Kv, ui, dF, uc, vc, m2c)
+            uc, vc, m2c = rk4_k(c, M, ref, u, v, m2, f * h, area, area, area)
+            return 1, (j + f) / n, state_k(c, M, ref, uc, vc, m2c)
         u, v, m2, e_prev = u1, v1, m21, e
-    return 0, 1.0, state_k(c, M, Ei, m, c2, Kv, ui, dF, u, v, m2)
+    return 0, 1.0, state_k(c, M, ref, u, v, m2)
 
 
-def sdp_given_k(C, M, u, v, a, p1, p2, m1, m2, dF, a_target, dt, n, samples):
-    """`blocks.sdp` with the opening given as `samples` (at j/n, j/n + 0.5/n, j/n + 1.0/n for sub-step j):
-    (flag, j, f, u, v, m2, state). flag 1: the target is crossed in sub-step j at fraction f, (u, v, m2)
-    at its start; 0: not reached, the state at the end; -1: reached at the start."""
+def sdp_given_k(C, M, x, a_target, dt, n, samples):
+    """`blocks.sdp` from the state `x` with the opening given as `samples` (at j/n, j/n + 0.5/n, j/n + 1.0/n for
+    sub-step j): (flag, j, f, u, v, m2, state). flag 1: the target is crossed in sub-step j at fraction f,
+    (u, v, m2) at its start; 0: not reached, the state at the end; -1: reached at the start."""
     c = view_k(C, MODEL_DTYPE)
-    Ei, m, c2, Kv = begin_k(c, M, u, v, p1, p2, m1, m2)
-    ui = u
+    u, v, a, p1, p2, T1, T2, m1, m2, dF = x
+    ref = reference_k(c, M, x)
     none = (u, v, a, p1, p2, 0.0, 0.0, m1, m2, dF)
     e_prev = a - a_target
     if e_prev == 0.0:
         return -1, 0, 0.0, u, v, m2, none
     h = dt / n
     for j in range(n):
-        u1, v1, m21 = rk4_k(c, M, Ei, m, c2, Kv, ui, dF, u, v, m2, h, samples[3 * j], samples[3 * j + 1],
-                            samples[3 * j + 2])
-        e = accel_k(c, M, Ei, m, c2, Kv, ui, dF, u1, v1, m21) - a_target
+        u1, v1, m21 = rk4_k(c, M, ref, u, v, m2, h, samples[3 * j], samples[3 * j + 1], samples[3 * j + 2])
+        e = accel_k(c, M, ref, u1, v1, m21) - a_target
         if (e > 0.0) != (e_prev > 0.0) or e == 0.0:
             return 1, j, e_prev / (e_prev - e), u, v, m2, none
         u, v, m2, e_prev = u1, v1, m21, e
-    return 0, n, 1.0, u, v, m2, state_k(c, M, Ei, m, c2, Kv, ui, dF, u, v, m2)
+    return 0, n, 1.0, u, v, m2, state_k(c, M, ref, u, v, m2)
 
 
-def rk4_from_k(C, M, u0, v0, p1, p2, m1, m20, dF, u, v, m2, h, a0, am, a1):
-    """The step's reference from (u0, v0, p1, p2, m1, m20, dF), one RK4 step from (u, v, m2), the state there."""
+def rk4_from_k(C, M, x, u, v, m2, h, a0, am, a1):
+    """The step's reference from the state `x`, one RK4 step from (u, v, m2), the state there."""
     c = view_k(C, MODEL_DTYPE)
-    Ei, m, c2, Kv = begin_k(c, M, u0, v0, p1, p2, m1, m20)
-    u, v, m2 = rk4_k(c, M, Ei, m, c2, Kv, u0, dF, u, v, m2, h, a0, am, a1)
-    return state_k(c, M, Ei, m, c2, Kv, u0, dF, u, v, m2)
+    ref = reference_k(c, M, x)
+    u, v, m2 = rk4_k(c, M, ref, u, v, m2, h, a0, am, a1)
+    return state_k(c, M, ref, u, v, m2)
 
 
-def step_cost_k(C, M, u, v, a, p1, p2, m1, m2, dF, area, a_opt, dt, n):
-    """`blocks.step_cost` (Eq. 55): ∫ (a(Av, t) - a_opt)² dt over the step (RK4 + Simpson)."""
+def step_cost_k(C, M, x, area, a_opt, dt, n):
+    """`blocks.step_cost` (Eq. 55) from the state `x`: ∫ (a(Av, t) - a_opt)² dt over the step (RK4 + Simpson)."""
     c = view_k(C, MODEL_DTYPE)
-    Ei, m, c2, Kv = begin_k(c, M, u, v, p1, p2, m1, m2)
-    ui = u
+    ref = reference_k(c, M, x)
+    u, v, a, m2 = x[0], x[1], x[2], x[8]
     h = dt / n
     e = a - a_opt
     acc = e * e
     for j in range(n):
-        u, v, m2 = rk4_k(c, M, Ei, m, c2, Kv, ui, dF, u, v, m2, h, area, area, area)
-        e = accel_k(c, M, Ei, m, c2, Kv, ui, dF, u, v, m2) - a_opt
+        u, v, m2 = rk4_k(c, M, ref, u, v, m2, h, area, area, area)
+        e = accel_k(c, M, ref, u, v, m2) - a_opt
         acc += (e * e) * (1.0 if j == n - 1 else (4.0 if j % 2 == 0 else 2.0))
     return acc * h / 3.0
 
@@ -231,16 +247,17 @@ def _sign(d):
     return d
 
 
-def fminbound_k(C, M, u, v, a, p1, p2, m1, m2, dF, a_opt, dt, n, x1, x2, xatol, maxfun):
-    """Bounded minimisation of `step_cost_k` over [x1, x2]: SciPy's `minimize_scalar(method='bounded')`
-    (Brent's fminbound) step for step, so the same iterates and the same answer: (x, number of evaluations)."""
+def fminbound_k(C, M, x, a_opt, dt, n, x1, x2, xatol, maxfun):
+    """Bounded minimisation over [x1, x2] of `step_cost_k` from the state `x`: SciPy's
+    `minimize_scalar(method='bounded')` (Brent's fminbound) step for step, so the same iterates `xt` and the same
+    answer: (the minimiser, number of evaluations)."""
     c = view_k(C, MODEL_DTYPE)
     a_, b = x1, x2
     fulc = a_ + GOLDEN * (b - a_)
     nfc, xf = fulc, fulc
     rat = e = 0.0
-    x = xf
-    fx = step_cost_k(c, M, u, v, a, p1, p2, m1, m2, dF, x, a_opt, dt, n)
+    xt = xf
+    fx = step_cost_k(c, M, x, xt, a_opt, dt, n)
     num = 1
     ffulc = fnfc = fx
     xm = 0.5 * (a_ + b)
@@ -261,8 +278,8 @@ def fminbound_k(C, M, u, v, a, p1, p2, m1, m2, dF, a_opt, dt, n, x1, x2, xatol, 
             e = rat
             if (abs(p) < abs(0.5 * q * r)) and (p > q * (a_ - xf)) and (p < q * (b - xf)):
                 rat = (p + 0.0) / q
-                x = xf + rat
-                if ((x - a_) < tol2) or ((b - x) < tol2):
+                xt = xf + rat
+                if ((xt - a_) < tol2) or ((b - xt) < tol2):
                     d = xm - xf
                     rat = tol1 * (_sign(d) + (1.0 if d == 0.0 else 0.0))
             else:
@@ -275,27 +292,27 @@ def fminbound_k(C, M, u, v, a, p1, p2, m1, m2, dF, a_opt, dt, n, x1, x2, xatol, 
             rat = GOLDEN * e
         si = _sign(rat) + (1.0 if rat == 0.0 else 0.0)
         ar = abs(rat)
-        x = xf + si * (ar if (ar >= tol1 or ar != ar) else tol1)
-        fu = step_cost_k(c, M, u, v, a, p1, p2, m1, m2, dF, x, a_opt, dt, n)
+        xt = xf + si * (ar if (ar >= tol1 or ar != ar) else tol1)
+        fu = step_cost_k(c, M, x, xt, a_opt, dt, n)
         num += 1
         if fu <= fx:
-            if x >= xf:
+            if xt >= xf:
                 a_ = xf
             else:
                 b = xf
             fulc, ffulc = nfc, fnfc
             nfc, fnfc = xf, fx
-            xf, fx = x, fu
+            xf, fx = xt, fu
         else:
-            if x < xf:
-                a_ = x
+            if xt < xf:
+                a_ = xt
             else:
-                b = x
+                b = xt
             if (fu <= fnfc) or (nfc == xf):
                 fulc, ffulc = nfc, fnfc
-                nfc, fnfc = x, fu
+                nfc, fnfc = xt, fu
             elif (fu <= ffulc) or (fulc == xf) or (fulc == nfc):
-                fulc, ffulc = x, fu
+                fulc, ffulc = xt, fu
         xm = 0.5 * (a_ + b)
         tol1 = SQRT_EPS * abs(xf) + xatol / 3.0
         tol2 = 2.0 * tol1
@@ -310,12 +327,14 @@ def area_c(mdot, p_up, T_up, p_dn, C):
     return area_k(mdot, p_up, T_up, p_dn, c.gR, c.qcr, c.cpsi, c.e1, c.e2, c.psimax)
 
 
-def idp_at_k(C, M, xu, xv, xa, xp1, xp2, xm2, a0, c1, c2, v0, u0, tau):
-    """`blocks.inverse_dynamics` at one instant τ for polynomial kinematics a0 + c1 τ + c2 τ² (Eqs. 48-53,
-    59-69): the unclipped area (NaN where the plan asks for a non-physical pressure)."""
+def idp_at_k(C, M, x, kin, tau):
+    """`blocks.inverse_dynamics` from the state `x` at one instant τ for the polynomial kinematics
+    kin = (a0, c1, c2, v0, u0): a0 + c1 τ + c2 τ², v and u integrated from v0, u0 (`blocks.polynomial_kinematics`'s
+    `poly`; Eqs. 48-53, 59-69): the unclipped area (NaN where the plan asks for a non-physical pressure)."""
     c = view_k(C, MODEL_DTYPE)
+    a0, c1, c2, v0, u0 = kin
     a, v, u, j = poly_kin_k(a0, c1, c2, v0, u0, tau)
-    return idp_kin_k(c, M, xu, xv, xa, xp1, xp2, xm2, a, v, u, j)
+    return idp_kin_k(c, M, x, a, v, u, j)
 
 
 def poly_kin_k(a0, c1, c2, v0, u0, t):
@@ -325,10 +344,12 @@ def poly_kin_k(a0, c1, c2, v0, u0, t):
             u0 + v0 * t + 0.5 * a0 * t2 + c1 * t2 * t / 6.0 + c2 * t2 * t2 / 12.0, c1 + 2.0 * c2 * t)
 
 
-def idp_kin_k(C, M, xu, xv, xa, xp1, xp2, xm2, a, v, u, j):
-    """`blocks.inverse_dynamics` at one instant whose planned acceleration, velocity, displacement and
-    jerk are a, v, u, j (Eqs. 48-53, 59-69): the unclipped area (NaN for a non-physical pressure)."""
+def idp_kin_k(C, M, x, a, v, u, j):
+    """`blocks.inverse_dynamics` from the state `x` (its u, v, a, p1, p2, m2) at one instant whose planned
+    acceleration, velocity, displacement and jerk are a, v, u, j (Eqs. 48-53, 59-69): the unclipped area (NaN for
+    a non-physical pressure)."""
     c = view_k(C, MODEL_DTYPE)
+    xu, xv, xa, xp1, xp2, _, _, _, xm2, _ = x
     A1, A2, h01, h02, k, R = c.A1, c.A2, c.h01, c.h02, c.kappa, c.R
     Fp_i = xp2 * A2 - xp1 * A1
     dF = M * xa + Fp_i
@@ -361,63 +382,61 @@ def exp_kin_k(a_opt, e0, lam, v0, u0, t):
     return a_opt + e0 * ex, v0 + a_opt * t + e0 * i1, u0 + v0 * t + 0.5 * a_opt * t * t + e0 * i2, -lam * e0 * ex
 
 
-def inverse_dynamics_exp_k(C, M, xu, xv, xa, xp1, xp2, xm2, a_opt, e0, lam, v0, u0, out):
-    """`idp_kin_k` along `exp_kin_k` at the instants `out` holds, written over them."""
+def inverse_dynamics_exp_k(C, M, x, kin, out):
+    """`idp_kin_k` from the state `x` along `exp_kin_k` of kin = (a_opt, e0, lam, v0, u0)
+    (`blocks.exponential_kinematics`' `exp`) at the instants `out` holds, written over them."""
     c = view_k(C, MODEL_DTYPE)
+    a_opt, e0, lam, v0, u0 = kin
     for i in range(len(out)):
         a, v, u, j = exp_kin_k(a_opt, e0, lam, v0, u0, out[i])
-        out[i] = idp_kin_k(c, M, xu, xv, xa, xp1, xp2, xm2, a, v, u, j)
+        out[i] = idp_kin_k(c, M, x, a, v, u, j)
     return out
 
 
-def inverse_dynamics_k(C, M, xu, xv, xa, xp1, xp2, xm2, a0, c1, c2, v0, u0, out):
+def inverse_dynamics_k(C, M, x, kin, out):
     """`idp_at_k` at the instants `out` holds, written over them."""
     c = view_k(C, MODEL_DTYPE)
     for i in range(len(out)):
-        out[i] = idp_at_k(c, M, xu, xv, xa, xp1, xp2, xm2, a0, c1, c2, v0, u0, out[i])
+        out[i] = idp_at_k(c, M, x, kin, out[i])
     return out
 
 
-def inverse_dynamics3_k(C, M, xu, xv, xa, xp1, xp2, xm2, a0, c1, c2, v0, u0, t0, t1, t2):
+def inverse_dynamics3_k(C, M, x, kin, t0, t1, t2):
     """`idp_at_k` at three instants (start, middle, end of the step: assumed_kinematics), as a tuple."""
     c = view_k(C, MODEL_DTYPE)
-    return (idp_at_k(c, M, xu, xv, xa, xp1, xp2, xm2, a0, c1, c2, v0, u0, t0),
-            idp_at_k(c, M, xu, xv, xa, xp1, xp2, xm2, a0, c1, c2, v0, u0, t1),
-            idp_at_k(c, M, xu, xv, xa, xp1, xp2, xm2, a0, c1, c2, v0, u0, t2))
+    return idp_at_k(c, M, x, kin, t0), idp_at_k(c, M, x, kin, t1), idp_at_k(c, M, x, kin, t2)
 
 
-def inverse_dynamics5_k(C, M, xu, xv, xa, xp1, xp2, xm2, a0, c1, c2, v0, u0, t0, t1, t2, t3, t4):
+def inverse_dynamics5_k(C, M, x, kin, t0, t1, t2, t3, t4):
     """`idp_at_k` at five instants (the curved families' profile), as a tuple."""
     c = view_k(C, MODEL_DTYPE)
-    return (idp_at_k(c, M, xu, xv, xa, xp1, xp2, xm2, a0, c1, c2, v0, u0, t0),
-            idp_at_k(c, M, xu, xv, xa, xp1, xp2, xm2, a0, c1, c2, v0, u0, t1),
-            idp_at_k(c, M, xu, xv, xa, xp1, xp2, xm2, a0, c1, c2, v0, u0, t2),
-            idp_at_k(c, M, xu, xv, xa, xp1, xp2, xm2, a0, c1, c2, v0, u0, t3),
-            idp_at_k(c, M, xu, xv, xa, xp1, xp2, xm2, a0, c1, c2, v0, u0, t4))
+    return (idp_at_k(c, M, x, kin, t0), idp_at_k(c, M, x, kin, t1), idp_at_k(c, M, x, kin, t2),
+            idp_at_k(c, M, x, kin, t3), idp_at_k(c, M, x, kin, t4))
 
 
-def sodp_linear_k(C, M, u, v, a, p1, p2, m1, m2, dF, a_opt, dt, area_min, area_max):
-    """`blocks.sodp_linear` (Eqs. 57-58): the closed-form constant opening from one explicit Euler step of the
-    predictive model (`begin_k`, `algebraic_k`, the valve law per m² of opening, `accel_k`). Unclipped."""
+def sodp_linear_k(C, M, x, a_opt, dt, area_min, area_max):
+    """`blocks.sodp_linear` (Eqs. 57-58) from the state `x`: the closed-form constant opening from one explicit Euler
+    step of the predictive model (`begin_k`, `algebraic_k`, the valve law per m² of opening, `accel_k`). Unclipped."""
     c = view_k(C, MODEL_DTYPE)
-    Ei, m, c2, Kv = begin_k(c, M, u, v, p1, p2, m1, m2)
-    P1, P2, T1, T2 = algebraic_k(c, M, Ei, m, c2, Kv, u, dF, u, v, m2)
+    u, v, a, m2 = x[0], x[1], x[2], x[8]
+    ref = reference_k(c, M, x)
+    P1, P2, T1, T2 = algebraic_k(c, M, ref, u, v, m2)
     q_unit, _ = flow_k(1.0, P2, T2, P1, T1, c.gR, c.qcr, c.cpsi, c.e1, c.e2, c.psimax)
     u1, v1 = u + v * dt, v + a * dt
-    a_closed = accel_k(c, M, Ei, m, c2, Kv, u, dF, u1, v1, m2)
-    ref = area_max if area_max > 0.0 else 1e-6
-    a_ref = accel_k(c, M, Ei, m, c2, Kv, u, dF, u1, v1, m2 - q_unit * ref * dt)
-    slope = (a_ref - a_closed) / ref
+    a_closed = accel_k(c, M, ref, u1, v1, m2)
+    ref_area = area_max if area_max > 0.0 else 1e-6
+    a_ref = accel_k(c, M, ref, u1, v1, m2 - q_unit * ref_area * dt)
+    slope = (a_ref - a_closed) / ref_area
     target = a - 1.5 * (a - a_opt)
     if slope == 0.0:
         return area_min if target > a_closed else area_max
     return (target - a_closed) / slope
 
 
-def sodp_bounded_k(C, M, u, v, a, p1, p2, m1, m2, dF, a_opt, dt, guess, lo, hi, xatol):
-    """`blocks.sodp_bounded` (Eqs. 55-56) on the ordered finite range [lo, hi]: `fminbound_k` of the step cost on
-    a bracket of a tenth of the range around the finite `guess` (clipped), and over the whole range when
-    the minimum sits on the bracket's edge or there is no guess (NaN). Python's min/max, operand for operand."""
+def sodp_bounded_k(C, M, x, a_opt, dt, guess, lo, hi, xatol):
+    """`blocks.sodp_bounded` (Eqs. 55-56) from the state `x` on the ordered finite range [lo, hi]: `fminbound_k` of
+    the step cost on a bracket of a tenth of the range around the finite `guess` (clipped), and over the whole range
+    when the minimum sits on the bracket's edge or there is no guess (NaN). Python's min/max, operand for operand."""
     c = view_k(C, MODEL_DTYPE)
     if math.isfinite(guess):
         g = lo if lo > guess else guess
@@ -427,32 +446,34 @@ def sodp_bounded_k(C, M, u, v, a, p1, p2, m1, m2, dF, a_opt, dt, guess, lo, hi, 
         blo = blo if blo > lo else lo
         bhi = g + 0.1 * span
         bhi = bhi if bhi < hi else hi
-        rx = fminbound_k(c, M, u, v, a, p1, p2, m1, m2, dF, a_opt, dt, 4, blo, bhi, xatol, 500)[0]
+        rx = fminbound_k(c, M, x, a_opt, dt, 4, blo, bhi, xatol, 500)[0]
         if (rx - blo > 2 * xatol or blo == lo) and (bhi - rx > 2 * xatol or bhi == hi):
             return rx
-    return fminbound_k(c, M, u, v, a, p1, p2, m1, m2, dF, a_opt, dt, 4, lo, hi, xatol, 500)[0]
+    return fminbound_k(c, M, x, a_opt, dt, 4, lo, hi, xatol, 500)[0]
 
 
-def constant_valve_k(C, M, u, v, a, p1, p2, m1, m2, dF, a_opt, area, dt, lo, hi, standard, bounded):
-    """`strategies.ConstantValve.correct` before its clipping: with `standard` the prediction step first (SDP,
-    2 sub-steps, with the extreme opening `area`), then the SODP opening, `sodp_bounded_k` from the IDP guess
-    (`bounded`) or `sodp_linear_k`. Returns (False, `area`, the acceleration at the end of the step) when a_opt
+def constant_valve_k(C, M, x, a_opt, area, dt, lo, hi, standard, bounded):
+    """`strategies.ConstantValve.correct` from the state `x` before its clipping: with `standard` the prediction step
+    first (SDP, 2 sub-steps, with the extreme opening `area`), then the SODP opening, `sodp_bounded_k` from the IDP
+    guess (`bounded`) or `sodp_linear_k`. Returns (False, `area`, the acceleration at the end of the step) when a_opt
     is out of reach in the step, else (True, the unclipped opening, 0.0)."""
     c = view_k(C, MODEL_DTYPE)
     if standard:
-        flag, _, st = sdp_k(c, M, u, v, a, p1, p2, m1, m2, dF, a_opt, area, dt, 2)
+        flag, _, st = sdp_k(c, M, x, a_opt, area, dt, 2)
         if flag == 0:
             return False, area, st[2]
     if bounded:
-        g = idp_at_k(c, M, u, v, a, p1, p2, m2, a, 0.0, 0.0, v, u, 0.0)
-        return True, sodp_bounded_k(c, M, u, v, a, p1, p2, m1, m2, dF, a_opt, dt, g, lo, hi, SODP_XATOL), 0.0
-    return True, sodp_linear_k(c, M, u, v, a, p1, p2, m1, m2, dF, a_opt, dt, lo, hi), 0.0
+        u, v, a = x[0], x[1], x[2]
+        g = idp_at_k(c, M, x, (a, 0.0, 0.0, v, u), 0.0)
+        return True, sodp_bounded_k(c, M, x, a_opt, dt, g, lo, hi, SODP_XATOL), 0.0
+    return True, sodp_linear_k(c, M, x, a_opt, dt, lo, hi), 0.0
 
 
-def aia_schedule_k(C, M, xu, xv, xa, xp1, xp2, xm2, a0, c1, c2, v0, u0, t_sw, T, dt, grid, lo, hi, out):
-    """`strategies.AIA._plan`'s valve schedule: for step k and grid fraction s, at t = (k + s) dt, the IDP
-    opening of the plateau kinematics at τ = clip(t - t_sw, 0, T) (`idp_at_k`), closed before the switch
-    `t_sw` and where the plan asks for less than `lo`, at most `hi`; written into `out` (steps x grid)."""
+def aia_schedule_k(C, M, x, kin, t_sw, T, dt, grid, lo, hi, out):
+    """`strategies.AIA._plan`'s valve schedule from the state `x`: for step k and grid fraction s, at t = (k + s) dt,
+    the IDP opening of the plateau kinematics `kin` (as `idp_at_k`'s) at τ = clip(t - t_sw, 0, T) (`idp_at_k`),
+    closed before the switch `t_sw` and where the plan asks for less than `lo`, at most `hi`; written into `out`
+    (steps x grid)."""
     c = view_k(C, MODEL_DTYPE)
     for k in range(out.shape[0]):
         for j in range(len(grid)):
@@ -460,21 +481,22 @@ def aia_schedule_k(C, M, xu, xv, xa, xp1, xp2, xm2, a0, c1, c2, v0, u0, t_sw, T,
             tau = t - t_sw
             tau = 0.0 if 0.0 > tau else tau  # Python's max(tau, 0.0), then min(., T)
             tau = T if T < tau else tau
-            a = idp_at_k(c, M, xu, xv, xa, xp1, xp2, xm2, a0, c1, c2, v0, u0, tau)
+            a = idp_at_k(c, M, x, kin, tau)
             out[k, j] = lo if (t < t_sw or not (a >= lo)) else (hi if hi < a else a)
     return out
 
 
-def idp_tail_k(C, M, xu, xv, xa, xp1, xp2, xm2, sc, dt, grid, prof):
-    """`strategies.TwoStage.correct` after the crossing s_cc of the state (xu, ...): the IDP opening (Eq. 53)
-    at the grid fractions after s_cc, written over the extreme opening's profile `prof`, and the interval
-    holding s_cc set so that its mean opening is right (extreme before, IDP after)."""
+def idp_tail_k(C, M, x, sc, dt, grid, prof):
+    """`strategies.TwoStage.correct` after the crossing s_cc of the state `x`: the IDP opening (Eq. 53) at the grid
+    fractions after s_cc, written over the extreme opening's profile `prof`, and the interval holding s_cc set so
+    that its mean opening is right (extreme before, IDP after)."""
     c = view_k(C, MODEL_DTYPE)
-    a_c0 = idp_at_k(c, M, xu, xv, xa, xp1, xp2, xm2, xa, 0.0, 0.0, xv, xu, 0.0)
+    kin = (x[2], 0.0, 0.0, x[1], x[0])  # the acceleration held (`blocks.idp`)
+    a_c0 = idp_at_k(c, M, x, kin, 0.0)
     j1 = -1
     for j in range(len(grid)):
         if grid[j] > sc:
-            prof[j] = idp_at_k(c, M, xu, xv, xa, xp1, xp2, xm2, xa, 0.0, 0.0, xv, xu, (grid[j] - sc) * dt)
+            prof[j] = idp_at_k(c, M, x, kin, (grid[j] - sc) * dt)
             if j1 < 0:
                 j1 = j
     if j1 > 0:
@@ -489,32 +511,34 @@ def idp_tail_k(C, M, xu, xv, xa, xp1, xp2, xm2, sc, dt, grid, prof):
     return prof
 
 
-def two_stage_k(C, M, u, v, a, p1, p2, m1, m2, dF, a_target, area, dt, n, grid, prof):
-    """`strategies.TwoStage.correct` with an ideal valve: SDP with the extreme opening `area` (`sdp_k`, `n`
-    sub-steps), then `idp_tail_k`; the profile over `grid` written into `prof`. Returns (reached, s_cc, the
-    acceleration at the crossing, or at the end of the step when not reached)."""
+def two_stage_k(C, M, x, a_target, area, dt, n, grid, prof):
+    """`strategies.TwoStage.correct` from the state `x` with an ideal valve: SDP with the extreme opening `area`
+    (`sdp_k`, `n` sub-steps), then `idp_tail_k`; the profile over `grid` written into `prof`. Returns (reached, s_cc,
+    the acceleration at the crossing, or at the end of the step when not reached)."""
     c = view_k(C, MODEL_DTYPE)
-    flag, sc, st = sdp_k(c, M, u, v, a, p1, p2, m1, m2, dF, a_target, area, dt, n)
+    flag, sc, st = sdp_k(c, M, x, a_target, area, dt, n)
     if flag == 0:
         return False, sc, st[2]
     if flag < 0:
         sc = 0.0
+        u, v, a, p1, p2, T1, T2, m1, m2, dF = x
         st = (u, v, a, p1, p2, 0.0, 0.0, m1, m2, dF)
     for j in range(len(grid)):
         prof[j] = area
-    idp_tail_k(c, M, st[0], st[1], st[2], st[3], st[4], st[8], sc, dt, grid, prof)
+    idp_tail_k(c, M, st, sc, dt, grid, prof)
     return True, sc, st[2]
 
 
-def delay_chain_k(C, M, u, v, a, p1, p2, m1, m2, dF, wins, dt, half):
-    """`IPCController._predict_delay` over whole dead steps: one RK4 step per window of actual openings
-    (`Actuator.window`), ΔF moved by `half` before and after each. Returns the states after the first
+def delay_chain_k(C, M, x, wins, dt, half):
+    """`IPCController._predict_delay` from the state `x` over whole dead steps: one RK4 step per window of actual
+    openings (`Actuator.window`), ΔF moved by `half` before and after each. Returns the states after the first
     and after the last window."""
     c = view_k(C, MODEL_DTYPE)
+    u, v, a, p1, p2, T1, T2, m1, m2, dF = x
     first = (u, v, a, p1, p2, 0.0, 0.0, m1, m2, dF)
     last = first
     for i in range(len(wins)):
-        last = integrate_k(c, M, u, v, p1, p2, m1, m2, dF + half, wins[i], AT_SAMPLES, dt, 1)
+        last = integrate_k(c, M, (u, v, a, p1, p2, T1, T2, m1, m2, dF + half), wins[i], AT_SAMPLES, dt, 1)
         u, v, a, p1, p2, T1, T2, m1, m2, dF = last
         dF = dF + half
         last = (u, v, a, p1, p2, T1, T2, m1, m2, dF)
@@ -543,9 +567,14 @@ def kf_update_k(i, z, R, u, v, F, D, P):
                         vd - kv * h3, FF - kF * h2, Fd - kF * h3, dd - kd * h3)
 
 
-def kf_step_k(u, v, F, D, P, dt, M, Fp_prev, Fp, q_u, q_v, q_F, q_D, has_u, z_u, R_u, has_F, z_F, R_F):
-    """`StateEstimator._predict` with the measured pneumatic force `Fp`, then the displacement (`has_u`)
-    and the identified force (`has_F`) updates: (u, v, F, D, P)."""
+def kf_step_k(f, P, dt, M, Fp_prev, Fp, q, zu, zF):
+    """`StateEstimator._predict` of the filter's state f = (u, v, F, D) and covariance `P` with the process noises
+    q = (q_u, q_v, q_F, q_D) and the measured pneumatic force `Fp`, then the displacement and the identified force
+    updates, each a measurement (has, z, R) applied where it has one: (u, v, F, D, P)."""
+    u, v, F, D = f
+    q_u, q_v, q_F, q_D = q
+    has_u, z_u, R_u = zu
+    has_F, z_F, R_F = zF
     F0 = Fp_prev if math.isfinite(Fp_prev) else Fp
     c, e, c3 = 0.5 * dt * dt / M, dt / M, dt * dt * dt / (6.0 * M)
     u += v * dt + c * F + c3 * D - dt * dt * (F0 / 3.0 + Fp / 6.0) / M
@@ -668,12 +697,17 @@ def est_track_k(E, m2, area, pp1, pp2, p1, p2):
     return m2 - q * e.dt
 
 
-def est_fuse_k(E, S, closed, p1, p2, um, am, T1m, T2m, area, pp1, pp2):
-    """`StateEstimator._fuse`'s numerics for one sample on the filter state `S` (updated in place): the mass
+def est_fuse_k(E, S, y, valve):
+    """`StateEstimator._fuse`'s numerics for one sample on the filter state `S` (updated in place), its readings
+    `y` (`physics.plant.SENSOR_CHANNELS` order; the pressures bias-free, a missing, disabled or garbage
+    acceleration or displacement NaN) and the valve state `valve` = (area, pp1, pp2, closed): the mean tracked
+    opening over the last interval, the pressures at its start, whether the valve has stayed closed. The mass
     tracking (when `area` > 0), the displacement or its gas-state stand-in, the Kalman step with the measured
     pneumatic force (left in `S` as the last one), the state. Returns the GasState fields."""
     e = view_k(E, ESTIMATOR_DTYPE)
     s = view_k(S, FILTER_DTYPE)
+    p1, p2, T1m, T2m, am, um = y
+    area, pp1, pp2, closed = valve
     exact = e.exact > 0.0
     M = s.M
     Fp = p2 * e.A2 - p1 * e.A1
@@ -690,8 +724,8 @@ def est_fuse_k(E, S, closed, p1, p2, um, am, T1m, T2m, area, pp1, pp2):
     z_F = M * am + Fp if has_F else 0.0
     sP = s.P
     P = (sP[0], sP[1], sP[2], sP[3], sP[4], sP[5], sP[6], sP[7], sP[8], sP[9])
-    u, v, F, D, P = kf_step_k(s.u, s.v, s.F, s.D, P, e.dt, M, s.Fpp, Fp, s.qu, s.qv, e.qF,
-                              e.qD, has_u, z_u, R_u, has_F, z_F, s.RF)
+    u, v, F, D, P = kf_step_k((s.u, s.v, s.F, s.D), P, e.dt, M, s.Fpp, Fp, (s.qu, s.qv, e.qF, e.qD),
+                              (has_u, z_u, R_u), (has_F, z_F, s.RF))
     s.u, s.v, s.F, s.D, s.Fpp = u, v, F, D, Fp
     for i in range(10):
         sP[i] = P[i]
@@ -821,46 +855,49 @@ def physical_k(u, m1, m2, h01, h02):
     return m1 > 0.0 and m2 > 0.0 and -h01 < u < h02
 
 
-def est_moving_k(E, S, Q, p1, p2, ua, aa, T1m, T2m, area, pp1, pp2, closed):
+def est_moving_k(E, S, Q, y, valve):
     """`StateEstimator.update` of a sample while moving (no latency, saturation or mass identification; v0
-    refined as `StateEstimator.conclude` does): (status, the state `x` as the 10-tuple of `blocks.GasState`, the
-    acceleration reading kept or NaN). FAST_HANDOFF before any change when a pressure is unusable, FAST_ESTIMATED
-    when the state is not physical, else FAST_PLANNED."""
+    refined as `StateEstimator.conclude` does), its readings `y` as received (`physics.plant.SENSOR_CHANNELS`
+    order: p1, p2, T1, T2, a, u) and the valve state `valve` (as `est_fuse_k`'s): (status, the state `x` as the
+    10-tuple of `blocks.GasState`, the acceleration reading kept or NaN). FAST_HANDOFF before any change when a
+    pressure is unusable, FAST_ESTIMATED when the state is not physical, else FAST_PLANNED."""
     e = view_k(E, ESTIMATOR_DTYPE)
     s = view_k(S, FILTER_DTYPE)
     q = view_k(Q, STEP_DTYPE)
     nan = math.nan
+    p1, p2, T1m, T2m, aa, ua = y
     if not usable_k(p1, p2):
         return FAST_HANDOFF, NO_STATE, nan
     um, am = readings_k(ua, aa, q.uen > 0.0, 10.0 * e.h02)
-    x = est_fuse_k(e, s, closed, p1 - q.bias1, p2 - q.bias2, um, am, T1m, T2m, area, pp1, pp2)
+    x = est_fuse_k(e, s, (p1 - q.bias1, p2 - q.bias2, T1m, T2m, am, um), valve)
     refine_k(s, x[2], e.dt)
     ok = physical_k(x[0], x[7], x[8], e.h01, e.h02)
     return FAST_PLANNED if ok else FAST_ESTIMATED, x, am
 
 
-def stopped_step_k(E, S, Q, p1, p2, ua, aa, T1m, T2m, area, pp1, pp2, closed, a_freeze, prof):
-    """A controller's step after the stop (`IPCController._plan`, `AIA._step`): the estimate, then the opening
+def stopped_step_k(E, S, Q, y, valve, a_freeze, prof):
+    """A controller's step after the stop (`IPCController._plan`, `AIA._step`): the estimate of the sample `y`
+    (`est_moving_k`), then the opening
     after the stop into `prof`; FAST_ESTIMATED (the Python path plans) when the object moves again faster than
     `Q.rearm` of v0 or the state is not physical. As `ipc_step_k` returns."""
     e = view_k(E, ESTIMATOR_DTYPE)
     s = view_k(S, FILTER_DTYPE)
     q = view_k(Q, STEP_DTYPE)
-    status, x, am = est_moving_k(e, s, q, p1, p2, ua, aa, T1m, T2m, area, pp1, pp2, closed)
+    status, x, am = est_moving_k(e, s, q, y, valve)
     if status == FAST_PLANNED and rearms_k(x[1], s.von, q.rearm):
         status = FAST_ESTIMATED
     prof[0] = q.post
     return (status, x, a_freeze, math.nan, am), math.nan, ST_STOPPED, 1
 
 
-def ipc_prelude_k(E, S, Q, p1, p2, ua, aa, T1m, T2m, area, pp1, pp2, closed, a_freeze):
-    """`est_moving_k`, then `IPCController._plan` up to the KOC target: (status, the state `x` as the 10-tuple of
-    `blocks.GasState`, a_freeze, a_opt, the acceleration reading kept or NaN). FAST_HANDOFF before any change when
-    a pressure is unusable; FAST_ESTIMATED when the state is not physical or the object counts as stopped (the
-    Python path plans)."""
+def ipc_prelude_k(E, S, Q, y, valve, a_freeze):
+    """`est_moving_k` of the sample `y`, then `IPCController._plan` up to the KOC target: (status, the state `x` as
+    the 10-tuple of `blocks.GasState`, a_freeze, a_opt, the acceleration reading kept or NaN). FAST_HANDOFF before
+    any change when a pressure is unusable; FAST_ESTIMATED when the state is not physical or the object counts as
+    stopped (the Python path plans)."""
     s = view_k(S, FILTER_DTYPE)
     q = view_k(Q, STEP_DTYPE)
-    st, x, am = est_moving_k(E, s, q, p1, p2, ua, aa, T1m, T2m, area, pp1, pp2, closed)
+    st, x, am = est_moving_k(E, s, q, y, valve)
     if st == FAST_HANDOFF:
         return FAST_HANDOFF, x, a_freeze, math.nan, math.nan
     u, v, v_on = x[0], x[1], s.von
@@ -878,8 +915,7 @@ def two_stage_correct_k(C, M, x, a_opt, Z, grid, prof):
     lo, hi = z.lo, z.hi
     a = x[2]
     ext = lo if a > a_opt else hi
-    reached, sc, a_x = two_stage_k(c, M, x[0], x[1], a, x[3], x[4], x[7], x[8], x[9], a_opt, ext, z.dt,
-                                   int(z.nsdp), grid, prof)
+    reached, sc, a_x = two_stage_k(c, M, x, a_opt, ext, z.dt, int(z.nsdp), grid, prof)
     if reached:
         return a_x, ST_IDP if sc < 1e-9 else ST_SDP, len(grid)
     prof[0] = ext
@@ -898,8 +934,7 @@ def constant_valve_correct_k(C, M, x, a_opt, Z, grid, prof):
         raise ValueError(BAD_BOUNDS)
     a = x[2]
     ext = lo if a > a_opt else hi
-    reached, area_v, a_end = constant_valve_k(c, M, x[0], x[1], a, x[3], x[4], x[7], x[8], x[9], a_opt, ext,
-                                              z.dt, lo, hi, z.standard > 0.0, bounded)
+    reached, area_v, a_end = constant_valve_k(c, M, x, a_opt, ext, z.dt, lo, hi, z.standard > 0.0, bounded)
     if not reached:
         prof[0] = area_v
         return a_end, ST_CLOSED if area_v <= lo else ST_OPEN, 1
@@ -918,7 +953,7 @@ def gidp_correct_k(C, M, x, a_opt, Z, taus, prof):
     cannot start takes the linear one (`blocks.turns`). The profile into `prof` (unclipped): (a_pred, stage, n)."""
     c = view_k(C, MODEL_DTYPE)
     z = view_k(Z, STRATEGY_DTYPE)
-    u, v, a, xp1, xp2, m2 = x[0], x[1], x[2], x[3], x[4], x[8]
+    u, v, a = x[0], x[1], x[2]
     dt, lo, hi, h = z.dt, z.lo, z.hi, z.horizon
     family = int(z.family)
     n = len(taus)
@@ -929,14 +964,14 @@ def gidp_correct_k(C, M, x, a_opt, Z, taus, prof):
         lam = EXP_RATE / h
         for j in range(n):
             ka, kv, ku, kj = exp_kin_k(a_opt, e0, lam, v, u, taus[j])
-            prof[j] = idp_kin_k(c, M, u, v, a, xp1, xp2, m2, ka, kv, ku, kj)
+            prof[j] = idp_kin_k(c, M, x, ka, kv, ku, kj)
         a_pred = exp_kin_k(a_opt, e0, lam, v, u, dt)[0]
     elif family == KIN_QUADRATIC:  # `blocks.quadratic_kinematics`
         e0 = a - a_opt
         c1 = -4.0 * e0 / h
         c2 = 10.0 * e0 / (3.0 * h * h)
         for j in range(n):
-            prof[j] = idp_at_k(c, M, u, v, a, xp1, xp2, m2, a, c1, c2, v, u, taus[j])
+            prof[j] = idp_at_k(c, M, x, (a, c1, c2, v, u), taus[j])
         a0 = prof[0]
         if c2 != 0.0 and 0.0 < -c1 / (2.0 * c2) < h and (a0 != a0 or (a0 < lo if a > a_opt else a0 > hi)):
             linear = True
@@ -945,7 +980,7 @@ def gidp_correct_k(C, M, x, a_opt, Z, taus, prof):
     if linear:  # `blocks.linear_kinematics`, b_opt by Eq. 62
         c1 = (0.5 * (3.0 * a_opt - a) - a) / h
         for j in range(n):
-            prof[j] = idp_at_k(c, M, u, v, a, xp1, xp2, m2, a, c1, 0.0, v, u, taus[j])
+            prof[j] = idp_at_k(c, M, x, (a, c1, 0.0, v, u), taus[j])
         a_pred = a + c1 * dt + 0.0 * (dt * dt)
     return a_pred, label_k(prof, n, lo, hi, ST_GIDP), n
 
@@ -963,16 +998,16 @@ def correct_k(kind, C, M, x, a_opt, Z, grid, prof):
     return gidp_correct_k(c, M, x, a_opt, z, grid, prof)
 
 
-def ipc_step_k(kind, E, S, C, M, Q, Z, grid, p1, p2, ua, aa, T1m, T2m, area, pp1, pp2, closed, a_freeze, prof):
-    """`ipc_prelude_k`, then the strategy's correction (`correct_k`) and the clipping (`clip_k`), into `prof`:
-    (the prelude's tuple, a_pred, stage, the profile's length; -1 when the strategy's numerics raised, which
-    the Python path then meets and reports)."""
+def ipc_step_k(kind, E, S, C, M, Q, Z, grid, y, valve, a_freeze, prof):
+    """`ipc_prelude_k` of the sample `y` (`est_moving_k`), then the strategy's correction (`correct_k`) and the
+    clipping (`clip_k`), into `prof`: (the prelude's tuple, a_pred, stage, the profile's length; -1 when the
+    strategy's numerics raised, which the Python path then meets and reports)."""
     c = view_k(C, MODEL_DTYPE)
     e = view_k(E, ESTIMATOR_DTYPE)
     s = view_k(S, FILTER_DTYPE)
     q = view_k(Q, STEP_DTYPE)
     z = view_k(Z, STRATEGY_DTYPE)
-    r = ipc_prelude_k(e, s, q, p1, p2, ua, aa, T1m, T2m, area, pp1, pp2, closed, a_freeze)
+    r = ipc_prelude_k(e, s, q, y, valve, a_freeze)
     if r[0] != FAST_PLANNED:
         return r, math.nan, ST_NONE, 0
     x, a_opt = r[1], r[3]
@@ -1025,15 +1060,16 @@ L_SIZE = SPAN.size
 """`L`'s fields as indices of the flat array its holders fill (`SPAN.offsets`)."""
 
 
-def aia_step_k(E, S, Q, sched, k_plan, p1, p2, ua, aa, T1m, T2m, area, pp1, pp2, closed, prof):
-    """`strategies.AIA._step` once its schedule is planned: the estimate (`ipc_prelude_k`, which tells the stop
+def aia_step_k(E, S, Q, sched, k_plan, y, valve, prof):
+    """`strategies.AIA._step` once its schedule is planned: the estimate of the sample `y` (`ipc_prelude_k`, which
+    tells the stop
     and a state that is not physical), then the schedule's row `k_plan` (its last opening held past its end),
     into `prof`: (the prelude's tuple, a_pred NaN, stage, the profile's length); its a_opt is -a_plat and its
     ΔF none (`ipc_span_k` files them so)."""
     e = view_k(E, ESTIMATOR_DTYPE)
     s = view_k(S, FILTER_DTYPE)
     q = view_k(Q, STEP_DTYPE)
-    r = ipc_prelude_k(e, s, q, p1, p2, ua, aa, T1m, T2m, area, pp1, pp2, closed, math.nan)
+    r = ipc_prelude_k(e, s, q, y, valve, math.nan)
     if r[0] != FAST_PLANNED:
         return r, math.nan, ST_NONE, 0
     stage, n = aia_row_k(sched, k_plan, q.lo, prof)
@@ -1055,16 +1091,20 @@ def aia_row_k(sched, k_plan, lo, prof):
     return ST_CLOSED if extremes_k(prof, n)[0] <= lo else ST_TRACK, n
 
 
-def ipc_span_k(kind, Z, grid, sched, E, S, C, M, Q, Sb, D, L, rows, stage_index, x, st, targets, AC, P, out, prof,
-               last):
-    """`impact_run.ImpactRun.drive` after the impact with an IPC controller's one-call step (`ipc_step_k` of `kind`, its
-    constants `Z`, on the profile instants `grid`; AIA: its schedule `sched` played back, the estimator only telling
-    the stop), step after step in one call: the sample as received (K -> °C -> K), the step, the trace row into
-    `rows`, the command (within the valve's limits) to the plant (`advance_k`), the stop rule. Ends with the run
-    (`L`'s done), or before a step that the one-call step does not plan itself (the filter state `S` put back as it
-    was: `Sb`); the Python path takes that step. `last` gets the last command's profile. Each step's controller time
-    is read with `clock_k` (µs, the row's compute_us: the wall time of the controller's kernel call, which is also
-    its own time)."""
+def ipc_span_k(ctrl, D, L, rows, stage_index, plant, prof, last):
+    """`impact_run.ImpactRun.drive` after the impact with an IPC controller's one-call step, step after step in one
+    call: the sample as received (K -> °C -> K), the step, the trace row into `rows`, the command (within the
+    valve's limits) to the plant (`advance_k`), the stop rule. The controller `ctrl` = (kind, Z, grid, sched, E, S,
+    C, M, Q, Sb) (`strategies.ControllerFrame.span_args`): `ipc_step_k` of `kind`, its constants `Z`, on the profile
+    instants `grid` (AIA: its schedule `sched` played back, the estimator only telling the stop), the estimator's
+    records `E`, `S`, the model's `C` and mass `M`, the step's constants `Q`, the copy of `S` that a step it
+    hands off puts back (`Sb`); the plant `plant` = (x, st, targets, AC, P, out), `advance_k`'s (`impact_run`'s
+    `Stepper`). Ends with the run (`L`'s done), or before a step that the one-call step does not plan itself (the
+    filter state `S` put back as it was); the Python path takes that step. `last` gets the last command's profile.
+    Each step's controller time is read with `clock_k` (µs, the row's compute_us: the wall time of the controller's
+    kernel call, which is also its own time)."""
+    kind, Z, grid, sched, E, S, C, M, Q, Sb = ctrl
+    x, st, targets, AC, P, out = plant
     d = view_k(D, LOOP_DTYPE)
     sp = view_k(L, SPAN_DTYPE)
     lo, lo_t, hi_t = d.lo, d.lot, d.hit
@@ -1080,19 +1120,17 @@ def ipc_span_k(kind, Z, grid, sched, E, S, C, M, Q, Sb, D, L, rows, stage_index,
     m, g, truth = sp.m, sp.g, sp.row  # the vectors bound once (views of `L`)
     ns = S.shape[0]
     while True:
-        p1, p2, T1, T2, am, um = m[0], m[1], m[2], m[3], m[4], m[5]
+        y = (m[0], m[1], (m[2] - z) + z, (m[3] - z) + z, m[4], m[5])
+        valve = (area, pp1, pp2, closed)
         for i in range(ns):
             Sb[i] = S[i]
         c0 = clock_k()
         if stopped:
-            res = stopped_step_k(E, S, Q, p1, p2, um, am, (T1 - z) + z, (T2 - z) + z, area, pp1, pp2, closed,
-                                 a_freeze, prof)
+            res = stopped_step_k(E, S, Q, y, valve, a_freeze, prof)
         elif kind != SPAN_AIA:
-            res = ipc_step_k(kind, E, S, C, M, Q, Z, grid, p1, p2, um, am, (T1 - z) + z, (T2 - z) + z, area, pp1,
-                             pp2, closed, a_freeze, prof)
+            res = ipc_step_k(kind, E, S, C, M, Q, Z, grid, y, valve, a_freeze, prof)
         else:
-            res = aia_step_k(E, S, Q, sched, int(sp.kplan), p1, p2, um, am, (T1 - z) + z, (T2 - z) + z, area,
-                             pp1, pp2, closed, prof)
+            res = aia_step_k(E, S, Q, sched, int(sp.kplan), y, valve, prof)
         us = (clock_k() - c0) * 1e-3
         r, a_pred, stage, n = res
         if r[0] != FAST_PLANNED or n < 0:

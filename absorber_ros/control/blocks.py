@@ -137,8 +137,7 @@ class StepModel(KernelUser):
                 pts.append(area(0.5 * (s0 + s1)))
                 pts.append(area(s1))
             prof, mode = tuple(float(a) for a in pts), _k.AT_GIVEN
-        args = (x.u, x.v, x.p1, x.p2, x.m1, x.m2, x.dF)
-        t = self.K.integrate_k(self.C, self.M, *args, prof, mode, duration, n)
+        t = self.K.integrate_k(self.C, self.M, x[:], prof, mode, duration, n)
         return _new(GasState, t)
 
 
@@ -173,8 +172,7 @@ def sdp(model: StepModel, x: GasState, a_target: float, dt: float, n: int = 4,
     """
     area = extreme_area(model.cfg, x.a, a_target)
     if area_fn is None:
-        args = (x.u, x.v, x.a, x.p1, x.p2, x.m1, x.m2, x.dF, a_target, area, dt)
-        flag, s, st = model.K.sdp_k(model.C, model.M, *args, n)
+        flag, s, st = model.K.sdp_k(model.C, model.M, x[:], a_target, area, dt, n)
         if flag < 0:
             return SDPResult(True, 0.0, x, area)
         return SDPResult(flag == 1, s, _new(GasState, st), area)
@@ -183,15 +181,15 @@ def sdp(model: StepModel, x: GasState, a_target: float, dt: float, n: int = 4,
         s0 = j / n
         pts += (float(area_fn(s0)), float(area_fn(s0 + 0.5 / n)), float(area_fn(s0 + 1.0 / n)))
     K, C, M = model.K, model.C, model.M
-    xa: tuple[float, ...] = (x.u, x.v, x.a, x.p1, x.p2, x.m1, x.m2, x.dF, a_target, dt)
-    flag, j, f, u, v, m2, st = K.sdp_given_k(C, M, *xa, n, tuple(pts))
+    xt = x[:]
+    flag, j, f, u, v, m2, st = K.sdp_given_k(C, M, xt, a_target, dt, n, tuple(pts))
     if flag < 0:
         return SDPResult(True, 0.0, x, area)
     if flag == 0:
         return SDPResult(False, 1.0, _new(GasState, st), area)
     s0 = j / n
-    st = K.rk4_from_k(C, M, xa[0], xa[1], xa[3], xa[4], xa[5], xa[6], xa[7], u, v, m2, f * (xa[9] / n), pts[3 * j],
-                      float(area_fn(s0 + 0.5 * f / n)), float(area_fn(s0 + f / n)))
+    st = K.rk4_from_k(C, M, xt, u, v, m2, f * (dt / n), pts[3 * j], float(area_fn(s0 + 0.5 * f / n)),
+                      float(area_fn(s0 + f / n)))
     return SDPResult(True, (j + f) / n, _new(GasState, st), area)
 
 
@@ -229,9 +227,10 @@ def inverse_dynamics(model: StepModel, x: GasState, kin: Kinematics, taus: Seque
     ex = getattr(kin, "exp", None)
     if ex is not None and len(taus) > 0:  # `exponential_kinematics`: the whole loop in the kernel
         out: list[float] | np.ndarray = list(taus) if K is _k else np.array(taus, dtype=float)
-        K.inverse_dynamics_exp_k(C, M, x.u, x.v, x.a, x.p1, x.p2, x.m2, *ex, out)
+        K.inverse_dynamics_exp_k(C, M, x[:], ex, out)
         return out if isinstance(out, list) else out.tolist()  # type: ignore[no-any-return]
-    return [K.idp_kin_k(C, M, x.u, x.v, x.a, x.p1, x.p2, x.m2, *kin(tau)) for tau in taus]
+    xt = x[:]
+    return [K.idp_kin_k(C, M, xt, *kin(tau)) for tau in taus]
 
 
 def inverse_dynamics_poly(model: StepModel, x: GasState, poly: tuple[float, float, float, float, float],
@@ -242,16 +241,16 @@ def inverse_dynamics_poly(model: StepModel, x: GasState, poly: tuple[float, floa
         return []
     K = model.K
     if len(taus) == 1:  # one instant: `idp_at_k` itself (IDP's plateau opening, SODP's guess)
-        return [K.idp_at_k(model.C, model.M, x.u, x.v, x.a, x.p1, x.p2, x.m2, *poly, taus[0])]
+        return [K.idp_at_k(model.C, model.M, x[:], poly, taus[0])]
     if len(taus) == 3 or len(taus) == 5:  # the step's start, middle, end (linear) or the curved families' five
         f = K.inverse_dynamics3_k if len(taus) == 3 else K.inverse_dynamics5_k
-        return list(f(model.C, model.M, x.u, x.v, x.a, x.p1, x.p2, x.m2, *poly, *taus))
+        return list(f(model.C, model.M, x[:], poly, *taus))
     if K is _k:
         out = list(taus)
-        K.inverse_dynamics_k(model.C, model.M, x.u, x.v, x.a, x.p1, x.p2, x.m2, *poly, out)
+        K.inverse_dynamics_k(model.C, model.M, x[:], poly, out)
         return out
     arr = np.array(taus, dtype=float)
-    K.inverse_dynamics_k(model.C, model.M, x.u, x.v, x.a, x.p1, x.p2, x.m2, *poly, arr)
+    K.inverse_dynamics_k(model.C, model.M, x[:], poly, arr)
     return arr.tolist()  # type: ignore[no-any-return]
 
 
@@ -320,8 +319,7 @@ def idp(model: StepModel, x: GasState, taus: Sequence[float]) -> list[float]:
 
 def step_cost(model: StepModel, x: GasState, area: float, a_opt: float, dt: float, n: int = 4) -> float:
     """Eq. 55: ∫_{t_i}^{t_i+Δt} (a(Av, t) - a_opt)² dt on the predictive model (RK4 + Simpson)."""
-    args = (x.u, x.v, x.a, x.p1, x.p2, x.m1, x.m2, x.dF, area, a_opt, dt)
-    return float(model.K.step_cost_k(model.C, model.M, *args, n))
+    return float(model.K.step_cost_k(model.C, model.M, x[:], area, a_opt, dt, n))
 
 
 def sodp_bounded(model: StepModel, x: GasState, a_opt: float, dt: float, guess: float | None = None,
@@ -336,9 +334,9 @@ def sodp_bounded(model: StepModel, x: GasState, a_opt: float, dt: float, guess: 
     lo, hi = float(cfg.area_min), float(cfg.area_max)
     if not (math.isfinite(lo) and math.isfinite(hi) and lo <= hi):
         raise ValueError(f"valve bounds [{lo}, {hi}] must be finite and ordered")
-    args = tuple(map(float, (x.u, x.v, x.a, x.p1, x.p2, x.m1, x.m2, x.dF, a_opt, dt)))
+    xt = tuple(map(float, x))
     g = float(guess) if guess is not None else math.nan
-    return float(model.K.sodp_bounded_k(model.C, float(model.M), *args, g, lo, hi, float(xatol)))  # (`sodp_bounded_k`)
+    return float(model.K.sodp_bounded_k(model.C, float(model.M), xt, float(a_opt), float(dt), g, lo, hi, float(xatol)))
 
 
 def sodp_linear(model: StepModel, x: GasState, a_opt: float, dt: float) -> float:
@@ -350,5 +348,4 @@ def sodp_linear(model: StepModel, x: GasState, a_opt: float, dt: float) -> float
     Unclipped. In the kernel (`_kernel.sodp_linear_k`).
     """
     cfg = model.cfg
-    args = (x.u, x.v, x.a, x.p1, x.p2, x.m1, x.m2, x.dF, a_opt, dt, cfg.area_min, cfg.area_max)
-    return model.K.sodp_linear_k(model.C, model.M, *args)  # type: ignore[no-any-return]
+    return model.K.sodp_linear_k(model.C, model.M, x[:], a_opt, dt, cfg.area_min, cfg.area_max)  # type: ignore[no-any-return]

@@ -413,7 +413,7 @@ class StateEstimator(KernelUser):
         kernel call (`_kernel.est_fuse_k`), the state again after an identification (it may change M)."""
         area = self._track_area()
         pp1, pp2 = self.p_prev if area > 0.0 else (0.0, 0.0)  # type: ignore[misc]
-        t = self._K.est_fuse_k(self.E, self.S, self.valve_closed_so_far, p1, p2, um, am, T1m, T2m, area, pp1, pp2)
+        t = self._K.est_fuse_k(self.E, self.S, (p1, p2, T1m, T2m, am, um), (area, pp1, pp2, self.valve_closed_so_far))
         if p_ok and self.identifying:
             Fp = self.Fp_prev
             self._identify_mass(am, Fp)
@@ -538,8 +538,7 @@ class StateEstimator(KernelUser):
             return st
         if self.L == 1:  # StepModel.integrate under the last command, straight to the kernel
             m = self.model
-            t = m.K.integrate_k(m.C, m.M, st.u, st.v, st.p1, st.p2, st.m1, st.m2, st.dF, self.cmds[-1].profile,
-                                AT_COMMAND, self.dt, 2)
+            t = m.K.integrate_k(m.C, m.M, st[:], self.cmds[-1].profile, AT_COMMAND, self.dt, 2)
             return _new(GasState, t)
         x = st
         for c in list(self.cmds)[-self.L:]:
@@ -555,8 +554,8 @@ class StateEstimator(KernelUser):
     def _kf(self, Fp: float, has_u: bool, z_u: float, R_u: float, has_F: bool, z_F: float) -> None:
         """`_predict`, then `_update(0, z_u, R_u)` if `has_u`, `_update(2, z_F, R_F)` if `has_F`: one kernel call."""
         self.u, self.v, self.F, self.D, self.P = self._K.kf_step_k(
-            self.u, self.v, self.F, self.D, self.P, self.dt, float(self.M),
-            self.Fp_prev, Fp, self.q_u, self.q_v, self.q_F, self.q_D, has_u, z_u, R_u, has_F, z_F, self.R_F)
+            (self.u, self.v, self.F, self.D), self.P, self.dt, float(self.M), self.Fp_prev, Fp,
+            (self.q_u, self.q_v, self.q_F, self.q_D), (has_u, z_u, R_u), (has_F, z_F, self.R_F))
         self.Fp_prev = Fp
 
     def _predict(self, Fp: float) -> None:

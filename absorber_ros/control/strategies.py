@@ -20,13 +20,14 @@ object counts as stopped and the valve opens fully so that the pressures equalis
 from __future__ import annotations
 
 import math
+import operator
 import time
 from collections.abc import Sequence
 from typing import Any, NamedTuple
 
 import numpy as np
 
-from ..physics.plant import SensorSample, ValveCommand
+from ..physics.plant import SENSOR_CHANNELS, SensorSample, ValveCommand
 from . import _kernel
 from .actuator import Actuator
 from .base import ControllerConfig, PassiveController, Stage, StepCommand, step_command, valve_command
@@ -55,6 +56,9 @@ FAST_STAGES: tuple[str, ...] = ("", "closed", "open", "sdp", "idp", "sodp", "gid
 """The stages a one-call step plans, by `_kernel.ST_*` (the strings the strategies' `correct` returns)."""
 
 
+_readings = operator.attrgetter(*SENSOR_CHANNELS)
+"""A sample's readings as the kernel takes them (`_kernel.est_moving_k`'s `y`: a tuple in `SENSOR_CHANNELS`
+order)."""
 _NO_SCHEDULE = np.empty((1, 1))
 """`ipc_span_k`'s schedule argument for the strategies that have none (AIA's only)."""
 
@@ -171,8 +175,9 @@ class ControllerFrame:
         return False
 
     def span_args(self, L: np.ndarray) -> tuple:
-        """`_kernel.ipc_span_k`'s strategy, estimator and model arguments, up to `D`; the controller's part of
-        its loop state `L` filled in (the tracked opening, the last pressures, the valve closed so far, ...)."""
+        """`_kernel.ipc_span_k`'s controller `ctrl`, one tuple (its strategy, estimator and model records); the
+        controller's part of its loop state `L` filled in (the tracked opening, the last pressures, the valve closed
+        so far, ...)."""
         est = self.est
         sp = L.view(_kernel.SPAN_DTYPE)[0]
         sp["area"] = est._track_area()
@@ -293,8 +298,7 @@ class IPCController(ControllerFrame):
                 w = win(area, step + j)
                 wins.append(w)
                 area = w[-1]
-            first, last = m.K.delay_chain_k(m.C, m.M, x.u, x.v, x.a, x.p1, x.p2, x.m1, x.m2, x.dF,
-                                            tuple(wins), dt, 0.5 * D * dt)
+            first, last = m.K.delay_chain_k(m.C, m.M, x[:], tuple(wins), dt, 0.5 * D * dt)
             self._xp_next = (step + 1, _new(GasState, first))
             return _new(GasState, last), area
         left = act.dead_steps
@@ -401,8 +405,8 @@ class IPCController(ControllerFrame):
         pp1, pp2 = est.p_prev if area > 0.0 else (0.0, 0.0)  # type: ignore[misc]
         prof = self._fast_prof
         r, a_pred, stage, n = self.model.K.ipc_step_k(
-            self.KIND, est.E, est.S, self.model.C, self._fast_M, Q, self._Z, self._grid_k, sample.p1, sample.p2,
-            sample.u, sample.a, sample.T1, sample.T2, area, pp1, pp2, est.valve_closed_so_far, self.a_freeze, prof)
+            self.KIND, est.E, est.S, self.model.C, self._fast_M, Q, self._Z, self._grid_k, _readings(sample),
+            (area, pp1, pp2, est.valve_closed_so_far), self.a_freeze, prof)
         if r[0] == _kernel.FAST_HANDOFF:
             return None
         est.fused(sample.step, r[4])
@@ -675,7 +679,7 @@ class TwoStage(IPCController):
             prof[j] = toward(s)
         sc, xc = r.s, r.state
         # IDP from t_cc: the samples after s_cc follow Eq. 53, those before keep the extreme opening
-        m.K.idp_tail_k(m.C, m.M, xc.u, xc.v, xc.a, xc.p1, xc.p2, xc.m2, sc, dt, self._grid_k, prof)
+        m.K.idp_tail_k(m.C, m.M, xc[:], sc, dt, self._grid_k, prof)
         n = len(grid)
         return tuple(prof[:n] if isinstance(prof, list) else prof[:n].tolist()), "idp" if sc < 1e-9 else "sdp", xc.a
 
@@ -814,8 +818,7 @@ class AIA(ControllerFrame):
         T = x.v / -a_c if a_c < 0.0 else 0.0
         out = np.empty((int(math.ceil((t_sw + T) / dt)), len(self.grid)))
         poly = polynomial_kinematics(xc, 0.0).poly  # type: ignore[attr-defined]
-        m.K.aia_schedule_k(m.C, m.M, xc.u, xc.v, xc.a, xc.p1, xc.p2, xc.m2, *poly, t_sw, T, dt, self.grid, lo, hi,
-                           out)
+        m.K.aia_schedule_k(m.C, m.M, xc[:], poly, t_sw, T, dt, self.grid, lo, hi, out)
         prof = np.empty(len(self.grid))
         self._rows: list[tuple[tuple[float, ...], str]] = []
         """Each step's opening and stage (`_kernel.aia_row_k`), then the one held past the schedule's end."""

@@ -381,22 +381,30 @@ PASSIVE_COLUMNS = ("u", "v", "a", "p1", "p2", "T1", "T2", "m1", "m2", "Av", "F_p
 PASSIVE = Record("PassiveState", "area stopat")
 """`run_passive_span_k`'s `st` (`passive_run.whole_run` fills it in this order): the valve area, the step the
 object stopped at (-1: not yet)."""
-PASSIVE_DTYPE = PASSIVE.dtype
+PASSIVE_RUN = Record("PassiveRun", "command nmax npost vstop umax decide nsub h mass dt", constant=True)
+"""`run_passive_span_k`'s constants `R` (`passive_run.run_constants`): the constant commanded area, the closed loop's
+length rule (at most `nmax` steps, `npost` after the stop at v <= `vstop`), passive tuning's early verdict
+(`decide` 1.0: end at a hit or at u > `umax` before the stop), the integration (sub-steps a step, their length
+h, the mass, the control step dt)."""
+PASSIVE_DTYPE, PASSIVE_RUN_DTYPE = PASSIVE.dtype, PASSIVE_RUN.dtype
 
 
-def run_passive_span_k(x, st, command, k0, k1, n_max, n_post, v_stop, u_max, decide, n_sub, h, mass, dt, P, law, out):
-    """Steps `k0` to `k1` - 1 of a whole run under the constant commanded area `command` from the impact, with the
+def run_passive_span_k(x, st, R, k0, k1, P, law, out):
+    """Steps `k0` to `k1` - 1 of a whole run under the constant commanded area `R.command` from the impact, with the
     closed loop's length rule (stop at the first step that ends with v <= v_stop, then `n_post` more steps, at
-    most `n_max`) and every truth the trace keeps, at the end of every step, in `out` (layout: `PASSIVE_COLUMNS`).
-    `x` and `st` (valve area, the stop's step) carry the run from one span to the next (`passive_run.whole_run`
-    calls it span by span, so that a run's time limit can act between them). With `decide` it ends early once
-    the verdict of passive tuning is known to be "no": at a hit, or at u > `u_max` before the stop (u grows while
-    v > v_stop, so the stop would be beyond it). Returns the steps done so far and 0 (go on), 1 (ended early)
-    or 2 (ended by the rule). Time-invariant scenarios only (no pulses, second impact, leakage or user force
-    law, whose clocks it does not reproduce bit for bit)."""
+    most `n_max`: the record `PASSIVE_RUN`) and every truth the trace keeps, at the end of every step, in `out`
+    (layout: `PASSIVE_COLUMNS`). `x` and `st` (valve area, the stop's step) carry the run from one span to the next
+    (`passive_run.whole_run` calls it span by span, so that a run's time limit can act between them). With
+    `R.decide` it ends early once the verdict of passive tuning is known to be "no": at a hit, or at u > u_max
+    before the stop (u grows while v > v_stop, so the stop would be beyond it). Returns the steps done so far and
+    0 (go on), 1 (ended early) or 2 (ended by the rule). Time-invariant scenarios only (no pulses, second impact,
+    leakage or user force law, whose clocks it does not reproduce bit for bit)."""
+    r = view_k(R, PASSIVE_RUN_DTYPE)
+    n_max, n_post, v_stop, u_max, decide = int(r.nmax), int(r.npost), r.vstop, r.umax, r.decide > 0.0
+    n_sub, h, mass, dt = int(r.nsub), r.h, r.mass, r.dt
     sr = view_k(st, PASSIVE_DTYPE)
     targets = np.empty(2 * n_sub + 1)
-    targets[:] = command
+    targets[:] = r.command
     second = False
     area = sr.area
     stop_at = int(sr.stopat)
