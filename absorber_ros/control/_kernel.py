@@ -12,9 +12,9 @@ listed once below, read as ``c = C[0]; c.A1``): `C` the model's constants (`MODE
 (`ESTIMATOR`), `S` its filter state (`FILTER`, updated in place), `Q` a one-call step's constants (`STEP`), `Z` a
 strategy's (`STRATEGY`); a few functions write their output into an array `out`/`prof`. Arguments that travel
 together come as one tuple, unpacked by name where they are read (at most 12 arguments a function: a tuple of
-floats costs numba's dispatch no more than its floats one by one; a namedtuple several times more, so callers
-hand a `GasState` on as ``x[:]``): a state `x`, in and out, is the 10-tuple of
-`blocks.GasState`; the step model's reference `ref` (`reference_k`); an assumed kinematics `kin`, its
+floats costs numba's dispatch about what its floats one by one do, 0.25 against 0.28 µs for a sample's six
+readings; a namedtuple 2-3 times more, so callers hand a `GasState` on as ``x[:]``): a state `x`, in and out,
+is the 10-tuple of `blocks.GasState`; the step model's reference `ref` (`reference_k`); an assumed kinematics `kin`, its
 coefficients (`blocks.polynomial_kinematics`' `poly`, `exponential_kinematics`' `exp`); a sample's readings `y`
 in `physics.plant.SENSOR_CHANNELS` order; the estimator's valve state `valve` = (area, pp1, pp2, closed).
 """
