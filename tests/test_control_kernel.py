@@ -166,7 +166,16 @@ def test_warm_up_builds_what_the_strategies_call() -> None:
     names = [n for n in controller_names() if getattr(make_controller(n, scenario("default")), "kernel_work",
                                                       lambda: False)()]
     assert len(names) >= 8
-    for scen in ("default", "noisy", "realistic", "elastic", "viscous"):
+    scens = ("default", "noisy", "realistic", "elastic", "viscous")
+    for scen in scens:  # step by step, as a ROS controller runs: nothing new at all
+        s = scenario(scen)
+        for name in names:
+            ctrl = make_controller(name, s)
+            ctrl.reset()
+            run_closed_loop(s, ctrl.step, timed=False)
+    after = {n: len(getattr(K, n).signatures) for n in kmod._FUNCS}
+    assert after == before, {n: getattr(K, n).signatures[before[n]:] for n in after if after[n] != before[n]}
+    for scen in scens:  # the in-process spans: `ipc_span_k`, and (numba's cache cold) what it calls, typed in it
         s = scenario(scen)
         for name in names:
             run_loop(s, make_controller(name, s), timed=False)
@@ -174,8 +183,27 @@ def test_warm_up_builds_what_the_strategies_call() -> None:
             ctrl.reset()
             run_closed_loop(s, ctrl.step, timed=False, controller=ctrl)
     after = {n: len(getattr(K, n).signatures) for n in kmod._FUNCS}
-    new = {n: getattr(K, n).signatures[before[n]:] for n in after if after[n] != before[n]}
-    assert set(new) <= {"ipc_span_k"}, new
+    new = {n for n in after if after[n] != before[n]}
+    assert new <= {"ipc_span_k", *_called_by(py.ipc_span_k)}, new
+
+
+def _called_by(fn: object) -> set[str]:
+    """The kernel functions `fn`'s source calls, directly or through one another."""
+    import ast
+    import inspect
+    import textwrap
+
+    seen: set[str] = set()
+    todo = [fn]
+    while todo:
+        tree = ast.parse(textwrap.dedent(inspect.getsource(todo.pop())))  # type: ignore[arg-type]
+        for n in ast.walk(tree):
+            if isinstance(n, ast.Call) and isinstance(n.func, ast.Name) and n.func.id not in seen:
+                seen.add(n.func.id)
+                f = getattr(py, n.func.id, None)
+                if inspect.isfunction(f) and f.__module__ == py.__name__:
+                    todo.append(f)
+    return seen
 
 
 NODE_WARM = """

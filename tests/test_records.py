@@ -79,7 +79,8 @@ def test_the_plain_copy_reads_a_constant_record_as_python_floats_once_per_array(
 
 
 KERNEL_MODULES = ("absorber_ros/control/_kernel.py", "absorber_ros/control/_clock_jit.py",
-                  "absorber_ros/physics/_kernel.py", "absorber_ros/passive_run.py")
+                  "absorber_ros/physics/_kernel.py", "absorber_ros/physics/_closed_valve.py",
+                  "absorber_ros/passive_run.py")
 """The kernels' sources (each compiled by numba and run as plain Python) and the passive run's driver of them."""
 MAX_POSITIONAL = 12
 """Issue 29: the most positional parameters a kernel function takes (arguments that travel together go as one

@@ -51,8 +51,10 @@ def partial_k(t, x0, h, area, mass, leak, P, law, w, y):
     rk4_k(t, y, h, area, area, area, mass, leak, P, law, w)
 
 
-def event_k(kind, theta, t, x0, h, d, area, mass, leak, P, law, w, y):
-    """The event `kind`'s function after the fraction `theta` of the step (t, x0, h); the state into `y`."""
+def event_k(kind, theta, step, d, area, mass, leak, P, law, w, y):
+    """The event `kind`'s function after the fraction `theta` of the step `step` = (t, x0, h); the state into
+    `y`."""
+    t, x0, h = step
     partial_k(t, x0, theta * h, area, mass, leak, P, law, w, y)
     if kind == KOC:
         return gap_k(t + theta * h, y, d, area, mass, leak, P, law, w[0])
@@ -67,12 +69,12 @@ def locate_k(kind, t, x0, h, d, area, mass, leak, P, law, w, y):
         mid = 0.5 * (lo + hi)
         if mid <= lo or mid >= hi:
             break
-        g = event_k(kind, mid, t, x0, h, d, area, mass, leak, P, law, w, y)
+        g = event_k(kind, mid, (t, x0, h), d, area, mass, leak, P, law, w, y)
         if (g >= 0.0) if kind == KOC else (g <= 0.0):
             hi = mid
         else:
             lo = mid
-    event_k(kind, hi, t, x0, h, d, area, mass, leak, P, law, w, y)
+    event_k(kind, hi, (t, x0, h), d, area, mass, leak, P, law, w, y)
     return hi
 
 
