@@ -1,5 +1,5 @@
-"""The ROS domains the tests use: `ABSORBER_TEST_DOMAINS`, else from `ROS_DOMAIN_ID` on, else 21-40; under
-pytest-xdist each worker its own slice of them."""
+"""The ROS domains the tests use: `ABSORBER_TEST_DOMAINS`, else from `ROS_DOMAIN_ID` on, else 21-80; under
+pytest-xdist each worker its own slice of them; a domain a live process was started on is skipped."""
 
 from __future__ import annotations
 
@@ -13,18 +13,21 @@ XDIST = ("PYTEST_XDIST_WORKER", "PYTEST_XDIST_WORKER_COUNT")
 
 
 @pytest.fixture(autouse=True)
-def not_a_worker(monkeypatch: pytest.MonkeyPatch) -> None:
-    """Each test starts as a plain pytest run would (this file may itself run in an xdist worker)."""
+def not_a_worker(monkeypatch: pytest.MonkeyPatch, request: pytest.FixtureRequest) -> None:
+    """Each test starts as a plain pytest run would (this file may itself run in an xdist worker), on a machine
+    where no other process holds a domain (but in the test of that)."""
     for name in XDIST:
         monkeypatch.delenv(name, raising=False)
+    if request.node.name != "test_a_domain_a_live_process_was_started_on_is_skipped":
+        monkeypatch.setattr(graph, "busy_domains", set)
 
 
 @pytest.mark.parametrize(("test_domains", "ros_domain", "expected"), [
     ("141-160", "205", (141, 160)),  # the explicit range wins
-    (None, "7", (7, 26)),  # from the user's own domain on
-    (None, "230", (213, 232)),  # moved down to end at the last valid domain
-    (None, None, (21, 40)),
-    (None, "", (21, 40)),
+    (None, "7", (7, 66)),  # from the user's own domain on
+    (None, "230", (173, 232)),  # moved down to end at the last valid domain
+    (None, None, (21, 80)),
+    (None, "", (21, 80)),
 ])
 def test_domain_range_follows_the_environment(monkeypatch: pytest.MonkeyPatch, test_domains: str | None,
                                               ros_domain: str | None, expected: tuple[int, int]) -> None:
@@ -53,7 +56,7 @@ def test_the_range_is_read_once(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setenv("ROS_DOMAIN_ID", "100")
     first = graph.next_domain_id()
     monkeypatch.setenv("ROS_DOMAIN_ID", str(first))
-    assert [graph.next_domain_id() for _ in range(20)] == [*range(101, 120), 100]
+    assert [graph.next_domain_id() for _ in range(60)] == [*range(101, 160), 100]
 
 
 @pytest.mark.parametrize(("count", "expected"), [
@@ -81,10 +84,10 @@ def test_a_worker_cycles_only_through_its_slice(monkeypatch: pytest.MonkeyPatch)
     monkeypatch.setattr(graph, "_RANGE", [])
     monkeypatch.setattr(graph, "_NEXT", [])
     monkeypatch.delenv("ABSORBER_TEST_DOMAINS", raising=False)
-    monkeypatch.setenv("ROS_DOMAIN_ID", "100")  # 100-119 for the whole run
+    monkeypatch.setenv("ROS_DOMAIN_ID", "100")  # 100-159 for the whole run
     monkeypatch.setenv("PYTEST_XDIST_WORKER", "gw1")
     monkeypatch.setenv("PYTEST_XDIST_WORKER_COUNT", "4")
-    assert [graph.next_domain_id() for _ in range(7)] == [105, 106, 107, 108, 109, 105, 106]
+    assert [graph.next_domain_id() for _ in range(17)] == [*range(115, 130), 115, 116]
 
 
 @pytest.mark.parametrize(("domains", "worker", "count", "match"), [
@@ -101,3 +104,31 @@ def test_a_split_that_cannot_work_is_refused_naming_it(monkeypatch: pytest.Monke
     monkeypatch.setenv("PYTEST_XDIST_WORKER_COUNT", count)
     with pytest.raises(ValueError, match=match):
         graph._domain_range()
+
+
+def test_a_domain_a_live_process_was_started_on_is_skipped(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A process still alive on the next domain (a node an earlier test left stopping) is seen in /proc, and that
+    domain is passed over; once it has ended, the domain is used again."""
+    import os
+    import subprocess
+    import sys
+
+    if not os.path.isdir("/proc"):
+        pytest.skip("no /proc")
+    monkeypatch.setattr(graph, "_RANGE", [(221, 224)])
+    monkeypatch.setattr(graph, "_NEXT", [222])
+    p = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"],
+                         env={**os.environ, "ROS_DOMAIN_ID": "222"})
+    try:
+        import time
+
+        t_end = time.monotonic() + 10
+        while 222 not in graph.busy_domains() and time.monotonic() < t_end:
+            time.sleep(0.05)
+        assert 222 in graph.busy_domains()
+        assert graph.next_domain_id() == 223
+    finally:
+        p.kill()
+        p.wait()
+    monkeypatch.setattr(graph, "_NEXT", [222])
+    assert 222 not in graph.busy_domains() and graph.next_domain_id() == 222

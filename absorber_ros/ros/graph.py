@@ -73,14 +73,17 @@ class Probe:
         self.close()
 
 
-TEST_DOMAINS = 20
-"""How many domains a test run cycles through when it takes them from `ROS_DOMAIN_ID`."""
+TEST_DOMAINS = 60
+"""How many domains a test run cycles through when it takes them from `ROS_DOMAIN_ID`: with 3 xdist workers, 20
+each, so a domain comes back to a worker after a minute or more. A participant killed without its goodbye stays in
+the others' graph until its lease ends (Fast DDS: 20 s); with 20 domains for 3 workers (6 each), a run on a domain
+used seconds before saw a killed run's controller_node and refused to start ("another absorber run")."""
 
 
 def _domain_range() -> tuple[int, int]:
     """The domains tests use: `ABSORBER_TEST_DOMAINS=lo-hi` if set; else the `TEST_DOMAINS` domains from
     `ROS_DOMAIN_ID` on (moved down to end at 232), so a user who keeps to a domain keeps the tests near it; else
-    21-40. Separate ranges let test runs share one machine; under pytest-xdist each worker takes its own share
+    21-80. Separate ranges let test runs share one machine; under pytest-xdist each worker takes its own share
     (`worker_share`), so parallel tests never meet either."""
     return worker_share(*_whole_range())
 
@@ -91,7 +94,7 @@ def _whole_range() -> tuple[int, int]:
     if text is None:
         base = os.environ.get("ROS_DOMAIN_ID", "").strip()
         if not base:
-            return 21, 40
+            return 21, 20 + TEST_DOMAINS
         if not base.isdigit() or not 0 <= int(base) <= 232:
             raise ValueError(f"ROS_DOMAIN_ID must be an integer 0-232, got {base!r} (or set ABSORBER_TEST_DOMAINS)")
         lo = min(int(base), 233 - TEST_DOMAINS)
@@ -138,10 +141,65 @@ _RANGE: list[tuple[int, int]] = []
 
 
 def next_domain_id() -> int:
-    """A fresh ROS_DOMAIN_ID per test (cycling through `_domain_range`) so tests never see each other."""
+    """A fresh ROS_DOMAIN_ID per test (cycling through `_domain_range`) so tests never see each other: the next
+    one that no live process was started on (`busy_domains`: a node an earlier test left stopping, another test
+    run's); when every one is, the next in turn after `BUSY_WAIT_S` of waiting for one to end."""
     if not _RANGE:
         _RANGE.append(_domain_range())
     lo, hi = _RANGE[0]
-    d = _NEXT[0] if _NEXT and lo <= _NEXT[0] <= hi else lo
+    start = _NEXT[0] if _NEXT and lo <= _NEXT[0] <= hi else lo
+    order = [*range(start, hi + 1), *range(lo, start)]
+    t_end = time.monotonic() + BUSY_WAIT_S
+    while True:
+        busy = busy_domains()
+        d = next((x for x in order if x not in busy), None)
+        if d is not None or time.monotonic() > t_end:
+            break
+        time.sleep(0.2)
+    if d is None:
+        d = start
     _NEXT[:] = [lo if d >= hi else d + 1]
     return d
+
+
+BUSY_WAIT_S = 20.0
+"""How long `next_domain_id` waits for a domain of its range to be free of live processes."""
+
+
+def busy_domains() -> set[int]:
+    """The domains a live process of this machine other than this one and its parents was started on
+    (`ROS_DOMAIN_ID` in its environment, read from /proc; empty where there is no /proc)."""
+    mine = {os.getpid()}
+    pid = os.getppid()
+    while pid > 1 and pid not in mine:
+        mine.add(pid)
+        pid = _ppid(pid)
+    out: set[int] = set()
+    try:
+        pids = [int(p) for p in os.listdir("/proc") if p.isdigit()]
+    except OSError:
+        return out
+    for p in pids:
+        if p in mine:
+            continue
+        try:
+            with open(f"/proc/{p}/environ", "rb") as fh:
+                env = fh.read()
+        except OSError:  # gone, a zombie, or not ours to read
+            continue
+        for item in env.split(b"\0"):
+            if item.startswith(b"ROS_DOMAIN_ID="):
+                v = item[len(b"ROS_DOMAIN_ID="):]
+                if v.isdigit():
+                    out.add(int(v))
+                break
+    return out
+
+
+def _ppid(pid: int) -> int:
+    """`pid`'s parent (0 when unknown)."""
+    try:
+        with open(f"/proc/{pid}/stat", "rb") as fh:
+            return int(fh.read().rsplit(b")", 1)[1].split()[1])
+    except (OSError, ValueError, IndexError):
+        return 0
