@@ -12,7 +12,7 @@ import math
 import time
 from array import array
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -21,9 +21,10 @@ from .control import STAGES, StepCommand
 from .metrics import STOP_VELOCITY_FRACTION, MetricsContext, compute_metrics, koc_acceleration
 from .oracle import OracleResult, feasible_optimum
 from .params import Scenario
+from .physics._kernel import ROW, stop_rule_k
 from .physics.plant import Plant, SensorSample, Stepper, StepResult, Truth, ValveCommand
 from .summary import Faults, RunInfo, RunSummary, Stats, Timing
-from .trace import CONTROL_COLUMNS, SAMPLE_COLUMNS, TRUTH_COLUMNS, Trace
+from .trace import CONTROL_COLUMNS, ROW_COLUMNS, TRUTH_COLUMNS, Trace
 
 CLAMP_TOLERANCE = 1e-9
 """A command counts as clamped when it leaves [area_min, area_max] by more than this share of the span."""
@@ -37,13 +38,20 @@ def stage_index(stage: str) -> float:
     return _STAGE_INDEX.get(stage, math.nan)
 
 
+_AT = ROW.offsets
+A_OPT, DF, A_PRED, STAGE, US = (_AT[c] for c in ("ctrl_a_opt", "ctrl_dF", "ctrl_a_pred", "ctrl_stage", "compute_us"))
+"""The controller's signals in a trace row (`trace.ROW_COLUMNS`, whose record `physics._kernel.ROW` names them):
+what `TraceStore.annotate` files after the step."""
+
+
 class TraceStore:
-    """Per-step rows, packed as C doubles in one growing buffer; `build` turns them into a `Trace`."""
+    """Per-step rows, packed as C doubles in one growing buffer; `build` turns them into a `Trace`. A row's columns
+    are `trace.ROW_COLUMNS` (truth, sample, then `CONTROL_COLUMNS`), the layout the compiled spans write too
+    (`physics._kernel.row_k`)."""
 
     N_TRUTH = len(TRUTH_COLUMNS)
-    N_SAMPLE = len(SAMPLE_COLUMNS)
-    NCOL = N_TRUTH + N_SAMPLE + len(CONTROL_COLUMNS)
-    C0 = N_TRUTH + N_SAMPLE
+    NCOL = len(ROW_COLUMNS)
+    C0 = _AT[CONTROL_COLUMNS[0]]
     _NAN_CONTROL = (math.nan,) * (NCOL - C0)
 
     def __init__(self) -> None:
@@ -77,16 +85,17 @@ class TraceStore:
         """The controller's signals for row `k` (a_opt, dF, a_pred, stage index, compute time in µs)."""
         if not 0 <= k < self.n:
             return
-        i = k * self.NCOL + self.C0
+        i = k * self.NCOL
         rows = self.rows
-        rows[i], rows[i + 1], rows[i + 2], rows[i + 3], rows[i + 6] = a_opt, dF, a_pred, stage, compute_us
+        rows[i + A_OPT], rows[i + DF], rows[i + A_PRED], rows[i + STAGE], rows[i + US] = (a_opt, dF, a_pred, stage,
+                                                                                         compute_us)
 
     def row(self, k: int) -> np.ndarray:
-        """Row `k` as filed (columns in `TRUTH_COLUMNS + SAMPLE_COLUMNS + CONTROL_COLUMNS` order)."""
+        """Row `k` as filed (columns in `ROW_COLUMNS` order)."""
         return np.array(self.rows[k * self.NCOL:(k + 1) * self.NCOL])
 
     def annotated(self, k: int) -> bool:
-        return 0 <= k < self.n and not math.isnan(self.rows[k * self.NCOL + self.C0 + 6])
+        return 0 <= k < self.n and not math.isnan(self.rows[k * self.NCOL + US])
 
     def drop_last(self) -> None:
         """Forget the last row (a closing row filed only to build a trace so far)."""
@@ -105,37 +114,35 @@ class TraceStore:
 
 
 def trace_of(columns: np.ndarray, impact_time: float, dt: float, bottomed: bool, stroke: float) -> Trace:
-    """The `Trace` whose columns are the rows of `columns` (`TraceStore.NCOL` x steps, in `TRUTH_COLUMNS +
-    SAMPLE_COLUMNS + CONTROL_COLUMNS` order: views, no copy), with the KOC deceleration (Eq. 30) after the impact."""
-    names = TRUTH_COLUMNS + SAMPLE_COLUMNS + CONTROL_COLUMNS
-    cols = {name: columns[i] for i, name in enumerate(names)}
+    """The `Trace` whose columns are the rows of `columns` (`TraceStore.NCOL` x steps, in `ROW_COLUMNS` order:
+    views, no copy), with the KOC deceleration (Eq. 30) after the impact."""
+    cols = {name: columns[i] for i, name in enumerate(ROW_COLUMNS)}
     koc = koc_acceleration(cols["u"], cols["v"], stroke)
     koc[cols["t"] < impact_time] = np.nan
     cols["a_opt"] = koc
     return Trace(cols, impact_time, dt, bottomed)
 
 
-@dataclass(frozen=True)
-class StopRule:
-    """Stop `post_stop` after v <= 0.5 % of v0 following the impact, or at `duration_max` (metrics.md)."""
+class StopRule(NamedTuple):
+    """Stop `post_stop` after v <= 0.5 % of v0 following the impact, or at `duration_max` (metrics.md): the numbers of
+    `physics._kernel.stop_rule_k`, its `rule` (a tuple in its order), which applies them."""
 
     impact_time: float
-    n_max: int
-    n_post: int
     v_stop: float
+    n_post: int
+    n_max: int
 
-    def after(self, k: int, t: float, v: float, stop_at: int | None) -> tuple[int | None, bool]:
-        """Step `k` ended at time `t` with velocity `v`: the step the stop was first seen at (None: not yet) and
-        whether the run ends with it. The one Python copy of the rule (`ImpactRun.step` and `drive`); the compiled
-        spans (`_kernel.ipc_span_k`, `run_passive_span_k`) take its numbers and apply it step for step the same."""
-        if stop_at is None and t > self.impact_time and v <= self.v_stop:
-            stop_at = k
-        return stop_at, (stop_at is not None and k - stop_at >= self.n_post) or k + 1 >= self.n_max
+    def after(self, k: int, t: float, v: float, stop_at: int) -> tuple[int, bool]:
+        """Step `k` ended at time `t` with velocity `v`: the step the stop was first seen at (-1: not yet) and
+        whether the run ends with it (`stop_rule_k`'s plain-Python copy: no dispatch; the compiled spans call the
+        compiled one)."""
+        return stop_rule_k(k, t, v, stop_at, self)  # type: ignore[no-any-return]
 
     @classmethod
     def of(cls, s: Scenario, plant: Plant) -> StopRule:
-        return cls(plant.impact_time, plant.impact_step + int(math.ceil(s.control.duration_max / s.control.step)),
-                   int(round(s.control.post_stop / s.control.step)), STOP_VELOCITY_FRACTION * s.impact.velocity)
+        return cls(plant.impact_time, STOP_VELOCITY_FRACTION * s.impact.velocity,
+                   int(round(s.control.post_stop / s.control.step)),
+                   plant.impact_step + int(math.ceil(s.control.duration_max / s.control.step)))
 
 
 def metrics_context(s: Scenario, oracle: OracleResult | None = None) -> MetricsContext:
@@ -168,7 +175,8 @@ class ImpactRun:
         self.store = TraceStore()
         self.res: StepResult | None = None
         self.k = 0
-        self.stop_at: int | None = None
+        self.stop_at = -1
+        """The step the stop was first seen at (`StopRule.after`), -1 until then."""
         self.done = False
         self.clamped = 0
 
@@ -228,8 +236,7 @@ class ImpactRun:
         stepper = Stepper(self.plant, res.state, self.rng)
         rows, extend = self.store.rows, self.store.rows.extend
         lo, hi, lo_t, hi_t = self.lo, self.hi, self.lo - self._tol, self.hi + self._tol
-        r = self.rule
-        it, v_stop, n_post, n_max, after = r.impact_time, r.v_stop, r.n_post, r.n_max, r.after
+        rule, stop_rule = self.rule, stop_rule_k
         stop_at, clamped, n = self.stop_at, self.clamped, self.store.n
         stages = _STAGE_INDEX
         nan, n_truth = math.nan, TraceStore.N_TRUTH
@@ -240,13 +247,14 @@ class ImpactRun:
 
             plant = self.plant
             L = np.empty(ck.L_SIZE)
-            block = np.empty((n_max - k + 1, TraceStore.NCOL))
+            block = np.empty((rule.n_max - k + 1, TraceStore.NCOL))
             tail: tuple | None = None
         try:
             while True:
                 if span is not None and span.span_ready(k):  # type: ignore[attr-defined]
                     if tail is None:  # the controller's buffers exist from its first one-call step on
-                        D = np.array([lo, hi, lo_t, hi_t, it, v_stop, n_post, n_max, ZERO_CELSIUS])
+                        D = ck.LOOP.new(False, lo=lo, hi=hi, lot=lo_t, hit=hi_t, impact=rule.impact_time,
+                                        vstop=rule.v_stop, npost=rule.n_post, nmax=rule.n_max, zero=ZERO_CELSIUS)
                         codes = np.array([stages.get(name, nan) for name in FAST_STAGES])
                         span_k = span.model.K.ipc_span_k  # type: ignore[attr-defined]
                         on_plant = (stepper.x, stepper.st, stepper.targets, plant.advance_constants, plant.P,
@@ -255,7 +263,7 @@ class ImpactRun:
                     L[ck.L_K], L[ck.L_T] = k, t
                     L[ck.L_M:ck.L_M + 6] = m
                     L[ck.L_ROW:ck.L_ROW + n_truth] = row[:n_truth]
-                    L[ck.L_STOPAT] = -1.0 if stop_at is None else stop_at
+                    L[ck.L_STOPAT] = stop_at
                     L[ck.L_CLAMPED], L[ck.L_N], L[ck.L_DONE], L[ck.L_BOTTOMED] = clamped, 0.0, 0.0, 0.0
                     span_k(span.span_args(L), *tail)  # type: ignore[attr-defined]
                     got = int(L[ck.L_N])
@@ -268,7 +276,7 @@ class ImpactRun:
                         m = stepper.measured = tuple(L[ck.L_M:ck.L_M + 6].tolist())
                         stepper.k, t = k_next, row[0]
                         stepper.bottomed = stepper.bottomed or bool(L[ck.L_BOTTOMED] > 0.0)
-                        stop_at = None if L[ck.L_STOPAT] < 0.0 else int(L[ck.L_STOPAT])
+                        stop_at = int(L[ck.L_STOPAT])
                         clamped = int(L[ck.L_CLAMPED])
                         if L[ck.L_DONE] > 0.0:
                             break
@@ -287,7 +295,7 @@ class ImpactRun:
                 row = stepper.advance(cmd.clipped(lo, hi))
                 m = stepper.measured
                 t = row[0]
-                stop_at, end = after(k, t, row[2], stop_at)
+                stop_at, end = stop_rule(k, t, row[2], stop_at, rule)
                 if end:
                     break
                 k += 1

@@ -25,12 +25,13 @@ from .physics.model import X_V
 from .physics.plant import SENSOR_CHANNELS, Plant, impact_time
 from .summary import Faults, RunSummary
 from .topics import as_received
-from .trace import CONTROL_COLUMNS, SAMPLE_COLUMNS, TRUTH_COLUMNS, Trace
+from .trace import Trace
 
 RUN_CACHE = 8
 _runs: OrderedDict[Any, np.ndarray] = OrderedDict()
 
-_COL = {name: i for i, name in enumerate(TRUTH_COLUMNS + SAMPLE_COLUMNS + CONTROL_COLUMNS)}
+_COL = _kernel.ROW.offsets
+"""The trace row's columns by name (`trace.ROW_COLUMNS`)."""
 U, V, F_STOP, HIT = (_kernel.PASSIVE_COLUMNS.index(c) for c in ("u", "v", "F_stop", "hit"))
 """Columns of `kernel_run`'s rows."""
 

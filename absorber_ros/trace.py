@@ -12,6 +12,10 @@ TRUTH_COLUMNS = ("t", "u", "v", "a", "p1", "p2", "T1", "T2", "m1", "m2", "Av", "
                  "F_abs")
 SAMPLE_COLUMNS = ("s_p1", "s_p2", "s_T1", "s_T2", "s_a", "s_u")
 CONTROL_COLUMNS = ("ctrl_a_opt", "ctrl_dF", "ctrl_a_pred", "ctrl_stage", "cmd_start", "cmd_end", "compute_us")
+ROW_COLUMNS = TRUTH_COLUMNS + SAMPLE_COLUMNS + CONTROL_COLUMNS
+"""One step's row of the trace, the one layout every writer files (`impact_run.TraceStore` and the compiled spans'
+`physics._kernel.row_k`, whose record `ROW` is generated from this list): the truth at the step's start, the
+sample the controller was given, the controller's signals and the command it applied."""
 CSV_FIRST = ("t", "u", "v", "a", "p1", "p2", "T1", "T2", "Av", "F_abs", "a_opt")
 """The CSV's leading columns; the rest follow in their `columns` order."""
 

@@ -22,7 +22,7 @@ in `physics.plant.SENSOR_CHANNELS` order; the estimator's valve state `valve` = 
 import math
 import time
 
-from ..physics._kernel import advance_k, area_k, command_at, flow_k
+from ..physics._kernel import advance_k, area_k, command_at, flow_k, row_k, stop_rule_k
 from ..physics.records import Record, view_k
 
 MODEL = Record("ModelConstants", "A1 A2 h01 h02 kappa R gR qcr cpsi e1 e2 psimax")
@@ -1093,23 +1093,23 @@ def aia_row_k(sched, k_plan, lo, prof):
 
 def ipc_span_k(ctrl, D, L, rows, stage_index, plant, prof, last):
     """`impact_run.ImpactRun.drive` after the impact with an IPC controller's one-call step, step after step in one
-    call: the sample as received (K -> °C -> K), the step, the trace row into `rows`, the command (within the
-    valve's limits) to the plant (`advance_k`), the stop rule. The controller `ctrl` = (kind, Z, grid, sched, E, S,
-    C, M, Q, Sb) (`strategies.ControllerFrame.span_args`): `ipc_step_k` of `kind`, its constants `Z`, on the profile
-    instants `grid` (AIA: its schedule `sched` played back, the estimator only telling the stop), the estimator's
-    records `E`, `S`, the model's `C` and mass `M`, the step's constants `Q`, the copy of `S` that a step it
-    hands off puts back (`Sb`); the plant `plant` = (x, st, targets, AC, P, out), `advance_k`'s (`impact_run`'s
-    `Stepper`). Ends with the run (`L`'s done), or before a step that the one-call step does not plan itself (the
-    filter state `S` put back as it was); the Python path takes that step. `last` gets the last command's profile.
-    Each step's controller time is read with `clock_k` (µs, the row's compute_us: the wall time of the controller's
-    kernel call, which is also its own time)."""
+    call: the sample as received (K -> °C -> K), the step, the trace row into `rows` (`row_k`: the one layout), the
+    command (within the valve's limits) to the plant (`advance_k`), the stop rule (`stop_rule_k`: the one copy). The
+    controller `ctrl` = (kind, Z, grid, sched, E, S, C, M, Q, Sb) (`strategies.ControllerFrame.span_args`):
+    `ipc_step_k` of `kind`, its constants `Z`, on the profile instants `grid` (AIA: its schedule `sched` played
+    back, the estimator only telling the stop), the estimator's records `E`, `S`, the model's `C` and mass `M`, the
+    step's constants `Q`, the copy of `S` that a step it hands off puts back (`Sb`); the plant `plant` = (x, st,
+    targets, AC, P, out), `advance_k`'s (`impact_run`'s `Stepper`). Ends with the run (`L`'s done), or before a step
+    that the one-call step does not plan itself (the filter state `S` put back as it was); the Python path takes
+    that step. `last` gets the last command's profile. Each step's controller time is read with `clock_k` (µs, the
+    row's compute_us: the wall time of the controller's kernel call, which is also its own time)."""
     kind, Z, grid, sched, E, S, C, M, Q, Sb = ctrl
     x, st, targets, AC, P, out = plant
     d = view_k(D, LOOP_DTYPE)
     sp = view_k(L, SPAN_DTYPE)
     lo, lo_t, hi_t = d.lo, d.lot, d.hit
     z = d.zero
-    n_post, n_max = int(d.npost), int(d.nmax)
+    rule = (d.impact, d.vstop, int(d.npost), int(d.nmax))  # `stop_rule_k`'s (`impact_run.StopRule`)
     k = int(sp.k)
     n_rows = int(sp.n)
     stop_at = int(sp.stopat)
@@ -1156,17 +1156,11 @@ def ipc_span_k(ctrl, D, L, rows, stage_index, plant, prof, last):
         for j in range(n):
             last[j] = prof[j]
         sp.nlast = n
-        row = rows[n_rows]
-        for i in range(15):
-            row[i] = truth[i]
-        for i in range(6):
-            row[15 + i] = m[i]
         if kind == SPAN_AIA:
-            row[21], row[22] = math.nan if stopped else -view_k(Z, STRATEGY_DTYPE).aplat, math.nan
+            a_opt, dF = math.nan if stopped else -view_k(Z, STRATEGY_DTYPE).aplat, math.nan
         else:
-            row[21], row[22] = r[3], x_est[9]
-        row[23], row[24] = a_pred, stage_index[stage]
-        row[25], row[26], row[27] = prof[0], prof[n - 1], us
+            a_opt, dF = r[3], x_est[9]
+        row_k(rows[n_rows], truth, m, a_opt, dF, a_pred, stage_index[stage], prof[0], prof[n - 1], us)
         n_rows += 1
         if bottom < lo_t or top > hi_t:
             sp.clamped += 1.0
@@ -1177,9 +1171,8 @@ def ipc_span_k(ctrl, D, L, rows, stage_index, plant, prof, last):
             truth[i] = out[i]
         m[0], m[1], m[2], m[3], m[4], m[5] = out[4], out[5], out[6], out[7], out[3], out[1]
         sp.t = out[0]
-        if stop_at < 0 and out[0] > d.impact and out[2] <= d.vstop:
-            stop_at = k
-        if (stop_at >= 0 and k - stop_at >= n_post) or k + 1 >= n_max:
+        stop_at, end = stop_rule_k(k, out[0], out[2], stop_at, rule)
+        if end:
             sp.done = 1.0
             k += 1
             break

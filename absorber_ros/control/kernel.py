@@ -22,8 +22,10 @@ JIT_OWN = ("clock_k",)
 _FUNCS = tuple(f for f in _plant_kernel.own_functions(py) if f not in JIT_OWN)
 """Every function `_kernel` defines that its compiled copy compiles (its imports, the plant's valve law and
 step, are the plant kernel's own)."""
-PLANT_FUNCS = ("flow_k", "area_k", "command_at", "advance_k")
-"""What `_kernel` takes from the plant's kernel (the compiled copy takes the plant's compiled ones)."""
+PLANT_FUNCS = tuple(n for n in _plant_kernel.own_functions(_plant_kernel.py) if vars(py).get(n) is getattr(
+    _plant_kernel.py, n))
+"""What `_kernel` imports from the plant's kernel, which the compiled copy takes compiled (the valve law, a command's
+opening, the plant's step, the run loop's trace row and stop rule): read from its imports, not listed."""
 _jit: ModuleType | None = None
 _tried = False
 

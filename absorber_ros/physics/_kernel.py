@@ -11,6 +11,7 @@ import math
 
 import numpy as np
 
+from ..trace import ROW_COLUMNS, SAMPLE_COLUMNS, TRUTH_COLUMNS
 from .records import Record, view_k
 
 PLANT = Record("PlantParameters", "R cv cp qcr cpsi e1 e2 psimax A1 A2 h01 h02 k c fc veps shi slo ks cs lb la"
@@ -345,6 +346,46 @@ def advance_k(k, x, st, prof, targets, C, P, law, out):
     out[18] = 1.0 if hit else 0.0
 
 
+def stop_rule_k(k, t, v, stop_at, rule):
+    """The run's stop rule (metrics.md), the one copy every run loop applies: step `k` ended at time `t` with
+    velocity `v`; `rule` = (impact time, v_stop, n_post, n_max) (`impact_run.StopRule`, a tuple in that order).
+    The first step that ends after the impact with v <= v_stop is the stop's (`stop_at`, -1: not yet); the run
+    ends `n_post` steps after it, or with step `n_max` - 1. Returns (stop_at, whether the run ends with step `k`).
+    Called by the per-step loop (`StopRule.after`, `ImpactRun.drive`: this plain-Python copy) and by the compiled
+    spans (`control._kernel.ipc_span_k`, `run_passive_span_k`)."""
+    impact, v_stop, n_post, n_max = rule
+    if stop_at < 0 and t > impact and v <= v_stop:
+        stop_at = k
+    return stop_at, (stop_at >= 0 and k - stop_at >= n_post) or k + 1 >= n_max
+
+
+ROW = Record("TraceRow", ROW_COLUMNS)
+"""One trace row (`trace.ROW_COLUMNS`, the layout `impact_run.TraceStore` files too), read and written by name."""
+ROW_DTYPE = ROW.dtype
+N_TRUTH, N_SAMPLE = len(TRUTH_COLUMNS), len(SAMPLE_COLUMNS)
+SAMPLE0 = ROW.offsets[SAMPLE_COLUMNS[0]]
+"""The row's truth columns come first (`advance_k`'s output starts with them, in their order), then the sample's
+from `SAMPLE0` on."""
+
+
+def row_k(row, truth, m, a_opt, dF, a_pred, stage, first, last, us):
+    """One trace row into `row` (the record `ROW`): the truth at the step's start (`truth`, its `N_TRUTH` columns in
+    order), the sample the controller was given (`m`, `SAMPLE_COLUMNS` order), the controller's signals (a_opt,
+    ΔF, a_pred, the stage's index), the applied command's first and last opening and the controller's time (µs)."""
+    for i in range(N_TRUTH):
+        row[i] = truth[i]
+    for i in range(N_SAMPLE):
+        row[SAMPLE0 + i] = m[i]
+    r = view_k(row, ROW_DTYPE)
+    r.ctrl_a_opt = a_opt
+    r.ctrl_dF = dF
+    r.ctrl_a_pred = a_pred
+    r.ctrl_stage = stage
+    r.cmd_start = first
+    r.cmd_end = last
+    r.compute_us = us
+
+
 def run_schedule_k(x, area, schedule, n_sub, h, mass, t_first, dt, P, law, out):
     """Integrate a whole open-loop run from the impact: `schedule[k]` is the constant commanded
     area of step k (no dead time). Writes (u, v, a, p1, p2, T1, T2, area, F_abs, F_ext) at the end
@@ -390,17 +431,18 @@ PASSIVE_DTYPE, PASSIVE_RUN_DTYPE = PASSIVE.dtype, PASSIVE_RUN.dtype
 
 
 def run_passive_span_k(x, st, R, k0, k1, P, law, out):
-    """Steps `k0` to `k1` - 1 of a whole run under the constant commanded area `R.command` from the impact, with the
-    closed loop's length rule (stop at the first step that ends with v <= v_stop, then `n_post` more steps, at
-    most `n_max`: the record `PASSIVE_RUN`) and every truth the trace keeps, at the end of every step, in `out`
-    (layout: `PASSIVE_COLUMNS`). `x` and `st` (valve area, the stop's step) carry the run from one span to the next
-    (`passive_run.whole_run` calls it span by span, so that a run's time limit can act between them). With
-    `R.decide` it ends early once the verdict of passive tuning is known to be "no": at a hit, or at u > u_max
-    before the stop (u grows while v > v_stop, so the stop would be beyond it). Returns the steps done so far and
-    0 (go on), 1 (ended early) or 2 (ended by the rule). Time-invariant scenarios only (no pulses, second impact,
+    """Steps `k0` to `k1` - 1 of a whole run under the constant commanded area `R.command` from the impact, every
+    truth the trace keeps at the end of every step in `out` (layout: `PASSIVE_COLUMNS`), ended by the closed loop's
+    stop rule (`stop_rule_k` on the record `PASSIVE_RUN`'s `vstop`, `npost`, `nmax`). `x` and `st` (valve area, the
+    stop's step) carry the run from one span to the next (`passive_run.whole_run` calls it span by span, so that a
+    run's time limit can act between them). With `R.decide` it ends early once the verdict of passive tuning is
+    known to be "no" (its own decision, checked around the rule): at a hit, or at u > u_max before the stop (u
+    grows while v > v_stop, so the stop would be beyond it). Returns the steps done so far and 0 (go on), 1 (ended
+    early) or 2 (ended by the rule). Time-invariant scenarios only (no pulses, second impact,
     leakage or user force law, whose clocks it does not reproduce bit for bit)."""
     r = view_k(R, PASSIVE_RUN_DTYPE)
-    n_max, n_post, v_stop, u_max, decide = int(r.nmax), int(r.npost), r.vstop, r.umax, r.decide > 0.0
+    n_max, u_max, decide = int(r.nmax), r.umax, r.decide > 0.0
+    rule = (0.0, r.vstop, int(r.npost), n_max)  # `stop_rule_k`'s, times from the impact (every step ends after it)
     n_sub, h, mass, dt = int(r.nsub), r.h, r.mass, r.dt
     sr = view_k(st, PASSIVE_DTYPE)
     targets = np.empty(2 * n_sub + 1)
@@ -429,11 +471,10 @@ def run_passive_span_k(x, st, R, k0, k1, P, law, out):
         out[k, 14] = 1.0 if hit else 0.0
         if decide and hit:
             return k + 1, 1
-        if stop_at < 0 and x[1] <= v_stop:
-            stop_at = k
+        stop_at, end = stop_rule_k(k, t0 + dt, x[1], stop_at, rule)
         if decide and stop_at < 0 and x[0] > u_max:
             return k + 1, 1
-        if stop_at >= 0 and k - stop_at >= n_post:
+        if end:
             return k + 1, 2
     sr.area = area
     sr.stopat = stop_at
