@@ -22,7 +22,7 @@ in `physics.plant.SENSOR_CHANNELS` order; the estimator's valve state `valve` = 
 import math
 import time
 
-from ..physics._kernel import advance_k, area_k, command_at, flow_k, row_k, stop_rule_k
+from ..physics._kernel import N_SAMPLE, N_TRUTH, SENSED, advance_k, area_k, command_at, flow_k, row_k, stop_rule_k
 from ..physics.records import Record, view_k
 
 MODEL = Record("ModelConstants", "A1 A2 h01 h02 kappa R gR qcr cpsi e1 e2 psimax")
@@ -1167,9 +1167,10 @@ def ipc_span_k(ctrl, D, L, rows, stage_index, plant, prof, last):
         advance_k(k, x, st, prof[:n], targets, AC, P, None, out)
         if out[18] > 0.0:
             sp.bottomed = 1.0
-        for i in range(15):
+        for i in range(N_TRUTH):
             truth[i] = out[i]
-        m[0], m[1], m[2], m[3], m[4], m[5] = out[4], out[5], out[6], out[7], out[3], out[1]
+        for i in range(N_SAMPLE):  # ideal sensors
+            m[i] = out[SENSED[i]]
         sp.t = out[0]
         stop_at, end = stop_rule_k(k, out[0], out[2], stop_at, rule)
         if end:

@@ -366,6 +366,9 @@ N_TRUTH, N_SAMPLE = len(TRUTH_COLUMNS), len(SAMPLE_COLUMNS)
 SAMPLE0 = ROW.offsets[SAMPLE_COLUMNS[0]]
 """The row's truth columns come first (`advance_k`'s output starts with them, in their order), then the sample's
 from `SAMPLE0` on."""
+SENSED = tuple(TRUTH_COLUMNS.index(c.removeprefix("s_")) for c in SAMPLE_COLUMNS)
+"""Where each sample column's quantity stands in the truth row (`s_p1` is `p1` ...): what an ideal sensor reads
+from `advance_k`'s output."""
 
 
 def row_k(row, truth, m, a_opt, dF, a_pred, stage, first, last, us):

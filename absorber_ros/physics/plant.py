@@ -14,6 +14,7 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, fields, replace
+from operator import itemgetter
 from typing import TypeVar
 
 import numpy as np
@@ -183,6 +184,8 @@ _truth, _state = unchecked_constructor(Truth), unchecked_constructor(PlantState)
 new_sample = unchecked_constructor(SensorSample)
 """`SensorSample(...)` without the frozen dataclass's per-field `__init__` (the loops' per-step sample)."""
 _sensor_state, _result = unchecked_constructor(SensorState), unchecked_constructor(StepResult)
+_sensed = itemgetter(*_kernel.SENSED)
+"""The sensors' quantities of a truth row (`_kernel.SENSED`), as a tuple in `SENSOR_CHANNELS` order."""
 _NO_PROFILE = np.empty(0)
 
 
@@ -426,7 +429,7 @@ class Stepper:
         self.out, self.k = out, k + 1
         if out[18] > 0.0:
             self.bottomed = True
-        vals = (out[4], out[5], out[6], out[7], out[3], out[1])
+        vals = _sensed(out)
         if p.ideal:
             self.measured = vals
         else:
