@@ -223,3 +223,42 @@ def test_spans_are_the_per_step_loop_bit_for_bit(case, strategy):
     assert spanned and (not rearms or len(spanned) >= 2), spanned
     if case == "bottoms":
         assert ta.bottomed
+
+
+def _stop_rule_copies():
+    from absorber_ros.physics import _kernel as py
+    from absorber_ros.physics import kernel
+
+    jit = kernel.compiled()
+    return [py.stop_rule_k] + ([jit.stop_rule_k] if jit is not None else [])
+
+
+@pytest.mark.parametrize("stop_rule", _stop_rule_copies(), ids=lambda f: type(f).__name__)
+def test_the_stop_rule(stop_rule):
+    """metrics.md's rule, the one copy (`physics._kernel.stop_rule_k`) every loop applies, plain and compiled: the
+    stop is the first step that ends after the impact with v <= v_stop (not one before the impact, not reset when v
+    grows again); the run ends `n_post` steps after it, or with step n_max - 1 whether stopped or not."""
+    from absorber_ros.impact_run import StopRule
+
+    rule = StopRule(impact_time=1.0, v_stop=0.1, n_post=3, n_max=20)
+    assert stop_rule(4, 0.9, 0.0, -1, rule) == (-1, False)  # at rest before the impact: no stop
+    assert stop_rule(5, 1.0, 0.0, -1, rule) == (-1, False)  # at the impact instant: not after it
+    assert stop_rule(6, 1.1, 0.2, -1, rule) == (-1, False)  # moving
+    assert stop_rule(7, 1.2, 0.1, -1, rule) == (7, False)  # v <= v_stop: the stop's step
+    assert stop_rule(8, 1.3, 0.5, 7, rule) == (7, False)  # a rebound does not move it
+    assert stop_rule(9, 1.4, -0.5, 7, rule) == (7, False)
+    assert stop_rule(10, 1.5, 0.0, 7, rule) == (7, True)  # n_post steps after it
+    assert stop_rule(18, 2.3, 5.0, -1, rule) == (-1, False)
+    assert stop_rule(19, 2.4, 5.0, -1, rule) == (-1, True)  # n_max steps: duration_max
+    assert rule.after(7, 1.2, 0.1, -1) == (7, False)  # `StopRule.after` is the same call
+
+
+def test_a_run_stops_n_post_steps_after_the_stop_or_at_duration_max():
+    """The loop's stop by that rule: an ordinary run ends `post_stop` after the object stops; one that does not stop
+    in time ends at `duration_max` (its last row at the impact + duration_max)."""
+    s = scenario("default")
+    run = run_closed_loop(s, make_controller("two_stage", s).step)
+    assert run.done and run.stop_at >= 0 and run.k - 1 - run.stop_at == run.rule.n_post
+    short = scenario("default", **{"control.duration_max": 0.005})
+    run = run_closed_loop(short, make_controller("two_stage", short).step)
+    assert run.done and run.stop_at == -1 and run.k == run.rule.n_max
