@@ -28,9 +28,10 @@ demo: setup
 	$(BIN)/absorber run --scenario default --out runs/default --overwrite
 
 # The tests in TEST_WORKERS parallel processes (pytest-xdist; 0, the default: in this one); each worker takes its own
-# slice of the ROS domains (absorber_ros/ros/graph.py: worker_share). TEST_WORKERS=3 took 8.6 min instead of ~20 on
-# this 2-core machine, but of three fresh-clone runs one failed two load checks (since fixed) and one three recording
-# tests that pass alone (issue 29 note): serial until they hold.
+# slice of the ROS domains (absorber_ros/ros/graph.py: worker_share). TEST_WORKERS=3 takes 9.5-10.5 min of pytest time
+# on a fresh clone of this 2-core machine instead of ~20, but each of two such runs on 2026-12-25 failed two tests
+# that pass alone (a realtime run's deadlines, a Dask run queued on a worker another run killed): serial until they
+# hold.
 TEST_WORKERS ?= 0
 
 test: setup
