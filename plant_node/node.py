@@ -181,8 +181,10 @@ class PlantNode(Transitions, LifecycleNode):
         self._written = 0
         self._subs_gen += 1
         self.configured = True
+        # ASCII only: launch_testing prints the output of a process that died before its tests ended decoded as ASCII
+        # (a "mm²" here turned such a report into a UnicodeDecodeError)
         self.get_logger().info(f"scenario {self.s.name}: dt {self.s.control.step:g} s, timing "
-                               f"{self.cfg.session.pacing}, safe area {self.cfg.session.safe_area * 1e6:.3f} mm², "
+                               f"{self.cfg.session.pacing}, safe area {self.cfg.session.safe_area * 1e6:.3f} mm^2, "
                                f"hold {self.cfg.session.hold_steps} steps, scheduler {scheduler()}; configured "
                                "(inactive)")
 

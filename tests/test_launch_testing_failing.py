@@ -43,9 +43,11 @@ class TestKillTheController(unittest.TestCase):
         proc_output.assertWaitFor(re.compile(r"run \S+ started"), timeout=240)
         (ctrl,) = [p for p in proc_info.processes() if "controller_node" in p.process_details["name"]]
         os.kill(ctrl.process_details["pid"], signal.SIGKILL)
-        # the plant aborts and exits; the launch file then stops the recorder and ends the launch itself (waiting
-        # here for the recorder too raced that end); every exit code is checked after the shutdown
-        proc_info.assertWaitForShutdown(process="plant_node", timeout=60)
+        # the plant aborts and exits; the launch file then stops the recorder and ends the launch itself. Waiting
+        # here for the plant's exit (or the recorder's) raced that end on a loaded machine ("Processes under test
+        # stopped before tests completed"): the abort's own line comes before the exit, and every exit code is
+        # checked after the shutdown
+        proc_output.assertWaitFor(re.compile(r"run aborted after \d+ steps"), process="plant_node", timeout=60)
 
 
 @launch_testing.post_shutdown_test()
