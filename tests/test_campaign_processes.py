@@ -755,3 +755,42 @@ def test_a_dask_sweep_stopped_by_a_signal_exits_cleanly_and_leaves_the_cluster_i
         res = subprocess.run([*cmd, "--resume"], cwd=ROOT, env=env(), capture_output=True, text=True, timeout=300)
         assert res.returncode == 0, res.stderr
         assert comparable(read_results(out)) == reference
+
+
+def test_a_result_lost_with_the_last_worker_ends_the_wait(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A task finished, then its worker went before the rows were fetched: `Future.result()` waited for ever (a serial
+    test run hung 10 min in it). The wait is taken in slices, each checking for workers: with none left it ends with
+    the no-workers refusal; with a worker back the rows come (stand-ins for the future and the client)."""
+    from absorber_ros.campaign import cluster
+    from absorber_ros.campaign.spec import CampaignError
+
+    monkeypatch.setattr(cluster, "NO_WORKERS_CHECK_S", 0.01)
+    monkeypatch.setattr(cluster, "NO_WORKERS_LIMIT_S", 0.05)
+
+    class Lost:
+        def __init__(self, after: int | None) -> None:
+            self.calls, self.after = 0, after
+
+        def result(self, timeout: float | None = None) -> list:
+            assert timeout == cluster.NO_WORKERS_CHECK_S  # never an unbounded wait
+            self.calls += 1
+            if self.after is not None and self.calls > self.after:
+                return ["rows"]
+            time.sleep(timeout)
+            raise TimeoutError
+
+    class Client:
+        workers = 0
+
+        def nthreads(self) -> dict:
+            return {"w": 1} if self.workers else {}
+
+        class scheduler:  # noqa: N801 - the client's attribute
+            address = "tcp://127.0.0.1:1"
+
+    ex = object.__new__(cluster.DaskExecutor)  # (its constructor asks the workers which code they run)
+    ex.client = Client()
+    with pytest.raises(CampaignError, match="has had no workers for 0.05 s"):
+        ex._result(Lost(None))
+    ex.client.workers = 1
+    assert ex._result(Lost(3)) == ["rows"]

@@ -239,7 +239,7 @@ class DaskExecutor:
                 with guard.held():
                     b = pending.pop(fut)
                     try:
-                        rows = fut.result()
+                        rows = self._result(fut)
                     except KilledWorker:
                         rows = self._killed(base_data, b, submit, watch)
                     except Exception as exc:  # noqa: BLE001 - runs catch their own errors: this is the cluster's
@@ -291,6 +291,18 @@ class DaskExecutor:
             if isinstance(msg, dict) and msg.get("tag") == watch.tag and msg.get("run") == index:
                 return float(msg["seconds"])
         return None
+
+    def _result(self, fut: Any) -> Rows:
+        """A finished task's rows. They live on the worker that ran it until fetched: a worker gone in between (a
+        kill, the machine's end) takes them along, the task waits to run again, and with no worker left
+        `fut.result()` waited for ever (seen: a serial test run hung 10 min here). So waited for in slices of
+        `NO_WORKERS_CHECK_S`, each checking that the cluster has workers (`_without_workers`)."""
+        since: float | None = None
+        while True:
+            try:
+                return fut.result(timeout=NO_WORKERS_CHECK_S)  # type: ignore[no-any-return]
+            except TimeoutError:
+                since = self._without_workers(since)
 
     def _without_workers(self, since: float | None) -> float | None:
         """No task finished in `NO_WORKERS_CHECK_S`: when the cluster has no worker, since when (refused after
