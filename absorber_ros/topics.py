@@ -166,4 +166,4 @@ def received(t: float, step: int, p1: float, p2: float, T1: float, T2: float, a:
     """`as_received` of the sample with these values (the in-process loop's way, one object per step): the
     round trip of `kelvin_to_celsius` then `celsius_to_kelvin`, written out (two calls fewer per value)."""
     z = ZERO_CELSIUS
-    return new_sample(t, step, p1, p2, (T1 - z) + z, (T2 - z) + z, a, u)
+    return new_sample(t=t, step=step, p1=p1, p2=p2, T1=(T1 - z) + z, T2=(T2 - z) + z, a=a, u=u)

@@ -301,6 +301,27 @@ def test_a_run_that_kills_its_dask_workers_becomes_an_error_row(tmp_path: Path) 
     assert all(r["max_displacement"] > 0 for r in rows if not r["error"])
 
 
+def test_runs_queued_behind_a_killer_on_its_dask_worker_are_not_lost_with_it(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """A worker's death counts against every task it held, the ones queued behind the running one too: on one
+    worker with saturation "inf" (every task sent at once) and one allowed failure, the runs queued behind the
+    killer are `KilledWorker` with it. Each runs again alone once the rest have ended; only the killer is an
+    error row."""
+    import dask
+
+    velocities = [3.0, 5.0, 3.5, 3.2]
+    spec = law_spec(tmp_path, "kills_the_process_above_4_mps", velocities)
+    with dask.config.set({"distributed.scheduler.worker-saturation": "inf",
+                          "distributed.scheduler.allowed-failures": 1}), \
+            distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=True, dashboard_address=None,
+                                     silence_logs=50) as cl, distributed.Client(cl) as client:
+        rows = run_campaign(load_campaign(spec), tmp_path / "out", client=client, quiet=False).to_pylist()
+    assert sorted(r["impact.velocity"] for r in rows) == sorted(velocities)
+    assert [r["impact.velocity"] for r in rows if r["error"]] == [5.0], [(r["impact.velocity"], r["error"])
+                                                                          for r in rows if r["error"]]
+    assert "runs again alone" in capsys.readouterr().err
+
+
 def test_the_guide_gives_the_cluster_settings_the_code_uses() -> None:
     """The guide's `export DASK_...` block for `dask scheduler` and `dask worker` (docs/campaigns.md) is
     `dask_env()`, line for line."""

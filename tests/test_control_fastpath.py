@@ -63,9 +63,12 @@ def test_unchecked_constructors_build_the_same_objects() -> None:
     cmd = ValveCommand((1e-6, 2e-6, 3e-6), 7)
     fast = valve_command((1e-6, 2e-6, 3e-6), 7)
     assert type(fast) is ValveCommand and fast == cmd and repr(fast) == repr(cmd) and hash(fast) == hash(cmd)
-    args = (cmd, "gidp", -170.0, 12.0, -171.0, 1e-5, "", 2e-6, 5.0, ("a note",))
-    sc = step_command(*args)
-    assert type(sc) is StepCommand and sc == StepCommand(*args) and repr(sc) == repr(StepCommand(*args))
+    kw = dict(command=cmd, stage="gidp", a_opt=-170.0, dF=12.0, a_pred=-171.0, compute_s=1e-5, fault="",
+              A_act_pred=2e-6, M_eq=5.0, notes=("a note",))
+    sc = step_command(command=cmd, stage="gidp", a_opt=-170.0, dF=12.0, a_pred=-171.0, compute_s=1e-5, fault="",
+                      A_act_pred=2e-6, M_eq=5.0, notes=("a note",))
+    assert type(sc) is StepCommand and sc == StepCommand(**kw) and repr(sc) == repr(StepCommand(**kw))
+    assert hash(sc) == hash(StepCommand(**kw))
 
 
 @pytest.mark.parametrize("bad", [(), (1e-6, math.nan), (math.inf,), (1e-6, -math.inf, math.inf)])

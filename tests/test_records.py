@@ -109,3 +109,64 @@ def test_no_kernel_function_takes_more_than_twelve_positional_parameters() -> No
     over = [(name, n) for name, n, _ in sigs if n > MAX_POSITIONAL]
     assert not over, f"kernel functions over {MAX_POSITIONAL} positional parameters: {over}"
     assert not [name for name, _, star in sigs if star], "a kernel function takes *args"
+
+
+def unchecked_calls() -> tuple[dict[str, type], list[tuple[str, str, list[str], int]]]:
+    """The package's unchecked constructors (module-level names bound to `unchecked_constructor(Cls)`, by name)
+    and every call of one in the package and the tests: (where, constructor, keywords named, positional count),
+    read from the sources with `ast`."""
+    import ast
+    import importlib
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parent.parent
+    sources = [p for d in ("absorber_ros", "tests", "benchmarks") for p in sorted((root / d).rglob("*.py"))]
+    trees = {p: ast.parse(p.read_text(), str(p)) for p in sources}
+    makers: dict[str, type] = {}
+    for p, tree in trees.items():
+        if "absorber_ros" not in p.parts:
+            continue
+        mod = importlib.import_module(".".join(p.relative_to(root).with_suffix("").parts))
+        for node in tree.body:
+            if not isinstance(node, ast.Assign):
+                continue
+            targets = node.targets[0].elts if isinstance(node.targets[0], ast.Tuple) else [node.targets[0]]
+            values = node.value.elts if isinstance(node.value, ast.Tuple) else [node.value]
+            for tgt, val in zip(targets, values if len(values) == len(targets) else [], strict=False):
+                if (isinstance(val, ast.Call) and isinstance(val.func, ast.Name)
+                        and val.func.id == "unchecked_constructor" and isinstance(tgt, ast.Name)):
+                    makers[tgt.id] = getattr(mod, val.args[0].id)  # type: ignore[attr-defined]
+    calls = []
+    for p, tree in trees.items():
+        for node in ast.walk(tree):
+            if isinstance(node, ast.Call):
+                name = node.func.id if isinstance(node.func, ast.Name) else ""
+                if name in makers:
+                    calls.append((f"{p.relative_to(root)}:{node.lineno}", name,
+                                  [k.arg or "**" for k in node.keywords], len(node.args)))
+    return makers, calls
+
+
+def test_every_unchecked_construction_names_each_field_once() -> None:
+    """`physics.plant.unchecked_constructor` checks nothing at run time: a field left out would surface as an
+    AttributeError wherever it is first read, a misspelt one as a field the dataclass does not have."""
+    from dataclasses import fields
+
+    makers, calls = unchecked_calls()
+    assert {"new_sample", "step_command", "_truth", "_state", "_result"} <= set(makers), makers
+    assert len(calls) >= 8, calls
+    bad = [(where, name, sorted(set(kw) ^ {f.name for f in fields(makers[name])}), npos)  # type: ignore[arg-type]
+           for where, name, kw, npos in calls
+           if npos or len(kw) != len(set(kw)) or set(kw) != {f.name for f in fields(makers[name])}]  # type: ignore[arg-type]
+    assert not bad, f"unchecked constructions that do not name each field once (where, maker, off, positional): {bad}"
+
+
+def test_the_package_generates_no_code() -> None:
+    import ast
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parent.parent / "absorber_ros"
+    found = [f"{p.relative_to(root)}:{n.lineno}" for p in sorted(root.rglob("*.py"))
+             for n in ast.walk(ast.parse(p.read_text())) if isinstance(n, ast.Call)
+             and isinstance(n.func, ast.Name) and n.func.id in ("exec", "eval", "compile")]
+    assert not found, f"exec/eval/compile in the package: {found}"

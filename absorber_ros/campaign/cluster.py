@@ -228,7 +228,14 @@ class DaskExecutor:
                     if len(pending) >= window:
                         break
             idle_since: float | None = None
-            while pending:
+            suspects: list[Batch] = []
+            alone: set[int] = set()
+            while pending or suspects:
+                if not pending:
+                    b = suspects.pop(0)
+                    alone.add(b[0][0])
+                    with guard.held():
+                        submit(b)
                 try:
                     fut = finished.get(timeout=NO_WORKERS_CHECK_S)
                 except queue.Empty:
@@ -241,7 +248,7 @@ class DaskExecutor:
                     try:
                         rows = self._result(fut)
                     except KilledWorker:
-                        rows = self._killed(base_data, b, submit, watch)
+                        rows = self._killed(base_data, b, submit, watch, suspects, alone)
                     except Exception as exc:  # noqa: BLE001 - runs catch their own errors: this is the cluster's
                         raise CampaignError("--scheduler", f"a task failed on the cluster ({type(exc).__name__}: "
                                                            f"{exc}); the finished runs are kept: rerun with --resume"
@@ -257,10 +264,13 @@ class DaskExecutor:
             guard.close(pending)
 
     def _killed(self, base_data: dict[str, Any], batch: Batch, submit: Callable[[Batch], None],
-                watch: OverrunWatch | None) -> Rows:
-        """A task whose workers all died running it (distributed's `KilledWorker`, after its allowed failures):
-        each of its runs again as a task of its own; a run alone in its task is an error row, whose text says
-        whether its workers ended themselves for it (`OverrunWatch`) or died of something else."""
+                watch: OverrunWatch | None, suspects: list[Batch], alone: set[int]) -> Rows:
+        """A task whose workers all died while it was theirs (distributed's `KilledWorker`, after its allowed
+        failures): each of its runs again as a task of its own. A run alone in its task goes to `suspects`, run
+        again once every other task has ended, with nothing beside it: a worker's death counts against every task
+        it held, queued ones too, so a run queued behind the culprit was lost with it (seen, 2026-12-25). A run is
+        an error row when a worker said it ended itself for it (`OverrunWatch`: stuck past the timeout), or when it
+        ends its workers as the cluster's one task (a crash: the text says so)."""
         if len(batch) > 1:
             self.notify(f"a task of {len(batch)} runs took down every worker that ran it: each of its runs "
                         "runs again as its own task")
@@ -269,6 +279,11 @@ class DaskExecutor:
             return []
         index = batch[0][0]
         seconds = None if watch is None else self._overran(watch, index)
+        if seconds is None and index not in alone:
+            self.notify(f"run {index} was on every worker that went down under it: it runs again alone once the "
+                        "other tasks have ended")
+            suspects.append(batch)
+            return []
         if watch is None or seconds is None:
             self.notify(f"run {index} took down every worker that ran it: it is an error row")
             error = (f"WorkerLost: the run ended every Dask worker process that ran it ({CRASH}; distributed's "

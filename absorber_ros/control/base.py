@@ -150,7 +150,7 @@ class StepCommand:
 
 
 step_command = unchecked_constructor(StepCommand)
-"""`StepCommand` with every field given positionally, without the dataclass ``__init__`` (the hot path)."""
+"""`StepCommand` with every field named, without the dataclass ``__init__`` (the hot path)."""
 _valve_command = unchecked_constructor(ValveCommand)
 
 
@@ -159,7 +159,7 @@ def valve_command(profile: tuple[float, ...], step: int) -> ValveCommand:
     finite (what its ``__post_init__`` checks: one non-finite sample makes the sum non-finite); else the
     checked constructor, which raises `CommandError`."""
     if profile and math.isfinite(sum(profile)):
-        return _valve_command(profile, step)  # type: ignore[no-any-return]
+        return _valve_command(profile=profile, step=step)  # type: ignore[no-any-return]
     return ValveCommand(profile, step)
 
 

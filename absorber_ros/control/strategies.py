@@ -132,8 +132,9 @@ class ControllerFrame:
         self._area_prev = actual
         if not self.stopped:
             self._last_area = cmd.profile[-1]
-        return step_command(cmd, p.stage, p.a_opt, p.dF, p.a_pred, time.perf_counter() - t0, p.fault,
-                            actual.profile[-1], est.M, est.notes)
+        return step_command(command=cmd, stage=p.stage, a_opt=p.a_opt, dF=p.dF, a_pred=p.a_pred,
+                            compute_s=time.perf_counter() - t0, fault=p.fault, A_act_pred=actual.profile[-1],
+                            M_eq=est.M, notes=est.notes)
 
     def _step(self, sample: SensorSample) -> StepPlan:
         raise NotImplementedError

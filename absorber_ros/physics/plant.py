@@ -13,9 +13,9 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, fields, replace
+from dataclasses import dataclass, replace
 from operator import itemgetter
-from typing import TypeVar
+from typing import Any, TypeVar
 
 import numpy as np
 
@@ -164,25 +164,34 @@ class StepResult:
 
 
 def unchecked_constructor(cls: type[_T]) -> Callable[..., _T]:
-    """A positional constructor for the frozen dataclass `cls` that stores its fields straight into the new
-    instance's ``__dict__`` and skips its generated ``__init__`` (one ``object.__setattr__`` per field) and any
-    ``__post_init__``: the same instance at under a third of the cost on ten fields (a keyword
-    ``__dict__.update`` took 40-60 % longer than the stores), for the per-step objects of the hot paths (plant,
-    loop, controllers), built from values already known valid (the caller vouches for what ``__post_init__``
-    would check). Generated from `fields(cls)`, as dataclasses generate ``__init__`` (with `exec`: one without
-    generated code, ``obj.__dict__.update(zip(names, values))``, measured 713 ns against 349 ns on ten fields,
-    twice the cost of the two objects a controller step builds: more than the step's 10 % budget)."""
-    names = [f.name for f in fields(cls)]  # type: ignore[arg-type]
-    src = (f"def make({', '.join(names)}):\n    obj = new(cls)\n    d = obj.__dict__\n"
-           + "".join(f"    d[{n!r}] = {n}\n" for n in names) + "    return obj\n")
-    ns: dict = {"new": object.__new__, "cls": cls}
-    exec(src, ns)
-    return ns["make"]  # type: ignore[no-any-return]
+    """A keyword constructor for the frozen dataclass `cls` that hands the call's keywords to the new instance as
+    its ``__dict__``, skipping the generated ``__init__`` (one ``object.__setattr__`` per field) and any
+    ``__post_init__``: for the per-step objects of the hot paths (plant, loop, controllers), built from values
+    already known valid (the caller vouches for what ``__post_init__`` would check). Every call names every field
+    once, which `tests/test_records.py` checks on the sources (nothing checks it at run time). Measured on ten
+    fields: 332 ns, against 895 ns for the dataclass's ``__init__`` and 256 ns for a positional constructor
+    generated with `exec` (the one this replaced)."""
+    new, set_dict = object.__new__, object.__setattr__
+
+    def make(**values: Any) -> _T:
+        obj = new(cls)
+        set_dict(obj, "__dict__", values)
+        return obj
+
+    make.__qualname__ = make.__name__ = f"unchecked_{cls.__name__}"
+    return make
 
 
 _truth, _state = unchecked_constructor(Truth), unchecked_constructor(PlantState)
 new_sample = unchecked_constructor(SensorSample)
-"""`SensorSample(...)` without the frozen dataclass's per-field `__init__` (the loops' per-step sample)."""
+"""`SensorSample(t=..., ...)` without the frozen dataclass's per-field `__init__` (the loops' per-step sample)."""
+
+
+def _sample(t: float, step: int, y: tuple[float, ...]) -> SensorSample:
+    """The sample of the values `y` in `SENSOR_CHANNELS` order (p1, p2, T1, T2, a, u)."""
+    return new_sample(t=t, step=step, p1=y[0], p2=y[1], T1=y[2], T2=y[3], a=y[4], u=y[5])
+
+
 _sensor_state, _result = unchecked_constructor(SensorState), unchecked_constructor(StepResult)
 _sensed = itemgetter(*_kernel.SENSED)
 """The sensors' quantities of a truth row (`_kernel.SENSED`), as a tuple in `SENSOR_CHANNELS` order."""
@@ -283,8 +292,9 @@ class Plant:
         x = st.x
         if impacted:
             x = self._impact_state(x)
-        return self._finish(_state((k + 1) * self.dt, k + 1, x, st.mass, float(targets[-1]), impacted, st.second_done,
-                                   st.bottomed, history, st.sensor), rng)
+        return self._finish(_state(t=(k + 1) * self.dt, step=k + 1, x=x, mass=st.mass, area=float(targets[-1]),
+                                   impacted=impacted, second_done=st.second_done, bottomed=st.bottomed,
+                                   history=history, sensor=st.sensor), rng)
 
     def _targets(self, k: int, history: tuple[tuple[int, ValveCommand], ...], cmd: ValveCommand) -> np.ndarray:
         """The commanded area at every half sub-step of step `k` (dead time and limits applied)."""
@@ -342,9 +352,10 @@ class Plant:
             p1, p2 = self.model.pressures(x)
             fr = Forces(p2 * self.model.A2 - p1 * self.model.A1, 0.0, 0.0, 0.0, p1, p2, 0.0)
         return _truth(
-            st.t, st.step, x[X_U], x[X_V], fr.a, fr.p1, fr.p2, x[X_T1], x[X_T2], x[X_M1], x[X_M2], st.area,
-            fr.F_pneu, fr.F_dist, fr.F_ext, fr.F_stop, st.mass, self.model.energy(x, st.mass),
-            st.impacted, st.bottomed, x,
+            t=st.t, step=st.step, u=x[X_U], v=x[X_V], a=fr.a, p1=fr.p1, p2=fr.p2, T1=x[X_T1], T2=x[X_T2],
+            m1=x[X_M1], m2=x[X_M2], area=st.area, F_pneu=fr.F_pneu, F_dist=fr.F_dist, F_ext=fr.F_ext,
+            F_stop=fr.F_stop, mass=st.mass, energy=self.model.energy(x, st.mass), impacted=st.impacted,
+            bottomed=st.bottomed, x=x,
         )
 
     def _finish(self, st: PlantState, rng: np.random.Generator) -> StepResult:
@@ -352,12 +363,12 @@ class Plant:
         truth = self.truth(st)
         vals: tuple[float, ...] = (truth.p1, truth.p2, truth.T1, truth.T2, truth.a, truth.u)
         if self.ideal:
-            sensor, measured = _sensor_state(vals, (vals,)), vals
+            sensor, measured = _sensor_state(lag=vals, buffer=(vals,)), vals
         else:
             sensor, measured = self._measure(st.sensor, vals, rng)
-        st = _state(st.t, st.step, st.x, st.mass, st.area, st.impacted, st.second_done, st.bottomed, st.history,
-                    sensor)
-        return _result(st, new_sample(st.t, st.step, *measured), truth)
+        st = _state(t=st.t, step=st.step, x=st.x, mass=st.mass, area=st.area, impacted=st.impacted,
+                    second_done=st.second_done, bottomed=st.bottomed, history=st.history, sensor=sensor)
+        return _result(state=st, sample=_sample(st.t, st.step, measured), truth=truth)
 
     def _measure(self, ss: SensorState, vals: tuple[float, ...],
                  rng: np.random.Generator) -> tuple[SensorState, tuple[float, ...]]:
@@ -440,10 +451,13 @@ class Stepper:
         """The state, sample and truth after the last `advance` (what `Plant.step` returns)."""
         out, k = self.out, self.k
         x = tuple(self.x.tolist())
-        truth = _truth(out[0], k, out[1], out[2], out[3], out[4], out[5], out[6], out[7], out[8], out[9], out[10],
-                       out[11], out[12], out[13], out[15], out[16], self.plant.model.energy(x, out[16]), True,
-                       self.bottomed, x)
-        sensor = _sensor_state(self.measured, (self.measured,)) if self.plant.ideal else self.sensor
-        st = _state(out[0], k, x, out[16], out[10], True, self.second and not out[17] > 0.0, self.bottomed,
-                    self.history, sensor)
-        return _result(st, new_sample(out[0], k, *self.measured), truth)
+        truth = _truth(t=out[0], step=k, u=out[1], v=out[2], a=out[3], p1=out[4], p2=out[5], T1=out[6], T2=out[7],
+                       m1=out[8], m2=out[9], area=out[10], F_pneu=out[11], F_dist=out[12], F_ext=out[13],
+                       F_stop=out[15], mass=out[16], energy=self.plant.model.energy(x, out[16]), impacted=True,
+                       bottomed=self.bottomed, x=x)
+        y = self.measured
+        sensor = _sensor_state(lag=y, buffer=(y,)) if self.plant.ideal else self.sensor
+        st = _state(t=out[0], step=k, x=x, mass=out[16], area=out[10], impacted=True,
+                    second_done=self.second and not out[17] > 0.0, bottomed=self.bottomed, history=self.history,
+                    sensor=sensor)
+        return _result(state=st, sample=_sample(out[0], k, y), truth=truth)
