@@ -23,6 +23,17 @@ POLL_S = 0.2
 _PR_SET_PDEATHSIG = 1
 
 
+def proc_stat(pid: int) -> tuple[str, int] | None:
+    """Process `pid`'s state letter and parent PID from ``/proc/PID/stat`` (None when it is gone, unreadable or
+    there is no /proc). The name field may hold spaces and parentheses: the fields after its last ``)`` count."""
+    try:
+        with open(f"/proc/{pid}/stat", "rb") as fh:
+            fields = fh.read().rsplit(b")", 1)[1].split()
+        return fields[0].decode(), int(fields[1])
+    except (OSError, ValueError, IndexError):
+        return None
+
+
 def parent_pid_from_env(env: dict[str, str] | None = None) -> int | None:
     """The launcher's PID if this process was started by one (`ABSORBER_PARENT_PID`), else None."""
     text = (os.environ if env is None else env).get(PARENT_ENV, "")

@@ -26,6 +26,7 @@ from concurrent.futures import Future
 from concurrent.futures.process import BrokenProcessPool
 from typing import Any, Protocol
 
+from ..lifeline import proc_stat
 from . import worker
 from .forkserver import READY_WAIT_S, start_forkserver
 from .guard import MAIN_GUARD, SignalGuard, importing_main_script, script_main  # noqa: F401 - runner's imports
@@ -80,11 +81,8 @@ _slot: tuple[Any, int] | None = None
 
 def _alive(pid: int) -> bool:
     """Whether process `pid` runs (a zombie does not)."""
-    try:
-        with open(f"/proc/{pid}/stat") as f:
-            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
-    except (OSError, IndexError):
-        return False
+    st = proc_stat(pid)
+    return st is not None and st[0] != "Z"
 
 
 def _worker_init(slots: Any, lock: Any, beat_s: float) -> None:
@@ -184,7 +182,8 @@ class LocalPool:
             if pid not in self._killed:
                 self._killed[pid] = (run, why)
                 self.notify(f"a worker process (pid {pid}) {why}" + (f" in run {run}" if run >= 0 else "") + ": killed")
-                if _stat_ppid(pid) == ppid:  # still the worker its slot names, not a reused pid
+                st = proc_stat(pid)
+                if st is not None and st[1] == ppid:  # still the worker its slot names, not a reused pid
                     os.kill(pid, signal.SIGKILL)
 
     def map(self, base_data: dict[str, Any], batches: Iterable[Batch], timeout: float | None = None) -> Iterator[Rows]:
@@ -310,14 +309,6 @@ class LocalPool:
         self.pool.stop()
         self.pool.join()
         shutil.rmtree(self._dir, ignore_errors=True)
-
-
-def _stat_ppid(pid: int) -> int | None:
-    try:
-        with open(f"/proc/{pid}/stat") as f:
-            return int(f.read().rsplit(")", 1)[1].split()[1])
-    except (OSError, IndexError, ValueError):
-        return None
 
 
 MAX_WORKERS_PER_CORE = 4

@@ -11,6 +11,7 @@ import rclpy
 from rclpy.context import Context
 from rclpy.node import Node
 
+from ..lifeline import proc_stat
 from .dds import use_profile
 
 ROS_INTERNAL = frozenset({"/rosout", "/parameter_events"})
@@ -173,7 +174,8 @@ def busy_domains() -> set[int]:
     pid = os.getppid()
     while pid > 1 and pid not in mine:
         mine.add(pid)
-        pid = _ppid(pid)
+        st = proc_stat(pid)
+        pid = 0 if st is None else st[1]
     out: set[int] = set()
     try:
         pids = [int(p) for p in os.listdir("/proc") if p.isdigit()]
@@ -195,11 +197,3 @@ def busy_domains() -> set[int]:
                 break
     return out
 
-
-def _ppid(pid: int) -> int:
-    """`pid`'s parent (0 when unknown)."""
-    try:
-        with open(f"/proc/{pid}/stat", "rb") as fh:
-            return int(fh.read().rsplit(b")", 1)[1].split()[1])
-    except (OSError, ValueError, IndexError):
-        return 0

@@ -9,7 +9,7 @@ import sys
 import time
 from pathlib import Path
 
-from absorber_ros.lifeline import PARENT_ENV, parent_pid_from_env
+from absorber_ros.lifeline import PARENT_ENV, parent_pid_from_env, proc_stat
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -64,3 +64,22 @@ def test_parent_pid_from_env_refuses_garbage():
     assert parent_pid_from_env({PARENT_ENV: "x"}) is None
     assert parent_pid_from_env({PARENT_ENV: "1"}) is None  # init: no launcher to watch
     assert parent_pid_from_env({}) is None
+
+
+def test_proc_stat_reads_state_and_parent_past_a_name_with_parentheses(tmp_path: Path) -> None:
+    """`lifeline.proc_stat` (the sweep's worker check and the tests' domain scan): the fields after the name's last
+    ``)``, whatever the name holds."""
+    odd = tmp_path / "a) R 1 (b"
+    odd.symlink_to("/bin/sleep")
+    child = subprocess.Popen([str(odd), "30"])
+    try:
+        deadline = time.monotonic() + 5
+        while (st := proc_stat(child.pid)) is not None and st[0] not in "SR" and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert st is not None and st[0] in "SR" and st[1] == os.getpid(), st
+    finally:
+        child.kill()
+        child.wait()
+    assert proc_stat(child.pid) is None
+    me = proc_stat(os.getpid())
+    assert me is not None and me[1] == os.getppid()
