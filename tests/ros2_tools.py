@@ -142,3 +142,15 @@ def use_domain_here(domain: int) -> None:
                        if k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE", "PYTHONPATH", "PYTHONUNBUFFERED",
                                 "PATH")})
 
+
+
+def scratch_dir(prefix: str) -> Path:
+    """A temporary folder for a launch test's run, removed when the process that runs the launch test ends
+    (launch_testing hands the folder to its test classes, which have no teardown of their own for it)."""
+    import atexit
+    import shutil
+    import tempfile
+
+    d = Path(tempfile.mkdtemp(prefix=prefix))
+    atexit.register(shutil.rmtree, d, ignore_errors=True)
+    return d

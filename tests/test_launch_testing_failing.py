@@ -9,12 +9,11 @@ import json
 import os
 import re
 import signal
-import tempfile
 import unittest
 from pathlib import Path
 
 import pytest
-from ros2_tools import require_current_install, use_domain_here
+from ros2_tools import require_current_install, scratch_dir, use_domain_here
 
 INSTALLED = require_current_install()  # skips this module (naming ../shared/ros2-tools) without the tools
 
@@ -31,7 +30,7 @@ pytestmark = pytest.mark.ros
 @pytest.mark.launch_test
 def generate_test_description() -> tuple[LaunchDescription, dict]:
     use_domain_here(next_domain_id())
-    out = Path(tempfile.mkdtemp(prefix="absorber-launch-fail-")) / "run"
+    out = scratch_dir("absorber-launch-fail-") / "run"
     include = IncludeLaunchDescription(PythonLaunchDescriptionSource(str(INSTALLED)), launch_arguments={
         "out_dir": str(out), "timing": "realtime", "real_time_factor": "0.01"}.items())
     return LaunchDescription([include, launch_testing.actions.ReadyToTest()]), {"out": out}

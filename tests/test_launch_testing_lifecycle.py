@@ -7,13 +7,12 @@ run, shutdown.
 from __future__ import annotations
 
 import re
-import tempfile
 import unittest
 from pathlib import Path
 from typing import Any
 
 import pytest
-from ros2_tools import require_current_install, use_domain_here
+from ros2_tools import require_current_install, scratch_dir, use_domain_here
 
 require_current_install()  # skips this module (naming ../shared/ros2-tools) without the tools
 
@@ -35,7 +34,7 @@ between two steps when the next is due at least 1 ms ahead (msgs_doc/protocol.md
 def generate_test_description() -> tuple[LaunchDescription, dict]:
     domain = next_domain_id()
     use_domain_here(domain)
-    out = Path(tempfile.mkdtemp(prefix="absorber-lifecycle-test-"))
+    out = scratch_dir("absorber-lifecycle-test-")
     common = {"autostart": False}
     ctrl = LifecycleNode(package="absorber_ros", executable="controller_node", name="controller_node",
                          namespace=NS, output="screen", parameters=[{**common, "use_sim_time": True}])

@@ -7,12 +7,11 @@ launch tests.
 from __future__ import annotations
 
 import json
-import tempfile
 import unittest
 from pathlib import Path
 
 import pytest
-from ros2_tools import require_current_install, use_domain_here
+from ros2_tools import require_current_install, scratch_dir, use_domain_here
 
 INSTALLED = require_current_install()  # skips this module (naming ../shared/ros2-tools) without the tools
 
@@ -32,7 +31,7 @@ TIMING_KEYS = {"controller_step_us", "version"}
 @pytest.mark.launch_test
 def generate_test_description() -> tuple[LaunchDescription, dict]:
     use_domain_here(next_domain_id())
-    out = Path(tempfile.mkdtemp(prefix="absorber-launch-test-")) / "run"
+    out = scratch_dir("absorber-launch-test-") / "run"
     include = IncludeLaunchDescription(PythonLaunchDescriptionSource(str(INSTALLED)),
                                        launch_arguments={"out_dir": str(out), "scenario": "default",
                                                          "strategy": "assumed_kinematics"}.items())
