@@ -168,9 +168,10 @@ def unchecked_constructor(cls: type[_T]) -> Callable[..., _T]:
     its ``__dict__``, skipping the generated ``__init__`` (one ``object.__setattr__`` per field) and any
     ``__post_init__``: for the per-step objects of the hot paths (plant, loop, controllers), built from values
     already known valid (the caller vouches for what ``__post_init__`` would check). Every call names every field
-    once, which `tests/test_records.py` checks on the sources (nothing checks it at run time). Measured on ten
-    fields: 332 ns, against 895 ns for the dataclass's ``__init__`` and 256 ns for a positional constructor
-    generated with `exec` (the one this replaced)."""
+    once, which `tests/test_records.py` checks on the sources (nothing checks it at run time). Measured: 332 ns on
+    ten fields and 820 ns on `Truth`'s 21, against 895 and 1822 ns for the dataclass's ``__init__`` and 256 and
+    372 ns for the positional constructor generated with `exec` that this replaced (a plant step after the
+    impact, 9 µs, builds five: +0.7 µs)."""
     new, set_dict = object.__new__, object.__setattr__
 
     def make(**values: Any) -> _T:
@@ -185,17 +186,15 @@ def unchecked_constructor(cls: type[_T]) -> Callable[..., _T]:
 _truth, _state = unchecked_constructor(Truth), unchecked_constructor(PlantState)
 new_sample = unchecked_constructor(SensorSample)
 """`SensorSample(t=..., ...)` without the frozen dataclass's per-field `__init__` (the loops' per-step sample)."""
+_sensor_state, _result = unchecked_constructor(SensorState), unchecked_constructor(StepResult)
+_sensed = itemgetter(*_kernel.SENSED)
+"""The sensors' quantities of a truth row (`_kernel.SENSED`), as a tuple in `SENSOR_CHANNELS` order."""
+_NO_PROFILE = np.empty(0)
 
 
 def _sample(t: float, step: int, y: tuple[float, ...]) -> SensorSample:
     """The sample of the values `y` in `SENSOR_CHANNELS` order (p1, p2, T1, T2, a, u)."""
     return new_sample(t=t, step=step, p1=y[0], p2=y[1], T1=y[2], T2=y[3], a=y[4], u=y[5])
-
-
-_sensor_state, _result = unchecked_constructor(SensorState), unchecked_constructor(StepResult)
-_sensed = itemgetter(*_kernel.SENSED)
-"""The sensors' quantities of a truth row (`_kernel.SENSED`), as a tuple in `SENSOR_CHANNELS` order."""
-_NO_PROFILE = np.empty(0)
 
 
 class Plant:
