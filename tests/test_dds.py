@@ -81,7 +81,7 @@ def _longest_ack_wait(mode: str) -> float:
         assert w.returncode == 0, w.stderr
         return float(w.stdout.split()[-1])
     finally:
-        reader.terminate()
+        reader.kill()  # nothing of the reader's is checked: no need for a clean exit, which took over 10 s under load
         reader.wait(10)
 
 
