@@ -67,5 +67,16 @@ def running_plant(out: Path) -> bool:
     return False
 
 
+def started(p: subprocess.Popen, out: Path, timeout: float = 60) -> None:
+    """Wait until the run `p` writes into `out` has started its impact (`running_plant`); fails with the run's
+    output when it ended first or did not start in `timeout`."""
+    if wait_for(lambda: running_plant(out) or p.poll() is not None, timeout) and running_plant(out):
+        return
+    if p.poll() is None:
+        p.kill()
+    o, e = p.communicate(timeout=30)
+    raise AssertionError(f"the run into {out} did not start in {timeout:g} s (exit {p.returncode}):\n{o}\n{e}")
+
+
 def summary(out: Path) -> dict[str, Any]:
     return json.loads((out / "summary.json").read_text())

@@ -6,7 +6,7 @@ import json
 import time
 
 import pytest
-from support import running_plant, start, summary, wait_for
+from support import start, started, summary, wait_for
 
 from absorber_ros.ros.graph import next_domain_id
 
@@ -29,7 +29,7 @@ def test_reset_mid_run_is_served_at_once_even_without_slack(tmp_path):
     p = start(dom, "run", "--timing", "realtime", "--real-time-factor", "0.2", "--set", "impact.time=1.0",
               "--out", str(out), "--no-record", "--json")
     try:
-        assert wait_for(lambda: running_plant(out), 60), "the run did not start"
+        started(p, out)
         with Probe(dom, "resetter") as probe:
             cli = probe.node.create_client(Trigger, "/absorber/reset")
             assert cli.wait_for_service(timeout_sec=20)

@@ -122,6 +122,7 @@ def test_the_wait_set_hands_over_the_writer_gid_the_graph_shows():
         got: list = []
         sub = b.node.create_subscription(FluidPressure, "/gid_t", lambda m, i: got.append((m, i)), 10, raw=True)
         assert b.spin_until(lambda: sub.get_publisher_count() > 0, 20)
+        assert a.spin_until(lambda: pub.get_subscription_count() > 0, 20)  # a writer sends only to matched readers
         ts = TakeSet(b.node, [sub])
         try:
             if ts.public:

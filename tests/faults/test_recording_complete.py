@@ -8,7 +8,7 @@ import signal
 import time
 
 import pytest
-from support import pids_with, running_plant, start, wait_for
+from support import pids_with, start, started, wait_for
 
 from absorber_ros.recording import open_recording
 from absorber_ros.ros.graph import next_domain_id
@@ -24,7 +24,7 @@ def _stalled_run(tmp_path, hold):
     out = tmp_path / "run"
     p = start(dom, "run", "--timing", "realtime", "--real-time-factor", "0.05", "--out", str(out), "--json")
     try:
-        assert wait_for(lambda: running_plant(out), 60), "the run did not start"
+        started(p, out)
         mine = set(pids_with(str(out)))
         (rec,) = [q for q in pids_with("absorber_ros.ros.recorder") if q in mine]
         (plant,) = [q for q in pids_with("plant_node") if q in mine]

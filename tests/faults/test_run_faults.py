@@ -11,7 +11,7 @@ import time
 from pathlib import Path
 
 import pytest
-from support import absorber, pids_with, running_plant, start, summary, wait_for
+from support import absorber, pids_with, start, started, summary, wait_for
 
 from absorber_ros.ros.graph import next_domain_id
 from absorber_ros.scenario_file import load_scenario
@@ -24,7 +24,7 @@ def realtime_run(dom: int, out: Path, rtf: str, during, *extra: str) -> tuple[in
     """`absorber run` in realtime at `rtf` into `out`; `during()` once its impact has started; (code, out, err)."""
     p = start(dom, "run", "--timing", "realtime", "--real-time-factor", rtf, "--out", str(out), *extra)
     try:
-        assert wait_for(lambda: running_plant(out), 60), "the run did not start"
+        started(p, out)
         during()
         o, err = p.communicate(timeout=120)
     finally:
@@ -105,7 +105,7 @@ def test_second_run_on_the_same_domain_is_refused_and_the_first_is_unharmed(tmp_
     a = start(dom, "run", "--controller", "two_stage", "--timing", "realtime", "--real-time-factor", "0.002",
               "--out", str(a_out), "--json", "--no-record")
     try:
-        assert wait_for(lambda: running_plant(a_out), 60), "run A did not start"
+        started(a, a_out)
         r = absorber(dom, "run", "--set", "impact.mass=4.0", "--controller", "two_stage", "--out", str(b_out))
         assert r.returncode == 2, (r.stdout, r.stderr)
         assert f"ROS_DOMAIN_ID {dom}" in r.stderr and "/absorber" in r.stderr
@@ -238,7 +238,7 @@ def test_killed_launcher_takes_its_nodes_and_recorder_with_it(tmp_path):
     dom = next_domain_id()
     out = tmp_path / "run"
     p = start(dom, "run", "--timing", "realtime", "--real-time-factor", "0.01", "--out", str(out))
-    assert wait_for(lambda: running_plant(out), 60)
+    started(p, out)
     time.sleep(1.0)  # ~100 steps in (the run lasts ~40 s): right at the start, under load, nothing was recorded yet
     kids = pids_with(str(out))
     assert len(kids) >= 3, kids  # controller, recorder, plant
