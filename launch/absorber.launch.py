@@ -36,7 +36,15 @@ from launch_ros.event_handlers import OnStateTransition
 from launch_ros.events.lifecycle import ChangeState
 from lifecycle_msgs.msg import Transition
 
-from absorber_ros.launcher import LAUNCH_ARGS, SUMMARY, LaunchPlan, commit_run, mark_incomplete, plan_launch
+from absorber_ros.launcher import (
+    LAUNCH_ARGS,
+    SUMMARY,
+    LaunchPlan,
+    commit_run,
+    mark_incomplete,
+    params_file,
+    plan_launch,
+)
 from absorber_ros.lifeline import PARENT_ENV
 from launch import LaunchDescription
 
@@ -203,11 +211,16 @@ def nodes(context, *_args, **_kwargs) -> list:
     common = {"namespace": plan.namespace, "output": "screen", "remappings": plan.remappings,
               "additional_env": {PARENT_ENV: str(os.getpid()), "PYTHONUNBUFFERED": "1"}}
     managed = {"autostart": False}  # this file drives the transitions
+    # parameter files in the run folder, as `absorber run` writes them (launch_ros turns a dict into a file of its
+    # own in /tmp that it never removes: two a node, every launch)
+    files = {name: str(params_file(plan.staging / f"{name.split('_')[0]}_params.yaml", name,
+                                   {**_typed(params), **managed}, plan.namespace))
+             for name, params in (("controller_node", plan.controller_params), ("plant_node", plan.plant_params))}
     controller = LifecycleNode(package="absorber_ros", executable="controller_node", name="controller_node",
-                               prefix=plan.prefix, parameters=[_typed(plan.controller_params), managed], **common)
+                               prefix=plan.prefix, parameters=[files["controller_node"]], **common)
     # the plant is the clock: it publishes /clock, its stamps are the simulated time
     plant = LifecycleNode(package="absorber_ros", executable="plant_node", name="plant_node", prefix=plan.prefix,
-                          parameters=[_typed(plan.plant_params), managed], **common)
+                          parameters=[files["plant_node"]], **common)
     actions: list = [LogInfo(msg=f"absorber.launch.py: scenario {plan.cfg.scenario}, strategy {plan.cfg.controller}, "
                                  f"timing {plan.cfg.timing}; run folder {plan.out}")]
     if plan.recorder_argv:  # the recorder first: the plant waits for it; a recorder that cannot record ends the run

@@ -127,11 +127,10 @@ def run_launch(domain: int, cwd: Path, *args: str, timeout: float = 240.0) -> tu
 
 def alive(pid: int) -> bool:
     """Whether `pid` still runs (a zombie of ours counts as gone)."""
-    try:
-        with open(f"/proc/{pid}/stat") as f:
-            return f.read().split(") ", 1)[1][0] != "Z"
-    except (FileNotFoundError, IndexError):
-        return False
+    from absorber_ros.lifeline import proc_stat
+
+    st = proc_stat(pid)
+    return st is not None and st[0] != "Z"
 
 
 def use_domain_here(domain: int) -> None:

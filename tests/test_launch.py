@@ -128,9 +128,14 @@ def test_default_launch_runs_one_recorded_impact_equal_to_in_process(tmp_path: P
     assert "[ERROR]" not in out, out
 
 
-def test_every_argument_reaches_the_nodes(tmp_path: Path) -> None:
+def test_every_argument_reaches_the_nodes(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     """scenario, strategy, timing, real_time_factor, command_timeout, abort_after, namespace, out_dir, overwrite,
-    record, wait_for_subscribers (0) and prefix in one run, each seen where it acts."""
+    record, wait_for_subscribers (0) and prefix in one run, each seen where it acts. The nodes' parameter files
+    are the run folder's, as `absorber run`'s; nothing is left in the temporary folder (launch_ros writes a
+    dict of parameters to a file there that it never removes)."""
+    tmp = tmp_path / "tmp"
+    tmp.mkdir()
+    monkeypatch.setenv("TMPDIR", str(tmp))  # the launch's own, which run_launch hands on
     marker = tmp_path / "prefixed"
     wrap = tmp_path / "wrap.sh"
     wrap.write_text(f'#!/bin/sh\necho "$@" >> {marker}\nexec "$@"\n')
@@ -146,13 +151,18 @@ def test_every_argument_reaches_the_nodes(tmp_path: Path) -> None:
     s = _summary(out_dir)
     assert s["complete"] is True and (s["scenario"], s["controller"]) == ("noisy", "passive")
     assert s["timing"] == "realtime" and s["real_time_factor"] == 0.5
-    assert sorted(p.name for p in out_dir.iterdir()) == ["latency_us.csv", "summary.json", "trace.csv"]  # no run.mcap
+    assert sorted(p.name for p in out_dir.iterdir()) == ["controller_params.yaml", "latency_us.csv",
+                                                         "plant_params.yaml", "summary.json", "trace.csv"]  # no mcap
     assert "[rig2.plant_node]" in out and "[rig2.controller_node]" in out
     started = marker.read_text().splitlines()
     assert len(started) == 2 and {Path(ln.split()[0]).name for ln in started} == {"plant_node", "controller_node"}
-    files = [ln.split()[i + 1] for ln in started for i, w in enumerate(ln.split()) if w == "--params-file"]
-    params = "\n".join(Path(f).read_text() for f in files)
+    files = sorted(Path(ln.split()[i + 1]).name for ln in started for i, w in enumerate(ln.split())
+                   if w == "--params-file")
+    assert files == ["controller_params.yaml", "plant_params.yaml"], started
+    params = "\n".join((out_dir / f).read_text() for f in files)
     assert "command_timeout: 1.5" in params and "abort_after: 5.0" in params and "autostart: false" in params
+    assert "/rig2/plant_node:" in params and "/rig2/controller_node:" in params
+    assert not list(tmp.iterdir()), list(tmp.iterdir())
 
 
 def test_a_node_that_dies_fails_the_launch_with_its_reason(tmp_path: Path) -> None:
