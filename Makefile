@@ -27,18 +27,18 @@ setup: $(VENV)/.installed
 demo: setup
 	$(BIN)/absorber run --scenario default --out runs/default --overwrite
 
-# The tests in TEST_WORKERS parallel processes (pytest-xdist; 0, the default: in this one); each worker takes its own
-# slice of the ROS domains (absorber_ros/ros/graph.py: worker_share). TEST_WORKERS=3 takes 9.5-10.5 min of pytest time
-# on a fresh clone of this 2-core machine instead of ~20, but each of two such runs on 2026-12-25 failed two tests
-# that pass alone (a realtime run's deadlines, a Dask run queued on a worker another run killed): serial until they
-# hold.
-TEST_WORKERS ?= 0
+# The tests in TEST_WORKERS parallel processes (pytest-xdist; 0: in this one); each worker takes its own slice of the
+# ROS domains (absorber_ros/ros/graph.py: worker_share). The tests marked `timing` (they assert wall-clock behaviour:
+# deadlines, response and acknowledgement times) run after them, alone, on a machine the suite no longer loads.
+# Measured on this 2-core machine (benchmarks/results/make.json, `python benchmarks/bench_make.py --with-test`).
+TEST_WORKERS ?= 4
 
 test: setup
 	$(BIN)/ruff check .
 	$(BIN)/mypy
 	NO_MKDOCS_2_WARNING=1 $(BIN)/mkdocs build --strict --quiet --site-dir site
-	$(BIN)/python -m pytest -m "not slow" -n $(TEST_WORKERS)
+	$(BIN)/python -m pytest -m "not slow and not timing" -n $(TEST_WORKERS)
+	$(BIN)/python -m pytest -m "timing and not slow"
 
 test-all: setup
 	$(BIN)/python -m pytest

@@ -85,6 +85,7 @@ def _longest_ack_wait(mode: str) -> float:
         reader.wait(10)
 
 
+@pytest.mark.timing
 @pytest.mark.parametrize(("mode", "longest"), [("profile", (0.0, 1.0)), ("fast_dds_default", (0.3, 3.5))])
 def test_a_writers_tail_is_acknowledged_within_a_heartbeat(mode: str, longest: tuple[float, float]) -> None:
     """Four samples, each waited for until acknowledged: with the profile every wait is well under a second; with

@@ -258,6 +258,7 @@ def test_replay_live_sends_every_message_byte_identical_in_order(recording):
     c.close()
 
 
+@pytest.mark.timing
 def test_replay_live_paces_at_the_rate(recording):
     rec = open_recording(recording)
     span = (max(m.log_time for m in rec.messages[P1]) - min(m.log_time for m in rec.messages[P1])) * 1e-9

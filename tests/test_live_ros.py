@@ -98,6 +98,7 @@ shared 2-core machine (load average ~9) two identical realtime runs here missed 
 pair in a test cannot tell."""
 
 
+@pytest.mark.timing
 def test_realtime_run_live_client_gets_every_sample_byte_identical(tmp_path):
     """A slowed realtime run watched from its start: the client subscribed to every channel receives exactly
     the messages the recorder wrote, the p1 samples byte for byte, and the time."""

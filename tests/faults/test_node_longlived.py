@@ -13,6 +13,7 @@ from absorber_ros.ros.graph import next_domain_id
 pytestmark = pytest.mark.ros
 
 
+@pytest.mark.timing
 def test_reset_mid_run_is_served_at_once_even_without_slack(tmp_path):
     """Realtime at a period (0.5 ms) shorter than an executor round plus margin: `has_slack` never holds,
     so `reset` used to wait for the end of the stroke and the finished run was labelled aborted. Now the

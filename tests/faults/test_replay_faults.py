@@ -93,6 +93,7 @@ def test_loop_on_a_recording_without_messages_refuses_at_once(tmp_path):
     assert time.monotonic() - t0 < 20
 
 
+@pytest.mark.timing
 def test_sigint_stops_replay_within_1_s(run_file):
     p = subprocess.Popen([sys.executable, "-m", "absorber_ros", "replay", str(run_file), "--loop", "--rate", "0.002",
                           "--delay", "0"], cwd=ROOT, env=env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE,

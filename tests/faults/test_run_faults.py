@@ -168,6 +168,7 @@ def test_a_stray_stamp_zero_message_does_not_reset_the_controller(tmp_path):
     assert d["foreign_messages"] >= 1 and not d["bottomed"] and d["optimality_ratio"] < 1.10, json.dumps(d)
 
 
+@pytest.mark.timing
 def test_foreign_commands_are_dropped_and_counted(tmp_path):
     """A foreign node answers every sample with a well-formed but absurd command (no run id): each is dropped
     and counted, none is applied (every one is outside the valve's range, so one applied would count as
