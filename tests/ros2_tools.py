@@ -142,7 +142,6 @@ def use_domain_here(domain: int) -> None:
                                 "PATH")})
 
 
-
 def scratch_dir(prefix: str) -> Path:
     """A temporary folder for a launch test's run, removed when the process that runs the launch test ends
     (launch_testing hands the folder to its test classes, which have no teardown of their own for it)."""
