@@ -706,6 +706,8 @@ def _stopped(pid: int) -> bool:
 
 
 SCRIPT = """\
+import faulthandler
+faulthandler.dump_traceback_later(150, exit=True)  # a hang (seen once, under a loaded test run) shows its stacks
 from absorber_ros.campaign import parse_spec, run_campaign
 spec = parse_spec({{"set": {{"control.step": 5.0e-4}}, "axes": {{"impact.velocity": [3.0, 4.0]}},
                    "strategies": ["passive"]}}, "script")
