@@ -695,14 +695,30 @@ def test_a_run_that_stalls_its_worker_is_killed_and_becomes_an_error_row(
     assert bad[0]["error"].startswith("WorkerLost: the run ") and why in bad[0]["error"], bad[0]["error"]
     assert err.count(": killed") == 2, err
     assert elapsed < 120, f"took {elapsed:.0f} s"
-    assert not [p for p in session_processes(os.getsid(0)) if _stopped(p)], "a stopped worker was left"
+    assert not _stopped_workers(), "a stopped worker was left"
 
 
-def _stopped(pid: int) -> bool:
-    try:
-        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] == "T"
-    except OSError:
-        return False
+def _stopped_workers() -> list[int]:
+    """Stopped processes that this test's sweep left: this process's descendants, and forkserver children that lost
+    their parent. (Not every stopped process of the session: a test running beside this one on another pytest-xdist
+    worker stops its own, e.g. a controller node, and one was counted here.)"""
+    from absorber_ros.lifeline import proc_stat
+
+    stats = {int(d.name): proc_stat(int(d.name)) for d in Path("/proc").iterdir() if d.name.isdigit()}
+    parent = {pid: st[1] for pid, st in stats.items() if st is not None}
+    mine, frontier = set(), {os.getpid()}
+    while frontier:
+        frontier = {pid for pid, pp in parent.items() if pp in frontier} - mine
+        mine |= frontier
+
+    def orphan_worker(pid: int) -> bool:
+        try:
+            return (parent.get(pid) == 1 and b"multiprocessing.forkserver" in Path(f"/proc/{pid}/cmdline").read_bytes()
+                    and os.getsid(pid) == os.getsid(0))
+        except OSError:  # gone meanwhile
+            return False
+
+    return [pid for pid, st in stats.items() if st is not None and st[0] == "T" and (pid in mine or orphan_worker(pid))]
 
 
 SCRIPT = """\
