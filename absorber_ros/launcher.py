@@ -155,9 +155,11 @@ def ros_env(base: dict[str, str] | None = None) -> dict[str, str]:
     return env
 
 
-def params_file(path: Path, node: str, params: dict[str, Any], namespace: str = "absorber") -> Path:
-    """`params` of the node `namespace`/`node` as a ROS 2 parameter file at `path` (the run folder keeps it)."""
+def params_file(folder: Path, node: str, params: dict[str, Any], namespace: str = "absorber") -> Path:
+    """`params` of the node `namespace`/`node` as a ROS 2 parameter file in the run's `folder`
+    (``controller_params.yaml``, ``plant_params.yaml``), for `absorber run` and the launch file alike."""
     ns = check_namespace(namespace)
+    path = folder / f"{node.split('_')[0]}_params.yaml"
     path.write_text(yaml.safe_dump({f"{ns}/{node}": {"ros__parameters": params}}, sort_keys=False))
     return path
 
@@ -288,7 +290,7 @@ def _process_specs(cfg: RunConfig, out: Path, extras: list[ProcessSpec]) -> list
     ns = cfg.namespace
 
     def node(name: str, params: dict[str, Any]) -> ProcessSpec:
-        f = params_file(out / f"{name.split('_')[0]}_params.yaml", name, params, ns)
+        f = params_file(out, name, params, ns)
         return ProcessSpec(name, node_argv(cfg.python, name, f, cfg.sched_fifo, ns))
 
     return [node("controller_node", ctrl_params), *extras, node("plant_node", plant_params)]

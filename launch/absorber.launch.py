@@ -213,8 +213,7 @@ def nodes(context, *_args, **_kwargs) -> list:
     managed = {"autostart": False}  # this file drives the transitions
     # parameter files in the run folder, as `absorber run` writes them (launch_ros turns a dict into a file of its
     # own in /tmp that it never removes: two a node, every launch)
-    files = {name: str(params_file(plan.staging / f"{name.split('_')[0]}_params.yaml", name,
-                                   {**_typed(params), **managed}, plan.namespace))
+    files = {name: str(params_file(plan.staging, name, {**_typed(params), **managed}, plan.namespace))
              for name, params in (("controller_node", plan.controller_params), ("plant_node", plan.plant_params))}
     controller = LifecycleNode(package="absorber_ros", executable="controller_node", name="controller_node",
                                prefix=plan.prefix, parameters=[files["controller_node"]], **common)
