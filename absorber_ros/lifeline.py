@@ -34,6 +34,12 @@ def proc_stat(pid: int) -> tuple[str, int] | None:
         return None
 
 
+def running(pid: int) -> bool:
+    """Whether process `pid` runs: it exists and is not a zombie (`proc_stat`)."""
+    st = proc_stat(pid)
+    return st is not None and st[0] != "Z"
+
+
 def parent_pid_from_env(env: dict[str, str] | None = None) -> int | None:
     """The launcher's PID if this process was started by one (`ABSORBER_PARENT_PID`), else None."""
     text = (os.environ if env is None else env).get(PARENT_ENV, "")

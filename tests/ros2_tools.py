@@ -125,14 +125,6 @@ def run_launch(domain: int, cwd: Path, *args: str, timeout: float = 240.0) -> tu
     return code, la.output
 
 
-def alive(pid: int) -> bool:
-    """Whether `pid` still runs (a zombie of ours counts as gone)."""
-    from absorber_ros.lifeline import proc_stat
-
-    st = proc_stat(pid)
-    return st is not None and st[0] != "Z"
-
-
 def use_domain_here(domain: int) -> None:
     """For a launch run inside this process (launch_testing): its ROS node (launch_ros's lifecycle clients) and
     the processes it starts take the environment of this process, so the domain, localhost discovery and the

@@ -17,9 +17,10 @@ from pathlib import Path
 
 import pytest
 from conftest import assert_equals_in_process
-from ros2_tools import Launch, alive, require_current_install, run_launch
+from ros2_tools import Launch, require_current_install, run_launch
 
 from absorber_ros.launcher import LAUNCH_ARGS
+from absorber_ros.lifeline import running
 from absorber_ros.ros.graph import Probe, next_domain_id
 
 pytestmark = pytest.mark.ros
@@ -214,9 +215,9 @@ def test_killing_ros2_launch_leaves_no_orphan_and_an_incomplete_run(tmp_path: Pa
     la.proc.send_signal(sig)
     la.wait(60)
     t_end = time.monotonic() + 15
-    while any(alive(p) for p in pids.values()) and time.monotonic() < t_end:
+    while any(running(p) for p in pids.values()) and time.monotonic() < t_end:
         time.sleep(0.1)
-    assert not [n for n, p in pids.items() if alive(p)], f"orphans after {sig.name}: {pids}\n{la.output[-3000:]}"
+    assert not [n for n, p in pids.items() if running(p)], f"orphans after {sig.name}: {pids}\n{la.output[-3000:]}"
     # SIGINT: the launch stops its processes and renames the run folder. SIGTERM: upstream launch cancels itself
     # without stopping them ("can result in orphaned processes"), SIGKILL: it cannot; the nodes stop by the
     # parent-death watch and the run stays in the staging folder OUT.partial-<pid>, as `absorber run` leaves it

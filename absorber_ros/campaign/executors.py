@@ -26,7 +26,7 @@ from concurrent.futures import Future
 from concurrent.futures.process import BrokenProcessPool
 from typing import Any, Protocol
 
-from ..lifeline import proc_stat
+from ..lifeline import proc_stat, running
 from . import worker
 from .forkserver import READY_WAIT_S, start_forkserver
 from .guard import MAIN_GUARD, SignalGuard, importing_main_script, script_main  # noqa: F401 - runner's imports
@@ -79,12 +79,6 @@ _slot: tuple[Any, int] | None = None
 """In a pool worker: the shared array and the offset of its slot (`_worker_init`)."""
 
 
-def _alive(pid: int) -> bool:
-    """Whether process `pid` runs (a zombie does not)."""
-    st = proc_stat(pid)
-    return st is not None and st[0] != "Z"
-
-
 def _worker_init(slots: Any, lock: Any, beat_s: float) -> None:
     """A worker's initializer: end with the sweep (SIGKILL included: its parent is the forkserver, which the worker
     keeps alive), claim a free slot of `slots`, and beat in it every `beat_s` from a thread, which runs while the
@@ -96,7 +90,7 @@ def _worker_init(slots: Any, lock: Any, beat_s: float) -> None:
         threading.Thread(target=lambda: (multiprocessing.connection.wait([sweep.sentinel]), os._exit(1)),
                          name="absorber-sweep-lifeline", daemon=True).start()
     with lock:
-        free = [i for i in range(0, len(slots), _FIELDS) if slots[i] == 0 or not _alive(int(slots[i]))]
+        free = [i for i in range(0, len(slots), _FIELDS) if slots[i] == 0 or not running(int(slots[i]))]
         if not free:
             return
         base = free[0]
@@ -157,7 +151,7 @@ class LocalPool:
         """Until the forkserver has imported its preload (a Ctrl-C of this wait leaves nothing half started)."""
         server = self._preloading
         deadline = time.monotonic() + READY_WAIT_S
-        while (server is not None and not os.path.exists(os.path.join(self._dir, "ready")) and _alive(server)
+        while (server is not None and not os.path.exists(os.path.join(self._dir, "ready")) and running(server)
                and time.monotonic() < deadline):
             time.sleep(0.01)
         self._preloading = None
@@ -167,7 +161,7 @@ class LocalPool:
         """pid -> (parent pid, last heartbeat, run index or -1, its start) of each live worker."""
         s = self._slots
         return {int(s[i]): (int(s[i + 1]), s[i + 2], int(s[i + 3]), s[i + 4])
-                for i in range(0, len(s), _FIELDS) if s[i] > 0 and _alive(int(s[i]))}
+                for i in range(0, len(s), _FIELDS) if s[i] > 0 and running(int(s[i]))}
 
     def _kill_stalled(self, timeout: float | None) -> None:
         now = time.monotonic()
@@ -302,7 +296,7 @@ class LocalPool:
         importing its preload (compiling the kernels on a first run: ~40 s) is ended too: it notices its parent's
         end only once loaded, and kept the terminal's output and a core for that long after a Ctrl-C."""
         pid, self._preloading = self._preloading, None
-        if pid is not None and _alive(pid):  # our child: its pid is not reused before we reap it
+        if pid is not None and running(pid):  # our child: its pid is not reused before we reap it
             os.kill(pid, signal.SIGKILL)
             with contextlib.suppress(ChildProcessError):
                 os.waitpid(pid, 0)

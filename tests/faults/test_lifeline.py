@@ -9,7 +9,7 @@ import sys
 import time
 from pathlib import Path
 
-from absorber_ros.lifeline import PARENT_ENV, parent_pid_from_env, proc_stat
+from absorber_ros.lifeline import PARENT_ENV, parent_pid_from_env, proc_stat, running
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -80,6 +80,12 @@ def test_proc_stat_reads_state_and_parent_past_a_name_with_parentheses(tmp_path:
     finally:
         child.kill()
         child.wait()
-    assert proc_stat(child.pid) is None
+    assert proc_stat(child.pid) is None and not running(child.pid)
     me = proc_stat(os.getpid())
-    assert me is not None and me[1] == os.getppid()
+    assert me is not None and me[1] == os.getppid() and running(os.getpid())
+    zombie = subprocess.Popen(["/bin/true"])
+    deadline = time.monotonic() + 5
+    while (st := proc_stat(zombie.pid)) is not None and st[0] != "Z" and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert st is not None and st[0] == "Z" and not running(zombie.pid), st  # ended, not yet reaped
+    zombie.wait()
