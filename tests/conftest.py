@@ -7,6 +7,7 @@ import atexit
 import math
 import os
 import shutil
+import signal
 import sys
 import tempfile
 from pathlib import Path
@@ -31,6 +32,11 @@ if "PYTEST_XDIST_WORKER" in os.environ and "DASK_TEMPORARY_DIRECTORY" not in os.
     _dask_tmp = tempfile.mkdtemp(prefix=f"absorber-dask-{os.environ['PYTEST_XDIST_WORKER']}-")
     os.environ["DASK_TEMPORARY_DIRECTORY"] = _dask_tmp
     atexit.register(shutil.rmtree, _dask_tmp, True)
+if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+    # a shell's background job (`make test &`) starts with SIGINT ignored, and every process a test starts inherits
+    # that: the Ctrl-C tests were void (`ros2 launch` and the nodes ran on through the SIGINT; seen twice). A user's
+    # terminal has the default, which these tests are about.
+    signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
 def scenario(name: str = "default", **overrides: object) -> Scenario:

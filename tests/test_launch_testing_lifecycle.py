@@ -20,6 +20,7 @@ import launch_testing  # noqa: E402
 import launch_testing.asserts  # noqa: E402
 from launch_ros.actions import LifecycleNode  # noqa: E402
 
+from absorber_ros.launcher import params_file  # noqa: E402
 from absorber_ros.ros.graph import Probe, next_domain_id  # noqa: E402
 from launch import LaunchDescription  # noqa: E402
 
@@ -36,10 +37,14 @@ def generate_test_description() -> tuple[LaunchDescription, dict]:
     use_domain_here(domain)
     out = scratch_dir("absorber-lifecycle-test-")
     common = {"autostart": False}
+    # files of our own in the scratch folder: launch_ros writes dict parameters to /tmp/launch_params_* and leaves them
+    folder = scratch_dir("absorber-lifecycle-params-")
+    ctrl_params = params_file(folder, "controller_node", {**common, "use_sim_time": True}, NS)
+    plant_params = params_file(folder, "plant_node", {**common, **SLOW, "out_dir": str(out)}, NS)
     ctrl = LifecycleNode(package="absorber_ros", executable="controller_node", name="controller_node",
-                         namespace=NS, output="screen", parameters=[{**common, "use_sim_time": True}])
+                         namespace=NS, output="screen", parameters=[str(ctrl_params)])
     plant = LifecycleNode(package="absorber_ros", executable="plant_node", name="plant_node", namespace=NS,
-                          output="screen", parameters=[{**common, **SLOW, "out_dir": str(out)}])
+                          output="screen", parameters=[str(plant_params)])
     return (LaunchDescription([ctrl, plant, launch_testing.actions.ReadyToTest()]),
             {"domain": domain, "out": out, "plant": plant, "ctrl": ctrl})
 
