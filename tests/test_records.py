@@ -4,6 +4,7 @@ numbers by name in both kernel copies."""
 from __future__ import annotations
 
 import math
+import os
 import pickle
 
 import numpy as np
@@ -170,3 +171,36 @@ def test_the_package_generates_no_code() -> None:
              for n in ast.walk(ast.parse(p.read_text())) if isinstance(n, ast.Call)
              and isinstance(n.func, ast.Name) and n.func.id in ("exec", "eval", "compile")]
     assert not found, f"exec/eval/compile in the package: {found}"
+
+
+SCIPY_PROBE = """
+import sys
+from absorber_ros.control import kernel
+from absorber_ros.physics import Plant
+from absorber_ros.scenario_file import load_scenario
+
+s = load_scenario("default")
+Plant(s).warm_up()
+kernel.warm_up((s, "assumed_kinematics"))
+print(kernel.kernel() is not kernel.py, "scipy" in sys.modules, len(sys.meta_path))
+import numba
+import numpy as np
+
+print(numba.njit(lambda a, b: np.dot(a, b))(np.ones(3), np.ones(3)), "scipy.linalg" in sys.modules)
+"""
+
+
+def test_loading_the_kernels_imports_no_scipy_and_leaves_numba_whole() -> None:
+    """`records.import_numba`: a process that loads the plant's and a controller's kernels imports no SciPy (numba's
+    BLAS probe, 0.3 s of every node's start), leaves no finder behind, and a user's njit ``np.dot`` still compiles."""
+    import subprocess
+    import sys
+
+    env = {k: v for k, v in os.environ.items() if k != "ABSORBER_JIT"}
+    plain = subprocess.run([sys.executable, "-c", "import sys; print(len(sys.meta_path))"], capture_output=True,
+                           text=True, env=env, check=True).stdout.split()
+    r = subprocess.run([sys.executable, "-c", SCIPY_PROBE], capture_output=True, text=True, env=env, timeout=300)
+    assert r.returncode == 0, r.stderr[-3000:]
+    first, second = r.stdout.strip().splitlines()[-2:]
+    assert first.split() == ["True", "False", plain[0]], (first, plain)
+    assert second.split() == ["3.0", "True"], second

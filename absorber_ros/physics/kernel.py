@@ -20,7 +20,7 @@ from ..params import Scenario
 from . import _closed_valve as _closed_valve_py
 from . import _kernel as py
 from .gas import GasConstants
-from .records import register_jit
+from .records import import_numba, register_jit
 
 
 def own_functions(src: ModuleType) -> tuple[str, ...]:
@@ -47,6 +47,7 @@ def jit_unavailable() -> str | None:
 def compiled_twin(src: ModuleType, funcs: Sequence[str], replace: Mapping[str, object] | None = None) -> ModuleType:
     """`src` loaded a second time, as ``<src>_jit``, with the names in `replace` swapped in and every
     function named in `funcs` compiled (``numba.njit(cache=True, nogil=True)``): one source, two copies."""
+    import_numba()
     import numba
 
     name = src.__name__ + "_jit"

@@ -14,6 +14,8 @@ the flat array, for callers that fill one by position.
 
 from __future__ import annotations
 
+import sys
+import threading
 from collections.abc import Iterator, Mapping, Sequence
 from typing import Any
 
@@ -159,6 +161,33 @@ def view_k(R: Any, dtype: np.dtype) -> Any:
     return R
 
 
+class _NoScipy:
+    """An import finder that refuses SciPy to one thread (`import_numba`)."""
+
+    def __init__(self) -> None:
+        self.thread = threading.get_ident()
+
+    def find_spec(self, name: str, path: object = None, target: object = None) -> None:
+        if (name == "scipy" or name.startswith("scipy.")) and threading.get_ident() == self.thread:
+            raise ImportError(f"{name}: not imported while numba probes for a BLAS (absorber_ros: no kernel uses one)")
+
+
+def import_numba() -> None:
+    """Import numba with its array support, without SciPy. numba's `numba.np.arraymath` probes for a BLAS at its
+    import by importing ``scipy.linalg`` (0.3 s of CPU, a quarter of what numba costs a process that loads the
+    kernels; measured), and no kernel calls BLAS (no ``np.dot``, ``@`` or ``np.linalg``). Only that probe goes
+    without: a ``np.dot`` in a user's own njit function later imports SciPy as usual. No-op once numba's array
+    support is loaded, and where ``scipy.linalg`` already is (the import finds it without asking the finder)."""
+    if "numba.np.arraymath" in sys.modules:
+        return
+    finder = _NoScipy()
+    sys.meta_path.insert(0, finder)
+    try:
+        import numba.np.arraymath  # noqa: F401
+    finally:
+        sys.meta_path.remove(finder)
+
+
 _registered = False
 
 
@@ -168,6 +197,7 @@ def register_jit() -> None:
     global _registered
     if _registered:
         return
+    import_numba()
     from numba.core import types
     from numba.extending import intrinsic, overload
 
