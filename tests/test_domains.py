@@ -1,5 +1,6 @@
-"""The ROS domains the tests use: `ABSORBER_TEST_DOMAINS`, else from `ROS_DOMAIN_ID` on, else 21-80; under
-pytest-xdist each worker its own slice of them; a domain a live process was started on is skipped."""
+"""The ROS domains the tests use: `ABSORBER_TEST_DOMAINS`, else from `ROS_DOMAIN_ID` on, else 21-140; under
+pytest-xdist each worker its own slice of them; a domain a live process was started on, or one handed out less than
+`REUSE_S` ago, is skipped."""
 
 from __future__ import annotations
 
@@ -20,14 +21,17 @@ def not_a_worker(monkeypatch: pytest.MonkeyPatch, request: pytest.FixtureRequest
         monkeypatch.delenv(name, raising=False)
     if request.node.name != "test_a_domain_a_live_process_was_started_on_is_skipped":
         monkeypatch.setattr(graph, "busy_domains", set)
+    monkeypatch.setattr(graph, "_HANDED", {})
+    if request.node.name != "test_a_domain_handed_out_moments_ago_waits_out_the_lease":
+        monkeypatch.setattr(graph, "REUSE_S", 0.0)
 
 
 @pytest.mark.parametrize(("test_domains", "ros_domain", "expected"), [
     ("141-160", "205", (141, 160)),  # the explicit range wins
-    (None, "7", (7, 66)),  # from the user's own domain on
-    (None, "230", (173, 232)),  # moved down to end at the last valid domain
-    (None, None, (21, 80)),
-    (None, "", (21, 80)),
+    (None, "7", (7, 126)),  # from the user's own domain on
+    (None, "230", (113, 232)),  # moved down to end at the last valid domain
+    (None, None, (21, 140)),
+    (None, "", (21, 140)),
 ])
 def test_domain_range_follows_the_environment(monkeypatch: pytest.MonkeyPatch, test_domains: str | None,
                                               ros_domain: str | None, expected: tuple[int, int]) -> None:
@@ -56,7 +60,7 @@ def test_the_range_is_read_once(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setenv("ROS_DOMAIN_ID", "100")
     first = graph.next_domain_id()
     monkeypatch.setenv("ROS_DOMAIN_ID", str(first))
-    assert [graph.next_domain_id() for _ in range(60)] == [*range(101, 160), 100]
+    assert [graph.next_domain_id() for _ in range(120)] == [*range(101, 220), 100]
 
 
 @pytest.mark.parametrize(("count", "expected"), [
@@ -84,10 +88,26 @@ def test_a_worker_cycles_only_through_its_slice(monkeypatch: pytest.MonkeyPatch)
     monkeypatch.setattr(graph, "_RANGE", [])
     monkeypatch.setattr(graph, "_NEXT", [])
     monkeypatch.delenv("ABSORBER_TEST_DOMAINS", raising=False)
-    monkeypatch.setenv("ROS_DOMAIN_ID", "100")  # 100-159 for the whole run
+    monkeypatch.setenv("ROS_DOMAIN_ID", "100")  # 100-219 for the whole run
     monkeypatch.setenv("PYTEST_XDIST_WORKER", "gw1")
     monkeypatch.setenv("PYTEST_XDIST_WORKER_COUNT", "4")
-    assert [graph.next_domain_id() for _ in range(17)] == [*range(115, 130), 115, 116]
+    assert [graph.next_domain_id() for _ in range(32)] == [*range(130, 160), 130, 131]
+
+
+def test_a_domain_handed_out_moments_ago_waits_out_the_lease(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A killed participant stays in the graph for its lease (Fast DDS: 20 s), so a domain comes back only
+    `REUSE_S` after it was handed out: with two domains, the third test waits for the first's to be free again."""
+    import time
+
+    monkeypatch.setattr(graph, "_RANGE", [(150, 151)])
+    monkeypatch.setattr(graph, "_NEXT", [])
+    monkeypatch.setattr(graph, "REUSE_S", 0.6)
+    t0 = time.monotonic()
+    assert [graph.next_domain_id(), graph.next_domain_id()] == [150, 151]
+    assert graph.next_domain_id() == 150
+    assert time.monotonic() - t0 >= 0.6
+    monkeypatch.setattr(graph, "BUSY_WAIT_S", 0.0)  # no time to wait: the least recently handed out
+    assert graph.next_domain_id() == 151
 
 
 @pytest.mark.parametrize(("domains", "worker", "count", "match"), [

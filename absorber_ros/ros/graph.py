@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import os
 import time
 from collections.abc import Mapping
@@ -74,17 +75,17 @@ class Probe:
         self.close()
 
 
-TEST_DOMAINS = 60
-"""How many domains a test run cycles through when it takes them from `ROS_DOMAIN_ID`: with 3 xdist workers, 20
-each, so a domain comes back to a worker after a minute or more. A participant killed without its goodbye stays in
-the others' graph until its lease ends (Fast DDS: 20 s); with 20 domains for 3 workers (6 each), a run on a domain
-used seconds before saw a killed run's controller_node and refused to start ("another absorber run")."""
+TEST_DOMAINS = 120
+"""How many domains a test run cycles through when it takes them from `ROS_DOMAIN_ID`: with 4 xdist workers, 30
+each. A participant killed without its goodbye stays in the others' graph until its lease ends (Fast DDS: 20 s); a
+run on a domain used seconds before saw a killed run's controller_node and refused to start ("another absorber
+run"), so `next_domain_id` also keeps a domain out of use for `REUSE_S` after it handed it out."""
 
 
 def _domain_range() -> tuple[int, int]:
     """The domains tests use: `ABSORBER_TEST_DOMAINS=lo-hi` if set; else the `TEST_DOMAINS` domains from
     `ROS_DOMAIN_ID` on (moved down to end at 232), so a user who keeps to a domain keeps the tests near it; else
-    21-80. Separate ranges let test runs share one machine; under pytest-xdist each worker takes its own share
+    21-140. Separate ranges let test runs share one machine; under pytest-xdist each worker takes its own share
     (`worker_share`), so parallel tests never meet either."""
     return worker_share(*_whole_range())
 
@@ -152,19 +153,25 @@ def next_domain_id() -> int:
     order = [*range(start, hi + 1), *range(lo, start)]
     t_end = time.monotonic() + BUSY_WAIT_S
     while True:
-        busy = busy_domains()
-        d = next((x for x in order if x not in busy), None)
-        if d is not None or time.monotonic() > t_end:
+        busy, now = busy_domains(), time.monotonic()
+        free = [x for x in order if x not in busy]
+        d = next((x for x in free if now - _HANDED.get(x, -math.inf) >= REUSE_S), None)
+        if d is not None or now > t_end:
             break
         time.sleep(0.2)
-    if d is None:
-        d = start
+    if d is None:  # the least recently handed out of the free ones, else the next in turn
+        d = min(free, key=lambda x: _HANDED.get(x, -math.inf)) if free else start
+    _HANDED[d] = time.monotonic()
     _NEXT[:] = [lo if d >= hi else d + 1]
     return d
 
 
 BUSY_WAIT_S = 20.0
-"""How long `next_domain_id` waits for a domain of its range to be free of live processes."""
+"""How long `next_domain_id` waits for a domain of its range to be free of live processes and of recent use."""
+REUSE_S = 25.0
+"""A domain handed out this recently is not handed out again (`next_domain_id`): Fast DDS's 20 s lease, during
+which a participant killed without its goodbye is still in the graph, and a margin."""
+_HANDED: dict[int, float] = {}
 
 
 def busy_domains() -> set[int]:
