@@ -155,6 +155,24 @@ def ros_env(base: dict[str, str] | None = None) -> dict[str, str]:
     return env
 
 
+def same_copy(env: dict[str, str]) -> dict[str, str]:
+    """`env` for the processes this launcher starts with ``python -m`` (the nodes, the recorder), so that they import
+    the absorber_ros, plant_node and controller_node this launcher imported: ``python -m`` puts the current folder
+    first on a child's path, where a checkout (or any package of those names) ran other code than the launcher's (an
+    installed launcher's nodes were a checkout's). ``PYTHONSAFEPATH=1`` leaves the folder out; this copy's folder
+    goes first on ``PYTHONPATH`` unless it is a site-packages folder, which the child has anyway."""
+    import site
+    import sysconfig
+
+    root = str(Path(__file__).resolve().parent.parent)
+    sites = {str(Path(p).resolve()) for p in (*site.getsitepackages(), site.getusersitepackages(),
+                                              sysconfig.get_paths()["purelib"], sysconfig.get_paths()["platlib"])}
+    out = dict(env, PYTHONSAFEPATH="1")
+    if root not in sites:
+        out["PYTHONPATH"] = os.pathsep.join([root, *([env["PYTHONPATH"]] if env.get("PYTHONPATH") else [])])
+    return out
+
+
 def params_file(folder: Path, node: str, params: dict[str, Any], namespace: str = "absorber") -> Path:
     """`params` of the node `namespace`/`node` as a ROS 2 parameter file in the run's `folder`
     (``controller_params.yaml``, ``plant_params.yaml``), for `absorber run` and the launch file alike."""
@@ -351,7 +369,7 @@ def _supervise(specs: list[ProcessSpec], env: dict[str, str], out: Path, timeout
 def _run_in(cfg: RunConfig, out: Path, extras: list[ProcessSpec]) -> RunOutcome:
     """One run with every process writing into `out`: the outcome, or `RunRefused` / `RunError`."""
     specs = _process_specs(cfg, out, extras)
-    env = ros_env()
+    env = same_copy(ros_env())
     env[PARENT_ENV] = str(os.getpid())
     if cfg.domain_id is not None:
         env["ROS_DOMAIN_ID"] = str(cfg.domain_id)

@@ -92,11 +92,18 @@ def test_wrong_kind_of_output_path_is_refused(tmp_path):
 
 
 def test_without_out_the_run_goes_to_runs_in_the_current_folder(tmp_path):
+    """Also: the current folder's packages named like the nodes are not what runs (`launcher.same_copy`: `python -m`
+    put the folder first on the nodes' path, which ran a checkout's nodes under an installed launcher)."""
+    for node in ("plant_node", "controller_node"):
+        (tmp_path / node).mkdir()
+        (tmp_path / node / "__init__.py").write_text("")
+        (tmp_path / node / "__main__.py").write_text(f"print('a decoy {node}', flush=True)\nraise SystemExit(3)\n")
     r = absorber(next_domain_id(), "run", "--controller", "passive", "--no-record", cwd=tmp_path)
     assert r.returncode == 0, r.stderr
     (run,) = (tmp_path / "runs").iterdir()
     assert run.name.endswith("_default_passive") and (run / "summary.json").is_file()
     assert str(run) in r.stdout
+    assert "a decoy" not in "".join(p.read_text() for p in run.glob("*.log"))
 
 
 def test_second_run_on_the_same_domain_is_refused_and_the_first_is_unharmed(tmp_path):
