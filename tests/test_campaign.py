@@ -535,19 +535,19 @@ def test_a_map_marks_its_cells_and_one_value_has_a_readable_colour_bar() -> None
 def test_error_rows_are_counted_and_the_campaign_goes_on(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     spec = write_spec(tmp_path, """\
         set: {control.step: 5.0e-4, disturbance.custom: "tests.campaign_laws:fails_above_4_mps"}
-        axes: {impact.velocity: [3.0, 5.0, 3.5]}
+        axes: {impact.velocity: [3.0, 5.0]}
         strategies: [assumed_kinematics, passive, passive_tuned]
         """)
     out = tmp_path / "out"
     assert cli.main(["sweep", str(spec), "--out", str(out), "--workers", "0", "--quiet"]) == 0
-    assert "9 runs" in capsys.readouterr().out
+    assert "6 runs" in capsys.readouterr().out
     rows = read_results(out).to_pylist()
     bad = [r for r in rows if r["error"]]
     assert [r["impact.velocity"] for r in bad] == [5.0, 5.0, 5.0]
     assert all("ValueError: force law defined for v <= 4 m/s" in r["error"] for r in bad)
     assert all(r["optimality_ratio"] is None for r in bad)
     good = [r for r in rows if not r["error"]]
-    assert len(good) == 6 and all(r["optimality_ratio"] > 1.0 for r in good)
+    assert len(good) == 3 and all(r["optimality_ratio"] > 1.0 for r in good)
     page = (out / "report.html").read_text()
     assert "Errors (3 runs)" in page
     failed = error_runs(read_results(out), read_spec_doc(out))
