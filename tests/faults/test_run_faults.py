@@ -286,13 +286,13 @@ def test_reset_mid_run_ends_the_launcher_at_once(tmp_path):
     assert s["complete"] is False and s["aborted"] == "run aborted by reset"
 
 
-def _two_terminals(tmp_path: Path, *plant_params: str):
+def _two_terminals(tmp_path: Path, *plant_params: str, dom: int | None = None):
     """The README's two-terminal way: controller_node, then plant_node (realtime 0.01) once its impact started."""
     import subprocess
 
     from support import PY, env
 
-    e = env(next_domain_id())
+    e = env(next_domain_id() if dom is None else dom)
     ctrl = subprocess.Popen([PY, "-m", "controller_node", "--ros-args", "-p", "use_sim_time:=true"], env=e,
                             stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT)
     params = [x for kv in (f"out_dir:={tmp_path}", "auto_start:=true", "timing:=realtime", "real_time_factor:=0.01",
@@ -317,10 +317,21 @@ def _stop_all(*procs) -> None:
 
 
 def test_standalone_plant_aborts_when_its_controller_dies(tmp_path):
-    """The README's two-terminal way, controller killed mid-run: the plant aborts after abort_after."""
-    ctrl, plant = _two_terminals(tmp_path, "exit_when_done:=true", "abort_after:=1.0")
+    """The README's two-terminal way, controller killed mid-run: the plant aborts after abort_after. Killed once it
+    has answered (killed before, under load, the plant had nothing to fall back from: no safe-area step)."""
+    from rclpy.qos import qos_profile_sensor_data
+    from trajectory_msgs.msg import JointTrajectory
+
+    from absorber_ros.ros.graph import Probe
+
+    dom = next_domain_id()
+    ctrl, plant = _two_terminals(tmp_path, "exit_when_done:=true", "abort_after:=1.0", dom=dom)
     try:
-        time.sleep(0.3)
+        with Probe(dom) as probe:
+            answers: list[object] = []
+            probe.node.create_subscription(JointTrajectory, "/absorber/valve/command", answers.append,
+                                           qos_profile_sensor_data)
+            assert probe.spin_until(lambda: answers, 60), "the controller never answered"
         ctrl.kill()
         plant.wait(30)
     finally:
