@@ -33,10 +33,13 @@ demo: setup
 # Measured on this 2-core machine (benchmarks/results/make.json, `python benchmarks/bench_make.py --with-test`).
 TEST_WORKERS ?= 4
 
+# First, beside the linters, numba's cache is filled once for each copy of the code (the checkout's, which the tests
+# and `python -m` import; the installed one, which `ros2 launch` and the console scripts run: `-P`): on a fresh clone
+# the workers' first tests otherwise compiled the kernels side by side, each process on its own (~30 CPU-s each).
 test: setup
-	$(BIN)/ruff check .
-	$(BIN)/mypy
-	NO_MKDOCS_2_WARNING=1 $(BIN)/mkdocs build --strict --quiet --site-dir site
+	$(BIN)/python -m absorber_ros.campaign.preload & c=$$!; $(BIN)/python -P -m absorber_ros.campaign.preload & i=$$!; \
+	$(BIN)/ruff check . && $(BIN)/mypy && NO_MKDOCS_2_WARNING=1 $(BIN)/mkdocs build --strict --quiet --site-dir site; \
+	r=$$?; wait $$c && wait $$i && exit $$r
 	$(BIN)/python -m pytest -m "not slow and not timing" -n $(TEST_WORKERS)
 	$(BIN)/python -m pytest -m "timing and not slow"
 

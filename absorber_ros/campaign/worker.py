@@ -70,18 +70,23 @@ def run_scenario(base_data: dict[str, Any], overrides: dict[str, Any], base_key:
 
 
 def warm_up() -> None:
-    """Load the compiled kernels (the plant's, the controllers' and the oracle's) and the modules a run imports."""
+    """Load the compiled kernels (the plant's, the controllers' and the oracle's, and the in-process runs' spans: a
+    passive run and one of each `warm_strategies`) and the modules a run imports; on an empty cache, compile them.
+    `make test` runs it (``python -m absorber_ros.campaign.preload``) once for each copy of the code before the
+    test workers start, which compiled it side by side otherwise."""
     from ..control import kernel as control_kernel
     from ..oracle import feasible_optimum
     from ..physics import Plant
     from ..scenario_file import load_scenario
-    from ..sim import simulate  # noqa: F401
+    from ..sim import simulate
     from ..tuning import tuned_area  # noqa: F401
 
     s = load_scenario("default")
     Plant(s).warm_up()
     control_kernel.warm_up()
     feasible_optimum(s)
+    for name in ("passive", *control_kernel.warm_strategies().values()):
+        simulate(s, name)
 
 
 class RunTimeout(BaseException):
