@@ -11,7 +11,7 @@ import time
 from pathlib import Path
 
 import pytest
-from support import absorber, pids_with, start, started, summary, wait_for
+from support import absorber, answers, pids_with, start, started, summary, wait_for
 
 from absorber_ros.ros.graph import next_domain_id
 from absorber_ros.scenario_file import load_scenario
@@ -228,14 +228,16 @@ def test_foreign_commands_are_dropped_and_counted(tmp_path):
 def test_controller_stall_mid_impact_falls_back_to_the_safe_area(tmp_path):
     dom = next_domain_id()
     out = tmp_path / "run"
-    def stall() -> None:
-        time.sleep(0.5)  # 0.05 s of wall = 0.5 ms simulated at 0.01: the stroke is under way
-        (ctrl,) = [pid for pid in pids_with(str(out)) if pid in pids_with("controller_node")]
-        os.kill(ctrl, signal.SIGSTOP)
-        time.sleep(1.0)
-        os.kill(ctrl, signal.SIGCONT)
+    with answers(dom) as answered:
+        def stall() -> None:
+            answered()  # stopped before its first answer (under load), it left nothing to fall back from
+            time.sleep(0.5)  # 0.05 s of wall = 0.5 ms simulated at 0.01: the stroke is under way
+            (ctrl,) = [pid for pid in pids_with(str(out)) if pid in pids_with("controller_node")]
+            os.kill(ctrl, signal.SIGSTOP)
+            time.sleep(1.0)
+            os.kill(ctrl, signal.SIGCONT)
 
-    code, o, err = realtime_run(dom, out, "0.01", stall, "--json", "--no-record")
+        code, o, err = realtime_run(dom, out, "0.01", stall, "--json", "--no-record")
     assert code == 0, err
     d = json.loads(o)
     assert d["missed_deadlines"] >= 50 and d["safe_fallback_steps"] >= 40, d
@@ -319,23 +321,15 @@ def _stop_all(*procs) -> None:
 def test_standalone_plant_aborts_when_its_controller_dies(tmp_path):
     """The README's two-terminal way, controller killed mid-run: the plant aborts after abort_after. Killed once it
     has answered (killed before, under load, the plant had nothing to fall back from: no safe-area step)."""
-    from rclpy.qos import qos_profile_sensor_data
-    from trajectory_msgs.msg import JointTrajectory
-
-    from absorber_ros.ros.graph import Probe
-
     dom = next_domain_id()
-    ctrl, plant = _two_terminals(tmp_path, "exit_when_done:=true", "abort_after:=1.0", dom=dom)
-    try:
-        with Probe(dom) as probe:
-            answers: list[object] = []
-            probe.node.create_subscription(JointTrajectory, "/absorber/valve/command", answers.append,
-                                           qos_profile_sensor_data)
-            assert probe.spin_until(lambda: answers, 60), "the controller never answered"
-        ctrl.kill()
-        plant.wait(30)
-    finally:
-        _stop_all(ctrl, plant)
+    with answers(dom) as answered:
+        ctrl, plant = _two_terminals(tmp_path, "exit_when_done:=true", "abort_after:=1.0", dom=dom)
+        try:
+            answered()
+            ctrl.kill()
+            plant.wait(30)
+        finally:
+            _stop_all(ctrl, plant)
     log = plant.stdout.read() if plant.stdout else ""  # what the plant said after it started (for a failure)
     assert plant.returncode == 1, log
     s = json.loads((tmp_path / "summary.json").read_text())
