@@ -84,7 +84,6 @@ def summary(out: Path) -> dict[str, Any]:
     return json.loads((out / "summary.json").read_text())
 
 
-
 @contextmanager
 def answers(domain: int) -> Iterator[Callable[[], None]]:
     """A probe on `domain` that sees the valve commands; what it yields waits (60 s) until one came. A fault injected

@@ -231,7 +231,7 @@ def test_controller_stall_mid_impact_falls_back_to_the_safe_area(tmp_path):
     with answers(dom) as answered:
         def stall() -> None:
             answered()  # stopped before its first answer (under load), it left nothing to fall back from
-            time.sleep(0.5)  # 0.05 s of wall = 0.5 ms simulated at 0.01: the stroke is under way
+            time.sleep(0.5)  # 0.5 s of wall = 5 ms simulated at 0.01, of a ~32 ms stroke: under way
             (ctrl,) = [pid for pid in pids_with(str(out)) if pid in pids_with("controller_node")]
             os.kill(ctrl, signal.SIGSTOP)
             time.sleep(1.0)
