@@ -10,6 +10,8 @@ import shutil
 import signal
 import sys
 import tempfile
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -83,6 +85,29 @@ def assert_equals_in_process(ros: dict, scenario_name: str, controller: str, ski
                 assert_close(ros[k], v, k)
             except AssertionError as exc:
                 raise AssertionError(f"{exc}\n{logs}") from exc
+
+
+@contextmanager
+def answers(domain: int) -> Iterator[Callable[..., bool]]:
+    """A probe on `domain` that sees the valve commands; what it yields waits (`timeout`, 60 s) until one came, and
+    says whether one did. A
+    fault injected into a controller before its first answer (slow under load) tests something else: the plant has
+    nothing to fall back from. Enter it before the run starts: a probe that joins late can miss a short run's
+    commands."""
+    from rclpy.qos import qos_profile_sensor_data
+    from trajectory_msgs.msg import JointTrajectory
+
+    from absorber_ros.ros.graph import Probe
+
+    with Probe(domain) as probe:
+        got: list[object] = []
+        probe.node.create_subscription(JointTrajectory, "/absorber/valve/command", got.append,
+                                       qos_profile_sensor_data)
+
+        def answered(timeout: float = 60) -> bool:
+            return probe.spin_until(lambda: got, timeout)
+
+        yield answered
 
 
 def pytest_sessionstart(session: pytest.Session) -> None:

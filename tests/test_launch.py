@@ -16,12 +16,12 @@ import time
 from pathlib import Path
 
 import pytest
-from conftest import assert_equals_in_process
+from conftest import answers, assert_equals_in_process
 from ros2_tools import Launch, require_current_install, run_launch
 
 from absorber_ros.launcher import LAUNCH_ARGS
 from absorber_ros.lifeline import running
-from absorber_ros.ros.graph import Probe, next_domain_id
+from absorber_ros.ros.graph import next_domain_id
 
 pytestmark = pytest.mark.ros
 TIMING_KEYS = {"controller_step_us", "version"}
@@ -181,16 +181,10 @@ def test_a_node_that_dies_fails_the_launch_with_its_reason(tmp_path: Path) -> No
 def test_a_run_that_does_not_complete_fails_the_launch(tmp_path: Path) -> None:
     """A controller that stops answering (SIGSTOP) once it has answered: the plant aborts the run after
     `abort_after`. (Stopped before its first answer, the plant would wait `start_timeout`, 60 s: seen under load.)"""
-    from rclpy.qos import qos_profile_sensor_data
-    from trajectory_msgs.msg import JointTrajectory
-
     dom = next_domain_id()
-    la = Launch(dom, tmp_path, *SLOW_RUN, "abort_after:=1.0")
-    with Probe(dom) as probe:
-        answers: list[object] = []
-        probe.node.create_subscription(JointTrajectory, "/absorber/valve/command", answers.append,
-                                       qos_profile_sensor_data)
-        assert probe.spin_until(lambda: answers, 240), la.output[-3000:]
+    with answers(dom) as answered:
+        la = Launch(dom, tmp_path, *SLOW_RUN, "abort_after:=1.0")
+        assert answered(240), la.output[-3000:]
     pid = la.pids()["controller_node"]
     os.kill(pid, signal.SIGSTOP)
     try:

@@ -8,8 +8,6 @@ import re
 import subprocess
 import sys
 import time
-from collections.abc import Callable, Iterator
-from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -83,23 +81,3 @@ def started(p: subprocess.Popen, out: Path, timeout: float = 60) -> None:
 def summary(out: Path) -> dict[str, Any]:
     return json.loads((out / "summary.json").read_text())
 
-
-@contextmanager
-def answers(domain: int) -> Iterator[Callable[[], None]]:
-    """A probe on `domain` that sees the valve commands; what it yields waits (60 s) until one came. A fault injected
-    into a controller before its first answer (slow under load) tests something else: the plant has nothing to fall
-    back from. Enter it before the run starts: a probe that joins late can miss a short run's commands."""
-    from rclpy.qos import qos_profile_sensor_data
-    from trajectory_msgs.msg import JointTrajectory
-
-    from absorber_ros.ros.graph import Probe
-
-    with Probe(domain) as probe:
-        got: list[object] = []
-        probe.node.create_subscription(JointTrajectory, "/absorber/valve/command", got.append,
-                                       qos_profile_sensor_data)
-
-        def answered() -> None:
-            assert probe.spin_until(lambda: got, 60), f"the controller on domain {domain} never answered"
-
-        yield answered

@@ -11,7 +11,8 @@ import time
 from pathlib import Path
 
 import pytest
-from support import absorber, answers, pids_with, start, started, summary, wait_for
+from conftest import answers
+from support import absorber, pids_with, start, started, summary, wait_for
 
 from absorber_ros.ros.graph import next_domain_id
 from absorber_ros.scenario_file import load_scenario
@@ -230,7 +231,8 @@ def test_controller_stall_mid_impact_falls_back_to_the_safe_area(tmp_path):
     out = tmp_path / "run"
     with answers(dom) as answered:
         def stall() -> None:
-            answered()  # stopped before its first answer (under load), it left nothing to fall back from
+            # stopped before its first answer (under load), it left nothing to fall back from
+            assert answered(), "the controller never answered"
             time.sleep(0.5)  # 0.5 s of wall = 5 ms simulated at 0.01, of a ~32 ms stroke: under way
             (ctrl,) = [pid for pid in pids_with(str(out)) if pid in pids_with("controller_node")]
             os.kill(ctrl, signal.SIGSTOP)
@@ -325,7 +327,7 @@ def test_standalone_plant_aborts_when_its_controller_dies(tmp_path):
     with answers(dom) as answered:
         ctrl, plant = _two_terminals(tmp_path, "exit_when_done:=true", "abort_after:=1.0", dom=dom)
         try:
-            answered()
+            assert answered(), "the controller never answered"
             ctrl.kill()
             plant.wait(30)
         finally:
