@@ -326,12 +326,13 @@ def test_standalone_plant_aborts_when_its_controller_dies(tmp_path):
     dom = next_domain_id()
     with answers(dom) as answered:
         ctrl, plant = _two_terminals(tmp_path, "exit_when_done:=true", "abort_after:=1.0", dom=dom)
-        try:
-            assert answered(), "the controller never answered"
-            ctrl.kill()
-            plant.wait(30)
-        finally:
-            _stop_all(ctrl, plant)
+        came = answered()
+    try:
+        assert came, "the controller never answered"
+        ctrl.kill()
+        plant.wait(60)  # under load the plant's end took over 30 s once (a killed reader is in the graph for 20 s)
+    finally:
+        _stop_all(ctrl, plant)
     log = plant.stdout.read() if plant.stdout else ""  # what the plant said after it started (for a failure)
     assert plant.returncode == 1, log
     s = json.loads((tmp_path / "summary.json").read_text())
